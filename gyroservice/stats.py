@@ -50,3 +50,157 @@ class RunningMoments:
     @property
     def std(self) -> np.ndarray:
         return np.sqrt(self.var)
+
+
+class BlockReservoir:
+    """Sums of an (n, k) stream over consecutive blocks of ``block_n`` samples, kept in a
+    bounded reservoir: when ``max_blocks`` blocks are full, neighbouring pairs merge and the
+    block length doubles, so memory is O(max_blocks) at any run time while the blocks stay
+    short enough (1 h at the defaults: blocks of 2 s) for outlier rejection and batch means.
+
+    ``add(x, extra)`` takes the samples and an optional per-sample addend (the coning term of
+    :class:`~gyroservice.aligners.base.MeanAccumulator`) summed into the same blocks."""
+
+    def __init__(self, channels: int, block_n: int, max_blocks: int = 2048) -> None:
+        if block_n < 1 or max_blocks < 4 or max_blocks % 2:
+            raise ValueError("BlockReservoir: block_n >= 1 and an even max_blocks >= 4")
+        self.k = channels
+        self.block_n = int(block_n)
+        self.max_blocks = int(max_blocks)
+        self.sums = np.zeros((max_blocks, channels))
+        self.counts = np.zeros(max_blocks)
+        self.t_sums = np.zeros(max_blocks)  # sum of sample times, for the blocks' mean times
+        self.full = 0  # number of closed blocks
+        self.merges = 0
+
+    @property
+    def partial_n(self) -> int:
+        return int(self.counts[self.full]) if self.full < self.max_blocks else 0
+
+    def add(self, x: np.ndarray, t: np.ndarray) -> None:
+        """Samples ``x`` (n, k) at times ``t`` (n,), in time order."""
+        i, n = 0, x.shape[0]
+        while i < n:
+            room = self.block_n - int(self.counts[self.full])
+            if room == self.block_n and n - i >= 2 * self.block_n:
+                # whole blocks at once (vectorised); no more than fit before a merge
+                nb = min((n - i) // self.block_n, self.max_blocks - self.full - 1)
+                if nb > 0:
+                    j = i + nb * self.block_n
+                    sl = slice(self.full, self.full + nb)
+                    self.sums[sl] = x[i:j].reshape(nb, self.block_n, self.k).sum(axis=1)
+                    self.t_sums[sl] = t[i:j].reshape(nb, self.block_n).sum(axis=1)
+                    self.counts[sl] = self.block_n
+                    self.full += nb
+                    i = j
+                    continue
+            take = min(room, n - i)
+            self.sums[self.full] += x[i:i + take].sum(axis=0)
+            self.t_sums[self.full] += t[i:i + take].sum()
+            self.counts[self.full] += take
+            i += take
+            if self.counts[self.full] >= self.block_n:
+                self.full += 1
+                if self.full == self.max_blocks:
+                    self._merge()
+
+    def _merge(self) -> None:
+        h = self.max_blocks // 2
+        for a in (self.sums, self.counts, self.t_sums):
+            a[:h] = a[0::2] + a[1::2]
+            a[h:] = 0.0
+        self.full = h
+        self.block_n *= 2
+        self.merges += 1
+
+    def blocks(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Closed blocks then the open one (if it holds samples): means (m, k), counts (m,),
+        mean times (m,)."""
+        m = self.full + (1 if self.partial_n > 0 else 0)
+        c = self.counts[:m]
+        return self.sums[:m] / c[:, None], c.copy(), self.t_sums[:m] / c
+
+    def copy(self) -> "BlockReservoir":
+        other = BlockReservoir.__new__(BlockReservoir)
+        other.__dict__.update(self.__dict__)
+        for name in ("sums", "counts", "t_sums"):
+            setattr(other, name, getattr(self, name).copy())
+        return other
+
+
+#: Outlier threshold of the block test, in robust standard deviations (MAD * 1.4826). Gaussian
+#: noise exceeds 6 in one of six channels of one block about once in 10^8 blocks.
+OUTLIER_Z = 6.0
+
+
+def line_fit(t: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Weighted least-squares y = a + b (t - tc) per channel: (a, b, tc, sum w (t - tc)^2)."""
+    tc = float(np.sum(w * t) / np.sum(w))
+    dt = t - tc
+    sxx = float(np.sum(w * dt * dt))
+    a = (w[:, None] * y).sum(axis=0) / np.sum(w)
+    b = (w * dt) @ (y - a) / sxx if sxx > 0 else np.zeros(y.shape[1])
+    return a, b, tc, sxx
+
+
+def reject_outlier_blocks(y: np.ndarray, c: np.ndarray, t: np.ndarray, floor: np.ndarray,
+                          z: float = OUTLIER_Z) -> np.ndarray:
+    """Which blocks to keep: a block is an outlier when any channel's mean lies more than ``z``
+    robust standard deviations (MAD of the residuals about a straight-line fit, scaled to the
+    block's sample count) from the fit of the kept blocks. ``floor`` (per channel) is the
+    smallest spread believed (noise-free data). Iterated to a fixed point (a few passes)."""
+    keep = np.ones(len(c), dtype=bool)
+    if len(c) < 8:
+        return keep
+    sw = np.sqrt(c / np.median(c))
+    for _ in range(5):
+        a, b, tc, _ = line_fit(t[keep], y[keep], c[keep])
+        r = (y - a - np.outer(t - tc, b)) * sw[:, None]
+        rk = r[keep]
+        scale = 1.4826 * np.median(np.abs(rk - np.median(rk, axis=0)), axis=0)
+        scale = np.maximum(scale, floor)
+        new = np.all(np.abs(r) <= z * scale, axis=1)
+        if np.array_equal(new, keep) or new.sum() < len(c) // 2:
+            break
+        keep = new
+    return keep
+
+
+def dc_variance(e: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Variance of one batch mean as the low-frequency (DC) level of the batch means'
+    spectrum, per channel, from detrended residuals ``e`` (m, k).
+
+    The periodogram ordinates I_j = |E_j|^2 / m (j = 1 .. (m-1)/2) of white batch means all
+    have the batch variance as their mean, so averaging them is the batch-means estimate. A
+    delta-angle quantisation whose residual is carried to the next sample adds the
+    *difference* of a white sequence, whose spectrum is 4 sin^2(pi j / m) times its level:
+    it dominates the per-sample (and short-batch) variance but not the mean. The model
+    I_j = A + B 4 sin^2(pi j/m) is fitted (weighted by the model's own variance, one pass)
+    and A taken where B is significant (> 2 standard errors); otherwise the plain average.
+    Returns (A per channel, whether the quantisation term was used on any channel)."""
+    m, k = e.shape
+    E = np.fft.rfft(e, axis=0)
+    J = (m - 1) // 2
+    I = (np.abs(E[1:J + 1]) ** 2) / m * (m / max(m - 2, 1))  # two dof spent on the line fit
+    s = 4.0 * np.sin(np.pi * np.arange(1, J + 1) / m) ** 2
+    A = I.mean(axis=0)
+    used = False
+    if J < 6:
+        return A, used
+    X = np.column_stack([np.ones(J), s])
+    for ch in range(k):
+        if not A[ch] > 0:
+            continue
+        y = I[:, ch] / A[ch]  # unit level: the weights below stay finite
+        coef = np.linalg.lstsq(X, y, rcond=None)[0]
+        for _ in range(2):
+            model = np.maximum(X @ coef, 1e-3)
+            W = 1.0 / model**2
+            XtW = X.T * W
+            cov = np.linalg.inv(XtW @ X)
+            coef = cov @ (XtW @ y)
+        # the periodogram ordinates are exponential: var = model^2, so cov is the parameters' covariance
+        if coef[1] > 2.0 * np.sqrt(cov[1, 1]):
+            A[ch] *= max(coef[0], 1e-3)
+            used = True
+    return A, used

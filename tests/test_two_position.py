@@ -88,7 +88,9 @@ def test_biases_are_estimated_in_the_final_ned():
 def test_geometry_penalty_follows_one_over_sin_half_angle(turn_deg):
     sol = _run(turn_deg=turn_deg, seed=11).solution()
     expect = 1.0 / abs(np.sin(np.radians(turn_deg) / 2))
-    assert sol.details["geometry_penalty"] == pytest.approx(expect, rel=0.05)
+    # the formula assumes the same noise on every axis; the per-axis noise is measured by batch
+    # means (60 batches per window: ~18 % scatter in variance), so it holds to ~15 %, not 5 %
+    assert sol.details["geometry_penalty"] == pytest.approx(expect, rel=0.2)
     assert sol.details["geometry_penalty_formula"] == pytest.approx(expect, rel=1e-4)
     assert abs(_heading_err_deg(sol, turn_deg)) < 4 * sol.heading_sigma_deg
 
@@ -274,7 +276,8 @@ def test_cli_align_refuses_a_small_turn(tmp_path, capsys):
     assert "turn between the positions is 8" in err and "\n" == err[-1] and err.count("\n") == 1
     assert main(["align", str(out), "--lat", "45", "--method", "two-position", "--min-turn-deg", "5", "--json"]) == 0
     d = json.loads(capsys.readouterr().out)
-    assert d["details"]["geometry_penalty"] == pytest.approx(1 / np.sin(np.radians(4.0)), rel=0.05)
+    # 5 % held with per-sample variances; batch means scatter more (see the penalty test above)
+    assert d["details"]["geometry_penalty"] == pytest.approx(1 / np.sin(np.radians(4.0)), rel=0.2)
 
 
 def test_cli_align_single_position_file_explains(tmp_path, capsys):

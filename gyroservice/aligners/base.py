@@ -16,7 +16,7 @@ import numpy as np
 from ..attitude import attitude_error_ned, euler_from_dcm_bn
 from ..earth import G0_MPS2, Site
 from ..samples import ImuBlock
-from ..stats import RunningMoments
+from ..stats import BlockReservoir, RunningMoments, line_fit, dc_variance, reject_outlier_blocks
 
 RAD_S_PER_DPH = np.pi / 180.0 / 3600.0
 MPS2_PER_UG = G0_MPS2 * 1e-6
@@ -125,14 +125,74 @@ class Aligner(abc.ABC):
     def samples(self) -> int: ...
 
 
-class MeanAccumulator:
-    """Running means and variances of gyro and accel, plus the time span."""
+#: Blocks of the outlier test, s: short, so that dropping one costs little (1/1200 of 2 min).
+BLOCK_S = 0.1
+#: Batches of the sigma (batch means), s: long against an IMU's internal filter.
+BATCH_S = 1.0
+#: Fewer batches than this: the sigma falls back to the per-sample variance.
+MIN_BATCHES = 8
+#: Net rotation (coning correction) is computed over groups of this length, s.
+CONING_GROUP_S = 1.0
+#: A fitted drift (slopes of a triad's batch means) whose chi-square (3 dof) exceeds this
+#: (the 5 % point) enters the sigma.
+DRIFT_CHI2_3 = 7.815
+#: Outlier test floors (noise-free data): rad/s and m/s^2.
+_FLOOR = np.array([1e-12] * 3 + [1e-9] * 3)
 
-    def __init__(self) -> None:
+
+@dataclass
+class MeanEstimate:
+    """Robust mean rate (rad/s) and specific force (m/s^2), body FRD, and the variances of
+    their errors (per axis), with what was done to get them."""
+
+    gyro_rad_s: np.ndarray
+    accel_mps2: np.ndarray
+    cov: np.ndarray  # 6x6, [gyro (rad/s)^2, accel (m/s^2)^2]
+    basis: str
+    details: dict
+
+    @property
+    def var_gyro(self) -> np.ndarray:
+        return np.diag(self.cov)[:3].copy()
+
+    @property
+    def var_accel(self) -> np.ndarray:
+        return np.diag(self.cov)[3:].copy()
+
+
+class MeanAccumulator:
+    """Running means of gyro and accel for static alignment, streamed, O(1) memory.
+
+    Two views of the same samples:
+
+    - ``gyro`` / ``accel``: per-sample running moments (plain mean and variance), kept for
+      callers that want them (the Kalman filter's start, the two-position motion test);
+    - ``estimate()``: the means the static aligners use. The gyro samples are treated as
+      the average rate over their interval (what a delta-angle unit gives divided by dt), and
+      each 1 s group's *net rotation* is formed from the increments with the coning
+      correction (Savage's two-sample form: rotation vector = sum dtheta + 1/2 sum
+      (alpha_{k-1} + dtheta_{k-1}/6) x dtheta_k), so a vibration whose rate averages to zero
+      but whose attitude returns (coning) does not rectify into a false Earth rate. The
+      sums go into 0.1 s blocks (a bounded :class:`BlockReservoir`); blocks whose means are
+      outliers against a line fit (a glitch, a knock) are dropped and counted; the sigma is
+      the DC level of the spectrum of 1 s batch means (:func:`dc_variance`), which holds for
+      low-passed and quantised noise where the per-sample variance does not; a drift the
+      window can see (a significant slope of the batch means) enters the sigma.
+    """
+
+    def __init__(self, block_s: float = BLOCK_S, batch_s: float = BATCH_S, max_blocks: int = 2048) -> None:
         self.gyro = RunningMoments(3)
         self.accel = RunningMoments(3)
         self.t_first: float | None = None
         self.t_last: float | None = None
+        self.block_s, self.batch_s, self.max_blocks = float(block_s), float(batch_s), int(max_blocks)
+        self.dt_nominal_s: float | None = None
+        self._res: BlockReservoir | None = None
+        self._pending: list[ImuBlock] = []
+        self._group_n = 1
+        self._seen = 0  # samples in the reservoir
+        self._alpha = np.zeros(3)  # sum of rates since the start of the current coning group
+        self._w_last = np.zeros(3)
 
     def add(self, block: ImuBlock) -> None:
         if len(block) == 0:
@@ -147,6 +207,50 @@ class MeanAccumulator:
         if self.t_first is None:
             self.t_first = float(block.t_s[0])
         self.t_last = float(block.t_s[-1])
+        if self._res is None:
+            self._pending.append(block)
+            allb = ImuBlock.concat(self._pending)
+            if len(allb) < 2:
+                return
+            self._pending = []
+            dt = float(np.median(np.diff(allb.t_s[:1000])))
+            if not dt > 0:
+                dt = 1.0  # no usable time stamps: count samples
+            self.dt_nominal_s = dt
+            self._group_n = max(1, int(round(CONING_GROUP_S / dt)))
+            self._res = BlockReservoir(6, max(1, int(round(self.block_s / dt))), self.max_blocks)
+            block = allb
+        self._feed(block)
+
+    def _feed(self, block: ImuBlock) -> None:
+        w = block.gyro_rad_s
+        n = len(w)
+        idx = self._seen + np.arange(n)
+        grp = idx // self._group_n
+        new = np.r_[grp[0] * self._group_n == idx[0], grp[1:] != grp[:-1]]
+        # alpha_{k-1}: rates summed since the group start, before sample k (exclusive cumsum)
+        excl = np.cumsum(w, axis=0) - w
+        # group 0 is the one carried over from the last call (its sum so far is self._alpha)
+        starts = np.vstack([-self._alpha[None, :], excl[new]])
+        alpha = excl - starts[np.cumsum(new)]
+        w_prev = np.vstack([self._w_last[None, :], w[:-1]])
+        cone = 0.5 * self.dt_nominal_s * np.cross(alpha + w_prev / 6.0, w)
+        self._alpha = alpha[-1] + w[-1]
+        self._w_last = w[-1].copy()
+        self._seen += n
+        self._res.add(np.hstack([w + cone, block.accel_mps2]), block.t_s)
+
+    def copy(self) -> "MeanAccumulator":
+        """An independent copy (its state is small: moments and the bounded reservoir)."""
+        other = MeanAccumulator.__new__(MeanAccumulator)
+        other.__dict__.update(self.__dict__)
+        other.gyro, other.accel = RunningMoments(3), RunningMoments(3)
+        other.gyro.merge(self.gyro)
+        other.accel.merge(self.accel)
+        other._res = None if self._res is None else self._res.copy()
+        other._pending = list(self._pending)
+        other._alpha, other._w_last = self._alpha.copy(), self._w_last.copy()
+        return other
 
     @property
     def n(self) -> int:
@@ -164,6 +268,66 @@ class MeanAccumulator:
         if self.n < 2:
             return 0.0
         return (self.t_last - self.t_first) + self.dt_s
+
+    def estimate(self) -> MeanEstimate:
+        """Robust means and the variances of their errors (see the class docstring)."""
+        per_sample = MeanEstimate(self.gyro.mean.copy(), self.accel.mean.copy(),
+                                  np.diag(np.concatenate([self.gyro.var, self.accel.var]) / max(self.n, 1)),
+                                  "per-sample variance (too few samples for batch means)",
+                                  {"blocks": 0, "rejected_blocks": 0})
+        res = self._res
+        if res is None or res.full + (res.partial_n > 0) < 2:
+            return per_sample
+        y, c, t = res.blocks()
+        keep = reject_outlier_blocks(y, c, t, _FLOOR)
+        nk = float(c[keep].sum())
+        mean = (c[keep, None] * y[keep]).sum(axis=0) / nk
+        bad = ~keep
+        details = {
+            "blocks": int(len(c)),
+            "block_s": res.block_n * self.dt_nominal_s,
+            "rejected_blocks": int(bad.sum()),
+            "rejected_s": float(c[bad].sum() * self.dt_nominal_s),
+        }
+        if bad.any():
+            details["rejected_block_times_s"] = [float(x) for x in t[bad][:20]]
+        # batch means over whole batches of closed blocks (kept blocks only)
+        per = max(1, int(round(self.batch_s / (res.block_n * self.dt_nominal_s))))
+        nb = res.full // per
+        cov, basis = per_sample.cov, per_sample.basis
+        if nb >= MIN_BATCHES:
+            sl = slice(0, nb * per)
+            ck = np.where(keep[sl], c[sl], 0.0).reshape(nb, per)
+            cb = ck.sum(axis=1)
+            sums = (ck[..., None] * y[sl].reshape(nb, per, 6)).sum(axis=1)
+            tb_sum = (ck * t[sl].reshape(nb, per)).sum(axis=1)
+            cref = float(per * res.block_n)
+            use = cb >= 0.5 * cref
+            if use.sum() >= MIN_BATCHES:
+                zb, cb, tb = sums[use] / cb[use, None], cb[use], tb_sum[use] / cb[use]
+                a, b, tc, sxx = line_fit(tb, zb, cb)
+                e = (zb - a - np.outer(tb - tc, b)) * np.sqrt(cb / cref)[:, None]
+                A, quant = dc_variance(e)
+                var = A * cref / nk
+                se_b = np.maximum(np.sqrt(A * cref / sxx), _FLOOR * 1e-6)
+                span = float(tb[-1] - tb[0]) + self.batch_s
+                # drift test per sensor triad: chi-square of the three slopes (3 dof, 5 %)
+                z2 = (b / se_b) ** 2
+                drift = np.repeat([z2[:3].sum() > DRIFT_CHI2_3, z2[3:].sum() > DRIFT_CHI2_3], 3)
+                # the drift from the window's start to its centre (where the mean sits), a
+                # common offset of the channels that drift: a rank-one term
+                d = np.where(drift, b * span / 2.0, 0.0)
+                cov = np.diag(var) + np.outer(d, d)
+                basis = "batch means (DC spectral level)" + (" with a carried-quantisation term" if quant else "")
+                if drift.any():
+                    basis += " + visible drift"
+                details.update({
+                    "batches": int(use.sum()), "batch_s": cref * self.dt_nominal_s,
+                    "drift_gyro_dph_per_h": [float(x) / RAD_S_PER_DPH * 3600.0 for x in b[:3]],
+                    "drift_accel_ug_per_h": [float(x) / MPS2_PER_UG * 3600.0 for x in b[3:]],
+                    "drift_in_sigma": [bool(x) for x in drift],
+                })
+        return MeanEstimate(mean[:3], mean[3:], cov, basis, details)
 
 
 def bias_floor_variances(profile, site: Site) -> tuple[np.ndarray, np.ndarray]:

@@ -25,6 +25,7 @@ from .base import (
     Aligner,
     AlignmentError,
     MeanAccumulator,
+    MeanEstimate,
     Solution,
     bias_floor_variances,
     check_stationary_means,
@@ -122,22 +123,23 @@ class StaticAligner(Aligner):
     def extras(self, w: np.ndarray, f: np.ndarray) -> dict:
         return {}
 
-    def input_covariance(self) -> tuple[np.ndarray, str]:
-        """6x6 covariance of the error of the mean outputs: measured noise / N plus the profile floor."""
-        n = max(self.acc.n, 1)
-        var_w = self.acc.gyro.var / n
-        var_f = self.acc.accel.var / n
+    def input_covariance(self, est: MeanEstimate | None = None) -> tuple[np.ndarray, str]:
+        """6x6 covariance of the error of the mean outputs: the measured noise of the means
+        (``MeanAccumulator.estimate``: batch means, drift) plus the profile floor."""
+        est = self.acc.estimate() if est is None else est
         fw, ff = bias_floor_variances(self.profile, self.site)
-        basis = "measured noise" + (" + sensor-profile bias floor" if self.profile is not None else " only (no sensor profile)")
-        return np.diag(np.concatenate([var_w + fw, var_f + ff])), basis
+        basis = "measured noise: " + est.basis + (
+            " + sensor-profile bias floor" if self.profile is not None else " only (no sensor profile)")
+        return est.cov + np.diag(np.concatenate([fw, ff])), basis
 
     def solution(self) -> Solution:
         check_stationary_means(self.acc, self.site)
-        w, f = self.acc.gyro.mean.copy(), self.acc.accel.mean.copy()
+        est = self.acc.estimate()
+        w, f = est.gyro_rad_s.copy(), est.accel_mps2.copy()
         C_bn = self.attitude(w, f)
         ex = self.extras(w, f)  # before the Jacobian: methods may cache their work on (w, f)
         J = self._jacobian(w, f, C_bn)
-        cov, basis = self.input_covariance()
+        cov, basis = self.input_covariance(est)
         P = J @ cov @ J.T
         ex["consistency"] = consistency_check(C_bn, w, f, self.site, cov)
         return Solution(
@@ -150,7 +152,7 @@ class StaticAligner(Aligner):
             samples=self.acc.n,
             duration_s=self.acc.duration_s,
             sigma_basis=basis,
-            details={"attitude_covariance_rad2": P, **ex},
+            details={"attitude_covariance_rad2": P, "means": est.details, **ex},
         )
 
 

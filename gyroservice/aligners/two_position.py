@@ -262,10 +262,7 @@ class TwoPositionAligner(Aligner):
 
     # ------------------------------------------------------------ solution
     def _current_position(self) -> MeanAccumulator:
-        acc = MeanAccumulator()
-        acc.gyro.merge(self._pos.gyro)
-        acc.accel.merge(self._pos.accel)
-        acc.t_first, acc.t_last = self._pos.t_first, self._pos.t_last
+        acc = self._pos.copy()
         for w in self._fifo:
             acc.add(w)
         return acc

@@ -89,10 +89,12 @@ class _Position:
         # time span from the last sample before the position to its last sample
         self.span_s = (acc.t_last - t_before) if (t_before is not None and acc.t_last is not None) else acc.duration_s
         self.n = acc.n
-        self.w = acc.gyro.mean.copy()
-        self.f = acc.accel.mean.copy()
-        self.var_w = acc.gyro.var.copy()
-        self.var_f = acc.accel.var.copy()
+        est = acc.estimate()  # robust means; their variance as n x (variance of the mean)
+        self.w = est.gyro_rad_s.copy()
+        self.f = est.accel_mps2.copy()
+        self.var_w = est.var_gyro * self.n
+        self.var_f = est.var_accel * self.n
+        self.means = est.details
         self.duration_s = acc.duration_s
 
 # ---------------------------------------------------------------- the solver
