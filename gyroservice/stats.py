@@ -166,6 +166,10 @@ def reject_outlier_blocks(y: np.ndarray, c: np.ndarray, t: np.ndarray, floor: np
     return keep
 
 
+#: The carried-quantisation term of :func:`dc_variance` is used beyond this many standard errors.
+QUANT_Z = 2.0
+
+
 def dc_variance(e: np.ndarray) -> tuple[np.ndarray, bool]:
     """Variance of one batch mean as the low-frequency (DC) level of the batch means'
     spectrum, per channel, from detrended residuals ``e`` (m, k).
@@ -176,7 +180,7 @@ def dc_variance(e: np.ndarray) -> tuple[np.ndarray, bool]:
     *difference* of a white sequence, whose spectrum is 4 sin^2(pi j / m) times its level:
     it dominates the per-sample (and short-batch) variance but not the mean. The model
     I_j = A + B 4 sin^2(pi j/m) is fitted (weighted by the model's own variance, one pass)
-    and A taken where B is significant (> 2 standard errors); otherwise the plain average.
+    and A taken where B is significant (> QUANT_Z standard errors); otherwise the plain average.
     Returns (A per channel, whether the quantisation term was used on any channel)."""
     m, k = e.shape
     E = np.fft.rfft(e, axis=0)
@@ -200,7 +204,7 @@ def dc_variance(e: np.ndarray) -> tuple[np.ndarray, bool]:
             cov = np.linalg.inv(XtW @ X)
             coef = cov @ (XtW @ y)
         # the periodogram ordinates are exponential: var = model^2, so cov is the parameters' covariance
-        if coef[1] > 2.0 * np.sqrt(cov[1, 1]):
+        if coef[1] > QUANT_Z * np.sqrt(cov[1, 1]):
             A[ch] *= max(coef[0], 1e-3)
             used = True
     return A, used

@@ -108,12 +108,17 @@ def quantise(x: np.ndarray, lsb: float, dt: float, carry: bool) -> np.ndarray:
 
 def knock(n: int, rate_hz: float, at_s: float, gyro_amp_rad_s: float = 2 * DEG,
           accel_amp_mps2: float = 0.5 * 9.80665, freq_hz: float = 15.0, decay_s: float = 0.1) -> tuple:
-    """A knock: a decaying oscillation on all axes (rate and specific force) starting at
-    ``at_s``. Returns (gyro, accel) addends (n, 3)."""
-    t = np.arange(n) / rate_hz - at_s
-    env = np.where(t >= 0, np.exp(-np.clip(t, 0, None) / decay_s) * np.sin(2 * np.pi * freq_hz * t), 0.0)
+    """A knock that leaves the unit where it was: the attitude and the velocity follow a
+    decaying oscillation e^(-t/tau) sin(2 pi f t) from ``at_s`` and return to zero, so the
+    rates and specific forces (its derivatives, peak about the amplitudes given) integrate to
+    zero over the knock. Returns (gyro, accel) addends (n, 3) as interval means."""
+    dt = 1.0 / rate_hz
+    t = np.arange(n + 1) * dt - at_s  # interval edges
+    w = 2 * np.pi * freq_hz
+    env = np.where(t >= 0, np.exp(-np.clip(t, 0, None) / decay_s) * np.sin(w * t), 0.0) / w
+    mean_rate = np.diff(env) / dt  # exact interval mean of d(env)/dt, peak ~1
     axes = np.array([1.0, -0.7, 0.4])
-    return np.outer(env, axes) * gyro_amp_rad_s, np.outer(env, axes[::-1]) * accel_amp_mps2
+    return np.outer(mean_rate, axes) * gyro_amp_rad_s, np.outer(mean_rate, axes[::-1]) * accel_amp_mps2
 
 
 @dataclass

@@ -134,8 +134,8 @@ MIN_BATCHES = 8
 #: Net rotation (coning correction) is computed over groups of this length, s.
 CONING_GROUP_S = 1.0
 #: A fitted drift (slopes of a triad's batch means) whose chi-square (3 dof) exceeds this
-#: (the 5 % point) enters the sigma.
-DRIFT_CHI2_3 = 7.815
+#: (the 1 % point) enters the sigma.
+DRIFT_CHI2_3 = 11.34
 #: Outlier test floors (noise-free data): rad/s and m/s^2.
 _FLOOR = np.array([1e-12] * 3 + [1e-9] * 3)
 
@@ -316,7 +316,8 @@ class MeanAccumulator:
                 drift = np.repeat([z2[:3].sum() > DRIFT_CHI2_3, z2[3:].sum() > DRIFT_CHI2_3], 3)
                 # the drift from the window's start to its centre (where the mean sits), a
                 # common offset of the channels that drift: a rank-one term
-                d = np.where(drift, b * span / 2.0, 0.0)
+                # (b^2 - se^2: the noise of the slope taken out, an unbiased size of the drift)
+                d = np.where(drift, np.sign(b) * np.sqrt(np.clip(b**2 - se_b**2, 0.0, None)) * span / 2.0, 0.0)
                 cov = np.diag(var) + np.outer(d, d)
                 basis = "batch means (DC spectral level)" + (" with a carried-quantisation term" if quant else "")
                 if drift.any():
