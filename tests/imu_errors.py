@@ -37,7 +37,7 @@ KVH_ANGLE_LSB_RAD = 2.0**-20
 KVH_VELOCITY_LSB_MPS = 2.0**-16
 
 
-@lru_cache(maxsize=16)
+@lru_cache(maxsize=64)
 def pyins_static(lat_deg: float, rph_deg: tuple, rate_hz: float, duration_s: float) -> tuple:
     """pyins truth at a static pose: (t_s, gyro_rad_s, accel_mps2) as interval means
     (pyins 'increment' sensors / dt). Cached: the truth is the same for every run."""
