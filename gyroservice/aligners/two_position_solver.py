@@ -263,6 +263,7 @@ def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, pr
             "geometry_penalty_formula": float(1.0 / abs(np.sin(np.radians(turn_deg) / 2))),
             "first_window_s": p1.duration_s,
             "second_window_s": p2.duration_s,
+            "means": {"first": p1.means, "second": p2.means},
             "first_position_heading_deg": float(np.degrees(yaw1)),
             "turn_link_sigma_rad": float(sig_delta),
             "residual_chi2": chi2,
