@@ -56,7 +56,7 @@ class BlockReservoir:
     """Sums of an (n, k) stream over consecutive blocks of ``block_n`` samples, kept in a
     bounded reservoir: when ``max_blocks`` blocks are full, neighbouring pairs merge and the
     block length doubles, so memory is O(max_blocks) at any run time while the blocks stay
-    short enough (1 h at the defaults: blocks of 2 s) for outlier rejection and batch means.
+    short enough (1 h at the defaults: blocks of 3.2 s) for outlier rejection and batch means.
 
     ``add(x, extra)`` takes the samples and an optional per-sample addend (the coning term of
     :class:`~gyroservice.aligners.base.MeanAccumulator`) summed into the same blocks."""
