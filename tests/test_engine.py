@@ -254,11 +254,22 @@ def test_refined_solutions_reuse_the_jacobian_only_while_the_means_stay_put(meth
 
 
 def test_fine_filter_apparent_state_maps_are_inverse():
-    """The bias random walks enter through the true-error -> apparent-state map; it must undo
-    the apparent -> true attitude map the solution uses (a sign slip would mis-shape P)."""
-    from gyroservice.aligners.fine import FineAligner
+    """The apparent-basis measurement matrix must equal the true-error Jacobian of the
+    residuals composed with Britting's map, and the map back to the true attitude must undo
+    it (a sign slip would bias the heading or mis-shape its sigma)."""
+    from gyroservice.aligners.fine import FineAligner, OBSERVABLE
 
     for lat in (-60.0, 10.0, 45.0, 70.0):
         f = FineAligner(Site.from_deg(lat))
-        assert np.allclose(f.T_true[:, 0:3], np.eye(3)) and np.allclose(f.M_apparent[0:3, 0:3], np.eye(3))
-        assert np.allclose(f.T_true[:, 6:12], -f.M_apparent[0:3, 6:12], atol=0, rtol=1e-12)
+        (wn, _, wd), g = f.w_ie, f.g_mps2
+        # true errors [phi (3), eps (3), nab (3)] -> residuals, from phi x w_ie + eps, phi x f_n + nab
+        H_true = np.zeros((6, 9))
+        H_true[0:3, 0:3] = -np.array([[0, -wd, 0], [wd, 0, -wn], [0, wn, 0]])  # phi x w = -[w x] phi
+        H_true[3:6, 0:3] = -np.array([[0, g, 0], [-g, 0, 0], [0, 0, 0]])       # f_n = [0, 0, -g]
+        H_true[0:3, 3:6] = np.eye(3)
+        H_true[3:6, 6:9] = np.eye(3)
+        M = np.eye(9)  # true -> apparent
+        M[0, 7], M[1, 6], M[2, 4], M[2, 7] = 1 / g, -1 / g, 1 / wn, wd / (wn * g)
+        M[3, 6], M[5, 6] = wd / g, -wn / g
+        assert np.allclose(f.H @ M[OBSERVABLE], H_true, atol=1e-15)
+        assert np.allclose(f.T_true @ M, np.eye(9)[0:3], atol=1e-12)
