@@ -5,23 +5,52 @@ by the wall clock). A window is *moving* when, against the running reference of
 the current stationary period,
 
 - its mean rate differs by more than ``max_rate_dps`` (a turn), or its rate spread
-  exceeds the sensor's per-sample noise by more than that (oscillation);
-- its mean specific force differs by more than ``max_vibration_mg`` (a tilt or an
-  acceleration), or its spread exceeds the accelerometer noise floor by more than
-  that (vibration).
+  exceeds the gyro noise floor by more than that (oscillation);
+- its mean specific force differs by more than ``max_vibration_mg`` (a tilt, a knock,
+  an acceleration).
 
-Noise floors come from the sensor profile (ARW, VRW at ``rate_hz``). Each motion
-event carries its reason; the aligner is restarted on every event.
+A specific-force spread above the accelerometer floor by more than ``max_vibration_mg``
+with the means stable (rate and specific force within their limits of the reference,
+or of the previous window before there is one) is zero-mean vibration: it does not bias
+the means the aligners use, so it is tolerated, counted and logged ("vibration 0.05 g
+rms tolerated: means stable"). Vibration that rectifies into the mean is caught by the
+mean test.
+
+Noise floors (per-sample spread, RMS over the axes) come from the sensor profile (ARW,
+VRW at ``rate_hz``). Without a profile they are learned from the data: the median
+spread of the first ``LEARN_WINDOWS`` windows whose means are steady, then updated from
+quiet stationary windows, falling fast and rising slowly (``FLOOR_RISE_GAIN``), and never
+above a physical ceiling (``GYRO_ARW_CEILING_DPSH``, ``ACCEL_VRW_CEILING_UG_SQRT_HZ`` at
+the sample rate): a unit that starts while vibrating cannot learn the vibration as its
+noise beyond the noise of the worst sensor that can gyrocompass at all, and it re-learns
+its true floor within a few quiet windows. Until the floors are learned the spread tests
+use the ceilings; the mean tests never depend on the floors. Each motion event carries
+its reason; the aligner is restarted on every event.
 """
 
 from __future__ import annotations
 
+import logging
 from dataclasses import dataclass
 
 import numpy as np
 
 from .earth import G0_MPS2
 from .samples import ImuBlock
+
+log = logging.getLogger(__name__)
+
+#: Windows whose median spread becomes the learned noise floor (no sensor profile).
+LEARN_WINDOWS = 5
+#: Gains of the learned floor's update from quiet stationary windows: down fast, up slowly.
+FLOOR_FALL_GAIN = 0.3
+FLOOR_RISE_GAIN = 0.02
+#: Physical ceilings of a learned floor, as noise densities (white up to Nyquist: the
+#: per-sample spread is density x sqrt(rate)). A gyro with ARW above 0.1 deg/sqrt(h) gives a
+#: heading sigma of degrees after minutes, so it cannot gyrocompass; 1 mg/sqrt(Hz) is several
+#: times any navigation or tactical accelerometer (KVH 1750: 0.12 mg/sqrt(Hz)).
+GYRO_ARW_CEILING_DPSH = 0.1
+ACCEL_VRW_CEILING_UG_SQRT_HZ = 1000.0
 
 
 @dataclass(frozen=True)
@@ -36,14 +65,22 @@ class StationarityMonitor:
         self.window_n = max(2, int(round(window_s * rate_hz)))
         self.max_rate_rad_s = np.radians(max_rate_dps)
         self.max_vib_mps2 = max_vibration_mg * 1e-3 * G0_MPS2
+        self.ceiling_g_rad_s = np.radians(GYRO_ARW_CEILING_DPSH) / 60.0 * np.sqrt(rate_hz)
+        self.ceiling_a_mps2 = ACCEL_VRW_CEILING_UG_SQRT_HZ * 1e-6 * G0_MPS2 * np.sqrt(rate_hz)
         if profile is not None:
             self.noise_g_rad_s = float(profile.gyro_arw_rad_sqrt_s) * np.sqrt(rate_hz)
             self.noise_a_mps2 = float(profile.accel_vrw_mps_sqrt_s) * np.sqrt(rate_hz)
+            self.floor_source = "profile"
         else:
-            self.noise_g_rad_s = self.noise_a_mps2 = 0.0
+            self.noise_g_rad_s, self.noise_a_mps2 = self.ceiling_g_rad_s, self.ceiling_a_mps2
+            self.floor_source = "learning"
+        self._learn_g: list[float] = []
+        self._learn_a: list[float] = []
         self.reset()
 
     def reset(self) -> None:
+        """Forget the stream (a new alignment, a re-opened device). A learned noise floor
+        belongs to the sensor and is kept."""
         self._buf_g: list[np.ndarray] = []
         self._buf_a: list[np.ndarray] = []
         self._buf_t: list[np.ndarray] = []
@@ -51,14 +88,24 @@ class StationarityMonitor:
         self._ref_n = 0
         self._ref_g = np.zeros(3)
         self._ref_a = np.zeros(3)
+        self._prev: tuple[np.ndarray, np.ndarray] | None = None  # means of the last window
         self.stationary_since_s: float | None = None
         self.last_event: MotionEvent | None = None
         self.windows = 0
         self.motion_events = 0
+        self.vibration_windows = 0  # windows with tolerated zero-mean vibration
+        self.last_vibration_note: str | None = None
+        self._vibrating = False
 
     @property
     def is_stationary(self) -> bool:
         return self.stationary_since_s is not None
+
+    @property
+    def noise_floor(self) -> dict:
+        """The per-sample noise floors in use and where they come from (profile, learning, learned)."""
+        return {"source": self.floor_source, "gyro_dps": float(np.degrees(self.noise_g_rad_s)),
+                "accel_mg": float(self.noise_a_mps2 / G0_MPS2 * 1e3)}
 
     def update(self, block: ImuBlock) -> list[MotionEvent]:
         """Feed samples; returns the motion events of the windows completed."""
@@ -94,28 +141,49 @@ class StationarityMonitor:
         self._buf_n = len(t) - n_full
         return events
 
+    def _mean_change(self, mg: np.ndarray, ma: np.ndarray, ref_g: np.ndarray, ref_a: np.ndarray,
+                     what: str = "") -> str | None:
+        """Reason if the window's means moved from (ref_g, ref_a) beyond the limits, else None."""
+        dg = float(np.linalg.norm(mg - ref_g))
+        da = float(np.linalg.norm(ma - ref_a))
+        if dg > self.max_rate_rad_s:
+            return f"rotation: mean rate changed{what} by {np.degrees(dg):.3f} deg/s (limit {np.degrees(self.max_rate_rad_s):.3f})"
+        if da > self.max_vib_mps2:
+            return f"motion: specific force changed{what} by {da / G0_MPS2 * 1e3:.2f} mg (limit {self.max_vib_mps2 / G0_MPS2 * 1e3:.2f})"
+        return None
+
     def _window(self, t0_s: float, mg: np.ndarray, ma: np.ndarray, sg: float, sa: float) -> MotionEvent | None:
         """Verdict on one window from its mean rate and specific force and their spreads
         (RMS over the axes of the per-axis standard deviations)."""
         self.windows += 1
+        prev, self._prev = self._prev, (mg, ma)
         reason = None
+        vibrating = False
         if sg > self.noise_g_rad_s + self.max_rate_rad_s:
             reason = f"rotation: rate spread {np.degrees(sg):.3f} deg/s above noise exceeds {np.degrees(self.max_rate_rad_s):.3f} deg/s"
-        elif sa > self.noise_a_mps2 + self.max_vib_mps2:
-            reason = f"vibration: {(sa - self.noise_a_mps2) / G0_MPS2 * 1e3:.2f} mg above the noise floor exceeds {self.max_vib_mps2 / G0_MPS2 * 1e3:.2f} mg"
         elif self._ref_n:
-            dg = float(np.linalg.norm(mg - self._ref_g))
-            da = float(np.linalg.norm(ma - self._ref_a))
-            if dg > self.max_rate_rad_s:
-                reason = f"rotation: mean rate changed by {np.degrees(dg):.3f} deg/s (limit {np.degrees(self.max_rate_rad_s):.3f})"
-            elif da > self.max_vib_mps2:
-                reason = f"motion: specific force changed by {da / G0_MPS2 * 1e3:.2f} mg (limit {self.max_vib_mps2 / G0_MPS2 * 1e3:.2f})"
+            reason = self._mean_change(mg, ma, self._ref_g, self._ref_a)
+        if reason is None and sa > self.noise_a_mps2 + self.max_vib_mps2:
+            # steady means: against the reference, or before there is one against the previous window
+            steady = self._ref_n > 0 or (prev is not None and self._mean_change(mg, ma, *prev) is None)
+            if steady:
+                vibrating = True
+            else:
+                reason = (f"vibration: {(sa - self.noise_a_mps2) / G0_MPS2 * 1e3:.2f} mg above the noise floor exceeds "
+                          f"{self.max_vib_mps2 / G0_MPS2 * 1e3:.2f} mg, means not yet known to be steady")
         if reason is not None:
             self._ref_n = 0
             self.stationary_since_s = None
             self.motion_events += 1
+            self._vibrating = False
             self.last_event = MotionEvent(t0_s, reason)
             return self.last_event
+        if vibrating:
+            self._note_vibration(t0_s, sa)
+        else:
+            self._vibrating = False
+            if self.floor_source != "profile":
+                self._learn_floor(sg, sa)
         # stationary window: fold it into the reference
         n = self._ref_n + 1
         self._ref_g += (mg - self._ref_g) / n
@@ -124,3 +192,35 @@ class StationarityMonitor:
         if self.stationary_since_s is None:
             self.stationary_since_s = t0_s
         return None
+
+    def _note_vibration(self, t0_s: float, sa: float) -> None:
+        self.vibration_windows += 1
+        # vector RMS of what the floor does not explain (sa is the RMS over the axes)
+        vib_g = float(np.sqrt(3.0 * max(sa**2 - self.noise_a_mps2**2, 0.0))) / G0_MPS2
+        self.last_vibration_note = f"vibration {vib_g:.2g} g rms tolerated: means stable"
+        if not self._vibrating:  # once per episode, not every window
+            log.info("%s", self.last_vibration_note,
+                     extra={"event": "vibration", "t_s": t0_s, "vibration_g_rms": vib_g})
+        self._vibrating = True
+
+    def _learn_floor(self, sg: float, sa: float) -> None:
+        """Learn (median of the first LEARN_WINDOWS quiet windows) or track the noise floor,
+        capped at the physical ceilings."""
+        if self.floor_source == "learning":
+            self._learn_g.append(sg)
+            self._learn_a.append(sa)
+            if len(self._learn_g) < LEARN_WINDOWS:
+                return
+            self.noise_g_rad_s = min(float(np.median(self._learn_g)), self.ceiling_g_rad_s)
+            self.noise_a_mps2 = min(float(np.median(self._learn_a)), self.ceiling_a_mps2)
+            self._learn_g, self._learn_a = [], []
+            self.floor_source = "learned"
+            fl = self.noise_floor
+            log.info("stationarity noise floor learned from the data (no sensor profile): gyro %.4f deg/s, "
+                     "accel %.3f mg per sample over %d windows", fl["gyro_dps"], fl["accel_mg"], LEARN_WINDOWS,
+                     extra={"event": "noise_floor", **fl})
+            return
+        for attr, s, cap in (("noise_g_rad_s", sg, self.ceiling_g_rad_s), ("noise_a_mps2", sa, self.ceiling_a_mps2)):
+            cur = getattr(self, attr)
+            gain = FLOOR_FALL_GAIN if s < cur else FLOOR_RISE_GAIN
+            setattr(self, attr, min(cur + gain * (s - cur), cap))
