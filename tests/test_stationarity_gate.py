@@ -148,3 +148,16 @@ def test_learning_needs_the_documented_number_of_windows():
     assert mon.noise_floor["source"] == "learning"
     feed(mon, b.select(slice(n, None)))
     assert mon.noise_floor["source"] == "learned"
+
+
+def test_cli_aligns_a_kvh_recording_at_1khz_without_a_profile(tmp_path, capsys):
+    """What users run: `gyroservice align` on a KVH 1750 recording with no --sensor (it used to
+    stop with 'data is moving: vibration: 3.8 mg above the noise floor')."""
+    from gyroservice.cli import main
+
+    f = tmp_path / "kvh.csv"
+    assert main(["simulate", "--lat", "45", "--heading", "77", "--duration", "12", "--sensor", "kvh1750",
+                 "--no-bias", "--rate", "1000", "-o", str(f)]) == 0
+    capsys.readouterr()
+    assert main(["align", str(f), "--lat", "45", "--method", "coarse", "--json"]) == 0
+    assert '"heading_deg"' in capsys.readouterr().out
