@@ -139,10 +139,13 @@ def report(res: dict, before: dict | None) -> str:
                 row += f" {b['fine']['rms_over_bound']:.2f} |" if b else " - |"
             L.append(row)
     L.append("")
+    L.append("`fine` and `coarse` see the same data (same seeds): their heading is the same to the second order of "
+             "what the bias priors add, so the columns agree run for run; what `fine` adds is the estimate of the "
+             "observable biases and the sigma of the true error from its covariance.\n")
     if before:
         L.append(f"The 'before' column is the same benchmark ({before['runs']} runs per point) run on commit "
                  f"{before['meta'].get('commit', '?')} (the zero-velocity INS error-state Kalman filter with bias random "
-                 "walks, 0.1 s bins, a 10 s TRIAD start).\n")
+                 "walks, 0.1 s bins, a 10 s TRIAD start; at 10 s it had not started and reported that TRIAD).\n")
     if res.get("drift"):
         L += ["## With bias drift\n",
               f"FOG100 turn-on biases (0.02 deg/h, 50 ug) and bias instability (0.005 deg/h, 10 ug: the simulator's "
