@@ -11,7 +11,8 @@ coverage with bias drift.
 Run:  .venv/bin/python benchmarks/fine_bound.py            (writes docs/fine-bound.md + .png)
       .venv/bin/python benchmarks/fine_bound.py --json before.json --runs 50 --no-drift
           (numbers only, e.g. with PYTHONPATH set to an older checkout)
-      .venv/bin/python benchmarks/fine_bound.py --before before.json   (adds those as a column)
+      .venv/bin/python benchmarks/fine_bound.py --before before.json   (adds those as a column;
+          default docs/fine-bound-before.json: the INS error-state filter of commit 48423f1)
 """
 
 from __future__ import annotations
@@ -168,7 +169,8 @@ def main() -> int:
     ap.add_argument("--no-coarse", action="store_true")
     ap.add_argument("--arw", type=float, nargs="*", default=None, help="ARW values, deg/sqrt(h)")
     ap.add_argument("--json", type=Path, help="write the numbers here instead of docs/")
-    ap.add_argument("--before", type=Path, help="numbers of an earlier run to show alongside")
+    ap.add_argument("--before", type=Path, default=ROOT / "docs" / "fine-bound-before.json",
+                    help="numbers of an earlier run to show alongside (default: the INS filter's, commit 48423f1)")
     ap.add_argument("--commit", default="", help="label of the code measured (for --json)")
     args = ap.parse_args()
     global ARWS_DPSH
@@ -194,7 +196,7 @@ def main() -> int:
     if args.json:
         args.json.write_text(json.dumps(res, indent=1))
         return 0
-    before = json.loads(args.before.read_text()) if args.before else None
+    before = json.loads(args.before.read_text()) if args.before and args.before.exists() else None
     (ROOT / "docs" / "fine-bound.json").write_text(json.dumps(res, indent=1))
     plot(res, before, ROOT / "docs" / "fine-bound.png")
     (ROOT / "docs" / "fine-bound.md").write_text(report(res, before))
