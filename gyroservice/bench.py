@@ -406,7 +406,7 @@ def report_md(summ: dict, slope: dict | None, cov: dict | None, meta: dict, tp: 
              "sets the heading error, is unobservable (eq. (26) returns zero in the stage-1 frame), so no single-position "
              "method can remove it. The paper's claim that the method reaches fine-alignment accuracy in coarse-alignment "
              "time holds, but because well-formed coarse alignment already does: the three methods sit on the same "
-             "physical floor. The Kalman fine alignment reaches the same floor; at short times its noise part is larger than coarse's, because it sees the heading only through the tilt its integrated gyros build up against the accelerometer-derived level, which adds the accelerometer white noise (VRW/g) to the heading information; that term falls as T^-1.5 and is gone by 300 s. With the direct formulation the stage-1 tilt is worse (polar orthonormalisation spreads the "
+             "physical floor. The Kalman fine alignment (constant states, information form on the means) reaches the same floor with the same noise part as coarse (docs/fine-bound.md). With the direct formulation the stage-1 tilt is worse (polar orthonormalisation spreads the "
              "inconsistency of the biased vectors into the tilt), and stage 3 does not repair it.\n")
     db = summ["differential_bias_error_rms"]
     L.append(f"Bias estimates of the differential method at 300 s against the simulator's N-frame projections, RMS over the scenarios: "
