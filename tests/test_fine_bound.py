@@ -5,6 +5,8 @@ import numpy as np
 import pytest
 
 from gyroservice.aligners.base import make_aligner
+from gyroservice.aligners.coarse import triad_bn
+from gyroservice.attitude import attitude_error_ned, rodrigues
 from gyroservice.config.profiles import load_sensor_profile
 from gyroservice.earth import OMEGA_IE_RAD_S, Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
@@ -31,7 +33,8 @@ def heading_errors(method, errors, duration_s, runs, profile=None, seed0=0, rate
 @pytest.mark.parametrize("duration_s", [10.0, 60.0, 300.0])
 def test_fine_noise_part_is_at_the_bound(arw_dpsh, duration_s):
     """Noise only (biases removed), FOG100 accelerometers: the filter's own heading sigma is
-    the bound, and the errors it makes have that size (200 runs: RMS known to +-5 %)."""
+    the bound, and the errors it makes have that size. The RMS of 200 runs (10, 60 s) is known to
+    +-5 % (1 sigma), of 60 runs (300 s) to +-9 %; the INS filter this replaced was at 1.5-2.8x."""
     arw = np.radians(arw_dpsh) / 60.0
     errors = ImuErrors(gyro_arw_rad_sqrt_s=arw, accel_vrw_mps_sqrt_s=FOG100.accel_vrw_mps_sqrt_s)
     e, s = heading_errors("fine", errors, duration_s, runs=200 if duration_s < 100 else 60)
@@ -65,8 +68,6 @@ def test_fine_sigma_holds_with_bias_drift():
 def test_fine_equals_its_sequential_form():
     """Constant states: the information update with the means is the end of a Kalman filter
     run sample block by block (each block's mean as a measurement, linearised at TRIAD)."""
-    from gyroservice.aligners.coarse import triad_bn
-
     errors = ImuErrors(gyro_bias_rad_s=np.array([0.01, -0.02, 0.03]) * np.pi / 180 / 3600,
                        gyro_arw_rad_sqrt_s=np.radians(0.002) / 60, accel_vrw_mps_sqrt_s=2e-4)
     pose = Pose(SITE, 0.05, -0.1, 2.0)
@@ -91,11 +92,7 @@ def test_fine_equals_its_sequential_form():
         K = np.linalg.solve(S, al.H @ P).T
         x = x + K @ (r - al.H @ x)
         P = (np.eye(6) - K @ al.H) @ P
-    from gyroservice.attitude import rodrigues
-
     C_bn_kf = (rodrigues(-x[0:3]) @ C_nb).T
-    from gyroservice.attitude import attitude_error_ned
-
     assert np.abs(attitude_error_ned(sol.C_bn, C_bn_kf)).max() < 1e-9
     assert sol.gyro_bias_ned_dph[0] == pytest.approx(x[3] / (np.pi / 180 / 3600), abs=1e-6)
     assert sol.heading_sigma_deg == pytest.approx(
