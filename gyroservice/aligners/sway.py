@@ -1,0 +1,320 @@
+"""Method ``sway``: north finding on a swaying base (moored ship, idling vehicle, mast).
+
+1. Strapdown integration at the IMU rate in the start body frame b0, from the
+   increments (block rates times the sample interval), coning- and
+   sculling-corrected (:mod:`gyroservice.strapdown`).
+2. Coarse, in the inertial frame n0 (PSINS ``aligni0``; Wu & Pan 2013): once per
+   epoch (1 s) the position integral A(t_k) (b0) and gravity's G2(t_k) (n0) enter
+   running sums; C_b0^n0 solves Wahba's problem on them with the unknown initial
+   velocity and position projected out (:mod:`.sway_model`).
+3. Fine: from ``coarse_s`` on, an error-state Kalman filter on the n0 mechanisation
+   with the hull's position as the measurement and its sway as a damped oscillator
+   (:mod:`.sway_filter`). The epochs before ``coarse_s`` (a fixed number) are kept
+   and replayed through the filter when it starts, so it sees the whole window.
+4. The solution is the attitude at the latest sample: C_b^n(t) = C_n0^n(t) C_b0^n0
+   C_b^b0(t); heading, roll and pitch follow the sway.
+
+Memory is O(1) in the number of samples: the integrator's state, the running sums,
+the filter and at most ``coarse_s / epoch_s`` epoch records.
+
+Rates in the block are taken as the mean over the sample interval (a delta-mode
+driver's increment divided by dt: exact). With ``sampling="rate"`` they are read as
+instantaneous rates at the sample times, and the increments come from the trapezoid
+rule.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..attitude import log_so3
+from ..samples import ImuBlock
+from .base import RAD_S_PER_DPH, MPS2_PER_UG, Aligner, AlignmentError, Solution, register
+from .sway_filter import DE, E, EPS, NAB, PSI, FilterNoise, SwayFilter
+from .sway_model import GravityIntegrals, WahbaSums, c_n0_n
+from ..strapdown import BodyFrameIntegrator
+
+#: Used when no sensor profile is given (FOG class; the sigma basis says so).
+DEFAULT_NOISE = {"gyro_arw_dpsh": 0.001, "accel_vrw_ug_sqrt_hz": 10.0,
+                 "gyro_bias_dph": 0.02, "accel_bias_ug": 50.0,
+                 "gyro_bias_instability_dph": 0.005, "accel_bias_instability_ug": 10.0}
+#: The bias-instability drift as a random walk with var(b(t+T) - b(t)) = 2 B^2 at T (as in fine.py).
+BIAS_DRIFT_REF_S = 120.0
+#: The coarse fit's residuals (the hull's sway) are correlated over many epochs: its
+#: white-residual heading sigma is multiplied by this before it is believed.
+COARSE_SIGMA_INFLATION = 3.0
+#: Fourth differences of white noise have 70 times its variance; of a sway of period P
+#: only (2 pi dt / P)^4 of the motion's: the white noise is measured under sway.
+_D4_GAIN = 70.0
+
+
+class _Epochs:
+    """Cuts the per-sample integrals into epochs of ``m`` samples (O(1) carry)."""
+
+    def __init__(self, m: int) -> None:
+        self.m = m
+        self.count = 0  # samples in the open epoch
+        self.c_sum = np.zeros((3, 3))
+
+    def cut(self, t_end: np.ndarray, out: dict) -> list[dict]:
+        n = len(t_end)
+        pos = self.count + np.arange(1, n + 1)
+        ends = np.nonzero(pos % self.m == 0)[0]
+        c_cum = np.cumsum(out["C"], axis=0) + self.c_sum
+        epochs = []
+        prev = None
+        for i in ends:
+            c_tot = c_cum[i] - (c_cum[prev] if prev is not None else 0.0)
+            epochs.append({"t": float(t_end[i]), "vel": out["vel_b0"][i].copy(), "pos": out["pos_b0"][i].copy(),
+                           "C_mean": c_tot / self.m})
+            prev = i
+        if len(ends):
+            self.c_sum = c_cum[-1] - c_cum[ends[-1]]
+        else:
+            self.c_sum = c_cum[-1]
+        self.count = int((self.count + n) % self.m)
+        return epochs
+
+
+@register
+class SwayAligner(Aligner):
+    """Inertial-frame coarse alignment plus a zero-displacement Kalman filter."""
+
+    name = "sway"
+
+    def __init__(self, site, profile=None, epoch_s: float = 1.0, coarse_s: float = 20.0,
+                 max_coarse_s: float = 600.0, start_sigma_deg: float = 1.0,
+                 sampling: str = "increment", sway_period_s: float = 10.0, **options) -> None:
+        if sampling not in ("increment", "rate"):
+            raise TypeError(f"sway: sampling must be 'increment' or 'rate', not {sampling!r}")
+        if not (epoch_s > 0 and coarse_s >= 4 * epoch_s):
+            raise TypeError("sway: need epoch_s > 0 and coarse_s >= 4 epochs")
+        self.epoch_s, self.coarse_s, self.sampling = float(epoch_s), float(coarse_s), sampling
+        self.max_coarse_s, self.start_sigma_rad = float(max_coarse_s), np.radians(start_sigma_deg)
+        self.sway_period_s = float(sway_period_s)
+        super().__init__(site, profile, **options)
+
+    def reset(self) -> None:
+        self.integ = BodyFrameIntegrator()
+        self.grav = GravityIntegrals(self.site)
+        self.sums = WahbaSums()
+        self.filter: SwayFilter | None = None
+        self.pending: list[dict] = []  # epochs before the filter starts (bounded by coarse_s)
+        self.epochs: _Epochs | None = None
+        self.t_start: float | None = None
+        self.t_prev: float | None = None
+        self.last_rates: np.ndarray | None = None  # (2, 3) gyro, accel of the previous sample
+        self.sigma_basis = ""
+        self.tail: np.ndarray | None = None  # last 4 samples for the 4th differences
+        self.d4 = np.zeros(2)
+        self.d4_n = 0
+        self.n = 0
+        self.invalid = 0
+        self.C_last = np.eye(3)
+        self.t_last = 0.0
+
+    @property
+    def samples(self) -> int:
+        return self.n
+
+    # ---------------------------------------------------------------- input
+    def update(self, block: ImuBlock) -> None:
+        if len(block) == 0:
+            return
+        if self.t_prev is None and len(block) < 2:
+            raise AlignmentError("sway: the first block needs at least 2 samples (to know the sample interval)")
+        g, a = block.gyro_rad_s.copy(), block.accel_mps2.copy()
+        bad = ~block.valid
+        if bad.any():  # hold the last valid sample across a flagged one
+            self.invalid += int(bad.sum())
+            for arr, k in ((g, 0), (a, 1)):
+                idx = np.where(bad, 0, np.arange(len(arr)))
+                np.maximum.accumulate(idx, out=idx)
+                held = arr[idx]
+                if self.last_rates is not None:
+                    first_good = np.argmax(~bad) if (~bad).any() else len(arr)
+                    held[:first_good] = self.last_rates[k]
+                arr[:] = held
+        t = block.t_s
+        if self.t_prev is None:
+            dt0 = float(np.median(np.diff(t[: min(len(t), 1000)])))
+            self.t_prev = float(t[0]) - dt0
+            self.t_start = self.t_prev
+            self.epochs = _Epochs(max(1, int(round(self.epoch_s / dt0))))
+        dt = np.diff(np.concatenate([[self.t_prev], t]))
+        if not (dt > 0).all():
+            raise AlignmentError("sway: sample times must increase")
+        self._noise_moments(g, a)
+        if self.sampling == "rate":
+            pg = self.last_rates[0] if self.last_rates is not None else g[0]
+            pa = self.last_rates[1] if self.last_rates is not None else a[0]
+            dth = 0.5 * (g + np.vstack([pg, g[:-1]])) * dt[:, None]
+            dv = 0.5 * (a + np.vstack([pa, a[:-1]])) * dt[:, None]
+        else:
+            dth, dv = g * dt[:, None], a * dt[:, None]
+        out = self.integ.integrate(dth, dv, dt)
+        self.last_rates = np.vstack([g[-1], a[-1]])
+        self.t_prev = float(t[-1])
+        self.n += len(t)
+        self.t_last = float(t[-1]) - self.t_start
+        self.C_last = out["C"][-1]
+        for ep in self.epochs.cut(t - self.t_start, out):
+            self._epoch(ep)
+
+    def _noise_moments(self, g: np.ndarray, a: np.ndarray) -> None:
+        x = np.hstack([g, a])
+        if self.tail is not None:
+            x = np.vstack([self.tail, x])
+        if len(x) >= 5:
+            d4 = x[4:] - 4 * x[3:-1] + 6 * x[2:-2] - 4 * x[1:-3] + x[:-4]
+            self.d4 += np.array([np.sum(d4[:, :3] ** 2), np.sum(d4[:, 3:] ** 2)]) / 3.0
+            self.d4_n += len(d4)
+        self.tail = x[-4:].copy()
+
+    def _epoch(self, ep: dict) -> None:
+        t = np.array([ep["t"]])
+        _, g2 = self.grav(t)
+        self.sums.add(t, ep["pos"][None, :], -g2)
+        if self.filter is not None:
+            self.filter.prev_epoch = self._filter_step(self.filter, self.filter.prev_epoch, ep)
+        else:
+            self.pending.append(ep)
+            if ep["t"] >= self.coarse_s and (self._coarse_converged(ep) or ep["t"] >= self.max_coarse_s):
+                self.filter = self._start_filter()
+                self.pending = []
+
+    # ---------------------------------------------------------------- stages
+    def white_noise(self) -> tuple[float, float]:
+        """Measured white noise densities (gyro rad/sqrt(s), accel m/s/sqrt(s)) from
+        the 4th differences of the rates, or 0 before there are any."""
+        if self.d4_n == 0 or self.n < 2:
+            return 0.0, 0.0
+        dt = self.t_last / self.n
+        var = self.d4 / (self.d4_n * _D4_GAIN)
+        return float(np.sqrt(var[0] * dt)), float(np.sqrt(var[1] * dt))
+
+    def _noise(self, displacement_sigma_m, heading_prior_rad: float) -> tuple[FilterNoise, str]:
+        d = np.pi / 180.0
+        p = self.profile
+        if p is not None:
+            arw, vrw = p.gyro_arw_rad_sqrt_s, p.accel_vrw_mps_sqrt_s
+            bg, ba = p.gyro_bias_sigma_rad_s, p.accel_bias_sigma_mps2
+            big = float(getattr(p, "gyro_bias_instability_rad_s", 0.0) or 0.0)
+            bia = float(getattr(p, "accel_bias_instability_mps2", 0.0) or 0.0)
+            basis = "filter covariance: measured noise + sensor-profile biases"
+        else:
+            dn = DEFAULT_NOISE
+            arw, vrw = dn["gyro_arw_dpsh"] * d / 60.0, dn["accel_vrw_ug_sqrt_hz"] * MPS2_PER_UG
+            bg, ba = dn["gyro_bias_dph"] * RAD_S_PER_DPH, dn["accel_bias_ug"] * MPS2_PER_UG
+            big, ba_i = dn["gyro_bias_instability_dph"] * RAD_S_PER_DPH, dn["accel_bias_instability_ug"] * MPS2_PER_UG
+            bia = ba_i
+            basis = "filter covariance: measured noise + assumed FOG-class biases (no sensor profile)"
+        m_arw, m_vrw = self.white_noise()
+        noise = FilterNoise(
+            gyro_arw_rad_sqrt_s=max(arw, m_arw), accel_vrw_mps_sqrt_s=max(vrw, m_vrw),
+            gyro_bias_sigma_rad_s=float(np.hypot(bg, big)), accel_bias_sigma_mps2=float(np.hypot(ba, bia)),
+            gyro_bias_drift_rad_s_sqrt_s=big * np.sqrt(2.0 / BIAS_DRIFT_REF_S),
+            accel_bias_drift_mps2_sqrt_s=bia * np.sqrt(2.0 / BIAS_DRIFT_REF_S),
+            displacement_sigma_m=tuple(displacement_sigma_m), sway_period_s=self.sway_period_s,
+            heading_prior_rad=float(heading_prior_rad))
+        return noise, basis
+
+    def _coarse_converged(self, ep: dict) -> bool:
+        """Is the coarse attitude good enough to linearise the filter about? Its heading
+        sigma (white residuals, inflated) is below ``start_sigma_deg`` AND it moved by
+        less than that since 70 % of the window: a surge of decimetres is absorbed into
+        heading by a short fit (small residuals, wrong heading), which only the
+        drift of the solution shows."""
+        C, _, _ = self.coarse()
+        ep["C_coarse"] = C
+        if self._coarse_sigma_rad() >= self.start_sigma_rad:
+            return False
+        earlier = [e for e in self.pending if "C_coarse" in e and e["t"] <= 0.7 * ep["t"]]
+        if not earlier:
+            return False
+        moved = log_so3(C @ earlier[-1]["C_coarse"].T)[2]
+        return abs(float(moved)) < self.start_sigma_rad
+
+    def _coarse_sigma_rad(self) -> float:
+        """Heading 1-sigma of the coarse fit, its white-residual figure inflated for the
+        correlation of a sway's residuals over an epoch (COARSE_SIGMA_INFLATION)."""
+        _, _, cov = self.coarse()
+        return COARSE_SIGMA_INFLATION * float(np.sqrt(cov[2, 2]))
+
+    def coarse(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """C_b0^n0, the fit's RMS position residual per n0 axis (m), its attitude covariance."""
+        try:
+            return self.sums.solve()
+        except ValueError:
+            raise AlignmentError(f"sway: too little data: {self.sums.n} epochs of {self.epoch_s:g} s, need 4") from None
+
+    def _start_filter(self) -> SwayFilter:
+        """A filter from the coarse solution, run over the pending epochs (they are
+        not consumed: ``_epoch`` drops them once the filter is kept)."""
+        C, resid, cov = self.coarse()
+        heading_prior = max(3.0 * COARSE_SIGMA_INFLATION * float(np.sqrt(cov[2, 2])), np.radians(1.0))
+        noise, self.sigma_basis = self._noise(np.maximum(2.0 * resid, 1e-4), heading_prior)
+        kf = SwayFilter(C, self.site.earth_rate_ned_rad_s, noise)
+        prev = {"t": 0.0, "vel": np.zeros(3), "pos": np.zeros(3)}
+        for ep in self.pending:
+            prev = self._filter_step(kf, prev, ep)
+        kf.prev_epoch = prev
+        return kf
+
+    def _filter_step(self, kf: SwayFilter, pe: dict, ep: dict) -> dict:
+        dt = ep["t"] - pe["t"]
+        g1, g2 = self.grav(np.array([pe["t"], ep["t"]]))
+        d_alpha = ep["vel"] - pe["vel"]
+        d_pos = ep["pos"] - pe["pos"] - pe["vel"] * dt
+        kf.step(dt, d_alpha, d_pos, ep["C_mean"], g1[1] - g1[0], g2[1] - g2[0] - g1[0] * dt)
+        return ep
+
+    # ---------------------------------------------------------------- output
+    def _coarse_solution(self) -> Solution:
+        """Before the filter starts: the coarse fit, with its inflated sigma."""
+        C, resid, cov = self.coarse()
+        C_n0_n = c_n0_n(self.site, self.t_last).T
+        P_att = C_n0_n @ cov @ C_n0_n.T * COARSE_SIGMA_INFLATION**2
+        return Solution(
+            method=self.name, C_bn=(C_n0_n @ C @ self.C_last).T,
+            heading_sigma_deg=float(np.degrees(np.sqrt(P_att[2, 2]))),
+            tilt_sigma_deg=float(np.degrees(np.sqrt(P_att[0, 0] + P_att[1, 1]))),
+            samples=self.n, duration_s=self.t_last,
+            sigma_basis="coarse fit residuals (fine filter not started yet)",
+            details={"stage": "coarse", "attitude_covariance_rad2": P_att, "epochs": int(self.sums.n),
+                     "displacement_rms_m": list(resid), "invalid_samples_held": self.invalid})
+
+    def solution(self) -> Solution:
+        if self.n == 0:
+            raise AlignmentError("sway: no samples")
+        kf = self.filter
+        if kf is None:
+            return self._coarse_solution()
+        C_n0_n = c_n0_n(self.site, self.t_last).T
+        C_nb = C_n0_n @ kf.C @ self.C_last
+        P_att = C_n0_n @ kf.P[PSI, PSI] @ C_n0_n.T
+        P_eps = C_nb @ kf.P[EPS, EPS] @ C_nb.T
+        eps_ned = C_nb @ kf.x[EPS]
+        nab_ned = C_nb @ kf.x[NAB]
+        return Solution(
+            method=self.name,
+            C_bn=C_nb.T,
+            heading_sigma_deg=float(np.degrees(np.sqrt(P_att[2, 2]))),
+            tilt_sigma_deg=float(np.degrees(np.sqrt(P_att[0, 0] + P_att[1, 1]))),
+            gyro_bias_ned_dph=[float(eps_ned[0] / RAD_S_PER_DPH), None, float(eps_ned[2] / RAD_S_PER_DPH)],
+            accel_bias_ned_ug=[None, None, float(nab_ned[2] / MPS2_PER_UG)],
+            samples=self.n,
+            duration_s=self.t_last,
+            sigma_basis=self.sigma_basis,
+            details={
+                "stage": "fine",
+                "attitude_covariance_rad2": P_att,
+                "gyro_bias_sigma_ned_dph": list(np.sqrt(np.diag(P_eps)) / RAD_S_PER_DPH),
+                "epochs": int(self.sums.n),
+                "filter_epochs": int(kf.epochs),
+                "displacement_rms_m": list(np.sqrt(np.diag(kf.P[E, E]))),
+                "sway_velocity_state_mps": list(kf.x[DE]),
+                "white_noise_measured": dict(zip(("gyro_rad_sqrt_s", "accel_mps_sqrt_s"), self.white_noise())),
+                "invalid_samples_held": self.invalid,
+            },
+        )

@@ -1,0 +1,178 @@
+"""Fine stage of the swaying-base alignment: an error-state Kalman filter on the
+inertial-frame (n0) mechanisation, with the hull's position as the measurement.
+
+Navigation state, per epoch k (duration dt, data from :mod:`gyroservice.strapdown`):
+
+    v_k = v_{k-1} + C alpha_k + dG1_k - (w_ie x v_{k-1}) dt
+    p_k = p_{k-1} + v_{k-1} dt + C dA_k + dG2_k
+
+with C = C_b0^n0 the current attitude estimate, alpha_k / dA_k the epoch's velocity
+increment and position increment (from the velocity at the epoch's start) in b0, dG1 /
+dG2 those of gravity in n0. Error state (21), the PSINS ``alignvn`` model in an
+inertial frame plus the hull's own motion:
+
+    psi' = -C_bn0 eps                       attitude error (C_est = (I - [psi x]) C), rad
+    dv'  = f_n0 x psi + C_bn0 nab - w_ie x dv
+    dp'  = dv
+    eps' = w_eps, nab' = w_nab               gyro / accel biases (random walks)
+    e''  = -w0^2 e - 2 zeta w0 e' + w_e      hull displacement about its mooring (per axis)
+
+Measurement: the computed position, z = p_k = dp + e + noise (a moored hull stays
+where it is, up to its sway e). ARW and VRW drive psi and dv. After each update the
+attitude, velocity and position errors are fed back into the navigation state and
+zeroed; the biases stay states (their effect is re-predicted every epoch). The east
+gyro bias cannot be told from heading on one heading: its prior carries into the
+heading variance, which is the floor of the still-base bound.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from ..attitude import exp_so3, skew
+
+N_STATES = 21
+PSI, DV, DP, EPS, NAB, E, DE = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15),
+                                slice(15, 18), slice(18, 21))
+
+
+@dataclass(frozen=True)
+class FilterNoise:
+    """Noise and prior figures, SI units: white noise densities (rad/sqrt(s), m/s/sqrt(s)),
+    bias sigmas (rad/s, m/s^2) and their drift densities, the hull's displacement model."""
+
+    gyro_arw_rad_sqrt_s: float
+    accel_vrw_mps_sqrt_s: float
+    gyro_bias_sigma_rad_s: float
+    accel_bias_sigma_mps2: float
+    gyro_bias_drift_rad_s_sqrt_s: float
+    accel_bias_drift_mps2_sqrt_s: float
+    displacement_sigma_m: tuple[float, float, float]
+    sway_period_s: float = 10.0
+    sway_damping: float = 0.5
+    position_noise_m: float = 1e-4
+    tilt_prior_rad: float = np.radians(1.0)
+    heading_prior_rad: float = np.radians(5.0)
+    velocity_prior_mps: float = 0.5
+    position_prior_m: float = 1.0
+
+
+def _expm_nilpotent(M: np.ndarray) -> np.ndarray:
+    """exp(M) by its Taylor series to order 9. The INS error model's chain bias ->
+    attitude -> velocity -> position makes M (and Van Loan's block matrix) nilpotent of
+    order 8 up to the Earth-rate Coriolis term (|w_ie dt| ~ 1e-4), so the series is
+    exact to float64 there; scipy's expm costs ~50x more per epoch."""
+    out = np.eye(len(M))
+    term = np.eye(len(M))
+    for k in range(1, 10):
+        term = term @ M / k
+        out = out + term
+    return out
+
+
+def _van_loan(F: np.ndarray, Qc: np.ndarray, dt: float, exp_fn) -> tuple[np.ndarray, np.ndarray]:
+    """Phi = exp(F dt) and Q_d = int Phi Qc Phi^T over dt from one exponential (Van Loan 1978)."""
+    n = len(F)
+    M = np.zeros((2 * n, 2 * n))
+    M[:n, :n] = -F
+    M[:n, n:] = Qc
+    M[n:, n:] = F.T
+    E_ = exp_fn(M * dt)
+    Phi = E_[n:, n:].T
+    Qd = Phi @ E_[:n, n:]
+    return Phi, 0.5 * (Qd + Qd.T)
+
+
+class SwayFilter:
+    """The error-state filter; ``step`` once per epoch."""
+
+    def __init__(self, C_b0n0: np.ndarray, w_ie_n0: np.ndarray, noise: FilterNoise) -> None:
+        self.C = C_b0n0.copy()
+        self.w_ie = w_ie_n0
+        self.nz = noise
+        self.v = np.zeros(3)
+        self.p = np.zeros(3)
+        self.x = np.zeros(N_STATES)
+        w0 = 2.0 * np.pi / noise.sway_period_s
+        self.w0, self.zeta = w0, noise.sway_damping
+        sig_e = np.asarray(noise.displacement_sigma_m, dtype=float)
+        self.q_e = sig_e**2 * 4.0 * self.zeta * w0**3  # stationary variance sig_e^2
+        P = np.zeros(N_STATES)
+        P[0:2] = noise.tilt_prior_rad**2
+        P[2] = noise.heading_prior_rad**2
+        P[DV] = noise.velocity_prior_mps**2
+        P[DP] = noise.position_prior_m**2
+        P[EPS] = noise.gyro_bias_sigma_rad_s**2
+        P[NAB] = noise.accel_bias_sigma_mps2**2
+        P[E] = sig_e**2
+        P[DE] = (sig_e * w0) ** 2
+        self.P = np.diag(P)
+        self.R = np.eye(3) * noise.position_noise_m**2
+        self.H = np.zeros((3, N_STATES))
+        self.H[:, DP] = np.eye(3)
+        self.H[:, E] = np.eye(3)
+        self.epochs = 0
+        self._osc_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
+        self.prev_epoch: dict | None = None  # the last epoch record the filter consumed (set by the aligner)
+
+    def _oscillator(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
+        """Exact Phi and Q_d of the displacement oscillators over dt (cached: the
+        epochs have a fixed number of samples)."""
+        key = round(dt, 9)
+        if key not in self._osc_cache:
+            Fe = np.zeros((6, 6))
+            Fe[0:3, 3:6] = np.eye(3)
+            Fe[3:6, 0:3] = -self.w0**2 * np.eye(3)
+            Fe[3:6, 3:6] = -2.0 * self.zeta * self.w0 * np.eye(3)
+            qe = np.diag(np.concatenate([np.zeros(3), self.q_e]))
+            self._osc_cache[key] = _van_loan(Fe, qe, dt, expm)
+        return self._osc_cache[key]
+
+    def _discrete(self, dt: float, f_n0: np.ndarray, C_bn0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = 15
+        F = np.zeros((n, n))
+        F[PSI, EPS] = -C_bn0
+        F[DV, PSI] = skew(f_n0)
+        F[DV, NAB] = C_bn0
+        F[DV, DV] = -skew(self.w_ie)
+        F[DP, DV] = np.eye(3)
+        nz = self.nz
+        q = np.zeros(n)
+        q[PSI] = nz.gyro_arw_rad_sqrt_s**2
+        q[DV] = nz.accel_vrw_mps_sqrt_s**2
+        q[EPS] = nz.gyro_bias_drift_rad_s_sqrt_s**2
+        q[NAB] = nz.accel_bias_drift_mps2_sqrt_s**2
+        Phi_i, Q_i = _van_loan(F, np.diag(q), dt, _expm_nilpotent)
+        Phi_e, Q_e = self._oscillator(dt)
+        Phi = np.zeros((N_STATES, N_STATES))
+        Qd = np.zeros((N_STATES, N_STATES))
+        Phi[:n, :n], Qd[:n, :n] = Phi_i, Q_i
+        Phi[n:, n:], Qd[n:, n:] = Phi_e, Q_e
+        return Phi, Qd
+
+    def step(self, dt: float, d_alpha_b0: np.ndarray, d_pos_b0: np.ndarray, C_mean_bb0: np.ndarray,
+             dG1: np.ndarray, dG2: np.ndarray) -> None:
+        """One epoch: mechanise, predict, update with the position, feed back."""
+        C = self.C
+        p_new = self.p + self.v * dt + C @ d_pos_b0 + dG2
+        self.v = self.v + C @ d_alpha_b0 + dG1 - np.cross(self.w_ie, self.v) * dt
+        self.p = p_new
+        Phi, Qd = self._discrete(dt, C @ d_alpha_b0 / dt, C @ C_mean_bb0)
+        self.x = Phi @ self.x
+        self.P = Phi @ self.P @ Phi.T + Qd
+        S = self.H @ self.P @ self.H.T + self.R
+        K = np.linalg.solve(S, self.H @ self.P).T
+        self.x = self.x + K @ (self.p - self.H @ self.x)
+        IKH = np.eye(N_STATES) - K @ self.H
+        self.P = IKH @ self.P @ IKH.T + K @ self.R @ K.T
+        # feedback: C_true = (I + [psi x]) C_est, v_true = v_est - dv, p_true = p_est - dp
+        self.C = exp_so3(self.x[PSI]) @ self.C
+        self.v = self.v - self.x[DV]
+        self.p = self.p - self.x[DP]
+        self.x[PSI] = 0.0
+        self.x[DV] = 0.0
+        self.x[DP] = 0.0
+        self.epochs += 1
