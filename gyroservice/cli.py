@@ -53,7 +53,18 @@ def _simulate_blocks(args):
             rng = np.random.default_rng(args.seed)
             errors = ImuErrors.from_profile(profile, rng, biases=not args.no_bias, noise=not args.no_noise)
     rate = args.rate if args.rate else (profile.rate_hz if profile is not None else 100.0)
-    if args.two_position:
+    if args.motion is not None:
+        if args.two_position:
+            raise UserError("--motion and --two-position cannot be combined")
+        from .sim.trajectory import Trajectory, named_motion, simulate_trajectory
+
+        try:
+            traj = Trajectory(pose.site, pose.roll_rad, pose.pitch_rad, pose.yaw_rad, named_motion(args.motion))
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+        args.trajectory = traj
+        blocks = simulate_trajectory(traj, errors, rate, args.duration, seed=args.seed)
+    elif args.two_position:
         from .sim.two_position import simulate_two_position
 
         blocks = simulate_two_position(pose, errors, rate, args.duration, args.turn_deg, args.turn_s,
@@ -67,6 +78,7 @@ def cmd_simulate(args) -> int:
     if not args.duration > 0:
         raise UserError("--duration must be > 0")
     pose, errors, rate, blocks = _simulate_blocks(args)
+    args.rate_used = rate
     fmt = args.format
     if fmt == "csv":
         if args.serial or args.can:
@@ -91,6 +103,14 @@ def cmd_simulate(args) -> int:
 
 def _truth(pose, args) -> dict:
     """The attitude an aligner should report: for a two-position run, the final position's."""
+    if getattr(args, "trajectory", None) is not None:  # a swaying run: the attitude at the last sample
+        from .attitude import euler_from_dcm_bn
+
+        n = int(round(args.duration * (args.rate_used)))
+        roll, pitch, yaw = np.degrees(euler_from_dcm_bn(args.trajectory.C_bn(n / args.rate_used)))
+        return {"latitude_deg": pose.site.latitude_deg, "roll_deg": float(roll), "pitch_deg": float(pitch),
+                "heading_deg": float(yaw % 360), "final_position": False, "motion": args.motion,
+                "at_last_sample": True}
     if args.two_position:
         from .sim.two_position import final_pose
 
@@ -130,7 +150,8 @@ def cmd_align(args) -> int:
             if t0 is None and len(block):
                 t0 = block.t_s[0]
                 rate = 1.0 / np.median(np.diff(block.t_s[: 1000])) if len(block) > 1 else 100.0
-                monitor = StationarityMonitor(rate, profile, args.max_rate_dps, args.max_vibration_mg) if args.method != "two-position" else None
+                monitor = (StationarityMonitor(rate, profile, args.max_rate_dps, args.max_vibration_mg)
+                           if args.method not in ("two-position", "sway") else None)  # these expect motion
             if args.duration is not None:
                 block = block.select(block.t_s < t0 + args.duration)
                 if len(block) == 0:
@@ -204,6 +225,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--turn-deg", type=float, default=180.0)
     s.add_argument("--turn-s", type=float, default=10.0)
     s.add_argument("--second-s", type=float, help="second window, s (default: same as --duration)")
+    s.add_argument("--motion", choices=["still", "quay", "quay-surge", "settle"],
+                   help="base motion about the pose (gyroservice.sim.trajectory): moored ship, with surge, "
+                        "ISO 22090-1 settling table; the truth printed is the attitude at the last sample")
     s.set_defaults(func=cmd_simulate)
 
     a = sub.add_parser("align", help="align from a recorded file")

@@ -222,14 +222,14 @@ class SwayAligner(Aligner):
     def _coarse_converged(self, ep: dict) -> bool:
         """Is the coarse attitude good enough to linearise the filter about? Its heading
         sigma (white residuals, inflated) is below ``start_sigma_deg`` AND it moved by
-        less than that since 70 % of the window: a surge of decimetres is absorbed into
+        less than that since half the window: a surge of decimetres is absorbed into
         heading by a short fit (small residuals, wrong heading), which only the
         drift of the solution shows."""
         C, _, _ = self.coarse()
         ep["C_coarse"] = C
         if self._coarse_sigma_rad() >= self.start_sigma_rad:
             return False
-        earlier = [e for e in self.pending if "C_coarse" in e and e["t"] <= 0.7 * ep["t"]]
+        earlier = [e for e in self.pending if "C_coarse" in e and e["t"] <= 0.5 * ep["t"]]
         if not earlier:
             return False
         moved = log_so3(C @ earlier[-1]["C_coarse"].T)[2]
@@ -252,7 +252,7 @@ class SwayAligner(Aligner):
         """A filter from the coarse solution, run over the pending epochs (they are
         not consumed: ``_epoch`` drops them once the filter is kept)."""
         C, resid, cov = self.coarse()
-        heading_prior = max(3.0 * COARSE_SIGMA_INFLATION * float(np.sqrt(cov[2, 2])), np.radians(1.0))
+        heading_prior = max(3.0 * COARSE_SIGMA_INFLATION * float(np.sqrt(cov[2, 2])), np.radians(2.0))
         noise, self.sigma_basis = self._noise(np.maximum(2.0 * resid, 1e-4), heading_prior)
         kf = SwayFilter(C, self.site.earth_rate_ned_rad_s, noise)
         prev = {"t": 0.0, "vel": np.zeros(3), "pos": np.zeros(3)}

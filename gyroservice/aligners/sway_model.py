@@ -119,5 +119,6 @@ class WahbaSums:
         # residual variance per axis (dof-corrected), then the weighted normal matrix
         # sum [a x]^T W [a x], written with the Levi-Civita symbol on the second moments
         var = np.maximum(res * self.n / max(self.n - 3, 1), 1e-30)
+        var[:2] = var[:2].max()  # a heading error shows in both horizontal axes: the worse one counts
         info = np.einsum("i,imj,inl,mn->jl", 1.0 / var, _LEVI_CIVITA, _LEVI_CIVITA, C @ aa @ C.T)
         return C, np.sqrt(res), np.linalg.inv(info)
