@@ -178,3 +178,21 @@ def test_cli_simulate_motion_then_align(tmp_path):
     assert abs(sol["roll_deg"] - truth["roll_deg"]) < 0.05  # the roll at the last sample, not the mean
     static = subprocess.run(cmd + ["align", str(csv), "--lat", "55", "--method", "coarse"], capture_output=True, text=True)
     assert static.returncode == 2 and "moving" in static.stderr
+
+
+def test_coning_correction_on_coning_motion():
+    """Roll and pitch at the same period, 90 deg apart: a coning motion whose
+    uncorrected integration drifts about the third axis; the two-sample correction
+    removes it (100 Hz, 30 s)."""
+    from gyroservice.sim.trajectory import Motion, Sinusoid
+
+    cone = Motion(roll=(Sinusoid(np.radians(5.0), 2.0, 0.0),), pitch=(Sinusoid(np.radians(5.0), 2.0, np.pi / 2),))
+    traj = Trajectory(SITE, 0.0, 0.0, 0.0, cone)
+    integ = BodyFrameIntegrator()
+    rate = 100.0
+    for b in simulate_trajectory(traj, ImuErrors(), rate, 30.0, block_s=3.0):
+        integ.integrate(b.gyro_rad_s / rate, b.accel_mps2 / rate, np.full(len(b), 1.0 / rate))
+    T = float(b.t_s[-1])
+    truth = traj.C_bn(0.0) @ exp_so3(SITE.earth_rate_ned_rad_s * T) @ traj.C_bn(T).T
+    got = quat_to_dcm(integ.q[None, :])[0]
+    assert np.linalg.norm(attitude_error_ned(got.T, truth.T)) < 1e-6
