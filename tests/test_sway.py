@@ -196,3 +196,19 @@ def test_coning_correction_on_coning_motion():
     truth = traj.C_bn(0.0) @ exp_so3(SITE.earth_rate_ned_rad_s * T) @ traj.C_bn(T).T
     got = quat_to_dcm(integ.q[None, :])[0]
     assert np.linalg.norm(attitude_error_ned(got.T, truth.T)) < 1e-6
+
+
+def test_flagged_samples_are_held_and_counted():
+    """A sample the device flags invalid is replaced by the last valid one (one 10 ms
+    hold on a 10 s sway costs ~1e-5 rad), counted in the details."""
+    traj = Trajectory(SITE, 0.0, 0.0, 0.5, named_motion("quay"))
+    al = SwayAligner(SITE, NOISE_ONLY)
+    for k, b in enumerate(simulate_trajectory(traj, ImuErrors(), 100.0, 90.0, block_s=10.0)):
+        valid = b.valid.copy()
+        if k == 3:
+            valid[500] = False
+            b = ImuBlock(b.t_s, np.where(valid[:, None], b.gyro_rad_s, 1e3), b.accel_mps2, valid)
+        al.update(b)
+    s = al.solution()
+    assert s.details["invalid_samples_held"] == 1
+    assert abs(attitude_error_ned(s.C_bn, traj.C_bn(al.t_last))[2]) < 1e-3
