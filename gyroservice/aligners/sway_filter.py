@@ -30,7 +30,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from ..attitude import exp_so3, skew
 
@@ -123,6 +122,7 @@ class SwayFilter:
         epochs have a fixed number of samples)."""
         key = round(dt, 9)
         if key not in self._osc_cache:
+            from scipy.linalg import expm  # here: importing scipy.linalg costs ~0.3 s of every CLI start
             Fe = np.zeros((6, 6))
             Fe[0:3, 3:6] = np.eye(3)
             Fe[3:6, 0:3] = -self.w0**2 * np.eye(3)
