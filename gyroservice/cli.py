@@ -202,7 +202,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="gyroservice", description="North finding for strapdown IMUs")
     sub = p.add_subparsers(dest="command", required=True)
 
-    s = sub.add_parser("simulate", help="simulate a stationary IMU (a paper scenario or an explicit pose)")
+    s = sub.add_parser("simulate", help="simulate an IMU: a paper scenario or a pose, still or with --motion")
     s.add_argument("--scenario", type=int, help="paper scenario 1-50 (Tables 1-3)")
     s.add_argument("--lat", type=float, default=45.0, help="latitude, deg")
     s.add_argument("--lon", type=float, default=0.0, help="longitude, deg")
