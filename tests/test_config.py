@@ -183,7 +183,7 @@ def test_check_config_raises_on_bad(tmp_path):
 def test_relative_paths_resolved_against_config_dir(tmp_path, monkeypatch):
     sub = tmp_path / "etc"
     sub.mkdir()
-    (sub / "imu.dbc").write_text("VERSION \"\"\n")
+    (sub / "imu.dbc").write_bytes((REPO / "config" / "can-imu.dbc").read_bytes())  # check-config parses it
     d = with_(BASE, "input.transport", "file")
     d = with_(d, "input.driver", "fog100")
     d = with_(d, "input.url", "captures/run1.bin")
@@ -293,23 +293,23 @@ def test_log_level_case_insensitive(tmp_path):
 # bad configs: every case checks the dotted key is named with the problem
 # --------------------------------------------------------------------------
 BAD = [
-    ("site.latitude_deg", 123, "site.latitude_deg: must be between -90 and 90 (got 123)"),
-    ("site.latitude_deg", -91, "site.latitude_deg: must be between -90 and 90 (got -91)"),
+    ("site.latitude_deg", 123, "site.latitude_deg: 123 deg is outside -90..90 deg"),
+    ("site.latitude_deg", -91, "site.latitude_deg: -91 deg is outside -90..90 deg"),
     ("site.latitude_deg", 89.9, "site.latitude_deg: gyrocompassing is impossible at the poles"),
     ("site.latitude_deg", -89.6, "site.latitude_deg: gyrocompassing is impossible at the poles"),
     ("site.latitude_deg", "north", "site.latitude_deg: must be a valid number"),
     ("site.latitude_deg", DELETE, "site.latitude_deg: required key is missing"),
-    ("site.longitude_deg", 400, "site.longitude_deg: must be between -180 and 360 (got 400)"),
+    ("site.longitude_deg", 400, "site.longitude_deg: 400 deg is outside -180..360 deg"),
     ("site.longitud_deg", 3, "site.longitud_deg: unknown key; did you mean 'longitude_deg'?"),
     ("input.driver", "kvh175", "input.driver: unknown driver 'kvh175'; did you mean 'kvh1750'?"),
     ("input.driver", DELETE, "input.driver: required key is missing"),
     ("input.transport", "usb", "input.transport: must be 'serial', 'can' or 'file' (got 'usb')"),
     ("input.url", DELETE, "input.url: required when transport = 'serial'"),
-    ("input.baudrate", 0, "input.baudrate: must be greater than 0 (got 0)"),
-    ("input.rate_hz", 0, "input.rate_hz: must be greater than 0 (got 0)"),
-    ("input.rate_hz", -100, "input.rate_hz: must be greater than 0 (got -100)"),
+    ("input.baudrate", 0, "input.baudrate: 0 bit/s is outside 50..4000000 bit/s"),
+    ("input.rate_hz", 0, "input.rate_hz: 0 Hz is outside 1..10000 Hz"),
+    ("input.rate_hz", -100, "input.rate_hz: -100 Hz is outside 1..10000 Hz"),
     ("input.sensor", "nope", "input.sensor: no sensor profile named 'nope'"),
-    ("input.reconnect_initial_s", 0, "input.reconnect_initial_s: must be greater than 0"),
+    ("input.reconnect_initial_s", 0, "input.reconnect_initial_s: 0 s is outside 0.01..60 s"),
     ("input.reconnect_max_s", 0.1, "input.reconnect_max_s: must be at least reconnect_initial_s"),
     ("input.transport", "can", "input.transport: driver 'kvh1750' decodes a byte stream"),
     ("input.kvh1750", {"format": "C"}, "input.kvh1750.format: must be 'A' or 'B' (got 'C')"),
@@ -325,41 +325,41 @@ BAD = [
      "input.fog100.byteorder: conflicts with endianness"),
     ("input.fog100", {"crc": "crc8"}, "input.fog100.crc: must be 'crc16' or 'crc32'"),
     ("input.fog100", {"value_type": "int16"}, "input.fog100.value_type: must be 'int32' or 'float32'"),
-    ("input.fog100", {"status_ok_mask": 256}, "input.fog100.status_ok_mask: must be between 0 and 255"),
+    ("input.fog100", {"status_ok_mask": 256}, "input.fog100.status_ok_mask: 256 is outside 0..255"),
     ("input.fog100", {"sync": [1, 300]}, "input.fog100.sync"),
-    ("input.fog100", {"max_gyro_rad_s": 0}, "input.fog100.max_gyro_rad_s: must be greater than 0"),
-    ("input.fog100", {"gyro_lsb_rad_s": -1.0}, "input.fog100.gyro_lsb_rad_s: must be greater than 0"),
-    ("input.fog100", {"accel_lsb_mps2": 0}, "input.fog100.accel_lsb_mps2: must be greater than 0"),
-    ("input.can-imu", {"dbc": "nope.dbc"}, "input.can-imu.dbc: no such DBC file"),
+    ("input.fog100", {"max_gyro_rad_s": 0}, "input.fog100.max_gyro_rad_s: 0 rad/s is outside 0.001..1000 rad/s"),
+    ("input.fog100", {"gyro_lsb_rad_s": -1.0}, "input.fog100.gyro_lsb_rad_s: -1 rad/s is outside 1e-12..1 rad/s"),
+    ("input.fog100", {"accel_lsb_mps2": 0}, "input.fog100.accel_lsb_mps2: 0 m/s^2 is outside 1e-12..10 m/s^2"),
+    ("input.can-imu", {"dbc": "nope.dbc"}, "input.can-imu.dbc: /"),
     ("input.can-imu", {"dbx": "a.dbc"}, "input.can-imu.dbx: unknown key; did you mean 'dbc'?"),
     ("input.can-imu", {"gyro_signals": ["GX", "GY"]}, "input.can-imu.gyro_signals: must name 3 signals"),
-    ("input.csv", {"max_accel_g": -1}, "input.csv.max_accel_g: must be greater than 0"),
+    ("input.csv", {"max_accel_g": -1}, "input.csv.max_accel_g: -1 g is outside 0.001..1000 g"),
     ("input.csv", {"delimiter": ";"}, "input.csv.delimiter: unknown key"),
     ("input.can_imu", {"dbc": "a.dbc"}, "input.can_imu: unknown key; did you mean 'can-imu'?"),
     ("input.can", {"interface": "sockecan"}, "input.can.interface: unknown python-can interface 'sockecan'; "
                                              "did you mean 'socketcan'?"),
-    ("input.can", {"bitrate": -1}, "input.can.bitrate: must be greater than 0"),
+    ("input.can", {"bitrate": -1}, "input.can.bitrate: -1 bit/s is outside 10000..1000000 bit/s"),
     ("input.baudrat", 9600, "input.baudrat: unknown key; did you mean 'baudrate'?"),
     ("alignment.method", "best", "alignment.method: must be 'coarse', 'coarse-direct', 'differential', "
                                  "'fine' or 'two-position' (got 'best')"),
-    ("alignment.duration_s", 0, "alignment.duration_s: must be greater than 0"),
-    ("alignment.tf_s", -0.05, "alignment.tf_s: must be greater than 0"),
+    ("alignment.duration_s", 0, "alignment.duration_s: 0 s is outside 1..86400 s"),
+    ("alignment.tf_s", -0.05, "alignment.tf_s: -0.05 s is outside 0.0001..3600 s"),
     ("alignment.tf_s", 200, "alignment.tf_s: must be shorter than duration_s (120) (got 200)"),
     ("alignment.coarse", "svd", "alignment.coarse: must be 'triad' or 'direct' (got 'svd')"),
-    ("alignment.realign_interval_s", -5, "alignment.realign_interval_s: must be greater than 0"),
-    ("stationarity.max_rate_dps", 0, "stationarity.max_rate_dps: must be greater than 0"),
-    ("stationarity.max_vibration_mg", -1, "stationarity.max_vibration_mg: must be greater than 0"),
-    ("stationarity.window_s", 0, "stationarity.window_s: must be greater than 0"),
+    ("alignment.realign_interval_s", -5, "alignment.realign_interval_s: -5 s is outside 10..2592000 s"),
+    ("stationarity.max_rate_dps", 0, "stationarity.max_rate_dps: 0 deg/s is outside 0.0001..100 deg/s"),
+    ("stationarity.max_vibration_mg", -1, "stationarity.max_vibration_mg: -1 mg is outside 0.001..1000 mg"),
+    ("stationarity.window_s", 0, "stationarity.window_s: 0 s is outside 0.01..60 s"),
     ("stationarity.window", 1, "stationarity.window: unknown key; did you mean 'window_s'?"),
-    ("output.nmea2000.source_address", 254, "output.nmea2000.source_address: must be between 0 and 253 (got 254)"),
-    ("output.nmea2000.source_address", -1, "output.nmea2000.source_address: must be between 0 and 253"),
+    ("output.nmea2000.source_address", 254, "output.nmea2000.source_address: 254 is outside 0..253"),
+    ("output.nmea2000.source_address", -1, "output.nmea2000.source_address: -1 is outside 0..253"),
     ("output.nmea2000.bitrate", 500000, "output.nmea2000.bitrate: must be 250000"),
     ("output.nmea2000.interface", "sockcan", "output.nmea2000.interface: unknown python-can interface"),
-    ("output.nmea2000.priorities", {"heading": 8}, "output.nmea2000.priorities.heading: must be between 0 and 7"),
+    ("output.nmea2000.priorities", {"heading": 8}, "output.nmea2000.priorities.heading: 8 is outside 0..7"),
     ("output.nmea2000.priorities", {"yaw": 2}, "output.nmea2000.priorities.yaw: unknown key"),
     ("output.nmea2000.enabled", "maybe", "output.nmea2000.enabled: must be a valid boolean"),
-    ("output.nmea0183.rate_hz", 25, "output.nmea0183.rate_hz: must be between 1 and 20 (got 25)"),
-    ("output.nmea0183.rate_hz", 0.5, "output.nmea0183.rate_hz: must be between 1 and 20 (got 0.5)"),
+    ("output.nmea0183.rate_hz", 25, "output.nmea0183.rate_hz: 25 Hz is outside 1..20 Hz"),
+    ("output.nmea0183.rate_hz", 0.5, "output.nmea0183.rate_hz: 0.5 Hz is outside 1..20 Hz"),
     ("output.nmea0183.rate_hz", 10, "output.nmea0183.rate_hz: 10 Hz of THS+HDT+ROT (580 bit a cycle) needs "
                                     "5800 bit/s, more than baudrate = 4800; use rate_hz <= 8"),
     ("output.nmea0183.enabled", True, "output.nmea0183.url: required when enabled = true"),
@@ -367,8 +367,8 @@ BAD = [
     ("output.nmea0813", {"enabled": False}, "output.nmea0813: unknown key; did you mean 'nmea0183'?"),
     ("status.socket", "/tmp/" + "x" * 120, "status.socket: unix socket path is longer than 107 bytes"),
     ("status.path", "/tmp/s.sock", "status.path: unknown key"),
-    ("recorder.max_files", 0, "recorder.max_files: must be 1 or more (got 0)"),
-    ("recorder.max_file_mb", 0, "recorder.max_file_mb: must be greater than 0"),
+    ("recorder.max_files", 0, "recorder.max_files: 0 is outside 1..10000"),
+    ("recorder.max_file_mb", 0, "recorder.max_file_mb: 0 MiB is outside 0.01..4096 MiB"),
     ("logging.level", "loud", "logging.level: must be 'DEBUG', 'INFO', 'WARNING', 'ERROR' or 'CRITICAL'"),
     ("logging.format", "xml", "logging.format: must be 'json' or 'text' (got 'xml')"),
     ("bogus", {"x": 1}, "bogus: unknown key"),
@@ -478,7 +478,7 @@ def test_profile_lookup_by_path_and_errors(tmp_path):
     with pytest.raises(ConfigError) as ei:
         load_sensor_profile(bad)
     msg = str(ei.value)
-    assert "rate_hz: must be greater than 0" in msg
+    assert "rate_hz: -1 Hz is outside 1..10000 Hz" in msg
     assert "gyro_bias_sigma_dph: required key is missing" in msg
     bad.write_text(p.read_text() + "gyro_arw = 1.0\n")
     with pytest.raises(ConfigError, match="gyro_arw: unknown key; did you mean 'gyro_arw_dpsh'"):
@@ -497,14 +497,15 @@ def test_bad_profile_reported_under_input_sensor(tmp_path):
     assert any(line.startswith("input.sensor:") and "rate_hz" in line for line in msg.splitlines())
 
 
-_pos = st.floats(min_value=0.0, max_value=1e6, allow_nan=False, allow_infinity=False)
+# 0..100 lies inside every profile field's range (test_config_ranges.py checks the ranges)
+_pos = st.floats(min_value=0.0, max_value=100.0, allow_nan=False, allow_infinity=False)
 _opt = st.one_of(st.none(), _pos)
 
 
 @settings(max_examples=60, deadline=None)
 @given(
     name=st.text(st.characters(blacklist_categories=("Cs",)), min_size=1, max_size=40),
-    rate=st.floats(min_value=1e-3, max_value=1e5, allow_nan=False),
+    rate=st.floats(min_value=1.0, max_value=1e4, allow_nan=False),
     nums=st.lists(_pos, min_size=6, max_size=6),
     opts=st.lists(_opt, min_size=4, max_size=4),
     notes=st.one_of(st.none(), st.text(st.characters(blacklist_categories=("Cs",)), max_size=80)),

@@ -10,7 +10,9 @@ import typing
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, ValidationError, ValidationInfo
+from pydantic import AfterValidator, BaseModel, ConfigDict, Strict, ValidationError, ValidationInfo
+
+from ..safe_io import MIB, UnsafeFileError, read_capped
 
 #: Beyond this |latitude| the service refuses to gyrocompass (see SiteConfig).
 POLAR_LIMIT_DEG = 89.5
@@ -44,14 +46,90 @@ class ConfigError(Exception):
 # --------------------------------------------------------------------------
 # helpers
 # --------------------------------------------------------------------------
+#: Largest config or sensor profile file read (a real one is a few kB).
+MAX_CONFIG_BYTES = 1 * MIB
+#: Longest string value in a config: PATH_MAX on Linux; names and notes are far shorter.
+MAX_STRING_CHARS = 4096
+
+
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    # NaN and inf are refused in every float field; no string longer than a path
+    model_config = ConfigDict(extra="forbid", populate_by_name=True, allow_inf_nan=False,
+                              str_max_length=MAX_STRING_CHARS)
+
+
+# --------------------------------------------------------------------------
+# bounded numbers: every number in a config has a physical range
+# --------------------------------------------------------------------------
+class Range:
+    """The closed range ``lo..hi`` (in ``unit``) of a config number; the validator of the
+    annotated types :func:`real` and :func:`integer` build, and their metadata (the docs
+    table of ranges is checked against it)."""
+
+    def __init__(self, lo: float, hi: float, unit: str = "") -> None:
+        self.lo, self.hi, self.unit = lo, hi, unit
+
+    def text(self) -> str:
+        u = f" {self.unit}" if self.unit else ""
+        return f"{_num(self.lo)}..{_num(self.hi)}{u}"
+
+    def __call__(self, v: float) -> float:
+        if not (self.lo <= v <= self.hi):
+            u = f" {self.unit}" if self.unit else ""
+            raise ValueError(f"{_num(v)}{u} is outside {self.text()}")
+        return v
+
+    def __repr__(self) -> str:
+        return f"Range({self.text()})"
+
+
+def real(lo: float, hi: float, unit: str) -> Any:
+    """A float config value in ``lo..hi`` ``unit`` (an integer in the TOML is accepted,
+    a bool or a string is not)."""
+    rng = Range(lo, hi, unit)
+    return typing.Annotated[float, Strict(), AfterValidator(rng), rng]
+
+
+def integer(lo: int, hi: int, unit: str = "") -> Any:
+    """An integer config value in ``lo..hi`` (a float or bool in the TOML is refused)."""
+    rng = Range(lo, hi, unit)
+    return typing.Annotated[int, Strict(), AfterValidator(rng), rng]
+
+
+def field_range(model: type[BaseModel], name: str) -> Range | None:
+    """The :class:`Range` of ``model.<name>``, or None for a field that is not a number."""
+    f = model.model_fields[name]
+    for m in list(f.metadata) + [a for arg in typing.get_args(f.annotation) for a in getattr(arg, "__metadata__", ())]:
+        if isinstance(m, Range):
+            return m
+    return None
+
+
+def _num(v: Any) -> str:
+    """A number as short as it is exact enough for an error message: 120, 1e+300, 0.05."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return _short(v)
+    if isinstance(v, int):
+        return str(v) if abs(v) < 10**15 else f"{v:.6g}"
+    return f"{v:.10g}"
+
+
+def _short(v: Any, limit: int = 60) -> str:
+    """repr(v), cut to ``limit`` characters (a 1 MB string must not fill the error)."""
+    r = repr(v)
+    return r if len(r) <= limit else f"{r[:limit]}... ({len(r)} characters)"
 
 
 def _base_dir(info: ValidationInfo) -> Path | None:
     ctx = info.context or {}
     base = ctx.get("base_dir")
     return Path(base) if base is not None else None
+
+
+def _check_files(info: ValidationInfo) -> bool:
+    """True when validating a config file (load_config), not a model built in code:
+    then the files a config names are opened and checked."""
+    return bool(info.context and info.context.get("check_files"))
 
 
 def _resolve_path(value: str | None, info: ValidationInfo) -> str | None:
@@ -75,36 +153,6 @@ def _resolve_url(value: str | None, info: ValidationInfo) -> str | None:
     if value is None or _is_url(value):
         return value
     return _resolve_path(value, info)
-
-
-def _between(v: float, lo: float, hi: float) -> float:
-    if not (lo <= v <= hi):
-        raise ValueError(f"must be between {_fmt(lo)} and {_fmt(hi)} (got {_fmt(v)})")
-    return v
-
-
-def _positive(v: float | None) -> float | None:
-    if v is not None and not v > 0:
-        raise ValueError(f"must be greater than 0 (got {_fmt(v)})")
-    return v
-
-
-def _nonneg(v: float | None) -> float | None:
-    if v is not None and not v >= 0:
-        raise ValueError(f"must be 0 or more (got {_fmt(v)})")
-    return v
-
-
-def _finite(v: float | None) -> float | None:
-    if v is not None and not math.isfinite(v):
-        raise ValueError(f"must be a finite number (got {v})")
-    return v
-
-
-def _fmt(v: Any) -> str:
-    if isinstance(v, float) and v.is_integer() and abs(v) < 1e15:
-        return str(int(v))
-    return str(v)
 
 
 # --------------------------------------------------------------------------
@@ -174,9 +222,9 @@ def _problems(err: ValidationError, root: type[BaseModel], prefix: tuple = ()) -
             if msg.startswith("Input should be"):
                 msg = "must be" + msg[len("Input should be"):]
             if typ in ("model_type", "dict_type"):
-                msg = f"must be a table (got {type(inp).__name__} {inp!r})"
+                msg = f"must be a table (got {type(inp).__name__} {_short(inp)})"
             elif not isinstance(inp, (dict, list)):
-                msg = f"{msg} (got {inp!r})"
+                msg = f"{msg} (got {_short(inp)})"
         path = ".".join(prefix + loc) or "(top level)"
         for i, (p0, m0) in enumerate(out):
             if p0 == path:  # one line per key: union alternatives are merged
@@ -198,14 +246,11 @@ def _format(path: Path | str | None, problems: list[tuple[str, str]]) -> str:
 
 
 def _read_toml(path: Path) -> dict[str, Any]:
+    """Parse a config or sensor profile: a regular file of at most MAX_CONFIG_BYTES."""
     try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such file", [("", "no such file")], path) from None
-    except IsADirectoryError:
-        raise ConfigError(f"{path}: is a directory, not a TOML file", [("", "is a directory")], path) from None
-    except OSError as e:
-        raise ConfigError(f"{path}: cannot read: {e.strerror or e}", [("", str(e))], path) from None
+        raw = read_capped(path, MAX_CONFIG_BYTES)
+    except UnsafeFileError as e:
+        raise ConfigError(str(e), [("", e.problem)], path) from None
     try:
         return tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError as e:
@@ -213,5 +258,16 @@ def _read_toml(path: Path) -> dict[str, Any]:
     except tomllib.TOMLDecodeError as e:
         # tomllib's message ends in "(at line L, column C)"
         raise ConfigError(f"{path}: TOML syntax error: {e}", [("", str(e))], path) from None
+    except RecursionError:  # arrays / inline tables nested thousands deep
+        raise ConfigError(f"{path}: values nested too deeply", [("", "nested too deeply")], path) from None
 
 
+# --------------------------------------------------------------------------
+# kinds of quantity that appear in more than one table
+# --------------------------------------------------------------------------
+#: IMU output rate: 1 Hz (slow logging units) to 10 kHz (above any strapdown IMU's
+#: output rate; the KVH 1750 tops out at 5 kHz). The daemon's buffers scale with it.
+SampleRateHz = real(1, 10_000, "Hz")
+#: Serial line rate: termios's named rates span B50..B4000000 on Linux; pyserial
+#: refuses what the tty driver cannot set, so nothing outside this can work.
+Baudrate = integer(50, 4_000_000, "bit/s")

@@ -4,24 +4,27 @@ from __future__ import annotations
 
 import difflib
 import typing
-from pathlib import Path
 from typing import Annotated, Any, Literal, Optional
 
-from pydantic import AfterValidator, ConfigDict, PositiveInt, Field, PrivateAttr, ValidationInfo, field_validator, model_validator
+from pydantic import AfterValidator, ConfigDict, Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
 from ._base import (
     _CAN_DRIVERS,
     _STREAM_DRIVERS,
+    Baudrate,
     ConfigError,
+    SampleRateHz,
     _base_dir,
-    _between,
-    _finite,
-    _fmt,
+    _check_files,
     _Model,
-    _positive,
+    _num,
     _resolve_path,
     _resolve_url,
+    _short,
+    integer,
+    real,
 )
+from ..safe_io import MIB, UnsafeFileError, read_capped
 from .profiles import SensorProfile, _find_sensor_profile, load_sensor_profile
 
 
@@ -32,13 +35,10 @@ class _DriverOptions(_Model):
     """Base of the validated ``[input.<driver>]`` tables. Every key is optional:
     unset keys are left to the driver's own defaults."""
 
-    max_gyro_rad_s: Optional[float] = None  # plausibility limit, rad/s
-    max_accel_g: Optional[float] = None  # plausibility limit, g
-
-    @field_validator("max_gyro_rad_s", "max_accel_g")
-    @classmethod
-    def _limits(cls, v: float | None) -> float | None:
-        return _positive(_finite(v))
+    # plausibility limits: the fastest gyros measure ~35 rad/s (2000 deg/s), shock-rated
+    # accelerometers ~500 g
+    max_gyro_rad_s: Optional[real(1e-3, 1_000, "rad/s")] = None
+    max_accel_g: Optional[real(1e-3, 1_000, "g")] = None
 
     def driver_dict(self) -> dict[str, Any]:
         """The dict handed to the driver: only the keys the user set."""
@@ -51,7 +51,7 @@ class Kvh1750Options(_DriverOptions):
     format: Optional[Literal["A", "B"]] = None
     gyro_output: Optional[Literal["rate", "delta"]] = None
     gyro_unit: Optional[Literal["rad", "deg"]] = None
-    temperature_c: Optional[int] = None  # temperature the simulator encodes, deg C
+    temperature_c: Optional[integer(-100, 200, "deg C")] = None  # temperature the simulator encodes
 
 
 #: contract key -> key the fog100 driver reads (both are accepted and both are passed on)
@@ -66,11 +66,13 @@ class Fog100Options(_DriverOptions):
     byteorder: Optional[Literal["big", "little"]] = None
     value_type: Optional[Literal["int32", "float32"]] = None
     crc: Optional[Literal["crc16", "crc32"]] = None
-    gyro_lsb_rad_s: Optional[float] = None
-    gyro_lsb: Optional[float] = None
-    accel_lsb_mps2: Optional[float] = None
-    accel_lsb: Optional[float] = None
-    status_ok_mask: Optional[int] = None
+    # one count of the frame's int32 (or the float32 scale, 1.0): 1e-12 rad/s is far
+    # finer than any FOG's resolution, 1 rad/s per count far coarser than any IMU's
+    gyro_lsb_rad_s: Optional[real(1e-12, 1, "rad/s")] = None
+    gyro_lsb: Optional[real(1e-12, 1, "rad/s")] = None
+    accel_lsb_mps2: Optional[real(1e-12, 10, "m/s^2")] = None
+    accel_lsb: Optional[real(1e-12, 10, "m/s^2")] = None
+    status_ok_mask: Optional[integer(0, 255)] = None  # the status byte
 
     @field_validator("sync")
     @classmethod
@@ -90,16 +92,6 @@ class Fog100Options(_DriverOptions):
             raise ValueError(f"must be a hex string of 1 to 8 whole bytes, e.g. 'A55A' or '0xA5 0x5A' (got {v!r})")
         return v
 
-    @field_validator("gyro_lsb_rad_s", "gyro_lsb", "accel_lsb_mps2", "accel_lsb")
-    @classmethod
-    def _lsb(cls, v: float | None) -> float | None:
-        return _positive(_finite(v))
-
-    @field_validator("status_ok_mask")
-    @classmethod
-    def _mask(cls, v: int | None) -> int | None:
-        return v if v is None else int(_between(v, 0, 255))
-
     @model_validator(mode="after")
     def _synonyms(self) -> "Fog100Options":
         for a, b in _FOG100_SYNONYMS.items():
@@ -116,6 +108,10 @@ class Fog100Options(_DriverOptions):
         return d
 
 
+#: Largest DBC file read: a whole vehicle's DBC is a few hundred kB.
+MAX_DBC_BYTES = 8 * MIB
+
+
 class CanImuOptions(_DriverOptions):
     """``[input.can-imu]``."""
 
@@ -123,16 +119,40 @@ class CanImuOptions(_DriverOptions):
     counter_signal: Optional[str] = None
     gyro_signals: Optional[list[str]] = None
     accel_signals: Optional[list[str]] = None
-    messages: Optional[list[str]] = None
+    messages: Optional[list[str]] = Field(default=None, max_length=64)
 
     @field_validator("dbc")
     @classmethod
     def _dbc(cls, v: str | None, info: ValidationInfo) -> str | None:
-        p = _resolve_path(v, info)
-        if p is not None and info.context and info.context.get("check_files", True):
-            if not Path(p).is_file():
-                raise ValueError(f"no such DBC file: {p}")
-        return p
+        return _resolve_path(v, info)
+
+    @model_validator(mode="after")
+    def _dbc_describes_the_imu(self, info: ValidationInfo) -> "CanImuOptions":
+        """The DBC is a regular file under MAX_DBC_BYTES that cantools parses, and the
+        can-imu driver finds its counter, gyro and accelerometer signals in it (the
+        driver itself is built from these options, so config and driver cannot differ)."""
+        if self.dbc is None or not _check_files(info):
+            return self
+        import cantools
+
+        try:
+            text = read_capped(self.dbc, MAX_DBC_BYTES).decode("cp1252")  # cantools' DBC encoding
+            cantools.database.load_string(text, database_format="dbc")
+        except UnsafeFileError as e:
+            raise ValueError(f"dbc: {e}") from None
+        except Exception as e:  # noqa: BLE001 - cantools raises many types on bad input
+            raise ValueError(f"dbc: {self.dbc}: not a DBC file cantools can read "
+                             f"({type(e).__name__}: {_short(str(e), 200)})") from None
+        if "can-imu" not in _installed_driver_names():
+            return self
+        from ..drivers import make_driver
+
+        try:
+            make_driver("can-imu", 100.0, self.driver_dict())
+        except Exception as e:  # noqa: BLE001 - any refusal of the driver names the DBC
+            raise ValueError(f"dbc: {self.dbc}: does not hold the IMU messages the can-imu driver "
+                             f"needs: {type(e).__name__}: {_short(str(e), 200)}") from None
+        return self
 
     @field_validator("gyro_signals", "accel_signals")
     @classmethod
@@ -170,7 +190,7 @@ class CanBusConfig(_Model):
 
     interface: CanInterface = "socketcan"
     channel: str = "can0"
-    bitrate: PositiveInt = 500000
+    bitrate: integer(10_000, 1_000_000, "bit/s") = 500000  # classic CAN: 10 kbit/s .. 1 Mbit/s
 
 
 def _installed_driver_names() -> list[str]:
@@ -192,11 +212,11 @@ class InputConfig(_Model):
     driver: str
     transport: Literal["serial", "can", "file"] = "serial"
     url: Optional[str] = None
-    baudrate: PositiveInt = 921600
-    rate_hz: Optional[float] = None  # None -> the sensor profile's rate_hz
+    baudrate: Baudrate = 921600
+    rate_hz: Optional[SampleRateHz] = None  # None -> the sensor profile's rate_hz
     sensor: str = "fog100"
-    reconnect_initial_s: float = 0.5
-    reconnect_max_s: float = 10.0
+    reconnect_initial_s: real(0.01, 60, "s") = 0.5
+    reconnect_max_s: real(0.01, 3_600, "s") = 10.0  # retry at least once an hour
     # per-driver option tables (validated, then handed to the driver as dicts)
     kvh1750: Optional[Kvh1750Options] = None
     fog100: Optional[Fog100Options] = None
@@ -239,11 +259,6 @@ class InputConfig(_Model):
             raise ValueError(f"unknown driver {v!r}{extra} (installed: {', '.join(names)})")
         return v
 
-    @field_validator("rate_hz", "reconnect_initial_s", "reconnect_max_s")
-    @classmethod
-    def _pos(cls, v: float | None) -> float | None:
-        return _positive(_finite(v))
-
     @field_validator("sensor")
     @classmethod
     def _sensor(cls, v: str, info: ValidationInfo) -> str:
@@ -269,7 +284,7 @@ class InputConfig(_Model):
         if self.reconnect_max_s < self.reconnect_initial_s:
             raise ValueError(
                 f"reconnect_max_s: must be at least reconnect_initial_s "
-                f"({_fmt(self.reconnect_initial_s)}) (got {_fmt(self.reconnect_max_s)})"
+                f"({_num(self.reconnect_initial_s)}) (got {_num(self.reconnect_max_s)})"
             )
         self._profile = load_sensor_profile(self.sensor)
         if self.rate_hz is None:

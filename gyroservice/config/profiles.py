@@ -9,20 +9,19 @@ import tempfile
 from pathlib import Path
 from typing import Any, Optional
 
-from pydantic import ValidationError, field_validator
+from pydantic import ValidationError
 
 from ._base import (
     _DEG,
     _SQRT_HOUR,
     STANDARD_GRAVITY,
     ConfigError,
-    _finite,
+    SampleRateHz,
     _format,
     _Model,
-    _nonneg,
-    _positive,
     _problems,
     _read_toml,
+    real,
 )
 
 
@@ -38,33 +37,21 @@ class SensorProfile(_Model):
     """
 
     name: str
-    rate_hz: float
-    gyro_bias_sigma_dph: float
-    gyro_arw_dpsh: float
-    gyro_bias_instability_dph: float
-    accel_bias_sigma_ug: float
-    accel_vrw_mpsph: float
-    accel_bias_instability_ug: float
-    gyro_scale_factor_sigma_ppm: Optional[float] = None
-    gyro_misalignment_sigma_arcsec: Optional[float] = None
-    accel_scale_factor_sigma_ppm: Optional[float] = None
-    accel_misalignment_sigma_arcsec: Optional[float] = None
+    rate_hz: SampleRateHz
+    # Upper bounds: the worst consumer MEMS parts (turn-on bias ~10 deg/s, ARW
+    # ~3 deg/sqrt(h), 40 mg bias) with a wide margin; the floor is 0 (a perfect,
+    # simulated unit). Beyond them a profile is a typo (units mixed up), not a sensor.
+    gyro_bias_sigma_dph: real(0, 1e5, "deg/h")
+    gyro_arw_dpsh: real(0, 100, "deg/sqrt(h)")
+    gyro_bias_instability_dph: real(0, 1e5, "deg/h")
+    accel_bias_sigma_ug: real(0, 1e6, "ug")  # 1 g
+    accel_vrw_mpsph: real(0, 100, "m/s/sqrt(h)")
+    accel_bias_instability_ug: real(0, 1e6, "ug")
+    gyro_scale_factor_sigma_ppm: Optional[real(0, 1e5, "ppm")] = None  # 10 %
+    gyro_misalignment_sigma_arcsec: Optional[real(0, 36_000, "arcsec")] = None  # 10 deg
+    accel_scale_factor_sigma_ppm: Optional[real(0, 1e5, "ppm")] = None
+    accel_misalignment_sigma_arcsec: Optional[real(0, 36_000, "arcsec")] = None
     notes: Optional[str] = None
-
-    @field_validator("rate_hz")
-    @classmethod
-    def _rate(cls, v: float) -> float:
-        return _positive(_finite(v))
-
-    @field_validator(
-        "gyro_bias_sigma_dph", "gyro_arw_dpsh", "gyro_bias_instability_dph",
-        "accel_bias_sigma_ug", "accel_vrw_mpsph", "accel_bias_instability_ug",
-        "gyro_scale_factor_sigma_ppm", "gyro_misalignment_sigma_arcsec",
-        "accel_scale_factor_sigma_ppm", "accel_misalignment_sigma_arcsec",
-    )
-    @classmethod
-    def _nn(cls, v: float | None) -> float | None:
-        return _nonneg(_finite(v))
 
     # --- SI helpers -----------------------------------------------------------
     @property

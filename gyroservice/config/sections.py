@@ -7,9 +7,10 @@ import os
 from pathlib import Path
 from typing import Any, Literal, Optional
 
-from pydantic import Field, PositiveInt, PrivateAttr, ValidationInfo, field_validator, model_validator
+from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
-from ._base import POLAR_LIMIT_DEG, _between, _finite, _fmt, _Model, _positive, _resolve_path, _resolve_url
+from ..safe_io import UnsafeFileError, check_append_target
+from ._base import POLAR_LIMIT_DEG, Baudrate, _check_files, _Model, _num, _resolve_path, _resolve_url, integer, real
 from .inputs import CanInterface, InputConfig
 from .profiles import SensorProfile
 
@@ -20,34 +21,24 @@ from .profiles import SensorProfile
 class SiteConfig(_Model):
     """Where the IMU is. Latitude sets the earth-rate and gravity model."""
 
-    latitude_deg: float
-    longitude_deg: float = 0.0
-    height_m: float = 0.0
+    latitude_deg: real(-90, 90, "deg")
+    longitude_deg: real(-180, 360, "deg") = 0.0
+    #: ellipsoidal: the Challenger Deep (-10.9 km, an AUV's depth) to a stratospheric
+    #: balloon; the normal-gravity model is good to far beyond both
+    height_m: real(-12_000, 50_000, "m") = 0.0
 
     @field_validator("latitude_deg")
     @classmethod
     def _lat(cls, v: float) -> float:
-        _finite(v)
-        _between(v, -90, 90)
+        # Beyond 89.5 deg the heading error is 1/cos(lat) = 115x its equator value: a
+        # 0.01 deg/h navigation FOG would be off by ~4 deg, anything worse is useless.
         if abs(v) > POLAR_LIMIT_DEG:
             raise ValueError(
                 f"gyrocompassing is impossible at the poles: |latitude| must be at most "
-                f"{POLAR_LIMIT_DEG} deg (got {_fmt(v)}); the horizontal earth rate that "
+                f"{POLAR_LIMIT_DEG} deg (got {_num(v)}); the horizontal earth rate that "
                 f"defines north, 15.04 deg/h * cos(latitude), vanishes there"
             )
         return v
-
-    @field_validator("longitude_deg")
-    @classmethod
-    def _lon(cls, v: float) -> float:
-        _finite(v)
-        return _between(v, -180, 360)
-
-    @field_validator("height_m")
-    @classmethod
-    def _h(cls, v: float) -> float:
-        _finite(v)
-        return _between(v, -1000, 20000)
 
 
 # --------------------------------------------------------------------------
@@ -55,58 +46,53 @@ class SiteConfig(_Model):
 # --------------------------------------------------------------------------
 class AlignmentConfig(_Model):
     method: Literal["coarse", "coarse-direct", "differential", "fine", "two-position"] = "differential"
-    duration_s: float = 120.0
-    tf_s: float = 0.05
+    #: one day is far beyond any gyrocompass's settling time (minutes); the aligners
+    #: keep sums, not samples, but a bounded run keeps their float sums exact
+    duration_s: real(1, 86_400, "s") = 120.0
+    tf_s: real(1e-4, 3_600, "s") = 0.05
     coarse: Literal["triad", "direct"] = "triad"
-    realign_interval_s: Optional[float] = None
-
-    @field_validator("duration_s", "tf_s", "realign_interval_s")
-    @classmethod
-    def _pos(cls, v: float | None) -> float | None:
-        return _positive(_finite(v))
+    #: up to 30 days between realignments
+    realign_interval_s: Optional[real(10, 2_592_000, "s")] = None
 
     @model_validator(mode="after")
     def _tf(self) -> "AlignmentConfig":
         if self.tf_s >= self.duration_s:
             raise ValueError(
-                f"tf_s: must be shorter than duration_s ({_fmt(self.duration_s)}) (got {_fmt(self.tf_s)})"
+                f"tf_s: must be shorter than duration_s ({_num(self.duration_s)}) (got {_num(self.tf_s)})"
             )
         return self
 
 
 class StationarityConfig(_Model):
-    max_rate_dps: float = 0.1
-    max_vibration_mg: float = 1.0
-    window_s: float = 1.0
-
-    @field_validator("max_rate_dps", "max_vibration_mg", "window_s")
-    @classmethod
-    def _pos(cls, v: float) -> float:
-        return _positive(_finite(v))
+    #: the earth rate is 0.004 deg/s: a threshold far below it marks nothing still,
+    #: one of 100 deg/s marks everything
+    max_rate_dps: real(1e-4, 100, "deg/s") = 0.1
+    max_vibration_mg: real(1e-3, 1_000, "mg") = 1.0
+    #: the window's samples are held in memory: 60 s x 10 kHz x 6 float64 = 29 MB at most
+    window_s: real(0.01, 60, "s") = 1.0
 
 
 # --------------------------------------------------------------------------
 # [output.*], [status], [recorder], [logging]
 # --------------------------------------------------------------------------
 class Nmea2000Priorities(_Model):
-    heading: int = 2
-    rate: int = 2
-    attitude: int = 3
-
-    @field_validator("heading", "rate", "attitude")
-    @classmethod
-    def _prio(cls, v: int) -> int:
-        return int(_between(v, 0, 7))
+    heading: integer(0, 7) = 2  # the 3-bit CAN priority field
+    rate: integer(0, 7) = 2
+    attitude: integer(0, 7) = 3
 
 
 class Nmea2000Config(_Model):
     enabled: bool = True
     interface: CanInterface = "socketcan"
     channel: str = "can0"
-    bitrate: int = 250000
-    source_address: int = 128
+    bitrate: int = 250000  # exactly 250000 (checked below, with the reason)
+    source_address: integer(0, 253) = 128  # 254 = cannot claim, 255 = global
     priorities: Nmea2000Priorities = Field(default_factory=Nmea2000Priorities)
     log: Optional[str] = None
+    #: the candump log rotates like the recorder: at most log_max_files files of
+    #: log_max_file_mb (the log grows ~110 MB a day at the default rates)
+    log_max_file_mb: real(0.01, 4_096, "MiB") = 64.0
+    log_max_files: integer(1, 1_000) = 4
 
     @field_validator("bitrate")
     @classmethod
@@ -115,29 +101,24 @@ class Nmea2000Config(_Model):
             raise ValueError(f"must be 250000: NMEA 2000 runs at 250 kbit/s only (got {v})")
         return v
 
-    @field_validator("source_address")
-    @classmethod
-    def _sa(cls, v: int) -> int:
-        return int(_between(v, 0, 253))
-
     @field_validator("log")
     @classmethod
     def _log(cls, v: str | None, info: ValidationInfo) -> str | None:
-        return _resolve_path(v, info)
+        p = _resolve_path(v, info)
+        if p is not None and _check_files(info):
+            try:
+                check_append_target(p)
+            except UnsafeFileError as e:
+                raise ValueError(str(e)) from None
+        return p
 
 
 class Nmea0183Config(_Model):
     enabled: bool = False
     url: Optional[str] = None
-    baudrate: PositiveInt = 4800
-    rate_hz: float = 5.0
+    baudrate: Baudrate = 4800
+    rate_hz: real(1, 20, "Hz") = 5.0  # IEC 61162-1: heading at 1..20 Hz
     talker: str = "HE"
-
-    @field_validator("rate_hz")
-    @classmethod
-    def _rate(cls, v: float) -> float:
-        _finite(v)
-        return _between(v, 1, 20)
 
     @field_validator("talker")
     @classmethod
@@ -191,25 +172,16 @@ class StatusConfig(_Model):
 class RecorderConfig(_Model):
     enabled: bool = False
     directory: str = "/var/lib/gyroservice/recordings"
-    max_file_mb: float = 64.0
-    max_files: int = 16
+    max_file_mb: real(0.01, 4_096, "MiB") = 64.0
+    max_files: integer(1, 10_000) = 16
 
     @field_validator("directory")
     @classmethod
     def _dir(cls, v: str, info: ValidationInfo) -> str:
-        return _resolve_path(v, info)
-
-    @field_validator("max_file_mb")
-    @classmethod
-    def _mb(cls, v: float) -> float:
-        return _positive(_finite(v))
-
-    @field_validator("max_files")
-    @classmethod
-    def _n(cls, v: int) -> int:
-        if v < 1:
-            raise ValueError(f"must be 1 or more (got {v})")
-        return v
+        p = _resolve_path(v, info)
+        if _check_files(info) and os.path.lexists(p) and not os.path.isdir(p):
+            raise ValueError(f"{p}: exists and is not a directory")
+        return p
 
 
 class LoggingConfig(_Model):

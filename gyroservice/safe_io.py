@@ -1,0 +1,165 @@
+"""Opening files named by a user (config, sensor profile, DBC, logs) without surprises.
+
+A path in a config can name anything: ``/dev/zero`` (endless), a FIFO (blocks until a
+writer comes), a directory, a 100 MB file, a symlink a hostile user planted. These
+helpers look at what the path is *after* opening it without blocking (``O_NONBLOCK``,
+``fstat`` on the descriptor, so there is no check-then-open race) and refuse anything
+that is not a regular file, naming the problem: "is a FIFO", "is a character device".
+Reads are capped: a file over its size cap is refused from its size, without reading
+it, and text lines are read at most ``max_len`` bytes at a time.
+
+:class:`UnsafeFileError` is an ``OSError`` (so ``except OSError`` callers still catch
+it) whose ``str()`` is the whole message.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import stat
+from collections.abc import Iterator
+from typing import BinaryIO
+
+__all__ = ["UnsafeFileError", "file_kind", "open_regular", "read_capped", "open_append_regular",
+           "check_append_target", "capped_lines", "MIB"]
+
+MIB = 1024 * 1024
+
+
+class UnsafeFileError(OSError):
+    """A path that is not a regular file, too large, or otherwise refused."""
+
+    def __init__(self, path: str | os.PathLike, problem: str, err: int = errno.EINVAL) -> None:
+        super().__init__(err, problem, os.fspath(path))
+        self.problem = problem
+
+    def __str__(self) -> str:
+        return f"{self.filename}: {self.problem}"
+
+
+def file_kind(mode: int) -> str:
+    """'a regular file', 'a directory', 'a FIFO', 'a character device', ... for ``st_mode``."""
+    for test, name in ((stat.S_ISREG, "a regular file"), (stat.S_ISDIR, "a directory"),
+                       (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"),
+                       (stat.S_ISLNK, "a symbolic link")):
+        if test(mode):
+            return name
+    return "not a regular file"
+
+
+def _os_problem(e: OSError) -> str:
+    if e.errno == errno.ENOENT:
+        return "no such file"
+    if e.errno == errno.EISDIR:
+        return "is a directory, not a file"
+    if e.errno == errno.ELOOP:
+        return "is a symbolic link (refused: it could point anywhere)"
+    if e.errno == errno.ENXIO:
+        return "is a FIFO (named pipe) or a device without a reader, not a regular file"
+    return f"cannot open: {e.strerror or e}"
+
+
+def open_regular(path: str | os.PathLike, max_bytes: int | None = None) -> BinaryIO:
+    """Open ``path`` for binary reading if it is a regular file of at most ``max_bytes``;
+    else raise :class:`UnsafeFileError` naming what it is. Never blocks on a FIFO."""
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as e:
+        raise UnsafeFileError(path, _os_problem(e), e.errno or errno.EINVAL) from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise UnsafeFileError(path, f"is {file_kind(st.st_mode)}, not a regular file")
+        if max_bytes is not None and st.st_size > max_bytes:
+            raise UnsafeFileError(path, f"is {st.st_size} bytes, over the {_size(max_bytes)} limit "
+                                        f"for this kind of file", errno.EFBIG)
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def read_capped(path: str | os.PathLike, max_bytes: int) -> bytes:
+    """The bytes of a regular file of at most ``max_bytes`` (one byte more is never read,
+    so a file that grows while it is read is refused too)."""
+    with open_regular(path, max_bytes) as f:
+        data = f.read(max_bytes + 1)
+    if len(data) > max_bytes:
+        raise UnsafeFileError(path, f"grew past the {_size(max_bytes)} limit while being read", errno.EFBIG)
+    return data
+
+
+def check_append_target(path: str | os.PathLike) -> None:
+    """Refuse a log path that is not (or would not be) a regular file we can create.
+
+    An existing entry must be a regular file and not a symbolic link (a link could be
+    re-pointed at /etc/shadow); a missing one needs its nearest existing ancestor to be
+    a writable directory (the writer creates missing directories)."""
+    p = os.path.abspath(os.fspath(path))
+    try:
+        st = os.lstat(p)
+    except FileNotFoundError:
+        st = None
+    except OSError as e:
+        raise UnsafeFileError(p, _os_problem(e), e.errno or errno.EINVAL) from None
+    if st is not None:
+        if stat.S_ISLNK(st.st_mode):
+            raise UnsafeFileError(p, "is a symbolic link (refused: it could point anywhere); name the file itself")
+        if not stat.S_ISREG(st.st_mode):
+            raise UnsafeFileError(p, f"is {file_kind(st.st_mode)}, not a regular file")
+        if not os.access(p, os.W_OK):
+            raise UnsafeFileError(p, "is not writable", errno.EACCES)
+        return
+    parent = os.path.dirname(p)
+    while not os.path.lexists(parent):
+        parent = os.path.dirname(parent)
+    if not os.path.isdir(parent):
+        raise UnsafeFileError(p, f"cannot be created: {parent} is not a directory", errno.ENOTDIR)
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise UnsafeFileError(p, f"cannot be created: directory {parent} is not writable", errno.EACCES)
+
+
+def open_append_regular(path: str | os.PathLike, *, truncate: bool = False) -> BinaryIO:
+    """Open (creating it, mode 0640) a regular file for appending; refuse symbolic links,
+    devices, FIFOs and directories, checked on the opened descriptor."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
+    try:
+        fd = os.open(path, flags, 0o640)
+    except OSError as e:
+        raise UnsafeFileError(path, _os_problem(e), e.errno or errno.EINVAL) from None
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise UnsafeFileError(path, f"is {file_kind(st.st_mode)}, not a regular file")
+        if truncate:
+            os.ftruncate(fd, 0)
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, "ab")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
+def capped_lines(fh: BinaryIO, max_len: int) -> Iterator[bytes | None]:
+    """The lines of a binary file, each at most ``max_len`` bytes (newline included).
+
+    A longer line is skipped in ``max_len`` pieces (memory stays O(max_len)) and yields
+    None once, so the caller can count it."""
+    while True:
+        line = fh.readline(max_len + 1)
+        if not line:
+            return
+        if len(line) <= max_len:
+            yield line
+            continue
+        while not line.endswith(b"\n"):
+            line = fh.readline(max_len)
+            if not line:
+                break
+        yield None
+
+
+def _size(n: int) -> str:
+    return f"{n / MIB:g} MiB" if n >= MIB else f"{n} bytes"
