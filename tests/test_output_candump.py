@@ -9,6 +9,7 @@ import pytest
 
 from gyroservice.output import candump
 from gyroservice.output import nmea2000 as n2k
+from gyroservice.rotation import SizeBudget
 
 LINE_RE = re.compile(r"^\(\d{10}\.\d{6}\) \S+ (?:[0-9A-F]{8}|[0-9A-F]{3})#(?:[0-9A-F]{2}){0,8}$")
 
@@ -73,7 +74,7 @@ def test_write_data_is_the_same_line_as_write(tmp_path):
 def test_rotation_counts_bytes_of_an_existing_file(tmp_path):
     path = tmp_path / "out.log"
     path.write_text("x" * 90 + "\n")
-    with candump.CandumpWriter(path, "can0", max_bytes=100, backups=1) as w:
+    with candump.CandumpWriter(path, "can0", budget=SizeBudget(100, 2)) as w:
         w.write_data(0x09F11223, b"\x01" * 8, 1.0)  # 91 + 51 bytes > 100: rotates first
     assert (tmp_path / "out.log.1").read_text() == "x" * 90 + "\n"
     assert path.read_text().count("\n") == 1
@@ -111,7 +112,7 @@ def test_rotation(tmp_path):
     path = tmp_path / "rot.log"
     msg = n2k.to_can_message(n2k.encode_vessel_heading(1, 1.0, 1))
     line_len = len(candump.format_line(msg, "can0", 0.0)) + 1
-    with candump.CandumpWriter(path, "can0", max_bytes=3 * line_len, backups=2) as w:
+    with candump.CandumpWriter(path, "can0", budget=SizeBudget(3 * line_len, 3)) as w:
         for i in range(8):
             w.write(msg, float(i))
     assert len(path.read_text().splitlines()) == 2

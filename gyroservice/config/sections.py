@@ -9,6 +9,7 @@ from typing import Any, Literal, Optional
 
 from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
+from ..rotation import SizeBudget
 from ..safe_io import UnsafeFileError, check_append_target
 from ._base import POLAR_LIMIT_DEG, Baudrate, _check_files, _Model, _num, _resolve_path, _resolve_url, integer, real
 from .inputs import CanInterface, InputConfig
@@ -100,6 +101,11 @@ class Nmea2000Config(_Model):
         if v != 250000:
             raise ValueError(f"must be 250000: NMEA 2000 runs at 250 kbit/s only (got {v})")
         return v
+
+    @property
+    def log_budget(self) -> SizeBudget:
+        """The candump log's rotation budget (for the publisher's CandumpWriter)."""
+        return SizeBudget.from_mb(self.log_max_file_mb, self.log_max_files)
 
     @field_validator("log")
     @classmethod

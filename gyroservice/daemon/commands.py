@@ -59,7 +59,8 @@ REPLAY_CHUNK = 1 << 20  # bytes parsed per driver call (the vectorised batch pat
 REPLAY_STEP_S = 0.05  # data time per pipeline step while publishing: the live poll period
 
 
-def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, chunk: int = REPLAY_CHUNK):
+def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, chunk: int = REPLAY_CHUNK,
+           skipped: dict | None = None):
     """Run the daemon pipeline over a recorded raw log as fast as it goes.
 
     Stream drivers read the raw bytes; CAN drivers read candump -L lines. NMEA 2000 is
@@ -74,7 +75,13 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
     steps of ``REPLAY_STEP_S`` of data would give, each followed by a poll at the data
     time (:meth:`Pipeline.process_stepped` replays the state after every step from the
     pipeline's record of its window ends); polls that cannot send are skipped.
+
+    The log must be a regular file (:class:`~gyroservice.safe_io.UnsafeFileError`, an
+    OSError, names what it is otherwise). candump lines are read at most
+    ``candump.MAX_LINE_BYTES`` at a time: memory stays bounded whatever the file holds.
+    Skipped lines are counted in ``skipped`` (if given): ``too_long``, ``malformed``.
     """
+    from ..safe_io import capped_lines, open_regular
     from .pipeline import Pipeline
 
     pipe = Pipeline(cfg)
@@ -84,12 +91,12 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
         from ..output import Nmea2000Publisher
 
         if out:  # no bus: the frames go to the file only, named as on the configured channel
-            iface, chan, logp = None, n.channel, out
+            iface, chan, logp, budget = None, n.channel, out, None
         else:
-            iface, chan, logp = n.interface, n.channel, n.log
+            iface, chan, logp, budget = n.interface, n.channel, n.log, n.log_budget
         t_ref = [0.0]
         pub = Nmea2000Publisher(chan, iface, n.bitrate, source_address=n.source_address,
-                                priorities=n.priorities.model_dump(), log=logp,
+                                priorities=n.priorities.model_dump(), log=logp, log_budget=budget,
                                 wall_clock=lambda: t_ref[0])
 
     dt = 1.0 / pipe.rate_hz
@@ -108,22 +115,29 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
         if pub is not None and pipe.last_t_s is not None:
             on_step(pipe.last_t_s, pipe.view(), pipe.published.rate_rad_s)
 
+    counts = skipped if skipped is not None else {}
+    counts.setdefault("too_long", 0)
+    counts.setdefault("malformed", 0)
     try:
         if pipe.driver.kind == "can":
-            from ..output.candump import parse_line
+            from ..output.candump import MAX_LINE_BYTES, parse_line
 
             # batches of REPLAY_STEP_S of log time while publishing (the publisher clock
             # must advance at the live poll rate), larger ones otherwise
             batch, t_first = [], None
             max_batch = 4096
-            with open(log_path, "r", encoding="ascii", errors="replace") as f:
-                for line in f:
-                    line = line.strip()
+            with open_regular(log_path) as f:
+                for raw in capped_lines(f, MAX_LINE_BYTES):
+                    if raw is None:
+                        counts["too_long"] += 1
+                        continue
+                    line = raw.decode("ascii", "replace").strip()
                     if not line:
                         continue
                     try:
                         msg = parse_line(line)
                     except ValueError:
+                        counts["malformed"] += 1
                         continue
                     if batch and (len(batch) >= max_batch or
                                   (pub is not None and msg.timestamp - t_first >= REPLAY_STEP_S - 1e-6)):  # candump: us
@@ -138,7 +152,7 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
                 after_chunk()
         else:
             step = max(1, int(round(pipe.rate_hz * REPLAY_STEP_S)))
-            with open(log_path, "rb") as f:
+            with open_regular(log_path) as f:
                 while True:
                     data = f.read(chunk)
                     if not data:
@@ -159,14 +173,16 @@ def cmd_replay(args) -> int:
     if cfg is None:
         print(err, file=sys.stderr)
         return EXIT_USAGE
-    if not os.path.isfile(args.log):
-        print(f"gyroservice replay: error: no such file: {args.log}", file=sys.stderr)
+    problem = _replay_log_problem(cfg, args.log)
+    if problem:
+        print(f"gyroservice replay: error: {problem}", file=sys.stderr)
         return EXIT_USAGE
     from .logging_setup import setup_logging
 
     setup_logging(args.log_level or "WARNING", "text")
+    skipped: dict = {}
     try:
-        pipe, pub = replay(cfg, args.log, out=args.out, publish=not args.no_publish)
+        pipe, pub = replay(cfg, args.log, out=args.out, publish=not args.no_publish, skipped=skipped)
     except OSError as exc:
         print(f"gyroservice replay: error: {exc}", file=sys.stderr)
         return EXIT_FAIL
@@ -178,11 +194,33 @@ def cmd_replay(args) -> int:
         "last_motion_reason": pipe.last_motion_reason,
         "driver": pipe.driver.stats.as_dict(),
         "rejects": pipe.rejects(),
+        "log_lines_skipped": skipped if pipe.driver.kind == "can" else None,
         "solution": pipe.solution.to_json_dict() if pipe.solution is not None else None,
         "nmea2000_frames_sent": None if pub is None else pub.frames_sent,
     }
     print(json.dumps(result, indent=2))
     return EXIT_OK if pipe.solution is not None else EXIT_FAIL
+
+
+def _replay_log_problem(cfg, log_path: str) -> str | None:
+    """What is wrong with ``log_path`` as a replay input, or None: not a regular file
+    (directory, FIFO, device, missing), or binary data given to a CAN driver, which
+    reads candump -L text."""
+    from ..safe_io import UnsafeFileError, open_regular
+
+    try:
+        with open_regular(log_path) as f:
+            head = f.read(4096)
+    except UnsafeFileError as exc:
+        return str(exc)
+    except OSError as exc:
+        return f"{log_path}: cannot read: {exc.strerror or exc}"
+    from ..drivers import load_driver
+
+    if b"\0" in head and getattr(load_driver(cfg.input.driver), "kind", None) == "can":
+        return (f"{log_path}: is binary data, not a candump -L text log (driver {cfg.input.driver!r} "
+                f"replays candump lines; a raw .bin capture is for a serial driver)")
+    return None
 
 
 # ---------------------------------------------------------------- status

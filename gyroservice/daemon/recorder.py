@@ -36,6 +36,8 @@ from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any, Callable, Literal
 
+from ..rotation import SizeBudget
+
 __all__ = ["RawRecorder", "RecorderStats", "format_candump_line", "recorder_from_config"]
 
 log = logging.getLogger(__name__)
@@ -112,15 +114,12 @@ class RawRecorder:
     ) -> None:
         if kind not in ("stream", "can"):
             raise ValueError(f"kind must be 'stream' or 'can' (got {kind!r})")
-        if max_files < 1:
-            raise ValueError("max_files must be at least 1")
-        self.max_file_bytes = max(1, int(max_file_mb * 1024 * 1024))
-        if max_file_mb <= 0:
-            raise ValueError("max_file_mb must be > 0")
+        self.budget = SizeBudget.from_mb(max_file_mb, max_files)
+        self.max_file_bytes = self.budget.max_file_bytes
         if not re.fullmatch(r"[A-Za-z0-9_.-]+", prefix):
             raise ValueError(f"bad prefix {prefix!r}")
         self.directory = Path(directory)
-        self.max_files = int(max_files)
+        self.max_files = self.budget.max_files
         self.kind = kind
         self.prefix = prefix
         self.channel = channel
@@ -151,7 +150,7 @@ class RawRecorder:
 
     @property
     def budget_bytes(self) -> int:
-        return self.max_file_bytes * self.max_files
+        return self.budget.budget_bytes
 
     def write(self, data: bytes | bytearray | memoryview) -> None:
         """Record raw bytes (stream input). Never raises (errors are counted and logged)."""
@@ -198,7 +197,7 @@ class RawRecorder:
         with self._lock:
             if self._closed:
                 return
-            if self._file is not None and self._size > 0 and self._size + len(rec) > self.max_file_bytes:
+            if self._file is not None and self.budget.full(self._size, len(rec)):
                 self._rotate()
             if not self._ensure_file():
                 self._drop(len(rec))
@@ -354,12 +353,11 @@ class RawRecorder:
 
     def _prune(self, keep_current: bool, extra: int = 0) -> None:
         files = self.files()
-        limit = max(0, self.max_files - extra)
+        open_files = extra  # ``extra`` more files' worth of room for a retry after ENOSPC
         if keep_current and self._path is not None:
             files = [f for f in files if f != self._path]
-            limit = max(0, limit - 1)
-        excess = len(files) - limit
-        for old in files[: max(0, excess)]:
+            open_files += 1
+        for old in self.budget.excess(files, open_files):
             try:
                 old.unlink()
                 self.stats.files_deleted += 1

@@ -133,7 +133,7 @@ class GyroService:
             product = ProductInfo(model_version=f"{self.cfg.sensor_profile.name} ({self.cfg.input.driver})")
             self._publisher = Nmea2000Publisher(
                 n.channel, n.interface, n.bitrate, source_address=n.source_address,
-                priorities=n.priorities.model_dump(), log=n.log, product=product)
+                priorities=n.priorities.model_dump(), log=n.log, log_budget=n.log_budget, product=product)
         if self._writer0183 is None and out.nmea0183.enabled:
             from ..output import Nmea0183Writer
 

@@ -18,9 +18,16 @@ from __future__ import annotations
 import os
 import re
 from collections.abc import Iterable, Iterator
-from typing import TextIO
+from typing import BinaryIO
 
 import can
+
+from ..rotation import SizeBudget
+from ..safe_io import capped_lines, open_append_regular, open_regular
+
+#: Longest candump -L line read back: a CAN FD frame with a 15-character interface name
+#: is under 170 characters; anything much longer is not a candump line.
+MAX_LINE_BYTES = 4096
 
 CAN_EFF_MASK = 0x1FFFFFFF
 CAN_SFF_MASK = 0x7FF
@@ -110,24 +117,30 @@ def format_data_line(arbitration_id: int, data: bytes, channel: str, timestamp_s
 
 
 class CandumpWriter:
-    """Appends candump -L lines to a file, optionally rotating at ``max_bytes``
-    (the current file is renamed to ``path.1``, older ones shift up to ``backups``).
+    """Appends candump -L lines to a regular file, optionally rotating within ``budget``
+    (:class:`~gyroservice.rotation.SizeBudget`, the recorder's rule): before a line would
+    take the file past ``budget.max_file_bytes`` it is renamed to ``path.1``, older ones
+    shift up, and ``path.<max_files - 1>`` is the oldest kept, so the set never exceeds
+    ``budget.budget_bytes``. Without a budget the file grows (``replay --out``).
+
+    ``path`` must be (or become) a regular file: a symbolic link, device, FIFO or
+    directory is refused with :class:`~gyroservice.safe_io.UnsafeFileError` (an OSError),
+    checked on the opened descriptor.
 
     With ``autoflush`` (default) every line is flushed as it is written; without it the
     owner calls :meth:`flush` (the publisher does after each poll that sent frames)."""
 
-    def __init__(self, path: str | os.PathLike, channel: str, *, max_bytes: int | None = None,
-                 backups: int = 3, autoflush: bool = True) -> None:
+    def __init__(self, path: str | os.PathLike, channel: str, *, budget: SizeBudget | None = None,
+                 autoflush: bool = True) -> None:
         self.path = os.fspath(path)
         self.channel = channel
-        self.max_bytes = max_bytes
-        self.backups = backups
+        self.budget = budget
         self.autoflush = autoflush
         parent = os.path.dirname(self.path)
         if parent:
             os.makedirs(parent, exist_ok=True)
-        self._fh: TextIO = open(self.path, "a", encoding="ascii", newline="\n")  # noqa: SIM115
-        self._size = os.fstat(self._fh.fileno()).st_size  # TextIOWrapper.tell() is slow
+        self._fh: BinaryIO = open_append_regular(self.path)
+        self._size = os.fstat(self._fh.fileno()).st_size
         self.lines_written = 0
 
     def write(self, msg: can.Message, timestamp_s: float | None = None) -> str:
@@ -139,10 +152,11 @@ class CandumpWriter:
         return self._put(format_data_line(arbitration_id, data, self.channel, timestamp_s) + "\n")
 
     def _put(self, line: str) -> str:
-        if self.max_bytes is not None and self._size + len(line) > self.max_bytes and self._size > 0:
+        raw = line.encode("ascii", "replace")
+        if self.budget is not None and self.budget.full(self._size, len(raw)):
             self._rotate()
-        self._fh.write(line)
-        self._size += len(line)
+        self._fh.write(raw)
+        self._size += len(raw)
         if self.autoflush:
             self._fh.flush()
         self.lines_written += 1
@@ -153,13 +167,14 @@ class CandumpWriter:
 
     def _rotate(self) -> None:
         self._fh.close()
-        for i in range(self.backups - 1, 0, -1):
+        keep = self.budget.max_files - 1  # closed files kept beside the one being written
+        for i in range(keep - 1, 0, -1):
             src = f"{self.path}.{i}"
-            if os.path.exists(src):
+            if os.path.lexists(src):
                 os.replace(src, f"{self.path}.{i + 1}")
-        if self.backups > 0:
+        if keep > 0:
             os.replace(self.path, f"{self.path}.1")
-        self._fh = open(self.path, "w", encoding="ascii", newline="\n")  # noqa: SIM115
+        self._fh = open_append_regular(self.path, truncate=True)
         self._size = 0
 
     def close(self) -> None:
@@ -181,17 +196,23 @@ class CandumpReader:
     def __init__(self, source: str | os.PathLike | Iterable[str]) -> None:
         self._source = source
         self.malformed = 0
+        self.too_long = 0  # lines over MAX_LINE_BYTES, skipped unread
         self.lines = 0
 
-    def _lines(self) -> Iterator[str]:
+    def _lines(self) -> Iterator[str | None]:
         if isinstance(self._source, (str, os.PathLike)):
-            with open(self._source, encoding="ascii", errors="replace") as fh:
-                yield from fh
+            with open_regular(self._source) as fh:
+                for raw in capped_lines(fh, MAX_LINE_BYTES):
+                    yield None if raw is None else raw.decode("ascii", "replace")
         else:
             yield from self._source
 
     def __iter__(self) -> Iterator[can.Message]:
         for line in self._lines():
+            if line is None:
+                self.lines += 1
+                self.too_long += 1
+                continue
             if not line.strip():
                 continue
             self.lines += 1

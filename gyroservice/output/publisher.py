@@ -30,6 +30,7 @@ import serial
 from . import nmea0183
 from . import nmea2000 as n2k
 from .address import AddressClaimer, ClaimState
+from ..rotation import SizeBudget
 from .candump import CandumpWriter
 from .n2k_management import ProductInfo, RequestResponder
 from .nmea2000 import AlignmentState, CanFrame, IsoName
@@ -201,7 +202,7 @@ class Nmea2000Publisher:
         name: IsoName | None = None,
         priorities: Mapping[int | str, int] | None = None,
         log: str | os.PathLike | None = None,
-        log_max_bytes: int | None = None,
+        log_budget: SizeBudget | None = None,
         status_pgn: int = n2k.PGN_GYRO_STATUS,
         stale_after_s: float = STALE_AFTER_S,
         send_timeout_s: float = SEND_TIMEOUT_S,
@@ -250,7 +251,7 @@ class Nmea2000Publisher:
         self.recv_errors = _ErrorBurst(f"CAN receive on {channel}")
         self.log_errors = _ErrorBurst("candump log write")
         self.frames_sent = 0
-        self._log = (CandumpWriter(log, channel, max_bytes=log_max_bytes, autoflush=False)
+        self._log = (CandumpWriter(log, channel, budget=log_budget, autoflush=False)
                      if log is not None else None)
         self._bus: can.BusABC | None = None
         self._open_bus()
