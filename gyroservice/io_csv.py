@@ -2,7 +2,8 @@
 rad/s, specific force in m/s^2, body axes FRD.
 
 The reader is strict (an offline alignment must not silently use bad rows): it
-streams the file in chunks and raises :class:`CsvFormatError` naming the line and
+streams the file in chunks, lines of at most MAX_LINE_BYTES (memory stays bounded
+whatever the file holds; a directory, FIFO or device is refused), and raises :class:`CsvFormatError` naming the line and
 the problem. The live csv *driver* is the lenient one that counts and skips.
 """
 
@@ -14,10 +15,15 @@ from typing import Iterator
 
 import numpy as np
 
+from .safe_io import UnsafeFileError, capped_lines, open_regular
 from .samples import ImuBlock
 
 COLUMNS = ("t", "gx", "gy", "gz", "ax", "ay", "az")
 HEADER = ",".join(COLUMNS)
+
+
+#: Longest CSV line read: 7 numbers at full float precision are under 200 bytes.
+MAX_LINE_BYTES = 4096
 
 
 class CsvFormatError(ValueError):
@@ -28,11 +34,15 @@ def read_csv_blocks(path: str | Path, chunk_rows: int = 8_000) -> Iterator[ImuBl
     """Yield ImuBlocks of up to ``chunk_rows`` rows; memory stays O(chunk_rows)."""
     path = Path(path)
     try:
-        fh = open(path, "r", newline="")
-    except OSError as exc:
-        raise CsvFormatError(f"{path}: cannot open: {exc.strerror}") from None
+        fh = open_regular(path)
+    except UnsafeFileError as exc:
+        raise CsvFormatError(str(exc)) from None
     with fh:
-        header = fh.readline().strip()
+        rows = capped_lines(fh, MAX_LINE_BYTES)
+        first = next(rows, b"")
+        if first is None:
+            raise CsvFormatError(f"{path}: line 1: longer than {MAX_LINE_BYTES} bytes: not a {HEADER} header")
+        header = first.decode("utf-8", "replace").strip()
         names = [h.strip() for h in header.split(",")]
         missing = [c for c in COLUMNS if c not in names]
         if missing:
@@ -41,9 +51,13 @@ def read_csv_blocks(path: str | Path, chunk_rows: int = 8_000) -> Iterator[ImuBl
         line_no = 1
         t_prev = -np.inf
         while True:
-            lines = list(itertools.islice(fh, chunk_rows))
-            if not lines:
+            raw = list(itertools.islice(rows, chunk_rows))
+            if not raw:
                 return
+            if None in raw:
+                k = raw.index(None)
+                raise CsvFormatError(f"{path}: line {line_no + 1 + k}: longer than {MAX_LINE_BYTES} bytes")
+            lines = [r.decode("utf-8", "replace") for r in raw]
             try:
                 data = np.loadtxt(lines, delimiter=",", ndmin=2, usecols=idx)
             except ValueError as exc:

@@ -110,7 +110,7 @@ def _num(v: Any) -> str:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
         return _short(v)
     if isinstance(v, int):
-        return str(v) if abs(v) < 10**15 else f"{v:.6g}"
+        return str(v) if abs(v) < 10**24 else f"{v:.6g}"  # any TOML integer in full
     return f"{v:.10g}"
 
 
@@ -221,7 +221,9 @@ def _problems(err: ValidationError, root: type[BaseModel], prefix: tuple = ()) -
         else:
             if msg.startswith("Input should be"):
                 msg = "must be" + msg[len("Input should be"):]
-            if typ in ("model_type", "dict_type"):
+            if typ == "string_too_long":
+                msg = f"must be at most {e['ctx']['max_length']} characters (got {len(inp)} characters)"
+            elif typ in ("model_type", "dict_type"):
                 msg = f"must be a table (got {type(inp).__name__} {_short(inp)})"
             elif not isinstance(inp, (dict, list)):
                 msg = f"{msg} (got {_short(inp)})"
