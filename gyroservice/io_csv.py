@@ -36,7 +36,7 @@ def read_csv_blocks(path: str | Path, chunk_rows: int = 8_000) -> Iterator[ImuBl
     try:
         fh = open_regular(path)
     except UnsafeFileError as exc:
-        raise CsvFormatError(str(exc)) from None
+        raise CsvFormatError(f"{path}: cannot open: {exc.problem}") from None
     with fh:
         rows = capped_lines(fh, MAX_LINE_BYTES)
         first = next(rows, b"")
