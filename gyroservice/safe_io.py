@@ -60,11 +60,12 @@ def _os_problem(e: OSError) -> str:
     return f"cannot open: {e.strerror or e}"
 
 
-def open_regular(path: str | os.PathLike, max_bytes: int | None = None) -> BinaryIO:
-    """Open ``path`` for binary reading if it is a regular file of at most ``max_bytes``;
-    else raise :class:`UnsafeFileError` naming what it is. Never blocks on a FIFO."""
+def _open_regular_fd(path: str | os.PathLike, flags: int, max_bytes: int | None = None) -> int:
+    """``os.open`` with ``O_NONBLOCK`` (a FIFO must not block us), then refuse on the
+    descriptor's ``fstat`` anything but a regular file of at most ``max_bytes``;
+    returns the descriptor in blocking mode."""
     try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+        fd = os.open(path, flags | os.O_NONBLOCK | os.O_CLOEXEC, 0o640)
     except OSError as e:
         raise UnsafeFileError(path, _os_problem(e), e.errno or errno.EINVAL) from None
     try:
@@ -75,10 +76,16 @@ def open_regular(path: str | os.PathLike, max_bytes: int | None = None) -> Binar
             raise UnsafeFileError(path, f"is {st.st_size} bytes, over the {_size(max_bytes)} limit "
                                         f"for this kind of file", errno.EFBIG)
         os.set_blocking(fd, True)
-        return os.fdopen(fd, "rb")
+        return fd
     except BaseException:
         os.close(fd)
         raise
+
+
+def open_regular(path: str | os.PathLike, max_bytes: int | None = None) -> BinaryIO:
+    """Open ``path`` for binary reading if it is a regular file of at most ``max_bytes``;
+    else raise :class:`UnsafeFileError` naming what it is. Never blocks on a FIFO."""
+    return os.fdopen(_open_regular_fd(path, os.O_RDONLY, max_bytes), "rb")
 
 
 def read_capped(path: str | os.PathLike, max_bytes: int) -> bytes:
@@ -124,22 +131,10 @@ def check_append_target(path: str | os.PathLike) -> None:
 def open_append_regular(path: str | os.PathLike, *, truncate: bool = False) -> BinaryIO:
     """Open (creating it, mode 0640) a regular file for appending; refuse symbolic links,
     devices, FIFOs and directories, checked on the opened descriptor."""
-    flags = os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW | os.O_NONBLOCK | os.O_CLOEXEC
-    try:
-        fd = os.open(path, flags, 0o640)
-    except OSError as e:
-        raise UnsafeFileError(path, _os_problem(e), e.errno or errno.EINVAL) from None
-    try:
-        st = os.fstat(fd)
-        if not stat.S_ISREG(st.st_mode):
-            raise UnsafeFileError(path, f"is {file_kind(st.st_mode)}, not a regular file")
-        if truncate:
-            os.ftruncate(fd, 0)
-        os.set_blocking(fd, True)
-        return os.fdopen(fd, "ab")
-    except BaseException:
-        os.close(fd)
-        raise
+    fd = _open_regular_fd(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW)
+    if truncate:
+        os.ftruncate(fd, 0)
+    return os.fdopen(fd, "ab")
 
 
 def capped_lines(fh: BinaryIO, max_len: int) -> Iterator[bytes | None]:

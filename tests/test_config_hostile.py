@@ -38,6 +38,13 @@ def value(dotted: str, v):
     return make
 
 
+def V(case_id: str, dotted: str, v) -> tuple:
+    """A table row: BASE with ``dotted = v``; the key named is ``dotted`` (or, for a
+    one-key table value, that key inside it)."""
+    key = f"{dotted}.{next(iter(v))}" if isinstance(v, dict) and len(v) == 1 else dotted
+    return case_id, key, value(dotted, v)
+
+
 def path_value(dotted: str, make_path):
     """BASE with ``dotted`` set to a path made by ``make_path(tmp)`` (a device, FIFO, ...)."""
     def make(tmp: Path) -> Path:
@@ -137,55 +144,55 @@ CFG = "<config>"  # key placeholder: the config file's own path
 
 CASES = [
     # absurd, non-finite, zero, negative numbers
-    ("lat-1e300", "site.latitude_deg", value("site.latitude_deg", 1e300)),
-    ("lat-nan", "site.latitude_deg", value("site.latitude_deg", NAN)),
-    ("lat-inf", "site.latitude_deg", value("site.latitude_deg", INF)),
-    ("lat-pole", "site.latitude_deg", value("site.latitude_deg", 90.0)),
-    ("lon-minus-inf", "site.longitude_deg", value("site.longitude_deg", -INF)),
-    ("height-1e9", "site.height_m", value("site.height_m", 1e9)),
-    ("baud-int64", "input.baudrate", value("input.baudrate", BIG_INT)),
-    ("baud-zero", "input.baudrate", value("input.baudrate", 0)),
-    ("baud-float", "input.baudrate", value("input.baudrate", 9600.5)),
-    ("rate-1e300", "input.rate_hz", value("input.rate_hz", 1e300)),
-    ("rate-zero", "input.rate_hz", value("input.rate_hz", 0)),
-    ("rate-negative", "input.rate_hz", value("input.rate_hz", -100.0)),
-    ("rate-nan", "input.rate_hz", value("input.rate_hz", NAN)),
-    ("reconnect-zero", "input.reconnect_initial_s", value("input.reconnect_initial_s", 0)),
-    ("reconnect-max-1e12", "input.reconnect_max_s", value("input.reconnect_max_s", 1e12)),
-    ("can-bitrate-int64", "input.can.bitrate", value("input.can", {"bitrate": BIG_INT})),
-    ("kvh-temp-1e9", "input.kvh1750.temperature_c", value("input.kvh1750", {"temperature_c": 10**9})),
-    ("fog-lsb-1e300", "input.fog100.gyro_lsb_rad_s", value("input.fog100", {"gyro_lsb_rad_s": 1e300})),
-    ("fog-mask-negative", "input.fog100.status_ok_mask", value("input.fog100", {"status_ok_mask": -1})),
-    ("fog-maxgyro-inf", "input.fog100.max_gyro_rad_s", value("input.fog100", {"max_gyro_rad_s": INF})),
-    ("duration-1e300", "alignment.duration_s", value("alignment.duration_s", 1e300)),
-    ("duration-negative", "alignment.duration_s", value("alignment.duration_s", -1.0)),
-    ("tf-zero", "alignment.tf_s", value("alignment.tf_s", 0.0)),
-    ("realign-1e300", "alignment.realign_interval_s", value("alignment.realign_interval_s", 1e300)),
-    ("window-1e12", "stationarity.window_s", value("stationarity.window_s", 1e12)),
-    ("maxrate-inf", "stationarity.max_rate_dps", value("stationarity.max_rate_dps", INF)),
-    ("vibration-zero", "stationarity.max_vibration_mg", value("stationarity.max_vibration_mg", 0)),
-    ("sa-int64", "output.nmea2000.source_address", value("output.nmea2000.source_address", BIG_INT)),
-    ("prio-negative", "output.nmea2000.priorities.heading", value("output.nmea2000.priorities", {"heading": -1})),
-    ("n2k-bitrate-zero", "output.nmea2000.bitrate", value("output.nmea2000.bitrate", 0)),
-    ("n2k-log-mb-1e300", "output.nmea2000.log_max_file_mb", value("output.nmea2000.log_max_file_mb", 1e300)),
-    ("n2k-log-files-zero", "output.nmea2000.log_max_files", value("output.nmea2000.log_max_files", 0)),
-    ("0183-baud-int64", "output.nmea0183.baudrate", value("output.nmea0183.baudrate", BIG_INT)),
-    ("0183-rate-1e300", "output.nmea0183.rate_hz", value("output.nmea0183.rate_hz", 1e300)),
-    ("rec-mb-nan", "recorder.max_file_mb", value("recorder.max_file_mb", NAN)),
-    ("rec-files-1e18", "recorder.max_files", value("recorder.max_files", 10**18)),
+    V("lat-1e300", "site.latitude_deg", 1e300),
+    V("lat-nan", "site.latitude_deg", NAN),
+    V("lat-inf", "site.latitude_deg", INF),
+    V("lat-pole", "site.latitude_deg", 90.0),
+    V("lon-minus-inf", "site.longitude_deg", -INF),
+    V("height-1e9", "site.height_m", 1e9),
+    V("baud-int64", "input.baudrate", BIG_INT),
+    V("baud-zero", "input.baudrate", 0),
+    V("baud-float", "input.baudrate", 9600.5),
+    V("rate-1e300", "input.rate_hz", 1e300),
+    V("rate-zero", "input.rate_hz", 0),
+    V("rate-negative", "input.rate_hz", -100.0),
+    V("rate-nan", "input.rate_hz", NAN),
+    V("reconnect-zero", "input.reconnect_initial_s", 0),
+    V("reconnect-max-1e12", "input.reconnect_max_s", 1e12),
+    V("can-bitrate-int64", "input.can", {"bitrate": BIG_INT}),
+    V("kvh-temp-1e9", "input.kvh1750", {"temperature_c": 10**9}),
+    V("fog-lsb-1e300", "input.fog100", {"gyro_lsb_rad_s": 1e300}),
+    V("fog-mask-negative", "input.fog100", {"status_ok_mask": -1}),
+    V("fog-maxgyro-inf", "input.fog100", {"max_gyro_rad_s": INF}),
+    V("duration-1e300", "alignment.duration_s", 1e300),
+    V("duration-negative", "alignment.duration_s", -1.0),
+    V("tf-zero", "alignment.tf_s", 0.0),
+    V("realign-1e300", "alignment.realign_interval_s", 1e300),
+    V("window-1e12", "stationarity.window_s", 1e12),
+    V("maxrate-inf", "stationarity.max_rate_dps", INF),
+    V("vibration-zero", "stationarity.max_vibration_mg", 0),
+    V("sa-int64", "output.nmea2000.source_address", BIG_INT),
+    V("prio-negative", "output.nmea2000.priorities", {"heading": -1}),
+    V("n2k-bitrate-zero", "output.nmea2000.bitrate", 0),
+    V("n2k-log-mb-1e300", "output.nmea2000.log_max_file_mb", 1e300),
+    V("n2k-log-files-zero", "output.nmea2000.log_max_files", 0),
+    V("0183-baud-int64", "output.nmea0183.baudrate", BIG_INT),
+    V("0183-rate-1e300", "output.nmea0183.rate_hz", 1e300),
+    V("rec-mb-nan", "recorder.max_file_mb", NAN),
+    V("rec-files-1e18", "recorder.max_files", 10**18),
     # wrong types, huge strings, unknown keys
-    ("lat-string", "site.latitude_deg", value("site.latitude_deg", "45")),
-    ("lat-bool", "site.latitude_deg", value("site.latitude_deg", True)),
-    ("driver-int", "input.driver", value("input.driver", 123)),
-    ("level-list", "logging.level", value("logging.level", ["INFO"])),
-    ("site-scalar", "site", value("site", 5)),
-    ("url-1MB", "input.url", value("input.url", MEGA_STRING)),
-    ("channel-1MB", "output.nmea2000.channel", value("output.nmea2000.channel", MEGA_STRING)),
-    ("sensor-1MB", "input.sensor", value("input.sensor", MEGA_STRING)),
-    ("unknown-key", "site.latitude", value("site.latitude", 45.0)),
+    V("lat-string", "site.latitude_deg", "45"),
+    V("lat-bool", "site.latitude_deg", True),
+    V("driver-int", "input.driver", 123),
+    V("level-list", "logging.level", ["INFO"]),
+    V("site-scalar", "site", 5),
+    V("url-1MB", "input.url", MEGA_STRING),
+    V("channel-1MB", "output.nmea2000.channel", MEGA_STRING),
+    V("sensor-1MB", "input.sensor", MEGA_STRING),
+    V("unknown-key", "site.latitude", 45.0),
     ("unknown-table", "evil", value("evil", {"x": 1})),
     # paths that are not what they must be
-    ("log-chardev", "output.nmea2000.log", value("output.nmea2000.log", "/dev/null")),
+    V("log-chardev", "output.nmea2000.log", "/dev/null"),
     ("log-fifo", "output.nmea2000.log", path_value("output.nmea2000.log", fifo)),
     ("log-directory", "output.nmea2000.log", path_value("output.nmea2000.log", a_dir)),
     ("log-symlink-dev", "output.nmea2000.log", path_value("output.nmea2000.log", symlink_to("/dev/zero"))),
@@ -202,7 +209,7 @@ CASES = [
     ("dbc-empty", "input.can-imu.dbc", dbc(regular("imu.dbc", b""))),
     ("dbc-no-imu-signals", "input.can-imu.dbc", dbc(regular("imu.dbc", NO_IMU_DBC.encode()))),
     ("dbc-20MB", "input.can-imu.dbc", dbc(sparse("imu.dbc", 20 * MIB))),
-    ("sensor-dev-zero", "input.sensor", value("input.sensor", "/dev/zero")),
+    V("sensor-dev-zero", "input.sensor", "/dev/zero"),
     ("sensor-directory", "input.sensor", path_value("input.sensor", lambda tmp: str(a_dir(tmp)) + "/")),
     ("profile-rate-1e300", "input.sensor", profile_with("rate_hz", "1e300")),
     ("profile-arw-nan", "input.sensor", profile_with("gyro_arw_dpsh", "nan")),
@@ -256,21 +263,16 @@ def _cli(*argv: str) -> subprocess.CompletedProcess:
                           timeout=120, stdin=subprocess.DEVNULL)
 
 
-@pytest.mark.parametrize("case_id", RUN_SAMPLE)
-def test_run_refuses_with_the_key_named(tmp_path, case_id):
-    _, key, make = CASES[IDS.index(case_id)]
-    cfg_path = make(tmp_path)
-    r = _cli("run", "--config", str(cfg_path))
-    assert r.returncode != 0
-    assert "Traceback" not in r.stdout + r.stderr
-    assert _named(key, cfg_path, r.stderr), r.stderr[:2000]
+SAMPLES = [("run", c) for c in RUN_SAMPLE] + [("check-config", c) for c in CHECK_SAMPLE]
 
 
-@pytest.mark.parametrize("case_id", CHECK_SAMPLE)
-def test_check_config_cli_refuses(tmp_path, case_id):
+@pytest.mark.parametrize("command,case_id", SAMPLES, ids=[f"{a}-{b}" for a, b in SAMPLES])
+def test_cli_refuses_with_the_key_named(tmp_path, command, case_id):
+    """As users run them: a fresh process, no traceback, the key named. check-config
+    exits with its refusal code; run exits non-zero (its code is the supervision's)."""
     _, key, make = CASES[IDS.index(case_id)]
     cfg_path = make(tmp_path)
-    r = _cli("check-config", str(cfg_path))
-    assert r.returncode == commands.EXIT_USAGE
+    r = _cli(*(["run", "--config"] if command == "run" else ["check-config"]), str(cfg_path))
+    assert r.returncode != 0 if command == "run" else r.returncode == commands.EXIT_USAGE
     assert "Traceback" not in r.stdout + r.stderr
     assert _named(key, cfg_path, r.stderr), r.stderr[:2000]
