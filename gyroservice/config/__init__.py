@@ -144,7 +144,8 @@ def check_config(path: str | os.PathLike) -> str:
         lines.append(
             f"nmea2000:     {n2k.interface}:{n2k.channel} @ {n2k.bitrate} bit/s, source address {n2k.source_address}, "
             f"priorities heading {pr.heading} rate {pr.rate} attitude {pr.attitude}"
-            + (f", log {n2k.log}" if n2k.log else "")
+            + (f", log {n2k.log} (rotated, at most {n2k.log_max_files} x {n2k.log_max_file_mb:g} MiB)"
+               if n2k.log else "")
         )
     else:
         lines.append("nmea2000:     disabled")

@@ -47,8 +47,7 @@ class SiteConfig(_Model):
 # --------------------------------------------------------------------------
 class AlignmentConfig(_Model):
     method: Literal["coarse", "coarse-direct", "differential", "fine", "two-position"] = "differential"
-    #: one day is far beyond any gyrocompass's settling time (minutes); the aligners
-    #: keep sums, not samples, but a bounded run keeps their float sums exact
+    #: one day is far beyond any gyrocompass's settling time (minutes)
     duration_s: real(1, 86_400, "s") = 120.0
     tf_s: real(1e-4, 3_600, "s") = 0.05
     coarse: Literal["triad", "direct"] = "triad"
