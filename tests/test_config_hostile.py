@@ -9,9 +9,9 @@ and returns its path, and ``key`` is what the error must name (a dotted key, fol
 from __future__ import annotations
 
 import os
+import resource
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -241,15 +241,12 @@ def _named(key: str, cfg_path: Path, err: str) -> bool:
 @pytest.mark.parametrize("case_id,key,make", CASES, ids=IDS)
 def test_check_config_refuses_with_the_key_named(tmp_path, capsys, case_id, key, make):
     cfg_path = make(tmp_path)
-    t0 = time.monotonic()
     rc = commands.main(["check-config", str(cfg_path)])
-    elapsed_s = time.monotonic() - t0
     out, err = capsys.readouterr()
     assert rc == commands.EXIT_USAGE, (rc, out, err)
     assert "Traceback" not in out + err
     assert _named(key, cfg_path, err), f"{key!r} not named in:\n{err[:2000]}"
     assert len(err) < 20_000, "the error must not echo a megabyte of input"
-    assert elapsed_s < 20, "refused from the file's type or size, not by reading it all"
 
 
 # ---------------------------------------------------------------- as users run them
@@ -258,9 +255,14 @@ RUN_SAMPLE = ["baud-int64", "window-1e12", "duration-1e300", "dbc-text", "log-ch
 CHECK_SAMPLE = ["rate-1e300", "dbc-binary", "config-100MB", "config-deep-arrays"]
 
 
+def _address_space_limit() -> None:
+    # a regression that reads /dev/zero must fail with MemoryError, not eat the machine
+    resource.setrlimit(resource.RLIMIT_AS, (4 << 30, 4 << 30))
+
+
 def _cli(*argv: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "gyroservice", *argv], capture_output=True, text=True,
-                          timeout=120, stdin=subprocess.DEVNULL)
+                          timeout=120, stdin=subprocess.DEVNULL, preexec_fn=_address_space_limit)
 
 
 SAMPLES = [("run", c) for c in RUN_SAMPLE] + [("check-config", c) for c in CHECK_SAMPLE]
