@@ -7,7 +7,7 @@ import numpy as np
 from gyroservice.aligners.base import make_aligner
 from gyroservice.earth import Site
 
-STATIC_METHODS = ["coarse", "coarse-direct", "differential"]
+STATIC_METHODS = ["coarse", "coarse-direct", "differential", "fine"]
 
 
 def site_of(lat_deg: float = 45.0) -> Site:

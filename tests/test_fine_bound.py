@@ -78,22 +78,29 @@ def test_fine_equals_its_sequential_form():
     sol = al.solution()
     # a sequential Kalman filter over the 60 block means, same model and priors
     acc = al.acc
-    w, f = acc.gyro.mean, acc.accel.mean
+    est = acc.estimate()
+    w, f = est.gyro_rad_s, est.accel_mps2
     C_nb = triad_bn(w, f).T
     prior, _ = al._priors()
     P = np.diag([1e2, 1e2, 1e2, prior[3], prior[5], prior[8]])
     x = np.zeros(6)
     n_per = len(blocks[0])
-    R = al._mean_noise_covariance(C_nb) * acc.n / n_per
+    R = al._mean_noise_covariance(est, C_nb) * acc.n / n_per
+    # the estimator's means are robust (net rotation with the coning term, outlier blocks
+    # dropped): on this clean data they differ from the plain means by ~1e-12 rad/s; each
+    # block's measurement carries that same shift, so both forms see the same data
+    dw, df = w - acc.gyro.mean, f - acc.accel.mean
     for b in blocks:
-        r = np.concatenate([C_nb @ b.gyro_rad_s.mean(0) - al.w_ie,
-                            C_nb @ b.accel_mps2.mean(0) - np.array([0.0, 0.0, -al.g_mps2])])
+        r = np.concatenate([C_nb @ (b.gyro_rad_s.mean(0) + dw) - al.w_ie,
+                            C_nb @ (b.accel_mps2.mean(0) + df) - np.array([0.0, 0.0, -al.g_mps2])])
         S = al.H @ P @ al.H.T + R
         K = np.linalg.solve(S, al.H @ P).T
         x = x + K @ (r - al.H @ x)
         P = (np.eye(6) - K @ al.H) @ P
     C_bn_kf = (rodrigues(-x[0:3]) @ C_nb).T
-    assert np.abs(attitude_error_ned(sol.C_bn, C_bn_kf)).max() < 1e-9
+    # 1e-8 rad: the sequential filter's round-off (its P starts at 1e2 rad^2 and shrinks by
+    # ~1e12); the heading sigma here is ~1e-3 rad
+    assert np.abs(attitude_error_ned(sol.C_bn, C_bn_kf)).max() < 1e-8
     assert sol.gyro_bias_ned_dph[0] == pytest.approx(x[3] / (np.pi / 180 / 3600), abs=1e-6)
     assert sol.heading_sigma_deg == pytest.approx(
         np.degrees(np.sqrt((al.T_true[:, [0, 1, 2]] @ P[0:3, 0:3] @ al.T_true[:, [0, 1, 2]].T)[2, 2]

@@ -74,7 +74,7 @@ def test_sigma_holds_on_low_passed_data_at_1khz():
     assert cov >= 0.8 and 0.7 < rms < 1.35
 
 
-@pytest.mark.parametrize("method", ["coarse-direct", "differential"])
+@pytest.mark.parametrize("method", ["coarse-direct", "differential", "fine"])
 def test_other_static_methods_on_low_passed_data(method):
     cov, rms, _ = _mc(RUNS, method=method, noise="lowpass")
     assert cov >= 0.85 and 0.75 < rms < 1.3

@@ -51,6 +51,7 @@ from .base import (
     RAD_S_PER_DPH,
     Aligner,
     MeanAccumulator,
+    MeanEstimate,
     Solution,
     bias_floor_variances,
     check_stationary_means,
@@ -135,28 +136,31 @@ class FineAligner(Aligner):
         prior = np.array([0.0, 0.0, 0.0, obs_g, var_bg[1], obs_g, var_ba[0], var_ba[1], obs_a])
         return prior, basis
 
-    def _mean_noise_covariance(self, C_nb: np.ndarray) -> np.ndarray:
-        """6x6 covariance of the residuals' noise: the per-sample variance of each body axis
-        over the number of samples, resolved in NED with the attitude estimate."""
-        n = max(self.acc.n, 1)
-        vg = np.maximum(self.acc.gyro.var / n, MIN_GYRO_MEAN_VAR)
-        va = np.maximum(self.acc.accel.var / n, MIN_ACCEL_MEAN_VAR)
-        R = np.zeros((6, 6))
-        R[0:3, 0:3] = C_nb @ np.diag(vg) @ C_nb.T
-        R[3:6, 3:6] = C_nb @ np.diag(va) @ C_nb.T
-        return R
+    @staticmethod
+    def _mean_noise_covariance(est: MeanEstimate, C_nb: np.ndarray) -> np.ndarray:
+        """6x6 covariance of the residuals' noise in NED: the measured noise of the robust
+        means (``MeanAccumulator.estimate``: batch means, drift), resolved with the attitude
+        estimate, each axis floored at the numerical minimum."""
+        cov = est.cov.copy()
+        idx = np.arange(6)
+        cov[idx, idx] = np.maximum(np.diag(cov), np.repeat([MIN_GYRO_MEAN_VAR, MIN_ACCEL_MEAN_VAR], 3))
+        rot = np.zeros((6, 6))
+        rot[0:3, 0:3] = rot[3:6, 3:6] = C_nb
+        return rot @ cov @ rot.T
 
     def solution(self) -> Solution:
         acc = self.acc
         check_stationary_means(acc, self.site)
-        w, f = acc.gyro.mean.copy(), acc.accel.mean.copy()
+        est = acc.estimate()
+        w, f = est.gyro_rad_s.copy(), est.accel_mps2.copy()
         # Linearise at TRIAD on the means: it zeroes r_f,N, r_f,E and r_g,E exactly, so the
         # information update below moves the attitude only by what the bias priors add
         # (second order in that shift is < 1e-12 rad for any sane prior).
         C_nb = triad_bn(w, f).T
         r = np.concatenate([C_nb @ w - self.w_ie, C_nb @ f - np.array([0.0, 0.0, -self.g_mps2])])
-        R = self._mean_noise_covariance(C_nb)
+        R = self._mean_noise_covariance(est, C_nb)
         prior, basis = self._priors()
+        basis = basis.replace("measured noise", "measured noise (" + est.basis + ")")
         info_prior = np.zeros(6)
         info_prior[3:] = 1.0 / prior[[3, 5, 8]]
         H = self.H
@@ -174,9 +178,7 @@ class FineAligner(Aligner):
         eps_dph = x_obs[[3, 4]] / RAD_S_PER_DPH
         nab_d_ug = x_obs[5] / MPS2_PER_UG
         sig = np.sqrt(np.diag(P_obs))
-        cov_in = np.zeros((6, 6))  # mean-output covariance for the site consistency check
-        cov_in[0:3, 0:3] = C_nb.T @ R[0:3, 0:3] @ C_nb
-        cov_in[3:6, 3:6] = C_nb.T @ R[3:6, 3:6] @ C_nb
+        cov_in = est.cov  # mean-output covariance (body) for the site consistency check
         return Solution(
             method=self.name,
             C_bn=C_nb.T,
@@ -191,5 +193,6 @@ class FineAligner(Aligner):
                      "attitude_covariance_rad2": Pt,
                      "gyro_bias_sigma_ned_dph": [float(sig[3]) / RAD_S_PER_DPH, None, float(sig[4]) / RAD_S_PER_DPH],
                      "accel_bias_sigma_ned_ug": [None, None, float(sig[5]) / MPS2_PER_UG],
+                     "means": est.details,
                      "consistency": consistency_check(C_nb.T, w, f, self.site, cov_in)},
         )
