@@ -213,6 +213,8 @@ def test_input_silence_restarts_the_alignment(rig):
             time.sleep(0.05)
         assert daemon.service.status_dict()["state"] == "ALIGNED"
         # the restart withdrew the heading (0xFFFF on the bus) until the new window was full
+        # (the status is read in-process: the frame sent at the alignment may still be in flight)
+        assert listener.wait_heading(timeout_s=2.0, after_s=t_resume) is not None
         after = [v for t, v in list(listener.headings) if t > t_resume]
         assert any(v is None for v in after) and after[-1] is not None
     finally:

@@ -154,12 +154,12 @@ class RawRecorder:
         return self.max_file_bytes * self.max_files
 
     def write(self, data: bytes | bytearray | memoryview) -> None:
-        """Record raw bytes (stream input). Never raises (errors are counted and logged)."""
+        """Record raw bytes (stream input). I/O errors are counted and logged, never raised."""
         if not data:
             return
         try:
             self._write_bytes(bytes(data))
-        except Exception as e:  # belt and braces: the input path must not die here
+        except OSError as e:  # an I/O failure must not stop the input (a bug does: the daemon exits 70)
             self._error("write", e)
             self._drop(len(data))
 
@@ -190,7 +190,7 @@ class RawRecorder:
         rec = (line.rstrip("\n") + "\n").encode("utf-8", "replace")
         try:
             self._write_record(rec)
-        except Exception as e:
+        except OSError as e:
             self._error("write", e)
             self._drop(len(rec))
 

@@ -9,7 +9,18 @@ Two layers:
 * :class:`GyroService` is the asyncio daemon around it: the input task (serial /
   CAN / file transports with reconnect + exponential backoff), the publisher poll
   task (20 Hz, loop time), the status socket, sd_notify READY/STATUS/WATCHDOG and
-  clean shutdown on SIGTERM/SIGINT.
+  clean shutdown on SIGTERM/SIGINT; SIGHUP reloads the config.
+
+Lifecycle (after uvicorn's ``Server``: startup / main_loop / shutdown, one stop flag,
+signal handlers installed by a context manager that restores the previous ones) and
+supervision (after python-can's ``Notifier``: a task's exception is kept, an error hook
+is called, the service ends with it): every task is watched by a done-callback, and so
+is the event loop's exception handler (status client handlers). Any unexpected
+exception is logged with its traceback at once, the watchdog pings stop and
+``run()`` returns 70 (EX_SOFTWARE) within ~1 s. Expected conditions stay handled
+where they happen (InputLost: reconnect with backoff; a bad frame: counted by the
+driver; a CAN send error: counted by the publisher). A config refusal at start-up
+returns 78 (EX_CONFIG), another daemon on the same status socket 75 (EX_TEMPFAIL).
 
 State machine (``AlignmentState`` names, as sent in the status PGN)::
 
@@ -29,12 +40,14 @@ data while the previous heading stays published until the new window completes.
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import datetime
 import logging
 import os
 import signal
 import threading
 import time
-from typing import Any
+from typing import Any, Callable
 
 from .pipeline import ALIGNED, ALIGNING, FAULT, MOTION, WAITING, Pipeline  # noqa: F401  (re-exported)
 from .transports import EndOfInput, InputLost
@@ -46,6 +59,52 @@ POLL_PERIOD_S = 0.05  # publisher poll task, 20 Hz
 # been moved while nothing was seen, and sequence counters (7 bits on a KVH 1750 in
 # Format A) cannot tell how long a longer gap was.
 INPUT_SILENCE_RESTART_S = 2.0
+# ... and one silent this long is reported as such, with no heading in the status or
+# sd_notify: the publishers' own staleness limit (127250 and HDT go "not available"
+# then), so every output withdraws the heading together.
+from ..output.publisher import STALE_AFTER_S as INPUT_SILENT_S  # noqa: E402
+
+# exit codes (sysexits.h, as systemd's RestartPreventExitStatus= expects them)
+EX_OK = os.EX_OK  # 0: stopped by SIGTERM / SIGINT
+EX_SOFTWARE = os.EX_SOFTWARE  # 70: an unexpected exception (a bug): systemd restarts
+EX_TEMPFAIL = os.EX_TEMPFAIL  # 75: another daemon holds the status socket: systemd retries
+EX_CONFIG = os.EX_CONFIG  # 78: the config was refused: restarting cannot help
+SHUTDOWN_TIMEOUT_S = 1.0  # tasks get this long to end after cancel()
+HANDLED_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+
+
+def refusal_code(exc: BaseException) -> int | None:
+    """Exit code for a start-up refusal (78 config / unsafe path, 75 already running), None
+    for anything else (an unexpected exception: 70)."""
+    from ..config import ConfigError
+    from .status import AlreadyRunning, UnsafeStatusPath
+
+    if isinstance(exc, AlreadyRunning):
+        return EX_TEMPFAIL
+    if isinstance(exc, (ConfigError, UnsafeStatusPath)):
+        return EX_CONFIG
+    return None
+
+
+def make_pipeline(cfg, **kwargs) -> Pipeline:
+    """``Pipeline(cfg)``; a driver that refuses its options (a DBC that does not parse, an
+    option out of range) is raised as a ConfigError naming the ``[input.<driver>]`` keys."""
+    from ..config import ConfigError
+
+    try:
+        return Pipeline(cfg, **kwargs)
+    except ConfigError:
+        raise
+    except Exception as exc:
+        # drivers refuse options with ValueError / LookupError / OSError (a missing file),
+        # cantools with its own errors; anything else is a bug and propagates
+        if not (isinstance(exc, (ValueError, LookupError, OSError))
+                or type(exc).__module__.startswith("cantools")):
+            raise
+        d = cfg.input.driver
+        keys = ", ".join(f"input.{d}.{k} = {v!r}" for k, v in cfg.input.driver_options.items())
+        msg = f"input.driver = {d!r}: the driver refused its options ({keys or 'defaults'}): {exc}"
+        raise ConfigError(msg, [(f"input.{d}", str(exc))], getattr(cfg, "_source", None)) from exc
 
 
 class _RateMeter:
@@ -92,18 +151,40 @@ def open_transport(cfg):
 
 
 class GyroService:
-    """The asyncio daemon. ``await service.run()`` returns the exit code (0 on SIGTERM).
+    """The asyncio daemon. ``await service.run()`` returns the exit code: 0 after SIGTERM /
+    SIGINT / :meth:`request_stop`, 70 after an unexpected exception in any task, 78 when
+    the config (or the status socket path) is refused, 75 when another daemon holds the
+    status socket.
 
     ``publisher`` / ``writer0183`` may be injected (tests); by default they are built
     from ``cfg.output``. ``stop_on_eof``: a file transport ends the service at EOF.
+    ``config_path``: the file SIGHUP reloads (default: the one ``cfg`` was loaded from).
+    ``on_error(exc)``: called once with the first unexpected exception (the service
+    stops with 70 anyway). ``on_reload(cfg)``: called with a new config once applied
+    (the CLI re-applies ``[logging]`` there). Raises ConfigError when the driver refuses
+    its options (see :func:`make_pipeline`).
     """
 
     def __init__(self, cfg, *, publisher=None, writer0183=None, stop_on_eof: bool = False,
-                 install_signals: bool = True, status_socket: str | None | bool = True) -> None:
+                 install_signals: bool = True, status_socket: str | None | bool = True,
+                 config_path: str | os.PathLike | None = None,
+                 on_error: Callable[[BaseException], None] | None = None,
+                 on_reload: Callable[[Any], None] | None = None) -> None:
         self.cfg = cfg
-        self.pipeline = Pipeline(cfg, on_state=self._state_changed)
+        self.pipeline = make_pipeline(cfg, on_state=self._state_changed)
         self._publisher = publisher
         self._writer0183 = writer0183
+        self._injected = {"publisher": publisher is not None, "writer0183": writer0183 is not None}
+        self.config_path = config_path if config_path is not None else getattr(cfg, "_source", None)
+        self.on_error = on_error
+        self.on_reload = on_reload
+        self.exit_code = EX_OK
+        self.failure: BaseException | None = None
+        self.reloads = 0
+        self._tasks: dict[str, asyncio.Task] = {}
+        self._reload_wanted: asyncio.Event | None = None
+        self._last_input_s: float | None = None  # loop time of the last data (or of the connect)
+        self._silent_since_s: float | None = None  # loop time the input went silent, while it is
         self.stop_on_eof = stop_on_eof
         self.install_signals = install_signals
         if status_socket is True:
@@ -131,9 +212,15 @@ class GyroService:
             n = out.nmea2000
             # 126996: the IMU behind the heading is what a chartplotter's device list should show
             product = ProductInfo(model_version=f"{self.cfg.sensor_profile.name} ({self.cfg.input.driver})")
-            self._publisher = Nmea2000Publisher(
-                n.channel, n.interface, n.bitrate, source_address=n.source_address,
-                priorities=n.priorities.model_dump(), log=n.log, product=product)
+            try:
+                self._publisher = Nmea2000Publisher(
+                    n.channel, n.interface, n.bitrate, source_address=n.source_address,
+                    priorities=n.priorities.model_dump(), log=n.log, product=product)
+            except (ValueError, NotImplementedError) as exc:  # CanInterfaceNotImplementedError too
+                from ..config import ConfigError
+
+                raise ConfigError(f"output.nmea2000 (interface = {n.interface!r}, channel = {n.channel!r}): {exc}",
+                                  [("output.nmea2000.interface", str(exc))]) from exc
         if self._writer0183 is None and out.nmea0183.enabled:
             from ..output import Nmea0183Writer
 
@@ -145,12 +232,25 @@ class GyroService:
         return self._publisher
 
     # ---------------------------------------------------------------- status
+    def _silence(self) -> tuple[float, str] | None:
+        """(seconds, ISO UTC time) the live input has been silent, while it is."""
+        if self._silent_since_s is None or self._loop is None:
+            return None
+        silent_s = self._loop.time() - self._silent_since_s
+        since = datetime.datetime.fromtimestamp(time.time() - silent_s, datetime.timezone.utc)
+        return silent_s, since.isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
     def status_dict(self) -> dict[str, Any]:
         p = self.pipeline
-        sol = p.solution if p.state == ALIGNED else None
+        silence = self._silence()
+        sol = p.solution if p.state == ALIGNED and silence is None else None
+        reason = p.state_reason
+        if silence is not None:
+            reason = f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading"
         return {
             "state": p.state,
-            "state_reason": p.state_reason,
+            "state_reason": reason,
+            "input_silent_s": None if silence is None else round(silence[0], 2),
             "progress": round(p.progress, 1),
             "input_rate_hz": None if self.rate.rate_hz is None else round(self.rate.rate_hz, 2),
             "nominal_rate_hz": p.rate_hz,
@@ -172,6 +272,7 @@ class GyroService:
             "connected": self.connected,
             "input_error": self.input_error,
             "reconnects": self.reconnects,
+            "reloads": self.reloads,
             "uptime_s": round(time.monotonic() - self.started_monotonic, 3),
             "pid": os.getpid(),
         }
@@ -183,6 +284,9 @@ class GyroService:
 
     def _status_line(self) -> str:
         p = self.pipeline
+        silence = self._silence()
+        if silence is not None:
+            return f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading ({p.state.lower()})"
         if p.state == ALIGNED and p.solution is not None:
             return f"aligned: heading {p.solution.heading_deg:.2f} deg (1 sigma {p.solution.heading_sigma_deg:.2f})"
         if p.state == ALIGNING:
@@ -202,122 +306,286 @@ class GyroService:
                 pass
 
     async def run(self) -> int:
-        from . import notify
-
+        """startup -> main_loop -> shutdown; returns the exit code (see the class)."""
         self._loop = asyncio.get_running_loop()
         self._stop = asyncio.Event()
+        self._reload_wanted = asyncio.Event()
         if self._stop_thread.is_set():
             self._stop.set()
-        if self.install_signals:
-            for sig in (signal.SIGTERM, signal.SIGINT):
-                try:
-                    self._loop.add_signal_handler(sig, self._on_signal, sig)
-                except (NotImplementedError, RuntimeError, ValueError):  # pragma: no cover
-                    pass
+        self._loop.set_exception_handler(self._loop_exception)
+        with self._capture_signals():
+            try:
+                await self.startup()
+            except Exception as exc:
+                code = refusal_code(exc)
+                if code is None:
+                    self._fail("startup", exc)
+                else:
+                    log.error("refused to start: %s", exc, extra={"event": "refused", "exit_code": code})
+                    self.exit_code = code
+            else:
+                await self.main_loop()
+            finally:
+                await self.shutdown()
+        return self.exit_code
+
+    async def startup(self) -> None:
         from ..config import heading_floor_warning
+        from . import notify
 
         warn = heading_floor_warning(self.cfg)
         if warn:
             log.warning(warn)
-        self._make_outputs()
         if self.status_path:
             from .status import start_status_server
 
-            try:
-                self._status_server = await start_status_server(self.status_path, self.status_dict)
-            except OSError as exc:
-                log.error("cannot open status socket %s: %s", self.status_path, exc)
-        tasks = [asyncio.create_task(self._input_task(), name="input"),
-                 asyncio.create_task(self._poll_task(), name="poll")]
+            self._status_server = await start_status_server(
+                self.status_path, self.status_dict, on_error=lambda exc: self._fail("status socket", exc))
+        self._make_outputs()
+        self._start_tasks()
         wd = notify.watchdog_interval_s()
         if wd:
-            tasks.append(asyncio.create_task(self._watchdog_task(wd), name="watchdog"))
+            self._spawn(self._watchdog_task(wd), "watchdog")
         notify.ready(self._status_line())
         log.info("started", extra={"event": "start", "driver": self.cfg.input.driver,
                                    "transport": self.cfg.input.transport, "url": self.cfg.input.url})
-        code = 0
+
+    async def main_loop(self) -> None:
+        """Wait for the stop flag; run a reload (SIGHUP) in between."""
+        while not self._stop.is_set():
+            waits = [asyncio.ensure_future(self._stop.wait()), asyncio.ensure_future(self._reload_wanted.wait())]
+            try:
+                await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
+            finally:
+                for w in waits:
+                    w.cancel()
+            if self._reload_wanted.is_set() and not self._stop.is_set():
+                self._reload_wanted.clear()
+                await self.reload()
+
+    async def shutdown(self) -> None:
+        from . import notify
+
+        notify.stopping("stopping" if self.failure is None else f"fault: {self._fault_text()}")
+        log.info("stopping", extra={"event": "stop", "exit_code": self.exit_code})
+        self._stop_thread.set()
+        await self._cancel(list(self._tasks))
+        self._close()
+
+    # ---------------------------------------------------------------- supervision
+    def _spawn(self, coro, name: str) -> asyncio.Task:
+        task = asyncio.create_task(coro, name=name)
+        self._tasks[name] = task
+        task.add_done_callback(self._task_done)
+        return task
+
+    def _task_done(self, task: asyncio.Task) -> None:
+        if self._tasks.get(task.get_name()) is task:
+            del self._tasks[task.get_name()]
+        if task.cancelled():
+            return
+        exc = task.exception()
+        if exc is not None:
+            self._fail(f"task {task.get_name()}", exc)
+
+    def _loop_exception(self, loop, context: dict) -> None:
+        """Exceptions asyncio would only log (callbacks, status client handlers): fatal too."""
+        exc = context.get("exception")
+        if exc is None or isinstance(exc, asyncio.CancelledError):
+            loop.default_exception_handler(context)
+            return
+        self._fail(context.get("message") or "event loop", exc)
+
+    def _fail(self, where: str, exc: BaseException) -> None:
+        """An unexpected exception: log its traceback now, stop pinging the watchdog, stop
+        with EX_SOFTWARE. Only the first one sets the exit; later ones are logged."""
+        if self.failure is not None:
+            log.error("also failed in %s: %r", where, exc, exc_info=exc)
+            return
+        from . import notify
+
+        self.failure, self.exit_code, self._fault_where = exc, EX_SOFTWARE, where
+        log.critical("unexpected exception in %s: %s; exiting with %d (EX_SOFTWARE)", where, self._fault_text(),
+                     EX_SOFTWARE, exc_info=exc, extra={"event": "crash", "task": where})
+        notify.status(f"fault: {self._fault_text()}")
+        if self.on_error is not None:
+            try:
+                self.on_error(exc)
+            except Exception:  # pragma: no cover - the hook must not mask the failure
+                log.exception("error hook failed")
+        if self._stop is not None:
+            self._stop.set()
+
+    def _fault_text(self) -> str:
+        exc = self.failure
+        return f"{getattr(self, '_fault_where', '?')}: {type(exc).__name__}: {exc}"
+
+    async def _cancel(self, names: list[str]) -> None:
+        tasks = [self._tasks[n] for n in names if n in self._tasks]
+        for t in tasks:
+            t.cancel()
+        if tasks:
+            _, pending = await asyncio.wait(tasks, timeout=SHUTDOWN_TIMEOUT_S)
+            for t in pending:
+                log.error("task %s did not end within %.1f s", t.get_name(), SHUTDOWN_TIMEOUT_S)
+
+    @contextlib.contextmanager
+    def _capture_signals(self):
+        """SIGTERM / SIGINT stop, SIGHUP reloads, while the service runs; the previous
+        handlers are restored afterwards (so an embedding program gets its own back)."""
+        installed = []
+        if self.install_signals:
+            for sig in HANDLED_SIGNALS:
+                previous = signal.getsignal(sig)
+                try:
+                    self._loop.add_signal_handler(sig, self._on_signal, sig)
+                except (NotImplementedError, RuntimeError, ValueError):  # pragma: no cover
+                    continue
+                installed.append((sig, previous))
         try:
-            await self._stop.wait()
+            yield
         finally:
-            notify.stopping("stopping")
-            log.info("stopping")
-            self._stop_thread.set()
-            for t in tasks:
-                t.cancel()
-            done = await asyncio.wait(tasks, timeout=1.0)
-            for t in done[0]:
-                if not t.cancelled() and t.exception() is not None:
-                    log.error("task %s failed: %r", t.get_name(), t.exception())
-            self._close()
-            if self.install_signals:
-                for sig in (signal.SIGTERM, signal.SIGINT):
-                    try:
-                        self._loop.remove_signal_handler(sig)
-                    except Exception:  # pragma: no cover
-                        pass
-        return code
+            for sig, previous in installed:
+                self._loop.remove_signal_handler(sig)
+                if previous is not None:
+                    signal.signal(sig, previous)
 
     def _on_signal(self, sig) -> None:
-        log.info("signal %s received", signal.Signals(sig).name)
-        self._stop.set()
+        log.info("signal %s received", signal.Signals(sig).name, extra={"event": "signal"})
+        if sig == signal.SIGHUP:
+            self._reload_wanted.set()
+        else:
+            self._stop.set()
+
+    # ---------------------------------------------------------------- reload (SIGHUP)
+    async def reload(self) -> bool:
+        """Re-read ``config_path``. The new config is validated first (load_config, and the
+        driver built): a refused one is logged and the running one kept. A good one
+        replaces the pipeline, the input and the outputs it built (the alignment starts
+        again: the new config may change anything it depends on). ``[status] socket``
+        cannot change on a reload. Returns True when the new config was applied."""
+        from ..config import ConfigError, load_config
+        from . import notify
+
+        notify.reloading()
+        try:
+            if self.config_path is None:
+                raise ConfigError("no config file to reload (the service was started from a config object)")
+            new = load_config(self.config_path)
+            if self.status_path and new.status.socket != self.cfg.status.socket:
+                raise ConfigError(f"status.socket: cannot change on a reload ({self.cfg.status.socket} -> "
+                                  f"{new.status.socket}); restart the service", [("status.socket", "changed")])
+            pipe = make_pipeline(new, on_state=self._state_changed)
+        except ConfigError as exc:
+            log.error("reload refused, the running config is kept: %s", exc, extra={"event": "reload_refused"})
+            notify.ready(self._status_line())
+            return False
+        log.info("reloading %s", self.config_path, extra={"event": "reload"})
+        await self._cancel(["input", "poll"])
+        self._close_transport()
+        self._close_outputs(built_only=True)
+        self.cfg, self.pipeline = new, pipe
+        self.rate = _RateMeter()
+        self.connected, self.input_error = False, None
+        self._last_input_s = self._silent_since_s = None
+        self._make_outputs()
+        self._start_tasks()
+        self.reloads += 1
+        if self.on_reload is not None:
+            self.on_reload(new)
+        notify.ready(self._status_line())
+        log.info("reloaded %s", self.config_path, extra={"event": "reloaded"})
+        return True
+
+    def _start_tasks(self) -> None:
+        self._spawn(self._input_task(), "input")
+        self._spawn(self._poll_task(), "poll")
 
     def _close(self) -> None:
         if self._status_server is not None:
-            self._status_server.close()
+            self._status_server.close()  # removes our socket (only ours), releases the lock
+            self._status_server = None
+        self._close_transport()
+        self._close_outputs()
+
+    def _close_outputs(self, built_only: bool = False) -> None:
+        for attr, key in (("_publisher", "publisher"), ("_writer0183", "writer0183")):
+            out = getattr(self, attr)
+            if out is None or (built_only and self._injected[key]):
+                continue
             try:
-                if self.status_path and os.path.exists(self.status_path):
-                    os.unlink(self.status_path)
-            except OSError:
-                pass
-        if self._transport is not None:
-            self._transport.close()
-            self._transport = None
-        for out in (self._publisher, self._writer0183):
-            if out is not None:
-                try:
-                    out.close()
-                except Exception as exc:  # pragma: no cover
-                    log.warning("closing output: %s", exc)
+                out.close()
+            except OSError as exc:  # pragma: no cover
+                log.warning("closing output: %s", exc)
+            if built_only:
+                setattr(self, attr, None)
 
     # ---------------------------------------------------------------- tasks
     async def _poll_task(self) -> None:
         loop = asyncio.get_running_loop()
         pub_fail_since: float | None = None
         backoff = self.cfg.input.reconnect_initial_s
+        # The outputs count and log their own I/O errors (CAN / serial); anything else they
+        # raise is a bug and ends the task (the supervisor exits 70).
         while True:
             now = loop.time()
             self.rate.tick(now)
+            self._check_input_silence(now)
             if self._publisher is not None:
-                try:
-                    self._publisher.poll(now)
-                except Exception as exc:  # never crash on an output
-                    log.warning("NMEA 2000 poll: %s", exc)
+                self._publisher.poll(now)
                 if getattr(self._publisher, "in_failure", False):
                     if pub_fail_since is None:
                         pub_fail_since = now
                     elif now - pub_fail_since >= backoff:
                         log.info("reopening NMEA 2000 bus")
-                        try:
-                            ok = self._publisher.reopen()
-                        except Exception as exc:
-                            log.warning("NMEA 2000 reopen: %s", exc)
-                            ok = False
+                        ok = self._publisher.reopen()
                         pub_fail_since = now
                         backoff = self.cfg.input.reconnect_initial_s if ok else min(
                             backoff * 2, self.cfg.input.reconnect_max_s)
                 else:
                     pub_fail_since = None
             if self._writer0183 is not None:
-                try:
-                    self._writer0183.poll(now)
-                except Exception as exc:
-                    log.warning("NMEA 0183 poll: %s", exc)
+                self._writer0183.poll(now)
             await asyncio.sleep(POLL_PERIOD_S)
+
+    def _check_input_silence(self, now: float) -> None:
+        """A connected live input that has sent nothing for INPUT_SILENT_S: the heading is
+        withdrawn from the status and sd_notify (the publishers' staleness limit withdraws
+        it from 127250 / HDT at the same time); after INPUT_SILENCE_RESTART_S the
+        alignment restarts (state WAITING_STATIONARY, the reason says since when)."""
+        from . import notify
+
+        last = self._last_input_s
+        if last is None or not self.connected or now - last <= INPUT_SILENT_S:
+            return
+        pipe = self.pipeline
+        if self._silent_since_s is None:
+            self._silent_since_s = last
+            log.warning("input silent for %.1f s: heading withdrawn", now - last,
+                        extra={"event": "input_silent"})
+            notify.status(self._status_line())
+        if now - last > INPUT_SILENCE_RESTART_S and pipe.state != WAITING:
+            _, since = self._silence()
+            log.warning("input silent for %.1f s: restarting the alignment", now - last,
+                        extra={"event": "input_gap"})
+            pipe.restart(f"input silent since {since}: the unit may have moved unseen")
+            self._deliver()
+
+    def _input_resumed(self, now: float) -> None:
+        """Data again after a silence (see _check_input_silence)."""
+        from . import notify
+
+        if self._silent_since_s is not None:
+            log.info("input back after %.1f s of silence", now - self._silent_since_s,
+                     extra={"event": "input_back"})
+            self._silent_since_s = None
+            notify.status(self._status_line())
+        self._last_input_s = now
 
     async def _watchdog_task(self, period_s: float) -> None:
         from . import notify
 
-        while True:
+        while self.failure is None:  # after a fault: no more pings (systemd's watchdog fires)
             notify.watchdog()
             await asyncio.sleep(period_s)
 
@@ -335,12 +603,9 @@ class GyroService:
         if pub is None:
             return
         kick = getattr(pub, "send_fix_now", None)
-        try:
-            if kick is not None:
-                kick()
-            pub.poll(now)
-        except Exception as exc:  # never crash on an output
-            log.warning("NMEA 2000 poll: %s", exc)
+        if kick is not None:
+            kick()
+        pub.poll(now)
 
     async def _input_task(self) -> None:
         from .transports import open_input
@@ -371,6 +636,8 @@ class GyroService:
             sized = bool(getattr(self._transport, "sized_reads", False)) and kind != "can"
             live = inp.transport != "file"
             last_data_s = None
+            if live:
+                self._last_input_s = loop.time()  # silent from here if nothing comes
             try:
                 while not self._stop_thread.is_set():
                     if sized:
@@ -387,6 +654,7 @@ class GyroService:
                             pipe.restart(f"input silent for {now - last_data_s:.1f} s: the unit may have moved unseen")
                             self._deliver()
                         last_data_s = now
+                        self._input_resumed(now)
                     aligned_before = pipe.alignments
                     n = pipe.feed_can(data) if kind == "can" else pipe.feed_bytes(data)
                     if n:
@@ -409,6 +677,7 @@ class GyroService:
                 self.input_error = str(exc)
             self._close_transport()
             self.connected = False
+            self._last_input_s = self._silent_since_s = None
             self.pipeline.restart("input lost")
             self._deliver()
             await asyncio.sleep(delay)
@@ -423,5 +692,13 @@ class GyroService:
 
 
 def run_service(cfg, **kwargs) -> int:
-    """Blocking entry point: run the daemon until SIGTERM/SIGINT; returns the exit code."""
-    return asyncio.run(GyroService(cfg, **kwargs).run())
+    """Blocking entry point: run the daemon until SIGTERM/SIGINT; returns the exit code
+    (70 after an unexpected exception, 78 when the config is refused; see GyroService)."""
+    from ..config import ConfigError
+
+    try:
+        service = GyroService(cfg, **kwargs)
+    except ConfigError as exc:
+        log.error("refused to start: %s", exc, extra={"event": "refused", "exit_code": EX_CONFIG})
+        return EX_CONFIG
+    return asyncio.run(service.run())

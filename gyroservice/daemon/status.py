@@ -7,6 +7,10 @@ connection. Keys (see ``GyroService.status_dict``): ``state``, ``state_reason``,
 count), ``heading_deg``, ``heading_sigma_deg`` (null unless aligned),
 ``motion_events``, ``last_motion_reason``, ``connected``, ``uptime_s``, ...
 
+The path is guarded (see :func:`start_status_server`): anything there that is not a
+socket is refused, never unlinked, and ``<socket>.lock`` (flock) keeps a second daemon
+with the same config from starting.
+
 Try it with ``socat - UNIX-CONNECT:/run/gyroservice/status.sock`` or
 ``gyroservice status``.
 """
@@ -14,50 +18,151 @@ Try it with ``socat - UNIX-CONNECT:/run/gyroservice/status.sock`` or
 from __future__ import annotations
 
 import asyncio
+import fcntl
 import json
 import logging
 import os
 import socket
+import stat
 from typing import Any, Callable
 
 log = logging.getLogger("gyroservice.daemon.status")
 
 
-async def start_status_server(path: str, snapshot: Callable[[], dict[str, Any]]) -> asyncio.AbstractServer:
-    """Listen on ``path`` (a stale socket file there is replaced); mode 0660."""
+class UnsafeStatusPath(Exception):
+    """``[status] socket`` names something that is not a socket (a regular file, a
+    directory, a symlink ...): the daemon refuses to touch it (exit 78, EX_CONFIG)."""
+
+
+class AlreadyRunning(Exception):
+    """Another daemon holds the lock of this status socket path (exit 75, EX_TEMPFAIL)."""
+
+
+def lock_path(path: str) -> str:
+    """The lock file beside the status socket: ``<socket>.lock``."""
+    return path + ".lock"
+
+
+class StatusPathLock:
+    """``fcntl.flock`` on ``<socket>.lock``, held for the process lifetime: one daemon
+    per status socket. The lock file holds the holder's PID (for the refusal message)
+    and is never unlinked (unlinking a lock file lets two processes lock two files).
+    The kernel drops the lock when the process dies, however it dies, so a lock file
+    left by a crashed daemon never blocks the next one."""
+
+    def __init__(self, path: str) -> None:
+        self.socket_path = path
+        self.path = lock_path(path)
+        self.fd: int | None = None
+
+    def acquire(self) -> None:
+        """Take the lock or raise AlreadyRunning / UnsafeStatusPath."""
+        try:
+            # O_NOFOLLOW: a symlink planted at the lock path is refused, not followed
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK, 0o640)
+        except OSError as exc:
+            raise UnsafeStatusPath(f"status.socket: cannot open the lock file {self.path}: "
+                                   f"{exc.strerror or exc}") from None
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            os.close(fd)
+            raise UnsafeStatusPath(f"status.socket: the lock file {self.path} is not a regular file")
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
+            os.close(fd)
+            raise AlreadyRunning(f"another gyroservice (pid {holder}) is running with status.socket = {self.socket_path}: "
+                                 f"it holds {self.path}; stop it first") from None
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
+        self.fd = fd
+
+    def release(self) -> None:
+        fd, self.fd = self.fd, None
+        if fd is not None:
+            os.close(fd)  # drops the flock; the file stays (see the class docstring)
+
+
+def check_status_path(path: str) -> None:
+    """Refuse anything at ``path`` that is not a socket (lstat: a symlink is refused
+    too, even one to a socket). Nothing there, or a socket: fine."""
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return
+    if not stat.S_ISSOCK(st.st_mode):
+        kind = ("a symlink" if stat.S_ISLNK(st.st_mode) else "a directory" if stat.S_ISDIR(st.st_mode)
+                else "a regular file" if stat.S_ISREG(st.st_mode) else "not a socket")
+        raise UnsafeStatusPath(f"status.socket: {path} exists and is {kind}, not a socket; "
+                               f"refusing to replace it (remove it or choose another path)")
+
+
+class StatusServer:
+    """The listening socket and its lock. ``close()`` removes the socket only if it is
+    still the one this process bound (same inode), then releases the lock."""
+
+    def __init__(self, server: asyncio.AbstractServer, path: str, lock: StatusPathLock, ino: int) -> None:
+        self.server, self.path, self.lock, self._ino = server, path, lock, ino
+
+    def close(self) -> None:
+        self.server.close()
+        try:
+            st = os.lstat(self.path)
+            if stat.S_ISSOCK(st.st_mode) and st.st_ino == self._ino:
+                os.unlink(self.path)
+        except OSError:
+            pass
+        self.lock.release()
+
+
+async def start_status_server(path: str, snapshot: Callable[[], dict[str, Any]],
+                              on_error: Callable[[BaseException], None] | None = None) -> StatusServer:
+    """Listen on ``path``; mode 0660. Order: refuse a non-socket at the path
+    (UnsafeStatusPath), take ``<path>.lock`` (AlreadyRunning when another daemon holds
+    it), then replace a stale socket (one left by a crashed daemon: nobody holds the
+    lock) and bind. ``on_error``: called with an exception raised by ``snapshot``
+    (a bug, for the daemon's supervisor); a client that goes away is only logged."""
     d = os.path.dirname(path)
     if d:
         os.makedirs(d, exist_ok=True)
-    if os.path.exists(path):
-        # a live daemon answers: refuse to steal its socket
-        try:
-            s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
-            s.settimeout(0.2)
-            s.connect(path)
-            s.close()
-            raise OSError(f"another daemon is listening on {path}")
-        except (ConnectionRefusedError, FileNotFoundError, socket.timeout):
+    check_status_path(path)
+    lock = StatusPathLock(path)
+    lock.acquire()
+    try:
+        check_status_path(path)  # again, under the lock
+        if os.path.lexists(path):
+            log.info("replacing the stale status socket %s (no daemon holds %s)", path, lock.path)
             os.unlink(path)
 
-    async def handle(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
-        try:
-            payload = json.dumps(snapshot(), default=_default).encode("utf-8") + b"\n"
-            writer.write(payload)
-            await writer.drain()
-        except Exception as exc:  # a client problem must not hurt the daemon
-            log.debug("status client: %s", exc)
-        finally:
+        async def handle(reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
             try:
-                writer.close()
-            except Exception:  # pragma: no cover
-                pass
+                try:
+                    payload = json.dumps(snapshot(), default=_default).encode("utf-8") + b"\n"
+                except Exception as exc:  # a bug in the daemon, not a client problem
+                    if on_error is None:
+                        raise
+                    on_error(exc)
+                    return
+                try:
+                    writer.write(payload)
+                    await writer.drain()
+                except OSError as exc:  # a client problem must not hurt the daemon
+                    log.debug("status client: %s", exc)
+            finally:
+                try:
+                    writer.close()
+                except OSError:  # pragma: no cover
+                    pass
 
-    server = await asyncio.start_unix_server(handle, path=path)
-    try:
-        os.chmod(path, 0o660)
-    except OSError:  # pragma: no cover
-        pass
-    return server
+        server = await asyncio.start_unix_server(handle, path=path)
+        try:
+            os.chmod(path, 0o660)
+        except OSError:  # pragma: no cover
+            pass
+        return StatusServer(server, path, lock, os.lstat(path).st_ino)
+    except BaseException:
+        lock.release()
+        raise
 
 
 def _default(o):

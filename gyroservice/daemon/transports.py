@@ -11,9 +11,11 @@ When the raw recorder is enabled every chunk read is also handed to it.
 from __future__ import annotations
 
 import errno
+import fcntl
 import logging
 import os
 import socket
+import termios
 
 log = logging.getLogger("gyroservice.daemon.input")
 
@@ -64,9 +66,13 @@ class SerialInput:
         self.url = url
         self._serial = serial
         try:
-            self.port = serial.serial_for_url(url, baudrate=baudrate, timeout=SERIAL_READ_TIMEOUT_S)
+            # exclusive=True: pyserial flock()s the device fd (POSIX ports, also under spy://);
+            # URL handlers without a device (socket://, rfc2217://, loop://) ignore it
+            self.port = serial.serial_for_url(url, baudrate=baudrate, timeout=SERIAL_READ_TIMEOUT_S,
+                                              exclusive=True)
         except (serial.SerialException, OSError, ValueError) as exc:
             raise InputLost(f"cannot open {url}: {exc}") from None
+        _tty_exclusive(self.port, True)
         self.recorder = recorder
 
     def describe(self) -> str:
@@ -105,12 +111,28 @@ class SerialInput:
     def close(self) -> None:
         port, self.port = self.port, None
         if port is not None:
+            _tty_exclusive(port, False)
             try:
                 port.close()
             except Exception:  # pragma: no cover
                 pass
         if self.recorder is not None:
             self.recorder.close()
+
+
+def _tty_exclusive(port, on: bool) -> None:
+    """TIOCEXCL / TIOCNXCL on a port that is a tty: while set, every further open() of the
+    device fails with EBUSY (except for CAP_SYS_ADMIN). pyserial's ``exclusive`` is only an
+    advisory flock, which a program that does not flock (minicom, cat, a second reader)
+    ignores; TIOCEXCL keeps those from stealing part of the stream too."""
+    fd = getattr(port, "fd", None)
+    if not isinstance(fd, int) or fd < 0:
+        return  # not a device-backed port (socket://, loop://, ...)
+    try:
+        if os.isatty(fd):
+            fcntl.ioctl(fd, termios.TIOCEXCL if on else termios.TIOCNXCL)
+    except OSError as exc:  # pragma: no cover - a tty that refuses: the flock still holds
+        log.debug("TIOC%sEXCL on %s: %s", "" if on else "N", getattr(port, "port", "?"), exc)
 
 
 class FileInput:
@@ -214,7 +236,7 @@ def _recorder(cfg, kind: str, channel: str = "can0"):
         return None
     try:
         return recorder_from_config(cfg, kind, channel=channel)
-    except Exception as exc:  # the recorder must never stop the input
+    except (OSError, ValueError) as exc:  # an unusable directory must not stop the input (a bug does)
         log.warning("recorder disabled: %s", exc)
         return None
 
