@@ -28,16 +28,23 @@ def _load(path):
 
 # ---------------------------------------------------------------- run
 def cmd_run(args) -> int:
+    """Exit codes (docs/daemon.md): 0 stopped by SIGTERM/SIGINT, 70 an unexpected exception,
+    75 another daemon holds the status socket, 78 the config was refused (systemd's
+    RestartPreventExitStatus=78: restarting cannot help)."""
+    from .service import EX_CONFIG, run_service
+
     cfg, err = _load(args.config)
     if cfg is None:
         print(err, file=sys.stderr)
-        return EXIT_USAGE
+        return EX_CONFIG
     from .logging_setup import setup_logging
-    from .service import run_service
 
-    setup_logging(args.log_level or cfg.logging.level, args.log_format or cfg.logging.format)
+    def apply_logging(c) -> None:  # at start and after a SIGHUP reload; the CLI flags win
+        setup_logging(args.log_level or c.logging.level, args.log_format or c.logging.format)
+
+    apply_logging(cfg)
     try:
-        return run_service(cfg)
+        return run_service(cfg, config_path=args.config, on_reload=apply_logging)
     except KeyboardInterrupt:  # pragma: no cover - SIGINT is handled by the loop
         return EXIT_OK
 

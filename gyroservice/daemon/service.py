@@ -405,8 +405,8 @@ class GyroService:
         from . import notify
 
         self.failure, self.exit_code, self._fault_where = exc, EX_SOFTWARE, where
-        log.critical("unexpected exception in %s: %s; exiting with %d (EX_SOFTWARE)", where, self._fault_text(),
-                     EX_SOFTWARE, exc_info=exc, extra={"event": "crash", "task": where})
+        log.critical("unexpected exception in %s: %s: %s; exiting with %d (EX_SOFTWARE)", where,
+                     type(exc).__name__, exc, EX_SOFTWARE, exc_info=exc, extra={"event": "crash", "task": where})
         notify.status(f"fault: {self._fault_text()}")
         if self.on_error is not None:
             try:
