@@ -97,3 +97,45 @@ def test_a_missing_device_is_retried_not_fatal(short_dir):
     finally:
         daemon.close()
     assert "Traceback" not in daemon.stderr
+
+
+# ---------------------------------------------------------------- SIGHUP: reload
+def test_sighup_reloads_a_good_config_and_keeps_the_old_one_on_a_bad_one(short_dir, pty):
+    import signal
+
+    cfg = fog_config(short_dir, pty.path, channel=f"sv-{uuid.uuid4().hex[:8]}", duration_s=5.0)
+    sock = short_dir / "status.sock"
+    good = cfg.read_text()
+    daemon = DaemonProc(cfg, short_dir)
+    feeder = FogFeeder(pty)
+    try:
+        st = wait_status(sock, lambda s: s["samples"] > 100, proc=daemon)
+        assert st["needed_samples"] == 500 and st["reloads"] == 0
+        # a good new config: applied (pipeline rebuilt, input reopened), same process
+        cfg.write_text(good.replace("duration_s = 5.0", "duration_s = 7.0"))
+        daemon.proc.send_signal(signal.SIGHUP)
+        st = wait_status(sock, lambda s: s["reloads"] == 1 and s["connected"] and s["samples"] > 50, proc=daemon)
+        assert st["needed_samples"] == 700 and st["pid"] == daemon.proc.pid
+        # bad new configs: refused, the running one kept
+        for bad in (good.replace("rate_hz = 100.0", "rate_hz = -5.0"),
+                    good.replace(f'socket = "{sock}"', f'socket = "{short_dir / "other.sock"}"')):
+            n_ready = len(daemon.notes.times("READY=1"))
+            cfg.write_text(bad)
+            daemon.proc.send_signal(signal.SIGHUP)
+            assert _poll(lambda: len(daemon.notes.times("READY=1")) > n_ready, daemon)
+            st = wait_status(sock, lambda s: True, proc=daemon)
+            assert st["reloads"] == 1 and st["needed_samples"] == 700 and st["connected"]
+        daemon.proc.send_signal(signal.SIGTERM)
+        rc = daemon.wait()
+    finally:
+        feeder.halt()
+        daemon.close()
+    log = daemon.stderr
+    assert rc == 0, log
+    assert not sock.exists()
+    assert log.count("event=reloaded") == 1 and log.count("reload refused, the running config is kept") == 2, log
+    assert "input.rate_hz" in log and "status.socket: cannot change on a reload" in log
+    assert "Traceback" not in log
+    texts = daemon.notes.texts()
+    hup = [i for i, m in enumerate(texts) if "RELOADING=1" in m]
+    assert len(hup) == 3 and all(any("READY=1" in m for m in texts[i + 1:]) for i in hup)
