@@ -9,6 +9,7 @@ import json
 import logging
 import os
 import socket
+import time
 import uuid
 
 import pytest
@@ -56,6 +57,11 @@ def test_messages_reach_socket(listener, monkeypatch):
     assert recv(sock) == ["READY=1", "STATUS=heading valid"]
     assert notify.notify("ERRNO=5", EXTEND_TIMEOUT_USEC=1000000)
     assert recv(sock) == ["ERRNO=5", "EXTEND_TIMEOUT_USEC=1000000"]
+    t_us = time.clock_gettime_ns(time.CLOCK_MONOTONIC) // 1000
+    assert notify.reloading()
+    reload_msg = recv(sock)
+    assert reload_msg[0] == "RELOADING=1" and reload_msg[1].startswith("MONOTONIC_USEC=")
+    assert 0 <= int(reload_msg[1].split("=")[1]) - t_us < 1_000_000  # CLOCK_MONOTONIC, microseconds
 
 
 def test_notifier_class_explicit_path(listener):

@@ -28,6 +28,7 @@ import logging
 import os
 import socket
 import threading
+import time
 
 __all__ = [
     "Notifier",
@@ -134,7 +135,9 @@ class Notifier:
         return self.notify("STOPPING=1", *extra)
 
     def reloading(self) -> bool:
-        return self.notify("RELOADING=1")
+        """``RELOADING=1`` with ``MONOTONIC_USEC=`` (CLOCK_MONOTONIC, which systemd >= 253
+        requires with it); ``ready()`` ends the reload."""
+        return self.notify("RELOADING=1", f"MONOTONIC_USEC={time.clock_gettime_ns(time.CLOCK_MONOTONIC) // 1000}")
 
     def close(self) -> None:
         with self._lock:
