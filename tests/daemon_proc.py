@@ -186,14 +186,16 @@ def wait_status(path, pred, timeout_s: float = 20.0, proc: DaemonProc | None = N
 
 
 class FogFeeder:
-    """Stationary FOG100 frames into ``link`` at ``speed`` x real time until halted."""
+    """Stationary FOG100 frames into ``link`` at ``speed`` x real time until halted (or
+    ``duration_s`` of data, 24 s at the default speed: short, to keep the test process
+    from competing for the CPU with the daemon it measures)."""
 
-    def __init__(self, link: PtyLink, speed: float = 5.0, seed: int = 1) -> None:
+    def __init__(self, link: PtyLink, speed: float = 5.0, seed: int = 1, duration_s: float = 120.0) -> None:
         from gyroservice.config import load_sensor_profile
 
         pose = Pose(Site.from_deg(45.0, 7.0, 100.0), 0.0, 0.0, 1.0)
         errors = ImuErrors.from_profile(load_sensor_profile("fog100"), None)
-        blocks = simulate_static(pose, errors, RATE_HZ, 3600.0, seed=seed, block_s=0.1)
+        blocks = simulate_static(pose, errors, RATE_HZ, duration_s, seed=seed, block_s=0.1)
         self.stop = threading.Event()
         self.t = threading.Thread(target=self._run, args=(blocks, link, speed), daemon=True)
         self.t.start()

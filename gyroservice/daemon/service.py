@@ -406,7 +406,7 @@ class GyroService:
 
         self.failure, self.exit_code, self._fault_where = exc, EX_SOFTWARE, where
         log.critical("unexpected exception in %s: %s: %s; exiting with %d (EX_SOFTWARE)", where,
-                     type(exc).__name__, exc, EX_SOFTWARE, exc_info=exc, extra={"event": "crash", "task": where})
+                     type(exc).__name__, exc, EX_SOFTWARE, exc_info=exc, extra={"event": "crash", "where": where})
         notify.status(f"fault: {self._fault_text()}")
         if self.on_error is not None:
             try:
@@ -701,4 +701,8 @@ def run_service(cfg, **kwargs) -> int:
     except ConfigError as exc:
         log.error("refused to start: %s", exc, extra={"event": "refused", "exit_code": EX_CONFIG})
         return EX_CONFIG
+    except Exception as exc:  # a bug while building the pipeline
+        log.critical("unexpected exception at start-up: %s: %s; exiting with %d (EX_SOFTWARE)",
+                     type(exc).__name__, exc, EX_SOFTWARE, exc_info=exc, extra={"event": "crash"})
+        return EX_SOFTWARE
     return asyncio.run(service.run())
