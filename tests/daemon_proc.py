@@ -169,12 +169,15 @@ class DaemonProc:
         self.notes.close()
 
 
-def wait_status(path, pred, timeout_s: float = 20.0, proc: DaemonProc | None = None) -> dict:
+def wait_status(path, pred, timeout_s: float = 30.0, proc=None) -> dict:
+    """The first status from ``path`` satisfying ``pred``; fails early when ``proc`` (a
+    DaemonProc or a Popen) has exited."""
+    popen = getattr(proc, "proc", proc)
     end = time.monotonic() + timeout_s
     last = None
     while time.monotonic() < end:
-        if proc is not None and proc.proc.poll() is not None:
-            raise AssertionError(f"daemon exited with {proc.proc.returncode}: {proc.proc.stderr.read()}")
+        if popen is not None and popen.poll() is not None:
+            raise AssertionError(f"daemon exited early with {popen.returncode}: {popen.stderr.read()}")
         try:
             last = query_status(str(path))
             if pred(last):

@@ -6,7 +6,6 @@ from __future__ import annotations
 import math
 import os
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -18,6 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from daemon_proc import Notifications, wait_status
 from gyroservice.config import load_config
 from gyroservice.daemon.status import query_status
 from gyroservice.demo import DaemonThread, PtyLink, _PortAdapter, write_config
@@ -32,22 +32,6 @@ def _tmp() -> Path:
     return Path(tempfile.mkdtemp(prefix="gslc-", dir="/tmp"))
 
 
-def _wait_status(path, pred, timeout_s=30.0, proc=None):
-    end = time.monotonic() + timeout_s
-    last = None
-    while time.monotonic() < end:
-        if proc is not None and proc.poll() is not None:
-            raise AssertionError(f"daemon exited early with {proc.returncode}: {proc.stderr.read()}")
-        try:
-            last = query_status(str(path))
-            if pred(last):
-                return last
-        except (OSError, ValueError):
-            pass
-        time.sleep(0.05)
-    raise AssertionError(f"status condition not met; last status {last}")
-
-
 @pytest.mark.parametrize("with_data", [True, False], ids=["streaming", "device-missing"])
 def test_sigterm_exits_0_within_2s(with_data):
     d = _tmp()
@@ -55,10 +39,8 @@ def test_sigterm_exits_0_within_2s(with_data):
     url = link.path if with_data else str(d / "no-such-tty")
     cfg_path = write_config(d, driver="fog100", url=url, rate_hz=RATE, channel=f"lc-{uuid.uuid4().hex[:6]}",
                             duration_s=30.0, sensor="fog100", level="INFO", reconnect_max_s=5.0)
-    notify_path = str(d / "notify.sock")
-    nsock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM)
-    nsock.bind(notify_path)
-    nsock.settimeout(0.01)
+    notes = Notifications(d / "notify.sock")  # read as they come: the queue holds only 10
+    notify_path = notes.path
     env = dict(os.environ, NOTIFY_SOCKET=notify_path, WATCHDOG_USEC="400000", PYTHONUNBUFFERED="1")
     env.pop("WATCHDOG_PID", None)
     proc = subprocess.Popen([sys.executable, "-m", "gyroservice.daemon.commands", "run", "--config", str(cfg_path)],
@@ -72,9 +54,9 @@ def test_sigterm_exits_0_within_2s(with_data):
             blocks = simulate_static(pose, ImuErrors.from_profile(cfg.sensor_profile, None), RATE, 3600, block_s=0.1)
             sender = threading.Thread(target=lambda: _emit_quiet(blocks, link, stop), daemon=True)
             sender.start()
-            _wait_status(d / "status.sock", lambda s: s["samples"] > 200 and s["connected"], proc=proc)
+            wait_status(d / "status.sock", lambda s: s["samples"] > 200 and s["connected"], proc=proc)
         else:
-            st = _wait_status(d / "status.sock", lambda s: s["input_error"] is not None, proc=proc)
+            st = wait_status(d / "status.sock", lambda s: s["input_error"] is not None, proc=proc)
             assert not st["connected"] and "no-such-tty" in st["input_error"]
             time.sleep(1.0)  # into a longer backoff sleep
         t0 = time.monotonic()
@@ -84,12 +66,8 @@ def test_sigterm_exits_0_within_2s(with_data):
         assert rc == 0, proc.stderr.read()
         assert elapsed < 2.0
         assert not (d / "status.sock").exists()
-        msgs = []
-        while True:
-            try:
-                msgs.append(nsock.recv(4096).decode())
-            except (socket.timeout, BlockingIOError):
-                break
+        time.sleep(0.1)  # the last datagrams on their way to the reader thread
+        msgs = notes.texts()
         joined = "\n".join(msgs)
         assert "READY=1" in joined and "STOPPING=1" in joined and "WATCHDOG=1" in joined
         assert msgs.index(next(m for m in msgs if "STOPPING=1" in m)) == len(msgs) - 1
@@ -102,7 +80,7 @@ def test_sigterm_exits_0_within_2s(with_data):
             sender.join(2.0)
         if link is not None:
             link.close()
-        nsock.close()
+        notes.close()
 
 
 def _emit_quiet(blocks, link, stop):
@@ -125,7 +103,7 @@ def test_status_socket_and_late_file():
     daemon = DaemonThread(cfg)
     try:
         sock = cfg.status.socket
-        st = _wait_status(sock, lambda s: s["input_error"] is not None, timeout_s=10)
+        st = wait_status(sock, lambda s: s["input_error"] is not None, timeout_s=10)
         expected_keys = {"state", "progress", "input_rate_hz", "samples", "rejects", "heading_deg",
                          "heading_sigma_deg", "last_motion_reason", "uptime_s", "motion_events", "connected"}
         assert expected_keys <= set(st)
@@ -139,7 +117,7 @@ def test_status_socket_and_late_file():
         data = b"".join(enc.encode(b) for b in simulate_static(pose, err, RATE, 40.0, seed=4))
         (d / "cap.tmp").write_bytes(data[:-10] + b"\x00" * 10)  # the last frame is damaged
         os.replace(d / "cap.tmp", cap)  # appears atomically (an empty file would be a 0-byte capture)
-        st = _wait_status(sock, lambda s: s["samples"] >= 3999 and not s["connected"], timeout_s=15)
+        st = wait_status(sock, lambda s: s["samples"] >= 3999 and not s["connected"], timeout_s=15)
         assert st["samples"] == 3999
         assert st["state"] == "ALIGNED" and st["progress"] == 100
         assert st["rejects"] == {"crc": 1}

@@ -200,3 +200,16 @@ def test_journald_no_duplicate_timestamp_and_priority_prefix(restore_root_logger
 def test_bad_format_rejected(restore_root_logger):
     with pytest.raises(ValueError):
         logging_setup.setup_logging("INFO", "xml")
+
+
+def test_full_receive_queue_drops_instead_of_blocking(listener):
+    """A receiver that does not read: its queue fills (net.unix.max_dgram_qlen, 10 by
+    default); further sends return False at once instead of blocking the event loop."""
+    path, sock = listener
+    n = notify.Notifier(path)
+    t0 = time.monotonic()
+    results = [n.status(f"line {i}") for i in range(200)]
+    assert time.monotonic() - t0 < 1.0
+    assert results[0] is True and results[-1] is False and n.errors > 0
+    assert recv(sock) == ["STATUS=line 0"]  # the queued ones arrive
+    n.close()

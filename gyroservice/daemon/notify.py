@@ -16,7 +16,8 @@ Usage in the daemon::
 
 Everything is a no-op (returning False) when ``$NOTIFY_SOCKET`` is unset, so the
 daemon runs unchanged from a shell. Send errors are logged at DEBUG and
-swallowed: notification must never take the service down.
+swallowed, and a send never blocks (a full receive queue drops the message):
+notification must never take the service down or stall it.
 
 With ``NotifyAccess=main`` (our unit), systemd accepts messages only from the
 main PID: send from the daemon process itself (any thread), not from a child.
@@ -110,8 +111,15 @@ class Notifier:
             try:
                 if self._sock is None:
                     self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
-                self._sock.sendto(payload, _address(self.socket_path))
+                # MSG_DONTWAIT: a receiver that does not read (its queue holds only
+                # net.unix.max_dgram_qlen = 10 datagrams) must not block the event loop;
+                # the message is dropped and counted instead
+                self._sock.sendto(payload, socket.MSG_DONTWAIT, _address(self.socket_path))
                 return True
+            except BlockingIOError as e:
+                self.errors += 1
+                log.debug("sd_notify to %s: queue full, message dropped: %s", self.socket_path, e)
+                return False
             except OSError as e:
                 self.errors += 1
                 log.debug("sd_notify to %s failed: %s", self.socket_path, e)
