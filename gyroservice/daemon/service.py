@@ -179,7 +179,8 @@ class GyroService:
         self.on_error = on_error
         self.on_reload = on_reload
         self.exit_code = EX_OK
-        self.failure: BaseException | None = None
+        self.failure: BaseException | None = None  # the first unexpected exception
+        self._fault_where: str | None = None  # where it was raised (a task name, "status socket", ...)
         self.reloads = 0
         self._tasks: dict[str, asyncio.Task] = {}
         self._reload_wanted: asyncio.Event | None = None
@@ -418,7 +419,7 @@ class GyroService:
 
     def _fault_text(self) -> str:
         exc = self.failure
-        return f"{getattr(self, '_fault_where', '?')}: {type(exc).__name__}: {exc}"
+        return f"{self._fault_where}: {type(exc).__name__}: {exc}"
 
     async def _cancel(self, names: list[str]) -> None:
         tasks = [self._tasks[n] for n in names if n in self._tasks]
