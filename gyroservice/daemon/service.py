@@ -217,11 +217,11 @@ class GyroService:
                 self._publisher = Nmea2000Publisher(
                     n.channel, n.interface, n.bitrate, source_address=n.source_address,
                     priorities=n.priorities.model_dump(), log=n.log, product=product)
-            except (ValueError, NotImplementedError) as exc:  # CanInterfaceNotImplementedError too
+            except (ValueError, NotImplementedError, OSError) as exc:  # CanInterfaceNotImplementedError too
                 from ..config import ConfigError
 
-                raise ConfigError(f"output.nmea2000 (interface = {n.interface!r}, channel = {n.channel!r}): {exc}",
-                                  [("output.nmea2000.interface", str(exc))]) from exc
+                key = "output.nmea2000.log" if isinstance(exc, OSError) else "output.nmea2000.interface"
+                raise ConfigError(f"{key}: {exc}", [(key, str(exc))]) from exc
         if self._writer0183 is None and out.nmea0183.enabled:
             from ..output import Nmea0183Writer
 
