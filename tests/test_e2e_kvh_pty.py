@@ -7,6 +7,7 @@ re-points the symlink at a new pty (a new pty has a new /dev/pts/N name).
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
@@ -32,6 +33,8 @@ QUANT_DEG = math.degrees(1e-4)  # 127250 heading resolution
 
 @pytest.fixture
 def rig(low_noise_dir):
+    ALIGNED_SIGMAS.sigmas_deg.clear()
+    logging.getLogger("gyroservice.daemon").addHandler(ALIGNED_SIGMAS)
     tmp = low_noise_dir  # short path: AF_UNIX limit
     link = PtyLink(str(tmp / "ttyKVH"))
     channel = f"e2e-{uuid.uuid4().hex[:8]}"
@@ -41,6 +44,7 @@ def rig(low_noise_dir):
     listener = HeadingListener(channel)
     daemon = DaemonThread(cfg)
     yield cfg, link, listener, daemon
+    logging.getLogger("gyroservice.daemon").removeHandler(ALIGNED_SIGMAS)
     assert daemon.stop() == 0
     listener.close()
     link.close()
@@ -94,8 +98,28 @@ class Sender:
         assert not self.t.is_alive()
 
 
+class AlignedSigmas(logging.Handler):
+    """The heading sigma of every alignment the daemon logs (``event=aligned``)."""
+
+    def __init__(self) -> None:
+        super().__init__(logging.INFO)
+        self.sigmas_deg: list[float] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        if getattr(record, "event", None) == "aligned":
+            self.sigmas_deg.append(float(record.heading_sigma_deg))
+
+
+ALIGNED_SIGMAS = AlignedSigmas()
+
+
 def tolerance_deg(daemon):
+    """3 sigma of the current solution. A finite capture is silent once sent, and after
+    INPUT_SILENT_S the status withdraws the heading and its sigma; then the sigma of the
+    latest alignment in the log (refinements only shrink it: conservative)."""
     sigma = daemon.service.status_dict()["heading_sigma_deg"]
+    if sigma is None and ALIGNED_SIGMAS.sigmas_deg:
+        sigma = ALIGNED_SIGMAS.sigmas_deg[-1]
     assert sigma is not None and 0 < sigma < 1.0
     return 3 * sigma + QUANT_DEG
 
