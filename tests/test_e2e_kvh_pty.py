@@ -34,7 +34,10 @@ QUANT_DEG = math.degrees(1e-4)  # 127250 heading resolution
 @pytest.fixture
 def rig(low_noise_dir):
     ALIGNED_SIGMAS.sigmas_deg.clear()
-    logging.getLogger("gyroservice.daemon").addHandler(ALIGNED_SIGMAS)
+    daemon_log = logging.getLogger("gyroservice.daemon")
+    level = daemon_log.level
+    daemon_log.setLevel(logging.INFO)  # the aligned record is INFO
+    daemon_log.addHandler(ALIGNED_SIGMAS)
     tmp = low_noise_dir  # short path: AF_UNIX limit
     link = PtyLink(str(tmp / "ttyKVH"))
     channel = f"e2e-{uuid.uuid4().hex[:8]}"
@@ -44,7 +47,8 @@ def rig(low_noise_dir):
     listener = HeadingListener(channel)
     daemon = DaemonThread(cfg)
     yield cfg, link, listener, daemon
-    logging.getLogger("gyroservice.daemon").removeHandler(ALIGNED_SIGMAS)
+    daemon_log.removeHandler(ALIGNED_SIGMAS)
+    daemon_log.setLevel(level)
     assert daemon.stop() == 0
     listener.close()
     link.close()
