@@ -9,6 +9,7 @@ import json
 import logging
 import os
 import socket
+import time
 import uuid
 
 import pytest
@@ -56,6 +57,11 @@ def test_messages_reach_socket(listener, monkeypatch):
     assert recv(sock) == ["READY=1", "STATUS=heading valid"]
     assert notify.notify("ERRNO=5", EXTEND_TIMEOUT_USEC=1000000)
     assert recv(sock) == ["ERRNO=5", "EXTEND_TIMEOUT_USEC=1000000"]
+    t_us = time.clock_gettime_ns(time.CLOCK_MONOTONIC) // 1000
+    assert notify.reloading()
+    reload_msg = recv(sock)
+    assert reload_msg[0] == "RELOADING=1" and reload_msg[1].startswith("MONOTONIC_USEC=")
+    assert 0 <= int(reload_msg[1].split("=")[1]) - t_us < 1_000_000  # CLOCK_MONOTONIC, microseconds
 
 
 def test_notifier_class_explicit_path(listener):
@@ -194,3 +200,16 @@ def test_journald_no_duplicate_timestamp_and_priority_prefix(restore_root_logger
 def test_bad_format_rejected(restore_root_logger):
     with pytest.raises(ValueError):
         logging_setup.setup_logging("INFO", "xml")
+
+
+def test_full_receive_queue_drops_instead_of_blocking(listener):
+    """A receiver that does not read: its queue fills (net.unix.max_dgram_qlen, 10 by
+    default); further sends return False at once instead of blocking the event loop."""
+    path, sock = listener
+    n = notify.Notifier(path)
+    t0 = time.monotonic()
+    results = [n.status(f"line {i}") for i in range(200)]
+    assert time.monotonic() - t0 < 1.0
+    assert results[0] is True and results[-1] is False and n.errors > 0
+    assert recv(sock) == ["STATUS=line 0"]  # the queued ones arrive
+    n.close()

@@ -16,7 +16,8 @@ Usage in the daemon::
 
 Everything is a no-op (returning False) when ``$NOTIFY_SOCKET`` is unset, so the
 daemon runs unchanged from a shell. Send errors are logged at DEBUG and
-swallowed: notification must never take the service down.
+swallowed, and a send never blocks (a full receive queue drops the message):
+notification must never take the service down or stall it.
 
 With ``NotifyAccess=main`` (our unit), systemd accepts messages only from the
 main PID: send from the daemon process itself (any thread), not from a child.
@@ -28,6 +29,7 @@ import logging
 import os
 import socket
 import threading
+import time
 
 __all__ = [
     "Notifier",
@@ -109,8 +111,15 @@ class Notifier:
             try:
                 if self._sock is None:
                     self._sock = socket.socket(socket.AF_UNIX, socket.SOCK_DGRAM | socket.SOCK_CLOEXEC)
-                self._sock.sendto(payload, _address(self.socket_path))
+                # MSG_DONTWAIT: a receiver that does not read (its queue holds only
+                # net.unix.max_dgram_qlen = 10 datagrams) must not block the event loop;
+                # the message is dropped and counted instead
+                self._sock.sendto(payload, socket.MSG_DONTWAIT, _address(self.socket_path))
                 return True
+            except BlockingIOError as e:
+                self.errors += 1
+                log.debug("sd_notify to %s: queue full, message dropped: %s", self.socket_path, e)
+                return False
             except OSError as e:
                 self.errors += 1
                 log.debug("sd_notify to %s failed: %s", self.socket_path, e)
@@ -134,7 +143,9 @@ class Notifier:
         return self.notify("STOPPING=1", *extra)
 
     def reloading(self) -> bool:
-        return self.notify("RELOADING=1")
+        """``RELOADING=1`` with ``MONOTONIC_USEC=`` (CLOCK_MONOTONIC, which systemd >= 253
+        requires with it); ``ready()`` ends the reload."""
+        return self.notify("RELOADING=1", f"MONOTONIC_USEC={time.clock_gettime_ns(time.CLOCK_MONOTONIC) // 1000}")
 
     def close(self) -> None:
         with self._lock:
