@@ -282,9 +282,10 @@ def test_status_layout():
     frame = n2k.encode_gyro_status("aligning", 42.4, 0.0123, 0x23, sid=7)
     hdr = n2k.parse_can_id(frame.arbitration_id)
     assert hdr.pgn == n2k.PGN_GYRO_STATUS and 65280 <= hdr.pgn <= 65535 and hdr.priority == 6
-    assert frame.data.hex().upper() == "FE9F" + "01" + "2A" + "7B00" + "07" + "FF"
+    # manufacturer code 999 (0x3E7) | reserved 0b11 << 11 | industry 4 << 13 = 0x9BE7
+    assert frame.data.hex().upper() == "E79B" + "01" + "2A" + "7B00" + "07" + "FF"
     status = n2k.decode_gyro_status(*frame)
-    assert status == n2k.GyroStatus(2046, 4, n2k.AlignmentState.ALIGNING, 42, pytest.approx(0.0123), 7)
+    assert status == n2k.GyroStatus(999, 4, n2k.AlignmentState.ALIGNING, 42, pytest.approx(0.0123), 7)
 
 
 def test_status_na_and_clamps():
@@ -301,7 +302,7 @@ def test_status_header_independent_decoder():
     msg, fields = external_decode(n2k.encode_gyro_status("aligned", 100, 0.001, 0x23))
     raw = {f.id: f.raw_value for f in msg.fields}
     assert msg.PGN == n2k.PGN_GYRO_STATUS
-    assert raw["manufacturerCode"] == 2046
+    assert raw["manufacturerCode"] == 999 and fields["manufacturerCode"] == "Signal K"
     assert raw["industryCode"] == 4
     assert fields["data"][:4] == bytes([2, 100, 10, 0])
 

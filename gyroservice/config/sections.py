@@ -107,6 +107,22 @@ class Nmea2000Config(_Model):
     source_address: int = 128
     priorities: Nmea2000Priorities = Field(default_factory=Nmea2000Priorities)
     log: Optional[str] = None
+    # the NAME claimed in 60928 (docs/nmea2000.md): instances tell two gyros on one bus
+    # apart; unique_number = None derives a stable one from /etc/machine-id
+    device_instance_lower: int = 0
+    device_instance_upper: int = 0
+    system_instance: int = 0
+    unique_number: Optional[int] = None
+    manufacturer_code: int = 999
+
+    @field_validator("device_instance_lower", "device_instance_upper", "system_instance",
+                     "unique_number", "manufacturer_code")
+    @classmethod
+    def _name_field(cls, v: int | None, info: ValidationInfo) -> int | None:
+        # NAME bit widths 3, 5, 4, 21, 11; manufacturer code 2047 reads as "not available"
+        hi = {"device_instance_lower": 7, "device_instance_upper": 31, "system_instance": 15,
+              "unique_number": 2**21 - 1, "manufacturer_code": 2046}[info.field_name]
+        return None if v is None else int(_between(v, 0, hi))
 
     @field_validator("bitrate")
     @classmethod

@@ -82,6 +82,7 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
     n = cfg.output.nmea2000
     if publish and (n.enabled or out):
         from ..output import Nmea2000Publisher
+        from ..output.publisher import name_from_config
 
         if out:  # no bus: the frames go to the file only, named as on the configured channel
             iface, chan, logp = None, n.channel, out
@@ -89,7 +90,7 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
             iface, chan, logp = n.interface, n.channel, n.log
         t_ref = [0.0]
         pub = Nmea2000Publisher(chan, iface, n.bitrate, source_address=n.source_address,
-                                priorities=n.priorities.model_dump(), log=logp,
+                                name=name_from_config(n), priorities=n.priorities.model_dump(), log=logp,
                                 wall_clock=lambda: t_ref[0])
 
     dt = 1.0 / pipe.rate_hz

@@ -127,13 +127,14 @@ class GyroService:
         if self._publisher is None and out.nmea2000.enabled:
             from ..output import Nmea2000Publisher
             from ..output.n2k_management import ProductInfo
+            from ..output.publisher import name_from_config
 
             n = out.nmea2000
             # 126996: the IMU behind the heading is what a chartplotter's device list should show
             product = ProductInfo(model_version=f"{self.cfg.sensor_profile.name} ({self.cfg.input.driver})")
             self._publisher = Nmea2000Publisher(
                 n.channel, n.interface, n.bitrate, source_address=n.source_address,
-                priorities=n.priorities.model_dump(), log=n.log, product=product)
+                name=name_from_config(n), priorities=n.priorities.model_dump(), log=n.log, product=product)
         if self._writer0183 is None and out.nmea0183.enabled:
             from ..output import Nmea0183Writer
 
@@ -281,6 +282,8 @@ class GyroService:
 
     # ---------------------------------------------------------------- tasks
     async def _poll_task(self) -> None:
+        from ..output.publisher import poll_delay_s
+
         loop = asyncio.get_running_loop()
         pub_fail_since: float | None = None
         backoff = self.cfg.input.reconnect_initial_s
@@ -312,7 +315,8 @@ class GyroService:
                     self._writer0183.poll(now)
                 except Exception as exc:
                     log.warning("NMEA 0183 poll: %s", exc)
-            await asyncio.sleep(POLL_PERIOD_S)
+            # sleep to the next due send (the 100 ms grid), at most one poll period
+            await asyncio.sleep(poll_delay_s((self._publisher, self._writer0183), loop.time(), POLL_PERIOD_S))
 
     async def _watchdog_task(self, period_s: float) -> None:
         from . import notify

@@ -71,6 +71,10 @@ class AddressClaimer:
     def can_send(self) -> bool:
         return self._state is ClaimState.CLAIMED
 
+    def settle_until_s(self) -> float:
+        """When a claim under way becomes ours if uncontested (meaningful while CLAIMING)."""
+        return self._claim_started_s + self._settle_s
+
     # -- inputs --------------------------------------------------------------------------
     def _now(self, now_s: float | None) -> float:
         return self._clock() if now_s is None else now_s

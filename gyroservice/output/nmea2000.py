@@ -55,6 +55,10 @@ ANGLE_LSB_RAD = 1e-4  # deviation, variation, yaw, pitch, roll, heading sigma
 RATE_LSB_RAD_S = 3.125e-8
 HEARTBEAT_INTERVAL_LSB_S = 0.001  # canboat: 1 ms (60 s = 0xEA60)
 TWO_PI = 2.0 * math.pi
+#: Largest raw int16 angle inside canboat's [-pi, pi] range for 127257 yaw/pitch/roll and
+#: 127250 deviation/variation: 31415 (3.1415 rad). 31416 is 3.1416 > pi and decoders that
+#: range-check (canboatjs) read it as null.
+ANGLE_PI_RAW = int(math.pi / ANGLE_LSB_RAD)
 
 # --- special raw values -----------------------------------------------------------------
 UINT8_NA = 0xFF
@@ -82,9 +86,13 @@ DEVICE_CLASS_NAVIGATION = 60
 #: package's embedded canboat database). Class 40 / function 160 "Heading Sensors" is the
 #: steering-class alternative.
 DEVICE_FUNCTION_OWNSHIP_ATTITUDE = 140
-#: Placeholder manufacturer code: we have no NMEA-assigned code; 2046 is unassigned in
-#: canboat's list (2047 would read as "not available"). Replace once one is assigned.
-DEFAULT_MANUFACTURER_CODE = 2046
+#: Default manufacturer code: 999 "Signal K" in canboat's MANUFACTURER_CODE table. We have
+#: no NMEA-assigned code; 999 is the one the open-source marine stack uses for software
+#: devices (canboatjs claims with it by default), so every canboat-based decoder names it
+#: instead of showing a reserved/unknown value (the old 2046 is in canboat's reserved
+#: range). Set ``[output.nmea2000] manufacturer_code`` once a code is assigned.
+DEFAULT_MANUFACTURER_CODE = 999
+MANUFACTURER_CODE_MAX = 2046  # 11 bits; 2047 reads as "not available"
 
 
 class CanFrame(NamedTuple):
@@ -197,9 +205,14 @@ def encode_heading_raw(heading_rad: float | None) -> int:
 
 
 def encode_angle16_raw(angle_rad: float | None, wrap: bool = True) -> int:
-    """int16 angle, 1e-4 rad (attitude, deviation, variation); wrapped into [-pi, pi)."""
+    """int16 angle, 1e-4 rad (attitude, deviation, variation); wrapped into [-pi, pi).
+
+    With ``wrap`` the raw value is kept inside [-pi, pi] *after* rounding: an angle within
+    half an LSB of +-pi rounds to +-31416 (3.1416 rad, outside the field's range), so it is
+    sent as +-31415 (the same direction within one LSB)."""
     if _finite(angle_rad) and wrap:
-        angle_rad = wrap_pi(angle_rad)
+        raw = round(wrap_pi(angle_rad) / ANGLE_LSB_RAD)
+        return max(-ANGLE_PI_RAW, min(ANGLE_PI_RAW, raw))
     return _scale(angle_rad, ANGLE_LSB_RAD, INT16_MIN_VALID, INT16_MAX_VALID, INT16_NA)
 
 

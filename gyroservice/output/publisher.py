@@ -16,6 +16,8 @@ Validity rules (shared by both outputs):
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import logging
 import math
 import os
@@ -79,9 +81,52 @@ def _priority_table(priorities: Mapping[int | str, int] | None, status_pgn: int)
     return table
 
 
-def default_unique_number() -> int:
-    """21-bit NAME unique number derived from this host's MAC address (stable per box)."""
+MACHINE_ID_PATHS = ("/etc/machine-id", "/var/lib/dbus/machine-id")
+#: application id for the machine-id hash (any fixed 128-bit value; like systemd's
+#: sd_id128_get_machine_app_specific, the machine id itself is never put on the bus)
+_UNIQUE_NUMBER_APP_ID = bytes.fromhex("5f1c2e0a9b3d4c7e8a61f0d2b4c69e13")
+
+
+def default_unique_number(machine_id_paths: tuple[str, ...] = MACHINE_ID_PATHS) -> int:
+    """21-bit NAME unique number, stable per installation: HMAC-SHA256 of a fixed
+    application id keyed with /etc/machine-id (systemd's app-specific id scheme). Two
+    containers cloned from one image with one MAC still differ once each has its own
+    machine id. Falls back to the MAC address (``uuid.getnode()``) without a machine id."""
+    for path in machine_id_paths:
+        try:
+            with open(path, "rb") as f:
+                machine_id = f.read(64).strip()
+        except OSError:
+            continue
+        if machine_id:
+            digest = hmac.new(machine_id, _UNIQUE_NUMBER_APP_ID, hashlib.sha256).digest()
+            return int.from_bytes(digest[:4], "little") & 0x1FFFFF
     return uuid.getnode() & 0x1FFFFF
+
+
+def name_from_config(n2k_cfg) -> IsoName:
+    """The NAME to claim for an ``[output.nmea2000]`` table (device/system instances,
+    manufacturer code, unique number; None = :func:`default_unique_number`)."""
+    unique = n2k_cfg.unique_number
+    return IsoName(
+        unique_number=default_unique_number() if unique is None else unique,
+        manufacturer_code=n2k_cfg.manufacturer_code,
+        device_instance_lower=n2k_cfg.device_instance_lower,
+        device_instance_upper=n2k_cfg.device_instance_upper,
+        system_instance=n2k_cfg.system_instance,
+    )
+
+
+def poll_delay_s(outputs, now_s: float, max_delay_s: float) -> float:
+    """How long the daemon's poll loop may sleep: until the earliest time any of
+    ``outputs`` (publishers / writers, None skipped) has something due, at most
+    ``max_delay_s``. Sleeping to absolute due times, not a fixed period, keeps 127250/127251
+    on their 100 ms grid instead of the poll period plus the loop's own run time."""
+    due = [o.next_due_s() for o in outputs if o is not None and hasattr(o, "next_due_s")]
+    due = [d for d in due if d is not None]
+    if not due:
+        return max_delay_s
+    return min(max_delay_s, max(0.0, min(due) - now_s))
 
 
 class _Periodic:
@@ -356,6 +401,18 @@ class Nmea2000Publisher:
             if None not in nexts:
                 self._idle_until_s = min(nexts) - _EPS_S
 
+    def next_due_s(self) -> float | None:
+        """Monotonic time of the next scheduled send (127250/127251, 127257, status,
+        heartbeat) or the end of the address-claim settle time; None = poll now."""
+        if not self._started:
+            return None
+        if self.claimer.state is ClaimState.CLAIMING:
+            return self.claimer.settle_until_s()
+        if not self.claimer.can_send:
+            return math.inf
+        nexts = [p.next_s for p in self._sched.values()]
+        return None if None in nexts else min(nexts)
+
     def send_fix_now(self) -> None:
         """Make 127250/127251 due at the next :meth:`poll` (then every 100 ms from there):
         the daemon calls this when a heading has just become available."""
@@ -567,6 +624,10 @@ class Nmea0183Writer:
             + nmea0183.hdt(heading, self.talker, self.heading_decimals)
             + nmea0183.rot(rate, self.talker)
         )
+
+    def next_due_s(self) -> float | None:
+        """Monotonic time the next sentence block is due (None = at the next poll)."""
+        return self._period.next_s
 
     def poll(self, now_s: float) -> int:
         """Write the sentences when due; returns bytes written (0 if not due / failed)."""
