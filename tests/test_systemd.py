@@ -1,9 +1,16 @@
-"""systemd/ files: `systemd-analyze verify` on the service unit, and the can0 .network file."""
+"""systemd/ files: `systemd-analyze verify` on the service unit, its exposure score, the
+hardening options checked against the running daemon (docs/hardening.md), and the can0
+.network file."""
 
 from __future__ import annotations
 
 import configparser
+import functools
+import math
+import os
+import re
 import shutil
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -95,7 +102,7 @@ def test_unit_contract():
     assert s["DevicePolicy"] == "closed" and s["DeviceAllow"] == "/dev/ttyUSB0 rw"
     assert s["ProtectSystem"] == "strict" and s["ProtectHome"] == "yes"
     assert s["NoNewPrivileges"] == "yes" and s["PrivateTmp"] == "yes"
-    assert set(s["RestrictAddressFamilies"].split()) == {"AF_UNIX", "AF_CAN", "AF_NETLINK"}
+    assert set(s["RestrictAddressFamilies"].split()) == {"AF_UNIX", "AF_CAN"}
     assert s["CapabilityBoundingSet"] == ""
     assert s["KillSignal"] == "SIGTERM" and s["TimeoutStopSec"] == "5"
     assert "PrivateDevices" not in s  # would hide the serial port
@@ -135,3 +142,222 @@ def test_network_bitrate_matches_nmea2000_config():
     cfg = load_config(REPO / "config" / "gyroservice.toml")
     assert _bitrate_bps(parse_systemd(NETWORK)["CAN"]["BitRate"]) == cfg.output.nmea2000.bitrate
     assert parse_systemd(NETWORK)["Match"]["Name"] == cfg.output.nmea2000.channel
+
+
+# --------------------------------------------------------------------------------------
+# Hardening (issue 9 point 7): the score, and each option against the running daemon
+# --------------------------------------------------------------------------------------
+EXPOSURE_MAX = 1.2
+HARDENING = {  # option -> value the unit must carry (docs/hardening.md says why each is safe)
+    "MemoryDenyWriteExecute": "yes", "ProtectProc": "invisible", "ProcSubset": "pid",
+    "IPAddressDeny": "any", "PrivateMounts": "yes", "RemoveIPC": "yes", "UMask": "0027",
+}
+DENIED_GROUPS = ("@privileged", "@resources")
+#: syscalls of the denied groups the daemon makes and must survive being refused (EPERM):
+#: mbind(MPOL_PREFERRED, no node mask) = "prefer the local node", the kernel default, from
+#: OpenBLAS (numpy's bundled BLAS) on every 32 MiB buffer it maps; OpenBLAS ignores the
+#: result. test_daemon_cycle_under_the_units_seccomp_filters runs the cycle with it refused.
+TOLERATED_DENIED = {"mbind"}
+#: non-pid /proc files the daemon may read, which ProcSubset=pid hides: glibc's malloc reads
+#: overcommit_memory when it shrinks a thread arena's heap; hidden, it uses
+#: madvise(MADV_DONTNEED) instead of a PROT_NONE remap (memory is returned either way)
+TOLERATED_PROC = {"/proc/sys/vm/overcommit_memory"}
+#: ProtectProc=invisible + ProcSubset=pid the way systemd does it: a private mount
+#: namespace (PrivateMounts=) with procfs mounted hidepid=invisible,subset=pid
+PROCFS_SANDBOX = ["unshare", "--mount", "--propagation", "private", "sh", "-c",
+                  'mount -t proc -o hidepid=invisible,subset=pid proc /proc && exec "$@"', "sh"]
+SECCOMP_EXEC = Path(__file__).resolve().parent / "seccomp_exec.py"
+SYSTEM_PYTHON = "/usr/bin/python3"
+
+
+def _missing(reason: str) -> None:
+    """A tool the check needs is absent: skip on a developer machine, fail in CI (the
+    Makefile's system-deps target installs it there)."""
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"{reason} (CI=true: `make system-deps` should have installed it)")
+    pytest.skip(reason)
+
+
+def exposure(unit: Path) -> float:
+    if SYSTEMD_ANALYZE is None:
+        _missing("systemd-analyze is not installed")
+    res = subprocess.run([SYSTEMD_ANALYZE, "security", "--offline=yes", "--no-pager", str(unit)],
+                         capture_output=True, text=True, timeout=120)
+    m = re.search(r"Overall exposure level for \S+: (\d+\.\d+)", res.stdout + res.stderr)
+    assert m, res.stdout + res.stderr
+    return float(m.group(1))
+
+
+def test_unit_exposure_at_most_1_2():
+    assert exposure(UNIT) <= EXPOSURE_MAX
+
+
+def test_exposure_check_can_fail(tmp_path):
+    """Without the hardening block the same unit scores above the target (2.1 before)."""
+    drop = tuple(f"{key}=" for key in HARDENING) + ("SystemCallFilter=~",)
+    text = "\n".join(ln for ln in UNIT.read_text().splitlines() if not ln.startswith(drop))
+    text = text.replace("RestrictAddressFamilies=AF_UNIX AF_CAN", "RestrictAddressFamilies=AF_UNIX AF_CAN AF_NETLINK")
+    weaker = tmp_path / "gyroservice.service"
+    weaker.write_text(text)
+    assert exposure(weaker) > EXPOSURE_MAX
+
+
+def test_unit_carries_the_hardening_options():
+    text = UNIT.read_text()
+    s = parse_systemd(UNIT)["Service"]
+    for key, value in HARDENING.items():
+        assert s.get(key) == value, key
+    assert re.search(r"^SystemCallFilter=~@privileged @resources$", text, re.M)
+    assert re.search(r"^SystemCallFilter=@system-service$", text, re.M)  # the allow list stays
+
+
+@functools.lru_cache(maxsize=None)
+def syscall_group(group: str) -> frozenset[str]:
+    """The syscalls of a systemd group, nested groups expanded (systemd-analyze syscall-filter)."""
+    if SYSTEMD_ANALYZE is None:
+        _missing("systemd-analyze is not installed")
+    out = subprocess.run([SYSTEMD_ANALYZE, "syscall-filter", "--no-pager", group], capture_output=True,
+                         text=True, timeout=60, check=True).stdout
+    names: set[str] = set()
+    for line in out.splitlines()[1:]:
+        item = line.strip()
+        if not item or item.startswith("#"):
+            continue
+        names |= syscall_group(item) if item.startswith("@") else {item}
+    return frozenset(names)
+
+
+def denied_syscalls() -> frozenset[str]:
+    return frozenset().union(*(syscall_group(g) for g in DENIED_GROUPS))
+
+
+def test_syscall_groups_expand():
+    denied = denied_syscalls()
+    assert {"setuid", "chown", "settimeofday", "init_module", "setrlimit", "mbind"} <= denied
+    assert not {"read", "openat", "mmap", "ioctl"} & denied
+
+
+def wx_mappings(pid: int) -> list[str]:
+    """Lines of /proc/<pid>/maps that are writable and executable at once."""
+    with open(f"/proc/{pid}/maps") as f:
+        return [ln for ln in f if "w" in ln.split()[1] and "x" in ln.split()[1]]
+
+
+_CALL = re.compile(r"^\d+\s+([a-z0-9_]+)\((.*)")
+
+
+def parse_strace(path: Path) -> tuple[set[str], list[str]]:
+    """(syscall names, argument texts) of an ``strace -f -o`` file (resumed halves skipped)."""
+    names, calls = set(), []
+    for line in path.read_text(errors="replace").splitlines():
+        m = _CALL.match(line)
+        if m:
+            names.add(m.group(1))
+            calls.append(line)
+    return names, calls
+
+
+def _daemon_cycle():
+    pytest.importorskip("nmea2000.decoder")
+    import daemon_cycle
+
+    return daemon_cycle
+
+
+def test_daemon_cycle_under_strace(short_dir):
+    """One full cycle (serial pty in, alignment, NMEA 2000 candump log, status socket,
+    NMEA 0183 pty) under ``strace -f`` with the unit's UMask: the syscalls against
+    SystemCallFilter=~@privileged @resources, the mappings against MemoryDenyWriteExecute,
+    /proc use against ProtectProc/ProcSubset, socket families against
+    RestrictAddressFamilies/IPAddressDeny, created files against UMask=0027."""
+    if shutil.which("strace") is None:
+        _missing("strace is not installed")
+    dc = _daemon_cycle()
+    trace = short_dir / "trace.txt"
+    cycle = dc.DaemonCycle(short_dir, prefix=["strace", "-f", "-qq", "-o", str(trace)], umask=0o027)
+    try:
+        st = cycle.run_to_outputs()
+        assert wx_mappings(cycle.daemon_pid) == []
+        assert math.isclose(st["heading_deg"], dc.TRUE_DEG[2], abs_tol=4 * st["heading_sigma_deg"] + 0.1)
+        # UMask=0027: the log is not world-readable; the socket keeps the daemon's 0660
+        assert stat.S_IMODE(os.stat(cycle.n2k_log).st_mode) == 0o640
+        assert stat.S_IMODE(os.stat(cycle.socket).st_mode) == 0o660
+        cli = subprocess.run([sys.executable, "-m", "gyroservice", "status", "--socket", cycle.socket, "--json"],
+                             capture_output=True, text=True, timeout=30)
+        assert cli.returncode == 0 and '"ALIGNED"' in cli.stdout, cli.stderr
+    finally:
+        rc = cycle.stop()
+    assert rc == 0
+    names, calls = parse_strace(trace)
+    assert {"execve", "openat", "read", "write", "bind", "accept4"} <= names  # the trace is real
+    assert names & denied_syscalls() <= TOLERATED_DENIED, sorted(names & denied_syscalls())
+    for line in calls:
+        call = _CALL.match(line)
+        name, args = call.group(1), call.group(2)
+        if name in ("mmap", "mmap2"):
+            assert not ("PROT_WRITE" in args and "PROT_EXEC" in args), line
+        if name in ("mprotect", "pkey_mprotect"):
+            assert "PROT_EXEC" not in args, line
+        if name == "socket":
+            assert args.startswith(("AF_UNIX", "AF_CAN")), line  # no AF_INET*/AF_NETLINK
+        for path in re.findall(r'"(/proc/[^"]*)"', args):  # ProcSubset=pid, ProtectProc=invisible
+            assert re.match(r"/proc/(self|thread-self|\d+)(/|$)", path) or path in TOLERATED_PROC, line
+
+
+def _need_seccomp() -> None:
+    try:
+        ok = subprocess.run([SYSTEM_PYTHON, "-c", "import seccomp"], capture_output=True, timeout=30).returncode == 0
+    except FileNotFoundError:
+        ok = False
+    if not ok:
+        _missing("libseccomp's Python bindings (Debian python3-seccomp) are not installed")
+
+
+def _need_procfs_sandbox() -> None:
+    try:
+        res = subprocess.run([*PROCFS_SANDBOX, "sh", "-c", "test ! -e /proc/sys && test -e /proc/self/maps"],
+                             capture_output=True, text=True, timeout=30)
+        ok = res.returncode == 0
+    except FileNotFoundError:
+        ok, res = False, None
+    if not ok:
+        _missing(f"cannot mount a private procfs with subset=pid (needs root and util-linux unshare): "
+                 f"{res.stderr.strip() if res else 'unshare not found'}")
+
+
+def test_daemon_cycle_in_the_units_sandbox(short_dir):
+    """The cycle again with the kernel enforcing what the unit asks for: procfs mounted
+    hidepid=invisible,subset=pid in a private mount namespace (ProtectProc, ProcSubset,
+    PrivateMounts), every syscall of @privileged and @resources refused with EPERM
+    (SystemCallFilter=~, SystemCallErrorNumber=EPERM) and W+X mappings refused
+    (MemoryDenyWriteExecute, systemd 252's seccomp rules): the daemon aligns, publishes
+    the right heading on both outputs and exits 0."""
+    _need_seccomp()
+    _need_procfs_sandbox()
+    dc = _daemon_cycle()
+    prefix = [*PROCFS_SANDBOX, SYSTEM_PYTHON, str(SECCOMP_EXEC), "--deny", ",".join(sorted(denied_syscalls())), "--"]
+    cycle = dc.DaemonCycle(short_dir, prefix=prefix, umask=0o027)
+    try:
+        st = cycle.run_to_outputs()
+        assert math.isclose(st["heading_deg"], dc.TRUE_DEG[2], abs_tol=4 * st["heading_sigma_deg"] + 0.1)
+        assert math.isclose(math.degrees(cycle.valid_headings_rad()[-1]), st["heading_deg"], abs_tol=0.1)
+        assert abs(cycle.hdt_deg()[-1] - st["heading_deg"]) <= 0.1
+        assert wx_mappings(cycle.daemon_pid) == []
+        with open(f"/proc/{cycle.daemon_pid}/status") as f:
+            status = f.read()
+        assert re.search(r"^Seccomp:\s+2$", status, re.M)  # the filter is on the daemon itself
+        assert os.readlink(f"/proc/{cycle.daemon_pid}/ns/mnt") != os.readlink("/proc/self/ns/mnt")
+    finally:
+        rc = cycle.stop()
+    assert rc == 0
+
+
+def test_seccomp_wrapper_refuses(tmp_path):
+    """The wrapper's filters bite: W+X mmap and setpriority (in @resources) get EPERM."""
+    _need_seccomp()
+    probe = ("import mmap, os\n"
+             "try:\n    mmap.mmap(-1, 4096, prot=7); print('wx ok')\nexcept OSError as e: print('wx', e.errno)\n"
+             "try:\n    os.setpriority(os.PRIO_PROCESS, 0, 1); print('prio ok')\nexcept OSError as e: print('prio', e.errno)\n")
+    out = subprocess.run([SYSTEM_PYTHON, str(SECCOMP_EXEC), "--deny", "setpriority", "--", sys.executable, "-c", probe],
+                         capture_output=True, text=True, timeout=30)
+    assert out.stdout.split() == ["wx", "1", "prio", "1"], out.stderr
