@@ -39,6 +39,16 @@ TRUE_DEG = (0.8, -1.2, 147.5)  # roll, pitch, heading
 HDT_RE = re.compile(rb"\$(?P<talker>[A-Z]{2})HDT,(?P<deg>\d+\.\d+),T\*")
 
 
+def missing_tool(reason: str) -> None:
+    """A system tool a check needs is absent: skip on a developer machine, fail in CI
+    (CI=true; the Makefile's system-deps target installs it there)."""
+    import pytest
+
+    if os.environ.get("CI") == "true":
+        pytest.fail(f"{reason} (CI=true: `make system-deps` should have installed it)")
+    pytest.skip(reason)
+
+
 class DaemonCycle:
     def __init__(self, tmp: Path, *, prefix: list[str] | None = None, talker: str = "HE",
                  on_0183: Callable[[bytes], None] | None = None, umask: int = -1) -> None:

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 import gyroservice
+from daemon_cycle import missing_tool as _missing
 
 REPO = Path(gyroservice.__file__).resolve().parent.parent
 UNIT = REPO / "systemd" / "gyroservice.service"
@@ -170,12 +171,6 @@ SECCOMP_EXEC = Path(__file__).resolve().parent / "seccomp_exec.py"
 SYSTEM_PYTHON = "/usr/bin/python3"
 
 
-def _missing(reason: str) -> None:
-    """A tool the check needs is absent: skip on a developer machine, fail in CI (the
-    Makefile's system-deps target installs it there)."""
-    if os.environ.get("CI") == "true":
-        pytest.fail(f"{reason} (CI=true: `make system-deps` should have installed it)")
-    pytest.skip(reason)
 
 
 def exposure(unit: Path) -> float:
