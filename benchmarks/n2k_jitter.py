@@ -8,12 +8,16 @@ publishes on a python-can ``virtual`` bus with ``[output.nmea2000] log``: the ca
 stamps every frame with ``time.time()`` right after its ``bus.send``. Once ALIGNED,
 ``--seconds`` of frames are kept; reported per PGN: mean interval, the jitter
 |interval - 100 ms| (max, p99, p50) and the share of intervals off by more than 1 ms.
-``--exe`` runs another build (e.g. main's venv, for the numbers before the change).
+``--exe`` runs another build (e.g. main's venv, for the numbers before the change);
+``--nice N`` runs the daemon at that nice value (negative needs root; the unit's
+``Nice=`` does the same): on a loaded machine the remaining jitter is the daemon waiting
+for a CPU, which priority removes and the schedule cannot.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import tempfile
 import threading
@@ -49,8 +53,11 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--exe", help="gyroservice console script to run (default: this checkout)")
+    ap.add_argument("--nice", type=int, help="run the daemon at this nice value")
     args = ap.parse_args(argv)
     cmd = [args.exe] if args.exe else EXE
+    if args.nice is not None:
+        cmd = ["nice", "-n", str(args.nice), *cmd]
     with tempfile.TemporaryDirectory(prefix="jit") as tmp:
         d = Path(tmp)
         link = PtyLink(str(d / "tty"))
@@ -77,7 +84,9 @@ def main(argv: list[str] | None = None) -> int:
             pgn = n2k.parse_can_id(msg.arbitration_id).pgn
             if pgn in stamps and t_from <= msg.timestamp <= t_from + args.seconds:
                 stamps[pgn].append(msg.timestamp)
-    build = args.exe or "this checkout"
+    build = (args.exe or "this checkout") + ("" if args.nice is None else f", nice {args.nice}")
+    with open("/proc/loadavg") as f:
+        print(f"load average at the end: {f.read().split()[0]} on {os.cpu_count()} CPUs")
     for pgn, ts in stamps.items():
         r = jitter_report(ts)
         print(f"{pgn} [{build}] {r['n']} intervals over {args.seconds:.0f} s: mean {r['mean_ms']:.3f} ms, "

@@ -286,6 +286,7 @@ def test_daemon_cycle_under_strace(short_dir):
     names, calls = parse_strace(trace)
     assert {"execve", "openat", "read", "write", "bind", "accept4"} <= names  # the trace is real
     assert names & denied_syscalls() <= TOLERATED_DENIED, sorted(names & denied_syscalls())
+    assert not names & {"shmget", "shmat", "semget", "msgget", "mount", "umount2"}  # RemoveIPC, PrivateMounts
     for line in calls:
         call = _CALL.match(line)
         name, args = call.group(1), call.group(2)
@@ -295,6 +296,7 @@ def test_daemon_cycle_under_strace(short_dir):
             assert "PROT_EXEC" not in args, line
         if name == "socket":
             assert args.startswith(("AF_UNIX", "AF_CAN")), line  # no AF_INET*/AF_NETLINK
+        assert '"/dev/shm' not in args, line  # no POSIX shared memory / semaphores (RemoveIPC)
         for path in re.findall(r'"(/proc/[^"]*)"', args):  # ProcSubset=pid, ProtectProc=invisible
             assert re.match(r"/proc/(self|thread-self|\d+)(/|$)", path) or path in TOLERATED_PROC, line
 
