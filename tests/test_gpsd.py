@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pytest
 
-from daemon_cycle import HDT_RE, DaemonCycle, missing_tool
+from daemon_cycle import HDT_RE, TRUE_DEG, DaemonCycle, missing_tool
 
 GPSD = shutil.which("gpsd") or ("/usr/sbin/gpsd" if Path("/usr/sbin/gpsd").exists() else None)
 HE_FROM_VERSION = (3, 23, 1)
@@ -140,7 +140,7 @@ def test_gpsd_reads_the_heading(short_dir, gpsd, talker):
     if accepted:
         assert got, f"gpsd {version} reported no ATT heading for ${talker}HDT; reports: {gpsd.reports[-5:]}"
         assert min(abs(h - d) for h in got[-3:] for d in hdt) <= 0.05  # the value written, as printed
-        assert abs(got[-1] - status["heading_deg"]) <= 0.1
+        assert abs(got[-1] - TRUE_DEG[2]) <= 4 * status["heading_sigma_deg"] + 0.1
     else:
         # documented limitation: gpsd < 3.23.1 drops $HE sentences; use talker = "IN" there
         assert got == [], f"gpsd {version} now reads $HE: update docs/nmea2000.md"

@@ -336,9 +336,9 @@ def test_daemon_cycle_in_the_units_sandbox(short_dir):
     cycle = dc.DaemonCycle(short_dir, prefix=prefix, umask=0o027)
     try:
         st = cycle.run_to_outputs()
-        assert math.isclose(st["heading_deg"], dc.TRUE_DEG[2], abs_tol=4 * st["heading_sigma_deg"] + 0.1)
-        assert math.isclose(math.degrees(cycle.valid_headings_rad()[-1]), st["heading_deg"], abs_tol=0.1)
-        assert abs(cycle.hdt_deg()[-1] - st["heading_deg"]) <= 0.1
+        tol_deg = 4 * st["heading_sigma_deg"] + 0.1  # the solution refines while aligned
+        for heading_deg in (st["heading_deg"], math.degrees(cycle.valid_headings_rad()[-1]), cycle.hdt_deg()[-1]):
+            assert math.isclose(heading_deg, dc.TRUE_DEG[2], abs_tol=tol_deg)
         assert wx_mappings(cycle.daemon_pid) == []
         with open(f"/proc/{cycle.daemon_pid}/status") as f:
             status = f.read()
