@@ -98,10 +98,10 @@ class Gpsd:
         self.proc.terminate()
         try:
             self.proc.wait(5)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
-        self.log.close()
+        finally:  # gpsd ignoring SIGTERM fails the test (TimeoutExpired), but is not left behind
+            if self.proc.poll() is None:
+                self.proc.kill()
+            self.log.close()
         for fd in (self.master, self.slave):
             os.close(fd)
 

@@ -185,11 +185,6 @@ def test_unique_number_from_machine_id(tmp_path):
 
 
 # --- the 100 ms grid --------------------------------------------------------------------
-class _Clock:
-    def __init__(self) -> None:
-        self.t = 1000.0
-
-
 def _publisher(channel: str) -> Nmea2000Publisher:
     return Nmea2000Publisher(channel=channel, interface="virtual", name=n2k.IsoName(unique_number=7),
                              source_address=40)
@@ -231,10 +226,25 @@ def test_poll_delay_sleeps_to_the_grid_not_a_fixed_period():
 def test_poll_delay_bounds():
     w = Nmea0183Writer("loop://", rate_hz=5.0)
     try:
-        assert poll_delay_s((None, w), 0.0, 0.05) == 0.05  # nothing scheduled yet: max
+        assert poll_delay_s((None, w), 0.0, 0.05) == 0.0  # never polled: poll at once
+        assert poll_delay_s((None, None), 0.0, 0.05) == 0.05  # no outputs: the poll period
         w.poll(10.0)
         assert poll_delay_s((None, w), 10.1, 0.05) == pytest.approx(0.05)
         assert poll_delay_s((None, w), 10.17, 0.05) == pytest.approx(0.03)
         assert poll_delay_s((None, w), 10.3, 0.05) == 0.0  # late: poll at once
     finally:
         w.close()
+
+
+def test_send_fix_now_asks_for_an_immediate_poll():
+    import uuid
+
+    pub = _publisher(f"kick-{uuid.uuid4().hex[:8]}")
+    try:
+        pub.poll(100.0)
+        pub.poll(100.3)  # claimed (250 ms settle): the schedules run
+        assert 0.0 < poll_delay_s((pub,), 100.31, 0.05) <= 0.05
+        pub.send_fix_now()
+        assert poll_delay_s((pub,), 100.31, 0.05) == 0.0
+    finally:
+        pub.close()

@@ -123,10 +123,9 @@ def poll_delay_s(outputs, now_s: float, max_delay_s: float) -> float:
     ``max_delay_s``. Sleeping to absolute due times, not a fixed period, keeps 127250/127251
     on their 100 ms grid instead of the poll period plus the loop's own run time."""
     due = [o.next_due_s() for o in outputs if o is not None and hasattr(o, "next_due_s")]
-    due = [d for d in due if d is not None]
-    if not due:
-        return max_delay_s
-    return min(max_delay_s, max(0.0, min(due) - now_s))
+    if any(d is None for d in due):  # something wants the next poll at once
+        return 0.0
+    return min(max_delay_s, max(0.0, min(due, default=math.inf) - now_s))
 
 
 class _Periodic:
