@@ -106,6 +106,7 @@ def test_unit_contract():
     assert set(s["RestrictAddressFamilies"].split()) == {"AF_UNIX", "AF_CAN"}
     assert s["CapabilityBoundingSet"] == ""
     assert s["KillSignal"] == "SIGTERM" and s["TimeoutStopSec"] == "5"
+    assert int(s["Nice"]) < 0  # CPU priority for the 100 ms send grid (docs/nmea2000.md)
     assert "PrivateDevices" not in s  # would hide the serial port
     u = cp["Unit"]
     assert "sys-subsystem-net-devices-can0.device" in u["After"].split()
