@@ -93,6 +93,14 @@ class Nmea2000Config(_Model):
     #: log_max_file_mb (the log grows ~110 MB a day at the default rates)
     log_max_file_mb: real(0.01, 4_096, "MiB") = 64.0
     log_max_files: integer(1, 1_000) = 4
+    # the NAME claimed in 60928 (docs/nmea2000.md): instances tell two gyros on one bus
+    # apart; unique_number = None derives a stable one from /etc/machine-id. Bit widths 3, 5,
+    # 4, 21, 11; manufacturer code 2047 reads as "not available"
+    device_instance_lower: integer(0, 7) = 0
+    device_instance_upper: integer(0, 31) = 0
+    system_instance: integer(0, 15) = 0
+    unique_number: Optional[integer(0, 2**21 - 1)] = None
+    manufacturer_code: integer(0, 2046) = 999
 
     @field_validator("bitrate")
     @classmethod

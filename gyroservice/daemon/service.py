@@ -209,6 +209,7 @@ class GyroService:
         if self._publisher is None and out.nmea2000.enabled:
             from ..output import Nmea2000Publisher
             from ..output.n2k_management import ProductInfo
+            from ..output.publisher import name_from_config
 
             n = out.nmea2000
             # 126996: the IMU behind the heading is what a chartplotter's device list should show
@@ -216,7 +217,8 @@ class GyroService:
             try:
                 self._publisher = Nmea2000Publisher(
                     n.channel, n.interface, n.bitrate, source_address=n.source_address,
-                    priorities=n.priorities.model_dump(), log=n.log, log_budget=n.log_budget, product=product)
+                    name=name_from_config(n), priorities=n.priorities.model_dump(), log=n.log,
+                    log_budget=n.log_budget, product=product)
             except (ValueError, NotImplementedError, OSError) as exc:  # CanInterfaceNotImplementedError too
                 from ..config import ConfigError
 
@@ -523,6 +525,8 @@ class GyroService:
 
     # ---------------------------------------------------------------- tasks
     async def _poll_task(self) -> None:
+        from ..output.publisher import poll_delay_s
+
         loop = asyncio.get_running_loop()
         pub_fail_since: float | None = None
         backoff = self.cfg.input.reconnect_initial_s
@@ -547,7 +551,8 @@ class GyroService:
                     pub_fail_since = None
             if self._writer0183 is not None:
                 self._writer0183.poll(now)
-            await asyncio.sleep(POLL_PERIOD_S)
+            # sleep to the next due send (the 100 ms grid), at most one poll period
+            await asyncio.sleep(poll_delay_s((self._publisher, self._writer0183), loop.time(), POLL_PERIOD_S))
 
     def _check_input_silence(self, now: float) -> None:
         """A connected live input that has sent nothing for INPUT_SILENT_S: the heading is
