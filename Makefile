@@ -3,27 +3,47 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-host test-vcan bench clean clean-vm
+.PHONY: setup system-deps demo test test-host test-wheel test-vcan bench clean clean-vm
 
+# Developer venv: editable install with every extra (tests, bench, plots, the demo's decoder).
+# A user's daemon install is just `pip install .` (README).
 $(BIN)/gyroservice: pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet -e '.[test,analysis]'
 	touch $@
 
 setup: $(BIN)/gyroservice
+
+# ---- system packages the test suite needs (apt), installed before any test runs. ------------------
+# Add packages to SYSTEM_DEPS (e.g. gpsd for the NMEA 0183 interop test). Needs root or sudo -n;
+# skipped with a note when neither is available or nothing is listed.
+SYSTEM_DEPS ?=
+system-deps:
+	@if [ -z "$(strip $(SYSTEM_DEPS))" ]; then exit 0; fi; \
+	missing=$$(for p in $(SYSTEM_DEPS); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -z "$$missing" ]; then exit 0; fi; \
+	if [ "$$(id -u)" = 0 ]; then sudo=; elif sudo -n true 2>/dev/null; then sudo="sudo -n"; \
+	else echo "system-deps: not root, cannot apt-get install $$missing" >&2; exit 0; fi; \
+	$$sudo apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$sudo apt-get install -y -qq $$missing
 
 # Simulated FOG100 -> gyroservice daemon -> NMEA 2000 on a virtual CAN bus -> decoded heading.
 demo: setup
 	$(BIN)/python -m gyroservice.demo
 
-# Host tests, then the real-SocketCAN (vcan) tests.
-test: setup
+# Everything CI runs: host suite (editable venv), the wheel suite (installed package), vcan suite.
+test: setup system-deps
 	$(BIN)/python -m pytest -q -m "not vcan"
+	$(MAKE) --no-print-directory test-wheel
 	$(MAKE) --no-print-directory test-vcan
 
 test-host: setup
 	$(BIN)/python -m pytest -q -m "not vcan"
+
+# Build sdist -> wheel, install it in a fresh venv (first alone, then with [test,analysis]) and run
+# the host suite against the installed package (scripts/test-wheel.sh). WHEEL_ARGS go to pytest.
+test-wheel: setup
+	PYTHON=$(BIN)/python BASE_PYTHON=$(PY) scripts/test-wheel.sh $(WHEEL_ARGS)
 
 # Real SocketCAN tests: in a QEMU VM where the kernel has no CAN (docs/vcan.md). VCAN_ARGS go to pytest.
 test-vcan: setup
@@ -33,7 +53,7 @@ bench: setup
 	$(BIN)/gyroservice bench --out docs/bench
 
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache
+	rm -rf $(VENV) build dist *.egg-info .pytest_cache
 
 clean-vm:
 	rm -rf .vm

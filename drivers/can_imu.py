@@ -4,7 +4,8 @@ A sample is split over several CAN messages that all carry the same sample
 counter signal; the driver pairs them by counter and emits the sample when every
 message of the group has arrived. Time is ``unwrapped counter / rate_hz``.
 
-Default DBC (``config/can-imu.dbc``): three classic 8-byte frames per sample,
+Default DBC (package data ``gyroservice/data/can-imu.dbc``; ``config/can-imu.dbc`` in the
+checkout): three classic 8-byte frames per sample,
 standard IDs 0x310 ``IMU_X``, 0x311 ``IMU_Y``, 0x312 ``IMU_Z``, each with
 ``Counter`` (u8), ``Gyro<axis>`` (int32, 1e-9 rad/s, +-2.147 rad/s) and
 ``Accel<axis>`` (int24, 1e-5 m/s^2, +-83.9 m/s^2 = +-8.55 g). Three gyro values at
@@ -25,14 +26,14 @@ import can
 import cantools
 import numpy as np
 
-import gyroservice
 from gyroservice.drivers import Driver
+from gyroservice.resources import data_path
 from gyroservice.samples import ImuBlock
 
 from ._base import G0, MAX_ACCEL_MPS2, MAX_GYRO_RAD_S, Stats, WrapClock, never_raise
 from ._framed import counter_of
 
-DEFAULT_DBC = Path(gyroservice.__file__).resolve().parent.parent / "config" / "can-imu.dbc"
+DEFAULT_DBC = data_path("can-imu.dbc")  # package data; config/can-imu.dbc in the checkout links to it
 MAX_PENDING = 4  # incomplete sample groups kept while waiting for their other frames
 
 
@@ -79,7 +80,7 @@ class CanImuDriver(Driver):
 
     Options (``[input.can-imu]``):
 
-    - ``dbc``: path of the DBC file (default: the shipped ``config/can-imu.dbc``)
+    - ``dbc``: path of the DBC file (default: the shipped :data:`DEFAULT_DBC`)
     - ``counter_signal``: name of the sample counter signal (``"Counter"``), present in
       every IMU message
     - ``gyro_signals``: 3 signal names, x y z FRD, rad/s (``GyroX``, ``GyroY``, ``GyroZ``)

@@ -24,7 +24,11 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
+
+from ._extras import require_analysis
+
+require_analysis("gyroservice bench", "tqdm", "matplotlib")  # before the imports below: one line, no traceback
+from tqdm import tqdm  # noqa: E402
 
 from .aligners.base import RAD_S_PER_DPH, make_aligner
 from .config import load_sensor_profile

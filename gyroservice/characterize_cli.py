@@ -14,6 +14,9 @@ from pathlib import Path
 
 
 def cmd_characterize(args) -> int:
+    from ._extras import require_analysis
+
+    require_analysis("gyroservice characterize", "allantools", "matplotlib")
     from .characterize import FLICKER_B_FACTOR, characterize_arrays, load_log, plot_allan, to_profile
     from .cli import UserError, _profile
     from .io_csv import CsvFormatError

@@ -247,6 +247,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--timeout", type=float, default=45.0, help="give up after this many wall seconds")
     args = ap.parse_args(argv)
+    from ._extras import ANALYSIS_INSTALL, missing
+
+    if missing("nmea2000"):  # the independent decoder the demo checks the bus with
+        print(f"demo: needs nmea2000 (the independent NMEA 2000 decoder), from the analysis extra: "
+              f"{ANALYSIS_INSTALL} (make demo installs it)", file=sys.stderr)
+        return 2
 
     from .config import load_config
     from .earth import Site

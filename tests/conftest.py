@@ -1,12 +1,29 @@
-"""Fixtures shared by the whole test suite."""
+"""Fixtures and markers shared by the whole test suite."""
 
 from __future__ import annotations
 
+import os
 import shutil
 import tempfile
 from pathlib import Path
 
 import pytest
+
+# The wheel job (scripts/test-wheel.sh) runs a copy of tests/ against the installed package and
+# sets GYRO_TEST_INSTALLED=1; it deselects `checkout` tests. Markers are registered here, not
+# only in pyproject.toml, so that run (which does not read the checkout's pyproject) knows them.
+INSTALLED = os.environ.get("GYRO_TEST_INSTALLED") == "1"
+MARKERS = {
+    "vcan": "needs a real SocketCAN vcan0 interface (runs in the QEMU VM on machines without CAN)",
+    "slow": "Monte Carlo tests taking more than a few seconds",
+    "checkout": "reads files only a source checkout has (config/*.toml, systemd/, docs/): "
+                "deselected by the wheel job; pass the reason as checkout(reason=...)",
+}
+
+
+def pytest_configure(config) -> None:
+    for name, doc in MARKERS.items():
+        config.addinivalue_line("markers", f"{name}: {doc}")
 
 # AF_UNIX socket paths are limited to 107 bytes (sun_path is 108 with the NUL). pytest's
 # tmp_path lives under $TMPDIR and the test's name, which in CI can be long enough to cross it.

@@ -20,9 +20,12 @@ from gyroservice.config import (
     load_config,
     load_sensor_profile,
     save_sensor_profile,
+    sensor_profile_dir,
 )
 
 REPO = Path(gyroservice.__file__).resolve().parent.parent
+# config/gyroservice.toml and config/sim.toml are examples in the source tree, not package data
+EXAMPLE_CONFIGS = pytest.mark.checkout(reason="reads the example configs config/*.toml of the source tree")
 
 
 # --------------------------------------------------------------------------
@@ -133,6 +136,7 @@ def test_latitudes_up_to_polar_limit_accepted(tmp_path, lat):
     assert load_config(write(tmp_path, with_(BASE, "site.latitude_deg", lat))).site.latitude_deg == lat
 
 
+@EXAMPLE_CONFIGS
 def test_shipped_field_config():
     cfg = load_config(REPO / "config" / "gyroservice.toml")
     i = cfg.input
@@ -144,6 +148,7 @@ def test_shipped_field_config():
     assert cfg.recorder.directory.startswith("/var/lib/gyroservice")  # the unit's StateDirectory
 
 
+@EXAMPLE_CONFIGS
 def test_shipped_sim_config():
     cfg = load_config(REPO / "config" / "sim.toml")
     assert cfg.input.driver == "fog100"
@@ -154,6 +159,7 @@ def test_shipped_sim_config():
     assert cfg.sensor_profile.name == "GEM FOG100"
 
 
+@EXAMPLE_CONFIGS
 @pytest.mark.parametrize("name", ["gyroservice.toml", "sim.toml"])
 def test_check_config_summary(name):
     text = check_config(REPO / "config" / name)
@@ -164,6 +170,7 @@ def test_check_config_summary(name):
     assert cfg.status.socket in text
 
 
+@EXAMPLE_CONFIGS
 def test_check_config_warns_when_the_single_position_floor_is_degrees(tmp_path):
     """KVH 1750 (2 deg/h turn-on bias) at 45 deg: ~10.8 deg floor; FOG100 (0.02 deg/h): 0.1 deg."""
     field = check_config(REPO / "config" / "gyroservice.toml")
@@ -453,7 +460,7 @@ def test_shipped_profiles():
 
 
 def test_fog100_file_says_noise_is_assumed():
-    text = (REPO / "config" / "sensors" / "fog100.toml").read_text()
+    text = (sensor_profile_dir() / "fog100.toml").read_text()  # the built-in, as installed
     assert "ASSUMED" in text
 
 

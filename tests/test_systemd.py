@@ -13,6 +13,8 @@ import pytest
 import gyroservice
 
 REPO = Path(gyroservice.__file__).resolve().parent.parent
+# systemd/ is installed from the source tree (docs/configuration.md), not shipped in the wheel
+pytestmark = pytest.mark.checkout(reason="reads systemd/ and config/ of the source tree")
 UNIT = REPO / "systemd" / "gyroservice.service"
 NETWORK = REPO / "systemd" / "80-can0.network"
 INSTALLED_EXEC = "/usr/local/bin/gyroservice"

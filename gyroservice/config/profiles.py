@@ -1,5 +1,6 @@
-"""IMU sensor profiles (``config/sensors/<name>.toml``): the error budget of one IMU model,
-units in the field names, SI properties for the alignment engine; lookup, load and save."""
+"""IMU sensor profiles (``<name>.toml``; built-ins in ``gyroservice/data/sensors``, linked as
+``config/sensors`` in the checkout): the error budget of one IMU model, units in the field
+names, SI properties for the alignment engine; lookup, load and save."""
 
 from __future__ import annotations
 
@@ -94,11 +95,41 @@ class SensorProfile(_Model):
         return self.accel_bias_instability_ug * 1e-6 * STANDARD_GRAVITY
 
 
-def sensor_profile_dir() -> Path:
-    """``<repo>/config/sensors`` (the package is installed editable)."""
-    import gyroservice
+#: Profiles installed for the whole machine; they override the built-ins of the same name.
+SYSTEM_PROFILE_DIR = Path("/etc/gyroservice/sensors")
 
-    return Path(gyroservice.__file__).resolve().parent.parent / "config" / "sensors"
+
+def sensor_profile_dir() -> Path:
+    """The built-in profiles shipped in the package (``gyroservice/data/sensors``)."""
+    from ..resources import data_path
+
+    return data_path("sensors")
+
+
+def sensor_profile_dirs(base_dir: Path | None = None) -> list[Path]:
+    """Where a bare profile name is looked up, first match wins:
+
+    1. ``<base_dir>/sensors`` (``base_dir`` = the directory of the config file),
+    2. :data:`SYSTEM_PROFILE_DIR` (``/etc/gyroservice/sensors``),
+    3. the built-ins in the package (:func:`sensor_profile_dir`).
+
+    Duplicates (a config file in ``/etc/gyroservice``) are listed once."""
+    dirs: list[Path] = []
+    if base_dir is not None:
+        dirs.append(Path(base_dir) / "sensors")
+    dirs += [SYSTEM_PROFILE_DIR, sensor_profile_dir()]
+    out: list[Path] = []
+    for d in dirs:
+        if not any(_same_dir(d, o) for o in out):
+            out.append(d)
+    return out
+
+
+def _same_dir(a: Path, b: Path) -> bool:
+    try:
+        return a.resolve() == b.resolve()
+    except OSError:
+        return a == b
 
 
 def _looks_like_path(s: str) -> bool:
@@ -107,7 +138,7 @@ def _looks_like_path(s: str) -> bool:
 
 def _find_sensor_profile(name_or_path: str | os.PathLike, base_dir: Path | None = None) -> Path:
     """A path (relative to ``base_dir``) or a bare name looked up in
-    ``<base_dir>/sensors/`` first, then :func:`sensor_profile_dir`."""
+    :func:`sensor_profile_dirs` (beside the config, ``/etc/gyroservice/sensors``, built-ins)."""
     s = os.fspath(name_or_path)
     if _looks_like_path(s):
         p = Path(s).expanduser()
@@ -118,10 +149,7 @@ def _find_sensor_profile(name_or_path: str | os.PathLike, base_dir: Path | None 
         return p.resolve()
     if not s or not all(c.isalnum() or c in "-_." for c in s):
         raise ConfigError(f"{s!r} is not a sensor profile name or path")
-    dirs = []
-    if base_dir is not None:
-        dirs.append(base_dir / "sensors")
-    dirs.append(sensor_profile_dir())
+    dirs = sensor_profile_dirs(base_dir)
     for d in dirs:
         cand = d / f"{s}.toml"
         if cand.is_file():
@@ -134,7 +162,8 @@ def _find_sensor_profile(name_or_path: str | os.PathLike, base_dir: Path | None 
 
 
 def load_sensor_profile(name_or_path: str | os.PathLike) -> SensorProfile:
-    """Load a profile by bare name (``"fog100"``, from :func:`sensor_profile_dir`) or by path."""
+    """Load a profile by bare name (``"fog100"``: ``/etc/gyroservice/sensors``, then the
+    built-ins) or by path."""
     path = _find_sensor_profile(name_or_path)
     data = _read_toml(path)
     try:
