@@ -92,6 +92,26 @@ class _PortAdapter:
         return self.link.write(data)
 
 
+def decode_heading(msg, decoder) -> tuple[bool, float | None]:
+    """``(True, heading_rad or None)`` for a decodable PGN 127250 frame (None: "not
+    available"), ``(False, None)`` for anything else; ``decoder`` is an ``nmea2000``
+    ``NMEA2000Decoder`` (independent of our encoder)."""
+    from .output import candump
+
+    pgn = (msg.arbitration_id >> 8) & 0x3FFFF
+    if (pgn >> 8) & 0xFF < 240:
+        pgn &= 0x3FF00
+    if pgn != 127250:
+        return False, None
+    try:
+        dec = decoder.decode(candump.format_line(msg, "can0", time.time()))
+    except Exception:
+        return False, None
+    if dec is None:
+        return False, None
+    return True, {f.id: f.value for f in dec.fields}.get("heading")
+
+
 class HeadingListener:
     """Receives on a python-can virtual channel, decodes 127250 with ``nmea2000``."""
 
@@ -108,8 +128,6 @@ class HeadingListener:
         self._thread.start()
 
     def _run(self) -> None:
-        from .output import candump
-
         while not self._stop.is_set():
             try:
                 msg = self.bus.recv(timeout=0.05)
@@ -118,20 +136,9 @@ class HeadingListener:
             if msg is None:
                 continue
             self.frames += 1
-            pgn = (msg.arbitration_id >> 8) & 0x3FFFF
-            if (pgn >> 8) & 0xFF < 240:
-                pgn &= 0x3FF00
-            if pgn != 127250:
-                continue
-            line = candump.format_line(msg, "can0", time.time())
-            try:
-                dec = self.decoder.decode(line)
-            except Exception:
-                continue
-            if dec is None:
-                continue
-            fields = {f.id: f.value for f in dec.fields}
-            self.headings.append((time.monotonic(), fields.get("heading")))
+            is_heading, heading = decode_heading(msg, self.decoder)
+            if is_heading:
+                self.headings.append((time.monotonic(), heading))
 
     def valid(self) -> list[float]:
         return [h for _, h in list(self.headings) if h is not None]
@@ -187,8 +194,9 @@ def write_config(directory: str | os.PathLike, *, driver: str, url: str, rate_hz
                  duration_s: float, sensor: str = "fog100", socket_path: str | None = None,
                  transport: str = "serial", extra: str = "", level: str = "INFO",
                  n2k_enabled: bool = True, reconnect_initial_s: float = 0.05,
-                 reconnect_max_s: float = 0.5) -> Path:
-    """A daemon config for simulations / tests; returns its path."""
+                 reconnect_max_s: float = 0.5, n2k_log: str | None = None) -> Path:
+    """A daemon config for simulations / tests; returns its path. ``n2k_log``: a candump
+    file receiving every NMEA 2000 frame sent (``output.nmea2000.log``)."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     sock = socket_path or str(d / "status.sock")
@@ -217,6 +225,7 @@ enabled = {"true" if n2k_enabled else "false"}
 interface = "virtual"
 channel = "{channel}"
 bitrate = 250000
+{f'log = "{n2k_log}"' if n2k_log else ""}
 
 [status]
 socket = "{sock}"

@@ -2,17 +2,15 @@
 
 from __future__ import annotations
 
-import os
 import shutil
 import tempfile
 from pathlib import Path
 
 import pytest
 
-# The wheel job (scripts/test-wheel.sh) runs a copy of tests/ against the installed package and
-# sets GYRO_TEST_INSTALLED=1; it deselects `checkout` tests. Markers are registered here, not
-# only in pyproject.toml, so that run (which does not read the checkout's pyproject) knows them.
-INSTALLED = os.environ.get("GYRO_TEST_INSTALLED") == "1"
+# The wheel job (scripts/test-wheel.sh) runs a copy of tests/ against the installed package
+# (GYRO_TEST_INSTALLED=1) and deselects `checkout` tests. The markers are registered here, not in
+# pyproject.toml, so that run (which does not read the checkout's pyproject) knows them too.
 MARKERS = {
     "vcan": "needs a real SocketCAN vcan0 interface (runs in the QEMU VM on machines without CAN)",
     "slow": "Monte Carlo tests taking more than a few seconds",
