@@ -51,7 +51,14 @@ for cmd in "bench --quick --out $WORK/bench" "characterize $WORK/none.csv"; do
     { [ "$rc" = 2 ] && grep -q "gyroservice\[analysis\]" <<<"$out" && ! grep -q Traceback <<<"$out"; } \
         || die "gyroservice $cmd without the extras: exit $rc, wanted 2 and 'gyroservice[analysis]': $out"
 done
-log "stage 1 passed: daemon imports and --help, bench/characterize name the extra"
+# docs/configuration.md "Installing the systemd unit": the script through a symlink, the field config
+# copied alone (no sensors/ beside it, no /etc profiles needed: kvh1750 is a built-in)
+mkdir -p "$WORK/usr-local-bin" "$WORK/etc-gyroservice"
+ln -s "$VENV/bin/gyroservice" "$WORK/usr-local-bin/gyroservice"
+install -m 0644 "$PROJECT/config/gyroservice.toml" "$WORK/etc-gyroservice/gyroservice.toml"
+"$WORK/usr-local-bin/gyroservice" check-config "$WORK/etc-gyroservice/gyroservice.toml" >/dev/null \
+    || die "check-config of the field config failed with the wheel alone"
+log "stage 1 passed: daemon imports and --help, bench/characterize name the extra, field config checks"
 
 log "stage 2: + [test,analysis]; the host suite against the installed package"
 "$VENV/bin/pip" install --quiet "$WHEEL[test,analysis]"
