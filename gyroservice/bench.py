@@ -26,14 +26,13 @@ from pathlib import Path
 import numpy as np
 
 from ._extras import require_analysis
-
-require_analysis("gyroservice bench", "tqdm", "matplotlib")  # before the imports below: one line, no traceback
-from tqdm import tqdm  # noqa: E402
-
 from .aligners.base import RAD_S_PER_DPH, make_aligner
 from .config import load_sensor_profile
 from .earth import OMEGA_IE_RAD_S
 from .sim import ImuErrors, effective_errors_ned, paper_scenarios, simulate_static
+
+require_analysis("gyroservice bench", "tqdm", "matplotlib")  # one line (exit 2), not a traceback
+from tqdm import tqdm  # noqa: E402
 
 TIMES_S = (10, 30, 60, 120, 300)
 RATE_HZ = 100.0
