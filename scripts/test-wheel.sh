@@ -8,7 +8,9 @@
 #      characterize refuse with "install gyroservice[analysis]", not a traceback;
 #   3. the same venv gains the [test,analysis] extras and the host suite runs against the
 #      INSTALLED package: a copy of tests/ in a temp dir (the checkout's gyroservice/ and
-#      drivers/ are not on sys.path), the venv's own pytest script, --import-mode=importlib,
+#      drivers/ are not on sys.path), the venv's own pytest script (not python -m: no cwd on
+#      sys.path), --import-mode=prepend (only the copy's dir goes on sys.path: test modules
+#      import each other),
 #      GYRO_TEST_INSTALLED=1 (tests/test_packaging.py then asserts gyroservice comes from
 #      the venv's site-packages). Tests marked `checkout` (they read config/, systemd/, docs/
 #      of a source tree) are deselected.
@@ -65,5 +67,5 @@ log "stage 2: + [test,analysis]; the host suite against the installed package"
 cp -r "$PROJECT/tests" "$WORK/tests"
 rm -rf "$WORK/tests/__pycache__"
 printf '[pytest]\naddopts = -ra\n' >"$WORK/pytest.ini"  # the checkout's pyproject stays out of it
-GYRO_TEST_INSTALLED=1 "$VENV/bin/pytest" -q -p no:cacheprovider --import-mode=importlib \
+GYRO_TEST_INSTALLED=1 "$VENV/bin/pytest" -q -p no:cacheprovider --import-mode=prepend \
     --rootdir "$WORK" -c "$WORK/pytest.ini" -m "not vcan and not checkout" "$@" "$WORK/tests"
