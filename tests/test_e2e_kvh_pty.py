@@ -40,6 +40,11 @@ def rig(low_noise_dir):
                                    extra='[input.kvh1750]\nformat = "A"\n'))
     listener = HeadingListener(channel)
     daemon = DaemonThread(cfg)
+    # pyserial flushes the tty's input on open: bytes sent before that are lost (counted frames go missing)
+    end = time.monotonic() + 10.0
+    while not daemon.service.status_dict()["connected"] and time.monotonic() < end:
+        time.sleep(0.02)
+    assert daemon.service.status_dict()["connected"], "the daemon never opened the pty"
     yield cfg, link, listener, daemon
     assert daemon.stop() == 0
     listener.close()
