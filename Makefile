@@ -3,28 +3,50 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup demo test test-host test-vcan bench clean clean-vm system-deps
+.PHONY: setup system-deps demo test test-host test-wheel test-vcan bench clean clean-vm
 
+# Developer venv: editable install with every extra (tests, bench, plots, the demo's decoder).
+# A user's daemon install is just `pip install .` (README).
 $(BIN)/gyroservice: pyproject.toml
 	$(PY) -m venv $(VENV)
 	$(BIN)/pip install --quiet --upgrade pip
-	$(BIN)/pip install --quiet -e '.[test]'
+	$(BIN)/pip install --quiet -e '.[test,analysis]'
 	touch $@
 
 setup: $(BIN)/gyroservice
+
+# ---- system packages the test suite needs (apt), installed before any test runs. ------------------
+# strace, python3-seccomp, systemd (systemd-analyze), util-linux: the hardening checks in
+# tests/test_systemd.py; gpsd: tests/test_gpsd.py. `make test` runs this when CI=true (those tests
+# fail there, and skip elsewhere, when a package is missing). Needs root or sudo -n.
+SYSTEM_DEPS ?= strace python3-seccomp systemd gpsd util-linux
+system-deps:
+	@if [ -z "$(strip $(SYSTEM_DEPS))" ]; then exit 0; fi; \
+	missing=$$(for p in $(SYSTEM_DEPS); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \
+	if [ -z "$$missing" ]; then exit 0; fi; \
+	if [ "$$(id -u)" = 0 ]; then sudo=; elif sudo -n true 2>/dev/null; then sudo="sudo -n"; \
+	else echo "system-deps: not root, cannot apt-get install $$missing" >&2; exit 0; fi; \
+	$$sudo apt-get update -qq && DEBIAN_FRONTEND=noninteractive $$sudo apt-get install -y -qq $$missing
 
 # Simulated FOG100 -> gyroservice daemon -> NMEA 2000 on a virtual CAN bus -> decoded heading.
 demo: setup
 	$(BIN)/python -m gyroservice.demo
 
-# Host tests, then the real-SocketCAN (vcan) tests.
+# Everything CI runs: host suite (editable venv), the wheel suite (installed package), vcan suite.
+# system-deps (apt, as root) runs when CI=true; elsewhere the tests that need them skip.
 test: setup
 	@[ "$${CI:-}" != true ] || $(MAKE) --no-print-directory system-deps
 	$(BIN)/python -m pytest -q -m "not vcan"
+	$(MAKE) --no-print-directory test-wheel
 	$(MAKE) --no-print-directory test-vcan
 
 test-host: setup
 	$(BIN)/python -m pytest -q -m "not vcan"
+
+# Build sdist -> wheel, install it in a fresh venv (first alone, then with [test,analysis]) and run
+# the host suite against the installed package (scripts/test-wheel.sh). WHEEL_ARGS go to pytest.
+test-wheel: setup
+	PYTHON=$(BIN)/python BASE_PYTHON=$(PY) scripts/test-wheel.sh $(WHEEL_ARGS)
 
 # Real SocketCAN tests: in a QEMU VM where the kernel has no CAN (docs/vcan.md). VCAN_ARGS go to pytest.
 test-vcan: setup
@@ -33,19 +55,8 @@ test-vcan: setup
 bench: setup
 	$(BIN)/gyroservice bench --out docs/bench
 
-# System packages host tests need (strace, libseccomp bindings, systemd-analyze: hardening
-# checks in tests/test_systemd.py; gpsd: tests/test_gpsd.py). `make test` runs this when
-# CI=true (those tests fail there, and skip elsewhere, when a package is missing).
-SYSTEM_DEPS := strace python3-seccomp systemd gpsd util-linux
-system-deps:
-	@if command -v strace >/dev/null && command -v gpsd >/dev/null && command -v systemd-analyze >/dev/null \
-	    && /usr/bin/python3 -c 'import seccomp' 2>/dev/null; then echo "system-deps: present"; \
-	elif [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
-	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(SYSTEM_DEPS); \
-	else echo "system-deps: install $(SYSTEM_DEPS) (apt-get as root)"; exit 1; fi
-
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache
+	rm -rf $(VENV) build dist *.egg-info .pytest_cache
 
 clean-vm:
 	rm -rf .vm
