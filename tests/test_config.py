@@ -12,6 +12,7 @@ from hypothesis import strategies as st
 
 import gyroservice
 from gyroservice import config as C
+from gyroservice_drivers.can_imu import DEFAULT_DBC
 from gyroservice.config import (
     Config,
     ConfigError,
@@ -190,7 +191,7 @@ def test_check_config_raises_on_bad(tmp_path):
 def test_relative_paths_resolved_against_config_dir(tmp_path, monkeypatch):
     sub = tmp_path / "etc"
     sub.mkdir()
-    (sub / "imu.dbc").write_bytes((REPO / "config" / "can-imu.dbc").read_bytes())  # check-config parses it
+    (sub / "imu.dbc").write_bytes(DEFAULT_DBC.read_bytes())  # check-config parses it
     d = with_(BASE, "input.transport", "file")
     d = with_(d, "input.driver", "fog100")
     d = with_(d, "input.url", "captures/run1.bin")

@@ -16,6 +16,7 @@ from pathlib import Path
 
 import pytest
 
+from gyroservice.config import sensor_profile_dir
 from gyroservice.daemon import commands
 from test_config import BASE, to_toml, with_
 
@@ -117,7 +118,7 @@ def under_a_file(tmp: Path) -> Path:
 def profile_with(key: str, v):
     """input.sensor = a copy of the shipped kvh1750 profile with one bad value."""
     def make(tmp: Path) -> Path:
-        src = (REPO / "config" / "sensors" / "kvh1750.toml").read_text()
+        src = (sensor_profile_dir() / "kvh1750.toml").read_text()  # the built-in, as installed
         lines = [ln for ln in src.splitlines() if not ln.startswith(key + " ")]
         (tmp / "bad-profile.toml").write_text("\n".join(lines) + f"\n{key} = {v}\n")
         return _write(tmp, with_(BASE, "input.sensor", "bad-profile.toml"))

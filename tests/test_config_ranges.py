@@ -102,6 +102,7 @@ def test_the_field_refuses_just_outside_its_range_and_nan(key, name, model):
             adapter.validate_python(v)
 
 
+@pytest.mark.checkout(reason="reads docs/configuration.md of the source tree")
 def test_docs_list_the_ranges_of_the_code():
     text = DOC.read_text()
     assert BEGIN in text and END in text, f"{DOC} lacks the generated ranges table"
