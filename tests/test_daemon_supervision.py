@@ -144,8 +144,9 @@ def test_sighup_reloads_a_good_config_and_keeps_the_old_one_on_a_bad_one(short_d
 def test_issue_baudrate_fault_is_loud_and_non_zero(short_dir, pty):
     """The fault measured in issue 9: `baudrate = 9223372036854775807` passed the config and
     killed the input task for good while the process stayed up, exit 0. Now it ends the
-    process non-zero with the cause in the log: 70 with the traceback (OverflowError from
-    termios), or 78 naming input.baudrate once the config checks its range."""
+    process non-zero with the cause in the log: the config checks the range, so it is 78
+    naming input.baudrate (the crash path it used to take, 70 with the traceback, is covered
+    by the injected faults above)."""
     cfg = fog_config(short_dir, pty.path, channel=f"sv-{uuid.uuid4().hex[:8]}",
                      input_extra="baudrate = 9223372036854775807")
     daemon = DaemonProc(cfg, short_dir)
@@ -154,8 +155,5 @@ def test_issue_baudrate_fault_is_loud_and_non_zero(short_dir, pty):
     finally:
         daemon.close()
     log = daemon.stderr
-    assert rc in (EX_SOFTWARE, 78), log
-    if rc == EX_SOFTWARE:
-        assert "Traceback" in log and "OverflowError" in log and "unexpected exception in task input" in log, log
-    else:
-        assert "input.baudrate" in log and "Traceback" not in log, log
+    assert rc == 78, log
+    assert "input.baudrate" in log and "Traceback" not in log, log
