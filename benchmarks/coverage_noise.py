@@ -119,7 +119,7 @@ def main() -> int:
             f"`python benchmarks/coverage_noise.py --runs {a.runs} --fine-runs {a.fine_runs}` in {time.time() - t0:.0f} s. "
             "Truth: PyPI `python-ins` (`pyins.sim.generate_imu`, its own Earth model) at six latitude/attitude "
             "poses, errors added by `tests/imu_errors.py`. The bound is ARW / (W cos L sqrt(T)) with the generated "
-            "ARW (the DC density). `fine` runs on the 100 Hz cases only, with fewer runs (it costs ~0.2 s per run). "
+            "ARW (the DC density). `fine` (the same robust means, in its information form) runs on the 100 Hz cases. "
             "How the sigma is computed and when it does not hold: [alignment.md](alignment.md#how-sigma-is-computed-and-when-it-does-not-hold).\n\n")
     section = BEGIN + "\n" + head + "\n".join(parts) + END + "\n"
     path = Path(a.out)
