@@ -309,8 +309,14 @@ def drained(service, player: "Player", slack: int = 0) -> bool:
 
 
 def wait_aligned_sigma(service) -> float:
-    """Waits for ALIGNED; returns the heading 1-sigma (deg) of that first solution."""
-    ok = wait_for(lambda: service.status_dict()["state"] == "ALIGNED")
+    """Waits for ALIGNED with a heading; returns the heading 1-sigma (deg) of that solution.
+    (A player stalled > 1 s by a loaded VM makes the daemon withdraw the heading while the
+    state still reads ALIGNED: docs/daemon.md, input silence.)"""
+    def aligned() -> bool:
+        st = service.status_dict()
+        return st["state"] == "ALIGNED" and st["heading_sigma_deg"] is not None
+
+    ok = wait_for(aligned)
     st = service.status_dict()
     assert ok, f"daemon did not align: {st}"
     return float(st["heading_sigma_deg"])
