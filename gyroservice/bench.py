@@ -246,6 +246,17 @@ def coverage_two_position(profile, runs: int, seed0: int = 9100) -> dict:
             "setup": f"{TP_FIRST_S:.0f} s + turn of 60-300 deg in {TP_TURN_S:.0f} s + {TP_SECOND_S:.0f} s"}
 
 
+NOISE_SECTION_BEGIN = "<!-- coverage_noise: begin -->"  # benchmarks/coverage_noise.py owns what follows
+
+
+def _refresh_keeping_noise_section(path: Path, head: str) -> None:
+    """Rewrite the bench's part of ``path`` and keep the non-white-noise section that
+    benchmarks/coverage_noise.py writes after it."""
+    old = path.read_text() if path.exists() else ""
+    tail = old[old.index(NOISE_SECTION_BEGIN):] if NOISE_SECTION_BEGIN in old else ""
+    path.write_text(head.rstrip("\n") + "\n\n" + tail if tail else head)
+
+
 def coverage_md(cov: dict, cov_tp: dict | None, meta: dict) -> str:
     L = ["# Does the reported heading sigma hold?\n",
          f"Generated on {meta['date']} ({meta['machine']}) by `gyroservice bench`, or with the same functions and "
@@ -265,8 +276,8 @@ def coverage_md(cov: dict, cov_tp: dict | None, meta: dict) -> str:
     L.append("\nA calibrated Gaussian sigma gives 0.954 and 1.00; the target band is 0.90-0.98. "
              "The simulated sensor has the profile's turn-on biases, white noise and bias instability (a drift whose "
              "Allan floor is the profile's figure). Single-position sigmas include the turn-on bias and the "
-             "bias-instability floor (the east gyro bias they cannot see); the Kalman filter models the drift as "
-             "random walks; the two-position sigma does not need the turn-on floor (the biases are estimated) but "
+             "bias-instability floor (the east gyro bias they cannot see), the Kalman filter's through its bias "
+             "priors; the two-position sigma does not need the turn-on floor (the biases are estimated) but "
              "includes the bias instability as a per-window change of the bias, and the turn-integration error. "
              "Details of the two-position sigma: [two-position.md](two-position.md).\n")
     return "\n".join(L)
@@ -480,6 +491,6 @@ def run_bench(out: Path, quick: bool = False) -> dict:
     (out / "coverage.md").write_text(cmd)
     docs = Path(__file__).resolve().parent.parent / "docs"
     if out.resolve() == docs / "bench" and not quick:  # the full bench also refreshes docs/coverage.md
-        (docs / "coverage.md").write_text(cmd)
+        _refresh_keeping_noise_section(docs / "coverage.md", cmd)
     print(f"wrote {out / 'report.md'}, results.json and {', '.join(files)} in {time.time() - t0:.0f} s")
     return summ
