@@ -122,9 +122,10 @@ def _truth(pose, args) -> dict:
 
 # ---------------------------------------------------------------- align
 def cmd_align(args) -> int:
-    from .aligners.base import AlignmentError, make_aligner
+    from .aligners.base import AlignmentError, aligner_class, make_aligner
     from .earth import Site
     from .io_csv import CsvFormatError, read_csv_blocks
+    from .state import BaseMotion
     from .stationarity import StationarityMonitor
 
     if args.format != "csv":
@@ -133,16 +134,20 @@ def cmd_align(args) -> int:
         raise UserError(f"--lat {args.lat}: must be between -90 and 90 deg")
     site = Site.from_deg(args.lat, args.lon, args.height)
     profile = _profile(args.sensor)
-    opts = {}
-    if args.method == "differential":
-        opts = {"tf_s": args.tf, "coarse": args.coarse}
-    elif args.method == "two-position":  # it finds the windows and the turn itself, with these limits
-        opts = {"min_turn_deg": args.min_turn_deg, "max_rate_dps": args.max_rate_dps,
-                "max_vibration_mg": args.max_vibration_mg}
     try:
+        cls = aligner_class(args.method)
+        # the flags go to the methods whose Options have them
+        flags = {"tf_s": args.tf, "coarse": args.coarse, "min_turn_deg": args.min_turn_deg,
+                 "max_rate_dps": args.max_rate_dps, "max_vibration_mg": args.max_vibration_mg}
+        opts = {k: v for k, v in flags.items() if k in cls.Options.model_fields}
         aligner = make_aligner(args.method, site, profile, **opts)
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None
+    # the still-base gate: a method that restarts on motion refuses moving data. One that keeps
+    # going through motion classifies its windows itself; one that takes swaying is not gated
+    # until the classifier tells swaying from moving (issue 11)
+    needs = cls.needs
+    gated = not needs.through_motion and not needs.takes(BaseMotion.MOVING) and not needs.takes(BaseMotion.SWAYING)
     monitor = None
     t0 = None
     try:
@@ -150,8 +155,7 @@ def cmd_align(args) -> int:
             if t0 is None and len(block):
                 t0 = block.t_s[0]
                 rate = 1.0 / np.median(np.diff(block.t_s[: 1000])) if len(block) > 1 else 100.0
-                monitor = (StationarityMonitor(rate, profile, args.max_rate_dps, args.max_vibration_mg)
-                           if args.method not in ("two-position", "sway") else None)  # these expect motion
+                monitor = StationarityMonitor(rate, profile, args.max_rate_dps, args.max_vibration_mg) if gated else None
             if args.duration is not None:
                 block = block.select(block.t_s < t0 + args.duration)
                 if len(block) == 0:
@@ -236,7 +240,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--lat", type=float, required=True, help="latitude, deg")
     a.add_argument("--lon", type=float, default=0.0, help="longitude, deg")
     a.add_argument("--height", type=float, default=0.0, help="height, m")
-    a.add_argument("--method", default="differential")
+    a.add_argument("--method", default="differential",
+                   help="an installed alignment method (entry points gyroservice.aligners; "
+                        "an unknown name lists them)")
     a.add_argument("--duration", type=float, help="use only the first S seconds")
     a.add_argument("--sensor", default=None, help="sensor profile (adds the bias floor to the sigma)")
     a.add_argument("--tf", type=float, default=0.05, help="differential: free-run time T_f, s")

@@ -1,3 +1,2 @@
-"""aligners"""
-
-from . import sway  # noqa: F401  (registers method "sway"; base.methods() lists the static ones)
+"""Alignment methods. Each is found through the entry-point group ``gyroservice.aligners``
+(:func:`gyroservice.aligners.base.methods`)."""

@@ -3,19 +3,28 @@
 Every aligner is streamed: ``update(block)`` any number of times, ``solution()``
 at any time. State is running sums or a filter state, never the samples, so memory
 does not grow with the number of samples.
+
+An aligner declares itself (docs/alignment.md, "Writing an aligner"): its ``name``,
+its ``Options`` (a pydantic model: what ``[alignment.<name>]`` may hold) and ``needs``,
+the :class:`Window` it works on. The daemon's pipeline and ``gyroservice align`` decide
+from these declarations alone; no method name appears in them. Built-in and third-party
+aligners are found the same way, through the entry-point group ``gyroservice.aligners``.
 """
 
 from __future__ import annotations
 
 import abc
+import importlib.metadata
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
 
 import numpy as np
+from pydantic import BaseModel, ConfigDict, ValidationError
 
 from ..attitude import attitude_error_ned, euler_from_dcm_bn
 from ..earth import G0_MPS2, Site
 from ..samples import ImuBlock
+from ..state import BaseMotion
 from ..stats import BlockReservoir, RunningMoments, line_fit, dc_variance, reject_outlier_blocks
 
 RAD_S_PER_DPH = np.pi / 180.0 / 3600.0
@@ -99,12 +108,74 @@ def _jsonable(obj):
     return obj
 
 
+class AlignerOptions(BaseModel):
+    """Base of an aligner's options model: unknown keys are refused by name."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+
+@dataclass(frozen=True)
+class Window:
+    """What data an aligner works on, as the motion classifier judges it.
+
+    - ``accepts``: the window verdicts (:class:`~gyroservice.state.BaseMotion`) whose
+      samples the aligner takes. A window with any other verdict restarts the alignment
+      (state MOTION), unless ``through_motion``.
+    - ``through_motion``: the aligner keeps its state through windows it does not accept
+      (two-position: the turn is part of the method). Every window then goes to
+      :meth:`Aligner.update_window` with its verdict, one at a time; the state shows
+      MOTION on them and nothing is published.
+    - ``self_paced``: the aligner says itself when it has enough data: its
+      ``solution()`` raises :class:`AlignmentError` "not yet" (the state stays ALIGNING;
+      not an alignment error). Otherwise the pipeline solves once ``duration_s`` of
+      accepted data (at least ``min_duration_s``) is in.
+    - ``min_duration_s``: the least accepted data the method can use, s.
+    """
+
+    accepts: frozenset[BaseMotion]
+    through_motion: bool = False
+    self_paced: bool = False
+    min_duration_s: float = 0.0
+
+    def takes(self, verdict: BaseMotion) -> bool:
+        """Whether a window with this verdict goes into the alignment."""
+        return verdict in self.accepts
+
+
+#: A still base: any motion restarts the alignment (the static methods).
+STILL = Window(frozenset({BaseMotion.STILL}))
+#: Two still positions with a turn between: motion does not restart, the aligner segments.
+TWO_POSITIONS = Window(frozenset({BaseMotion.STILL}), through_motion=True, self_paced=True)
+#: A still or swaying base (moored, idling): only moving restarts.
+SWAYING_OK = Window(frozenset({BaseMotion.STILL, BaseMotion.SWAYING}))
+
+
+@dataclass(frozen=True)
+class WindowContext:
+    """What the caller (the daemon's pipeline, ``gyroservice align``) tells an aligner
+    about the windows it hands over: the sample rate, the classifier's window length and
+    limits, and the configured alignment duration."""
+
+    rate_hz: float
+    window_s: float
+    duration_s: float
+    max_rate_dps: float
+    max_vibration_mg: float
+
+
 class Aligner(abc.ABC):
-    """Base of all alignment methods. ``profile`` is an optional SensorProfile."""
+    """Base of all alignment methods. ``profile`` is an optional SensorProfile.
+
+    A subclass sets ``name``, ``Options`` (its keyword options as a pydantic model, with
+    the constructor's defaults) and ``needs`` (a :class:`Window`), and implements
+    ``reset``, ``update``, ``solution`` and ``samples``.
+    """
 
     name: ClassVar[str] = ""
+    Options: ClassVar[type[AlignerOptions]] = AlignerOptions
+    needs: ClassVar[Window] = STILL
 
-    def __init__(self, site: Site, profile=None, **options: Any) -> None:
+    def __init__(self, site: Site, profile: Any = None, **options: Any) -> None:
         self.site = site
         self.profile = profile
         if options:
@@ -123,6 +194,20 @@ class Aligner(abc.ABC):
     @property
     @abc.abstractmethod
     def samples(self) -> int: ...
+
+    def bind(self, context: WindowContext) -> None:
+        """Called once, before any data, by a caller that classifies the windows
+        (``needs.through_motion`` aligners use it to know the windows). Default: nothing."""
+
+    def update_window(self, window: ImuBlock, verdict: BaseMotion) -> None:
+        """One classifier window with its verdict (``needs.through_motion`` aligners are fed
+        this way). Default: ``update(window)``."""
+        self.update(window)
+
+    @classmethod
+    def check_options(cls, options: BaseModel, duration_s: float) -> None:
+        """Refuse options that do not fit the alignment duration (ValueError, naming the
+        option). Default: nothing."""
 
 
 #: Blocks of the outlier test, s: short, so that dropping one costs little (1/1200 of 2 min).
@@ -368,28 +453,72 @@ def check_stationary_means(acc: MeanAccumulator, site: Site, min_samples: int = 
         )
 
 
+#: The entry-point group aligners register in (pyproject.toml ``[project.entry-points]``).
+ENTRY_POINT_GROUP = "gyroservice.aligners"
+
 _REGISTRY: dict[str, type[Aligner]] = {}
+_loaded = False
 
 
 def register(cls: type[Aligner]) -> type[Aligner]:
+    """Register an aligner class in this process (for a class that is not installed with
+    an entry point, e.g. in a test). Installed aligners use the entry-point group."""
     _REGISTRY[cls.name] = cls
     return cls
 
 
-def methods() -> list[str]:
-    import importlib
+def _load_entry_points() -> None:
+    global _loaded
+    if _loaded:
+        return
+    # the Options models use the config's range types, and the config builds [alignment] from
+    # this registry: import the config first, so that it is the one that loads the aligners
+    import gyroservice.config  # noqa: F401
 
-    for mod in ("coarse", "differential", "fine", "two_position"):  # register on import
-        try:
-            importlib.import_module(f"{__package__}.{mod}")
-        except ModuleNotFoundError as exc:
-            if exc.name != f"{__package__}.{mod}":
-                raise
+    if _loaded:
+        return
+    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name in _REGISTRY:
+            continue
+        cls = ep.load()
+        if not (isinstance(cls, type) and issubclass(cls, Aligner)):
+            raise TypeError(f"entry point {ENTRY_POINT_GROUP}:{ep.name} ({ep.value}) is not an Aligner subclass")
+        if cls.name != ep.name:
+            raise TypeError(f"entry point {ENTRY_POINT_GROUP}:{ep.name}: the class's name is {cls.name!r}")
+        _REGISTRY[ep.name] = cls
+    _loaded = True
+
+
+def methods() -> list[str]:
+    """Names of the installed alignment methods, sorted."""
+    _load_entry_points()
     return sorted(_REGISTRY)
 
 
-def make_aligner(method: str, site: Site, profile=None, **options: Any) -> Aligner:
+def aligner_class(method: str) -> type[Aligner]:
+    """The class registered under ``method``; ValueError naming the choices if none."""
     names = methods()
     if method not in _REGISTRY:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(names)}")
-    return _REGISTRY[method](site, profile, **options)
+    return _REGISTRY[method]
+
+
+def validate_options(method: str, options: dict[str, Any]) -> BaseModel:
+    """``options`` validated by the method's Options model (pydantic ValidationError)."""
+    return aligner_class(method).Options.model_validate(options)
+
+
+def make_aligner(method: str, site: Site, profile: Any = None, **options: Any) -> Aligner:
+    """An aligner of ``method`` with ``options`` checked by its Options model (TypeError
+    naming an unknown option, ValueError for a bad value)."""
+    cls = aligner_class(method)
+    try:
+        opts = cls.Options.model_validate(options)
+    except ValidationError as exc:
+        problems = []
+        for e in exc.errors():
+            key = ".".join(str(x) for x in e["loc"])
+            problems.append(f"{key}: unknown option" if e["type"] == "extra_forbidden" else f"{key}: {e['msg']}")
+        kind = TypeError if all(e["type"] == "extra_forbidden" for e in exc.errors()) else ValueError
+        raise kind(f"{method}: " + "; ".join(problems)) from None
+    return cls(site, profile, **opts.model_dump(exclude_unset=True))

@@ -29,7 +29,6 @@ from .base import (
     Solution,
     bias_floor_variances,
     check_stationary_means,
-    register,
 )
 
 
@@ -156,7 +155,6 @@ class StaticAligner(Aligner):
         )
 
 
-@register
 class CoarseAligner(StaticAligner):
     """Gravity-primary TRIAD on the mean outputs."""
 
@@ -166,7 +164,6 @@ class CoarseAligner(StaticAligner):
         return triad_bn(w, f)
 
 
-@register
 class CoarseDirectAligner(StaticAligner):
     """Classical analytic [g, w, g x w] alignment, orthonormalised."""
 

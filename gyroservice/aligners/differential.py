@@ -17,12 +17,17 @@ stage-1 tilt): those are reported as ``None``.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
+from pydantic import BaseModel
+
+from ..config._base import integer, real
 
 from ..attitude import attitude_error_ned
 from ..earth import Site, radii_m
 from ..ins import free_run
-from .base import MPS2_PER_UG, RAD_S_PER_DPH, register
+from .base import MPS2_PER_UG, RAD_S_PER_DPH, AlignerOptions
 from .coarse import COARSE_FORMULATIONS, StaticAligner
 
 
@@ -52,11 +57,28 @@ def differential_calibration(C_bn0: np.ndarray, w: np.ndarray, f: np.ndarray, si
     }
 
 
-@register
+class DifferentialOptions(AlignerOptions):
+    """``[alignment.differential]``."""
+
+    #: length of the stage-2 free run, s (the paper's t_f)
+    tf_s: real(1e-4, 3_600, "s") = 0.05
+    #: the coarse formulation of stages 1 and 3
+    coarse: Literal["triad", "direct"] = "triad"
+    #: integration steps of the free run
+    steps: integer(1, 100_000) = 5
+
+
 class DifferentialAligner(StaticAligner):
     """Coarse -> differential calibration -> coarse on the corrected means."""
 
     name = "differential"
+    Options = DifferentialOptions
+
+    @classmethod
+    def check_options(cls, options: BaseModel, duration_s: float) -> None:
+        tf_s = float(getattr(options, "tf_s"))
+        if tf_s >= duration_s:
+            raise ValueError(f"tf_s: must be shorter than duration_s ({duration_s:g}) (got {tf_s:g})")
 
     def __init__(self, site: Site, profile=None, tf_s: float = 0.05, coarse: str = "triad", steps: int = 5) -> None:
         if coarse not in COARSE_FORMULATIONS:

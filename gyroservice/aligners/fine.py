@@ -55,7 +55,6 @@ from .base import (
     Solution,
     bias_floor_variances,
     check_stationary_means,
-    register,
 )
 from .coarse import consistency_check, triad_bn
 
@@ -102,7 +101,6 @@ def apparent_to_true_attitude(w_ie_ned: np.ndarray, g_mps2: float) -> np.ndarray
     return T
 
 
-@register
 class FineAligner(Aligner):
     name = "fine"
 

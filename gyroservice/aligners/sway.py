@@ -25,11 +25,15 @@ rule.
 
 from __future__ import annotations
 
+from typing import Literal
+
 import numpy as np
+
+from ..config._base import real
 
 from ..attitude import log_so3
 from ..samples import ImuBlock
-from .base import RAD_S_PER_DPH, MPS2_PER_UG, Aligner, AlignmentError, Solution, register
+from .base import RAD_S_PER_DPH, MPS2_PER_UG, SWAYING_OK, Aligner, AlignerOptions, AlignmentError, Solution
 from .sway_filter import DE, E, EPS, NAB, PSI, FilterNoise, SwayFilter
 from .sway_model import GravityIntegrals, WahbaSums, c_n0_n
 from ..strapdown import BodyFrameIntegrator
@@ -76,11 +80,29 @@ class _Epochs:
         return epochs
 
 
-@register
+class SwayOptions(AlignerOptions):
+    """``[alignment.sway]``."""
+
+    #: epoch of the coarse sums and of the filter's measurements, s
+    epoch_s: real(0.01, 60, "s") = 1.0
+    #: coarse stage length before the Kalman filter starts, s (at least 4 epochs)
+    coarse_s: real(0.04, 86_400, "s") = 20.0
+    #: the coarse sums stop growing after this, s
+    max_coarse_s: real(1, 86_400, "s") = 600.0
+    #: the filter's initial attitude sigma, deg
+    start_sigma_deg: real(1e-3, 90, "deg") = 1.0
+    #: "increment": rates are means over the sample interval; "rate": instantaneous
+    sampling: Literal["increment", "rate"] = "increment"
+    #: the hull's sway period in the filter's oscillator model, s
+    sway_period_s: real(0.1, 600, "s") = 10.0
+
+
 class SwayAligner(Aligner):
     """Inertial-frame coarse alignment plus a zero-displacement Kalman filter."""
 
     name = "sway"
+    Options = SwayOptions
+    needs = SWAYING_OK
 
     def __init__(self, site, profile=None, epoch_s: float = 1.0, coarse_s: float = 20.0,
                  max_coarse_s: float = 600.0, start_sigma_deg: float = 1.0,

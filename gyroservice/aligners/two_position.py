@@ -26,7 +26,10 @@ change between the positions). The posterior covariance gives the heading sigma;
 quantities in the null space of the whitened Jacobian are reported as None.
 
 Segmentation (streaming, O(1) memory): samples are judged in windows of
-``window_s`` by a :class:`~gyroservice.stationarity.StationarityMonitor` plus an
+``window_s`` by the caller's motion classifier (the daemon's pipeline binds the
+windows, :meth:`TwoPositionAligner.bind`, and hands each with its verdict to
+:meth:`~TwoPositionAligner.update_window`; used on its own, ``update(block)`` runs a
+:class:`~gyroservice.stationarity.StationarityMonitor` for the verdicts) plus an
 absolute test (mean rate magnitude within ``max_rate_dps`` of Earth rate). A
 stationary window passes a FIFO of ``guard_s`` before it is added to the current
 position's running sums, so the slow start of a turn (below any threshold) never
@@ -46,23 +49,52 @@ method). A turn smaller than ``min_turn_deg`` (default 20 deg) is refused.
 from __future__ import annotations
 
 from collections import deque
+from typing import Optional
 
 import numpy as np
+
+from ..config._base import real
 
 from ..attitude import log_so3
 from ..earth import OMEGA_IE_RAD_S, Site
 from ..samples import ImuBlock
+from ..state import BaseMotion
 from ..stationarity import StationarityMonitor
 from ..stats import RunningMoments
-from .base import Aligner, AlignmentError, MeanAccumulator, Solution, check_stationary_means, register
+from .base import (TWO_POSITIONS, Aligner, AlignerOptions, AlignmentError, MeanAccumulator, Solution,
+                   WindowContext, check_stationary_means)
 from .two_position_solver import _Position, _Turn, solve_two_position
 
 _STATIC, _TURN = "static", "turn"
 
 
-@register
+class TwoPositionOptions(AlignerOptions):
+    """``[alignment.two-position]``. window_s, max_rate_dps, max_vibration_mg, rate_hz
+    and min_second_s are set by the caller's windows (:meth:`TwoPositionAligner.bind`:
+    the daemon's [stationarity] and duration_s / 2) when it classifies them."""
+
+    window_s: real(0.01, 60, "s") = 1.0
+    #: stationary windows wait this long before entering a position's means, s
+    guard_s: real(0, 600, "s") = 2.0
+    #: a position shorter than this is part of the turn, s
+    min_window_s: real(0.1, 86_400, "s") = 10.0
+    #: a smaller turn is refused, deg
+    min_turn_deg: real(0.1, 179, "deg") = 20.0
+    max_rate_dps: real(1e-4, 100, "deg/s") = 0.1
+    max_vibration_mg: real(1e-3, 1_000, "mg") = 1.0
+    rate_hz: Optional[real(0.1, 100_000, "Hz")] = None
+    #: the sensitive motion test's threshold, in sigmas of the position's noise
+    motion_sigma: real(0.1, 1_000, "sigma") = 8.0
+    #: a "turn" smaller than this is a nudge (the position goes on), deg
+    nudge_deg: real(0, 179, "deg") = 2.0
+    #: the second position's least length, s (at least min_window_s)
+    min_second_s: Optional[real(0.1, 86_400, "s")] = None
+
+
 class TwoPositionAligner(Aligner):
     name = "two-position"
+    Options = TwoPositionOptions
+    needs = TWO_POSITIONS
 
     def __init__(self, site: Site, profile=None, *, window_s: float = 1.0, guard_s: float = 2.0,
                  min_window_s: float = 10.0, min_turn_deg: float = 20.0, max_rate_dps: float = 0.1,
@@ -82,11 +114,22 @@ class TwoPositionAligner(Aligner):
         self.max_rate_dps = float(max_rate_dps)
         self.max_vibration_mg = float(max_vibration_mg)
         self.rate_hz = None if rate_hz is None else float(rate_hz)
+        self._bound = False  # True: the caller classifies the windows (update_window)
         super().__init__(site, profile)
+
+    def bind(self, context: WindowContext) -> None:
+        """The caller's windows: their length, rate and limits; the second position needs
+        half the configured duration (at least min_window_s)."""
+        self.window_s, self.rate_hz = float(context.window_s), float(context.rate_hz)
+        self.max_rate_dps, self.max_vibration_mg = float(context.max_rate_dps), float(context.max_vibration_mg)
+        self.min_second_s = float(max(context.duration_s / 2, self.min_window_s))
+        self._bound = True
+        self.reset()
 
     # ------------------------------------------------------------ streaming
     def reset(self) -> None:
         self._monitor: StationarityMonitor | None = None
+        self._ready = False
         self._wn = 0
         self._guard_n = 0
         self._buf: list[ImuBlock] = []
@@ -114,8 +157,13 @@ class TwoPositionAligner(Aligner):
                 return
             rate = 1.0 / float(np.median(np.diff(block.t_s[:1000])))
         self.rate_hz = rate
-        self._monitor = StationarityMonitor(rate, self.profile, self.max_rate_dps, self.max_vibration_mg, self.window_s)
-        self._wn = self._monitor.window_n
+        if self._bound:  # the caller's windows, as its StationarityMonitor cuts them
+            self._wn = max(2, int(round(self.window_s * rate)))
+        else:
+            self._monitor = StationarityMonitor(rate, self.profile, self.max_rate_dps, self.max_vibration_mg,
+                                                self.window_s)
+            self._wn = self._monitor.window_n
+        self._ready = True
         self._guard_n = int(np.ceil(self.guard_s / self.window_s - 1e-9))
         self._rate_limit = OMEGA_IE_RAD_S + np.radians(self.max_rate_dps)
         if self.profile is not None:
@@ -125,9 +173,21 @@ class TwoPositionAligner(Aligner):
             lim = 6.0 * (float(self.profile.gyro_bias_sigma_rad_s) + noise)
             self._rate_limit = OMEGA_IE_RAD_S + min(np.radians(self.max_rate_dps), lim)
 
+    def update_window(self, window: ImuBlock, verdict: BaseMotion) -> None:
+        """One window of the caller's classifier (after :meth:`bind`) with its verdict."""
+        if not self._bound:
+            raise TypeError("two-position: update_window() needs bind() first; update() classifies itself")
+        if len(window) == 0:
+            return
+        if not self._ready:
+            self._setup(window)
+        self._window(window, verdict is not BaseMotion.STILL)
+
     def update(self, block: ImuBlock) -> None:
         if len(block) == 0:
             return
+        if self._bound:
+            raise TypeError("two-position: bound to a caller's windows: feed update_window()")
         if self._monitor is None:
             self._buf.append(block)
             self._buf_n += len(block)
@@ -148,16 +208,17 @@ class TwoPositionAligner(Aligner):
         self._buf = [rest] if len(rest) else []
         self._buf_n = len(rest)
 
-    def _is_moving(self, win: ImuBlock) -> bool:
-        ev = self._monitor.update(win)
-        if ev:
+    def _is_moving(self, win: ImuBlock, classified_moving: bool | None = None) -> bool:
+        """The classifier's verdict (the caller's, or this aligner's own monitor's), then
+        the absolute rate test and the sensitive test against the position's noise."""
+        if classified_moving if classified_moving is not None else bool(self._monitor.update(win)):
             return True
         ok = win.valid
         if not ok.any():
             return False
         m = win.gyro_rad_s[ok].mean(axis=0)
         if float(np.linalg.norm(m)) > self._rate_limit:
-            self._monitor.reset()  # a steady turn: keep it out of the monitor's reference
+            self._reset_monitor()  # a steady turn: keep it out of the monitor's reference
             return True
         if self._ref.n >= self._wn:
             # sensitive test against the noise of the windows before (the position's, or in
@@ -165,9 +226,13 @@ class TwoPositionAligner(Aligner):
             # monitor's limits (the slow start or end of a turn) must not leak into a mean
             s = np.sqrt(self._ref.var * (1.0 / int(ok.sum()) + 1.0 / self._ref.n))
             if np.any(np.abs(m - self._ref.mean) > self.motion_sigma * s + 1e-9):
-                self._monitor.reset()
+                self._reset_monitor()
                 return True
         return False
+
+    def _reset_monitor(self) -> None:
+        if self._monitor is not None:
+            self._monitor.reset()
 
     def _dt(self, t: np.ndarray) -> np.ndarray:
         prev = self._t_last if self._t_last is not None else t[0] - 1.0 / self.rate_hz
@@ -178,9 +243,9 @@ class TwoPositionAligner(Aligner):
             self._turn.add(win.gyro_rad_s, self._dt(win.t_s), win.valid)
         self._t_last = float(win.t_s[-1])
 
-    def _window(self, win: ImuBlock) -> None:
+    def _window(self, win: ImuBlock, classified_moving: bool | None = None) -> None:
         self.windows += 1
-        moving = self._is_moving(win)
+        moving = self._is_moving(win, classified_moving)
         self.moving_windows += moving
         if self._phase == _STATIC:
             if not moving:
@@ -268,7 +333,7 @@ class TwoPositionAligner(Aligner):
         return acc
 
     def solution(self) -> Solution:
-        if self._monitor is None:
+        if not self._ready:
             raise AlignmentError("two-position: too few samples")
         if self._phase == _TURN:
             if self._prev is None:

@@ -45,8 +45,12 @@ class SiteConfig(_Model):
 # --------------------------------------------------------------------------
 # [alignment], [stationarity]
 # --------------------------------------------------------------------------
-class AlignmentConfig(_Model):
-    method: Literal["coarse", "coarse-direct", "differential", "fine", "two-position"] = "differential"
+class _AlignmentBase(_Model):
+    """``[alignment]``: the method (any installed aligner, :func:`gyroservice.aligners.base.methods`),
+    the duration, and per method a table ``[alignment.<method>]`` validated by that aligner's
+    Options model (built below from the registry). The flat ``tf_s`` / ``coarse`` are the
+    older spelling of ``[alignment.differential]`` and apply to any method with those options."""
+
     #: one day is far beyond any gyrocompass's settling time (minutes)
     duration_s: real(1, 86_400, "s") = 120.0
     tf_s: real(1e-4, 3_600, "s") = 0.05
@@ -55,12 +59,58 @@ class AlignmentConfig(_Model):
     realign_interval_s: Optional[real(10, 2_592_000, "s")] = None
 
     @model_validator(mode="after")
-    def _tf(self) -> "AlignmentConfig":
+    def _tf(self) -> "_AlignmentBase":
         if self.tf_s >= self.duration_s:
             raise ValueError(
                 f"tf_s: must be shorter than duration_s ({_num(self.duration_s)}) (got {_num(self.tf_s)})"
             )
+        from ..aligners.base import aligner_class
+
+        cls = aligner_class(self.method)  # type: ignore[attr-defined]
+        try:
+            cls.check_options(cls.Options.model_validate(self.method_options()), self.duration_s)
+        except ValueError as exc:
+            raise ValueError(f"{self.method}.{exc}") from None  # type: ignore[attr-defined]
         return self
+
+    def method_options(self) -> dict[str, Any]:
+        """The options of the configured method: its table, then the flat legacy keys it has."""
+        from ..aligners.base import aligner_class
+
+        method = self.method  # type: ignore[attr-defined]
+        table = getattr(self, _table_field(method), None)
+        opts: dict[str, Any] = table.model_dump(exclude_unset=True) if table is not None else {}
+        known = aligner_class(method).Options.model_fields
+        for key in ("tf_s", "coarse"):
+            if key in known and key not in opts:
+                opts[key] = getattr(self, key)
+        return opts
+
+
+def _table_field(method: str) -> str:
+    return "m_" + "".join(c if c.isalnum() else "_" for c in method)
+
+
+def _alignment_model() -> type[_AlignmentBase]:
+    """[alignment] with ``method`` one of the installed aligners and one optional table per
+    method, typed by its Options model (so errors name alignment.<method>.<key>)."""
+    from pydantic import create_model
+
+    from ..aligners.base import aligner_class, methods
+
+    names = tuple(methods())
+    default = "differential" if "differential" in names else names[0]
+    fields: dict[str, Any] = {"method": (Literal[names], default)}  # type: ignore[valid-type]
+    for m in names:
+        opts = aligner_class(m).Options
+        # a method without options has no table; the flat legacy keys (coarse: differential's
+        # coarse formulation) keep their meaning over a method of that name
+        if opts.model_fields and m not in _AlignmentBase.model_fields:
+            fields[_table_field(m)] = (Optional[opts], Field(None, alias=m))
+    return create_model("AlignmentConfig", __base__=_AlignmentBase, **fields)
+
+
+AlignmentConfig = _alignment_model()
 
 
 class StationarityConfig(_Model):

@@ -1,5 +1,10 @@
 """The daemon's processing chain, synchronous and driven by data: driver ->
-stationarity monitor -> aligner -> state machine -> what the publishers send.
+motion classifier (the stationarity monitor) -> aligner -> state machine -> what the
+publishers send.
+
+The state machine knows no method: it decides from the aligner's declaration
+(``needs``, a :class:`~gyroservice.aligners.base.Window`) and the classifier's verdict
+on each window (:class:`~gyroservice.state.BaseMotion`).
 
 Every duration is counted in samples at ``rate_hz``, never on the wall clock, so the
 same :class:`Pipeline` runs the live daemon (:mod:`gyroservice.daemon.service`) and
@@ -12,19 +17,21 @@ from __future__ import annotations
 import logging
 import math
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Callable
 
 import numpy as np
 
 from ..samples import ImuBlock
+from ..state import BaseMotion, DaemonState
 
 log = logging.getLogger("gyroservice.daemon")
 
-WAITING = "WAITING_STATIONARY"
-ALIGNING = "ALIGNING"
-ALIGNED = "ALIGNED"
-MOTION = "MOTION"
-FAULT = "FAULT"
+# short names of the states (re-exported by service)
+WAITING = DaemonState.WAITING_STATIONARY
+ALIGNING = DaemonState.ALIGNING
+ALIGNED = DaemonState.ALIGNED
+MOTION = DaemonState.MOTION
+FAULT = DaemonState.FAULT
 
 REFINE_EVERY_S = 10.0  # recompute the published solution this often (data time) once aligned
 
@@ -47,7 +54,7 @@ class View:
     solution (angles rad, sigma rad), and ``C_nb`` (NED from body) for the rate of turn of
     the samples that follow."""
 
-    state: str
+    state: DaemonState
     progress: float
     heading_rad: float | None
     roll_rad: float | None
@@ -58,7 +65,7 @@ class View:
 
     def publish_to(self, pub, rate_rad_s: float | None) -> None:
         """Hand this to an Nmea2000Publisher (heading, yaw and rate only when ALIGNED)."""
-        aligned = self.state == ALIGNED
+        aligned = self.state.publishes_heading
         pub.update(self.heading_rad if aligned else None, rate_rad_s if aligned else None,
                    self.roll_rad, self.pitch_rad, self.yaw_rad if aligned else None,
                    self.state, self.progress, self.sigma_rad)
@@ -67,8 +74,9 @@ class View:
 class Pipeline:
     """Driver -> stationarity -> aligner -> state, for one input stream. Synchronous."""
 
-    def __init__(self, cfg, *, driver=None, on_state: Callable[[str, str], None] | None = None) -> None:
-        from ..aligners.base import make_aligner
+    def __init__(self, cfg, *, driver=None,
+                 on_state: Callable[[DaemonState, str], None] | None = None) -> None:
+        from ..aligners.base import WindowContext, make_aligner
         from ..drivers import make_driver
         from ..earth import Site
         from ..stationarity import StationarityMonitor
@@ -83,17 +91,12 @@ class Pipeline:
         self.monitor = StationarityMonitor(self.rate_hz, self.profile, st.max_rate_dps, st.max_vibration_mg,
                                            st.window_s)
         al = cfg.alignment
-        opts: dict[str, Any] = {}
-        if al.method == "differential":
-            opts = {"tf_s": al.tf_s, "coarse": al.coarse}
-        # two-position (issue 5): the aligner gets every window and finds the two positions and
-        # the turn itself; a heading once the second position has lasted duration_s / 2 (_two_position_window)
-        self._two_position = al.method == "two-position"
-        if self._two_position:
-            opts = {"window_s": st.window_s, "max_rate_dps": st.max_rate_dps, "max_vibration_mg": st.max_vibration_mg,
-                    "rate_hz": self.rate_hz, "min_second_s": al.duration_s / 2}
-        self.aligner = make_aligner(al.method, self.site, self.profile, **opts)
-        self.needed_samples = max(1, int(round(al.duration_s * self.rate_hz)))
+        self.aligner = make_aligner(al.method, self.site, self.profile, **al.method_options())
+        self.needs = self.aligner.needs
+        self.aligner.bind(WindowContext(self.rate_hz, st.window_s, al.duration_s, st.max_rate_dps,
+                                        st.max_vibration_mg))
+        duration_s = max(al.duration_s, self.needs.min_duration_s)
+        self.needed_samples = max(1, int(round(duration_s * self.rate_hz)))
         self.refine_samples = max(1, int(round(REFINE_EVERY_S * self.rate_hz)))
         self.realign_samples = (int(round(al.realign_interval_s * self.rate_hz))
                                 if al.realign_interval_s else None)
@@ -115,7 +118,6 @@ class Pipeline:
         # samples not yet judged by the monitor: at most one window + one block
         self._pending: list[ImuBlock] = []
         self._pending_n = 0
-        self._windows_seen = 0
         self._w_ie_d = float(self.site.earth_rate_ned_rad_s[2])
         # process_stepped: (samples_in at which it holds, View) after every judged window
         self._timeline: list[tuple[int, View]] | None = None
@@ -154,7 +156,7 @@ class Pipeline:
                 log.exception("driver reset failed")
         self.monitor.reset()
         self.aligner.reset()
-        self._pending, self._pending_n, self._windows_seen = [], 0, 0
+        self._pending, self._pending_n = [], 0
         self.aligned_samples = 0
         self.solution = None
         self._C_nb = None
@@ -264,26 +266,33 @@ class Pipeline:
         reasons = {ev.t_s: ev.reason for ev in events}
         starts = allb.t_s[0:done * wn:wn].tolist()
         base = self.samples_in - len(allb)  # samples_in at the first sample of allb
+        needs = self.needs
         k = 0
         while k < done:
             t0 = starts[k]
-            if self._two_position:
-                self._two_position_window(allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0), t0)
+            if needs.through_motion:  # every window to the aligner, with its verdict
+                self._window_through(allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0), t0)
                 k += 1
                 self._mark(base + k * wn)
-            elif t0 in reasons:
+            elif not needs.takes(self._verdict(reasons, t0)):
                 self._motion(reasons[t0], t0)
                 k += 1
                 self._mark(base + k * wn)
-            else:  # a run of stationary windows
+            else:  # a run of accepted windows
                 j = k + 1
-                while j < done and starts[j] not in reasons:
+                while j < done and needs.takes(self._verdict(reasons, starts[j])):
                     j += 1
                 self._stationary(allb.select(slice(k * wn, j * wn)), j - k, base + k * wn)
                 k = j
         rest = allb.select(slice(done * wn, None))
         self._pending = [rest] if len(rest) else []
         self._pending_n = len(rest)
+
+    @staticmethod
+    def _verdict(reasons: dict[float, str], t0_s: float) -> BaseMotion:
+        """The classifier's verdict on the window starting at ``t0_s`` (its events carry
+        the reason of every window that is not still)."""
+        return BaseMotion.MOVING if t0_s in reasons else BaseMotion.STILL
 
     def _motion(self, reason: str, t_s: float) -> None:
         self.motion_events += 1
@@ -370,33 +379,38 @@ class Pipeline:
         else:
             log.debug("refined: heading %.4f deg (sigma %.4f deg)", sol.heading_deg, sol.heading_sigma_deg)
 
-    # ---------------------------------------------------------------- two-position (issue 5)
-    def _two_position_window(self, win: ImuBlock, reason: str | None, t_s: float) -> None:
-        """alignment.method = "two-position": every window goes to the aligner, which
-        segments the stream itself (first position, turn, second position; the last two
-        positions after more turns). Motion shows as MOTION (nothing published) but does
-        not restart the aligner: the turn is part of the method. On stationary windows a
-        solution is tried; the aligner's "not yet" (no turn, turning, second position
-        shorter than duration_s / 2) keeps ALIGNING and is not an alignment error.
+    # ---------------------------------------------------------------- through motion
+    def _window_through(self, win: ImuBlock, reason: str | None, t_s: float) -> None:
+        """An aligner that keeps going through motion (``needs.through_motion``, e.g.
+        two-position: it segments the stream itself into positions and turns) gets every
+        window with its verdict. A window it does not take shows as MOTION (nothing
+        published) but does not restart it. On the others a solution is tried; for a
+        ``self_paced`` aligner its "not yet" keeps ALIGNING and is not an alignment error.
         realign_interval_s does not apply."""
         from ..aligners.base import AlignmentError
 
-        self.aligner.update(win)
-        if reason is not None:
+        verdict = BaseMotion.MOVING if reason is not None else BaseMotion.STILL
+        self.aligner.update_window(win, verdict)
+        if reason is not None and not self.needs.takes(verdict):
             self.motion_events += 1
             self.last_motion_reason = reason
             self._since_solve = 0
             self._C_nb = None
             self.published = Published()
             if self.state != MOTION:
-                log.info("two-position: motion (%s)", reason, extra={"event": "motion", "reason": reason, "t_s": t_s})
+                log.info("%s: motion (%s)", self.aligner.name, reason,
+                         extra={"event": "motion", "reason": reason, "t_s": t_s})
             self._set_state(MOTION, reason)
             return
         if self.state in (WAITING, MOTION):
-            self._set_state(ALIGNING, "stationary (two-position)")
+            self._set_state(ALIGNING, f"stationary ({self.aligner.name})")
         self.aligned_samples += len(win)
         self._since_solve += len(win)
         if self.state == ALIGNED and self._since_solve < self.refine_samples:
+            return
+        if not self.needs.self_paced:
+            if self.aligned_samples >= self.needed_samples:
+                self._solve()
             return
         try:
             self.aligner.solution()  # cheap (ms); _solve below recomputes the same solution
@@ -405,11 +419,11 @@ class Pipeline:
             if self.state == ALIGNED:  # e.g. the aligner saw a turn start below the monitor's limits
                 self._C_nb = None
                 self.published = Published()
-            self._set_state(ALIGNING, f"two-position: {exc}")
+            self._set_state(ALIGNING, f"{self.aligner.name}: {exc}")
             return
         self._solve()
 
-    def _set_state(self, state: str, reason: str) -> None:
+    def _set_state(self, state: DaemonState, reason: str) -> None:
         changed = state != self.state
         self.state, self.state_reason = state, reason
         if changed:
@@ -432,7 +446,7 @@ class Pipeline:
 
     def publish_0183(self, w) -> None:
         p = self.published
-        aligned = self.state == ALIGNED
+        aligned = self.state.publishes_heading
         w.update(p.heading_rad if aligned else None, p.rate_rad_s if aligned else None, self.state)
 
     def rejects(self) -> dict[str, int]:

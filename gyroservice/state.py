@@ -1,0 +1,47 @@
+"""The daemon's alignment state and the base-motion classes, one definition each.
+
+:class:`DaemonState` is what the pipeline's state machine is in; the status JSON, the
+sd_notify ``STATUS=`` line, the NMEA 2000 gyro status PGN and the NMEA 0183 validity all
+use it. It is a ``str`` enum: its values are the strings users and tests read in the
+status JSON (``"ALIGNED"``), and ``json.dumps`` writes them as such.
+
+:class:`BaseMotion` is the motion classifier's verdict on one window (see
+:mod:`gyroservice.stationarity`); an aligner declares which verdicts it can work through
+(:class:`gyroservice.aligners.base.Window`).
+"""
+
+from __future__ import annotations
+
+import enum
+
+
+class DaemonState(enum.StrEnum):
+    """State of the alignment state machine (docs/daemon.md, "State machine")."""
+
+    #: no usable data yet, or the input was lost / restarted: nothing published
+    WAITING_STATIONARY = "WAITING_STATIONARY"
+    #: the aligner is collecting windows it accepts; progress counts toward duration_s
+    ALIGNING = "ALIGNING"
+    #: a heading is published and refined
+    ALIGNED = "ALIGNED"
+    #: the last window was one the aligner does not accept: no heading is published
+    MOTION = "MOTION"
+    #: an internal fault: nothing is published
+    FAULT = "FAULT"
+
+    @property
+    def publishes_heading(self) -> bool:
+        """Whether heading, yaw and rate of turn go on the wire in this state."""
+        return self is DaemonState.ALIGNED
+
+
+class BaseMotion(enum.StrEnum):
+    """The motion classifier's verdict on one window of samples."""
+
+    #: standing still (vibration with stable means included)
+    STILL = "still"
+    #: angular motion and specific-force changes, no net rotation or displacement
+    #: (moored, idling, wind); the classifier that tells it from MOVING is issue 11
+    SWAYING = "swaying"
+    #: turning or under way
+    MOVING = "moving"
