@@ -49,6 +49,7 @@ import threading
 import time
 from typing import Any, Callable
 
+from ..state import DaemonState  # noqa: F401  (re-exported: the one state enum)
 from .pipeline import ALIGNED, ALIGNING, FAULT, MOTION, WAITING, Pipeline  # noqa: F401  (re-exported)
 from .transports import EndOfInput, InputLost
 
@@ -251,7 +252,7 @@ class GyroService:
         if silence is not None:
             reason = f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading"
         return {
-            "state": p.state,
+            "state": p.state.value,  # DaemonState: its string value, as users read it
             "state_reason": reason,
             "input_silent_s": None if silence is None else round(silence[0], 2),
             "progress": round(p.progress, 1),

@@ -1,0 +1,154 @@
+"""The aligner seam (issue 10 point 4): aligners declare name, Options and the window they
+need; the registry finds built-ins and third parties through the same entry points; the
+pipeline decides from the declaration alone; one state enum from pipeline to wire."""
+
+from __future__ import annotations
+
+import inspect
+import json
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gyroservice.aligners.base import (STILL, SWAYING_OK, TWO_POSITIONS, Aligner, aligner_class, make_aligner,
+                                       methods)
+from gyroservice.earth import Site
+from gyroservice.output.nmea2000 import AlignmentState
+from gyroservice.state import BaseMotion, DaemonState
+
+SITE = Site.from_deg(45.0)
+BUILT_INS = {"coarse", "coarse-direct", "differential", "fine", "two-position", "sway"}
+
+
+def test_built_ins_come_from_the_entry_points():
+    from importlib.metadata import entry_points
+
+    eps = {ep.name for ep in entry_points(group="gyroservice.aligners")}
+    assert BUILT_INS <= eps
+    assert BUILT_INS <= set(methods())
+
+
+@pytest.mark.parametrize("method", sorted(BUILT_INS))
+def test_options_defaults_are_the_constructor_defaults(method):
+    cls = aligner_class(method)
+    params = inspect.signature(cls.__init__).parameters
+    for name, field in cls.Options.model_fields.items():
+        assert name in params, f"{method}: option {name} is not a constructor argument"
+        assert params[name].default == field.default, f"{method}.{name}"
+
+
+def test_declared_windows():
+    assert aligner_class("differential").needs is STILL
+    assert aligner_class("two-position").needs is TWO_POSITIONS
+    assert aligner_class("sway").needs is SWAYING_OK
+    assert STILL.takes(BaseMotion.STILL) and not STILL.takes(BaseMotion.MOVING)
+    assert SWAYING_OK.takes(BaseMotion.SWAYING) and not SWAYING_OK.takes(BaseMotion.MOVING)
+    assert TWO_POSITIONS.through_motion and TWO_POSITIONS.self_paced
+
+
+def test_unknown_option_refused_by_name():
+    with pytest.raises(TypeError, match="tf_sec: unknown option"):
+        make_aligner("differential", SITE, tf_sec=0.05)
+    with pytest.raises(ValueError, match="coarse"):
+        make_aligner("differential", SITE, coarse="svd")
+
+
+def test_config_method_tables(tmp_path):
+    from gyroservice.config import AlignmentConfig, ConfigError, load_config
+
+    a = AlignmentConfig.model_validate({"method": "differential", "differential": {"tf_s": 0.1, "steps": 3}})
+    assert a.method_options() == {"tf_s": 0.1, "steps": 3, "coarse": "triad"}
+    # the legacy flat keys still apply, the table wins
+    a = AlignmentConfig.model_validate({"method": "differential", "tf_s": 0.2, "differential": {"tf_s": 0.1}})
+    assert a.method_options()["tf_s"] == 0.1
+    assert AlignmentConfig.model_validate({"method": "two-position"}).method_options() == {}
+    src = Path(__file__).resolve().parent.parent / "config" / "sim.toml"
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(src.read_text() + '\n[alignment.differential]\ntf_sec = 0.1\n')
+    with pytest.raises(ConfigError, match=r"alignment\.differential\.tf_sec: unknown key; did you mean 'tf_s'"):
+        load_config(cfg)
+
+
+def test_daemon_state_is_the_wire_state():
+    assert [s.name for s in DaemonState] == [s.name for s in AlignmentState]
+    for s in DaemonState:
+        assert AlignmentState.coerce(s) is AlignmentState[s.name]
+        assert json.dumps(s) == f'"{s.name}"'  # the status JSON keeps its strings
+    assert DaemonState.ALIGNED.publishes_heading and not DaemonState.MOTION.publishes_heading
+
+
+PLUGIN = '''
+"""A third-party aligner: one module and one entry point."""
+import numpy as np
+from gyroservice.aligners.base import STILL, Aligner, AlignerOptions, Solution
+from gyroservice.config._base import real
+
+class Options(AlignerOptions):
+    heading_deg: real(0, 360, "deg") = 0.0
+
+class ConstantAligner(Aligner):
+    """Says a fixed heading once it has seen data (a stand-in for a real method)."""
+    name = "constant"
+    Options = Options
+    needs = STILL
+
+    def __init__(self, site, profile=None, heading_deg=0.0):
+        self.heading_deg = heading_deg
+        super().__init__(site, profile)
+
+    def reset(self):
+        self.n = 0
+
+    def update(self, block):
+        self.n += len(block)
+
+    @property
+    def samples(self):
+        return self.n
+
+    def solution(self):
+        h = np.radians(self.heading_deg)
+        c, s = np.cos(h), np.sin(h)
+        return Solution("constant", np.array([[c, s, 0.0], [-s, c, 0.0], [0.0, 0.0, 1.0]]), 1.0, 1.0,
+                        samples=self.n)
+'''
+
+
+def test_third_party_aligner_is_one_module_and_one_entry_point(tmp_path):
+    site = tmp_path / "site"
+    (site / "constant_aligner-0.1.dist-info").mkdir(parents=True)
+    (site / "constant_aligner.py").write_text(textwrap.dedent(PLUGIN))
+    (site / "constant_aligner-0.1.dist-info" / "METADATA").write_text(
+        "Metadata-Version: 2.1\nName: constant-aligner\nVersion: 0.1\n")
+    (site / "constant_aligner-0.1.dist-info" / "entry_points.txt").write_text(
+        "[gyroservice.aligners]\nconstant = constant_aligner:ConstantAligner\n")
+    csv = tmp_path / "still.csv"
+    assert subprocess.run([sys.executable, "-m", "gyroservice", "simulate", "--lat", "45", "--duration", "5",
+                           "--out", str(csv)], capture_output=True).returncode == 0
+    env = {"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"}
+    r = subprocess.run([sys.executable, "-m", "gyroservice", "align", str(csv), "--lat", "45", "--method",
+                        "constant", "--json"], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    assert json.loads(r.stdout)["method"] == "constant"
+    # the daemon's config accepts it and validates its options by its model
+    probe = ("from gyroservice.config import AlignmentConfig as A\n"
+             "print(A.model_validate({'method': 'constant', 'constant': {'heading_deg': 30}}).method_options())\n"
+             "try:\n A.model_validate({'method': 'constant', 'constant': {'heading': 30}})\n"
+             "except Exception as e:\n print('refused', e.errors()[0]['loc'])\n")
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    assert "{'heading_deg': 30.0}" in r.stdout and "refused ('constant', 'heading')" in r.stdout
+
+
+def test_pipeline_decides_from_the_declaration_alone():
+    """The pipeline has no method names: an aligner that declares SWAYING_OK / STILL /
+    TWO_POSITIONS is restarted (or not) by the declaration."""
+    src = Path(__file__).resolve().parent.parent / "gyroservice" / "daemon"
+    for f in src.glob("*.py"):
+        text = f.read_text()
+        for m in BUILT_INS - {"coarse", "fine"}:  # plain words in prose
+            assert f'"{m}"' not in text and f"'{m}'" not in text, (f.name, m)
