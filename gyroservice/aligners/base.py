@@ -50,8 +50,8 @@ class Solution:
     C_bn: np.ndarray
     heading_sigma_deg: float
     tilt_sigma_deg: float
-    gyro_bias_ned_dph: list = field(default_factory=lambda: [None, None, None])
-    accel_bias_ned_ug: list = field(default_factory=lambda: [None, None, None])
+    gyro_bias_ned_dph: list[float | None] = field(default_factory=lambda: [None, None, None])
+    accel_bias_ned_ug: list[float | None] = field(default_factory=lambda: [None, None, None])
     samples: int = 0
     duration_s: float = 0.0
     sigma_basis: str = ""
@@ -77,7 +77,7 @@ class Solution:
         return attitude_error_ned(self.C_bn, C_bn_true)
 
     def to_json_dict(self) -> dict[str, Any]:
-        def r(x):
+        def r(x: Any) -> float | None:
             return None if x is None else float(x)
 
         return {
@@ -96,7 +96,7 @@ class Solution:
         }
 
 
-def _jsonable(obj):
+def _jsonable(obj: Any) -> Any:
     if isinstance(obj, dict):
         return {k: _jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -234,7 +234,7 @@ class MeanEstimate:
     accel_mps2: np.ndarray
     cov: np.ndarray  # 6x6, [gyro (rad/s)^2, accel (m/s^2)^2]
     basis: str
-    details: dict
+    details: dict[str, Any]
 
     @property
     def var_gyro(self) -> np.ndarray:
@@ -319,6 +319,7 @@ class MeanAccumulator:
         starts = np.vstack([-self._alpha[None, :], excl[new]])
         alpha = excl - starts[np.cumsum(new)]
         w_prev = np.vstack([self._w_last[None, :], w[:-1]])
+        assert self.dt_nominal_s is not None and self._res is not None  # set by add() before _feed
         cone = 0.5 * self.dt_nominal_s * np.cross(alpha + w_prev / 6.0, w)
         self._alpha = alpha[-1] + w[-1]
         self._w_last = w[-1].copy()
@@ -344,13 +345,13 @@ class MeanAccumulator:
     @property
     def dt_s(self) -> float:
         """Mean sample interval, s."""
-        if self.n < 2 or self.t_first is None:
+        if self.n < 2 or self.t_first is None or self.t_last is None:
             return float("nan")
         return (self.t_last - self.t_first) / (self.n - 1)
 
     @property
     def duration_s(self) -> float:
-        if self.n < 2:
+        if self.n < 2 or self.t_first is None or self.t_last is None:
             return 0.0
         return (self.t_last - self.t_first) + self.dt_s
 
@@ -361,14 +362,14 @@ class MeanAccumulator:
                                   "per-sample variance (too few samples for batch means)",
                                   {"blocks": 0, "rejected_blocks": 0})
         res = self._res
-        if res is None or res.full + (res.partial_n > 0) < 2:
+        if res is None or self.dt_nominal_s is None or res.full + (res.partial_n > 0) < 2:
             return per_sample
         y, c, t = res.blocks()
         keep = reject_outlier_blocks(y, c, t, _FLOOR)
         nk = float(c[keep].sum())
         mean = (c[keep, None] * y[keep]).sum(axis=0) / nk
         bad = ~keep
-        details = {
+        details: dict[str, Any] = {
             "blocks": int(len(c)),
             "block_s": res.block_n * self.dt_nominal_s,
             "rejected_blocks": int(bad.sum()),
@@ -416,7 +417,7 @@ class MeanAccumulator:
         return MeanEstimate(mean[:3], mean[3:], cov, basis, details)
 
 
-def bias_floor_variances(profile, site: Site) -> tuple[np.ndarray, np.ndarray]:
+def bias_floor_variances(profile: Any, site: Site) -> tuple[np.ndarray, np.ndarray]:
     """Per-axis variances (body) of the constant errors a profile admits: gyro in
     (rad/s)^2 and accel in (m/s^2)^2. Scale-factor and misalignment sigmas act on the
     Earth rate and gravity respectively and are folded in as equivalent biases; the bias

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Any, Literal, Optional
+from typing import TYPE_CHECKING, Any, Literal, Optional
 
 from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
@@ -51,6 +51,8 @@ class _AlignmentBase(_Model):
     Options model (built below from the registry). The flat ``tf_s`` / ``coarse`` are the
     older spelling of ``[alignment.differential]`` and apply to any method with those options."""
 
+    #: an installed method (the subclass below narrows this to the registry's names)
+    method: str = "differential"
     #: one day is far beyond any gyrocompass's settling time (minutes)
     duration_s: real(1, 86_400, "s") = 120.0
     tf_s: real(1e-4, 3_600, "s") = 0.05
@@ -66,18 +68,18 @@ class _AlignmentBase(_Model):
             )
         from ..aligners.base import aligner_class
 
-        cls = aligner_class(self.method)  # type: ignore[attr-defined]
+        cls = aligner_class(self.method)
         try:
             cls.check_options(cls.Options.model_validate(self.method_options()), self.duration_s)
         except ValueError as exc:
-            raise ValueError(f"{self.method}.{exc}") from None  # type: ignore[attr-defined]
+            raise ValueError(f"{self.method}.{exc}") from None
         return self
 
     def method_options(self) -> dict[str, Any]:
         """The options of the configured method: its table, then the flat legacy keys it has."""
         from ..aligners.base import aligner_class
 
-        method = self.method  # type: ignore[attr-defined]
+        method = self.method
         table = getattr(self, _table_field(method), None)
         opts: dict[str, Any] = table.model_dump(exclude_unset=True) if table is not None else {}
         known = aligner_class(method).Options.model_fields
@@ -110,7 +112,10 @@ def _alignment_model() -> type[_AlignmentBase]:
     return create_model("AlignmentConfig", __base__=_AlignmentBase, **fields)
 
 
-AlignmentConfig = _alignment_model()
+if TYPE_CHECKING:  # a type checker sees the common fields; pydantic the registry's model
+    AlignmentConfig = _AlignmentBase
+else:
+    AlignmentConfig = _alignment_model()
 
 
 class StationarityConfig(_Model):
