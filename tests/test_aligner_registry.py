@@ -152,3 +152,47 @@ def test_pipeline_decides_from_the_declaration_alone():
         text = f.read_text()
         for m in BUILT_INS - {"coarse", "fine"}:  # plain words in prose
             assert f'"{m}"' not in text and f"'{m}'" not in text, (f.name, m)
+
+
+def test_two_position_on_the_pipelines_verdicts_matches_its_own_classifier(tmp_path):
+    """Moving two-position's segmentation onto the pipeline's classifier (bind +
+    update_window) finds the same positions and turn as the aligner classifying itself."""
+    from gyroservice.config import load_config
+    from gyroservice.daemon.pipeline import Pipeline
+    from gyroservice.demo import write_config
+    from gyroservice.sim import ImuErrors, Pose
+    from gyroservice.sim.two_position import simulate_two_position
+
+    p = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), rate_hz=100.0, channel="tp",
+                     duration_s=120.0, sensor="fog100", n2k_enabled=False)
+    p.write_text(p.read_text().replace('method = "differential"', 'method = "two-position"'))
+    cfg = load_config(p)
+    pipe = Pipeline(cfg)
+    alone = make_aligner("two-position", pipe.site, cfg.sensor_profile, min_second_s=60.0)
+    pose = Pose(pipe.site, np.radians(0.5), np.radians(-1.0), np.radians(75.0))
+    err = ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(6))
+    for b in simulate_two_position(pose, err, 100.0, 60.0, 170.0, 10.0, 80.0, seed=6, block_s=0.5):
+        pipe.process(b)
+        alone.update(b)
+    assert pipe.aligner._monitor is None  # no second classifier in the daemon
+    a, b = pipe.aligner.solution(), alone.solution()
+    assert a.details["turn_deg"] == pytest.approx(b.details["turn_deg"], abs=1e-3)
+    assert abs(a.heading_deg - b.heading_deg) < 0.05 * b.heading_sigma_deg
+    assert a.samples == pytest.approx(b.samples, rel=0.05)
+
+
+def test_two_position_takes_the_callers_verdict():
+    """A bound two-position aligner treats a window the caller calls moving as motion (a
+    knock the gyros do not see still ends a position), and does not classify again."""
+    from gyroservice.aligners.base import WindowContext
+    from gyroservice.sim import ImuErrors, Pose, simulate_static
+
+    pose = Pose(SITE, 0.0, 0.0, np.radians(30.0))
+    blk = next(iter(simulate_static(pose, ImuErrors(), 100.0, 1.0, seed=0, block_s=1.0)))
+    for verdict, moving in ((BaseMotion.STILL, 0), (BaseMotion.MOVING, 1)):
+        a = make_aligner("two-position", SITE)
+        a.bind(WindowContext(100.0, 1.0, 120.0, 0.1, 1.0))
+        a.update_window(blk, verdict)
+        assert a.moving_windows == moving and a._monitor is None
+    with pytest.raises(TypeError, match="update_window"):
+        a.update(blk)
