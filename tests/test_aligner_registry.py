@@ -14,8 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gyroservice.aligners.base import (STILL, SWAYING_OK, TWO_POSITIONS, Aligner, aligner_class, make_aligner,
-                                       methods)
+from gyroservice.aligners.base import STILL, SWAYING_OK, TWO_POSITIONS, aligner_class, make_aligner, methods
 from gyroservice.earth import Site
 from gyroservice.output.nmea2000 import AlignmentState
 from gyroservice.state import BaseMotion, DaemonState

@@ -25,7 +25,7 @@ from ..attitude import attitude_error_ned, euler_from_dcm_bn
 from ..earth import G0_MPS2, Site
 from ..samples import ImuBlock
 from ..state import BaseMotion
-from ..stats import BlockReservoir, RunningMoments, line_fit, dc_variance, reject_outlier_blocks
+from ..stats import BlockReservoir, RunningMoments, dc_variance, line_fit, reject_outlier_blocks
 
 RAD_S_PER_DPH = np.pi / 180.0 / 3600.0
 MPS2_PER_UG = G0_MPS2 * 1e-6

@@ -22,9 +22,8 @@ from typing import Literal
 import numpy as np
 from pydantic import BaseModel
 
-from ..config._base import integer, real
-
 from ..attitude import attitude_error_ned
+from ..config._base import integer, real
 from ..earth import Site, radii_m
 from ..ins import free_run
 from .base import MPS2_PER_UG, RAD_S_PER_DPH, AlignerOptions

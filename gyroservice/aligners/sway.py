@@ -29,9 +29,8 @@ from typing import Literal
 
 import numpy as np
 
-from ..config._base import real
-
 from ..attitude import log_so3
+from ..config._base import real
 from ..samples import ImuBlock
 from .base import RAD_S_PER_DPH, MPS2_PER_UG, SWAYING_OK, Aligner, AlignerOptions, AlignmentError, Solution
 from .sway_filter import DE, E, EPS, NAB, PSI, FilterNoise, SwayFilter

@@ -53,16 +53,23 @@ from typing import Optional
 
 import numpy as np
 
-from ..config._base import real
-
 from ..attitude import log_so3
+from ..config._base import real
 from ..earth import OMEGA_IE_RAD_S, Site
 from ..samples import ImuBlock
 from ..state import BaseMotion
 from ..stationarity import StationarityMonitor
 from ..stats import RunningMoments
-from .base import (TWO_POSITIONS, Aligner, AlignerOptions, AlignmentError, MeanAccumulator, Solution,
-                   WindowContext, check_stationary_means)
+from .base import (
+    TWO_POSITIONS,
+    Aligner,
+    AlignerOptions,
+    AlignmentError,
+    MeanAccumulator,
+    Solution,
+    WindowContext,
+    check_stationary_means,
+)
 from .two_position_solver import _Position, _Turn, solve_two_position
 
 _STATIC, _TURN = "static", "turn"
