@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup system-deps demo test test-host test-wheel test-vcan bench clean clean-vm
+.PHONY: setup system-deps demo test test-host test-wheel test-vcan test-plugin bench clean clean-vm
 
 # Developer venv: editable install with every extra (tests, bench, plots, the demo's decoder).
 # A user's daemon install is just `pip install .` (README).
@@ -37,6 +37,7 @@ demo: setup
 test: setup
 	@[ "$${CI:-}" != true ] || $(MAKE) --no-print-directory system-deps
 	$(BIN)/python -m pytest -q -m "not vcan"
+	$(MAKE) --no-print-directory test-plugin
 	$(MAKE) --no-print-directory test-wheel
 	$(MAKE) --no-print-directory test-vcan
 
@@ -47,6 +48,13 @@ test-host: setup
 # the host suite against the installed package (scripts/test-wheel.sh). WHEEL_ARGS go to pytest.
 test-wheel: setup
 	PYTHON=$(BIN)/python BASE_PYTHON=$(PY) scripts/test-wheel.sh $(WHEEL_ARGS)
+
+# The example third-party driver (examples/driver-plugin/), installed from its folder into the
+# venv as a hardware maker's package would be, then its own tests: listed by `gyroservice
+# drivers`, options validated by check-config, a capture replayed end to end.
+test-plugin: setup
+	$(BIN)/pip install --quiet ./examples/driver-plugin
+	cd examples/driver-plugin && ../../$(BIN)/python -m pytest -q -p no:cacheprovider tests
 
 # Real SocketCAN tests: in a QEMU VM where the kernel has no CAN (docs/vcan.md). VCAN_ARGS go to pytest.
 test-vcan: setup

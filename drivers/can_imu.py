@@ -18,7 +18,7 @@ sample; each dropped frame counts once under a reject reason.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Optional
 
 import math
 
@@ -26,12 +26,16 @@ import can
 import cantools
 import numpy as np
 
-from gyroservice.drivers import Driver
+from pydantic import Field, ValidationInfo, field_validator, model_validator
+
+from gyroservice.config._base import _short  # the config errors' way of quoting
+from gyroservice.drivers import CanDriver, DriverOptions, checking_files, config_path
 from gyroservice.resources import data_path
+from gyroservice.safe_io import MIB, UnsafeFileError, read_capped
 from gyroservice.samples import ImuBlock
 
-from ._base import G0, MAX_ACCEL_MPS2, MAX_GYRO_RAD_S, Stats, WrapClock, never_raise
-from ._framed import counter_of
+from .checks import G0, MAX_ACCEL_MPS2, MAX_GYRO_RAD_S, WrapClock, never_raise
+from .framed import counter_of
 
 DEFAULT_DBC = data_path("can-imu.dbc")  # package data; config/can-imu.dbc in the checkout links to it
 MAX_PENDING = 4  # incomplete sample groups kept while waiting for their other frames
@@ -75,7 +79,55 @@ def _bad_value(vals: dict, checked: list[tuple[str, float]]) -> str | None:
     return None
 
 
-class CanImuDriver(Driver):
+#: Largest DBC file read: a whole vehicle's DBC is a few hundred kB.
+MAX_DBC_BYTES = 8 * MIB
+
+
+class CanImuOptions(DriverOptions):
+    """``[input.can-imu]`` (see :class:`CanImuDriver`)."""
+
+    dbc: Optional[str] = None
+    counter_signal: Optional[str] = None
+    gyro_signals: Optional[list[str]] = None
+    accel_signals: Optional[list[str]] = None
+    messages: Optional[list[str]] = Field(default=None, max_length=64)
+
+    @field_validator("dbc")
+    @classmethod
+    def _dbc(cls, v: str | None, info: ValidationInfo) -> str | None:
+        return config_path(v, info)
+
+    @model_validator(mode="after")
+    def _dbc_describes_the_imu(self, info: ValidationInfo) -> "CanImuOptions":
+        """The DBC is a regular file under MAX_DBC_BYTES that cantools parses, and the
+        driver finds its counter, gyro and accelerometer signals in it (the driver itself
+        is built from these options, so config and driver cannot differ)."""
+        if self.dbc is None or not checking_files(info):
+            return self
+        try:
+            text = read_capped(self.dbc, MAX_DBC_BYTES).decode("cp1252")  # cantools' DBC encoding
+            cantools.database.load_string(text, database_format="dbc")
+        except UnsafeFileError as e:
+            raise ValueError(f"dbc: {e}") from None
+        except Exception as e:  # noqa: BLE001 - cantools raises many types on bad input
+            raise ValueError(f"dbc: {self.dbc}: not a DBC file cantools can read "
+                             f"({type(e).__name__}: {_short(str(e), 200)})") from None
+        try:
+            CanImuDriver(100.0, self.driver_dict())
+        except Exception as e:  # noqa: BLE001 - any refusal of the driver names the DBC
+            raise ValueError(f"dbc: {self.dbc}: does not hold the IMU messages the can-imu driver "
+                             f"needs: {type(e).__name__}: {_short(str(e), 200)}") from None
+        return self
+
+    @field_validator("gyro_signals", "accel_signals")
+    @classmethod
+    def _three(cls, v: list[str] | None) -> list[str] | None:
+        if v is not None and len(v) != 3:
+            raise ValueError(f"must name 3 signals, x y z (got {len(v)})")
+        return v
+
+
+class CanImuDriver(CanDriver):
     """CAN IMU decoder/encoder.
 
     Options (``[input.can-imu]``):
@@ -97,13 +149,12 @@ class CanImuDriver(Driver):
     """
 
     name = "can-imu"
-    kind = "can"
+    Options = CanImuOptions
 
     def __init__(self, rate_hz: float, options: dict[str, Any] | None = None) -> None:
         super().__init__(rate_hz, options)
         if not (self.rate_hz > 0 and np.isfinite(self.rate_hz)):
             raise ValueError("rate_hz must be positive")
-        self.stats = Stats()
         o = self.options
         self.dbc_path = Path(o.get("dbc", DEFAULT_DBC)).expanduser()
         self.db = cantools.database.load_file(str(self.dbc_path))
@@ -152,6 +203,11 @@ class CanImuDriver(Driver):
     def reset(self) -> None:
         self._pending.clear()
         self._clock.reset()
+
+    def can_filters(self) -> list[dict[str, int | bool]]:
+        """One exact-ID filter per IMU message of the DBC."""
+        return [{"can_id": m.frame_id, "can_mask": 0x1FFFFFFF if m.is_extended_frame else 0x7FF,
+                 "extended": bool(m.is_extended_frame)} for m in self.messages]
 
     def _abandon(self, counter: int) -> None:
         self.stats.rejects["unpaired"] += len(self._pending.pop(counter))

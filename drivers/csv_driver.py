@@ -11,17 +11,21 @@ from typing import Any
 
 import numpy as np
 
-from gyroservice.drivers import Driver
+from gyroservice.drivers import DriverOptions, StreamDriver
 from gyroservice.samples import ImuBlock
 
-from ._base import G0, MAX_ACCEL_MPS2, MAX_GYRO_RAD_S, Stats, as_bytes, never_raise, reject, value_checks
+from .checks import G0, MAX_ACCEL_MPS2, MAX_GYRO_RAD_S, as_bytes, never_raise, reject, value_checks
 
 HEADER = "t,gx,gy,gz,ax,ay,az"
 NCOLS = 7
 MAX_LINE = 4096  # a longer unterminated line is garbage, not a sample
 
 
-class CsvDriver(Driver):
+class CsvOptions(DriverOptions):
+    """``[input.csv]``: only the plausibility limits."""
+
+
+class CsvDriver(StreamDriver):
     """CSV stream driver.
 
     Options (``[input.csv]``): ``max_gyro_rad_s`` (50), ``max_accel_g`` (50).
@@ -33,11 +37,10 @@ class CsvDriver(Driver):
     """
 
     name = "csv"
-    kind = "stream"
+    Options = CsvOptions
 
     def __init__(self, rate_hz: float, options: dict[str, Any] | None = None) -> None:
         super().__init__(rate_hz, options)
-        self.stats = Stats()
         self.max_gyro = float(self.options.get("max_gyro_rad_s", MAX_GYRO_RAD_S))
         self.max_accel = float(self.options.get("max_accel_g", MAX_ACCEL_MPS2 / G0)) * G0
         self._tail = b""

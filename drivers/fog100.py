@@ -23,16 +23,19 @@ from the sequence counter.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal, Optional, Union
 
 import numpy as np
 
+from pydantic import field_validator, model_validator
+
+from gyroservice.drivers import DriverOptions, integer, real
 from gyroservice.samples import ImuBlock
 
-from ._base import WrapClock
-from ._crc import CRC16_CCITT_FALSE, CRC32_MPEG2
-from ._framed import Fields, FramedDriver, counter_of, micros_of, option_choice
-from ._lexer import FrameLexer
+from .checks import WrapClock
+from .crc import CRC16_CCITT_FALSE, CRC32_MPEG2
+from .framed import Fields, FramedStreamDriver, counter_of, micros_of, option_choice
+from .lexer import FrameLexer
 
 SYNONYMS = {"endianness": "byteorder", "gyro_lsb_rad_s": "gyro_lsb", "accel_lsb_mps2": "accel_lsb"}
 DEFAULT_SYNC = bytes.fromhex("AA55")
@@ -52,10 +55,62 @@ def _parse_sync(v) -> bytes:
     return b
 
 
-class Fog100Driver(FramedDriver):
+class Fog100Options(DriverOptions):
+    """``[input.fog100]`` (see :class:`Fog100Driver`); the aliases of :data:`SYNONYMS`
+    are accepted and must agree with their key."""
+
+    sync: Optional[Union[str, list[int]]] = None
+    endianness: Optional[Literal["big", "little"]] = None
+    byteorder: Optional[Literal["big", "little"]] = None
+    value_type: Optional[Literal["int32", "float32"]] = None
+    crc: Optional[Literal["crc16", "crc32"]] = None
+    # one count of the frame's int32 (or the float32 scale, 1.0): 1e-12 rad/s is far
+    # finer than any FOG's resolution, 1 rad/s per count far coarser than any IMU's
+    gyro_lsb_rad_s: Optional[real(1e-12, 1, "rad/s")] = None
+    gyro_lsb: Optional[real(1e-12, 1, "rad/s")] = None
+    accel_lsb_mps2: Optional[real(1e-12, 10, "m/s^2")] = None
+    accel_lsb: Optional[real(1e-12, 10, "m/s^2")] = None
+    status_ok_mask: Optional[integer(0, 255)] = None  # the status byte
+
+    @field_validator("sync")
+    @classmethod
+    def _sync(cls, v: str | list[int] | None) -> str | list[int] | None:
+        if v is None:
+            return v
+        if isinstance(v, list):
+            if not 1 <= len(v) <= 8 or not all(0 <= b <= 255 for b in v):
+                raise ValueError(f"must be 1 to 8 byte values 0..255 (got {v!r})")
+            return v
+        s = v.replace("0x", "").replace("0X", "").replace(" ", "").replace(":", "")
+        try:
+            n = len(bytes.fromhex(s))
+        except ValueError:
+            n = 0
+        if not 1 <= n <= 8:
+            raise ValueError(f"must be a hex string of 1 to 8 whole bytes, e.g. 'A55A' or '0xA5 0x5A' (got {v!r})")
+        return v
+
+    @model_validator(mode="after")
+    def _synonyms(self) -> "Fog100Options":
+        for a, b in SYNONYMS.items():
+            va, vb = getattr(self, a), getattr(self, b)
+            if va is not None and vb is not None and va != vb:
+                raise ValueError(f"{b}: conflicts with {a} (same setting): {vb!r} != {va!r}")
+        return self
+
+    def driver_dict(self) -> dict[str, Any]:
+        d = super().driver_dict()
+        for a, b in SYNONYMS.items():
+            if a in d or b in d:
+                d[a] = d[b] = d.get(a, d.get(b))
+        return d
+
+
+class Fog100Driver(FramedStreamDriver):
     """FOG100 decoder/encoder for the assumed frame (see module docstring).
 
-    Options (``[input.fog100]``; other keys are ignored):
+    Options (``[input.fog100]``, :class:`Fog100Options`; in a dict built in code other
+    keys are ignored):
 
     - ``sync``: header bytes, hex string (``"AA55"``) or list of ints
     - ``byteorder`` (alias ``endianness``): ``"big"`` (default) or ``"little"``
@@ -68,6 +123,7 @@ class Fog100Driver(FramedDriver):
     """
 
     name = "fog100"
+    Options = Fog100Options
 
     def __init__(self, rate_hz: float, options: dict[str, Any] | None = None) -> None:
         super().__init__(rate_hz, options)
@@ -95,15 +151,15 @@ class Fog100Driver(FramedDriver):
             [("sync", "u1", (len(self.sync),)), ("seq", e + "u2"), ("time_us", e + "u4"),
              ("gyro", v, (3,)), ("accel", v, (3,)), ("status", "u1"), ("crc", e + f"u{crc.nbytes}")]
         )
-        self._lexer = FrameLexer(self.sync, self._dtype.itemsize, crc, self.byteorder)
-        self._seq = WrapClock(16)
-        self._clock_us = WrapClock(32, backwards=True)
+        self.lexer = FrameLexer(self.sync, self._dtype.itemsize, crc, self.byteorder)
+        self.seq = WrapClock(16)
+        self.clock_us = WrapClock(32, backwards=True)
 
     @property
     def frame_length(self) -> int:
         return self._dtype.itemsize
 
-    def _decode(self, frames: np.ndarray) -> Fields:
+    def decode_frames(self, frames: np.ndarray) -> Fields:
         rec = frames.view(self._dtype)[:, 0]
         m = self.status_ok_mask
         return Fields(

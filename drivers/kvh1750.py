@@ -20,16 +20,17 @@ Gaps are counted from the sequence counter in both formats.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, Literal, Optional
 
 import numpy as np
 
+from gyroservice.drivers import DriverOptions, integer
 from gyroservice.samples import ImuBlock
 
-from ._base import G0, WrapClock
-from ._crc import CRC32_MPEG2
-from ._framed import Fields, FramedDriver, counter_of, micros_of, option_choice
-from ._lexer import FrameLexer
+from .checks import G0, WrapClock
+from .crc import CRC32_MPEG2
+from .framed import Fields, FramedStreamDriver, counter_of, micros_of, option_choice
+from .lexer import FrameLexer
 
 HEADER_A = bytes.fromhex("FE81FF55")
 HEADER_B = bytes.fromhex("FE81FF56")
@@ -46,10 +47,20 @@ DTYPE_B = np.dtype(
 assert DTYPE_A.itemsize == 36 and DTYPE_B.itemsize == 40
 
 
-class Kvh1750Driver(FramedDriver):
+class Kvh1750Options(DriverOptions):
+    """``[input.kvh1750]``: as configured on the unit (see :class:`Kvh1750Driver`)."""
+
+    format: Optional[Literal["A", "B"]] = None
+    gyro_output: Optional[Literal["rate", "delta"]] = None
+    gyro_unit: Optional[Literal["rad", "deg"]] = None
+    temperature_c: Optional[integer(-100, 200, "deg C")] = None  # temperature the simulator encodes
+
+
+class Kvh1750Driver(FramedStreamDriver):
     """KVH 1750/1775 decoder/encoder.
 
-    Options (``[input.kvh1750]``; other keys are ignored):
+    Options (``[input.kvh1750]``, :class:`Kvh1750Options`; a dict built in code may hold
+    other keys, they are ignored):
 
     - ``format``: ``"A"`` (default) or ``"B"``
     - ``gyro_output``: ``"rate"`` (default) or ``"delta"`` (delta angle per sample;
@@ -62,6 +73,7 @@ class Kvh1750Driver(FramedDriver):
     """
 
     name = "kvh1750"
+    Options = Kvh1750Options
 
     def __init__(self, rate_hz: float, options: dict[str, Any] | None = None) -> None:
         super().__init__(rate_hz, options)
@@ -74,15 +86,15 @@ class Kvh1750Driver(FramedDriver):
         b = self.format == "B"
         self._dtype = DTYPE_B if b else DTYPE_A
         self._header = HEADER_B if b else HEADER_A
-        self._lexer = FrameLexer(self._header, self._dtype.itemsize, CRC32_MPEG2)
-        self._seq = WrapClock(7)
-        self._clock_us = WrapClock(32, backwards=True) if b else None
+        self.lexer = FrameLexer(self._header, self._dtype.itemsize, CRC32_MPEG2)
+        self.seq = WrapClock(7)
+        self.clock_us = WrapClock(32, backwards=True) if b else None
         # wire gyro value * _gyro_scale = rad/s
         self._gyro_scale = (np.pi / 180.0 if self.gyro_unit == "deg" else 1.0) * (
             self.rate_hz if self.gyro_output == "delta" else 1.0
         )
 
-    def _decode(self, frames: np.ndarray) -> Fields:
+    def decode_frames(self, frames: np.ndarray) -> Fields:
         rec = frames.view(self._dtype)[:, 0]
         self.temperature_c = float(rec["temp"][-1])
         return Fields(

@@ -82,7 +82,8 @@ def cmd_simulate(args) -> int:
     fmt = args.format
     if fmt == "csv":
         if args.serial or args.can:
-            raise UserError("--serial/--can need a wire format: --format kvh1750|fog100|can-imu")
+            wire = "|".join(n for n in _driver_names() if n != "csv")
+            raise UserError(f"--serial/--can need a wire format: --format {wire}")
         from .io_csv import write_csv
 
         out = args.output or "-"
@@ -118,6 +119,32 @@ def _truth(pose, args) -> dict:
     roll, pitch, yaw = np.degrees([pose.roll_rad, pose.pitch_rad, pose.yaw_rad])
     return {"latitude_deg": pose.site.latitude_deg, "roll_deg": float(roll), "pitch_deg": float(pitch),
             "heading_deg": float(yaw % 360), "final_position": bool(args.two_position)}
+
+
+# ---------------------------------------------------------------- drivers
+def _driver_names() -> list[str]:
+    from .drivers import available_drivers
+
+    return sorted(available_drivers())
+
+
+def cmd_drivers(args) -> int:
+    """The installed drivers (the ``gyroservice.drivers`` entry points). A broken entry point
+    is listed with its error and makes the exit status 1."""
+    from .drivers import DriverInfo, installed_drivers
+
+    found = installed_drivers()
+    broken = [str(d) for d in found if not isinstance(d, DriverInfo)]
+    good = [d for d in found if isinstance(d, DriverInfo)]
+    if args.json:
+        print(json.dumps([d.as_dict() for d in good] + [{"error": e} for e in broken], indent=2))
+    else:
+        for d in good:
+            keys = ", ".join(d.options_schema.get("properties", {})) or "-"
+            print(f"{d.name:12s} {d.kind:6s} {d.distribution or '?':28s} options: {keys}")
+        for e in broken:
+            print(f"broken: {e}", file=sys.stderr)
+    return 1 if broken else 0
 
 
 # ---------------------------------------------------------------- align
@@ -216,7 +243,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--duration", type=float, default=120.0, help="s (first window for --two-position)")
     s.add_argument("--rate", type=float, help="Hz (default: the profile's)")
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--format", default="csv", choices=["csv", "kvh1750", "fog100", "can-imu"])
+    s.add_argument("--format", default="csv", choices=_driver_names(), help="an installed driver (gyroservice drivers)")
     s.add_argument("--output", "-o", help="output file")
     s.add_argument("--serial", help="pyserial URL to write frames to")
     s.add_argument("--can", help="INTERFACE:CHANNEL to send can-imu frames on")
@@ -246,6 +273,10 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--min-turn-deg", type=float, default=20.0, help="two-position: smallest turn accepted")
     a.add_argument("--json", action="store_true")
     a.set_defaults(func=cmd_align)
+
+    d = sub.add_parser("drivers", help="list the installed IMU drivers: name, kind, options, distribution")
+    d.add_argument("--json", action="store_true", help="one JSON array: name, kind, options_schema, distribution")
+    d.set_defaults(func=cmd_drivers)
 
     b = sub.add_parser("bench", help="the paper's comparison over its 50 scenarios; writes docs/bench")
     b.add_argument("--out", default="docs/bench")

@@ -1,42 +1,110 @@
-"""Driver plugin interface and registry.
+"""The driver API: the two driver bases, their options, their counters, and the registry.
 
-A driver turns the bytes (stream drivers) or CAN frames (CAN drivers) of one IMU
-model into :class:`~gyroservice.samples.ImuBlock` s, and encodes blocks back into
-the same wire form for the simulator. Drivers are found through the entry-point
-group ``gyroservice.drivers`` (as python-can finds its interfaces), so a third
-party adds a device by shipping a package that declares one entry point.
+A driver turns the wire form of one IMU model into :class:`~gyroservice.samples.ImuBlock` s
+(SI units: rad/s and m/s^2, body axes FRD). There are two kinds, one base each:
+
+- :class:`StreamDriver` (``kind = "stream"``): bytes in (serial port, TCP socket, a raw
+  capture), samples out. Fixed-length binary frames with a header and a CRC need no parsing
+  loop of their own: :class:`gyroservice_drivers.framed.FramedStreamDriver` splits the stream
+  with the central :class:`gyroservice_drivers.lexer.FrameLexer` (gpsd's packet lexer, made
+  vectorised) and calls the driver's ``decode_frames`` on the frames that check.
+- :class:`CanDriver` (``kind = "can"``): ``can.Message`` s in, samples out; the driver
+  declares the CAN filters it needs (:meth:`CanDriver.can_filters`).
+
+Every driver class declares ``name`` (the ``[input] driver`` value and the
+``[input.<name>]`` table), ``kind`` and ``Options``: a :class:`DriverOptions` pydantic model
+(``extra="forbid"``: an unknown key is refused by name). The config validates the table with
+it; the driver receives the keys the user set as a dict (:meth:`DriverOptions.driver_dict`).
+
+Drivers are found only through the entry-point group ``gyroservice.drivers``, as python-can
+finds its interfaces: the built-ins register there in gyroservice's pyproject.toml, a third
+party in its own (examples/driver-plugin/, docs/drivers.md).
 
 Contract every driver keeps:
 
-- ``feed`` / ``feed_can`` never raise on any input. A frame that fails a check is
-  skipped and counted in ``stats.rejects[reason]``; the driver resynchronises on
-  the next candidate header (gpsd-style), so garbage costs frames, never the stream.
-- Partial frames at the end of a buffer are kept for the next call: bytes may be
-  split anywhere.
-- Output units are SI: rad/s and m/s^2, body axes FRD.
+- ``feed`` / ``feed_can`` never raise on any input. A frame that fails a check is skipped and
+  counted in ``stats.rejects[reason]``; the driver resynchronises on the next candidate
+  header, so garbage costs frames, never the stream.
+- Partial frames at the end of a buffer are kept for the next call: bytes may be split anywhere.
 """
 
 from __future__ import annotations
 
 import abc
+import importlib.metadata
 from collections import Counter
 from dataclasses import dataclass, field
-from importlib.metadata import entry_points
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
+from pydantic import BaseModel, ConfigDict, ValidationInfo
+
+from .config._base import MAX_STRING_CHARS, _check_files, _resolve_path, integer, real
 from .samples import ImuBlock
 
+if TYPE_CHECKING:  # python-can is imported by CAN drivers only
+    import can
+
+__all__ = [
+    "ENTRY_POINT_GROUP", "Driver", "StreamDriver", "CanDriver", "DriverOptions", "DriverStats",
+    "DriverInfo", "DriverLoadError", "UnknownDriver", "available_drivers", "load_driver",
+    "make_driver", "installed_drivers", "real", "integer", "config_path", "checking_files",
+]
+
 ENTRY_POINT_GROUP = "gyroservice.drivers"
+DriverKind = Literal["stream", "can"]
 
 
+# ---------------------------------------------------------------------------- options
+class DriverOptions(BaseModel):
+    """Base of every driver's ``Options``: the ``[input.<name>]`` table.
+
+    Subclass it and declare each option as an optional field (``None`` = the driver's own
+    default), with a unit in the name and a range: ``real(lo, hi, unit)`` /
+    ``integer(lo, hi)`` (the docs' table of ranges is generated from them). Unknown keys,
+    NaN and infinity are refused. Validators may raise ``ValueError("key: message")`` to
+    name the key. The two plausibility limits below are common to all drivers.
+    """
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, str_max_length=MAX_STRING_CHARS)
+
+    # the fastest gyros measure ~35 rad/s (2000 deg/s), shock-rated accelerometers ~500 g
+    max_gyro_rad_s: real(1e-3, 1_000, "rad/s") | None = None  # type: ignore[valid-type]
+    max_accel_g: real(1e-3, 1_000, "g") | None = None  # type: ignore[valid-type]
+
+    def driver_dict(self) -> dict[str, Any]:
+        """The dict handed to the driver: only the keys the user set."""
+        return self.model_dump(exclude_unset=True)
+
+
+def config_path(value: str | None, info: ValidationInfo) -> str | None:
+    """For an option that names a file: a relative path made absolute against the config
+    file's folder (use it in a ``field_validator``)."""
+    return _resolve_path(value, info)
+
+
+def checking_files(info: ValidationInfo) -> bool:
+    """True when a config file is being validated (``check-config``, daemon start), when a
+    validator may open the files the options name; False for models built in code."""
+    return _check_files(info)
+
+
+# ---------------------------------------------------------------------------- counters
 @dataclass
 class DriverStats:
-    """Counters a driver keeps. ``bytes_skipped`` counts bytes dropped while hunting a header."""
+    """Counters a driver keeps; the daemon publishes them in its status.
+
+    ``frames_ok``: frames that became samples. ``rejects[reason]``: frames dropped, one reason
+    each (``crc``, ``out_of_range``, ...). ``bytes_skipped``: bytes dropped while hunting a
+    header. ``gaps``: samples missing according to the sequence counter. ``flags[event]``:
+    counted events that drop nothing (``status_invalid``: a sample emitted with
+    ``valid=False``; ``internal_error``: a bug caught by the never-raise guard).
+    """
 
     frames_ok: int = 0
-    rejects: Counter = field(default_factory=Counter)
+    rejects: Counter[str] = field(default_factory=Counter)
     bytes_skipped: int = 0
-    gaps: int = 0  # samples missing according to the sequence counter
+    gaps: int = 0
+    flags: Counter[str] = field(default_factory=Counter)
 
     @property
     def frames_rejected(self) -> int:
@@ -49,63 +117,153 @@ class DriverStats:
             "rejects": dict(self.rejects),
             "bytes_skipped": self.bytes_skipped,
             "gaps": self.gaps,
+            "flags": dict(self.flags),
         }
 
 
+# ---------------------------------------------------------------------------- the bases
 class Driver(abc.ABC):
-    """Base class of all IMU drivers.
+    """What every driver is: ``name``, ``kind``, ``Options``, ``stats`` and :meth:`reset`.
 
-    ``kind`` is ``"stream"`` (bytes from serial or a file) or ``"can"`` (CAN frames).
-    ``options`` is the driver's ``[input.<driver>]`` config table; ``rate_hz`` the
-    nominal output rate of the unit.
+    Subclass :class:`StreamDriver` or :class:`CanDriver`, not this. ``rate_hz`` is the
+    nominal output rate of the unit; ``options`` the ``[input.<name>]`` keys the user set.
     """
 
+    #: The entry-point name, ``[input] driver`` value and ``[input.<name>]`` table.
     name: ClassVar[str] = ""
-    kind: ClassVar[str] = "stream"
+    kind: ClassVar[DriverKind]
+    #: The options model; the config validates ``[input.<name>]`` with it.
+    Options: ClassVar[type[DriverOptions]] = DriverOptions
 
     def __init__(self, rate_hz: float, options: dict[str, Any] | None = None) -> None:
         self.rate_hz = float(rate_hz)
-        self.options = dict(options or {})
+        self.options: dict[str, Any] = dict(options or {})
         self.stats = DriverStats()
 
-    # --- decoding -------------------------------------------------------
+    @abc.abstractmethod
+    def reset(self) -> None:
+        """Forget partial frames and counter history, keep ``stats`` (the input was lost)."""
+
+
+class StreamDriver(Driver):
+    """Bytes in, samples out. Implement :meth:`feed` and :meth:`reset`; :meth:`encode`
+    (for the simulator and tests) and :meth:`bytes_wanted` are optional hooks."""
+
+    kind: ClassVar[DriverKind] = "stream"
+
+    @abc.abstractmethod
     def feed(self, data: bytes) -> ImuBlock:
-        """Stream drivers: consume bytes, return the samples completed so far."""
-        raise NotImplementedError(f"{self.name} is not a stream driver")
+        """Consume ``data``; return the samples completed so far. Never raises."""
 
-    def feed_can(self, messages: list) -> ImuBlock:
-        """CAN drivers: consume ``can.Message`` s, return completed samples."""
-        raise NotImplementedError(f"{self.name} is not a CAN driver")
-
-    # --- encoding (simulator) -------------------------------------------
     def encode(self, block: ImuBlock) -> bytes:
-        """Stream drivers: the wire bytes of ``block``."""
-        raise NotImplementedError(f"{self.name} cannot encode a byte stream")
+        """Optional: the wire bytes of ``block`` (``gyroservice simulate --format <name>``)."""
+        raise NotImplementedError(f"driver {self.name!r} cannot encode a byte stream")
 
-    def encode_can(self, block: ImuBlock) -> list:
-        """CAN drivers: the ``can.Message`` s of ``block``."""
-        raise NotImplementedError(f"{self.name} cannot encode CAN frames")
+    def bytes_wanted(self, samples: int) -> int | None:
+        """Optional: bytes that complete ``samples`` more samples (the bytes already held
+        back counted), or None when the wire length is not fixed. The serial reader asks
+        for that many, so the read that completes an alignment window returns at once."""
+        return None
 
 
+class CanDriver(Driver):
+    """CAN messages in, samples out. Implement :meth:`feed_can`, :meth:`can_filters` and
+    :meth:`reset`; :meth:`encode_can` is an optional hook (simulator and tests)."""
+
+    kind: ClassVar[DriverKind] = "can"
+
+    @abc.abstractmethod
+    def feed_can(self, messages: list[can.Message]) -> ImuBlock:
+        """Consume ``messages``; return completed samples. Never raises."""
+
+    @abc.abstractmethod
+    def can_filters(self) -> list[dict[str, int | bool]]:
+        """The python-can filters (``can_id``, ``can_mask``, ``extended``) of the frames
+        this driver reads; the bus is opened with them."""
+
+    def encode_can(self, block: ImuBlock) -> list[can.Message]:
+        """Optional: the CAN messages of ``block``."""
+        raise NotImplementedError(f"driver {self.name!r} cannot encode CAN frames")
+
+
+# ---------------------------------------------------------------------------- registry
 class UnknownDriver(LookupError):
-    pass
+    """No installed distribution declares a driver of that name."""
 
 
-def available_drivers() -> dict[str, Any]:
-    """Map of driver name -> entry point, from every installed distribution."""
-    return {ep.name: ep for ep in entry_points(group=ENTRY_POINT_GROUP)}
+class DriverLoadError(ImportError):
+    """An entry point exists but does not load to a driver class; the message names the
+    entry point, its module and its class."""
+
+
+@dataclass(frozen=True)
+class DriverInfo:
+    """One installed driver, as ``gyroservice drivers`` lists it."""
+
+    name: str
+    kind: DriverKind
+    options_schema: dict[str, Any]
+    distribution: str | None  # "name version" of the distribution that declares it
+    target: str  # "module:Class"
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "kind": self.kind, "options_schema": self.options_schema,
+                "distribution": self.distribution, "target": self.target}
+
+
+def available_drivers() -> dict[str, importlib.metadata.EntryPoint]:
+    """Driver name -> entry point, from every installed distribution (nothing is imported)."""
+    return {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def _load(ep: importlib.metadata.EntryPoint) -> type[Driver]:
+    where = f"entry point {ep.name!r} ({ep.value}) in group {ENTRY_POINT_GROUP!r}"
+    try:
+        cls = ep.load()
+    except Exception as e:  # noqa: BLE001 - any import-time failure of a plugin is reported
+        raise DriverLoadError(f"{where}: cannot import module {ep.module!r} / class {ep.attr!r}: "
+                              f"{type(e).__name__}: {e}") from e
+    if not (isinstance(cls, type) and issubclass(cls, (StreamDriver, CanDriver))):
+        raise DriverLoadError(f"{where}: {ep.module}.{ep.attr} is not a StreamDriver or CanDriver subclass")
+    if cls.name != ep.name:
+        raise DriverLoadError(f"{where}: class {ep.module}.{ep.attr} declares name {cls.name!r}, "
+                              f"not {ep.name!r}")
+    if not (isinstance(cls.Options, type) and issubclass(cls.Options, DriverOptions)):
+        raise DriverLoadError(f"{where}: {ep.module}.{ep.attr}.Options is not a DriverOptions subclass")
+    if getattr(cls, "__abstractmethods__", None):
+        missing = ", ".join(sorted(cls.__abstractmethods__))
+        raise DriverLoadError(f"{where}: {ep.module}.{ep.attr} does not implement {missing}")
+    return cls
 
 
 def load_driver(name: str) -> type[Driver]:
+    """The driver class registered as ``name``; :class:`UnknownDriver` if none is,
+    :class:`DriverLoadError` if its entry point is broken."""
     eps = available_drivers()
     if name not in eps:
         known = ", ".join(sorted(eps)) or "none installed"
         raise UnknownDriver(f"unknown driver {name!r} (installed: {known})")
-    cls = eps[name].load()
-    if not (isinstance(cls, type) and issubclass(cls, Driver)):
-        raise UnknownDriver(f"entry point {name!r} does not name a Driver subclass")
-    return cls
+    return _load(eps[name])
 
 
 def make_driver(name: str, rate_hz: float, options: dict[str, Any] | None = None) -> Driver:
+    """An instance of driver ``name`` for a unit at ``rate_hz`` with ``options``."""
     return load_driver(name)(rate_hz=rate_hz, options=options)
+
+
+def installed_drivers() -> list[DriverInfo | DriverLoadError]:
+    """Every installed driver, sorted by name; a broken entry point appears as its error."""
+    out: list[DriverInfo | DriverLoadError] = []
+    for name, ep in sorted(available_drivers().items()):
+        try:
+            cls = _load(ep)
+        except DriverLoadError as e:
+            out.append(e)
+            continue
+        dist = ep.dist
+        out.append(DriverInfo(
+            name=name, kind=cls.kind, options_schema=cls.Options.model_json_schema(),
+            distribution=f"{dist.name} {dist.version}" if dist is not None else None,
+            target=ep.value,
+        ))
+    return out

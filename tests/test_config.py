@@ -201,7 +201,7 @@ def test_relative_paths_resolved_against_config_dir(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)  # must not matter
     cfg = load_config(write(sub, d))
     assert cfg.input.url == str(sub / "captures" / "run1.bin")
-    assert cfg.input.can_imu.dbc == str(sub / "imu.dbc")
+    assert cfg.input.options_for("can-imu")["dbc"] == str(sub / "imu.dbc")
     assert cfg.recorder.directory == str(sub / "rec")
     assert cfg.output.nmea2000.log == str(sub / "logs" / "n2k.log")
     assert cfg.status.socket == str(sub / "run" / "status.sock")
@@ -276,11 +276,35 @@ def test_can_transport(tmp_path):
 
 
 def test_third_party_driver_table(tmp_path, monkeypatch):
+    """An installed third-party driver's table is validated by its own Options model."""
+    from typing import Optional
+
+    from gyroservice.drivers import DriverOptions, StreamDriver, integer
+
+    class AcmeOptions(DriverOptions):
+        anything: Optional[integer(0, 10)] = None
+        goes: Optional[str] = None
+
+    class Acme(StreamDriver):
+        name, Options = "acme", AcmeOptions
+
+        def feed(self, data):  # pragma: no cover - never fed here
+            raise NotImplementedError
+
+        def reset(self):  # pragma: no cover
+            pass
+
+    real_class = C.inputs._driver_class
     monkeypatch.setattr(C.inputs, "_installed_driver_names", lambda: ["acme", "fog100", "kvh1750"])
+    monkeypatch.setattr(C.inputs, "_driver_class", lambda n: Acme if n == "acme" else real_class(n))
     d = with_(BASE, "input.driver", "acme")
     d = with_(d, "input.acme", {"anything": 1, "goes": "here"})
     cfg = load_config(write(tmp_path, d))
     assert cfg.input.driver_options == {"anything": 1, "goes": "here"}
+    # its options are checked by name, like a built-in's
+    assert "input.acme.anything: 11 is outside 0..10" in errors_of(tmp_path, with_(d, "input.acme", {"anything": 11}))
+    msg = errors_of(tmp_path, with_(d, "input.acme", {"anythin": 1}))
+    assert "input.acme.anythin: unknown key; did you mean 'anything'?" in msg
     # a table that is neither a setting nor an installed driver is still an error
     msg = errors_of(tmp_path, with_(d, "input.acmee", {"x": 1}))
     assert "input.acmee: unknown key" in msg

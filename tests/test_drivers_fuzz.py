@@ -14,10 +14,10 @@ import numpy as np
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
-import gyroservice_drivers._crc as crc_module
+import gyroservice_drivers.crc as crc_module
 from gyroservice.samples import ImuBlock
-from gyroservice_drivers._crc import CRC16_CCITT_FALSE
-from gyroservice_drivers._lexer import FrameLexer, python_scan
+from gyroservice_drivers.crc import CRC16_CCITT_FALSE
+from gyroservice_drivers.lexer import FrameLexer, python_scan
 from gyroservice_drivers.can_imu import CanImuDriver
 from gyroservice_drivers.csv_driver import CsvDriver
 from gyroservice_drivers.fog100 import Fog100Driver
@@ -36,11 +36,11 @@ FLOAT_STREAM = ["kvh-A", "kvh-B-delta-deg", "fog-le-float-crc32"]
 
 
 def header_of(d) -> bytes:
-    return d._lexer.header
+    return d.lexer.header
 
 
 def frame_len(d) -> int:
-    return d._lexer.length
+    return d.lexer.length
 
 
 def frames_of(d, n: int, seed: int) -> list[bytes]:
@@ -55,7 +55,7 @@ def make(name: str, vectorised: bool):
     """A driver; ``vectorised`` forces the numpy walk even for tiny buffers."""
     d = STREAM[name]()
     if vectorised:
-        d._lexer._small = 0
+        d.lexer._small = 0
     return d
 
 
@@ -67,7 +67,7 @@ def feed_split(d, data: bytes, cuts: list[int]) -> ImuBlock:
 def assert_bytes_accounted(d, total: int) -> None:
     st_ = d.stats
     taken = st_.frames_ok + st_.frames_rejected - st_.rejects["crc"]  # CRC-valid frames consumed whole
-    assert taken * frame_len(d) + st_.bytes_skipped + d._lexer.pending == total
+    assert taken * frame_len(d) + st_.bytes_skipped + d.lexer.pending == total
     assert not st_.flags["internal_error"]
 
 
@@ -98,7 +98,7 @@ def test_frames_in_headerless_garbage_all_recovered(vec, name, n, seed, garbage,
     assert len(got) == n and d.stats.frames_ok == n and d.stats.frames_rejected == 0
     np.testing.assert_array_equal(got.gyro_rad_s, ref.gyro_rad_s)
     np.testing.assert_array_equal(got.t_s, ref.t_s)
-    assert d.stats.bytes_skipped + d._lexer.pending == sum(map(len, garbage[: n + 1]))
+    assert d.stats.bytes_skipped + d.lexer.pending == sum(map(len, garbage[: n + 1]))
     assert_bytes_accounted(d, len(data))
 
 

@@ -12,8 +12,8 @@ from crccheck.crc import Crc16CcittFalse, Crc32Mpeg2
 
 from gyroservice.drivers import available_drivers, load_driver, make_driver
 from gyroservice.samples import ImuBlock
-from gyroservice_drivers._crc import CRC16_CCITT_FALSE, CRC32_MPEG2
-from gyroservice_drivers._lexer import FrameLexer, python_scan
+from gyroservice_drivers.crc import CRC16_CCITT_FALSE, CRC32_MPEG2
+from gyroservice_drivers.lexer import FrameLexer, python_scan
 from gyroservice_drivers.can_imu import CanImuDriver
 from gyroservice_drivers.csv_driver import CsvDriver
 from gyroservice_drivers.fog100 import Fog100Driver

@@ -24,11 +24,6 @@ EARTH_RATE_RAD_S = 7.292115e-5
 _DEG = math.pi / 180.0
 _SQRT_HOUR = 60.0  # sqrt(3600 s)
 
-#: Drivers whose [input.<driver>] table this module validates, and their wire kind.
-_STREAM_DRIVERS = {"kvh1750", "fog100", "csv"}
-_CAN_DRIVERS = {"can-imu"}
-
-
 class ConfigError(Exception):
     """A configuration (or sensor profile) file is missing, unparsable or invalid.
 
@@ -81,6 +76,14 @@ class Range:
 
     def __repr__(self) -> str:
         return f"Range({self.text()})"
+
+    def __get_pydantic_json_schema__(self, core_schema: Any, handler: Any) -> dict[str, Any]:
+        """The range (and unit) in the JSON schema (``gyroservice drivers --json``)."""
+        schema = dict(handler(core_schema))
+        schema.update(minimum=self.lo, maximum=self.hi)
+        if self.unit:
+            schema["unit"] = self.unit
+        return schema
 
 
 def real(lo: float, hi: float, unit: str) -> Any:
@@ -174,7 +177,8 @@ def _keys_of(model: type[BaseModel]) -> list[str]:
         if f.exclude:
             continue
         keys.append(f.alias or name)
-    return keys
+    table_names = getattr(model, "table_names", None)  # tables validated by name ([input.<driver>])
+    return keys + (table_names() if table_names is not None else [])
 
 
 def _model_at(root: type[BaseModel], loc: tuple) -> type[BaseModel] | None:
@@ -185,8 +189,10 @@ def _model_at(root: type[BaseModel], loc: tuple) -> type[BaseModel] | None:
         fields = {(f.alias or n): f for n, f in model.model_fields.items()}
         fields.update(model.model_fields)
         f = fields.get(part)
-        if f is None:
-            return None
+        if f is None:  # a table the model validates by name ([input.<driver>])
+            table_model = getattr(model, "table_model", None)
+            model = table_model(part) if table_model is not None else None
+            continue
         model = _unwrap_model(f.annotation)
     return model
 

@@ -3,169 +3,42 @@
 from __future__ import annotations
 
 import difflib
-import typing
-from typing import Annotated, Any, Literal, Optional
+import functools
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Optional
 
-from pydantic import AfterValidator, ConfigDict, Field, PrivateAttr, ValidationInfo, field_validator, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationInfo,
+    create_model,
+    field_validator,
+    model_validator,
+)
 
 from ._base import (
-    _CAN_DRIVERS,
-    _STREAM_DRIVERS,
     Baudrate,
     ConfigError,
     SampleRateHz,
     _base_dir,
-    _check_files,
     _Model,
     _num,
-    _resolve_path,
     _resolve_url,
-    _short,
     integer,
     real,
 )
-from ..safe_io import MIB, UnsafeFileError, read_capped
 from .profiles import SensorProfile, _find_sensor_profile, load_sensor_profile
 
+if TYPE_CHECKING:  # gyroservice.drivers imports this package: imported where used
+    from ..drivers import Driver, DriverOptions
+
 
 # --------------------------------------------------------------------------
-# [input] and its per-driver tables
+# [input]; its [input.<driver>] tables are validated by each driver's own Options model
+# (gyroservice.drivers): no driver is named here.
 # --------------------------------------------------------------------------
-class _DriverOptions(_Model):
-    """Base of the validated ``[input.<driver>]`` tables. Every key is optional:
-    unset keys are left to the driver's own defaults."""
-
-    # plausibility limits: the fastest gyros measure ~35 rad/s (2000 deg/s), shock-rated
-    # accelerometers ~500 g
-    max_gyro_rad_s: Optional[real(1e-3, 1_000, "rad/s")] = None
-    max_accel_g: Optional[real(1e-3, 1_000, "g")] = None
-
-    def driver_dict(self) -> dict[str, Any]:
-        """The dict handed to the driver: only the keys the user set."""
-        return self.model_dump(exclude_unset=True)
-
-
-class Kvh1750Options(_DriverOptions):
-    """``[input.kvh1750]``."""
-
-    format: Optional[Literal["A", "B"]] = None
-    gyro_output: Optional[Literal["rate", "delta"]] = None
-    gyro_unit: Optional[Literal["rad", "deg"]] = None
-    temperature_c: Optional[integer(-100, 200, "deg C")] = None  # temperature the simulator encodes
-
-
-#: contract key -> key the fog100 driver reads (both are accepted and both are passed on)
-_FOG100_SYNONYMS = {"endianness": "byteorder", "gyro_lsb_rad_s": "gyro_lsb", "accel_lsb_mps2": "accel_lsb"}
-
-
-class Fog100Options(_DriverOptions):
-    """``[input.fog100]``."""
-
-    sync: Optional[typing.Union[str, list[int]]] = None
-    endianness: Optional[Literal["big", "little"]] = None
-    byteorder: Optional[Literal["big", "little"]] = None
-    value_type: Optional[Literal["int32", "float32"]] = None
-    crc: Optional[Literal["crc16", "crc32"]] = None
-    # one count of the frame's int32 (or the float32 scale, 1.0): 1e-12 rad/s is far
-    # finer than any FOG's resolution, 1 rad/s per count far coarser than any IMU's
-    gyro_lsb_rad_s: Optional[real(1e-12, 1, "rad/s")] = None
-    gyro_lsb: Optional[real(1e-12, 1, "rad/s")] = None
-    accel_lsb_mps2: Optional[real(1e-12, 10, "m/s^2")] = None
-    accel_lsb: Optional[real(1e-12, 10, "m/s^2")] = None
-    status_ok_mask: Optional[integer(0, 255)] = None  # the status byte
-
-    @field_validator("sync")
-    @classmethod
-    def _sync(cls, v: str | list[int] | None) -> str | list[int] | None:
-        if v is None:
-            return v
-        if isinstance(v, list):
-            if not 1 <= len(v) <= 8 or not all(0 <= b <= 255 for b in v):
-                raise ValueError(f"must be 1 to 8 byte values 0..255 (got {v!r})")
-            return v
-        s = v.replace("0x", "").replace("0X", "").replace(" ", "").replace(":", "")
-        try:
-            n = len(bytes.fromhex(s))
-        except ValueError:
-            n = 0
-        if not 1 <= n <= 8:
-            raise ValueError(f"must be a hex string of 1 to 8 whole bytes, e.g. 'A55A' or '0xA5 0x5A' (got {v!r})")
-        return v
-
-    @model_validator(mode="after")
-    def _synonyms(self) -> "Fog100Options":
-        for a, b in _FOG100_SYNONYMS.items():
-            va, vb = getattr(self, a), getattr(self, b)
-            if va is not None and vb is not None and va != vb:
-                raise ValueError(f"{b}: conflicts with {a} (same setting): {vb!r} != {va!r}")
-        return self
-
-    def driver_dict(self) -> dict[str, Any]:
-        d = super().driver_dict()
-        for a, b in _FOG100_SYNONYMS.items():
-            if a in d or b in d:
-                d[a] = d[b] = d.get(a, d.get(b))
-        return d
-
-
-#: Largest DBC file read: a whole vehicle's DBC is a few hundred kB.
-MAX_DBC_BYTES = 8 * MIB
-
-
-class CanImuOptions(_DriverOptions):
-    """``[input.can-imu]``."""
-
-    dbc: Optional[str] = None
-    counter_signal: Optional[str] = None
-    gyro_signals: Optional[list[str]] = None
-    accel_signals: Optional[list[str]] = None
-    messages: Optional[list[str]] = Field(default=None, max_length=64)
-
-    @field_validator("dbc")
-    @classmethod
-    def _dbc(cls, v: str | None, info: ValidationInfo) -> str | None:
-        return _resolve_path(v, info)
-
-    @model_validator(mode="after")
-    def _dbc_describes_the_imu(self, info: ValidationInfo) -> "CanImuOptions":
-        """The DBC is a regular file under MAX_DBC_BYTES that cantools parses, and the
-        can-imu driver finds its counter, gyro and accelerometer signals in it (the
-        driver itself is built from these options, so config and driver cannot differ)."""
-        if self.dbc is None or not _check_files(info):
-            return self
-        import cantools
-
-        try:
-            text = read_capped(self.dbc, MAX_DBC_BYTES).decode("cp1252")  # cantools' DBC encoding
-            cantools.database.load_string(text, database_format="dbc")
-        except UnsafeFileError as e:
-            raise ValueError(f"dbc: {e}") from None
-        except Exception as e:  # noqa: BLE001 - cantools raises many types on bad input
-            raise ValueError(f"dbc: {self.dbc}: not a DBC file cantools can read "
-                             f"({type(e).__name__}: {_short(str(e), 200)})") from None
-        if "can-imu" not in _installed_driver_names():
-            return self
-        from ..drivers import make_driver
-
-        try:
-            make_driver("can-imu", 100.0, self.driver_dict())
-        except Exception as e:  # noqa: BLE001 - any refusal of the driver names the DBC
-            raise ValueError(f"dbc: {self.dbc}: does not hold the IMU messages the can-imu driver "
-                             f"needs: {type(e).__name__}: {_short(str(e), 200)}") from None
-        return self
-
-    @field_validator("gyro_signals", "accel_signals")
-    @classmethod
-    def _three(cls, v: list[str] | None) -> list[str] | None:
-        if v is not None and len(v) != 3:
-            raise ValueError(f"must name 3 signals, x y z (got {len(v)})")
-        return v
-
-
-class CsvOptions(_DriverOptions):
-    """``[input.csv]``."""
-
-
 def _check_can_interface(v: str) -> str:
     try:
         from can.interfaces import VALID_INTERFACES
@@ -202,8 +75,30 @@ def _installed_driver_names() -> list[str]:
         return []
 
 
-#: field name -> key in the TOML ([input.can-imu] has a dash)
-_DRIVER_TABLE_FIELDS = {"kvh1750": "kvh1750", "fog100": "fog100", "can_imu": "can-imu", "csv": "csv"}
+def _driver_class(name: str) -> "type[Driver]":
+    """The driver registered as ``name`` (gyroservice.drivers); ValueError naming the broken
+    entry point otherwise."""
+    from ..drivers import load_driver
+
+    try:
+        return load_driver(name)
+    except (LookupError, ImportError) as e:
+        raise ValueError(str(e)) from None
+
+
+@functools.lru_cache(maxsize=64)
+def _tables_model(tables: tuple[tuple[str, type[BaseModel]], ...]) -> type[BaseModel]:
+    """A model whose fields are the given ``[input.<name>]`` tables, so that pydantic names
+    a bad option ``input.<name>.<key>``."""
+    fields: dict[str, Any] = {f"t{i}": (Optional[m], Field(default=None, alias=name))
+                              for i, (name, m) in enumerate(tables)}
+    return create_model("DriverTables", __config__=ConfigDict(extra="forbid"), **fields)
+
+
+def _driver_names_of_kind(kind: str) -> list[str]:
+    from ..drivers import DriverInfo, installed_drivers
+
+    return [d.name for d in installed_drivers() if isinstance(d, DriverInfo) and d.kind == kind]
 
 
 class InputConfig(_Model):
@@ -217,25 +112,20 @@ class InputConfig(_Model):
     sensor: str = "fog100"
     reconnect_initial_s: real(0.01, 60, "s") = 0.5
     reconnect_max_s: real(0.01, 3_600, "s") = 10.0  # retry at least once an hour
-    # per-driver option tables (validated, then handed to the driver as dicts)
-    kvh1750: Optional[Kvh1750Options] = None
-    fog100: Optional[Fog100Options] = None
-    can_imu: Optional[CanImuOptions] = Field(default=None, alias="can-imu")
-    csv: Optional[CsvOptions] = None
     can: CanBusConfig = Field(default_factory=CanBusConfig)
-    #: tables named after other installed (third-party) drivers, unvalidated;
-    #: filled by the before-validator (the alias is not meant to be written by users)
-    other_driver_options: dict[str, dict[str, Any]] = Field(
-        default_factory=dict, alias="__driver_tables__", exclude=True
-    )
+    #: the ``[input.<driver>]`` tables named after installed drivers, as written; filled
+    #: by the before-validator (the alias is not meant to be written by users) and
+    #: validated by each driver's ``Options`` model
+    driver_tables: dict[str, Any] = Field(default_factory=dict, alias="__driver_tables__", exclude=True)
 
     model_config = ConfigDict(extra="forbid", populate_by_name=False)
 
     _profile: Optional["SensorProfile"] = PrivateAttr(default=None)
+    _options: dict[str, "DriverOptions"] = PrivateAttr(default_factory=dict)
 
     @model_validator(mode="before")
     @classmethod
-    def _collect_third_party_tables(cls, data: Any) -> Any:
+    def _collect_driver_tables(cls, data: Any) -> Any:
         if not isinstance(data, dict):
             return data
         data = dict(data)
@@ -243,11 +133,38 @@ class InputConfig(_Model):
         installed = set(_installed_driver_names())
         others = {}
         for key in list(data):
-            if key not in known and key in installed and isinstance(data[key], dict):
+            if key not in known and key in installed:
                 others[key] = data.pop(key)
         if others:
             data["__driver_tables__"] = others
         return data
+
+    @model_validator(mode="wrap")
+    @classmethod
+    def _validate_driver_tables(cls, data: Any, handler: Any, info: ValidationInfo) -> Any:
+        """Each ``[input.<name>]`` table through driver ``name``'s ``Options`` (all tables in
+        one pass, so every bad option is reported)."""
+        self = handler(data)
+        if not self.driver_tables:
+            return self
+        named = tuple((name, _driver_class(name).Options) for name in sorted(self.driver_tables))
+        model = _tables_model(named)
+        got = model.model_validate(self.driver_tables, context=info.context)
+        self._options = {name: getattr(got, f"t{i}") for i, (name, _) in enumerate(named)}
+        return self
+
+    @classmethod
+    def table_names(cls) -> list[str]:
+        """Keys of the tables validated by name: the installed drivers."""
+        return _installed_driver_names()
+
+    @classmethod
+    def table_model(cls, key: str) -> type[BaseModel] | None:
+        """The options model of the ``[input.<key>]`` table (error messages use it)."""
+        try:
+            return _driver_class(key).Options
+        except ValueError:
+            return None
 
     @field_validator("driver")
     @classmethod
@@ -274,12 +191,13 @@ class InputConfig(_Model):
     def _cross_checks(self) -> "InputConfig":
         if self.transport in ("serial", "file") and not self.url:
             raise ValueError(f"url: required when transport = {self.transport!r}")
-        if self.transport == "can" and self.driver in _STREAM_DRIVERS:
+        kind = _driver_class(self.driver).kind if self.driver in _installed_driver_names() else None
+        if self.transport == "can" and kind == "stream":
             raise ValueError(
                 f"transport: driver {self.driver!r} decodes a byte stream; "
-                f"transport 'can' needs a CAN driver ({', '.join(sorted(_CAN_DRIVERS))})"
+                f"transport 'can' needs a CAN driver ({', '.join(_driver_names_of_kind('can'))})"
             )
-        if self.transport != "can" and self.driver in _CAN_DRIVERS:
+        if self.transport != "can" and kind == "can":
             raise ValueError(f"transport: driver {self.driver!r} reads CAN frames; set transport = 'can'")
         if self.reconnect_max_s < self.reconnect_initial_s:
             raise ValueError(
@@ -312,12 +230,6 @@ class InputConfig(_Model):
         return self.options_for(self.driver)
 
     def options_for(self, driver: str) -> dict[str, Any]:
-        for field, key in _DRIVER_TABLE_FIELDS.items():
-            if key == driver:
-                val = getattr(self, field)
-                if val is None:
-                    return {}
-                return val.driver_dict()
-        return dict(self.other_driver_options.get(driver, {}))
-
-
+        """The validated ``[input.<driver>]`` table as a dict ({} when there is none)."""
+        opts = self._options.get(driver)
+        return opts.driver_dict() if opts is not None else {}

@@ -137,11 +137,7 @@ class Pipeline:
         otherwise). The serial reader asks for exactly that many (bounded by its
         timeout), so the read that carries a window-completing frame returns at once
         while the reads in between are large."""
-        lex = getattr(self.driver, "_lexer", None)
-        length = getattr(lex, "length", None)
-        if not isinstance(length, int) or length <= 0:
-            return None
-        return max(1, self.samples_to_window() * length - int(getattr(lex, "pending", 0)))
+        return self.driver.bytes_wanted(self.samples_to_window()) if self.driver.kind == "stream" else None
 
     def restart(self, reason: str) -> None:
         """Input lost / reconnected / silent: forget everything but the counters."""

@@ -1,4 +1,5 @@
-"""Pieces shared by the drivers: stats with event flags, value checks, counter clocks.
+"""Helpers for drivers (public, for third-party drivers too): the never-raise guard,
+reject accounting, value checks, counter clocks.
 
 Units: rad/s, m/s^2, s.
 """
@@ -7,8 +8,6 @@ from __future__ import annotations
 
 import functools
 import logging
-from collections import Counter
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -23,25 +22,11 @@ MAX_GYRO_RAD_S = 50.0
 MAX_ACCEL_MPS2 = 50.0 * G0
 
 
-@dataclass
-class Stats(DriverStats):
-    """:class:`DriverStats` plus ``flags``: counted events that do not drop a frame.
-
-    Keys used: ``status_invalid`` (sample emitted with ``valid=False``),
-    ``foreign_id`` (CAN frame not in the DBC, ignored), ``internal_error``
-    (a bug caught by the never-raise guard; the driver state was reset).
-    """
-
-    flags: Counter = field(default_factory=Counter)
-
-    def as_dict(self) -> dict[str, Any]:
-        d = super().as_dict()
-        d["flags"] = dict(self.flags)
-        return d
-
-
 def never_raise(method):
-    """Guard for ``feed``/``feed_can``: a bug costs the buffer, never the stream."""
+    """Guard for ``feed``/``feed_can``: a bug costs the buffer, never the stream.
+
+    An exception is logged once, counted in ``stats.flags["internal_error"]``, the driver
+    is :meth:`reset` and an empty block returned."""
 
     @functools.wraps(method)
     def guarded(self, *args, **kwargs):

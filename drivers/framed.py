@@ -1,17 +1,24 @@
-"""Common decode pipeline of the fixed-length binary drivers (KVH 1750, FOG100)."""
+"""The base of fixed-length binary stream drivers (KVH 1750, FOG100, third-party units).
+
+A subclass builds a :class:`~gyroservice_drivers.lexer.FrameLexer` (header, length, CRC) and
+implements :meth:`FramedStreamDriver.decode_frames`; the base does the rest: lexing,
+sequence-counter gaps, duplicates, time order, value checks, reject counting.
+"""
 
 from __future__ import annotations
+
+import abc
 
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from gyroservice.drivers import Driver
+from gyroservice.drivers import StreamDriver
 from gyroservice.samples import ImuBlock
 
-from ._base import G0, MAX_ACCEL_MPS2, MAX_GYRO_RAD_S, Stats, WrapClock, as_bytes, never_raise, reject, value_checks
-from ._lexer import FrameLexer
+from .checks import G0, MAX_ACCEL_MPS2, MAX_GYRO_RAD_S, WrapClock, as_bytes, never_raise, reject, value_checks
+from .lexer import FrameLexer
 
 
 @dataclass
@@ -25,41 +32,49 @@ class Fields:
     time_us: np.ndarray | None = None  # (k,) raw uint32 µs timestamp, if the format has one
 
 
-class FramedDriver(Driver):
-    """A stream driver over a :class:`FrameLexer`; subclasses define the frame.
+class FramedStreamDriver(StreamDriver):
+    """A stream driver over the central :class:`FrameLexer`; subclasses define the frame.
 
-    Subclasses set ``self._lexer``, ``self._seq`` (:class:`WrapClock` of the
-    sequence counter) and, if frames carry a µs timestamp, ``self._clock_us``;
-    and implement :meth:`_decode`. Time is the unwrapped µs timestamp when there
-    is one, else the unwrapped counter / ``rate_hz``.
+    In ``__init__`` (after ``super().__init__``) a subclass sets ``self.lexer``, ``self.seq``
+    (the :class:`WrapClock` of the frame's sequence counter) and, if frames carry a µs
+    timestamp, ``self.clock_us``; and it implements the template method
+    :meth:`decode_frames`. Time is the unwrapped µs timestamp when there is one, else the
+    unwrapped counter / ``rate_hz``. Options ``max_gyro_rad_s`` / ``max_accel_g`` set the
+    plausibility limits (frames beyond them are rejected as ``out_of_range``).
+
+    Rejects: ``crc`` (a header whose frame fails its CRC), ``duplicate`` (counter or
+    timestamp repeated), ``time_order`` (timestamp went back), ``nonfinite``,
+    ``out_of_range``. ``stats.gaps`` counts samples missing by the counter.
     """
 
-    kind = "stream"
-    _lexer: FrameLexer
-    _seq: WrapClock
-    _clock_us: WrapClock | None = None
+    lexer: FrameLexer
+    seq: WrapClock
+    clock_us: WrapClock | None = None
 
     def __init__(self, rate_hz: float, options: dict[str, Any] | None = None) -> None:
         super().__init__(rate_hz, options)
         if not (self.rate_hz > 0 and np.isfinite(self.rate_hz)):
             raise ValueError("rate_hz must be positive")
-        self.stats = Stats()
         self.max_gyro = float(self.options.get("max_gyro_rad_s", MAX_GYRO_RAD_S))
         self.max_accel = float(self.options.get("max_accel_g", MAX_ACCEL_MPS2 / G0)) * G0
 
+    @abc.abstractmethod
+    def decode_frames(self, frames: np.ndarray) -> Fields:
+        """Decode ``frames``, a (k, length) uint8 array of frames whose CRC checked, to SI."""
+
     def reset(self) -> None:
         """Forget partial frames and counter history (stats are kept)."""
-        self._lexer.reset()
-        self._seq.reset()
-        if self._clock_us is not None:
-            self._clock_us.reset()
+        self.lexer.reset()
+        self.seq.reset()
+        if self.clock_us is not None:
+            self.clock_us.reset()
 
-    def _decode(self, frames: np.ndarray) -> Fields:
-        raise NotImplementedError
+    def bytes_wanted(self, samples: int) -> int | None:
+        return max(1, samples * self.lexer.length - self.lexer.pending)
 
     @never_raise
     def feed(self, data: bytes) -> ImuBlock:
-        scan = self._lexer.push(as_bytes(data))
+        scan = self.lexer.push(as_bytes(data))
         st = self.stats
         st.bytes_skipped += scan.bytes_skipped
         if scan.crc_rejects:
@@ -67,17 +82,17 @@ class FramedDriver(Driver):
         k = scan.frames.shape[0]
         if k == 0:
             return ImuBlock.empty()
-        f = self._decode(scan.frames)
+        f = self.decode_frames(scan.frames)
 
         # every CRC-valid frame advances the counter, so gaps = frames lost on the link
-        n, step, dup, _ = self._seq.update(f.seq)
+        n, step, dup, _ = self.seq.update(f.seq)
         if step.size and step.max() > 1:
             st.gaps += int((step[step > 1] - 1).sum())
         # whole-block test for the clean case first (a NaN max compares False, so it fails too)
         fine = (np.abs(f.gyro).max() <= self.max_gyro and np.abs(f.accel).max() <= self.max_accel
                 and not dup.any())
-        if self._clock_us is not None:
-            us, _, udup, back = self._clock_us.update(f.time_us)
+        if self.clock_us is not None:
+            us, _, udup, back = self.clock_us.update(f.time_us)
             fine = fine and not (udup.any() or back.any())
             t = us * 1e-6
         else:
@@ -86,7 +101,7 @@ class FramedDriver(Driver):
         if not fine:
             checks = value_checks(f.gyro, f.accel, self.max_gyro, self.max_accel)
             checks.append(("duplicate", dup))
-            if self._clock_us is not None:
+            if self.clock_us is not None:
                 checks += [("duplicate", udup), ("time_order", back)]
             keep = reject(st, checks, k)
             t, gyro, accel, valid = t[keep], gyro[keep], accel[keep], valid[keep]
