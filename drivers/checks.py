@@ -8,11 +8,12 @@ from __future__ import annotations
 
 import functools
 import logging
-from typing import Any
+from collections.abc import Callable
+from typing import Any, Concatenate, ParamSpec, TypeVar
 
 import numpy as np
 
-from gyroservice.drivers import DriverStats
+from gyroservice.drivers import Driver, DriverStats
 from gyroservice.samples import ImuBlock
 
 log = logging.getLogger("gyroservice_drivers")
@@ -22,14 +23,18 @@ MAX_GYRO_RAD_S = 50.0
 MAX_ACCEL_MPS2 = 50.0 * G0
 
 
-def never_raise(method):
+_P = ParamSpec("_P")
+_D = TypeVar("_D", bound="Driver")
+
+
+def never_raise(method: Callable[Concatenate[_D, _P], ImuBlock]) -> Callable[Concatenate[_D, _P], ImuBlock]:
     """Guard for ``feed``/``feed_can``: a bug costs the buffer, never the stream.
 
     An exception is logged once, counted in ``stats.flags["internal_error"]``, the driver
     is :meth:`reset` and an empty block returned."""
 
     @functools.wraps(method)
-    def guarded(self, *args, **kwargs):
+    def guarded(self: _D, /, *args: _P.args, **kwargs: _P.kwargs) -> ImuBlock:
         try:
             return method(self, *args, **kwargs)
         except Exception:  # noqa: BLE001 - the contract is "never raises"
@@ -57,7 +62,8 @@ def reject(stats: DriverStats, checks: list[tuple[str, np.ndarray]], k: int) -> 
     return keep
 
 
-def value_checks(gyro: np.ndarray, accel: np.ndarray, max_gyro: float, max_accel: float):
+def value_checks(gyro: np.ndarray, accel: np.ndarray, max_gyro: float,
+                 max_accel: float) -> list[tuple[str, np.ndarray]]:
     """``nonfinite`` and ``out_of_range`` masks for (k, 3) gyro [rad/s] / accel [m/s^2]."""
     finite = np.isfinite(gyro).all(axis=1) & np.isfinite(accel).all(axis=1)
     # NaN compares False, so no errstate needed; Inf is caught as nonfinite first
@@ -86,15 +92,15 @@ class WrapClock:
     def reset(self) -> None:
         self.last = None
 
-    def update(self, raw: np.ndarray):
+    def update(self, raw: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         raw = np.asarray(raw, dtype=np.int64)
         if raw.size == 0:
             e = np.zeros(0, dtype=bool)
             return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), e, e
         first = self.last is None
-        if first:
+        if self.last is None:
             self.last, self.value = int(raw[0]), int(raw[0])
-        prev = np.concatenate(([self.last], raw[:-1]))
+        prev = np.concatenate((np.array([self.last], dtype=np.int64), raw[:-1]))
         step = (raw - prev) % self.mod
         dup = step == 0
         back = step >= self.mod // 2 if self.backwards else np.zeros(raw.shape, dtype=bool)
@@ -106,7 +112,7 @@ class WrapClock:
         return unwrapped, step_eff, dup, back
 
 
-def as_bytes(data) -> bytes:
+def as_bytes(data: bytes | bytearray | memoryview) -> bytes:
     if isinstance(data, bytes):
         return data
     if isinstance(data, (bytearray, memoryview)):

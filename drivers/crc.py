@@ -13,6 +13,9 @@ from __future__ import annotations
 
 import binascii
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 
 # Below this many frames 32+ numpy calls cost more than one C-backed CRC call per frame.
@@ -22,7 +25,8 @@ _VECTOR_MIN_ROWS = 128
 class Crc:
     """A non-reflected CRC (``refin = refout = False``) of ``width`` 16 or 32 bits."""
 
-    def __init__(self, width: int, poly: int, init: int, xorout: int = 0, fast=None) -> None:
+    def __init__(self, width: int, poly: int, init: int, xorout: int = 0,
+                 fast: Callable[[bytes], int] | None = None) -> None:
         if width not in (16, 32):
             raise ValueError("width must be 16 or 32")
         self.width = width
@@ -30,7 +34,7 @@ class Crc:
         self.mask = (1 << width) - 1
         self.init = init & self.mask
         self.xorout = xorout & self.mask
-        self._dtype = np.uint16 if width == 16 else np.uint32
+        self._dtype: Any = np.uint16 if width == 16 else np.uint32  # numpy scalar type
         top = 1 << (width - 1)
         table = []
         for byte in range(256):
@@ -59,7 +63,7 @@ class Crc:
             return np.array([self.fast(r.tobytes()) for r in frames], dtype=self._dtype)
         tables, zeros_crc = self._tables_for(m)
         cols = np.ascontiguousarray(frames.T)  # one contiguous uint8 row per byte position
-        c = np.full(k, zeros_crc, dtype=self._dtype)
+        c: np.ndarray = np.full(k, zeros_crc, dtype=self._dtype)
         for table, col in zip(tables, cols):
             c ^= table.take(col)
         return c
@@ -69,7 +73,7 @@ class Crc:
         got = self._position_tables.get(m)
         if got is None:
             T = np.empty((m, 256), dtype=self._dtype)
-            c = self._np_table.copy()  # the last byte: register after one byte b from 0
+            c: Any = self._np_table.copy()  # the last byte: register after one byte b from 0
             for i in range(m - 1, -1, -1):
                 T[i] = c
                 # one more zero byte after it: c = (c << 8) ^ table[c >> (w - 8)]

@@ -92,6 +92,8 @@ class FramedStreamDriver(StreamDriver):
         fine = (np.abs(f.gyro).max() <= self.max_gyro and np.abs(f.accel).max() <= self.max_accel
                 and not dup.any())
         if self.clock_us is not None:
+            if f.time_us is None:
+                raise ValueError(f"{self.name}: decode_frames gave no time_us but the driver has clock_us")
             us, _, udup, back = self.clock_us.update(f.time_us)
             fine = fine and not (udup.any() or back.any())
             t = us * 1e-6
@@ -126,7 +128,7 @@ def micros_of(t_s: np.ndarray) -> np.ndarray:
     return np.round(np.asarray(t_s, dtype=np.float64) * 1e6).astype(np.int64) % (1 << 32)
 
 
-def option_choice(options: dict, key: str, default: str, choices: tuple[str, ...]) -> str:
+def option_choice(options: dict[str, Any], key: str, default: str, choices: tuple[str, ...]) -> str:
     v = str(options.get(key, default)).strip()
     for c in choices:
         if v.lower() == c.lower():

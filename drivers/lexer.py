@@ -22,12 +22,16 @@ dominate there.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Literal
 
 import numpy as np
 from numpy.lib.stride_tricks import sliding_window_view
 
 from .crc import Crc
+
+ByteOrder = Literal["big", "little"]
 
 
 @dataclass
@@ -46,7 +50,7 @@ class FrameLexer:
     ``crc.nbytes`` bytes of the frame, in ``crc_byteorder``.
     """
 
-    def __init__(self, header: bytes, length: int, crc: Crc, crc_byteorder: str = "big") -> None:
+    def __init__(self, header: bytes, length: int, crc: Crc, crc_byteorder: ByteOrder = "big") -> None:
         header = bytes(header)
         if not 1 <= len(header) < length - crc.nbytes:
             raise ValueError("header must be non-empty and shorter than the frame payload")
@@ -150,7 +154,8 @@ class FrameLexer:
     def _crc_ok(self, rows: np.ndarray) -> np.ndarray:
         nb = self.crc.nbytes
         got = np.ascontiguousarray(rows[:, -nb:]).view(self._crc_dtype)[:, 0]
-        return self.crc.rows(rows[:, :-nb]) == got
+        ok: np.ndarray = self.crc.rows(rows[:, :-nb]) == got
+        return ok
 
     def _walk(self, pos: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Indices of the CRC-valid candidates a sequential walk accepts (see python_scan
@@ -166,12 +171,14 @@ class FrameLexer:
         return np.array(keep, dtype=np.intp)
 
 
-def python_scan(buf: bytes, header: bytes, length: int, crc_fn, crc_nbytes: int, crc_byteorder: str = "big"):
+def python_scan(buf: bytes, header: bytes, length: int, crc_fn: Callable[[bytes], int], crc_nbytes: int,
+                crc_byteorder: ByteOrder = "big") -> tuple[list[bytes], int, int]:
     """The gpsd-style walk, frame by frame; also the oracle the tests check the vectorised walk against.
 
     Returns ``(frames: list[bytes], crc_rejects, keep_from)``.
     """
-    frames, bad, i, n, H, nb = [], 0, 0, len(buf), len(header), crc_nbytes
+    frames: list[bytes] = []
+    bad, i, n, H, nb = 0, 0, len(buf), len(header), crc_nbytes
     while True:
         j = buf.find(header, i)
         if j < 0:

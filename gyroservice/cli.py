@@ -139,9 +139,11 @@ def cmd_drivers(args) -> int:
     if args.json:
         print(json.dumps([d.as_dict() for d in good] + [{"error": e} for e in broken], indent=2))
     else:
+        w_name = max((len(d.name) for d in good), default=4)
+        w_dist = max((len(d.distribution or "?") for d in good), default=1)
         for d in good:
             keys = ", ".join(d.options_schema.get("properties", {})) or "-"
-            print(f"{d.name:12s} {d.kind:6s} {d.distribution or '?':28s} options: {keys}")
+            print(f"{d.name:{w_name}s}  {d.kind:6s}  {d.distribution or '?':{w_dist}s}  options: {keys}")
         for e in broken:
             print(f"broken: {e}", file=sys.stderr)
     return 1 if broken else 0
