@@ -18,7 +18,7 @@ from gyroservice.samples import ImuBlock
 
 log = logging.getLogger("gyroservice_drivers")
 
-G0 = 9.80665  # m/s^2 per g (standard gravity, as KVH defines its g)
+from gyroservice.constants import G0_MPS2 as G0  # m/s^2 per g (standard gravity, as KVH defines its g)
 MAX_GYRO_RAD_S = 50.0
 MAX_ACCEL_MPS2 = 50.0 * G0
 

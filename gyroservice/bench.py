@@ -26,9 +26,9 @@ from pathlib import Path
 import numpy as np
 
 from ._extras import require_analysis
-from .aligners.base import RAD_S_PER_DPH, make_aligner
+from .aligners.base import make_aligner
 from .config import load_sensor_profile
-from .earth import OMEGA_IE_RAD_S
+from .constants import MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_S_PER_DPH
 from .sim import ImuErrors, effective_errors_ned, paper_scenarios, simulate_static
 
 require_analysis("gyroservice bench", "tqdm", "matplotlib")  # one line (exit 2), not a traceback
@@ -53,7 +53,7 @@ def theory(scenario, arw_rad_sqrt_s: float) -> dict:
     wh = OMEGA_IE_RAD_S * np.cos(lat)
     floor = -eps[1] / wh + nab[1] * np.tan(lat) / site.gravity_mps2
     return {"floor_rad": float(floor), "noise_1s_rad": float(arw_rad_sqrt_s / wh),
-            "eps_ned_dph": (eps / RAD_S_PER_DPH).tolist(), "nab_ned_ug": (nab / 9.80665e-6).tolist()}
+            "eps_ned_dph": (eps / RAD_S_PER_DPH).tolist(), "nab_ned_ug": (nab / MPS2_PER_UG).tolist()}
 
 
 def run_scenarios(profile, scenarios, seed0: int = 1000) -> dict:

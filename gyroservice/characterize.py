@@ -31,8 +31,10 @@ from pathlib import Path
 
 import numpy as np
 
-DEG = np.pi / 180.0
-G0 = 9.80665
+from .constants import G0_MPS2, RAD_PER_DEG
+
+DEG = RAD_PER_DEG
+G0 = G0_MPS2
 FLICKER_B_FACTOR = float(np.sqrt(2 * np.log(2) / np.pi))  # 0.664: ADEV floor = 0.664 B
 GYRO_AXES = ("gx", "gy", "gz")
 ACCEL_AXES = ("ax", "ay", "az")

@@ -10,17 +10,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-A_M = 6378137.0  # semi-major axis
-F = 1.0 / 298.257223563  # flattening
+from .constants import A_M, F, G0_MPS2, GAMMA_E_MPS2, GAMMA_P_MPS2, GM_M3_S2, OMEGA_IE_RAD_S
+
+__all__ = ["A_M", "B_M", "E2", "F", "G0_MPS2", "GAMMA_E_MPS2", "GAMMA_P_MPS2", "GM_M3_S2", "K_SOMIGLIANA",
+           "M_GEOD", "OMEGA_IE_RAD_S", "Site", "earth_rate_ned_rad_s", "normal_gravity_mps2", "radii_m"]
+
+#: WGS84 semi-minor axis, m.
 B_M = A_M * (1.0 - F)
-E2 = F * (2.0 - F)  # first eccentricity squared
-GM_M3_S2 = 3.986004418e14
-OMEGA_IE_RAD_S = 7.292115e-5  # Earth rotation rate
-GAMMA_E_MPS2 = 9.7803253359  # normal gravity at the equator
-GAMMA_P_MPS2 = 9.8321849378  # normal gravity at the poles
+#: WGS84 first eccentricity squared.
+E2 = F * (2.0 - F)
+#: Somigliana's constant k of the normal-gravity formula.
 K_SOMIGLIANA = (B_M * GAMMA_P_MPS2 - A_M * GAMMA_E_MPS2) / (A_M * GAMMA_E_MPS2)
+#: The geodetic parameter m = omega^2 a^2 b / GM.
 M_GEOD = OMEGA_IE_RAD_S**2 * A_M**2 * B_M / GM_M3_S2
-G0_MPS2 = 9.80665  # standard gravity, the unit "g" of accelerometer data sheets
 
 
 @dataclass(frozen=True)

@@ -14,12 +14,11 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..attitude import attitude_error_ned, euler_from_dcm_bn
-from ..earth import G0_MPS2, Site
+from ..constants import MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_PER_ARCSEC, RAD_S_PER_DPH
+from ..earth import Site
 from ..samples import ImuBlock
 from ..stats import BlockReservoir, RunningMoments, line_fit, dc_variance, reject_outlier_blocks
 
-RAD_S_PER_DPH = np.pi / 180.0 / 3600.0
-MPS2_PER_UG = G0_MPS2 * 1e-6
 
 
 class AlignmentError(ValueError):
@@ -339,8 +338,8 @@ def bias_floor_variances(profile, site: Site) -> tuple[np.ndarray, np.ndarray]:
     the alignment, which one position cannot tell from the turn-on bias either."""
     if profile is None:
         return np.zeros(3), np.zeros(3)
-    arcsec = np.pi / 180.0 / 3600.0
-    w = 7.292115e-5
+    arcsec = RAD_PER_ARCSEC
+    w = OMEGA_IE_RAD_S
     g = site.gravity_mps2
     vg = float(profile.gyro_bias_sigma_rad_s) ** 2 + float(getattr(profile, "gyro_bias_instability_rad_s", 0.0)) ** 2
     va = float(profile.accel_bias_sigma_mps2) ** 2 + float(getattr(profile, "accel_bias_instability_mps2", 0.0)) ** 2
@@ -362,7 +361,7 @@ def check_stationary_means(acc: MeanAccumulator, site: Site, min_samples: int = 
             f"data is not stationary: mean specific force {f_norm:.4f} m/s^2 differs from gravity {g:.4f} m/s^2 by more than 5%"
         )
     w_norm = float(np.linalg.norm(acc.gyro.mean))
-    if w_norm > 50 * 7.292115e-5:
+    if w_norm > 50 * OMEGA_IE_RAD_S:
         raise AlignmentError(
             f"data is moving: mean rotation rate {np.degrees(w_norm) * 3600:.1f} deg/h is far above Earth rate (15.04 deg/h)"
         )

@@ -15,11 +15,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..attitude import euler_from_dcm_bn, log_so3, rodrigues
+from ..constants import RAD_PER_ARCSEC
 from ..earth import Site
 from .base import MPS2_PER_UG, RAD_S_PER_DPH, AlignmentError, MeanAccumulator, Solution
 from .coarse import triad_bn
 
-ARCSEC = np.pi / 180.0 / 3600.0
+ARCSEC = RAD_PER_ARCSEC
 
 
 def exp_batch(v: np.ndarray) -> np.ndarray:

@@ -12,17 +12,16 @@ from typing import Any
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Strict, ValidationError, ValidationInfo
 
+from ..constants import G0_MPS2, OMEGA_IE_RAD_S, RAD_PER_DEG, SQRT_S_PER_SQRT_H
 from ..safe_io import MIB, UnsafeFileError, read_capped
 
 #: Beyond this |latitude| the service refuses to gyrocompass (see SiteConfig).
 POLAR_LIMIT_DEG = 89.5
-#: Standard gravity used to convert mg / ug figures, m/s^2.
-STANDARD_GRAVITY = 9.80665
-#: Earth rotation rate (WGS-84), rad/s.
-EARTH_RATE_RAD_S = 7.292115e-5
-
-_DEG = math.pi / 180.0
-_SQRT_HOUR = 60.0  # sqrt(3600 s)
+# Standard gravity (m/s^2), Earth rate (rad/s) and unit factors: gyroservice.constants.
+STANDARD_GRAVITY = G0_MPS2
+EARTH_RATE_RAD_S = OMEGA_IE_RAD_S
+_DEG = RAD_PER_DEG
+_SQRT_HOUR = SQRT_S_PER_SQRT_H
 
 #: Drivers whose [input.<driver>] table this module validates, and their wire kind.
 _STREAM_DRIVERS = {"kvh1750", "fog100", "csv"}

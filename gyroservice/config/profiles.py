@@ -12,6 +12,7 @@ from typing import Any, Optional
 
 from pydantic import ValidationError
 
+from ..constants import S_PER_H
 from ._base import (
     _DEG,
     _SQRT_HOUR,
@@ -62,11 +63,11 @@ class SensorProfile(_Model):
 
     @property
     def gyro_bias_sigma_rad_s(self) -> float:
-        return self.gyro_bias_sigma_dph * _DEG / 3600.0
+        return self.gyro_bias_sigma_dph * _DEG / S_PER_H
 
     @property
     def gyro_bias_instability_rad_s(self) -> float:
-        return self.gyro_bias_instability_dph * _DEG / 3600.0
+        return self.gyro_bias_instability_dph * _DEG / S_PER_H
 
     @property
     def accel_vrw_mps_sqrt_s(self) -> float:

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import math
 
+from ..constants import DEG_PER_RAD
+
 TALKER_GYRO = "HE"
-DEG_PER_RAD = 180.0 / math.pi
 S_PER_MIN = 60.0
 HEADING_DECIMALS_DEFAULT = 1
 ROT_DECIMALS_DEFAULT = 1

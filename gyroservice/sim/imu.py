@@ -20,10 +20,10 @@ from typing import Iterator
 import numpy as np
 
 from ..attitude import dcm_bn_from_euler
+from ..constants import RAD_S_PER_DPH
 from ..earth import Site
 from ..samples import ImuBlock
 
-RAD_S_PER_DPH = np.pi / 180.0 / 3600.0
 
 
 @dataclass(frozen=True)

@@ -11,11 +11,12 @@ from pathlib import Path
 
 import numpy as np
 
+from ..constants import RAD_PER_ARCSEC
 from ..earth import G0_MPS2, Site
 from .imu import RAD_S_PER_DPH, ImuErrors, Pose
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
-ARCSEC_RAD = np.pi / 180.0 / 3600.0
+ARCSEC_RAD = RAD_PER_ARCSEC
 MATRIX_KEYS = [("Sx_ppm", 1e-6), ("Mxy_arcsec", ARCSEC_RAD), ("Mxz_arcsec", ARCSEC_RAD),
                ("Myx_arcsec", ARCSEC_RAD), ("Sy_ppm", 1e-6), ("Myz_arcsec", ARCSEC_RAD),
                ("Mzx_arcsec", ARCSEC_RAD), ("Mzy_arcsec", ARCSEC_RAD), ("Sz_ppm", 1e-6)]
