@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import abc
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -18,6 +18,9 @@ from ..constants import MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_PER_ARCSEC, RAD_S_PER_D
 from ..earth import Site
 from ..samples import ImuBlock
 from ..stats import BlockReservoir, RunningMoments, line_fit, dc_variance, reject_outlier_blocks
+
+if TYPE_CHECKING:
+    from ..config.profiles import SensorProfile
 
 
 
@@ -330,7 +333,7 @@ class MeanAccumulator:
         return MeanEstimate(mean[:3], mean[3:], cov, basis, details)
 
 
-def bias_floor_variances(profile, site: Site) -> tuple[np.ndarray, np.ndarray]:
+def bias_floor_variances(profile: SensorProfile | None, site: Site) -> tuple[np.ndarray, np.ndarray]:
     """Per-axis variances (body) of the constant errors a profile admits: gyro in
     (rad/s)^2 and accel in (m/s^2)^2. Scale-factor and misalignment sigmas act on the
     Earth rate and gravity respectively and are folded in as equivalent biases; the bias
@@ -341,12 +344,12 @@ def bias_floor_variances(profile, site: Site) -> tuple[np.ndarray, np.ndarray]:
     arcsec = RAD_PER_ARCSEC
     w = OMEGA_IE_RAD_S
     g = site.gravity_mps2
-    vg = float(profile.gyro_bias_sigma_rad_s) ** 2 + float(getattr(profile, "gyro_bias_instability_rad_s", 0.0)) ** 2
-    va = float(profile.accel_bias_sigma_mps2) ** 2 + float(getattr(profile, "accel_bias_instability_mps2", 0.0)) ** 2
-    vg += (getattr(profile, "gyro_scale_factor_sigma_ppm", 0.0) or 0.0) ** 2 * 1e-12 * w**2
-    vg += (getattr(profile, "gyro_misalignment_sigma_arcsec", 0.0) or 0.0) ** 2 * arcsec**2 * w**2
-    va += (getattr(profile, "accel_scale_factor_sigma_ppm", 0.0) or 0.0) ** 2 * 1e-12 * g**2
-    va += (getattr(profile, "accel_misalignment_sigma_arcsec", 0.0) or 0.0) ** 2 * arcsec**2 * g**2
+    vg = float(profile.gyro_bias_sigma_rad_s) ** 2 + float(profile.gyro_bias_instability_rad_s) ** 2
+    va = float(profile.accel_bias_sigma_mps2) ** 2 + float(profile.accel_bias_instability_mps2) ** 2
+    vg += (profile.gyro_scale_factor_sigma_ppm or 0.0) ** 2 * 1e-12 * w**2
+    vg += (profile.gyro_misalignment_sigma_arcsec or 0.0) ** 2 * arcsec**2 * w**2
+    va += (profile.accel_scale_factor_sigma_ppm or 0.0) ** 2 * 1e-12 * g**2
+    va += (profile.accel_misalignment_sigma_arcsec or 0.0) ** 2 * arcsec**2 * g**2
     return np.full(3, vg), np.full(3, va)
 
 

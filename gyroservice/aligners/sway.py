@@ -199,8 +199,8 @@ class SwayAligner(Aligner):
         if p is not None:
             arw, vrw = p.gyro_arw_rad_sqrt_s, p.accel_vrw_mps_sqrt_s
             bg, ba = p.gyro_bias_sigma_rad_s, p.accel_bias_sigma_mps2
-            big = float(getattr(p, "gyro_bias_instability_rad_s", 0.0) or 0.0)
-            bia = float(getattr(p, "accel_bias_instability_mps2", 0.0) or 0.0)
+            big = float(p.gyro_bias_instability_rad_s)
+            bia = float(p.accel_bias_instability_mps2)
             basis = "filter covariance: measured noise + sensor-profile biases"
         else:
             dn = DEFAULT_NOISE

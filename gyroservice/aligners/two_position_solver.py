@@ -12,6 +12,8 @@ space of the whitened Jacobian is reported as None.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..attitude import euler_from_dcm_bn, log_so3, rodrigues
@@ -19,6 +21,9 @@ from ..constants import RAD_PER_ARCSEC
 from ..earth import Site
 from .base import MPS2_PER_UG, RAD_S_PER_DPH, AlignmentError, MeanAccumulator, Solution
 from .coarse import triad_bn
+
+if TYPE_CHECKING:
+    from ..config.profiles import SensorProfile
 
 ARCSEC = RAD_PER_ARCSEC
 
@@ -137,7 +142,7 @@ def _observable(c: np.ndarray, null: np.ndarray, D: np.ndarray) -> bool:
     return float(np.linalg.norm(null @ cs)) <= 1e-6 * float(np.linalg.norm(cs))
 
 
-def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, profile=None,
+def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, profile: SensorProfile | None = None,
                        min_turn_deg: float = 20.0, method: str = "two-position") -> Solution:
     """Attitude of position 2, biases and their covariance from the two positions and the turn."""
     R = turn.R
@@ -162,12 +167,12 @@ def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, pr
     basis = "measured noise of both windows + turn integration"
     sf_g2 = 0.0
     if profile is not None:
-        bi_g = float(getattr(profile, "gyro_bias_instability_rad_s", 0.0) or 0.0)
-        bi_a = float(getattr(profile, "accel_bias_instability_mps2", 0.0) or 0.0)
-        sf_g = (getattr(profile, "gyro_scale_factor_sigma_ppm", 0.0) or 0.0) * 1e-6
-        mis_g = (getattr(profile, "gyro_misalignment_sigma_arcsec", 0.0) or 0.0) * ARCSEC
-        sf_a = (getattr(profile, "accel_scale_factor_sigma_ppm", 0.0) or 0.0) * 1e-6
-        mis_a = (getattr(profile, "accel_misalignment_sigma_arcsec", 0.0) or 0.0) * ARCSEC
+        bi_g = float(profile.gyro_bias_instability_rad_s)
+        bi_a = float(profile.accel_bias_instability_mps2)
+        sf_g = (profile.gyro_scale_factor_sigma_ppm or 0.0) * 1e-6
+        mis_g = (profile.gyro_misalignment_sigma_arcsec or 0.0) * ARCSEC
+        sf_a = (profile.accel_scale_factor_sigma_ppm or 0.0) * 1e-6
+        mis_a = (profile.accel_misalignment_sigma_arcsec or 0.0) * ARCSEC
         sf_g2 = sf_g**2 + mis_g**2
         # the body-fixed error matrix M acts on the true rate / force, which differ between
         # the positions by (w1 - w2) / (f1 - f2): that part is not a constant bias

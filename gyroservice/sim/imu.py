@@ -15,7 +15,7 @@ in memory at once.
 from __future__ import annotations
 
 from dataclasses import dataclass, field, replace
-from typing import Iterator
+from typing import TYPE_CHECKING, Iterator
 
 import numpy as np
 
@@ -23,6 +23,9 @@ from ..attitude import dcm_bn_from_euler
 from ..constants import RAD_S_PER_DPH
 from ..earth import Site
 from ..samples import ImuBlock
+
+if TYPE_CHECKING:
+    from ..config.profiles import SensorProfile
 
 
 
@@ -45,7 +48,7 @@ class ImuErrors:
         return ImuErrors(gyro_arw_rad_sqrt_s=self.gyro_arw_rad_sqrt_s, accel_vrw_mps_sqrt_s=self.accel_vrw_mps_sqrt_s)
 
     @classmethod
-    def from_profile(cls, profile, rng: np.random.Generator | None = None, biases: bool = True, noise: bool = True) -> "ImuErrors":
+    def from_profile(cls, profile: SensorProfile, rng: np.random.Generator | None = None, biases: bool = True, noise: bool = True) -> "ImuErrors":
         """Noise figures of a sensor profile; biases drawn from its 1-sigma values when ``rng`` is given."""
         gb = np.zeros(3)
         ab = np.zeros(3)
@@ -57,9 +60,9 @@ class ImuErrors:
             accel_bias_mps2=ab,
             gyro_arw_rad_sqrt_s=profile.gyro_arw_rad_sqrt_s if noise else 0.0,
             accel_vrw_mps_sqrt_s=profile.accel_vrw_mps_sqrt_s if noise else 0.0,
-            gyro_bias_instability_rad_s=float(getattr(profile, "gyro_bias_instability_rad_s", 0.0) or 0.0)
+            gyro_bias_instability_rad_s=profile.gyro_bias_instability_rad_s
             if noise else 0.0,
-            accel_bias_instability_mps2=float(getattr(profile, "accel_bias_instability_mps2", 0.0) or 0.0)
+            accel_bias_instability_mps2=profile.accel_bias_instability_mps2
             if noise else 0.0,
         )
 
