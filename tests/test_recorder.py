@@ -11,7 +11,8 @@ import can
 import pytest
 
 from gyroservice.daemon import recorder as R
-from gyroservice.daemon.recorder import RawRecorder, format_candump_line
+from gyroservice.daemon.recorder import RawRecorder
+from gyroservice.output.candump import format_line
 
 MB = 1024 * 1024
 
@@ -111,16 +112,16 @@ def test_candump_lines(tmp_path):
         can.Message(timestamp=3.0, arbitration_id=0x10, is_extended_id=False, is_fd=True, bitrate_switch=True,
                     data=bytes(range(12))),
     ]
-    assert format_candump_line(msgs[0], "can0") == "(1700000000.500000) can0 09F11380#FF1234"
-    assert format_candump_line(msgs[1], "vcan0") == "(0000000001.250000) vcan0 123#DEAD"
-    assert format_candump_line(msgs[2], "can0") == "(0000000002.000000) can0 7FF#R4"
-    assert format_candump_line(msgs[3], "can0") == "(0000000003.000000) can0 010##1000102030405060708090A0B"
+    assert format_line(msgs[0], "can0") == "(1700000000.500000) can0 09F11380#FF1234"
+    assert format_line(msgs[1], "vcan0") == "(0000000001.250000) vcan0 123#DEAD"
+    assert format_line(msgs[2], "can0") == "(0000000002.000000) can0 7FF#R4"
+    assert format_line(msgs[3], "can0") == "(0000000003.000000) can0 010##1000102030405060708090A0B"
     with RawRecorder(tmp_path, kind="can", channel="can0") as rec:
         rec.write_can(msgs[0])
         rec.write_can(msgs[1:2])
     (f,) = rec.files()
     assert f.suffix == ".log"
-    assert f.read_text().splitlines() == [format_candump_line(m, "can0") for m in msgs[:2]]
+    assert f.read_text().splitlines() == [format_line(m, "can0") for m in msgs[:2]]
     # python-can reads the files back
     back = list(can.CanutilsLogReader(str(f)))
     assert [(m.arbitration_id, bytes(m.data)) for m in back] == [(0x09F11380, b"\xff\x12\x34"), (0x123, b"\xde\xad")]
@@ -131,7 +132,7 @@ def test_can_lines_never_split_and_bounded(tmp_path):
     lines = []
     for i in range(2000):
         m = can.Message(timestamp=i * 0.01, arbitration_id=0x09F11380 + i % 7, data=bytes([i % 256] * 8))
-        lines.append(format_candump_line(m, "can0"))
+        lines.append(format_line(m, "can0"))
         rec.write_can(m)
     rec.close()
     files = rec.files()
@@ -197,13 +198,3 @@ def test_from_config(tmp_path):
     rec.close()
 
 
-
-def test_candump_format_agrees_with_output_module():
-    """The recorder and the NMEA 2000 log writer must produce the same candump -L lines."""
-    cd = pytest.importorskip("gyroservice.output.candump", reason="output.candump not written yet")
-    msgs = [
-        can.Message(timestamp=1700000000.25, arbitration_id=0x09F11380, data=b"\x01\x02"),
-        can.Message(timestamp=0.5, arbitration_id=0x123, is_extended_id=False, data=b""),
-    ]
-    for m in msgs:
-        assert format_candump_line(m, "can0") == cd.format_line(m, "can0")

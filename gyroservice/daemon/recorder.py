@@ -36,9 +36,10 @@ from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any, Callable, Literal
 
+from ..output.candump import format_line
 from ..rotation import SizeBudget
 
-__all__ = ["RawRecorder", "RecorderStats", "format_candump_line", "recorder_from_config"]
+__all__ = ["RawRecorder", "RecorderStats", "recorder_from_config"]
 
 log = logging.getLogger(__name__)
 
@@ -56,37 +57,6 @@ class RecorderStats:
 
     def as_dict(self) -> dict[str, int]:
         return dict(vars(self))
-
-
-def format_candump_line(msg: Any, channel: str | None = None) -> str:
-    """One ``candump -L`` line (no newline) for a python-can ``Message``.
-
-    ``(timestamp) channel ID#DATA``: 3 hex digits for 11-bit ids, 8 for 29-bit;
-    ``ID#R[len]`` for remote frames; ``ID##<flags>DATA`` for CAN FD; error frames
-    carry CAN_ERR_FLAG (0x20000000) in an 8-digit id, as Linux reports them.
-    """
-    ch = channel if channel is not None else (getattr(msg, "channel", None) or "can0")
-    ts = float(getattr(msg, "timestamp", 0.0) or 0.0)
-    arb = int(msg.arbitration_id)
-    data = bytes(msg.data or b"")
-    if getattr(msg, "is_error_frame", False):
-        ident = f"{(arb | 0x20000000) & 0x3FFFFFFF:08X}"
-    elif getattr(msg, "is_extended_id", True):
-        ident = f"{arb & 0x1FFFFFFF:08X}"
-    else:
-        ident = f"{arb & 0x7FF:03X}"
-    if getattr(msg, "is_remote_frame", False):
-        dlc = int(getattr(msg, "dlc", 0) or 0)
-        body = f"{ident}#R{dlc if dlc else ''}"
-    elif getattr(msg, "is_fd", False):
-        flags = (0x1 if getattr(msg, "bitrate_switch", False) else 0) | (
-            0x2 if getattr(msg, "error_state_indicator", False) else 0
-        )
-        body = f"{ident}##{flags:X}{data.hex().upper()}"
-    else:
-        body = f"{ident}#{data.hex().upper()}"
-    # candump prints "(%010lu.%06lu)": seconds zero-padded to 10 digits
-    return f"({ts:017.6f}) {ch} {body}"
 
 
 class RawRecorder:
@@ -211,7 +181,7 @@ class RawRecorder:
             messages = [messages]
         for m in messages:
             try:
-                line = format_candump_line(m, self.channel)
+                line = format_line(m, self.channel or m.channel or "can0")
             except Exception as e:  # not a can.Message: count, never raise
                 self._error("format", e)
                 continue
