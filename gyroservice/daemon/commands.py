@@ -95,18 +95,10 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
     pub = None
     n = cfg.output.nmea2000
     if publish and (n.enabled or out):
-        from ..output import Nmea2000Publisher
-        from ..output.publisher import name_from_config
+        from ..output.publisher import publisher_from_config
 
-        if out:  # no bus: the frames go to the file only, named as on the configured channel
-            iface, chan, logp, budget = None, n.channel, out, None
-        else:
-            iface, chan, logp, budget = n.interface, n.channel, n.log, n.log_budget
         t_ref = [0.0]
-        pub = Nmea2000Publisher(chan, iface, n.bitrate, source_address=n.source_address,
-                                name=name_from_config(n), priorities=n.priorities.model_dump(), log=logp,
-                                log_budget=budget,
-                                wall_clock=lambda: t_ref[0])
+        pub = publisher_from_config(cfg, to_file=out or None, wall_clock=lambda: t_ref[0])
 
     dt = 1.0 / pipe.rate_hz
 

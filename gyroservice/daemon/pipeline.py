@@ -59,9 +59,11 @@ class View:
     def publish_to(self, pub, rate_rad_s: float | None) -> None:
         """Hand this to an Nmea2000Publisher (heading, yaw and rate only when ALIGNED)."""
         aligned = self.state == ALIGNED
-        pub.update(self.heading_rad if aligned else None, rate_rad_s if aligned else None,
-                   self.roll_rad, self.pitch_rad, self.yaw_rad if aligned else None,
-                   self.state, self.progress, self.sigma_rad)
+        from ..output.publisher import HeadingSnapshot
+
+        pub.update(HeadingSnapshot(self.state, self.heading_rad if aligned else None, rate_rad_s if aligned else None,
+                                   self.roll_rad, self.pitch_rad, self.yaw_rad if aligned else None,
+                                   self.progress, self.sigma_rad))
 
 
 class Pipeline:

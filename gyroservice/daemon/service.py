@@ -207,18 +207,10 @@ class GyroService:
     def _make_outputs(self) -> None:
         out = self.cfg.output
         if self._publisher is None and out.nmea2000.enabled:
-            from ..output import Nmea2000Publisher
-            from ..output.n2k_management import ProductInfo
-            from ..output.publisher import name_from_config
+            from ..output.publisher import publisher_from_config
 
-            n = out.nmea2000
-            # 126996: the IMU behind the heading is what a chartplotter's device list should show
-            product = ProductInfo(model_version=f"{self.cfg.sensor_profile.name} ({self.cfg.input.driver})")
             try:
-                self._publisher = Nmea2000Publisher(
-                    n.channel, n.interface, n.bitrate, source_address=n.source_address,
-                    name=name_from_config(n), priorities=n.priorities.model_dump(), log=n.log,
-                    log_budget=n.log_budget, product=product)
+                self._publisher = publisher_from_config(self.cfg)
             except (ValueError, NotImplementedError, OSError) as exc:  # CanInterfaceNotImplementedError too
                 from ..config import ConfigError
 

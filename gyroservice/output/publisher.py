@@ -118,6 +118,27 @@ def name_from_config(n2k_cfg) -> IsoName:
     )
 
 
+def product_from_config(cfg) -> ProductInfo:
+    """126996 of a whole config: the IMU behind the heading is what a chartplotter's
+    device list should show (sensor profile and input driver)."""
+    return ProductInfo(model_version=f"{cfg.sensor_profile.name} ({cfg.input.driver})")
+
+
+def publisher_from_config(cfg, *, to_file: str | os.PathLike | None = None,
+                          wall_clock: Callable[[], float] = time.time) -> Nmea2000Publisher:
+    """The publisher ``cfg.output.nmea2000`` describes, with the product information of
+    ``cfg``. ``to_file``: no bus; every frame goes to this candump -L file only, named as
+    on the configured channel (``gyroservice replay --out``)."""
+    n = cfg.output.nmea2000
+    if to_file is not None:
+        iface, log, budget = None, to_file, None
+    else:
+        iface, log, budget = n.interface, n.log, n.log_budget
+    return Nmea2000Publisher(n.channel, iface, n.bitrate, source_address=n.source_address,
+                             name=name_from_config(n), priorities=n.priorities.model_dump(), log=log,
+                             log_budget=budget, wall_clock=wall_clock, product=product_from_config(cfg))
+
+
 def poll_delay_s(outputs, now_s: float, max_delay_s: float) -> float:
     """How long the daemon's poll loop may sleep: until the earliest time any of
     ``outputs`` (publishers / writers, None skipped) has something due, at most
@@ -209,8 +230,14 @@ class _ErrorBurst:
             self.in_burst = 0
 
 
-@dataclass
-class _Fix:
+@dataclass(frozen=True)
+class HeadingSnapshot:
+    """The latest solution, as :meth:`Nmea2000Publisher.update` takes it. ``state``: the
+    AlignmentState, its name or value. Heading and yaw from true north, roll and pitch of
+    body FRD in NED, all rad; rate of turn rad/s (+ = starboard); ``progress_pct`` 0..100;
+    ``sigma_rad`` the heading's 1-sigma. None: not available (not sent or sent as n/a)."""
+
+    state: object = None
     heading_rad: float | None = None
     rate_rad_s: float | None = None
     roll_rad: float | None = None
@@ -271,7 +298,7 @@ class Nmea2000Publisher:
             priority=self.priorities[n2k.PGN_ISO_ADDRESS_CLAIM],
         )
         self._gate = _Gate(stale_after_s)
-        self._fix = _Fix()
+        self._fix = HeadingSnapshot()
         self._sid = n2k.SID_MAX  # first fix gets SID 0
         self._heartbeat_seq = n2k.SID_MAX
         self._started = False
@@ -371,21 +398,10 @@ class Nmea2000Publisher:
         self._started = True
         self._send_all(self.claimer.start(now_s))
 
-    def update(
-        self,
-        heading_rad: float | None,
-        rate_rad_s: float | None,
-        roll_rad: float | None,
-        pitch_rad: float | None,
-        yaw_rad: float | None,
-        state: object,
-        progress: float | None,
-        sigma_rad: float | None,
-    ) -> None:
-        """Store the latest solution. Angles rad, rate rad/s (+ = starboard), progress %,
-        sigma = heading 1-sigma rad. ``state``: AlignmentState, its name or value."""
-        self._fix = _Fix(heading_rad, rate_rad_s, roll_rad, pitch_rad, yaw_rad, progress, sigma_rad)
-        self._gate.observe(state)
+    def update(self, snapshot: HeadingSnapshot) -> None:
+        """Store the latest solution (sent at the next due :meth:`poll`)."""
+        self._fix = snapshot
+        self._gate.observe(snapshot.state)
 
     def idle_until_s(self) -> float:
         """Time before which :meth:`poll` can only time-stamp updates, never send: with no
