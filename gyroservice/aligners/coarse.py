@@ -21,7 +21,6 @@ from ..attitude import cross3, attitude_error_ned, orthonormalize
 from ..earth import G0_MPS2, OMEGA_IE_RAD_S, Site
 from ..samples import ImuBlock
 from .base import (
-    RAD_S_PER_DPH,
     Aligner,
     AlignmentError,
     MeanAccumulator,
@@ -174,11 +173,6 @@ class CoarseDirectAligner(StaticAligner):
 
     def attitude(self, w, f):
         return direct_bn(w, f, self.site)
-
-
-def earth_rate_residual_ned_dph(C_bn: np.ndarray, w: np.ndarray, site: Site) -> np.ndarray:
-    """Mean gyro output resolved in NED minus the Earth rate, deg/h."""
-    return (C_bn.T @ w - site.earth_rate_ned_rad_s) / RAD_S_PER_DPH
 
 
 def consistency_check(C_bn: np.ndarray, w: np.ndarray, f: np.ndarray, site: Site, cov: np.ndarray) -> dict:

@@ -117,7 +117,6 @@ class Pipeline:
         # samples not yet judged by the monitor: at most one window + one block
         self._pending: list[ImuBlock] = []
         self._pending_n = 0
-        self._windows_seen = 0
         self._w_ie_d = float(self.site.earth_rate_ned_rad_s[2])
         # process_stepped: (samples_in at which it holds, View) after every judged window
         self._timeline: list[tuple[int, View]] | None = None
@@ -156,7 +155,7 @@ class Pipeline:
                 log.exception("driver reset failed")
         self.monitor.reset()
         self.aligner.reset()
-        self._pending, self._pending_n, self._windows_seen = [], 0, 0
+        self._pending, self._pending_n = [], 0
         self.aligned_samples = 0
         self.solution = None
         self._C_nb = None

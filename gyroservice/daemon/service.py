@@ -143,13 +143,6 @@ class _RateMeter:
             self._t0, self._n = now, 0
 
 
-# ---------------------------------------------------------------- transports glue
-def open_transport(cfg):
-    from .transports import open_input
-
-    return open_input(cfg)
-
-
 class GyroService:
     """The asyncio daemon. ``await service.run()`` returns the exit code: 0 after SIGTERM /
     SIGINT / :meth:`request_stop`, 70 after an unexpected exception in any task, 78 when

@@ -14,7 +14,7 @@ in memory at once.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Iterator
 
 import numpy as np
@@ -39,13 +39,6 @@ class ImuErrors:
     accel_vrw_mps_sqrt_s: float = 0.0
     gyro_bias_instability_rad_s: float = 0.0  # Allan-deviation floor of the drift
     accel_bias_instability_mps2: float = 0.0  # Allan-deviation floor of the drift
-
-    def without_noise(self) -> "ImuErrors":
-        return replace(self, gyro_arw_rad_sqrt_s=0.0, accel_vrw_mps_sqrt_s=0.0,
-                       gyro_bias_instability_rad_s=0.0, accel_bias_instability_mps2=0.0)
-
-    def noise_only(self) -> "ImuErrors":
-        return ImuErrors(gyro_arw_rad_sqrt_s=self.gyro_arw_rad_sqrt_s, accel_vrw_mps_sqrt_s=self.accel_vrw_mps_sqrt_s)
 
     @classmethod
     def from_profile(cls, profile: SensorProfile, rng: np.random.Generator | None = None, biases: bool = True, noise: bool = True) -> "ImuErrors":
