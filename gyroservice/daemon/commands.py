@@ -63,6 +63,7 @@ def cmd_check_config(args) -> int:
 
 # ---------------------------------------------------------------- replay
 REPLAY_CHUNK = 1 << 20  # bytes parsed per driver call (the vectorised batch path)
+REPLAY_CAN_BATCH = 4096  # frames fed at once when not publishing
 REPLAY_STEP_S = 0.05  # data time per pipeline step while publishing: the live poll period
 
 
@@ -88,7 +89,6 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
     ``candump.MAX_LINE_BYTES`` at a time: memory stays bounded whatever the file holds.
     Skipped lines are counted in ``skipped`` (if given): ``too_long``, ``malformed``.
     """
-    from ..safe_io import capped_lines, open_regular
     from .pipeline import Pipeline
 
     pipe = Pipeline(cfg)
@@ -121,52 +121,66 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
     counts.setdefault("malformed", 0)
     try:
         if pipe.driver.kind == "can":
-            from ..output.candump import MAX_LINE_BYTES, parse_line
-
-            # batches of REPLAY_STEP_S of log time while publishing (the publisher clock
-            # must advance at the live poll rate), larger ones otherwise
-            batch, t_first = [], None
-            max_batch = 4096
-            with open_regular(log_path) as f:
-                for raw in capped_lines(f, MAX_LINE_BYTES):
-                    if raw is None:
-                        counts["too_long"] += 1
-                        continue
-                    line = raw.decode("ascii", "replace").strip()
-                    if not line:
-                        continue
-                    try:
-                        msg = parse_line(line)
-                    except ValueError:
-                        counts["malformed"] += 1
-                        continue
-                    if batch and (len(batch) >= max_batch or
-                                  (pub is not None and msg.timestamp - t_first >= REPLAY_STEP_S - 1e-6)):  # candump: us
-                        pipe.feed_can(batch)
-                        batch = []
-                        after_chunk()
-                    if not batch:
-                        t_first = msg.timestamp
-                    batch.append(msg)
-            if batch:
-                pipe.feed_can(batch)
-                after_chunk()
+            _replay_can(pipe, _candump_messages(log_path, counts), pub is not None, after_chunk)
         else:
-            step = max(1, int(round(pipe.rate_hz * REPLAY_STEP_S)))
-            with open_regular(log_path) as f:
-                while True:
-                    data = f.read(chunk)
-                    if not data:
-                        break
-                    block = pipe.driver.feed(data)
-                    if pub is None:
-                        pipe.process(block)
-                    else:
-                        pipe.process_stepped(block, step, on_step)
+            _replay_stream(pipe, log_path, chunk, on_step if pub is not None else None)
     finally:
         if pub is not None:
             pub.close()
     return pipe, pub
+
+
+def _candump_messages(log_path: str, counts: dict):
+    """The frames of a candump -L log, in order; over-long and malformed lines are
+    counted in ``counts`` (``too_long``, ``malformed``) and skipped."""
+    from ..output.candump import MAX_LINE_BYTES, parse_line
+    from ..safe_io import capped_lines, open_regular
+
+    with open_regular(log_path) as f:
+        for raw in capped_lines(f, MAX_LINE_BYTES):
+            if raw is None:
+                counts["too_long"] += 1
+                continue
+            line = raw.decode("ascii", "replace").strip()
+            if not line:
+                continue
+            try:
+                yield parse_line(line)
+            except ValueError:
+                counts["malformed"] += 1
+
+
+def _replay_can(pipe, messages, publishing: bool, after_chunk) -> None:
+    """Feed CAN frames in batches: REPLAY_STEP_S of log time while publishing (the
+    publisher clock must advance at the live poll rate), larger ones otherwise."""
+    batch, t_first = [], None
+    for msg in messages:
+        if batch and (len(batch) >= REPLAY_CAN_BATCH or
+                      (publishing and msg.timestamp - t_first >= REPLAY_STEP_S - 1e-6)):  # candump: us
+            pipe.feed_can(batch)
+            batch = []
+            after_chunk()
+        if not batch:
+            t_first = msg.timestamp
+        batch.append(msg)
+    if batch:
+        pipe.feed_can(batch)
+        after_chunk()
+
+
+def _replay_stream(pipe, log_path: str, chunk: int, on_step) -> None:
+    """Feed a raw byte log ``chunk`` bytes at a time; with ``on_step`` (publishing) in
+    steps of REPLAY_STEP_S of data, each followed by ``on_step``."""
+    from ..safe_io import open_regular
+
+    step = max(1, int(round(pipe.rate_hz * REPLAY_STEP_S)))
+    with open_regular(log_path) as f:
+        while data := f.read(chunk):
+            block = pipe.driver.feed(data)
+            if on_step is None:
+                pipe.process(block)
+            else:
+                pipe.process_stepped(block, step, on_step)
 
 
 def cmd_replay(args) -> int:
