@@ -30,7 +30,7 @@ system-deps:
 
 # Simulated FOG100 -> gyroservice daemon -> NMEA 2000 on a virtual CAN bus -> decoded heading.
 demo: setup
-	$(BIN)/python -m gyroservice.demo
+	$(BIN)/python -m gyroservice.analysis.demo
 
 # Everything CI runs: host suite (editable venv), the wheel suite (installed package), vcan suite.
 # system-deps (apt, as root) runs when CI=true; elsewhere the tests that need them skip.

@@ -63,7 +63,7 @@ def main() -> int:
     env = dict(os.environ)
     if args.src:
         env["PYTHONPATH"] = args.src + os.pathsep + env.get("PYTHONPATH", "")
-    from gyroservice.demo import write_config
+    from gyroservice.analysis.demo import write_config
     from gyroservice.drivers import make_driver
     from gyroservice.earth import Site
     from gyroservice.output.candump import format_line

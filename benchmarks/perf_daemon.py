@@ -50,7 +50,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
 from gyroservice.daemon.status import query_status  # noqa: E402
-from gyroservice.demo import PtyLink, write_config  # noqa: E402
+from gyroservice.analysis.demo import PtyLink, write_config  # noqa: E402
 from gyroservice.drivers import make_driver  # noqa: E402
 from gyroservice.earth import Site  # noqa: E402
 from gyroservice.sim import ImuErrors, Pose, simulate_static  # noqa: E402

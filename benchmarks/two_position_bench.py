@@ -14,7 +14,7 @@ import platform
 import time
 from pathlib import Path
 
-from gyroservice.bench import coverage_md, coverage_monte_carlo, coverage_two_position, two_position_monte_carlo
+from gyroservice.analysis.bench import coverage_md, coverage_monte_carlo, coverage_two_position, two_position_monte_carlo
 from gyroservice.config import load_sensor_profile
 
 

@@ -192,7 +192,7 @@ def cmd_align(args) -> int:
 
 # ---------------------------------------------------------------- bench
 def cmd_bench(args) -> int:
-    from .bench import run_bench
+    from .analysis.bench import run_bench
 
     run_bench(Path(args.out), quick=args.quick)
     return 0
@@ -252,7 +252,7 @@ def build_parser() -> argparse.ArgumentParser:
     b.add_argument("--quick", action="store_true", help="fewer scenarios and Monte Carlo runs (smoke test)")
     b.set_defaults(func=cmd_bench)
 
-    for mod in ("gyroservice.daemon.commands", "gyroservice.characterize_cli"):
+    for mod in ("gyroservice.daemon.commands", "gyroservice.analysis.characterize_cli"):
         try:
             __import__(mod, fromlist=["register"]).register(sub)
         except ModuleNotFoundError as exc:

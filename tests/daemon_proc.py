@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from gyroservice.daemon.status import query_status
-from gyroservice.demo import PtyLink, _PortAdapter, write_config
+from gyroservice.analysis.demo import PtyLink, _PortAdapter, write_config
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit

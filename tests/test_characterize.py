@@ -5,7 +5,7 @@ import json
 import numpy as np
 import pytest
 
-from gyroservice.characterize import (
+from gyroservice.analysis.characterize import (
     DEG,
     G0,
     allan_fit,

@@ -9,10 +9,9 @@ import time
 import uuid
 from pathlib import Path
 
-import pytest
 
 from gyroservice.config import load_config
-from gyroservice.demo import DaemonThread, write_config
+from gyroservice.analysis.demo import DaemonThread, write_config
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit

@@ -12,7 +12,7 @@ import uuid
 import pytest
 
 from daemon_proc import DaemonProc, FogFeeder, fog_config, wait_status
-from gyroservice.demo import PtyLink
+from gyroservice.analysis.demo import PtyLink
 
 EX_TEMPFAIL, EX_CONFIG = 75, 78
 

@@ -14,13 +14,11 @@ import time
 import uuid
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from daemon_proc import Notifications, wait_status
 from gyroservice.config import load_config
-from gyroservice.daemon.status import query_status
-from gyroservice.demo import DaemonThread, PtyLink, _PortAdapter, write_config
+from gyroservice.analysis.demo import DaemonThread, PtyLink, _PortAdapter, write_config
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit

@@ -19,7 +19,7 @@ from daemon_proc import FogFeeder, Notifications, fog_config, wait_status
 from gyroservice.config import load_config
 from gyroservice.daemon.service import INPUT_SILENCE_RESTART_S, INPUT_SILENT_S
 from gyroservice.daemon.status import query_status
-from gyroservice.demo import DaemonThread, HeadingListener, PtyLink
+from gyroservice.analysis.demo import DaemonThread, HeadingListener, PtyLink
 
 
 class ThsReader:

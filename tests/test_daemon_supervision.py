@@ -12,7 +12,7 @@ import pytest
 
 from daemon_proc import DaemonProc, FogFeeder, fog_config, wait_status
 from gyroservice.daemon.status import query_status
-from gyroservice.demo import PtyLink
+from gyroservice.analysis.demo import PtyLink
 
 EX_SOFTWARE = 70
 

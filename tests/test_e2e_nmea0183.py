@@ -31,7 +31,7 @@ import numpy as np
 import pytest
 
 from gyroservice.config import load_config
-from gyroservice.demo import DaemonThread, PtyLink, _PortAdapter, angle_diff_deg, write_config
+from gyroservice.analysis.demo import DaemonThread, PtyLink, _PortAdapter, angle_diff_deg, write_config
 from gyroservice.earth import Site
 from gyroservice.output.nmea0183 import parse_sentence
 from gyroservice.sim import ImuErrors, Pose, simulate_static

@@ -15,7 +15,7 @@ import pytest
 from gyroservice.config import load_config
 from gyroservice.daemon.commands import REPLAY_STEP_S, replay
 from gyroservice.daemon.pipeline import Pipeline
-from gyroservice.demo import write_config
+from gyroservice.analysis.demo import write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
 from gyroservice.output.publisher import Nmea2000Publisher

@@ -344,7 +344,7 @@ def tolerance_deg(sigma_deg: float) -> float:
 
 @pytest.fixture
 def daemon_factory():
-    from gyroservice.demo import DaemonThread
+    from gyroservice.analysis.demo import DaemonThread
 
     daemons: list[DaemonThread] = []
 

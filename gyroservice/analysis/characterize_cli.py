@@ -14,12 +14,12 @@ from pathlib import Path
 
 
 def cmd_characterize(args) -> int:
-    from ._extras import require_analysis
+    from .._extras import require_analysis
 
     require_analysis("gyroservice characterize", "allantools", "matplotlib")
     from .characterize import FLICKER_B_FACTOR, characterize_arrays, load_log, plot_allan, to_profile
-    from .cli import UserError, _profile
-    from .io_csv import CsvFormatError
+    from ..cli import UserError, _profile
+    from ..io_csv import CsvFormatError
 
     if args.format != "csv":
         raise UserError(f"--format {args.format}: only csv is supported")
@@ -54,7 +54,7 @@ def cmd_characterize(args) -> int:
     prof_path = None
     if args.profile_out:
         prof = to_profile(ch, args.name or f"characterized {Path(args.log).name}", base)
-        from .config import save_sensor_profile
+        from ..config import save_sensor_profile
 
         prof_path = save_sensor_profile(prof, args.profile_out)
         if base is None:

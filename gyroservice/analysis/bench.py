@@ -25,11 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ._extras import require_analysis
-from .aligners.base import make_aligner
-from .config import load_sensor_profile
-from .constants import MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_S_PER_DPH
-from .sim import ImuErrors, effective_errors_ned, paper_scenarios, simulate_static
+from .._extras import require_analysis
+from ..aligners.base import make_aligner
+from ..config import load_sensor_profile
+from ..constants import MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_S_PER_DPH
+from ..sim import ImuErrors, effective_errors_ned, paper_scenarios, simulate_static
 
 require_analysis("gyroservice bench", "tqdm", "matplotlib")  # one line (exit 2), not a traceback
 from tqdm import tqdm  # noqa: E402
@@ -89,8 +89,8 @@ def run_scenarios(profile, scenarios, seed0: int = 1000) -> dict:
 
 def slope_monte_carlo(profile, runs: int, seed0: int = 5000) -> dict:
     """Noise-only Monte Carlo at 45 N: RMS heading error against T, fitted slope in log-log."""
-    from .earth import Site
-    from .sim import Pose
+    from ..earth import Site
+    from ..sim import Pose
 
     pose = Pose(Site.from_deg(45.0), 0.02, -0.01, np.radians(30.0))
     errors = ImuErrors(gyro_arw_rad_sqrt_s=profile.gyro_arw_rad_sqrt_s, accel_vrw_mps_sqrt_s=profile.accel_vrw_mps_sqrt_s)
@@ -118,8 +118,8 @@ def slope_monte_carlo(profile, runs: int, seed0: int = 5000) -> dict:
 
 def coverage_monte_carlo(profile, runs: int, duration_s: float = 60.0, seed0: int = 9000) -> dict:
     """Biases drawn from the profile, random attitude and latitude: how often |error| < 2 sigma."""
-    from .earth import Site
-    from .sim import Pose
+    from ..earth import Site
+    from ..sim import Pose
 
     hits = {k: 0 for k in METHODS}
     ratios = {k: [] for k in METHODS}
@@ -152,8 +152,8 @@ TP_ANGLES_DEG = (30.0, 60.0, 90.0, 120.0, 180.0)
 
 
 def _tp_case(profile):
-    from .earth import Site
-    from .sim import Pose
+    from ..earth import Site
+    from ..sim import Pose
 
     pose = Pose(Site.from_deg(45.0), 0.02, -0.01, np.radians(30.0))
     errors = ImuErrors(gyro_bias_rad_s=pose.C_bn @ (np.array(TP_EPS_NED_DPH) * RAD_S_PER_DPH),
@@ -165,7 +165,7 @@ def _tp_case(profile):
 def two_position_monte_carlo(profile, runs: int, sweep_runs: int, seed0: int = 12000) -> dict:
     """The issue's case, two-position against the single-position methods on the same
     data (these get the final 60 s window), and the turn-angle sweep."""
-    from .sim.two_position import final_pose, simulate_two_position
+    from ..sim.two_position import final_pose, simulate_two_position
 
     pose, errors = _tp_case(profile)
     lat = pose.site.latitude_rad
@@ -223,9 +223,9 @@ def coverage_two_position(profile, runs: int, seed0: int = 9100) -> dict:
     """As coverage_monte_carlo, for two-position runs: 60 s, a turn of 60-300 deg either
     way in 10 s about the vertical, 60 s; random site and attitude; biases drawn from
     the profile (with its bias instability running through the run)."""
-    from .earth import Site
-    from .sim import Pose
-    from .sim.two_position import final_pose, simulate_two_position
+    from ..earth import Site
+    from ..sim import Pose
+    from ..sim.two_position import final_pose, simulate_two_position
 
     rng = np.random.default_rng(seed0)
     z = []
@@ -409,7 +409,7 @@ def report_md(summ: dict, slope: dict | None, cov: dict | None, meta: dict, tp: 
              "sets the heading error, is unobservable (eq. (26) returns zero in the stage-1 frame), so no single-position "
              "method can remove it. The paper's claim that the method reaches fine-alignment accuracy in coarse-alignment "
              "time holds, but because well-formed coarse alignment already does: the three methods sit on the same "
-             "physical floor. The Kalman fine alignment (constant states, information form on the means) reaches the same floor with the same noise part as coarse (docs/fine-bound.md). With the direct formulation the stage-1 tilt is worse (polar orthonormalisation spreads the "
+             "physical floor. The Kalman fine alignment (constant states, information form on the means) reaches the same floor with the same noise part as coarse (docs/fine-bound.md). With the direct formulation the stage-1 tilt is worse (polar orthonormalisation spreads the "  # noqa: E501 (prose)
              "inconsistency of the biased vectors into the tilt), and stage 3 does not repair it.\n")
     db = summ["differential_bias_error_rms"]
     L.append(f"Bias estimates of the differential method at 300 s against the simulator's N-frame projections, RMS over the scenarios: "
@@ -426,7 +426,7 @@ def report_md(summ: dict, slope: dict | None, cov: dict | None, meta: dict, tp: 
                      f"{np.degrees(slope['coarse']['theory_rad'][i]):.5f} |")
         L.append(f"\nFitted log-log slope: coarse {slope['coarse']['slope']:.3f}, differential {slope['differential']['slope']:.3f} (theory -0.5).\n")
     if cov:
-        L.append(f"## Does the reported sigma hold? ({cov['runs']} Monte Carlo runs, {cov['duration_s']:.0f} s, biases drawn from the fog100 profile, random site and attitude)\n")
+        L.append(f"## Does the reported sigma hold? ({cov['runs']} Monte Carlo runs, {cov['duration_s']:.0f} s, biases drawn from the fog100 profile, random site and attitude)\n")  # noqa: E501 (prose)
         L.append("| method | fraction with abs(error) < 2 sigma | RMS of error/sigma |")
         L.append("|---|---|---|")
         for k in METHODS:

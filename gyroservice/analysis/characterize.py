@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .constants import G0_MPS2, RAD_PER_DEG
+from ..constants import G0_MPS2, RAD_PER_DEG
 
 DEG = RAD_PER_DEG
 G0 = G0_MPS2
@@ -116,7 +116,7 @@ def load_log(path: str | Path, rate_hz: float | None = None) -> tuple[np.ndarray
 
     Returns (t, gyro (n,3), accel (n,3), rate_hz, gaps) where ``gaps`` counts sample
     intervals longer than 1.5 nominal (Allan deviation assumes uniform sampling)."""
-    from .io_csv import read_csv_blocks
+    from ..io_csv import read_csv_blocks
 
     ts, gs, as_ = [], [], []
     for b in read_csv_blocks(path, chunk_rows=50_000):
@@ -230,7 +230,7 @@ def to_profile(ch: Characterization, name: str, base=None, notes_extra: str = ""
     factors and misalignments cannot be measured from one stationary log: they come
     from ``base`` (a SensorProfile) when given; otherwise the turn-on bias sigmas are
     set to the measured in-run floor (a LOWER bound: replace them)."""
-    from .config import SensorProfile
+    from ..config import SensorProfile
 
     measured = {
         "rate_hz": float(f"{ch.rate_hz:.6g}"),

@@ -1,4 +1,4 @@
-"""End-to-end demo without hardware (``python -m gyroservice.demo``, ``make demo``).
+"""End-to-end demo without hardware (``python -m gyroservice.analysis.demo``, ``make demo``).
 
 A simulated GEM FOG100 (fog100 driver frames) at a known attitude at 45 N writes
 into a pseudo-terminal; the real :class:`~gyroservice.daemon.service.GyroService`
@@ -96,7 +96,7 @@ def decode_heading(msg, decoder) -> tuple[bool, float | None]:
     """``(True, heading_rad or None)`` for a decodable PGN 127250 frame (None: "not
     available"), ``(False, None)`` for anything else; ``decoder`` is an ``nmea2000``
     ``NMEA2000Decoder`` (independent of our encoder)."""
-    from .output import candump
+    from ..output import candump
 
     pgn = (msg.arbitration_id >> 8) & 0x3FFFF
     if (pgn >> 8) & 0xFF < 240:
@@ -163,7 +163,7 @@ class DaemonThread:
     """Runs a GyroService on its own event loop in a background thread."""
 
     def __init__(self, cfg, **kwargs) -> None:
-        from .daemon.service import GyroService
+        from ..daemon.service import GyroService
 
         kwargs.setdefault("install_signals", False)
         self.service = GyroService(cfg, **kwargs)
@@ -247,7 +247,7 @@ def angle_diff_deg(a_deg: float, b_deg: float) -> float:
 
 # ---------------------------------------------------------------- demo
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m gyroservice.demo", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(prog="python -m gyroservice.analysis.demo", description=__doc__.split("\n\n")[0])
     ap.add_argument("--heading", type=float, default=57.3, help="true heading, deg (default 57.3)")
     ap.add_argument("--roll", type=float, default=1.5)
     ap.add_argument("--pitch", type=float, default=-0.8)
@@ -256,17 +256,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--timeout", type=float, default=45.0, help="give up after this many wall seconds")
     args = ap.parse_args(argv)
-    from ._extras import ANALYSIS_INSTALL, missing
+    from .._extras import ANALYSIS_INSTALL, missing
 
     if missing("nmea2000"):  # the independent decoder the demo checks the bus with
         print(f"demo: needs nmea2000 (the independent NMEA 2000 decoder), from the analysis extra: "
               f"{ANALYSIS_INSTALL} (make demo installs it)", file=sys.stderr)
         return 2
 
-    from .config import load_config
-    from .earth import Site
-    from .sim import ImuErrors, Pose, simulate_static
-    from .sim.stream import emit
+    from ..config import load_config
+    from ..earth import Site
+    from ..sim import ImuErrors, Pose, simulate_static
+    from ..sim.stream import emit
 
     logging.basicConfig(level=logging.WARNING, format="  daemon: %(levelname)s %(message)s")
     rate = 100.0
