@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup system-deps demo test test-host test-wheel test-vcan bench clean clean-vm
+.PHONY: setup system-deps demo lint test test-host test-wheel test-vcan bench clean clean-vm
 
 # Developer venv: editable install with every extra (tests, bench, plots, the demo's decoder).
 # A user's daemon install is just `pip install .` (README).
@@ -32,10 +32,16 @@ system-deps:
 demo: setup
 	$(BIN)/python -m gyroservice.analysis.demo
 
-# Everything CI runs: host suite (editable venv), the wheel suite (installed package), vcan suite.
+# ruff (E, F, W) on the tree and mypy (strict on the core; the list is in pyproject.toml): 0 errors.
+lint: setup
+	$(BIN)/ruff check .
+	$(BIN)/mypy
+
+# Everything CI runs: lint, host suite (editable venv), the wheel suite (installed package), vcan suite.
 # system-deps (apt, as root) runs when CI=true; elsewhere the tests that need them skip.
 test: setup
 	@[ "$${CI:-}" != true ] || $(MAKE) --no-print-directory system-deps
+	$(MAKE) --no-print-directory lint
 	$(BIN)/python -m pytest -q -m "not vcan"
 	$(MAKE) --no-print-directory test-wheel
 	$(MAKE) --no-print-directory test-vcan

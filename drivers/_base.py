@@ -13,12 +13,13 @@ from typing import Any
 
 import numpy as np
 
+from gyroservice.constants import G0_MPS2
 from gyroservice.drivers import DriverStats
 from gyroservice.samples import ImuBlock
 
 log = logging.getLogger("gyroservice_drivers")
 
-from gyroservice.constants import G0_MPS2 as G0  # m/s^2 per g (standard gravity, as KVH defines its g)
+G0 = G0_MPS2  # m/s^2 per g (standard gravity, as KVH defines its g)
 MAX_GYRO_RAD_S = 50.0
 MAX_ACCEL_MPS2 = 50.0 * G0
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
 @dataclass(frozen=True)
@@ -41,7 +42,8 @@ class ImuBlock:
         return cls(np.empty(0), np.empty((0, 3)), np.empty((0, 3)), np.empty(0, dtype=bool))
 
     @classmethod
-    def from_arrays(cls, t_s, gyro_rad_s, accel_mps2, valid=None) -> "ImuBlock":
+    def from_arrays(cls, t_s: ArrayLike, gyro_rad_s: ArrayLike, accel_mps2: ArrayLike,
+                    valid: ArrayLike | None = None) -> "ImuBlock":
         t = np.ascontiguousarray(t_s, dtype=np.float64).reshape(-1)
         g = np.ascontiguousarray(gyro_rad_s, dtype=np.float64).reshape(-1, 3)
         a = np.ascontiguousarray(accel_mps2, dtype=np.float64).reshape(-1, 3)
@@ -60,7 +62,7 @@ class ImuBlock:
             np.concatenate([b.valid for b in blocks]),
         )
 
-    def select(self, mask_or_slice) -> "ImuBlock":
+    def select(self, mask_or_slice: slice | np.ndarray) -> "ImuBlock":
         return ImuBlock(
             self.t_s[mask_or_slice],
             self.gyro_rad_s[mask_or_slice],

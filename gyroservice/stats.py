@@ -185,7 +185,7 @@ def dc_variance(e: np.ndarray) -> tuple[np.ndarray, bool]:
     m, k = e.shape
     E = np.fft.rfft(e, axis=0)
     J = (m - 1) // 2
-    I = (np.abs(E[1:J + 1]) ** 2) / m * (m / max(m - 2, 1))  # two dof spent on the line fit
+    I = (np.abs(E[1:J + 1]) ** 2) / m * (m / max(m - 2, 1))  # noqa: E741 (the periodogram I); two dof spent on the line fit
     s = 4.0 * np.sin(np.pi * np.arange(1, J + 1) / m) ** 2
     A = I.mean(axis=0)
     used = False

@@ -13,7 +13,7 @@ Two formulations:
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -119,7 +119,7 @@ class StaticAligner(Aligner):
     def attitude(self, w: np.ndarray, f: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def extras(self, w: np.ndarray, f: np.ndarray) -> dict:
+    def extras(self, w: np.ndarray, f: np.ndarray) -> dict[str, Any]:
         return {}
 
     def input_covariance(self, est: MeanEstimate | None = None) -> tuple[np.ndarray, str]:
@@ -161,7 +161,7 @@ class CoarseAligner(StaticAligner):
 
     name = "coarse"
 
-    def attitude(self, w, f):
+    def attitude(self, w: np.ndarray, f: np.ndarray) -> np.ndarray:
         return triad_bn(w, f)
 
 
@@ -171,11 +171,11 @@ class CoarseDirectAligner(StaticAligner):
 
     name = "coarse-direct"
 
-    def attitude(self, w, f):
+    def attitude(self, w: np.ndarray, f: np.ndarray) -> np.ndarray:
         return direct_bn(w, f, self.site)
 
 
-def consistency_check(C_bn: np.ndarray, w: np.ndarray, f: np.ndarray, site: Site, cov: np.ndarray) -> dict:
+def consistency_check(C_bn: np.ndarray, w: np.ndarray, f: np.ndarray, site: Site, cov: np.ndarray) -> dict[str, Any]:
     """Does the data agree with the site the user gave? The Earth rate's elevation in
     the aligned frame gives the latitude; the specific force magnitude gives gravity.
     A mismatch far beyond the sigmas means a wrong --lat/--height (or a moving base):

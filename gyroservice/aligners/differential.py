@@ -17,16 +17,22 @@ stage-1 tilt): those are reported as ``None``.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from ..attitude import attitude_error_ned
+from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
 from ..earth import Site, radii_m
 from ..ins import free_run
-from .base import MPS2_PER_UG, RAD_S_PER_DPH, register
+from .base import register
 from .coarse import COARSE_FORMULATIONS, StaticAligner
 
+if TYPE_CHECKING:
+    from ..config.profiles import SensorProfile
 
-def differential_calibration(C_bn0: np.ndarray, w: np.ndarray, f: np.ndarray, site: Site, tf_s: float, dt_s: float) -> dict:
+
+def differential_calibration(C_bn0: np.ndarray, w: np.ndarray, f: np.ndarray, site: Site, tf_s: float, dt_s: float) -> dict[str, Any]:
     """Stage 2: N-frame gyro errors (rad/s) and accelerometer errors (m/s^2) from a free run."""
     steps = max(1, int(round(tf_s / dt_s)))
     run = free_run(C_bn0, w, f, site, dt_s, steps)
@@ -58,7 +64,7 @@ class DifferentialAligner(StaticAligner):
 
     name = "differential"
 
-    def __init__(self, site: Site, profile=None, tf_s: float = 0.05, coarse: str = "triad", steps: int = 5) -> None:
+    def __init__(self, site: Site, profile: SensorProfile | None = None, tf_s: float = 0.05, coarse: str = "triad", steps: int = 5) -> None:
         if coarse not in COARSE_FORMULATIONS:
             raise ValueError(f"differential: coarse must be one of {sorted(COARSE_FORMULATIONS)}, got {coarse!r}")
         if not tf_s > 0:
@@ -68,13 +74,13 @@ class DifferentialAligner(StaticAligner):
         self.tf_s = float(tf_s)
         self.coarse = coarse
         self.steps = int(steps)
-        self._cache: tuple | None = None
+        self._cache: tuple[Any, ...] | None = None
         super().__init__(site, profile)
 
-    def _coarse(self, w, f):
+    def _coarse(self, w: np.ndarray, f: np.ndarray) -> np.ndarray:
         return COARSE_FORMULATIONS[self.coarse](w, f, self.site)
 
-    def stages(self, w: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, dict, np.ndarray]:
+    def stages(self, w: np.ndarray, f: np.ndarray) -> tuple[np.ndarray, dict[str, Any], np.ndarray]:
         key = (w.tobytes(), f.tobytes())
         if self._cache is not None and self._cache[0] == key:
             return self._cache[1]
@@ -91,10 +97,10 @@ class DifferentialAligner(StaticAligner):
         self._cache = (key, (C1, cal, C3))
         return C1, cal, C3
 
-    def attitude(self, w, f):
+    def attitude(self, w: np.ndarray, f: np.ndarray) -> np.ndarray:
         return self.stages(w, f)[2]
 
-    def extras(self, w, f) -> dict:
+    def extras(self, w: np.ndarray, f: np.ndarray) -> dict[str, Any]:
         C1, cal, C3 = self.stages(w, f)
         dw = cal["gyro_error_ned_rad_s"] / RAD_S_PER_DPH
         df = cal["accel_error_ned_mps2"] / MPS2_PER_UG

@@ -41,14 +41,15 @@ the unobservable drift any more visible.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from ..attitude import rodrigues
+from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
 from ..earth import Site
 from ..samples import ImuBlock
 from .base import (
-    MPS2_PER_UG,
-    RAD_S_PER_DPH,
     Aligner,
     MeanAccumulator,
     MeanEstimate,
@@ -58,6 +59,9 @@ from .base import (
     register,
 )
 from .coarse import consistency_check, triad_bn
+
+if TYPE_CHECKING:
+    from ..config.profiles import SensorProfile
 
 # Prior on the observable bias states when no sensor profile is given (wide).
 DEFAULT_GYRO_BIAS_SIGMA_RAD_S = 1.0 * RAD_S_PER_DPH
@@ -106,7 +110,7 @@ def apparent_to_true_attitude(w_ie_ned: np.ndarray, g_mps2: float) -> np.ndarray
 class FineAligner(Aligner):
     name = "fine"
 
-    def __init__(self, site: Site, profile=None) -> None:
+    def __init__(self, site: Site, profile: SensorProfile | None = None) -> None:
         super().__init__(site, profile)
         self.w_ie = site.earth_rate_ned_rad_s
         self.g_mps2 = site.gravity_mps2

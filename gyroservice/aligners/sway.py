@@ -25,14 +25,21 @@ rule.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from ..attitude import log_so3
+from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
+from ..earth import Site
 from ..samples import ImuBlock
-from .base import RAD_S_PER_DPH, MPS2_PER_UG, Aligner, AlignmentError, Solution, register
+from .base import Aligner, AlignmentError, Solution, register
 from .sway_filter import DE, E, EPS, NAB, PSI, FilterNoise, SwayFilter
 from .sway_model import GravityIntegrals, WahbaSums, c_n0_n
 from ..strapdown import BodyFrameIntegrator
+
+if TYPE_CHECKING:
+    from ..config.profiles import SensorProfile
 
 #: Used when no sensor profile is given (FOG class; the sigma basis says so).
 DEFAULT_NOISE = {"gyro_arw_dpsh": 0.001, "accel_vrw_ug_sqrt_hz": 10.0,
@@ -56,7 +63,7 @@ class _Epochs:
         self.count = 0  # samples in the open epoch
         self.c_sum = np.zeros((3, 3))
 
-    def cut(self, t_end: np.ndarray, out: dict) -> list[dict]:
+    def cut(self, t_end: np.ndarray, out: dict[str, Any]) -> list[dict[str, Any]]:
         n = len(t_end)
         pos = self.count + np.arange(1, n + 1)
         ends = np.nonzero(pos % self.m == 0)[0]
@@ -82,9 +89,9 @@ class SwayAligner(Aligner):
 
     name = "sway"
 
-    def __init__(self, site, profile=None, epoch_s: float = 1.0, coarse_s: float = 20.0,
+    def __init__(self, site: Site, profile: SensorProfile | None = None, epoch_s: float = 1.0, coarse_s: float = 20.0,
                  max_coarse_s: float = 600.0, start_sigma_deg: float = 1.0,
-                 sampling: str = "increment", sway_period_s: float = 10.0, **options) -> None:
+                 sampling: str = "increment", sway_period_s: float = 10.0, **options: Any) -> None:
         if sampling not in ("increment", "rate"):
             raise TypeError(f"sway: sampling must be 'increment' or 'rate', not {sampling!r}")
         if not (epoch_s > 0 and coarse_s >= 4 * epoch_s):
@@ -99,7 +106,7 @@ class SwayAligner(Aligner):
         self.grav = GravityIntegrals(self.site)
         self.sums = WahbaSums()
         self.filter: SwayFilter | None = None
-        self.pending: list[dict] = []  # epochs before the filter starts (bounded by coarse_s)
+        self.pending: list[dict[str, Any]] = []  # epochs before the filter starts (bounded by coarse_s)
         self.epochs: _Epochs | None = None
         self.t_start: float | None = None
         self.t_prev: float | None = None
@@ -156,6 +163,7 @@ class SwayAligner(Aligner):
         self.last_rates = np.vstack([g[-1], a[-1]])
         self.t_prev = float(t[-1])
         self.n += len(t)
+        assert self.t_start is not None and self.epochs is not None  # set with t_prev above
         self.t_last = float(t[-1]) - self.t_start
         self.C_last = out["C"][-1]
         for ep in self.epochs.cut(t - self.t_start, out):
@@ -171,11 +179,12 @@ class SwayAligner(Aligner):
             self.d4_n += len(d4)
         self.tail = x[-4:].copy()
 
-    def _epoch(self, ep: dict) -> None:
+    def _epoch(self, ep: dict[str, Any]) -> None:
         t = np.array([ep["t"]])
         _, g2 = self.grav(t)
         self.sums.add(t, ep["pos"][None, :], -g2)
         if self.filter is not None:
+            assert self.filter.prev_epoch is not None  # _start_filter sets it
             self.filter.prev_epoch = self._filter_step(self.filter, self.filter.prev_epoch, ep)
         else:
             self.pending.append(ep)
@@ -193,7 +202,7 @@ class SwayAligner(Aligner):
         var = self.d4 / (self.d4_n * _D4_GAIN)
         return float(np.sqrt(var[0] * dt)), float(np.sqrt(var[1] * dt))
 
-    def _noise(self, displacement_sigma_m, heading_prior_rad: float) -> tuple[FilterNoise, str]:
+    def _noise(self, displacement_sigma_m: Any, heading_prior_rad: float) -> tuple[FilterNoise, str]:
         d = np.pi / 180.0
         p = self.profile
         if p is not None:
@@ -219,7 +228,7 @@ class SwayAligner(Aligner):
             heading_prior_rad=float(heading_prior_rad))
         return noise, basis
 
-    def _coarse_converged(self, ep: dict) -> bool:
+    def _coarse_converged(self, ep: dict[str, Any]) -> bool:
         """Is the coarse attitude good enough to linearise the filter about? Its heading
         sigma (white residuals, inflated) is below ``start_sigma_deg`` AND it moved by
         less than that since half the window: a surge of decimetres is absorbed into
@@ -261,7 +270,7 @@ class SwayAligner(Aligner):
         kf.prev_epoch = prev
         return kf
 
-    def _filter_step(self, kf: SwayFilter, pe: dict, ep: dict) -> dict:
+    def _filter_step(self, kf: SwayFilter, pe: dict[str, Any], ep: dict[str, Any]) -> dict[str, Any]:
         dt = ep["t"] - pe["t"]
         g1, g2 = self.grav(np.array([pe["t"], ep["t"]]))
         d_alpha = ep["vel"] - pe["vel"]

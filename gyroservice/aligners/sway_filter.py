@@ -27,6 +27,8 @@ heading variance, which is the floor of the still-base bound.
 
 from __future__ import annotations
 
+from typing import Any, Callable
+
 from dataclasses import dataclass
 
 import numpy as np
@@ -72,7 +74,7 @@ def _expm_nilpotent(M: np.ndarray) -> np.ndarray:
     return out
 
 
-def _van_loan(F: np.ndarray, Qc: np.ndarray, dt: float, exp_fn) -> tuple[np.ndarray, np.ndarray]:
+def _van_loan(F: np.ndarray, Qc: np.ndarray, dt: float, exp_fn: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """Phi = exp(F dt) and Q_d = int Phi Qc Phi^T over dt from one exponential (Van Loan 1978)."""
     n = len(F)
     M = np.zeros((2 * n, 2 * n))
@@ -115,7 +117,7 @@ class SwayFilter:
         self.H[:, E] = np.eye(3)
         self.epochs = 0
         self._osc_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-        self.prev_epoch: dict | None = None  # the last epoch record the filter consumed (set by the aligner)
+        self.prev_epoch: dict[str, Any] | None = None  # the last epoch record the filter consumed (set by the aligner)
 
     def _oscillator(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Exact Phi and Q_d of the displacement oscillators over dt (cached: the

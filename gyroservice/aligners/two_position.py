@@ -45,6 +45,8 @@ method). A turn smaller than ``min_turn_deg`` (default 20 deg) is refused.
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING, Any
+
 from collections import deque
 
 import numpy as np
@@ -57,6 +59,9 @@ from ..stats import RunningMoments
 from .base import Aligner, AlignmentError, MeanAccumulator, Solution, check_stationary_means, register
 from .two_position_solver import _Position, _Turn, solve_two_position
 
+if TYPE_CHECKING:
+    from ..config.profiles import SensorProfile
+
 _STATIC, _TURN = "static", "turn"
 
 
@@ -64,7 +69,7 @@ _STATIC, _TURN = "static", "turn"
 class TwoPositionAligner(Aligner):
     name = "two-position"
 
-    def __init__(self, site: Site, profile=None, *, window_s: float = 1.0, guard_s: float = 2.0,
+    def __init__(self, site: Site, profile: SensorProfile | None = None, *, window_s: float = 1.0, guard_s: float = 2.0,
                  min_window_s: float = 10.0, min_turn_deg: float = 20.0, max_rate_dps: float = 0.1,
                  max_vibration_mg: float = 1.0, rate_hz: float | None = None, motion_sigma: float = 8.0,
                  nudge_deg: float = 2.0, min_second_s: float | None = None) -> None:
@@ -100,7 +105,7 @@ class TwoPositionAligner(Aligner):
         self._link: _Turn | None = None  # the closed turn from _prev to the current position
         self._calm = 0  # consecutive stationary windows inside a turn
         self._ref = RunningMoments(3)  # gyro samples of the current position (FIFO included)
-        self._older: tuple = (None, None)  # (prev, link) before the current turn, to undo a nudge
+        self._older: tuple[Any, Any] = (None, None)  # (prev, link) before the current turn, to undo a nudge
         self.nudges = 0
         self._t_last: float | None = None
         self.turns_seen = 0
@@ -149,6 +154,7 @@ class TwoPositionAligner(Aligner):
         self._buf_n = len(rest)
 
     def _is_moving(self, win: ImuBlock) -> bool:
+        assert self._monitor is not None  # _setup made it before the first window
         ev = self._monitor.update(win)
         if ev:
             return True
@@ -170,6 +176,7 @@ class TwoPositionAligner(Aligner):
         return False
 
     def _dt(self, t: np.ndarray) -> np.ndarray:
+        assert self.rate_hz is not None  # _setup set it
         prev = self._t_last if self._t_last is not None else t[0] - 1.0 / self.rate_hz
         return np.diff(np.concatenate([[prev], t]))
 
@@ -243,6 +250,7 @@ class TwoPositionAligner(Aligner):
             # part of the link from the one before that, if there is one
             self.nudges += 1
             frozen = self._prev
+            assert frozen is not None  # a turn is measured from a frozen position
             older_prev, older_link = self._older
             self._older = (None, None)
             if older_prev is not None and older_link is not None:

@@ -17,9 +17,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..attitude import euler_from_dcm_bn, log_so3, rodrigues
-from ..constants import RAD_PER_ARCSEC
+from ..constants import MPS2_PER_UG, RAD_PER_ARCSEC, RAD_S_PER_DPH
 from ..earth import Site
-from .base import MPS2_PER_UG, RAD_S_PER_DPH, AlignmentError, MeanAccumulator, Solution
+from .base import AlignmentError, MeanAccumulator, Solution
 from .coarse import triad_bn
 
 if TYPE_CHECKING:
@@ -62,9 +62,9 @@ class _Turn:
                 g[i] = g[i - 1] if i > 0 else (self.last_rate if self.last_rate is not None else np.zeros(3))
         E = exp_batch(g * dt[:, None])
         R, S = self.R, self.S
-        for i in range(len(dt)):
-            R = R @ E[i]
-            S = S + R * dt[i]
+        for k in range(len(dt)):
+            R = R @ E[k]
+            S = S + R * dt[k]
         self.R, self.S = R, S
         self.T += float(dt.sum())
         self.n += len(dt)
@@ -104,7 +104,8 @@ class _Position:
         self.duration_s = acc.duration_s
 
 # ---------------------------------------------------------------- the solver
-def _model(p, C0, R, M_b, E_T, w_ie, f_n):
+def _model(p: np.ndarray, C0: np.ndarray, R: np.ndarray, M_b: np.ndarray, E_T: np.ndarray, w_ie: np.ndarray,
+           f_n: np.ndarray) -> np.ndarray:
     C_nb2 = rodrigues(p[0:3]) @ C0
     bg, ba = p[3:6], p[6:9]
     R_true = R @ rodrigues(p[9:12] - M_b @ bg)
@@ -115,7 +116,7 @@ def _model(p, C0, R, M_b, E_T, w_ie, f_n):
 _STEPS = np.array([1e-6] * 3 + [1e-9] * 3 + [1e-6] * 3 + [1e-6] * 3)
 
 
-def _jacobian(p, args):
+def _jacobian(p: np.ndarray, args: tuple[np.ndarray, ...]) -> np.ndarray:
     J = np.zeros((12, 12))
     for i in range(12):
         d = np.zeros(12)
@@ -124,7 +125,7 @@ def _jacobian(p, args):
     return J
 
 
-def _posterior(A: np.ndarray, rel_tol: float = 1e-9):
+def _posterior(A: np.ndarray, rel_tol: float = 1e-9) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Covariance (pseudo-inverse) of the whitened LS and the null-space basis (in parameter units)."""
     D = np.linalg.norm(A, axis=0)
     D[D == 0] = 1.0

@@ -365,6 +365,11 @@ def plot(res: dict, summ: dict, slope: dict | None, out: Path) -> list[str]:
     return files
 
 
+def _md_table(head: list[str], rows: list[list[str]]) -> list[str]:
+    """A markdown table: header, rule, one line per row."""
+    return ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"] + ["| " + " | ".join(r) + " |" for r in rows]
+
+
 def report_md(summ: dict, slope: dict | None, cov: dict | None, meta: dict, tp: dict | None = None) -> str:
     L = []
     L.append("# Bench: coarse, Kalman fine and the paper's differential method against the physical limit\n")
@@ -375,21 +380,17 @@ def report_md(summ: dict, slope: dict | None, cov: dict | None, meta: dict, tp: 
              "Error = down component of the attitude-error rotation vector in NED (never an Euler difference: "
              "Table 1 has pitch up to 85 deg).\n")
     L.append("## Heading error, RMS over the 50 scenarios (deg)\n")
-    L.append("| T (s) | " + " | ".join(METHODS) + " | theory floor | theory noise | theory total |")
-    L.append("|---" * (len(METHODS) + 4) + "|")
-    for t in TIMES_S:
-        th = summ["theory"][t]
-        L.append(f"| {t} | " + " | ".join(f"{summ['methods'][k][t]['heading_rms_deg']:.4f}" for k in METHODS)
-                 + f" | {th['floor_rms_deg']:.4f} | {th['noise_rms_deg']:.4f} | {th['total_rms_deg']:.4f} |")
+    L += _md_table(["T (s)", *METHODS, "theory floor", "theory noise", "theory total"],
+                   [[str(t), *(f"{summ['methods'][k][t]['heading_rms_deg']:.4f}" for k in METHODS),
+                     *(f"{summ['theory'][t][c]:.4f}" for c in ("floor_rms_deg", "noise_rms_deg", "total_rms_deg"))]
+                    for t in TIMES_S])
     L.append("\nTheory per scenario: floor = -eps_E/(W cos L) + nab_E tan L/g from the scenario's N-frame errors "
              "(biases plus scale factor and misalignment acting on Earth rate and gravity); noise = ARW/(W cos L sqrt(T)). "
              "A few high-latitude scenarios (|L| > 75 deg, cos L < 0.26) dominate the RMS.\n")
     L.append("## Heading error minus the predicted floor, RMS (deg): the noise part\n")
-    L.append("| T (s) | " + " | ".join(METHODS) + " | theory noise |")
-    L.append("|---" * (len(METHODS) + 2) + "|")
-    for t in TIMES_S:
-        L.append(f"| {t} | " + " | ".join(f"{summ['methods'][k][t]['minus_floor_rms_deg']:.4f}" for k in METHODS)
-                 + f" | {summ['theory'][t]['noise_rms_deg']:.4f} |")
+    L += _md_table(["T (s)", *METHODS, "theory noise"],
+                   [[str(t), *(f"{summ['methods'][k][t]['minus_floor_rms_deg']:.4f}" for k in METHODS),
+                     f"{summ['theory'][t]['noise_rms_deg']:.4f}"] for t in TIMES_S])
     L.append("\n## Tilt error RMS (deg) and the reported heading sigma RMS (deg)\n")
     L.append("| T (s) | " + " | ".join(f"{k} tilt" for k in METHODS) + " | " + " | ".join(f"{k} sigma" for k in METHODS) + " |")
     L.append("|---" * (2 * len(METHODS) + 1) + "|")

@@ -4,7 +4,6 @@ and turning pydantic's errors into one line per dotted key."""
 from __future__ import annotations
 
 import difflib
-import math
 import tomllib
 import typing
 from pathlib import Path

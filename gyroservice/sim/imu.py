@@ -20,7 +20,6 @@ from typing import TYPE_CHECKING, Iterator
 import numpy as np
 
 from ..attitude import dcm_bn_from_euler
-from ..constants import RAD_S_PER_DPH
 from ..earth import Site
 from ..samples import ImuBlock
 

@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..constants import RAD_PER_ARCSEC
+from ..constants import RAD_PER_ARCSEC, RAD_S_PER_DPH
 from ..earth import G0_MPS2, Site
-from .imu import RAD_S_PER_DPH, ImuErrors, Pose
+from .imu import ImuErrors, Pose
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 ARCSEC_RAD = RAD_PER_ARCSEC
