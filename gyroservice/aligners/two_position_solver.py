@@ -143,26 +143,10 @@ def _observable(c: np.ndarray, null: np.ndarray, D: np.ndarray) -> bool:
     return float(np.linalg.norm(null @ cs)) <= 1e-6 * float(np.linalg.norm(cs))
 
 
-def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, profile: SensorProfile | None = None,
-                       min_turn_deg: float = 20.0, method: str = "two-position") -> Solution:
-    """Attitude of position 2, biases and their covariance from the two positions and the turn."""
-    R = turn.R
-    w_ie = site.earth_rate_ned_rad_s
-    f_n = np.array([0.0, 0.0, -site.gravity_mps2])
-    C0 = triad_bn(p2.w, p2.f).T  # body -> NED, start of the iteration
-    C_nb1_0 = rodrigues(w_ie * turn.T) @ C0 @ R.T
-    # the turn relative to the Earth (R less the Earth's rotation over T): C_nb1^T C_nb2
-    turn_vec = log_so3(C_nb1_0.T @ C0)
-    turn_deg = float(np.degrees(np.linalg.norm(turn_vec)))
-    axis_b1 = turn_vec / max(np.linalg.norm(turn_vec), 1e-30)
-    axis_ned = C_nb1_0 @ axis_b1
-    axis_tilt_deg = float(np.degrees(np.arccos(min(1.0, abs(axis_ned[2])))))
-    if turn_deg < min_turn_deg:
-        raise AlignmentError(f"two-position: the turn between the positions is {turn_deg:.1f} deg; "
-                             f"at least {min_turn_deg:.0f} deg is needed (180 deg is best): the east gyro bias "
-                             "cannot be separated from the heading with a smaller turn")
-
-    # weights: measured noise of the means + what changes between the positions
+def _weights(p1: _Position, p2: _Position, turn: _Turn, turn_deg: float,
+             profile: SensorProfile | None) -> tuple[np.ndarray, float, str]:
+    """1-sigma of the 12 means (rad/s, m/s^2), of the turn link (rad), and what they include:
+    the measured noise of the means plus what changes between the positions."""
     var_w = [p1.var_w / p1.n, p2.var_w / p2.n]
     var_f = [p1.var_f / p1.n, p2.var_f / p2.n]
     basis = "measured noise of both windows + turn integration"
@@ -193,10 +177,13 @@ def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, pr
     th = np.radians(turn_deg)
     var_delta = arw2 * turn.T + sf_g2 * th**2 + (1e-9) ** 2
     sig_delta = np.sqrt(var_delta)
+    return sig, float(sig_delta), basis
 
-    z = np.concatenate([p1.w, p1.f, p2.w, p2.f])
-    E_T = rodrigues(w_ie * turn.T)
-    M_b = R.T @ turn.S
+
+def _gauss_newton(z: np.ndarray, sig: np.ndarray, sig_delta: float, C0: np.ndarray, R: np.ndarray, M_b: np.ndarray,
+                  E_T: np.ndarray, w_ie: np.ndarray, f_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Weighted Gauss-Newton from ``C0``: the attitude of position 2 (NED from body) and the
+    parameter vector (its attitude part folded into the attitude, so zero)."""
     p = np.zeros(12)
     Cc = C0
     for _ in range(6):
@@ -214,6 +201,49 @@ def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, pr
         p[0:3] = 0.0
         if np.linalg.norm(step[0:3]) < 1e-10:
             break
+    return Cc, p
+
+
+def _geometry_penalty(p: np.ndarray, Cc: np.ndarray, R: np.ndarray, M_b: np.ndarray, E_T: np.ndarray, w_ie: np.ndarray,
+                      f_n: np.ndarray, turn_T: float, sig: np.ndarray, sig_delta: float,
+                      Pphi: np.ndarray) -> tuple[float, np.ndarray]:
+    """Heading sigma over that of the ideal case with the same noise (the same first
+    position, then 180 deg about the local vertical), and C_nb1 of the solution."""
+    C_nb1 = E_T @ Cc @ (R @ rodrigues(p[9:12] - M_b @ p[3:6])).T
+    C_nb2_ideal = rodrigues(np.array([0.0, 0.0, np.pi])) @ C_nb1
+    R180 = C_nb1.T @ E_T @ C_nb2_ideal
+    args180 = (C_nb2_ideal, R180, R180.T @ (R180 * turn_T), E_T, w_ie, f_n)
+    A180 = np.vstack([_jacobian(p, args180) / sig[:, None], np.eye(12)[9:12] / sig_delta])
+    P180, _, _ = _posterior(A180)
+    penalty = float(np.sqrt(Pphi[2, 2] / P180[2, 2]))
+    return penalty, C_nb1
+
+
+def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, profile: SensorProfile | None = None,
+                       min_turn_deg: float = 20.0, method: str = "two-position") -> Solution:
+    """Attitude of position 2, biases and their covariance from the two positions and the turn."""
+    R = turn.R
+    w_ie = site.earth_rate_ned_rad_s
+    f_n = np.array([0.0, 0.0, -site.gravity_mps2])
+    C0 = triad_bn(p2.w, p2.f).T  # body -> NED, start of the iteration
+    C_nb1_0 = rodrigues(w_ie * turn.T) @ C0 @ R.T
+    # the turn relative to the Earth (R less the Earth's rotation over T): C_nb1^T C_nb2
+    turn_vec = log_so3(C_nb1_0.T @ C0)
+    turn_deg = float(np.degrees(np.linalg.norm(turn_vec)))
+    axis_b1 = turn_vec / max(np.linalg.norm(turn_vec), 1e-30)
+    axis_ned = C_nb1_0 @ axis_b1
+    axis_tilt_deg = float(np.degrees(np.arccos(min(1.0, abs(axis_ned[2])))))
+    if turn_deg < min_turn_deg:
+        raise AlignmentError(f"two-position: the turn between the positions is {turn_deg:.1f} deg; "
+                             f"at least {min_turn_deg:.0f} deg is needed (180 deg is best): the east gyro bias "
+                             "cannot be separated from the heading with a smaller turn")
+
+    sig, sig_delta, basis = _weights(p1, p2, turn, turn_deg, profile)
+
+    z = np.concatenate([p1.w, p1.f, p2.w, p2.f])
+    E_T = rodrigues(w_ie * turn.T)
+    M_b = R.T @ turn.S
+    Cc, p = _gauss_newton(z, sig, sig_delta, C0, R, M_b, E_T, w_ie, f_n)
     args = (Cc, R, M_b, E_T, w_ie, f_n)
     r = (z - _model(p, *args)) / sig
     J = _jacobian(p, args) / sig[:, None]
@@ -239,15 +269,7 @@ def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, pr
     Pg = C_nb2 @ P[3:6, 3:6] @ C_nb2.T / RAD_S_PER_DPH**2
     Pa = C_nb2 @ P[6:9, 6:9] @ C_nb2.T / MPS2_PER_UG**2
 
-    # geometry penalty: heading sigma over that of the ideal case with the same noise: the
-    # same first position, then 180 deg about the local vertical
-    C_nb1 = E_T @ Cc @ (R @ rodrigues(p[9:12] - M_b @ p[3:6])).T
-    C_nb2_ideal = rodrigues(np.array([0.0, 0.0, np.pi])) @ C_nb1
-    R180 = C_nb1.T @ E_T @ C_nb2_ideal
-    args180 = (C_nb2_ideal, R180, R180.T @ (R180 * turn.T), E_T, w_ie, f_n)
-    A180 = np.vstack([_jacobian(p, args180) / sig[:, None], np.eye(12)[9:12] / sig_delta])
-    P180, _, _ = _posterior(A180)
-    penalty = float(np.sqrt(Pphi[2, 2] / P180[2, 2]))
+    penalty, C_nb1 = _geometry_penalty(p, Cc, R, M_b, E_T, w_ie, f_n, turn.T, sig, sig_delta, Pphi)
     _, _, yaw1 = euler_from_dcm_bn(C_nb1.T)
     return Solution(
         method=method,
