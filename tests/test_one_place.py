@@ -1,0 +1,40 @@
+"""Each thing written once: the version, the publisher built from a config (daemon and replay)."""
+
+from __future__ import annotations
+
+import importlib.metadata
+import tomllib
+from pathlib import Path
+
+import gyroservice
+from gyroservice.analysis.demo import write_config
+from gyroservice.config import load_config
+from gyroservice.output.n2k_management import ProductInfo
+from gyroservice.output.publisher import HeadingSnapshot, publisher_from_config
+
+PYPROJECT = Path(__file__).resolve().parent.parent / "pyproject.toml"
+
+
+def test_version_written_once():
+    assert importlib.metadata.version("gyroservice") == gyroservice.__version__
+    assert ProductInfo().software_version == f"gyroservice {gyroservice.__version__}"
+    if PYPROJECT.exists():  # a checkout (the wheel job runs the tests without it)
+        project = tomllib.loads(PYPROJECT.read_text())["project"]
+        assert "version" not in project and "version" in project["dynamic"]
+
+
+def test_publisher_from_config_carries_the_product_and_writes_the_file(tmp_path):
+    cfg = load_config(write_config(tmp_path, driver="fog100", url="/dev/null", rate_hz=100.0, channel="vcan9",
+                                   duration_s=1.0, sensor="fog100"))
+    out = tmp_path / "out.log"
+    pub = publisher_from_config(cfg, to_file=out, wall_clock=lambda: 0.0)
+    try:
+        assert pub.interface is None and pub.channel == "vcan9"
+        assert pub._responder.product.model_version == f"{cfg.sensor_profile.name} (fog100)" == "GEM FOG100 (fog100)"
+        pub.update(HeadingSnapshot("ALIGNED", 1.0, 0.0, 0.0, 0.0, 1.0, 100.0, 1e-3))
+        for k in range(40):
+            pub.poll(k * 0.05)
+    finally:
+        pub.close()
+    lines = out.read_text().splitlines()
+    assert lines and all(" vcan9 " in line for line in lines)
