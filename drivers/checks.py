@@ -13,12 +13,13 @@ from typing import Any, Concatenate, ParamSpec, TypeVar
 
 import numpy as np
 
+from gyroservice.constants import G0_MPS2
 from gyroservice.drivers import Driver, DriverStats
 from gyroservice.samples import ImuBlock
 
 log = logging.getLogger("gyroservice_drivers")
 
-G0 = 9.80665  # m/s^2 per g (standard gravity, as KVH defines its g)
+G0 = G0_MPS2  # m/s^2 per g (standard gravity, as KVH defines its g)
 MAX_GYRO_RAD_S = 50.0
 MAX_ACCEL_MPS2 = 50.0 * G0
 

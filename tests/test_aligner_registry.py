@@ -158,7 +158,7 @@ def test_two_position_on_the_pipelines_verdicts_matches_its_own_classifier(tmp_p
     update_window) finds the same positions and turn as the aligner classifying itself."""
     from gyroservice.config import load_config
     from gyroservice.daemon.pipeline import Pipeline
-    from gyroservice.demo import write_config
+    from gyroservice.analysis.demo import write_config
     from gyroservice.sim import ImuErrors, Pose
     from gyroservice.sim.two_position import simulate_two_position
 

@@ -16,19 +16,21 @@ from __future__ import annotations
 import abc
 import importlib.metadata
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from ..attitude import attitude_error_ned, euler_from_dcm_bn
-from ..earth import G0_MPS2, Site
+from ..constants import MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_PER_ARCSEC, RAD_S_PER_DPH
+from ..earth import Site
 from ..samples import ImuBlock
 from ..state import BaseMotion
 from ..stats import BlockReservoir, RunningMoments, dc_variance, line_fit, reject_outlier_blocks
 
-RAD_S_PER_DPH = np.pi / 180.0 / 3600.0
-MPS2_PER_UG = G0_MPS2 * 1e-6
+if TYPE_CHECKING:
+    from ..config.profiles import SensorProfile
+
 
 
 class AlignmentError(ValueError):
@@ -417,7 +419,7 @@ class MeanAccumulator:
         return MeanEstimate(mean[:3], mean[3:], cov, basis, details)
 
 
-def bias_floor_variances(profile: Any, site: Site) -> tuple[np.ndarray, np.ndarray]:
+def bias_floor_variances(profile: SensorProfile | None, site: Site) -> tuple[np.ndarray, np.ndarray]:
     """Per-axis variances (body) of the constant errors a profile admits: gyro in
     (rad/s)^2 and accel in (m/s^2)^2. Scale-factor and misalignment sigmas act on the
     Earth rate and gravity respectively and are folded in as equivalent biases; the bias
@@ -425,15 +427,15 @@ def bias_floor_variances(profile: Any, site: Site) -> tuple[np.ndarray, np.ndarr
     the alignment, which one position cannot tell from the turn-on bias either."""
     if profile is None:
         return np.zeros(3), np.zeros(3)
-    arcsec = np.pi / 180.0 / 3600.0
-    w = 7.292115e-5
+    arcsec = RAD_PER_ARCSEC
+    w = OMEGA_IE_RAD_S
     g = site.gravity_mps2
-    vg = float(profile.gyro_bias_sigma_rad_s) ** 2 + float(getattr(profile, "gyro_bias_instability_rad_s", 0.0)) ** 2
-    va = float(profile.accel_bias_sigma_mps2) ** 2 + float(getattr(profile, "accel_bias_instability_mps2", 0.0)) ** 2
-    vg += (getattr(profile, "gyro_scale_factor_sigma_ppm", 0.0) or 0.0) ** 2 * 1e-12 * w**2
-    vg += (getattr(profile, "gyro_misalignment_sigma_arcsec", 0.0) or 0.0) ** 2 * arcsec**2 * w**2
-    va += (getattr(profile, "accel_scale_factor_sigma_ppm", 0.0) or 0.0) ** 2 * 1e-12 * g**2
-    va += (getattr(profile, "accel_misalignment_sigma_arcsec", 0.0) or 0.0) ** 2 * arcsec**2 * g**2
+    vg = float(profile.gyro_bias_sigma_rad_s) ** 2 + float(profile.gyro_bias_instability_rad_s) ** 2
+    va = float(profile.accel_bias_sigma_mps2) ** 2 + float(profile.accel_bias_instability_mps2) ** 2
+    vg += (profile.gyro_scale_factor_sigma_ppm or 0.0) ** 2 * 1e-12 * w**2
+    vg += (profile.gyro_misalignment_sigma_arcsec or 0.0) ** 2 * arcsec**2 * w**2
+    va += (profile.accel_scale_factor_sigma_ppm or 0.0) ** 2 * 1e-12 * g**2
+    va += (profile.accel_misalignment_sigma_arcsec or 0.0) ** 2 * arcsec**2 * g**2
     return np.full(3, vg), np.full(3, va)
 
 
@@ -448,7 +450,7 @@ def check_stationary_means(acc: MeanAccumulator, site: Site, min_samples: int = 
             f"data is not stationary: mean specific force {f_norm:.4f} m/s^2 differs from gravity {g:.4f} m/s^2 by more than 5%"
         )
     w_norm = float(np.linalg.norm(acc.gyro.mean))
-    if w_norm > 50 * 7.292115e-5:
+    if w_norm > 50 * OMEGA_IE_RAD_S:
         raise AlignmentError(
             f"data is moving: mean rotation rate {np.degrees(w_norm) * 3600:.1f} deg/h is far above Earth rate (15.04 deg/h)"
         )

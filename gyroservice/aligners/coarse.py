@@ -13,7 +13,7 @@ Two formulations:
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -21,7 +21,6 @@ from ..attitude import cross3, attitude_error_ned, orthonormalize
 from ..earth import G0_MPS2, OMEGA_IE_RAD_S, Site
 from ..samples import ImuBlock
 from .base import (
-    RAD_S_PER_DPH,
     Aligner,
     AlignmentError,
     MeanAccumulator,
@@ -119,7 +118,7 @@ class StaticAligner(Aligner):
     def attitude(self, w: np.ndarray, f: np.ndarray) -> np.ndarray:  # pragma: no cover - abstract
         raise NotImplementedError
 
-    def extras(self, w: np.ndarray, f: np.ndarray) -> dict:
+    def extras(self, w: np.ndarray, f: np.ndarray) -> dict[str, Any]:
         return {}
 
     def input_covariance(self, est: MeanEstimate | None = None) -> tuple[np.ndarray, str]:
@@ -160,7 +159,7 @@ class CoarseAligner(StaticAligner):
 
     name = "coarse"
 
-    def attitude(self, w, f):
+    def attitude(self, w: np.ndarray, f: np.ndarray) -> np.ndarray:
         return triad_bn(w, f)
 
 
@@ -169,16 +168,11 @@ class CoarseDirectAligner(StaticAligner):
 
     name = "coarse-direct"
 
-    def attitude(self, w, f):
+    def attitude(self, w: np.ndarray, f: np.ndarray) -> np.ndarray:
         return direct_bn(w, f, self.site)
 
 
-def earth_rate_residual_ned_dph(C_bn: np.ndarray, w: np.ndarray, site: Site) -> np.ndarray:
-    """Mean gyro output resolved in NED minus the Earth rate, deg/h."""
-    return (C_bn.T @ w - site.earth_rate_ned_rad_s) / RAD_S_PER_DPH
-
-
-def consistency_check(C_bn: np.ndarray, w: np.ndarray, f: np.ndarray, site: Site, cov: np.ndarray) -> dict:
+def consistency_check(C_bn: np.ndarray, w: np.ndarray, f: np.ndarray, site: Site, cov: np.ndarray) -> dict[str, Any]:
     """Does the data agree with the site the user gave? The Earth rate's elevation in
     the aligned frame gives the latitude; the specific force magnitude gives gravity.
     A mismatch far beyond the sigmas means a wrong --lat/--height (or a moving base):

@@ -49,7 +49,7 @@ method). A turn smaller than ``min_turn_deg`` (default 20 deg) is refused.
 from __future__ import annotations
 
 from collections import deque
-from typing import Optional
+from typing import TYPE_CHECKING, Any, Optional
 
 import numpy as np
 
@@ -71,6 +71,9 @@ from .base import (
     check_stationary_means,
 )
 from .two_position_solver import _Position, _Turn, solve_two_position
+
+if TYPE_CHECKING:
+    from ..config.profiles import SensorProfile
 
 _STATIC, _TURN = "static", "turn"
 
@@ -103,7 +106,7 @@ class TwoPositionAligner(Aligner):
     Options = TwoPositionOptions
     needs = TWO_POSITIONS
 
-    def __init__(self, site: Site, profile=None, *, window_s: float = 1.0, guard_s: float = 2.0,
+    def __init__(self, site: Site, profile: SensorProfile | None = None, *, window_s: float = 1.0, guard_s: float = 2.0,
                  min_window_s: float = 10.0, min_turn_deg: float = 20.0, max_rate_dps: float = 0.1,
                  max_vibration_mg: float = 1.0, rate_hz: float | None = None, motion_sigma: float = 8.0,
                  nudge_deg: float = 2.0, min_second_s: float | None = None) -> None:
@@ -150,7 +153,7 @@ class TwoPositionAligner(Aligner):
         self._link: _Turn | None = None  # the closed turn from _prev to the current position
         self._calm = 0  # consecutive stationary windows inside a turn
         self._ref = RunningMoments(3)  # gyro samples of the current position (FIFO included)
-        self._older: tuple = (None, None)  # (prev, link) before the current turn, to undo a nudge
+        self._older: tuple[Any, Any] = (None, None)  # (prev, link) before the current turn, to undo a nudge
         self.nudges = 0
         self._t_last: float | None = None
         self.turns_seen = 0
@@ -242,6 +245,7 @@ class TwoPositionAligner(Aligner):
             self._monitor.reset()
 
     def _dt(self, t: np.ndarray) -> np.ndarray:
+        assert self.rate_hz is not None  # _setup set it
         prev = self._t_last if self._t_last is not None else t[0] - 1.0 / self.rate_hz
         return np.diff(np.concatenate([[prev], t]))
 
@@ -315,6 +319,7 @@ class TwoPositionAligner(Aligner):
             # part of the link from the one before that, if there is one
             self.nudges += 1
             frozen = self._prev
+            assert frozen is not None  # a turn is measured from a frozen position
             older_prev, older_link = self._older
             self._older = (None, None)
             if older_prev is not None and older_link is not None:

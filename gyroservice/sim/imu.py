@@ -14,8 +14,8 @@ in memory at once.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
-from typing import Iterator
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Iterator
 
 import numpy as np
 
@@ -23,7 +23,9 @@ from ..attitude import dcm_bn_from_euler
 from ..earth import Site
 from ..samples import ImuBlock
 
-RAD_S_PER_DPH = np.pi / 180.0 / 3600.0
+if TYPE_CHECKING:
+    from ..config.profiles import SensorProfile
+
 
 
 @dataclass(frozen=True)
@@ -37,15 +39,8 @@ class ImuErrors:
     gyro_bias_instability_rad_s: float = 0.0  # Allan-deviation floor of the drift
     accel_bias_instability_mps2: float = 0.0  # Allan-deviation floor of the drift
 
-    def without_noise(self) -> "ImuErrors":
-        return replace(self, gyro_arw_rad_sqrt_s=0.0, accel_vrw_mps_sqrt_s=0.0,
-                       gyro_bias_instability_rad_s=0.0, accel_bias_instability_mps2=0.0)
-
-    def noise_only(self) -> "ImuErrors":
-        return ImuErrors(gyro_arw_rad_sqrt_s=self.gyro_arw_rad_sqrt_s, accel_vrw_mps_sqrt_s=self.accel_vrw_mps_sqrt_s)
-
     @classmethod
-    def from_profile(cls, profile, rng: np.random.Generator | None = None, biases: bool = True, noise: bool = True) -> "ImuErrors":
+    def from_profile(cls, profile: SensorProfile, rng: np.random.Generator | None = None, biases: bool = True, noise: bool = True) -> "ImuErrors":
         """Noise figures of a sensor profile; biases drawn from its 1-sigma values when ``rng`` is given."""
         gb = np.zeros(3)
         ab = np.zeros(3)
@@ -57,9 +52,9 @@ class ImuErrors:
             accel_bias_mps2=ab,
             gyro_arw_rad_sqrt_s=profile.gyro_arw_rad_sqrt_s if noise else 0.0,
             accel_vrw_mps_sqrt_s=profile.accel_vrw_mps_sqrt_s if noise else 0.0,
-            gyro_bias_instability_rad_s=float(getattr(profile, "gyro_bias_instability_rad_s", 0.0) or 0.0)
+            gyro_bias_instability_rad_s=profile.gyro_bias_instability_rad_s
             if noise else 0.0,
-            accel_bias_instability_mps2=float(getattr(profile, "accel_bias_instability_mps2", 0.0) or 0.0)
+            accel_bias_instability_mps2=profile.accel_bias_instability_mps2
             if noise else 0.0,
         )
 
