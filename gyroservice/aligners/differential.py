@@ -17,13 +17,13 @@ stage-1 tilt): those are reported as ``None``.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Annotated, Any, Literal, TYPE_CHECKING
 
 import numpy as np
 from pydantic import BaseModel
 
 from ..attitude import attitude_error_ned
-from ..config._base import integer, real
+from ..config._base import Bounded
 from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
 from ..earth import Site, radii_m
 from ..ins import free_run
@@ -64,11 +64,11 @@ class DifferentialOptions(AlignerOptions):
     """``[alignment.differential]``."""
 
     #: length of the stage-2 free run, s (the paper's t_f)
-    tf_s: real(1e-4, 3_600, "s") = 0.05
+    tf_s: Annotated[float, Bounded(1e-4, 3_600, "s")] = 0.05
     #: the coarse formulation of stages 1 and 3
     coarse: Literal["triad", "direct"] = "triad"
     #: integration steps of the free run
-    steps: integer(1, 100_000) = 5
+    steps: Annotated[int, Bounded(1, 100_000)] = 5
 
 
 class DifferentialAligner(StaticAligner):

@@ -25,12 +25,12 @@ rule.
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Annotated, Any, Literal, TYPE_CHECKING
 
 import numpy as np
 
 from ..attitude import log_so3
-from ..config._base import real
+from ..config._base import Bounded
 from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
 from ..earth import Site
 from ..samples import ImuBlock
@@ -88,17 +88,17 @@ class SwayOptions(AlignerOptions):
     """``[alignment.sway]``."""
 
     #: epoch of the coarse sums and of the filter's measurements, s
-    epoch_s: real(0.01, 60, "s") = 1.0
+    epoch_s: Annotated[float, Bounded(0.01, 60, "s")] = 1.0
     #: coarse stage length before the Kalman filter starts, s (at least 4 epochs)
-    coarse_s: real(0.04, 86_400, "s") = 20.0
+    coarse_s: Annotated[float, Bounded(0.04, 86_400, "s")] = 20.0
     #: the coarse sums stop growing after this, s
-    max_coarse_s: real(1, 86_400, "s") = 600.0
+    max_coarse_s: Annotated[float, Bounded(1, 86_400, "s")] = 600.0
     #: the filter's initial attitude sigma, deg
-    start_sigma_deg: real(1e-3, 90, "deg") = 1.0
+    start_sigma_deg: Annotated[float, Bounded(1e-3, 90, "deg")] = 1.0
     #: "increment": rates are means over the sample interval; "rate": instantaneous
     sampling: Literal["increment", "rate"] = "increment"
     #: the hull's sway period in the filter's oscillator model, s
-    sway_period_s: real(0.1, 600, "s") = 10.0
+    sway_period_s: Annotated[float, Bounded(0.1, 600, "s")] = 10.0
 
 
 class SwayAligner(Aligner):

@@ -49,12 +49,12 @@ method). A turn smaller than ``min_turn_deg`` (default 20 deg) is refused.
 from __future__ import annotations
 
 from collections import deque
-from typing import TYPE_CHECKING, Any, Optional
+from typing import Annotated, Any, Optional, TYPE_CHECKING
 
 import numpy as np
 
 from ..attitude import log_so3
-from ..config._base import real
+from ..config._base import Bounded
 from ..earth import OMEGA_IE_RAD_S, Site
 from ..samples import ImuBlock
 from ..state import BaseMotion
@@ -83,22 +83,22 @@ class TwoPositionOptions(AlignerOptions):
     and min_second_s are set by the caller's windows (:meth:`TwoPositionAligner.bind`:
     the daemon's [stationarity] and duration_s / 2) when it classifies them."""
 
-    window_s: real(0.01, 60, "s") = 1.0
+    window_s: Annotated[float, Bounded(0.01, 60, "s")] = 1.0
     #: stationary windows wait this long before entering a position's means, s
-    guard_s: real(0, 600, "s") = 2.0
+    guard_s: Annotated[float, Bounded(0, 600, "s")] = 2.0
     #: a position shorter than this is part of the turn, s
-    min_window_s: real(0.1, 86_400, "s") = 10.0
+    min_window_s: Annotated[float, Bounded(0.1, 86_400, "s")] = 10.0
     #: a smaller turn is refused, deg
-    min_turn_deg: real(0.1, 179, "deg") = 20.0
-    max_rate_dps: real(1e-4, 100, "deg/s") = 0.1
-    max_vibration_mg: real(1e-3, 1_000, "mg") = 1.0
-    rate_hz: Optional[real(0.1, 100_000, "Hz")] = None
+    min_turn_deg: Annotated[float, Bounded(0.1, 179, "deg")] = 20.0
+    max_rate_dps: Annotated[float, Bounded(1e-4, 100, "deg/s")] = 0.1
+    max_vibration_mg: Annotated[float, Bounded(1e-3, 1_000, "mg")] = 1.0
+    rate_hz: Optional[Annotated[float, Bounded(0.1, 100_000, "Hz")]] = None
     #: the sensitive motion test's threshold, in sigmas of the position's noise
-    motion_sigma: real(0.1, 1_000, "sigma") = 8.0
+    motion_sigma: Annotated[float, Bounded(0.1, 1_000, "sigma")] = 8.0
     #: a "turn" smaller than this is a nudge (the position goes on), deg
-    nudge_deg: real(0, 179, "deg") = 2.0
+    nudge_deg: Annotated[float, Bounded(0, 179, "deg")] = 2.0
     #: the second position's least length, s (at least min_window_s)
-    min_second_s: Optional[real(0.1, 86_400, "s")] = None
+    min_second_s: Optional[Annotated[float, Bounded(0.1, 86_400, "s")]] = None
 
 
 class TwoPositionAligner(Aligner):
@@ -221,7 +221,10 @@ class TwoPositionAligner(Aligner):
     def _is_moving(self, win: ImuBlock, classified_moving: bool | None = None) -> bool:
         """The classifier's verdict (the caller's, or this aligner's own monitor's), then
         the absolute rate test and the sensitive test against the position's noise."""
-        if classified_moving if classified_moving is not None else bool(self._monitor.update(win)):
+        if classified_moving is None:
+            assert self._monitor is not None  # unbound: _setup made its own monitor
+            classified_moving = bool(self._monitor.update(win))
+        if classified_moving:
             return True
         ok = win.valid
         if not ok.any():

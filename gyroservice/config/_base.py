@@ -10,6 +10,7 @@ from pathlib import Path
 from typing import Any
 
 from pydantic import AfterValidator, BaseModel, ConfigDict, Strict, ValidationError, ValidationInfo
+from pydantic_core import core_schema
 
 from ..constants import G0_MPS2, OMEGA_IE_RAD_S, RAD_PER_DEG, SQRT_S_PER_SQRT_H
 from ..safe_io import MIB, UnsafeFileError, read_capped
@@ -82,6 +83,18 @@ class Range:
         if self.unit:
             schema["unit"] = self.unit
         return schema
+
+
+class Bounded(Range):
+    """A :class:`Range` that is the whole validator by itself, for models type checkers read:
+    ``Annotated[float, Bounded(0.01, 60, "s")]`` is a float to mypy and, to pydantic, the
+    same strict, finite, range-checked number :func:`real` (or :func:`integer`, for ``int``)
+    gives. The aligners' and plugins' option models use it."""
+
+    def __get_pydantic_core_schema__(self, source: Any, handler: Any) -> Any:
+        inner = (core_schema.int_schema(strict=True) if source is int
+                 else core_schema.float_schema(strict=True, allow_inf_nan=False))
+        return core_schema.no_info_after_validator_function(self, inner)
 
 
 def real(lo: float, hi: float, unit: str) -> Any:
