@@ -600,62 +600,22 @@ class GyroService:
         pub.poll(now)
 
     async def _input_task(self) -> None:
-        from .transports import open_input
-
+        """Open the input (retried with backoff while it is unavailable), stream it through
+        the pipeline, reopen it when it is lost; returns at the end of an input file."""
         loop = asyncio.get_running_loop()
         inp = self.cfg.input
         delay = inp.reconnect_initial_s
-        kind = self.pipeline.driver.kind
-        pipe = self.pipeline
         first = True
         while not self._stop_thread.is_set():
-            try:
-                self._transport = await loop.run_in_executor(None, open_input, self.cfg)
-            except InputLost as exc:
-                if self.input_error != str(exc):
-                    log.warning("input unavailable: %s; retrying in %.2f s", exc, delay)
-                self.input_error = str(exc)
+            if not await self._open_input(loop, delay):
                 await asyncio.sleep(delay)
                 delay = min(delay * 2, inp.reconnect_max_s)
                 continue
             if not first:
                 self.reconnects += 1
             first = False
-            self.connected = True
-            self.input_error = None
-            log.info("input connected: %s", self._transport.describe(), extra={"event": "connected"})
-            read = self._transport.read
-            sized = bool(getattr(self._transport, "sized_reads", False)) and kind != "can"
-            live = inp.transport != "file"
-            last_data_s = None
-            if live:
-                self._last_input_s = loop.time()  # silent from here if nothing comes
             try:
-                while not self._stop_thread.is_set():
-                    if sized:
-                        data = await loop.run_in_executor(None, read, pipe.bytes_wanted())
-                    else:
-                        data = await loop.run_in_executor(None, read)
-                    if not data:
-                        continue
-                    if live:
-                        now = loop.time()
-                        if last_data_s is not None and now - last_data_s > INPUT_SILENCE_RESTART_S and pipe.state != WAITING:
-                            log.warning("input silent for %.1f s: restarting the alignment", now - last_data_s,
-                                        extra={"event": "input_gap"})
-                            pipe.restart(f"input silent for {now - last_data_s:.1f} s: the unit may have moved unseen")
-                            self._deliver()
-                        last_data_s = now
-                        self._input_resumed(now)
-                    aligned_before = pipe.alignments
-                    n = pipe.feed_can(data) if kind == "can" else pipe.feed_bytes(data)
-                    if n:
-                        now = loop.time()
-                        self.rate.add(n, now)
-                        delay = inp.reconnect_initial_s  # data flowed: reset the backoff
-                        self._deliver()
-                        if pipe.alignments != aligned_before and pipe.state == ALIGNED:
-                            self._publish_heading_now(now)
+                flowed, lost = await self._stream(loop)
             except EndOfInput:
                 log.info("end of input file %s", inp.url)
                 self._close_transport()
@@ -663,10 +623,12 @@ class GyroService:
                 if self.stop_on_eof:
                     self._stop.set()
                 return
-            except InputLost as exc:
-                log.warning("input lost: %s; reconnecting in %.2f s", exc, delay,
+            if flowed:
+                delay = inp.reconnect_initial_s  # data flowed: the backoff starts again
+            if lost is not None:
+                log.warning("input lost: %s; reconnecting in %.2f s", lost, delay,
                             extra={"event": "input_lost"})
-                self.input_error = str(exc)
+                self.input_error = str(lost)
             self._close_transport()
             self.connected = False
             self._last_input_s = self._silent_since_s = None
@@ -674,6 +636,71 @@ class GyroService:
             self._deliver()
             await asyncio.sleep(delay)
             delay = min(delay * 2, inp.reconnect_max_s)
+
+    async def _open_input(self, loop: asyncio.AbstractEventLoop, delay_s: float) -> bool:
+        """Open the configured input; False (logged once per distinct error) when it is
+        unavailable, the caller retrying after ``delay_s``."""
+        from .transports import open_input
+
+        try:
+            self._transport = await loop.run_in_executor(None, open_input, self.cfg)
+        except InputLost as exc:
+            if self.input_error != str(exc):
+                log.warning("input unavailable: %s; retrying in %.2f s", exc, delay_s)
+            self.input_error = str(exc)
+            return False
+        self.connected = True
+        self.input_error = None
+        log.info("input connected: %s", self._transport.describe(), extra={"event": "connected"})
+        return True
+
+    async def _stream(self, loop: asyncio.AbstractEventLoop) -> tuple[bool, InputLost | None]:
+        """Read the open transport into the pipeline until it is lost or the daemon stops.
+        Returns (samples came through, the loss or None); EndOfInput propagates."""
+        pipe = self.pipeline
+        kind = pipe.driver.kind
+        read = self._transport.read
+        sized = bool(getattr(self._transport, "sized_reads", False)) and kind != "can"
+        live = self.cfg.input.transport != "file"
+        last_data_s = None
+        flowed = False
+        if live:
+            self._last_input_s = loop.time()  # silent from here if nothing comes
+        try:
+            while not self._stop_thread.is_set():
+                if sized:
+                    data = await loop.run_in_executor(None, read, pipe.bytes_wanted())
+                else:
+                    data = await loop.run_in_executor(None, read)
+                if not data:
+                    continue
+                if live:
+                    last_data_s = self._live_data_arrived(loop.time(), last_data_s)
+                aligned_before = pipe.alignments
+                n = pipe.feed_can(data) if kind == "can" else pipe.feed_bytes(data)
+                if n:
+                    now = loop.time()
+                    self.rate.add(n, now)
+                    flowed = True
+                    self._deliver()
+                    if pipe.alignments != aligned_before and pipe.state == ALIGNED:
+                        self._publish_heading_now(now)
+        except InputLost as exc:
+            return flowed, exc
+        return flowed, None
+
+    def _live_data_arrived(self, now: float, last_data_s: float | None) -> float:
+        """Data from a live input at ``now``: a gap longer than INPUT_SILENCE_RESTART_S since
+        ``last_data_s`` restarts the alignment (the unit may have moved unseen); the silence
+        bookkeeping is told. Returns ``now`` (the new last-data time)."""
+        pipe = self.pipeline
+        if last_data_s is not None and now - last_data_s > INPUT_SILENCE_RESTART_S and pipe.state != WAITING:
+            log.warning("input silent for %.1f s: restarting the alignment", now - last_data_s,
+                        extra={"event": "input_gap"})
+            pipe.restart(f"input silent for {now - last_data_s:.1f} s: the unit may have moved unseen")
+            self._deliver()
+        self._input_resumed(now)
+        return now
 
     def _close_transport(self) -> None:
         if self._transport is not None:
