@@ -100,3 +100,26 @@ def test_without_motion_heading_after_one_window(setup):
     assert valid and DURATION <= valid[0][0] <= DURATION + 0.25
     assert angle_diff_deg(math.degrees(valid[-1][1]), YAW0) == pytest.approx(
         0, abs=3 * pipe.solution.heading_sigma_deg + 0.006)
+
+
+def test_status_counts_the_blocks_a_glitch_was_dropped_from(setup):
+    """A CRC-valid one-sample glitch (1 deg/s) is dropped by the robust means, not averaged
+    in: the status says how many blocks went (and the gate's noise floor it used)."""
+    import asyncio
+
+    from gyroservice.daemon.service import GyroService
+
+    d, cfg = setup
+    _capture(d / "cap.bin", cfg, with_motion=False)
+    enc = make_driver("kvh1750", RATE, {})
+    clean = enc.feed((d / "cap.bin").read_bytes())
+    g = clean.gyro_rad_s.copy()
+    g[int(5.0 * RATE), 0] += math.radians(1.0)
+    (d / "cap.bin").write_bytes(make_driver("kvh1750", RATE, {}).encode(
+        ImuBlock.from_arrays(clean.t_s, g, clean.accel_mps2)))
+    service = GyroService(cfg, stop_on_eof=True)
+    assert asyncio.run(service.run()) == 0
+    st = service.status_dict()
+    assert st["state"] == "ALIGNED" and st["motion_events"] == 0
+    assert st["rejected_blocks"] >= 1 and 0 < st["rejected_s"] <= 0.5
+    assert st["noise_floor"]["source"] == "profile" and st["vibration_windows"] == 0

@@ -256,6 +256,13 @@ class GyroService:
             "pitch_deg": None if sol is None else sol.pitch_deg,
             "motion_events": p.motion_events,
             "last_motion_reason": p.last_motion_reason,
+            # the gate's noise floor (from the profile, or learned from the data) and the
+            # windows of zero-mean vibration it tolerated
+            "noise_floor": p.monitor.noise_floor,
+            "vibration_windows": p.monitor.vibration_windows,
+            # robust means: blocks the last solution dropped as outliers (glitches, knocks)
+            "rejected_blocks": _means_detail(p.solution, "rejected_blocks"),
+            "rejected_s": _means_detail(p.solution, "rejected_s"),
             "restarts": getattr(p, "restarts", 0),
             "last_restart_reason": getattr(p, "last_restart_reason", None),
             "connected": self.connected,
@@ -708,6 +715,12 @@ class GyroService:
                 self._transport.close()
             finally:
                 self._transport = None
+
+
+def _means_detail(sol: Any, key: str) -> Any:
+    """``sol.details["means"][key]`` (the robust-means record of a static solution), or None."""
+    means = getattr(sol, "details", {}).get("means") if sol is not None else None
+    return means.get(key) if isinstance(means, dict) else None
 
 
 def run_service(cfg, **kwargs) -> int:
