@@ -65,9 +65,11 @@ def test_config_method_tables(tmp_path):
     a = AlignmentConfig.model_validate({"method": "differential", "tf_s": 0.2, "differential": {"tf_s": 0.1}})
     assert a.method_options()["tf_s"] == 0.1
     assert AlignmentConfig.model_validate({"method": "two-position"}).method_options() == {}
-    src = Path(__file__).resolve().parent.parent / "config" / "sim.toml"
-    cfg = tmp_path / "c.toml"
-    cfg.write_text(src.read_text() + '\n[alignment.differential]\ntf_sec = 0.1\n')
+    from gyroservice.analysis.demo import write_config
+
+    cfg = write_config(tmp_path, driver="fog100", url=str(tmp_path / "cap.bin"), transport="file", rate_hz=100.0,
+                       channel="unused", duration_s=60.0)  # a complete daemon config, as the demo writes it
+    cfg.write_text(cfg.read_text() + '\n[alignment.differential]\ntf_sec = 0.1\n')
     with pytest.raises(ConfigError, match=r"alignment\.differential\.tf_sec: unknown key; did you mean 'tf_s'"):
         load_config(cfg)
 
