@@ -9,7 +9,7 @@ import typing
 from pathlib import Path
 from typing import Any
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Strict, ValidationError, ValidationInfo
+from pydantic import BaseModel, ConfigDict, ValidationError, ValidationInfo
 from pydantic_core import core_schema
 
 from ..constants import G0_MPS2, OMEGA_IE_RAD_S, RAD_PER_DEG, SQRT_S_PER_SQRT_H
@@ -86,10 +86,11 @@ class Range:
 
 
 class Bounded(Range):
-    """A :class:`Range` that is the whole validator by itself, for models type checkers read:
-    ``Annotated[float, Bounded(0.01, 60, "s")]`` is a float to mypy and, to pydantic, the
-    same strict, finite, range-checked number :func:`real` (or :func:`integer`, for ``int``)
-    gives. The aligners' and plugins' option models use it."""
+    """A :class:`Range` that is the whole validator by itself: ``Annotated[float,
+    Bounded(0.01, 60, "s")]`` is a strict (an int is accepted, a bool or a string is not),
+    finite, range-checked float (``Annotated[int, ...]``: a strict int). :func:`real` and
+    :func:`integer` build exactly this; models that type checkers read (the aligners' and
+    plugins' options) write it out, since a call is not a type to mypy."""
 
     def __get_pydantic_core_schema__(self, source: Any, handler: Any) -> Any:
         inner = (core_schema.int_schema(strict=True) if source is int
@@ -100,14 +101,12 @@ class Bounded(Range):
 def real(lo: float, hi: float, unit: str) -> Any:
     """A float config value in ``lo..hi`` ``unit`` (an integer in the TOML is accepted,
     a bool or a string is not)."""
-    rng = Range(lo, hi, unit)
-    return typing.Annotated[float, Strict(), AfterValidator(rng), rng]
+    return typing.Annotated[float, Bounded(lo, hi, unit)]
 
 
 def integer(lo: int, hi: int, unit: str = "") -> Any:
     """An integer config value in ``lo..hi`` (a float or bool in the TOML is refused)."""
-    rng = Range(lo, hi, unit)
-    return typing.Annotated[int, Strict(), AfterValidator(rng), rng]
+    return typing.Annotated[int, Bounded(lo, hi, unit)]
 
 
 def field_range(model: type[BaseModel], name: str) -> Range | None:
