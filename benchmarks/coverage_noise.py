@@ -25,9 +25,10 @@ from imu_errors import (DEG, DPH, FOG_ARW_RAD_SQRT_S, KVH_ARW_RAD_SQRT_S, KVH_VR
                         heading_sigma_bound_rad, make_case)
 from robust_common import coverage, run  # noqa: E402
 
+from gyroservice.analysis.bench import NOISE_SECTION_BEGIN as BEGIN  # noqa: E402 (bench keeps this section)
 from gyroservice.config.profiles import load_sensor_profile  # noqa: E402
 
-BEGIN, END = "<!-- coverage_noise: begin -->", "<!-- coverage_noise: end -->"
+END = "<!-- coverage_noise: end -->"
 METHODS = ["coarse", "coarse-direct", "differential", "fine"]
 KVH = dict(arw=KVH_ARW_RAD_SQRT_S, vrw=KVH_VRW_MPS_SQRT_S)
 RAMP = np.array([1.0, -0.6, 0.8]) * 0.01 * DPH / 60.0

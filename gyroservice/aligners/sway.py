@@ -46,7 +46,8 @@ if TYPE_CHECKING:
 DEFAULT_NOISE = {"gyro_arw_dpsh": 0.001, "accel_vrw_ug_sqrt_hz": 10.0,
                  "gyro_bias_dph": 0.02, "accel_bias_ug": 50.0,
                  "gyro_bias_instability_dph": 0.005, "accel_bias_instability_ug": 10.0}
-#: The bias-instability drift as a random walk with var(b(t+T) - b(t)) = 2 B^2 at T (as in fine.py).
+#: The bias-instability drift as a random walk with var(b(t+T) - b(t)) = 2 B^2 at T = 120 s (the
+#: reference the 12-state fine filter used before it became a constant-state filter).
 BIAS_DRIFT_REF_S = 120.0
 #: The coarse fit's residuals (the hull's sway) are correlated over many epochs: its
 #: white-residual heading sigma is multiplied by this before it is believed.
