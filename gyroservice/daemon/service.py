@@ -669,7 +669,6 @@ class GyroService:
         read = self._transport.read
         sized = bool(getattr(self._transport, "sized_reads", False)) and kind != "can"
         live = self.cfg.input.transport != "file"
-        last_data_s = None
         flowed = False
         if live:
             self._last_input_s = loop.time()  # silent from here if nothing comes
@@ -681,8 +680,8 @@ class GyroService:
                     data = await loop.run_in_executor(None, read)
                 if not data:
                     continue
-                if live:
-                    last_data_s = self._live_data_arrived(loop.time(), last_data_s)
+                if live:  # a gap long enough to restart the alignment is the poll loop's to see
+                    self._input_resumed(loop.time())
                 aligned_before = pipe.alignments
                 n = pipe.feed_can(data) if kind == "can" else pipe.feed_bytes(data)
                 if n:
@@ -695,19 +694,6 @@ class GyroService:
         except InputLost as exc:
             return flowed, exc
         return flowed, None
-
-    def _live_data_arrived(self, now: float, last_data_s: float | None) -> float:
-        """Data from a live input at ``now``: a gap longer than INPUT_SILENCE_RESTART_S since
-        ``last_data_s`` restarts the alignment (the unit may have moved unseen); the silence
-        bookkeeping is told. Returns ``now`` (the new last-data time)."""
-        pipe = self.pipeline
-        if last_data_s is not None and now - last_data_s > INPUT_SILENCE_RESTART_S and pipe.state != WAITING:
-            log.warning("input silent for %.1f s: restarting the alignment", now - last_data_s,
-                        extra={"event": "input_gap"})
-            pipe.restart(f"input silent for {now - last_data_s:.1f} s: the unit may have moved unseen")
-            self._deliver()
-        self._input_resumed(now)
-        return now
 
     def _close_transport(self) -> None:
         if self._transport is not None:
