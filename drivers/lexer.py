@@ -4,7 +4,10 @@ Semantics are those of gpsd's packet lexer, applied to a buffer at once:
 walk from the start, hunt for the header; a complete frame whose CRC checks is
 taken and the walk continues after it; on CRC failure the walk advances ONE
 byte past the header start and hunts again (so a good frame overlapping a false
-header is still found). An incomplete frame at the end is kept for the next
+header is still found). Two exceptions, where an accepted frame yields to a valid
+frame that overlaps it (a truncated copy whose missing CRC bytes equal the bytes that
+follow): a frame whose last bytes are the next valid frame's header, and a byte-identical
+repeat of the last frame. An incomplete frame at the end is kept for the next
 call, as are the last ``len(header) - 1`` bytes (a possibly split header).
 
 A clean stream (back-to-back frames from the first header on, all checking) is taken
@@ -159,13 +162,13 @@ class FrameLexer:
 
     def _walk(self, pos: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """Indices of the CRC-valid candidates a sequential walk accepts (see python_scan
-        for the one exception: a repeat that hides an overlapping frame yields to it)."""
+        for the two exceptions where an accepted frame yields to an overlapping one)."""
         keep, end = [], -1
         for i, p in enumerate(pos.tolist()):
             if p >= end:
                 keep.append(i)
                 end = p + self.length
-            elif len(keep) >= 2 and np.array_equal(rows[keep[-1]], rows[keep[-2]]):
+            elif p >= end - self._hdr.size or (len(keep) >= 2 and np.array_equal(rows[keep[-1]], rows[keep[-2]])):
                 keep[-1] = i
                 end = p + self.length
         return np.array(keep, dtype=np.intp)
@@ -187,6 +190,13 @@ def python_scan(buf: bytes, header: bytes, length: int, crc_fn: Callable[[bytes]
             return frames, bad, j
         frame = buf[j : j + length]
         if crc_fn(frame[:-nb]) == int.from_bytes(frame[-nb:], crc_byteorder):
+            # A valid frame whose last bytes are the header of another valid frame is a
+            # truncated copy (garbage, a repeat of any earlier frame) whose missing CRC
+            # bytes happen to equal that header's first bytes (1 in 256 per byte): the
+            # later frame wins. A real frame cannot end inside the next one's header.
+            if (k := _valid_in_tail(buf, j, header, length, crc_fn, nb, crc_byteorder)) is not None:
+                i = k
+                continue
             if frames and frame == frames[-1]:
                 # A byte-identical repeat of the last frame that overlaps a valid frame is a
                 # truncated repeat whose missing CRC byte happened to equal the next frame's
@@ -202,3 +212,17 @@ def python_scan(buf: bytes, header: bytes, length: int, crc_fn: Callable[[bytes]
         else:
             bad += 1
             i = j + 1
+
+
+def _valid_in_tail(buf: bytes, j: int, header: bytes, length: int, crc_fn: Callable[[bytes], int], nb: int,
+                   crc_byteorder: ByteOrder) -> int | None:
+    """Start of the first complete CRC-valid frame whose header begins in the last
+    ``len(header)`` bytes of the frame at ``j``, or None."""
+    H, n = len(header), len(buf)
+    k = buf.find(header, j + length - H, j + length + H - 1)
+    while 0 <= k < j + length and k + length <= n:
+        nxt = buf[k : k + length]
+        if crc_fn(nxt[:-nb]) == int.from_bytes(nxt[-nb:], crc_byteorder):
+            return k
+        k = buf.find(header, k + 1, j + length + H - 1)
+    return None

@@ -126,8 +126,9 @@ def test_frames_in_header_like_garbage_all_recovered(vec, name, n, seed, data):
     got = d.feed(stream)
     ref = STREAM[name]().feed(b"".join(frames))
     assert len(got) == n and d.stats.frames_ok == n
-    # only false headers were refused, and exact repeats of a real frame: a truncated copy
-    # whose missing last byte equals the byte that follows it is a valid frame again (1 in 256)
+    # only false headers were refused, and exact repeats of a real frame (a truncated copy
+    # whose missing last byte equals the next header's first byte yields to that frame:
+    # test_truncated_copy_whose_crc_byte_equals_the_next_header_yields)
     repeats = sum(stream.count(f) for f in set(frames)) - n
     assert set(d.stats.rejects) <= {"crc", "duplicate"}
     assert d.stats.rejects.get("duplicate", 0) <= repeats
@@ -358,3 +359,22 @@ def test_csv_random_text_accounted(text, cuts):
     assert d.stats.frames_ok + d.stats.frames_rejected == len(counted)
     assert np.all(np.diff(blk.t_s) > 0) and np.isfinite(blk.gyro_rad_s).all()
     assert not d.stats.flags["internal_error"]
+
+
+def test_truncated_copy_whose_crc_byte_equals_the_next_header_yields():
+    """The corner hypothesis found: a copy of another frame cut by its last byte, where
+    that byte equals the first byte of the header that follows, checks; the real frame
+    after it must still be taken, in both walks."""
+    for name in CRC32_STREAM:
+        probe = make(name, False)
+        hdr = header_of(probe)
+        frames = frames_of(probe, 400, 7)
+        cut = [f for f in frames if f[-1] == hdr[0] and f.find(hdr, 1) < 0]
+        assert cut, "no frame ends with the header's first byte in 400: widen the search"
+        for vec in (False, True):
+            d = make(name, vec)
+            stream = frames[0] + cut[0][:-1] + b"".join(frames[1:20])  # 20 real frames
+            got = d.feed(stream)
+            assert len(got) == 20 and d.stats.frames_ok == 20, (name, vec, dict(d.stats.rejects))
+            assert "duplicate" not in d.stats.rejects
+            assert_bytes_accounted(d, len(stream))
