@@ -30,6 +30,7 @@ from ._base import EARTH_RATE_RAD_S, POLAR_LIMIT_DEG, STANDARD_GRAVITY, ConfigEr
 from .inputs import InputConfig
 from .profiles import SensorProfile, load_sensor_profile, save_sensor_profile, sensor_profile_dir
 from .sections import (
+    AidingConfig,
     AlignmentConfig,
     Config,
     LoggingConfig,
@@ -50,6 +51,7 @@ __all__ = [
     "AlignmentConfig",
     "StationarityConfig",
     "OutputConfig",
+    "AidingConfig",
     "Nmea2000Config",
     "Nmea0183Config",
     "StatusConfig",
@@ -154,6 +156,10 @@ def check_config(path: str | os.PathLike) -> str:
         f"nmea0183:     {n183.url} @ {n183.baudrate} baud, {n183.rate_hz:g} Hz, talker {n183.talker}"
         if n183.enabled else "nmea0183:     disabled"
     )
+    ai = cfg.aiding
+    srcs = ([f"NMEA 2000 on {n2k.interface}:{n2k.channel}"] if ai.nmea2000.enabled else []) + (
+        [f"NMEA 0183 {ai.nmea0183.url} @ {ai.nmea0183.baudrate} baud"] if ai.nmea0183.enabled else [])
+    lines.append(f"aiding:       {', '.join(srcs)}; lost after {ai.lost_after_s:g} s" if srcs else "aiding:       disabled")
     lines.append(f"status:       {cfg.status.socket}")
     r = cfg.recorder
     lines.append(

@@ -1,5 +1,5 @@
 """The other config tables (``[site]``, ``[alignment]``, ``[stationarity]``, ``[output.*]``,
-``[status]``, ``[recorder]``, ``[logging]``) and the root :class:`Config`."""
+``[aiding]``, ``[status]``, ``[recorder]``, ``[logging]``) and the root :class:`Config`."""
 
 from __future__ import annotations
 
@@ -187,6 +187,9 @@ class Nmea0183Config(_Model):
     baudrate: Baudrate = 4800
     rate_hz: real(1, 20, "Hz") = 5.0  # IEC 61162-1: heading at 1..20 Hz
     talker: str = "HE"
+    #: THS mode E (estimated) while the heading's 1-sigma is above this (docs/aiding.md);
+    #: 0.5 deg: 3 sigma is IMO MSC.116's 1.5 deg dynamic limit
+    estimated_sigma_deg: real(0.001, 180, "deg") = 0.5
 
     @field_validator("talker")
     @classmethod
@@ -222,6 +225,47 @@ class Nmea0183Config(_Model):
 class OutputConfig(_Model):
     nmea2000: Nmea2000Config = Field(default_factory=Nmea2000Config)
     nmea0183: Nmea0183Config = Field(default_factory=Nmea0183Config)
+
+
+# --------------------------------------------------------------------------
+# [aiding] (docs/aiding.md)
+# --------------------------------------------------------------------------
+class AidingNmea2000Config(_Model):
+    """129026 / 129025 / 129029 / 128259 from the bus of ``[output.nmea2000]`` (its
+    interface and channel, whether or not the output is enabled)."""
+
+    enabled: bool = False
+
+
+class AidingNmea0183Config(_Model):
+    """RMC / VTG / GGA / VHW from a serial port (any pyserial URL)."""
+
+    enabled: bool = False
+    url: Optional[str] = None
+    baudrate: Baudrate = 4800
+
+    @field_validator("url")
+    @classmethod
+    def _url(cls, v: str | None, info: ValidationInfo) -> str | None:
+        return _resolve_url(v, info)
+
+    @model_validator(mode="after")
+    def _need_url(self) -> "AidingNmea0183Config":
+        if self.enabled and not self.url:
+            raise ValueError("url: required when enabled = true")
+        return self
+
+
+class AidingConfig(_Model):
+    nmea2000: AidingNmea2000Config = Field(default_factory=AidingNmea2000Config)
+    nmea0183: AidingNmea0183Config = Field(default_factory=AidingNmea0183Config)
+    #: with an aiding input enabled: no record for this long (IMU data time) is "aiding
+    #: lost" (THS mode E); also counted from start-up
+    lost_after_s: real(0.1, 86_400, "s") = 10.0
+
+    @property
+    def enabled(self) -> bool:
+        return self.nmea2000.enabled or self.nmea0183.enabled
 
 
 class StatusConfig(_Model):
@@ -268,6 +312,7 @@ class Config(_Model):
     alignment: AlignmentConfig = Field(default_factory=AlignmentConfig)
     stationarity: StationarityConfig = Field(default_factory=StationarityConfig)
     output: OutputConfig = Field(default_factory=OutputConfig)
+    aiding: AidingConfig = Field(default_factory=AidingConfig)
     status: StatusConfig = Field(default_factory=StatusConfig)
     recorder: RecorderConfig = Field(default_factory=RecorderConfig)
     logging: LoggingConfig = Field(default_factory=LoggingConfig)

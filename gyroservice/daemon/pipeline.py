@@ -123,6 +123,8 @@ class Pipeline:
         self._w_ie_d = float(self.site.earth_rate_ned_rad_s[2])
         # process_stepped: (samples_in at which it holds, View) after every judged window
         self._timeline: list[tuple[int, View]] | None = None
+        self.aid_received: dict[str, int] = {}  # aiding records per source (see aid)
+        self.last_aid_t_s: float | None = None
 
     # ---------------------------------------------------------------- input
     def feed_bytes(self, data: bytes) -> int:
@@ -130,6 +132,13 @@ class Pipeline:
 
     def feed_can(self, messages: list) -> int:
         return self.process(self.driver.feed_can(messages))
+
+    def aid(self, record) -> None:
+        """An aiding record (:mod:`gyroservice.aiding.records`, ``t_s`` on this data
+        clock). A stub until the navigation filter (gyroservice.nav) consumes it: it
+        counts the records per source and keeps the latest time, nothing more."""
+        self.aid_received[record.source] = self.aid_received.get(record.source, 0) + 1
+        self.last_aid_t_s = record.t_s
 
     def samples_to_window(self) -> int:
         """Samples still missing before the stationarity monitor completes its next window

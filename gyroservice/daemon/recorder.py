@@ -17,6 +17,12 @@ Flushing: writes go through a 64 KiB buffer, flushed when it fills and at most
 rotation and close; ``fsync`` happens only on rotation and close. A crash loses
 at most about ``flush_interval_s`` of data, not the disk's write bandwidth.
 
+Aiding (``[aiding]``, docs/aiding.md): the aiding frames and sentences go to a sibling
+log, ``aiding-<UTC start>.log`` in the same directory, one line each with its arrival
+on the IMU data clock and on the wall clock (format in :mod:`gyroservice.aiding.inputs`);
+its files rotate under the same ``max_file_mb`` / ``max_files`` rule, counted apart
+from the raw files (the directory holds at most twice the budget).
+
 Errors: the recorder never raises into the caller for I/O problems (disk full,
 directory removed, permission). It counts them in ``stats``, logs the first
 and then at most one line per ``error_log_interval_s``, drops the data, and
@@ -39,7 +45,7 @@ from typing import Any, Callable, Literal
 from ..output.candump import format_line
 from ..rotation import SizeBudget
 
-__all__ = ["RawRecorder", "RecorderStats", "recorder_from_config"]
+__all__ = ["RawRecorder", "RecorderStats", "recorder_from_config", "aiding_recorder_factory"]
 
 log = logging.getLogger(__name__)
 
@@ -362,3 +368,15 @@ def recorder_from_config(cfg: Any, kind: Literal["stream", "can"], channel: str 
         return None
     return RawRecorder(rc.directory, max_file_mb=rc.max_file_mb, max_files=rc.max_files, kind=kind, channel=channel)
 
+
+
+def aiding_recorder_factory(cfg: Any) -> Callable[[], RawRecorder] | None:
+    """A maker of the aiding log's recorder (``aiding-*.log``), or None when the recorder
+    or the aiding is disabled."""
+    from ..aiding.inputs import LOG_PREFIX
+
+    rc = cfg.recorder
+    if not (rc.enabled and cfg.aiding.enabled):
+        return None
+    return lambda: RawRecorder(rc.directory, max_file_mb=rc.max_file_mb, max_files=rc.max_files, kind="can",
+                               prefix=LOG_PREFIX)

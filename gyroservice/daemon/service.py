@@ -43,6 +43,7 @@ import asyncio
 import contextlib
 import datetime
 import logging
+import math
 import os
 import signal
 import threading
@@ -72,6 +73,7 @@ EX_TEMPFAIL = os.EX_TEMPFAIL  # 75: another daemon holds the status socket: syst
 EX_CONFIG = os.EX_CONFIG  # 78: the config was refused: restarting cannot help
 SHUTDOWN_TIMEOUT_S = 1.0  # tasks get this long to end after cancel()
 HANDLED_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
+AIDING_TASKS = ("aiding-nmea2000", "aiding-nmea0183")  # gyroservice.aiding.readers
 
 
 def refusal_code(exc: BaseException) -> int | None:
@@ -196,6 +198,8 @@ class GyroService:
         self._transport = None
         self._status_server = None
         self._stop_thread = threading.Event()
+        self._aiding = None  # AidingReaders (gyroservice.aiding.readers), built with the outputs
+        self.integrity: tuple[str, str | None] = ("V", None)  # THS mode and why (E), as last sent
 
     # ---------------------------------------------------------------- outputs
     def _make_outputs(self) -> None:
@@ -215,6 +219,11 @@ class GyroService:
 
             o = out.nmea0183
             self._writer0183 = Nmea0183Writer(o.url, o.baudrate, rate_hz=o.rate_hz, talker=o.talker)
+        if self._aiding is None:
+            from ..aiding.readers import AidingReaders
+            from .recorder import aiding_recorder_factory
+
+            self._aiding = AidingReaders(self.cfg, lambda: self.pipeline, aiding_recorder_factory(self.cfg))
 
     @property
     def publisher(self):
@@ -233,6 +242,7 @@ class GyroService:
         p = self.pipeline
         silence = self._silence()
         sol = p.solution if p.state == ALIGNED and silence is None else None
+        sigma_rad = p.published.sigma_rad if sol is not None else None  # the one 65420 and THS carry
         reason = p.state_reason
         if silence is not None:
             reason = f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading"
@@ -251,7 +261,9 @@ class GyroService:
             "bytes_skipped": int(p.driver.stats.bytes_skipped),
             "gaps": int(p.driver.stats.gaps),
             "heading_deg": None if sol is None else sol.heading_deg,
-            "heading_sigma_deg": None if sol is None else sol.heading_sigma_deg,
+            "heading_sigma_deg": None if sigma_rad is None else math.degrees(sigma_rad),
+            "ths_mode": self.integrity[0],
+            "ths_mode_reason": self.integrity[1],
             "roll_deg": None if sol is None else sol.roll_deg,
             "pitch_deg": None if sol is None else sol.pitch_deg,
             "motion_events": p.motion_events,
@@ -263,6 +275,7 @@ class GyroService:
             # robust means: blocks the last solution dropped as outliers (glitches, knocks)
             "rejected_blocks": _means_detail(p.solution, "rejected_blocks"),
             "rejected_s": _means_detail(p.solution, "rejected_s"),
+            "aiding": self._aiding_status(),
             "restarts": getattr(p, "restarts", 0),
             "last_restart_reason": getattr(p, "last_restart_reason", None),
             "connected": self.connected,
@@ -272,6 +285,13 @@ class GyroService:
             "uptime_s": round(time.monotonic() - self.started_monotonic, 3),
             "pid": os.getpid(),
         }
+
+    def _aiding_status(self) -> dict[str, Any]:
+        """``[aiding]`` inputs: per input connected / counters (received per record source,
+        rejected by reason); what the pipeline took, per record source."""
+        st = self._aiding.status() if self._aiding is not None else {"enabled": False}
+        st["pipeline_received"] = dict(sorted(getattr(self.pipeline, "aid_received", {}).items()))
+        return st
 
     def _state_changed(self, state: str, reason: str) -> None:
         from . import notify
@@ -284,7 +304,10 @@ class GyroService:
         if silence is not None:
             return f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading ({p.state.lower()})"
         if p.state == ALIGNED and p.solution is not None:
-            return f"aligned: heading {p.solution.heading_deg:.2f} deg (1 sigma {p.solution.heading_sigma_deg:.2f})"
+            sigma = p.published.sigma_rad
+            sd = "n/a" if sigma is None else f"{math.degrees(sigma):.2f}"
+            mode = " (estimated)" if self.integrity[0] == "E" else ""
+            return f"aligned: heading {p.solution.heading_deg:.2f} deg (1 sigma {sd}){mode}"
         if p.state == ALIGNING:
             return f"aligning: {p.aligned_samples / p.rate_hz:.0f} s of {p.needed_samples / p.rate_hz:.0f} s"
         if p.state == MOTION:
@@ -477,9 +500,10 @@ class GyroService:
             notify.ready(self._status_line())
             return False
         log.info("reloading %s", self.config_path, extra={"event": "reload"})
-        await self._cancel(["input", "poll"])
+        await self._cancel(["input", "poll", *AIDING_TASKS])
         self._close_transport()
         self._close_outputs(built_only=True)
+        self._close_aiding()
         self.cfg, self.pipeline = new, pipe
         self.rate = _RateMeter()
         self.connected, self.input_error = False, None
@@ -496,6 +520,14 @@ class GyroService:
     def _start_tasks(self) -> None:
         self._spawn(self._input_task(), "input")
         self._spawn(self._poll_task(), "poll")
+        if self._aiding is not None:
+            for name, coro in self._aiding.tasks().items():
+                self._spawn(coro, name)
+
+    def _close_aiding(self) -> None:
+        aiding, self._aiding = self._aiding, None
+        if aiding is not None:
+            aiding.close()
 
     def _close(self) -> None:
         if self._status_server is not None:
@@ -503,6 +535,7 @@ class GyroService:
             self._status_server = None
         self._close_transport()
         self._close_outputs()
+        self._close_aiding()
 
     def _close_outputs(self, built_only: bool = False) -> None:
         for attr, key in (("_publisher", "publisher"), ("_writer0183", "writer0183")):
@@ -592,8 +625,29 @@ class GyroService:
         p = self.pipeline
         if self._publisher is not None:
             p.publish_to(self._publisher)
+        self._update_integrity()
         if self._writer0183 is not None:
             p.publish_0183(self._writer0183)
+            self._writer0183.set_estimated(self.integrity[0] == "E")
+
+    def _update_integrity(self) -> None:
+        """THS mode (A / E / V) from the published heading and sigma and the aiding's
+        age; a change is logged and goes to sd_notify."""
+        from ..output.nmea0183 import ths_mode
+
+        p = self.pipeline
+        heading = p.published.heading_rad if p.state.publishes_heading else None
+        lost = self._aiding is not None and self._aiding.lost()
+        mode = ths_mode(heading, p.published.sigma_rad,
+                        math.radians(self.cfg.output.nmea0183.estimated_sigma_deg), lost)
+        if mode != self.integrity:
+            before, self.integrity = self.integrity, mode
+            if mode[0] == "E" or before[0] == "E":
+                from . import notify
+
+                log.info("heading integrity %s%s", mode[0], f" ({mode[1]})" if mode[1] else "",
+                         extra={"event": "integrity", "ths_mode": mode[0], "reason": mode[1]})
+                notify.status(self._status_line())
 
     def _publish_heading_now(self, now: float) -> None:
         """A heading just became available: send 127250/127251 now, not at the next
@@ -658,6 +712,8 @@ class GyroService:
             return False
         self.connected = True
         self.input_error = None
+        if self._aiding is not None:
+            self._aiding.new_session()  # the aiding log follows the raw recording's sessions
         log.info("input connected: %s", self._transport.describe(), extra={"event": "connected"})
         return True
 

@@ -583,6 +583,7 @@ class Nmea0183Writer:
         self._period = _Periodic(1.0 / rate_hz)
         self._gate = _Gate(stale_after_s)
         self._use_state = False
+        self._estimated = False
         self._heading: float | None = None
         self._rate: float | None = None
         self.write_errors = _ErrorBurst(f"NMEA 0183 write to {url}")
@@ -629,6 +630,10 @@ class Nmea0183Writer:
             self._use_state = True
         self._gate.observe(state if self._use_state else AlignmentState.ALIGNED)
 
+    def set_estimated(self, estimated: bool) -> None:
+        """THS mode E (instead of A) while the heading is valid (see nmea0183.ths_mode)."""
+        self._estimated = bool(estimated)
+
     def sentences(self, now_s: float) -> str:
         """The THS+HDT+ROT block that would be written now."""
         heading_ok = self._gate.heading_ok(now_s)
@@ -636,7 +641,7 @@ class Nmea0183Writer:
         heading = self._heading if heading_ok else None
         rate = self._rate if data_ok else None
         return (
-            nmea0183.ths(heading, self.talker, self.heading_decimals)
+            nmea0183.ths(heading, self.talker, self.heading_decimals, self._estimated)
             + nmea0183.hdt(heading, self.talker, self.heading_decimals)
             + nmea0183.rot(rate, self.talker)
         )

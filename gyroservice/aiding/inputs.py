@@ -1,0 +1,212 @@
+"""The daemon's aiding inputs: NMEA 2000 frames and NMEA 0183 lines -> records on the
+IMU data clock -> ``Pipeline.aid``; the aiding log the recorder keeps and ``replay``
+reads back.
+
+Time mapping: a frame or sentence is stamped with the ``t_s`` of the latest IMU sample
+the pipeline has processed when it arrives (:class:`AidingFeed`, on the event loop, the
+thread that feeds the pipeline). The IMU data the pipeline has seen lags the wall clock
+by the IMU reader's latency: at most one serial read timeout
+(``transports.SERIAL_READ_TIMEOUT_S``, 0.1 s) or one CAN read (``READ_TIMEOUT_S``,
+0.05 s) plus the loop's scheduling, so a record's ``t_s`` is at most ~0.1 s earlier
+than its arrival on the data clock, never later; the sender's own latency (a GNSS
+fix is sent tens of ms after its epoch) comes on top and is the filter's to model.
+Before the first IMU sample there is no data clock: such input is counted as
+``no_imu_time`` and dropped (and not logged).
+
+Aiding log (sibling of the raw IMU recording, same directory and budget rules,
+``aiding-<UTC start>.log``; a new file for every IMU session, so the raw file and the
+aiding file of one session replay together). One line per frame or sentence::
+
+    <t_s data clock> (<wall arrival, epoch s>) <channel> <ID>#<DATA>     NMEA 2000 frame
+    <t_s data clock> (<wall arrival, epoch s>) 0183 $GPRMC,...*hh        NMEA 0183 sentence
+
+``t_s`` is written as Python's ``repr`` of the float (the shortest text that reads
+back to the same number), so a replay stamps its records with the live ``t_s`` bit
+for bit.
+
+Everything after the first field of a CAN line is a ``candump -L`` line
+(``cut -d' ' -f2-`` gives a file canplayer and canboat read).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from typing import Any, Callable, Iterator
+
+from .n2k import N2kAidingDecoder
+from .nmea0183 import Nmea0183AidingDecoder
+
+log = logging.getLogger("gyroservice.daemon.aiding")
+
+NMEA0183_CHANNEL = "0183"
+LOG_PREFIX = "aiding"
+NO_IMU_TIME = "no_imu_time"
+
+
+@dataclass
+class AidingSource:
+    """One aiding input and its counters (for the status)."""
+
+    name: str  # "nmea2000" / "nmea0183"
+    decoder: Any
+    connected: bool = False
+    error: str | None = None
+    reconnects: int = 0
+    received: Counter = field(default_factory=Counter)  # records handed on, per record source
+
+    def status(self) -> dict[str, Any]:
+        d = self.decoder
+        return {
+            "connected": self.connected,
+            "error": self.error,
+            "reconnects": self.reconnects,
+            "frames" if self.name == "nmea2000" else "sentences": getattr(d, "frames", getattr(d, "lines_seen", 0)),
+            "received": dict(sorted(self.received.items())),
+            "rejected": dict(sorted(d.rejects.copy().items())),
+            **({"ignored": d.ignored} if hasattr(d, "ignored") else {}),
+        }
+
+
+def n2k_source() -> AidingSource:
+    return AidingSource("nmea2000", N2kAidingDecoder())
+
+
+def nmea0183_source() -> AidingSource:
+    return AidingSource("nmea0183", Nmea0183AidingDecoder())
+
+
+class AidingFeed:
+    """Stamps arrivals with the pipeline's data clock, logs them, decodes them and hands
+    the records to ``pipeline().aid``. ``pipeline`` is a callable (the daemon replaces
+    its pipeline on a reload). ``log_line(line)``: the aiding log (None: not recorded)."""
+
+    def __init__(self, pipeline: Callable[[], Any], log_line: Callable[[str], None] | None = None,
+                 wall_clock: Callable[[], float] = time.time) -> None:
+        self._pipeline = pipeline
+        self.log_line = log_line
+        self._wall = wall_clock
+
+    def frame(self, src: AidingSource, msg, channel: str = "can0", t_s: float | None = None) -> int:
+        """One NMEA 2000 frame, stamped ``t_s`` (default: the pipeline's last sample);
+        returns the records it gave."""
+        pipe = self._pipeline()
+        t_s = pipe.last_t_s if t_s is None else t_s
+        if t_s is None:
+            src.decoder.rejects[NO_IMU_TIME] += 1
+            return 0
+        if self.log_line is not None:
+            from ..output.candump import format_line
+
+            wall = msg.timestamp if msg.timestamp else self._wall()
+            self.log_line(f"{t_s!r} {format_line(msg, channel, wall)}")
+        return self._hand_on(src, src.decoder.decode(msg, t_s), pipe)
+
+    def sentence(self, src: AidingSource, line: str, t_s: float | None = None) -> int:
+        """One NMEA 0183 line (without CR LF), stamped as :meth:`frame`; returns the
+        records it gave."""
+        pipe = self._pipeline()
+        t_s = pipe.last_t_s if t_s is None else t_s
+        if t_s is None:
+            src.decoder.rejects[NO_IMU_TIME] += 1
+            return 0
+        if self.log_line is not None:
+            self.log_line(f"{t_s!r} ({self._wall():.6f}) {NMEA0183_CHANNEL} {line}")
+        return self._hand_on(src, src.decoder.decode_line(line, t_s), pipe)
+
+    @staticmethod
+    def _hand_on(src: AidingSource, records: list, pipe) -> int:
+        for r in records:
+            src.received[r.source] += 1
+            pipe.aid(r)
+        return len(records)
+
+
+# ---------------------------------------------------------------- the log, read back
+@dataclass(frozen=True)
+class LoggedAid:
+    """One line of an aiding log: ``t_s`` data clock; ``message`` a ``can.Message``
+    (NMEA 2000) or ``sentence`` a str (NMEA 0183)."""
+
+    t_s: float
+    message: Any = None
+    sentence: str | None = None
+
+
+def read_aiding_log(path, counts: dict | None = None) -> Iterator[LoggedAid]:
+    """The entries of an aiding log in file order; malformed and over-long lines are
+    counted in ``counts`` (``malformed``, ``too_long``) and skipped."""
+    from ..output.candump import MAX_LINE_BYTES, parse_line
+    from ..safe_io import capped_lines, open_regular
+
+    counts = counts if counts is not None else {}
+    counts.setdefault("malformed", 0)
+    counts.setdefault("too_long", 0)
+    with open_regular(path) as f:
+        for raw in capped_lines(f, MAX_LINE_BYTES):
+            if raw is None:
+                counts["too_long"] += 1
+                continue
+            text = raw.decode("ascii", "replace").strip()
+            if not text:
+                continue
+            parts = text.split(" ", 3)
+            try:
+                t_s = float(parts[0])
+                if len(parts) != 4 or not parts[1].startswith("(") or t_s != t_s:
+                    raise ValueError(text)
+                if parts[2] == NMEA0183_CHANNEL:
+                    yield LoggedAid(t_s, sentence=parts[3])
+                else:
+                    yield LoggedAid(t_s, message=parse_line(" ".join(parts[1:])))
+            except (ValueError, IndexError):
+                counts["malformed"] += 1
+
+
+class ReplayedAiding:
+    """Feeds a logged aiding stream to a pipeline during ``replay``: an entry goes
+    through the same :class:`AidingFeed` path as live, with its logged ``t_s``, once the
+    pipeline has processed the sample at that time. A stream replay cuts its blocks
+    there (:meth:`split_at`), so the pipeline is exactly where it was live; a CAN IMU
+    replay hands entries on after the batch that passes them (their ``t_s`` is the
+    logged one all the same)."""
+
+    def __init__(self, pipe, entries: Iterator[LoggedAid], channel: str = "can0") -> None:
+        self.pipe = pipe
+        self.feed = AidingFeed(lambda: pipe)
+        self.sources = {"nmea2000": n2k_source(), "nmea0183": nmea0183_source()}
+        self._entries = iter(entries)
+        self._next: LoggedAid | None = next(self._entries, None)
+        self.channel = channel
+
+    @property
+    def next_t_s(self) -> float | None:
+        """Data time of the next entry (None: the log is done)."""
+        return None if self._next is None else self._next.t_s
+
+    def split_at(self, t_s) -> int:
+        """How many leading samples of times ``t_s`` (sorted) come at or before the next
+        entry (``len(t_s)`` when none is due in them)."""
+        import numpy as np
+
+        nxt = self.next_t_s
+        return len(t_s) if nxt is None else int(np.searchsorted(t_s, nxt, side="right"))
+
+    def deliver_due(self) -> int:
+        """Hand on every entry at or before the pipeline's last sample; returns how many."""
+        n = 0
+        last = self.pipe.last_t_s
+        while self._next is not None and last is not None and self._next.t_s <= last:
+            e = self._next
+            if e.message is not None:
+                self.feed.frame(self.sources["nmea2000"], e.message, self.channel, t_s=e.t_s)
+            else:
+                self.feed.sentence(self.sources["nmea0183"], e.sentence, t_s=e.t_s)
+            self._next = next(self._entries, None)
+            n += 1
+        return n
+
+    def status(self) -> dict:
+        return {k: s.status() for k, s in self.sources.items() if s.decoder.rejects or s.received}

@@ -1,0 +1,220 @@
+"""The daemon's aiding reader tasks (asyncio): NMEA 2000 from the output's CAN channel
+through a python-can Notifier, NMEA 0183 from a serial port. Each is retried with the
+input's backoff (``[input] reconnect_initial_s`` .. ``reconnect_max_s``) while its device
+is missing or after it vanished; its counters are in :meth:`AidingReaders.status`.
+
+The Notifier runs its own receive thread (the bus is opened with ``can_filters`` for the
+aiding PGNs, so the kernel drops everything else); a frame is handed to the event loop
+with ``call_soon_threadsafe`` and decoded there, on the thread that feeds the pipeline.
+Passing the loop to the Notifier instead would read a SocketCAN bus from a loop
+callback, where a bus error would escape into the loop's exception handler (a daemon
+crash); the thread keeps it an error the reader handles: reopen with backoff.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import time
+from typing import Any, Callable
+
+from .inputs import AidingFeed, n2k_source, nmea0183_source
+from .n2k import can_filters
+from .nmea0183 import MAX_LINE_BYTES
+
+log = logging.getLogger("gyroservice.daemon.aiding")
+
+NOTIFIER_TIMEOUT_S = 0.1  # the receive thread's recv() timeout: how fast it sees a stop
+ERROR_PAUSE_S = 0.1  # a failing bus: the receive thread waits this long between errors
+SERIAL_TIMEOUT_S = 0.1  # a sentence is handed on as soon as its LF is in; else after this
+
+
+class _N2kListener:
+    """python-can Listener: frames and errors from the Notifier's thread to the loop."""
+
+    def __init__(self, loop: asyncio.AbstractEventLoop, on_frame: Callable, on_error: Callable) -> None:
+        self._loop, self._on_frame, self._on_error = loop, on_frame, on_error
+
+    def _post(self, fn, arg) -> None:
+        try:
+            self._loop.call_soon_threadsafe(fn, arg)
+        except RuntimeError:  # the loop closed: the daemon is stopping
+            pass
+
+    def __call__(self, msg) -> None:  # Notifier calls listeners directly
+        if msg.is_error_frame or msg.is_remote_frame:
+            return
+        self._post(self._on_frame, msg)
+
+    on_message_received = __call__
+
+    def on_error(self, exc: Exception) -> None:
+        self._post(self._on_error, exc)
+        time.sleep(ERROR_PAUSE_S)  # in the receive thread: no busy loop until the reader reopens
+
+    def stop(self) -> None:
+        pass
+
+
+class AidingReaders:
+    """The aiding inputs of one daemon config. ``pipeline``: a callable returning the
+    current Pipeline; ``make_recorder``: builds the RawRecorder of the aiding log (None:
+    not recorded)."""
+
+    def __init__(self, cfg, pipeline: Callable[[], Any], make_recorder: Callable[[], Any] | None = None) -> None:
+        self.cfg = cfg
+        self._pipeline = pipeline
+        self._make_recorder = make_recorder
+        self.recorder = make_recorder() if make_recorder is not None else None
+        self.feed = AidingFeed(pipeline, self.recorder.write_line if self.recorder is not None else None)
+        ai = cfg.aiding
+        self.sources = {}
+        if ai.nmea2000.enabled:
+            self.sources["nmea2000"] = n2k_source()
+        if ai.nmea0183.enabled:
+            self.sources["nmea0183"] = nmea0183_source()
+        self._t_start_s: float | None = None  # data time aiding was first awaited
+
+    @property
+    def enabled(self) -> bool:
+        return bool(self.sources)
+
+    def tasks(self) -> dict[str, Any]:
+        """Coroutines to spawn, by task name."""
+        out = {}
+        if "nmea2000" in self.sources:
+            out["aiding-nmea2000"] = self._n2k_task()
+        if "nmea0183" in self.sources:
+            out["aiding-nmea0183"] = self._nmea0183_task()
+        return out
+
+    # ---------------------------------------------------------------- integrity
+    def age_s(self) -> float | None:
+        """Data time since the last aiding record (or since aiding was first awaited,
+        while none came); None without aiding or before the first IMU sample."""
+        pipe = self._pipeline()
+        now = pipe.last_t_s
+        if not self.enabled or now is None:
+            return None
+        if self._t_start_s is None or self._t_start_s > now:  # first sample, or a new data clock
+            self._t_start_s = now
+        last = getattr(pipe, "last_aid_t_s", None)
+        ref = last if last is not None and last >= self._t_start_s else self._t_start_s
+        return now - ref
+
+    def lost(self) -> bool:
+        """Aiding configured and silent for more than ``[aiding] lost_after_s`` of data."""
+        age = self.age_s()
+        return age is not None and age > self.cfg.aiding.lost_after_s
+
+    def status(self) -> dict[str, Any]:
+        age = self.age_s()
+        return {
+            "enabled": self.enabled,
+            "lost": self.lost(),
+            "age_s": None if age is None else round(age, 3),
+            "lost_after_s": self.cfg.aiding.lost_after_s,
+            **{name: src.status() for name, src in self.sources.items()},
+        }
+
+    def new_session(self) -> None:
+        """The IMU input (re)connected: the aiding log starts a new file with it."""
+        rec = self.recorder
+        if rec is not None and rec.current_path is not None:  # (a file that got nothing is kept)
+            rec.close()
+            self.recorder = self._make_recorder()
+            self.feed.log_line = self.recorder.write_line
+
+    def close(self) -> None:
+        if self.recorder is not None:
+            self.recorder.close()
+
+    # ---------------------------------------------------------------- tasks
+    async def _backoff(self, delay_s: float) -> float:
+        await asyncio.sleep(delay_s)
+        return min(delay_s * 2, self.cfg.input.reconnect_max_s)
+
+    async def _n2k_task(self) -> None:
+        import can
+
+        src = self.sources["nmea2000"]
+        out = self.cfg.output.nmea2000
+        loop = asyncio.get_running_loop()
+        delay = self.cfg.input.reconnect_initial_s
+        first = True
+        while True:
+            try:
+                bus = await loop.run_in_executor(None, lambda: can.Bus(
+                    interface=out.interface, channel=out.channel, bitrate=out.bitrate, can_filters=can_filters()))
+            except (can.CanError, OSError, ValueError) as exc:
+                if src.error != str(exc):
+                    log.warning("aiding NMEA 2000: cannot open %s:%s: %s; retrying", out.interface, out.channel, exc)
+                src.error, src.connected = str(exc), False
+                delay = await self._backoff(delay)
+                continue
+            src.reconnects += 0 if first else 1
+            first = False
+            src.connected, src.error = True, None
+            log.info("aiding NMEA 2000 on %s:%s", out.interface, out.channel, extra={"event": "aiding_connected"})
+            failed: asyncio.Future = loop.create_future()
+
+            def on_error(exc, failed=failed) -> None:
+                if not failed.done():
+                    failed.set_result(exc)
+
+            listener = _N2kListener(loop, lambda m: self.feed.frame(src, m, out.channel), on_error)
+            notifier = can.Notifier(bus, [listener], timeout=NOTIFIER_TIMEOUT_S)
+            try:
+                exc = await failed
+            finally:
+                notifier.stop(timeout=2 * NOTIFIER_TIMEOUT_S)
+                try:
+                    bus.shutdown()
+                except (can.CanError, OSError):  # pragma: no cover
+                    pass
+            src.connected, src.error = False, str(exc)
+            log.warning("aiding NMEA 2000 lost: %s; reopening", exc, extra={"event": "aiding_lost"})
+            delay = self.cfg.input.reconnect_initial_s
+            delay = await self._backoff(delay)
+
+    async def _nmea0183_task(self) -> None:
+        import serial
+
+        src = self.sources["nmea0183"]
+        c = self.cfg.aiding.nmea0183
+        loop = asyncio.get_running_loop()
+        delay = self.cfg.input.reconnect_initial_s
+        first = True
+        while True:
+            try:
+                port = await loop.run_in_executor(None, lambda: serial.serial_for_url(
+                    c.url, baudrate=c.baudrate, timeout=SERIAL_TIMEOUT_S, exclusive=True))
+            except (serial.SerialException, OSError, ValueError) as exc:
+                if src.error != str(exc):
+                    log.warning("aiding NMEA 0183: cannot open %s: %s; retrying", c.url, exc)
+                src.error, src.connected = str(exc), False
+                delay = await self._backoff(delay)
+                continue
+            src.reconnects += 0 if first else 1
+            first = False
+            src.connected, src.error = True, None
+            log.info("aiding NMEA 0183 on %s", c.url, extra={"event": "aiding_connected"})
+            dec = src.decoder
+            try:
+                while True:
+                    data = await loop.run_in_executor(None, port.read_until, b"\n", MAX_LINE_BYTES + 2)
+                    if data:
+                        delay = self.cfg.input.reconnect_initial_s
+                        for line in dec.lines(data):
+                            self.feed.sentence(src, line)
+            except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
+                # TypeError / AttributeError: pyserial internals on a port closed under it
+                src.error = str(exc)
+                log.warning("aiding NMEA 0183 lost: %s; reopening", exc, extra={"event": "aiding_lost"})
+            finally:
+                src.connected = False
+                try:
+                    port.close()
+                except Exception:  # pragma: no cover
+                    pass
+            delay = await self._backoff(delay)
