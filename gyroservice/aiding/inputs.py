@@ -199,14 +199,25 @@ class ReplayedAiding:
         n = 0
         last = self.pipe.last_t_s
         while self._next is not None and last is not None and self._next.t_s <= last:
-            e = self._next
-            if e.message is not None:
-                self.feed.frame(self.sources["nmea2000"], e.message, self.channel, t_s=e.t_s)
-            else:
-                self.feed.sentence(self.sources["nmea0183"], e.sentence, t_s=e.t_s)
-            self._next = next(self._entries, None)
+            self.deliver_next()
             n += 1
         return n
+
+    def deliver_next(self) -> None:
+        """Hand on the next entry now (one whose time no sample of the stream has)."""
+        e, self._next = self._next, next(self._entries, None)
+        if e is None:
+            return
+        if e.message is not None:
+            self.feed.frame(self.sources["nmea2000"], e.message, self.channel, t_s=e.t_s)
+        else:
+            self.feed.sentence(self.sources["nmea0183"], e.sentence, t_s=e.t_s)
+
+    def deliver_rest(self) -> None:
+        """At the end of the IMU log: what the log holds beyond it (arrived after the
+        last sample the recording kept)."""
+        while self._next is not None:
+            self.deliver_next()
 
     def status(self) -> dict:
         return {k: s.status() for k, s in self.sources.items() if s.decoder.rejects or s.received}

@@ -67,7 +67,7 @@ REPLAY_STEP_S = 0.05  # data time per pipeline step while publishing: the live p
 
 
 def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, chunk: int = REPLAY_CHUNK,
-           skipped: dict | None = None):
+           skipped: dict | None = None, aiding: str | None = None, aiding_skipped: dict | None = None):
     """Run the daemon pipeline over a recorded raw log as fast as it goes.
 
     Stream drivers read the raw bytes; CAN drivers read candump -L lines. NMEA 2000 is
@@ -87,10 +87,22 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
     OSError, names what it is otherwise). candump lines are read at most
     ``candump.MAX_LINE_BYTES`` at a time: memory stays bounded whatever the file holds.
     Skipped lines are counted in ``skipped`` (if given): ``too_long``, ``malformed``.
+
+    ``aiding``: the aiding log of the same session (``aiding-*.log``, docs/aiding.md): its
+    frames and sentences reach ``Pipeline.aid`` through the live path, stamped with their
+    logged data time, once the pipeline has processed the sample at that time (a stream
+    log's blocks are cut there). The replay's aiding counters are ``pipe.replayed_aiding``;
+    the log's skipped lines are counted in ``aiding_skipped``.
     """
     from .pipeline import Pipeline
 
     pipe = Pipeline(cfg)
+    aid = None
+    if aiding is not None:
+        from ..aiding.inputs import ReplayedAiding, read_aiding_log
+
+        aid = ReplayedAiding(pipe, read_aiding_log(aiding, aiding_skipped), channel=cfg.output.nmea2000.channel)
+        pipe.replayed_aiding = aid
     pub = None
     n = cfg.output.nmea2000
     if publish and (n.enabled or out):
@@ -120,9 +132,11 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
     counts.setdefault("malformed", 0)
     try:
         if pipe.driver.kind == "can":
-            _replay_can(pipe, _candump_messages(log_path, counts), pub is not None, after_chunk)
+            _replay_can(pipe, _candump_messages(log_path, counts), pub is not None, after_chunk, aid)
         else:
-            _replay_stream(pipe, log_path, chunk, on_step if pub is not None else None)
+            _replay_stream(pipe, log_path, chunk, on_step if pub is not None else None, aid)
+        if aid is not None:
+            aid.deliver_rest()
     finally:
         if pub is not None:
             pub.close()
@@ -149,37 +163,53 @@ def _candump_messages(log_path: str, counts: dict):
                 counts["malformed"] += 1
 
 
-def _replay_can(pipe, messages, publishing: bool, after_chunk) -> None:
+def _replay_can(pipe, messages, publishing: bool, after_chunk, aid=None) -> None:
     """Feed CAN frames in batches: REPLAY_STEP_S of log time while publishing (the
-    publisher clock must advance at the live poll rate), larger ones otherwise."""
+    publisher clock must advance at the live poll rate), larger ones otherwise. Aiding
+    entries go on after the batch that passes their time."""
     batch, t_first = [], None
     for msg in messages:
         if batch and (len(batch) >= REPLAY_CAN_BATCH or
                       (publishing and msg.timestamp - t_first >= REPLAY_STEP_S - 1e-6)):  # candump: us
             pipe.feed_can(batch)
             batch = []
+            if aid is not None:
+                aid.deliver_due()
             after_chunk()
         if not batch:
             t_first = msg.timestamp
         batch.append(msg)
     if batch:
         pipe.feed_can(batch)
+        if aid is not None:
+            aid.deliver_due()
         after_chunk()
 
 
-def _replay_stream(pipe, log_path: str, chunk: int, on_step) -> None:
+def _replay_stream(pipe, log_path: str, chunk: int, on_step, aid=None) -> None:
     """Feed a raw byte log ``chunk`` bytes at a time; with ``on_step`` (publishing) in
-    steps of REPLAY_STEP_S of data, each followed by ``on_step``."""
+    steps of REPLAY_STEP_S of data, each followed by ``on_step``. With ``aid`` the
+    blocks are cut after the sample each aiding entry arrived at, and the entry is
+    handed on there (as live: between two reads)."""
     from ..safe_io import open_regular
 
     step = max(1, int(round(pipe.rate_hz * REPLAY_STEP_S)))
     with open_regular(log_path) as f:
         while data := f.read(chunk):
             block = pipe.driver.feed(data)
-            if on_step is None:
-                pipe.process(block)
-            else:
-                pipe.process_stepped(block, step, on_step)
+            while len(block):
+                k = len(block) if aid is None else aid.split_at(block.t_s)
+                if k == 0:  # an entry between the last sample processed and this block
+                    aid.deliver_next()
+                    continue
+                piece, block = (block, block.select(slice(0, 0))) if k == len(block) else (
+                    block.select(slice(0, k)), block.select(slice(k, None)))
+                if on_step is None:
+                    pipe.process(piece)
+                else:
+                    pipe.process_stepped(piece, step, on_step)
+                if aid is not None:
+                    aid.deliver_due()
 
 
 def cmd_replay(args) -> int:
@@ -195,8 +225,10 @@ def cmd_replay(args) -> int:
 
     setup_logging(args.log_level or "WARNING", "text")
     skipped: dict = {}
+    aid_skipped: dict = {}
     try:
-        pipe, pub = replay(cfg, args.log, out=args.out, publish=not args.no_publish, skipped=skipped)
+        pipe, pub = replay(cfg, args.log, out=args.out, publish=not args.no_publish, skipped=skipped,
+                           aiding=args.aiding, aiding_skipped=aid_skipped)
     except OSError as exc:
         print(f"gyroservice replay: error: {exc}", file=sys.stderr)
         return EXIT_FAIL
@@ -212,6 +244,10 @@ def cmd_replay(args) -> int:
         "solution": pipe.solution.to_json_dict() if pipe.solution is not None else None,
         "nmea2000_frames_sent": None if pub is None else pub.frames_sent,
     }
+    if args.aiding:
+        result["aiding"] = pipe.replayed_aiding.status()
+        result["aiding"]["pipeline_received"] = dict(sorted(pipe.aid_received.items()))
+        result["aiding_log_lines_skipped"] = aid_skipped
     print(json.dumps(result, indent=2))
     return EXIT_OK if pipe.solution is not None else EXIT_FAIL
 
@@ -295,6 +331,8 @@ def register(subparsers) -> None:
     p.add_argument("--config", "-c", required=True)
     p.add_argument("--out", default=None, help="write NMEA 2000 to this candump -L file only (no bus)")
     p.add_argument("--no-publish", action="store_true", help="do not publish NMEA 2000 at all")
+    p.add_argument("--aiding", default=None, metavar="FILE",
+                   help="the aiding log of the same session (aiding-*.log from the recorder): replayed at its data times")
     p.add_argument("--log-level", default=None)
     p.set_defaults(func=cmd_replay)
 
