@@ -308,10 +308,26 @@ def cmd_status(args) -> int:
         + (f" ({st.get('input_error')})" if st.get("input_error") else ""),
         f"rejects:   {json.dumps(st.get('rejects', {}), sort_keys=True)}",
         f"motion:    {st.get('motion_events')} events; last: {st.get('last_motion_reason') or '-'}",
+        f"THS mode:  {st.get('ths_mode')}" + (f" ({st.get('ths_mode_reason')})" if st.get("ths_mode_reason") else ""),
+        _aiding_line(st.get("aiding") or {}),
         f"uptime:    {st.get('uptime_s')} s",
     ]
     print("\n".join(lines))
     return EXIT_OK
+
+
+def _aiding_line(a: dict) -> str:
+    if not a.get("enabled"):
+        return "aiding:    disabled"
+    parts = []
+    for name in ("nmea2000", "nmea0183"):
+        src = a.get(name)
+        if src is not None:
+            parts.append(f"{name} {'connected' if src.get('connected') else 'NOT connected'}, "
+                         f"{sum(src.get('received', {}).values())} received, {sum(src.get('rejected', {}).values())} rejected")
+    age = a.get("age_s")
+    return (f"aiding:    {'; '.join(parts)}; last {'-' if age is None else f'{age:.1f} s'} ago"
+            + (" (LOST)" if a.get("lost") else ""))
 
 
 # ---------------------------------------------------------------- wiring
