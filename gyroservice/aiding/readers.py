@@ -8,12 +8,15 @@ aiding PGNs, so the kernel drops everything else); a frame is handed to the even
 with ``call_soon_threadsafe`` and decoded there, on the thread that feeds the pipeline.
 Passing the loop to the Notifier instead would read a SocketCAN bus from a loop
 callback, where a bus error would escape into the loop's exception handler (a daemon
-crash); the thread keeps it an error the reader handles: reopen with backoff.
+crash); the thread keeps it an error the reader handles: ENETDOWN (link down) keeps the
+socket, which receives again after the link is up; any other error reopens the bus with
+backoff.
 """
 
 from __future__ import annotations
 
 import asyncio
+import errno
 import logging
 import time
 from typing import Any, Callable
@@ -159,10 +162,22 @@ class AidingReaders:
             failed: asyncio.Future = loop.create_future()
 
             def on_error(exc, failed=failed) -> None:
-                if not failed.done():
+                if getattr(exc, "error_code", None) == errno.ENETDOWN:
+                    # the link went down (or the one stale ENETDOWN after it came back up): the
+                    # bound socket receives again after the up, a reopen would lose frames
+                    # (tests/vcan); keep it, as the IMU's CanInput does
+                    if src.error is None:
+                        log.warning("aiding NMEA 2000 %s:%s: %s; waiting for the link", out.interface,
+                                    out.channel, exc)
+                    src.error = f"{exc} (link down)"
+                elif not failed.done():
                     failed.set_result(exc)
 
-            listener = _N2kListener(loop, lambda m: self.feed.frame(src, m, out.channel), on_error)
+            def on_frame(msg) -> None:
+                src.error = None
+                self.feed.frame(src, msg, out.channel)
+
+            listener = _N2kListener(loop, on_frame, on_error)
             notifier = can.Notifier(bus, [listener], timeout=NOTIFIER_TIMEOUT_S)
             try:
                 exc = await failed
