@@ -55,6 +55,7 @@ class AidingSource:
     connected: bool = False
     error: str | None = None
     reconnects: int = 0
+    opened: bool = False  # opened once (a later open is a reconnect)
     received: Counter = field(default_factory=Counter)  # records handed on, per record source
 
     def status(self) -> dict[str, Any]:
@@ -92,32 +93,29 @@ class AidingFeed:
     def frame(self, src: AidingSource, msg, channel: str = "can0", t_s: float | None = None) -> int:
         """One NMEA 2000 frame, stamped ``t_s`` (default: the pipeline's last sample);
         returns the records it gave."""
-        pipe = self._pipeline()
-        t_s = pipe.last_t_s if t_s is None else t_s
-        if t_s is None:
-            src.decoder.rejects[NO_IMU_TIME] += 1
-            return 0
-        if self.log_line is not None:
-            from ..output.candump import format_line
+        from ..output.candump import format_line
 
-            wall = msg.timestamp if msg.timestamp else self._wall()
-            self.log_line(f"{t_s!r} {format_line(msg, channel, wall)}")
-        return self._hand_on(src, src.decoder.decode(msg, t_s), pipe)
+        wall = msg.timestamp if msg.timestamp else self._wall()
+        return self._hand_on(src, t_s, lambda t: f"{t!r} {format_line(msg, channel, wall)}",
+                             lambda t: src.decoder.decode(msg, t))
 
     def sentence(self, src: AidingSource, line: str, t_s: float | None = None) -> int:
         """One NMEA 0183 line (without CR LF), stamped as :meth:`frame`; returns the
         records it gave."""
+        return self._hand_on(src, t_s, lambda t: f"{t!r} ({self._wall():.6f}) {NMEA0183_CHANNEL} {line}",
+                             lambda t: src.decoder.decode_line(line, t))
+
+    def _hand_on(self, src: AidingSource, t_s: float | None, log_text: Callable[[float], str],
+                 decode: Callable[[float], list]) -> int:
+        """Stamp (no data clock yet: counted, dropped), log, decode, hand the records on."""
         pipe = self._pipeline()
         t_s = pipe.last_t_s if t_s is None else t_s
         if t_s is None:
             src.decoder.rejects[NO_IMU_TIME] += 1
             return 0
         if self.log_line is not None:
-            self.log_line(f"{t_s!r} ({self._wall():.6f}) {NMEA0183_CHANNEL} {line}")
-        return self._hand_on(src, src.decoder.decode_line(line, t_s), pipe)
-
-    @staticmethod
-    def _hand_on(src: AidingSource, records: list, pipe) -> int:
+            self.log_line(log_text(t_s))
+        records = decode(t_s)
         for r in records:
             src.received[r.source] += 1
             pipe.aid(r)

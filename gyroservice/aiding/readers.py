@@ -133,32 +133,42 @@ class AidingReaders:
             self.recorder.close()
 
     # ---------------------------------------------------------------- tasks
-    async def _backoff(self, delay_s: float) -> float:
-        await asyncio.sleep(delay_s)
-        return min(delay_s * 2, self.cfg.input.reconnect_max_s)
+    async def _open(self, src, what: str, opener: Callable[[], Any], errors: tuple) -> Any:
+        """``opener()`` (in an executor), retried with the input's backoff until it works
+        (each distinct error logged once); ``src`` is marked connected."""
+        loop = asyncio.get_running_loop()
+        delay = self.cfg.input.reconnect_initial_s
+        while True:
+            try:
+                handle = await loop.run_in_executor(None, opener)
+                break
+            except errors as exc:
+                if src.error != str(exc):
+                    log.warning("aiding %s: cannot open: %s; retrying", what, exc)
+                src.error, src.connected = str(exc), False
+                await asyncio.sleep(delay)
+                delay = min(delay * 2, self.cfg.input.reconnect_max_s)
+        src.reconnects += src.opened
+        src.opened = src.connected = True
+        src.error = None
+        log.info("aiding %s connected", what, extra={"event": "aiding_connected"})
+        return handle
+
+    def _lost(self, src, what: str, exc: BaseException) -> None:
+        src.connected, src.error = False, str(exc)
+        log.warning("aiding %s lost: %s; reopening", what, exc, extra={"event": "aiding_lost"})
 
     async def _n2k_task(self) -> None:
         import can
 
         src = self.sources["nmea2000"]
         out = self.cfg.output.nmea2000
+        what = f"NMEA 2000 on {out.interface}:{out.channel}"
         loop = asyncio.get_running_loop()
-        delay = self.cfg.input.reconnect_initial_s
-        first = True
         while True:
-            try:
-                bus = await loop.run_in_executor(None, lambda: can.Bus(
-                    interface=out.interface, channel=out.channel, bitrate=out.bitrate, can_filters=can_filters()))
-            except (can.CanError, OSError, ValueError) as exc:
-                if src.error != str(exc):
-                    log.warning("aiding NMEA 2000: cannot open %s:%s: %s; retrying", out.interface, out.channel, exc)
-                src.error, src.connected = str(exc), False
-                delay = await self._backoff(delay)
-                continue
-            src.reconnects += 0 if first else 1
-            first = False
-            src.connected, src.error = True, None
-            log.info("aiding NMEA 2000 on %s:%s", out.interface, out.channel, extra={"event": "aiding_connected"})
+            bus = await self._open(src, what, lambda: can.Bus(interface=out.interface, channel=out.channel,
+                                                              bitrate=out.bitrate, can_filters=can_filters()),
+                                   (can.CanError, OSError, ValueError))
             failed: asyncio.Future = loop.create_future()
 
             def on_error(exc, failed=failed) -> None:
@@ -167,8 +177,7 @@ class AidingReaders:
                     # bound socket receives again after the up, a reopen would lose frames
                     # (tests/vcan); keep it, as the IMU's CanInput does
                     if src.error is None:
-                        log.warning("aiding NMEA 2000 %s:%s: %s; waiting for the link", out.interface,
-                                    out.channel, exc)
+                        log.warning("aiding %s: %s; waiting for the link", what, exc)
                     src.error = f"{exc} (link down)"
                 elif not failed.done():
                     failed.set_result(exc)
@@ -177,8 +186,7 @@ class AidingReaders:
                 src.error = None
                 self.feed.frame(src, msg, out.channel)
 
-            listener = _N2kListener(loop, on_frame, on_error)
-            notifier = can.Notifier(bus, [listener], timeout=NOTIFIER_TIMEOUT_S)
+            notifier = can.Notifier(bus, [_N2kListener(loop, on_frame, on_error)], timeout=NOTIFIER_TIMEOUT_S)
             try:
                 exc = await failed
             finally:
@@ -187,49 +195,32 @@ class AidingReaders:
                     bus.shutdown()
                 except (can.CanError, OSError):  # pragma: no cover
                     pass
-            src.connected, src.error = False, str(exc)
-            log.warning("aiding NMEA 2000 lost: %s; reopening", exc, extra={"event": "aiding_lost"})
-            delay = self.cfg.input.reconnect_initial_s
-            delay = await self._backoff(delay)
+            self._lost(src, what, exc)
+            await asyncio.sleep(self.cfg.input.reconnect_initial_s)
 
     async def _nmea0183_task(self) -> None:
         import serial
 
         src = self.sources["nmea0183"]
         c = self.cfg.aiding.nmea0183
+        what = f"NMEA 0183 on {c.url}"
         loop = asyncio.get_running_loop()
-        delay = self.cfg.input.reconnect_initial_s
-        first = True
         while True:
-            try:
-                port = await loop.run_in_executor(None, lambda: serial.serial_for_url(
-                    c.url, baudrate=c.baudrate, timeout=SERIAL_TIMEOUT_S, exclusive=True))
-            except (serial.SerialException, OSError, ValueError) as exc:
-                if src.error != str(exc):
-                    log.warning("aiding NMEA 0183: cannot open %s: %s; retrying", c.url, exc)
-                src.error, src.connected = str(exc), False
-                delay = await self._backoff(delay)
-                continue
-            src.reconnects += 0 if first else 1
-            first = False
-            src.connected, src.error = True, None
-            log.info("aiding NMEA 0183 on %s", c.url, extra={"event": "aiding_connected"})
-            dec = src.decoder
+            port = await self._open(src, what, lambda: serial.serial_for_url(
+                c.url, baudrate=c.baudrate, timeout=SERIAL_TIMEOUT_S, exclusive=True),
+                (serial.SerialException, OSError, ValueError))
             try:
                 while True:
                     data = await loop.run_in_executor(None, port.read_until, b"\n", MAX_LINE_BYTES + 2)
-                    if data:
-                        delay = self.cfg.input.reconnect_initial_s
-                        for line in dec.lines(data):
-                            self.feed.sentence(src, line)
+                    for line in src.decoder.lines(data) if data else ():
+                        self.feed.sentence(src, line)
             except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
                 # TypeError / AttributeError: pyserial internals on a port closed under it
-                src.error = str(exc)
-                log.warning("aiding NMEA 0183 lost: %s; reopening", exc, extra={"event": "aiding_lost"})
+                self._lost(src, what, exc)
             finally:
                 src.connected = False
                 try:
                     port.close()
                 except Exception:  # pragma: no cover
                     pass
-            delay = await self._backoff(delay)
+            await asyncio.sleep(self.cfg.input.reconnect_initial_s)
