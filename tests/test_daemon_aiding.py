@@ -151,3 +151,18 @@ directory = "{rec_dir}"
     st = pipe.replayed_aiding.status()
     assert st["nmea2000"]["rejected"] == {"129026:cog_magnetic": 1}
     assert st["nmea0183"]["rejected"] == {"bad_checksum": 1, "VTG:cog_magnetic": 1}
+
+    # the CLI: gyroservice replay RAW --aiding AIDLOG reports the aiding counters
+    import contextlib
+    import io
+    import json
+
+    from gyroservice.daemon.commands import main
+
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        main(["replay", str(raw[0]), "--config", str(cfg_path), "--no-publish", "--aiding", str(aid_logs[0])])
+    result = json.loads(out.getvalue())
+    assert result["aiding"]["pipeline_received"] == {"0183:RMC": 10, "n2k:129026": 5, "n2k:129029": 1}
+    assert result["aiding"]["nmea2000"]["received"] == {"n2k:129026": 5, "n2k:129029": 1}
+    assert result["aiding_log_lines_skipped"] == {"malformed": 0, "too_long": 0}
