@@ -4,8 +4,8 @@ reopened after it vanished (a pty unplugged and replugged), as the IMU input is.
 from __future__ import annotations
 
 import asyncio
-import time
 
+from aiding_helpers import FakePipe, until
 from gyroservice.aiding.readers import AidingReaders
 from gyroservice.analysis.demo import PtyLink, write_config
 from gyroservice.config import load_config
@@ -14,31 +14,12 @@ from gyroservice.output.nmea0183 import sentence
 RMC = sentence("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W").encode()
 
 
-class _Pipe:
-    last_t_s = 3.5
-
-    def __init__(self):
-        self.records = []
-
-    def aid(self, record):
-        self.records.append(record)
-
-
-async def _until(pred, timeout_s: float = 10.0) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        await asyncio.sleep(0.02)
-    return pred()
-
-
 def test_nmea0183_port_missing_then_vanished_is_retried(tmp_path):
     gnss_path = str(tmp_path / "gnss")
     cfg = load_config(write_config(tmp_path, driver="fog100", url="/nonexistent", rate_hz=100.0, channel="rd",
                                    duration_s=5.0, n2k_enabled=False, reconnect_initial_s=0.05, reconnect_max_s=0.2,
                                    extra=f'[aiding.nmea0183]\nenabled = true\nurl = "{gnss_path}"\n'))
-    pipe = _Pipe()
+    pipe = FakePipe(3.5)
     readers = AidingReaders(cfg, lambda: pipe)
     src = readers.sources["nmea0183"]
     link = None
@@ -47,18 +28,18 @@ def test_nmea0183_port_missing_then_vanished_is_retried(tmp_path):
         nonlocal link
         task = asyncio.create_task(readers.tasks()["aiding-nmea0183"])
         try:
-            assert await _until(lambda: src.error is not None)  # not there yet: retried
+            assert await until(lambda: src.error is not None)  # not there yet: retried
             assert not src.connected
             link = PtyLink(gnss_path)
-            assert await _until(lambda: src.connected)
+            assert await until(lambda: src.connected)
             link.write(RMC)
-            assert await _until(lambda: len(pipe.records) == 2)
+            assert await until(lambda: len(pipe.records) == 2)
             link.unplug()
-            assert await _until(lambda: not src.connected)
+            assert await until(lambda: not src.connected)
             link.replug()
-            assert await _until(lambda: src.connected and src.reconnects == 1)
+            assert await until(lambda: src.connected and src.reconnects == 1)
             link.write(RMC)
-            assert await _until(lambda: len(pipe.records) == 4), src.status()
+            assert await until(lambda: len(pipe.records) == 4), src.status()
         finally:
             task.cancel()
             await asyncio.gather(task, return_exceptions=True)

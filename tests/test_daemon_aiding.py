@@ -15,6 +15,7 @@ from pathlib import Path
 import can
 import pytest
 
+from aiding_helpers import CANBOAT_GNSS_FRAMES, frame
 from daemon_proc import wait_status
 from gyroservice.analysis.demo import DaemonThread, PtyLink, _PortAdapter, write_config
 from gyroservice.config import load_config
@@ -25,12 +26,7 @@ from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit
 
 RATE = 100.0
-GNSS_FRAMES = ["C02B7E9A4770F82F", "C126000CD1EF4598", "C2E505007EC29403", "C3A829F6C0B67702",
-               "C40000000023FC0A", "C55A00A000EEF3FF", "C6FF00FFFFFFFFFF"]  # canboat's 129029 sample
 
-
-def _frame(can_id: int, hexdata: str) -> can.Message:
-    return can.Message(arbitration_id=can_id, data=bytes.fromhex(hexdata), is_extended_id=True)
 
 
 def _spy(pipe, out: list) -> None:
@@ -86,18 +82,18 @@ directory = "{rec_dir}"
         # before any IMU sample: no data clock, counted and dropped
         wait_status(d / "status.sock", lambda s: s["aiding"]["nmea2000"]["connected"]
                     and s["aiding"]["nmea0183"]["connected"])
-        bus.send(_frame(0x09F80203, "FFFCE151F600FFFF"))
+        bus.send(frame(0x09F80203, "FFFCE151F600FFFF"))
         wait_status(d / "status.sock", lambda s: s["aiding"]["nmea2000"]["rejected"].get("no_imu_time") == 1)
         sender.start()
         wait_status(d / "status.sock", lambda s: s["samples"] > 100)
         for k in range(5):
-            bus.send(_frame(0x09F80203, "FFFCE151F600FFFF"))        # 129026, true COG
-            bus.send(_frame(0x09F11223, "012B54FF7FFF7FFC"))        # 127250: not for us (filtered)
+            bus.send(frame(0x09F80203, "FFFCE151F600FFFF"))        # 129026, true COG
+            bus.send(frame(0x09F11223, "012B54FF7FFF7FFC"))        # 127250: not for us (filtered)
             gnss.write(sentence("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W").encode())
             time.sleep(0.15)
-        bus.send(_frame(0x09F80203, "FFFDE151F600FFFF"))            # magnetic COG: refused
-        for f in GNSS_FRAMES:                                        # 129029 fast packet
-            bus.send(_frame(0x0DF80523, f))
+        bus.send(frame(0x09F80203, "FFFDE151F600FFFF"))            # magnetic COG: refused
+        for f in CANBOAT_GNSS_FRAMES:                               # 129029 fast packet
+            bus.send(frame(0x0DF80523, f))
         gnss.write(b"$GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W*6B\r\n")  # bad checksum
         gnss.write(sentence("GPVTG,,T,034.4,M,005.5,N,010.2,K,A").encode())  # magnetic only
         st = wait_status(d / "status.sock", lambda s: s["aiding"]["nmea0183"]["rejected"].get("VTG:cog_magnetic")
