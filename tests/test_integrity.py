@@ -128,3 +128,21 @@ def test_aiding_lost_sets_estimated(tmp_path):
     svc.pipeline.aid(SpeedCourse(svc.pipeline.last_t_s, 0.0, 0.0, "test"))
     svc._deliver()
     assert svc.status_dict()["ths_mode"] == "A" and writer.estimated[-1] is False
+
+
+def test_integrity_change_logged_once_not_per_sigma_update(tmp_path, caplog):
+    import logging
+
+    caplog.set_level(logging.INFO, logger="gyroservice.daemon")
+    svc, _ = _aligned_service(tmp_path, "[output.nmea0183]\nestimated_sigma_deg = 0.001\n")
+    first = [r for r in caplog.records if getattr(r, "event", None) == "integrity"]
+    assert [r.ths_mode for r in first] == ["E"]
+    pose = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, 1.0)
+    sigmas = set()
+    for b in simulate_static(pose, ImuErrors.from_profile(svc.cfg.sensor_profile, None), 100.0, 30.0,
+                             block_s=0.5, t0_s=8.0, seed=1):
+        svc.pipeline.process(b)
+        svc._deliver()
+        sigmas.add(svc.pipeline.published.sigma_rad)
+    assert len(sigmas) > 1  # the sigma was refined (the reason text changed) ...
+    assert [getattr(r, "ths_mode", None) for r in caplog.records if getattr(r, "event", None) == "integrity"] == ["E"]

@@ -642,7 +642,11 @@ class GyroService:
                         math.radians(self.cfg.output.nmea0183.estimated_sigma_deg), lost)
         if mode != self.integrity:
             before, self.integrity = self.integrity, mode
-            if mode[0] == "E" or before[0] == "E":
+
+            def kind(m):  # the mode and the kind of reason, not the sigma value it quotes
+                return m[0], (m[1] or "").split(" ")[0]
+
+            if (mode[0] == "E" or before[0] == "E") and kind(mode) != kind(before):
                 from . import notify
 
                 log.info("heading integrity %s%s", mode[0], f" ({mode[1]})" if mode[1] else "",
