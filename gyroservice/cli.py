@@ -150,12 +150,22 @@ def cmd_drivers(args) -> int:
 
 
 # ---------------------------------------------------------------- align
+def _refuse(method: str, event) -> None:
+    """A window the method cannot take: exit with the classifier's reason."""
+    from .state import BaseMotion
+
+    if event.verdict is BaseMotion.SWAYING:
+        raise UserError(f"swaying base at t={event.t_s:.2f} s: method {method} needs a still base "
+                        f"(methods auto and sway work on a swaying base)")
+    raise UserError(f"data is moving at t={event.t_s:.2f} s: {event.reason}")
+
+
 def cmd_align(args) -> int:
     from .aligners.base import AlignmentError, aligner_class, make_aligner
     from .earth import Site
     from .io_csv import CsvFormatError, read_csv_blocks
     from .state import BaseMotion
-    from .stationarity import StationarityMonitor
+    from .stationarity import StationarityMonitor, WindowCutter
 
     if args.format != "csv":
         raise UserError(f"--format {args.format}: only csv is supported offline (raw logs: gyroservice replay)")
@@ -172,29 +182,40 @@ def cmd_align(args) -> int:
         aligner = make_aligner(args.method, site, profile, **opts)
     except (ValueError, TypeError) as exc:
         raise UserError(str(exc)) from None
-    # the still-base gate: a method that restarts on motion refuses moving data. One that keeps
-    # going through motion classifies its windows itself; one that takes swaying is not gated
-    # until the classifier tells swaying from moving (issue 11)
+    # the base-motion gate: a method that restarts on motion refuses data it does not take
+    # (a static method on a swaying base, with that reason). One that keeps going through
+    # motion classifies its windows itself; sway is refused only moving data
     needs = cls.needs
-    gated = not needs.through_motion and not needs.takes(BaseMotion.MOVING) and not needs.takes(BaseMotion.SWAYING)
-    monitor = None
+    gated = not needs.through_motion and not needs.takes(BaseMotion.MOVING)
+    cutter = None
+    held = None  # a provisional MOVING event: the horizon may yet call the base swaying
     t0 = None
     try:
         for block in read_csv_blocks(args.file):
             if t0 is None and len(block):
                 t0 = block.t_s[0]
                 rate = 1.0 / np.median(np.diff(block.t_s[: 1000])) if len(block) > 1 else 100.0
-                monitor = StationarityMonitor(rate, profile, args.max_rate_dps, args.max_vibration_mg) if gated else None
+                cutter = WindowCutter(StationarityMonitor(rate, profile, args.max_rate_dps,
+                                                          args.max_vibration_mg)) if gated else None
             if args.duration is not None:
                 block = block.select(block.t_s < t0 + args.duration)
                 if len(block) == 0:
                     break
-            if monitor is not None:
-                events = monitor.update(block)
-                if events:
-                    e = events[0]
-                    raise UserError(f"data is moving at t={e.t_s:.2f} s: {e.reason}")
+            if cutter is not None:
+                for _, e in cutter.feed(block):
+                    if e is None:
+                        continue
+                    if needs.takes(e.verdict):
+                        if e.verdict is BaseMotion.SWAYING:
+                            held = None  # the horizon calls the motion so far swaying
+                        continue
+                    if e.provisional:
+                        held = held or e
+                        continue
+                    _refuse(cls.name, e)
             aligner.update(block)
+        if held is not None:
+            _refuse(cls.name, held)
         if t0 is None:
             raise UserError(f"{args.file}: too few samples: the file has no data rows")
         sol = aligner.solution()
@@ -269,9 +290,9 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--lat", type=float, required=True, help="latitude, deg")
     a.add_argument("--lon", type=float, default=0.0, help="longitude, deg")
     a.add_argument("--height", type=float, default=0.0, help="height, m")
-    a.add_argument("--method", default="differential",
+    a.add_argument("--method", default="auto",
                    help="an installed alignment method (entry points gyroservice.aligners; "
-                        "an unknown name lists them)")
+                        "an unknown name lists them); auto (default): the one that fits the base motion")
     a.add_argument("--duration", type=float, help="use only the first S seconds")
     a.add_argument("--sensor", default=None, help="sensor profile (adds the bias floor to the sigma)")
     a.add_argument("--tf", type=float, default=0.05, help="differential: free-run time T_f, s")

@@ -24,8 +24,36 @@ above a physical ceiling (``GYRO_ARW_CEILING_DPSH``, ``ACCEL_VRW_CEILING_UG_SQRT
 the sample rate): a unit that starts while vibrating cannot learn the vibration as its
 noise beyond the noise of the worst sensor that can gyrocompass at all, and it re-learns
 its true floor within a few quiet windows. Until the floors are learned the spread tests
-use the ceilings; the mean tests never depend on the floors. Each motion event carries
-its reason; the aligner is restarted on every event.
+use the ceilings; the mean tests never depend on the floors.
+
+Base motion: every window gets a verdict (:class:`~gyroservice.state.BaseMotion`). A
+window that passes the tests above is STILL (no event). One that does not is told
+SWAYING or MOVING over a trailing horizon of ``sway_horizon_s`` (longer than the longest
+sway period: a 1 s window of a 10 s roll has a large rate, its horizon does not turn):
+
+- the windows' mean rates are summed into a rotation vector (body, small angles, Earth
+  rate left in: 0.25 deg at most over 60 s) at each window's centre;
+- *heading change*: its component about the horizon's mean down (from the mean specific
+  force) between the latest window and any window of the horizon above
+  ``max_heading_change_deg`` is a turn: MOVING;
+- *tilt excursion*: the latest window's tilt from the horizon's mean above
+  ``max_tilt_excursion_deg``: MOVING;
+- *acceleration*: the specific force less gravity as the gyros carry it
+  (f - f0 + theta x f0, f0 the horizon's mean), horizontal part, averaged over the last
+  ``sway_accel_average_s``, above ``max_sway_accel_mg``: MOVING (a sustained push, the
+  hull getting under way);
+- otherwise the window is SWAYING once the horizon is full and at least
+  ``SWAY_MIN_MOTION_FRACTION`` of its windows were not still (motion that has lasted, with
+  no net rotation or displacement). Before that (the first ``sway_horizon_s`` after a
+  start, a knock or the first seconds of a turn on a still base) it is MOVING,
+  *provisional* (``MotionEvent.provisional``): the reason is the still-base test's, and
+  the event says that swaying could not yet be told from moving.
+
+A turn at rate r is MOVING once r t exceeds the heading limit (1 s at 3 deg/s, 3-4 s at
+1 deg/s with the defaults); a steady turn slower than ``max_heading_change_deg /
+sway_horizon_s`` (0.05 deg/s) never is. An IMU alone cannot tell a straight leg at
+constant speed from a moored hull: both are SWAYING (issue 12 navigates with aiding).
+Each motion event carries its verdict and reason.
 """
 
 from __future__ import annotations
@@ -37,6 +65,7 @@ import numpy as np
 
 from .earth import G0_MPS2
 from .samples import ImuBlock
+from .state import BaseMotion
 
 log = logging.getLogger(__name__)
 
@@ -51,18 +80,37 @@ FLOOR_RISE_GAIN = 0.02
 #: times any navigation or tactical accelerometer (KVH 1750: 0.12 mg/sqrt(Hz)).
 GYRO_ARW_CEILING_DPSH = 0.1
 ACCEL_VRW_CEILING_UG_SQRT_HZ = 1000.0
+#: A non-still window is SWAYING only when at least this fraction of the horizon's windows
+#: were not still: a knock or the start of a turn on a still base stays MOVING.
+SWAY_MIN_MOTION_FRACTION = 0.5
 
 
 @dataclass(frozen=True)
 class MotionEvent:
+    """A window that is not still: its start (s), the reason, the verdict, and whether the
+    verdict is provisional (MOVING only because the horizon cannot yet tell swaying)."""
+
     t_s: float
     reason: str
+    verdict: BaseMotion = BaseMotion.MOVING
+    provisional: bool = False
 
 
 class StationarityMonitor:
+    """The base-motion classifier (module docstring). ``update`` returns the events of
+    the windows that are not still."""
+
     def __init__(self, rate_hz: float, profile=None, max_rate_dps: float = 0.1, max_vibration_mg: float = 1.0,
-                 window_s: float = 1.0) -> None:
+                 window_s: float = 1.0, *, sway_horizon_s: float = 60.0, max_heading_change_deg: float = 3.0,
+                 max_tilt_excursion_deg: float = 15.0, max_sway_accel_mg: float = 5.0,
+                 sway_accel_average_s: float = 30.0) -> None:
         self.window_n = max(2, int(round(window_s * rate_hz)))
+        self.window_dt_s = self.window_n / float(rate_hz)
+        self.horizon_n = max(2, int(round(sway_horizon_s / self.window_dt_s)))
+        self.accel_n = min(self.horizon_n, max(1, int(round(sway_accel_average_s / self.window_dt_s))))
+        self.max_heading_change_rad = np.radians(max_heading_change_deg)
+        self.max_tilt_excursion_rad = np.radians(max_tilt_excursion_deg)
+        self.max_sway_accel_mps2 = max_sway_accel_mg * 1e-3 * G0_MPS2
         self.max_rate_rad_s = np.radians(max_rate_dps)
         self.max_vib_mps2 = max_vibration_mg * 1e-3 * G0_MPS2
         self.ceiling_g_rad_s = np.radians(GYRO_ARW_CEILING_DPSH) / 60.0 * np.sqrt(rate_hz)
@@ -96,6 +144,17 @@ class StationarityMonitor:
         self.vibration_windows = 0  # windows with tolerated zero-mean vibration
         self.last_vibration_note: str | None = None
         self._vibrating = False
+        # the sway horizon: per window the rotation vector at its centre (rad, body, summed
+        # from the reset), its mean specific force (m/s^2, body) and whether it was still;
+        # a ring of horizon_n windows
+        self._theta_rad = np.zeros(3)
+        self._h_theta = np.zeros((self.horizon_n, 3))
+        self._h_f = np.zeros((self.horizon_n, 3))
+        self._h_still = np.zeros(self.horizon_n, dtype=bool)
+        self._h_next = 0
+        self._h_count = 0
+        self.swaying_windows = 0
+        self.last_verdict = BaseMotion.STILL
 
     @property
     def is_stationary(self) -> bool:
@@ -157,6 +216,13 @@ class StationarityMonitor:
         (RMS over the axes of the per-axis standard deviations)."""
         self.windows += 1
         prev, self._prev = self._prev, (mg, ma)
+        half = mg * (0.5 * self.window_dt_s)
+        k = self._h_next
+        self._h_theta[k] = self._theta_rad + half
+        self._theta_rad = self._theta_rad + 2.0 * half
+        self._h_f[k] = ma
+        self._h_next = (k + 1) % self.horizon_n
+        self._h_count = min(self._h_count + 1, self.horizon_n)
         reason = None
         vibrating = False
         if sg > self.noise_g_rad_s + self.max_rate_rad_s:
@@ -171,13 +237,17 @@ class StationarityMonitor:
             else:
                 reason = (f"vibration: {(sa - self.noise_a_mps2) / G0_MPS2 * 1e3:.2f} mg above the noise floor exceeds "
                           f"{self.max_vib_mps2 / G0_MPS2 * 1e3:.2f} mg, means not yet known to be steady")
+        self._h_still[k] = reason is None
         if reason is not None:
             self._ref_n = 0
             self.stationary_since_s = None
             self.motion_events += 1
             self._vibrating = False
-            self.last_event = MotionEvent(t0_s, reason)
+            self.last_event = self._base_motion(t0_s, reason)
+            self.last_verdict = self.last_event.verdict
+            self.swaying_windows += self.last_verdict is BaseMotion.SWAYING
             return self.last_event
+        self.last_verdict = BaseMotion.STILL
         if vibrating:
             self._note_vibration(t0_s, sa)
         else:
@@ -192,6 +262,50 @@ class StationarityMonitor:
         if self.stationary_since_s is None:
             self.stationary_since_s = t0_s
         return None
+
+    def _horizon(self) -> tuple[np.ndarray, np.ndarray]:
+        """Rotation vectors and mean specific forces of the horizon's windows, oldest first."""
+        n, k = self._h_count, self._h_next
+        order = np.arange(k - n, k) % self.horizon_n
+        return self._h_theta[order], self._h_f[order]
+
+    def _base_motion(self, t0_s: float, reason: str) -> MotionEvent:
+        """SWAYING or MOVING for a window that is not still (module docstring)."""
+        theta, f = self._horizon()
+        f0 = f.mean(axis=0)
+        down = -f0 / max(float(np.linalg.norm(f0)), 1e-9)
+        heading_rad = (theta[-1] - theta) @ down
+        turn = float(np.max(np.abs(heading_rad)))
+        if turn > self.max_heading_change_rad:
+            return MotionEvent(t0_s, f"turn: heading changed by {np.degrees(turn):.2f} deg within "
+                               f"{self._h_count * self.window_dt_s:.0f} s (limit {np.degrees(self.max_heading_change_rad):.2f}); "
+                               f"{reason}")
+        rel = theta - theta.mean(axis=0)
+        tilt_vec = rel[-1] - (rel[-1] @ down) * down
+        tilt = float(np.linalg.norm(tilt_vec))
+        if tilt > self.max_tilt_excursion_rad:
+            return MotionEvent(t0_s, f"tilt: {np.degrees(tilt):.2f} deg from the horizon's mean attitude "
+                               f"(limit {np.degrees(self.max_tilt_excursion_rad):.2f}); {reason}")
+        # specific force less gravity as the gyros carry it: f_b = f0 - theta x f0 for a pure rotation
+        m = self.accel_n
+        resid = f[-m:] - f0 + np.cross(rel[-m:], f0)
+        acc_vec = resid.mean(axis=0)
+        acc = float(np.linalg.norm(acc_vec - (acc_vec @ down) * down))
+        if acc > self.max_sway_accel_mps2:
+            return MotionEvent(t0_s, f"acceleration: {acc / G0_MPS2 * 1e3:.2f} mg horizontal over the last "
+                               f"{min(m, self._h_count) * self.window_dt_s:.0f} s (limit "
+                               f"{self.max_sway_accel_mps2 / G0_MPS2 * 1e3:.2f}); {reason}")
+        seen_s = self._h_count * self.window_dt_s
+        if self._h_count < self.horizon_n:
+            return MotionEvent(t0_s, f"{reason} (swaying cannot yet be told from moving: {seen_s:.0f} of "
+                               f"{self.horizon_n * self.window_dt_s:.0f} s seen)", provisional=True)
+        moving = 1.0 - float(self._h_still.mean())
+        if moving < SWAY_MIN_MOTION_FRACTION:
+            return MotionEvent(t0_s, f"{reason} (motion in {moving:.0%} of the last {seen_s:.0f} s: not yet "
+                               "sustained swaying)", provisional=True)
+        return MotionEvent(t0_s, f"swaying: heading within {np.degrees(turn):.2f} deg, tilt {np.degrees(tilt):.2f} deg "
+                           f"from the mean, {acc / G0_MPS2 * 1e3:.2f} mg horizontal over {seen_s:.0f} s ({reason})",
+                           BaseMotion.SWAYING)
 
     def _note_vibration(self, t0_s: float, sa: float) -> None:
         self.vibration_windows += 1
@@ -224,3 +338,39 @@ class StationarityMonitor:
             cur = getattr(self, attr)
             gain = FLOOR_FALL_GAIN if s < cur else FLOOR_RISE_GAIN
             setattr(self, attr, min(cur + gain * (s - cur), cap))
+
+
+class WindowCutter:
+    """A stream cut into a monitor's windows, each with its event (None: still), for a
+    caller that feeds windows on (``gyroservice align``, method ``auto`` offline)."""
+
+    def __init__(self, monitor: StationarityMonitor) -> None:
+        self.monitor = monitor
+        self._buf: list[ImuBlock] = []
+
+    def feed(self, block: ImuBlock) -> list[tuple[ImuBlock, MotionEvent | None]]:
+        """The windows ``block`` completes, in order."""
+        if len(block) == 0:
+            return []
+        self._buf.append(block)
+        w0 = self.monitor.windows
+        events = {ev.t_s: ev for ev in self.monitor.update(block)}
+        done = self.monitor.windows - w0
+        if not done:
+            return []
+        allb = ImuBlock.concat(self._buf)
+        wn = self.monitor.window_n
+        out = []
+        for k in range(done):
+            win = allb.select(slice(k * wn, (k + 1) * wn))
+            out.append((win, events.get(float(win.t_s[0]))))
+        rest = allb.select(slice(done * wn, None))
+        self._buf = [rest] if len(rest) else []
+        return out
+
+    @property
+    def tail(self) -> ImuBlock | None:
+        """The samples after the last whole window (None if there are none)."""
+        if not self._buf:
+            return None
+        return ImuBlock.concat(self._buf) if len(self._buf) > 1 else self._buf[0]

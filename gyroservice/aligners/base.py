@@ -58,6 +58,8 @@ class Solution:
     duration_s: float = 0.0
     sigma_basis: str = ""
     details: dict[str, Any] = field(default_factory=dict)
+    #: the method whose result this is when ``method`` composes others (``auto``); None: ``method``
+    method_used: str | None = None
 
     @property
     def euler_rad(self) -> tuple[float, float, float]:
@@ -84,6 +86,7 @@ class Solution:
 
         return {
             "method": self.method,
+            "method_used": self.method_used or self.method,
             "roll_deg": self.roll_deg,
             "pitch_deg": self.pitch_deg,
             "heading_deg": self.heading_deg,
@@ -201,9 +204,10 @@ class Aligner(abc.ABC):
         """Called once, before any data, by a caller that classifies the windows
         (``needs.through_motion`` aligners use it to know the windows). Default: nothing."""
 
-    def update_window(self, window: ImuBlock, verdict: BaseMotion) -> None:
+    def update_window(self, window: ImuBlock, verdict: BaseMotion, provisional: bool = False) -> None:
         """One classifier window with its verdict (``needs.through_motion`` aligners are fed
-        this way). Default: ``update(window)``."""
+        this way); ``provisional``: a MOVING verdict the classifier's horizon could not yet
+        confirm (:class:`~gyroservice.stationarity.MotionEvent`). Default: ``update(window)``."""
         self.update(window)
 
     @classmethod

@@ -183,7 +183,7 @@ class TwoPositionAligner(Aligner):
             lim = 6.0 * (float(self.profile.gyro_bias_sigma_rad_s) + noise)
             self._rate_limit = OMEGA_IE_RAD_S + min(np.radians(self.max_rate_dps), lim)
 
-    def update_window(self, window: ImuBlock, verdict: BaseMotion) -> None:
+    def update_window(self, window: ImuBlock, verdict: BaseMotion, provisional: bool = False) -> None:
         """One window of the caller's classifier (after :meth:`bind`) with its verdict."""
         if not self._bound:
             raise TypeError("two-position: update_window() needs bind() first; update() classifies itself")

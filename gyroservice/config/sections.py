@@ -52,7 +52,7 @@ class _AlignmentBase(_Model):
     older spelling of ``[alignment.differential]`` and apply to any method with those options."""
 
     #: an installed method (the subclass below narrows this to the registry's names)
-    method: str = "differential"
+    method: str = "auto"
     #: one day is far beyond any gyrocompass's settling time (minutes)
     duration_s: real(1, 86_400, "s") = 120.0
     tf_s: real(1e-4, 3_600, "s") = 0.05
@@ -101,7 +101,7 @@ def _alignment_model() -> type[_AlignmentBase]:
     from ..aligners.base import aligner_class, methods
 
     names = tuple(methods())
-    default = "differential" if "differential" in names else names[0]
+    default = "auto" if "auto" in names else names[0]
     fields: dict[str, Any] = {"method": (Literal[names], default)}  # type: ignore[valid-type]
     for m in names:
         opts = aligner_class(m).Options
@@ -125,6 +125,31 @@ class StationarityConfig(_Model):
     max_vibration_mg: real(1e-3, 1_000, "mg") = 1.0
     #: the window's samples are held in memory: 60 s x 10 kHz x 6 float64 = 29 MB at most
     window_s: real(0.01, 60, "s") = 1.0
+    #: base motion (gyroservice.stationarity): the trailing horizon that tells swaying from
+    #: moving; longer than the longest sway period (IMO A.424: 15 s). One record per window
+    #: is kept: 3600 s / 0.01 s x 56 bytes = 20 MB at most
+    sway_horizon_s: real(5, 3_600, "s") = 60.0
+    #: a heading change within the horizon above this is a turn (MOVING)
+    max_heading_change_deg: real(0.1, 180, "deg") = 3.0
+    #: a tilt from the horizon's mean attitude above this is MOVING (ships roll 5-10 deg moored)
+    max_tilt_excursion_deg: real(0.1, 90, "deg") = 15.0
+    #: horizontal acceleration (gravity removed with the gyros' attitude) above this is MOVING
+    max_sway_accel_mg: real(0.1, 1_000, "mg") = 5.0
+    #: ... averaged over the last this many seconds (at most sway_horizon_s)
+    sway_accel_average_s: real(1, 3_600, "s") = 30.0
+
+    @model_validator(mode="after")
+    def _average_in_horizon(self) -> "StationarityConfig":
+        if self.sway_accel_average_s > self.sway_horizon_s:
+            raise ValueError(f"sway_accel_average_s: must be at most sway_horizon_s ({_num(self.sway_horizon_s)}) "
+                             f"(got {_num(self.sway_accel_average_s)})")
+        return self
+
+    def classifier_options(self) -> dict[str, float]:
+        """The keyword options of :class:`gyroservice.stationarity.StationarityMonitor`."""
+        return {"sway_horizon_s": self.sway_horizon_s, "max_heading_change_deg": self.max_heading_change_deg,
+                "max_tilt_excursion_deg": self.max_tilt_excursion_deg, "max_sway_accel_mg": self.max_sway_accel_mg,
+                "sway_accel_average_s": self.sway_accel_average_s}
 
 
 # --------------------------------------------------------------------------

@@ -91,7 +91,7 @@ class Pipeline:
         self.driver = driver if driver is not None else make_driver(inp.driver, self.rate_hz, inp.driver_options)
         st = cfg.stationarity
         self.monitor = StationarityMonitor(self.rate_hz, self.profile, st.max_rate_dps, st.max_vibration_mg,
-                                           st.window_s)
+                                           st.window_s, **st.classifier_options())
         al = cfg.alignment
         self.aligner = make_aligner(al.method, self.site, self.profile, **al.method_options())
         self.needs = self.aligner.needs
@@ -261,7 +261,7 @@ class Pipeline:
     def _judge(self, done: int, events: list) -> None:
         wn = self.monitor.window_n
         allb = ImuBlock.concat(self._pending)
-        reasons = {ev.t_s: ev.reason for ev in events}
+        reasons = {ev.t_s: ev for ev in events}
         starts = allb.t_s[0:done * wn:wn].tolist()
         base = self.samples_in - len(allb)  # samples_in at the first sample of allb
         needs = self.needs
@@ -273,7 +273,7 @@ class Pipeline:
                 k += 1
                 self._mark(base + k * wn)
             elif not needs.takes(self._verdict(reasons, t0)):
-                self._motion(reasons[t0], t0)
+                self._motion(reasons[t0])
                 k += 1
                 self._mark(base + k * wn)
             else:  # a run of accepted windows
@@ -287,12 +287,33 @@ class Pipeline:
         self._pending_n = len(rest)
 
     @staticmethod
-    def _verdict(reasons: dict[float, str], t0_s: float) -> BaseMotion:
+    def _verdict(events: dict, t0_s: float) -> BaseMotion:
         """The classifier's verdict on the window starting at ``t0_s`` (its events carry
-        the reason of every window that is not still)."""
-        return BaseMotion.MOVING if t0_s in reasons else BaseMotion.STILL
+        the verdict and reason of every window that is not still)."""
+        ev = events.get(t0_s)
+        return BaseMotion.STILL if ev is None else ev.verdict
 
-    def _motion(self, reason: str, t_s: float) -> None:
+    def _motion_reason(self, event) -> str:
+        """Why a window the aligner does not take shows MOTION: on a swaying base, that the
+        method needs a still one; else the classifier's reason."""
+        if event.verdict is BaseMotion.SWAYING:
+            return (f"swaying base: method {self.aligner.name} needs a still base "
+                    "(methods auto and sway work on a swaying base)")
+        return event.reason
+
+    @property
+    def base_motion(self) -> BaseMotion | None:
+        """The classifier's verdict on the last window (None before the first)."""
+        return self.monitor.last_verdict if self.monitor.windows else None
+
+    @property
+    def method_used(self) -> str | None:
+        """The method of the last solution (a composed method's part: ``auto`` -> sway ...)."""
+        sol = self.solution
+        return None if sol is None else (sol.method_used or sol.method)
+
+    def _motion(self, event) -> None:
+        reason, t_s = self._motion_reason(event), event.t_s
         self.motion_events += 1
         self.last_motion_reason = reason
         self.aligner.reset()
@@ -368,9 +389,9 @@ class Pipeline:
             sigma_rad=math.radians(sol.heading_sigma_deg) if math.isfinite(sol.heading_sigma_deg) else None,
         )
         if first:
-            log.info("aligned: heading %.3f deg (sigma %.3f deg) after %.1f s of stationary data",
-                     sol.heading_deg, sol.heading_sigma_deg, self.aligned_samples / self.rate_hz,
-                     extra={"event": "aligned", "heading_deg": sol.heading_deg,
+            log.info("aligned: heading %.3f deg (sigma %.3f deg) after %.1f s of stationary data, method %s",
+                     sol.heading_deg, sol.heading_sigma_deg, self.aligned_samples / self.rate_hz, self.method_used,
+                     extra={"event": "aligned", "heading_deg": sol.heading_deg, "method_used": self.method_used,
                             "heading_sigma_deg": sol.heading_sigma_deg, "roll_deg": sol.roll_deg,
                             "pitch_deg": sol.pitch_deg})
             self._set_state(ALIGNED, "aligned")
@@ -378,7 +399,7 @@ class Pipeline:
             log.debug("refined: heading %.4f deg (sigma %.4f deg)", sol.heading_deg, sol.heading_sigma_deg)
 
     # ---------------------------------------------------------------- through motion
-    def _window_through(self, win: ImuBlock, reason: str | None, t_s: float) -> None:
+    def _window_through(self, win: ImuBlock, event, t_s: float) -> None:
         """An aligner that keeps going through motion (``needs.through_motion``, e.g.
         two-position: it segments the stream itself into positions and turns) gets every
         window with its verdict. A window it does not take shows as MOTION (nothing
@@ -387,9 +408,13 @@ class Pipeline:
         realign_interval_s does not apply."""
         from ..aligners.base import AlignmentError
 
-        verdict = BaseMotion.MOVING if reason is not None else BaseMotion.STILL
-        self.aligner.update_window(win, verdict)
-        if reason is not None and not self.needs.takes(verdict):
+        verdict = BaseMotion.STILL if event is None else event.verdict
+        if event is not None and event.provisional:
+            self.aligner.update_window(win, verdict, provisional=True)
+        else:
+            self.aligner.update_window(win, verdict)
+        if event is not None and not self.needs.takes(verdict):
+            reason = self._motion_reason(event)
             self.motion_events += 1
             self.last_motion_reason = reason
             self._since_solve = 0
@@ -401,7 +426,7 @@ class Pipeline:
             self._set_state(MOTION, reason)
             return
         if self.state in (WAITING, MOTION):
-            self._set_state(ALIGNING, f"stationary ({self.aligner.name})")
+            self._set_state(ALIGNING, f"{'stationary' if event is None else verdict.value} ({self.aligner.name})")
         self.aligned_samples += len(win)
         self._since_solve += len(win)
         if self.state == ALIGNED and self._since_solve < self.refine_samples:

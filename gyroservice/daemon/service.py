@@ -256,6 +256,10 @@ class GyroService:
             "pitch_deg": None if sol is None else sol.pitch_deg,
             "motion_events": p.motion_events,
             "last_motion_reason": p.last_motion_reason,
+            # the classifier's verdict on the last window (still, swaying, moving) and the
+            # method of the last solution (auto: the part it used)
+            "base_motion": None if p.base_motion is None else p.base_motion.value,
+            "method_used": p.method_used,
             # the gate's noise floor (from the profile, or learned from the data) and the
             # windows of zero-mean vibration it tolerated
             "noise_floor": p.monitor.noise_floor,

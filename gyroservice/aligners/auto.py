@@ -1,0 +1,199 @@
+"""Method ``auto``: the method that fits the base motion, chosen from the classifier's verdicts.
+
+It composes the installed aligners (no numerics of its own) and feeds them in parallel:
+
+- ``still`` (default ``fine``, option ``still_method``): the STILL windows of the current
+  still period; any other window restarts it (as it would restart that method alone);
+- ``two-position``: every window with its verdict (it segments positions and turns itself);
+- ``sway``: every window except a *definite* MOVING one (a turn, a tilt, an acceleration
+  the classifier's horizon has seen), which restarts it. A provisional MOVING window (the
+  classifier's horizon is not yet full, or the motion has not lasted) stays in sway's
+  window, so that sway has seen the whole window once the base is judged swaying.
+
+The solution, in this order:
+
+1. a SWAYING window since sway's last restart: ``sway`` (the attitude at the latest
+   sample). A base that goes from still to swaying mid-alignment therefore switches to
+   sway without a restart: sway has seen the still part too (it works on a still base),
+   and the static result is dropped;
+2. a turn between two still positions, with the second long enough: ``two-position``;
+3. otherwise the still windows: ``still_method``.
+
+``fine`` is the default still method: in docs/bench/report.md every static method has the
+same heading RMS (the same sufficient statistics: the robust means) and the same sigma
+coverage, and fine adds the observable sensor errors with their sigmas
+(``gyro_bias_sigma_ned_dph``); its cost is that of the means.
+
+Bound to a caller's classifier (the daemon: :meth:`bind`, then :meth:`update_window`) it
+is self-paced: "not yet" until the chosen part has ``duration_s`` of data (two-position:
+its second position, duration_s / 2). Offline (``update``, ``gyroservice align``) it
+classifies the windows itself with a :class:`~gyroservice.stationarity.StationarityMonitor`
+and uses all the data. The solution's ``method`` is ``auto``; ``method_used`` names the part.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import TYPE_CHECKING, Annotated, Any, Literal
+
+from ..config._base import Bounded
+from ..earth import Site
+from ..samples import ImuBlock
+from ..state import BaseMotion
+from ..stationarity import StationarityMonitor, WindowCutter
+from .base import Aligner, AlignerOptions, AlignmentError, Solution, Window, WindowContext, make_aligner
+
+if TYPE_CHECKING:
+    from ..config.profiles import SensorProfile
+
+#: Still or swaying windows go in; moving ones neither restart nor enter (the parts decide).
+AUTO = Window(frozenset({BaseMotion.STILL, BaseMotion.SWAYING}), through_motion=True, self_paced=True)
+
+
+class AutoOptions(AlignerOptions):
+    """``[alignment.auto]``. max_rate_dps and max_vibration_mg are the offline classifier's
+    limits (the daemon's come from [stationarity])."""
+
+    #: the method used on a still base
+    still_method: Literal["fine", "coarse", "coarse-direct", "differential"] = "fine"
+    max_rate_dps: Annotated[float, Bounded(1e-4, 100, "deg/s")] = 0.1
+    max_vibration_mg: Annotated[float, Bounded(1e-3, 1_000, "mg")] = 1.0
+
+
+class AutoAligner(Aligner):
+    """Still -> ``still_method``, a turn between two still positions -> two-position,
+    swaying -> sway (module docstring)."""
+
+    name = "auto"
+    Options = AutoOptions
+    needs = AUTO
+
+    def __init__(self, site: Site, profile: SensorProfile | None = None, still_method: str = "fine",
+                 max_rate_dps: float = 0.1, max_vibration_mg: float = 1.0) -> None:
+        self.still_method = still_method
+        self.max_rate_dps, self.max_vibration_mg = float(max_rate_dps), float(max_vibration_mg)
+        self._context: WindowContext | None = None
+        self._bound = False
+        super().__init__(site, profile)
+
+    def bind(self, context: WindowContext) -> None:
+        """The caller classifies the windows: :meth:`update_window` only; self-paced on
+        ``context.duration_s``."""
+        self._context = context
+        self._bound = True
+        self.reset()
+
+    def reset(self) -> None:
+        self.still = make_aligner(self.still_method, self.site, self.profile)
+        self.two = make_aligner("two-position", self.site, self.profile)
+        self.sway = make_aligner("sway", self.site, self.profile)
+        if self._context is not None:
+            self.two.bind(self._context)
+        self._swaying = False  # a SWAYING window since sway's last restart
+        self._cutter: WindowCutter | None = None  # offline: the own classifier's windows
+        # offline: samples of the open (incomplete) window a part already has (solution())
+        self._ahead = {"still": 0, "sway": 0}
+        self.verdicts = {v.value: 0 for v in BaseMotion}
+        self.last_verdict: BaseMotion | None = None
+
+    @property
+    def samples(self) -> int:
+        return max(self.still.samples, self.two.samples, self.sway.samples)
+
+    # ---------------------------------------------------------------- input
+    def update_window(self, window: ImuBlock, verdict: BaseMotion, provisional: bool = False) -> None:
+        """One classifier window with its verdict; ``provisional``: a MOVING verdict the
+        classifier's horizon could not yet confirm."""
+        if len(window) == 0:
+            return
+        self.verdicts[verdict.value] += 1
+        self.last_verdict = verdict
+        if verdict is BaseMotion.STILL:
+            self._feed("still", window)
+        else:
+            self._restart("still")
+        if verdict is BaseMotion.MOVING and not provisional:
+            self._restart("sway")
+            self._swaying = False
+        else:
+            self._feed("sway", window)
+            self._swaying |= verdict is BaseMotion.SWAYING
+        self.two.update_window(window, verdict)
+
+    def _feed(self, part: str, window: ImuBlock) -> None:
+        skip, self._ahead[part] = self._ahead[part], 0
+        getattr(self, part).update(window.select(slice(skip, None)) if skip else window)
+
+    def _restart(self, part: str) -> None:
+        self._ahead[part] = 0
+        aligner = getattr(self, part)
+        if aligner.samples:
+            aligner.reset()
+
+    def update(self, block: ImuBlock) -> None:
+        """Offline: classify the stream with an own monitor (the caller's limits), then as
+        :meth:`update_window`."""
+        if self._bound:
+            raise TypeError("auto: bound to a caller's windows: feed update_window()")
+        if len(block) == 0:
+            return
+        if self._cutter is None:
+            if len(block) < 2:
+                raise AlignmentError("auto: the first block needs at least 2 samples (to know the sample interval)")
+            dt = float(block.t_s[1] - block.t_s[0])
+            if not dt > 0:
+                raise AlignmentError("auto: time stamps do not increase")
+            rate_hz = 1.0 / dt
+            monitor = StationarityMonitor(rate_hz, self.profile, self.max_rate_dps, self.max_vibration_mg)
+            self._cutter = WindowCutter(monitor)
+            self.two.bind(WindowContext(rate_hz, monitor.window_dt_s, 0.0, self.max_rate_dps, self.max_vibration_mg))
+        for win, ev in self._cutter.feed(block):
+            if ev is None:
+                self.update_window(win, BaseMotion.STILL)
+            else:
+                self.update_window(win, ev.verdict, ev.provisional)
+
+    # ---------------------------------------------------------------- output
+    def _needed_s(self, part: str) -> float:
+        if self._context is None:
+            return 0.0
+        return self._context.duration_s / 2 if part == "two-position" else self._context.duration_s
+
+    def _not_yet(self, part: Aligner, seconds: float) -> None:
+        need = self._needed_s(part.name)
+        if seconds < need:
+            raise AlignmentError(f"auto ({part.name}): {seconds:.0f} of {need:.0f} s")
+
+    def solution(self) -> Solution:
+        if self._swaying:
+            self._tail("sway")
+            sol = self.sway.solution()
+            self._not_yet(self.sway, sol.duration_s)
+            return self._as_auto(sol, "swaying base")
+        why = []
+        if getattr(self.two, "turns_seen", 0):
+            try:
+                sol = self.two.solution()
+                return self._as_auto(sol, "a turn between two still positions")
+            except AlignmentError as exc:
+                why.append(str(exc))
+        if self.still.samples:
+            if self._cutter is not None and self._cutter.monitor.last_verdict is BaseMotion.STILL:
+                self._tail("still")
+            sol = self.still.solution()
+            self._not_yet(self.still, sol.duration_s)
+            return self._as_auto(sol, "still base")
+        raise AlignmentError("auto: no still or swaying data yet" + (f" ({'; '.join(why)})" if why else ""))
+
+    def _tail(self, part: str) -> None:
+        """Offline: the samples after the last whole window go to the chosen part too (all
+        of the file is used; sway's solution is the attitude at its last sample)."""
+        tail = None if self._cutter is None else self._cutter.tail
+        if tail is not None and len(tail) > self._ahead[part]:
+            getattr(self, part).update(tail.select(slice(self._ahead[part], None)))
+            self._ahead[part] = len(tail)
+
+    def _as_auto(self, sol: Solution, why: str) -> Solution:
+        details: dict[str, Any] = dict(sol.details)
+        details["auto"] = {"method_used": sol.method, "because": why, "verdicts": dict(self.verdicts)}
+        return dataclasses.replace(sol, method=self.name, method_used=sol.method, details=details)
