@@ -277,24 +277,23 @@ class StationarityMonitor:
         heading_rad = (theta[-1] - theta) @ down
         turn = float(np.max(np.abs(heading_rad)))
         if turn > self.max_heading_change_rad:
-            return MotionEvent(t0_s, f"turn: heading changed by {np.degrees(turn):.2f} deg within "
-                               f"{self._h_count * self.window_dt_s:.0f} s (limit {np.degrees(self.max_heading_change_rad):.2f}); "
-                               f"{reason}")
+            return MotionEvent(t0_s, f"{reason}; a turn: heading changed by {np.degrees(turn):.2f} deg within "
+                               f"{self._h_count * self.window_dt_s:.0f} s (limit {np.degrees(self.max_heading_change_rad):.2f})")
         rel = theta - theta.mean(axis=0)
         tilt_vec = rel[-1] - (rel[-1] @ down) * down
         tilt = float(np.linalg.norm(tilt_vec))
         if tilt > self.max_tilt_excursion_rad:
-            return MotionEvent(t0_s, f"tilt: {np.degrees(tilt):.2f} deg from the horizon's mean attitude "
-                               f"(limit {np.degrees(self.max_tilt_excursion_rad):.2f}); {reason}")
+            return MotionEvent(t0_s, f"{reason}; tilted {np.degrees(tilt):.2f} deg from the horizon's mean attitude "
+                               f"(limit {np.degrees(self.max_tilt_excursion_rad):.2f})")
         # specific force less gravity as the gyros carry it: f_b = f0 - theta x f0 for a pure rotation
         m = self.accel_n
         resid = f[-m:] - f0 + np.cross(rel[-m:], f0)
         acc_vec = resid.mean(axis=0)
         acc = float(np.linalg.norm(acc_vec - (acc_vec @ down) * down))
         if acc > self.max_sway_accel_mps2:
-            return MotionEvent(t0_s, f"acceleration: {acc / G0_MPS2 * 1e3:.2f} mg horizontal over the last "
+            return MotionEvent(t0_s, f"{reason}; accelerating: {acc / G0_MPS2 * 1e3:.2f} mg horizontal over the last "
                                f"{min(m, self._h_count) * self.window_dt_s:.0f} s (limit "
-                               f"{self.max_sway_accel_mps2 / G0_MPS2 * 1e3:.2f}); {reason}")
+                               f"{self.max_sway_accel_mps2 / G0_MPS2 * 1e3:.2f})")
         seen_s = self._h_count * self.window_dt_s
         if self._h_count < self.horizon_n:
             return MotionEvent(t0_s, f"{reason} (swaying cannot yet be told from moving: {seen_s:.0f} of "

@@ -372,7 +372,7 @@ BAD = [
                                              "did you mean 'socketcan'?"),
     ("input.can", {"bitrate": -1}, "input.can.bitrate: -1 bit/s is outside 10000..1000000 bit/s"),
     ("input.baudrat", 9600, "input.baudrat: unknown key; did you mean 'baudrate'?"),
-    ("alignment.method", "best", "alignment.method: must be 'coarse', 'coarse-direct', 'differential', "
+    ("alignment.method", "best", "alignment.method: must be 'auto', 'coarse', 'coarse-direct', 'differential', "
                                  "'fine', 'sway' or 'two-position' (got 'best')"),
     ("alignment.duration_s", 0, "alignment.duration_s: 0 s is outside 1..86400 s"),
     ("alignment.tf_s", -0.05, "alignment.tf_s: -0.05 s is outside 0.0001..3600 s"),
