@@ -5,7 +5,8 @@ by the wall clock). A window is *moving* when, against the running reference of
 the current stationary period,
 
 - its mean rate differs by more than ``max_rate_dps`` (a turn), or its rate spread
-  exceeds the gyro noise floor by more than that (oscillation);
+  exceeds the gyro noise floor by more than that (oscillation), or its mean rate exceeds
+  the Earth rate by more than that (a steady turn, which has no spread);
 - its mean specific force differs by more than ``max_vibration_mg`` (a tilt, a knock,
   an acceleration).
 
@@ -63,6 +64,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .constants import OMEGA_IE_RAD_S
 from .earth import G0_MPS2
 from .samples import ImuBlock
 from .state import BaseMotion
@@ -229,6 +231,10 @@ class StationarityMonitor:
             reason = f"rotation: rate spread {np.degrees(sg):.3f} deg/s above noise exceeds {np.degrees(self.max_rate_rad_s):.3f} deg/s"
         elif self._ref_n:
             reason = self._mean_change(mg, ma, self._ref_g, self._ref_a)
+        if reason is None and (steady := float(np.linalg.norm(mg))) > OMEGA_IE_RAD_S + self.max_rate_rad_s:
+            # a steady turn (no spread, and no reference since its start) is not still either
+            reason = (f"rotation: steady rate {np.degrees(steady):.3f} deg/s exceeds the Earth rate by more than "
+                      f"{np.degrees(self.max_rate_rad_s):.3f} deg/s")
         if reason is None and sa > self.noise_a_mps2 + self.max_vib_mps2:
             # steady means: against the reference, or before there is one against the previous window
             steady = self._ref_n > 0 or (prev is not None and self._mean_change(mg, ma, *prev) is None)
