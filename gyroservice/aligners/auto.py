@@ -2,7 +2,7 @@
 
 It composes the installed aligners (no numerics of its own) and feeds them in parallel:
 
-- ``still`` (default ``fine``, option ``still_method``): the STILL windows of the current
+- ``still`` (default ``differential``, option ``still_method``): the STILL windows of the current
   still period; any other window restarts it (as it would restart that method alone);
 - ``two-position``: every window with its verdict (it segments positions and turns itself);
 - ``sway``: every window except a *definite* MOVING one (a turn, a tilt, an acceleration
@@ -19,10 +19,15 @@ The solution, in this order:
 2. a turn between two still positions, with the second long enough: ``two-position``;
 3. otherwise the still windows: ``still_method``.
 
-``fine`` is the default still method: in docs/bench/report.md every static method has the
-same heading RMS (the same sufficient statistics: the robust means) and the same sigma
-coverage, and fine adds the observable sensor errors with their sigmas
-(``gyro_bias_sigma_ned_dph``); its cost is that of the means.
+``differential`` is the default still method. In docs/bench/report.md every static method
+has the same heading RMS over the paper's scenarios (they share the robust means) and the
+same sigma coverage; fine adds sigmas to its bias estimates. On data whose means show a
+drift, though, fine weights the residuals with the drift term of the means' covariance and
+its heading moves away from the others' (measured in tests/test_auto.py and
+docs/bench/auto.md: fine's RMS 1.6-7 % above coarse's on fog100 runs, one run 0.06 deg
+worse with a 0.14 deg sigma), while coarse and differential agree to 1e-6 deg.
+Differential was the default before auto: on a still base auto gives exactly its result
+(bias estimates included), so a still-base user sees no change.
 
 Bound to a caller's classifier (the daemon: :meth:`bind`, then :meth:`update_window`) it
 is self-paced: "not yet" until the chosen part has ``duration_s`` of data (two-position:
@@ -55,20 +60,20 @@ class AutoOptions(AlignerOptions):
     limits (the daemon's come from [stationarity])."""
 
     #: the method used on a still base
-    still_method: Literal["fine", "coarse", "coarse-direct", "differential"] = "fine"
+    still_method: Literal["differential", "coarse", "coarse-direct", "fine"] = "differential"
     max_rate_dps: Annotated[float, Bounded(1e-4, 100, "deg/s")] = 0.1
     max_vibration_mg: Annotated[float, Bounded(1e-3, 1_000, "mg")] = 1.0
 
 
 class AutoAligner(Aligner):
-    """Still -> ``still_method``, a turn between two still positions -> two-position,
+    """Still -> ``still_method`` (differential), a turn between two still positions -> two-position,
     swaying -> sway (module docstring)."""
 
     name = "auto"
     Options = AutoOptions
     needs = AUTO
 
-    def __init__(self, site: Site, profile: SensorProfile | None = None, still_method: str = "fine",
+    def __init__(self, site: Site, profile: SensorProfile | None = None, still_method: str = "differential",
                  max_rate_dps: float = 0.1, max_vibration_mg: float = 1.0) -> None:
         self.still_method = still_method
         self.max_rate_dps, self.max_vibration_mg = float(max_rate_dps), float(max_vibration_mg)
