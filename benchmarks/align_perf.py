@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-METHODS = ["coarse", "coarse-direct", "differential", "fine"]
+METHODS = ["auto", "coarse", "coarse-direct", "differential", "fine"]
 
 
 def run(cmd: list[str]) -> tuple[float, int]:

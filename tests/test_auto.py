@@ -144,6 +144,24 @@ def test_cli_align_defaults_to_auto_and_says_which(tmp_path, capsys):
     assert json.loads(capsys.readouterr().out)["heading_deg"] == out["heading_deg"]
 
 
+def test_cli_align_on_swaying_data_defaults_to_sway_at_the_last_sample(tmp_path, capsys):
+    traj = Trajectory(SITE, np.radians(1.0), np.radians(-2.0), np.radians(200.0), named_motion("quay"))
+    block = ImuBlock.concat(list(simulate_trajectory(traj, ImuErrors.from_profile(FOG, np.random.default_rng(11)),
+                                                     RATE, 100.25, seed=11)))
+    f = tmp_path / "quay.csv"
+    write_csv(str(f), [block])
+    assert main(["align", str(f), "--lat", "50", "--lon", "7", "--sensor", "fog100", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["method"] == "auto" and out["method_used"] == "sway"
+    roll, pitch, yaw = np.degrees(traj.euler_rad(np.array([block.t_s[-1]]))[0])
+    assert abs(out["roll_deg"] - float(roll[0])) < 0.05 and abs(out["pitch_deg"] - float(pitch[0])) < 0.05
+    assert out["samples"] == len(block)
+    d = (out["heading_deg"] - float(yaw[0]) + 180) % 360 - 180
+    assert abs(d) < 3 * out["heading_sigma_deg"]
+    assert main(["align", str(f), "--lat", "50", "--method", "differential"]) == 2
+    assert "swaying base at t=" in capsys.readouterr().err
+
+
 # ------------------------------------------------------------------ the daemon's pipeline
 PIPE_SITE = Site.from_deg(45.0, 7.0, 100.0)  # write_config's site
 

@@ -23,9 +23,10 @@ The solution, in this order:
 has the same heading RMS over the paper's scenarios (they share the robust means) and the
 same sigma coverage; fine adds sigmas to its bias estimates. On data whose means show a
 drift, though, fine weights the residuals with the drift term of the means' covariance and
-its heading moves away from the others' (measured in tests/test_auto.py and
-docs/bench/auto.md: fine's RMS 1.6-7 % above coarse's on fog100 runs, one run 0.06 deg
-worse with a 0.14 deg sigma), while coarse and differential agree to 1e-6 deg.
+its heading moves away from the others', either way (docs/bench/auto.md, 120 fog100
+runs: up to 0.13 deg in one run, RMS 0.1 % below differential's; the 12 runs of
+tests/test_auto.py: 6.7 % above, one run 0.06 deg worse with a 0.14 deg sigma), while
+coarse and differential agree to 1e-6 deg.
 Differential was the default before auto: on a still base auto gives exactly its result
 (bias estimates included), so a still-base user sees no change.
 

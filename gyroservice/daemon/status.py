@@ -5,7 +5,8 @@ the server writes one UTF-8 JSON object followed by ``\\n`` and closes the
 connection. Keys (see ``GyroService.status_dict``): ``state``, ``state_reason``,
 ``progress`` (0-100), ``input_rate_hz``, ``samples``, ``rejects`` (reason ->
 count), ``heading_deg``, ``heading_sigma_deg`` (null unless aligned),
-``motion_events``, ``last_motion_reason``, ``connected``, ``uptime_s``, ...
+``motion_events``, ``last_motion_reason``, ``base_motion`` (still, swaying, moving),
+``method_used``, ``connected``, ``uptime_s``, ...
 
 The path is guarded (see :func:`start_status_server`): anything there that is not a
 socket is refused, never unlinked, and ``<socket>.lock`` (flock) keeps a second daemon
