@@ -153,10 +153,10 @@ def cmd_drivers(args) -> int:
 def _refuse(method: str, event) -> None:
     """A window the method cannot take: exit with the classifier's reason."""
     from .state import BaseMotion
+    from .stationarity import swaying_refusal
 
     if event.verdict is BaseMotion.SWAYING:
-        raise UserError(f"swaying base at t={event.t_s:.2f} s: method {method} needs a still base "
-                        f"(methods auto and sway work on a swaying base)")
+        raise UserError(f"{swaying_refusal(method)}; swaying from t={event.t_s:.2f} s")
     raise UserError(f"data is moving at t={event.t_s:.2f} s: {event.reason}")
 
 

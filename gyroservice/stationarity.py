@@ -87,6 +87,11 @@ ACCEL_VRW_CEILING_UG_SQRT_HZ = 1000.0
 SWAY_MIN_MOTION_FRACTION = 0.5
 
 
+def swaying_refusal(method: str) -> str:
+    """Why a still-only method shows MOTION (daemon) or is refused (``align``) on a swaying base."""
+    return f"swaying base: method {method} needs a still base (methods auto and sway work on a swaying base)"
+
+
 @dataclass(frozen=True)
 class MotionEvent:
     """A window that is not still: its start (s), the reason, the verdict, and whether the

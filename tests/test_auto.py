@@ -159,7 +159,9 @@ def test_cli_align_on_swaying_data_defaults_to_sway_at_the_last_sample(tmp_path,
     d = (out["heading_deg"] - float(yaw[0]) + 180) % 360 - 180
     assert abs(d) < 3 * out["heading_sigma_deg"]
     assert main(["align", str(f), "--lat", "50", "--method", "differential"]) == 2
-    assert "swaying base at t=" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert ("swaying base: method differential needs a still base (methods auto and sway work on a swaying base); "
+            "swaying from t=") in err
 
 
 # ------------------------------------------------------------------ the daemon's pipeline

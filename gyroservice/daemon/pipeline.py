@@ -296,10 +296,9 @@ class Pipeline:
     def _motion_reason(self, event) -> str:
         """Why a window the aligner does not take shows MOTION: on a swaying base, that the
         method needs a still one; else the classifier's reason."""
-        if event.verdict is BaseMotion.SWAYING:
-            return (f"swaying base: method {self.aligner.name} needs a still base "
-                    "(methods auto and sway work on a swaying base)")
-        return event.reason
+        from ..stationarity import swaying_refusal
+
+        return swaying_refusal(self.aligner.name) if event.verdict is BaseMotion.SWAYING else event.reason
 
     @property
     def base_motion(self) -> BaseMotion | None:
