@@ -147,3 +147,13 @@ def test_the_horizon_is_configurable():
     assert BaseMotion.SWAYING not in [v for t, v, e in out if t < 18.5]
     late = [v for t, v, e in out if t >= 20.0]
     assert BaseMotion.MOVING not in late and late.count(BaseMotion.SWAYING) >= 0.9 * len(late)
+
+
+def test_the_config_refuses_an_acceleration_average_longer_than_the_horizon():
+    from pydantic import ValidationError
+
+    from gyroservice.config.sections import StationarityConfig
+
+    assert StationarityConfig(sway_horizon_s=20.0, sway_accel_average_s=20.0).classifier_options()["sway_horizon_s"] == 20.0
+    with pytest.raises(ValidationError, match="sway_accel_average_s: must be at most sway_horizon_s"):
+        StationarityConfig(sway_horizon_s=20.0, sway_accel_average_s=30.0)
