@@ -230,3 +230,28 @@ def test_status_json_has_base_motion_and_method_used(tmp_path):
     st = json.loads(json.dumps(svc.status_dict()))
     assert st["state"] == "ALIGNED"
     assert (st["base_motion"], st["method_used"]) == ("still", "differential")
+
+
+def test_daemon_sway_method_is_not_restarted_by_a_swaying_base(tmp_path):
+    """SWAYING_OK (method sway): the provisional MOVING windows of the first 60 s restart it,
+    the swaying ones never do."""
+    pipe = _pipeline(tmp_path, "sway")
+    _, blocks = quay_blocks(150.0)
+    events_at_60 = None
+    for b in blocks:
+        pipe.process(b)
+        if events_at_60 is None and b.t_s[-1] >= 61.0:
+            events_at_60 = pipe.motion_events
+    assert pipe.motion_events == events_at_60  # nothing after the horizon filled
+    assert pipe.state.value == "ALIGNED" and pipe.base_motion is BaseMotion.SWAYING
+    assert pipe.aligner.samples >= 88 * RATE  # sway's window runs from the first swaying window on
+
+
+def test_daemon_auto_after_a_turn_between_two_still_positions_is_two_position(tmp_path):
+    pipe = _pipeline(tmp_path, "auto")
+    pose = Pose(PIPE_SITE, 0.02, -0.03, np.radians(40.0))
+    for b in simulate_two_position(pose, ImuErrors.from_profile(FOG, np.random.default_rng(12)), RATE, 60.0, 180.0,
+                                   10.0, 60.0, seed=12, block_s=0.5):
+        pipe.process(b)
+    assert pipe.state.value == "ALIGNED" and pipe.method_used == "two-position"
+    assert pipe.solution.details["auto"]["because"] == "a turn between two still positions"
