@@ -233,7 +233,8 @@ def cmd_align(args) -> int:
     if args.json:
         print(json.dumps(sol.to_json_dict() | {"latitude_deg": args.lat}, indent=2))
     else:
-        print(f"method   {sol.method}\nroll     {sol.roll_deg:10.4f} deg\npitch    {sol.pitch_deg:10.4f} deg\n"
+        used = f" ({sol.method_used})" if sol.method_used and sol.method_used != sol.method else ""
+        print(f"method   {sol.method}{used}\nroll     {sol.roll_deg:10.4f} deg\npitch    {sol.pitch_deg:10.4f} deg\n"
               f"heading  {sol.heading_deg:10.4f} deg  (1 sigma {sol.heading_sigma_deg:.4f} deg, {sol.sigma_basis})\n"
               f"samples  {sol.samples} over {sol.duration_s:.2f} s")
         gb, ab = sol.gyro_bias_ned_dph, sol.accel_bias_ned_ug
