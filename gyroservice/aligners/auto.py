@@ -189,6 +189,8 @@ class AutoAligner(Aligner):
             sol = self.still.solution()
             self._not_yet(self.still, sol.duration_s)
             return self._as_auto(sol, "still base")
+        if self.last_verdict is BaseMotion.MOVING:
+            why.insert(0, "the base is moving: the still part restarts on motion, sway on a turn, list or acceleration")
         raise AlignmentError("auto: no still or swaying data yet" + (f" ({'; '.join(why)})" if why else ""))
 
     def _tail(self, part: str) -> None:
