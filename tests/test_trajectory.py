@@ -23,7 +23,7 @@ def _pyins_increments(traj: Trajectory, duration_s: float):
     return t[1:], imu.values[1:, :3], imu.values[1:, 3:]
 
 
-@pytest.mark.parametrize("motion", ["still", "quay-surge", "settle"])
+@pytest.mark.parametrize("motion", ["still", "quay-surge", "settle", "quay-surge-random"])
 def test_increments_match_pyins(motion):
     site = Site.from_deg(52.0, 10.0, 5.0)
     traj = Trajectory(site, np.radians(1.0), np.radians(-2.0), np.radians(30.0), named_motion(motion))
@@ -54,6 +54,26 @@ def test_simulated_blocks_carry_mean_rates_and_the_error_model():
     g = np.concatenate([b.gyro_rad_s for b in blocks])
     dth, _ = traj.increments(t, 1.0 / RATE_HZ)
     np.testing.assert_allclose(g - dth * RATE_HZ, np.tile(bias, (len(t), 1)), atol=1e-15)
+
+
+def test_narrow_band_motion_keeps_the_variance_and_spreads_the_spectrum():
+    """quay-surge-random: the surge's variance is the sinusoid's (0.2^2 / 2 m^2), its
+    power spread over +-15 % of 1/25 Hz (no line at the nominal period), and it
+    does not repeat within 300 s."""
+    rng = np.random.default_rng(3)
+    motion = named_motion("quay-surge-random").with_phases(rng)
+    traj = Trajectory(Site.from_deg(45.0), 0.0, 0.0, 0.0, motion)
+    t = np.arange(0, 4000.0, 0.5)
+    surge = traj.displacement_ned(t)[0][:, 0]
+    assert len(motion.surge) == 24
+    assert abs(np.var(surge) - 0.02) < 0.004
+    f = np.fft.rfftfreq(len(t), 0.5)
+    p = np.abs(np.fft.rfft(surge)) ** 2
+    in_band = (f > 0.85 / 25.0) & (f < 1.15 / 25.0)
+    assert p[in_band].sum() > 0.99 * p.sum()
+    assert p.max() < 0.1 * p[in_band].sum()  # no single line carries the process
+    short = traj.displacement_ned(np.arange(0, 300.0, 0.5))[0][:, 0]
+    assert np.corrcoef(short[:300], short[300:])[0, 1] < 0.9
 
 
 def test_unknown_motion_is_named():

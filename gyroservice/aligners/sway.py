@@ -35,7 +35,7 @@ from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
 from ..earth import Site
 from ..samples import ImuBlock
 from .base import SWAYING_OK, Aligner, AlignerOptions, AlignmentError, Solution
-from .sway_filter import DE, E, EPS, NAB, PSI, FilterNoise, SwayFilter
+from .sway_filter import DE, EPS, NAB, PSI, FilterNoise, SwayFilter
 from .sway_model import GravityIntegrals, WahbaSums, c_n0_n
 from ..strapdown import BodyFrameIntegrator
 
@@ -52,6 +52,8 @@ BIAS_DRIFT_REF_S = 120.0
 #: The coarse fit's residuals (the hull's sway) are correlated over many epochs: its
 #: white-residual heading sigma is multiplied by this before it is believed.
 COARSE_SIGMA_INFLATION = 3.0
+#: The displacement model's period is measured from the coarse residuals, within these (s).
+DISPLACEMENT_PERIOD_RANGE_S = (2.0, 120.0)
 #: Fourth differences of white noise have 70 times its variance; of a sway of period P
 #: only (2 pi dt / P)^4 of the motion's: the white noise is measured under sway.
 _D4_GAIN = 70.0
@@ -98,8 +100,9 @@ class SwayOptions(AlignerOptions):
     start_sigma_deg: Annotated[float, Bounded(1e-3, 90, "deg")] = 1.0
     #: "increment": rates are means over the sample interval; "rate": instantaneous
     sampling: Literal["increment", "rate"] = "increment"
-    #: the hull's sway period in the filter's oscillator model, s
-    sway_period_s: Annotated[float, Bounded(0.1, 600, "s")] = 10.0
+    #: damping ratio of the filter's displacement model (a band-pass resonator at the
+    #: displacement's measured period; docs/alignment.md, "Fine")
+    displacement_damping: Annotated[float, Bounded(0.01, 1.0)] = 0.15
 
 
 class SwayAligner(Aligner):
@@ -111,14 +114,14 @@ class SwayAligner(Aligner):
 
     def __init__(self, site: Site, profile: SensorProfile | None = None, epoch_s: float = 1.0, coarse_s: float = 20.0,
                  max_coarse_s: float = 600.0, start_sigma_deg: float = 1.0,
-                 sampling: str = "increment", sway_period_s: float = 10.0, **options: Any) -> None:
+                 sampling: str = "increment", displacement_damping: float = 0.15, **options: Any) -> None:
         if sampling not in ("increment", "rate"):
             raise TypeError(f"sway: sampling must be 'increment' or 'rate', not {sampling!r}")
         if not (epoch_s > 0 and coarse_s >= 4 * epoch_s):
             raise TypeError("sway: need epoch_s > 0 and coarse_s >= 4 epochs")
         self.epoch_s, self.coarse_s, self.sampling = float(epoch_s), float(coarse_s), sampling
         self.max_coarse_s, self.start_sigma_rad = float(max_coarse_s), np.radians(start_sigma_deg)
-        self.sway_period_s = float(sway_period_s)
+        self.displacement_damping = float(displacement_damping)
         super().__init__(site, profile, **options)
 
     def reset(self) -> None:
@@ -132,6 +135,7 @@ class SwayAligner(Aligner):
         self.t_prev: float | None = None
         self.last_rates: np.ndarray | None = None  # (2, 3) gyro, accel of the previous sample
         self.sigma_basis = ""
+        self.displacement_model: dict[str, Any] = {}  # set when the filter starts
         self.tail: np.ndarray | None = None  # last 4 samples for the 4th differences
         self.d4 = np.zeros(2)
         self.d4_n = 0
@@ -222,7 +226,8 @@ class SwayAligner(Aligner):
         var = self.d4 / (self.d4_n * _D4_GAIN)
         return float(np.sqrt(var[0] * dt)), float(np.sqrt(var[1] * dt))
 
-    def _noise(self, displacement_sigma_m: Any, heading_prior_rad: float) -> tuple[FilterNoise, str]:
+    def _noise(self, displacement_sigma_m: Any, heading_prior_rad: float,
+               displacement_period_s: Any) -> tuple[FilterNoise, str]:
         d = np.pi / 180.0
         p = self.profile
         if p is not None:
@@ -244,7 +249,8 @@ class SwayAligner(Aligner):
             gyro_bias_sigma_rad_s=float(np.hypot(bg, big)), accel_bias_sigma_mps2=float(np.hypot(ba, bia)),
             gyro_bias_drift_rad_s_sqrt_s=big * np.sqrt(2.0 / BIAS_DRIFT_REF_S),
             accel_bias_drift_mps2_sqrt_s=bia * np.sqrt(2.0 / BIAS_DRIFT_REF_S),
-            displacement_sigma_m=tuple(displacement_sigma_m), sway_period_s=self.sway_period_s,
+            displacement_sigma_m=tuple(float(x) for x in displacement_sigma_m),
+            sway_period_s=tuple(float(x) for x in displacement_period_s), sway_damping=self.displacement_damping,
             heading_prior_rad=float(heading_prior_rad))
         return noise, basis
 
@@ -282,7 +288,10 @@ class SwayAligner(Aligner):
         not consumed: ``_epoch`` drops them once the filter is kept)."""
         C, resid, cov = self.coarse()
         heading_prior = max(3.0 * COARSE_SIGMA_INFLATION * float(np.sqrt(cov[2, 2])), np.radians(2.0))
-        noise, self.sigma_basis = self._noise(np.maximum(2.0 * resid, 1e-4), heading_prior)
+        period_s, rms_m = self._displacement_spectrum(C)
+        noise, self.sigma_basis = self._noise(np.maximum(rms_m, 1e-4), heading_prior, period_s)
+        self.displacement_model = {"period_s": [float(x) for x in period_s], "sigma_m": list(noise.displacement_sigma_m),
+                                   "damping": self.displacement_damping}
         kf = SwayFilter(C, self.site.earth_rate_ned_rad_s, noise)
         prev = {"t": 0.0, "vel": np.zeros(3), "pos": np.zeros(3)}
         for ep in self.pending:
@@ -290,12 +299,30 @@ class SwayAligner(Aligner):
         kf.prev_epoch = prev
         return kf
 
+    def _displacement_spectrum(self, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The hull's displacement as the coarse fit sees it over the pending epochs:
+        per local axis (N, E, D) its mean period (s), 2 pi sigma_x / sigma_x' (the
+        second-moment frequency), and its RMS (m). N and E are taken together (a surge
+        along any heading): both get the period and the RMS of the horizontal vector."""
+        t = np.array([e["t"] for e in self.pending])
+        _, g2 = self.grav(t)
+        y = np.array([e["pos"] for e in self.pending]) @ C.T + g2
+        X = np.column_stack([np.ones_like(t), t])  # the unknown initial position and velocity
+        r = y - X @ np.linalg.lstsq(X, y, rcond=None)[0]
+        r_n = np.einsum("kji,kj->ki", np.array([c_n0_n(self.site, tk) for tk in t]), r)  # n0 -> n(t_k)
+        dr = np.diff(r_n, axis=0) / np.diff(t)[:, None]
+        var_x = np.array([np.mean(np.sum(r_n[:, :2] ** 2, 1)), np.mean(r_n[:, 2] ** 2)])
+        var_v = np.array([np.mean(np.sum(dr[:, :2] ** 2, 1)), np.mean(dr[:, 2] ** 2)])
+        period = np.clip(2.0 * np.pi * np.sqrt(var_x / np.maximum(var_v, 1e-30)), *DISPLACEMENT_PERIOD_RANGE_S)
+        return period[[0, 0, 1]], np.sqrt(var_x)[[0, 0, 1]]
+
     def _filter_step(self, kf: SwayFilter, pe: dict[str, Any], ep: dict[str, Any]) -> dict[str, Any]:
         dt = ep["t"] - pe["t"]
         g1, g2 = self.grav(np.array([pe["t"], ep["t"]]))
         d_alpha = ep["vel"] - pe["vel"]
         d_pos = ep["pos"] - pe["pos"] - pe["vel"] * dt
-        kf.step(dt, d_alpha, d_pos, ep["C_mean"], g1[1] - g1[0], g2[1] - g2[0] - g1[0] * dt)
+        kf.step(dt, d_alpha, d_pos, ep["C_mean"], g1[1] - g1[0], g2[1] - g2[0] - g1[0] * dt,
+                c_n0_n(self.site, ep["t"]))
         return ep
 
     # ---------------------------------------------------------------- output
@@ -341,8 +368,8 @@ class SwayAligner(Aligner):
                 "gyro_bias_sigma_ned_dph": list(np.sqrt(np.diag(P_eps)) / RAD_S_PER_DPH),
                 "epochs": int(self.sums.n),
                 "filter_epochs": int(kf.epochs),
-                "displacement_rms_m": list(np.sqrt(np.diag(kf.P[E, E]))),
-                "sway_velocity_state_mps": list(kf.x[DE]),
+                "displacement_model": self.displacement_model,
+                "displacement_state_m": list(kf.x[DE]),
                 "white_noise_measured": dict(zip(("gyro_rad_sqrt_s", "accel_mps_sqrt_s"), self.white_noise())),
                 "invalid_samples_held": self.invalid,
             },

@@ -15,10 +15,11 @@ inertial frame plus the hull's own motion:
     dv'  = f_n0 x psi + C_bn0 nab - w_ie x dv
     dp'  = dv
     eps' = w_eps, nab' = w_nab               gyro / accel biases (random walks)
-    e''  = -w0^2 e - 2 zeta w0 e' + w_e      hull displacement about its mooring (per axis)
+    x1'' = -w0^2 x1 - 2 zeta w0 x1' + w_e,  e = x1'   hull displacement about its mooring
+                                             (per local axis N, E, D: a band-pass process)
 
-Measurement: the computed position, z = p_k = dp + e + noise (a moored hull stays
-where it is, up to its sway e). ARW and VRW drive psi and dv. After each update the
+Measurement: the computed position, z = p_k = dp + C_n^n0(t_k) e + noise (a moored hull
+stays where it is, up to its sway e, which lives in the local frame). ARW and VRW drive psi and dv. After each update the
 attitude, velocity and position errors are fed back into the navigation state and
 zeroed; the biases stay states (their effect is re-predicted every epoch). The east
 gyro bias cannot be told from heading on one heading: its prior carries into the
@@ -52,8 +53,8 @@ class FilterNoise:
     gyro_bias_drift_rad_s_sqrt_s: float
     accel_bias_drift_mps2_sqrt_s: float
     displacement_sigma_m: tuple[float, float, float]
-    sway_period_s: float = 10.0
-    sway_damping: float = 0.5
+    sway_period_s: float | tuple[float, float, float] = 10.0
+    sway_damping: float = 0.15
     position_noise_m: float = 1e-4
     tilt_prior_rad: float = np.radians(1.0)
     heading_prior_rad: float = np.radians(5.0)
@@ -97,10 +98,12 @@ class SwayFilter:
         self.v = np.zeros(3)
         self.p = np.zeros(3)
         self.x = np.zeros(N_STATES)
-        w0 = 2.0 * np.pi / noise.sway_period_s
+        w0 = 2.0 * np.pi / np.broadcast_to(np.asarray(noise.sway_period_s, dtype=float), (3,))
         self.w0, self.zeta = w0, noise.sway_damping
         sig_e = np.asarray(noise.displacement_sigma_m, dtype=float)
-        self.q_e = sig_e**2 * 4.0 * self.zeta * w0**3  # stationary variance sig_e^2
+        # band-pass displacement: e = x2, the rate state of a resonator x1'' + 2 zeta w0 x1' + w0^2 x1 = w,
+        # whose stationary variance q / (4 zeta w0) is set to sig_e^2 (and x1's to sig_e^2 / w0^2)
+        self.q_e = sig_e**2 * 4.0 * self.zeta * w0
         P = np.zeros(N_STATES)
         P[0:2] = noise.tilt_prior_rad**2
         P[2] = noise.heading_prior_rad**2
@@ -108,13 +111,13 @@ class SwayFilter:
         P[DP] = noise.position_prior_m**2
         P[EPS] = noise.gyro_bias_sigma_rad_s**2
         P[NAB] = noise.accel_bias_sigma_mps2**2
-        P[E] = sig_e**2
-        P[DE] = (sig_e * w0) ** 2
+        P[E] = (sig_e / w0) ** 2
+        P[DE] = sig_e**2
         self.P = np.diag(P)
         self.R = np.eye(3) * noise.position_noise_m**2
         self.H = np.zeros((3, N_STATES))
         self.H[:, DP] = np.eye(3)
-        self.H[:, E] = np.eye(3)
+        self.H[:, DE] = np.eye(3)
         self.epochs = 0
         self._osc_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self.prev_epoch: dict[str, Any] | None = None  # the last epoch record the filter consumed (set by the aligner)
@@ -127,8 +130,8 @@ class SwayFilter:
             from scipy.linalg import expm  # here: importing scipy.linalg costs ~0.3 s of every CLI start
             Fe = np.zeros((6, 6))
             Fe[0:3, 3:6] = np.eye(3)
-            Fe[3:6, 0:3] = -self.w0**2 * np.eye(3)
-            Fe[3:6, 3:6] = -2.0 * self.zeta * self.w0 * np.eye(3)
+            Fe[3:6, 0:3] = -np.diag(self.w0**2)
+            Fe[3:6, 3:6] = -2.0 * self.zeta * np.diag(self.w0)
             qe = np.diag(np.concatenate([np.zeros(3), self.q_e]))
             self._osc_cache[key] = _van_loan(Fe, qe, dt, expm)
         return self._osc_cache[key]
@@ -156,8 +159,13 @@ class SwayFilter:
         return Phi, Qd
 
     def step(self, dt: float, d_alpha_b0: np.ndarray, d_pos_b0: np.ndarray, C_mean_bb0: np.ndarray,
-             dG1: np.ndarray, dG2: np.ndarray) -> None:
-        """One epoch: mechanise, predict, update with the position, feed back."""
+             dG1: np.ndarray, dG2: np.ndarray, C_n_n0: np.ndarray | None = None) -> None:
+        """One epoch: mechanise, predict, update with the position, feed back.
+        ``C_n_n0`` (n(t) -> n0 at the epoch's end) resolves the hull's displacement,
+        modelled per local axis (heave along the local down), in n0: over 300 s the
+        local down turns by 1.3 deg, and a 0.3 m heave would leak 7 mm into east."""
+        if C_n_n0 is not None:
+            self.H[:, DE] = C_n_n0
         C = self.C
         p_new = self.p + self.v * dt + C @ d_pos_b0 + dG2
         self.v = self.v + C @ d_alpha_b0 + dG1 - np.cross(self.w_ie, self.v) * dt

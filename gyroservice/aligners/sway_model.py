@@ -122,3 +122,31 @@ class WahbaSums:
         var[:2] = var[:2].max()  # a heading error shows in both horizontal axes: the worse one counts
         info = np.einsum("i,imj,inl,mn->jl", 1.0 / var, _LEVI_CIVITA, _LEVI_CIVITA, C @ aa @ C.T)
         return C, np.sqrt(res), np.linalg.inv(info)
+
+
+def swaying_base_bound_rad(gyro_arw_rad_sqrt_s: float, accel_vrw_mps_sqrt_s: float, site: Site,
+                           duration_s: float) -> float:
+    """Heading 1-sigma lower bound (rad) on a base whose attitude to the Earth is
+    not known to be fixed, from white gyro and accelerometer noise only (no biases).
+
+    Gravity's apparent rotation in the inertial frame is all the heading there is:
+    the north component of the specific force resolved in n0 is
+    z(t) = g psi_E + g W cos(L) psi_D t + g phi_E(t) + n_a(t), a line whose slope
+    carries the heading, in the gyros' attitude random walk (intensity
+    q = (g ARW)^2) and the accelerometers' white noise (intensity r = VRW^2). The
+    Cramer-Rao bound of that slope with the intercept free is, exactly,
+    var = q / (T - 2 tau tanh(T / (2 tau))), tau = sqrt(r / q) (docs/alignment.md,
+    "The swaying-base bound"): ARW / (W cos L sqrt(T)) for T >> tau (the still-base
+    bound), sqrt(12) VRW / (g W cos L T^1.5) for T << tau."""
+    g = site.gravity_mps2
+    w_h = OMEGA_IE_RAD_S * np.cos(site.latitude_rad)
+    T = float(duration_s)
+    q = (g * gyro_arw_rad_sqrt_s) ** 2
+    r = accel_vrw_mps_sqrt_s**2
+    if q == 0.0:
+        return float(np.sqrt(12.0 * r / T**3) / (g * w_h))
+    tau = np.sqrt(r / q)
+    denom = T - 2.0 * tau * np.tanh(T / (2.0 * tau)) if tau > 0 else T
+    if denom <= 1e-9 * T:  # T << tau: the series T^3 / (12 tau^2) avoids the cancellation
+        denom = T**3 / (12.0 * tau**2)
+    return float(np.sqrt(q / denom) / (g * w_h))

@@ -25,7 +25,11 @@ Gauss-Legendre quadrature per interval: exact to float64 for motion periods abov
 Named motions (:func:`named_motion`): ``still``, ``quay`` (issue 11's moored ship:
 roll 3 deg / 10 s, pitch 1 deg / 6.7 s, yaw 0.5 deg / 20 s, heave 0.3 m / 8 s),
 ``quay-surge`` (the same plus surge 0.2 m / 25 s), ``settle`` (ISO 22090-1 settling
-table: roll 5 deg / 15 s, pitch 5 deg / 6 s).
+table: roll 5 deg / 15 s, pitch 5 deg / 6 s), and ``quay-random`` / ``quay-surge-random``:
+the quay motions as narrow-band random processes, as a real sea makes them
+(:func:`narrow_band`: each term becomes many components spread over +-15 % of its
+frequency, random phases, the same variance), so that no estimator can lean on an
+exact period.
 """
 
 from __future__ import annotations
@@ -90,6 +94,24 @@ def _deg(a_deg: float, period_s: float, phase_deg: float = 0.0) -> Sinusoid:
     return Sinusoid(np.radians(a_deg), period_s, np.radians(phase_deg))
 
 
+def narrow_band(term: Sinusoid, n: int = 24, rel_bandwidth: float = 0.3) -> tuple[Sinusoid, ...]:
+    """A narrow-band random process with the variance of ``term`` (amplitude^2 / 2):
+    ``n`` equal components at frequencies spread evenly over ``rel_bandwidth`` of its
+    frequency (centred), each of amplitude ``term.amplitude * sqrt(1 / n)``. With the
+    phases drawn (:meth:`Motion.with_phases`) this is a Gaussian process to a good
+    approximation (central limit over ``n``); it repeats only after ``n / (bw f0)``
+    (here 24 / (0.3 f0) = 80 periods, longer than any alignment window)."""
+    f0 = 1.0 / term.period_s
+    f = f0 * (1.0 + rel_bandwidth * ((np.arange(n) + 0.5) / n - 0.5))
+    a = term.amplitude / np.sqrt(n)
+    return tuple(Sinusoid(a, 1.0 / float(fk), term.phase_rad + 2.4 * k) for k, fk in enumerate(f))
+
+
+def _random(motion: Motion) -> Motion:
+    return Motion(*(tuple(c for t in getattr(motion, k) for c in narrow_band(t))
+                    for k in ("roll", "pitch", "yaw", "heave", "surge", "sway")))
+
+
 #: The motions of issue 11 and ISO 22090-1 (amplitudes in deg and m, periods in s).
 NAMED_MOTIONS: dict[str, Motion] = {
     "still": Motion(),
@@ -99,6 +121,8 @@ NAMED_MOTIONS: dict[str, Motion] = {
                          heave=(Sinusoid(0.3, 8.0, 1.0),), surge=(Sinusoid(0.2, 25.0, 2.0),)),
     "settle": Motion(roll=(_deg(5.0, 15.0),), pitch=(_deg(5.0, 6.0, 30.0),)),
 }
+NAMED_MOTIONS["quay-random"] = _random(NAMED_MOTIONS["quay"])
+NAMED_MOTIONS["quay-surge-random"] = _random(NAMED_MOTIONS["quay-surge"])
 
 
 def named_motion(name: str) -> Motion:
