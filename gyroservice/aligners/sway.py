@@ -35,7 +35,7 @@ from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
 from ..earth import Site
 from ..samples import ImuBlock
 from .base import SWAYING_OK, Aligner, AlignerOptions, AlignmentError, Solution
-from .sway_filter import DE, EPS, NAB, PSI, FilterNoise, SwayFilter
+from .sway_filter import DISP, EPS, NAB, PSI, FilterNoise, SwayFilter
 from .sway_model import GravityIntegrals, WahbaSums, c_n0_n
 from ..strapdown import BodyFrameIntegrator
 
@@ -57,6 +57,11 @@ DISPLACEMENT_PERIOD_RANGE_S = (2.0, 120.0)
 #: Fourth differences of white noise have 70 times its variance; of a sway of period P
 #: only (2 pi dt / P)^4 of the motion's: the white noise is measured under sway.
 _D4_GAIN = 70.0
+
+
+def _triple(x: Any) -> tuple[float, float, float]:
+    a, b, c = (float(v) for v in x)
+    return a, b, c
 
 
 class _Epochs:
@@ -249,8 +254,8 @@ class SwayAligner(Aligner):
             gyro_bias_sigma_rad_s=float(np.hypot(bg, big)), accel_bias_sigma_mps2=float(np.hypot(ba, bia)),
             gyro_bias_drift_rad_s_sqrt_s=big * np.sqrt(2.0 / BIAS_DRIFT_REF_S),
             accel_bias_drift_mps2_sqrt_s=bia * np.sqrt(2.0 / BIAS_DRIFT_REF_S),
-            displacement_sigma_m=tuple(float(x) for x in displacement_sigma_m),
-            sway_period_s=tuple(float(x) for x in displacement_period_s), sway_damping=self.displacement_damping,
+            displacement_sigma_m=_triple(displacement_sigma_m), sway_period_s=_triple(displacement_period_s),
+            sway_damping=self.displacement_damping,
             heading_prior_rad=float(heading_prior_rad))
         return noise, basis
 
@@ -369,7 +374,7 @@ class SwayAligner(Aligner):
                 "epochs": int(self.sums.n),
                 "filter_epochs": int(kf.epochs),
                 "displacement_model": self.displacement_model,
-                "displacement_state_m": list(kf.x[DE]),
+                "displacement_estimate_ned_m": list(kf.C_e @ kf.x[DISP]),
                 "white_noise_measured": dict(zip(("gyro_rad_sqrt_s", "accel_mps_sqrt_s"), self.white_noise())),
                 "invalid_samples_held": self.invalid,
             },

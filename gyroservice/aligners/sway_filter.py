@@ -36,9 +36,40 @@ import numpy as np
 
 from ..attitude import exp_so3, skew
 
-N_STATES = 21
-PSI, DV, DP, EPS, NAB, E, DE = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15),
-                                slice(15, 18), slice(18, 21))
+#: resonators in series in the displacement model (per local axis): a band-pass of order
+#: 2 x this, whose skirts fall as omega^(2 x this) away from the displacement's period
+DISPLACEMENT_ORDER = 2
+_M = 2 * DISPLACEMENT_ORDER  # displacement states per axis
+N_INS = 15
+N_STATES = N_INS + 3 * _M
+PSI, DV, DP, EPS, NAB = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15))
+DISP = slice(N_INS, N_STATES)  # the displacement model's states, axis-major (N, E, D)
+
+
+def displacement_model(w0_rad_s: float, zeta: float, order: int = DISPLACEMENT_ORDER) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One axis of the hull's displacement: ``order`` resonators
+    x'' + 2 zeta w0 x' + w0^2 x = u in series, each driven by the previous one's
+    rate (the first by white noise of unit intensity), the displacement the last
+    one's rate: a band-pass process with no power at zero frequency (a moored hull
+    does not wander off) and skirts falling as omega^(2 order). Returns (F, b, c):
+    x' = F x + b w, e = c x, scaled so that the stationary var(e) = 1."""
+    from scipy.linalg import solve_continuous_lyapunov  # here: importing scipy.linalg costs ~0.3 s of a CLI start
+
+    m = 2 * order
+    F = np.zeros((m, m))
+    for k in range(order):
+        i = 2 * k
+        F[i, i + 1] = 1.0
+        F[i + 1, i] = -w0_rad_s**2
+        F[i + 1, i + 1] = -2.0 * zeta * w0_rad_s
+        if k:
+            F[i + 1, i - 1] = 2.0 * zeta * w0_rad_s  # driven by the previous resonator's rate (unit gain at w0)
+    b = np.zeros(m)
+    b[1] = 1.0
+    c = np.zeros(m)
+    c[-1] = 1.0
+    X = solve_continuous_lyapunov(F, -np.outer(b, b))
+    return F, b / np.sqrt(float(c @ X @ c)), c
 
 
 @dataclass(frozen=True)
@@ -99,11 +130,16 @@ class SwayFilter:
         self.p = np.zeros(3)
         self.x = np.zeros(N_STATES)
         w0 = 2.0 * np.pi / np.broadcast_to(np.asarray(noise.sway_period_s, dtype=float), (3,))
-        self.w0, self.zeta = w0, noise.sway_damping
         sig_e = np.asarray(noise.displacement_sigma_m, dtype=float)
-        # band-pass displacement: e = x2, the rate state of a resonator x1'' + 2 zeta w0 x1' + w0^2 x1 = w,
-        # whose stationary variance q / (4 zeta w0) is set to sig_e^2 (and x1's to sig_e^2 / w0^2)
-        self.q_e = sig_e**2 * 4.0 * self.zeta * w0
+        # per local axis: e_i = sig_e_i * c x_i, x_i' = F_i x_i + b_i w_i (stationary var(e_i) = sig_e_i^2)
+        from scipy.linalg import block_diag, solve_continuous_lyapunov
+
+        models = [displacement_model(float(w), noise.sway_damping) for w in w0]
+        self.F_e = block_diag(*[F for F, _, _ in models])
+        B_e = block_diag(*[b[:, None] for _, b, _ in models])
+        self.Qc_e = B_e @ B_e.T
+        self.C_e = block_diag(*[(s_ * c)[None, :] for (_, _, c), s_ in zip(models, sig_e)])  # (3, 3m)
+        P_e = solve_continuous_lyapunov(self.F_e, -self.Qc_e)  # stationary prior
         P = np.zeros(N_STATES)
         P[0:2] = noise.tilt_prior_rad**2
         P[2] = noise.heading_prior_rad**2
@@ -111,13 +147,12 @@ class SwayFilter:
         P[DP] = noise.position_prior_m**2
         P[EPS] = noise.gyro_bias_sigma_rad_s**2
         P[NAB] = noise.accel_bias_sigma_mps2**2
-        P[E] = (sig_e / w0) ** 2
-        P[DE] = sig_e**2
         self.P = np.diag(P)
+        self.P[DISP, DISP] = 0.5 * (P_e + P_e.T)
         self.R = np.eye(3) * noise.position_noise_m**2
         self.H = np.zeros((3, N_STATES))
         self.H[:, DP] = np.eye(3)
-        self.H[:, DE] = np.eye(3)
+        self.H[:, DISP] = self.C_e
         self.epochs = 0
         self._osc_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self.prev_epoch: dict[str, Any] | None = None  # the last epoch record the filter consumed (set by the aligner)
@@ -128,16 +163,11 @@ class SwayFilter:
         key = round(dt, 9)
         if key not in self._osc_cache:
             from scipy.linalg import expm  # here: importing scipy.linalg costs ~0.3 s of every CLI start
-            Fe = np.zeros((6, 6))
-            Fe[0:3, 3:6] = np.eye(3)
-            Fe[3:6, 0:3] = -np.diag(self.w0**2)
-            Fe[3:6, 3:6] = -2.0 * self.zeta * np.diag(self.w0)
-            qe = np.diag(np.concatenate([np.zeros(3), self.q_e]))
-            self._osc_cache[key] = _van_loan(Fe, qe, dt, expm)
+            self._osc_cache[key] = _van_loan(self.F_e, self.Qc_e, dt, expm)
         return self._osc_cache[key]
 
     def _discrete(self, dt: float, f_n0: np.ndarray, C_bn0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = 15
+        n = N_INS
         F = np.zeros((n, n))
         F[PSI, EPS] = -C_bn0
         F[DV, PSI] = skew(f_n0)
@@ -165,7 +195,7 @@ class SwayFilter:
         modelled per local axis (heave along the local down), in n0: over 300 s the
         local down turns by 1.3 deg, and a 0.3 m heave would leak 7 mm into east."""
         if C_n_n0 is not None:
-            self.H[:, DE] = C_n_n0
+            self.H[:, DISP] = C_n_n0 @ self.C_e
         C = self.C
         p_new = self.p + self.v * dt + C @ d_pos_b0 + dG2
         self.v = self.v + C @ d_alpha_b0 + dG1 - np.cross(self.w_ie, self.v) * dt
