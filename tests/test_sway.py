@@ -13,6 +13,7 @@ import pytest
 import gyroservice.config  # noqa: F401  (first: importing an aligner module before the config package is a circular import)
 from gyroservice.aligners.base import make_aligner, methods
 from gyroservice.aligners.sway import SwayAligner
+from gyroservice.aligners.sway_model import swaying_base_bound_rad
 from gyroservice.attitude import attitude_error_ned, exp_so3
 from gyroservice.earth import OMEGA_IE_RAD_S, Site
 from gyroservice.samples import ImuBlock
@@ -34,9 +35,17 @@ def still_bound_rad(T_s, site=SITE):
 
 
 def sway_bound_rad(T_s, site=SITE):
-    """Still-base bound plus the level the accelerometers must give under sway: 12 VRW^2 / (g W cos L)^2 T^3."""
-    w = OMEGA_IE_RAD_S * np.cos(site.latitude_rad)
-    return np.sqrt(still_bound_rad(T_s, site) ** 2 + 12 * VRW**2 / ((site.gravity_mps2 * w) ** 2 * T_s**3))
+    return swaying_base_bound_rad(ARW, VRW, site, T_s)
+
+
+def rms_margin(n_runs, p_fail=0.01):
+    """How far above its true value the RMS of ``n_runs`` Gaussian errors can come out:
+    n RMS^2 / sigma^2 is chi-square with n degrees of freedom, so this is
+    sqrt(chi2_{n, 1 - p_fail} / n) (1.54 for 12 runs at 1 %). A test allowing ratio x
+    this fails a correct aligner once in 1 / p_fail seeds."""
+    from scipy.stats import chi2
+
+    return float(np.sqrt(chi2.ppf(1.0 - p_fail, n_runs) / n_runs))
 
 
 def run(traj, errors, T_s, rate_hz=100.0, seed=0, times=(), profile=NOISE_ONLY, **opts):
@@ -52,23 +61,35 @@ def run(traj, errors, T_s, rate_hz=100.0, seed=0, times=(), profile=NOISE_ONLY, 
     return out, al
 
 
-def monte_carlo(motion, n_runs=8, T_s=300.0, times=(120, 300)):
+N_RUNS = 12
+MC_TIMES = (120, 300)
+
+
+def monte_carlo(motion, n_runs=N_RUNS, T_s=300.0, times=MC_TIMES):
     errs = {T: [] for T in times}
     sigs = {T: [] for T in times}
+    nis = []
     for r in range(n_runs):
         rng = np.random.default_rng(1000 + r)
         traj = Trajectory(SITE, rng.normal(0, 0.03), rng.normal(0, 0.03), rng.uniform(0, 2 * np.pi),
                           named_motion(motion).with_phases(rng))
-        res, _ = run(traj, ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=VRW), T_s, seed=r, times=times)
+        res, al = run(traj, ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=VRW), T_s, seed=r, times=times)
         for T in times:
             errs[T].append(res[T][0])
             sigs[T].append(res[T][1])
-    return {T: (np.array(errs[T]), np.array(sigs[T])) for T in times}
+        nis.append(al.solution().details["innovation_nis_mean"])
+    out = {T: (np.array(errs[T]), np.array(sigs[T])) for T in times}
+    out["nis"] = np.array(nis)
+    return out
 
 
 @pytest.fixture(scope="module")
 def mc():
-    return {m: monte_carlo(m) for m in ("quay", "settle", "quay-surge")}
+    return {m: monte_carlo(m) for m in ("quay", "settle", "quay-surge", "quay-surge-random")}
+
+
+def rms(x):
+    return float(np.sqrt(np.mean(np.square(x))))
 
 
 def test_registered():
@@ -125,32 +146,71 @@ def test_rate_mode_input_gives_the_same_answer():
     assert np.linalg.norm(e_rate) < 2e-5
 
 
+def test_swaying_base_bound_is_the_cramer_rao_bound_of_the_slope():
+    """The closed form against the generalised least squares of the model it solves,
+    built independently here: z_k = a + b t_k + (g ARW) random walk + VRW white noise,
+    sampled at 0.25 s; var(b) from (X^T K^-1 X)^-1. And its two limits: the still-base
+    bound when the accelerometers are perfect, sqrt(12) VRW / (g W cos L T^1.5) when the
+    gyros are."""
+    g, w_h = SITE.gravity_mps2, OMEGA_IE_RAD_S * np.cos(SITE.latitude_rad)
+    for T in (30.0, 120.0, 300.0):
+        dt = 0.25
+        t = dt * np.arange(1, int(T / dt) + 1)
+        K = (g * ARW) ** 2 * np.minimum.outer(t, t) + VRW**2 / dt * np.eye(len(t))
+        X = np.column_stack([np.ones_like(t), t])
+        var_b = np.linalg.inv(X.T @ np.linalg.solve(K, X))[1, 1]
+        gls = np.sqrt(var_b) / (g * w_h)
+        assert sway_bound_rad(T) == pytest.approx(gls, rel=1e-3)
+        assert swaying_base_bound_rad(ARW, 1e-12, SITE, T) == pytest.approx(still_bound_rad(T), rel=1e-6)
+        assert swaying_base_bound_rad(0.0, VRW, SITE, T) == pytest.approx(np.sqrt(12.0 / T**3) * VRW / (g * w_h))
+    assert sway_bound_rad(120.0) / still_bound_rad(120.0) == pytest.approx(1.47, abs=0.01)  # FOG, 10 ug/sqrt(Hz)
+
+
 @pytest.mark.parametrize("motion,limit", [("quay", 1.3), ("settle", 1.5)])
-def test_monte_carlo_against_the_bounds(mc, motion, limit):
-    """RMS within the issue's ratio of the still-base bound at 300 s and, at 120 s, of
-    the swaying-base bound (at 120 s the accelerometer white noise sets the level; see
-    docs/alignment.md). 8 runs: the RMS itself scatters by ~25 %, so the test allows
-    that on top."""
-    e300, _ = mc[motion][300]
-    e120, _ = mc[motion][120]
-    assert np.sqrt(np.mean(e300**2)) < 1.25 * limit * still_bound_rad(300.0)
-    assert np.sqrt(np.mean(e120**2)) < 1.25 * limit * sway_bound_rad(120.0)
+def test_monte_carlo_against_the_swaying_base_bound(mc, motion, limit):
+    """Issue 11's ratios (quay 1.3, settle 1.5) against the bound that holds on a
+    swaying base (the still-base bound is not reachable there at 120 s: 1.47x it is
+    the Cramer-Rao bound with these accelerometers), at 120 s and 300 s, allowing
+    the sampling error of 12 runs' RMS (rms_margin)."""
+    for T in MC_TIMES:
+        e, _ = mc[motion][T]
+        assert rms(e) < limit * rms_margin(N_RUNS) * sway_bound_rad(T), T
 
 
-def test_surge_at_300s(mc):
-    e300, _ = mc["quay-surge"][300]
-    assert np.sqrt(np.mean(e300**2)) < 1.25 * 1.3 * still_bound_rad(300.0)
+@pytest.mark.parametrize("motion", ["quay-surge", "quay-surge-random"])
+def test_surge_at_300s(mc, motion):
+    """With a 0.2 m / 25 s surge (a sinusoid, and the same as a narrow-band random
+    process): 1.3x the still-base bound at 300 s (issue 11), up to 12 runs' sampling error."""
+    e, _ = mc[motion][300]
+    assert rms(e) < 1.3 * rms_margin(N_RUNS) * still_bound_rad(300.0)
+
+
+def test_surge_at_120s_is_not_lost(mc):
+    """At 120 s the surge costs (the bench: ~2x the still-base bound against ~11x with
+    the previous single wide oscillator): below 3x here, up to the sampling error."""
+    e, _ = mc["quay-surge"][120]
+    assert rms(e) < 3.0 * rms_margin(N_RUNS) * still_bound_rad(120.0)
 
 
 def test_sigma_coverage(mc):
-    """|err| < 2 sigma in most runs (48 cases here; the bench has the full count), and
-    the sigma not inflated beyond use (median sigma below twice the RMS error)."""
-    err = np.concatenate([mc[m][T][0] for m in mc for T in (120, 300)])
-    sig = np.concatenate([mc[m][T][1] for m in mc for T in (120, 300)])
-    assert np.mean(np.abs(err) < 2 * sig) >= 0.85
+    """|err| < 2 sigma in 85-100 % of the 96 cases here (issue: 90-98 %; the bench has
+    the full count), and the sigma not inflated beyond use (median sigma below 2.5 x
+    the RMS error)."""
+    err = np.concatenate([mc[m][T][0] for m in mc for T in MC_TIMES])
+    sig = np.concatenate([mc[m][T][1] for m in mc for T in MC_TIMES])
+    assert 0.85 <= np.mean(np.abs(err) < 2 * sig) <= 1.0
     for m in mc:
         e, s = mc[m][300]
-        assert np.median(s) < 2.5 * np.sqrt(np.mean(e**2))
+        assert np.median(s) < 2.5 * rms(e), m
+
+
+def test_innovations_are_not_larger_than_the_filter_predicts(mc):
+    """Normalised innovations (nu^2 / S, mean over the epochs, per n0 axis) at most ~1:
+    the filter's displacement and noise models cover what the data do (a mean above 1
+    is an unmodelled signal: the heave leaking into east in n0 before the model moved
+    to the local frame gave 5 at 300 s)."""
+    for m in mc:
+        assert mc[m]["nis"].max() < 1.5, m
 
 
 def test_too_little_data_is_a_clear_error():

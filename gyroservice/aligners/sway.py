@@ -374,6 +374,7 @@ class SwayAligner(Aligner):
                 "epochs": int(self.sums.n),
                 "filter_epochs": int(kf.epochs),
                 "displacement_model": self.displacement_model,
+                "innovation_nis_mean": list(kf.nis_sum / max(kf.epochs, 1)),  # ~1 per axis if the model is right
                 "displacement_estimate_ned_m": list(kf.C_e @ kf.x[DISP]),
                 "white_noise_measured": dict(zip(("gyro_rad_sqrt_s", "accel_mps_sqrt_s"), self.white_noise())),
                 "invalid_samples_held": self.invalid,

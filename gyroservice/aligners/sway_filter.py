@@ -154,6 +154,7 @@ class SwayFilter:
         self.H[:, DP] = np.eye(3)
         self.H[:, DISP] = self.C_e
         self.epochs = 0
+        self.nis_sum = np.zeros(3)  # sum over epochs of innovation^2 / its predicted variance, per n0 axis
         self._osc_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self.prev_epoch: dict[str, Any] | None = None  # the last epoch record the filter consumed (set by the aligner)
 
@@ -205,7 +206,9 @@ class SwayFilter:
         self.P = Phi @ self.P @ Phi.T + Qd
         S = self.H @ self.P @ self.H.T + self.R
         K = np.linalg.solve(S, self.H @ self.P).T
-        self.x = self.x + K @ (self.p - self.H @ self.x)
+        nu = self.p - self.H @ self.x
+        self.nis_sum += nu**2 / np.diag(S)
+        self.x = self.x + K @ nu
         IKH = np.eye(N_STATES) - K @ self.H
         self.P = IKH @ self.P @ IKH.T + K @ self.R @ K.T
         # feedback: C_true = (I + [psi x]) C_est, v_true = v_est - dv, p_true = p_est - dp
