@@ -1,12 +1,16 @@
-"""Swaying-base bench: method ``sway`` (and ``coarse`` with the motion gate off, for
-comparison) on quay, settle and quay+surge motion; writes docs/bench/sway.md and a plot.
+"""Swaying-base bench: method ``sway`` (and the static ``coarse`` and ``fine`` with the
+motion gate off, for comparison) on quay, settle and surge motion; writes
+docs/bench/sway.md and its plots.
 
 Usage:  python benchmarks/sway_bench.py [--runs 30] [--out docs/bench]
 
 Noise only (ARW, VRW; no biases): the error is compared with the still-base noise
 bound ARW / (W cos L sqrt(T)) (the floor term is zero here) and with the swaying-base
-bound, which adds the level the accelerometers must give while the hull rolls:
-12 VRW^2 / ((g W cos L)^2 T^3) (docs/alignment.md, "Swaying base").
+bound (:func:`gyroservice.aligners.sway_model.swaying_base_bound_rad`, the Cramer-Rao
+bound when the hull's attitude is not known to be fixed to the Earth; docs/alignment.md,
+"The swaying-base bound"). Sections: per case and window length; a VRW sweep that tests
+the bound; the surge per window length against the Cramer-Rao bound with a known
+narrow-band surge spectrum; sigma coverage and normalised innovations.
 """
 
 from __future__ import annotations
@@ -23,122 +27,232 @@ import numpy as np
 import gyroservice.config  # noqa: F401  (first: importing an aligner module before the config package is a circular import)
 from gyroservice.aligners.base import AlignmentError, make_aligner
 from gyroservice.aligners.sway import SwayAligner
+from gyroservice.aligners.sway_model import swaying_base_bound_rad
 from gyroservice.attitude import attitude_error_ned
 from gyroservice.earth import OMEGA_IE_RAD_S, Site
 from gyroservice.sim.imu import ImuErrors
 from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
 
 DEG = np.pi / 180.0
+G0 = 9.80665
 TIMES_S = (60, 120, 180, 240, 300)
-MOTIONS = ("quay", "settle", "quay-surge")
+MOTIONS = ("quay", "settle", "quay-surge", "quay-surge-random")
 ARWS_DPSH = (0.0005, 0.001)
 LATS_DEG = (45.0, 60.0)
-VRW_MPS_SQRT_S = 10e-6 * 9.80665  # 10 ug/sqrt(Hz), the fog100 profile's
+VRW_UG = 10.0  # ug/sqrt(Hz), the fog100 profile's
+SWEEP_VRW_UG = (1.0, 3.0, 10.0, 30.0)
+SWEEP_TIMES_S = (60, 120, 300)
+STATIC = ("coarse", "fine")
 RATE_HZ = 100.0
+#: previous session's `sway` on quay-surge (ARW 0.001, 45 deg N, 30 runs): /still per window, for the record
+PREVIOUS_SURGE = {60: 66.25, 120: 17.92, 180: 3.25, 240: 2.12, 300: 1.43}
 
 
-def bounds_deg(arw, site, T):
-    w = OMEGA_IE_RAD_S * np.cos(site.latitude_rad)
-    still = arw / (w * np.sqrt(T))
-    sway = np.sqrt(still**2 + 12 * VRW_MPS_SQRT_S**2 / ((site.gravity_mps2 * w) ** 2 * np.asarray(T, float) ** 3))
-    return np.degrees(still), np.degrees(sway)
+def still_bound_rad(arw, site, T):
+    return arw / (OMEGA_IE_RAD_S * np.cos(site.latitude_rad) * np.sqrt(T))
 
 
-def one_case(motion, arw_dpsh, lat_deg, runs):
+def profile(arw, vrw):
+    return SimpleNamespace(gyro_arw_rad_sqrt_s=arw, accel_vrw_mps_sqrt_s=vrw, gyro_bias_sigma_rad_s=1e-12,
+                           accel_bias_sigma_mps2=1e-12, gyro_bias_instability_rad_s=0.0,
+                           accel_bias_instability_mps2=0.0)
+
+
+def one_case(motion, arw_dpsh, lat_deg, runs, vrw_ug=VRW_UG, times=TIMES_S, static=STATIC):
+    """Heading errors (deg) of `sway` and the static methods at each window length."""
     site = Site.from_deg(lat_deg)
-    arw = arw_dpsh * DEG / 60.0
-    prof = SimpleNamespace(gyro_arw_rad_sqrt_s=arw, accel_vrw_mps_sqrt_s=VRW_MPS_SQRT_S, gyro_bias_sigma_rad_s=1e-12,
-                           accel_bias_sigma_mps2=1e-12, gyro_bias_instability_rad_s=0.0, accel_bias_instability_mps2=0.0)
-    err = np.full((runs, len(TIMES_S)), np.nan)
+    arw, vrw = arw_dpsh * DEG / 60.0, vrw_ug * 1e-6 * G0
+    prof = profile(arw, vrw)
+    err = np.full((runs, len(times)), np.nan)
     sig = np.full_like(err, np.nan)
-    err_coarse = np.full_like(err, np.nan)
+    err_static = {m: np.full_like(err, np.nan) for m in static}
+    nis = np.zeros((runs, 3))
     for r in range(runs):
         rng = np.random.default_rng(10_000 * int(lat_deg) + 7 * r + int(arw_dpsh * 1e4))
         traj = Trajectory(site, rng.normal(0, 0.03), rng.normal(0, 0.03), rng.uniform(0, 2 * np.pi),
                           named_motion(motion).with_phases(rng))
         al = SwayAligner(site, prof)
-        co = make_aligner("coarse", site)
-        for b in simulate_trajectory(traj, ImuErrors(gyro_arw_rad_sqrt_s=arw, accel_vrw_mps_sqrt_s=VRW_MPS_SQRT_S),
-                                     RATE_HZ, max(TIMES_S), seed=r, block_s=60.0):
+        others = {m: make_aligner(m, site) for m in static}  # their answer does not depend on a profile
+        for b in simulate_trajectory(traj, ImuErrors(gyro_arw_rad_sqrt_s=arw, accel_vrw_mps_sqrt_s=vrw),
+                                     RATE_HZ, max(times), seed=r, block_s=60.0):
             al.update(b)
-            co.update(b)
-            i = TIMES_S.index(int(round(al.t_last)))
+            for o in others.values():
+                o.update(b)
+            T = int(round(al.t_last))
+            if T not in times:
+                continue
+            i = times.index(T)
             C_true = traj.C_bn(al.t_last)
             s = al.solution()
             err[r, i] = np.degrees(attitude_error_ned(s.C_bn, C_true)[2])
             sig[r, i] = s.heading_sigma_deg
-            try:  # the static method, gate loosened: its mean-pose answer against the latest attitude
-                err_coarse[r, i] = np.degrees(attitude_error_ned(co.solution().C_bn, C_true)[2])
-            except AlignmentError:
-                pass
-    still, swayb = bounds_deg(arw, site, np.array(TIMES_S))
-    rms = np.sqrt(np.mean(err**2, 0))
-    return {"motion": motion, "arw": arw_dpsh, "lat": lat_deg, "rms": rms, "still": still, "sway": swayb,
+            for m, o in others.items():
+                try:
+                    err_static[m][r, i] = np.degrees(attitude_error_ned(o.solution().C_bn, C_true)[2])
+                except AlignmentError:
+                    pass
+        nis[r] = al.solution().details.get("innovation_nis_mean", [np.nan] * 3)
+    T = np.array(times, float)
+    return {"motion": motion, "arw": arw_dpsh, "lat": lat_deg, "vrw": vrw_ug, "times": times,
+            "rms": np.sqrt(np.mean(err**2, 0)),
+            "still": np.degrees(still_bound_rad(arw, site, T)),
+            "sway": np.degrees([swaying_base_bound_rad(arw, vrw, site, t) for t in T]),
             "cover": np.mean(np.abs(err) < 2 * sig, 0), "sigma": np.sqrt(np.mean(sig**2, 0)),
-            "coarse": np.sqrt(np.nanmean(err_coarse**2, 0))}
+            "static": {m: np.sqrt(np.nanmean(e**2, 0)) for m, e in err_static.items()},
+            "nis": np.nanmean(nis, 0)}
 
 
-def write_report(results, out: Path, runs: int, elapsed_s: float) -> None:
+def surge_bound_deg(arw, vrw, site, T, sigma_m=0.2 / np.sqrt(2), period_s=25.0, rel_bw=0.3, n=24, dt=1.0):
+    """Cramer-Rao bound of the heading (deg) with the narrow-band surge of
+    ``quay-surge-random`` along north (the worst heading) and its spectrum known
+    exactly: generalised least squares of the north position in n0,
+    y(t) = c + u0 t + (tilt) t^2 + (g W cos L psi / 6) t^3 + noise, the noise the
+    accelerometers' double-integrated white noise, the gyros' triple-integrated
+    random walk (times g) and the surge (covariance sigma^2 mean_k cos(w_k tau))."""
+    g, w_h = site.gravity_mps2, OMEGA_IE_RAD_S * np.cos(site.latitude_rad)
+    t = dt * np.arange(1, int(T / dt) + 1)
+    mn, mx = np.minimum.outer(t, t), np.maximum.outer(t, t)
+    K = vrw**2 * mn**2 * (3 * mx - mn) / 6  # double integral of white noise
+    xg, wg = np.polynomial.legendre.leggauss(8)  # triple integral: q int_0^min (t-x)^2 (s-x)^2 / 4 dx, exact
+    for x_, w_ in zip(xg, wg):
+        x = 0.5 * mn * (x_ + 1)
+        K = K + (g * arw) ** 2 * 0.5 * mn * w_ * (mx - x) ** 2 * (mn - x) ** 2 / 4
+    if sigma_m > 0:
+        f = (1.0 + rel_bw * ((np.arange(n) + 0.5) / n - 0.5)) / period_s
+        tau = np.subtract.outer(t, t)
+        K = K + sigma_m**2 * np.mean([np.cos(2 * np.pi * fk * tau) for fk in f], axis=0)
+    X = np.column_stack([np.ones_like(t), t, t**2, t**3])
+    var_b3 = np.linalg.inv(X.T @ np.linalg.solve(K + 1e-10 * np.eye(len(t)), X))[3, 3]
+    return float(np.degrees(6.0 * np.sqrt(var_b3) / (g * w_h)))
+
+
+def _table(res):
+    static = list(res["static"])
+    head = ("| T (s) | sway RMS | still bound | /still | sway bound | /sway-bound | sigma RMS | 2-sigma | "
+            + " | ".join(f"{m} RMS" for m in static) + " |")
+    lines = [head, "|" + "---|" * (8 + len(static))]
+    for i, T in enumerate(res["times"]):
+        lines.append(f"| {T} | {res['rms'][i]:.4f} | {res['still'][i]:.4f} | {res['rms'][i] / res['still'][i]:.2f} | "
+                     f"{res['sway'][i]:.4f} | {res['rms'][i] / res['sway'][i]:.2f} | {res['sigma'][i]:.4f} | "
+                     f"{res['cover'][i]:.2f} | " + " | ".join(f"{res['static'][m][i]:.3f}" for m in static) + " |")
+    return lines
+
+
+def write_report(results, sweep, surge, out: Path, runs: int, elapsed_s: float) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     out.mkdir(parents=True, exist_ok=True)
-    lines = [
+    L = [
         "# Bench: heading on a swaying base (method `sway`)", "",
         f"Generated by `benchmarks/sway_bench.py` on {time.strftime('%Y-%m-%d')} ({platform.machine()}, "
         f"CPython {platform.python_version()}; {elapsed_s:.0f} s). {runs} Monte Carlo runs per case, {RATE_HZ:g} Hz, "
         "random mean attitude (roll, pitch 1.7 deg 1-sigma, any heading) and random motion phases. "
-        f"Noise only: ARW as given, VRW {VRW_MPS_SQRT_S / 9.80665 * 1e6:.0f} ug/sqrt(Hz) (the fog100 profile's), no biases, "
-        "so the still-base bound is its noise term ARW/(W cos L sqrt(T)) (the floor is zero). Error = down component of "
-        "the attitude-error rotation vector in NED, at the latest sample, against the true attitude at that sample.", "",
+        f"Noise only: ARW as given, VRW {VRW_UG:g} ug/sqrt(Hz) (the fog100 profile's) unless swept, no biases, "
+        "so the still-base bound is its noise term ARW/(W cos L sqrt(T)) (the floor is zero). Error = down component "
+        "of the attitude-error rotation vector in NED, at the latest sample, against the true attitude at that sample. "
+        f"An RMS over {runs} runs scatters by ~{100 / np.sqrt(2 * runs):.0f} % (1 sigma).", "",
         "Motions (gyroservice.sim.trajectory): quay = roll 3 deg / 10 s, pitch 1 deg / 6.7 s, yaw 0.5 deg / 20 s, "
-        "heave 0.3 m / 8 s; quay-surge = the same plus surge 0.2 m / 25 s; settle = ISO 22090-1 table, roll 5 deg / 15 s, "
-        "pitch 5 deg / 6 s.", "",
-        "Columns: `sway` RMS (deg); `/still` its ratio to the still-base bound; `/sway-bound` its ratio to the "
-        "swaying-base bound sqrt(still^2 + 12 VRW^2/((g W cos L)^2 T^3)), which adds the level the accelerometers "
-        "must supply while the hull rolls; `2-sigma` the fraction of runs with |err| < 2 x the reported sigma; "
-        "`coarse` the static TRIAD on the same data with the motion gate off (its answer is the mean pose).", "",
+        "heave 0.3 m / 8 s; quay-surge = the same plus surge 0.2 m / 25 s; settle = ISO 22090-1 table, "
+        "roll 5 deg / 15 s, pitch 5 deg / 6 s; quay-surge-random = quay-surge with every term a narrow-band random "
+        "process (24 random-phase components over +-15 % of its frequency, the same variance): what a sea does, "
+        "with no exact period to lean on.", "",
+        "Bounds: `still bound` ARW/(W cos L sqrt(T)); `sway bound` the swaying-base bound "
+        "ARW/(W cos L) / sqrt(T - 2 tau tanh(T / 2 tau)), tau = VRW/(g ARW) (the Cramer-Rao bound when the hull's "
+        "attitude to the Earth is free: gravity's apparent rotation seen through both the gyros' random walk and "
+        "the accelerometers' white noise; docs/alignment.md, \"The swaying-base bound\"). It is 2.3x / 1.5x / 1.14x "
+        "the still-base bound at 60 / 120 / 300 s for ARW 0.001 deg/sqrt(h), 4.1x / 2.3x / 1.34x for 0.0005.", "",
+        "Columns: `sway` RMS (deg) and its ratios; `sigma RMS` the reported sigma; `2-sigma` the fraction of runs "
+        "with |err| < 2 x the reported sigma; `coarse`, `fine` the static methods fed the same data with the motion "
+        "gate off (they answer with the mean pose, or worse).", "",
     ]
+    L += ["## Heading error against window length", ""]
     for res in results:
-        lines += [f"## {res['motion']}, ARW {res['arw']} deg/sqrt(h), latitude {res['lat']:g} deg", "",
-                  "| T (s) | sway RMS | still bound | /still | sway bound | /sway-bound | sigma RMS | 2-sigma | coarse RMS |",
-                  "|---|---|---|---|---|---|---|---|---|"]
-        for i, T in enumerate(TIMES_S):
-            lines.append(f"| {T} | {res['rms'][i]:.4f} | {res['still'][i]:.4f} | {res['rms'][i] / res['still'][i]:.2f} | "
-                         f"{res['sway'][i]:.4f} | {res['rms'][i] / res['sway'][i]:.2f} | {res['sigma'][i]:.4f} | "
-                         f"{res['cover'][i]:.2f} | {res['coarse'][i]:.3f} |")
-        lines.append("")
-    cov = np.concatenate([r["cover"] for r in results])
-    lines += ["## Summary", "",
-              f"- 2-sigma coverage over all cases and times: mean {cov.mean():.2f}, min {cov.min():.2f}.",
-              "- Ratio to the still-base bound at 120 s and 300 s (issue 11: quay <= 1.3, settle <= 1.5, "
-              "quay-surge <= 1.3 at 300 s):", ""]
-    for res in results:
-        r = res["rms"] / res["still"]
-        lines.append(f"  - {res['motion']}, ARW {res['arw']}, {res['lat']:g} deg: 120 s {r[1]:.2f}, 300 s {r[4]:.2f} "
-                     f"(60 s {r[0]:.2f}, 180 s {r[2]:.2f}, 240 s {r[3]:.2f})")
-    lines += ["", "![heading error vs time](sway_heading_error.png)", ""]
-    (out / "sway.md").write_text("\n".join(lines) + "\n")
+        L += [f"### {res['motion']}, ARW {res['arw']} deg/sqrt(h), latitude {res['lat']:g} deg", ""] + _table(res) + [""]
+    L += ["![heading error vs window length](sway_heading_error.png)", ""]
 
-    fig, axes = plt.subplots(1, len(MOTIONS), figsize=(14, 4.2), sharey=True)
+    L += ["## Is the swaying-base bound right? VRW sweep", "",
+          f"quay, ARW 0.001 deg/sqrt(h), 45 deg N, {runs} runs per VRW. If the bound is the right one, `sway`/bound "
+          "stays near 1 across the sweep while `sway`/still follows bound/still, which falls to 1 as VRW -> 0.", "",
+          "| VRW (ug/sqrt(Hz)) | T (s) | sway RMS | still bound | sway bound | bound/still | sway/still | sway/bound | 2-sigma |",
+          "|---|---|---|---|---|---|---|---|---|"]
+    for res in sweep:
+        for i, T in enumerate(res["times"]):
+            L.append(f"| {res['vrw']:g} | {T} | {res['rms'][i]:.4f} | {res['still'][i]:.4f} | {res['sway'][i]:.4f} | "
+                     f"{res['sway'][i] / res['still'][i]:.2f} | {res['rms'][i] / res['still'][i]:.2f} | "
+                     f"{res['rms'][i] / res['sway'][i]:.2f} | {res['cover'][i]:.2f} |")
+    L += ["", "![VRW sweep](sway_vrw_sweep.png)", ""]
+
+    L += ["## Surge per window length", "",
+          "Ratio to the still-base bound, ARW 0.001 deg/sqrt(h) (45 / 60 deg N), against `surge CRB`: the Cramer-Rao "
+          "bound with the narrow-band surge of quay-surge-random along north (the worst heading) and its spectrum "
+          "known exactly, also as a ratio to the still-base bound; the previous `sway` (a single wide oscillator "
+          "at 10 s in n0 axes) on quay-surge for the record.", "",
+          "| T (s) | quay-surge 45 | quay-surge 60 | quay-surge-random 45 | quay-surge-random 60 | surge CRB 45 | surge CRB 60 | previous (quay-surge 45) |",
+          "|---|---|---|---|---|---|---|---|"]
+    by = {(r["motion"], r["arw"], r["lat"]): r for r in results}
+    for i, T in enumerate(TIMES_S):
+        cells = [by[(m, 0.001, lat)]["rms"][i] / by[(m, 0.001, lat)]["still"][i]
+                 for m in ("quay-surge", "quay-surge-random") for lat in LATS_DEG]
+        L.append(f"| {T} | " + " | ".join(f"{c:.2f}" for c in cells) + " | "
+                 + " | ".join(f"{surge[lat][i]:.2f}" for lat in LATS_DEG) + f" | {PREVIOUS_SURGE[T]:.2f} |")
+    L += [""]
+
+    cov = np.concatenate([r["cover"] for r in results + sweep])
+    L += ["## Sigma and innovations", "",
+          f"- 2-sigma coverage over all {len(cov)} case x window cells: mean {cov.mean():.2f}, min {cov.min():.2f}, "
+          f"max {cov.max():.2f} (issue 11: 0.90-0.98).",
+          "- Normalised innovations of the filter (nu^2 / S per n0 axis N, E, D, mean over the epochs, then over the "
+          "runs; 1 = the filter's model of the data is exact, below 1 = it expects more than it sees):", ""]
+    for res in results:
+        if res["arw"] == 0.001 and res["lat"] == LATS_DEG[0]:
+            L.append(f"  - {res['motion']}: " + ", ".join(f"{x:.2f}" for x in res["nis"]))
+    L += ["", "## Summary", "",
+          "Ratio to the still-base bound at 120 s and 300 s (issue 11: quay <= 1.3, settle <= 1.5, quay-surge <= 1.3 "
+          "at 300 s), and to the swaying-base bound:", ""]
+    for res in results:
+        r, q = res["rms"] / res["still"], res["rms"] / res["sway"]
+        L.append(f"- {res['motion']}, ARW {res['arw']}, {res['lat']:g} deg: /still 120 s {r[1]:.2f}, 300 s {r[4]:.2f}; "
+                 f"/sway-bound 120 s {q[1]:.2f}, 300 s {q[4]:.2f} (60 s {q[0]:.2f})")
+    L.append("")
+    (out / "sway.md").write_text("\n".join(L) + "\n")
+
+    fig, axes = plt.subplots(1, len(MOTIONS), figsize=(17, 4.4), sharey=True)
     for ax, motion in zip(axes, MOTIONS):
         for res in results:
             if res["motion"] != motion or res["lat"] != LATS_DEG[0]:
                 continue
             lab = f"ARW {res['arw']}"
             ax.loglog(TIMES_S, res["rms"], "o-", label=f"sway, {lab}")
-            ax.loglog(TIMES_S, res["coarse"], "x:", label=f"coarse (gate off), {lab}")
+            for m, mk in zip(res["static"], ("x:", "+:")):
+                ax.loglog(TIMES_S, res["static"][m], mk, label=f"{m} (gate off), {lab}")
             ax.loglog(TIMES_S, res["still"], "k--", lw=0.8, label=f"still-base bound, {lab}")
-            ax.loglog(TIMES_S, res["sway"], "k-", lw=0.5, label=f"swaying-base bound, {lab}")
+            ax.loglog(TIMES_S, res["sway"], "k-", lw=0.6, label=f"swaying-base bound, {lab}")
         ax.set_title(f"{motion}, {LATS_DEG[0]:g} deg N")
         ax.set_xlabel("window T (s)")
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("heading error RMS (deg)")
-    axes[-1].legend(fontsize=7)
+    axes[-1].legend(fontsize=6)
     fig.tight_layout()
-    fig.savefig(out / "sway_heading_error.png", dpi=110)
+    fig.savefig(out / "sway_heading_error.png", dpi=100)
+    plt.close(fig)
+
+    fig, ax = plt.subplots(figsize=(6.5, 4.2))
+    for i, T in enumerate(SWEEP_TIMES_S):
+        v = [r["vrw"] for r in sweep]
+        ax.semilogx(v, [r["rms"][i] / r["sway"][i] for r in sweep], "o-", label=f"sway / swaying-base bound, {T} s")
+        ax.semilogx(v, [r["rms"][i] / r["still"][i] for r in sweep], "x:", label=f"sway / still-base bound, {T} s")
+    ax.axhline(1.0, color="k", lw=0.6)
+    ax.set_xlabel("accelerometer VRW (ug/sqrt(Hz))")
+    ax.set_ylabel("heading RMS / bound")
+    ax.set_title("quay, ARW 0.001 deg/sqrt(h), 45 deg N")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(out / "sway_vrw_sweep.png", dpi=100)
+    plt.close(fig)
 
 
 def main(argv=None) -> int:
@@ -152,10 +266,19 @@ def main(argv=None) -> int:
     for k, (m, a, lat) in enumerate(cases):
         results.append(one_case(m, a, lat, args.runs))
         r = results[-1]
-        print(f"[{k + 1}/{len(cases)}] {m} ARW {a} lat {lat:g}: ratio/still "
-              f"{np.round(r['rms'] / r['still'], 2)} cover {np.round(r['cover'], 2)} ({time.time() - t0:.0f} s)",
+        print(f"[{k + 1}/{len(cases)}] {m} ARW {a} lat {lat:g}: /sway-bound {np.round(r['rms'] / r['sway'], 2)} "
+              f"/still {np.round(r['rms'] / r['still'], 2)} cover {np.round(r['cover'], 2)} ({time.time() - t0:.0f} s)",
               file=sys.stderr, flush=True)
-    write_report(results, Path(args.out), args.runs, time.time() - t0)
+    sweep = []
+    for v in SWEEP_VRW_UG:
+        sweep.append(one_case("quay", 0.001, 45.0, args.runs, vrw_ug=v, times=SWEEP_TIMES_S, static=()))
+        r = sweep[-1]
+        print(f"[sweep] VRW {v:g}: /sway-bound {np.round(r['rms'] / r['sway'], 2)} ({time.time() - t0:.0f} s)",
+              file=sys.stderr, flush=True)
+    arw, vrw = 0.001 * DEG / 60.0, VRW_UG * 1e-6 * G0
+    surge = {lat: [surge_bound_deg(arw, vrw, Site.from_deg(lat), T)
+                   / np.degrees(still_bound_rad(arw, Site.from_deg(lat), T)) for T in TIMES_S] for lat in LATS_DEG}
+    write_report(results, sweep, surge, Path(args.out), args.runs, time.time() - t0)
     return 0
 
 

@@ -468,6 +468,8 @@ def report_md(summ: dict, slope: dict | None, cov: dict | None, meta: dict, tp: 
         L.append("")
     L.append("Plots: [heading error vs time](heading_error_vs_time.png), [error minus floor](heading_error_minus_floor.png), "
              "[error vs floor per scenario](error_vs_floor_300s.png). Numbers: [results.json](results.json).\n")
+    L.append("On a swaying base (method `sway`; quay, settle and surge motion, against the still- and swaying-base "
+             "bounds): [sway.md](sway.md), from `benchmarks/sway_bench.py`.\n")
     return "\n".join(L)
 
 
