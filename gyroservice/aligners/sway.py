@@ -52,6 +52,10 @@ BIAS_DRIFT_REF_S = 120.0
 #: The coarse fit's residuals (the hull's sway) are correlated over many epochs: its
 #: white-residual heading sigma is multiplied by this before it is believed.
 COARSE_SIGMA_INFLATION = 3.0
+#: The filter starts when the coarse heading moved by less than this times ``start_sigma_deg``
+#: since half the window: its linearisation holds for a few degrees of initial error, not for
+#: the tens a short fit pulled by a surge can have (a start at 30 s regardless diverged).
+START_DRIFT_FACTOR = 4.0
 #: The displacement model's period is measured from the coarse residuals, within these (s).
 DISPLACEMENT_PERIOD_RANGE_S = (2.0, 120.0)
 #: Fourth differences of white noise have 70 times its variance; of a sway of period P
@@ -101,8 +105,9 @@ class SwayOptions(AlignerOptions):
     coarse_s: Annotated[float, Bounded(0.04, 86_400, "s")] = 20.0
     #: the coarse sums stop growing after this, s
     max_coarse_s: Annotated[float, Bounded(1, 86_400, "s")] = 600.0
-    #: the filter's initial attitude sigma, deg
-    start_sigma_deg: Annotated[float, Bounded(1e-3, 90, "deg")] = 1.0
+    #: the filter starts once the coarse heading sigma is below this (and the coarse heading
+    #: moved by less than START_DRIFT_FACTOR times it since half the window), deg
+    start_sigma_deg: Annotated[float, Bounded(1e-3, 90, "deg")] = 2.0
     #: "increment": rates are means over the sample interval; "rate": instantaneous
     sampling: Literal["increment", "rate"] = "increment"
     #: damping ratio of the filter's displacement model (a band-pass resonator at the
@@ -118,7 +123,7 @@ class SwayAligner(Aligner):
     needs = SWAYING_OK
 
     def __init__(self, site: Site, profile: SensorProfile | None = None, epoch_s: float = 1.0, coarse_s: float = 20.0,
-                 max_coarse_s: float = 600.0, start_sigma_deg: float = 1.0,
+                 max_coarse_s: float = 600.0, start_sigma_deg: float = 2.0,
                  sampling: str = "increment", displacement_damping: float = 0.15, **options: Any) -> None:
         if sampling not in ("increment", "rate"):
             raise TypeError(f"sway: sampling must be 'increment' or 'rate', not {sampling!r}")
@@ -262,9 +267,9 @@ class SwayAligner(Aligner):
     def _coarse_converged(self, ep: dict[str, Any]) -> bool:
         """Is the coarse attitude good enough to linearise the filter about? Its heading
         sigma (white residuals, inflated) is below ``start_sigma_deg`` AND it moved by
-        less than that since half the window: a surge of decimetres is absorbed into
-        heading by a short fit (small residuals, wrong heading), which only the
-        drift of the solution shows."""
+        less than START_DRIFT_FACTOR times that since half the window: a surge of
+        decimetres is absorbed into heading by a short fit (small residuals, wrong
+        heading), which only the drift of the solution shows."""
         C, _, _ = self.coarse()
         ep["C_coarse"] = C
         if self._coarse_sigma_rad() >= self.start_sigma_rad:
@@ -273,7 +278,7 @@ class SwayAligner(Aligner):
         if not earlier:
             return False
         moved = log_so3(C @ earlier[-1]["C_coarse"].T)[2]
-        return abs(float(moved)) < self.start_sigma_rad
+        return abs(float(moved)) < START_DRIFT_FACTOR * self.start_sigma_rad
 
     def _coarse_sigma_rad(self) -> float:
         """Heading 1-sigma of the coarse fit, its white-residual figure inflated for the
