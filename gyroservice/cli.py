@@ -258,9 +258,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--turn-deg", type=float, default=180.0)
     s.add_argument("--turn-s", type=float, default=10.0)
     s.add_argument("--second-s", type=float, help="second window, s (default: same as --duration)")
-    s.add_argument("--motion", choices=["still", "quay", "quay-surge", "settle"],
+    s.add_argument("--motion", choices=["still", "quay", "quay-surge", "settle", "quay-random", "quay-surge-random"],
                    help="base motion about the pose (gyroservice.sim.trajectory): moored ship, with surge, "
-                        "ISO 22090-1 settling table; the truth printed is the attitude at the last sample")
+                        "ISO 22090-1 settling table, -random: narrow-band random; the truth printed is the attitude at the last sample")
     s.set_defaults(func=cmd_simulate)
 
     a = sub.add_parser("align", help="align from a recorded file")
