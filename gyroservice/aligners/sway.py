@@ -7,10 +7,12 @@
    epoch (1 s) the position integral A(t_k) (b0) and gravity's G2(t_k) (n0) enter
    running sums; C_b0^n0 solves Wahba's problem on them with the unknown initial
    velocity and position projected out (:mod:`.sway_model`).
-3. Fine: from ``coarse_s`` on, an error-state Kalman filter on the n0 mechanisation
-   with the hull's position as the measurement and its sway as a damped oscillator
-   (:mod:`.sway_filter`). The epochs before ``coarse_s`` (a fixed number) are kept
-   and replayed through the filter when it starts, so it sees the whole window.
+3. Fine: once the coarse heading is good enough to linearise about, an error-state
+   Kalman filter on the n0 mechanisation with the hull's position as the measurement
+   and its displacement, per local axis, as a band-pass process at the period and
+   RMS the coarse residuals show (:mod:`.sway_filter`). The epochs before the start
+   (at most ``max_coarse_s``) are kept and replayed through the filter when it
+   starts, so it sees the whole window.
 4. The solution is the attitude at the latest sample: C_b^n(t) = C_n0^n(t) C_b0^n0
    C_b^b0(t); heading, roll and pitch follow the sway.
 

@@ -8,22 +8,25 @@ Navigation state, per epoch k (duration dt, data from :mod:`gyroservice.strapdow
 
 with C = C_b0^n0 the current attitude estimate, alpha_k / dA_k the epoch's velocity
 increment and position increment (from the velocity at the epoch's start) in b0, dG1 /
-dG2 those of gravity in n0. Error state (21), the PSINS ``alignvn`` model in an
+dG2 those of gravity in n0. Error state (27), the PSINS ``alignvn`` model in an
 inertial frame plus the hull's own motion:
 
     psi' = -C_bn0 eps                       attitude error (C_est = (I - [psi x]) C), rad
     dv'  = f_n0 x psi + C_bn0 nab - w_ie x dv
     dp'  = dv
     eps' = w_eps, nab' = w_nab               gyro / accel biases (random walks)
-    x1'' = -w0^2 x1 - 2 zeta w0 x1' + w_e,  e = x1'   hull displacement about its mooring
-                                             (per local axis N, E, D: a band-pass process)
+    e (per local axis N, E, D, 4 states)     hull displacement about its mooring: two
+                                             resonators in series, a band-pass process
+                                             (:func:`displacement_model`)
 
 Measurement: the computed position, z = p_k = dp + C_n^n0(t_k) e + noise (a moored hull
-stays where it is, up to its sway e, which lives in the local frame). ARW and VRW drive psi and dv. After each update the
-attitude, velocity and position errors are fed back into the navigation state and
-zeroed; the biases stay states (their effect is re-predicted every epoch). The east
-gyro bias cannot be told from heading on one heading: its prior carries into the
-heading variance, which is the floor of the still-base bound.
+stays where it is, up to its displacement e, which lives in the local frame). ARW and
+VRW drive psi and dv. After each update the attitude, velocity and position errors are
+fed back into the navigation state and zeroed; the biases stay states (their effect is
+re-predicted every epoch). The east gyro bias cannot be told from heading on one
+heading: its prior carries into the heading variance, which is the floor of the
+still-base bound. ``nis_sum`` accumulates the normalised innovations (about 1 per axis
+and epoch if the model is right).
 """
 
 from __future__ import annotations
