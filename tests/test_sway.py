@@ -273,3 +273,14 @@ def test_flagged_samples_are_held_and_counted():
     s = al.solution()
     assert s.details["invalid_samples_held"] == 1
     assert abs(attitude_error_ned(s.C_bn, traj.C_bn(al.t_last))[2]) < 1e-3
+
+
+def test_displacement_model_takes_the_period_and_size_the_data_show():
+    """The filter's displacement model per local axis (N, E, D) comes from the coarse
+    residuals: on quay-surge the horizontal period is the surge's (25 s) and its RMS
+    the surge's 0.2 / sqrt(2) m, the vertical the heave's (8 s, 0.3 / sqrt(2) m)."""
+    traj = Trajectory(SITE, 0.01, 0.02, np.radians(70.0), named_motion("quay-surge"))
+    _, al = run(traj, ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=VRW), 200.0)
+    model = al.solution().details["displacement_model"]
+    np.testing.assert_allclose(model["period_s"], [25.0, 25.0, 8.0], rtol=0.1)
+    np.testing.assert_allclose(model["sigma_m"], [0.2 / np.sqrt(2), 0.2 / np.sqrt(2), 0.3 / np.sqrt(2)], rtol=0.15)
