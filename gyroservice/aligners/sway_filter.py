@@ -8,21 +8,25 @@ Navigation state, per epoch k (duration dt, data from :mod:`gyroservice.strapdow
 
 with C = C_b0^n0 the current attitude estimate, alpha_k / dA_k the epoch's velocity
 increment and position increment (from the velocity at the epoch's start) in b0, dG1 /
-dG2 those of gravity in n0. Error state (21), the PSINS ``alignvn`` model in an
+dG2 those of gravity in n0. Error state (27), the PSINS ``alignvn`` model in an
 inertial frame plus the hull's own motion:
 
     psi' = -C_bn0 eps                       attitude error (C_est = (I - [psi x]) C), rad
     dv'  = f_n0 x psi + C_bn0 nab - w_ie x dv
     dp'  = dv
     eps' = w_eps, nab' = w_nab               gyro / accel biases (random walks)
-    e''  = -w0^2 e - 2 zeta w0 e' + w_e      hull displacement about its mooring (per axis)
+    e (per local axis N, E, D, 4 states)     hull displacement about its mooring: two
+                                             resonators in series, a band-pass process
+                                             (:func:`displacement_model`)
 
-Measurement: the computed position, z = p_k = dp + e + noise (a moored hull stays
-where it is, up to its sway e). ARW and VRW drive psi and dv. After each update the
-attitude, velocity and position errors are fed back into the navigation state and
-zeroed; the biases stay states (their effect is re-predicted every epoch). The east
-gyro bias cannot be told from heading on one heading: its prior carries into the
-heading variance, which is the floor of the still-base bound.
+Measurement: the computed position, z = p_k = dp + C_n^n0(t_k) e + noise (a moored hull
+stays where it is, up to its displacement e, which lives in the local frame). ARW and
+VRW drive psi and dv. After each update the attitude, velocity and position errors are
+fed back into the navigation state and zeroed; the biases stay states (their effect is
+re-predicted every epoch). The east gyro bias cannot be told from heading on one
+heading: its prior carries into the heading variance, which is the floor of the
+still-base bound. ``nis_sum`` accumulates the normalised innovations (about 1 per axis
+and epoch if the model is right).
 """
 
 from __future__ import annotations
@@ -35,9 +39,40 @@ import numpy as np
 
 from ..attitude import exp_so3, skew
 
-N_STATES = 21
-PSI, DV, DP, EPS, NAB, E, DE = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15),
-                                slice(15, 18), slice(18, 21))
+#: resonators in series in the displacement model (per local axis): a band-pass of order
+#: 2 x this, whose skirts fall as omega^(2 x this) away from the displacement's period
+DISPLACEMENT_ORDER = 2
+_M = 2 * DISPLACEMENT_ORDER  # displacement states per axis
+N_INS = 15
+N_STATES = N_INS + 3 * _M
+PSI, DV, DP, EPS, NAB = (slice(0, 3), slice(3, 6), slice(6, 9), slice(9, 12), slice(12, 15))
+DISP = slice(N_INS, N_STATES)  # the displacement model's states, axis-major (N, E, D)
+
+
+def displacement_model(w0_rad_s: float, zeta: float, order: int = DISPLACEMENT_ORDER) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One axis of the hull's displacement: ``order`` resonators
+    x'' + 2 zeta w0 x' + w0^2 x = u in series, each driven by the previous one's
+    rate (the first by white noise of unit intensity), the displacement the last
+    one's rate: a band-pass process with no power at zero frequency (a moored hull
+    does not wander off) and skirts falling as omega^(2 order). Returns (F, b, c):
+    x' = F x + b w, e = c x, scaled so that the stationary var(e) = 1."""
+    from scipy.linalg import solve_continuous_lyapunov  # here: importing scipy.linalg costs ~0.3 s of a CLI start
+
+    m = 2 * order
+    F = np.zeros((m, m))
+    for k in range(order):
+        i = 2 * k
+        F[i, i + 1] = 1.0
+        F[i + 1, i] = -w0_rad_s**2
+        F[i + 1, i + 1] = -2.0 * zeta * w0_rad_s
+        if k:
+            F[i + 1, i - 1] = 2.0 * zeta * w0_rad_s  # driven by the previous resonator's rate (unit gain at w0)
+    b = np.zeros(m)
+    b[1] = 1.0
+    c = np.zeros(m)
+    c[-1] = 1.0
+    X = solve_continuous_lyapunov(F, -np.outer(b, b))
+    return F, b / np.sqrt(float(c @ X @ c)), c
 
 
 @dataclass(frozen=True)
@@ -52,8 +87,8 @@ class FilterNoise:
     gyro_bias_drift_rad_s_sqrt_s: float
     accel_bias_drift_mps2_sqrt_s: float
     displacement_sigma_m: tuple[float, float, float]
-    sway_period_s: float = 10.0
-    sway_damping: float = 0.5
+    sway_period_s: float | tuple[float, float, float] = 10.0
+    sway_damping: float = 0.15
     position_noise_m: float = 1e-4
     tilt_prior_rad: float = np.radians(1.0)
     heading_prior_rad: float = np.radians(5.0)
@@ -97,10 +132,17 @@ class SwayFilter:
         self.v = np.zeros(3)
         self.p = np.zeros(3)
         self.x = np.zeros(N_STATES)
-        w0 = 2.0 * np.pi / noise.sway_period_s
-        self.w0, self.zeta = w0, noise.sway_damping
+        w0 = 2.0 * np.pi / np.broadcast_to(np.asarray(noise.sway_period_s, dtype=float), (3,))
         sig_e = np.asarray(noise.displacement_sigma_m, dtype=float)
-        self.q_e = sig_e**2 * 4.0 * self.zeta * w0**3  # stationary variance sig_e^2
+        # per local axis: e_i = sig_e_i * c x_i, x_i' = F_i x_i + b_i w_i (stationary var(e_i) = sig_e_i^2)
+        from scipy.linalg import block_diag, solve_continuous_lyapunov
+
+        models = [displacement_model(float(w), noise.sway_damping) for w in w0]
+        self.F_e = block_diag(*[F for F, _, _ in models])
+        B_e = block_diag(*[b[:, None] for _, b, _ in models])
+        self.Qc_e = B_e @ B_e.T
+        self.C_e = block_diag(*[(s_ * c)[None, :] for (_, _, c), s_ in zip(models, sig_e)])  # (3, 3m)
+        P_e = solve_continuous_lyapunov(self.F_e, -self.Qc_e)  # stationary prior
         P = np.zeros(N_STATES)
         P[0:2] = noise.tilt_prior_rad**2
         P[2] = noise.heading_prior_rad**2
@@ -108,14 +150,14 @@ class SwayFilter:
         P[DP] = noise.position_prior_m**2
         P[EPS] = noise.gyro_bias_sigma_rad_s**2
         P[NAB] = noise.accel_bias_sigma_mps2**2
-        P[E] = sig_e**2
-        P[DE] = (sig_e * w0) ** 2
         self.P = np.diag(P)
+        self.P[DISP, DISP] = 0.5 * (P_e + P_e.T)
         self.R = np.eye(3) * noise.position_noise_m**2
         self.H = np.zeros((3, N_STATES))
         self.H[:, DP] = np.eye(3)
-        self.H[:, E] = np.eye(3)
+        self.H[:, DISP] = self.C_e
         self.epochs = 0
+        self.nis_sum = np.zeros(3)  # sum over epochs of innovation^2 / its predicted variance, per n0 axis
         self._osc_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self.prev_epoch: dict[str, Any] | None = None  # the last epoch record the filter consumed (set by the aligner)
 
@@ -125,16 +167,11 @@ class SwayFilter:
         key = round(dt, 9)
         if key not in self._osc_cache:
             from scipy.linalg import expm  # here: importing scipy.linalg costs ~0.3 s of every CLI start
-            Fe = np.zeros((6, 6))
-            Fe[0:3, 3:6] = np.eye(3)
-            Fe[3:6, 0:3] = -self.w0**2 * np.eye(3)
-            Fe[3:6, 3:6] = -2.0 * self.zeta * self.w0 * np.eye(3)
-            qe = np.diag(np.concatenate([np.zeros(3), self.q_e]))
-            self._osc_cache[key] = _van_loan(Fe, qe, dt, expm)
+            self._osc_cache[key] = _van_loan(self.F_e, self.Qc_e, dt, expm)
         return self._osc_cache[key]
 
     def _discrete(self, dt: float, f_n0: np.ndarray, C_bn0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = 15
+        n = N_INS
         F = np.zeros((n, n))
         F[PSI, EPS] = -C_bn0
         F[DV, PSI] = skew(f_n0)
@@ -156,8 +193,13 @@ class SwayFilter:
         return Phi, Qd
 
     def step(self, dt: float, d_alpha_b0: np.ndarray, d_pos_b0: np.ndarray, C_mean_bb0: np.ndarray,
-             dG1: np.ndarray, dG2: np.ndarray) -> None:
-        """One epoch: mechanise, predict, update with the position, feed back."""
+             dG1: np.ndarray, dG2: np.ndarray, C_n_n0: np.ndarray | None = None) -> None:
+        """One epoch: mechanise, predict, update with the position, feed back.
+        ``C_n_n0`` (n(t) -> n0 at the epoch's end) resolves the hull's displacement,
+        modelled per local axis (heave along the local down), in n0: over 300 s the
+        local down turns by 1.3 deg, and a 0.3 m heave would leak 7 mm into east."""
+        if C_n_n0 is not None:
+            self.H[:, DISP] = C_n_n0 @ self.C_e
         C = self.C
         p_new = self.p + self.v * dt + C @ d_pos_b0 + dG2
         self.v = self.v + C @ d_alpha_b0 + dG1 - np.cross(self.w_ie, self.v) * dt
@@ -167,7 +209,9 @@ class SwayFilter:
         self.P = Phi @ self.P @ Phi.T + Qd
         S = self.H @ self.P @ self.H.T + self.R
         K = np.linalg.solve(S, self.H @ self.P).T
-        self.x = self.x + K @ (self.p - self.H @ self.x)
+        nu = self.p - self.H @ self.x
+        self.nis_sum += nu**2 / np.diag(S)
+        self.x = self.x + K @ nu
         IKH = np.eye(N_STATES) - K @ self.H
         self.P = IKH @ self.P @ IKH.T + K @ self.R @ K.T
         # feedback: C_true = (I + [psi x]) C_est, v_true = v_est - dv, p_true = p_est - dp
