@@ -24,7 +24,6 @@ from types import SimpleNamespace
 
 import numpy as np
 
-import gyroservice.config  # noqa: F401  (first: importing an aligner module before the config package is a circular import)
 from gyroservice.aligners.base import AlignmentError, make_aligner
 from gyroservice.aligners.sway import SwayAligner
 from gyroservice.aligners.sway_model import swaying_base_bound_rad

@@ -4,6 +4,7 @@ pipeline decides from the declaration alone; one state enum from pipeline to wir
 
 from __future__ import annotations
 
+import importlib.metadata
 import inspect
 import json
 import subprocess
@@ -197,3 +198,12 @@ def test_two_position_takes_the_callers_verdict():
         assert a.moving_windows == moving and a._monitor is None
     with pytest.raises(TypeError, match="update_window"):
         a.update(blk)
+
+
+@pytest.mark.parametrize("module", sorted({ep.value.split(":")[0]
+                                           for ep in importlib.metadata.entry_points(group="gyroservice.aligners")}))
+def test_an_aligner_module_imports_first(module):
+    """Importing an aligner module before anything else works (the option models' ranges
+    must not pull in the config, which reads the aligner registry)."""
+    r = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]

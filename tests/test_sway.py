@@ -10,7 +10,6 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-import gyroservice.config  # noqa: F401  (first: importing an aligner module before the config package is a circular import)
 from gyroservice.aligners.base import make_aligner, methods
 from gyroservice.aligners.sway import SwayAligner
 from gyroservice.aligners.sway_model import swaying_base_bound_rad

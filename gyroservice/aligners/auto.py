@@ -42,7 +42,7 @@ from __future__ import annotations
 import dataclasses
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
-from ..config._base import Bounded
+from ..ranges import Bounded
 from ..earth import Site
 from ..samples import ImuBlock
 from ..state import BaseMotion

@@ -23,7 +23,7 @@ import numpy as np
 from pydantic import BaseModel
 
 from ..attitude import attitude_error_ned
-from ..config._base import Bounded
+from ..ranges import Bounded
 from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
 from ..earth import Site, radii_m
 from ..ins import free_run

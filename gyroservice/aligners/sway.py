@@ -32,7 +32,7 @@ from typing import Annotated, Any, Literal, TYPE_CHECKING
 import numpy as np
 
 from ..attitude import log_so3
-from ..config._base import Bounded
+from ..ranges import Bounded
 from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
 from ..earth import Site
 from ..samples import ImuBlock

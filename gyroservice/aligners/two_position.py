@@ -54,7 +54,7 @@ from typing import Annotated, Any, Optional, TYPE_CHECKING
 import numpy as np
 
 from ..attitude import log_so3
-from ..config._base import Bounded
+from ..ranges import Bounded
 from ..earth import OMEGA_IE_RAD_S, Site
 from ..samples import ImuBlock
 from ..state import BaseMotion
