@@ -38,7 +38,8 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, ValidationInfo
 
-from .config._base import MAX_STRING_CHARS, _check_files, _resolve_path, integer, real
+from .config._base import MAX_STRING_CHARS, _check_files, _resolve_path
+from .ranges import integer, real
 from .samples import ImuBlock
 
 if TYPE_CHECKING:  # python-can is imported by CAN drivers only
