@@ -37,7 +37,7 @@ from ..samples import ImuBlock
 from .base import SWAYING_OK, Aligner, AlignerOptions, AlignmentError, Solution
 from .sway_filter import DE, E, EPS, NAB, PSI, FilterNoise, SwayFilter
 from .sway_model import GravityIntegrals, WahbaSums, c_n0_n
-from ..strapdown import BodyFrameIntegrator
+from ..strapdown import BodyFrameIntegrator, major_interval, quat_to_dcm
 
 if TYPE_CHECKING:
     from ..config.profiles import SensorProfile
@@ -65,23 +65,25 @@ class _Epochs:
         self.count = 0  # samples in the open epoch
         self.c_sum = np.zeros((3, 3))
 
-    def cut(self, t_end: np.ndarray, out: dict[str, Any]) -> list[dict[str, Any]]:
-        n = len(t_end)
-        pos = self.count + np.arange(1, n + 1)
+    def cut(self, t_end: np.ndarray, out: dict[str, Any], minor_per_major: int) -> list[dict[str, Any]]:
+        """``out``: the integrator's rows (major intervals of ``minor_per_major`` samples,
+        a divisor of ``m``) completed over samples ending at ``t_end``."""
+        n = len(out["end"])
+        pos = self.count + minor_per_major * np.arange(1, n + 1)
         ends = np.nonzero(pos % self.m == 0)[0]
-        c_cum = np.cumsum(out["C"], axis=0) + self.c_sum
+        c_cum = np.cumsum(out["C_sum"], axis=0) + self.c_sum
         epochs = []
         prev = None
         for i in ends:
             c_tot = c_cum[i] - (c_cum[prev] if prev is not None else 0.0)
-            epochs.append({"t": float(t_end[i]), "vel": out["vel_b0"][i].copy(), "pos": out["pos_b0"][i].copy(),
-                           "C_mean": c_tot / self.m})
+            epochs.append({"t": float(t_end[out["end"][i]]), "vel": out["vel_b0"][i].copy(),
+                           "pos": out["pos_b0"][i].copy(), "C_mean": c_tot / self.m})
             prev = i
         if len(ends):
             self.c_sum = c_cum[-1] - c_cum[ends[-1]]
-        else:
+        elif n:
             self.c_sum = c_cum[-1]
-        self.count = int((self.count + n) % self.m)
+        self.count = int((self.count + minor_per_major * n) % self.m)
         return epochs
 
 
@@ -168,6 +170,7 @@ class SwayAligner(Aligner):
             self.t_prev = float(t[0]) - dt0
             self.t_start = self.t_prev
             self.epochs = _Epochs(max(1, int(round(self.epoch_s / dt0))))
+            self.integ = BodyFrameIntegrator(major_interval(self.epochs.m, dt0))
         dt = np.diff(np.concatenate([[self.t_prev], t]))
         if not (dt > 0).all():
             raise AlignmentError("sway: sample times must increase")
@@ -185,8 +188,8 @@ class SwayAligner(Aligner):
         self.n += len(t)
         assert self.t_start is not None and self.epochs is not None  # set with t_prev above
         self.t_last = float(t[-1]) - self.t_start
-        self.C_last = out["C"][-1]
-        for ep in self.epochs.cut(t - self.t_start, out):
+        self.C_last = quat_to_dcm(self.integ.q[None, :])[0]
+        for ep in self.epochs.cut(t - self.t_start, out, self.integ.m):
             self._epoch(ep)
 
     def _noise_moments(self, g: np.ndarray, a: np.ndarray) -> None:
