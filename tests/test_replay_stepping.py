@@ -90,3 +90,81 @@ def test_replay_output_equals_the_step_by_step_loop(low_noise_dir, method, turn_
     assert (pipe.samples_in, pipe.state, pipe.motion_events, pipe.alignments) == \
         (ref.samples_in, ref.state, ref.motion_events, ref.alignments)
     assert pipe.solution.heading_deg == pytest.approx(ref.solution.heading_deg, abs=1e-9)
+
+
+SWAY_CASES = [FRAME * 1000 + 7, FRAME * 4001 + 35, 1 << 20]
+# The stationarity gate loosened so that the quay sway passes as "still" (the monitor has
+# no SWAYING verdict yet: until it does, a swaying window is MOVING and `sway` restarts)
+LOOSE_GATE = "\n[stationarity]\nmax_rate_dps = 20.0\nmax_vibration_mg = 300.0\n"
+
+
+@pytest.mark.parametrize("chunk", SWAY_CASES)
+def test_replay_of_a_swaying_capture_equals_the_step_by_step_loop(low_noise_dir, chunk):
+    """Method ``sway`` declares its solution the attitude at its latest sample: between
+    solves the published attitude follows the gyro (gyroservice.nav.follow). Replay must
+    still give the plain loop's bytes, through a periodic realignment and a turn."""
+    from gyroservice.attitude import euler_from_dcm_bn
+    from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
+
+    d = low_noise_dir
+    cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE,
+                            channel="can0", duration_s=30.0, sensor="lownoise.toml", level="WARNING",
+                            extra=LOOSE_GATE)
+    text = cfg_path.read_text().replace('method = "differential"', 'method = "sway"')
+    cfg_path.write_text(text.replace("tf_s = 0.05", "realign_interval_s = 45.0"))
+    cfg = load_config(cfg_path)
+    site = Site.from_deg(45.0, 7.0, 100.0)
+    traj = Trajectory(site, 0.01, -0.02, math.radians(30.0), named_motion("quay"))
+    err = ImuErrors.from_profile(cfg.sensor_profile, None)
+    b = ImuBlock.concat(list(simulate_trajectory(traj, err, RATE, T_END, seed=4)))
+    g = b.gyro_rad_s.copy()
+    i0 = int(68.0 * RATE)
+    g[i0:i0 + int(TURN_S * RATE), 2] += math.radians(45.0)  # a turn late in the run: motion
+    (d / "cap.bin").write_bytes(make_driver("kvh1750", RATE, {}).encode(ImuBlock.from_arrays(b.t_s, g, b.accel_mps2)))
+
+    ref = _reference(cfg, d / "cap.bin", d / "ref.log")
+    pipe, pub = replay(cfg, str(d / "cap.bin"), out=str(d / "out.log"), chunk=chunk)
+    assert ref.motion_events >= 1 and ref.alignments == 1
+    got, want = (d / "out.log").read_text(), (d / "ref.log").read_text()
+    assert len(want.splitlines()) > 1000
+    assert got == want
+    assert (pipe.samples_in, pipe.state, pipe.motion_events) == (ref.samples_in, ref.state, ref.motion_events)
+
+
+def test_the_published_attitude_follows_the_sway_between_solves(low_noise_dir):
+    """Fed in 50 ms steps, the pipeline publishes after every step the attitude at its
+    last sample. Between two solves its error against the trajectory (a rotation vector
+    in NED) keeps the solution's error: it may only drift by the gyro's white noise over
+    the <= 10 s since the solve, 3 ARW sqrt(10 s) (noise-only data, no bias), while the
+    roll swings by degrees (a held attitude would be off by up to the 3 deg sway)."""
+    from gyroservice.attitude import attitude_error_ned, dcm_bn_from_euler
+    from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
+
+    d = low_noise_dir
+    cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE,
+                            channel="can0", duration_s=30.0, sensor="lownoise.toml", level="WARNING",
+                            extra=LOOSE_GATE)
+    cfg_path.write_text(cfg_path.read_text().replace('method = "differential"', 'method = "sway"'))
+    cfg = load_config(cfg_path)
+    traj = Trajectory(Site.from_deg(45.0, 7.0, 100.0), 0.01, -0.02, math.radians(30.0), named_motion("quay"))
+    pipe = Pipeline(cfg)
+    step = int(RATE * REPLAY_STEP_S)
+    drift_bound_rad = 3 * cfg.sensor_profile.gyro_arw_rad_sqrt_s * math.sqrt(10.0)
+    rolls, drifts, solves, at_solve = [], [], set(), None
+    for blk in simulate_trajectory(traj, ImuErrors.from_profile(cfg.sensor_profile, None), RATE, 60.0, seed=4):
+        for k in range(0, len(blk), step):
+            piece = blk.select(slice(k, k + step))
+            pipe.process(piece)
+            if pipe.state != "ALIGNED":
+                continue
+            p = pipe.published
+            err = attitude_error_ned(dcm_bn_from_euler(p.roll_rad, p.pitch_rad, p.yaw_rad),
+                                     traj.C_bn(float(piece.t_s[-1])))
+            if id(pipe.solution) not in solves:  # a new solve: its error is the reference
+                solves.add(id(pipe.solution))
+                at_solve = err
+            drifts.append(np.linalg.norm(err - at_solve))
+            rolls.append(p.roll_rad)
+    assert len(solves) == 4 and len(drifts) > 500
+    assert max(drifts) < drift_bound_rad
+    assert np.ptp(rolls) > math.radians(4.0)  # the roll of the 3 deg sway, not one value per solve

@@ -169,13 +169,19 @@ class Aligner(abc.ABC):
     """Base of all alignment methods. ``profile`` is an optional SensorProfile.
 
     A subclass sets ``name``, ``Options`` (its keyword options as a pydantic model, with
-    the constructor's defaults) and ``needs`` (a :class:`Window`), and implements
+    the constructor's defaults), ``needs`` (a :class:`Window`) and, if its solution is
+    the attitude at its latest sample, ``attitude_at_latest_sample``, and implements
     ``reset``, ``update``, ``solution`` and ``samples``.
     """
 
     name: ClassVar[str] = ""
     Options: ClassVar[type[AlignerOptions]] = AlignerOptions
     needs: ClassVar[Window] = STILL
+    #: True: ``solution()`` is the attitude at the last sample given (a swaying base); the
+    #: daemon then carries it forward with the gyro until the next solve, so the
+    #: published heading, roll and pitch follow the hull (:mod:`gyroservice.nav.follow`).
+    #: False: the attitude of the whole (still) window, published as it is.
+    attitude_at_latest_sample: ClassVar[bool] = False
 
     def __init__(self, site: Site, profile: Any = None, **options: Any) -> None:
         self.site = site

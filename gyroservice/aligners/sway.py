@@ -110,6 +110,7 @@ class SwayAligner(Aligner):
     name = "sway"
     Options = SwayOptions
     needs = SWAYING_OK
+    attitude_at_latest_sample = True
 
     def __init__(self, site: Site, profile: SensorProfile | None = None, epoch_s: float = 1.0, coarse_s: float = 20.0,
                  max_coarse_s: float = 600.0, start_sigma_deg: float = 1.0,

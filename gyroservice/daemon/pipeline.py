@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Callable
 
 import numpy as np
@@ -123,6 +123,16 @@ class Pipeline:
         self._w_ie_d = float(self.site.earth_rate_ned_rad_s[2])
         # process_stepped: (samples_in at which it holds, View) after every judged window
         self._timeline: list[tuple[int, View]] | None = None
+        # an aligner whose solution is the attitude at its latest sample: the published
+        # attitude follows the gyro between solves (gyroservice.nav.follow)
+        self._follower = None
+        if self.aligner.attitude_at_latest_sample:
+            from ..nav.follow import AttitudeFollower
+
+            self._follower = AttitudeFollower(self.site.earth_rate_ned_rad_s, self.rate_hz)
+        self._anchors: list[tuple[int, np.ndarray | None]] = []  # solves in this block: (count, C_nb or None)
+        self._follow_evals: list[int] = []  # process_stepped: counts to carry the attitude to
+        self._followed: dict[int, tuple] = {}  # count -> (roll, pitch, yaw, C_nb)
 
     # ---------------------------------------------------------------- input
     def feed_bytes(self, data: bytes) -> int:
@@ -174,10 +184,53 @@ class Pipeline:
         elif not was_aligned:
             self.published.rate_rad_s = None
         self._ingest(block)
+        if self._follower is not None:
+            self._follow(block)
         if not was_aligned and self.state == ALIGNED and self._C_nb is not None:
             # the block that completed the alignment: its rate with the attitude just found
             self.published.rate_rad_s = self._block_rate(block, self._C_nb)
         return n
+
+    def _follow(self, block: ImuBlock) -> None:
+        """Carry the attitude of the solves (anchors) in ``block`` and before it to the
+        block's last sample (and to the counts ``process_stepped`` asks for); publish it
+        when ALIGNED on a solution that has an anchor."""
+        f = self._follower
+        start = self.samples_in - len(block)  # count before the block's first sample
+        anchors, self._anchors = self._anchors, []
+        if not f.anchored and not anchors:
+            return
+        g = block.gyro_rad_s
+        if not block.valid.all():  # hold the last valid rate over a flagged sample (0 before any)
+            idx = np.where(block.valid, np.arange(len(g)), -1)
+            np.maximum.accumulate(idx, out=idx)
+            g = np.where((idx >= 0)[:, None], g[np.maximum(idx, 0)], 0.0)
+        dth = g * (1.0 / self.rate_hz)
+        evals = self._follow_evals
+        pos = 0
+        out: dict[int, np.ndarray] = {}
+        for count, C_nb in anchors:
+            k = count - start
+            if f.anchored and k > pos:
+                out.update(f.advance(dth[pos:k], [c for c in evals if c < count]))
+            if C_nb is None:
+                f.drop()
+                out.pop(count, None)
+            else:
+                f.anchor(C_nb, count)
+                out.update(f.advance(dth[k:k]))  # the attitude at the anchor itself
+            pos = k
+        if f.anchored:
+            out.update(f.advance(dth[pos:], evals))
+        from ..nav.follow import angles
+
+        if self._timeline is not None:
+            self._followed = {c: angles(q) for c, q in out.items()}
+        if f.anchored and self.state == ALIGNED and self.published.heading_rad is not None:
+            roll, pitch, yaw, C_nb = angles(out[self.samples_in])
+            p = self.published
+            p.heading_rad, p.yaw_rad, p.roll_rad, p.pitch_rad = yaw, yaw, roll, pitch
+            self._C_nb = C_nb
 
     def _block_rate(self, block: ImuBlock, C_nb: np.ndarray) -> float | None:
         """Rate of turn over ``block``: down component of its mean rate in NED."""
@@ -204,11 +257,15 @@ class Pipeline:
         a0 = self.samples_in
         timeline = [(a0, self.view())]
         self._timeline = timeline
+        ends = list(range(step - a0 % step, n, step)) + [n]
+        self._followed = {}
+        self._follow_evals = [a0 + e for e in ends] if self._follower is not None else []
         try:
             self.process(block)
         finally:
             self._timeline = None
-        ends = list(range(step - a0 % step, n, step)) + [n]
+            self._follow_evals = []
+        followed, self._followed = self._followed, {}
         starts = [0] + ends[:-1]
         v = block.valid
         if v.all():
@@ -224,6 +281,10 @@ class Pipeline:
             while j + 1 < len(timeline) and timeline[j + 1][0] <= a0 + e:
                 j += 1
             after = timeline[j][1]
+            fol = followed.get(a0 + e)
+            if fol is not None and after.state == ALIGNED and after.heading_rad is not None:
+                after = replace(after, heading_rad=fol[2], yaw_rad=fol[2], roll_rad=fol[0], pitch_rad=fol[1],
+                                C_nb=fol[3])
             # the attitude known at the piece's start; for the piece that completed the
             # alignment, the one just found (as process does)
             C = before.C_nb if before.state == ALIGNED else after.C_nb if after.state == ALIGNED else None
@@ -340,11 +401,14 @@ class Pipeline:
                     self.state == ALIGNING or self._since_solve >= self.refine_samples or self._realigning):
                 feed(i + 1)
                 self._realigning = False
-                self._solve()
+                self._solve(base + (i + 1) * wn)
             self._mark(base + (i + 1) * wn)
         feed(windows)
 
-    def _solve(self) -> None:
+    def _solve(self, anchor: int | None = None) -> None:
+        """Solve; ``anchor``: the sample count the solution holds at (the last sample the
+        aligner has), for an aligner whose attitude is followed between solves (None:
+        unknown, the attitude is then published as solved, not followed)."""
         from ..aligners.base import AlignmentError
 
         self._since_solve = 0
@@ -362,6 +426,8 @@ class Pipeline:
         self.alignments += first
         roll, pitch, yaw = sol.euler_rad
         self._C_nb = np.asarray(sol.C_bn).T
+        if self._follower is not None:
+            self._anchors.append((anchor, self._C_nb) if anchor is not None else (self.samples_in, None))
         self.published = Published(
             heading_rad=float(yaw) % (2 * math.pi), rate_rad_s=self.published.rate_rad_s,
             roll_rad=float(roll), pitch_rad=float(pitch), yaw_rad=float(yaw) % (2 * math.pi),

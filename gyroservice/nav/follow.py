@@ -1,0 +1,198 @@
+"""Attitude between solutions: the last solution carried to the latest sample with the gyro.
+
+An aligner that declares ``attitude_at_latest_sample`` (:class:`~gyroservice.aligners.base.Aligner`)
+solves for the attitude at the last sample it was given, and the daemon solves every
+``REFINE_EVERY_S``. In between, heading, roll and pitch must follow the hull:
+:class:`AttitudeFollower` carries C_b^n from the last solution (the *anchor*, at sample
+count k_A) to any later sample,
+
+    C_b^n(t) = C_n(t_A)^n(t) C_b^n(t_A) C_b(t)^b(t_A),
+
+- C_b(t)^b(t_A): the body rotation from the gyro increments since the anchor, two-rate
+  (Savage, "Strapdown Analytics", 7.1.1.1): over segments of ``segment_s`` the rotation
+  vector is phi = alpha + sum_l (1/2 alpha_{l-1} + 1/12 dth_{l-1}) x dth_l (the same
+  coning sum as :func:`gyroservice.strapdown.minor_sums`); the segments' quaternions
+  are multiplied in order;
+- C_n(t_A)^n(t) = exp(-[w_in^n x] (t - t_A)): the local NED frame turns with the Earth,
+  w_in^n = w_ie^n. The transport rate of a moored or swaying hull (decimetres per
+  second: ~3e-8 rad/s) is left out; issue 12's navigation adds it with the velocity.
+
+Bit-for-bit reproducible however the samples are split into calls (the daemon's
+``process`` per read and replay's ``process_stepped`` per chunk must publish the same
+bytes): segments are cut at multiples of the segment length in *global* sample counts
+and at the anchors; the sums along a segment are sequential (cumsum); rotation vectors
+become quaternions by a polynomial (below 0.05 rad, i.e. 57 deg/s over a 50 ms
+segment); segments compose in order in Python floats; everything vectorised is an
+elementwise IEEE operation. Memory: at most one segment of samples.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..strapdown import cross
+
+#: Segment (major interval) of the body-rotation update, s. At a ship's sway (rates of a
+#: few deg/s) the dropped third-order coning terms are below 1e-12 rad per segment.
+SEGMENT_S = 0.05
+#: Below this squared angle (rad^2) a rotation vector's quaternion is a polynomial (its
+#: next term is below 1e-17).
+_POLY_TH2 = 0.0025
+
+
+def quat_of_rotvec(phi: np.ndarray) -> np.ndarray:
+    """(k, 4) scalar-first quaternions of (k, 3) rotation vectors (rad); elementwise."""
+    th2 = phi[:, 0] * phi[:, 0] + phi[:, 1] * phi[:, 1] + phi[:, 2] * phi[:, 2]
+    w = 1.0 - th2 * (1.0 / 8.0 - th2 * (1.0 / 384.0 - th2 / 46080.0))
+    half = 0.5 - th2 * (1.0 / 48.0 - th2 * (1.0 / 3840.0 - th2 / 645120.0))
+    big = th2 > _POLY_TH2
+    if big.any():  # fast turns only: library sin/cos
+        th = np.sqrt(th2[big])
+        w[big] = np.cos(0.5 * th)
+        half[big] = np.sin(0.5 * th) / th
+    return np.column_stack([w, phi * half[:, None]])
+
+
+def quat_of_dcm(C: np.ndarray) -> tuple[float, float, float, float]:
+    """Unit quaternion (scalar first) of a rotation matrix (Shepperd's method)."""
+    t = float(np.trace(C))
+    c = [float(x) for x in C.ravel()]
+    c00, c01, c02, c10, c11, c12, c20, c21, c22 = c
+    i = int(np.argmax([t, c00, c11, c22]))
+    if i == 0:
+        s = 2.0 * math.sqrt(1.0 + t)
+        q = (0.25 * s, (c21 - c12) / s, (c02 - c20) / s, (c10 - c01) / s)
+    elif i == 1:
+        s = 2.0 * math.sqrt(1.0 + c00 - c11 - c22)
+        q = ((c21 - c12) / s, 0.25 * s, (c01 + c10) / s, (c02 + c20) / s)
+    elif i == 2:
+        s = 2.0 * math.sqrt(1.0 + c11 - c00 - c22)
+        q = ((c02 - c20) / s, (c01 + c10) / s, 0.25 * s, (c12 + c21) / s)
+    else:
+        s = 2.0 * math.sqrt(1.0 + c22 - c00 - c11)
+        q = ((c10 - c01) / s, (c02 + c20) / s, (c12 + c21) / s, 0.25 * s)
+    n = math.sqrt(sum(x * x for x in q))
+    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
+
+
+def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Elementwise Hamilton product of (k, 4) (or broadcast (4,)) quaternions."""
+    pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
+    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+    return np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+                     pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw], -1)
+
+
+def _qmul_f(p: tuple, q: tuple) -> tuple[float, float, float, float]:
+    """The same product on Python floats, normalised (the segments' sequential chain)."""
+    pw, px, py, pz = p
+    qw, qx, qy, qz = q
+    r = (pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+         pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw)
+    n = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2] + r[3] * r[3])
+    return (r[0] / n, r[1] / n, r[2] / n, r[3] / n)
+
+
+def _cum_phi(dth: np.ndarray, prev: np.ndarray) -> np.ndarray:
+    """(R, L, 3): the rotation vector of each of R segments from its start to each of its
+    L samples (coning-corrected); ``prev`` (R, 3) the sample before each segment."""
+    pth = np.concatenate([prev[:, None, :], dth[:, :-1]], axis=1)
+    alpha = np.cumsum(dth, axis=1)
+    a_prev = np.concatenate([np.zeros_like(prev)[:, None, :], alpha[:, :-1]], axis=1)
+    return alpha + np.cumsum(cross(0.5 * a_prev + pth / 12.0, dth), axis=1)
+
+
+class AttitudeFollower:
+    """C_b^n from an anchor carried forward with gyro increments. Sample counts are
+    global (the pipeline's ``samples_in`` after a sample): :meth:`anchor` at count k
+    means "this is the attitude after sample k"; :meth:`advance` then takes the
+    following samples and returns the attitude after any of them."""
+
+    def __init__(self, w_in_ned_rad_s: np.ndarray, rate_hz: float, segment_s: float = SEGMENT_S) -> None:
+        self.w_in = np.asarray(w_in_ned_rad_s, dtype=float)
+        self.dt_s = 1.0 / float(rate_hz)
+        self.G = max(1, int(round(segment_s * rate_hz)))
+        self.anchored = False
+        self.count = 0
+
+    def anchor(self, C_nb: np.ndarray, count: int) -> None:
+        """The attitude C_b^n (body FRD -> NED) after sample ``count``."""
+        self.q_A = np.array(quat_of_dcm(np.asarray(C_nb, dtype=float)))
+        self.k_A = self.count = self.seg_start = int(count)
+        self.Q: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # C_b(seg_start)^b(anchor)
+        self.open = np.zeros((0, 3))  # increments after seg_start (less than one segment)
+        self.prev = np.zeros(3)  # the increment before seg_start (none at the anchor)
+        self.anchored = True
+
+    def drop(self) -> None:
+        """No anchor (the published attitude no longer comes from it)."""
+        self.anchored = False
+
+    def advance(self, dth: np.ndarray, evals: list[int] | tuple[int, ...] = ()) -> dict[int, np.ndarray]:
+        """Take ``dth`` (n, 3) body increments (rad) of the samples after ``count``.
+        Returns {count: q_nb (4,)} for each count of ``evals`` in (count, count + n] and
+        for the last sample (also with n = 0: the attitude at ``count``)."""
+        assert self.anchored
+        G, s0, c_last = self.G, self.seg_start, self.count + len(dth)
+        X = np.concatenate([self.open, dth]) if len(self.open) else np.asarray(dth, dtype=float)
+        edges = [s0] + list(range((s0 // G + 1) * G, c_last + 1, G))
+        if c_last > edges[-1]:
+            edges.append(c_last)  # the open segment
+        rows = list(zip(edges[:-1], edges[1:]))  # (start, end] in counts
+        phis: list[np.ndarray] = []  # per row: (length, 3) rotation vectors from its start
+        prev = self.prev
+        i = 0
+        while i < len(rows):
+            j = i
+            while j < len(rows) and rows[j][1] - rows[j][0] == G:
+                j += 1
+            if j > i:  # rows i..j-1 are whole segments: one batch
+                seg = X[rows[i][0] - s0:rows[j - 1][1] - s0].reshape(j - i, G, 3)
+                phis.extend(_cum_phi(seg, np.concatenate([prev[None, :], seg[:-1, -1]])))
+                i = j
+            else:
+                seg = X[rows[i][0] - s0:rows[i][1] - s0][None]
+                phis.append(_cum_phi(seg, prev[None, :])[0])
+                i += 1
+            prev = seg[-1, -1]
+        closed = len(rows) - (1 if rows and rows[-1][1] % G else 0)
+        ends = quat_of_rotvec(np.array([p[-1] for p in phis[:closed]]).reshape(-1, 3))
+        Qs = [self.Q]
+        for e in ends.tolist():
+            Qs.append(_qmul_f(Qs[-1], tuple(e)))
+        # evaluate
+        want = sorted({c for c in evals if self.count < c <= c_last} | {c_last})
+        out = {}
+        if want:
+            rows_of = np.searchsorted(np.asarray(edges[1:]), want, side="left")
+            q_start = np.array([Qs[i] for i in rows_of])
+            phi = np.array([phis[i][c - edges[i] - 1] if c > edges[i] else np.zeros(3)
+                            for i, c in zip(rows_of.tolist(), want)]).reshape(-1, 3)
+            q_body = _qmul(q_start, quat_of_rotvec(phi))
+            el = (np.asarray(want, dtype=float) - self.k_A) * self.dt_s
+            q_e = quat_of_rotvec(-el[:, None] * self.w_in[None, :])
+            q = _qmul(_qmul(q_e, self.q_A), q_body)
+            out = dict(zip(want, q))
+        # carry
+        new_start = edges[closed]
+        self.Q = Qs[closed]
+        if closed:
+            self.prev = X[new_start - s0 - 1].copy()
+        self.open = X[new_start - s0:].copy()
+        self.seg_start, self.count = new_start, c_last
+        return out
+
+
+def angles(q_nb: np.ndarray) -> tuple[float, float, float, np.ndarray]:
+    """(roll, pitch, yaw in [0, 2 pi), C_nb (3, 3)) of a q_nb (C_b^n) quaternion, rad;
+    the conventions of :func:`gyroservice.attitude.euler_from_dcm_bn`."""
+    w, x, y, z = q_nb.tolist()
+    C_nb = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    pitch = -math.asin(max(-1.0, min(1.0, 2 * (x * z - w * y))))
+    roll = math.atan2(2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+    yaw = math.atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z)) % (2.0 * math.pi)
+    return roll, pitch, yaw, C_nb
