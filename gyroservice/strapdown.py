@@ -127,13 +127,14 @@ def minor_sums(dth: np.ndarray, dv: np.ndarray, dt_s: np.ndarray, prev_dth: np.n
     pv = _shifted(flat_v, prev_dv).reshape(K, m, 3)
     alpha = np.cumsum(dth, axis=1)
     a_prev = alpha - dth
-    phi = alpha[:, -1] + cross(0.5 * a_prev + pth / 12.0, dth).sum(axis=1)
+    # einsum for the sums over an interval: several times faster than .sum(axis=1) on (K, m, 3)
+    phi = alpha[:, -1] + np.einsum("kmi->ki", cross(0.5 * a_prev + pth / 12.0, dth))
     dv_b = dv + cross(0.5 * dth + pth / 12.0, dv) + cross(pv, dth) / 12.0
     r = cross(a_prev, dv_b)
     du = dv_b + r + 0.5 * cross(a_prev, r)
     u = np.cumsum(du, axis=1)
     S = np.einsum("kmi,km->ki", u - 0.5 * du, dt_s)
-    return {"phi": phi, "u": u[:, -1], "S": S, "A": alpha.sum(axis=1), "T": dt_s.sum(axis=1)}
+    return {"phi": phi, "u": u[:, -1], "S": S, "A": np.einsum("kmi->ki", alpha), "T": dt_s.sum(axis=1)}
 
 
 def skew_n(v: np.ndarray) -> np.ndarray:

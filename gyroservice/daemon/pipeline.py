@@ -225,9 +225,9 @@ class Pipeline:
         from ..nav.follow import angles
 
         if self._timeline is not None:
-            self._followed = {c: angles(q) for c, q in out.items()}
+            self._followed = dict(zip(out, angles(np.array(list(out.values())).reshape(-1, 4))))
         if f.anchored and self.state == ALIGNED and self.published.heading_rad is not None:
-            roll, pitch, yaw, C_nb = angles(out[self.samples_in])
+            roll, pitch, yaw, C_nb = angles(out[self.samples_in][None])[0]
             p = self.published
             p.heading_rad, p.yaw_rad, p.roll_rad, p.pitch_rad = yaw, yaw, roll, pitch
             self._C_nb = C_nb

@@ -185,14 +185,18 @@ class AttitudeFollower:
         return out
 
 
-def angles(q_nb: np.ndarray) -> tuple[float, float, float, np.ndarray]:
-    """(roll, pitch, yaw in [0, 2 pi), C_nb (3, 3)) of a q_nb (C_b^n) quaternion, rad;
-    the conventions of :func:`gyroservice.attitude.euler_from_dcm_bn`."""
-    w, x, y, z = q_nb.tolist()
-    C_nb = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-    pitch = -math.asin(max(-1.0, min(1.0, 2 * (x * z - w * y))))
-    roll = math.atan2(2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
-    yaw = math.atan2(2 * (x * y + w * z), 1 - 2 * (y * y + z * z)) % (2.0 * math.pi)
-    return roll, pitch, yaw, C_nb
+def angles(q_nb: np.ndarray) -> list[tuple[float, float, float, np.ndarray]]:
+    """Per row of (k, 4) q_nb (C_b^n) quaternions: (roll, pitch, yaw in [0, 2 pi), C_nb
+    (3, 3)), rad; the conventions of :func:`gyroservice.attitude.euler_from_dcm_bn`. The
+    matrix elements are elementwise products; the angles come from ``math`` per row (the
+    same function whatever k)."""
+    w, x, y, z = q_nb[:, 0], q_nb[:, 1], q_nb[:, 2], q_nb[:, 3]
+    C = np.empty((len(q_nb), 3, 3))
+    C[:, 0, 0], C[:, 0, 1], C[:, 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    C[:, 1, 0], C[:, 1, 1], C[:, 1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    C[:, 2, 0], C[:, 2, 1], C[:, 2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    out = []
+    asin, atan2, two_pi = math.asin, math.atan2, 2.0 * math.pi
+    for k, (c00, c10, c20, c21, c22) in enumerate(C[:, [0, 1, 2, 2, 2], [0, 0, 0, 1, 2]].tolist()):
+        out.append((atan2(c21, c22), -asin(max(-1.0, min(1.0, c20))), atan2(c10, c00) % two_pi, C[k]))
+    return out
