@@ -96,10 +96,33 @@ def cmd_simulate(args) -> int:
 
     if not (args.serial or args.can or args.output):
         raise UserError(f"--format {fmt} needs an output: --output FILE, --serial URL or --can INTERFACE:CHANNEL")
-    stats = emit(blocks, fmt, rate, serial_url=args.serial, can_spec=args.can, out_path=args.output, speed=args.speed)
+    stats = emit(blocks, fmt, rate, serial_url=args.serial, can_spec=args.can, out_path=args.output, speed=args.speed,
+                 options=_driver_options(fmt, args.driver_option))
     print(json.dumps({"format": fmt, "rate_hz": rate, "sent": dict(stats) if stats else None, "truth": _truth(pose, args)}),
           file=sys.stderr)
     return 0
+
+
+def _driver_options(fmt: str, pairs: list[str]) -> dict:
+    """``--driver-option KEY=VALUE`` pairs, checked by the driver's options model (the
+    keys and values its ``[input.<driver>]`` section takes)."""
+    from pydantic import ValidationError
+
+    from .drivers import load_driver
+
+    opts = {}
+    for pair in pairs:
+        key, sep, value = pair.partition("=")
+        if not sep or not key:
+            raise UserError(f"--driver-option {pair!r}: expected KEY=VALUE")
+        opts[key.strip()] = value.strip()
+    if opts:
+        try:
+            opts = load_driver(fmt).Options(**opts).model_dump(exclude_none=True)
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            raise UserError(f"--driver-option {'.'.join(str(x) for x in err['loc'])}: {err['msg']}") from None
+    return opts
 
 
 def _truth(pose, args) -> dict:
@@ -254,6 +277,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--serial", help="pyserial URL to write frames to")
     s.add_argument("--can", help="INTERFACE:CHANNEL to send can-imu frames on")
     s.add_argument("--speed", type=float, default=1.0, help="times real time (0 = as fast as possible)")
+    s.add_argument("--driver-option", action="append", default=[], metavar="KEY=VALUE",
+                   help="an encoder option of --format, as [input.<driver>] takes it (repeatable), "
+                        "e.g. gyro_output=delta for KVH 1750 delta-angle frames")
     s.add_argument("--two-position", action="store_true", help="first window, a turn, a second window")
     s.add_argument("--turn-deg", type=float, default=180.0)
     s.add_argument("--turn-s", type=float, default=10.0)
