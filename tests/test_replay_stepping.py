@@ -103,7 +103,6 @@ def test_replay_of_a_swaying_capture_equals_the_step_by_step_loop(low_noise_dir,
     """Method ``sway`` declares its solution the attitude at its latest sample: between
     solves the published attitude follows the gyro (gyroservice.nav.follow). Replay must
     still give the plain loop's bytes, through a periodic realignment and a turn."""
-    from gyroservice.attitude import euler_from_dcm_bn
     from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
 
     d = low_noise_dir
