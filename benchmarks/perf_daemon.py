@@ -183,8 +183,9 @@ class Port:
 
 
 def config(d, *, rate, url, channel, duration_s, transport="serial", n2k_log=None, method="differential",
-           name="gyroservice.toml"):
-    extra = '[input.kvh1750]\nformat = "A"\n'
+           name="gyroservice.toml", extra_toml=""):
+    """``extra_toml``: appended to the [input.kvh1750] section (and may open others)."""
+    extra = '[input.kvh1750]\nformat = "A"\n' + extra_toml
     p = write_config(d, driver="kvh1750", url=url, rate_hz=rate, channel=channel, duration_s=duration_s,
                      sensor="kvh1750", transport=transport, level="WARNING", extra=extra)
     if method != "differential":
@@ -198,10 +199,14 @@ def config(d, *, rate, url, channel, duration_s, transport="serial", n2k_log=Non
 
 
 # ---------------------------------------------------------------- live CPU
-def live_once(path, rate, seconds, warmup_s):
+def live_once(path, rate, seconds, warmup_s, method="differential", extra_toml="", source=None, emit_options=None):
+    """``source(profile, rate, seconds)``: the blocks to stream (default: still data),
+    encoded with driver options ``emit_options``."""
     d = Path(tempfile.mkdtemp(prefix="gsperf-", dir="/tmp"))
     link = PtyLink(str(d / "tty"))
-    cfg = config(d, rate=rate, url=link.path, channel=f"perf-{os.getpid()}", duration_s=10.0)
+    cfg = config(d, rate=rate, url=link.path, channel=f"perf-{os.getpid()}", duration_s=10.0, method=method,
+                 extra_toml=extra_toml)
+    source = source or blocks
     dm = Daemon(PATHS[path], cfg, str(d / "status.sock"), d / "daemon.log")
     stop = threading.Event()
     err = []
@@ -211,7 +216,8 @@ def live_once(path, rate, seconds, warmup_s):
 
         def writer():
             try:
-                emit(blocks(profile(), rate, total), "kvh1750", rate, port=Port(link), speed=1.0, stop=stop)
+                emit(source(profile(), rate, total), "kvh1750", rate, port=Port(link), speed=1.0, stop=stop,
+                     options=emit_options)
             except Exception as exc:  # pragma: no cover
                 err.append(exc)
 
@@ -368,14 +374,16 @@ def bench_replay(reps, log, workdir, rate=1000.0, perframe_s=360.0, method="diff
     return res
 
 
-def bench_rss(log, workdir, path="batch", rate=1000.0, copies=2, marks_s=(600.0,)):
+def bench_rss(log, workdir, path="batch", rate=1000.0, copies=2, marks_s=(600.0,), method="differential",
+              extra_toml=""):
     fifo = workdir / f"feed-{path}.fifo"
     if fifo.exists():
         fifo.unlink()
     os.mkfifo(fifo)
     sock = f"/tmp/gsrss-{os.getpid()}-{path}.sock"
     d = workdir / f"rss-{path}"
-    cfg = config(d, rate=rate, url=str(fifo), channel=f"rss-{os.getpid()}", duration_s=60.0, transport="file")
+    cfg = config(d, rate=rate, url=str(fifo), channel=f"rss-{os.getpid()}", duration_s=60.0, transport="file",
+                 method=method, extra_toml=extra_toml)
     text = cfg.read_text().replace(str(d / "status.sock"), sock)
     cfg.write_text(text)
     total = int(os.path.getsize(log) // FRAME) * copies

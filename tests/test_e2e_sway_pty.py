@@ -176,11 +176,15 @@ def _feed_to(link, daemon, data: bytes, sent: int, upto: int, step: int = int(RA
     counted the previous one; return ``upto`` once it has counted them all."""
     while sent < upto:
         nxt = min(upto, sent + step)
-        link.write(data[sent * FRAME:nxt * FRAME])
+        # from a thread: a daemon that stopped reading must fail the test, not block the write
+        w = threading.Thread(target=link.write, args=(data[sent * FRAME:nxt * FRAME],), daemon=True)
+        w.start()
         end = time.monotonic() + 10.0
         while daemon.service.status_dict()["samples"] < nxt:
-            assert time.monotonic() < end, f"the daemon stopped at {daemon.service.status_dict()['samples']}"
+            st = daemon.service.status_dict()
+            assert time.monotonic() < end and st["state"] != "FAULT", f"the daemon stopped: {st}"
             time.sleep(0.002)
+        w.join(1.0)
         sent = nxt
     return sent
 

@@ -97,7 +97,6 @@ def test_two_rate_integration_against_the_exact_increments(motion):
     for T, (C, alpha, A) in zip(t_ends, truth_b0(traj, t_ends)):
         C_got, v_got, p_got = got[T]
         att_bound, vel_bound = bounds(traj.motion, T, m / RATE)
-
         assert np.linalg.norm(attitude_error_ned(C_got.T, C.T)) < att_bound
         assert np.linalg.norm(v_got - alpha) < vel_bound
         assert np.linalg.norm(p_got - A) < T * vel_bound

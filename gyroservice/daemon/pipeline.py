@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -283,8 +283,7 @@ class Pipeline:
             after = timeline[j][1]
             fol = followed.get(a0 + e)
             if fol is not None and after.state == ALIGNED and after.heading_rad is not None:
-                after = replace(after, heading_rad=fol[2], yaw_rad=fol[2], roll_rad=fol[0], pitch_rad=fol[1],
-                                C_nb=fol[3])
+                after = View(after.state, after.progress, fol[2], fol[0], fol[1], fol[2], after.sigma_rad, fol[3])
             # the attitude known at the piece's start; for the piece that completed the
             # alignment, the one just found (as process does)
             C = before.C_nb if before.state == ALIGNED else after.C_nb if after.state == ALIGNED else None

@@ -141,40 +141,40 @@ class AttitudeFollower:
         if c_last > edges[-1]:
             edges.append(c_last)  # the open segment
         rows = list(zip(edges[:-1], edges[1:]))  # (start, end] in counts
-        phis: list[np.ndarray] = []  # per row: (length, 3) rotation vectors from its start
+        # per sample: the rotation vector from its segment's start (segments tile X)
+        phi_flat = np.empty((len(X), 3))
         prev = self.prev
         i = 0
         while i < len(rows):
             j = i
             while j < len(rows) and rows[j][1] - rows[j][0] == G:
                 j += 1
+            a = rows[i][0] - s0
             if j > i:  # rows i..j-1 are whole segments: one batch
-                seg = X[rows[i][0] - s0:rows[j - 1][1] - s0].reshape(j - i, G, 3)
-                phis.extend(_cum_phi(seg, np.concatenate([prev[None, :], seg[:-1, -1]])))
+                seg = X[a:rows[j - 1][1] - s0].reshape(j - i, G, 3)
+                phi_flat[a:rows[j - 1][1] - s0] = _cum_phi(seg, np.concatenate([prev[None, :], seg[:-1, -1]])).reshape(-1, 3)
                 i = j
             else:
-                seg = X[rows[i][0] - s0:rows[i][1] - s0][None]
-                phis.append(_cum_phi(seg, prev[None, :])[0])
+                seg = X[a:rows[i][1] - s0][None]
+                phi_flat[a:rows[i][1] - s0] = _cum_phi(seg, prev[None, :])[0]
                 i += 1
             prev = seg[-1, -1]
         closed = len(rows) - (1 if rows and rows[-1][1] % G else 0)
-        ends = quat_of_rotvec(np.array([p[-1] for p in phis[:closed]]).reshape(-1, 3))
+        ends = quat_of_rotvec(phi_flat[np.asarray(edges[1:closed + 1], dtype=np.int64) - s0 - 1])
         Qs = [self.Q]
         for e in ends.tolist():
             Qs.append(_qmul_f(Qs[-1], tuple(e)))
         # evaluate
-        want = sorted({c for c in evals if self.count < c <= c_last} | {c_last})
-        out = {}
-        if want:
-            rows_of = np.searchsorted(np.asarray(edges[1:]), want, side="left")
-            q_start = np.array([Qs[i] for i in rows_of])
-            phi = np.array([phis[i][c - edges[i] - 1] if c > edges[i] else np.zeros(3)
-                            for i, c in zip(rows_of.tolist(), want)]).reshape(-1, 3)
-            q_body = _qmul(q_start, quat_of_rotvec(phi))
-            el = (np.asarray(want, dtype=float) - self.k_A) * self.dt_s
-            q_e = quat_of_rotvec(-el[:, None] * self.w_in[None, :])
-            q = _qmul(_qmul(q_e, self.q_A), q_body)
-            out = dict(zip(want, q))
+        want = np.array(sorted({c for c in evals if self.count < c <= c_last} | {c_last}), dtype=np.int64)
+        rows_of = np.searchsorted(np.asarray(edges[1:], dtype=np.int64), want, side="left")
+        idx = want - s0 - 1  # -1: the segment's start itself (the anchor)
+        phi = np.zeros((len(want), 3))
+        if len(X):
+            phi = np.where((idx >= 0)[:, None], phi_flat[np.maximum(idx, 0)], 0.0)
+        q_body = _qmul(np.array(Qs)[rows_of], quat_of_rotvec(phi))
+        el = (want - self.k_A) * self.dt_s
+        q_e = quat_of_rotvec(-el[:, None] * self.w_in[None, :])
+        out = dict(zip(want.tolist(), _qmul(_qmul(q_e, self.q_A), q_body)))
         # carry
         new_start = edges[closed]
         self.Q = Qs[closed]
