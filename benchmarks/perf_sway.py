@@ -17,7 +17,9 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import shutil
+import subprocess
 import sys
 import tempfile
 import time
@@ -51,20 +53,40 @@ def gen_log(path, rate=1000.0, seconds=3600.0):
     return time.perf_counter() - t0
 
 
+def timed(cmd, workdir):
+    """Wall s, CPU s (user + system) and peak RSS (MiB) of ``cmd`` as a whole process.
+    The peak RSS comes from /usr/bin/time: a child's own ru_maxrss starts from the
+    forking parent's RSS (Linux carries it over at exec), which here holds the 1 h log's
+    generator."""
+    rss_file = workdir / "maxrss.txt"
+    wrap = ["/usr/bin/time", "-f", "%M", "-o", str(rss_file)] if os.path.exists("/usr/bin/time") else []
+    t0 = time.perf_counter()
+    p = subprocess.Popen(wrap + cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    out, err = p.communicate()
+    dt = time.perf_counter() - t0
+    if p.returncode != 0:
+        raise SystemExit(f"failed: {' '.join(cmd)}: {err.decode()[-2000:]}")
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    rss = int(rss_file.read_text().split()[-1]) / 1024.0 if wrap else float("nan")
+    return dt, ru, rss, json.loads(out.decode())
+
+
 def bench_replay(reps, log, workdir, rate=1000.0):
     cfg = pd.config(workdir, rate=rate, url=str(log), channel="unused", duration_s=60.0, transport="file",
                     method="sway", name="replay-sway.toml", extra_toml=EXTRA)
     out = workdir / "replay_n2k.log"
     res = {"batch": [], "batch_nopub": []}
     for _ in range(reps):
-        if out.exists():
-            out.unlink()
-        dt, rss, j = pd.timed(pd.EXE + ["replay", str(log), "--config", str(cfg), "--out", str(out)])
-        res["batch"].append({"wall_s": dt, "rss_mib": rss, "samples": j["samples"], "state": j["state"],
-                             "frames_sent": j["nmea2000_frames_sent"], "load": pd.loadavg()})
-        dt, rss, j = pd.timed(pd.EXE + ["replay", str(log), "--config", str(cfg), "--no-publish"])
-        res["batch_nopub"].append({"wall_s": dt, "rss_mib": rss, "samples": j["samples"], "load": pd.loadavg()})
-        print(f"replay sway: {res['batch'][-1]}, no-publish {res['batch_nopub'][-1]}", flush=True)
+        for key, extra in (("batch", ["--out", str(out)]), ("batch_nopub", ["--no-publish"])):
+            if out.exists():
+                out.unlink()
+            load0 = pd.loadavg()
+            ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
+            dt, ru, rss, j = timed(pd.EXE + ["replay", str(log), "--config", str(cfg)] + extra, workdir)
+            cpu = ru.ru_utime + ru.ru_stime - ru0.ru_utime - ru0.ru_stime
+            res[key].append({"wall_s": dt, "cpu_s": cpu, "rss_mib": rss, "samples": j["samples"], "state": j["state"],
+                             "frames_sent": j.get("nmea2000_frames_sent"), "load": load0 + " / " + pd.loadavg()})
+            print(f"replay sway {key}: {res[key][-1]}", flush=True)
     return res
 
 
@@ -104,7 +126,9 @@ def main(argv=None):
     walls = [r["wall_s"] for r in (res["replay"] or {}).get("batch", [])]
     if walls:
         med = float(np.median(walls))
-        print(f"replay 1 h with NMEA 2000 to --out: median {med:.2f} s = {3600 / med:.0f}x real time")
+        cpu = float(np.median([r["cpu_s"] for r in res["replay"]["batch"]]))
+        print(f"replay 1 h with NMEA 2000 to --out: median {med:.2f} s wall = {3600 / med:.0f}x real time; "
+              f"CPU {cpu:.2f} s = {3600 / cpu:.0f}x")
     return 0
 
 
