@@ -124,12 +124,9 @@ class Pipeline:
         # process_stepped: (samples_in at which it holds, View) after every judged window
         self._timeline: list[tuple[int, View]] | None = None
         # an aligner whose solution is the attitude at its latest sample: the published
-        # attitude follows the gyro between solves (gyroservice.nav.follow)
+        # attitude follows the gyro between solves (gyroservice.nav.follow); made at the first
+        # such solve (the declaration is read at every solve: a delegating aligner may change it)
         self._follower = None
-        if self.aligner.attitude_at_latest_sample:
-            from ..nav.follow import AttitudeFollower
-
-            self._follower = AttitudeFollower(self.site.earth_rate_ned_rad_s, self.rate_hz)
         self._anchors: list[tuple[int, np.ndarray | None]] = []  # solves in this block: (count, C_nb or None)
         self._follow_evals: list[int] = []  # process_stepped: counts to carry the attitude to
         self._followed: dict[int, tuple] = {}  # count -> (roll, pitch, yaw, C_nb)
@@ -259,7 +256,7 @@ class Pipeline:
         self._timeline = timeline
         ends = list(range(step - a0 % step, n, step)) + [n]
         self._followed = {}
-        self._follow_evals = [a0 + e for e in ends] if self._follower is not None else []
+        self._follow_evals = [a0 + e for e in ends]
         try:
             self.process(block)
         finally:
@@ -425,8 +422,16 @@ class Pipeline:
         self.alignments += first
         roll, pitch, yaw = sol.euler_rad
         self._C_nb = np.asarray(sol.C_bn).T
+        follows = bool(getattr(self.aligner, "attitude_at_latest_sample", False)) and anchor is not None
+        if follows and self._follower is None:
+            from ..nav.follow import AttitudeFollower
+
+            self._follower = AttitudeFollower(self.site.earth_rate_ned_rad_s, self.rate_hz)
         if self._follower is not None:
-            self._anchors.append((anchor, self._C_nb) if anchor is not None else (self.samples_in, None))
+            # not followed: published as solved from the solve on (at the block's end if its
+            # sample is unknown: the through-motion path, where no aligner follows today)
+            self._anchors.append((anchor, self._C_nb) if follows else
+                                 (anchor if anchor is not None else self.samples_in, None))
         self.published = Published(
             heading_rad=float(yaw) % (2 * math.pi), rate_rad_s=self.published.rate_rad_s,
             roll_rad=float(roll), pitch_rad=float(pitch), yaw_rad=float(yaw) % (2 * math.pi),
