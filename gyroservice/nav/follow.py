@@ -9,18 +9,21 @@ count k_A) to any later sample,
     C_b^n(t) = C_n(t_A)^n(t) C_b^n(t_A) C_b(t)^b(t_A),
 
 - C_b(t)^b(t_A): the body rotation from the gyro increments since the anchor, two-rate
-  (Savage, "Strapdown Analytics", 7.1.1.1): over segments of ``segment_s`` the rotation
-  vector is phi = alpha + sum_l (1/2 alpha_{l-1} + 1/12 dth_{l-1}) x dth_l (the same
-  coning sum as :func:`gyroservice.strapdown.minor_sums`); the segments' quaternions
-  are multiplied in order;
+  (Savage, "Strapdown Analytics", 7.1.1.1): the samples are summed into minor increments
+  dth_l of ``MINOR_S`` (5 ms), over segments of ``segment_s`` the rotation vector is
+  phi = alpha + sum_l (1/2 alpha_{l-1} + 1/12 dth_{l-1}) x dth_l (the coning sum of
+  :func:`gyroservice.strapdown.minor_sums`), and the segments' quaternions are multiplied
+  in order. At a ship's sway this is exact to ~1e-11 rad over minutes;
 - C_n(t_A)^n(t) = exp(-[w_in^n x] (t - t_A)): the local NED frame turns with the Earth,
   w_in^n = w_ie^n. The transport rate of a moored or swaying hull (decimetres per
   second: ~3e-8 rad/s) is left out; issue 12's navigation adds it with the velocity.
 
 Bit-for-bit reproducible however the samples are split into calls (the daemon's
 ``process`` per read and replay's ``process_stepped`` per chunk must publish the same
-bytes): segments are cut at multiples of the segment length in *global* sample counts
-and at the anchors; the sums along a segment are sequential (cumsum); rotation vectors
+bytes): minor increments and segments are cut at multiples of their length in *global*
+sample counts and at the anchors; a count inside a minor interval adds the samples
+before it as one more increment, by the same formula in every call; the sums along a
+segment are sequential (cumsum, reduceat); rotation vectors
 become quaternions by a polynomial (below 0.05 rad, i.e. 57 deg/s over a 50 ms
 segment); segments compose in order in Python floats; everything vectorised is an
 elementwise IEEE operation. Memory: at most one segment of samples.
@@ -37,6 +40,8 @@ from ..strapdown import cross
 #: Segment (major interval) of the body-rotation update, s. At a ship's sway (rates of a
 #: few deg/s) the dropped third-order coning terms are below 1e-12 rad per segment.
 SEGMENT_S = 0.05
+#: Minor interval (samples summed before the coning sum), s.
+MINOR_S = 0.005
 #: Below this squared angle (rad^2) a rotation vector's quaternion is a polynomial (its
 #: next term is below 1e-17).
 _POLY_TH2 = 0.0025
@@ -95,13 +100,14 @@ def _qmul_f(p: tuple, q: tuple) -> tuple[float, float, float, float]:
     return (r[0] / n, r[1] / n, r[2] / n, r[3] / n)
 
 
-def _cum_phi(dth: np.ndarray, prev: np.ndarray) -> np.ndarray:
-    """(R, L, 3): the rotation vector of each of R segments from its start to each of its
-    L samples (coning-corrected); ``prev`` (R, 3) the sample before each segment."""
+def _cum_phi(dth: np.ndarray, prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(R, L, 3) each: the rotation vector (coning-corrected) and the plain sum of the
+    increments of each of R segments from its start to each of its L increments;
+    ``prev`` (R, 3) the increment before each segment."""
     pth = np.concatenate([prev[:, None, :], dth[:, :-1]], axis=1)
     alpha = np.cumsum(dth, axis=1)
     a_prev = np.concatenate([np.zeros_like(prev)[:, None, :], alpha[:, :-1]], axis=1)
-    return alpha + np.cumsum(cross(0.5 * a_prev + pth / 12.0, dth), axis=1)
+    return alpha + np.cumsum(cross(0.5 * a_prev + pth / 12.0, dth), axis=1), alpha
 
 
 class AttitudeFollower:
@@ -114,6 +120,10 @@ class AttitudeFollower:
         self.w_in = np.asarray(w_in_ned_rad_s, dtype=float)
         self.dt_s = 1.0 / float(rate_hz)
         self.G = max(1, int(round(segment_s * rate_hz)))
+        # samples summed into one minor increment (on a grid of global counts): coning at
+        # ~200 Hz is exact to ~1e-12 rad for a hull's motion, and 5x less work at 1 kHz
+        limit = max(1, int(MINOR_S * rate_hz + 1e-9))
+        self.k = max(d for d in range(1, min(limit, self.G) + 1) if self.G % d == 0)
         self.anchored = False
         self.count = 0
 
@@ -135,43 +145,62 @@ class AttitudeFollower:
         Returns {count: q_nb (4,)} for each count of ``evals`` in (count, count + n] and
         for the last sample (also with n = 0: the attitude at ``count``)."""
         assert self.anchored
-        G, s0, c_last = self.G, self.seg_start, self.count + len(dth)
+        G, k, s0, c_last = self.G, self.k, self.seg_start, self.count + len(dth)
         X = np.concatenate([self.open, dth]) if len(self.open) else np.asarray(dth, dtype=float)
-        edges = [s0] + list(range((s0 // G + 1) * G, c_last + 1, G))
-        if c_last > edges[-1]:
-            edges.append(c_last)  # the open segment
+        # minor increments: sums of the samples between group edges (multiples of k, and s0)
+        g_edges = np.concatenate([[s0], np.arange((s0 // k + 1) * k, c_last + 1, k)]).astype(np.int64)
+        c_full = int(g_edges[-1])  # the end of the last whole minor increment
+        D = np.add.reduceat(X[:c_full - s0], g_edges[:-1] - s0, axis=0) if c_full > s0 else np.zeros((0, 3))
+        edges = [s0] + list(range((s0 // G + 1) * G, c_full + 1, G))
+        if c_full > edges[-1]:
+            edges.append(c_full)  # the open segment
         rows = list(zip(edges[:-1], edges[1:]))  # (start, end] in counts
-        # per sample: the rotation vector from its segment's start (segments tile X)
-        phi_flat = np.empty((len(X), 3))
+        gi = np.searchsorted(g_edges, np.asarray(edges, dtype=np.int64))  # row edges as minor indices
+        # per minor increment: rotation vector and plain sum from its segment's start
+        phi_g = np.empty((len(D), 3))
+        alpha_g = np.empty((len(D), 3))
         prev = self.prev
         i = 0
         while i < len(rows):
             j = i
             while j < len(rows) and rows[j][1] - rows[j][0] == G:
                 j += 1
-            a = rows[i][0] - s0
+            a = gi[i]
             if j > i:  # rows i..j-1 are whole segments: one batch
-                seg = X[a:rows[j - 1][1] - s0].reshape(j - i, G, 3)
-                phi_flat[a:rows[j - 1][1] - s0] = _cum_phi(seg, np.concatenate([prev[None, :], seg[:-1, -1]])).reshape(-1, 3)
+                seg = D[a:gi[j]].reshape(j - i, G // k, 3)
+                ph, al = _cum_phi(seg, np.concatenate([prev[None, :], seg[:-1, -1]]))
+                phi_g[a:gi[j]], alpha_g[a:gi[j]] = ph.reshape(-1, 3), al.reshape(-1, 3)
                 i = j
             else:
-                seg = X[a:rows[i][1] - s0][None]
-                phi_flat[a:rows[i][1] - s0] = _cum_phi(seg, prev[None, :])[0]
+                seg = D[a:gi[i + 1]][None]
+                ph, al = _cum_phi(seg, prev[None, :])
+                phi_g[a:gi[i + 1]], alpha_g[a:gi[i + 1]] = ph[0], al[0]
                 i += 1
             prev = seg[-1, -1]
         closed = len(rows) - (1 if rows and rows[-1][1] % G else 0)
-        ends = quat_of_rotvec(phi_flat[np.asarray(edges[1:closed + 1], dtype=np.int64) - s0 - 1])
+        ends = quat_of_rotvec(phi_g[gi[1:closed + 1] - 1])
         Qs = [self.Q]
         for e in ends.tolist():
             Qs.append(_qmul_f(Qs[-1], tuple(e)))
-        # evaluate
+        # evaluate: the rotation from c's segment start to the last whole minor increment
+        # before c, then the samples after it entered as one more increment (the same
+        # formula whatever the call: the result does not depend on how samples were split)
         want = np.array(sorted({c for c in evals if self.count < c <= c_last} | {c_last}), dtype=np.int64)
-        rows_of = np.searchsorted(np.asarray(edges[1:], dtype=np.int64), want, side="left")
-        idx = want - s0 - 1  # -1: the segment's start itself (the anchor)
-        phi = np.zeros((len(want), 3))
-        if len(X):
-            phi = np.where((idx >= 0)[:, None], phi_flat[np.maximum(idx, 0)], 0.0)
-        q_body = _qmul(np.array(Qs)[rows_of], quat_of_rotvec(phi))
+        r = np.searchsorted(np.asarray(edges[1:], dtype=np.int64), want, side="left")
+        if closed < len(rows):  # the last segment is open: counts past it are in it
+            r = np.minimum(r, closed)
+        row_start = np.asarray(edges, dtype=np.int64)[r]
+        g_last = np.searchsorted(g_edges, want, side="right") - 1  # the minor edge at or before c
+        safe = np.maximum(g_last - 1, 0)
+        in_row = (g_edges[g_last] > row_start)[:, None]
+        phi = np.where(in_row, phi_g[safe], 0.0) if len(D) else np.zeros((len(want), 3))
+        alpha = np.where(in_row, alpha_g[safe], 0.0) if len(D) else np.zeros((len(want), 3))
+        last_inc = np.where((g_last >= 1)[:, None], D[safe], self.prev) if len(D) else np.tile(self.prev, (len(want), 1))
+        for n_i in np.nonzero(want > g_edges[g_last])[0].tolist():
+            a0, b0 = int(g_edges[g_last[n_i]]) - s0, int(want[n_i]) - s0
+            p = np.add.reduceat(X[a0:b0], [0], axis=0)
+            phi[n_i] = (phi[n_i] + p[0] + cross((0.5 * alpha[n_i] + last_inc[n_i] / 12.0)[None], p))[0]
+        q_body = _qmul(np.array(Qs)[r], quat_of_rotvec(phi))
         el = (want - self.k_A) * self.dt_s
         q_e = quat_of_rotvec(-el[:, None] * self.w_in[None, :])
         out = dict(zip(want.tolist(), _qmul(_qmul(q_e, self.q_A), q_body)))
@@ -179,7 +208,7 @@ class AttitudeFollower:
         new_start = edges[closed]
         self.Q = Qs[closed]
         if closed:
-            self.prev = X[new_start - s0 - 1].copy()
+            self.prev = D[gi[closed] - 1].copy()
         self.open = X[new_start - s0:].copy()
         self.seg_start, self.count = new_start, c_last
         return out
