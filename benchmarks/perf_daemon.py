@@ -29,6 +29,7 @@ applies: ``benchmarks/_perframe.py`` runs the same daemon with the driver fed on
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -332,6 +333,20 @@ def gen_log(path, rate=1000.0, seconds=3600.0):
     return time.perf_counter() - t0
 
 
+@contextlib.contextmanager
+def generated_log(gen, name, prefix="gsperf-data-"):
+    """(work directory, log path) with the log made by ``gen(path)`` (returns seconds);
+    the directory is removed afterwards."""
+    work = Path(tempfile.mkdtemp(prefix=prefix, dir="/tmp"))
+    try:
+        log = work / name
+        g = gen(log)
+        print(f"generated {log} ({os.path.getsize(log) / 1e6:.0f} MB) in {g:.1f} s", flush=True)
+        yield work, log
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
 def timed(cmd):
     t0 = time.perf_counter()
     p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
@@ -555,18 +570,12 @@ def main(argv=None):
                 lat.append(bench_latency(n, path=p, method=meth))
                 print(lat[-1], flush=True)
     if "replay" in a.what or "rss" in a.what:
-        work = Path(tempfile.mkdtemp(prefix="gsperf-data-", dir="/tmp"))
-        try:
-            log = work / "kvh_1h_1khz.bin"
-            g = gen_log(log)
-            print(f"generated {log} ({os.path.getsize(log) / 1e6:.0f} MB) in {g:.1f} s", flush=True)
+        with generated_log(gen_log, "kvh_1h_1khz.bin") as (work, log):
             if "replay" in a.what:
                 for meth in methods:
                     reps.append(bench_replay(a.replay_reps, log, work, method=meth))
             if "rss" in a.what:
                 rss.append(bench_rss(log, work))
-        finally:
-            shutil.rmtree(work, ignore_errors=True)
     res = {"machine": m, "live": live, "latency": lat, "replay": reps, "rss": rss}
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1, default=str))

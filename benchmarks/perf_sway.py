@@ -18,10 +18,8 @@ import argparse
 import json
 import os
 import resource
-import shutil
 import subprocess
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -110,17 +108,11 @@ def main(argv=None):
                   f"{x['data_s']:.1f} s data, state {x['state']}, load {x['load']})", flush=True)
             res["live"].append(x)
     if "replay" in a.what or "rss" in a.what:
-        work = Path(tempfile.mkdtemp(prefix="gsperf-sway-", dir="/tmp"))
-        try:
-            log = work / "kvh_sway_1h_1khz.bin"
-            g = gen_log(log)
-            print(f"generated {log} ({os.path.getsize(log) / 1e6:.0f} MB) in {g:.1f} s", flush=True)
+        with pd.generated_log(gen_log, "kvh_sway_1h_1khz.bin", prefix="gsperf-sway-") as (work, log):
             if "replay" in a.what:
                 res["replay"] = bench_replay(a.replay_reps, log, work)
             if "rss" in a.what:
                 res["rss"] = pd.bench_rss(log, work, copies=1, marks_s=(600.0,), method="sway", extra_toml=EXTRA)
-        finally:
-            shutil.rmtree(work, ignore_errors=True)
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1, default=str))
     walls = [r["wall_s"] for r in (res["replay"] or {}).get("batch", [])]
