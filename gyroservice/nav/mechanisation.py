@@ -1,0 +1,330 @@
+"""Strapdown mechanisation in WGS84, navigation frame NED, vectorised per block.
+
+From the IMU's mean rates over each sample interval (``ImuBlock``: increment / dt, body
+FRD) it keeps the attitude C_nb (a unit quaternion, scalar first), the velocity
+``v_ned_mps`` and the geodetic position (latitude, longitude rad, height m).
+
+Two rates (Savage, "Strapdown Analytics", ch. 7):
+
+- high rate (every sample, up to kHz): per *major interval* of ``group_n`` samples the
+  coning sum and the sculling sum, with Savage's recursive two-sample forms
+  ``beta = 1/2 sum (alpha_{l-1} + dth_{l-1}/6) x dth_l`` and
+  ``dv_scul = 1/2 sum [(alpha_{l-1} + dth_{l-1}/6) x dv_l + (nu_{l-1} + dv_{l-1}/6) x dth_l]``
+  (alpha, nu: angle and velocity summed since the interval's start; dth_{l-1}, dv_{l-1}
+  the previous sample's, across interval boundaries). Rotation vector of the interval
+  ``phi = alpha + beta``; body velocity increment ``nu + 1/2 alpha x nu + dv_scul``.
+- major rate (``major_rate_hz``, 100 Hz by default): attitude, velocity, position.
+  ``C_nb(m) = Exp(-zeta_m) C_nb(m-1) Exp(phi_m)`` with the navigation frame's rotation
+  ``zeta = (w_ie + w_en) T`` (Earth rate and transport rate); velocity
+  ``v(m) = v(m-1) + (I - [zeta/2 x]) C_nb(m-1) dv_b + (g_n - (2 w_ie + w_en) x v) T``
+  with WGS84 normal gravity; position by the trapezoid rule on the radii of curvature.
+
+Vectorised: within one pass (at most one second, or up to the caller's next epoch) the
+navigation-frame rates are held at the pass's start (they change by < 1e-8 rad/s in a
+second for a ship), so the body rotations are a quaternion prefix product
+(:func:`gyroservice.strapdown.quat_prefix_product`) and the navigation-frame rotation is
+one rotation about a fixed axis; the Coriolis term is evaluated on a first pass's
+velocities (it is linear in v and 1e-4 of it per second). No Python loop over samples.
+
+The mechanisation also sums what the error-state filter's propagation needs between
+epochs (:class:`PropagationSums`) and keeps a short ring of past velocity and position
+(:class:`History`) so that an aiding record stamped in the past is compared with the
+state at its own time. Memory is O(1): the partial major interval (< group_n samples),
+the ring, the sums.
+
+Written by hand: no maintained Python library does a WGS84 strapdown mechanisation with
+coning/sculling from a stream (pyins integrates whole arrays and is the test's truth).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..attitude import euler_from_dcm_bn
+from ..earth import earth_rate_ned_rad_s, normal_gravity_mps2, radii_m
+from ..strapdown import quat_from_rotvec, quat_mul, quat_prefix_product, quat_to_dcm
+
+#: Longest vectorised pass, in major intervals per second of data: bounds how long the
+#: navigation-frame rates are held constant.
+MAX_PASS_S = 1.0
+
+
+def dcm_to_quat(C: np.ndarray) -> np.ndarray:
+    """Unit quaternion (scalar first, w >= 0) of a rotation matrix (Shepperd's method)."""
+    tr = C[0, 0] + C[1, 1] + C[2, 2]
+    k = int(np.argmax([tr, C[0, 0], C[1, 1], C[2, 2]]))
+    if k == 0:
+        w = 0.5 * np.sqrt(1.0 + tr)
+        q = np.array([w, (C[2, 1] - C[1, 2]) / (4 * w), (C[0, 2] - C[2, 0]) / (4 * w), (C[1, 0] - C[0, 1]) / (4 * w)])
+    else:
+        i = k - 1
+        j, m = (i + 1) % 3, (i + 2) % 3
+        vi = 0.5 * np.sqrt(max(1.0 + C[i, i] - C[j, j] - C[m, m], 0.0))
+        q = np.zeros(4)
+        q[0] = (C[m, j] - C[j, m]) / (4 * vi)
+        q[1 + i] = vi
+        q[1 + j] = (C[j, i] + C[i, j]) / (4 * vi)
+        q[1 + m] = (C[m, i] + C[i, m]) / (4 * vi)
+    q = q if q[0] >= 0 else -q
+    return q / np.linalg.norm(q)
+
+
+def transport_rate_ned_rad_s(v_ned_mps: np.ndarray, latitude_rad: float, height_m: float) -> np.ndarray:
+    """w_en in NED, rad/s: [vE/(RN+h), -vN/(RM+h), -vE tan L/(RN+h)]."""
+    rm, rn = radii_m(latitude_rad)
+    return np.array([v_ned_mps[1] / (rn + height_m), -v_ned_mps[0] / (rm + height_m),
+                     -v_ned_mps[1] * np.tan(latitude_rad) / (rn + height_m)])
+
+
+@dataclass
+class PropagationSums:
+    """Integrals since the filter's last propagation: ``dt_s``; ``C_nb_dt`` = int C_nb dt;
+    ``C_nb_w_dt`` = int C_nb diag(w_ib_b) dt (rad: the scale-factor column); ``dv_ned_mps``
+    = int C_nb f_b dt (the specific-force velocity increment in NED)."""
+
+    dt_s: float = 0.0
+    C_nb_dt: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    C_nb_w_dt: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
+    dv_ned_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
+
+
+class History:
+    """The last ``size`` major epochs: time (s), NED velocity (m/s), position (lat, lon
+    rad, height m), in a fixed ring; :meth:`at` interpolates linearly."""
+
+    def __init__(self, size: int) -> None:
+        self.size = max(2, int(size))
+        self.t_s = np.full(self.size, -np.inf)
+        self.v_ned_mps = np.zeros((self.size, 3))
+        self.pos = np.zeros((self.size, 3))
+        self._next = 0
+
+    def add(self, t_s: np.ndarray, v: np.ndarray, pos: np.ndarray) -> None:
+        n = min(len(t_s), self.size)
+        idx = (self._next + np.arange(n)) % self.size
+        self.t_s[idx], self.v_ned_mps[idx], self.pos[idx] = t_s[-n:], v[-n:], pos[-n:]
+        self._next = int((self._next + n) % self.size)
+
+    def shift(self, dv_ned_mps: np.ndarray, dpos: np.ndarray) -> None:
+        """Apply a filter correction to every stored epoch (subtracted)."""
+        self.v_ned_mps -= dv_ned_mps
+        self.pos -= dpos
+
+    def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """(velocity, position) at ``t_s``; None when it is outside the ring."""
+        order = np.argsort(self.t_s)
+        t = self.t_s[order]
+        ok = np.isfinite(t)
+        t = t[ok]
+        if len(t) < 2 or not (t[0] <= t_s <= t[-1]):
+            return None
+        o = order[ok]
+        v = np.array([np.interp(t_s, t, self.v_ned_mps[o, i]) for i in range(3)])
+        p = np.array([np.interp(t_s, t, self.pos[o, i]) for i in range(3)])
+        return v, p
+
+
+class Mechanisation:
+    """Attitude, velocity and position from IMU samples (see the module docstring).
+
+    ``C_bn``: initial attitude (NED -> body FRD); position in rad / m; ``v_ned_mps``
+    initial velocity; ``rate_hz`` the nominal IMU rate (the interval of the first sample
+    and of samples whose time stamps do not advance); ``major_rate_hz`` the attitude /
+    velocity / position update rate (rounded to a whole number of samples).
+
+    Sensor compensation (set by the filter): ``gyro_bias_rad_s``, ``accel_bias_mps2``
+    (body, subtracted) and ``gyro_scale`` (body, dimensionless: rates divided by 1 + s).
+    """
+
+    def __init__(self, C_bn: np.ndarray, latitude_rad: float, longitude_rad: float, height_m: float,
+                 rate_hz: float, major_rate_hz: float = 100.0, v_ned_mps: np.ndarray | None = None,
+                 t_s: float | None = None, history_s: float = 2.0) -> None:
+        if not rate_hz > 0:
+            raise ValueError(f"rate_hz must be > 0 (got {rate_hz})")
+        self.rate_hz = float(rate_hz)
+        self.group_n = max(1, int(round(rate_hz / major_rate_hz)))
+        self.q_nb = dcm_to_quat(np.asarray(C_bn, dtype=float).T)
+        self.C_nb = quat_to_dcm(self.q_nb[None, :])[0]
+        self.v_ned_mps = np.zeros(3) if v_ned_mps is None else np.asarray(v_ned_mps, dtype=float).copy()
+        self.latitude_rad, self.longitude_rad, self.height_m = float(latitude_rad), float(longitude_rad), float(height_m)
+        self.t_s = t_s  # time of the last sample taken (the state is at the last major epoch)
+        self.t_epoch_s = t_s  # time of the state
+        self.gyro_bias_rad_s = np.zeros(3)
+        self.accel_bias_mps2 = np.zeros(3)
+        self.gyro_scale = np.zeros(3)
+        self._pend_th = np.zeros((0, 3))
+        self._pend_v = np.zeros((0, 3))
+        self._pend_dt = np.zeros(0)
+        self._prev_th = np.zeros(3)
+        self._prev_v = np.zeros(3)
+        self._prev_heading_rad: float | None = None
+        self.rate_of_turn_rad_s = 0.0
+        self.f_ned_mps2 = np.array([0.0, 0.0, -normal_gravity_mps2(self.latitude_rad, self.height_m)])
+        self.sums = PropagationSums()
+        self.epochs = 0  # major intervals done
+        self.samples = 0
+        self.held_samples = 0  # invalid samples replaced by the last valid rates
+        self._last_w = np.zeros(3)
+        self._last_f = -self.C_nb.T @ np.array([0.0, 0.0, normal_gravity_mps2(self.latitude_rad, self.height_m)])
+        self.history = History(int(round(history_s * self.rate_hz / self.group_n)) + 1)
+
+    # ------------------------------------------------------------------ state
+    @property
+    def C_bn(self) -> np.ndarray:
+        return self.C_nb.T
+
+    @property
+    def pending(self) -> int:
+        """Samples taken but not yet in a complete major interval."""
+        return len(self._pend_dt)
+
+    def samples_to_epochs(self, epochs: int) -> int:
+        """How many more samples complete ``epochs`` more major intervals."""
+        return max(0, epochs * self.group_n - self.pending)
+
+    def take_sums(self) -> PropagationSums:
+        s, self.sums = self.sums, PropagationSums()
+        return s
+
+    def correct(self, phi_ned_rad: np.ndarray, dv_ned_mps: np.ndarray, dpos_ned_m: np.ndarray) -> None:
+        """Remove estimated errors: attitude error phi (C_nb_est = Exp(phi) C_nb_true),
+        velocity error and position error (NED, m; estimate minus truth)."""
+        q = quat_mul(quat_from_rotvec(-np.asarray(phi_ned_rad, dtype=float)[None, :])[0], self.q_nb)
+        self.q_nb = q / np.linalg.norm(q)
+        self.C_nb = quat_to_dcm(self.q_nb[None, :])[0]
+        self.v_ned_mps = self.v_ned_mps - dv_ned_mps
+        dpos = self.dpos_rad(dpos_ned_m)
+        self.latitude_rad -= dpos[0]
+        self.longitude_rad -= dpos[1]
+        self.height_m -= dpos[2]
+        self.history.shift(dv_ned_mps, dpos)
+
+    def dpos_rad(self, dpos_ned_m: np.ndarray) -> np.ndarray:
+        """A NED position difference (m) as (dlat rad, dlon rad, dheight m) here."""
+        rm, rn = radii_m(self.latitude_rad)
+        h = self.height_m
+        return np.array([dpos_ned_m[0] / (rm + h), dpos_ned_m[1] / ((rn + h) * np.cos(self.latitude_rad)),
+                         -dpos_ned_m[2]])
+
+    # ------------------------------------------------------------------ input
+    def integrate(self, t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_mps2: np.ndarray,
+                  valid: np.ndarray | None = None) -> None:
+        """Take samples (mean rates over each interval, stamped at its end). Complete
+        major intervals are integrated at once; the rest waits for the next call."""
+        n = len(t_s)
+        if n == 0:
+            return
+        g = np.asarray(gyro_rad_s, dtype=float)
+        a = np.asarray(accel_mps2, dtype=float)
+        if valid is not None and not np.all(valid):
+            g, a = g.copy(), a.copy()
+            self.held_samples += int(np.count_nonzero(~valid))
+            for k in np.flatnonzero(~valid):  # rare: a flagged sample holds the last valid rates
+                g[k], a[k] = (g[k - 1], a[k - 1]) if k else (self._last_w, self._last_f)
+        self._last_w, self._last_f = g[-1].copy(), a[-1].copy()
+        t = np.asarray(t_s, dtype=float)
+        t_prev = np.concatenate([[t[0] - 1.0 / self.rate_hz if self.t_s is None else self.t_s], t[:-1]])
+        dt = t - t_prev
+        dt = np.where(dt > 0, dt, 1.0 / self.rate_hz)
+        if self.t_epoch_s is None:
+            self.t_epoch_s = float(t_prev[0])
+        self.t_s = float(t[-1])
+        self.samples += n
+        dth = (g - self.gyro_bias_rad_s) / (1.0 + self.gyro_scale) * dt[:, None]
+        dv = (a - self.accel_bias_mps2) * dt[:, None]
+        th = np.concatenate([self._pend_th, dth])
+        vv = np.concatenate([self._pend_v, dv])
+        dd = np.concatenate([self._pend_dt, dt])
+        per_pass = max(1, int(round(MAX_PASS_S * self.rate_hz / self.group_n))) * self.group_n
+        done = 0
+        while len(dd) - done >= self.group_n:
+            m = min(len(dd) - done, per_pass) // self.group_n * self.group_n
+            self._major(th[done:done + m], vv[done:done + m], dd[done:done + m])
+            done += m
+        self._pend_th, self._pend_v, self._pend_dt = th[done:].copy(), vv[done:].copy(), dd[done:].copy()
+
+    def _major(self, dth: np.ndarray, dv: np.ndarray, dt: np.ndarray) -> None:
+        """Integrate whole major intervals (len a multiple of group_n)."""
+        N = self.group_n
+        m = len(dt) // N
+        prev_th = np.vstack([self._prev_th[None, :], dth[:-1]]).reshape(m, N, 3)
+        prev_v = np.vstack([self._prev_v[None, :], dv[:-1]]).reshape(m, N, 3)
+        th = dth.reshape(m, N, 3)
+        vv = dv.reshape(m, N, 3)
+        T = dt.reshape(m, N).sum(1)
+        alpha = th.sum(1)
+        nu = vv.sum(1)
+        if N == 1:
+            a_ex = prev_th / 6.0
+            beta = 0.5 * np.cross(a_ex[:, 0], th[:, 0])
+            scul = 0.5 * (np.cross(a_ex[:, 0], vv[:, 0]) + np.cross(prev_v[:, 0] / 6.0, th[:, 0]))
+        else:
+            a_ex = np.cumsum(th, axis=1) - th + prev_th / 6.0
+            n_ex = np.cumsum(vv, axis=1) - vv + prev_v / 6.0
+            beta = 0.5 * np.cross(a_ex, th).sum(1)
+            scul = 0.5 * (np.cross(a_ex, vv) + np.cross(n_ex, th)).sum(1)
+        phi = alpha + beta
+        dv_b = nu + 0.5 * np.cross(alpha, nu) + scul
+        self._prev_th, self._prev_v = dth[-1].copy(), dv[-1].copy()
+
+        lat, h, v0 = self.latitude_rad, self.height_m, self.v_ned_mps
+        rm, rn = radii_m(lat)
+        w_ie = earth_rate_ned_rad_s(lat)
+        g_n = np.array([0.0, 0.0, normal_gravity_mps2(lat, h)])
+        t_cum = np.cumsum(T)
+        q_rel = quat_mul(np.broadcast_to(self.q_nb, (m, 4)), quat_prefix_product(quat_from_rotvec(phi)))
+        # pass 1 (frame rotation left out: 1e-4 rad in a pass): velocities for the
+        # transport rate and the Coriolis term of each interval
+        C1 = np.concatenate([self.C_nb[None], quat_to_dcm(q_rel[:-1])])
+        cor0 = 2.0 * w_ie + transport_rate_ned_rad_s(v0, lat, h)
+        v1 = v0 + np.cumsum(np.einsum("kij,kj->ki", C1, dv_b) + (g_n - np.cross(cor0, v0))[None, :] * T[:, None], axis=0)
+        v_mid1 = 0.5 * (np.vstack([v0[None, :], v1[:-1]]) + v1)
+        w_en = np.column_stack([v_mid1[:, 1] / (rn + h), -v_mid1[:, 0] / (rm + h), -v_mid1[:, 1] * np.tan(lat) / (rn + h)])
+        zeta = (w_ie[None, :] + w_en) * T[:, None]  # the frame's rotation in each interval
+        # attitude: C_nb(k) = Exp(-Z_k) C_nb(0) B(k), Z the frame's rotation since the pass
+        # start (its axis turns by < 1e-6 rad in a pass: the rotations commute to 1e-16)
+        q = quat_mul(quat_from_rotvec(-np.cumsum(zeta, axis=0)), q_rel)
+        q /= np.linalg.norm(q, axis=1)[:, None]
+        C = quat_to_dcm(q)
+        C_start = np.concatenate([self.C_nb[None], C[:-1]])
+        dv_n = np.einsum("kij,kj->ki", C_start, dv_b)
+        dv_n -= 0.5 * np.cross(zeta, dv_n)  # half the frame's rotation over the interval
+        v = v0 + np.cumsum(dv_n + (g_n[None, :] - np.cross(2.0 * w_ie[None, :] + w_en, v_mid1)) * T[:, None], axis=0)
+        v_prev = np.vstack([v0[None, :], v[:-1]])
+        dp = np.cumsum(0.5 * (v_prev + v) * T[:, None], axis=0)
+        pos = np.column_stack([lat + dp[:, 0] / (rm + h), self.longitude_rad + dp[:, 1] / ((rn + h) * np.cos(lat)),
+                               h - dp[:, 2]])
+        # what the filter's propagation needs
+        self.sums.dt_s += float(t_cum[-1])
+        self.sums.C_nb_dt += np.einsum("kij,k->ij", C_start, T)
+        self.sums.C_nb_w_dt += np.einsum("kij,kj->ij", C_start, phi)
+        self.sums.dv_ned_mps += dv_n.sum(0)
+        # rate of turn: the change of heading over the last major interval
+        heading_prev = float(np.arctan2(C[-2, 1, 0], C[-2, 0, 0])) if m >= 2 else self._prev_heading_rad
+        heading = float(np.arctan2(C[-1, 1, 0], C[-1, 0, 0]))
+        if heading_prev is not None:
+            self.rate_of_turn_rad_s = float((heading - heading_prev + np.pi) % (2 * np.pi) - np.pi) / float(T[-1])
+        self._prev_heading_rad = heading
+        self.f_ned_mps2 = dv_n[-1] / T[-1]
+        self.q_nb, self.C_nb, self.v_ned_mps = q[-1].copy(), C[-1].copy(), v[-1].copy()
+        self.latitude_rad, self.longitude_rad, self.height_m = (float(x) for x in pos[-1])
+        assert self.t_epoch_s is not None
+        t_ep = self.t_epoch_s + t_cum
+        self.history.add(t_ep, v, pos)
+        self.t_epoch_s = float(t_ep[-1])
+        self.epochs += m
+
+    # ------------------------------------------------------------------ outputs
+    def euler_rad(self) -> tuple[float, float, float]:
+        """(roll, pitch, heading) in rad, heading in [0, 2 pi)."""
+        return euler_from_dcm_bn(self.C_nb.T)
+
+    def nav_rate_ned_rad_s(self) -> np.ndarray:
+        """w_ie + w_en at the current state, rad/s."""
+        return earth_rate_ned_rad_s(self.latitude_rad) + transport_rate_ned_rad_s(
+            self.v_ned_mps, self.latitude_rad, self.height_m)
+
+
+__all__ = ["History", "Mechanisation", "PropagationSums", "dcm_to_quat", "transport_rate_ned_rad_s"]

@@ -1,0 +1,96 @@
+"""Independent truth for the navigation tests: a ship under way, its IMU increments made
+by PyPI ``python-ins`` (``pyins.sim.generate_imu``, its own Earth model and its own
+trajectory-to-IMU integration), not by the project's simulator.
+
+The ship (issue 12): from rest, a smooth speed-up to ``speed_mps`` along its heading,
+sea-state sway (roll 4 deg / 9 s, pitch 1.5 deg / 6 s, random phases) throughout, and
+turns of given angles (a raised-cosine rate of turn, peak ``turn_rate_dps``). The course
+over ground is the heading (no leeway, no current). Everything SI, body FRD, NED.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+DEG = np.pi / 180.0
+#: Turns of issue 12's 15-min run: (angle deg, start s).
+TURNS_15MIN = ((90.0, 150.0), (-120.0, 400.0), (45.0, 650.0))
+
+
+@dataclass(frozen=True)
+class ShipTruth:
+    """``t_s`` (n+1,) trajectory times from 0; the IMU samples are the n intervals
+    between them, stamped at their ends (``t_s[1:]``). ``lla`` (lat, lon rad, height m),
+    ``rph_rad`` (roll, pitch, heading), ``v_ned_mps`` at every ``t_s``; ``gyro_rad_s``,
+    ``accel_mps2`` (n, 3) interval means (pyins increments / dt); ``heading_rate_rad_s``
+    the true rate of change of heading at every ``t_s``."""
+
+    t_s: np.ndarray
+    lla: np.ndarray
+    rph_rad: np.ndarray
+    v_ned_mps: np.ndarray
+    gyro_rad_s: np.ndarray
+    accel_mps2: np.ndarray
+    heading_rate_rad_s: np.ndarray
+
+    def C_bn(self, k: int) -> np.ndarray:
+        from gyroservice.attitude import dcm_bn_from_euler
+
+        return dcm_bn_from_euler(*self.rph_rad[k])
+
+
+def _turns(t: np.ndarray, turns: tuple, peak_dps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Heading change (rad) and its rate (rad/s) of raised-cosine turns."""
+    psi = np.zeros_like(t)
+    rate = np.zeros_like(t)
+    for angle_deg, t0 in turns:
+        d = 2.0 * abs(angle_deg) / peak_dps
+        x = np.clip(t - t0, 0.0, d)
+        a = angle_deg * DEG
+        psi += a / d * (x - d / (2 * np.pi) * np.sin(2 * np.pi * x / d))
+        inside = (t > t0) & (t < t0 + d)
+        rate += np.where(inside, a / d * (1.0 - np.cos(2 * np.pi * x / d)), 0.0)
+    return psi, rate
+
+
+@lru_cache(maxsize=8)
+def ship_truth(rate_hz: float = 100.0, duration_s: float = 900.0, *, lat_deg: float = 45.0, heading0_deg: float = 30.0,
+               speed_mps: float = 5.0, start_s: float = 20.0, speed_up_s: float = 60.0, turns: tuple = TURNS_15MIN,
+               turn_rate_dps: float = 3.0, roll_deg: float = 4.0, roll_period_s: float = 9.0, pitch_deg: float = 1.5,
+               pitch_period_s: float = 6.0, seed: int = 0) -> ShipTruth:
+    """The ship's truth and its error-free IMU data (see the module docstring). Cached."""
+    from pyins import sim
+
+    rng = np.random.default_rng(seed)
+    n = int(round(duration_s * rate_hz))
+    t = np.arange(n + 1) / rate_hz
+    dpsi, heading_rate = _turns(t, turns, turn_rate_dps)
+    heading = heading0_deg * DEG + dpsi
+    ph_r, ph_p = rng.uniform(0, 2 * np.pi, 2)
+    roll = roll_deg * DEG * np.sin(2 * np.pi * t / roll_period_s + ph_r)
+    pitch = pitch_deg * DEG * np.sin(2 * np.pi * t / pitch_period_s + ph_p)
+    x = np.clip((t - start_s) / speed_up_s, 0.0, 1.0)
+    speed = speed_mps * x * x * (3.0 - 2.0 * x)  # smoothstep from rest
+    v = np.column_stack([speed * np.cos(heading), speed * np.sin(heading), np.zeros_like(t)])
+    rph_deg = np.column_stack([roll, pitch, heading]) / DEG
+    traj, imu = sim.generate_imu(t, np.array([lat_deg, 10.0, 0.0]), rph_deg, v, sensor_type="increment")
+    dt = 1.0 / rate_hz
+    gyro = imu[["gyro_x", "gyro_y", "gyro_z"]].to_numpy()[1:] / dt
+    accel = imu[["accel_x", "accel_y", "accel_z"]].to_numpy()[1:] / dt
+    lla = traj[["lat", "lon", "alt"]].to_numpy().copy()
+    lla[:, :2] *= DEG
+    return ShipTruth(t, lla, np.column_stack([roll, pitch, heading]), traj[["VN", "VE", "VD"]].to_numpy(),
+                     gyro, accel, heading_rate)
+
+
+def position_error_ned_m(lla_est: np.ndarray, lla_true: np.ndarray) -> np.ndarray:
+    """Estimate minus truth in metres north, east, down (small differences)."""
+    from gyroservice.earth import radii_m
+
+    rm, rn = radii_m(lla_true[0])
+    return np.array([(lla_est[0] - lla_true[0]) * (rm + lla_true[2]),
+                     (lla_est[1] - lla_true[1]) * (rn + lla_true[2]) * np.cos(lla_true[0]),
+                     -(lla_est[2] - lla_true[2])])
