@@ -94,3 +94,83 @@ def position_error_ned_m(lla_est: np.ndarray, lla_true: np.ndarray) -> np.ndarra
     return np.array([(lla_est[0] - lla_true[0]) * (rm + lla_true[2]),
                      (lla_est[1] - lla_true[1]) * (rn + lla_true[2]) * np.cos(lla_true[0]),
                      -(lla_est[2] - lla_true[2])])
+
+
+def fog_class_profile(rate_hz: float = 100.0):
+    """Issue 12's FOG class: ARW 0.0005 deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale
+    factor; accelerometers as the fog100 profile (50 ug bias, 10 ug instability, 10 ug/sqrt(Hz))."""
+    from gyroservice.config.profiles import SensorProfile
+
+    return SensorProfile(name="FOG class (issue 12)", rate_hz=rate_hz, gyro_bias_sigma_dph=0.003, gyro_arw_dpsh=0.0005,
+                         gyro_bias_instability_dph=0.0, accel_bias_sigma_ug=50.0, accel_vrw_mpsph=0.005884,
+                         accel_bias_instability_ug=10.0, gyro_scale_factor_sigma_ppm=30.0)
+
+
+def draw_errors(profile, rng: np.random.Generator):
+    """One unit's errors from the profile: turn-on biases, gyro scale factors, noise."""
+    from gyroservice.sim.imu import ImuErrors
+
+    e = ImuErrors.from_profile(profile, rng)
+    sf = rng.normal(0.0, (profile.gyro_scale_factor_sigma_ppm or 0.0) * 1e-6, 3)
+    return ImuErrors(gyro_matrix=np.diag(sf), gyro_bias_rad_s=e.gyro_bias_rad_s, accel_bias_mps2=e.accel_bias_mps2,
+                     gyro_arw_rad_sqrt_s=e.gyro_arw_rad_sqrt_s, accel_vrw_mps_sqrt_s=e.accel_vrw_mps_sqrt_s,
+                     gyro_bias_instability_rad_s=e.gyro_bias_instability_rad_s,
+                     accel_bias_instability_mps2=e.accel_bias_instability_mps2)
+
+
+def noisy_blocks(truth: ShipTruth, errors, seed: int, block_s: float = 1.0, noise: str = "white",
+                 start: int = 0, stop: int | None = None):
+    """ImuBlocks of the truth with ``errors`` (the project's error model: matrix, bias,
+    white noise, bias instability) or, ``noise="lowpassed"``, the white parts replaced by
+    tests/imu_errors.py's low-passed (30 Hz internal filter) and quantised noise."""
+    from gyroservice.samples import ImuBlock
+    from gyroservice.sim.imu import ImuErrors, NoiseSource, measure
+
+    rate_hz = 1.0 / (truth.t_s[1] - truth.t_s[0])
+    dt = 1.0 / rate_hz
+    rng = np.random.default_rng(seed)
+    stop = len(truth.gyro_rad_s) if stop is None else stop
+    white = noise == "white"
+    src = NoiseSource(errors if white else ImuErrors(gyro_bias_instability_rad_s=errors.gyro_bias_instability_rad_s,
+                                                     accel_bias_instability_mps2=errors.accel_bias_instability_mps2),
+                      dt, rng)
+    per = max(1, int(round(block_s * rate_hz)))
+    if not white:
+        import imu_errors as ie
+    for k in range(start, stop, per):
+        sl = slice(k, min(k + per, stop))
+        g, a = measure(truth.gyro_rad_s[sl], truth.accel_mps2[sl], errors)
+        g, a = src.add(g, a)
+        if not white:
+            n = len(g)
+            g = g + ie.low_passed(rng, n, errors.gyro_arw_rad_sqrt_s, rate_hz, 30.0)
+            a = a + ie.low_passed(rng, n, errors.accel_vrw_mps_sqrt_s, rate_hz, 30.0)
+            g = ie.quantise(g, ie.KVH_ANGLE_LSB_RAD / 64, dt, carry=True)
+            a = ie.quantise(a, ie.KVH_VELOCITY_LSB_MPS / 16, dt, carry=True)
+        yield ImuBlock(truth.t_s[1:][sl], g, a, np.ones(len(g), dtype=bool))
+
+
+def aligned_solution(truth: ShipTruth, errors, profile, rng: np.random.Generator, align_s: float = 300.0, k: int = 0):
+    """The Solution a still-base gyrocompass of ``align_s`` leaves at sample ``k``: its
+    errors balance the unit's biases (heading = -b_E / (W cos L), north tilt = -b_aE / g,
+    east tilt = b_aN / g) plus the white-noise part of the still bound, and its sigmas are
+    that bound with the bias floor (what the still aligners report with a profile)."""
+    from gyroservice.aligners.base import Solution
+    from gyroservice.attitude import exp_so3
+    from gyroservice.earth import OMEGA_IE_RAD_S, normal_gravity_mps2
+
+    lat = truth.lla[k, 0]
+    C_bn = truth.C_bn(k)
+    w_h = OMEGA_IE_RAD_S * np.cos(lat)
+    g = normal_gravity_mps2(lat)
+    b_n = C_bn.T @ errors.gyro_bias_rad_s
+    a_n = C_bn.T @ errors.accel_bias_mps2
+    s_head = errors.gyro_arw_rad_sqrt_s / (w_h * np.sqrt(align_s))
+    s_tilt = errors.accel_vrw_mps_sqrt_s / (g * np.sqrt(align_s))
+    phi = np.array([-a_n[1] / g + rng.normal(0, s_tilt), a_n[0] / g + rng.normal(0, s_tilt),
+                    -b_n[1] / w_h + rng.normal(0, s_head)])
+    C_nb_est = exp_so3(phi) @ C_bn.T
+    head_sigma = np.hypot(s_head, profile.gyro_bias_sigma_rad_s / w_h)
+    tilt_sigma = np.hypot(s_tilt, profile.accel_bias_sigma_mps2 / g)
+    return Solution("synthetic-still", C_nb_est.T, float(np.degrees(head_sigma)), float(np.degrees(tilt_sigma)),
+                    duration_s=align_s, sigma_basis="still-base bound + bias floor")

@@ -1,0 +1,262 @@
+"""Error-state Kalman filter of the strapdown navigation (:mod:`.mechanisation`).
+
+State (21, errors of the estimate: estimate minus truth):
+
+====== ========== ==================================================================
+index  name       meaning, unit, frame
+====== ========== ==================================================================
+0-2    phi        attitude error, small rotation vector in NED (rad):
+                  C_nb_est = Exp(phi) C_nb_true; phi_D is the heading error
+3-5    dv         velocity error, NED, m/s
+6-8    dp         position error, NED, m (north, east, down)
+9-11   b_g        gyro bias left after compensation, body FRD, rad/s
+12-14  b_a        accelerometer bias left after compensation, body FRD, m/s^2
+15-17  s_g        gyro scale-factor error left after compensation, body, 1
+18-20  dp_anchor  position error of the swaying-in-place anchor (a clone of dp, m);
+                  zero rows and columns while no anchor is held
+====== ========== ==================================================================
+
+Continuous dynamics (phi-angle form; w_in = w_ie + w_en, f_n = C_nb f_b):
+
+    phi'  = -w_in x phi + C_nb (b_g + diag(w_b) s_g) - dw_in + C_nb n_g
+    dv'   = -f_n x phi + C_nb b_a - (2 w_ie + w_en) x dv + v x (2 dw_ie + dw_en)
+            + [0, 0, 2 g / R] dp_D + C_nb n_a
+    dp'   = dv
+    b_g'  = n_bg,  b_a' = n_ba  (the drift below), s_g' = 0, dp_anchor' = 0
+
+with dw_ie = W [-sin L, 0, -cos L] dp_N / (RM + h) and dw_en the transport rate's
+derivative in dv (and dp_N). Noise: gyro ARW and accelerometer VRW (white, rad^2/s,
+m^2/s^3, isotropic so the frame does not matter); the biases drift from their values at
+the alignment as :class:`NoiseModel` says (a flicker bias's logarithmic wander). Transition over an interval T: the averaged matrices of the
+mechanisation's sums, Phi = I + F T + (F T)^2 / 2, Q_d = Q T + (F Q + Q F^T) T^2 / 2
++ F Q F^T T^3 / 3 (F T < 1e-2 at the propagation rates used).
+
+Measurements are linear in the error state: y = h(estimate) - z = H dx + noise, gated
+by the chi-square test of the innovation y^T S^-1 y (S = H P H^T + R) before use
+(Joseph form update). After each used measurement the estimate is fed back into the
+mechanisation and the error state is zeroed (:meth:`ErrorStateFilter.take_correction`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from ..attitude import skew
+from ..constants import DEG_PER_RAD, MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_S_PER_DPH
+from ..earth import A_M, earth_rate_ned_rad_s, normal_gravity_mps2, radii_m
+from .mechanisation import PropagationSums
+
+if TYPE_CHECKING:
+    from ..aligners.base import Solution
+    from ..config.profiles import SensorProfile
+
+PHI, VEL, POS, BG, BA, SG, ANCHOR = (slice(i, i + 3) for i in range(0, 21, 3))
+N_STATES = 21
+
+
+#: A bias with a flat Allan floor B (flicker) wanders from its value at the alignment to
+#: about this many B (2.2 B after 15 min, 2.5 B after 2 h: the flatness makes the growth
+#: logarithmic), most of it within minutes.
+BIAS_DRIFT_PER_INSTABILITY = 2.5
+
+
+@dataclass(frozen=True)
+class NoiseModel:
+    """White noise densities and the bias drift of the filter's process model.
+
+    The biases drift away from their values at the alignment by a variance
+    ``S^2 (1 - exp(-t / tau))`` (S = BIAS_DRIFT_PER_INSTABILITY x the profile's bias
+    instability, t the time since the alignment, tau ``bias_drift_time_s``): the
+    discrete process noise over [t, t + T] is S^2 (exp(-t/tau) - exp(-(t+T)/tau))."""
+
+    gyro_arw_rad_sqrt_s: float
+    accel_vrw_mps_sqrt_s: float
+    gyro_bias_drift_rad_s: float
+    accel_bias_drift_mps2: float
+    bias_drift_time_s: float
+
+    def q_continuous(self) -> np.ndarray:
+        q = np.zeros(N_STATES)
+        q[PHI] = self.gyro_arw_rad_sqrt_s**2
+        q[VEL] = self.accel_vrw_mps_sqrt_s**2
+        return np.diag(q)
+
+    def q_bias(self, t_s: float, dt_s: float) -> np.ndarray:
+        """Discrete bias drift variances over [t_s, t_s + dt_s] (the 6 bias states)."""
+        tau = self.bias_drift_time_s
+        frac = np.exp(-t_s / tau) - np.exp(-(t_s + dt_s) / tau)
+        return np.r_[np.full(3, self.gyro_bias_drift_rad_s**2), np.full(3, self.accel_bias_drift_mps2**2)] * frac
+
+
+def error_dynamics(sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: float, height_m: float) -> np.ndarray:
+    """The 21 x 21 continuous F, averaged over the interval of ``sums``."""
+    T = sums.dt_s
+    C = sums.C_nb_dt / T
+    f_n = sums.dv_ned_mps / T
+    Cw = sums.C_nb_w_dt / T
+    rm, rn = radii_m(latitude_rad)
+    h = height_m
+    sl, cl, tl = np.sin(latitude_rad), np.cos(latitude_rad), np.tan(latitude_rad)
+    vn, ve, _ = v_ned_mps
+    w_ie = earth_rate_ned_rad_s(latitude_rad)
+    w_en = np.array([ve / (rn + h), -vn / (rm + h), -ve * tl / (rn + h)])
+    # d(w_ie)/d(dp), d(w_en)/d(dv), d(w_en)/d(dp): dp_N enters through the latitude
+    dwie_dp = np.zeros((3, 3))
+    dwie_dp[:, 0] = OMEGA_IE_RAD_S * np.array([-sl, 0.0, -cl]) / (rm + h)
+    dwen_dv = np.array([[0.0, 1.0 / (rn + h), 0.0], [-1.0 / (rm + h), 0.0, 0.0], [0.0, -tl / (rn + h), 0.0]])
+    dwen_dp = np.zeros((3, 3))
+    dwen_dp[2, 0] = -ve / (cl**2 * (rn + h) * (rm + h))
+    F = np.zeros((N_STATES, N_STATES))
+    F[PHI, PHI] = -skew(w_ie + w_en)
+    F[PHI, VEL] = -dwen_dv
+    F[PHI, POS] = -(dwie_dp + dwen_dp)
+    F[PHI, BG] = C
+    F[PHI, SG] = Cw
+    F[VEL, PHI] = -skew(f_n)
+    F[VEL, VEL] = -skew(2.0 * w_ie + w_en) + skew(v_ned_mps) @ dwen_dv
+    F[VEL, POS] = skew(v_ned_mps) @ (2.0 * dwie_dp + dwen_dp)
+    F[VEL, BA] = C
+    F[5, 8] += 2.0 * normal_gravity_mps2(latitude_rad, h) / A_M
+    F[POS, VEL] = np.eye(3)
+    return F  # the biases' rows are zero (random walks), so are the anchor's (a constant)
+
+
+class ErrorStateFilter:
+    """Covariance ``P`` (21 x 21) and the error estimate ``x`` since the last feedback."""
+
+    def __init__(self, P0: np.ndarray, noise: NoiseModel) -> None:
+        if P0.shape != (N_STATES, N_STATES):
+            raise ValueError(f"P0 must be {N_STATES} x {N_STATES}")
+        self.P = 0.5 * (P0 + P0.T)
+        self.x = np.zeros(N_STATES)
+        self.noise = noise
+        self._Qc = noise.q_continuous()
+        self.anchor = False
+        self.t_s = 0.0  # data time since the start (the bias drift's clock)
+
+    def propagate(self, sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: float, height_m: float) -> None:
+        """Carry P (and x, zero between feedbacks) over the interval of ``sums``."""
+        T = sums.dt_s
+        if not T > 0:
+            return
+        F = error_dynamics(sums, v_ned_mps, latitude_rad, height_m)
+        FT = F * T
+        Phi = np.eye(N_STATES) + FT + 0.5 * FT @ FT
+        Q = self._Qc
+        FQ = F @ Q
+        Qd = Q * T + (FQ + FQ.T) * (0.5 * T * T) + F @ Q @ F.T * (T**3 / 3.0)
+        idx = np.arange(BG.start, BA.stop)
+        Qd[idx, idx] += self.noise.q_bias(self.t_s, T)
+        self.t_s += T
+        self.P = Phi @ self.P @ Phi.T + Qd
+        self.P = 0.5 * (self.P + self.P.T)
+        self.x = Phi @ self.x
+
+    def innovation(self, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, float]:
+        """(S, chi-square statistic y^T S^-1 y) of a measurement."""
+        S = H @ self.P @ H.T + R
+        return S, float(y @ np.linalg.solve(S, y))
+
+    def update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, S: np.ndarray) -> None:
+        """Kalman update with innovation ``y = h(estimate) - z - H x`` already gated."""
+        K = np.linalg.solve(S, H @ self.P).T
+        self.x = self.x + K @ (y - H @ self.x)
+        IKH = np.eye(N_STATES) - K @ H
+        self.P = IKH @ self.P @ IKH.T + K @ R @ K.T
+        self.P = 0.5 * (self.P + self.P.T)
+
+    def take_correction(self) -> np.ndarray:
+        """The error estimate to feed back; the error state restarts at zero."""
+        x, self.x = self.x, np.zeros(N_STATES)
+        return x
+
+    def set_anchor(self) -> None:
+        """Clone the position error into the anchor states (start swaying in place)."""
+        self.P[ANCHOR, :] = self.P[POS, :]
+        self.P[:, ANCHOR] = self.P[:, POS]
+        self.P[ANCHOR, ANCHOR] = self.P[POS, POS]
+        self.anchor = True
+
+    def drop_anchor(self) -> None:
+        self.P[ANCHOR, :] = 0.0
+        self.P[:, ANCHOR] = 0.0
+        self.x[ANCHOR] = 0.0
+        self.anchor = False
+
+    def sigma(self, idx: slice | int) -> np.ndarray:
+        return np.sqrt(np.maximum(np.diag(self.P)[idx], 0.0))
+
+
+@dataclass(frozen=True)
+class InitialState:
+    """The filter's start from an alignment: covariance and the bias compensation (body)."""
+
+    P0: np.ndarray
+    gyro_bias_body_rad_s: np.ndarray
+    accel_bias_body_mps2: np.ndarray
+
+
+def _bias_prior(estimate_ned: list[float | None], unit: float, turn_on: float, floor: float,
+                C_bn: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(body estimate, body covariance, NED variances) of a triad's bias from the
+    alignment's N-frame estimates (``None``: not observed, prior = turn-on sigma)."""
+    b_ned = np.array([0.0 if b is None else float(b) * unit for b in estimate_ned])
+    var_ned = np.array([turn_on**2 if b is None else min(turn_on, floor) ** 2 for b in estimate_ned])
+    return C_bn @ b_ned, C_bn @ np.diag(var_ned) @ C_bn.T, var_ned
+
+
+def initial_state(solution: Solution, profile: SensorProfile, latitude_rad: float, velocity_sigma_mps: float,
+                  position_sigma_m: float, correlate: bool = True) -> InitialState:
+    """P0 and bias compensation from an alignment :class:`~gyroservice.aligners.base.Solution`
+    and the sensor profile.
+
+    Attitude: tilt and heading sigmas of the solution. Velocity and position: the given
+    sigmas (aligned at rest, at the configured site). Biases: the solution's N-frame
+    estimates where it has them (sigma: the profile's bias instability, or the white
+    noise averaged over the alignment when larger, never above the turn-on sigma), the
+    turn-on sigma where it has none. Gyro scale factor: the profile's sigma (0 if none).
+
+    ``correlate``: a still-base gyrocompass balances the unknown biases against the
+    attitude (heading error = -b_E / (W cos L), north tilt = -b_aE / g, east tilt =
+    b_aN / g), so those errors start correlated; the correlations are set (capped at 0.95)
+    so that turning, which changes which bias feeds which error, is predicted right.
+    """
+    C_bn = np.asarray(solution.C_bn, dtype=float)
+    T = max(float(solution.duration_s), 1.0)
+    g = normal_gravity_mps2(latitude_rad, 0.0)
+    sg_turn_on = float(np.hypot(profile.gyro_bias_sigma_rad_s, profile.gyro_bias_instability_rad_s))
+    sa_turn_on = float(np.hypot(profile.accel_bias_sigma_mps2, profile.accel_bias_instability_mps2))
+    sg_floor = max(profile.gyro_bias_instability_rad_s, profile.gyro_arw_rad_sqrt_s / np.sqrt(T))
+    sa_floor = max(profile.accel_bias_instability_mps2, profile.accel_vrw_mps_sqrt_s / np.sqrt(T))
+    bg, Pbg, var_bg_ned = _bias_prior(solution.gyro_bias_ned_dph, RAD_S_PER_DPH, sg_turn_on, sg_floor, C_bn)
+    ba, Pba, var_ba_ned = _bias_prior(solution.accel_bias_ned_ug, MPS2_PER_UG, sa_turn_on, sa_floor, C_bn)
+    P = np.zeros((N_STATES, N_STATES))
+    tilt_var = (solution.tilt_sigma_deg / DEG_PER_RAD) ** 2
+    head_var = (solution.heading_sigma_deg / DEG_PER_RAD) ** 2
+    P[PHI, PHI] = np.diag([tilt_var, tilt_var, head_var])
+    P[VEL, VEL] = np.eye(3) * velocity_sigma_mps**2
+    P[POS, POS] = np.eye(3) * position_sigma_m**2
+    P[BG, BG] = Pbg
+    P[BA, BA] = Pba
+    P[SG, SG] = np.eye(3) * ((profile.gyro_scale_factor_sigma_ppm or 0.0) * 1e-6) ** 2
+    if correlate:
+        w_h = OMEGA_IE_RAD_S * np.cos(latitude_rad)
+        # covariances with the NED bias components, then to the body bias states
+        c_ned = np.zeros((3, 3))  # rows phi (N, E, D), columns bias (N, E, D)
+        c_ned[2, 1] = _capped(-var_bg_ned[1] / w_h, head_var, var_bg_ned[1])
+        P[PHI, BG] = c_ned @ C_bn.T
+        c_ned = np.zeros((3, 3))
+        c_ned[0, 1] = _capped(-var_ba_ned[1] / g, tilt_var, var_ba_ned[1])
+        c_ned[1, 0] = _capped(var_ba_ned[0] / g, tilt_var, var_ba_ned[0])
+        P[PHI, BA] = c_ned @ C_bn.T
+        P[BG, PHI] = P[PHI, BG].T
+        P[BA, PHI] = P[PHI, BA].T
+    return InitialState(P, bg, ba)
+
+
+def _capped(c: float, var_a: float, var_b: float) -> float:
+    lim = 0.95 * np.sqrt(var_a * var_b)
+    return float(np.clip(c, -lim, lim))

@@ -1,0 +1,137 @@
+"""The navigation filter's measurements: each builds ``y = h(estimate) - z``, its
+Jacobian ``H`` in the error state (:mod:`.filter`) and its noise ``R``; the navigator
+gates each with a chi-square test of the innovation and counts it per kind.
+
+Kinds (:data:`KINDS`):
+
+- ``zupt``: zero velocity while the motion classifier says still (3 rows, NED).
+- ``sway_displacement``: while swaying in place, the horizontal position stays at the
+  anchor taken when the swaying began (2 rows; the anchor's own error is a cloned state,
+  so the measurement is the displacement, not an absolute position). R: the hull's
+  excursion on its mooring.
+- ``height_hold``: the height stays at the reference (the site's), a ship's vertical
+  channel (1 row). R: heave, tide, squat.
+- ``speed_course``: SOG/COG as a horizontal NED velocity (2 rows). R: the SOG sigma
+  along the track, SOG x COG sigma across it (never below the SOG sigma), so a slow
+  ship's noisy COG weighs nothing.
+- ``position``: a horizontal fix, north and east in metres (2 rows; the fix's height is
+  not used: the height hold is the vertical reference).
+- ``water_speed``: speed through water along the fore axis (1 row). The current is not
+  estimated: it enters R as a sigma of its own (``current_sigma_mps``), so the log damps
+  the velocity only to the current's level.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import lru_cache
+
+import numpy as np
+
+from ..aiding.records import Position, SpeedCourse, WaterSpeed
+from ..attitude import skew
+from ..earth import radii_m
+from .filter import ANCHOR, N_STATES, PHI, POS, VEL
+
+KINDS = ("zupt", "sway_displacement", "height_hold", "speed_course", "position", "water_speed")
+
+
+@dataclass(frozen=True)
+class Measurement:
+    kind: str
+    y: np.ndarray
+    H: np.ndarray
+    R: np.ndarray
+
+
+@dataclass
+class Counter:
+    """Measurements of one kind: received, used (passed the gate), rejected (gate or
+    too old); ``last_chi2`` the last innovation statistic."""
+
+    received: int = 0
+    used: int = 0
+    rejected: int = 0
+    last_chi2: float = float("nan")
+
+    def as_dict(self) -> dict[str, float]:
+        return {"received": self.received, "used": self.used, "rejected": self.rejected, "last_chi2": self.last_chi2}
+
+
+@dataclass
+class Counters:
+    by_kind: dict[str, Counter] = field(default_factory=lambda: {k: Counter() for k in KINDS})
+
+    def __getitem__(self, kind: str) -> Counter:
+        return self.by_kind[kind]
+
+    def as_dict(self) -> dict[str, dict[str, float]]:
+        return {k: c.as_dict() for k, c in self.by_kind.items()}
+
+
+@lru_cache(maxsize=64)
+def chi2_threshold(probability: float, dof: int) -> float:
+    """The chi-square value a correct innovation of ``dof`` rows stays below with ``probability``."""
+    from scipy.stats import chi2
+
+    return float(chi2.ppf(probability, dof))
+
+
+def _rows(n: int) -> np.ndarray:
+    return np.zeros((n, N_STATES))
+
+
+def zupt(v_ned_mps: np.ndarray, sigma_mps: float) -> Measurement:
+    H = _rows(3)
+    H[:, VEL] = np.eye(3)
+    return Measurement("zupt", np.asarray(v_ned_mps, dtype=float).copy(), H, np.eye(3) * sigma_mps**2)
+
+
+def sway_displacement(displacement_ne_m: np.ndarray, sigma_m: float) -> Measurement:
+    """``displacement_ne_m``: estimated position minus the anchor, north and east, m."""
+    H = _rows(2)
+    H[:, POS.start:POS.start + 2] = np.eye(2)
+    H[:, ANCHOR.start:ANCHOR.start + 2] = -np.eye(2)
+    return Measurement("sway_displacement", np.asarray(displacement_ne_m, dtype=float), H, np.eye(2) * sigma_m**2)
+
+
+def height_hold(height_m: float, reference_m: float, sigma_m: float) -> Measurement:
+    H = _rows(1)
+    H[0, POS.start + 2] = 1.0  # dp_D; the estimate's down position minus the reference's
+    return Measurement("height_hold", np.array([reference_m - height_m]), H, np.array([[sigma_m**2]]))
+
+
+def speed_course(v_ned_mps: np.ndarray, record: SpeedCourse, sog_sigma_mps: float, cog_sigma_rad: float) -> Measurement:
+    """``v_ned_mps``: the estimate at the record's time."""
+    c, s = np.cos(record.cog_rad), np.sin(record.cog_rad)
+    z = record.sog_mps * np.array([c, s])
+    along, across = sog_sigma_mps, max(sog_sigma_mps, abs(record.sog_mps) * cog_sigma_rad)
+    Rot = np.array([[c, -s], [s, c]])
+    H = _rows(2)
+    H[:, VEL.start:VEL.start + 2] = np.eye(2)
+    return Measurement("speed_course", np.asarray(v_ned_mps[:2], dtype=float) - z, H,
+                       Rot @ np.diag([along**2, across**2]) @ Rot.T)
+
+
+def position(lla_est: np.ndarray, record: Position, default_sigma_m: float) -> Measurement:
+    """``lla_est``: (lat, lon rad, height m) of the estimate at the record's time."""
+    rm, rn = radii_m(float(lla_est[0]))
+    h = float(lla_est[2])
+    y = np.array([(lla_est[0] - record.latitude_rad) * (rm + h),
+                  ((lla_est[1] - record.longitude_rad + np.pi) % (2 * np.pi) - np.pi) * (rn + h) * np.cos(lla_est[0])])
+    sigma = default_sigma_m if record.horizontal_sigma_m is None else float(record.horizontal_sigma_m)
+    H = _rows(2)
+    H[:, POS.start:POS.start + 2] = np.eye(2)
+    return Measurement("position", y, H, np.eye(2) * sigma**2)
+
+
+def water_speed(C_bn: np.ndarray, v_ned_mps: np.ndarray, record: WaterSpeed, sigma_mps: float,
+                current_sigma_mps: float) -> Measurement:
+    """Fore-axis speed of the estimate (C_bn v)_x against the log's."""
+    C_bn = np.asarray(C_bn, dtype=float)
+    v = np.asarray(v_ned_mps, dtype=float)
+    H = _rows(1)
+    H[0, VEL] = C_bn[0]
+    H[0, PHI] = C_bn[0] @ skew(v)  # C_bn_est = C_bn (I - [phi x]): d(C_bn v)/d(phi) = C_bn [v x]
+    return Measurement("water_speed", np.array([C_bn[0] @ v - record.stw_mps]), H,
+                       np.array([[sigma_mps**2 + current_sigma_mps**2]]))

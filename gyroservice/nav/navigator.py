@@ -1,0 +1,275 @@
+"""The navigator: mechanisation + error-state filter + measurements behind one streaming
+interface, for the daemon and for replay.
+
+    nav = Navigator(site, solution, profile, rate_hz, NavigatorOptions())
+    nav.set_motion(BaseMotion.MOVING)      # the classifier's verdict on the last window
+    nav.update(block)                      # IMU samples (ImuBlock), any block size
+    nav.aid(SpeedCourse(...))              # aiding records, stamped on the IMU clock
+    snap = nav.state()                     # NavSnapshot: heading, sigma, velocity, ...
+
+The covariance is propagated every ``1 / propagation_rate_hz`` of data; the
+pseudo-measurements the motion verdict allows (ZUPT while still, zero mean displacement
+while swaying) and the height hold are applied at those epochs. An aiding record is
+applied as soon as the IMU data has reached its time stamp (a record from the future
+waits in a bounded queue), against the estimate at its own time (a ring of the last
+epochs), or rejected as stale past ``max_aid_age_s``. Memory is O(1).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass
+from typing import Annotated
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict
+
+from ..aiding.records import AidingRecord, Position, SpeedCourse, WaterSpeed
+from ..aligners.base import Solution
+from ..config._base import Bounded
+from ..config.profiles import SensorProfile
+from ..constants import RAD_PER_DEG
+from ..earth import Site, radii_m
+from ..samples import ImuBlock
+from ..state import BaseMotion
+from . import measurements as meas
+from .filter import (ANCHOR, BA, BG, BIAS_DRIFT_PER_INSTABILITY, PHI, POS, SG, VEL, ErrorStateFilter, NoiseModel,
+                     initial_state)
+from .mechanisation import Mechanisation
+
+
+class NavigatorOptions(BaseModel):
+    """Navigation options (units in the names; every number bounded)."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    #: attitude / velocity / position update rate (coning and sculling sums in between)
+    major_rate_hz: Annotated[float, Bounded(10.0, 1000.0, "Hz")] = 100.0
+    #: covariance propagation and pseudo-measurement rate
+    propagation_rate_hz: Annotated[float, Bounded(0.1, 50.0, "Hz")] = 1.0
+    #: a measurement is used when its innovation's chi-square is below this quantile
+    gate_probability: Annotated[float, Bounded(0.9, 0.999999, "")] = 0.9999
+    zupt: bool = True
+    zupt_sigma_mps: Annotated[float, Bounded(1e-4, 1.0, "m/s")] = 0.01
+    sway_displacement: bool = True
+    sway_displacement_sigma_m: Annotated[float, Bounded(0.01, 100.0, "m")] = 2.0
+    height_hold: bool = True
+    height_hold_sigma_m: Annotated[float, Bounded(0.01, 1000.0, "m")] = 2.0
+    speed_course: bool = True
+    sog_sigma_mps: Annotated[float, Bounded(0.001, 10.0, "m/s")] = 0.1
+    cog_sigma_deg: Annotated[float, Bounded(0.01, 45.0, "deg")] = 1.0
+    position: bool = True
+    #: used when a fix carries no sigma of its own
+    position_sigma_m: Annotated[float, Bounded(0.1, 1000.0, "m")] = 5.0
+    water_speed: bool = True
+    stw_sigma_mps: Annotated[float, Bounded(0.001, 10.0, "m/s")] = 0.1
+    current_sigma_mps: Annotated[float, Bounded(0.0, 10.0, "m/s")] = 0.5
+    #: an aiding record older than this (IMU clock) is rejected
+    max_aid_age_s: Annotated[float, Bounded(0.0, 10.0, "s")] = 1.5
+    #: records from the future (waiting for the IMU data) kept at most
+    aid_queue_length: Annotated[int, Bounded(1, 10_000, "")] = 64
+    #: the time in which a bias drifts most of the way (2.5 x its instability) from its
+    #: value at the alignment (filter.NoiseModel)
+    bias_drift_time_s: Annotated[float, Bounded(1.0, 1e7, "s")] = 300.0
+    initial_velocity_sigma_mps: Annotated[float, Bounded(1e-4, 100.0, "m/s")] = 0.05
+    initial_position_sigma_m: Annotated[float, Bounded(0.01, 1e5, "m")] = 10.0
+    #: start the heading/tilt errors correlated with the biases, as a still gyrocompass leaves them
+    gyrocompass_correlation: bool = True
+
+
+@dataclass(frozen=True)
+class NavSnapshot:
+    """The navigation state at ``t_s`` (IMU clock): attitude (C_bn NED -> body FRD, Euler
+    angles rad, heading in [0, 2 pi)), 1-sigma heading and tilt (rad), velocity NED
+    (m/s), position (rad, m) with its horizontal 1-sigma (m), rate of turn (rate of change
+    of heading, rad/s), the bias compensation in use (body), the last motion verdict,
+    and the measurement counters per kind."""
+
+    t_s: float
+    C_bn: np.ndarray
+    heading_rad: float
+    roll_rad: float
+    pitch_rad: float
+    heading_sigma_rad: float
+    tilt_sigma_rad: float
+    velocity_ned_mps: np.ndarray
+    velocity_sigma_mps: float
+    latitude_rad: float
+    longitude_rad: float
+    height_m: float
+    position_sigma_m: float
+    rate_of_turn_rad_s: float
+    gyro_bias_body_rad_s: np.ndarray
+    accel_bias_body_mps2: np.ndarray
+    motion: BaseMotion | None
+    counters: dict[str, dict[str, float]]
+
+
+class Navigator:
+    """Navigation from an alignment onward (see the module docstring).
+
+    ``site``: the position at the alignment (and the height-hold reference);
+    ``solution``: the alignment; ``profile``: the IMU's noise and bias figures;
+    ``rate_hz``: the nominal IMU rate; ``t_s``: the IMU time of the solution (None: the
+    first sample's interval start)."""
+
+    def __init__(self, site: Site, solution: Solution, profile: SensorProfile, rate_hz: float,
+                 options: NavigatorOptions | None = None, t_s: float | None = None) -> None:
+        self.options = opts = options or NavigatorOptions()
+        self.site = site
+        self.mech = Mechanisation(solution.C_bn, site.latitude_rad, site.longitude_rad, site.height_m, rate_hz,
+                                  opts.major_rate_hz, t_s=t_s, history_s=opts.max_aid_age_s + 1.0)
+        init = initial_state(solution, profile, site.latitude_rad, opts.initial_velocity_sigma_mps,
+                             opts.initial_position_sigma_m, opts.gyrocompass_correlation)
+        self.mech.gyro_bias_rad_s = init.gyro_bias_body_rad_s.copy()
+        self.mech.accel_bias_mps2 = init.accel_bias_body_mps2.copy()
+        k = BIAS_DRIFT_PER_INSTABILITY
+        self.kf = ErrorStateFilter(init.P0, NoiseModel(
+            profile.gyro_arw_rad_sqrt_s, profile.accel_vrw_mps_sqrt_s, k * profile.gyro_bias_instability_rad_s,
+            k * profile.accel_bias_instability_mps2, opts.bias_drift_time_s))
+        self.counters = meas.Counters()
+        self.motion: BaseMotion | None = None
+        self._epoch_groups = max(1, int(round(opts.major_rate_hz / opts.propagation_rate_hz)))
+        self._epoch_start = 0  # mech.epochs at the last epoch
+        self._queue: deque[AidingRecord] = deque()
+        self._anchor: np.ndarray | None = None  # (lat, lon, h) held while swaying in place
+
+    # ------------------------------------------------------------------ inputs
+    def update(self, block: ImuBlock) -> None:
+        """Integrate IMU samples; filter epochs fall where the data reaches them."""
+        n = len(block)
+        i = 0
+        while i < n:
+            todo = self._epoch_groups - (self.mech.epochs - self._epoch_start)
+            take = min(n - i, max(1, self.mech.samples_to_epochs(todo)))
+            sl = slice(i, i + take)
+            self.mech.integrate(block.t_s[sl], block.gyro_rad_s[sl], block.accel_mps2[sl], block.valid[sl])
+            i += take
+            if self.mech.epochs - self._epoch_start >= self._epoch_groups:
+                self._epoch()
+        self._drain_queue()
+
+    def aid(self, record: AidingRecord) -> None:
+        """An aiding record: applied now if the IMU data has reached its time, queued if not."""
+        t_nav = self.mech.t_epoch_s
+        if t_nav is not None and record.t_s <= t_nav:
+            self._apply_aid(record)
+            return
+        if len(self._queue) >= self.options.aid_queue_length:
+            old = self._queue.popleft()
+            self.counters[_kind(old)].received += 1
+            self.counters[_kind(old)].rejected += 1
+        self._queue.append(record)
+
+    def set_motion(self, verdict: BaseMotion) -> None:
+        """The motion classifier's verdict on the last window: still (ZUPT), swaying
+        (zero mean displacement about an anchor taken now) or moving."""
+        if verdict is BaseMotion.SWAYING and self._anchor is None and self.options.sway_displacement:
+            self._propagate()
+            self.kf.set_anchor()
+            self._anchor = self._lla()
+        elif verdict is not BaseMotion.SWAYING and self._anchor is not None:
+            self.kf.drop_anchor()
+            self._anchor = None
+        self.motion = verdict
+
+    # ------------------------------------------------------------------ output
+    def state(self) -> NavSnapshot:
+        m = self.mech
+        roll, pitch, heading = m.euler_rad()
+        P = self.kf.P
+        return NavSnapshot(
+            t_s=float("nan") if m.t_epoch_s is None else m.t_epoch_s, C_bn=m.C_bn.copy(), heading_rad=heading,
+            roll_rad=roll, pitch_rad=pitch, heading_sigma_rad=float(np.sqrt(P[2, 2])),
+            tilt_sigma_rad=float(np.sqrt(max(P[0, 0], P[1, 1]))), velocity_ned_mps=m.v_ned_mps.copy(),
+            velocity_sigma_mps=float(np.sqrt(max(P[3, 3], P[4, 4]))), latitude_rad=m.latitude_rad,
+            longitude_rad=m.longitude_rad, height_m=m.height_m, position_sigma_m=float(np.sqrt(max(P[6, 6], P[7, 7]))),
+            rate_of_turn_rad_s=m.rate_of_turn_rad_s, gyro_bias_body_rad_s=m.gyro_bias_rad_s.copy(),
+            accel_bias_body_mps2=m.accel_bias_mps2.copy(), motion=self.motion, counters=self.counters.as_dict())
+
+    # ------------------------------------------------------------------ internals
+    def _lla(self) -> np.ndarray:
+        return np.array([self.mech.latitude_rad, self.mech.longitude_rad, self.mech.height_m])
+
+    def _propagate(self) -> None:
+        m = self.mech
+        self.kf.propagate(m.take_sums(), m.v_ned_mps, m.latitude_rad, m.height_m)
+
+    def _epoch(self) -> None:
+        self._propagate()
+        self._epoch_start = self.mech.epochs
+        o = self.options
+        m = self.mech
+        if o.zupt and self.motion is BaseMotion.STILL:
+            self._use(meas.zupt(m.v_ned_mps, o.zupt_sigma_mps))
+        if self._anchor is not None:
+            d = self._lla() - self._anchor
+            rm, rn = radii_m(m.latitude_rad)
+            self._use(meas.sway_displacement(np.array([d[0] * (rm + m.height_m),
+                                                       d[1] * (rn + m.height_m) * np.cos(m.latitude_rad)]),
+                                             o.sway_displacement_sigma_m))
+        if o.height_hold:
+            self._use(meas.height_hold(m.height_m, self.site.height_m, o.height_hold_sigma_m))
+        self._drain_queue()
+
+    def _drain_queue(self) -> None:
+        t_nav = self.mech.t_epoch_s
+        while self._queue and t_nav is not None and self._queue[0].t_s <= t_nav:
+            self._apply_aid(self._queue.popleft())
+
+    def _apply_aid(self, record: AidingRecord) -> None:
+        o = self.options
+        kind = _kind(record)
+        if not getattr(o, kind):  # this kind is switched off: counted as received only
+            self.counters[kind].received += 1
+            return
+        m = self.mech
+        assert m.t_epoch_s is not None
+        if record.t_s >= m.t_epoch_s:
+            v, lla = m.v_ned_mps, self._lla()
+        else:
+            past = m.history.at(record.t_s) if m.t_epoch_s - record.t_s <= o.max_aid_age_s else None
+            if past is None:  # older than the ring: stale
+                self.counters[kind].received += 1
+                self.counters[kind].rejected += 1
+                return
+            v, lla = past
+        self._propagate()
+        if isinstance(record, SpeedCourse):
+            self._use(meas.speed_course(v, record, o.sog_sigma_mps, o.cog_sigma_deg * RAD_PER_DEG))
+        elif isinstance(record, Position):
+            self._use(meas.position(lla, record, o.position_sigma_m))
+        else:
+            self._use(meas.water_speed(m.C_bn, v, record, o.stw_sigma_mps, o.current_sigma_mps))
+
+    def _use(self, z: meas.Measurement) -> bool:
+        """Gate, update, feed back; count."""
+        c = self.counters[z.kind]
+        c.received += 1
+        S, d2 = self.kf.innovation(z.y, z.H, z.R)
+        c.last_chi2 = d2
+        if not np.isfinite(d2) or d2 > meas.chi2_threshold(self.options.gate_probability, len(z.y)):
+            c.rejected += 1
+            return False
+        self.kf.update(z.y, z.H, z.R, S)
+        c.used += 1
+        x = self.kf.take_correction()
+        m = self.mech
+        m.correct(x[PHI], x[VEL], x[POS])
+        m.gyro_bias_rad_s = m.gyro_bias_rad_s + x[BG]
+        m.accel_bias_mps2 = m.accel_bias_mps2 + x[BA]
+        m.gyro_scale = m.gyro_scale + x[SG]
+        if self._anchor is not None:
+            self._anchor = self._anchor - m.dpos_rad(x[ANCHOR])
+        return True
+
+
+def _kind(record: AidingRecord) -> str:
+    if isinstance(record, SpeedCourse):
+        return "speed_course"
+    if isinstance(record, Position):
+        return "position"
+    if isinstance(record, WaterSpeed):
+        return "water_speed"
+    raise TypeError(f"not an aiding record: {type(record).__name__}")
+
