@@ -4,7 +4,8 @@ trajectory-to-IMU integration), not by the project's simulator.
 
 The ship (issue 12): from rest, a smooth speed-up to ``speed_mps`` along its heading,
 sea-state sway (roll 4 deg / 9 s, pitch 1.5 deg / 6 s, random phases) throughout, and
-turns of given angles (a raised-cosine rate of turn, peak ``turn_rate_dps``). The course
+turns of given angles (a raised-cosine rate of turn, peak ``turn_rate_dps``), and, with
+``stop_s``, a smooth stop back to rest. The course
 over ground is the heading (no leeway, no current). Everything SI, body FRD, NED.
 """
 
@@ -60,7 +61,7 @@ def _turns(t: np.ndarray, turns: tuple, peak_dps: float) -> tuple[np.ndarray, np
 def ship_truth(rate_hz: float = 100.0, duration_s: float = 900.0, *, lat_deg: float = 45.0, heading0_deg: float = 30.0,
                speed_mps: float = 5.0, start_s: float = 20.0, speed_up_s: float = 60.0, turns: tuple = TURNS_15MIN,
                turn_rate_dps: float = 3.0, roll_deg: float = 4.0, roll_period_s: float = 9.0, pitch_deg: float = 1.5,
-               pitch_period_s: float = 6.0, seed: int = 0) -> ShipTruth:
+               pitch_period_s: float = 6.0, stop_s: float | None = None, seed: int = 0) -> ShipTruth:
     """The ship's truth and its error-free IMU data (see the module docstring). Cached."""
     from pyins import sim
 
@@ -74,6 +75,9 @@ def ship_truth(rate_hz: float = 100.0, duration_s: float = 900.0, *, lat_deg: fl
     pitch = pitch_deg * DEG * np.sin(2 * np.pi * t / pitch_period_s + ph_p)
     x = np.clip((t - start_s) / speed_up_s, 0.0, 1.0)
     speed = speed_mps * x * x * (3.0 - 2.0 * x)  # smoothstep from rest
+    if stop_s is not None:  # and back to rest, in the same time
+        y = np.clip((t - stop_s) / speed_up_s, 0.0, 1.0)
+        speed *= 1.0 - y * y * (3.0 - 2.0 * y)
     v = np.column_stack([speed * np.cos(heading), speed * np.sin(heading), np.zeros_like(t)])
     rph_deg = np.column_stack([roll, pitch, heading]) / DEG
     traj, imu = sim.generate_imu(t, np.array([lat_deg, 10.0, 0.0]), rph_deg, v, sensor_type="increment")

@@ -43,7 +43,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..attitude import euler_from_dcm_bn
-from ..earth import earth_rate_ned_rad_s, normal_gravity_mps2, radii_m
+from ..earth import OMEGA_IE_RAD_S, earth_rate_ned_rad_s, normal_gravity_mps2, radii_m
 from ..strapdown import quat_from_rotvec, quat_mul, quat_prefix_product, quat_to_dcm
 
 #: Longest vectorised pass, in major intervals per second of data: bounds how long the
@@ -69,6 +69,14 @@ def dcm_to_quat(C: np.ndarray) -> np.ndarray:
         q[1 + m] = (C[m, i] + C[i, m]) / (4 * vi)
     q = q if q[0] >= 0 else -q
     return q / np.linalg.norm(q)
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """a x b over the last axis (np.cross spends most of its time on argument handling
+    for the small arrays of a live block)."""
+    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
+    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
+    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
 
 
 def transport_rate_ned_rad_s(v_ned_mps: np.ndarray, latitude_rad: float, height_m: float) -> np.ndarray:
@@ -258,15 +266,15 @@ class Mechanisation:
         nu = vv.sum(1)
         if N == 1:
             a_ex = prev_th / 6.0
-            beta = 0.5 * np.cross(a_ex[:, 0], th[:, 0])
-            scul = 0.5 * (np.cross(a_ex[:, 0], vv[:, 0]) + np.cross(prev_v[:, 0] / 6.0, th[:, 0]))
+            beta = 0.5 * _cross(a_ex[:, 0], th[:, 0])
+            scul = 0.5 * (_cross(a_ex[:, 0], vv[:, 0]) + _cross(prev_v[:, 0] / 6.0, th[:, 0]))
         else:
             a_ex = np.cumsum(th, axis=1) - th + prev_th / 6.0
             n_ex = np.cumsum(vv, axis=1) - vv + prev_v / 6.0
-            beta = 0.5 * np.cross(a_ex, th).sum(1)
-            scul = 0.5 * (np.cross(a_ex, vv) + np.cross(n_ex, th)).sum(1)
+            beta = 0.5 * _cross(a_ex, th).sum(1)
+            scul = 0.5 * (_cross(a_ex, vv) + _cross(n_ex, th)).sum(1)
         phi = alpha + beta
-        dv_b = nu + 0.5 * np.cross(alpha, nu) + scul
+        dv_b = nu + 0.5 * _cross(alpha, nu) + scul
         self._prev_th, self._prev_v = dth[-1].copy(), dv[-1].copy()
 
         lat, h, v0 = self.latitude_rad, self.height_m, self.v_ned_mps
@@ -275,14 +283,19 @@ class Mechanisation:
         g_n = np.array([0.0, 0.0, normal_gravity_mps2(lat, h)])
         t_cum = np.cumsum(T)
         q_rel = quat_mul(np.broadcast_to(self.q_nb, (m, 4)), quat_prefix_product(quat_from_rotvec(phi)))
-        # pass 1 (frame rotation left out: 1e-4 rad in a pass): velocities for the
-        # transport rate and the Coriolis term of each interval
+        # pass 1 (the frame's rotation at the pass-start rate, to first order): velocities
+        # for the transport rate and the Coriolis term of each interval
         C1 = np.concatenate([self.C_nb[None], quat_to_dcm(q_rel[:-1])])
-        cor0 = 2.0 * w_ie + transport_rate_ned_rad_s(v0, lat, h)
-        v1 = v0 + np.cumsum(np.einsum("kij,kj->ki", C1, dv_b) + (g_n - np.cross(cor0, v0))[None, :] * T[:, None], axis=0)
+        w_en0 = transport_rate_ned_rad_s(v0, lat, h)
+        dv1 = np.einsum("kij,kj->ki", C1, dv_b)
+        dv1 -= _cross((w_ie + w_en0)[None, :] * (t_cum - 0.5 * T)[:, None], dv1)
+        v1 = v0 + np.cumsum(dv1 + (g_n - _cross(2.0 * w_ie + w_en0, v0))[None, :] * T[:, None], axis=0)
         v_mid1 = 0.5 * (np.vstack([v0[None, :], v1[:-1]]) + v1)
+        # latitude at each interval's middle: the Earth rate's change over a pass (1e-10 rad/s) kept
+        lat_mid = lat + (np.cumsum(v_mid1[:, 0] * T) - 0.5 * v_mid1[:, 0] * T) / (rm + h)
+        w_ie_k = OMEGA_IE_RAD_S * np.column_stack([np.cos(lat_mid), np.zeros(m), -np.sin(lat_mid)])
         w_en = np.column_stack([v_mid1[:, 1] / (rn + h), -v_mid1[:, 0] / (rm + h), -v_mid1[:, 1] * np.tan(lat) / (rn + h)])
-        zeta = (w_ie[None, :] + w_en) * T[:, None]  # the frame's rotation in each interval
+        zeta = (w_ie_k + w_en) * T[:, None]  # the frame's rotation in each interval
         # attitude: C_nb(k) = Exp(-Z_k) C_nb(0) B(k), Z the frame's rotation since the pass
         # start (its axis turns by < 1e-6 rad in a pass: the rotations commute to 1e-16)
         q = quat_mul(quat_from_rotvec(-np.cumsum(zeta, axis=0)), q_rel)
@@ -290,8 +303,8 @@ class Mechanisation:
         C = quat_to_dcm(q)
         C_start = np.concatenate([self.C_nb[None], C[:-1]])
         dv_n = np.einsum("kij,kj->ki", C_start, dv_b)
-        dv_n -= 0.5 * np.cross(zeta, dv_n)  # half the frame's rotation over the interval
-        v = v0 + np.cumsum(dv_n + (g_n[None, :] - np.cross(2.0 * w_ie[None, :] + w_en, v_mid1)) * T[:, None], axis=0)
+        dv_n -= 0.5 * _cross(zeta, dv_n)  # half the frame's rotation over the interval
+        v = v0 + np.cumsum(dv_n + (g_n[None, :] - _cross(2.0 * w_ie_k + w_en, v_mid1)) * T[:, None], axis=0)
         v_prev = np.vstack([v0[None, :], v[:-1]])
         dp = np.cumsum(0.5 * (v_prev + v) * T[:, None], axis=0)
         pos = np.column_stack([lat + dp[:, 0] / (rm + h), self.longitude_rad + dp[:, 1] / ((rn + h) * np.cos(lat)),

@@ -45,6 +45,9 @@ class NavigatorOptions(BaseModel):
 
     #: attitude / velocity / position update rate (coning and sculling sums in between)
     major_rate_hz: Annotated[float, Bounded(10.0, 1000.0, "Hz")] = 100.0
+    #: samples are integrated in batches of at least this much data (the state lags by
+    #: up to this; 0: every block at once). Per-call overhead bounds the cost of tiny blocks.
+    batch_s: Annotated[float, Bounded(0.0, 1.0, "s")] = 0.02
     #: covariance propagation and pseudo-measurement rate
     propagation_rate_hz: Annotated[float, Bounded(0.1, 50.0, "Hz")] = 1.0
     #: a measurement is used when its innovation's chi-square is below this quantile
@@ -133,10 +136,20 @@ class Navigator:
         self._epoch_start = 0  # mech.epochs at the last epoch
         self._queue: deque[AidingRecord] = deque()
         self._anchor: np.ndarray | None = None  # (lat, lon, h) held while swaying in place
+        self._batch_n = max(1, int(round(opts.batch_s * rate_hz)))
+        self._held: list[ImuBlock] = []
+        self._held_n = 0
 
     # ------------------------------------------------------------------ inputs
     def update(self, block: ImuBlock) -> None:
         """Integrate IMU samples; filter epochs fall where the data reaches them."""
+        self._held.append(block)
+        self._held_n += len(block)
+        if self._held_n < self._batch_n:
+            return
+        if len(self._held) > 1:
+            block = ImuBlock.concat(self._held)
+        self._held, self._held_n = [], 0
         n = len(block)
         i = 0
         while i < n:
