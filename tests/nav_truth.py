@@ -126,7 +126,8 @@ def noisy_blocks(truth: ShipTruth, errors, seed: int, block_s: float = 1.0, nois
                  start: int = 0, stop: int | None = None):
     """ImuBlocks of the truth with ``errors`` (the project's error model: matrix, bias,
     white noise, bias instability) or, ``noise="lowpassed"``, the white parts replaced by
-    tests/imu_errors.py's low-passed (30 Hz internal filter) and quantised noise."""
+    tests/imu_errors.py's low-passed (an internal filter at 30 Hz or 0.4 x the rate) and
+    quantised noise."""
     from gyroservice.samples import ImuBlock
     from gyroservice.sim.imu import ImuErrors, NoiseSource, measure
 
@@ -147,8 +148,9 @@ def noisy_blocks(truth: ShipTruth, errors, seed: int, block_s: float = 1.0, nois
         g, a = src.add(g, a)
         if not white:
             n = len(g)
-            g = g + ie.low_passed(rng, n, errors.gyro_arw_rad_sqrt_s, rate_hz, 30.0)
-            a = a + ie.low_passed(rng, n, errors.accel_vrw_mps_sqrt_s, rate_hz, 30.0)
+            cut = min(30.0, 0.4 * rate_hz)
+            g = g + ie.low_passed(rng, n, errors.gyro_arw_rad_sqrt_s, rate_hz, cut)
+            a = a + ie.low_passed(rng, n, errors.accel_vrw_mps_sqrt_s, rate_hz, cut)
             g = ie.quantise(g, ie.KVH_ANGLE_LSB_RAD / 64, dt, carry=True)
             a = ie.quantise(a, ie.KVH_VELOCITY_LSB_MPS / 16, dt, carry=True)
         yield ImuBlock(truth.t_s[1:][sl], g, a, np.ones(len(g), dtype=bool))

@@ -132,7 +132,8 @@ class Navigator:
             k * profile.accel_bias_instability_mps2, opts.bias_drift_time_s))
         self.counters = meas.Counters()
         self.motion: BaseMotion | None = None
-        self._epoch_groups = max(1, int(round(opts.major_rate_hz / opts.propagation_rate_hz)))
+        major_hz = rate_hz / self.mech.group_n  # the major rate a whole number of samples gives
+        self._epoch_groups = max(1, int(round(major_hz / opts.propagation_rate_hz)))
         self._epoch_start = 0  # mech.epochs at the last epoch
         self._queue: deque[AidingRecord] = deque()
         self._anchor: np.ndarray | None = None  # (lat, lon, h) held while swaying in place
