@@ -1,6 +1,6 @@
 """Error-state Kalman filter of the strapdown navigation (:mod:`.mechanisation`).
 
-State (21, errors of the estimate: estimate minus truth):
+State (23, errors of the estimate: estimate minus truth):
 
 ====== ========== ==================================================================
 index  name       meaning, unit, frame
@@ -14,6 +14,8 @@ index  name       meaning, unit, frame
 15-17  s_g        gyro scale-factor error left after compensation, body, 1
 18-20  dp_anchor  position error of the swaying-in-place anchor (a clone of dp, m);
                   zero rows and columns while no anchor is held
+21-22  current    water current, north and east, m/s (what a speed log's reference
+                  moves with; observable only with SOG/COG or position as well)
 ====== ========== ==================================================================
 
 Continuous dynamics (phi-angle form; w_in = w_ie + w_en, f_n = C_nb f_b):
@@ -22,7 +24,8 @@ Continuous dynamics (phi-angle form; w_in = w_ie + w_en, f_n = C_nb f_b):
     dv'   = -f_n x phi + C_nb b_a - (2 w_ie + w_en) x dv + v x (2 dw_ie + dw_en)
             + [0, 0, 2 g / R] dp_D + C_nb n_a
     dp'   = dv
-    b_g'  = n_bg,  b_a' = n_ba  (the drift below), s_g' = 0, dp_anchor' = 0
+    b_g'  = n_bg,  b_a' = n_ba  (the drift below), s_g' = 0, dp_anchor' = 0,
+    current' = n_c (a random walk)
 
 with dw_ie = W [-sin L, 0, -cos L] dp_N / (RM + h) and dw_en the transport rate's
 derivative in dv (and dp_N). Noise: gyro ARW and accelerometer VRW (white, rad^2/s,
@@ -54,7 +57,8 @@ if TYPE_CHECKING:
     from ..config.profiles import SensorProfile
 
 PHI, VEL, POS, BG, BA, SG, ANCHOR = (slice(i, i + 3) for i in range(0, 21, 3))
-N_STATES = 21
+CURRENT = slice(21, 23)
+N_STATES = 23
 
 
 #: A bias with a flat Allan floor B (flicker) wanders from its value at the alignment to
@@ -77,11 +81,13 @@ class NoiseModel:
     gyro_bias_drift_rad_s: float
     accel_bias_drift_mps2: float
     bias_drift_time_s: float
+    current_walk_mps_sqrt_s: float = 0.0
 
     def q_continuous(self) -> np.ndarray:
         q = np.zeros(N_STATES)
         q[PHI] = self.gyro_arw_rad_sqrt_s**2
         q[VEL] = self.accel_vrw_mps_sqrt_s**2
+        q[CURRENT] = self.current_walk_mps_sqrt_s**2
         return np.diag(q)
 
     def q_bias(self, t_s: float, dt_s: float) -> np.ndarray:
@@ -92,7 +98,7 @@ class NoiseModel:
 
 
 def error_dynamics(sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: float, height_m: float) -> np.ndarray:
-    """The 21 x 21 continuous F, averaged over the interval of ``sums``."""
+    """The continuous F (N_STATES square), averaged over the interval of ``sums``."""
     T = sums.dt_s
     C = sums.C_nb_dt / T
     f_n = sums.dv_ned_mps / T
@@ -125,7 +131,7 @@ def error_dynamics(sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: f
 
 
 class ErrorStateFilter:
-    """Covariance ``P`` (21 x 21) and the error estimate ``x`` since the last feedback."""
+    """Covariance ``P`` (N_STATES square) and the error estimate ``x`` since the last feedback."""
 
     def __init__(self, P0: np.ndarray, noise: NoiseModel) -> None:
         if P0.shape != (N_STATES, N_STATES):
@@ -209,12 +215,13 @@ def _bias_prior(estimate_ned: list[float | None], unit: float, turn_on: float, f
 
 
 def initial_state(solution: Solution, profile: SensorProfile, latitude_rad: float, velocity_sigma_mps: float,
-                  position_sigma_m: float, correlate: bool = True) -> InitialState:
+                  position_sigma_m: float, correlate: bool = True, current_sigma_mps: float = 0.0) -> InitialState:
     """P0 and bias compensation from an alignment :class:`~gyroservice.aligners.base.Solution`
     and the sensor profile.
 
     Attitude: tilt and heading sigmas of the solution. Velocity and position: the given
-    sigmas (aligned at rest, at the configured site). Biases: the solution's N-frame
+    sigmas (aligned at rest, at the configured site); water current ``current_sigma_mps``
+    per axis. Biases: the solution's N-frame
     estimates where it has them (sigma: the profile's bias instability, or the white
     noise averaged over the alignment when larger, never above the turn-on sigma), the
     turn-on sigma where it has none. Gyro scale factor: the profile's sigma (0 if none).
@@ -242,6 +249,7 @@ def initial_state(solution: Solution, profile: SensorProfile, latitude_rad: floa
     P[BG, BG] = Pbg
     P[BA, BA] = Pba
     P[SG, SG] = np.eye(3) * ((profile.gyro_scale_factor_sigma_ppm or 0.0) * 1e-6) ** 2
+    P[CURRENT, CURRENT] = np.eye(2) * current_sigma_mps**2
     if correlate:
         w_h = OMEGA_IE_RAD_S * np.cos(latitude_rad)
         # covariances with the NED bias components, then to the body bias states

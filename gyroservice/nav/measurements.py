@@ -16,9 +16,11 @@ Kinds (:data:`KINDS`):
   ship's noisy COG weighs nothing.
 - ``position``: a horizontal fix, north and east in metres (2 rows; the fix's height is
   not used: the height hold is the vertical reference).
-- ``water_speed``: speed through water along the fore axis (1 row). The current is not
-  estimated: it enters R as a sigma of its own (``current_sigma_mps``), so the log damps
-  the velocity only to the current's level.
+- ``water_speed``: speed through water along the fore axis (1 row): the fore component
+  of the velocity relative to the water, (C_bn (v - current))_x. The current is unknown:
+  two filter states (north, east) with a prior sigma and a slow random walk. With the
+  log alone it cannot be told from the velocity, so the log bounds the velocity error
+  only to the current's sigma (honestly); with SOG/COG or fixes as well it is estimated.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ import numpy as np
 from ..aiding.records import Position, SpeedCourse, WaterSpeed
 from ..attitude import skew
 from ..earth import radii_m
-from .filter import ANCHOR, N_STATES, PHI, POS, VEL
+from .filter import ANCHOR, CURRENT, N_STATES, PHI, POS, VEL
 
 KINDS = ("zupt", "sway_displacement", "height_hold", "speed_course", "position", "water_speed")
 
@@ -125,13 +127,13 @@ def position(lla_est: np.ndarray, record: Position, default_sigma_m: float) -> M
     return Measurement("position", y, H, np.eye(2) * sigma**2)
 
 
-def water_speed(C_bn: np.ndarray, v_ned_mps: np.ndarray, record: WaterSpeed, sigma_mps: float,
-                current_sigma_mps: float) -> Measurement:
-    """Fore-axis speed of the estimate (C_bn v)_x against the log's."""
+def water_speed(C_bn: np.ndarray, v_ned_mps: np.ndarray, current_ne_mps: np.ndarray, record: WaterSpeed,
+                sigma_mps: float) -> Measurement:
+    """Fore-axis speed through water of the estimate, (C_bn (v - current))_x, against the log's."""
     C_bn = np.asarray(C_bn, dtype=float)
-    v = np.asarray(v_ned_mps, dtype=float)
+    v_rel = np.asarray(v_ned_mps, dtype=float) - np.r_[current_ne_mps, 0.0]
     H = _rows(1)
     H[0, VEL] = C_bn[0]
-    H[0, PHI] = C_bn[0] @ skew(v)  # C_bn_est = C_bn (I - [phi x]): d(C_bn v)/d(phi) = C_bn [v x]
-    return Measurement("water_speed", np.array([C_bn[0] @ v - record.stw_mps]), H,
-                       np.array([[sigma_mps**2 + current_sigma_mps**2]]))
+    H[0, PHI] = C_bn[0] @ skew(v_rel)  # C_bn_est = C_bn (I - [phi x]): d(C_bn v)/d(phi) = C_bn [v x]
+    H[0, CURRENT] = -C_bn[0, :2]
+    return Measurement("water_speed", np.array([C_bn[0] @ v_rel - record.stw_mps]), H, np.array([[sigma_mps**2]]))

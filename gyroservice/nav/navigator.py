@@ -28,12 +28,12 @@ from ..aiding.records import AidingRecord, Position, SpeedCourse, WaterSpeed
 from ..aligners.base import Solution
 from ..config._base import Bounded
 from ..config.profiles import SensorProfile
-from ..constants import RAD_PER_DEG
+from ..constants import RAD_PER_DEG, S_PER_H
 from ..earth import Site, radii_m
 from ..samples import ImuBlock
 from ..state import BaseMotion
 from . import measurements as meas
-from .filter import (ANCHOR, BA, BG, BIAS_DRIFT_PER_INSTABILITY, PHI, POS, SG, VEL, ErrorStateFilter, NoiseModel,
+from .filter import (ANCHOR, BA, BG, CURRENT, BIAS_DRIFT_PER_INSTABILITY, PHI, POS, SG, VEL, ErrorStateFilter, NoiseModel,
                      initial_state)
 from .mechanisation import Mechanisation
 
@@ -66,7 +66,10 @@ class NavigatorOptions(BaseModel):
     position_sigma_m: Annotated[float, Bounded(0.1, 1000.0, "m")] = 5.0
     water_speed: bool = True
     stw_sigma_mps: Annotated[float, Bounded(0.001, 10.0, "m/s")] = 0.1
+    #: prior sigma of the water current (north, east) the speed log's reference moves with
     current_sigma_mps: Annotated[float, Bounded(0.0, 10.0, "m/s")] = 0.5
+    #: how fast the current may change (random walk: this much in an hour)
+    current_change_mps_per_h: Annotated[float, Bounded(0.0, 10.0, "m/s")] = 0.2
     #: an aiding record older than this (IMU clock) is rejected
     max_aid_age_s: Annotated[float, Bounded(0.0, 10.0, "s")] = 1.5
     #: records from the future (waiting for the IMU data) kept at most
@@ -85,8 +88,8 @@ class NavSnapshot:
     """The navigation state at ``t_s`` (IMU clock): attitude (C_bn NED -> body FRD, Euler
     angles rad, heading in [0, 2 pi)), 1-sigma heading and tilt (rad), velocity NED
     (m/s), position (rad, m) with its horizontal 1-sigma (m), rate of turn (rate of change
-    of heading, rad/s), the bias compensation in use (body), the last motion verdict,
-    and the measurement counters per kind."""
+    of heading, rad/s), the bias compensation in use (body), the water current's estimate
+    (north, east, m/s), the last motion verdict, and the measurement counters per kind."""
 
     t_s: float
     C_bn: np.ndarray
@@ -104,6 +107,7 @@ class NavSnapshot:
     rate_of_turn_rad_s: float
     gyro_bias_body_rad_s: np.ndarray
     accel_bias_body_mps2: np.ndarray
+    current_ne_mps: np.ndarray
     motion: BaseMotion | None
     counters: dict[str, dict[str, float]]
 
@@ -123,13 +127,15 @@ class Navigator:
         self.mech = Mechanisation(solution.C_bn, site.latitude_rad, site.longitude_rad, site.height_m, rate_hz,
                                   opts.major_rate_hz, t_s=t_s, history_s=opts.max_aid_age_s + 1.0)
         init = initial_state(solution, profile, site.latitude_rad, opts.initial_velocity_sigma_mps,
-                             opts.initial_position_sigma_m, opts.gyrocompass_correlation)
+                             opts.initial_position_sigma_m, opts.gyrocompass_correlation, opts.current_sigma_mps)
         self.mech.gyro_bias_rad_s = init.gyro_bias_body_rad_s.copy()
         self.mech.accel_bias_mps2 = init.accel_bias_body_mps2.copy()
         k = BIAS_DRIFT_PER_INSTABILITY
         self.kf = ErrorStateFilter(init.P0, NoiseModel(
             profile.gyro_arw_rad_sqrt_s, profile.accel_vrw_mps_sqrt_s, k * profile.gyro_bias_instability_rad_s,
-            k * profile.accel_bias_instability_mps2, opts.bias_drift_time_s))
+            k * profile.accel_bias_instability_mps2, opts.bias_drift_time_s,
+            opts.current_change_mps_per_h / np.sqrt(S_PER_H)))
+        self.current_ne_mps = np.zeros(2)  # the water current's estimate
         self.counters = meas.Counters()
         self.motion: BaseMotion | None = None
         major_hz = rate_hz / self.mech.group_n  # the major rate a whole number of samples gives
@@ -199,7 +205,7 @@ class Navigator:
             velocity_sigma_mps=float(np.sqrt(max(P[3, 3], P[4, 4]))), latitude_rad=m.latitude_rad,
             longitude_rad=m.longitude_rad, height_m=m.height_m, position_sigma_m=float(np.sqrt(max(P[6, 6], P[7, 7]))),
             rate_of_turn_rad_s=m.rate_of_turn_rad_s, gyro_bias_body_rad_s=m.gyro_bias_rad_s.copy(),
-            accel_bias_body_mps2=m.accel_bias_mps2.copy(), motion=self.motion, counters=self.counters.as_dict())
+            accel_bias_body_mps2=m.accel_bias_mps2.copy(), current_ne_mps=self.current_ne_mps.copy(), motion=self.motion, counters=self.counters.as_dict())
 
     # ------------------------------------------------------------------ internals
     def _lla(self) -> np.ndarray:
@@ -254,7 +260,7 @@ class Navigator:
         elif isinstance(record, Position):
             self._use(meas.position(lla, record, o.position_sigma_m))
         else:
-            self._use(meas.water_speed(m.C_bn, v, record, o.stw_sigma_mps, o.current_sigma_mps))
+            self._use(meas.water_speed(m.C_bn, v, self.current_ne_mps, record, o.stw_sigma_mps))
 
     def _use(self, z: meas.Measurement) -> bool:
         """Gate, update, feed back; count."""
@@ -273,6 +279,7 @@ class Navigator:
         m.gyro_bias_rad_s = m.gyro_bias_rad_s + x[BG]
         m.accel_bias_mps2 = m.accel_bias_mps2 + x[BA]
         m.gyro_scale = m.gyro_scale + x[SG]
+        self.current_ne_mps = self.current_ne_mps - x[CURRENT]
         if self._anchor is not None:
             self._anchor = self._anchor - m.dpos_rad(x[ANCHOR])
         return True
