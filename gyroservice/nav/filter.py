@@ -1,6 +1,6 @@
 """Error-state Kalman filter of the strapdown navigation (:mod:`.mechanisation`).
 
-State (23, errors of the estimate: estimate minus truth):
+State (29, errors of the estimate: estimate minus truth):
 
 ====== ========== ==================================================================
 index  name       meaning, unit, frame
@@ -16,21 +16,25 @@ index  name       meaning, unit, frame
                   zero rows and columns while no anchor is held
 21-22  current    water current, north and east, m/s (what a speed log's reference
                   moves with; observable only with SOG/COG or position as well)
+23-25  w_g        gyro bias wander, body, rad/s (first-order Gauss-Markov)
+26-28  w_a        accelerometer bias wander, body, m/s^2 (first-order Gauss-Markov)
 ====== ========== ==================================================================
 
 Continuous dynamics (phi-angle form; w_in = w_ie + w_en, f_n = C_nb f_b):
 
-    phi'  = -w_in x phi + C_nb (b_g + diag(w_b) s_g) - dw_in + C_nb n_g
-    dv'   = -f_n x phi + C_nb b_a - (2 w_ie + w_en) x dv + v x (2 dw_ie + dw_en)
+    phi'  = -w_in x phi + C_nb (b_g + w_g + diag(w_b) s_g) - dw_in + C_nb n_g
+    dv'   = -f_n x phi + C_nb (b_a + w_a) - (2 w_ie + w_en) x dv + v x (2 dw_ie + dw_en)
             + [0, 0, 2 g / R] dp_D + C_nb n_a
     dp'   = dv
     b_g'  = n_bg,  b_a' = n_ba  (the drift below), s_g' = 0, dp_anchor' = 0,
-    current' = n_c (a random walk)
+    current' = n_c (a random walk),  w' = -w / tau_w + n_w
 
 with dw_ie = W [-sin L, 0, -cos L] dp_N / (RM + h) and dw_en the transport rate's
 derivative in dv (and dp_N). Noise: gyro ARW and accelerometer VRW (white, rad^2/s,
-m^2/s^3, isotropic so the frame does not matter); the biases drift from their values at
-the alignment as :class:`NoiseModel` says (a flicker bias's logarithmic wander). Transition over an interval T: the averaged matrices of the
+m^2/s^3, isotropic so the frame does not matter); a bias with a flat Allan floor B
+(flicker) is a constant (b_g, b_a: its value at the alignment, which also drifts away
+early, :class:`NoiseModel`) plus a wander that never stops (w_g, w_a: Gauss-Markov with
+sigma B / 0.62, whose Allan deviation peaks at B near 1.9 tau_w). Transition over an interval T: the averaged matrices of the
 mechanisation's sums, Phi = I + F T + (F T)^2 / 2, Q_d = Q T + (F Q + Q F^T) T^2 / 2
 + F Q F^T T^3 / 3 (F T < 1e-2 at the propagation rates used).
 
@@ -58,13 +62,17 @@ if TYPE_CHECKING:
 
 PHI, VEL, POS, BG, BA, SG, ANCHOR = (slice(i, i + 3) for i in range(0, 21, 3))
 CURRENT = slice(21, 23)
-N_STATES = 23
+WG, WA = slice(23, 26), slice(26, 29)
+N_STATES = 29
+#: sigma of a first-order Gauss-Markov process whose Allan deviation peaks at 1 (the peak
+#: is 0.618 sigma, at 1.89 tau).
+GM_SIGMA_PER_ALLAN_PEAK = 1.0 / 0.618
 
 
 #: A bias with a flat Allan floor B (flicker) wanders from its value at the alignment to
 #: about this many B (2.2 B after 15 min, 2.5 B after 2 h: the flatness makes the growth
 #: logarithmic), most of it within minutes.
-BIAS_DRIFT_PER_INSTABILITY = 2.5
+BIAS_DRIFT_PER_INSTABILITY = 2.0
 
 
 @dataclass(frozen=True)
@@ -82,12 +90,17 @@ class NoiseModel:
     accel_bias_drift_mps2: float
     bias_drift_time_s: float
     current_walk_mps_sqrt_s: float = 0.0
+    gyro_wander_rad_s: float = 0.0
+    accel_wander_mps2: float = 0.0
+    wander_time_s: float = 900.0
 
     def q_continuous(self) -> np.ndarray:
         q = np.zeros(N_STATES)
         q[PHI] = self.gyro_arw_rad_sqrt_s**2
         q[VEL] = self.accel_vrw_mps_sqrt_s**2
         q[CURRENT] = self.current_walk_mps_sqrt_s**2
+        q[WG] = 2.0 * self.gyro_wander_rad_s**2 / self.wander_time_s
+        q[WA] = 2.0 * self.accel_wander_mps2**2 / self.wander_time_s
         return np.diag(q)
 
     def q_bias(self, t_s: float, dt_s: float) -> np.ndarray:
@@ -97,7 +110,8 @@ class NoiseModel:
         return np.r_[np.full(3, self.gyro_bias_drift_rad_s**2), np.full(3, self.accel_bias_drift_mps2**2)] * frac
 
 
-def error_dynamics(sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: float, height_m: float) -> np.ndarray:
+def error_dynamics(sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: float, height_m: float,
+                   wander_time_s: float = 900.0) -> np.ndarray:
     """The continuous F (N_STATES square), averaged over the interval of ``sums``."""
     T = sums.dt_s
     C = sums.C_nb_dt / T
@@ -120,11 +134,14 @@ def error_dynamics(sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: f
     F[PHI, VEL] = -dwen_dv
     F[PHI, POS] = -(dwie_dp + dwen_dp)
     F[PHI, BG] = C
+    F[PHI, WG] = C
     F[PHI, SG] = Cw
     F[VEL, PHI] = -skew(f_n)
     F[VEL, VEL] = -skew(2.0 * w_ie + w_en) + skew(v_ned_mps) @ dwen_dv
     F[VEL, POS] = skew(v_ned_mps) @ (2.0 * dwie_dp + dwen_dp)
     F[VEL, BA] = C
+    F[VEL, WA] = C
+    F[WG, WG] = F[WA, WA] = -np.eye(3) / wander_time_s
     F[5, 8] += 2.0 * normal_gravity_mps2(latitude_rad, h) / A_M
     F[POS, VEL] = np.eye(3)
     return F  # the biases' rows are zero (random walks), so are the anchor's (a constant)
@@ -148,7 +165,7 @@ class ErrorStateFilter:
         T = sums.dt_s
         if not T > 0:
             return
-        F = error_dynamics(sums, v_ned_mps, latitude_rad, height_m)
+        F = error_dynamics(sums, v_ned_mps, latitude_rad, height_m, self.noise.wander_time_s)
         FT = F * T
         Phi = np.eye(N_STATES) + FT + 0.5 * FT @ FT
         Q = self._Qc

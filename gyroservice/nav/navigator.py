@@ -33,7 +33,7 @@ from ..earth import Site, radii_m
 from ..samples import ImuBlock
 from ..state import BaseMotion
 from . import measurements as meas
-from .filter import (ANCHOR, BA, BG, CURRENT, BIAS_DRIFT_PER_INSTABILITY, PHI, POS, SG, VEL, ErrorStateFilter, NoiseModel,
+from .filter import (ANCHOR, BA, BG, BIAS_DRIFT_PER_INSTABILITY, CURRENT, GM_SIGMA_PER_ALLAN_PEAK, WA, WG, PHI, POS, SG, VEL, ErrorStateFilter, NoiseModel,
                      initial_state)
 from .mechanisation import Mechanisation
 
@@ -77,6 +77,9 @@ class NavigatorOptions(BaseModel):
     #: the time in which a bias drifts most of the way (2.5 x its instability) from its
     #: value at the alignment (filter.NoiseModel)
     bias_drift_time_s: Annotated[float, Bounded(1.0, 1e7, "s")] = 300.0
+    #: correlation time of the bias wander states (filter: Gauss-Markov, Allan peak = the
+    #: profile's bias instability at ~1.9 x this)
+    bias_wander_time_s: Annotated[float, Bounded(10.0, 1e7, "s")] = 900.0
     initial_velocity_sigma_mps: Annotated[float, Bounded(1e-4, 100.0, "m/s")] = 0.05
     initial_position_sigma_m: Annotated[float, Bounded(0.01, 1e5, "m")] = 10.0
     #: start the heading/tilt errors correlated with the biases, as a still gyrocompass leaves them
@@ -134,7 +137,13 @@ class Navigator:
         self.kf = ErrorStateFilter(init.P0, NoiseModel(
             profile.gyro_arw_rad_sqrt_s, profile.accel_vrw_mps_sqrt_s, k * profile.gyro_bias_instability_rad_s,
             k * profile.accel_bias_instability_mps2, opts.bias_drift_time_s,
-            opts.current_change_mps_per_h / np.sqrt(S_PER_H)))
+            opts.current_change_mps_per_h / np.sqrt(S_PER_H),
+            GM_SIGMA_PER_ALLAN_PEAK * profile.gyro_bias_instability_rad_s,
+            GM_SIGMA_PER_ALLAN_PEAK * profile.accel_bias_instability_mps2, opts.bias_wander_time_s))
+        self.wander_g_rad_s = np.zeros(3)  # the wander's estimates (body), decaying between updates
+        self.wander_a_mps2 = np.zeros(3)
+        self._bias_g = self.mech.gyro_bias_rad_s.copy()  # the constant parts
+        self._bias_a = self.mech.accel_bias_mps2.copy()
         self.current_ne_mps = np.zeros(2)  # the water current's estimate
         self.counters = meas.Counters()
         self.motion: BaseMotion | None = None
@@ -213,7 +222,16 @@ class Navigator:
 
     def _propagate(self) -> None:
         m = self.mech
-        self.kf.propagate(m.take_sums(), m.v_ned_mps, m.latitude_rad, m.height_m)
+        sums = m.take_sums()
+        self.kf.propagate(sums, m.v_ned_mps, m.latitude_rad, m.height_m)
+        decay = np.exp(-sums.dt_s / self.options.bias_wander_time_s)
+        self.wander_g_rad_s *= decay
+        self.wander_a_mps2 *= decay
+        self._compensate()
+
+    def _compensate(self) -> None:
+        self.mech.gyro_bias_rad_s = self._bias_g + self.wander_g_rad_s
+        self.mech.accel_bias_mps2 = self._bias_a + self.wander_a_mps2
 
     def _epoch(self) -> None:
         self._propagate()
@@ -276,8 +294,11 @@ class Navigator:
         x = self.kf.take_correction()
         m = self.mech
         m.correct(x[PHI], x[VEL], x[POS])
-        m.gyro_bias_rad_s = m.gyro_bias_rad_s + x[BG]
-        m.accel_bias_mps2 = m.accel_bias_mps2 + x[BA]
+        self._bias_g = self._bias_g + x[BG]
+        self._bias_a = self._bias_a + x[BA]
+        self.wander_g_rad_s = self.wander_g_rad_s + x[WG]
+        self.wander_a_mps2 = self.wander_a_mps2 + x[WA]
+        self._compensate()
         m.gyro_scale = m.gyro_scale + x[SG]
         self.current_ne_mps = self.current_ne_mps - x[CURRENT]
         if self._anchor is not None:
