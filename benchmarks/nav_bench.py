@@ -219,7 +219,7 @@ def plot(case, path):
 
 def write_report(res, out: Path, seconds):
     out.mkdir(parents=True, exist_ok=True)
-    (out / "navigation.json").write_text(json.dumps({k: v for k, v in res.items()}, indent=1))
+    (out / "navigation.json").write_text(json.dumps(res, indent=1))
     for key in ("unaided", "unaided_lowpassed", "sogcog"):
         plot(res[key], out / f"nav_heading_{key}.png")
     u, ul, a, b, z, c = res["unaided"], res["unaided_lowpassed"], res["sogcog"], res["bad_aids"], res["zupt"], res["cost"]
@@ -273,8 +273,12 @@ def write_report(res, out: Path, seconds):
         f"{b['speed_course']['rejected']} rejected; worst horizontal position error {b['max_position_error_m']:.1f} m.",
         f"- ZUPT at a stop (under way 10 min with 3 turns, then at rest): heading sigma {z['sigma_at_stop_deg']:.4f} deg "
         f"at the stop, {z['sigma_after_800s_deg']:.4f} deg after 800 s of ZUPT ({z['zupt']['used']} used, "
-        f"{z['zupt']['rejected']} rejected). The FOG's east gyro bias (0.003 deg/h = 0.016 deg of heading at 45 N) "
-        "is most of the sigma and one heading cannot separate it, so the stop shrinks it by the white-noise part.",
+        f"{z['zupt']['rejected']} rejected): the stop gyrocompasses again at another heading, so with the alignment it acts "
+        "as a two-position gyrocompass and separates part of the east gyro bias (0.003 deg/h = 0.016 deg of heading "
+        "at 45 N, most of the alignment's sigma).",
+        "- A good fix fails the gate too, by design, once in 10^4 at gate probability 0.9999: a position count of "
+        "rejected above 1 (the jump) is such a fix (in the 2026-12-16 run: the fix at 517 s, 14 m off with 3 m "
+        "noise, chi-square 21.9 > 18.4).",
         "",
         "## Cost (library alone, 1 kHz)",
         "",
@@ -295,7 +299,12 @@ def main(argv=None) -> int:
     ap.add_argument("--aided-hours", type=float, default=2.0)
     ap.add_argument("--cost-s", type=float, default=3600.0, help="replay length of the cost measurement")
     ap.add_argument("--out", default="docs/bench")
+    ap.add_argument("--from-json", action="store_true", help="only re-render the report from <out>/navigation.json")
     args = ap.parse_args(argv)
+    if args.from_json:
+        res = json.loads((Path(args.out) / "navigation.json").read_text())
+        write_report(res, Path(args.out), res.get("seconds", 0.0))
+        return 0
     t0 = time.time()
     res = {}
     truth = ship_truth(RATE_HZ, 900.0)
@@ -310,7 +319,8 @@ def main(argv=None) -> int:
     del voyage
     ship_truth.cache_clear()
     res["cost"] = cost(args.cost_s)
-    write_report(res, Path(args.out), time.time() - t0)
+    res["seconds"] = time.time() - t0
+    write_report(res, Path(args.out), res["seconds"])
     return 0
 
 
