@@ -212,3 +212,14 @@ def test_stale_early_and_switched_off_records(voyage):
         nav.update(next(blocks))
     assert len(nav._queue) == 0 and nav.counters["position"].used == 8
     assert len(nav.mech.history.t_s) == nav.mech.history.size  # a fixed ring
+
+
+def test_malformed_records(voyage):
+    """Not a record: a clear TypeError at once. A NaN SOG: received and rejected."""
+    nav, err, _ = _setup(voyage, 16)
+    nav.update(next(noisy_blocks(voyage, err, 16, block_s=2.0)))
+    with pytest.raises(TypeError, match="not an aiding record"):
+        nav.aid((1.0, 2.0))  # type: ignore[arg-type]
+    nav.aid(SpeedCourse(1.5, float("nan"), 0.0, "test"))
+    c = nav.counters["speed_course"]
+    assert (c.received, c.used, c.rejected) == (1, 0, 1)

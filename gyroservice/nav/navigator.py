@@ -179,7 +179,9 @@ class Navigator:
         self._drain_queue()
 
     def aid(self, record: AidingRecord) -> None:
-        """An aiding record: applied now if the IMU data has reached its time, queued if not."""
+        """An aiding record: applied now if the IMU data has reached its time, queued if not.
+        A record with non-finite values is counted as received and rejected by its gate."""
+        _kind(record)  # TypeError now, not later inside update()
         t_nav = self.mech.t_epoch_s
         if t_nav is not None and record.t_s <= t_nav:
             self._apply_aid(record)
