@@ -26,7 +26,7 @@ from pydantic import BaseModel, ConfigDict
 
 from ..aiding.records import AidingRecord, Position, SpeedCourse, WaterSpeed
 from ..aligners.base import Solution
-from ..config._base import Bounded
+from ..ranges import Bounded
 from ..config.profiles import SensorProfile
 from ..constants import RAD_PER_DEG, S_PER_H
 from ..earth import Site, radii_m
