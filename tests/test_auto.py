@@ -129,6 +129,34 @@ def test_still_then_swaying_mid_alignment_switches_to_sway_which_saw_everything(
     assert abs((sol.heading_deg - heading_true + 180) % 360 - 180) < 3 * sol.heading_sigma_deg
 
 
+def test_sway_costs_nothing_on_a_still_base_and_gets_its_look_back_when_the_base_sways():
+    """Sway is fed lazily: on a still base it gets no sample (its strapdown and filter are
+    most of auto's cost); the still windows wait in a bounded look-back (the newest
+    ``sway_lookback_s``) and go to sway at the first window that is not still."""
+    _, still = still_run(3, 90.0)
+    auto = make_aligner("auto", SITE, FOG, sway_lookback_s=20.0)
+    for w in windows(still):
+        auto.update(w)
+    assert auto.solution().method_used == "differential"
+    assert auto.sway.samples == 0
+    assert 20 * RATE <= auto._lookback_n <= 21 * RATE  # whole 1 s windows, the newest 20 s
+    block, _ = pyins_still_then_sway(200.0, 60.0)
+    auto = make_aligner("auto", SITE, FOG, sway_lookback_s=20.0)
+    for w in windows(block):
+        auto.update(w)
+    sol = auto.solution()
+    assert sol.method_used == "sway"
+    # everything from the first window that is not still (the sway fades in from 60 s over
+    # 10 s), and the 20 s of still windows before it
+    k0 = len(block) - (auto.sway.samples - auto_lookback_at_switch(auto))
+    assert 60 * RATE <= k0 <= 70 * RATE, k0
+    assert auto_lookback_at_switch(auto) >= 20 * RATE
+
+
+def auto_lookback_at_switch(auto):
+    return auto._lookback_handed
+
+
 def test_auto_is_the_default_method():
     assert AlignmentConfig().method == "auto"
 

@@ -9,13 +9,18 @@ It composes the installed aligners (no numerics of its own) and feeds them in pa
   the classifier's horizon has seen), which restarts it. A provisional MOVING window (the
   classifier's horizon is not yet full, or the motion has not lasted) stays in sway's
   window, so that sway has seen the whole window once the base is judged swaying.
+  Sway is fed lazily: while every window since its restart is STILL, the windows are only
+  kept, the last ``sway_lookback_s`` of them (bounded memory), and handed to sway at the
+  first window that is not STILL. A base that stays still therefore costs what its still
+  method costs (sway's strapdown and filter are most of auto's cost otherwise), and sway,
+  once needed, has seen up to ``sway_lookback_s`` of the still part before.
 
 The solution, in this order:
 
 1. a SWAYING window since sway's last restart: ``sway`` (the attitude at the latest
    sample). A base that goes from still to swaying mid-alignment therefore switches to
-   sway without a restart: sway has seen the still part too (it works on a still base),
-   and the static result is dropped;
+   sway without a restart: sway has seen the still part too, up to ``sway_lookback_s``
+   (it works on a still base), and the static result is dropped;
 2. a turn between two still positions, with the second long enough: ``two-position``;
 3. otherwise the still windows: ``still_method``.
 
@@ -40,6 +45,7 @@ and uses all the data. The solution's ``method`` is ``auto``; ``method_used`` na
 from __future__ import annotations
 
 import dataclasses
+from collections import deque
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from ..ranges import Bounded
@@ -64,6 +70,9 @@ class AutoOptions(AlignerOptions):
     still_method: Literal["differential", "coarse", "coarse-direct", "fine"] = "differential"
     max_rate_dps: Annotated[float, Bounded(1e-4, 100, "deg/s")] = 0.1
     max_vibration_mg: Annotated[float, Bounded(1e-3, 1_000, "mg")] = 1.0
+    #: still data kept for sway while the base is still (handed to it when the base sways):
+    #: at 1 kHz, 57 bytes per sample, 300 s are 17 MB
+    sway_lookback_s: Annotated[float, Bounded(0.0, 3600, "s")] = 300.0
 
 
 class AutoAligner(Aligner):
@@ -75,8 +84,9 @@ class AutoAligner(Aligner):
     needs = AUTO
 
     def __init__(self, site: Site, profile: SensorProfile | None = None, still_method: str = "differential",
-                 max_rate_dps: float = 0.1, max_vibration_mg: float = 1.0) -> None:
+                 max_rate_dps: float = 0.1, max_vibration_mg: float = 1.0, sway_lookback_s: float = 300.0) -> None:
         self.still_method = still_method
+        self.sway_lookback_s = float(sway_lookback_s)
         self.max_rate_dps, self.max_vibration_mg = float(max_rate_dps), float(max_vibration_mg)
         self._context: WindowContext | None = None
         self._bound = False
@@ -96,6 +106,11 @@ class AutoAligner(Aligner):
         if self._context is not None:
             self.two.bind(self._context)
         self._swaying = False  # a SWAYING window since sway's last restart
+        # still windows not yet handed to sway (every window since its restart was STILL)
+        self._lookback: deque[ImuBlock] = deque()
+        self._lookback_n = 0
+        self._sway_live = False  # a window that was not STILL since sway's restart: fed directly
+        self._lookback_handed = 0  # samples of still windows handed to sway when it went live
         self._cutter: WindowCutter | None = None  # offline: the own classifier's windows
         # offline: samples of the open (incomplete) window a part already has (solution())
         self._ahead = {"still": 0, "sway": 0}
@@ -121,7 +136,16 @@ class AutoAligner(Aligner):
         if verdict is BaseMotion.MOVING and not provisional:
             self._restart("sway")
             self._swaying = False
+        elif verdict is BaseMotion.STILL and not self._sway_live:
+            self._keep_for_sway(window)
         else:
+            if not self._sway_live:
+                self._sway_live = True
+                self._lookback_handed = self._lookback_n
+                if self._lookback:
+                    self.sway.update(ImuBlock.concat(list(self._lookback)))
+                    self._lookback.clear()
+                    self._lookback_n = 0
             self._feed("sway", window)
             self._swaying |= verdict is BaseMotion.SWAYING
         self.two.update_window(window, verdict)
@@ -130,7 +154,21 @@ class AutoAligner(Aligner):
         skip, self._ahead[part] = self._ahead[part], 0
         getattr(self, part).update(window.select(slice(skip, None)) if skip else window)
 
+    def _keep_for_sway(self, window: ImuBlock) -> None:
+        """A still window for sway's look-back: the newest ``sway_lookback_s`` are kept
+        (whole windows; the oldest go first)."""
+        self._lookback.append(window)
+        self._lookback_n += len(window)
+        dt = float(window.t_s[-1] - window.t_s[0]) / (len(window) - 1) if len(window) > 1 else 0.0
+        cap = self.sway_lookback_s / dt if dt > 0 else float("inf")
+        while len(self._lookback) > 1 and self._lookback_n - len(self._lookback[0]) >= cap:
+            self._lookback_n -= len(self._lookback.popleft())
+
     def _restart(self, part: str) -> None:
+        if part == "sway":
+            self._lookback.clear()
+            self._lookback_n = 0
+            self._sway_live = False
         self._ahead[part] = 0
         aligner = getattr(self, part)
         if aligner.samples:
