@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from ..strapdown import cross
+from ..strapdown import cross, quat_mul
 
 #: Segment (major interval) of the body-rotation update, s. At a ship's sway (rates of a
 #: few deg/s) the dropped third-order coning terms are below 1e-12 rad per segment.
@@ -80,14 +80,6 @@ def quat_of_dcm(C: np.ndarray) -> tuple[float, float, float, float]:
         q = ((c10 - c01) / s, (c02 + c20) / s, (c12 + c21) / s, 0.25 * s)
     n = math.sqrt(sum(x * x for x in q))
     return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-
-
-def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Elementwise Hamilton product of (k, 4) (or broadcast (4,)) quaternions."""
-    pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
-    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    return np.stack([pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
-                     pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw], -1)
 
 
 def _qmul_f(p: tuple[float, ...], q: tuple[float, ...]) -> tuple[float, float, float, float]:
@@ -200,10 +192,10 @@ class AttitudeFollower:
             a0, b0 = int(g_edges[g_last[n_i]]) - s0, int(want[n_i]) - s0
             p = np.add.reduceat(X[a0:b0], [0], axis=0)
             phi[n_i] = (phi[n_i] + p[0] + cross((0.5 * alpha[n_i] + last_inc[n_i] / 12.0)[None], p))[0]
-        q_body = _qmul(np.array(Qs)[r], quat_of_rotvec(phi))
+        q_body = quat_mul(np.array(Qs)[r], quat_of_rotvec(phi))
         el = (want - self.k_A) * self.dt_s
         q_e = quat_of_rotvec(-el[:, None] * self.w_in[None, :])
-        out = dict(zip(want.tolist(), _qmul(_qmul(q_e, self.q_A), q_body)))
+        out = dict(zip(want.tolist(), quat_mul(quat_mul(q_e, self.q_A), q_body)))
         # carry
         new_start = edges[closed]
         self.Q = Qs[closed]
