@@ -62,13 +62,14 @@ def main() -> int:
         lines.append(f"| {m} | {a[0]:.2f} | {a[1] / 1024:.1f} | {b[0]:.2f} | {b[1] / 1024:.1f} | {b[1] / a[1]:.3f} |")
     a, d = dict(rows)["auto"], dict(rows)["differential"]
     lines.append(f"\n`auto` is the default since issue 11 (before: `differential`, which it uses on a still base, to the "
-                 f"same result). It runs differential, two-position and sway in parallel: sway must have seen the whole "
-                 f"window to take over without a restart when the base starts swaying. Its extra cost over differential "
-                 f"is mostly sway's: {a['120 s'][0] - d['120 s'][0]:.2f} s on the 120 s file (of which the scipy import of sway's "
-                 f"filter is ~0.6 s, paid once) and {a['1 h'][0] - d['1 h'][0]:.1f} s on the 1 h file (its Kalman filter, "
-                 f"one step per 1 s epoch: {3600 / max(a['1 h'][0] - d['1 h'][0], 1e-9):.0f}x real time at 100 Hz, "
-                 f"i.e. {100 * (a['1 h'][0] - d['1 h'][0]) / 3600:.2f} % of a core in the daemon); "
-                 f"+{(a['120 s'][1] - d['120 s'][1]) / 1024:.0f} MiB of RSS (scipy), flat with the file length.")
+                 f"same result). On a still base it runs differential and two-position (which segments positions and "
+                 f"turns itself) window by window; sway is fed lazily: the still windows wait in a bounded look-back "
+                 f"(`sway_lookback_s`, 300 s) and go to sway only when a window is not still, so a still file pays nothing "
+                 f"for sway. Its extra cost over differential, {a['120 s'][0] - d['120 s'][0]:.2f} s on the 120 s file "
+                 f"and {a['1 h'][0] - d['1 h'][0]:.2f} s on the 1 h file ({3600 / max(a['1 h'][0] - d['1 h'][0], 1e-9):.0f}x "
+                 f"real time at 100 Hz), is its own classifier's horizon, two-position's per-window means and the "
+                 f"per-window calls (differential alone gets whole CSV chunks); "
+                 f"{(a['1 h'][1] - d['1 h'][1]) / 1024:+.1f} MiB of RSS on the 1 h file (the look-back).")
     lines.append(f"\n`two-position` on a 2 x 60 s recording with a 180 deg turn in 10 s between (130 s, 100 Hz): "
                  f"{tp_run[0]:.2f} s wall, peak RSS {tp_run[1] / 1024:.1f} MiB (best of 3).")
     text = "\n".join(lines) + "\n"
