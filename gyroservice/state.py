@@ -28,11 +28,19 @@ class DaemonState(enum.StrEnum):
     MOTION = "MOTION"
     #: an internal fault: nothing is published
     FAULT = "FAULT"
+    #: aligned and under way: the navigator publishes (docs/navigation.md, "In the daemon")
+    NAVIGATING = "NAVIGATING"
+    #: navigating, but the heading's sigma is above [navigation] degraded_sigma_deg or the
+    #: configured aiding is lost: still published (THS mode E)
+    DEGRADED = "DEGRADED"
 
     @property
     def publishes_heading(self) -> bool:
         """Whether heading, yaw and rate of turn go on the wire in this state."""
-        return self is DaemonState.ALIGNED
+        return self in _PUBLISHING
+
+
+_PUBLISHING = frozenset({DaemonState.ALIGNED, DaemonState.NAVIGATING, DaemonState.DEGRADED})
 
 
 class BaseMotion(enum.StrEnum):

@@ -1,5 +1,5 @@
 """The other config tables (``[site]``, ``[alignment]``, ``[stationarity]``, ``[output.*]``,
-``[aiding]``, ``[status]``, ``[recorder]``, ``[logging]``) and the root :class:`Config`."""
+``[aiding]``, ``[navigation]``, ``[status]``, ``[recorder]``, ``[logging]``) and the root :class:`Config`."""
 
 from __future__ import annotations
 
@@ -293,6 +293,26 @@ class AidingConfig(_Model):
         return self.nmea2000.enabled or self.nmea0183.enabled
 
 
+# --------------------------------------------------------------------------
+# [navigation] (docs/navigation.md)
+# --------------------------------------------------------------------------
+def _navigator_options():
+    from ..nav.navigator import NavigatorOptions
+
+    return NavigatorOptions
+
+
+class NavigationConfig(_Model):
+    """After the first alignment the heading is carried through motion by the navigator
+    (gyroservice.daemon.navigation); ``[navigation.filter]``: its options."""
+
+    enabled: bool = True
+    #: DEGRADED (still published, THS mode E) while the heading's 1-sigma is above this;
+    #: it also asks for a re-alignment. 0.5 deg: 3 sigma is IMO MSC.116's 1.5 deg dynamic limit
+    degraded_sigma_deg: real(0.001, 180, "deg") = 0.5
+    filter: _navigator_options() = Field(default_factory=_navigator_options())  # type: ignore[valid-type]
+
+
 class StatusConfig(_Model):
     socket: str = "/run/gyroservice/status.sock"
 
@@ -338,6 +358,7 @@ class Config(_Model):
     stationarity: StationarityConfig = Field(default_factory=StationarityConfig)
     output: OutputConfig = Field(default_factory=OutputConfig)
     aiding: AidingConfig = Field(default_factory=AidingConfig)
+    navigation: NavigationConfig = Field(default_factory=NavigationConfig)
     status: StatusConfig = Field(default_factory=StatusConfig)
     recorder: RecorderConfig = Field(default_factory=RecorderConfig)
     logging: LoggingConfig = Field(default_factory=LoggingConfig)

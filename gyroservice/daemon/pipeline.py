@@ -62,6 +62,8 @@ class View:
     yaw_rad: float | None
     sigma_rad: float | None
     C_nb: np.ndarray | None
+    #: a navigator publishes (gyroservice.daemon.navigation): rate of turn = change of heading
+    navigating: bool = False
 
     def publish_to(self, pub, rate_rad_s: float | None) -> None:
         """Hand this to an Nmea2000Publisher (heading, yaw and rate only when ALIGNED)."""
@@ -135,6 +137,17 @@ class Pipeline:
         self._anchors: list[tuple[int, np.ndarray | None]] = []  # solves in this block: (count, C_nb or None)
         self._follow_evals: list[int] = []  # process_stepped: counts to carry the attitude to
         self._followed: dict[int, tuple] = {}  # count -> (roll, pitch, yaw, C_nb)
+        # navigation mode (gyroservice.daemon.navigation): a navigator from the first
+        # solution on; its attitude anchors the follower after every window
+        self._navigation_on = bool(cfg.navigation.enabled)
+        self.nav = None
+        self.realignments = 0
+        self._realign_wanted: str | None = None  # "sigma" / "interval" while a re-alignment is collecting
+        self._nav_samples = 0  # samples since the navigator's start (realign_interval_s)
+        if self._navigation_on and self._follower is None:
+            from ..nav.follow import AttitudeFollower
+
+            self._follower = AttitudeFollower(self.site.earth_rate_ned_rad_s, self.rate_hz)
 
     # ---------------------------------------------------------------- input
     def feed_bytes(self, data: bytes) -> int:
@@ -145,10 +158,13 @@ class Pipeline:
 
     def aid(self, record) -> None:
         """An aiding record (:mod:`gyroservice.aiding.records`, ``t_s`` on this data
-        clock). A stub until the navigation filter (gyroservice.nav) consumes it: it
-        counts the records per source and keeps the latest time, nothing more."""
+        clock): counted per source, and handed to the navigator while navigating (its
+        counters received / used / rejected per kind are in :meth:`navigation_status`);
+        before the first alignment there is nothing to aid."""
         self.aid_received[record.source] = self.aid_received.get(record.source, 0) + 1
         self.last_aid_t_s = record.t_s
+        if self.nav is not None:
+            self.nav.aid(record)
 
     def samples_to_window(self) -> int:
         """Samples still missing before the stationarity monitor completes its next window
@@ -178,6 +194,9 @@ class Pipeline:
         self.solution = None
         self._C_nb = None
         self.published = Published()
+        self.nav, self._realign_wanted = None, None
+        if self._follower is not None:
+            self._anchors.append((self.samples_in, None))
         self._set_state(WAITING, reason)
 
     # ---------------------------------------------------------------- core
@@ -188,14 +207,21 @@ class Pipeline:
         self.samples_in += n
         self.last_t_s = float(block.t_s[-1])
         was_aligned = self.state == ALIGNED
-        if was_aligned and self._C_nb is not None:
+        navigating = self.nav is not None
+        heading0 = self.published.heading_rad if navigating and self.state.publishes_heading else None
+        if not navigating and was_aligned and self._C_nb is not None:
             self.published.rate_rad_s = self._block_rate(block, self._C_nb)
-        elif not was_aligned:
+        elif not navigating and not was_aligned:
             self.published.rate_rad_s = None
         self._ingest(block)
         if self._follower is not None:
             self._follow(block)
-        if not was_aligned and self.state == ALIGNED and self._C_nb is not None:
+        if self.nav is not None:
+            from .navigation import heading_rate
+
+            heading1 = self.published.heading_rad if self.state.publishes_heading else None
+            self.published.rate_rad_s = heading_rate(heading0, heading1, n, self.rate_hz)
+        elif not was_aligned and self.state == ALIGNED and self._C_nb is not None:
             # the block that completed the alignment: its rate with the attitude just found
             self.published.rate_rad_s = self._block_rate(block, self._C_nb)
         return n
@@ -235,7 +261,7 @@ class Pipeline:
 
         if self._timeline is not None:
             self._followed = dict(zip(out, angles(np.array(list(out.values())).reshape(-1, 4))))
-        if f.anchored and self.state == ALIGNED and self.published.heading_rad is not None:
+        if f.anchored and self.state.publishes_heading and self.published.heading_rad is not None:
             roll, pitch, yaw, C_nb = angles(out[self.samples_in][None])[0]
             p = self.published
             p.heading_rad, p.yaw_rad, p.roll_rad, p.pitch_rad = yaw, yaw, roll, pitch
@@ -275,6 +301,8 @@ class Pipeline:
             self._timeline = None
             self._follow_evals = []
         followed, self._followed = self._followed, {}
+        from .navigation import heading_rate
+
         starts = [0] + ends[:-1]
         v = block.valid
         if v.all():
@@ -291,8 +319,16 @@ class Pipeline:
                 j += 1
             after = timeline[j][1]
             fol = followed.get(a0 + e)
-            if fol is not None and after.state == ALIGNED and after.heading_rad is not None:
-                after = View(after.state, after.progress, fol[2], fol[0], fol[1], fol[2], after.sigma_rad, fol[3])
+            if fol is not None and after.state.publishes_heading and after.heading_rad is not None:
+                after = View(after.state, after.progress, fol[2], fol[0], fol[1], fol[2], after.sigma_rad, fol[3],
+                             after.navigating)
+            if after.navigating:  # the change of heading over the piece, as process gives it
+                h0 = before.heading_rad if before.navigating and before.state.publishes_heading else None
+                h1 = after.heading_rad if after.state.publishes_heading else None
+                rate = heading_rate(h0, h1, e - (ends[p - 1] if p else 0), self.rate_hz)
+                on_step(t_end[p], after, rate)
+                before = after
+                continue
             # the attitude known at the piece's start; for the piece that completed the
             # alignment, the one just found (as process does)
             C = before.C_nb if before.state == ALIGNED else after.C_nb if after.state == ALIGNED else None
@@ -315,7 +351,7 @@ class Pipeline:
     def view(self) -> View:
         p = self.published
         return View(self.state, self.progress, p.heading_rad, p.roll_rad, p.pitch_rad, p.yaw_rad, p.sigma_rad,
-                    self._C_nb)
+                    self._C_nb, self.nav is not None)
 
     def _ingest(self, block: ImuBlock) -> None:
         """Hand samples to the stationarity monitor; judged windows go on to the aligner."""
@@ -337,10 +373,19 @@ class Pipeline:
         k = 0
         while k < done:
             t0 = starts[k]
-            if needs.through_motion:  # every window to the aligner, with its verdict
-                self._window_through(allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0), t0)
+            if self.nav is not None:  # navigating: every window to the navigator (and a re-alignment)
+                from .navigation import navigate_window
+
+                navigate_window(self, allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0),
+                                base + (k + 1) * wn, float(allb.t_s[(k + 1) * wn - 1]))
                 k += 1
                 self._mark(base + k * wn)
+            elif needs.through_motion:  # every window to the aligner, with its verdict
+                self._window_through(allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0), t0,
+                                     base + (k + 1) * wn)
+                k += 1
+                self._mark(base + k * wn)
+                self._start_navigation(base + k * wn, float(allb.t_s[k * wn - 1]))
             elif not needs.takes(self._verdict(reasons, t0)):
                 self._motion(reasons[t0])
                 k += 1
@@ -349,8 +394,8 @@ class Pipeline:
                 j = k + 1
                 while j < done and needs.takes(self._verdict(reasons, starts[j])):
                     j += 1
-                self._stationary(allb.select(slice(k * wn, j * wn)), j - k, base + k * wn)
-                k = j
+                k += self._stationary(allb.select(slice(k * wn, j * wn)), j - k, base + k * wn)
+                self._start_navigation(base + k * wn, float(allb.t_s[k * wn - 1]))
         rest = allb.select(slice(done * wn, None))
         self._pending = [rest] if len(rest) else []
         self._pending_n = len(rest)
@@ -397,12 +442,13 @@ class Pipeline:
         if self._timeline is not None:
             self._timeline.append((samples_in, self.view()))
 
-    def _stationary(self, run: ImuBlock, windows: int, base: int) -> None:
+    def _stationary(self, run: ImuBlock, windows: int, base: int) -> int:
         """``windows`` consecutive stationary windows (``run``, ``window_n`` samples each;
         its first sample at sample count ``base``). The decisions (first alignment,
         refinement, periodic realignment) are taken at window ends exactly as if the
         windows came one by one; the aligner gets the samples between two decisions in
-        one call."""
+        one call. Returns the windows taken: all, or (navigation on) up to the first
+        solution, after which the navigator takes the windows."""
         if self.state in (WAITING, MOTION):
             self._set_state(ALIGNING, "stationary")
         wn = len(run) // windows
@@ -431,7 +477,10 @@ class Pipeline:
                 self._realigning = False
                 self._solve(base + (i + 1) * wn)
             self._mark(base + (i + 1) * wn)
+            if self._navigation_on and self.state == ALIGNED:
+                return i + 1
         feed(windows)
+        return windows
 
     def _solve(self, anchor: int | None = None) -> None:
         """Solve; ``anchor``: the sample count the solution holds at (the last sample the
@@ -471,14 +520,32 @@ class Pipeline:
         else:
             log.debug("refined: heading %.4f deg (sigma %.4f deg)", sol.heading_deg, sol.heading_sigma_deg)
 
+    def _start_navigation(self, count: int, t_s: float) -> None:
+        """Navigation on and just aligned: a navigator from the solution at sample ``count``
+        (data time ``t_s``); the aligner starts over (it is used again only to re-align)."""
+        if not self._navigation_on or self.nav is not None or self.state != ALIGNED or self.solution is None:
+            return
+        from .navigation import start_navigation
+
+        start_navigation(self, self.solution, count, t_s)
+        self._mark(count)
+
+    def navigation_status(self) -> dict:
+        """The ``navigation`` block of the status JSON."""
+        out = {"enabled": self._navigation_on, "active": False, "realignments": self.realignments,
+               "realigning": self._realign_wanted}
+        if self.nav is not None:
+            out.update(self.nav.status())
+        return out
+
     # ---------------------------------------------------------------- through motion
-    def _window_through(self, win: ImuBlock, event, t_s: float) -> None:
+    def _window_through(self, win: ImuBlock, event, t_s: float, count: int | None = None) -> None:
         """An aligner that keeps going through motion (``needs.through_motion``, e.g.
         two-position: it segments the stream itself into positions and turns) gets every
         window with its verdict. A window it does not take shows as MOTION (nothing
         published) but does not restart it. On the others a solution is tried; for a
         ``self_paced`` aligner its "not yet" keeps ALIGNING and is not an alignment error.
-        realign_interval_s does not apply."""
+        realign_interval_s does not apply. ``count``: the sample count at the window's end."""
         from ..aligners.base import AlignmentError
 
         verdict = BaseMotion.STILL if event is None else event.verdict
@@ -506,7 +573,7 @@ class Pipeline:
             return
         if not self.needs.self_paced:
             if self.aligned_samples >= self.needed_samples:
-                self._solve()
+                self._solve(count)
             return
         try:
             self.aligner.solution()  # cheap (ms); _solve below recomputes the same solution
@@ -517,7 +584,7 @@ class Pipeline:
                 self.published = Published()
             self._set_state(ALIGNING, f"{self.aligner.name}: {exc}")
             return
-        self._solve()
+        self._solve(count)
 
     def _set_state(self, state: DaemonState, reason: str) -> None:
         changed = state != self.state
@@ -530,7 +597,7 @@ class Pipeline:
     # ---------------------------------------------------------------- views
     @property
     def progress(self) -> float:
-        if self.state == ALIGNED:
+        if self.state.publishes_heading:
             return 100.0
         if self.state in (WAITING, MOTION):
             return 0.0

@@ -241,8 +241,9 @@ class GyroService:
     def status_dict(self) -> dict[str, Any]:
         p = self.pipeline
         silence = self._silence()
-        sol = p.solution if p.state == ALIGNED and silence is None else None
+        sol = p.solution if p.state.publishes_heading and silence is None else None
         sigma_rad = p.published.sigma_rad if sol is not None else None  # the one 65420 and THS carry
+        pub = p.published if sol is not None else None  # navigating: the navigator's, at the latest sample
         reason = p.state_reason
         if silence is not None:
             reason = f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading"
@@ -260,12 +261,13 @@ class GyroService:
             "frames_ok": int(p.driver.stats.frames_ok),
             "bytes_skipped": int(p.driver.stats.bytes_skipped),
             "gaps": int(p.driver.stats.gaps),
-            "heading_deg": None if sol is None else sol.heading_deg,
+            "heading_deg": None if pub is None or pub.heading_rad is None else math.degrees(pub.heading_rad),
             "heading_sigma_deg": None if sigma_rad is None else math.degrees(sigma_rad),
             "ths_mode": self.integrity[0],
             "ths_mode_reason": self.integrity[1],
-            "roll_deg": None if sol is None else sol.roll_deg,
-            "pitch_deg": None if sol is None else sol.pitch_deg,
+            "roll_deg": None if pub is None or pub.roll_rad is None else math.degrees(pub.roll_rad),
+            "pitch_deg": None if pub is None or pub.pitch_rad is None else math.degrees(pub.pitch_rad),
+            "rate_of_turn_dps": None if pub is None or pub.rate_rad_s is None else math.degrees(pub.rate_rad_s),
             "motion_events": p.motion_events,
             "last_motion_reason": p.last_motion_reason,
             # the classifier's verdict on the last window (still, swaying, moving) and the
@@ -280,6 +282,7 @@ class GyroService:
             "rejected_blocks": _means_detail(p.solution, "rejected_blocks"),
             "rejected_s": _means_detail(p.solution, "rejected_s"),
             "aiding": self._aiding_status(),
+            "navigation": p.navigation_status(),
             "restarts": getattr(p, "restarts", 0),
             "last_restart_reason": getattr(p, "last_restart_reason", None),
             "connected": self.connected,
@@ -307,11 +310,12 @@ class GyroService:
         silence = self._silence()
         if silence is not None:
             return f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading ({p.state.lower()})"
-        if p.state == ALIGNED and p.solution is not None:
+        if p.state.publishes_heading and p.published.heading_rad is not None:
             sigma = p.published.sigma_rad
             sd = "n/a" if sigma is None else f"{math.degrees(sigma):.2f}"
             mode = " (estimated)" if self.integrity[0] == "E" else ""
-            return f"aligned: heading {p.solution.heading_deg:.2f} deg (1 sigma {sd}){mode}"
+            what = {ALIGNED: "aligned"}.get(p.state, p.state.value.lower())
+            return f"{what}: heading {math.degrees(p.published.heading_rad):.2f} deg (1 sigma {sd}){mode}"
         if p.state == ALIGNING:
             return f"aligning: {p.aligned_samples / p.rate_hz:.0f} s of {p.needed_samples / p.rate_hz:.0f} s"
         if p.state == MOTION:
@@ -644,6 +648,8 @@ class GyroService:
         lost = self._aiding is not None and self._aiding.lost()
         mode = ths_mode(heading, p.published.sigma_rad,
                         math.radians(self.cfg.output.nmea0183.estimated_sigma_deg), lost)
+        if mode[0] == "A" and p.state == DaemonState.DEGRADED:  # the navigator's own limit or aiding timeout
+            mode = ("E", p.state_reason)
         if mode != self.integrity:
             before, self.integrity = self.integrity, mode
 

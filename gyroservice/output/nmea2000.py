@@ -425,6 +425,8 @@ class AlignmentState(enum.IntEnum):
     ALIGNED = 2
     MOTION = 3
     FAULT = 4
+    NAVIGATING = 5
+    DEGRADED = 6
 
     @classmethod
     def coerce(cls, state: object) -> AlignmentState | None:

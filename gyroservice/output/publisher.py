@@ -168,6 +168,10 @@ class _Periodic:
         return True
 
 
+#: states in which the daemon publishes a heading (DaemonState.publishes_heading)
+_HEADING_STATES = (AlignmentState.ALIGNED, AlignmentState.NAVIGATING, AlignmentState.DEGRADED)
+
+
 class _Gate:
     """Validity bookkeeping (see module docstring)."""
 
@@ -185,7 +189,7 @@ class _Gate:
         if self.state is None and state is not None and not self._warned_state:
             _logger.warning("unknown alignment state %r: heading will be sent as n/a", state)
             self._warned_state = True
-        if self.state is AlignmentState.ALIGNED:
+        if self.state in _HEADING_STATES:
             self.has_aligned = True
         elif self.state is AlignmentState.FAULT:
             self.has_aligned = False
@@ -203,7 +207,7 @@ class _Gate:
         return (
             self.fresh(now_s)
             and self.has_aligned
-            and self.state in (AlignmentState.ALIGNED, AlignmentState.MOTION)
+            and self.state in (*_HEADING_STATES, AlignmentState.MOTION)
         )
 
     def data_ok(self, now_s: float) -> bool:

@@ -1,0 +1,174 @@
+"""The daemon's navigation mode (issue 12, gyroservice.daemon.navigation) through the
+pipeline, on a ship's run made by PyPI ``python-ins`` (tests/nav_truth.py): still at the
+quay for the alignment, then under way at 5 m/s with turns. After the first heading it is
+never withdrawn, stays within the reported sigma of the truth through the turns, and the
+rate of turn is the rate of change of heading."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from nav_truth import draw_errors, fog_class_profile, noisy_blocks, ship_truth
+
+from gyroservice.analysis.demo import write_config
+from gyroservice.config import load_config
+from gyroservice.config.profiles import save_sensor_profile
+from gyroservice.daemon.pipeline import Pipeline
+from gyroservice.state import DaemonState
+
+RATE_HZ = 200.0
+DURATION_S = 300.0
+ALIGN_S = 30.0
+TURNS = ((90.0, 90.0), (-120.0, 150.0), (45.0, 230.0))  # (deg, start s) at 6 deg/s peak
+STEP = 10  # samples per process() call (50 ms)
+
+
+def truth():
+    return ship_truth(RATE_HZ, DURATION_S, start_s=50.0, speed_up_s=30.0, turns=TURNS, turn_rate_dps=6.0,
+                      roll_deg=0.0, pitch_deg=0.0)
+
+
+def nav_config(d, extra: str = ""):
+    """A daemon config at the truth's site (lat 45, lon 10, height 0) with the FOG-class profile."""
+    save_sensor_profile(fog_class_profile(RATE_HZ), d / "fogclass.toml")
+    path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE_HZ,
+                        channel="can0", duration_s=ALIGN_S, sensor="fogclass.toml", level="WARNING", extra=extra)
+    text = path.read_text().replace("longitude_deg = 7.0", "longitude_deg = 10.0").replace("height_m = 100.0",
+                                                                                          "height_m = 0.0")
+    path.write_text(text)
+    return load_config(path)
+
+
+def wrap_deg(x):
+    return (np.asarray(x) + 180.0) % 360.0 - 180.0
+
+
+def run(cfg, tr, seed=3):
+    """Feed the run in 50 ms steps; per step: (count, state, heading rad|None, sigma, rate)."""
+    err = draw_errors(cfg.sensor_profile, np.random.default_rng(seed))
+    pipe = Pipeline(cfg)
+    out = []
+    for b in noisy_blocks(tr, err, seed, block_s=STEP / RATE_HZ):
+        pipe.process(b)
+        p = pipe.published
+        on = pipe.state.publishes_heading
+        out.append((pipe.samples_in, pipe.state, p.heading_rad if on else None, p.sigma_rad,
+                    p.rate_rad_s if on else None))
+    return pipe, out
+
+
+@pytest.fixture(scope="module")
+def moving_run(tmp_path_factory):
+    d = tmp_path_factory.mktemp("nav")
+    tr = truth()
+    pipe, out = run(nav_config(d), tr)
+    return tr, pipe, out
+
+
+def test_the_heading_is_never_withdrawn_after_the_first(moving_run):
+    tr, pipe, out = moving_run
+    first = next(i for i, r in enumerate(out) if r[2] is not None)
+    assert out[first][0] <= (ALIGN_S + 2.0) * RATE_HZ  # aligned on the still part
+    after = out[first:]
+    assert all(r[2] is not None and r[1].publishes_heading for r in after)
+    states = {r[1] for r in after}
+    assert DaemonState.NAVIGATING in states and DaemonState.ALIGNED in states, states
+    assert DaemonState.MOTION not in states
+    assert pipe.alignments == 1 and pipe.realignments == 0  # moving never restarts it
+
+
+def test_heading_stays_within_the_reported_sigma_through_the_turns(moving_run):
+    """The error (published heading minus the truth at the same sample) within 3 sigma of
+    the published sigma at every step, turns included; the sigma itself honest-sized
+    (it is the FOG-class alignment's, not inflated)."""
+    tr, pipe, out = moving_run
+    rows = [r for r in out if r[2] is not None]
+    k = np.array([r[0] for r in rows])
+    err = wrap_deg(np.degrees([r[2] for r in rows]) - np.degrees(tr.rph_rad[k, 2]))
+    sig = np.degrees([r[3] for r in rows])
+    assert np.all(np.abs(err) <= 3.0 * sig), (np.abs(err) / sig).max()
+    assert sig.max() < 0.5  # FOG class: never degraded on this run
+    in_turns = np.abs(tr.heading_rate_rad_s[k]) > math.radians(1.0)
+    assert in_turns.sum() > 50 * RATE_HZ / STEP  # the turns were seen
+
+
+def test_rate_of_turn_is_the_rate_of_change_of_heading(moving_run):
+    """127251: the heading's rate over each step against the truth's mean rate over it;
+    issue 12's median error <= 0.02 deg/s."""
+    tr, pipe, out = moving_run
+    rows = [(r[0], r[4]) for r in out if r[4] is not None]
+    k = np.array([c for c, _ in rows])
+    true_rate = np.degrees(wrap_deg(np.degrees(tr.rph_rad[k, 2] - tr.rph_rad[k - STEP, 2])) * math.pi / 180.0
+                           ) * RATE_HZ / STEP
+    got = np.degrees([r for _, r in rows])
+    e = np.abs(got - true_rate)
+    in_turns = np.abs(true_rate) > 1.0
+    assert np.median(e) <= 0.02 and np.median(e[in_turns]) <= 0.02, (np.median(e), np.median(e[in_turns]))
+
+
+def test_status_counts_the_measurements(moving_run):
+    tr, pipe, out = moving_run
+    st = pipe.navigation_status()
+    assert st["active"] and st["realignments"] == 0
+    z = st["measurements"]["zupt"]
+    assert z["used"] >= ALIGN_S // 2 and z["received"] == z["used"] + z["rejected"]
+    assert st["speed_mps"] == pytest.approx(5.0, abs=0.5)  # free inertial, 4 min under way
+
+
+def test_above_the_sigma_limit_it_is_degraded_but_keeps_publishing(tmp_path):
+    """degraded_sigma_deg below the alignment's sigma: DEGRADED from the first heading on,
+    the heading still flows; the re-alignment it asks for cannot finish under way (a
+    moving window restarts the still method), so nothing is replaced."""
+    tr = truth()
+    cfg = nav_config(tmp_path, extra="\n[navigation]\ndegraded_sigma_deg = 0.01\n")
+    pipe, out = run(cfg, tr)
+    first = next(i for i, r in enumerate(out) if r[2] is not None)
+    after = out[first:]
+    assert all(r[2] is not None for r in after)
+    assert {r[1] for r in after} == {DaemonState.DEGRADED}
+    assert pipe.navigation_status()["realigning"] == "sigma" and pipe.realignments == 0
+    assert "heading sigma" in pipe.state_reason
+
+
+def test_a_periodic_realignment_replaces_the_state_without_a_gap(tmp_path):
+    """realign_interval_s on a still base: the aligner collects again while the navigator
+    publishes; its solution replaces the navigator's, the heading never drops."""
+    from gyroservice.earth import Site
+    from gyroservice.sim import ImuErrors, Pose, simulate_static
+
+    cfg = nav_config(tmp_path, extra="")
+    text = cfg.source_path.read_text().replace("tf_s = 0.05", "tf_s = 0.05\nrealign_interval_s = 20.0")
+    cfg.source_path.write_text(text)
+    cfg = load_config(cfg.source_path)
+    pipe = Pipeline(cfg)
+    pose = Pose(Site.from_deg(45.0, 10.0, 0.0), 0.01, -0.02, math.radians(30.0))
+    seen = []
+    for b in simulate_static(pose, ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(1)), RATE_HZ,
+                             100.0, seed=3, block_s=STEP / RATE_HZ):
+        pipe.process(b)
+        seen.append(pipe.published.heading_rad if pipe.state.publishes_heading else None)
+    first = next(i for i, h in enumerate(seen) if h is not None)
+    assert all(h is not None for h in seen[first:])
+    assert pipe.realignments == 1 and pipe.alignments == 1  # asked at 50 s, done at 80 s
+    assert pipe.state == DaemonState.ALIGNED
+
+
+def test_a_stop_after_the_turns_refines_the_heading_without_a_gap(tmp_path):
+    """Stopping again (ZUPT in the navigator): the heading keeps flowing and its sigma
+    shrinks below what it was under way (FOG class: it grew little in 70 s under way, and
+    the stop takes part of it back; tests/test_nav_measurements.py has the long case)."""
+    tr = ship_truth(RATE_HZ, 260.0, start_s=50.0, speed_up_s=20.0, turns=((90.0, 80.0),), turn_rate_dps=6.0,
+                    roll_deg=0.0, pitch_deg=0.0, stop_s=120.0)
+    pipe, out = run(nav_config(tmp_path), tr)
+    first = next(i for i, r in enumerate(out) if r[2] is not None)
+    assert all(r[2] is not None for r in out[first:])
+    k = np.array([r[0] for r in out])
+    sig = np.array([np.nan if r[3] is None else r[3] for r in out])
+    under_way = sig[(k > 110 * RATE_HZ) & (k < 120 * RATE_HZ)].max()
+    stopped = sig[-1]
+    assert stopped < under_way, (np.degrees(stopped), np.degrees(under_way))
+    assert out[-1][1] == DaemonState.ALIGNED
+    # ZUPTs: ~20 on the still part before leaving, ~120 after the stop (at 140 s)
+    assert pipe.navigation_status()["measurements"]["zupt"]["used"] >= 100
