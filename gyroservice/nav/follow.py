@@ -85,7 +85,7 @@ def _qmul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
                      pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw], -1)
 
 
-def _qmul_f(p: tuple, q: tuple) -> tuple[float, float, float, float]:
+def _qmul_f(p: tuple[float, ...], q: tuple[float, ...]) -> tuple[float, float, float, float]:
     """The same product on Python floats, normalised (the segments' sequential chain)."""
     pw, px, py, pz = p
     qw, qx, qy, qz = q
