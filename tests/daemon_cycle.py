@@ -143,7 +143,10 @@ class DaemonCycle:
     def run_to_outputs(self, timeout_s: float = 90.0) -> dict:
         """Start, wait for ALIGNED, a valid heading on NMEA 2000 and in HDT; return the status."""
         self.start()
-        self.wait(lambda: self.status()["state"] == "ALIGNED", timeout_s, "ALIGNED on the status socket")
+        # navigation mode: the shipped KVH 1750 profile's 10.8 deg floor is above
+        # [navigation] degraded_sigma_deg, so its heading is published as DEGRADED
+        self.wait(lambda: self.status()["state"] in ("ALIGNED", "NAVIGATING", "DEGRADED"), timeout_s,
+                  "a published heading (ALIGNED / DEGRADED) on the status socket")
         self.wait(lambda: bool(self.valid_headings_rad()), 10.0, "a valid 127250 in the candump log")
         self.wait(lambda: bool(self.hdt_deg()), 10.0, "a valid HDT on the NMEA 0183 pty")
         st = self.status()

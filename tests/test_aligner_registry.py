@@ -165,7 +165,8 @@ def test_two_position_on_the_pipelines_verdicts_matches_its_own_classifier(tmp_p
     from gyroservice.sim.two_position import simulate_two_position
 
     p = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), rate_hz=100.0, channel="tp",
-                     duration_s=120.0, sensor="fog100", n2k_enabled=False)
+                     duration_s=120.0, sensor="fog100", n2k_enabled=False,
+                     extra="\n[navigation]\nenabled = false\n")  # the north finder alone: navigation off (tests/test_daemon_navigation.py has it on)
     p.write_text(p.read_text().replace('method = "differential"', 'method = "two-position"'))
     cfg = load_config(p)
     pipe = Pipeline(cfg)

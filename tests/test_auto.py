@@ -168,12 +168,17 @@ def test_cli_align_on_swaying_data_defaults_to_sway_at_the_last_sample(tmp_path,
 PIPE_SITE = Site.from_deg(45.0, 7.0, 100.0)  # write_config's site
 
 
+#: the north finder alone: navigation off (tests/test_daemon_navigation.py has it on)
+NAV_OFF = "\n[navigation]\nenabled = false\n"
+
+
 def _service(tmp_path, method, duration_s=60.0):
     from gyroservice.analysis.demo import write_config
     from gyroservice.daemon.service import GyroService
 
     cfg_path = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), transport="file",
-                            rate_hz=RATE, channel="unused", duration_s=duration_s, sensor="fog100", level="WARNING")
+                            rate_hz=RATE, channel="unused", duration_s=duration_s, sensor="fog100", level="WARNING",
+                            extra=NAV_OFF)  # these tests look into the aligner after its solution
     text = cfg_path.read_text().replace('method = "differential"', f'method = "{method}"')
     cfg_path.write_text(text)
     return GyroService(load_config(cfg_path))

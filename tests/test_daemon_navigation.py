@@ -119,8 +119,7 @@ def test_status_counts_the_measurements(moving_run):
 
 def test_above_the_sigma_limit_it_is_degraded_but_keeps_publishing(tmp_path):
     """degraded_sigma_deg below the alignment's sigma: DEGRADED from the first heading on,
-    the heading still flows; the re-alignment it asks for cannot finish under way (a
-    moving window restarts the still method), so nothing is replaced."""
+    the heading still flows."""
     tr = truth()
     cfg = nav_config(tmp_path, extra="\n[navigation]\ndegraded_sigma_deg = 0.01\n")
     pipe, out = run(cfg, tr)
@@ -128,7 +127,9 @@ def test_above_the_sigma_limit_it_is_degraded_but_keeps_publishing(tmp_path):
     after = out[first:]
     assert all(r[2] is not None for r in after)
     assert {r[1] for r in after} == {DaemonState.DEGRADED}
-    assert pipe.navigation_status()["realigning"] == "sigma" and pipe.realignments == 0
+    # the alignment itself is above the limit: a new one cannot do better, none is asked
+    # for until the sigma has grown (REALIGN_GROWTH) - not in 4 min of FOG-class navigation
+    assert pipe.navigation_status()["realigning"] is None and pipe.realignments == 0
     assert "heading sigma" in pipe.state_reason
 
 

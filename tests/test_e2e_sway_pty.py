@@ -76,11 +76,11 @@ def tilt_tolerance_rad(profile, T_s: float) -> float:
 class Listener:
     """127250 and 127257 from the bus, decoded with ``nmea2000``; sends ISO Requests."""
 
-    def __init__(self, channel: str) -> None:
+    def __init__(self, channel: str, interface: str = "virtual") -> None:
         import can
         from nmea2000.decoder import NMEA2000Decoder
 
-        self.bus = can.Bus(interface="virtual", channel=channel, bitrate=250000)
+        self.bus = can.Bus(interface=interface, channel=channel, bitrate=250000)
         self.decoder = NMEA2000Decoder()
         self.got: list[tuple[float, int, dict]] = []  # (monotonic, pgn, fields)
         self._stop = threading.Event()
@@ -155,7 +155,8 @@ def sway_rig(short_dir):
     channel = f"e2e-sway-{uuid.uuid4().hex[:8]}"
     cfg_path = write_config(d, driver="kvh1750", url=link.path, rate_hz=RATE, channel=channel,
                             duration_s=DURATION_S, sensor=str(d / "kvh-white.toml"), level="WARNING",
-                            extra='[input.kvh1750]\nformat = "A"\ngyro_output = "delta"\n' + LOOSE_GATE)
+                            extra='[input.kvh1750]\nformat = "A"\ngyro_output = "delta"\n' + LOOSE_GATE
+                            + "\n[navigation]\nenabled = false\n")  # issue 11's path: solves, followed between
     cfg_path.write_text(cfg_path.read_text().replace('method = "differential"', 'method = "sway"')
                         .replace("tf_s = 0.05\n", ""))
     cfg = load_config(cfg_path)

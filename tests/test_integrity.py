@@ -94,7 +94,7 @@ def _aligned_service(tmp_path, extra: str):
     for b in simulate_static(pose, ImuErrors.from_profile(cfg.sensor_profile, None), 100.0, 8.0, block_s=0.5):
         svc.pipeline.process(b)
         svc._deliver()
-    assert svc.pipeline.state == ALIGNED
+    assert svc.pipeline.state.publishes_heading  # ALIGNED, or DEGRADED with aiding lost
     return svc, writer
 
 

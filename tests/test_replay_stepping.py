@@ -70,7 +70,8 @@ CASES = [  # (method, turn rate deg/s over 2 s, chunk bytes)
 def test_replay_output_equals_the_step_by_step_loop(low_noise_dir, method, turn_dps, chunk):
     d = low_noise_dir
     cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE,
-                            channel="can0", duration_s=8.0, sensor="lownoise.toml", level="WARNING")
+                            channel="can0", duration_s=8.0, sensor="lownoise.toml", level="WARNING",
+                            extra=NAV_OFF)
     text = cfg_path.read_text().replace('method = "differential"', f'method = "{method}"')
     cfg_path.write_text(text.replace("tf_s = 0.05", "tf_s = 0.05\nrealign_interval_s = 25.0"))
     cfg = load_config(cfg_path)
@@ -96,6 +97,9 @@ SWAY_CASES = [FRAME * 1000 + 7, FRAME * 4001 + 35, 1 << 20]
 # The stationarity gate loosened so that the quay sway passes as "still" (the monitor has
 # no SWAYING verdict yet: until it does, a swaying window is MOVING and `sway` restarts)
 LOOSE_GATE = "\n[stationarity]\nmax_rate_dps = 20.0\nmax_vibration_mg = 300.0\n"
+#: the cases above and below the moving one: the north finder alone: navigation off (tests/test_daemon_navigation.py has it on); a turn there is
+#: motion and a new alignment, and the sway method's attitude is followed between solves
+NAV_OFF = "\n[navigation]\nenabled = false\n"
 
 
 @pytest.mark.parametrize("chunk", SWAY_CASES)
@@ -108,7 +112,7 @@ def test_replay_of_a_swaying_capture_equals_the_step_by_step_loop(low_noise_dir,
     d = low_noise_dir
     cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE,
                             channel="can0", duration_s=30.0, sensor="lownoise.toml", level="WARNING",
-                            extra=LOOSE_GATE)
+                            extra=LOOSE_GATE + NAV_OFF)
     text = cfg_path.read_text().replace('method = "differential"', 'method = "sway"')
     cfg_path.write_text(text.replace("tf_s = 0.05", "realign_interval_s = 45.0"))
     cfg = load_config(cfg_path)
@@ -142,7 +146,7 @@ def test_the_published_attitude_follows_the_sway_between_solves(low_noise_dir):
     d = low_noise_dir
     cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE,
                             channel="can0", duration_s=30.0, sensor="lownoise.toml", level="WARNING",
-                            extra=LOOSE_GATE)
+                            extra=LOOSE_GATE + NAV_OFF)
     cfg_path.write_text(cfg_path.read_text().replace('method = "differential"', 'method = "sway"'))
     cfg = load_config(cfg_path)
     traj = Trajectory(Site.from_deg(45.0, 7.0, 100.0), 0.01, -0.02, math.radians(30.0), named_motion("quay"))
@@ -167,3 +171,37 @@ def test_the_published_attitude_follows_the_sway_between_solves(low_noise_dir):
     assert len(solves) == 4 and len(drifts) > 500
     assert max(drifts) < drift_bound_rad
     assert np.ptp(rolls) > math.radians(4.0)  # the roll of the 3 deg sway, not one value per solve
+
+
+NAV_CASES = [FRAME * 1000 + 7, FRAME * 4001 + 35, 1 << 20]
+
+
+@pytest.mark.parametrize("chunk", NAV_CASES)
+def test_replay_of_a_moving_capture_equals_the_step_by_step_loop(short_dir, chunk):
+    """Navigation mode (the default): aligned on the still start, then under way with
+    turns (PyPI python-ins truth, tests/nav_truth.py). The navigator takes whole windows,
+    the follower carries its attitude to every step's end, the rate of turn is the change
+    of heading over the step: replay gives the plain loop's bytes."""
+    from nav_truth import draw_errors, fog_class_profile, noisy_blocks, ship_truth
+
+    from gyroservice.config.profiles import save_sensor_profile
+
+    d = short_dir
+    save_sensor_profile(fog_class_profile(RATE), d / "fogclass.toml")
+    cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE,
+                            channel="can0", duration_s=20.0, sensor="fogclass.toml", level="WARNING")
+    cfg = load_config(cfg_path)
+    tr = ship_truth(RATE, 90.0, start_s=25.0, speed_up_s=10.0, turns=((60.0, 40.0), (-45.0, 70.0)),
+                    turn_rate_dps=8.0, roll_deg=0.0, pitch_deg=0.0)
+    b = ImuBlock.concat(list(noisy_blocks(tr, draw_errors(cfg.sensor_profile, np.random.default_rng(2)), 2)))
+    (d / "cap.bin").write_bytes(make_driver("kvh1750", RATE, {}).encode(b))
+
+    ref = _reference(cfg, d / "cap.bin", d / "ref.log")
+    pipe, pub = replay(cfg, str(d / "cap.bin"), out=str(d / "out.log"), chunk=chunk)
+    assert ref.nav is not None and ref.alignments == 1 and ref.motion_events >= 1
+    assert ref.state == "NAVIGATING"
+    got, want = (d / "out.log").read_text(), (d / "ref.log").read_text()
+    assert len(want.splitlines()) > 1500
+    assert got == want
+    assert (pipe.samples_in, pipe.state, pipe.motion_events) == (ref.samples_in, ref.state, ref.motion_events)
+    assert pipe.nav.snapshot.heading_rad == ref.nav.snapshot.heading_rad

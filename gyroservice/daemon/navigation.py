@@ -22,7 +22,8 @@ heading's 1-sigma is above ``[navigation] degraded_sigma_deg`` or, with aiding
 configured, no aiding record came for ``[aiding] lost_after_s`` of data; else
 NAVIGATING on a MOVING verdict, ALIGNED on a still or swaying one. All three publish.
 
-A re-alignment is asked for only by the sigma (above the limit) or by
+A re-alignment is asked for only by the sigma (above the limit, and grown by
+``REALIGN_GROWTH`` since the navigator's start) or by
 ``[alignment] realign_interval_s``, never by motion. The aligner then collects the windows
 it accepts (a moving window restarts it, the heading keeps flowing from the navigator);
 its solution replaces the navigator's state (a new navigator from it) when it was asked by
@@ -42,6 +43,11 @@ log = logging.getLogger("gyroservice.daemon")
 #: Above this speed (m/s, the navigator's estimate) a window the classifier calls still is
 #: cruising, not standing (see NavigationMode.window)
 UNDER_WAY_MPS = 0.2
+#: A sigma above the limit asks for a re-alignment only once it has grown past this
+#: multiple of the sigma the navigator started with (a new alignment of the same unit
+#: cannot beat its own floor: a unit whose alignment is above the limit is DEGRADED, and
+#: re-aligns only when navigation has made it worse)
+REALIGN_GROWTH = 1.25
 
 
 def major_group(window_n: int, rate_hz: float, major_rate_hz: float) -> int:
@@ -69,6 +75,7 @@ class NavigationMode:
         self.lost_after_s = float(pipe.cfg.aiding.lost_after_s)
         self.last_aid_t_s: float | None = None
         self.snapshot = self.nav.state()
+        self.start_sigma_rad = self.snapshot.heading_sigma_rad
         self.degraded_reason: str | None = None
 
     def aid(self, record) -> None:
@@ -193,7 +200,7 @@ def navigate_window(pipe, win, event, count: int, t_s: float) -> None:
     pipe._set_state(state, why)
     pipe._nav_samples += len(win)
     if pipe._realign_wanted is None:
-        if nm.sigma_exceeded:
+        if nm.sigma_exceeded and nm.snapshot.heading_sigma_rad > REALIGN_GROWTH * nm.start_sigma_rad:
             pipe._realign_wanted = "sigma"
         elif pipe.realign_samples and pipe._nav_samples >= pipe.realign_samples:
             pipe._realign_wanted = "interval"

@@ -165,6 +165,9 @@ class Pipeline:
         self.last_aid_t_s = record.t_s
         if self.nav is not None:
             self.nav.aid(record)
+            if self.state == DaemonState.DEGRADED:  # aiding back: not degraded any more, at once
+                self._set_state(*self.nav.state_for(self.nav.nav.motion or BaseMotion.STILL, self.last_t_s
+                                                    if self.last_t_s is not None else record.t_s))
 
     def samples_to_window(self) -> int:
         """Samples still missing before the stationarity monitor completes its next window

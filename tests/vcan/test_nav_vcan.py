@@ -1,0 +1,19 @@
+"""Navigation mode end to end on the kernel's CAN stack (issue 12): the run of
+tests/test_e2e_nav_pty.py, shorter (95 s: the alignment, the speed-up and the +90 deg
+turn), with the daemon's output, the 129026 aiding frames and the listener on vcan0
+(socketcan)."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("nmea2000.decoder")
+
+from test_e2e_nav_pty import nav_rig, run_under_way  # noqa: E402
+
+pytestmark = pytest.mark.vcan
+
+
+def test_under_way_on_vcan_with_cog_sog_aiding(vcan0, short_dir):
+    with nav_rig(short_dir, interface="socketcan", channel=vcan0, t_end_s=95.0) as rig:
+        run_under_way(*rig, t_end_s=95.0)
