@@ -60,21 +60,19 @@ def gen_log(path, rate=1000.0, seconds=3600.0):
 
 
 def bench_replay(reps, log, workdir, rate=1000.0, extra_toml=""):
+    """``reps`` x (replay with NMEA 2000 to --out, replay --no-publish) of ``log``."""
     cfg = pd.config(workdir, rate=rate, url=str(log), channel="unused", duration_s=STILL_S - 5.0, transport="file",
                     method="auto", name="replay-nav.toml", extra_toml=extra_toml)
     out = workdir / "replay_n2k.log"
-    res = {"batch": [], "batch_nopub": []}
+    modes = {"batch": ["--out", str(out)], "batch_nopub": ["--no-publish"]}
+    res: dict = {mode: [] for mode in modes}
     for _ in range(reps):
-        if out.exists():
-            out.unlink()
-        dt, rss, j = pd.timed(pd.EXE + ["replay", str(log), "--config", str(cfg), "--out", str(out)])
-        res["batch"].append({"wall_s": dt, "rss_mib": rss, "samples": j["samples"], "state": j["state"],
-                             "frames_sent": j["nmea2000_frames_sent"], "load": pd.loadavg()})
-        dt, rss, j = pd.timed(pd.EXE + ["replay", str(log), "--config", str(cfg), "--no-publish"])
-        res["batch_nopub"].append({"wall_s": dt, "rss_mib": rss, "samples": j["samples"], "state": j["state"],
-                                   "load": pd.loadavg()})
-        print(f"replay nav{' (navigation off)' if extra_toml else ''}: {res['batch'][-1]}, "
-              f"no-publish {res['batch_nopub'][-1]}", flush=True)
+        for mode, args in modes.items():
+            out.unlink(missing_ok=True)
+            wall_s, rss_mib, j = pd.timed(pd.EXE + ["replay", str(log), "--config", str(cfg), *args])
+            res[mode].append({"wall_s": wall_s, "rss_mib": rss_mib, "samples": j["samples"], "state": j["state"],
+                              "frames_sent": j.get("nmea2000_frames_sent"), "load": pd.loadavg()})
+            print(f"replay {mode}{' (navigation off)' if extra_toml else ''}: {res[mode][-1]}", flush=True)
     return res
 
 
@@ -101,28 +99,34 @@ def main(argv=None):
                   f"({x['cpu_s']:.2f} CPU-s / {x['data_s']:.1f} s data, state {x['state']}, load {x['load']})",
                   flush=True)
             res["live"].append(x)
-    if "replay" in a.what or "rss" in a.what:
-        work = Path(tempfile.mkdtemp(prefix="gsperf-nav-", dir="/tmp"))
-        try:
-            log = work / "kvh_moving_1h_1khz.bin"
-            g = gen_log(log)
-            print(f"generated {log} ({os.path.getsize(log) / 1e6:.0f} MB) in {g:.1f} s", flush=True)
-            if "replay" in a.what:
-                res["replay"] = bench_replay(a.replay_reps, log, work)
-                if a.off:
-                    res["replay_off"] = bench_replay(1, log, work, extra_toml=NAV_OFF)
-            if "rss" in a.what:
-                res["rss"] = pd.bench_rss(log, work, copies=1, marks_s=(600.0,), method="auto")
-        finally:
-            shutil.rmtree(work, ignore_errors=True)
+    if {"replay", "rss"} & set(a.what):
+        _replay_and_rss(a, res)
+    for key in ("replay", "replay_off"):
+        runs = (res.get(key) or {}).get("batch") or []
+        if runs:
+            wall_s = float(np.median([r["wall_s"] for r in runs]))
+            print(f"{key}: 1 h at 1 kHz, NMEA 2000 to --out, median of {len(runs)}: {wall_s:.2f} s = "
+                  f"{3600.0 / wall_s:.0f}x real time")
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1, default=str))
-    walls = [r["wall_s"] for r in (res["replay"] or {}).get("batch", [])]
-    if walls:
-        med = float(np.median(walls))
-        print(f"replay 1 h with NMEA 2000 to --out: median {med:.2f} s = {3600 / med:.0f}x real time")
     return 0
 
+
+def _replay_and_rss(a, res) -> None:
+    """The 1 h moving capture made once, then replayed and streamed for the RSS."""
+    work = Path(tempfile.mkdtemp(prefix="gsperf-nav-", dir="/tmp"))
+    log = work / "kvh_moving_1h_1khz.bin"
+    try:
+        made_s = gen_log(log)
+        print(f"{log}: {os.path.getsize(log) / 1e6:.0f} MB, made in {made_s:.1f} s", flush=True)
+        if "replay" in a.what:
+            res["replay"] = bench_replay(a.replay_reps, log, work)
+            if a.off:
+                res["replay_off"] = bench_replay(1, log, work, extra_toml=NAV_OFF)
+        if "rss" in a.what:
+            res["rss"] = pd.bench_rss(log, work, copies=1, marks_s=(600.0,), method="auto")
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
 
 if __name__ == "__main__":
     sys.exit(main())
