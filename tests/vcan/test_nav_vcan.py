@@ -14,6 +14,8 @@ from test_e2e_nav_pty import nav_rig, run_under_way  # noqa: E402
 pytestmark = pytest.mark.vcan
 
 
-def test_under_way_on_vcan_with_cog_sog_aiding(vcan0, short_dir):
-    with nav_rig(short_dir, interface="socketcan", channel=vcan0, t_end_s=95.0) as rig:
+def test_under_way_on_vcan_with_cog_sog_aiding(vcan0, tmp_path):
+    # tmp_path: the guest's own tmpfs in the VM (TMPDIR=/run/tmp); the pty's symlink in the
+    # host's /tmp would be followed by 9p to a special file it refuses to open
+    with nav_rig(tmp_path, interface="socketcan", channel=vcan0, t_end_s=95.0) as rig:
         run_under_way(*rig, t_end_s=95.0)
