@@ -33,7 +33,7 @@ from gyroservice.samples import ImuBlock  # noqa: E402
 from gyroservice.sim import ImuErrors  # noqa: E402
 from gyroservice.sim.trajectory import Motion, Sinusoid, Trajectory, simulate_trajectory  # noqa: E402
 
-STILL_S = 20.0
+STILL_S = 75.0  # > the 60 s alignment of perf_daemon.bench_rss's config
 UNDER_WAY = Motion(roll=(Sinusoid(np.radians(3.0), 10.0, 0.0),), pitch=(Sinusoid(np.radians(1.0), 6.7, 0.7),),
                    yaw=(Sinusoid(np.radians(60.0), 240.0, np.pi / 2),), surge=(Sinusoid(400.0, 500.0, np.pi / 2),))
 
@@ -61,7 +61,7 @@ def gen_log(path, rate=1000.0, seconds=3600.0):
 
 def bench_replay(reps, log, workdir, rate=1000.0, extra_toml=""):
     """``reps`` x (replay with NMEA 2000 to --out, replay --no-publish) of ``log``."""
-    cfg = pd.config(workdir, rate=rate, url=str(log), channel="unused", duration_s=STILL_S - 5.0, transport="file",
+    cfg = pd.config(workdir, rate=rate, url=str(log), channel="unused", duration_s=60.0, transport="file",
                     method="auto", name="replay-nav.toml", extra_toml=extra_toml)
     out = workdir / "replay_n2k.log"
     modes = {"batch": ["--out", str(out)], "batch_nopub": ["--no-publish"]}
@@ -84,7 +84,8 @@ def main(argv=None):
     ap.add_argument("what", nargs="*", default=["live", "replay", "rss"])
     ap.add_argument("--reps", type=int, default=1, help="live repetitions")
     ap.add_argument("--seconds", type=float, default=30.0, help="live: measured seconds of input per run")
-    ap.add_argument("--warmup", type=float, default=30.0, help="live: seconds of input before measuring")
+    ap.add_argument("--warmup", type=float, default=90.0,
+                    help="live: seconds of input before measuring (the 10 s alignment on the STILL_S still start)")
     ap.add_argument("--replay-reps", type=int, default=2)
     ap.add_argument("--off", action="store_true", help="also the same runs with [navigation] enabled = false")
     ap.add_argument("--json", default=None, help="dump the raw results here")
