@@ -173,3 +173,31 @@ def test_a_stop_after_the_turns_refines_the_heading_without_a_gap(tmp_path):
     assert out[-1][1] == DaemonState.ALIGNED
     # ZUPTs: ~20 on the still part before leaving, ~120 after the stop (at 140 s)
     assert pipe.navigation_status()["measurements"]["zupt"]["used"] >= 100
+
+
+@pytest.mark.parametrize("limit_deg, state, mode", [(0.5, "NAVIGATING", "A"), (0.01, "DEGRADED", "E")])
+def test_status_sd_notify_and_ths_while_under_way(tmp_path, limit_deg, state, mode):
+    """The service's view in a turn (near its 6 deg/s peak): status JSON (strict JSON: no NaN), the
+    sd_notify STATUS line and the THS mode (E only in DEGRADED)."""
+    import json
+
+    from gyroservice.daemon.service import GyroService
+
+    tr = ship_truth(RATE_HZ, 92.0, start_s=40.0, speed_up_s=20.0, turns=((90.0, 75.0),), turn_rate_dps=6.0,
+                    roll_deg=0.0, pitch_deg=0.0)
+    cfg = nav_config(tmp_path, extra=f"\n[navigation]\ndegraded_sigma_deg = {limit_deg}\n")
+    svc = GyroService(cfg, status_socket=False, install_signals=False)
+    err = draw_errors(cfg.sensor_profile, np.random.default_rng(3))
+    for b in noisy_blocks(tr, err, 3, block_s=0.5):
+        svc.pipeline.process(b)
+        svc._deliver()
+    st = svc.status_dict()
+    json.dumps(st, allow_nan=False)
+    assert st["state"] == state and st["ths_mode"] == mode
+    k = svc.pipeline.samples_in
+    assert abs(wrap_deg(st["heading_deg"] - np.degrees(tr.rph_rad[k, 2]))) < 3 * st["heading_sigma_deg"]
+    n = int(0.5 * RATE_HZ)  # the last read's rate of turn: its change of heading
+    true_dps = wrap_deg(np.degrees(tr.rph_rad[k, 2] - tr.rph_rad[k - n, 2])) * RATE_HZ / n
+    assert true_dps > 5.0 and st["rate_of_turn_dps"] == pytest.approx(true_dps, abs=0.01)
+    assert st["navigation"]["active"] and st["navigation"]["measurements"]["zupt"]["used"] > 0
+    assert svc._status_line().startswith(f"{state.lower()}: heading ")
