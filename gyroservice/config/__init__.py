@@ -160,6 +160,10 @@ def check_config(path: str | os.PathLike) -> str:
     srcs = ([f"NMEA 2000 on {n2k.interface}:{n2k.channel}"] if ai.nmea2000.enabled else []) + (
         [f"NMEA 0183 {ai.nmea0183.url} @ {ai.nmea0183.baudrate} baud"] if ai.nmea0183.enabled else [])
     lines.append(f"aiding:       {', '.join(srcs)}; lost after {ai.lost_after_s:g} s" if srcs else "aiding:       disabled")
+    nv = cfg.navigation
+    lines.append(f"navigation:   after the first alignment, through motion; degraded above "
+                 f"{nv.degraded_sigma_deg:g} deg (1 sigma)" if nv.enabled
+                 else "navigation:   disabled (motion withdraws the heading until a new alignment)")
     lines.append(f"status:       {cfg.status.socket}")
     r = cfg.recorder
     lines.append(
