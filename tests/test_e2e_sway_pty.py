@@ -141,9 +141,7 @@ def test_simulate_emits_swaying_kvh1750_delta_angle_frames(tmp_path):
     np.testing.assert_allclose(as_rate.gyro_rad_s, dth, rtol=0, atol=1e-7 * np.abs(dth).max())
 
 
-@pytest.fixture
-def sway_rig(short_dir):
-    d = short_dir
+def _rig(d, method: str, extra: str):
     (d / "kvh-white.toml").write_text(PROFILE)
     cap = d / "cap.bin"
     roll, pitch, heading = POSE_DEG
@@ -155,9 +153,8 @@ def sway_rig(short_dir):
     channel = f"e2e-sway-{uuid.uuid4().hex[:8]}"
     cfg_path = write_config(d, driver="kvh1750", url=link.path, rate_hz=RATE, channel=channel,
                             duration_s=DURATION_S, sensor=str(d / "kvh-white.toml"), level="WARNING",
-                            extra='[input.kvh1750]\nformat = "A"\ngyro_output = "delta"\n' + LOOSE_GATE
-                            + "\n[navigation]\nenabled = false\n")  # issue 11's path: solves, followed between
-    cfg_path.write_text(cfg_path.read_text().replace('method = "differential"', 'method = "sway"')
+                            extra='[input.kvh1750]\nformat = "A"\ngyro_output = "delta"\n' + extra)
+    cfg_path.write_text(cfg_path.read_text().replace('method = "differential"', f'method = "{method}"')
                         .replace("tf_s = 0.05\n", ""))
     cfg = load_config(cfg_path)
     listener = Listener(channel)
@@ -166,10 +163,31 @@ def sway_rig(short_dir):
     while not daemon.service.status_dict()["connected"] and time.monotonic() < end:
         time.sleep(0.02)
     assert daemon.service.status_dict()["connected"], "the daemon never opened the pty"
-    yield cfg, cap.read_bytes(), link, listener, daemon
+    return cfg, cap.read_bytes(), link, listener, daemon
+
+
+def _close(rig) -> None:
+    _, _, link, listener, daemon = rig
     assert daemon.stop() == 0
     listener.close()
     link.close()
+
+
+@pytest.fixture
+def sway_rig(short_dir):
+    """Issue 11's path alone: method sway, gate loosened, navigation off (solves, followed
+    between them)."""
+    rig = _rig(short_dir, "sway", LOOSE_GATE + "\n[navigation]\nenabled = false\n")
+    yield rig
+    _close(rig)
+
+
+@pytest.fixture
+def default_rig(short_dir):
+    """What a user gets: method auto, the default gate and classifier, navigation on."""
+    rig = _rig(short_dir, "auto", "")
+    yield rig
+    _close(rig)
 
 
 def _feed_to(link, daemon, data: bytes, sent: int, upto: int, step: int = int(RATE)) -> int:
@@ -218,3 +236,53 @@ def test_sway_over_pty_heading_and_attitude_follow_the_hull(sway_rig):
     assert np.ptp(rolls) > math.radians(3.0)
     # the heading within 2x the swaying-base bound at the solve's data length
     assert max(abs(e) for e in heading_errs) < 2 * bound + LSB_RAD, (heading_errs, bound)
+
+
+def test_default_config_on_a_swaying_base_auto_sway_then_navigation(default_rig):
+    """The default config (auto, the classifier's swaying verdict, navigation mode) on the
+    same quay capture: auto aligns with sway, the navigator then keeps heading, roll and
+    pitch at the latest sample, restarted from sway's refined solutions; the heading within
+    2x the swaying-base bound of the data the refined solution had, roll and pitch within 3
+    of the navigator's own tilt sigmas."""
+    cfg, data, link, listener, daemon = default_rig
+    traj = Trajectory(SITE, *np.radians(POSE_DEG), named_motion("quay"))
+    sent, tilt_errs, heading_errs, rolls, first, first_sigma_deg = 0, [], [], [], None, math.inf
+    for t_check in [30.0, 59.0] + [61.0 + k for k in range(8)] + CHECK_S:
+        n = int(round(t_check * RATE))
+        sent = _feed_to(link, daemon, data, sent, n)
+        time.sleep(0.05)
+        st = daemon.service.status_dict()
+        assert st["state"] != "FAULT" and st["samples"] == n
+        if first is None:
+            if st["heading_deg"] is None:
+                assert st["state"] in ("ALIGNING", "WAITING_STATIONARY", "MOTION"), st
+                continue
+            first, first_sigma_deg = t_check, st["heading_sigma_deg"]
+            assert st["method_used"] == "sway", st
+        # once aligned: never dropped while the hull sways, and the base is called swaying;
+        # DEGRADED (still published, THS mode E) while the heading sigma is above the limit
+        assert st["heading_deg"] is not None and st["base_motion"] == "swaying", st
+        assert st["state"] == ("ALIGNED" if st["heading_sigma_deg"] <= 0.5 else "DEGRADED"), st
+        if t_check < CHECK_S[0]:
+            continue
+        nav = st["navigation"]
+        att = listener.request(127257)
+        hdg = listener.request(127250)["heading"]
+        C_true = traj.C_bn(n / RATE)
+        err = attitude_error_ned(dcm_bn_from_euler(att["roll"], att["pitch"], att["yaw"]), C_true)
+        tilt_errs.append((float(np.hypot(err[0], err[1])), math.radians(nav["tilt_sigma_deg"])))
+        rolls.append(att["roll"])
+        heading_errs.append(attitude_error_ned(dcm_bn_from_euler(att["roll"], att["pitch"], hdg), C_true)[2])
+    assert first is not None and 60.0 <= first <= 62.0, first  # the classifier's 60 s horizon, then sway
+    # at the checkpoints the heading is sway's refined solution (docs/navigation.md,
+    # "Refinement"): its data reach back to the start; the last refinement before the
+    # first checkpoint is at most REFINE_S + 1 s old
+    T_refined = CHECK_S[0] - REFINE_S - 1.0
+    bound = sway_bound_rad(cfg.sensor_profile, T_refined)
+    assert max(abs(e) for e in heading_errs) < 2 * bound + LSB_RAD, (heading_errs, bound)
+    # and the sigma fell at least as a gyro-noise-limited one does (T^-1/2; the
+    # accelerometer-limited part falls faster) from the first alignment to the refined one
+    assert st["navigation"]["refinements"] >= 1, st["navigation"]
+    assert st["heading_sigma_deg"] < first_sigma_deg * math.sqrt(first / T_refined), (st, first_sigma_deg)
+    assert all(e < 3 * s + 0.5 * LSB_RAD for e, s in tilt_errs), tilt_errs
+    assert np.ptp(rolls) > math.radians(3.0)

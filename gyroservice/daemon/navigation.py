@@ -22,6 +22,8 @@ heading's 1-sigma is above ``[navigation] degraded_sigma_deg`` or, with aiding
 configured, no aiding record came for ``[aiding] lost_after_s`` of data; else
 NAVIGATING on a MOVING verdict, ALIGNED on a still or swaying one. All three publish.
 
+On a still or swaying base the aligner goes on after the first alignment (``REFINE``):
+its better heading restarts the navigator (docs/navigation.md, "Refinement").
 A re-alignment is asked for only by the sigma (above the limit, and grown by
 ``REALIGN_GROWTH`` since the navigator's start) or by
 ``[alignment] realign_interval_s``, never by motion. The aligner then collects the windows
@@ -48,6 +50,12 @@ UNDER_WAY_MPS = 0.2
 #: cannot beat its own floor: a unit whose alignment is above the limit is DEGRADED, and
 #: re-aligns only when navigation has made it worse)
 REALIGN_GROWTH = 1.25
+#: The standing collection after the first alignment: the aligner goes on with every
+#: window it accepts (a still or swaying base), solves every REFINE_EVERY_S, and the
+#: navigator restarts from its solution when that heading sigma is below REFINE_GAIN times
+#: the navigator's (docs/navigation.md, "In the daemon")
+REFINE = "refine"
+REFINE_GAIN = 0.9
 
 
 def major_group(window_n: int, rate_hz: float, major_rate_hz: float) -> int:
@@ -62,7 +70,7 @@ def major_group(window_n: int, rate_hz: float, major_rate_hz: float) -> int:
 class NavigationMode:
     """One navigator run, from a solution at sample count ``count`` (data time ``t_s``)."""
 
-    def __init__(self, pipe, solution, count: int, t_s: float) -> None:
+    def __init__(self, pipe, solution, count: int, t_s: float, previous: "NavigationMode | None" = None) -> None:
         nc = pipe.cfg.navigation
         g = major_group(pipe.monitor.window_n, pipe.rate_hz, nc.filter.major_rate_hz)
         opts = nc.filter.model_copy(update={"major_rate_hz": pipe.rate_hz / g, "batch_s": 0.0})
@@ -77,6 +85,21 @@ class NavigationMode:
         self.snapshot = self.nav.state()
         self.start_sigma_rad = self.snapshot.heading_sigma_rad
         self.degraded_reason: str | None = None
+        # a restart from a refined solution (REFINE) carries the run's counters and aiding clock
+        self.carried: dict[str, dict[str, int]] = {}
+        if previous is not None:
+            self.carried = previous.counters()
+            self.t_start_s, self.last_aid_t_s = previous.t_start_s, previous.last_aid_t_s
+
+    def counters(self) -> dict[str, dict[str, int]]:
+        """received / used / rejected per measurement kind since navigation started (over
+        restarts from refined solutions)."""
+        out = {k: dict(v) for k, v in self.carried.items()}
+        for kind, c in self.snapshot.counters.items():
+            o = out.setdefault(kind, {"received": 0, "used": 0, "rejected": 0})
+            for key in ("received", "used", "rejected"):
+                o[key] = o.get(key, 0) + int(c.get(key, 0))
+        return out
 
     def aid(self, record) -> None:
         self.last_aid_t_s = record.t_s if self.last_aid_t_s is None else max(self.last_aid_t_s, record.t_s)
@@ -139,7 +162,8 @@ class NavigationMode:
             "gyro_bias_body_dph": [round(math.degrees(float(b)) * 3600.0, 5) for b in s.gyro_bias_body_rad_s],
             "degraded_reason": self.degraded_reason,
             "measurements": {kind: {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                                    for k, v in c.items()} for kind, c in s.counters.items()},
+                                    for k, v in (c | self.counters()[kind]).items()}
+                             for kind, c in s.counters.items()},
         }
 
 
@@ -154,19 +178,23 @@ def heading_rate(heading0_rad: float | None, heading1_rad: float | None, samples
     return d * rate_hz / samples
 
 
-def start_navigation(pipe, solution, count: int, t_s: float, verdict: BaseMotion | None = None) -> None:
+def start_navigation(pipe, solution, count: int, t_s: float, verdict: BaseMotion | None = None,
+                     refine: bool = True) -> None:
     """A navigator for ``pipe`` from ``solution``, its state at sample ``count`` (the
-    last window's ``verdict``); the follower is anchored there; the aligner starts over."""
+    last window's ``verdict``); the follower is anchored there. With ``refine`` the aligner
+    goes on with the data it has (the standing "refine" collection, see navigate_window);
+    else it starts over."""
     import numpy as np
 
     from .pipeline import Published
 
-    pipe.nav = NavigationMode(pipe, solution, count, t_s)
-    pipe.aligner.reset()
-    pipe.aligned_samples = 0
+    pipe.nav = NavigationMode(pipe, solution, count, t_s, previous=pipe.nav)
+    if not refine:
+        pipe.aligner.reset()
+        pipe.aligned_samples = 0
     pipe._since_solve = 0
     pipe._nav_samples = 0
-    pipe._realign_wanted = None
+    pipe._realign_wanted = "refine" if refine else None
     if pipe._follower is not None:
         pipe._anchors.append((count, np.asarray(solution.C_bn, dtype=float).T))
     p = pipe.published
@@ -199,12 +227,13 @@ def navigate_window(pipe, win, event, count: int, t_s: float) -> None:
     state, why = nm.state_for(verdict, t_s)
     pipe._set_state(state, why)
     pipe._nav_samples += len(win)
-    if pipe._realign_wanted is None:
-        if nm.sigma_exceeded and nm.snapshot.heading_sigma_rad > REALIGN_GROWTH * nm.start_sigma_rad:
+    if pipe._realign_wanted in (None, REFINE):
+        if (pipe._realign_wanted is None and nm.sigma_exceeded
+                and nm.snapshot.heading_sigma_rad > REALIGN_GROWTH * nm.start_sigma_rad):
             pipe._realign_wanted = "sigma"
         elif pipe.realign_samples and pipe._nav_samples >= pipe.realign_samples:
             pipe._realign_wanted = "interval"
-        if pipe._realign_wanted is not None:
+        if pipe._realign_wanted not in (None, REFINE):
             log.info("re-alignment asked (%s): collecting while the navigator publishes", pipe._realign_wanted)
             pipe.aligner.reset()
             pipe.aligned_samples = 0
@@ -230,8 +259,11 @@ def _realign_window(pipe, win, event, verdict: BaseMotion, count: int, t_s: floa
     if not taken:
         return
     pipe.aligned_samples += len(win)
-    if pipe.aligned_samples < pipe.needed_samples:
+    pipe._since_solve += len(win)
+    refine = pipe._realign_wanted == REFINE
+    if pipe.aligned_samples < pipe.needed_samples or (refine and pipe._since_solve < pipe.refine_samples):
         return
+    pipe._since_solve = 0
     try:
         sol = pipe.aligner.solution()
     except AlignmentError as exc:
@@ -243,14 +275,23 @@ def _realign_window(pipe, win, event, verdict: BaseMotion, count: int, t_s: floa
         return
     nav_sigma_deg = math.degrees(pipe.nav.snapshot.heading_sigma_rad)
     why = pipe._realign_wanted
+    if refine:
+        # the aligner, still going on a still or swaying base, now knows the heading better
+        # than the navigator (which refines on such a base only through ZUPT / the mean
+        # displacement, far more slowly): the navigator restarts from it; else carry on
+        if sol.heading_sigma_deg < REFINE_GAIN * nav_sigma_deg:
+            pipe.refinements += 1
+            pipe.solution = sol
+            log.debug("refined while navigating: heading %.4f deg (sigma %.4f deg; the navigator had %.4f deg)",
+                      sol.heading_deg, sol.heading_sigma_deg, nav_sigma_deg)
+            start_navigation(pipe, sol, count, t_s, verdict)
+        return
     adopt = why == "interval" or sol.heading_sigma_deg < nav_sigma_deg
-    pipe._realign_wanted = None
+    pipe._realign_wanted = REFINE  # either way the aligner goes on with this data
     pipe._nav_samples = 0
     if not adopt:
         log.info("re-alignment kept the navigator: its sigma %.3f deg, the new alignment's %.3f deg",
                  nav_sigma_deg, sol.heading_sigma_deg)
-        pipe.aligner.reset()
-        pipe.aligned_samples = 0
         return
     pipe.realignments += 1
     pipe.solution = sol

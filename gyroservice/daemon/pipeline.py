@@ -139,6 +139,7 @@ class Pipeline:
         self._navigation_on = bool(cfg.navigation.enabled)
         self.nav = None
         self.realignments = 0
+        self.refinements = 0  # navigator restarts from the aligner's better heading (navigation.REFINE)
         self._realign_wanted: str | None = None  # "sigma" / "interval" while a re-alignment is collecting
         self._nav_samples = 0  # samples since the navigator's start (realign_interval_s)
         if self._navigation_on and self._follower is None:
@@ -541,7 +542,11 @@ class Pipeline:
     def navigation_status(self) -> dict:
         """The ``navigation`` block of the status JSON."""
         out = {"enabled": self._navigation_on, "active": False, "realignments": self.realignments,
-               "realigning": self._realign_wanted}
+               "refinements": self.refinements,
+               # "sigma" / "interval" while a re-alignment collects; the standing refinement
+               # after the first alignment (navigation.REFINE) is "refining"
+               "realigning": None if self._realign_wanted == "refine" else self._realign_wanted,
+               "refining": self._realign_wanted == "refine"}
         if self.nav is not None:
             out.update(self.nav.status())
         return out
