@@ -208,3 +208,12 @@ def test_an_aligner_module_imports_first(module):
     must not pull in the config, which reads the aligner registry)."""
     r = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
+
+
+@pytest.mark.parametrize("module", ["gyroservice.nav", "gyroservice.nav.navigator", "gyroservice.daemon.navigation",
+                                    "gyroservice.ranges", "gyroservice.drivers"])
+def test_the_modules_the_config_reads_import_first(module):
+    """The config imports the navigator's and the aligners' option models: those modules
+    must import on their own too (no circular import through the config)."""
+    r = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]

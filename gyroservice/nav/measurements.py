@@ -73,10 +73,12 @@ class Counters:
 
 @lru_cache(maxsize=64)
 def chi2_threshold(probability: float, dof: int) -> float:
-    """The chi-square value a correct innovation of ``dof`` rows stays below with ``probability``."""
-    from scipy.stats import chi2
+    """The chi-square value a correct innovation of ``dof`` rows stays below with ``probability``.
+    (scipy.special's inverse survival function: importing scipy.stats costs ~1 s of every
+    daemon and replay start.)"""
+    from scipy.special import chdtri
 
-    return float(chi2.ppf(probability, dof))
+    return float(chdtri(dof, 1.0 - probability))
 
 
 def _rows(n: int) -> np.ndarray:

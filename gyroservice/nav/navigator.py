@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict
@@ -27,7 +27,6 @@ from pydantic import BaseModel, ConfigDict
 from ..aiding.records import AidingRecord, Position, SpeedCourse, WaterSpeed
 from ..aligners.base import Solution
 from ..ranges import Bounded
-from ..config.profiles import SensorProfile
 from ..constants import RAD_PER_DEG, S_PER_H
 from ..earth import Site, radii_m
 from ..samples import ImuBlock
@@ -36,6 +35,9 @@ from . import measurements as meas
 from .filter import (ANCHOR, BA, BG, BIAS_DRIFT_PER_INSTABILITY, CURRENT, GM_SIGMA_PER_ALLAN_PEAK, WA, WG, PHI, POS, SG, VEL, ErrorStateFilter, NoiseModel,
                      initial_state)
 from .mechanisation import Mechanisation
+
+if TYPE_CHECKING:  # the config imports NavigatorOptions from here
+    from ..config.profiles import SensorProfile
 
 
 class NavigatorOptions(BaseModel):
