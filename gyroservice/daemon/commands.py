@@ -234,6 +234,7 @@ def cmd_replay(args) -> int:
         return EXIT_FAIL
     result = {
         "state": pipe.state,
+        "state_reason": pipe.state_reason,
         "samples": pipe.samples_in,
         "aligned_samples": pipe.aligned_samples,
         "motion_events": pipe.motion_events,

@@ -248,6 +248,13 @@ def _realign_window(pipe, win, event, verdict: BaseMotion, count: int, t_s: floa
     from ..aligners.base import AlignmentError
 
     needs = pipe.needs
+    if pipe._realign_wanted == REFINE and verdict is BaseMotion.MOVING:
+        # the refinement is for a still or swaying base: motion starts it over (the
+        # navigator carries the heading through turns; no aligner work while under way)
+        if pipe.aligned_samples:
+            pipe.aligner.reset()
+            pipe.aligned_samples = 0
+        return
     taken = needs.takes(verdict)
     if needs.through_motion:
         pipe.aligner.update_window(win, verdict, provisional=bool(event is not None and event.provisional))

@@ -167,7 +167,10 @@ def test_replay_of_a_capture_aligns(tmp_path):
     r = gyroservice("replay", str(tmp_path / "cap.bin"), "-c", str(cfg), "--no-publish")
     assert r.returncode == 0, r.stderr
     out = json.loads(r.stdout)
-    assert out["state"] == "ALIGNED"
+    # the kvh1750 profile's turn-on bias floor (10.8 deg heading sigma) is above
+    # [navigation] degraded_sigma_deg: aligned and published, flagged DEGRADED (THS mode E)
+    assert out["state"] in ("ALIGNED", "DEGRADED"), out["state"]
+    assert out["state"] == "ALIGNED" or "heading sigma" in out["state_reason"], out["state_reason"]
     assert out["driver"]["frames_ok"] == 14000 and out["driver"]["bytes_skipped"] == 10
     s = out["solution"]
     assert abs(s["roll_deg"] - 1.0) < 0.05 and abs(s["pitch_deg"] + 2.0) < 0.05
