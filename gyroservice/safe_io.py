@@ -21,7 +21,7 @@ from collections.abc import Iterator
 from typing import BinaryIO
 
 __all__ = ["UnsafeFileError", "file_kind", "open_regular", "read_capped", "open_append_regular",
-           "check_append_target", "capped_lines", "MIB"]
+           "check_append_target", "capped_lines", "text_lines", "MIB"]
 
 MIB = 1024 * 1024
 
@@ -154,6 +154,14 @@ def capped_lines(fh: BinaryIO, max_len: int) -> Iterator[bytes | None]:
             if not line:
                 break
         yield None
+
+
+def text_lines(path: str | os.PathLike, max_len: int) -> Iterator[str | None]:
+    """The lines of the regular file ``path`` as ASCII text (undecodable bytes replaced),
+    each at most ``max_len`` bytes; a longer line yields None once (:func:`capped_lines`)."""
+    with open_regular(path) as fh:
+        for raw in capped_lines(fh, max_len):
+            yield None if raw is None else raw.decode("ascii", "replace")
 
 
 def _size(n: int) -> str:

@@ -137,30 +137,29 @@ def read_aiding_log(path, counts: dict | None = None) -> Iterator[LoggedAid]:
     """The entries of an aiding log in file order; malformed and over-long lines are
     counted in ``counts`` (``malformed``, ``too_long``) and skipped."""
     from ..output.candump import MAX_LINE_BYTES, parse_line
-    from ..safe_io import capped_lines, open_regular
+    from ..safe_io import text_lines
 
     counts = counts if counts is not None else {}
     counts.setdefault("malformed", 0)
     counts.setdefault("too_long", 0)
-    with open_regular(path) as f:
-        for raw in capped_lines(f, MAX_LINE_BYTES):
-            if raw is None:
-                counts["too_long"] += 1
-                continue
-            text = raw.decode("ascii", "replace").strip()
-            if not text:
-                continue
-            parts = text.split(" ", 3)
-            try:
-                t_s = float(parts[0])
-                if len(parts) != 4 or not parts[1].startswith("(") or t_s != t_s:
-                    raise ValueError(text)
-                if parts[2] == NMEA0183_CHANNEL:
-                    yield LoggedAid(t_s, sentence=parts[3])
-                else:
-                    yield LoggedAid(t_s, message=parse_line(" ".join(parts[1:])))
-            except (ValueError, IndexError):
-                counts["malformed"] += 1
+    for line in text_lines(path, MAX_LINE_BYTES):
+        if line is None:
+            counts["too_long"] += 1
+            continue
+        text = line.strip()
+        if not text:
+            continue
+        parts = text.split(" ", 3)
+        try:
+            t_s = float(parts[0])
+            if len(parts) != 4 or not parts[1].startswith("(") or t_s != t_s:
+                raise ValueError(text)
+            if parts[2] == NMEA0183_CHANNEL:
+                yield LoggedAid(t_s, sentence=parts[3])
+            else:
+                yield LoggedAid(t_s, message=parse_line(" ".join(parts[1:])))
+        except (ValueError, IndexError):
+            counts["malformed"] += 1
 
 
 class ReplayedAiding:

@@ -146,21 +146,14 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
 def _candump_messages(log_path: str, counts: dict):
     """The frames of a candump -L log, in order; over-long and malformed lines are
     counted in ``counts`` (``too_long``, ``malformed``) and skipped."""
-    from ..output.candump import MAX_LINE_BYTES, parse_line
-    from ..safe_io import capped_lines, open_regular
+    from ..output.candump import CandumpReader
 
-    with open_regular(log_path) as f:
-        for raw in capped_lines(f, MAX_LINE_BYTES):
-            if raw is None:
-                counts["too_long"] += 1
-                continue
-            line = raw.decode("ascii", "replace").strip()
-            if not line:
-                continue
-            try:
-                yield parse_line(line)
-            except ValueError:
-                counts["malformed"] += 1
+    reader = CandumpReader(log_path)
+    try:
+        yield from reader
+    finally:
+        counts["too_long"] += reader.too_long
+        counts["malformed"] += reader.malformed
 
 
 def _replay_can(pipe, messages, publishing: bool, after_chunk, aid=None) -> None:

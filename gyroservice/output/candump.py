@@ -23,7 +23,7 @@ from typing import BinaryIO
 import can
 
 from ..rotation import SizeBudget
-from ..safe_io import capped_lines, open_append_regular, open_regular
+from ..safe_io import open_append_regular, text_lines
 
 #: Longest candump -L line read back: a CAN FD frame with a 15-character interface name
 #: is under 170 characters; anything much longer is not a candump line.
@@ -201,9 +201,7 @@ class CandumpReader:
 
     def _lines(self) -> Iterator[str | None]:
         if isinstance(self._source, (str, os.PathLike)):
-            with open_regular(self._source) as fh:
-                for raw in capped_lines(fh, MAX_LINE_BYTES):
-                    yield None if raw is None else raw.decode("ascii", "replace")
+            yield from text_lines(self._source, MAX_LINE_BYTES)
         else:
             yield from self._source
 
