@@ -146,6 +146,7 @@ class NavigationMode:
 
     def status(self) -> dict:
         s = self.snapshot
+        totals = self.counters()
         v = s.velocity_ned_mps
         return {
             "active": True,
@@ -162,7 +163,7 @@ class NavigationMode:
             "gyro_bias_body_dph": [round(math.degrees(float(b)) * 3600.0, 5) for b in s.gyro_bias_body_rad_s],
             "degraded_reason": self.degraded_reason,
             "measurements": {kind: {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                                    for k, v in (c | self.counters()[kind]).items()}
+                                    for k, v in (c | totals[kind]).items()}
                              for kind, c in s.counters.items()},
         }
 
@@ -178,23 +179,18 @@ def heading_rate(heading0_rad: float | None, heading1_rad: float | None, samples
     return d * rate_hz / samples
 
 
-def start_navigation(pipe, solution, count: int, t_s: float, verdict: BaseMotion | None = None,
-                     refine: bool = True) -> None:
+def start_navigation(pipe, solution, count: int, t_s: float, verdict: BaseMotion | None = None) -> None:
     """A navigator for ``pipe`` from ``solution``, its state at sample ``count`` (the
-    last window's ``verdict``); the follower is anchored there. With ``refine`` the aligner
-    goes on with the data it has (the standing "refine" collection, see navigate_window);
-    else it starts over."""
+    last window's ``verdict``); the follower is anchored there. The aligner goes on with
+    the data it has (the standing ``REFINE`` collection, see navigate_window)."""
     import numpy as np
 
     from .pipeline import Published
 
     pipe.nav = NavigationMode(pipe, solution, count, t_s, previous=pipe.nav)
-    if not refine:
-        pipe.aligner.reset()
-        pipe.aligned_samples = 0
     pipe._since_solve = 0
     pipe._nav_samples = 0
-    pipe._realign_wanted = "refine" if refine else None
+    pipe._realign_wanted = REFINE
     if pipe._follower is not None:
         pipe._anchors.append((count, np.asarray(solution.C_bn, dtype=float).T))
     p = pipe.published

@@ -140,7 +140,8 @@ class Pipeline:
         self.nav = None
         self.realignments = 0
         self.refinements = 0  # navigator restarts from the aligner's better heading (navigation.REFINE)
-        self._realign_wanted: str | None = None  # "sigma" / "interval" while a re-alignment is collecting
+        # "sigma" / "interval" while a re-alignment collects, navigation.REFINE the standing refinement
+        self._realign_wanted: str | None = None
         self._nav_samples = 0  # samples since the navigator's start (realign_interval_s)
         if self._navigation_on and self._follower is None:
             from ..nav.follow import AttitudeFollower
@@ -541,12 +542,14 @@ class Pipeline:
 
     def navigation_status(self) -> dict:
         """The ``navigation`` block of the status JSON."""
+        from .navigation import REFINE
+
         out = {"enabled": self._navigation_on, "active": False, "realignments": self.realignments,
                "refinements": self.refinements,
                # "sigma" / "interval" while a re-alignment collects; the standing refinement
                # after the first alignment (navigation.REFINE) is "refining"
-               "realigning": None if self._realign_wanted == "refine" else self._realign_wanted,
-               "refining": self._realign_wanted == "refine"}
+               "realigning": None if self._realign_wanted == REFINE else self._realign_wanted,
+               "refining": self._realign_wanted == REFINE}
         if self.nav is not None:
             out.update(self.nav.status())
         return out
