@@ -147,14 +147,11 @@ def test_sway_costs_nothing_on_a_still_base_and_gets_its_look_back_when_the_base
     sol = auto.solution()
     assert sol.method_used == "sway"
     # everything from the first window that is not still (the sway fades in from 60 s over
-    # 10 s), and the 20 s of still windows before it
-    k0 = len(block) - (auto.sway.samples - auto_lookback_at_switch(auto))
-    assert 60 * RATE <= k0 <= 70 * RATE, k0
-    assert auto_lookback_at_switch(auto) >= 20 * RATE
-
-
-def auto_lookback_at_switch(auto):
-    return auto._lookback_handed
+    # 10 s: that window starts within 60-70 s), and the newest 20 s of still windows before it
+    # (whole 1 s windows: 20-21 s)
+    after_lo, after_hi = len(block) - 70 * RATE, len(block) - 60 * RATE
+    assert after_lo + 20 * RATE <= auto.sway.samples <= after_hi + 21 * RATE, auto.sway.samples
+    assert auto.sway.samples < len(block)
 
 
 def test_auto_is_the_default_method():

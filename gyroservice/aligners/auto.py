@@ -110,7 +110,6 @@ class AutoAligner(Aligner):
         self._lookback: deque[ImuBlock] = deque()
         self._lookback_n = 0
         self._sway_live = False  # a window that was not STILL since sway's restart: fed directly
-        self._lookback_handed = 0  # samples of still windows handed to sway when it went live
         self._cutter: WindowCutter | None = None  # offline: the own classifier's windows
         # offline: samples of the open (incomplete) window a part already has (solution())
         self._ahead = {"still": 0, "sway": 0}
@@ -141,7 +140,6 @@ class AutoAligner(Aligner):
         else:
             if not self._sway_live:
                 self._sway_live = True
-                self._lookback_handed = self._lookback_n
                 if self._lookback:
                     self.sway.update(ImuBlock.concat(list(self._lookback)))
                     self._lookback.clear()
