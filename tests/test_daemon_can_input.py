@@ -52,3 +52,52 @@ def test_can_imu_over_virtual_bus():
     finally:
         stop.set()
         assert daemon.stop() == 0
+
+
+def test_can_input_reads_only_the_drivers_ids():
+    """Other traffic on the IMU's bus (here NMEA 2000 and an 11-bit ID) never reaches the
+    driver: the bus is opened with the driver's can_filters (the kernel's filters on SocketCAN,
+    python-can's software filter on the virtual interface)."""
+    import can
+
+    d = Path(tempfile.mkdtemp(prefix="gscanf-", dir="/tmp"))
+    chan = f"imuf-{uuid.uuid4().hex[:6]}"
+    cfg_path = write_config(d, driver="can-imu", transport="can", url="", rate_hz=RATE, channel=f"n2k-{chan}",
+                            duration_s=5.0, sensor="fog100", level="WARNING")
+    src = cfg_path.read_text().replace('url = ""\n', "").replace(
+        "[alignment]", f'[input.can]\ninterface = "virtual"\nchannel = "{chan}"\nbitrate = 500000\n\n[alignment]')
+    cfg_path.write_text(src)
+    daemon = DaemonThread(load_config(cfg_path), status_socket=False)
+    pose = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, math.radians(40.0))
+    blocks = simulate_static(pose, ImuErrors(), RATE, 30, block_s=0.1)
+    foreign = [can.Message(arbitration_id=0x09F11201, data=bytes(8), is_extended_id=True),  # 127250 from src 1
+               can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False)]
+    stop = threading.Event()
+
+    def chatter() -> None:
+        with can.Bus(interface="virtual", channel=chan) as bus:
+            while not stop.is_set():
+                for m in foreign:
+                    bus.send(m)
+                time.sleep(0.005)
+
+    try:
+        end = time.monotonic() + 10
+        while not daemon.service.connected and time.monotonic() < end:
+            time.sleep(0.02)
+        assert daemon.service.connected
+        threads = [threading.Thread(target=chatter, daemon=True),
+                   threading.Thread(target=lambda: emit(blocks, "can-imu", RATE, can_spec=f"virtual:{chan}",
+                                                        speed=10.0, stop=stop), daemon=True)]
+        for t in threads:
+            t.start()
+        end = time.monotonic() + 20
+        while daemon.service.status_dict()["state"] != "ALIGNED" and time.monotonic() < end:
+            time.sleep(0.05)
+        assert daemon.service.status_dict()["state"] == "ALIGNED"
+        stats = daemon.service.pipeline.driver.stats
+        assert stats.frames_ok > 0
+        assert stats.flags.get("foreign_id", 0) == 0, dict(stats.flags)
+    finally:
+        stop.set()
+        assert daemon.stop() == 0

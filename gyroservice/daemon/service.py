@@ -722,8 +722,10 @@ class GyroService:
         unavailable, the caller retrying after ``delay_s``."""
         from .transports import open_input
 
+        driver = self.pipeline.driver
+        filters = driver.can_filters() if driver.kind == "can" else None
         try:
-            self._transport = await loop.run_in_executor(None, open_input, self.cfg)
+            self._transport = await loop.run_in_executor(None, open_input, self.cfg, filters)
         except InputLost as exc:
             if self.input_error != str(exc):
                 log.warning("input unavailable: %s; retrying in %.2f s", exc, delay_s)

@@ -166,13 +166,18 @@ class FileInput:
 
 
 class CanInput:
-    def __init__(self, interface: str, channel: str, bitrate: int, recorder=None) -> None:
+    """The IMU's CAN bus. ``can_filters`` (the driver's :meth:`CanDriver.can_filters`) go to
+    python-can, which sets them on the socket where the interface can (SocketCAN: the kernel
+    drops other traffic before it reaches the receive buffer) and filters in software otherwise."""
+
+    def __init__(self, interface: str, channel: str, bitrate: int, recorder=None,
+                 can_filters: list[dict] | None = None) -> None:
         import can
 
         self._can = can
         self.interface, self.channel = interface, channel
         try:
-            self.bus = can.Bus(interface=interface, channel=channel, bitrate=bitrate)
+            self.bus = can.Bus(interface=interface, channel=channel, bitrate=bitrate, can_filters=can_filters)
         except (can.CanError, OSError, ValueError) as exc:
             raise InputLost(f"cannot open CAN {interface}:{channel}: {exc}") from None
         if interface == "socketcan":
@@ -241,8 +246,9 @@ def _recorder(cfg, kind: str, channel: str = "can0"):
         return None
 
 
-def open_input(cfg):
-    """Open the configured input; raises InputLost when it is not there (yet)."""
+def open_input(cfg, can_filters: list[dict] | None = None):
+    """Open the configured input; raises InputLost when it is not there (yet).
+    ``can_filters``: for a CAN input, the IDs the driver reads (None: everything)."""
     inp = cfg.input
     if inp.transport == "serial":
         t = SerialInput(inp.url, inp.baudrate)
@@ -254,7 +260,7 @@ def open_input(cfg):
         return FileInput(inp.url)
     if inp.transport == "can":
         c = inp.can
-        t = CanInput(c.interface, c.channel, c.bitrate)
+        t = CanInput(c.interface, c.channel, c.bitrate, can_filters=can_filters)
         t.recorder = _recorder(cfg, "can", channel=c.channel)
         return t
     raise InputLost(f"unknown transport {inp.transport!r}")

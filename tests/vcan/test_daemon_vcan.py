@@ -376,6 +376,11 @@ def test_recorded_log_played_into_daemon_heading_on_nmea2000(imu_log, vcan0, vca
     player = None
     try:
         daemon = daemon_factory(cfg)
+        # other traffic on the IMU's bus stops at the kernel's filters (the driver's can_filters)
+        with can.Bus(interface="socketcan", channel=vcan0) as other:
+            for i in range(50):
+                other.send(can.Message(arbitration_id=0x09F11201, data=bytes(8), is_extended_id=True))
+                other.send(can.Message(arbitration_id=0x123 + i % 3, data=bytes(8), is_extended_id=False))
         player = Player(imu_log, vcan0).start()
         sigma = wait_aligned_sigma(daemon.service)
         assert wait_for(lambda: len(rx.valid()) >= 3), (rx.headings()[-5:], daemon.service.status_dict())
@@ -393,6 +398,7 @@ def test_recorded_log_played_into_daemon_heading_on_nmea2000(imu_log, vcan0, vca
 
     assert player.failed == []
     assert st["rejects"] == {}, st
+    assert daemon.service.pipeline.driver.stats.flags.get("foreign_id", 0) == 0
     assert st["samples"] == player.complete_samples == player.frames_sent // FRAMES_PER_SAMPLE
     assert st["gaps"] == 0
     heads = rx.headings()
