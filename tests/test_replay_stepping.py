@@ -20,6 +20,7 @@ from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
 from gyroservice.output.publisher import Nmea2000Publisher
 from gyroservice.samples import ImuBlock
+from gyroservice.state import BaseMotion
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 
 RATE = 200.0
@@ -171,6 +172,35 @@ def test_the_published_attitude_follows_the_sway_between_solves(low_noise_dir):
     assert len(solves) == 4 and len(drifts) > 500
     assert max(drifts) < drift_bound_rad
     assert np.ptp(rolls) > math.radians(4.0)  # the roll of the 3 deg sway, not one value per solve
+
+
+def test_method_sway_aligns_through_the_classifiers_first_horizon(low_noise_dir):
+    """With the real classifier (no loosened gate) the first 60 s of a swaying base are
+    provisional MOVING: method ``sway`` takes them (it works on a swaying base) instead of
+    restarting on each, so it aligns after its duration_s of data, not after the horizon
+    plus duration_s; its heading is right (3 x its sigma)."""
+    from gyroservice.attitude import attitude_error_ned, dcm_bn_from_euler
+    from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
+
+    d = low_noise_dir
+    cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE,
+                            channel="can0", duration_s=30.0, sensor="lownoise.toml", level="WARNING",
+                            extra=NAV_OFF)
+    cfg_path.write_text(cfg_path.read_text().replace('method = "differential"', 'method = "sway"'))
+    cfg = load_config(cfg_path)
+    heading_rad = math.radians(30.0)
+    traj = Trajectory(Site.from_deg(45.0, 7.0, 100.0), 0.01, -0.02, heading_rad, named_motion("quay"))
+    pipe = Pipeline(cfg)
+    first_s = None
+    for blk in simulate_trajectory(traj, ImuErrors.from_profile(cfg.sensor_profile, None), RATE, 55.0, seed=5):
+        pipe.process(blk)
+        if first_s is None and pipe.state == "ALIGNED":
+            first_s = float(blk.t_s[-1])
+    assert pipe.base_motion is BaseMotion.MOVING and pipe.motion_events == 0  # provisional all along
+    assert first_s is not None and first_s <= 32.0, first_s
+    p = pipe.published  # the attitude at the last sample, against the trajectory's there
+    err = attitude_error_ned(dcm_bn_from_euler(p.roll_rad, p.pitch_rad, p.yaw_rad), traj.C_bn(float(blk.t_s[-1])))
+    assert abs(err[2]) < 3 * math.radians(pipe.solution.heading_sigma_deg)
 
 
 NAV_CASES = [FRAME * 1000 + 7, FRAME * 4001 + 35, 1 << 20]

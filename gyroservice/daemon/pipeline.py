@@ -388,19 +388,30 @@ class Pipeline:
                 k += 1
                 self._mark(base + k * wn)
                 self._start_navigation(base + k * wn, float(allb.t_s[k * wn - 1]))
-            elif not needs.takes(self._verdict(reasons, t0)):
+            elif not self._takes(reasons, t0):
                 self._motion(reasons[t0])
                 k += 1
                 self._mark(base + k * wn)
             else:  # a run of accepted windows
                 j = k + 1
-                while j < done and needs.takes(self._verdict(reasons, starts[j])):
+                while j < done and self._takes(reasons, starts[j]):
                     j += 1
                 k += self._stationary(allb.select(slice(k * wn, j * wn)), j - k, base + k * wn)
                 self._start_navigation(base + k * wn, float(allb.t_s[k * wn - 1]))
         rest = allb.select(slice(done * wn, None))
         self._pending = [rest] if len(rest) else []
         self._pending_n = len(rest)
+
+    def _takes(self, events: dict, t0_s: float) -> bool:
+        """Whether the aligner takes the window starting at ``t0_s``. A provisional MOVING
+        window (the classifier's horizon cannot yet tell swaying from moving) goes to an
+        aligner that works on a swaying base, as ``auto`` keeps it in sway's window: else
+        method ``sway`` would restart on every window of its first horizon and only begin
+        once the classifier says SWAYING. A definite MOVING verdict restarts it."""
+        ev = events.get(t0_s)
+        if ev is not None and ev.provisional and self.needs.takes(BaseMotion.SWAYING):
+            return True
+        return self.needs.takes(self._verdict(events, t0_s))
 
     @staticmethod
     def _verdict(events: dict, t0_s: float) -> BaseMotion:
