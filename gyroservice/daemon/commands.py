@@ -237,6 +237,7 @@ def cmd_replay(args) -> int:
         "log_lines_skipped": skipped if pipe.driver.kind == "can" else None,
         "solution": pipe.solution.to_json_dict() if pipe.solution is not None else None,
         "nmea2000_frames_sent": None if pub is None else pub.frames_sent,
+        "navigation": pipe.navigation_status(),  # the measurement counters per kind, as the status has them
     }
     if args.aiding:
         result["aiding"] = pipe.replayed_aiding.status()
