@@ -101,6 +101,7 @@ def test_bad_aids_are_rejected_and_counted(voyage):
     assert pos.received == sc.received == 600
     assert pos.rejected == 1 and pos.used == 599
     assert sc.rejected == 1 and sc.used == 599
+    assert pos.reacquired == sc.reacquired == 0  # one jump never re-acquires
 
 
 def test_the_gate_is_the_chi_square_quantile(voyage):

@@ -113,6 +113,7 @@ def test_the_replays_json_counts_every_aid_and_rejects_the_two_bad_ones(run):
     assert n_each - 2 <= pos["received"] <= n_each and sc["received"] == pos["received"]
     assert pos["rejected"] == 1 and pos["used"] == pos["received"] - 1
     assert sc["rejected"] == 1 and sc["used"] == sc["received"] - 1
+    assert pos["reacquired"] == sc["reacquired"] == 0  # one bad aid never re-acquires
     assert result["navigation"]["speed_mps"] == pytest.approx(5.0, abs=0.1)
     assert result["navigation"]["position_sigma_m"] < 5.0
 

@@ -92,12 +92,12 @@ class NavigationMode:
             self.t_start_s, self.last_aid_t_s = previous.t_start_s, previous.last_aid_t_s
 
     def counters(self) -> dict[str, dict[str, int]]:
-        """received / used / rejected per measurement kind since navigation started (over
+        """received / used / rejected / reacquired per measurement kind since navigation started (over
         restarts from refined solutions)."""
         out = {k: dict(v) for k, v in self.carried.items()}
         for kind, c in self.snapshot.counters.items():
             o = out.setdefault(kind, {"received": 0, "used": 0, "rejected": 0})
-            for key in ("received", "used", "rejected"):
+            for key in ("received", "used", "rejected", "reacquired"):
                 o[key] = o.get(key, 0) + int(c.get(key, 0))
         return out
 

@@ -21,10 +21,20 @@ Kinds (:data:`KINDS`):
   two filter states (north, east) with a prior sigma and a slow random walk. With the
   log alone it cannot be told from the velocity, so the log bounds the velocity error
   only to the current's sigma (honestly); with SOG/COG or fixes as well it is estimated.
+
+Re-acquisition (:class:`Reacquisition`): a gate protects the estimate from one bad aid,
+but when the estimate itself is off by more than its sigma says (a long outage with an
+unmodelled drift, a datum or antenna change) every later record of that kind is
+rejected too, forever. After ``n`` consecutive rejected records of one kind whose
+innovations agree with each other (an offset plus a linear drift, fitted; its residual
+chi-square within the gate), the estimate, not the aid, is taken to be wrong: the
+navigator inflates that part of the covariance and uses the record. One bad record, or a
+burst of records that scatter, is still rejected.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -55,9 +65,12 @@ class Counter:
     used: int = 0
     rejected: int = 0
     last_chi2: float = float("nan")
+    #: used after re-acquisition (:class:`Reacquisition`; each also counted in ``used``)
+    reacquired: int = 0
 
     def as_dict(self) -> dict[str, float]:
-        return {"received": self.received, "used": self.used, "rejected": self.rejected, "last_chi2": self.last_chi2}
+        return {"received": self.received, "used": self.used, "rejected": self.rejected, "last_chi2": self.last_chi2,
+                "reacquired": self.reacquired}
 
 
 @dataclass
@@ -139,3 +152,72 @@ def water_speed(C_bn: np.ndarray, v_ned_mps: np.ndarray, current_ne_mps: np.ndar
     H[0, PHI] = C_bn[0] @ skew(v_rel)  # C_bn_est = C_bn (I - [phi x]): d(C_bn v)/d(phi) = C_bn [v x]
     H[0, CURRENT] = -C_bn[0, :2]
     return Measurement("water_speed", np.array([C_bn[0] @ v_rel - record.stw_mps]), H, np.array([[sigma_mps**2]]))
+
+
+@dataclass(frozen=True)
+class Offset:
+    """What :class:`Reacquisition` found in a run of rejected records: the innovation's
+    offset at the last record and its drift per second (each in the measurement's units,
+    per row), with the residual chi-square of the fit."""
+
+    offset: np.ndarray
+    drift_per_s: np.ndarray
+    chi2: float
+
+
+class Reacquisition:
+    """Consecutive gate-rejected records of one kind (at most ``n``, spanning at most
+    ``window_s`` of data): when ``n`` of them agree with each other, :meth:`rejected`
+    returns their :class:`Offset`. A used record (:meth:`clear`) ends the run.
+
+    Agreement: the innovations y_i (rows m, noise R_i, at times t_i) fit y = a + b (t - t_n)
+    (an estimate that is off, and drifting off at the rate of its velocity error) with a
+    generalised least-squares residual chi-square (m n - 2 m degrees of freedom) below the
+    gate's quantile. The estimate's own error between the records is smooth over the few
+    seconds of a run (the line takes it), so R alone is the residual's noise."""
+
+    def __init__(self, n: int, window_s: float, gate_probability: float) -> None:
+        if n < 3:
+            raise ValueError("re-acquisition needs at least 3 records (an offset and a drift are fitted)")
+        self.n = n
+        self.window_s = window_s
+        self.gate_probability = gate_probability
+        self._run: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=n)
+
+    def clear(self) -> None:
+        self._run.clear()
+
+    def rejected(self, t_s: float, z: Measurement) -> Offset | None:
+        """A record ``z`` (at data time ``t_s``) the gate rejected: the run's offset when
+        ``n`` consistent ones are in hand (the run then starts over), else None."""
+        if not (np.all(np.isfinite(z.y)) and np.all(np.isfinite(z.R))):
+            return None
+        run = self._run
+        while run and t_s - run[0][0] > self.window_s:
+            run.popleft()
+        run.append((t_s, z.y, z.R))
+        if len(run) < self.n:
+            return None
+        found = _fit_offset(list(run))
+        if found.chi2 > chi2_threshold(self.gate_probability, len(z.y) * (len(run) - 2)):
+            return None  # they scatter: bad aids, not a wrong estimate
+        run.clear()
+        return found
+
+
+def _fit_offset(run: list[tuple[float, np.ndarray, np.ndarray]]) -> Offset:
+    """Generalised least squares of y_i = a + b (t_i - t_last) (see :class:`Reacquisition`)."""
+    m = len(run[0][1])
+    t_last = run[-1][0]
+    N = np.zeros((2 * m, 2 * m))
+    rhs = np.zeros(2 * m)
+    rows = []
+    for t, y, R in run:
+        A = np.hstack([np.eye(m), (t - t_last) * np.eye(m)])
+        W = np.linalg.inv(R)
+        N += A.T @ W @ A
+        rhs += A.T @ W @ y
+        rows.append((A, W, y))
+    theta = np.linalg.solve(N, rhs)
+    chi2 = sum(float((y - A @ theta) @ W @ (y - A @ theta)) for A, W, y in rows)
+    return Offset(theta[:m], theta[m:], chi2)

@@ -17,12 +17,13 @@ epochs), or rejected as stale past ``max_aid_age_s``. Memory is O(1).
 
 from __future__ import annotations
 
+import logging
 from collections import deque
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict
+from pydantic import BaseModel, ConfigDict, field_validator
 
 from ..aiding.records import AidingRecord, Position, SpeedCourse, WaterSpeed
 from ..aligners.base import Solution
@@ -38,6 +39,10 @@ from .mechanisation import Mechanisation
 
 if TYPE_CHECKING:  # the config imports NavigatorOptions from here
     from ..config.profiles import SensorProfile
+
+log = logging.getLogger("gyroservice.nav")
+#: the measurement kinds that may re-acquire: (option, covariance block of the offset, of the drift)
+_REACQUIRE = {"position": ("position_reacquire_after", POS, VEL), "speed_course": ("speed_course_reacquire_after", VEL, None)}
 
 
 class NavigatorOptions(BaseModel):
@@ -66,6 +71,18 @@ class NavigatorOptions(BaseModel):
     position: bool = True
     #: used when a fix carries no sigma of its own
     position_sigma_m: Annotated[float, Bounded(0.1, 1000.0, "m")] = 5.0
+    #: re-acquisition: after this many consecutive fixes, each rejected by the gate but all
+    #: agreeing with each other (an offset and a drift, measurements.Reacquisition), the
+    #: estimate is taken to be off (a long outage): the position and velocity covariance is
+    #: inflated by the offset and drift found, and the fix used. 0: never; else at least 3
+    position_reacquire_after: Annotated[int, Bounded(0, 1000, "")] = 10
+    #: the same for SOG/COG (inflates the velocity covariance). 0 (the default): never. A
+    #: free-inertial velocity error is Schuler-bounded; SOG consistently beyond its gate is
+    #: more likely a faulty source than drift, and accepting it pulls the heading. Fixes
+    #: that re-acquire inflate the velocity too, so SOG is then accepted again.
+    speed_course_reacquire_after: Annotated[int, Bounded(0, 1000, "")] = 0
+    #: the consecutive rejected records of one re-acquisition span at most this much data
+    reacquire_window_s: Annotated[float, Bounded(1.0, 3600.0, "s")] = 60.0
     water_speed: bool = True
     stw_sigma_mps: Annotated[float, Bounded(0.001, 10.0, "m/s")] = 0.1
     #: prior sigma of the water current (north, east) the speed log's reference moves with
@@ -86,6 +103,13 @@ class NavigatorOptions(BaseModel):
     initial_position_sigma_m: Annotated[float, Bounded(0.01, 1e5, "m")] = 10.0
     #: start the heading/tilt errors correlated with the biases, as a still gyrocompass leaves them
     gyrocompass_correlation: bool = True
+
+    @field_validator("position_reacquire_after", "speed_course_reacquire_after")
+    @classmethod
+    def _reacquire_needs_three(cls, v: int) -> int:
+        if v in (1, 2):
+            raise ValueError(f"{v} is neither 0 (never) nor 3..1000 (an offset and a drift are fitted)")
+        return v
 
 
 @dataclass(frozen=True)
@@ -157,6 +181,8 @@ class Navigator:
         self._batch_n = max(1, int(round(opts.batch_s * rate_hz)))
         self._held: list[ImuBlock] = []
         self._held_n = 0
+        self._reacquire = {kind: meas.Reacquisition(n, opts.reacquire_window_s, opts.gate_probability)
+                           for kind, (key, _, _) in _REACQUIRE.items() if (n := getattr(opts, key))}
 
     # ------------------------------------------------------------------ inputs
     def update(self, block: ImuBlock) -> None:
@@ -278,21 +304,27 @@ class Navigator:
             v, lla = past
         self._propagate()
         if isinstance(record, SpeedCourse):
-            self._use(meas.speed_course(v, record, o.sog_sigma_mps, o.cog_sigma_deg * RAD_PER_DEG))
+            self._use(meas.speed_course(v, record, o.sog_sigma_mps, o.cog_sigma_deg * RAD_PER_DEG), record.t_s)
         elif isinstance(record, Position):
-            self._use(meas.position(lla, record, o.position_sigma_m))
+            self._use(meas.position(lla, record, o.position_sigma_m), record.t_s)
         else:
             self._use(meas.water_speed(m.C_bn, v, self.current_ne_mps, record, o.stw_sigma_mps))
 
-    def _use(self, z: meas.Measurement) -> bool:
-        """Gate, update, feed back; count."""
+    def _use(self, z: meas.Measurement, t_s: float | None = None) -> bool:
+        """Gate (and re-acquire), update, feed back; count. ``t_s``: an aiding record's time."""
         c = self.counters[z.kind]
         c.received += 1
         S, d2 = self.kf.innovation(z.y, z.H, z.R)
         c.last_chi2 = d2
+        reacq = self._reacquire.get(z.kind)
         if not np.isfinite(d2) or d2 > meas.chi2_threshold(self.options.gate_probability, len(z.y)):
-            c.rejected += 1
-            return False
+            if reacq is None or t_s is None or not self._reacquired(z, reacq.rejected(t_s, z)):
+                c.rejected += 1
+                return False
+            c.reacquired += 1
+            S, _ = self.kf.innovation(z.y, z.H, z.R)
+        elif reacq is not None:
+            reacq.clear()
         self.kf.update(z.y, z.H, z.R, S)
         c.used += 1
         x = self.kf.take_correction()
@@ -307,6 +339,28 @@ class Navigator:
         self.current_ne_mps = self.current_ne_mps - x[CURRENT]
         if self._anchor is not None:
             self._anchor = self._anchor - m.dpos_rad(x[ANCHOR])
+        return True
+
+
+    def _reacquired(self, z: meas.Measurement, found: meas.Offset | None) -> bool:
+        """Inflate the covariance by the offset (and drift) a run of consistent rejected
+        records found (None: no run yet): the offset's block by its squared size, the
+        drift's (a fix's offset drifts at the velocity error) likewise; the correlations
+        stay, so the attitude takes almost nothing of the jump."""
+        if found is None:
+            return False
+        _, block, drift_block = _REACQUIRE[z.kind]
+        P = self.kf.P
+        i = np.arange(block.start, block.start + 2)
+        P[i, i] += float(found.offset @ found.offset)
+        if drift_block is not None:
+            j = np.arange(drift_block.start, drift_block.start + 2)
+            P[j, j] += float(found.drift_per_s @ found.drift_per_s)
+        unit = "m" if z.kind == "position" else "m/s"
+        log.warning("%s re-acquired: the estimate was %.3g %s off the last %d records, which agree with each other "
+                    "(drift %.2g %s per s); covariance inflated, record used", z.kind,
+                    float(np.linalg.norm(found.offset)), unit, self._reacquire[z.kind].n,
+                    float(np.linalg.norm(found.drift_per_s)), unit, extra={"event": "reacquired", "kind": z.kind})
         return True
 
 
