@@ -140,3 +140,34 @@ def test_publisher_sends_a_requested_periodic_pgn_at_once(bus):
     att = [f for f in got if f.pgn == 127257]
     assert len(att) == 1 and not [f for f in got if f.pgn == 59392]
     assert n2k.decode_fix(att[0].arbitration_id, att[0].data).values["yaw"] == pytest.approx(1.0, abs=1e-4)
+
+
+@pytest.mark.parametrize("aiding", [True, False])
+def test_the_receive_list_names_the_aiding_pgns_when_aiding_reads_this_bus(tmp_path, aiding):
+    """126464 Receive: with [aiding.nmea2000] enabled the aiding reader takes 129026,
+    129025, 129029 and 128259 from the output's bus, and the list says so (as well as the
+    publisher's own 59904 and 60928); without it, only those two."""
+    from gyroservice.analysis.demo import write_config
+    from gyroservice.config import load_config
+    from gyroservice.output.publisher import publisher_from_config
+
+    channel = f"mgmt-{uuid.uuid4().hex[:8]}"
+    extra = "[aiding.nmea2000]\nenabled = true\n" if aiding else ""
+    cfg = load_config(write_config(tmp_path, driver="fog100", url="/dev/null", rate_hz=100.0, channel=channel,
+                                   duration_s=30.0, extra=extra))
+    pub = publisher_from_config(cfg)
+    peer = can.Bus(interface="virtual", channel=channel)
+    try:
+        t = 0.0
+        while t < 0.5:
+            pub.poll(t)
+            t += 0.01
+        while peer.recv(0.0) is not None:
+            pass
+        msgs = decode_all(f for f in ask(pub, peer, 126464, pub.claimer.address) if f.pgn == 126464)
+    finally:
+        pub.close()
+        peer.shutdown()
+    assert [fields(m)["functionCode"] for m in msgs] == ["Transmit PGN list", "Receive PGN list"]
+    rx = [x["pgn"].value for x in fields(msgs[1])["##list##"]]
+    assert rx == sorted([59904, 60928] + ([128259, 129025, 129026, 129029] if aiding else []))

@@ -23,7 +23,7 @@ import math
 import os
 import time
 import uuid
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, replace
 
 import can
@@ -134,9 +134,13 @@ def publisher_from_config(cfg, *, to_file: str | os.PathLike | None = None,
         iface, log, budget = None, to_file, None
     else:
         iface, log, budget = n.interface, n.log, n.log_budget
+    receive: tuple[int, ...] = ()
+    if cfg.aiding.nmea2000.enabled:  # the aiding reader listens on this bus (126464's Receive list)
+        from ..aiding.n2k import AIDING_PGNS as receive
     return Nmea2000Publisher(n.channel, iface, n.bitrate, source_address=n.source_address,
                              name=name_from_config(n), priorities=n.priorities.model_dump(), log=log,
-                             log_budget=budget, wall_clock=wall_clock, product=product_from_config(cfg))
+                             log_budget=budget, wall_clock=wall_clock, product=product_from_config(cfg),
+                             receive_pgns=receive)
 
 
 def poll_delay_s(outputs, now_s: float, max_delay_s: float) -> float:
@@ -260,7 +264,9 @@ class Nmea2000Publisher:
     "heartbeat", "address_claim") to 0..7; unspecified ones keep the defaults.
     ``product``: what 126996 Product Information says (default: :class:`ProductInfo`; an
     empty serial code becomes the NAME's unique number in hex); requests are answered as
-    :mod:`.n2k_management` describes.
+    :mod:`.n2k_management` describes. ``receive_pgns``: PGNs other parts of the daemon
+    receive on this bus (the NMEA 2000 aiding reader's), listed in 126464's Receive list
+    with the ones the publisher itself takes (59904, 60928).
     ``log`` = path of a candump -L file receiving every frame sent (interface = channel),
     flushed after every poll that sent something. ``interface=None``: no bus at all, the
     frames go to ``log`` only (``gyroservice replay --out``), flushed when the buffer fills
@@ -284,6 +290,7 @@ class Nmea2000Publisher:
         wall_clock: Callable[[], float] = time.time,
         bus_kwargs: Mapping[str, object] | None = None,
         product: ProductInfo | None = None,
+        receive_pgns: Iterable[int] = (),
     ) -> None:
         if interface is None and log is None:
             raise ValueError("a publisher without a bus (interface=None) needs a log path")
@@ -320,7 +327,7 @@ class Nmea2000Publisher:
             product,
             transmit_pgns=[n2k.PGN_ISO_ADDRESS_CLAIM, n2k.PGN_HEARTBEAT, n2k.PGN_VESSEL_HEADING,
                            n2k.PGN_RATE_OF_TURN, n2k.PGN_ATTITUDE, status_pgn],
-            receive_pgns=[n2k.PGN_ISO_REQUEST, n2k.PGN_ISO_ADDRESS_CLAIM],
+            receive_pgns=[n2k.PGN_ISO_REQUEST, n2k.PGN_ISO_ADDRESS_CLAIM, *receive_pgns],
             priority=self.priorities[n2k.PGN_ISO_ADDRESS_CLAIM])
         self.send_errors = _ErrorBurst(f"CAN send on {channel}")
         self.recv_errors = _ErrorBurst(f"CAN receive on {channel}")
