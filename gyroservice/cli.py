@@ -348,16 +348,39 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+#: exit status when the reader of stdout went away (``gyroservice align F | head -1``):
+#: what a shell reports for a process SIGPIPE ended, as coreutils under the same pipe give
+EXIT_BROKEN_PIPE = 128 + 13
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit flush
+        return code
     except UserError as exc:
         print(f"gyroservice {args.command}: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
         return 130
+    except BrokenPipeError:
+        return _stdout_gone()
+
+
+def _stdout_gone() -> int:
+    """The reader closed the pipe: no traceback, no "Exception ignored" at exit. Python's
+    documented way (library/signal, "Note on SIGPIPE"): point stdout at /dev/null so the
+    interpreter's last flush has nowhere to fail, and exit quietly."""
+    import os
+
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stdout.fileno())
+    finally:
+        os.close(devnull)
+    return EXIT_BROKEN_PIPE
 
 
 if __name__ == "__main__":

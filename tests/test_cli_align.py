@@ -99,3 +99,27 @@ def test_wrong_latitude_is_warned_not_silent(tmp_path):
     bad = subprocess.run([sys.executable, "-m", "gyroservice", "align", str(f), "--lat", "20", "--method", "coarse"],
                          capture_output=True, text=True)
     assert bad.returncode == 0 and "imply latitude 4" in bad.stderr and "not 20.0" in bad.stderr
+
+
+def test_a_closed_stdout_pipe_ends_quietly(tmp_path):
+    """``gyroservice align F | head -1``: when the reader has gone, no BrokenPipe
+    traceback (nor "Exception ignored" at exit); exit 141, what a shell reports for a
+    process SIGPIPE ended. Deterministic: the pipe's read end is closed before the child
+    writes; then the real pipeline through ``head -1`` (which may or may not close in time)
+    gives the first line and nothing on stderr either way."""
+    import os
+    import shlex
+
+    f = _sim(tmp_path)
+    cmd = [sys.executable, "-m", "gyroservice", "align", str(f), "--lat", "45", "--method", "coarse"]
+    for extra in ([], ["--json"]):
+        r_fd, w_fd = os.pipe()
+        os.close(r_fd)
+        try:
+            r = subprocess.run(cmd + extra, stdout=w_fd, stderr=subprocess.PIPE, text=True, timeout=60)
+        finally:
+            os.close(w_fd)
+        assert r.stderr == "" and r.returncode == 141, r.stderr
+    r = subprocess.run(["sh", "-c", f"{shlex.join(cmd)} | head -1"], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and r.stderr == "", r.stderr
+    assert r.stdout.startswith("method   coarse") and r.stdout.count("\n") == 1
