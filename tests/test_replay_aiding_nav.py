@@ -39,6 +39,7 @@ ALIGN_S = 30.0
 TURNS = ((90.0, 60.0), (-60.0, 100.0))  # (deg, start s) at 6 deg/s peak
 KN_MPS = 1852.0 / 3600.0
 JUMP_AT_S, FAST_AT_S = 75, 110  # the bad aids: a fix 50 m off, a SOG of 40 kn
+SHIFT_FROM_S = 90  # the other log: every fix from here on 78 m off (re-acquired)
 FIX_NOISE_M = 2.0  # 1-sigma of the good fixes (129025 carries none: the filter assumes 5 m)
 LSB_RAD = 1e-4  # 127250's resolution
 
@@ -52,9 +53,11 @@ def position_frame(lat_rad: float, lon_rad: float):
     return can.Message(arbitration_id=(2 << 26) | (129025 << 8) | 0x23, data=data, is_extended_id=True)
 
 
-def write_aiding_log(path, tr, t_sample_s: np.ndarray, bad: bool = True) -> None:
+def write_aiding_log(path, tr, t_sample_s: np.ndarray, bad: bool = True, shift_from_s: int | None = None) -> None:
     """Once a second from the alignment on: the truth's SOG/COG and a noisy fix, stamped
-    with the data time of the sample they arrive after, through the daemon's writer."""
+    with the data time of the sample they arrive after, through the daemon's writer.
+    ``bad``: with the two bad aids; ``shift_from_s``: from then on every fix 78 m off the
+    same way (a datum or antenna change: real, and consistent)."""
     lines: list[str] = []
     pipe = FakePipe(None)
     feed = AidingFeed(lambda: pipe, log_line=lines.append, wall_clock=lambda: 1.7e9)
@@ -69,6 +72,8 @@ def write_aiding_log(path, tr, t_sample_s: np.ndarray, bad: bool = True) -> None
         lat, lon, h = tr.lla[n]
         rm, rn = radii_m(lat)
         dn, de = rng.normal(0.0, FIX_NOISE_M, 2) + (np.array([30.0, -40.0]) if bad and sec == JUMP_AT_S else 0.0)
+        if shift_from_s is not None and sec >= shift_from_s:
+            dn, de = dn + 60.0, de - 50.0
         feed.frame(src, position_frame(lat + dn / (rm + h), lon + de / ((rn + h) * math.cos(lat))), "can0")
     path.write_text("\n".join(lines) + "\n")
     assert len(pipe.records) == 2 * len(range(int(ALIGN_S) + 1, int(T_END_S) - 1))
@@ -88,20 +93,27 @@ def run(tmp_path_factory):
     t_sample_s = make_driver("kvh1750", RATE_HZ, {}).feed(data).t_s  # the data clock replay will see
     assert len(t_sample_s) == len(b)
     write_aiding_log(d / "aiding.log", tr, t_sample_s)
+    write_aiding_log(d / "shifted.log", tr, t_sample_s, bad=False, shift_from_s=SHIFT_FROM_S)
     cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE_HZ,
                             channel="can0", duration_s=ALIGN_S, sensor="fogclass.toml", level="WARNING",
                             extra="[aiding]\nlost_after_s = 5.0\n[aiding.nmea2000]\nenabled = true\n")
     cfg_path.write_text(cfg_path.read_text().replace("longitude_deg = 7.0", "longitude_deg = 10.0")
                         .replace("height_m = 100.0", "height_m = 0.0"))
+    code, result = _replay(d, cfg_path, "aiding.log", "n2k.log")
+    return tr, t_sample_s, code, result, d, cfg_path
+
+
+def _replay(d, cfg_path, aiding_log: str, out_log: str):
+    """``gyroservice replay cap.bin --aiding LOG --out OUT``: (exit code, its JSON)."""
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        code = main(["replay", str(d / "cap.bin"), "--config", str(cfg_path), "--out", str(d / "n2k.log"),
-                     "--aiding", str(d / "aiding.log")])
-    return tr, t_sample_s, code, json.loads(out.getvalue()), d
+        code = main(["replay", str(d / "cap.bin"), "--config", str(cfg_path), "--out", str(d / out_log),
+                     "--aiding", str(d / aiding_log)])
+    return code, json.loads(out.getvalue())
 
 
 def test_the_replays_json_counts_every_aid_and_rejects_the_two_bad_ones(run):
-    tr, _, code, result, _ = run
+    tr, _, code, result, *_ = run
     assert code == 0
     n_each = len(range(int(ALIGN_S) + 1, int(T_END_S) - 1))
     assert result["aiding"]["pipeline_received"] == {"n2k:129025": n_each, "n2k:129026": n_each}
@@ -122,10 +134,28 @@ def test_the_heading_stays_within_its_sigma_through_the_turns(run):
     """Every 127250 after the first valid one: a heading, within 3 sigma of the truth at
     its data time (sigma: the largest the navigator reported, the alignment's), turns
     included."""
-    tr, t_sample_s, _, result, d = run
+    tr, t_sample_s, _, result, d, _ = run
+    check_headings(tr, t_sample_s, result, d / "n2k.log")
+
+
+def test_a_lasting_shift_of_the_fixes_is_reacquired(run):
+    """The other log: from SHIFT_FROM_S on every fix is 78 m off the same way. The first 9
+    are rejected, the 10th re-acquires (the counters say so), all later ones are used,
+    and the heading stays within its sigma as before."""
+    tr, t_sample_s, _, _, d, cfg_path = run
+    code, result = _replay(d, cfg_path, "shifted.log", "n2k-shifted.log")
+    assert code == 0
+    pos = result["navigation"]["measurements"]["position"]
+    sc = result["navigation"]["measurements"]["speed_course"]
+    assert pos["reacquired"] == 1 and pos["rejected"] == 9 and pos["used"] == pos["received"] - 9
+    assert sc["rejected"] == 0 and sc["reacquired"] == 0
+    check_headings(tr, t_sample_s, result, d / "n2k-shifted.log")
+
+
+def check_headings(tr, t_sample_s, result, n2k_log) -> None:
     dec = nmea2000_decoder.NMEA2000Decoder()
     rows = []
-    for msg in CandumpReader(d / "n2k.log"):
+    for msg in CandumpReader(n2k_log):
         if (msg.arbitration_id >> 8) & 0x3FFFF == 127250:
             f = {x.id: x.value for x in dec.decode(format_line(msg, "can0")).fields}
             rows.append((msg.timestamp, f["heading"]))
