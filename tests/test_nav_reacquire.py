@@ -179,6 +179,11 @@ def test_the_run_fits_an_offset_and_a_drift():
     assert r.rejected(20.0, _z([100.0, 0.0])) is None  # the first two are older than the window
     with pytest.raises(ValueError):
         meas.Reacquisition(2, 10.0, 0.9999)
+    # records at one time (several sources at one epoch): the drift is not defined, the offset is
+    r = meas.Reacquisition(3, 10.0, 0.9999)
+    assert r.rejected(5.0, _z([100.0, 1.0])) is None and r.rejected(5.0, _z([101.0, -1.0])) is None
+    found = r.rejected(5.0, _z([99.0, 0.0]))
+    assert found is not None and np.allclose(found.offset, [100.0, 0.0]) and np.allclose(found.drift_per_s, 0.0)
 
 
 @pytest.mark.parametrize("n", [1, 2])

@@ -218,6 +218,6 @@ def _fit_offset(run: list[tuple[float, np.ndarray, np.ndarray]]) -> Offset:
         N += A.T @ W @ A
         rhs += A.T @ W @ y
         rows.append((A, W, y))
-    theta = np.linalg.solve(N, rhs)
+    theta = np.linalg.lstsq(N, rhs, rcond=None)[0]  # records at one time (two sources): no drift, b = 0
     chi2 = sum(float((y - A @ theta) @ W @ (y - A @ theta)) for A, W, y in rows)
     return Offset(theta[:m], theta[m:], chi2)
