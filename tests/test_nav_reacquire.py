@@ -56,7 +56,7 @@ def _sog(truth, k, t, rng):
 
 
 def outage_run(truth, options, aid="position", t_end_s=T_END_S):
-    """Aid at 1 Hz outside OUTAGE_S; from its start on the accelerometers carry
+    """Aid at 1 Hz outside OUTAGE_S (``aid``: "position", "speed_course" or "both"); from its start on the accelerometers carry
     BIAS_STEP_MPS2. Returns the navigator and the last errors (position m, velocity m/s,
     heading deg) and the heading sigma (deg)."""
     prof = fog_class_profile(RATE_HZ)
@@ -72,7 +72,10 @@ def outage_run(truth, options, aid="position", t_end_s=T_END_S):
         nav.update(b)
         k = int(round(t * RATE_HZ))
         if not OUTAGE_S[0] <= t < OUTAGE_S[1]:
-            nav.aid(_fix(truth, k, t, rng) if aid == "position" else _sog(truth, k, t, rng))
+            if aid in ("position", "both"):
+                nav.aid(_fix(truth, k, t, rng))
+            if aid in ("speed_course", "both"):
+                nav.aid(_sog(truth, k, t, rng))
     s = nav.state()
     pos_err = float(np.hypot(*position_error_ned_m(_lla(s), truth.lla[k])[:2]))
     vel_err = float(np.abs(s.velocity_ned_mps[:2] - truth.v_ned_mps[k, :2]).max())
@@ -122,6 +125,17 @@ def test_speed_course_reacquires_only_when_asked(truth):
     nav, _, vel_err, *_ = outage_run(truth, NavigatorOptions(speed_course_reacquire_after=10), aid="speed_course")
     c = nav.counters["speed_course"]
     assert c.reacquired == 1 and c.rejected == 9 and vel_err < 0.3
+
+
+def test_fixes_that_reacquire_let_sog_back_in(truth):
+    """Fixes and SOG/COG after the outage (SOG never re-acquires by default): both are
+    rejected until the 10th fix re-acquires; its velocity inflation lets SOG/COG pass the
+    gate again at once."""
+    nav, pos_err, vel_err, *_ = outage_run(truth, NavigatorOptions(), aid="both")
+    pos, sc = nav.counters["position"], nav.counters["speed_course"]
+    assert pos.reacquired == 1 and pos.rejected == 9
+    assert sc.reacquired == 0 and sc.rejected == 9 and sc.used == sc.received - 9
+    assert pos_err < 10.0 and vel_err < 0.3
 
 
 def test_a_jump_and_bursts_that_do_not_agree_stay_rejected(truth):
