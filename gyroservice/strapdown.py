@@ -26,6 +26,8 @@ coning/sculling terms.
 
 from __future__ import annotations
 
+from typing import Callable
+
 import numpy as np
 
 
@@ -61,13 +63,46 @@ def quat_to_dcm(q: np.ndarray) -> np.ndarray:
     return C
 
 
-def quat_prefix_product(q: np.ndarray) -> np.ndarray:
-    """Inclusive scan out[k] = q[0] * q[1] * ... * q[k] (Hillis-Steele, log2(n) passes)."""
+#: p * q = L(p) q with L(p) = p[_QL_INDEX] * _QL_SIGN (the left-multiplication matrix)
+_QL_INDEX = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
+_QL_SIGN = np.array([[1.0, -1.0, -1.0, -1.0], [1.0, 1.0, -1.0, 1.0], [1.0, 1.0, 1.0, -1.0], [1.0, -1.0, 1.0, 1.0]])
+
+
+def _quat_mul_rows(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """quat_mul for equal-shaped (n, 4) arrays as L(p) q: three numpy operations instead of
+    ~30 (what a block's few dozen intervals cost). Equal to quat_mul to rounding, not to
+    the bit (the matrix product's summation may depend on the shapes), so it is used
+    only where no split-exactness is asked: the body-frame integrator below; the
+    navigator and the attitude follower use quat_mul."""
+    return (p[..., _QL_INDEX] * _QL_SIGN @ q[..., None])[..., 0]
+
+
+def _quat_to_dcm_rows(q: np.ndarray) -> np.ndarray:
+    """quat_to_dcm as C = (w^2 - v.v) I + 2 v v^T + 2 w [v x] (fewer operations; to
+    rounding, for the body-frame integrator as _quat_mul_rows)."""
+    w, v = q[:, 0], q[:, 1:]
+    C = 2.0 * v[:, :, None] * v[:, None, :]
+    wv = 2.0 * w[:, None] * v
+    d = w * w - np.einsum("ij,ij->i", v, v)
+    for i in range(3):
+        C[:, i, i] += d
+    C[:, 0, 1] -= wv[:, 2]
+    C[:, 1, 0] += wv[:, 2]
+    C[:, 0, 2] += wv[:, 1]
+    C[:, 2, 0] -= wv[:, 1]
+    C[:, 1, 2] -= wv[:, 0]
+    C[:, 2, 1] += wv[:, 0]
+    return C
+
+
+def quat_prefix_product(q: np.ndarray, mul: Callable[[np.ndarray, np.ndarray], np.ndarray] = quat_mul) -> np.ndarray:
+    """Inclusive scan out[k] = q[0] * q[1] * ... * q[k] (Hillis-Steele, log2(n) passes) with the
+    product ``mul``."""
     out = q.copy()
     s = 1
     n = len(out)
     while s < n:
-        out[s:] = quat_mul(out[:-s], out[s:])
+        out[s:] = mul(out[:-s], out[s:])
         s *= 2
     return out
 
@@ -208,10 +243,11 @@ class BodyFrameIntegrator:
     def _major(self, s: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The major-rate update over K intervals from their minor sums ``s``."""
         K = len(s["phi"])
-        q = quat_mul(np.broadcast_to(self.q_major, (K, 4)), quat_prefix_product(quat_from_rotvec(s["phi"])))
+        q = quat_mul(np.broadcast_to(self.q_major, (K, 4)),
+                     quat_prefix_product(quat_from_rotvec(s["phi"]), _quat_mul_rows))
         q /= np.linalg.norm(q, axis=1)[:, None]
-        C = quat_to_dcm(q)
-        C_start = np.concatenate([quat_to_dcm(self.q_major[None, :]), C[:-1]])
+        C = _quat_to_dcm_rows(np.vstack([self.q_major[None, :], q]))
+        C_start, C = C[:-1], C[1:]
         dv_b0 = rotate(C_start, s["u"])
         vel = self.vel_b0 + np.cumsum(dv_b0, axis=0)
         vel_start = np.vstack([self.vel_b0[None, :], vel[:-1]])

@@ -210,19 +210,22 @@ class SwayAligner(Aligner):
             self._epoch(ep)
 
     def _noise_moments(self, g: np.ndarray, a: np.ndarray) -> None:
-        x = np.hstack([g, a])
-        if self.tail is not None:
-            x = np.vstack([self.tail, x])
+        k = 0 if self.tail is None else len(self.tail)
+        x = np.empty((k + len(g), 6))
+        if k:
+            x[:k] = self.tail
+        x[k:, :3], x[k:, 3:] = g, a
         if len(x) >= 5:
-            d4 = x[4:] - 4 * x[3:-1] + 6 * x[2:-2] - 4 * x[1:-3] + x[:-4]
-            self.d4 += np.array([np.sum(d4[:, :3] ** 2), np.sum(d4[:, 3:] ** 2)]) / 3.0
+            d4 = np.diff(x, 4, axis=0)
+            ss = np.einsum("ij,ij->j", d4, d4)
+            self.d4 += np.array([ss[:3].sum(), ss[3:].sum()]) / 3.0
             self.d4_n += len(d4)
         self.tail = x[-4:].copy()
 
     def _epoch(self, ep: dict[str, Any]) -> None:
-        t = np.array([ep["t"]])
-        _, g2 = self.grav(t)
-        self.sums.add(t, ep["pos"][None, :], -g2)
+        g1, g2 = self.grav.at(ep["t"])
+        ep["g1"], ep["g2"] = g1, g2  # for the filter step (it starts from this epoch)
+        self.sums.add_one(ep["t"], ep["pos"], -g2)
         if self.filter is not None:
             assert self.filter.prev_epoch is not None  # _start_filter sets it
             self.filter.prev_epoch = self._filter_step(self.filter, self.filter.prev_epoch, ep)
@@ -309,7 +312,7 @@ class SwayAligner(Aligner):
         self.displacement_model = {"period_s": [float(x) for x in period_s], "sigma_m": list(noise.displacement_sigma_m),
                                    "damping": self.displacement_damping}
         kf = SwayFilter(C, self.site.earth_rate_ned_rad_s, noise)
-        prev = {"t": 0.0, "vel": np.zeros(3), "pos": np.zeros(3)}
+        prev = {"t": 0.0, "vel": np.zeros(3), "pos": np.zeros(3), "g1": np.zeros(3), "g2": np.zeros(3)}
         for ep in self.pending:
             prev = self._filter_step(kf, prev, ep)
         kf.prev_epoch = prev
@@ -334,10 +337,9 @@ class SwayAligner(Aligner):
 
     def _filter_step(self, kf: SwayFilter, pe: dict[str, Any], ep: dict[str, Any]) -> dict[str, Any]:
         dt = ep["t"] - pe["t"]
-        g1, g2 = self.grav(np.array([pe["t"], ep["t"]]))
         d_alpha = ep["vel"] - pe["vel"]
         d_pos = ep["pos"] - pe["pos"] - pe["vel"] * dt
-        kf.step(dt, d_alpha, d_pos, ep["C_mean"], g1[1] - g1[0], g2[1] - g2[0] - g1[0] * dt,
+        kf.step(dt, d_alpha, d_pos, ep["C_mean"], ep["g1"] - pe["g1"], ep["g2"] - pe["g2"] - pe["g1"] * dt,
                 c_n0_n(self.site, ep["t"]))
         return ep
 

@@ -47,6 +47,17 @@ class GravityIntegrals:
               + np.outer(0.5 * t * t - one_m_cos / W**2, self.uug))
         return g1, g2
 
+    def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """G1(t), G2(t) (3,) at one time: the same arithmetic as ``__call__`` without its
+        (n, 3) arrays (per epoch)."""
+        W = OMEGA_IE_RAD_S
+        th = W * float(t_s)
+        one_m_cos = 2.0 * np.sin(0.5 * th) ** 2
+        s_w = np.sin(th) / W
+        g1 = s_w * self.g_n + one_m_cos / W * self.uxg + (t_s - s_w) * self.uug
+        g2 = one_m_cos / W**2 * self.g_n + (t_s - s_w) / W * self.uxg + (0.5 * t_s * t_s - one_m_cos / W**2) * self.uug
+        return g1, g2
+
 
 def c_n0_n(site: Site, t_s: float) -> np.ndarray:
     """C_n^n0(t) = Exp(w_ie_n t): n(t) -> n0."""
@@ -91,6 +102,19 @@ class WahbaSums:
         self.s_ba += b.T @ a
         self.s_aa += a.T @ a
         self.s_bb += b.T @ b
+
+    def add_one(self, t: float, a: np.ndarray, b: np.ndarray) -> None:
+        """Add one time and its (3,) vectors (``add`` without the (m, 3) arrays)."""
+        self.n += 1
+        self.s_t += t
+        self.s_tt += t * t
+        self.s_a += a
+        self.s_b += b
+        self.s_ta += t * a
+        self.s_tb += t * b
+        self.s_ba += np.outer(b, a)
+        self.s_aa += np.outer(a, a)
+        self.s_bb += np.outer(b, b)
 
     def _projected(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         G = np.array([[self.n, self.s_t], [self.s_t, self.s_tt]])
