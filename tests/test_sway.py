@@ -191,6 +191,27 @@ def test_surge_at_120s_is_not_lost(mc):
     assert rms(e) < 3.0 * rms_margin(N_RUNS) * still_bound_rad(120.0)
 
 
+def test_surge_at_60s_answers_from_the_iterated_filter():
+    """At 60 s of quay-surge the coarse gate has not passed (the fit is degrees off); the
+    answer is the filter over the window re-linearised about its own result (the bench:
+    ~10-12x the still-base bound, the coarse fit 66-69x): stage ``fine-provisional`` on
+    most runs, its sigma covering the error, the RMS below 20x (6 runs at 50 Hz)."""
+    errs, stages = [], []
+    for r in range(6):
+        rng = np.random.default_rng(2000 + r)
+        traj = Trajectory(SITE, rng.normal(0, 0.03), rng.normal(0, 0.03), rng.uniform(0, 2 * np.pi),
+                          named_motion("quay-surge").with_phases(rng))
+        res, al = run(traj, ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=VRW), 60.0, rate_hz=50.0,
+                      seed=r, times=(60,))
+        e, sig = res[60]
+        stages.append(al.solution().details["stage"])
+        assert abs(e) < 3.0 * sig, r
+        errs.append(e)
+    assert stages.count("fine-provisional") >= 5, stages
+    assert al.filter is None  # the provisional filter is not kept: the gate starts the filter
+    assert rms(errs) < 20.0 * still_bound_rad(60.0)
+
+
 def test_sigma_coverage(mc):
     """|err| < 2 sigma in 85-100 % of the 96 cases here (issue: 90-98 %; the bench has
     the full count), and the sigma not inflated beyond use (median sigma below 2.5 x

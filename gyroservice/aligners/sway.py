@@ -63,6 +63,9 @@ DISPLACEMENT_PERIOD_RANGE_S = (2.0, 120.0)
 #: Fourth differences of white noise have 70 times its variance; of a sway of period P
 #: only (2 pi dt / P)^4 of the motion's: the white noise is measured under sway.
 _D4_GAIN = 70.0
+ITERATIONS = 6
+PROVISIONAL_NIS_MAX = 3.0
+PROVISIONAL_SIGMA_FACTOR = 2.0
 
 
 def _triple(x: Any) -> tuple[float, float, float]:
@@ -145,6 +148,7 @@ class SwayAligner(Aligner):
         self.sums = WahbaSums()
         self.filter: SwayFilter | None = None
         self.pending: list[dict[str, Any]] = []  # epochs before the filter starts (bounded by coarse_s)
+        self._provisional: tuple[int, SwayFilter | None] | None = None  # (sums.n, filter) of the last iterated start
         self.epochs: _Epochs | None = None
         self.t_start: float | None = None
         self.t_prev: float | None = None
@@ -302,11 +306,14 @@ class SwayAligner(Aligner):
         except ValueError:
             raise AlignmentError(f"sway: too little data: {self.sums.n} epochs of {self.epoch_s:g} s, need 4") from None
 
-    def _start_filter(self) -> SwayFilter:
-        """A filter from the coarse solution, run over the pending epochs (they are
+    def _start_filter(self, C: np.ndarray | None = None, heading_prior: float | None = None) -> SwayFilter:
+        """A filter from the coarse solution (or from ``C``), run over the pending epochs (they are
         not consumed: ``_epoch`` drops them once the filter is kept)."""
-        C, resid, cov = self.coarse()
-        heading_prior = max(3.0 * COARSE_SIGMA_INFLATION * float(np.sqrt(cov[2, 2])), np.radians(2.0))
+        C0, resid, cov = self.coarse()
+        if C is None:
+            C = C0
+        if heading_prior is None:
+            heading_prior = max(3.0 * COARSE_SIGMA_INFLATION * float(np.sqrt(cov[2, 2])), np.radians(2.0))
         period_s, rms_m = self._displacement_spectrum(C)
         noise, self.sigma_basis = self._noise(np.maximum(rms_m, 1e-4), heading_prior, period_s)
         self.displacement_model = {"period_s": [float(x) for x in period_s], "sigma_m": list(noise.displacement_sigma_m),
@@ -358,12 +365,44 @@ class SwayAligner(Aligner):
             details={"stage": "coarse", "attitude_covariance_rad2": P_att, "epochs": int(self.sums.n),
                      "displacement_rms_m": list(resid), "invalid_samples_held": self.invalid})
 
+    def _iterated_start(self) -> SwayFilter | None:
+        """Before the filter has started: the filter over the pending epochs, re-linearised
+        about its own result until the heading stops moving (Gauss-Newton on the window,
+        damped by the coarse prior's width about each iterate, which drops out at the fixed
+        point), for a coarse fit a surge has pulled degrees off. Kept only as the answer of
+        ``solution()`` (the filter itself starts at the coarse gate, with the spectrum of
+        the longer window then), and only if it settled to a heading sigma below
+        ``start_sigma_deg`` with innovations its model explains (NIS below PROVISIONAL_NIS_MAX
+        on every axis: a displacement model measured over too few periods diverges)."""
+        C, _, cov = self.coarse()
+        prior = max(3.0 * COARSE_SIGMA_INFLATION * float(np.sqrt(cov[2, 2])), np.radians(2.0))
+        for _ in range(ITERATIONS):
+            kf = self._start_filter(C, prior)
+            moved = abs(float(log_so3(kf.C @ C.T)[2]))
+            C = kf.C
+            if moved < 0.1 * float(np.sqrt(kf.P[2, 2])):
+                ok = (float(np.sqrt(kf.P[2, 2])) < PROVISIONAL_SIGMA_FACTOR * self.start_sigma_rad
+                      and float(np.max(kf.nis_sum)) < PROVISIONAL_NIS_MAX * max(kf.epochs, 1))
+                return kf if ok else None
+        return None
+
     def solution(self) -> Solution:
         if self.n == 0:
             raise AlignmentError("sway: no samples")
         kf = self.filter
+        provisional = False
+        if kf is None and ITERATIONS and self.sums.n * self.epoch_s >= self.coarse_s:
+            if self._provisional is None or self._provisional[0] != self.sums.n:
+                self._provisional = (self.sums.n, self._iterated_start())
+            kf, provisional = self._provisional[1], True
         if kf is None:
             return self._coarse_solution()
+        sol = self._fine_solution(kf)
+        if provisional:
+            sol.details["stage"] = "fine-provisional"
+        return sol
+
+    def _fine_solution(self, kf: SwayFilter) -> Solution:
         C_n0_n = c_n0_n(self.site, self.t_last).T
         C_nb = C_n0_n @ kf.C @ self.C_last
         P_att = C_n0_n @ kf.P[PSI, PSI] @ C_n0_n.T
