@@ -2,7 +2,8 @@
 of swaying KVH 1750 delta-angle frames at 1 kHz, and RSS over that hour.
 
 Run:  .venv/bin/python benchmarks/perf_sway.py                 (everything, ~10 min)
-      .venv/bin/python benchmarks/perf_sway.py replay --replay-reps 2
+      .venv/bin/python benchmarks/perf_sway.py replay --replay-reps 3 --still-log generate
+      (--navigation on: with the navigator, the shipped default; --log FILE: reuse a swaying log)
 
 The methods are those of ``benchmarks/perf_daemon.py`` (whose helpers this uses), with
 swaying data: the ``quay`` trajectory (gyroservice.sim.trajectory) about perf_daemon's
@@ -69,18 +70,33 @@ def timed(cmd, workdir):
     return dt, ru, rss, json.loads(out.decode())
 
 
-def bench_replay(reps, log, workdir, rate=1000.0):
+#: issue 11's replay target is for the method itself: navigation mode (on by default since
+#: issue 12) runs the navigator on every window as well (``--navigation on`` measures that)
+NAV_OFF = "\n[navigation]\nenabled = false\n"
+
+
+def bench_replay(reps, log, workdir, rate=1000.0, navigation=False, still_log=None):
+    """``still_log``: a still-base log replayed with ``differential`` (navigation off) between
+    the swaying runs, as the reference on a shared machine."""
     cfg = pd.config(workdir, rate=rate, url=str(log), channel="unused", duration_s=60.0, transport="file",
-                    method="sway", name="replay-sway.toml", extra_toml=EXTRA)
+                    method="sway", name="replay-sway.toml", extra_toml=EXTRA + ("" if navigation else NAV_OFF))
+    ref_cfg = None
+    if still_log is not None:
+        ref_cfg = pd.config(workdir, rate=rate, url=str(still_log), channel="unused", duration_s=60.0,
+                            transport="file", name="replay-still.toml", extra_toml=NAV_OFF)
     out = workdir / "replay_n2k.log"
-    res = {"batch": [], "batch_nopub": []}
+    res = {"batch": [], "batch_nopub": [], "still_reference": []}
     for _ in range(reps):
-        for key, extra in (("batch", ["--out", str(out)]), ("batch_nopub", ["--no-publish"])):
+        runs = [("batch", cfg, ["--out", str(out)]), ("batch_nopub", cfg, ["--no-publish"])]
+        if ref_cfg is not None:
+            runs.insert(1, ("still_reference", ref_cfg, ["--out", str(out)]))
+        for key, c, extra in runs:
             if out.exists():
                 out.unlink()
             load0 = pd.loadavg()
             ru0 = resource.getrusage(resource.RUSAGE_CHILDREN)
-            dt, ru, rss, j = timed(pd.EXE + ["replay", str(log), "--config", str(cfg)] + extra, workdir)
+            dt, ru, rss, j = timed(pd.EXE + ["replay", str(still_log if key == "still_reference" else log),
+                                             "--config", str(c)] + extra, workdir)
             cpu = ru.ru_utime + ru.ru_stime - ru0.ru_utime - ru0.ru_stime
             res[key].append({"wall_s": dt, "cpu_s": cpu, "rss_mib": rss, "samples": j["samples"], "state": j["state"],
                              "frames_sent": j.get("nmea2000_frames_sent"), "load": load0 + " / " + pd.loadavg()})
@@ -97,6 +113,11 @@ def main(argv=None):
                     "(sway's fine filter starts after coarse_s = 20 s)")
     ap.add_argument("--replay-reps", type=int, default=2)
     ap.add_argument("--json", default=None, help="dump the raw results here")
+    ap.add_argument("--navigation", choices=("off", "on"), default="off",
+                    help="replay with [navigation] enabled (default off: the method's own cost, issue 11)")
+    ap.add_argument("--log", default=None, help="replay this swaying log (made by an earlier run) instead of generating it")
+    ap.add_argument("--still-log", default=None, help="a still-base KVH 1750 log (perf_daemon.gen_log) replayed "
+                    "with differential between the swaying runs as the reference; 'generate' makes one")
     a = ap.parse_args(argv)
     res = {"machine": pd.machine(), "live": [], "replay": None, "rss": None}
     print(f"machine: {res['machine']}; load {pd.loadavg()}", flush=True)
@@ -108,9 +129,15 @@ def main(argv=None):
                   f"{x['data_s']:.1f} s data, state {x['state']}, load {x['load']})", flush=True)
             res["live"].append(x)
     if "replay" in a.what or "rss" in a.what:
-        with pd.generated_log(gen_log, "kvh_sway_1h_1khz.bin", prefix="gsperf-sway-") as (work, log):
+        gen = (lambda path: 0.0 if path.symlink_to(Path(a.log).resolve()) else 0.0) if a.log else gen_log
+        with pd.generated_log(gen, "kvh_sway_1h_1khz.bin", prefix="gsperf-sway-") as (work, log):
+            still = a.still_log
+            if still == "generate":
+                still = work / "kvh_still_1h_1khz.bin"
+                print(f"generated still log in {pd.gen_log(still):.1f} s", flush=True)
             if "replay" in a.what:
-                res["replay"] = bench_replay(a.replay_reps, log, work)
+                res["replay"] = bench_replay(a.replay_reps, log, work, navigation=a.navigation == "on",
+                                             still_log=still)
             if "rss" in a.what:
                 res["rss"] = pd.bench_rss(log, work, copies=1, marks_s=(600.0,), method="sway", extra_toml=EXTRA)
     if a.json:
@@ -121,6 +148,9 @@ def main(argv=None):
         cpu = float(np.median([r["cpu_s"] for r in res["replay"]["batch"]]))
         print(f"replay 1 h with NMEA 2000 to --out: median {med:.2f} s wall = {3600 / med:.0f}x real time; "
               f"CPU {cpu:.2f} s = {3600 / cpu:.0f}x")
+        ref = [r["cpu_s"] for r in res["replay"]["still_reference"]]
+        if ref:
+            print(f"still-base reference (differential, navigation off): CPU {np.median(ref):.2f} s")
     return 0
 
 

@@ -34,6 +34,7 @@ from __future__ import annotations
 from typing import Any, Callable
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
@@ -215,7 +216,6 @@ class InsDiscretisation:
         self.nab_C = q_nab * np.stack([moment(1, 0), moment(2, 0)])  # (dv, nab), (dp, nab) times C
         self.psi_psi_C = q_eps * dt**3 / 3.0
         self.psi_eps_C = -q_eps * dt**2 / 2.0
-        self._S = np.zeros((3, 3, 3))
         self._linear_map()
 
     def _blocks(self, f: np.ndarray, C: np.ndarray, B: np.ndarray, X: np.ndarray, CBt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -265,7 +265,7 @@ class InsDiscretisation:
     def __call__(self, f_n0: np.ndarray, C_bn0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Phi (15, 15) and Q_d (15, 15) for the epoch's specific force (n0, m/s^2) and mean
         attitude C_b^n0."""
-        S = self._S
+        S = np.empty((3, 3, 3))  # not a shared buffer: the instance is shared between filters
         S[0] = skew(f_n0)
         S[2] = C_bn0
         np.matmul(S[0], C_bn0, out=S[1])  # B = A C
@@ -280,6 +280,13 @@ class InsDiscretisation:
         Q.flat[self.q_idx] += vals[self.n_phi:]
         Q.flat[self.q_idx_t] = Q.flat[self.q_idx]
         return Phi, Q
+
+
+@lru_cache(maxsize=8)
+def _ins_discretisation(dt: float, w_ie_n0: tuple[float, float, float], q_psi: float, q_dv: float, q_eps: float,
+                        q_nab: float) -> InsDiscretisation:
+    """Shared between filters (a restart, the iterated start's passes): ~10 ms to build."""
+    return InsDiscretisation(dt, np.array(w_ie_n0), q_psi, q_dv, q_eps, q_nab)
 
 
 def _van_loan(F: np.ndarray, Qc: np.ndarray, dt: float, exp_fn: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -313,7 +320,7 @@ class SwayFilter:
         B_e = block_diag(*[b[:, None] for _, b, _ in models])
         self.Qc_e = B_e @ B_e.T
         self.C_e = block_diag(*[(s_ * c)[None, :] for (_, _, c), s_ in zip(models, sig_e)])  # (3, 3m)
-        P_e = lyapunov(self.F_e, self.Qc_e)  # stationary prior
+        P_e = block_diag(*[lyapunov(F, np.outer(b, b)) for F, b, _ in models])  # stationary prior, per axis
         P = np.zeros(N_STATES)
         P[0:2] = noise.tilt_prior_rad**2
         P[2] = noise.heading_prior_rad**2
@@ -349,8 +356,8 @@ class SwayFilter:
         ins = self._ins_cache.get(key)
         if ins is None:
             nz = self.nz
-            ins = self._ins_cache[key] = InsDiscretisation(
-                dt, self.w_ie, nz.gyro_arw_rad_sqrt_s**2, nz.accel_vrw_mps_sqrt_s**2,
+            ins = self._ins_cache[key] = _ins_discretisation(
+                key, tuple(float(w) for w in self.w_ie), nz.gyro_arw_rad_sqrt_s**2, nz.accel_vrw_mps_sqrt_s**2,
                 nz.gyro_bias_drift_rad_s_sqrt_s**2, nz.accel_bias_drift_mps2_sqrt_s**2)
         Phi_i, Q_i = ins(f_n0, C_bn0)
         tpl = self._tpl_cache.get(key)
