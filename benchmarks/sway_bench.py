@@ -26,6 +26,7 @@ import numpy as np
 
 from gyroservice.aligners.base import AlignmentError, make_aligner
 from gyroservice.aligners.sway import SwayAligner
+from gyroservice.aligners.sway_filter import displacement_model, expm, lyapunov
 from gyroservice.aligners.sway_model import swaying_base_bound_rad
 from gyroservice.attitude import attitude_error_ned
 from gyroservice.earth import OMEGA_IE_RAD_S, Site
@@ -43,8 +44,10 @@ SWEEP_VRW_UG = (1.0, 3.0, 10.0, 30.0)
 SWEEP_TIMES_S = (60, 120, 300)
 STATIC = ("coarse", "fine")
 RATE_HZ = 100.0
-#: previous session's `sway` on quay-surge (ARW 0.001, 45 deg N, 30 runs): /still per window, for the record
-PREVIOUS_SURGE = {60: 66.25, 120: 17.92, 180: 3.25, 240: 2.12, 300: 1.43}
+DISPLACEMENT_DAMPING = 0.15  # the sway aligner's default displacement_damping
+#: the previous `sway` (session 4: no answer from the filter before the coarse gate passes) on quay-surge
+#: (ARW 0.001, 45 deg N, 30 runs): /still per window, for the record
+PREVIOUS_SURGE = {60: 66.25, 120: 2.13, 180: 1.48, 240: 1.32, 300: 1.27}
 
 
 def still_bound_rad(arw, site, T):
@@ -101,13 +104,17 @@ def one_case(motion, arw_dpsh, lat_deg, runs, vrw_ug=VRW_UG, times=TIMES_S, stat
             "nis": np.nanmean(nis, 0)}
 
 
-def surge_bound_deg(arw, vrw, site, T, sigma_m=0.2 / np.sqrt(2), period_s=25.0, rel_bw=0.3, n=24, dt=1.0):
+def surge_bound_deg(arw, vrw, site, T, sigma_m=0.2 / np.sqrt(2), period_s=25.0, rel_bw=0.3, n=24, dt=1.0,
+                    model_damping=None):
     """Cramer-Rao bound of the heading (deg) with the narrow-band surge of
     ``quay-surge-random`` along north (the worst heading) and its spectrum known
     exactly: generalised least squares of the north position in n0,
     y(t) = c + u0 t + (tilt) t^2 + (g W cos L psi / 6) t^3 + noise, the noise the
     accelerometers' double-integrated white noise, the gyros' triple-integrated
-    random walk (times g) and the surge (covariance sigma^2 mean_k cos(w_k tau))."""
+    random walk (times g) and the surge (covariance sigma^2 mean_k cos(w_k tau)).
+    ``model_damping``: the surge is instead the filter's displacement model (two band-pass
+    resonators of that damping, :func:`gyroservice.aligners.sway_filter.displacement_model`)
+    at the true period and RMS: the best an estimator can do that believes that model."""
     g, w_h = site.gravity_mps2, OMEGA_IE_RAD_S * np.cos(site.latitude_rad)
     t = dt * np.arange(1, int(T / dt) + 1)
     mn, mx = np.minimum.outer(t, t), np.maximum.outer(t, t)
@@ -116,7 +123,16 @@ def surge_bound_deg(arw, vrw, site, T, sigma_m=0.2 / np.sqrt(2), period_s=25.0, 
     for x_, w_ in zip(xg, wg):
         x = 0.5 * mn * (x_ + 1)
         K = K + (g * arw) ** 2 * 0.5 * mn * w_ * (mx - x) ** 2 * (mn - x) ** 2 / 4
-    if sigma_m > 0:
+    if sigma_m > 0 and model_damping is not None:
+        F, b, c = displacement_model(2 * np.pi / period_s, model_damping)
+        X, Phi = lyapunov(F, np.outer(b, b)), expm(F * dt)
+        acov, state = [], X @ c  # R(k dt) = c Phi^k X c (stationary, var(e) = 1)
+        for _ in range(len(t)):
+            acov.append(float(c @ state))
+            state = Phi @ state
+        lag = np.abs(np.subtract.outer(np.arange(len(t)), np.arange(len(t))))
+        K = K + sigma_m**2 * np.array(acov)[lag]
+    elif sigma_m > 0:
         f = (1.0 + rel_bw * ((np.arange(n) + 0.5) / n - 0.5)) / period_s
         tau = np.subtract.outer(t, t)
         K = K + sigma_m**2 * np.mean([np.cos(2 * np.pi * fk * tau) for fk in f], axis=0)
@@ -187,16 +203,20 @@ def write_report(results, sweep, surge, out: Path, runs: int, elapsed_s: float) 
     L += ["## Surge per window length", "",
           "Ratio to the still-base bound, ARW 0.001 deg/sqrt(h) (45 / 60 deg N), against `surge CRB`: the Cramer-Rao "
           "bound with the narrow-band surge of quay-surge-random along north (the worst heading) and its spectrum "
-          "known exactly, also as a ratio to the still-base bound; the previous `sway` (a single wide oscillator "
-          "at 10 s in n0 axes) on quay-surge for the record.", "",
-          "| T (s) | quay-surge 45 | quay-surge 60 | quay-surge-random 45 | quay-surge-random 60 | surge CRB 45 | surge CRB 60 | previous (quay-surge 45) |",
+          "known exactly, also as a ratio to the still-base bound; `model CRB`: the same bound with the surge "
+          "taken to be the filter's own displacement model (two band-pass resonators, damping "
+          f"{DISPLACEMENT_DAMPING:g}) at the true period and RMS: what an estimator that believes that model can "
+          "reach (the latitude drops out of both ratios); the previous `sway` (session 4: no filter answer before the "
+          "coarse gate passed) on quay-surge for the record.", "",
+          "| T (s) | quay-surge 45 | quay-surge 60 | quay-surge-random 45 | quay-surge-random 60 | surge CRB | "
+          "model CRB | previous (quay-surge 45) |",
           "|---|---|---|---|---|---|---|---|"]
     by = {(r["motion"], r["arw"], r["lat"]): r for r in results}
     for i, T in enumerate(TIMES_S):
         cells = [by[(m, 0.001, lat)]["rms"][i] / by[(m, 0.001, lat)]["still"][i]
                  for m in ("quay-surge", "quay-surge-random") for lat in LATS_DEG]
         L.append(f"| {T} | " + " | ".join(f"{c:.2f}" for c in cells) + " | "
-                 + " | ".join(f"{surge[lat][i]:.2f}" for lat in LATS_DEG) + f" | {PREVIOUS_SURGE[T]:.2f} |")
+                 + " | ".join(f"{surge[k][i]:.2f}" for k in ("exact", "model")) + f" | {PREVIOUS_SURGE[T]:.2f} |")
     L += [""]
 
     cov = np.concatenate([r["cover"] for r in results + sweep])
@@ -275,8 +295,9 @@ def main(argv=None) -> int:
         print(f"[sweep] VRW {v:g}: /sway-bound {np.round(r['rms'] / r['sway'], 2)} ({time.time() - t0:.0f} s)",
               file=sys.stderr, flush=True)
     arw, vrw = 0.001 * DEG / 60.0, VRW_UG * 1e-6 * G0
-    surge = {lat: [surge_bound_deg(arw, vrw, Site.from_deg(lat), T)
-                   / np.degrees(still_bound_rad(arw, Site.from_deg(lat), T)) for T in TIMES_S] for lat in LATS_DEG}
+    site = Site.from_deg(LATS_DEG[0])
+    surge = {k: [surge_bound_deg(arw, vrw, site, T, model_damping=z) / np.degrees(still_bound_rad(arw, site, T))
+                 for T in TIMES_S] for k, z in (("exact", None), ("model", DISPLACEMENT_DAMPING))}
     write_report(results, sweep, surge, Path(args.out), args.runs, time.time() - t0)
     return 0
 

@@ -63,9 +63,12 @@ DISPLACEMENT_PERIOD_RANGE_S = (2.0, 120.0)
 #: Fourth differences of white noise have 70 times its variance; of a sway of period P
 #: only (2 pi dt / P)^4 of the motion's: the white noise is measured under sway.
 _D4_GAIN = 70.0
-ITERATIONS = 6
+#: Before the coarse gate passes, solution() answers from the filter over the window, re-linearised
+#: about its own heading up to this many times (a few for a coarse fit a surge pulled degrees off)
+ITERATIONS = 10
+#: ... if its normalised innovations stay below this on every axis (a displacement model measured
+#: over too few of its periods diverges: NIS of 5-60 on a 40 s surge at 60 s)
 PROVISIONAL_NIS_MAX = 3.0
-PROVISIONAL_SIGMA_FACTOR = 2.0
 
 
 def _triple(x: Any) -> tuple[float, float, float]:
@@ -371,17 +374,19 @@ class SwayAligner(Aligner):
         damped by the coarse prior's width about each iterate, which drops out at the fixed
         point), for a coarse fit a surge has pulled degrees off. Kept only as the answer of
         ``solution()`` (the filter itself starts at the coarse gate, with the spectrum of
-        the longer window then), and only if it settled to a heading sigma below
-        ``start_sigma_deg`` with innovations its model explains (NIS below PROVISIONAL_NIS_MAX
-        on every axis: a displacement model measured over too few periods diverges)."""
+        the longer window then), and only if it settled (within ITERATIONS passes) to a
+        heading sigma below the coarse fit's (or ``start_sigma_deg``) with innovations its
+        model explains (NIS below PROVISIONAL_NIS_MAX on every axis: a displacement model
+        measured over too few periods diverges)."""
         C, _, cov = self.coarse()
-        prior = max(3.0 * COARSE_SIGMA_INFLATION * float(np.sqrt(cov[2, 2])), np.radians(2.0))
+        coarse_sigma = COARSE_SIGMA_INFLATION * float(np.sqrt(cov[2, 2]))
+        prior = max(3.0 * coarse_sigma, np.radians(2.0))
         for _ in range(ITERATIONS):
             kf = self._start_filter(C, prior)
             moved = abs(float(log_so3(kf.C @ C.T)[2]))
             C = kf.C
             if moved < 0.1 * float(np.sqrt(kf.P[2, 2])):
-                ok = (float(np.sqrt(kf.P[2, 2])) < PROVISIONAL_SIGMA_FACTOR * self.start_sigma_rad
+                ok = (float(np.sqrt(kf.P[2, 2])) < max(self.start_sigma_rad, coarse_sigma)
                       and float(np.max(kf.nis_sum)) < PROVISIONAL_NIS_MAX * max(kf.epochs, 1))
                 return kf if ok else None
         return None
