@@ -12,24 +12,15 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from types import SimpleNamespace
 
 import numpy as np
 
-import gyroservice.config  # noqa: F401  (the aligner registry loads before the sway module)
+from sway_two_rate_check import ARW, NOISE_ONLY as PROFILE, SITE, VRW  # the same case, in the benchmarks directory
+
 from gyroservice.aligners import sway
 from gyroservice.attitude import attitude_error_ned
-from gyroservice.earth import Site
 from gyroservice.sim.imu import ImuErrors
 from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
-
-DEG = np.pi / 180.0
-ARW = 0.001 * DEG / 60.0  # rad/sqrt(s)
-VRW = 10e-6 * 9.80665  # m/s/sqrt(s)
-SITE = Site.from_deg(45.0)
-PROFILE = SimpleNamespace(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=VRW, gyro_bias_sigma_rad_s=1e-12,
-                          accel_bias_sigma_mps2=1e-12, gyro_bias_instability_rad_s=0.0,
-                          accel_bias_instability_mps2=0.0)
 
 
 def run(motions: tuple[str, ...], runs: int, seconds: float) -> dict[str, list[list[float]]]:

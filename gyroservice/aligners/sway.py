@@ -12,7 +12,9 @@
    and its displacement, per local axis, as a band-pass process at the period and
    RMS the coarse residuals show (:mod:`.sway_filter`). The epochs before the start
    (at most ``max_coarse_s``) are kept and replayed through the filter when it
-   starts, so it sees the whole window.
+   starts, so it sees the whole window. Until it starts, ``solution()`` answers from
+   the filter over those epochs re-linearised about its own result (``_iterated_start``)
+   when that settles, else from the coarse fit.
 4. The solution is the attitude at the latest sample: C_b^n(t) = C_n0^n(t) C_b0^n0
    C_b^b0(t); heading, roll and pitch follow the sway.
 

@@ -26,12 +26,14 @@ fed back into the navigation state and zeroed; the biases stay states (their eff
 re-predicted every epoch). The east gyro bias cannot be told from heading on one
 heading: its prior carries into the heading variance, which is the floor of the
 still-base bound. ``nis_sum`` accumulates the normalised innovations (about 1 per axis
-and epoch if the model is right).
+and epoch if the model is right). Discretisation: the INS part in closed form
+(:class:`InsDiscretisation`), the displacement part by Van Loan's exponential once per
+epoch length.
 """
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from typing import Any
 
 from dataclasses import dataclass
 from functools import lru_cache
@@ -289,14 +291,14 @@ def _ins_discretisation(dt: float, w_ie_n0: tuple[float, float, float], q_psi: f
     return InsDiscretisation(dt, np.array(w_ie_n0), q_psi, q_dv, q_eps, q_nab)
 
 
-def _van_loan(F: np.ndarray, Qc: np.ndarray, dt: float, exp_fn: Callable[[np.ndarray], np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+def _van_loan(F: np.ndarray, Qc: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Phi = exp(F dt) and Q_d = int Phi Qc Phi^T over dt from one exponential (Van Loan 1978)."""
     n = len(F)
     M = np.zeros((2 * n, 2 * n))
     M[:n, :n] = -F
     M[:n, n:] = Qc
     M[n:, n:] = F.T
-    E_ = exp_fn(M * dt)
+    E_ = expm(M * dt)
     Phi = E_[n:, n:].T
     Qd = Phi @ E_[:n, n:]
     return Phi, 0.5 * (Qd + Qd.T)
@@ -348,7 +350,7 @@ class SwayFilter:
         epochs have a fixed number of samples)."""
         key = round(dt, 9)
         if key not in self._osc_cache:
-            self._osc_cache[key] = _van_loan(self.F_e, self.Qc_e, dt, expm)
+            self._osc_cache[key] = _van_loan(self.F_e, self.Qc_e, dt)
         return self._osc_cache[key]
 
     def _discrete(self, dt: float, f_n0: np.ndarray, C_bn0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
