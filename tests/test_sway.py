@@ -212,6 +212,26 @@ def test_surge_at_60s_answers_from_the_iterated_filter():
     assert rms(errs) < 20.0 * still_bound_rad(60.0)
 
 
+def test_timestamp_jitter_keeps_the_filter_caches_bounded():
+    """A logger's timestamps jitter by microseconds: the epoch lengths then differ in every
+    epoch, and the cached discretisations must not grow with them (nor be rebuilt per epoch)."""
+    from gyroservice.aligners import sway_filter
+
+    rng = np.random.default_rng(5)
+    traj = Trajectory(SITE, 0.01, -0.02, 1.0, named_motion("quay").with_phases(rng))
+    al = SwayAligner(SITE, NOISE_ONLY)
+    sway_filter._ins_discretisation.cache_clear()
+    for b in simulate_trajectory(traj, ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=VRW), 100.0, 120.0,
+                                 seed=1, block_s=10.0):
+        t = b.t_s + rng.uniform(-3e-6, 3e-6, len(b))
+        al.update(ImuBlock(t, b.gyro_rad_s, b.accel_mps2, b.valid))
+    s = al.solution()
+    assert s.details["stage"] == "fine"
+    assert sway_filter._ins_discretisation.cache_info().misses <= 3  # built once per 10 us of epoch length
+    assert len(al.filter._ins_cache) <= 3 and len(al.filter._osc_cache) <= 3
+    assert abs(attitude_error_ned(s.C_bn, traj.C_bn(al.t_last))[2]) < 3.0 * np.radians(s.heading_sigma_deg)
+
+
 def test_sigma_coverage(mc):
     """|err| < 2 sigma in 85-100 % of the 96 cases here (issue: 90-98 %; the bench has
     the full count), and the sigma not inflated beyond use (median sigma below 2.5 x

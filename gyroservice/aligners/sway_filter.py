@@ -284,6 +284,17 @@ class InsDiscretisation:
         return Phi, Q
 
 
+#: distinct epoch lengths whose discretisations a filter keeps
+_CACHE_MAX = 16
+
+
+def _dt_key(dt: float) -> float:
+    """The epoch length the cached discretisations are looked up by, to 10 us: epochs have a
+    fixed sample count, and a logger's timestamp jitter (microseconds) must not make every
+    epoch a new entry (the discretisation's error from it is below 1e-5 relative)."""
+    return round(dt, 5)
+
+
 @lru_cache(maxsize=8)
 def _ins_discretisation(dt: float, w_ie_n0: tuple[float, float, float], q_psi: float, q_dv: float, q_eps: float,
                         q_nab: float) -> InsDiscretisation:
@@ -348,13 +359,17 @@ class SwayFilter:
     def _oscillator(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Exact Phi and Q_d of the displacement oscillators over dt (cached: the
         epochs have a fixed number of samples)."""
-        key = round(dt, 9)
+        key = _dt_key(dt)
         if key not in self._osc_cache:
             self._osc_cache[key] = _van_loan(self.F_e, self.Qc_e, dt)
         return self._osc_cache[key]
 
     def _discrete(self, dt: float, f_n0: np.ndarray, C_bn0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        key = round(dt, 9)
+        key = _dt_key(dt)
+        if len(self._tpl_cache) > _CACHE_MAX:  # bounded whatever the timestamps do
+            self._osc_cache.clear()
+            self._ins_cache.clear()
+            self._tpl_cache.clear()
         ins = self._ins_cache.get(key)
         if ins is None:
             nz = self.nz
