@@ -12,7 +12,9 @@
    and its displacement, per local axis, as a band-pass process at the period and
    RMS the coarse residuals show (:mod:`.sway_filter`). The epochs before the start
    (at most ``max_coarse_s``) are kept and replayed through the filter when it
-   starts, so it sees the whole window.
+   starts, so it sees the whole window. Until it starts, ``solution()`` answers from
+   the filter over those epochs re-linearised about its own result (``_iterated_start``)
+   when that settles, else from the coarse fit.
 4. The solution is the attitude at the latest sample: C_b^n(t) = C_n0^n(t) C_b0^n0
    C_b^b0(t); heading, roll and pitch follow the sway.
 
@@ -63,6 +65,12 @@ DISPLACEMENT_PERIOD_RANGE_S = (2.0, 120.0)
 #: Fourth differences of white noise have 70 times its variance; of a sway of period P
 #: only (2 pi dt / P)^4 of the motion's: the white noise is measured under sway.
 _D4_GAIN = 70.0
+#: Before the coarse gate passes, solution() answers from the filter over the window, re-linearised
+#: about its own heading up to this many times (a few for a coarse fit a surge pulled degrees off)
+ITERATIONS = 10
+#: ... if its normalised innovations stay below this on every axis (a displacement model measured
+#: over too few of its periods diverges: NIS of 5-60 on a 40 s surge at 60 s)
+PROVISIONAL_NIS_MAX = 3.0
 
 
 def _triple(x: Any) -> tuple[float, float, float]:
@@ -145,6 +153,7 @@ class SwayAligner(Aligner):
         self.sums = WahbaSums()
         self.filter: SwayFilter | None = None
         self.pending: list[dict[str, Any]] = []  # epochs before the filter starts (bounded by coarse_s)
+        self._provisional: tuple[int, SwayFilter | None] | None = None  # (sums.n, filter) of the last iterated start
         self.epochs: _Epochs | None = None
         self.t_start: float | None = None
         self.t_prev: float | None = None
@@ -210,19 +219,22 @@ class SwayAligner(Aligner):
             self._epoch(ep)
 
     def _noise_moments(self, g: np.ndarray, a: np.ndarray) -> None:
-        x = np.hstack([g, a])
-        if self.tail is not None:
-            x = np.vstack([self.tail, x])
+        k = 0 if self.tail is None else len(self.tail)
+        x = np.empty((k + len(g), 6))
+        if k:
+            x[:k] = self.tail
+        x[k:, :3], x[k:, 3:] = g, a
         if len(x) >= 5:
-            d4 = x[4:] - 4 * x[3:-1] + 6 * x[2:-2] - 4 * x[1:-3] + x[:-4]
-            self.d4 += np.array([np.sum(d4[:, :3] ** 2), np.sum(d4[:, 3:] ** 2)]) / 3.0
+            d4 = np.diff(x, 4, axis=0)
+            ss = np.einsum("ij,ij->j", d4, d4)
+            self.d4 += np.array([ss[:3].sum(), ss[3:].sum()]) / 3.0
             self.d4_n += len(d4)
         self.tail = x[-4:].copy()
 
     def _epoch(self, ep: dict[str, Any]) -> None:
-        t = np.array([ep["t"]])
-        _, g2 = self.grav(t)
-        self.sums.add(t, ep["pos"][None, :], -g2)
+        g1, g2 = self.grav.at(ep["t"])
+        ep["g1"], ep["g2"] = g1, g2  # for the filter step (it starts from this epoch)
+        self.sums.add_one(ep["t"], ep["pos"], -g2)
         if self.filter is not None:
             assert self.filter.prev_epoch is not None  # _start_filter sets it
             self.filter.prev_epoch = self._filter_step(self.filter, self.filter.prev_epoch, ep)
@@ -299,17 +311,20 @@ class SwayAligner(Aligner):
         except ValueError:
             raise AlignmentError(f"sway: too little data: {self.sums.n} epochs of {self.epoch_s:g} s, need 4") from None
 
-    def _start_filter(self) -> SwayFilter:
-        """A filter from the coarse solution, run over the pending epochs (they are
+    def _start_filter(self, C: np.ndarray | None = None, heading_prior: float | None = None) -> SwayFilter:
+        """A filter from the coarse solution (or from ``C``), run over the pending epochs (they are
         not consumed: ``_epoch`` drops them once the filter is kept)."""
-        C, resid, cov = self.coarse()
-        heading_prior = max(3.0 * COARSE_SIGMA_INFLATION * float(np.sqrt(cov[2, 2])), np.radians(2.0))
+        C0, resid, cov = self.coarse()
+        if C is None:
+            C = C0
+        if heading_prior is None:
+            heading_prior = max(3.0 * COARSE_SIGMA_INFLATION * float(np.sqrt(cov[2, 2])), np.radians(2.0))
         period_s, rms_m = self._displacement_spectrum(C)
         noise, self.sigma_basis = self._noise(np.maximum(rms_m, 1e-4), heading_prior, period_s)
         self.displacement_model = {"period_s": [float(x) for x in period_s], "sigma_m": list(noise.displacement_sigma_m),
                                    "damping": self.displacement_damping}
         kf = SwayFilter(C, self.site.earth_rate_ned_rad_s, noise)
-        prev = {"t": 0.0, "vel": np.zeros(3), "pos": np.zeros(3)}
+        prev = {"t": 0.0, "vel": np.zeros(3), "pos": np.zeros(3), "g1": np.zeros(3), "g2": np.zeros(3)}
         for ep in self.pending:
             prev = self._filter_step(kf, prev, ep)
         kf.prev_epoch = prev
@@ -334,10 +349,9 @@ class SwayAligner(Aligner):
 
     def _filter_step(self, kf: SwayFilter, pe: dict[str, Any], ep: dict[str, Any]) -> dict[str, Any]:
         dt = ep["t"] - pe["t"]
-        g1, g2 = self.grav(np.array([pe["t"], ep["t"]]))
         d_alpha = ep["vel"] - pe["vel"]
         d_pos = ep["pos"] - pe["pos"] - pe["vel"] * dt
-        kf.step(dt, d_alpha, d_pos, ep["C_mean"], g1[1] - g1[0], g2[1] - g2[0] - g1[0] * dt,
+        kf.step(dt, d_alpha, d_pos, ep["C_mean"], ep["g1"] - pe["g1"], ep["g2"] - pe["g2"] - pe["g1"] * dt,
                 c_n0_n(self.site, ep["t"]))
         return ep
 
@@ -356,12 +370,46 @@ class SwayAligner(Aligner):
             details={"stage": "coarse", "attitude_covariance_rad2": P_att, "epochs": int(self.sums.n),
                      "displacement_rms_m": list(resid), "invalid_samples_held": self.invalid})
 
+    def _iterated_start(self) -> SwayFilter | None:
+        """Before the filter has started: the filter over the pending epochs, re-linearised
+        about its own result until the heading stops moving (Gauss-Newton on the window,
+        damped by the coarse prior's width about each iterate, which drops out at the fixed
+        point), for a coarse fit a surge has pulled degrees off. Kept only as the answer of
+        ``solution()`` (the filter itself starts at the coarse gate, with the spectrum of
+        the longer window then), and only if it settled (within ITERATIONS passes) to a
+        heading sigma below the coarse fit's (or ``start_sigma_deg``) with innovations its
+        model explains (NIS below PROVISIONAL_NIS_MAX on every axis: a displacement model
+        measured over too few periods diverges)."""
+        C, _, cov = self.coarse()
+        coarse_sigma = COARSE_SIGMA_INFLATION * float(np.sqrt(cov[2, 2]))
+        prior = max(3.0 * coarse_sigma, np.radians(2.0))
+        for _ in range(ITERATIONS):
+            kf = self._start_filter(C, prior)
+            moved = abs(float(log_so3(kf.C @ C.T)[2]))
+            C = kf.C
+            if moved < 0.1 * float(np.sqrt(kf.P[2, 2])):
+                ok = (float(np.sqrt(kf.P[2, 2])) < max(self.start_sigma_rad, coarse_sigma)
+                      and float(np.max(kf.nis_sum)) < PROVISIONAL_NIS_MAX * max(kf.epochs, 1))
+                return kf if ok else None
+        return None
+
     def solution(self) -> Solution:
         if self.n == 0:
             raise AlignmentError("sway: no samples")
         kf = self.filter
+        provisional = False
+        if kf is None and ITERATIONS and self.sums.n * self.epoch_s >= self.coarse_s:
+            if self._provisional is None or self._provisional[0] != self.sums.n:
+                self._provisional = (self.sums.n, self._iterated_start())
+            kf, provisional = self._provisional[1], True
         if kf is None:
             return self._coarse_solution()
+        sol = self._fine_solution(kf)
+        if provisional:
+            sol.details["stage"] = "fine-provisional"
+        return sol
+
+    def _fine_solution(self, kf: SwayFilter) -> Solution:
         C_n0_n = c_n0_n(self.site, self.t_last).T
         C_nb = C_n0_n @ kf.C @ self.C_last
         P_att = C_n0_n @ kf.P[PSI, PSI] @ C_n0_n.T
