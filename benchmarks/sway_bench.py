@@ -178,7 +178,9 @@ def write_report(results, sweep, surge, out: Path, runs: int, elapsed_s: float) 
         "ARW/(W cos L) / sqrt(T - 2 tau tanh(T / 2 tau)), tau = VRW/(g ARW) (the Cramer-Rao bound when the hull's "
         "attitude to the Earth is free: gravity's apparent rotation seen through both the gyros' random walk and "
         "the accelerometers' white noise; docs/alignment.md, \"The swaying-base bound\"). It is 2.3x / 1.5x / 1.14x "
-        "the still-base bound at 60 / 120 / 300 s for ARW 0.001 deg/sqrt(h), 4.1x / 2.3x / 1.34x for 0.0005.", "",
+        "the still-base bound at 60 / 120 / 300 s for ARW 0.001 deg/sqrt(h), 4.1x / 2.3x / 1.34x for 0.0005. "
+        "The same cases with navigation-grade accelerometers (2 ug/sqrt(Hz)), where issue 11's ratios to the "
+        "still-base bound are within the bound: docs/bench/sway-accel-grade.md.", "",
         "Columns: `sway` RMS (deg) and its ratios; `sigma RMS` the reported sigma; `2-sigma` the fraction of runs "
         "with |err| < 2 x the reported sigma; `coarse`, `fine` the static methods fed the same data with the motion "
         "gate off (they answer with the mean pose, or worse).", "",

@@ -176,6 +176,30 @@ def test_monte_carlo_against_the_swaying_base_bound(mc, motion, limit):
         assert rms(e) < limit * rms_margin(N_RUNS) * sway_bound_rad(T), T
 
 
+NAV_GRADE_VRW = 2e-6 * 9.80665  # m/s/sqrt(s) = 2 ug/sqrt(Hz): quartz pendulous accelerometers
+
+
+@pytest.mark.parametrize("motion,limit", [("quay", 1.3), ("settle", 1.5)])
+def test_issue_ratios_against_the_still_base_bound_with_navigation_grade_accelerometers(motion, limit):
+    """Issue 11's ratios as it states them, against the still-base bound, at 120 s and
+    300 s, where the physics allows them: with 2 ug/sqrt(Hz) accelerometers the swaying-base
+    bound is 1.06x / 1.02x the still-base bound (with 10 ug/sqrt(Hz), 1.47x at 120 s: out of
+    reach of any estimator; docs/bench/sway-accel-grade.md). 12 runs, up to their sampling error."""
+    prof = SimpleNamespace(**{**vars(NOISE_ONLY), "accel_vrw_mps_sqrt_s": NAV_GRADE_VRW})
+    errs = {T: [] for T in MC_TIMES}
+    for r in range(N_RUNS):
+        rng = np.random.default_rng(3000 + r)
+        traj = Trajectory(SITE, rng.normal(0, 0.03), rng.normal(0, 0.03), rng.uniform(0, 2 * np.pi),
+                          named_motion(motion).with_phases(rng))
+        res, _ = run(traj, ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=NAV_GRADE_VRW), 300.0, seed=r,
+                     times=MC_TIMES, profile=prof)
+        for T in MC_TIMES:
+            errs[T].append(res[T][0])
+    for T in MC_TIMES:
+        assert swaying_base_bound_rad(ARW, NAV_GRADE_VRW, SITE, T) < 1.07 * still_bound_rad(T)
+        assert rms(errs[T]) < limit * rms_margin(N_RUNS) * still_bound_rad(T), T
+
+
 @pytest.mark.parametrize("motion", ["quay-surge", "quay-surge-random"])
 def test_surge_at_300s(mc, motion):
     """With a 0.2 m / 25 s surge (a sinusoid, and the same as a narrow-band random
