@@ -46,14 +46,15 @@ mechanisation and the error state is zeroed (:meth:`ErrorStateFilter.take_correc
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..attitude import skew
 from ..constants import DEG_PER_RAD, MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_S_PER_DPH
-from ..earth import A_M, earth_rate_ned_rad_s, normal_gravity_mps2, radii_m
+from ..earth import A_M, normal_gravity_mps2, radii_m
 from .mechanisation import PropagationSums
 
 if TYPE_CHECKING:
@@ -112,39 +113,66 @@ class NoiseModel:
 
 def error_dynamics(sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: float, height_m: float,
                    wander_time_s: float = 900.0) -> np.ndarray:
-    """The continuous F (N_STATES square), averaged over the interval of ``sums``."""
+    """The continuous F (N_STATES square), averaged over the interval of ``sums``.
+
+    Element by element on Python floats into a copy of the constant part (the skew
+    matrices and the 3 x 3 products written out): the filter pays this once per epoch,
+    and a few dozen small numpy calls cost more than the whole propagation."""
     T = sums.dt_s
     C = sums.C_nb_dt / T
-    f_n = sums.dv_ned_mps / T
     Cw = sums.C_nb_w_dt / T
+    fn, fe, fd = (float(x) / T for x in sums.dv_ned_mps)
     rm, rn = radii_m(latitude_rad)
     h = height_m
-    sl, cl, tl = np.sin(latitude_rad), np.cos(latitude_rad), np.tan(latitude_rad)
-    vn, ve, _ = v_ned_mps
-    w_ie = earth_rate_ned_rad_s(latitude_rad)
-    w_en = np.array([ve / (rn + h), -vn / (rm + h), -ve * tl / (rn + h)])
-    # d(w_ie)/d(dp), d(w_en)/d(dv), d(w_en)/d(dp): dp_N enters through the latitude
-    dwie_dp = np.zeros((3, 3))
-    dwie_dp[:, 0] = OMEGA_IE_RAD_S * np.array([-sl, 0.0, -cl]) / (rm + h)
-    dwen_dv = np.array([[0.0, 1.0 / (rn + h), 0.0], [-1.0 / (rm + h), 0.0, 0.0], [0.0, -tl / (rn + h), 0.0]])
-    dwen_dp = np.zeros((3, 3))
-    dwen_dp[2, 0] = -ve / (cl**2 * (rn + h) * (rm + h))
-    F = np.zeros((N_STATES, N_STATES))
-    F[PHI, PHI] = -skew(w_ie + w_en)
-    F[PHI, VEL] = -dwen_dv
-    F[PHI, POS] = -(dwie_dp + dwen_dp)
-    F[PHI, BG] = C
-    F[PHI, WG] = C
-    F[PHI, SG] = Cw
-    F[VEL, PHI] = -skew(f_n)
-    F[VEL, VEL] = -skew(2.0 * w_ie + w_en) + skew(v_ned_mps) @ dwen_dv
-    F[VEL, POS] = skew(v_ned_mps) @ (2.0 * dwie_dp + dwen_dp)
-    F[VEL, BA] = C
-    F[VEL, WA] = C
-    F[WG, WG] = F[WA, WA] = -np.eye(3) / wander_time_s
-    F[5, 8] += 2.0 * normal_gravity_mps2(latitude_rad, h) / A_M
-    F[POS, VEL] = np.eye(3)
+    rmh, rnh = float(rm) + h, float(rn) + h
+    sl, cl, tl = math.sin(latitude_rad), math.cos(latitude_rad), math.tan(latitude_rad)
+    vn, ve, vd = (float(x) for x in v_ned_mps)
+    wie_n, wie_d = OMEGA_IE_RAD_S * cl, -OMEGA_IE_RAD_S * sl  # w_ie = (wie_n, 0, wie_d)
+    wen_n, wen_e, wen_d = ve / rnh, -vn / rmh, -ve * tl / rnh
+    # d(w_ie)/d(dp_N), d(w_en)/d(dv) = [[0, a, 0], [-b, 0, 0], [0, -c, 0]], d(w_en_D)/d(dp_N):
+    # dp_N enters through the latitude
+    dwie_n, dwie_d = OMEGA_IE_RAD_S * -sl / rmh, OMEGA_IE_RAD_S * -cl / rmh
+    a_v, b_v, c_v = 1.0 / rnh, 1.0 / rmh, tl / rnh
+    dwen_dp = -ve / (cl**2 * rnh * rmh)
+    F = _f_constant(wander_time_s).copy()
+    # PHI rows: -[w_in x] phi - dw_en/dv dv - (dw_ie + dw_en)/dp dp + C (b_g + w_g) + Cw s_g
+    w0, w1, w2 = wie_n + wen_n, 0.0 + wen_e, wie_d + wen_d
+    F[0, 1], F[0, 2], F[1, 0], F[1, 2], F[2, 0], F[2, 1] = w2, -w1, -w2, w0, w1, -w0
+    F[0, 4], F[1, 3], F[2, 4] = -a_v, b_v, c_v
+    F[0, 6], F[2, 6] = -dwie_n, -(dwie_d + dwen_dp)
+    F[0:3, 9:12] = C
+    F[0:3, 23:26] = C
+    F[0:3, 15:18] = Cw
+    # VEL rows: -[f_n x] phi - [(2 w_ie + w_en) x] dv + [v x] (dw_en/dv dv + (2 dw_ie + dw_en)/dp dp) + C (b_a + w_a)
+    F[3, 1], F[3, 2], F[4, 0], F[4, 2], F[5, 0], F[5, 1] = fd, -fe, -fd, fn, fe, -fn
+    u0, u1, u2 = 2.0 * wie_n + wen_n, 0.0 + wen_e, 2.0 * wie_d + wen_d
+    # -[u x] + [v x] @ d(w_en)/d(dv) (the product's third column is zero)
+    F[3, 3], F[3, 4], F[3, 5] = vd * b_v, u2 + -ve * c_v, -u1
+    F[4, 3], F[4, 4], F[4, 5] = -u2, vd * a_v + vn * c_v, u0
+    F[5, 3], F[5, 4] = u1 + -vn * b_v, -u0 + -ve * a_v
+    # [v x] @ (2 dw_ie + dw_en)/d(dp): column 0 only, p = (2 dwie_n, 0, 2 dwie_d + dwen_dp)
+    p0, p2 = 2.0 * dwie_n, 2.0 * dwie_d + dwen_dp
+    F[3, 6], F[4, 6], F[5, 6] = ve * p2, vd * p0 - vn * p2, -ve * p0
+    F[5, 8] = 2.0 * normal_gravity_mps2(latitude_rad, h) / A_M
+    F[3:6, 12:15] = C
+    F[3:6, 26:29] = C
     return F  # the biases' rows are zero (random walks), so are the anchor's (a constant)
+
+
+@lru_cache(maxsize=4)
+def _f_constant(wander_time_s: float) -> np.ndarray:
+    """The part of F that does not change: dp' = dv, the wander's decay."""
+    F = np.zeros((N_STATES, N_STATES))
+    F[POS, VEL] = np.eye(3)
+    F[WG, WG] = F[WA, WA] = -np.eye(3) / wander_time_s
+    F.flags.writeable = False
+    return F
+
+
+_DIAG = np.arange(N_STATES)
+_EYE = np.eye(N_STATES)
+_EYE.flags.writeable = False
+_BIAS = np.arange(BG.start, BA.stop)
 
 
 class ErrorStateFilter:
@@ -157,6 +185,7 @@ class ErrorStateFilter:
         self.x = np.zeros(N_STATES)
         self.noise = noise
         self._Qc = noise.q_continuous()
+        self._qc = np.diag(self._Qc).copy()
         self.anchor = False
         self.t_s = 0.0  # data time since the start (the bias drift's clock)
 
@@ -167,15 +196,17 @@ class ErrorStateFilter:
             return
         F = error_dynamics(sums, v_ned_mps, latitude_rad, height_m, self.noise.wander_time_s)
         FT = F * T
-        Phi = np.eye(N_STATES) + FT + 0.5 * FT @ FT
-        Q = self._Qc
-        FQ = F @ Q
-        Qd = Q * T + (FQ + FQ.T) * (0.5 * T * T) + F @ Q @ F.T * (T**3 / 3.0)
-        idx = np.arange(BG.start, BA.stop)
-        Qd[idx, idx] += self.noise.q_bias(self.t_s, T)
+        Phi = FT.copy()
+        Phi[_DIAG, _DIAG] += 1.0
+        Phi += (0.5 * FT) @ FT
+        FQ = F * self._qc[None, :]  # Q is diagonal
+        Qd = (FQ + FQ.T) * (0.5 * T * T)
+        Qd[_DIAG, _DIAG] += self._qc * T
+        Qd += (FQ @ F.T) * (T**3 / 3.0)
+        Qd[_BIAS, _BIAS] += self.noise.q_bias(self.t_s, T)
         self.t_s += T
-        self.P = Phi @ self.P @ Phi.T + Qd
-        self.P = 0.5 * (self.P + self.P.T)
+        P = Phi @ self.P @ Phi.T + Qd
+        self.P = 0.5 * (P + P.T)
         self.x = Phi @ self.x
 
     def innovation(self, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, float]:
@@ -187,7 +218,7 @@ class ErrorStateFilter:
         """Kalman update with innovation ``y = h(estimate) - z - H x`` already gated."""
         K = np.linalg.solve(S, H @ self.P).T
         self.x = self.x + K @ (y - H @ self.x)
-        IKH = np.eye(N_STATES) - K @ H
+        IKH = _EYE - K @ H
         self.P = IKH @ self.P @ IKH.T + K @ R @ K.T
         self.P = 0.5 * (self.P + self.P.T)
 

@@ -38,13 +38,14 @@ coning/sculling from a stream (pyins integrates whole arrays and is the test's t
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..attitude import euler_from_dcm_bn
 from ..earth import OMEGA_IE_RAD_S, earth_rate_ned_rad_s, normal_gravity_mps2, radii_m
-from ..strapdown import quat_from_rotvec, quat_mul, quat_prefix_product, quat_to_dcm
+from ..strapdown import quat_from_rotvec
 
 #: Longest vectorised pass, in major intervals per second of data: bounds how long the
 #: navigation-frame rates are held constant.
@@ -76,7 +77,56 @@ def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     for the small arrays of a live block)."""
     a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
     b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    return np.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], -1)
+    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
+    out[..., 0] = a1 * b2 - a2 * b1
+    out[..., 1] = a2 * b0 - a0 * b2
+    out[..., 2] = a0 * b1 - a1 * b0
+    return out
+
+
+#: (9, 3): the cross product from an outer product, (a b^T).ravel() @ _LEVI_CIVITA = a x b
+_LEVI_CIVITA = np.zeros((9, 3))
+_LEVI_CIVITA[[5, 6, 1], [0, 1, 2]] = 1.0
+_LEVI_CIVITA[[7, 2, 3], [0, 1, 2]] = -1.0
+#: the left-multiplication matrix of a quaternion, p * q = L(p) q: L = p[_L_IDX] * _L_SIGN
+_L_IDX = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
+_L_SIGN = np.array([[1.0, -1.0, -1.0, -1.0], [1.0, 1.0, -1.0, 1.0], [1.0, 1.0, 1.0, -1.0], [1.0, -1.0, 1.0, 1.0]])
+#: (16, 9) and (9,): the rotation matrix of a unit quaternion from its outer product,
+#: C.ravel() = (q q^T).ravel() @ _DCM_QQ + _DCM_ONE (the terms of strapdown.quat_to_dcm)
+_DCM_QQ = np.zeros((16, 9))
+for _row, _terms in enumerate((((2, 2, -2), (3, 3, -2)), ((1, 2, 2), (0, 3, -2)), ((1, 3, 2), (0, 2, 2)),
+                               ((1, 2, 2), (0, 3, 2)), ((1, 1, -2), (3, 3, -2)), ((2, 3, 2), (0, 1, -2)),
+                               ((1, 3, 2), (0, 2, -2)), ((2, 3, 2), (0, 1, 2)), ((1, 1, -2), (2, 2, -2)))):
+    for _i, _j, _c in _terms:
+        _DCM_QQ[4 * _i + _j, _row] = _c
+_DCM_ONE = np.eye(3).ravel()
+
+
+def _left(q: np.ndarray) -> np.ndarray:
+    """(n, 4, 4) left-multiplication matrices of (n, 4) quaternions."""
+    return q[:, _L_IDX] * _L_SIGN
+
+
+def _prefix_product(q: np.ndarray) -> np.ndarray:
+    """(n, 4): out[k] = q[0] * q[1] * ... * q[k], a Hillis-Steele scan over the 4 x 4
+    left-multiplication matrices (log2(n) batched matrix products; the product of the
+    matrices is the matrix of the product, whose first column is the quaternion)."""
+    L = _left(q)
+    s = 1
+    while s < len(L):
+        L[s:] = L[:-s] @ L[s:]
+        s *= 2
+    return L[:, :, 0].copy()
+
+
+def _dcm(q: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotation matrices (frame of q -> reference) of (n, 4) unit quaternions."""
+    return ((q[:, :, None] * q[:, None, :]).reshape(-1, 16) @ _DCM_QQ + _DCM_ONE).reshape(-1, 3, 3)
+
+
+def _rotate(C: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """(n, 3): C[k] @ v[k]."""
+    return (C @ v[:, :, None])[:, :, 0]
 
 
 def transport_rate_ned_rad_s(v_ned_mps: np.ndarray, latitude_rad: float, height_m: float) -> np.ndarray:
@@ -154,7 +204,7 @@ class Mechanisation:
         self.rate_hz = float(rate_hz)
         self.group_n = max(1, int(round(rate_hz / major_rate_hz)))
         self.q_nb = dcm_to_quat(np.asarray(C_bn, dtype=float).T)
-        self.C_nb = quat_to_dcm(self.q_nb[None, :])[0]
+        self.C_nb = _dcm(self.q_nb[None, :])[0]
         self.v_ned_mps = np.zeros(3) if v_ned_mps is None else np.asarray(v_ned_mps, dtype=float).copy()
         self.latitude_rad, self.longitude_rad, self.height_m = float(latitude_rad), float(longitude_rad), float(height_m)
         self.t_s = t_s  # time of the last sample taken (the state is at the last major epoch)
@@ -162,11 +212,9 @@ class Mechanisation:
         self.gyro_bias_rad_s = np.zeros(3)
         self.accel_bias_mps2 = np.zeros(3)
         self.gyro_scale = np.zeros(3)
-        self._pend_th = np.zeros((0, 3))
-        self._pend_v = np.zeros((0, 3))
+        self._pend_inc = np.zeros((0, 6))  # (angle rad, velocity m/s) increments of a partial interval
         self._pend_dt = np.zeros(0)
-        self._prev_th = np.zeros(3)
-        self._prev_v = np.zeros(3)
+        self._prev_inc = np.zeros(6)  # the last sample's increments (the coning / sculling sums)
         self._prev_heading_rad: float | None = None
         self.rate_of_turn_rad_s = 0.0
         self.f_ned_mps2 = np.array([0.0, 0.0, -normal_gravity_mps2(self.latitude_rad, self.height_m)])
@@ -199,9 +247,21 @@ class Mechanisation:
     def correct(self, phi_ned_rad: np.ndarray, dv_ned_mps: np.ndarray, dpos_ned_m: np.ndarray) -> None:
         """Remove estimated errors: attitude error phi (C_nb_est = Exp(phi) C_nb_true),
         velocity error and position error (NED, m; estimate minus truth)."""
-        q = quat_mul(quat_from_rotvec(-np.asarray(phi_ned_rad, dtype=float)[None, :])[0], self.q_nb)
-        self.q_nb = q / np.linalg.norm(q)
-        self.C_nb = quat_to_dcm(self.q_nb[None, :])[0]
+        # on floats: one quaternion, twice per filter epoch (numpy's per-call cost dominates)
+        px, py, pz = (-float(x) for x in phi_ned_rad)
+        th2 = px * px + py * py + pz * pz
+        if th2 < 1e-8:  # the series of strapdown.quat_from_rotvec
+            pw, half = 1.0 - th2 / 8.0 + th2 * th2 / 384.0, 0.5 - th2 / 48.0
+        else:
+            th = math.sqrt(th2)
+            pw, half = math.cos(0.5 * th), math.sin(0.5 * th) / th
+        px, py, pz = px * half, py * half, pz * half
+        qw, qx, qy, qz = (float(x) for x in self.q_nb)
+        r = (pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
+             pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw)
+        n = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2] + r[3] * r[3])
+        self.q_nb = np.array(r) / n
+        self.C_nb = _dcm(self.q_nb[None, :])[0]
         self.v_ned_mps = self.v_ned_mps - dv_ned_mps
         dpos = self.dpos_rad(dpos_ned_m)
         self.latitude_rad -= dpos[0]
@@ -233,92 +293,111 @@ class Mechanisation:
                 g[k], a[k] = (g[k - 1], a[k - 1]) if k else (self._last_w, self._last_f)
         self._last_w, self._last_f = g[-1].copy(), a[-1].copy()
         t = np.asarray(t_s, dtype=float)
-        t_prev = np.concatenate([[t[0] - 1.0 / self.rate_hz if self.t_s is None else self.t_s], t[:-1]])
-        dt = t - t_prev
-        dt = np.where(dt > 0, dt, 1.0 / self.rate_hz)
+        dt = np.empty(n)
+        dt[0] = t[0] - (t[0] - 1.0 / self.rate_hz if self.t_s is None else self.t_s)
+        dt[1:] = t[1:] - t[:-1]
+        dt[~(dt > 0)] = 1.0 / self.rate_hz
         if self.t_epoch_s is None:
-            self.t_epoch_s = float(t_prev[0])
+            self.t_epoch_s = float(t[0] - dt[0])
         self.t_s = float(t[-1])
         self.samples += n
-        dth = (g - self.gyro_bias_rad_s) / (1.0 + self.gyro_scale) * dt[:, None]
-        dv = (a - self.accel_bias_mps2) * dt[:, None]
-        th = np.concatenate([self._pend_th, dth])
-        vv = np.concatenate([self._pend_v, dv])
-        dd = np.concatenate([self._pend_dt, dt])
+        p = len(self._pend_dt)
+        inc = np.empty((p + n, 6))  # (angle, velocity) increments: the pending ones, then these
+        inc[:p] = self._pend_inc
+        np.multiply((g - self.gyro_bias_rad_s) / (1.0 + self.gyro_scale), dt[:, None], out=inc[p:, :3])
+        np.multiply(a - self.accel_bias_mps2, dt[:, None], out=inc[p:, 3:])
+        dd = np.concatenate([self._pend_dt, dt]) if p else dt
         per_pass = max(1, int(round(MAX_PASS_S * self.rate_hz / self.group_n))) * self.group_n
         done = 0
         while len(dd) - done >= self.group_n:
             m = min(len(dd) - done, per_pass) // self.group_n * self.group_n
-            self._major(th[done:done + m], vv[done:done + m], dd[done:done + m])
+            self._major(inc[done:done + m], dd[done:done + m])
             done += m
-        self._pend_th, self._pend_v, self._pend_dt = th[done:].copy(), vv[done:].copy(), dd[done:].copy()
+        self._pend_inc, self._pend_dt = inc[done:].copy(), dd[done:].copy()
 
-    def _major(self, dth: np.ndarray, dv: np.ndarray, dt: np.ndarray) -> None:
-        """Integrate whole major intervals (len a multiple of group_n)."""
+    def _major(self, inc: np.ndarray, dt: np.ndarray) -> None:
+        """Integrate whole major intervals: ``inc`` (len a multiple of group_n, 6) the
+        samples' angle and velocity increments, ``dt`` their intervals.
+
+        About 60 numpy calls per pass whatever its length (the fixed cost is what a 1 s
+        window pays): the coning and sculling sums are one batched outer-product sum, the
+        chain of major-interval quaternions one log-depth scan of 4 x 4 products."""
         N = self.group_n
         m = len(dt) // N
-        prev_th = np.vstack([self._prev_th[None, :], dth[:-1]]).reshape(m, N, 3)
-        prev_v = np.vstack([self._prev_v[None, :], dv[:-1]]).reshape(m, N, 3)
-        th = dth.reshape(m, N, 3)
-        vv = dv.reshape(m, N, 3)
+        X = inc.reshape(m, N, 6)
+        prev = np.empty_like(inc)  # each sample's predecessor (across interval boundaries)
+        prev[0] = self._prev_inc
+        prev[1:] = inc[:-1]
+        csum = np.cumsum(X, axis=1)
+        # (alpha_{l-1} + dth_{l-1}/6, nu_{l-1} + dv_{l-1}/6) against (dth_l, dv_l), summed per interval
+        S = np.matmul((csum - X + prev.reshape(m, N, 6) / 6.0).transpose(0, 2, 1), X)
+        alpha, nu = csum[:, -1, :3], csum[:, -1, 3:]
+        beta = 0.5 * (S[:, :3, :3].reshape(m, 9) @ _LEVI_CIVITA)
+        scul = 0.5 * ((S[:, :3, 3:] + S[:, 3:, :3]).reshape(m, 9) @ _LEVI_CIVITA)
         T = dt.reshape(m, N).sum(1)
-        alpha = th.sum(1)
-        nu = vv.sum(1)
-        if N == 1:
-            a_ex = prev_th / 6.0
-            beta = 0.5 * _cross(a_ex[:, 0], th[:, 0])
-            scul = 0.5 * (_cross(a_ex[:, 0], vv[:, 0]) + _cross(prev_v[:, 0] / 6.0, th[:, 0]))
-        else:
-            a_ex = np.cumsum(th, axis=1) - th + prev_th / 6.0
-            n_ex = np.cumsum(vv, axis=1) - vv + prev_v / 6.0
-            beta = 0.5 * _cross(a_ex, th).sum(1)
-            scul = 0.5 * (_cross(a_ex, vv) + _cross(n_ex, th)).sum(1)
         phi = alpha + beta
         dv_b = nu + 0.5 * _cross(alpha, nu) + scul
-        self._prev_th, self._prev_v = dth[-1].copy(), dv[-1].copy()
+        self._prev_inc = inc[-1].copy()
 
         lat, h, v0 = self.latitude_rad, self.height_m, self.v_ned_mps
         rm, rn = radii_m(lat)
         w_ie = earth_rate_ned_rad_s(lat)
         g_n = np.array([0.0, 0.0, normal_gravity_mps2(lat, h)])
         t_cum = np.cumsum(T)
-        q_rel = quat_mul(np.broadcast_to(self.q_nb, (m, 4)), quat_prefix_product(quat_from_rotvec(phi)))
+        # q_rel[k] = q_nb * Exp(phi_1) * ... * Exp(phi_k) (q_rel[0] = q_nb)
+        q_rel = _prefix_product(np.concatenate([self.q_nb[None], quat_from_rotvec(phi)]))
         # pass 1 (the frame's rotation at the pass-start rate, to first order): velocities
         # for the transport rate and the Coriolis term of each interval
-        C1 = np.concatenate([self.C_nb[None], quat_to_dcm(q_rel[:-1])])
+        C1 = _dcm(q_rel[:-1])
         w_en0 = transport_rate_ned_rad_s(v0, lat, h)
-        dv1 = np.einsum("kij,kj->ki", C1, dv_b)
+        dv1 = _rotate(C1, dv_b)
         dv1 -= _cross((w_ie + w_en0)[None, :] * (t_cum - 0.5 * T)[:, None], dv1)
-        v1 = v0 + np.cumsum(dv1 + (g_n - _cross(2.0 * w_ie + w_en0, v0))[None, :] * T[:, None], axis=0)
-        v_mid1 = 0.5 * (np.vstack([v0[None, :], v1[:-1]]) + v1)
+        dv1 += (g_n - _cross(2.0 * w_ie + w_en0, v0))[None, :] * T[:, None]
+        v1 = v0 + np.cumsum(dv1, axis=0)
+        v_mid1 = np.empty_like(v1)
+        v_mid1[0] = v0 + v1[0]
+        v_mid1[1:] = v1[:-1] + v1[1:]
+        v_mid1 *= 0.5
         # latitude at each interval's middle: the Earth rate's change over a pass (1e-10 rad/s) kept
-        lat_mid = lat + (np.cumsum(v_mid1[:, 0] * T) - 0.5 * v_mid1[:, 0] * T) / (rm + h)
-        w_ie_k = OMEGA_IE_RAD_S * np.column_stack([np.cos(lat_mid), np.zeros(m), -np.sin(lat_mid)])
-        w_en = np.column_stack([v_mid1[:, 1] / (rn + h), -v_mid1[:, 0] / (rm + h), -v_mid1[:, 1] * np.tan(lat) / (rn + h)])
+        vT = v_mid1[:, 0] * T
+        lat_mid = lat + (np.cumsum(vT) - 0.5 * vT) / (rm + h)
+        w_ie_k = np.zeros((m, 3))
+        w_ie_k[:, 0] = OMEGA_IE_RAD_S * np.cos(lat_mid)
+        w_ie_k[:, 2] = -OMEGA_IE_RAD_S * np.sin(lat_mid)
+        w_en = np.empty((m, 3))
+        w_en[:, 0] = v_mid1[:, 1] / (rn + h)
+        w_en[:, 1] = -v_mid1[:, 0] / (rm + h)
+        w_en[:, 2] = -v_mid1[:, 1] * np.tan(lat) / (rn + h)
         zeta = (w_ie_k + w_en) * T[:, None]  # the frame's rotation in each interval
         # attitude: C_nb(k) = Exp(-Z_k) C_nb(0) B(k), Z the frame's rotation since the pass
         # start (its axis turns by < 1e-6 rad in a pass: the rotations commute to 1e-16)
-        q = quat_mul(quat_from_rotvec(-np.cumsum(zeta, axis=0)), q_rel)
-        q /= np.linalg.norm(q, axis=1)[:, None]
-        C = quat_to_dcm(q)
+        q = (_left(quat_from_rotvec(-np.cumsum(zeta, axis=0))) @ q_rel[1:, :, None])[:, :, 0]
+        q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
+        C = _dcm(q)
         C_start = np.concatenate([self.C_nb[None], C[:-1]])
-        dv_n = np.einsum("kij,kj->ki", C_start, dv_b)
+        dv_n = _rotate(C_start, dv_b)
         dv_n -= 0.5 * _cross(zeta, dv_n)  # half the frame's rotation over the interval
-        v = v0 + np.cumsum(dv_n + (g_n[None, :] - _cross(2.0 * w_ie_k + w_en, v_mid1)) * T[:, None], axis=0)
-        v_prev = np.vstack([v0[None, :], v[:-1]])
-        dp = np.cumsum(0.5 * (v_prev + v) * T[:, None], axis=0)
-        pos = np.column_stack([lat + dp[:, 0] / (rm + h), self.longitude_rad + dp[:, 1] / ((rn + h) * np.cos(lat)),
-                               h - dp[:, 2]])
+        a_n = dv_n + (g_n[None, :] - _cross(2.0 * w_ie_k + w_en, v_mid1)) * T[:, None]
+        v = v0 + np.cumsum(a_n, axis=0)
+        dp_k = np.empty_like(v)  # trapezoid per interval
+        dp_k[0] = v0 + v[0]
+        dp_k[1:] = v[:-1] + v[1:]
+        dp_k *= 0.5 * T[:, None]
+        dp = np.cumsum(dp_k, axis=0)
+        pos = np.empty((m, 3))
+        pos[:, 0] = lat + dp[:, 0] / (rm + h)
+        pos[:, 1] = self.longitude_rad + dp[:, 1] / ((rn + h) * np.cos(lat))
+        pos[:, 2] = h - dp[:, 2]
         # what the filter's propagation needs
         self.sums.dt_s += float(t_cum[-1])
-        self.sums.C_nb_dt += np.einsum("kij,k->ij", C_start, T)
+        self.sums.C_nb_dt += (T @ C_start.reshape(m, 9)).reshape(3, 3)
         self.sums.C_nb_w_dt += np.einsum("kij,kj->ij", C_start, phi)
         self.sums.dv_ned_mps += dv_n.sum(0)
         # rate of turn: the change of heading over the last major interval
-        heading_prev = float(np.arctan2(C[-2, 1, 0], C[-2, 0, 0])) if m >= 2 else self._prev_heading_rad
-        heading = float(np.arctan2(C[-1, 1, 0], C[-1, 0, 0]))
+        heading_prev = math.atan2(C[-2, 1, 0], C[-2, 0, 0]) if m >= 2 else self._prev_heading_rad
+        heading = math.atan2(C[-1, 1, 0], C[-1, 0, 0])
         if heading_prev is not None:
-            self.rate_of_turn_rad_s = float((heading - heading_prev + np.pi) % (2 * np.pi) - np.pi) / float(T[-1])
+            self.rate_of_turn_rad_s = ((heading - heading_prev + math.pi) % (2 * math.pi) - math.pi) / float(T[-1])
         self._prev_heading_rad = heading
         self.f_ned_mps2 = dv_n[-1] / T[-1]
         self.q_nb, self.C_nb, self.v_ned_mps = q[-1].copy(), C[-1].copy(), v[-1].copy()
