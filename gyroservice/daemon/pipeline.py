@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import logging
 import math
+from bisect import bisect_left, bisect_right
 from dataclasses import dataclass
 from typing import Callable
 
@@ -249,7 +250,7 @@ class Pipeline:
         for count, C_nb in anchors:
             k = count - start
             if f.anchored and k > pos:
-                out.update(f.advance(dth[pos:k], [c for c in evals if c < count]))
+                out.update(f.advance(dth[pos:k], evals[bisect_right(evals, f.count):bisect_left(evals, count)]))
             if C_nb is None:
                 f.drop()
                 out.pop(count, None)
@@ -258,7 +259,7 @@ class Pipeline:
                 out.update(f.advance(dth[k:k]))  # the attitude at the anchor itself
             pos = k
         if f.anchored:
-            out.update(f.advance(dth[pos:], evals))
+            out.update(f.advance(dth[pos:], evals[bisect_right(evals, f.count):]))
         from ..nav.follow import angles
 
         if self._timeline is not None:

@@ -48,7 +48,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from functools import lru_cache
+from functools import cached_property, lru_cache
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -107,8 +107,12 @@ class NoiseModel:
     def q_bias(self, t_s: float, dt_s: float) -> np.ndarray:
         """Discrete bias drift variances over [t_s, t_s + dt_s] (the 6 bias states)."""
         tau = self.bias_drift_time_s
-        frac = np.exp(-t_s / tau) - np.exp(-(t_s + dt_s) / tau)
-        return np.r_[np.full(3, self.gyro_bias_drift_rad_s**2), np.full(3, self.accel_bias_drift_mps2**2)] * frac
+        frac = math.exp(-t_s / tau) - math.exp(-(t_s + dt_s) / tau)
+        return self._bias_drift_var * frac
+
+    @cached_property
+    def _bias_drift_var(self) -> np.ndarray:
+        return np.r_[np.full(3, self.gyro_bias_drift_rad_s**2), np.full(3, self.accel_bias_drift_mps2**2)]
 
 
 def error_dynamics(sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: float, height_m: float,

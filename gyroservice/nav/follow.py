@@ -137,6 +137,8 @@ class AttitudeFollower:
         Returns {count: q_nb (4,)} for each count of ``evals`` in (count, count + n] and
         for the last sample (also with n = 0: the attitude at ``count``)."""
         assert self.anchored
+        if not len(dth) and self.count == self.k_A:  # the attitude at the anchor itself
+            return {self.count: np.array(self.q_A)}
         G, k, s0, c_last = self.G, self.k, self.seg_start, self.count + len(dth)
         X = np.concatenate([self.open, dth]) if len(self.open) else np.asarray(dth, dtype=float)
         # minor increments: sums of the samples between group edges (multiples of k, and s0)
