@@ -192,6 +192,8 @@ class ErrorStateFilter:
         self._qc = np.diag(self._Qc).copy()
         self.anchor = False
         self.t_s = 0.0  # data time since the start (the bias drift's clock)
+        # (H, S, K, P) of the last innovation: its gain, while P is that P
+        self._gain: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def propagate(self, sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: float, height_m: float) -> None:
         """Carry P (and x, zero between feedbacks) over the interval of ``sums``."""
@@ -214,13 +216,19 @@ class ErrorStateFilter:
         self.x = Phi @ self.x
 
     def innovation(self, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, float]:
-        """(S, chi-square statistic y^T S^-1 y) of a measurement."""
-        S = H @ self.P @ H.T + R
-        return S, float(y @ np.linalg.solve(S, y))
+        """(S, chi-square statistic y^T S^-1 y) of a measurement. The gain comes out of the
+        same solve and is kept for an :meth:`update` with this H and S."""
+        HP = H @ self.P
+        S = HP @ H.T + R
+        G = np.linalg.solve(S, np.concatenate([y[:, None], HP], axis=1))
+        self._gain = (H, S, G[:, 1:].T, self.P)
+        return S, float(y @ G[:, 0])
 
     def update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, S: np.ndarray) -> None:
         """Kalman update with innovation ``y = h(estimate) - z - H x`` already gated."""
-        K = np.linalg.solve(S, H @ self.P).T
+        g = self._gain
+        K = g[2] if g is not None and g[0] is H and g[1] is S and g[3] is self.P else np.linalg.solve(S, H @ self.P).T
+        self._gain = None
         self.x = self.x + K @ (y - H @ self.x)
         IKH = _EYE - K @ H
         self.P = IKH @ self.P @ IKH.T + K @ R @ K.T
@@ -233,12 +241,14 @@ class ErrorStateFilter:
 
     def set_anchor(self) -> None:
         """Clone the position error into the anchor states (start swaying in place)."""
+        self._gain = None
         self.P[ANCHOR, :] = self.P[POS, :]
         self.P[:, ANCHOR] = self.P[:, POS]
         self.P[ANCHOR, ANCHOR] = self.P[POS, POS]
         self.anchor = True
 
     def drop_anchor(self) -> None:
+        self._gain = None
         self.P[ANCHOR, :] = 0.0
         self.P[:, ANCHOR] = 0.0
         self.x[ANCHOR] = 0.0
