@@ -172,10 +172,6 @@ class AttitudeFollower:
                 i += 1
             prev = seg[-1, -1]
         closed = len(rows) - (1 if rows and rows[-1][1] % G else 0)
-        ends = quat_of_rotvec(phi_g[gi[1:closed + 1] - 1])
-        Qs = [self.Q]
-        for e in ends.tolist():
-            Qs.append(_qmul_f(Qs[-1], tuple(e)))
         # evaluate: the rotation from c's segment start to the last whole minor increment
         # before c, then the samples after it entered as one more increment (the same
         # formula whatever the call: the result does not depend on how samples were split)
@@ -194,10 +190,16 @@ class AttitudeFollower:
             a0, b0 = int(g_edges[g_last[n_i]]) - s0, int(want[n_i]) - s0
             p = np.add.reduceat(X[a0:b0], [0], axis=0)
             phi[n_i] = (phi[n_i] + p[0] + cross((0.5 * alpha[n_i] + last_inc[n_i] / 12.0)[None], p))[0]
-        q_body = quat_mul(np.array(Qs)[r], quat_of_rotvec(phi))
         el = (want - self.k_A) * self.dt_s
-        q_e = quat_of_rotvec(-el[:, None] * self.w_in[None, :])
-        out = dict(zip(want.tolist(), quat_mul(quat_mul(q_e, self.q_A), q_body)))
+        # one elementwise call for the closed segments' rotations, the partial ones to each
+        # count and the navigation frame's rotation since the anchor
+        q3 = quat_of_rotvec(np.concatenate([phi_g[gi[1:closed + 1] - 1], phi, -el[:, None] * self.w_in[None, :]]))
+        Qs = [self.Q]
+        for e in q3[:closed].tolist():
+            Qs.append(_qmul_f(Qs[-1], tuple(e)))
+        nw = len(want)
+        q_body = quat_mul(np.array(Qs)[r], q3[closed:closed + nw])
+        out = dict(zip(want.tolist(), quat_mul(quat_mul(q3[closed + nw:], self.q_A), q_body)))
         # carry
         new_start = edges[closed]
         self.Q = Qs[closed]
