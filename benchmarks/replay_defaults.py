@@ -37,13 +37,14 @@ DATA = {"still": (pd.gen_log, "still_1h_1khz.bin"), "moving": (pn.gen_log, "movi
 
 
 def run(log: Path, cfg: Path, out: Path, tree: str | None = None) -> dict:
-    """One ``replay --out`` of ``log``; ``tree``: a source tree to run instead of the installed package."""
+    """One ``replay --out`` of ``log``; ``tree``: a source tree to run instead of the installed package
+    (run outside the checkout: ``python -m`` puts the working directory first on the path)."""
     out.unlink(missing_ok=True)
     env = dict(os.environ)
     if tree:
         env["PYTHONPATH"] = tree
     p = subprocess.run(["/usr/bin/time", "-f", "%U %S %M", *pd.EXE, "replay", str(log), "--config", str(cfg),
-                        "--out", str(out)], capture_output=True, text=True, env=env)
+                        "--out", str(out)], capture_output=True, text=True, env=env, cwd=out.parent)
     if p.returncode != 0:
         raise SystemExit(p.stderr[-2000:])
     user_s, sys_s, rss_kib = p.stderr.strip().splitlines()[-1].split()

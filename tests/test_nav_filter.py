@@ -118,3 +118,19 @@ def test_options_are_bounded():
     with pytest.raises(ValidationError, match="zupt_sigma"):
         NavigatorOptions(zupt_sigma=0.1)  # unknown key (the name carries the unit)
     assert NavigatorOptions().major_rate_hz == 100.0
+
+
+def test_chi2_quantile_matches_scipy():
+    """The gate's quantile (closed form + bisection, no scipy import at run time) against
+    scipy.special.chdtri, for the measurements' sizes and the re-acquisition fit's larger ones."""
+    from scipy.special import chdtri
+
+    from gyroservice.nav.filter import chi2_quantile
+    from gyroservice.nav.measurements import chi2_threshold
+
+    for dof in (*range(1, 9), 16, 17, 40, 41):
+        for p in (0.9, 0.99, 0.9999, 0.999999):
+            want = float(chdtri(dof, 1.0 - p))
+            assert chi2_quantile(p, dof) == pytest.approx(want, rel=1e-11), (dof, p)
+            assert chi2_threshold(p, dof) == pytest.approx(want, rel=1e-11), (dof, p)
+    assert np.isnan(chi2_quantile(0.9999, 0))

@@ -223,15 +223,3 @@ def test_malformed_records(voyage):
     nav.aid(SpeedCourse(1.5, float("nan"), 0.0, "test"))
     c = nav.counters["speed_course"]
     assert (c.received, c.used, c.rejected) == (1, 0, 1)
-
-
-def test_chi2_threshold_matches_scipy():
-    """The gate's quantile (closed form + bisection, no scipy import at run time) against
-    scipy.special.chdtri for every innovation size the measurements have and more."""
-    from scipy.special import chdtri
-
-    from gyroservice.nav.measurements import chi2_threshold
-
-    for dof in range(1, 8):
-        for p in (0.9, 0.99, 0.9999, 0.999999):
-            assert chi2_threshold(p, dof) == pytest.approx(float(chdtri(dof, 1.0 - p)), rel=1e-11), (dof, p)

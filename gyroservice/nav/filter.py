@@ -258,6 +258,42 @@ class ErrorStateFilter:
         return np.sqrt(np.maximum(np.diag(self.P)[idx], 0.0))
 
 
+def chi2_quantile(probability: float, dof: int) -> float:
+    """The value a chi-square variable with ``dof`` degrees of freedom stays below with
+    ``probability`` (the innovation gate): the survival function's closed form for whole
+    ``dof`` inverted by bisection, to 1e-13 (tests/test_nav_filter.py checks it against
+    scipy.special.chdtri, whose import alone costs ~0.2 s of every daemon and replay
+    start). NaN for ``dof`` < 1, as chdtri."""
+    if dof < 1:
+        return float("nan")
+    tail = 1.0 - probability
+    lo, hi = 0.0, float(dof)
+    while _chi2_sf(hi, dof) > tail:
+        hi *= 2.0
+    while hi - lo > 1e-13 * hi:
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _chi2_sf(mid, dof) > tail else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def _chi2_sf(x: float, dof: int) -> float:
+    """P(chi-square with ``dof`` >= 1 degrees of freedom > x): e^(-x/2) sum (x/2)^i / i!
+    (i < dof/2) for even dof, erfc(sqrt(x/2)) + sqrt(2/pi) e^(-x/2) sum x^(i-1/2) / (2i-1)!!
+    (1 <= i <= (dof-1)/2) for odd; no cancellation in the tail."""
+    h = 0.5 * x
+    even = dof % 2 == 0
+    total, term = (1.0, 1.0) if even else (0.0, math.sqrt(x))
+    for i in range(1, (dof + 1) // 2):
+        if even:
+            term *= h / i
+        elif i > 1:
+            term *= x / (2 * i - 1)
+        total += term
+    if even:
+        return math.exp(-h) * total
+    return math.erfc(math.sqrt(h)) + math.sqrt(2.0 / math.pi) * math.exp(-h) * total
+
+
 @dataclass(frozen=True)
 class InitialState:
     """The filter's start from an alignment: covariance and the bias compensation (body)."""

@@ -25,7 +25,6 @@ Kinds (:data:`KINDS`):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 
@@ -74,35 +73,11 @@ class Counters:
 
 @lru_cache(maxsize=64)
 def chi2_threshold(probability: float, dof: int) -> float:
-    """The chi-square value a correct innovation of ``dof`` rows stays below with ``probability``.
-    The survival function's closed form for whole ``dof`` inverted by bisection (importing
-    scipy.special alone costs ~0.2 s of every daemon and replay start; the test checks
-    this against its ``chdtri``)."""
-    tail = 1.0 - probability
-    lo, hi = 0.0, float(max(1, dof))
-    while _chi2_sf(hi, dof) > tail:
-        hi *= 2.0
-    while hi - lo > 1e-13 * hi:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if _chi2_sf(mid, dof) > tail else (lo, mid)
-    return 0.5 * (lo + hi)
+    """The chi-square value a correct innovation of ``dof`` rows stays below with ``probability``
+    (:func:`.filter.chi2_quantile`: importing scipy.special alone costs ~0.2 s of every start)."""
+    from .filter import chi2_quantile
 
-
-def _chi2_sf(x: float, dof: int) -> float:
-    """P(chi-square with ``dof`` >= 1 degrees of freedom > x): e^(-x/2) sum (x/2)^i / i!
-    (i < dof/2) for even dof, erfc(sqrt(x/2)) + sqrt(2/pi) e^(-x/2) sum x^(i-1/2) / (2i-1)!!
-    (1 <= i <= (dof-1)/2) for odd; no cancellation in the tail."""
-    h = 0.5 * x
-    total, term = (1.0, 1.0) if dof % 2 == 0 else (0.0, math.sqrt(x))
-    for i in range(1, (dof + 1) // 2):
-        if dof % 2 == 0:
-            term *= h / i
-        elif i > 1:
-            term *= x / (2 * i - 1)
-        total += term
-    if dof % 2 == 0:
-        return math.exp(-h) * total
-    return math.erfc(math.sqrt(h)) + math.sqrt(2.0 / math.pi) * math.exp(-h) * total
+    return chi2_quantile(probability, dof)
 
 
 def _rows(n: int) -> np.ndarray:
