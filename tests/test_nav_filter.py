@@ -128,7 +128,7 @@ def test_chi2_quantile_matches_scipy():
     from gyroservice.nav.filter import chi2_quantile
     from gyroservice.nav.measurements import chi2_threshold
 
-    for dof in (*range(1, 9), 16, 17, 40, 41):
+    for dof in (*range(1, 9), 16, 17, 40, 41, 1996, 2997):  # the fit's dof: up to 3 x (1000 records - 2)
         for p in (0.9, 0.99, 0.9999, 0.999999):
             want = float(chdtri(dof, 1.0 - p))
             assert chi2_quantile(p, dof) == pytest.approx(want, rel=1e-11), (dof, p)

@@ -277,21 +277,27 @@ def chi2_quantile(probability: float, dof: int) -> float:
 
 
 def _chi2_sf(x: float, dof: int) -> float:
-    """P(chi-square with ``dof`` >= 1 degrees of freedom > x): e^(-x/2) sum (x/2)^i / i!
-    (i < dof/2) for even dof, erfc(sqrt(x/2)) + sqrt(2/pi) e^(-x/2) sum x^(i-1/2) / (2i-1)!!
-    (1 <= i <= (dof-1)/2) for odd; no cancellation in the tail."""
-    h = 0.5 * x
-    even = dof % 2 == 0
-    total, term = (1.0, 1.0) if even else (0.0, math.sqrt(x))
+    """P(chi-square with ``dof`` >= 1 degrees of freedom > x): sum e^(-x/2) (x/2)^i / i!
+    (i < dof/2) for even dof, erfc(sqrt(x/2)) + sum sqrt(2/pi) e^(-x/2) x^(i-1/2) / (2i-1)!!
+    (1 <= i <= (dof-1)/2) for odd; the terms by their logarithms (no overflow at large
+    dof, no cancellation in the tail)."""
+    if not x > 0.0:
+        return 1.0
+    h, lx = 0.5 * x, math.log(x)
+    if dof % 2 == 0:
+        lt, lh = -h, lx - math.log(2.0)
+        total = math.exp(lt)
+        for i in range(1, dof // 2):
+            lt += lh - math.log(i)
+            total += math.exp(lt)
+        return total
+    total = math.erfc(math.sqrt(h))
+    lt = 0.5 * math.log(2.0 / math.pi) + 0.5 * lx - h
     for i in range(1, (dof + 1) // 2):
-        if even:
-            term *= h / i
-        elif i > 1:
-            term *= x / (2 * i - 1)
-        total += term
-    if even:
-        return math.exp(-h) * total
-    return math.erfc(math.sqrt(h)) + math.sqrt(2.0 / math.pi) * math.exp(-h) * total
+        if i > 1:
+            lt += lx - math.log(2 * i - 1)
+        total += math.exp(lt)
+    return total
 
 
 @dataclass(frozen=True)
