@@ -86,12 +86,11 @@ class Counters:
 
 @lru_cache(maxsize=64)
 def chi2_threshold(probability: float, dof: int) -> float:
-    """The chi-square value a correct innovation of ``dof`` rows stays below with ``probability``.
-    (scipy.special's inverse survival function: importing scipy.stats costs ~1 s of every
-    daemon and replay start.)"""
-    from scipy.special import chdtri
+    """The chi-square value a correct innovation of ``dof`` rows stays below with ``probability``
+    (:func:`.filter.chi2_quantile`: importing scipy.special alone costs ~0.2 s of every start)."""
+    from .filter import chi2_quantile
 
-    return float(chdtri(dof, 1.0 - probability))
+    return chi2_quantile(probability, dof)
 
 
 def _rows(n: int) -> np.ndarray:
