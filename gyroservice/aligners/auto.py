@@ -53,7 +53,8 @@ from ..earth import Site
 from ..samples import ImuBlock
 from ..state import BaseMotion
 from ..stationarity import StationarityMonitor, WindowCutter
-from .base import Aligner, AlignerOptions, AlignmentError, Solution, Window, WindowContext, make_aligner
+from .base import (Aligner, AlignerOptions, AlignmentError, MeanAccumulator, Solution, Window, WindowContext,
+                   make_aligner)
 
 if TYPE_CHECKING:
     from ..config.profiles import SensorProfile
@@ -115,6 +116,7 @@ class AutoAligner(Aligner):
         self._ahead = {"still": 0, "sway": 0}
         self.verdicts = {v.value: 0 for v in BaseMotion}
         self.last_verdict: BaseMotion | None = None
+        self._solved: Solution | None = None  # the solution of the data so far (None: not yet solved)
 
     @property
     def samples(self) -> int:
@@ -126,6 +128,7 @@ class AutoAligner(Aligner):
         classifier's horizon could not yet confirm."""
         if len(window) == 0:
             return
+        self._solved = None
         self.verdicts[verdict.value] += 1
         self.last_verdict = verdict
         if verdict is BaseMotion.STILL:
@@ -179,6 +182,7 @@ class AutoAligner(Aligner):
             raise TypeError("auto: bound to a caller's windows: feed update_window()")
         if len(block) == 0:
             return
+        self._solved = None  # the tail changes too
         if self._cutter is None:
             if len(block) < 2:
                 raise AlignmentError("auto: the first block needs at least 2 samples (to know the sample interval)")
@@ -207,6 +211,14 @@ class AutoAligner(Aligner):
             raise AlignmentError(f"auto ({part.name}): {seconds:.0f} of {need:.0f} s")
 
     def solution(self) -> Solution:
+        """The part's solution (module docstring). Computed once per state of the data: the
+        daemon asks twice per window (is it ready, then the solve), and "not yet" is told
+        from the still part's data length before any solving."""
+        if self._solved is None:
+            self._solved = self._solve()
+        return self._solved
+
+    def _solve(self) -> Solution:
         if self._swaying:
             self._tail("sway")
             sol = self.sway.solution()
@@ -222,6 +234,9 @@ class AutoAligner(Aligner):
         if self.still.samples:
             if self._cutter is not None and self._cutter.monitor.last_verdict is BaseMotion.STILL:
                 self._tail("still")
+            acc = getattr(self.still, "acc", None)
+            if isinstance(acc, MeanAccumulator):  # its solution's duration_s, without solving
+                self._not_yet(self.still, acc.duration_s)
             sol = self.still.solution()
             self._not_yet(self.still, sol.duration_s)
             return self._as_auto(sol, "still base")

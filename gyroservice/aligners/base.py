@@ -320,23 +320,42 @@ class MeanAccumulator:
         self._feed(block)
 
     def _feed(self, block: ImuBlock) -> None:
+        # channel-major, in place, with as few numpy calls as possible: this runs once per
+        # window for every aligner that takes windows one by one (auto's parts), and numpy's
+        # per-call and strided-axis costs dominate at 100-1000 samples
         w = block.gyro_rad_s
         n = len(w)
-        idx = self._seen + np.arange(n)
-        grp = idx // self._group_n
-        new = np.r_[grp[0] * self._group_n == idx[0], grp[1:] != grp[:-1]]
+        gn = self._group_n
+        k0 = -self._seen % gn  # the first sample of the block that starts a coning group
+        wt = np.ascontiguousarray(w.T)
         # alpha_{k-1}: rates summed since the group start, before sample k (exclusive cumsum)
-        excl = np.cumsum(w, axis=0) - w
-        # group 0 is the one carried over from the last call (its sum so far is self._alpha)
-        starts = np.vstack([-self._alpha[None, :], excl[new]])
-        alpha = excl - starts[np.cumsum(new)]
-        w_prev = np.vstack([self._w_last[None, :], w[:-1]])
+        alpha = np.cumsum(wt, axis=1)
+        alpha -= wt
+        # the group carried over from the last call (its sum so far is self._alpha); groups
+        # that start in this block subtract the sum up to their start
+        alpha[:, :k0] += self._alpha[:, None]
+        for a in range(k0, n, gn):
+            alpha[:, a:a + gn] -= alpha[:, a:a + 1].copy()
+        u = np.empty_like(wt)
+        u[:, 0] = self._w_last
+        u[:, 1:] = wt[:, :-1]
+        u /= 6.0
+        u += alpha  # alpha_{k-1} + dtheta_{k-1} / 6
         assert self.dt_nominal_s is not None and self._res is not None  # set by add() before _feed
-        cone = 0.5 * self.dt_nominal_s * np.cross(alpha + w_prev / 6.0, w)
-        self._alpha = alpha[-1] + w[-1]
+        # u x w, spelled out as np.cross computes it (without its ~40 us of argument handling)
+        cone = np.empty_like(wt)
+        cone[0] = u[1] * wt[2] - u[2] * wt[1]
+        cone[1] = u[2] * wt[0] - u[0] * wt[2]
+        cone[2] = u[0] * wt[1] - u[1] * wt[0]
+        cone *= 0.5 * self.dt_nominal_s
+        cone += wt
+        x = np.empty((n, 6))
+        x[:, :3] = cone.T
+        x[:, 3:] = block.accel_mps2
+        self._alpha = alpha[:, -1] + wt[:, -1]
         self._w_last = w[-1].copy()
         self._seen += n
-        self._res.add(np.hstack([w + cone, block.accel_mps2]), block.t_s)
+        self._res.add(x, block.t_s)
 
     def copy(self) -> "MeanAccumulator":
         """An independent copy (its state is small: moments and the bounded reservoir)."""

@@ -76,6 +76,11 @@ if TYPE_CHECKING:
     from ..config.profiles import SensorProfile
 
 _STATIC, _TURN = "static", "turn"
+#: Windows that leave the guard FIFO wait up to this long, s, and enter the position's means in
+#: one call: a still base costs this aligner one accumulator call per 10 s instead of one per
+#: window (the per-call cost dominates at 100-1000 samples a window; the sums are the same to
+#: rounding). Bounded: 10 s at 1 kHz are 0.6 MB.
+POS_BATCH_S = 10.0
 
 
 class TwoPositionOptions(AlignerOptions):
@@ -146,7 +151,9 @@ class TwoPositionAligner(Aligner):
         self._buf_n = 0
         self._fifo: deque[ImuBlock] = deque()
         self._phase = _STATIC
-        self._pos = MeanAccumulator()
+        self._pos_acc = MeanAccumulator()
+        self._pos_wait: list[ImuBlock] = []  # windows out of the FIFO, not yet in _pos_acc
+        self._pos_wait_n = 0
         self._pos_t_before: float | None = None  # time of the last sample before the current position
         self._prev: _Position | None = None
         self._turn: _Turn | None = None  # the turn being integrated (phase _TURN)
@@ -267,9 +274,13 @@ class TwoPositionAligner(Aligner):
                 self._ref.add(win.gyro_rad_s[win.valid])
                 if len(self._fifo) > self._guard_n:
                     w = self._fifo.popleft()
-                    if self._pos.n == 0:
+                    if self._pos_acc.n == 0 and not any(x.valid.any() for x in self._pos_wait):
                         self._pos_t_before = self._t_last
-                    self._pos.add(w)
+                    self._pos_wait.append(w)
+                    self._pos_wait_n += len(w)
+                    assert self.rate_hz is not None  # _setup set it
+                    if self._pos_wait_n >= POS_BATCH_S * self.rate_hz:
+                        self._flush_position()
                     self._t_last = float(w.t_s[-1])
                 return
             self._start_turn()
@@ -287,6 +298,22 @@ class TwoPositionAligner(Aligner):
             self._ref.add(win.gyro_rad_s[win.valid])
         if self._calm >= max(self._guard_n, 1):
             self._close_turn()
+
+    @property
+    def _pos(self) -> MeanAccumulator:
+        """The current position's running means, with the windows that wait for them."""
+        if self._pos_wait:
+            self._flush_position()
+        return self._pos_acc
+
+    @_pos.setter
+    def _pos(self, acc: MeanAccumulator) -> None:
+        self._pos_acc, self._pos_wait, self._pos_wait_n = acc, [], 0
+
+    def _flush_position(self) -> None:
+        waiting = self._pos_wait
+        self._pos_acc.add(waiting[0] if len(waiting) == 1 else ImuBlock.concat(waiting))
+        self._pos_wait, self._pos_wait_n = [], 0
 
     def _start_turn(self) -> None:
         self._phase = _TURN
