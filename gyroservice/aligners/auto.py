@@ -55,12 +55,17 @@ from ..state import BaseMotion
 from ..stationarity import StationarityMonitor, WindowCutter
 from .base import (Aligner, AlignerOptions, AlignmentError, MeanAccumulator, Solution, Window, WindowContext,
                    make_aligner)
+from .two_position import TwoPositionAligner
 
 if TYPE_CHECKING:
     from ..config.profiles import SensorProfile
 
 #: Still or swaying windows go in; moving ones neither restart nor enter (the parts decide).
 AUTO = Window(frozenset({BaseMotion.STILL, BaseMotion.SWAYING}), through_motion=True, self_paced=True)
+#: STILL windows wait until this many samples are together, then go to the parts in one call
+#: each (numpy's per-call cost dominates at 100-1000 samples a window); bounded: 16 s at
+#: 1 kHz, 0.9 MB. Any other window, and any solution, hands them over first.
+STILL_BATCH_N = 16384
 
 
 class AutoOptions(AlignerOptions):
@@ -110,16 +115,29 @@ class AutoAligner(Aligner):
         # still windows not yet handed to sway (every window since its restart was STILL)
         self._lookback: deque[ImuBlock] = deque()
         self._lookback_n = 0
+        self._lookback_cap: float | None = None  # samples in sway_lookback_s
         self._sway_live = False  # a window that was not STILL since sway's restart: fed directly
         self._cutter: WindowCutter | None = None  # offline: the own classifier's windows
-        # offline: samples of the open (incomplete) window a part already has (solution())
-        self._ahead = {"still": 0, "sway": 0}
+        # offline: samples of the open (incomplete) window sway already has (solution())
+        self._ahead = {"sway": 0}
+        # STILL windows not yet handed to two-position (and, bound, to the still part)
+        self._queue: list[ImuBlock] = []
+        self._queue_n = 0
+        # offline: the still part gets the caller's blocks as they came (so that on a still
+        # base its result is the still method's fed the same blocks, to the bit), each once
+        # all its samples are judged STILL. (absolute start, block), oldest first:
+        self._pieces: deque[tuple[int, ImuBlock]] = deque()
+        self._in_n = 0  # samples received
+        self._judged_n = 0  # samples in judged windows
+        self._still_from = 0  # the first sample of the current still period
+        self._still_fed = 0  # the still part has the samples before this one
         self.verdicts = {v.value: 0 for v in BaseMotion}
         self.last_verdict: BaseMotion | None = None
         self._solved: Solution | None = None  # the solution of the data so far (None: not yet solved)
 
     @property
     def samples(self) -> int:
+        self._hand_over()
         return max(self.still.samples, self.two.samples, self.sway.samples)
 
     # ---------------------------------------------------------------- input
@@ -132,9 +150,10 @@ class AutoAligner(Aligner):
         self.verdicts[verdict.value] += 1
         self.last_verdict = verdict
         if verdict is BaseMotion.STILL:
-            self._feed("still", window)
+            self._queue.append(window)
+            self._queue_n += len(window)
         else:
-            self._restart("still")
+            self._restart("still")  # the queued windows go to two-position only
         if verdict is BaseMotion.MOVING and not provisional:
             self._restart("sway")
             self._swaying = False
@@ -147,30 +166,76 @@ class AutoAligner(Aligner):
                     self.sway.update(ImuBlock.concat(list(self._lookback)))
                     self._lookback.clear()
                     self._lookback_n = 0
-            self._feed("sway", window)
+            self._feed_sway(window)
             self._swaying |= verdict is BaseMotion.SWAYING
-        self.two.update_window(window, verdict)
+        if verdict is not BaseMotion.STILL:
+            self.two.update_window(window, verdict)
+        elif self._queue_n >= STILL_BATCH_N:
+            self._hand_over()
 
-    def _feed(self, part: str, window: ImuBlock) -> None:
-        skip, self._ahead[part] = self._ahead[part], 0
-        getattr(self, part).update(window.select(slice(skip, None)) if skip else window)
+    def _hand_over(self, still: bool = True) -> None:
+        """The queued STILL windows to two-position (one run) and, bound, to the still part."""
+        if not self._queue:
+            return
+        run = self._queue[0] if len(self._queue) == 1 else ImuBlock.concat(self._queue)
+        count = len(self._queue)
+        self._queue, self._queue_n = [], 0
+        if still and self._cutter is None:
+            self.still.update(run)
+        two = self.two
+        if isinstance(two, TwoPositionAligner) and len(run) % count == 0:
+            two.update_still_windows(run, count)
+        else:
+            wn = len(run) // count
+            for k in range(count):
+                two.update_window(run.select(slice(k * wn, (k + 1) * wn)), BaseMotion.STILL)
+
+    def _feed_pieces(self, upto: int) -> None:
+        """Offline: the caller's blocks up to sample ``upto`` (all of them: ``self._in_n``)
+        to the still part, whole, from the current still period's start."""
+        while self._pieces:
+            start, block = self._pieces[0]
+            end = start + len(block)
+            if end <= self._still_from:  # before the last motion
+                self._pieces.popleft()
+                continue
+            if end > upto:
+                break
+            lo = max(self._still_from, self._still_fed) - start
+            if lo < len(block):
+                self.still.update(block.select(slice(lo, None)) if lo > 0 else block)
+                self._still_fed = end
+            if end > self._judged_n:  # not all judged (a solution's tail): kept, for a restart
+                break
+            self._pieces.popleft()
+
+    def _feed_sway(self, window: ImuBlock) -> None:
+        skip, self._ahead["sway"] = self._ahead["sway"], 0
+        self.sway.update(window.select(slice(skip, None)) if skip else window)
 
     def _keep_for_sway(self, window: ImuBlock) -> None:
         """A still window for sway's look-back: the newest ``sway_lookback_s`` are kept
         (whole windows; the oldest go first)."""
+        n = len(window)
         self._lookback.append(window)
-        self._lookback_n += len(window)
-        dt = float(window.t_s[-1] - window.t_s[0]) / (len(window) - 1) if len(window) > 1 else 0.0
-        cap = self.sway_lookback_s / dt if dt > 0 else float("inf")
-        while len(self._lookback) > 1 and self._lookback_n - len(self._lookback[0]) >= cap:
-            self._lookback_n -= len(self._lookback.popleft())
+        self._lookback_n += n
+        if self._lookback_cap is None and n > 1:  # samples in sway_lookback_s, from the first window
+            dt = float(window.t_s[-1] - window.t_s[0]) / (n - 1)
+            self._lookback_cap = self.sway_lookback_s / dt if dt > 0 else None
+        cap = self._lookback_cap
+        if cap is not None:
+            while len(self._lookback) > 1 and self._lookback_n - len(self._lookback[0]) >= cap:
+                self._lookback_n -= len(self._lookback.popleft())
 
     def _restart(self, part: str) -> None:
         if part == "sway":
             self._lookback.clear()
             self._lookback_n = 0
             self._sway_live = False
-        self._ahead[part] = 0
+            self._ahead["sway"] = 0
+        else:
+            self._hand_over(still=False)
+            self._still_from = self._still_fed = self._judged_n
         aligner = getattr(self, part)
         if aligner.samples:
             aligner.reset()
@@ -193,11 +258,15 @@ class AutoAligner(Aligner):
             monitor = StationarityMonitor(rate_hz, self.profile, self.max_rate_dps, self.max_vibration_mg)
             self._cutter = WindowCutter(monitor)
             self.two.bind(WindowContext(rate_hz, monitor.window_dt_s, 0.0, self.max_rate_dps, self.max_vibration_mg))
+        self._pieces.append((self._in_n, block))
+        self._in_n += len(block)
         for win, ev in self._cutter.feed(block):
+            self._judged_n += len(win)
             if ev is None:
                 self.update_window(win, BaseMotion.STILL)
             else:
                 self.update_window(win, ev.verdict, ev.provisional)
+        self._feed_pieces(self._judged_n)
 
     # ---------------------------------------------------------------- output
     def _needed_s(self, part: str) -> float:
@@ -219,6 +288,7 @@ class AutoAligner(Aligner):
         return self._solved
 
     def _solve(self) -> Solution:
+        self._hand_over()
         if self._swaying:
             self._tail("sway")
             sol = self.sway.solution()
@@ -233,7 +303,7 @@ class AutoAligner(Aligner):
                 why.append(str(exc))
         if self.still.samples:
             if self._cutter is not None and self._cutter.monitor.last_verdict is BaseMotion.STILL:
-                self._tail("still")
+                self._feed_pieces(self._in_n)  # the file's tail too
             acc = getattr(self.still, "acc", None)
             if isinstance(acc, MeanAccumulator):  # its solution's duration_s, without solving
                 self._not_yet(self.still, acc.duration_s)

@@ -76,11 +76,10 @@ if TYPE_CHECKING:
     from ..config.profiles import SensorProfile
 
 _STATIC, _TURN = "static", "turn"
-#: Windows that leave the guard FIFO wait up to this long, s, and enter the position's means in
-#: one call: a still base costs this aligner one accumulator call per 10 s instead of one per
-#: window (the per-call cost dominates at 100-1000 samples a window; the sums are the same to
-#: rounding). Bounded: 10 s at 1 kHz are 0.6 MB.
-POS_BATCH_S = 10.0
+#: Windows that leave the guard FIFO wait until this many samples are together and enter the
+#: position's means in one call (numpy's per-call cost dominates at 100-1000 samples a window;
+#: the sums are the same to rounding). Bounded: 16 s at 1 kHz, 0.9 MB.
+POS_BATCH_N = 16384
 
 
 class TwoPositionOptions(AlignerOptions):
@@ -273,15 +272,7 @@ class TwoPositionAligner(Aligner):
                 self._fifo.append(win)
                 self._ref.add(win.gyro_rad_s[win.valid])
                 if len(self._fifo) > self._guard_n:
-                    w = self._fifo.popleft()
-                    if self._pos_acc.n == 0 and not any(x.valid.any() for x in self._pos_wait):
-                        self._pos_t_before = self._t_last
-                    self._pos_wait.append(w)
-                    self._pos_wait_n += len(w)
-                    assert self.rate_hz is not None  # _setup set it
-                    if self._pos_wait_n >= POS_BATCH_S * self.rate_hz:
-                        self._flush_position()
-                    self._t_last = float(w.t_s[-1])
+                    self._to_position(self._fifo.popleft())
                 return
             self._start_turn()
             while self._fifo:
@@ -298,6 +289,89 @@ class TwoPositionAligner(Aligner):
             self._ref.add(win.gyro_rad_s[win.valid])
         if self._calm >= max(self._guard_n, 1):
             self._close_turn()
+
+    def _to_position(self, w: ImuBlock) -> None:
+        """Samples out of the guard FIFO into the current position (in batches)."""
+        if self._pos_acc.n == 0 and not any(x.valid.any() for x in self._pos_wait):
+            self._pos_t_before = self._t_last
+        self._pos_wait.append(w)
+        self._pos_wait_n += len(w)
+        if self._pos_wait_n >= POS_BATCH_N:
+            self._flush_position()
+        self._t_last = float(w.t_s[-1])
+
+    # ------------------------------------------------------------ runs of still windows
+    def update_still_windows(self, run: ImuBlock, count: int) -> None:
+        """``count`` consecutive windows (``run``, equal lengths) the caller's classifier judged
+        STILL: as ``update_window`` one by one, but on a still base in one pass. Between two
+        positions (a turn) and on invalid samples the windows go one by one; in a position,
+        the per-window tests (:meth:`_is_moving`) run vectorised over the run and the windows
+        up to the first that fails are taken at once (the reference of the sensitive test is
+        then formed from sums: the same to rounding)."""
+        if not self._bound:
+            raise TypeError("two-position: update_still_windows() needs bind() first")
+        if count <= 0 or len(run) == 0:
+            return
+        if not self._ready:
+            self._setup(run)
+        wn = len(run) // count
+        k = 0
+        while k < count:
+            if self._phase == _STATIC and wn == self._wn:
+                j = k + self._passing(run.select(slice(k * wn, count * wn)), count - k)
+                if j > k:
+                    self._take_still(run.select(slice(k * wn, j * wn)), j - k)
+                    k = j
+                    continue
+            self._window(run.select(slice(k * wn, (k + 1) * wn)), False)
+            k += 1
+
+    def _passing(self, run: ImuBlock, count: int) -> int:
+        """How many windows from the start of ``run`` pass :meth:`_is_moving`'s rate and
+        sensitive tests (all samples valid; else 0: they go one by one)."""
+        if not run.valid.all():
+            return 0
+        wn = self._wn
+        g = np.ascontiguousarray(run.gyro_rad_s.T).reshape(3, count, wn)
+        mean = g.mean(axis=2)  # (3, count)
+        fail = np.sqrt(np.einsum("ij,ij->j", mean, mean)) > self._rate_limit
+        # the reference before each window: the position's moments merged with the run's
+        # windows before it (Chan's formula from sums, about c: the differences stay small)
+        ref = self._ref
+        c = ref.mean.copy() if ref.n else mean[:, 0].copy()
+        d = mean - c[:, None]
+        m2w = np.einsum("ijk,ijk->ij", g - mean[..., None], g - mean[..., None])
+        i = np.arange(count)
+        n_ref = ref.n + wn * i
+        s1 = ref.n * (ref.mean - c)[:, None] + wn * (np.cumsum(d, axis=1) - d)  # sums of x - c
+        s2 = wn * (np.cumsum(d * d, axis=1) - d * d)  # sums of squared window means, about c
+        m2 = ref.m2[:, None] + np.cumsum(m2w, axis=1) - m2w
+        with np.errstate(invalid="ignore", divide="ignore"):
+            mu = s1 / np.maximum(n_ref, 1)
+            # the spread of the window means about mu (the position's own part: ref.n (ref.mean - c - mu)^2)
+            between = s2 - 2 * mu * (wn * (np.cumsum(d, axis=1) - d)) + wn * i * mu * mu
+            between += ref.n * ((ref.mean - c)[:, None] - mu) ** 2
+            var = np.clip((m2 + between) / np.maximum(n_ref - 1, 1), 0.0, None)
+            sig = np.sqrt(var * (1.0 / wn + 1.0 / np.maximum(n_ref, 1)))
+            sens = np.any(np.abs(d - mu) > self.motion_sigma * sig + 1e-9, axis=0) & (n_ref >= wn)
+        fail |= sens
+        bad = np.flatnonzero(fail)
+        return int(bad[0]) if len(bad) else count
+
+    def _take_still(self, run: ImuBlock, count: int) -> None:
+        """``count`` windows that passed, in the STATIC phase: as :meth:`_window` takes
+        them one by one (FIFO, reference, position)."""
+        self.windows += count
+        self._ref.add(run.gyro_rad_s)
+        wn = len(run) // count
+        over = len(self._fifo) + count - self._guard_n  # windows that leave the FIFO
+        while over > 0 and self._fifo:
+            self._to_position(self._fifo.popleft())
+            over -= 1
+        if over > 0:
+            self._to_position(run.select(slice(0, over * wn)))
+        for k in range(max(over, 0), count):
+            self._fifo.append(run.select(slice(k * wn, (k + 1) * wn)))
 
     @property
     def _pos(self) -> MeanAccumulator:
