@@ -360,6 +360,14 @@ class WindowCutter:
 
     def feed(self, block: ImuBlock) -> list[tuple[ImuBlock, MotionEvent | None]]:
         """The windows ``block`` completes, in order."""
+        return [(run, ev) for run, _, ev in self._cut(block, runs=False)]
+
+    def feed_runs(self, block: ImuBlock) -> list[tuple[ImuBlock, int, MotionEvent | None]]:
+        """As :meth:`feed`, but consecutive still windows come as one run: (samples, number
+        of windows, None); a window that is not still as (window, 1, its event)."""
+        return self._cut(block, runs=True)
+
+    def _cut(self, block: ImuBlock, runs: bool) -> list[tuple[ImuBlock, int, MotionEvent | None]]:
         if len(block) == 0:
             return []
         self._buf.append(block)
@@ -370,10 +378,17 @@ class WindowCutter:
             return []
         allb = ImuBlock.concat(self._buf)
         wn = self.monitor.window_n
-        out = []
-        for k in range(done):
-            win = allb.select(slice(k * wn, (k + 1) * wn))
-            out.append((win, events.get(float(win.t_s[0]))))
+        starts = allb.t_s[0:done * wn:wn].tolist()
+        out: list[tuple[ImuBlock, int, MotionEvent | None]] = []
+        k = 0
+        while k < done:
+            ev = events.get(starts[k])
+            j = k + 1
+            if runs and ev is None:
+                while j < done and starts[j] not in events:
+                    j += 1
+            out.append((allb.select(slice(k * wn, j * wn)), j - k, ev))
+            k = j
         rest = allb.select(slice(done * wn, None))
         self._buf = [rest] if len(rest) else []
         return out

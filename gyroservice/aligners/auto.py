@@ -113,7 +113,7 @@ class AutoAligner(Aligner):
             self.two.bind(self._context)
         self._swaying = False  # a SWAYING window since sway's last restart
         # still windows not yet handed to sway (every window since its restart was STILL)
-        self._lookback: deque[ImuBlock] = deque()
+        self._lookback: deque[tuple[ImuBlock, int]] = deque()  # runs of whole windows, with their count
         self._lookback_n = 0
         self._lookback_cap: float | None = None  # samples in sway_lookback_s
         self._sway_live = False  # a window that was not STILL since sway's restart: fed directly
@@ -121,8 +121,9 @@ class AutoAligner(Aligner):
         # offline: samples of the open (incomplete) window sway already has (solution())
         self._ahead = {"sway": 0}
         # STILL windows not yet handed to two-position (and, bound, to the still part)
-        self._queue: list[ImuBlock] = []
+        self._queue: list[ImuBlock] = []  # runs of whole windows
         self._queue_n = 0
+        self._queue_count = 0  # windows in the queue
         # offline: the still part gets the caller's blocks as they came (so that on a still
         # base its result is the still method's fed the same blocks, to the bit), each once
         # all its samples are judged STILL. (absolute start, block), oldest first:
@@ -146,40 +147,57 @@ class AutoAligner(Aligner):
         classifier's horizon could not yet confirm."""
         if len(window) == 0:
             return
+        if verdict is BaseMotion.STILL:
+            self._still_windows(window, 1)
+            return
         self._solved = None
         self.verdicts[verdict.value] += 1
         self.last_verdict = verdict
-        if verdict is BaseMotion.STILL:
-            self._queue.append(window)
-            self._queue_n += len(window)
-        else:
-            self._restart("still")  # the queued windows go to two-position only
+        self._restart("still")  # the queued windows go to two-position only
         if verdict is BaseMotion.MOVING and not provisional:
             self._restart("sway")
             self._swaying = False
-        elif verdict is BaseMotion.STILL and not self._sway_live:
-            self._keep_for_sway(window)
         else:
-            if not self._sway_live:
-                self._sway_live = True
-                if self._lookback:
-                    self.sway.update(ImuBlock.concat(list(self._lookback)))
-                    self._lookback.clear()
-                    self._lookback_n = 0
+            self._sway_goes_live()
             self._feed_sway(window)
             self._swaying |= verdict is BaseMotion.SWAYING
-        if verdict is not BaseMotion.STILL:
-            self.two.update_window(window, verdict)
-        elif self._queue_n >= STILL_BATCH_N:
+        self.two.update_window(window, verdict)
+
+    def _still_windows(self, run: ImuBlock, count: int) -> None:
+        """``count`` consecutive STILL windows (``run``): queued for the still part and
+        two-position, kept for sway's look-back (or, sway live, fed to it window by window)."""
+        self._solved = None
+        self.verdicts[BaseMotion.STILL.value] += count
+        self.last_verdict = BaseMotion.STILL
+        self._queue.append(run)
+        self._queue_n += len(run)
+        self._queue_count += count
+        if not self._sway_live:
+            self._keep_for_sway(run, count)
+        else:
+            wn = len(run) // count
+            for k in range(count):
+                self._feed_sway(run.select(slice(k * wn, (k + 1) * wn)) if count > 1 else run)
+        if self._queue_n >= STILL_BATCH_N:
             self._hand_over()
+
+    def _sway_goes_live(self) -> None:
+        """A window that is not STILL since sway's restart: the look-back goes to sway."""
+        if self._sway_live:
+            return
+        self._sway_live = True
+        if self._lookback:
+            self.sway.update(ImuBlock.concat([b for b, _ in self._lookback]))
+            self._lookback.clear()
+            self._lookback_n = 0
 
     def _hand_over(self, still: bool = True) -> None:
         """The queued STILL windows to two-position (one run) and, bound, to the still part."""
         if not self._queue:
             return
         run = self._queue[0] if len(self._queue) == 1 else ImuBlock.concat(self._queue)
-        count = len(self._queue)
-        self._queue, self._queue_n = [], 0
+        count = self._queue_count
+        self._queue, self._queue_n, self._queue_count = [], 0, 0
         if still and self._cutter is None:
             self.still.update(run)
         two = self.two
@@ -213,19 +231,29 @@ class AutoAligner(Aligner):
         skip, self._ahead["sway"] = self._ahead["sway"], 0
         self.sway.update(window.select(slice(skip, None)) if skip else window)
 
-    def _keep_for_sway(self, window: ImuBlock) -> None:
-        """A still window for sway's look-back: the newest ``sway_lookback_s`` are kept
-        (whole windows; the oldest go first)."""
-        n = len(window)
-        self._lookback.append(window)
+    def _keep_for_sway(self, run: ImuBlock, count: int) -> None:
+        """Still windows for sway's look-back: the newest ``sway_lookback_s`` are kept
+        (whole windows; the oldest go first; at least one)."""
+        n = len(run)
+        self._lookback.append((run, count))
         self._lookback_n += n
-        if self._lookback_cap is None and n > 1:  # samples in sway_lookback_s, from the first window
-            dt = float(window.t_s[-1] - window.t_s[0]) / (n - 1)
+        if self._lookback_cap is None and n > 1:  # samples in sway_lookback_s, from the first run
+            dt = float(run.t_s[-1] - run.t_s[0]) / (n - 1)
             self._lookback_cap = self.sway_lookback_s / dt if dt > 0 else None
         cap = self._lookback_cap
-        if cap is not None:
-            while len(self._lookback) > 1 and self._lookback_n - len(self._lookback[0]) >= cap:
-                self._lookback_n -= len(self._lookback.popleft())
+        while cap is not None and self._lookback:
+            oldest, k = self._lookback[0]
+            wn = len(oldest) // k
+            # the oldest windows that can go with the newest cap samples still kept
+            drop = min(k if len(self._lookback) > 1 else k - 1, int((self._lookback_n - cap) // wn))
+            if drop <= 0:
+                break
+            self._lookback_n -= drop * wn
+            if drop == k:
+                self._lookback.popleft()
+                continue
+            self._lookback[0] = (oldest.select(slice(drop * wn, None)), k - drop)
+            break
 
     def _restart(self, part: str) -> None:
         if part == "sway":
@@ -260,10 +288,10 @@ class AutoAligner(Aligner):
             self.two.bind(WindowContext(rate_hz, monitor.window_dt_s, 0.0, self.max_rate_dps, self.max_vibration_mg))
         self._pieces.append((self._in_n, block))
         self._in_n += len(block)
-        for win, ev in self._cutter.feed(block):
+        for win, count, ev in self._cutter.feed_runs(block):
             self._judged_n += len(win)
             if ev is None:
-                self.update_window(win, BaseMotion.STILL)
+                self._still_windows(win, count)
             else:
                 self.update_window(win, ev.verdict, ev.provisional)
         self._feed_pieces(self._judged_n)
