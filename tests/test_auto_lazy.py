@@ -1,0 +1,131 @@
+"""Method ``auto`` on a still base does what its still method does and little more: the parts
+it also feeds (two-position, sway) take the still windows in runs, the still part gets the
+caller's blocks whole, and nothing is solved twice or before it can be used. Counted with spies,
+not timed (benchmarks/align_perf.py measures the time)."""
+
+import numpy as np
+import pytest
+
+from gyroservice.aligners import two_position as tp
+from gyroservice.aligners.base import AlignmentError, WindowContext, make_aligner
+from gyroservice.config.profiles import load_sensor_profile
+from gyroservice.earth import Site
+from gyroservice.samples import ImuBlock
+from gyroservice.sim import ImuErrors, Pose, simulate_static
+from gyroservice.sim.two_position import simulate_two_position
+from gyroservice.state import BaseMotion
+
+RATE = 100.0
+FOG = load_sensor_profile("fog100")
+SITE = Site.from_deg(50.0, 7.0, 0.0)
+
+
+def still_blocks(seed, duration_s, block_s):
+    pose = Pose(SITE, 0.01, -0.02, np.radians(33.0))
+    return list(simulate_static(pose, ImuErrors.from_profile(FOG, np.random.default_rng(seed)), RATE, duration_s,
+                                seed=seed, block_s=block_s))
+
+
+def spy(obj, name, calls):
+    real = getattr(obj, name)
+
+    def wrapped(*args, **kwargs):
+        calls.append(args)
+        return real(*args, **kwargs)
+
+    setattr(obj, name, wrapped)
+
+
+def test_offline_on_a_still_base_the_still_part_gets_the_callers_blocks_and_two_position_runs():
+    blocks = still_blocks(1, 300.0, 25.0)
+    auto = make_aligner("auto", SITE, FOG)
+    still_calls, two_windows, two_runs, pos_adds = [], [], [], []
+    spy(auto.still, "update", still_calls)
+    spy(auto.two, "_window", two_windows)
+    spy(auto.two, "update_still_windows", two_runs)
+    spy(auto.two._pos_acc, "add", pos_adds)
+    for b in blocks:
+        auto.update(b)
+    sol = auto.solution()
+    assert sol.method_used == "differential"
+    # whole blocks, in order, each once (what differential alone gets from the same caller)
+    assert [len(a[0]) for a in still_calls] == [len(b) for b in blocks]
+    assert all(a[0] is b for a, b in zip(still_calls, blocks))
+    # two-position: no window one by one; its position's means in batches, not per window
+    assert two_windows == []
+    assert sum(a[1] for a in two_runs) == 300 and len(two_runs) <= 300 * RATE / 16384 + len(blocks)
+    assert len(pos_adds) <= int(np.ceil(300 * RATE / tp.POS_BATCH_N)) + 1
+    assert auto.two.windows == 300 and auto.two.moving_windows == 0 and auto.two.turns_seen == 0
+    assert auto.sway.samples == 0
+
+
+def test_bound_auto_solves_nothing_before_its_duration_and_once_per_state_of_the_data():
+    auto = make_aligner("auto", SITE, FOG)
+    auto.bind(WindowContext(RATE, 1.0, 60.0, 0.1, 1.0))
+    block = ImuBlock.concat(still_blocks(2, 90.0, 10.0))
+    solves = []
+    spy(auto.still, "solution", solves)
+    n = int(RATE)
+    for k in range(59):
+        auto.update_window(block.select(slice(k * n, (k + 1) * n)), BaseMotion.STILL)
+        with pytest.raises(AlignmentError, match="not yet|of 60 s"):
+            auto.solution()
+    assert solves == []  # "not yet" told from the still part's data length
+    for k in range(59, 61):
+        auto.update_window(block.select(slice(k * n, (k + 1) * n)), BaseMotion.STILL)
+    first = auto.solution()
+    assert auto.solution() is first and len(solves) == 1  # the pipeline asks twice: solved once
+    auto.update_window(block.select(slice(61 * n, 62 * n)), BaseMotion.STILL)
+    assert auto.solution().duration_s > first.duration_s and len(solves) == 2
+
+
+def windows_of(blocks):
+    block = ImuBlock.concat(list(blocks))
+    n = int(RATE)
+    return [block.select(slice(k, k + n)) for k in range(0, len(block) - n + 1, n)]
+
+
+@pytest.mark.parametrize("profile, still_dps, first_s, turn_deg, turn_s", [
+    (FOG, 5.0, 60.37, 120.0, 20.0),  # the turn's first window, 63 % in it, called STILL
+    (None, 1.0, 60.37, 21.0, 240.0),  # a turn at 0.09 deg/s, all called STILL: the sensitive test (no profile)
+    (FOG, 10.0, 0.01, 120.0, 20.0),  # turning from the start, called STILL: the rate test (no reference yet)
+])
+def test_two_position_in_runs_segments_as_window_by_window(profile, still_dps, first_s, turn_deg, turn_s):
+    """The vectorised path (runs of windows the caller judged STILL) against one by one, on
+    a turn between two positions part of which the caller calls STILL (windows with a mean
+    rate below ``still_dps``): two-position's own tests must find the same motion in both,
+    and the solutions agree to rounding."""
+    pose = Pose(SITE, 0.02, -0.03, np.radians(40.0))
+    wins = windows_of(simulate_two_position(pose, ImuErrors.from_profile(FOG, np.random.default_rng(7)), RATE, first_s,
+                                            turn_deg, turn_s, 60.0, seed=7))
+    verdicts = [BaseMotion.MOVING if np.degrees(np.linalg.norm(w.gyro_rad_s.mean(axis=0))) > still_dps
+                else BaseMotion.STILL for w in wins]
+    ctx = WindowContext(RATE, 1.0, 60.0, 0.1, 1.0)
+    one = make_aligner("two-position", SITE, profile)
+    one.bind(ctx)
+    for w, v in zip(wins, verdicts):
+        one.update_window(w, v)
+    runs = make_aligner("two-position", SITE, profile)
+    runs.bind(ctx)
+    pending = []
+    for w, v in zip(wins + [None], verdicts + [None]):
+        if v is BaseMotion.STILL and len(pending) < 13:  # runs of up to 13 windows, cut anywhere
+            pending.append(w)
+            continue
+        if pending:
+            runs.update_still_windows(ImuBlock.concat(pending), len(pending))
+            pending = []
+        if v is BaseMotion.STILL:
+            pending.append(w)
+        elif w is not None:
+            runs.update_window(w, v)
+    assert one.moving_windows > verdicts.count(BaseMotion.MOVING)
+    assert (runs.turns_seen, runs.nudges, runs.windows, runs.moving_windows, runs.samples) == (
+        one.turns_seen, one.nudges, one.windows, one.moving_windows, one.samples)
+    if first_s < 10.0:  # no first position: nothing to solve
+        assert one.turns_seen == 0
+        return
+    assert one.turns_seen == 1
+    a, b = one.solution(), runs.solution()
+    assert abs(a.heading_deg - b.heading_deg) < 1e-9 and a.heading_sigma_deg == pytest.approx(b.heading_sigma_deg,
+                                                                                               rel=1e-9)
