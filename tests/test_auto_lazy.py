@@ -129,3 +129,40 @@ def test_two_position_in_runs_segments_as_window_by_window(profile, still_dps, f
     a, b = one.solution(), runs.solution()
     assert abs(a.heading_deg - b.heading_deg) < 1e-9 and a.heading_sigma_deg == pytest.approx(b.heading_sigma_deg,
                                                                                                rel=1e-9)
+
+
+def bound_auto():
+    auto = make_aligner("auto", SITE, FOG)
+    auto.bind(WindowContext(RATE, 1.0, 60.0, 0.1, 1.0))
+    return auto
+
+
+@pytest.mark.parametrize("knock", [False, True])
+def test_bound_auto_on_a_still_base_is_differential_with_the_means_kept_once(knock):
+    """Bound (the daemon), the still part's data are two-position's first position with its
+    guard FIFO: nothing is accumulated twice, and the result is differential's on the same
+    windows (to rounding: other chunks). ``knock``: a window that the classifier calls still
+    but two-position does not (a 0.01 deg/s rotation for 1 s): from there the still part keeps
+    its own means, from the still data up to that window."""
+    wins = windows_of(still_blocks(4, 150.0, 10.0))
+    if knock:
+        w = wins[80]
+        wins[80] = ImuBlock(w.t_s, w.gyro_rad_s + [0.0, 0.0, np.radians(0.01)], w.accel_mps2, w.valid)
+    auto = bound_auto()
+    updates = []
+    spy(auto.still, "update", updates)
+    for w in wins:
+        auto.update_window(w, BaseMotion.STILL)
+    sol = auto.solution()
+    ref = make_aligner("differential", SITE, FOG)
+    for w in wins:
+        ref.update(w)
+    ref_sol = ref.solution()
+    assert sol.method_used == "differential" and sol.samples == ref_sol.samples == 150 * RATE
+    assert abs(sol.heading_deg - ref_sol.heading_deg) < 1e-9
+    assert sol.heading_sigma_deg == pytest.approx(ref_sol.heading_sigma_deg, rel=1e-9)
+    if knock:
+        assert auto.two.moving_windows >= 1 and not auto._shared
+        assert sum(len(a[0]) for a in updates) == (150 - 80) * RATE  # its own from the knock on
+    else:
+        assert updates == [] and auto._shared

@@ -55,6 +55,7 @@ from ..state import BaseMotion
 from ..stationarity import StationarityMonitor, WindowCutter
 from .base import (Aligner, AlignerOptions, AlignmentError, MeanAccumulator, Solution, Window, WindowContext,
                    make_aligner)
+from .coarse import StaticAligner
 from .two_position import TwoPositionAligner
 
 if TYPE_CHECKING:
@@ -111,6 +112,12 @@ class AutoAligner(Aligner):
         self.sway = make_aligner("sway", self.site, self.profile)
         if self._context is not None:
             self.two.bind(self._context)
+        # bound, from a reset until the first motion either sees, the still part's data are
+        # two-position's first position with its guard FIFO: not accumulated twice (_hand_over)
+        two = self.two
+        self._shared = self._bound and isinstance(self.still, StaticAligner) and isinstance(two, TwoPositionAligner)
+        if self._shared and isinstance(two, TwoPositionAligner):
+            two.share_position = True
         self._swaying = False  # a SWAYING window since sway's last restart
         # still windows not yet handed to sway (every window since its restart was STILL)
         self._lookback: deque[tuple[ImuBlock, int]] = deque()  # runs of whole windows, with their count
@@ -139,6 +146,7 @@ class AutoAligner(Aligner):
     @property
     def samples(self) -> int:
         self._hand_over()
+        self._materialise_still()
         return max(self.still.samples, self.two.samples, self.sway.samples)
 
     # ---------------------------------------------------------------- input
@@ -198,15 +206,30 @@ class AutoAligner(Aligner):
         run = self._queue[0] if len(self._queue) == 1 else ImuBlock.concat(self._queue)
         count = self._queue_count
         self._queue, self._queue_n, self._queue_count = [], 0, 0
-        if still and self._cutter is None:
+        if still and self._cutter is None and not self._shared:
             self.still.update(run)
         two = self.two
+        w0 = getattr(two, "windows", 0)
+        wn = len(run) // count
         if isinstance(two, TwoPositionAligner) and len(run) % count == 0:
             two.update_still_windows(run, count)
         else:
-            wn = len(run) // count
             for k in range(count):
                 two.update_window(run.select(slice(k * wn, (k + 1) * wn)), BaseMotion.STILL)
+        if self._shared and isinstance(two, TwoPositionAligner) and two.position_at_motion is not None:
+            # two-position saw motion in a window the classifier called still: from here on
+            # the still part has its own means, from the still data up to that window
+            acc, before = two.position_at_motion
+            two.position_at_motion = None
+            self._shared = False
+            if still and isinstance(self.still, StaticAligner):
+                self.still.acc = acc
+                self.still.update(run.select(slice((before - w0) * wn, None)))
+
+    def _materialise_still(self) -> None:
+        """Shared: the still part's means are two-position's current position (a copy)."""
+        if self._shared and isinstance(self.still, StaticAligner) and isinstance(self.two, TwoPositionAligner):
+            self.still.acc = self.two.current_position()
 
     def _feed_pieces(self, upto: int) -> None:
         """Offline: the caller's blocks up to sample ``upto`` (all of them: ``self._in_n``)
@@ -264,6 +287,11 @@ class AutoAligner(Aligner):
         else:
             self._hand_over(still=False)
             self._still_from = self._still_fed = self._judged_n
+            if self._shared:  # the still period ends here; two-position's position too
+                self._shared = False
+                if isinstance(self.two, TwoPositionAligner):
+                    self.two.share_position = False
+                    self.two.position_at_motion = None
         aligner = getattr(self, part)
         if aligner.samples:
             aligner.reset()
@@ -317,6 +345,7 @@ class AutoAligner(Aligner):
 
     def _solve(self) -> Solution:
         self._hand_over()
+        self._materialise_still()
         if self._swaying:
             self._tail("sway")
             sol = self.sway.solution()

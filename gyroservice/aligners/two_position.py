@@ -129,6 +129,12 @@ class TwoPositionAligner(Aligner):
         self.max_vibration_mg = float(max_vibration_mg)
         self.rate_hz = None if rate_hz is None else float(rate_hz)
         self._bound = False  # True: the caller classifies the windows (update_window)
+        #: set by a caller that uses this aligner's first position as its own still data (method
+        #: auto): at the first motion this aligner sees, the position's means with the guard FIFO
+        #: (the still data up to that window) go to ``position_at_motion`` as (means, windows
+        #: before that window), and the flag clears
+        self.share_position = False
+        self.position_at_motion: tuple[MeanAccumulator, int] | None = None
         super().__init__(site, profile)
 
     def bind(self, context: WindowContext) -> None:
@@ -274,6 +280,9 @@ class TwoPositionAligner(Aligner):
                 if len(self._fifo) > self._guard_n:
                     self._to_position(self._fifo.popleft())
                 return
+            if self.share_position:
+                self.share_position = False
+                self.position_at_motion = (self.current_position(), self.windows - 1)
             self._start_turn()
             while self._fifo:
                 self._integrate(self._fifo.popleft())
@@ -442,10 +451,14 @@ class TwoPositionAligner(Aligner):
         return n
 
     # ------------------------------------------------------------ solution
+    def current_position(self) -> MeanAccumulator:
+        """The current position's means with the windows still in the guard FIFO (a copy)."""
+        return self._current_position()
+
     def _current_position(self) -> MeanAccumulator:
         acc = self._pos.copy()
-        for w in self._fifo:
-            acc.add(w)
+        if self._fifo:
+            acc.add(self._fifo[0] if len(self._fifo) == 1 else ImuBlock.concat(list(self._fifo)))
         return acc
 
     def solution(self) -> Solution:
