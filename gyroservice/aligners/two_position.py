@@ -327,51 +327,55 @@ class TwoPositionAligner(Aligner):
         k = 0
         while k < count:
             if self._phase == _STATIC and wn == self._wn:
-                j = k + self._passing(run.select(slice(k * wn, count * wn)), count - k)
+                n_ok, ref = self._passing(run.select(slice(k * wn, count * wn)), count - k)
+                j = k + n_ok
                 if j > k:
-                    self._take_still(run.select(slice(k * wn, j * wn)), j - k)
+                    self._take_still(run.select(slice(k * wn, j * wn)), j - k, ref)
                     k = j
                     continue
             self._window(run.select(slice(k * wn, (k + 1) * wn)), False)
             k += 1
 
-    def _passing(self, run: ImuBlock, count: int) -> int:
+    def _passing(self, run: ImuBlock, count: int) -> tuple[int, tuple[int, np.ndarray, np.ndarray]]:
         """How many windows from the start of ``run`` pass :meth:`_is_moving`'s rate and
-        sensitive tests (all samples valid; else 0: they go one by one)."""
+        sensitive tests (all samples valid; else 0: they go one by one), and the sensitive
+        test's reference after them (samples, mean, sum of squared deviations)."""
+        ref = self._ref
         if not run.valid.all():
-            return 0
+            return 0, (ref.n, ref.mean, ref.m2)
         wn = self._wn
         g = np.ascontiguousarray(run.gyro_rad_s.T).reshape(3, count, wn)
         mean = g.mean(axis=2)  # (3, count)
         fail = np.sqrt(np.einsum("ij,ij->j", mean, mean)) > self._rate_limit
-        # the reference before each window: the position's moments merged with the run's
-        # windows before it (Chan's formula from sums, about c: the differences stay small)
-        ref = self._ref
+        # per window: sum of squared deviations, from the sum of squares (the rates are Earth
+        # rate plus noise: a few digits lost of sixteen)
+        m2w = np.clip(np.einsum("ijk,ijk->ij", g, g) - wn * mean * mean, 0.0, None)
+        # the reference before window i (i = count: after all): the position's moments merged
+        # with the run's windows before it (Chan's formula from sums, about c)
         c = ref.mean.copy() if ref.n else mean[:, 0].copy()
         d = mean - c[:, None]
-        m2w = np.einsum("ijk,ijk->ij", g - mean[..., None], g - mean[..., None])
-        i = np.arange(count)
+        zero = np.zeros((3, 1))
+        cd = np.concatenate([zero, np.cumsum(d, axis=1)], axis=1)
+        cd2 = np.concatenate([zero, np.cumsum(d * d, axis=1)], axis=1)
+        cm2 = np.concatenate([zero, np.cumsum(m2w, axis=1)], axis=1)
+        i = np.arange(count + 1)
         n_ref = ref.n + wn * i
-        s1 = ref.n * (ref.mean - c)[:, None] + wn * (np.cumsum(d, axis=1) - d)  # sums of x - c
-        s2 = wn * (np.cumsum(d * d, axis=1) - d * d)  # sums of squared window means, about c
-        m2 = ref.m2[:, None] + np.cumsum(m2w, axis=1) - m2w
-        with np.errstate(invalid="ignore", divide="ignore"):
-            mu = s1 / np.maximum(n_ref, 1)
-            # the spread of the window means about mu (the position's own part: ref.n (ref.mean - c - mu)^2)
-            between = s2 - 2 * mu * (wn * (np.cumsum(d, axis=1) - d)) + wn * i * mu * mu
-            between += ref.n * ((ref.mean - c)[:, None] - mu) ** 2
-            var = np.clip((m2 + between) / np.maximum(n_ref - 1, 1), 0.0, None)
-            sig = np.sqrt(var * (1.0 / wn + 1.0 / np.maximum(n_ref, 1)))
-            sens = np.any(np.abs(d - mu) > self.motion_sigma * sig + 1e-9, axis=0) & (n_ref >= wn)
-        fail |= sens
-        bad = np.flatnonzero(fail)
-        return int(bad[0]) if len(bad) else count
+        d0 = (ref.mean - c)[:, None]  # the position's mean, about c
+        mu = (ref.n * d0 + wn * cd) / np.maximum(n_ref, 1)  # the reference's mean, about c
+        m2 = ref.m2[:, None] + cm2 + wn * (cd2 - 2.0 * mu * cd + i * mu * mu) + ref.n * (d0 - mu) ** 2
+        m2 = np.clip(m2, 0.0, None)
+        var = m2[:, :count] / np.maximum(n_ref[:count] - 1, 1)
+        sig = np.sqrt(var * (1.0 / wn + 1.0 / np.maximum(n_ref[:count], 1)))
+        sens = np.any(np.abs(d - mu[:, :count]) > self.motion_sigma * sig + 1e-9, axis=0) & (n_ref[:count] >= wn)
+        bad = np.flatnonzero(fail | sens)
+        j = int(bad[0]) if len(bad) else count
+        return j, (int(n_ref[j]), c + mu[:, j], m2[:, j])
 
-    def _take_still(self, run: ImuBlock, count: int) -> None:
+    def _take_still(self, run: ImuBlock, count: int, ref: tuple[int, np.ndarray, np.ndarray]) -> None:
         """``count`` windows that passed, in the STATIC phase: as :meth:`_window` takes
-        them one by one (FIFO, reference, position)."""
+        them one by one (FIFO, reference ``ref`` after them, position)."""
         self.windows += count
-        self._ref.add(run.gyro_rad_s)
+        self._ref.n, self._ref.mean, self._ref.m2 = ref
         wn = len(run) // count
         over = len(self._fifo) + count - self._guard_n  # windows that leave the FIFO
         while over > 0 and self._fifo:
