@@ -1,10 +1,11 @@
 """Method ``auto`` against ``differential`` on a still base in the daemon: `gyroservice replay` of
 still KVH 1750 data at 1 kHz (perf_daemon.py's `gen_log` and `config`, the `kvh1750` profile,
-NMEA 2000 to `--out`), `[navigation] enabled = false`, alignment duration 60 s. CPU time
+NMEA 2000 to `--out`), `[navigation] enabled = false`, alignment `duration_s` 120 s (the shipped
+default; `--duration-s`). CPU time
 (user + system) of the process, the two methods interleaved, and the load average.
 (`gyroservice align`: benchmarks/align_perf.py.)
 
-Run:  .venv/bin/python benchmarks/auto_perf.py [--minutes 60] [--reps 3]   (numbers by hand into
+Run:  .venv/bin/python benchmarks/auto_perf.py [--minutes 60] [--reps 3] [--duration-s 120]   (numbers by hand into
       docs/perf.md, "auto on a still base")
 """
 
@@ -44,12 +45,13 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--minutes", type=float, default=60.0)
     ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--duration-s", type=float, default=120.0, help="[alignment] duration_s")
     args = ap.parse_args(argv)
     seconds = 60.0 * args.minutes
     with pd.generated_log(lambda p: pd.gen_log(p, seconds=seconds), "still.bin", prefix="gsperf-auto-") as (work, log):
         cfgs = {}
         for m in METHODS:
-            p = pd.config(work, rate=1000.0, url=str(log), channel="unused", duration_s=60.0, transport="file",
+            p = pd.config(work, rate=1000.0, url=str(log), channel="unused", duration_s=args.duration_s, transport="file",
                           method=m, name=f"{m}.toml")
             p.write_text(p.read_text() + "\n[navigation]\nenabled = false\n")
             cfgs[m] = p

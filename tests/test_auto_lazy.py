@@ -166,3 +166,24 @@ def test_bound_auto_on_a_still_base_is_differential_with_the_means_kept_once(kno
         assert sum(len(a[0]) for a in updates) == (150 - 80) * RATE  # its own from the knock on
     else:
         assert updates == [] and auto._shared
+
+
+def test_two_position_tells_its_current_positions_size_without_forming_it():
+    """auto's "not yet" on a shared still base reads this: it must be the accumulator's own
+    (invalid samples dropped), every window, to the bit."""
+    wins = windows_of(still_blocks(5, 40.0, 10.0))
+    rng = np.random.default_rng(5)
+    two = make_aligner("two-position", SITE, FOG)
+    two.bind(WindowContext(RATE, 1.0, 60.0, 0.1, 1.0))
+    for k, w in enumerate(wins):
+        valid = w.valid & (rng.random(len(w)) > 0.02)
+        if k in (0, 7):
+            valid[:3] = False  # the first samples of a window (and of the position) invalid
+        w = ImuBlock(w.t_s, w.gyro_rad_s, w.accel_mps2, valid)
+        if k % 3:
+            two.update_window(w, BaseMotion.STILL)
+        else:
+            two.update_still_windows(w, 1)
+        acc = two.current_position()
+        assert two.current_position_size() == (acc.n, acc.duration_s)
+    assert two.moving_windows == 0 and acc.n > 0.9 * 40 * RATE

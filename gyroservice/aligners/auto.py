@@ -345,7 +345,6 @@ class AutoAligner(Aligner):
 
     def _solve(self) -> Solution:
         self._hand_over()
-        self._materialise_still()
         if self._swaying:
             self._tail("sway")
             sol = self.sway.solution()
@@ -358,11 +357,21 @@ class AutoAligner(Aligner):
                 return self._as_auto(sol, "a turn between two still positions")
             except AlignmentError as exc:
                 why.append(str(exc))
-        if self.still.samples:
+        two = self.two
+        shared = self._shared and isinstance(two, TwoPositionAligner)
+        if shared and isinstance(two, TwoPositionAligner):
+            n_still, still_s = two.current_position_size()
+        else:
+            n_still = self.still.samples
+        if n_still:
             if self._cutter is not None and self._cutter.monitor.last_verdict is BaseMotion.STILL:
                 self._feed_pieces(self._in_n)  # the file's tail too
             acc = getattr(self.still, "acc", None)
-            if isinstance(acc, MeanAccumulator):  # its solution's duration_s, without solving
+            # "not yet": its solution's duration_s, without solving (nor, shared, forming the means)
+            if shared:
+                self._not_yet(self.still, still_s)
+                self._materialise_still()
+            elif isinstance(acc, MeanAccumulator):
                 self._not_yet(self.still, acc.duration_s)
             sol = self.still.solution()
             self._not_yet(self.still, sol.duration_s)

@@ -459,6 +459,21 @@ class TwoPositionAligner(Aligner):
         """The current position's means with the windows still in the guard FIFO (a copy)."""
         return self._current_position()
 
+    def current_position_size(self) -> tuple[int, float]:
+        """Samples and ``duration_s`` of :meth:`current_position`, without forming it (the
+        accumulator's formula on the same valid samples)."""
+        acc = self._pos_acc
+        n, t_first, t_last = acc.n, acc.t_first, acc.t_last
+        for w in [*self._pos_wait, *self._fifo]:
+            ok = np.flatnonzero(w.valid)
+            if len(ok):
+                n += len(ok)
+                t_first = float(w.t_s[ok[0]]) if t_first is None else t_first
+                t_last = float(w.t_s[ok[-1]])
+        if n < 2 or t_first is None or t_last is None:
+            return n, 0.0
+        return n, (t_last - t_first) + (t_last - t_first) / (n - 1)
+
     def _current_position(self) -> MeanAccumulator:
         acc = self._pos.copy()
         if self._fifo:
