@@ -85,9 +85,11 @@ def main() -> int:
                  f"in 16 k-sample batches), and keeps a bounded look-back for sway (`sway_lookback_s`, 300 s), which "
                  f"gets it only when a window is not still. auto / differential CPU: "
                  f"{a['120 s'][0] / d['120 s'][0]:.3f} on the 120 s file, {a['1 h'][0] / d['1 h'][0]:.3f} on the 1 h "
-                 f"file; {(a['1 h'][1] - d['1 h'][1]) / 1024:+.1f} MiB of RSS on the 1 h file (the look-back). What is "
-                 f"left is two-position's own means of the position (the same samples as differential's, needed the "
-                 f"moment a turn starts) and its motion tests (docs/perf.md, \"auto on a still base\").")
+                 f"file; {(a['1 h'][1] - d['1 h'][1]) / 1024:+.1f} MiB of peak RSS on the 1 h file (bounded: the look-back, "
+                 f"1.7 MB at 100 Hz, and the runs in flight; as before this change). What is left offline is "
+                 f"two-position's own means of its position (the same samples as differential's: offline they are not "
+                 f"shared, so that the still part gets the caller's blocks and stays bit-identical) and its motion tests "
+                 f"(docs/perf.md, \"auto on a still base\").")
     lines.append(f"\n`two-position` on a 2 x 60 s recording with a 180 deg turn in 10 s between (130 s, 100 Hz): "
                  f"{tp_run[0]:.2f} s CPU, {tp_run[2]:.2f} s wall, peak RSS {tp_run[1] / 1024:.1f} MiB (least of {REPS}).")
     text = "\n".join(lines) + "\n"

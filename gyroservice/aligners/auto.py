@@ -64,9 +64,9 @@ if TYPE_CHECKING:
 #: Still or swaying windows go in; moving ones neither restart nor enter (the parts decide).
 AUTO = Window(frozenset({BaseMotion.STILL, BaseMotion.SWAYING}), through_motion=True, self_paced=True)
 #: STILL windows wait until this many samples are together, then go to the parts in one call
-#: each (numpy's per-call cost dominates at 100-1000 samples a window); bounded: 16 s at
-#: 1 kHz, 0.9 MB. Any other window, and any solution, hands them over first.
-STILL_BATCH_N = 16384
+#: each (numpy's per-call cost dominates at 100-1000 samples a window); bounded: 8 s at
+#: 1 kHz, 0.5 MB. Any other window, any solution and (offline) the end of each block hand them over.
+STILL_BATCH_N = 8192
 
 
 class AutoOptions(AlignerOptions):
@@ -323,6 +323,8 @@ class AutoAligner(Aligner):
             else:
                 self.update_window(win, ev.verdict, ev.provisional)
         self._feed_pieces(self._judged_n)
+        if self._queue_n >= STILL_BATCH_N // 8:  # the run is the block: no need to pin it longer
+            self._hand_over()
 
     # ---------------------------------------------------------------- output
     def _needed_s(self, part: str) -> float:
