@@ -82,7 +82,7 @@ def main() -> int:
     lines.append(f"\n`auto` is the default since issue 11 (before: `differential`, which it uses on a still base: the "
                  f"same result to the bit, its still part gets the same CSV blocks). On a still base it also feeds "
                  f"two-position, in runs of still windows (its motion tests vectorised over a run, its position's means "
-                 f"in 16 k-sample batches), and keeps a bounded look-back for sway (`sway_lookback_s`, 300 s), which "
+                 f"in 8 k-sample batches), and keeps a bounded look-back for sway (`sway_lookback_s`, 300 s), which "
                  f"gets it only when a window is not still. auto / differential CPU: "
                  f"{a['120 s'][0] / d['120 s'][0]:.3f} on the 120 s file, {a['1 h'][0] / d['1 h'][0]:.3f} on the 1 h "
                  f"file; {(a['1 h'][1] - d['1 h'][1]) / 1024:+.1f} MiB of peak RSS on the 1 h file (bounded: the look-back, "

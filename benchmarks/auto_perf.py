@@ -68,10 +68,11 @@ def main(argv=None) -> int:
                       f"load {load}", flush=True)
         same = outs["auto"] == outs["differential"]
     best = {m: min(v) for m, v in cpu.items()}
+    ratio = best["auto"] / best["differential"]
+    pairs = " / ".join(f"{a / d:.2f}" for a, d in zip(cpu["auto"], cpu["differential"]))
     print(f"least CPU: differential {best['differential']:.2f} s, auto {best['auto']:.2f} s, auto / differential "
-          f"{best['auto'] / best['differential']:.3f}; NMEA 2000 out of the two byte-identical: {same}; "
-          f"load {pd.loadavg()}")
-    return 0
+          f"{ratio:.3f} (per run: {pairs}); NMEA 2000 out of the two byte-identical: {same}; load {pd.loadavg()}")
+    return 0 if same else 1
 
 
 if __name__ == "__main__":

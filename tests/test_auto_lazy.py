@@ -6,7 +6,7 @@ not timed (benchmarks/align_perf.py measures the time)."""
 import numpy as np
 import pytest
 
-from gyroservice.aligners import two_position as tp
+from gyroservice.aligners import auto as auto_mod, two_position as tp
 from gyroservice.aligners.base import AlignmentError, WindowContext, make_aligner
 from gyroservice.config.profiles import load_sensor_profile
 from gyroservice.earth import Site
@@ -53,7 +53,7 @@ def test_offline_on_a_still_base_the_still_part_gets_the_callers_blocks_and_two_
     assert all(a[0] is b for a, b in zip(still_calls, blocks))
     # two-position: no window one by one; its position's means in batches, not per window
     assert two_windows == []
-    assert sum(a[1] for a in two_runs) == 300 and len(two_runs) <= 300 * RATE / 16384 + len(blocks)
+    assert sum(a[1] for a in two_runs) == 300 and len(two_runs) <= 300 * RATE / auto_mod.STILL_BATCH_N + len(blocks)
     assert len(pos_adds) <= int(np.ceil(300 * RATE / tp.POS_BATCH_N)) + 1
     assert auto.two.windows == 300 and auto.two.moving_windows == 0 and auto.two.turns_seen == 0
     assert auto.sway.samples == 0

@@ -15,6 +15,13 @@ It composes the installed aligners (no numerics of its own) and feeds them in pa
   method costs (sway's strapdown and filter are most of auto's cost otherwise), and sway,
   once needed, has seen up to ``sway_lookback_s`` of the still part before.
 
+The still parts are fed lazily too (docs/perf.md, "auto on a still base"): STILL windows wait in
+a bounded queue and go to the still part and to two-position in runs (two-position tests a run in
+one pass); offline the still part gets the caller's blocks whole (on a still file the result is the
+still method's on the same blocks, to the bit); bound, until the first motion, the still part's
+means are two-position's first position with its guard FIFO (kept once); a solution is computed
+once per state of the data, and "not yet" is told before solving.
+
 The solution, in this order:
 
 1. a SWAYING window since sway's last restart: ``sway`` (the attitude at the latest
