@@ -63,14 +63,16 @@ def test_bound_auto_solves_nothing_before_its_duration_and_once_per_state_of_the
     auto = make_aligner("auto", SITE, FOG)
     auto.bind(WindowContext(RATE, 1.0, 60.0, 0.1, 1.0))
     block = ImuBlock.concat(still_blocks(2, 90.0, 10.0))
-    solves = []
+    solves, runs = [], []
     spy(auto.still, "solution", solves)
+    spy(auto.two, "update_still_windows", runs)
     n = int(RATE)
     for k in range(59):
         auto.update_window(block.select(slice(k * n, (k + 1) * n)), BaseMotion.STILL)
-        with pytest.raises(AlignmentError, match="not yet|of 60 s"):
+        with pytest.raises(AlignmentError, match="of 60 s"):
             auto.solution()
-    assert solves == []  # "not yet" told from the still part's data length
+    # "not yet" told from the still data's length: nothing solved, nothing handed over yet
+    assert solves == [] and runs == []
     for k in range(59, 61):
         auto.update_window(block.select(slice(k * n, (k + 1) * n)), BaseMotion.STILL)
     first = auto.solution()

@@ -353,6 +353,14 @@ class AutoAligner(Aligner):
         return self._solved
 
     def _solve(self) -> Solution:
+        two = self.two
+        if self._shared and self._context is not None and isinstance(two, TwoPositionAligner):
+            # before the first motion nothing but the still part can answer: "not yet" from the
+            # still data's length (two-position's position, its FIFO and the queue), before
+            # anything is handed over (the daemon asks on every window until it is aligned)
+            n, still_s = two.current_position_size(self._queue)
+            if n:
+                self._not_yet(self.still, still_s)
         self._hand_over()
         if self._swaying:
             self._tail("sway")
@@ -366,7 +374,6 @@ class AutoAligner(Aligner):
                 return self._as_auto(sol, "a turn between two still positions")
             except AlignmentError as exc:
                 why.append(str(exc))
-        two = self.two
         shared = self._shared and isinstance(two, TwoPositionAligner)
         if shared and isinstance(two, TwoPositionAligner):
             n_still, still_s = two.current_position_size()

@@ -49,7 +49,7 @@ method). A turn smaller than ``min_turn_deg`` (default 20 deg) is refused.
 from __future__ import annotations
 
 from collections import deque
-from typing import Annotated, Any, Optional, TYPE_CHECKING
+from typing import Annotated, Any, Optional, Sequence, TYPE_CHECKING
 
 import numpy as np
 
@@ -459,12 +459,12 @@ class TwoPositionAligner(Aligner):
         """The current position's means with the windows still in the guard FIFO (a copy)."""
         return self._current_position()
 
-    def current_position_size(self) -> tuple[int, float]:
-        """Samples and ``duration_s`` of :meth:`current_position`, without forming it (the
-        accumulator's formula on the same valid samples)."""
+    def current_position_size(self, then: Sequence[ImuBlock] = ()) -> tuple[int, float]:
+        """Samples and ``duration_s`` of :meth:`current_position` (with the blocks ``then``
+        after it), without forming it (the accumulator's formula on the same valid samples)."""
         acc = self._pos_acc
         n, t_first, t_last = acc.n, acc.t_first, acc.t_last
-        for w in [*self._pos_wait, *self._fifo]:
+        for w in [*self._pos_wait, *self._fifo, *then]:
             ok = np.flatnonzero(w.valid)
             if len(ok):
                 n += len(ok)
