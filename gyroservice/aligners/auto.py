@@ -15,6 +15,13 @@ It composes the installed aligners (no numerics of its own) and feeds them in pa
   method costs (sway's strapdown and filter are most of auto's cost otherwise), and sway,
   once needed, has seen up to ``sway_lookback_s`` of the still part before.
 
+The still parts are fed lazily too (docs/perf.md, "auto on a still base"): STILL windows wait in
+a bounded queue and go to the still part and to two-position in runs (two-position tests a run in
+one pass); offline the still part gets the caller's blocks whole (on a still file the result is the
+still method's on the same blocks, to the bit); bound, until the first motion, the still part's
+means are two-position's first position with its guard FIFO (kept once); a solution is computed
+once per state of the data, and "not yet" is told before solving.
+
 The solution, in this order:
 
 1. a SWAYING window since sway's last restart: ``sway`` (the attitude at the latest
@@ -53,13 +60,20 @@ from ..earth import Site
 from ..samples import ImuBlock
 from ..state import BaseMotion
 from ..stationarity import StationarityMonitor, WindowCutter
-from .base import Aligner, AlignerOptions, AlignmentError, Solution, Window, WindowContext, make_aligner
+from .base import (Aligner, AlignerOptions, AlignmentError, MeanAccumulator, Solution, Window, WindowContext,
+                   make_aligner)
+from .coarse import StaticAligner
+from .two_position import TwoPositionAligner
 
 if TYPE_CHECKING:
     from ..config.profiles import SensorProfile
 
 #: Still or swaying windows go in; moving ones neither restart nor enter (the parts decide).
 AUTO = Window(frozenset({BaseMotion.STILL, BaseMotion.SWAYING}), through_motion=True, self_paced=True)
+#: STILL windows wait until this many samples are together, then go to the parts in one call
+#: each (numpy's per-call cost dominates at 100-1000 samples a window); bounded: 8 s at
+#: 1 kHz, 0.5 MB. Any other window, any solution and (offline) the end of each block hand them over.
+STILL_BATCH_N = 8192
 
 
 class AutoOptions(AlignerOptions):
@@ -105,19 +119,41 @@ class AutoAligner(Aligner):
         self.sway = make_aligner("sway", self.site, self.profile)
         if self._context is not None:
             self.two.bind(self._context)
+        # bound, from a reset until the first motion either sees, the still part's data are
+        # two-position's first position with its guard FIFO: not accumulated twice (_hand_over)
+        two = self.two
+        self._shared = self._bound and isinstance(self.still, StaticAligner) and isinstance(two, TwoPositionAligner)
+        if self._shared and isinstance(two, TwoPositionAligner):
+            two.share_position = True
         self._swaying = False  # a SWAYING window since sway's last restart
         # still windows not yet handed to sway (every window since its restart was STILL)
-        self._lookback: deque[ImuBlock] = deque()
+        self._lookback: deque[tuple[ImuBlock, int]] = deque()  # runs of whole windows, with their count
         self._lookback_n = 0
+        self._lookback_cap: float | None = None  # samples in sway_lookback_s
         self._sway_live = False  # a window that was not STILL since sway's restart: fed directly
         self._cutter: WindowCutter | None = None  # offline: the own classifier's windows
-        # offline: samples of the open (incomplete) window a part already has (solution())
-        self._ahead = {"still": 0, "sway": 0}
+        # offline: samples of the open (incomplete) window sway already has (solution())
+        self._ahead = {"sway": 0}
+        # STILL windows not yet handed to two-position (and, bound, to the still part)
+        self._queue: list[ImuBlock] = []  # runs of whole windows
+        self._queue_n = 0
+        self._queue_count = 0  # windows in the queue
+        # offline: the still part gets the caller's blocks as they came (so that on a still
+        # base its result is the still method's fed the same blocks, to the bit), each once
+        # all its samples are judged STILL. (absolute start, block), oldest first:
+        self._pieces: deque[tuple[int, ImuBlock]] = deque()
+        self._in_n = 0  # samples received
+        self._judged_n = 0  # samples in judged windows
+        self._still_from = 0  # the first sample of the current still period
+        self._still_fed = 0  # the still part has the samples before this one
         self.verdicts = {v.value: 0 for v in BaseMotion}
         self.last_verdict: BaseMotion | None = None
+        self._solved: Solution | None = None  # the solution of the data so far (None: not yet solved)
 
     @property
     def samples(self) -> int:
+        self._hand_over()
+        self._materialise_still()
         return max(self.still.samples, self.two.samples, self.sway.samples)
 
     # ---------------------------------------------------------------- input
@@ -126,48 +162,143 @@ class AutoAligner(Aligner):
         classifier's horizon could not yet confirm."""
         if len(window) == 0:
             return
+        if verdict is BaseMotion.STILL:
+            self._still_windows(window, 1)
+            return
+        self._solved = None
         self.verdicts[verdict.value] += 1
         self.last_verdict = verdict
-        if verdict is BaseMotion.STILL:
-            self._feed("still", window)
-        else:
-            self._restart("still")
+        self._restart("still")  # the queued windows go to two-position only
         if verdict is BaseMotion.MOVING and not provisional:
             self._restart("sway")
             self._swaying = False
-        elif verdict is BaseMotion.STILL and not self._sway_live:
-            self._keep_for_sway(window)
         else:
-            if not self._sway_live:
-                self._sway_live = True
-                if self._lookback:
-                    self.sway.update(ImuBlock.concat(list(self._lookback)))
-                    self._lookback.clear()
-                    self._lookback_n = 0
-            self._feed("sway", window)
+            self._sway_goes_live()
+            self._feed_sway(window)
             self._swaying |= verdict is BaseMotion.SWAYING
         self.two.update_window(window, verdict)
 
-    def _feed(self, part: str, window: ImuBlock) -> None:
-        skip, self._ahead[part] = self._ahead[part], 0
-        getattr(self, part).update(window.select(slice(skip, None)) if skip else window)
+    def _still_windows(self, run: ImuBlock, count: int) -> None:
+        """``count`` consecutive STILL windows (``run``): queued for the still part and
+        two-position, kept for sway's look-back (or, sway live, fed to it window by window)."""
+        self._solved = None
+        self.verdicts[BaseMotion.STILL.value] += count
+        self.last_verdict = BaseMotion.STILL
+        self._queue.append(run)
+        self._queue_n += len(run)
+        self._queue_count += count
+        if not self._sway_live:
+            self._keep_for_sway(run, count)
+        else:
+            wn = len(run) // count
+            for k in range(count):
+                self._feed_sway(run.select(slice(k * wn, (k + 1) * wn)) if count > 1 else run)
+        if self._queue_n >= STILL_BATCH_N:
+            self._hand_over()
 
-    def _keep_for_sway(self, window: ImuBlock) -> None:
-        """A still window for sway's look-back: the newest ``sway_lookback_s`` are kept
-        (whole windows; the oldest go first)."""
-        self._lookback.append(window)
-        self._lookback_n += len(window)
-        dt = float(window.t_s[-1] - window.t_s[0]) / (len(window) - 1) if len(window) > 1 else 0.0
-        cap = self.sway_lookback_s / dt if dt > 0 else float("inf")
-        while len(self._lookback) > 1 and self._lookback_n - len(self._lookback[0]) >= cap:
-            self._lookback_n -= len(self._lookback.popleft())
+    def _sway_goes_live(self) -> None:
+        """A window that is not STILL since sway's restart: the look-back goes to sway."""
+        if self._sway_live:
+            return
+        self._sway_live = True
+        if self._lookback:
+            self.sway.update(ImuBlock.concat([b for b, _ in self._lookback]))
+            self._lookback.clear()
+            self._lookback_n = 0
+
+    def _hand_over(self, still: bool = True) -> None:
+        """The queued STILL windows to two-position (one run) and, bound, to the still part."""
+        if not self._queue:
+            return
+        run = self._queue[0] if len(self._queue) == 1 else ImuBlock.concat(self._queue)
+        count = self._queue_count
+        self._queue, self._queue_n, self._queue_count = [], 0, 0
+        if still and self._cutter is None and not self._shared:
+            self.still.update(run)
+        two = self.two
+        w0 = getattr(two, "windows", 0)
+        wn = len(run) // count
+        if isinstance(two, TwoPositionAligner) and len(run) % count == 0:
+            two.update_still_windows(run, count)
+        else:
+            for k in range(count):
+                two.update_window(run.select(slice(k * wn, (k + 1) * wn)), BaseMotion.STILL)
+        if self._shared and isinstance(two, TwoPositionAligner) and two.position_at_motion is not None:
+            # two-position saw motion in a window the classifier called still: from here on
+            # the still part has its own means, from the still data up to that window
+            acc, before = two.position_at_motion
+            two.position_at_motion = None
+            self._shared = False
+            if still and isinstance(self.still, StaticAligner):
+                self.still.acc = acc
+                self.still.update(run.select(slice((before - w0) * wn, None)))
+
+    def _materialise_still(self) -> None:
+        """Shared: the still part's means are two-position's current position (a copy)."""
+        if self._shared and isinstance(self.still, StaticAligner) and isinstance(self.two, TwoPositionAligner):
+            self.still.acc = self.two.current_position()
+
+    def _feed_pieces(self, upto: int) -> None:
+        """Offline: the caller's blocks up to sample ``upto`` (all of them: ``self._in_n``)
+        to the still part, whole, from the current still period's start."""
+        while self._pieces:
+            start, block = self._pieces[0]
+            end = start + len(block)
+            if end <= self._still_from:  # before the last motion
+                self._pieces.popleft()
+                continue
+            if end > upto:
+                break
+            lo = max(self._still_from, self._still_fed) - start
+            if lo < len(block):
+                self.still.update(block.select(slice(lo, None)) if lo > 0 else block)
+                self._still_fed = end
+            if end > self._judged_n:  # not all judged (a solution's tail): kept, for a restart
+                break
+            self._pieces.popleft()
+
+    def _feed_sway(self, window: ImuBlock) -> None:
+        skip, self._ahead["sway"] = self._ahead["sway"], 0
+        self.sway.update(window.select(slice(skip, None)) if skip else window)
+
+    def _keep_for_sway(self, run: ImuBlock, count: int) -> None:
+        """Still windows for sway's look-back: the newest ``sway_lookback_s`` are kept
+        (whole windows; the oldest go first; at least one)."""
+        n = len(run)
+        self._lookback.append((run, count))
+        self._lookback_n += n
+        if self._lookback_cap is None and n > 1:  # samples in sway_lookback_s, from the first run
+            dt = float(run.t_s[-1] - run.t_s[0]) / (n - 1)
+            self._lookback_cap = self.sway_lookback_s / dt if dt > 0 else None
+        cap = self._lookback_cap
+        while cap is not None and self._lookback:
+            oldest, k = self._lookback[0]
+            wn = len(oldest) // k
+            # the oldest windows that can go with the newest cap samples still kept
+            drop = min(k if len(self._lookback) > 1 else k - 1, int((self._lookback_n - cap) // wn))
+            if drop <= 0:
+                break
+            self._lookback_n -= drop * wn
+            if drop == k:
+                self._lookback.popleft()
+                continue
+            self._lookback[0] = (oldest.select(slice(drop * wn, None)), k - drop)
+            break
 
     def _restart(self, part: str) -> None:
         if part == "sway":
             self._lookback.clear()
             self._lookback_n = 0
             self._sway_live = False
-        self._ahead[part] = 0
+            self._ahead["sway"] = 0
+        else:
+            self._hand_over(still=False)
+            self._still_from = self._still_fed = self._judged_n
+            if self._shared:  # the still period ends here; two-position's position too
+                self._shared = False
+                if isinstance(self.two, TwoPositionAligner):
+                    self.two.share_position = False
+                    self.two.position_at_motion = None
         aligner = getattr(self, part)
         if aligner.samples:
             aligner.reset()
@@ -179,6 +310,7 @@ class AutoAligner(Aligner):
             raise TypeError("auto: bound to a caller's windows: feed update_window()")
         if len(block) == 0:
             return
+        self._solved = None  # the tail changes too
         if self._cutter is None:
             if len(block) < 2:
                 raise AlignmentError("auto: the first block needs at least 2 samples (to know the sample interval)")
@@ -189,11 +321,17 @@ class AutoAligner(Aligner):
             monitor = StationarityMonitor(rate_hz, self.profile, self.max_rate_dps, self.max_vibration_mg)
             self._cutter = WindowCutter(monitor)
             self.two.bind(WindowContext(rate_hz, monitor.window_dt_s, 0.0, self.max_rate_dps, self.max_vibration_mg))
-        for win, ev in self._cutter.feed(block):
+        self._pieces.append((self._in_n, block))
+        self._in_n += len(block)
+        for win, count, ev in self._cutter.feed_runs(block):
+            self._judged_n += len(win)
             if ev is None:
-                self.update_window(win, BaseMotion.STILL)
+                self._still_windows(win, count)
             else:
                 self.update_window(win, ev.verdict, ev.provisional)
+        self._feed_pieces(self._judged_n)
+        if self._queue_n >= STILL_BATCH_N // 8:  # the run is the block: no need to pin it longer
+            self._hand_over()
 
     # ---------------------------------------------------------------- output
     def _needed_s(self, part: str) -> float:
@@ -207,6 +345,23 @@ class AutoAligner(Aligner):
             raise AlignmentError(f"auto ({part.name}): {seconds:.0f} of {need:.0f} s")
 
     def solution(self) -> Solution:
+        """The part's solution (module docstring). Computed once per state of the data: the
+        daemon asks twice per window (is it ready, then the solve), and "not yet" is told
+        from the still part's data length before any solving."""
+        if self._solved is None:
+            self._solved = self._solve()
+        return self._solved
+
+    def _solve(self) -> Solution:
+        two = self.two
+        if self._shared and self._context is not None and isinstance(two, TwoPositionAligner):
+            # before the first motion nothing but the still part can answer: "not yet" from the
+            # still data's length (two-position's position, its FIFO and the queue), before
+            # anything is handed over (the daemon asks on every window until it is aligned)
+            n, still_s = two.current_position_size(self._queue)
+            if n:
+                self._not_yet(self.still, still_s)
+        self._hand_over()
         if self._swaying:
             self._tail("sway")
             sol = self.sway.solution()
@@ -219,9 +374,21 @@ class AutoAligner(Aligner):
                 return self._as_auto(sol, "a turn between two still positions")
             except AlignmentError as exc:
                 why.append(str(exc))
-        if self.still.samples:
+        shared = self._shared and isinstance(two, TwoPositionAligner)
+        if shared and isinstance(two, TwoPositionAligner):
+            n_still, still_s = two.current_position_size()
+        else:
+            n_still = self.still.samples
+        if n_still:
             if self._cutter is not None and self._cutter.monitor.last_verdict is BaseMotion.STILL:
-                self._tail("still")
+                self._feed_pieces(self._in_n)  # the file's tail too
+            acc = getattr(self.still, "acc", None)
+            # "not yet": its solution's duration_s, without solving (nor, shared, forming the means)
+            if shared:
+                self._not_yet(self.still, still_s)
+                self._materialise_still()
+            elif isinstance(acc, MeanAccumulator):
+                self._not_yet(self.still, acc.duration_s)
             sol = self.still.solution()
             self._not_yet(self.still, sol.duration_s)
             return self._as_auto(sol, "still base")

@@ -49,7 +49,7 @@ method). A turn smaller than ``min_turn_deg`` (default 20 deg) is refused.
 from __future__ import annotations
 
 from collections import deque
-from typing import Annotated, Any, Optional, TYPE_CHECKING
+from typing import Annotated, Any, Optional, Sequence, TYPE_CHECKING
 
 import numpy as np
 
@@ -76,6 +76,10 @@ if TYPE_CHECKING:
     from ..config.profiles import SensorProfile
 
 _STATIC, _TURN = "static", "turn"
+#: Windows that leave the guard FIFO wait until this many samples are together and enter the
+#: position's means in one call (numpy's per-call cost dominates at 100-1000 samples a window;
+#: the sums are the same to rounding). Bounded: 8 s at 1 kHz, 0.5 MB.
+POS_BATCH_N = 8192
 
 
 class TwoPositionOptions(AlignerOptions):
@@ -125,6 +129,12 @@ class TwoPositionAligner(Aligner):
         self.max_vibration_mg = float(max_vibration_mg)
         self.rate_hz = None if rate_hz is None else float(rate_hz)
         self._bound = False  # True: the caller classifies the windows (update_window)
+        #: set by a caller that uses this aligner's first position as its own still data (method
+        #: auto): at the first motion this aligner sees, the position's means with the guard FIFO
+        #: (the still data up to that window) go to ``position_at_motion`` as (means, windows
+        #: before that window), and the flag clears
+        self.share_position = False
+        self.position_at_motion: tuple[MeanAccumulator, int] | None = None
         super().__init__(site, profile)
 
     def bind(self, context: WindowContext) -> None:
@@ -146,7 +156,9 @@ class TwoPositionAligner(Aligner):
         self._buf_n = 0
         self._fifo: deque[ImuBlock] = deque()
         self._phase = _STATIC
-        self._pos = MeanAccumulator()
+        self._pos_acc = MeanAccumulator()
+        self._pos_wait: list[ImuBlock] = []  # windows out of the FIFO, not yet in _pos_acc
+        self._pos_wait_n = 0
         self._pos_t_before: float | None = None  # time of the last sample before the current position
         self._prev: _Position | None = None
         self._turn: _Turn | None = None  # the turn being integrated (phase _TURN)
@@ -266,12 +278,11 @@ class TwoPositionAligner(Aligner):
                 self._fifo.append(win)
                 self._ref.add(win.gyro_rad_s[win.valid])
                 if len(self._fifo) > self._guard_n:
-                    w = self._fifo.popleft()
-                    if self._pos.n == 0:
-                        self._pos_t_before = self._t_last
-                    self._pos.add(w)
-                    self._t_last = float(w.t_s[-1])
+                    self._to_position(self._fifo.popleft())
                 return
+            if self.share_position:
+                self.share_position = False
+                self.position_at_motion = (self.current_position(), self.windows - 1)
             self._start_turn()
             while self._fifo:
                 self._integrate(self._fifo.popleft())
@@ -287,6 +298,109 @@ class TwoPositionAligner(Aligner):
             self._ref.add(win.gyro_rad_s[win.valid])
         if self._calm >= max(self._guard_n, 1):
             self._close_turn()
+
+    def _to_position(self, w: ImuBlock) -> None:
+        """Samples out of the guard FIFO into the current position (in batches)."""
+        if self._pos_acc.n == 0 and not any(x.valid.any() for x in self._pos_wait):
+            self._pos_t_before = self._t_last
+        self._pos_wait.append(w)
+        self._pos_wait_n += len(w)
+        if self._pos_wait_n >= POS_BATCH_N:
+            self._flush_position()
+        self._t_last = float(w.t_s[-1])
+
+    # ------------------------------------------------------------ runs of still windows
+    def update_still_windows(self, run: ImuBlock, count: int) -> None:
+        """``count`` consecutive windows (``run``, equal lengths) the caller's classifier judged
+        STILL: as ``update_window`` one by one, but on a still base in one pass. Between two
+        positions (a turn) and on invalid samples the windows go one by one; in a position,
+        the per-window tests (:meth:`_is_moving`) run vectorised over the run and the windows
+        up to the first that fails are taken at once (the reference of the sensitive test is
+        then formed from sums: the same to rounding)."""
+        if not self._bound:
+            raise TypeError("two-position: update_still_windows() needs bind() first")
+        if count <= 0 or len(run) == 0:
+            return
+        if not self._ready:
+            self._setup(run)
+        wn = len(run) // count
+        k = 0
+        while k < count:
+            if self._phase == _STATIC and wn == self._wn:
+                n_ok, ref = self._passing(run.select(slice(k * wn, count * wn)), count - k)
+                j = k + n_ok
+                if j > k:
+                    self._take_still(run.select(slice(k * wn, j * wn)), j - k, ref)
+                    k = j
+                    continue
+            self._window(run.select(slice(k * wn, (k + 1) * wn)), False)
+            k += 1
+
+    def _passing(self, run: ImuBlock, count: int) -> tuple[int, tuple[int, np.ndarray, np.ndarray]]:
+        """How many windows from the start of ``run`` pass :meth:`_is_moving`'s rate and
+        sensitive tests (all samples valid; else 0: they go one by one), and the sensitive
+        test's reference after them (samples, mean, sum of squared deviations)."""
+        ref = self._ref
+        if not run.valid.all():
+            return 0, (ref.n, ref.mean, ref.m2)
+        wn = self._wn
+        g = np.ascontiguousarray(run.gyro_rad_s.T).reshape(3, count, wn)
+        mean = g.mean(axis=2)  # (3, count)
+        fail = np.sqrt(np.einsum("ij,ij->j", mean, mean)) > self._rate_limit
+        # per window: sum of squared deviations, from the sum of squares (the rates are Earth
+        # rate plus noise: a few digits lost of sixteen)
+        m2w = np.clip(np.einsum("ijk,ijk->ij", g, g) - wn * mean * mean, 0.0, None)
+        # the reference before window i (i = count: after all): the position's moments merged
+        # with the run's windows before it (Chan's formula from sums, about c)
+        c = ref.mean.copy() if ref.n else mean[:, 0].copy()
+        d = mean - c[:, None]
+        zero = np.zeros((3, 1))
+        cd = np.concatenate([zero, np.cumsum(d, axis=1)], axis=1)
+        cd2 = np.concatenate([zero, np.cumsum(d * d, axis=1)], axis=1)
+        cm2 = np.concatenate([zero, np.cumsum(m2w, axis=1)], axis=1)
+        i = np.arange(count + 1)
+        n_ref = ref.n + wn * i
+        d0 = (ref.mean - c)[:, None]  # the position's mean, about c
+        mu = (ref.n * d0 + wn * cd) / np.maximum(n_ref, 1)  # the reference's mean, about c
+        m2 = ref.m2[:, None] + cm2 + wn * (cd2 - 2.0 * mu * cd + i * mu * mu) + ref.n * (d0 - mu) ** 2
+        m2 = np.clip(m2, 0.0, None)
+        var = m2[:, :count] / np.maximum(n_ref[:count] - 1, 1)
+        sig = np.sqrt(var * (1.0 / wn + 1.0 / np.maximum(n_ref[:count], 1)))
+        sens = np.any(np.abs(d - mu[:, :count]) > self.motion_sigma * sig + 1e-9, axis=0) & (n_ref[:count] >= wn)
+        bad = np.flatnonzero(fail | sens)
+        j = int(bad[0]) if len(bad) else count
+        return j, (int(n_ref[j]), c + mu[:, j], m2[:, j])
+
+    def _take_still(self, run: ImuBlock, count: int, ref: tuple[int, np.ndarray, np.ndarray]) -> None:
+        """``count`` windows that passed, in the STATIC phase: as :meth:`_window` takes
+        them one by one (FIFO, reference ``ref`` after them, position)."""
+        self.windows += count
+        self._ref.n, self._ref.mean, self._ref.m2 = ref
+        wn = len(run) // count
+        over = len(self._fifo) + count - self._guard_n  # windows that leave the FIFO
+        while over > 0 and self._fifo:
+            self._to_position(self._fifo.popleft())
+            over -= 1
+        if over > 0:
+            self._to_position(run.select(slice(0, over * wn)))
+        for k in range(max(over, 0), count):
+            self._fifo.append(run.select(slice(k * wn, (k + 1) * wn)))
+
+    @property
+    def _pos(self) -> MeanAccumulator:
+        """The current position's running means, with the windows that wait for them."""
+        if self._pos_wait:
+            self._flush_position()
+        return self._pos_acc
+
+    @_pos.setter
+    def _pos(self, acc: MeanAccumulator) -> None:
+        self._pos_acc, self._pos_wait, self._pos_wait_n = acc, [], 0
+
+    def _flush_position(self) -> None:
+        waiting = self._pos_wait
+        self._pos_acc.add(waiting[0] if len(waiting) == 1 else ImuBlock.concat(waiting))
+        self._pos_wait, self._pos_wait_n = [], 0
 
     def _start_turn(self) -> None:
         self._phase = _TURN
@@ -341,10 +455,29 @@ class TwoPositionAligner(Aligner):
         return n
 
     # ------------------------------------------------------------ solution
+    def current_position(self) -> MeanAccumulator:
+        """The current position's means with the windows still in the guard FIFO (a copy)."""
+        return self._current_position()
+
+    def current_position_size(self, then: Sequence[ImuBlock] = ()) -> tuple[int, float]:
+        """Samples and ``duration_s`` of :meth:`current_position` (with the blocks ``then``
+        after it), without forming it (the accumulator's formula on the same valid samples)."""
+        acc = self._pos_acc
+        n, t_first, t_last = acc.n, acc.t_first, acc.t_last
+        for w in [*self._pos_wait, *self._fifo, *then]:
+            ok = np.flatnonzero(w.valid)
+            if len(ok):
+                n += len(ok)
+                t_first = float(w.t_s[ok[0]]) if t_first is None else t_first
+                t_last = float(w.t_s[ok[-1]])
+        if n < 2 or t_first is None or t_last is None:
+            return n, 0.0
+        return n, (t_last - t_first) + (t_last - t_first) / (n - 1)
+
     def _current_position(self) -> MeanAccumulator:
         acc = self._pos.copy()
-        for w in self._fifo:
-            acc.add(w)
+        if self._fifo:
+            acc.add(self._fifo[0] if len(self._fifo) == 1 else ImuBlock.concat(list(self._fifo)))
         return acc
 
     def solution(self) -> Solution:
