@@ -13,7 +13,7 @@
 #
 # Environment knobs:
 #   GYRO_VM_CACHE    cache dir for kernel + initramfs (default: <project>/.vm, git-ignored)
-#   GYRO_VM_TIMEOUT  seconds before the VM is killed (default: 300)
+#   GYRO_VM_TIMEOUT  seconds before the VM is killed (default: 600; the suite takes 150-320 s under TCG, longer on a loaded machine)
 #   GYRO_VM_CPUS     guest CPUs (default: 2)      GYRO_VM_MEM  guest MiB (default: 1024)
 #   GYRO_VM_FORCE=1  use the VM even if the host has CAN
 #   GYRO_VM_KERNEL   Debian kernel package to use (default: resolved from linux-image-amd64)
@@ -24,7 +24,7 @@ set -euo pipefail
 SCRIPT_DIR=$(cd "$(dirname "${BASH_SOURCE[0]}")" && pwd)
 PROJECT=$(cd "$SCRIPT_DIR/../.." && pwd)
 CACHE=${GYRO_VM_CACHE:-$PROJECT/.vm}
-TIMEOUT=${GYRO_VM_TIMEOUT:-300}
+TIMEOUT=${GYRO_VM_TIMEOUT:-600}
 CPUS=${GYRO_VM_CPUS:-2}
 MEM=${GYRO_VM_MEM:-1024}
 PYTHON=${PYTHON:-$PROJECT/.venv/bin/python}
