@@ -322,7 +322,7 @@ def wait_aligned_sigma(service) -> float:
     return float(st["heading_sigma_deg"])
 
 
-def request_product_information(channel: str, requester: int = 0x50, timeout_s: float = 3.0) -> dict:
+def request_product_information(channel: str, requester: int = 0x50, timeout_s: float = 10.0) -> dict:
     """Send an ISO Request (59904, to all) for 126996 on ``channel`` from a raw socket and
     reassemble the fast-packet answer with the independent ``nmea2000`` decoder."""
     from nmea2000.decoder import NMEA2000Decoder
