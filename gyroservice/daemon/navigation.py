@@ -56,6 +56,14 @@ REALIGN_GROWTH = 1.25
 #: the navigator's (docs/navigation.md, "In the daemon")
 REFINE = "refine"
 REFINE_GAIN = 0.9
+#: ... but not at every REFINE_EVERY_S once that brings nothing new: the next solve waits
+#: until the aligner's data have grown by REFINE_DATA_GROWTH since its last solve (its sigma
+#: falls as 1 / sqrt(data), so 1.25 is the step REFINE_GAIN can resolve: a refinement comes
+#: at most one such step late) or the navigator's sigma has grown by REFINE_NAV_GROWTH over
+#: its value then (a navigator that drifts meets the aligner's sigma from above). A still
+#: hour: ~30 solves instead of 360.
+REFINE_DATA_GROWTH = 1.25
+REFINE_NAV_GROWTH = 1.1
 
 
 def major_group(window_n: int, rate_hz: float, major_rate_hz: float) -> int:
@@ -84,6 +92,7 @@ class NavigationMode:
         self.last_aid_t_s: float | None = None
         self.snapshot = self.nav.state()
         self.start_sigma_rad = self.snapshot.heading_sigma_rad
+        self.refine_sigma_rad = self.start_sigma_rad  # the heading sigma at the last refinement solve
         self.degraded_reason: str | None = None
         # a restart from a refined solution (REFINE) carries the run's counters and aiding clock
         self.carried: dict[str, dict[str, int]] = {}
@@ -237,6 +246,16 @@ def navigate_window(pipe, win, event, count: int, t_s: float) -> None:
         _realign_window(pipe, win, event, verdict, count, t_s)
 
 
+def _refine_due(pipe) -> bool:
+    """Whether the standing refinement solves at this window (REFINE_DATA_GROWTH)."""
+    since = pipe._since_solve
+    if since < pipe.refine_samples:
+        return False
+    if pipe.aligned_samples >= REFINE_DATA_GROWTH * (pipe.aligned_samples - since):  # the data at the last solve
+        return True
+    return pipe.nav.snapshot.heading_sigma_rad >= REFINE_NAV_GROWTH * pipe.nav.refine_sigma_rad
+
+
 def _realign_window(pipe, win, event, verdict: BaseMotion, count: int, t_s: float) -> None:
     """A window for the re-alignment: the aligner takes what it accepts (a window it does
     not take restarts a method that needs an unbroken still run); with enough data its
@@ -264,9 +283,11 @@ def _realign_window(pipe, win, event, verdict: BaseMotion, count: int, t_s: floa
     pipe.aligned_samples += len(win)
     pipe._since_solve += len(win)
     refine = pipe._realign_wanted == REFINE
-    if pipe.aligned_samples < pipe.needed_samples or (refine and pipe._since_solve < pipe.refine_samples):
+    if pipe.aligned_samples < pipe.needed_samples or (refine and not _refine_due(pipe)):
         return
     pipe._since_solve = 0
+    if refine:
+        pipe.nav.refine_sigma_rad = pipe.nav.snapshot.heading_sigma_rad
     try:
         sol = pipe.aligner.solution()
     except AlignmentError as exc:

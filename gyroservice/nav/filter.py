@@ -177,6 +177,10 @@ _DIAG = np.arange(N_STATES)
 _EYE = np.eye(N_STATES)
 _EYE.flags.writeable = False
 _BIAS = np.arange(BG.start, BA.stop)
+#: the heading error and every gyro-bias-like state (bias, scale factor, wander): what a
+#: still or swaying base cannot separate (the east gyro bias and the heading are one
+#: observable combination there; Navigator: the consider set before the first motion)
+HEADING_AND_GYRO = np.r_[2, np.arange(BG.start, BG.stop), np.arange(SG.start, SG.stop), np.arange(WG.start, WG.stop)]
 
 
 class ErrorStateFilter:
@@ -224,11 +228,18 @@ class ErrorStateFilter:
         self._gain = (H, S, G[:, 1:].T, self.P)
         return S, float(y @ G[:, 0])
 
-    def update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, S: np.ndarray) -> None:
-        """Kalman update with innovation ``y = h(estimate) - z - H x`` already gated."""
+    def update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, S: np.ndarray,
+               consider: np.ndarray | None = None) -> None:
+        """Kalman update with innovation ``y = h(estimate) - z - H x`` already gated.
+        ``consider``: states the update must not correct (a Schmidt "consider" update: their
+        gain rows are zero; the Joseph form keeps P that of this suboptimal gain, so they
+        gain no information and keep their correlations honest)."""
         g = self._gain
         K = g[2] if g is not None and g[0] is H and g[1] is S and g[3] is self.P else np.linalg.solve(S, H @ self.P).T
         self._gain = None
+        if consider is not None:
+            K = K.copy()
+            K[consider, :] = 0.0
         self.x = self.x + K @ (y - H @ self.x)
         IKH = _EYE - K @ H
         self.P = IKH @ self.P @ IKH.T + K @ R @ K.T

@@ -33,8 +33,8 @@ from ..earth import Site, radii_m
 from ..samples import ImuBlock
 from ..state import BaseMotion
 from . import measurements as meas
-from .filter import (ANCHOR, BA, BG, BIAS_DRIFT_PER_INSTABILITY, CURRENT, GM_SIGMA_PER_ALLAN_PEAK, WA, WG, PHI, POS, SG, VEL, ErrorStateFilter, NoiseModel,
-                     initial_state)
+from .filter import (ANCHOR, BA, BG, BIAS_DRIFT_PER_INSTABILITY, CURRENT, GM_SIGMA_PER_ALLAN_PEAK, HEADING_AND_GYRO, WA, WG,
+                     PHI, POS, SG, VEL, ErrorStateFilter, NoiseModel, initial_state)
 from .mechanisation import Mechanisation
 
 if TYPE_CHECKING:  # the config imports NavigatorOptions from here
@@ -173,6 +173,8 @@ class Navigator:
         self.current_ne_mps = np.zeros(2)  # the water current's estimate
         self.counters = meas.Counters()
         self.motion: BaseMotion | None = None
+        #: no MOVING verdict since the start: see _epoch (the consider update)
+        self.moved = False
         major_hz = rate_hz / self.mech.group_n  # the major rate a whole number of samples gives
         self._epoch_groups = max(1, int(round(major_hz / opts.propagation_rate_hz)))
         self._epoch_start = 0  # mech.epochs at the last epoch
@@ -231,6 +233,7 @@ class Navigator:
             self.kf.drop_anchor()
             self._anchor = None
         self.motion = verdict
+        self.moved = self.moved or verdict is BaseMotion.MOVING
 
     # ------------------------------------------------------------------ output
     def state(self) -> NavSnapshot:
@@ -268,14 +271,23 @@ class Navigator:
         self._epoch_start = self.mech.epochs
         o = self.options
         m = self.mech
+        # Before the first motion, zero velocity and zero mean displacement do not correct the
+        # heading or the gyro biases (a Schmidt consider update). On a base that has only
+        # stood or swayed, the heading and the east gyro bias are one observable combination
+        # (the aligner's floor): the linearised filter, its bias mapping C_nb moving with
+        # each heading correction, would otherwise find information that is not there (a
+        # KVH 1750-class unit: the heading walking 10 deg off while its sigma fell from 10 to
+        # 2 deg in 30 min). There the standing refinement (daemon) brings the aligner's
+        # heading; after a turn the stops refine it (the turn makes the biases observable).
+        hold = None if self.moved else HEADING_AND_GYRO
         if o.zupt and self.motion is BaseMotion.STILL:
-            self._use(meas.zupt(m.v_ned_mps, o.zupt_sigma_mps))
+            self._use(meas.zupt(m.v_ned_mps, o.zupt_sigma_mps), consider=hold)
         if self._anchor is not None:
             d = self._lla() - self._anchor
             rm, rn = radii_m(m.latitude_rad)
             self._use(meas.sway_displacement(np.array([d[0] * (rm + m.height_m),
                                                        d[1] * (rn + m.height_m) * np.cos(m.latitude_rad)]),
-                                             o.sway_displacement_sigma_m))
+                                             o.sway_displacement_sigma_m), consider=hold)
         if o.height_hold:
             self._use(meas.height_hold(m.height_m, self.site.height_m, o.height_hold_sigma_m))
         self._drain_queue()
@@ -310,7 +322,7 @@ class Navigator:
         else:
             self._use(meas.water_speed(m.C_bn, v, self.current_ne_mps, record, o.stw_sigma_mps))
 
-    def _use(self, z: meas.Measurement, t_s: float | None = None) -> bool:
+    def _use(self, z: meas.Measurement, t_s: float | None = None, consider: np.ndarray | None = None) -> bool:
         """Gate (and re-acquire), update, feed back; count. ``t_s``: an aiding record's time."""
         c = self.counters[z.kind]
         c.received += 1
@@ -325,7 +337,7 @@ class Navigator:
             S, _ = self.kf.innovation(z.y, z.H, z.R)
         elif reacq is not None:
             reacq.clear()
-        self.kf.update(z.y, z.H, z.R, S)
+        self.kf.update(z.y, z.H, z.R, S, consider)
         c.used += 1
         x = self.kf.take_correction()
         m = self.mech
