@@ -235,3 +235,30 @@ def test_replay_of_a_moving_capture_equals_the_step_by_step_loop(short_dir, chun
     assert got == want
     assert (pipe.samples_in, pipe.state, pipe.motion_events) == (ref.samples_in, ref.state, ref.motion_events)
     assert pipe.nav.snapshot.heading_rad == ref.nav.snapshot.heading_rad
+
+
+@pytest.mark.parametrize("chunk", [FRAME * 1000 + 7, FRAME * 4001 + 35, 1 << 20])
+def test_replay_of_still_passes_equals_the_step_by_step_loop(low_noise_dir, chunk, monkeypatch):
+    """Navigation on a still base: still windows go to the navigator in passes of
+    STILL_PASS_WINDOWS (counted in windows, not in reads), the turn at 40 s flushes a
+    partial pass at once. Replay gives the plain loop's bytes; the passes did happen."""
+    from gyroservice.nav import navigator
+
+    passes = []
+    still = navigator.Navigator.update_still
+    monkeypatch.setattr(navigator.Navigator, "update_still",
+                        lambda self, block: passes.append(len(block)) or still(self, block))
+    d = low_noise_dir
+    cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE,
+                            channel="can0", duration_s=8.0, sensor="lownoise.toml", level="WARNING")
+    cfg = load_config(cfg_path)
+    _capture(d / "cap.bin", cfg)
+
+    ref = _reference(cfg, d / "cap.bin", d / "ref.log")
+    pipe, pub = replay(cfg, str(d / "cap.bin"), out=str(d / "out.log"), chunk=chunk)
+    assert ref.nav is not None and ref.motion_events >= 1  # (a gyro-only turn leaves a drift: NAVIGATING after)
+    got, want = (d / "out.log").read_text(), (d / "ref.log").read_text()
+    assert len(want.splitlines()) > 1500
+    assert got == want
+    assert pipe.nav.snapshot.heading_rad == ref.nav.snapshot.heading_rad
+    assert max(passes) > RATE and ref.navigation_status()["measurements"]["zupt"]["used"] >= 20

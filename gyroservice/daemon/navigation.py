@@ -38,6 +38,7 @@ import logging
 import math
 
 from ..nav import Navigator
+from ..samples import ImuBlock
 from ..state import BaseMotion, DaemonState
 
 log = logging.getLogger("gyroservice.daemon")
@@ -56,6 +57,11 @@ REALIGN_GROWTH = 1.25
 #: the navigator's (docs/navigation.md, "In the daemon")
 REFINE = "refine"
 REFINE_GAIN = 0.9
+#: On a still base the navigator takes this many consecutive still windows in one pass
+#: (Navigator.update_still: one mechanisation pass, one filter epoch, one ZUPT), the
+#: groups counted from the first still window after any other; the published attitude
+#: is followed from the last pass end meanwhile (docs/navigation.md, "Still passes")
+STILL_PASS_WINDOWS = 10
 
 
 def major_group(window_n: int, rate_hz: float, major_rate_hz: float) -> int:
@@ -85,9 +91,15 @@ class NavigationMode:
         self.snapshot = self.nav.state()
         self.start_sigma_rad = self.snapshot.heading_sigma_rad
         self.degraded_reason: str | None = None
+        # still windows waiting for their pass (never with aiding: a record must meet the
+        # state at its own time, within max_aid_age_s)
+        self.still_pass_n = STILL_PASS_WINDOWS * pipe.monitor.window_n if not self.aiding_expected else 0
+        self._still: list = []
+        self._still_n = 0
         # a restart from a refined solution (REFINE) carries the run's counters and aiding clock
         self.carried: dict[str, dict[str, int]] = {}
         if previous is not None:
+            previous.flush()  # its waiting still windows count in the run's measurements
             self.carried = previous.counters()
             self.t_start_s, self.last_aid_t_s = previous.t_start_s, previous.last_aid_t_s
 
@@ -102,11 +114,14 @@ class NavigationMode:
         return out
 
     def aid(self, record) -> None:
+        self.flush()
         self.last_aid_t_s = record.t_s if self.last_aid_t_s is None else max(self.last_aid_t_s, record.t_s)
         self.nav.aid(record)
 
     def window(self, win, verdict: BaseMotion):
-        """One classifier window (an ImuBlock) with its verdict: the snapshot after it.
+        """One classifier window (an ImuBlock) with its verdict: the snapshot after it,
+        or None while a still window waits for its pass (``STILL_PASS_WINDOWS``; any
+        other window first flushes the waiting ones).
 
         A hull at constant speed on a straight course looks still to the IMU: a STILL
         verdict while the navigator's own speed is clearly not zero (above
@@ -116,9 +131,27 @@ class NavigationMode:
         speed = math.hypot(float(v[0]), float(v[1]))
         if verdict is BaseMotion.STILL and speed > max(UNDER_WAY_MPS, 3.0 * s.velocity_sigma_mps):
             verdict = BaseMotion.MOVING
+        if verdict is BaseMotion.STILL and self.nav.motion is BaseMotion.STILL and self.still_pass_n:
+            self._still.append(win)
+            self._still_n += len(win)
+            self.count += len(win)
+            return self.flush() if self._still_n >= self.still_pass_n else None
+        self.flush()
         self.nav.set_motion(verdict)
         self.nav.update(win)
         self.count += len(win)
+        self.snapshot = s = self.nav.state()
+        return s
+
+    def flush(self):
+        """The waiting still windows into the navigator (one pass): the snapshot after
+        them, None when none waited."""
+        if not self._still:
+            return None
+        block = ImuBlock.concat(self._still) if len(self._still) > 1 else self._still[0]
+        self._still, self._still_n = [], 0
+        if not self.nav.update_still(block):
+            self.nav.update(block)
         self.snapshot = s = self.nav.state()
         return s
 
@@ -216,10 +249,11 @@ def navigate_window(pipe, win, event, count: int, t_s: float) -> None:
         pipe.last_motion_reason = event.reason
     s = nm.window(win, verdict)
     verdict = nm.nav.motion  # a cruise the classifier calls still is moving
-    if pipe._follower is not None:
-        pipe._anchors.append((count, s.C_bn.T))
-    pipe.published = Published(s.heading_rad, pipe.published.rate_rad_s, s.roll_rad, s.pitch_rad, s.heading_rad,
-                               s.heading_sigma_rad)
+    if s is not None:  # else a still window waiting for its pass: the follower carries the last one
+        if pipe._follower is not None:
+            pipe._anchors.append((count, s.C_bn.T))
+        pipe.published = Published(s.heading_rad, pipe.published.rate_rad_s, s.roll_rad, s.pitch_rad,
+                                   s.heading_rad, s.heading_sigma_rad)
     state, why = nm.state_for(verdict, t_s)
     pipe._set_state(state, why)
     pipe._nav_samples += len(win)

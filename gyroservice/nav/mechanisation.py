@@ -148,6 +148,23 @@ class PropagationSums:
     dv_ned_mps: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
 
+@dataclass
+class SplitPass:
+    """One pass's filter sums per epoch (leading axis: epochs; the fields of
+    :class:`PropagationSums`) and the state at each epoch's end: NED velocity (m/s),
+    (lat, lon rad, height m)."""
+
+    dt_s: np.ndarray
+    C_nb_dt: np.ndarray
+    C_nb_w_dt: np.ndarray
+    dv_ned_mps: np.ndarray
+    v_ned_mps: np.ndarray
+    pos: np.ndarray
+
+    def sums(self, k: int) -> PropagationSums:
+        return PropagationSums(float(self.dt_s[k]), self.C_nb_dt[k], self.C_nb_w_dt[k], self.dv_ned_mps[k])
+
+
 class History:
     """The last ``size`` major epochs: time (s), NED velocity (m/s), position (lat, lon
     rad, height m), in a fixed ring; :meth:`at` interpolates linearly."""
@@ -219,6 +236,7 @@ class Mechanisation:
         self.rate_of_turn_rad_s = 0.0
         self.f_ned_mps2 = np.array([0.0, 0.0, -normal_gravity_mps2(self.latitude_rad, self.height_m)])
         self.sums = PropagationSums()
+        self.split_out: SplitPass | None = None
         self.epochs = 0  # major intervals done
         self.samples = 0
         self.held_samples = 0  # invalid samples replaced by the last valid rates
@@ -278,9 +296,15 @@ class Mechanisation:
 
     # ------------------------------------------------------------------ input
     def integrate(self, t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_mps2: np.ndarray,
-                  valid: np.ndarray | None = None) -> None:
+                  valid: np.ndarray | None = None, max_pass_s: float = MAX_PASS_S, split: int = 0) -> None:
         """Take samples (mean rates over each interval, stamped at its end). Complete
-        major intervals are integrated at once; the rest waits for the next call."""
+        major intervals are integrated at once, in passes of at most ``max_pass_s`` of
+        data (longer only on a still base: the navigation-frame rates are held over a
+        pass); the rest waits for the next call.
+
+        ``split`` > 0 (one pass of a whole number of ``split`` major intervals): the
+        filter's sums are not accumulated but kept per ``split`` intervals, with the state
+        at each one's end, in :attr:`split_out` (:class:`SplitPass`)."""
         n = len(t_s)
         if n == 0:
             return
@@ -307,15 +331,15 @@ class Mechanisation:
         np.multiply((g - self.gyro_bias_rad_s) / (1.0 + self.gyro_scale), dt[:, None], out=inc[p:, :3])
         np.multiply(a - self.accel_bias_mps2, dt[:, None], out=inc[p:, 3:])
         dd = np.concatenate([self._pend_dt, dt]) if p else dt
-        per_pass = max(1, int(round(MAX_PASS_S * self.rate_hz / self.group_n))) * self.group_n
+        per_pass = max(1, int(round(max_pass_s * self.rate_hz / self.group_n))) * self.group_n
         done = 0
         while len(dd) - done >= self.group_n:
             m = min(len(dd) - done, per_pass) // self.group_n * self.group_n
-            self._major(inc[done:done + m], dd[done:done + m])
+            self._major(inc[done:done + m], dd[done:done + m], split)
             done += m
         self._pend_inc, self._pend_dt = inc[done:].copy(), dd[done:].copy()
 
-    def _major(self, inc: np.ndarray, dt: np.ndarray) -> None:
+    def _major(self, inc: np.ndarray, dt: np.ndarray, split: int = 0) -> None:
         """Integrate whole major intervals: ``inc`` (len a multiple of group_n, 6) the
         samples' angle and velocity increments, ``dt`` their intervals.
 
@@ -388,11 +412,17 @@ class Mechanisation:
         pos[:, 0] = lat + dp[:, 0] / (rm + h)
         pos[:, 1] = self.longitude_rad + dp[:, 1] / ((rn + h) * np.cos(lat))
         pos[:, 2] = h - dp[:, 2]
-        # what the filter's propagation needs
-        self.sums.dt_s += float(t_cum[-1])
-        self.sums.C_nb_dt += (T @ C_start.reshape(m, 9)).reshape(3, 3)
-        self.sums.C_nb_w_dt += np.einsum("kij,kj->ij", C_start, phi)
-        self.sums.dv_ned_mps += dv_n.sum(0)
+        if split and m % split == 0:  # per epoch of `split` intervals, and the states at their ends
+            e = m // split
+            self.split_out = SplitPass(
+                T.reshape(e, split).sum(1), (T[:, None] * C_start.reshape(m, 9)).reshape(e, split, 3, 3).sum(1),
+                np.einsum("ekij,ekj->eij", C_start.reshape(e, split, 3, 3), phi.reshape(e, split, 3)),
+                dv_n.reshape(e, split, 3).sum(1), v[split - 1::split].copy(), pos[split - 1::split].copy())
+        else:  # what the filter's propagation needs
+            self.sums.dt_s += float(t_cum[-1])
+            self.sums.C_nb_dt += (T @ C_start.reshape(m, 9)).reshape(3, 3)
+            self.sums.C_nb_w_dt += np.einsum("kij,kj->ij", C_start, phi)
+            self.sums.dv_ned_mps += dv_n.sum(0)
         # rate of turn: the change of heading over the last major interval
         heading_prev = math.atan2(C[-2, 1, 0], C[-2, 0, 0]) if m >= 2 else self._prev_heading_rad
         heading = math.atan2(C[-1, 1, 0], C[-1, 0, 0])
@@ -419,4 +449,4 @@ class Mechanisation:
             self.v_ned_mps, self.latitude_rad, self.height_m)
 
 
-__all__ = ["History", "Mechanisation", "PropagationSums", "dcm_to_quat", "transport_rate_ned_rad_s"]
+__all__ = ["History", "Mechanisation", "PropagationSums", "SplitPass", "dcm_to_quat", "transport_rate_ned_rad_s"]

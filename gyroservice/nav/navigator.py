@@ -206,6 +206,44 @@ class Navigator:
                 self._epoch()
         self._drain_queue()
 
+    def update_still(self, block: ImuBlock) -> bool:
+        """Several seconds of a still base (motion STILL) as one mechanisation pass: the
+        filter's epochs (propagation, ZUPT, height hold, every ``1 / propagation_rate_hz``
+        as in :meth:`update`) then run on the pass's stored sums and states with the
+        corrections kept in the error state (open loop, ``x = Phi x`` between epochs) and
+        fed back once at the pass's end. On a still base the navigation-frame rates are
+        constant and the errors change little in a pass, so this keeps every ZUPT's
+        information at a fraction of the cost (docs/navigation.md, "Still passes").
+
+        Done only at an epoch (the state at a major epoch, the epoch count at its start),
+        with whole epochs and no record waiting; else False and nothing taken (``update``
+        it)."""
+        m = self.mech
+        k = self._epoch_groups
+        if (self.motion is not BaseMotion.STILL or self._held or self._queue or m.pending
+                or m.epochs != self._epoch_start or len(block) % (m.group_n * k) or m.sums.dt_s):
+            return False
+        m.split_out = None
+        m.integrate(block.t_s, block.gyro_rad_s, block.accel_mps2, block.valid,
+                    max_pass_s=len(block) / m.rate_hz + 1.0, split=k)
+        sp = m.split_out
+        assert sp is not None
+        m.split_out = None
+        o = self.options
+        for e in range(len(sp.dt_s)):
+            lat, h = float(sp.pos[e, 0]), float(sp.pos[e, 2])
+            self.kf.propagate(sp.sums(e), sp.v_ned_mps[e], lat, h)
+            if o.zupt:
+                self._use_open(meas.zupt(sp.v_ned_mps[e], o.zupt_sigma_mps))
+            if o.height_hold:
+                self._use_open(meas.height_hold(h, self.site.height_m, o.height_hold_sigma_m))
+        decay = np.exp(-float(sp.dt_s.sum()) / o.bias_wander_time_s)
+        self.wander_g_rad_s *= decay
+        self.wander_a_mps2 *= decay
+        self._feedback(self.kf.take_correction())
+        self._epoch_start = m.epochs
+        return True
+
     def aid(self, record: AidingRecord) -> None:
         """An aiding record: applied now if the IMU data has reached its time, queued if not.
         A record with non-finite values is counted as received and rejected by its gate."""
@@ -327,7 +365,25 @@ class Navigator:
             reacq.clear()
         self.kf.update(z.y, z.H, z.R, S)
         c.used += 1
-        x = self.kf.take_correction()
+        self._feedback(self.kf.take_correction())
+        return True
+
+    def _use_open(self, z: meas.Measurement) -> bool:
+        """Gate and update with the error state not fed back (:meth:`update_still`): the
+        innovation is taken against the estimate corrected by ``x``. Counted as ``_use``."""
+        c = self.counters[z.kind]
+        c.received += 1
+        S, d2 = self.kf.innovation(z.y - z.H @ self.kf.x, z.H, z.R)
+        c.last_chi2 = d2
+        if not np.isfinite(d2) or d2 > meas.chi2_threshold(self.options.gate_probability, len(z.y)):
+            c.rejected += 1
+            return False
+        self.kf.update(z.y, z.H, z.R, S)
+        c.used += 1
+        return True
+
+    def _feedback(self, x: np.ndarray) -> None:
+        """Remove the estimated errors ``x`` from the state and the compensation."""
         m = self.mech
         m.correct(x[PHI], x[VEL], x[POS])
         self._bias_g = self._bias_g + x[BG]
@@ -339,7 +395,6 @@ class Navigator:
         self.current_ne_mps = self.current_ne_mps - x[CURRENT]
         if self._anchor is not None:
             self._anchor = self._anchor - m.dpos_rad(x[ANCHOR])
-        return True
 
 
     def _reacquired(self, z: meas.Measurement, found: meas.Offset | None) -> bool:
