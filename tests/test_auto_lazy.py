@@ -189,3 +189,45 @@ def test_two_position_tells_its_current_positions_size_without_forming_it():
         acc = two.current_position()
         assert two.current_position_size() == (acc.n, acc.duration_s)
     assert two.moving_windows == 0 and acc.n > 0.9 * 40 * RATE
+
+
+def test_the_daemon_hands_auto_its_still_windows_between_refinements_in_runs(tmp_path, monkeypatch):
+    """Aligned, navigation off, nothing to decide: the pipeline gives auto the still windows
+    up to the next refinement in one call (Pipeline._quiet), and it solves at the same
+    samples with the same results as when every window goes on its own."""
+    from gyroservice.analysis.demo import write_config
+    from gyroservice.config import load_config
+    from gyroservice.daemon.pipeline import Pipeline
+
+    p = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), rate_hz=RATE, channel="t",
+                     duration_s=30.0, sensor="fog100", level="WARNING", extra="\n[navigation]\nenabled = false\n")
+    p.write_text(p.read_text().replace('method = "differential"', 'method = "auto"'))
+    cfg = load_config(p)
+    blocks = still_blocks(3, 150.0, 25.0)
+
+    def run(in_runs):
+        pipe = Pipeline(cfg)
+        if not in_runs:
+            monkeypatch.setattr(pipe, "_quiet", lambda events, starts, k, done: k)
+        runs, solves = [], []
+        spy(pipe.aligner, "update_still_run", runs)
+        real = pipe._solve
+
+        def solve(anchor=None):
+            real(anchor)
+            solves.append((anchor, pipe.state, pipe.solution.heading_deg, pipe.solution.heading_sigma_deg))
+
+        pipe._solve = solve
+        for b in blocks:
+            pipe.process(b)
+        return pipe, runs, solves
+
+    pipe, runs, solves = run(True)
+    ref, ref_runs, ref_solves = run(False)
+    assert ref_runs == [] and len(ref_solves) == 1 + (150 - 30) // 10
+    # runs of up to the 9 windows between two refinements, all windows after the first solve
+    assert runs and max(a[1] for a in runs) == 9
+    assert sum(a[1] for a in runs) == 150 - 30 - len(solves) + 1
+    assert [s[:2] for s in solves] == [s[:2] for s in ref_solves]
+    np.testing.assert_allclose([s[2:] for s in solves], [s[2:] for s in ref_solves], rtol=0, atol=1e-9)
+    assert (pipe.aligned_samples, pipe.state, pipe.progress) == (ref.aligned_samples, ref.state, ref.progress)

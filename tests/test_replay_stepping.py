@@ -64,6 +64,8 @@ CASES = [  # (method, turn rate deg/s over 2 s, chunk bytes)
     ("differential", TURN_DPS, FRAME * 4001 + 35),
     ("differential", TURN_DPS, 1 << 20),
     ("two-position", 45.0, FRAME * 1000 + 7),  # a 90 deg turn: the method's two positions
+    # auto: through motion; between refinements its still windows go in runs (Pipeline._quiet)
+    ("auto", TURN_DPS, 1 << 20),
 ]
 
 

@@ -178,6 +178,11 @@ class AutoAligner(Aligner):
             self._swaying |= verdict is BaseMotion.SWAYING
         self.two.update_window(window, verdict)
 
+    def update_still_run(self, run: ImuBlock, count: int) -> None:
+        """``count`` consecutive STILL windows (``run``) in one call: as many :meth:`update_window`."""
+        if count > 0 and len(run):
+            self._still_windows(run, count)
+
     def _still_windows(self, run: ImuBlock, count: int) -> None:
         """``count`` consecutive STILL windows (``run``): queued for the still part and
         two-position, kept for sway's look-back (or, sway live, fed to it window by window)."""

@@ -216,6 +216,13 @@ class Aligner(abc.ABC):
         confirm (:class:`~gyroservice.stationarity.MotionEvent`). Default: ``update(window)``."""
         self.update(window)
 
+    def update_still_run(self, run: ImuBlock, count: int) -> None:
+        """``count`` consecutive windows of equal length (``run``) the caller's classifier
+        judged STILL, in one call. Default: :meth:`update_window` on each."""
+        wn = len(run) // count if count else 0
+        for k in range(count):
+            self.update_window(run.select(slice(k * wn, (k + 1) * wn)), BaseMotion.STILL)
+
     @classmethod
     def check_options(cls, options: BaseModel, duration_s: float) -> None:
         """Refuse options that do not fit the alignment duration (ValueError, naming the

@@ -384,6 +384,10 @@ class Pipeline:
                 k += 1
                 self._mark(base + k * wn)
             elif needs.through_motion:  # every window to the aligner, with its verdict
+                j = self._quiet(reasons, starts, k, done)
+                if j > k:  # nothing to decide in them: in one call
+                    k = self._quiet_run(allb, k, j, base)
+                    continue
                 self._window_through(allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0), t0,
                                      base + (k + 1) * wn)
                 k += 1
@@ -613,6 +617,29 @@ class Pipeline:
             self._set_state(ALIGNING, f"{self.aligner.name}: {exc}")
             return
         self._solve(count)
+
+    def _quiet(self, events: dict, starts: list, k: int, done: int) -> int:
+        """Through motion, aligned, navigation off: the end of the run of STILL windows from
+        window ``k`` that ask for nothing (no refinement due in any): ``k`` if none."""
+        if self.state != ALIGNED or self._navigation_on or not self.needs.takes(BaseMotion.STILL):
+            return k
+        wn = self.monitor.window_n
+        j = k
+        while j < done and starts[j] not in events and self._since_solve + (j - k + 1) * wn < self.refine_samples:
+            j += 1
+        return j
+
+    def _quiet_run(self, allb: ImuBlock, k: int, j: int, base: int) -> int:
+        """Windows ``k`` to ``j`` (from :meth:`_quiet`) to the aligner in one call
+        (:meth:`~gyroservice.aligners.base.Aligner.update_still_run`): the state is what
+        :meth:`_window_through` one by one leaves (nothing is decided in them). Returns ``j``."""
+        wn = self.monitor.window_n
+        self.aligner.update_still_run(allb.select(slice(k * wn, j * wn)), j - k)
+        self.aligned_samples += (j - k) * wn
+        self._since_solve += (j - k) * wn
+        for i in range(k + 1, j + 1):
+            self._mark(base + i * wn)
+        return j
 
     def _set_state(self, state: DaemonState, reason: str) -> None:
         changed = state != self.state
