@@ -386,7 +386,7 @@ class Pipeline:
             elif needs.through_motion:  # every window to the aligner, with its verdict
                 j = self._quiet(reasons, starts, k, done)
                 if j > k:  # nothing to decide in them: in one call
-                    k = self._quiet_run(allb, k, j, base)
+                    k = self._quiet_run(allb, k, j)
                     continue
                 self._window_through(allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0), t0,
                                      base + (k + 1) * wn)
@@ -629,16 +629,15 @@ class Pipeline:
             j += 1
         return j
 
-    def _quiet_run(self, allb: ImuBlock, k: int, j: int, base: int) -> int:
+    def _quiet_run(self, allb: ImuBlock, k: int, j: int) -> int:
         """Windows ``k`` to ``j`` (from :meth:`_quiet`) to the aligner in one call
         (:meth:`~gyroservice.aligners.base.Aligner.update_still_run`): the state is what
-        :meth:`_window_through` one by one leaves (nothing is decided in them). Returns ``j``."""
+        :meth:`_window_through` one by one leaves (nothing is decided in them, so the view
+        marked before them holds: no marks). Returns ``j``."""
         wn = self.monitor.window_n
         self.aligner.update_still_run(allb.select(slice(k * wn, j * wn)), j - k)
         self.aligned_samples += (j - k) * wn
         self._since_solve += (j - k) * wn
-        for i in range(k + 1, j + 1):
-            self._mark(base + i * wn)
         return j
 
     def _set_state(self, state: DaemonState, reason: str) -> None:
