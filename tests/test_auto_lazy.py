@@ -231,3 +231,67 @@ def test_the_daemon_hands_auto_its_still_windows_between_refinements_in_runs(tmp
     assert [s[:2] for s in solves] == [s[:2] for s in ref_solves]
     np.testing.assert_allclose([s[2:] for s in solves], [s[2:] for s in ref_solves], rtol=0, atol=1e-9)
     assert (pipe.aligned_samples, pipe.state, pipe.progress) == (ref.aligned_samples, ref.state, ref.progress)
+
+
+@pytest.mark.parametrize("every", [1, 4, 10])
+def test_a_sharing_two_position_adds_its_fifo_to_the_means_once_and_a_turn_sees_them_as_without(monkeypatch, every):
+    """Sharing its first position (auto bound, on a still base), two-position puts the guard
+    FIFO's windows into the position's means when asked for them (every ``every`` windows,
+    as auto's solves), not into a copy each time: every sample enters the means once. The
+    means asked for, the position handed over at the first motion, and the two-position
+    solution after the turn are those of two-position without sharing (to rounding)."""
+    import gyroservice.aligners.base as base_mod
+
+    pose = Pose(SITE, 0.02, -0.03, np.radians(40.0))
+    wins = windows_of(simulate_two_position(pose, ImuErrors.from_profile(FOG, np.random.default_rng(8)), RATE, 70.0,
+                                            120.0, 20.0, 60.0, seed=8))
+    verdicts = [BaseMotion.MOVING if np.degrees(np.linalg.norm(w.gyro_rad_s.mean(axis=0))) > 1.0
+                else BaseMotion.STILL for w in wins]
+    ctx = WindowContext(RATE, 1.0, 60.0, 0.1, 1.0)
+    ref, sh = make_aligner("two-position", SITE, FOG), make_aligner("two-position", SITE, FOG)
+    ref.bind(ctx)
+    sh.bind(ctx)
+    sh.share_position = True
+    added, counting = [0], [False]  # samples into sh's means while it shares
+    real_add = base_mod.MeanAccumulator.add
+
+    def add(self, block):
+        if counting[0]:
+            added[0] += len(block)
+        real_add(self, block)
+
+    monkeypatch.setattr(base_mod.MeanAccumulator, "add", add)
+    seen, asked = 0, 0
+    for k, (w, v) in enumerate(zip(wins, verdicts)):
+        sharing = sh.share_position
+        if sharing:
+            want = ref.current_position()
+        ref.update_window(w, v)
+        counting[0] = sharing
+        sh.update_window(w, v)
+        counting[0] = False
+        if sharing and sh.position_at_motion is not None:  # the first motion: the position before it
+            got = sh.position_at_motion[0]
+            assert got.n == want.n and np.allclose(got.gyro.mean, want.gyro.mean, rtol=0, atol=1e-15)
+        if sh.share_position:
+            seen += len(w)
+            if k % every == 0:
+                counting[0] = True
+                got = sh.current_position()
+                counting[0] = False
+                want = ref.current_position()
+                asked += 1
+                assert (got.n, got.duration_s) == (want.n, want.duration_s)
+                assert sh.current_position_size() == (want.n, want.duration_s) and sh.samples == ref.samples
+                np.testing.assert_allclose(got.estimate().gyro_rad_s, want.estimate().gyro_rad_s, rtol=1e-12)
+    assert asked > 5 and sh.position_at_motion is not None and not sh.share_position
+    # asked less often than guard_s: each sample once, and at the motion the FIFO windows that
+    # had left it since the last ask once more (into the means without them); a copy per ask
+    # would add guard_s per ask. Asked more often: at most twice (as the copy)
+    fifo_n = (sh.guard_s + 1) * RATE  # the FIFO and the window that leaves it
+    assert seen <= added[0] <= (seen if every > sh.guard_s else 2 * seen) + fifo_n
+    assert (sh.turns_seen, sh.windows, sh.moving_windows, sh.samples) == (1, ref.windows, ref.moving_windows,
+                                                                          ref.samples)
+    a, b = ref.solution(), sh.solution()
+    assert abs(a.heading_deg - b.heading_deg) < 1e-9 and a.heading_sigma_deg == pytest.approx(b.heading_sigma_deg,
+                                                                                               rel=1e-9)

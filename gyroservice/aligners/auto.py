@@ -71,9 +71,13 @@ if TYPE_CHECKING:
 #: Still or swaying windows go in; moving ones neither restart nor enter (the parts decide).
 AUTO = Window(frozenset({BaseMotion.STILL, BaseMotion.SWAYING}), through_motion=True, self_paced=True)
 #: STILL windows wait until this many samples are together, then go to the parts in one call
-#: each (numpy's per-call cost dominates at 100-1000 samples a window); bounded: 8 s at
-#: 1 kHz, 0.5 MB. Any other window, any solution and (offline) the end of each block hand them over.
-STILL_BATCH_N = 8192
+#: each (numpy's per-call cost dominates at 100-1000 samples a window); bounded: 16 s at
+#: 1 kHz, 1 MB: more than the daemon's 10 s between refinements, so that on a still base the
+#: windows go on once per refinement. Any other window, any solution and (offline) the end of
+#: each block hand them over.
+STILL_BATCH_N = 16384
+#: offline, the queue is handed over at the end of a block once it has this many samples
+OFFLINE_BATCH_N = 1024
 
 
 class AutoOptions(AlignerOptions):
@@ -302,7 +306,7 @@ class AutoAligner(Aligner):
             if self._shared:  # the still period ends here; two-position's position too
                 self._shared = False
                 if isinstance(self.two, TwoPositionAligner):
-                    self.two.share_position = False
+                    self.two.stop_sharing()
                     self.two.position_at_motion = None
         aligner = getattr(self, part)
         if aligner.samples:
@@ -335,7 +339,7 @@ class AutoAligner(Aligner):
             else:
                 self.update_window(win, ev.verdict, ev.provisional)
         self._feed_pieces(self._judged_n)
-        if self._queue_n >= STILL_BATCH_N // 8:  # the run is the block: no need to pin it longer
+        if self._queue_n >= OFFLINE_BATCH_N:  # the run is the block: no need to pin it longer
             self._hand_over()
 
     # ---------------------------------------------------------------- output

@@ -82,6 +82,10 @@ _STATIC, _TURN = "static", "turn"
 POS_BATCH_N = 8192
 
 
+def _join(blocks: list[ImuBlock]) -> ImuBlock:
+    return blocks[0] if len(blocks) == 1 else ImuBlock.concat(blocks)
+
+
 class TwoPositionOptions(AlignerOptions):
     """``[alignment.two-position]``. window_s, max_rate_dps, max_vibration_mg, rate_hz
     and min_second_s are set by the caller's windows (:meth:`TwoPositionAligner.bind`:
@@ -157,6 +161,12 @@ class TwoPositionAligner(Aligner):
         self._fifo: deque[ImuBlock] = deque()
         self._phase = _STATIC
         self._pos_acc = MeanAccumulator()
+        # sharing (share_position): the guard FIFO's oldest windows already in _pos_acc (added
+        # by current_position, so that they enter the means once), the windows of them that
+        # have left the FIFO since, and _pos_acc as it was before them (current_position)
+        self._early: deque[ImuBlock] = deque()
+        self._early_left: list[ImuBlock] = []
+        self._before_early: MeanAccumulator | None = None
         self._pos_wait: list[ImuBlock] = []  # windows out of the FIFO, not yet in _pos_acc
         self._pos_wait_n = 0
         self._pos_t_before: float | None = None  # time of the last sample before the current position
@@ -281,7 +291,7 @@ class TwoPositionAligner(Aligner):
                     self._to_position(self._fifo.popleft())
                 return
             if self.share_position:
-                self.share_position = False
+                self.stop_sharing()
                 self.position_at_motion = (self.current_position(), self.windows - 1)
             self._start_turn()
             while self._fifo:
@@ -299,13 +309,20 @@ class TwoPositionAligner(Aligner):
         if self._calm >= max(self._guard_n, 1):
             self._close_turn()
 
-    def _to_position(self, w: ImuBlock) -> None:
-        """Samples out of the guard FIFO into the current position (in batches)."""
+    def _to_position(self, w: ImuBlock, batch: bool = True) -> None:
+        """Samples out of the guard FIFO into the current position (in batches; ``batch``
+        False: the caller checks the batch's size)."""
+        if self._early and w is self._early[0]:  # in the means already (current_position)
+            self._early_left.append(self._early.popleft())
+            if not self._early:
+                self._before_early, self._early_left = None, []
+            self._t_last = float(w.t_s[-1])
+            return
         if self._pos_acc.n == 0 and not any(x.valid.any() for x in self._pos_wait):
             self._pos_t_before = self._t_last
         self._pos_wait.append(w)
         self._pos_wait_n += len(w)
-        if self._pos_wait_n >= POS_BATCH_N:
+        if batch and self._pos_wait_n >= POS_BATCH_N:
             self._flush_position()
         self._t_last = float(w.t_s[-1])
 
@@ -379,16 +396,19 @@ class TwoPositionAligner(Aligner):
         wn = len(run) // count
         over = len(self._fifo) + count - self._guard_n  # windows that leave the FIFO
         while over > 0 and self._fifo:
-            self._to_position(self._fifo.popleft())
+            self._to_position(self._fifo.popleft(), batch=False)
             over -= 1
         if over > 0:
-            self._to_position(run.select(slice(0, over * wn)))
+            self._to_position(run.select(slice(0, over * wn)), batch=False)
         for k in range(max(over, 0), count):
             self._fifo.append(run.select(slice(k * wn, (k + 1) * wn)))
+        if self._pos_wait_n >= POS_BATCH_N:  # the run's windows in one batch, not cut at its size
+            self._flush_position()
 
     @property
     def _pos(self) -> MeanAccumulator:
         """The current position's running means, with the windows that wait for them."""
+        self._unearly()
         if self._pos_wait:
             self._flush_position()
         return self._pos_acc
@@ -396,10 +416,26 @@ class TwoPositionAligner(Aligner):
     @_pos.setter
     def _pos(self, acc: MeanAccumulator) -> None:
         self._pos_acc, self._pos_wait, self._pos_wait_n = acc, [], 0
+        self._early, self._early_left, self._before_early = deque(), [], None
+
+    def _unearly(self) -> None:
+        """The position's means without the FIFO's windows current_position put in them."""
+        if self._before_early is None:
+            return
+        acc = self._before_early
+        if self._early_left:
+            acc.add(_join(self._early_left))
+        self._pos_acc = acc
+        self._early, self._early_left, self._before_early = deque(), [], None
+
+    def stop_sharing(self) -> None:
+        """``share_position`` off: the position's means as without it."""
+        self.share_position = False
+        self._unearly()
 
     def _flush_position(self) -> None:
         waiting = self._pos_wait
-        self._pos_acc.add(waiting[0] if len(waiting) == 1 else ImuBlock.concat(waiting))
+        self._pos_acc.add(_join(waiting))
         self._pos_wait, self._pos_wait_n = [], 0
 
     def _start_turn(self) -> None:
@@ -449,14 +485,37 @@ class TwoPositionAligner(Aligner):
 
     @property
     def samples(self) -> int:
-        n = self._pos.n + sum(len(w) for w in self._fifo)
+        if self._before_early is not None:  # as _pos.n, without forming it
+            n = self._before_early.n + sum(int(w.valid.sum()) for w in self._early_left)
+        else:
+            n = self._pos.n
+        n += sum(len(w) for w in self._fifo)
         if self._prev is not None and self._link is not None:
             n += self._prev.n
         return n
 
     # ------------------------------------------------------------ solution
     def current_position(self) -> MeanAccumulator:
-        """The current position's means with the windows still in the guard FIFO (a copy)."""
+        """The current position's means with the windows still in the guard FIFO (a copy).
+        Sharing (``share_position``), the FIFO's windows go into the position's means here
+        (all valid; the means before them are kept, for a motion): asked at most once per
+        guard_s (auto: per solve), every sample enters the means once."""
+        new = list(self._fifo)[len(self._early):]
+        if self.share_position and all(w.valid.all() for w in new):
+            if new and not self._early:
+                pos = self._pos  # (the windows out of the FIFO, flushed)
+                if pos.n == 0:
+                    return self._current_position()
+                self._before_early, self._early_left = pos.copy(), []
+            elif new and self._early_left and self._before_early is not None:
+                # asked again within guard_s: the means before the FIFO move on (bounded)
+                self._before_early.add(_join(self._early_left))
+                self._early_left = []
+            if new:
+                self._pos_acc.add(_join(new))
+                self._early.extend(new)
+            if self._early:
+                return self._pos_acc.copy()
         return self._current_position()
 
     def current_position_size(self, then: Sequence[ImuBlock] = ()) -> tuple[int, float]:
@@ -464,7 +523,7 @@ class TwoPositionAligner(Aligner):
         after it), without forming it (the accumulator's formula on the same valid samples)."""
         acc = self._pos_acc
         n, t_first, t_last = acc.n, acc.t_first, acc.t_last
-        for w in [*self._pos_wait, *self._fifo, *then]:
+        for w in [*self._pos_wait, *list(self._fifo)[len(self._early):], *then]:
             ok = np.flatnonzero(w.valid)
             if len(ok):
                 n += len(ok)
@@ -477,7 +536,7 @@ class TwoPositionAligner(Aligner):
     def _current_position(self) -> MeanAccumulator:
         acc = self._pos.copy()
         if self._fifo:
-            acc.add(self._fifo[0] if len(self._fifo) == 1 else ImuBlock.concat(list(self._fifo)))
+            acc.add(_join(list(self._fifo)))
         return acc
 
     def solution(self) -> Solution:
