@@ -19,8 +19,10 @@ The still parts are fed lazily too (docs/perf.md, "auto on a still base"): STILL
 a bounded queue and go to the still part and to two-position in runs (two-position tests a run in
 one pass); offline the still part gets the caller's blocks whole (on a still file the result is the
 still method's on the same blocks, to the bit); bound, until the first motion, the still part's
-means are two-position's first position with its guard FIFO (kept once); a solution is computed
-once per state of the data, and "not yet" is told before solving.
+means are two-position's first position with its guard FIFO (kept once: the FIFO's windows
+enter the position's means at a solve, and only once); a solution is computed once per state of
+the data, and "not yet" is told before solving. The daemon hands the still windows between two
+refinements in one call (:meth:`update_still_run`).
 
 The solution, in this order:
 

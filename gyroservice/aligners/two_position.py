@@ -78,7 +78,8 @@ if TYPE_CHECKING:
 _STATIC, _TURN = "static", "turn"
 #: Windows that leave the guard FIFO wait until this many samples are together and enter the
 #: position's means in one call (numpy's per-call cost dominates at 100-1000 samples a window;
-#: the sums are the same to rounding). Bounded: 8 s at 1 kHz, 0.5 MB.
+#: the sums are the same to rounding). Bounded: 8 s at 1 kHz, 0.5 MB (a run of windows from
+#: update_still_windows goes in whole: up to auto's STILL_BATCH_N more).
 POS_BATCH_N = 8192
 
 
