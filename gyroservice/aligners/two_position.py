@@ -525,6 +525,11 @@ class TwoPositionAligner(Aligner):
         acc = self._pos_acc
         n, t_first, t_last = acc.n, acc.t_first, acc.t_last
         for w in [*self._pos_wait, *list(self._fifo)[len(self._early):], *then]:
+            if len(w) and w.valid.all():  # (the common case, without the index array)
+                n += len(w)
+                t_first = float(w.t_s[0]) if t_first is None else t_first
+                t_last = float(w.t_s[-1])
+                continue
             ok = np.flatnonzero(w.valid)
             if len(ok):
                 n += len(ok)
