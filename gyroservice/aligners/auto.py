@@ -19,8 +19,10 @@ The still parts are fed lazily too (docs/perf.md, "auto on a still base"): STILL
 a bounded queue and go to the still part and to two-position in runs (two-position tests a run in
 one pass); offline the still part gets the caller's blocks whole (on a still file the result is the
 still method's on the same blocks, to the bit); bound, until the first motion, the still part's
-means are two-position's first position with its guard FIFO (kept once); a solution is computed
-once per state of the data, and "not yet" is told before solving.
+means are two-position's first position with its guard FIFO (kept once: the FIFO's windows
+enter the position's means at a solve, and only once); a solution is computed once per state of
+the data, and "not yet" is told before solving. The daemon hands the still windows between two
+refinements in one call (:meth:`update_still_run`).
 
 The solution, in this order:
 
@@ -71,9 +73,13 @@ if TYPE_CHECKING:
 #: Still or swaying windows go in; moving ones neither restart nor enter (the parts decide).
 AUTO = Window(frozenset({BaseMotion.STILL, BaseMotion.SWAYING}), through_motion=True, self_paced=True)
 #: STILL windows wait until this many samples are together, then go to the parts in one call
-#: each (numpy's per-call cost dominates at 100-1000 samples a window); bounded: 8 s at
-#: 1 kHz, 0.5 MB. Any other window, any solution and (offline) the end of each block hand them over.
-STILL_BATCH_N = 8192
+#: each (numpy's per-call cost dominates at 100-1000 samples a window); bounded: 16 s at
+#: 1 kHz, 1 MB: more than the daemon's 10 s between refinements, so that on a still base the
+#: windows go on once per refinement. Any other window, any solution and (offline) the end of
+#: each block hand them over.
+STILL_BATCH_N = 16384
+#: offline, the queue is handed over at the end of a block once it has this many samples
+OFFLINE_BATCH_N = 1024
 
 
 class AutoOptions(AlignerOptions):
@@ -177,6 +183,11 @@ class AutoAligner(Aligner):
             self._feed_sway(window)
             self._swaying |= verdict is BaseMotion.SWAYING
         self.two.update_window(window, verdict)
+
+    def update_still_run(self, run: ImuBlock, count: int) -> None:
+        """``count`` consecutive STILL windows (``run``) in one call: as many :meth:`update_window`."""
+        if count > 0 and len(run):
+            self._still_windows(run, count)
 
     def _still_windows(self, run: ImuBlock, count: int) -> None:
         """``count`` consecutive STILL windows (``run``): queued for the still part and
@@ -297,7 +308,7 @@ class AutoAligner(Aligner):
             if self._shared:  # the still period ends here; two-position's position too
                 self._shared = False
                 if isinstance(self.two, TwoPositionAligner):
-                    self.two.share_position = False
+                    self.two.stop_sharing()
                     self.two.position_at_motion = None
         aligner = getattr(self, part)
         if aligner.samples:
@@ -330,7 +341,7 @@ class AutoAligner(Aligner):
             else:
                 self.update_window(win, ev.verdict, ev.provisional)
         self._feed_pieces(self._judged_n)
-        if self._queue_n >= STILL_BATCH_N // 8:  # the run is the block: no need to pin it longer
+        if self._queue_n >= OFFLINE_BATCH_N:  # the run is the block: no need to pin it longer
             self._hand_over()
 
     # ---------------------------------------------------------------- output
