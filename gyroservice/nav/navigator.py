@@ -173,7 +173,7 @@ class Navigator:
         self.current_ne_mps = np.zeros(2)  # the water current's estimate
         self.counters = meas.Counters()
         self.motion: BaseMotion | None = None
-        #: no MOVING verdict since the start: see _epoch (the consider update)
+        #: no MOVING verdict since the start: see _standing_consider
         self.moved = False
         major_hz = rate_hz / self.mech.group_n  # the major rate a whole number of samples gives
         self._epoch_groups = max(1, int(round(major_hz / opts.propagation_rate_hz)))
@@ -232,7 +232,7 @@ class Navigator:
         assert sp is not None
         m.split_out = None
         o = self.options
-        hold = None if self.moved else HEADING_AND_GYRO  # as in _epoch
+        hold = self._standing_consider()
         for e in range(len(sp.dt_s)):
             lat, h = float(sp.pos[e, 0]), float(sp.pos[e, 2])
             self.kf.propagate(sp.sums(e), sp.v_ned_mps[e], lat, h)
@@ -305,20 +305,23 @@ class Navigator:
         self.mech.gyro_bias_rad_s = self._bias_g + self.wander_g_rad_s
         self.mech.accel_bias_mps2 = self._bias_a + self.wander_a_mps2
 
+    def _standing_consider(self) -> np.ndarray | None:
+        """The states zero velocity and zero mean displacement must not correct (a Schmidt
+        consider update), or None: before the first motion, the heading and the gyro biases.
+        On a base that has only stood or swayed, the heading and the east gyro bias are one
+        observable combination (the aligner's floor): the linearised filter, its bias mapping
+        C_nb moving with each heading correction, would otherwise find information that is not
+        there (a KVH 1750-class unit: the heading walking 10 deg off while its sigma fell from
+        10 to 2 deg in 30 min). There the standing refinement (daemon) brings the aligner's
+        heading; after a turn the stops refine it (the turn makes the biases observable)."""
+        return None if self.moved else HEADING_AND_GYRO
+
     def _epoch(self) -> None:
         self._propagate()
         self._epoch_start = self.mech.epochs
         o = self.options
         m = self.mech
-        # Before the first motion, zero velocity and zero mean displacement do not correct the
-        # heading or the gyro biases (a Schmidt consider update). On a base that has only
-        # stood or swayed, the heading and the east gyro bias are one observable combination
-        # (the aligner's floor): the linearised filter, its bias mapping C_nb moving with
-        # each heading correction, would otherwise find information that is not there (a
-        # KVH 1750-class unit: the heading walking 10 deg off while its sigma fell from 10 to
-        # 2 deg in 30 min). There the standing refinement (daemon) brings the aligner's
-        # heading; after a turn the stops refine it (the turn makes the biases observable).
-        hold = None if self.moved else HEADING_AND_GYRO
+        hold = self._standing_consider()
         if o.zupt and self.motion is BaseMotion.STILL:
             self._use(meas.zupt(m.v_ned_mps, o.zupt_sigma_mps), consider=hold)
         if self._anchor is not None:
