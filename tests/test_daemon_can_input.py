@@ -19,16 +19,21 @@ from gyroservice.sim.stream import emit
 RATE = 100.0
 
 
-def test_can_imu_over_virtual_bus():
-    d = Path(tempfile.mkdtemp(prefix="gscan-", dir="/tmp"))
-    chan = f"imu-{uuid.uuid4().hex[:6]}"
+def _virtual_can_config(prefix: str, duration_s: float):
+    """(config, channel): the can-imu driver reading a python-can virtual bus of its own."""
+    d = Path(tempfile.mkdtemp(prefix=f"gs{prefix}-", dir="/tmp"))
+    chan = f"{prefix}-{uuid.uuid4().hex[:6]}"
     cfg_path = write_config(d, driver="can-imu", transport="can", url="", rate_hz=RATE, channel=f"n2k-{chan}",
-                            duration_s=20.0, sensor="fog100", level="WARNING")
+                            duration_s=duration_s, sensor="fog100", level="WARNING")
     # [input.can] must sit inside [input]: insert it after the [input] table's keys
     src = cfg_path.read_text().replace('url = ""\n', "").replace(
         "[alignment]", f'[input.can]\ninterface = "virtual"\nchannel = "{chan}"\nbitrate = 500000\n\n[alignment]')
     cfg_path.write_text(src)
-    cfg = load_config(cfg_path)
+    return load_config(cfg_path), chan
+
+
+def test_can_imu_over_virtual_bus():
+    cfg, chan = _virtual_can_config("imu", 20.0)
     daemon = DaemonThread(cfg, status_socket=False)
     stop = threading.Event()
     yaw = 300.0
@@ -60,14 +65,8 @@ def test_can_input_reads_only_the_drivers_ids():
     python-can's software filter on the virtual interface)."""
     import can
 
-    d = Path(tempfile.mkdtemp(prefix="gscanf-", dir="/tmp"))
-    chan = f"imuf-{uuid.uuid4().hex[:6]}"
-    cfg_path = write_config(d, driver="can-imu", transport="can", url="", rate_hz=RATE, channel=f"n2k-{chan}",
-                            duration_s=5.0, sensor="fog100", level="WARNING")
-    src = cfg_path.read_text().replace('url = ""\n', "").replace(
-        "[alignment]", f'[input.can]\ninterface = "virtual"\nchannel = "{chan}"\nbitrate = 500000\n\n[alignment]')
-    cfg_path.write_text(src)
-    daemon = DaemonThread(load_config(cfg_path), status_socket=False)
+    cfg, chan = _virtual_can_config("imuf", 5.0)
+    daemon = DaemonThread(cfg, status_socket=False)
     pose = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, math.radians(40.0))
     blocks = simulate_static(pose, ImuErrors(), RATE, 30, block_s=0.1)
     foreign = [can.Message(arbitration_id=0x09F11201, data=bytes(8), is_extended_id=True),  # 127250 from src 1
