@@ -1,3 +1,5 @@
+"""``python -m gyroservice``: the ``gyroservice`` command line."""
+
 import sys
 
 from .cli import main

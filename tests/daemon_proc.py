@@ -76,7 +76,7 @@ elif kind == "recorder":
 elif kind:
     raise SystemExit(f"unknown injection {kind!r}")
 
-from gyroservice.daemon.commands import main
+from gyroservice.cli import main
 sys.exit(main(sys.argv[1:]))
 '''
 

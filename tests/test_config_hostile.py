@@ -17,7 +17,7 @@ from pathlib import Path
 import pytest
 
 from gyroservice.config import sensor_profile_dir
-from gyroservice.daemon import commands
+from gyroservice import cli
 from test_config import BASE, to_toml, with_
 
 REPO = Path(__file__).resolve().parent.parent
@@ -242,9 +242,9 @@ def _named(key: str, cfg_path: Path, err: str) -> bool:
 @pytest.mark.parametrize("case_id,key,make", CASES, ids=IDS)
 def test_check_config_refuses_with_the_key_named(tmp_path, capsys, case_id, key, make):
     cfg_path = make(tmp_path)
-    rc = commands.main(["check-config", str(cfg_path)])
+    rc = cli.main(["check-config", str(cfg_path)])
     out, err = capsys.readouterr()
-    assert rc == commands.EXIT_USAGE, (rc, out, err)
+    assert rc == 2, (rc, out, err)
     assert "Traceback" not in out + err
     assert _named(key, cfg_path, err), f"{key!r} not named in:\n{err[:2000]}"
     assert len(err) < 20_000, "the error must not echo a megabyte of input"
@@ -276,6 +276,6 @@ def test_cli_refuses_with_the_key_named(tmp_path, command, case_id):
     _, key, make = CASES[IDS.index(case_id)]
     cfg_path = make(tmp_path)
     r = _cli(*(["run", "--config"] if command == "run" else ["check-config"]), str(cfg_path))
-    assert r.returncode != 0 if command == "run" else r.returncode == commands.EXIT_USAGE
+    assert r.returncode != 0 if command == "run" else r.returncode == 2
     assert "Traceback" not in r.stdout + r.stderr
     assert _named(key, cfg_path, r.stderr), r.stderr[:2000]

@@ -153,7 +153,7 @@ directory = "{rec_dir}"
     import io
     import json
 
-    from gyroservice.daemon.commands import main
+    from gyroservice.cli import main
 
     out = io.StringIO()
     with contextlib.redirect_stdout(out):

@@ -41,7 +41,7 @@ def test_sigterm_exits_0_within_2s(with_data):
     notify_path = notes.path
     env = dict(os.environ, NOTIFY_SOCKET=notify_path, WATCHDOG_USEC="400000", PYTHONUNBUFFERED="1")
     env.pop("WATCHDOG_PID", None)
-    proc = subprocess.Popen([sys.executable, "-m", "gyroservice.daemon.commands", "run", "--config", str(cfg_path)],
+    proc = subprocess.Popen([sys.executable, "-m", "gyroservice", "run", "--config", str(cfg_path)],
                             env=env, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
     stop = threading.Event()
     sender = None
@@ -124,7 +124,7 @@ def test_status_socket_and_late_file():
         assert st["motion_events"] == 0 and st["last_motion_reason"] is None
         assert st["uptime_s"] > 0 and st["input_rate_hz"] >= 0
         # the CLI client prints it too
-        from gyroservice.daemon.commands import main
+        from gyroservice.cli import main
 
         assert main(["status", "--socket", sock, "--json"]) == 0
         assert main(["status", "--socket", str(d / "nothing.sock")]) == 1

@@ -23,7 +23,6 @@ from gyroservice import jsonsafe
 from gyroservice.aligners.base import AlignmentError, Solution
 from gyroservice.cli import main
 from gyroservice.config import SensorProfile, load_sensor_profile
-from gyroservice.daemon import commands
 from gyroservice.earth import Site
 from gyroservice.io_csv import write_csv
 from gyroservice.samples import ImuBlock
@@ -109,7 +108,7 @@ def test_bad_profile_value_is_refused_with_the_key_named(tmp_path, capsys, still
     else:  # a required key replaced, or an optional one added
         bad.write_text(_profile_text(**{key: value}))
     cfg = _write_config(tmp_path, still_csv, "bad.toml")
-    assert commands.main(["check-config", str(cfg)]) == commands.EXIT_USAGE
+    assert main(["check-config", str(cfg)]) == 2
     out, err = capsys.readouterr()
     assert "Traceback" not in out + err
     assert any(line.startswith("input.sensor:") and key in line for line in err.splitlines()), err
@@ -124,7 +123,7 @@ def test_run_refuses_a_bad_profile_with_78(tmp_path, capsys, still_csv, value):
     """The daemon itself: exit 78 (systemd does not restart it), the key named."""
     (tmp_path / "bad.toml").write_text(_profile_text(accel_bias_sigma_ug=value))
     cfg = _write_config(tmp_path, still_csv, "bad.toml")
-    assert commands.main(["run", "--config", str(cfg)]) == 78
+    assert main(["run", "--config", str(cfg)]) == 78
     err = capsys.readouterr().err
     assert "accel_bias_sigma_ug" in err and "Traceback" not in err
 
@@ -211,7 +210,7 @@ def test_fine_with_a_zero_prior_answers_its_limit_not_nan(still_csv, capsys, mon
     monkeypatch.setattr(fine.FineAligner, "_mean_noise_covariance", staticmethod(correlated))
 
     def heading(profile) -> dict:
-        monkeypatch.setattr(cli, "_profile", lambda name: profile)
+        monkeypatch.setattr(cli.align, "load_profile", lambda name: profile)
         rc = main(["align", str(still_csv), "--lat", str(LAT), "--method", "fine", "--sensor", "x", "--json"])
         out, err = capsys.readouterr()
         assert rc == 0, err
@@ -249,7 +248,7 @@ def test_the_daemon_never_logs_or_publishes_a_nan_heading(tmp_path, capsys, capl
     monkeypatch.setattr(fine.FineAligner, "_mean_noise_covariance", staticmethod(lambda est, C: np.full((6, 6), np.nan)))
     cfg = _write_config(tmp_path, still_csv, "fog100")
     with caplog.at_level(logging.INFO, logger="gyroservice"):
-        rc = commands.main(["replay", str(still_csv), "--config", str(cfg), "--no-publish"])
+        rc = main(["replay", str(still_csv), "--config", str(cfg), "--no-publish"])
     out, err = capsys.readouterr()
     d = strict_loads(out)
     assert rc == 1 and d["solution"] is None and d["state"] != "ALIGNED"
@@ -327,7 +326,7 @@ def test_nan_and_inf_frames_are_dropped_and_counted_by_the_daemon(tmp_path, caps
     log = tmp_path / "hostile.csv"
     n = _csv_with_bad_rows(still_csv, log, bad)
     cfg = _write_config(tmp_path, log, "fog100", method="differential")
-    rc = commands.main(["replay", str(log), "--config", str(cfg), "--no-publish"])
+    rc = main(["replay", str(log), "--config", str(cfg), "--no-publish"])
     d = strict_loads(capsys.readouterr().out)
     assert rc == 0
     assert d["driver"]["rejects"] == {"nonfinite": 4, "out_of_range": 1}
@@ -514,7 +513,7 @@ def test_real_recording_with_the_old_zero_profile_is_finite(capsys, monkeypatch)
         accel_vrw_mpsph=0.24099967, accel_bias_instability_ug=0.0, gyro_scale_factor_sigma_ppm=None,
         gyro_misalignment_sigma_arcsec=None, accel_scale_factor_sigma_ppm=None, accel_misalignment_sigma_arcsec=None,
         notes=None)
-    monkeypatch.setattr(cli, "_profile", lambda name: old)
+    monkeypatch.setattr(cli.align, "load_profile", lambda name: old)
     rc = main(["align", str(REAL / "lg300.csv"), "--lat", "34.246048", "--height", "380", "--method", "fine",
                "--sensor", "x", "--max-vibration-mg", "1000", "--max-rate-dps", "10", "--json"])
     out, err = capsys.readouterr()

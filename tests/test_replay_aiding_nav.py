@@ -27,7 +27,7 @@ from test_e2e_nav_pty import cog_sog_frame  # noqa: E402
 from gyroservice.aiding.inputs import AidingFeed, n2k_source  # noqa: E402
 from gyroservice.analysis.demo import write_config  # noqa: E402
 from gyroservice.config.profiles import save_sensor_profile  # noqa: E402
-from gyroservice.daemon.commands import main  # noqa: E402
+from gyroservice.cli import main  # noqa: E402
 from gyroservice.drivers import make_driver  # noqa: E402
 from gyroservice.earth import radii_m  # noqa: E402
 from gyroservice.output.candump import CandumpReader, format_line  # noqa: E402

@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from gyroservice.config import load_config
+from gyroservice import cli
 from gyroservice.daemon import commands
 from gyroservice.analysis.demo import write_config
 from gyroservice.drivers import make_driver
@@ -107,9 +108,9 @@ def test_replay_skips_and_counts_an_overlong_line(tmp_path, capsys):
     half = len(lines) // 2
     log.write_text("\n".join(lines[:half]) + "\n" + "A" * (3 << 20) + "\nnot a frame\n"
                    + "\n".join(lines[half:]) + "\n")
-    rc = commands.main(["replay", str(log), "--config", str(_can_config(tmp_path, log)), "--no-publish"])
+    rc = cli.main(["replay", str(log), "--config", str(_can_config(tmp_path, log)), "--no-publish"])
     res = json.loads(capsys.readouterr().out)
-    assert rc == commands.EXIT_OK and res["state"] == "ALIGNED"
+    assert rc == 0 and res["state"] == "ALIGNED"
     assert res["log_lines_skipped"] == {"too_long": 1, "malformed": 1}
     assert res["samples"] == 800
 
@@ -131,7 +132,7 @@ def test_replay_publishing_rotates_the_n2k_log_within_its_budget(tmp_path):
 def _replay_err(tmp_path, capsys, log) -> tuple[int, str]:
     good = tmp_path / "good.log"
     good.write_text("\n".join(_imu_lines(1.0)) + "\n")
-    rc = commands.main(["replay", str(log), "--config", str(_can_config(tmp_path, good)), "--no-publish"])
+    rc = cli.main(["replay", str(log), "--config", str(_can_config(tmp_path, good)), "--no-publish"])
     out, err = capsys.readouterr()
     assert "Traceback" not in out + err
     return rc, err
@@ -151,7 +152,7 @@ BAD_LOGS = [
 def test_replay_names_the_real_problem(tmp_path, capsys, name, make, problem):
     path = make(tmp_path)
     rc, err = _replay_err(tmp_path, capsys, path)
-    assert rc == commands.EXIT_USAGE
+    assert rc == 2
     assert f"{path}: {problem}" in err
 
 

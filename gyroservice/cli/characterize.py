@@ -8,25 +8,27 @@ the full series): 1 h at 100 Hz is about 17 MB.
 
 from __future__ import annotations
 
+import argparse
 import sys
 from pathlib import Path
 
 from .. import jsonsafe
+from ..errors import UserError
+from ._common import load_profile
 
 
 def cmd_characterize(args) -> int:
     from .._extras import require_analysis
 
     require_analysis("gyroservice characterize", "allantools", "matplotlib")
-    from .characterize import FLICKER_B_FACTOR, characterize_arrays, load_log, plot_allan, to_profile
-    from ..cli import UserError, _profile
+    from ..analysis.characterize import FLICKER_B_FACTOR, characterize_arrays, load_log, plot_allan, to_profile
     from ..io_csv import CsvFormatError
 
     if args.format != "csv":
         raise UserError(f"--format {args.format}: only csv is supported")
     if args.rate is not None and not 0 < args.rate < float("inf"):
         raise UserError(f"--rate {args.rate}: must be a finite number of Hz > 0")
-    base = _profile(args.base) if args.base else None
+    base = load_profile(args.base) if args.base else None
     try:
         t, g, a, rate, gaps = load_log(args.log, args.rate)
     except CsvFormatError as exc:
@@ -106,8 +108,9 @@ def _limit_note(fits, attr: str) -> str:
     return f"  [{', '.join(axes)}: not resolved, the record's resolution limit]" if axes else ""
 
 
-def register(subparsers) -> None:
-    c = subparsers.add_parser("characterize", help="Allan deviation of a long stationary log: ARW, bias instability, VRW")
+def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+    """Add ``characterize`` to the ``gyroservice`` parser."""
+    c = sub.add_parser("characterize", help="Allan deviation of a long stationary log: ARW, bias instability, VRW")
     c.add_argument("log", help="CSV log (t,gx,gy,gz,ax,ay,az; rad/s, m/s^2), stationary, ideally 1 h or more")
     c.add_argument("--format", default="csv")
     c.add_argument("--out", default=".", help="folder for allan.png and allan.json (default: current folder)")

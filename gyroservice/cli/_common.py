@@ -1,0 +1,66 @@
+"""What several commands share: argparse types, the sensor-profile and config loaders,
+the installed driver names and the exit codes of the command line."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from typing import TYPE_CHECKING
+
+from ..errors import ProfileError
+
+if TYPE_CHECKING:
+    from ..config import Config
+    from ..config.profiles import SensorProfile
+
+EXIT_OK = 0
+EXIT_FAIL = 1
+EXIT_USAGE = 2
+#: os.EX_CONFIG: a sensor profile (or config) refused, as ``gyroservice run`` exits
+EXIT_CONFIG = 78
+
+
+def finite_float(text: str) -> float:
+    """An argparse type: a float that is a number (NaN and +-inf are refused, exit 2)."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not math.isfinite(v):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+    return v
+
+
+def load_profile(name: str | None) -> SensorProfile | None:
+    """The sensor profile ``name`` (a built-in name or a path; None or ``"none"``: no
+    profile); :class:`~gyroservice.errors.ProfileError` naming the keys that are wrong."""
+    if name is None or name == "none":
+        return None
+    from ..config import ConfigError, load_sensor_profile
+
+    try:
+        return load_sensor_profile(name)
+    except ConfigError as exc:
+        # the keys and what is wrong with each, on one line
+        what = "; ".join(f"{k}: {m}" if k else m for k, m in exc.problems) or str(exc).splitlines()[0]
+        raise ProfileError(f"sensor profile {name!r}: {what}") from None
+    except (OSError, ValueError) as exc:
+        raise ProfileError(f"sensor profile {name!r}: {str(exc).splitlines()[0]}") from None
+
+
+def load_config(path: str) -> tuple[Config | None, str | None]:
+    """``(config, None)``, or ``(None, the refusal's text)`` when the config is refused."""
+    from ..config import ConfigError
+    from ..config import load_config as _load_config
+
+    try:
+        return _load_config(path), None
+    except ConfigError as exc:
+        return None, str(exc)
+
+
+def driver_names() -> list[str]:
+    """The installed drivers' names, sorted (the ``gyroservice.drivers`` entry points)."""
+    from ..drivers import available_drivers
+
+    return sorted(available_drivers())

@@ -1,0 +1,66 @@
+"""The ``gyroservice`` argparse tree, built from the command modules, and :func:`main`.
+
+Errors in the user's input are one line on stderr and exit code 2 (a sensor profile
+refused: 78), never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Sequence
+
+from ..errors import UserError
+from . import align, bench, characterize, check_config, drivers, replay, run, simulate, status
+
+#: the commands in the order ``gyroservice --help`` lists them
+COMMANDS = (simulate, align, drivers, bench, run, check_config, replay, status, characterize)
+
+#: exit status when the reader of stdout went away (``gyroservice align F | head -1``):
+#: what a shell reports for a process SIGPIPE ended, as coreutils under the same pipe give
+EXIT_BROKEN_PIPE = 128 + 13
+#: exit status of a command stopped by Ctrl-C (SIGINT), as a shell reports it
+EXIT_INTERRUPTED = 130
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``gyroservice`` parser: one subcommand per module of :data:`COMMANDS`."""
+    p = argparse.ArgumentParser(prog="gyroservice", description="North finding for strapdown IMUs")
+    sub = p.add_subparsers(dest="command", required=True)
+    for command in COMMANDS:
+        command.register(sub)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command ``argv`` names (default: ``sys.argv[1:]``); its exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit flush
+        return code
+    except UserError as exc:
+        print(f"gyroservice {args.command}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        return _stdout_gone()
+
+
+def _stdout_gone() -> int:
+    """The reader closed the pipe: no traceback, no "Exception ignored" at exit. Python's
+    documented way (library/signal, "Note on SIGPIPE"): point stdout at /dev/null so the
+    interpreter's last flush has nowhere to fail, and exit quietly."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, sys.stdout.fileno())
+    finally:
+        os.close(devnull)
+    return EXIT_BROKEN_PIPE
+
+
+if __name__ == "__main__":
+    sys.exit(main())
