@@ -18,7 +18,9 @@ it; the driver receives the keys the user set as a dict (:meth:`DriverOptions.dr
 
 Drivers are found only through the entry-point group ``gyroservice.drivers``, as python-can
 finds its interfaces: the built-ins register there in gyroservice's pyproject.toml, a third
-party in its own (examples/driver-plugin/, docs/drivers.md).
+party in its own (examples/driver-plugin/, docs/drivers.md). The loader and its checks are
+:mod:`gyroservice.plugins`, shared with the aligners: a third-party driver with a built-in's
+name is ignored, with a warning naming its distribution.
 
 Contract every driver keeps:
 
@@ -38,6 +40,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, ValidationInfo
 
+from . import plugins
 from .config._base import MAX_STRING_CHARS, _check_files, _resolve_path
 from .ranges import integer, real
 from .samples import ImuBlock
@@ -48,7 +51,7 @@ if TYPE_CHECKING:  # python-can is imported by CAN drivers only
 __all__ = [
     "ENTRY_POINT_GROUP", "Driver", "StreamDriver", "CanDriver", "DriverOptions", "DriverStats",
     "DriverInfo", "DriverLoadError", "UnknownDriver", "available_drivers", "load_driver",
-    "make_driver", "installed_drivers", "real", "integer", "config_path", "checking_files",
+    "make_driver", "installed_drivers", "ignored_drivers", "real", "integer", "config_path", "checking_files",
 ]
 
 ENTRY_POINT_GROUP = "gyroservice.drivers"
@@ -213,33 +216,29 @@ class DriverInfo:
 
 
 def available_drivers() -> dict[str, importlib.metadata.EntryPoint]:
-    """Driver name -> entry point, from every installed distribution (nothing is imported)."""
-    return {ep.name: ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+    """Driver name -> the entry point used for it, from every installed distribution (nothing
+    is imported). A built-in's name is the built-in's; a name two third parties declare
+    maps to the first of them and :func:`load_driver` refuses it (:mod:`gyroservice.plugins`)."""
+    found = plugins.resolve(ENTRY_POINT_GROUP)
+    return found.used | {name: eps[0] for name, eps in found.conflicts.items()}
+
+
+def ignored_drivers() -> list[plugins.Ignored]:
+    """Third-party driver entry points not used because a built-in has their name."""
+    return plugins.resolve(ENTRY_POINT_GROUP).ignored
 
 
 def _load(ep: importlib.metadata.EntryPoint) -> type[Driver]:
-    where = f"entry point {ep.name!r} ({ep.value}) in group {ENTRY_POINT_GROUP!r}"
-    try:
-        cls = ep.load()
-    except Exception as e:  # noqa: BLE001 - any import-time failure of a plugin is reported
-        raise DriverLoadError(f"{where}: cannot import module {ep.module!r} / class {ep.attr!r}: "
-                              f"{type(e).__name__}: {e}") from e
-    if not (isinstance(cls, type) and issubclass(cls, (StreamDriver, CanDriver))):
-        raise DriverLoadError(f"{where}: {ep.module}.{ep.attr} is not a StreamDriver or CanDriver subclass")
-    if cls.name != ep.name:
-        raise DriverLoadError(f"{where}: class {ep.module}.{ep.attr} declares name {cls.name!r}, "
-                              f"not {ep.name!r}")
-    if not (isinstance(cls.Options, type) and issubclass(cls.Options, DriverOptions)):
-        raise DriverLoadError(f"{where}: {ep.module}.{ep.attr}.Options is not a DriverOptions subclass")
-    if getattr(cls, "__abstractmethods__", None):
-        missing = ", ".join(sorted(cls.__abstractmethods__))
-        raise DriverLoadError(f"{where}: {ep.module}.{ep.attr} does not implement {missing}")
+    found = plugins.resolve(ENTRY_POINT_GROUP)
+    if ep.name in found.conflicts:
+        raise DriverLoadError(found.conflict_text(ep.name))
+    cls: type[Driver] = plugins.load(ep, (StreamDriver, CanDriver), DriverOptions, DriverLoadError)
     return cls
 
 
 def load_driver(name: str) -> type[Driver]:
     """The driver class registered as ``name``; :class:`UnknownDriver` if none is,
-    :class:`DriverLoadError` if its entry point is broken."""
+    :class:`DriverLoadError` if its entry point is broken or two distributions declare it."""
     eps = available_drivers()
     if name not in eps:
         known = ", ".join(sorted(eps)) or "none installed"
@@ -261,10 +260,8 @@ def installed_drivers() -> list[DriverInfo | DriverLoadError]:
         except DriverLoadError as e:
             out.append(e)
             continue
-        dist = ep.dist
         out.append(DriverInfo(
             name=name, kind=cls.kind, options_schema=cls.Options.model_json_schema(),
-            distribution=f"{dist.name} {dist.version}" if dist is not None else None,
-            target=ep.value,
+            distribution=plugins.distribution_of(ep), target=ep.value,
         ))
     return out

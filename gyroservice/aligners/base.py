@@ -14,13 +14,13 @@ aligners are found the same way, through the entry-point group ``gyroservice.ali
 from __future__ import annotations
 
 import abc
-import importlib.metadata
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from .. import plugins
 from ..attitude import attitude_error_ned, euler_from_dcm_bn
 from ..constants import MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_PER_ARCSEC, RAD_S_PER_DPH
 from ..earth import Site
@@ -521,6 +521,11 @@ _REGISTRY: dict[str, type[Aligner]] = {}
 _loaded = False
 
 
+class AlignerLoadError(TypeError):
+    """An aligner entry point that does not load to an aligner class (the message names
+    the entry point, its module and class), or a name two distributions declare."""
+
+
 def register(cls: type[Aligner]) -> type[Aligner]:
     """Register an aligner class in this process (for a class that is not installed with
     an entry point, e.g. in a test). Installed aligners use the entry-point group."""
@@ -529,24 +534,18 @@ def register(cls: type[Aligner]) -> type[Aligner]:
 
 
 def _load_entry_points() -> None:
+    """Load the group's entry points once per process (:mod:`gyroservice.plugins`: a
+    third-party aligner with a built-in's name is ignored, with a warning)."""
     global _loaded
     if _loaded:
         return
-    # the Options models use the config's range types, and the config builds [alignment] from
-    # this registry: import the config first, so that it is the one that loads the aligners
-    import gyroservice.config  # noqa: F401
-
-    if _loaded:
-        return
-    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name in _REGISTRY:
-            continue
-        cls = ep.load()
-        if not (isinstance(cls, type) and issubclass(cls, Aligner)):
-            raise TypeError(f"entry point {ENTRY_POINT_GROUP}:{ep.name} ({ep.value}) is not an Aligner subclass")
-        if cls.name != ep.name:
-            raise TypeError(f"entry point {ENTRY_POINT_GROUP}:{ep.name}: the class's name is {cls.name!r}")
-        _REGISTRY[ep.name] = cls
+    found = plugins.resolve(ENTRY_POINT_GROUP)
+    for name in found.conflicts:
+        if name not in _REGISTRY:
+            raise AlignerLoadError(found.conflict_text(name))
+    for name, ep in found.used.items():
+        if name not in _REGISTRY:
+            _REGISTRY[name] = plugins.load(ep, (Aligner,), AlignerOptions, AlignerLoadError)
     _loaded = True
 
 

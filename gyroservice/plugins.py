@@ -1,0 +1,141 @@
+"""The one plugin loader: the entry points of a group (drivers, aligners), their load checks,
+and what happens when two distributions declare the same name.
+
+Drivers (``gyroservice.drivers``) and aligners (``gyroservice.aligners``) are found only
+through their entry-point groups, as python-can finds its interfaces; the built-ins are
+declared by gyroservice's own distribution in the same groups.
+
+**A name is the built-in's.** A third-party entry point with a built-in's name (a plugin
+declaring ``kvh1750``) is *ignored*: the built-in is used, and the ignored entry point is
+reported once per process as a warning on the ``gyroservice.plugins`` logger naming its
+distribution and target, and listed by ``gyroservice drivers``. It is not refused outright
+because one stray package must not stop a daemon whose configured driver is fine; it is
+never silent, because a vessel's heading must not depend on which package was installed
+last. Two *third-party* distributions declaring the same name are a conflict nobody can
+settle: loading that name raises the group's load error naming both distributions.
+
+The load checks, the same for every group: the entry point imports; it is a class, a
+subclass of the group's base; its ``name`` is the entry point's name; its ``Options`` is a
+subclass of the group's options base; it implements every abstract method.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import logging
+from dataclasses import dataclass, field
+from typing import Any
+
+__all__ = [
+    "BUILTIN_DISTRIBUTION", "Ignored", "Resolved", "distribution_of", "load", "resolve",
+]
+
+#: the distribution whose entry points are the built-ins
+BUILTIN_DISTRIBUTION = "gyroservice"
+
+log = logging.getLogger("gyroservice.plugins")
+_reported: set[tuple[str, str, str]] = set()  # (group, name, target) already warned about
+
+
+def distribution_of(ep: importlib.metadata.EntryPoint) -> str | None:
+    """``"name version"`` of the distribution that declares ``ep`` (None: not known, e.g.
+    an entry point built in code)."""
+    dist = ep.dist
+    return None if dist is None else f"{dist.name} {dist.version}"
+
+
+def _is_builtin(ep: importlib.metadata.EntryPoint) -> bool:
+    dist = ep.dist
+    return dist is not None and dist.name.lower().replace("_", "-") == BUILTIN_DISTRIBUTION
+
+
+@dataclass(frozen=True)
+class Ignored:
+    """A third-party entry point not used because a built-in has its name."""
+
+    group: str
+    name: str
+    target: str  # "module:attr"
+    distribution: str | None
+
+    def __str__(self) -> str:
+        return (f"entry point {self.name!r} ({self.target}) of {self.distribution or 'an unknown distribution'} "
+                f"in group {self.group!r} is ignored: {self.name!r} is a built-in's name (the built-in is used; "
+                "rename the plugin's entry point)")
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "target": self.target, "distribution": self.distribution,
+                "ignored": "a built-in has this name"}
+
+
+@dataclass
+class Resolved:
+    """The entry points of one group after the name rule: ``used`` name -> entry point,
+    ``ignored`` the third-party ones a built-in's name shadows, ``conflicts`` name -> the
+    third-party entry points that declare it more than once."""
+
+    group: str
+    used: dict[str, importlib.metadata.EntryPoint] = field(default_factory=dict)
+    ignored: list[Ignored] = field(default_factory=list)
+    conflicts: dict[str, list[importlib.metadata.EntryPoint]] = field(default_factory=dict)
+
+    def conflict_text(self, name: str) -> str:
+        """Why ``name`` cannot be loaded: the distributions that declare it."""
+        who = "; ".join(f"{distribution_of(ep) or 'an unknown distribution'} ({ep.value})"
+                        for ep in self.conflicts[name])
+        return (f"entry point {name!r} in group {self.group!r} is declared by more than one distribution: {who}; "
+                "uninstall one or rename its entry point")
+
+
+def resolve(group: str) -> Resolved:
+    """The entry points of ``group`` (nothing is imported), built-ins first: see the module
+    docstring. Each ignored entry point is logged once per process."""
+    out = Resolved(group)
+    builtin: dict[str, importlib.metadata.EntryPoint] = {}
+    third: dict[str, list[importlib.metadata.EntryPoint]] = {}
+    for ep in importlib.metadata.entry_points(group=group):
+        if _is_builtin(ep):
+            builtin.setdefault(ep.name, ep)
+            continue
+        same = third.setdefault(ep.name, [])
+        if all(e.value != ep.value for e in same):  # the same target seen twice is one declaration
+            same.append(ep)
+    out.used.update(builtin)
+    for name, eps in sorted(third.items()):
+        if name in builtin:
+            for ep in eps:
+                ign = Ignored(group, name, ep.value, distribution_of(ep))
+                out.ignored.append(ign)
+                if (group, name, ep.value) not in _reported:
+                    _reported.add((group, name, ep.value))
+                    log.warning("%s", ign)
+        elif len(eps) > 1:
+            out.conflicts[name] = eps
+        else:
+            out.used[name] = eps[0]
+    return out
+
+
+def load(ep: importlib.metadata.EntryPoint, bases: tuple[type, ...], options_base: type,
+         error: type[Exception]) -> type:
+    """The class ``ep`` names, after the load checks (module docstring); ``error`` (the
+    group's load error) naming the entry point, its module and class and what is wrong.
+    ``bases``: the classes a plugin may derive from (a driver: stream or CAN)."""
+    where = f"entry point {ep.name!r} ({ep.value}) in group {ep.group!r}"
+    try:
+        cls = ep.load()
+    except Exception as e:  # noqa: BLE001 - any import-time failure of a plugin is reported
+        raise error(f"{where}: cannot import module {ep.module!r} / class {ep.attr!r}: "
+                    f"{type(e).__name__}: {e}") from e
+    what = f"{ep.module}.{ep.attr}"
+    if not (isinstance(cls, type) and issubclass(cls, bases)):
+        raise error(f"{where}: {what} is not a {' or '.join(b.__name__ for b in bases)} subclass")
+    if getattr(cls, "name", None) != ep.name:
+        raise error(f"{where}: class {what} declares name {getattr(cls, 'name', None)!r}, not {ep.name!r}")
+    options = getattr(cls, "Options", None)
+    if not (isinstance(options, type) and issubclass(options, options_base)):
+        raise error(f"{where}: {what}.Options is not a {options_base.__name__} subclass")
+    abstract = getattr(cls, "__abstractmethods__", None)
+    if abstract:
+        raise error(f"{where}: {what} does not implement {', '.join(sorted(abstract))}")
+    return cls
