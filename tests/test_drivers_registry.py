@@ -115,3 +115,66 @@ def test_framed_driver_reports_the_bytes_a_window_needs():
 def test_can_imu_declares_its_filters():
     filters = D.make_driver("can-imu", 100.0, {}).can_filters()
     assert [(f["can_id"], f["extended"]) for f in filters] == [(0x310, False), (0x311, False), (0x312, False)]
+
+
+# ---------------------------------------------------------------- the name rule (gyroservice.plugins)
+def _third_party(root, dist: str, version: str, group: str, entries: dict[str, str], module: str) -> None:
+    """A distribution ``dist`` installed under ``root``: its dist-info declares ``entries``
+    (name -> "module:attr") in ``group``; ``module``.py raises on import (it must not be)."""
+    info = root / f"{dist.replace('-', '_')}-{version}.dist-info"
+    info.mkdir(parents=True)
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: {version}\n")
+    lines = "".join(f"{n} = {v}\n" for n, v in entries.items())
+    (info / "entry_points.txt").write_text(f"[{group}]\n{lines}")
+    (root / f"{module}.py").write_text("raise RuntimeError('a shadowed plugin was imported')\n")
+
+
+def test_a_plugin_with_a_builtins_name_is_ignored_and_named(tmp_path, monkeypatch, capsys, caplog):
+    """A third party declaring ``kvh1750`` does not replace the built-in (it used to: the
+    last entry point won, silently): the built-in is used, a warning names the plugin's
+    distribution, ``gyroservice drivers`` lists it as ignored, and it is never imported."""
+    _third_party(tmp_path, "shadow-imu", "1.2", D.ENTRY_POINT_GROUP,
+                 {"kvh1750": "shadow_imu_mod:Kvh"}, "shadow_imu_mod")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with caplog.at_level("WARNING", logger="gyroservice.plugins"):
+        cls = D.load_driver("kvh1750")
+    assert cls.__module__ == "gyroservice_drivers.kvh1750"
+    assert any("shadow-imu 1.2" in r.getMessage() and "'kvh1750'" in r.getMessage() for r in caplog.records)
+    assert "shadow_imu_mod" not in sys.modules
+    assert [(i.name, i.distribution) for i in D.ignored_drivers()] == [("kvh1750", "shadow-imu 1.2")]
+    assert main(["drivers", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    kvh = [r for r in rows if r.get("name") == "kvh1750"]
+    assert [r["distribution"].split()[0] for r in kvh] == ["gyroservice", "shadow-imu"]
+    assert "ignored" not in kvh[0] and kvh[1]["ignored"] == "a built-in has this name"
+    assert main(["drivers"]) == 0
+    err = capsys.readouterr().err
+    assert "ignored: entry point 'kvh1750' (shadow_imu_mod:Kvh) of shadow-imu 1.2" in err
+
+
+def test_a_name_two_plugins_declare_is_refused_naming_both(tmp_path, monkeypatch, capsys):
+    for dist in ("imu-one", "imu-two"):
+        _third_party(tmp_path, dist, "0.1", D.ENTRY_POINT_GROUP, {"twin": f"{dist.replace('-', '_')}_m:D"},
+                     f"{dist.replace('-', '_')}_m")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(D.DriverLoadError, match=r"'twin'.*more than one distribution: imu-(one|two) 0.1.*imu-(one|two) 0.1"):
+        D.load_driver("twin")
+    assert main(["drivers", "--json"]) == 1
+    errors = [r["error"] for r in json.loads(capsys.readouterr().out) if "error" in r]
+    assert len(errors) == 1 and "imu-one 0.1" in errors[0] and "imu-two 0.1" in errors[0]
+
+
+def test_an_aligner_with_a_builtins_name_is_ignored(tmp_path, monkeypatch, caplog):
+    """The aligners go through the same loader: a third-party ``coarse`` is ignored, named."""
+    import gyroservice.aligners.base as B
+
+    _third_party(tmp_path, "shadow-align", "3.0", B.ENTRY_POINT_GROUP,
+                 {"coarse": "shadow_align_mod:Coarse"}, "shadow_align_mod")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(B, "_REGISTRY", {})
+    monkeypatch.setattr(B, "_loaded", False)
+    with caplog.at_level("WARNING", logger="gyroservice.plugins"):
+        cls = B.aligner_class("coarse")
+    assert cls.__module__ == "gyroservice.aligners.coarse"
+    assert any("shadow-align 3.0" in r.getMessage() for r in caplog.records)
+    assert "shadow_align_mod" not in sys.modules
