@@ -32,13 +32,44 @@ def test_built_ins_come_from_the_entry_points():
     assert BUILT_INS <= set(methods())
 
 
-@pytest.mark.parametrize("method", sorted(BUILT_INS))
-def test_options_defaults_are_the_constructor_defaults(method):
+@pytest.mark.parametrize("method", sorted(BUILT_INS | {"auto"}))
+def test_options_are_written_once_in_the_options_model(method):
+    """The constructor takes the validated Options object and repeats no option (no
+    defaults or ranges of its own): an aligner built without options has the model's
+    defaults, one built by make_aligner the values given, and anything else is refused."""
     cls = aligner_class(method)
-    params = inspect.signature(cls.__init__).parameters
+    assert list(inspect.signature(cls.__init__).parameters) == ["self", "site", "profile", "options"]
+    assert cls(SITE).options == cls.Options()
     for name, field in cls.Options.model_fields.items():
-        assert name in params, f"{method}: option {name} is not a constructor argument"
-        assert params[name].default == field.default, f"{method}.{name}"
+        assert getattr(cls(SITE).options, name) == field.default, f"{method}.{name}"
+    with pytest.raises(TypeError, match="options must be a"):
+        cls(SITE, None, {"tf_s": 0.1})
+
+
+def test_make_aligner_validates_once_and_passes_the_model():
+    a = make_aligner("differential", SITE, tf_s=0.2, steps=3)
+    assert (a.tf_s, a.steps, a.options.model_fields_set) == (0.2, 3, {"tf_s", "steps"})
+    from gyroservice.aligners.differential import DifferentialOptions
+
+    opts = DifferentialOptions(tf_s=0.3)
+    assert make_aligner("differential", SITE, None, opts).options is opts
+    with pytest.raises(TypeError, match="not both"):
+        make_aligner("differential", SITE, None, opts, steps=2)
+
+
+@pytest.mark.parametrize("method, options, match", [
+    ("sway", {"epoch_s": 2.0, "coarse_s": 5.0}, "coarse_s: must be at least 4 epochs"),
+    ("two-position", {"min_turn_deg": 10.0, "nudge_deg": 12.0}, "nudge_deg: must be smaller than min_turn_deg"),
+])
+def test_checks_across_keys_live_in_the_model(method, options, match):
+    """What the constructors checked by hand is the Options model's: make_aligner and the
+    config refuse it with the key named."""
+    from gyroservice.config import AlignmentConfig
+
+    with pytest.raises(ValueError, match=match):
+        make_aligner(method, SITE, **options)
+    with pytest.raises(ValueError, match=match):
+        AlignmentConfig.model_validate({"method": method, method: options})
 
 
 def test_declared_windows():
@@ -87,7 +118,7 @@ PLUGIN = '''
 """A third-party aligner: one module and one entry point."""
 import numpy as np
 from gyroservice.aligners.base import STILL, Aligner, AlignerOptions, Solution
-from gyroservice.config._base import real
+from gyroservice.ranges import real
 
 class Options(AlignerOptions):
     heading_deg: real(0, 360, "deg") = 0.0
@@ -98,9 +129,9 @@ class ConstantAligner(Aligner):
     Options = Options
     needs = STILL
 
-    def __init__(self, site, profile=None, heading_deg=0.0):
-        self.heading_deg = heading_deg
-        super().__init__(site, profile)
+    def __init__(self, site, profile=None, options=None):
+        super().__init__(site, profile, options)
+        self.heading_deg = self.options.heading_deg
 
     def reset(self):
         self.n = 0

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from gyroservice.aligners.base import make_aligner, methods
-from gyroservice.aligners.sway import SwayAligner
+from gyroservice.aligners.sway import SwayAligner, SwayOptions
 from gyroservice.aligners.sway_model import swaying_base_bound_rad
 from gyroservice.attitude import attitude_error_ned, exp_so3
 from gyroservice.earth import OMEGA_IE_RAD_S, Site
@@ -49,7 +49,7 @@ def rms_margin(n_runs, p_fail=0.01):
 
 def run(traj, errors, T_s, rate_hz=100.0, seed=0, times=(), profile=NOISE_ONLY, **opts):
     """Feed a run; returns {T: (heading error rad, sigma rad)} at each T in ``times`` and the aligner."""
-    al = SwayAligner(traj.site, profile, **opts)
+    al = SwayAligner(traj.site, profile, SwayOptions(**opts))
     out = {}
     for b in simulate_trajectory(traj, errors, rate_hz, T_s, seed=seed, block_s=10.0):
         al.update(b)
@@ -135,7 +135,7 @@ def test_rate_mode_input_gives_the_same_answer():
     traj = Trajectory(SITE, 0.02, -0.01, np.radians(40.0), named_motion("quay"))
     rate, T = 100.0, 120.0
     t = np.arange(1, int(T * rate) + 1) / rate
-    al_rate = SwayAligner(SITE, NOISE_ONLY, sampling="rate")
+    al_rate = SwayAligner(SITE, NOISE_ONLY, SwayOptions(sampling="rate"))
     for k in range(0, len(t), 1000):
         w, f = traj.truth_rates(t[k:k + 1000])
         al_rate.update(ImuBlock.from_arrays(t[k:k + 1000], w, f))

@@ -319,3 +319,67 @@ def test_daemon_pipeline_finds_the_positions_and_the_turn(tmp_path):
     e = np.degrees(sol.error_ned_rad(final_pose(pose, 170.0).C_bn)[2])
     assert abs(e) < 4 * sol.heading_sigma_deg
     assert pipe.published.sigma_rad == pytest.approx(np.radians(sol.heading_sigma_deg))
+
+
+# ---------------------------------------------------------------- the caller's windows (bind)
+_CONFIG = '''[site]
+latitude_deg = 45.0
+[input]
+driver = "fog100"
+transport = "file"
+url = "none.bin"
+rate_hz = 100.0
+sensor = "fog100"
+[stationarity]
+max_rate_dps = 0.2
+max_vibration_mg = 3.0
+window_s = 0.5
+[alignment]
+method = "two-position"
+duration_s = 100.0
+'''
+
+
+def _daemon_aligner(tmp_path, table: str):
+    """The two-position aligner as the daemon's pipeline builds and binds it from a config
+    with ``table`` as its [alignment.two-position]."""
+    from gyroservice.aligners.base import WindowContext
+    from gyroservice.config import load_config
+
+    p = tmp_path / "gs.toml"
+    p.write_text(_CONFIG + "[alignment.two-position]\n" + table)
+    cfg = load_config(p)
+    al, st = cfg.alignment, cfg.stationarity
+    a = make_aligner(al.method, SITE, cfg.sensor_profile, al.aligner_options())
+    a.bind(WindowContext(cfg.input.rate_hz, st.window_s, al.duration_s, st.max_rate_dps, st.max_vibration_mg))
+    return a
+
+
+def test_bind_keeps_the_users_values_and_defaults_the_rest(tmp_path):
+    """[stationarity] and duration_s / 2 are defaults for the keys the user left out of
+    [alignment.two-position]; a key the user set wins (bind overwrote them all)."""
+    a = _daemon_aligner(tmp_path, "max_rate_dps = 0.05\nmin_second_s = 30.0\n")
+    assert (a.max_rate_dps, a.min_second_s) == (0.05, 30.0)  # the user's
+    assert (a.max_vibration_mg, a.window_s, a.rate_hz) == (3.0, 0.5, 100.0)  # the caller's
+    b = _daemon_aligner(tmp_path, "guard_s = 1.0\n")
+    assert (b.max_rate_dps, b.max_vibration_mg, b.min_second_s) == (0.2, 3.0, 50.0)
+    c = _daemon_aligner(tmp_path, "max_vibration_mg = 0.5\nmin_second_s = 5.0\n")
+    assert (c.max_rate_dps, c.max_vibration_mg) == (0.2, 0.5)
+    assert c.min_second_s == c.min_window_s == 10.0  # at least min_window_s, as unbound
+
+
+@pytest.mark.parametrize("table, key, where", [("window_s = 1.0\n", "window_s", r"\[stationarity\] window_s"),
+                                               ("rate_hz = 200.0\n", "rate_hz", r"\[input\] rate_hz")])
+def test_a_window_figure_the_caller_decides_is_refused_not_overwritten(tmp_path, table, key, where):
+    """window_s and rate_hz are the caller's windows: a different value the user set cannot
+    win, so the config refuses it (naming both) instead of bind dropping it silently."""
+    from gyroservice.aligners.base import WindowContext
+    from gyroservice.config import ConfigError
+
+    with pytest.raises(ConfigError, match=rf"\[alignment.two-position\] {key}: .* differs .*{where}"):
+        _daemon_aligner(tmp_path, table)
+    same = _daemon_aligner(tmp_path, {"window_s": "window_s = 0.5\n", "rate_hz": "rate_hz = 100.0\n"}[key])
+    assert (same.window_s, same.rate_hz) == (0.5, 100.0)
+    a = make_aligner("two-position", SITE, **{key: 2.0})  # the library path refuses it as well
+    with pytest.raises(ValueError, match=f"{key}: 2 differs"):
+        a.bind(WindowContext(100.0, 0.5, 100.0, 0.1, 1.0))

@@ -118,16 +118,15 @@ class AutoAligner(Aligner):
     Options = AutoOptions
     needs = AUTO
 
-    def __init__(self, site: Site, profile: SensorProfile | None = None, still_method: str = "differential",
-                 max_rate_dps: float = 0.1, max_vibration_mg: float = 1.0, sway_lookback_s: float = 300.0,
-                 noise_limits: bool = True) -> None:
-        self.noise_limits = bool(noise_limits)
-        self.still_method = still_method
-        self.sway_lookback_s = float(sway_lookback_s)
-        self.max_rate_dps, self.max_vibration_mg = float(max_rate_dps), float(max_vibration_mg)
+    def __init__(self, site: Site, profile: SensorProfile | None = None, options: AutoOptions | None = None) -> None:
+        o: AutoOptions = self.checked_options(options)
+        self.noise_limits = bool(o.noise_limits)
+        self.still_method = o.still_method
+        self.sway_lookback_s = float(o.sway_lookback_s)
+        self.max_rate_dps, self.max_vibration_mg = float(o.max_rate_dps), float(o.max_vibration_mg)
         self._context: WindowContext | None = None
         self._bound = False
-        super().__init__(site, profile)
+        super().__init__(site, profile, o)
 
     def bind(self, context: WindowContext) -> None:
         """The caller classifies the windows: :meth:`update_window` only; self-paced on

@@ -193,10 +193,13 @@ class WindowContext:
 class Aligner(abc.ABC):
     """Base of all alignment methods. ``profile`` is an optional SensorProfile.
 
-    A subclass sets ``name``, ``Options`` (its keyword options as a pydantic model, with
-    the constructor's defaults), ``needs`` (a :class:`Window`) and, if its solution is
-    the attitude at its latest sample, ``attitude_at_latest_sample``, and implements
-    ``reset``, ``update``, ``solution`` and ``samples``.
+    A subclass sets ``name``, ``Options`` (its options as a pydantic model: defaults,
+    ranges and checks across keys, the one place they are written), ``needs`` (a
+    :class:`Window`) and, if its solution is the attitude at its latest sample,
+    ``attitude_at_latest_sample``, and implements ``reset``, ``update``, ``solution`` and
+    ``samples``. It is built as ``cls(site, profile, options)`` with ``options`` an
+    ``Options`` instance (:func:`make_aligner` validates keyword options into one) and
+    reads them from ``self.options``.
     """
 
     name: ClassVar[str] = ""
@@ -208,12 +211,24 @@ class Aligner(abc.ABC):
     #: False: the attitude of the whole (still) window, published as it is.
     attitude_at_latest_sample: ClassVar[bool] = False
 
-    def __init__(self, site: Site, profile: Any = None, **options: Any) -> None:
+    def __init__(self, site: Site, profile: Any = None, options: AlignerOptions | None = None) -> None:
         self.site = site
         self.profile = profile
-        if options:
-            raise TypeError(f"{self.name}: unknown options {sorted(options)}")
+        #: the validated options (an instance of ``Options``; its defaults when none are given)
+        self.options = self.checked_options(options)
         self.reset()
+
+    @classmethod
+    def checked_options(cls, options: AlignerOptions | None) -> Any:
+        """``options``, or the ``Options`` defaults for None; TypeError for anything that is
+        not an instance of ``Options``. Options are validated once, by the model: a subclass
+        reads them from here and never repeats their defaults or ranges."""
+        if options is None:
+            return cls.Options()
+        if not isinstance(options, cls.Options):
+            raise TypeError(f"{cls.name}: options must be a {cls.Options.__name__}, not {type(options).__name__} "
+                            "(make_aligner validates keyword options)")
+        return options
 
     @abc.abstractmethod
     def reset(self) -> None: ...
@@ -249,6 +264,13 @@ class Aligner(abc.ABC):
     def check_options(cls, options: BaseModel, duration_s: float) -> None:
         """Refuse options that do not fit the alignment duration (ValueError, naming the
         option). Default: nothing."""
+
+    @classmethod
+    def check_context(cls, options: BaseModel, context: WindowContext) -> None:
+        """Refuse options that contradict the caller's windows (ValueError ``"key: message"``),
+        before :meth:`bind`; the config calls it with ``[stationarity]`` and ``[input]``'s
+        figures, so ``check-config`` refuses what the daemon could not start with. Default:
+        nothing."""
 
 
 #: Blocks of the outlier test, s: short, so that dropping one costs little (1/1200 of 2 min).
@@ -568,17 +590,26 @@ def validate_options(method: str, options: dict[str, Any]) -> BaseModel:
     return aligner_class(method).Options.model_validate(options)
 
 
-def make_aligner(method: str, site: Site, profile: Any = None, **options: Any) -> Aligner:
-    """An aligner of ``method`` with ``options`` checked by its Options model (TypeError
-    naming an unknown option, ValueError for a bad value)."""
+def make_aligner(method: str, site: Site, profile: Any = None, options: AlignerOptions | None = None,
+                 **keywords: Any) -> Aligner:
+    """An aligner of ``method``. Its options are either ``options``, an instance of the
+    method's ``Options`` already validated (the config's ``[alignment.<method>]`` table), or
+    ``keywords``, validated here by that model: TypeError naming an unknown option,
+    ValueError for a bad value. Validated once either way: the aligner does not check again."""
     cls = aligner_class(method)
+    if options is not None:
+        if keywords:
+            raise TypeError(f"{method}: give options as an {cls.Options.__name__} or as keywords, not both")
+        return cls(site, profile, options)
     try:
-        opts = cls.Options.model_validate(options)
+        opts = cls.Options.model_validate(keywords)
     except ValidationError as exc:
         problems = []
         for e in exc.errors():
             key = ".".join(str(x) for x in e["loc"])
-            problems.append(f"{key}: unknown option" if e["type"] == "extra_forbidden" else f"{key}: {e['msg']}")
+            msg = e["msg"].removeprefix("Value error, ")
+            problems.append(f"{key}: unknown option" if e["type"] == "extra_forbidden" else
+                            (f"{key}: {msg}" if key else msg))
         kind = TypeError if all(e["type"] == "extra_forbidden" for e in exc.errors()) else ValueError
         raise kind(f"{method}: " + "; ".join(problems)) from None
-    return cls(site, profile, **opts.model_dump(exclude_unset=True))
+    return cls(site, profile, opts)

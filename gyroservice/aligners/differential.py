@@ -83,18 +83,14 @@ class DifferentialAligner(StaticAligner):
         if tf_s >= duration_s:
             raise ValueError(f"tf_s: must be shorter than duration_s ({duration_s:g}) (got {tf_s:g})")
 
-    def __init__(self, site: Site, profile: SensorProfile | None = None, tf_s: float = 0.05, coarse: str = "triad", steps: int = 5) -> None:
-        if coarse not in COARSE_FORMULATIONS:
-            raise ValueError(f"differential: coarse must be one of {sorted(COARSE_FORMULATIONS)}, got {coarse!r}")
-        if not tf_s > 0:
-            raise ValueError(f"differential: tf_s must be > 0, got {tf_s}")
-        if int(steps) < 1:
-            raise ValueError(f"differential: steps must be >= 1, got {steps}")
-        self.tf_s = float(tf_s)
-        self.coarse = coarse
-        self.steps = int(steps)
+    def __init__(self, site: Site, profile: SensorProfile | None = None,
+                 options: DifferentialOptions | None = None) -> None:
+        o: DifferentialOptions = self.checked_options(options)
+        self.tf_s = float(o.tf_s)
+        self.coarse = o.coarse
+        self.steps = int(o.steps)
         self._cache: tuple[Any, ...] | None = None
-        super().__init__(site, profile)
+        super().__init__(site, profile, o)
 
     def _coarse(self, w: np.ndarray, f: np.ndarray) -> np.ndarray:
         return COARSE_FORMULATIONS[self.coarse](w, f, self.site)

@@ -51,6 +51,7 @@ from ..earth import Site
 from ..samples import ImuBlock
 from .base import (
     Aligner,
+    AlignerOptions,
     MeanAccumulator,
     MeanEstimate,
     Solution,
@@ -108,8 +109,8 @@ def apparent_to_true_attitude(w_ie_ned: np.ndarray, g_mps2: float) -> np.ndarray
 class FineAligner(Aligner):
     name = "fine"
 
-    def __init__(self, site: Site, profile: SensorProfile | None = None) -> None:
-        super().__init__(site, profile)
+    def __init__(self, site: Site, profile: SensorProfile | None = None, options: AlignerOptions | None = None) -> None:
+        super().__init__(site, profile, options)
         self.w_ie = site.earth_rate_ned_rad_s
         self.g_mps2 = site.gravity_mps2
         self.H = observable_measurement_matrix(self.w_ie, self.g_mps2)

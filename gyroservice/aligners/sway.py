@@ -33,6 +33,7 @@ from dataclasses import replace
 from typing import Annotated, Any, Literal, TYPE_CHECKING
 
 import numpy as np
+from pydantic import model_validator
 
 from ..attitude import log_so3
 from ..ranges import Bounded
@@ -204,6 +205,13 @@ class SwayOptions(AlignerOptions):
     #: displacement's measured period; docs/alignment.md, "Fine")
     displacement_damping: Annotated[float, Bounded(0.01, 1.0)] = 0.15
 
+    @model_validator(mode="after")
+    def _coarse_epochs(self) -> SwayOptions:
+        if self.coarse_s < 4 * self.epoch_s:
+            raise ValueError(f"coarse_s: must be at least 4 epochs (4 x epoch_s = {4 * self.epoch_s:g} s), "
+                             f"got {self.coarse_s:g}")
+        return self
+
 
 class SwayAligner(Aligner):
     """Inertial-frame coarse alignment plus a zero-displacement Kalman filter."""
@@ -213,17 +221,12 @@ class SwayAligner(Aligner):
     needs = SWAYING_OK
     attitude_at_latest_sample = True
 
-    def __init__(self, site: Site, profile: SensorProfile | None = None, epoch_s: float = 1.0, coarse_s: float = 20.0,
-                 max_coarse_s: float = 600.0, start_sigma_deg: float = 2.0,
-                 sampling: str = "increment", displacement_damping: float = 0.15, **options: Any) -> None:
-        if sampling not in ("increment", "rate"):
-            raise TypeError(f"sway: sampling must be 'increment' or 'rate', not {sampling!r}")
-        if not (epoch_s > 0 and coarse_s >= 4 * epoch_s):
-            raise TypeError("sway: need epoch_s > 0 and coarse_s >= 4 epochs")
-        self.epoch_s, self.coarse_s, self.sampling = float(epoch_s), float(coarse_s), sampling
-        self.max_coarse_s, self.start_sigma_rad = float(max_coarse_s), np.radians(start_sigma_deg)
-        self.displacement_damping = float(displacement_damping)
-        super().__init__(site, profile, **options)
+    def __init__(self, site: Site, profile: SensorProfile | None = None, options: SwayOptions | None = None) -> None:
+        o: SwayOptions = self.checked_options(options)
+        self.epoch_s, self.coarse_s, self.sampling = float(o.epoch_s), float(o.coarse_s), o.sampling
+        self.max_coarse_s, self.start_sigma_rad = float(o.max_coarse_s), np.radians(o.start_sigma_deg)
+        self.displacement_damping = float(o.displacement_damping)
+        super().__init__(site, profile, o)
 
     def reset(self) -> None:
         self.integ = BodyFrameIntegrator()

@@ -53,6 +53,8 @@ from typing import Annotated, Any, Optional, Sequence, TYPE_CHECKING
 
 import numpy as np
 
+from pydantic import BaseModel, model_validator
+
 from ..attitude import log_so3
 from ..ranges import Bounded
 from ..earth import OMEGA_IE_RAD_S, Site
@@ -88,9 +90,11 @@ def _join(blocks: list[ImuBlock]) -> ImuBlock:
 
 
 class TwoPositionOptions(AlignerOptions):
-    """``[alignment.two-position]``. window_s, max_rate_dps, max_vibration_mg, rate_hz
-    and min_second_s are set by the caller's windows (:meth:`TwoPositionAligner.bind`:
-    the daemon's [stationarity] and duration_s / 2) when it classifies them."""
+    """``[alignment.two-position]``. When the caller classifies the windows
+    (:meth:`TwoPositionAligner.bind`), window_s and rate_hz are its windows' (a differing
+    value set here is refused), and max_rate_dps, max_vibration_mg and min_second_s left
+    out take the caller's (the daemon's [stationarity] and duration_s / 2): a value set
+    here wins."""
 
     window_s: Annotated[float, Bounded(0.01, 60, "s")] = 1.0
     #: stationary windows wait this long before entering a position's means, s
@@ -109,30 +113,32 @@ class TwoPositionOptions(AlignerOptions):
     #: the second position's least length, s (at least min_window_s)
     min_second_s: Optional[Annotated[float, Bounded(0.1, 86_400, "s")]] = None
 
+    @model_validator(mode="after")
+    def _nudge_below_turn(self) -> TwoPositionOptions:
+        if self.nudge_deg >= self.min_turn_deg:
+            raise ValueError(f"nudge_deg: must be smaller than min_turn_deg ({self.min_turn_deg:g}), "
+                             f"got {self.nudge_deg:g}")
+        return self
+
 
 class TwoPositionAligner(Aligner):
     name = "two-position"
     Options = TwoPositionOptions
     needs = TWO_POSITIONS
 
-    def __init__(self, site: Site, profile: SensorProfile | None = None, *, window_s: float = 1.0, guard_s: float = 2.0,
-                 min_window_s: float = 10.0, min_turn_deg: float = 20.0, max_rate_dps: float = 0.1,
-                 max_vibration_mg: float = 1.0, rate_hz: float | None = None, motion_sigma: float = 8.0,
-                 nudge_deg: float = 2.0, min_second_s: float | None = None) -> None:
-        if not (window_s > 0 and guard_s >= 0 and min_window_s > 0 and 0 < min_turn_deg < 180
-                and motion_sigma > 0 and 0 <= nudge_deg < min_turn_deg):
-            raise ValueError("two-position: window_s, min_window_s, motion_sigma > 0, guard_s >= 0, "
-                             "0 < min_turn_deg < 180, 0 <= nudge_deg < min_turn_deg")
-        self.min_second_s = float(min_window_s if min_second_s is None else max(min_second_s, min_window_s))
-        self.motion_sigma = float(motion_sigma)
-        self.nudge_deg = float(nudge_deg)
-        self.window_s = float(window_s)
-        self.guard_s = float(guard_s)
-        self.min_window_s = float(min_window_s)
-        self.min_turn_deg = float(min_turn_deg)
-        self.max_rate_dps = float(max_rate_dps)
-        self.max_vibration_mg = float(max_vibration_mg)
-        self.rate_hz = None if rate_hz is None else float(rate_hz)
+    def __init__(self, site: Site, profile: SensorProfile | None = None,
+                 options: TwoPositionOptions | None = None) -> None:
+        o: TwoPositionOptions = self.checked_options(options)
+        self.min_second_s = float(o.min_window_s if o.min_second_s is None else max(o.min_second_s, o.min_window_s))
+        self.motion_sigma = float(o.motion_sigma)
+        self.nudge_deg = float(o.nudge_deg)
+        self.window_s = float(o.window_s)
+        self.guard_s = float(o.guard_s)
+        self.min_window_s = float(o.min_window_s)
+        self.min_turn_deg = float(o.min_turn_deg)
+        self.max_rate_dps = float(o.max_rate_dps)
+        self.max_vibration_mg = float(o.max_vibration_mg)
+        self.rate_hz = None if o.rate_hz is None else float(o.rate_hz)
         self._bound = False  # True: the caller classifies the windows (update_window)
         #: set by a caller that uses this aligner's first position as its own still data (method
         #: auto): at the first motion this aligner sees, the position's means with the guard FIFO
@@ -140,14 +146,37 @@ class TwoPositionAligner(Aligner):
         #: before that window), and the flag clears
         self.share_position = False
         self.position_at_motion: tuple[MeanAccumulator, int] | None = None
-        super().__init__(site, profile)
+        super().__init__(site, profile, o)
+
+    @classmethod
+    def check_context(cls, options: BaseModel, context: WindowContext) -> None:
+        """``window_s`` and ``rate_hz`` describe the windows, and bound, the windows are the
+        caller's: a value the user set that differs from them is refused (it cannot win,
+        and overwriting it silently would hide the mistake)."""
+        o = options if isinstance(options, TwoPositionOptions) else TwoPositionOptions.model_validate(options)
+        for key, theirs, where in (("window_s", context.window_s, "[stationarity] window_s"),
+                                   ("rate_hz", context.rate_hz, "[input] rate_hz")):
+            mine = getattr(o, key)
+            if key in o.model_fields_set and mine is not None and float(mine) != float(theirs):
+                raise ValueError(f"{key}: {mine:g} differs from the classifier windows this aligner is given "
+                                 f"({theirs:g}, {where}): leave {key} out of [alignment.two-position] or change {where}")
 
     def bind(self, context: WindowContext) -> None:
-        """The caller's windows: their length, rate and limits; the second position needs
-        half the configured duration (at least min_window_s)."""
+        """The caller's windows: their length and rate (a differing ``window_s`` /
+        ``rate_hz`` the user set is refused, :meth:`check_context`). The caller's limits
+        and half the configured duration (at least ``min_window_s``) for the second
+        position are defaults only: ``max_rate_dps``, ``max_vibration_mg`` and
+        ``min_second_s`` the user set in ``[alignment.two-position]`` win."""
+        o: TwoPositionOptions = self.options
+        self.check_context(o, context)
+        given = o.model_fields_set
         self.window_s, self.rate_hz = float(context.window_s), float(context.rate_hz)
-        self.max_rate_dps, self.max_vibration_mg = float(context.max_rate_dps), float(context.max_vibration_mg)
-        self.min_second_s = float(max(context.duration_s / 2, self.min_window_s))
+        if "max_rate_dps" not in given:
+            self.max_rate_dps = float(context.max_rate_dps)
+        if "max_vibration_mg" not in given:
+            self.max_vibration_mg = float(context.max_vibration_mg)
+        if o.min_second_s is None:
+            self.min_second_s = float(max(context.duration_s / 2, self.min_window_s))
         self._bound = True
         self.reset()
 

@@ -60,6 +60,8 @@ class _AlignmentBase(_Model):
     #: up to 30 days between realignments
     realign_interval_s: Optional[real(10, 2_592_000, "s")] = None
 
+    _aligner_options: Any = PrivateAttr(default=None)
+
     @model_validator(mode="after")
     def _tf(self) -> "_AlignmentBase":
         if self.tf_s >= self.duration_s:
@@ -70,13 +72,27 @@ class _AlignmentBase(_Model):
 
         cls = aligner_class(self.method)
         try:
-            cls.check_options(cls.Options.model_validate(self.method_options()), self.duration_s)
+            # the method's options, validated once by its Options model (the table already is
+            # one; the flat legacy keys join it here); the aligner is built from this object
+            self._aligner_options = cls.Options.model_validate(self.method_options())
+            cls.check_options(self._aligner_options, self.duration_s)
         except ValueError as exc:
             raise ValueError(f"{self.method}.{exc}") from None
         return self
 
+    def aligner_options(self) -> Any:
+        """The configured method's options: an instance of its ``Options`` model, validated
+        (what :func:`gyroservice.aligners.base.make_aligner` takes as ``options``); the keys
+        the user set are its ``model_fields_set``."""
+        if self._aligner_options is None:  # built without validation (model_construct)
+            from ..aligners.base import aligner_class
+
+            self._aligner_options = aligner_class(self.method).Options.model_validate(self.method_options())
+        return self._aligner_options
+
     def method_options(self) -> dict[str, Any]:
-        """The options of the configured method: its table, then the flat legacy keys it has."""
+        """The options of the configured method as a dict: its table, then the flat legacy
+        keys it has."""
         from ..aligners.base import aligner_class
 
         method = self.method
@@ -368,6 +384,23 @@ class Config(_Model):
     logging: LoggingConfig = Field(default_factory=LoggingConfig)
 
     _source: Optional[Path] = PrivateAttr(default=None)
+
+    @model_validator(mode="after")
+    def _alignment_fits_the_windows(self) -> "Config":
+        """The method's options against the windows the daemon will give it (its
+        ``check_context``): refused here, so check-config says what the daemon would."""
+        from ..aligners.base import WindowContext, aligner_class
+
+        al, st = self.alignment, self.stationarity
+        if self.input.rate_hz is None:  # no rate known (the profile's is set by then): nothing to check
+            return self
+        context = WindowContext(float(self.input.rate_hz), st.window_s, al.duration_s, st.max_rate_dps,
+                                st.max_vibration_mg)
+        try:
+            aligner_class(al.method).check_context(al.aligner_options(), context)
+        except ValueError as exc:
+            raise ValueError(f"alignment: [alignment.{al.method}] {exc}") from None
+        return self
 
     @property
     def source_path(self) -> Path | None:

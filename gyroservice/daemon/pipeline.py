@@ -100,7 +100,7 @@ class Pipeline:
         self.monitor = StationarityMonitor(self.rate_hz, self.profile, st.max_rate_dps, st.max_vibration_mg,
                                            st.window_s, **st.classifier_options())
         al = cfg.alignment
-        self.aligner = make_aligner(al.method, self.site, self.profile, **al.method_options())
+        self.aligner = make_aligner(al.method, self.site, self.profile, al.aligner_options())
         self.needs = self.aligner.needs
         self.aligner.bind(WindowContext(self.rate_hz, st.window_s, al.duration_s, st.max_rate_dps,
                                         st.max_vibration_mg))
