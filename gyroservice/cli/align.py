@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable, Iterator
+from typing import TYPE_CHECKING, NoReturn
 
 import numpy as np
 
@@ -12,8 +14,12 @@ from .. import jsonsafe
 from ..errors import UserError
 from ._common import finite_float, load_profile
 
+if TYPE_CHECKING:
+    from ..samples import ImuBlock
+    from ..stationarity import MotionEvent
 
-def _refuse(method: str, event) -> None:
+
+def _refuse(method: str, event: MotionEvent) -> NoReturn:
     """A window the method cannot take: exit with the classifier's reason."""
     from ..state import BaseMotion
     from ..stationarity import swaying_refusal
@@ -27,7 +33,7 @@ def _refuse(method: str, event) -> None:
     raise UserError(f"data is moving at t={event.t_s:.2f} s: {event.reason}")
 
 
-def _site_flags_in_range(args) -> None:
+def _site_flags_in_range(args: argparse.Namespace) -> None:
     """--lon and --height within the ranges of the config's [site] (one rule for both)."""
     from ..config._base import field_range
     from ..config.sections import SiteConfig
@@ -43,7 +49,7 @@ def _site_flags_in_range(args) -> None:
 OFFLINE_FORMATS = ("csv", "psins")
 
 
-def _offline_reader(args):
+def _offline_reader(args: argparse.Namespace) -> tuple[Callable[[str], Iterator[ImuBlock]], type[Exception]]:
     """The block reader and its error class for ``args.format``. A PSINS file's header
     gives the site: --lat/--lon/--height left out are taken from it."""
     if args.format == "psins":
@@ -64,7 +70,8 @@ def _offline_reader(args):
     return read_csv_blocks, CsvFormatError
 
 
-def cmd_align(args) -> int:
+def cmd_align(args: argparse.Namespace) -> int:
+    """Align from ``args.file`` and print the solution (text or ``--json``)."""
     from ..aligners.base import AlignmentError, aligner_class, make_aligner
     from ..earth import Site
     from ..state import BaseMotion
@@ -168,14 +175,16 @@ def cmd_align(args) -> int:
             print(f"data     {auto['data_used_s']:.0f} of {auto['window_s']:.0f} s used: {auto['because']}")
         gb, ab = sol.gyro_bias_ned_dph, sol.accel_bias_ned_ug
         if any(x is not None for x in gb):
-            fmt = lambda v, u: "unobservable" if v is None else f"{v:+.5f} {u}"  # noqa: E731
+            def fmt(v: float | None, u: str) -> str:
+                return "unobservable" if v is None else f"{v:+.5f} {u}"
+
             print(f"gyro bias N {fmt(gb[0], 'deg/h')}, E {fmt(gb[1], 'deg/h')}, D {fmt(gb[2], 'deg/h')}")
             print(f"accel bias N {fmt(ab[0], 'ug')}, E {fmt(ab[1], 'ug')}, D {fmt(ab[2], 'ug')}")
     return 0
 
 
 
-def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``align`` to the ``gyroservice`` parser."""
     a = sub.add_parser("align", help="align from a recorded file")
     a.add_argument("file")

@@ -14,7 +14,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``bench`` to the ``gyroservice`` parser."""
     b = sub.add_parser("bench", help="the paper's comparison over its 50 scenarios; writes docs/bench")
     b.add_argument("--out", default="docs/bench")

@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
+from typing import Any
 from pathlib import Path
 
 from .. import jsonsafe
@@ -17,7 +19,7 @@ from ..errors import UserError
 from ._common import load_profile
 
 
-def cmd_characterize(args) -> int:
+def cmd_characterize(args: argparse.Namespace) -> int:
     from .._extras import require_analysis
 
     require_analysis("gyroservice characterize", "allantools", "matplotlib")
@@ -102,13 +104,13 @@ def cmd_characterize(args) -> int:
     return 0
 
 
-def _limit_note(fits, attr: str) -> str:
+def _limit_note(fits: Sequence[Any], attr: str) -> str:
     """" (axes ...: resolution limit)" when some axes' figure is the record's resolution limit."""
     axes = [f.channel for f in fits if not getattr(f, attr)]
     return f"  [{', '.join(axes)}: not resolved, the record's resolution limit]" if axes else ""
 
 
-def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``characterize`` to the ``gyroservice`` parser."""
     c = sub.add_parser("characterize", help="Allan deviation of a long stationary log: ARW, bias instability, VRW")
     c.add_argument("log", help="CSV log (t,gx,gy,gz,ax,ay,az; rad/s, m/s^2), stationary, ideally 1 h or more")

@@ -8,7 +8,7 @@ import sys
 from ._common import EXIT_OK, EXIT_USAGE
 
 
-def cmd_check_config(args) -> int:
+def cmd_check_config(args: argparse.Namespace) -> int:
     from ..config import ConfigError, check_config
 
     try:
@@ -20,7 +20,7 @@ def cmd_check_config(args) -> int:
 
 
 
-def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``check-config`` to the ``gyroservice`` parser."""
     c = sub.add_parser("check-config", help="validate a config file and print a summary")
     c.add_argument("file")

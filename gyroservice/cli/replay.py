@@ -6,11 +6,16 @@ from __future__ import annotations
 import argparse
 import sys
 
+from typing import TYPE_CHECKING
+
 from ..jsonsafe import dumps, nonfinite_paths
 from ._common import EXIT_FAIL, EXIT_OK, EXIT_USAGE, load_config
 
+if TYPE_CHECKING:
+    from ..config import Config
 
-def cmd_replay(args) -> int:
+
+def cmd_replay(args: argparse.Namespace) -> int:
     cfg, err = load_config(args.config)
     if cfg is None:
         print(err, file=sys.stderr)
@@ -23,8 +28,8 @@ def cmd_replay(args) -> int:
     from ..daemon.logging_setup import setup_logging
 
     setup_logging(args.log_level or "WARNING", "text")
-    skipped: dict = {}
-    aid_skipped: dict = {}
+    skipped: dict[str, int] = {}
+    aid_skipped: dict[str, int] = {}
     try:
         pipe, pub = replay(cfg, args.log, out=args.out, publish=not args.no_publish, skipped=skipped,
                            aiding=args.aiding, aiding_skipped=aid_skipped)
@@ -56,7 +61,7 @@ def cmd_replay(args) -> int:
     return EXIT_OK if pipe.solution is not None and not bad else EXIT_FAIL
 
 
-def _replay_log_problem(cfg, log_path: str) -> str | None:
+def _replay_log_problem(cfg: Config, log_path: str) -> str | None:
     """What is wrong with ``log_path`` as a replay input, or None: not a regular file
     (directory, FIFO, device, missing), or binary data given to a CAN driver, which
     reads candump -L text."""
@@ -78,7 +83,7 @@ def _replay_log_problem(cfg, log_path: str) -> str | None:
 
 
 
-def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``replay`` to the ``gyroservice`` parser."""
     p = sub.add_parser("replay", help="run the daemon pipeline over a recorded raw log, as fast as it goes")
     p.add_argument("log", help="raw capture (.bin bytes for serial drivers, candump -L .log for CAN drivers)")

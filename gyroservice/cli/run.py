@@ -5,10 +5,15 @@ from __future__ import annotations
 import argparse
 import sys
 
+from typing import TYPE_CHECKING
+
 from ._common import EXIT_CONFIG, EXIT_OK, load_config
 
+if TYPE_CHECKING:
+    from ..config import Config
 
-def cmd_run(args) -> int:
+
+def cmd_run(args: argparse.Namespace) -> int:
     """Exit codes (docs/daemon.md): 0 stopped by SIGTERM/SIGINT, 70 an unexpected exception,
     75 another daemon holds the status socket, 78 the config was refused (systemd's
     RestartPreventExitStatus=78: restarting cannot help)."""
@@ -20,7 +25,7 @@ def cmd_run(args) -> int:
         return EXIT_CONFIG
     from ..daemon.logging_setup import setup_logging
 
-    def apply_logging(c) -> None:  # at start and after a SIGHUP reload; the CLI flags win
+    def apply_logging(c: Config) -> None:  # at start and after a SIGHUP reload; the CLI flags win
         setup_logging(args.log_level or c.logging.level, args.log_format or c.logging.format)
 
     apply_logging(cfg)
@@ -31,7 +36,7 @@ def cmd_run(args) -> int:
 
 
 
-def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``run`` to the ``gyroservice`` parser."""
     r = sub.add_parser("run", help="run the north-finding daemon")
     r.add_argument("--config", "-c", required=True, help="config TOML (e.g. /etc/gyroservice/gyroservice.toml)")

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Any
+from collections.abc import Iterable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -13,10 +14,16 @@ from .. import jsonsafe
 from ..errors import UserError
 from ._common import driver_names, finite_float, load_profile
 
+if TYPE_CHECKING:
+    from ..samples import ImuBlock
+    from ..sim.imu import ImuErrors, Pose
 
-def _simulate_blocks(args):
+
+def _simulate_blocks(args: argparse.Namespace) -> tuple[Pose, ImuErrors, float, Iterable[ImuBlock]]:
+    """The pose, the errors, the rate (Hz) and the blocks the simulate flags ask for."""
     from ..earth import Site
-    from ..sim import ImuErrors, Pose, paper_scenario, simulate_static
+    from ..sim.imu import ImuErrors, Pose, simulate_static
+    from ..sim.scenarios import paper_scenario
 
     profile = load_profile(args.sensor)
     if args.scenario is not None:
@@ -80,7 +87,7 @@ def _vector3(text: str, flag: str) -> np.ndarray:
     return v
 
 
-def _real_unit_errors(args, errors):
+def _real_unit_errors(args: argparse.Namespace, errors: ImuErrors) -> ImuErrors:
     """``errors`` plus what the simulate flags of a real unit ask: integer-count
     quantisation with carried remainder and bias steps."""
     from ..constants import MPS2_PER_UG, RAD_PER_ARCSEC, RAD_S_PER_DPH
@@ -103,7 +110,8 @@ def _real_unit_errors(args, errors):
     return errors.with_real_unit(gyro_quantum_rad=gq * RAD_PER_ARCSEC, accel_quantum_mps=aq * MPS2_PER_UG, **steps)
 
 
-def cmd_simulate(args) -> int:
+def cmd_simulate(args: argparse.Namespace) -> int:
+    """Simulate, and write the samples (CSV) or the wire frames of ``--format``."""
     if not 0 < args.duration <= MAX_SIM_DURATION_S:
         raise UserError(f"--duration {args.duration}: must be > 0 and at most {MAX_SIM_DURATION_S:g} s")
     if args.rate is not None and not SIM_RATE_HZ[0] <= args.rate <= SIM_RATE_HZ[1]:
@@ -140,7 +148,7 @@ def cmd_simulate(args) -> int:
     return 0
 
 
-def _driver_options(fmt: str, pairs: list[str]) -> dict:
+def _driver_options(fmt: str, pairs: list[str]) -> dict[str, Any]:
     """``--driver-option KEY=VALUE`` pairs, checked by the driver's options model (the
     keys and values its ``[input.<driver>]`` section takes)."""
     from pydantic import ValidationError
@@ -162,7 +170,7 @@ def _driver_options(fmt: str, pairs: list[str]) -> dict:
     return opts
 
 
-def _truth(pose, args) -> dict:
+def _truth(pose: Pose, args: argparse.Namespace) -> dict[str, Any]:
     """The attitude an aligner should report: for a two-position run, the final position's."""
     if getattr(args, "trajectory", None) is not None:  # a swaying run: the attitude at the last sample
         from ..attitude import euler_from_dcm_bn
@@ -183,7 +191,7 @@ def _truth(pose, args) -> dict:
 
 
 
-def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``simulate`` to the ``gyroservice`` parser."""
     s = sub.add_parser("simulate", help="simulate an IMU: a paper scenario or a pose, still or with --motion")
     s.add_argument("--scenario", type=int, help="paper scenario 1-50 (Tables 1-3)")

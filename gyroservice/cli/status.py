@@ -12,7 +12,7 @@ from ._common import EXIT_FAIL, EXIT_OK, EXIT_USAGE, load_config
 DEFAULT_SOCKET = "/run/gyroservice/status.sock"
 
 
-def cmd_status(args) -> int:
+def cmd_status(args: argparse.Namespace) -> int:
     from ..daemon.status import query_status
 
     path = args.socket
@@ -51,7 +51,7 @@ def cmd_status(args) -> int:
     return EXIT_OK
 
 
-def _aiding_line(a: dict) -> str:
+def _aiding_line(a: dict[str, Any]) -> str:
     if not a.get("enabled"):
         return "aiding:    disabled"
     parts = []
@@ -66,7 +66,7 @@ def _aiding_line(a: dict) -> str:
 
 
 
-def register(sub: "argparse._SubParsersAction[argparse.ArgumentParser]") -> None:
+def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``status`` to the ``gyroservice`` parser."""
     s = sub.add_parser("status", help="query a running daemon over its status socket")
     s.add_argument("--socket", default=None, help=f"status socket (default: from --config, else {DEFAULT_SOCKET})")
