@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, Optional
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Optional
 
 from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
+from ..aligners.differential import DifferentialOptions as _Differential
 from ..rotation import SizeBudget
 from ..safe_io import UnsafeFileError, check_append_target
 from ._base import POLAR_LIMIT_DEG, Baudrate, _check_files, _Model, _num, _resolve_path, _resolve_url, integer, real
@@ -45,6 +46,13 @@ class SiteConfig(_Model):
 # --------------------------------------------------------------------------
 # [alignment], [stationarity]
 # --------------------------------------------------------------------------
+def _legacy(name: str) -> Any:
+    """The type of differential's option ``name`` with its range (``Annotated``), for the
+    flat legacy ``[alignment]`` key of that name."""
+    f = _Differential.model_fields[name]
+    return Annotated[(f.annotation, *f.metadata)] if f.metadata else f.annotation
+
+
 class _AlignmentBase(_Model):
     """``[alignment]``: the method (any installed aligner, :func:`gyroservice.aligners.base.methods`),
     the duration, and per method a table ``[alignment.<method>]`` validated by that aligner's
@@ -55,8 +63,9 @@ class _AlignmentBase(_Model):
     method: str = "auto"
     #: one day is far beyond any gyrocompass's settling time (minutes)
     duration_s: real(1, 86_400, "s") = 120.0
-    tf_s: real(1e-4, 3_600, "s") = 0.05
-    coarse: Literal["triad", "direct"] = "triad"
+    #: typed by differential's Options: their ranges and defaults are written there once
+    tf_s: _legacy("tf_s") = _Differential.model_fields["tf_s"].default  # type: ignore[valid-type]
+    coarse: _legacy("coarse") = _Differential.model_fields["coarse"].default  # type: ignore[valid-type]
     #: up to 30 days between realignments
     realign_interval_s: Optional[real(10, 2_592_000, "s")] = None
 

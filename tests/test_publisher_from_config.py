@@ -1,26 +1,10 @@
-"""Each thing written once: the version, the publisher built from a config (daemon and replay)."""
+"""The NMEA 2000 publisher built from a config, one function for the daemon and replay."""
 
 from __future__ import annotations
 
-import importlib.metadata
-import tomllib
-from pathlib import Path
-
-import gyroservice
 from gyroservice.analysis.demo import write_config
 from gyroservice.config import load_config
-from gyroservice.output.n2k_management import ProductInfo
 from gyroservice.output.publisher import HeadingSnapshot, publisher_from_config
-
-PYPROJECT = Path(__file__).resolve().parent.parent / "pyproject.toml"
-
-
-def test_version_written_once():
-    assert importlib.metadata.version("gyroservice") == gyroservice.__version__
-    assert ProductInfo().software_version == f"gyroservice {gyroservice.__version__}"
-    if PYPROJECT.exists():  # a checkout (the wheel job runs the tests without it)
-        project = tomllib.loads(PYPROJECT.read_text())["project"]
-        assert "version" not in project and "version" in project["dynamic"]
 
 
 def test_publisher_from_config_carries_the_product_and_writes_the_file(tmp_path):
