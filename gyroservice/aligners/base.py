@@ -585,11 +585,6 @@ def aligner_class(method: str) -> type[Aligner]:
     return _REGISTRY[method]
 
 
-def validate_options(method: str, options: dict[str, Any]) -> BaseModel:
-    """``options`` validated by the method's Options model (pydantic ValidationError)."""
-    return aligner_class(method).Options.model_validate(options)
-
-
 def make_aligner(method: str, site: Site, profile: Any = None, options: AlignerOptions | None = None,
                  **keywords: Any) -> Aligner:
     """An aligner of ``method``. Its options are either ``options``, an instance of the
