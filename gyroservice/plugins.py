@@ -106,7 +106,8 @@ def resolve(group: str) -> Resolved:
             for ep in eps:
                 ign = Ignored(group, name, ep.value, distribution_of(ep))
                 out.ignored.append(ign)
-                if (group, name, ep.value) not in _reported:
+                # once per process, counted only when it was said (not while silenced)
+                if (group, name, ep.value) not in _reported and log.isEnabledFor(logging.WARNING):
                     _reported.add((group, name, ep.value))
                     log.warning("%s", ign)
         elif len(eps) > 1:

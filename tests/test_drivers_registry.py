@@ -178,3 +178,19 @@ def test_an_aligner_with_a_builtins_name_is_ignored(tmp_path, monkeypatch, caplo
     assert cls.__module__ == "gyroservice.aligners.coarse"
     assert any("shadow-align 3.0" in r.getMessage() for r in caplog.records)
     assert "shadow_align_mod" not in sys.modules
+
+
+def test_a_command_that_uses_the_drivers_warns_once(tmp_path, monkeypatch, caplog):
+    """The parser's --format choices read the drivers silently; check-config, which uses the
+    configured driver, says once that the third-party entry point is ignored."""
+    _third_party(tmp_path / "site", "shadow-twice", "0.3", D.ENTRY_POINT_GROUP,
+                 {"fog100": "shadow_twice_mod:Fog"}, "shadow_twice_mod")
+    monkeypatch.syspath_prepend(str(tmp_path / "site"))
+    cfg = tmp_path / "gs.toml"
+    cfg.write_text('[site]\nlatitude_deg = 45.0\n[input]\ndriver = "fog100"\ntransport = "file"\n'
+                   'url = "x.bin"\nrate_hz = 100.0\nsensor = "fog100"\n')
+    with caplog.at_level("WARNING", logger="gyroservice.plugins"):
+        assert main(["check-config", str(cfg)]) == 0
+        assert main(["check-config", str(cfg)]) == 0
+    said = [r.getMessage() for r in caplog.records if "shadow-twice 0.3" in r.getMessage()]
+    assert len(said) == 1 and "'fog100' is a built-in's name" in said[0]

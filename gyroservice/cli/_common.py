@@ -4,7 +4,10 @@ the installed driver names and the exit codes of the command line."""
 from __future__ import annotations
 
 import argparse
+import logging
 import math
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
 from ..errors import ProfileError
@@ -59,8 +62,22 @@ def load_config(path: str) -> tuple[Config | None, str | None]:
         return None, str(exc)
 
 
+@contextmanager
+def quiet_plugin_warnings() -> Iterator[None]:
+    """No "entry point ... is ignored" warnings from :mod:`gyroservice.plugins` inside: for
+    the parser's choices (the command that uses the group warns) and for ``gyroservice
+    drivers``, which lists the ignored entry points itself."""
+    log = logging.getLogger("gyroservice.plugins")
+    was, log.disabled = log.disabled, True
+    try:
+        yield
+    finally:
+        log.disabled = was
+
+
 def driver_names() -> list[str]:
     """The installed drivers' names, sorted (the ``gyroservice.drivers`` entry points)."""
     from ..drivers import available_drivers
 
-    return sorted(available_drivers())
+    with quiet_plugin_warnings():
+        return sorted(available_drivers())

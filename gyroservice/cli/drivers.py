@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 from .. import jsonsafe
+from ._common import quiet_plugin_warnings
 
 
 def cmd_drivers(args: argparse.Namespace) -> int:
@@ -17,10 +18,11 @@ def cmd_drivers(args: argparse.Namespace) -> int:
     built-in is used, :mod:`gyroservice.plugins`)."""
     from ..drivers import DriverInfo, ignored_drivers, installed_drivers
 
-    found = installed_drivers()
+    with quiet_plugin_warnings():  # the listing names the ignored entry points itself
+        found = installed_drivers()
+        ignored = ignored_drivers()
     broken = [str(d) for d in found if not isinstance(d, DriverInfo)]
     good = [d for d in found if isinstance(d, DriverInfo)]
-    ignored = ignored_drivers()
     if args.json:
         rows: list[dict[str, Any]] = [d.as_dict() for d in good]
         rows += [i.as_dict() for i in ignored] + [{"error": e} for e in broken]
