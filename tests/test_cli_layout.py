@@ -6,6 +6,8 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import pytest
+
 import gyroservice
 from gyroservice.cli import main as cli_main
 from gyroservice.cli.main import COMMANDS, build_parser
@@ -54,3 +56,17 @@ def test_one_module_per_command():
         assert module.__name__ == "gyroservice.cli." + name.replace("-", "_")
         assert sub.choices[name].get_default("func").__module__ == module.__name__
     assert cli_main.__module__ == "gyroservice.cli.main"
+
+
+def test_every_subpackage_is_in_the_wheel_list():
+    """pyproject.toml lists the packages by name: a new one (as cli/ was) left out of the list
+    is missing from the wheel, and the console script with it."""
+    import tomllib
+
+    pyproject = PACKAGE.parent / "pyproject.toml"
+    if not pyproject.exists():
+        pytest.skip("the wheel job runs the tests without the checkout's pyproject.toml")
+    listed = set(tomllib.loads(pyproject.read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(PACKAGE.parent).parts) for p in PACKAGE.rglob("__init__.py")}
+    assert "gyroservice.cli" in found
+    assert found - listed == set()

@@ -61,6 +61,3 @@ def _stdout_gone() -> int:
         os.close(devnull)
     return EXIT_BROKEN_PIPE
 
-
-if __name__ == "__main__":
-    sys.exit(main())
