@@ -5,8 +5,8 @@ one stationarity update and one publisher update per frame; ``replay`` also offe
 publisher a poll after every frame), the reference the batch path is compared against in ``benchmarks/perf_daemon.py``. Benchmark only:
 it patches :meth:`Pipeline.feed_bytes` in this process, nothing in the package.
 
-Usage: ``python benchmarks/_perframe.py FRAME_BYTES run --config FILE``
-       ``python benchmarks/_perframe.py FRAME_BYTES replay LOG --config FILE ...``
+Usage: ``python -m benchmarks._perframe FRAME_BYTES run --config FILE``
+       ``python -m benchmarks._perframe FRAME_BYTES replay LOG --config FILE ...``
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@ FOG100-class CSV at 100 Hz, every method; CPU time (user + system), wall time an
 of the process. The methods are interleaved (each repetition runs every method once), so
 that a shared machine's load hits them alike; the load average is reported.
 
-Run:  .venv/bin/python benchmarks/align_perf.py   (writes docs/perf-align.md)
+Run:  .venv/bin/python -m benchmarks.align_perf   (writes docs/perf-align.md)
 """
 
 from __future__ import annotations

@@ -5,7 +5,7 @@ default; `--duration-s`). CPU time
 (user + system) of the process, the two methods interleaved, and the load average.
 (`gyroservice align`: benchmarks/align_perf.py.)
 
-Run:  .venv/bin/python benchmarks/auto_perf.py [--minutes 60] [--reps 3] [--duration-s 120]   (numbers by hand into
+Run:  .venv/bin/python -m benchmarks.auto_perf [--minutes 60] [--reps 3] [--duration-s 120]   (numbers by hand into
       docs/perf.md, "auto on a still base")
 """
 
@@ -15,12 +15,10 @@ import argparse
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import perf_daemon as pd  # noqa: E402
+from benchmarks import perf_daemon as pd  # noqa: E402
 
 METHODS = ("differential", "auto")
 

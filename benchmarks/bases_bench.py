@@ -15,8 +15,8 @@ rotation vector, NED, against the true attitude at the last sample), mean report
 |err| < 2 sigma coverage of the answered runs, and the refusals (count and the first words of
 the message). A refusal or a non-finite answer is a row, never a crash.
 
-    python benchmarks/bases_bench.py                 # 8 runs, writes docs/bench/bases.md + bases.png
-    python benchmarks/bases_bench.py --runs 20 --bases parked-engine,moored-yaw-random
+    python -m benchmarks.bases_bench                 # 8 runs, writes docs/bench/bases.md + bases.png
+    python -m benchmarks.bases_bench --runs 20 --bases parked-engine,moored-yaw-random
 """
 
 from __future__ import annotations
@@ -220,7 +220,7 @@ def write_report(res: dict, out_dir: Path, methods: list[str]) -> None:
         "# Bench: every method on the real bases of the simulator",
         "",
         f"Measured at commit {_commit()} by `benchmarks/bases_bench.py` ({res['runs']} runs per base, "
-        f"{res['cpu_s']:.0f} s of CPU, {res['elapsed_s']:.0f} s wall). Regenerate: `python benchmarks/bases_bench.py [--runs N]`.",
+        f"{res['cpu_s']:.0f} s of CPU, {res['elapsed_s']:.0f} s wall). Regenerate: `python -m benchmarks.bases_bench [--runs N]`.",
         "",
         f"Each run: `gyroservice simulate` (latitude {res['lat_deg']} deg, heading {res['heading_deg']} deg, the base's "
         "motion with its phases and step signs drawn by `--motion-seed`, the profile's turn-on biases drawn by `--seed`), "

@@ -4,7 +4,7 @@ aligners on data from the independent generator tests/imu_errors.py (PyPI python
 120 s. Writes the tables into docs/coverage.md between the markers below (the rest of that
 file is `gyroservice bench`'s).
 
-Run once:  .venv/bin/python benchmarks/coverage_noise.py [--runs 200] [--fine-runs 40]
+Run once:  .venv/bin/python -m benchmarks.coverage_noise [--runs 200] [--fine-runs 40]
 """
 
 from __future__ import annotations
@@ -19,11 +19,10 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests"))
 
-from imu_errors import (DEG, DPH, FOG_ARW_RAD_SQRT_S, KVH_ARW_RAD_SQRT_S, KVH_VRW_MPS_SQRT_S, UG,  # noqa: E402
+from tests.helpers.imu_errors import (DEG, DPH, FOG_ARW_RAD_SQRT_S, KVH_ARW_RAD_SQRT_S, KVH_VRW_MPS_SQRT_S, UG,  # noqa: E402
                         heading_sigma_bound_rad, make_case)
-from robust_common import coverage, run  # noqa: E402
+from tests.helpers.robust_common import coverage, run  # noqa: E402
 
 from gyroservice.analysis.bench import NOISE_SECTION_BEGIN as BEGIN  # noqa: E402 (bench keeps this section)
 from gyroservice.config.profiles import load_sensor_profile  # noqa: E402
@@ -117,7 +116,7 @@ def main() -> int:
         parts.append(table(name, res))
     head = (f"## Non-white noise, glitches and drift (issue 13)\n\n"
             f"Generated on {date.today().isoformat()} ({platform.machine()}, CPython {platform.python_version()}) by "
-            f"`python benchmarks/coverage_noise.py --runs {a.runs} --fine-runs {a.fine_runs}` in {time.time() - t0:.0f} s. "
+            f"`python -m benchmarks.coverage_noise --runs {a.runs} --fine-runs {a.fine_runs}` in {time.time() - t0:.0f} s. "
             "Truth: PyPI `python-ins` (`pyins.sim.generate_imu`, its own Earth model) at six latitude/attitude "
             "poses, errors added by `tests/imu_errors.py`. The bound is ARW / (W cos L sqrt(T)) with the generated "
             "ARW (the DC density). `fine` (the same robust means, in its information form) runs on the 100 Hz cases. "

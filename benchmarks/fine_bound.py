@@ -8,10 +8,10 @@ coverage with bias drift.
 2. Drift: FOG100 turn-on biases and bias instability (the simulator's flicker bank), the
    profile given, random latitude and attitude: fraction |error| < 2 sigma, error/sigma RMS.
 
-Run:  .venv/bin/python benchmarks/fine_bound.py            (writes docs/fine-bound.md + .png)
-      .venv/bin/python benchmarks/fine_bound.py --json before.json --runs 50 --no-drift
+Run:  .venv/bin/python -m benchmarks.fine_bound            (writes docs/fine-bound.md + .png)
+      .venv/bin/python -m benchmarks.fine_bound --json before.json --runs 50 --no-drift
           (numbers only, e.g. with PYTHONPATH set to an older checkout)
-      .venv/bin/python benchmarks/fine_bound.py --before before.json   (adds those as a column;
+      .venv/bin/python -m benchmarks.fine_bound --before before.json   (adds those as a column;
           default docs/fine-bound-before.json: the INS error-state filter of commit 48423f1)
 """
 
@@ -119,7 +119,7 @@ def plot(res: dict, before: dict | None, out: Path) -> None:
 def report(res: dict, before: dict | None) -> str:
     m = res["meta"]
     L = ["# Fine alignment at the heading noise bound\n",
-         f"Generated on {m['date']} ({m['machine']}, CPython {m['python']}) by `python benchmarks/fine_bound.py` "
+         f"Generated on {m['date']} ({m['machine']}, CPython {m['python']}) by `python -m benchmarks.fine_bound` "
          f"in {m['elapsed_s']:.0f} s. Noise only (biases removed): white gyro noise at the ARW given, FOG100-class "
          f"accelerometer noise (10 ug/sqrt(Hz)), {LAT_DEG:g} deg N, random heading, roll and pitch within 11 deg, "
          f"{RATE_HZ:g} Hz, no sensor profile, {res['runs']} runs per point. The bound is ARW / (W cos L sqrt T); "

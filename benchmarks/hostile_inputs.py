@@ -1,6 +1,6 @@
 """Time and peak memory of the CLI on hostile inputs (numbers for docs/reliability.md).
 
-    python benchmarks/hostile_inputs.py [--line-mb 512] [--src DIR]
+    python -m benchmarks.hostile_inputs [--line-mb 512] [--src DIR]
 
 Runs, each in a fresh process under ``/usr/bin/time -v`` (peak RSS, wall time) and a
 4 GiB address-space limit (so an unbounded read fails instead of eating the machine):
@@ -63,7 +63,7 @@ def main() -> int:
     env = dict(os.environ)
     if args.src:
         env["PYTHONPATH"] = args.src + os.pathsep + env.get("PYTHONPATH", "")
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
     from gyroservice.drivers import make_driver
     from gyroservice.earth import Site
     from gyroservice.output.candump import format_line

@@ -1,6 +1,6 @@
 """127250/127251 send-interval jitter of the live daemon (issue 9 point 8).
 
-Run:  .venv/bin/python benchmarks/n2k_jitter.py [--seconds 60] [--exe /path/to/gyroservice]
+Run:  .venv/bin/python -m benchmarks.n2k_jitter [--seconds 60] [--exe /path/to/gyroservice]
 
 ``gyroservice run`` as a subprocess (``perf_daemon.Daemon``) reads simulated KVH 1750
 Format A frames from a pty, written here at real time (200 Hz, 5 s alignment), and
@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 import threading
 import time
@@ -27,12 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from perf_daemon import EXE, Daemon, Port, blocks, config, profile  # noqa: E402
+from benchmarks.perf_daemon import EXE, Daemon, Port, blocks, config, profile  # noqa: E402
 
-from gyroservice.analysis.demo import PtyLink  # noqa: E402
+from tests.helpers.harness import PtyLink  # noqa: E402
 from gyroservice.output import nmea2000 as n2k  # noqa: E402
 from gyroservice.output.candump import CandumpReader  # noqa: E402
 from gyroservice.sim.stream import emit  # noqa: E402

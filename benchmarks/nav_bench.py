@@ -22,8 +22,8 @@ three turns, 10 min straight south or north in the swell, 45 / 60 N), the ``fog1
 the daemon's defaults (method ``auto``); written to navigation_under_way.json (small) and
 the "Under way" section of navigation.md (the full run keeps it).
 
-Usage:  .venv/bin/python benchmarks/nav_bench.py [--runs 20] [--aided-runs 20] [--out docs/bench]
-        .venv/bin/python benchmarks/nav_bench.py --under-way 12
+Usage:  .venv/bin/python -m benchmarks.nav_bench [--runs 20] [--aided-runs 20] [--out docs/bench]
+        .venv/bin/python -m benchmarks.nav_bench --under-way 12
 """
 
 from __future__ import annotations
@@ -39,9 +39,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests"))
 
-from nav_truth import (aligned_solution, draw_errors, fog_class_profile, noisy_blocks,  # noqa: E402
+from tests.helpers.voyage import (aligned_solution, draw_errors, fog_class_profile, noisy_blocks,  # noqa: E402
                        position_error_ned_m, ship_truth)
 
 from gyroservice.aiding.records import Position, SpeedCourse  # noqa: E402
@@ -310,7 +309,7 @@ def under_way(runs: int) -> dict:
     displacement used after the departure (+10 s)."""
     import tempfile
 
-    from underway_truth import daemon_voyage
+    from tests.helpers.voyage import daemon_voyage
 
     out = []
     for i in range(runs):

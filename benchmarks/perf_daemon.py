@@ -1,7 +1,7 @@
 """Live-daemon and replay performance: CPU, latency, replay speed, memory (issue 6).
 
-Run:  .venv/bin/python benchmarks/perf_daemon.py            (everything; writes docs/perf.md)
-      .venv/bin/python benchmarks/perf_daemon.py live latency --reps 3 --no-write
+Run:  .venv/bin/python -m benchmarks.perf_daemon            (everything; writes docs/perf.md)
+      .venv/bin/python -m benchmarks.perf_daemon live latency --reps 3 --no-write
 
 Measurements (each against the project's per-frame path in the same run, where it
 applies: ``benchmarks/_perframe.py`` runs the same daemon with the driver fed one
@@ -48,10 +48,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 from gyroservice.daemon.status import query_status  # noqa: E402
-from gyroservice.analysis.demo import PtyLink, write_config  # noqa: E402
+from tests.helpers.harness import PtyLink, write_config  # noqa: E402
 from gyroservice.drivers import make_driver  # noqa: E402
 from gyroservice.earth import Site  # noqa: E402
 from gyroservice.sim import ImuErrors, Pose, simulate_static  # noqa: E402

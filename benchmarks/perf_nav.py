@@ -1,8 +1,8 @@
 """Cost of navigation mode in the daemon (issue 12): live CPU at 1 kHz, ``replay`` of 1 h
 of moving KVH 1750 frames at 1 kHz, and RSS over that hour.
 
-Run:  .venv/bin/python benchmarks/perf_nav.py                 (everything, ~10 min)
-      .venv/bin/python benchmarks/perf_nav.py replay --replay-reps 2
+Run:  .venv/bin/python -m benchmarks.perf_nav                 (everything, ~10 min)
+      .venv/bin/python -m benchmarks.perf_nav replay --replay-reps 2
 
 The methods are those of ``benchmarks/perf_daemon.py`` (whose helpers this uses), with
 moving data: ``STILL_S`` still (the alignment, method ``auto`` as shipped), then the
@@ -26,9 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import perf_daemon as pd  # noqa: E402
+from benchmarks import perf_daemon as pd  # noqa: E402
 from gyroservice.samples import ImuBlock  # noqa: E402
 from gyroservice.sim import ImuErrors  # noqa: E402
 from gyroservice.sim.trajectory import Motion, Sinusoid, Trajectory, simulate_trajectory  # noqa: E402

@@ -1,8 +1,8 @@
 """Cost of method ``sway`` in the daemon (issue 11): live CPU at 1 kHz, ``replay`` of 1 h
 of swaying KVH 1750 delta-angle frames at 1 kHz, and RSS over that hour.
 
-Run:  .venv/bin/python benchmarks/perf_sway.py                 (everything, ~10 min)
-      .venv/bin/python benchmarks/perf_sway.py replay --replay-reps 3 --still-log generate
+Run:  .venv/bin/python -m benchmarks.perf_sway                 (everything, ~10 min)
+      .venv/bin/python -m benchmarks.perf_sway replay --replay-reps 3 --still-log generate
       (--navigation on: with the navigator, the shipped default; --log FILE: reuse a swaying log)
 
 The methods are those of ``benchmarks/perf_daemon.py`` (whose helpers this uses), with
@@ -26,9 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import perf_daemon as pd  # noqa: E402
+from benchmarks import perf_daemon as pd  # noqa: E402
 from gyroservice.sim import ImuErrors  # noqa: E402
 from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory  # noqa: E402
 

@@ -8,8 +8,8 @@ and says so and exits 1 when it is absent. Every run is a subprocess of the comm
 types (``gyroservice align FILE --format psins ...``, ``gyroservice replay``), so a
 refusal, a crash, a NaN or a time-out is a row of the table, never the end of the bench.
 
-Run:  .venv/bin/python benchmarks/realdata_bench.py               (about 1-2 min of CPU)
-      .venv/bin/python benchmarks/realdata_bench.py --no-write    (print only)
+Run:  .venv/bin/python -m benchmarks.realdata_bench               (about 1-2 min of CPU)
+      .venv/bin/python -m benchmarks.realdata_bench --no-write    (print only)
 
 The doc's text around the tables is kept: only the blocks between the
 ``<!-- realdata-bench:NAME -->`` and ``<!-- /realdata-bench:NAME -->`` markers are replaced.

@@ -4,9 +4,9 @@ docs/perf.md's still-base tables (``differential``, navigation off). CPU time (u
 system) of the process, and its peak RSS from /usr/bin/time (a child's rusage carries the
 generating parent's high-water mark).
 
-Run:  .venv/bin/python benchmarks/replay_defaults.py [--reps 2]            (still, ~3 min)
-      .venv/bin/python benchmarks/replay_defaults.py --data moving         (perf_nav.py's hour under way)
-      .venv/bin/python benchmarks/replay_defaults.py --reference /tmp/main (the same runs of another
+Run:  .venv/bin/python -m benchmarks.replay_defaults [--reps 2]            (still, ~3 min)
+      .venv/bin/python -m benchmarks.replay_defaults --data moving         (perf_nav.py's hour under way)
+      .venv/bin/python -m benchmarks.replay_defaults --reference /tmp/main (the same runs of another
                                                       source tree, interleaved: PYTHONPATH=that tree)
 
 Numbers by hand into docs/perf.md ("Still base with the new defaults", "Navigation mode").
@@ -19,15 +19,13 @@ import argparse
 import json
 import os
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import perf_daemon as pd  # noqa: E402
-import perf_nav as pn  # noqa: E402
+from benchmarks import perf_daemon as pd  # noqa: E402
+from benchmarks import perf_nav as pn  # noqa: E402
 
 NAV_OFF = "\n[navigation]\nenabled = false\n"
 CONFIGS = {"differential, navigation off": ("differential", NAV_OFF),

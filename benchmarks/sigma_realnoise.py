@@ -18,13 +18,12 @@ increments are checked against python-ins) for ``sway``. The sensor profile give
 aligners carries the true noise and no biases (the sigma is then the noise part only, the part
 this checks). Prints coverage (|err| < 2 sigma) and error/sigma RMS per case and method.
 
-Run:  .venv/bin/python benchmarks/sigma_realnoise.py [--runs 40] [--sway-runs 12]
+Run:  .venv/bin/python -m benchmarks.sigma_realnoise [--runs 40] [--sway-runs 12]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 from types import SimpleNamespace
@@ -32,10 +31,9 @@ from types import SimpleNamespace
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests"))
 
-from imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, UG, make_case, quantise  # noqa: E402
-from robust_common import coverage, run  # noqa: E402
+from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, UG, make_case, quantise  # noqa: E402
+from tests.helpers.robust_common import coverage, run  # noqa: E402
 
 from gyroservice.aligners.sway import SwayAligner  # noqa: E402
 from gyroservice.attitude import attitude_error_ned  # noqa: E402

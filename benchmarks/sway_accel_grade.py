@@ -2,7 +2,7 @@
 navigation-grade (quartz pendulous) accelerometers, and the largest accelerometer noise at
 which each target is within the Cramer-Rao bound at all. Writes docs/bench/sway-accel-grade.md.
 
-Usage:  python benchmarks/sway_accel_grade.py [--runs 30] [--vrw-ug 2] [--out docs/bench]
+Usage:  python -m benchmarks.sway_accel_grade [--runs 30] [--vrw-ug 2] [--out docs/bench]
 
 On a swaying base the accelerometers' white noise limits the heading too (docs/alignment.md,
 "The swaying-base bound"): the bound is ARW / (W cos L) / sqrt(T - 2 tau tanh(T / 2 tau)),
@@ -24,9 +24,8 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import brentq
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import sway_bench as sb  # noqa: E402
+from benchmarks import sway_bench as sb  # noqa: E402
 from gyroservice.aligners.sway_model import swaying_base_bound_rad  # noqa: E402
 from gyroservice.earth import Site  # noqa: E402
 

@@ -2,7 +2,7 @@
 motion gate off, for comparison) on quay, settle and surge motion; writes
 docs/bench/sway.md and its plots.
 
-Usage:  python benchmarks/sway_bench.py [--runs 30] [--out docs/bench]
+Usage:  python -m benchmarks.sway_bench [--runs 30] [--out docs/bench]
 
 Noise only (ARW, VRW; no biases): the error is compared with the still-base noise
 bound ARW / (W cos L sqrt(T)) (the floor term is zero here) and with the swaying-base

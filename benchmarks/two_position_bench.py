@@ -1,7 +1,7 @@
 """Two-position benchmark (issue 5) without the paper-scenario part of the bench.
 
-    python benchmarks/two_position_bench.py --coverage          # writes docs/coverage.md
-    python benchmarks/two_position_bench.py --case [--runs 100]  # issue case + turn-angle sweep (stdout)
+    python -m benchmarks.two_position_bench --coverage          # writes docs/coverage.md
+    python -m benchmarks.two_position_bench --case [--runs 100]  # issue case + turn-angle sweep (stdout)
 
 Uses the same functions and seeds as ``gyroservice bench``, so the numbers are the
 bench's (the full bench also writes docs/coverage.md)."""

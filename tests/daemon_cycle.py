@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from gyroservice.daemon.status import query_status
-from gyroservice.analysis.demo import PtyLink, _PortAdapter, write_config
+from tests.helpers.harness import PtyLink, PortAdapter, write_config
 from gyroservice.earth import Site
 from gyroservice.output import nmea2000 as n2k
 from gyroservice.output.candump import CandumpReader
@@ -86,7 +86,7 @@ class DaemonCycle:
 
         blocks = simulate_static(pose, ImuErrors.from_profile(load_sensor_profile("kvh1750"), None), RATE_HZ,
                                  600.0, seed=3, block_s=0.1)
-        self._spawn(lambda: emit(blocks, "kvh1750", RATE_HZ, port=_PortAdapter(self.link), speed=SPEED,
+        self._spawn(lambda: emit(blocks, "kvh1750", RATE_HZ, port=PortAdapter(self.link), speed=SPEED,
                                  stop=self._stop))
         self._spawn(self._read_0183)
         return self

@@ -7,7 +7,7 @@ import asyncio
 
 from aiding_helpers import FakePipe, until
 from gyroservice.aiding.readers import AidingReaders
-from gyroservice.analysis.demo import PtyLink, write_config
+from tests.helpers.harness import PtyLink, write_config
 from gyroservice.config import load_config
 from gyroservice.output.nmea0183 import sentence
 

@@ -66,7 +66,7 @@ def test_config_method_tables(tmp_path):
     a = AlignmentConfig.model_validate({"method": "differential", "tf_s": 0.2, "differential": {"tf_s": 0.1}})
     assert a.method_options()["tf_s"] == 0.1
     assert AlignmentConfig.model_validate({"method": "two-position"}).method_options() == {}
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
 
     cfg = write_config(tmp_path, driver="fog100", url=str(tmp_path / "cap.bin"), transport="file", rate_hz=100.0,
                        channel="unused", duration_s=60.0)  # a complete daemon config, as the demo writes it
@@ -161,7 +161,7 @@ def test_two_position_on_the_pipelines_verdicts_matches_its_own_classifier(tmp_p
     update_window) finds the same positions and turn as the aligner classifying itself."""
     from gyroservice.config import load_config
     from gyroservice.daemon.pipeline import Pipeline
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
     from gyroservice.sim import ImuErrors, Pose
     from gyroservice.sim.two_position import simulate_two_position
 

@@ -99,7 +99,7 @@ def pyins_still_then_sway(duration_s, sway_from_s):
     10 s from ``sway_from_s``, FOG white noise."""
     from pyins import sim
 
-    from imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, white
+    from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, white
 
     n = int(round(duration_s * RATE))
     t = np.arange(n + 1) / RATE
@@ -198,7 +198,7 @@ NAV_OFF = "\n[navigation]\nenabled = false\n"
 
 
 def _service(tmp_path, method, duration_s=60.0):
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
     from gyroservice.daemon.service import GyroService
 
     cfg_path = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), transport="file",

@@ -195,7 +195,7 @@ def test_the_daemon_hands_auto_its_still_windows_between_refinements_in_runs(tmp
     """Aligned, navigation off, nothing to decide: the pipeline gives auto the still windows
     up to the next refinement in one call (Pipeline._quiet), and it solves at the same
     samples with the same results as when every window goes on its own."""
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
     from gyroservice.config import load_config
     from gyroservice.daemon.pipeline import Pipeline
 

@@ -13,7 +13,7 @@ from gyroservice.cli import main
 from gyroservice.io_csv import write_csv
 from gyroservice.samples import ImuBlock
 
-from imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, make_case, white
+from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, make_case, white
 
 RATE = 100.0
 SITE = ["--lat", "45", "--lon", "7"]

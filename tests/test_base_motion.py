@@ -13,7 +13,7 @@ from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajec
 from gyroservice.state import BaseMotion
 from gyroservice.stationarity import StationarityMonitor
 
-from imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, make_case, white
+from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, make_case, white
 
 RATE = 100.0
 FOG = load_sensor_profile("fog100")

@@ -16,7 +16,7 @@ from gyroservice.samples import ImuBlock
 from gyroservice.state import BaseMotion
 from gyroservice.stationarity import StationarityMonitor, infer_quantum
 
-from imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, make_case, quantise, white
+from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, make_case, quantise, white
 
 RATE = 100.0
 FOG = load_sensor_profile("fog100")

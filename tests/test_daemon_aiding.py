@@ -16,8 +16,8 @@ import can
 import pytest
 
 from aiding_helpers import CANBOAT_GNSS_FRAMES, frame
-from daemon_proc import wait_status
-from gyroservice.analysis.demo import DaemonThread, PtyLink, _PortAdapter, write_config
+from tests.helpers.daemon_proc import wait_status
+from tests.helpers.harness import DaemonThread, PtyLink, PortAdapter, write_config
 from gyroservice.config import load_config
 from gyroservice.daemon.commands import replay
 from gyroservice.earth import Site
@@ -75,7 +75,7 @@ directory = "{rec_dir}"
     daemon = DaemonThread(cfg, status_socket=str(d / "status.sock"))
     live: list = []
     _spy(daemon.service.pipeline, live)
-    sender = threading.Thread(target=lambda: emit(blocks, "fog100", RATE, port=_PortAdapter(imu), speed=4.0,
+    sender = threading.Thread(target=lambda: emit(blocks, "fog100", RATE, port=PortAdapter(imu), speed=4.0,
                                                   stop=stop), daemon=True)
     bus = can.Bus(interface="virtual", channel=channel)
     try:

@@ -11,7 +11,7 @@ from pathlib import Path
 
 
 from gyroservice.config import load_config
-from gyroservice.analysis.demo import DaemonThread, write_config
+from tests.helpers.harness import DaemonThread, write_config
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit

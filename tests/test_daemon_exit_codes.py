@@ -11,8 +11,8 @@ import uuid
 
 import pytest
 
-from daemon_proc import DaemonProc, FogFeeder, fog_config, wait_status
-from gyroservice.analysis.demo import PtyLink
+from tests.helpers.daemon_proc import DaemonProc, FogFeeder, fog_config, wait_status
+from tests.helpers.harness import PtyLink
 
 EX_TEMPFAIL, EX_CONFIG = 75, 78
 

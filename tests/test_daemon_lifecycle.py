@@ -16,9 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from daemon_proc import Notifications, wait_status
+from tests.helpers.daemon_proc import Notifications, wait_status
 from gyroservice.config import load_config
-from gyroservice.analysis.demo import DaemonThread, PtyLink, _PortAdapter, write_config
+from tests.helpers.harness import DaemonThread, PtyLink, PortAdapter, write_config
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit
@@ -83,7 +83,7 @@ def test_sigterm_exits_0_within_2s(with_data):
 
 def _emit_quiet(blocks, link, stop):
     try:
-        emit(blocks, "fog100", RATE, port=_PortAdapter(link), speed=5.0, stop=stop)
+        emit(blocks, "fog100", RATE, port=PortAdapter(link), speed=5.0, stop=stop)
     except OSError:
         pass
 

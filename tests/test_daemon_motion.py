@@ -14,7 +14,7 @@ nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
 from gyroservice.config import load_config
 from gyroservice.daemon.commands import replay
-from gyroservice.analysis.demo import angle_diff_deg, write_config
+from tests.helpers.harness import angle_diff_deg, write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
 from gyroservice.output.candump import CandumpReader, format_line

@@ -10,9 +10,9 @@ import math
 
 import numpy as np
 import pytest
-from nav_truth import draw_errors, fog_class_profile, noisy_blocks, ship_truth
+from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth
 
-from gyroservice.analysis.demo import write_config
+from tests.helpers.harness import write_config
 from gyroservice.config import load_config
 from gyroservice.config.profiles import save_sensor_profile
 from gyroservice.daemon.pipeline import Pipeline

@@ -10,9 +10,9 @@ import uuid
 
 import pytest
 
-from daemon_proc import DaemonProc, FogFeeder, fog_config, wait_status
+from tests.helpers.daemon_proc import DaemonProc, FogFeeder, fog_config, wait_status
 from gyroservice.daemon.status import query_status
-from gyroservice.analysis.demo import PtyLink
+from tests.helpers.harness import PtyLink
 
 EX_SOFTWARE = 70
 

@@ -12,7 +12,7 @@ import pytest
 from gyroservice.io_psins import read_psins_blocks
 from gyroservice.samples import ImuBlock
 from gyroservice_drivers.psins_driver import PsinsDriver
-from psins_files import still_counts, write_psins
+from tests.helpers.psins_files import still_counts, write_psins
 
 
 def _counts(n: int, seed: int = 0, dither: bool = False) -> np.ndarray:
@@ -101,7 +101,7 @@ def test_replay_of_a_psins_file_aligns(tmp_path):
     heading 200 deg at 45 N), counts of 0.1 arcsec and 1 ug*s (a quantum under the motion
     gate's 1 mg, so this is the driver's test, not the gate's): ``replay`` with
     ``driver = "psins"`` aligns within 0.05 deg."""
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
     from gyroservice.config import load_config
     from gyroservice.daemon.commands import replay
 

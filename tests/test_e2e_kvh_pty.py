@@ -19,7 +19,7 @@ import pytest
 pytest.importorskip("nmea2000.decoder")
 
 from gyroservice.config import load_config
-from gyroservice.analysis.demo import DaemonThread, HeadingListener, PtyLink, _PortAdapter, angle_diff_deg, write_config
+from tests.helpers.harness import DaemonThread, HeadingListener, PtyLink, PortAdapter, angle_diff_deg, write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
@@ -75,7 +75,7 @@ class Sender:
         self.error = None
         if data is None:
             blocks = simulate_static(pose(), errors(cfg), RATE, 3600.0, seed=seed, block_s=0.1)
-            target = lambda: emit(blocks, "kvh1750", RATE, port=_PortAdapter(link), speed=SPEED, stop=self.stop)  # noqa: E731
+            target = lambda: emit(blocks, "kvh1750", RATE, port=PortAdapter(link), speed=SPEED, stop=self.stop)  # noqa: E731
         else:
             target = lambda: self._raw(link, data)  # noqa: E731
         self.t = threading.Thread(target=self._wrap(target), daemon=True)

@@ -31,7 +31,7 @@ import numpy as np
 import pytest
 
 from gyroservice.config import load_config
-from gyroservice.analysis.demo import DaemonThread, PtyLink, _PortAdapter, angle_diff_deg, write_config
+from tests.helpers.harness import DaemonThread, PtyLink, PortAdapter, angle_diff_deg, write_config
 from gyroservice.earth import Site
 from gyroservice.output.nmea0183 import parse_sentence
 from gyroservice.sim import ImuErrors, Pose, simulate_static
@@ -156,7 +156,7 @@ class Sender:
 
     def _run(self, blocks, link) -> None:
         try:
-            emit(blocks, "kvh1750", RATE, port=_PortAdapter(link), speed=SPEED, stop=self.stop)
+            emit(blocks, "kvh1750", RATE, port=PortAdapter(link), speed=SPEED, stop=self.stop)
         except OSError as exc:  # pragma: no cover - pty closed under us
             self.error = exc
 

@@ -23,7 +23,7 @@ import pytest
 
 pytest.importorskip("nmea2000.decoder")
 
-from gyroservice.analysis.demo import DaemonThread, PtyLink, write_config
+from tests.helpers.harness import DaemonThread, PtyLink, write_config
 from gyroservice.attitude import attitude_error_ned, dcm_bn_from_euler
 from gyroservice.cli import main
 from gyroservice.config import load_config

@@ -21,7 +21,7 @@ import pytest
 
 from gyroservice.faults import BiasStepDetector, allan_variance_curve, noise_curve
 from gyroservice.samples import ImuBlock
-from imu_errors import DEG, DPH, FOG_VRW_MPS_SQRT_S, UG, pyins_static, quantise, white
+from tests.helpers.imu_errors import DEG, DPH, FOG_VRW_MPS_SQRT_S, UG, pyins_static, quantise, white
 
 RATE = 100.0
 LAT = 34.0
@@ -241,7 +241,7 @@ def test_real_recording_with_a_vertical_accel_step_is_flagged(lasergyro):
 # ---------------------------------------------------------------- the daemon
 
 def test_pipeline_flags_the_step_in_status_and_restarts_the_alignment(tmp_path, caplog):
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
     from gyroservice.config import load_config
     from gyroservice.daemon.pipeline import Pipeline
 
@@ -268,9 +268,9 @@ def test_pipeline_raises_no_bias_step_on_a_swaying_base(tmp_path, kind, seed):
     means carry the sway's tilt and acceleration (tens of mg), which the detector must not
     read as a bias step (fed, it flagged a 63 mg "step" at 12 000 sigma on the first case and
     restarted the alignment): the pipeline watches still windows only."""
-    from helpers import make_base
+    from tests.helpers import make_base
 
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
     from gyroservice.config import load_config
     from gyroservice.daemon.pipeline import Pipeline
 

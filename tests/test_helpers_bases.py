@@ -9,9 +9,9 @@ import pytest
 from pyins import earth, transform
 from scipy import signal
 
-from helpers import KINDS, SensorModel, make_base
-from helpers.motion import resonator
-from helpers.sensor import ARCSEC, UG, apply_sensor, quantise_carry, vibration_lines
+from tests.helpers import KINDS, SensorModel, make_base
+from tests.helpers.motion import resonator
+from tests.helpers.sensor import ARCSEC, UG, apply_sensor, quantise_carry, vibration_lines
 
 DEG = np.pi / 180.0
 

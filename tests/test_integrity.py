@@ -8,7 +8,7 @@ import math
 
 import pytest
 
-from gyroservice.analysis.demo import write_config
+from tests.helpers.harness import write_config
 from gyroservice.config import load_config
 from gyroservice.daemon.service import ALIGNED, GyroService
 from gyroservice.earth import Site

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from nav_truth import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, ship_truth
+from tests.helpers.voyage import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, ship_truth
 
 from gyroservice.aligners.base import Solution
 from gyroservice.attitude import attitude_error_ned

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from nav_truth import DEG, position_error_ned_m, ship_truth
+from tests.helpers.voyage import DEG, position_error_ned_m, ship_truth
 
 from gyroservice.attitude import attitude_error_ned, dcm_bn_from_euler
 from gyroservice.nav.mechanisation import Mechanisation, dcm_to_quat
@@ -85,7 +85,7 @@ def test_two_rate_coning_and_sculling_at_1khz():
 def test_coning_motion_pyins():
     """Classical coning (attitude returns every period, the body rate does not average
     out): without the coning sum the heading would drift by the coning rate."""
-    from imu_errors import pyins_coning
+    from tests.helpers.imu_errors import pyins_coning
 
     rate = 200.0
     amp, f = 0.05, 2.0  # rad/s on x and y, Hz

@@ -15,7 +15,7 @@ import logging
 
 import numpy as np
 import pytest
-from nav_truth import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, position_error_ned_m, ship_truth
+from tests.helpers.voyage import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, position_error_ned_m, ship_truth
 
 from gyroservice.aiding.records import Position, SpeedCourse
 from gyroservice.attitude import attitude_error_ned

@@ -16,7 +16,7 @@ import math
 import numpy as np
 import pytest
 
-from gyroservice.analysis.demo import write_config
+from tests.helpers.harness import write_config
 from gyroservice.attitude import attitude_error_ned, dcm_bn_from_euler
 from gyroservice.config import load_config
 from gyroservice.daemon.pipeline import Pipeline

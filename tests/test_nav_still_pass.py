@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from nav_truth import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, ship_truth
+from tests.helpers.voyage import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, ship_truth
 
 from gyroservice.attitude import attitude_error_ned
 from gyroservice.earth import Site

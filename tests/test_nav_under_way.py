@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 import pytest
-from underway_truth import daemon_voyage
+from tests.helpers.voyage import daemon_voyage
 
 from gyroservice.state import DaemonState
 
@@ -112,7 +112,7 @@ def test_a_refinement_that_would_jump_is_refused(tmp_path):
     from gyroservice.daemon.pipeline import Pipeline
     from gyroservice.earth import Site
     from gyroservice.sim import ImuErrors, Pose, simulate_static
-    from underway_truth import daemon_config
+    from tests.helpers.voyage import daemon_config
 
     def run(offset_deg: float):
         cfg = daemon_config(tmp_path, 45.0, 30.0)

@@ -7,7 +7,7 @@ import tomllib
 from pathlib import Path
 
 import gyroservice
-from gyroservice.analysis.demo import write_config
+from tests.helpers.harness import write_config
 from gyroservice.config import load_config
 from gyroservice.output.n2k_management import ProductInfo
 from gyroservice.output.publisher import HeadingSnapshot, publisher_from_config

@@ -147,7 +147,7 @@ def test_the_receive_list_names_the_aiding_pgns_when_aiding_reads_this_bus(tmp_p
     """126464 Receive: with [aiding.nmea2000] enabled the aiding reader takes 129026,
     129025, 129029 and 128259 from the output's bus, and the list says so (as well as the
     publisher's own 59904 and 60928); without it, only those two."""
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
     from gyroservice.config import load_config
     from gyroservice.output.publisher import publisher_from_config
 

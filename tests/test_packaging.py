@@ -31,7 +31,7 @@ import gyroservice
 import gyroservice_drivers
 from gyroservice.config import ConfigError, load_config, load_sensor_profile, sensor_profile_dir
 from gyroservice.config import profiles
-from gyroservice.analysis.demo import PtyLink, _safe_emit, angle_diff_deg, decode_heading, write_config
+from tests.helpers.harness import PtyLink, emit_quietly, angle_diff_deg, decode_heading, write_config
 from gyroservice_drivers.can_imu import DEFAULT_DBC, CanImuDriver
 
 BUILTIN_PROFILES = {"fog100", "kvh1750", "tactical-mems"}
@@ -246,7 +246,7 @@ def test_gyroservice_run_aligns_and_publishes_with_builtin_profile(short_dir):
     pose = Pose(Site.from_deg(45.0, 7.0, 100.0), *np.radians(TRUE_DEG))
     blocks = simulate_static(pose, ImuErrors.from_profile(cfg.sensor_profile, None), RATE_HZ, 600.0,
                              seed=3, block_s=0.1)
-    sender = threading.Thread(daemon=True, target=lambda: _safe_emit(emit, blocks, RATE_HZ, link, SPEED, stop))
+    sender = threading.Thread(daemon=True, target=lambda: emit_quietly(emit, blocks, RATE_HZ, link, SPEED, stop))
     sender.start()
     try:
         deadline = time.monotonic() + 40.0

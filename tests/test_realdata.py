@@ -24,7 +24,7 @@ from gyroservice.cli import main
 from gyroservice.constants import RAD_PER_ARCSEC
 from gyroservice.io_psins import PsinsFormatError, read_psins_blocks, read_psins_counts, read_psins_header
 from gyroservice.samples import ImuBlock
-from psins_files import G_HEADER, carried_counts, still_counts, write_psins
+from tests.helpers.psins_files import G_HEADER, carried_counts, still_counts, write_psins
 
 REPO = Path(__file__).resolve().parent.parent
 RECORDING = "lasergyro.imu"

@@ -6,7 +6,7 @@ import pytest
 
 from gyroservice.config import load_config
 from gyroservice.daemon.commands import replay
-from gyroservice.analysis.demo import write_config
+from tests.helpers.harness import write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
 from gyroservice.output.candump import CandumpWriter, parse_line

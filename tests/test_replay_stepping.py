@@ -15,7 +15,7 @@ import pytest
 from gyroservice.config import load_config
 from gyroservice.daemon.commands import REPLAY_STEP_S, replay
 from gyroservice.daemon.pipeline import Pipeline
-from gyroservice.analysis.demo import write_config
+from tests.helpers.harness import write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
 from gyroservice.output.publisher import Nmea2000Publisher
@@ -214,7 +214,7 @@ def test_replay_of_a_moving_capture_equals_the_step_by_step_loop(short_dir, chun
     turns (PyPI python-ins truth, tests/nav_truth.py). The navigator takes whole windows,
     the follower carries its attitude to every step's end, the rate of turn is the change
     of heading over the step: replay gives the plain loop's bytes."""
-    from nav_truth import draw_errors, fog_class_profile, noisy_blocks, ship_truth
+    from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth
 
     from gyroservice.config.profiles import save_sensor_profile
 

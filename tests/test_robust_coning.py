@@ -8,8 +8,8 @@ import pytest
 
 from gyroservice.aligners.coarse import triad_bn
 from gyroservice.attitude import attitude_error_ned
-from imu_errors import DEG, make_case
-from robust_common import STATIC_METHODS, run
+from tests.helpers.imu_errors import DEG, make_case
+from tests.helpers.robust_common import STATIC_METHODS, run
 
 POSE = (10.0, -20.0, 30.0)
 CONING = (0.5 * DEG, 20.0)

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from gyroservice.config.profiles import load_sensor_profile
-from imu_errors import (DPH, KVH_ARW_RAD_SQRT_S, KVH_VRW_MPS_SQRT_S, FOG_ARW_RAD_SQRT_S, UG,
+from tests.helpers.imu_errors import (DPH, KVH_ARW_RAD_SQRT_S, KVH_VRW_MPS_SQRT_S, FOG_ARW_RAD_SQRT_S, UG,
                         heading_sigma_bound_rad, make_case)
-from robust_common import coverage, run
+from tests.helpers.robust_common import coverage, run
 
 RUNS = 40
 KVH = dict(arw=KVH_ARW_RAD_SQRT_S, vrw=KVH_VRW_MPS_SQRT_S)

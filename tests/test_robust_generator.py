@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from gyroservice.attitude import dcm_bn_from_euler
-from imu_errors import (DEG, FOG_ARW_RAD_SQRT_S, KVH_ANGLE_LSB_RAD, low_passed, pyins_coning, pyins_static,
+from tests.helpers.imu_errors import (DEG, FOG_ARW_RAD_SQRT_S, KVH_ANGLE_LSB_RAD, low_passed, pyins_coning, pyins_static,
                         quantise, white)
 
 pytest.importorskip("pyins")

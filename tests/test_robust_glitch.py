@@ -5,8 +5,8 @@ less than 0.1 sigma, for every static method, and the rejected block is counted.
 import numpy as np
 import pytest
 
-from imu_errors import DEG, make_case
-from robust_common import STATIC_METHODS, run
+from tests.helpers.imu_errors import DEG, make_case
+from tests.helpers.robust_common import STATIC_METHODS, run
 
 RUNS = 12
 

@@ -6,7 +6,7 @@ import pytest
 
 from gyroservice.aligners.base import MeanAccumulator
 from gyroservice.stats import BlockReservoir
-from imu_errors import FOG_ARW_RAD_SQRT_S, heading_sigma_bound_rad, make_case
+from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, heading_sigma_bound_rad, make_case
 
 
 def test_reservoir_is_bounded_and_keeps_the_sums():

@@ -12,7 +12,7 @@ import pytest
 
 from gyroservice.config import load_config
 from gyroservice.daemon import commands
-from gyroservice.analysis.demo import write_config
+from tests.helpers.harness import write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
 from gyroservice.io_csv import CsvFormatError, read_csv_blocks

@@ -33,8 +33,8 @@ from gyroservice.samples import ImuBlock
 from gyroservice.sim.imu import ImuErrors
 from gyroservice.sim.trajectory import Motion, Sinusoid, Trajectory, named_motion, simulate_trajectory
 from gyroservice.stats import carried_quantisation_spread, value_quantum
-from imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, UG, heading_sigma_bound_rad, make_case, quantise
-from robust_common import run
+from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, UG, heading_sigma_bound_rad, make_case, quantise
+from tests.helpers.robust_common import run
 
 GYRO_COUNT_RAD = 0.1 * RAD_PER_ARCSEC  # the PSINS laser-gyro unit's counts
 ACCEL_COUNT_MPS = 125.0 * UG
@@ -231,8 +231,8 @@ def test_sway_on_the_parked_engine_base_of_the_independent_truth():
     carried): its gyros' high-rate noise is dominated by the lines (D2/D1 ~5: not white), so
     it is scaled with the bank; the sigma is a few times the error instead of ~30x (1.3-1.7
     deg before), and covers (4 runs at 120 s, |err| < 3 sigma each, sigma <= 0.5 deg)."""
-    from helpers.bases import make_base
-    from helpers.sensor import SENSORS
+    from tests.helpers.bases import make_base
+    from tests.helpers.sensor import SENSORS
 
     s_model = SENSORS["rlg-real"]
     profile = SimpleNamespace(**{**vars(NOISE_ONLY), "gyro_arw_rad_sqrt_s": s_model.arw_rad_sqrt_s,

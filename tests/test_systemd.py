@@ -170,7 +170,7 @@ TOLERATED_PROC = {"/proc/sys/vm/overcommit_memory"}
 #: namespace (PrivateMounts=) with procfs mounted hidepid=invisible,subset=pid
 PROCFS_SANDBOX = ["unshare", "--mount", "--propagation", "private", "sh", "-c",
                   'mount -t proc -o hidepid=invisible,subset=pid proc /proc && exec "$@"', "sh"]
-SECCOMP_EXEC = Path(__file__).resolve().parent / "seccomp_exec.py"
+SECCOMP_EXEC = Path(__file__).resolve().parent / "helpers" / "seccomp_exec.py"
 SYSTEM_PYTHON = "/usr/bin/python3"
 
 

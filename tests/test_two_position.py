@@ -292,7 +292,7 @@ def test_cli_align_single_position_file_explains(tmp_path, capsys):
 def test_daemon_pipeline_finds_the_positions_and_the_turn(tmp_path):
     from gyroservice.config import load_config
     from gyroservice.daemon.pipeline import ALIGNED, ALIGNING, MOTION, Pipeline
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
 
     p = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), rate_hz=100.0, channel="tp",
                      duration_s=120.0, sensor="fog100", n2k_enabled=False,

@@ -9,15 +9,14 @@ with the independent ``nmea2000`` package and the demo prints the decoded headin
 the true heading and the difference. The simulated data is sent ~20x faster than
 real time, so a 40 s alignment takes about 2 s of wall time.
 
-The harness classes here (:class:`PtyLink`, :class:`HeadingListener`,
-:class:`DaemonThread`) are reused by the end-to-end tests.
+The tests' daemon harness (a replugging pty, listeners, a config writer with every option)
+is ``tests/helpers/harness.py``; this module keeps only what the demo runs.
 """
 
 from __future__ import annotations
 
 import argparse
 import asyncio
-import collections
 import logging
 import os
 import sys
@@ -31,68 +30,35 @@ from pathlib import Path
 import numpy as np
 
 
-# ---------------------------------------------------------------- harness
-class PtyLink:
-    """A pty whose slave the daemon opens through a *stable symlink* ``path``.
-
-    ``replug()`` simulates unplug/replug: the master (and our slave fd) are closed
-    - the daemon's reads fail with EIO - and a new pty is created; since a new pty
-    has a new /dev/pts/N name, the symlink is re-pointed atomically to it.
-    """
+# ---------------------------------------------------------------- the demo's plumbing
+class _Pty:
+    """A pty whose slave the daemon opens as its serial port through the symlink ``path``."""
 
     def __init__(self, path: str) -> None:
         self.path = path
-        self.master = self.slave = -1
-        self._lock = threading.Lock()
-        self._open()
-
-    def _open(self) -> None:
-        m, s = os.openpty()
-        tty.setraw(s)  # no echo / no CR-LF mangling before the daemon configures it
-        self.master, self.slave = m, s
-        tmp = f"{self.path}.{os.getpid()}.tmp"
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
-        os.symlink(os.ttyname(s), tmp)
-        os.replace(tmp, self.path)
+        self.master, slave = os.openpty()
+        tty.setraw(slave)  # no echo / no CR-LF mangling before the daemon configures it
+        self._slave = slave
+        os.symlink(os.ttyname(slave), path)
 
     def write(self, data: bytes) -> int:
+        """Duck-typed pyserial ``write`` for :func:`gyroservice.sim.stream.emit`."""
         mv = memoryview(data)
         while mv:
-            n = os.write(self.master, mv)
-            mv = mv[n:]
+            mv = mv[os.write(self.master, mv):]
         return len(data)
 
-    def unplug(self) -> None:
-        for fd in (self.master, self.slave):
-            if fd >= 0:
-                try:
-                    os.close(fd)
-                except OSError:
-                    pass
-        self.master = self.slave = -1
+    def close(self) -> None:
+        for fd in (self.master, self._slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
         if os.path.lexists(self.path):
             os.unlink(self.path)
 
-    def replug(self) -> None:
-        self.unplug()
-        self._open()
 
-    def close(self) -> None:
-        self.unplug()
-
-
-class _PortAdapter:
-    """Duck-typed pyserial port for :func:`gyroservice.sim.stream.emit`."""
-
-    def __init__(self, link: PtyLink) -> None:
-        self.link = link
-
-    def write(self, data: bytes) -> int:
-        return self.link.write(data)
-
-
-def decode_heading(msg, decoder) -> tuple[bool, float | None]:
+def _decode_heading(msg, decoder) -> tuple[bool, float | None]:
     """``(True, heading_rad or None)`` for a decodable PGN 127250 frame (None: "not
     available"), ``(False, None)`` for anything else; ``decoder`` is an ``nmea2000``
     ``NMEA2000Decoder`` (independent of our encoder)."""
@@ -112,17 +78,17 @@ def decode_heading(msg, decoder) -> tuple[bool, float | None]:
     return True, {f.id: f.value for f in dec.fields}.get("heading")
 
 
-class HeadingListener:
-    """Receives on a python-can virtual channel, decodes 127250 with ``nmea2000``."""
+class _HeadingListener:
+    """Receives on a python-can virtual channel and keeps the last valid 127250 heading (rad),
+    decoded with ``nmea2000``."""
 
-    def __init__(self, channel: str, interface: str = "virtual", keep: int = 10000) -> None:
+    def __init__(self, channel: str) -> None:
         import can
         from nmea2000.decoder import NMEA2000Decoder
 
-        self.bus = can.Bus(interface=interface, channel=channel, bitrate=250000)
+        self.bus = can.Bus(interface="virtual", channel=channel, bitrate=250000)
         self.decoder = NMEA2000Decoder()
-        self.headings: collections.deque = collections.deque(maxlen=keep)  # (wall_s, heading_rad|None)
-        self.frames = 0
+        self.heading_rad: float | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="n2k-listener", daemon=True)
         self._thread.start()
@@ -133,25 +99,10 @@ class HeadingListener:
                 msg = self.bus.recv(timeout=0.05)
             except Exception:
                 return
-            if msg is None:
-                continue
-            self.frames += 1
-            is_heading, heading = decode_heading(msg, self.decoder)
-            if is_heading:
-                self.headings.append((time.monotonic(), heading))
-
-    def valid(self) -> list[float]:
-        return [h for _, h in list(self.headings) if h is not None]
-
-    def wait_heading(self, timeout_s: float, after_s: float = 0.0) -> float | None:
-        """Latest valid heading received after monotonic time ``after_s``."""
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            hs = [h for t, h in list(self.headings) if h is not None and t >= after_s]
-            if hs:
-                return hs[-1]
-            time.sleep(0.02)
-        return None
+            if msg is not None:
+                is_heading, heading = _decode_heading(msg, self.decoder)
+                if is_heading and heading is not None:
+                    self.heading_rad = heading
 
     def close(self) -> None:
         self._stop.set()
@@ -159,14 +110,13 @@ class HeadingListener:
         self.bus.shutdown()
 
 
-class DaemonThread:
-    """Runs a GyroService on its own event loop in a background thread."""
+class _DaemonThread:
+    """A GyroService on its own event loop in a background thread."""
 
-    def __init__(self, cfg, **kwargs) -> None:
+    def __init__(self, cfg) -> None:
         from ..daemon.service import GyroService
 
-        kwargs.setdefault("install_signals", False)
-        self.service = GyroService(cfg, **kwargs)
+        self.service = GyroService(cfg, install_signals=False)
         self.exit_code: int | None = None
         self.error: BaseException | None = None
         self._thread = threading.Thread(target=self._run, name="gyroservice", daemon=True)
@@ -185,35 +135,22 @@ class DaemonThread:
             raise self.error
         return self.exit_code
 
-    @property
-    def alive(self) -> bool:
-        return self._thread.is_alive()
 
-
-def write_config(directory: str | os.PathLike, *, driver: str, url: str, rate_hz: float, channel: str,
-                 duration_s: float, sensor: str = "fog100", socket_path: str | None = None,
-                 transport: str = "serial", extra: str = "", level: str = "INFO",
-                 n2k_enabled: bool = True, reconnect_initial_s: float = 0.05,
-                 reconnect_max_s: float = 0.5, n2k_log: str | None = None) -> Path:
-    """A daemon config for simulations / tests; returns its path. ``n2k_log``: a candump
-    file receiving every NMEA 2000 frame sent (``output.nmea2000.log``)."""
-    d = Path(directory)
-    d.mkdir(parents=True, exist_ok=True)
-    sock = socket_path or str(d / "status.sock")
-    text = f"""
+def _write_config(directory: str, *, url: str, rate_hz: float, channel: str, duration_s: float) -> Path:
+    """The demo's daemon config (fog100 over the pty ``url``, NMEA 2000 on python-can's
+    ``virtual`` ``channel``, the status socket beside it); returns its path."""
+    p = Path(directory) / "gyroservice.toml"
+    p.write_text(f"""
 [site]
 latitude_deg = 45.0
 longitude_deg = 7.0
 height_m = 100.0
 
 [input]
-driver = "{driver}"
-transport = "{transport}"
+driver = "fog100"
 url = "{url}"
 rate_hz = {rate_hz}
-sensor = "{sensor}"
-reconnect_initial_s = {reconnect_initial_s}
-reconnect_max_s = {reconnect_max_s}
+sensor = "fog100"
 
 [alignment]
 method = "differential"
@@ -221,28 +158,18 @@ duration_s = {duration_s}
 tf_s = 0.05
 
 [output.nmea2000]
-enabled = {"true" if n2k_enabled else "false"}
 interface = "virtual"
 channel = "{channel}"
 bitrate = 250000
-{f'log = "{n2k_log}"' if n2k_log else ""}
 
 [status]
-socket = "{sock}"
+socket = "{Path(directory) / 'status.sock'}"
 
 [logging]
-level = "{level}"
+level = "WARNING"
 format = "text"
-{extra}
-"""
-    p = d / "gyroservice.toml"
-    p.write_text(text)
+""")
     return p
-
-
-def angle_diff_deg(a_deg: float, b_deg: float) -> float:
-    """a - b wrapped to [-180, 180)."""
-    return (a_deg - b_deg + 180.0) % 360.0 - 180.0
 
 
 # ---------------------------------------------------------------- demo
@@ -271,10 +198,9 @@ def main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.WARNING, format="  daemon: %(levelname)s %(message)s")
     rate = 100.0
     tmp = tempfile.mkdtemp(prefix="gsdemo-", dir="/tmp")
-    link = PtyLink(os.path.join(tmp, "ttyFOG"))
+    link = _Pty(os.path.join(tmp, "ttyFOG"))
     channel = f"gyroservice-demo-{uuid.uuid4().hex[:8]}"
-    cfg_path = write_config(tmp, driver="fog100", url=link.path, rate_hz=rate, channel=channel,
-                            duration_s=args.duration, sensor="fog100", level="WARNING")
+    cfg_path = _write_config(tmp, url=link.path, rate_hz=rate, channel=channel, duration_s=args.duration)
     cfg = load_config(cfg_path)
     site = Site.from_deg(45.0, 7.0, 100.0)
     pose = Pose(site, *np.radians([args.roll, args.pitch, args.heading]))
@@ -284,8 +210,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"demo: serial pty {link.path} -> {os.readlink(link.path)}, NMEA 2000 on virtual:{channel}")
     print(f"demo: alignment window {args.duration:g} s of data, sent at {args.speed:g}x real time")
 
-    listener = HeadingListener(channel)
-    daemon = DaemonThread(cfg)
+    listener = _HeadingListener(channel)
+    daemon = _DaemonThread(cfg)
     stop = threading.Event()
     blocks = simulate_static(pose, errors, rate, 10 * 3600.0, seed=args.seed, block_s=0.5)
     sender = threading.Thread(
@@ -303,9 +229,8 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"demo: [{time.monotonic() - t0:5.1f} s] state {st['state']:<18} progress {pct:3d} %  "
                       f"samples {st['samples']}  input " + ("-" if r is None else f"{r:.0f}") + " samples/s")
                 last = pct
-            hs = listener.valid()
-            if hs:
-                heading = hs[-1]
+            heading = listener.heading_rad
+            if heading is not None:
                 break
             time.sleep(0.1)
     finally:
@@ -319,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     st = daemon.service.status_dict()
     dec_deg = float(np.degrees(heading))
-    diff = angle_diff_deg(dec_deg, args.heading)
+    diff = (dec_deg - args.heading + 180.0) % 360.0 - 180.0  # wrapped to [-180, 180)
     print(f"demo: decoded PGN 127250 heading (independent nmea2000 decoder): {dec_deg:.3f} deg")
     print(f"demo: true heading:                                              {args.heading:.3f} deg")
     print(f"demo: difference:                                                {diff:+.3f} deg "
@@ -330,7 +255,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _safe_emit(emit, blocks, rate, link, speed, stop) -> None:
     try:
-        emit(blocks, "fog100", rate, port=_PortAdapter(link), speed=speed, stop=stop)
+        emit(blocks, "fog100", rate, port=link, speed=speed, stop=stop)
     except OSError:
         pass  # pty closed at the end
 

@@ -11,7 +11,7 @@ import pytest
 
 from aiding_helpers import CANBOAT_GNSS_FRAMES, FakePipe, frame, until
 from gyroservice.aiding.readers import AidingReaders
-from gyroservice.analysis.demo import write_config
+from tests.helpers.harness import write_config
 from gyroservice.config import load_config
 
 pytestmark = pytest.mark.vcan

@@ -350,7 +350,7 @@ def tolerance_deg(sigma_deg: float) -> float:
 
 @pytest.fixture
 def daemon_factory():
-    from gyroservice.analysis.demo import DaemonThread
+    from tests.helpers.harness import DaemonThread
 
     daemons: list[DaemonThread] = []
 

@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 from gyroservice.daemon.status import query_status
-from gyroservice.analysis.demo import PtyLink, _PortAdapter, write_config
+from .harness import PtyLink, PortAdapter, write_config
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit
@@ -205,7 +205,7 @@ class FogFeeder:
 
     def _run(self, blocks, link, speed) -> None:
         try:
-            emit(blocks, "fog100", RATE_HZ, port=_PortAdapter(link), speed=speed, stop=self.stop)
+            emit(blocks, "fog100", RATE_HZ, port=PortAdapter(link), speed=speed, stop=self.stop)
         except OSError:  # the pty went away
             pass
 

@@ -1,6 +1,6 @@
 """Run a command under the seccomp filters the unit asks systemd for (test helper).
 
-    /usr/bin/python3 tests/seccomp_exec.py --deny SYSCALL,SYSCALL,... -- COMMAND ARGS...
+    /usr/bin/python3 tests/helpers/seccomp_exec.py --deny SYSCALL,SYSCALL,... -- COMMAND ARGS...
 
 Installs, then execs COMMAND (filters survive execve, as under systemd):
 
