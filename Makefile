@@ -62,12 +62,12 @@ test-plugin: setup
 	$(BIN)/pip install --quiet ./examples/driver-plugin
 	cd examples/driver-plugin && ../../$(BIN)/python -m pytest -q -p no:cacheprovider tests
 
-# Real SocketCAN tests: in a QEMU VM where the kernel has no CAN (docs/vcan.md). VCAN_ARGS go to pytest.
+# Real SocketCAN tests: in a QEMU VM where the kernel has no CAN (docs/guide/vcan.md). VCAN_ARGS go to pytest.
 test-vcan: setup
 	scripts/vm/run-vcan-tests.sh $(VCAN_ARGS)
 
 bench: setup
-	$(BIN)/gyroservice bench --out docs/bench
+	$(BIN)/gyroservice bench --out docs/reports/bench
 
 clean:
 	rm -rf $(VENV) build dist *.egg-info .pytest_cache

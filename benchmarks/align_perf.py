@@ -3,7 +3,7 @@ FOG100-class CSV at 100 Hz, every method; CPU time (user + system), wall time an
 of the process. The methods are interleaved (each repetition runs every method once), so
 that a shared machine's load hits them alike; the load average is reported.
 
-Run:  .venv/bin/python -m benchmarks.align_perf   (writes docs/perf-align.md)
+Run:  .venv/bin/python -m benchmarks.align_perf   (writes docs/reports/perf-align.md)
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ def main() -> int:
                  f"1.7 MB at 100 Hz, and the runs in flight; as before this change). What is left offline is "
                  f"two-position's own means of its position (the same samples as differential's: offline they are not "
                  f"shared, so that the still part gets the caller's blocks and stays bit-identical) and its motion tests "
-                 f"(docs/perf.md, \"auto on a still base\").")
+                 f"(docs/reports/perf.md, \"auto on a still base\").")
     lines.append(f"\n`two-position` on a 2 x 60 s recording with a 180 deg turn in 10 s between (130 s, 100 Hz): "
                  f"{tp_run[0]:.2f} s CPU, {tp_run[2]:.2f} s wall, peak RSS {tp_run[1] / 1024:.1f} MiB (least of {REPS}).")
     text = "\n".join(lines) + "\n"

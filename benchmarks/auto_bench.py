@@ -6,7 +6,7 @@
 2. Swaying base (quay, settle; phases drawn per run): auto against sway fed the same
    windows: the largest heading difference, and both RMS.
 
-Run:  .venv/bin/python -m benchmarks.auto_bench [--runs N]   (writes docs/bench/auto.md)
+Run:  .venv/bin/python -m benchmarks.auto_bench [--runs N]   (writes docs/reports/bench/auto.md)
 """
 
 from __future__ import annotations

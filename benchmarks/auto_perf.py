@@ -6,7 +6,7 @@ default; `--duration-s`). CPU time
 (`gyroservice align`: benchmarks/align_perf.py.)
 
 Run:  .venv/bin/python -m benchmarks.auto_perf [--minutes 60] [--reps 3] [--duration-s 120]   (numbers by hand into
-      docs/perf.md, "auto on a still base")
+      docs/reports/perf.md, "auto on a still base")
 """
 
 from __future__ import annotations

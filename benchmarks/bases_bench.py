@@ -15,7 +15,7 @@ rotation vector, NED, against the true attitude at the last sample), mean report
 |err| < 2 sigma coverage of the answered runs, and the refusals (count and the first words of
 the message). A refusal or a non-finite answer is a row, never a crash.
 
-    python -m benchmarks.bases_bench                 # 8 runs, writes docs/bench/bases.md + bases.png
+    python -m benchmarks.bases_bench                 # 8 runs, writes docs/reports/bench/bases.md + bases.png
     python -m benchmarks.bases_bench --runs 20 --bases parked-engine,moored-yaw-random
 """
 

@@ -1,8 +1,8 @@
 """Does the heading sigma hold on noise that is not white? Full-size Monte Carlo of the
 aligners on data from the independent generator tests/imu_errors.py (PyPI python-ins truth
 + low-passed / quantised / drifting noise, glitches), per noise type and method, at 60 and
-120 s. Writes the tables into docs/coverage.md between the markers below (the rest of that
-file is `gyroservice bench`'s).
+120 s. Writes docs/reports/coverage-noise.md, the whole file (its only writer; the coverage
+of the simulator's noise is `gyroservice bench`'s docs/reports/bench/coverage.md).
 
 Run once:  .venv/bin/python -m benchmarks.coverage_noise [--runs 200] [--fine-runs 40]
 """
@@ -24,10 +24,8 @@ from tests.helpers.imu_errors import (DEG, DPH, FOG_ARW_RAD_SQRT_S, KVH_ARW_RAD_
                         heading_sigma_bound_rad, make_case)
 from tests.helpers.robust_common import coverage, run  # noqa: E402
 
-from gyroservice.analysis.bench import NOISE_SECTION_BEGIN as BEGIN  # noqa: E402 (bench keeps this section)
 from gyroservice.config.profiles import load_sensor_profile  # noqa: E402
 
-END = "<!-- coverage_noise: end -->"
 METHODS = ["coarse", "coarse-direct", "differential", "fine"]
 KVH = dict(arw=KVH_ARW_RAD_SQRT_S, vrw=KVH_VRW_MPS_SQRT_S)
 RAMP = np.array([1.0, -0.6, 0.8]) * 0.01 * DPH / 60.0
@@ -103,7 +101,7 @@ def main() -> int:
     p.add_argument("--runs", type=int, default=200)
     p.add_argument("--fine-runs", type=int, default=40, help="runs of the (slower) Kalman filter, 100 Hz cases only")
     p.add_argument("--durations", default="60,120")
-    p.add_argument("--out", default=str(ROOT / "docs" / "coverage.md"))
+    p.add_argument("--out", default=str(ROOT / "docs" / "reports" / "coverage-noise.md"))
     p.add_argument("--cases", default=",".join(CASES))
     a = p.parse_args()
     t0 = time.time()
@@ -114,21 +112,15 @@ def main() -> int:
             res[T] = one_case(name, T, a.runs, a.fine_runs)
             print(f"{name} {T:.0f} s done, {time.time() - t0:.0f} s", file=sys.stderr, flush=True)
         parts.append(table(name, res))
-    head = (f"## Non-white noise, glitches and drift (issue 13)\n\n"
+    head = (f"# Does the heading sigma hold on non-white noise, glitches and drift?\n\n"
             f"Generated on {date.today().isoformat()} ({platform.machine()}, CPython {platform.python_version()}) by "
             f"`python -m benchmarks.coverage_noise --runs {a.runs} --fine-runs {a.fine_runs}` in {time.time() - t0:.0f} s. "
             "Truth: PyPI `python-ins` (`pyins.sim.generate_imu`, its own Earth model) at six latitude/attitude "
-            "poses, errors added by `tests/imu_errors.py`. The bound is ARW / (W cos L sqrt(T)) with the generated "
+            "poses, errors added by `tests/helpers/imu_errors.py`. The bound is ARW / (W cos L sqrt(T)) with the generated "
             "ARW (the DC density). `fine` (the same robust means, in its information form) runs on the 100 Hz cases. "
-            "How the sigma is computed and when it does not hold: [alignment.md](alignment.md#how-sigma-is-computed-and-when-it-does-not-hold).\n\n")
-    section = BEGIN + "\n" + head + "\n".join(parts) + END + "\n"
+            "How the sigma is computed and when it does not hold: [alignment.md](../design/alignment.md#how-sigma-is-computed-and-when-it-does-not-hold).\n\n")
     path = Path(a.out)
-    text = path.read_text() if path.exists() else ""
-    if BEGIN in text and END in text:
-        text = text[: text.index(BEGIN)] + section + text[text.index(END) + len(END) + 1:]
-    else:
-        text = text.rstrip("\n") + "\n\n" + section
-    path.write_text(text)
+    path.write_text(head + "\n".join(parts))
     print(f"wrote {path} in {time.time() - t0:.0f} s", file=sys.stderr)
     return 0
 

@@ -16,7 +16,7 @@ Parts (each kept small by default; ``--runs`` scales the Monte Carlo):
 4. the real recording (PSINS lasergyro.csv, if present: ``GYROSERVICE_REALDATA_DIR`` or
    <repo>/../shared/realdata): false alarms, and injected steps.
 
-    python -m benchmarks.fault_bench [--runs N] [--out docs/bench/faults.md]
+    python -m benchmarks.fault_bench [--runs N] [--out docs/reports/bench/faults.md]
 """
 
 from __future__ import annotations

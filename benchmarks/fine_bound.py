@@ -8,11 +8,11 @@ coverage with bias drift.
 2. Drift: FOG100 turn-on biases and bias instability (the simulator's flicker bank), the
    profile given, random latitude and attitude: fraction |error| < 2 sigma, error/sigma RMS.
 
-Run:  .venv/bin/python -m benchmarks.fine_bound            (writes docs/fine-bound.md + .png)
+Run:  .venv/bin/python -m benchmarks.fine_bound            (writes docs/reports/fine-bound.md + .png)
       .venv/bin/python -m benchmarks.fine_bound --json before.json --runs 50 --no-drift
           (numbers only, e.g. with PYTHONPATH set to an older checkout)
       .venv/bin/python -m benchmarks.fine_bound --before before.json   (adds those as a column;
-          default docs/fine-bound-before.json: the INS error-state filter of commit 48423f1)
+          default docs/reports/fine-bound-before.json: the INS error-state filter of commit 48423f1)
 """
 
 from __future__ import annotations
@@ -157,7 +157,7 @@ def report(res: dict, before: dict | None) -> str:
             d = res["drift"][f"{t:g}"]
             L.append(f"| {t:g} | {d['coverage_2sigma']:.3f} | {d['normalised_error_rms']:.2f} |")
         L.append("")
-    L.append("Why the filter is where it is: docs/alignment.md, 'Fine alignment at the noise bound'.")
+    L.append("Why the filter is where it is: docs/design/alignment.md, 'Fine alignment at the noise bound'.")
     return "\n".join(L) + "\n"
 
 
@@ -200,7 +200,7 @@ def main() -> int:
     (ROOT / "docs" / "fine-bound.json").write_text(json.dumps(res, indent=1))
     plot(res, before, ROOT / "docs" / "fine-bound.png")
     (ROOT / "docs" / "fine-bound.md").write_text(report(res, before))
-    print(f"wrote docs/fine-bound.md, .png ({res['meta']['elapsed_s']:.0f} s)")
+    print(f"wrote docs/reports/fine-bound.md, .png ({res['meta']['elapsed_s']:.0f} s)")
     return 0
 
 

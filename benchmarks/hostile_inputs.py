@@ -1,4 +1,4 @@
-"""Time and peak memory of the CLI on hostile inputs (numbers for docs/reliability.md).
+"""Time and peak memory of the CLI on hostile inputs (numbers for docs/guide/reliability.md).
 
     python -m benchmarks.hostile_inputs [--line-mb 512] [--src DIR]
 

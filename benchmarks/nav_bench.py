@@ -1,6 +1,7 @@
-"""Navigation bench (issue 12): the navigator (gyroservice.nav) through motion, full-size
-Monte Carlo on pyins truth (tests/nav_truth.py), and its cost; writes
-docs/bench/navigation.md, navigation.json and the plots.
+"""Navigation bench (the navigation requirement): the navigator (gyroservice.nav) through
+motion, full-size Monte Carlo on pyins truth (tests/helpers/voyage.py), and its cost; writes
+docs/reports/bench/navigation.md and the plots. The raw runs (~5 MB of JSON) stay out of the
+repository: ``--raw FILE`` keeps them, ``--from-raw FILE`` re-renders the report from them.
 
 Cases (FOG class: ARW 0.0005 deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale factor;
 accelerometers 50 ug bias, 10 ug instability, 10 ug/sqrt(Hz); 45 deg N):
@@ -13,16 +14,16 @@ accelerometers 50 ug bias, 10 ug instability, 10 ug/sqrt(Hz); 45 deg N):
 - cost: the library alone at 1 kHz (1 h replay in 1 s blocks; live 10 ms blocks).
 
 Each run starts from the errors a 300 s still-base gyrocompass leaves (its bias-balanced
-heading and tilt, tests/nav_truth.aligned_solution) with that alignment's sigma: the
+heading and tilt, tests/helpers/voyage.aligned_solution) with that alignment's sigma: the
 "still-base alignment bound".
 
 Under way through the daemon's pipeline (``--under-way N``, alone: ~10 s CPU a run): pyins
-voyages (tests/underway_truth.py: at the quay still or moored in a narrow-band random swell,
+voyages (tests/helpers/voyage.py: at the quay still or moored in a narrow-band random swell,
 three turns, 10 min straight south or north in the swell, 45 / 60 N), the ``fog100`` profile,
 the daemon's defaults (method ``auto``); written to navigation_under_way.json (small) and
 the "Under way" section of navigation.md (the full run keeps it).
 
-Usage:  .venv/bin/python -m benchmarks.nav_bench [--runs 20] [--aided-runs 20] [--out docs/bench]
+Usage:  .venv/bin/python -m benchmarks.nav_bench [--runs 20] [--aided-runs 20] [--out docs/reports/bench]
         .venv/bin/python -m benchmarks.nav_bench --under-way 12
 """
 
@@ -225,7 +226,6 @@ def plot(case, path):
 
 def write_report(res, out: Path, seconds):
     out.mkdir(parents=True, exist_ok=True)
-    (out / "navigation.json").write_text(json.dumps(res, indent=1))
     for key in ("unaided", "unaided_lowpassed", "sogcog"):
         plot(res[key], out / f"nav_heading_{key}.png")
     u, ul, a, b, z, c = res["unaided"], res["unaided_lowpassed"], res["sogcog"], res["bad_aids"], res["zupt"], res["cost"]
@@ -398,16 +398,17 @@ def main(argv=None) -> int:
     ap.add_argument("--aided-runs", type=int, default=20)
     ap.add_argument("--aided-hours", type=float, default=2.0)
     ap.add_argument("--cost-s", type=float, default=3600.0, help="replay length of the cost measurement")
-    ap.add_argument("--out", default="docs/bench")
-    ap.add_argument("--from-json", action="store_true", help="only re-render the report from <out>/navigation.json")
+    ap.add_argument("--out", default="docs/reports/bench")
+    ap.add_argument("--raw", type=Path, help="also write the raw runs (JSON, ~5 MB) to this file")
+    ap.add_argument("--from-raw", type=Path, metavar="FILE", help="only re-render the report from a --raw file")
     ap.add_argument("--under-way", type=int, default=0, metavar="N",
                     help="only the under-way runs through the pipeline (N voyages), into their own section")
     args = ap.parse_args(argv)
     if args.under_way:
         write_under_way(under_way(args.under_way), Path(args.out))
         return 0
-    if args.from_json:
-        res = json.loads((Path(args.out) / "navigation.json").read_text())
+    if args.from_raw:
+        res = json.loads(args.from_raw.read_text())
         write_report(res, Path(args.out), res.get("seconds", 0.0))
         return 0
     t0 = time.time()
@@ -425,6 +426,8 @@ def main(argv=None) -> int:
     ship_truth.cache_clear()
     res["cost"] = cost(args.cost_s)
     res["seconds"] = time.time() - t0
+    if args.raw:
+        args.raw.write_text(json.dumps(res, indent=1))
     write_report(res, Path(args.out), res["seconds"])
     uw = Path(args.out) / "navigation_under_way.json"
     if uw.exists():  # the full report keeps the under-way section

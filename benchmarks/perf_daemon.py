@@ -1,6 +1,6 @@
 """Live-daemon and replay performance: CPU, latency, replay speed, memory (issue 6).
 
-Run:  .venv/bin/python -m benchmarks.perf_daemon            (everything; writes docs/perf.md)
+Run:  .venv/bin/python -m benchmarks.perf_daemon            (everything; writes docs/reports/perf.md)
       .venv/bin/python -m benchmarks.perf_daemon live latency --reps 3 --no-write
 
 Measurements (each against the project's per-frame path in the same run, where it
@@ -542,11 +542,11 @@ def main(argv=None):
     ap.add_argument("--perframe-latency-reps", type=int, default=10)
     ap.add_argument("--methods", default="differential,coarse", help="alignment methods for latency and replay")
     ap.add_argument("--paths", default="batch,per-frame")
-    ap.add_argument("--no-write", action="store_true", help="do not write docs/perf.md")
+    ap.add_argument("--no-write", action="store_true", help="do not write docs/reports/perf.md")
     ap.add_argument("--json", default=None, help="also dump the raw results here")
     ap.add_argument("--notes", default=str(ROOT / "benchmarks" / "perf_notes.md"),
-                    help="markdown appended to docs/perf.md (method and discussion)")
-    ap.add_argument("--from-json", default=None, help="only rewrite docs/perf.md from a --json dump")
+                    help="markdown appended to docs/reports/perf.md (method and discussion)")
+    ap.add_argument("--from-json", default=None, help="only rewrite docs/reports/perf.md from a --json dump")
     a = ap.parse_args(argv)
     if a.from_json:
         r = json.loads(Path(a.from_json).read_text())

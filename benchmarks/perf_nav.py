@@ -9,7 +9,7 @@ moving data: ``STILL_S`` still (the alignment, method ``auto`` as shipped), then
 project's trajectory simulator with a hull that turns and surges all the time (yaw
 +-60 deg over 240 s, surge +-400 m over 500 s: up to 5 m/s and 1.6 deg/s, roll 3 deg /
 10 s, pitch 1 deg / 6.7 s) and the ``kvh1750`` profile's noise, so that every window after
-the alignment goes to the navigator as moving. The numbers go into docs/perf.md by hand
+the alignment goes to the navigator as moving. The numbers go into docs/reports/perf.md by hand
 (this prints them).
 """
 

@@ -10,7 +10,7 @@ swaying data: the ``quay`` trajectory (gyroservice.sim.trajectory) about perf_da
 pose, the ``kvh1750`` profile's noise, frames with ``gyro_output = "delta"``, and
 ``[alignment] method = "sway"``. The stationarity gate is loosened (LOOSE_GATE) until the
 monitor has a SWAYING verdict: with the shipped limits every swaying window is MOVING.
-The numbers go into docs/perf.md by hand (this prints them).
+The numbers go into docs/reports/perf.md by hand (this prints them).
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Real recordings through the shipped command line: every alignment method at 60, 120,
 300 s and the whole file, and the daemon's replay with the shipped config, against an
-independent reference heading; writes docs/realdata.md's tables and docs/realdata-daemon.png.
+independent reference heading; writes docs/reports/realdata.md's tables and docs/reports/realdata-daemon.png.
 
 The recording (PSINS toolbox, lasergyro.imu, BSD-2) is not in the repository: the bench
 finds it in --data-dir, else $GYROSERVICE_REALDATA_DIR, else <repo root>/../shared/realdata/,
@@ -363,7 +363,7 @@ def error_over_time(res: dict) -> str:
 def replace_block(text: str, name: str, body: str) -> str:
     a, b = f"<!-- realdata-bench:{name} -->", f"<!-- /realdata-bench:{name} -->"
     if a not in text or b not in text:
-        raise SystemExit(f"docs/realdata.md: markers {a} ... {b} missing")
+        raise SystemExit(f"docs/reports/realdata.md: markers {a} ... {b} missing")
     i, j = text.index(a) + len(a), text.index(b)
     return text[:i] + "\n" + body.rstrip() + "\n" + text[j:]
 
@@ -433,7 +433,7 @@ def main(argv=None) -> int:
     doc.write_text(text)
     if res is not None:
         plot_daemon(res, REPO / "docs" / "realdata-daemon.png", commit)
-    print(f"wrote {doc}" + (" and docs/realdata-daemon.png" if res is not None else ""))
+    print(f"wrote {doc}" + (" and docs/reports/realdata-daemon.png" if res is not None else ""))
     return 0
 
 

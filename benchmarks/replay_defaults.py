@@ -1,6 +1,6 @@
 """Replay of 1 h of KVH 1750 data at 1 kHz: the shipped defaults (method ``auto``,
 navigation on) against the same with navigation off and against the configuration of
-docs/perf.md's still-base tables (``differential``, navigation off). CPU time (user +
+docs/reports/perf.md's still-base tables (``differential``, navigation off). CPU time (user +
 system) of the process, and its peak RSS from /usr/bin/time (a child's rusage carries the
 generating parent's high-water mark).
 
@@ -9,7 +9,7 @@ Run:  .venv/bin/python -m benchmarks.replay_defaults [--reps 2]            (stil
       .venv/bin/python -m benchmarks.replay_defaults --reference /tmp/main (the same runs of another
                                                       source tree, interleaved: PYTHONPATH=that tree)
 
-Numbers by hand into docs/perf.md ("Still base with the new defaults", "Navigation mode").
+Numbers by hand into docs/reports/perf.md ("Still base with the new defaults", "Navigation mode").
 The machine is shared: compare runs interleaved in the same invocation, and read the load.
 """
 

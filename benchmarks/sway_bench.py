@@ -1,13 +1,13 @@
 """Swaying-base bench: method ``sway`` (and the static ``coarse`` and ``fine`` with the
 motion gate off, for comparison) on quay, settle and surge motion; writes
-docs/bench/sway.md and its plots.
+docs/reports/bench/sway.md and its plots.
 
-Usage:  python -m benchmarks.sway_bench [--runs 30] [--out docs/bench]
+Usage:  python -m benchmarks.sway_bench [--runs 30] [--out docs/reports/bench]
 
 Noise only (ARW, VRW; no biases): the error is compared with the still-base noise
 bound ARW / (W cos L sqrt(T)) (the floor term is zero here) and with the swaying-base
 bound (:func:`gyroservice.aligners.sway_model.swaying_base_bound_rad`, the Cramer-Rao
-bound when the hull's attitude is not known to be fixed to the Earth; docs/alignment.md,
+bound when the hull's attitude is not known to be fixed to the Earth; docs/design/alignment.md,
 "The swaying-base bound"). Sections: per case and window length; a VRW sweep that tests
 the bound; the surge per window length against the Cramer-Rao bound with a known
 narrow-band surge spectrum; sigma coverage and normalised innovations.
@@ -177,10 +177,10 @@ def write_report(results, sweep, surge, out: Path, runs: int, elapsed_s: float) 
         "Bounds: `still bound` ARW/(W cos L sqrt(T)); `sway bound` the swaying-base bound "
         "ARW/(W cos L) / sqrt(T - 2 tau tanh(T / 2 tau)), tau = VRW/(g ARW) (the Cramer-Rao bound when the hull's "
         "attitude to the Earth is free: gravity's apparent rotation seen through both the gyros' random walk and "
-        "the accelerometers' white noise; docs/alignment.md, \"The swaying-base bound\"). It is 2.3x / 1.5x / 1.14x "
+        "the accelerometers' white noise; docs/design/alignment.md, \"The swaying-base bound\"). It is 2.3x / 1.5x / 1.14x "
         "the still-base bound at 60 / 120 / 300 s for ARW 0.001 deg/sqrt(h), 4.1x / 2.3x / 1.34x for 0.0005. "
         "The same cases with navigation-grade accelerometers (2 ug/sqrt(Hz)), where issue 11's ratios to the "
-        "still-base bound are within the bound: docs/bench/sway-accel-grade.md.", "",
+        "still-base bound are within the bound: docs/reports/bench/sway-accel-grade.md.", "",
         "Columns: `sway` RMS (deg) and its ratios; `sigma RMS` the reported sigma; `2-sigma` the fraction of runs "
         "with |err| < 2 x the reported sigma; `coarse`, `fine` the static methods fed the same data with the motion "
         "gate off (they answer with the mean pose, or worse).", "",
@@ -279,7 +279,7 @@ def write_report(results, sweep, surge, out: Path, runs: int, elapsed_s: float) 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=30)
-    ap.add_argument("--out", default="docs/bench")
+    ap.add_argument("--out", default="docs/reports/bench")
     args = ap.parse_args(argv)
     t0 = time.time()
     results = []

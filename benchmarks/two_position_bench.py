@@ -1,10 +1,10 @@
 """Two-position benchmark (issue 5) without the paper-scenario part of the bench.
 
-    python -m benchmarks.two_position_bench --coverage          # writes docs/coverage.md
+    python -m benchmarks.two_position_bench --coverage          # writes docs/reports/bench/coverage.md
     python -m benchmarks.two_position_bench --case [--runs 100]  # issue case + turn-angle sweep (stdout)
 
 Uses the same functions and seeds as ``gyroservice bench``, so the numbers are the
-bench's (the full bench also writes docs/coverage.md)."""
+bench's (the full bench also writes docs/reports/bench/coverage.md)."""
 
 from __future__ import annotations
 
@@ -20,10 +20,10 @@ from gyroservice.config import load_sensor_profile
 
 def main() -> int:
     p = argparse.ArgumentParser()
-    p.add_argument("--coverage", action="store_true", help="coverage Monte Carlo of every method -> docs/coverage.md")
+    p.add_argument("--coverage", action="store_true", help="coverage Monte Carlo of every method -> docs/reports/bench/coverage.md")
     p.add_argument("--case", action="store_true", help="the issue's case and the turn-angle sweep")
     p.add_argument("--runs", type=int, default=200, help="coverage runs per method (>= 200 for the docs)")
-    p.add_argument("--out", default=str(Path(__file__).resolve().parent.parent / "docs" / "coverage.md"))
+    p.add_argument("--out", default=str(Path(__file__).resolve().parent.parent / "docs" / "reports" / "bench" / "coverage.md"))
     args = p.parse_args()
     profile = load_sensor_profile("fog100")
     t0 = time.time()

@@ -495,8 +495,8 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--json", action="store_true", help="one JSON array: name, kind, options_schema, distribution")
     d.set_defaults(func=cmd_drivers)
 
-    b = sub.add_parser("bench", help="the paper's comparison over its 50 scenarios; writes docs/bench")
-    b.add_argument("--out", default="docs/bench")
+    b = sub.add_parser("bench", help="the paper's comparison over its 50 scenarios; writes docs/reports/bench")
+    b.add_argument("--out", default="docs/reports/bench")
     b.add_argument("--quick", action="store_true", help="fewer scenarios and Monte Carlo runs (smoke test)")
     b.set_defaults(func=cmd_bench)
 

@@ -18,7 +18,7 @@ it; the driver receives the keys the user set as a dict (:meth:`DriverOptions.dr
 
 Drivers are found only through the entry-point group ``gyroservice.drivers``, as python-can
 finds its interfaces: the built-ins register there in gyroservice's pyproject.toml, a third
-party in its own (examples/driver-plugin/, docs/drivers.md).
+party in its own (examples/driver-plugin/, docs/guide/drivers.md).
 
 Contract every driver keeps:
 

@@ -45,7 +45,7 @@ ARW 0.001 deg/sqrt(h) and a 0.02 deg/h step that is T >= 280 s: a 0.02 deg/h ste
 60 s is beyond physics for that gyro (within 60 s the ideal test sees 0.043 deg/h half the time); at
 ARW 0.0005 deg/sqrt(h) T >= 71 s, so even the ideal test sees it within 60 s in fewer
 than half the cases. An accelerometer with VRW 10 ug/sqrt(Hz) sees 300 ug
-in a few seconds. docs/alignment.md "Bias steps" has the measured delays and rates.
+in a few seconds. docs/design/alignment.md "Bias steps" has the measured delays and rates.
 
 Units: gyro in rad/s internally, reported in deg/h; accelerometer in m/s^2, reported in ug;
 times in s of data time.
@@ -230,7 +230,7 @@ def profile_noise_curve(profile: SensorProfile | None, block_s: float = BLOCK_S,
                         scales: tuple[int, ...] = _OCTAVES) -> np.ndarray | None:
     """The profile's variance of an s-block mean (scales, 6): white (ARW, VRW) plus the
     bias instability's flicker floor (the profiles store the Allan-deviation floor itself,
-    docs/characterize.md); None without a profile."""
+    docs/guide/characterize.md); None without a profile."""
     if profile is None:
         return None
     s = np.asarray(scales, dtype=float)[:, None] * block_s

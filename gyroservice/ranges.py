@@ -1,7 +1,7 @@
 """Bounded numbers: every number in a config or an options model has a physical range
 and a unit. ``Annotated[float, Bounded(0.01, 60, "s")]`` (or ``real(0.01, 60, "s")``) is
 the whole validator; the range shows in errors, in the JSON schema (``gyroservice drivers
---json``) and in the docs table of ranges (docs/configuration.md, checked against it).
+--json``) and in the docs table of ranges (docs/guide/configuration.md, checked against it).
 
 Public for option models of aligners and driver plugins; imports nothing of the
 service (the config package, which reads the aligner registry, imports this)."""

@@ -16,7 +16,7 @@ import enum
 
 
 class DaemonState(enum.StrEnum):
-    """State of the alignment state machine (docs/daemon.md, "State machine")."""
+    """State of the alignment state machine (docs/guide/daemon.md, "State machine")."""
 
     #: no usable data yet, or the input was lost / restarted: nothing published
     WAITING_STATIONARY = "WAITING_STATIONARY"
@@ -28,7 +28,7 @@ class DaemonState(enum.StrEnum):
     MOTION = "MOTION"
     #: an internal fault: nothing is published
     FAULT = "FAULT"
-    #: aligned and under way: the navigator publishes (docs/navigation.md, "In the daemon")
+    #: aligned and under way: the navigator publishes (docs/design/navigation.md, "In the daemon")
     NAVIGATING = "NAVIGATING"
     #: navigating, but the heading's sigma is above [navigation] degraded_sigma_deg or the
     #: configured aiding is lost: still published (THS mode E)
@@ -51,7 +51,7 @@ class BaseMotion(enum.StrEnum):
     #: a disturbed base: angular motion and specific-force changes, no net rotation or
     #: displacement (moored, rocking, an engine idling, people aboard, wind); the
     #: attitude-integrating method (sway) fits it. Told from MOVING over the classifier's
-    #: horizon (gyroservice.stationarity, "Base motion" in docs/alignment.md)
+    #: horizon (gyroservice.stationarity, "Base motion" in docs/design/alignment.md)
     SWAYING = "swaying"
     #: turning or under way
     MOVING = "moving"

@@ -260,7 +260,7 @@ class BodyFrameIntegrator:
 
 
 #: The major interval's target length, s: short enough that the dropped third-order
-#: terms stay far below a FOG's noise under a ship's sway (docs/perf.md), long enough that
+#: terms stay far below a FOG's noise under a ship's sway (docs/reports/perf.md), long enough that
 #: the per-interval quaternion work is a small part of the cost at 1 kHz.
 MAJOR_INTERVAL_S = 0.02
 

@@ -53,7 +53,7 @@ for cmd in "bench --quick --out $WORK/bench" "characterize $WORK/none.csv"; do
     { [ "$rc" = 2 ] && grep -q "gyroservice\[analysis\]" <<<"$out" && ! grep -q Traceback <<<"$out"; } \
         || die "gyroservice $cmd without the extras: exit $rc, wanted 2 and 'gyroservice[analysis]': $out"
 done
-# docs/configuration.md "Installing the systemd unit": the script through a symlink, the field config
+# docs/guide/configuration.md "Installing the systemd unit": the script through a symlink, the field config
 # copied alone (no sensors/ beside it, no /etc profiles needed: kvh1750 is a built-in)
 mkdir -p "$WORK/usr-local-bin" "$WORK/etc-gyroservice"
 ln -s "$VENV/bin/gyroservice" "$WORK/usr-local-bin/gyroservice"

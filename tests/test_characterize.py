@@ -36,7 +36,7 @@ def test_one_hour_recovers_arw_and_bias_instability(seed):
     """FOG-class: ARW 0.001 deg/sqrt(h), floor 0.01 deg/h (white and flicker cross at
     36 s, well inside the record); 10 ug/sqrt(Hz) VRW, 10 ug floor; 1 h at 100 Hz.
     (With a 0.005 deg/h floor the crossing is at 144 s and 1 h is marginal: see
-    docs/characterize.md for the spread.)"""
+    docs/guide/characterize.md for the spread.)"""
     g, a = _log(3600.0, 0.001, 0.01, 0.005884, 10.0, seed)
     ch = characterize_arrays(g, a, RATE)
     assert ch.gyro_arw_dpsh == pytest.approx(0.001, rel=0.10)

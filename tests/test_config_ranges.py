@@ -1,4 +1,4 @@
-"""Every number in the config models has a finite range, and docs/configuration.md lists
+"""Every number in the config models has a finite range, and docs/guide/configuration.md lists
 exactly those ranges (the table is generated from the models: docs and code cannot differ).
 
 Regenerate the table after changing a range:  python tests/test_config_ranges.py --write
@@ -111,12 +111,12 @@ def test_the_field_refuses_just_outside_its_range_and_nan(key, name, model):
             adapter.validate_python(v)
 
 
-@pytest.mark.checkout(reason="reads docs/configuration.md of the source tree")
+@pytest.mark.checkout(reason="reads docs/guide/configuration.md of the source tree")
 def test_docs_list_the_ranges_of_the_code():
     text = DOC.read_text()
     assert BEGIN in text and END in text, f"{DOC} lacks the generated ranges table"
     block = text.split(BEGIN, 1)[1].split(END, 1)[0].strip()
-    assert block == table(), "docs/configuration.md ranges differ from the models: " \
+    assert block == table(), "docs/guide/configuration.md ranges differ from the models: " \
                              "run python tests/test_config_ranges.py --write"
 
 

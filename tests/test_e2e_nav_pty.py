@@ -26,7 +26,7 @@ pytest.importorskip("nmea2000.decoder")
 from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth  # noqa: E402
 from test_e2e_sway_pty import Listener, _feed_to  # noqa: E402
 
-from tests.helpers.harness import DaemonThread, PtyLink, write_config# noqa: E402
+from tests.helpers.harness import DaemonThread, PtyLink, write_config  # noqa: E402
 from gyroservice.config import load_config  # noqa: E402
 from gyroservice.config.profiles import save_sensor_profile  # noqa: E402
 from gyroservice.drivers import make_driver  # noqa: E402

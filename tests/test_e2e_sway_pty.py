@@ -57,7 +57,7 @@ LOOSE_GATE = "\n[stationarity]\nmax_rate_dps = 20.0\nmax_vibration_mg = 300.0\n"
 
 
 def sway_bound_rad(profile, T_s: float) -> float:
-    """The swaying-base heading bound (docs/bench/sway.md): the still-base ARW term and
+    """The swaying-base heading bound (docs/reports/bench/sway.md): the still-base ARW term and
     the accelerometers' white noise limiting the slope of gravity's apparent rotation,
     sqrt((ARW / (W cos L sqrt T))^2 + 12 VRW^2 / ((g W cos L)^2 T^3))."""
     w = OMEGA_IE_RAD_S * math.cos(SITE.latitude_rad)
@@ -275,7 +275,7 @@ def test_default_config_on_a_swaying_base_auto_sway_then_navigation(default_rig)
         rolls.append(att["roll"])
         heading_errs.append(attitude_error_ned(dcm_bn_from_euler(att["roll"], att["pitch"], hdg), C_true)[2])
     assert first is not None and 60.0 <= first <= 62.0, first  # the classifier's 60 s horizon, then sway
-    # at the checkpoints the heading is sway's refined solution (docs/navigation.md,
+    # at the checkpoints the heading is sway's refined solution (docs/design/navigation.md,
     # "Refinement"): its data reach back to the start; the last refinement before the
     # first checkpoint was solved at most REFINE_HOLD_S + REFINE_S + 1 s before it (it takes
     # effect REFINE_HOLD_S after its solve)

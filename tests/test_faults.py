@@ -6,7 +6,7 @@ daemon's pipeline flags it in its status and restarts the alignment window.
 
 Truth is PyPI ``python-ins`` (tests/imu_errors.py: its static trajectory-to-IMU generator,
 or a trajectory with a tilt), not the project's simulator. Block-level Monte Carlo of the
-false-alarm rate and the detection delays: benchmarks/fault_bench.py (docs/alignment.md
+false-alarm rate and the detection delays: benchmarks/fault_bench.py (docs/design/alignment.md
 "Bias steps")."""
 
 from __future__ import annotations
@@ -117,7 +117,7 @@ def test_gyro_step_on_carried_counts_is_flagged_later(seed):
     # the same step on integer counts (0.1 arcsec, remainder carried) with engine lines: the
     # counts make the short-scale curve fall faster than white noise, and the white-plus-
     # flicker extrapolation is conservative there: measured 58-64 s, not the 12-26 s of
-    # white noise (docs/alignment.md "Bias steps")
+    # white noise (docs/design/alignment.md "Bias steps")
     det, steps = run(still(seed, arw=ARW_FOG_HALF, gyro_step=[0.0, 0.0, 0.05 * DPH]), white_profile(ARW_FOG_HALF))
     assert [(s.sensor, s.axis) for s in steps] == [("gyro", "z")]
     assert steps[0].t_detected_s - 150.0 <= 120.0

@@ -1,5 +1,5 @@
 """The fine alignment at the heading noise bound ARW / (W cos L sqrt T), and honest with
-bias drift. Full-size numbers: benchmarks/fine_bound.py -> docs/fine-bound.md."""
+bias drift. Full-size numbers: benchmarks/fine_bound.py -> docs/reports/fine-bound.md."""
 
 import numpy as np
 import pytest

@@ -9,7 +9,7 @@ Which talkers gpsd's packet lexer accepts decides whether it reads the sentences
 ``$HE`` (north-seeking gyro, the IEC 61162-1 talker for a gyrocompass) only from gpsd
 3.23.1 on (gpsd commit 3b6984453, Sep 2021, "Add support for Robertson RGC12 Gyro
 Compass"); 3.22 (Debian 12, Raspberry Pi OS bookworm) drops ``$HE...`` as noise but
-reads ``$IN`` (integrated navigation), ``$GP``, ``$HC``. docs/nmea2000.md has the table.
+reads ``$IN`` (integrated navigation), ``$GP``, ``$HC``. docs/guide/nmea2000.md has the table.
 Without gpsd the test skips on a developer machine and fails when CI=true.
 """
 
@@ -143,4 +143,4 @@ def test_gpsd_reads_the_heading(short_dir, gpsd, talker):
         assert abs(got[-1] - TRUE_DEG[2]) <= 4 * status["heading_sigma_deg"] + 0.1
     else:
         # documented limitation: gpsd < 3.23.1 drops $HE sentences; use talker = "IN" there
-        assert got == [], f"gpsd {version} now reads $HE: update docs/nmea2000.md"
+        assert got == [], f"gpsd {version} now reads $HE: update docs/guide/nmea2000.md"

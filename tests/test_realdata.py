@@ -1,5 +1,5 @@
 """Real recordings: the PSINS text IMU reader, and the issue's numbers on a real
-ring-laser-gyro recording (PSINS toolbox ``lasergyro.imu``, BSD-2; docs/realdata.md).
+ring-laser-gyro recording (PSINS toolbox ``lasergyro.imu``, BSD-2; docs/reports/realdata.md).
 
 The reader's tests write their own small files (header + count rows) and need nothing
 else. The recording is not in the repository: the tests that use it find it in
@@ -209,7 +209,7 @@ def test_recording_header_and_size(recording):
 
 ALIGN_CASES = [(m, w) for w in (60.0, 120.0, 300.0) for m in ("auto", "sway")]
 #: the still methods on the disturbed base: their window means carry its net attitude change
-#: (degrees of heading), so they refuse and name the methods that fit (docs/alignment.md, "Base motion")
+#: (degrees of heading), so they refuse and name the methods that fit (docs/design/alignment.md, "Base motion")
 STILL_CASES = [(m, w) for w in (60.0, 120.0, 300.0) for m in ("coarse", "coarse-direct", "differential", "fine")]
 #: the issue's bounds: within 0.5 / 0.3 deg of the reference, sigma <= 1.0 / 0.5 deg (60 s: no
 #: bound is set there; the 120 s one is held as a floor of sanity)
@@ -240,7 +240,7 @@ def test_align_on_the_recording_within_the_issue_bounds(recording, capsys, metho
 @pytest.mark.parametrize("method, window_s", [pytest.param(m, w, id=f"{m}-{w:g}s") for m, w in STILL_CASES])
 def test_still_methods_refuse_the_disturbed_base_and_name_the_ones_that_fit(recording, capsys, method, window_s):
     """No silent wrong answer: with the gate opened by hand these methods are 3-25 deg off here
-    (docs/realdata.md); with the shipped gate they refuse and say what to use instead."""
+    (docs/reports/realdata.md); with the shipped gate they refuse and say what to use instead."""
     code, sol, err = _align(recording, method, window_s, capsys)
     assert code != 0 and sol is None
     assert "sway" in err and "auto" in err, err

@@ -25,7 +25,7 @@ from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, s
 from test_e2e_nav_pty import cog_sog_frame  # noqa: E402
 
 from gyroservice.aiding.inputs import AidingFeed, n2k_source  # noqa: E402
-from tests.helpers.harness import write_config# noqa: E402
+from tests.helpers.harness import write_config  # noqa: E402
 from gyroservice.config.profiles import save_sensor_profile  # noqa: E402
 from gyroservice.daemon.commands import main  # noqa: E402
 from gyroservice.drivers import make_driver  # noqa: E402

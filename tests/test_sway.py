@@ -1,6 +1,6 @@
 """Method ``sway``: strapdown integration, inertial-frame coarse + zero-displacement filter.
 
-Monte Carlo sizes are CI-sized (8 runs, 100 Hz); docs/bench/sway.md has the full size."""
+Monte Carlo sizes are CI-sized (8 runs, 100 Hz); docs/reports/bench/sway.md has the full size."""
 
 import json
 import subprocess
@@ -184,7 +184,7 @@ def test_issue_ratios_against_the_still_base_bound_with_navigation_grade_acceler
     """Issue 11's ratios as it states them, against the still-base bound, at 120 s and
     300 s, where the physics allows them: with 2 ug/sqrt(Hz) accelerometers the swaying-base
     bound is 1.06x / 1.02x the still-base bound (with 10 ug/sqrt(Hz), 1.47x at 120 s: out of
-    reach of any estimator; docs/bench/sway-accel-grade.md). 12 runs, up to their sampling error."""
+    reach of any estimator; docs/reports/bench/sway-accel-grade.md). 12 runs, up to their sampling error."""
     prof = SimpleNamespace(**{**vars(NOISE_ONLY), "accel_vrw_mps_sqrt_s": NAV_GRADE_VRW})
     errs = {T: [] for T in MC_TIMES}
     for r in range(N_RUNS):

@@ -1,5 +1,5 @@
 """systemd/ files: `systemd-analyze verify` on the service unit, its exposure score, the
-hardening options checked against the running daemon (docs/hardening.md), and the can0
+hardening options checked against the running daemon (docs/design/hardening.md), and the can0
 .network file."""
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import gyroservice
 from daemon_cycle import missing_tool as _missing
 
 REPO = Path(gyroservice.__file__).resolve().parent.parent
-# systemd/ is installed from the source tree (docs/configuration.md), not shipped in the wheel
+# systemd/ is installed from the source tree (docs/guide/configuration.md), not shipped in the wheel
 pytestmark = pytest.mark.checkout(reason="reads systemd/ and config/ of the source tree")
 UNIT = REPO / "systemd" / "gyroservice.service"
 NETWORK = REPO / "systemd" / "80-can0.network"
@@ -108,7 +108,7 @@ def test_unit_contract():
     assert set(s["RestrictAddressFamilies"].split()) == {"AF_UNIX", "AF_CAN"}
     assert s["CapabilityBoundingSet"] == ""
     assert s["KillSignal"] == "SIGTERM" and s["TimeoutStopSec"] == "5"
-    assert int(s["Nice"]) < 0  # CPU priority for the 100 ms send grid (docs/nmea2000.md)
+    assert int(s["Nice"]) < 0  # CPU priority for the 100 ms send grid (docs/guide/nmea2000.md)
     assert "PrivateDevices" not in s  # would hide the serial port
     u = cp["Unit"]
     assert "sys-subsystem-net-devices-can0.device" in u["After"].split()
@@ -152,7 +152,7 @@ def test_network_bitrate_matches_nmea2000_config():
 # Hardening (issue 9 point 7): the score, and each option against the running daemon
 # --------------------------------------------------------------------------------------
 EXPOSURE_MAX = 1.2
-HARDENING = {  # option -> value the unit must carry (docs/hardening.md says why each is safe)
+HARDENING = {  # option -> value the unit must carry (docs/design/hardening.md says why each is safe)
     "MemoryDenyWriteExecute": "yes", "ProtectProc": "invisible", "ProcSubset": "pid",
     "IPAddressDeny": "any", "PrivateMounts": "yes", "RemoveIPC": "yes", "UMask": "0027",
 }

@@ -15,7 +15,7 @@ It composes the installed aligners (no numerics of its own) and feeds them in pa
   method costs (sway's strapdown and filter are most of auto's cost otherwise), and sway,
   once needed, has seen up to ``sway_lookback_s`` of the still part before.
 
-The still parts are fed lazily too (docs/perf.md, "auto on a still base"): STILL windows wait in
+The still parts are fed lazily too (docs/reports/perf.md, "auto on a still base"): STILL windows wait in
 a bounded queue and go to the still part and to two-position in runs (two-position tests a run in
 one pass); offline the still part gets the caller's blocks whole (on a still file the result is the
 still method's on the same blocks, to the bit); bound, until the first motion, the still part's
@@ -36,11 +36,11 @@ real motion, a definite MOVING window, with the method that fits the base it saw
 2. a turn between two still positions, with the second long enough: ``two-position``;
 3. otherwise the still windows: ``still_method``.
 
-``differential`` is the default still method. In docs/bench/report.md every static method
+``differential`` is the default still method. In docs/reports/bench/report.md every static method
 has the same heading RMS over the paper's scenarios (they share the robust means) and the
 same sigma coverage; fine adds sigmas to its bias estimates. On data whose means show a
 drift, though, fine weights the residuals with the drift term of the means' covariance and
-its heading moves away from the others', either way (docs/bench/auto.md, 120 fog100
+its heading moves away from the others', either way (docs/reports/bench/auto.md, 120 fog100
 runs: up to 0.13 deg in one run, RMS 0.1 % below differential's; the 12 runs of
 tests/test_auto.py: 6.7 % above, one run 0.06 deg worse with a 0.14 deg sigma), while
 coarse and differential agree to 1e-6 deg.

@@ -4,7 +4,7 @@ Every aligner is streamed: ``update(block)`` any number of times, ``solution()``
 at any time. State is running sums or a filter state, never the samples, so memory
 does not grow with the number of samples.
 
-An aligner declares itself (docs/alignment.md, "Writing an aligner"): its ``name``,
+An aligner declares itself (docs/design/alignment.md, "Writing an aligner"): its ``name``,
 its ``Options`` (a pydantic model: what ``[alignment.<name>]`` may hold) and ``needs``,
 the :class:`Window` it works on. The daemon's pipeline and ``gyroservice align`` decide
 from these declarations alone; no method name appears in them. Built-in and third-party

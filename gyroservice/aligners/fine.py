@@ -29,7 +29,7 @@ an INS error-state filter drives its attitude with the gyro and sees heading onl
 through the tilt its integration builds up against the accelerometer level. That throws
 away the gyro's direct measurement of the Earth rate in the body frame, and it measured
 1.5-3.5x the noise bound ARW/(W cos L sqrt T) for FOG-class gyros with MEMS-class
-accelerometers (docs/fine-bound.md). With constant sensor errors and white noise the
+accelerometers (docs/reports/fine-bound.md). With constant sensor errors and white noise the
 means of the outputs are sufficient statistics: a Kalman filter with constant states
 updated on every sample ends exactly where one information update with the means ends,
 so that is what is computed (memory O(1), cost independent of the window). The bias

@@ -79,7 +79,7 @@ PROVISIONAL_NIS_MAX = 3.0
 #: default) scaled by 1, 1/NOISE_SCALE_STEP, 1/NOISE_SCALE_STEP^2, ... down to the floor, and
 #: the answer is the first (the noisiest) whose innovations are not far smaller than it predicts
 #: (the largest per-axis NIS mean at least NIS_CONSISTENT): the white noise in the band of the
-#: epochs, as the innovations measure it (docs/alignment.md, "Sigma").
+#: epochs, as the innovations measure it (docs/design/alignment.md, "Sigma").
 NOISE_SCALE_STEP = 2.0
 NIS_CONSISTENT = 0.5
 #: The position innovations see the accelerometers' white noise but hardly the gyros' (a
@@ -201,7 +201,7 @@ class SwayOptions(AlignerOptions):
     #: "increment": rates are means over the sample interval; "rate": instantaneous
     sampling: Literal["increment", "rate"] = "increment"
     #: damping ratio of the filter's displacement model (a band-pass resonator at the
-    #: displacement's measured period; docs/alignment.md, "Fine")
+    #: displacement's measured period; docs/design/alignment.md, "Fine")
     displacement_damping: Annotated[float, Bounded(0.01, 1.0)] = 0.15
 
 

@@ -1,4 +1,4 @@
-"""The inertial-frame model of a swaying-base alignment (docs/alignment.md, "Swaying base").
+"""The inertial-frame model of a swaying-base alignment (docs/design/alignment.md, "Swaying base").
 
 Frames: n0 is the NED frame at the start, frozen in inertial space; b0 the body frame
 at the start, frozen likewise. n(t) turns away from n0 with the Earth,
@@ -161,7 +161,7 @@ def swaying_base_bound_rad(gyro_arw_rad_sqrt_s: float, accel_vrw_mps_sqrt_s: flo
     carries the heading, in the gyros' attitude random walk (intensity
     q = (g ARW)^2) and the accelerometers' white noise (intensity r = VRW^2). The
     Cramer-Rao bound of that slope with the intercept free is, exactly,
-    var = q / (T - 2 tau tanh(T / (2 tau))), tau = sqrt(r / q) (docs/alignment.md,
+    var = q / (T - 2 tau tanh(T / (2 tau))), tau = sqrt(r / q) (docs/design/alignment.md,
     "The swaying-base bound"): ARW / (W cos L sqrt(T)) for T >> tau (the still-base
     bound), sqrt(12) VRW / (g W cos L T^1.5) for T << tau."""
     g = site.gravity_mps2

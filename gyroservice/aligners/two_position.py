@@ -5,7 +5,7 @@ component of the gyro bias is indistinguishable from a heading error. A second
 position, after a rotation about (roughly) the vertical, sees the same body-fixed
 bias along other NED axes, while the attitude of the two positions is linked by the
 rotation the gyros integrate through the turn. Heading and all bias components
-then separate (see docs/two-position.md for the derivation).
+then separate (see docs/design/two-position.md for the derivation).
 
 Model (body FRD, C_nb body -> NED, w_ie Earth rate and f_n = -g_n specific force
 in NED, b_g / b_a body-fixed gyro / accelerometer biases):

@@ -1,7 +1,7 @@
 """Two-position alignment, the estimator: from the means of two stationary positions and
 the rotation the gyros integrated through the turn between them, the attitude of the
 second position, all gyro and accelerometer biases and their covariance (model and
-derivation in :mod:`gyroservice.aligners.two_position` and docs/two-position.md).
+derivation in :mod:`gyroservice.aligners.two_position` and docs/design/two-position.md).
 
 :class:`_Turn` integrates the turn, :class:`_Position` freezes one position's means;
 :func:`solve_two_position` is Gauss-Newton from TRIAD on position 2, weighted by the

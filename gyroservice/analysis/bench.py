@@ -247,21 +247,10 @@ def coverage_two_position(profile, runs: int, seed0: int = 9100) -> dict:
             "setup": f"{TP_FIRST_S:.0f} s + turn of 60-300 deg in {TP_TURN_S:.0f} s + {TP_SECOND_S:.0f} s"}
 
 
-NOISE_SECTION_BEGIN = "<!-- coverage_noise: begin -->"  # benchmarks/coverage_noise.py owns what follows
-
-
-def _refresh_keeping_noise_section(path: Path, head: str) -> None:
-    """Rewrite the bench's part of ``path`` and keep the non-white-noise section that
-    benchmarks/coverage_noise.py writes after it."""
-    old = path.read_text() if path.exists() else ""
-    tail = old[old.index(NOISE_SECTION_BEGIN):] if NOISE_SECTION_BEGIN in old else ""
-    path.write_text(head.rstrip("\n") + "\n\n" + tail if tail else head)
-
-
 def coverage_md(cov: dict, cov_tp: dict | None, meta: dict) -> str:
     L = ["# Does the reported heading sigma hold?\n",
          f"Generated on {meta['date']} ({meta['machine']}) by `gyroservice bench`, or with the same functions and "
-         "seeds by `python benchmarks/two_position_bench.py --coverage`. Monte Carlo: biases drawn from "
+         "seeds by `python -m benchmarks.two_position_bench --coverage`. Monte Carlo: biases drawn from "
          "the `fog100` profile (turn-on gyro bias 0.02 deg/h, accelerometer 50 ug, 1 sigma; its noise and "
          "gyro bias instability), random latitude (-60..60 deg), height, roll, pitch (up to +-80 deg) and heading, "
          "100 Hz. Each method is given the profile and reports its heading sigma; the table counts the runs with "
@@ -280,7 +269,7 @@ def coverage_md(cov: dict, cov_tp: dict | None, meta: dict) -> str:
              "bias-instability floor (the east gyro bias they cannot see), the Kalman filter's through its bias "
              "priors; the two-position sigma does not need the turn-on floor (the biases are estimated) but "
              "includes the bias instability as a per-window change of the bias, and the turn-integration error. "
-             "Details of the two-position sigma: [two-position.md](two-position.md).\n")
+             "Details of the two-position sigma: [two-position.md](../../design/two-position.md).\n")
     return "\n".join(L)
 
 
@@ -422,7 +411,7 @@ def report_md(summ: dict, slope: dict | None, cov: dict | None, meta: dict, tp: 
              "sets the heading error, is unobservable (eq. (26) returns zero in the stage-1 frame), so no single-position "
              "method can remove it. The paper's claim that the method reaches fine-alignment accuracy in coarse-alignment "
              "time holds, but because well-formed coarse alignment already does: the three methods sit on the same "
-             "physical floor. The Kalman fine alignment (constant states, information form on the means) reaches the same floor with the same noise part as coarse (docs/fine-bound.md). With the direct formulation the stage-1 tilt is worse (polar orthonormalisation spreads the "  # noqa: E501 (prose)
+             "physical floor. The Kalman fine alignment (constant states, information form on the means) reaches the same floor with the same noise part as coarse (docs/reports/fine-bound.md). With the direct formulation the stage-1 tilt is worse (polar orthonormalisation spreads the "  # noqa: E501 (prose)
              "inconsistency of the biased vectors into the tilt), and stage 3 does not repair it.\n")
     db = summ["differential_bias_error_rms"]
     L.append(f"Bias estimates of the differential method at 300 s against the simulator's N-frame projections, RMS over the scenarios: "
@@ -497,8 +486,5 @@ def run_bench(out: Path, quick: bool = False) -> dict:
     (out / "report.md").write_text(report_md(summ, slope, cov, meta, tp))
     cmd = coverage_md(cov, cov["two_position"], meta)
     (out / "coverage.md").write_text(cmd)
-    docs = Path(__file__).resolve().parent.parent / "docs"
-    if out.resolve() == docs / "bench" and not quick:  # the full bench also refreshes docs/coverage.md
-        _refresh_keeping_noise_section(docs / "coverage.md", cmd)
     print(f"wrote {out / 'report.md'}, results.json and {', '.join(files)} in {time.time() - t0:.0f} s")
     return summ

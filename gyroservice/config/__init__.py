@@ -10,7 +10,7 @@ path, one per line::
     input.kvh1750.format: must be 'A' or 'B' (got 'C')
 
 Relative paths in a config file are resolved against the directory of that
-file. See docs/configuration.md for every key.
+file. See docs/guide/configuration.md for every key.
 
 Sensor profiles (``config/sensors/<name>.toml``) describe the error budget of
 one IMU model; :class:`SensorProfile` keeps the units in the field names and
@@ -106,7 +106,7 @@ def heading_floor_warning(cfg: Config) -> str | None:
     return (f"single-position heading floor ~{floor:.3g} deg (1 sigma) with sensor "
             f"{cfg.sensor_profile.name!r} at {cfg.site.latitude_deg:g} deg latitude: the east gyro bias "
             f"cannot be told from a heading error in one position; alignment.method = 'two-position' "
-            f"removes it (docs/two-position.md)")
+            f"removes it (docs/design/two-position.md)")
 
 
 def check_config(path: str | os.PathLike) -> str:

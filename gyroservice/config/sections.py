@@ -177,7 +177,7 @@ class Nmea2000Config(_Model):
     #: log_max_file_mb (the log grows ~110 MB a day at the default rates)
     log_max_file_mb: real(0.01, 4_096, "MiB") = 64.0
     log_max_files: integer(1, 1_000) = 4
-    # the NAME claimed in 60928 (docs/nmea2000.md): instances tell two gyros on one bus
+    # the NAME claimed in 60928 (docs/guide/nmea2000.md): instances tell two gyros on one bus
     # apart; unique_number = None derives a stable one from /etc/machine-id. Bit widths 3, 5,
     # 4, 21, 11; manufacturer code 2047 reads as "not available"
     device_instance_lower: integer(0, 7) = 0
@@ -216,7 +216,7 @@ class Nmea0183Config(_Model):
     baudrate: Baudrate = 4800
     rate_hz: real(1, 20, "Hz") = 5.0  # IEC 61162-1: heading at 1..20 Hz
     talker: str = "HE"
-    #: THS mode E (estimated) while the heading's 1-sigma is above this (docs/aiding.md);
+    #: THS mode E (estimated) while the heading's 1-sigma is above this (docs/guide/aiding.md);
     #: 0.5 deg: 3 sigma is IMO MSC.116's 1.5 deg dynamic limit
     estimated_sigma_deg: real(0.001, 180, "deg") = 0.5
 
@@ -257,7 +257,7 @@ class OutputConfig(_Model):
 
 
 # --------------------------------------------------------------------------
-# [aiding] (docs/aiding.md)
+# [aiding] (docs/guide/aiding.md)
 # --------------------------------------------------------------------------
 class AidingNmea2000Config(_Model):
     """129026 / 129025 / 129029 / 128259 from the bus of ``[output.nmea2000]`` (its
@@ -298,7 +298,7 @@ class AidingConfig(_Model):
 
 
 # --------------------------------------------------------------------------
-# [navigation] (docs/navigation.md)
+# [navigation] (docs/design/navigation.md)
 # --------------------------------------------------------------------------
 def _navigator_options():
     from ..nav.navigator import NavigatorOptions

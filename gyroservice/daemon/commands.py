@@ -28,7 +28,7 @@ def _load(path):
 
 # ---------------------------------------------------------------- run
 def cmd_run(args) -> int:
-    """Exit codes (docs/daemon.md): 0 stopped by SIGTERM/SIGINT, 70 an unexpected exception,
+    """Exit codes (docs/guide/daemon.md): 0 stopped by SIGTERM/SIGINT, 70 an unexpected exception,
     75 another daemon holds the status socket, 78 the config was refused (systemd's
     RestartPreventExitStatus=78: restarting cannot help)."""
     from .service import EX_CONFIG, run_service
@@ -89,7 +89,7 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
     ``candump.MAX_LINE_BYTES`` at a time: memory stays bounded whatever the file holds.
     Skipped lines are counted in ``skipped`` (if given): ``too_long``, ``malformed``.
 
-    ``aiding``: the aiding log of the same session (``aiding-*.log``, docs/aiding.md): its
+    ``aiding``: the aiding log of the same session (``aiding-*.log``, docs/guide/aiding.md): its
     frames and sentences reach ``Pipeline.aid`` through the live path, stamped with their
     logged data time, once the pipeline has processed the sample at that time (a stream
     log's blocks are cut there). The replay's aiding counters are ``pipe.replayed_aiding``;

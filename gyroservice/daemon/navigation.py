@@ -6,7 +6,7 @@ At the first solution the pipeline starts a :class:`~gyroservice.nav.Navigator` 
 verdict first (``set_motion``: ZUPT while still, zero mean displacement while swaying,
 free inertial while moving), and every aiding record (:meth:`NavigationMode.aid`).
 
-Two rates, one path (docs/navigation.md, "In the daemon"):
+Two rates, one path (docs/design/navigation.md, "In the daemon"):
 
 - the navigator integrates whole windows as the classifier judges them (1 s of data by
   default, cut at the same global sample counts however the input is read), so its
@@ -22,7 +22,7 @@ heading's 1-sigma is above ``[navigation] degraded_sigma_deg`` or, with aiding
 configured, no aiding record came for ``[aiding] lost_after_s`` of data; else
 NAVIGATING on a MOVING verdict, ALIGNED on a still or swaying one. All three publish.
 
-In place or under way (docs/navigation.md, "In place or under way"): the classifier
+In place or under way (docs/design/navigation.md, "In place or under way"): the classifier
 sees only what the IMU feels, and a ship steaming straight in a swell feels like one
 swaying at its mooring. The navigator's own velocity and displacement decide: once its
 speed is clearly not zero (``UNDER_WAY_MPS`` and 3 of its sigmas) or it has moved more
@@ -36,7 +36,7 @@ with speed aiding the navigator's own filter is the gyrocompass that accounts fo
 transport rate).
 
 On a still or swaying base the aligner goes on after the first alignment (``REFINE``):
-its better heading restarts the navigator (docs/navigation.md, "Refinement"), unless it
+its better heading restarts the navigator (docs/design/navigation.md, "Refinement"), unless it
 would move the heading by more than ``REFINE_JUMP_SIGMAS`` of the two headings' combined
 sigma (then it is logged, counted and not applied: one of the two is wrong, and the
 navigator, which has held the heading since, is not thrown away for it).
@@ -89,7 +89,7 @@ REALIGN_GROWTH = 1.25
 #: The standing collection after the first alignment: the aligner goes on with every
 #: window it accepts (a still or swaying base), solves every REFINE_EVERY_S, and the
 #: navigator restarts from its solution when that heading sigma is below REFINE_GAIN times
-#: the navigator's (docs/navigation.md, "In the daemon")
+#: the navigator's (docs/design/navigation.md, "In the daemon")
 REFINE = "refine"
 REFINE_GAIN = 0.9
 #: ... but not at every REFINE_EVERY_S once that brings nothing new: the next solve waits
@@ -103,7 +103,7 @@ REFINE_NAV_GROWTH = 1.1
 #: On a still base the navigator takes this many consecutive still windows in one pass
 #: (Navigator.update_still: one mechanisation pass, one filter epoch, one ZUPT), the
 #: groups counted from the first still window after any other; the published attitude
-#: is followed from the last pass end meanwhile (docs/navigation.md, "Still passes")
+#: is followed from the last pass end meanwhile (docs/design/navigation.md, "Still passes")
 STILL_PASS_WINDOWS = 10
 
 

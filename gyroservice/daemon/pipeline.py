@@ -9,7 +9,7 @@ on each window (:class:`~gyroservice.state.BaseMotion`).
 Every duration is counted in samples at ``rate_hz``, never on the wall clock, so the
 same :class:`Pipeline` runs the live daemon (:mod:`gyroservice.daemon.service`) and
 ``replay`` (:mod:`gyroservice.daemon.commands`). States and their transitions are
-described in :mod:`gyroservice.daemon.service` and docs/daemon.md.
+described in :mod:`gyroservice.daemon.service` and docs/guide/daemon.md.
 """
 
 from __future__ import annotations

@@ -17,7 +17,7 @@ Flushing: writes go through a 64 KiB buffer, flushed when it fills and at most
 rotation and close; ``fsync`` happens only on rotation and close. A crash loses
 at most about ``flush_interval_s`` of data, not the disk's write bandwidth.
 
-Aiding (``[aiding]``, docs/aiding.md): the aiding frames and sentences go to a sibling
+Aiding (``[aiding]``, docs/guide/aiding.md): the aiding frames and sentences go to a sibling
 log, ``aiding-<UTC start>.log`` in the same directory, one line each with its arrival
 on the IMU data clock and on the wall clock (format in :mod:`gyroservice.aiding.inputs`);
 its files rotate under the same ``max_file_mb`` / ``max_files`` rule, counted apart

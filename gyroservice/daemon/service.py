@@ -31,7 +31,7 @@ State machine (``AlignmentState`` names, as sent in the status PGN)::
 With ``[navigation] enabled`` (the default) the first ALIGNED starts the navigator and
 motion no longer leads to MOTION: ALIGNED (still / swaying), NAVIGATING (moving) and
 DEGRADED (sigma above the limit, aiding lost) all publish (gyroservice.daemon.navigation,
-docs/navigation.md "In the daemon"). What follows is the alignment before it.
+docs/design/navigation.md "In the daemon"). What follows is the alignment before it.
 
 Samples reach the aligner only once the stationarity monitor has judged the
 window they belong to stationary (the pipeline holds at most one window back),

@@ -7,7 +7,7 @@ connection. Keys (see ``GyroService.status_dict``): ``state``, ``state_reason``,
 count), ``heading_deg``, ``heading_sigma_deg`` (null unless aligned),
 ``motion_events``, ``last_motion_reason``, ``base_motion`` (still, swaying, moving),
 ``method_used``, ``connected``, ``uptime_s``, ``ths_mode`` (A / E / V) and
-``ths_mode_reason``, ``aiding`` (counters per aiding input, docs/aiding.md), ...
+``ths_mode_reason``, ``aiding`` (counters per aiding input, docs/guide/aiding.md), ...
 
 The path is guarded (see :func:`start_status_server`): anything there that is not a
 socket is refused, never unlinked, and ``<socket>.lock`` (flock) keeps a second daemon

@@ -2,7 +2,7 @@
 increments (:mod:`.mechanisation`) and an error-state Kalman filter (:mod:`.filter`) that
 carries on from the alignment's covariance, aided by the records of
 :mod:`gyroservice.aiding.records` when present (:mod:`.measurements`); the
-:class:`Navigator` puts them behind one streaming interface (docs/navigation.md)."""
+:class:`Navigator` puts them behind one streaming interface (docs/design/navigation.md)."""
 
 from .navigator import Navigator, NavigatorOptions, NavSnapshot
 

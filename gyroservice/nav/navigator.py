@@ -215,7 +215,7 @@ class Navigator:
         corrections kept in the error state (open loop, ``x = Phi x`` between epochs) and
         fed back once at the pass's end. On a still base the navigation-frame rates are
         constant and the errors change little in a pass, so this keeps every ZUPT's
-        information at a fraction of the cost (docs/navigation.md, "Still passes").
+        information at a fraction of the cost (docs/design/navigation.md, "Still passes").
 
         Done only at an epoch (the state at a major epoch, the epoch count at its start),
         with whole epochs and no record waiting; else False and nothing taken (``update``

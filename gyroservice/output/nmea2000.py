@@ -29,7 +29,7 @@ PGN_HEARTBEAT = 126993
 PGN_VESSEL_HEADING = 127250
 PGN_RATE_OF_TURN = 127251
 PGN_ATTITUDE = 127257
-#: Our proprietary single-frame PDU2 status PGN (see docs/nmea2000.md). Any value in
+#: Our proprietary single-frame PDU2 status PGN (see docs/guide/nmea2000.md). Any value in
 #: 65280..65535 is legal because proprietary PGNs are qualified by the manufacturer code.
 PGN_GYRO_STATUS = 65420
 
@@ -486,7 +486,7 @@ def encode_gyro_status(
     pgn: int = PGN_GYRO_STATUS,
     priority: int = PRIORITY_GYRO_STATUS,
 ) -> CanFrame:
-    """Our proprietary status PGN (layout in docs/nmea2000.md):
+    """Our proprietary status PGN (layout in docs/guide/nmea2000.md):
     bytes 0-1 proprietary header, 2 state enum (0xFF n/a), 3 progress % 0..100 (0xFF n/a),
     4-5 heading 1-sigma uint16 1e-4 rad (0xFFFF n/a), 6 SID of the latest fix, 7 reserved."""
     if not PROPRIETARY_PDU2_FIRST_PGN <= pgn <= PROPRIETARY_PDU2_LAST_PGN:

@@ -9,7 +9,7 @@
 # and a busybox initramfs; it shares the host's root file system over 9p, chroots into it,
 # creates vcan0 and runs the same pytest command with the project's venv python. The
 # guest's console is streamed to stdout and the script exits with pytest's exit status
-# (non-zero if the guest never reported one: crash, timeout, ...). See docs/vcan.md.
+# (non-zero if the guest never reported one: crash, timeout, ...). See docs/guide/vcan.md.
 #
 # Environment knobs:
 #   GYRO_VM_CACHE    cache dir for kernel + initramfs (default: <project>/.vm, git-ignored)

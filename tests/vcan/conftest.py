@@ -4,7 +4,7 @@ Tests in this directory are marked ``vcan`` (``pytestmark = pytest.mark.vcan``; 
 that uses one of the fixtures below is marked automatically). Where vcan0 cannot be had (e.g.
 a kernel without CAN) they are *skipped* with the reason, never passed silently. On such a
 machine run them with ``scripts/vm/run-vcan-tests.sh``, which boots a small QEMU VM with a
-stock Debian kernel (see docs/vcan.md). ``pytest -m "not vcan"`` deselects them.
+stock Debian kernel (see docs/guide/vcan.md). ``pytest -m "not vcan"`` deselects them.
 
 Fixtures, for reuse by other vcan tests (e.g. daemon end-to-end tests):
 

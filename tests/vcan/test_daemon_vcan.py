@@ -311,7 +311,7 @@ def drained(service, player: "Player", slack: int = 0) -> bool:
 def wait_aligned_sigma(service) -> float:
     """Waits for ALIGNED with a heading; returns the heading 1-sigma (deg) of that solution.
     (A player stalled > 1 s by a loaded VM makes the daemon withdraw the heading while the
-    state still reads ALIGNED: docs/daemon.md, input silence.)"""
+    state still reads ALIGNED: docs/guide/daemon.md, input silence.)"""
     def aligned() -> bool:
         st = service.status_dict()
         return st["state"] == "ALIGNED" and st["heading_sigma_deg"] is not None
