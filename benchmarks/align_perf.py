@@ -79,7 +79,7 @@ def main() -> int:
         lines.append(f"| {m} | {a[0]:.2f} | {a[2]:.2f} | {a[1] / 1024:.1f} | {b[0]:.2f} | {b[2]:.2f} | {b[1] / 1024:.1f} | "
                      f"{b[1] / a[1]:.3f} |")
     a, d = dict(rows)["auto"], dict(rows)["differential"]
-    lines.append(f"\n`auto` is the default since issue 11 (before: `differential`, which it uses on a still base: the "
+    lines.append(f"\n`auto` is the default since the swaying-base work (before: `differential`, which it uses on a still base: the "
                  f"same result to the bit, its still part gets the same CSV blocks). On a still base it also feeds "
                  f"two-position, in runs of still windows (its motion tests vectorised over a run, its position's means "
                  f"in 8 k-sample batches), and keeps a bounded look-back for sway (`sway_lookback_s`, 300 s), which "

@@ -2,7 +2,7 @@
 
 1. Still base: fog100 biases and noise drawn per run, random site (30-60 deg) and
    attitude, 120 s at 100 Hz; heading RMS of every static method and of auto, and the
-   ratio auto / best static (issue 11: within 5 %).
+   ratio auto / best static (R-SWAY: within 5 %).
 2. Swaying base (quay, settle; phases drawn per run): auto against sway fed the same
    windows: the largest heading difference, and both RMS.
 
@@ -105,7 +105,7 @@ def main() -> int:
     lines += [
         "",
         f"auto used `differential` in every run; **auto / best static ({best}) = {r['auto'] / r[best]:.4f}** "
-        "(issue 11: within 5 %). On a still base auto's result is differential's to the last bit. "
+        "(R-SWAY: within 5 %). On a still base auto's result is differential's to the last bit. "
         f"Largest abs(fine - differential) over the runs: {max(abs(c['fine'] - c['differential']) for c in still):.3f} deg "
         f"(coarse - differential: {max(abs(c['coarse'] - c['differential']) for c in still):.1e} deg): fine weights the "
         "residuals with the drift term of the means' covariance where the means show a drift, which moves its heading "

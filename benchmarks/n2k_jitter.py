@@ -1,4 +1,4 @@
-"""127250/127251 send-interval jitter of the live daemon (issue 9 point 8).
+"""127250/127251 send-interval jitter of the live daemon (R-INTEROP).
 
 Run:  .venv/bin/python -m benchmarks.n2k_jitter [--seconds 60] [--exe /path/to/gyroservice]
 

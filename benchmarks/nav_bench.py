@@ -213,7 +213,7 @@ def plot(case, path):
     ax.legend(loc="upper right", fontsize=8)
     added = err - err[:, :1]
     ax2.plot(t, np.sqrt((added**2).mean(0)), color="k", lw=1.5, label="RMS over the runs")
-    ax2.axhline(0.03, color="gray", lw=0.8, label="issue 12: 0.03 deg (unaided, 1 sigma)")
+    ax2.axhline(0.03, color="gray", lw=0.8, label="R-NAV: 0.03 deg (unaided, 1 sigma)")
     ax2.axhline(-0.03, color="gray", lw=0.8)
     ax2.set_xlabel("time since alignment, min")
     ax2.set_ylabel("error added since start, deg")
@@ -237,18 +237,18 @@ def write_report(res, out: Path, seconds):
                 f"| {target} |")
 
     lines = [
-        "# Navigation bench (issue 12)",
+        "# Navigation bench (R-NAV)",
         "",
         f"`benchmarks/nav_bench.py`, {date.today().isoformat()}, {platform.python_implementation()} "
         f"{platform.python_version()}, {platform.machine()}; {seconds / 60:.1f} min. Truth: PyPI python-ins "
         "(`pyins.sim.generate_imu`) for a ship under way (tests/nav_truth.py); IMU errors drawn per run from the FOG "
-        "class of issue 12 (ARW 0.0005 deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale factor; accelerometers 50 ug "
+        "class of R-NAV (ARW 0.0005 deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale factor; accelerometers 50 ug "
         "bias, 10 ug instability, 10 ug/sqrt(Hz)) at 45 deg N. Each run starts from the errors a 300 s still-base "
         "gyrocompass leaves (heading balanced against the east gyro bias, tilts against the accelerometer biases) with "
         "that alignment's sigma, the *alignment bound* below.",
         "",
         "| case | runs | alignment bound, deg | added heading error RMS, deg | added max, deg | max abs error, deg "
-        "| RMS error / sigma at end, deg | abs err < 2 sigma: at end / all epochs | ROT median error, deg/s | issue 12 |",
+        "| RMS error / sigma at end, deg | abs err < 2 sigma: at end / all epochs | ROT median error, deg/s | R-NAV |",
         "|---|---|---|---|---|---|---|---|---|---|",
         row(u, "added <= 0.03 deg (1 sigma); ROT <= 0.02 deg/s; 90-98 %"),
         row(ul, "same, non-white noise"),
@@ -289,9 +289,9 @@ def write_report(res, out: Path, seconds):
         "## Cost (library alone, 1 kHz)",
         "",
         f"- Replay of 1 h at 1 kHz (1 s blocks, SOG/COG at 1 Hz, swaying): {c['replay_1h_1khz_cpu_s']:.2f} s CPU = "
-        f"**{c['replay_x_real_time']:.0f}x real time** (issue 12: >= 500x).",
+        f"**{c['replay_x_real_time']:.0f}x real time** (R-NAV: >= 500x).",
         f"- Live, 10 ms blocks (10 samples; the navigator batches 20 ms): {c['live_10ms_blocks_core_percent']:.2f} % "
-        f"of one core; 100 ms blocks: {c['live_100ms_blocks_core_percent']:.2f} % (issue 12: <= 5 %).",
+        f"of one core; 100 ms blocks: {c['live_100ms_blocks_core_percent']:.2f} % (R-NAV: <= 5 %).",
         "- The machine is shared with other jobs: CPU time (process_time), one run.",
         "",
     ]

@@ -1,4 +1,4 @@
-"""Live-daemon and replay performance: CPU, latency, replay speed, memory (issue 6).
+"""Live-daemon and replay performance: CPU, latency, replay speed, memory (R-PERF).
 
 Run:  .venv/bin/python -m benchmarks.perf_daemon            (everything; writes docs/reports/perf.md)
       .venv/bin/python -m benchmarks.perf_daemon live latency --reps 3 --no-write
@@ -492,7 +492,7 @@ def write_report(m, live, lat, reps, rss, notes=""):
             rows.append(("RSS after 2 h of 1 kHz input vs after 10 min", "within 10 %",
                          f"{a['VmRSS']:.1f} -> {z['VmRSS']:.1f} MiB ({100 * (ratio - 1):+.1f} %); "
                          f"VmHWM {z['VmHWM']:.1f} MiB", "-", _yes(abs(ratio - 1) <= 0.10)))
-    L.append("## Results against the targets of issue 6\n")
+    L.append("## Results against the targets of R-PERF\n")
     L.append("| measurement | target | this code (batch path) | per-frame path, same run | target met |")
     L.append("|---|---|---|---|---|")
     L += ["| " + " | ".join(r) + " |" for r in rows]

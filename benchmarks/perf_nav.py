@@ -1,4 +1,4 @@
-"""Cost of navigation mode in the daemon (issue 12): live CPU at 1 kHz, ``replay`` of 1 h
+"""Cost of navigation mode in the daemon (R-NAV): live CPU at 1 kHz, ``replay`` of 1 h
 of moving KVH 1750 frames at 1 kHz, and RSS over that hour.
 
 Run:  .venv/bin/python -m benchmarks.perf_nav                 (everything, ~10 min)

@@ -1,4 +1,4 @@
-"""Cost of method ``sway`` in the daemon (issue 11): live CPU at 1 kHz, ``replay`` of 1 h
+"""Cost of method ``sway`` in the daemon (R-SWAY): live CPU at 1 kHz, ``replay`` of 1 h
 of swaying KVH 1750 delta-angle frames at 1 kHz, and RSS over that hour.
 
 Run:  .venv/bin/python -m benchmarks.perf_sway                 (everything, ~10 min)
@@ -69,8 +69,8 @@ def timed(cmd, workdir):
     return dt, ru, rss, json.loads(out.decode())
 
 
-#: issue 11's replay target is for the method itself: navigation mode (on by default since
-#: issue 12) runs the navigator on every window as well (``--navigation on`` measures that)
+#: R-SWAY's replay target is for the method itself: navigation mode (on by default since
+#: it came) runs the navigator on every window as well (``--navigation on`` measures that)
 NAV_OFF = "\n[navigation]\nenabled = false\n"
 
 
@@ -113,7 +113,7 @@ def main(argv=None):
     ap.add_argument("--replay-reps", type=int, default=2)
     ap.add_argument("--json", default=None, help="dump the raw results here")
     ap.add_argument("--navigation", choices=("off", "on"), default="off",
-                    help="replay with [navigation] enabled (default off: the method's own cost, issue 11)")
+                    help="replay with [navigation] enabled (default off: the method's own cost, R-SWAY)")
     ap.add_argument("--log", default=None, help="replay this swaying log (made by an earlier run) instead of generating it")
     ap.add_argument("--still-log", default=None, help="a still-base KVH 1750 log (perf_daemon.gen_log) replayed "
                     "with differential between the swaying runs as the reference; 'generate' makes one")

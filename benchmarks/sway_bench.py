@@ -179,7 +179,7 @@ def write_report(results, sweep, surge, out: Path, runs: int, elapsed_s: float) 
         "attitude to the Earth is free: gravity's apparent rotation seen through both the gyros' random walk and "
         "the accelerometers' white noise; docs/design/alignment.md, \"The swaying-base bound\"). It is 2.3x / 1.5x / 1.14x "
         "the still-base bound at 60 / 120 / 300 s for ARW 0.001 deg/sqrt(h), 4.1x / 2.3x / 1.34x for 0.0005. "
-        "The same cases with navigation-grade accelerometers (2 ug/sqrt(Hz)), where issue 11's ratios to the "
+        "The same cases with navigation-grade accelerometers (2 ug/sqrt(Hz)), where R-SWAY's ratios to the "
         "still-base bound are within the bound: docs/reports/bench/sway-accel-grade.md.", "",
         "Columns: `sway` RMS (deg) and its ratios; `sigma RMS` the reported sigma; `2-sigma` the fraction of runs "
         "with |err| < 2 x the reported sigma; `coarse`, `fine` the static methods fed the same data with the motion "
@@ -224,14 +224,14 @@ def write_report(results, sweep, surge, out: Path, runs: int, elapsed_s: float) 
     cov = np.concatenate([r["cover"] for r in results + sweep])
     L += ["## Sigma and innovations", "",
           f"- 2-sigma coverage over all {len(cov)} case x window cells: mean {cov.mean():.2f}, min {cov.min():.2f}, "
-          f"max {cov.max():.2f} (issue 11: 0.90-0.98).",
+          f"max {cov.max():.2f} (R-SWAY: 0.90-0.98).",
           "- Normalised innovations of the filter (nu^2 / S per n0 axis N, E, D, mean over the epochs, then over the "
           "runs; 1 = the filter's model of the data is exact, below 1 = it expects more than it sees):", ""]
     for res in results:
         if res["arw"] == 0.001 and res["lat"] == LATS_DEG[0]:
             L.append(f"  - {res['motion']}: " + ", ".join(f"{x:.2f}" for x in res["nis"]))
     L += ["", "## Summary", "",
-          "Ratio to the still-base bound at 120 s and 300 s (issue 11: quay <= 1.3, settle <= 1.5, quay-surge <= 1.3 "
+          "Ratio to the still-base bound at 120 s and 300 s (R-SWAY: quay <= 1.3, settle <= 1.5, quay-surge <= 1.3 "
           "at 300 s), and to the swaying-base bound:", ""]
     for res in results:
         r, q = res["rms"] / res["still"], res["rms"] / res["sway"]

@@ -1,4 +1,4 @@
-"""Two-position benchmark (issue 5) without the paper-scenario part of the bench.
+"""Two-position benchmark (R-TWO-POSITION) without the paper-scenario part of the bench.
 
     python -m benchmarks.two_position_bench --coverage          # writes docs/reports/bench/coverage.md
     python -m benchmarks.two_position_bench --case [--runs 100]  # issue case + turn-angle sweep (stdout)

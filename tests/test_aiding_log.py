@@ -46,7 +46,7 @@ def test_log_round_trip_and_replay_stamps(tmp_path):
     assert lines[0] == "0.30000000000000004 (1700000000.250000) can0 09F80203#FFFCE151F600FFFF"
     assert lines[1] == f"0.5 (1700000000.500000) 0183 {RMC}"
     with p.open("a") as f:
-        f.write("garbage line\n1.0 can0 123#00\nnan (1.0) can0 123#00\n")
+        f.write("garbage line\n1.0 can0 123#AB\nnan (1.0) can0 123#AB\n")
     counts: dict = {}
     entries = list(read_aiding_log(p, counts))
     assert counts == {"malformed": 3, "too_long": 0}

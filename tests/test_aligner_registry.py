@@ -1,4 +1,4 @@
-"""The aligner seam (issue 10 point 4): aligners declare name, Options and the window they
+"""The aligner seam (R-PLUGINS): aligners declare name, Options and the window they
 need; the registry finds built-ins and third parties through the same entry points; the
 pipeline decides from the declaration alone; one state enum from pipeline to wire."""
 

@@ -1,4 +1,4 @@
-"""The daemon's navigation mode (issue 12, gyroservice.daemon.navigation) through the
+"""The daemon's navigation mode (R-NAV, gyroservice.daemon.navigation) through the
 pipeline, on a ship's run made by PyPI ``python-ins`` (tests/nav_truth.py): still at the
 quay for the alignment, then under way at 5 m/s with turns. After the first heading it is
 never withdrawn, stays within the reported sigma of the truth through the turns, and the
@@ -96,7 +96,7 @@ def test_heading_stays_within_the_reported_sigma_through_the_turns(moving_run):
 
 def test_rate_of_turn_is_the_rate_of_change_of_heading(moving_run):
     """127251: the heading's rate over each step against the truth's mean rate over it;
-    issue 12's median error <= 0.02 deg/s."""
+    R-NAV's median error <= 0.02 deg/s."""
     tr, pipe, out = moving_run
     rows = [(r[0], r[4]) for r in out if r[4] is not None]
     k = np.array([c for c, _ in rows])

@@ -142,7 +142,7 @@ def test_sighup_reloads_a_good_config_and_keeps_the_old_one_on_a_bad_one(short_d
 
 
 def test_issue_baudrate_fault_is_loud_and_non_zero(short_dir, pty):
-    """The fault measured in issue 9: `baudrate = 9223372036854775807` passed the config and
+    """The fault measured for R-RELIABILITY: `baudrate = 9223372036854775807` passed the config and
     killed the input task for good while the process stayed up, exit 0. Now it ends the
     process non-zero with the cause in the log: the config checks the range, so it is 78
     naming input.baudrate (the crash path it used to take, 70 with the traceback, is covered

@@ -176,7 +176,7 @@ def _close(rig) -> None:
 
 @pytest.fixture
 def sway_rig(short_dir):
-    """Issue 11's path alone: method sway, gate loosened, navigation off (solves, followed
+    """R-SWAY's path alone: method sway, gate loosened, navigation off (solves, followed
     between them)."""
     rig = _rig(short_dir, "sway", LOOSE_GATE + "\n[navigation]\nenabled = false\n")
     yield rig

@@ -1,4 +1,4 @@
-"""gpsd reads the heading the daemon writes (issue 9 point 8).
+"""gpsd reads the heading the daemon writes (R-INTEROP).
 
 The daemon's NMEA 0183 output pty is forwarded here to a second pty whose slave a real
 gpsd (Debian's package, started by the test: ``gpsd -N -n -b -S <port> /dev/pts/N``,

@@ -1,4 +1,4 @@
-"""The navigator unaided through issue 12's 15-min run, CI-sized Monte Carlo (the full
+"""The navigator unaided through R-NAV's 15-min run, CI-sized Monte Carlo (the full
 size is benchmarks/nav_bench.py): FOG class (ARW 0.0005 deg/sqrt(h), bias 0.003 deg/h,
 30 ppm scale factor), under way at 5 m/s with sway and turns of +90, -120, +45 deg,
 truth from pyins. Each run starts from the errors a still-base gyrocompass leaves
@@ -50,7 +50,7 @@ def monte_carlo(underway):
 
 
 def test_heading_error_added_through_the_motion(monte_carlo):
-    """Issue 12: <= 0.03 deg (1 sigma) added over 15 min under way."""
+    """R-NAV: <= 0.03 deg (1 sigma) added over 15 min under way."""
     added = np.array([np.degrees(r[-1, 1] - r[0, 1]) for r in monte_carlo])
     assert np.sqrt(np.mean(added**2)) <= 0.03, added
     assert np.abs(added).max() <= 0.03, added
@@ -65,7 +65,7 @@ def test_heading_sigma_is_honest(monte_carlo):
 
 
 def test_rate_of_turn(monte_carlo):
-    """Issue 12: median rate-of-turn error <= 0.02 deg/s (the rate of change of heading)."""
+    """R-NAV: median rate-of-turn error <= 0.02 deg/s (the rate of change of heading)."""
     e = np.degrees(np.abs(np.concatenate([r[:, 3] for r in monte_carlo])))
     assert np.median(e) <= 0.02
 

@@ -51,7 +51,7 @@ def voyage():
 
 def test_sog_cog_aiding_keeps_the_heading(voyage):
     """SOG/COG at 1 Hz, 30 min under way: the heading error stays within the still-base
-    alignment bound + 0.05 deg (issue 12), the aiding is used, the sigma shrinks through
+    alignment bound + 0.05 deg (R-NAV), the aiding is used, the sigma shrinks through
     the turns and stays honest; the velocity error stays at the aiding's level."""
     nav, err, sol = _setup(voyage, 5)
     nav.set_motion(BaseMotion.MOVING)

@@ -85,10 +85,10 @@ def test_reader_skips_and_counts_garbage():
         "(1700000000.000000) can0 09F11223#012B54FF7FFF7FFC",
         "garbage",
         "(1700000000.000000) can0 09F11223#012B5",  # odd hex
-        "(1700000000.000000) can0 9F11223#01",  # 7-digit id
-        "(1700000000.00) can0 09F11223#01",  # 2 decimals
+        "(1700000000.000000) can0 9F11223#0A",  # 7-digit id
+        "(1700000000.00) can0 09F11223#0A",  # 2 decimals
         "(1700000000.000000) can0 09F11223#0102030405060708090A",  # > 8 bytes
-        "(1700000000.000000) can0 800#01",  # standard id > 0x7FF
+        "(1700000000.000000) can0 800#0A",  # standard id > 0x7FF
         "",
         "(1700000000.000000) can0 09F11223#012B54FF7FFF7FFC R",  # python-can style suffix
         "(1700000000.500000) can0 123#R",
@@ -105,7 +105,7 @@ def test_reader_skips_and_counts_garbage():
 
 def test_parse_line_raises():
     with pytest.raises(ValueError):
-        candump.parse_line("(1.000000) can0 XYZ#00")
+        candump.parse_line("(1.000000) can0 XYZ#AB")
 
 
 def test_rotation(tmp_path):

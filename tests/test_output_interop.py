@@ -1,4 +1,4 @@
-"""Interop (issue 9 point 8): known-answer frames per PGN, the +-pi / 2pi edges after
+"""Interop (R-INTEROP): known-answer frames per PGN, the +-pi / 2pi edges after
 rounding, the configurable NAME and its defaults, and the 100 ms send grid.
 
 Known answers come in two kinds, written as canboat's database/pgns/*.yaml samples are

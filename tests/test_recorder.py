@@ -160,9 +160,9 @@ def test_disk_full_never_raises(tmp_path, monkeypatch, caplog):
     with caplog.at_level(logging.ERROR, logger=R.__name__):
         for _ in range(100):
             rec.write(b"z" * 100)  # must not raise
-        rec.write_line("(1.0) can0 123#00")
+        rec.write_line("(1.0) can0 123#AB")
     assert rec.stats.write_errors == 1  # then backing off: no retry storm
-    assert rec.stats.bytes_dropped == 100 * 100 + len("(1.0) can0 123#00\n")
+    assert rec.stats.bytes_dropped == 100 * 100 + len("(1.0) can0 123#AB\n")
     assert sum("ENOSPC" in r.getMessage() for r in caplog.records) == 1
     now[0] = 6.0  # after the back-off it tries again (and fails again, counted)
     rec.write(b"z")

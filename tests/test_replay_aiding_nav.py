@@ -1,4 +1,4 @@
-"""Aiding at daemon level (issue 12): ``gyroservice replay CAPTURE --aiding AIDLOG`` on a
+"""Aiding at daemon level (R-NAV): ``gyroservice replay CAPTURE --aiding AIDLOG`` on a
 moving KVH 1750 capture (a ship's run made by PyPI ``python-ins``, tests/nav_truth.py:
 still at the quay for the alignment, then 5 m/s with turns of +90 and -60 deg) with an
 aiding log written by the daemon's own writer (:class:`~gyroservice.aiding.inputs.AidingFeed`,

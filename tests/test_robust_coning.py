@@ -1,4 +1,4 @@
-"""Issue 13.5 (first half): classical coning (0.5 deg/s at 20 Hz, sampled at 100 Hz as
+"""R-ROBUST-CONING (first half): classical coning (0.5 deg/s at 20 Hz, sampled at 100 Hz as
 delta-angle/dt) rectifies into a false constant rate when the rates are averaged; the
 aligners form each group's net rotation with the coning correction, so the heading bias is
 < 0.2 sigma (it is > 1 sigma for the plain mean, at this tilted pose)."""

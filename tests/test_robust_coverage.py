@@ -1,4 +1,4 @@
-"""Issue 13.2: the heading sigma comes from the noise actually there. CI-sized Monte Carlo
+"""R-ROBUST-SIGMA: the heading sigma comes from the noise actually there. CI-sized Monte Carlo
 (40 runs of 60 s at 100 Hz per case; the full-size tables are docs/reports/coverage-noise.md, made by
 benchmarks/coverage_noise.py) on data from tests/imu_errors.py (pyins truth + errors):
 

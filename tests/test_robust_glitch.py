@@ -1,4 +1,4 @@
-"""Issue 13.1: a CRC-valid glitch or a knock is rejected, not averaged in. One sample of
+"""R-ROBUST-GLITCH: a CRC-valid glitch or a knock is rejected, not averaged in. One sample of
 1 deg/s at 100 Hz in 120 s moved the heading by ~1.5 deg before (the plain mean); now by
 less than 0.1 sigma, for every static method, and the rejected block is counted."""
 

@@ -167,7 +167,7 @@ def test_swaying_base_bound_is_the_cramer_rao_bound_of_the_slope():
 
 @pytest.mark.parametrize("motion,limit", [("quay", 1.3), ("settle", 1.5)])
 def test_monte_carlo_against_the_swaying_base_bound(mc, motion, limit):
-    """Issue 11's ratios (quay 1.3, settle 1.5) against the bound that holds on a
+    """R-SWAY's ratios (quay 1.3, settle 1.5) against the bound that holds on a
     swaying base (the still-base bound is not reachable there at 120 s: 1.47x it is
     the Cramer-Rao bound with these accelerometers), at 120 s and 300 s, allowing
     the sampling error of 12 runs' RMS (rms_margin)."""
@@ -181,7 +181,7 @@ NAV_GRADE_VRW = 2e-6 * 9.80665  # m/s/sqrt(s) = 2 ug/sqrt(Hz): quartz pendulous 
 
 @pytest.mark.parametrize("motion,limit", [("quay", 1.3), ("settle", 1.5)])
 def test_issue_ratios_against_the_still_base_bound_with_navigation_grade_accelerometers(motion, limit):
-    """Issue 11's ratios as it states them, against the still-base bound, at 120 s and
+    """R-SWAY's ratios as it states them, against the still-base bound, at 120 s and
     300 s, where the physics allows them: with 2 ug/sqrt(Hz) accelerometers the swaying-base
     bound is 1.06x / 1.02x the still-base bound (with 10 ug/sqrt(Hz), 1.47x at 120 s: out of
     reach of any estimator; docs/reports/bench/sway-accel-grade.md). 12 runs, up to their sampling error."""
@@ -203,7 +203,7 @@ def test_issue_ratios_against_the_still_base_bound_with_navigation_grade_acceler
 @pytest.mark.parametrize("motion", ["quay-surge", "quay-surge-random"])
 def test_surge_at_300s(mc, motion):
     """With a 0.2 m / 25 s surge (a sinusoid, and the same as a narrow-band random
-    process): 1.3x the still-base bound at 300 s (issue 11), up to 12 runs' sampling error."""
+    process): 1.3x the still-base bound at 300 s (R-SWAY), up to 12 runs' sampling error."""
     e, _ = mc[motion][300]
     assert rms(e) < 1.3 * rms_margin(N_RUNS) * still_bound_rad(300.0)
 

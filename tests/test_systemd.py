@@ -149,7 +149,7 @@ def test_network_bitrate_matches_nmea2000_config():
 
 
 # --------------------------------------------------------------------------------------
-# Hardening (issue 9 point 7): the score, and each option against the running daemon
+# Hardening (R-HARDENING): the score, and each option against the running daemon
 # --------------------------------------------------------------------------------------
 EXPOSURE_MAX = 1.2
 HARDENING = {  # option -> value the unit must carry (docs/design/hardening.md says why each is safe)

@@ -111,7 +111,7 @@ def position_error_ned_m(lla_est: np.ndarray, lla_true: np.ndarray) -> np.ndarra
 
 
 def fog_class_profile(rate_hz: float = 100.0):
-    """Issue 12's FOG class: ARW 0.0005 deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale
+    """R-NAV's FOG class: ARW 0.0005 deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale
     factor; accelerometers as the fog100 profile (50 ug bias, 10 ug instability, 10 ug/sqrt(Hz))."""
     from gyroservice.config.profiles import SensorProfile
 

@@ -1,4 +1,4 @@
-"""Navigation mode end to end on the kernel's CAN stack (issue 12): the run of
+"""Navigation mode end to end on the kernel's CAN stack (R-NAV): the run of
 tests/test_e2e_nav_pty.py, shorter (95 s: the alignment, the speed-up and the +90 deg
 turn), with the daemon's output, the 129026 aiding frames and the listener on vcan0
 (socketcan)."""
