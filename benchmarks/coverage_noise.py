@@ -1,5 +1,5 @@
 """Does the heading sigma hold on noise that is not white? Full-size Monte Carlo of the
-aligners on data from the independent generator tests/imu_errors.py (PyPI python-ins truth
+aligners on data from the independent generator tests/helpers/imu_errors.py (PyPI python-ins truth
 + low-passed / quantised / drifting noise, glitches), per noise type and method, at 60 and
 120 s. Writes docs/reports/coverage-noise.md, the whole file (its only writer; the coverage
 of the simulator's noise is `gyroservice bench`'s docs/reports/bench/coverage.md).

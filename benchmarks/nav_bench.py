@@ -241,7 +241,7 @@ def write_report(res, out: Path, seconds):
         "",
         f"`benchmarks/nav_bench.py`, {date.today().isoformat()}, {platform.python_implementation()} "
         f"{platform.python_version()}, {platform.machine()}; {seconds / 60:.1f} min. Truth: PyPI python-ins "
-        "(`pyins.sim.generate_imu`) for a ship under way (tests/nav_truth.py); IMU errors drawn per run from the FOG "
+        "(`pyins.sim.generate_imu`) for a ship under way (tests/helpers/voyage.py); IMU errors drawn per run from the FOG "
         "class of R-NAV (ARW 0.0005 deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale factor; accelerometers 50 ug "
         "bias, 10 ug instability, 10 ug/sqrt(Hz)) at 45 deg N. Each run starts from the errors a 300 s still-base "
         "gyrocompass leaves (heading balanced against the east gyro bias, tilts against the accelerometer biases) with "
@@ -256,7 +256,7 @@ def write_report(res, out: Path, seconds):
         "",
         f"- `unaided`: 15 min at {RATE_HZ:g} Hz, under way at 5 m/s, roll 4 deg / 9 s, pitch 1.5 deg / 6 s, turns "
         "+90, -120, +45 deg (3 deg/s peak); no aiding (height hold only). `unaided_lowpassed`: the same with the "
-        "white noise replaced by low-passed (30 Hz) and quantised noise (tests/imu_errors.py).",
+        "white noise replaced by low-passed (30 Hz) and quantised noise (tests/helpers/imu_errors.py).",
         f"- `sogcog`: 2 h at {AIDED_RATE_HZ:g} Hz with 11 turns, SOG/COG at 1 Hz (SOG noise 0.05 m/s, COG 0.3 deg at "
         "1 m/s scaled by 1/SOG).",
         "- *added*: the heading error at the end minus at the start, per run. *ROT*: the navigator's rate of turn "
@@ -348,7 +348,7 @@ def write_under_way(res: dict, out: Path) -> None:
     sig = np.array([r["sigma_end_deg"] for r in runs])
     lines = [UNDER_WAY_MARK, "",
              f"`benchmarks/nav_bench.py --under-way {len(runs)}`, {date.today().isoformat()}. Truth: pyins voyages "
-             "(tests/underway_truth.py): 240 s at the quay, still (calm harbour) or moored in a narrow-band random "
+             "(tests/helpers/voyage.py): 240 s at the quay, still (calm harbour) or moored in a narrow-band random "
              "swell (roll 3 deg / 10 s, pitch 1.5 deg / 7 s, yaw 0.5 deg / 12 s, surge 0.2 m / 25 s, heave 0.5 m / "
              "8 s; 40 components in a Gaussian band of 12 %), a 60 s speed-up to 5 m/s, three turns (up to 4 deg/s), "
              "10 min straight south or north in the swell, 45 and 60 N; a new sea and a new unit (`fog100` profile) "

@@ -13,7 +13,7 @@
   quantisation;
 - ``sway`` also on the moored-ship motions (quay, quay-random) with the quantisation.
 
-Truth: python-ins (tests/imu_errors.py) for the static methods, the project simulator (its
+Truth: python-ins (tests/helpers/imu_errors.py) for the static methods, the project simulator (its
 increments are checked against python-ins) for ``sway``. The sensor profile given to the
 aligners carries the true noise and no biases (the sigma is then the noise part only, the part
 this checks). Prints coverage (|err| < 2 sigma) and error/sigma RMS per case and method.

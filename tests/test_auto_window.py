@@ -1,7 +1,7 @@
 """Method ``auto`` never answers from a fragment: it uses all the data since the last real motion
 (a turn, travel) with the method that fits the base it saw, says which data it used of the
 window (align's text and JSON, the daemon's status), and refuses, naming the motion, where that
-is too little of the window. Truth from PyPI ``python-ins`` (tests/imu_errors.py)."""
+is too little of the window. Truth from PyPI ``python-ins`` (tests/helpers/imu_errors.py)."""
 
 import json
 

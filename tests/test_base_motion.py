@@ -1,6 +1,6 @@
 """The base-motion classifier (gyroservice.stationarity): still, swaying, moving, on
 trajectories it was not built from: the project's trajectory simulator, pyins-generated
-sway with turns and accelerations, and the independent noise kinds of tests/imu_errors.py."""
+sway with turns and accelerations, and the independent noise kinds of tests/helpers/imu_errors.py."""
 
 import numpy as np
 import pytest

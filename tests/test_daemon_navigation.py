@@ -1,5 +1,5 @@
 """The daemon's navigation mode (R-NAV, gyroservice.daemon.navigation) through the
-pipeline, on a ship's run made by PyPI ``python-ins`` (tests/nav_truth.py): still at the
+pipeline, on a ship's run made by PyPI ``python-ins`` (tests/helpers/voyage.py): still at the
 quay for the alignment, then under way at 5 m/s with turns. After the first heading it is
 never withdrawn, stays within the reported sigma of the truth through the turns, and the
 rate of turn is the rate of change of heading."""

@@ -1,7 +1,7 @@
 """Supervision: an unexpected exception in any daemon task ends the process with 70
 (EX_SOFTWARE) within 2 s, the traceback logged at once and the watchdog pings stopped;
 expected conditions (a device that is missing) stay handled. Real processes, faults
-injected by monkeypatching in the child (tests/daemon_proc.py)."""
+injected by monkeypatching in the child (tests/helpers/daemon_proc.py)."""
 
 from __future__ import annotations
 

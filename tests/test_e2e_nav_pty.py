@@ -1,5 +1,5 @@
 """End to end under way (R-NAV): a ship's run made by PyPI ``python-ins``
-(tests/nav_truth.py: still at the quay, then 5 m/s with turns of +90 and -60 deg) ->
+(tests/helpers/voyage.py: still at the quay, then 5 m/s with turns of +90 and -60 deg) ->
 KVH 1750 frames at 1 kHz -> pty -> GyroService (navigation mode) -> CAN (python-can
 virtual), with 129026 COG/SOG aiding frames sent on the same bus -> the independent
 ``nmea2000`` decoder (canboat's).

@@ -4,7 +4,7 @@ quantisation with carried remainder, engine-like vibration and a tilt of the bas
 steps; the real recording (a parked vehicle, engine running, tilt steps) raises none; the
 daemon's pipeline flags it in its status and restarts the alignment window.
 
-Truth is PyPI ``python-ins`` (tests/imu_errors.py: its static trajectory-to-IMU generator,
+Truth is PyPI ``python-ins`` (tests/helpers/imu_errors.py: its static trajectory-to-IMU generator,
 or a trajectory with a tilt), not the project's simulator. Block-level Monte Carlo of the
 false-alarm rate and the detection delays: benchmarks/fault_bench.py (docs/design/alignment.md
 "Bias steps")."""

@@ -2,7 +2,7 @@
 size is benchmarks/nav_bench.py): FOG class (ARW 0.0005 deg/sqrt(h), bias 0.003 deg/h,
 30 ppm scale factor), under way at 5 m/s with sway and turns of +90, -120, +45 deg,
 truth from pyins. Each run starts from the errors a still-base gyrocompass leaves
-(tests/nav_truth.aligned_solution) with that alignment's sigmas."""
+(tests/helpers/voyage.aligned_solution) with that alignment's sigmas."""
 
 from __future__ import annotations
 

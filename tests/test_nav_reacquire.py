@@ -1,5 +1,5 @@
 """Re-acquisition after a long outage (gyroservice.nav.measurements.Reacquisition) against
-PyPI ``python-ins`` truth (tests/nav_truth.py).
+PyPI ``python-ins`` truth (tests/helpers/voyage.py).
 
 The failure it mends: fixes at 1 Hz, then a 500 s outage in which the accelerometers pick
 up a bias step the profile does not allow for (400 / -300 ug), so the free-inertial

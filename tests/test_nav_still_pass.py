@@ -1,7 +1,7 @@
 """Navigator.update_still (docs/design/navigation.md, "Still passes"): 10 s of a still base in one
 mechanisation pass with the 1 s filter epochs run open loop on the pass's stored states
 gives what 1 s updates give: the same ZUPTs, the same sigma, the same attitude (truth:
-PyPI python-ins, tests/nav_truth.py)."""
+PyPI python-ins, tests/helpers/voyage.py)."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Once navigating, the navigator's own velocity and displacement decide whether the unit is
 in place (gyroservice.daemon.navigation, "In place or under way"), through the daemon's
-pipeline, on voyages made by PyPI ``python-ins`` (tests/underway_truth.py): a ship aligns at
+pipeline, on voyages made by PyPI ``python-ins`` (tests/helpers/voyage.py): a ship aligns at
 the quay (still in a calm harbour, or moored in a narrow-band random swell), leaves, makes
 three turns and steams 10 min straight on a southerly or northerly course in the random
 swell, unaided, FOG class (the ``fog100`` profile), 45 and 60 deg N.
@@ -33,7 +33,7 @@ ALIGN_S = 120.0
 
 def voyage(d, quay_swell: float, course_deg: float, lat_deg: float, quay_s: float = QUAY_S,
            align_s: float = ALIGN_S, seed: int = 3) -> dict:
-    """The voyage through the pipeline (underway_truth.daemon_voyage, 0.5 s steps)."""
+    """The voyage through the pipeline (tests.helpers.voyage.daemon_voyage, 0.5 s steps)."""
     return daemon_voyage(d, quay_swell, course_deg, lat_deg, quay_s=quay_s, align_s=align_s, seed=seed,
                          rate_hz=RATE_HZ, step_s=STEP_S)
 

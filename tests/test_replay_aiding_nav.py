@@ -1,5 +1,5 @@
 """Aiding at daemon level (R-NAV): ``gyroservice replay CAPTURE --aiding AIDLOG`` on a
-moving KVH 1750 capture (a ship's run made by PyPI ``python-ins``, tests/nav_truth.py:
+moving KVH 1750 capture (a ship's run made by PyPI ``python-ins``, tests/helpers/voyage.py:
 still at the quay for the alignment, then 5 m/s with turns of +90 and -60 deg) with an
 aiding log written by the daemon's own writer (:class:`~gyroservice.aiding.inputs.AidingFeed`,
 the recorder's path) holding 1 Hz NMEA 2000 129026 SOG/COG and 129025 positions from

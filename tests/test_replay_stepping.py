@@ -211,7 +211,7 @@ NAV_CASES = [FRAME * 1000 + 7, FRAME * 4001 + 35, 1 << 20]
 @pytest.mark.parametrize("chunk", NAV_CASES)
 def test_replay_of_a_moving_capture_equals_the_step_by_step_loop(short_dir, chunk):
     """Navigation mode (the default): aligned on the still start, then under way with
-    turns (PyPI python-ins truth, tests/nav_truth.py). The navigator takes whole windows,
+    turns (PyPI python-ins truth, tests/helpers/voyage.py). The navigator takes whole windows,
     the follower carries its attitude to every step's end, the rate of turn is the change
     of heading over the step: replay gives the plain loop's bytes."""
     from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth

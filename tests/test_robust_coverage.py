@@ -1,6 +1,6 @@
 """R-ROBUST-SIGMA: the heading sigma comes from the noise actually there. CI-sized Monte Carlo
 (40 runs of 60 s at 100 Hz per case; the full-size tables are docs/reports/coverage-noise.md, made by
-benchmarks/coverage_noise.py) on data from tests/imu_errors.py (pyins truth + errors):
+benchmarks/coverage_noise.py) on data from tests/helpers/imu_errors.py (pyins truth + errors):
 
 - noise only (no sensor profile, no bias): the sigma's noise part is the bound
   ARW / (W cos L sqrt T) within 0.8-1.25 on white, low-passed (2 Hz at 100 Hz, 5 Hz at

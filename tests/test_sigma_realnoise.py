@@ -11,7 +11,7 @@
   ``sway`` is within 0.5 / 0.3 deg of the independent reference at 120 / 300 s with a sigma
   of at most 1.0 / 0.5 deg that covers the error.
 
-Truth: PyPI python-ins (tests/imu_errors.py) for the static cases, the project simulator (its
+Truth: PyPI python-ins (tests/helpers/imu_errors.py) for the static cases, the project simulator (its
 increments checked against python-ins in test_trajectory) for the swaying ones.
 """
 

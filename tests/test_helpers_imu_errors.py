@@ -1,4 +1,4 @@
-"""The independent generator (tests/imu_errors.py) is what it claims: pyins truth at a static
+"""The independent generator (tests/helpers/imu_errors.py) is what it claims: pyins truth at a static
 pose matches the Earth rate and normal gravity computed here from the WGS84 constants, the
 low-passed noise keeps the nominal low-frequency density, quantisation with carry keeps the
 sum of the increments."""
