@@ -15,6 +15,17 @@
 #      the venv's site-packages). Tests marked `checkout` (they read config/, systemd/, docs/
 #      of a source tree) are deselected.
 #
+# What this suite runs, and what it leaves to the host suite (the rule; tests/conftest.py):
+#   it keeps everything installation can break: the console script and the CLI, entry points
+#   and the driver/aligner registries, package data (built-in profiles, the DBC), the daemon
+#   (in-process and as a process), systemd, packaging. It deselects `physics` tests: pure
+#   numerics called in-process (the aligners' and the navigator's Monte Carlo, the simulator,
+#   strapdown, statistics, the pipeline fed blocks), which compute the same numbers from the
+#   same .py files installed or checked out; the host suite runs them. A module is `physics`
+#   by its name in tests/conftest.py PHYSICS_MODULES (its CLI tests listed in PHYSICS_EXCEPT
+#   stay here); tests/test_physics_marker.py fails if a marked test names the CLI, a
+#   subprocess, the daemon, a pty, a driver or entry points.
+#
 # Usage: scripts/test-wheel.sh [pytest args...]     Env: PYTHON (builder, default .venv/bin/python),
 #        BASE_PYTHON (makes the fresh venv, default python3), GYRO_WHEEL_KEEP=1 keeps the temp dir.
 set -euo pipefail
@@ -68,4 +79,4 @@ cp -r "$PROJECT/tests" "$WORK/tests"
 rm -rf "$WORK/tests/__pycache__"
 printf '[pytest]\naddopts = -ra\n' >"$WORK/pytest.ini"  # the checkout's pyproject stays out of it
 GYRO_TEST_INSTALLED=1 "$VENV/bin/pytest" -q -p no:cacheprovider --import-mode=prepend \
-    --rootdir "$WORK" -c "$WORK/pytest.ini" -m "not vcan and not checkout" "$@" "$WORK/tests"
+    --rootdir "$WORK" -c "$WORK/pytest.ini" -m "not vcan and not checkout and not physics" "$@" "$WORK/tests"

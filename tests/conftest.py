@@ -16,12 +16,51 @@ MARKERS = {
     "slow": "Monte Carlo tests taking more than a few seconds",
     "checkout": "reads files only a source checkout has (config/*.toml, systemd/, docs/): "
                 "deselected by the wheel job; pass the reason as checkout(reason=...)",
+    "physics": "pure numerics in-process (no CLI, daemon, pty, subprocess, driver or entry-point listing): "
+               "run by the host suite only; the wheel job deselects them (PHYSICS_MODULES below)",
 }
+
+# The `physics` marker: test modules whose subject is a numerical result of library code called
+# in-process (aligners, navigator, simulator, strapdown, statistics, the pipeline fed blocks).
+# Installed or checked out, the same .py files compute the same numbers, so the wheel job
+# (scripts/test-wheel.sh) deselects them and keeps everything that touches installation: the
+# console script and CLI, entry points and the driver registry, package data, the daemon,
+# systemd, packaging. Every test here is marked but the ones in PHYSICS_EXCEPT;
+# tests/test_physics_marker.py checks that no marked test (nor its fixtures) reaches for the
+# installed surface. Monte Carlo modules first: they are most of the host suite's time.
+PHYSICS_MODULES = frozenset({
+    "test_sway.py", "test_nav_under_way.py", "test_faults.py", "test_nav_filter.py", "test_nav_measurements.py",
+    "test_nav_mechanisation.py", "test_nav_reacquire.py", "test_nav_still_pass.py", "test_nav_still_consistency.py",
+    "test_robust_coning.py", "test_robust_coverage.py", "test_robust_glitch.py", "test_robust_streaming.py",
+    "test_sigma_realnoise.py", "test_fine_bound.py", "test_sway_filter.py", "test_sway_flicker.py",
+    "test_strapdown.py", "test_trajectory.py", "test_independent_truth.py", "test_helpers_bases.py",
+    "test_helpers_imu_errors.py", "test_follow.py", "test_base_motion.py", "test_two_position.py",
+})
+#: "module::test" left in the wheel job although their module is physics (they run the CLI or a subprocess)
+PHYSICS_EXCEPT = frozenset({
+    "test_sway.py::test_cli_simulate_motion_then_align",
+    "test_helpers_bases.py::test_helpers_do_not_use_the_product",
+    "test_two_position.py::test_cli_simulate_and_align_two_position",
+    "test_two_position.py::test_cli_align_refuses_a_small_turn",
+    "test_two_position.py::test_cli_align_single_position_file_explains",
+})
 
 
 def pytest_configure(config) -> None:
     for name, doc in MARKERS.items():
         config.addinivalue_line("markers", f"{name}: {doc}")
+
+
+def is_physics(item) -> bool:
+    """Whether ``item`` (a collected test) is marked ``physics`` by :data:`PHYSICS_MODULES`."""
+    name = getattr(item, "originalname", item.name)
+    return item.path.name in PHYSICS_MODULES and f"{item.path.name}::{name}" not in PHYSICS_EXCEPT
+
+
+def pytest_collection_modifyitems(config, items) -> None:
+    for item in items:
+        if is_physics(item):
+            item.add_marker(pytest.mark.physics)
 
 # AF_UNIX socket paths are limited to 107 bytes (sun_path is 108 with the NUL). pytest's
 # tmp_path lives under $TMPDIR and the test's name, which in CI can be long enough to cross it.

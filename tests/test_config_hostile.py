@@ -18,7 +18,7 @@ import pytest
 
 from gyroservice.config import sensor_profile_dir
 from gyroservice.daemon import commands
-from test_config import BASE, to_toml, with_
+from tests.test_config import BASE, to_toml, with_
 
 REPO = Path(__file__).resolve().parent.parent
 MIB = 1024 * 1024

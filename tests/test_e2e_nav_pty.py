@@ -24,7 +24,7 @@ import pytest
 pytest.importorskip("nmea2000.decoder")
 
 from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth  # noqa: E402
-from test_e2e_sway_pty import Listener, _feed_to  # noqa: E402
+from tests.test_e2e_sway_pty import Listener, _feed_to  # noqa: E402
 
 from tests.helpers.harness import DaemonThread, PtyLink, write_config  # noqa: E402
 from gyroservice.config import load_config  # noqa: E402

@@ -20,9 +20,9 @@ import pytest
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
-from aiding_helpers import FakePipe  # noqa: E402
+from tests.aiding_helpers import FakePipe  # noqa: E402
 from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth  # noqa: E402
-from test_e2e_nav_pty import cog_sog_frame  # noqa: E402
+from tests.test_e2e_nav_pty import cog_sog_frame  # noqa: E402
 
 from gyroservice.aiding.inputs import AidingFeed, n2k_source  # noqa: E402
 from tests.helpers.harness import write_config  # noqa: E402

@@ -25,9 +25,15 @@ import threading
 import time
 import tty
 import uuid
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from ..config import Config
+    from ..samples import ImuBlock
 
 
 # ---------------------------------------------------------------- the demo's plumbing
@@ -58,7 +64,7 @@ class _Pty:
             os.unlink(self.path)
 
 
-def _decode_heading(msg, decoder) -> tuple[bool, float | None]:
+def _decode_heading(msg: Any, decoder: Any) -> tuple[bool, float | None]:
     """``(True, heading_rad or None)`` for a decodable PGN 127250 frame (None: "not
     available"), ``(False, None)`` for anything else; ``decoder`` is an ``nmea2000``
     ``NMEA2000Decoder`` (independent of our encoder)."""
@@ -84,7 +90,7 @@ class _HeadingListener:
 
     def __init__(self, channel: str) -> None:
         import can
-        from nmea2000.decoder import NMEA2000Decoder
+        from nmea2000.decoder import NMEA2000Decoder  # type: ignore[import-untyped]
 
         self.bus = can.Bus(interface="virtual", channel=channel, bitrate=250000)
         self.decoder = NMEA2000Decoder()
@@ -113,7 +119,7 @@ class _HeadingListener:
 class _DaemonThread:
     """A GyroService on its own event loop in a background thread."""
 
-    def __init__(self, cfg) -> None:
+    def __init__(self, cfg: Config) -> None:
         from ..daemon.service import GyroService
 
         self.service = GyroService(cfg, install_signals=False)
@@ -192,7 +198,7 @@ def main(argv: list[str] | None = None) -> int:
 
     from ..config import load_config
     from ..earth import Site
-    from ..sim import ImuErrors, Pose, simulate_static
+    from ..sim.imu import ImuErrors, Pose, simulate_static
     from ..sim.stream import emit
 
     logging.basicConfig(level=logging.WARNING, format="  daemon: %(levelname)s %(message)s")
@@ -253,7 +259,8 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if code == 0 else 1
 
 
-def _safe_emit(emit, blocks, rate, link, speed, stop) -> None:
+def _safe_emit(emit: Callable[..., object], blocks: Iterable[ImuBlock], rate: float, link: _Pty, speed: float,
+               stop: threading.Event) -> None:
     try:
         emit(blocks, "fog100", rate, port=link, speed=speed, stop=stop)
     except OSError:

@@ -14,7 +14,13 @@ import os
 import threading
 import time
 import tty
+from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from gyroservice.config import Config
+    from gyroservice.samples import ImuBlock
 
 
 class PtyLink:
@@ -77,7 +83,7 @@ class PortAdapter:
         return self.link.write(data)
 
 
-def decode_heading(msg, decoder) -> tuple[bool, float | None]:
+def decode_heading(msg: Any, decoder: Any) -> tuple[bool, float | None]:
     """``(True, heading_rad or None)`` for a decodable PGN 127250 frame (None: "not
     available"), ``(False, None)`` for anything else; ``decoder`` is an ``nmea2000``
     ``NMEA2000Decoder`` (independent of our encoder)."""
@@ -102,11 +108,11 @@ class HeadingListener:
 
     def __init__(self, channel: str, interface: str = "virtual", keep: int = 10000) -> None:
         import can
-        from nmea2000.decoder import NMEA2000Decoder
+        from nmea2000.decoder import NMEA2000Decoder  # type: ignore[import-untyped]
 
         self.bus = can.Bus(interface=interface, channel=channel, bitrate=250000)
         self.decoder = NMEA2000Decoder()
-        self.headings: collections.deque = collections.deque(maxlen=keep)  # (wall_s, heading_rad|None)
+        self.headings: collections.deque[tuple[float, float | None]] = collections.deque(maxlen=keep)  # (wall_s, heading_rad|None)
         self.frames = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="n2k-listener", daemon=True)
@@ -147,7 +153,7 @@ class HeadingListener:
 class DaemonThread:
     """Runs a GyroService on its own event loop in a background thread."""
 
-    def __init__(self, cfg, **kwargs) -> None:
+    def __init__(self, cfg: Config, **kwargs: Any) -> None:
         from gyroservice.daemon.service import GyroService
 
         kwargs.setdefault("install_signals", False)
@@ -175,7 +181,7 @@ class DaemonThread:
         return self._thread.is_alive()
 
 
-def write_config(directory: str | os.PathLike, *, driver: str, url: str, rate_hz: float, channel: str,
+def write_config(directory: str | os.PathLike[str], *, driver: str, url: str, rate_hz: float, channel: str,
                  duration_s: float, sensor: str = "fog100", socket_path: str | None = None,
                  transport: str = "serial", extra: str = "", level: str = "INFO",
                  n2k_enabled: bool = True, reconnect_initial_s: float = 0.05,
@@ -230,7 +236,7 @@ def angle_diff_deg(a_deg: float, b_deg: float) -> float:
     return (a_deg - b_deg + 180.0) % 360.0 - 180.0
 
 
-def emit_quietly(emit, blocks, rate_hz: float, link: PtyLink, speed: float, stop: threading.Event,
+def emit_quietly(emit: Callable[..., object], blocks: Iterable[ImuBlock], rate_hz: float, link: PtyLink, speed: float, stop: threading.Event,
                  driver: str = "fog100") -> None:
     """``gyroservice.sim.stream.emit`` of ``blocks`` as ``driver`` frames at ``rate_hz`` (Hz),
     ``speed`` times real time, into ``link`` until ``stop``; the OSError of a pty closed at the

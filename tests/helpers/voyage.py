@@ -21,10 +21,23 @@ envelope beats, the phase wanders: what a moored hull or a ship in a swell does.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import lru_cache
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from gyroservice.aligners.base import Solution
+    from gyroservice.config import Config
+    from gyroservice.config.profiles import SensorProfile
+    from gyroservice.samples import ImuBlock
+    from gyroservice.sim.imu import ImuErrors
+
+#: turns: ((angle deg, start s), ...)
+Turns = tuple[tuple[float, float], ...]
 
 DEG = np.pi / 180.0
 #: Turns of the navigation requirement's 15-min run: (angle deg, start s).
@@ -53,7 +66,7 @@ class ShipTruth:
         return dcm_bn_from_euler(*self.rph_rad[k])
 
 
-def _turns(t: np.ndarray, turns: tuple, peak_dps: float) -> tuple[np.ndarray, np.ndarray]:
+def _turns(t: np.ndarray, turns: Turns, peak_dps: float) -> tuple[np.ndarray, np.ndarray]:
     """Heading change (rad) and its rate (rad/s) of raised-cosine turns."""
     psi = np.zeros_like(t)
     rate = np.zeros_like(t)
@@ -69,11 +82,11 @@ def _turns(t: np.ndarray, turns: tuple, peak_dps: float) -> tuple[np.ndarray, np
 
 @lru_cache(maxsize=8)
 def ship_truth(rate_hz: float = 100.0, duration_s: float = 900.0, *, lat_deg: float = 45.0, heading0_deg: float = 30.0,
-               speed_mps: float = 5.0, start_s: float = 20.0, speed_up_s: float = 60.0, turns: tuple = TURNS_15MIN,
+               speed_mps: float = 5.0, start_s: float = 20.0, speed_up_s: float = 60.0, turns: Turns = TURNS_15MIN,
                turn_rate_dps: float = 3.0, roll_deg: float = 4.0, roll_period_s: float = 9.0, pitch_deg: float = 1.5,
                pitch_period_s: float = 6.0, stop_s: float | None = None, seed: int = 0) -> ShipTruth:
     """The ship's truth and its error-free IMU data (see the module docstring). Cached."""
-    from pyins import sim
+    from pyins import sim  # type: ignore[import-untyped]
 
     rng = np.random.default_rng(seed)
     n = int(round(duration_s * rate_hz))
@@ -110,7 +123,7 @@ def position_error_ned_m(lla_est: np.ndarray, lla_true: np.ndarray) -> np.ndarra
                      -(lla_est[2] - lla_true[2])])
 
 
-def fog_class_profile(rate_hz: float = 100.0):
+def fog_class_profile(rate_hz: float = 100.0) -> SensorProfile:
     """R-NAV's FOG class: ARW 0.0005 deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale
     factor; accelerometers as the fog100 profile (50 ug bias, 10 ug instability, 10 ug/sqrt(Hz))."""
     from gyroservice.config.profiles import SensorProfile
@@ -120,7 +133,7 @@ def fog_class_profile(rate_hz: float = 100.0):
                          accel_bias_instability_ug=10.0, gyro_scale_factor_sigma_ppm=30.0)
 
 
-def draw_errors(profile, rng: np.random.Generator):
+def draw_errors(profile: SensorProfile, rng: np.random.Generator) -> ImuErrors:
     """One unit's errors from the profile: turn-on biases, gyro scale factors, noise."""
     from gyroservice.sim.imu import ImuErrors
 
@@ -132,8 +145,8 @@ def draw_errors(profile, rng: np.random.Generator):
                      accel_bias_instability_mps2=e.accel_bias_instability_mps2)
 
 
-def noisy_blocks(truth: ShipTruth, errors, seed: int, block_s: float = 1.0, noise: str = "white",
-                 start: int = 0, stop: int | None = None):
+def noisy_blocks(truth: ShipTruth | VoyageTruth, errors: ImuErrors, seed: int, block_s: float = 1.0,
+                 noise: str = "white", start: int = 0, stop: int | None = None) -> Iterator[ImuBlock]:
     """ImuBlocks of the truth with ``errors`` (the project's error model: matrix, bias,
     white noise, bias instability) or, ``noise="lowpassed"``, the white parts replaced by
     :mod:`imu_errors`'s low-passed (an internal filter at 30 Hz or 0.4 x the rate) and
@@ -166,7 +179,8 @@ def noisy_blocks(truth: ShipTruth, errors, seed: int, block_s: float = 1.0, nois
         yield ImuBlock(truth.t_s[1:][sl], g, a, np.ones(len(g), dtype=bool))
 
 
-def aligned_solution(truth: ShipTruth, errors, profile, rng: np.random.Generator, align_s: float = 300.0, k: int = 0):
+def aligned_solution(truth: ShipTruth, errors: ImuErrors, profile: SensorProfile, rng: np.random.Generator,
+                     align_s: float = 300.0, k: int = 0) -> Solution:
     """The Solution a still-base gyrocompass of ``align_s`` leaves at sample ``k``: its
     errors balance the unit's biases (heading = -b_E / (W cos L), north tilt = -b_aE / g,
     east tilt = b_aN / g) plus the white-noise part of the still bound, and its sigmas are
@@ -294,7 +308,7 @@ def voyage_truth(rate_hz: float = 100.0, *, lat_deg: float = 45.0, course_deg: f
                        gyro, accel, quay_s, leg0)
 
 
-def daemon_config(d, lat_deg: float, duration_s: float, rate_hz: float = 100.0):
+def daemon_config(d: Path, lat_deg: float, duration_s: float, rate_hz: float = 100.0) -> Config:
     """The daemon's defaults (method ``auto``, navigation on) at the voyage's start (lon 10,
     height 0), the ``fog100`` profile, ``[alignment] duration_s``."""
     from .harness import write_config
@@ -308,9 +322,9 @@ def daemon_config(d, lat_deg: float, duration_s: float, rate_hz: float = 100.0):
     return load_config(path)
 
 
-def daemon_voyage(d, quay_swell: float, course_deg: float, lat_deg: float, *, quay_s: float = 240.0,
+def daemon_voyage(d: Path, quay_swell: float, course_deg: float, lat_deg: float, *, quay_s: float = 240.0,
                   align_s: float = 120.0, seed: int = 3, sea_seed: int = 0, rate_hz: float = 100.0,
-                  step_s: float = 0.5) -> dict:
+                  step_s: float = 0.5) -> dict[str, Any]:
     """A voyage (:func:`voyage_truth`) through the daemon's pipeline in ``step_s`` steps, the
     unit's errors drawn from the profile (``seed``). Returns the truth, the pipeline, the
     rows (one per published step: sample count, heading error deg (down component of the
@@ -326,7 +340,8 @@ def daemon_voyage(d, quay_swell: float, course_deg: float, lat_deg: float, *, qu
     cfg = daemon_config(d, lat_deg, align_s, rate_hz)
     pipe = Pipeline(cfg)
     err = draw_errors(cfg.sensor_profile, np.random.default_rng(seed))
-    rows, at_departure = [], None
+    rows: list[tuple[Any, ...]] = []
+    at_departure = None
     depart_n = int(round(tr.depart_s * rate_hz))
     for b in noisy_blocks(tr, err, seed, block_s=step_s):
         pipe.process(b)
@@ -335,7 +350,8 @@ def daemon_voyage(d, quay_swell: float, course_deg: float, lat_deg: float, *, qu
             at_departure = pipe.navigation_status()
         if pipe.state.publishes_heading and pipe._C_nb is not None:
             e = math.degrees(float(attitude_error_ned(pipe._C_nb.T, tr.C_bn(k))[2]))
-            rows.append((k, e, math.degrees(pipe.published.sigma_rad), pipe.refinements, pipe.nav.in_place,
-                         pipe.state))
+            sigma_rad, nav = pipe.published.sigma_rad, pipe.nav
+            assert sigma_rad is not None and nav is not None, "a published heading has a sigma and a navigator"
+            rows.append((k, e, math.degrees(sigma_rad), pipe.refinements, nav.in_place, pipe.state))
     return {"quay_swell": quay_swell, "truth": tr, "pipe": pipe, "rows": rows, "departure": at_departure,
             "end": pipe.navigation_status()}

@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("nmea2000.decoder")
 
-from test_e2e_nav_pty import nav_rig, run_under_way  # noqa: E402
+from tests.test_e2e_nav_pty import nav_rig, run_under_way  # noqa: E402
 
 pytestmark = pytest.mark.vcan
 
