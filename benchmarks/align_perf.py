@@ -93,7 +93,7 @@ def main() -> int:
     lines.append(f"\n`two-position` on a 2 x 60 s recording with a 180 deg turn in 10 s between (130 s, 100 Hz): "
                  f"{tp_run[0]:.2f} s CPU, {tp_run[2]:.2f} s wall, peak RSS {tp_run[1] / 1024:.1f} MiB (least of {REPS}).")
     text = "\n".join(lines) + "\n"
-    (ROOT / "docs" / "perf-align.md").write_text(text)
+    (ROOT / "docs" / "reports" / "perf-align.md").write_text(text)
     print(text)
     return 0
 

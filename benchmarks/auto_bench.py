@@ -120,7 +120,7 @@ def main() -> int:
     lines += ["", "sway is fed the windows auto hands it (whole 1 s windows, then the file's tail): auto adds "
               "nothing to it. The classifier's first 60 s are provisional MOVING; they stay in sway's window."]
     text = "\n".join(lines) + "\n"
-    (ROOT / "docs" / "bench" / "auto.md").write_text(text)
+    (ROOT / "docs" / "reports" / "bench" / "auto.md").write_text(text)
     print(text)
     return 0
 

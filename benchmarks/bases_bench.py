@@ -298,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", type=int, default=8, help="seeds per base (default 8)")
     p.add_argument("--bases", help="comma-separated subset of: " + ", ".join(b.name for b in BASES))
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated (default: %(default)s)")
-    p.add_argument("--out", default=str(ROOT / "docs" / "bench"), help="directory for bases.md, bases.json, bases.png")
+    p.add_argument("--out", default=str(ROOT / "docs" / "reports" / "bench"), help="directory for bases.md, bases.json, bases.png")
     args = p.parse_args(argv)
     if args.runs < 1:
         p.error("--runs must be >= 1")

@@ -169,7 +169,7 @@ def main() -> int:
     ap.add_argument("--no-coarse", action="store_true")
     ap.add_argument("--arw", type=float, nargs="*", default=None, help="ARW values, deg/sqrt(h)")
     ap.add_argument("--json", type=Path, help="write the numbers here instead of docs/")
-    ap.add_argument("--before", type=Path, default=ROOT / "docs" / "fine-bound-before.json",
+    ap.add_argument("--before", type=Path, default=ROOT / "docs" / "reports" / "fine-bound-before.json",
                     help="numbers of an earlier run to show alongside (default: the INS filter's, commit 48423f1)")
     ap.add_argument("--commit", default="", help="label of the code measured (for --json)")
     args = ap.parse_args()
@@ -197,9 +197,9 @@ def main() -> int:
         args.json.write_text(json.dumps(res, indent=1))
         return 0
     before = json.loads(args.before.read_text()) if args.before and args.before.exists() else None
-    (ROOT / "docs" / "fine-bound.json").write_text(json.dumps(res, indent=1))
-    plot(res, before, ROOT / "docs" / "fine-bound.png")
-    (ROOT / "docs" / "fine-bound.md").write_text(report(res, before))
+    (ROOT / "docs" / "reports" / "fine-bound.json").write_text(json.dumps(res, indent=1))
+    plot(res, before, ROOT / "docs" / "reports" / "fine-bound.png")
+    (ROOT / "docs" / "reports" / "fine-bound.md").write_text(report(res, before))
     print(f"wrote docs/reports/fine-bound.md, .png ({res['meta']['elapsed_s']:.0f} s)")
     return 0
 

@@ -552,7 +552,7 @@ def main(argv=None):
         r = json.loads(Path(a.from_json).read_text())
         notes = Path(a.notes).read_text() if a.notes and os.path.exists(a.notes) else ""
         text = write_report(r["machine"], r["live"], r["latency"], r["replay"], r["rss"], notes)
-        (ROOT / "docs" / "perf.md").write_text(text)
+        (ROOT / "docs" / "reports" / "perf.md").write_text(text)
         print(text)
         return 0
     paths = tuple(a.paths.split(","))
@@ -581,7 +581,7 @@ def main(argv=None):
     notes = Path(a.notes).read_text() if a.notes and os.path.exists(a.notes) else ""
     text = write_report(m, live, lat, reps, rss, notes)
     if not a.no_write:
-        (ROOT / "docs" / "perf.md").write_text(text)
+        (ROOT / "docs" / "reports" / "perf.md").write_text(text)
     print(text)
     return 0
 

@@ -425,14 +425,14 @@ def main(argv=None) -> int:
         print(f"\n{name}\n{body}")
     if args.no_write:
         return 0
-    doc = REPO / "docs" / "realdata.md"
+    doc = REPO / "docs" / "reports" / "realdata.md"
     text = doc.read_text()
     text = re.sub(r"measured at commit [0-9a-f]+(\+changes)?", f"measured at commit {commit}", text)
     for name, body in tables.items():
         text = replace_block(text, name, body)
     doc.write_text(text)
     if res is not None:
-        plot_daemon(res, REPO / "docs" / "realdata-daemon.png", commit)
+        plot_daemon(res, REPO / "docs" / "reports" / "realdata-daemon.png", commit)
     print(f"wrote {doc}" + (" and docs/reports/realdata-daemon.png" if res is not None else ""))
     return 0
 
