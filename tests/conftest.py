@@ -36,9 +36,12 @@ PHYSICS_MODULES = frozenset({
     "test_strapdown.py", "test_trajectory.py", "test_independent_truth.py", "test_helpers_bases.py",
     "test_helpers_imu_errors.py", "test_follow.py", "test_base_motion.py", "test_two_position.py",
 })
-#: "module::test" left in the wheel job although their module is physics (they run the CLI or a subprocess)
+#: "module::test" left in the wheel job although their module is physics (they run the CLI or a
+#: subprocess, or list the entry points)
 PHYSICS_EXCEPT = frozenset({
     "test_sway.py::test_cli_simulate_motion_then_align",
+    "test_sway.py::test_registered",
+    "test_two_position.py::test_registered",
     "test_helpers_bases.py::test_helpers_do_not_use_the_product",
     "test_two_position.py::test_cli_simulate_and_align_two_position",
     "test_two_position.py::test_cli_align_refuses_a_small_turn",

@@ -17,7 +17,8 @@ TESTS = Path(__file__).resolve().parent
 #: what a physics test may not name: the installed surface the wheel job is for
 INSTALLED_SURFACE = re.compile(
     r"\bsubprocess\b|\bcli\b|\bmain\(|\bGyroService\b|\bDaemonThread\b|\bDaemonProc\b|\bPtyLink\b|\bFogFeeder\b"
-    r"|\bDaemonCycle\b|\bentry_points\b|\bgyroservice_drivers\b|\bmake_driver\b|\bemit\(|\bconsole_script")
+    r"|\bDaemonCycle\b|\bentry_points\b|\bgyroservice_drivers\b|\bmake_driver\b|\bemit\(|\bconsole_script"
+    r"|\bmethods\(\)|\bavailable_drivers\b|\bimportlib\.metadata\b")
 
 
 def _physics_tests() -> list[tuple[str, str, Callable[..., object], ModuleType]]:
