@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import asyncio
 
-from tests.aiding_helpers import FakePipe, until
+from tests.helpers.aiding import FakePipe, until
 from gyroservice.aiding.readers import AidingReaders
 from tests.helpers.harness import PtyLink, write_config
 from gyroservice.config import load_config

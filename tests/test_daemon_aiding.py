@@ -15,7 +15,7 @@ from pathlib import Path
 import can
 import pytest
 
-from tests.aiding_helpers import CANBOAT_GNSS_FRAMES, frame
+from tests.helpers.aiding import CANBOAT_GNSS_FRAMES, frame
 from tests.helpers.daemon_proc import wait_status
 from tests.helpers.harness import DaemonThread, PtyLink, PortAdapter, write_config
 from gyroservice.config import load_config

@@ -27,7 +27,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.daemon_cycle import HDT_RE, TRUE_DEG, DaemonCycle, missing_tool
+from tests.helpers.daemon_cycle import HDT_RE, TRUE_DEG, DaemonCycle, missing_tool
 
 GPSD = shutil.which("gpsd") or ("/usr/sbin/gpsd" if Path("/usr/sbin/gpsd").exists() else None)
 HE_FROM_VERSION = (3, 23, 1)

@@ -20,7 +20,7 @@ import pytest
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
-from tests.aiding_helpers import FakePipe  # noqa: E402
+from tests.helpers.aiding import FakePipe  # noqa: E402
 from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth  # noqa: E402
 from tests.test_e2e_nav_pty import cog_sog_frame  # noqa: E402
 

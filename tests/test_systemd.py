@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 
 import gyroservice
-from tests.daemon_cycle import missing_tool as _missing
+from tests.helpers.daemon_cycle import missing_tool as _missing
 
 REPO = Path(gyroservice.__file__).resolve().parent.parent
 # systemd/ is installed from the source tree (docs/guide/configuration.md), not shipped in the wheel
@@ -257,7 +257,7 @@ def parse_strace(path: Path) -> tuple[set[str], list[str]]:
 
 def _daemon_cycle():
     pytest.importorskip("nmea2000.decoder")
-    from tests import daemon_cycle
+    from tests.helpers import daemon_cycle
 
     return daemon_cycle
 

@@ -10,6 +10,8 @@ sensor) -> (t_s, gyro_rad_s, accel_mps2, truth)``. The other modules, imported b
 
 - :mod:`.harness`: the daemon in-process (pty, 127250 listener, config writer);
 - :mod:`.daemon_proc`: the daemon as a real process (sd_notify socket, fault injection);
+- :mod:`.daemon_cycle`: one full daemon cycle as a subprocess (hardening, gpsd checks);
+- :mod:`.aiding`: a stand-in pipeline and a poll for the aiding reader tests;
 - :mod:`.imu_errors`: ``python-ins`` truth for the static aligners plus real units' errors;
 - :mod:`.robust_common`: an aligner run on a generated case, coverage of its sigma;
 - :mod:`.voyage`: ``python-ins`` truth of a ship under way (navigation, under-way tests);

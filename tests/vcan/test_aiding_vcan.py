@@ -9,7 +9,7 @@ import asyncio
 import can
 import pytest
 
-from tests.aiding_helpers import CANBOAT_GNSS_FRAMES, FakePipe, frame, until
+from tests.helpers.aiding import CANBOAT_GNSS_FRAMES, FakePipe, frame, until
 from gyroservice.aiding.readers import AidingReaders
 from tests.helpers.harness import write_config
 from gyroservice.config import load_config

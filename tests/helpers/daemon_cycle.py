@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from gyroservice.daemon.status import query_status
-from tests.helpers.harness import PtyLink, PortAdapter, write_config
+from .harness import PtyLink, PortAdapter, write_config
 from gyroservice.earth import Site
 from gyroservice.output import nmea2000 as n2k
 from gyroservice.output.candump import CandumpReader
