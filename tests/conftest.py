@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -35,6 +37,8 @@ PHYSICS_MODULES = frozenset({
     "test_sigma_realnoise.py", "test_fine_bound.py", "test_sway_filter.py", "test_sway_flicker.py",
     "test_strapdown.py", "test_trajectory.py", "test_independent_truth.py", "test_helpers_bases.py",
     "test_helpers_imu_errors.py", "test_follow.py", "test_base_motion.py", "test_two_position.py",
+    "test_daemon_navigation.py", "test_auto_lazy.py",
+    "test_base_motion_disturbed.py", "test_stationarity_gate.py", "test_sim_bases.py",
 })
 #: "module::test" left in the wheel job although their module is physics (they run the CLI or a
 #: subprocess, or list the entry points)
@@ -42,6 +46,11 @@ PHYSICS_EXCEPT = frozenset({
     "test_sway.py::test_cli_simulate_motion_then_align",
     "test_sway.py::test_registered",
     "test_two_position.py::test_registered",
+    "test_base_motion_disturbed.py::test_align_on_the_real_recording_answers_from_all_of_it",
+    "test_daemon_navigation.py::test_status_sd_notify_and_ths_while_under_way",
+    "test_sim_bases.py::test_simulate_command_takes_the_real_bases",
+    "test_sim_bases.py::test_simulate_names_the_motions_on_an_unknown_one",
+    "test_stationarity_gate.py::test_cli_aligns_a_kvh_recording_at_1khz_without_a_profile",
     "test_helpers_bases.py::test_helpers_do_not_use_the_product",
     "test_two_position.py::test_cli_simulate_and_align_two_position",
     "test_two_position.py::test_cli_align_refuses_a_small_turn",
@@ -49,18 +58,18 @@ PHYSICS_EXCEPT = frozenset({
 })
 
 
-def pytest_configure(config) -> None:
+def pytest_configure(config: pytest.Config) -> None:
     for name, doc in MARKERS.items():
         config.addinivalue_line("markers", f"{name}: {doc}")
 
 
-def is_physics(item) -> bool:
+def is_physics(item: Any) -> bool:
     """Whether ``item`` (a collected test) is marked ``physics`` by :data:`PHYSICS_MODULES`."""
     name = getattr(item, "originalname", item.name)
     return item.path.name in PHYSICS_MODULES and f"{item.path.name}::{name}" not in PHYSICS_EXCEPT
 
 
-def pytest_collection_modifyitems(config, items) -> None:
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         if is_physics(item):
             item.add_marker(pytest.mark.physics)
@@ -71,7 +80,7 @@ SHORT_ROOT = "/tmp"
 
 
 @pytest.fixture
-def short_dir() -> Path:
+def short_dir() -> Iterator[Path]:
     """A fresh directory with a short absolute path (under /tmp), for unix sockets.
 
     Removed after the test."""
@@ -95,7 +104,7 @@ accel_bias_instability_ug = 0.0
 
 
 @pytest.fixture
-def low_noise_dir(short_dir) -> Path:
+def low_noise_dir(short_dir: Path) -> Path:
     """``short_dir`` holding ``lownoise.toml`` (:data:`LOW_NOISE_PROFILE`); configs written
     there name it as ``sensor = "lownoise.toml"``."""
     (short_dir / "lownoise.toml").write_text(LOW_NOISE_PROFILE)
