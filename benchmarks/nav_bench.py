@@ -1,6 +1,7 @@
-"""Navigation bench (issue 12): the navigator (gyroservice.nav) through motion, full-size
-Monte Carlo on pyins truth (tests/nav_truth.py), and its cost; writes
-docs/bench/navigation.md, navigation.json and the plots.
+"""Navigation bench (the navigation requirement): the navigator (gyroservice.nav) through
+motion, full-size Monte Carlo on pyins truth (tests/helpers/voyage.py), and its cost; writes
+docs/reports/bench/navigation.md and the plots. The raw runs (~5 MB of JSON) stay out of the
+repository: ``--raw FILE`` keeps them, ``--from-raw FILE`` re-renders the report from them.
 
 Cases (FOG class: ARW 0.0005 deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale factor;
 accelerometers 50 ug bias, 10 ug instability, 10 ug/sqrt(Hz); 45 deg N):
@@ -13,17 +14,17 @@ accelerometers 50 ug bias, 10 ug instability, 10 ug/sqrt(Hz); 45 deg N):
 - cost: the library alone at 1 kHz (1 h replay in 1 s blocks; live 10 ms blocks).
 
 Each run starts from the errors a 300 s still-base gyrocompass leaves (its bias-balanced
-heading and tilt, tests/nav_truth.aligned_solution) with that alignment's sigma: the
+heading and tilt, tests/helpers/voyage.aligned_solution) with that alignment's sigma: the
 "still-base alignment bound".
 
 Under way through the daemon's pipeline (``--under-way N``, alone: ~10 s CPU a run): pyins
-voyages (tests/underway_truth.py: at the quay still or moored in a narrow-band random swell,
+voyages (tests/helpers/voyage.py: at the quay still or moored in a narrow-band random swell,
 three turns, 10 min straight south or north in the swell, 45 / 60 N), the ``fog100`` profile,
 the daemon's defaults (method ``auto``); written to navigation_under_way.json (small) and
 the "Under way" section of navigation.md (the full run keeps it).
 
-Usage:  .venv/bin/python benchmarks/nav_bench.py [--runs 20] [--aided-runs 20] [--out docs/bench]
-        .venv/bin/python benchmarks/nav_bench.py --under-way 12
+Usage:  .venv/bin/python -m benchmarks.nav_bench [--runs 20] [--aided-runs 20] [--out docs/reports/bench]
+        .venv/bin/python -m benchmarks.nav_bench --under-way 12
 """
 
 from __future__ import annotations
@@ -39,9 +40,8 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests"))
 
-from nav_truth import (aligned_solution, draw_errors, fog_class_profile, noisy_blocks,  # noqa: E402
+from tests.helpers.voyage import (aligned_solution, draw_errors, fog_class_profile, noisy_blocks,  # noqa: E402
                        position_error_ned_m, ship_truth)
 
 from gyroservice.aiding.records import Position, SpeedCourse  # noqa: E402
@@ -213,7 +213,7 @@ def plot(case, path):
     ax.legend(loc="upper right", fontsize=8)
     added = err - err[:, :1]
     ax2.plot(t, np.sqrt((added**2).mean(0)), color="k", lw=1.5, label="RMS over the runs")
-    ax2.axhline(0.03, color="gray", lw=0.8, label="issue 12: 0.03 deg (unaided, 1 sigma)")
+    ax2.axhline(0.03, color="gray", lw=0.8, label="R-NAV: 0.03 deg (unaided, 1 sigma)")
     ax2.axhline(-0.03, color="gray", lw=0.8)
     ax2.set_xlabel("time since alignment, min")
     ax2.set_ylabel("error added since start, deg")
@@ -226,7 +226,6 @@ def plot(case, path):
 
 def write_report(res, out: Path, seconds):
     out.mkdir(parents=True, exist_ok=True)
-    (out / "navigation.json").write_text(json.dumps(res, indent=1))
     for key in ("unaided", "unaided_lowpassed", "sogcog"):
         plot(res[key], out / f"nav_heading_{key}.png")
     u, ul, a, b, z, c = res["unaided"], res["unaided_lowpassed"], res["sogcog"], res["bad_aids"], res["zupt"], res["cost"]
@@ -238,18 +237,18 @@ def write_report(res, out: Path, seconds):
                 f"| {target} |")
 
     lines = [
-        "# Navigation bench (issue 12)",
+        "# Navigation bench (R-NAV)",
         "",
         f"`benchmarks/nav_bench.py`, {date.today().isoformat()}, {platform.python_implementation()} "
         f"{platform.python_version()}, {platform.machine()}; {seconds / 60:.1f} min. Truth: PyPI python-ins "
-        "(`pyins.sim.generate_imu`) for a ship under way (tests/nav_truth.py); IMU errors drawn per run from the FOG "
-        "class of issue 12 (ARW 0.0005 deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale factor; accelerometers 50 ug "
+        "(`pyins.sim.generate_imu`) for a ship under way (tests/helpers/voyage.py); IMU errors drawn per run from the FOG "
+        "class of R-NAV (ARW 0.0005 deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale factor; accelerometers 50 ug "
         "bias, 10 ug instability, 10 ug/sqrt(Hz)) at 45 deg N. Each run starts from the errors a 300 s still-base "
         "gyrocompass leaves (heading balanced against the east gyro bias, tilts against the accelerometer biases) with "
         "that alignment's sigma, the *alignment bound* below.",
         "",
         "| case | runs | alignment bound, deg | added heading error RMS, deg | added max, deg | max abs error, deg "
-        "| RMS error / sigma at end, deg | abs err < 2 sigma: at end / all epochs | ROT median error, deg/s | issue 12 |",
+        "| RMS error / sigma at end, deg | abs err < 2 sigma: at end / all epochs | ROT median error, deg/s | R-NAV |",
         "|---|---|---|---|---|---|---|---|---|---|",
         row(u, "added <= 0.03 deg (1 sigma); ROT <= 0.02 deg/s; 90-98 %"),
         row(ul, "same, non-white noise"),
@@ -257,7 +256,7 @@ def write_report(res, out: Path, seconds):
         "",
         f"- `unaided`: 15 min at {RATE_HZ:g} Hz, under way at 5 m/s, roll 4 deg / 9 s, pitch 1.5 deg / 6 s, turns "
         "+90, -120, +45 deg (3 deg/s peak); no aiding (height hold only). `unaided_lowpassed`: the same with the "
-        "white noise replaced by low-passed (30 Hz) and quantised noise (tests/imu_errors.py).",
+        "white noise replaced by low-passed (30 Hz) and quantised noise (tests/helpers/imu_errors.py).",
         f"- `sogcog`: 2 h at {AIDED_RATE_HZ:g} Hz with 11 turns, SOG/COG at 1 Hz (SOG noise 0.05 m/s, COG 0.3 deg at "
         "1 m/s scaled by 1/SOG).",
         "- *added*: the heading error at the end minus at the start, per run. *ROT*: the navigator's rate of turn "
@@ -290,9 +289,9 @@ def write_report(res, out: Path, seconds):
         "## Cost (library alone, 1 kHz)",
         "",
         f"- Replay of 1 h at 1 kHz (1 s blocks, SOG/COG at 1 Hz, swaying): {c['replay_1h_1khz_cpu_s']:.2f} s CPU = "
-        f"**{c['replay_x_real_time']:.0f}x real time** (issue 12: >= 500x).",
+        f"**{c['replay_x_real_time']:.0f}x real time** (R-NAV: >= 500x).",
         f"- Live, 10 ms blocks (10 samples; the navigator batches 20 ms): {c['live_10ms_blocks_core_percent']:.2f} % "
-        f"of one core; 100 ms blocks: {c['live_100ms_blocks_core_percent']:.2f} % (issue 12: <= 5 %).",
+        f"of one core; 100 ms blocks: {c['live_100ms_blocks_core_percent']:.2f} % (R-NAV: <= 5 %).",
         "- The machine is shared with other jobs: CPU time (process_time), one run.",
         "",
     ]
@@ -310,7 +309,7 @@ def under_way(runs: int) -> dict:
     displacement used after the departure (+10 s)."""
     import tempfile
 
-    from underway_truth import daemon_voyage
+    from tests.helpers.voyage import daemon_voyage
 
     out = []
     for i in range(runs):
@@ -349,7 +348,7 @@ def write_under_way(res: dict, out: Path) -> None:
     sig = np.array([r["sigma_end_deg"] for r in runs])
     lines = [UNDER_WAY_MARK, "",
              f"`benchmarks/nav_bench.py --under-way {len(runs)}`, {date.today().isoformat()}. Truth: pyins voyages "
-             "(tests/underway_truth.py): 240 s at the quay, still (calm harbour) or moored in a narrow-band random "
+             "(tests/helpers/voyage.py): 240 s at the quay, still (calm harbour) or moored in a narrow-band random "
              "swell (roll 3 deg / 10 s, pitch 1.5 deg / 7 s, yaw 0.5 deg / 12 s, surge 0.2 m / 25 s, heave 0.5 m / "
              "8 s; 40 components in a Gaussian band of 12 %), a 60 s speed-up to 5 m/s, three turns (up to 4 deg/s), "
              "10 min straight south or north in the swell, 45 and 60 N; a new sea and a new unit (`fog100` profile) "
@@ -399,16 +398,17 @@ def main(argv=None) -> int:
     ap.add_argument("--aided-runs", type=int, default=20)
     ap.add_argument("--aided-hours", type=float, default=2.0)
     ap.add_argument("--cost-s", type=float, default=3600.0, help="replay length of the cost measurement")
-    ap.add_argument("--out", default="docs/bench")
-    ap.add_argument("--from-json", action="store_true", help="only re-render the report from <out>/navigation.json")
+    ap.add_argument("--out", default="docs/reports/bench")
+    ap.add_argument("--raw", type=Path, help="also write the raw runs (JSON, ~5 MB) to this file")
+    ap.add_argument("--from-raw", type=Path, metavar="FILE", help="only re-render the report from a --raw file")
     ap.add_argument("--under-way", type=int, default=0, metavar="N",
                     help="only the under-way runs through the pipeline (N voyages), into their own section")
     args = ap.parse_args(argv)
     if args.under_way:
         write_under_way(under_way(args.under_way), Path(args.out))
         return 0
-    if args.from_json:
-        res = json.loads((Path(args.out) / "navigation.json").read_text())
+    if args.from_raw:
+        res = json.loads(args.from_raw.read_text())
         write_report(res, Path(args.out), res.get("seconds", 0.0))
         return 0
     t0 = time.time()
@@ -426,6 +426,8 @@ def main(argv=None) -> int:
     ship_truth.cache_clear()
     res["cost"] = cost(args.cost_s)
     res["seconds"] = time.time() - t0
+    if args.raw:
+        args.raw.write_text(json.dumps(res, indent=1))
     write_report(res, Path(args.out), res["seconds"])
     uw = Path(args.out) / "navigation_under_way.json"
     if uw.exists():  # the full report keeps the under-way section

@@ -1,7 +1,7 @@
-"""Live-daemon and replay performance: CPU, latency, replay speed, memory (issue 6).
+"""Live-daemon and replay performance: CPU, latency, replay speed, memory (R-PERF).
 
-Run:  .venv/bin/python benchmarks/perf_daemon.py            (everything; writes docs/perf.md)
-      .venv/bin/python benchmarks/perf_daemon.py live latency --reps 3 --no-write
+Run:  .venv/bin/python -m benchmarks.perf_daemon            (everything; writes docs/reports/perf.md)
+      .venv/bin/python -m benchmarks.perf_daemon live latency --reps 3 --no-write
 
 Measurements (each against the project's per-frame path in the same run, where it
 applies: ``benchmarks/_perframe.py`` runs the same daemon with the driver fed one
@@ -48,10 +48,9 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
 
 from gyroservice.daemon.status import query_status  # noqa: E402
-from gyroservice.analysis.demo import PtyLink, write_config  # noqa: E402
+from tests.helpers.harness import PtyLink, write_config  # noqa: E402
 from gyroservice.drivers import make_driver  # noqa: E402
 from gyroservice.earth import Site  # noqa: E402
 from gyroservice.sim import ImuErrors, Pose, simulate_static  # noqa: E402
@@ -493,7 +492,7 @@ def write_report(m, live, lat, reps, rss, notes=""):
             rows.append(("RSS after 2 h of 1 kHz input vs after 10 min", "within 10 %",
                          f"{a['VmRSS']:.1f} -> {z['VmRSS']:.1f} MiB ({100 * (ratio - 1):+.1f} %); "
                          f"VmHWM {z['VmHWM']:.1f} MiB", "-", _yes(abs(ratio - 1) <= 0.10)))
-    L.append("## Results against the targets of issue 6\n")
+    L.append("## Results against the targets of R-PERF\n")
     L.append("| measurement | target | this code (batch path) | per-frame path, same run | target met |")
     L.append("|---|---|---|---|---|")
     L += ["| " + " | ".join(r) + " |" for r in rows]
@@ -543,17 +542,17 @@ def main(argv=None):
     ap.add_argument("--perframe-latency-reps", type=int, default=10)
     ap.add_argument("--methods", default="differential,coarse", help="alignment methods for latency and replay")
     ap.add_argument("--paths", default="batch,per-frame")
-    ap.add_argument("--no-write", action="store_true", help="do not write docs/perf.md")
+    ap.add_argument("--no-write", action="store_true", help="do not write docs/reports/perf.md")
     ap.add_argument("--json", default=None, help="also dump the raw results here")
     ap.add_argument("--notes", default=str(ROOT / "benchmarks" / "perf_notes.md"),
-                    help="markdown appended to docs/perf.md (method and discussion)")
-    ap.add_argument("--from-json", default=None, help="only rewrite docs/perf.md from a --json dump")
+                    help="markdown appended to docs/reports/perf.md (method and discussion)")
+    ap.add_argument("--from-json", default=None, help="only rewrite docs/reports/perf.md from a --json dump")
     a = ap.parse_args(argv)
     if a.from_json:
         r = json.loads(Path(a.from_json).read_text())
         notes = Path(a.notes).read_text() if a.notes and os.path.exists(a.notes) else ""
         text = write_report(r["machine"], r["live"], r["latency"], r["replay"], r["rss"], notes)
-        (ROOT / "docs" / "perf.md").write_text(text)
+        (ROOT / "docs" / "reports" / "perf.md").write_text(text)
         print(text)
         return 0
     paths = tuple(a.paths.split(","))
@@ -582,7 +581,7 @@ def main(argv=None):
     notes = Path(a.notes).read_text() if a.notes and os.path.exists(a.notes) else ""
     text = write_report(m, live, lat, reps, rss, notes)
     if not a.no_write:
-        (ROOT / "docs" / "perf.md").write_text(text)
+        (ROOT / "docs" / "reports" / "perf.md").write_text(text)
     print(text)
     return 0
 

@@ -1,13 +1,13 @@
 """Swaying-base bench: method ``sway`` (and the static ``coarse`` and ``fine`` with the
 motion gate off, for comparison) on quay, settle and surge motion; writes
-docs/bench/sway.md and its plots.
+docs/reports/bench/sway.md and its plots.
 
-Usage:  python benchmarks/sway_bench.py [--runs 30] [--out docs/bench]
+Usage:  python -m benchmarks.sway_bench [--runs 30] [--out docs/reports/bench]
 
 Noise only (ARW, VRW; no biases): the error is compared with the still-base noise
 bound ARW / (W cos L sqrt(T)) (the floor term is zero here) and with the swaying-base
 bound (:func:`gyroservice.aligners.sway_model.swaying_base_bound_rad`, the Cramer-Rao
-bound when the hull's attitude is not known to be fixed to the Earth; docs/alignment.md,
+bound when the hull's attitude is not known to be fixed to the Earth; docs/design/alignment.md,
 "The swaying-base bound"). Sections: per case and window length; a VRW sweep that tests
 the bound; the surge per window length against the Cramer-Rao bound with a known
 narrow-band surge spectrum; sigma coverage and normalised innovations.
@@ -177,10 +177,10 @@ def write_report(results, sweep, surge, out: Path, runs: int, elapsed_s: float) 
         "Bounds: `still bound` ARW/(W cos L sqrt(T)); `sway bound` the swaying-base bound "
         "ARW/(W cos L) / sqrt(T - 2 tau tanh(T / 2 tau)), tau = VRW/(g ARW) (the Cramer-Rao bound when the hull's "
         "attitude to the Earth is free: gravity's apparent rotation seen through both the gyros' random walk and "
-        "the accelerometers' white noise; docs/alignment.md, \"The swaying-base bound\"). It is 2.3x / 1.5x / 1.14x "
+        "the accelerometers' white noise; docs/design/alignment.md, \"The swaying-base bound\"). It is 2.3x / 1.5x / 1.14x "
         "the still-base bound at 60 / 120 / 300 s for ARW 0.001 deg/sqrt(h), 4.1x / 2.3x / 1.34x for 0.0005. "
-        "The same cases with navigation-grade accelerometers (2 ug/sqrt(Hz)), where issue 11's ratios to the "
-        "still-base bound are within the bound: docs/bench/sway-accel-grade.md.", "",
+        "The same cases with navigation-grade accelerometers (2 ug/sqrt(Hz)), where R-SWAY's ratios to the "
+        "still-base bound are within the bound: docs/reports/bench/sway-accel-grade.md.", "",
         "Columns: `sway` RMS (deg) and its ratios; `sigma RMS` the reported sigma; `2-sigma` the fraction of runs "
         "with |err| < 2 x the reported sigma; `coarse`, `fine` the static methods fed the same data with the motion "
         "gate off (they answer with the mean pose, or worse).", "",
@@ -224,14 +224,14 @@ def write_report(results, sweep, surge, out: Path, runs: int, elapsed_s: float) 
     cov = np.concatenate([r["cover"] for r in results + sweep])
     L += ["## Sigma and innovations", "",
           f"- 2-sigma coverage over all {len(cov)} case x window cells: mean {cov.mean():.2f}, min {cov.min():.2f}, "
-          f"max {cov.max():.2f} (issue 11: 0.90-0.98).",
+          f"max {cov.max():.2f} (R-SWAY: 0.90-0.98).",
           "- Normalised innovations of the filter (nu^2 / S per n0 axis N, E, D, mean over the epochs, then over the "
           "runs; 1 = the filter's model of the data is exact, below 1 = it expects more than it sees):", ""]
     for res in results:
         if res["arw"] == 0.001 and res["lat"] == LATS_DEG[0]:
             L.append(f"  - {res['motion']}: " + ", ".join(f"{x:.2f}" for x in res["nis"]))
     L += ["", "## Summary", "",
-          "Ratio to the still-base bound at 120 s and 300 s (issue 11: quay <= 1.3, settle <= 1.5, quay-surge <= 1.3 "
+          "Ratio to the still-base bound at 120 s and 300 s (R-SWAY: quay <= 1.3, settle <= 1.5, quay-surge <= 1.3 "
           "at 300 s), and to the swaying-base bound:", ""]
     for res in results:
         r, q = res["rms"] / res["still"], res["rms"] / res["sway"]
@@ -279,7 +279,7 @@ def write_report(results, sweep, surge, out: Path, runs: int, elapsed_s: float) 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=30)
-    ap.add_argument("--out", default="docs/bench")
+    ap.add_argument("--out", default="docs/reports/bench")
     args = ap.parse_args(argv)
     t0 = time.time()
     results = []

@@ -1,7 +1,7 @@
 """Method ``auto`` never answers from a fragment: it uses all the data since the last real motion
 (a turn, travel) with the method that fits the base it saw, says which data it used of the
 window (align's text and JSON, the daemon's status), and refuses, naming the motion, where that
-is too little of the window. Truth from PyPI ``python-ins`` (tests/imu_errors.py)."""
+is too little of the window. Truth from PyPI ``python-ins`` (tests/helpers/imu_errors.py)."""
 
 import json
 
@@ -13,7 +13,7 @@ from gyroservice.cli import main
 from gyroservice.io_csv import write_csv
 from gyroservice.samples import ImuBlock
 
-from imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, make_case, white
+from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, make_case, white
 
 RATE = 100.0
 SITE = ["--lat", "45", "--lon", "7"]

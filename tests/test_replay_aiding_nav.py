@@ -1,5 +1,5 @@
-"""Aiding at daemon level (issue 12): ``gyroservice replay CAPTURE --aiding AIDLOG`` on a
-moving KVH 1750 capture (a ship's run made by PyPI ``python-ins``, tests/nav_truth.py:
+"""Aiding at daemon level (R-NAV): ``gyroservice replay CAPTURE --aiding AIDLOG`` on a
+moving KVH 1750 capture (a ship's run made by PyPI ``python-ins``, tests/helpers/voyage.py:
 still at the quay for the alignment, then 5 m/s with turns of +90 and -60 deg) with an
 aiding log written by the daemon's own writer (:class:`~gyroservice.aiding.inputs.AidingFeed`,
 the recorder's path) holding 1 Hz NMEA 2000 129026 SOG/COG and 129025 positions from
@@ -20,12 +20,12 @@ import pytest
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
-from aiding_helpers import FakePipe  # noqa: E402
-from nav_truth import draw_errors, fog_class_profile, noisy_blocks, ship_truth  # noqa: E402
-from test_e2e_nav_pty import cog_sog_frame  # noqa: E402
+from tests.helpers.aiding import FakePipe  # noqa: E402
+from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth  # noqa: E402
+from tests.test_e2e_nav_pty import cog_sog_frame  # noqa: E402
 
 from gyroservice.aiding.inputs import AidingFeed, n2k_source  # noqa: E402
-from gyroservice.analysis.demo import write_config  # noqa: E402
+from tests.helpers.harness import write_config  # noqa: E402
 from gyroservice.config.profiles import save_sensor_profile  # noqa: E402
 from gyroservice.cli import main  # noqa: E402
 from gyroservice.drivers import make_driver  # noqa: E402

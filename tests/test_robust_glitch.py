@@ -1,12 +1,12 @@
-"""Issue 13.1: a CRC-valid glitch or a knock is rejected, not averaged in. One sample of
+"""R-ROBUST-GLITCH: a CRC-valid glitch or a knock is rejected, not averaged in. One sample of
 1 deg/s at 100 Hz in 120 s moved the heading by ~1.5 deg before (the plain mean); now by
 less than 0.1 sigma, for every static method, and the rejected block is counted."""
 
 import numpy as np
 import pytest
 
-from imu_errors import DEG, make_case
-from robust_common import STATIC_METHODS, run
+from tests.helpers.imu_errors import DEG, make_case
+from tests.helpers.robust_common import STATIC_METHODS, run
 
 RUNS = 12
 
