@@ -42,7 +42,7 @@ def euler_from_dcm_bn(C_bn: np.ndarray) -> tuple[float, float, float]:
 
 # exp/log are written here rather than taken from scipy.spatial.transform: importing
 # that module costs 0.4-0.7 s, a third of the 2 s budget of `gyroservice align`.
-# tests/test_engine.py checks both against scipy.
+# tests/test_static_alignment.py checks both against scipy.
 
 
 def exp_so3(rotvec: np.ndarray) -> np.ndarray:

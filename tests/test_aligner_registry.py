@@ -160,14 +160,14 @@ def test_two_position_on_the_pipelines_verdicts_matches_its_own_classifier(tmp_p
     """Moving two-position's segmentation onto the pipeline's classifier (bind +
     update_window) finds the same positions and turn as the aligner classifying itself."""
     from gyroservice.config import load_config
-    from gyroservice.daemon.pipeline import Pipeline
+    from gyroservice.engine.pipeline import Pipeline
     from gyroservice.analysis.demo import write_config
     from gyroservice.sim import ImuErrors, Pose
     from gyroservice.sim.two_position import simulate_two_position
 
     p = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), rate_hz=100.0, channel="tp",
                      duration_s=120.0, sensor="fog100", n2k_enabled=False,
-                     extra="\n[navigation]\nenabled = false\n")  # the north finder alone: navigation off (tests/test_daemon_navigation.py has it on)
+                     extra="\n[navigation]\nenabled = false\n")  # the north finder alone: navigation off (tests/test_engine_navigation.py has it on)
     p.write_text(p.read_text().replace('method = "differential"', 'method = "two-position"'))
     cfg = load_config(p)
     pipe = Pipeline(cfg)
@@ -210,7 +210,7 @@ def test_an_aligner_module_imports_first(module):
     assert r.returncode == 0, r.stderr[-2000:]
 
 
-@pytest.mark.parametrize("module", ["gyroservice.nav", "gyroservice.nav.navigator", "gyroservice.daemon.navigation",
+@pytest.mark.parametrize("module", ["gyroservice.nav", "gyroservice.nav.navigator", "gyroservice.engine.navigation",
                                     "gyroservice.ranges", "gyroservice.drivers"])
 def test_the_modules_the_config_reads_import_first(module):
     """The config imports the navigator's and the aligners' option models: those modules

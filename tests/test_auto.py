@@ -193,7 +193,7 @@ def test_cli_align_on_swaying_data_defaults_to_sway_at_the_last_sample(tmp_path,
 PIPE_SITE = Site.from_deg(45.0, 7.0, 100.0)  # write_config's site
 
 
-#: the north finder alone: navigation off (tests/test_daemon_navigation.py has it on)
+#: the north finder alone: navigation off (tests/test_engine_navigation.py has it on)
 NAV_OFF = "\n[navigation]\nenabled = false\n"
 
 

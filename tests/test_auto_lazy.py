@@ -197,7 +197,7 @@ def test_the_daemon_hands_auto_its_still_windows_between_refinements_in_runs(tmp
     samples with the same results as when every window goes on its own."""
     from gyroservice.analysis.demo import write_config
     from gyroservice.config import load_config
-    from gyroservice.daemon.pipeline import Pipeline
+    from gyroservice.engine.pipeline import Pipeline
 
     p = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), rate_hz=RATE, channel="t",
                      duration_s=30.0, sensor="fog100", level="WARNING", extra="\n[navigation]\nenabled = false\n")

@@ -279,7 +279,7 @@ def test_default_config_on_a_swaying_base_auto_sway_then_navigation(default_rig)
     # "Refinement"): its data reach back to the start; the last refinement before the
     # first checkpoint was solved at most REFINE_HOLD_S + REFINE_S + 1 s before it (it takes
     # effect REFINE_HOLD_S after its solve)
-    from gyroservice.daemon.navigation import REFINE_HOLD_S
+    from gyroservice.engine.realignment import REFINE_HOLD_S
 
     T_refined = CHECK_S[0] - REFINE_HOLD_S - REFINE_S - 1.0
     bound = sway_bound_rad(cfg.sensor_profile, T_refined)

@@ -243,7 +243,7 @@ def test_real_recording_with_a_vertical_accel_step_is_flagged(lasergyro):
 def test_pipeline_flags_the_step_in_status_and_restarts_the_alignment(tmp_path, caplog):
     from gyroservice.analysis.demo import write_config
     from gyroservice.config import load_config
-    from gyroservice.daemon.pipeline import Pipeline
+    from gyroservice.engine.pipeline import Pipeline
 
     cfg = load_config(write_config(tmp_path, driver="csv", url=str(tmp_path / "x.csv"), transport="file",
                                    rate_hz=RATE, channel="vcan0", duration_s=60.0, n2k_enabled=False,
@@ -272,7 +272,7 @@ def test_pipeline_raises_no_bias_step_on_a_swaying_base(tmp_path, kind, seed):
 
     from gyroservice.analysis.demo import write_config
     from gyroservice.config import load_config
-    from gyroservice.daemon.pipeline import Pipeline
+    from gyroservice.engine.pipeline import Pipeline
 
     path = write_config(tmp_path, driver="csv", url=str(tmp_path / "x.csv"), transport="file", rate_hz=RATE,
                         channel="vcan0", duration_s=120.0, n2k_enabled=False, level="WARNING")

@@ -260,10 +260,10 @@ def test_the_daemon_never_logs_or_publishes_a_nan_heading(tmp_path, capsys, capl
 
 
 def test_published_values_are_finite_or_none(caplog):
-    from gyroservice.daemon.pipeline import Published
+    from gyroservice.snapshot import Snapshot
 
     with caplog.at_level(logging.WARNING, logger="gyroservice"):
-        p = Published(heading_rad=math.nan, rate_rad_s=math.inf, roll_rad=0.1, pitch_rad=-0.2, yaw_rad=math.nan,
+        p = Snapshot(heading_rad=math.nan, rate_rad_s=math.inf, roll_rad=0.1, pitch_rad=-0.2, yaw_rad=math.nan,
                       sigma_rad=-math.inf)
     assert (p.heading_rad, p.rate_rad_s, p.yaw_rad, p.sigma_rad) == (None, None, None, None)
     assert (p.roll_rad, p.pitch_rad) == (0.1, -0.2)

@@ -101,7 +101,7 @@ def _aligned_service(tmp_path, extra: str):
 @pytest.mark.parametrize("limit_deg, mode", [(90.0, "A"), (0.001, "E")])
 def test_sigma_limit_sets_mode_and_status(tmp_path, limit_deg, mode):
     svc, writer = _aligned_service(tmp_path, f"[output.nmea0183]\nestimated_sigma_deg = {limit_deg}\n")
-    sigma_rad = svc.pipeline.published.sigma_rad
+    sigma_rad = svc.pipeline.snapshot.sigma_rad
     assert sigma_rad is not None and math.radians(0.001) < sigma_rad < math.radians(90.0)
     st = svc.status_dict()
     assert st["ths_mode"] == mode and (st["ths_mode_reason"] is not None) == (mode == "E")
@@ -143,6 +143,6 @@ def test_integrity_change_logged_once_not_per_sigma_update(tmp_path, caplog):
                              block_s=0.5, t0_s=8.0, seed=1):
         svc.pipeline.process(b)
         svc._deliver()
-        sigmas.add(svc.pipeline.published.sigma_rad)
+        sigmas.add(svc.pipeline.snapshot.sigma_rad)
     assert len(sigmas) > 1  # the sigma was refined (the reason text changed) ...
     assert [getattr(r, "ths_mode", None) for r in caplog.records if getattr(r, "event", None) == "integrity"] == ["E"]

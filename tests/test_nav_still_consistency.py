@@ -19,7 +19,7 @@ import pytest
 from gyroservice.analysis.demo import write_config
 from gyroservice.attitude import attitude_error_ned, dcm_bn_from_euler
 from gyroservice.config import load_config
-from gyroservice.daemon.pipeline import Pipeline
+from gyroservice.engine.pipeline import Pipeline
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 

@@ -1,5 +1,5 @@
 """Once navigating, the navigator's own velocity and displacement decide whether the unit is
-in place (gyroservice.daemon.navigation, "In place or under way"), through the daemon's
+in place (gyroservice.engine.navigation, "In place or under way"), through the daemon's
 pipeline, on voyages made by PyPI ``python-ins`` (tests/underway_truth.py): a ship aligns at
 the quay (still in a calm harbour, or moored in a narrow-band random swell), leaves, makes
 three turns and steams 10 min straight on a southerly or northerly course in the random
@@ -109,7 +109,7 @@ def test_a_refinement_that_would_jump_is_refused(tmp_path):
     import dataclasses
 
     from gyroservice.attitude import attitude_error_ned, exp_so3
-    from gyroservice.daemon.pipeline import Pipeline
+    from gyroservice.engine.pipeline import Pipeline
     from gyroservice.earth import Site
     from gyroservice.sim import ImuErrors, Pose, simulate_static
     from underway_truth import daemon_config
@@ -132,7 +132,7 @@ def test_a_refinement_that_would_jump_is_refused(tmp_path):
                                  150.0, seed=3, block_s=1.0):
             pipe.process(b)
         err = math.degrees(float(attitude_error_ned(pipe._C_nb.T, pose.C_bn)[2]))
-        return pipe.navigation_status(), err, math.degrees(pipe.published.sigma_rad)
+        return pipe.navigation_status(), err, math.degrees(pipe.snapshot.sigma_rad)
 
     st, err, sigma = run(3.0)
     assert st["refinements_refused"] >= 1 and st["refinements"] == 0, st

@@ -24,8 +24,8 @@ from pydantic import ValidationError
 from gyroservice.config import Nmea2000Config
 from gyroservice.output import candump
 from gyroservice.output import nmea2000 as n2k
+from gyroservice.snapshot import Snapshot
 from gyroservice.output.publisher import (
-    HeadingSnapshot,
     Nmea0183Writer, Nmea2000Publisher, default_unique_number, name_from_config, poll_delay_s)
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
@@ -205,7 +205,7 @@ def test_poll_delay_sleeps_to_the_grid_not_a_fixed_period():
     try:
         for _ in range(400):
             before = pub.frames_sent
-            pub.update(HeadingSnapshot("aligned", 1.0, 0.0, 0.0, 0.0, 1.0, 100.0, 1e-3))
+            pub.update(Snapshot("aligned", 1.0, 0.0, 0.0, 0.0, 1.0, 100.0, 1e-3))
             pub.poll(now)
             while (msg := rx.recv(timeout=0.0)) is not None:
                 if n2k.parse_can_id(msg.arbitration_id).pgn == n2k.PGN_VESSEL_HEADING:

@@ -12,7 +12,8 @@ import pytest
 from gyroservice.output import n2k_management as M
 from gyroservice.output import nmea2000 as n2k
 from gyroservice.output.candump import format_data_line
-from gyroservice.output.publisher import HeadingSnapshot, Nmea2000Publisher
+from gyroservice.snapshot import Snapshot
+from gyroservice.output.publisher import Nmea2000Publisher
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
@@ -94,7 +95,7 @@ def bus():
     peer = can.Bus(interface="virtual", channel=channel)
     t = 0.0
     while t < 0.5:  # claim the address, settle
-        pub.update(HeadingSnapshot("aligned", 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.001))
+        pub.update(Snapshot("aligned", 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.001))
         pub.poll(t)
         t += 0.01
     while peer.recv(0.0) is not None:

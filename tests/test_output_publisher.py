@@ -13,7 +13,8 @@ import serial
 from gyroservice.output import candump, nmea0183
 from gyroservice.output import nmea2000 as n2k
 from gyroservice.output.address import ClaimState
-from gyroservice.output.publisher import HeadingSnapshot, Nmea0183Writer, Nmea2000Publisher
+from gyroservice.snapshot import Snapshot
+from gyroservice.output.publisher import Nmea0183Writer, Nmea2000Publisher
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
@@ -60,7 +61,7 @@ def run(pub, rx, wall, t0, t1, out, update=None):
 
 def aligned_update(pub, heading=1.0, state="aligned"):
     def update(t):
-        pub.update(HeadingSnapshot(state, heading, -4.3634e-4, math.radians(-3.25), math.radians(2.5), heading, 100, 0.002))
+        pub.update(Snapshot(state, heading, -4.3634e-4, math.radians(-3.25), math.radians(2.5), heading, 100, 0.002))
     return update
 
 

@@ -14,7 +14,7 @@ import pytest
 
 from gyroservice.config import load_config
 from gyroservice.daemon.commands import REPLAY_STEP_S, replay
-from gyroservice.daemon.pipeline import Pipeline
+from gyroservice.engine.pipeline import Pipeline
 from gyroservice.analysis.demo import write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
@@ -53,7 +53,7 @@ def _reference(cfg, capture, out):
     for k in range(0, len(block), step):
         pipe.process(block.select(slice(k, k + step)))
         clock[0] = now = pipe.last_t_s + 1.0 / RATE
-        pipe.publish_to(pub)
+        pub.update(pipe.snapshot.published())
         pub.poll(now)
     pub.close()
     return pipe
@@ -100,7 +100,7 @@ SWAY_CASES = [FRAME * 1000 + 7, FRAME * 4001 + 35, 1 << 20]
 # The stationarity gate loosened so that the quay sway passes as "still" (the monitor has
 # no SWAYING verdict yet: until it does, a swaying window is MOVING and `sway` restarts)
 LOOSE_GATE = "\n[stationarity]\nmax_rate_dps = 20.0\nmax_vibration_mg = 300.0\n"
-#: the cases above and below the moving one: the north finder alone: navigation off (tests/test_daemon_navigation.py has it on); a turn there is
+#: the cases above and below the moving one: the north finder alone: navigation off (tests/test_engine_navigation.py has it on); a turn there is
 #: motion and a new alignment, and the sway method's attitude is followed between solves
 NAV_OFF = "\n[navigation]\nenabled = false\n"
 
@@ -108,7 +108,7 @@ NAV_OFF = "\n[navigation]\nenabled = false\n"
 @pytest.mark.parametrize("chunk", SWAY_CASES)
 def test_replay_of_a_swaying_capture_equals_the_step_by_step_loop(low_noise_dir, chunk):
     """Method ``sway`` declares its solution the attitude at its latest sample: between
-    solves the published attitude follows the gyro (gyroservice.nav.follow). Replay must
+    solves the published attitude follows the gyro (gyroservice.engine.follow). Replay must
     still give the plain loop's bytes, through a periodic realignment and a turn."""
     from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
 
@@ -163,7 +163,7 @@ def test_the_published_attitude_follows_the_sway_between_solves(low_noise_dir):
             pipe.process(piece)
             if pipe.state != "ALIGNED":
                 continue
-            p = pipe.published
+            p = pipe.snapshot
             err = attitude_error_ned(dcm_bn_from_euler(p.roll_rad, p.pitch_rad, p.yaw_rad),
                                      traj.C_bn(float(piece.t_s[-1])))
             if id(pipe.solution) not in solves:  # a new solve: its error is the reference
@@ -200,7 +200,7 @@ def test_method_sway_aligns_through_the_classifiers_first_horizon(low_noise_dir)
             first_s = float(blk.t_s[-1])
     assert pipe.base_motion is BaseMotion.MOVING and pipe.motion_events == 0  # provisional all along
     assert first_s is not None and first_s <= 32.0, first_s
-    p = pipe.published  # the attitude at the last sample, against the trajectory's there
+    p = pipe.snapshot  # the attitude at the last sample, against the trajectory's there
     err = attitude_error_ned(dcm_bn_from_euler(p.roll_rad, p.pitch_rad, p.yaw_rad), traj.C_bn(float(blk.t_s[-1])))
     assert abs(err[2]) < 3 * math.radians(pipe.solution.heading_sigma_deg)
 

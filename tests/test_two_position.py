@@ -291,12 +291,12 @@ def test_cli_align_single_position_file_explains(tmp_path, capsys):
 # ---------------------------------------------------------------- daemon
 def test_daemon_pipeline_finds_the_positions_and_the_turn(tmp_path):
     from gyroservice.config import load_config
-    from gyroservice.daemon.pipeline import ALIGNED, ALIGNING, MOTION, Pipeline
+    from gyroservice.engine.pipeline import ALIGNED, ALIGNING, MOTION, Pipeline
     from gyroservice.analysis.demo import write_config
 
     p = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), rate_hz=100.0, channel="tp",
                      duration_s=120.0, sensor="fog100", n2k_enabled=False,
-                     extra="\n[navigation]\nenabled = false\n")  # the north finder alone: navigation off (tests/test_daemon_navigation.py has it on)
+                     extra="\n[navigation]\nenabled = false\n")  # the north finder alone: navigation off (tests/test_engine_navigation.py has it on)
     p.write_text(p.read_text().replace('method = "differential"', 'method = "two-position"'))
     cfg = load_config(p)
     states = []
@@ -318,4 +318,4 @@ def test_daemon_pipeline_finds_the_positions_and_the_turn(tmp_path):
     assert sol.method == "two-position" and sol.details["turn_deg"] == pytest.approx(170.0, abs=0.05)
     e = np.degrees(sol.error_ned_rad(final_pose(pose, 170.0).C_bn)[2])
     assert abs(e) < 4 * sol.heading_sigma_deg
-    assert pipe.published.sigma_rad == pytest.approx(np.radians(sol.heading_sigma_deg))
+    assert pipe.snapshot.sigma_rad == pytest.approx(np.radians(sol.heading_sigma_deg))

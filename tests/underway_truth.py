@@ -157,7 +157,7 @@ def daemon_voyage(d, quay_swell: float, course_deg: float, lat_deg: float, *, qu
     from nav_truth import draw_errors, noisy_blocks
 
     from gyroservice.attitude import attitude_error_ned
-    from gyroservice.daemon.pipeline import Pipeline
+    from gyroservice.engine.pipeline import Pipeline
 
     tr = voyage_truth(rate_hz, lat_deg=lat_deg, course_deg=course_deg, quay_swell=quay_swell, quay_s=quay_s,
                       seed=sea_seed)
@@ -173,7 +173,7 @@ def daemon_voyage(d, quay_swell: float, course_deg: float, lat_deg: float, *, qu
             at_departure = pipe.navigation_status()
         if pipe.state.publishes_heading and pipe._C_nb is not None:
             e = math.degrees(float(attitude_error_ned(pipe._C_nb.T, tr.C_bn(k))[2]))
-            rows.append((k, e, math.degrees(pipe.published.sigma_rad), pipe.refinements, pipe.nav.in_place,
+            rows.append((k, e, math.degrees(pipe.snapshot.sigma_rad), pipe.realign.refinements, pipe.nav.in_place,
                          pipe.state))
     return {"quay_swell": quay_swell, "truth": tr, "pipe": pipe, "rows": rows, "departure": at_departure,
             "end": pipe.navigation_status()}

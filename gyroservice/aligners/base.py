@@ -204,7 +204,7 @@ class Aligner(abc.ABC):
     needs: ClassVar[Window] = STILL
     #: True: ``solution()`` is the attitude at the last sample given (a swaying base); the
     #: daemon then carries it forward with the gyro until the next solve, so the
-    #: published heading, roll and pitch follow the hull (:mod:`gyroservice.nav.follow`).
+    #: published heading, roll and pitch follow the hull (:mod:`gyroservice.engine.follow`).
     #: False: the attitude of the whole (still) window, published as it is.
     attitude_at_latest_sample: ClassVar[bool] = False
 

@@ -308,7 +308,7 @@ def _navigator_options():
 
 class NavigationConfig(_Model):
     """After the first alignment the heading is carried through motion by the navigator
-    (gyroservice.daemon.navigation); ``[navigation.filter]``: its options."""
+    (gyroservice.engine.navigation); ``[navigation.filter]``: its options."""
 
     enabled: bool = True
     #: DEGRADED (still published, THS mode E) while the heading's 1-sigma is above this;

@@ -95,7 +95,7 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
     log's blocks are cut there). The replay's aiding counters are ``pipe.replayed_aiding``;
     the log's skipped lines are counted in ``aiding_skipped``.
     """
-    from .pipeline import Pipeline
+    from ..engine.pipeline import Pipeline
 
     pipe = Pipeline(cfg)
     aid = None
@@ -114,19 +114,19 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
 
     dt = 1.0 / pipe.rate_hz
 
-    def on_step(t_s, view, rate_rad_s):
+    def on_step(t_s, snapshot):
         # publisher clock = data time at the end of the last sample fed (its time + one
         # sample period): N samples from t0 have been seen at t0 + N / rate_hz
         now = t_s + dt
         if now < pub.idle_until_s():  # nothing can be sent yet (no bus): skip the poll
             return
         t_ref[0] = now
-        view.publish_to(pub, rate_rad_s)
+        pub.update(snapshot.published())
         pub.poll(now)
 
     def after_chunk():
         if pub is not None and pipe.last_t_s is not None:
-            on_step(pipe.last_t_s, pipe.view(), pipe.published.rate_rad_s)
+            on_step(pipe.last_t_s, pipe.snapshot)
 
     counts = skipped if skipped is not None else {}
     counts.setdefault("too_long", 0)

@@ -30,7 +30,7 @@ State machine (``AlignmentState`` names, as sent in the status PGN)::
 
 With ``[navigation] enabled`` (the default) the first ALIGNED starts the navigator and
 motion no longer leads to MOTION: ALIGNED (still / swaying), NAVIGATING (moving) and
-DEGRADED (sigma above the limit, aiding lost) all publish (gyroservice.daemon.navigation,
+DEGRADED (sigma above the limit, aiding lost) all publish (gyroservice.engine.navigation,
 docs/navigation.md "In the daemon"). What follows is the alignment before it.
 
 Samples reach the aligner only once the stationarity monitor has judged the
@@ -56,7 +56,7 @@ import time
 from typing import Any, Callable
 
 from ..state import DaemonState  # noqa: F401  (re-exported: the one state enum)
-from .pipeline import ALIGNED, ALIGNING, FAULT, MOTION, WAITING, Pipeline  # noqa: F401  (re-exported)
+from ..engine.pipeline import ALIGNED, ALIGNING, FAULT, MOTION, WAITING, Pipeline  # noqa: F401  (re-exported)
 from .transports import EndOfInput, InputLost
 
 log = logging.getLogger("gyroservice.daemon")
@@ -247,8 +247,9 @@ class GyroService:
         p = self.pipeline
         silence = self._silence()
         sol = p.solution if p.state.publishes_heading and silence is None else None
-        sigma_rad = p.published.sigma_rad if sol is not None else None  # the one 65420 and THS carry
-        pub = p.published if sol is not None else None  # navigating: the navigator's, at the latest sample
+        snap = p.snapshot
+        sigma_rad = snap.sigma_rad if sol is not None else None  # the one 65420 and THS carry
+        pub = snap if sol is not None else None  # navigating: the navigator's, at the latest sample
         reason = p.state_reason
         if silence is not None:
             reason = f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading"
@@ -319,12 +320,13 @@ class GyroService:
         silence = self._silence()
         if silence is not None:
             return f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading ({p.state.lower()})"
-        if p.state.publishes_heading and p.published.heading_rad is not None:
-            sigma = p.published.sigma_rad
+        snap = p.snapshot
+        if snap.publishes_heading and snap.heading_rad is not None:
+            sigma = snap.sigma_rad
             sd = "n/a" if sigma is None else f"{math.degrees(sigma):.2f}"
             mode = " (estimated)" if self.integrity[0] == "E" else ""
             what = {ALIGNED: "aligned"}.get(p.state, p.state.value.lower())
-            return f"{what}: heading {math.degrees(p.published.heading_rad):.2f} deg (1 sigma {sd}){mode}"
+            return f"{what}: heading {math.degrees(snap.heading_rad):.2f} deg (1 sigma {sd}){mode}"
         if p.state == ALIGNING:
             return f"aligning: {p.aligned_samples / p.rate_hz:.0f} s of {p.needed_samples / p.rate_hz:.0f} s"
         if p.state == MOTION:
@@ -639,12 +641,12 @@ class GyroService:
             await asyncio.sleep(period_s)
 
     def _deliver(self) -> None:
-        p = self.pipeline
+        snap = self.pipeline.snapshot.published()  # what may go out: heading and rate only when published
         if self._publisher is not None:
-            p.publish_to(self._publisher)
+            self._publisher.update(snap)
         self._update_integrity()
         if self._writer0183 is not None:
-            p.publish_0183(self._writer0183)
+            self._writer0183.update(snap.heading_rad, snap.rate_rad_s, snap.state)
             self._writer0183.set_estimated(self.integrity[0] == "E")
 
     def _update_integrity(self) -> None:
@@ -653,9 +655,9 @@ class GyroService:
         from ..output.nmea0183 import ths_mode
 
         p = self.pipeline
-        heading = p.published.heading_rad if p.state.publishes_heading else None
+        snap = p.snapshot.published()
         lost = self._aiding is not None and self._aiding.lost()
-        mode = ths_mode(heading, p.published.sigma_rad,
+        mode = ths_mode(snap.heading_rad, snap.sigma_rad,
                         math.radians(self.cfg.output.nmea0183.estimated_sigma_deg), lost)
         if mode[0] == "A" and p.state == DaemonState.DEGRADED:  # the navigator's own limit or aiding timeout
             mode = ("E", p.state_reason)

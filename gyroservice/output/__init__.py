@@ -8,7 +8,7 @@ sentences), :mod:`.publisher` (bus/serial owners polled by the daemon).
 from .address import AddressClaimer, ClaimState
 from .candump import CandumpReader, CandumpWriter, format_line, parse_line
 from .nmea2000 import AlignmentState, CanFrame, IsoName, to_can_message
-from .publisher import HeadingSnapshot, Nmea0183Writer, Nmea2000Publisher
+from .publisher import Nmea0183Writer, Nmea2000Publisher
 
 __all__ = [
     "AddressClaimer",
@@ -19,7 +19,6 @@ __all__ = [
     "ClaimState",
     "IsoName",
     "Nmea0183Writer",
-    "HeadingSnapshot",
     "Nmea2000Publisher",
     "format_line",
     "parse_line",

@@ -24,7 +24,7 @@ import os
 import time
 import uuid
 from collections.abc import Callable, Iterable, Mapping
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import can
 import serial
@@ -33,6 +33,7 @@ from . import nmea0183
 from . import nmea2000 as n2k
 from .address import AddressClaimer, ClaimState
 from ..rotation import SizeBudget
+from ..snapshot import Snapshot
 from .candump import CandumpWriter
 from .n2k_management import ProductInfo, RequestResponder
 from .nmea2000 import AlignmentState, CanFrame, IsoName
@@ -238,23 +239,6 @@ class _ErrorBurst:
             self.in_burst = 0
 
 
-@dataclass(frozen=True)
-class HeadingSnapshot:
-    """The latest solution, as :meth:`Nmea2000Publisher.update` takes it. ``state``: the
-    AlignmentState, its name or value. Heading and yaw from true north, roll and pitch of
-    body FRD in NED, all rad; rate of turn rad/s (+ = starboard); ``progress_pct`` 0..100;
-    ``sigma_rad`` the heading's 1-sigma. None: not available (not sent or sent as n/a)."""
-
-    state: object = None
-    heading_rad: float | None = None
-    rate_rad_s: float | None = None
-    roll_rad: float | None = None
-    pitch_rad: float | None = None
-    yaw_rad: float | None = None
-    progress_pct: float | None = None
-    sigma_rad: float | None = None
-
-
 class Nmea2000Publisher:
     """Sends 127250/127251 (100 ms), 127257 (1 s), status (1 s) and heartbeat (60 s) after
     claiming a source address; answers ISO Requests (60928, 126996, 126464, our periodic
@@ -309,7 +293,7 @@ class Nmea2000Publisher:
             priority=self.priorities[n2k.PGN_ISO_ADDRESS_CLAIM],
         )
         self._gate = _Gate(stale_after_s)
-        self._fix = HeadingSnapshot()
+        self._fix = Snapshot()
         self._sid = n2k.SID_MAX  # first fix gets SID 0
         self._heartbeat_seq = n2k.SID_MAX
         self._started = False
@@ -409,7 +393,7 @@ class Nmea2000Publisher:
         self._started = True
         self._send_all(self.claimer.start(now_s))
 
-    def update(self, snapshot: HeadingSnapshot) -> None:
+    def update(self, snapshot: Snapshot) -> None:
         """Store the latest solution (sent at the next due :meth:`poll`)."""
         self._fix = snapshot
         self._gate.observe(snapshot.state)

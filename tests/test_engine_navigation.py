@@ -1,4 +1,4 @@
-"""The daemon's navigation mode (issue 12, gyroservice.daemon.navigation) through the
+"""The daemon's navigation mode (issue 12, gyroservice.engine.navigation) through the
 pipeline, on a ship's run made by PyPI ``python-ins`` (tests/nav_truth.py): still at the
 quay for the alignment, then under way at 5 m/s with turns. After the first heading it is
 never withdrawn, stays within the reported sigma of the truth through the turns, and the
@@ -15,7 +15,7 @@ from nav_truth import draw_errors, fog_class_profile, noisy_blocks, ship_truth
 from gyroservice.analysis.demo import write_config
 from gyroservice.config import load_config
 from gyroservice.config.profiles import save_sensor_profile
-from gyroservice.daemon.pipeline import Pipeline
+from gyroservice.engine.pipeline import Pipeline
 from gyroservice.state import DaemonState
 
 RATE_HZ = 200.0
@@ -52,7 +52,7 @@ def run(cfg, tr, seed=3):
     out = []
     for b in noisy_blocks(tr, err, seed, block_s=STEP / RATE_HZ):
         pipe.process(b)
-        p = pipe.published
+        p = pipe.snapshot
         on = pipe.state.publishes_heading
         out.append((pipe.samples_in, pipe.state, p.heading_rad if on else None, p.sigma_rad,
                     p.rate_rad_s if on else None))
@@ -76,7 +76,7 @@ def test_the_heading_is_never_withdrawn_after_the_first(moving_run):
     states = {r[1] for r in after}
     assert DaemonState.NAVIGATING in states and DaemonState.ALIGNED in states, states
     assert DaemonState.MOTION not in states
-    assert pipe.alignments == 1 and pipe.realignments == 0  # moving never restarts it
+    assert pipe.alignments == 1 and pipe.realign.realignments == 0  # moving never restarts it
 
 
 def test_heading_stays_within_the_reported_sigma_through_the_turns(moving_run):
@@ -129,7 +129,7 @@ def test_above_the_sigma_limit_it_is_degraded_but_keeps_publishing(tmp_path):
     assert {r[1] for r in after} == {DaemonState.DEGRADED}
     # the alignment itself is above the limit: a new one cannot do better, none is asked
     # for until the sigma has grown (REALIGN_GROWTH) - not in 4 min of FOG-class navigation
-    assert pipe.navigation_status()["realigning"] is None and pipe.realignments == 0
+    assert pipe.navigation_status()["realigning"] is None and pipe.realign.realignments == 0
     assert "heading sigma" in pipe.state_reason
 
 
@@ -149,10 +149,10 @@ def test_a_periodic_realignment_replaces_the_state_without_a_gap(tmp_path):
     for b in simulate_static(pose, ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(1)), RATE_HZ,
                              120.0, seed=3, block_s=STEP / RATE_HZ):
         pipe.process(b)
-        seen.append(pipe.published.heading_rad if pipe.state.publishes_heading else None)
+        seen.append(pipe.snapshot.heading_rad if pipe.state.publishes_heading else None)
     first = next(i for i, h in enumerate(seen) if h is not None)
     assert all(h is not None for h in seen[first:])
-    assert pipe.realignments == 1 and pipe.alignments == 1  # asked at 50 s, solved at 80 s, adopted at 110 s (REFINE_HOLD_S)
+    assert pipe.realign.realignments == 1 and pipe.alignments == 1  # asked at 50 s, solved at 80 s, adopted at 110 s (REFINE_HOLD_S)
     assert pipe.state == DaemonState.ALIGNED
 
 

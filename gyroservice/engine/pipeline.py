@@ -1,6 +1,7 @@
-"""The daemon's processing chain, synchronous and driven by data: driver ->
-motion classifier (the stationarity monitor) -> aligner -> state machine -> what the
-publishers send.
+"""The engine's processing chain, synchronous and driven by data: driver ->
+motion classifier (the stationarity monitor) -> aligner -> state machine (-> navigator,
+:mod:`gyroservice.engine.navigation`) -> the :class:`~gyroservice.snapshot.Snapshot`
+the outputs, the status and the recorder read.
 
 The state machine knows no method: it decides from the aligner's declaration
 (``needs``, a :class:`~gyroservice.aligners.base.Window`) and the classifier's verdict
@@ -9,22 +10,32 @@ on each window (:class:`~gyroservice.state.BaseMotion`).
 Every duration is counted in samples at ``rate_hz``, never on the wall clock, so the
 same :class:`Pipeline` runs the live daemon (:mod:`gyroservice.daemon.service`) and
 ``replay`` (:mod:`gyroservice.daemon.commands`). States and their transitions are
-described in :mod:`gyroservice.daemon.service` and docs/daemon.md.
+described in :mod:`gyroservice.daemon.service` and docs/daemon.md; every re-alignment and
+refinement decision in :mod:`gyroservice.engine.realignment`. No asyncio, no I/O of its
+own, no outputs.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from bisect import bisect_left, bisect_right
-from dataclasses import dataclass
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 
-from ..jsonsafe import null_nonfinite_fields as _null_nonfinite_fields
+from ..aligners.base import AlignmentError, WindowContext, make_aligner
+from ..drivers import make_driver
+from ..earth import Site
+from ..faults import BiasStepDetector
 from ..samples import ImuBlock
+from ..snapshot import Snapshot
 from ..state import BaseMotion, DaemonState
+from ..stationarity import StationarityMonitor, swaying_refusal
+from .follow import AttitudeFollower, angles
+from .navigation import NavigationMode, NavigationOptions
+from .realignment import REFINE_HOLD_S, RealignMode, Realignment
 
 log = logging.getLogger("gyroservice.daemon")
 
@@ -38,58 +49,11 @@ FAULT = DaemonState.FAULT
 REFINE_EVERY_S = 10.0  # recompute the published solution this often (data time) once aligned
 
 
-@dataclass
-class Published:
-    """What the pipeline last handed to the publishers."""
-
-    heading_rad: float | None = None
-    rate_rad_s: float | None = None
-    roll_rad: float | None = None
-    pitch_rad: float | None = None
-    yaw_rad: float | None = None
-    sigma_rad: float | None = None
-
-    def __post_init__(self) -> None:  # never a NaN or inf on the bus or in the status: None
-        _null_nonfinite_fields(self, log, "published ")
-
-
-@dataclass(frozen=True)
-class View:
-    """What the publishers are handed as of some sample: state, progress, the published
-    solution (angles rad, sigma rad), and ``C_nb`` (NED from body) for the rate of turn of
-    the samples that follow."""
-
-    state: DaemonState
-    progress: float
-    heading_rad: float | None
-    roll_rad: float | None
-    pitch_rad: float | None
-    yaw_rad: float | None
-    sigma_rad: float | None
-    C_nb: np.ndarray | None
-    #: a navigator publishes (gyroservice.daemon.navigation): rate of turn = change of heading
-    navigating: bool = False
-
-    def publish_to(self, pub, rate_rad_s: float | None) -> None:
-        """Hand this to an Nmea2000Publisher (heading, yaw and rate only when ALIGNED)."""
-        aligned = self.state.publishes_heading
-        from ..output.publisher import HeadingSnapshot
-
-        pub.update(HeadingSnapshot(self.state, self.heading_rad if aligned else None, rate_rad_s if aligned else None,
-                                   self.roll_rad, self.pitch_rad, self.yaw_rad if aligned else None,
-                                   self.progress, self.sigma_rad))
-
-
 class Pipeline:
     """Driver -> stationarity -> aligner -> state, for one input stream. Synchronous."""
 
     def __init__(self, cfg, *, driver=None,
                  on_state: Callable[[DaemonState, str], None] | None = None) -> None:
-        from ..aligners.base import WindowContext, make_aligner
-        from ..drivers import make_driver
-        from ..earth import Site
-        from ..stationarity import StationarityMonitor
-
         self.cfg = cfg
         inp = cfg.input
         self.rate_hz = float(inp.rate_hz)
@@ -107,13 +71,15 @@ class Pipeline:
         duration_s = max(al.duration_s, self.needs.min_duration_s)
         self.needed_samples = max(1, int(round(duration_s * self.rate_hz)))
         self.refine_samples = max(1, int(round(REFINE_EVERY_S * self.rate_hz)))
-        self.realign_samples = (int(round(al.realign_interval_s * self.rate_hz))
-                                if al.realign_interval_s else None)
+        # every re-alignment / refinement decision: mode, periodic clock, counters
+        self.realign = Realignment(int(round(al.realign_interval_s * self.rate_hz)) if al.realign_interval_s
+                                   else None, self.refine_samples)
         self._on_state = on_state
         self.state = WAITING
         self.state_reason = "waiting for data"
         self.solution = None  # last Solution (kept through MOTION for status; never published then)
-        self.published = Published()
+        self._fix = Snapshot()  # the published angles and sigma (state, rate ... filled by ``snapshot``)
+        self._rate_rad_s: float | None = None  # the published rate of turn (rad/s about NED down)
         self.samples_in = 0
         self.aligned_samples = 0  # stationary samples in the current alignment
         self._since_solve = 0
@@ -128,34 +94,27 @@ class Pipeline:
         self._pending: list[ImuBlock] = []
         self._pending_n = 0
         self._w_ie_d = float(self.site.earth_rate_ned_rad_s[2])
-        # process_stepped: (samples_in at which it holds, View) after every judged window
-        self._timeline: list[tuple[int, View]] | None = None
+        # process_stepped: (samples_in at which it holds, Snapshot) after every judged window
+        self._timeline: list[tuple[int, Snapshot]] | None = None
         self.aid_received: dict[str, int] = {}  # aiding records per source (see aid)
         self.last_aid_t_s: float | None = None
         # an aligner whose solution is the attitude at its latest sample: the published
-        # attitude follows the gyro between solves (gyroservice.nav.follow); made at the first
+        # attitude follows the gyro between solves (gyroservice.engine.follow); made at the first
         # such solve (the declaration is read at every solve: a delegating aligner may change it)
         self._follower = None
         self._anchors: list[tuple[int, np.ndarray | None]] = []  # solves in this block: (count, C_nb or None)
         self._follow_evals: list[int] = []  # process_stepped: counts to carry the attitude to
         self._followed: dict[int, tuple] = {}  # count -> (roll, pitch, yaw, C_nb)
-        # navigation mode (gyroservice.daemon.navigation): a navigator from the first
+        # navigation mode (gyroservice.engine.navigation): a navigator from the first
         # solution on; its attitude anchors the follower after every window
         self._navigation_on = bool(cfg.navigation.enabled)
-        self.nav = None
-        from ..faults import BiasStepDetector
-
+        self.nav: NavigationMode | None = None
+        nc = cfg.navigation
+        self.nav_options = NavigationOptions(nc.filter, float(nc.degraded_sigma_deg), bool(cfg.aiding.enabled),
+                                             float(cfg.aiding.lost_after_s), self.site, self.profile, self.rate_hz,
+                                             self.monitor.window_n)
         self.bias_steps = BiasStepDetector(self.rate_hz, self.profile)  # sensor faults (gyroservice.faults)
-        self.realignments = 0
-        self.refinements = 0  # navigator restarts from the aligner's better heading (navigation.REFINE)
-        self.refinements_refused = 0  # ... not applied: the heading would have jumped (navigation.REFINE_JUMP_SIGMAS)
-        self.refinements_dropped = 0  # ... dropped: the unit went under way before it was due (navigation.REFINE_HOLD_S)
-        # "sigma" / "interval" while a re-alignment collects, navigation.REFINE the standing refinement
-        self._realign_wanted: str | None = None
-        self._nav_samples = 0  # samples since the navigator's start (realign_interval_s)
         if self._navigation_on and self._follower is None:
-            from ..nav.follow import AttitudeFollower
-
             self._follower = AttitudeFollower(self.site.earth_rate_ned_rad_s, self.rate_hz)
 
     # ---------------------------------------------------------------- input
@@ -206,8 +165,9 @@ class Pipeline:
         self.aligned_samples = 0
         self.solution = None
         self._C_nb = None
-        self.published = Published()
-        self.nav, self._realign_wanted = None, None
+        self._fix, self._rate_rad_s = Snapshot(), None
+        self.nav = None
+        self.realign.stopped()
         if self._follower is not None:
             self._anchors.append((self.samples_in, None))
         self._set_state(WAITING, reason)
@@ -221,22 +181,20 @@ class Pipeline:
         self.last_t_s = float(block.t_s[-1])
         was_aligned = self.state == ALIGNED
         navigating = self.nav is not None
-        heading0 = self.published.heading_rad if navigating and self.state.publishes_heading else None
+        heading0 = self._fix.heading_rad if navigating and self.state.publishes_heading else None
         if not navigating and was_aligned and self._C_nb is not None:
-            self.published.rate_rad_s = self._block_rate(block, self._C_nb)
+            self._rate_rad_s = self._block_rate(block, self._C_nb)
         elif not navigating and not was_aligned:
-            self.published.rate_rad_s = None
+            self._rate_rad_s = None
         self._ingest(block)
         if self._follower is not None:
             self._follow(block)
         if self.nav is not None:
-            from .navigation import heading_rate
-
-            heading1 = self.published.heading_rad if self.state.publishes_heading else None
-            self.published.rate_rad_s = heading_rate(heading0, heading1, n, self.rate_hz)
+            heading1 = self._fix.heading_rad if self.state.publishes_heading else None
+            self._rate_rad_s = _heading_rate(heading0, heading1, n, self.rate_hz)
         elif not was_aligned and self.state == ALIGNED and self._C_nb is not None:
             # the block that completed the alignment: its rate with the attitude just found
-            self.published.rate_rad_s = self._block_rate(block, self._C_nb)
+            self._rate_rad_s = self._block_rate(block, self._C_nb)
         return n
 
     def _follow(self, block: ImuBlock) -> None:
@@ -270,14 +228,12 @@ class Pipeline:
             pos = k
         if f.anchored:
             out.update(f.advance(dth[pos:], evals[bisect_right(evals, f.count):]))
-        from ..nav.follow import angles
-
         if self._timeline is not None:
             self._followed = dict(zip(out, angles(np.array(list(out.values())).reshape(-1, 4))))
-        if f.anchored and self.state.publishes_heading and self.published.heading_rad is not None:
+        if f.anchored and self.state.publishes_heading and self._fix.heading_rad is not None:
             roll, pitch, yaw, C_nb = angles(out[self.samples_in][None])[0]
-            p = self.published
-            p.heading_rad, p.yaw_rad, p.roll_rad, p.pitch_rad = yaw, yaw, roll, pitch
+            self._fix = Snapshot(heading_rad=yaw, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw,
+                                 sigma_rad=self._fix.sigma_rad)
             self._C_nb = C_nb
 
     def _block_rate(self, block: ImuBlock, C_nb: np.ndarray) -> float | None:
@@ -289,21 +245,20 @@ class Pipeline:
         return self._rate_of_turn(C_nb, s.tolist(), m)
 
     def process_stepped(self, block: ImuBlock, step: int,
-                        on_step: Callable[[float, View, float | None], None]) -> int:
-        """``process(block)`` in one go, then ``on_step(t_s, view, rate_rad_s)`` for every
-        piece of ``step`` samples (pieces counted from the first sample of the stream, the
-        last one cut at the block's end), with what ``process`` and ``publish_to`` would
-        have given had the pieces come one at a time: ``t_s`` the time of the piece's last
-        sample, ``view`` the state after it, ``rate_rad_s`` its mean rate of turn (about
-        NED down, with the attitude known at its start, or just found in it; None unless
-        ALIGNED). For ``replay``: the publisher runs on the data clock without per-step
+                        on_step: Callable[[float, Snapshot], None]) -> int:
+        """``process(block)`` in one go, then ``on_step(t_s, snapshot)`` for every piece of
+        ``step`` samples (pieces counted from the first sample of the stream, the last one
+        cut at the block's end), with what ``process`` and ``snapshot`` would have given had
+        the pieces come one at a time: ``t_s`` the time of the piece's last sample,
+        ``snapshot`` the state after it, its ``rate_rad_s`` the piece's mean rate of turn
+        (about NED down, with the attitude known at its start, or just found in it). For ``replay``: the publisher runs on the data clock without per-step
         pipeline work (tests/test_replay_stepping.py checks the output byte for byte)."""
         n = len(block)
         if n == 0:
             return 0
         step = max(1, int(step))
         a0 = self.samples_in
-        timeline = [(a0, self.view())]
+        timeline = [(a0, self.snapshot)]
         self._timeline = timeline
         ends = list(range(step - a0 % step, n, step)) + [n]
         self._followed = {}
@@ -314,7 +269,6 @@ class Pipeline:
             self._timeline = None
             self._follow_evals = []
         followed, self._followed = self._followed, {}
-        from .navigation import heading_rate
 
         starts = [0] + ends[:-1]
         v = block.valid
@@ -333,22 +287,22 @@ class Pipeline:
             after = timeline[j][1]
             fol = followed.get(a0 + e)
             if fol is not None and after.state.publishes_heading and after.heading_rad is not None:
-                after = View(after.state, after.progress, fol[2], fol[0], fol[1], fol[2], after.sigma_rad, fol[3],
-                             after.navigating)
+                after = dataclasses.replace(after, heading_rad=fol[2], roll_rad=fol[0], pitch_rad=fol[1],
+                                            yaw_rad=fol[2], C_nb=fol[3])
             if after.navigating:  # the change of heading over the piece, as process gives it
-                h0 = before.heading_rad if before.navigating and before.state.publishes_heading else None
-                h1 = after.heading_rad if after.state.publishes_heading else None
-                rate = heading_rate(h0, h1, e - (ends[p - 1] if p else 0), self.rate_hz)
-                on_step(t_end[p], after, rate)
+                h0 = before.heading_rad if before.navigating and before.publishes_heading else None
+                h1 = after.heading_rad if after.publishes_heading else None
+                rate = _heading_rate(h0, h1, e - (ends[p - 1] if p else 0), self.rate_hz)
+                on_step(t_end[p], dataclasses.replace(after, rate_rad_s=rate))
                 before = after
                 continue
             # the attitude known at the piece's start; for the piece that completed the
             # alignment, the one just found (as process does)
             C = before.C_nb if before.state == ALIGNED else after.C_nb if after.state == ALIGNED else None
             rate = None if C is None else self._rate_of_turn(C, sums[p], counts[p])
-            on_step(t_end[p], after, rate)
+            on_step(t_end[p], dataclasses.replace(after, rate_rad_s=rate))
             before = after
-        self.published.rate_rad_s = rate
+        self._rate_rad_s = rate
         return n
 
     def _rate_of_turn(self, C_nb: np.ndarray, gyro_sum_rad_s: list, count: int) -> float | None:
@@ -361,10 +315,14 @@ class Pipeline:
         s0, s1, s2 = gyro_sum_rad_s
         return (c0 * s0 + c1 * s1 + c2 * s2) / count - self._w_ie_d
 
-    def view(self) -> View:
-        p = self.published
-        return View(self.state, self.progress, p.heading_rad, p.roll_rad, p.pitch_rad, p.yaw_rad, p.sigma_rad,
-                    self._C_nb, self.nav is not None)
+    @property
+    def snapshot(self) -> Snapshot:
+        """The one view of the solution as of the last sample read (state, progress, the
+        published angles, sigma and rate of turn, ``C_nb``, the method): what the outputs,
+        the status and the recorder read (``.published()`` for what may go out)."""
+        f = self._fix
+        return Snapshot(self.state, f.heading_rad, self._rate_rad_s, f.roll_rad, f.pitch_rad, f.yaw_rad,
+                        self.progress, f.sigma_rad, self._C_nb, self.nav is not None, self.method_used)
 
     def _ingest(self, block: ImuBlock) -> None:
         """Hand samples to the stationarity monitor; judged windows go on to the aligner."""
@@ -388,9 +346,7 @@ class Pipeline:
         while k < done:
             t0 = starts[k]
             if self.nav is not None:  # navigating: every window to the navigator (and a re-alignment)
-                from .navigation import navigate_window
-
-                navigate_window(self, allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0),
+                self._navigate_window(allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0),
                                 base + (k + 1) * wn, float(allb.t_s[(k + 1) * wn - 1]))
                 k += 1
                 self._mark(base + k * wn)
@@ -473,8 +429,6 @@ class Pipeline:
     def _motion_reason(self, event) -> str:
         """Why a window the aligner does not take shows MOTION: on a swaying base, that the
         method needs a still one; else the classifier's reason."""
-        from ..stationarity import swaying_refusal
-
         return swaying_refusal(self.aligner.name) if event.verdict is BaseMotion.SWAYING else event.reason
 
     @property
@@ -511,14 +465,14 @@ class Pipeline:
         self.aligned_samples = 0
         self._since_solve = 0
         self._C_nb = None
-        self.published = Published()
+        self._fix, self._rate_rad_s = Snapshot(), None
         log.warning("motion detected: %s", reason, extra={"event": "motion", "reason": reason, "t_s": t_s})
         self._set_state(MOTION, reason)
 
     def _mark(self, samples_in: int) -> None:
         """process_stepped: the state from sample count ``samples_in`` on is the current one."""
         if self._timeline is not None:
-            self._timeline.append((samples_in, self.view()))
+            self._timeline.append((samples_in, self.snapshot))
 
     def _stationary(self, run: ImuBlock, windows: int, base: int) -> int:
         """``windows`` consecutive stationary windows (``run``, ``window_n`` samples each;
@@ -539,8 +493,7 @@ class Pipeline:
                 fed = upto
 
         for i in range(windows):
-            if (self.realign_samples and self.state == ALIGNED
-                    and self.aligned_samples >= self.realign_samples):
+            if self.state == ALIGNED and self.realign.interval_due(self.aligned_samples):
                 feed(i)
                 log.info("periodic realignment: restarting the aligner (previous heading kept)")
                 self.aligner.reset()
@@ -564,8 +517,6 @@ class Pipeline:
         """Solve; ``anchor``: the sample count the solution holds at (the last sample the
         aligner has), for an aligner whose attitude is followed between solves (None:
         unknown, the attitude is then published as solved, not followed)."""
-        from ..aligners.base import AlignmentError
-
         self._since_solve = 0
         try:
             sol = self.aligner.solution()
@@ -583,16 +534,14 @@ class Pipeline:
         self._C_nb = np.asarray(sol.C_bn).T
         follows = bool(getattr(self.aligner, "attitude_at_latest_sample", False)) and anchor is not None
         if follows and self._follower is None:
-            from ..nav.follow import AttitudeFollower
-
             self._follower = AttitudeFollower(self.site.earth_rate_ned_rad_s, self.rate_hz)
         if self._follower is not None:
             # not followed: published as solved from the solve on (at the block's end if its
             # sample is unknown: the through-motion path, where no aligner follows today)
             self._anchors.append((anchor, self._C_nb) if follows else
                                  (anchor if anchor is not None else self.samples_in, None))
-        self.published = Published(
-            heading_rad=float(yaw) % (2 * math.pi), rate_rad_s=self.published.rate_rad_s,
+        self._fix = Snapshot(
+            heading_rad=float(yaw) % (2 * math.pi),
             roll_rad=float(roll), pitch_rad=float(pitch), yaw_rad=float(yaw) % (2 * math.pi),
             sigma_rad=math.radians(sol.heading_sigma_deg) if math.isfinite(sol.heading_sigma_deg) else None,
         )
@@ -608,28 +557,155 @@ class Pipeline:
 
     def _start_navigation(self, count: int, t_s: float) -> None:
         """Navigation on and just aligned: a navigator from the solution at sample ``count``
-        (data time ``t_s``); the aligner starts over (it is used again only to re-align)."""
+        (data time ``t_s``); the aligner goes on with the data it has (the standing
+        refinement, :class:`~gyroservice.engine.realignment.RealignMode`)."""
         if not self._navigation_on or self.nav is not None or self.state != ALIGNED or self.solution is None:
             return
-        from .navigation import start_navigation
-
-        start_navigation(self, self.solution, count, t_s)
+        self.realign.navigator_started()
+        self._install(NavigationMode(self.nav_options, self.solution, count, t_s), count, t_s, None)
+        s = self.nav.snapshot  # type: ignore[union-attr]
+        log.info("navigating from the alignment: heading %.3f deg (sigma %.3f deg)", math.degrees(s.heading_rad),
+                 math.degrees(s.heading_sigma_rad), extra={"event": "navigating", "heading_sigma_deg":
+                                                             math.degrees(s.heading_sigma_rad)})
         self._mark(count)
 
     def navigation_status(self) -> dict:
         """The ``navigation`` block of the status JSON."""
-        from .navigation import REFINE
-
-        out = {"enabled": self._navigation_on, "active": False, "realignments": self.realignments,
-               "refinements": self.refinements, "refinements_refused": self.refinements_refused,
-               "refinements_dropped": self.refinements_dropped,
-               # "sigma" / "interval" while a re-alignment collects; the standing refinement
-               # after the first alignment (navigation.REFINE) is "refining"
-               "realigning": None if self._realign_wanted == REFINE else self._realign_wanted,
-               "refining": self._realign_wanted == REFINE}
+        out = {"enabled": self._navigation_on, "active": False, **self.realign.status()}
         if self.nav is not None:
             out.update(self.nav.status())
         return out
+
+    # ---------------------------------------------------------------- navigating
+    def _install(self, mode: NavigationMode, count: int, t_s: float, verdict: BaseMotion | None) -> None:
+        """``mode`` becomes the navigator at sample ``count`` (its state there): the
+        follower anchored there, the published attitude its own."""
+        self.nav = mode
+        self._since_solve = 0
+        s = mode.snapshot
+        if self._follower is not None:
+            self._anchors.append((count, s.C_bn.T))
+        self._fix = Snapshot(heading_rad=s.heading_rad, roll_rad=s.roll_rad, pitch_rad=s.pitch_rad,
+                             yaw_rad=s.heading_rad, sigma_rad=s.heading_sigma_rad)
+        self._set_state(*mode.state_for(verdict or self.base_motion or BaseMotion.STILL, t_s))
+
+    def _navigate_window(self, win: ImuBlock, event, count: int, t_s: float) -> None:
+        """One classifier window while navigating (``event``: the classifier's, None when
+        still); ``count`` / ``t_s``: sample count and data time at its end."""
+        verdict = BaseMotion.STILL if event is None else event.verdict
+        nm = self.nav
+        assert nm is not None
+        if verdict is BaseMotion.MOVING and nm.nav.motion is not BaseMotion.MOVING:
+            self.motion_events += 1
+            self.last_motion_reason = event.reason
+        s = nm.window(win, verdict)
+        if nm.candidate is not None:
+            adopted = self._candidate_window(nm, win, verdict, count, t_s)
+            if adopted is not nm:
+                nm, s = adopted, adopted.snapshot
+        verdict = nm.nav.motion  # a cruise the classifier calls still, or any window under way, is moving
+        if s is not None:  # else a still window waiting for its pass: the follower carries the last one
+            if self._follower is not None:
+                self._anchors.append((count, s.C_bn.T))
+            self._fix = Snapshot(heading_rad=s.heading_rad, roll_rad=s.roll_rad, pitch_rad=s.pitch_rad,
+                                 yaw_rad=s.heading_rad, sigma_rad=s.heading_sigma_rad)
+        self._set_state(*nm.state_for(verdict, t_s))
+        if self.realign.ask(nm.sigma_exceeded, nm.snapshot.heading_sigma_rad, nm.start_sigma_rad, len(win)):
+            self.aligner.reset()
+            self.aligned_samples = 0
+        if self.realign.mode is not RealignMode.NONE:
+            self._realign_window(win, event, verdict, count, t_s)
+
+    def _candidate_window(self, nm: NavigationMode, win: ImuBlock, verdict: BaseMotion, count: int,
+                          t_s: float) -> NavigationMode:
+        """The waiting candidate navigator takes the window too; it is dropped when the unit
+        has gone under way, adopted (the navigator from now on) once due. Returns the
+        navigator that publishes after this window."""
+        cand, due, what = nm.candidate  # type: ignore[misc]
+        cand.window(win, verdict)
+        if not nm.in_place:
+            nm.candidate = None
+            self.realign.dropped()
+            log.info("%s dropped: the unit went under way within %.0f s of its solve (its data may hold the "
+                     "departure)", "refinement" if what is RealignMode.REFINE else f"re-alignment ({what.value})",
+                     REFINE_HOLD_S, extra={"event": "refinement_dropped"})
+            return nm
+        if count < due:
+            return nm
+        nm.candidate = None
+        cand.flush()
+        cand.in_place, cand.home_rad = True, nm.home_rad
+        s = cand.snapshot
+        self.solution = cand.solution
+        self.realign.adopted(what)
+        if what is RealignMode.REFINE:
+            log.debug("refined while navigating: heading %.4f deg (sigma %.4f deg; the navigator had %.4f deg)",
+                      math.degrees(s.heading_rad), math.degrees(s.heading_sigma_rad),
+                      math.degrees(nm.snapshot.heading_sigma_rad))
+        else:
+            log.info("re-aligned (%s): heading %.3f deg (sigma %.3f deg; the navigator had %.3f deg)", what.value,
+                     math.degrees(s.heading_rad), math.degrees(s.heading_sigma_rad),
+                     math.degrees(nm.snapshot.heading_sigma_rad),
+                     extra={"event": "realigned", "heading_deg": math.degrees(s.heading_rad),
+                            "heading_sigma_deg": math.degrees(s.heading_sigma_rad)})
+        self._install(cand, count, t_s, verdict)
+        return cand
+
+    def _realign_window(self, win: ImuBlock, event, verdict: BaseMotion, count: int, t_s: float) -> None:
+        """A window for the standing refinement or a re-alignment: the aligner takes what it
+        accepts (a window it does not take restarts a method that needs an unbroken still
+        run); with enough data its solution is judged (:meth:`Realignment.judge`) and, when
+        taken, a navigator from it waits ``REFINE_HOLD_S`` beside the published one."""
+        nm = self.nav
+        assert nm is not None
+        needs = self.needs
+        refine = self.realign.mode is RealignMode.REFINE
+        if not nm.in_place or (refine and verdict is BaseMotion.MOVING):
+            # the aligner is for a still or swaying base where the unit stands: motion, or being
+            # under way whatever the classifier says, starts it over (the navigator carries the
+            # heading; an aligner under way would carry the speed error v_N / (R W cos L))
+            if self.aligned_samples:
+                self.aligner.reset()
+                self.aligned_samples = 0
+                self._since_solve = 0
+            return
+        taken = needs.takes(verdict)
+        if needs.through_motion:
+            self.aligner.update_window(win, verdict, provisional=bool(event is not None and event.provisional))
+        elif taken:
+            self.aligner.update(win)
+        else:
+            self.aligner.reset()
+            self.aligned_samples = 0
+        if not taken:
+            return
+        self.aligned_samples += len(win)
+        self._since_solve += len(win)
+        if self.aligned_samples < self.needed_samples or (refine and not self.realign.refine_due(
+                self.aligned_samples, self._since_solve, nm.candidate is not None,
+                nm.snapshot.heading_sigma_rad, nm.refine_sigma_rad)):
+            return
+        self._since_solve = 0
+        if refine:
+            nm.refine_sigma_rad = nm.snapshot.heading_sigma_rad
+        try:
+            sol = self.aligner.solution()
+        except AlignmentError as exc:
+            if not needs.self_paced:
+                self.alignment_errors += 1
+                log.warning("re-alignment failed: %s; restarting it", exc)
+                self.aligner.reset()
+                self.aligned_samples = 0
+            return
+
+        def nav_now() -> tuple[np.ndarray, float]:  # the navigator's state at this sample (waiting still windows in)
+            nm.flush()
+            return nm.snapshot.C_bn, nm.snapshot.heading_sigma_rad
+
+        what = self.realign.judge(sol, nm.snapshot.heading_sigma_rad, nav_now)
+        if what is not None:  # a navigator from ``sol`` waits beside the published one (REFINE_HOLD_S)
+            cand = NavigationMode(self.nav_options, sol, count, t_s, previous=nm)
+            nm.candidate = (cand, count + max(1, int(round(REFINE_HOLD_S * self.rate_hz))), what)
 
     # ---------------------------------------------------------------- through motion
     def _window_through(self, win: ImuBlock, event, t_s: float, count: int | None = None) -> None:
@@ -639,8 +715,6 @@ class Pipeline:
         published) but does not restart it. On the others a solution is tried; for a
         ``self_paced`` aligner its "not yet" keeps ALIGNING and is not an alignment error.
         realign_interval_s does not apply. ``count``: the sample count at the window's end."""
-        from ..aligners.base import AlignmentError
-
         verdict = BaseMotion.STILL if event is None else event.verdict
         if event is not None and event.provisional:
             self.aligner.update_window(win, verdict, provisional=True)
@@ -652,7 +726,7 @@ class Pipeline:
             self.last_motion_reason = reason
             self._since_solve = 0
             self._C_nb = None
-            self.published = Published()
+            self._fix, self._rate_rad_s = Snapshot(), None
             if self.state != MOTION:
                 log.info("%s: motion (%s)", self.aligner.name, reason,
                          extra={"event": "motion", "reason": reason, "t_s": t_s})
@@ -674,7 +748,7 @@ class Pipeline:
             self._since_solve = 0
             if self.state == ALIGNED:  # e.g. the aligner saw a turn start below the monitor's limits
                 self._C_nb = None
-                self.published = Published()
+                self._fix, self._rate_rad_s = Snapshot(), None
             self._set_state(ALIGNING, f"{self.aligner.name}: {exc}")
             return
         self._solve(count)
@@ -718,16 +792,18 @@ class Pipeline:
             return 0.0
         return min(100.0, 100.0 * self.aligned_samples / self.needed_samples)
 
-    def publish_to(self, pub) -> None:
-        """Hand the current state to an Nmea2000Publisher (heading only when ALIGNED)."""
-        self.view().publish_to(pub, self.published.rate_rad_s)
-
-    def publish_0183(self, w) -> None:
-        p = self.published
-        aligned = self.state.publishes_heading
-        w.update(p.heading_rad if aligned else None, p.rate_rad_s if aligned else None, self.state)
-
     def rejects(self) -> dict[str, int]:
         # copy() first: atomic under the GIL, so a reader thread (demo, tests) never iterates
         # a counter the daemon thread is adding a reason to
         return {str(k): int(v) for k, v in self.driver.stats.rejects.copy().items()}
+
+
+def _heading_rate(heading0_rad: float | None, heading1_rad: float | None, samples: int,
+                  rate_hz: float) -> float | None:
+    """Rate of turn (rate of change of heading, rad/s) between two published headings
+    ``samples`` apart; None without both. The same floats for ``process`` and
+    ``process_stepped``."""
+    if heading0_rad is None or heading1_rad is None or samples <= 0:
+        return None
+    d = (heading1_rad - heading0_rad + math.pi) % (2.0 * math.pi) - math.pi
+    return d * rate_hz / samples

@@ -1,4 +1,4 @@
-"""gyroservice.nav.follow: the attitude carried from an anchor with the gyro.
+"""gyroservice.engine.follow: the attitude carried from an anchor with the gyro.
 
 Against the trajectory's truth (settle motion, 1 kHz, error-free increments) and bit for
 bit the same however the samples are split into calls (what replay's byte-for-byte
@@ -11,7 +11,7 @@ import pytest
 
 from gyroservice.attitude import attitude_error_ned
 from gyroservice.earth import Site
-from gyroservice.nav.follow import MINOR_S, SEGMENT_S, AttitudeFollower, angles
+from gyroservice.engine.follow import MINOR_S, SEGMENT_S, AttitudeFollower, angles
 from gyroservice.samples import ImuBlock
 from gyroservice.sim.imu import ImuErrors
 from gyroservice.sim.trajectory import Motion, Sinusoid, Trajectory, named_motion, simulate_trajectory

@@ -1,4 +1,5 @@
-"""Alignment engine: earth model, attitude conventions, the aligners, the simulator."""
+"""Static alignment: the Earth model, the attitude conventions, the single-position aligners
+(coarse, differential, fine) on the simulator's paper scenarios."""
 
 import numpy as np
 import pytest
