@@ -1,8 +1,9 @@
-"""The daemon's navigation mode (issue 12, gyroservice.engine.navigation) through the
-pipeline, on a ship's run made by PyPI ``python-ins`` (tests/nav_truth.py): still at the
-quay for the alignment, then under way at 5 m/s with turns. After the first heading it is
-never withdrawn, stays within the reported sigma of the truth through the turns, and the
-rate of turn is the rate of change of heading."""
+"""The engine's navigation mode (gyroservice.engine.navigation) through the pipeline, on a
+ship's run made by PyPI ``python-ins`` (tests/nav_truth.py): still at the quay for the
+alignment, then under way at 5 m/s with turns. After the first heading it is never
+withdrawn, stays within the reported sigma of the truth through the turns, and the rate of
+turn follows the heading's; on a still base it stays at the gyro's noise across the
+navigator's restart at a refinement, and comes with the first heading."""
 
 from __future__ import annotations
 
@@ -95,8 +96,8 @@ def test_heading_stays_within_the_reported_sigma_through_the_turns(moving_run):
 
 
 def test_rate_of_turn_is_the_rate_of_change_of_heading(moving_run):
-    """127251: the heading's rate over each step against the truth's mean rate over it;
-    issue 12's median error <= 0.02 deg/s."""
+    """127251: the rate over each step against the truth's mean rate of change of heading
+    over it (level hull: the two are the same); median error <= 0.02 deg/s."""
     tr, pipe, out = moving_run
     rows = [(r[0], r[4]) for r in out if r[4] is not None]
     k = np.array([c for c, _ in rows])
@@ -106,6 +107,41 @@ def test_rate_of_turn_is_the_rate_of_change_of_heading(moving_run):
     e = np.abs(got - true_rate)
     in_turns = np.abs(true_rate) > 1.0
     assert np.median(e) <= 0.02 and np.median(e[in_turns]) <= 0.02, (np.median(e), np.median(e[in_turns]))
+
+
+@pytest.mark.parametrize("stepped", [False, True], ids=["process", "process_stepped"])
+def test_rate_of_turn_on_a_still_base_is_continuous_across_a_refinement(tmp_path, stepped):
+    """A still, tilted base with navigation on: the standing refinement restarts the
+    navigator (and the follower from it) about 40 s after the first heading; the rate of
+    turn is the gyro's rate about the vertical, so that restart does not show in it (it
+    was the difference of two headings: a one-step spike of degrees per second), and the
+    first published step carries one. Both the live path (``process`` per read) and
+    replay's (``process_stepped``)."""
+    from gyroservice.earth import Site
+    from gyroservice.sim import ImuErrors, Pose, simulate_static
+
+    cfg = nav_config(tmp_path)
+    pipe = Pipeline(cfg)
+    pose = Pose(Site.from_deg(45.0, 10.0, 0.0), math.radians(1.0), math.radians(-2.0), math.radians(33.0))
+    errors = ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(5))
+    published = []  # (sample count, rate rad/s or None) of every step with a heading out
+
+    def on_step(t_s, snap):
+        out = snap.published()
+        if out.heading_rad is not None:
+            published.append((round(t_s * RATE_HZ), out.rate_rad_s))
+
+    for b in simulate_static(pose, errors, RATE_HZ, 110.0, seed=2, block_s=(4 if stepped else 1) * STEP / RATE_HZ):
+        if stepped:
+            pipe.process_stepped(b, STEP, on_step)
+        else:
+            pipe.process(b)
+            on_step(float(b.t_s[-1]), pipe.snapshot)
+    assert pipe.realign.refinements >= 1  # the navigator did restart from a refined solution
+    assert published and published[0][0] <= (ALIGN_S + 2.0) * RATE_HZ
+    assert all(r is not None for _, r in published), [c for c, r in published if r is None][:5]
+    rates_dps = np.degrees([r for _, r in published])
+    assert np.abs(rates_dps).max() < 0.05, (np.abs(rates_dps).max(), published[int(np.abs(rates_dps).argmax())][0])
 
 
 def test_status_counts_the_measurements(moving_run):

@@ -179,22 +179,17 @@ class Pipeline:
             return 0
         self.samples_in += n
         self.last_t_s = float(block.t_s[-1])
-        was_aligned = self.state == ALIGNED
-        navigating = self.nav is not None
-        heading0 = self._fix.heading_rad if navigating and self.state.publishes_heading else None
-        if not navigating and was_aligned and self._C_nb is not None:
-            self._rate_rad_s = self._block_rate(block, self._C_nb)
-        elif not navigating and not was_aligned:
-            self._rate_rad_s = None
+        # the rate of turn is the gyro's rate about the vertical over the block, with the
+        # attitude at its start (or, for the block that gave the first heading, the one just
+        # found): never a difference of headings, so no restart of the navigator or the
+        # follower (a refinement, a re-alignment) shows in it
+        C_start = self._C_nb if self.state.publishes_heading else None
         self._ingest(block)
         if self._follower is not None:
             self._follow(block)
-        if self.nav is not None:
-            heading1 = self._fix.heading_rad if self.state.publishes_heading else None
-            self._rate_rad_s = _heading_rate(heading0, heading1, n, self.rate_hz)
-        elif not was_aligned and self.state == ALIGNED and self._C_nb is not None:
-            # the block that completed the alignment: its rate with the attitude just found
-            self._rate_rad_s = self._block_rate(block, self._C_nb)
+        if C_start is None and self.state.publishes_heading:
+            C_start = self._C_nb
+        self._rate_rad_s = None if C_start is None else self._block_rate(block, C_start)
         return n
 
     def _follow(self, block: ImuBlock) -> None:
@@ -289,16 +284,9 @@ class Pipeline:
             if fol is not None and after.state.publishes_heading and after.heading_rad is not None:
                 after = dataclasses.replace(after, heading_rad=fol[2], roll_rad=fol[0], pitch_rad=fol[1],
                                             yaw_rad=fol[2], C_nb=fol[3])
-            if after.navigating:  # the change of heading over the piece, as process gives it
-                h0 = before.heading_rad if before.navigating and before.publishes_heading else None
-                h1 = after.heading_rad if after.publishes_heading else None
-                rate = _heading_rate(h0, h1, e - (ends[p - 1] if p else 0), self.rate_hz)
-                on_step(t_end[p], dataclasses.replace(after, rate_rad_s=rate))
-                before = after
-                continue
-            # the attitude known at the piece's start; for the piece that completed the
-            # alignment, the one just found (as process does)
-            C = before.C_nb if before.state == ALIGNED else after.C_nb if after.state == ALIGNED else None
+            # the attitude known at the piece's start; for the piece that gave the first
+            # heading, the one just found (as process does)
+            C = before.C_nb if before.publishes_heading else after.C_nb if after.publishes_heading else None
             rate = None if C is None else self._rate_of_turn(C, sums[p], counts[p])
             on_step(t_end[p], dataclasses.replace(after, rate_rad_s=rate))
             before = after
@@ -796,14 +784,3 @@ class Pipeline:
         # copy() first: atomic under the GIL, so a reader thread (demo, tests) never iterates
         # a counter the daemon thread is adding a reason to
         return {str(k): int(v) for k, v in self.driver.stats.rejects.copy().items()}
-
-
-def _heading_rate(heading0_rad: float | None, heading1_rad: float | None, samples: int,
-                  rate_hz: float) -> float | None:
-    """Rate of turn (rate of change of heading, rad/s) between two published headings
-    ``samples`` apart; None without both. The same floats for ``process`` and
-    ``process_stepped``."""
-    if heading0_rad is None or heading1_rad is None or samples <= 0:
-        return None
-    d = (heading1_rad - heading0_rad + math.pi) % (2.0 * math.pi) - math.pi
-    return d * rate_hz / samples
