@@ -160,6 +160,7 @@ def test_two_position_on_the_pipelines_verdicts_matches_its_own_classifier(tmp_p
     """Moving two-position's segmentation onto the pipeline's classifier (bind +
     update_window) finds the same positions and turn as the aligner classifying itself."""
     from gyroservice.config import load_config
+    from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
     from gyroservice.analysis.demo import write_config
     from gyroservice.sim import ImuErrors, Pose
@@ -170,7 +171,7 @@ def test_two_position_on_the_pipelines_verdicts_matches_its_own_classifier(tmp_p
                      extra="\n[navigation]\nenabled = false\n")  # the north finder alone: navigation off (tests/test_engine_navigation.py has it on)
     p.write_text(p.read_text().replace('method = "differential"', 'method = "two-position"'))
     cfg = load_config(p)
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     alone = make_aligner("two-position", pipe.site, cfg.sensor_profile, min_second_s=60.0)
     pose = Pose(pipe.site, np.radians(0.5), np.radians(-1.0), np.radians(75.0))
     err = ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(6))

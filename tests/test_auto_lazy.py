@@ -197,6 +197,7 @@ def test_the_daemon_hands_auto_its_still_windows_between_refinements_in_runs(tmp
     samples with the same results as when every window goes on its own."""
     from gyroservice.analysis.demo import write_config
     from gyroservice.config import load_config
+    from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
 
     p = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), rate_hz=RATE, channel="t",
@@ -206,7 +207,7 @@ def test_the_daemon_hands_auto_its_still_windows_between_refinements_in_runs(tmp
     blocks = still_blocks(3, 150.0, 25.0)
 
     def run(in_runs):
-        pipe = Pipeline(cfg)
+        pipe = Pipeline(EngineOptions.from_config(cfg))
         if not in_runs:
             monkeypatch.setattr(pipe, "_quiet", lambda events, starts, k, done: k)
         runs, solves = [], []

@@ -127,7 +127,7 @@ directory = "{rec_dir}"
 
     # replay: the same records, the same t_s, each at the sample it arrived at
     replayed: list = []
-    from gyroservice.daemon import pipeline as pipeline_mod
+    from gyroservice.engine import pipeline as pipeline_mod
 
     orig_init = pipeline_mod.Pipeline.__init__
 

@@ -16,6 +16,7 @@ from nav_truth import draw_errors, fog_class_profile, noisy_blocks, ship_truth
 from gyroservice.analysis.demo import write_config
 from gyroservice.config import load_config
 from gyroservice.config.profiles import save_sensor_profile
+from gyroservice.engine.options import EngineOptions
 from gyroservice.engine.pipeline import Pipeline
 from gyroservice.state import DaemonState
 
@@ -49,7 +50,7 @@ def wrap_deg(x):
 def run(cfg, tr, seed=3):
     """Feed the run in 50 ms steps; per step: (count, state, heading rad|None, sigma, rate)."""
     err = draw_errors(cfg.sensor_profile, np.random.default_rng(seed))
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     out = []
     for b in noisy_blocks(tr, err, seed, block_s=STEP / RATE_HZ):
         pipe.process(b)
@@ -121,7 +122,7 @@ def test_rate_of_turn_on_a_still_base_is_continuous_across_a_refinement(tmp_path
     from gyroservice.sim import ImuErrors, Pose, simulate_static
 
     cfg = nav_config(tmp_path)
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     pose = Pose(Site.from_deg(45.0, 10.0, 0.0), math.radians(1.0), math.radians(-2.0), math.radians(33.0))
     errors = ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(5))
     published = []  # (sample count, rate rad/s or None) of every step with a heading out
@@ -179,7 +180,7 @@ def test_a_periodic_realignment_replaces_the_state_without_a_gap(tmp_path):
     text = cfg.source_path.read_text().replace("tf_s = 0.05", "tf_s = 0.05\nrealign_interval_s = 20.0")
     cfg.source_path.write_text(text)
     cfg = load_config(cfg.source_path)
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     pose = Pose(Site.from_deg(45.0, 10.0, 0.0), 0.01, -0.02, math.radians(30.0))
     seen = []
     for b in simulate_static(pose, ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(1)), RATE_HZ,

@@ -243,12 +243,13 @@ def test_real_recording_with_a_vertical_accel_step_is_flagged(lasergyro):
 def test_pipeline_flags_the_step_in_status_and_restarts_the_alignment(tmp_path, caplog):
     from gyroservice.analysis.demo import write_config
     from gyroservice.config import load_config
+    from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
 
     cfg = load_config(write_config(tmp_path, driver="csv", url=str(tmp_path / "x.csv"), transport="file",
                                    rate_hz=RATE, channel="vcan0", duration_s=60.0, n2k_enabled=False,
                                    extra="[navigation]\nenabled = false\n"))
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     b = still(9, duration_s=260.0, vibration=False, quantised=False, accel_step=[0.0, 300.0 * UG, 0.0], t_step_s=200.0)
     with caplog.at_level(logging.WARNING):
         for k in range(0, len(b), 50):
@@ -272,12 +273,13 @@ def test_pipeline_raises_no_bias_step_on_a_swaying_base(tmp_path, kind, seed):
 
     from gyroservice.analysis.demo import write_config
     from gyroservice.config import load_config
+    from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
 
     path = write_config(tmp_path, driver="csv", url=str(tmp_path / "x.csv"), transport="file", rate_hz=RATE,
                         channel="vcan0", duration_s=120.0, n2k_enabled=False, level="WARNING")
     path.write_text(path.read_text().replace('method = "differential"', 'method = "auto"'))
-    pipe = Pipeline(load_config(path))
+    pipe = Pipeline(EngineOptions.from_config(load_config(path)))
     t, g, a, _ = make_base(kind, duration_s=400.0, rate_hz=RATE, seed=seed)
     b = ImuBlock(t, g, a, np.ones(len(t), dtype=bool))
     for k in range(0, len(b), 50):

@@ -19,6 +19,7 @@ import pytest
 from gyroservice.analysis.demo import write_config
 from gyroservice.attitude import attitude_error_ned, dcm_bn_from_euler
 from gyroservice.config import load_config
+from gyroservice.engine.options import EngineOptions
 from gyroservice.engine.pipeline import Pipeline
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
@@ -34,7 +35,7 @@ def test_a_large_bias_unit_keeps_its_heading_and_its_sigma_on_a_still_base(tmp_p
     pose = Pose(Site.from_deg(45.0, 7.0, 100.0), 0.0, 0.01, HEADING_RAD)
     C_true = dcm_bn_from_euler(0.0, 0.01, HEADING_RAD)
     errors = ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(seed))
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     seen = []
     for k, b in enumerate(simulate_static(pose, errors, RATE_HZ, 600.0, block_s=10.0, seed=seed)):
         pipe.process(b)

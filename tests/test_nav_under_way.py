@@ -109,6 +109,7 @@ def test_a_refinement_that_would_jump_is_refused(tmp_path):
     import dataclasses
 
     from gyroservice.attitude import attitude_error_ned, exp_so3
+    from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
     from gyroservice.earth import Site
     from gyroservice.sim import ImuErrors, Pose, simulate_static
@@ -116,7 +117,7 @@ def test_a_refinement_that_would_jump_is_refused(tmp_path):
 
     def run(offset_deg: float):
         cfg = daemon_config(tmp_path, 45.0, 30.0)
-        pipe = Pipeline(cfg)
+        pipe = Pipeline(EngineOptions.from_config(cfg))
         pose = Pose(Site.from_deg(45.0, 10.0, 0.0), 0.01, -0.02, math.radians(30.0))
         solve = pipe.aligner.solution
 

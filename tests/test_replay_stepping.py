@@ -14,6 +14,7 @@ import pytest
 
 from gyroservice.config import load_config
 from gyroservice.daemon.commands import REPLAY_STEP_S, replay
+from gyroservice.engine.options import EngineOptions
 from gyroservice.engine.pipeline import Pipeline
 from gyroservice.analysis.demo import write_config
 from gyroservice.drivers import make_driver
@@ -43,7 +44,7 @@ def _capture(path, cfg, turn_dps=TURN_DPS):
 
 def _reference(cfg, capture, out):
     """The plain loop replay shortcuts: one process() per step, publish, poll."""
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     clock = [0.0]
     n = cfg.output.nmea2000
     pub = Nmea2000Publisher(n.channel, None, n.bitrate, source_address=n.source_address,
@@ -153,7 +154,7 @@ def test_the_published_attitude_follows_the_sway_between_solves(low_noise_dir):
     cfg_path.write_text(cfg_path.read_text().replace('method = "differential"', 'method = "sway"'))
     cfg = load_config(cfg_path)
     traj = Trajectory(Site.from_deg(45.0, 7.0, 100.0), 0.01, -0.02, math.radians(30.0), named_motion("quay"))
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     step = int(RATE * REPLAY_STEP_S)
     drift_bound_rad = 3 * cfg.sensor_profile.gyro_arw_rad_sqrt_s * math.sqrt(10.0)
     rolls, drifts, solves, at_solve = [], [], set(), None
@@ -192,7 +193,7 @@ def test_method_sway_aligns_through_the_classifiers_first_horizon(low_noise_dir)
     cfg = load_config(cfg_path)
     heading_rad = math.radians(30.0)
     traj = Trajectory(Site.from_deg(45.0, 7.0, 100.0), 0.01, -0.02, heading_rad, named_motion("quay"))
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     first_s = None
     for blk in simulate_trajectory(traj, ImuErrors.from_profile(cfg.sensor_profile, None), RATE, 55.0, seed=5):
         pipe.process(blk)

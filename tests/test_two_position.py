@@ -291,6 +291,7 @@ def test_cli_align_single_position_file_explains(tmp_path, capsys):
 # ---------------------------------------------------------------- daemon
 def test_daemon_pipeline_finds_the_positions_and_the_turn(tmp_path):
     from gyroservice.config import load_config
+    from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import ALIGNED, ALIGNING, MOTION, Pipeline
     from gyroservice.analysis.demo import write_config
 
@@ -300,7 +301,7 @@ def test_daemon_pipeline_finds_the_positions_and_the_turn(tmp_path):
     p.write_text(p.read_text().replace('method = "differential"', 'method = "two-position"'))
     cfg = load_config(p)
     states = []
-    pipe = Pipeline(cfg, on_state=lambda s, r: states.append((pipe.last_t_s, s)))
+    pipe = Pipeline(EngineOptions.from_config(cfg), on_state=lambda s, r: states.append((pipe.last_t_s, s)))
     site = Site.from_deg(45.0, 7.0, 100.0)
     pose = Pose(site, np.radians(0.5), np.radians(-1.0), np.radians(75.0))
     err = ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(5))

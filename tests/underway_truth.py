@@ -157,12 +157,13 @@ def daemon_voyage(d, quay_swell: float, course_deg: float, lat_deg: float, *, qu
     from nav_truth import draw_errors, noisy_blocks
 
     from gyroservice.attitude import attitude_error_ned
+    from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
 
     tr = voyage_truth(rate_hz, lat_deg=lat_deg, course_deg=course_deg, quay_swell=quay_swell, quay_s=quay_s,
                       seed=sea_seed)
     cfg = daemon_config(d, lat_deg, align_s, rate_hz)
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     err = draw_errors(cfg.sensor_profile, np.random.default_rng(seed))
     rows, at_departure = [], None
     depart_n = int(round(tr.depart_s * rate_hz))

@@ -95,9 +95,10 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
     log's blocks are cut there). The replay's aiding counters are ``pipe.replayed_aiding``;
     the log's skipped lines are counted in ``aiding_skipped``.
     """
+    from ..engine.options import EngineOptions
     from ..engine.pipeline import Pipeline
 
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     aid = None
     if aiding is not None:
         from ..aiding.inputs import ReplayedAiding, read_aiding_log

@@ -56,6 +56,7 @@ import time
 from typing import Any, Callable
 
 from ..state import DaemonState  # noqa: F401  (re-exported: the one state enum)
+from ..engine.options import EngineOptions
 from ..engine.pipeline import ALIGNED, ALIGNING, FAULT, MOTION, WAITING, Pipeline  # noqa: F401  (re-exported)
 from .transports import EndOfInput, InputLost
 
@@ -100,7 +101,7 @@ def make_pipeline(cfg, **kwargs) -> Pipeline:
     from ..config import ConfigError
 
     try:
-        return Pipeline(cfg, **kwargs)
+        return Pipeline(EngineOptions.from_config(cfg), **kwargs)
     except ConfigError:
         raise
     except Exception as exc:

@@ -58,8 +58,10 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from ..aiding.records import AidingRecord
 from ..earth import Site, radii_m
 from ..nav import Navigator, NavigatorOptions
+from ..nav.navigator import NavSnapshot
 from ..nav.measurements import chi2_threshold
 from ..samples import ImuBlock
 from ..state import BaseMotion, DaemonState
@@ -131,7 +133,7 @@ class NavigationMode:
         self.aiding_expected = bool(o.aiding_expected)
         self.lost_after_s = float(o.lost_after_s)
         self.last_aid_t_s: float | None = None
-        self.snapshot = self.nav.state()
+        self.snapshot: NavSnapshot = self.nav.state()
         self.start_sigma_rad = self.snapshot.heading_sigma_rad
         self.refine_sigma_rad = self.start_sigma_rad  # the heading sigma at the last refinement solve
         self.degraded_reason: str | None = None
@@ -142,7 +144,7 @@ class NavigationMode:
         self._stop_run_n = 0
         self._stop_run_needed = max(1, int(round(STOP_RUN_S * o.rate_hz)))
         self._zupt_sigma_mps = float(opts.zupt_sigma_mps)
-        self._zupt_gate = None
+        self._zupt_gate: float | None = None
         self._gate_probability = float(opts.gate_probability)
         self.under_way_reason: str | None = None
         # a navigator from a newer solution, waiting REFINE_HOLD_S before it is adopted (see
@@ -152,7 +154,7 @@ class NavigationMode:
         # still windows waiting for their pass (never with aiding: a record must meet the
         # state at its own time, within max_aid_age_s)
         self.still_pass_n = STILL_PASS_WINDOWS * o.window_n if not self.aiding_expected else 0
-        self._still: list = []
+        self._still: list[ImuBlock] = []
         self._still_n = 0
         # a restart from a refined solution carries the run's counters and aiding clock
         self.carried: dict[str, dict[str, int]] = {}
@@ -171,14 +173,14 @@ class NavigationMode:
                 o[key] = o.get(key, 0) + int(c.get(key, 0))
         return out
 
-    def aid(self, record) -> None:
+    def aid(self, record: AidingRecord) -> None:
         if self.candidate is not None:
             self.candidate[0].aid(record)
         self.flush()
         self.last_aid_t_s = record.t_s if self.last_aid_t_s is None else max(self.last_aid_t_s, record.t_s)
         self.nav.aid(record)
 
-    def window(self, win, verdict: BaseMotion):
+    def window(self, win: ImuBlock, verdict: BaseMotion) -> NavSnapshot | None:
         """One classifier window (an ImuBlock) with its verdict: the snapshot after it,
         or None while a still window waits for its pass (``STILL_PASS_WINDOWS``; any
         other window first flushes the waiting ones).
@@ -237,7 +239,7 @@ class NavigationMode:
                 self._stop_run_needed / STOP_RUN_S), extra={"event": "stopped", "speed_mps": speed})
         return self.in_place
 
-    def _distance_m(self, s) -> float:
+    def _distance_m(self, s: NavSnapshot) -> float:
         """Horizontal distance (m) of snapshot ``s`` from home."""
         rm, rn = radii_m(s.latitude_rad)
         dn = (s.latitude_rad - self.home_rad[0]) * (rm + s.height_m)
@@ -245,7 +247,7 @@ class NavigationMode:
             rn + s.height_m) * math.cos(s.latitude_rad)
         return math.hypot(dn, de)
 
-    def flush(self):
+    def flush(self) -> NavSnapshot | None:
         """The waiting still windows into the navigator (one pass): the snapshot after
         them, None when none waited."""
         if not self._still:
@@ -281,7 +283,7 @@ class NavigationMode:
     def sigma_exceeded(self) -> bool:
         return not self.snapshot.heading_sigma_rad <= self.sigma_limit_rad
 
-    def status(self) -> dict:
+    def status(self) -> dict[str, Any]:
         s = self.snapshot
         totals = self.counters()
         v = s.velocity_ned_mps

@@ -22,19 +22,22 @@ import logging
 import math
 from bisect import bisect_left, bisect_right
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from ..aligners.base import AlignmentError, WindowContext, make_aligner
+from ..aiding.records import AidingRecord
+from ..aligners.base import AlignmentError, Solution, WindowContext, make_aligner
 from ..drivers import make_driver
 from ..earth import Site
 from ..faults import BiasStepDetector
 from ..samples import ImuBlock
 from ..snapshot import Snapshot
 from ..state import BaseMotion, DaemonState
-from ..stationarity import StationarityMonitor, swaying_refusal
+from ..stationarity import MotionEvent, StationarityMonitor, swaying_refusal
 from .follow import AttitudeFollower, angles
 from .navigation import NavigationMode, NavigationOptions
+from .options import EngineOptions
 from .realignment import REFINE_HOLD_S, RealignMode, Realignment
 
 log = logging.getLogger("gyroservice.daemon")
@@ -50,34 +53,34 @@ REFINE_EVERY_S = 10.0  # recompute the published solution this often (data time)
 
 
 class Pipeline:
-    """Driver -> stationarity -> aligner -> state, for one input stream. Synchronous."""
+    """Driver -> stationarity -> aligner -> state, for one input stream. Synchronous.
+    ``options``: :class:`~gyroservice.engine.options.EngineOptions` (``from_config``);
+    ``driver``: one already made (else made from the options); ``on_state(state, reason)``
+    on every change of state."""
 
-    def __init__(self, cfg, *, driver=None,
+    def __init__(self, options: EngineOptions, *, driver: Any = None,
                  on_state: Callable[[DaemonState, str], None] | None = None) -> None:
-        self.cfg = cfg
-        inp = cfg.input
-        self.rate_hz = float(inp.rate_hz)
-        self.profile = cfg.sensor_profile
-        self.site = Site.from_deg(cfg.site.latitude_deg, cfg.site.longitude_deg, cfg.site.height_m)
-        self.driver = driver if driver is not None else make_driver(inp.driver, self.rate_hz, inp.driver_options)
-        st = cfg.stationarity
-        self.monitor = StationarityMonitor(self.rate_hz, self.profile, st.max_rate_dps, st.max_vibration_mg,
-                                           st.window_s, **st.classifier_options())
-        al = cfg.alignment
-        self.aligner = make_aligner(al.method, self.site, self.profile, **al.method_options())
+        o = self.options = options
+        self.rate_hz = float(o.rate_hz)
+        self.profile: Any = o.profile  # a SensorProfile (or None)
+        self.site: Site = o.site
+        self.driver: Any = driver if driver is not None else make_driver(o.driver, self.rate_hz, o.driver_options)
+        self.monitor = StationarityMonitor(self.rate_hz, self.profile, o.max_rate_dps, o.max_vibration_mg,
+                                           o.window_s, **o.classifier_options)
+        self.aligner = make_aligner(o.method, self.site, self.profile, **o.method_options)
         self.needs = self.aligner.needs
-        self.aligner.bind(WindowContext(self.rate_hz, st.window_s, al.duration_s, st.max_rate_dps,
-                                        st.max_vibration_mg))
-        duration_s = max(al.duration_s, self.needs.min_duration_s)
+        self.aligner.bind(WindowContext(self.rate_hz, o.window_s, o.duration_s, o.max_rate_dps,
+                                        o.max_vibration_mg))
+        duration_s = max(o.duration_s, self.needs.min_duration_s)
         self.needed_samples = max(1, int(round(duration_s * self.rate_hz)))
         self.refine_samples = max(1, int(round(REFINE_EVERY_S * self.rate_hz)))
         # every re-alignment / refinement decision: mode, periodic clock, counters
-        self.realign = Realignment(int(round(al.realign_interval_s * self.rate_hz)) if al.realign_interval_s
+        self.realign = Realignment(int(round(o.realign_interval_s * self.rate_hz)) if o.realign_interval_s
                                    else None, self.refine_samples)
         self._on_state = on_state
         self.state = WAITING
         self.state_reason = "waiting for data"
-        self.solution = None  # last Solution (kept through MOTION for status; never published then)
+        self.solution: Solution | None = None  # last Solution (kept through MOTION for status; never published then)
         self._fix = Snapshot()  # the published angles and sigma (state, rate ... filled by ``snapshot``)
         self._rate_rad_s: float | None = None  # the published rate of turn (rad/s about NED down)
         self.samples_in = 0
@@ -104,14 +107,13 @@ class Pipeline:
         self._follower = None
         self._anchors: list[tuple[int, np.ndarray | None]] = []  # solves in this block: (count, C_nb or None)
         self._follow_evals: list[int] = []  # process_stepped: counts to carry the attitude to
-        self._followed: dict[int, tuple] = {}  # count -> (roll, pitch, yaw, C_nb)
+        self._followed: dict[int, tuple[float, float, float, np.ndarray]] = {}  # count -> (roll, pitch, yaw, C_nb)
         # navigation mode (gyroservice.engine.navigation): a navigator from the first
         # solution on; its attitude anchors the follower after every window
-        self._navigation_on = bool(cfg.navigation.enabled)
+        self._navigation_on = bool(o.navigation)
         self.nav: NavigationMode | None = None
-        nc = cfg.navigation
-        self.nav_options = NavigationOptions(nc.filter, float(nc.degraded_sigma_deg), bool(cfg.aiding.enabled),
-                                             float(cfg.aiding.lost_after_s), self.site, self.profile, self.rate_hz,
+        self.nav_options = NavigationOptions(o.nav_filter, o.degraded_sigma_deg, o.aiding_expected,
+                                             o.lost_after_s, self.site, self.profile, self.rate_hz,
                                              self.monitor.window_n)
         self.bias_steps = BiasStepDetector(self.rate_hz, self.profile)  # sensor faults (gyroservice.faults)
         if self._navigation_on and self._follower is None:
@@ -121,10 +123,10 @@ class Pipeline:
     def feed_bytes(self, data: bytes) -> int:
         return self.process(self.driver.feed(data))
 
-    def feed_can(self, messages: list) -> int:
+    def feed_can(self, messages: list[Any]) -> int:
         return self.process(self.driver.feed_can(messages))
 
-    def aid(self, record) -> None:
+    def aid(self, record: AidingRecord) -> None:
         """An aiding record (:mod:`gyroservice.aiding.records`, ``t_s`` on this data
         clock): counted per source, and handed to the navigator while navigating (its
         counters received / used / rejected per kind are in :meth:`navigation_status`);
@@ -197,6 +199,7 @@ class Pipeline:
         block's last sample (and to the counts ``process_stepped`` asks for); publish it
         when ALIGNED on a solution that has an anchor."""
         f = self._follower
+        assert f is not None
         start = self.samples_in - len(block)  # count before the block's first sample
         anchors, self._anchors = self._anchors, []
         if not f.anchored and not anchors:
@@ -274,26 +277,26 @@ class Pipeline:
             sums = np.add.reduceat(np.where(v[:, None], block.gyro_rad_s, 0.0), starts, axis=0)
             counts = np.add.reduceat(v.astype(np.int64), starts)
         t_end = block.t_s[np.asarray(ends) - 1].tolist()
-        counts, sums = counts.tolist(), sums.tolist()
+        count_list, sum_list = counts.tolist(), sums.tolist()
         j, before, rate = 0, timeline[0][1], None
         for p, e in enumerate(ends):
             while j + 1 < len(timeline) and timeline[j + 1][0] <= a0 + e:
                 j += 1
             after = timeline[j][1]
             fol = followed.get(a0 + e)
-            if fol is not None and after.state.publishes_heading and after.heading_rad is not None:
+            if fol is not None and after.publishes_heading and after.heading_rad is not None:
                 after = dataclasses.replace(after, heading_rad=fol[2], roll_rad=fol[0], pitch_rad=fol[1],
                                             yaw_rad=fol[2], C_nb=fol[3])
             # the attitude known at the piece's start; for the piece that gave the first
             # heading, the one just found (as process does)
             C = before.C_nb if before.publishes_heading else after.C_nb if after.publishes_heading else None
-            rate = None if C is None else self._rate_of_turn(C, sums[p], counts[p])
+            rate = None if C is None else self._rate_of_turn(C, sum_list[p], count_list[p])
             on_step(t_end[p], dataclasses.replace(after, rate_rad_s=rate))
             before = after
         self._rate_rad_s = rate
         return n
 
-    def _rate_of_turn(self, C_nb: np.ndarray, gyro_sum_rad_s: list, count: int) -> float | None:
+    def _rate_of_turn(self, C_nb: np.ndarray, gyro_sum_rad_s: list[float], count: int) -> float | None:
         """Rate of turn about NED down, rad/s, from the sum of ``count`` body rates: the
         down row of C_nb only; Earth rate removed. Plain floats, the same for
         ``process`` and ``process_stepped``."""
@@ -322,7 +325,7 @@ class Pipeline:
         if done:
             self._judge(done, events)
 
-    def _judge(self, done: int, events: list) -> None:
+    def _judge(self, done: int, events: list[MotionEvent]) -> None:
         wn = self.monitor.window_n
         allb = ImuBlock.concat(self._pending)
         reasons = {ev.t_s: ev for ev in events}
@@ -362,7 +365,7 @@ class Pipeline:
         self._pending = [rest] if len(rest) else []
         self._pending_n = len(rest)
 
-    def _watch_bias(self, allb: ImuBlock, done: int, wn: int, reasons: dict, starts: list) -> None:
+    def _watch_bias(self, allb: ImuBlock, done: int, wn: int, reasons: dict[float, MotionEvent], starts: list[float]) -> None:
         """The bias-step detector (gyroservice.faults) on the windows of a still base (reset by
         any other verdict: on a swaying base the 1-16 s means carry the sway's tilt and
         acceleration, which a moored hull's 10-25 s periods do not average out, and read as
@@ -396,7 +399,7 @@ class Pipeline:
             elif self.state == ALIGNING:
                 self._set_state(ALIGNING, f"{step.describe()}: the alignment window restarts")
 
-    def _takes(self, events: dict, t0_s: float) -> bool:
+    def _takes(self, events: dict[float, MotionEvent], t0_s: float) -> bool:
         """Whether the aligner takes the window starting at ``t0_s``. A provisional MOVING
         window (the classifier's horizon cannot yet tell swaying from moving) goes to an
         aligner that works on a swaying base, as ``auto`` keeps it in sway's window: else
@@ -408,13 +411,13 @@ class Pipeline:
         return self.needs.takes(self._verdict(events, t0_s))
 
     @staticmethod
-    def _verdict(events: dict, t0_s: float) -> BaseMotion:
+    def _verdict(events: dict[float, MotionEvent], t0_s: float) -> BaseMotion:
         """The classifier's verdict on the window starting at ``t0_s`` (its events carry
         the verdict and reason of every window that is not still)."""
         ev = events.get(t0_s)
         return BaseMotion.STILL if ev is None else ev.verdict
 
-    def _motion_reason(self, event) -> str:
+    def _motion_reason(self, event: MotionEvent) -> str:
         """Why a window the aligner does not take shows MOTION: on a swaying base, that the
         method needs a still one; else the classifier's reason."""
         return swaying_refusal(self.aligner.name) if event.verdict is BaseMotion.SWAYING else event.reason
@@ -431,7 +434,7 @@ class Pipeline:
         return None if sol is None else (sol.method_used or sol.method)
 
     @property
-    def data_used(self) -> dict | None:
+    def data_used(self) -> dict[str, Any] | None:
         """Which data the last solution used: its seconds, the window's (auto: the data since
         the alignment (re)started; other methods: the same) and, for auto, why that part."""
         sol = self.solution
@@ -445,7 +448,7 @@ class Pipeline:
             out["because"] = auto.get("because")
         return out
 
-    def _motion(self, event) -> None:
+    def _motion(self, event: MotionEvent) -> None:
         reason, t_s = self._motion_reason(event), event.t_s
         self.motion_events += 1
         self.last_motion_reason = reason
@@ -526,8 +529,10 @@ class Pipeline:
         if self._follower is not None:
             # not followed: published as solved from the solve on (at the block's end if its
             # sample is unknown: the through-motion path, where no aligner follows today)
-            self._anchors.append((anchor, self._C_nb) if follows else
-                                 (anchor if anchor is not None else self.samples_in, None))
+            if follows and anchor is not None:
+                self._anchors.append((anchor, self._C_nb))
+            else:
+                self._anchors.append((anchor if anchor is not None else self.samples_in, None))
         self._fix = Snapshot(
             heading_rad=float(yaw) % (2 * math.pi),
             roll_rad=float(roll), pitch_rad=float(pitch), yaw_rad=float(yaw) % (2 * math.pi),
@@ -550,14 +555,15 @@ class Pipeline:
         if not self._navigation_on or self.nav is not None or self.state != ALIGNED or self.solution is None:
             return
         self.realign.navigator_started()
-        self._install(NavigationMode(self.nav_options, self.solution, count, t_s), count, t_s, None)
-        s = self.nav.snapshot  # type: ignore[union-attr]
+        mode = NavigationMode(self.nav_options, self.solution, count, t_s)
+        self._install(mode, count, t_s, None)
+        s = mode.snapshot
         log.info("navigating from the alignment: heading %.3f deg (sigma %.3f deg)", math.degrees(s.heading_rad),
                  math.degrees(s.heading_sigma_rad), extra={"event": "navigating", "heading_sigma_deg":
                                                              math.degrees(s.heading_sigma_rad)})
         self._mark(count)
 
-    def navigation_status(self) -> dict:
+    def navigation_status(self) -> dict[str, Any]:
         """The ``navigation`` block of the status JSON."""
         out = {"enabled": self._navigation_on, "active": False, **self.realign.status()}
         if self.nav is not None:
@@ -577,13 +583,13 @@ class Pipeline:
                              yaw_rad=s.heading_rad, sigma_rad=s.heading_sigma_rad)
         self._set_state(*mode.state_for(verdict or self.base_motion or BaseMotion.STILL, t_s))
 
-    def _navigate_window(self, win: ImuBlock, event, count: int, t_s: float) -> None:
+    def _navigate_window(self, win: ImuBlock, event: MotionEvent | None, count: int, t_s: float) -> None:
         """One classifier window while navigating (``event``: the classifier's, None when
         still); ``count`` / ``t_s``: sample count and data time at its end."""
         verdict = BaseMotion.STILL if event is None else event.verdict
         nm = self.nav
         assert nm is not None
-        if verdict is BaseMotion.MOVING and nm.nav.motion is not BaseMotion.MOVING:
+        if event is not None and verdict is BaseMotion.MOVING and nm.nav.motion is not BaseMotion.MOVING:
             self.motion_events += 1
             self.last_motion_reason = event.reason
         s = nm.window(win, verdict)
@@ -591,7 +597,7 @@ class Pipeline:
             adopted = self._candidate_window(nm, win, verdict, count, t_s)
             if adopted is not nm:
                 nm, s = adopted, adopted.snapshot
-        verdict = nm.nav.motion  # a cruise the classifier calls still, or any window under way, is moving
+        verdict = nm.nav.motion or verdict  # a cruise the classifier calls still, or any window under way, is moving
         if s is not None:  # else a still window waiting for its pass: the follower carries the last one
             if self._follower is not None:
                 self._anchors.append((count, s.C_bn.T))
@@ -639,7 +645,7 @@ class Pipeline:
         self._install(cand, count, t_s, verdict)
         return cand
 
-    def _realign_window(self, win: ImuBlock, event, verdict: BaseMotion, count: int, t_s: float) -> None:
+    def _realign_window(self, win: ImuBlock, event: MotionEvent | None, verdict: BaseMotion, count: int, t_s: float) -> None:
         """A window for the standing refinement or a re-alignment: the aligner takes what it
         accepts (a window it does not take restarts a method that needs an unbroken still
         run); with enough data its solution is judged (:meth:`Realignment.judge`) and, when
@@ -696,7 +702,7 @@ class Pipeline:
             nm.candidate = (cand, count + max(1, int(round(REFINE_HOLD_S * self.rate_hz))), what)
 
     # ---------------------------------------------------------------- through motion
-    def _window_through(self, win: ImuBlock, event, t_s: float, count: int | None = None) -> None:
+    def _window_through(self, win: ImuBlock, event: MotionEvent | None, t_s: float, count: int | None = None) -> None:
         """An aligner that keeps going through motion (``needs.through_motion``, e.g.
         two-position: it segments the stream itself into positions and turns) gets every
         window with its verdict. A window it does not take shows as MOTION (nothing
@@ -741,7 +747,7 @@ class Pipeline:
             return
         self._solve(count)
 
-    def _quiet(self, events: dict, starts: list, k: int, done: int) -> int:
+    def _quiet(self, events: dict[float, MotionEvent], starts: list[float], k: int, done: int) -> int:
         """Through motion, aligned, navigation off: the end of the run of STILL windows from
         window ``k`` that ask for nothing (no refinement due in any): ``k`` if none."""
         if self.state != ALIGNED or self._navigation_on or not self.needs.takes(BaseMotion.STILL):
