@@ -44,7 +44,7 @@ def _capture(path, cfg, turn_dps=TURN_DPS):
 
 def _reference(cfg, capture, out):
     """The plain loop replay shortcuts: one process() per step, publish, poll."""
-    pipe = Pipeline(EngineOptions.from_config(cfg))
+    pipe = Pipeline(EngineOptions.from_config(cfg), driver=make_driver(cfg.input.driver, RATE, cfg.input.driver_options))
     clock = [0.0]
     n = cfg.output.nmea2000
     pub = Nmea2000Publisher(n.channel, None, n.bitrate, source_address=n.source_address,

@@ -95,10 +95,12 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
     log's blocks are cut there). The replay's aiding counters are ``pipe.replayed_aiding``;
     the log's skipped lines are counted in ``aiding_skipped``.
     """
+    from ..drivers import make_driver
     from ..engine.options import EngineOptions
     from ..engine.pipeline import Pipeline
 
-    pipe = Pipeline(EngineOptions.from_config(cfg))
+    pipe = Pipeline(EngineOptions.from_config(cfg),
+                    driver=make_driver(cfg.input.driver, float(cfg.input.rate_hz), cfg.input.driver_options))
     aid = None
     if aiding is not None:
         from ..aiding.inputs import ReplayedAiding, read_aiding_log

@@ -99,9 +99,11 @@ def make_pipeline(cfg, **kwargs) -> Pipeline:
     """``Pipeline(cfg)``; a driver that refuses its options (a DBC that does not parse, an
     option out of range) is raised as a ConfigError naming the ``[input.<driver>]`` keys."""
     from ..config import ConfigError
+    from ..drivers import make_driver
 
     try:
-        return Pipeline(EngineOptions.from_config(cfg), **kwargs)
+        driver = make_driver(cfg.input.driver, float(cfg.input.rate_hz), cfg.input.driver_options)
+        return Pipeline(EngineOptions.from_config(cfg), driver=driver, **kwargs)
     except ConfigError:
         raise
     except Exception as exc:

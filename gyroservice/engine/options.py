@@ -6,7 +6,8 @@ The engine never imports the configuration package: :meth:`EngineOptions.from_co
 reads the validated sections by attribute (the daemon's ``[site]``, ``[input]``,
 ``[stationarity]``, ``[alignment]``, ``[navigation]`` and ``[aiding]`` models), so the
 mapping from settings to engine options is written here once and the rest of the engine
-sees numbers, names and option models only.
+sees numbers, names and option models only. The input's driver is not an option: the
+daemon and ``replay`` make it (it reads the ``[input.<driver>]`` table) and hand it in.
 """
 
 from __future__ import annotations
@@ -29,9 +30,6 @@ class EngineOptions:
     site: Site
     #: the sensor profile (a validated SensorProfile) or None
     profile: Any
-    #: the driver's registered name and its options ([input] driver, [input.<driver>])
-    driver: str
-    driver_options: dict[str, Any] = field(default_factory=dict)
     #: the motion classifier ([stationarity]): limits, window, and its further options
     max_rate_dps: float = 0.0
     max_vibration_mg: float = 0.0
@@ -58,7 +56,7 @@ class EngineOptions:
         return cls(
             rate_hz=float(inp.rate_hz), site=Site.from_deg(cfg.site.latitude_deg, cfg.site.longitude_deg,
                                                            cfg.site.height_m),
-            profile=cfg.sensor_profile, driver=inp.driver, driver_options=inp.driver_options,
+            profile=cfg.sensor_profile,
             max_rate_dps=st.max_rate_dps, max_vibration_mg=st.max_vibration_mg, window_s=st.window_s,
             classifier_options=st.classifier_options(), method=al.method, method_options=al.method_options(),
             duration_s=al.duration_s, realign_interval_s=al.realign_interval_s or None,

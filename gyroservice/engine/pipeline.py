@@ -28,7 +28,6 @@ import numpy as np
 
 from ..aiding.records import AidingRecord
 from ..aligners.base import AlignmentError, Solution, WindowContext, make_aligner
-from ..drivers import make_driver
 from ..earth import Site
 from ..faults import BiasStepDetector
 from ..samples import ImuBlock
@@ -55,8 +54,9 @@ REFINE_EVERY_S = 10.0  # recompute the published solution this often (data time)
 class Pipeline:
     """Driver -> stationarity -> aligner -> state, for one input stream. Synchronous.
     ``options``: :class:`~gyroservice.engine.options.EngineOptions` (``from_config``);
-    ``driver``: one already made (else made from the options); ``on_state(state, reason)``
-    on every change of state."""
+    ``driver``: the input's driver (:mod:`gyroservice.drivers`, made by the daemon or
+    ``replay``) for :meth:`feed_bytes` / :meth:`feed_can`; None: blocks come through
+    :meth:`process` only. ``on_state(state, reason)`` on every change of state."""
 
     def __init__(self, options: EngineOptions, *, driver: Any = None,
                  on_state: Callable[[DaemonState, str], None] | None = None) -> None:
@@ -64,7 +64,7 @@ class Pipeline:
         self.rate_hz = float(o.rate_hz)
         self.profile: Any = o.profile  # a SensorProfile (or None)
         self.site: Site = o.site
-        self.driver: Any = driver if driver is not None else make_driver(o.driver, self.rate_hz, o.driver_options)
+        self.driver: Any = driver
         self.monitor = StationarityMonitor(self.rate_hz, self.profile, o.max_rate_dps, o.max_vibration_mg,
                                            o.window_s, **o.classifier_options)
         self.aligner = make_aligner(o.method, self.site, self.profile, **o.method_options)
@@ -121,10 +121,17 @@ class Pipeline:
 
     # ---------------------------------------------------------------- input
     def feed_bytes(self, data: bytes) -> int:
-        return self.process(self.driver.feed(data))
+        """Bytes of a stream input through the driver into :meth:`process`; the samples taken."""
+        return self.process(self._driver().feed(data))
 
     def feed_can(self, messages: list[Any]) -> int:
-        return self.process(self.driver.feed_can(messages))
+        """CAN messages of a CAN input through the driver into :meth:`process`; the samples taken."""
+        return self.process(self._driver().feed_can(messages))
+
+    def _driver(self) -> Any:
+        if self.driver is None:
+            raise RuntimeError("this pipeline was made without a driver: hand it ImuBlocks through process()")
+        return self.driver
 
     def aid(self, record: AidingRecord) -> None:
         """An aiding record (:mod:`gyroservice.aiding.records`, ``t_s`` on this data
@@ -149,7 +156,8 @@ class Pipeline:
         otherwise). The serial reader asks for exactly that many (bounded by its
         timeout), so the read that carries a window-completing frame returns at once
         while the reads in between are large."""
-        return self.driver.bytes_wanted(self.samples_to_window()) if self.driver.kind == "stream" else None
+        d = self.driver
+        return d.bytes_wanted(self.samples_to_window()) if d is not None and d.kind == "stream" else None
 
     def restart(self, reason: str) -> None:
         """Input lost / reconnected / silent: forget everything but the counters."""
@@ -789,4 +797,6 @@ class Pipeline:
     def rejects(self) -> dict[str, int]:
         # copy() first: atomic under the GIL, so a reader thread (demo, tests) never iterates
         # a counter the daemon thread is adding a reason to
+        if self.driver is None:
+            return {}
         return {str(k): int(v) for k, v in self.driver.stats.rejects.copy().items()}
