@@ -17,7 +17,6 @@ turn only in a state that publishes a heading (:attr:`DaemonState.publishes_head
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 from dataclasses import dataclass, field
@@ -32,7 +31,9 @@ log = logging.getLogger("gyroservice.snapshot")
 
 #: the float fields a non-finite value is withheld from
 _FLOAT_FIELDS = ("heading_rad", "rate_rad_s", "roll_rad", "pitch_rad", "yaw_rad", "progress_pct", "sigma_rad")
-_warned: set[str] = set()  # fields already warned about (then DEBUG: a navigator gone bad must not flood)
+_warned: set[str] = set()
+#: the states whose snapshot may carry heading, yaw and rate of turn out (DaemonState.publishes_heading)
+_PUBLISHING = frozenset(st for st in DaemonState if st.publishes_heading)  # fields already warned about (then DEBUG: a navigator gone bad must not flood)
 
 
 @dataclass(frozen=True)
@@ -57,9 +58,13 @@ class Snapshot:
     method_used: str | None = None
 
     def __post_init__(self) -> None:  # never a NaN or inf on the bus or in the status: None
+        isfinite = math.isfinite
+        if all(v is None or isfinite(v) for v in (self.heading_rad, self.rate_rad_s, self.roll_rad, self.pitch_rad,
+                                                   self.yaw_rad, self.progress_pct, self.sigma_rad)):
+            return  # (the fast path: built once per published step)
         for name in _FLOAT_FIELDS:
             v = getattr(self, name)
-            if v is not None and not math.isfinite(v):
+            if v is not None and not isfinite(v):
                 object.__setattr__(self, name, None)
                 log.log(logging.DEBUG if name in _warned else logging.WARNING,
                         "snapshot %s was not finite: withheld (published as not available)", name,
@@ -69,11 +74,12 @@ class Snapshot:
     @property
     def publishes_heading(self) -> bool:
         """Whether heading, yaw and rate of turn go out in this snapshot's state."""
-        return self.state is not None and DaemonState(self.state).publishes_heading
+        return self.state in _PUBLISHING
 
     def published(self) -> Snapshot:
         """This snapshot as it may go out: heading, yaw and rate None unless its state
         publishes a heading; roll, pitch, sigma and progress as they are."""
-        if self.publishes_heading:
+        if self.state in _PUBLISHING:
             return self
-        return dataclasses.replace(self, heading_rad=None, rate_rad_s=None, yaw_rad=None)
+        return Snapshot(self.state, None, None, self.roll_rad, self.pitch_rad, None, self.progress_pct,
+                        self.sigma_rad, self.C_nb, self.navigating, self.method_used)

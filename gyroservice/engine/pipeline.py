@@ -17,7 +17,6 @@ own, no outputs.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
 from bisect import bisect_left, bisect_right
@@ -290,16 +289,25 @@ class Pipeline:
         for p, e in enumerate(ends):
             while j + 1 < len(timeline) and timeline[j + 1][0] <= a0 + e:
                 j += 1
-            after = timeline[j][1]
+            at = timeline[j][1]
+            publishes = at.publishes_heading
             fol = followed.get(a0 + e)
-            if fol is not None and after.publishes_heading and after.heading_rad is not None:
-                after = dataclasses.replace(after, heading_rad=fol[2], roll_rad=fol[0], pitch_rad=fol[1],
-                                            yaw_rad=fol[2], C_nb=fol[3])
+            roll: float | None
+            pitch: float | None
+            heading: float | None
+            yaw: float | None
+            C_after: np.ndarray | None
+            if fol is not None and publishes and at.heading_rad is not None:  # the attitude followed to here
+                roll, pitch, heading, yaw, C_after = fol[0], fol[1], fol[2], fol[2], fol[3]
+            else:
+                roll, pitch, heading, yaw, C_after = at.roll_rad, at.pitch_rad, at.heading_rad, at.yaw_rad, at.C_nb
             # the attitude known at the piece's start; for the piece that gave the first
             # heading, the one just found (as process does)
-            C = before.C_nb if before.publishes_heading else after.C_nb if after.publishes_heading else None
+            C = before.C_nb if before.publishes_heading else C_after if publishes else None
             rate = None if C is None else self._rate_of_turn(C, sum_list[p], count_list[p])
-            on_step(t_end[p], dataclasses.replace(after, rate_rad_s=rate))
+            after = Snapshot(at.state, heading, rate, roll, pitch, yaw, at.progress_pct, at.sigma_rad, C_after,
+                             at.navigating, at.method_used)
+            on_step(t_end[p], after)
             before = after
         self._rate_rad_s = rate
         return n
