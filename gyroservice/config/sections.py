@@ -5,10 +5,11 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal, Optional
+from typing import TYPE_CHECKING, Annotated, Any, Literal, Optional
 
 from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
+from ..aligners.differential import DifferentialOptions as _Differential
 from ..rotation import SizeBudget
 from ..safe_io import UnsafeFileError, check_append_target
 from ._base import POLAR_LIMIT_DEG, Baudrate, _check_files, _Model, _num, _resolve_path, _resolve_url, integer, real
@@ -45,6 +46,13 @@ class SiteConfig(_Model):
 # --------------------------------------------------------------------------
 # [alignment], [stationarity]
 # --------------------------------------------------------------------------
+def _legacy(name: str) -> Any:
+    """The type of differential's option ``name`` with its range (``Annotated``), for the
+    flat legacy ``[alignment]`` key of that name."""
+    f = _Differential.model_fields[name]
+    return Annotated[(f.annotation, *f.metadata)] if f.metadata else f.annotation
+
+
 class _AlignmentBase(_Model):
     """``[alignment]``: the method (any installed aligner, :func:`gyroservice.aligners.base.methods`),
     the duration, and per method a table ``[alignment.<method>]`` validated by that aligner's
@@ -55,10 +63,13 @@ class _AlignmentBase(_Model):
     method: str = "auto"
     #: one day is far beyond any gyrocompass's settling time (minutes)
     duration_s: real(1, 86_400, "s") = 120.0
-    tf_s: real(1e-4, 3_600, "s") = 0.05
-    coarse: Literal["triad", "direct"] = "triad"
+    #: typed by differential's Options: their ranges and defaults are written there once
+    tf_s: _legacy("tf_s") = _Differential.model_fields["tf_s"].default  # type: ignore[valid-type]
+    coarse: _legacy("coarse") = _Differential.model_fields["coarse"].default  # type: ignore[valid-type]
     #: up to 30 days between realignments
     realign_interval_s: Optional[real(10, 2_592_000, "s")] = None
+
+    _aligner_options: Any = PrivateAttr(default=None)
 
     @model_validator(mode="after")
     def _tf(self) -> "_AlignmentBase":
@@ -70,13 +81,27 @@ class _AlignmentBase(_Model):
 
         cls = aligner_class(self.method)
         try:
-            cls.check_options(cls.Options.model_validate(self.method_options()), self.duration_s)
+            # the method's options, validated once by its Options model (the table already is
+            # one; the flat legacy keys join it here); the aligner is built from this object
+            self._aligner_options = cls.Options.model_validate(self.method_options())
+            cls.check_options(self._aligner_options, self.duration_s)
         except ValueError as exc:
             raise ValueError(f"{self.method}.{exc}") from None
         return self
 
+    def aligner_options(self) -> Any:
+        """The configured method's options: an instance of its ``Options`` model, validated
+        (what :func:`gyroservice.aligners.base.make_aligner` takes as ``options``); the keys
+        the user set are its ``model_fields_set``."""
+        if self._aligner_options is None:  # built without validation (model_construct)
+            from ..aligners.base import aligner_class
+
+            self._aligner_options = aligner_class(self.method).Options.model_validate(self.method_options())
+        return self._aligner_options
+
     def method_options(self) -> dict[str, Any]:
-        """The options of the configured method: its table, then the flat legacy keys it has."""
+        """The options of the configured method as a dict: its table, then the flat legacy
+        keys it has."""
         from ..aligners.base import aligner_class
 
         method = self.method
@@ -368,6 +393,23 @@ class Config(_Model):
     logging: LoggingConfig = Field(default_factory=LoggingConfig)
 
     _source: Optional[Path] = PrivateAttr(default=None)
+
+    @model_validator(mode="after")
+    def _alignment_fits_the_windows(self) -> "Config":
+        """The method's options against the windows the daemon will give it (its
+        ``check_context``): refused here, so check-config says what the daemon would."""
+        from ..aligners.base import WindowContext, aligner_class
+
+        al, st = self.alignment, self.stationarity
+        if self.input.rate_hz is None:  # no rate known (the profile's is set by then): nothing to check
+            return self
+        context = WindowContext(float(self.input.rate_hz), st.window_s, al.duration_s, st.max_rate_dps,
+                                st.max_vibration_mg)
+        try:
+            aligner_class(al.method).check_context(al.aligner_options(), context)
+        except ValueError as exc:
+            raise ValueError(f"alignment: [alignment.{al.method}] {exc}") from None
+        return self
 
     @property
     def source_path(self) -> Path | None:

@@ -96,8 +96,9 @@ def refusal_code(exc: BaseException) -> int | None:
 
 
 def make_pipeline(cfg, **kwargs) -> Pipeline:
-    """``Pipeline(cfg)``; a driver that refuses its options (a DBC that does not parse, an
-    option out of range) is raised as a ConfigError naming the ``[input.<driver>]`` keys."""
+    """The engine for ``cfg`` (its options and its input driver); a driver that refuses its
+    options (a DBC that does not parse, an option out of range) is raised as a ConfigError
+    naming the ``[input.<driver>]`` keys."""
     from ..config import ConfigError
     from ..drivers import make_driver
 

@@ -35,10 +35,11 @@ class EngineOptions:
     max_vibration_mg: float = 0.0
     window_s: float = 1.0
     classifier_options: dict[str, Any] = field(default_factory=dict)
-    #: the aligner ([alignment]): method, its options, the window, the periodic re-alignment
-    #: (s of data, None: off)
+    #: the aligner ([alignment]): method, its options (an instance of the method's ``Options``
+    #: model, validated; None: its defaults), the window, the periodic re-alignment (s of
+    #: data, None: off)
     method: str = "auto"
-    method_options: dict[str, Any] = field(default_factory=dict)
+    aligner_options: Any = None
     duration_s: float = 60.0
     realign_interval_s: float | None = None
     #: navigation mode ([navigation]): on, the navigator's filter options, the DEGRADED limit (deg)
@@ -58,7 +59,7 @@ class EngineOptions:
                                                            cfg.site.height_m),
             profile=cfg.sensor_profile,
             max_rate_dps=st.max_rate_dps, max_vibration_mg=st.max_vibration_mg, window_s=st.window_s,
-            classifier_options=st.classifier_options(), method=al.method, method_options=al.method_options(),
+            classifier_options=st.classifier_options(), method=al.method, aligner_options=al.aligner_options(),
             duration_s=al.duration_s, realign_interval_s=al.realign_interval_s or None,
             navigation=bool(nv.enabled), nav_filter=nv.filter, degraded_sigma_deg=float(nv.degraded_sigma_deg),
             aiding_expected=bool(cfg.aiding.enabled), lost_after_s=float(cfg.aiding.lost_after_s))

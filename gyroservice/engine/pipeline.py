@@ -66,7 +66,7 @@ class Pipeline:
         self.driver: Any = driver
         self.monitor = StationarityMonitor(self.rate_hz, self.profile, o.max_rate_dps, o.max_vibration_mg,
                                            o.window_s, **o.classifier_options)
-        self.aligner = make_aligner(o.method, self.site, self.profile, **o.method_options)
+        self.aligner = make_aligner(o.method, self.site, self.profile, o.aligner_options)
         self.needs = self.aligner.needs
         self.aligner.bind(WindowContext(self.rate_hz, o.window_s, o.duration_s, o.max_rate_dps,
                                         o.max_vibration_mg))
