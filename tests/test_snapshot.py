@@ -4,12 +4,14 @@ what the engine, the outputs and the replay read (one type from the engine to th
 from __future__ import annotations
 
 import dataclasses
+import logging
 import math
 import subprocess
 import sys
 
 import pytest
 
+from gyroservice import snapshot as snapshot_module
 from gyroservice.snapshot import Snapshot
 from gyroservice.state import DaemonState
 
@@ -37,10 +39,15 @@ def test_no_state_publishes_nothing():
     assert out.heading_rad is None and out.rate_rad_s is None and not out.publishes_heading
 
 
-def test_a_non_finite_value_is_withheld():
-    s = Snapshot(DaemonState.ALIGNED, math.nan, math.inf, 0.1, -0.2, math.nan, -math.inf, math.nan)
+def test_a_non_finite_value_is_withheld_and_said_once_per_field(monkeypatch, caplog):
+    monkeypatch.setattr(snapshot_module, "_warned", set())  # this test's own "first time"
+    with caplog.at_level(logging.DEBUG, logger="gyroservice.snapshot"):
+        s = Snapshot(DaemonState.ALIGNED, math.nan, math.inf, 0.1, -0.2, math.nan, -math.inf, math.nan)
+        Snapshot(DaemonState.ALIGNED, math.nan)
     assert (s.heading_rad, s.rate_rad_s, s.yaw_rad, s.progress_pct, s.sigma_rad) == (None,) * 5
     assert (s.roll_rad, s.pitch_rad) == (0.1, -0.2)
+    said = [(r.levelno, r.getMessage()) for r in caplog.records if "heading_rad was not finite" in r.getMessage()]
+    assert [level for level, _ in said] == [logging.WARNING, logging.DEBUG]
 
 
 def test_the_engine_imports_neither_the_daemon_the_outputs_the_config_nor_asyncio():
