@@ -36,8 +36,8 @@ PHYSICS_MODULES = frozenset({
     "test_robust_coning.py", "test_robust_coverage.py", "test_robust_glitch.py", "test_robust_streaming.py",
     "test_sigma_realnoise.py", "test_fine_bound.py", "test_sway_filter.py", "test_sway_flicker.py",
     "test_strapdown.py", "test_trajectory.py", "test_independent_truth.py", "test_helpers_bases.py",
-    "test_helpers_imu_errors.py", "test_follow.py", "test_base_motion.py", "test_two_position.py",
-    "test_daemon_navigation.py", "test_auto_lazy.py",
+    "test_helpers_imu_errors.py", "test_engine_follow.py", "test_base_motion.py", "test_two_position.py",
+    "test_engine_navigation.py", "test_auto_lazy.py",
     "test_base_motion_disturbed.py", "test_stationarity_gate.py", "test_sim_bases.py",
 })
 #: "module::test" left in the wheel job although their module is physics (they run the CLI or a
@@ -47,7 +47,7 @@ PHYSICS_EXCEPT = frozenset({
     "test_sway.py::test_registered",
     "test_two_position.py::test_registered",
     "test_base_motion_disturbed.py::test_align_on_the_real_recording_answers_from_all_of_it",
-    "test_daemon_navigation.py::test_status_sd_notify_and_ths_while_under_way",
+    "test_engine_navigation.py::test_status_sd_notify_and_ths_while_under_way",
     "test_sim_bases.py::test_simulate_command_takes_the_real_bases",
     "test_sim_bases.py::test_simulate_names_the_motions_on_an_unknown_one",
     "test_stationarity_gate.py::test_cli_aligns_a_kvh_recording_at_1khz_without_a_profile",

@@ -1,5 +1,5 @@
 """Once navigating, the navigator's own velocity and displacement decide whether the unit is
-in place (gyroservice.daemon.navigation, "In place or under way"), through the daemon's
+in place (gyroservice.engine.navigation, "In place or under way"), through the daemon's
 pipeline, on voyages made by PyPI ``python-ins`` (tests/helpers/voyage.py): a ship aligns at
 the quay (still in a calm harbour, or moored in a narrow-band random swell), leaves, makes
 three turns and steams 10 min straight on a southerly or northerly course in the random
@@ -109,14 +109,15 @@ def test_a_refinement_that_would_jump_is_refused(tmp_path):
     import dataclasses
 
     from gyroservice.attitude import attitude_error_ned, exp_so3
-    from gyroservice.daemon.pipeline import Pipeline
+    from gyroservice.engine.options import EngineOptions
+    from gyroservice.engine.pipeline import Pipeline
     from gyroservice.earth import Site
     from gyroservice.sim import ImuErrors, Pose, simulate_static
     from tests.helpers.voyage import daemon_config
 
     def run(offset_deg: float):
         cfg = daemon_config(tmp_path, 45.0, 30.0)
-        pipe = Pipeline(cfg)
+        pipe = Pipeline(EngineOptions.from_config(cfg))
         pose = Pose(Site.from_deg(45.0, 10.0, 0.0), 0.01, -0.02, math.radians(30.0))
         solve = pipe.aligner.solution
 
@@ -132,7 +133,7 @@ def test_a_refinement_that_would_jump_is_refused(tmp_path):
                                  150.0, seed=3, block_s=1.0):
             pipe.process(b)
         err = math.degrees(float(attitude_error_ned(pipe._C_nb.T, pose.C_bn)[2]))
-        return pipe.navigation_status(), err, math.degrees(pipe.published.sigma_rad)
+        return pipe.navigation_status(), err, math.degrees(pipe.snapshot.sigma_rad)
 
     st, err, sigma = run(3.0)
     assert st["refinements_refused"] >= 1 and st["refinements"] == 0, st

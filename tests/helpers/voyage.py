@@ -333,12 +333,13 @@ def daemon_voyage(d: Path, quay_swell: float, course_deg: float, lat_deg: float,
     import math
 
     from gyroservice.attitude import attitude_error_ned
-    from gyroservice.daemon.pipeline import Pipeline
+    from gyroservice.engine.options import EngineOptions
+    from gyroservice.engine.pipeline import Pipeline
 
     tr = voyage_truth(rate_hz, lat_deg=lat_deg, course_deg=course_deg, quay_swell=quay_swell, quay_s=quay_s,
                       seed=sea_seed)
     cfg = daemon_config(d, lat_deg, align_s, rate_hz)
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     err = draw_errors(cfg.sensor_profile, np.random.default_rng(seed))
     rows: list[tuple[Any, ...]] = []
     at_departure = None
@@ -350,8 +351,8 @@ def daemon_voyage(d: Path, quay_swell: float, course_deg: float, lat_deg: float,
             at_departure = pipe.navigation_status()
         if pipe.state.publishes_heading and pipe._C_nb is not None:
             e = math.degrees(float(attitude_error_ned(pipe._C_nb.T, tr.C_bn(k))[2]))
-            sigma_rad, nav = pipe.published.sigma_rad, pipe.nav
+            sigma_rad, nav = pipe.snapshot.sigma_rad, pipe.nav
             assert sigma_rad is not None and nav is not None, "a published heading has a sigma and a navigator"
-            rows.append((k, e, math.degrees(sigma_rad), pipe.refinements, nav.in_place, pipe.state))
+            rows.append((k, e, math.degrees(sigma_rad), pipe.realign.refinements, nav.in_place, pipe.state))
     return {"quay_swell": quay_swell, "truth": tr, "pipe": pipe, "rows": rows, "departure": at_departure,
             "end": pipe.navigation_status()}

@@ -1,8 +1,9 @@
-"""The daemon's navigation mode (R-NAV, gyroservice.daemon.navigation) through the
-pipeline, on a ship's run made by PyPI ``python-ins`` (tests/helpers/voyage.py): still at the
-quay for the alignment, then under way at 5 m/s with turns. After the first heading it is
-never withdrawn, stays within the reported sigma of the truth through the turns, and the
-rate of turn is the rate of change of heading."""
+"""The engine's navigation mode (gyroservice.engine.navigation) through the pipeline, on a
+ship's run made by PyPI ``python-ins`` (tests/helpers/voyage.py): still at the quay for the
+alignment, then under way at 5 m/s with turns. After the first heading it is never
+withdrawn, stays within the reported sigma of the truth through the turns, and the rate of
+turn follows the heading's; on a still base it stays at the gyro's noise across the
+navigator's restart at a refinement, and comes with the first heading."""
 
 from __future__ import annotations
 
@@ -15,7 +16,8 @@ from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, s
 from tests.helpers.harness import write_config
 from gyroservice.config import load_config
 from gyroservice.config.profiles import save_sensor_profile
-from gyroservice.daemon.pipeline import Pipeline
+from gyroservice.engine.options import EngineOptions
+from gyroservice.engine.pipeline import Pipeline
 from gyroservice.state import DaemonState
 
 RATE_HZ = 200.0
@@ -48,11 +50,11 @@ def wrap_deg(x):
 def run(cfg, tr, seed=3):
     """Feed the run in 50 ms steps; per step: (count, state, heading rad|None, sigma, rate)."""
     err = draw_errors(cfg.sensor_profile, np.random.default_rng(seed))
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     out = []
     for b in noisy_blocks(tr, err, seed, block_s=STEP / RATE_HZ):
         pipe.process(b)
-        p = pipe.published
+        p = pipe.snapshot
         on = pipe.state.publishes_heading
         out.append((pipe.samples_in, pipe.state, p.heading_rad if on else None, p.sigma_rad,
                     p.rate_rad_s if on else None))
@@ -76,7 +78,7 @@ def test_the_heading_is_never_withdrawn_after_the_first(moving_run):
     states = {r[1] for r in after}
     assert DaemonState.NAVIGATING in states and DaemonState.ALIGNED in states, states
     assert DaemonState.MOTION not in states
-    assert pipe.alignments == 1 and pipe.realignments == 0  # moving never restarts it
+    assert pipe.alignments == 1 and pipe.realign.realignments == 0  # moving never restarts it
 
 
 def test_heading_stays_within_the_reported_sigma_through_the_turns(moving_run):
@@ -95,8 +97,8 @@ def test_heading_stays_within_the_reported_sigma_through_the_turns(moving_run):
 
 
 def test_rate_of_turn_is_the_rate_of_change_of_heading(moving_run):
-    """127251: the heading's rate over each step against the truth's mean rate over it;
-    R-NAV's median error <= 0.02 deg/s."""
+    """127251: the rate over each step against the truth's mean rate of change of heading
+    over it (level hull: the two are the same); R-NAV's median error <= 0.02 deg/s."""
     tr, pipe, out = moving_run
     rows = [(r[0], r[4]) for r in out if r[4] is not None]
     k = np.array([c for c, _ in rows])
@@ -106,6 +108,41 @@ def test_rate_of_turn_is_the_rate_of_change_of_heading(moving_run):
     e = np.abs(got - true_rate)
     in_turns = np.abs(true_rate) > 1.0
     assert np.median(e) <= 0.02 and np.median(e[in_turns]) <= 0.02, (np.median(e), np.median(e[in_turns]))
+
+
+@pytest.mark.parametrize("stepped", [False, True], ids=["process", "process_stepped"])
+def test_rate_of_turn_on_a_still_base_is_continuous_across_a_refinement(tmp_path, stepped):
+    """A still, tilted base with navigation on: the standing refinement restarts the
+    navigator (and the follower from it) about 40 s after the first heading; the rate of
+    turn is the gyro's rate about the vertical, so that restart does not show in it (it
+    was the difference of two headings: a one-step spike of degrees per second), and the
+    first published step carries one. Both the live path (``process`` per read) and
+    replay's (``process_stepped``)."""
+    from gyroservice.earth import Site
+    from gyroservice.sim import ImuErrors, Pose, simulate_static
+
+    cfg = nav_config(tmp_path)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
+    pose = Pose(Site.from_deg(45.0, 10.0, 0.0), math.radians(1.0), math.radians(-2.0), math.radians(33.0))
+    errors = ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(5))
+    published = []  # (sample count, rate rad/s or None) of every step with a heading out
+
+    def on_step(t_s, snap):
+        out = snap.published()
+        if out.heading_rad is not None:
+            published.append((round(t_s * RATE_HZ), out.rate_rad_s))
+
+    for b in simulate_static(pose, errors, RATE_HZ, 110.0, seed=2, block_s=(4 if stepped else 1) * STEP / RATE_HZ):
+        if stepped:
+            pipe.process_stepped(b, STEP, on_step)
+        else:
+            pipe.process(b)
+            on_step(float(b.t_s[-1]), pipe.snapshot)
+    assert pipe.realign.refinements >= 1  # the navigator did restart from a refined solution
+    assert published and published[0][0] <= (ALIGN_S + 2.0) * RATE_HZ
+    assert all(r is not None for _, r in published), [c for c, r in published if r is None][:5]
+    rates_dps = np.degrees([r for _, r in published])
+    assert np.abs(rates_dps).max() < 0.05, (np.abs(rates_dps).max(), published[int(np.abs(rates_dps).argmax())][0])
 
 
 def test_status_counts_the_measurements(moving_run):
@@ -129,7 +166,7 @@ def test_above_the_sigma_limit_it_is_degraded_but_keeps_publishing(tmp_path):
     assert {r[1] for r in after} == {DaemonState.DEGRADED}
     # the alignment itself is above the limit: a new one cannot do better, none is asked
     # for until the sigma has grown (REALIGN_GROWTH) - not in 4 min of FOG-class navigation
-    assert pipe.navigation_status()["realigning"] is None and pipe.realignments == 0
+    assert pipe.navigation_status()["realigning"] is None and pipe.realign.realignments == 0
     assert "heading sigma" in pipe.state_reason
 
 
@@ -143,16 +180,16 @@ def test_a_periodic_realignment_replaces_the_state_without_a_gap(tmp_path):
     text = cfg.source_path.read_text().replace("tf_s = 0.05", "tf_s = 0.05\nrealign_interval_s = 20.0")
     cfg.source_path.write_text(text)
     cfg = load_config(cfg.source_path)
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     pose = Pose(Site.from_deg(45.0, 10.0, 0.0), 0.01, -0.02, math.radians(30.0))
     seen = []
     for b in simulate_static(pose, ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(1)), RATE_HZ,
                              120.0, seed=3, block_s=STEP / RATE_HZ):
         pipe.process(b)
-        seen.append(pipe.published.heading_rad if pipe.state.publishes_heading else None)
+        seen.append(pipe.snapshot.heading_rad if pipe.state.publishes_heading else None)
     first = next(i for i, h in enumerate(seen) if h is not None)
     assert all(h is not None for h in seen[first:])
-    assert pipe.realignments == 1 and pipe.alignments == 1  # asked at 50 s, solved at 80 s, adopted at 110 s (REFINE_HOLD_S)
+    assert pipe.realign.realignments == 1 and pipe.alignments == 1  # asked at 50 s, solved at 80 s, adopted at 110 s (REFINE_HOLD_S)
     assert pipe.state == DaemonState.ALIGNED
 
 

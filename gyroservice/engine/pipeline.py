@@ -1,6 +1,7 @@
-"""The daemon's processing chain, synchronous and driven by data: driver ->
-motion classifier (the stationarity monitor) -> aligner -> state machine -> what the
-publishers send.
+"""The engine's processing chain, synchronous and driven by data: driver ->
+motion classifier (the stationarity monitor) -> aligner -> state machine (-> navigator,
+:mod:`gyroservice.engine.navigation`) -> the :class:`~gyroservice.snapshot.Snapshot`
+the outputs, the status and the recorder read.
 
 The state machine knows no method: it decides from the aligner's declaration
 (``needs``, a :class:`~gyroservice.aligners.base.Window`) and the classifier's verdict
@@ -9,7 +10,9 @@ on each window (:class:`~gyroservice.state.BaseMotion`).
 Every duration is counted in samples at ``rate_hz``, never on the wall clock, so the
 same :class:`Pipeline` runs the live daemon (:mod:`gyroservice.daemon.service`) and
 ``replay`` (:mod:`gyroservice.daemon.commands`). States and their transitions are
-described in :mod:`gyroservice.daemon.service` and docs/guide/daemon.md.
+described in :mod:`gyroservice.daemon.service` and docs/guide/daemon.md; every re-alignment and
+refinement decision in :mod:`gyroservice.engine.realignment`. No asyncio, no I/O of its
+own, no outputs.
 """
 
 from __future__ import annotations
@@ -17,14 +20,23 @@ from __future__ import annotations
 import logging
 import math
 from bisect import bisect_left, bisect_right
-from dataclasses import dataclass
-from typing import Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from ..jsonsafe import null_nonfinite_fields as _null_nonfinite_fields
+from ..aiding.records import AidingRecord
+from ..aligners.base import AlignmentError, Solution, WindowContext, make_aligner
+from ..earth import Site
+from ..faults import BiasStepDetector
 from ..samples import ImuBlock
+from ..snapshot import Snapshot
 from ..state import BaseMotion, DaemonState
+from ..stationarity import MotionEvent, StationarityMonitor, swaying_refusal
+from .follow import AttitudeFollower, angles
+from .navigation import NavigationMode, NavigationOptions
+from .options import EngineOptions
+from .realignment import REFINE_HOLD_S, RealignMode, Realignment
 
 log = logging.getLogger("gyroservice.daemon")
 
@@ -38,82 +50,38 @@ FAULT = DaemonState.FAULT
 REFINE_EVERY_S = 10.0  # recompute the published solution this often (data time) once aligned
 
 
-@dataclass
-class Published:
-    """What the pipeline last handed to the publishers."""
-
-    heading_rad: float | None = None
-    rate_rad_s: float | None = None
-    roll_rad: float | None = None
-    pitch_rad: float | None = None
-    yaw_rad: float | None = None
-    sigma_rad: float | None = None
-
-    def __post_init__(self) -> None:  # never a NaN or inf on the bus or in the status: None
-        _null_nonfinite_fields(self, log, "published ")
-
-
-@dataclass(frozen=True)
-class View:
-    """What the publishers are handed as of some sample: state, progress, the published
-    solution (angles rad, sigma rad), and ``C_nb`` (NED from body) for the rate of turn of
-    the samples that follow."""
-
-    state: DaemonState
-    progress: float
-    heading_rad: float | None
-    roll_rad: float | None
-    pitch_rad: float | None
-    yaw_rad: float | None
-    sigma_rad: float | None
-    C_nb: np.ndarray | None
-    #: a navigator publishes (gyroservice.daemon.navigation): rate of turn = change of heading
-    navigating: bool = False
-
-    def publish_to(self, pub, rate_rad_s: float | None) -> None:
-        """Hand this to an Nmea2000Publisher (heading, yaw and rate only when ALIGNED)."""
-        aligned = self.state.publishes_heading
-        from ..output.publisher import HeadingSnapshot
-
-        pub.update(HeadingSnapshot(self.state, self.heading_rad if aligned else None, rate_rad_s if aligned else None,
-                                   self.roll_rad, self.pitch_rad, self.yaw_rad if aligned else None,
-                                   self.progress, self.sigma_rad))
-
-
 class Pipeline:
-    """Driver -> stationarity -> aligner -> state, for one input stream. Synchronous."""
+    """Driver -> stationarity -> aligner -> state, for one input stream. Synchronous.
+    ``options``: :class:`~gyroservice.engine.options.EngineOptions` (``from_config``);
+    ``driver``: the input's driver (:mod:`gyroservice.drivers`, made by the daemon or
+    ``replay``) for :meth:`feed_bytes` / :meth:`feed_can`; None: blocks come through
+    :meth:`process` only. ``on_state(state, reason)`` on every change of state."""
 
-    def __init__(self, cfg, *, driver=None,
+    def __init__(self, options: EngineOptions, *, driver: Any = None,
                  on_state: Callable[[DaemonState, str], None] | None = None) -> None:
-        from ..aligners.base import WindowContext, make_aligner
-        from ..drivers import make_driver
-        from ..earth import Site
-        from ..stationarity import StationarityMonitor
-
-        self.cfg = cfg
-        inp = cfg.input
-        self.rate_hz = float(inp.rate_hz)
-        self.profile = cfg.sensor_profile
-        self.site = Site.from_deg(cfg.site.latitude_deg, cfg.site.longitude_deg, cfg.site.height_m)
-        self.driver = driver if driver is not None else make_driver(inp.driver, self.rate_hz, inp.driver_options)
-        st = cfg.stationarity
-        self.monitor = StationarityMonitor(self.rate_hz, self.profile, st.max_rate_dps, st.max_vibration_mg,
-                                           st.window_s, **st.classifier_options())
-        al = cfg.alignment
-        self.aligner = make_aligner(al.method, self.site, self.profile, al.aligner_options())
+        o = self.options = options
+        self.rate_hz = float(o.rate_hz)
+        self.profile: Any = o.profile  # a SensorProfile (or None)
+        self.site: Site = o.site
+        self.driver: Any = driver
+        self.monitor = StationarityMonitor(self.rate_hz, self.profile, o.max_rate_dps, o.max_vibration_mg,
+                                           o.window_s, **o.classifier_options)
+        self.aligner = make_aligner(o.method, self.site, self.profile, o.aligner_options)
         self.needs = self.aligner.needs
-        self.aligner.bind(WindowContext(self.rate_hz, st.window_s, al.duration_s, st.max_rate_dps,
-                                        st.max_vibration_mg))
-        duration_s = max(al.duration_s, self.needs.min_duration_s)
+        self.aligner.bind(WindowContext(self.rate_hz, o.window_s, o.duration_s, o.max_rate_dps,
+                                        o.max_vibration_mg))
+        duration_s = max(o.duration_s, self.needs.min_duration_s)
         self.needed_samples = max(1, int(round(duration_s * self.rate_hz)))
         self.refine_samples = max(1, int(round(REFINE_EVERY_S * self.rate_hz)))
-        self.realign_samples = (int(round(al.realign_interval_s * self.rate_hz))
-                                if al.realign_interval_s else None)
+        # every re-alignment / refinement decision: mode, periodic clock, counters
+        self.realign = Realignment(int(round(o.realign_interval_s * self.rate_hz)) if o.realign_interval_s
+                                   else None, self.refine_samples)
         self._on_state = on_state
         self.state = WAITING
         self.state_reason = "waiting for data"
-        self.solution = None  # last Solution (kept through MOTION for status; never published then)
-        self.published = Published()
+        self.solution: Solution | None = None  # last Solution (kept through MOTION for status; never published then)
+        self._fix = Snapshot()  # the published angles and sigma (state, rate ... filled by ``snapshot``)
+        self._rate_rad_s: float | None = None  # the published rate of turn (rad/s about NED down)
         self.samples_in = 0
         self.aligned_samples = 0  # stationary samples in the current alignment
         self._since_solve = 0
@@ -128,44 +96,43 @@ class Pipeline:
         self._pending: list[ImuBlock] = []
         self._pending_n = 0
         self._w_ie_d = float(self.site.earth_rate_ned_rad_s[2])
-        # process_stepped: (samples_in at which it holds, View) after every judged window
-        self._timeline: list[tuple[int, View]] | None = None
+        # process_stepped: (samples_in at which it holds, Snapshot) after every judged window
+        self._timeline: list[tuple[int, Snapshot]] | None = None
         self.aid_received: dict[str, int] = {}  # aiding records per source (see aid)
         self.last_aid_t_s: float | None = None
         # an aligner whose solution is the attitude at its latest sample: the published
-        # attitude follows the gyro between solves (gyroservice.nav.follow); made at the first
+        # attitude follows the gyro between solves (gyroservice.engine.follow); made at the first
         # such solve (the declaration is read at every solve: a delegating aligner may change it)
         self._follower = None
         self._anchors: list[tuple[int, np.ndarray | None]] = []  # solves in this block: (count, C_nb or None)
         self._follow_evals: list[int] = []  # process_stepped: counts to carry the attitude to
-        self._followed: dict[int, tuple] = {}  # count -> (roll, pitch, yaw, C_nb)
-        # navigation mode (gyroservice.daemon.navigation): a navigator from the first
+        self._followed: dict[int, tuple[float, float, float, np.ndarray]] = {}  # count -> (roll, pitch, yaw, C_nb)
+        # navigation mode (gyroservice.engine.navigation): a navigator from the first
         # solution on; its attitude anchors the follower after every window
-        self._navigation_on = bool(cfg.navigation.enabled)
-        self.nav = None
-        from ..faults import BiasStepDetector
-
+        self._navigation_on = bool(o.navigation)
+        self.nav: NavigationMode | None = None
+        self.nav_options = NavigationOptions(o.nav_filter, o.degraded_sigma_deg, o.aiding_expected,
+                                             o.lost_after_s, self.site, self.profile, self.rate_hz,
+                                             self.monitor.window_n)
         self.bias_steps = BiasStepDetector(self.rate_hz, self.profile)  # sensor faults (gyroservice.faults)
-        self.realignments = 0
-        self.refinements = 0  # navigator restarts from the aligner's better heading (navigation.REFINE)
-        self.refinements_refused = 0  # ... not applied: the heading would have jumped (navigation.REFINE_JUMP_SIGMAS)
-        self.refinements_dropped = 0  # ... dropped: the unit went under way before it was due (navigation.REFINE_HOLD_S)
-        # "sigma" / "interval" while a re-alignment collects, navigation.REFINE the standing refinement
-        self._realign_wanted: str | None = None
-        self._nav_samples = 0  # samples since the navigator's start (realign_interval_s)
         if self._navigation_on and self._follower is None:
-            from ..nav.follow import AttitudeFollower
-
             self._follower = AttitudeFollower(self.site.earth_rate_ned_rad_s, self.rate_hz)
 
     # ---------------------------------------------------------------- input
     def feed_bytes(self, data: bytes) -> int:
-        return self.process(self.driver.feed(data))
+        """Bytes of a stream input through the driver into :meth:`process`; the samples taken."""
+        return self.process(self._driver().feed(data))
 
-    def feed_can(self, messages: list) -> int:
-        return self.process(self.driver.feed_can(messages))
+    def feed_can(self, messages: list[Any]) -> int:
+        """CAN messages of a CAN input through the driver into :meth:`process`; the samples taken."""
+        return self.process(self._driver().feed_can(messages))
 
-    def aid(self, record) -> None:
+    def _driver(self) -> Any:
+        if self.driver is None:
+            raise RuntimeError("this pipeline was made without a driver: hand it ImuBlocks through process()")
+        return self.driver
+
+    def aid(self, record: AidingRecord) -> None:
         """An aiding record (:mod:`gyroservice.aiding.records`, ``t_s`` on this data
         clock): counted per source, and handed to the navigator while navigating (its
         counters received / used / rejected per kind are in :meth:`navigation_status`);
@@ -188,7 +155,8 @@ class Pipeline:
         otherwise). The serial reader asks for exactly that many (bounded by its
         timeout), so the read that carries a window-completing frame returns at once
         while the reads in between are large."""
-        return self.driver.bytes_wanted(self.samples_to_window()) if self.driver.kind == "stream" else None
+        d = self.driver
+        return d.bytes_wanted(self.samples_to_window()) if d is not None and d.kind == "stream" else None
 
     def restart(self, reason: str) -> None:
         """Input lost / reconnected / silent: forget everything but the counters."""
@@ -206,8 +174,9 @@ class Pipeline:
         self.aligned_samples = 0
         self.solution = None
         self._C_nb = None
-        self.published = Published()
-        self.nav, self._realign_wanted = None, None
+        self._fix, self._rate_rad_s = Snapshot(), None
+        self.nav = None
+        self.realign.stopped()
         if self._follower is not None:
             self._anchors.append((self.samples_in, None))
         self._set_state(WAITING, reason)
@@ -219,24 +188,17 @@ class Pipeline:
             return 0
         self.samples_in += n
         self.last_t_s = float(block.t_s[-1])
-        was_aligned = self.state == ALIGNED
-        navigating = self.nav is not None
-        heading0 = self.published.heading_rad if navigating and self.state.publishes_heading else None
-        if not navigating and was_aligned and self._C_nb is not None:
-            self.published.rate_rad_s = self._block_rate(block, self._C_nb)
-        elif not navigating and not was_aligned:
-            self.published.rate_rad_s = None
+        # the rate of turn is the gyro's rate about the vertical over the block, with the
+        # attitude at its start (or, for the block that gave the first heading, the one just
+        # found): never a difference of headings, so no restart of the navigator or the
+        # follower (a refinement, a re-alignment) shows in it
+        C_start = self._C_nb if self.state.publishes_heading else None
         self._ingest(block)
         if self._follower is not None:
             self._follow(block)
-        if self.nav is not None:
-            from .navigation import heading_rate
-
-            heading1 = self.published.heading_rad if self.state.publishes_heading else None
-            self.published.rate_rad_s = heading_rate(heading0, heading1, n, self.rate_hz)
-        elif not was_aligned and self.state == ALIGNED and self._C_nb is not None:
-            # the block that completed the alignment: its rate with the attitude just found
-            self.published.rate_rad_s = self._block_rate(block, self._C_nb)
+        if C_start is None and self.state.publishes_heading:
+            C_start = self._C_nb
+        self._rate_rad_s = None if C_start is None else self._block_rate(block, C_start)
         return n
 
     def _follow(self, block: ImuBlock) -> None:
@@ -244,6 +206,7 @@ class Pipeline:
         block's last sample (and to the counts ``process_stepped`` asks for); publish it
         when ALIGNED on a solution that has an anchor."""
         f = self._follower
+        assert f is not None
         start = self.samples_in - len(block)  # count before the block's first sample
         anchors, self._anchors = self._anchors, []
         if not f.anchored and not anchors:
@@ -270,14 +233,12 @@ class Pipeline:
             pos = k
         if f.anchored:
             out.update(f.advance(dth[pos:], evals[bisect_right(evals, f.count):]))
-        from ..nav.follow import angles
-
         if self._timeline is not None:
             self._followed = dict(zip(out, angles(np.array(list(out.values())).reshape(-1, 4))))
-        if f.anchored and self.state.publishes_heading and self.published.heading_rad is not None:
+        if f.anchored and self.state.publishes_heading and self._fix.heading_rad is not None:
             roll, pitch, yaw, C_nb = angles(out[self.samples_in][None])[0]
-            p = self.published
-            p.heading_rad, p.yaw_rad, p.roll_rad, p.pitch_rad = yaw, yaw, roll, pitch
+            self._fix = Snapshot(heading_rad=yaw, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw,
+                                 sigma_rad=self._fix.sigma_rad)
             self._C_nb = C_nb
 
     def _block_rate(self, block: ImuBlock, C_nb: np.ndarray) -> float | None:
@@ -289,21 +250,20 @@ class Pipeline:
         return self._rate_of_turn(C_nb, s.tolist(), m)
 
     def process_stepped(self, block: ImuBlock, step: int,
-                        on_step: Callable[[float, View, float | None], None]) -> int:
-        """``process(block)`` in one go, then ``on_step(t_s, view, rate_rad_s)`` for every
-        piece of ``step`` samples (pieces counted from the first sample of the stream, the
-        last one cut at the block's end), with what ``process`` and ``publish_to`` would
-        have given had the pieces come one at a time: ``t_s`` the time of the piece's last
-        sample, ``view`` the state after it, ``rate_rad_s`` its mean rate of turn (about
-        NED down, with the attitude known at its start, or just found in it; None unless
-        ALIGNED). For ``replay``: the publisher runs on the data clock without per-step
+                        on_step: Callable[[float, Snapshot], None]) -> int:
+        """``process(block)`` in one go, then ``on_step(t_s, snapshot)`` for every piece of
+        ``step`` samples (pieces counted from the first sample of the stream, the last one
+        cut at the block's end), with what ``process`` and ``snapshot`` would have given had
+        the pieces come one at a time: ``t_s`` the time of the piece's last sample,
+        ``snapshot`` the state after it, its ``rate_rad_s`` the piece's mean rate of turn
+        (about NED down, with the attitude known at its start, or just found in it). For ``replay``: the publisher runs on the data clock without per-step
         pipeline work (tests/test_replay_stepping.py checks the output byte for byte)."""
         n = len(block)
         if n == 0:
             return 0
         step = max(1, int(step))
         a0 = self.samples_in
-        timeline = [(a0, self.view())]
+        timeline = [(a0, self.snapshot)]
         self._timeline = timeline
         ends = list(range(step - a0 % step, n, step)) + [n]
         self._followed = {}
@@ -314,7 +274,6 @@ class Pipeline:
             self._timeline = None
             self._follow_evals = []
         followed, self._followed = self._followed, {}
-        from .navigation import heading_rate
 
         starts = [0] + ends[:-1]
         v = block.valid
@@ -325,33 +284,35 @@ class Pipeline:
             sums = np.add.reduceat(np.where(v[:, None], block.gyro_rad_s, 0.0), starts, axis=0)
             counts = np.add.reduceat(v.astype(np.int64), starts)
         t_end = block.t_s[np.asarray(ends) - 1].tolist()
-        counts, sums = counts.tolist(), sums.tolist()
+        count_list, sum_list = counts.tolist(), sums.tolist()
         j, before, rate = 0, timeline[0][1], None
         for p, e in enumerate(ends):
             while j + 1 < len(timeline) and timeline[j + 1][0] <= a0 + e:
                 j += 1
-            after = timeline[j][1]
+            at = timeline[j][1]
+            publishes = at.publishes_heading
             fol = followed.get(a0 + e)
-            if fol is not None and after.state.publishes_heading and after.heading_rad is not None:
-                after = View(after.state, after.progress, fol[2], fol[0], fol[1], fol[2], after.sigma_rad, fol[3],
-                             after.navigating)
-            if after.navigating:  # the change of heading over the piece, as process gives it
-                h0 = before.heading_rad if before.navigating and before.state.publishes_heading else None
-                h1 = after.heading_rad if after.state.publishes_heading else None
-                rate = heading_rate(h0, h1, e - (ends[p - 1] if p else 0), self.rate_hz)
-                on_step(t_end[p], after, rate)
-                before = after
-                continue
-            # the attitude known at the piece's start; for the piece that completed the
-            # alignment, the one just found (as process does)
-            C = before.C_nb if before.state == ALIGNED else after.C_nb if after.state == ALIGNED else None
-            rate = None if C is None else self._rate_of_turn(C, sums[p], counts[p])
-            on_step(t_end[p], after, rate)
+            roll: float | None
+            pitch: float | None
+            heading: float | None
+            yaw: float | None
+            C_after: np.ndarray | None
+            if fol is not None and publishes and at.heading_rad is not None:  # the attitude followed to here
+                roll, pitch, heading, yaw, C_after = fol[0], fol[1], fol[2], fol[2], fol[3]
+            else:
+                roll, pitch, heading, yaw, C_after = at.roll_rad, at.pitch_rad, at.heading_rad, at.yaw_rad, at.C_nb
+            # the attitude known at the piece's start; for the piece that gave the first
+            # heading, the one just found (as process does)
+            C = before.C_nb if before.publishes_heading else C_after if publishes else None
+            rate = None if C is None else self._rate_of_turn(C, sum_list[p], count_list[p])
+            after = Snapshot(at.state, heading, rate, roll, pitch, yaw, at.progress_pct, at.sigma_rad, C_after,
+                             at.navigating, at.method_used)
+            on_step(t_end[p], after)
             before = after
-        self.published.rate_rad_s = rate
+        self._rate_rad_s = rate
         return n
 
-    def _rate_of_turn(self, C_nb: np.ndarray, gyro_sum_rad_s: list, count: int) -> float | None:
+    def _rate_of_turn(self, C_nb: np.ndarray, gyro_sum_rad_s: list[float], count: int) -> float | None:
         """Rate of turn about NED down, rad/s, from the sum of ``count`` body rates: the
         down row of C_nb only; Earth rate removed. Plain floats, the same for
         ``process`` and ``process_stepped``."""
@@ -361,10 +322,14 @@ class Pipeline:
         s0, s1, s2 = gyro_sum_rad_s
         return (c0 * s0 + c1 * s1 + c2 * s2) / count - self._w_ie_d
 
-    def view(self) -> View:
-        p = self.published
-        return View(self.state, self.progress, p.heading_rad, p.roll_rad, p.pitch_rad, p.yaw_rad, p.sigma_rad,
-                    self._C_nb, self.nav is not None)
+    @property
+    def snapshot(self) -> Snapshot:
+        """The one view of the solution as of the last sample read (state, progress, the
+        published angles, sigma and rate of turn, ``C_nb``, the method): what the outputs,
+        the status and the recorder read (``.published()`` for what may go out)."""
+        f = self._fix
+        return Snapshot(self.state, f.heading_rad, self._rate_rad_s, f.roll_rad, f.pitch_rad, f.yaw_rad,
+                        self.progress, f.sigma_rad, self._C_nb, self.nav is not None, self.method_used)
 
     def _ingest(self, block: ImuBlock) -> None:
         """Hand samples to the stationarity monitor; judged windows go on to the aligner."""
@@ -376,7 +341,7 @@ class Pipeline:
         if done:
             self._judge(done, events)
 
-    def _judge(self, done: int, events: list) -> None:
+    def _judge(self, done: int, events: list[MotionEvent]) -> None:
         wn = self.monitor.window_n
         allb = ImuBlock.concat(self._pending)
         reasons = {ev.t_s: ev for ev in events}
@@ -388,9 +353,7 @@ class Pipeline:
         while k < done:
             t0 = starts[k]
             if self.nav is not None:  # navigating: every window to the navigator (and a re-alignment)
-                from .navigation import navigate_window
-
-                navigate_window(self, allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0),
+                self._navigate_window(allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0),
                                 base + (k + 1) * wn, float(allb.t_s[(k + 1) * wn - 1]))
                 k += 1
                 self._mark(base + k * wn)
@@ -418,7 +381,7 @@ class Pipeline:
         self._pending = [rest] if len(rest) else []
         self._pending_n = len(rest)
 
-    def _watch_bias(self, allb: ImuBlock, done: int, wn: int, reasons: dict, starts: list) -> None:
+    def _watch_bias(self, allb: ImuBlock, done: int, wn: int, reasons: dict[float, MotionEvent], starts: list[float]) -> None:
         """The bias-step detector (gyroservice.faults) on the windows of a still base (reset by
         any other verdict: on a swaying base the 1-16 s means carry the sway's tilt and
         acceleration, which a moored hull's 10-25 s periods do not average out, and read as
@@ -452,7 +415,7 @@ class Pipeline:
             elif self.state == ALIGNING:
                 self._set_state(ALIGNING, f"{step.describe()}: the alignment window restarts")
 
-    def _takes(self, events: dict, t0_s: float) -> bool:
+    def _takes(self, events: dict[float, MotionEvent], t0_s: float) -> bool:
         """Whether the aligner takes the window starting at ``t0_s``. A provisional MOVING
         window (the classifier's horizon cannot yet tell swaying from moving) goes to an
         aligner that works on a swaying base, as ``auto`` keeps it in sway's window: else
@@ -464,17 +427,15 @@ class Pipeline:
         return self.needs.takes(self._verdict(events, t0_s))
 
     @staticmethod
-    def _verdict(events: dict, t0_s: float) -> BaseMotion:
+    def _verdict(events: dict[float, MotionEvent], t0_s: float) -> BaseMotion:
         """The classifier's verdict on the window starting at ``t0_s`` (its events carry
         the verdict and reason of every window that is not still)."""
         ev = events.get(t0_s)
         return BaseMotion.STILL if ev is None else ev.verdict
 
-    def _motion_reason(self, event) -> str:
+    def _motion_reason(self, event: MotionEvent) -> str:
         """Why a window the aligner does not take shows MOTION: on a swaying base, that the
         method needs a still one; else the classifier's reason."""
-        from ..stationarity import swaying_refusal
-
         return swaying_refusal(self.aligner.name) if event.verdict is BaseMotion.SWAYING else event.reason
 
     @property
@@ -489,7 +450,7 @@ class Pipeline:
         return None if sol is None else (sol.method_used or sol.method)
 
     @property
-    def data_used(self) -> dict | None:
+    def data_used(self) -> dict[str, Any] | None:
         """Which data the last solution used: its seconds, the window's (auto: the data since
         the alignment (re)started; other methods: the same) and, for auto, why that part."""
         sol = self.solution
@@ -503,7 +464,7 @@ class Pipeline:
             out["because"] = auto.get("because")
         return out
 
-    def _motion(self, event) -> None:
+    def _motion(self, event: MotionEvent) -> None:
         reason, t_s = self._motion_reason(event), event.t_s
         self.motion_events += 1
         self.last_motion_reason = reason
@@ -511,14 +472,14 @@ class Pipeline:
         self.aligned_samples = 0
         self._since_solve = 0
         self._C_nb = None
-        self.published = Published()
+        self._fix, self._rate_rad_s = Snapshot(), None
         log.warning("motion detected: %s", reason, extra={"event": "motion", "reason": reason, "t_s": t_s})
         self._set_state(MOTION, reason)
 
     def _mark(self, samples_in: int) -> None:
         """process_stepped: the state from sample count ``samples_in`` on is the current one."""
         if self._timeline is not None:
-            self._timeline.append((samples_in, self.view()))
+            self._timeline.append((samples_in, self.snapshot))
 
     def _stationary(self, run: ImuBlock, windows: int, base: int) -> int:
         """``windows`` consecutive stationary windows (``run``, ``window_n`` samples each;
@@ -539,8 +500,7 @@ class Pipeline:
                 fed = upto
 
         for i in range(windows):
-            if (self.realign_samples and self.state == ALIGNED
-                    and self.aligned_samples >= self.realign_samples):
+            if self.state == ALIGNED and self.realign.interval_due(self.aligned_samples):
                 feed(i)
                 log.info("periodic realignment: restarting the aligner (previous heading kept)")
                 self.aligner.reset()
@@ -564,8 +524,6 @@ class Pipeline:
         """Solve; ``anchor``: the sample count the solution holds at (the last sample the
         aligner has), for an aligner whose attitude is followed between solves (None:
         unknown, the attitude is then published as solved, not followed)."""
-        from ..aligners.base import AlignmentError
-
         self._since_solve = 0
         try:
             sol = self.aligner.solution()
@@ -583,16 +541,16 @@ class Pipeline:
         self._C_nb = np.asarray(sol.C_bn).T
         follows = bool(getattr(self.aligner, "attitude_at_latest_sample", False)) and anchor is not None
         if follows and self._follower is None:
-            from ..nav.follow import AttitudeFollower
-
             self._follower = AttitudeFollower(self.site.earth_rate_ned_rad_s, self.rate_hz)
         if self._follower is not None:
             # not followed: published as solved from the solve on (at the block's end if its
             # sample is unknown: the through-motion path, where no aligner follows today)
-            self._anchors.append((anchor, self._C_nb) if follows else
-                                 (anchor if anchor is not None else self.samples_in, None))
-        self.published = Published(
-            heading_rad=float(yaw) % (2 * math.pi), rate_rad_s=self.published.rate_rad_s,
+            if follows and anchor is not None:
+                self._anchors.append((anchor, self._C_nb))
+            else:
+                self._anchors.append((anchor if anchor is not None else self.samples_in, None))
+        self._fix = Snapshot(
+            heading_rad=float(yaw) % (2 * math.pi),
             roll_rad=float(roll), pitch_rad=float(pitch), yaw_rad=float(yaw) % (2 * math.pi),
             sigma_rad=math.radians(sol.heading_sigma_deg) if math.isfinite(sol.heading_sigma_deg) else None,
         )
@@ -608,39 +566,165 @@ class Pipeline:
 
     def _start_navigation(self, count: int, t_s: float) -> None:
         """Navigation on and just aligned: a navigator from the solution at sample ``count``
-        (data time ``t_s``); the aligner starts over (it is used again only to re-align)."""
+        (data time ``t_s``); the aligner goes on with the data it has (the standing
+        refinement, :class:`~gyroservice.engine.realignment.RealignMode`)."""
         if not self._navigation_on or self.nav is not None or self.state != ALIGNED or self.solution is None:
             return
-        from .navigation import start_navigation
-
-        start_navigation(self, self.solution, count, t_s)
+        self.realign.navigator_started()
+        mode = NavigationMode(self.nav_options, self.solution, count, t_s)
+        self._install(mode, count, t_s, None)
+        s = mode.snapshot
+        log.info("navigating from the alignment: heading %.3f deg (sigma %.3f deg)", math.degrees(s.heading_rad),
+                 math.degrees(s.heading_sigma_rad), extra={"event": "navigating", "heading_sigma_deg":
+                                                             math.degrees(s.heading_sigma_rad)})
         self._mark(count)
 
-    def navigation_status(self) -> dict:
+    def navigation_status(self) -> dict[str, Any]:
         """The ``navigation`` block of the status JSON."""
-        from .navigation import REFINE
-
-        out = {"enabled": self._navigation_on, "active": False, "realignments": self.realignments,
-               "refinements": self.refinements, "refinements_refused": self.refinements_refused,
-               "refinements_dropped": self.refinements_dropped,
-               # "sigma" / "interval" while a re-alignment collects; the standing refinement
-               # after the first alignment (navigation.REFINE) is "refining"
-               "realigning": None if self._realign_wanted == REFINE else self._realign_wanted,
-               "refining": self._realign_wanted == REFINE}
+        out = {"enabled": self._navigation_on, "active": False, **self.realign.status()}
         if self.nav is not None:
             out.update(self.nav.status())
         return out
 
+    # ---------------------------------------------------------------- navigating
+    def _install(self, mode: NavigationMode, count: int, t_s: float, verdict: BaseMotion | None) -> None:
+        """``mode`` becomes the navigator at sample ``count`` (its state there): the
+        follower anchored there, the published attitude its own."""
+        self.nav = mode
+        self._since_solve = 0
+        s = mode.snapshot
+        if self._follower is not None:
+            self._anchors.append((count, s.C_bn.T))
+        self._fix = Snapshot(heading_rad=s.heading_rad, roll_rad=s.roll_rad, pitch_rad=s.pitch_rad,
+                             yaw_rad=s.heading_rad, sigma_rad=s.heading_sigma_rad)
+        self._set_state(*mode.state_for(verdict or self.base_motion or BaseMotion.STILL, t_s))
+
+    def _navigate_window(self, win: ImuBlock, event: MotionEvent | None, count: int, t_s: float) -> None:
+        """One classifier window while navigating (``event``: the classifier's, None when
+        still); ``count`` / ``t_s``: sample count and data time at its end."""
+        verdict = BaseMotion.STILL if event is None else event.verdict
+        nm = self.nav
+        assert nm is not None
+        if event is not None and verdict is BaseMotion.MOVING and nm.nav.motion is not BaseMotion.MOVING:
+            self.motion_events += 1
+            self.last_motion_reason = event.reason
+        s = nm.window(win, verdict)
+        if nm.candidate is not None:
+            adopted = self._candidate_window(nm, win, verdict, count, t_s)
+            if adopted is not nm:
+                nm, s = adopted, adopted.snapshot
+        verdict = nm.nav.motion or verdict  # a cruise the classifier calls still, or any window under way, is moving
+        if s is not None:  # else a still window waiting for its pass: the follower carries the last one
+            if self._follower is not None:
+                self._anchors.append((count, s.C_bn.T))
+            self._fix = Snapshot(heading_rad=s.heading_rad, roll_rad=s.roll_rad, pitch_rad=s.pitch_rad,
+                                 yaw_rad=s.heading_rad, sigma_rad=s.heading_sigma_rad)
+        self._set_state(*nm.state_for(verdict, t_s))
+        if self.realign.ask(nm.sigma_exceeded, nm.snapshot.heading_sigma_rad, nm.start_sigma_rad, len(win)):
+            self.aligner.reset()
+            self.aligned_samples = 0
+        if self.realign.mode is not RealignMode.NONE:
+            self._realign_window(win, event, verdict, count, t_s)
+
+    def _candidate_window(self, nm: NavigationMode, win: ImuBlock, verdict: BaseMotion, count: int,
+                          t_s: float) -> NavigationMode:
+        """The waiting candidate navigator takes the window too; it is dropped when the unit
+        has gone under way, adopted (the navigator from now on) once due. Returns the
+        navigator that publishes after this window."""
+        cand, due, what = nm.candidate  # type: ignore[misc]
+        cand.window(win, verdict)
+        if not nm.in_place:
+            nm.candidate = None
+            self.realign.dropped()
+            log.info("%s dropped: the unit went under way within %.0f s of its solve (its data may hold the "
+                     "departure)", "refinement" if what is RealignMode.REFINE else f"re-alignment ({what.value})",
+                     REFINE_HOLD_S, extra={"event": "refinement_dropped"})
+            return nm
+        if count < due:
+            return nm
+        nm.candidate = None
+        cand.flush()
+        cand.in_place, cand.home_rad = True, nm.home_rad
+        s = cand.snapshot
+        self.solution = cand.solution
+        self.realign.adopted(what)
+        if what is RealignMode.REFINE:
+            log.debug("refined while navigating: heading %.4f deg (sigma %.4f deg; the navigator had %.4f deg)",
+                      math.degrees(s.heading_rad), math.degrees(s.heading_sigma_rad),
+                      math.degrees(nm.snapshot.heading_sigma_rad))
+        else:
+            log.info("re-aligned (%s): heading %.3f deg (sigma %.3f deg; the navigator had %.3f deg)", what.value,
+                     math.degrees(s.heading_rad), math.degrees(s.heading_sigma_rad),
+                     math.degrees(nm.snapshot.heading_sigma_rad),
+                     extra={"event": "realigned", "heading_deg": math.degrees(s.heading_rad),
+                            "heading_sigma_deg": math.degrees(s.heading_sigma_rad)})
+        self._install(cand, count, t_s, verdict)
+        return cand
+
+    def _realign_window(self, win: ImuBlock, event: MotionEvent | None, verdict: BaseMotion, count: int, t_s: float) -> None:
+        """A window for the standing refinement or a re-alignment: the aligner takes what it
+        accepts (a window it does not take restarts a method that needs an unbroken still
+        run); with enough data its solution is judged (:meth:`Realignment.judge`) and, when
+        taken, a navigator from it waits ``REFINE_HOLD_S`` beside the published one."""
+        nm = self.nav
+        assert nm is not None
+        needs = self.needs
+        refine = self.realign.mode is RealignMode.REFINE
+        if not nm.in_place or (refine and verdict is BaseMotion.MOVING):
+            # the aligner is for a still or swaying base where the unit stands: motion, or being
+            # under way whatever the classifier says, starts it over (the navigator carries the
+            # heading; an aligner under way would carry the speed error v_N / (R W cos L))
+            if self.aligned_samples:
+                self.aligner.reset()
+                self.aligned_samples = 0
+                self._since_solve = 0
+            return
+        taken = needs.takes(verdict)
+        if needs.through_motion:
+            self.aligner.update_window(win, verdict, provisional=bool(event is not None and event.provisional))
+        elif taken:
+            self.aligner.update(win)
+        else:
+            self.aligner.reset()
+            self.aligned_samples = 0
+        if not taken:
+            return
+        self.aligned_samples += len(win)
+        self._since_solve += len(win)
+        if self.aligned_samples < self.needed_samples or (refine and not self.realign.refine_due(
+                self.aligned_samples, self._since_solve, nm.candidate is not None,
+                nm.snapshot.heading_sigma_rad, nm.refine_sigma_rad)):
+            return
+        self._since_solve = 0
+        if refine:
+            nm.refine_sigma_rad = nm.snapshot.heading_sigma_rad
+        try:
+            sol = self.aligner.solution()
+        except AlignmentError as exc:
+            if not needs.self_paced:
+                self.alignment_errors += 1
+                log.warning("re-alignment failed: %s; restarting it", exc)
+                self.aligner.reset()
+                self.aligned_samples = 0
+            return
+
+        def nav_now() -> tuple[np.ndarray, float]:  # the navigator's state at this sample (waiting still windows in)
+            nm.flush()
+            return nm.snapshot.C_bn, nm.snapshot.heading_sigma_rad
+
+        what = self.realign.judge(sol, nm.snapshot.heading_sigma_rad, nav_now)
+        if what is not None:  # a navigator from ``sol`` waits beside the published one (REFINE_HOLD_S)
+            cand = NavigationMode(self.nav_options, sol, count, t_s, previous=nm)
+            nm.candidate = (cand, count + max(1, int(round(REFINE_HOLD_S * self.rate_hz))), what)
+
     # ---------------------------------------------------------------- through motion
-    def _window_through(self, win: ImuBlock, event, t_s: float, count: int | None = None) -> None:
+    def _window_through(self, win: ImuBlock, event: MotionEvent | None, t_s: float, count: int | None = None) -> None:
         """An aligner that keeps going through motion (``needs.through_motion``, e.g.
         two-position: it segments the stream itself into positions and turns) gets every
         window with its verdict. A window it does not take shows as MOTION (nothing
         published) but does not restart it. On the others a solution is tried; for a
         ``self_paced`` aligner its "not yet" keeps ALIGNING and is not an alignment error.
         realign_interval_s does not apply. ``count``: the sample count at the window's end."""
-        from ..aligners.base import AlignmentError
-
         verdict = BaseMotion.STILL if event is None else event.verdict
         if event is not None and event.provisional:
             self.aligner.update_window(win, verdict, provisional=True)
@@ -652,7 +736,7 @@ class Pipeline:
             self.last_motion_reason = reason
             self._since_solve = 0
             self._C_nb = None
-            self.published = Published()
+            self._fix, self._rate_rad_s = Snapshot(), None
             if self.state != MOTION:
                 log.info("%s: motion (%s)", self.aligner.name, reason,
                          extra={"event": "motion", "reason": reason, "t_s": t_s})
@@ -674,12 +758,12 @@ class Pipeline:
             self._since_solve = 0
             if self.state == ALIGNED:  # e.g. the aligner saw a turn start below the monitor's limits
                 self._C_nb = None
-                self.published = Published()
+                self._fix, self._rate_rad_s = Snapshot(), None
             self._set_state(ALIGNING, f"{self.aligner.name}: {exc}")
             return
         self._solve(count)
 
-    def _quiet(self, events: dict, starts: list, k: int, done: int) -> int:
+    def _quiet(self, events: dict[float, MotionEvent], starts: list[float], k: int, done: int) -> int:
         """Through motion, aligned, navigation off: the end of the run of STILL windows from
         window ``k`` that ask for nothing (no refinement due in any): ``k`` if none."""
         if self.state != ALIGNED or self._navigation_on or not self.needs.takes(BaseMotion.STILL):
@@ -718,16 +802,9 @@ class Pipeline:
             return 0.0
         return min(100.0, 100.0 * self.aligned_samples / self.needed_samples)
 
-    def publish_to(self, pub) -> None:
-        """Hand the current state to an Nmea2000Publisher (heading only when ALIGNED)."""
-        self.view().publish_to(pub, self.published.rate_rad_s)
-
-    def publish_0183(self, w) -> None:
-        p = self.published
-        aligned = self.state.publishes_heading
-        w.update(p.heading_rad if aligned else None, p.rate_rad_s if aligned else None, self.state)
-
     def rejects(self) -> dict[str, int]:
         # copy() first: atomic under the GIL, so a reader thread (demo, tests) never iterates
         # a counter the daemon thread is adding a reason to
+        if self.driver is None:
+            return {}
         return {str(k): int(v) for k, v in self.driver.stats.rejects.copy().items()}
