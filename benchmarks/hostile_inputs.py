@@ -66,7 +66,7 @@ def main() -> int:
     from gyroservice.analysis.demo import write_config
     from gyroservice.drivers import make_driver
     from gyroservice.earth import Site
-    from gyroservice.output.candump import format_line
+    from gyroservice.wire.candump import format_line
     from gyroservice.sim import ImuErrors, Pose, simulate_static
 
     with tempfile.TemporaryDirectory(prefix="gs-hostile-") as tmp_s:

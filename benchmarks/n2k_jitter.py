@@ -33,7 +33,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from perf_daemon import EXE, Daemon, Port, blocks, config, profile  # noqa: E402
 
 from gyroservice.analysis.demo import PtyLink  # noqa: E402
-from gyroservice.output import nmea2000 as n2k  # noqa: E402
+from gyroservice.wire import nmea2000 as n2k  # noqa: E402
 from gyroservice.output.candump import CandumpReader  # noqa: E402
 from gyroservice.sim.stream import emit  # noqa: E402
 

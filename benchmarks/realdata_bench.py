@@ -158,7 +158,8 @@ def published_headings(n2k_log: Path) -> list[tuple[float, float]]:
     decoded by the independent ``nmea2000`` package."""
     from nmea2000.decoder import NMEA2000Decoder
 
-    from gyroservice.output.candump import CandumpReader, format_line
+    from gyroservice.output.candump import CandumpReader
+    from gyroservice.wire.candump import format_line
 
     dec = NMEA2000Decoder()
     out = []

@@ -27,7 +27,7 @@ import numpy as np
 from gyroservice.daemon.status import query_status
 from gyroservice.analysis.demo import PtyLink, _PortAdapter, write_config
 from gyroservice.earth import Site
-from gyroservice.output import nmea2000 as n2k
+from gyroservice.wire import nmea2000 as n2k
 from gyroservice.output.candump import CandumpReader
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit

@@ -8,7 +8,7 @@ import can
 import numpy as np
 
 from gyroservice.aiding.inputs import AidingFeed, ReplayedAiding, n2k_source, nmea0183_source, read_aiding_log
-from gyroservice.output.nmea0183 import sentence
+from gyroservice.wire.nmea0183 import sentence
 
 RMC = sentence("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W").strip()
 

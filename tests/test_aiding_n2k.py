@@ -12,7 +12,8 @@ import math
 import can
 import pytest
 
-from gyroservice.aiding.n2k import (FAST_PACKET_TIMEOUT_S, N2kAidingDecoder, can_filters)
+from gyroservice.aiding.n2k import N2kAidingDecoder
+from gyroservice.wire.nmea2000_aiding import FAST_PACKET_TIMEOUT_S, can_filters
 from gyroservice.aiding.records import Position, SpeedCourse, WaterSpeed
 
 

@@ -13,7 +13,7 @@ import pytest
 
 from gyroservice.aiding.nmea0183 import MAX_LINE_BYTES, MPS_PER_KNOT, Nmea0183AidingDecoder
 from gyroservice.aiding.records import Position, SpeedCourse, WaterSpeed
-from gyroservice.output.nmea0183 import sentence
+from gyroservice.wire.nmea0183 import sentence
 
 RMC = "$GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W*6A"
 GGA = "$GPGGA,123519,4807.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,*47"

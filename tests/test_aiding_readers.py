@@ -9,7 +9,7 @@ from aiding_helpers import FakePipe, until
 from gyroservice.aiding.readers import AidingReaders
 from gyroservice.analysis.demo import PtyLink, write_config
 from gyroservice.config import load_config
-from gyroservice.output.nmea0183 import sentence
+from gyroservice.wire.nmea0183 import sentence
 
 RMC = sentence("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W").encode()
 

@@ -17,7 +17,7 @@ import pytest
 
 from gyroservice.aligners.base import STILL, SWAYING_OK, TWO_POSITIONS, aligner_class, make_aligner, methods
 from gyroservice.earth import Site
-from gyroservice.output.nmea2000 import AlignmentState
+from gyroservice.wire.nmea2000 import AlignmentState
 from gyroservice.state import BaseMotion, DaemonState
 
 SITE = Site.from_deg(45.0)

@@ -21,7 +21,7 @@ from gyroservice.analysis.demo import DaemonThread, PtyLink, _PortAdapter, write
 from gyroservice.config import load_config
 from gyroservice.daemon.commands import replay
 from gyroservice.earth import Site
-from gyroservice.output.nmea0183 import sentence
+from gyroservice.wire.nmea0183 import sentence
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit
 

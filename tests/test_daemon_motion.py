@@ -17,7 +17,8 @@ from gyroservice.daemon.commands import replay
 from gyroservice.analysis.demo import angle_diff_deg, write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
-from gyroservice.output.candump import CandumpReader, format_line
+from gyroservice.output.candump import CandumpReader
+from gyroservice.wire.candump import format_line
 from gyroservice.samples import ImuBlock
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 

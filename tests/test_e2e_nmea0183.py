@@ -33,7 +33,7 @@ import pytest
 from gyroservice.config import load_config
 from gyroservice.analysis.demo import DaemonThread, PtyLink, _PortAdapter, angle_diff_deg, write_config
 from gyroservice.earth import Site
-from gyroservice.output.nmea0183 import parse_sentence
+from gyroservice.wire.nmea0183 import parse_sentence
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit
 

@@ -89,7 +89,7 @@ class Listener:
         self._t.start()
 
     def _run(self) -> None:
-        from gyroservice.output import candump
+        from gyroservice.wire import candump
 
         while not self._stop.is_set():
             msg = self.bus.recv(timeout=0.05)

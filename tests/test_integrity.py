@@ -12,8 +12,8 @@ from gyroservice.analysis.demo import write_config
 from gyroservice.config import load_config
 from gyroservice.daemon.service import ALIGNED, GyroService
 from gyroservice.earth import Site
-from gyroservice.output import nmea2000 as n2k
-from gyroservice.output.nmea0183 import parse_sentence, ths, ths_mode
+from gyroservice.wire import nmea2000 as n2k
+from gyroservice.wire.nmea0183 import parse_sentence, ths, ths_mode
 from gyroservice.output.publisher import Nmea0183Writer
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from gyroservice.output import nmea2000 as n2k
+from gyroservice.wire import nmea2000 as n2k
 from gyroservice.output.address import AddressClaimer, ClaimState
 
 

@@ -7,8 +7,9 @@ import re
 import can
 import pytest
 
-from gyroservice.output import candump
-from gyroservice.output import nmea2000 as n2k
+from gyroservice.output import candump as candump_files
+from gyroservice.wire import candump
+from gyroservice.wire import nmea2000 as n2k
 from gyroservice.rotation import SizeBudget
 
 LINE_RE = re.compile(r"^\(\d{10}\.\d{6}\) \S+ (?:[0-9A-F]{8}|[0-9A-F]{3})#(?:[0-9A-F]{2}){0,8}$")
@@ -42,13 +43,13 @@ def test_timestamp_rounding_carries_into_seconds():
 def test_writer_and_reader_round_trip(tmp_path):
     path = tmp_path / "out.log"
     frames = [n2k.encode_vessel_heading(i, 0.1 * i, 0x23) for i in range(5)]
-    with candump.CandumpWriter(path, "can0") as w:
+    with candump_files.CandumpWriter(path, "can0") as w:
         for i, f in enumerate(frames):
             w.write(n2k.to_can_message(f), 1700000000.0 + i * 0.1)
     lines = path.read_text().splitlines()
     assert len(lines) == 5 and all(LINE_RE.match(x) for x in lines)
     assert lines[1] == "(1700000000.100000) can0 09F11223#01E803FF7FFF7FFC"
-    reader = candump.CandumpReader(path)
+    reader = candump_files.CandumpReader(path)
     msgs = list(reader)
     assert reader.malformed == 0
     assert [(m.arbitration_id, bytes(m.data)) for m in msgs] == [tuple(f) for f in frames]
@@ -63,7 +64,7 @@ def test_write_data_is_the_same_line_as_write(tmp_path):
               n2k.CanFrame(0x1CFF0000, b""), n2k.CanFrame(0x00000001, b"\x00")]
     times = [0.0, 1.9999996, 1700000000.123456, 12.3456789, -3.0, 99.0000004]
     a, b = tmp_path / "a.log", tmp_path / "b.log"
-    with candump.CandumpWriter(a, "can0") as wa, candump.CandumpWriter(b, "can0", autoflush=False) as wb:
+    with candump_files.CandumpWriter(a, "can0") as wa, candump_files.CandumpWriter(b, "can0", autoflush=False) as wb:
         for f, t in zip(frames, times):
             assert wb.write_data(f.arbitration_id, f.data, t) == wa.write(n2k.to_can_message(f), t)
         assert b.read_text() == ""  # not flushed yet
@@ -74,7 +75,7 @@ def test_write_data_is_the_same_line_as_write(tmp_path):
 def test_rotation_counts_bytes_of_an_existing_file(tmp_path):
     path = tmp_path / "out.log"
     path.write_text("x" * 90 + "\n")
-    with candump.CandumpWriter(path, "can0", budget=SizeBudget(100, 2)) as w:
+    with candump_files.CandumpWriter(path, "can0", budget=SizeBudget(100, 2)) as w:
         w.write_data(0x09F11223, b"\x01" * 8, 1.0)  # 91 + 51 bytes > 100: rotates first
     assert (tmp_path / "out.log.1").read_text() == "x" * 90 + "\n"
     assert path.read_text().count("\n") == 1
@@ -94,7 +95,7 @@ def test_reader_skips_and_counts_garbage():
         "(1700000000.500000) can0 123#R",
         "(1700000000.600000) can0 123##1AABB",
     ]
-    reader = candump.CandumpReader(lines)
+    reader = candump_files.CandumpReader(lines)
     msgs = list(reader)
     assert reader.malformed == 7
     assert reader.lines == 10
@@ -112,7 +113,7 @@ def test_rotation(tmp_path):
     path = tmp_path / "rot.log"
     msg = n2k.to_can_message(n2k.encode_vessel_heading(1, 1.0, 1))
     line_len = len(candump.format_line(msg, "can0", 0.0)) + 1
-    with candump.CandumpWriter(path, "can0", budget=SizeBudget(3 * line_len, 3)) as w:
+    with candump_files.CandumpWriter(path, "can0", budget=SizeBudget(3 * line_len, 3)) as w:
         for i in range(8):
             w.write(msg, float(i))
     assert len(path.read_text().splitlines()) == 2

@@ -22,8 +22,8 @@ from hypothesis import strategies as st
 from pydantic import ValidationError
 
 from gyroservice.config import Nmea2000Config
-from gyroservice.output import candump
-from gyroservice.output import nmea2000 as n2k
+from gyroservice.wire import candump
+from gyroservice.wire import nmea2000 as n2k
 from gyroservice.output.publisher import (
     HeadingSnapshot,
     Nmea0183Writer, Nmea2000Publisher, default_unique_number, name_from_config, poll_delay_s)

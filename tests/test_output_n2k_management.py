@@ -10,8 +10,8 @@ import can
 import pytest
 
 from gyroservice.output import n2k_management as M
-from gyroservice.output import nmea2000 as n2k
-from gyroservice.output.candump import format_data_line
+from gyroservice.wire import nmea2000 as n2k
+from gyroservice.wire.candump import format_data_line
 from gyroservice.output.publisher import HeadingSnapshot, Nmea2000Publisher
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")

@@ -8,7 +8,7 @@ from functools import reduce
 
 import pytest
 
-from gyroservice.output import nmea0183
+from gyroservice.wire import nmea0183
 
 SENTENCE_RE = re.compile(r"^\$(?P<body>[^*$]+)\*(?P<cs>[0-9A-F]{2})\r\n$")
 

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gyroservice.output import candump
-from gyroservice.output import nmea2000 as n2k
+from gyroservice.wire import candump
+from gyroservice.wire import nmea2000 as n2k
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 

@@ -10,8 +10,9 @@ import can
 import pytest
 import serial
 
-from gyroservice.output import candump, nmea0183
-from gyroservice.output import nmea2000 as n2k
+from gyroservice.output import candump as candump_files
+from gyroservice.wire import candump, nmea0183
+from gyroservice.wire import nmea2000 as n2k
 from gyroservice.output.address import ClaimState
 from gyroservice.output.publisher import HeadingSnapshot, Nmea0183Writer, Nmea2000Publisher
 
@@ -106,7 +107,7 @@ def test_schedule_claim_first_rates_sid_and_log(rig):
     assert fields["heading"] == pytest.approx(1.0, abs=1e-4)
 
     # the log holds exactly what was received, in candump -L format, channel name kept
-    reader = candump.CandumpReader(log_path)
+    reader = candump_files.CandumpReader(log_path)
     logged = list(reader)
     assert reader.malformed == 0
     assert [(m.arbitration_id, bytes(m.data)) for m in logged] == \

@@ -210,7 +210,7 @@ def _console_script() -> Path:
 
 
 def _headings(log: Path, decoder) -> list[float | None]:
-    from gyroservice.output import candump
+    from gyroservice.wire import candump
 
     out = []
     for line in log.read_text().splitlines() if log.exists() else []:

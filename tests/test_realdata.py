@@ -296,7 +296,8 @@ def daemon_replay(recording, tmp_path_factory):
     decoder = pytest.importorskip("nmea2000.decoder")
     from gyroservice.config import load_config
     from gyroservice.daemon.commands import replay
-    from gyroservice.output.candump import CandumpReader, format_line
+    from gyroservice.output.candump import CandumpReader
+    from gyroservice.wire.candump import format_line
 
     work = tmp_path_factory.mktemp("realdata")
     cfg = load_config(daemon_config(work, recording, read_psins_header(recording)))

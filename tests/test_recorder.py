@@ -12,7 +12,7 @@ import pytest
 
 from gyroservice.daemon import recorder as R
 from gyroservice.daemon.recorder import RawRecorder
-from gyroservice.output.candump import format_line
+from gyroservice.wire.candump import format_line
 
 MB = 1024 * 1024
 

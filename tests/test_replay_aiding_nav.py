@@ -30,7 +30,8 @@ from gyroservice.config.profiles import save_sensor_profile  # noqa: E402
 from gyroservice.daemon.commands import main  # noqa: E402
 from gyroservice.drivers import make_driver  # noqa: E402
 from gyroservice.earth import radii_m  # noqa: E402
-from gyroservice.output.candump import CandumpReader, format_line  # noqa: E402
+from gyroservice.output.candump import CandumpReader  # noqa: E402
+from gyroservice.wire.candump import format_line  # noqa: E402
 from gyroservice.samples import ImuBlock  # noqa: E402
 
 RATE_HZ = 200.0

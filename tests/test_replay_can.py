@@ -9,7 +9,8 @@ from gyroservice.daemon.commands import replay
 from gyroservice.analysis.demo import write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
-from gyroservice.output.candump import CandumpWriter, parse_line
+from gyroservice.output.candump import CandumpWriter
+from gyroservice.wire.candump import parse_line
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 
 RATE = 100.0

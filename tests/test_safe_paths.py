@@ -16,7 +16,8 @@ from gyroservice.analysis.demo import write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
 from gyroservice.io_csv import CsvFormatError, read_csv_blocks
-from gyroservice.output import candump
+from gyroservice.output import candump as candump_files
+from gyroservice.wire import candump
 from gyroservice.rotation import SizeBudget
 from gyroservice.safe_io import UnsafeFileError, capped_lines
 from gyroservice.sim import ImuErrors, Pose, simulate_static
@@ -52,7 +53,7 @@ TARGETS = [
 def test_candump_writer_refuses_what_is_not_a_regular_file(tmp_path, name, make, problem):
     path = make(tmp_path)
     with pytest.raises(UnsafeFileError, match=problem):
-        candump.CandumpWriter(path, "can0")
+        candump_files.CandumpWriter(path, "can0")
     if name == "symlink-to-file":
         assert (tmp_path / "precious").read_text() == "do not touch\n"
 
@@ -60,7 +61,7 @@ def test_candump_writer_refuses_what_is_not_a_regular_file(tmp_path, name, make,
 def test_candump_log_stays_within_its_budget(tmp_path):
     path = tmp_path / "n2k.log"
     budget = SizeBudget(max_file_bytes=2000, max_files=3)
-    with candump.CandumpWriter(path, "can0", budget=budget) as w:
+    with candump_files.CandumpWriter(path, "can0", budget=budget) as w:
         for i in range(5000):
             last = w.write_data(0x09F11223, bytes([i % 256]) * 8, 1.7e9 + i * 0.1)
     files = sorted(tmp_path.iterdir())

@@ -93,7 +93,7 @@ class AidingFeed:
     def frame(self, src: AidingSource, msg, channel: str = "can0", t_s: float | None = None) -> int:
         """One NMEA 2000 frame, stamped ``t_s`` (default: the pipeline's last sample);
         returns the records it gave."""
-        from ..output.candump import format_line
+        from ..wire.candump import format_line
 
         wall = msg.timestamp if msg.timestamp else self._wall()
         return self._hand_on(src, t_s, lambda t: f"{t!r} {format_line(msg, channel, wall)}",
@@ -136,7 +136,7 @@ class LoggedAid:
 def read_aiding_log(path, counts: dict | None = None) -> Iterator[LoggedAid]:
     """The entries of an aiding log in file order; malformed and over-long lines are
     counted in ``counts`` (``malformed``, ``too_long``) and skipped."""
-    from ..output.candump import MAX_LINE_BYTES, parse_line
+    from ..wire.candump import MAX_LINE_BYTES, parse_line
     from ..safe_io import text_lines
 
     counts = counts if counts is not None else {}

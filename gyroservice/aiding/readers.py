@@ -22,7 +22,7 @@ import time
 from typing import Any, Callable
 
 from .inputs import AidingFeed, n2k_source, nmea0183_source
-from .n2k import can_filters
+from ..wire.nmea2000_aiding import can_filters
 from .nmea0183 import MAX_LINE_BYTES
 
 log = logging.getLogger("gyroservice.daemon.aiding")

@@ -96,7 +96,7 @@ def decode_heading(msg, decoder) -> tuple[bool, float | None]:
     """``(True, heading_rad or None)`` for a decodable PGN 127250 frame (None: "not
     available"), ``(False, None)`` for anything else; ``decoder`` is an ``nmea2000``
     ``NMEA2000Decoder`` (independent of our encoder)."""
-    from ..output import candump
+    from ..wire import candump
 
     pgn = (msg.arbitration_id >> 8) & 0x3FFFF
     if (pgn >> 8) & 0xFF < 240:

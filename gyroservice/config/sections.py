@@ -229,7 +229,7 @@ class Nmea0183Config(_Model):
 
     @model_validator(mode="after")
     def _fits_the_line(self) -> "Nmea0183Config":
-        from ..output.nmea0183 import cycle_bits
+        from ..wire.nmea0183 import cycle_bits
 
         bits = cycle_bits(self.talker)
         if self.rate_hz * bits > self.baudrate:

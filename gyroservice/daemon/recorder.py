@@ -42,7 +42,7 @@ from datetime import datetime, timedelta, timezone
 from pathlib import Path
 from typing import Any, Callable, Literal
 
-from ..output.candump import format_line
+from ..wire.candump import format_line
 from ..rotation import SizeBudget
 
 __all__ = ["RawRecorder", "RecorderStats", "recorder_from_config", "aiding_recorder_factory"]

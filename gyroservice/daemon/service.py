@@ -650,7 +650,7 @@ class GyroService:
     def _update_integrity(self) -> None:
         """THS mode (A / E / V) from the published heading and sigma and the aiding's
         age; a change is logged and goes to sd_notify."""
-        from ..output.nmea0183 import ths_mode
+        from ..wire.nmea0183 import ths_mode
 
         p = self.pipeline
         heading = p.published.heading_rad if p.state.publishes_heading else None

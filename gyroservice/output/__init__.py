@@ -1,27 +1,22 @@
-"""Output side: NMEA 2000 (CAN) and NMEA 0183 (serial) heading publishers.
+"""Output side: the heading publishers the daemon polls (NMEA 2000 on CAN, NMEA 0183 on
+serial) and the candump -L files.
 
-Modules: :mod:`.nmea2000` (pure PGN encoders), :mod:`.address` (address claim state
-machine), :mod:`.candump` (candump -L writer/reader), :mod:`.nmea0183` (THS/HDT/ROT
-sentences), :mod:`.publisher` (bus/serial owners polled by the daemon).
+Modules: :mod:`.address` (address claim state machine), :mod:`.candump` (candump -L file
+writer/reader), :mod:`.n2k_management` (product information, PGN lists, NAK),
+:mod:`.publisher` (bus/serial owners polled by the daemon). The frames and sentences
+themselves are built by the codecs in :mod:`gyroservice.wire`.
 """
 
 from .address import AddressClaimer, ClaimState
-from .candump import CandumpReader, CandumpWriter, format_line, parse_line
-from .nmea2000 import AlignmentState, CanFrame, IsoName, to_can_message
+from .candump import CandumpReader, CandumpWriter
 from .publisher import HeadingSnapshot, Nmea0183Writer, Nmea2000Publisher
 
 __all__ = [
     "AddressClaimer",
-    "AlignmentState",
     "CandumpReader",
     "CandumpWriter",
-    "CanFrame",
     "ClaimState",
-    "IsoName",
-    "Nmea0183Writer",
     "HeadingSnapshot",
+    "Nmea0183Writer",
     "Nmea2000Publisher",
-    "format_line",
-    "parse_line",
-    "to_can_message",
 ]

@@ -19,8 +19,8 @@ import enum
 import time
 from collections.abc import Callable
 
-from . import nmea2000 as n2k
-from .nmea2000 import CanFrame, IsoName
+from ..wire import nmea2000 as n2k
+from ..wire.nmea2000 import CanFrame, IsoName
 
 CLAIM_SETTLE_S = 0.25
 

@@ -23,7 +23,7 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 
 from .. import __version__
-from .nmea2000 import ADDRESS_GLOBAL, PRIORITY_ISO, CanFrame, can_id
+from ..wire.nmea2000 import ADDRESS_GLOBAL, PRIORITY_ISO, CanFrame, can_id
 
 PGN_ISO_ACK = 59392
 PGN_PGN_LIST = 126464

@@ -29,13 +29,13 @@ from dataclasses import dataclass, replace
 import can
 import serial
 
-from . import nmea0183
-from . import nmea2000 as n2k
+from ..wire import nmea0183
+from ..wire import nmea2000 as n2k
 from .address import AddressClaimer, ClaimState
 from ..rotation import SizeBudget
 from .candump import CandumpWriter
 from .n2k_management import ProductInfo, RequestResponder
-from .nmea2000 import AlignmentState, CanFrame, IsoName
+from ..wire.nmea2000 import AlignmentState, CanFrame, IsoName
 
 _logger = logging.getLogger(__name__)
 
@@ -136,7 +136,7 @@ def publisher_from_config(cfg, *, to_file: str | os.PathLike | None = None,
         iface, log, budget = n.interface, n.log, n.log_budget
     receive: tuple[int, ...] = ()
     if cfg.aiding.nmea2000.enabled:  # the aiding reader listens on this bus (126464's Receive list)
-        from ..aiding.n2k import AIDING_PGNS as receive
+        from ..wire.nmea2000_aiding import AIDING_PGNS as receive
     return Nmea2000Publisher(n.channel, iface, n.bitrate, source_address=n.source_address,
                              name=name_from_config(n), priorities=n.priorities.model_dump(), log=log,
                              log_budget=budget, wall_clock=wall_clock, product=product_from_config(cfg),

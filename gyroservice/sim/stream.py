@@ -86,7 +86,7 @@ def emit(blocks: Iterable[ImuBlock], fmt: str, rate_hz: float, *, serial_url: st
         f = open(out_path, "w" if is_can else "wb")
         own.append(f.close)
         if is_can:
-            from ..output.candump import format_line
+            from ..wire.candump import format_line
 
             def send_msgs(msgs):
                 for m in msgs:

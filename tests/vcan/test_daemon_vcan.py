@@ -184,7 +184,7 @@ class HeadingCollector(_Receiver):
 
     def headings(self) -> list[tuple[float, float | None]]:
         """(receive time, decoded heading in degrees or None = n/a) of every 127250 so far."""
-        from gyroservice.output.candump import format_line
+        from gyroservice.wire.candump import format_line
 
         for t, msg in self.frames[len(self._decoded):]:
             dec = self._decoder.decode(format_line(msg, self.channel, T0_EPOCH))
@@ -327,8 +327,8 @@ def request_product_information(channel: str, requester: int = 0x50, timeout_s: 
     reassemble the fast-packet answer with the independent ``nmea2000`` decoder."""
     from nmea2000.decoder import NMEA2000Decoder
 
-    from gyroservice.output import nmea2000 as n2k
-    from gyroservice.output.candump import format_line
+    from gyroservice.wire import nmea2000 as n2k
+    from gyroservice.wire.candump import format_line
 
     bus = can.Bus(interface="socketcan", channel=channel,
                   can_filters=[{"can_id": 126996 << 8, "can_mask": 0x3FFFF << 8, "extended": True}])
@@ -421,7 +421,8 @@ def test_gyroservice_replay_publishes_to_socketcan_and_out_file(imu_log, vcan0, 
 
     from gyroservice.config import load_config
     from gyroservice.daemon.commands import replay
-    from gyroservice.output.candump import CandumpReader, format_line
+    from gyroservice.output.candump import CandumpReader
+    from gyroservice.wire.candump import format_line
 
     cfg_path = write_config(tmp_path, input_channel=vcan0, output_channel=vcan0, sock_dir=short_dir)
     # replay --out (commands.replay in process): NMEA 2000 into a candump file only
