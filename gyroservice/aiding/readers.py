@@ -21,6 +21,7 @@ import logging
 import time
 from typing import Any, Callable
 
+from .clock import AidingClock
 from .inputs import AidingFeed, n2k_source, nmea0183_source
 from ..wire.nmea2000_aiding import can_filters
 from .nmea0183 import MAX_LINE_BYTES
@@ -76,7 +77,7 @@ class AidingReaders:
             self.sources["nmea2000"] = n2k_source()
         if ai.nmea0183.enabled:
             self.sources["nmea0183"] = nmea0183_source()
-        self._t_start_s: float | None = None  # data time aiding was first awaited
+        self.clock = AidingClock()
 
     @property
     def enabled(self) -> bool:
@@ -93,17 +94,13 @@ class AidingReaders:
 
     # ---------------------------------------------------------------- integrity
     def age_s(self) -> float | None:
-        """Data time since the last aiding record (or since aiding was first awaited,
-        while none came); None without aiding or before the first IMU sample."""
-        pipe = self._pipeline()
-        now = pipe.last_t_s
-        if not self.enabled or now is None:
+        """Data seconds since the last accepted aiding record (or since aiding was first
+        awaited, while none came: :class:`~.clock.AidingClock`); None without aiding or
+        before the first IMU sample."""
+        if not self.enabled:
             return None
-        if self._t_start_s is None or self._t_start_s > now:  # first sample, or a new data clock
-            self._t_start_s = now
-        last = getattr(pipe, "last_aid_t_s", None)
-        ref = last if last is not None and last >= self._t_start_s else self._t_start_s
-        return now - ref
+        pipe = self._pipeline()
+        return self.clock.age_s(pipe.last_t_s, getattr(pipe, "last_aid_t_s", None))
 
     def lost(self) -> bool:
         """Aiding configured and silent for more than ``[aiding] lost_after_s`` of data."""

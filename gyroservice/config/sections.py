@@ -7,10 +7,12 @@ import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal, Optional
 
-from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
+from pydantic import Field, PrivateAttr, ValidationError, ValidationInfo, field_validator, model_validator
 
+from ..output.registry import plugin_options
 from ..rotation import SizeBudget
 from ..safe_io import UnsafeFileError, check_append_target
+from ..wire.nmea0183 import cycle_bits
 from ._base import POLAR_LIMIT_DEG, Baudrate, _check_files, _Model, _num, _resolve_path, _resolve_url, integer, real
 from .inputs import CanInterface, InputConfig
 from .profiles import SensorProfile
@@ -216,9 +218,14 @@ class Nmea0183Config(_Model):
     baudrate: Baudrate = 4800
     rate_hz: real(1, 20, "Hz") = 5.0  # IEC 61162-1: heading at 1..20 Hz
     talker: str = "HE"
-    #: THS mode E (estimated) while the heading's 1-sigma is above this (docs/aiding.md);
-    #: 0.5 deg: 3 sigma is IMO MSC.116's 1.5 deg dynamic limit
-    estimated_sigma_deg: real(0.001, 180, "deg") = 0.5
+
+    @model_validator(mode="before")
+    @classmethod
+    def _one_sigma_limit(cls, data: Any) -> Any:
+        if isinstance(data, dict) and "estimated_sigma_deg" in data:
+            raise ValueError("estimated_sigma_deg: no longer a key here: THS mode E, DEGRADED and the status "
+                             "share one limit, [navigation] degraded_sigma_deg; move the value there")
+        return data
 
     @field_validator("talker")
     @classmethod
@@ -229,8 +236,6 @@ class Nmea0183Config(_Model):
 
     @model_validator(mode="after")
     def _fits_the_line(self) -> "Nmea0183Config":
-        from ..wire.nmea0183 import cycle_bits
-
         bits = cycle_bits(self.talker)
         if self.rate_hz * bits > self.baudrate:
             raise ValueError(
@@ -252,8 +257,37 @@ class Nmea0183Config(_Model):
 
 
 class OutputConfig(_Model):
+    """``[output]``: the built-in outputs' tables, and the tables of outputs registered in
+    :mod:`gyroservice.output.registry` (``plugins``, by section, each validated by its
+    output's options model)."""
+
     nmea2000: Nmea2000Config = Field(default_factory=Nmea2000Config)
     nmea0183: Nmea0183Config = Field(default_factory=Nmea0183Config)
+    plugins: dict[str, Any] = Field(default_factory=dict, exclude=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _registered_tables(cls, data: Any) -> Any:
+        """Tables of registered outputs go to ``plugins``, validated by their model; any
+        other unknown table stays and is refused as an unknown key."""
+        if not isinstance(data, dict):
+            return data
+        if "plugins" in data:
+            raise ValueError("plugins: not a key (an output's table is [output.<its section>])")
+        data, plugins = dict(data), {}
+        for section in [k for k in data if k not in cls.model_fields]:
+            model = plugin_options(section)
+            if model is None:
+                continue
+            table = data.pop(section)
+            try:
+                plugins[section] = model.model_validate(table)
+            except ValidationError as exc:
+                problems = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
+                                     for e in exc.errors(include_url=False))
+                raise ValueError(f"{section}: {problems}") from None
+        data["plugins"] = plugins
+        return data
 
 
 # --------------------------------------------------------------------------
@@ -311,8 +345,11 @@ class NavigationConfig(_Model):
     (gyroservice.daemon.navigation); ``[navigation.filter]``: its options."""
 
     enabled: bool = True
-    #: DEGRADED (still published, THS mode E) while the heading's 1-sigma is above this;
-    #: it also asks for a re-alignment. 0.5 deg: 3 sigma is IMO MSC.116's 1.5 deg dynamic limit
+    #: the one heading-integrity limit (gyroservice.integrity): a heading whose 1-sigma is
+    #: above it is estimated (THS mode E, the status's ths_mode), whether it comes from an
+    #: alignment or the navigator (navigation enabled or not); navigating, it is also the
+    #: DEGRADED state and asks for a re-alignment. 0.5 deg: 3 sigma is IMO MSC.116's 1.5 deg
+    #: dynamic limit
     degraded_sigma_deg: real(0.001, 180, "deg") = 0.5
     filter: _navigator_options() = Field(default_factory=_navigator_options())  # type: ignore[valid-type]
 

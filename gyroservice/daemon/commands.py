@@ -8,8 +8,10 @@ Also runnable alone: ``python -m gyroservice.daemon.commands run --config FILE``
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 
+from ..integrity import IntegrityRule
 from ..jsonsafe import dumps, nonfinite_paths
 
 EXIT_OK = 0
@@ -113,6 +115,8 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
         pub = publisher_from_config(cfg, to_file=out or None, wall_clock=lambda: t_ref[0])
 
     dt = 1.0 / pipe.rate_hz
+    # the daemon's integrity rule; NMEA 2000 reads only whether the heading may go out
+    rule = IntegrityRule(math.radians(cfg.navigation.degraded_sigma_deg), cfg.aiding.lost_after_s)
 
     def on_step(t_s, view, rate_rad_s):
         # publisher clock = data time at the end of the last sample fed (its time + one
@@ -121,7 +125,7 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
         if now < pub.idle_until_s():  # nothing can be sent yet (no bus): skip the poll
             return
         t_ref[0] = now
-        view.publish_to(pub, rate_rad_s)
+        view.publish_to(pub, rate_rad_s, rule.judge(view.state, view.heading_rad, view.sigma_rad))
         pub.poll(now)
 
     def after_chunk():

@@ -18,13 +18,17 @@ import logging
 import math
 from bisect import bisect_left, bisect_right
 from dataclasses import dataclass
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
+from ..integrity import Integrity
 from ..jsonsafe import null_nonfinite_fields as _null_nonfinite_fields
 from ..samples import ImuBlock
 from ..state import BaseMotion, DaemonState
+
+if TYPE_CHECKING:
+    from ..output.publisher import HeadingSnapshot
 
 log = logging.getLogger("gyroservice.daemon")
 
@@ -70,14 +74,18 @@ class View:
     #: a navigator publishes (gyroservice.daemon.navigation): rate of turn = change of heading
     navigating: bool = False
 
-    def publish_to(self, pub, rate_rad_s: float | None) -> None:
-        """Hand this to an Nmea2000Publisher (heading, yaw and rate only when ALIGNED)."""
-        aligned = self.state.publishes_heading
+    def output_snapshot(self, rate_rad_s: float | None) -> HeadingSnapshot:
+        """What the outputs are handed (heading, yaw and rate only in a publishing state)."""
         from ..output.publisher import HeadingSnapshot
 
-        pub.update(HeadingSnapshot(self.state, self.heading_rad if aligned else None, rate_rad_s if aligned else None,
-                                   self.roll_rad, self.pitch_rad, self.yaw_rad if aligned else None,
-                                   self.progress, self.sigma_rad))
+        aligned = self.state.publishes_heading
+        return HeadingSnapshot(self.state, self.heading_rad if aligned else None, rate_rad_s if aligned else None,
+                               self.roll_rad, self.pitch_rad, self.yaw_rad if aligned else None,
+                               self.progress, self.sigma_rad)
+
+    def publish_to(self, pub, rate_rad_s: float | None, integrity: Integrity) -> None:
+        """Hand this and its integrity verdict to an output."""
+        pub.update(self.output_snapshot(rate_rad_s), integrity)
 
 
 class Pipeline:
@@ -718,14 +726,13 @@ class Pipeline:
             return 0.0
         return min(100.0, 100.0 * self.aligned_samples / self.needed_samples)
 
-    def publish_to(self, pub) -> None:
-        """Hand the current state to an Nmea2000Publisher (heading only when ALIGNED)."""
-        self.view().publish_to(pub, self.published.rate_rad_s)
+    def output_snapshot(self) -> HeadingSnapshot:
+        """The current state as the outputs are handed it (see View.output_snapshot)."""
+        return self.view().output_snapshot(self.published.rate_rad_s)
 
-    def publish_0183(self, w) -> None:
-        p = self.published
-        aligned = self.state.publishes_heading
-        w.update(p.heading_rad if aligned else None, p.rate_rad_s if aligned else None, self.state)
+    def publish_to(self, pub, integrity: Integrity) -> None:
+        """Hand the current state and its integrity verdict to an output."""
+        pub.update(self.output_snapshot(), integrity)
 
     def rejects(self) -> dict[str, int]:
         # copy() first: atomic under the GIL, so a reader thread (demo, tests) never iterates

@@ -55,7 +55,13 @@ import threading
 import time
 from typing import Any, Callable
 
+from ..integrity import INVALID, Integrity, IntegrityRule
+from ..output.base import Output
+from ..output.publisher import STALE_AFTER_S as INPUT_SILENT_S
+from ..output.publisher import poll_delay_s
+from ..output.registry import OutputOptionsError, build_outputs
 from ..state import DaemonState  # noqa: F401  (re-exported: the one state enum)
+from ..wire.nmea0183 import THS_MODE
 from .pipeline import ALIGNED, ALIGNING, FAULT, MOTION, WAITING, Pipeline  # noqa: F401  (re-exported)
 from .transports import EndOfInput, InputLost
 
@@ -66,10 +72,9 @@ POLL_PERIOD_S = 0.05  # publisher poll task, 20 Hz
 # been moved while nothing was seen, and sequence counters (7 bits on a KVH 1750 in
 # Format A) cannot tell how long a longer gap was.
 INPUT_SILENCE_RESTART_S = 2.0
-# ... and one silent this long is reported as such, with no heading in the status or
-# sd_notify: the publishers' own staleness limit (127250 and HDT go "not available"
-# then), so every output withdraws the heading together.
-from ..output.publisher import STALE_AFTER_S as INPUT_SILENT_S  # noqa: E402
+# ... and one silent this long (INPUT_SILENT_S) is reported as such, with no heading in
+# the status or sd_notify: the publishers' own staleness limit (127250 and HDT go "not
+# available" then), so every output withdraws the heading together.
 
 # exit codes (sysexits.h, as systemd's RestartPreventExitStatus= expects them)
 EX_OK = os.EX_OK  # 0: stopped by SIGTERM / SIGINT
@@ -157,8 +162,9 @@ class GyroService:
     the config (or the status socket path) is refused, 75 when another daemon holds the
     status socket.
 
-    ``publisher`` / ``writer0183`` may be injected (tests); by default they are built
-    from ``cfg.output``. ``stop_on_eof``: a file transport ends the service at EOF.
+    The outputs are the ones ``cfg.output`` enables (every registered kind,
+    :mod:`gyroservice.output.registry`); ``publisher`` / ``writer0183`` may be injected
+    (tests) in place of the ``nmea2000`` / ``nmea0183`` ones. ``stop_on_eof``: a file transport ends the service at EOF.
     ``config_path``: the file SIGHUP reloads (default: the one ``cfg`` was loaded from).
     ``on_error(exc)``: called once with the first unexpected exception (the service
     stops with 70 anyway). ``on_reload(cfg)``: called with a new config once applied
@@ -173,9 +179,9 @@ class GyroService:
                  on_reload: Callable[[Any], None] | None = None) -> None:
         self.cfg = cfg
         self.pipeline = make_pipeline(cfg, on_state=self._state_changed)
-        self._publisher = publisher
-        self._writer0183 = writer0183
-        self._injected = {"publisher": publisher is not None, "writer0183": writer0183 is not None}
+        self._injected: dict[str, Output] = {k: v for k, v in (("nmea2000", publisher), ("nmea0183", writer0183))
+                                             if v is not None}
+        self._outputs: dict[str, Output] = {}  # by config section, built by _make_outputs
         self.config_path = config_path if config_path is not None else getattr(cfg, "_source", None)
         self.on_error = on_error
         self.on_reload = on_reload
@@ -204,26 +210,17 @@ class GyroService:
         self._status_server = None
         self._stop_thread = threading.Event()
         self._aiding = None  # AidingReaders (gyroservice.aiding.readers), built with the outputs
-        self.integrity: tuple[str, str | None] = ("V", None)  # THS mode and why (E), as last sent
+        self.integrity: Integrity = INVALID  # the verdict every output was last handed
 
     # ---------------------------------------------------------------- outputs
     def _make_outputs(self) -> None:
-        out = self.cfg.output
-        if self._publisher is None and out.nmea2000.enabled:
-            from ..output.publisher import publisher_from_config
-
+        if not self._outputs:
             try:
-                self._publisher = publisher_from_config(self.cfg)
-            except (ValueError, NotImplementedError, OSError) as exc:  # CanInterfaceNotImplementedError too
+                self._outputs = build_outputs(self.cfg, self._injected)
+            except OutputOptionsError as exc:
                 from ..config import ConfigError
 
-                key = "output.nmea2000.log" if isinstance(exc, OSError) else "output.nmea2000.interface"
-                raise ConfigError(f"{key}: {exc}", [(key, str(exc))]) from exc
-        if self._writer0183 is None and out.nmea0183.enabled:
-            from ..output import Nmea0183Writer
-
-            o = out.nmea0183
-            self._writer0183 = Nmea0183Writer(o.url, o.baudrate, rate_hz=o.rate_hz, talker=o.talker)
+                raise ConfigError(f"{exc.key}: {exc}", [(exc.key, str(exc))]) from exc
         if self._aiding is None:
             from ..aiding.readers import AidingReaders
             from .recorder import aiding_recorder_factory
@@ -231,8 +228,17 @@ class GyroService:
             self._aiding = AidingReaders(self.cfg, lambda: self.pipeline, aiding_recorder_factory(self.cfg))
 
     @property
+    def outputs(self) -> dict[str, Output]:
+        """The running outputs by config section."""
+        return dict(self._outputs)
+
+    @property
     def publisher(self):
-        return self._publisher
+        return self._outputs.get("nmea2000")
+
+    def integrity_rule(self) -> IntegrityRule:
+        """The integrity rule of the running config: the one sigma limit, the aiding timeout."""
+        return IntegrityRule(math.radians(self.cfg.navigation.degraded_sigma_deg), self.cfg.aiding.lost_after_s)
 
     # ---------------------------------------------------------------- status
     def _silence(self) -> tuple[float, str] | None:
@@ -268,8 +274,8 @@ class GyroService:
             "gaps": int(p.driver.stats.gaps),
             "heading_deg": None if pub is None or pub.heading_rad is None else math.degrees(pub.heading_rad),
             "heading_sigma_deg": None if sigma_rad is None else math.degrees(sigma_rad),
-            "ths_mode": self.integrity[0],
-            "ths_mode_reason": self.integrity[1],
+            "ths_mode": THS_MODE[self.integrity.verdict],
+            "ths_mode_reason": self.integrity.reason,
             "roll_deg": None if pub is None or pub.roll_rad is None else math.degrees(pub.roll_rad),
             "pitch_deg": None if pub is None or pub.pitch_rad is None else math.degrees(pub.pitch_rad),
             "rate_of_turn_dps": None if pub is None or pub.rate_rad_s is None else math.degrees(pub.rate_rad_s),
@@ -322,7 +328,7 @@ class GyroService:
         if p.state.publishes_heading and p.published.heading_rad is not None:
             sigma = p.published.sigma_rad
             sd = "n/a" if sigma is None else f"{math.degrees(sigma):.2f}"
-            mode = " (estimated)" if self.integrity[0] == "E" else ""
+            mode = " (estimated)" if self.integrity.estimated else ""
             what = {ALIGNED: "aligned"}.get(p.state, p.state.value.lower())
             return f"{what}: heading {math.degrees(p.published.heading_rad):.2f} deg (1 sigma {sd}){mode}"
         if p.state == ALIGNING:
@@ -555,47 +561,43 @@ class GyroService:
         self._close_aiding()
 
     def _close_outputs(self, built_only: bool = False) -> None:
-        for attr, key in (("_publisher", "publisher"), ("_writer0183", "writer0183")):
-            out = getattr(self, attr)
-            if out is None or (built_only and self._injected[key]):
+        """Close every output (``built_only``: the ones built from the config, which are
+        then dropped; injected ones stay)."""
+        for section, out in list(self._outputs.items()):
+            if built_only and self._injected.get(section) is out:
                 continue
             try:
                 out.close()
             except OSError as exc:  # pragma: no cover
                 log.warning("closing output: %s", exc)
-            if built_only:
-                setattr(self, attr, None)
+        if built_only:
+            self._outputs = {}
 
     # ---------------------------------------------------------------- tasks
     async def _poll_task(self) -> None:
-        from ..output.publisher import poll_delay_s
-
         loop = asyncio.get_running_loop()
-        pub_fail_since: float | None = None
-        backoff = self.cfg.input.reconnect_initial_s
+        initial_s, max_s = self.cfg.input.reconnect_initial_s, self.cfg.input.reconnect_max_s
+        failing: dict[str, tuple[float, float]] = {}  # section -> (failing since / last reopen, backoff)
         # The outputs count and log their own I/O errors (CAN / serial); anything else they
-        # raise is a bug and ends the task (the supervisor exits 70).
+        # raise is a bug and ends the task (the supervisor exits 70). An output in failure is
+        # reopened with the input's backoff.
         while True:
             now = loop.time()
             self.rate.tick(now)
             self._check_input_silence(now)
-            if self._publisher is not None:
-                self._publisher.poll(now)
-                if getattr(self._publisher, "in_failure", False):
-                    if pub_fail_since is None:
-                        pub_fail_since = now
-                    elif now - pub_fail_since >= backoff:
-                        log.info("reopening NMEA 2000 bus")
-                        ok = self._publisher.reopen()
-                        pub_fail_since = now
-                        backoff = self.cfg.input.reconnect_initial_s if ok else min(
-                            backoff * 2, self.cfg.input.reconnect_max_s)
-                else:
-                    pub_fail_since = None
-            if self._writer0183 is not None:
-                self._writer0183.poll(now)
+            for section, out in self._outputs.items():
+                out.poll(now)
+                if not getattr(out, "in_failure", False):
+                    failing.pop(section, None)
+                    continue
+                since, backoff = failing.get(section, (now, initial_s))
+                if section in failing and now - since >= backoff:
+                    log.info("reopening %s", getattr(out, "label", section))
+                    ok = out.reopen()
+                    since, backoff = now, initial_s if ok else min(backoff * 2, max_s)
+                failing[section] = (since, backoff)
             # sleep to the next due send (the 100 ms grid), at most one poll period
-            await asyncio.sleep(poll_delay_s((self._publisher, self._writer0183), loop.time(), POLL_PERIOD_S))
+            await asyncio.sleep(poll_delay_s(self._outputs.values(), loop.time(), POLL_PERIOD_S))
 
     def _check_input_silence(self, now: float) -> None:
         """A connected live input that has sent nothing for INPUT_SILENT_S: the heading is
@@ -639,49 +641,43 @@ class GyroService:
             await asyncio.sleep(period_s)
 
     def _deliver(self) -> None:
-        p = self.pipeline
-        if self._publisher is not None:
-            p.publish_to(self._publisher)
+        """The current solution and its one integrity verdict to every output."""
         self._update_integrity()
-        if self._writer0183 is not None:
-            p.publish_0183(self._writer0183)
-            self._writer0183.set_estimated(self.integrity[0] == "E")
+        snapshot = self.pipeline.output_snapshot()
+        for out in self._outputs.values():
+            out.update(snapshot, self.integrity)
 
     def _update_integrity(self) -> None:
-        """THS mode (A / E / V) from the published heading and sigma and the aiding's
-        age; a change is logged and goes to sd_notify."""
-        from ..wire.nmea0183 import ths_mode
-
+        """The verdict (valid / estimated / invalid) from the state, the published heading
+        and sigma and the aiding's age; a change is logged and goes to sd_notify."""
         p = self.pipeline
-        heading = p.published.heading_rad if p.state.publishes_heading else None
-        lost = self._aiding is not None and self._aiding.lost()
-        mode = ths_mode(heading, p.published.sigma_rad,
-                        math.radians(self.cfg.output.nmea0183.estimated_sigma_deg), lost)
-        if mode[0] == "A" and p.state == DaemonState.DEGRADED:  # the navigator's own limit or aiding timeout
-            mode = ("E", p.state_reason)
-        if mode != self.integrity:
-            before, self.integrity = self.integrity, mode
+        age_s = self._aiding.age_s() if self._aiding is not None else None
+        verdict = self.integrity_rule().judge(p.state, p.published.heading_rad, p.published.sigma_rad, age_s,
+                                              p.state_reason)
+        if verdict != self.integrity:
+            before, self.integrity = self.integrity, verdict
 
-            def kind(m):  # the mode and the kind of reason, not the sigma value it quotes
-                return m[0], (m[1] or "").split(" ")[0]
+            def kind(v: Integrity) -> tuple[str, str]:  # the verdict and the kind of reason, not the sigma it quotes
+                return v.verdict.value, (v.reason or "").split(" ")[0]
 
-            if (mode[0] == "E" or before[0] == "E") and kind(mode) != kind(before):
+            if (verdict.estimated or before.estimated) and kind(verdict) != kind(before):
                 from . import notify
 
-                log.info("heading integrity %s%s", mode[0], f" ({mode[1]})" if mode[1] else "",
-                         extra={"event": "integrity", "ths_mode": mode[0], "reason": mode[1]})
+                mode = THS_MODE[verdict.verdict]
+                log.info("heading integrity %s%s", mode, f" ({verdict.reason})" if verdict.reason else "",
+                         extra={"event": "integrity", "ths_mode": mode, "integrity": verdict.verdict.value,
+                                "reason": verdict.reason})
                 notify.status(self._status_line())
 
     def _publish_heading_now(self, now: float) -> None:
-        """A heading just became available: send 127250/127251 now, not at the next
-        100 ms slot of the poll task (the schedule continues from here)."""
-        pub = self._publisher
-        if pub is None:
-            return
-        kick = getattr(pub, "send_fix_now", None)
-        if kick is not None:
-            kick()
-        pub.poll(now)
+        """A heading just became available: outputs that can (``send_fix_now``: the NMEA
+        2000 publisher's 127250/127251) send it now, not at their next slot of the poll
+        task (the schedule continues from here)."""
+        for out in self._outputs.values():
+            kick = getattr(out, "send_fix_now", None)
+            if kick is not None:
+                kick()
+                out.poll(now)
 
     async def _input_task(self) -> None:
         """Open the input (retried with backoff while it is unavailable), stream it through

@@ -6,12 +6,14 @@ sends whatever is due. I/O errors are caught, counted and logged once per burst 
 daemon keeps running; ``reopen()`` recreates the port after failures.
 
 Validity rules (shared by both outputs):
-* heading (and 127257 yaw) is sent only when the state is ``aligned`` or ``motion`` *and*
-  an ``aligned`` state has been seen since start-up or the last ``fault``; otherwise the
-  n/a value (0xFFFF on NMEA 2000, empty field + V on 0183). So no heading before the first
-  alignment, whatever heading value the caller passes;
-* rate of turn, pitch and roll are sent whenever finite and the state is not ``fault``;
+* heading (and 127257 yaw) is sent only while the :class:`~gyroservice.integrity.Integrity`
+  handed with the snapshot lets it out (valid or estimated); otherwise the n/a value (0xFFFF
+  on NMEA 2000, empty field + V on 0183). The outputs never judge the heading themselves;
+* rate of turn, pitch and roll are sent whenever finite and the state is not ``FAULT``;
 * everything goes n/a when the last ``update()`` is older than ``stale_after_s``.
+
+Both satisfy :class:`gyroservice.output.base.Output`; they are registered by config section
+in :mod:`gyroservice.output.registry`.
 """
 
 from __future__ import annotations
@@ -29,13 +31,16 @@ from dataclasses import dataclass, replace
 import can
 import serial
 
+from ..integrity import INVALID, Integrity
+from ..rotation import SizeBudget
+from ..state import DaemonState
 from ..wire import nmea0183
 from ..wire import nmea2000 as n2k
+from ..wire.nmea2000 import CanFrame, IsoName
+from ..wire.nmea2000_aiding import AIDING_PGNS
 from .address import AddressClaimer, ClaimState
-from ..rotation import SizeBudget
 from .candump import CandumpWriter
 from .n2k_management import ProductInfo, RequestResponder
-from ..wire.nmea2000 import AlignmentState, CanFrame, IsoName
 
 _logger = logging.getLogger(__name__)
 
@@ -134,9 +139,8 @@ def publisher_from_config(cfg, *, to_file: str | os.PathLike | None = None,
         iface, log, budget = None, to_file, None
     else:
         iface, log, budget = n.interface, n.log, n.log_budget
-    receive: tuple[int, ...] = ()
-    if cfg.aiding.nmea2000.enabled:  # the aiding reader listens on this bus (126464's Receive list)
-        from ..wire.nmea2000_aiding import AIDING_PGNS as receive
+    # the aiding reader listens on this bus (126464's Receive list)
+    receive: tuple[int, ...] = AIDING_PGNS if cfg.aiding.nmea2000.enabled else ()
     return Nmea2000Publisher(n.channel, iface, n.bitrate, source_address=n.source_address,
                              name=name_from_config(n), priorities=n.priorities.model_dump(), log=log,
                              log_budget=budget, wall_clock=wall_clock, product=product_from_config(cfg),
@@ -172,31 +176,25 @@ class _Periodic:
         return True
 
 
-#: states in which the daemon publishes a heading (DaemonState.publishes_heading)
-_HEADING_STATES = (AlignmentState.ALIGNED, AlignmentState.NAVIGATING, AlignmentState.DEGRADED)
-
-
 class _Gate:
-    """Validity bookkeeping (see module docstring)."""
+    """Validity bookkeeping (see module docstring): the last state and integrity handed in,
+    and when a poll first saw them."""
 
     def __init__(self, stale_after_s: float) -> None:
         self.stale_after_s = stale_after_s
-        self.state: AlignmentState | None = None
-        self.has_aligned = False
+        self.state: DaemonState | None = None
+        self.integrity: Integrity = INVALID
         self.updated_s: float | None = None
         self._pending = False
-        self._warned_state = False
 
-    def observe(self, state: object) -> None:
+    def observe(self, state: DaemonState | None, integrity: Integrity) -> None:
+        if state is not None and not isinstance(state, DaemonState):
+            raise TypeError(f"state must be a DaemonState or None (got {state!r})")
+        if not isinstance(integrity, Integrity):
+            raise TypeError(f"integrity must be an Integrity (got {integrity!r})")
         self._pending = True
-        self.state = AlignmentState.coerce(state)
-        if self.state is None and state is not None and not self._warned_state:
-            _logger.warning("unknown alignment state %r: heading will be sent as n/a", state)
-            self._warned_state = True
-        if self.state in _HEADING_STATES:
-            self.has_aligned = True
-        elif self.state is AlignmentState.FAULT:
-            self.has_aligned = False
+        self.state = state
+        self.integrity = integrity
 
     def tick(self, now_s: float) -> None:
         """An update is timestamped by the first poll that sees it."""
@@ -208,14 +206,10 @@ class _Gate:
         return self.updated_s is not None and now_s - self.updated_s <= self.stale_after_s
 
     def heading_ok(self, now_s: float) -> bool:
-        return (
-            self.fresh(now_s)
-            and self.has_aligned
-            and self.state in (*_HEADING_STATES, AlignmentState.MOTION)
-        )
+        return self.fresh(now_s) and self.integrity.heading_out
 
     def data_ok(self, now_s: float) -> bool:
-        return self.fresh(now_s) and self.state is not AlignmentState.FAULT
+        return self.fresh(now_s) and self.state is not DaemonState.FAULT
 
 
 class _ErrorBurst:
@@ -240,12 +234,12 @@ class _ErrorBurst:
 
 @dataclass(frozen=True)
 class HeadingSnapshot:
-    """The latest solution, as :meth:`Nmea2000Publisher.update` takes it. ``state``: the
-    AlignmentState, its name or value. Heading and yaw from true north, roll and pitch of
+    """The latest solution, as the outputs' ``update`` takes it. ``state``: the daemon's
+    :class:`~gyroservice.state.DaemonState` (None: unknown, sent as n/a). Heading and yaw from true north, roll and pitch of
     body FRD in NED, all rad; rate of turn rad/s (+ = starboard); ``progress_pct`` 0..100;
     ``sigma_rad`` the heading's 1-sigma. None: not available (not sent or sent as n/a)."""
 
-    state: object = None
+    state: DaemonState | None = None
     heading_rad: float | None = None
     rate_rad_s: float | None = None
     roll_rad: float | None = None
@@ -295,6 +289,7 @@ class Nmea2000Publisher:
         if interface is None and log is None:
             raise ValueError("a publisher without a bus (interface=None) needs a log path")
         self.channel = channel
+        self.label = f"NMEA 2000 bus {channel}"
         self.interface = interface
         self.bitrate = bitrate
         self.name = name or IsoName(unique_number=default_unique_number())
@@ -409,10 +404,11 @@ class Nmea2000Publisher:
         self._started = True
         self._send_all(self.claimer.start(now_s))
 
-    def update(self, snapshot: HeadingSnapshot) -> None:
-        """Store the latest solution (sent at the next due :meth:`poll`)."""
+    def update(self, snapshot: HeadingSnapshot, integrity: Integrity) -> None:
+        """Store the latest solution and its integrity verdict (sent at the next due
+        :meth:`poll`; the heading only while ``integrity`` lets it out)."""
+        self._gate.observe(snapshot.state, integrity)
         self._fix = snapshot
-        self._gate.observe(snapshot.state)
 
     def idle_until_s(self) -> float:
         """Time before which :meth:`poll` can only time-stamp updates, never send: with no
@@ -534,7 +530,7 @@ class Nmea2000Publisher:
                 priority=pri[self.status_pgn]))
         if self._sched["heartbeat"].due(now_s):
             self._heartbeat_seq = n2k.next_sid(self._heartbeat_seq)
-            status = n2k.EQUIPMENT_FAULT if gate.state is AlignmentState.FAULT else n2k.EQUIPMENT_OPERATIONAL
+            status = n2k.EQUIPMENT_FAULT if gate.state is DaemonState.FAULT else n2k.EQUIPMENT_OPERATIONAL
             frames.append(n2k.encode_heartbeat(
                 self._heartbeat_seq, sa, interval_s=HEARTBEAT_PERIOD_S, equipment_status=status,
                 priority=pri[n2k.PGN_HEARTBEAT]))
@@ -586,6 +582,7 @@ class Nmea0183Writer:
         if rate_hz * nmea0183.cycle_bits(talker, heading_decimals) > baudrate:
             _logger.warning("NMEA 0183: %.1f Hz of THS/HDT/ROT may exceed %d Bd", rate_hz, baudrate)
         self.url = url
+        self.label = f"NMEA 0183 port {url}"
         self.baudrate = baudrate
         self.talker = talker
         self.heading_decimals = heading_decimals
@@ -593,8 +590,6 @@ class Nmea0183Writer:
         self._serial_factory = serial_factory
         self._period = _Periodic(1.0 / rate_hz)
         self._gate = _Gate(stale_after_s)
-        self._use_state = False
-        self._estimated = False
         self._heading: float | None = None
         self._rate: float | None = None
         self.write_errors = _ErrorBurst(f"NMEA 0183 write to {url}")
@@ -632,18 +627,11 @@ class Nmea0183Writer:
     def in_failure(self) -> bool:
         return bool(self.write_errors.in_burst) or self._port is None
 
-    def update(self, heading_rad: float | None, rate_rad_s: float | None, state: object = None) -> None:
-        """Latest heading (rad) and rate (rad/s). If ``state`` is given the validity rules
-        of the module docstring apply; with ``state=None`` a ``None`` heading/rate is the
-        only invalid marker."""
-        self._heading, self._rate = heading_rad, rate_rad_s
-        if state is not None:
-            self._use_state = True
-        self._gate.observe(state if self._use_state else AlignmentState.ALIGNED)
-
-    def set_estimated(self, estimated: bool) -> None:
-        """THS mode E (instead of A) while the heading is valid (see nmea0183.ths_mode)."""
-        self._estimated = bool(estimated)
+    def update(self, snapshot: HeadingSnapshot, integrity: Integrity) -> None:
+        """Latest heading (rad) and rate (rad/s) of ``snapshot`` with its integrity verdict:
+        THS mode A (valid), E (estimated) or V with HDT empty (invalid)."""
+        self._gate.observe(snapshot.state, integrity)
+        self._heading, self._rate = snapshot.heading_rad, snapshot.rate_rad_s
 
     def sentences(self, now_s: float) -> str:
         """The THS+HDT+ROT block that would be written now."""
@@ -652,7 +640,7 @@ class Nmea0183Writer:
         heading = self._heading if heading_ok else None
         rate = self._rate if data_ok else None
         return (
-            nmea0183.ths(heading, self.talker, self.heading_decimals, self._estimated)
+            nmea0183.ths(heading, self.talker, self.heading_decimals, self._gate.integrity.estimated)
             + nmea0183.hdt(heading, self.talker, self.heading_decimals)
             + nmea0183.rot(rate, self.talker)
         )

@@ -1,9 +1,8 @@
 """NMEA 0183 / IEC 61162-1 heading sentences: THS, HDT, ROT (talker HE, gyrocompass).
 
 * ``$HETHS,123.4,A*hh`` true heading in degrees with the IEC 61162-1 mode indicator:
-  A autonomous (a valid heading), E estimated (valid, but degraded: its 1-sigma is above
-  ``[output.nmea0183] estimated_sigma_deg`` or the configured aiding has been lost for
-  ``[aiding] lost_after_s``; :func:`ths_mode`), V not valid (empty field).
+  A autonomous (a valid heading), E estimated (still sent, but degraded: the verdict of
+  :mod:`gyroservice.integrity`), V not valid (empty field).
 * ``$HEHDT,123.4,T*hh`` true heading; invalid → empty field (``$HEHDT,,T*hh``).
 * ``$HEROT,-1.5,A*hh`` rate of turn in deg/min, negative = bow to port; A valid / V not.
 
@@ -18,6 +17,7 @@ from __future__ import annotations
 import math
 
 from ..constants import DEG_PER_RAD
+from ..integrity import Verdict
 
 TALKER_GYRO = "HE"
 S_PER_MIN = 60.0
@@ -65,21 +65,9 @@ def format_rot_deg_min(rate_rad_s: float | None, decimals: int = ROT_DECIMALS_DE
 
 
 THS_AUTONOMOUS, THS_ESTIMATED, THS_INVALID = "A", "E", "V"
-
-
-def ths_mode(heading_rad: float | None, sigma_rad: float | None, sigma_limit_rad: float,
-             aiding_lost: bool) -> tuple[str, str | None]:
-    """THS mode indicator and, for E, why: V without a heading; E when the heading's
-    1-sigma is above ``sigma_limit_rad`` or ``aiding_lost``; else A. An unknown sigma
-    (None) alone does not make the heading estimated."""
-    if heading_rad is None or not math.isfinite(heading_rad):
-        return THS_INVALID, None
-    if sigma_rad is not None and sigma_rad > sigma_limit_rad:
-        return THS_ESTIMATED, (f"heading sigma {sigma_rad * DEG_PER_RAD:.3g} deg above "
-                               f"{sigma_limit_rad * DEG_PER_RAD:.3g} deg")
-    if aiding_lost:
-        return THS_ESTIMATED, "aiding lost"
-    return THS_AUTONOMOUS, None
+#: the THS mode indicator of each integrity verdict
+THS_MODE: dict[Verdict, str] = {Verdict.VALID: THS_AUTONOMOUS, Verdict.ESTIMATED: THS_ESTIMATED,
+                                Verdict.INVALID: THS_INVALID}
 
 
 def ths(heading_rad: float | None, talker: str = TALKER_GYRO, decimals: int = HEADING_DECIMALS_DEFAULT,

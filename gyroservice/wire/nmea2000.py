@@ -22,6 +22,8 @@ from typing import NamedTuple
 
 import can
 
+from ..state import DaemonState
+
 # --- PGNs -------------------------------------------------------------------------------
 PGN_ISO_REQUEST = 59904
 PGN_ISO_ADDRESS_CLAIM = 60928
@@ -429,32 +431,26 @@ class AlignmentState(enum.IntEnum):
     DEGRADED = 6
 
     @classmethod
-    def coerce(cls, state: object) -> AlignmentState | None:
-        """Accept an AlignmentState, int, name string ("aligned") or any Enum whose name or
-        value matches; None/unknown → None (sent as n/a)."""
-        if state is None:
-            return None
-        if isinstance(state, cls):
+    def of(cls, state: DaemonState | AlignmentState | None) -> AlignmentState | None:
+        """The status PGN's code for the daemon's state (an AlignmentState as it is; None:
+        not available). Anything else is refused with TypeError."""
+        if state is None or isinstance(state, cls):
             return state
-        if isinstance(state, str) and state in cls.__members__:  # the daemon's own state names
-            return cls[state]
-        if isinstance(state, enum.Enum):
-            for candidate in (state.name, state.value):
-                found = cls.coerce(candidate)
-                if found is not None:
-                    return found
-            return None
-        if isinstance(state, str):
-            try:
-                return cls[state.strip().upper()]
-            except KeyError:
-                return None
-        if isinstance(state, int):
-            try:
-                return cls(state)
-            except ValueError:
-                return None
-        return None
+        if isinstance(state, DaemonState):
+            return _STATE_CODES[state]
+        raise TypeError(f"state must be a DaemonState, an AlignmentState or None (got {state!r})")
+
+
+#: the code each daemon state is sent as (written out: a new state needs a code chosen here)
+_STATE_CODES: dict[DaemonState, AlignmentState] = {
+    DaemonState.WAITING_STATIONARY: AlignmentState.WAITING_STATIONARY,
+    DaemonState.ALIGNING: AlignmentState.ALIGNING,
+    DaemonState.ALIGNED: AlignmentState.ALIGNED,
+    DaemonState.MOTION: AlignmentState.MOTION,
+    DaemonState.FAULT: AlignmentState.FAULT,
+    DaemonState.NAVIGATING: AlignmentState.NAVIGATING,
+    DaemonState.DEGRADED: AlignmentState.DEGRADED,
+}
 
 
 @dataclass(frozen=True)
@@ -475,7 +471,7 @@ def proprietary_header(manufacturer_code: int, industry_group: int = INDUSTRY_GR
 
 
 def encode_gyro_status(
-    state: object,
+    state: DaemonState | AlignmentState | None,
     progress_pct: float | None,
     heading_sigma_rad: float | None,
     source: int,
@@ -491,11 +487,14 @@ def encode_gyro_status(
     4-5 heading 1-sigma uint16 1e-4 rad (0xFFFF n/a), 6 SID of the latest fix, 7 reserved."""
     if not PROPRIETARY_PDU2_FIRST_PGN <= pgn <= PROPRIETARY_PDU2_LAST_PGN:
         raise ValueError(f"proprietary single-frame PDU2 PGN must be 65280..65535, not {pgn}")
-    st = AlignmentState.coerce(state)
+    st = AlignmentState.of(state)
     data = proprietary_header(manufacturer_code, industry_group) + _GYRO_STATUS_BODY.pack(
         UINT8_NA if st is None else int(st), _scale(progress_pct, 1.0, 0, 100, UINT8_NA),
         _scale(heading_sigma_rad, ANGLE_LSB_RAD, 0, UINT16_MAX_VALID, UINT16_NA), _check_sid(sid), _RESERVED)
     return CanFrame(can_id(priority, pgn, source), data)
+
+
+_STATE_VALUES = frozenset(int(s) for s in AlignmentState)
 
 
 def decode_gyro_status(arbitration_id: int, data: bytes, pgn: int = PGN_GYRO_STATUS) -> GyroStatus | None:
@@ -507,7 +506,7 @@ def decode_gyro_status(arbitration_id: int, data: bytes, pgn: int = PGN_GYRO_STA
     return GyroStatus(
         manufacturer_code=header & 0x7FF,
         industry_group=(header >> 13) & 0x7,
-        state=None if data[2] == UINT8_NA else AlignmentState.coerce(data[2]),
+        state=AlignmentState(data[2]) if data[2] in _STATE_VALUES else None,
         progress_pct=None if data[3] == UINT8_NA else data[3],
         heading_sigma_rad=None if sigma_raw == UINT16_NA else sigma_raw * ANGLE_LSB_RAD,
         sid=None if data[6] == SID_NA else data[6],

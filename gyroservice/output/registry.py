@@ -1,0 +1,129 @@
+"""The outputs, registered by their ``[output.<section>]`` table.
+
+A new output is one file: it defines its class (an :class:`~gyroservice.output.base.Output`),
+a pydantic model of its table and a factory, and calls :func:`register_output` at import::
+
+    register_output(OutputKind("nmea0183_aux", build=make_aux, options=AuxOptions))
+
+The config then accepts ``[output.nmea0183_aux]`` (validated by ``AuxOptions``: a misspelt
+key is refused like any other), and the daemon builds it, feeds it every solution with the
+one integrity verdict and polls, reopens and closes it with the others. The built-in
+outputs (``nmea2000``, ``nmea0183``) are registered here; their tables are part of the
+config model. A second registration under a taken name is refused (ValueError), so a
+plug-in cannot shadow a built-in.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from .base import Output
+from .publisher import Nmea0183Writer, publisher_from_config
+
+
+class OutputOptionsError(ValueError):
+    """An output refused its options; ``key`` is the dotted config key to blame."""
+
+    def __init__(self, key: str, message: str) -> None:
+        super().__init__(message)
+        self.key = key
+
+
+@dataclass(frozen=True)
+class OutputKind:
+    """One kind of output. ``section``: its table under ``[output]``; ``build(cfg, table)``:
+    the output (None when its table disables it), ``table`` the validated table;
+    ``options``: the pydantic model of the table (None for a built-in, whose table is a
+    field of the config model)."""
+
+    section: str
+    build: Callable[[Any, Any], Output | None]
+    options: type | None = None
+
+    def __post_init__(self) -> None:
+        if not self.section.isidentifier() or self.section != self.section.lower():
+            raise ValueError(f"output section must be a lower-case identifier (got {self.section!r})")
+
+
+_KINDS: dict[str, OutputKind] = {}
+
+
+def register_output(kind: OutputKind) -> OutputKind:
+    """Add ``kind``; a section already registered (a built-in included) is refused."""
+    if kind.section in _KINDS:
+        raise ValueError(f"output [output.{kind.section}] is already registered "
+                         f"({_KINDS[kind.section].build!r}); choose another section name")
+    _KINDS[kind.section] = kind
+    return kind
+
+
+def unregister_output(section: str) -> None:
+    """Remove a plug-in output (tests); a built-in cannot be removed."""
+    if section in BUILTIN_SECTIONS:
+        raise ValueError(f"[output.{section}] is built in")
+    _KINDS.pop(section, None)
+
+
+def output_kinds() -> Mapping[str, OutputKind]:
+    """The registered kinds by section, built-ins first."""
+    return dict(_KINDS)
+
+
+def plugin_options(section: str) -> type | None:
+    """The options model of a registered plug-in section (None: not a plug-in)."""
+    kind = _KINDS.get(section)
+    return None if kind is None else kind.options
+
+
+def table_of(cfg: Any, section: str) -> Any:
+    """The validated ``[output.<section>]`` table of ``cfg`` (None when absent)."""
+    out = cfg.output
+    if section in BUILTIN_SECTIONS:
+        return getattr(out, section)
+    return out.plugins.get(section)
+
+
+def build_outputs(cfg: Any, injected: Mapping[str, Output | None] | None = None) -> dict[str, Output]:
+    """The outputs ``cfg`` enables, by section, in registration order; ``injected`` ones
+    (tests) replace the one of their section. Raises :class:`OutputOptionsError` when one
+    refuses its table."""
+    injected = injected or {}
+    outputs: dict[str, Output] = {}
+    for section, kind in _KINDS.items():
+        if injected.get(section) is not None:
+            outputs[section] = injected[section]  # type: ignore[assignment]
+            continue
+        table = table_of(cfg, section)
+        if table is None:
+            continue
+        built = kind.build(cfg, table)
+        if built is not None:
+            outputs[section] = built
+    return outputs
+
+
+# ---------------------------------------------------------------- built-in outputs
+def _nmea2000(cfg: Any, table: Any) -> Output | None:
+    if not table.enabled:
+        return None
+    try:
+        return publisher_from_config(cfg)
+    except (ValueError, NotImplementedError, OSError) as exc:  # CanInterfaceNotImplementedError too
+        key = "output.nmea2000.log" if isinstance(exc, OSError) else "output.nmea2000.interface"
+        raise OutputOptionsError(key, str(exc)) from exc
+
+
+def _nmea0183(cfg: Any, table: Any) -> Output | None:
+    if not table.enabled:
+        return None
+    return Nmea0183Writer(table.url, table.baudrate, rate_hz=table.rate_hz, talker=table.talker)
+
+
+BUILTIN_SECTIONS = ("nmea2000", "nmea0183")
+register_output(OutputKind("nmea2000", _nmea2000))
+register_output(OutputKind("nmea0183", _nmea0183))
+
+__all__ = ["BUILTIN_SECTIONS", "OutputKind", "OutputOptionsError", "build_outputs", "output_kinds",
+           "plugin_options", "register_output", "table_of", "unregister_output"]
