@@ -78,7 +78,7 @@ def test_config_method_tables(tmp_path):
 def test_daemon_state_is_the_wire_state():
     assert [s.name for s in DaemonState] == [s.name for s in AlignmentState]
     for s in DaemonState:
-        assert AlignmentState.coerce(s) is AlignmentState[s.name]
+        assert AlignmentState.of(s) is AlignmentState[s.name]
         assert json.dumps(s) == f'"{s.name}"'  # the status JSON keeps its strings
     assert DaemonState.ALIGNED.publishes_heading and not DaemonState.MOTION.publishes_heading
 

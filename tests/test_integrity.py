@@ -1,6 +1,7 @@
-"""Integrity outputs: THS mode A / E / V (sigma above the configured limit, aiding lost
-past its timeout, no heading), the heading sigma in the status JSON, sd_notify STATUS
-and the status PGN 65420 (all from the one published sigma)."""
+"""Heading integrity decided once (gyroservice.integrity): the rule valid / estimated /
+invalid (sigma above the one limit, aiding lost past its timeout, DEGRADED, no heading),
+THS mode A / E / V, the status JSON, sd_notify STATUS and the status PGN 65420 all from
+that verdict and the one published sigma."""
 
 from __future__ import annotations
 
@@ -13,25 +14,66 @@ from gyroservice.config import load_config
 from gyroservice.daemon.service import ALIGNED, GyroService
 from gyroservice.earth import Site
 from gyroservice.wire import nmea2000 as n2k
-from gyroservice.wire.nmea0183 import parse_sentence, ths, ths_mode
-from gyroservice.output.publisher import Nmea0183Writer
+from gyroservice.config import ConfigError
+from gyroservice.integrity import IntegrityRule, Verdict
+from gyroservice.output.publisher import HeadingSnapshot, Nmea0183Writer
+from gyroservice.state import DaemonState
+from gyroservice.wire.nmea0183 import THS_MODE, parse_sentence, ths
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 
 LIMIT = math.radians(0.5)
+RULE = IntegrityRule(LIMIT, aiding_lost_after_s=10.0)
+S = DaemonState
 
 
-@pytest.mark.parametrize("heading, sigma, lost, mode", [
-    (1.0, math.radians(0.1), False, "A"),
-    (1.0, None, False, "A"),  # an unknown sigma alone does not degrade the heading
-    (1.0, math.radians(0.6), False, "E"),
-    (1.0, math.radians(0.1), True, "E"),
-    (None, math.radians(0.1), True, "V"),
-    (math.nan, None, False, "V"),
+@pytest.mark.parametrize("state, heading, sigma, age_s, verdict", [
+    (S.ALIGNED, 1.0, math.radians(0.1), None, Verdict.VALID),
+    (S.ALIGNED, 1.0, None, None, Verdict.VALID),  # an unknown sigma alone does not degrade the heading
+    (S.ALIGNED, 1.0, math.radians(0.6), None, Verdict.ESTIMATED),
+    (S.NAVIGATING, 1.0, math.radians(0.1), 10.5, Verdict.ESTIMATED),  # aiding lost
+    (S.NAVIGATING, 1.0, math.radians(0.1), 9.5, Verdict.VALID),
+    (S.DEGRADED, 1.0, math.radians(0.1), None, Verdict.ESTIMATED),  # the navigator's own verdict
+    (S.ALIGNED, None, math.radians(0.1), 20.0, Verdict.INVALID),
+    (S.ALIGNED, math.nan, None, None, Verdict.INVALID),
+    (S.MOTION, 1.0, math.radians(0.1), None, Verdict.INVALID),  # a state that carries no heading
+    (S.ALIGNING, 1.0, None, None, Verdict.INVALID),
+    (S.FAULT, 1.0, None, None, Verdict.INVALID),
+    (S.WAITING_STATIONARY, 1.0, None, None, Verdict.INVALID),
 ])
-def test_ths_mode(heading, sigma, lost, mode):
-    got, reason = ths_mode(heading, sigma, LIMIT, lost)
-    assert got == mode
-    assert (reason is not None) == (mode == "E")
+def test_rule(state, heading, sigma, age_s, verdict):
+    got = RULE.judge(state, heading, sigma, age_s, "the state's reason")
+    assert got.verdict is verdict
+    assert (got.reason is not None) == (verdict is Verdict.ESTIMATED)
+    assert got.heading_out == (verdict is not Verdict.INVALID)
+    assert THS_MODE[got.verdict] == {Verdict.VALID: "A", Verdict.ESTIMATED: "E", Verdict.INVALID: "V"}[verdict]
+
+
+def test_rule_reasons():
+    assert RULE.judge(S.ALIGNED, 1.0, math.radians(0.6)).reason == "heading sigma 0.6 deg above 0.5 deg"
+    assert RULE.judge(S.ALIGNED, 1.0, None, 11.0).reason == "aiding lost"
+    assert RULE.judge(S.DEGRADED, 1.0, None, None, "aiding lost (12 s without a record)").reason == (
+        "aiding lost (12 s without a record)")
+    # without aiding configured its age does not count
+    assert IntegrityRule(LIMIT).judge(S.ALIGNED, 1.0, None, 1e6).verdict is Verdict.VALID
+
+
+@pytest.mark.parametrize("kwargs", [dict(sigma_limit_rad=0.0), dict(sigma_limit_rad=math.nan),
+                                    dict(sigma_limit_rad=LIMIT, aiding_lost_after_s=-1.0)])
+def test_rule_refuses_bad_limits(kwargs):
+    with pytest.raises(ValueError):
+        IntegrityRule(**kwargs)
+
+
+def test_rule_refuses_a_state_name():
+    with pytest.raises(TypeError, match="DaemonState"):
+        RULE.judge("ALIGNED", 1.0, None)
+
+
+def test_one_limit_the_old_key_is_refused(tmp_path):
+    cfg_path = write_config(tmp_path, driver="fog100", url="/nonexistent", rate_hz=100.0, channel="integrity",
+                            duration_s=5.0, n2k_enabled=False, extra="[output.nmea0183]\nestimated_sigma_deg = 0.3\n")
+    with pytest.raises(ConfigError, match=r"estimated_sigma_deg: .*\[navigation\] degraded_sigma_deg"):
+        load_config(cfg_path)
 
 
 def test_ths_sentence_modes():
@@ -55,26 +97,27 @@ class _Port:
 def test_writer_estimated_only_while_valid():
     port = _Port()
     w = Nmea0183Writer("loop://", rate_hz=5.0, serial_factory=lambda *a, **k: port)
-    w.update(math.radians(10.0), 0.0, ALIGNED)
-    w.set_estimated(True)
+    h = math.radians(10.0)
+    w.update(HeadingSnapshot(ALIGNED, h, 0.0), RULE.judge(ALIGNED, h, math.radians(1.0)))
     w.poll(0.0)
     text = port.data.decode()
     assert text.startswith("$HETHS,10.0,E*") and "$HEHDT,10.0,T*" in text  # HDT unchanged
-    w.update(None, None, ALIGNED)
+    w.update(HeadingSnapshot(ALIGNED, None, None), RULE.judge(ALIGNED, None, math.radians(1.0)))
     port.data = b""
     w.poll(0.2)
     assert port.data.decode().startswith("$HETHS,,V*")
 
 
 class _Writer:
+    """An output that keeps what it was handed."""
+
     def __init__(self):
         self.estimated = []
+        self.verdicts = []
 
-    def update(self, *a):
-        pass
-
-    def set_estimated(self, flag):
-        self.estimated.append(flag)
+    def update(self, snapshot, integrity):
+        self.verdicts.append(integrity)
+        self.estimated.append(integrity.estimated)
 
     def poll(self, now):
         return 0
@@ -100,13 +143,14 @@ def _aligned_service(tmp_path, extra: str):
 
 @pytest.mark.parametrize("limit_deg, mode", [(90.0, "A"), (0.001, "E")])
 def test_sigma_limit_sets_mode_and_status(tmp_path, limit_deg, mode):
-    svc, writer = _aligned_service(tmp_path, f"[output.nmea0183]\nestimated_sigma_deg = {limit_deg}\n")
+    svc, writer = _aligned_service(tmp_path, f"[navigation]\ndegraded_sigma_deg = {limit_deg}\n")
     sigma_rad = svc.pipeline.published.sigma_rad
     assert sigma_rad is not None and math.radians(0.001) < sigma_rad < math.radians(90.0)
     st = svc.status_dict()
     assert st["ths_mode"] == mode and (st["ths_mode_reason"] is not None) == (mode == "E")
     assert st["heading_sigma_deg"] == pytest.approx(math.degrees(sigma_rad))
     assert writer.estimated[-1] == (mode == "E")
+    assert writer.verdicts[-1] is svc.integrity  # the output was handed the status's verdict itself
     line = svc._status_line()
     assert f"1 sigma {math.degrees(sigma_rad):.2f}" in line and (("estimated" in line) == (mode == "E"))
     # the status PGN carries the same sigma (bytes 4-5, 1e-4 rad)
@@ -134,7 +178,7 @@ def test_integrity_change_logged_once_not_per_sigma_update(tmp_path, caplog):
     import logging
 
     caplog.set_level(logging.INFO, logger="gyroservice.daemon")
-    svc, _ = _aligned_service(tmp_path, "[output.nmea0183]\nestimated_sigma_deg = 0.001\n")
+    svc, _ = _aligned_service(tmp_path, "[navigation]\ndegraded_sigma_deg = 0.001\n")
     first = [r for r in caplog.records if getattr(r, "event", None) == "integrity"]
     assert [r.ths_mode for r in first] == ["E"]
     pose = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, 1.0)

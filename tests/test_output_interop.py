@@ -22,6 +22,8 @@ from hypothesis import strategies as st
 from pydantic import ValidationError
 
 from gyroservice.config import Nmea2000Config
+from gyroservice.integrity import Integrity, Verdict
+from gyroservice.state import DaemonState
 from gyroservice.wire import candump
 from gyroservice.wire import nmea2000 as n2k
 from gyroservice.output.publisher import (
@@ -205,7 +207,7 @@ def test_poll_delay_sleeps_to_the_grid_not_a_fixed_period():
     try:
         for _ in range(400):
             before = pub.frames_sent
-            pub.update(HeadingSnapshot("aligned", 1.0, 0.0, 0.0, 0.0, 1.0, 100.0, 1e-3))
+            pub.update(HeadingSnapshot(DaemonState.ALIGNED, 1.0, 0.0, 0.0, 0.0, 1.0, 100.0, 1e-3), Integrity(Verdict.VALID))
             pub.poll(now)
             while (msg := rx.recv(timeout=0.0)) is not None:
                 if n2k.parse_can_id(msg.arbitration_id).pgn == n2k.PGN_VESSEL_HEADING:

@@ -12,7 +12,9 @@ import pytest
 from gyroservice.output import n2k_management as M
 from gyroservice.wire import nmea2000 as n2k
 from gyroservice.wire.candump import format_data_line
+from gyroservice.integrity import Integrity, Verdict
 from gyroservice.output.publisher import HeadingSnapshot, Nmea2000Publisher
+from gyroservice.state import DaemonState
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
@@ -94,7 +96,7 @@ def bus():
     peer = can.Bus(interface="virtual", channel=channel)
     t = 0.0
     while t < 0.5:  # claim the address, settle
-        pub.update(HeadingSnapshot("aligned", 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.001))
+        pub.update(HeadingSnapshot(DaemonState.ALIGNED, 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.001), Integrity(Verdict.VALID))
         pub.poll(t)
         t += 0.01
     while peer.recv(0.0) is not None:

@@ -11,6 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gyroservice.wire import candump
+from gyroservice.state import DaemonState
 from gyroservice.wire import nmea2000 as n2k
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
@@ -279,7 +280,7 @@ def test_heartbeat_layout_and_independent_decode():
 
 # --- proprietary status ---------------------------------------------------------------
 def test_status_layout():
-    frame = n2k.encode_gyro_status("aligning", 42.4, 0.0123, 0x23, sid=7)
+    frame = n2k.encode_gyro_status(DaemonState.ALIGNING, 42.4, 0.0123, 0x23, sid=7)
     hdr = n2k.parse_can_id(frame.arbitration_id)
     assert hdr.pgn == n2k.PGN_GYRO_STATUS and 65280 <= hdr.pgn <= 65535 and hdr.priority == 6
     # manufacturer code 999 (0x3E7) | reserved 0b11 << 11 | industry 4 << 13 = 0x9BE7
@@ -295,11 +296,11 @@ def test_status_na_and_clamps():
     assert frame.data[2] == 4 and frame.data[3] == 100
     assert int.from_bytes(frame.data[4:6], "little") == n2k.UINT16_MAX_VALID
     with pytest.raises(ValueError):
-        n2k.encode_gyro_status("aligned", 0, 0, 1, pgn=65279)
+        n2k.encode_gyro_status(DaemonState.ALIGNED, 0, 0, 1, pgn=65279)
 
 
 def test_status_header_independent_decoder():
-    msg, fields = external_decode(n2k.encode_gyro_status("aligned", 100, 0.001, 0x23))
+    msg, fields = external_decode(n2k.encode_gyro_status(DaemonState.ALIGNED, 100, 0.001, 0x23))
     raw = {f.id: f.raw_value for f in msg.fields}
     assert msg.PGN == n2k.PGN_GYRO_STATUS
     assert raw["manufacturerCode"] == 999 and fields["manufacturerCode"] == "Signal K"
@@ -307,15 +308,17 @@ def test_status_header_independent_decoder():
     assert fields["data"][:4] == bytes([2, 100, 10, 0])
 
 
-def test_alignment_state_coerce():
-    import enum
-
-    class Other(enum.Enum):
-        ALIGNED = "aligned"
-        BOGUS = "bogus"
-
-    assert n2k.AlignmentState.coerce("Waiting_Stationary") is n2k.AlignmentState.WAITING_STATIONARY
-    assert n2k.AlignmentState.coerce(3) is n2k.AlignmentState.MOTION
-    assert n2k.AlignmentState.coerce(Other.ALIGNED) is n2k.AlignmentState.ALIGNED
-    assert n2k.AlignmentState.coerce(Other.BOGUS) is None
-    assert n2k.AlignmentState.coerce("nonsense") is None
+def test_alignment_state_of_the_daemon_state():
+    codes = {s: n2k.AlignmentState.of(s) for s in DaemonState}
+    assert len(set(codes.values())) == len(DaemonState)  # every state has its own code
+    assert codes[DaemonState.MOTION] == 3 and codes[DaemonState.DEGRADED] == 6
+    assert n2k.AlignmentState.of(None) is None
+    assert n2k.AlignmentState.of(n2k.AlignmentState.FAULT) is n2k.AlignmentState.FAULT
+    for bad in ("aligned", 3, object()):  # names and numbers are not guessed at
+        with pytest.raises(TypeError, match="DaemonState"):
+            n2k.AlignmentState.of(bad)
+    # an unknown code read back is "not available", not an error
+    frame = n2k.encode_gyro_status(None, 0, None, 1)
+    data = bytearray(frame.data)
+    data[2] = 9
+    assert n2k.decode_gyro_status(frame.arbitration_id, bytes(data)).state is None

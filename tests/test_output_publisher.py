@@ -14,7 +14,9 @@ from gyroservice.output import candump as candump_files
 from gyroservice.wire import candump, nmea0183
 from gyroservice.wire import nmea2000 as n2k
 from gyroservice.output.address import ClaimState
+from gyroservice.integrity import INVALID, Integrity, IntegrityRule, Verdict
 from gyroservice.output.publisher import HeadingSnapshot, Nmea0183Writer, Nmea2000Publisher
+from gyroservice.state import DaemonState
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
@@ -59,9 +61,14 @@ def run(pub, rx, wall, t0, t1, out, update=None):
         drain(rx, t, out)
 
 
-def aligned_update(pub, heading=1.0, state="aligned"):
+#: the daemon's rule at its default limit (the publisher only reads its verdict)
+RULE = IntegrityRule(math.radians(0.5))
+
+
+def aligned_update(pub, heading=1.0, state=DaemonState.ALIGNED):
     def update(t):
-        pub.update(HeadingSnapshot(state, heading, -4.3634e-4, math.radians(-3.25), math.radians(2.5), heading, 100, 0.002))
+        pub.update(HeadingSnapshot(state, heading, -4.3634e-4, math.radians(-3.25), math.radians(2.5), heading, 100, 0.002),
+                   RULE.judge(state, heading, 0.002))
     return update
 
 
@@ -122,30 +129,45 @@ def _headings(got):
     return [(t, int.from_bytes(bytes(m.data[1:3]), "little")) for t, m in got if pgn_of(m) == 127250]
 
 
-def test_no_heading_before_first_alignment_and_after_fault(rig):
+def test_heading_only_while_the_verdict_lets_it_out(rig):
     pub, rx, wall, _ = rig
     got = []
-    run(pub, rx, wall, 0.0, 2.0, got, aligned_update(pub, 1.0, "aligning"))
+    run(pub, rx, wall, 0.0, 2.0, got, aligned_update(pub, 1.0, DaemonState.ALIGNING))
     assert _headings(got) and all(raw == 0xFFFF for _, raw in _headings(got))
     # yaw in 127257 is withheld too; pitch/roll are sent
     att = [m for _, m in got if pgn_of(m) == 127257]
     assert att and all(bytes(m.data[1:3]) == b"\xff\x7f" for m in att)
     assert all(bytes(m.data[3:5]) != b"\xff\x7f" for m in att)
     got.clear()
-    run(pub, rx, wall, 2.0, 3.0, got, aligned_update(pub, 1.0, "aligned"))
+    run(pub, rx, wall, 2.0, 3.0, got, aligned_update(pub, 1.0, DaemonState.ALIGNED))
     assert all(raw == 10000 for _, raw in _headings(got)[1:])
     got.clear()
-    run(pub, rx, wall, 3.0, 4.0, got, aligned_update(pub, 1.0, "motion"))
-    assert all(raw == 10000 for _, raw in _headings(got)[1:])
+    run(pub, rx, wall, 3.0, 4.0, got, aligned_update(pub, 1.0, DaemonState.MOTION))
+    assert _headings(got) and all(raw == 0xFFFF for _, raw in _headings(got)[1:])
     got.clear()
-    run(pub, rx, wall, 4.0, 5.0, got, aligned_update(pub, 1.0, "fault"))
+    run(pub, rx, wall, 4.0, 5.0, got, aligned_update(pub, 1.0, DaemonState.FAULT))
     assert all(raw == 0xFFFF for _, raw in _headings(got))
     hb = [m for _, m in got if pgn_of(m) == 126993]
     assert all((m.data[3] >> 4) & 3 == n2k.EQUIPMENT_FAULT for m in hb)
     got.clear()
-    # after a fault, "motion" alone does not bring the heading back
-    run(pub, rx, wall, 5.0, 6.0, got, aligned_update(pub, 1.0, "motion"))
-    assert all(raw == 0xFFFF for _, raw in _headings(got))
+    # an estimated heading goes out as a valid one does (NMEA 2000 has no mode indicator)
+    run(pub, rx, wall, 5.0, 6.0, got, lambda t: pub.update(
+        HeadingSnapshot(DaemonState.DEGRADED, 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.1),
+        Integrity(Verdict.ESTIMATED, "heading sigma above the limit")))
+    assert all(raw == 10000 for _, raw in _headings(got)[1:])
+    got.clear()
+    # the verdict, not the state, decides: an invalid verdict withholds an ALIGNED heading
+    run(pub, rx, wall, 6.0, 7.0, got, lambda t: pub.update(
+        HeadingSnapshot(DaemonState.ALIGNED, 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.002), INVALID))
+    assert _headings(got) and all(raw == 0xFFFF for _, raw in _headings(got)[1:])
+
+
+def test_update_refuses_what_is_not_a_state_or_a_verdict(rig):
+    pub, *_ = rig
+    with pytest.raises(TypeError, match="DaemonState"):
+        pub.update(HeadingSnapshot("aligned", 1.0), INVALID)
+    with pytest.raises(TypeError, match="Integrity"):
+        pub.update(HeadingSnapshot(DaemonState.ALIGNED, 1.0), "valid")
 
 
 def test_stale_solution_goes_not_available(rig):
@@ -257,12 +279,21 @@ def read_sentences(port) -> list[list[str]]:
     return [nmea0183.parse_sentence(s + "\r\n") for s in raw.split("\r\n")[:-1]]
 
 
+def snap(heading, rate, state=DaemonState.ALIGNED):
+    return HeadingSnapshot(state, heading, rate)
+
+
+def judged(heading, rate, state=DaemonState.ALIGNED):
+    """The snapshot and the daemon rule's verdict on it (sigma unknown)."""
+    return snap(heading, rate, state), RULE.judge(state, heading, None)
+
+
 def test_nmea0183_writer_loop():
     w = Nmea0183Writer("loop://", baudrate=38400, rate_hz=5.0)
     t = 0.0
     for k in range(200):  # 2 s at 10 ms
         t = k * 0.01
-        w.update(math.radians(123.46), math.radians(1.0) / 60.0, "aligned")
+        w.update(*judged(math.radians(123.46), math.radians(1.0) / 60.0))
         w.poll(t)
     sentences = read_sentences(w.port)
     kinds = [s[0] for s in sentences]
@@ -274,21 +305,24 @@ def test_nmea0183_writer_loop():
 
 def test_nmea0183_not_aligned_is_invalid():
     w = Nmea0183Writer("loop://", rate_hz=1.0)
-    w.update(1.0, 0.001, "aligning")
+    w.update(*judged(1.0, 0.001, DaemonState.ALIGNING))
     w.poll(0.0)
     sentences = read_sentences(w.port)
     assert sentences[0] == ["HETHS", "", "V"] and sentences[1] == ["HEHDT", "", "T"]
     assert sentences[2][0] == "HEROT" and sentences[2][2] == "A"  # rate is still valid
 
 
-def test_nmea0183_without_state_trusts_none():
+def test_nmea0183_mode_is_the_verdict():
     w = Nmea0183Writer("loop://", rate_hz=1.0)
-    w.update(None, None)
-    w.poll(0.0)
+    modes = []
+    for k, integrity in enumerate([Integrity(Verdict.VALID), Integrity(Verdict.ESTIMATED, "aiding lost"), INVALID]):
+        w.update(snap(0.5, None), integrity)
+        w.poll(float(k))
+        modes.append(read_sentences(w.port)[0])
+    assert modes == [["HETHS", "28.6", "A"], ["HETHS", "28.6", "E"], ["HETHS", "", "V"]]
+    w.update(snap(None, None), Integrity(Verdict.VALID))  # no heading: V whatever the verdict says
+    w.poll(3.0)
     assert read_sentences(w.port)[0] == ["HETHS", "", "V"]
-    w.update(0.5, None)
-    w.poll(1.0)
-    assert read_sentences(w.port)[0][2] == "A"
 
 
 class _BrokenPort:
@@ -303,11 +337,11 @@ def test_nmea0183_write_errors_tolerated(caplog):
     w = Nmea0183Writer("loop://", rate_hz=10.0, serial_factory=lambda *a, **k: _BrokenPort())
     with caplog.at_level(logging.WARNING, logger="gyroservice.output.publisher"):
         for k in range(10):
-            w.update(1.0, 0.0, "aligned")
+            w.update(*judged(1.0, 0.0))
             assert w.poll(k * 0.1) == 0
     assert w.write_errors.count == 10 and w.in_failure
     assert len([r for r in caplog.records if "failed" in r.getMessage()]) == 1
     w._serial_factory = serial.serial_for_url
     assert w.reopen()
-    w.update(1.0, 0.0, "aligned")
+    w.update(*judged(1.0, 0.0))
     assert w.poll(2.0) > 0 and not w.in_failure

@@ -18,6 +18,7 @@ from gyroservice.daemon.pipeline import Pipeline
 from gyroservice.analysis.demo import write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
+from gyroservice.integrity import IntegrityRule
 from gyroservice.output.publisher import Nmea2000Publisher
 from gyroservice.samples import ImuBlock
 from gyroservice.state import BaseMotion
@@ -50,10 +51,11 @@ def _reference(cfg, capture, out):
                             priorities=n.priorities.model_dump(), log=out, wall_clock=lambda: clock[0])
     block = pipe.driver.feed(capture.read_bytes())
     step = int(round(RATE * REPLAY_STEP_S))
+    rule = IntegrityRule(math.radians(cfg.navigation.degraded_sigma_deg), cfg.aiding.lost_after_s)
     for k in range(0, len(block), step):
         pipe.process(block.select(slice(k, k + step)))
         clock[0] = now = pipe.last_t_s + 1.0 / RATE
-        pipe.publish_to(pub)
+        pipe.publish_to(pub, rule.judge(pipe.state, pipe.published.heading_rad, pipe.published.sigma_rad))
         pub.poll(now)
     pub.close()
     return pipe
