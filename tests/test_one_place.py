@@ -10,7 +10,9 @@ import gyroservice
 from gyroservice.analysis.demo import write_config
 from gyroservice.config import load_config
 from gyroservice.output.n2k_management import ProductInfo
+from gyroservice.integrity import Integrity, Verdict
 from gyroservice.output.publisher import HeadingSnapshot, publisher_from_config
+from gyroservice.state import DaemonState
 
 PYPROJECT = Path(__file__).resolve().parent.parent / "pyproject.toml"
 
@@ -31,7 +33,7 @@ def test_publisher_from_config_carries_the_product_and_writes_the_file(tmp_path)
     try:
         assert pub.interface is None and pub.channel == "vcan9"
         assert pub._responder.product.model_version == f"{cfg.sensor_profile.name} (fog100)" == "GEM FOG100 (fog100)"
-        pub.update(HeadingSnapshot("ALIGNED", 1.0, 0.0, 0.0, 0.0, 1.0, 100.0, 1e-3))
+        pub.update(HeadingSnapshot(DaemonState.ALIGNED, 1.0, 0.0, 0.0, 0.0, 1.0, 100.0, 1e-3), Integrity(Verdict.VALID))
         for k in range(40):
             pub.poll(k * 0.05)
     finally:
