@@ -28,7 +28,7 @@ class CandumpWriter:
     With ``autoflush`` (default) every line is flushed as it is written; without it the
     owner calls :meth:`flush` (the publisher does after each poll that sent frames)."""
 
-    def __init__(self, path: str | os.PathLike, channel: str, *, budget: SizeBudget | None = None,
+    def __init__(self, path: str | os.PathLike[str], channel: str, *, budget: SizeBudget | None = None,
                  autoflush: bool = True) -> None:
         self.path = os.fspath(path)
         self.channel = channel
@@ -65,6 +65,7 @@ class CandumpWriter:
 
     def _rotate(self) -> None:
         self._fh.close()
+        assert self.budget is not None  # rotation happens only within a budget
         keep = self.budget.max_files - 1  # closed files kept beside the one being written
         for i in range(keep - 1, 0, -1):
             src = f"{self.path}.{i}"
@@ -91,7 +92,7 @@ class CandumpReader:
     lines). Blank lines are ignored; malformed lines are skipped and counted in
     ``malformed``."""
 
-    def __init__(self, source: str | os.PathLike | Iterable[str]) -> None:
+    def __init__(self, source: str | os.PathLike[str] | Iterable[str]) -> None:
         self._source = source
         self.malformed = 0
         self.too_long = 0  # lines over MAX_LINE_BYTES, skipped unread

@@ -39,6 +39,7 @@ from ..wire import nmea2000 as n2k
 from ..wire.nmea2000 import CanFrame, IsoName
 from ..wire.nmea2000_aiding import AIDING_PGNS
 from .address import AddressClaimer, ClaimState
+from .base import Snapshot
 from .candump import CandumpWriter
 from .n2k_management import ProductInfo, RequestResponder
 
@@ -304,7 +305,7 @@ class Nmea2000Publisher:
             priority=self.priorities[n2k.PGN_ISO_ADDRESS_CLAIM],
         )
         self._gate = _Gate(stale_after_s)
-        self._fix = HeadingSnapshot()
+        self._fix: Snapshot = HeadingSnapshot()
         self._sid = n2k.SID_MAX  # first fix gets SID 0
         self._heartbeat_seq = n2k.SID_MAX
         self._started = False
@@ -404,7 +405,7 @@ class Nmea2000Publisher:
         self._started = True
         self._send_all(self.claimer.start(now_s))
 
-    def update(self, snapshot: HeadingSnapshot, integrity: Integrity) -> None:
+    def update(self, snapshot: Snapshot, integrity: Integrity) -> None:
         """Store the latest solution and its integrity verdict (sent at the next due
         :meth:`poll`; the heading only while ``integrity`` lets it out)."""
         self._gate.observe(snapshot.state, integrity)
@@ -627,7 +628,7 @@ class Nmea0183Writer:
     def in_failure(self) -> bool:
         return bool(self.write_errors.in_burst) or self._port is None
 
-    def update(self, snapshot: HeadingSnapshot, integrity: Integrity) -> None:
+    def update(self, snapshot: Snapshot, integrity: Integrity) -> None:
         """Latest heading (rad) and rate (rad/s) of ``snapshot`` with its integrity verdict:
         THS mode A (valid), E (estimated) or V with HDT empty (invalid)."""
         self._gate.observe(snapshot.state, integrity)

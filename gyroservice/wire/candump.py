@@ -17,6 +17,7 @@ canboat's tools (canboatjs) reject.
 from __future__ import annotations
 
 import re
+from typing import Any
 
 import can
 
@@ -80,7 +81,7 @@ def parse_line(line: str) -> can.Message:
         raise ValueError(f"id out of range: {ident_text}")
     if not extended and ident > CAN_SFF_MASK:
         raise ValueError(f"standard id out of range: {ident_text}")
-    kwargs = dict(
+    kwargs: dict[str, Any] = dict(
         timestamp=int(m.group("sec")) + int(m.group("usec")) / 1e6,
         arbitration_id=ident & CAN_EFF_MASK,
         is_extended_id=extended,

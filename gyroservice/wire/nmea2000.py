@@ -18,7 +18,7 @@ import functools
 import math
 import struct
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Any, NamedTuple, TypeGuard
 
 import can
 
@@ -170,7 +170,7 @@ def to_can_message(frame: CanFrame, timestamp: float = 0.0, channel: str | None 
 
 
 # --- field helpers ----------------------------------------------------------------------
-def _finite(value: float | None) -> bool:
+def _finite(value: float | None) -> TypeGuard[float]:
     return value is not None and math.isfinite(value)
 
 
@@ -334,7 +334,7 @@ class IsoName:
     def from_int(cls, value: int) -> IsoName:
         if not 0 <= value < (1 << 64):
             raise ValueError("NAME must be a 64-bit unsigned value")
-        kwargs = {f: (value >> off) & ((1 << w) - 1) for f, off, w in _NAME_FIELDS}
+        kwargs: dict[str, Any] = {f: (value >> off) & ((1 << w) - 1) for f, off, w in _NAME_FIELDS}
         kwargs["arbitrary_address_capable"] = bool(kwargs["arbitrary_address_capable"])
         return cls(**kwargs)
 

@@ -37,7 +37,7 @@ FAST_PACKET_TIMEOUT_S = 0.75
 PGN_ID_MASK = 0x3FFFF00
 
 
-def can_filters() -> list[dict]:
+def can_filters() -> list[dict[str, int | bool]]:
     """python-can ``can_filters`` passing only the aiding PGNs (any priority, any source)."""
     return [{"can_id": pgn << 8, "can_mask": PGN_ID_MASK, "extended": True} for pgn in AIDING_PGNS]
 
@@ -62,7 +62,7 @@ class FastPacketAssembler:
     abandons the message under way (``fast_packet_incomplete``). One partial message
     per (source, PGN): memory is bounded by the bus's 254 addresses."""
 
-    def __init__(self, rejects: Counter) -> None:
+    def __init__(self, rejects: Counter[str]) -> None:
         self.rejects = rejects
         self._partial: dict[tuple[int, int], _Partial] = {}
 
