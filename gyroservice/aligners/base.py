@@ -14,13 +14,13 @@ aligners are found the same way, through the entry-point group ``gyroservice.ali
 from __future__ import annotations
 
 import abc
-import importlib.metadata
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, ValidationError
 
+from .. import plugins
 from ..attitude import attitude_error_ned, euler_from_dcm_bn
 from ..constants import MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_PER_ARCSEC, RAD_S_PER_DPH
 from ..earth import Site
@@ -193,10 +193,13 @@ class WindowContext:
 class Aligner(abc.ABC):
     """Base of all alignment methods. ``profile`` is an optional SensorProfile.
 
-    A subclass sets ``name``, ``Options`` (its keyword options as a pydantic model, with
-    the constructor's defaults), ``needs`` (a :class:`Window`) and, if its solution is
-    the attitude at its latest sample, ``attitude_at_latest_sample``, and implements
-    ``reset``, ``update``, ``solution`` and ``samples``.
+    A subclass sets ``name``, ``Options`` (its options as a pydantic model: defaults,
+    ranges and checks across keys, the one place they are written), ``needs`` (a
+    :class:`Window`) and, if its solution is the attitude at its latest sample,
+    ``attitude_at_latest_sample``, and implements ``reset``, ``update``, ``solution`` and
+    ``samples``. It is built as ``cls(site, profile, options)`` with ``options`` an
+    ``Options`` instance (:func:`make_aligner` validates keyword options into one) and
+    reads them from ``self.options``.
     """
 
     name: ClassVar[str] = ""
@@ -208,12 +211,24 @@ class Aligner(abc.ABC):
     #: False: the attitude of the whole (still) window, published as it is.
     attitude_at_latest_sample: ClassVar[bool] = False
 
-    def __init__(self, site: Site, profile: Any = None, **options: Any) -> None:
+    def __init__(self, site: Site, profile: Any = None, options: AlignerOptions | None = None) -> None:
         self.site = site
         self.profile = profile
-        if options:
-            raise TypeError(f"{self.name}: unknown options {sorted(options)}")
+        #: the validated options (an instance of ``Options``; its defaults when none are given)
+        self.options = self.checked_options(options)
         self.reset()
+
+    @classmethod
+    def checked_options(cls, options: AlignerOptions | None) -> Any:
+        """``options``, or the ``Options`` defaults for None; TypeError for anything that is
+        not an instance of ``Options``. Options are validated once, by the model: a subclass
+        reads them from here and never repeats their defaults or ranges."""
+        if options is None:
+            return cls.Options()
+        if not isinstance(options, cls.Options):
+            raise TypeError(f"{cls.name}: options must be a {cls.Options.__name__}, not {type(options).__name__} "
+                            "(make_aligner validates keyword options)")
+        return options
 
     @abc.abstractmethod
     def reset(self) -> None: ...
@@ -249,6 +264,13 @@ class Aligner(abc.ABC):
     def check_options(cls, options: BaseModel, duration_s: float) -> None:
         """Refuse options that do not fit the alignment duration (ValueError, naming the
         option). Default: nothing."""
+
+    @classmethod
+    def check_context(cls, options: BaseModel, context: WindowContext) -> None:
+        """Refuse options that contradict the caller's windows (ValueError ``"key: message"``),
+        before :meth:`bind`; the config calls it with ``[stationarity]`` and ``[input]``'s
+        figures, so ``check-config`` refuses what the daemon could not start with. Default:
+        nothing."""
 
 
 #: Blocks of the outlier test, s: short, so that dropping one costs little (1/1200 of 2 min).
@@ -521,6 +543,11 @@ _REGISTRY: dict[str, type[Aligner]] = {}
 _loaded = False
 
 
+class AlignerLoadError(TypeError):
+    """An aligner entry point that does not load to an aligner class (the message names
+    the entry point, its module and class), or a name two distributions declare."""
+
+
 def register(cls: type[Aligner]) -> type[Aligner]:
     """Register an aligner class in this process (for a class that is not installed with
     an entry point, e.g. in a test). Installed aligners use the entry-point group."""
@@ -529,24 +556,18 @@ def register(cls: type[Aligner]) -> type[Aligner]:
 
 
 def _load_entry_points() -> None:
+    """Load the group's entry points once per process (:mod:`gyroservice.plugins`: a
+    third-party aligner with a built-in's name is ignored, with a warning)."""
     global _loaded
     if _loaded:
         return
-    # the Options models use the config's range types, and the config builds [alignment] from
-    # this registry: import the config first, so that it is the one that loads the aligners
-    import gyroservice.config  # noqa: F401
-
-    if _loaded:
-        return
-    for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):
-        if ep.name in _REGISTRY:
-            continue
-        cls = ep.load()
-        if not (isinstance(cls, type) and issubclass(cls, Aligner)):
-            raise TypeError(f"entry point {ENTRY_POINT_GROUP}:{ep.name} ({ep.value}) is not an Aligner subclass")
-        if cls.name != ep.name:
-            raise TypeError(f"entry point {ENTRY_POINT_GROUP}:{ep.name}: the class's name is {cls.name!r}")
-        _REGISTRY[ep.name] = cls
+    found = plugins.resolve(ENTRY_POINT_GROUP)
+    for name in found.conflicts:
+        if name not in _REGISTRY:
+            raise AlignerLoadError(found.conflict_text(name))
+    for name, ep in found.used.items():
+        if name not in _REGISTRY:
+            _REGISTRY[name] = plugins.load(ep, (Aligner,), AlignerOptions, AlignerLoadError)
     _loaded = True
 
 
@@ -564,22 +585,26 @@ def aligner_class(method: str) -> type[Aligner]:
     return _REGISTRY[method]
 
 
-def validate_options(method: str, options: dict[str, Any]) -> BaseModel:
-    """``options`` validated by the method's Options model (pydantic ValidationError)."""
-    return aligner_class(method).Options.model_validate(options)
-
-
-def make_aligner(method: str, site: Site, profile: Any = None, **options: Any) -> Aligner:
-    """An aligner of ``method`` with ``options`` checked by its Options model (TypeError
-    naming an unknown option, ValueError for a bad value)."""
+def make_aligner(method: str, site: Site, profile: Any = None, options: AlignerOptions | None = None,
+                 **keywords: Any) -> Aligner:
+    """An aligner of ``method``. Its options are either ``options``, an instance of the
+    method's ``Options`` already validated (the config's ``[alignment.<method>]`` table), or
+    ``keywords``, validated here by that model: TypeError naming an unknown option,
+    ValueError for a bad value. Validated once either way: the aligner does not check again."""
     cls = aligner_class(method)
+    if options is not None:
+        if keywords:
+            raise TypeError(f"{method}: give options as an {cls.Options.__name__} or as keywords, not both")
+        return cls(site, profile, options)
     try:
-        opts = cls.Options.model_validate(options)
+        opts = cls.Options.model_validate(keywords)
     except ValidationError as exc:
         problems = []
         for e in exc.errors():
             key = ".".join(str(x) for x in e["loc"])
-            problems.append(f"{key}: unknown option" if e["type"] == "extra_forbidden" else f"{key}: {e['msg']}")
+            msg = e["msg"].removeprefix("Value error, ")
+            problems.append(f"{key}: unknown option" if e["type"] == "extra_forbidden" else
+                            (f"{key}: {msg}" if key else msg))
         kind = TypeError if all(e["type"] == "extra_forbidden" for e in exc.errors()) else ValueError
         raise kind(f"{method}: " + "; ".join(problems)) from None
-    return cls(site, profile, **opts.model_dump(exclude_unset=True))
+    return cls(site, profile, opts)
