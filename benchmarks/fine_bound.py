@@ -8,11 +8,11 @@ coverage with bias drift.
 2. Drift: FOG100 turn-on biases and bias instability (the simulator's flicker bank), the
    profile given, random latitude and attitude: fraction |error| < 2 sigma, error/sigma RMS.
 
-Run:  .venv/bin/python benchmarks/fine_bound.py            (writes docs/fine-bound.md + .png)
-      .venv/bin/python benchmarks/fine_bound.py --json before.json --runs 50 --no-drift
+Run:  .venv/bin/python -m benchmarks.fine_bound            (writes docs/reports/fine-bound.md + .png)
+      .venv/bin/python -m benchmarks.fine_bound --json before.json --runs 50 --no-drift
           (numbers only, e.g. with PYTHONPATH set to an older checkout)
-      .venv/bin/python benchmarks/fine_bound.py --before before.json   (adds those as a column;
-          default docs/fine-bound-before.json: the INS error-state filter of commit 48423f1)
+      .venv/bin/python -m benchmarks.fine_bound --before before.json   (adds those as a column;
+          default docs/reports/fine-bound-before.json: the INS error-state filter of commit 48423f1)
 """
 
 from __future__ import annotations
@@ -119,7 +119,7 @@ def plot(res: dict, before: dict | None, out: Path) -> None:
 def report(res: dict, before: dict | None) -> str:
     m = res["meta"]
     L = ["# Fine alignment at the heading noise bound\n",
-         f"Generated on {m['date']} ({m['machine']}, CPython {m['python']}) by `python benchmarks/fine_bound.py` "
+         f"Generated on {m['date']} ({m['machine']}, CPython {m['python']}) by `python -m benchmarks.fine_bound` "
          f"in {m['elapsed_s']:.0f} s. Noise only (biases removed): white gyro noise at the ARW given, FOG100-class "
          f"accelerometer noise (10 ug/sqrt(Hz)), {LAT_DEG:g} deg N, random heading, roll and pitch within 11 deg, "
          f"{RATE_HZ:g} Hz, no sensor profile, {res['runs']} runs per point. The bound is ARW / (W cos L sqrt T); "
@@ -157,7 +157,7 @@ def report(res: dict, before: dict | None) -> str:
             d = res["drift"][f"{t:g}"]
             L.append(f"| {t:g} | {d['coverage_2sigma']:.3f} | {d['normalised_error_rms']:.2f} |")
         L.append("")
-    L.append("Why the filter is where it is: docs/alignment.md, 'Fine alignment at the noise bound'.")
+    L.append("Why the filter is where it is: docs/design/alignment.md, 'Fine alignment at the noise bound'.")
     return "\n".join(L) + "\n"
 
 
@@ -169,7 +169,7 @@ def main() -> int:
     ap.add_argument("--no-coarse", action="store_true")
     ap.add_argument("--arw", type=float, nargs="*", default=None, help="ARW values, deg/sqrt(h)")
     ap.add_argument("--json", type=Path, help="write the numbers here instead of docs/")
-    ap.add_argument("--before", type=Path, default=ROOT / "docs" / "fine-bound-before.json",
+    ap.add_argument("--before", type=Path, default=ROOT / "docs" / "reports" / "fine-bound-before.json",
                     help="numbers of an earlier run to show alongside (default: the INS filter's, commit 48423f1)")
     ap.add_argument("--commit", default="", help="label of the code measured (for --json)")
     args = ap.parse_args()
@@ -197,10 +197,10 @@ def main() -> int:
         args.json.write_text(json.dumps(res, indent=1))
         return 0
     before = json.loads(args.before.read_text()) if args.before and args.before.exists() else None
-    (ROOT / "docs" / "fine-bound.json").write_text(json.dumps(res, indent=1))
-    plot(res, before, ROOT / "docs" / "fine-bound.png")
-    (ROOT / "docs" / "fine-bound.md").write_text(report(res, before))
-    print(f"wrote docs/fine-bound.md, .png ({res['meta']['elapsed_s']:.0f} s)")
+    (ROOT / "docs" / "reports" / "fine-bound.json").write_text(json.dumps(res, indent=1))
+    plot(res, before, ROOT / "docs" / "reports" / "fine-bound.png")
+    (ROOT / "docs" / "reports" / "fine-bound.md").write_text(report(res, before))
+    print(f"wrote docs/reports/fine-bound.md, .png ({res['meta']['elapsed_s']:.0f} s)")
     return 0
 
 

@@ -1,8 +1,8 @@
-"""Cost of method ``sway`` in the daemon (issue 11): live CPU at 1 kHz, ``replay`` of 1 h
+"""Cost of method ``sway`` in the daemon (R-SWAY): live CPU at 1 kHz, ``replay`` of 1 h
 of swaying KVH 1750 delta-angle frames at 1 kHz, and RSS over that hour.
 
-Run:  .venv/bin/python benchmarks/perf_sway.py                 (everything, ~10 min)
-      .venv/bin/python benchmarks/perf_sway.py replay --replay-reps 3 --still-log generate
+Run:  .venv/bin/python -m benchmarks.perf_sway                 (everything, ~10 min)
+      .venv/bin/python -m benchmarks.perf_sway replay --replay-reps 3 --still-log generate
       (--navigation on: with the navigator, the shipped default; --log FILE: reuse a swaying log)
 
 The methods are those of ``benchmarks/perf_daemon.py`` (whose helpers this uses), with
@@ -10,7 +10,7 @@ swaying data: the ``quay`` trajectory (gyroservice.sim.trajectory) about perf_da
 pose, the ``kvh1750`` profile's noise, frames with ``gyro_output = "delta"``, and
 ``[alignment] method = "sway"``. The stationarity gate is loosened (LOOSE_GATE) until the
 monitor has a SWAYING verdict: with the shipped limits every swaying window is MOVING.
-The numbers go into docs/perf.md by hand (this prints them).
+The numbers go into docs/reports/perf.md by hand (this prints them).
 """
 
 from __future__ import annotations
@@ -26,9 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import perf_daemon as pd  # noqa: E402
+from benchmarks import perf_daemon as pd  # noqa: E402
 from gyroservice.sim import ImuErrors  # noqa: E402
 from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory  # noqa: E402
 
@@ -70,8 +69,8 @@ def timed(cmd, workdir):
     return dt, ru, rss, json.loads(out.decode())
 
 
-#: issue 11's replay target is for the method itself: navigation mode (on by default since
-#: issue 12) runs the navigator on every window as well (``--navigation on`` measures that)
+#: R-SWAY's replay target is for the method itself: navigation mode (on by default since
+#: it came) runs the navigator on every window as well (``--navigation on`` measures that)
 NAV_OFF = "\n[navigation]\nenabled = false\n"
 
 
@@ -114,7 +113,7 @@ def main(argv=None):
     ap.add_argument("--replay-reps", type=int, default=2)
     ap.add_argument("--json", default=None, help="dump the raw results here")
     ap.add_argument("--navigation", choices=("off", "on"), default="off",
-                    help="replay with [navigation] enabled (default off: the method's own cost, issue 11)")
+                    help="replay with [navigation] enabled (default off: the method's own cost, R-SWAY)")
     ap.add_argument("--log", default=None, help="replay this swaying log (made by an earlier run) instead of generating it")
     ap.add_argument("--still-log", default=None, help="a still-base KVH 1750 log (perf_daemon.gen_log) replayed "
                     "with differential between the swaying runs as the reference; 'generate' makes one")

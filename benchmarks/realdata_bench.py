@@ -1,6 +1,6 @@
 """Real recordings through the shipped command line: every alignment method at 60, 120,
 300 s and the whole file, and the daemon's replay with the shipped config, against an
-independent reference heading; writes docs/realdata.md's tables and docs/realdata-daemon.png.
+independent reference heading; writes docs/reports/realdata.md's tables and docs/reports/realdata-daemon.png.
 
 The recording (PSINS toolbox, lasergyro.imu, BSD-2) is not in the repository: the bench
 finds it in --data-dir, else $GYROSERVICE_REALDATA_DIR, else <repo root>/../shared/realdata/,
@@ -8,8 +8,8 @@ and says so and exits 1 when it is absent. Every run is a subprocess of the comm
 types (``gyroservice align FILE --format psins ...``, ``gyroservice replay``), so a
 refusal, a crash, a NaN or a time-out is a row of the table, never the end of the bench.
 
-Run:  .venv/bin/python benchmarks/realdata_bench.py               (about 1-2 min of CPU)
-      .venv/bin/python benchmarks/realdata_bench.py --no-write    (print only)
+Run:  .venv/bin/python -m benchmarks.realdata_bench               (about 1-2 min of CPU)
+      .venv/bin/python -m benchmarks.realdata_bench --no-write    (print only)
 
 The doc's text around the tables is kept: only the blocks between the
 ``<!-- realdata-bench:NAME -->`` and ``<!-- /realdata-bench:NAME -->`` markers are replaced.
@@ -364,7 +364,7 @@ def error_over_time(res: dict) -> str:
 def replace_block(text: str, name: str, body: str) -> str:
     a, b = f"<!-- realdata-bench:{name} -->", f"<!-- /realdata-bench:{name} -->"
     if a not in text or b not in text:
-        raise SystemExit(f"docs/realdata.md: markers {a} ... {b} missing")
+        raise SystemExit(f"docs/reports/realdata.md: markers {a} ... {b} missing")
     i, j = text.index(a) + len(a), text.index(b)
     return text[:i] + "\n" + body.rstrip() + "\n" + text[j:]
 
@@ -426,15 +426,15 @@ def main(argv=None) -> int:
         print(f"\n{name}\n{body}")
     if args.no_write:
         return 0
-    doc = REPO / "docs" / "realdata.md"
+    doc = REPO / "docs" / "reports" / "realdata.md"
     text = doc.read_text()
     text = re.sub(r"measured at commit [0-9a-f]+(\+changes)?", f"measured at commit {commit}", text)
     for name, body in tables.items():
         text = replace_block(text, name, body)
     doc.write_text(text)
     if res is not None:
-        plot_daemon(res, REPO / "docs" / "realdata-daemon.png", commit)
-    print(f"wrote {doc}" + (" and docs/realdata-daemon.png" if res is not None else ""))
+        plot_daemon(res, REPO / "docs" / "reports" / "realdata-daemon.png", commit)
+    print(f"wrote {doc}" + (" and docs/reports/realdata-daemon.png" if res is not None else ""))
     return 0
 
 

@@ -18,7 +18,7 @@ it; the driver receives the keys the user set as a dict (:meth:`DriverOptions.dr
 
 Drivers are found only through the entry-point group ``gyroservice.drivers``, as python-can
 finds its interfaces: the built-ins register there in gyroservice's pyproject.toml, a third
-party in its own (examples/driver-plugin/, docs/drivers.md). The loader and its checks are
+party in its own (examples/driver-plugin/, docs/guide/drivers.md). The loader and its checks are
 :mod:`gyroservice.plugins`, shared with the aligners: a third-party driver with a built-in's
 name is ignored, with a warning naming its distribution.
 

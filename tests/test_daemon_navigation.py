@@ -1,5 +1,5 @@
-"""The daemon's navigation mode (issue 12, gyroservice.daemon.navigation) through the
-pipeline, on a ship's run made by PyPI ``python-ins`` (tests/nav_truth.py): still at the
+"""The daemon's navigation mode (R-NAV, gyroservice.daemon.navigation) through the
+pipeline, on a ship's run made by PyPI ``python-ins`` (tests/helpers/voyage.py): still at the
 quay for the alignment, then under way at 5 m/s with turns. After the first heading it is
 never withdrawn, stays within the reported sigma of the truth through the turns, and the
 rate of turn is the rate of change of heading."""
@@ -10,9 +10,9 @@ import math
 
 import numpy as np
 import pytest
-from nav_truth import draw_errors, fog_class_profile, noisy_blocks, ship_truth
+from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth
 
-from gyroservice.analysis.demo import write_config
+from tests.helpers.harness import write_config
 from gyroservice.config import load_config
 from gyroservice.config.profiles import save_sensor_profile
 from gyroservice.daemon.pipeline import Pipeline
@@ -96,7 +96,7 @@ def test_heading_stays_within_the_reported_sigma_through_the_turns(moving_run):
 
 def test_rate_of_turn_is_the_rate_of_change_of_heading(moving_run):
     """127251: the heading's rate over each step against the truth's mean rate over it;
-    issue 12's median error <= 0.02 deg/s."""
+    R-NAV's median error <= 0.02 deg/s."""
     tr, pipe, out = moving_run
     rows = [(r[0], r[4]) for r in out if r[4] is not None]
     k = np.array([c for c, _ in rows])

@@ -12,7 +12,7 @@ import math
 import pytest
 from pydantic import BaseModel, ConfigDict
 
-from gyroservice.analysis.demo import write_config
+from tests.helpers.harness import write_config
 from gyroservice.config import ConfigError, load_config
 from gyroservice.daemon.service import GyroService
 from gyroservice.earth import Site

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from gyroservice.analysis.demo import write_config
+from tests.helpers.harness import write_config
 from gyroservice.config import load_config
 from gyroservice.integrity import Integrity, Verdict
 from gyroservice.output.publisher import HeadingSnapshot, publisher_from_config

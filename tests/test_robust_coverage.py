@@ -1,6 +1,6 @@
-"""Issue 13.2: the heading sigma comes from the noise actually there. CI-sized Monte Carlo
-(40 runs of 60 s at 100 Hz per case; the full-size tables are docs/coverage.md, made by
-benchmarks/coverage_noise.py) on data from tests/imu_errors.py (pyins truth + errors):
+"""R-ROBUST-SIGMA: the heading sigma comes from the noise actually there. CI-sized Monte Carlo
+(40 runs of 60 s at 100 Hz per case; the full-size tables are docs/reports/coverage-noise.md, made by
+benchmarks/coverage_noise.py) on data from tests/helpers/imu_errors.py (pyins truth + errors):
 
 - noise only (no sensor profile, no bias): the sigma's noise part is the bound
   ARW / (W cos L sqrt T) within 0.8-1.25 on white, low-passed (2 Hz at 100 Hz, 5 Hz at
@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from gyroservice.config.profiles import load_sensor_profile
-from imu_errors import (DPH, KVH_ARW_RAD_SQRT_S, KVH_VRW_MPS_SQRT_S, FOG_ARW_RAD_SQRT_S, UG,
+from tests.helpers.imu_errors import (DPH, KVH_ARW_RAD_SQRT_S, KVH_VRW_MPS_SQRT_S, FOG_ARW_RAD_SQRT_S, UG,
                         heading_sigma_bound_rad, make_case)
-from robust_common import coverage, run
+from tests.helpers.robust_common import coverage, run
 
 RUNS = 40
 KVH = dict(arw=KVH_ARW_RAD_SQRT_S, vrw=KVH_VRW_MPS_SQRT_S)

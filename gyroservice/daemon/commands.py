@@ -37,7 +37,7 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
     ``candump.MAX_LINE_BYTES`` at a time: memory stays bounded whatever the file holds.
     Skipped lines are counted in ``skipped`` (if given): ``too_long``, ``malformed``.
 
-    ``aiding``: the aiding log of the same session (``aiding-*.log``, docs/aiding.md): its
+    ``aiding``: the aiding log of the same session (``aiding-*.log``, docs/guide/aiding.md): its
     frames and sentences reach ``Pipeline.aid`` through the live path, stamped with their
     logged data time, once the pipeline has processed the sample at that time (a stream
     log's blocks are cut there). The replay's aiding counters are ``pipe.replayed_aiding``;
