@@ -30,7 +30,7 @@ import numpy as np
 from benchmarks.perf_daemon import EXE, Daemon, Port, blocks, config, profile  # noqa: E402
 
 from tests.helpers.harness import PtyLink  # noqa: E402
-from gyroservice.output import nmea2000 as n2k  # noqa: E402
+from gyroservice.wire import nmea2000 as n2k  # noqa: E402
 from gyroservice.output.candump import CandumpReader  # noqa: E402
 from gyroservice.sim.stream import emit  # noqa: E402
 

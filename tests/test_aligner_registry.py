@@ -17,7 +17,7 @@ import pytest
 
 from gyroservice.aligners.base import STILL, SWAYING_OK, TWO_POSITIONS, aligner_class, make_aligner, methods
 from gyroservice.earth import Site
-from gyroservice.output.nmea2000 import AlignmentState
+from gyroservice.wire.nmea2000 import AlignmentState
 from gyroservice.state import BaseMotion, DaemonState
 
 SITE = Site.from_deg(45.0)
@@ -109,7 +109,7 @@ def test_config_method_tables(tmp_path):
 def test_daemon_state_is_the_wire_state():
     assert [s.name for s in DaemonState] == [s.name for s in AlignmentState]
     for s in DaemonState:
-        assert AlignmentState.coerce(s) is AlignmentState[s.name]
+        assert AlignmentState.of(s) is AlignmentState[s.name]
         assert json.dumps(s) == f'"{s.name}"'  # the status JSON keeps its strings
     assert DaemonState.ALIGNED.publishes_heading and not DaemonState.MOTION.publishes_heading
 

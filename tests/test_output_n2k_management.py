@@ -10,10 +10,12 @@ import can
 import pytest
 
 from gyroservice.output import n2k_management as M
-from gyroservice.output import nmea2000 as n2k
-from gyroservice.output.candump import format_data_line
+from gyroservice.wire import nmea2000 as n2k
+from gyroservice.wire.candump import format_data_line
+from gyroservice.integrity import Integrity, Verdict
 from gyroservice.snapshot import Snapshot
 from gyroservice.output.publisher import Nmea2000Publisher
+from gyroservice.state import DaemonState
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
@@ -95,7 +97,7 @@ def bus():
     peer = can.Bus(interface="virtual", channel=channel)
     t = 0.0
     while t < 0.5:  # claim the address, settle
-        pub.update(Snapshot("aligned", 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.001))
+        pub.update(Snapshot(DaemonState.ALIGNED, 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.001), Integrity(Verdict.VALID))
         pub.poll(t)
         t += 0.01
     while peer.recv(0.0) is not None:

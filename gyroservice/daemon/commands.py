@@ -6,6 +6,10 @@ tests and benchmarks call it directly.
 
 from __future__ import annotations
 
+import math
+
+from ..integrity import IntegrityRule
+
 REPLAY_CHUNK = 1 << 20  # bytes parsed per driver call (the vectorised batch path)
 REPLAY_CAN_BATCH = 4096  # frames fed at once when not publishing
 REPLAY_STEP_S = 0.05  # data time per pipeline step while publishing: the live poll period
@@ -60,6 +64,8 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
         pub = publisher_from_config(cfg, to_file=out or None, wall_clock=lambda: t_ref[0])
 
     dt = 1.0 / pipe.rate_hz
+    # the daemon's integrity rule; NMEA 2000 reads only whether the heading may go out
+    rule = IntegrityRule(math.radians(cfg.navigation.degraded_sigma_deg), cfg.aiding.lost_after_s)
 
     def on_step(t_s, snapshot):
         # publisher clock = data time at the end of the last sample fed (its time + one
@@ -68,7 +74,7 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
         if now < pub.idle_until_s():  # nothing can be sent yet (no bus): skip the poll
             return
         t_ref[0] = now
-        pub.update(snapshot.published())
+        pub.update(snapshot.published(), rule.judge(snapshot.state, snapshot.heading_rad, snapshot.sigma_rad))
         pub.poll(now)
 
     def after_chunk():

@@ -38,6 +38,7 @@ from .navigation import NavigationMode, NavigationOptions
 from .options import EngineOptions
 from .realignment import REFINE_HOLD_S, RealignMode, Realignment
 
+
 log = logging.getLogger("gyroservice.daemon")
 
 # short names of the states (re-exported by service)
