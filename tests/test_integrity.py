@@ -18,7 +18,6 @@ from gyroservice.config import ConfigError
 from gyroservice.snapshot import Snapshot
 from gyroservice.integrity import IntegrityRule, Verdict
 from gyroservice.output.publisher import Nmea0183Writer
-from gyroservice.snapshot import Snapshot
 from gyroservice.state import DaemonState
 from gyroservice.wire.nmea0183 import THS_MODE, parse_sentence, ths
 from gyroservice.sim import ImuErrors, Pose, simulate_static
