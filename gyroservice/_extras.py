@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from importlib.util import find_spec
 
+from .errors import UserError
+
 ANALYSIS_INSTALL = "pip install 'gyroservice[analysis]'"
 
 
@@ -18,11 +20,9 @@ def missing(*modules: str) -> list[str]:
 
 
 def require_analysis(feature: str, *modules: str) -> None:
-    """Raise the CLI's one-line :class:`~gyroservice.cli.UserError` (exit 2) if any of
+    """Raise the CLI's one-line :class:`~gyroservice.errors.UserError` (exit 2) if any of
     ``modules`` is missing, naming them and the extra that provides them."""
     gone = missing(*modules)
     if gone:
-        from .cli import UserError
-
         raise UserError(f"{feature} needs {', '.join(gone)}, from the analysis extra: {ANALYSIS_INSTALL} "
                         "(from a checkout: pip install '.[analysis]')")

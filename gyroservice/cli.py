@@ -13,21 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from . import jsonsafe
-
-EXIT_USAGE = 2
-EXIT_CONFIG = 78  # os.EX_CONFIG: a sensor profile (or config) refused, as `gyroservice run` exits
-
-
-class UserError(Exception):
-    """A problem with the user's input: printed as one line, exit 2 (``exit_code``)."""
-
-    exit_code = EXIT_USAGE
-
-
-class ProfileError(UserError):
-    """A sensor profile refused (unreadable, a key out of range): exit 78, the key named."""
-
-    exit_code = EXIT_CONFIG
+from .errors import EX_BROKEN_PIPE, ConfigError, ProfileError, UserError, exit_code
 
 
 def finite_float(text: str) -> float:
@@ -44,7 +30,7 @@ def finite_float(text: str) -> float:
 def _profile(name):
     if name is None or name == "none":
         return None
-    from .config import ConfigError, load_sensor_profile
+    from .config import load_sensor_profile
 
     try:
         return load_sensor_profile(name)
@@ -509,11 +495,6 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-#: exit status when the reader of stdout went away (``gyroservice align F | head -1``):
-#: what a shell reports for a process SIGPIPE ended, as coreutils under the same pipe give
-EXIT_BROKEN_PIPE = 128 + 13
-
-
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -523,9 +504,9 @@ def main(argv=None) -> int:
         return code
     except UserError as exc:
         print(f"gyroservice {args.command}: error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    except KeyboardInterrupt:
-        return 130
+        return exit_code(exc)
+    except KeyboardInterrupt as exc:
+        return exit_code(exc)
     except BrokenPipeError:
         return _stdout_gone()
 
@@ -541,7 +522,7 @@ def _stdout_gone() -> int:
         os.dup2(devnull, sys.stdout.fileno())
     finally:
         os.close(devnull)
-    return EXIT_BROKEN_PIPE
+    return EX_BROKEN_PIPE
 
 
 if __name__ == "__main__":

@@ -39,6 +39,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 from pydantic import BaseModel, ConfigDict, ValidationInfo
 
 from .config._base import MAX_STRING_CHARS, _check_files, _resolve_path
+from .errors import GyroserviceError
 from .ranges import integer, real
 from .samples import ImuBlock
 
@@ -188,11 +189,11 @@ class CanDriver(Driver):
 
 
 # ---------------------------------------------------------------------------- registry
-class UnknownDriver(LookupError):
+class UnknownDriver(GyroserviceError, LookupError):
     """No installed distribution declares a driver of that name."""
 
 
-class DriverLoadError(ImportError):
+class DriverLoadError(GyroserviceError, ImportError):
     """An entry point exists but does not load to a driver class; the message names the
     entry point, its module and its class."""
 

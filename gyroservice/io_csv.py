@@ -15,6 +15,7 @@ from typing import Iterator
 
 import numpy as np
 
+from .errors import GyroserviceError
 from .safe_io import UnsafeFileError, capped_lines, open_regular
 from .samples import ImuBlock
 
@@ -26,7 +27,7 @@ HEADER = ",".join(COLUMNS)
 MAX_LINE_BYTES = 4096
 
 
-class CsvFormatError(ValueError):
+class CsvFormatError(GyroserviceError, ValueError):
     pass
 
 

@@ -39,6 +39,7 @@ from typing import BinaryIO, Iterator
 import numpy as np
 
 from .constants import RAD_PER_ARCSEC
+from .errors import GyroserviceError
 from .safe_io import UnsafeFileError, capped_lines, open_regular
 from .samples import ImuBlock
 
@@ -50,7 +51,7 @@ FRD_FROM_RFU = (1, 0, 2)
 FRD_SIGN = np.array([1.0, 1.0, -1.0])
 
 
-class PsinsFormatError(ValueError):
+class PsinsFormatError(GyroserviceError, ValueError):
     """The file is not a readable PSINS-format SIMU file: the message names the line."""
 
 

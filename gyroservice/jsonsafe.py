@@ -19,8 +19,10 @@ from typing import Any, Literal
 
 import numpy as np
 
+from .errors import GyroserviceError
 
-class NonFiniteError(ValueError):
+
+class NonFiniteError(GyroserviceError, ValueError):
     """A value that must be written as JSON is NaN or infinite; the message names where."""
 
 

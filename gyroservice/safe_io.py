@@ -20,13 +20,15 @@ import stat
 from collections.abc import Iterator
 from typing import BinaryIO
 
+from .errors import GyroserviceError
+
 __all__ = ["UnsafeFileError", "file_kind", "open_regular", "read_capped", "open_append_regular",
            "check_append_target", "capped_lines", "text_lines", "MIB"]
 
 MIB = 1024 * 1024
 
 
-class UnsafeFileError(OSError):
+class UnsafeFileError(GyroserviceError, OSError):
     """A path that is not a regular file, too large, or otherwise refused."""
 
     def __init__(self, path: str | os.PathLike, problem: str, err: int = errno.EINVAL) -> None:

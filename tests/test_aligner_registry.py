@@ -58,7 +58,8 @@ def test_unknown_option_refused_by_name():
 
 
 def test_config_method_tables(tmp_path):
-    from gyroservice.config import AlignmentConfig, ConfigError, load_config
+    from gyroservice.config import AlignmentConfig, load_config
+    from gyroservice.errors import ConfigError
 
     a = AlignmentConfig.model_validate({"method": "differential", "differential": {"tf_s": 0.1, "steps": 3}})
     assert a.method_options() == {"tf_s": 0.1, "steps": 3, "coarse": "triad"}

@@ -93,7 +93,8 @@ def test_broken_entry_points_are_named(monkeypatch, capsys):
 
 
 def test_config_names_a_broken_driver(tmp_path, monkeypatch):
-    from gyroservice.config import ConfigError, load_config
+    from gyroservice.config import load_config
+    from gyroservice.errors import ConfigError
 
     _fake_entry_points(monkeypatch, {"broken": "no_such_module_xyz:Driver"})
     p = tmp_path / "gs.toml"

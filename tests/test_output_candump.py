@@ -9,7 +9,7 @@ import pytest
 
 from gyroservice.output import candump
 from gyroservice.output import nmea2000 as n2k
-from gyroservice.rotation import SizeBudget
+from gyroservice.file_rotation import SizeBudget
 
 LINE_RE = re.compile(r"^\(\d{10}\.\d{6}\) \S+ (?:[0-9A-F]{8}|[0-9A-F]{3})#(?:[0-9A-F]{2}){0,8}$")
 

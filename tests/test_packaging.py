@@ -29,7 +29,8 @@ import pytest
 
 import gyroservice
 import gyroservice_drivers
-from gyroservice.config import ConfigError, load_config, load_sensor_profile, sensor_profile_dir
+from gyroservice.config import load_config, load_sensor_profile, sensor_profile_dir
+from gyroservice.errors import ConfigError
 from gyroservice.config import profiles
 from gyroservice.analysis.demo import PtyLink, _safe_emit, angle_diff_deg, decode_heading, write_config
 from gyroservice_drivers.can_imu import DEFAULT_DBC, CanImuDriver

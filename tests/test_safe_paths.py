@@ -17,7 +17,7 @@ from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
 from gyroservice.io_csv import CsvFormatError, read_csv_blocks
 from gyroservice.output import candump
-from gyroservice.rotation import SizeBudget
+from gyroservice.file_rotation import SizeBudget
 from gyroservice.safe_io import UnsafeFileError, capped_lines
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 

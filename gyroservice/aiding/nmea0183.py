@@ -25,6 +25,7 @@ from collections import Counter
 
 import pynmea2
 
+from ..errors import GyroserviceError
 from .records import AidingRecord, Position, SpeedCourse, WaterSpeed
 
 MPS_PER_KNOT = 1852.0 / 3600.0
@@ -41,7 +42,7 @@ _MODE_REFUSED = {"N": "mode_not_valid", "E": "mode_estimated", "M": "mode_manual
 _GGA_REFUSED = {"0": "no_fix", "6": "mode_estimated", "7": "mode_manual", "8": "mode_simulator"}
 
 
-class _Refused(Exception):
+class _Refused(GyroserviceError):
     """A sentence (or part of one) that gives no record; the reason is counted."""
 
 

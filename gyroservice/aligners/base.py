@@ -24,6 +24,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from ..attitude import attitude_error_ned, euler_from_dcm_bn
 from ..constants import MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_PER_ARCSEC, RAD_S_PER_DPH
 from ..earth import Site
+from ..errors import GyroserviceError
 from ..samples import ImuBlock
 from ..state import BaseMotion
 from ..stats import BlockReservoir, RunningMoments, dc_variance, line_fit, reject_outlier_blocks
@@ -33,7 +34,7 @@ if TYPE_CHECKING:
 
 
 
-class AlignmentError(ValueError):
+class AlignmentError(GyroserviceError, ValueError):
     """The data cannot give an alignment (too few samples, moving, degenerate)."""
 
 
@@ -530,12 +531,6 @@ def register(cls: type[Aligner]) -> type[Aligner]:
 
 def _load_entry_points() -> None:
     global _loaded
-    if _loaded:
-        return
-    # the Options models use the config's range types, and the config builds [alignment] from
-    # this registry: import the config first, so that it is the one that loads the aligners
-    import gyroservice.config  # noqa: F401
-
     if _loaded:
         return
     for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP):

@@ -145,7 +145,7 @@ def coverage_monte_carlo(profile, runs: int, duration_s: float = 60.0, seed0: in
             "normalised_error_rms": {k: float(np.sqrt(np.mean(np.square(v)))) for k, v in ratios.items()}}
 
 
-# ---------------------------------------------------------------- two-position (issue 5)
+# ---------------------------------------------------------------- two-position
 TP_FIRST_S, TP_TURN_S, TP_SECOND_S, TP_TURN_DEG = 60.0, 10.0, 60.0, 180.0
 TP_EPS_NED_DPH = (0.0, 0.05, 0.0)  # the issue's case: eps_E = 0.05 deg/h
 TP_ARW_DPSH = 0.0005
@@ -449,7 +449,7 @@ def report_md(summ: dict, slope: dict | None, cov: dict | None, meta: dict, tp: 
             L.append(f"| two-position ({c2['runs']} runs, {c2['setup']}) | {c2['coverage_2sigma']:.3f} | {c2['normalised_error_rms']:.2f} |")
         L.append("\nA calibrated Gaussian sigma gives 0.954 and 1.00.\n")
     if tp:
-        L.append(f"## Two positions against one (issue 5; {tp['runs']} Monte Carlo runs)\n")
+        L.append(f"## Two positions against one ({tp['runs']} Monte Carlo runs)\n")
         L.append(f"45 N, eps_E = {TP_EPS_NED_DPH[1]} deg/h, ARW {TP_ARW_DPSH} deg/sqrt(h), fog100 VRW; two-position: "
                  f"{TP_FIRST_S:.0f} s, {TP_TURN_DEG:.0f} deg about the vertical in {TP_TURN_S:.0f} s, {TP_SECOND_S:.0f} s; "
                  f"the single-position methods get the final {TP_SECOND_S:.0f} s window of the same runs. Error of the final "

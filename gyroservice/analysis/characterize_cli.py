@@ -19,7 +19,8 @@ def cmd_characterize(args) -> int:
 
     require_analysis("gyroservice characterize", "allantools", "matplotlib")
     from .characterize import FLICKER_B_FACTOR, characterize_arrays, load_log, plot_allan, to_profile
-    from ..cli import UserError, _profile
+    from ..cli import _profile
+    from ..errors import UserError
     from ..io_csv import CsvFormatError
 
     if args.format != "csv":

@@ -26,7 +26,8 @@ from pathlib import Path
 
 from pydantic import ValidationError
 
-from ._base import EARTH_RATE_RAD_S, POLAR_LIMIT_DEG, STANDARD_GRAVITY, ConfigError, _DEG, _format, _problems, _read_toml
+from ..errors import ConfigError
+from ._base import EARTH_RATE_RAD_S, POLAR_LIMIT_DEG, STANDARD_GRAVITY, _DEG, _format, _problems, _read_toml
 from .inputs import InputConfig
 from .profiles import SensorProfile, load_sensor_profile, save_sensor_profile, sensor_profile_dir
 from .sections import (
@@ -44,7 +45,6 @@ from .sections import (
 )
 
 __all__ = [
-    "ConfigError",
     "Config",
     "SiteConfig",
     "InputConfig",

@@ -15,6 +15,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError, ValidationInfo
 # models can use them without importing the config (which reads the aligner registry)
 from ..ranges import Bounded, Range, _num, _short, integer, real  # noqa: F401  (re-exported)
 from ..constants import G0_MPS2, OMEGA_IE_RAD_S, RAD_PER_DEG, SQRT_S_PER_SQRT_H
+from ..errors import ConfigError
 from ..safe_io import MIB, UnsafeFileError, read_capped
 
 #: Beyond this |latitude| the service refuses to gyrocompass (see SiteConfig).
@@ -24,20 +25,6 @@ STANDARD_GRAVITY = G0_MPS2
 EARTH_RATE_RAD_S = OMEGA_IE_RAD_S
 _DEG = RAD_PER_DEG
 _SQRT_HOUR = SQRT_S_PER_SQRT_H
-
-class ConfigError(Exception):
-    """A configuration (or sensor profile) file is missing, unparsable or invalid.
-
-    ``str(err)`` is the full human-readable report. ``problems`` is the list of
-    ``(dotted_path, message)`` pairs; ``path`` the file concerned (may be None).
-    """
-
-    def __init__(self, message: str, problems: list[tuple[str, str]] | None = None,
-                 path: Path | str | None = None) -> None:
-        super().__init__(message)
-        self.problems = list(problems or [])
-        self.path = Path(path) if path is not None else None
-
 
 # --------------------------------------------------------------------------
 # helpers

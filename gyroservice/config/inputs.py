@@ -18,9 +18,9 @@ from pydantic import (
     model_validator,
 )
 
+from ..errors import ConfigError
 from ._base import (
     Baudrate,
-    ConfigError,
     SampleRateHz,
     _base_dir,
     _Model,

@@ -13,11 +13,11 @@ from typing import Any, Optional
 from pydantic import ValidationError
 
 from ..constants import S_PER_H
+from ..errors import ConfigError
 from ._base import (
     _DEG,
     _SQRT_HOUR,
     STANDARD_GRAVITY,
-    ConfigError,
     SampleRateHz,
     _format,
     _Model,

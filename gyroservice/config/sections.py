@@ -9,7 +9,9 @@ from typing import TYPE_CHECKING, Any, Literal, Optional
 
 from pydantic import Field, PrivateAttr, ValidationInfo, field_validator, model_validator
 
-from ..rotation import SizeBudget
+from ..aligners.base import aligner_class, methods
+from ..file_rotation import SizeBudget
+from ..nav.navigator import NavigatorOptions
 from ..safe_io import UnsafeFileError, check_append_target
 from ._base import POLAR_LIMIT_DEG, Baudrate, _check_files, _Model, _num, _resolve_path, _resolve_url, integer, real
 from .inputs import CanInterface, InputConfig
@@ -66,8 +68,6 @@ class _AlignmentBase(_Model):
             raise ValueError(
                 f"tf_s: must be shorter than duration_s ({_num(self.duration_s)}) (got {_num(self.tf_s)})"
             )
-        from ..aligners.base import aligner_class
-
         cls = aligner_class(self.method)
         try:
             cls.check_options(cls.Options.model_validate(self.method_options()), self.duration_s)
@@ -77,8 +77,6 @@ class _AlignmentBase(_Model):
 
     def method_options(self) -> dict[str, Any]:
         """The options of the configured method: its table, then the flat legacy keys it has."""
-        from ..aligners.base import aligner_class
-
         method = self.method
         table = getattr(self, _table_field(method), None)
         opts: dict[str, Any] = table.model_dump(exclude_unset=True) if table is not None else {}
@@ -97,8 +95,6 @@ def _alignment_model() -> type[_AlignmentBase]:
     """[alignment] with ``method`` one of the installed aligners and one optional table per
     method, typed by its Options model (so errors name alignment.<method>.<key>)."""
     from pydantic import create_model
-
-    from ..aligners.base import aligner_class, methods
 
     names = tuple(methods())
     default = "auto" if "auto" in names else names[0]
@@ -300,12 +296,6 @@ class AidingConfig(_Model):
 # --------------------------------------------------------------------------
 # [navigation] (docs/navigation.md)
 # --------------------------------------------------------------------------
-def _navigator_options():
-    from ..nav.navigator import NavigatorOptions
-
-    return NavigatorOptions
-
-
 class NavigationConfig(_Model):
     """After the first alignment the heading is carried through motion by the navigator
     (gyroservice.daemon.navigation); ``[navigation.filter]``: its options."""
@@ -314,7 +304,7 @@ class NavigationConfig(_Model):
     #: DEGRADED (still published, THS mode E) while the heading's 1-sigma is above this;
     #: it also asks for a re-alignment. 0.5 deg: 3 sigma is IMO MSC.116's 1.5 deg dynamic limit
     degraded_sigma_deg: real(0.001, 180, "deg") = 0.5
-    filter: _navigator_options() = Field(default_factory=_navigator_options())  # type: ignore[valid-type]
+    filter: NavigatorOptions = Field(default_factory=NavigatorOptions)
 
 
 class StatusConfig(_Model):

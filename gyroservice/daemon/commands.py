@@ -10,15 +10,15 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ..errors import EX_CONFIG, ConfigError, exit_code
+from ..errors import EX_FAIL as EXIT_FAIL
+from ..errors import EX_OK as EXIT_OK
+from ..errors import EX_USAGE as EXIT_USAGE
 from ..jsonsafe import dumps, nonfinite_paths
-
-EXIT_OK = 0
-EXIT_FAIL = 1
-EXIT_USAGE = 2
 
 
 def _load(path):
-    from ..config import ConfigError, load_config
+    from ..config import load_config
 
     try:
         return load_config(path), None
@@ -31,7 +31,7 @@ def cmd_run(args) -> int:
     """Exit codes (docs/daemon.md): 0 stopped by SIGTERM/SIGINT, 70 an unexpected exception,
     75 another daemon holds the status socket, 78 the config was refused (systemd's
     RestartPreventExitStatus=78: restarting cannot help)."""
-    from .service import EX_CONFIG, run_service
+    from .service import run_service
 
     cfg, err = _load(args.config)
     if cfg is None:
@@ -51,13 +51,13 @@ def cmd_run(args) -> int:
 
 # ---------------------------------------------------------------- check-config
 def cmd_check_config(args) -> int:
-    from ..config import ConfigError, check_config
+    from ..config import check_config
 
     try:
         print(check_config(args.file))
     except ConfigError as exc:
         print(str(exc), file=sys.stderr)
-        return EXIT_USAGE
+        return exit_code(exc, config_is_argument=True)
     return EXIT_OK
 
 

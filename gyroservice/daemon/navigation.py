@@ -1,4 +1,4 @@
-"""The daemon's navigation mode (issue 12): after the first alignment the heading is
+"""The daemon's navigation mode: after the first alignment the heading is
 never dropped because the unit moves.
 
 At the first solution the pipeline starts a :class:`~gyroservice.nav.Navigator` from it

@@ -43,7 +43,7 @@ from pathlib import Path
 from typing import Any, Callable, Literal
 
 from ..output.candump import format_line
-from ..rotation import SizeBudget
+from ..file_rotation import SizeBudget
 
 __all__ = ["RawRecorder", "RecorderStats", "recorder_from_config", "aiding_recorder_factory"]
 

@@ -55,6 +55,8 @@ import threading
 import time
 from typing import Any, Callable
 
+# exit codes (sysexits.h, as systemd's RestartPreventExitStatus= expects them): gyroservice.errors
+from ..errors import EX_CONFIG, EX_OK, EX_SOFTWARE, EX_TEMPFAIL, ConfigError, exit_code, refusal_code  # noqa: F401
 from ..state import DaemonState  # noqa: F401  (re-exported: the one state enum)
 from .pipeline import ALIGNED, ALIGNING, FAULT, MOTION, WAITING, Pipeline  # noqa: F401  (re-exported)
 from .transports import EndOfInput, InputLost
@@ -71,34 +73,14 @@ INPUT_SILENCE_RESTART_S = 2.0
 # then), so every output withdraws the heading together.
 from ..output.publisher import STALE_AFTER_S as INPUT_SILENT_S  # noqa: E402
 
-# exit codes (sysexits.h, as systemd's RestartPreventExitStatus= expects them)
-EX_OK = os.EX_OK  # 0: stopped by SIGTERM / SIGINT
-EX_SOFTWARE = os.EX_SOFTWARE  # 70: an unexpected exception (a bug): systemd restarts
-EX_TEMPFAIL = os.EX_TEMPFAIL  # 75: another daemon holds the status socket: systemd retries
-EX_CONFIG = os.EX_CONFIG  # 78: the config was refused: restarting cannot help
 SHUTDOWN_TIMEOUT_S = 1.0  # tasks get this long to end after cancel()
 HANDLED_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 AIDING_TASKS = ("aiding-nmea2000", "aiding-nmea0183")  # gyroservice.aiding.readers
 
 
-def refusal_code(exc: BaseException) -> int | None:
-    """Exit code for a start-up refusal (78 config / unsafe path, 75 already running), None
-    for anything else (an unexpected exception: 70)."""
-    from ..config import ConfigError
-    from .status import AlreadyRunning, UnsafeStatusPath
-
-    if isinstance(exc, AlreadyRunning):
-        return EX_TEMPFAIL
-    if isinstance(exc, (ConfigError, UnsafeStatusPath)):
-        return EX_CONFIG
-    return None
-
-
 def make_pipeline(cfg, **kwargs) -> Pipeline:
     """``Pipeline(cfg)``; a driver that refuses its options (a DBC that does not parse, an
     option out of range) is raised as a ConfigError naming the ``[input.<driver>]`` keys."""
-    from ..config import ConfigError
-
     try:
         return Pipeline(cfg, **kwargs)
     except ConfigError:
@@ -215,8 +197,6 @@ class GyroService:
             try:
                 self._publisher = publisher_from_config(self.cfg)
             except (ValueError, NotImplementedError, OSError) as exc:  # CanInterfaceNotImplementedError too
-                from ..config import ConfigError
-
                 key = "output.nmea2000.log" if isinstance(exc, OSError) else "output.nmea2000.interface"
                 raise ConfigError(f"{key}: {exc}", [(key, str(exc))]) from exc
         if self._writer0183 is None and out.nmea0183.enabled:
@@ -500,7 +480,7 @@ class GyroService:
         replaces the pipeline, the input and the outputs it built (the alignment starts
         again: the new config may change anything it depends on). ``[status] socket``
         cannot change on a reload. Returns True when the new config was applied."""
-        from ..config import ConfigError, load_config
+        from ..config import load_config
         from . import notify
 
         notify.reloading()
@@ -793,13 +773,12 @@ def _means_detail(sol: Any, key: str) -> Any:
 def run_service(cfg, **kwargs) -> int:
     """Blocking entry point: run the daemon until SIGTERM/SIGINT; returns the exit code
     (70 after an unexpected exception, 78 when the config is refused; see GyroService)."""
-    from ..config import ConfigError
-
     try:
         service = GyroService(cfg, **kwargs)
     except ConfigError as exc:
-        log.error("refused to start: %s", exc, extra={"event": "refused", "exit_code": EX_CONFIG})
-        return EX_CONFIG
+        code = exit_code(exc)
+        log.error("refused to start: %s", exc, extra={"event": "refused", "exit_code": code})
+        return code
     except Exception as exc:  # a bug while building the pipeline
         log.critical("unexpected exception at start-up: %s: %s; exiting with %d (EX_SOFTWARE)",
                      type(exc).__name__, exc, EX_SOFTWARE, exc_info=exc, extra={"event": "crash"})

@@ -28,16 +28,9 @@ import socket
 import stat
 from typing import Any, Callable
 
+from ..errors import AlreadyRunning, UnsafeStatusPath
+
 log = logging.getLogger("gyroservice.daemon.status")
-
-
-class UnsafeStatusPath(Exception):
-    """``[status] socket`` names something that is not a socket (a regular file, a
-    directory, a symlink ...): the daemon refuses to touch it (exit 78, EX_CONFIG)."""
-
-
-class AlreadyRunning(Exception):
-    """Another daemon holds the lock of this status socket path (exit 75, EX_TEMPFAIL)."""
 
 
 def lock_path(path: str) -> str:

@@ -17,6 +17,8 @@ import os
 import socket
 import termios
 
+from ..errors import GyroserviceError
+
 log = logging.getLogger("gyroservice.daemon.input")
 
 READ_TIMEOUT_S = 0.05  # serial / CAN blocking read timeout in the reader thread
@@ -27,11 +29,11 @@ SERIAL_READ_TIMEOUT_S = 0.1
 FILE_CHUNK = 64 * 1024
 
 
-class InputLost(Exception):
+class InputLost(GyroserviceError):
     """The input device vanished (serial exception, file missing, CAN error)."""
 
 
-class EndOfInput(Exception):
+class EndOfInput(GyroserviceError):
     """A file transport reached its end."""
 
 

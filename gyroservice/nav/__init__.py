@@ -1,4 +1,4 @@
-"""Navigation after alignment (issue 12): strapdown mechanisation in WGS84 from the IMU
+"""Navigation after alignment: strapdown mechanisation in WGS84 from the IMU
 increments (:mod:`.mechanisation`) and an error-state Kalman filter (:mod:`.filter`) that
 carries on from the alignment's covariance, aided by the records of
 :mod:`gyroservice.aiding.records` when present (:mod:`.measurements`); the

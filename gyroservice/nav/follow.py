@@ -16,7 +16,7 @@ count k_A) to any later sample,
   in order. At a ship's sway this is exact to ~1e-11 rad over minutes;
 - C_n(t_A)^n(t) = exp(-[w_in^n x] (t - t_A)): the local NED frame turns with the Earth,
   w_in^n = w_ie^n. The transport rate of a moored or swaying hull (decimetres per
-  second: ~3e-8 rad/s) is left out; issue 12's navigation adds it with the velocity.
+  second: ~3e-8 rad/s) is left out; the navigation mode (gyroservice.nav) adds it with the velocity.
 
 Bit-for-bit reproducible however the samples are split into calls (the daemon's
 ``process`` per read and replay's ``process_stepped`` per chunk must publish the same

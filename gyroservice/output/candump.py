@@ -22,7 +22,7 @@ from typing import BinaryIO
 
 import can
 
-from ..rotation import SizeBudget
+from ..file_rotation import SizeBudget
 from ..safe_io import open_append_regular, text_lines
 
 #: Longest candump -L line read back: a CAN FD frame with a 15-character interface name
@@ -118,7 +118,7 @@ def format_data_line(arbitration_id: int, data: bytes, channel: str, timestamp_s
 
 class CandumpWriter:
     """Appends candump -L lines to a regular file, optionally rotating within ``budget``
-    (:class:`~gyroservice.rotation.SizeBudget`, the recorder's rule): before a line would
+    (:class:`~gyroservice.file_rotation.SizeBudget`, the recorder's rule): before a line would
     take the file past ``budget.max_file_bytes`` it is renamed to ``path.1``, older ones
     shift up, and ``path.<max_files - 1>`` is the oldest kept, so the set never exceeds
     ``budget.budget_bytes``. Without a budget the file grows (``replay --out``).

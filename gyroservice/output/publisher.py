@@ -32,7 +32,7 @@ import serial
 from . import nmea0183
 from . import nmea2000 as n2k
 from .address import AddressClaimer, ClaimState
-from ..rotation import SizeBudget
+from ..file_rotation import SizeBudget
 from .candump import CandumpWriter
 from .n2k_management import ProductInfo, RequestResponder
 from .nmea2000 import AlignmentState, CanFrame, IsoName

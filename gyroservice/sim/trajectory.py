@@ -22,7 +22,7 @@ IMU integrates: coning and sculling are the user's job), come from 4-point
 Gauss-Legendre quadrature per interval: exact to float64 for motion periods above
 ~0.1 s at 100 Hz. ``tests/test_trajectory.py`` checks them against pyins.
 
-Named motions (:func:`named_motion`): ``still``, ``quay`` (issue 11's moored ship:
+Named motions (:func:`named_motion`): ``still``, ``quay`` (a moored ship:
 roll 3 deg / 10 s, pitch 1 deg / 6.7 s, yaw 0.5 deg / 20 s, heave 0.3 m / 8 s),
 ``quay-surge`` (the same plus surge 0.2 m / 25 s), ``settle`` (ISO 22090-1 settling
 table: roll 5 deg / 15 s, pitch 5 deg / 6 s), and ``quay-random`` / ``quay-surge-random``:
@@ -368,7 +368,7 @@ def boarding(duration_s: float = 3600.0, knock_every_s: float = 8.0, seed: int =
     return Motion(tuple(roll), tuple(pitch), (), tuple(heave))
 
 
-#: The motions of issue 11 and ISO 22090-1 (amplitudes in deg and m, periods in s).
+#: The named motions (a moored or swaying ship) and ISO 22090-1's (amplitudes in deg and m, periods in s).
 NAMED_MOTIONS: dict[str, Motion] = {
     "still": Motion(),
     "quay": Motion(roll=(_deg(3.0, 10.0),), pitch=(_deg(1.0, 6.7, 40.0),), yaw=(_deg(0.5, 20.0, 70.0),),
