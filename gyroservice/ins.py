@@ -8,7 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .attitude import exp_so3, skew
+from .quat import exp_so3, skew
 from .earth import Site, radii_m
 
 

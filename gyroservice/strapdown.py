@@ -20,108 +20,15 @@ is the last quaternion, the last increments, the two integrals and the samples o
 unfinished interval: memory is O(1) in the number of samples. With one sample per major
 interval it is the single-rate integration (per-sample quaternion updates).
 
-Written by hand: scipy's Rotation has no prefix product, and no library carries the
-coning/sculling terms.
+Written by hand: no library carries the coning/sculling terms; the rotation kernels are
+:mod:`gyroservice.quat`'s.
 """
 
 from __future__ import annotations
 
-from typing import Callable
-
 import numpy as np
 
-
-def quat_mul(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Hamilton product p * q of (..., 4) scalar-first quaternions (broadcast)."""
-    pw, px, py, pz = p[..., 0], p[..., 1], p[..., 2], p[..., 3]
-    qw, qx, qy, qz = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    out = np.empty(np.broadcast_shapes(p.shape, q.shape))
-    out[..., 0] = pw * qw - px * qx - py * qy - pz * qz
-    out[..., 1] = pw * qx + px * qw + py * qz - pz * qy
-    out[..., 2] = pw * qy - px * qz + py * qw + pz * qx
-    out[..., 3] = pw * qz + px * qy - py * qx + pz * qw
-    return out
-
-
-def quat_from_rotvec(phi: np.ndarray) -> np.ndarray:
-    """(n, 4) quaternions of (n, 3) rotation vectors (rad); series for small angles."""
-    th2 = np.einsum("ij,ij->i", phi, phi)
-    th = np.sqrt(th2)
-    small = th2 < 1e-8
-    half = np.where(small, 0.5 - th2 / 48.0, np.sin(0.5 * th) / np.where(small, 1.0, th))
-    w = np.where(small, 1.0 - th2 / 8.0 + th2 * th2 / 384.0, np.cos(0.5 * th))
-    return np.column_stack([w, phi * half[:, None]])
-
-
-def quat_to_dcm(q: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) rotation matrices C (frame of q -> reference) of (n, 4) unit quaternions."""
-    w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-    C = np.empty((len(q), 3, 3))
-    C[:, 0, 0], C[:, 0, 1], C[:, 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-    C[:, 1, 0], C[:, 1, 1], C[:, 1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-    C[:, 2, 0], C[:, 2, 1], C[:, 2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-    return C
-
-
-#: p * q = L(p) q with L(p) = p[_QL_INDEX] * _QL_SIGN (the left-multiplication matrix)
-_QL_INDEX = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
-_QL_SIGN = np.array([[1.0, -1.0, -1.0, -1.0], [1.0, 1.0, -1.0, 1.0], [1.0, 1.0, 1.0, -1.0], [1.0, -1.0, 1.0, 1.0]])
-
-
-def _quat_mul_rows(p: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """quat_mul for equal-shaped (n, 4) arrays as L(p) q: three numpy operations instead of
-    ~30 (what a block's few dozen intervals cost). Equal to quat_mul to rounding, not to
-    the bit (the matrix product's summation may depend on the shapes), so it is used
-    only where no split-exactness is asked: the body-frame integrator below; the
-    navigator and the attitude follower use quat_mul."""
-    return (p[..., _QL_INDEX] * _QL_SIGN @ q[..., None])[..., 0]
-
-
-def _quat_to_dcm_rows(q: np.ndarray) -> np.ndarray:
-    """quat_to_dcm as C = (w^2 - v.v) I + 2 v v^T + 2 w [v x] (fewer operations; to
-    rounding, for the body-frame integrator as _quat_mul_rows)."""
-    w, v = q[:, 0], q[:, 1:]
-    C = 2.0 * v[:, :, None] * v[:, None, :]
-    wv = 2.0 * w[:, None] * v
-    d = w * w - np.einsum("ij,ij->i", v, v)
-    for i in range(3):
-        C[:, i, i] += d
-    C[:, 0, 1] -= wv[:, 2]
-    C[:, 1, 0] += wv[:, 2]
-    C[:, 0, 2] += wv[:, 1]
-    C[:, 2, 0] -= wv[:, 1]
-    C[:, 1, 2] -= wv[:, 0]
-    C[:, 2, 1] += wv[:, 0]
-    return C
-
-
-def quat_prefix_product(q: np.ndarray, mul: Callable[[np.ndarray, np.ndarray], np.ndarray] = quat_mul) -> np.ndarray:
-    """Inclusive scan out[k] = q[0] * q[1] * ... * q[k] (Hillis-Steele, log2(n) passes) with the
-    product ``mul``."""
-    out = q.copy()
-    s = 1
-    n = len(out)
-    while s < n:
-        out[s:] = mul(out[:-s], out[s:])
-        s *= 2
-    return out
-
-
-def rotate(C: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(n, 3): C[k] @ v[k]."""
-    return np.einsum("nij,nj->ni", C, v)
-
-
-def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis (length 3), for equal-shaped arrays: component formulas
-    (np.cross costs several times more per call on the small arrays of a block)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a1 * b2 - a2 * b1
-    out[..., 1] = a2 * b0 - a0 * b2
-    out[..., 2] = a0 * b1 - a1 * b0
-    return out
+from .quat import cross, quat_from_rotvec, quat_mul, quat_mul_rows, quat_prefix_product, quat_to_dcm_rows, rotate, skew_n
 
 
 def _shifted(x: np.ndarray, first: np.ndarray) -> np.ndarray:
@@ -170,14 +77,6 @@ def minor_sums(dth: np.ndarray, dv: np.ndarray, dt_s: np.ndarray, prev_dth: np.n
     u = np.cumsum(du, axis=1)
     S = np.einsum("kmi,km->ki", u - 0.5 * du, dt_s)
     return {"phi": phi, "u": u[:, -1], "S": S, "A": np.einsum("kmi->ki", alpha), "T": dt_s.sum(axis=1)}
-
-
-def skew_n(v: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) cross-product matrices of (n, 3) vectors."""
-    out = np.zeros(v.shape[:-1] + (3, 3))
-    out[..., 0, 1], out[..., 0, 2], out[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
-    out[..., 1, 0], out[..., 2, 0], out[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
-    return out
 
 
 class BodyFrameIntegrator:
@@ -244,9 +143,9 @@ class BodyFrameIntegrator:
         """The major-rate update over K intervals from their minor sums ``s``."""
         K = len(s["phi"])
         q = quat_mul(np.broadcast_to(self.q_major, (K, 4)),
-                     quat_prefix_product(quat_from_rotvec(s["phi"]), _quat_mul_rows))
+                     quat_prefix_product(quat_from_rotvec(s["phi"]), quat_mul_rows))
         q /= np.linalg.norm(q, axis=1)[:, None]
-        C = _quat_to_dcm_rows(np.vstack([self.q_major[None, :], q]))
+        C = quat_to_dcm_rows(np.vstack([self.q_major[None, :], q]))
         C_start, C = C[:-1], C[1:]
         dv_b0 = rotate(C_start, s["u"])
         vel = self.vel_b0 + np.cumsum(dv_b0, axis=0)

@@ -207,7 +207,7 @@ def test_simulator_noise_has_the_profile_density():
 
 def test_exp_log_match_scipy():
     rng = np.random.default_rng(7)
-    from gyroservice.attitude import exp_so3, log_so3
+    from gyroservice.quat import exp_so3, log_so3
 
     for v in list(rng.normal(size=(50, 3))) + [np.array([1e-9, -2e-9, 3e-9]), np.array([0.0, 0.0, 3.1415]), np.zeros(3)]:
         v = v if np.linalg.norm(v) < np.pi else v / np.linalg.norm(v) * 3.0

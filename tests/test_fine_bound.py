@@ -6,7 +6,8 @@ import pytest
 
 from gyroservice.aligners.base import make_aligner
 from gyroservice.aligners.coarse import triad_bn
-from gyroservice.attitude import attitude_error_ned, rodrigues
+from gyroservice.attitude import attitude_error_ned
+from gyroservice.quat import exp_so3
 from gyroservice.config.profiles import load_sensor_profile
 from gyroservice.earth import OMEGA_IE_RAD_S, Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
@@ -97,7 +98,7 @@ def test_fine_equals_its_sequential_form():
         K = np.linalg.solve(S, al.H @ P).T
         x = x + K @ (r - al.H @ x)
         P = (np.eye(6) - K @ al.H) @ P
-    C_bn_kf = (rodrigues(-x[0:3]) @ C_nb).T
+    C_bn_kf = (exp_so3(-x[0:3]) @ C_nb).T
     # 1e-8 rad: the sequential filter's round-off (its P starts at 1e2 rad^2 and shrinks by
     # ~1e12); the heading sigma here is ~1e-3 rad
     assert np.abs(attitude_error_ned(sol.C_bn, C_bn_kf)).max() < 1e-8

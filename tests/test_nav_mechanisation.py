@@ -18,8 +18,8 @@ import pytest
 from nav_truth import DEG, position_error_ned_m, ship_truth
 
 from gyroservice.attitude import attitude_error_ned, dcm_bn_from_euler
-from gyroservice.nav.mechanisation import Mechanisation, dcm_to_quat
-from gyroservice.strapdown import quat_to_dcm
+from gyroservice.nav.mechanisation import Mechanisation
+from gyroservice.quat import quat_from_dcm, quat_to_dcm
 
 
 def _run(truth, rate_hz, block_s=1.0, major_rate_hz=100.0, sizes=None):
@@ -100,11 +100,11 @@ def test_coning_motion_pyins():
     assert err < 0.01 * coning_drift, (err, coning_drift)
 
 
-def test_dcm_to_quat_round_trip():
+def test_quat_from_dcm_round_trip():
     rng = np.random.default_rng(0)
     for _ in range(50):
         C = dcm_bn_from_euler(*rng.uniform(-3, 3, 3)).T
-        q = dcm_to_quat(C)
+        q = np.array(quat_from_dcm(C))
         assert np.allclose(quat_to_dcm(q[None, :])[0], C, atol=1e-14)
 
 

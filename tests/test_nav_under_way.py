@@ -108,7 +108,8 @@ def test_a_refinement_that_would_jump_is_refused(tmp_path):
     same aligner with the offset removed refines (the gate lets a consistent one through)."""
     import dataclasses
 
-    from gyroservice.attitude import attitude_error_ned, exp_so3
+    from gyroservice.attitude import attitude_error_ned
+    from gyroservice.quat import exp_so3
     from gyroservice.daemon.pipeline import Pipeline
     from gyroservice.earth import Site
     from gyroservice.sim import ImuErrors, Pose, simulate_static

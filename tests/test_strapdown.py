@@ -25,11 +25,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gyroservice.attitude import attitude_error_ned, exp_so3, skew
+from gyroservice.attitude import attitude_error_ned
 from gyroservice.earth import Site
 from gyroservice.sim.imu import ImuErrors
 from gyroservice.sim.trajectory import Trajectory, _dcm_bn, named_motion, simulate_trajectory
-from gyroservice.strapdown import BodyFrameIntegrator, major_interval, quat_to_dcm
+from gyroservice.quat import exp_so3, quat_to_dcm, skew
+from gyroservice.strapdown import BodyFrameIntegrator, major_interval
 
 SITE = Site.from_deg(45.0)
 RATE = 1000.0

@@ -13,12 +13,13 @@ import pytest
 from gyroservice.aligners.base import make_aligner, methods
 from gyroservice.aligners.sway import SwayAligner
 from gyroservice.aligners.sway_model import swaying_base_bound_rad
-from gyroservice.attitude import attitude_error_ned, exp_so3
+from gyroservice.attitude import attitude_error_ned
 from gyroservice.earth import OMEGA_IE_RAD_S, Site
 from gyroservice.samples import ImuBlock
 from gyroservice.sim.imu import ImuErrors
 from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
-from gyroservice.strapdown import BodyFrameIntegrator, quat_to_dcm
+from gyroservice.quat import exp_so3, quat_to_dcm
+from gyroservice.strapdown import BodyFrameIntegrator
 
 DEG = np.pi / 180.0
 ARW = 0.001 * DEG / 60.0  # rad/sqrt(s)

@@ -10,7 +10,7 @@ from scipy.linalg import solve_continuous_lyapunov
 
 from gyroservice.aligners import sway_filter as sf
 from gyroservice.aligners.sway_filter import DP, DV, EPS, NAB, PSI, InsDiscretisation
-from gyroservice.attitude import exp_so3, skew
+from gyroservice.quat import exp_so3, skew
 from gyroservice.earth import Site
 
 

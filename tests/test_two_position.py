@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from gyroservice.aligners.base import RAD_S_PER_DPH, AlignmentError, make_aligner, methods
-from gyroservice.aligners.two_position_solver import _observable, _posterior, exp_batch
-from gyroservice.attitude import exp_so3
+from gyroservice.aligners.two_position_solver import _observable, _posterior
+from gyroservice.quat import exp_so3, exp_so3_n
 from gyroservice.cli import main
 from gyroservice.earth import OMEGA_IE_RAD_S, Site
 from gyroservice.samples import ImuBlock
@@ -225,10 +225,10 @@ def test_profile_sigma_includes_bias_instability():
     assert "bias instability" in s1.sigma_basis and "no sensor profile" in s0.sigma_basis
 
 
-def test_exp_batch_matches_rodrigues():
+def test_exp_so3_n_matches_exp_so3():
     rng = np.random.default_rng(0)
     v = np.vstack([rng.normal(size=(5, 3)), 1e-8 * rng.normal(size=(3, 3)), np.zeros((1, 3))])
-    E = exp_batch(v)
+    E = exp_so3_n(v)
     for i in range(len(v)):
         assert np.allclose(E[i], exp_so3(v[i]), atol=1e-14)
 

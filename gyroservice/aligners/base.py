@@ -25,6 +25,7 @@ from ..attitude import attitude_error_ned, euler_from_dcm_bn
 from ..constants import MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_PER_ARCSEC, RAD_S_PER_DPH
 from ..earth import Site
 from ..errors import GyroserviceError
+from ..quat import cross
 from ..samples import ImuBlock
 from ..state import BaseMotion
 from ..stats import BlockReservoir, RunningMoments, dc_variance, line_fit, reject_outlier_blocks
@@ -372,11 +373,7 @@ class MeanAccumulator:
         u /= 6.0
         u += alpha  # alpha_{k-1} + dtheta_{k-1} / 6
         assert self.dt_nominal_s is not None and self._res is not None  # set by add() before _feed
-        # u x w, spelled out as np.cross computes it (without its ~40 us of argument handling)
-        cone = np.empty_like(wt)
-        cone[0] = u[1] * wt[2] - u[2] * wt[1]
-        cone[1] = u[2] * wt[0] - u[0] * wt[2]
-        cone[2] = u[0] * wt[1] - u[1] * wt[0]
+        cone = cross(u.T, wt.T).T  # u x w, (3, n)
         cone *= 0.5 * self.dt_nominal_s
         cone += wt
         x = np.empty((n, 6))

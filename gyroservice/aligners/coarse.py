@@ -17,7 +17,8 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..attitude import cross3, attitude_error_ned, orthonormalize
+from ..attitude import attitude_error_ned, orthonormalize
+from ..quat import cross
 from ..earth import G0_MPS2, OMEGA_IE_RAD_S, Site
 from ..samples import ImuBlock
 from .base import (
@@ -34,12 +35,12 @@ from .base import (
 def triad_bn(gyro_b_rad_s: np.ndarray, accel_b_mps2: np.ndarray) -> np.ndarray:
     """Gravity-primary TRIAD: C_bn from mean rate and specific force (body FRD)."""
     d = -accel_b_mps2 / np.linalg.norm(accel_b_mps2)
-    e = cross3(d, gyro_b_rad_s)
+    e = cross(d, gyro_b_rad_s)
     ne = np.linalg.norm(e)
     if not ne > 0:
         raise AlignmentError("Earth rate has no horizontal component (pole, or no rate signal)")
     e = e / ne
-    n = cross3(e, d)
+    n = cross(e, d)
     return np.column_stack([n, e, d])
 
 
@@ -47,8 +48,8 @@ def direct_bn(gyro_b_rad_s: np.ndarray, accel_b_mps2: np.ndarray, site: Site) ->
     """Classical [g, w, g x w] analytic alignment, orthonormalised by polar decomposition."""
     f_n = np.array([0.0, 0.0, -site.gravity_mps2])
     w_n = site.earth_rate_ned_rad_s
-    v_b = np.column_stack([accel_b_mps2, gyro_b_rad_s, cross3(accel_b_mps2, gyro_b_rad_s)])
-    v_n = np.column_stack([f_n, w_n, cross3(f_n, w_n)])
+    v_b = np.column_stack([accel_b_mps2, gyro_b_rad_s, cross(accel_b_mps2, gyro_b_rad_s)])
+    v_n = np.column_stack([f_n, w_n, cross(f_n, w_n)])
     return orthonormalize(v_b @ np.linalg.inv(v_n))
 
 

@@ -45,7 +45,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..attitude import rodrigues
+from ..quat import exp_so3
 from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
 from ..earth import Site
 from ..samples import ImuBlock
@@ -175,7 +175,7 @@ class FineAligner(Aligner):
         P[np.ix_(OBSERVABLE, OBSERVABLE)] = P_obs
         P[UNOBSERVABLE, UNOBSERVABLE] = prior[UNOBSERVABLE]
         # the unobservable errors are estimated as their prior mean (0): phi_true = phi'
-        C_nb = rodrigues(-x_obs[0:3]) @ C_nb
+        C_nb = exp_so3(-x_obs[0:3]) @ C_nb
         Pt = self.T_true @ P @ self.T_true.T
         eps_dph = x_obs[[3, 4]] / RAD_S_PER_DPH
         nab_d_ug = x_obs[5] / MPS2_PER_UG

@@ -34,7 +34,6 @@ from typing import Annotated, Any, Literal, TYPE_CHECKING
 
 import numpy as np
 
-from ..attitude import log_so3
 from ..ranges import Bounded
 from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
 from ..earth import Site
@@ -42,7 +41,8 @@ from ..samples import ImuBlock
 from .base import SWAYING_OK, Aligner, AlignerOptions, AlignmentError, Solution
 from .sway_filter import DISP, EPS, NAB, PSI, FilterNoise, SwayFilter
 from .sway_model import GravityIntegrals, WahbaSums, accel_flicker_heading_var_rad2, c_n0_n
-from ..strapdown import BodyFrameIntegrator, major_interval, quat_to_dcm
+from ..quat import log_so3, quat_to_dcm
+from ..strapdown import BodyFrameIntegrator, major_interval
 
 if TYPE_CHECKING:
     from ..config.profiles import SensorProfile

@@ -40,7 +40,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..attitude import exp_so3, skew
+from ..quat import exp_so3, skew
 
 #: resonators in series in the displacement model (per local axis): a band-pass of order
 #: 2 x this, whose skirts fall as omega^(2 x this) away from the displacement's period

@@ -24,6 +24,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..earth import OMEGA_IE_RAD_S, Site
+from ..quat import LEVI_CIVITA, exp_so3
 
 
 class GravityIntegrals:
@@ -63,14 +64,7 @@ class GravityIntegrals:
 
 def c_n0_n(site: Site, t_s: float) -> np.ndarray:
     """C_n^n0(t) = Exp(w_ie_n t): n(t) -> n0."""
-    from ..attitude import exp_so3
-
     return exp_so3(site.earth_rate_ned_rad_s * float(t_s))
-
-
-_LEVI_CIVITA = np.zeros((3, 3, 3))
-for _i, _j, _k in ((0, 1, 2), (1, 2, 0), (2, 0, 1)):
-    _LEVI_CIVITA[_i, _j, _k], _LEVI_CIVITA[_i, _k, _j] = 1.0, -1.0
 
 
 class WahbaSums:
@@ -146,7 +140,7 @@ class WahbaSums:
         # sum [a x]^T W [a x], written with the Levi-Civita symbol on the second moments
         var = np.maximum(res * self.n / max(self.n - 3, 1), 1e-30)
         var[:2] = var[:2].max()  # a heading error shows in both horizontal axes: the worse one counts
-        info = np.einsum("i,imj,inl,mn->jl", 1.0 / var, _LEVI_CIVITA, _LEVI_CIVITA, C @ aa @ C.T)
+        info = np.einsum("i,imj,inl,mn->jl", 1.0 / var, LEVI_CIVITA, LEVI_CIVITA, C @ aa @ C.T)
         return C, np.sqrt(res), np.linalg.inv(info)
 
 

@@ -53,7 +53,7 @@ from typing import Annotated, Any, Optional, Sequence, TYPE_CHECKING
 
 import numpy as np
 
-from ..attitude import log_so3
+from ..quat import log_so3
 from ..ranges import Bounded
 from ..earth import OMEGA_IE_RAD_S, Site
 from ..samples import ImuBlock

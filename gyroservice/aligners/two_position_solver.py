@@ -16,7 +16,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..attitude import euler_from_dcm_bn, log_so3, rodrigues
+from ..attitude import euler_from_dcm_bn
+from ..quat import exp_so3, exp_so3_n, log_so3
 from ..constants import MPS2_PER_UG, RAD_PER_ARCSEC, RAD_S_PER_DPH
 from ..earth import Site
 from .base import AlignmentError, MeanAccumulator, Solution
@@ -26,19 +27,6 @@ if TYPE_CHECKING:
     from ..config.profiles import SensorProfile
 
 ARCSEC = RAD_PER_ARCSEC
-
-
-def exp_batch(v: np.ndarray) -> np.ndarray:
-    """Rotation matrices of (n, 3) rotation vectors (Rodrigues, vectorised)."""
-    th2 = np.einsum("ij,ij->i", v, v)
-    th = np.sqrt(th2)
-    small = th2 < 1e-12
-    a = np.where(small, 1 - th2 / 6, np.sin(th) / np.where(small, 1.0, th))
-    b = np.where(small, 0.5 - th2 / 24, (1 - np.cos(th)) / np.where(small, 1.0, th2))
-    K = np.zeros((len(v), 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -v[:, 2], v[:, 1], -v[:, 0]
-    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = v[:, 2], -v[:, 1], v[:, 0]
-    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
 
 
 class _Turn:
@@ -60,7 +48,7 @@ class _Turn:
             self.invalid += int((~valid).sum())
             for i in np.flatnonzero(~valid):
                 g[i] = g[i - 1] if i > 0 else (self.last_rate if self.last_rate is not None else np.zeros(3))
-        E = exp_batch(g * dt[:, None])
+        E = exp_so3_n(g * dt[:, None])
         R, S = self.R, self.S
         for k in range(len(dt)):
             R = R @ E[k]
@@ -81,7 +69,7 @@ class _Turn:
 
     def add_static(self, mean_rate: np.ndarray, T: float) -> None:
         """A short stationary stretch, integrated from its mean rate (exact for a constant rate)."""
-        E = rodrigues(mean_rate * T)
+        E = exp_so3(mean_rate * T)
         self.S = self.S + self.R * T  # first order: the stretch is a tiny rotation
         self.R = self.R @ E
         self.T += T
@@ -106,9 +94,9 @@ class _Position:
 # ---------------------------------------------------------------- the solver
 def _model(p: np.ndarray, C0: np.ndarray, R: np.ndarray, M_b: np.ndarray, E_T: np.ndarray, w_ie: np.ndarray,
            f_n: np.ndarray) -> np.ndarray:
-    C_nb2 = rodrigues(p[0:3]) @ C0
+    C_nb2 = exp_so3(p[0:3]) @ C0
     bg, ba = p[3:6], p[6:9]
-    R_true = R @ rodrigues(p[9:12] - M_b @ bg)
+    R_true = R @ exp_so3(p[9:12] - M_b @ bg)
     C_nb1 = E_T @ C_nb2 @ R_true.T
     return np.concatenate([C_nb1.T @ w_ie + bg, C_nb1.T @ f_n + ba, C_nb2.T @ w_ie + bg, C_nb2.T @ f_n + ba])
 
@@ -196,7 +184,7 @@ def _gauss_newton(z: np.ndarray, sig: np.ndarray, sig_delta: float, C0: np.ndarr
         D[D == 0] = 1.0
         step = np.linalg.lstsq(A / D, b, rcond=1e-12)[0] / D
         # fold the attitude step into the reference, keep the others additive
-        Cc = rodrigues(p[0:3] + step[0:3]) @ Cc
+        Cc = exp_so3(p[0:3] + step[0:3]) @ Cc
         p = p + step
         p[0:3] = 0.0
         if np.linalg.norm(step[0:3]) < 1e-10:
@@ -209,8 +197,8 @@ def _geometry_penalty(p: np.ndarray, Cc: np.ndarray, R: np.ndarray, M_b: np.ndar
                       Pphi: np.ndarray) -> tuple[float, np.ndarray]:
     """Heading sigma over that of the ideal case with the same noise (the same first
     position, then 180 deg about the local vertical), and C_nb1 of the solution."""
-    C_nb1 = E_T @ Cc @ (R @ rodrigues(p[9:12] - M_b @ p[3:6])).T
-    C_nb2_ideal = rodrigues(np.array([0.0, 0.0, np.pi])) @ C_nb1
+    C_nb1 = E_T @ Cc @ (R @ exp_so3(p[9:12] - M_b @ p[3:6])).T
+    C_nb2_ideal = exp_so3(np.array([0.0, 0.0, np.pi])) @ C_nb1
     R180 = C_nb1.T @ E_T @ C_nb2_ideal
     args180 = (C_nb2_ideal, R180, R180.T @ (R180 * turn_T), E_T, w_ie, f_n)
     A180 = np.vstack([_jacobian(p, args180) / sig[:, None], np.eye(12)[9:12] / sig_delta])
@@ -226,7 +214,7 @@ def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, pr
     w_ie = site.earth_rate_ned_rad_s
     f_n = np.array([0.0, 0.0, -site.gravity_mps2])
     C0 = triad_bn(p2.w, p2.f).T  # body -> NED, start of the iteration
-    C_nb1_0 = rodrigues(w_ie * turn.T) @ C0 @ R.T
+    C_nb1_0 = exp_so3(w_ie * turn.T) @ C0 @ R.T
     # the turn relative to the Earth (R less the Earth's rotation over T): C_nb1^T C_nb2
     turn_vec = log_so3(C_nb1_0.T @ C0)
     turn_deg = float(np.degrees(np.linalg.norm(turn_vec)))
@@ -241,7 +229,7 @@ def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, pr
     sig, sig_delta, basis = _weights(p1, p2, turn, turn_deg, profile)
 
     z = np.concatenate([p1.w, p1.f, p2.w, p2.f])
-    E_T = rodrigues(w_ie * turn.T)
+    E_T = exp_so3(w_ie * turn.T)
     M_b = R.T @ turn.S
     Cc, p = _gauss_newton(z, sig, sig_delta, C0, R, M_b, E_T, w_ie, f_n)
     args = (Cc, R, M_b, E_T, w_ie, f_n)

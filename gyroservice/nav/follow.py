@@ -35,61 +35,13 @@ import math
 
 import numpy as np
 
-from ..strapdown import cross, quat_mul
+from ..quat import cross, quat_from_dcm, quat_from_rotvec_poly, quat_mul, quat_mul_unit_scalar, quat_to_dcm
 
 #: Segment (major interval) of the body-rotation update, s. At a ship's sway (rates of a
 #: few deg/s) the dropped third-order coning terms are below 1e-12 rad per segment.
 SEGMENT_S = 0.05
 #: Minor interval (samples summed before the coning sum), s.
 MINOR_S = 0.005
-#: Below this squared angle (rad^2) a rotation vector's quaternion is a polynomial (its
-#: next term is below 1e-17).
-_POLY_TH2 = 0.0025
-
-
-def quat_of_rotvec(phi: np.ndarray) -> np.ndarray:
-    """(k, 4) scalar-first quaternions of (k, 3) rotation vectors (rad); elementwise."""
-    th2 = phi[:, 0] * phi[:, 0] + phi[:, 1] * phi[:, 1] + phi[:, 2] * phi[:, 2]
-    w = 1.0 - th2 * (1.0 / 8.0 - th2 * (1.0 / 384.0 - th2 / 46080.0))
-    half = 0.5 - th2 * (1.0 / 48.0 - th2 * (1.0 / 3840.0 - th2 / 645120.0))
-    big = th2 > _POLY_TH2
-    if big.any():  # fast turns only: library sin/cos
-        th = np.sqrt(th2[big])
-        w[big] = np.cos(0.5 * th)
-        half[big] = np.sin(0.5 * th) / th
-    return np.column_stack([w, phi * half[:, None]])
-
-
-def quat_of_dcm(C: np.ndarray) -> tuple[float, float, float, float]:
-    """Unit quaternion (scalar first) of a rotation matrix (Shepperd's method)."""
-    t = float(np.trace(C))
-    c = [float(x) for x in C.ravel()]
-    c00, c01, c02, c10, c11, c12, c20, c21, c22 = c
-    i = int(np.argmax([t, c00, c11, c22]))
-    if i == 0:
-        s = 2.0 * math.sqrt(1.0 + t)
-        q = (0.25 * s, (c21 - c12) / s, (c02 - c20) / s, (c10 - c01) / s)
-    elif i == 1:
-        s = 2.0 * math.sqrt(1.0 + c00 - c11 - c22)
-        q = ((c21 - c12) / s, 0.25 * s, (c01 + c10) / s, (c02 + c20) / s)
-    elif i == 2:
-        s = 2.0 * math.sqrt(1.0 + c11 - c00 - c22)
-        q = ((c02 - c20) / s, (c01 + c10) / s, 0.25 * s, (c12 + c21) / s)
-    else:
-        s = 2.0 * math.sqrt(1.0 + c22 - c00 - c11)
-        q = ((c10 - c01) / s, (c02 + c20) / s, (c12 + c21) / s, 0.25 * s)
-    n = math.sqrt(sum(x * x for x in q))
-    return (q[0] / n, q[1] / n, q[2] / n, q[3] / n)
-
-
-def _qmul_f(p: tuple[float, ...], q: tuple[float, ...]) -> tuple[float, float, float, float]:
-    """The same product on Python floats, normalised (the segments' sequential chain)."""
-    pw, px, py, pz = p
-    qw, qx, qy, qz = q
-    r = (pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
-         pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw)
-    n = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2] + r[3] * r[3])
-    return (r[0] / n, r[1] / n, r[2] / n, r[3] / n)
 
 
 def _cum_phi(dth: np.ndarray, prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -121,7 +73,7 @@ class AttitudeFollower:
 
     def anchor(self, C_nb: np.ndarray, count: int) -> None:
         """The attitude C_b^n (body FRD -> NED) after sample ``count``."""
-        self.q_A = np.array(quat_of_dcm(np.asarray(C_nb, dtype=float)))
+        self.q_A = np.array(quat_from_dcm(C_nb))
         self.k_A = self.count = self.seg_start = int(count)
         self.Q: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)  # C_b(seg_start)^b(anchor)
         self.open = np.zeros((0, 3))  # increments after seg_start (less than one segment)
@@ -193,10 +145,10 @@ class AttitudeFollower:
         el = (want - self.k_A) * self.dt_s
         # one elementwise call for the closed segments' rotations, the partial ones to each
         # count and the navigation frame's rotation since the anchor
-        q3 = quat_of_rotvec(np.concatenate([phi_g[gi[1:closed + 1] - 1], phi, -el[:, None] * self.w_in[None, :]]))
+        q3 = quat_from_rotvec_poly(np.concatenate([phi_g[gi[1:closed + 1] - 1], phi, -el[:, None] * self.w_in[None, :]]))
         Qs = [self.Q]
         for e in q3[:closed].tolist():
-            Qs.append(_qmul_f(Qs[-1], tuple(e)))
+            Qs.append(quat_mul_unit_scalar(Qs[-1], tuple(e)))
         nw = len(want)
         q_body = quat_mul(np.array(Qs)[r], q3[closed:closed + nw])
         out = dict(zip(want.tolist(), quat_mul(quat_mul(q3[closed + nw:], self.q_A), q_body)))
@@ -215,11 +167,7 @@ def angles(q_nb: np.ndarray) -> list[tuple[float, float, float, np.ndarray]]:
     (3, 3)), rad; the conventions of :func:`gyroservice.attitude.euler_from_dcm_bn`. The
     matrix elements are elementwise products; the angles come from ``math`` per row (the
     same function whatever k)."""
-    w, x, y, z = q_nb[:, 0], q_nb[:, 1], q_nb[:, 2], q_nb[:, 3]
-    C = np.empty((len(q_nb), 3, 3))
-    C[:, 0, 0], C[:, 0, 1], C[:, 0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-    C[:, 1, 0], C[:, 1, 1], C[:, 1, 2] = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-    C[:, 2, 0], C[:, 2, 1], C[:, 2, 2] = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    C = quat_to_dcm(q_nb)
     out = []
     asin, atan2, two_pi = math.asin, math.atan2, 2.0 * math.pi
     for k, (c00, c10, c20, c21, c22) in enumerate(C[:, [0, 1, 2, 2, 2], [0, 0, 0, 1, 2]].tolist()):

@@ -41,7 +41,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..aiding.records import Position, SpeedCourse, WaterSpeed
-from ..attitude import skew
+from ..quat import skew
 from ..earth import radii_m
 from .filter import ANCHOR, CURRENT, N_STATES, PHI, POS, VEL
 

@@ -22,7 +22,7 @@ Two rates (Savage, "Strapdown Analytics", ch. 7):
 Vectorised: within one pass (at most one second, or up to the caller's next epoch) the
 navigation-frame rates are held at the pass's start (they change by < 1e-8 rad/s in a
 second for a ship), so the body rotations are a quaternion prefix product
-(:func:`gyroservice.strapdown.quat_prefix_product`) and the navigation-frame rotation is
+(:func:`gyroservice.quat.quat_prefix_product` over left-multiplication matrices) and the navigation-frame rotation is
 one rotation about a fixed axis; the Coriolis term is evaluated on a first pass's
 velocities (it is linear in v and 1e-4 of it per second). No Python loop over samples.
 
@@ -45,88 +45,14 @@ import numpy as np
 
 from ..attitude import euler_from_dcm_bn
 from ..earth import OMEGA_IE_RAD_S, earth_rate_ned_rad_s, normal_gravity_mps2, radii_m
-from ..strapdown import quat_from_rotvec
+from ..quat import (LEVI_CIVITA, cross, quat_from_dcm, quat_from_rotvec, quat_from_rotvec_scalar, quat_left, quat_mul_unit_scalar,
+                    quat_prefix_product, quat_to_dcm_outer, rotate_matmul)
 
 #: Longest vectorised pass, in major intervals per second of data: bounds how long the
 #: navigation-frame rates are held constant.
 MAX_PASS_S = 1.0
-
-
-def dcm_to_quat(C: np.ndarray) -> np.ndarray:
-    """Unit quaternion (scalar first, w >= 0) of a rotation matrix (Shepperd's method)."""
-    tr = C[0, 0] + C[1, 1] + C[2, 2]
-    k = int(np.argmax([tr, C[0, 0], C[1, 1], C[2, 2]]))
-    if k == 0:
-        w = 0.5 * np.sqrt(1.0 + tr)
-        q = np.array([w, (C[2, 1] - C[1, 2]) / (4 * w), (C[0, 2] - C[2, 0]) / (4 * w), (C[1, 0] - C[0, 1]) / (4 * w)])
-    else:
-        i = k - 1
-        j, m = (i + 1) % 3, (i + 2) % 3
-        vi = 0.5 * np.sqrt(max(1.0 + C[i, i] - C[j, j] - C[m, m], 0.0))
-        q = np.zeros(4)
-        q[0] = (C[m, j] - C[j, m]) / (4 * vi)
-        q[1 + i] = vi
-        q[1 + j] = (C[j, i] + C[i, j]) / (4 * vi)
-        q[1 + m] = (C[m, i] + C[i, m]) / (4 * vi)
-    q = q if q[0] >= 0 else -q
-    return q / np.linalg.norm(q)
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """a x b over the last axis (np.cross spends most of its time on argument handling
-    for the small arrays of a live block)."""
-    a0, a1, a2 = a[..., 0], a[..., 1], a[..., 2]
-    b0, b1, b2 = b[..., 0], b[..., 1], b[..., 2]
-    out = np.empty(a.shape if a.shape == b.shape else np.broadcast_shapes(a.shape, b.shape))
-    out[..., 0] = a1 * b2 - a2 * b1
-    out[..., 1] = a2 * b0 - a0 * b2
-    out[..., 2] = a0 * b1 - a1 * b0
-    return out
-
-
-#: (9, 3): the cross product from an outer product, (a b^T).ravel() @ _LEVI_CIVITA = a x b
-_LEVI_CIVITA = np.zeros((9, 3))
-_LEVI_CIVITA[[5, 6, 1], [0, 1, 2]] = 1.0
-_LEVI_CIVITA[[7, 2, 3], [0, 1, 2]] = -1.0
-#: the left-multiplication matrix of a quaternion, p * q = L(p) q: L = p[_L_IDX] * _L_SIGN
-_L_IDX = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
-_L_SIGN = np.array([[1.0, -1.0, -1.0, -1.0], [1.0, 1.0, -1.0, 1.0], [1.0, 1.0, 1.0, -1.0], [1.0, -1.0, 1.0, 1.0]])
-#: (16, 9) and (9,): the rotation matrix of a unit quaternion from its outer product,
-#: C.ravel() = (q q^T).ravel() @ _DCM_QQ + _DCM_ONE (the terms of strapdown.quat_to_dcm)
-_DCM_QQ = np.zeros((16, 9))
-for _row, _terms in enumerate((((2, 2, -2), (3, 3, -2)), ((1, 2, 2), (0, 3, -2)), ((1, 3, 2), (0, 2, 2)),
-                               ((1, 2, 2), (0, 3, 2)), ((1, 1, -2), (3, 3, -2)), ((2, 3, 2), (0, 1, -2)),
-                               ((1, 3, 2), (0, 2, -2)), ((2, 3, 2), (0, 1, 2)), ((1, 1, -2), (2, 2, -2)))):
-    for _i, _j, _c in _terms:
-        _DCM_QQ[4 * _i + _j, _row] = _c
-_DCM_ONE = np.eye(3).ravel()
-
-
-def _left(q: np.ndarray) -> np.ndarray:
-    """(n, 4, 4) left-multiplication matrices of (n, 4) quaternions."""
-    return q[:, _L_IDX] * _L_SIGN
-
-
-def _prefix_product(q: np.ndarray) -> np.ndarray:
-    """(n, 4): out[k] = q[0] * q[1] * ... * q[k], a Hillis-Steele scan over the 4 x 4
-    left-multiplication matrices (log2(n) batched matrix products; the product of the
-    matrices is the matrix of the product, whose first column is the quaternion)."""
-    L = _left(q)
-    s = 1
-    while s < len(L):
-        L[s:] = L[:-s] @ L[s:]
-        s *= 2
-    return L[:, :, 0].copy()
-
-
-def _dcm(q: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) rotation matrices (frame of q -> reference) of (n, 4) unit quaternions."""
-    return ((q[:, :, None] * q[:, None, :]).reshape(-1, 16) @ _DCM_QQ + _DCM_ONE).reshape(-1, 3, 3)
-
-
-def _rotate(C: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """(n, 3): C[k] @ v[k]."""
-    return (C @ v[:, :, None])[:, :, 0]
+#: the cross product from an outer product: (a b^T).ravel() @ _EPS_9x3 = a x b
+_EPS_9x3 = LEVI_CIVITA.reshape(9, 3)
 
 
 def transport_rate_ned_rad_s(v_ned_mps: np.ndarray, latitude_rad: float, height_m: float) -> np.ndarray:
@@ -220,8 +146,8 @@ class Mechanisation:
             raise ValueError(f"rate_hz must be > 0 (got {rate_hz})")
         self.rate_hz = float(rate_hz)
         self.group_n = max(1, int(round(rate_hz / major_rate_hz)))
-        self.q_nb = dcm_to_quat(np.asarray(C_bn, dtype=float).T)
-        self.C_nb = _dcm(self.q_nb[None, :])[0]
+        self.q_nb = np.array(quat_from_dcm(np.asarray(C_bn, dtype=float).T))
+        self.C_nb = quat_to_dcm_outer(self.q_nb[None, :])[0]
         self.v_ned_mps = np.zeros(3) if v_ned_mps is None else np.asarray(v_ned_mps, dtype=float).copy()
         self.latitude_rad, self.longitude_rad, self.height_m = float(latitude_rad), float(longitude_rad), float(height_m)
         self.t_s = t_s  # time of the last sample taken (the state is at the last major epoch)
@@ -267,19 +193,8 @@ class Mechanisation:
         velocity error and position error (NED, m; estimate minus truth)."""
         # on floats: one quaternion, twice per filter epoch (numpy's per-call cost dominates)
         px, py, pz = (-float(x) for x in phi_ned_rad)
-        th2 = px * px + py * py + pz * pz
-        if th2 < 1e-8:  # the series of strapdown.quat_from_rotvec
-            pw, half = 1.0 - th2 / 8.0 + th2 * th2 / 384.0, 0.5 - th2 / 48.0
-        else:
-            th = math.sqrt(th2)
-            pw, half = math.cos(0.5 * th), math.sin(0.5 * th) / th
-        px, py, pz = px * half, py * half, pz * half
-        qw, qx, qy, qz = (float(x) for x in self.q_nb)
-        r = (pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
-             pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw)
-        n = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2] + r[3] * r[3])
-        self.q_nb = np.array(r) / n
-        self.C_nb = _dcm(self.q_nb[None, :])[0]
+        self.q_nb = np.array(quat_mul_unit_scalar(quat_from_rotvec_scalar(px, py, pz), tuple(float(x) for x in self.q_nb)))
+        self.C_nb = quat_to_dcm_outer(self.q_nb[None, :])[0]
         self.v_ned_mps = self.v_ned_mps - dv_ned_mps
         dpos = self.dpos_rad(dpos_ned_m)
         self.latitude_rad -= dpos[0]
@@ -356,11 +271,11 @@ class Mechanisation:
         # (alpha_{l-1} + dth_{l-1}/6, nu_{l-1} + dv_{l-1}/6) against (dth_l, dv_l), summed per interval
         S = np.matmul((csum - X + prev.reshape(m, N, 6) / 6.0).transpose(0, 2, 1), X)
         alpha, nu = csum[:, -1, :3], csum[:, -1, 3:]
-        beta = 0.5 * (S[:, :3, :3].reshape(m, 9) @ _LEVI_CIVITA)
-        scul = 0.5 * ((S[:, :3, 3:] + S[:, 3:, :3]).reshape(m, 9) @ _LEVI_CIVITA)
+        beta = 0.5 * (S[:, :3, :3].reshape(m, 9) @ _EPS_9x3)
+        scul = 0.5 * ((S[:, :3, 3:] + S[:, 3:, :3]).reshape(m, 9) @ _EPS_9x3)
         T = dt.reshape(m, N).sum(1)
         phi = alpha + beta
-        dv_b = nu + 0.5 * _cross(alpha, nu) + scul
+        dv_b = nu + 0.5 * cross(alpha, nu) + scul
         self._prev_inc = inc[-1].copy()
 
         lat, h, v0 = self.latitude_rad, self.height_m, self.v_ned_mps
@@ -369,14 +284,14 @@ class Mechanisation:
         g_n = np.array([0.0, 0.0, normal_gravity_mps2(lat, h)])
         t_cum = np.cumsum(T)
         # q_rel[k] = q_nb * Exp(phi_1) * ... * Exp(phi_k) (q_rel[0] = q_nb)
-        q_rel = _prefix_product(np.concatenate([self.q_nb[None], quat_from_rotvec(phi)]))
+        q_rel = quat_prefix_product(quat_left(np.concatenate([self.q_nb[None], quat_from_rotvec(phi)])), np.matmul)[:, :, 0].copy()
         # pass 1 (the frame's rotation at the pass-start rate, to first order): velocities
         # for the transport rate and the Coriolis term of each interval
-        C1 = _dcm(q_rel[:-1])
+        C1 = quat_to_dcm_outer(q_rel[:-1])
         w_en0 = transport_rate_ned_rad_s(v0, lat, h)
-        dv1 = _rotate(C1, dv_b)
-        dv1 -= _cross((w_ie + w_en0)[None, :] * (t_cum - 0.5 * T)[:, None], dv1)
-        dv1 += (g_n - _cross(2.0 * w_ie + w_en0, v0))[None, :] * T[:, None]
+        dv1 = rotate_matmul(C1, dv_b)
+        dv1 -= cross((w_ie + w_en0)[None, :] * (t_cum - 0.5 * T)[:, None], dv1)
+        dv1 += (g_n - cross(2.0 * w_ie + w_en0, v0))[None, :] * T[:, None]
         v1 = v0 + np.cumsum(dv1, axis=0)
         v_mid1 = np.empty_like(v1)
         v_mid1[0] = v0 + v1[0]
@@ -395,13 +310,13 @@ class Mechanisation:
         zeta = (w_ie_k + w_en) * T[:, None]  # the frame's rotation in each interval
         # attitude: C_nb(k) = Exp(-Z_k) C_nb(0) B(k), Z the frame's rotation since the pass
         # start (its axis turns by < 1e-6 rad in a pass: the rotations commute to 1e-16)
-        q = (_left(quat_from_rotvec(-np.cumsum(zeta, axis=0))) @ q_rel[1:, :, None])[:, :, 0]
+        q = (quat_left(quat_from_rotvec(-np.cumsum(zeta, axis=0))) @ q_rel[1:, :, None])[:, :, 0]
         q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
-        C = _dcm(q)
+        C = quat_to_dcm_outer(q)
         C_start = np.concatenate([self.C_nb[None], C[:-1]])
-        dv_n = _rotate(C_start, dv_b)
-        dv_n -= 0.5 * _cross(zeta, dv_n)  # half the frame's rotation over the interval
-        a_n = dv_n + (g_n[None, :] - _cross(2.0 * w_ie_k + w_en, v_mid1)) * T[:, None]
+        dv_n = rotate_matmul(C_start, dv_b)
+        dv_n -= 0.5 * cross(zeta, dv_n)  # half the frame's rotation over the interval
+        a_n = dv_n + (g_n[None, :] - cross(2.0 * w_ie_k + w_en, v_mid1)) * T[:, None]
         v = v0 + np.cumsum(a_n, axis=0)
         dp_k = np.empty_like(v)  # trapezoid per interval
         dp_k[0] = v0 + v[0]
@@ -449,4 +364,4 @@ class Mechanisation:
             self.v_ned_mps, self.latitude_rad, self.height_m)
 
 
-__all__ = ["History", "Mechanisation", "PropagationSums", "SplitPass", "dcm_to_quat", "transport_rate_ned_rad_s"]
+__all__ = ["History", "Mechanisation", "PropagationSums", "SplitPass", "transport_rate_ned_rad_s"]

@@ -68,6 +68,7 @@ from typing import Iterator, Protocol
 
 import numpy as np
 
+from ..attitude import dcm_bn_from_euler
 from ..earth import A_M, E2, OMEGA_IE_RAD_S, Site, normal_gravity_mps2, radii_m
 from ..samples import ImuBlock
 from .imu import ImuErrors, NoiseSource, measure
@@ -433,14 +434,6 @@ def _geodetic(r_e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return lat, np.arctan2(y, x), p / np.cos(lat) - rn
 
 
-def _dcm_bn(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) NED -> body, vectorised :func:`gyroservice.attitude.dcm_bn_from_euler`."""
-    cf, sf, ct, st, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
-    return np.stack([np.stack([cp * ct, sp * ct, -st], -1),
-                     np.stack([cp * st * sf - sp * cf, sp * st * sf + cp * cf, ct * sf], -1),
-                     np.stack([cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf], -1)], -2)
-
-
 @dataclass(frozen=True)
 class Trajectory:
     """A mean pose plus a :class:`Motion`. Angles in rad."""
@@ -462,7 +455,7 @@ class Trajectory:
     def C_bn(self, t_s: float) -> np.ndarray:
         """True NED -> body at time ``t_s``."""
         (r, p, y), _ = self.euler_rad(np.array([float(t_s)]))
-        return _dcm_bn(r, p, y)[0]
+        return dcm_bn_from_euler(r, p, y)[0]
 
     def displacement_ned(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(n, 3) displacement, velocity, acceleration in the mean position's NED frame (m, m/s, m/s^2)."""
@@ -508,7 +501,7 @@ class Trajectory:
         w_ie = OMEGA_IE_RAD_S * np.stack([np.cos(lat), np.zeros_like(lat), -np.sin(lat)], -1)
         w_en = np.stack([v_n[:, 1] / (rn + h), -v_n[:, 0] / (rm + h), -v_n[:, 1] * np.tan(lat) / (rn + h)], -1)
         (roll, pitch, yaw), (dr, dp, dy) = self.euler_rad(t)
-        C_bn = _dcm_bn(roll, pitch, yaw)
+        C_bn = dcm_bn_from_euler(roll, pitch, yaw)
         w_nb = np.stack([dr - dy * np.sin(pitch),
                          dp * np.cos(roll) + dy * np.sin(roll) * np.cos(pitch),
                          -dp * np.sin(roll) + dy * np.cos(roll) * np.cos(pitch)], -1)
