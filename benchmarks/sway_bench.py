@@ -24,7 +24,8 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from gyroservice.aligners.base import AlignmentError, make_aligner
+from gyroservice.aligners.base import make_aligner
+from gyroservice.errors import AlignmentError
 from gyroservice.aligners.sway import SwayAligner
 from gyroservice.aligners.sway_filter import displacement_model, expm, lyapunov
 from gyroservice.aligners.sway_model import swaying_base_bound_rad

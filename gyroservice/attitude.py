@@ -21,7 +21,8 @@ import numpy as np
 from .quat import log_so3
 
 
-def dcm_bn_from_euler(roll_rad, pitch_rad, yaw_rad) -> np.ndarray:
+def dcm_bn_from_euler(roll_rad: float | np.ndarray, pitch_rad: float | np.ndarray,
+                      yaw_rad: float | np.ndarray) -> np.ndarray:
     """[T]^{BN} of the paper's eq. (5): NED -> body FRD; (3, 3), or (..., 3, 3) for arrays
     of angles (elementwise: the same bits either way)."""
     cf, sf = np.cos(roll_rad), np.sin(roll_rad)

@@ -290,7 +290,8 @@ def _offline_reader(args):
 
 
 def cmd_align(args) -> int:
-    from .aligners.base import AlignmentError, aligner_class, make_aligner
+    from .aligners.base import aligner_class, make_aligner
+    from .errors import AlignmentError
     from .earth import Site
     from .state import BaseMotion
     from .stationarity import StationarityMonitor, WindowCutter

@@ -96,6 +96,7 @@ import numpy as np
 
 from .constants import OMEGA_IE_RAD_S
 from .earth import G0_MPS2
+from .quat import cross, exp_so3
 from .samples import ImuBlock
 from .state import BaseMotion
 
@@ -476,7 +477,7 @@ class StationarityMonitor:
         self._theta_rad = self._theta_rad + 2.0 * half
         # the attitude composed window by window (a rotation, not a sum of small angles: a
         # 5 deg roll with a 3 deg pitch must not leak into the heading)
-        rot_half = _rotation(half)
+        rot_half = exp_so3(half)
         self._h_att[k] = self._att @ rot_half
         self._h_fref[k] = self._h_att[k] @ ma
         if self._anchor is None:
@@ -711,17 +712,7 @@ def _heading_axes(f_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray
     e[int(np.argmin(np.abs(down)))] = 1.0
     e = e - (e @ down) * down
     e /= float(np.sqrt(e @ e))
-    n = np.array([down[1] * e[2] - down[2] * e[1], down[2] * e[0] - down[0] * e[2], down[0] * e[1] - down[1] * e[0]])
-    return down, e, n
-
-
-def _rotation(phi: np.ndarray) -> np.ndarray:
-    """The rotation matrix of rotation vector ``phi`` (rad), Rodrigues."""
-    a = float(np.linalg.norm(phi))
-    k = np.array([[0.0, -phi[2], phi[1]], [phi[2], 0.0, -phi[0]], [-phi[1], phi[0], 0.0]])
-    if a < 1e-8:
-        return np.eye(3) + k + 0.5 * k @ k
-    return np.eye(3) + (np.sin(a) / a) * k + ((1.0 - np.cos(a)) / a**2) * (k @ k)
+    return down, e, cross(down, e)
 
 
 class WindowCutter:

@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from gyroservice.aligners import auto as auto_mod, two_position as tp
-from gyroservice.aligners.base import AlignmentError, WindowContext, make_aligner
+from gyroservice.aligners.base import WindowContext, make_aligner
+from gyroservice.errors import AlignmentError
 from gyroservice.config.profiles import load_sensor_profile
 from gyroservice.earth import Site
 from gyroservice.samples import ImuBlock

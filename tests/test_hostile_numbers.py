@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 
 from gyroservice import jsonsafe
-from gyroservice.aligners.base import AlignmentError, Solution
+from gyroservice.aligners.base import Solution
+from gyroservice.errors import AlignmentError
 from gyroservice.cli import main
 from gyroservice.config import SensorProfile, load_sensor_profile
 from gyroservice.daemon import commands

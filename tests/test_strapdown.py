@@ -25,10 +25,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from gyroservice.attitude import attitude_error_ned
+from gyroservice.attitude import attitude_error_ned, dcm_bn_from_euler
 from gyroservice.earth import Site
 from gyroservice.sim.imu import ImuErrors
-from gyroservice.sim.trajectory import Trajectory, _dcm_bn, named_motion, simulate_trajectory
+from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
 from gyroservice.quat import exp_so3, quat_to_dcm, skew
 from gyroservice.strapdown import BodyFrameIntegrator, major_interval
 
@@ -48,7 +48,7 @@ def truth_b0(traj, t_ends):
     w_node = np.tile(0.5 * dt * _GL_W, n)
     _, f_b = traj.truth_rates(nodes)
     (r, p, y), _ = traj.euler_rad(nodes)
-    C_nb = np.transpose(_dcm_bn(r, p, y), (0, 2, 1))
+    C_nb = np.transpose(dcm_bn_from_euler(r, p, y), (0, 2, 1))
     w_ie = SITE.earth_rate_ned_rad_s
     th = np.linalg.norm(w_ie)
     K = skew(w_ie / th)

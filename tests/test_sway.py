@@ -279,7 +279,7 @@ def test_innovations_are_not_larger_than_the_filter_predicts(mc):
 
 
 def test_too_little_data_is_a_clear_error():
-    from gyroservice.aligners.base import AlignmentError
+    from gyroservice.errors import AlignmentError
 
     al = SwayAligner(SITE)
     t = np.arange(1, 201) / 100.0

@@ -5,7 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from gyroservice.aligners.base import RAD_S_PER_DPH, AlignmentError, make_aligner, methods
+from gyroservice.aligners.base import RAD_S_PER_DPH, make_aligner, methods
+from gyroservice.errors import AlignmentError
 from gyroservice.aligners.two_position_solver import _observable, _posterior
 from gyroservice.quat import exp_so3, exp_so3_n
 from gyroservice.cli import main

@@ -71,7 +71,8 @@ from ..earth import Site
 from ..samples import ImuBlock
 from ..state import BaseMotion
 from ..stationarity import StationarityMonitor, WindowCutter
-from .base import (Aligner, AlignerOptions, AlignmentError, MeanAccumulator, Solution, Window, WindowContext,
+from ..errors import AlignmentError
+from .base import (Aligner, AlignerOptions, MeanAccumulator, Solution, Window, WindowContext,
                    make_aligner)
 from .coarse import StaticAligner
 from .two_position import TwoPositionAligner

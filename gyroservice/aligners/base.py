@@ -24,7 +24,7 @@ from pydantic import BaseModel, ConfigDict, ValidationError
 from ..attitude import attitude_error_ned, euler_from_dcm_bn
 from ..constants import MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_PER_ARCSEC, RAD_S_PER_DPH
 from ..earth import Site
-from ..errors import GyroserviceError
+from ..errors import AlignmentError
 from ..quat import cross
 from ..samples import ImuBlock
 from ..state import BaseMotion
@@ -33,10 +33,6 @@ from ..stats import BlockReservoir, RunningMoments, dc_variance, line_fit, rejec
 if TYPE_CHECKING:
     from ..config.profiles import SensorProfile
 
-
-
-class AlignmentError(GyroserviceError, ValueError):
-    """The data cannot give an alignment (too few samples, moving, degenerate)."""
 
 
 @dataclass

@@ -18,12 +18,12 @@ from typing import Any, Callable
 import numpy as np
 
 from ..attitude import attitude_error_ned, orthonormalize
-from ..quat import cross
 from ..earth import G0_MPS2, OMEGA_IE_RAD_S, Site
+from ..errors import AlignmentError
+from ..quat import cross
 from ..samples import ImuBlock
 from .base import (
     Aligner,
-    AlignmentError,
     MeanAccumulator,
     MeanEstimate,
     Solution,

@@ -38,7 +38,8 @@ from ..ranges import Bounded
 from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
 from ..earth import Site
 from ..samples import ImuBlock
-from .base import SWAYING_OK, Aligner, AlignerOptions, AlignmentError, Solution
+from ..errors import AlignmentError
+from .base import SWAYING_OK, Aligner, AlignerOptions, Solution
 from .sway_filter import DISP, EPS, NAB, PSI, FilterNoise, SwayFilter
 from .sway_model import GravityIntegrals, WahbaSums, accel_flicker_heading_var_rad2, c_n0_n
 from ..quat import log_so3, quat_to_dcm

@@ -60,11 +60,11 @@ from ..samples import ImuBlock
 from ..state import BaseMotion
 from ..stationarity import StationarityMonitor
 from ..stats import RunningMoments
+from ..errors import AlignmentError
 from .base import (
     TWO_POSITIONS,
     Aligner,
     AlignerOptions,
-    AlignmentError,
     MeanAccumulator,
     Solution,
     WindowContext,

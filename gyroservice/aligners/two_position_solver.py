@@ -20,7 +20,8 @@ from ..attitude import euler_from_dcm_bn
 from ..quat import exp_so3, exp_so3_n, log_so3
 from ..constants import MPS2_PER_UG, RAD_PER_ARCSEC, RAD_S_PER_DPH
 from ..earth import Site
-from .base import AlignmentError, MeanAccumulator, Solution
+from ..errors import AlignmentError
+from .base import MeanAccumulator, Solution
 from .coarse import triad_bn
 
 if TYPE_CHECKING:

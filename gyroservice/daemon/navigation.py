@@ -458,7 +458,7 @@ def _realign_window(pipe, win, event, verdict: BaseMotion, count: int, t_s: floa
     """A window for the re-alignment: the aligner takes what it accepts (a window it does
     not take restarts a method that needs an unbroken still run); with enough data its
     solution replaces the navigator's state when asked by the interval or when better."""
-    from ..aligners.base import AlignmentError
+    from ..errors import AlignmentError
 
     needs = pipe.needs
     if not pipe.nav.in_place or (pipe._realign_wanted == REFINE and verdict is BaseMotion.MOVING):

@@ -564,7 +564,7 @@ class Pipeline:
         """Solve; ``anchor``: the sample count the solution holds at (the last sample the
         aligner has), for an aligner whose attitude is followed between solves (None:
         unknown, the attitude is then published as solved, not followed)."""
-        from ..aligners.base import AlignmentError
+        from ..errors import AlignmentError
 
         self._since_solve = 0
         try:
@@ -639,7 +639,7 @@ class Pipeline:
         published) but does not restart it. On the others a solution is tried; for a
         ``self_paced`` aligner its "not yet" keeps ALIGNING and is not an alignment error.
         realign_interval_s does not apply. ``count``: the sample count at the window's end."""
-        from ..aligners.base import AlignmentError
+        from ..errors import AlignmentError
 
         verdict = BaseMotion.STILL if event is None else event.verdict
         if event is not None and event.provisional:

@@ -56,7 +56,7 @@ import time
 from typing import Any, Callable
 
 # exit codes (sysexits.h, as systemd's RestartPreventExitStatus= expects them): gyroservice.errors
-from ..errors import EX_CONFIG, EX_OK, EX_SOFTWARE, EX_TEMPFAIL, ConfigError, exit_code, refusal_code  # noqa: F401
+from ..errors import EX_OK, EX_SOFTWARE, ConfigError, exit_code, refusal_code
 from ..state import DaemonState  # noqa: F401  (re-exported: the one state enum)
 from .pipeline import ALIGNED, ALIGNING, FAULT, MOTION, WAITING, Pipeline  # noqa: F401  (re-exported)
 from .transports import EndOfInput, InputLost

@@ -70,6 +70,7 @@ import numpy as np
 
 from ..attitude import dcm_bn_from_euler
 from ..earth import A_M, E2, OMEGA_IE_RAD_S, Site, normal_gravity_mps2, radii_m
+from ..quat import rotate
 from ..samples import ImuBlock
 from .imu import ImuErrors, NoiseSource, measure
 
@@ -475,7 +476,7 @@ class Trajectory:
         lat, lon, h = _geodetic(r_e)
         C_ne = np.transpose(_c_en(lat, lon), (0, 2, 1))
         v_e = dv @ C0.T
-        v_n = np.einsum("nij,nj->ni", C_ne, v_e)
+        v_n = rotate(C_ne, v_e)
         return {"lat": lat, "lon": lon, "h": h, "v_n": v_n, "a_e": da @ C0.T, "v_e": v_e, "C_ne": C_ne}
 
     def _gravity_mps2(self, lat: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -495,7 +496,7 @@ class Trajectory:
         st = self.state(t)
         lat, h, v_n, C_ne = st["lat"], st["h"], st["v_n"], st["C_ne"]
         w_e = np.array([0.0, 0.0, OMEGA_IE_RAD_S])
-        f_n = np.einsum("nij,nj->ni", C_ne, st["a_e"] + 2.0 * np.cross(w_e, st["v_e"]))
+        f_n = rotate(C_ne, st["a_e"] + 2.0 * np.cross(w_e, st["v_e"]))
         f_n[:, 2] -= self._gravity_mps2(lat, h)
         rm, rn = radii_m(lat)
         w_ie = OMEGA_IE_RAD_S * np.stack([np.cos(lat), np.zeros_like(lat), -np.sin(lat)], -1)
@@ -505,8 +506,8 @@ class Trajectory:
         w_nb = np.stack([dr - dy * np.sin(pitch),
                          dp * np.cos(roll) + dy * np.sin(roll) * np.cos(pitch),
                          -dp * np.sin(roll) + dy * np.cos(roll) * np.cos(pitch)], -1)
-        w_ib = w_nb + np.einsum("nij,nj->ni", C_bn, w_ie + w_en)
-        return w_ib, np.einsum("nij,nj->ni", C_bn, f_n)
+        w_ib = w_nb + rotate(C_bn, w_ie + w_en)
+        return w_ib, rotate(C_bn, f_n)
 
     def increments(self, t_end_s: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(n, 3) delta angle (rad) and delta velocity (m/s), body FRD, over the

@@ -22,6 +22,7 @@ from typing import Iterator
 
 import numpy as np
 
+from ..quat import exp_so3_n, rotate
 from ..samples import ImuBlock
 from .imu import ImuErrors, NoiseSource, Pose, measure
 
@@ -53,11 +54,12 @@ def two_position_truth(pose: Pose, t_s: np.ndarray, first_s: float, turn_deg: fl
     f_n = np.array([0.0, 0.0, -pose.site.gravity_mps2])
     C1_bn = pose.C_bn
 
-    def rot_t(v):  # Exp(psi k)^T v for each row (Rodrigues with -psi)
-        c, s = np.cos(psi)[:, None], -np.sin(psi)[:, None]
-        return v * c + np.cross(k, v) * s + np.outer(v @ k, k) * (1 - c)
-
     n = len(psi)
+    E_t = exp_so3_n(-psi[:, None] * k[None, :])  # Exp(psi k)^T per sample
+
+    def rot_t(v: np.ndarray) -> np.ndarray:
+        return rotate(E_t, np.ascontiguousarray(v))
+
     w_n = np.broadcast_to(w_ie, (n, 3)) + dpsi[:, None] * k
     return rot_t(w_n) @ C1_bn.T, rot_t(np.broadcast_to(f_n, (n, 3))) @ C1_bn.T
 
