@@ -51,8 +51,8 @@ from ..quat import (LEVI_CIVITA, cross, quat_from_dcm, quat_from_rotvec, quat_fr
 #: Longest vectorised pass, in major intervals per second of data: bounds how long the
 #: navigation-frame rates are held constant.
 MAX_PASS_S = 1.0
-#: the cross product from an outer product: (a b^T).ravel() @ _EPS_9x3 = a x b
-_EPS_9x3 = LEVI_CIVITA.reshape(9, 3)
+#: the cross product from an outer product: (a b^T).ravel() @ _CROSS_FROM_OUTER = a x b
+_CROSS_FROM_OUTER = LEVI_CIVITA.reshape(9, 3)
 
 
 def transport_rate_ned_rad_s(v_ned_mps: np.ndarray, latitude_rad: float, height_m: float) -> np.ndarray:
@@ -271,8 +271,8 @@ class Mechanisation:
         # (alpha_{l-1} + dth_{l-1}/6, nu_{l-1} + dv_{l-1}/6) against (dth_l, dv_l), summed per interval
         S = np.matmul((csum - X + prev.reshape(m, N, 6) / 6.0).transpose(0, 2, 1), X)
         alpha, nu = csum[:, -1, :3], csum[:, -1, 3:]
-        beta = 0.5 * (S[:, :3, :3].reshape(m, 9) @ _EPS_9x3)
-        scul = 0.5 * ((S[:, :3, 3:] + S[:, 3:, :3]).reshape(m, 9) @ _EPS_9x3)
+        beta = 0.5 * (S[:, :3, :3].reshape(m, 9) @ _CROSS_FROM_OUTER)
+        scul = 0.5 * ((S[:, :3, 3:] + S[:, 3:, :3]).reshape(m, 9) @ _CROSS_FROM_OUTER)
         T = dt.reshape(m, N).sum(1)
         phi = alpha + beta
         dv_b = nu + 0.5 * cross(alpha, nu) + scul
