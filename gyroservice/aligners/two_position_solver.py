@@ -219,7 +219,7 @@ def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, pr
     # the turn relative to the Earth (R less the Earth's rotation over T): C_nb1^T C_nb2
     turn_vec = log_so3(C_nb1_0.T @ C0)
     turn_deg = float(np.degrees(np.linalg.norm(turn_vec)))
-    axis_b1 = turn_vec / max(np.linalg.norm(turn_vec), 1e-30)
+    axis_b1 = turn_vec / max(float(np.linalg.norm(turn_vec)), 1e-30)
     axis_ned = C_nb1_0 @ axis_b1
     axis_tilt_deg = float(np.degrees(np.arccos(min(1.0, abs(axis_ned[2])))))
     if turn_deg < min_turn_deg:
