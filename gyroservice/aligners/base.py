@@ -25,6 +25,7 @@ from ..attitude import attitude_error_ned, euler_from_dcm_bn
 from ..constants import MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_PER_ARCSEC, RAD_S_PER_DPH
 from ..earth import Site
 from ..errors import AlignmentError, GyroserviceError
+from ..jsonsafe import finite_or_null
 from ..quat import cross
 from ..samples import ImuBlock
 from ..state import BaseMotion
@@ -128,8 +129,6 @@ def _jsonable(obj: Any) -> Any:
     """``details`` as plain JSON values. A diagnostic that could not be computed (NaN or
     inf: a consistency figure on degenerate data) is written as null, on purpose: the
     solution's own figures are finite (:meth:`Solution.__post_init__`)."""
-    from ..jsonsafe import finite_or_null
-
     return finite_or_null(obj)
 
 
