@@ -1,4 +1,4 @@
-"""The aligner seam: aligners declare name, Options and the window they
+"""The aligner seam (R-PLUGINS): aligners declare name, Options and the window they
 need; the registry finds built-ins and third parties through the same entry points; the
 pipeline decides from the declaration alone; one state enum from pipeline to wire."""
 
@@ -98,7 +98,7 @@ def test_config_method_tables(tmp_path):
     a = AlignmentConfig.model_validate({"method": "differential", "tf_s": 0.2, "differential": {"tf_s": 0.1}})
     assert a.method_options()["tf_s"] == 0.1
     assert AlignmentConfig.model_validate({"method": "two-position"}).method_options() == {}
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
 
     cfg = write_config(tmp_path, driver="fog100", url=str(tmp_path / "cap.bin"), transport="file", rate_hz=100.0,
                        channel="unused", duration_s=60.0)  # a complete daemon config, as the demo writes it
@@ -192,17 +192,18 @@ def test_two_position_on_the_pipelines_verdicts_matches_its_own_classifier(tmp_p
     """Moving two-position's segmentation onto the pipeline's classifier (bind +
     update_window) finds the same positions and turn as the aligner classifying itself."""
     from gyroservice.config import load_config
-    from gyroservice.daemon.pipeline import Pipeline
-    from gyroservice.analysis.demo import write_config
+    from gyroservice.engine.options import EngineOptions
+    from gyroservice.engine.pipeline import Pipeline
+    from tests.helpers.harness import write_config
     from gyroservice.sim import ImuErrors, Pose
     from gyroservice.sim.two_position import simulate_two_position
 
     p = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), rate_hz=100.0, channel="tp",
                      duration_s=120.0, sensor="fog100", n2k_enabled=False,
-                     extra="\n[navigation]\nenabled = false\n")  # the north finder alone: navigation off (tests/test_daemon_navigation.py has it on)
+                     extra="\n[navigation]\nenabled = false\n")  # the north finder alone: navigation off (tests/test_engine_navigation.py has it on)
     p.write_text(p.read_text().replace('method = "differential"', 'method = "two-position"'))
     cfg = load_config(p)
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     alone = make_aligner("two-position", pipe.site, cfg.sensor_profile, min_second_s=60.0)
     pose = Pose(pipe.site, np.radians(0.5), np.radians(-1.0), np.radians(75.0))
     err = ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(6))
@@ -242,7 +243,7 @@ def test_an_aligner_module_imports_first(module):
     assert r.returncode == 0, r.stderr[-2000:]
 
 
-@pytest.mark.parametrize("module", ["gyroservice.nav", "gyroservice.nav.navigator", "gyroservice.daemon.navigation",
+@pytest.mark.parametrize("module", ["gyroservice.nav", "gyroservice.nav.navigator", "gyroservice.engine.navigation",
                                     "gyroservice.ranges", "gyroservice.drivers"])
 def test_the_modules_the_config_reads_import_first(module):
     """The config imports the navigator's and the aligners' option models: those modules

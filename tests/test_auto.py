@@ -99,7 +99,7 @@ def pyins_still_then_sway(duration_s, sway_from_s):
     10 s from ``sway_from_s``, FOG white noise."""
     from pyins import sim
 
-    from imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, white
+    from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, white
 
     n = int(round(duration_s * RATE))
     t = np.arange(n + 1) / RATE
@@ -193,12 +193,12 @@ def test_cli_align_on_swaying_data_defaults_to_sway_at_the_last_sample(tmp_path,
 PIPE_SITE = Site.from_deg(45.0, 7.0, 100.0)  # write_config's site
 
 
-#: the north finder alone: navigation off (tests/test_daemon_navigation.py has it on)
+#: the north finder alone: navigation off (tests/test_engine_navigation.py has it on)
 NAV_OFF = "\n[navigation]\nenabled = false\n"
 
 
 def _service(tmp_path, method, duration_s=60.0):
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
     from gyroservice.daemon.service import GyroService
 
     cfg_path = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), transport="file",

@@ -1,5 +1,5 @@
-"""End to end under way (issue 12): a ship's run made by PyPI ``python-ins``
-(tests/nav_truth.py: still at the quay, then 5 m/s with turns of +90 and -60 deg) ->
+"""End to end under way (R-NAV): a ship's run made by PyPI ``python-ins``
+(tests/helpers/voyage.py: still at the quay, then 5 m/s with turns of +90 and -60 deg) ->
 KVH 1750 frames at 1 kHz -> pty -> GyroService (navigation mode) -> CAN (python-can
 virtual), with 129026 COG/SOG aiding frames sent on the same bus -> the independent
 ``nmea2000`` decoder (canboat's).
@@ -23,10 +23,10 @@ import pytest
 
 pytest.importorskip("nmea2000.decoder")
 
-from nav_truth import draw_errors, fog_class_profile, noisy_blocks, ship_truth  # noqa: E402
-from test_e2e_sway_pty import Listener, _feed_to  # noqa: E402
+from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth  # noqa: E402
+from tests.test_e2e_sway_pty import Listener, _feed_to  # noqa: E402
 
-from gyroservice.analysis.demo import DaemonThread, PtyLink, write_config  # noqa: E402
+from tests.helpers.harness import DaemonThread, PtyLink, write_config  # noqa: E402
 from gyroservice.config import load_config  # noqa: E402
 from gyroservice.config.profiles import save_sensor_profile  # noqa: E402
 from gyroservice.drivers import make_driver  # noqa: E402

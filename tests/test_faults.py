@@ -4,9 +4,9 @@ quantisation with carried remainder, engine-like vibration and a tilt of the bas
 steps; the real recording (a parked vehicle, engine running, tilt steps) raises none; the
 daemon's pipeline flags it in its status and restarts the alignment window.
 
-Truth is PyPI ``python-ins`` (tests/imu_errors.py: its static trajectory-to-IMU generator,
+Truth is PyPI ``python-ins`` (tests/helpers/imu_errors.py: its static trajectory-to-IMU generator,
 or a trajectory with a tilt), not the project's simulator. Block-level Monte Carlo of the
-false-alarm rate and the detection delays: benchmarks/fault_bench.py (docs/alignment.md
+false-alarm rate and the detection delays: benchmarks/fault_bench.py (docs/design/alignment.md
 "Bias steps")."""
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import pytest
 
 from gyroservice.faults import BiasStepDetector, allan_variance_curve, noise_curve
 from gyroservice.samples import ImuBlock
-from imu_errors import DEG, DPH, FOG_VRW_MPS_SQRT_S, UG, pyins_static, quantise, white
+from tests.helpers.imu_errors import DEG, DPH, FOG_VRW_MPS_SQRT_S, UG, pyins_static, quantise, white
 
 RATE = 100.0
 LAT = 34.0
@@ -117,7 +117,7 @@ def test_gyro_step_on_carried_counts_is_flagged_later(seed):
     # the same step on integer counts (0.1 arcsec, remainder carried) with engine lines: the
     # counts make the short-scale curve fall faster than white noise, and the white-plus-
     # flicker extrapolation is conservative there: measured 58-64 s, not the 12-26 s of
-    # white noise (docs/alignment.md "Bias steps")
+    # white noise (docs/design/alignment.md "Bias steps")
     det, steps = run(still(seed, arw=ARW_FOG_HALF, gyro_step=[0.0, 0.0, 0.05 * DPH]), white_profile(ARW_FOG_HALF))
     assert [(s.sensor, s.axis) for s in steps] == [("gyro", "z")]
     assert steps[0].t_detected_s - 150.0 <= 120.0
@@ -241,14 +241,15 @@ def test_real_recording_with_a_vertical_accel_step_is_flagged(lasergyro):
 # ---------------------------------------------------------------- the daemon
 
 def test_pipeline_flags_the_step_in_status_and_restarts_the_alignment(tmp_path, caplog):
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
     from gyroservice.config import load_config
-    from gyroservice.daemon.pipeline import Pipeline
+    from gyroservice.engine.options import EngineOptions
+    from gyroservice.engine.pipeline import Pipeline
 
     cfg = load_config(write_config(tmp_path, driver="csv", url=str(tmp_path / "x.csv"), transport="file",
                                    rate_hz=RATE, channel="vcan0", duration_s=60.0, n2k_enabled=False,
                                    extra="[navigation]\nenabled = false\n"))
-    pipe = Pipeline(cfg)
+    pipe = Pipeline(EngineOptions.from_config(cfg))
     b = still(9, duration_s=260.0, vibration=False, quantised=False, accel_step=[0.0, 300.0 * UG, 0.0], t_step_s=200.0)
     with caplog.at_level(logging.WARNING):
         for k in range(0, len(b), 50):
@@ -268,16 +269,17 @@ def test_pipeline_raises_no_bias_step_on_a_swaying_base(tmp_path, kind, seed):
     means carry the sway's tilt and acceleration (tens of mg), which the detector must not
     read as a bias step (fed, it flagged a 63 mg "step" at 12 000 sigma on the first case and
     restarted the alignment): the pipeline watches still windows only."""
-    from helpers import make_base
+    from tests.helpers import make_base
 
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
     from gyroservice.config import load_config
-    from gyroservice.daemon.pipeline import Pipeline
+    from gyroservice.engine.options import EngineOptions
+    from gyroservice.engine.pipeline import Pipeline
 
     path = write_config(tmp_path, driver="csv", url=str(tmp_path / "x.csv"), transport="file", rate_hz=RATE,
                         channel="vcan0", duration_s=120.0, n2k_enabled=False, level="WARNING")
     path.write_text(path.read_text().replace('method = "differential"', 'method = "auto"'))
-    pipe = Pipeline(load_config(path))
+    pipe = Pipeline(EngineOptions.from_config(load_config(path)))
     t, g, a, _ = make_base(kind, duration_s=400.0, rate_hz=RATE, seed=seed)
     b = ImuBlock(t, g, a, np.ones(len(t), dtype=bool))
     for k in range(0, len(b), 50):

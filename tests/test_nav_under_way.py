@@ -1,6 +1,6 @@
 """Once navigating, the navigator's own velocity and displacement decide whether the unit is
-in place (gyroservice.daemon.navigation, "In place or under way"), through the daemon's
-pipeline, on voyages made by PyPI ``python-ins`` (tests/underway_truth.py): a ship aligns at
+in place (gyroservice.engine.navigation, "In place or under way"), through the daemon's
+pipeline, on voyages made by PyPI ``python-ins`` (tests/helpers/voyage.py): a ship aligns at
 the quay (still in a calm harbour, or moored in a narrow-band random swell), leaves, makes
 three turns and steams 10 min straight on a southerly or northerly course in the random
 swell, unaided, FOG class (the ``fog100`` profile), 45 and 60 deg N.
@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 import pytest
-from underway_truth import daemon_voyage
+from tests.helpers.voyage import daemon_voyage
 
 from gyroservice.state import DaemonState
 
@@ -33,7 +33,7 @@ ALIGN_S = 120.0
 
 def voyage(d, quay_swell: float, course_deg: float, lat_deg: float, quay_s: float = QUAY_S,
            align_s: float = ALIGN_S, seed: int = 3) -> dict:
-    """The voyage through the pipeline (underway_truth.daemon_voyage, 0.5 s steps)."""
+    """The voyage through the pipeline (tests.helpers.voyage.daemon_voyage, 0.5 s steps)."""
     return daemon_voyage(d, quay_swell, course_deg, lat_deg, quay_s=quay_s, align_s=align_s, seed=seed,
                          rate_hz=RATE_HZ, step_s=STEP_S)
 
@@ -110,14 +110,15 @@ def test_a_refinement_that_would_jump_is_refused(tmp_path):
 
     from gyroservice.attitude import attitude_error_ned
     from gyroservice.quat import exp_so3
-    from gyroservice.daemon.pipeline import Pipeline
+    from gyroservice.engine.options import EngineOptions
+    from gyroservice.engine.pipeline import Pipeline
     from gyroservice.earth import Site
     from gyroservice.sim import ImuErrors, Pose, simulate_static
-    from underway_truth import daemon_config
+    from tests.helpers.voyage import daemon_config
 
     def run(offset_deg: float):
         cfg = daemon_config(tmp_path, 45.0, 30.0)
-        pipe = Pipeline(cfg)
+        pipe = Pipeline(EngineOptions.from_config(cfg))
         pose = Pose(Site.from_deg(45.0, 10.0, 0.0), 0.01, -0.02, math.radians(30.0))
         solve = pipe.aligner.solution
 
@@ -133,7 +134,7 @@ def test_a_refinement_that_would_jump_is_refused(tmp_path):
                                  150.0, seed=3, block_s=1.0):
             pipe.process(b)
         err = math.degrees(float(attitude_error_ned(pipe._C_nb.T, pose.C_bn)[2]))
-        return pipe.navigation_status(), err, math.degrees(pipe.published.sigma_rad)
+        return pipe.navigation_status(), err, math.degrees(pipe.snapshot.sigma_rad)
 
     st, err, sigma = run(3.0)
     assert st["refinements_refused"] >= 1 and st["refinements"] == 0, st

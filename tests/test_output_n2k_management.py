@@ -12,7 +12,8 @@ import pytest
 from gyroservice.output import n2k_management as M
 from gyroservice.output import nmea2000 as n2k
 from gyroservice.output.candump import format_data_line
-from gyroservice.output.publisher import HeadingSnapshot, Nmea2000Publisher
+from gyroservice.snapshot import Snapshot
+from gyroservice.output.publisher import Nmea2000Publisher
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
@@ -94,7 +95,7 @@ def bus():
     peer = can.Bus(interface="virtual", channel=channel)
     t = 0.0
     while t < 0.5:  # claim the address, settle
-        pub.update(HeadingSnapshot("aligned", 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.001))
+        pub.update(Snapshot("aligned", 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.001))
         pub.poll(t)
         t += 0.01
     while peer.recv(0.0) is not None:
@@ -147,7 +148,7 @@ def test_the_receive_list_names_the_aiding_pgns_when_aiding_reads_this_bus(tmp_p
     """126464 Receive: with [aiding.nmea2000] enabled the aiding reader takes 129026,
     129025, 129029 and 128259 from the output's bus, and the list says so (as well as the
     publisher's own 59904 and 60928); without it, only those two."""
-    from gyroservice.analysis.demo import write_config
+    from tests.helpers.harness import write_config
     from gyroservice.config import load_config
     from gyroservice.output.publisher import publisher_from_config
 

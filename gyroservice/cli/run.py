@@ -14,7 +14,7 @@ if TYPE_CHECKING:
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    """Exit codes (docs/daemon.md): 0 stopped by SIGTERM/SIGINT, 70 an unexpected exception,
+    """Exit codes (docs/guide/daemon.md): 0 stopped by SIGTERM/SIGINT, 70 an unexpected exception,
     75 another daemon holds the status socket, 78 the config was refused (systemd's
     RestartPreventExitStatus=78: restarting cannot help)."""
     from ..daemon.service import run_service
