@@ -186,7 +186,7 @@ def aligned_solution(truth: ShipTruth, errors: ImuErrors, profile: SensorProfile
     east tilt = b_aN / g) plus the white-noise part of the still bound, and its sigmas are
     that bound with the bias floor (what the still aligners report with a profile)."""
     from gyroservice.aligners.base import Solution
-    from gyroservice.attitude import exp_so3
+    from gyroservice.quat import exp_so3
     from gyroservice.earth import OMEGA_IE_RAD_S, normal_gravity_mps2
 
     lat = truth.lla[k, 0]
