@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from importlib.util import find_spec
 
+from .errors import UserError
+
 ANALYSIS_INSTALL = "pip install 'gyroservice[analysis]'"
 
 
@@ -22,7 +24,5 @@ def require_analysis(feature: str, *modules: str) -> None:
     ``modules`` is missing, naming them and the extra that provides them."""
     gone = missing(*modules)
     if gone:
-        from .errors import UserError
-
         raise UserError(f"{feature} needs {', '.join(gone)}, from the analysis extra: {ANALYSIS_INSTALL} "
                         "(from a checkout: pip install '.[analysis]')")

@@ -19,7 +19,7 @@ from gyroservice.earth import Site
 from gyroservice.io_csv import CsvFormatError, read_csv_blocks
 from gyroservice.output import candump as candump_files
 from gyroservice.wire import candump
-from gyroservice.rotation import SizeBudget
+from gyroservice.file_rotation import SizeBudget
 from gyroservice.safe_io import UnsafeFileError, capped_lines
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 

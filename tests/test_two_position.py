@@ -5,9 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from gyroservice.aligners.base import RAD_S_PER_DPH, AlignmentError, make_aligner, methods
-from gyroservice.aligners.two_position_solver import _observable, _posterior, exp_batch
-from gyroservice.attitude import exp_so3
+from gyroservice.aligners.base import RAD_S_PER_DPH, make_aligner, methods
+from gyroservice.errors import AlignmentError
+from gyroservice.aligners.two_position_solver import _observable, _posterior
+from gyroservice.quat import exp_so3, exp_so3_n
 from gyroservice.cli import main
 from gyroservice.earth import OMEGA_IE_RAD_S, Site
 from gyroservice.samples import ImuBlock
@@ -225,10 +226,10 @@ def test_profile_sigma_includes_bias_instability():
     assert "bias instability" in s1.sigma_basis and "no sensor profile" in s0.sigma_basis
 
 
-def test_exp_batch_matches_rodrigues():
+def test_exp_so3_n_matches_exp_so3():
     rng = np.random.default_rng(0)
     v = np.vstack([rng.normal(size=(5, 3)), 1e-8 * rng.normal(size=(3, 3)), np.zeros((1, 3))])
-    E = exp_batch(v)
+    E = exp_so3_n(v)
     for i in range(len(v)):
         assert np.allclose(E[i], exp_so3(v[i]), atol=1e-14)
 
@@ -375,7 +376,7 @@ def test_a_window_figure_the_caller_decides_is_refused_not_overwritten(tmp_path,
     """window_s and rate_hz are the caller's windows: a different value the user set cannot
     win, so the config refuses it (naming both) instead of bind dropping it silently."""
     from gyroservice.aligners.base import WindowContext
-    from gyroservice.config import ConfigError
+    from gyroservice.errors import ConfigError
 
     with pytest.raises(ConfigError, match=rf"\[alignment.two-position\] {key}: .* differs .*{where}"):
         _daemon_aligner(tmp_path, table)

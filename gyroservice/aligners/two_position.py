@@ -55,7 +55,8 @@ import numpy as np
 
 from pydantic import BaseModel, model_validator
 
-from ..attitude import log_so3
+from ..errors import AlignmentError
+from ..quat import log_so3
 from ..ranges import Bounded
 from ..earth import OMEGA_IE_RAD_S, Site
 from ..samples import ImuBlock
@@ -66,7 +67,6 @@ from .base import (
     TWO_POSITIONS,
     Aligner,
     AlignerOptions,
-    AlignmentError,
     MeanAccumulator,
     Solution,
     WindowContext,

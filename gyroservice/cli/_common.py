@@ -10,17 +10,18 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import TYPE_CHECKING
 
-from ..errors import ProfileError
+from ..errors import EX_CONFIG as EXIT_CONFIG
+from ..errors import EX_FAIL as EXIT_FAIL
+from ..errors import EX_OK as EXIT_OK
+from ..errors import EX_USAGE as EXIT_USAGE
+from ..errors import ConfigError, ProfileError
 
 if TYPE_CHECKING:
     from ..config import Config
     from ..config.profiles import SensorProfile
 
-EXIT_OK = 0
-EXIT_FAIL = 1
-EXIT_USAGE = 2
-#: os.EX_CONFIG: a sensor profile (or config) refused, as ``gyroservice run`` exits
-EXIT_CONFIG = 78
+__all__ = ["EXIT_CONFIG", "EXIT_FAIL", "EXIT_OK", "EXIT_USAGE", "driver_names", "finite_float", "load_config", "load_profile",
+           "quiet_plugin_warnings"]
 
 
 def finite_float(text: str) -> float:
@@ -39,7 +40,7 @@ def load_profile(name: str | None) -> SensorProfile | None:
     profile); :class:`~gyroservice.errors.ProfileError` naming the keys that are wrong."""
     if name is None or name == "none":
         return None
-    from ..config import ConfigError, load_sensor_profile
+    from ..config import load_sensor_profile
 
     try:
         return load_sensor_profile(name)
@@ -53,7 +54,6 @@ def load_profile(name: str | None) -> SensorProfile | None:
 
 def load_config(path: str) -> tuple[Config | None, str | None]:
     """``(config, None)``, or ``(None, the refusal's text)`` when the config is refused."""
-    from ..config import ConfigError
     from ..config import load_config as _load_config
 
     try:

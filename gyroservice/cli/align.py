@@ -72,7 +72,8 @@ def _offline_reader(args: argparse.Namespace) -> tuple[Callable[[str], Iterator[
 
 def cmd_align(args: argparse.Namespace) -> int:
     """Align from ``args.file`` and print the solution (text or ``--json``)."""
-    from ..aligners.base import AlignmentError, aligner_class, make_aligner
+    from ..aligners.base import aligner_class, make_aligner
+    from ..errors import AlignmentError
     from ..earth import Site
     from ..state import BaseMotion
     from ..stationarity import StationarityMonitor, WindowCutter

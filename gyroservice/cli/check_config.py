@@ -5,17 +5,18 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ._common import EXIT_OK, EXIT_USAGE
+from ..errors import ConfigError, exit_code
+from ._common import EXIT_OK
 
 
 def cmd_check_config(args: argparse.Namespace) -> int:
-    from ..config import ConfigError, check_config
+    from ..config import check_config
 
     try:
         print(check_config(args.file))
     except ConfigError as exc:
         print(str(exc), file=sys.stderr)
-        return EXIT_USAGE
+        return exit_code(exc, config_is_argument=True)
     return EXIT_OK
 
 

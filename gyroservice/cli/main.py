@@ -11,17 +11,11 @@ import os
 import sys
 from collections.abc import Sequence
 
-from ..errors import UserError
+from ..errors import EX_BROKEN_PIPE, UserError, exit_code
 from . import align, bench, characterize, check_config, drivers, replay, run, simulate, status
 
 #: the commands in the order ``gyroservice --help`` lists them
 COMMANDS = (simulate, align, drivers, bench, run, check_config, replay, status, characterize)
-
-#: exit status when the reader of stdout went away (``gyroservice align F | head -1``):
-#: what a shell reports for a process SIGPIPE ended, as coreutils under the same pipe give
-EXIT_BROKEN_PIPE = 128 + 13
-#: exit status of a command stopped by Ctrl-C (SIGINT), as a shell reports it
-EXIT_INTERRUPTED = 130
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -43,9 +37,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         return code
     except UserError as exc:
         print(f"gyroservice {args.command}: error: {exc}", file=sys.stderr)
-        return exc.exit_code
-    except KeyboardInterrupt:
-        return EXIT_INTERRUPTED
+        return exit_code(exc)
+    except KeyboardInterrupt as exc:
+        return exit_code(exc)
     except BrokenPipeError:
         return _stdout_gone()
 
@@ -59,5 +53,5 @@ def _stdout_gone() -> int:
         os.dup2(devnull, sys.stdout.fileno())
     finally:
         os.close(devnull)
-    return EXIT_BROKEN_PIPE
+    return EX_BROKEN_PIPE
 

@@ -9,9 +9,11 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal, Optional
 
 from pydantic import Field, PrivateAttr, ValidationError, ValidationInfo, field_validator, model_validator
 
+from ..aligners.base import aligner_class, methods
 from ..aligners.differential import DifferentialOptions as _Differential
 from ..output.registry import plugin_options
-from ..rotation import SizeBudget
+from ..file_rotation import SizeBudget
+from ..nav.navigator import NavigatorOptions
 from ..safe_io import UnsafeFileError, check_append_target
 from ..wire.nmea0183 import cycle_bits
 from ._base import POLAR_LIMIT_DEG, Baudrate, _check_files, _Model, _num, _resolve_path, _resolve_url, integer, real
@@ -79,8 +81,6 @@ class _AlignmentBase(_Model):
             raise ValueError(
                 f"tf_s: must be shorter than duration_s ({_num(self.duration_s)}) (got {_num(self.tf_s)})"
             )
-        from ..aligners.base import aligner_class
-
         cls = aligner_class(self.method)
         try:
             # the method's options, validated once by its Options model (the table already is
@@ -96,16 +96,12 @@ class _AlignmentBase(_Model):
         (what :func:`gyroservice.aligners.base.make_aligner` takes as ``options``); the keys
         the user set are its ``model_fields_set``."""
         if self._aligner_options is None:  # built without validation (model_construct)
-            from ..aligners.base import aligner_class
-
             self._aligner_options = aligner_class(self.method).Options.model_validate(self.method_options())
         return self._aligner_options
 
     def method_options(self) -> dict[str, Any]:
         """The options of the configured method as a dict: its table, then the flat legacy
         keys it has."""
-        from ..aligners.base import aligner_class
-
         method = self.method
         table = getattr(self, _table_field(method), None)
         opts: dict[str, Any] = table.model_dump(exclude_unset=True) if table is not None else {}
@@ -124,8 +120,6 @@ def _alignment_model() -> type[_AlignmentBase]:
     """[alignment] with ``method`` one of the installed aligners and one optional table per
     method, typed by its Options model (so errors name alignment.<method>.<key>)."""
     from pydantic import create_model
-
-    from ..aligners.base import aligner_class, methods
 
     names = tuple(methods())
     default = "auto" if "auto" in names else names[0]
@@ -359,12 +353,6 @@ class AidingConfig(_Model):
 # --------------------------------------------------------------------------
 # [navigation] (docs/design/navigation.md)
 # --------------------------------------------------------------------------
-def _navigator_options():
-    from ..nav.navigator import NavigatorOptions
-
-    return NavigatorOptions
-
-
 class NavigationConfig(_Model):
     """After the first alignment the heading is carried through motion by the navigator
     (gyroservice.engine.navigation); ``[navigation.filter]``: its options."""
@@ -376,7 +364,7 @@ class NavigationConfig(_Model):
     #: DEGRADED state and asks for a re-alignment. 0.5 deg: 3 sigma is IMO MSC.116's 1.5 deg
     #: dynamic limit
     degraded_sigma_deg: real(0.001, 180, "deg") = 0.5
-    filter: _navigator_options() = Field(default_factory=_navigator_options())  # type: ignore[valid-type]
+    filter: NavigatorOptions = Field(default_factory=NavigatorOptions)
 
 
 class StatusConfig(_Model):

@@ -26,8 +26,9 @@ from typing import Any
 import numpy as np
 
 from ..aiding.records import AidingRecord
-from ..aligners.base import AlignmentError, Solution, WindowContext, make_aligner
+from ..aligners.base import Solution, WindowContext, make_aligner
 from ..earth import Site
+from ..errors import AlignmentError
 from ..faults import BiasStepDetector
 from ..samples import ImuBlock
 from ..snapshot import Snapshot

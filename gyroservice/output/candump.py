@@ -9,14 +9,14 @@ from typing import BinaryIO
 
 import can
 
-from ..rotation import SizeBudget
+from ..file_rotation import SizeBudget
 from ..safe_io import open_append_regular, text_lines
 from ..wire.candump import MAX_LINE_BYTES, format_data_line, format_line, parse_line
 
 
 class CandumpWriter:
     """Appends candump -L lines to a regular file, optionally rotating within ``budget``
-    (:class:`~gyroservice.rotation.SizeBudget`, the recorder's rule): before a line would
+    (:class:`~gyroservice.file_rotation.SizeBudget`, the recorder's rule): before a line would
     take the file past ``budget.max_file_bytes`` it is renamed to ``path.1``, older ones
     shift up, and ``path.<max_files - 1>`` is the oldest kept, so the set never exceeds
     ``budget.budget_bytes``. Without a budget the file grows (``replay --out``).

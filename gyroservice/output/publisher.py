@@ -32,7 +32,7 @@ import can
 import serial
 
 from ..integrity import INVALID, Integrity
-from ..rotation import SizeBudget
+from ..file_rotation import SizeBudget
 from ..snapshot import Snapshot
 from ..state import DaemonState
 from ..wire import nmea0183

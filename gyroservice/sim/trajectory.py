@@ -22,7 +22,7 @@ IMU integrates: coning and sculling are the user's job), come from 4-point
 Gauss-Legendre quadrature per interval: exact to float64 for motion periods above
 ~0.1 s at 100 Hz. ``tests/test_trajectory.py`` checks them against pyins.
 
-Named motions (:func:`named_motion`): ``still``, ``quay`` (issue 11's moored ship:
+Named motions (:func:`named_motion`): ``still``, ``quay`` (a moored ship:
 roll 3 deg / 10 s, pitch 1 deg / 6.7 s, yaw 0.5 deg / 20 s, heave 0.3 m / 8 s),
 ``quay-surge`` (the same plus surge 0.2 m / 25 s), ``settle`` (ISO 22090-1 settling
 table: roll 5 deg / 15 s, pitch 5 deg / 6 s), and ``quay-random`` / ``quay-surge-random``:
@@ -68,7 +68,9 @@ from typing import Iterator, Protocol
 
 import numpy as np
 
+from ..attitude import dcm_bn_from_euler
 from ..earth import A_M, E2, OMEGA_IE_RAD_S, Site, normal_gravity_mps2, radii_m
+from ..quat import rotate
 from ..samples import ImuBlock
 from .imu import ImuErrors, NoiseSource, measure
 
@@ -368,7 +370,7 @@ def boarding(duration_s: float = 3600.0, knock_every_s: float = 8.0, seed: int =
     return Motion(tuple(roll), tuple(pitch), (), tuple(heave))
 
 
-#: The motions of issue 11 and ISO 22090-1 (amplitudes in deg and m, periods in s).
+#: The named motions (a moored or swaying ship) and ISO 22090-1's (amplitudes in deg and m, periods in s).
 NAMED_MOTIONS: dict[str, Motion] = {
     "still": Motion(),
     "quay": Motion(roll=(_deg(3.0, 10.0),), pitch=(_deg(1.0, 6.7, 40.0),), yaw=(_deg(0.5, 20.0, 70.0),),
@@ -433,14 +435,6 @@ def _geodetic(r_e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return lat, np.arctan2(y, x), p / np.cos(lat) - rn
 
 
-def _dcm_bn(roll: np.ndarray, pitch: np.ndarray, yaw: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) NED -> body, vectorised :func:`gyroservice.attitude.dcm_bn_from_euler`."""
-    cf, sf, ct, st, cp, sp = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
-    return np.stack([np.stack([cp * ct, sp * ct, -st], -1),
-                     np.stack([cp * st * sf - sp * cf, sp * st * sf + cp * cf, ct * sf], -1),
-                     np.stack([cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf], -1)], -2)
-
-
 @dataclass(frozen=True)
 class Trajectory:
     """A mean pose plus a :class:`Motion`. Angles in rad."""
@@ -462,7 +456,7 @@ class Trajectory:
     def C_bn(self, t_s: float) -> np.ndarray:
         """True NED -> body at time ``t_s``."""
         (r, p, y), _ = self.euler_rad(np.array([float(t_s)]))
-        return _dcm_bn(r, p, y)[0]
+        return dcm_bn_from_euler(r, p, y)[0]
 
     def displacement_ned(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(n, 3) displacement, velocity, acceleration in the mean position's NED frame (m, m/s, m/s^2)."""
@@ -482,7 +476,7 @@ class Trajectory:
         lat, lon, h = _geodetic(r_e)
         C_ne = np.transpose(_c_en(lat, lon), (0, 2, 1))
         v_e = dv @ C0.T
-        v_n = np.einsum("nij,nj->ni", C_ne, v_e)
+        v_n = rotate(C_ne, v_e)
         return {"lat": lat, "lon": lon, "h": h, "v_n": v_n, "a_e": da @ C0.T, "v_e": v_e, "C_ne": C_ne}
 
     def _gravity_mps2(self, lat: np.ndarray, h: np.ndarray) -> np.ndarray:
@@ -502,18 +496,18 @@ class Trajectory:
         st = self.state(t)
         lat, h, v_n, C_ne = st["lat"], st["h"], st["v_n"], st["C_ne"]
         w_e = np.array([0.0, 0.0, OMEGA_IE_RAD_S])
-        f_n = np.einsum("nij,nj->ni", C_ne, st["a_e"] + 2.0 * np.cross(w_e, st["v_e"]))
+        f_n = rotate(C_ne, st["a_e"] + 2.0 * np.cross(w_e, st["v_e"]))
         f_n[:, 2] -= self._gravity_mps2(lat, h)
         rm, rn = radii_m(lat)
         w_ie = OMEGA_IE_RAD_S * np.stack([np.cos(lat), np.zeros_like(lat), -np.sin(lat)], -1)
         w_en = np.stack([v_n[:, 1] / (rn + h), -v_n[:, 0] / (rm + h), -v_n[:, 1] * np.tan(lat) / (rn + h)], -1)
         (roll, pitch, yaw), (dr, dp, dy) = self.euler_rad(t)
-        C_bn = _dcm_bn(roll, pitch, yaw)
+        C_bn = dcm_bn_from_euler(roll, pitch, yaw)
         w_nb = np.stack([dr - dy * np.sin(pitch),
                          dp * np.cos(roll) + dy * np.sin(roll) * np.cos(pitch),
                          -dp * np.sin(roll) + dy * np.cos(roll) * np.cos(pitch)], -1)
-        w_ib = w_nb + np.einsum("nij,nj->ni", C_bn, w_ie + w_en)
-        return w_ib, np.einsum("nij,nj->ni", C_bn, f_n)
+        w_ib = w_nb + rotate(C_bn, w_ie + w_en)
+        return w_ib, rotate(C_bn, f_n)
 
     def increments(self, t_end_s: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
         """(n, 3) delta angle (rad) and delta velocity (m/s), body FRD, over the
