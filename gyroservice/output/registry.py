@@ -19,11 +19,12 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from ..errors import GyroserviceError
 from .base import Output
 from .publisher import Nmea0183Writer, publisher_from_config
 
 
-class OutputOptionsError(ValueError):
+class OutputOptionsError(GyroserviceError, ValueError):
     """An output refused its options; ``key`` is the dotted config key to blame."""
 
     def __init__(self, key: str, message: str) -> None:
