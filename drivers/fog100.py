@@ -23,13 +23,13 @@ from the sequence counter.
 
 from __future__ import annotations
 
-from typing import Any, Literal, Optional, Union
+from typing import Annotated, Any, Literal, Optional, Union
 
 import numpy as np
 
 from pydantic import field_validator, model_validator
 
-from gyroservice.drivers import DriverOptions, integer, real
+from gyroservice.drivers import Bounded, DriverOptions
 from gyroservice.samples import ImuBlock
 
 from .checks import WrapClock
@@ -66,11 +66,11 @@ class Fog100Options(DriverOptions):
     crc: Optional[Literal["crc16", "crc32"]] = None
     # one count of the frame's int32 (or the float32 scale, 1.0): 1e-12 rad/s is far
     # finer than any FOG's resolution, 1 rad/s per count far coarser than any IMU's
-    gyro_lsb_rad_s: Optional[real(1e-12, 1, "rad/s")] = None
-    gyro_lsb: Optional[real(1e-12, 1, "rad/s")] = None
-    accel_lsb_mps2: Optional[real(1e-12, 10, "m/s^2")] = None
-    accel_lsb: Optional[real(1e-12, 10, "m/s^2")] = None
-    status_ok_mask: Optional[integer(0, 255)] = None  # the status byte
+    gyro_lsb_rad_s: Annotated[float, Bounded(1e-12, 1, "rad/s")] | None = None
+    gyro_lsb: Annotated[float, Bounded(1e-12, 1, "rad/s")] | None = None
+    accel_lsb_mps2: Annotated[float, Bounded(1e-12, 10, "m/s^2")] | None = None
+    accel_lsb: Annotated[float, Bounded(1e-12, 10, "m/s^2")] | None = None
+    status_ok_mask: Annotated[int, Bounded(0, 255)] | None = None  # the status byte
 
     @field_validator("sync")
     @classmethod

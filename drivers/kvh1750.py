@@ -20,11 +20,11 @@ Gaps are counted from the sequence counter in both formats.
 
 from __future__ import annotations
 
-from typing import Any, Literal, Optional
+from typing import Annotated, Any, Literal, Optional
 
 import numpy as np
 
-from gyroservice.drivers import DriverOptions, integer
+from gyroservice.drivers import Bounded, DriverOptions
 from gyroservice.samples import ImuBlock
 
 from .checks import G0, WrapClock
@@ -53,7 +53,7 @@ class Kvh1750Options(DriverOptions):
     format: Optional[Literal["A", "B"]] = None
     gyro_output: Optional[Literal["rate", "delta"]] = None
     gyro_unit: Optional[Literal["rad", "deg"]] = None
-    temperature_c: Optional[integer(-100, 200, "deg C")] = None  # temperature the simulator encodes
+    temperature_c: Annotated[int, Bounded(-100, 200, "deg C")] | None = None  # temperature the simulator encodes
 
 
 class Kvh1750Driver(FramedStreamDriver):

@@ -36,14 +36,14 @@ import abc
 import importlib.metadata
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, ClassVar, Literal
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, ValidationInfo
 
 from . import plugins
 from .config._base import MAX_STRING_CHARS, _check_files, _resolve_path
 from .errors import GyroserviceError
-from .ranges import integer, real
+from .ranges import Bounded, integer, real
 from .samples import ImuBlock
 
 if TYPE_CHECKING:  # python-can is imported by CAN drivers only
@@ -52,7 +52,8 @@ if TYPE_CHECKING:  # python-can is imported by CAN drivers only
 __all__ = [
     "ENTRY_POINT_GROUP", "Driver", "StreamDriver", "CanDriver", "DriverOptions", "DriverStats",
     "DriverInfo", "DriverLoadError", "UnknownDriver", "available_drivers", "load_driver",
-    "make_driver", "installed_drivers", "ignored_drivers", "real", "integer", "config_path", "checking_files",
+    "make_driver", "installed_drivers", "ignored_drivers", "Bounded", "real", "integer", "config_path",
+    "checking_files",
 ]
 
 ENTRY_POINT_GROUP = "gyroservice.drivers"
@@ -64,8 +65,10 @@ class DriverOptions(BaseModel):
     """Base of every driver's ``Options``: the ``[input.<name>]`` table.
 
     Subclass it and declare each option as an optional field (``None`` = the driver's own
-    default), with a unit in the name and a range: ``real(lo, hi, unit)`` /
-    ``integer(lo, hi)`` (the docs' table of ranges is generated from them). Unknown keys,
+    default), with a unit in the name and a range: ``Annotated[float, Bounded(lo, hi, unit)]``
+    (``Annotated[int, ...]`` for an integer; ``real(lo, hi, unit)`` and ``integer(lo, hi)``
+    build the same types, but a call is not a type to a type checker; the docs' table of
+    ranges is generated from them). Unknown keys,
     NaN and infinity are refused. Validators may raise ``ValueError("key: message")`` to
     name the key. The two plausibility limits below are common to all drivers.
     """
@@ -73,8 +76,8 @@ class DriverOptions(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, str_max_length=MAX_STRING_CHARS)
 
     # the fastest gyros measure ~35 rad/s (2000 deg/s), shock-rated accelerometers ~500 g
-    max_gyro_rad_s: real(1e-3, 1_000, "rad/s") | None = None  # type: ignore[valid-type]
-    max_accel_g: real(1e-3, 1_000, "g") | None = None  # type: ignore[valid-type]
+    max_gyro_rad_s: Annotated[float, Bounded(1e-3, 1_000, "rad/s")] | None = None
+    max_accel_g: Annotated[float, Bounded(1e-3, 1_000, "g")] | None = None
 
     def driver_dict(self) -> dict[str, Any]:
         """The dict handed to the driver: only the keys the user set."""

@@ -20,11 +20,11 @@ byte stream, CRC rejects, sequence gaps, duplicates, time order and range checks
 
 from __future__ import annotations
 
-from typing import Any, Literal, Optional
+from typing import Annotated, Any, Literal, Optional
 
 import numpy as np
 
-from gyroservice.drivers import DriverOptions, real
+from gyroservice.drivers import Bounded, DriverOptions
 from gyroservice.samples import ImuBlock
 from gyroservice_drivers.checks import WrapClock
 from gyroservice_drivers.crc import CRC16_CCITT_FALSE
@@ -44,8 +44,8 @@ FLU_TO_FRD = np.array([1.0, -1.0, -1.0])  # a rotation of pi about x: (x, y, z) 
 class ExampleImuOptions(DriverOptions):
     """``[input.example-imu]``: every key optional; unknown keys are refused by name."""
 
-    gyro_lsb_rad_s: Optional[real(1e-12, 1e-3, "rad/s")] = None  # rad/s per count
-    accel_lsb_mps2: Optional[real(1e-9, 1e-1, "m/s^2")] = None  # m/s^2 per count
+    gyro_lsb_rad_s: Annotated[float, Bounded(1e-12, 1e-3, "rad/s")] | None = None  # rad/s per count
+    accel_lsb_mps2: Annotated[float, Bounded(1e-9, 1e-1, "m/s^2")] | None = None  # m/s^2 per count
     axes: Optional[Literal["FRD", "FLU"]] = None  # as mounted on the unit
 
 

@@ -7,7 +7,7 @@ import difflib
 import tomllib
 import typing
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, TypeAlias
 
 from pydantic import BaseModel, ConfigDict, ValidationError, ValidationInfo
 
@@ -202,7 +202,7 @@ def _read_toml(path: Path) -> dict[str, Any]:
 # --------------------------------------------------------------------------
 #: IMU output rate: 1 Hz (slow logging units) to 10 kHz (above any strapdown IMU's
 #: output rate; the KVH 1750 tops out at 5 kHz). The daemon's buffers scale with it.
-SampleRateHz = real(1, 10_000, "Hz")
+SampleRateHz: TypeAlias = Annotated[float, Bounded(1, 10_000, "Hz")]
 #: Serial line rate: termios's named rates span B50..B4000000 on Linux; pyserial
 #: refuses what the tty driver cannot set, so nothing outside this can work.
-Baudrate = integer(50, 4_000_000, "bit/s")
+Baudrate: TypeAlias = Annotated[int, Bounded(50, 4_000_000, "bit/s")]

@@ -19,15 +19,13 @@ from pydantic import (
 )
 
 from ..errors import ConfigError
+from ..ranges import Bounded, _num
 from ._base import (
     Baudrate,
     SampleRateHz,
     _base_dir,
     _Model,
-    _num,
     _resolve_url,
-    integer,
-    real,
 )
 from .profiles import SensorProfile, _find_sensor_profile, load_sensor_profile
 
@@ -63,7 +61,7 @@ class CanBusConfig(_Model):
 
     interface: CanInterface = "socketcan"
     channel: str = "can0"
-    bitrate: integer(10_000, 1_000_000, "bit/s") = 500000  # classic CAN: 10 kbit/s .. 1 Mbit/s
+    bitrate: Annotated[int, Bounded(10_000, 1_000_000, "bit/s")] = 500000  # classic CAN: 10 kbit/s .. 1 Mbit/s
 
 
 def _installed_driver_names() -> list[str]:
@@ -110,8 +108,8 @@ class InputConfig(_Model):
     baudrate: Baudrate = 921600
     rate_hz: Optional[SampleRateHz] = None  # None -> the sensor profile's rate_hz
     sensor: str = "fog100"
-    reconnect_initial_s: real(0.01, 60, "s") = 0.5
-    reconnect_max_s: real(0.01, 3_600, "s") = 10.0  # retry at least once an hour
+    reconnect_initial_s: Annotated[float, Bounded(0.01, 60, "s")] = 0.5
+    reconnect_max_s: Annotated[float, Bounded(0.01, 3_600, "s")] = 10.0  # retry at least once an hour
     can: CanBusConfig = Field(default_factory=CanBusConfig)
     #: the ``[input.<driver>]`` tables named after installed drivers, as written; filled
     #: by the before-validator (the alias is not meant to be written by users) and

@@ -8,12 +8,13 @@ import math
 import os
 import tempfile
 from pathlib import Path
-from typing import Any, Optional
+from typing import Annotated, Any, Optional
 
 from pydantic import ValidationError
 
 from ..constants import S_PER_H
 from ..errors import ConfigError
+from ..ranges import Bounded
 from ._base import (
     _DEG,
     _SQRT_HOUR,
@@ -23,7 +24,6 @@ from ._base import (
     _Model,
     _problems,
     _read_toml,
-    real,
 )
 
 
@@ -48,16 +48,16 @@ class SensorProfile(_Model):
     # a zero there is an unmeasured figure (``characterize`` on a record that cannot resolve
     # it), and the alignment's information filter would divide by it. The bias-instability
     # floors and the optional terms may be 0 (not modelled): they only add to the others.
-    gyro_bias_sigma_dph: real(1e-6, 1e5, "deg/h")
-    gyro_arw_dpsh: real(1e-7, 100, "deg/sqrt(h)")
-    gyro_bias_instability_dph: real(0, 1e5, "deg/h")
-    accel_bias_sigma_ug: real(1e-3, 1e6, "ug")  # 1 g
-    accel_vrw_mpsph: real(1e-6, 100, "m/s/sqrt(h)")
-    accel_bias_instability_ug: real(0, 1e6, "ug")
-    gyro_scale_factor_sigma_ppm: Optional[real(0, 1e5, "ppm")] = None  # 10 %
-    gyro_misalignment_sigma_arcsec: Optional[real(0, 36_000, "arcsec")] = None  # 10 deg
-    accel_scale_factor_sigma_ppm: Optional[real(0, 1e5, "ppm")] = None
-    accel_misalignment_sigma_arcsec: Optional[real(0, 36_000, "arcsec")] = None
+    gyro_bias_sigma_dph: Annotated[float, Bounded(1e-6, 1e5, "deg/h")]
+    gyro_arw_dpsh: Annotated[float, Bounded(1e-7, 100, "deg/sqrt(h)")]
+    gyro_bias_instability_dph: Annotated[float, Bounded(0, 1e5, "deg/h")]
+    accel_bias_sigma_ug: Annotated[float, Bounded(1e-3, 1e6, "ug")]  # 1 g
+    accel_vrw_mpsph: Annotated[float, Bounded(1e-6, 100, "m/s/sqrt(h)")]
+    accel_bias_instability_ug: Annotated[float, Bounded(0, 1e6, "ug")]
+    gyro_scale_factor_sigma_ppm: Annotated[float, Bounded(0, 1e5, "ppm")] | None = None  # 10 %
+    gyro_misalignment_sigma_arcsec: Annotated[float, Bounded(0, 36_000, "arcsec")] | None = None  # 10 deg
+    accel_scale_factor_sigma_ppm: Annotated[float, Bounded(0, 1e5, "ppm")] | None = None
+    accel_misalignment_sigma_arcsec: Annotated[float, Bounded(0, 36_000, "arcsec")] | None = None
     notes: Optional[str] = None
 
     # --- SI helpers -----------------------------------------------------------

@@ -16,7 +16,8 @@ from ..file_rotation import SizeBudget
 from ..nav.navigator import NavigatorOptions
 from ..safe_io import UnsafeFileError, check_append_target
 from ..wire.nmea0183 import cycle_bits
-from ._base import POLAR_LIMIT_DEG, Baudrate, _check_files, _Model, _num, _resolve_path, _resolve_url, integer, real
+from ..ranges import Bounded, _num
+from ._base import POLAR_LIMIT_DEG, Baudrate, _check_files, _Model, _resolve_path, _resolve_url
 from .inputs import CanInterface, InputConfig
 from .profiles import SensorProfile
 
@@ -27,11 +28,11 @@ from .profiles import SensorProfile
 class SiteConfig(_Model):
     """Where the IMU is. Latitude sets the earth-rate and gravity model."""
 
-    latitude_deg: real(-90, 90, "deg")
-    longitude_deg: real(-180, 360, "deg") = 0.0
+    latitude_deg: Annotated[float, Bounded(-90, 90, "deg")]
+    longitude_deg: Annotated[float, Bounded(-180, 360, "deg")] = 0.0
     #: ellipsoidal: the Challenger Deep (-10.9 km, an AUV's depth) to a stratospheric
     #: balloon; the normal-gravity model is good to far beyond both
-    height_m: real(-12_000, 50_000, "m") = 0.0
+    height_m: Annotated[float, Bounded(-12_000, 50_000, "m")] = 0.0
 
     @field_validator("latitude_deg")
     @classmethod
@@ -66,12 +67,12 @@ class _AlignmentBase(_Model):
     #: an installed method (the subclass below narrows this to the registry's names)
     method: str = "auto"
     #: one day is far beyond any gyrocompass's settling time (minutes)
-    duration_s: real(1, 86_400, "s") = 120.0
+    duration_s: Annotated[float, Bounded(1, 86_400, "s")] = 120.0
     #: typed by differential's Options: their ranges and defaults are written there once
     tf_s: _legacy("tf_s") = _Differential.model_fields["tf_s"].default  # type: ignore[valid-type]
     coarse: _legacy("coarse") = _Differential.model_fields["coarse"].default  # type: ignore[valid-type]
     #: up to 30 days between realignments
-    realign_interval_s: Optional[real(10, 2_592_000, "s")] = None
+    realign_interval_s: Annotated[float, Bounded(10, 2_592_000, "s")] | None = None
 
     _aligner_options: Any = PrivateAttr(default=None)
 
@@ -142,22 +143,22 @@ else:
 class StationarityConfig(_Model):
     #: the earth rate is 0.004 deg/s: a threshold far below it marks nothing still,
     #: one of 100 deg/s marks everything
-    max_rate_dps: real(1e-4, 100, "deg/s") = 0.1
-    max_vibration_mg: real(1e-3, 1_000, "mg") = 1.0
+    max_rate_dps: Annotated[float, Bounded(1e-4, 100, "deg/s")] = 0.1
+    max_vibration_mg: Annotated[float, Bounded(1e-3, 1_000, "mg")] = 1.0
     #: the window's samples are held in memory: 60 s x 10 kHz x 6 float64 = 29 MB at most
-    window_s: real(0.01, 60, "s") = 1.0
+    window_s: Annotated[float, Bounded(0.01, 60, "s")] = 1.0
     #: base motion (gyroservice.stationarity): the trailing horizon that tells swaying from
     #: moving; longer than the longest sway period (IMO A.424: 15 s). One record per window
     #: is kept: 3600 s / 0.01 s x 56 bytes = 20 MB at most
-    sway_horizon_s: real(5, 3_600, "s") = 60.0
+    sway_horizon_s: Annotated[float, Bounded(5, 3_600, "s")] = 60.0
     #: a heading change within the horizon above this is a turn (MOVING)
-    max_heading_change_deg: real(0.1, 180, "deg") = 3.0
+    max_heading_change_deg: Annotated[float, Bounded(0.1, 180, "deg")] = 3.0
     #: a tilt from the horizon's mean attitude above this is MOVING (ships roll 5-10 deg moored)
-    max_tilt_excursion_deg: real(0.1, 90, "deg") = 15.0
+    max_tilt_excursion_deg: Annotated[float, Bounded(0.1, 90, "deg")] = 15.0
     #: horizontal acceleration (gravity removed with the gyros' attitude) above this is MOVING
-    max_sway_accel_mg: real(0.1, 1_000, "mg") = 5.0
+    max_sway_accel_mg: Annotated[float, Bounded(0.1, 1_000, "mg")] = 5.0
     #: ... averaged over the last this many seconds (at most sway_horizon_s)
-    sway_accel_average_s: real(1, 3_600, "s") = 30.0
+    sway_accel_average_s: Annotated[float, Bounded(1, 3_600, "s")] = 30.0
     #: the mean tests at 6 sigma of the noise of a window's means (the profile's, or learned
     #: from the data, with the data's quantum), capped by max_rate_dps / max_vibration_mg;
     #: false: those fixed limits alone (gyroservice.stationarity)
@@ -181,9 +182,9 @@ class StationarityConfig(_Model):
 # [output.*], [status], [recorder], [logging]
 # --------------------------------------------------------------------------
 class Nmea2000Priorities(_Model):
-    heading: integer(0, 7) = 2  # the 3-bit CAN priority field
-    rate: integer(0, 7) = 2
-    attitude: integer(0, 7) = 3
+    heading: Annotated[int, Bounded(0, 7)] = 2  # the 3-bit CAN priority field
+    rate: Annotated[int, Bounded(0, 7)] = 2
+    attitude: Annotated[int, Bounded(0, 7)] = 3
 
 
 class Nmea2000Config(_Model):
@@ -191,21 +192,21 @@ class Nmea2000Config(_Model):
     interface: CanInterface = "socketcan"
     channel: str = "can0"
     bitrate: int = 250000  # exactly 250000 (checked below, with the reason)
-    source_address: integer(0, 253) = 128  # 254 = cannot claim, 255 = global
+    source_address: Annotated[int, Bounded(0, 253)] = 128  # 254 = cannot claim, 255 = global
     priorities: Nmea2000Priorities = Field(default_factory=Nmea2000Priorities)
     log: Optional[str] = None
     #: the candump log rotates like the recorder: at most log_max_files files of
     #: log_max_file_mb (the log grows ~110 MB a day at the default rates)
-    log_max_file_mb: real(0.01, 4_096, "MiB") = 64.0
-    log_max_files: integer(1, 1_000) = 4
+    log_max_file_mb: Annotated[float, Bounded(0.01, 4_096, "MiB")] = 64.0
+    log_max_files: Annotated[int, Bounded(1, 1_000)] = 4
     # the NAME claimed in 60928 (docs/guide/nmea2000.md): instances tell two gyros on one bus
     # apart; unique_number = None derives a stable one from /etc/machine-id. Bit widths 3, 5,
     # 4, 21, 11; manufacturer code 2047 reads as "not available"
-    device_instance_lower: integer(0, 7) = 0
-    device_instance_upper: integer(0, 31) = 0
-    system_instance: integer(0, 15) = 0
-    unique_number: Optional[integer(0, 2**21 - 1)] = None
-    manufacturer_code: integer(0, 2046) = 999
+    device_instance_lower: Annotated[int, Bounded(0, 7)] = 0
+    device_instance_upper: Annotated[int, Bounded(0, 31)] = 0
+    system_instance: Annotated[int, Bounded(0, 15)] = 0
+    unique_number: Annotated[int, Bounded(0, 2**21 - 1)] | None = None
+    manufacturer_code: Annotated[int, Bounded(0, 2046)] = 999
 
     @field_validator("bitrate")
     @classmethod
@@ -235,7 +236,7 @@ class Nmea0183Config(_Model):
     enabled: bool = False
     url: Optional[str] = None
     baudrate: Baudrate = 4800
-    rate_hz: real(1, 20, "Hz") = 5.0  # IEC 61162-1: heading at 1..20 Hz
+    rate_hz: Annotated[float, Bounded(1, 20, "Hz")] = 5.0  # IEC 61162-1: heading at 1..20 Hz
     talker: str = "HE"
 
     @model_validator(mode="before")
@@ -343,7 +344,7 @@ class AidingConfig(_Model):
     nmea0183: AidingNmea0183Config = Field(default_factory=AidingNmea0183Config)
     #: with an aiding input enabled: no record for this long (IMU data time) is "aiding
     #: lost" (THS mode E); also counted from start-up
-    lost_after_s: real(0.1, 86_400, "s") = 10.0
+    lost_after_s: Annotated[float, Bounded(0.1, 86_400, "s")] = 10.0
 
     @property
     def enabled(self) -> bool:
@@ -363,7 +364,7 @@ class NavigationConfig(_Model):
     #: alignment or the navigator (navigation enabled or not); navigating, it is also the
     #: DEGRADED state and asks for a re-alignment. 0.5 deg: 3 sigma is IMO MSC.116's 1.5 deg
     #: dynamic limit
-    degraded_sigma_deg: real(0.001, 180, "deg") = 0.5
+    degraded_sigma_deg: Annotated[float, Bounded(0.001, 180, "deg")] = 0.5
     filter: NavigatorOptions = Field(default_factory=NavigatorOptions)
 
 
@@ -383,8 +384,8 @@ class StatusConfig(_Model):
 class RecorderConfig(_Model):
     enabled: bool = False
     directory: str = "/var/lib/gyroservice/recordings"
-    max_file_mb: real(0.01, 4_096, "MiB") = 64.0
-    max_files: integer(1, 10_000) = 16
+    max_file_mb: Annotated[float, Bounded(0.01, 4_096, "MiB")] = 64.0
+    max_files: Annotated[int, Bounded(1, 10_000)] = 16
 
     @field_validator("directory")
     @classmethod
