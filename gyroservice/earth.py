@@ -7,6 +7,7 @@ the ellipsoid and its second-order free-air expansion in height (eq. 4-3 there).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import overload
 
 import numpy as np
 
@@ -63,8 +64,17 @@ def earth_rate_ned_rad_s(latitude_rad: float) -> np.ndarray:
     return OMEGA_IE_RAD_S * np.array([np.cos(latitude_rad), 0.0, -np.sin(latitude_rad)])
 
 
-def radii_m(latitude_rad: float) -> tuple[float, float]:
-    """Meridian (north-south) and prime-vertical (east-west) radii of curvature, m."""
+@overload
+def radii_m(latitude_rad: float) -> tuple[float, float]: ...
+
+
+@overload
+def radii_m(latitude_rad: np.ndarray) -> tuple[np.ndarray, np.ndarray]: ...
+
+
+def radii_m(latitude_rad: float | np.ndarray) -> tuple[float, float] | tuple[np.ndarray, np.ndarray]:
+    """Meridian (north-south) and prime-vertical (east-west) radii of curvature, m (at one
+    latitude in rad, or elementwise over an array of them)."""
     s2 = np.sin(latitude_rad) ** 2
     w = np.sqrt(1.0 - E2 * s2)
     return A_M * (1.0 - E2) / w**3, A_M / w

@@ -294,8 +294,8 @@ class BiasStepDetector:
         self._t0 = math.nan  # data time of the history's first block start
         self._curve_keys: np.ndarray | None = None
         self._curve_cache = np.empty(0)
-        self._test_shape: tuple | None = None  # the scales, references and noise keys of the cached test
-        self._test_cache: tuple = ()
+        self._test_shape: tuple[object, ...] | None = None  # the scales, references and noise keys of the cached test
+        self._test_cache: tuple[np.ndarray, ...] = ()
         self._L = np.asarray(self.scales)
 
     def update(self, block: ImuBlock) -> list[BiasStep]:

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import itertools
 from pathlib import Path
-from typing import Iterator
+from typing import Iterable, Iterator, cast
 
 import numpy as np
 
@@ -58,7 +58,7 @@ def read_csv_blocks(path: str | Path, chunk_rows: int = 8_000) -> Iterator[ImuBl
             if None in raw:
                 k = raw.index(None)
                 raise CsvFormatError(f"{path}: line {line_no + 1 + k}: longer than {MAX_LINE_BYTES} bytes")
-            lines = [r.decode("utf-8", "replace") for r in raw]
+            lines = [r.decode("utf-8", "replace") for r in cast("list[bytes]", raw)]  # no None: refused above
             try:
                 data = np.loadtxt(lines, delimiter=",", ndmin=2, usecols=idx)
             except ValueError as exc:
@@ -92,7 +92,7 @@ def _first_bad_line(lines: list[str], ncols: int) -> int:
     return 0
 
 
-def write_csv(path: str | Path, blocks) -> int:
+def write_csv(path: str | Path, blocks: Iterable[ImuBlock]) -> int:
     """Write blocks in the contract format; returns the number of rows."""
     n = 0
     with open(path, "w", newline="") as fh:

@@ -34,11 +34,12 @@ import itertools
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Iterator
+from typing import BinaryIO, Iterator, cast
 
 import numpy as np
 
 from .constants import RAD_PER_ARCSEC
+from .earth import Site
 from .errors import GyroserviceError
 from .safe_io import UnsafeFileError, capped_lines, open_regular
 from .samples import ImuBlock
@@ -98,10 +99,8 @@ class PsinsHeader:
         """Velocity increment per count, m/s, PSINS axes x, y, z (RFU)."""
         return np.asarray(self.accel_scale_ug_s, dtype=float) * 1e-6 * self.gravity_mps2
 
-    def site(self):
+    def site(self) -> Site:
         """The header's position as a :class:`~gyroservice.earth.Site`."""
-        from .earth import Site
-
         return Site.from_deg(self.latitude_deg, self.longitude_deg, self.height_m)
 
 
@@ -203,7 +202,7 @@ def read_psins_counts(path: str | Path, chunk_rows: int = 8_000) -> Iterator[tup
             if None in raw:
                 k = raw.index(None)
                 raise PsinsFormatError(f"{path}: line {line_no + 1 + k}: longer than {MAX_LINE_BYTES} bytes")
-            lines = [r.decode("ascii", "replace") for r in raw]
+            lines = [r.decode("ascii", "replace") for r in cast("list[bytes]", raw)]  # no None: refused above
             keep = [i for i, ln in enumerate(lines) if ln.strip() and not ln.lstrip().startswith("%")]
             first_no = line_no + 1
             line_no += len(lines)

@@ -31,7 +31,7 @@ MIB = 1024 * 1024
 class UnsafeFileError(GyroserviceError, OSError):
     """A path that is not a regular file, too large, or otherwise refused."""
 
-    def __init__(self, path: str | os.PathLike, problem: str, err: int = errno.EINVAL) -> None:
+    def __init__(self, path: str | os.PathLike[str], problem: str, err: int = errno.EINVAL) -> None:
         super().__init__(err, problem, os.fspath(path))
         self.problem = problem
 
@@ -62,7 +62,7 @@ def _os_problem(e: OSError) -> str:
     return f"cannot open: {e.strerror or e}"
 
 
-def _open_regular_fd(path: str | os.PathLike, flags: int, max_bytes: int | None = None) -> int:
+def _open_regular_fd(path: str | os.PathLike[str], flags: int, max_bytes: int | None = None) -> int:
     """``os.open`` with ``O_NONBLOCK`` (a FIFO must not block us), then refuse on the
     descriptor's ``fstat`` anything but a regular file of at most ``max_bytes``;
     returns the descriptor in blocking mode."""
@@ -84,13 +84,13 @@ def _open_regular_fd(path: str | os.PathLike, flags: int, max_bytes: int | None 
         raise
 
 
-def open_regular(path: str | os.PathLike, max_bytes: int | None = None) -> BinaryIO:
+def open_regular(path: str | os.PathLike[str], max_bytes: int | None = None) -> BinaryIO:
     """Open ``path`` for binary reading if it is a regular file of at most ``max_bytes``;
     else raise :class:`UnsafeFileError` naming what it is. Never blocks on a FIFO."""
     return os.fdopen(_open_regular_fd(path, os.O_RDONLY, max_bytes), "rb")
 
 
-def read_capped(path: str | os.PathLike, max_bytes: int) -> bytes:
+def read_capped(path: str | os.PathLike[str], max_bytes: int) -> bytes:
     """The bytes of a regular file of at most ``max_bytes`` (one byte more is never read,
     so a file that grows while it is read is refused too)."""
     with open_regular(path, max_bytes) as f:
@@ -100,7 +100,7 @@ def read_capped(path: str | os.PathLike, max_bytes: int) -> bytes:
     return data
 
 
-def check_append_target(path: str | os.PathLike) -> None:
+def check_append_target(path: str | os.PathLike[str]) -> None:
     """Refuse a log path that is not (or would not be) a regular file we can create.
 
     An existing entry must be a regular file and not a symbolic link (a link could be
@@ -130,7 +130,7 @@ def check_append_target(path: str | os.PathLike) -> None:
         raise UnsafeFileError(p, f"cannot be created: directory {parent} is not writable", errno.EACCES)
 
 
-def open_append_regular(path: str | os.PathLike, *, truncate: bool = False) -> BinaryIO:
+def open_append_regular(path: str | os.PathLike[str], *, truncate: bool = False) -> BinaryIO:
     """Open (creating it, mode 0640) a regular file for appending; refuse symbolic links,
     devices, FIFOs and directories, checked on the opened descriptor."""
     fd = _open_regular_fd(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW)
@@ -158,7 +158,7 @@ def capped_lines(fh: BinaryIO, max_len: int) -> Iterator[bytes | None]:
         yield None
 
 
-def text_lines(path: str | os.PathLike, max_len: int) -> Iterator[str | None]:
+def text_lines(path: str | os.PathLike[str], max_len: int) -> Iterator[str | None]:
     """The lines of the regular file ``path`` as ASCII text (undecodable bytes replaced),
     each at most ``max_len`` bytes; a longer line yields None once (:func:`capped_lines`)."""
     with open_regular(path) as fh:

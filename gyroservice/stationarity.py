@@ -91,6 +91,7 @@ from __future__ import annotations
 
 import logging
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -99,6 +100,9 @@ from .earth import G0_MPS2
 from .quat import cross, exp_so3
 from .samples import ImuBlock
 from .state import BaseMotion
+
+if TYPE_CHECKING:
+    from .config.profiles import SensorProfile
 
 log = logging.getLogger(__name__)
 
@@ -226,7 +230,7 @@ class StationarityMonitor:
     """The base-motion classifier (module docstring). ``update`` returns the events of
     the windows that are not still."""
 
-    def __init__(self, rate_hz: float, profile=None, max_rate_dps: float = 0.1, max_vibration_mg: float = 1.0,
+    def __init__(self, rate_hz: float, profile: SensorProfile | None = None, max_rate_dps: float = 0.1, max_vibration_mg: float = 1.0,
                  window_s: float = 1.0, *, sway_horizon_s: float = 60.0, max_heading_change_deg: float = 3.0,
                  max_tilt_excursion_deg: float = 15.0, max_sway_accel_mg: float = 5.0,
                  sway_accel_average_s: float = 30.0, noise_limits: bool = True) -> None:
@@ -311,7 +315,7 @@ class StationarityMonitor:
         return self.stationary_since_s is not None
 
     @property
-    def noise_floor(self) -> dict:
+    def noise_floor(self) -> dict[str, str | float]:
         """The per-sample noise floors in use and where they come from (profile, learning, learned),
         the data's quantum (LSB per sample, 0 without a lattice) and the noise of a window's means
         (1 sigma per axis) that sets the evidence limits of the mean tests."""

@@ -71,7 +71,7 @@ __all__ = [
 # --------------------------------------------------------------------------
 # public: config
 # --------------------------------------------------------------------------
-def load_config(path: str | os.PathLike) -> Config:
+def load_config(path: str | os.PathLike[str]) -> Config:
     """Read, validate and return the config at ``path``; raise :class:`ConfigError`."""
     p = Path(path).expanduser()
     data = _read_toml(p)
@@ -109,7 +109,7 @@ def heading_floor_warning(cfg: Config) -> str | None:
             f"removes it (docs/design/two-position.md)")
 
 
-def check_config(path: str | os.PathLike) -> str:
+def check_config(path: str | os.PathLike[str]) -> str:
     """Validate ``path`` and return a short human summary; raise :class:`ConfigError`."""
     cfg = load_config(path)
     s, i, a = cfg.site, cfg.input, cfg.alignment

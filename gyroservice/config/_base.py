@@ -7,7 +7,7 @@ import difflib
 import tomllib
 import typing
 from pathlib import Path
-from typing import Annotated, Any, TypeAlias
+from typing import Annotated, Any, TypeAlias, overload
 
 from pydantic import BaseModel, ConfigDict, ValidationError, ValidationInfo
 
@@ -62,6 +62,10 @@ def _check_files(info: ValidationInfo) -> bool:
     return bool(info.context and info.context.get("check_files"))
 
 
+@overload
+def _resolve_path(value: str, info: ValidationInfo) -> str: ...
+@overload
+def _resolve_path(value: None, info: ValidationInfo) -> None: ...
 def _resolve_path(value: str | None, info: ValidationInfo) -> str | None:
     """Relative filesystem path -> absolute, relative to the config file's directory."""
     if value is None:
@@ -108,7 +112,7 @@ def _keys_of(model: type[BaseModel]) -> list[str]:
     return keys + (table_names() if table_names is not None else [])
 
 
-def _model_at(root: type[BaseModel], loc: tuple) -> type[BaseModel] | None:
+def _model_at(root: type[BaseModel], loc: tuple[str, ...]) -> type[BaseModel] | None:
     model: type[BaseModel] | None = root
     for part in loc:
         if model is None:
@@ -124,7 +128,7 @@ def _model_at(root: type[BaseModel], loc: tuple) -> type[BaseModel] | None:
     return model
 
 
-def _problems(err: ValidationError, root: type[BaseModel], prefix: tuple = ()) -> list[tuple[str, str]]:
+def _problems(err: ValidationError, root: type[BaseModel], prefix: tuple[str, ...] = ()) -> list[tuple[str, str]]:
     out: list[tuple[str, str]] = []
     for e in err.errors(include_url=False):
         # drop pydantic's union-member tags ("str", "list[int]") from the key path

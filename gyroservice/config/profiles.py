@@ -129,7 +129,7 @@ def _looks_like_path(s: str) -> bool:
     return os.sep in s or "/" in s or s.endswith(".toml")
 
 
-def _find_sensor_profile(name_or_path: str | os.PathLike, base_dir: Path | None = None) -> Path:
+def _find_sensor_profile(name_or_path: str | os.PathLike[str], base_dir: Path | None = None) -> Path:
     """A path (relative to ``base_dir``) or a bare name looked up in
     :func:`sensor_profile_dirs` (beside the config, ``/etc/gyroservice/sensors``, built-ins)."""
     s = os.fspath(name_or_path)
@@ -154,7 +154,7 @@ def _find_sensor_profile(name_or_path: str | os.PathLike, base_dir: Path | None 
     )
 
 
-def load_sensor_profile(name_or_path: str | os.PathLike) -> SensorProfile:
+def load_sensor_profile(name_or_path: str | os.PathLike[str]) -> SensorProfile:
     """Load a profile by bare name (``"fog100"``: ``/etc/gyroservice/sensors``, then the
     built-ins) or by path."""
     path = _find_sensor_profile(name_or_path)
@@ -214,7 +214,7 @@ def _toml_string(s: str) -> str:
     return '"' + "".join(out) + '"'
 
 
-def save_sensor_profile(profile: SensorProfile, path: str | os.PathLike) -> Path:
+def save_sensor_profile(profile: SensorProfile, path: str | os.PathLike[str]) -> Path:
     """Write ``profile`` as TOML (the format :func:`load_sensor_profile` reads), atomically."""
     p = Path(path).expanduser()
     lines = [

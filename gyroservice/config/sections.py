@@ -124,7 +124,7 @@ def _alignment_model() -> type[_AlignmentBase]:
 
     names = tuple(methods())
     default = "auto" if "auto" in names else names[0]
-    fields: dict[str, Any] = {"method": (Literal[names], default)}  # type: ignore[valid-type]
+    fields: dict[str, Any] = {"method": (Literal[names], default)}
     for m in names:
         opts = aligner_class(m).Options
         # a method without options has no table; the flat legacy keys (coarse: differential's

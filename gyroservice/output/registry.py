@@ -17,11 +17,14 @@ from __future__ import annotations
 
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..errors import GyroserviceError
 from .base import Output
 from .publisher import Nmea0183Writer, publisher_from_config
+
+if TYPE_CHECKING:
+    from pydantic import BaseModel
 
 
 class OutputOptionsError(GyroserviceError, ValueError):
@@ -41,7 +44,7 @@ class OutputKind:
 
     section: str
     build: Callable[[Any, Any], Output | None]
-    options: type | None = None
+    options: type[BaseModel] | None = None
 
     def __post_init__(self) -> None:
         if not self.section.isidentifier() or self.section != self.section.lower():
@@ -72,7 +75,7 @@ def output_kinds() -> Mapping[str, OutputKind]:
     return dict(_KINDS)
 
 
-def plugin_options(section: str) -> type | None:
+def plugin_options(section: str) -> type[BaseModel] | None:
     """The options model of a registered plug-in section (None: not a plug-in)."""
     kind = _KINDS.get(section)
     return None if kind is None else kind.options

@@ -28,6 +28,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Iterator
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..attitude import dcm_bn_from_euler
 from ..earth import Site
@@ -69,8 +70,8 @@ class ImuErrors:
                 raise ValueError(f"{name} must be a time in s (inf: no step), not NaN")
 
     def with_real_unit(self, *, gyro_quantum_rad: float = 0.0, accel_quantum_mps: float = 0.0,
-                       gyro_bias_step_rad_s=None, gyro_bias_step_t_s: float = float("inf"),
-                       accel_bias_step_mps2=None, accel_bias_step_t_s: float = float("inf")) -> "ImuErrors":
+                       gyro_bias_step_rad_s: ArrayLike | None = None, gyro_bias_step_t_s: float = float("inf"),
+                       accel_bias_step_mps2: ArrayLike | None = None, accel_bias_step_t_s: float = float("inf")) -> "ImuErrors":
         """The same errors plus integer-count quantisation (quanta in rad and m/s) and
         bias steps (body FRD, rad/s and m/s^2, starting at the given run times in s)."""
         from dataclasses import replace

@@ -464,7 +464,8 @@ class Trajectory:
         m = self.motion
         hv, su, sw = _sum(m.heave, t), _sum(m.surge, t), _sum(m.sway, t)
         ch, sh = np.cos(self.heading_rad), np.sin(self.heading_rad)
-        return tuple(np.stack([su[k] * ch - sw[k] * sh, su[k] * sh + sw[k] * ch, hv[k]], -1) for k in range(3))
+        d, v, a = (np.stack([su[k] * ch - sw[k] * sh, su[k] * sh + sw[k] * ch, hv[k]], -1) for k in range(3))
+        return d, v, a
 
     def state(self, t_s: np.ndarray) -> dict[str, np.ndarray]:
         """Position (lat, lon rad, height m), NED velocity (m/s) at ``t_s``."""
