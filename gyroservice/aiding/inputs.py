@@ -34,16 +34,32 @@ import logging
 import time
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Any, Callable, Iterator
+import os
+from typing import TYPE_CHECKING, Any, Callable, Iterator, Protocol
 
 from .n2k import N2kAidingDecoder
 from .nmea0183 import Nmea0183AidingDecoder
+from .records import AidingRecord
+
+if TYPE_CHECKING:
+    import can
+    import numpy as np
 
 log = logging.getLogger("gyroservice.daemon.aiding")
 
 NMEA0183_CHANNEL = "0183"
 LOG_PREFIX = "aiding"
 NO_IMU_TIME = "no_imu_time"
+
+
+class AidedPipeline(Protocol):
+    """What the aiding feed needs of the engine's pipeline: its data clock (the time of
+    the last IMU sample, s; None before the first) and where records go."""
+
+    @property
+    def last_t_s(self) -> float | None: ...
+
+    def aid(self, record: AidingRecord) -> None: ...
 
 
 @dataclass
@@ -56,7 +72,7 @@ class AidingSource:
     error: str | None = None
     reconnects: int = 0
     opened: bool = False  # opened once (a later open is a reconnect)
-    received: Counter = field(default_factory=Counter)  # records handed on, per record source
+    received: Counter[str] = field(default_factory=Counter)  # records handed on, per record source
 
     def status(self) -> dict[str, Any]:
         d = self.decoder
@@ -84,13 +100,13 @@ class AidingFeed:
     the records to ``pipeline().aid``. ``pipeline`` is a callable (the daemon replaces
     its pipeline on a reload). ``log_line(line)``: the aiding log (None: not recorded)."""
 
-    def __init__(self, pipeline: Callable[[], Any], log_line: Callable[[str], None] | None = None,
+    def __init__(self, pipeline: Callable[[], AidedPipeline], log_line: Callable[[str], None] | None = None,
                  wall_clock: Callable[[], float] = time.time) -> None:
         self._pipeline = pipeline
         self.log_line = log_line
         self._wall = wall_clock
 
-    def frame(self, src: AidingSource, msg, channel: str = "can0", t_s: float | None = None) -> int:
+    def frame(self, src: AidingSource, msg: can.Message, channel: str = "can0", t_s: float | None = None) -> int:
         """One NMEA 2000 frame, stamped ``t_s`` (default: the pipeline's last sample);
         returns the records it gave."""
         from ..wire.candump import format_line
@@ -106,7 +122,7 @@ class AidingFeed:
                              lambda t: src.decoder.decode_line(line, t))
 
     def _hand_on(self, src: AidingSource, t_s: float | None, log_text: Callable[[float], str],
-                 decode: Callable[[float], list]) -> int:
+                 decode: Callable[[float], list[AidingRecord]]) -> int:
         """Stamp (no data clock yet: counted, dropped), log, decode, hand the records on."""
         pipe = self._pipeline()
         t_s = pipe.last_t_s if t_s is None else t_s
@@ -133,7 +149,7 @@ class LoggedAid:
     sentence: str | None = None
 
 
-def read_aiding_log(path, counts: dict | None = None) -> Iterator[LoggedAid]:
+def read_aiding_log(path: str | os.PathLike[str], counts: dict[str, int] | None = None) -> Iterator[LoggedAid]:
     """The entries of an aiding log in file order; malformed and over-long lines are
     counted in ``counts`` (``malformed``, ``too_long``) and skipped."""
     from ..wire.candump import MAX_LINE_BYTES, parse_line
@@ -170,7 +186,7 @@ class ReplayedAiding:
     replay hands entries on after the batch that passes them (their ``t_s`` is the
     logged one all the same)."""
 
-    def __init__(self, pipe, entries: Iterator[LoggedAid], channel: str = "can0") -> None:
+    def __init__(self, pipe: AidedPipeline, entries: Iterator[LoggedAid], channel: str = "can0") -> None:
         self.pipe = pipe
         self.feed = AidingFeed(lambda: pipe)
         self.sources = {"nmea2000": n2k_source(), "nmea0183": nmea0183_source()}
@@ -183,7 +199,7 @@ class ReplayedAiding:
         """Data time of the next entry (None: the log is done)."""
         return None if self._next is None else self._next.t_s
 
-    def split_at(self, t_s) -> int:
+    def split_at(self, t_s: np.ndarray) -> int:
         """How many leading samples of times ``t_s`` (sorted) come at or before the next
         entry (``len(t_s)`` when none is due in them)."""
         import numpy as np
@@ -207,7 +223,7 @@ class ReplayedAiding:
             return
         if e.message is not None:
             self.feed.frame(self.sources["nmea2000"], e.message, self.channel, t_s=e.t_s)
-        else:
+        elif e.sentence is not None:  # a logged entry holds one or the other
             self.feed.sentence(self.sources["nmea0183"], e.sentence, t_s=e.t_s)
 
     def deliver_rest(self) -> None:
@@ -216,5 +232,5 @@ class ReplayedAiding:
         while self._next is not None:
             self.deliver_next()
 
-    def status(self) -> dict:
+    def status(self) -> dict[str, dict[str, Any]]:
         return {k: s.status() for k, s in self.sources.items() if s.decoder.rejects or s.received}

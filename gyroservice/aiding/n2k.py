@@ -24,7 +24,9 @@ The PGN numbers and fast-packet reassembly are the codec's
 from __future__ import annotations
 
 import math
+import os
 from collections import Counter
+from typing import TYPE_CHECKING, cast
 
 from ..wire.nmea2000 import parse_can_id
 from ..wire.nmea2000_aiding import (
@@ -42,6 +44,11 @@ from ..wire.nmea2000_aiding import (
 from ..resources import data_path
 from .records import AidingRecord, Position, SpeedCourse, WaterSpeed
 
+if TYPE_CHECKING:  # python-can and cantools are imported when a decoder is made
+    import can
+    import cantools
+    from cantools.database.can import Signal
+
 DBC_FILE = "n2k-aiding.dbc"
 _MESSAGE_NAMES = {
     PGN_COG_SOG_RAPID: "COG_SOG_Rapid_129026",
@@ -54,7 +61,7 @@ _MESSAGE_NAMES = {
 _MIN_BYTES = {PGN_COG_SOG_RAPID: 6, PGN_POSITION_RAPID: 8, PGN_GNSS_POSITION: 43, PGN_SPEED: 3}
 
 
-def _limits(sig) -> tuple[int, bool]:
+def _limits(sig: Signal) -> tuple[int, bool]:
     """(the "not available" raw code, signed) of a DBC signal."""
     return ((1 << (sig.length - 1)) - 1, True) if sig.is_signed else ((1 << sig.length) - 1, False)
 
@@ -65,18 +72,19 @@ class N2kAidingDecoder:
     maps the arrival to). Counters: ``frames`` seen, ``records`` made, ``rejects`` by
     reason."""
 
-    def __init__(self, dbc_path=None) -> None:
+    def __init__(self, dbc_path: str | os.PathLike[str] | None = None) -> None:
         import cantools
 
-        db = cantools.database.load_file(str(dbc_path or data_path(DBC_FILE)), database_format="dbc")
+        db = cast("cantools.database.can.Database",  # a .dbc file loads as a CAN database
+                  cantools.database.load_file(str(dbc_path or data_path(DBC_FILE)), database_format="dbc"))
         self._msgs = {pgn: db.get_message_by_name(name) for pgn, name in _MESSAGE_NAMES.items()}
         self._signals = {pgn: {s.name: s for s in m.signals} for pgn, m in self._msgs.items()}
         self.frames = 0
         self.records = 0
-        self.rejects: Counter = Counter()
+        self.rejects: Counter[str] = Counter()
         self.fast = FastPacketAssembler(self.rejects)
 
-    def decode(self, msg, t_s: float) -> list[AidingRecord]:
+    def decode(self, msg: can.Message, t_s: float) -> list[AidingRecord]:
         self.frames += 1
         if not getattr(msg, "is_extended_id", False) or msg.is_error_frame or msg.is_remote_frame:
             self.rejects["not_n2k"] += 1
@@ -87,9 +95,10 @@ class N2kAidingDecoder:
             self.rejects["other_pgn"] += 1
             return []
         if pgn in FAST_PACKET_PGNS:
-            data = self.fast.push(head.source, pgn, data, float(msg.timestamp or 0.0))
-            if data is None:
+            whole = self.fast.push(head.source, pgn, data, float(msg.timestamp or 0.0))
+            if whole is None:
                 return []
+            data = whole
         record = self._record(pgn, data, t_s)
         if record is None:
             return []
@@ -97,16 +106,17 @@ class N2kAidingDecoder:
         return [record]
 
     # ---------------------------------------------------------------- fields
-    def _raw(self, pgn: int, data: bytes) -> dict | None:
+    def _raw(self, pgn: int, data: bytes) -> dict[str, float] | None:
         m = self._msgs[pgn]
         if len(data) < _MIN_BYTES[pgn]:
             self.rejects[f"{pgn}:short_frame"] += 1
             return None
         if len(data) < m.length:
             data = data + b"\xff" * (m.length - len(data))
-        return m.decode(data[:m.length], scaling=False, decode_choices=False)
+        # unscaled, no choice names: each signal's raw number
+        return cast("dict[str, float]", m.decode(data[:m.length], scaling=False, decode_choices=False))
 
-    def _value(self, pgn: int, raw: dict, name: str, what: str) -> float | None:
+    def _value(self, pgn: int, raw: dict[str, float], name: str, what: str) -> float | None:
         """The scaled value of signal ``name``, or None (counted as ``<pgn>:<what>_not_available``)
         when its raw code is "not available", "error" or "reserved" (the three top codes)."""
         sig = self._signals[pgn][name]

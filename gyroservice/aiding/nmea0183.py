@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Callable
 
 import pynmea2
 
@@ -58,7 +59,7 @@ def _num(text: str, what: str) -> float:
     return value
 
 
-def _position(msg, kind: str, t_s: float, height_m: float | None) -> Position:
+def _position(msg: pynmea2.NMEASentence, kind: str, t_s: float, height_m: float | None) -> Position:
     if not _raw(msg, "lat") or not _raw(msg, "lon") or _raw(msg, "lat_dir") not in ("N", "S") \
             or _raw(msg, "lon_dir") not in ("E", "W"):
         raise _Refused("position_not_available")
@@ -77,14 +78,14 @@ def _speed_course(sog_mps: float, cog_deg: float, kind: str, t_s: float) -> Spee
     return SpeedCourse(t_s, sog_mps, math.radians(cog_deg) % (2 * math.pi), f"0183:{kind}")
 
 
-def _raw(msg, name: str) -> str:
+def _raw(msg: pynmea2.NMEASentence, name: str) -> str:
     """A field as sent (pynmea2's typed attributes turn an empty field into None and
     0.0 into a falsy float; the text is what the validity rules are about)."""
     i = msg.name_to_idx.get(name)
     return msg.data[i].strip() if i is not None and i < len(msg.data) else ""
 
 
-def _check_mode(msg, attr: str) -> None:
+def _check_mode(msg: pynmea2.NMEASentence, attr: str) -> None:
     mode = _raw(msg, attr)[:1]
     if mode in _MODE_REFUSED:
         raise _Refused(_MODE_REFUSED[mode])
@@ -98,7 +99,7 @@ class Nmea0183AidingDecoder:
         self.lines_seen = 0
         self.records = 0
         self.ignored = 0
-        self.rejects: Counter = Counter()
+        self.rejects: Counter[str] = Counter()
         self._buf = bytearray()
         self._overlong = False
 
@@ -169,9 +170,9 @@ class Nmea0183AidingDecoder:
         return out
 
     @staticmethod
-    def _parts(*makers):
+    def _parts(*makers: Callable[[], AidingRecord]) -> list[AidingRecord | str]:
         """Run each record maker; a refusal becomes its reason (a str) in the result."""
-        out = []
+        out: list[AidingRecord | str] = []
         for make in makers:
             try:
                 out.append(make())
@@ -179,7 +180,7 @@ class Nmea0183AidingDecoder:
                 out.append(str(exc))
         return out
 
-    def _rmc(self, msg, t_s: float) -> list:
+    def _rmc(self, msg: pynmea2.NMEASentence, t_s: float) -> list[AidingRecord | str]:
         if _raw(msg, "status") != "A":
             return ["status_void"]
         try:
@@ -191,7 +192,7 @@ class Nmea0183AidingDecoder:
             lambda: _speed_course(_num(_raw(msg, "spd_over_grnd"), "sog") * MPS_PER_KNOT,
                                   _num(_raw(msg, "true_course"), "cog"), "RMC", t_s))
 
-    def _vtg(self, msg, t_s: float) -> list:
+    def _vtg(self, msg: pynmea2.NMEASentence, t_s: float) -> list[AidingRecord | str]:
         try:
             _check_mode(msg, "faa_mode")
         except _Refused as exc:
@@ -208,7 +209,7 @@ class Nmea0183AidingDecoder:
 
         return self._parts(make)
 
-    def _gga(self, msg, t_s: float) -> list:
+    def _gga(self, msg: pynmea2.NMEASentence, t_s: float) -> list[AidingRecord | str]:
         quality = _raw(msg, "gps_qual")
         if quality in _GGA_REFUSED or quality == "":
             return [_GGA_REFUSED.get(quality, "no_fix")]
@@ -221,7 +222,7 @@ class Nmea0183AidingDecoder:
 
         return self._parts(make)
 
-    def _vhw(self, msg, t_s: float) -> list:
+    def _vhw(self, msg: pynmea2.NMEASentence, t_s: float) -> list[AidingRecord | str]:
         def make() -> WaterSpeed:
             if _raw(msg, "water_speed_knots"):
                 stw = _num(_raw(msg, "water_speed_knots"), "stw") * MPS_PER_KNOT

@@ -13,14 +13,20 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any, Iterable
+from typing import IO, TYPE_CHECKING, Any, Callable, Iterable, Iterator, cast
 
 from ..samples import ImuBlock
+
+if TYPE_CHECKING:  # pyserial and python-can are imported for the sink they serve
+    import can
+    import serial
+
+    from ..drivers import CanDriver, StreamDriver
 
 __all__ = ["emit", "parse_can_spec", "EmitStats"]
 
 
-class EmitStats(dict):
+class EmitStats(dict[str, int]):
     """Counters returned by :func:`emit`: samples, bytes (stream), frames (CAN)."""
 
 
@@ -32,7 +38,7 @@ def parse_can_spec(spec: str) -> tuple[str, str]:
     return "socketcan", spec
 
 
-def _chunks(block: ImuBlock, n_max: int):
+def _chunks(block: ImuBlock, n_max: int) -> Iterator[ImuBlock]:
     n = len(block)
     for k in range(0, n, n_max):
         yield block.select(slice(k, min(n, k + n_max)))
@@ -41,7 +47,8 @@ def _chunks(block: ImuBlock, n_max: int):
 def emit(blocks: Iterable[ImuBlock], fmt: str, rate_hz: float, *, serial_url: str | None = None,
          can_spec: str | None = None, out_path: str | None = None, speed: float | None = None,
          options: dict[str, Any] | None = None, baudrate: int = 921600, chunk_s: float = 0.02,
-         stop: threading.Event | None = None, port=None, bus=None) -> EmitStats:
+         stop: threading.Event | None = None, port: serial.SerialBase | None = None,
+         bus: can.BusABC | None = None) -> EmitStats:
     """Encode ``blocks`` with driver ``fmt`` and send them to exactly one sink.
 
     ``serial_url``: any pyserial URL (``/dev/pts/3``, ``socket://host:port``, ``loop://``);
@@ -57,9 +64,10 @@ def emit(blocks: Iterable[ImuBlock], fmt: str, rate_hz: float, *, serial_url: st
         raise ValueError("emit: give exactly one of serial_url, can_spec, out_path (or port/bus)")
     drv = make_driver(fmt, rate_hz, options or {})
     is_can = drv.kind == "can"
-    own = []
-    write_bytes = send_msgs = None
-    f = None
+    own: list[Callable[[], object]] = []
+    write_bytes: Callable[[bytes], object] | None = None
+    send_msgs: Callable[[list[can.Message]], None] | None = None
+    f: IO[Any] | None = None
     if serial_url is not None or port is not None:
         if is_can:
             raise ValueError(f"format {fmt!r} is a CAN format: use can_spec")
@@ -75,22 +83,27 @@ def emit(blocks: Iterable[ImuBlock], fmt: str, rate_hz: float, *, serial_url: st
         if bus is None:
             import can
 
+            assert can_spec is not None  # exactly one sink (checked above)
             iface, chan = parse_can_spec(can_spec)
             bus = can.Bus(interface=iface, channel=chan, bitrate=500000)
             own.append(bus.shutdown)
+        sink_bus = bus
 
-        def send_msgs(msgs):
+        def send_to_bus(msgs: list[can.Message]) -> None:
             for m in msgs:
-                bus.send(m)
+                sink_bus.send(m)
+        send_msgs = send_to_bus
     else:
-        f = open(out_path, "w" if is_can else "wb")
+        assert out_path is not None  # exactly one sink (checked above)
+        f = sink_file = open(out_path, "w" if is_can else "wb")
         own.append(f.close)
         if is_can:
             from ..wire.candump import format_line
 
-            def send_msgs(msgs):
+            def send_to_file(msgs: list[can.Message]) -> None:
                 for m in msgs:
-                    f.write(format_line(m, "can0", m.timestamp or None) + "\n")
+                    sink_file.write(format_line(m, "can0", m.timestamp or None) + "\n")
+            send_msgs = send_to_file
         else:
             write_bytes = f.write
     stats = EmitStats(samples=0, bytes=0, frames=0)
@@ -113,13 +126,13 @@ def emit(blocks: Iterable[ImuBlock], fmt: str, rate_hz: float, *, serial_url: st
                                 return stats
                         else:
                             time.sleep(delay)
-                if is_can:
-                    msgs = drv.encode_can(part)
-                    send_msgs(msgs)
+                if is_can:  # kind "can": a CanDriver; "stream": a StreamDriver
+                    msgs = cast("CanDriver", drv).encode_can(part)
+                    cast("Callable[[list[can.Message]], None]", send_msgs)(msgs)
                     stats["frames"] += len(msgs)
                 else:
-                    data = drv.encode(part)
-                    write_bytes(data)
+                    data = cast("StreamDriver", drv).encode(part)
+                    cast("Callable[[bytes], object]", write_bytes)(data)
                     stats["bytes"] += len(data)
                 stats["samples"] += len(part)
     finally:
