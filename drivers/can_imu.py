@@ -18,7 +18,7 @@ sample; each dropped frame counts once under a reject reason.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any, Callable, Optional, cast
 
 import math
 
@@ -28,7 +28,7 @@ import numpy as np
 
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from gyroservice.config._base import _short  # the config errors' way of quoting
+from gyroservice.ranges import _short  # the config errors' way of quoting
 from gyroservice.drivers import CanDriver, DriverOptions, checking_files, config_path
 from gyroservice.resources import data_path
 from gyroservice.safe_io import MIB, UnsafeFileError, read_capped
@@ -41,7 +41,13 @@ DEFAULT_DBC = data_path("can-imu.dbc")  # package data; config/can-imu.dbc in th
 MAX_PENDING = 4  # incomplete sample groups kept while waiting for their other frames
 
 
-def _fast_decoder(m):
+#: one frame's signals by name (raw numbers scaled: no choice names)
+SignalValues = dict[str, float]
+#: a frame's route: (message name, decode function, signals to range-check with their limits)
+_Route = tuple[str, Callable[[bytes], SignalValues], list[tuple[str, float]]]
+
+
+def _fast_decoder(m: cantools.database.can.Message) -> Callable[[bytes], SignalValues] | None:
     """A plain-Python decoder for messages of little-endian integer signals, else None.
 
     cantools' generic decode costs ~5x more per frame; at 1 kHz x 3 frames that is
@@ -54,11 +60,11 @@ def _fast_decoder(m):
              s.scale, s.offset) for s in m.signals]
     length = m.length
 
-    def decode(data: bytes) -> dict:
+    def decode(data: bytes) -> SignalValues:
         if len(data) < length:
             raise ValueError("short frame")
         raw = int.from_bytes(data[:length], "little")
-        out = {}
+        out: SignalValues = {}
         for name, start, mask, signed, half, full, scale, offset in spec:
             v = (raw >> start) & mask
             if signed and v >= half:
@@ -69,7 +75,7 @@ def _fast_decoder(m):
     return decode
 
 
-def _bad_value(vals: dict, checked: list[tuple[str, float]]) -> str | None:
+def _bad_value(vals: SignalValues, checked: list[tuple[str, float]]) -> str | None:
     for name, limit in checked:
         v = float(vals[name])
         if not math.isfinite(v):
@@ -157,7 +163,8 @@ class CanImuDriver(CanDriver):
             raise ValueError("rate_hz must be positive")
         o = self.options
         self.dbc_path = Path(o.get("dbc", DEFAULT_DBC)).expanduser()
-        self.db = cantools.database.load_file(str(self.dbc_path))
+        # a DBC file: a CAN database
+        self.db = cast("cantools.database.can.Database", cantools.database.load_file(str(self.dbc_path)))
         self.counter_signal = str(o.get("counter_signal", "Counter"))
         self.gyro_signals = list(o.get("gyro_signals", ["GyroX", "GyroY", "GyroZ"]))
         self.accel_signals = list(o.get("accel_signals", ["AccelX", "AccelY", "AccelZ"]))
@@ -184,21 +191,25 @@ class CanImuDriver(CanDriver):
             raise ValueError(f"signals not found in the IMU messages: {missing}")
         self._where = where
         self._by_key = {(m.frame_id, bool(m.is_extended_frame)): m for m in msgs}
-        self._decoders = {
-            m.name: _fast_decoder(m) or (lambda data, m=m: m.decode(data, decode_choices=False)) for m in msgs
+        self._decoders: dict[str, Callable[[bytes], SignalValues]] = {
+            m.name: _fast_decoder(m) or cast("Callable[[bytes], SignalValues]",
+                                             lambda data, m=m: m.decode(data, decode_choices=False))
+            for m in msgs
         }
         self._limits = {s: float(o.get("max_gyro_rad_s", MAX_GYRO_RAD_S)) for s in self.gyro_signals}
         amax = float(o.get("max_accel_g", MAX_ACCEL_MPS2 / G0)) * G0
         self._limits.update({s: amax for s in self.accel_signals})
         checked = {m.name: [(s.name, self._limits[s.name]) for s in m.signals if s.name in self._limits] for m in msgs}
         # (frame id, extended) -> (message name, decode function, signals to range-check)
-        self._route = {k: (m.name, self._decoders[m.name], checked[m.name]) for k, m in self._by_key.items()}
+        # (the id of a frame that is not a CAN data frame may be None: no route)
+        self._route: dict[tuple[int | None, bool], _Route] = {
+            k: (m.name, self._decoders[m.name], checked[m.name]) for k, m in self._by_key.items()}
         bits = {m.get_signal_by_name(self.counter_signal).length for m in msgs}
         if len(bits) != 1:
             raise ValueError("the counter signal must have the same length in every message")
         self.counter_bits = bits.pop()
         self._clock = WrapClock(self.counter_bits)
-        self._pending: dict[int, dict[str, dict]] = {}
+        self._pending: dict[int, dict[str, SignalValues]] = {}
 
     def reset(self) -> None:
         self._pending.clear()
@@ -213,9 +224,9 @@ class CanImuDriver(CanDriver):
         self.stats.rejects["unpaired"] += len(self._pending.pop(counter))
 
     @never_raise
-    def feed_can(self, messages: list) -> ImuBlock:
+    def feed_can(self, messages: list[can.Message]) -> ImuBlock:
         st, nparts = self.stats, len(self.messages)
-        done: list[tuple[int, dict]] = []
+        done: list[tuple[int, dict[str, SignalValues]]] = []
         for msg in messages:
             if getattr(msg, "is_error_frame", False) or getattr(msg, "is_remote_frame", False):
                 st.flags["foreign_id"] += 1
@@ -263,7 +274,7 @@ class CanImuDriver(CanDriver):
         st.frames_ok += int(keep.sum()) * nparts
         return ImuBlock(n[keep] / self.rate_hz, gyro[keep], accel[keep], np.ones(int(keep.sum()), dtype=bool))
 
-    def encode_can(self, block: ImuBlock) -> list:
+    def encode_can(self, block: ImuBlock) -> list[can.Message]:
         """CAN messages of ``block`` (message timestamps = ``t_s``); values outside a
         signal's DBC range saturate, NaN becomes 0 for integer signals."""
         counters = counter_of(block.t_s, self.rate_hz, self.counter_bits).tolist()

@@ -23,7 +23,7 @@ from the sequence counter.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal, Optional, Union
+from typing import Annotated, Any, Iterable, Literal, Optional, SupportsInt, Union, cast
 
 import numpy as np
 
@@ -43,7 +43,7 @@ DEFAULT_GYRO_LSB = 1e-9  # rad/s per count: +-2.147 rad/s range
 DEFAULT_ACCEL_LSB = 1e-6  # m/s^2 per count: +-2147 m/s^2 range, 0.1 ug resolution
 
 
-def _parse_sync(v) -> bytes:
+def _parse_sync(v: str | bytes | bytearray | Iterable[SupportsInt]) -> bytes:
     if isinstance(v, (bytes, bytearray)):
         b = bytes(v)
     elif isinstance(v, str):
@@ -134,7 +134,8 @@ class Fog100Driver(FramedStreamDriver):
                     raise ValueError(f"options {alias} and {key} are the same setting and disagree")
                 o.setdefault(key, o[alias])
         self.sync = _parse_sync(o.get("sync", DEFAULT_SYNC))
-        self.byteorder = option_choice(o, "byteorder", "big", ("big", "little"))
+        self.byteorder = cast(Literal["big", "little"],  # one of the choices given
+                              option_choice(o, "byteorder", "big", ("big", "little")))
         self.value_type = option_choice(o, "value_type", "int32", ("int32", "float32"))
         self.crc_kind = option_choice(o, "crc", "crc16", ("crc16", "crc32"))
         is_float = self.value_type == "float32"
