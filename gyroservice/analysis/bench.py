@@ -21,16 +21,17 @@ import platform
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import Any, Iterable
 
 import numpy as np
 
 from .. import jsonsafe
 from .._extras import require_analysis
 from ..aligners.base import make_aligner
-from ..config import load_sensor_profile
+from ..config import SensorProfile, load_sensor_profile
 from ..constants import MPS2_PER_UG, OMEGA_IE_RAD_S, RAD_S_PER_DPH
 from ..jsonsafe import nonfinite_paths
-from ..sim import ImuErrors, effective_errors_ned, paper_scenarios, simulate_static
+from ..sim import ImuErrors, Pose, Scenario, effective_errors_ned, paper_scenarios, simulate_static
 
 require_analysis("gyroservice bench", "tqdm", "matplotlib")  # one line (exit 2), not a traceback
 from tqdm import tqdm  # noqa: E402
@@ -38,7 +39,7 @@ from tqdm import tqdm  # noqa: E402
 TIMES_S = (10, 30, 60, 120, 300)
 RATE_HZ = 100.0
 TF_S = 0.05
-METHODS = {
+METHODS: dict[str, tuple[str, dict[str, Any]]] = {  # name: (aligner, its keyword options)
     "coarse": ("coarse", {}),
     "coarse-direct": ("coarse-direct", {}),
     "differential": ("differential", {"tf_s": TF_S, "coarse": "triad"}),
@@ -47,7 +48,7 @@ METHODS = {
 }
 
 
-def theory(scenario, arw_rad_sqrt_s: float) -> dict:
+def theory(scenario: Scenario, arw_rad_sqrt_s: float) -> dict[str, Any]:
     site = scenario.pose.site
     lat = site.latitude_rad
     eps, nab = effective_errors_ned(scenario.pose, scenario.errors)
@@ -57,7 +58,7 @@ def theory(scenario, arw_rad_sqrt_s: float) -> dict:
             "eps_ned_dph": (eps / RAD_S_PER_DPH).tolist(), "nab_ned_ug": (nab / MPS2_PER_UG).tolist()}
 
 
-def run_scenarios(profile, scenarios, seed0: int = 1000) -> dict:
+def run_scenarios(profile: SensorProfile, scenarios: Iterable[Scenario], seed0: int = 1000) -> dict[str, Any]:
     arw, vrw = profile.gyro_arw_rad_sqrt_s, profile.accel_vrw_mps_sqrt_s
     # the paper's error model is constant errors plus white noise, and so is the simulated
     # data here: the aligners (the Kalman filter's process noise) are told so
@@ -88,14 +89,14 @@ def run_scenarios(profile, scenarios, seed0: int = 1000) -> dict:
     return {"rows": rows}
 
 
-def slope_monte_carlo(profile, runs: int, seed0: int = 5000) -> dict:
+def slope_monte_carlo(profile: SensorProfile, runs: int, seed0: int = 5000) -> dict[str, Any]:
     """Noise-only Monte Carlo at 45 N: RMS heading error against T, fitted slope in log-log."""
     from ..earth import Site
     from ..sim import Pose
 
     pose = Pose(Site.from_deg(45.0), 0.02, -0.01, np.radians(30.0))
     errors = ImuErrors(gyro_arw_rad_sqrt_s=profile.gyro_arw_rad_sqrt_s, accel_vrw_mps_sqrt_s=profile.accel_vrw_mps_sqrt_s)
-    errs = {k: {t: [] for t in TIMES_S} for k in ("coarse", "differential")}
+    errs: dict[str, dict[int, list[float]]] = {k: {t: [] for t in TIMES_S} for k in ("coarse", "differential")}
     for r in tqdm(range(runs), desc="1/sqrt(T) Monte Carlo", unit="run"):
         al = {"coarse": make_aligner("coarse", pose.site), "differential": make_aligner("differential", pose.site, tf_s=TF_S)}
         t_done = 0.0
@@ -106,7 +107,7 @@ def slope_monte_carlo(profile, runs: int, seed0: int = 5000) -> dict:
             if round(t_done) in TIMES_S:
                 for k, a in al.items():
                     errs[k][round(t_done)].append(a.solution().error_ned_rad(pose.C_bn)[2])
-    out = {}
+    out: dict[str, Any] = {}
     wh = OMEGA_IE_RAD_S * np.cos(pose.site.latitude_rad)
     for k, d in errs.items():
         rms = np.array([np.sqrt(np.mean(np.square(d[t]))) for t in TIMES_S])
@@ -117,13 +118,13 @@ def slope_monte_carlo(profile, runs: int, seed0: int = 5000) -> dict:
     return out
 
 
-def coverage_monte_carlo(profile, runs: int, duration_s: float = 60.0, seed0: int = 9000) -> dict:
+def coverage_monte_carlo(profile: SensorProfile, runs: int, duration_s: float = 60.0, seed0: int = 9000) -> dict[str, Any]:
     """Biases drawn from the profile, random attitude and latitude: how often |error| < 2 sigma."""
     from ..earth import Site
     from ..sim import Pose
 
     hits = {k: 0 for k in METHODS}
-    ratios = {k: [] for k in METHODS}
+    ratios: dict[str, list[float]] = {k: [] for k in METHODS}
     rng = np.random.default_rng(seed0)
     for r in tqdm(range(runs), desc="sigma coverage Monte Carlo", unit="run"):
         lat = rng.uniform(-60, 60)
@@ -152,7 +153,7 @@ TP_ARW_DPSH = 0.0005
 TP_ANGLES_DEG = (30.0, 60.0, 90.0, 120.0, 180.0)
 
 
-def _tp_case(profile):
+def _tp_case(profile: SensorProfile) -> tuple[Pose, ImuErrors]:
     from ..earth import Site
     from ..sim import Pose
 
@@ -163,7 +164,7 @@ def _tp_case(profile):
     return pose, errors
 
 
-def two_position_monte_carlo(profile, runs: int, sweep_runs: int, seed0: int = 12000) -> dict:
+def two_position_monte_carlo(profile: SensorProfile, runs: int, sweep_runs: int, seed0: int = 12000) -> dict[str, Any]:
     """The issue's case, two-position against the single-position methods on the same
     data (these get the final 60 s window), and the turn-angle sweep."""
     from ..sim.two_position import final_pose, simulate_two_position
@@ -172,8 +173,8 @@ def two_position_monte_carlo(profile, runs: int, sweep_runs: int, seed0: int = 1
     lat = pose.site.latitude_rad
     floor = -TP_EPS_NED_DPH[1] * RAD_S_PER_DPH / (OMEGA_IE_RAD_S * np.cos(lat))
     keys = ["two-position", *METHODS]
-    err = {k: [] for k in keys}
-    sig = {k: [] for k in keys}
+    err: dict[str, list[float]] = {k: [] for k in keys}
+    sig: dict[str, list[float]] = {k: [] for k in keys}
     t_split = TP_FIRST_S + TP_TURN_S
     for r in tqdm(range(runs), desc="two-position vs single position", unit="run"):
         C2 = final_pose(pose, TP_TURN_DEG).C_bn
@@ -201,17 +202,19 @@ def two_position_monte_carlo(profile, runs: int, sweep_runs: int, seed0: int = 1
     sweep = {}
     for ang in TP_ANGLES_DEG:
         C2 = final_pose(pose, ang).C_bn
-        e, sg, pen = [], [], []
+        e_runs: list[float] = []
+        sg_runs: list[float] = []
+        pen: list[float] = []
         for r in range(sweep_runs):
             a = make_aligner("two-position", pose.site)
             for b in simulate_two_position(pose, errors, RATE_HZ, TP_FIRST_S, ang, TP_TURN_S, TP_SECOND_S,
                                            seed=seed0 + 5000 + r, block_s=10.0):
                 a.update(b)
             sol = a.solution()
-            e.append(float(sol.error_ned_rad(C2)[2]))
-            sg.append(float(np.radians(sol.heading_sigma_deg)))
+            e_runs.append(float(sol.error_ned_rad(C2)[2]))
+            sg_runs.append(float(np.radians(sol.heading_sigma_deg)))
             pen.append(sol.details["geometry_penalty"])
-        e, sg = np.array(e), np.array(sg)
+        e, sg = np.array(e_runs), np.array(sg_runs)
         sweep[str(int(ang))] = {"heading_rms_deg": float(np.degrees(np.sqrt(np.mean(e**2)))),
                                 "sigma_rms_deg": float(np.degrees(np.sqrt(np.mean(sg**2)))),
                                 "penalty": float(np.mean(pen)), "penalty_formula": float(1 / np.sin(np.radians(ang) / 2))}
@@ -220,7 +223,7 @@ def two_position_monte_carlo(profile, runs: int, sweep_runs: int, seed0: int = 1
             "table": table, "sweep": sweep}
 
 
-def coverage_two_position(profile, runs: int, seed0: int = 9100) -> dict:
+def coverage_two_position(profile: SensorProfile, runs: int, seed0: int = 9100) -> dict[str, Any]:
     """As coverage_monte_carlo, for two-position runs: 60 s, a turn of 60-300 deg either
     way in 10 s about the vertical, 60 s; random site and attitude; biases drawn from
     the profile (with its bias instability running through the run)."""
@@ -229,7 +232,7 @@ def coverage_two_position(profile, runs: int, seed0: int = 9100) -> dict:
     from ..sim.two_position import final_pose, simulate_two_position
 
     rng = np.random.default_rng(seed0)
-    z = []
+    z_runs: list[float] = []
     for r in tqdm(range(runs), desc="sigma coverage Monte Carlo, two-position", unit="run"):
         lat = rng.uniform(-60, 60)
         pose = Pose(Site.from_deg(lat, 0.0, rng.uniform(0, 3000)), rng.uniform(-np.pi, np.pi),
@@ -241,13 +244,13 @@ def coverage_two_position(profile, runs: int, seed0: int = 9100) -> dict:
                                        seed=seed0 + r, block_s=10.0):
             a.update(b)
         sol = a.solution()
-        z.append(float(sol.error_ned_rad(final_pose(pose, turn).C_bn)[2] / np.radians(sol.heading_sigma_deg)))
-    z = np.array(z)
+        z_runs.append(float(sol.error_ned_rad(final_pose(pose, turn).C_bn)[2] / np.radians(sol.heading_sigma_deg)))
+    z = np.array(z_runs)
     return {"runs": runs, "coverage_2sigma": float(np.mean(np.abs(z) < 2)), "normalised_error_rms": float(np.sqrt(np.mean(z**2))),
             "setup": f"{TP_FIRST_S:.0f} s + turn of 60-300 deg in {TP_TURN_S:.0f} s + {TP_SECOND_S:.0f} s"}
 
 
-def coverage_md(cov: dict, cov_tp: dict | None, meta: dict) -> str:
+def coverage_md(cov: dict[str, Any], cov_tp: dict[str, Any] | None, meta: dict[str, Any]) -> str:
     L = ["# Does the reported heading sigma hold?\n",
          f"Generated on {meta['date']} ({meta['machine']}) by `gyroservice bench`, or with the same functions and "
          "seeds by `python -m benchmarks.two_position_bench --coverage`. Monte Carlo: biases drawn from "
@@ -273,11 +276,11 @@ def coverage_md(cov: dict, cov_tp: dict | None, meta: dict) -> str:
     return "\n".join(L)
 
 
-def summarise(res: dict) -> dict:
+def summarise(res: dict[str, Any]) -> dict[str, Any]:
     rows = res["rows"]
     floor = np.array([r["floor_rad"] for r in rows])
     noise1 = np.array([r["noise_1s_rad"] for r in rows])
-    summ = {"theory": {}, "methods": {}}
+    summ: dict[str, dict[Any, Any]] = {"theory": {}, "methods": {}}
     for t in TIMES_S:
         nz = noise1 / np.sqrt(t)
         summ["theory"][t] = {"floor_rms_deg": float(np.degrees(np.sqrt(np.mean(floor**2)))),
@@ -307,7 +310,7 @@ def summarise(res: dict) -> dict:
     return summ
 
 
-def plot(res: dict, summ: dict, slope: dict | None, out: Path) -> list[str]:
+def plot(res: dict[str, Any], summ: dict[str, Any], slope: dict[str, Any] | None, out: Path) -> list[str]:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -315,12 +318,12 @@ def plot(res: dict, summ: dict, slope: dict | None, out: Path) -> list[str]:
 
     files = []
     # several methods coincide exactly: shrinking markers and dashes keep every one visible
-    style = {k: dict(marker="o", ms=11 - 2 * i, lw=2.5 - 0.4 * i, ls=["-", "--", "-.", ":", "-"][i], alpha=0.85)
+    style: dict[str, dict[str, Any]] = {k: dict(marker="o", ms=11 - 2 * i, lw=2.5 - 0.4 * i, ls=["-", "--", "-.", ":", "-"][i], alpha=0.85)
              for i, k in enumerate(METHODS)}
     t = np.array(TIMES_S)
     th = summ["theory"]
 
-    def vs_time(key: str, theory: list, ylabel: str, title: str, name: str) -> None:
+    def vs_time(key: str, theory: list[tuple[str, str, str]], ylabel: str, title: str, name: str) -> None:
         fig, ax = plt.subplots(figsize=(8, 5))
         for k in METHODS:
             ax.plot(t, [summ["methods"][k][x][key] for x in TIMES_S], label=k, **style[k])
@@ -371,7 +374,7 @@ def _md_table(head: list[str], rows: list[list[str]]) -> list[str]:
     return ["| " + " | ".join(head) + " |", "|---" * len(head) + "|"] + ["| " + " | ".join(r) + " |" for r in rows]
 
 
-def report_md(summ: dict, slope: dict | None, cov: dict | None, meta: dict, tp: dict | None = None) -> str:
+def report_md(summ: dict[str, Any], slope: dict[str, Any] | None, cov: dict[str, Any] | None, meta: dict[str, Any], tp: dict[str, Any] | None = None) -> str:
     L = []
     L.append("# Bench: coarse, Kalman fine and the paper's differential method against the physical limit\n")
     L.append(f"Generated by `gyroservice bench` on {meta['date']} ({meta['machine']}; {meta['elapsed_s']:.0f} s). "
@@ -463,7 +466,7 @@ def report_md(summ: dict, slope: dict | None, cov: dict | None, meta: dict, tp: 
     return "\n".join(L)
 
 
-def run_bench(out: Path, quick: bool = False) -> dict:
+def run_bench(out: Path, quick: bool = False) -> dict[str, Any]:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     profile = load_sensor_profile("fog100")

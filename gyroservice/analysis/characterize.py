@@ -42,10 +42,15 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..constants import G0_MPS2, RAD_PER_DEG
+
+if TYPE_CHECKING:
+    from ..config import SensorProfile
 
 DEG = RAD_PER_DEG
 G0 = G0_MPS2
@@ -98,7 +103,8 @@ class AllanFit:
         """F, or the resolution limit where the fit is below it (never 0 for a noisy channel)."""
         return max(self.floor, self.floor_resolution)
 
-    def model(self, tau):
+    def model(self, tau: ArrayLike) -> np.ndarray:
+        """The fitted Allan deviation at averaging times ``tau`` (s), in the channel's unit."""
         tau = np.asarray(tau, dtype=float)
         return np.sqrt(self.random_walk**2 / tau + self.floor**2 + self.rate_random_walk**2 * tau / 3)
 
@@ -108,14 +114,14 @@ class Characterization:
     rate_hz: float
     duration_s: float
     samples: int
-    gyro: list  # AllanFit per axis
-    accel: list
+    gyro: list[AllanFit]  # per axis
+    accel: list[AllanFit]
     #: why the record does not look stationary (tilt steps, rocking, drift): one line each
-    warnings: list = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
 
     # the profile figures: RMS over the three axes of each sensor triad
     @staticmethod
-    def _rms(vals):
+    def _rms(vals: list[float]) -> float:
         return float(np.sqrt(np.mean(np.square(vals))))
 
     @property
@@ -144,8 +150,8 @@ class Characterization:
         return [f"{f.channel} {what}" for f in self.gyro + self.accel
                 for what, ok in (("random walk", f.random_walk_resolved), ("floor", f.floor_resolved)) if not ok]
 
-    def to_json_dict(self) -> dict:
-        def ch(f: AllanFit, rw_unit, rw_scale, fl_unit, fl_scale):
+    def to_json_dict(self) -> dict[str, Any]:
+        def ch(f: AllanFit, rw_unit: str, rw_scale: float, fl_unit: str, fl_scale: float) -> dict[str, Any]:
             return {"channel": f.channel, f"random_walk_{rw_unit}": f.random_walk_reported * rw_scale,
                     f"random_walk_fit_{rw_unit}": f.random_walk * rw_scale,
                     f"random_walk_resolution_{rw_unit}": f.random_walk_resolution * rw_scale,
@@ -410,7 +416,8 @@ def _sig(x: float) -> float:
     return float(f"{x:.6g}")
 
 
-def to_profile(ch: Characterization, name: str, base=None, notes_extra: str = ""):
+def to_profile(ch: Characterization, name: str, base: SensorProfile | None = None,
+               notes_extra: str = "") -> SensorProfile:
     """A SensorProfile with the measured noise terms. The turn-on bias sigmas, scale
     factors and misalignments cannot be measured from one stationary log: they come
     from ``base`` (a SensorProfile) when given; otherwise the turn-on bias sigmas are
