@@ -61,6 +61,33 @@ def test_suite_tests_the_package_it_claims():
         assert stray == []
 
 
+# ---------------------------------------------------------------- typed (PEP 561)
+def test_the_packages_ship_py_typed():
+    """``py.typed`` is in gyroservice and gyroservice_drivers as imported (the wheel job runs
+    this against the installed wheel): a plugin's type checker reads their annotations
+    instead of treating them as untyped."""
+    for mod in (gyroservice, gyroservice_drivers):
+        assert (Path(mod.__file__).parent / "py.typed").is_file(), f"{mod.__name__}: no py.typed"
+
+
+@pytest.mark.checkout(reason="type-checks examples/driver-plugin of the source tree")
+def test_example_plugin_is_strict_clean_against_the_typed_package(tmp_path):
+    """``mypy --strict`` on the example driver plugin, reading gyroservice as a plugin's
+    checker does: an installed package with ``py.typed`` (the package folders linked into a
+    site directory: an editable install is invisible to mypy). A missing marker fails here
+    too (every gyroservice import becomes "missing library stubs or py.typed marker")."""
+    site = tmp_path / "site"
+    site.mkdir()
+    for mod in (gyroservice, gyroservice_drivers):
+        (site / mod.__name__).symlink_to(Path(mod.__file__).parent, target_is_directory=True)
+    example = Path(__file__).resolve().parents[1] / "examples" / "driver-plugin"
+    r = subprocess.run(
+        [sys.executable, "-m", "mypy", "--config-file=", "--strict", "--cache-dir", str(tmp_path / "cache"),
+         "--python-executable", sys.executable, "gyroservice_driver_example.py"],
+        cwd=example, env=dict(os.environ, PYTHONPATH=str(site)), capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
 # ---------------------------------------------------------------- package data
 def test_builtin_profiles_and_dbc_are_package_data():
     pkg_data = files("gyroservice").joinpath("data")
