@@ -28,7 +28,7 @@ import numpy as np
 
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from gyroservice.config._base import _short  # the config errors' way of quoting
+from gyroservice.ranges import _short  # the config errors' way of quoting
 from gyroservice.drivers import CanDriver, DriverOptions, checking_files, config_path
 from gyroservice.resources import data_path
 from gyroservice.safe_io import MIB, UnsafeFileError, read_capped

@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Any, ClassVar, Literal
 from pydantic import BaseModel, ConfigDict, ValidationInfo
 
 from . import plugins
-from .config._base import MAX_STRING_CHARS, _check_files, _resolve_path
+from .model_base import MAX_STRING_CHARS, check_files, resolve_path
 from .errors import GyroserviceError
 from .ranges import integer, real
 from .samples import ImuBlock
@@ -84,13 +84,13 @@ class DriverOptions(BaseModel):
 def config_path(value: str | None, info: ValidationInfo) -> str | None:
     """For an option that names a file: a relative path made absolute against the config
     file's folder (use it in a ``field_validator``)."""
-    return _resolve_path(value, info)
+    return resolve_path(value, info)
 
 
 def checking_files(info: ValidationInfo) -> bool:
     """True when a config file is being validated (``check-config``, daemon start), when a
     validator may open the files the options name; False for models built in code."""
-    return _check_files(info)
+    return check_files(info)
 
 
 # ---------------------------------------------------------------------------- counters

@@ -63,7 +63,7 @@ import numpy as np
 from .constants import MPS2_PER_UG, RAD_S_PER_DPH
 
 if TYPE_CHECKING:
-    from .config.profiles import SensorProfile
+    from .sensor_profile import SensorProfile
     from .samples import ImuBlock
 
 log = logging.getLogger("gyroservice.faults")

@@ -81,3 +81,8 @@ def _short(v: Any, limit: int = 60) -> str:
     """repr(v), cut to ``limit`` characters (a 1 MB string must not fill the error)."""
     r = repr(v)
     return r if len(r) <= limit else f"{r[:limit]}... ({len(r)} characters)"
+
+
+#: IMU output rate: 1 Hz (slow logging units) to 10 kHz (above any strapdown IMU's
+#: output rate; the KVH 1750 tops out at 5 kHz). The daemon's buffers scale with it.
+SampleRateHz = real(1, 10_000, "Hz")

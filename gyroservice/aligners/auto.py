@@ -78,7 +78,7 @@ from .coarse import StaticAligner
 from .two_position import TwoPositionAligner
 
 if TYPE_CHECKING:
-    from ..config.profiles import SensorProfile
+    from ..sensor_profile import SensorProfile
 
 #: Still or swaying windows go in; moving ones neither restart nor enter (the parts decide).
 AUTO = Window(frozenset({BaseMotion.STILL, BaseMotion.SWAYING}), through_motion=True, self_paced=True)

@@ -32,7 +32,7 @@ from ..state import BaseMotion
 from ..stats import BlockReservoir, RunningMoments, dc_variance, line_fit, reject_outlier_blocks
 
 if TYPE_CHECKING:
-    from ..config.profiles import SensorProfile
+    from ..sensor_profile import SensorProfile
 
 
 

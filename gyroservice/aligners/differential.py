@@ -31,7 +31,7 @@ from .base import AlignerOptions
 from .coarse import COARSE_FORMULATIONS, StaticAligner
 
 if TYPE_CHECKING:
-    from ..config.profiles import SensorProfile
+    from ..sensor_profile import SensorProfile
 
 
 def differential_calibration(C_bn0: np.ndarray, w: np.ndarray, f: np.ndarray, site: Site, tf_s: float, dt_s: float) -> dict[str, Any]:

@@ -61,7 +61,7 @@ from .base import (
 from .coarse import consistency_check, triad_bn
 
 if TYPE_CHECKING:
-    from ..config.profiles import SensorProfile
+    from ..sensor_profile import SensorProfile
 
 # Prior on the observable bias states when no sensor profile is given (wide).
 DEFAULT_GYRO_BIAS_SIGMA_RAD_S = 1.0 * RAD_S_PER_DPH

@@ -47,7 +47,7 @@ from ..quat import log_so3, quat_to_dcm
 from ..strapdown import BodyFrameIntegrator, major_interval
 
 if TYPE_CHECKING:
-    from ..config.profiles import SensorProfile
+    from ..sensor_profile import SensorProfile
 
 #: Used when no sensor profile is given (FOG class; the sigma basis says so).
 DEFAULT_NOISE = {"gyro_arw_dpsh": 0.001, "accel_vrw_ug_sqrt_hz": 10.0,

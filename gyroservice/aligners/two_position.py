@@ -75,7 +75,7 @@ from .base import (
 from .two_position_solver import _Position, _Turn, solve_two_position
 
 if TYPE_CHECKING:
-    from ..config.profiles import SensorProfile
+    from ..sensor_profile import SensorProfile
 
 _STATIC, _TURN = "static", "turn"
 #: Windows that leave the guard FIFO wait until this many samples are together and enter the

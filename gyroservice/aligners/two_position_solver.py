@@ -25,7 +25,7 @@ from .base import MeanAccumulator, Solution
 from .coarse import triad_bn
 
 if TYPE_CHECKING:
-    from ..config.profiles import SensorProfile
+    from ..sensor_profile import SensorProfile
 
 ARCSEC = RAD_PER_ARCSEC
 

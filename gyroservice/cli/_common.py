@@ -18,7 +18,7 @@ from ..errors import ConfigError, ProfileError
 
 if TYPE_CHECKING:
     from ..config import Config
-    from ..config.profiles import SensorProfile
+    from ..sensor_profile import SensorProfile
 
 __all__ = ["EXIT_CONFIG", "EXIT_FAIL", "EXIT_OK", "EXIT_USAGE", "driver_names", "finite_float", "load_config", "load_profile",
            "quiet_plugin_warnings"]

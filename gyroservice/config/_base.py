@@ -9,11 +9,18 @@ import typing
 from pathlib import Path
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, ValidationError, ValidationInfo
+from pydantic import BaseModel, ValidationError
 
 # the bounded numbers live outside this package, so that the aligners' and drivers' option
 # models can use them without importing the config (which reads the aligner registry)
-from ..ranges import Bounded, Range, _num, _short, integer, real  # noqa: F401  (re-exported)
+from ..model_base import MAX_STRING_CHARS  # noqa: F401  (re-exported to the config sections)
+from ..model_base import StrictModel as _Model  # noqa: F401
+from ..model_base import base_dir as _base_dir  # noqa: F401
+from ..model_base import check_files as _check_files  # noqa: F401
+from ..model_base import is_url as _is_url  # noqa: F401
+from ..model_base import resolve_path as _resolve_path  # noqa: F401
+from ..model_base import resolve_url as _resolve_url  # noqa: F401
+from ..ranges import Bounded, Range, SampleRateHz, _num, _short, integer, real  # noqa: F401  (re-exported)
 from ..constants import G0_MPS2, OMEGA_IE_RAD_S, RAD_PER_DEG, SQRT_S_PER_SQRT_H
 from ..errors import ConfigError
 from ..safe_io import MIB, UnsafeFileError, read_capped
@@ -31,16 +38,6 @@ _SQRT_HOUR = SQRT_S_PER_SQRT_H
 # --------------------------------------------------------------------------
 #: Largest config or sensor profile file read (a real one is a few kB).
 MAX_CONFIG_BYTES = 1 * MIB
-#: Longest string value in a config: PATH_MAX on Linux; names and notes are far shorter.
-MAX_STRING_CHARS = 4096
-
-
-class _Model(BaseModel):
-    # NaN and inf are refused in every float field; no string longer than a path
-    model_config = ConfigDict(extra="forbid", populate_by_name=True, allow_inf_nan=False,
-                              str_max_length=MAX_STRING_CHARS)
-
-
 def field_range(model: type[BaseModel], name: str) -> Range | None:
     """The :class:`Range` of ``model.<name>``, or None for a field that is not a number."""
     f = model.model_fields[name]
@@ -48,41 +45,6 @@ def field_range(model: type[BaseModel], name: str) -> Range | None:
         if isinstance(m, Range):
             return m
     return None
-
-
-def _base_dir(info: ValidationInfo) -> Path | None:
-    ctx = info.context or {}
-    base = ctx.get("base_dir")
-    return Path(base) if base is not None else None
-
-
-def _check_files(info: ValidationInfo) -> bool:
-    """True when validating a config file (load_config), not a model built in code:
-    then the files a config names are opened and checked."""
-    return bool(info.context and info.context.get("check_files"))
-
-
-def _resolve_path(value: str | None, info: ValidationInfo) -> str | None:
-    """Relative filesystem path -> absolute, relative to the config file's directory."""
-    if value is None:
-        return None
-    p = Path(value).expanduser()
-    base = _base_dir(info)
-    if not p.is_absolute() and base is not None:
-        p = base / p
-    return str(p)
-
-
-def _is_url(value: str) -> bool:
-    return "://" in value
-
-
-def _resolve_url(value: str | None, info: ValidationInfo) -> str | None:
-    """A pyserial URL (socket://, loop://) as written; a path resolved against the config
-    file's folder (a device like /dev/ttyUSB0 is absolute already)."""
-    if value is None or _is_url(value):
-        return value
-    return _resolve_path(value, info)
 
 
 # --------------------------------------------------------------------------
@@ -200,9 +162,6 @@ def _read_toml(path: Path) -> dict[str, Any]:
 # --------------------------------------------------------------------------
 # kinds of quantity that appear in more than one table
 # --------------------------------------------------------------------------
-#: IMU output rate: 1 Hz (slow logging units) to 10 kHz (above any strapdown IMU's
-#: output rate; the KVH 1750 tops out at 5 kHz). The daemon's buffers scale with it.
-SampleRateHz = real(1, 10_000, "Hz")
 #: Serial line rate: termios's named rates span B50..B4000000 on Linux; pyserial
 #: refuses what the tty driver cannot set, so nothing outside this can work.
 Baudrate = integer(50, 4_000_000, "bit/s")

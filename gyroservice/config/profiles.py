@@ -8,84 +8,17 @@ import math
 import os
 import tempfile
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 from pydantic import ValidationError
 
-from ..constants import S_PER_H
 from ..errors import ConfigError
+from ..sensor_profile import SensorProfile
 from ._base import (
-    _DEG,
-    _SQRT_HOUR,
-    STANDARD_GRAVITY,
-    SampleRateHz,
     _format,
-    _Model,
     _problems,
     _read_toml,
-    real,
 )
-
-
-# --------------------------------------------------------------------------
-# sensor profiles
-# --------------------------------------------------------------------------
-class SensorProfile(_Model):
-    """Error budget of one IMU model. Units are in the names:
-
-    ``dph`` deg/h, ``dpsh`` deg/sqrt(h), ``ug`` micro-g (g = 9.80665 m/s^2),
-    ``mpsph`` m/s/sqrt(h), ``ppm`` parts per million, ``arcsec`` arc seconds.
-    ``*_sigma_*`` are 1-sigma turn-on (repeatability) values.
-    """
-
-    name: str
-    rate_hz: SampleRateHz
-    # Upper bounds: the worst consumer MEMS parts (turn-on bias ~10 deg/s, ARW
-    # ~3 deg/sqrt(h), 40 mg bias) with a wide margin. Beyond them a profile is a typo
-    # (units mixed up), not a sensor. Lower bounds: a turn-on bias sigma and a white-noise
-    # density are strictly positive, far below any unit built (the best navigation-grade
-    # gyros have ~1e-4 deg/h and ~1e-4 deg/sqrt(h), accelerometers ~1 ug and ~1 ug/sqrt(Hz)):
-    # a zero there is an unmeasured figure (``characterize`` on a record that cannot resolve
-    # it), and the alignment's information filter would divide by it. The bias-instability
-    # floors and the optional terms may be 0 (not modelled): they only add to the others.
-    gyro_bias_sigma_dph: real(1e-6, 1e5, "deg/h")
-    gyro_arw_dpsh: real(1e-7, 100, "deg/sqrt(h)")
-    gyro_bias_instability_dph: real(0, 1e5, "deg/h")
-    accel_bias_sigma_ug: real(1e-3, 1e6, "ug")  # 1 g
-    accel_vrw_mpsph: real(1e-6, 100, "m/s/sqrt(h)")
-    accel_bias_instability_ug: real(0, 1e6, "ug")
-    gyro_scale_factor_sigma_ppm: Optional[real(0, 1e5, "ppm")] = None  # 10 %
-    gyro_misalignment_sigma_arcsec: Optional[real(0, 36_000, "arcsec")] = None  # 10 deg
-    accel_scale_factor_sigma_ppm: Optional[real(0, 1e5, "ppm")] = None
-    accel_misalignment_sigma_arcsec: Optional[real(0, 36_000, "arcsec")] = None
-    notes: Optional[str] = None
-
-    # --- SI helpers -----------------------------------------------------------
-    @property
-    def gyro_arw_rad_sqrt_s(self) -> float:
-        """Angle random walk, rad/sqrt(s) (= rad/s/sqrt(Hz))."""
-        return self.gyro_arw_dpsh * _DEG / _SQRT_HOUR
-
-    @property
-    def gyro_bias_sigma_rad_s(self) -> float:
-        return self.gyro_bias_sigma_dph * _DEG / S_PER_H
-
-    @property
-    def gyro_bias_instability_rad_s(self) -> float:
-        return self.gyro_bias_instability_dph * _DEG / S_PER_H
-
-    @property
-    def accel_vrw_mps_sqrt_s(self) -> float:
-        """Velocity random walk, m/s/sqrt(s) (= m/s^2/sqrt(Hz))."""
-        return self.accel_vrw_mpsph / _SQRT_HOUR
-
-    @property
-    def accel_bias_sigma_mps2(self) -> float:
-        return self.accel_bias_sigma_ug * 1e-6 * STANDARD_GRAVITY
-
-    @property
-    def accel_bias_instability_mps2(self) -> float:
-        return self.accel_bias_instability_ug * 1e-6 * STANDARD_GRAVITY
 
 
 #: Profiles installed for the whole machine; they override the built-ins of the same name.

@@ -59,7 +59,7 @@ from .mechanisation import PropagationSums
 
 if TYPE_CHECKING:
     from ..aligners.base import Solution
-    from ..config.profiles import SensorProfile
+    from ..sensor_profile import SensorProfile
 
 PHI, VEL, POS, BG, BA, SG, ANCHOR = (slice(i, i + 3) for i in range(0, 21, 3))
 CURRENT = slice(21, 23)

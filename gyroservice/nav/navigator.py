@@ -38,7 +38,7 @@ from .filter import (ANCHOR, BA, BG, BIAS_DRIFT_PER_INSTABILITY, CURRENT, GM_SIG
 from .mechanisation import Mechanisation
 
 if TYPE_CHECKING:  # the config imports NavigatorOptions from here
-    from ..config.profiles import SensorProfile
+    from ..sensor_profile import SensorProfile
 
 log = logging.getLogger("gyroservice.nav")
 #: the measurement kinds that may re-acquire: (option, covariance block of the offset, of the drift)

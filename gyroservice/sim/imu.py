@@ -34,7 +34,7 @@ from ..earth import Site
 from ..samples import ImuBlock
 
 if TYPE_CHECKING:
-    from ..config.profiles import SensorProfile
+    from ..sensor_profile import SensorProfile
 
 
 
