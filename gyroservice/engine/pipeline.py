@@ -97,7 +97,7 @@ class Pipeline:
         # samples not yet judged by the monitor: at most one window + one block
         self._pending: list[ImuBlock] = []
         self._pending_n = 0
-        self._w_ie_d = float(self.site.earth_rate_ned_rad_s[2])
+        self._w_ie_n = [float(v) for v in self.site.earth_rate_ned_rad_s]  # Earth rate in NED, rad/s
         # process_stepped: (samples_in at which it holds, Snapshot) after every judged window
         self._timeline: list[tuple[int, Snapshot]] | None = None
         self.aid_received: dict[str, int] = {}  # aiding records per source (see aid)
@@ -315,14 +315,31 @@ class Pipeline:
         return n
 
     def _rate_of_turn(self, C_nb: np.ndarray, gyro_sum_rad_s: list[float], count: int) -> float | None:
-        """Rate of turn about NED down, rad/s, from the sum of ``count`` body rates: the
-        down row of C_nb only; Earth rate removed. Plain floats, the same for
+        """Rate of turn, rad/s (+ = starboard): the rate of change of the heading, as NMEA 2000
+        127251 defines it, from the mean of ``count`` body rates (their sum given) with the
+        attitude ``C_nb`` (body FRD to NED) known at their start; Earth rate removed.
+
+        With (p, q, r) the body rate relative to NED, the ZYX Euler kinematics give
+        psi_dot = (q sin(roll) + r cos(roll)) / cos(pitch); with the last row of C_nb,
+        (-sin(pitch), cos(pitch) sin(roll), cos(pitch) cos(roll)), that is
+        (q c21 + r c22) / (c21^2 + c22^2). It differs from the body rate about NED down by
+        roll_dot sin(pitch): small, but on a rolling, pitched hull the heading's rate is what
+        an autopilot or a rate-of-turn indicator reads. Within 0.1 deg of +-90 deg pitch
+        (heading undefined) the rate about NED down stands in. Plain floats, the same for
         ``process`` and ``process_stepped``."""
         if not count:
             return None
-        c0, c1, c2 = C_nb[2].tolist()
+        (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = C_nb.tolist()
+        wn, we, wd = self._w_ie_n
         s0, s1, s2 = gyro_sum_rad_s
-        return (c0 * s0 + c1 * s1 + c2 * s2) / count - self._w_ie_d
+        # body rate relative to NED: mean gyro minus Earth rate in body (C_nb^T w_ie^n)
+        q = s1 / count - (c01 * wn + c11 * we + c21 * wd)
+        r = s2 / count - (c02 * wn + c12 * we + c22 * wd)
+        level = c21 * c21 + c22 * c22  # cos(pitch)^2
+        if level < 3e-6:  # |pitch| within 0.1 deg of 90 deg
+            p = s0 / count - (c00 * wn + c10 * we + c20 * wd)
+            return c20 * p + c21 * q + c22 * r
+        return (q * c21 + r * c22) / level
 
     @property
     def snapshot(self) -> Snapshot:
