@@ -6,7 +6,7 @@ the outputs (NMEA 2000, NMEA 0183), the status socket and the recorder. It is fr
 reader never sees it change under it.
 
 Angles are rad: heading and yaw from true north in [0, 2 pi), roll and pitch of body FRD
-in NED; the rate of turn is rad/s about NED down (+ = starboard); ``sigma_rad`` is the
+in NED; the rate of turn is the heading's rate of change, rad/s (+ = starboard); ``sigma_rad`` is the
 heading's 1-sigma; ``progress_pct`` 0..100 of the alignment. None: not available. A
 non-finite number is never carried (it becomes None, logged once per snapshot), so no
 NaN or infinity reaches the bus or the status.

@@ -83,7 +83,7 @@ class Pipeline:
         self.state_reason = "waiting for data"
         self.solution: Solution | None = None  # last Solution (kept through MOTION for status; never published then)
         self._fix = Snapshot()  # the published angles and sigma (state, rate ... filled by ``snapshot``)
-        self._rate_rad_s: float | None = None  # the published rate of turn (rad/s about NED down)
+        self._rate_rad_s: float | None = None  # the published rate of turn (rad/s, the heading's rate)
         self.samples_in = 0
         self.aligned_samples = 0  # stationary samples in the current alignment
         self._since_solve = 0
@@ -190,7 +190,7 @@ class Pipeline:
             return 0
         self.samples_in += n
         self.last_t_s = float(block.t_s[-1])
-        # the rate of turn is the gyro's rate about the vertical over the block, with the
+        # the rate of turn is the heading's rate from the gyro's mean over the block, with the
         # attitude at its start (or, for the block that gave the first heading, the one just
         # found): never a difference of headings, so no restart of the navigator or the
         # follower (a refinement, a re-alignment) shows in it
@@ -258,7 +258,7 @@ class Pipeline:
         cut at the block's end), with what ``process`` and ``snapshot`` would have given had
         the pieces come one at a time: ``t_s`` the time of the piece's last sample,
         ``snapshot`` the state after it, its ``rate_rad_s`` the piece's mean rate of turn
-        (about NED down, with the attitude known at its start, or just found in it). For ``replay``: the publisher runs on the data clock without per-step
+        (the heading's rate from the gyro, with the attitude known at its start, or just found in it). For ``replay``: the publisher runs on the data clock without per-step
         pipeline work (tests/test_replay_stepping.py checks the output byte for byte)."""
         n = len(block)
         if n == 0:
