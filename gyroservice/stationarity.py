@@ -102,7 +102,7 @@ from .samples import ImuBlock
 from .state import BaseMotion
 
 if TYPE_CHECKING:
-    from .config.profiles import SensorProfile
+    from .sensor_profile import SensorProfile
 
 log = logging.getLogger(__name__)
 

@@ -50,7 +50,7 @@ from numpy.typing import ArrayLike
 from ..constants import G0_MPS2, RAD_PER_DEG
 
 if TYPE_CHECKING:
-    from ..config import SensorProfile
+    from ..sensor_profile import SensorProfile
 
 DEG = RAD_PER_DEG
 G0 = G0_MPS2

@@ -29,7 +29,8 @@ from pydantic import ValidationError
 from ..errors import ConfigError
 from ._base import EARTH_RATE_RAD_S, POLAR_LIMIT_DEG, STANDARD_GRAVITY, _DEG, _format, _problems, _read_toml
 from .inputs import InputConfig
-from .profiles import SensorProfile, load_sensor_profile, save_sensor_profile, sensor_profile_dir
+from ..sensor_profile import SensorProfile
+from .profiles import load_sensor_profile, save_sensor_profile, sensor_profile_dir
 from .sections import (
     AidingConfig,
     AlignmentConfig,

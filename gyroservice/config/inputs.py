@@ -19,15 +19,13 @@ from pydantic import (
 )
 
 from ..errors import ConfigError
-from ..ranges import Bounded, _num
-from ._base import (
-    Baudrate,
-    SampleRateHz,
-    _base_dir,
-    _Model,
-    _resolve_url,
-)
-from .profiles import SensorProfile, _find_sensor_profile, load_sensor_profile
+from ..model_base import StrictModel as _Model
+from ..model_base import base_dir as _base_dir
+from ..model_base import resolve_url as _resolve_url
+from ..ranges import Bounded, SampleRateHz, _num
+from ..sensor_profile import SensorProfile
+from ._base import Baudrate
+from .profiles import _find_sensor_profile, load_sensor_profile
 
 if TYPE_CHECKING:  # gyroservice.drivers imports this package: imported where used
     from ..drivers import Driver, DriverOptions

@@ -17,9 +17,13 @@ from ..nav.navigator import NavigatorOptions
 from ..safe_io import UnsafeFileError, check_append_target
 from ..wire.nmea0183 import cycle_bits
 from ..ranges import Bounded, _num
-from ._base import POLAR_LIMIT_DEG, Baudrate, _check_files, _Model, _resolve_path, _resolve_url
+from ..model_base import StrictModel as _Model
+from ..model_base import check_files as _check_files
+from ..model_base import resolve_path as _resolve_path
+from ..model_base import resolve_url as _resolve_url
+from ..sensor_profile import SensorProfile
+from ._base import POLAR_LIMIT_DEG, Baudrate
 from .inputs import CanInterface, InputConfig
-from .profiles import SensorProfile
 
 
 # --------------------------------------------------------------------------

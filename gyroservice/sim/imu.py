@@ -35,7 +35,7 @@ from ..earth import Site
 from ..samples import ImuBlock
 
 if TYPE_CHECKING:
-    from ..config.profiles import SensorProfile
+    from ..sensor_profile import SensorProfile
 
 
 
