@@ -27,7 +27,7 @@ def patch(frame: int) -> None:
     def feed_bytes(self, data: bytes) -> int:
         n = 0
         for k in range(0, len(data), frame):
-            n += orig(self, data[k:k + frame])
+            n += orig(self, data[k : k + frame])
         return n
 
     service.Pipeline.feed_bytes = feed_bytes

@@ -53,8 +53,9 @@ def still_case(seed: int) -> dict[str, float]:
     rng = np.random.default_rng(seed)
     site = Site.from_deg(float(rng.uniform(30, 60)))
     pose = Pose(site, *np.radians(rng.uniform([-5, -5, 0], [5, 5, 360])))
-    block = ImuBlock.concat(list(simulate_static(pose, ImuErrors.from_profile(FOG, rng), RATE_HZ, DURATION_S,
-                                                 seed=seed)))
+    block = ImuBlock.concat(
+        list(simulate_static(pose, ImuErrors.from_profile(FOG, rng), RATE_HZ, DURATION_S, seed=seed))
+    )
     pieces = windows(block)
     out = {m: heading_err_deg(solve(m, site, pieces), pose.C_bn) for m in STATIC}
     sol = solve("auto", site, pieces)
@@ -66,15 +67,21 @@ def still_case(seed: int) -> dict[str, float]:
 def sway_case(motion: str, seed: int) -> tuple[float, float, float]:
     rng = np.random.default_rng(10_000 + seed)
     site = Site.from_deg(float(rng.uniform(45, 60)))
-    traj = Trajectory(site, *np.radians(rng.uniform([-3, -3, 0], [3, 3, 360])),
-                      named_motion(motion).with_phases(rng))
-    block = ImuBlock.concat(list(simulate_trajectory(traj, ImuErrors.from_profile(FOG, rng), RATE_HZ, DURATION_S,
-                                                     seed=seed)))
+    traj = Trajectory(
+        site, *np.radians(rng.uniform([-3, -3, 0], [3, 3, 360])), named_motion(motion).with_phases(rng)
+    )
+    block = ImuBlock.concat(
+        list(simulate_trajectory(traj, ImuErrors.from_profile(FOG, rng), RATE_HZ, DURATION_S, seed=seed))
+    )
     auto = solve("auto", site, [block])
     assert auto.method_used == "sway", auto.method_used
     sway = solve("sway", site, windows(block))
     truth = traj.C_bn(float(block.t_s[-1]))
-    return heading_err_deg(auto, truth), heading_err_deg(sway, truth), abs(auto.heading_deg - sway.heading_deg)
+    return (
+        heading_err_deg(auto, truth),
+        heading_err_deg(sway, truth),
+        abs(auto.heading_deg - sway.heading_deg),
+    )
 
 
 def rms(x) -> float:
@@ -98,7 +105,8 @@ def main() -> int:
         "fog100 profile (biases drawn per run, ARW 0.001 deg/sqrt(h)), 100 Hz, 120 s; every method gets the "
         "same samples (seeds). Error = down component of the attitude-error rotation vector in NED.\n",
         f"## Still base ({args.runs} runs, latitude 30-60 deg, roll and pitch within 5 deg, any heading)\n",
-        "| method | heading RMS (deg) | RMS / best static |", "|---|---|---|",
+        "| method | heading RMS (deg) | RMS / best static |",
+        "|---|---|---|",
     ]
     for m in STATIC + ["auto"]:
         lines.append(f"| {m} | {r[m]:.5f} | {r[m] / r[best]:.4f} |")
@@ -117,8 +125,11 @@ def main() -> int:
     for m, cases in sway.items():
         a, s, d = np.array(cases).T
         lines.append(f"| {m} | {rms(a):.5f} | {rms(s):.5f} | {d.max():.1e} |")
-    lines += ["", "sway is fed the windows auto hands it (whole 1 s windows, then the file's tail): auto adds "
-              "nothing to it. The classifier's first 60 s are provisional MOVING; they stay in sway's window."]
+    lines += [
+        "",
+        "sway is fed the windows auto hands it (whole 1 s windows, then the file's tail): auto adds "
+        "nothing to it. The classifier's first 60 s are provisional MOVING; they stay in sway's window.",
+    ]
     text = "\n".join(lines) + "\n"
     (ROOT / "docs" / "reports" / "bench" / "auto.md").write_text(text)
     print(text)

@@ -28,8 +28,11 @@ def replay_cpu_s(log: Path, cfg: Path, out: Path) -> tuple[float, dict]:
     out.unlink(missing_ok=True)
     err = out.with_suffix(".stderr")
     with open(err, "wb") as ferr:
-        p = subprocess.Popen([*pd.EXE, "replay", str(log), "--config", str(cfg), "--out", str(out)],
-                             stdout=subprocess.PIPE, stderr=ferr)
+        p = subprocess.Popen(
+            [*pd.EXE, "replay", str(log), "--config", str(cfg), "--out", str(out)],
+            stdout=subprocess.PIPE,
+            stderr=ferr,
+        )
         assert p.stdout is not None
         stdout = p.stdout.read()
         _, status, ru = os.wait4(p.pid, 0)
@@ -46,11 +49,22 @@ def main(argv=None) -> int:
     ap.add_argument("--duration-s", type=float, default=120.0, help="[alignment] duration_s")
     args = ap.parse_args(argv)
     seconds = 60.0 * args.minutes
-    with pd.generated_log(lambda p: pd.gen_log(p, seconds=seconds), "still.bin", prefix="gsperf-auto-") as (work, log):
+    with pd.generated_log(lambda p: pd.gen_log(p, seconds=seconds), "still.bin", prefix="gsperf-auto-") as (
+        work,
+        log,
+    ):
         cfgs = {}
         for m in METHODS:
-            p = pd.config(work, rate=1000.0, url=str(log), channel="unused", duration_s=args.duration_s, transport="file",
-                          method=m, name=f"{m}.toml")
+            p = pd.config(
+                work,
+                rate=1000.0,
+                url=str(log),
+                channel="unused",
+                duration_s=args.duration_s,
+                transport="file",
+                method=m,
+                name=f"{m}.toml",
+            )
             p.write_text(p.read_text() + "\n[navigation]\nenabled = false\n")
             cfgs[m] = p
         cpu: dict[str, list[float]] = {m: [] for m in METHODS}
@@ -62,14 +76,19 @@ def main(argv=None) -> int:
                 cpu[m].append(c)
                 outs[m] = (work / f"{m}.log").read_bytes()
                 used = (j.get("solution") or {}).get("method_used")
-                print(f"rep {r} {m}: CPU {c:.2f} s ({seconds / c:.0f}x), {j['state']}, method_used {used}, "
-                      f"load {load}", flush=True)
+                print(
+                    f"rep {r} {m}: CPU {c:.2f} s ({seconds / c:.0f}x), {j['state']}, method_used {used}, "
+                    f"load {load}",
+                    flush=True,
+                )
         same = outs["auto"] == outs["differential"]
     best = {m: min(v) for m, v in cpu.items()}
     ratio = best["auto"] / best["differential"]
     pairs = " / ".join(f"{a / d:.2f}" for a, d in zip(cpu["auto"], cpu["differential"]))
-    print(f"least CPU: differential {best['differential']:.2f} s, auto {best['auto']:.2f} s, auto / differential "
-          f"{ratio:.3f} (per run: {pairs}); NMEA 2000 out of the two byte-identical: {same}; load {pd.loadavg()}")
+    print(
+        f"least CPU: differential {best['differential']:.2f} s, auto {best['auto']:.2f} s, auto / differential "
+        f"{ratio:.3f} (per run: {pairs}); NMEA 2000 out of the two byte-identical: {same}; load {pd.loadavg()}"
+    )
     return 0 if same else 1
 
 

@@ -58,13 +58,32 @@ class Base:
 QUANT = ("--gyro-quantum-arcsec", "0.1", "--accel-quantum-ugs", "125")
 BASES = (
     Base("still", None, note="fog100, white noise"),
-    Base("still-quantised", None, flags=QUANT, note="fog100 + 0.1 arcsec / 125 ug*s counts, remainder carried"),
-    Base("parked-engine", "parked-engine", note="rocking 1.6-2 Hz, engine 11.5/23/46 Hz, tilt steps 0.1-0.3 deg a minute"),
-    Base("parked-engine-rlg", "parked-engine", sensor="rlg-like", flags=QUANT,
-         note="the same with an RLG-like unit (ARW 0.002 deg/sqrt(h), VRW 20 ug/sqrt(Hz)) and the real unit's quanta"),
+    Base(
+        "still-quantised", None, flags=QUANT, note="fog100 + 0.1 arcsec / 125 ug*s counts, remainder carried"
+    ),
+    Base(
+        "parked-engine",
+        "parked-engine",
+        note="rocking 1.6-2 Hz, engine 11.5/23/46 Hz, tilt steps 0.1-0.3 deg a minute",
+    ),
+    Base(
+        "parked-engine-rlg",
+        "parked-engine",
+        sensor="rlg-like",
+        flags=QUANT,
+        note="the same with an RLG-like unit (ARW 0.002 deg/sqrt(h), VRW 20 ug/sqrt(Hz)) and the real unit's quanta",
+    ),
     Base("boarding", "boarding", note="knocks 3-8 Hz every ~8 s, tilts 0.05-0.15 deg held 20-40 s"),
-    Base("moored-yaw", "moored-yaw", note="roll 5/10 s, pitch 3/7 s, yaw 1/12 s, surge 0.2 m/25 s, heave 0.5 m/8 s, sinusoids"),
-    Base("moored-yaw-random", "moored-yaw-random", note="the same as a random sea (narrow-band JONSWAP-shaped, 48 components per motion)"),
+    Base(
+        "moored-yaw",
+        "moored-yaw",
+        note="roll 5/10 s, pitch 3/7 s, yaw 1/12 s, surge 0.2 m/25 s, heave 0.5 m/8 s, sinusoids",
+    ),
+    Base(
+        "moored-yaw-random",
+        "moored-yaw-random",
+        note="the same as a random sea (narrow-band JONSWAP-shaped, 48 components per motion)",
+    ),
 )
 
 #: The RLG-like profile of the parked-engine-rlg base (written to a temporary file).
@@ -97,13 +116,18 @@ class Cell:
     def row(self) -> dict:
         e, s = np.asarray(self.errors_deg), np.asarray(self.sigmas_deg)
         n = len(e)
-        return {"answered": n, "refused": sum(self.refusals.values()), "nonfinite": self.nonfinite,
-                "err_rms_deg": float(np.sqrt(np.mean(e**2))) if n else None,
-                "err_max_deg": float(np.max(np.abs(e))) if n else None,
-                "sigma_mean_deg": float(np.mean(s)) if n else None,
-                "coverage_2sigma": float(np.mean(np.abs(e) < 2 * s)) if n else None,
-                "used_s_mean": float(np.mean(self.used_s)) if self.used_s else None,
-                "refusals": dict(self.refusals), "methods_used": dict(self.methods_used)}
+        return {
+            "answered": n,
+            "refused": sum(self.refusals.values()),
+            "nonfinite": self.nonfinite,
+            "err_rms_deg": float(np.sqrt(np.mean(e**2))) if n else None,
+            "err_max_deg": float(np.max(np.abs(e))) if n else None,
+            "sigma_mean_deg": float(np.mean(s)) if n else None,
+            "coverage_2sigma": float(np.mean(np.abs(e) < 2 * s)) if n else None,
+            "used_s_mean": float(np.mean(self.used_s)) if self.used_s else None,
+            "refusals": dict(self.refusals),
+            "methods_used": dict(self.methods_used),
+        }
 
 
 def _cli(argv: list[str]) -> tuple[int, str, str]:
@@ -160,8 +184,26 @@ def run(runs: int, bases: list[Base], methods: list[str], out_dir: Path, quiet: 
             cells = {(m, w): Cell() for m in methods for w in WINDOWS_S}
             for seed in range(runs):
                 csv = Path(tmp) / f"{base.name}-{seed}.csv"
-                argv = ["simulate", "--lat", str(LAT_DEG), "--heading", str(HEADING_DEG), "--roll", "0", "--pitch", "0",
-                        "--sensor", sensor, "--seed", str(seed), "--duration", str(max(WINDOWS_S)), "-o", str(csv), *base.flags]
+                argv = [
+                    "simulate",
+                    "--lat",
+                    str(LAT_DEG),
+                    "--heading",
+                    str(HEADING_DEG),
+                    "--roll",
+                    "0",
+                    "--pitch",
+                    "0",
+                    "--sensor",
+                    sensor,
+                    "--seed",
+                    str(seed),
+                    "--duration",
+                    str(max(WINDOWS_S)),
+                    "-o",
+                    str(csv),
+                    *base.flags,
+                ]
                 if base.motion is not None:
                     argv += ["--motion", base.motion, "--motion-seed", str(seed)]
                 code, _, err = _cli(argv)
@@ -171,8 +213,21 @@ def run(runs: int, bases: list[Base], methods: list[str], out_dir: Path, quiet: 
                     C_true = _truth_C_bn(base, seed, w)
                     for m in methods:
                         cell = cells[(m, w)]
-                        code, out, err = _cli(["align", str(csv), "--lat", str(LAT_DEG), "--sensor", sensor,
-                                               "--method", m, "--duration", str(w), "--json"])
+                        code, out, err = _cli(
+                            [
+                                "align",
+                                str(csv),
+                                "--lat",
+                                str(LAT_DEG),
+                                "--sensor",
+                                sensor,
+                                "--method",
+                                m,
+                                "--duration",
+                                str(w),
+                                "--json",
+                            ]
+                        )
                         if code != 0:
                             cell.refuse(err.strip().splitlines()[-1] if err.strip() else f"exit {code}")
                             continue
@@ -194,17 +249,32 @@ def run(runs: int, bases: list[Base], methods: list[str], out_dir: Path, quiet: 
             results[base.name] = {f"{m}@{int(w)}": cells[(m, w)].row() for m in methods for w in WINDOWS_S}
             if not quiet:
                 print(f"{base.name}: done ({time.time() - t_start:.0f} s)", file=sys.stderr)
-    return {"runs": runs, "lat_deg": LAT_DEG, "heading_deg": HEADING_DEG, "elapsed_s": time.time() - t_start,
-            "cpu_s": time.process_time() - cpu_start,
-            "bases": {b.name: {"motion": b.motion, "sensor": b.sensor, "flags": list(b.flags), "note": b.note} for b in bases},
-            "results": results}
+    return {
+        "runs": runs,
+        "lat_deg": LAT_DEG,
+        "heading_deg": HEADING_DEG,
+        "elapsed_s": time.time() - t_start,
+        "cpu_s": time.process_time() - cpu_start,
+        "bases": {
+            b.name: {"motion": b.motion, "sensor": b.sensor, "flags": list(b.flags), "note": b.note}
+            for b in bases
+        },
+        "results": results,
+    }
 
 
 def _commit() -> str:
     try:
-        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True,
-                               text=True, check=True).stdout.strip()
+        sha = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout.strip()
         return sha + (" (with uncommitted changes)" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
@@ -234,12 +304,17 @@ def write_report(res: dict, out_dir: Path, methods: list[str]) -> None:
         "|---|---|",
     ]
     for name, b in res["bases"].items():
-        lines.append(f"| {name} | {b['note']} (`--sensor {b['sensor']}`{' ' + ' '.join(b['flags']) if b['flags'] else ''}) |")
+        lines.append(
+            f"| {name} | {b['note']} (`--sensor {b['sensor']}`{' ' + ' '.join(b['flags']) if b['flags'] else ''}) |"
+        )
     lines.append("")
     for name, rows in res["results"].items():
-        lines += [f"## {name}", "",
-                  "| method | T (s) | answered | err RMS (deg) | err max (deg) | mean sigma (deg) | cov 2 sigma | used (s) | refused (first words) |",
-                  "|---|---|---|---|---|---|---|---|---|"]
+        lines += [
+            f"## {name}",
+            "",
+            "| method | T (s) | answered | err RMS (deg) | err max (deg) | mean sigma (deg) | cov 2 sigma | used (s) | refused (first words) |",
+            "|---|---|---|---|---|---|---|---|---|",
+        ]
         for key, r in rows.items():
             m, w = key.split("@")
             refused = "; ".join(f"{n}x {k}" for k, n in r["refusals"].items()) or "0"
@@ -247,10 +322,12 @@ def write_report(res: dict, out_dir: Path, methods: list[str]) -> None:
                 refused += f"; {r['nonfinite']}x non-finite answer (exit 0)"
             used = {k: v for k, v in r["methods_used"].items() if k != m}
             mname = m + (f" ({', '.join(f'{k} {v}' for k, v in used.items())})" if used else "")
-            lines.append(f"| {mname} | {w} | {r['answered']}/{res['runs']} | {_fmt(r['err_rms_deg'], '.4f')} | "
-                         f"{_fmt(r['err_max_deg'], '.3f')} | {_fmt(r['sigma_mean_deg'], '.4f')} | "
-                         f"{_fmt(None if r['coverage_2sigma'] is None else 100 * r['coverage_2sigma'], '.0f')}{'' if r['coverage_2sigma'] is None else ' %'} | "
-                         f"{_fmt(r['used_s_mean'], '.1f')} | {refused} |")
+            lines.append(
+                f"| {mname} | {w} | {r['answered']}/{res['runs']} | {_fmt(r['err_rms_deg'], '.4f')} | "
+                f"{_fmt(r['err_max_deg'], '.3f')} | {_fmt(r['sigma_mean_deg'], '.4f')} | "
+                f"{_fmt(None if r['coverage_2sigma'] is None else 100 * r['coverage_2sigma'], '.0f')}{'' if r['coverage_2sigma'] is None else ' %'} | "
+                f"{_fmt(r['used_s_mean'], '.1f')} | {refused} |"
+            )
         lines.append("")
     lines += ["![heading error RMS and mean sigma per base and method, 300 s](bases.png)", ""]
     (out_dir / "bases.md").write_text("\n".join(lines))
@@ -298,7 +375,11 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--runs", type=int, default=8, help="seeds per base (default 8)")
     p.add_argument("--bases", help="comma-separated subset of: " + ", ".join(b.name for b in BASES))
     p.add_argument("--methods", default=",".join(METHODS), help="comma-separated (default: %(default)s)")
-    p.add_argument("--out", default=str(ROOT / "docs" / "reports" / "bench"), help="directory for bases.md, bases.json, bases.png")
+    p.add_argument(
+        "--out",
+        default=str(ROOT / "docs" / "reports" / "bench"),
+        help="directory for bases.md, bases.json, bases.png",
+    )
     args = p.parse_args(argv)
     if args.runs < 1:
         p.error("--runs must be >= 1")

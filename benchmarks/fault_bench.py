@@ -60,9 +60,14 @@ def white_profile(arw: float):
     the profile of the white sensor simulated here."""
     from gyroservice.config.profiles import load_sensor_profile
 
-    return load_sensor_profile("fog100").model_copy(update={
-        "gyro_arw_dpsh": arw / DEG * 60.0, "accel_vrw_mpsph": VRW * 60.0, "gyro_bias_instability_dph": 0.0,
-        "accel_bias_instability_ug": 0.0})
+    return load_sensor_profile("fog100").model_copy(
+        update={
+            "gyro_arw_dpsh": arw / DEG * 60.0,
+            "accel_vrw_mpsph": VRW * 60.0,
+            "gyro_bias_instability_dph": 0.0,
+            "accel_bias_instability_ug": 0.0,
+        }
+    )
 
 
 def run_blocks(g, a, z_threshold=Z_THRESHOLD, track_level=False, profile=None):
@@ -89,13 +94,30 @@ def false_alarms(runs: int, T: int, seed: int, profile: bool) -> dict:
     per_run = 1.0 - (1.0 - 2.0 * stats.norm.sf(Z_THRESHOLD)) ** n_eff
     per_hour = 1.0 - (1.0 - per_run) ** (3600.0 / T)
     z_01h = float(stats.norm.isf(0.5 * (1.0 - (1.0 - 1e-3) ** (T / 3600.0 / n_eff))))
-    return {"runs": runs, "T_s": T, "profile": profile, "median_level": med, "max_level": float(lv[-1]),
-            "measured_fa_per_run": float(np.mean(lv >= Z_THRESHOLD)), "n_eff": n_eff,
-            "model_fa_per_run": per_run, "model_fa_per_hour": per_hour, "z_for_0.1pct_per_hour": z_01h}
+    return {
+        "runs": runs,
+        "T_s": T,
+        "profile": profile,
+        "median_level": med,
+        "max_level": float(lv[-1]),
+        "measured_fa_per_run": float(np.mean(lv >= Z_THRESHOLD)),
+        "n_eff": n_eff,
+        "model_fa_per_run": per_run,
+        "model_fa_per_hour": per_hour,
+        "z_for_0.1pct_per_hour": z_01h,
+    }
 
 
-def delays(runs: int, seed: int, arw: float, gyro_dph: float | None, accel_ug: float | None,
-           profile: bool = True, t_step: int = 200, T: int = 600) -> dict:
+def delays(
+    runs: int,
+    seed: int,
+    arw: float,
+    gyro_dph: float | None,
+    accel_ug: float | None,
+    profile: bool = True,
+    t_step: int = 200,
+    T: int = 600,
+) -> dict:
     d_list = []
     prof = white_profile(arw) if profile else None
     wrong = 0
@@ -117,12 +139,21 @@ def delays(runs: int, seed: int, arw: float, gyro_dph: float | None, accel_ug: f
     t_min = (Z_THRESHOLD * sigma1 / size) ** 2
     ideal60 = float(stats.norm.sf(Z_THRESHOLD - size * math.sqrt(60.0) / sigma1))
     fin = d[np.isfinite(d)]
-    return {"runs": runs, "profile": profile, "arw_dpsh": arw / DEG * 60.0, "gyro_dph": gyro_dph, "accel_ug": accel_ug,
-            "within_60s": float(np.mean(d <= 60.0)), "detected": float(np.mean(np.isfinite(d))),
-            "median_delay_s": float(np.median(d)) if np.isfinite(np.median(d)) else None,
-            "p90_delay_s": float(np.quantile(d, 0.9)) if np.isfinite(np.quantile(d, 0.9)) else None,
-            "mean_delay_detected_s": float(fin.mean()) if fin.size else None,
-            "wrong_or_early": wrong, "ideal_T_min_s": t_min, "ideal_p_within_60s": ideal60}
+    return {
+        "runs": runs,
+        "profile": profile,
+        "arw_dpsh": arw / DEG * 60.0,
+        "gyro_dph": gyro_dph,
+        "accel_ug": accel_ug,
+        "within_60s": float(np.mean(d <= 60.0)),
+        "detected": float(np.mean(np.isfinite(d))),
+        "median_delay_s": float(np.median(d)) if np.isfinite(np.median(d)) else None,
+        "p90_delay_s": float(np.quantile(d, 0.9)) if np.isfinite(np.quantile(d, 0.9)) else None,
+        "mean_delay_detected_s": float(fin.mean()) if fin.size else None,
+        "wrong_or_early": wrong,
+        "ideal_T_min_s": t_min,
+        "ideal_p_within_60s": ideal60,
+    }
 
 
 def sample_level(runs: int, seed: int, T_s: float = 400.0) -> dict:
@@ -162,8 +193,13 @@ def sample_level(runs: int, seed: int, T_s: float = 400.0) -> dict:
                 ok = [s for s in found if (s.sensor, s.axis) == ("accel", "y")]
                 det_d.append(ok[0].t_detected_s - 200.0 if ok else math.inf)
     d = np.asarray(det_d)
-    return {"runs": runs, "T_s": T_s, "false_alarm_runs": fa, "accel300_within_60s": float(np.mean(d <= 60.0)),
-            "accel300_median_delay_s": float(np.median(d))}
+    return {
+        "runs": runs,
+        "T_s": T_s,
+        "false_alarm_runs": fa,
+        "accel300_within_60s": float(np.mean(d <= 60.0)),
+        "accel300_median_delay_s": float(np.median(d)),
+    }
 
 
 def real_recording(path: Path) -> dict:
@@ -174,21 +210,31 @@ def real_recording(path: Path) -> dict:
         det = BiasStepDetector(100.0, None)
         found = []
         for k in range(0, len(t), 100):
-            found += det.update(ImuBlock.from_arrays(t[k:k + 100], g[k:k + 100], acc[k:k + 100]))
+            found += det.update(ImuBlock.from_arrays(t[k : k + 100], g[k : k + 100], acc[k : k + 100]))
         return det, found
 
     det, found = go(a)
-    out: dict = {"duration_s": float(t[-1] - t[0]), "false_alarms": len(found), "tilts_explained": det.tilts,
-                 "injected": []}
+    out: dict = {
+        "duration_s": float(t[-1] - t[0]),
+        "false_alarms": len(found),
+        "tilts_explained": det.tilts,
+        "injected": [],
+    }
     for ax, size in ((2, 300.0), (0, 300.0), (1, 300.0), (0, 3000.0), (1, 3000.0)):
         for t0 in (400.0, 900.0, 1400.0):
             acc = a.copy()
             acc[t >= t0, ax] += size * MPS2_PER_UG
             _, f = go(acc)
             hit = [s for s in f if s.sensor == "accel" and s.axis == "xyz"[ax] and s.t_detected_s >= t0]
-            out["injected"].append({"axis": "xyz"[ax], "ug": size, "t_s": t0,
-                                    "delay_s": None if not hit else hit[0].t_detected_s - t0,
-                                    "other_flags": len(f) - len(hit)})
+            out["injected"].append(
+                {
+                    "axis": "xyz"[ax],
+                    "ug": size,
+                    "t_s": t0,
+                    "delay_s": None if not hit else hit[0].t_detected_s - t0,
+                    "other_flags": len(f) - len(hit),
+                }
+            )
     return out
 
 
@@ -209,15 +255,25 @@ def main(argv: list[str] | None = None) -> int:
     np.seterr(invalid="ignore")
     t0 = time.process_time()
     res: dict = {"z_threshold": Z_THRESHOLD}
-    res["false_alarms"] = [false_alarms(args.runs * 3, 300, args.seed, True),
-                           false_alarms(max(4, args.runs // 3), 3600, args.seed + 777, True),
-                           false_alarms(args.runs * 3, 300, args.seed, False)]
-    res["delays"] = [delays(args.runs, args.seed, arw, gd, au, prof)
-                     for arw, gd, au, prof in ((ARW_1, 0.02, None, True), (ARW_1, 0.05, None, True),
-                                               (ARW_1, 0.1, None, True), (ARW_05, 0.02, None, True),
-                                               (ARW_05, 0.05, None, True), (ARW_1, None, 300.0, True),
-                                               (ARW_1, 0.1, None, False), (ARW_05, 0.05, None, False),
-                                               (ARW_1, None, 300.0, False))]
+    res["false_alarms"] = [
+        false_alarms(args.runs * 3, 300, args.seed, True),
+        false_alarms(max(4, args.runs // 3), 3600, args.seed + 777, True),
+        false_alarms(args.runs * 3, 300, args.seed, False),
+    ]
+    res["delays"] = [
+        delays(args.runs, args.seed, arw, gd, au, prof)
+        for arw, gd, au, prof in (
+            (ARW_1, 0.02, None, True),
+            (ARW_1, 0.05, None, True),
+            (ARW_1, 0.1, None, True),
+            (ARW_05, 0.02, None, True),
+            (ARW_05, 0.05, None, True),
+            (ARW_1, None, 300.0, True),
+            (ARW_1, 0.1, None, False),
+            (ARW_05, 0.05, None, False),
+            (ARW_1, None, 300.0, False),
+        )
+    ]
     res["sample_level"] = sample_level(max(3, args.runs // 5), args.seed)
     p = realdata_path()
     res["real_recording"] = real_recording(p) if p is not None else None
@@ -239,41 +295,64 @@ def _f(x, fmt="{:.3g}"):
 
 
 def report(res: dict) -> str:
-    L = ["# Bias-step detector: false alarms and detection delay (benchmarks/fault_bench.py)", "",
-         f"Threshold z = {res['z_threshold']}; CPU {res['cpu_s']:.0f} s.", "",
-         "## False alarms, white noise (block level, FOG ARW 0.001 deg/sqrt(h), VRW 10 ug/sqrt(Hz))", "",
-         "| run | profile | runs | median max-z | largest | measured FA/run | N_eff | model FA/run | model FA/h | "
-         "z for 0.1 %/h |",
-         "|---|---|---|---|---|---|---|---|---|---|"]
+    L = [
+        "# Bias-step detector: false alarms and detection delay (benchmarks/fault_bench.py)",
+        "",
+        f"Threshold z = {res['z_threshold']}; CPU {res['cpu_s']:.0f} s.",
+        "",
+        "## False alarms, white noise (block level, FOG ARW 0.001 deg/sqrt(h), VRW 10 ug/sqrt(Hz))",
+        "",
+        "| run | profile | runs | median max-z | largest | measured FA/run | N_eff | model FA/run | model FA/h | "
+        "z for 0.1 %/h |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in res["false_alarms"]:
-        L.append(f"| {r['T_s']} s | {'white' if r['profile'] else 'none'} | {r['runs']} | {r['median_level']:.2f} | {r['max_level']:.2f} | "
-                 f"{r['measured_fa_per_run']:.3f} | {r['n_eff']:.0f} | {r['model_fa_per_run']:.2e} | "
-                 f"{r['model_fa_per_hour']:.2e} | {r['z_for_0.1pct_per_hour']:.2f} |")
-    L += ["", "## Detection delay (step at 200 s; block level; profile: the white sensor's, or none)", "",
-          "| step | ARW deg/sqrt(h) | profile | runs | within 60 s | detected in 400 s | median delay s | 90 % delay s | "
-          "wrong/early | ideal T_min s | ideal P(60 s) |",
-          "|---|---|---|---|---|---|---|---|---|---|---|"]
+        L.append(
+            f"| {r['T_s']} s | {'white' if r['profile'] else 'none'} | {r['runs']} | {r['median_level']:.2f} | {r['max_level']:.2f} | "
+            f"{r['measured_fa_per_run']:.3f} | {r['n_eff']:.0f} | {r['model_fa_per_run']:.2e} | "
+            f"{r['model_fa_per_hour']:.2e} | {r['z_for_0.1pct_per_hour']:.2f} |"
+        )
+    L += [
+        "",
+        "## Detection delay (step at 200 s; block level; profile: the white sensor's, or none)",
+        "",
+        "| step | ARW deg/sqrt(h) | profile | runs | within 60 s | detected in 400 s | median delay s | 90 % delay s | "
+        "wrong/early | ideal T_min s | ideal P(60 s) |",
+        "|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in res["delays"]:
         step = f"gyro {r['gyro_dph']} deg/h" if r["gyro_dph"] is not None else f"accel {r['accel_ug']:.0f} ug"
-        L.append(f"| {step} | {r['arw_dpsh']:.4g} | {'white' if r['profile'] else 'none'} | {r['runs']} | {r['within_60s']:.2f} | {r['detected']:.2f} | "
-                 f"{_f(r['median_delay_s'], '{:.0f}')} | {_f(r['p90_delay_s'], '{:.0f}')} | {r['wrong_or_early']} | "
-                 f"{r['ideal_T_min_s']:.3g} | {r['ideal_p_within_60s']:.2f} |")
+        L.append(
+            f"| {step} | {r['arw_dpsh']:.4g} | {'white' if r['profile'] else 'none'} | {r['runs']} | {r['within_60s']:.2f} | {r['detected']:.2f} | "
+            f"{_f(r['median_delay_s'], '{:.0f}')} | {_f(r['p90_delay_s'], '{:.0f}')} | {r['wrong_or_early']} | "
+            f"{r['ideal_T_min_s']:.3g} | {r['ideal_p_within_60s']:.2f} |"
+        )
     s = res["sample_level"]
-    L += ["", "## Sample level: 100 Hz, carried integer counts (0.1 arcsec, 125 ug*s), engine lines 13-46 Hz", "",
-          f"{s['runs']} runs of {s['T_s']:.0f} s: false alarms in {s['false_alarm_runs']} runs; 300 ug accelerometer "
-          f"step flagged within 60 s in {s['accel300_within_60s']:.2f} of the runs (median delay "
-          f"{s['accel300_median_delay_s']:.0f} s)."]
+    L += [
+        "",
+        "## Sample level: 100 Hz, carried integer counts (0.1 arcsec, 125 ug*s), engine lines 13-46 Hz",
+        "",
+        f"{s['runs']} runs of {s['T_s']:.0f} s: false alarms in {s['false_alarm_runs']} runs; 300 ug accelerometer "
+        f"step flagged within 60 s in {s['accel300_within_60s']:.2f} of the runs (median delay "
+        f"{s['accel300_median_delay_s']:.0f} s).",
+    ]
     r = res["real_recording"]
     L += ["", "## Real recording (PSINS lasergyro.csv: parked vehicle, engine running, tilt steps)", ""]
     if r is None:
         L.append("Not present (set GYROSERVICE_REALDATA_DIR).")
     else:
-        L += [f"{r['duration_s']:.0f} s: {r['false_alarms']} false alarms; {r['tilts_explained']} mean changes "
-              "explained as tilts (the gyros saw the rotation).", "",
-              "| injected accel step | at s | delay s | other flags |", "|---|---|---|---|"]
+        L += [
+            f"{r['duration_s']:.0f} s: {r['false_alarms']} false alarms; {r['tilts_explained']} mean changes "
+            "explained as tilts (the gyros saw the rotation).",
+            "",
+            "| injected accel step | at s | delay s | other flags |",
+            "|---|---|---|---|",
+        ]
         for j in r["injected"]:
-            L.append(f"| {j['axis']} {j['ug']:.0f} ug | {j['t_s']:.0f} | {_f(j['delay_s'], '{:.0f}')} | "
-                     f"{j['other_flags']} |")
+            L.append(
+                f"| {j['axis']} {j['ug']:.0f} ug | {j['t_s']:.0f} | {_f(j['delay_s'], '{:.0f}')} | "
+                f"{j['other_flags']} |"
+            )
     return "\n".join(L) + "\n"
 
 

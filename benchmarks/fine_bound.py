@@ -57,8 +57,11 @@ def noise_part(method: str, arw_dpsh: float, duration_s: float, runs: int, seed0
         s[k] = np.radians(sol.heading_sigma_deg)
     bound = arw / (OMEGA_IE_RAD_S * np.cos(site.latitude_rad) * np.sqrt(duration_s))
     rms = float(np.sqrt(np.mean(e**2)))
-    return {"rms_over_bound": rms / bound, "sigma_over_bound": float(np.median(s)) / bound,
-            "rms_ci95": [rms / bound * np.sqrt(runs / c) for c in _chi2_bounds(runs)]}
+    return {
+        "rms_over_bound": rms / bound,
+        "sigma_over_bound": float(np.median(s)) / bound,
+        "rms_ci95": [rms / bound * np.sqrt(runs / c) for c in _chi2_bounds(runs)],
+    }
 
 
 def _chi2_bounds(runs: int) -> tuple[float, float]:
@@ -80,7 +83,10 @@ def drift_coverage(duration_s: float, runs: int, seed0: int) -> dict:
             al.update(b)
         sol = al.solution()
         z[k] = sol.error_ned_rad(pose.C_bn)[2] / np.radians(sol.heading_sigma_deg)
-    return {"coverage_2sigma": float(np.mean(np.abs(z) < 2)), "normalised_error_rms": float(np.sqrt(np.mean(z**2)))}
+    return {
+        "coverage_2sigma": float(np.mean(np.abs(z) < 2)),
+        "normalised_error_rms": float(np.sqrt(np.mean(z**2))),
+    }
 
 
 def plot(res: dict, before: dict | None, out: Path) -> None:
@@ -95,13 +101,29 @@ def plot(res: dict, before: dict | None, out: Path) -> None:
         y = [res["noise"][key][f"{t:g}"]["fine"]["rms_over_bound"] for t in TIMES_S]
         lo = [res["noise"][key][f"{t:g}"]["fine"]["rms_ci95"][0] for t in TIMES_S]
         hi = [res["noise"][key][f"{t:g}"]["fine"]["rms_ci95"][1] for t in TIMES_S]
-        ax.errorbar(TIMES_S, y, yerr=[np.subtract(y, lo), np.subtract(hi, y)], marker="o", capsize=3,
-                    color=f"C{i}", label=f"fine, ARW {arw:g} deg/sqrt(h)")
+        ax.errorbar(
+            TIMES_S,
+            y,
+            yerr=[np.subtract(y, lo), np.subtract(hi, y)],
+            marker="o",
+            capsize=3,
+            color=f"C{i}",
+            label=f"fine, ARW {arw:g} deg/sqrt(h)",
+        )
         if before and key in before["noise"]:
-            yb = [before["noise"][key][f"{t:g}"]["fine"]["rms_over_bound"] for t in TIMES_S
-                  if f"{t:g}" in before["noise"][key]]
-            ax.plot(TIMES_S[:len(yb)], yb, ls="--", marker="x", color=f"C{i}",
-                    label=f"before (INS error-state KF), ARW {arw:g}")
+            yb = [
+                before["noise"][key][f"{t:g}"]["fine"]["rms_over_bound"]
+                for t in TIMES_S
+                if f"{t:g}" in before["noise"][key]
+            ]
+            ax.plot(
+                TIMES_S[: len(yb)],
+                yb,
+                ls="--",
+                marker="x",
+                color=f"C{i}",
+                label=f"before (INS error-state KF), ARW {arw:g}",
+            )
     ax.axhline(1.0, color="k", lw=0.8)
     ax.axhline(1.2, color="r", lw=0.8, ls=":", label="target 1.2x")
     ax.set_xscale("log")
@@ -118,41 +140,52 @@ def plot(res: dict, before: dict | None, out: Path) -> None:
 
 def report(res: dict, before: dict | None) -> str:
     m = res["meta"]
-    L = ["# Fine alignment at the heading noise bound\n",
-         f"Generated on {m['date']} ({m['machine']}, CPython {m['python']}) by `python -m benchmarks.fine_bound` "
-         f"in {m['elapsed_s']:.0f} s. Noise only (biases removed): white gyro noise at the ARW given, FOG100-class "
-         f"accelerometer noise (10 ug/sqrt(Hz)), {LAT_DEG:g} deg N, random heading, roll and pitch within 11 deg, "
-         f"{RATE_HZ:g} Hz, no sensor profile, {res['runs']} runs per point. The bound is ARW / (W cos L sqrt T); "
-         "the accelerometer term VRW tan L / (g sqrt T) is below 0.2 % of it here.\n",
-         "![fine noise part against the bound](fine-bound.png)\n",
-         "| ARW deg/sqrt(h) | T s | fine RMS / bound (95 % CI) | fine sigma / bound | coarse RMS / bound |"
-         + (" before: INS error-state KF |" if before else ""),
-         "|---|---|---|---|---|" + ("---|" if before else "")]
+    L = [
+        "# Fine alignment at the heading noise bound\n",
+        f"Generated on {m['date']} ({m['machine']}, CPython {m['python']}) by `python -m benchmarks.fine_bound` "
+        f"in {m['elapsed_s']:.0f} s. Noise only (biases removed): white gyro noise at the ARW given, FOG100-class "
+        f"accelerometer noise (10 ug/sqrt(Hz)), {LAT_DEG:g} deg N, random heading, roll and pitch within 11 deg, "
+        f"{RATE_HZ:g} Hz, no sensor profile, {res['runs']} runs per point. The bound is ARW / (W cos L sqrt T); "
+        "the accelerometer term VRW tan L / (g sqrt T) is below 0.2 % of it here.\n",
+        "![fine noise part against the bound](fine-bound.png)\n",
+        "| ARW deg/sqrt(h) | T s | fine RMS / bound (95 % CI) | fine sigma / bound | coarse RMS / bound |"
+        + (" before: INS error-state KF |" if before else ""),
+        "|---|---|---|---|---|" + ("---|" if before else ""),
+    ]
     for arw in ARWS_DPSH:
         key = f"{arw:g}"
         for t in TIMES_S:
             r = res["noise"][key][f"{t:g}"]
             f, c = r["fine"], r["coarse"]
-            row = (f"| {arw:g} | {t:g} | {f['rms_over_bound']:.2f} ({f['rms_ci95'][0]:.2f}-{f['rms_ci95'][1]:.2f}) | "
-                   f"{f['sigma_over_bound']:.3f} | {c['rms_over_bound']:.2f} |")
+            row = (
+                f"| {arw:g} | {t:g} | {f['rms_over_bound']:.2f} ({f['rms_ci95'][0]:.2f}-{f['rms_ci95'][1]:.2f}) | "
+                f"{f['sigma_over_bound']:.3f} | {c['rms_over_bound']:.2f} |"
+            )
             if before:
                 b = before["noise"].get(key, {}).get(f"{t:g}")
                 row += f" {b['fine']['rms_over_bound']:.2f} |" if b else " - |"
             L.append(row)
     L.append("")
-    L.append("`fine` and `coarse` see the same data (same seeds): their heading is the same to the second order of "
-             "what the bias priors add, so the columns agree run for run; what `fine` adds is the estimate of the "
-             "observable biases and the sigma of the true error from its covariance.\n")
+    L.append(
+        "`fine` and `coarse` see the same data (same seeds): their heading is the same to the second order of "
+        "what the bias priors add, so the columns agree run for run; what `fine` adds is the estimate of the "
+        "observable biases and the sigma of the true error from its covariance.\n"
+    )
     if before:
-        L.append(f"The 'before' column is the same benchmark ({before['runs']} runs per point) run on commit "
-                 f"{before['meta'].get('commit', '?')} (the zero-velocity INS error-state Kalman filter with bias random "
-                 "walks, 0.1 s bins, a 10 s TRIAD start; at 10 s it had not started and reported that TRIAD).\n")
+        L.append(
+            f"The 'before' column is the same benchmark ({before['runs']} runs per point) run on commit "
+            f"{before['meta'].get('commit', '?')} (the zero-velocity INS error-state Kalman filter with bias random "
+            "walks, 0.1 s bins, a 10 s TRIAD start; at 10 s it had not started and reported that TRIAD).\n"
+        )
     if res.get("drift"):
-        L += ["## With bias drift\n",
-              f"FOG100 turn-on biases (0.02 deg/h, 50 ug) and bias instability (0.005 deg/h, 10 ug: the simulator's "
-              f"flicker bank), the profile given, random latitude (-60..60 deg) and attitude, {res['drift_runs']} runs "
-              "per T. A calibrated Gaussian sigma gives 0.954 and 1.00; the target band is 0.90-0.98.\n",
-              "| T s | fraction abs(error) < 2 sigma | RMS of error/sigma |", "|---|---|---|"]
+        L += [
+            "## With bias drift\n",
+            f"FOG100 turn-on biases (0.02 deg/h, 50 ug) and bias instability (0.005 deg/h, 10 ug: the simulator's "
+            f"flicker bank), the profile given, random latitude (-60..60 deg) and attitude, {res['drift_runs']} runs "
+            "per T. A calibrated Gaussian sigma gives 0.954 and 1.00; the target band is 0.90-0.98.\n",
+            "| T s | fraction abs(error) < 2 sigma | RMS of error/sigma |",
+            "|---|---|---|",
+        ]
         for t in TIMES_S:
             d = res["drift"][f"{t:g}"]
             L.append(f"| {t:g} | {d['coverage_2sigma']:.3f} | {d['normalised_error_rms']:.2f} |")
@@ -169,8 +202,12 @@ def main() -> int:
     ap.add_argument("--no-coarse", action="store_true")
     ap.add_argument("--arw", type=float, nargs="*", default=None, help="ARW values, deg/sqrt(h)")
     ap.add_argument("--json", type=Path, help="write the numbers here instead of docs/")
-    ap.add_argument("--before", type=Path, default=ROOT / "docs" / "reports" / "fine-bound-before.json",
-                    help="numbers of an earlier run to show alongside (default: the INS filter's, commit 48423f1)")
+    ap.add_argument(
+        "--before",
+        type=Path,
+        default=ROOT / "docs" / "reports" / "fine-bound-before.json",
+        help="numbers of an earlier run to show alongside (default: the INS filter's, commit 48423f1)",
+    )
     ap.add_argument("--commit", default="", help="label of the code measured (for --json)")
     args = ap.parse_args()
     global ARWS_DPSH
@@ -182,17 +219,30 @@ def main() -> int:
     for i, arw in enumerate(ARWS_DPSH):
         res["noise"][f"{arw:g}"] = {}
         for j, t in enumerate(TIMES_S):
-            res["noise"][f"{arw:g}"][f"{t:g}"] = {m: noise_part(m, arw, t, args.runs, 1000 * (10 * i + j)) for m in methods}
-            print(f"ARW {arw:g} T {t:g}: " + ", ".join(
-                f"{m} {v['rms_over_bound']:.2f}" for m, v in res["noise"][f"{arw:g}"][f"{t:g}"].items()), flush=True)
+            res["noise"][f"{arw:g}"][f"{t:g}"] = {
+                m: noise_part(m, arw, t, args.runs, 1000 * (10 * i + j)) for m in methods
+            }
+            print(
+                f"ARW {arw:g} T {t:g}: "
+                + ", ".join(
+                    f"{m} {v['rms_over_bound']:.2f}" for m, v in res["noise"][f"{arw:g}"][f"{t:g}"].items()
+                ),
+                flush=True,
+            )
     if not args.no_drift:
         res["drift_runs"] = args.drift_runs
         res["drift"] = {}
         for j, t in enumerate(TIMES_S):
             res["drift"][f"{t:g}"] = drift_coverage(t, args.drift_runs, 50_000 + 1000 * j)
             print(f"drift T {t:g}: {res['drift'][f'{t:g}']}", flush=True)
-    res["meta"].update({"date": date.today().isoformat(), "machine": platform.machine(),
-                        "python": platform.python_version(), "elapsed_s": time.perf_counter() - t0})
+    res["meta"].update(
+        {
+            "date": date.today().isoformat(),
+            "machine": platform.machine(),
+            "python": platform.python_version(),
+            "elapsed_s": time.perf_counter() - t0,
+        }
+    )
     if args.json:
         args.json.write_text(json.dumps(res, indent=1))
         return 0

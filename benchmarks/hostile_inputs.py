@@ -35,15 +35,28 @@ def _limit() -> None:
 
 def run(argv: list[str], env: dict) -> dict:
     cmd = ["/usr/bin/time", "-v", sys.executable, "-m", "gyroservice", *argv]
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env, preexec_fn=_limit, timeout=600, cwd="/",
-                       stdin=subprocess.DEVNULL)
+    r = subprocess.run(
+        cmd,
+        capture_output=True,
+        text=True,
+        env=env,
+        preexec_fn=_limit,
+        timeout=600,
+        cwd="/",
+        stdin=subprocess.DEVNULL,
+    )
     rss_kb = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", r.stderr).group(1))
     wall = re.search(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): ([\d:.]+)", r.stderr).group(1)
-    secs = sum(float(x) * 60 ** i for i, x in enumerate(reversed(wall.split(":"))))
+    secs = sum(float(x) * 60**i for i, x in enumerate(reversed(wall.split(":"))))
     err = [ln for ln in r.stderr.splitlines() if not ln.startswith("\t") and "Command" not in ln]
-    return {"rc": r.returncode, "peak_rss_mb": rss_kb / 1024, "wall_s": secs,
-            "traceback": "Traceback" in r.stderr, "stderr": " | ".join(err)[-300:],
-            "skipped": _skipped(r.stdout)}
+    return {
+        "rc": r.returncode,
+        "peak_rss_mb": rss_kb / 1024,
+        "wall_s": secs,
+        "traceback": "Traceback" in r.stderr,
+        "stderr": " | ".join(err)[-300:],
+        "skipped": _skipped(r.stdout),
+    }
 
 
 def _skipped(stdout: str) -> str:
@@ -77,17 +90,28 @@ def main() -> int:
         log = tmp / "imu.log"
         drv = make_driver("can-imu", 100.0, {})
         pose = Pose(Site.from_deg(45.0, 7.0, 100.0), 0.01, -0.02, 1.0)
-        lines = [format_line(m, "can0", 1.7e9 + m.timestamp)
-                 for b in simulate_static(pose, ImuErrors(), 100.0, 2.0, block_s=1.0) for m in drv.encode_can(b)]
+        lines = [
+            format_line(m, "can0", 1.7e9 + m.timestamp)
+            for b in simulate_static(pose, ImuErrors(), 100.0, 2.0, block_s=1.0)
+            for m in drv.encode_can(b)
+        ]
         with open(log, "w") as f:
             f.write("\n".join(lines[: len(lines) // 2]) + "\n")
             chunk = "A" * (1 << 20)
             for _ in range(args.line_mb):
                 f.write(chunk)
-            f.write("\n" + "\n".join(lines[len(lines) // 2:]) + "\n")
-        cfg = write_config(tmp, driver="can-imu", url=str(log), rate_hz=100.0, channel="x", duration_s=1.0,
-                           transport="can", level="WARNING",
-                           extra='[input.can]\ninterface = "virtual"\nchannel = "imu-unused"\n')
+            f.write("\n" + "\n".join(lines[len(lines) // 2 :]) + "\n")
+        cfg = write_config(
+            tmp,
+            driver="can-imu",
+            url=str(log),
+            rate_hz=100.0,
+            channel="x",
+            duration_s=1.0,
+            transport="can",
+            level="WARNING",
+            extra='[input.can]\ninterface = "virtual"\nchannel = "imu-unused"\n',
+        )
         cases = {
             "check-config /dev/zero": ["check-config", "/dev/zero"],
             "check-config 100 MB file": ["check-config", str(big)],
@@ -95,8 +119,10 @@ def main() -> int:
         }
         for name, argv in cases.items():
             r = run(argv, env)
-            print(f"{name:32s} rc={r['rc']} peak RSS {r['peak_rss_mb']:8.1f} MB  wall {r['wall_s']:6.2f} s  "
-                  f"traceback={r['traceback']}  {r['skipped']} {r['stderr'][:160]}")
+            print(
+                f"{name:32s} rc={r['rc']} peak RSS {r['peak_rss_mb']:8.1f} MB  wall {r['wall_s']:6.2f} s  "
+                f"traceback={r['traceback']}  {r['skipped']} {r['stderr'][:160]}"
+            )
     return 0
 
 

@@ -41,9 +41,14 @@ PERIOD_S = 0.1
 def jitter_report(stamps_s: list[float]) -> dict[str, float]:
     iv = np.diff(np.asarray(stamps_s))
     jit_ms = np.abs(iv - PERIOD_S) * 1e3
-    return {"n": int(iv.size), "mean_ms": float(iv.mean() * 1e3), "max_ms": float(jit_ms.max()),
-            "p99_ms": float(np.percentile(jit_ms, 99)), "p50_ms": float(np.percentile(jit_ms, 50)),
-            "over_1ms_pct": float(100.0 * np.mean(jit_ms > 1.0))}
+    return {
+        "n": int(iv.size),
+        "mean_ms": float(iv.mean() * 1e3),
+        "max_ms": float(jit_ms.max()),
+        "p99_ms": float(np.percentile(jit_ms, 99)),
+        "p50_ms": float(np.percentile(jit_ms, 50)),
+        "over_1ms_pct": float(100.0 * np.mean(jit_ms > 1.0)),
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -59,13 +64,20 @@ def main(argv: list[str] | None = None) -> int:
         d = Path(tmp)
         link = PtyLink(str(d / "tty"))
         n2k_log = d / "n2k.log"
-        cfg = config(d, rate=RATE_HZ, url=link.path, channel=f"jitter-{uuid.uuid4().hex[:8]}", duration_s=5.0,
-                     n2k_log=n2k_log)
+        cfg = config(
+            d,
+            rate=RATE_HZ,
+            url=link.path,
+            channel=f"jitter-{uuid.uuid4().hex[:8]}",
+            duration_s=5.0,
+            n2k_log=n2k_log,
+        )
         stop = threading.Event()
         data = blocks(profile(), RATE_HZ, args.seconds + 60.0, block_s=0.1)
         daemon = Daemon(cmd, cfg, str(d / "status.sock"), d / "daemon.log")
-        tx = threading.Thread(target=lambda: emit(data, "kvh1750", RATE_HZ, port=Port(link), speed=1.0,
-                                                  stop=stop), daemon=True)
+        tx = threading.Thread(
+            target=lambda: emit(data, "kvh1750", RATE_HZ, port=Port(link), speed=1.0, stop=stop), daemon=True
+        )
         tx.start()
         try:
             daemon.wait(lambda st: st["state"] == "ALIGNED", timeout_s=60.0)
@@ -86,9 +98,11 @@ def main(argv: list[str] | None = None) -> int:
         print(f"load average at the end: {f.read().split()[0]} on {os.cpu_count()} CPUs")
     for pgn, ts in stamps.items():
         r = jitter_report(ts)
-        print(f"{pgn} [{build}] {r['n']} intervals over {args.seconds:.0f} s: mean {r['mean_ms']:.3f} ms, "
-              f"jitter max {r['max_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, p50 {r['p50_ms']:.3f} ms, "
-              f"{r['over_1ms_pct']:.1f} % of intervals off by > 1 ms")
+        print(
+            f"{pgn} [{build}] {r['n']} intervals over {args.seconds:.0f} s: mean {r['mean_ms']:.3f} ms, "
+            f"jitter max {r['max_ms']:.2f} ms, p99 {r['p99_ms']:.2f} ms, p50 {r['p50_ms']:.3f} ms, "
+            f"{r['over_1ms_pct']:.1f} % of intervals off by > 1 ms"
+        )
     return 0
 
 

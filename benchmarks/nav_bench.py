@@ -41,8 +41,14 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 
-from tests.helpers.voyage import (aligned_solution, draw_errors, fog_class_profile, noisy_blocks,  # noqa: E402
-                       position_error_ned_m, ship_truth)
+from tests.helpers.voyage import (
+    aligned_solution,
+    draw_errors,
+    fog_class_profile,
+    noisy_blocks,  # noqa: E402
+    position_error_ned_m,
+    ship_truth,
+)
 
 from gyroservice.aiding.records import Position, SpeedCourse  # noqa: E402
 from gyroservice.attitude import attitude_error_ned  # noqa: E402
@@ -54,13 +60,17 @@ RATE_HZ = 100.0
 AIDED_RATE_HZ = 50.0
 KN_MPS = 1852.0 / 3600.0
 #: 2 h voyage: a turn every ~10 min
-TURNS_2H = tuple((a, 150.0 + 600.0 * i) for i, a in enumerate([90, -120, 45, 90, -90, 60, -60, 120, -120, 90, -45]))
+TURNS_2H = tuple(
+    (a, 150.0 + 600.0 * i) for i, a in enumerate([90, -120, 45, 90, -90, 60, -60, 120, -120, 90, -45])
+)
 
 
 def _sog_cog(truth, k, rng):
     v = truth.v_ned_mps[k]
     sog = float(np.hypot(v[0], v[1]))
-    return sog + rng.normal(0, 0.05), float(np.arctan2(v[1], v[0])) + rng.normal(0, np.radians(0.3)) / max(sog, 0.3)
+    return sog + rng.normal(0, 0.05), float(np.arctan2(v[1], v[0])) + rng.normal(0, np.radians(0.3)) / max(
+        sog, 0.3
+    )
 
 
 def run(truth, rate_hz, seed, noise="white", aid=False):
@@ -79,8 +89,14 @@ def run(truth, rate_hz, seed, noise="white", aid=False):
         if aid and np.hypot(*truth.v_ned_mps[k, :2]) > 0.5:
             nav.aid(SpeedCourse(float(b.t_s[-1]), *_sog_cog(truth, k, arng), "bench"))
         s = nav.state()
-        rows.append((b.t_s[-1], attitude_error_ned(s.C_bn, truth.C_bn(k))[2], s.heading_sigma_rad,
-                     s.rate_of_turn_rad_s - truth.heading_rate_rad_s[k]))
+        rows.append(
+            (
+                b.t_s[-1],
+                attitude_error_ned(s.C_bn, truth.C_bn(k))[2],
+                s.heading_sigma_rad,
+                s.rate_of_turn_rad_s - truth.heading_rate_rad_s[k],
+            )
+        )
     return np.array(rows), sol, nav
 
 
@@ -92,15 +108,31 @@ def monte_carlo(name, truth, rate_hz, runs, **kw):
     added = err[:, -1] - err[:, 0]
     cover_end = float(np.mean(np.abs(err[:, -1]) < 2 * sig[:, -1]))
     cover_all = float(np.mean(np.abs(err) < 2 * sig))
-    out = dict(name=name, runs=runs, t_s=rows[0, :, 0].tolist(), err_deg=err.tolist(), sigma_deg=sig.mean(0).tolist(),
-               bound_deg=res[0][1].heading_sigma_deg, added_rms_deg=float(np.sqrt(np.mean(added**2))),
-               added_max_deg=float(np.abs(added).max()), max_abs_err_deg=float(np.abs(err).max()),
-               rot_median_err_dps=float(np.median(np.degrees(np.abs(rows[:, :, 3])))),
-               rot_p95_err_dps=float(np.percentile(np.degrees(np.abs(rows[:, :, 3])), 95)),
-               cover2_end=cover_end, cover2_all=cover_all, rms_err_end_deg=float(np.sqrt(np.mean(err[:, -1] ** 2))),
-               sigma_end_deg=float(sig[:, -1].mean()), aided=bool(kw.get("aid")), seconds=time.time() - t0)
-    print(f"{name}: added rms {out['added_rms_deg']:.4f} deg, |err|<2sig end {cover_end:.2f} all {cover_all:.2f}, "
-          f"ROT median {out['rot_median_err_dps']:.5f} deg/s ({out['seconds']:.0f} s)", file=sys.stderr, flush=True)
+    out = dict(
+        name=name,
+        runs=runs,
+        t_s=rows[0, :, 0].tolist(),
+        err_deg=err.tolist(),
+        sigma_deg=sig.mean(0).tolist(),
+        bound_deg=res[0][1].heading_sigma_deg,
+        added_rms_deg=float(np.sqrt(np.mean(added**2))),
+        added_max_deg=float(np.abs(added).max()),
+        max_abs_err_deg=float(np.abs(err).max()),
+        rot_median_err_dps=float(np.median(np.degrees(np.abs(rows[:, :, 3])))),
+        rot_p95_err_dps=float(np.percentile(np.degrees(np.abs(rows[:, :, 3])), 95)),
+        cover2_end=cover_end,
+        cover2_all=cover_all,
+        rms_err_end_deg=float(np.sqrt(np.mean(err[:, -1] ** 2))),
+        sigma_end_deg=float(sig[:, -1].mean()),
+        aided=bool(kw.get("aid")),
+        seconds=time.time() - t0,
+    )
+    print(
+        f"{name}: added rms {out['added_rms_deg']:.4f} deg, |err|<2sig end {cover_end:.2f} all {cover_all:.2f}, "
+        f"ROT median {out['rot_median_err_dps']:.5f} deg/s ({out['seconds']:.0f} s)",
+        file=sys.stderr,
+        flush=True,
+    )
     return out
 
 
@@ -123,8 +155,15 @@ def bad_aids(truth, rate_hz):
         sog, cog = _sog_cog(truth, k, rng)
         nav.aid(SpeedCourse(t, 40 * KN_MPS if int(t) == 400 else sog, cog, "bench"))
         s = nav.state()
-        pos_err.append(float(np.hypot(*position_error_ned_m(np.array([s.latitude_rad, s.longitude_rad, s.height_m]),
-                                                             truth.lla[k])[:2])))
+        pos_err.append(
+            float(
+                np.hypot(
+                    *position_error_ned_m(
+                        np.array([s.latitude_rad, s.longitude_rad, s.height_m]), truth.lla[k]
+                    )[:2]
+                )
+            )
+        )
     c = nav.counters.as_dict()
     return dict(position=c["position"], speed_course=c["speed_course"], max_position_error_m=max(pos_err))
 
@@ -143,8 +182,11 @@ def zupt_stop(rate_hz):
             at_stop = nav.state().heading_sigma_rad
             nav.set_motion(BaseMotion.STILL)
     s = nav.state()
-    return dict(sigma_at_stop_deg=float(np.degrees(at_stop)), sigma_after_800s_deg=float(np.degrees(s.heading_sigma_rad)),
-                zupt=s.counters["zupt"])
+    return dict(
+        sigma_at_stop_deg=float(np.degrees(at_stop)),
+        sigma_after_800s_deg=float(np.degrees(s.heading_sigma_rad)),
+        zupt=s.counters["zupt"],
+    )
 
 
 def cost(duration_s=3600.0):
@@ -228,13 +270,22 @@ def write_report(res, out: Path, seconds):
     out.mkdir(parents=True, exist_ok=True)
     for key in ("unaided", "unaided_lowpassed", "sogcog"):
         plot(res[key], out / f"nav_heading_{key}.png")
-    u, ul, a, b, z, c = res["unaided"], res["unaided_lowpassed"], res["sogcog"], res["bad_aids"], res["zupt"], res["cost"]
+    u, ul, a, b, z, c = (
+        res["unaided"],
+        res["unaided_lowpassed"],
+        res["sogcog"],
+        res["bad_aids"],
+        res["zupt"],
+        res["cost"],
+    )
 
     def row(r, target):
-        return (f"| {r['name']} | {r['runs']} | {r['bound_deg']:.4f} | {r['added_rms_deg']:.4f} | {r['added_max_deg']:.4f} "
-                f"| {r['max_abs_err_deg']:.4f} | {r['rms_err_end_deg']:.4f} / {r['sigma_end_deg']:.4f} "
-                f"| {100 * r['cover2_end']:.0f} % / {100 * r['cover2_all']:.0f} % | {r['rot_median_err_dps']:.5f} "
-                f"| {target} |")
+        return (
+            f"| {r['name']} | {r['runs']} | {r['bound_deg']:.4f} | {r['added_rms_deg']:.4f} | {r['added_max_deg']:.4f} "
+            f"| {r['max_abs_err_deg']:.4f} | {r['rms_err_end_deg']:.4f} / {r['sigma_end_deg']:.4f} "
+            f"| {100 * r['cover2_end']:.0f} % / {100 * r['cover2_all']:.0f} % | {r['rot_median_err_dps']:.5f} "
+            f"| {target} |"
+        )
 
     lines = [
         "# Navigation bench (R-NAV)",
@@ -322,19 +373,36 @@ def under_way(runs: int) -> dict:
         e = np.array([x[1] for x in rows])
         sg = np.array([x[2] for x in rows])
         dep = int(np.searchsorted(k, int(round(tr.depart_s * RATE_HZ))))
-        late = sum(1 for j in range(1, len(rows)) if rows[j][3] > rows[j - 1][3]
-                   and rows[j][0] > (tr.depart_s + 10.0) * RATE_HZ)
+        late = sum(
+            1
+            for j in range(1, len(rows))
+            if rows[j][3] > rows[j - 1][3] and rows[j][0] > (tr.depart_s + 10.0) * RATE_HZ
+        )
         left = next((x[0] / RATE_HZ - tr.depart_s for x in rows[dep:] if not x[4]), float("nan"))
-        used = {kind: r["end"]["measurements"][kind]["used"] - r["departure"]["measurements"][kind]["used"]
-                for kind in ("zupt", "sway_displacement")}
-        out.append({"quay_swell": q, "course_deg": course, "latitude_deg": lat, "err_departure_deg": float(e[dep]),
-                    "err_end_deg": float(e[-1]), "added_deg": float(e[-1] - e[dep]), "sigma_end_deg": float(sg[-1]),
-                    "max_err_over_sigma": float(np.max(np.abs(e) / sg)),
-                    "max_err_over_sigma_after_departure": float(np.max(np.abs(e[dep:]) / sg[dep:])),
-                    "refinements_under_way": late,
-                    "under_way_after_departure_s": left, "used_after_departure": used,
-                    "refinements": r["end"]["refinements"], "refused": r["end"]["refinements_refused"],
-                    "dropped": r["end"]["refinements_dropped"], "cpu_s": time.process_time() - t0})
+        used = {
+            kind: r["end"]["measurements"][kind]["used"] - r["departure"]["measurements"][kind]["used"]
+            for kind in ("zupt", "sway_displacement")
+        }
+        out.append(
+            {
+                "quay_swell": q,
+                "course_deg": course,
+                "latitude_deg": lat,
+                "err_departure_deg": float(e[dep]),
+                "err_end_deg": float(e[-1]),
+                "added_deg": float(e[-1] - e[dep]),
+                "sigma_end_deg": float(sg[-1]),
+                "max_err_over_sigma": float(np.max(np.abs(e) / sg)),
+                "max_err_over_sigma_after_departure": float(np.max(np.abs(e[dep:]) / sg[dep:])),
+                "refinements_under_way": late,
+                "under_way_after_departure_s": left,
+                "used_after_departure": used,
+                "refinements": r["end"]["refinements"],
+                "refused": r["end"]["refinements_refused"],
+                "dropped": r["end"]["refinements_dropped"],
+                "cpu_s": time.process_time() - t0,
+            }
+        )
         print(f"under way {i}: {out[-1]}", flush=True)
     return {"runs": out}
 
@@ -346,49 +414,69 @@ def write_under_way(res: dict, out: Path) -> None:
     added = np.array([r["added_deg"] for r in runs])
     err = np.array([r["err_end_deg"] for r in runs])
     sig = np.array([r["sigma_end_deg"] for r in runs])
-    lines = [UNDER_WAY_MARK, "",
-             f"`benchmarks/nav_bench.py --under-way {len(runs)}`, {date.today().isoformat()}. Truth: pyins voyages "
-             "(tests/helpers/voyage.py): 240 s at the quay, still (calm harbour) or moored in a narrow-band random "
-             "swell (roll 3 deg / 10 s, pitch 1.5 deg / 7 s, yaw 0.5 deg / 12 s, surge 0.2 m / 25 s, heave 0.5 m / "
-             "8 s; 40 components in a Gaussian band of 12 %), a 60 s speed-up to 5 m/s, three turns (up to 4 deg/s), "
-             "10 min straight south or north in the swell, 45 and 60 N; a new sea and a new unit (`fog100` profile) "
-             "per run; the daemon's defaults (method `auto`, navigation on, alignment 120 s) through the pipeline in "
-             "0.5 s steps, unaided. *Added*: the heading error at the end minus at the departure.", "",
-             "| case | runs | added RMS, deg | added max, deg | RMS error / sigma at end, deg | abs err < 2 sigma at end "
-             "| max abs err / sigma: whole run / after departure | refinements under way "
-             "| ZUPT / displacement used after departure (all before 0.2 m/s) | target |",
-             "|---|---|---|---|---|---|---|---|---|---|",
-             f"| under way, unaided (fog100) | {len(runs)} | {np.sqrt(np.mean(added**2)):.4f} | "
-             f"{np.max(np.abs(added)):.4f} | {np.sqrt(np.mean(err**2)):.4f} / {np.sqrt(np.mean(sig**2)):.4f} | "
-             f"{100.0 * np.mean(np.abs(err) < 2 * sig):.0f} % | {max(r['max_err_over_sigma'] for r in runs):.2f} / "
-             f"{max(r['max_err_over_sigma_after_departure'] for r in runs):.2f} | "
-             f"{sum(r['refinements_under_way'] for r in runs)} | "
-             f"{sum(r['used_after_departure']['zupt'] for r in runs)} / "
-             f"{sum(r['used_after_departure']['sway_displacement'] for r in runs)} | added <= 0.03 deg, no jump, "
-             "sigma covering |", "",
-             "By start: " + "; ".join(
-                 f"{name} ({len(sel)} runs): RMS error at the end {np.sqrt(np.mean([r['err_end_deg']**2 for r in sel])):.3f} "
-                 f"deg against RMS sigma {np.sqrt(np.mean([r['sigma_end_deg']**2 for r in sel])):.3f} deg, added max "
-                 f"{max(abs(r['added_deg']) for r in sel):.4f} deg, refinements at the quay "
-                 f"{sum(r['refinements'] for r in sel)}, dropped at the departure {sum(r['dropped'] for r in sel)}"
-                 for name, sel in (("still", [r for r in runs if not r["quay_swell"]]),
-                                   ("moored", [r for r in runs if r["quay_swell"]])) if sel)
-             + ". The error under way is the start's, carried: what the coverage misses is the moored start's "
-             "(`sway` on a random sea, its sigma below its error), not the navigation.", "",
-             "Per run: " + "; ".join(f"{'moored' if r['quay_swell'] else 'still'} {r['course_deg']:.0f} deg "
-                                     f"{r['latitude_deg']:.0f} N: {r['err_departure_deg']:+.3f} -> "
-                                     f"{r['err_end_deg']:+.3f} deg (sigma {r['sigma_end_deg']:.3f}), under way "
-                                     f"{r['under_way_after_departure_s']:.0f} s after leaving"
-                                     for r in runs) + ".", ""]
+    lines = [
+        UNDER_WAY_MARK,
+        "",
+        f"`benchmarks/nav_bench.py --under-way {len(runs)}`, {date.today().isoformat()}. Truth: pyins voyages "
+        "(tests/helpers/voyage.py): 240 s at the quay, still (calm harbour) or moored in a narrow-band random "
+        "swell (roll 3 deg / 10 s, pitch 1.5 deg / 7 s, yaw 0.5 deg / 12 s, surge 0.2 m / 25 s, heave 0.5 m / "
+        "8 s; 40 components in a Gaussian band of 12 %), a 60 s speed-up to 5 m/s, three turns (up to 4 deg/s), "
+        "10 min straight south or north in the swell, 45 and 60 N; a new sea and a new unit (`fog100` profile) "
+        "per run; the daemon's defaults (method `auto`, navigation on, alignment 120 s) through the pipeline in "
+        "0.5 s steps, unaided. *Added*: the heading error at the end minus at the departure.",
+        "",
+        "| case | runs | added RMS, deg | added max, deg | RMS error / sigma at end, deg | abs err < 2 sigma at end "
+        "| max abs err / sigma: whole run / after departure | refinements under way "
+        "| ZUPT / displacement used after departure (all before 0.2 m/s) | target |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        f"| under way, unaided (fog100) | {len(runs)} | {np.sqrt(np.mean(added**2)):.4f} | "
+        f"{np.max(np.abs(added)):.4f} | {np.sqrt(np.mean(err**2)):.4f} / {np.sqrt(np.mean(sig**2)):.4f} | "
+        f"{100.0 * np.mean(np.abs(err) < 2 * sig):.0f} % | {max(r['max_err_over_sigma'] for r in runs):.2f} / "
+        f"{max(r['max_err_over_sigma_after_departure'] for r in runs):.2f} | "
+        f"{sum(r['refinements_under_way'] for r in runs)} | "
+        f"{sum(r['used_after_departure']['zupt'] for r in runs)} / "
+        f"{sum(r['used_after_departure']['sway_displacement'] for r in runs)} | added <= 0.03 deg, no jump, "
+        "sigma covering |",
+        "",
+        "By start: "
+        + "; ".join(
+            f"{name} ({len(sel)} runs): RMS error at the end {np.sqrt(np.mean([r['err_end_deg'] ** 2 for r in sel])):.3f} "
+            f"deg against RMS sigma {np.sqrt(np.mean([r['sigma_end_deg'] ** 2 for r in sel])):.3f} deg, added max "
+            f"{max(abs(r['added_deg']) for r in sel):.4f} deg, refinements at the quay "
+            f"{sum(r['refinements'] for r in sel)}, dropped at the departure {sum(r['dropped'] for r in sel)}"
+            for name, sel in (
+                ("still", [r for r in runs if not r["quay_swell"]]),
+                ("moored", [r for r in runs if r["quay_swell"]]),
+            )
+            if sel
+        )
+        + ". The error under way is the start's, carried: what the coverage misses is the moored start's "
+        "(`sway` on a random sea, its sigma below its error), not the navigation.",
+        "",
+        "Per run: "
+        + "; ".join(
+            f"{'moored' if r['quay_swell'] else 'still'} {r['course_deg']:.0f} deg "
+            f"{r['latitude_deg']:.0f} N: {r['err_departure_deg']:+.3f} -> "
+            f"{r['err_end_deg']:+.3f} deg (sigma {r['sigma_end_deg']:.3f}), under way "
+            f"{r['under_way_after_departure_s']:.0f} s after leaving"
+            for r in runs
+        )
+        + ".",
+        "",
+    ]
     md = out / "navigation.md"
     text = md.read_text() if md.exists() else ""
     if UNDER_WAY_MARK in text:
         head, rest = text.split(UNDER_WAY_MARK, 1)
         nxt = rest.find("\n## ")
-        text = head + "\n".join(lines) + ("\n" + rest[nxt + 1:] if nxt >= 0 else "")
+        text = head + "\n".join(lines) + ("\n" + rest[nxt + 1 :] if nxt >= 0 else "")
     else:
         cut = text.find("\n## Gates and ZUPT")
-        text = (text[:cut + 1] + "\n".join(lines) + "\n" + text[cut + 1:]) if cut >= 0 else text + "\n" + "\n".join(lines)
+        text = (
+            (text[: cut + 1] + "\n".join(lines) + "\n" + text[cut + 1 :])
+            if cut >= 0
+            else text + "\n" + "\n".join(lines)
+        )
     md.write_text(text)
 
 
@@ -400,9 +488,16 @@ def main(argv=None) -> int:
     ap.add_argument("--cost-s", type=float, default=3600.0, help="replay length of the cost measurement")
     ap.add_argument("--out", default="docs/reports/bench")
     ap.add_argument("--raw", type=Path, help="also write the raw runs (JSON, ~5 MB) to this file")
-    ap.add_argument("--from-raw", type=Path, metavar="FILE", help="only re-render the report from a --raw file")
-    ap.add_argument("--under-way", type=int, default=0, metavar="N",
-                    help="only the under-way runs through the pipeline (N voyages), into their own section")
+    ap.add_argument(
+        "--from-raw", type=Path, metavar="FILE", help="only re-render the report from a --raw file"
+    )
+    ap.add_argument(
+        "--under-way",
+        type=int,
+        default=0,
+        metavar="N",
+        help="only the under-way runs through the pipeline (N voyages), into their own section",
+    )
     args = ap.parse_args(argv)
     if args.under_way:
         write_under_way(under_way(args.under_way), Path(args.out))

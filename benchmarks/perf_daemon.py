@@ -80,8 +80,15 @@ def machine() -> dict:
                 mem = f"{int(line.split()[1]) / 1024 / 1024:.1f} GiB"
     except OSError:
         pass
-    return {"nproc": os.cpu_count(), "cpu": model, "mem": mem, "python": platform.python_version(),
-            "numpy": np.__version__, "kernel": platform.release(), "date": time.strftime("%Y-%m-%d %H:%M")}
+    return {
+        "nproc": os.cpu_count(),
+        "cpu": model,
+        "mem": mem,
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "kernel": platform.release(),
+        "date": time.strftime("%Y-%m-%d %H:%M"),
+    }
 
 
 def loadavg() -> str:
@@ -90,7 +97,7 @@ def loadavg() -> str:
 
 def cpu_s(pid: int) -> float:
     f = open(f"/proc/{pid}/stat").read()
-    rest = f[f.rindex(")") + 2:].split()
+    rest = f[f.rindex(")") + 2 :].split()
     return (int(rest[11]) + int(rest[12])) / CLK_TCK  # utime, stime (fields 14, 15)
 
 
@@ -108,8 +115,9 @@ def pose():
 
 
 def blocks(cfg_profile, rate, seconds, seed=1, block_s=1.0):
-    return simulate_static(pose(), ImuErrors.from_profile(cfg_profile, None), rate, seconds, seed=seed,
-                           block_s=block_s)
+    return simulate_static(
+        pose(), ImuErrors.from_profile(cfg_profile, None), rate, seconds, seed=seed, block_s=block_s
+    )
 
 
 def profile():
@@ -132,8 +140,11 @@ class Daemon:
     def __init__(self, cmd, cfg_path, sock, log_path):
         self.sock = sock
         self.log = open(log_path, "wb")
-        self.p = subprocess.Popen(cmd + ["run", "--config", str(cfg_path), "--log-level", "WARNING"],
-                                  stdout=self.log, stderr=subprocess.STDOUT)
+        self.p = subprocess.Popen(
+            cmd + ["run", "--config", str(cfg_path), "--log-level", "WARNING"],
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+        )
 
     def status(self, timeout_s=2.0):
         return query_status(self.sock, timeout_s=timeout_s)
@@ -182,12 +193,33 @@ class Port:
         return len(data)
 
 
-def config(d, *, rate, url, channel, duration_s, transport="serial", n2k_log=None, method="differential",
-           name="gyroservice.toml", extra_toml=""):
+def config(
+    d,
+    *,
+    rate,
+    url,
+    channel,
+    duration_s,
+    transport="serial",
+    n2k_log=None,
+    method="differential",
+    name="gyroservice.toml",
+    extra_toml="",
+):
     """``extra_toml``: appended to the [input.kvh1750] section (and may open others)."""
     extra = '[input.kvh1750]\nformat = "A"\n' + extra_toml
-    p = write_config(d, driver="kvh1750", url=url, rate_hz=rate, channel=channel, duration_s=duration_s,
-                     sensor="kvh1750", transport=transport, level="WARNING", extra=extra)
+    p = write_config(
+        d,
+        driver="kvh1750",
+        url=url,
+        rate_hz=rate,
+        channel=channel,
+        duration_s=duration_s,
+        sensor="kvh1750",
+        transport=transport,
+        level="WARNING",
+        extra=extra,
+    )
     if method != "differential":
         p.write_text(p.read_text().replace('method = "differential"', f'method = "{method}"', 1))
     if name != p.name:
@@ -199,13 +231,22 @@ def config(d, *, rate, url, channel, duration_s, transport="serial", n2k_log=Non
 
 
 # ---------------------------------------------------------------- live CPU
-def live_once(path, rate, seconds, warmup_s, method="differential", extra_toml="", source=None, emit_options=None):
+def live_once(
+    path, rate, seconds, warmup_s, method="differential", extra_toml="", source=None, emit_options=None
+):
     """``source(profile, rate, seconds)``: the blocks to stream (default: still data),
     encoded with driver options ``emit_options``."""
     d = Path(tempfile.mkdtemp(prefix="gsperf-", dir="/tmp"))
     link = PtyLink(str(d / "tty"))
-    cfg = config(d, rate=rate, url=link.path, channel=f"perf-{os.getpid()}", duration_s=10.0, method=method,
-                 extra_toml=extra_toml)
+    cfg = config(
+        d,
+        rate=rate,
+        url=link.path,
+        channel=f"perf-{os.getpid()}",
+        duration_s=10.0,
+        method=method,
+        extra_toml=extra_toml,
+    )
     source = source or blocks
     dm = Daemon(PATHS[path], cfg, str(d / "status.sock"), d / "daemon.log")
     stop = threading.Event()
@@ -216,8 +257,15 @@ def live_once(path, rate, seconds, warmup_s, method="differential", extra_toml="
 
         def writer():
             try:
-                emit(source(profile(), rate, total), "kvh1750", rate, port=Port(link), speed=1.0, stop=stop,
-                     options=emit_options)
+                emit(
+                    source(profile(), rate, total),
+                    "kvh1750",
+                    rate,
+                    port=Port(link),
+                    speed=1.0,
+                    stop=stop,
+                    options=emit_options,
+                )
             except Exception as exc:  # pragma: no cover
                 err.append(exc)
 
@@ -234,9 +282,17 @@ def live_once(path, rate, seconds, warmup_s, method="differential", extra_toml="
         if err:
             raise err[0]
         data_s = (s1 - s0) / rate
-        return {"path": path, "rate": rate, "cpu_s": c1 - c0, "data_s": data_s, "wall_s": w1 - w0,
-                "frac": (c1 - c0) / data_s, "state": st["state"], "rejects": st["rejects"],
-                "load": l0 + " / " + loadavg()}
+        return {
+            "path": path,
+            "rate": rate,
+            "cpu_s": c1 - c0,
+            "data_s": data_s,
+            "wall_s": w1 - w0,
+            "frac": (c1 - c0) / data_s,
+            "state": st["state"],
+            "rejects": st["rejects"],
+            "load": l0 + " / " + loadavg(),
+        }
     finally:
         stop.set()
         dm.stop()
@@ -250,9 +306,11 @@ def bench_live(reps, seconds, warmup_s, rates=(1000.0, 5000.0), paths=("batch", 
         for rate in rates:
             for path in paths:
                 x = live_once(path, rate, seconds, warmup_s)
-                print(f"live rep {r} {path:9s} {rate:6.0f} Hz: {100 * x['frac']:.2f} % of a core "
-                      f"({x['cpu_s']:.2f} CPU-s / {x['data_s']:.1f} s data, state {x['state']}, load {x['load']})",
-                      flush=True)
+                print(
+                    f"live rep {r} {path:9s} {rate:6.0f} Hz: {100 * x['frac']:.2f} % of a core "
+                    f"({x['cpu_s']:.2f} CPU-s / {x['data_s']:.1f} s data, state {x['state']}, load {x['load']})",
+                    flush=True,
+                )
                 res.append(x)
     return res
 
@@ -283,8 +341,15 @@ def bench_latency(reps, path="batch", rate=1000.0, duration_s=2.0, method="diffe
     d = Path(tempfile.mkdtemp(prefix="gslat-", dir="/tmp"))
     link = PtyLink(str(d / "tty"))
     n2k_log = d / "n2k.log"
-    cfg = config(d, rate=rate, url=link.path, channel=f"lat-{os.getpid()}", duration_s=duration_s,
-                 n2k_log=str(n2k_log), method=method)
+    cfg = config(
+        d,
+        rate=rate,
+        url=link.path,
+        channel=f"lat-{os.getpid()}",
+        duration_s=duration_s,
+        n2k_log=str(n2k_log),
+        method=method,
+    )
     from gyroservice.config import load_config
 
     c = load_config(cfg)
@@ -298,8 +363,13 @@ def bench_latency(reps, path="batch", rate=1000.0, duration_s=2.0, method="diffe
             dm.wait(lambda s: s["connected"] and s["reconnects"] == r and s["state"] == "WAITING_STATIONARY")
             t_start = time.time()
             port = Port(link, mark=k_samples * FRAME)
-            emit(blocks(profile(), rate, k_samples / rate + 0.3, seed=10 + r), "kvh1750", rate, port=port,
-                 speed=1.0)
+            emit(
+                blocks(profile(), rate, k_samples / rate + 0.3, seed=10 + r),
+                "kvh1750",
+                rate,
+                port=port,
+                speed=1.0,
+            )
             t_h = None
             end = time.monotonic() + 3.0
             while time.monotonic() < end:
@@ -317,9 +387,18 @@ def bench_latency(reps, path="batch", rate=1000.0, duration_s=2.0, method="diffe
         dm.stop()
         link.close()
         shutil.rmtree(d, ignore_errors=True)
-    return {"path": path, "method": method, "rate": rate, "n": len(lat), "median_ms": 1e3 * median(lat),
-            "p99_ms": 1e3 * pctl(lat, 99), "max_ms": 1e3 * max(lat) if lat else float("nan"),
-            "min_ms": 1e3 * min(lat) if lat else float("nan"), "reps": reps, "load": loadavg()}
+    return {
+        "path": path,
+        "method": method,
+        "rate": rate,
+        "n": len(lat),
+        "median_ms": 1e3 * median(lat),
+        "p99_ms": 1e3 * pctl(lat, 99),
+        "max_ms": 1e3 * max(lat) if lat else float("nan"),
+        "min_ms": 1e3 * min(lat) if lat else float("nan"),
+        "reps": reps,
+        "load": loadavg(),
+    }
 
 
 # ---------------------------------------------------------------- replay / rss data
@@ -358,8 +437,16 @@ def timed(cmd):
 
 
 def bench_replay(reps, log, workdir, rate=1000.0, perframe_s=360.0, method="differential"):
-    cfg = config(workdir, rate=rate, url=str(log), channel="unused", duration_s=60.0, transport="file",
-                 method=method, name=f"replay-{method}.toml")
+    cfg = config(
+        workdir,
+        rate=rate,
+        url=str(log),
+        channel="unused",
+        duration_s=60.0,
+        transport="file",
+        method=method,
+        name=f"replay-{method}.toml",
+    )
     out = workdir / "replay_n2k.log"
     res = {"method": method, "batch": [], "batch_nopub": [], "per-frame": []}
     small = workdir / "prefix.bin"
@@ -369,35 +456,62 @@ def bench_replay(reps, log, workdir, rate=1000.0, perframe_s=360.0, method="diff
         if out.exists():
             out.unlink()
         dt, rss, j = timed(EXE + ["replay", str(log), "--config", str(cfg), "--out", str(out)])
-        res["batch"].append({"wall_s": dt, "rss_mib": rss, "samples": j["samples"],
-                             "frames_sent": j["nmea2000_frames_sent"], "state": j["state"],
-                             "heading_deg": (j["solution"] or {}).get("heading_deg"), "load": loadavg()})
+        res["batch"].append(
+            {
+                "wall_s": dt,
+                "rss_mib": rss,
+                "samples": j["samples"],
+                "frames_sent": j["nmea2000_frames_sent"],
+                "state": j["state"],
+                "heading_deg": (j["solution"] or {}).get("heading_deg"),
+                "load": loadavg(),
+            }
+        )
         dt, rss, j = timed(EXE + ["replay", str(log), "--config", str(cfg), "--no-publish"])
         res["batch_nopub"].append({"wall_s": dt, "rss_mib": rss, "samples": j["samples"], "load": loadavg()})
         if r == 0:
             if out.exists():
                 out.unlink()
             dt, rss, j = timed(PERFRAME + ["replay", str(small), "--config", str(cfg), "--out", str(out)])
-            res["per-frame"].append({"wall_s": dt, "rss_mib": rss, "samples": j["samples"],
-                                     "frames_sent": j["nmea2000_frames_sent"], "load": loadavg()})
-        print(f"replay rep {r} {method}: batch {res['batch'][-1]['wall_s']:.2f} s "
-              f"({res['batch'][-1]['samples']} samples, {res['batch'][-1]['frames_sent']} frames out), "
-              f"no-publish {res['batch_nopub'][-1]['wall_s']:.2f} s, per-frame "
-              f"{res['per-frame'][-1]['wall_s']:.2f} s for {res['per-frame'][-1]['samples']} samples; "
-              f"load {loadavg()}", flush=True)
+            res["per-frame"].append(
+                {
+                    "wall_s": dt,
+                    "rss_mib": rss,
+                    "samples": j["samples"],
+                    "frames_sent": j["nmea2000_frames_sent"],
+                    "load": loadavg(),
+                }
+            )
+        print(
+            f"replay rep {r} {method}: batch {res['batch'][-1]['wall_s']:.2f} s "
+            f"({res['batch'][-1]['samples']} samples, {res['batch'][-1]['frames_sent']} frames out), "
+            f"no-publish {res['batch_nopub'][-1]['wall_s']:.2f} s, per-frame "
+            f"{res['per-frame'][-1]['wall_s']:.2f} s for {res['per-frame'][-1]['samples']} samples; "
+            f"load {loadavg()}",
+            flush=True,
+        )
     return res
 
 
-def bench_rss(log, workdir, path="batch", rate=1000.0, copies=2, marks_s=(600.0,), method="differential",
-              extra_toml=""):
+def bench_rss(
+    log, workdir, path="batch", rate=1000.0, copies=2, marks_s=(600.0,), method="differential", extra_toml=""
+):
     fifo = workdir / f"feed-{path}.fifo"
     if fifo.exists():
         fifo.unlink()
     os.mkfifo(fifo)
     sock = f"/tmp/gsrss-{os.getpid()}-{path}.sock"
     d = workdir / f"rss-{path}"
-    cfg = config(d, rate=rate, url=str(fifo), channel=f"rss-{os.getpid()}", duration_s=60.0, transport="file",
-                 method=method, extra_toml=extra_toml)
+    cfg = config(
+        d,
+        rate=rate,
+        url=str(fifo),
+        channel=f"rss-{os.getpid()}",
+        duration_s=60.0,
+        transport="file",
+        method=method,
+        extra_toml=extra_toml,
+    )
     text = cfg.read_text().replace(str(d / "status.sock"), sock)
     cfg.write_text(text)
     total = int(os.path.getsize(log) // FRAME) * copies
@@ -449,11 +563,13 @@ def _yes(ok):
 
 def write_report(m, live, lat, reps, rss, notes=""):
     L = ["# Daemon and replay performance\n"]
-    L.append(f"Generated by `benchmarks/perf_daemon.py` on {m['date']} (UTC). Machine: {m['nproc']} cores, "
-             f"{m['cpu']}, {m['mem']} RAM, Linux {m['kernel']}, Python {m['python']}, numpy {m['numpy']}. "
-             "The machine is shared with other jobs (load averages beside each run below); figures are "
-             "medians of the repeated runs. KVH 1750 Format A, sensor profile `kvh1750`, "
-             "`[alignment] method = \"differential\"` (the shipped default) unless a row says otherwise.\n")
+    L.append(
+        f"Generated by `benchmarks/perf_daemon.py` on {m['date']} (UTC). Machine: {m['nproc']} cores, "
+        f"{m['cpu']}, {m['mem']} RAM, Linux {m['kernel']}, Python {m['python']}, numpy {m['numpy']}. "
+        "The machine is shared with other jobs (load averages beside each run below); figures are "
+        "medians of the repeated runs. KVH 1750 Format A, sensor profile `kvh1750`, "
+        '`[alignment] method = "differential"` (the shipped default) unless a row says otherwise.\n'
+    )
     rows = []
 
     def live_med(path, rate):
@@ -463,35 +579,76 @@ def write_report(m, live, lat, reps, rss, notes=""):
     for rate, tgt in ((1000.0, 3.0), (5000.0, 10.0)):
         b, p = live_med("batch", rate), live_med("per-frame", rate)
         if b:
-            rows.append((f"live CPU at {rate / 1000:.0f} kHz, % of one core", f"<= {tgt:g} %",
-                         f"{b[0]:.2f} % (n={b[1]})", f"{p[0]:.2f} % (n={p[1]})" if p else "-", _yes(b[0] <= tgt)))
+            rows.append(
+                (
+                    f"live CPU at {rate / 1000:.0f} kHz, % of one core",
+                    f"<= {tgt:g} %",
+                    f"{b[0]:.2f} % (n={b[1]})",
+                    f"{p[0]:.2f} % (n={p[1]})" if p else "-",
+                    _yes(b[0] <= tgt),
+                )
+            )
     for x in lat:
         if x["path"] != "batch":
             continue
         pf = next((y for y in lat if y["path"] == "per-frame" and y["method"] == x["method"]), None)
-        rows.append((f"latency to first 127250 with heading, median ({x['method']})", "<= 5 ms",
-                     f"{x['median_ms']:.1f} ms (n={x['n']})", f"{pf['median_ms']:.1f} ms (n={pf['n']})" if pf else "-",
-                     _yes(x["median_ms"] <= 5)))
-        rows.append((f"latency, p99 ({x['method']})", "<= 20 ms", f"{x['p99_ms']:.1f} ms",
-                     f"{pf['p99_ms']:.1f} ms" if pf else "-", _yes(x["p99_ms"] <= 20)))
+        rows.append(
+            (
+                f"latency to first 127250 with heading, median ({x['method']})",
+                "<= 5 ms",
+                f"{x['median_ms']:.1f} ms (n={x['n']})",
+                f"{pf['median_ms']:.1f} ms (n={pf['n']})" if pf else "-",
+                _yes(x["median_ms"] <= 5),
+            )
+        )
+        rows.append(
+            (
+                f"latency, p99 ({x['method']})",
+                "<= 20 ms",
+                f"{x['p99_ms']:.1f} ms",
+                f"{pf['p99_ms']:.1f} ms" if pf else "-",
+                _yes(x["p99_ms"] <= 20),
+            )
+        )
     for rep in reps:
         b = median([x["wall_s"] for x in rep["batch"]])
         nb = median([x["wall_s"] for x in rep["batch_nopub"]])
         pf = rep["per-frame"]
         pf_x = median([x["samples"] / 1000.0 / x["wall_s"] for x in pf]) if pf else float("nan")
         pf_txt = f"{pf_x:.0f}x real time (~{3600 / pf_x:.0f} s for 1 h; timed on 6 min)" if pf else "-"
-        rows.append((f"`replay` 1 h at 1 kHz (3.6 M frames), NMEA 2000 to `--out` ({rep['method']})",
-                     "<= 5 s (>= 700x)", f"{b:.1f} s = {3600 / b:.0f}x (n={len(rep['batch'])})", pf_txt, _yes(b <= 5)))
-        rows.append((f"`replay` 1 h, `--no-publish` ({rep['method']})", "<= 5 s",
-                     f"{nb:.1f} s = {3600 / nb:.0f}x (n={len(rep['batch_nopub'])})", "-", _yes(nb <= 5)))
+        rows.append(
+            (
+                f"`replay` 1 h at 1 kHz (3.6 M frames), NMEA 2000 to `--out` ({rep['method']})",
+                "<= 5 s (>= 700x)",
+                f"{b:.1f} s = {3600 / b:.0f}x (n={len(rep['batch'])})",
+                pf_txt,
+                _yes(b <= 5),
+            )
+        )
+        rows.append(
+            (
+                f"`replay` 1 h, `--no-publish` ({rep['method']})",
+                "<= 5 s",
+                f"{nb:.1f} s = {3600 / nb:.0f}x (n={len(rep['batch_nopub'])})",
+                "-",
+                _yes(nb <= 5),
+            )
+        )
     for x in rss:
         pts = x["points"]
         if len(pts) >= 2:
             a, z = pts[0], pts[-1]
             ratio = z["VmRSS"] / a["VmRSS"]
-            rows.append(("RSS after 2 h of 1 kHz input vs after 10 min", "within 10 %",
-                         f"{a['VmRSS']:.1f} -> {z['VmRSS']:.1f} MiB ({100 * (ratio - 1):+.1f} %); "
-                         f"VmHWM {z['VmHWM']:.1f} MiB", "-", _yes(abs(ratio - 1) <= 0.10)))
+            rows.append(
+                (
+                    "RSS after 2 h of 1 kHz input vs after 10 min",
+                    "within 10 %",
+                    f"{a['VmRSS']:.1f} -> {z['VmRSS']:.1f} MiB ({100 * (ratio - 1):+.1f} %); "
+                    f"VmHWM {z['VmHWM']:.1f} MiB",
+                    "-",
+                    _yes(abs(ratio - 1) <= 0.10),
+                )
+            )
     L.append("## Results against the targets of R-PERF\n")
     L.append("| measurement | target | this code (batch path) | per-frame path, same run | target met |")
     L.append("|---|---|---|---|---|")
@@ -499,33 +656,45 @@ def write_report(m, live, lat, reps, rss, notes=""):
     L.append("")
     L.append("## Raw runs\n")
     if live:
-        L.append("Live CPU (CPU-s of the daemon process per s of input = fraction of one core; "
-                 "load = 1/5/15-min load averages at start / end of the measured interval):\n")
+        L.append(
+            "Live CPU (CPU-s of the daemon process per s of input = fraction of one core; "
+            "load = 1/5/15-min load averages at start / end of the measured interval):\n"
+        )
         L.append("| path | rate | CPU s | data s | % of a core | state | load |")
         L.append("|---|---|---|---|---|---|---|")
         for x in live:
-            L.append(f"| {x['path']} | {x['rate']:.0f} Hz | {x['cpu_s']:.2f} | {x['data_s']:.1f} | "
-                     f"{100 * x['frac']:.2f} | {x['state']} | {x['load']} |")
+            L.append(
+                f"| {x['path']} | {x['rate']:.0f} Hz | {x['cpu_s']:.2f} | {x['data_s']:.1f} | "
+                f"{100 * x['frac']:.2f} | {x['state']} | {x['load']} |"
+            )
         L.append("")
     for x in lat:
-        L.append(f"- latency, {x['path']} path, `{x['method']}`, {x['rate']:.0f} Hz, {x['n']}/{x['reps']} alignments: "
-                 f"median {x['median_ms']:.2f} ms, p99 {x['p99_ms']:.2f} ms, min {x['min_ms']:.2f} ms, "
-                 f"max {x['max_ms']:.2f} ms; load {x['load']}")
+        L.append(
+            f"- latency, {x['path']} path, `{x['method']}`, {x['rate']:.0f} Hz, {x['n']}/{x['reps']} alignments: "
+            f"median {x['median_ms']:.2f} ms, p99 {x['p99_ms']:.2f} ms, min {x['min_ms']:.2f} ms, "
+            f"max {x['max_ms']:.2f} ms; load {x['load']}"
+        )
     if lat:
         L.append("")
     for rep in reps:
         for k in ("batch", "batch_nopub", "per-frame"):
             xs = rep[k]
             if xs:
-                L.append(f"- replay `{rep['method']}` {k}: " + "; ".join(
-                    f"{x['wall_s']:.2f} s ({x['samples']} samples, load {x['load']})"
-                    for x in xs))
+                L.append(
+                    f"- replay `{rep['method']}` {k}: "
+                    + "; ".join(f"{x['wall_s']:.2f} s ({x['samples']} samples, load {x['load']})" for x in xs)
+                )
     if reps:
         L.append("")
     for x in rss:
-        L.append(f"- RSS ({x['path']}, `gyroservice run`, file transport): " + "; ".join(
-            f"{p['samples'] / 1000 / 60:.1f} min of data: VmRSS {p['VmRSS']:.1f} MiB, VmHWM {p['VmHWM']:.1f} MiB"
-            for p in x["points"]) + f"; 2 h of data fed in {x['wall_s']:.0f} s; load {x['load']}")
+        L.append(
+            f"- RSS ({x['path']}, `gyroservice run`, file transport): "
+            + "; ".join(
+                f"{p['samples'] / 1000 / 60:.1f} min of data: VmRSS {p['VmRSS']:.1f} MiB, VmHWM {p['VmHWM']:.1f} MiB"
+                for p in x["points"]
+            )
+            + f"; 2 h of data fed in {x['wall_s']:.0f} s; load {x['load']}"
+        )
     L.append("")
     L.append(notes)
     return "\n".join(L) + "\n"
@@ -540,12 +709,17 @@ def main(argv=None):
     ap.add_argument("--replay-reps", type=int, default=2)
     ap.add_argument("--latency-reps", type=int, default=20)
     ap.add_argument("--perframe-latency-reps", type=int, default=10)
-    ap.add_argument("--methods", default="differential,coarse", help="alignment methods for latency and replay")
+    ap.add_argument(
+        "--methods", default="differential,coarse", help="alignment methods for latency and replay"
+    )
     ap.add_argument("--paths", default="batch,per-frame")
     ap.add_argument("--no-write", action="store_true", help="do not write docs/reports/perf.md")
     ap.add_argument("--json", default=None, help="also dump the raw results here")
-    ap.add_argument("--notes", default=str(ROOT / "benchmarks" / "perf_notes.md"),
-                    help="markdown appended to docs/reports/perf.md (method and discussion)")
+    ap.add_argument(
+        "--notes",
+        default=str(ROOT / "benchmarks" / "perf_notes.md"),
+        help="markdown appended to docs/reports/perf.md (method and discussion)",
+    )
     ap.add_argument("--from-json", default=None, help="only rewrite docs/reports/perf.md from a --json dump")
     a = ap.parse_args(argv)
     if a.from_json:

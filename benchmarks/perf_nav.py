@@ -33,8 +33,12 @@ from gyroservice.sim import ImuErrors  # noqa: E402
 from gyroservice.sim.trajectory import Motion, Sinusoid, Trajectory, simulate_trajectory  # noqa: E402
 
 STILL_S = 75.0  # > the 60 s alignment of perf_daemon.bench_rss's config
-UNDER_WAY = Motion(roll=(Sinusoid(np.radians(3.0), 10.0, 0.0),), pitch=(Sinusoid(np.radians(1.0), 6.7, 0.7),),
-                   yaw=(Sinusoid(np.radians(60.0), 240.0, np.pi / 2),), surge=(Sinusoid(400.0, 500.0, np.pi / 2),))
+UNDER_WAY = Motion(
+    roll=(Sinusoid(np.radians(3.0), 10.0, 0.0),),
+    pitch=(Sinusoid(np.radians(1.0), 6.7, 0.7),),
+    yaw=(Sinusoid(np.radians(60.0), 240.0, np.pi / 2),),
+    surge=(Sinusoid(400.0, 500.0, np.pi / 2),),
+)
 
 
 def moving_blocks(cfg_profile, rate, seconds, seed=1, block_s=1.0):
@@ -44,8 +48,14 @@ def moving_blocks(cfg_profile, rate, seconds, seed=1, block_s=1.0):
         return
     p = pd.pose()
     traj = Trajectory(p.site, p.roll_rad, p.pitch_rad, p.yaw_rad, UNDER_WAY)
-    for b in simulate_trajectory(traj, ImuErrors.from_profile(cfg_profile, None), rate, seconds - STILL_S,
-                                 seed=seed + 1, block_s=block_s):
+    for b in simulate_trajectory(
+        traj,
+        ImuErrors.from_profile(cfg_profile, None),
+        rate,
+        seconds - STILL_S,
+        seed=seed + 1,
+        block_s=block_s,
+    ):
         yield ImuBlock.from_arrays(b.t_s + STILL_S, b.gyro_rad_s, b.accel_mps2)
 
 
@@ -60,8 +70,17 @@ def gen_log(path, rate=1000.0, seconds=3600.0):
 
 def bench_replay(reps, log, workdir, rate=1000.0, extra_toml=""):
     """``reps`` x (replay with NMEA 2000 to --out, replay --no-publish) of ``log``."""
-    cfg = pd.config(workdir, rate=rate, url=str(log), channel="unused", duration_s=60.0, transport="file",
-                    method="auto", name="replay-nav.toml", extra_toml=extra_toml)
+    cfg = pd.config(
+        workdir,
+        rate=rate,
+        url=str(log),
+        channel="unused",
+        duration_s=60.0,
+        transport="file",
+        method="auto",
+        name="replay-nav.toml",
+        extra_toml=extra_toml,
+    )
     out = workdir / "replay_n2k.log"
     modes = {"batch": ["--out", str(out)], "batch_nopub": ["--no-publish"]}
     res: dict = {mode: [] for mode in modes}
@@ -69,8 +88,16 @@ def bench_replay(reps, log, workdir, rate=1000.0, extra_toml=""):
         for mode, args in modes.items():
             out.unlink(missing_ok=True)
             wall_s, rss_mib, j = pd.timed(pd.EXE + ["replay", str(log), "--config", str(cfg), *args])
-            res[mode].append({"wall_s": wall_s, "rss_mib": rss_mib, "samples": j["samples"], "state": j["state"],
-                              "frames_sent": j.get("nmea2000_frames_sent"), "load": pd.loadavg()})
+            res[mode].append(
+                {
+                    "wall_s": wall_s,
+                    "rss_mib": rss_mib,
+                    "samples": j["samples"],
+                    "state": j["state"],
+                    "frames_sent": j.get("nmea2000_frames_sent"),
+                    "load": pd.loadavg(),
+                }
+            )
             print(f"replay {mode}{' (navigation off)' if extra_toml else ''}: {res[mode][-1]}", flush=True)
     return res
 
@@ -83,8 +110,12 @@ def main(argv=None):
     ap.add_argument("what", nargs="*", default=["live", "replay", "rss"])
     ap.add_argument("--reps", type=int, default=1, help="live repetitions")
     ap.add_argument("--seconds", type=float, default=30.0, help="live: measured seconds of input per run")
-    ap.add_argument("--warmup", type=float, default=90.0,
-                    help="live: seconds of input before measuring (the 10 s alignment on the STILL_S still start)")
+    ap.add_argument(
+        "--warmup",
+        type=float,
+        default=90.0,
+        help="live: seconds of input before measuring (the 10 s alignment on the STILL_S still start)",
+    )
     ap.add_argument("--replay-reps", type=int, default=2)
     ap.add_argument("--off", action="store_true", help="also the same runs with [navigation] enabled = false")
     ap.add_argument("--json", default=None, help="dump the raw results here")
@@ -93,11 +124,14 @@ def main(argv=None):
     print(f"machine: {res['machine']}; load {pd.loadavg()}", flush=True)
     for extra in ([""] + ([NAV_OFF] if a.off else [])) if "live" in a.what else []:
         for _ in range(a.reps):
-            x = pd.live_once("batch", 1000.0, a.seconds, a.warmup, method="auto", extra_toml=extra,
-                             source=moving_blocks)
-            print(f"live nav{' off' if extra else ''} 1 kHz: {100 * x['frac']:.2f} % of a core "
-                  f"({x['cpu_s']:.2f} CPU-s / {x['data_s']:.1f} s data, state {x['state']}, load {x['load']})",
-                  flush=True)
+            x = pd.live_once(
+                "batch", 1000.0, a.seconds, a.warmup, method="auto", extra_toml=extra, source=moving_blocks
+            )
+            print(
+                f"live nav{' off' if extra else ''} 1 kHz: {100 * x['frac']:.2f} % of a core "
+                f"({x['cpu_s']:.2f} CPU-s / {x['data_s']:.1f} s data, state {x['state']}, load {x['load']})",
+                flush=True,
+            )
             res["live"].append(x)
     if {"replay", "rss"} & set(a.what):
         _replay_and_rss(a, res)
@@ -105,8 +139,10 @@ def main(argv=None):
         runs = (res.get(key) or {}).get("batch") or []
         if runs:
             wall_s = float(np.median([r["wall_s"] for r in runs]))
-            print(f"{key}: 1 h at 1 kHz, NMEA 2000 to --out, median of {len(runs)}: {wall_s:.2f} s = "
-                  f"{3600.0 / wall_s:.0f}x real time")
+            print(
+                f"{key}: 1 h at 1 kHz, NMEA 2000 to --out, median of {len(runs)}: {wall_s:.2f} s = "
+                f"{3600.0 / wall_s:.0f}x real time"
+            )
     if a.json:
         Path(a.json).write_text(json.dumps(res, indent=1, default=str))
     return 0
@@ -127,6 +163,7 @@ def _replay_and_rss(a, res) -> None:
             res["rss"] = pd.bench_rss(log, work, copies=1, marks_s=(600.0,), method="auto")
     finally:
         shutil.rmtree(work, ignore_errors=True)
+
 
 if __name__ == "__main__":
     sys.exit(main())

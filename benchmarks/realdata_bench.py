@@ -46,7 +46,11 @@ TIMEOUT_S = 600.0
 def find_realdata_dir(explicit: str | None = None) -> Path | None:
     """The directory holding the recordings: ``explicit``, $GYROSERVICE_REALDATA_DIR, or
     <repo root>/../shared/realdata/; None when none of them holds the recording."""
-    for cand in (explicit, os.environ.get("GYROSERVICE_REALDATA_DIR"), str(REPO.parent / "shared" / "realdata")):
+    for cand in (
+        explicit,
+        os.environ.get("GYROSERVICE_REALDATA_DIR"),
+        str(REPO.parent / "shared" / "realdata"),
+    ):
         if cand and (Path(cand) / RECORDING).is_file():
             return Path(cand)
     return None
@@ -62,8 +66,13 @@ def gyroservice(*args: str, timeout: float = TIMEOUT_S) -> tuple[int, str, str, 
     stderr, CPU s of the child)."""
     t0 = os.times()
     try:
-        p = subprocess.run([sys.executable, "-m", "gyroservice", *args], capture_output=True, text=True,
-                           timeout=timeout, cwd=tempfile.gettempdir())
+        p = subprocess.run(
+            [sys.executable, "-m", "gyroservice", *args],
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+            cwd=tempfile.gettempdir(),
+        )
         code, out, err = p.returncode, p.stdout, p.stderr
     except subprocess.TimeoutExpired:
         code, out, err = -1, "", f"timed out after {timeout:.0f} s"
@@ -94,10 +103,19 @@ class Row:
         return None if e is None or s is None else abs(e) <= 3.0 * s
 
     def as_dict(self) -> dict:
-        return {"method": self.method, "window_s": self.window_s, "gate": self.gate, "heading_deg": self.heading_deg,
-                "err_deg": self.err_deg, "sigma_deg": self.sigma_deg, "covered_3sigma": self.covered,
-                "method_used": self.method_used, "used_s": self.used_s, "refusal": self.refusal,
-                "cpu_s": round(self.cpu_s, 2)}
+        return {
+            "method": self.method,
+            "window_s": self.window_s,
+            "gate": self.gate,
+            "heading_deg": self.heading_deg,
+            "err_deg": self.err_deg,
+            "sigma_deg": self.sigma_deg,
+            "covered_3sigma": self.covered,
+            "method_used": self.method_used,
+            "used_s": self.used_s,
+            "refusal": self.refusal,
+            "cpu_s": round(self.cpu_s, 2),
+        }
 
 
 def _one_line(text: str) -> str:
@@ -145,8 +163,10 @@ def daemon_config(work: Path, imu_path: Path, site: tuple[float, float, float], 
     for key, value in (("latitude_deg", lat), ("longitude_deg", lon), ("height_m", h)):
         text = re.sub(rf"(?m)^{key} = [-+0-9.eE]+", f"{key} = {value!r}", text, count=1)
     i, j = text.index("[input]"), text.index("[alignment]")
-    text = (text[:i] + f'[input]\ndriver = "psins"\ntransport = "file"\nurl = "{imu_path}"\nrate_hz = 100.0\n'
-            f'sensor = "{sensor}"\n\n' + text[j:])
+    text = (
+        text[:i] + f'[input]\ndriver = "psins"\ntransport = "file"\nurl = "{imu_path}"\nrate_hz = 100.0\n'
+        f'sensor = "{sensor}"\n\n' + text[j:]
+    )
     text = re.sub(r'(?m)^socket = "[^"]*"', f'socket = "{work / "status.sock"}"', text, count=1)
     p = work / "gyroservice.toml"
     p.write_text(text)
@@ -201,7 +221,13 @@ def daemon_run(imu_path: Path, work: Path, sensor: str) -> dict:
 def daemon_summary(res: dict) -> dict:
     pub = res["published"]
     t0 = 0.0  # the recording's data clock starts at its header t0 (0 s); first sample at one interval
-    s = {"first_s": None, "max_abs_err_deg": None, "max_abs_err_after_300_deg": None, "final_err_deg": None, "n": len(pub)}
+    s = {
+        "first_s": None,
+        "max_abs_err_deg": None,
+        "max_abs_err_after_300_deg": None,
+        "final_err_deg": None,
+        "n": len(pub),
+    }
     if pub:
         s["first_s"] = pub[0][0] - t0
         s["first_err_deg"] = pub[0][1]
@@ -221,7 +247,13 @@ def plot_daemon(res: dict, png: Path, commit: str) -> None:
     pub = res["published"]
     fig, ax = plt.subplots(figsize=(8, 3.6), dpi=110)
     if pub:
-        ax.plot([t for t, _ in pub], [e for _, e in pub], ".", ms=1.5, label="published 127250 heading - reference")
+        ax.plot(
+            [t for t, _ in pub],
+            [e for _, e in pub],
+            ".",
+            ms=1.5,
+            label="published 127250 heading - reference",
+        )
     else:
         ax.text(0.5, 0.5, "no heading published", transform=ax.transAxes, ha="center")
     for y in (-1.0, 1.0):
@@ -235,7 +267,9 @@ def plot_daemon(res: dict, png: Path, commit: str) -> None:
     if pub:
         lim = max(2.0, min(20.0, 1.1 * max(abs(e) for _, e in pub)))
         ax.set_ylim(-lim, lim)
-    ax.set_title(f"gyroservice replay, shipped config, lasergyro.imu (ref 90.6 deg), commit {commit}", fontsize=8)
+    ax.set_title(
+        f"gyroservice replay, shipped config, lasergyro.imu (ref 90.6 deg), commit {commit}", fontsize=8
+    )
     ax.legend(fontsize=7, loc="upper right")
     ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -265,12 +299,14 @@ def base_look(imu_path: Path) -> dict:
     for lo, hi in BANDS_HZ:
         sos = butter(4, [lo, hi], btype="band", fs=fs, output="sos")
         row = {"band_hz": (lo, hi)}
-        for name, x, scale in (("gyro_dph", b.gyro_rad_s, math.degrees(1.0) * 3600.0),
-                               ("accel_mg", b.accel_mps2, 1.0 / 9.80665e-3)):
+        for name, x, scale in (
+            ("gyro_dph", b.gyro_rad_s, math.degrees(1.0) * 3600.0),
+            ("accel_mg", b.accel_mps2, 1.0 / 9.80665e-3),
+        ):
             y = sosfiltfilt(sos, x - x.mean(axis=0), axis=0)
             f, p = welch(x - x.mean(axis=0), fs=fs, nperseg=4096, axis=0)
             m = (f >= lo) & (f < hi)
-            row[name] = [float(v) for v in np.sqrt(np.mean(y ** 2, axis=0)) * scale]
+            row[name] = [float(v) for v in np.sqrt(np.mean(y**2, axis=0)) * scale]
             row[name + "_peak_hz"] = [float(f[m][int(np.argmax(p[m, k]))]) for k in range(3)]
         out["bands"].append(row)
     n = int(round(60.0 * fs))
@@ -279,16 +315,23 @@ def base_look(imu_path: Path) -> dict:
     roll = np.degrees(np.arctan2(-fm[:, 1], -fm[:, 2]))
     pitch = np.degrees(np.arctan2(fm[:, 0], np.hypot(fm[:, 1], fm[:, 2])))
     steps = np.hypot(np.diff(roll), np.diff(pitch))
-    out["tilt"] = {"minutes": k, "roll_range_deg": [float(roll.min()), float(roll.max())],
-                   "pitch_range_deg": [float(pitch.min()), float(pitch.max())],
-                   "step_median_deg": float(np.median(steps)), "step_max_deg": float(steps.max()),
-                   "steps_over_0p1_deg": int((steps > 0.1).sum())}
+    out["tilt"] = {
+        "minutes": k,
+        "roll_range_deg": [float(roll.min()), float(roll.max())],
+        "pitch_range_deg": [float(pitch.min()), float(pitch.max())],
+        "step_median_deg": float(np.median(steps)),
+        "step_max_deg": float(steps.max()),
+        "steps_over_0p1_deg": int((steps > 0.1).sum()),
+    }
     return out
 
 
 def base_table(look: dict) -> str:
     axes = ("F", "R", "D")
-    out = ["| band | gyro rms F / R / D (deg/h) | peak (Hz) | accel rms F / R / D (mg) | peak (Hz) |", "|---|---|---|---|---|"]
+    out = [
+        "| band | gyro rms F / R / D (deg/h) | peak (Hz) | accel rms F / R / D (mg) | peak (Hz) |",
+        "|---|---|---|---|---|",
+    ]
     for r in look["bands"]:
         lo, hi = r["band_hz"]
         g = " / ".join(f"{v:.0f}" for v in r["gyro_dph"])
@@ -298,11 +341,13 @@ def base_table(look: dict) -> str:
         out.append(f"| {lo:g}-{hi:g} Hz | {g} | {gp} | {a} | {ap} |")
     t = look["tilt"]
     out.append("")
-    out.append(f"Tilt of each minute's mean specific force ({t['minutes']} minutes): roll "
-               f"{t['roll_range_deg'][0]:.3f} to {t['roll_range_deg'][1]:.3f} deg, pitch {t['pitch_range_deg'][0]:.3f} "
-               f"to {t['pitch_range_deg'][1]:.3f} deg; step between consecutive minutes median "
-               f"{t['step_median_deg']:.3f} deg, largest {t['step_max_deg']:.3f} deg, "
-               f"{t['steps_over_0p1_deg']} steps above 0.1 deg. (Axes {', '.join(axes)}: body forward, right, down.)")
+    out.append(
+        f"Tilt of each minute's mean specific force ({t['minutes']} minutes): roll "
+        f"{t['roll_range_deg'][0]:.3f} to {t['roll_range_deg'][1]:.3f} deg, pitch {t['pitch_range_deg'][0]:.3f} "
+        f"to {t['pitch_range_deg'][1]:.3f} deg; step between consecutive minutes median "
+        f"{t['step_median_deg']:.3f} deg, largest {t['step_max_deg']:.3f} deg, "
+        f"{t['steps_over_0p1_deg']} steps above 0.1 deg. (Axes {', '.join(axes)}: body forward, right, down.)"
+    )
     return "\n".join(out)
 
 
@@ -312,16 +357,20 @@ def _w(w: float | None) -> str:
 
 
 def align_table(rows: list[Row]) -> str:
-    out = ["| method | window | heading (deg) | error (deg) | 1 sigma (deg) | abs(err) <= 3 sigma | method used, data used | refusal |",
-           "|---|---|---|---|---|---|---|---|"]
+    out = [
+        "| method | window | heading (deg) | error (deg) | 1 sigma (deg) | abs(err) <= 3 sigma | method used, data used | refusal |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
     for r in rows:
         if r.heading_deg is None:
             msg = (r.refusal or "").replace("|", "/")
             out.append(f"| {r.method} | {_w(r.window_s)} | - | - | - | - | - | {msg} |")
             continue
         used = f"{r.method_used}, {r.used_s:.0f} s" if r.used_s is not None else f"{r.method_used}"
-        out.append(f"| {r.method} | {_w(r.window_s)} | {r.heading_deg:.3f} | {r.err_deg:+.3f} | {r.sigma_deg:.3f} | "
-                   f"{'yes' if r.covered else '**no**'} | {used} | |")
+        out.append(
+            f"| {r.method} | {_w(r.window_s)} | {r.heading_deg:.3f} | {r.err_deg:+.3f} | {r.sigma_deg:.3f} | "
+            f"{'yes' if r.covered else '**no**'} | {used} | |"
+        )
     return "\n".join(out)
 
 
@@ -332,18 +381,21 @@ def daemon_table(res: dict) -> str:
     def num(v, fmt):
         return "-" if v is None else format(v, fmt)
 
-    lines = ["| what | value |", "|---|---|",
-             f"| config | config/gyroservice.toml; [site] the header's, [input] driver psins over the file at 100 Hz, sensor {res['sensor']} |",
-             f"| alignment duration_s | {res['duration_s']:g} s (target: first heading by {res['duration_s'] + 5:g} s) |",
-             f"| first published heading | {num(s['first_s'], '.2f')} s, error {num(s.get('first_err_deg'), '+.3f')} deg |",
-             f"| published 127250 headings | {s['n']} |",
-             f"| largest abs error, all published | {num(s['max_abs_err_deg'], '.3f')} deg (target 1.0) |",
-             f"| largest abs error after 300 s | {num(s['max_abs_err_after_300_deg'], '.3f')} deg (target 0.5) |",
-             f"| last published error | {num(s['final_err_deg'], '+.3f')} deg |",
-             f"| final state | {res.get('state')} ({res.get('state_reason')}), {res.get('motion_events')} motion events |",
-             f"| final solution | {f.get('method_used')}, heading {num(f.get('heading_deg'), '.3f')} deg, "
-             f"1 sigma {num(f.get('heading_sigma_deg'), '.3f')} deg, over {num(f.get('duration_s'), '.0f')} s |",
-             f"| replay exit code, CPU | {res['exit']}, {res['cpu_s']:.1f} s |"]
+    lines = [
+        "| what | value |",
+        "|---|---|",
+        f"| config | config/gyroservice.toml; [site] the header's, [input] driver psins over the file at 100 Hz, sensor {res['sensor']} |",
+        f"| alignment duration_s | {res['duration_s']:g} s (target: first heading by {res['duration_s'] + 5:g} s) |",
+        f"| first published heading | {num(s['first_s'], '.2f')} s, error {num(s.get('first_err_deg'), '+.3f')} deg |",
+        f"| published 127250 headings | {s['n']} |",
+        f"| largest abs error, all published | {num(s['max_abs_err_deg'], '.3f')} deg (target 1.0) |",
+        f"| largest abs error after 300 s | {num(s['max_abs_err_after_300_deg'], '.3f')} deg (target 0.5) |",
+        f"| last published error | {num(s['final_err_deg'], '+.3f')} deg |",
+        f"| final state | {res.get('state')} ({res.get('state_reason')}), {res.get('motion_events')} motion events |",
+        f"| final solution | {f.get('method_used')}, heading {num(f.get('heading_deg'), '.3f')} deg, "
+        f"1 sigma {num(f.get('heading_sigma_deg'), '.3f')} deg, over {num(f.get('duration_s'), '.0f')} s |",
+        f"| replay exit code, CPU | {res['exit']}, {res['cpu_s']:.1f} s |",
+    ]
     if res.get("error"):
         lines.append(f"| error | {res['error']} |")
     return "\n".join(lines)
@@ -371,9 +423,12 @@ def replace_block(text: str, name: str, body: str) -> str:
 
 def commit_id() -> str:
     try:
-        c = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO,
-                               capture_output=True, text=True).stdout.strip()
+        c = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO, capture_output=True, text=True
+        ).stdout.strip()
         return c + ("+changes" if dirty else "") if c else "unknown"
     except OSError:
         return "unknown"
@@ -383,7 +438,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data-dir", default=None)
     ap.add_argument("--no-write", action="store_true", help="print the tables, write no docs")
-    ap.add_argument("--no-open-gate", action="store_true", help="skip the runs with the motion gate opened by hand")
+    ap.add_argument(
+        "--no-open-gate", action="store_true", help="skip the runs with the motion gate opened by hand"
+    )
     ap.add_argument("--no-daemon", action="store_true")
     ap.add_argument("--methods", default=",".join(METHODS))
     ap.add_argument("--sensor", default=DAEMON_SENSOR, help="the daemon's [input] sensor profile")
@@ -391,8 +448,11 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
     d = find_realdata_dir(args.data_dir)
     if d is None:
-        print(f"realdata_bench: {RECORDING} not found: give --data-dir, set GYROSERVICE_REALDATA_DIR, or put it in "
-              f"{REPO.parent / 'shared' / 'realdata'}", file=sys.stderr)
+        print(
+            f"realdata_bench: {RECORDING} not found: give --data-dir, set GYROSERVICE_REALDATA_DIR, or put it in "
+            f"{REPO.parent / 'shared' / 'realdata'}",
+            file=sys.stderr,
+        )
         return 1
     imu = d / RECORDING
     commit = commit_id()
@@ -404,8 +464,12 @@ def main(argv=None) -> int:
             for w in WINDOWS_S:
                 r = align_row(imu, method, w, gate)
                 rows[gate].append(r)
-                desc = (f"{r.heading_deg:.3f} deg, err {r.err_deg:+.3f}, sigma {r.sigma_deg:.3f}, "
-                        f"{r.method_used} on {r.used_s} s" if r.heading_deg is not None else r.refusal)
+                desc = (
+                    f"{r.heading_deg:.3f} deg, err {r.err_deg:+.3f}, sigma {r.sigma_deg:.3f}, "
+                    f"{r.method_used} on {r.used_s} s"
+                    if r.heading_deg is not None
+                    else r.refusal
+                )
                 print(f"[{gate}] {method:13s} {_w(w):15s} {desc}  (CPU {r.cpu_s:.1f} s)", flush=True)
     look = base_look(imu)
     res = None
@@ -415,8 +479,18 @@ def main(argv=None) -> int:
         print(json.dumps(daemon_summary(res)), f"final {res['final']}", flush=True)
     print(f"bench wall time {time.monotonic() - t_start:.0f} s, commit {commit}")
     if args.json:
-        Path(args.json).write_text(json.dumps({"commit": commit, "rows": {g: [r.as_dict() for r in rs] for g, rs in rows.items()},
-                                               "daemon": res, "base": look}, indent=1, allow_nan=False))
+        Path(args.json).write_text(
+            json.dumps(
+                {
+                    "commit": commit,
+                    "rows": {g: [r.as_dict() for r in rs] for g, rs in rows.items()},
+                    "daemon": res,
+                    "base": look,
+                },
+                indent=1,
+                allow_nan=False,
+            )
+        )
     tables = {"base": base_table(look), "align": align_table(rows["defaults"])}
     if "open" in rows:
         tables["align-open"] = align_table(rows["open"])

@@ -28,9 +28,11 @@ from benchmarks import perf_daemon as pd  # noqa: E402
 from benchmarks import perf_nav as pn  # noqa: E402
 
 NAV_OFF = "\n[navigation]\nenabled = false\n"
-CONFIGS = {"differential, navigation off": ("differential", NAV_OFF),
-           "auto, navigation off": ("auto", NAV_OFF),
-           "auto, navigation on (shipped)": ("auto", "")}
+CONFIGS = {
+    "differential, navigation off": ("differential", NAV_OFF),
+    "auto, navigation off": ("auto", NAV_OFF),
+    "auto, navigation on (shipped)": ("auto", ""),
+}
 DATA = {"still": (pd.gen_log, "still_1h_1khz.bin"), "moving": (pn.gen_log, "moving_1h_1khz.bin")}
 
 
@@ -41,22 +43,47 @@ def run(log: Path, cfg: Path, out: Path, tree: str | None = None) -> dict:
     env = dict(os.environ)
     if tree:
         env["PYTHONPATH"] = tree
-    p = subprocess.run(["/usr/bin/time", "-f", "%U %S %M", *pd.EXE, "replay", str(log), "--config", str(cfg),
-                        "--out", str(out)], capture_output=True, text=True, env=env, cwd=out.parent)
+    p = subprocess.run(
+        [
+            "/usr/bin/time",
+            "-f",
+            "%U %S %M",
+            *pd.EXE,
+            "replay",
+            str(log),
+            "--config",
+            str(cfg),
+            "--out",
+            str(out),
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=out.parent,
+    )
     if p.returncode != 0:
         raise SystemExit(p.stderr[-2000:])
     user_s, sys_s, rss_kib = p.stderr.strip().splitlines()[-1].split()
     j = json.loads(p.stdout)
-    return {"cpu_s": float(user_s) + float(sys_s), "rss_mib": int(rss_kib) / 1024.0, "state": j["state"],
-            "samples": j["samples"], "load": pd.loadavg()}
+    return {
+        "cpu_s": float(user_s) + float(sys_s),
+        "rss_mib": int(rss_kib) / 1024.0,
+        "state": j["state"],
+        "samples": j["samples"],
+        "load": pd.loadavg(),
+    }
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--reps", type=int, default=2)
     ap.add_argument("--data", choices=sorted(DATA), default="still")
-    ap.add_argument("--reference", default=None, help="a source tree (e.g. an archive of main) run interleaved")
-    ap.add_argument("--configs", default=";".join(CONFIGS), help="a ';'-separated subset of: " + "; ".join(CONFIGS))
+    ap.add_argument(
+        "--reference", default=None, help="a source tree (e.g. an archive of main) run interleaved"
+    )
+    ap.add_argument(
+        "--configs", default=";".join(CONFIGS), help="a ';'-separated subset of: " + "; ".join(CONFIGS)
+    )
     args = ap.parse_args(argv)
     chosen = [c.strip() for c in args.configs.split(";")]
     trees = {"this": None} | ({"reference": args.reference} if args.reference else {})
@@ -66,21 +93,37 @@ def main(argv=None) -> int:
         for r in range(args.reps):
             for label in chosen:
                 method, extra = CONFIGS[label]
-                p = pd.config(work, rate=1000.0, url=str(log), channel="unused", duration_s=60.0, transport="file",
-                              method=method, name=f"{method}.toml")
+                p = pd.config(
+                    work,
+                    rate=1000.0,
+                    url=str(log),
+                    channel="unused",
+                    duration_s=60.0,
+                    transport="file",
+                    method=method,
+                    name=f"{method}.toml",
+                )
                 p.write_text(p.read_text() + extra)
                 for tree_name, tree in trees.items():
                     res = run(log, p, work / "out.log", tree)
                     cpu.setdefault((tree_name, label), []).append(res["cpu_s"])
-                    print(f"rep {r} [{tree_name}] {label}: CPU {res['cpu_s']:.2f} s = {3600 / res['cpu_s']:.0f}x, "
-                          f"peak RSS {res['rss_mib']:.0f} MiB, {res['state']}, {res['samples']} samples, "
-                          f"load {res['load']}", flush=True)
+                    print(
+                        f"rep {r} [{tree_name}] {label}: CPU {res['cpu_s']:.2f} s = {3600 / res['cpu_s']:.0f}x, "
+                        f"peak RSS {res['rss_mib']:.0f} MiB, {res['state']}, {res['samples']} samples, "
+                        f"load {res['load']}",
+                        flush=True,
+                    )
     for (tree_name, label), xs in cpu.items():
         print(f"[{tree_name}] {label}: median CPU {np.median(xs):.2f} s of {len(xs)} (min {min(xs):.2f})")
     for tree_name in trees:
-        on, off = cpu.get((tree_name, "auto, navigation on (shipped)")), cpu.get((tree_name, "auto, navigation off"))
+        on, off = (
+            cpu.get((tree_name, "auto, navigation on (shipped)")),
+            cpu.get((tree_name, "auto, navigation off")),
+        )
         if on and off:
-            print(f"[{tree_name}] navigation on minus off: {np.median(on) - np.median(off):.2f} s per hour (medians)")
+            print(
+                f"[{tree_name}] navigation on minus off: {np.median(on) - np.median(off):.2f} s per hour (medians)"
+            )
     return 0
 
 

@@ -41,7 +41,14 @@ from gyroservice.constants import RAD_PER_ARCSEC  # noqa: E402
 from gyroservice.earth import Site  # noqa: E402
 from gyroservice.samples import ImuBlock  # noqa: E402
 from gyroservice.sim.imu import ImuErrors  # noqa: E402
-from gyroservice.sim.trajectory import Motion, Sinusoid, Trajectory, named_motion, narrow_band, simulate_trajectory  # noqa: E402
+from gyroservice.sim.trajectory import (
+    Motion,
+    Sinusoid,
+    Trajectory,
+    named_motion,
+    narrow_band,
+    simulate_trajectory,
+)  # noqa: E402
 
 GYRO_COUNT_RAD = 0.1 * RAD_PER_ARCSEC
 ACCEL_COUNT_MPS = 125.0 * UG  # 125 ug s per count: a velocity increment
@@ -49,11 +56,18 @@ VIB_LINES_HZ = (13.0, 23.0, 31.0, 46.0)
 VIB_ANGLE_RAD = 2.0 * RAD_PER_ARCSEC
 VIB_ACCEL_MPS2 = 5e-3 * 9.80665
 ROCK_HZ, ROCK_DEG = 1.8, 0.05
-NOISE_ONLY = SimpleNamespace(gyro_arw_rad_sqrt_s=FOG_ARW_RAD_SQRT_S, accel_vrw_mps_sqrt_s=FOG_VRW_MPS_SQRT_S,
-                             gyro_bias_sigma_rad_s=1e-12, accel_bias_sigma_mps2=1e-12,
-                             gyro_bias_instability_rad_s=0.0, accel_bias_instability_mps2=0.0,
-                             gyro_scale_factor_sigma_ppm=None, gyro_misalignment_sigma_arcsec=None,
-                             accel_scale_factor_sigma_ppm=None, accel_misalignment_sigma_arcsec=None)
+NOISE_ONLY = SimpleNamespace(
+    gyro_arw_rad_sqrt_s=FOG_ARW_RAD_SQRT_S,
+    accel_vrw_mps_sqrt_s=FOG_VRW_MPS_SQRT_S,
+    gyro_bias_sigma_rad_s=1e-12,
+    accel_bias_sigma_mps2=1e-12,
+    gyro_bias_instability_rad_s=0.0,
+    accel_bias_instability_mps2=0.0,
+    gyro_scale_factor_sigma_ppm=None,
+    gyro_misalignment_sigma_arcsec=None,
+    accel_scale_factor_sigma_ppm=None,
+    accel_misalignment_sigma_arcsec=None,
+)
 STATIC_METHODS = ("differential", "fine")
 
 
@@ -102,21 +116,34 @@ def static_case(rng: np.random.Generator, name: str, duration_s: float):
 
 STATIC_CASES = ("white", "lowpass-2Hz", "counts", "vib+counts", "rocking+vib+counts")
 
-ROCKING = Motion(roll=(Sinusoid(np.radians(ROCK_DEG), 1 / ROCK_HZ, 0.0),),
-                 pitch=(Sinusoid(np.radians(0.6 * ROCK_DEG), 0.6, 1.0),),
-                 heave=(Sinusoid(0.002, 0.5, 2.0),))
+ROCKING = Motion(
+    roll=(Sinusoid(np.radians(ROCK_DEG), 1 / ROCK_HZ, 0.0),),
+    pitch=(Sinusoid(np.radians(0.6 * ROCK_DEG), 0.6, 1.0),),
+    heave=(Sinusoid(0.002, 0.5, 2.0),),
+)
 SWAY_CASES = {
     "rocking+vib+counts": (ROCKING, True),
-    "rocking-random+vib+counts": (Motion(*(tuple(c for t in getattr(ROCKING, k) for c in narrow_band(t))
-                                          for k in ("roll", "pitch", "yaw", "heave", "surge", "sway"))), True),
+    "rocking-random+vib+counts": (
+        Motion(
+            *(
+                tuple(c for t in getattr(ROCKING, k) for c in narrow_band(t))
+                for k in ("roll", "pitch", "yaw", "heave", "surge", "sway")
+            )
+        ),
+        True,
+    ),
     "quay+counts": (named_motion("quay"), False),
     "quay-random+counts": (named_motion("quay-random"), False),
 }
 
 
-def sway_run(rng: np.random.Generator, seed: int, motion: Motion, vib: bool, times=(120, 300)) -> dict[int, tuple[float, float, float]]:
+def sway_run(
+    rng: np.random.Generator, seed: int, motion: Motion, vib: bool, times=(120, 300)
+) -> dict[int, tuple[float, float, float]]:
     site = Site.from_deg(45.0)
-    traj = Trajectory(site, rng.normal(0, 0.03), rng.normal(0, 0.03), rng.uniform(0, 2 * np.pi), motion.with_phases(rng))
+    traj = Trajectory(
+        site, rng.normal(0, 0.03), rng.normal(0, 0.03), rng.uniform(0, 2 * np.pi), motion.with_phases(rng)
+    )
     errors = ImuErrors(gyro_arw_rad_sqrt_s=FOG_ARW_RAD_SQRT_S, accel_vrw_mps_sqrt_s=FOG_VRW_MPS_SQRT_S)
     blk = ImuBlock.concat(list(simulate_trajectory(traj, errors, 100.0, max(times), seed=seed, block_s=10.0)))
     dt = 0.01
@@ -133,8 +160,11 @@ def sway_run(rng: np.random.Generator, seed: int, motion: Motion, vib: bool, tim
         T = int(round(al.t_last))
         if T in times:
             s = al.solution()
-            out[T] = (float(attitude_error_ned(s.C_bn, traj.C_bn(al.t_last))[2]), float(np.radians(s.heading_sigma_deg)),
-                      float(s.details.get("white_noise_used", {}).get("scale_of_measured", 1.0)))
+            out[T] = (
+                float(attitude_error_ned(s.C_bn, traj.C_bn(al.t_last))[2]),
+                float(np.radians(s.heading_sigma_deg)),
+                float(s.details.get("white_noise_used", {}).get("scale_of_measured", 1.0)),
+            )
     return out
 
 
@@ -145,7 +175,9 @@ def main() -> None:
     ap.add_argument("--duration", type=float, default=120.0)
     args = ap.parse_args()
     t0 = time.process_time()
-    print(f"static methods, {args.runs} runs of {args.duration:g} s, 100 Hz, 45 deg N, profile = true noise, no biases")
+    print(
+        f"static methods, {args.runs} runs of {args.duration:g} s, 100 Hz, 45 deg N, profile = true noise, no biases"
+    )
     print("| case | method | coverage 2 sigma | err/sigma RMS | sigma mean (deg) |")
     print("|---|---|---|---|---|")
     for name in STATIC_CASES:
@@ -160,7 +192,9 @@ def main() -> None:
             cov, rms = coverage(r[:, 0] / r[:, 1])
             print(f"| {name} | {m} | {cov:.3f} | {rms:.2f} | {np.degrees(r[:, 1].mean()):.4f} |")
     print(f"\nsway, {args.sway_runs} runs, at 120 / 300 s")
-    print("| case | T (s) | coverage 2 sigma | err/sigma RMS | err RMS (deg) | sigma mean (deg) | scale of measured noise (median) |")
+    print(
+        "| case | T (s) | coverage 2 sigma | err/sigma RMS | err RMS (deg) | sigma mean (deg) | scale of measured noise (median) |"
+    )
     print("|---|---|---|---|---|---|---|")
     for name, (motion, vib) in SWAY_CASES.items():
         rows: dict[int, list[tuple[float, float, float]]] = {120: [], 300: []}
@@ -171,8 +205,10 @@ def main() -> None:
         for T, v in rows.items():
             r = np.array(v)
             cov, rms = coverage(r[:, 0] / r[:, 1])
-            print(f"| {name} | {T} | {cov:.3f} | {rms:.2f} | {np.degrees(np.sqrt(np.mean(r[:, 0] ** 2))):.4f} | "
-                  f"{np.degrees(r[:, 1].mean()):.4f} | {np.median(r[:, 2]):.3g} |")
+            print(
+                f"| {name} | {T} | {cov:.3f} | {rms:.2f} | {np.degrees(np.sqrt(np.mean(r[:, 0] ** 2))):.4f} | "
+                f"{np.degrees(r[:, 1].mean()):.4f} | {np.median(r[:, 2]):.3g} |"
+            )
     print(f"\nCPU {time.process_time() - t0:.0f} s")
 
 

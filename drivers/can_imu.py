@@ -50,8 +50,19 @@ def _fast_decoder(m):
     """
     if m.is_multiplexed() or any(s.byte_order != "little_endian" or s.is_float for s in m.signals):
         return None
-    spec = [(s.name, s.start, (1 << s.length) - 1, s.is_signed, 1 << (s.length - 1), 1 << s.length,
-             s.scale, s.offset) for s in m.signals]
+    spec = [
+        (
+            s.name,
+            s.start,
+            (1 << s.length) - 1,
+            s.is_signed,
+            1 << (s.length - 1),
+            1 << s.length,
+            s.scale,
+            s.offset,
+        )
+        for s in m.signals
+    ]
     length = m.length
 
     def decode(data: bytes) -> dict:
@@ -110,13 +121,17 @@ class CanImuOptions(DriverOptions):
         except UnsafeFileError as e:
             raise ValueError(f"dbc: {e}") from None
         except Exception as e:  # noqa: BLE001 - cantools raises many types on bad input
-            raise ValueError(f"dbc: {self.dbc}: not a DBC file cantools can read "
-                             f"({type(e).__name__}: {_short(str(e), 200)})") from None
+            raise ValueError(
+                f"dbc: {self.dbc}: not a DBC file cantools can read "
+                f"({type(e).__name__}: {_short(str(e), 200)})"
+            ) from None
         try:
             CanImuDriver(100.0, self.driver_dict())
         except Exception as e:  # noqa: BLE001 - any refusal of the driver names the DBC
-            raise ValueError(f"dbc: {self.dbc}: does not hold the IMU messages the can-imu driver "
-                             f"needs: {type(e).__name__}: {_short(str(e), 200)}") from None
+            raise ValueError(
+                f"dbc: {self.dbc}: does not hold the IMU messages the can-imu driver "
+                f"needs: {type(e).__name__}: {_short(str(e), 200)}"
+            ) from None
         return self
 
     @field_validator("gyro_signals", "accel_signals")
@@ -190,7 +205,10 @@ class CanImuDriver(CanDriver):
         self._limits = {s: float(o.get("max_gyro_rad_s", MAX_GYRO_RAD_S)) for s in self.gyro_signals}
         amax = float(o.get("max_accel_g", MAX_ACCEL_MPS2 / G0)) * G0
         self._limits.update({s: amax for s in self.accel_signals})
-        checked = {m.name: [(s.name, self._limits[s.name]) for s in m.signals if s.name in self._limits] for m in msgs}
+        checked = {
+            m.name: [(s.name, self._limits[s.name]) for s in m.signals if s.name in self._limits]
+            for m in msgs
+        }
         # (frame id, extended) -> (message name, decode function, signals to range-check)
         self._route = {k: (m.name, self._decoders[m.name], checked[m.name]) for k, m in self._by_key.items()}
         bits = {m.get_signal_by_name(self.counter_signal).length for m in msgs}
@@ -206,8 +224,14 @@ class CanImuDriver(CanDriver):
 
     def can_filters(self) -> list[dict[str, int | bool]]:
         """One exact-ID filter per IMU message of the DBC."""
-        return [{"can_id": m.frame_id, "can_mask": 0x1FFFFFFF if m.is_extended_frame else 0x7FF,
-                 "extended": bool(m.is_extended_frame)} for m in self.messages]
+        return [
+            {
+                "can_id": m.frame_id,
+                "can_mask": 0x1FFFFFFF if m.is_extended_frame else 0x7FF,
+                "extended": bool(m.is_extended_frame),
+            }
+            for m in self.messages
+        ]
 
     def _abandon(self, counter: int) -> None:
         self.stats.rejects["unpaired"] += len(self._pending.pop(counter))
@@ -220,7 +244,9 @@ class CanImuDriver(CanDriver):
             if getattr(msg, "is_error_frame", False) or getattr(msg, "is_remote_frame", False):
                 st.flags["foreign_id"] += 1
                 continue
-            route = self._route.get((getattr(msg, "arbitration_id", None), bool(getattr(msg, "is_extended_id", False))))
+            route = self._route.get(
+                (getattr(msg, "arbitration_id", None), bool(getattr(msg, "is_extended_id", False)))
+            )
             if route is None:
                 st.flags["foreign_id"] += 1
                 continue
@@ -293,8 +319,11 @@ class CanImuDriver(CanDriver):
                 data = m.encode(values, strict=False)
                 out.append(
                     can.Message(
-                        timestamp=ts[i], arbitration_id=m.frame_id, is_extended_id=bool(m.is_extended_frame),
-                        data=data, is_fd=bool(getattr(m, "is_fd", False)) or len(data) > 8,
+                        timestamp=ts[i],
+                        arbitration_id=m.frame_id,
+                        is_extended_id=bool(m.is_extended_frame),
+                        data=data,
+                        is_fd=bool(getattr(m, "is_fd", False)) or len(data) > 8,
                     )
                 )
         return out

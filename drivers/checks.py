@@ -63,8 +63,9 @@ def reject(stats: DriverStats, checks: list[tuple[str, np.ndarray]], k: int) -> 
     return keep
 
 
-def value_checks(gyro: np.ndarray, accel: np.ndarray, max_gyro: float,
-                 max_accel: float) -> list[tuple[str, np.ndarray]]:
+def value_checks(
+    gyro: np.ndarray, accel: np.ndarray, max_gyro: float, max_accel: float
+) -> list[tuple[str, np.ndarray]]:
     """``nonfinite`` and ``out_of_range`` masks for (k, 3) gyro [rad/s] / accel [m/s^2]."""
     finite = np.isfinite(gyro).all(axis=1) & np.isfinite(accel).all(axis=1)
     # NaN compares False, so no errstate needed; Inf is caught as nonfinite first
@@ -121,8 +122,9 @@ def as_bytes(data: bytes | bytearray | memoryview) -> bytes:
     raise TypeError(f"expected bytes, got {type(data).__name__}")
 
 
-def complete_lines(tail: bytes, data: bytes | bytearray | memoryview, stats: DriverStats,
-                   max_line: int) -> tuple[list[bytes], bytes]:
+def complete_lines(
+    tail: bytes, data: bytes | bytearray | memoryview, stats: DriverStats, max_line: int
+) -> tuple[list[bytes], bytes]:
     """The complete (LF-terminated) lines of ``tail + data``, unstripped, and the new tail:
     the partial line after the last LF, dropped and counted (``too_long``, its bytes
     skipped) when it is longer than ``max_line`` (an unterminated line that long is garbage,

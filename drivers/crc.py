@@ -25,8 +25,9 @@ _VECTOR_MIN_ROWS = 128
 class Crc:
     """A non-reflected CRC (``refin = refout = False``) of ``width`` 16 or 32 bits."""
 
-    def __init__(self, width: int, poly: int, init: int, xorout: int = 0,
-                 fast: Callable[[bytes], int] | None = None) -> None:
+    def __init__(
+        self, width: int, poly: int, init: int, xorout: int = 0, fast: Callable[[bytes], int] | None = None
+    ) -> None:
         if width not in (16, 32):
             raise ValueError("width must be 16 or 32")
         self.width = width

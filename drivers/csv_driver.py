@@ -55,7 +55,9 @@ class CsvDriver(StreamDriver):
     def feed(self, data: bytes) -> ImuBlock:
         lines, self._tail = complete_lines(self._tail, data, self.stats, MAX_LINE)
         lines = [ln.strip() for ln in lines]
-        lines = [ln for ln in lines if ln and not ln.startswith(b"#") and ln.replace(b" ", b"") != HEADER.encode()]
+        lines = [
+            ln for ln in lines if ln and not ln.startswith(b"#") and ln.replace(b" ", b"") != HEADER.encode()
+        ]
         if not lines:
             return ImuBlock.empty()
         vals = self._parse(lines)

@@ -51,7 +51,7 @@ def _parse_sync(v) -> bytes:
     else:
         b = bytes(int(x) & 0xFF for x in v)
     if not 1 <= len(b) <= 8:
-        raise ValueError("option sync: 1 to 8 bytes, e.g. \"AA55\"")
+        raise ValueError('option sync: 1 to 8 bytes, e.g. "AA55"')
     return b
 
 
@@ -87,7 +87,9 @@ class Fog100Options(DriverOptions):
         except ValueError:
             n = 0
         if not 1 <= n <= 8:
-            raise ValueError(f"must be a hex string of 1 to 8 whole bytes, e.g. 'A55A' or '0xA5 0x5A' (got {v!r})")
+            raise ValueError(
+                f"must be a hex string of 1 to 8 whole bytes, e.g. 'A55A' or '0xA5 0x5A' (got {v!r})"
+            )
         return v
 
     @model_validator(mode="after")
@@ -148,8 +150,15 @@ class Fog100Driver(FramedStreamDriver):
         self._crc = crc
         v = e + ("f4" if is_float else "i4")
         self._dtype = np.dtype(
-            [("sync", "u1", (len(self.sync),)), ("seq", e + "u2"), ("time_us", e + "u4"),
-             ("gyro", v, (3,)), ("accel", v, (3,)), ("status", "u1"), ("crc", e + f"u{crc.nbytes}")]
+            [
+                ("sync", "u1", (len(self.sync),)),
+                ("seq", e + "u2"),
+                ("time_us", e + "u4"),
+                ("gyro", v, (3,)),
+                ("accel", v, (3,)),
+                ("status", "u1"),
+                ("crc", e + f"u{crc.nbytes}"),
+            ]
         )
         self.lexer = FrameLexer(self.sync, self._dtype.itemsize, crc, self.byteorder)
         self.seq = WrapClock(16)

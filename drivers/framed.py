@@ -89,8 +89,11 @@ class FramedStreamDriver(StreamDriver):
         if step.size and step.max() > 1:
             st.gaps += int((step[step > 1] - 1).sum())
         # whole-block test for the clean case first (a NaN max compares False, so it fails too)
-        fine = (np.abs(f.gyro).max() <= self.max_gyro and np.abs(f.accel).max() <= self.max_accel
-                and not dup.any())
+        fine = (
+            np.abs(f.gyro).max() <= self.max_gyro
+            and np.abs(f.accel).max() <= self.max_accel
+            and not dup.any()
+        )
         if self.clock_us is not None:
             if f.time_us is None:
                 raise ValueError(f"{self.name}: decode_frames gave no time_us but the driver has clock_us")

@@ -37,12 +37,27 @@ HEADER_B = bytes.fromhex("FE81FF56")
 STATUS_ALL_GOOD = 0x77
 
 DTYPE_A = np.dtype(
-    [("header", ">u4"), ("gyro", ">f4", (3,)), ("accel", ">f4", (3,)), ("status", "u1"),
-     ("seq", "u1"), ("temp", ">i2"), ("crc", ">u4")]
+    [
+        ("header", ">u4"),
+        ("gyro", ">f4", (3,)),
+        ("accel", ">f4", (3,)),
+        ("status", "u1"),
+        ("seq", "u1"),
+        ("temp", ">i2"),
+        ("crc", ">u4"),
+    ]
 )
 DTYPE_B = np.dtype(
-    [("header", ">u4"), ("gyro", ">f4", (3,)), ("accel", ">f4", (3,)), ("time_us", ">u4"),
-     ("status", "u1"), ("seq", "u1"), ("temp", ">i2"), ("crc", ">u4")]
+    [
+        ("header", ">u4"),
+        ("gyro", ">f4", (3,)),
+        ("accel", ">f4", (3,)),
+        ("time_us", ">u4"),
+        ("status", "u1"),
+        ("seq", "u1"),
+        ("temp", ">i2"),
+        ("crc", ">u4"),
+    ]
 )
 assert DTYPE_A.itemsize == 36 and DTYPE_B.itemsize == 40
 

@@ -104,7 +104,7 @@ class FrameLexer:
         k = (len(buf) - p0) // L if p0 >= 0 else 0
         if k < 2:
             return None
-        rows = a[p0:p0 + k * L].reshape(k, L)
+        rows = a[p0 : p0 + k * L].reshape(k, L)
         if not (rows[:, :H] == self._hdr).all() or not self._crc_ok(rows).all():
             return None
         crc = rows[:, -nb:]
@@ -168,14 +168,22 @@ class FrameLexer:
             if p >= end:
                 keep.append(i)
                 end = p + self.length
-            elif p >= end - self._hdr.size or (len(keep) >= 2 and np.array_equal(rows[keep[-1]], rows[keep[-2]])):
+            elif p >= end - self._hdr.size or (
+                len(keep) >= 2 and np.array_equal(rows[keep[-1]], rows[keep[-2]])
+            ):
                 keep[-1] = i
                 end = p + self.length
         return np.array(keep, dtype=np.intp)
 
 
-def python_scan(buf: bytes, header: bytes, length: int, crc_fn: Callable[[bytes], int], crc_nbytes: int,
-                crc_byteorder: ByteOrder = "big") -> tuple[list[bytes], int, int]:
+def python_scan(
+    buf: bytes,
+    header: bytes,
+    length: int,
+    crc_fn: Callable[[bytes], int],
+    crc_nbytes: int,
+    crc_byteorder: ByteOrder = "big",
+) -> tuple[list[bytes], int, int]:
     """The gpsd-style walk, frame by frame; also the oracle the tests check the vectorised walk against.
 
     Returns ``(frames: list[bytes], crc_rejects, keep_from)``.
@@ -214,8 +222,15 @@ def python_scan(buf: bytes, header: bytes, length: int, crc_fn: Callable[[bytes]
             i = j + 1
 
 
-def _valid_in_tail(buf: bytes, j: int, header: bytes, length: int, crc_fn: Callable[[bytes], int], nb: int,
-                   crc_byteorder: ByteOrder) -> int | None:
+def _valid_in_tail(
+    buf: bytes,
+    j: int,
+    header: bytes,
+    length: int,
+    crc_fn: Callable[[bytes], int],
+    nb: int,
+    crc_byteorder: ByteOrder,
+) -> int | None:
     """Start of the first complete CRC-valid frame whose header begins in the last
     ``len(header)`` bytes of the frame at ``j``, or None."""
     H, n = len(header), len(buf)

@@ -28,7 +28,13 @@ from typing import Any
 import numpy as np
 
 from gyroservice.drivers import DriverOptions, StreamDriver
-from gyroservice.io_psins import PsinsFormatError, PsinsHeader, SampleClock, counts_to_block, parse_header_rows
+from gyroservice.io_psins import (
+    PsinsFormatError,
+    PsinsHeader,
+    SampleClock,
+    counts_to_block,
+    parse_header_rows,
+)
 from gyroservice.samples import ImuBlock
 
 from .checks import G0, MAX_ACCEL_MPS2, MAX_GYRO_RAD_S, complete_lines, never_raise, reject, value_checks
@@ -95,8 +101,11 @@ class PsinsDriver(StreamDriver):
         if counts.shape[0] == 0:
             return ImuBlock.empty()
         block = counts_to_block(self.header, counts, t, dt)
-        keep = reject(self.stats, value_checks(block.gyro_rad_s, block.accel_mps2, self.max_gyro, self.max_accel),
-                      len(block))
+        keep = reject(
+            self.stats,
+            value_checks(block.gyro_rad_s, block.accel_mps2, self.max_gyro, self.max_accel),
+            len(block),
+        )
         if keep.any():
             self._last_t = float(block.t_s[keep][-1])
         self.stats.frames_ok += int(keep.sum())

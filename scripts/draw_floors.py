@@ -39,8 +39,10 @@ def floors_from_pyproject() -> tuple[list[list[str]], list[bool]]:
     for contract in cfg["contracts"]:
         if contract["type"] == "layers":
             layers = contract["layers"]
-            return ([[m.strip() for m in layer.replace("|", ":").split(":")] for layer in layers],
-                    ["|" in layer for layer in layers])
+            return (
+                [[m.strip() for m in layer.replace("|", ":").split(":")] for layer in layers],
+                ["|" in layer for layer in layers],
+            )
     raise SystemExit("pyproject.toml has no import-linter layers contract")
 
 
@@ -92,18 +94,43 @@ def main() -> None:
     y_of = {k: n - 1 - k for k in range(n)}
     for k, layer in enumerate(floors):
         y = y_of[k]
-        ax.add_patch(FancyBboxPatch((0.05, y - 0.38), 9.3, 0.76, boxstyle="round,pad=0.01",
-                                    fc="#f3f1ea" if k % 2 else "#e9eef3", ec="none"))
+        ax.add_patch(
+            FancyBboxPatch(
+                (0.05, y - 0.38),
+                9.3,
+                0.76,
+                boxstyle="round,pad=0.01",
+                fc="#f3f1ea" if k % 2 else "#e9eef3",
+                ec="none",
+            )
+        )
         width = 9.0 / len(layer)
         for j, m in enumerate(layer):
             x = 0.2 + j * width
-            ax.add_patch(FancyBboxPatch((x, y - 0.28), width - 0.15, 0.56, boxstyle="round,pad=0.02",
-                                        fc="white", ec="#456"))
+            ax.add_patch(
+                FancyBboxPatch(
+                    (x, y - 0.28), width - 0.15, 0.56, boxstyle="round,pad=0.02", fc="white", ec="#456"
+                )
+            )
             label = m.removeprefix("gyroservice.")
-            ax.text(x + (width - 0.15) / 2, y + 0.06, label, ha="center", va="center",
-                    fontsize=9 if len(layer) < 6 else 7, family="monospace")
-            ax.text(x + (width - 0.15) / 2, y - 0.17, f"{lines_of(m)} lines", ha="center", va="center",
-                    fontsize=6, color="#667")
+            ax.text(
+                x + (width - 0.15) / 2,
+                y + 0.06,
+                label,
+                ha="center",
+                va="center",
+                fontsize=9 if len(layer) < 6 else 7,
+                family="monospace",
+            )
+            ax.text(
+                x + (width - 0.15) / 2,
+                y - 0.17,
+                f"{lines_of(m)} lines",
+                ha="center",
+                va="center",
+                fontsize=6,
+                color="#667",
+            )
     # on the right, the imports as a matrix: row = the importing floor, column = the imported
     # one; everything sits on or below the diagonal when no import runs up
     x0, cell = 9.6, 3.2 / n
@@ -112,16 +139,45 @@ def main() -> None:
         ax.text(x0 - 0.08, y_of[k], str(k + 1), ha="right", va="center", fontsize=5, color="#667")
     biggest = max(between.values(), default=1)
     for (fa, fb), count in between.items():
-        ax.add_patch(plt.Rectangle((x0 + fb * cell, y_of[fa] - 0.5 * cell), cell * 0.92, cell * 0.92,
-                                   fc=plt.cm.Blues(0.25 + 0.75 * count / biggest), ec="none"))
-        ax.text(x0 + (fb + 0.46) * cell, y_of[fa] - 0.04 * cell, str(count), ha="center", va="center",
-                fontsize=4.5, color="black" if count < biggest / 2 else "white")
+        ax.add_patch(
+            plt.Rectangle(
+                (x0 + fb * cell, y_of[fa] - 0.5 * cell),
+                cell * 0.92,
+                cell * 0.92,
+                fc=plt.cm.Blues(0.25 + 0.75 * count / biggest),
+                ec="none",
+            )
+        )
+        ax.text(
+            x0 + (fb + 0.46) * cell,
+            y_of[fa] - 0.04 * cell,
+            str(count),
+            ha="center",
+            va="center",
+            fontsize=4.5,
+            color="black" if count < biggest / 2 else "white",
+        )
     for fa in range(n):  # the diagonal
-        ax.add_patch(plt.Rectangle((x0 + fa * cell, y_of[fa] - 0.5 * cell), cell * 0.92, cell * 0.92,
-                                   fill=False, ec="#bbb", lw=0.4))
+        ax.add_patch(
+            plt.Rectangle(
+                (x0 + fa * cell, y_of[fa] - 0.5 * cell),
+                cell * 0.92,
+                cell * 0.92,
+                fill=False,
+                ec="#bbb",
+                lw=0.4,
+            )
+        )
     ax.text(x0, -0.45, "imports: row imports column", fontsize=6, color="#456")
-    ax.text(0.05, n - 0.45, f"{n} floors, top to bottom; {sum(between.values())} module imports between "
-            f"them, {len(bad)} against the floors", fontsize=9, va="bottom", color="#a22" if bad else "#333")
+    ax.text(
+        0.05,
+        n - 0.45,
+        f"{n} floors, top to bottom; {sum(between.values())} module imports between "
+        f"them, {len(bad)} against the floors",
+        fontsize=9,
+        va="bottom",
+        color="#a22" if bad else "#333",
+    )
     for i, (m, imported) in enumerate(bad[:8]):
         ax.text(9.5, -0.4 + 0.3 * i, f"{m} -> {imported}", fontsize=6, color="#a22")
     fig.tight_layout()

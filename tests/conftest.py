@@ -17,9 +17,9 @@ MARKERS = {
     "vcan": "needs a real SocketCAN vcan0 interface (runs in the QEMU VM on machines without CAN)",
     "slow": "Monte Carlo tests taking more than a few seconds",
     "checkout": "reads files only a source checkout has (config/*.toml, systemd/, docs/): "
-                "deselected by the wheel job; pass the reason as checkout(reason=...)",
+    "deselected by the wheel job; pass the reason as checkout(reason=...)",
     "physics": "pure numerics in-process (no CLI, daemon, pty, subprocess, driver or entry-point listing): "
-               "run by the host suite only; the wheel job deselects them (PHYSICS_MODULES below)",
+    "run by the host suite only; the wheel job deselects them (PHYSICS_MODULES below)",
 }
 
 # The `physics` marker: test modules whose subject is a numerical result of library code called
@@ -30,32 +30,58 @@ MARKERS = {
 # systemd, packaging. Every test here is marked but the ones in PHYSICS_EXCEPT;
 # tests/test_physics_marker.py checks that no marked test (nor its fixtures) reaches for the
 # installed surface. Monte Carlo modules first: they are most of the host suite's time.
-PHYSICS_MODULES = frozenset({
-    "test_sway.py", "test_nav_under_way.py", "test_faults.py", "test_nav_filter.py", "test_nav_measurements.py",
-    "test_nav_mechanisation.py", "test_nav_reacquire.py", "test_nav_still_pass.py", "test_nav_still_consistency.py",
-    "test_robust_coning.py", "test_robust_coverage.py", "test_robust_glitch.py", "test_robust_streaming.py",
-    "test_sigma_realnoise.py", "test_fine_bound.py", "test_sway_filter.py", "test_sway_flicker.py",
-    "test_strapdown.py", "test_trajectory.py", "test_independent_truth.py", "test_helpers_bases.py",
-    "test_helpers_imu_errors.py", "test_engine_follow.py", "test_base_motion.py", "test_two_position.py",
-    "test_engine_navigation.py", "test_auto_lazy.py",
-    "test_base_motion_disturbed.py", "test_stationarity_gate.py", "test_sim_bases.py",
-})
+PHYSICS_MODULES = frozenset(
+    {
+        "test_sway.py",
+        "test_nav_under_way.py",
+        "test_faults.py",
+        "test_nav_filter.py",
+        "test_nav_measurements.py",
+        "test_nav_mechanisation.py",
+        "test_nav_reacquire.py",
+        "test_nav_still_pass.py",
+        "test_nav_still_consistency.py",
+        "test_robust_coning.py",
+        "test_robust_coverage.py",
+        "test_robust_glitch.py",
+        "test_robust_streaming.py",
+        "test_sigma_realnoise.py",
+        "test_fine_bound.py",
+        "test_sway_filter.py",
+        "test_sway_flicker.py",
+        "test_strapdown.py",
+        "test_trajectory.py",
+        "test_independent_truth.py",
+        "test_helpers_bases.py",
+        "test_helpers_imu_errors.py",
+        "test_engine_follow.py",
+        "test_base_motion.py",
+        "test_two_position.py",
+        "test_engine_navigation.py",
+        "test_auto_lazy.py",
+        "test_base_motion_disturbed.py",
+        "test_stationarity_gate.py",
+        "test_sim_bases.py",
+    }
+)
 #: "module::test" left in the wheel job although their module is physics (they run the CLI or a
 #: subprocess, or list the entry points)
-PHYSICS_EXCEPT = frozenset({
-    "test_sway.py::test_cli_simulate_motion_then_align",
-    "test_sway.py::test_registered",
-    "test_two_position.py::test_registered",
-    "test_base_motion_disturbed.py::test_align_on_the_real_recording_answers_from_all_of_it",
-    "test_engine_navigation.py::test_status_sd_notify_and_ths_while_under_way",
-    "test_sim_bases.py::test_simulate_command_takes_the_real_bases",
-    "test_sim_bases.py::test_simulate_names_the_motions_on_an_unknown_one",
-    "test_stationarity_gate.py::test_cli_aligns_a_kvh_recording_at_1khz_without_a_profile",
-    "test_helpers_bases.py::test_helpers_do_not_use_the_product",
-    "test_two_position.py::test_cli_simulate_and_align_two_position",
-    "test_two_position.py::test_cli_align_refuses_a_small_turn",
-    "test_two_position.py::test_cli_align_single_position_file_explains",
-})
+PHYSICS_EXCEPT = frozenset(
+    {
+        "test_sway.py::test_cli_simulate_motion_then_align",
+        "test_sway.py::test_registered",
+        "test_two_position.py::test_registered",
+        "test_base_motion_disturbed.py::test_align_on_the_real_recording_answers_from_all_of_it",
+        "test_engine_navigation.py::test_status_sd_notify_and_ths_while_under_way",
+        "test_sim_bases.py::test_simulate_command_takes_the_real_bases",
+        "test_sim_bases.py::test_simulate_names_the_motions_on_an_unknown_one",
+        "test_stationarity_gate.py::test_cli_aligns_a_kvh_recording_at_1khz_without_a_profile",
+        "test_helpers_bases.py::test_helpers_do_not_use_the_product",
+        "test_two_position.py::test_cli_simulate_and_align_two_position",
+        "test_two_position.py::test_cli_align_refuses_a_small_turn",
+        "test_two_position.py::test_cli_align_single_position_file_explains",
+    }
+)
 
 
 def pytest_configure(config: pytest.Config) -> None:
@@ -73,6 +99,7 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if is_physics(item):
             item.add_marker(pytest.mark.physics)
+
 
 # AF_UNIX socket paths are limited to 107 bytes (sun_path is 108 with the NUL). pytest's
 # tmp_path lives under $TMPDIR and the test's name, which in CI can be long enough to cross it.

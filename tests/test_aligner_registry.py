@@ -57,10 +57,17 @@ def test_make_aligner_validates_once_and_passes_the_model():
         make_aligner("differential", SITE, None, opts, steps=2)
 
 
-@pytest.mark.parametrize("method, options, match", [
-    ("sway", {"epoch_s": 2.0, "coarse_s": 5.0}, "coarse_s: must be at least 4 epochs"),
-    ("two-position", {"min_turn_deg": 10.0, "nudge_deg": 12.0}, "nudge_deg: must be smaller than min_turn_deg"),
-])
+@pytest.mark.parametrize(
+    "method, options, match",
+    [
+        ("sway", {"epoch_s": 2.0, "coarse_s": 5.0}, "coarse_s: must be at least 4 epochs"),
+        (
+            "two-position",
+            {"min_turn_deg": 10.0, "nudge_deg": 12.0},
+            "nudge_deg: must be smaller than min_turn_deg",
+        ),
+    ],
+)
 def test_checks_across_keys_live_in_the_model(method, options, match):
     """What the constructors checked by hand is the Options model's: make_aligner and the
     config refuse it with the key named."""
@@ -100,10 +107,19 @@ def test_config_method_tables(tmp_path):
     assert AlignmentConfig.model_validate({"method": "two-position"}).method_options() == {}
     from tests.helpers.harness import write_config
 
-    cfg = write_config(tmp_path, driver="fog100", url=str(tmp_path / "cap.bin"), transport="file", rate_hz=100.0,
-                       channel="unused", duration_s=60.0)  # a complete daemon config, as the demo writes it
-    cfg.write_text(cfg.read_text() + '\n[alignment.differential]\ntf_sec = 0.1\n')
-    with pytest.raises(ConfigError, match=r"alignment\.differential\.tf_sec: unknown key; did you mean 'tf_s'"):
+    cfg = write_config(
+        tmp_path,
+        driver="fog100",
+        url=str(tmp_path / "cap.bin"),
+        transport="file",
+        rate_hz=100.0,
+        channel="unused",
+        duration_s=60.0,
+    )  # a complete daemon config, as the demo writes it
+    cfg.write_text(cfg.read_text() + "\n[alignment.differential]\ntf_sec = 0.1\n")
+    with pytest.raises(
+        ConfigError, match=r"alignment\.differential\.tf_sec: unknown key; did you mean 'tf_s'"
+    ):
         load_config(cfg)
 
 
@@ -157,22 +173,57 @@ def test_third_party_aligner_is_one_module_and_one_entry_point(tmp_path):
     (site / "constant_aligner-0.1.dist-info").mkdir(parents=True)
     (site / "constant_aligner.py").write_text(textwrap.dedent(PLUGIN))
     (site / "constant_aligner-0.1.dist-info" / "METADATA").write_text(
-        "Metadata-Version: 2.1\nName: constant-aligner\nVersion: 0.1\n")
+        "Metadata-Version: 2.1\nName: constant-aligner\nVersion: 0.1\n"
+    )
     (site / "constant_aligner-0.1.dist-info" / "entry_points.txt").write_text(
-        "[gyroservice.aligners]\nconstant = constant_aligner:ConstantAligner\n")
+        "[gyroservice.aligners]\nconstant = constant_aligner:ConstantAligner\n"
+    )
     csv = tmp_path / "still.csv"
-    assert subprocess.run([sys.executable, "-m", "gyroservice", "simulate", "--lat", "45", "--duration", "5",
-                           "--out", str(csv)], capture_output=True).returncode == 0
+    assert (
+        subprocess.run(
+            [
+                sys.executable,
+                "-m",
+                "gyroservice",
+                "simulate",
+                "--lat",
+                "45",
+                "--duration",
+                "5",
+                "--out",
+                str(csv),
+            ],
+            capture_output=True,
+        ).returncode
+        == 0
+    )
     env = {"PYTHONPATH": str(site), "PATH": "/usr/bin:/bin"}
-    r = subprocess.run([sys.executable, "-m", "gyroservice", "align", str(csv), "--lat", "45", "--method",
-                        "constant", "--json"], capture_output=True, text=True, env=env)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "gyroservice",
+            "align",
+            str(csv),
+            "--lat",
+            "45",
+            "--method",
+            "constant",
+            "--json",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+    )
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["method"] == "constant"
     # the daemon's config accepts it and validates its options by its model
-    probe = ("from gyroservice.config import AlignmentConfig as A\n"
-             "print(A.model_validate({'method': 'constant', 'constant': {'heading_deg': 30}}).method_options())\n"
-             "try:\n A.model_validate({'method': 'constant', 'constant': {'heading': 30}})\n"
-             "except Exception as e:\n print('refused', e.errors()[0]['loc'])\n")
+    probe = (
+        "from gyroservice.config import AlignmentConfig as A\n"
+        "print(A.model_validate({'method': 'constant', 'constant': {'heading_deg': 30}}).method_options())\n"
+        "try:\n A.model_validate({'method': 'constant', 'constant': {'heading': 30}})\n"
+        "except Exception as e:\n print('refused', e.errors()[0]['loc'])\n"
+    )
     r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env)
     assert r.returncode == 0, r.stderr
     assert "{'heading_deg': 30.0}" in r.stdout and "refused ('constant', 'heading')" in r.stdout
@@ -198,9 +249,17 @@ def test_two_position_on_the_pipelines_verdicts_matches_its_own_classifier(tmp_p
     from gyroservice.sim import ImuErrors, Pose
     from gyroservice.sim.two_position import simulate_two_position
 
-    p = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), rate_hz=100.0, channel="tp",
-                     duration_s=120.0, sensor="fog100", n2k_enabled=False,
-                     extra="\n[navigation]\nenabled = false\n")  # the north finder alone: navigation off (tests/test_engine_navigation.py has it on)
+    p = write_config(
+        tmp_path,
+        driver="kvh1750",
+        url=str(tmp_path / "none.bin"),
+        rate_hz=100.0,
+        channel="tp",
+        duration_s=120.0,
+        sensor="fog100",
+        n2k_enabled=False,
+        extra="\n[navigation]\nenabled = false\n",
+    )  # the north finder alone: navigation off (tests/test_engine_navigation.py has it on)
     p.write_text(p.read_text().replace('method = "differential"', 'method = "two-position"'))
     cfg = load_config(p)
     pipe = Pipeline(EngineOptions.from_config(cfg))
@@ -234,19 +293,33 @@ def test_two_position_takes_the_callers_verdict():
         a.update(blk)
 
 
-@pytest.mark.parametrize("module", sorted({ep.value.split(":")[0]
-                                           for ep in importlib.metadata.entry_points(group="gyroservice.aligners")}))
+@pytest.mark.parametrize(
+    "module",
+    sorted({ep.value.split(":")[0] for ep in importlib.metadata.entry_points(group="gyroservice.aligners")}),
+)
 def test_an_aligner_module_imports_first(module):
     """Importing an aligner module before anything else works (the option models' ranges
     must not pull in the config, which reads the aligner registry)."""
-    r = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120
+    )
     assert r.returncode == 0, r.stderr[-2000:]
 
 
-@pytest.mark.parametrize("module", ["gyroservice.nav", "gyroservice.nav.navigator", "gyroservice.engine.navigation",
-                                    "gyroservice.ranges", "gyroservice.drivers"])
+@pytest.mark.parametrize(
+    "module",
+    [
+        "gyroservice.nav",
+        "gyroservice.nav.navigator",
+        "gyroservice.engine.navigation",
+        "gyroservice.ranges",
+        "gyroservice.drivers",
+    ],
+)
 def test_the_modules_the_config_reads_import_first(module):
     """The config imports the navigator's and the aligners' option models: those modules
     must import on their own too (no circular import through the config)."""
-    r = subprocess.run([sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120
+    )
     assert r.returncode == 0, r.stderr[-2000:]

@@ -71,8 +71,13 @@ def test_still_data_through_auto_is_the_best_static_method():
 @pytest.mark.parametrize("motion", ["quay", "settle"])
 def test_swaying_data_through_auto_is_sway(motion):
     traj = Trajectory(SITE, np.radians(1.0), np.radians(-2.0), np.radians(200.0), named_motion(motion))
-    block = ImuBlock.concat(list(simulate_trajectory(traj, ImuErrors.from_profile(FOG, np.random.default_rng(4)),
-                                                     RATE, 120.5, seed=4)))
+    block = ImuBlock.concat(
+        list(
+            simulate_trajectory(
+                traj, ImuErrors.from_profile(FOG, np.random.default_rng(4)), RATE, 120.5, seed=4
+            )
+        )
+    )
     auto = fed("auto", [block])
     sway = fed("sway", windows(block))  # the pieces auto hands it: whole windows, then the tail
     assert auto.method_used == "sway" and auto.details["auto"]["because"] == "swaying base"
@@ -104,8 +109,13 @@ def pyins_still_then_sway(duration_s, sway_from_s):
     n = int(round(duration_s * RATE))
     t = np.arange(n + 1) / RATE
     on = np.clip((t - sway_from_s) / 10.0, 0.0, 1.0)
-    rph = np.column_stack([1.0 + on * 3.0 * np.sin(2 * np.pi * t / 10.0),
-                           -2.0 + on * np.sin(2 * np.pi * t / 6.7 + 0.7), np.full_like(t, 120.0)])
+    rph = np.column_stack(
+        [
+            1.0 + on * 3.0 * np.sin(2 * np.pi * t / 10.0),
+            -2.0 + on * np.sin(2 * np.pi * t / 6.7 + 0.7),
+            np.full_like(t, 120.0),
+        ]
+    )
     lla = np.tile([50.0, 7.0, 0.0], (n + 1, 1))
     _, imu = sim.generate_imu(t, lla, rph, sensor_type="increment")
     rng = np.random.default_rng(6)
@@ -165,14 +175,22 @@ def test_cli_align_defaults_to_auto_and_says_which(tmp_path, capsys):
     assert main(["align", str(f), "--lat", "50", "--sensor", "fog100", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["method"] == "auto" and out["method_used"] == "differential"
-    assert main(["align", str(f), "--lat", "50", "--sensor", "fog100", "--method", "differential", "--json"]) == 0
+    assert (
+        main(["align", str(f), "--lat", "50", "--sensor", "fog100", "--method", "differential", "--json"])
+        == 0
+    )
     assert json.loads(capsys.readouterr().out)["heading_deg"] == out["heading_deg"]
 
 
 def test_cli_align_on_swaying_data_defaults_to_sway_at_the_last_sample(tmp_path, capsys):
     traj = Trajectory(SITE, np.radians(1.0), np.radians(-2.0), np.radians(200.0), named_motion("quay"))
-    block = ImuBlock.concat(list(simulate_trajectory(traj, ImuErrors.from_profile(FOG, np.random.default_rng(11)),
-                                                     RATE, 100.25, seed=11)))
+    block = ImuBlock.concat(
+        list(
+            simulate_trajectory(
+                traj, ImuErrors.from_profile(FOG, np.random.default_rng(11)), RATE, 100.25, seed=11
+            )
+        )
+    )
     f = tmp_path / "quay.csv"
     write_csv(str(f), [block])
     assert main(["align", str(f), "--lat", "50", "--lon", "7", "--sensor", "fog100", "--json"]) == 0
@@ -185,7 +203,10 @@ def test_cli_align_on_swaying_data_defaults_to_sway_at_the_last_sample(tmp_path,
     assert abs(d) < 3 * out["heading_sigma_deg"]
     assert main(["align", str(f), "--lat", "50", "--method", "differential"]) == 2
     err = capsys.readouterr().err
-    assert "swaying base: method differential needs a still base (methods auto and sway work on a swaying base)" in err
+    assert (
+        "swaying base: method differential needs a still base (methods auto and sway work on a swaying base)"
+        in err
+    )
     assert "net attitude change" in err and "; swaying from t=" in err
 
 
@@ -201,9 +222,18 @@ def _service(tmp_path, method, duration_s=60.0):
     from tests.helpers.harness import write_config
     from gyroservice.daemon.service import GyroService
 
-    cfg_path = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), transport="file",
-                            rate_hz=RATE, channel="unused", duration_s=duration_s, sensor="fog100", level="WARNING",
-                            extra=NAV_OFF)  # these tests look into the aligner after its solution
+    cfg_path = write_config(
+        tmp_path,
+        driver="kvh1750",
+        url=str(tmp_path / "none.bin"),
+        transport="file",
+        rate_hz=RATE,
+        channel="unused",
+        duration_s=duration_s,
+        sensor="fog100",
+        level="WARNING",
+        extra=NAV_OFF,
+    )  # these tests look into the aligner after its solution
     text = cfg_path.read_text().replace('method = "differential"', f'method = "{method}"')
     cfg_path.write_text(text)
     return GyroService(load_config(cfg_path))
@@ -215,8 +245,16 @@ def _pipeline(tmp_path, method, duration_s=60.0):
 
 def quay_blocks(duration_s, seed=8):
     traj = Trajectory(PIPE_SITE, np.radians(1.0), np.radians(-2.0), np.radians(200.0), named_motion("quay"))
-    return traj, list(simulate_trajectory(traj, ImuErrors.from_profile(FOG, np.random.default_rng(seed)),
-                                          RATE, duration_s, seed=seed, block_s=0.5))
+    return traj, list(
+        simulate_trajectory(
+            traj,
+            ImuErrors.from_profile(FOG, np.random.default_rng(seed)),
+            RATE,
+            duration_s,
+            seed=seed,
+            block_s=0.5,
+        )
+    )
 
 
 def test_daemon_auto_aligns_on_a_swaying_base_with_sway(tmp_path):
@@ -245,8 +283,9 @@ def test_daemon_static_method_on_a_swaying_base_is_motion_with_the_reason(tmp_pa
     for b in blocks:
         pipe.process(b)
     assert pipe.state.value == "MOTION" and pipe.base_motion is BaseMotion.SWAYING
-    assert pipe.state_reason.startswith("swaying base: method coarse needs a still base "
-                                        "(methods auto and sway work on a swaying base): ")
+    assert pipe.state_reason.startswith(
+        "swaying base: method coarse needs a still base (methods auto and sway work on a swaying base): "
+    )
     assert pipe.method_used is None
 
 
@@ -255,8 +294,9 @@ def test_status_json_has_base_motion_and_method_used(tmp_path):
     before = svc.status_dict()
     assert before["base_motion"] is None and before["method_used"] is None
     pose = Pose(PIPE_SITE, 0.01, -0.02, np.radians(75.0))
-    svc.pipeline.process(ImuBlock.concat(list(simulate_static(pose, ImuErrors.from_profile(FOG, None), RATE, 65.0,
-                                                              seed=9))))
+    svc.pipeline.process(
+        ImuBlock.concat(list(simulate_static(pose, ImuErrors.from_profile(FOG, None), RATE, 65.0, seed=9)))
+    )
     st = json.loads(json.dumps(svc.status_dict()))
     assert st["state"] == "ALIGNED"
     assert (st["base_motion"], st["method_used"]) == ("still", "differential")
@@ -280,8 +320,17 @@ def test_daemon_sway_method_is_not_restarted_by_a_swaying_base(tmp_path):
 def test_daemon_auto_after_a_turn_between_two_still_positions_is_two_position(tmp_path):
     pipe = _pipeline(tmp_path, "auto")
     pose = Pose(PIPE_SITE, 0.02, -0.03, np.radians(40.0))
-    for b in simulate_two_position(pose, ImuErrors.from_profile(FOG, np.random.default_rng(12)), RATE, 60.0, 180.0,
-                                   10.0, 60.0, seed=12, block_s=0.5):
+    for b in simulate_two_position(
+        pose,
+        ImuErrors.from_profile(FOG, np.random.default_rng(12)),
+        RATE,
+        60.0,
+        180.0,
+        10.0,
+        60.0,
+        seed=12,
+        block_s=0.5,
+    ):
         pipe.process(b)
     assert pipe.state.value == "ALIGNED" and pipe.method_used == "two-position"
     assert pipe.solution.details["auto"]["because"] == "a turn between two still positions"

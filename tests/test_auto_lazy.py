@@ -23,8 +23,16 @@ SITE = Site.from_deg(50.0, 7.0, 0.0)
 
 def still_blocks(seed, duration_s, block_s):
     pose = Pose(SITE, 0.01, -0.02, np.radians(33.0))
-    return list(simulate_static(pose, ImuErrors.from_profile(FOG, np.random.default_rng(seed)), RATE, duration_s,
-                                seed=seed, block_s=block_s))
+    return list(
+        simulate_static(
+            pose,
+            ImuErrors.from_profile(FOG, np.random.default_rng(seed)),
+            RATE,
+            duration_s,
+            seed=seed,
+            block_s=block_s,
+        )
+    )
 
 
 def spy(obj, name, calls):
@@ -54,7 +62,9 @@ def test_offline_on_a_still_base_the_still_part_gets_the_callers_blocks_and_two_
     assert all(a[0] is b for a, b in zip(still_calls, blocks))
     # two-position: no window one by one; its position's means in batches, not per window
     assert two_windows == []
-    assert sum(a[1] for a in two_runs) == 300 and len(two_runs) <= 300 * RATE / auto_mod.STILL_BATCH_N + len(blocks)
+    assert sum(a[1] for a in two_runs) == 300 and len(two_runs) <= 300 * RATE / auto_mod.STILL_BATCH_N + len(
+        blocks
+    )
     assert len(pos_adds) <= int(np.ceil(300 * RATE / tp.POS_BATCH_N)) + 1
     assert auto.two.windows == 300 and auto.two.moving_windows == 0 and auto.two.turns_seen == 0
     assert auto.sway.samples == 0
@@ -88,21 +98,50 @@ def windows_of(blocks):
     return [block.select(slice(k, k + n)) for k in range(0, len(block) - n + 1, n)]
 
 
-@pytest.mark.parametrize("profile, still_dps, first_s, turn_deg, turn_s", [
-    (FOG, 5.0, 60.37, 120.0, 20.0),  # the turn's first window, 63 % in it, called STILL
-    (None, 1.0, 60.37, 21.0, 240.0),  # a turn at 0.09 deg/s, all called STILL: the sensitive test (no profile)
-    (FOG, 10.0, 0.01, 120.0, 20.0),  # turning from the start, called STILL: the rate test (no reference yet)
-])
+@pytest.mark.parametrize(
+    "profile, still_dps, first_s, turn_deg, turn_s",
+    [
+        (FOG, 5.0, 60.37, 120.0, 20.0),  # the turn's first window, 63 % in it, called STILL
+        (
+            None,
+            1.0,
+            60.37,
+            21.0,
+            240.0,
+        ),  # a turn at 0.09 deg/s, all called STILL: the sensitive test (no profile)
+        (
+            FOG,
+            10.0,
+            0.01,
+            120.0,
+            20.0,
+        ),  # turning from the start, called STILL: the rate test (no reference yet)
+    ],
+)
 def test_two_position_in_runs_segments_as_window_by_window(profile, still_dps, first_s, turn_deg, turn_s):
     """The vectorised path (runs of windows the caller judged STILL) against one by one, on
     a turn between two positions part of which the caller calls STILL (windows with a mean
     rate below ``still_dps``): two-position's own tests must find the same motion in both,
     and the solutions agree to rounding."""
     pose = Pose(SITE, 0.02, -0.03, np.radians(40.0))
-    wins = windows_of(simulate_two_position(pose, ImuErrors.from_profile(FOG, np.random.default_rng(7)), RATE, first_s,
-                                            turn_deg, turn_s, 60.0, seed=7))
-    verdicts = [BaseMotion.MOVING if np.degrees(np.linalg.norm(w.gyro_rad_s.mean(axis=0))) > still_dps
-                else BaseMotion.STILL for w in wins]
+    wins = windows_of(
+        simulate_two_position(
+            pose,
+            ImuErrors.from_profile(FOG, np.random.default_rng(7)),
+            RATE,
+            first_s,
+            turn_deg,
+            turn_s,
+            60.0,
+            seed=7,
+        )
+    )
+    verdicts = [
+        BaseMotion.MOVING
+        if np.degrees(np.linalg.norm(w.gyro_rad_s.mean(axis=0))) > still_dps
+        else BaseMotion.STILL
+        for w in wins
+    ]
     ctx = WindowContext(RATE, 1.0, 60.0, 0.1, 1.0)
     one = make_aligner("two-position", SITE, profile)
     one.bind(ctx)
@@ -124,14 +163,20 @@ def test_two_position_in_runs_segments_as_window_by_window(profile, still_dps, f
             runs.update_window(w, v)
     assert one.moving_windows > verdicts.count(BaseMotion.MOVING)
     assert (runs.turns_seen, runs.nudges, runs.windows, runs.moving_windows, runs.samples) == (
-        one.turns_seen, one.nudges, one.windows, one.moving_windows, one.samples)
+        one.turns_seen,
+        one.nudges,
+        one.windows,
+        one.moving_windows,
+        one.samples,
+    )
     if first_s < 10.0:  # no first position: nothing to solve
         assert one.turns_seen == 0
         return
     assert one.turns_seen == 1
     a, b = one.solution(), runs.solution()
-    assert abs(a.heading_deg - b.heading_deg) < 1e-9 and a.heading_sigma_deg == pytest.approx(b.heading_sigma_deg,
-                                                                                               rel=1e-9)
+    assert abs(a.heading_deg - b.heading_deg) < 1e-9 and a.heading_sigma_deg == pytest.approx(
+        b.heading_sigma_deg, rel=1e-9
+    )
 
 
 def bound_auto():
@@ -201,8 +246,17 @@ def test_the_daemon_hands_auto_its_still_windows_between_refinements_in_runs(tmp
     from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
 
-    p = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), rate_hz=RATE, channel="t",
-                     duration_s=30.0, sensor="fog100", level="WARNING", extra="\n[navigation]\nenabled = false\n")
+    p = write_config(
+        tmp_path,
+        driver="kvh1750",
+        url=str(tmp_path / "none.bin"),
+        rate_hz=RATE,
+        channel="t",
+        duration_s=30.0,
+        sensor="fog100",
+        level="WARNING",
+        extra="\n[navigation]\nenabled = false\n",
+    )
     p.write_text(p.read_text().replace('method = "differential"', 'method = "auto"'))
     cfg = load_config(p)
     blocks = still_blocks(3, 150.0, 25.0)
@@ -236,7 +290,9 @@ def test_the_daemon_hands_auto_its_still_windows_between_refinements_in_runs(tmp
 
 
 @pytest.mark.parametrize("every", [1, 4, 10])
-def test_a_sharing_two_position_adds_its_fifo_to_the_means_once_and_a_turn_sees_them_as_without(monkeypatch, every):
+def test_a_sharing_two_position_adds_its_fifo_to_the_means_once_and_a_turn_sees_them_as_without(
+    monkeypatch, every
+):
     """Sharing its first position (auto bound, on a still base), two-position puts the guard
     FIFO's windows into the position's means when asked for them (every ``every`` windows,
     as auto's solves), not into a copy each time: every sample enters the means once. The
@@ -245,10 +301,15 @@ def test_a_sharing_two_position_adds_its_fifo_to_the_means_once_and_a_turn_sees_
     import gyroservice.aligners.base as base_mod
 
     pose = Pose(SITE, 0.02, -0.03, np.radians(40.0))
-    wins = windows_of(simulate_two_position(pose, ImuErrors.from_profile(FOG, np.random.default_rng(8)), RATE, 70.0,
-                                            120.0, 20.0, 60.0, seed=8))
-    verdicts = [BaseMotion.MOVING if np.degrees(np.linalg.norm(w.gyro_rad_s.mean(axis=0))) > 1.0
-                else BaseMotion.STILL for w in wins]
+    wins = windows_of(
+        simulate_two_position(
+            pose, ImuErrors.from_profile(FOG, np.random.default_rng(8)), RATE, 70.0, 120.0, 20.0, 60.0, seed=8
+        )
+    )
+    verdicts = [
+        BaseMotion.MOVING if np.degrees(np.linalg.norm(w.gyro_rad_s.mean(axis=0))) > 1.0 else BaseMotion.STILL
+        for w in wins
+    ]
     ctx = WindowContext(RATE, 1.0, 60.0, 0.1, 1.0)
     ref, sh = make_aligner("two-position", SITE, FOG), make_aligner("two-position", SITE, FOG)
     ref.bind(ctx)
@@ -292,8 +353,13 @@ def test_a_sharing_two_position_adds_its_fifo_to_the_means_once_and_a_turn_sees_
     # would add guard_s per ask. Asked more often: at most twice (as the copy)
     fifo_n = (sh.guard_s + 1) * RATE  # the FIFO and the window that leaves it
     assert seen <= added[0] <= (seen if every > sh.guard_s else 2 * seen) + fifo_n
-    assert (sh.turns_seen, sh.windows, sh.moving_windows, sh.samples) == (1, ref.windows, ref.moving_windows,
-                                                                          ref.samples)
+    assert (sh.turns_seen, sh.windows, sh.moving_windows, sh.samples) == (
+        1,
+        ref.windows,
+        ref.moving_windows,
+        ref.samples,
+    )
     a, b = ref.solution(), sh.solution()
-    assert abs(a.heading_deg - b.heading_deg) < 1e-9 and a.heading_sigma_deg == pytest.approx(b.heading_sigma_deg,
-                                                                                               rel=1e-9)
+    assert abs(a.heading_deg - b.heading_deg) < 1e-9 and a.heading_sigma_deg == pytest.approx(
+        b.heading_sigma_deg, rel=1e-9
+    )

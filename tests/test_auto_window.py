@@ -30,7 +30,9 @@ def test_a_still_file_says_it_used_all_of_it(tmp_path, capsys):
     f = _csv(tmp_path, case.block)
     assert main(["align", f, *SITE, "--sensor", "fog100", "--json"]) == 0
     auto = json.loads(capsys.readouterr().out)["details"]["auto"]
-    assert auto["data_used_s"] == pytest.approx(60.0, abs=0.02) and auto["window_s"] == pytest.approx(60.0, abs=0.02)
+    assert auto["data_used_s"] == pytest.approx(60.0, abs=0.02) and auto["window_s"] == pytest.approx(
+        60.0, abs=0.02
+    )
     assert main(["align", f, *SITE, "--sensor", "fog100"]) == 0
     assert "data     60 of 60 s used: still base" in capsys.readouterr().out
 
@@ -60,8 +62,9 @@ def moving_then_still(still_before_s, moving_s, still_after_s, seed=3):
     tau = np.clip(t - still_before_s, 0.0, moving_s) * 3.0  # degrees turned so far
     yaw = 30.0 + 90.0 - np.abs(tau % 180.0 - 90.0)  # a triangle: up 90 deg, down 90 deg, ...
     lla = np.column_stack([np.full_like(t, 45.0), np.full_like(t, 7.0), np.zeros_like(t)])
-    _, imu = sim.generate_imu(t, lla, np.column_stack([np.full_like(t, 2.0), np.full_like(t, -3.0), yaw]),
-                              sensor_type="increment")
+    _, imu = sim.generate_imu(
+        t, lla, np.column_stack([np.full_like(t, 2.0), np.full_like(t, -3.0), yaw]), sensor_type="increment"
+    )
     rng = np.random.default_rng(seed)
     g = imu[["gyro_x", "gyro_y", "gyro_z"]].to_numpy()[1:] * RATE + white(rng, n, FOG_ARW_RAD_SQRT_S, RATE)
     a = imu[["accel_x", "accel_y", "accel_z"]].to_numpy()[1:] * RATE + white(rng, n, FOG_VRW_MPS_SQRT_S, RATE)

@@ -30,7 +30,7 @@ def verdicts(block, profile=FOG, chunk=437, **options):
         piece = block.select(slice(k, k + chunk))
         events.update({e.t_s: e for e in mon.update(piece)})
         out += [None] * (mon.windows - w0)
-    starts = block.t_s[0:mon.windows * mon.window_n:mon.window_n]
+    starts = block.t_s[0 : mon.windows * mon.window_n : mon.window_n]
     return [(float(t), events[t].verdict if t in events else BaseMotion.STILL, events.get(t)) for t in starts]
 
 
@@ -60,13 +60,25 @@ def test_still_trajectory_is_still():
 @pytest.mark.parametrize("noise", ["white", "lowpass", "quant", "quant-carry"])
 @pytest.mark.parametrize("profile", [FOG, None], ids=["profile", "learned-floor"])
 def test_noise_kinds_on_a_still_base_are_still(noise, profile):
-    case = make_case(np.random.default_rng(3), noise=noise, duration_s=90.0, gyro_bias_rad_s=[2e-7, -1e-7, 3e-7])
+    case = make_case(
+        np.random.default_rng(3), noise=noise, duration_s=90.0, gyro_bias_rad_s=[2e-7, -1e-7, 3e-7]
+    )
     assert all(v is BaseMotion.STILL for _, v, _ in verdicts(case.block, profile))
 
 
 # ------------------------------------------------------------------ pyins trajectories
-def pyins_block(duration_s, *, sway=True, turn_deg=0.0, turn_dps=1.0, turn_at_s=80.0, accel_mps2=0.0,
-                accel_at_s=80.0, list_deg=0.0, seed=0):
+def pyins_block(
+    duration_s,
+    *,
+    sway=True,
+    turn_deg=0.0,
+    turn_dps=1.0,
+    turn_at_s=80.0,
+    accel_mps2=0.0,
+    accel_at_s=80.0,
+    list_deg=0.0,
+    seed=0,
+):
     """pyins increments (as interval means) plus FOG white noise: a hull at 45 N with
     quay-like sway (roll 3 deg / 10 s, pitch 1 deg / 6.7 s, yaw 0.5 deg / 20 s, heave
     0.3 m / 8 s) if ``sway``, then a turn of ``turn_deg`` at ``turn_dps`` from ``turn_at_s``,
@@ -154,6 +166,11 @@ def test_the_config_refuses_an_acceleration_average_longer_than_the_horizon():
 
     from gyroservice.config.sections import StationarityConfig
 
-    assert StationarityConfig(sway_horizon_s=20.0, sway_accel_average_s=20.0).classifier_options()["sway_horizon_s"] == 20.0
+    assert (
+        StationarityConfig(sway_horizon_s=20.0, sway_accel_average_s=20.0).classifier_options()[
+            "sway_horizon_s"
+        ]
+        == 20.0
+    )
     with pytest.raises(ValidationError, match="sway_accel_average_s: must be at most sway_horizon_s"):
         StationarityConfig(sway_horizon_s=20.0, sway_accel_average_s=30.0)

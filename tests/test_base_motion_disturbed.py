@@ -32,7 +32,7 @@ def verdicts(block, profile=FOG, chunk=997):
     events = {}
     for k in range(0, len(block), chunk):
         events.update({e.t_s: e for e in mon.update(block.select(slice(k, k + chunk)))})
-    starts = block.t_s[0:mon.windows * mon.window_n:mon.window_n]
+    starts = block.t_s[0 : mon.windows * mon.window_n : mon.window_n]
     return [(float(t), events[t].verdict if t in events else BaseMotion.STILL, events.get(t)) for t in starts]
 
 
@@ -94,8 +94,9 @@ def moored_ship(duration_s, seed, *, random, yaw_amp_deg, turn_dps=0.0, turn_at_
         yaw = yaw + np.clip((t - turn_at_s) * turn_dps, 0.0, turn_deg)
     lat = 45.0 + np.degrees(surge * 0.5 / 6_367_000.0)
     lon = 7.0 + np.degrees(surge * 0.866 / (6_388_000.0 * np.cos(np.radians(45.0))))
-    _, imu = sim.generate_imu(t, np.column_stack([lat, lon, heave]), np.column_stack([roll, pitch, yaw]),
-                              sensor_type="increment")
+    _, imu = sim.generate_imu(
+        t, np.column_stack([lat, lon, heave]), np.column_stack([roll, pitch, yaw]), sensor_type="increment"
+    )
     g = imu[["gyro_x", "gyro_y", "gyro_z"]].to_numpy()[1:] * RATE + white(rng, n, FOG_ARW_RAD_SQRT_S, RATE)
     a = imu[["accel_x", "accel_y", "accel_z"]].to_numpy()[1:] * RATE + white(rng, n, FOG_VRW_MPS_SQRT_S, RATE)
     return ImuBlock.from_arrays(t[1:], g, a)
@@ -114,14 +115,17 @@ def test_a_moored_ship_whose_heading_sways_is_swaying_not_turning(random, yaw_am
 
 
 @pytest.mark.parametrize("random", [False, True], ids=["periodic", "random"])
-@pytest.mark.parametrize("yaw_amp_deg,rate_dps,within_s", [(1.0, 3.0, 5.0), (2.0, 3.0, 7.5), (1.0, 1.0, 10.0)])
+@pytest.mark.parametrize(
+    "yaw_amp_deg,rate_dps,within_s", [(1.0, 3.0, 5.0), (2.0, 3.0, 7.5), (1.0, 1.0, 10.0)]
+)
 def test_a_real_turn_from_a_swaying_ship_is_caught_within_seconds(random, yaw_amp_deg, rate_dps, within_s):
     """90 deg at ``rate_dps`` from t = 150 s: a definite MOVING (a turn) within ``within_s`` of
     its start (measured at the window's end, periodic / random: 3 / 4 s, 5 / 7 s, 7 / 9 s:
     where the sway sets the limit, 3 windows beyond it or one 1.5x beyond confirm), none
     before, and no window of the turn called swaying after it."""
-    out = verdicts(moored_ship(200.0, 7, random=random, yaw_amp_deg=yaw_amp_deg, turn_dps=rate_dps,
-                               turn_at_s=150.0))
+    out = verdicts(
+        moored_ship(200.0, 7, random=random, yaw_amp_deg=yaw_amp_deg, turn_dps=rate_dps, turn_at_s=150.0)
+    )
     hits = definite_moving(out)
     assert hits and hits[0][0] >= 150.0, hits[:1]
     assert hits[0][0] + 1.0 - 150.0 <= within_s and "a turn" in hits[0][1].reason
@@ -137,8 +141,11 @@ def realdata_dir() -> Path | None:
 
 
 REAL = realdata_dir()
-needs_real = pytest.mark.skipif(REAL is None, reason="the PSINS laser-gyro recording (lg300.csv) is not here: set "
-                                "GYROSERVICE_REALDATA_DIR or put it in <repo>/../shared/realdata/")
+needs_real = pytest.mark.skipif(
+    REAL is None,
+    reason="the PSINS laser-gyro recording (lg300.csv) is not here: set "
+    "GYROSERVICE_REALDATA_DIR or put it in <repo>/../shared/realdata/",
+)
 #: the recording's site, and the independent reference heading (PSINS's inertial-frame, Kalman and
 #: compass-loop alignments agree within 0.09 deg at 300 s on ~90.6 deg)
 REAL_SITE = ["--lat", "34.246048", "--lon", "108.909664", "--height", "380"]

@@ -24,8 +24,12 @@ RATE = 100.0
 def _log(seconds, arw_dpsh, floor_dph, vrw_mpsph, floor_ug, seed, rate=RATE):
     rng = np.random.default_rng(seed)
     n = int(seconds * rate)
-    g = rng.normal(0.0, arw_dpsh * DEG / 60.0 * np.sqrt(rate), (n, 3)) + flicker_noise(n, floor_dph * DEG / 3600, rate, rng, 3)
-    a = rng.normal(0.0, vrw_mpsph / 60.0 * np.sqrt(rate), (n, 3)) + flicker_noise(n, floor_ug * 1e-6 * G0, rate, rng, 3)
+    g = rng.normal(0.0, arw_dpsh * DEG / 60.0 * np.sqrt(rate), (n, 3)) + flicker_noise(
+        n, floor_dph * DEG / 3600, rate, rng, 3
+    )
+    a = rng.normal(0.0, vrw_mpsph / 60.0 * np.sqrt(rate), (n, 3)) + flicker_noise(
+        n, floor_ug * 1e-6 * G0, rate, rng, 3
+    )
     g += np.array([5e-5, 1e-5, -5e-5])  # Earth rate and bias: constant, no Allan variance
     a += np.array([0.01, -0.02, -9.806])
     return g, a
@@ -54,10 +58,15 @@ def test_the_simulators_bias_instability_is_the_allan_floor_it_is_given():
     from gyroservice.samples import ImuBlock
     from gyroservice.sim import ImuErrors, Pose, simulate_static
 
-    e = ImuErrors(gyro_arw_rad_sqrt_s=0.001 * DEG / 60, accel_vrw_mps_sqrt_s=0.005884 / 60,
-                  gyro_bias_instability_rad_s=0.01 * DEG / 3600, accel_bias_instability_mps2=10e-6 * G0)
-    b = ImuBlock.concat(list(simulate_static(Pose(Site.from_deg(45.0), 0.0, 0.0, 0.3), e, RATE, 3600.0,
-                                             seed=4, block_s=60.0)))
+    e = ImuErrors(
+        gyro_arw_rad_sqrt_s=0.001 * DEG / 60,
+        accel_vrw_mps_sqrt_s=0.005884 / 60,
+        gyro_bias_instability_rad_s=0.01 * DEG / 3600,
+        accel_bias_instability_mps2=10e-6 * G0,
+    )
+    b = ImuBlock.concat(
+        list(simulate_static(Pose(Site.from_deg(45.0), 0.0, 0.0, 0.3), e, RATE, 3600.0, seed=4, block_s=60.0))
+    )
     ch = characterize_arrays(b.gyro_rad_s, b.accel_mps2, RATE)
     assert ch.gyro_arw_dpsh == pytest.approx(0.001, rel=0.10)
     assert ch.gyro_bias_instability_dph == pytest.approx(0.01, rel=0.30)
@@ -105,7 +114,19 @@ def test_cli_characterize_writes_plot_json_and_a_loadable_profile(tmp_path, caps
     write_csv(log, [ImuBlock.from_arrays(np.arange(n) / RATE, g, a)])
     out = tmp_path / "allan"
     prof = tmp_path / "unit.toml"
-    rc = main(["characterize", str(log), "--out", str(out), "--profile-out", str(prof), "--base", "tactical-mems", "--json"])
+    rc = main(
+        [
+            "characterize",
+            str(log),
+            "--out",
+            str(out),
+            "--profile-out",
+            str(prof),
+            "--base",
+            "tactical-mems",
+            "--json",
+        ]
+    )
     assert rc == 0
     cap = capsys.readouterr()
     d = json.loads(cap.out)

@@ -50,8 +50,17 @@ def test_the_import_scanner_sees_an_import_of_the_cli():
 def test_one_module_per_command():
     sub = next(a for a in build_parser()._actions if a.dest == "command")
     names = list(sub.choices)
-    assert names == ["simulate", "align", "drivers", "bench", "run", "check-config", "replay", "status",
-                     "characterize"]
+    assert names == [
+        "simulate",
+        "align",
+        "drivers",
+        "bench",
+        "run",
+        "check-config",
+        "replay",
+        "status",
+        "characterize",
+    ]
     for module, name in zip(COMMANDS, names, strict=True):
         assert module.__name__ == "gyroservice.cli." + name.replace("-", "_")
         assert sub.choices[name].get_default("func").__module__ == module.__name__

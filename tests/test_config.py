@@ -116,7 +116,12 @@ def test_minimal_config_defaults(tmp_path):
     assert cfg.stationarity.window_s == 1.0
     n2k = cfg.output.nmea2000
     assert (n2k.enabled, n2k.interface, n2k.channel, n2k.bitrate, n2k.source_address) == (
-        True, "socketcan", "can0", 250000, 128)
+        True,
+        "socketcan",
+        "can0",
+        250000,
+        128,
+    )
     assert (n2k.priorities.heading, n2k.priorities.rate, n2k.priorities.attitude) == (2, 2, 3)
     assert cfg.output.nmea0183.enabled is False and cfg.output.nmea0183.baudrate == 4800
     assert cfg.output.nmea0183.rate_hz == 5.0  # fits 4800 Bd (test_nmea0183_rate_fits...)
@@ -177,7 +182,9 @@ def test_check_config_warns_when_the_single_position_floor_is_degrees(tmp_path):
     field = check_config(REPO / "config" / "gyroservice.toml")
     warn = [x for x in field.splitlines() if x.startswith("warning:")]
     assert len(warn) == 1 and "10.8 deg" in warn[0] and "two-position" in warn[0]
-    assert not [x for x in check_config(REPO / "config" / "sim.toml").splitlines() if x.startswith("warning:")]
+    assert not [
+        x for x in check_config(REPO / "config" / "sim.toml").splitlines() if x.startswith("warning:")
+    ]
     d = with_(with_(BASE, "input.sensor", "kvh1750"), "alignment.method", "two-position")
     assert "warning:" not in check_config(write(tmp_path, d))
 
@@ -237,10 +244,25 @@ def test_fog100_options(tmp_path):
     d = with_(d, "input.fog100", {"sync": "0xA55A", "endianness": "little", "gyro_lsb_rad_s": 1e-7})
     cfg = load_config(write(tmp_path, d))
     # contract names and the names the fog100 driver reads are both passed on
-    assert cfg.input.driver_options == {"sync": "0xA55A", "endianness": "little", "byteorder": "little",
-                                        "gyro_lsb_rad_s": 1e-7, "gyro_lsb": 1e-7}
-    d = with_(d, "input.fog100", {"byteorder": "big", "value_type": "float32", "crc": "crc32",
-                                  "accel_lsb": 2.0, "status_ok_mask": 0x07, "sync": [0xAA, 0x55]})
+    assert cfg.input.driver_options == {
+        "sync": "0xA55A",
+        "endianness": "little",
+        "byteorder": "little",
+        "gyro_lsb_rad_s": 1e-7,
+        "gyro_lsb": 1e-7,
+    }
+    d = with_(
+        d,
+        "input.fog100",
+        {
+            "byteorder": "big",
+            "value_type": "float32",
+            "crc": "crc32",
+            "accel_lsb": 2.0,
+            "status_ok_mask": 0x07,
+            "sync": [0xAA, 0x55],
+        },
+    )
     opts = load_config(write(tmp_path, d)).input.driver_options
     assert opts["endianness"] == "big" and opts["accel_lsb_mps2"] == 2.0 and opts["crc"] == "crc32"
 
@@ -255,24 +277,43 @@ def test_options_reach_the_real_drivers(tmp_path):
 
     _driver_or_skip("gyroservice_drivers.fog100")
     d = with_(BASE, "input.driver", "fog100")
-    d = with_(d, "input.fog100", {"endianness": "little", "gyro_lsb_rad_s": 1e-7, "accel_lsb_mps2": 1e-5,
-                                  "sync": "A5 5A"})
+    d = with_(
+        d,
+        "input.fog100",
+        {"endianness": "little", "gyro_lsb_rad_s": 1e-7, "accel_lsb_mps2": 1e-5, "sync": "A5 5A"},
+    )
     cfg = load_config(write(tmp_path, d))
     drv = make_driver("fog100", cfg.input.rate_hz, cfg.input.driver_options)
     assert drv.byteorder == "little" and drv.gyro_lsb == 1e-7 and drv.accel_lsb == 1e-5
     assert drv.sync == b"\xa5\x5a"
     _driver_or_skip("gyroservice_drivers.kvh1750")
-    cfg = load_config(write(tmp_path, with_(BASE, "input.kvh1750", {"format": "B", "gyro_output": "delta",
-                                                                     "gyro_unit": "deg"})))
+    cfg = load_config(
+        write(
+            tmp_path,
+            with_(BASE, "input.kvh1750", {"format": "B", "gyro_output": "delta", "gyro_unit": "deg"}),
+        )
+    )
     drv = make_driver("kvh1750", cfg.input.rate_hz, cfg.input.driver_options)
     assert (drv.format, drv.gyro_output, drv.gyro_unit) == ("B", "delta", "deg")
 
 
 def test_can_transport(tmp_path):
-    d = with_(BASE, "input", {"driver": "can-imu", "transport": "can", "sensor": "tactical-mems",
-                              "can": {"interface": "virtual", "channel": "imu", "bitrate": 1000000}})
+    d = with_(
+        BASE,
+        "input",
+        {
+            "driver": "can-imu",
+            "transport": "can",
+            "sensor": "tactical-mems",
+            "can": {"interface": "virtual", "channel": "imu", "bitrate": 1000000},
+        },
+    )
     cfg = load_config(write(tmp_path, d))
-    assert (cfg.input.can.interface, cfg.input.can.channel, cfg.input.can.bitrate) == ("virtual", "imu", 1000000)
+    assert (cfg.input.can.interface, cfg.input.can.channel, cfg.input.can.bitrate) == (
+        "virtual",
+        "imu",
+        1000000,
+    )
     assert cfg.input.url is None
 
 
@@ -303,7 +344,9 @@ def test_third_party_driver_table(tmp_path, monkeypatch):
     cfg = load_config(write(tmp_path, d))
     assert cfg.input.driver_options == {"anything": 1, "goes": "here"}
     # its options are checked by name, like a built-in's
-    assert "input.acme.anything: 11 is outside 0..10" in errors_of(tmp_path, with_(d, "input.acme", {"anything": 11}))
+    assert "input.acme.anything: 11 is outside 0..10" in errors_of(
+        tmp_path, with_(d, "input.acme", {"anything": 11})
+    )
     msg = errors_of(tmp_path, with_(d, "input.acme", {"anythin": 1}))
     assert "input.acme.anythin: unknown key; did you mean 'anything'?" in msg
     # a table that is neither a setting nor an installed driver is still an error
@@ -353,27 +396,49 @@ BAD = [
     ("input.fog100", {"sync": "A5A"}, "input.fog100.sync: must be a hex string"),
     ("input.fog100", {"endianness": "middle"}, "input.fog100.endianness: must be 'big' or 'little'"),
     ("input.fog100", {"byteorder": "middle"}, "input.fog100.byteorder: must be 'big' or 'little'"),
-    ("input.fog100", {"byteorder": "big", "endianness": "little"},
-     "input.fog100.byteorder: conflicts with endianness"),
+    (
+        "input.fog100",
+        {"byteorder": "big", "endianness": "little"},
+        "input.fog100.byteorder: conflicts with endianness",
+    ),
     ("input.fog100", {"crc": "crc8"}, "input.fog100.crc: must be 'crc16' or 'crc32'"),
     ("input.fog100", {"value_type": "int16"}, "input.fog100.value_type: must be 'int32' or 'float32'"),
     ("input.fog100", {"status_ok_mask": 256}, "input.fog100.status_ok_mask: 256 is outside 0..255"),
     ("input.fog100", {"sync": [1, 300]}, "input.fog100.sync"),
-    ("input.fog100", {"max_gyro_rad_s": 0}, "input.fog100.max_gyro_rad_s: 0 rad/s is outside 0.001..1000 rad/s"),
-    ("input.fog100", {"gyro_lsb_rad_s": -1.0}, "input.fog100.gyro_lsb_rad_s: -1 rad/s is outside 1e-12..1 rad/s"),
-    ("input.fog100", {"accel_lsb_mps2": 0}, "input.fog100.accel_lsb_mps2: 0 m/s^2 is outside 1e-12..10 m/s^2"),
+    (
+        "input.fog100",
+        {"max_gyro_rad_s": 0},
+        "input.fog100.max_gyro_rad_s: 0 rad/s is outside 0.001..1000 rad/s",
+    ),
+    (
+        "input.fog100",
+        {"gyro_lsb_rad_s": -1.0},
+        "input.fog100.gyro_lsb_rad_s: -1 rad/s is outside 1e-12..1 rad/s",
+    ),
+    (
+        "input.fog100",
+        {"accel_lsb_mps2": 0},
+        "input.fog100.accel_lsb_mps2: 0 m/s^2 is outside 1e-12..10 m/s^2",
+    ),
     ("input.can-imu", {"dbc": "nope.dbc"}, "input.can-imu.dbc: /"),
     ("input.can-imu", {"dbx": "a.dbc"}, "input.can-imu.dbx: unknown key; did you mean 'dbc'?"),
     ("input.can-imu", {"gyro_signals": ["GX", "GY"]}, "input.can-imu.gyro_signals: must name 3 signals"),
     ("input.csv", {"max_accel_g": -1}, "input.csv.max_accel_g: -1 g is outside 0.001..1000 g"),
     ("input.csv", {"delimiter": ";"}, "input.csv.delimiter: unknown key"),
     ("input.can_imu", {"dbc": "a.dbc"}, "input.can_imu: unknown key; did you mean 'can-imu'?"),
-    ("input.can", {"interface": "sockecan"}, "input.can.interface: unknown python-can interface 'sockecan'; "
-                                             "did you mean 'socketcan'?"),
+    (
+        "input.can",
+        {"interface": "sockecan"},
+        "input.can.interface: unknown python-can interface 'sockecan'; did you mean 'socketcan'?",
+    ),
     ("input.can", {"bitrate": -1}, "input.can.bitrate: -1 bit/s is outside 10000..1000000 bit/s"),
     ("input.baudrat", 9600, "input.baudrat: unknown key; did you mean 'baudrate'?"),
-    ("alignment.method", "best", "alignment.method: must be 'auto', 'coarse', 'coarse-direct', 'differential', "
-                                 "'fine', 'sway' or 'two-position' (got 'best')"),
+    (
+        "alignment.method",
+        "best",
+        "alignment.method: must be 'auto', 'coarse', 'coarse-direct', 'differential', "
+        "'fine', 'sway' or 'two-position' (got 'best')",
+    ),
     ("alignment.duration_s", 0, "alignment.duration_s: 0 s is outside 1..86400 s"),
     ("alignment.tf_s", -0.05, "alignment.tf_s: -0.05 s is outside 0.0001..3600 s"),
     ("alignment.tf_s", 200, "alignment.tf_s: must be shorter than duration_s (120) (got 200)"),
@@ -392,8 +457,12 @@ BAD = [
     ("output.nmea2000.enabled", "maybe", "output.nmea2000.enabled: must be a valid boolean"),
     ("output.nmea0183.rate_hz", 25, "output.nmea0183.rate_hz: 25 Hz is outside 1..20 Hz"),
     ("output.nmea0183.rate_hz", 0.5, "output.nmea0183.rate_hz: 0.5 Hz is outside 1..20 Hz"),
-    ("output.nmea0183.rate_hz", 10, "output.nmea0183.rate_hz: 10 Hz of THS+HDT+ROT (580 bit a cycle) needs "
-                                    "5800 bit/s, more than baudrate = 4800; use rate_hz <= 8"),
+    (
+        "output.nmea0183.rate_hz",
+        10,
+        "output.nmea0183.rate_hz: 10 Hz of THS+HDT+ROT (580 bit a cycle) needs "
+        "5800 bit/s, more than baudrate = 4800; use rate_hz <= 8",
+    ),
     ("output.nmea0183.enabled", True, "output.nmea0183.url: required when enabled = true"),
     ("output.nmea0183.talker", "he", "output.nmea0183.talker: must be two upper-case letters"),
     ("output.nmea0813", {"enabled": False}, "output.nmea0813: unknown key; did you mean 'nmea0183'?"),
@@ -418,7 +487,9 @@ def test_bad_key_named_in_message(tmp_path, dotted, value, expected):
     msg = errors_of(tmp_path, with_(BASE, dotted, value))
     lines = msg.splitlines()
     assert lines[0].startswith(str(tmp_path / "gs.toml")), msg
-    assert any(line.startswith(expected) for line in lines[1:]), f"expected line starting {expected!r} in:\n{msg}"
+    assert any(line.startswith(expected) for line in lines[1:]), (
+        f"expected line starting {expected!r} in:\n{msg}"
+    )
 
 
 def test_scalar_where_table_expected(tmp_path):
@@ -440,14 +511,15 @@ def test_every_problem_reported_one_per_line(tmp_path):
     lines = str(err).splitlines()
     assert lines[0].endswith("4 problems")
     assert sorted(p for p, _ in err.problems) == sorted(
-        ["site.latitude_deg", "input.kvh1750.format", "output.nmea2000.source_address", "logging.fromat"])
+        ["site.latitude_deg", "input.kvh1750.format", "output.nmea2000.source_address", "logging.fromat"]
+    )
     assert len(lines) == 5
     assert err.path == tmp_path / "gs.toml"
 
 
 def test_toml_syntax_error_names_file_and_line(tmp_path):
     p = tmp_path / "broken.toml"
-    p.write_text('[site]\nlatitude_deg = 45.0\nlongitude_deg = 7 7\n')
+    p.write_text("[site]\nlatitude_deg = 45.0\nlongitude_deg = 7 7\n")
     with pytest.raises(ConfigError) as ei:
         load_config(p)
     msg = str(ei.value)
@@ -490,9 +562,16 @@ def test_fog100_file_says_noise_is_assumed():
 
 
 def test_si_properties():
-    p = SensorProfile(name="x", rate_hz=100, gyro_bias_sigma_dph=math.degrees(1e-3) * 3600,
-                      gyro_arw_dpsh=60.0, gyro_bias_instability_dph=0.0, accel_bias_sigma_ug=1e6,
-                      accel_vrw_mpsph=60.0, accel_bias_instability_ug=0.0)
+    p = SensorProfile(
+        name="x",
+        rate_hz=100,
+        gyro_bias_sigma_dph=math.degrees(1e-3) * 3600,
+        gyro_arw_dpsh=60.0,
+        gyro_bias_instability_dph=0.0,
+        accel_bias_sigma_ug=1e6,
+        accel_vrw_mpsph=60.0,
+        accel_bias_instability_ug=0.0,
+    )
     assert p.gyro_bias_sigma_rad_s == pytest.approx(1e-3)
     assert p.gyro_arw_rad_sqrt_s == pytest.approx(math.radians(1.0))
     assert p.accel_vrw_mps_sqrt_s == pytest.approx(1.0)
@@ -544,11 +623,23 @@ _opt = st.one_of(st.none(), _pos)
     notes=st.one_of(st.none(), st.text(st.characters(blacklist_categories=("Cs",)), max_size=80)),
 )
 def test_profile_round_trip(tmp_path_factory, name, rate, nums, opts, notes):
-    keys = ["gyro_bias_sigma_dph", "gyro_arw_dpsh", "gyro_bias_instability_dph",
-            "accel_bias_sigma_ug", "accel_vrw_mpsph", "accel_bias_instability_ug"]
-    okeys = ["gyro_scale_factor_sigma_ppm", "gyro_misalignment_sigma_arcsec",
-             "accel_scale_factor_sigma_ppm", "accel_misalignment_sigma_arcsec"]
-    prof = SensorProfile(name=name, rate_hz=rate, notes=notes, **dict(zip(keys, nums)), **dict(zip(okeys, opts)))
+    keys = [
+        "gyro_bias_sigma_dph",
+        "gyro_arw_dpsh",
+        "gyro_bias_instability_dph",
+        "accel_bias_sigma_ug",
+        "accel_vrw_mpsph",
+        "accel_bias_instability_ug",
+    ]
+    okeys = [
+        "gyro_scale_factor_sigma_ppm",
+        "gyro_misalignment_sigma_arcsec",
+        "accel_scale_factor_sigma_ppm",
+        "accel_misalignment_sigma_arcsec",
+    ]
+    prof = SensorProfile(
+        name=name, rate_hz=rate, notes=notes, **dict(zip(keys, nums)), **dict(zip(okeys, opts))
+    )
     path = tmp_path_factory.mktemp("rt") / "p.toml"
     save_sensor_profile(prof, path)
     assert load_sensor_profile(path) == prof

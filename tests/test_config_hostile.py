@@ -27,15 +27,16 @@ NAN, INF = float("nan"), float("inf")
 BIG_INT = 9223372036854775807  # the largest TOML integer
 MEGA_STRING = "x" * 1_000_000  # still fits the 1 MiB config file cap
 
-NO_IMU_DBC = ('VERSION ""\nBU_: IMU\nBO_ 256 Other: 8 IMU\n'
-              ' SG_ Foo : 0|16@1+ (1,0) [0|65535] "" Vector__XXX\n')
+NO_IMU_DBC = 'VERSION ""\nBU_: IMU\nBO_ 256 Other: 8 IMU\n SG_ Foo : 0|16@1+ (1,0) [0|65535] "" Vector__XXX\n'
 
 
 # ---------------------------------------------------------------- case builders
 def value(dotted: str, v):
     """BASE with one key set to ``v``."""
+
     def make(tmp: Path) -> Path:
         return _write(tmp, with_(BASE, dotted, v))
+
     return make
 
 
@@ -48,17 +49,21 @@ def V(case_id: str, dotted: str, v) -> tuple:
 
 def path_value(dotted: str, make_path):
     """BASE with ``dotted`` set to a path made by ``make_path(tmp)`` (a device, FIFO, ...)."""
+
     def make(tmp: Path) -> Path:
         return _write(tmp, with_(BASE, dotted, str(make_path(tmp))))
+
     return make
 
 
 def text(body: str | bytes, name: str = "gs.toml"):
     """A config file with exactly this content."""
+
     def make(tmp: Path) -> Path:
         p = tmp / name
         (p.write_bytes if isinstance(body, bytes) else p.write_text)(body)
         return p
+
     return make
 
 
@@ -90,6 +95,7 @@ def symlink_to(target):
         link = tmp / "link"
         link.symlink_to(target(tmp) if callable(target) else target)
         return link
+
     return make
 
 
@@ -98,16 +104,19 @@ def regular(name: str, content: bytes = b"x\n"):
         p = tmp / name
         p.write_bytes(content)
         return p
+
     return make
 
 
 def sparse(name: str, size: int):
     """A file of ``size`` bytes that costs nothing to make (and must not be read)."""
+
     def make(tmp: Path) -> Path:
         p = tmp / name
         with open(p, "wb") as f:
             f.truncate(size)
         return p
+
     return make
 
 
@@ -117,18 +126,22 @@ def under_a_file(tmp: Path) -> Path:
 
 def profile_with(key: str, v):
     """input.sensor = a copy of the shipped kvh1750 profile with one bad value."""
+
     def make(tmp: Path) -> Path:
         src = (sensor_profile_dir() / "kvh1750.toml").read_text()  # the built-in, as installed
         lines = [ln for ln in src.splitlines() if not ln.startswith(key + " ")]
         (tmp / "bad-profile.toml").write_text("\n".join(lines) + f"\n{key} = {v}\n")
         return _write(tmp, with_(BASE, "input.sensor", "bad-profile.toml"))
+
     return make
 
 
 def dbc(make_file):
     """input.can-imu.dbc = a file made by ``make_file``."""
+
     def make(tmp: Path) -> Path:
         return _write(tmp, with_(BASE, "input.can-imu", {"dbc": str(make_file(tmp))}))
+
     return make
 
 
@@ -197,8 +210,11 @@ CASES = [
     ("log-fifo", "output.nmea2000.log", path_value("output.nmea2000.log", fifo)),
     ("log-directory", "output.nmea2000.log", path_value("output.nmea2000.log", a_dir)),
     ("log-symlink-dev", "output.nmea2000.log", path_value("output.nmea2000.log", symlink_to("/dev/zero"))),
-    ("log-symlink-file", "output.nmea2000.log",
-     path_value("output.nmea2000.log", symlink_to(regular("real.log")))),
+    (
+        "log-symlink-file",
+        "output.nmea2000.log",
+        path_value("output.nmea2000.log", symlink_to(regular("real.log"))),
+    ),
     ("log-under-a-file", "output.nmea2000.log", path_value("output.nmea2000.log", under_a_file)),
     ("recorder-dir-is-file", "recorder.directory", path_value("recorder.directory", regular("plain"))),
     ("dbc-dev-zero", "input.can-imu.dbc", dbc(lambda tmp: "/dev/zero")),
@@ -251,8 +267,16 @@ def test_check_config_refuses_with_the_key_named(tmp_path, capsys, case_id, key,
 
 
 # ---------------------------------------------------------------- as users run them
-RUN_SAMPLE = ["baud-int64", "window-1e12", "duration-1e300", "dbc-text", "log-chardev",
-              "config-dev-zero", "config-fifo", "url-1MB"]
+RUN_SAMPLE = [
+    "baud-int64",
+    "window-1e12",
+    "duration-1e300",
+    "dbc-text",
+    "log-chardev",
+    "config-dev-zero",
+    "config-fifo",
+    "url-1MB",
+]
 CHECK_SAMPLE = ["rate-1e300", "dbc-binary", "config-100MB", "config-deep-arrays"]
 
 
@@ -262,8 +286,14 @@ def _address_space_limit() -> None:
 
 
 def _cli(*argv: str) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gyroservice", *argv], capture_output=True, text=True,
-                          timeout=120, stdin=subprocess.DEVNULL, preexec_fn=_address_space_limit)
+    return subprocess.run(
+        [sys.executable, "-m", "gyroservice", *argv],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        stdin=subprocess.DEVNULL,
+        preexec_fn=_address_space_limit,
+    )
 
 
 SAMPLES = [("run", c) for c in RUN_SAMPLE] + [("check-config", c) for c in CHECK_SAMPLE]

@@ -116,8 +116,10 @@ def test_docs_list_the_ranges_of_the_code():
     text = DOC.read_text()
     assert BEGIN in text and END in text, f"{DOC} lacks the generated ranges table"
     block = text.split(BEGIN, 1)[1].split(END, 1)[0].strip()
-    assert block == table(), "docs/guide/configuration.md ranges differ from the models: " \
-                             "run python tests/test_config_ranges.py --write"
+    assert block == table(), (
+        "docs/guide/configuration.md ranges differ from the models: "
+        "run python tests/test_config_ranges.py --write"
+    )
 
 
 if __name__ == "__main__" and "--write" in sys.argv:

@@ -29,8 +29,13 @@ def test_known_frames_decode():
     msgs = []
     for ax, (g, a) in zip("XYZ", [(1e-3, 0.5), (-7.292e-5, -0.25), (2.0, -9.80665)]):
         m = db.get_message_by_name(f"IMU_{ax}")
-        msgs.append(can.Message(arbitration_id=m.frame_id, is_extended_id=False,
-                                data=m.encode({"Counter": 9, f"Gyro{ax}": g, f"Accel{ax}": a})))
+        msgs.append(
+            can.Message(
+                arbitration_id=m.frame_id,
+                is_extended_id=False,
+                data=m.encode({"Counter": 9, f"Gyro{ax}": g, f"Accel{ax}": a}),
+            )
+        )
     assert msgs[0].arbitration_id == 0x310 and len(msgs[0].data) == 8
     d = CanImuDriver(100.0)
     blk = d.feed_can(msgs)
@@ -123,8 +128,12 @@ SIG_VALTYPE_ 2566914305 Fz : 1;
 def float_opts(tmp_path):
     p = tmp_path / "fog.dbc"
     p.write_text(FLOAT_DBC)
-    return {"dbc": str(p), "counter_signal": "Seq", "gyro_signals": ["Wx", "Wy", "Wz"],
-            "accel_signals": ["Fx", "Fy", "Fz"]}
+    return {
+        "dbc": str(p),
+        "counter_signal": "Seq",
+        "gyro_signals": ["Wx", "Wy", "Wz"],
+        "accel_signals": ["Fx", "Fy", "Fz"],
+    }
 
 
 def test_custom_float_big_endian_fd_dbc(float_opts):

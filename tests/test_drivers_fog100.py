@@ -76,7 +76,9 @@ def test_round_trip_option_sets(opts):
 
 def test_default_round_trip_is_exact_at_lsb_multiples():
     k = np.arange(-50, 50)
-    blk = ImuBlock.from_arrays(np.arange(100) / 100.0, np.c_[k, -k, 3 * k] * 1e-9 * 1e6, np.c_[k, k, -k] * 1e-3)
+    blk = ImuBlock.from_arrays(
+        np.arange(100) / 100.0, np.c_[k, -k, 3 * k] * 1e-9 * 1e6, np.c_[k, k, -k] * 1e-3
+    )
     got = Fog100Driver(100.0).feed(Fog100Driver(100.0).encode(blk))
     np.testing.assert_allclose(got.gyro_rad_s, blk.gyro_rad_s, rtol=1e-12)
     np.testing.assert_allclose(got.accel_mps2, blk.accel_mps2, rtol=1e-12)
@@ -117,7 +119,9 @@ def test_timestamp_rollover_and_reset():
     assert np.all(np.diff(got.t_s) > 0) and got.t_s[-1] == pytest.approx(4294.5 + 0.99, abs=1e-6)
     d2 = Fog100Driver(100.0)
     back = fog_frame(2, 1_000, (0, 0, 0), (0, 0, 0))
-    d2.feed(fog_frame(0, 9_000_000, (0, 0, 0), (0, 0, 0)) + fog_frame(1, 9_010_000, (0, 0, 0), (0, 0, 0)) + back)
+    d2.feed(
+        fog_frame(0, 9_000_000, (0, 0, 0), (0, 0, 0)) + fog_frame(1, 9_010_000, (0, 0, 0), (0, 0, 0)) + back
+    )
     assert d2.stats.rejects == {"time_order": 1}
 
 

@@ -27,9 +27,13 @@ FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthChe
 
 STREAM = {
     "kvh-A": lambda: Kvh1750Driver(100.0),
-    "kvh-B-delta-deg": lambda: Kvh1750Driver(100.0, {"format": "B", "gyro_output": "delta", "gyro_unit": "deg"}),
+    "kvh-B-delta-deg": lambda: Kvh1750Driver(
+        100.0, {"format": "B", "gyro_output": "delta", "gyro_unit": "deg"}
+    ),
     "fog-default": lambda: Fog100Driver(100.0),
-    "fog-le-float-crc32": lambda: Fog100Driver(100.0, {"byteorder": "little", "value_type": "float32", "crc": "crc32"}),
+    "fog-le-float-crc32": lambda: Fog100Driver(
+        100.0, {"byteorder": "little", "value_type": "float32", "crc": "crc32"}
+    ),
 }
 CRC32_STREAM = ["kvh-A", "kvh-B-delta-deg", "fog-le-float-crc32"]  # CRC collisions: 2**-32, not 2**-16
 FLOAT_STREAM = ["kvh-A", "kvh-B-delta-deg", "fog-le-float-crc32"]
@@ -84,8 +88,14 @@ def test_random_bytes_never_raise(vec, name, data, cuts):
 
 
 @FUZZ
-@given(vec=st.booleans(), name=st.sampled_from(sorted(STREAM)), n=st.integers(1, 25), seed=st.integers(0, 2**31),
-       garbage=st.lists(st.binary(max_size=80), min_size=26, max_size=26), cuts=cuts_st)
+@given(
+    vec=st.booleans(),
+    name=st.sampled_from(sorted(STREAM)),
+    n=st.integers(1, 25),
+    seed=st.integers(0, 2**31),
+    garbage=st.lists(st.binary(max_size=80), min_size=26, max_size=26),
+    cuts=cuts_st,
+)
 def test_frames_in_headerless_garbage_all_recovered(vec, name, n, seed, garbage, cuts):
     d = make(name, vec)
     hdr = header_of(d)
@@ -105,19 +115,30 @@ def test_frames_in_headerless_garbage_all_recovered(vec, name, n, seed, garbage,
 @st.composite
 def header_like(draw, hdr: bytes, frames: list[bytes]):
     """Garbage made of headers, header prefixes, truncated real frames and noise."""
-    parts = draw(st.lists(st.one_of(
-        st.just(hdr),
-        st.integers(1, len(hdr) - 1).map(lambda k: hdr[:k]),
-        st.tuples(st.integers(0, len(frames) - 1), st.integers(len(hdr), len(frames[0]) - 1)).map(
-            lambda ik: frames[ik[0]][: ik[1]]),
-        st.binary(min_size=1, max_size=12),
-    ), max_size=6))
+    parts = draw(
+        st.lists(
+            st.one_of(
+                st.just(hdr),
+                st.integers(1, len(hdr) - 1).map(lambda k: hdr[:k]),
+                st.tuples(st.integers(0, len(frames) - 1), st.integers(len(hdr), len(frames[0]) - 1)).map(
+                    lambda ik: frames[ik[0]][: ik[1]]
+                ),
+                st.binary(min_size=1, max_size=12),
+            ),
+            max_size=6,
+        )
+    )
     return b"".join(parts)
 
 
 @FUZZ
-@given(vec=st.booleans(), name=st.sampled_from(CRC32_STREAM), n=st.integers(1, 15), seed=st.integers(0, 2**31),
-       data=st.data())
+@given(
+    vec=st.booleans(),
+    name=st.sampled_from(CRC32_STREAM),
+    n=st.integers(1, 15),
+    seed=st.integers(0, 2**31),
+    data=st.data(),
+)
 def test_frames_in_header_like_garbage_all_recovered(vec, name, n, seed, data):
     d = make(name, vec)
     frames = frames_of(d, n, seed)
@@ -137,9 +158,14 @@ def test_frames_in_header_like_garbage_all_recovered(vec, name, n, seed, data):
 
 
 @FUZZ
-@given(vec=st.booleans(), name=st.sampled_from(CRC32_STREAM), seed=st.integers(0, 2**31),
-       ops=st.lists(st.sampled_from(["ok", "dup", "trunc", "flip"]), min_size=1, max_size=30),
-       rnd=st.randoms(use_true_random=False), cuts=cuts_st)
+@given(
+    vec=st.booleans(),
+    name=st.sampled_from(CRC32_STREAM),
+    seed=st.integers(0, 2**31),
+    ops=st.lists(st.sampled_from(["ok", "dup", "trunc", "flip"]), min_size=1, max_size=30),
+    rnd=st.randoms(use_true_random=False),
+    cuts=cuts_st,
+)
 def test_truncated_duplicated_flipped_frames_accounted(vec, name, seed, ops, rnd, cuts):
     ops = ops + ["ok"]  # a final intact frame, so every damaged candidate is complete
     d = make(name, vec)
@@ -176,8 +202,12 @@ def test_truncated_duplicated_flipped_frames_accounted(vec, name, seed, ops, rnd
 
 
 @FUZZ
-@given(name=st.sampled_from(sorted(STREAM)), n=st.integers(1, 30), seed=st.integers(0, 2**31),
-       flips=st.lists(st.integers(0, 10**6), min_size=1, max_size=5))
+@given(
+    name=st.sampled_from(sorted(STREAM)),
+    n=st.integers(1, 30),
+    seed=st.integers(0, 2**31),
+    flips=st.lists(st.integers(0, 10**6), min_size=1, max_size=5),
+)
 def test_single_bit_flips_rejected_by_crc(name, n, seed, flips):
     d = STREAM[name]()
     hdr, L = header_of(d), frame_len(d)
@@ -199,8 +229,12 @@ value_kind = st.sampled_from(["ok", "nan", "inf", "huge_gyro", "huge_accel", "ov
 
 
 @FUZZ
-@given(name=st.sampled_from(FLOAT_STREAM), kinds=st.lists(value_kind, min_size=1, max_size=40),
-       axis=st.integers(0, 2), sign=st.sampled_from([1.0, -1.0]))
+@given(
+    name=st.sampled_from(FLOAT_STREAM),
+    kinds=st.lists(value_kind, min_size=1, max_size=40),
+    axis=st.integers(0, 2),
+    sign=st.sampled_from([1.0, -1.0]),
+)
 def test_nonfinite_and_huge_values_never_pass(name, kinds, axis, sign):
     n = len(kinds)
     g, a = np.full((n, 3), 1e-3), np.tile([0.0, 0.0, -9.8], (n, 1))
@@ -237,7 +271,8 @@ def small_frame(body: bytes) -> bytes:
 
 piece = st.one_of(
     st.binary(min_size=6, max_size=6).map(small_frame),
-    st.just(HDR), st.just(HDR[:1]),
+    st.just(HDR),
+    st.just(HDR[:1]),
     st.binary(max_size=12),
     st.lists(st.sampled_from([0xAB, 0xCD, 0x00]), max_size=12).map(bytes),
 )
@@ -268,8 +303,12 @@ def test_vectorised_walk_equals_oracle(parts, cuts):
 
 
 @settings(max_examples=300, deadline=None)
-@given(prefix=st.binary(max_size=12), bodies=st.lists(st.binary(min_size=6, max_size=6), min_size=2, max_size=40),
-       tail=piece, dup=st.integers(0, 60))
+@given(
+    prefix=st.binary(max_size=12),
+    bodies=st.lists(st.binary(min_size=6, max_size=6), min_size=2, max_size=40),
+    tail=piece,
+    dup=st.integers(0, 60),
+)
 def test_back_to_back_fast_path_equals_oracle(prefix, bodies, tail, dup):
     """Clean streams take the one-reshape path; it must give exactly what the walk gives,
     and stand aside (None) for the walk's special case, identical neighbours."""
@@ -322,8 +361,13 @@ def test_can_random_frames_accounted(msgs, cut):
 
 
 @FUZZ
-@given(n=st.integers(1, 40), seed=st.integers(0, 2**31), rnd=st.randoms(use_true_random=False),
-       p_drop=st.floats(0, 0.3), p_dup=st.floats(0, 0.3))
+@given(
+    n=st.integers(1, 40),
+    seed=st.integers(0, 2**31),
+    rnd=st.randoms(use_true_random=False),
+    p_drop=st.floats(0, 0.3),
+    p_dup=st.floats(0, 0.3),
+)
 def test_can_dropped_duplicated_frames_accounted(n, seed, rnd, p_drop, p_dup):
     rng = np.random.default_rng(seed)
     # within the DBC's signal ranges (gyro +-2.147 rad/s): out-of-range values saturate on

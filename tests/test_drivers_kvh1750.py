@@ -141,7 +141,9 @@ def test_round_trip_all_options(fmt, out, unit):
 
 def test_encode_writes_status_and_crc_like_the_unit():
     blk = random_block(3, 100.0)
-    raw = Kvh1750Driver(100.0).encode(ImuBlock(blk.t_s, blk.gyro_rad_s, blk.accel_mps2, np.array([1, 0, 1], bool)))
+    raw = Kvh1750Driver(100.0).encode(
+        ImuBlock(blk.t_s, blk.gyro_rad_s, blk.accel_mps2, np.array([1, 0, 1], bool))
+    )
     frames = [raw[i : i + 36] for i in range(0, len(raw), 36)]
     assert [f[:4] for f in frames] == [bytes.fromhex("FE81FF55")] * 3
     assert [f[28] for f in frames] == [0x77, 0x00, 0x77]
@@ -209,7 +211,9 @@ def test_duplicate_frame_rejected():
 
 def test_format_b_reset_backwards_costs_one_frame():
     d = Kvh1750Driver(100.0, {"format": "B"})
-    frames = [frame_b((0, 0, 0), (0, 0, -1), us, seq=i) for i, us in enumerate([5_000_000, 5_010_000, 10, 10_010])]
+    frames = [
+        frame_b((0, 0, 0), (0, 0, -1), us, seq=i) for i, us in enumerate([5_000_000, 5_010_000, 10, 10_010])
+    ]
     blk = d.feed(b"".join(frames))
     assert d.stats.rejects == {"time_order": 1}
     np.testing.assert_allclose(blk.t_s, [5.0, 5.01, 5.02])

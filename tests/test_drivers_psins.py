@@ -17,7 +17,9 @@ from tests.helpers.psins_files import still_counts, write_psins
 
 def _counts(n: int, seed: int = 0, dither: bool = False) -> np.ndarray:
     rng = np.random.default_rng(seed)
-    c = np.column_stack([rng.integers(-30, 30, (n, 3)), rng.integers(-5, 5, (n, 2)), 80 + rng.integers(-3, 3, (n, 1))])
+    c = np.column_stack(
+        [rng.integers(-30, 30, (n, 3)), rng.integers(-5, 5, (n, 2)), 80 + rng.integers(-3, 3, (n, 1))]
+    )
     if dither:
         c = np.column_stack([c, rng.integers(-200, 200, n)])
     return c
@@ -80,7 +82,7 @@ def test_reset_forgets_the_header(tmp_path):
     d = PsinsDriver(100.0)
     assert len(d.feed(raw)) == 20
     d.reset()
-    body = raw[raw.rindex(b"\n", 0, len(raw) - 1) + 1:]  # the last count row alone
+    body = raw[raw.rindex(b"\n", 0, len(raw) - 1) + 1 :]  # the last count row alone
     assert len(d.feed(body)) == 0 and d.header is None
     assert len(d.feed(raw)) == 20  # a new stream from its start
 
@@ -107,8 +109,19 @@ def test_replay_of_a_psins_file_aligns(tmp_path):
 
     counts = still_counts(45.0, (0.2, -0.3, 200.0), 100.0, 40.0, ascale_ug_s=1.0)
     imu = write_psins(tmp_path / "still.imu", counts, lat=45.0, ascale=1.0)
-    cfg = load_config(write_config(tmp_path, driver="psins", url=str(imu), transport="file", rate_hz=100.0,
-                                   channel="unused", duration_s=30.0, level="WARNING", n2k_enabled=False))
+    cfg = load_config(
+        write_config(
+            tmp_path,
+            driver="psins",
+            url=str(imu),
+            transport="file",
+            rate_hz=100.0,
+            channel="unused",
+            duration_s=30.0,
+            level="WARNING",
+            n2k_enabled=False,
+        )
+    )
     pipe, _ = replay(cfg, str(imu), publish=False)
     assert pipe.driver.stats.frames_ok == 4000 and pipe.driver.stats.frames_rejected == 0
     assert pipe.solution is not None

@@ -73,11 +73,20 @@ def test_broken_entry_points_are_named(monkeypatch, capsys):
 
     mod.NotADriver, mod.Abstract, mod.Misnamed = NotADriver, Abstract, Misnamed
     monkeypatch.setitem(sys.modules, "fake_plugin_mod", mod)
-    _fake_entry_points(monkeypatch, {"missing": "no_such_module_xyz:Driver", "plain": "fake_plugin_mod:NotADriver",
-                                     "abstract": "fake_plugin_mod:Abstract", "misnamed": "fake_plugin_mod:Misnamed"})
+    _fake_entry_points(
+        monkeypatch,
+        {
+            "missing": "no_such_module_xyz:Driver",
+            "plain": "fake_plugin_mod:NotADriver",
+            "abstract": "fake_plugin_mod:Abstract",
+            "misnamed": "fake_plugin_mod:Misnamed",
+        },
+    )
     with pytest.raises(D.DriverLoadError, match=r"'missing'.*module 'no_such_module_xyz' / class 'Driver'"):
         D.load_driver("missing")
-    with pytest.raises(D.DriverLoadError, match="fake_plugin_mod.NotADriver is not a StreamDriver or CanDriver"):
+    with pytest.raises(
+        D.DriverLoadError, match="fake_plugin_mod.NotADriver is not a StreamDriver or CanDriver"
+    ):
         D.load_driver("plain")
     with pytest.raises(D.DriverLoadError, match="does not implement feed"):
         D.load_driver("abstract")
@@ -98,8 +107,10 @@ def test_config_names_a_broken_driver(tmp_path, monkeypatch):
 
     _fake_entry_points(monkeypatch, {"broken": "no_such_module_xyz:Driver"})
     p = tmp_path / "gs.toml"
-    p.write_text('[site]\nlatitude_deg = 45.0\nlongitude_deg = 0.0\n[input]\ndriver = "broken"\n'
-                 'transport = "file"\nurl = "x.bin"\nrate_hz = 100.0\nsensor = "kvh1750"\n[input.broken]\nx = 1\n')
+    p.write_text(
+        '[site]\nlatitude_deg = 45.0\nlongitude_deg = 0.0\n[input]\ndriver = "broken"\n'
+        'transport = "file"\nurl = "x.bin"\nrate_hz = 100.0\nsensor = "kvh1750"\n[input.broken]\nx = 1\n'
+    )
     with pytest.raises(ConfigError) as e:
         load_config(p)
     assert "no_such_module_xyz" in str(e.value) and "'broken'" in str(e.value)
@@ -134,8 +145,14 @@ def test_a_plugin_with_a_builtins_name_is_ignored_and_named(tmp_path, monkeypatc
     """A third party declaring ``kvh1750`` does not replace the built-in (it used to: the
     last entry point won, silently): the built-in is used, a warning names the plugin's
     distribution, ``gyroservice drivers`` lists it as ignored, and it is never imported."""
-    _third_party(tmp_path, "shadow-imu", "1.2", D.ENTRY_POINT_GROUP,
-                 {"kvh1750": "shadow_imu_mod:Kvh"}, "shadow_imu_mod")
+    _third_party(
+        tmp_path,
+        "shadow-imu",
+        "1.2",
+        D.ENTRY_POINT_GROUP,
+        {"kvh1750": "shadow_imu_mod:Kvh"},
+        "shadow_imu_mod",
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     with caplog.at_level("WARNING", logger="gyroservice.plugins"):
         cls = D.load_driver("kvh1750")
@@ -155,10 +172,18 @@ def test_a_plugin_with_a_builtins_name_is_ignored_and_named(tmp_path, monkeypatc
 
 def test_a_name_two_plugins_declare_is_refused_naming_both(tmp_path, monkeypatch, capsys):
     for dist in ("imu-one", "imu-two"):
-        _third_party(tmp_path, dist, "0.1", D.ENTRY_POINT_GROUP, {"twin": f"{dist.replace('-', '_')}_m:D"},
-                     f"{dist.replace('-', '_')}_m")
+        _third_party(
+            tmp_path,
+            dist,
+            "0.1",
+            D.ENTRY_POINT_GROUP,
+            {"twin": f"{dist.replace('-', '_')}_m:D"},
+            f"{dist.replace('-', '_')}_m",
+        )
     monkeypatch.syspath_prepend(str(tmp_path))
-    with pytest.raises(D.DriverLoadError, match=r"'twin'.*more than one distribution: imu-(one|two) 0.1.*imu-(one|two) 0.1"):
+    with pytest.raises(
+        D.DriverLoadError, match=r"'twin'.*more than one distribution: imu-(one|two) 0.1.*imu-(one|two) 0.1"
+    ):
         D.load_driver("twin")
     assert main(["drivers", "--json"]) == 1
     errors = [r["error"] for r in json.loads(capsys.readouterr().out) if "error" in r]
@@ -169,8 +194,14 @@ def test_an_aligner_with_a_builtins_name_is_ignored(tmp_path, monkeypatch, caplo
     """The aligners go through the same loader: a third-party ``coarse`` is ignored, named."""
     import gyroservice.aligners.base as B
 
-    _third_party(tmp_path, "shadow-align", "3.0", B.ENTRY_POINT_GROUP,
-                 {"coarse": "shadow_align_mod:Coarse"}, "shadow_align_mod")
+    _third_party(
+        tmp_path,
+        "shadow-align",
+        "3.0",
+        B.ENTRY_POINT_GROUP,
+        {"coarse": "shadow_align_mod:Coarse"},
+        "shadow_align_mod",
+    )
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setattr(B, "_REGISTRY", {})
     monkeypatch.setattr(B, "_loaded", False)
@@ -184,12 +215,20 @@ def test_an_aligner_with_a_builtins_name_is_ignored(tmp_path, monkeypatch, caplo
 def test_a_command_that_uses_the_drivers_warns_once(tmp_path, monkeypatch, caplog):
     """The parser's --format choices read the drivers silently; check-config, which uses the
     configured driver, says once that the third-party entry point is ignored."""
-    _third_party(tmp_path / "site", "shadow-twice", "0.3", D.ENTRY_POINT_GROUP,
-                 {"fog100": "shadow_twice_mod:Fog"}, "shadow_twice_mod")
+    _third_party(
+        tmp_path / "site",
+        "shadow-twice",
+        "0.3",
+        D.ENTRY_POINT_GROUP,
+        {"fog100": "shadow_twice_mod:Fog"},
+        "shadow_twice_mod",
+    )
     monkeypatch.syspath_prepend(str(tmp_path / "site"))
     cfg = tmp_path / "gs.toml"
-    cfg.write_text('[site]\nlatitude_deg = 45.0\n[input]\ndriver = "fog100"\ntransport = "file"\n'
-                   'url = "x.bin"\nrate_hz = 100.0\nsensor = "fog100"\n')
+    cfg.write_text(
+        '[site]\nlatitude_deg = 45.0\n[input]\ndriver = "fog100"\ntransport = "file"\n'
+        'url = "x.bin"\nrate_hz = 100.0\nsensor = "fog100"\n'
+    )
     with caplog.at_level("WARNING", logger="gyroservice.plugins"):
         assert main(["check-config", str(cfg)]) == 0
         assert main(["check-config", str(cfg)]) == 0

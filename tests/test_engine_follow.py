@@ -34,7 +34,9 @@ def settle():
 
 #: Roll and pitch 5 deg at the same 2 s period, 90 deg apart: coning (0.012 rad/s of net
 #: rotation that only the coning sum turns into the right attitude).
-CONING = Motion(roll=(Sinusoid(np.radians(5.0), 2.0, 0.0),), pitch=(Sinusoid(np.radians(5.0), 2.0, np.pi / 2),))
+CONING = Motion(
+    roll=(Sinusoid(np.radians(5.0), 2.0, 0.0),), pitch=(Sinusoid(np.radians(5.0), 2.0, np.pi / 2),)
+)
 
 
 def _run(traj, dth, splits, evals):
@@ -60,7 +62,10 @@ def test_carried_attitude_against_the_truth(motion):
     w_dot = sum(s.amplitude * (2 * np.pi / s.period_s) ** 2 for s in terms)
     T = (len(dth) - ANCHOR) / RATE
     bound = T * w**2 * w_dot * SEGMENT_S**3 / 36 + T * w * w_dot * MINOR_S**2 / 6
-    errs = [np.linalg.norm(attitude_error_ned(angles(q[None])[0][3].T, traj.C_bn(c / RATE))) for c, q in out.items()]
+    errs = [
+        np.linalg.norm(attitude_error_ned(angles(q[None])[0][3].T, traj.C_bn(c / RATE)))
+        for c, q in out.items()
+    ]
     assert len(errs) == len(evals) + 1 and max(errs) < bound
 
 

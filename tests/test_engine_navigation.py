@@ -28,17 +28,38 @@ STEP = 10  # samples per process() call (50 ms)
 
 
 def truth():
-    return ship_truth(RATE_HZ, DURATION_S, start_s=50.0, speed_up_s=30.0, turns=TURNS, turn_rate_dps=6.0,
-                      roll_deg=0.0, pitch_deg=0.0)
+    return ship_truth(
+        RATE_HZ,
+        DURATION_S,
+        start_s=50.0,
+        speed_up_s=30.0,
+        turns=TURNS,
+        turn_rate_dps=6.0,
+        roll_deg=0.0,
+        pitch_deg=0.0,
+    )
 
 
 def nav_config(d, extra: str = ""):
     """A daemon config at the truth's site (lat 45, lon 10, height 0) with the FOG-class profile."""
     save_sensor_profile(fog_class_profile(RATE_HZ), d / "fogclass.toml")
-    path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE_HZ,
-                        channel="can0", duration_s=ALIGN_S, sensor="fogclass.toml", level="WARNING", extra=extra)
-    text = path.read_text().replace("longitude_deg = 7.0", "longitude_deg = 10.0").replace("height_m = 100.0",
-                                                                                          "height_m = 0.0")
+    path = write_config(
+        d,
+        driver="kvh1750",
+        url=str(d / "cap.bin"),
+        transport="file",
+        rate_hz=RATE_HZ,
+        channel="can0",
+        duration_s=ALIGN_S,
+        sensor="fogclass.toml",
+        level="WARNING",
+        extra=extra,
+    )
+    text = (
+        path.read_text()
+        .replace("longitude_deg = 7.0", "longitude_deg = 10.0")
+        .replace("height_m = 100.0", "height_m = 0.0")
+    )
     path.write_text(text)
     return load_config(path)
 
@@ -56,8 +77,15 @@ def run(cfg, tr, seed=3):
         pipe.process(b)
         p = pipe.snapshot
         on = pipe.state.publishes_heading
-        out.append((pipe.samples_in, pipe.state, p.heading_rad if on else None, p.sigma_rad,
-                    p.rate_rad_s if on else None))
+        out.append(
+            (
+                pipe.samples_in,
+                pipe.state,
+                p.heading_rad if on else None,
+                p.sigma_rad,
+                p.rate_rad_s if on else None,
+            )
+        )
     return pipe, out
 
 
@@ -102,8 +130,11 @@ def test_rate_of_turn_is_the_rate_of_change_of_heading(moving_run):
     tr, pipe, out = moving_run
     rows = [(r[0], r[4]) for r in out if r[4] is not None]
     k = np.array([c for c, _ in rows])
-    true_rate = np.degrees(wrap_deg(np.degrees(tr.rph_rad[k, 2] - tr.rph_rad[k - STEP, 2])) * math.pi / 180.0
-                           ) * RATE_HZ / STEP
+    true_rate = (
+        np.degrees(wrap_deg(np.degrees(tr.rph_rad[k, 2] - tr.rph_rad[k - STEP, 2])) * math.pi / 180.0)
+        * RATE_HZ
+        / STEP
+    )
     got = np.degrees([r for _, r in rows])
     e = np.abs(got - true_rate)
     in_turns = np.abs(true_rate) > 1.0
@@ -132,7 +163,9 @@ def test_rate_of_turn_on_a_still_base_is_continuous_across_a_refinement(tmp_path
         if out.heading_rad is not None:
             published.append((round(t_s * RATE_HZ), out.rate_rad_s))
 
-    for b in simulate_static(pose, errors, RATE_HZ, 110.0, seed=2, block_s=(4 if stepped else 1) * STEP / RATE_HZ):
+    for b in simulate_static(
+        pose, errors, RATE_HZ, 110.0, seed=2, block_s=(4 if stepped else 1) * STEP / RATE_HZ
+    ):
         if stepped:
             pipe.process_stepped(b, STEP, on_step)
         else:
@@ -142,7 +175,10 @@ def test_rate_of_turn_on_a_still_base_is_continuous_across_a_refinement(tmp_path
     assert published and published[0][0] <= (ALIGN_S + 2.0) * RATE_HZ
     assert all(r is not None for _, r in published), [c for c, r in published if r is None][:5]
     rates_dps = np.degrees([r for _, r in published])
-    assert np.abs(rates_dps).max() < 0.05, (np.abs(rates_dps).max(), published[int(np.abs(rates_dps).argmax())][0])
+    assert np.abs(rates_dps).max() < 0.05, (
+        np.abs(rates_dps).max(),
+        published[int(np.abs(rates_dps).argmax())][0],
+    )
 
 
 def test_status_counts_the_measurements(moving_run):
@@ -183,13 +219,21 @@ def test_a_periodic_realignment_replaces_the_state_without_a_gap(tmp_path):
     pipe = Pipeline(EngineOptions.from_config(cfg))
     pose = Pose(Site.from_deg(45.0, 10.0, 0.0), 0.01, -0.02, math.radians(30.0))
     seen = []
-    for b in simulate_static(pose, ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(1)), RATE_HZ,
-                             120.0, seed=3, block_s=STEP / RATE_HZ):
+    for b in simulate_static(
+        pose,
+        ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(1)),
+        RATE_HZ,
+        120.0,
+        seed=3,
+        block_s=STEP / RATE_HZ,
+    ):
         pipe.process(b)
         seen.append(pipe.snapshot.heading_rad if pipe.state.publishes_heading else None)
     first = next(i for i, h in enumerate(seen) if h is not None)
     assert all(h is not None for h in seen[first:])
-    assert pipe.realign.realignments == 1 and pipe.alignments == 1  # asked at 50 s, solved at 80 s, adopted at 110 s (REFINE_HOLD_S)
+    assert (
+        pipe.realign.realignments == 1 and pipe.alignments == 1
+    )  # asked at 50 s, solved at 80 s, adopted at 110 s (REFINE_HOLD_S)
     assert pipe.state == DaemonState.ALIGNED
 
 
@@ -197,8 +241,17 @@ def test_a_stop_after_the_turns_refines_the_heading_without_a_gap(tmp_path):
     """Stopping again (ZUPT in the navigator): the heading keeps flowing and its sigma
     shrinks below what it was under way (FOG class: it grew little in 70 s under way, and
     the stop takes part of it back; tests/test_nav_measurements.py has the long case)."""
-    tr = ship_truth(RATE_HZ, 260.0, start_s=50.0, speed_up_s=20.0, turns=((90.0, 80.0),), turn_rate_dps=6.0,
-                    roll_deg=0.0, pitch_deg=0.0, stop_s=120.0)
+    tr = ship_truth(
+        RATE_HZ,
+        260.0,
+        start_s=50.0,
+        speed_up_s=20.0,
+        turns=((90.0, 80.0),),
+        turn_rate_dps=6.0,
+        roll_deg=0.0,
+        pitch_deg=0.0,
+        stop_s=120.0,
+    )
     pipe, out = run(nav_config(tmp_path), tr)
     first = next(i for i, r in enumerate(out) if r[2] is not None)
     assert all(r[2] is not None for r in out[first:])
@@ -220,8 +273,16 @@ def test_status_sd_notify_and_ths_while_under_way(tmp_path, limit_deg, state, mo
 
     from gyroservice.daemon.service import GyroService
 
-    tr = ship_truth(RATE_HZ, 92.0, start_s=40.0, speed_up_s=20.0, turns=((90.0, 75.0),), turn_rate_dps=6.0,
-                    roll_deg=0.0, pitch_deg=0.0)
+    tr = ship_truth(
+        RATE_HZ,
+        92.0,
+        start_s=40.0,
+        speed_up_s=20.0,
+        turns=((90.0, 75.0),),
+        turn_rate_dps=6.0,
+        roll_deg=0.0,
+        pitch_deg=0.0,
+    )
     cfg = nav_config(tmp_path, extra=f"\n[navigation]\ndegraded_sigma_deg = {limit_deg}\n")
     svc = GyroService(cfg, status_socket=False, install_signals=False)
     err = draw_errors(cfg.sensor_profile, np.random.default_rng(3))

@@ -34,8 +34,18 @@ def _attitudes(t_s: np.ndarray, pitch0_deg: float) -> Rotation:
 @pytest.fixture(scope="module")
 def pipe(tmp_path_factory):
     d = tmp_path_factory.mktemp("rot")
-    cfg = load_config(write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=1000.0,
-                                   channel="can0", duration_s=60.0, sensor="kvh1750"))
+    cfg = load_config(
+        write_config(
+            d,
+            driver="kvh1750",
+            url=str(d / "cap.bin"),
+            transport="file",
+            rate_hz=1000.0,
+            channel="can0",
+            duration_s=60.0,
+            sensor="kvh1750",
+        )
+    )
     return Pipeline(EngineOptions.from_config(cfg))
 
 
@@ -49,8 +59,10 @@ def test_rate_of_turn_is_the_heading_rate_on_a_rolling_pitched_hull(pipe, pitch0
     errors, vertical_errors = [], []
     for start in range(0, len(t) - n_per_read - 1, 97):
         C_nb = rot[start].as_matrix()
-        rel = (rot[start:start + n_per_read].inv() * rot[start + 1:start + n_per_read + 1]).as_rotvec() / DT_S
-        gyro = rel + rot[start:start + n_per_read].inv().apply(w_ie_n)  # what a gyro senses, body axes
+        rel = (
+            rot[start : start + n_per_read].inv() * rot[start + 1 : start + n_per_read + 1]
+        ).as_rotvec() / DT_S
+        gyro = rel + rot[start : start + n_per_read].inv().apply(w_ie_n)  # what a gyro senses, body axes
         got = pipe._rate_of_turn(C_nb, gyro.sum(axis=0).tolist(), n_per_read)
         truth = (heading_rad[start + n_per_read] - heading_rad[start]) / (n_per_read * DT_S)
         vertical = float(C_nb[2] @ rel.mean(axis=0))

@@ -11,14 +11,24 @@ import numpy as np
 import pytest
 
 from gyroservice.attitude import dcm_bn_from_euler
-from gyroservice.engine.realignment import (REALIGN_GROWTH, REFINE_DATA_GROWTH, REFINE_GAIN, REFINE_JUMP_SIGMAS,
-                                            REFINE_NAV_GROWTH, RealignMode, Realignment)
+from gyroservice.engine.realignment import (
+    REALIGN_GROWTH,
+    REFINE_DATA_GROWTH,
+    REFINE_GAIN,
+    REFINE_JUMP_SIGMAS,
+    REFINE_NAV_GROWTH,
+    RealignMode,
+    Realignment,
+)
 
 
 def solution(heading_deg: float, sigma_deg: float):
     """What the rules read of an aligner's Solution: C_bn, heading and its sigma (deg)."""
-    return SimpleNamespace(C_bn=dcm_bn_from_euler(0.0, 0.0, math.radians(heading_deg)), heading_deg=heading_deg,
-                           heading_sigma_deg=sigma_deg)
+    return SimpleNamespace(
+        C_bn=dcm_bn_from_euler(0.0, 0.0, math.radians(heading_deg)),
+        heading_deg=heading_deg,
+        heading_sigma_deg=sigma_deg,
+    )
 
 
 def navigator_at(heading_deg: float, sigma_deg: float):
@@ -27,6 +37,7 @@ def navigator_at(heading_deg: float, sigma_deg: float):
     def nav_now():
         calls.append(1)
         return dcm_bn_from_euler(0.0, 0.0, math.radians(heading_deg)), math.radians(sigma_deg)
+
     return nav_now, calls
 
 
@@ -34,7 +45,7 @@ def test_the_periodic_rule_is_one_and_off_without_an_interval():
     r = Realignment(200, 50)
     assert not r.interval_due(199) and r.interval_due(200) and r.interval_due(10_000)
     off = Realignment(None, 50)
-    assert not off.interval_due(10 ** 9)
+    assert not off.interval_due(10**9)
 
 
 def test_navigating_the_interval_asks_for_a_realignment_once():
@@ -61,8 +72,9 @@ def test_the_refinement_waits_for_more_data_or_a_grown_navigator_sigma():
     r = Realignment(None, 100)
     # 100 samples since a solve at 1000: data grew by 1.1 < REFINE_DATA_GROWTH
     assert not r.refine_due(1100, 100, False, 0.010, 0.010)
-    assert r.refine_due(int(1000 * REFINE_DATA_GROWTH) + 1, int(1000 * REFINE_DATA_GROWTH) + 1 - 1000, False,
-                        0.010, 0.010)
+    assert r.refine_due(
+        int(1000 * REFINE_DATA_GROWTH) + 1, int(1000 * REFINE_DATA_GROWTH) + 1 - 1000, False, 0.010, 0.010
+    )
     assert r.refine_due(1100, 100, False, REFINE_NAV_GROWTH * 0.010, 0.010)  # the navigator drifted
     assert not r.refine_due(1100, 99, False, 1.0, 0.010)  # not a refinement period since the last solve
     assert not r.refine_due(5000, 4000, True, 1.0, 0.010)  # a candidate from the last solve waits
@@ -72,7 +84,9 @@ def test_a_better_refinement_is_proposed_and_a_jump_is_refused_and_counted():
     r = Realignment(None, 100)
     r.navigator_started()
     nav_now, calls = navigator_at(30.0, 0.05)
-    assert r.judge(solution(30.01, REFINE_GAIN * 0.05 * 0.9), math.radians(0.05), nav_now) is RealignMode.REFINE
+    assert (
+        r.judge(solution(30.01, REFINE_GAIN * 0.05 * 0.9), math.radians(0.05), nav_now) is RealignMode.REFINE
+    )
     assert calls  # the navigator was brought to this sample for the jump
     worse = solution(30.0, REFINE_GAIN * 0.05 * 1.1)
     assert r.judge(worse, math.radians(0.05), nav_now) is None and r.refinements_refused == 0
@@ -93,8 +107,14 @@ def test_an_interval_realignment_is_adopted_whatever_the_jump_and_hands_back_to_
     r.adopted(RealignMode.REFINE)
     assert (r.realignments, r.refinements) == (1, 1)
     r.dropped()
-    assert r.status() == {"realignments": 1, "refinements": 1, "refinements_refused": 0, "refinements_dropped": 1,
-                          "realigning": None, "refining": True}
+    assert r.status() == {
+        "realignments": 1,
+        "refinements": 1,
+        "refinements_refused": 0,
+        "refinements_dropped": 1,
+        "realigning": None,
+        "refining": True,
+    }
     r.stopped()
     assert r.mode is RealignMode.NONE and r.status()["refining"] is False
 

@@ -46,8 +46,17 @@ def engine(t_s: np.ndarray, rms_mps2: float = 0.02, rms_rad_s: float = 2e-4) -> 
     return g, a
 
 
-def still(seed: int, duration_s: float = 300.0, *, arw: float = ARW_FOG, quantised: bool = True,
-          vibration: bool = True, gyro_step=None, accel_step=None, t_step_s: float = 150.0) -> ImuBlock:
+def still(
+    seed: int,
+    duration_s: float = 300.0,
+    *,
+    arw: float = ARW_FOG,
+    quantised: bool = True,
+    vibration: bool = True,
+    gyro_step=None,
+    accel_step=None,
+    t_step_s: float = 150.0,
+) -> ImuBlock:
     """pyins truth at a still pose + white noise (ARW, VRW 10 ug/sqrt(Hz)), optionally
     engine vibration, a body-frame bias step from ``t_step_s`` and integer-count
     quantisation with the remainder carried."""
@@ -74,11 +83,18 @@ def white_profile(arw: float):
     bias instability (what the data here have)."""
     from gyroservice.config.profiles import load_sensor_profile
 
-    return load_sensor_profile("fog100").model_copy(update={
-        "gyro_arw_dpsh": arw / DEG * 60.0, "gyro_bias_instability_dph": 0.0, "accel_bias_instability_ug": 0.0})
+    return load_sensor_profile("fog100").model_copy(
+        update={
+            "gyro_arw_dpsh": arw / DEG * 60.0,
+            "gyro_bias_instability_dph": 0.0,
+            "accel_bias_instability_ug": 0.0,
+        }
+    )
 
 
-def run(block: ImuBlock, profile=None, chunk: int = 37, track_level: bool = False) -> tuple[BiasStepDetector, list]:
+def run(
+    block: ImuBlock, profile=None, chunk: int = 37, track_level: bool = False
+) -> tuple[BiasStepDetector, list]:
     det = BiasStepDetector(RATE, profile)
     det.track_level = track_level
     steps = []
@@ -104,8 +120,10 @@ def test_accel_step_of_300_ug_on_quantised_vibrating_data_is_flagged_within_seco
 def test_gyro_step_is_flagged_within_60_s_where_physics_allows(seed):
     # ARW 0.0005 deg/sqrt(h): a 32 s mean has a noise of 0.0053 deg/h, so a 0.05 deg/h step
     # is ~8 sigma of the 32 s test (0.02 deg/h needs ~70 s at this ARW and ~280 s at 0.001)
-    det, steps = run(still(seed, arw=ARW_FOG_HALF, quantised=False, vibration=False,
-                           gyro_step=[0.0, 0.0, 0.05 * DPH]), white_profile(ARW_FOG_HALF))
+    det, steps = run(
+        still(seed, arw=ARW_FOG_HALF, quantised=False, vibration=False, gyro_step=[0.0, 0.0, 0.05 * DPH]),
+        white_profile(ARW_FOG_HALF),
+    )
     assert [(s.sensor, s.axis) for s in steps] == [("gyro", "z")]
     s = steps[0]
     assert s.t_detected_s - 150.0 <= 60.0
@@ -118,7 +136,9 @@ def test_gyro_step_on_carried_counts_is_flagged_later(seed):
     # counts make the short-scale curve fall faster than white noise, and the white-plus-
     # flicker extrapolation is conservative there: measured 58-64 s, not the 12-26 s of
     # white noise (docs/design/alignment.md "Bias steps")
-    det, steps = run(still(seed, arw=ARW_FOG_HALF, gyro_step=[0.0, 0.0, 0.05 * DPH]), white_profile(ARW_FOG_HALF))
+    det, steps = run(
+        still(seed, arw=ARW_FOG_HALF, gyro_step=[0.0, 0.0, 0.05 * DPH]), white_profile(ARW_FOG_HALF)
+    )
     assert [(s.sensor, s.axis) for s in steps] == [("gyro", "z")]
     assert steps[0].t_detected_s - 150.0 <= 120.0
 
@@ -135,8 +155,12 @@ def test_noise_is_learned_at_the_test_scale_not_from_per_sample_scatter():
     # but neither accumulates: the noise of a 64 s mean is what the detector judges with
     b = still(20, duration_s=300.0, vibration=True)
     n = len(b) // 100
-    x = np.hstack([b.gyro_rad_s[:n * 100].reshape(n, 100, 3).mean(axis=1),
-                   b.accel_mps2[:n * 100].reshape(n, 100, 3).mean(axis=1)])
+    x = np.hstack(
+        [
+            b.gyro_rad_s[: n * 100].reshape(n, 100, 3).mean(axis=1),
+            b.accel_mps2[: n * 100].reshape(n, 100, 3).mean(axis=1),
+        ]
+    )
     var, pos = allan_variance_curve(x)
     curve = noise_curve(var[None], pos[None])[0]
     per_sample_64 = np.var(b.accel_mps2[:, 1]) / (64.0 * RATE)  # a per-sample model of a 64 s mean
@@ -163,7 +187,7 @@ def test_tilt_of_the_base_is_not_an_accelerometer_bias_step():
     _, imu = sim.generate_imu(t, lla, rph, sensor_type="increment")
     g = imu[["gyro_x", "gyro_y", "gyro_z"]].to_numpy()[1:] * RATE + white(rng, n, ARW_FOG, RATE)
     a = imu[["accel_x", "accel_y", "accel_z"]].to_numpy()[1:] * RATE + white(rng, n, FOG_VRW_MPS_SQRT_S, RATE)
-    raw_change_ug = (a[int(160 * RATE):].mean(axis=0) - a[:int(140 * RATE)].mean(axis=0)) / UG
+    raw_change_ug = (a[int(160 * RATE) :].mean(axis=0) - a[: int(140 * RATE)].mean(axis=0)) / UG
     assert np.abs(raw_change_ug).max() > 2000.0  # the tilt is large against a 300 ug step
     det, steps = run(ImuBlock.from_arrays(t[1:], g, a))
     assert steps == [], steps[0].describe()
@@ -175,8 +199,8 @@ def test_a_knock_in_one_block_is_not_a_step():
     g = b.gyro_rad_s.copy()
     a = b.accel_mps2.copy()
     k = int(200.0 * RATE)
-    g[k:k + 20, 0] += 0.5 * DEG  # 0.2 s at 0.5 deg/s and back: a knock, not a bias
-    a[k:k + 20, 2] += 0.05 * 9.80665
+    g[k : k + 20, 0] += 0.5 * DEG  # 0.2 s at 0.5 deg/s and back: a knock, not a bias
+    a[k : k + 20, 2] += 0.05 * 9.80665
     det, steps = run(ImuBlock.from_arrays(b.t_s, g, a))
     assert steps == []
 
@@ -190,8 +214,12 @@ def test_bad_samples_are_skipped_and_bad_settings_refused():
     det, steps = run(ImuBlock(b.t_s, g, b.accel_mps2, valid))
     assert [(s.sensor, s.axis) for s in steps] == [("accel", "z")]
     assert all(math.isfinite(v) for v in (steps[0].step, steps[0].z, steps[0].t_step_s))
-    for bad in (dict(rate_hz=0.0), dict(rate_hz=float("nan")), dict(rate_hz=100.0, z_threshold=-1.0),
-                dict(rate_hz=100.0, scales_blocks=(3, 8))):
+    for bad in (
+        dict(rate_hz=0.0),
+        dict(rate_hz=float("nan")),
+        dict(rate_hz=100.0, z_threshold=-1.0),
+        dict(rate_hz=100.0, scales_blocks=(3, 8)),
+    ):
         with pytest.raises(ValueError):
             BiasStepDetector(**bad)
 
@@ -207,6 +235,7 @@ def test_detector_restarts_its_reference_after_a_step_and_sees_the_next():
 
 # ---------------------------------------------------------------- the real recording
 
+
 def _realdata_dir() -> Path | None:
     env = os.environ.get("GYROSERVICE_REALDATA_DIR")
     d = Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
@@ -217,8 +246,10 @@ def _realdata_dir() -> Path | None:
 def lasergyro() -> ImuBlock:
     d = _realdata_dir()
     if d is None:
-        pytest.skip("the real recording lasergyro.csv (PSINS, BSD-2) is not here: set GYROSERVICE_REALDATA_DIR "
-                    "to its directory (or put it in <repo>/../shared/realdata/)")
+        pytest.skip(
+            "the real recording lasergyro.csv (PSINS, BSD-2) is not here: set GYROSERVICE_REALDATA_DIR "
+            "to its directory (or put it in <repo>/../shared/realdata/)"
+        )
     x = np.loadtxt(d / "lasergyro.csv", delimiter=",", skiprows=1)
     return ImuBlock.from_arrays(x[:, 0], x[:, 1:4], x[:, 4:7])
 
@@ -240,17 +271,35 @@ def test_real_recording_with_a_vertical_accel_step_is_flagged(lasergyro):
 
 # ---------------------------------------------------------------- the daemon
 
+
 def test_pipeline_flags_the_step_in_status_and_restarts_the_alignment(tmp_path, caplog):
     from tests.helpers.harness import write_config
     from gyroservice.config import load_config
     from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
 
-    cfg = load_config(write_config(tmp_path, driver="csv", url=str(tmp_path / "x.csv"), transport="file",
-                                   rate_hz=RATE, channel="vcan0", duration_s=60.0, n2k_enabled=False,
-                                   extra="[navigation]\nenabled = false\n"))
+    cfg = load_config(
+        write_config(
+            tmp_path,
+            driver="csv",
+            url=str(tmp_path / "x.csv"),
+            transport="file",
+            rate_hz=RATE,
+            channel="vcan0",
+            duration_s=60.0,
+            n2k_enabled=False,
+            extra="[navigation]\nenabled = false\n",
+        )
+    )
     pipe = Pipeline(EngineOptions.from_config(cfg))
-    b = still(9, duration_s=260.0, vibration=False, quantised=False, accel_step=[0.0, 300.0 * UG, 0.0], t_step_s=200.0)
+    b = still(
+        9,
+        duration_s=260.0,
+        vibration=False,
+        quantised=False,
+        accel_step=[0.0, 300.0 * UG, 0.0],
+        t_step_s=200.0,
+    )
     with caplog.at_level(logging.WARNING):
         for k in range(0, len(b), 50):
             pipe.process(b.select(slice(k, k + 50)))
@@ -276,8 +325,17 @@ def test_pipeline_raises_no_bias_step_on_a_swaying_base(tmp_path, kind, seed):
     from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
 
-    path = write_config(tmp_path, driver="csv", url=str(tmp_path / "x.csv"), transport="file", rate_hz=RATE,
-                        channel="vcan0", duration_s=120.0, n2k_enabled=False, level="WARNING")
+    path = write_config(
+        tmp_path,
+        driver="csv",
+        url=str(tmp_path / "x.csv"),
+        transport="file",
+        rate_hz=RATE,
+        channel="vcan0",
+        duration_s=120.0,
+        n2k_enabled=False,
+        level="WARNING",
+    )
     path.write_text(path.read_text().replace('method = "differential"', 'method = "auto"'))
     pipe = Pipeline(EngineOptions.from_config(load_config(path)))
     t, g, a, _ = make_base(kind, duration_s=400.0, rate_hz=RATE, seed=seed)
@@ -292,8 +350,14 @@ def test_noise_free_data_and_a_zero_noise_profile_never_give_a_non_finite_alarm(
     from gyroservice.config.profiles import load_sensor_profile
 
     fog = load_sensor_profile("fog100")
-    silent = fog.model_copy(update={"gyro_arw_dpsh": 0.0, "accel_vrw_mpsph": 0.0, "gyro_bias_instability_dph": 0.0,
-                                    "accel_bias_instability_ug": 0.0})
+    silent = fog.model_copy(
+        update={
+            "gyro_arw_dpsh": 0.0,
+            "accel_vrw_mpsph": 0.0,
+            "gyro_bias_instability_dph": 0.0,
+            "accel_bias_instability_ug": 0.0,
+        }
+    )
     t, g0, a0 = pyins_static(LAT, RPH, RATE, 200.0)
     clean = ImuBlock.from_arrays(t, g0, a0)
     for profile in (None, fog, silent):

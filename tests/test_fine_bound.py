@@ -23,7 +23,9 @@ def heading_errors(method, errors, duration_s, runs, profile=None, seed0=0, rate
         rng = np.random.default_rng(seed0 + k)
         pose = Pose(SITE, rng.uniform(-0.2, 0.2), rng.uniform(-0.2, 0.2), rng.uniform(0, 2 * np.pi))
         al = make_aligner(method, SITE, profile)
-        for b in simulate_static(pose, errors, rate_hz, duration_s, seed=seed0 + 10_000 + k, block_s=duration_s):
+        for b in simulate_static(
+            pose, errors, rate_hz, duration_s, seed=seed0 + 10_000 + k, block_s=duration_s
+        ):
             al.update(b)
         sol = al.solution()
         out[k] = sol.error_ned_rad(pose.C_bn)[2], np.radians(sol.heading_sigma_deg)
@@ -69,8 +71,11 @@ def test_fine_sigma_holds_with_bias_drift():
 def test_fine_equals_its_sequential_form():
     """Constant states: the information update with the means is the end of a Kalman filter
     run sample block by block (each block's mean as a measurement, linearised at TRIAD)."""
-    errors = ImuErrors(gyro_bias_rad_s=np.array([0.01, -0.02, 0.03]) * np.pi / 180 / 3600,
-                       gyro_arw_rad_sqrt_s=np.radians(0.002) / 60, accel_vrw_mps_sqrt_s=2e-4)
+    errors = ImuErrors(
+        gyro_bias_rad_s=np.array([0.01, -0.02, 0.03]) * np.pi / 180 / 3600,
+        gyro_arw_rad_sqrt_s=np.radians(0.002) / 60,
+        accel_vrw_mps_sqrt_s=2e-4,
+    )
     pose = Pose(SITE, 0.05, -0.1, 2.0)
     blocks = list(simulate_static(pose, errors, 100.0, 60.0, seed=5, block_s=1.0))
     al = make_aligner("fine", SITE, FOG100)
@@ -92,8 +97,12 @@ def test_fine_equals_its_sequential_form():
     # block's measurement carries that same shift, so both forms see the same data
     dw, df = w - acc.gyro.mean, f - acc.accel.mean
     for b in blocks:
-        r = np.concatenate([C_nb @ (b.gyro_rad_s.mean(0) + dw) - al.w_ie,
-                            C_nb @ (b.accel_mps2.mean(0) + df) - np.array([0.0, 0.0, -al.g_mps2])])
+        r = np.concatenate(
+            [
+                C_nb @ (b.gyro_rad_s.mean(0) + dw) - al.w_ie,
+                C_nb @ (b.accel_mps2.mean(0) + df) - np.array([0.0, 0.0, -al.g_mps2]),
+            ]
+        )
         S = al.H @ P @ al.H.T + R
         K = np.linalg.solve(S, al.H @ P).T
         x = x + K @ (r - al.H @ x)
@@ -104,6 +113,12 @@ def test_fine_equals_its_sequential_form():
     assert np.abs(attitude_error_ned(sol.C_bn, C_bn_kf)).max() < 1e-8
     assert sol.gyro_bias_ned_dph[0] == pytest.approx(x[3] / (np.pi / 180 / 3600), abs=1e-6)
     assert sol.heading_sigma_deg == pytest.approx(
-        np.degrees(np.sqrt((al.T_true[:, [0, 1, 2]] @ P[0:3, 0:3] @ al.T_true[:, [0, 1, 2]].T)[2, 2]
-                           + prior[4] / al.w_ie[0] ** 2 + prior[7] * (al.w_ie[2] / (al.w_ie[0] * al.g_mps2)) ** 2)),
-        rel=1e-3)
+        np.degrees(
+            np.sqrt(
+                (al.T_true[:, [0, 1, 2]] @ P[0:3, 0:3] @ al.T_true[:, [0, 1, 2]].T)[2, 2]
+                + prior[4] / al.w_ie[0] ** 2
+                + prior[7] * (al.w_ie[2] / (al.w_ie[0] * al.g_mps2)) ** 2
+            )
+        ),
+        rel=1e-3,
+    )

@@ -25,9 +25,32 @@ CASES = {
     # A moored ship (swaying base), `auto`, navigation on: 127250/127251/127257, the
     # heartbeat and the proprietary status frame, 240 s of a FOG100 at 100 Hz.
     "quay-nav-fog100": {
-        "simulate": ["--sensor", "fog100", "--format", "fog100", "--duration", "240",
-                     "--heading", "33", "--roll", "1", "--pitch", "-2", "--lat", "45", "--lon", "7",
-                     "--height", "100", "--seed", "7", "--motion", "quay", "--motion-seed", "3"],
+        "simulate": [
+            "--sensor",
+            "fog100",
+            "--format",
+            "fog100",
+            "--duration",
+            "240",
+            "--heading",
+            "33",
+            "--roll",
+            "1",
+            "--pitch",
+            "-2",
+            "--lat",
+            "45",
+            "--lon",
+            "7",
+            "--height",
+            "100",
+            "--seed",
+            "7",
+            "--motion",
+            "quay",
+            "--motion-seed",
+            "3",
+        ],
         "config": """
 [site]
 latitude_deg = 45.0
@@ -57,9 +80,28 @@ source_address = 128
     },
     # A still base, `differential`, navigation off: a KVH 1750 at 1 kHz for 150 s.
     "still-differential-kvh1750": {
-        "simulate": ["--sensor", "kvh1750", "--format", "kvh1750", "--duration", "150",
-                     "--heading", "200", "--roll", "-1", "--pitch", "0.5", "--lat", "52",
-                     "--lon", "4", "--height", "10", "--seed", "11"],
+        "simulate": [
+            "--sensor",
+            "kvh1750",
+            "--format",
+            "kvh1750",
+            "--duration",
+            "150",
+            "--heading",
+            "200",
+            "--roll",
+            "-1",
+            "--pitch",
+            "0.5",
+            "--lat",
+            "52",
+            "--lon",
+            "4",
+            "--height",
+            "10",
+            "--seed",
+            "11",
+        ],
         "config": """
 [site]
 latitude_deg = 52.0
@@ -88,8 +130,9 @@ source_address = 77
 
 
 def _gyroservice(*argv: str, cwd: Path) -> None:
-    done = subprocess.run([sys.executable, "-m", "gyroservice", *argv], cwd=cwd,
-                          capture_output=True, text=True, timeout=300)
+    done = subprocess.run(
+        [sys.executable, "-m", "gyroservice", *argv], cwd=cwd, capture_output=True, text=True, timeout=300
+    )
     assert done.returncode == 0, f"gyroservice {argv[0]} exited {done.returncode}:\n{done.stderr[-2000:]}"
 
 
@@ -106,8 +149,13 @@ def test_replay_bytes_match_the_golden_candump(tmp_path, name):
         golden.write_bytes(gzip.compress(got.encode(), mtime=0))
     want = gzip.decompress(golden.read_bytes()).decode()
     if got != want:
-        diff = "".join(list(difflib.unified_diff(want.splitlines(True), got.splitlines(True),
-                                                 "golden", "replay", n=0))[:40])
-        pytest.fail(f"{name}: the replay's NMEA 2000 bytes differ from tests/golden/{name}.candump.gz "
-                    f"({len(want.splitlines())} golden lines, {len(got.splitlines())} now):\n{diff}")
+        diff = "".join(
+            list(difflib.unified_diff(want.splitlines(True), got.splitlines(True), "golden", "replay", n=0))[
+                :40
+            ]
+        )
+        pytest.fail(
+            f"{name}: the replay's NMEA 2000 bytes differ from tests/golden/{name}.candump.gz "
+            f"({len(want.splitlines())} golden lines, {len(got.splitlines())} now):\n{diff}"
+        )
     assert len(got.splitlines()) > 1000  # the replay published for most of its length

@@ -56,8 +56,11 @@ class Gpsd:
         self.log = open(tmp / "gpsd.log", "wb")
         # -N foreground, -n open the device now, -b read-only (no probe strings to the
         # "GPS"), -S port; no -G: listens on loopback only
-        self.proc = subprocess.Popen([GPSD, "-N", "-n", "-b", "-S", str(self.port), os.ttyname(self.slave)],
-                                     stdout=self.log, stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(
+            [GPSD, "-N", "-n", "-b", "-S", str(self.port), os.ttyname(self.slave)],
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+        )
         self.sock = self._connect()
         self.sock.sendall(b'?WATCH={"enable":true,"json":true};\n')
         self._buf = b""

@@ -36,7 +36,9 @@ def test_mean_specific_force_is_gravity_within_the_motion(kind):
     v = truth.v_ned_mps
     lat_deg = np.degrees(truth.lla[0, 0])
     dv_dt = (v[-1] - v[0]) / T
-    coriolis = np.cross(2 * earth.RATE * np.array([np.cos(truth.lla[0, 0]), 0.0, -np.sin(truth.lla[0, 0])]), v.mean(axis=0))
+    coriolis = np.cross(
+        2 * earth.RATE * np.array([np.cos(truth.lla[0, 0]), 0.0, -np.sin(truth.lla[0, 0])]), v.mean(axis=0)
+    )
     g_n = earth.gravity(lat_deg, truth.lla[:, 2].mean())
     expected = dv_dt + coriolis - np.array([0.0, 0.0, g_n])
     tol = 1e-5 * 9.81 + 0.02 * np.abs(dv_dt) + 1e-6
@@ -61,8 +63,13 @@ def test_truth_attitude_is_what_the_gyros_integrate(kind):
         C_nb = C_nb * R.from_rotvec(g[k] * dt)
         lm = 0.5 * (lat[k] + lat[k + 1])
         vm = 0.5 * (v[k] + v[k + 1])
-        w_in = np.array([earth.RATE * np.cos(lm) + vm[1] / (rn[k] + h[k]), -vm[0] / (rm[k] + h[k]),
-                         -earth.RATE * np.sin(lm) - vm[1] * np.tan(lm) / (rn[k] + h[k])])
+        w_in = np.array(
+            [
+                earth.RATE * np.cos(lm) + vm[1] / (rn[k] + h[k]),
+                -vm[0] / (rm[k] + h[k]),
+                -earth.RATE * np.sin(lm) - vm[1] * np.tan(lm) / (rn[k] + h[k]),
+            ]
+        )
         C_nb = R.from_rotvec(-w_in * dt) * C_nb
     C_true = R.from_matrix(transform.mat_from_rph(np.degrees(truth.rph_rad[-1])))
     err = (C_true.inv() * C_nb).magnitude()
@@ -105,13 +112,16 @@ def test_narrow_band_process_peaks_at_its_period_with_a_wandering_envelope(perio
     assert abs(np.corrcoef(x[:-lag], x[lag:])[0, 1]) < 0.5
     # the periodic case, for contrast: the same checks fail on a sinusoid
     s = np.sin(2 * np.pi * np.arange(n) * dt / period_s)
-    assert np.std(np.abs(signal.hilbert(s))[n // 10:-n // 10]) / np.mean(np.abs(signal.hilbert(s))) < 0.05
+    assert np.std(np.abs(signal.hilbert(s))[n // 10 : -n // 10]) / np.mean(np.abs(signal.hilbert(s))) < 0.05
 
 
 def test_random_sea_has_the_rms_of_the_sinusoids_it_replaces():
     """moored-random's roll has the rms of moored-yaw's 5 deg sinusoid (5 / sqrt 2) within the
     spread of an 8-run mean (periodic and random swell of the same size)."""
-    rms = [np.std(make_base("moored-random", 300.0, 10.0, sensor=None, seed=s)[3].rph_rad[:, 0]) for s in range(8)]
+    rms = [
+        np.std(make_base("moored-random", 300.0, 10.0, sensor=None, seed=s)[3].rph_rad[:, 0])
+        for s in range(8)
+    ]
     assert abs(np.mean(rms) / (5.0 * DEG / np.sqrt(2)) - 1.0) < 0.2
     per = np.std(make_base("moored-yaw", 300.0, 10.0, sensor=None, seed=0)[3].rph_rad[:, 0])
     assert abs(per / (5.0 * DEG / np.sqrt(2)) - 1.0) < 0.05
@@ -139,14 +149,25 @@ def test_bias_steps_start_at_their_time():
     t = np.arange(1, 12001) / 100.0
     z = np.zeros((len(t), 3))
     step_g, step_a = np.array([0.0, 0.0, 0.02]) * DEG / 3600, np.array([300.0, 0.0, 0.0]) * UG
-    m = SensorModel(arw_rad_sqrt_s=0.0, vrw_mps_sqrt_s=0.0, gyro_step_rad_s=tuple(step_g), gyro_step_t_s=60.0,
-                    accel_step_mps2=tuple(step_a), accel_step_t_s=30.0)
+    m = SensorModel(
+        arw_rad_sqrt_s=0.0,
+        vrw_mps_sqrt_s=0.0,
+        gyro_step_rad_s=tuple(step_g),
+        gyro_step_t_s=60.0,
+        accel_step_mps2=tuple(step_a),
+        accel_step_t_s=30.0,
+    )
     g, a = apply_sensor(m, np.random.default_rng(0), t, z, z)
     assert np.all(g[t < 60.0] == 0) and np.allclose(g[t >= 60.0], step_g)
     assert np.all(a[t < 30.0] == 0) and np.allclose(a[t >= 30.0], step_a)
     ramp = np.array([1e-9, 0.0, -2e-9])  # rad/s^2: a slow drift, from 0 at the run's start
-    g, _ = apply_sensor(SensorModel(arw_rad_sqrt_s=0.0, vrw_mps_sqrt_s=0.0, gyro_ramp_rad_s2=tuple(ramp)),
-                        np.random.default_rng(0), t, z, z)
+    g, _ = apply_sensor(
+        SensorModel(arw_rad_sqrt_s=0.0, vrw_mps_sqrt_s=0.0, gyro_ramp_rad_s2=tuple(ramp)),
+        np.random.default_rng(0),
+        t,
+        z,
+        z,
+    )
     np.testing.assert_allclose(g, np.outer(t, ramp), rtol=1e-12, atol=1e-20)
 
 
@@ -182,8 +203,12 @@ def test_helpers_do_not_use_the_product():
     import sys
     from pathlib import Path
 
-    code = ("import sys; sys.path.insert(0, sys.argv[1]); import helpers\n"
-            "for k in helpers.KINDS: helpers.make_base(k, 2.0, sensor='rlg-real')\n"
-            "print(','.join(m for m in sys.modules if m.startswith('gyroservice')))")
-    out = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent)], capture_output=True, text=True, check=True)
+    code = (
+        "import sys; sys.path.insert(0, sys.argv[1]); import helpers\n"
+        "for k in helpers.KINDS: helpers.make_base(k, 2.0, sensor='rlg-real')\n"
+        "print(','.join(m for m in sys.modules if m.startswith('gyroservice')))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code, str(Path(__file__).parent)], capture_output=True, text=True, check=True
+    )
     assert out.stdout.strip() == ""

@@ -7,8 +7,16 @@ import numpy as np
 import pytest
 
 from gyroservice.attitude import dcm_bn_from_euler
-from tests.helpers.imu_errors import (DEG, FOG_ARW_RAD_SQRT_S, KVH_ANGLE_LSB_RAD, low_passed, pyins_coning, pyins_static,
-                        quantise, white)
+from tests.helpers.imu_errors import (
+    DEG,
+    FOG_ARW_RAD_SQRT_S,
+    KVH_ANGLE_LSB_RAD,
+    low_passed,
+    pyins_coning,
+    pyins_static,
+    quantise,
+    white,
+)
 
 pytest.importorskip("pyins")
 
@@ -62,6 +70,7 @@ def test_quantisation_with_carry_keeps_the_sum_without_carry_rounds_each_sample(
     qn = quantise(x, KVH_ANGLE_LSB_RAD, 0.01, carry=False)
     assert np.all(np.abs((qc - x).sum(axis=0) * 0.01) <= KVH_ANGLE_LSB_RAD / 2 + 1e-18)
     steps = qn * 0.01 / KVH_ANGLE_LSB_RAD
-    assert np.allclose(steps, np.round(steps)) and np.allclose(qc * 0.01 / KVH_ANGLE_LSB_RAD,
-                                                               np.round(qc * 0.01 / KVH_ANGLE_LSB_RAD))
+    assert np.allclose(steps, np.round(steps)) and np.allclose(
+        qc * 0.01 / KVH_ANGLE_LSB_RAD, np.round(qc * 0.01 / KVH_ANGLE_LSB_RAD)
+    )
     assert abs((qn - x).sum(axis=0)[0] * 0.01) > KVH_ANGLE_LSB_RAD  # no carry: the error accumulates

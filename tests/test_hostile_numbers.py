@@ -36,8 +36,10 @@ RATE = 100.0
 
 def strict_loads(text: str):
     """json.loads that refuses NaN, Infinity and -Infinity (Python's accepts them)."""
+
     def refuse(name):
         raise AssertionError(f"non-JSON constant {name} in the output")
+
     return json.loads(text, parse_constant=refuse)
 
 
@@ -53,8 +55,12 @@ def still_csv(tmp_path_factory) -> Path:
 
 
 FIELDS = {  # a valid profile (the built-in fog100's figures) the cases below spoil one key of
-    "gyro_bias_sigma_dph": 0.02, "gyro_arw_dpsh": 0.001, "gyro_bias_instability_dph": 0.005,
-    "accel_bias_sigma_ug": 50.0, "accel_vrw_mpsph": 0.005884, "accel_bias_instability_ug": 10.0,
+    "gyro_bias_sigma_dph": 0.02,
+    "gyro_arw_dpsh": 0.001,
+    "gyro_bias_instability_dph": 0.005,
+    "accel_bias_sigma_ug": 50.0,
+    "accel_vrw_mpsph": 0.005884,
+    "accel_bias_instability_ug": 10.0,
 }
 
 
@@ -68,9 +74,15 @@ def _profile_text(**values) -> str:
 # zero is refused only where the alignment divides by it (turn-on bias sigmas, noise
 # densities); a bias-instability floor of 0 means "not modelled" and is valid
 STRICTLY_POSITIVE = ["gyro_bias_sigma_dph", "gyro_arw_dpsh", "accel_bias_sigma_ug", "accel_vrw_mpsph"]
-BAD = ([(k, "0.0") for k in STRICTLY_POSITIVE]
-       + [(k, v) for k in FIELDS for v in ("-1.0", "nan", "inf", "-inf", "1e300")]
-       + [("gyro_scale_factor_sigma_ppm", "-5.0"), ("accel_misalignment_sigma_arcsec", "nan"), ("rate_hz", "0.0")])
+BAD = (
+    [(k, "0.0") for k in STRICTLY_POSITIVE]
+    + [(k, v) for k in FIELDS for v in ("-1.0", "nan", "inf", "-inf", "1e300")]
+    + [
+        ("gyro_scale_factor_sigma_ppm", "-5.0"),
+        ("accel_misalignment_sigma_arcsec", "nan"),
+        ("rate_hz", "0.0"),
+    ]
+)
 
 
 def _write_config(d: Path, log: Path, sensor: str, method: str = "fine", extra: str = "") -> Path:
@@ -113,7 +125,9 @@ def test_bad_profile_value_is_refused_with_the_key_named(tmp_path, capsys, still
     out, err = capsys.readouterr()
     assert "Traceback" not in out + err
     assert any(line.startswith("input.sensor:") and key in line for line in err.splitlines()), err
-    rc = main(["align", str(still_csv), "--lat", str(LAT), "--method", "fine", "--sensor", str(bad), "--json"])
+    rc = main(
+        ["align", str(still_csv), "--lat", str(LAT), "--method", "fine", "--sensor", str(bad), "--json"]
+    )
     out, err = capsys.readouterr()
     assert rc == 78, err
     assert out == "" and key in err and "Traceback" not in err
@@ -130,18 +144,34 @@ def test_run_refuses_a_bad_profile_with_78(tmp_path, capsys, still_csv, value):
 
 
 EXTREMES = {
-    "lowest": {"gyro_bias_sigma_dph": 1e-6, "gyro_arw_dpsh": 1e-7, "gyro_bias_instability_dph": 0.0,
-               "accel_bias_sigma_ug": 1e-3, "accel_vrw_mpsph": 1e-6, "accel_bias_instability_ug": 0.0},
-    "highest": {"gyro_bias_sigma_dph": 1e5, "gyro_arw_dpsh": 100.0, "gyro_bias_instability_dph": 1e5,
-                "accel_bias_sigma_ug": 1e6, "accel_vrw_mpsph": 100.0, "accel_bias_instability_ug": 1e6,
-                "gyro_scale_factor_sigma_ppm": 1e5, "gyro_misalignment_sigma_arcsec": 36000.0,
-                "accel_scale_factor_sigma_ppm": 1e5, "accel_misalignment_sigma_arcsec": 36000.0},
+    "lowest": {
+        "gyro_bias_sigma_dph": 1e-6,
+        "gyro_arw_dpsh": 1e-7,
+        "gyro_bias_instability_dph": 0.0,
+        "accel_bias_sigma_ug": 1e-3,
+        "accel_vrw_mpsph": 1e-6,
+        "accel_bias_instability_ug": 0.0,
+    },
+    "highest": {
+        "gyro_bias_sigma_dph": 1e5,
+        "gyro_arw_dpsh": 100.0,
+        "gyro_bias_instability_dph": 1e5,
+        "accel_bias_sigma_ug": 1e6,
+        "accel_vrw_mpsph": 100.0,
+        "accel_bias_instability_ug": 1e6,
+        "gyro_scale_factor_sigma_ppm": 1e5,
+        "gyro_misalignment_sigma_arcsec": 36000.0,
+        "accel_scale_factor_sigma_ppm": 1e5,
+        "accel_misalignment_sigma_arcsec": 36000.0,
+    },
 }
 
 
 @pytest.mark.parametrize("extreme", list(EXTREMES))
 @pytest.mark.parametrize("method", ["coarse", "differential", "fine", "sway", "auto"])
-def test_profiles_at_the_ends_of_their_ranges_give_a_finite_answer(tmp_path, capsys, still_csv, extreme, method):
+def test_profiles_at_the_ends_of_their_ranges_give_a_finite_answer(
+    tmp_path, capsys, still_csv, extreme, method
+):
     """Every value a profile may hold gives an answer on a still record, finite, its sigmas
     >= 0 (the highest give a sigma of no information, but a number), never NaN."""
     p = tmp_path / f"{extreme}.toml"
@@ -156,8 +186,9 @@ def test_profiles_at_the_ends_of_their_ranges_give_a_finite_answer(tmp_path, cap
 
 
 # ---------------------------------------------------------------- the finite solution
-@pytest.mark.parametrize("spoil", ["C_nan", "C_inf", "sigma_nan", "sigma_inf", "sigma_negative", "tilt_nan",
-                                   "bias_nan"])
+@pytest.mark.parametrize(
+    "spoil", ["C_nan", "C_inf", "sigma_nan", "sigma_inf", "sigma_negative", "tilt_nan", "bias_nan"]
+)
 def test_a_solution_that_is_not_finite_is_an_alignment_error(spoil):
     C = np.eye(3)
     kw: dict = {"heading_sigma_deg": 0.1, "tilt_sigma_deg": 0.01}
@@ -185,8 +216,12 @@ def _zero_accel_prior_profile() -> SensorProfile:
     a zero floor. Validation refuses it now, so it is built past validation, as a caller in
     code could: the alignment itself must still not answer NaN."""
     good = load_sensor_profile("fog100").model_dump()
-    good.update(accel_bias_sigma_ug=0.0, accel_bias_instability_ug=0.0, accel_scale_factor_sigma_ppm=None,
-                accel_misalignment_sigma_arcsec=None)
+    good.update(
+        accel_bias_sigma_ug=0.0,
+        accel_bias_instability_ug=0.0,
+        accel_scale_factor_sigma_ppm=None,
+        accel_misalignment_sigma_arcsec=None,
+    )
     return SensorProfile.model_construct(**good)
 
 
@@ -218,9 +253,14 @@ def test_fine_with_a_zero_prior_answers_its_limit_not_nan(still_csv, capsys, mon
         return strict_loads(out)
 
     zero = heading(_zero_accel_prior_profile())
-    tiny = load_sensor_profile("fog100").model_copy(update={
-        "accel_bias_sigma_ug": 1e-3, "accel_bias_instability_ug": 0.0, "accel_scale_factor_sigma_ppm": None,
-        "accel_misalignment_sigma_arcsec": None})
+    tiny = load_sensor_profile("fog100").model_copy(
+        update={
+            "accel_bias_sigma_ug": 1e-3,
+            "accel_bias_instability_ug": 0.0,
+            "accel_scale_factor_sigma_ppm": None,
+            "accel_misalignment_sigma_arcsec": None,
+        }
+    )
     small = heading(tiny)
     assert math.isfinite(zero["heading_deg"]) and math.isfinite(zero["heading_sigma_deg"])
     assert zero["heading_deg"] == pytest.approx(small["heading_deg"], abs=1e-3)
@@ -232,7 +272,9 @@ def test_a_non_finite_solution_is_an_error_in_align(still_csv, capsys, monkeypat
     `align` exits 2 with the reason and prints no heading, text or JSON."""
     from gyroservice.aligners import fine
 
-    monkeypatch.setattr(fine.FineAligner, "_mean_noise_covariance", staticmethod(lambda est, C: np.full((6, 6), np.nan)))
+    monkeypatch.setattr(
+        fine.FineAligner, "_mean_noise_covariance", staticmethod(lambda est, C: np.full((6, 6), np.nan))
+    )
     for extra in ([], ["--json"]):
         rc = main(["align", str(still_csv), "--lat", str(LAT), "--method", "fine", *extra])
         out, err = capsys.readouterr()
@@ -246,7 +288,9 @@ def test_the_daemon_never_logs_or_publishes_a_nan_heading(tmp_path, capsys, capl
     logged with its reason and the window restarted."""
     from gyroservice.aligners import fine
 
-    monkeypatch.setattr(fine.FineAligner, "_mean_noise_covariance", staticmethod(lambda est, C: np.full((6, 6), np.nan)))
+    monkeypatch.setattr(
+        fine.FineAligner, "_mean_noise_covariance", staticmethod(lambda est, C: np.full((6, 6), np.nan))
+    )
     cfg = _write_config(tmp_path, still_csv, "fog100")
     with caplog.at_level(logging.INFO, logger="gyroservice"):
         rc = main(["replay", str(still_csv), "--config", str(cfg), "--no-publish"])
@@ -263,8 +307,14 @@ def test_published_values_are_finite_or_none(caplog):
     from gyroservice.snapshot import Snapshot
 
     with caplog.at_level(logging.WARNING, logger="gyroservice"):
-        p = Snapshot(heading_rad=math.nan, rate_rad_s=math.inf, roll_rad=0.1, pitch_rad=-0.2, yaw_rad=math.nan,
-                      sigma_rad=-math.inf)
+        p = Snapshot(
+            heading_rad=math.nan,
+            rate_rad_s=math.inf,
+            roll_rad=0.1,
+            pitch_rad=-0.2,
+            yaw_rad=math.nan,
+            sigma_rad=-math.inf,
+        )
     assert (p.heading_rad, p.rate_rad_s, p.yaw_rad, p.sigma_rad) == (None, None, None, None)
     assert (p.roll_rad, p.pitch_rad) == (0.1, -0.2)
     assert any("heading_rad was not finite" in r.getMessage() for r in caplog.records)
@@ -275,14 +325,23 @@ def test_strict_json_names_the_non_finite_value_or_nulls_it_on_purpose():
     obj = {"a": 1.0, "b": [0.0, np.float64(math.nan)], "c": {"d": math.inf}}
     with pytest.raises(jsonsafe.NonFiniteError, match=r"b\[1\], c\.d"):
         jsonsafe.dumps(obj)
-    assert strict_loads(jsonsafe.dumps(obj, nonfinite="null")) == {"a": 1.0, "b": [0.0, None], "c": {"d": None}}
+    assert strict_loads(jsonsafe.dumps(obj, nonfinite="null")) == {
+        "a": 1.0,
+        "b": [0.0, None],
+        "c": {"d": None},
+    }
     assert jsonsafe.nonfinite_paths({"x": np.array([1.0, np.nan])}) == ["x[1]"]
     assert strict_loads(jsonsafe.dumps({"ok": [1, 2.5, None, "s"]})) == {"ok": [1, 2.5, None, "s"]}
 
 
 def test_solution_json_nulls_a_diagnostic_that_could_not_be_computed():
-    s = Solution("t", np.eye(3), 0.1, 0.01, details={"consistency": {"latitude_implied_deg": math.nan},
-                                                     "cov": np.array([[1.0, math.inf]])})
+    s = Solution(
+        "t",
+        np.eye(3),
+        0.1,
+        0.01,
+        details={"consistency": {"latitude_implied_deg": math.nan}, "cov": np.array([[1.0, math.inf]])},
+    )
     d = strict_loads(jsonsafe.dumps(s.to_json_dict()))
     assert d["details"]["consistency"]["latitude_implied_deg"] is None
     assert d["details"]["cov"] == [[1.0, None]]
@@ -340,8 +399,15 @@ def test_csv_driver_drops_every_kind_of_non_finite_value():
     from gyroservice_drivers.csv_driver import CsvDriver
 
     d = CsvDriver(RATE)
-    rows = ["0.00,0,0,0,0,0,-9.8", "0.01,nan,0,0,0,0,-9.8", "0.02,0,inf,0,0,0,-9.8", "0.03,0,0,0,0,-inf,-9.8",
-            "nan,0,0,0,0,0,-9.8", "0.05,0,0,1e400,0,0,-9.8", "0.06,0,0,0,0,0,-9.8"]
+    rows = [
+        "0.00,0,0,0,0,0,-9.8",
+        "0.01,nan,0,0,0,0,-9.8",
+        "0.02,0,inf,0,0,0,-9.8",
+        "0.03,0,0,0,0,-inf,-9.8",
+        "nan,0,0,0,0,0,-9.8",
+        "0.05,0,0,1e400,0,0,-9.8",
+        "0.06,0,0,0,0,0,-9.8",
+    ]
     blk = d.feed(("\n".join(rows) + "\n").encode())
     assert len(blk) == 2 and np.isfinite(blk.gyro_rad_s).all() and np.isfinite(blk.accel_mps2).all()
     assert d.stats.rejects["nonfinite"] == 5
@@ -356,20 +422,28 @@ def _rc(argv: list[str]) -> int:
 
 
 def test_align_refuses_hostile_arguments_and_values(tmp_path, capsys, still_csv):
-    for argv, what in ((["--lat", "nan"], "--lat"), (["--lat", "45", "--lon", "inf"], "--lon"),
-                       (["--lat", "45", "--lon", "1e300"], "--lon"),
-                       (["--lat", "45", "--height", "1e300"], "--height"),
-                       (["--lat", "45", "--height", "nan"], "--height"),
-                       (["--lat", "45", "--duration", "nan"], "--duration"),
-                       (["--lat", "45", "--duration", "-5"], "--duration"),
-                       (["--lat", "45", "--tf", "inf"], "--tf"),
-                       (["--lat", "45", "--max-vibration-mg", "-1"], "--max-vibration-mg"),
-                       (["--lat", "45", "--max-rate-dps", "0"], "--max-rate-dps")):
+    for argv, what in (
+        (["--lat", "nan"], "--lat"),
+        (["--lat", "45", "--lon", "inf"], "--lon"),
+        (["--lat", "45", "--lon", "1e300"], "--lon"),
+        (["--lat", "45", "--height", "1e300"], "--height"),
+        (["--lat", "45", "--height", "nan"], "--height"),
+        (["--lat", "45", "--duration", "nan"], "--duration"),
+        (["--lat", "45", "--duration", "-5"], "--duration"),
+        (["--lat", "45", "--tf", "inf"], "--tf"),
+        (["--lat", "45", "--max-vibration-mg", "-1"], "--max-vibration-mg"),
+        (["--lat", "45", "--max-rate-dps", "0"], "--max-rate-dps"),
+    ):
         rc = _rc(["align", str(still_csv), *argv])
         out, err = capsys.readouterr()
         assert rc == 2 and out == "" and what in err and "Traceback" not in err, (argv, err)
-    for argv, what in ((["--duration", "inf"], "--duration"), (["--duration", "1e300"], "--duration"),
-                       (["--rate", "0"], "--rate"), (["--lat", "nan"], "--lat"), (["--heading", "inf"], "--heading")):
+    for argv, what in (
+        (["--duration", "inf"], "--duration"),
+        (["--duration", "1e300"], "--duration"),
+        (["--rate", "0"], "--rate"),
+        (["--lat", "nan"], "--lat"),
+        (["--heading", "inf"], "--heading"),
+    ):
         rc = _rc(["simulate", "-o", str(tmp_path / "x.csv"), *argv])
         out, err = capsys.readouterr()
         assert rc == 2 and what in err and "Traceback" not in err, (argv, err)
@@ -380,8 +454,15 @@ def test_align_refuses_hostile_arguments_and_values(tmp_path, capsys, still_csv)
 
 
 # ---------------------------------------------------------------- characterize
-def _white_log(path: Path, seconds: float, seed: int, step_at_s: float | None = None, step_deg: float = 0.0,
-               constant_gz: bool = False, rocking_deg: float = 0.0) -> Path:
+def _white_log(
+    path: Path,
+    seconds: float,
+    seed: int,
+    step_at_s: float | None = None,
+    step_deg: float = 0.0,
+    constant_gz: bool = False,
+    rocking_deg: float = 0.0,
+) -> Path:
     """A still unit's white noise (FOG-class levels) with, optionally, a tilt step or a
     roll rocking of ``rocking_deg`` amplitude at 1.8 Hz (a parked vehicle's suspension)."""
     rng = np.random.default_rng(seed)
@@ -407,15 +488,24 @@ def test_characterize_never_writes_a_zero_sigma_and_says_what_it_could_not_resol
     warning on a still record."""
     log = _white_log(tmp_path / "white.csv", 600.0, 1)
     prof = tmp_path / "p.toml"
-    assert main(["characterize", str(log), "--out", str(tmp_path / "o"), "--profile-out", str(prof), "--json"]) == 0
+    assert (
+        main(["characterize", str(log), "--out", str(tmp_path / "o"), "--profile-out", str(prof), "--json"])
+        == 0
+    )
     out, err = capsys.readouterr()
     s = strict_loads(out)
     assert not s["warnings"] and "not stationary" not in err
     assert s["written_as_resolution_limit"], "white noise has no resolvable floor"
     assert "resolution limit" in err
     p = load_sensor_profile(prof)  # loads: every value inside its range
-    for k in ("gyro_bias_sigma_dph", "gyro_arw_dpsh", "accel_bias_sigma_ug", "accel_vrw_mpsph",
-              "gyro_bias_instability_dph", "accel_bias_instability_ug"):
+    for k in (
+        "gyro_bias_sigma_dph",
+        "gyro_arw_dpsh",
+        "accel_bias_sigma_ug",
+        "accel_vrw_mpsph",
+        "gyro_bias_instability_dph",
+        "accel_bias_instability_ug",
+    ):
         assert getattr(p, k) > 0 and math.isfinite(getattr(p, k)), k
     d = strict_loads((tmp_path / "o" / "allan.json").read_text())
     for c in d["gyro"] + d["accel"]:
@@ -470,8 +560,11 @@ def _realdata() -> Path | None:
 
 
 REAL = _realdata()
-needs_real = pytest.mark.skipif(REAL is None, reason="the real recording lasergyro.csv is not here: set "
-                                "GYROSERVICE_REALDATA_DIR (or put it in <repo>/../shared/realdata/)")
+needs_real = pytest.mark.skipif(
+    REAL is None,
+    reason="the real recording lasergyro.csv is not here: set "
+    "GYROSERVICE_REALDATA_DIR (or put it in <repo>/../shared/realdata/)",
+)
 
 
 @needs_real
@@ -482,15 +575,44 @@ def test_real_recording_characterize_then_fine_never_nan(tmp_path, capsys):
     and fine answers a finite heading (or refuses), never NaN."""
     assert REAL is not None
     prof = tmp_path / "lg.toml"
-    assert main(["characterize", str(REAL / "lasergyro.csv"), "--out", str(tmp_path / "o"),
-                 "--profile-out", str(prof), "--json"]) == 0
+    assert (
+        main(
+            [
+                "characterize",
+                str(REAL / "lasergyro.csv"),
+                "--out",
+                str(tmp_path / "o"),
+                "--profile-out",
+                str(prof),
+                "--json",
+            ]
+        )
+        == 0
+    )
     s = strict_loads(capsys.readouterr().out)
     assert any("tilt step" in w for w in s["warnings"])
     assert any("not sensor noise" in w for w in s["warnings"])
     p = load_sensor_profile(prof)
     assert p.accel_bias_sigma_ug > 0 and p.accel_bias_instability_ug > 0 and p.gyro_bias_sigma_dph > 0
-    rc = main(["align", str(REAL / "lg300.csv"), "--lat", "34.246048", "--height", "380", "--method", "fine",
-               "--sensor", str(prof), "--max-vibration-mg", "1000", "--max-rate-dps", "10", "--json"])
+    rc = main(
+        [
+            "align",
+            str(REAL / "lg300.csv"),
+            "--lat",
+            "34.246048",
+            "--height",
+            "380",
+            "--method",
+            "fine",
+            "--sensor",
+            str(prof),
+            "--max-vibration-mg",
+            "1000",
+            "--max-rate-dps",
+            "10",
+            "--json",
+        ]
+    )
     out, err = capsys.readouterr()
     assert rc in (0, 2) and "Traceback" not in err
     if rc == 0:
@@ -509,14 +631,40 @@ def test_real_recording_with_the_old_zero_profile_is_finite(capsys, monkeypatch)
 
     assert REAL is not None
     old = SensorProfile.model_construct(
-        name="characterized lasergyro.csv", rate_hz=100.0, gyro_bias_sigma_dph=2.63562631,
-        gyro_arw_dpsh=0.08081467, gyro_bias_instability_dph=2.63562631, accel_bias_sigma_ug=0.0,
-        accel_vrw_mpsph=0.24099967, accel_bias_instability_ug=0.0, gyro_scale_factor_sigma_ppm=None,
-        gyro_misalignment_sigma_arcsec=None, accel_scale_factor_sigma_ppm=None, accel_misalignment_sigma_arcsec=None,
-        notes=None)
+        name="characterized lasergyro.csv",
+        rate_hz=100.0,
+        gyro_bias_sigma_dph=2.63562631,
+        gyro_arw_dpsh=0.08081467,
+        gyro_bias_instability_dph=2.63562631,
+        accel_bias_sigma_ug=0.0,
+        accel_vrw_mpsph=0.24099967,
+        accel_bias_instability_ug=0.0,
+        gyro_scale_factor_sigma_ppm=None,
+        gyro_misalignment_sigma_arcsec=None,
+        accel_scale_factor_sigma_ppm=None,
+        accel_misalignment_sigma_arcsec=None,
+        notes=None,
+    )
     monkeypatch.setattr(cli.align, "load_profile", lambda name: old)
-    rc = main(["align", str(REAL / "lg300.csv"), "--lat", "34.246048", "--height", "380", "--method", "fine",
-               "--sensor", "x", "--max-vibration-mg", "1000", "--max-rate-dps", "10", "--json"])
+    rc = main(
+        [
+            "align",
+            str(REAL / "lg300.csv"),
+            "--lat",
+            "34.246048",
+            "--height",
+            "380",
+            "--method",
+            "fine",
+            "--sensor",
+            "x",
+            "--max-vibration-mg",
+            "1000",
+            "--max-rate-dps",
+            "10",
+            "--json",
+        ]
+    )
     out, err = capsys.readouterr()
     assert rc == 0, err
     d = strict_loads(out)

@@ -66,8 +66,17 @@ def test_gravity_height_term_agrees_with_pyins_to_its_linear_order():
 
 
 # ------------------------------------------------------------------ aligners on pyins data
-def pyins_static_block(lat_deg, rph_deg, gyro_bias_b_rad_s, accel_bias_b_mps2, duration_s=60.0, rate_hz=100.0,
-                       arw=0.0, vrw=0.0, seed=0):
+def pyins_static_block(
+    lat_deg,
+    rph_deg,
+    gyro_bias_b_rad_s,
+    accel_bias_b_mps2,
+    duration_s=60.0,
+    rate_hz=100.0,
+    arw=0.0,
+    vrw=0.0,
+    seed=0,
+):
     """pyins' IMU output for a unit standing still (its Earth model and mechanisation), plus
     constant body-frame biases and optional white noise."""
     t = np.arange(0.0, duration_s, 1.0 / rate_hz)
@@ -126,8 +135,9 @@ def test_site_consistency_check_on_pyins_data(lat_deg, rph_deg):
     """The latitude the Earth rate's elevation implies and the gravity the accelerometers
     measure are pyins'; a site 3 deg off in latitude is flagged, the right one is not."""
     C_bn = dcm_bn_from_euler(*np.radians(rph_deg))
-    block = pyins_static_block(lat_deg, rph_deg, np.zeros(3), np.zeros(3), arw=np.radians(0.001) / 60,
-                               vrw=1e-4, seed=3)
+    block = pyins_static_block(
+        lat_deg, rph_deg, np.zeros(3), np.zeros(3), arw=np.radians(0.001) / 60, vrw=1e-4, seed=3
+    )
     for method in ("coarse", "fine"):
         al = make_aligner(method, Site.from_deg(lat_deg))
         al.update(block)

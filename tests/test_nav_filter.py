@@ -34,8 +34,14 @@ def run_unaided(truth, seed, noise="white", options=None):
         nav.update(b)
         k = int(round(b.t_s[-1] * RATE_HZ))
         s = nav.state()
-        out.append((b.t_s[-1], attitude_error_ned(s.C_bn, truth.C_bn(k))[2], s.heading_sigma_rad,
-                    s.rate_of_turn_rad_s - truth.heading_rate_rad_s[k]))
+        out.append(
+            (
+                b.t_s[-1],
+                attitude_error_ned(s.C_bn, truth.C_bn(k))[2],
+                s.heading_sigma_rad,
+                s.rate_of_turn_rad_s - truth.heading_rate_rad_s[k],
+            )
+        )
     return np.array(out), nav
 
 

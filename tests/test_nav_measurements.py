@@ -7,7 +7,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tests.helpers.voyage import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, position_error_ned_m, ship_truth
+from tests.helpers.voyage import (
+    aligned_solution,
+    draw_errors,
+    fog_class_profile,
+    noisy_blocks,
+    position_error_ned_m,
+    ship_truth,
+)
 
 from gyroservice.aiding.records import Position, SpeedCourse, WaterSpeed
 from gyroservice.attitude import attitude_error_ned
@@ -167,7 +174,9 @@ def test_swaying_in_place_bounds_the_position():
         errors_m[sway] = float(np.hypot(*position_error_ned_m(_lla(s), truth.lla[-1])[:2]))
         if sway:
             assert nav.counters["sway_displacement"].used >= 1190
-            assert s.position_sigma_m < 1.1 * nav.options.initial_position_sigma_m  # relative: the site's sigma stays
+            assert (
+                s.position_sigma_m < 1.1 * nav.options.initial_position_sigma_m
+            )  # relative: the site's sigma stays
             nav.set_motion(BaseMotion.MOVING)
             assert not nav.kf.anchor and np.all(nav.kf.P[18:21, :] == 0.0)
     assert errors_m[True] < 5.0 and errors_m[True] < 0.3 * errors_m[False], errors_m

@@ -23,8 +23,14 @@ from gyroservice.quat import quat_from_dcm, quat_to_dcm
 
 
 def _run(truth, rate_hz, block_s=1.0, major_rate_hz=100.0, sizes=None):
-    m = Mechanisation(truth.C_bn(0), *truth.lla[0], rate_hz=rate_hz, major_rate_hz=major_rate_hz,
-                      v_ned_mps=truth.v_ned_mps[0], t_s=0.0)
+    m = Mechanisation(
+        truth.C_bn(0),
+        *truth.lla[0],
+        rate_hz=rate_hz,
+        major_rate_hz=major_rate_hz,
+        v_ned_mps=truth.v_ned_mps[0],
+        t_s=0.0,
+    )
     n = len(truth.gyro_rad_s)
     errs = []
     k = 0
@@ -35,8 +41,15 @@ def _run(truth, rate_hz, block_s=1.0, major_rate_hz=100.0, sizes=None):
         m.integrate(truth.t_s[1:][sl], truth.gyro_rad_s[sl], truth.accel_mps2[sl])
         k = sl.stop
         if m.pending == 0 and k % int(rate_hz) == 0:
-            errs.append(np.r_[attitude_error_ned(m.C_bn, truth.C_bn(k)), m.v_ned_mps - truth.v_ned_mps[k],
-                              position_error_ned_m(np.array([m.latitude_rad, m.longitude_rad, m.height_m]), truth.lla[k])])
+            errs.append(
+                np.r_[
+                    attitude_error_ned(m.C_bn, truth.C_bn(k)),
+                    m.v_ned_mps - truth.v_ned_mps[k],
+                    position_error_ned_m(
+                        np.array([m.latitude_rad, m.longitude_rad, m.height_m]), truth.lla[k]
+                    ),
+                ]
+            )
     return m, np.array(errs)
 
 
@@ -74,7 +87,9 @@ def test_two_rate_coning_and_sculling_at_1khz():
     """1 kHz samples, 100 Hz attitude/velocity updates (10-sample coning/sculling sums):
     the error stays at the single-rate level, and below 1 % of what an uncorrected sum of
     increments would make of the same data."""
-    truth = ship_truth(1000.0, 120.0, turn_rate_dps=6.0, turns=((90.0, 40.0),), roll_deg=8.0, roll_period_s=4.0)
+    truth = ship_truth(
+        1000.0, 120.0, turn_rate_dps=6.0, turns=((90.0, 40.0),), roll_deg=8.0, roll_period_s=4.0
+    )
     _, e = _run(truth, 1000.0, major_rate_hz=100.0)
     _, e1 = _run(truth, 1000.0, major_rate_hz=1000.0)
     assert np.abs(e[:, :3]).max() < 0.05e-6
@@ -94,7 +109,9 @@ def test_coning_motion_pyins():
     m = Mechanisation(C0, 45.0 * DEG, 0.0, 0.0, rate_hz=rate, major_rate_hz=20.0, t_s=0.0)
     m.integrate(t, g, a)
     b = amp / (2 * np.pi * f)
-    C_true = dcm_bn_from_euler(b * np.sin(2 * np.pi * f * t[-1]), b * np.cos(2 * np.pi * f * t[-1]), 30.0 * DEG)
+    C_true = dcm_bn_from_euler(
+        b * np.sin(2 * np.pi * f * t[-1]), b * np.cos(2 * np.pi * f * t[-1]), 30.0 * DEG
+    )
     err = np.abs(attitude_error_ned(m.C_bn, C_true)).max()
     coning_drift = 2 * np.pi * f * (1 - np.cos(b)) * t[-1]  # rad over the run, uncorrected
     assert err < 0.01 * coning_drift, (err, coning_drift)
@@ -128,8 +145,16 @@ def test_sculling_motion_pyins():
     dth = imu[["gyro_x", "gyro_y", "gyro_z"]].to_numpy()[1:].reshape(-1, over, 3).sum(1)
     dv = imu[["accel_x", "accel_y", "accel_z"]].to_numpy()[1:].reshape(-1, over, 3).sum(1)
     dt = 1.0 / rate
-    m = Mechanisation(dcm_bn_from_euler(0.0, 0.0, 30 * DEG), 45 * DEG, 0.0, 0.0, rate, major_rate_hz=20.0,
-                      v_ned_mps=v[0], t_s=0.0)
+    m = Mechanisation(
+        dcm_bn_from_euler(0.0, 0.0, 30 * DEG),
+        45 * DEG,
+        0.0,
+        0.0,
+        rate,
+        major_rate_hz=20.0,
+        v_ned_mps=v[0],
+        t_s=0.0,
+    )
     m.integrate(np.arange(1, len(dth) + 1) * dt, dth / dt, dv / dt)
     err = np.abs(m.v_ned_mps - traj[["VN", "VE", "VD"]].to_numpy()[-1]).max()
     assert err < 0.01 * 0.5 * b * amp * w**2 * dur, err

@@ -15,7 +15,14 @@ import logging
 
 import numpy as np
 import pytest
-from tests.helpers.voyage import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, position_error_ned_m, ship_truth
+from tests.helpers.voyage import (
+    aligned_solution,
+    draw_errors,
+    fog_class_profile,
+    noisy_blocks,
+    position_error_ned_m,
+    ship_truth,
+)
 
 from gyroservice.aiding.records import Position, SpeedCourse
 from gyroservice.attitude import attitude_error_ned
@@ -51,8 +58,12 @@ def _fix(truth, k, t, rng, offset_ne_m=(0.0, 0.0), sigma_m=3.0):
 
 def _sog(truth, k, t, rng):
     v = truth.v_ned_mps[k]
-    return SpeedCourse(t, float(np.hypot(v[0], v[1])) + rng.normal(0, 0.05),
-                       float(np.arctan2(v[1], v[0])) + rng.normal(0, np.radians(0.3)), "test")
+    return SpeedCourse(
+        t,
+        float(np.hypot(v[0], v[1])) + rng.normal(0, 0.05),
+        float(np.arctan2(v[1], v[0])) + rng.normal(0, np.radians(0.3)),
+        "test",
+    )
 
 
 def outage_run(truth, options, aid="position", t_end_s=T_END_S):
@@ -105,14 +116,29 @@ def test_the_tenth_consistent_rejected_fix_reacquires(truth, never, caplog):
     with caplog.at_level(logging.WARNING, logger="gyroservice.nav"):
         nav, pos_err, vel_err, head_err, head_sigma = outage_run(truth, NavigatorOptions())
     c = nav.counters["position"]
-    print("reacquire: rejected", c.rejected, "position error m", pos_err, "velocity m/s", vel_err,
-          "heading deg", head_err, "never:", never[1], never[3])
+    print(
+        "reacquire: rejected",
+        c.rejected,
+        "position error m",
+        pos_err,
+        "velocity m/s",
+        vel_err,
+        "heading deg",
+        head_err,
+        "never:",
+        never[1],
+        never[3],
+    )
     assert NavigatorOptions().position_reacquire_after == 10
     assert c.reacquired == 1 and c.rejected == 9 and c.used == c.received - 9
     assert pos_err < 10.0 and vel_err < 0.3
     assert abs(head_err) < abs(never[3]) + head_sigma
     warned = [r for r in caplog.records if getattr(r, "event", None) == "reacquired"]
-    assert len(warned) == 1 and warned[0].levelno == logging.WARNING and "position re-acquired" in warned[0].getMessage()
+    assert (
+        len(warned) == 1
+        and warned[0].levelno == logging.WARNING
+        and "position re-acquired" in warned[0].getMessage()
+    )
 
 
 def test_speed_course_reacquires_only_when_asked(truth):
@@ -122,7 +148,9 @@ def test_speed_course_reacquires_only_when_asked(truth):
     nav, _, vel_err, *_ = outage_run(truth, NavigatorOptions(), aid="speed_course")
     c = nav.counters["speed_course"]
     assert c.rejected == N_AFTER and c.reacquired == 0 and vel_err > 0.5
-    nav, _, vel_err, *_ = outage_run(truth, NavigatorOptions(speed_course_reacquire_after=10), aid="speed_course")
+    nav, _, vel_err, *_ = outage_run(
+        truth, NavigatorOptions(speed_course_reacquire_after=10), aid="speed_course"
+    )
     c = nav.counters["speed_course"]
     assert c.reacquired == 1 and c.rejected == 9 and vel_err < 0.3
 
@@ -170,8 +198,9 @@ def test_a_jump_and_bursts_that_do_not_agree_stay_rejected(truth):
 
 
 def _z(y, sigma=3.0):
-    return meas.Measurement("position", np.asarray(y, dtype=float), np.zeros((2, meas.N_STATES)),
-                            np.eye(2) * sigma**2)
+    return meas.Measurement(
+        "position", np.asarray(y, dtype=float), np.zeros((2, meas.N_STATES)), np.eye(2) * sigma**2
+    )
 
 
 def test_the_run_fits_an_offset_and_a_drift():
@@ -184,7 +213,9 @@ def test_the_run_fits_an_offset_and_a_drift():
     assert all(r.rejected(float(t), _z(y)) is None for t, y in enumerate(ys[:4]))
     found = r.rejected(4.0, _z(ys[4]))
     assert found is not None
-    assert np.allclose(found.offset, [206.0, -118.0], atol=6.0) and np.allclose(found.drift_per_s, [1.5, 0.5], atol=2.0)
+    assert np.allclose(found.offset, [206.0, -118.0], atol=6.0) and np.allclose(
+        found.drift_per_s, [1.5, 0.5], atol=2.0
+    )
     bad = [y.copy() for y in ys]
     bad[2] += [40.0, 0.0]
     assert all(r.rejected(float(t), _z(y)) is None for t, y in enumerate(bad))
@@ -197,7 +228,9 @@ def test_the_run_fits_an_offset_and_a_drift():
     r = meas.Reacquisition(3, 10.0, 0.9999)
     assert r.rejected(5.0, _z([100.0, 1.0])) is None and r.rejected(5.0, _z([101.0, -1.0])) is None
     found = r.rejected(5.0, _z([99.0, 0.0]))
-    assert found is not None and np.allclose(found.offset, [100.0, 0.0]) and np.allclose(found.drift_per_s, 0.0)
+    assert (
+        found is not None and np.allclose(found.offset, [100.0, 0.0]) and np.allclose(found.drift_per_s, 0.0)
+    )
 
 
 @pytest.mark.parametrize("n", [1, 2])

@@ -30,8 +30,19 @@ HEADING_RAD = math.radians(77.0)
 
 @pytest.mark.parametrize("seed", [2, 5])
 def test_a_large_bias_unit_keeps_its_heading_and_its_sigma_on_a_still_base(tmp_path, seed):
-    cfg = load_config(write_config(tmp_path, driver="kvh1750", url="unused", transport="file", rate_hz=RATE_HZ,
-                                   channel="can0", duration_s=60.0, sensor="kvh1750", level="WARNING"))
+    cfg = load_config(
+        write_config(
+            tmp_path,
+            driver="kvh1750",
+            url="unused",
+            transport="file",
+            rate_hz=RATE_HZ,
+            channel="can0",
+            duration_s=60.0,
+            sensor="kvh1750",
+            level="WARNING",
+        )
+    )
     pose = Pose(Site.from_deg(45.0, 7.0, 100.0), 0.0, 0.01, HEADING_RAD)
     C_true = dcm_bn_from_euler(0.0, 0.01, HEADING_RAD)
     errors = ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(seed))

@@ -38,7 +38,7 @@ def _run(still_pass_s: float):
     nav.update(blocks[0])  # the pass starts at an epoch
     n = int(still_pass_s)
     for i in range(1, len(blocks), n):
-        assert nav.update_still(ImuBlock.concat(blocks[i:i + n]))
+        assert nav.update_still(ImuBlock.concat(blocks[i : i + n]))
     return nav, truth
 
 
@@ -49,7 +49,10 @@ def test_still_passes_give_what_1s_updates_give():
     assert a.counters["zupt"]["used"] == b.counters["zupt"]["used"] == int(DURATION_S)
     assert b.t_s == a.t_s
     # the sigma: the same ZUPTs, the same information
-    assert abs(b.heading_sigma_rad / a.heading_sigma_rad - 1.0) < 1e-3, (a.heading_sigma_rad, b.heading_sigma_rad)
+    assert abs(b.heading_sigma_rad / a.heading_sigma_rad - 1.0) < 1e-3, (
+        a.heading_sigma_rad,
+        b.heading_sigma_rad,
+    )
     assert abs(b.tilt_sigma_rad / a.tilt_sigma_rad - 1.0) < 1e-3
     # the attitude and velocity: open and closed loop differ only by the linearisation
     # over a pass (measured ~1e-5 sigma; an update that ignored the pending error state
@@ -70,8 +73,13 @@ def test_update_still_refuses_what_it_cannot_do():
     prof = fog_class_profile(RATE_HZ)
     rng = np.random.default_rng(1)
     err = draw_errors(prof, rng)
-    nav = Navigator(Site(*truth.lla[0]), aligned_solution(truth, err, prof, rng), prof, RATE_HZ,
-                    NavigatorOptions(batch_s=0.0))
+    nav = Navigator(
+        Site(*truth.lla[0]),
+        aligned_solution(truth, err, prof, rng),
+        prof,
+        RATE_HZ,
+        NavigatorOptions(batch_s=0.0),
+    )
     b = ImuBlock.concat(list(noisy_blocks(truth, err, 3, block_s=1.0)))
     nav.set_motion(BaseMotion.MOVING)
     assert not nav.update_still(b.select(slice(0, 500)))

@@ -31,11 +31,27 @@ QUAY_S = 240.0
 ALIGN_S = 120.0
 
 
-def voyage(d, quay_swell: float, course_deg: float, lat_deg: float, quay_s: float = QUAY_S,
-           align_s: float = ALIGN_S, seed: int = 3) -> dict:
+def voyage(
+    d,
+    quay_swell: float,
+    course_deg: float,
+    lat_deg: float,
+    quay_s: float = QUAY_S,
+    align_s: float = ALIGN_S,
+    seed: int = 3,
+) -> dict:
     """The voyage through the pipeline (tests.helpers.voyage.daemon_voyage, 0.5 s steps)."""
-    return daemon_voyage(d, quay_swell, course_deg, lat_deg, quay_s=quay_s, align_s=align_s, seed=seed,
-                         rate_hz=RATE_HZ, step_s=STEP_S)
+    return daemon_voyage(
+        d,
+        quay_swell,
+        course_deg,
+        lat_deg,
+        quay_s=quay_s,
+        align_s=align_s,
+        seed=seed,
+        rate_hz=RATE_HZ,
+        step_s=STEP_S,
+    )
 
 
 @pytest.fixture(scope="module", params=CASES, ids=lambda c: f"swell{c[0]:g}-course{c[1]:g}-lat{c[2]:g}")
@@ -59,7 +75,9 @@ def test_under_way_nothing_takes_the_unit_for_standing(run):
     # the departure's first ~10 s (below UNDER_WAY_MPS) are still in place: one ZUPT or displacement a second
     assert _used(end, "zupt") - _used(dep, "zupt") <= 15
     assert _used(end, "sway_displacement") - _used(dep, "sway_displacement") <= 15
-    late = [r for i, r in enumerate(rows) if i and r[3] > rows[i - 1][3] and r[0] > (tr.depart_s + 10.0) * RATE_HZ]
+    late = [
+        r for i, r in enumerate(rows) if i and r[3] > rows[i - 1][3] and r[0] > (tr.depart_s + 10.0) * RATE_HZ
+    ]
     assert not late and end["realignments"] == 0 and pipe.alignments == 1
 
 
@@ -81,9 +99,14 @@ def test_no_heading_jump_at_any_refinement(run):
     """At each refinement the published heading's step (against the truth's) stays within
     3 of the combined sigma before and after, and comes while the unit is in place."""
     rows = run["rows"]
-    jumps = [(rows[i][1] - rows[i - 1][1], math.hypot(rows[i][2], rows[i - 1][2]), rows[i - 1][4])
-             for i in range(1, len(rows)) if rows[i][3] > rows[i - 1][3]]
-    assert jumps or run["quay_swell"] == 0.0  # on a swaying base the standing refinement did refine at the quay
+    jumps = [
+        (rows[i][1] - rows[i - 1][1], math.hypot(rows[i][2], rows[i - 1][2]), rows[i - 1][4])
+        for i in range(1, len(rows))
+        if rows[i][3] > rows[i - 1][3]
+    ]
+    assert (
+        jumps or run["quay_swell"] == 0.0
+    )  # on a swaying base the standing refinement did refine at the quay
     for step, combined, in_place in jumps:
         assert abs(step) <= 3.0 * combined and in_place, (step, combined, in_place)
 
@@ -130,8 +153,14 @@ def test_a_refinement_that_would_jump_is_refused(tmp_path):
             return dataclasses.replace(sol, C_bn=C_nb.T, heading_sigma_deg=0.5 * sol.heading_sigma_deg)
 
         pipe.aligner.solution = shifted
-        for b in simulate_static(pose, ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(1)), RATE_HZ,
-                                 150.0, seed=3, block_s=1.0):
+        for b in simulate_static(
+            pose,
+            ImuErrors.from_profile(cfg.sensor_profile, np.random.default_rng(1)),
+            RATE_HZ,
+            150.0,
+            seed=3,
+            block_s=1.0,
+        ):
             pipe.process(b)
         err = math.degrees(float(attitude_error_ned(pipe._C_nb.T, pose.C_bn)[2]))
         return pipe.navigation_status(), err, math.degrees(pipe.snapshot.sigma_rad)

@@ -20,7 +20,8 @@ TESTS = Path(__file__).resolve().parent
 INSTALLED_SURFACE = re.compile(
     r"\bsubprocess\b|\bcli\b|\bmain\(|\bGyroService\b|\bDaemonThread\b|\bDaemonProc\b|\bPtyLink\b|\bFogFeeder\b"
     r"|\bDaemonCycle\b|\bentry_points\b|\bgyroservice_drivers\b|\bmake_driver\b|\bemit\(|\bconsole_script"
-    r"|\bmethods\(\)|\bavailable_drivers\b|\bimportlib\.metadata\b")
+    r"|\bmethods\(\)|\bavailable_drivers\b|\bimportlib\.metadata\b"
+)
 
 
 def _physics_tests() -> list[tuple[str, str, Callable[..., object], ModuleType]]:
@@ -29,7 +30,11 @@ def _physics_tests() -> list[tuple[str, str, Callable[..., object], ModuleType]]
     for name in sorted(PHYSICS_MODULES):
         mod = importlib.import_module(f"tests.{name[:-3]}")
         for attr, fn in vars(mod).items():
-            if attr.startswith("test_") and inspect.isfunction(fn) and f"{name}::{attr}" not in PHYSICS_EXCEPT:
+            if (
+                attr.startswith("test_")
+                and inspect.isfunction(fn)
+                and f"{name}::{attr}" not in PHYSICS_EXCEPT
+            ):
                 out.append((name, attr, fn, mod))
     return out
 
@@ -85,7 +90,9 @@ def test_no_physics_test_reaches_for_the_installed_surface() -> None:
             used = _surface_used(src)
             if used:
                 found.append(f"{name}::{attr} uses {used!r}")
-    assert not found, "marked physics but touches the installed surface (add to PHYSICS_EXCEPT):\n" + "\n".join(found)
+    assert not found, (
+        "marked physics but touches the installed surface (add to PHYSICS_EXCEPT):\n" + "\n".join(found)
+    )
 
 
 def test_the_surface_check_sees_a_cli_call() -> None:

@@ -11,14 +11,29 @@ from gyroservice.state import DaemonState
 
 
 def test_publisher_from_config_carries_the_product_and_writes_the_file(tmp_path):
-    cfg = load_config(write_config(tmp_path, driver="fog100", url="/dev/null", rate_hz=100.0, channel="vcan9",
-                                   duration_s=1.0, sensor="fog100"))
+    cfg = load_config(
+        write_config(
+            tmp_path,
+            driver="fog100",
+            url="/dev/null",
+            rate_hz=100.0,
+            channel="vcan9",
+            duration_s=1.0,
+            sensor="fog100",
+        )
+    )
     out = tmp_path / "out.log"
     pub = publisher_from_config(cfg, to_file=out, wall_clock=lambda: 0.0)
     try:
         assert pub.interface is None and pub.channel == "vcan9"
-        assert pub._responder.product.model_version == f"{cfg.sensor_profile.name} (fog100)" == "GEM FOG100 (fog100)"
-        pub.update(Snapshot(DaemonState.ALIGNED, 1.0, 0.0, 0.0, 0.0, 1.0, 100.0, 1e-3), Integrity(Verdict.VALID))
+        assert (
+            pub._responder.product.model_version
+            == f"{cfg.sensor_profile.name} (fog100)"
+            == "GEM FOG100 (fog100)"
+        )
+        pub.update(
+            Snapshot(DaemonState.ALIGNED, 1.0, 0.0, 0.0, 0.0, 1.0, 100.0, 1e-3), Integrity(Verdict.VALID)
+        )
         for k in range(40):
             pub.poll(k * 0.05)
     finally:

@@ -53,7 +53,9 @@ def test_quaternion_product_is_the_composition_of_rotations() -> None:
     _same_rotation(quat.quat_mul(qp, qq), ref, 1e-12)
     _same_rotation(quat.quat_mul_rows(qp, qq), ref, 1e-12)
     np.testing.assert_allclose(quat.quat_mul_rows(qp, qq), quat.quat_mul(qp, qq), rtol=0, atol=1e-15)
-    np.testing.assert_allclose(quat.quat_left(qp) @ qq[:, :, None], quat.quat_mul(qp, qq)[:, :, None], atol=1e-15)
+    np.testing.assert_allclose(
+        quat.quat_left(qp) @ qq[:, :, None], quat.quat_mul(qp, qq)[:, :, None], atol=1e-15
+    )
     for a, b, r in zip(qp.tolist(), qq.tolist(), quat.quat_mul(qp, qq)):
         np.testing.assert_allclose(quat.quat_mul_unit_scalar(a, b), r / np.linalg.norm(r), atol=1e-15)
 
@@ -69,14 +71,16 @@ def test_prefix_product_is_the_running_composition(variant: str) -> None:
     R = Rotation.identity()
     for k in range(len(phi)):
         R = R * Rotation.from_rotvec(phi[k])
-        _same_rotation(out[k:k + 1], _scipy_quat(R.as_rotvec()[None, :]), 1e-12)
+        _same_rotation(out[k : k + 1], _scipy_quat(R.as_rotvec()[None, :]), 1e-12)
 
 
 def test_rotation_vector_to_quaternion() -> None:
     phi = _rotvecs()
     ref = _scipy_quat(phi)
     np.testing.assert_allclose(quat.quat_from_rotvec(phi), ref, atol=1e-15)
-    np.testing.assert_allclose(np.array([quat.quat_from_rotvec_scalar(*v) for v in phi.tolist()]), ref, atol=1e-15)
+    np.testing.assert_allclose(
+        np.array([quat.quat_from_rotvec_scalar(*v) for v in phi.tolist()]), ref, atol=1e-15
+    )
     np.testing.assert_allclose(quat.quat_from_rotvec_poly(phi), ref, atol=1e-15)
 
 
@@ -85,7 +89,7 @@ def test_poly_rotation_vector_quaternion_is_split_exact() -> None:
     reproducibility under any split of the samples)."""
     phi = np.vstack([0.04 * RNG.normal(size=(20, 3)), RNG.normal(size=(3, 3))])
     whole = quat.quat_from_rotvec_poly(phi)
-    parts = np.vstack([quat.quat_from_rotvec_poly(phi[k:k + 1]) for k in range(len(phi))])
+    parts = np.vstack([quat.quat_from_rotvec_poly(phi[k : k + 1]) for k in range(len(phi))])
     np.testing.assert_array_equal(whole, parts)
 
 
@@ -105,7 +109,9 @@ def test_matrix_to_quaternion_and_log() -> None:
         assert q[0] >= 0.0
         _same_rotation(q[None, :], _scipy_quat(v[None, :]), 1e-12)
         np.testing.assert_allclose(quat.log_so3(C), Rotation.from_matrix(C).as_rotvec(), atol=1e-10)
-        np.testing.assert_allclose(quat.rotvec_from_quat(tuple(q)), Rotation.from_matrix(C).as_rotvec(), atol=1e-10)
+        np.testing.assert_allclose(
+            quat.rotvec_from_quat(tuple(q)), Rotation.from_matrix(C).as_rotvec(), atol=1e-10
+        )
 
 
 def test_matrix_to_quaternion_every_shepperd_branch() -> None:

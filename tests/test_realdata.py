@@ -30,27 +30,41 @@ REPO = Path(__file__).resolve().parent.parent
 RECORDING = "lasergyro.imu"
 REFERENCE_HEADING_DEG = 90.6
 
+
 def _all(path, **kw) -> ImuBlock:
     return ImuBlock.concat(list(read_psins_blocks(path, **kw)))
 
 
 # ---------------------------------------------------------------- the reader, on its own files
 def test_header_site_heading_and_scales(tmp_path):
-    p = write_psins(tmp_path / "a.imu", np.zeros((3, 6)), yaw_ccw_deg=-90.6, lat=34.246048, lon=108.909664,
-                    h=380.0, interval_ms=10.0, att=(0.8, 0.3), vel=(1.0, 2.0, 3.0))
+    p = write_psins(
+        tmp_path / "a.imu",
+        np.zeros((3, 6)),
+        yaw_ccw_deg=-90.6,
+        lat=34.246048,
+        lon=108.909664,
+        h=380.0,
+        interval_ms=10.0,
+        att=(0.8, 0.3),
+        vel=(1.0, 2.0, 3.0),
+    )
     hdr = read_psins_header(p)
     assert hdr.heading_deg == pytest.approx(90.6)
     assert hdr.yaw_ccw_deg == pytest.approx(-90.6)
     assert (hdr.pitch_deg, hdr.roll_deg) == pytest.approx((0.8, 0.3))
     assert hdr.velocity_ned_mps == pytest.approx((2.0, 1.0, -3.0))  # (VN, VE, -VU)
-    assert (hdr.latitude_deg, hdr.longitude_deg, hdr.height_m) == pytest.approx((34.246048, 108.909664, 380.0))
+    assert (hdr.latitude_deg, hdr.longitude_deg, hdr.height_m) == pytest.approx(
+        (34.246048, 108.909664, 380.0)
+    )
     assert hdr.interval_s == pytest.approx(0.01) and hdr.rate_hz == pytest.approx(100.0)
     assert hdr.gravity_mps2 == pytest.approx(G_HEADER)
     assert hdr.gyro_rad_per_count() == pytest.approx([0.1 * RAD_PER_ARCSEC] * 3)
     assert hdr.accel_mps_per_count() == pytest.approx([125e-6 * G_HEADER] * 3)
     assert not hdr.dithered
     # a counter-clockwise yaw of +30 deg is 330 deg true
-    assert read_psins_header(write_psins(tmp_path / "b.imu", np.zeros((1, 6)), yaw_ccw_deg=30.0)).heading_deg == pytest.approx(330.0)
+    assert read_psins_header(
+        write_psins(tmp_path / "b.imu", np.zeros((1, 6)), yaw_ccw_deg=30.0)
+    ).heading_deg == pytest.approx(330.0)
 
 
 def test_scale_factors_and_axis_mapping_rfu_to_frd(tmp_path):
@@ -92,7 +106,9 @@ def test_carried_remainder_counts_sum_to_the_true_increment(tmp_path):
     true_vel = k * np.array([force_rfu[1], force_rfu[0], -force_rfu[2]]) * 0.01
     assert np.abs(ang - true_ang).max() <= lsb_g * (1 + 1e-9)
     assert np.abs(vel - true_vel).max() <= lsb_a * (1 + 1e-9)
-    np.testing.assert_allclose(b.gyro_rad_s.mean(axis=0), true_ang[-1] / (n * 0.01), rtol=0, atol=1.001 * lsb_g / (n * 0.01))  # one count over the run
+    np.testing.assert_allclose(
+        b.gyro_rad_s.mean(axis=0), true_ang[-1] / (n * 0.01), rtol=0, atol=1.001 * lsb_g / (n * 0.01)
+    )  # one count over the run
 
 
 def test_dither_column_sets_times_and_intervals(tmp_path):
@@ -104,7 +120,9 @@ def test_dither_column_sets_times_and_intervals(tmp_path):
     p = write_psins(tmp_path / "d.imu", counts, t0=5.0)
     assert read_psins_header(p).dithered
     b = _all(p)
-    np.testing.assert_allclose(b.t_s, 5.0 + 0.01 * np.arange(1, 5) + np.cumsum([0, 500, -500, 250]) * 1e-6, atol=1e-12)
+    np.testing.assert_allclose(
+        b.t_s, 5.0 + 0.01 * np.arange(1, 5) + np.cumsum([0, 500, -500, 250]) * 1e-6, atol=1e-12
+    )
     dt = np.array([0.01, 0.0105, 0.0095, 0.01025])
     np.testing.assert_allclose(b.gyro_rad_s[:, 2], -10 * 0.1 * RAD_PER_ARCSEC / dt, rtol=1e-9)
 
@@ -120,15 +138,24 @@ def test_chunks_give_the_same_blocks(tmp_path):
     assert sum(c.shape[0] for _, c in read_psins_counts(p, chunk_rows=37)) == 1001
 
 
-@pytest.mark.parametrize("mangle, message", [
-    (lambda s: s.replace("PSINS-format SIMU", "some other"), "line 1: not a PSINS-format SIMU file"),
-    (lambda s: s.replace("0 0 80\n1 2 3", "0 0 80\n1 2 x"), "line 15: not a row of 6 or 7 numbers: '1 2 x 4 5 6'"),
-    (lambda s: s.replace("0 0 80\n1 2 3 4 5 6", "0 0 80\n1 2 3 4 5"), "line 15: not a row of 6 or 7 numbers"),
-    (lambda s: s.replace("108.90000000", "nan"), "NaN or infinite"),
-    (lambda s: s.replace("10.00000000", "0.0"), "sampling interval 0.0 ms must be > 0"),
-    (lambda s: s.replace("0.100000 0.100000 0.100000", "0.100000 -0.1 0.100000"), "scale factors"),
-    (lambda s: s.split("0.000000 0.000000 -90.6")[0], "ends before header row 1"),
-])
+@pytest.mark.parametrize(
+    "mangle, message",
+    [
+        (lambda s: s.replace("PSINS-format SIMU", "some other"), "line 1: not a PSINS-format SIMU file"),
+        (
+            lambda s: s.replace("0 0 80\n1 2 3", "0 0 80\n1 2 x"),
+            "line 15: not a row of 6 or 7 numbers: '1 2 x 4 5 6'",
+        ),
+        (
+            lambda s: s.replace("0 0 80\n1 2 3 4 5 6", "0 0 80\n1 2 3 4 5"),
+            "line 15: not a row of 6 or 7 numbers",
+        ),
+        (lambda s: s.replace("108.90000000", "nan"), "NaN or infinite"),
+        (lambda s: s.replace("10.00000000", "0.0"), "sampling interval 0.0 ms must be > 0"),
+        (lambda s: s.replace("0.100000 0.100000 0.100000", "0.100000 -0.1 0.100000"), "scale factors"),
+        (lambda s: s.split("0.000000 0.000000 -90.6")[0], "ends before header row 1"),
+    ],
+)
 def test_malformed_files_are_clear_errors(tmp_path, mangle, message):
     good = write_psins(tmp_path / "g.imu", np.array([[0, 0, 2, 0, 0, 80], [1, 2, 3, 4, 5, 6]]))
     bad = tmp_path / "b.imu"
@@ -148,15 +175,30 @@ def test_align_cli_reads_psins_and_takes_the_site_from_the_header(tmp_path, caps
     n = int(rate * dur)
     counts = still_counts(lat, (0.5, -0.7, 123.4), rate, dur)
     p = write_psins(tmp_path / "still.imu", counts, yaw_ccw_deg=0.0, lat=lat, lon=108.9, h=380.0)
-    code = main(["align", str(p), "--format", "psins", "--method", "differential", "--json",
-                 "--max-vibration-mg", "1000", "--max-rate-dps", "10"])
+    code = main(
+        [
+            "align",
+            str(p),
+            "--format",
+            "psins",
+            "--method",
+            "differential",
+            "--json",
+            "--max-vibration-mg",
+            "1000",
+            "--max-rate-dps",
+            "10",
+        ]
+    )
     out = capsys.readouterr()
     assert code == 0, out.err
     sol = json.loads(out.out)
     assert sol["latitude_deg"] == pytest.approx(lat)
     err = (sol["heading_deg"] - 123.4 + 180) % 360 - 180
     assert abs(err) < 0.05, sol["heading_deg"]
-    assert sol["roll_deg"] == pytest.approx(0.5, abs=0.01) and sol["pitch_deg"] == pytest.approx(-0.7, abs=0.01)
+    assert sol["roll_deg"] == pytest.approx(0.5, abs=0.01) and sol["pitch_deg"] == pytest.approx(
+        -0.7, abs=0.01
+    )
     assert sol["samples"] == n
 
 
@@ -183,8 +225,10 @@ def realdata_dir() -> Path | None:
 def recording() -> Path:
     d = realdata_dir()
     if d is None:
-        pytest.skip(f"real recording {RECORDING} (PSINS toolbox, BSD-2) not found: set GYROSERVICE_REALDATA_DIR "
-                    f"or put it in {REPO.parent / 'shared' / 'realdata'} (it may not be committed)")
+        pytest.skip(
+            f"real recording {RECORDING} (PSINS toolbox, BSD-2) not found: set GYROSERVICE_REALDATA_DIR "
+            f"or put it in {REPO.parent / 'shared' / 'realdata'} (it may not be committed)"
+        )
     return d / RECORDING
 
 
@@ -195,7 +239,9 @@ def err_deg(h: float) -> float:
 def test_recording_header_and_size(recording):
     hdr = read_psins_header(recording)
     assert hdr.heading_deg == pytest.approx(REFERENCE_HEADING_DEG)
-    assert (hdr.latitude_deg, hdr.longitude_deg, hdr.height_m) == pytest.approx((34.246048, 108.909664, 380.0))
+    assert (hdr.latitude_deg, hdr.longitude_deg, hdr.height_m) == pytest.approx(
+        (34.246048, 108.909664, 380.0)
+    )
     assert hdr.rate_hz == pytest.approx(100.0)
     n, f_sum = 0, np.zeros(3)
     for b in read_psins_blocks(recording):
@@ -210,14 +256,18 @@ def test_recording_header_and_size(recording):
 ALIGN_CASES = [(m, w) for w in (60.0, 120.0, 300.0) for m in ("auto", "sway")]
 #: the still methods on the disturbed base: their window means carry its net attitude change
 #: (degrees of heading), so they refuse and name the methods that fit (docs/design/alignment.md, "Base motion")
-STILL_CASES = [(m, w) for w in (60.0, 120.0, 300.0) for m in ("coarse", "coarse-direct", "differential", "fine")]
+STILL_CASES = [
+    (m, w) for w in (60.0, 120.0, 300.0) for m in ("coarse", "coarse-direct", "differential", "fine")
+]
 #: the issue's bounds: within 0.5 / 0.3 deg of the reference, sigma <= 1.0 / 0.5 deg (60 s: no
 #: bound is set there; the 120 s one is held as a floor of sanity)
 BOUNDS = {60.0: (0.5, 1.0), 120.0: (0.5, 1.0), 300.0: (0.3, 0.5)}
 
 
 def _align(path: Path, method: str, window_s: float, capsys) -> tuple[int, dict | None, str]:
-    code = main(["align", str(path), "--format", "psins", "--method", method, "--duration", f"{window_s:g}", "--json"])
+    code = main(
+        ["align", str(path), "--format", "psins", "--method", method, "--duration", f"{window_s:g}", "--json"]
+    )
     out = capsys.readouterr()
     return code, (json.loads(out.out) if code == 0 else None), out.err
 
@@ -232,13 +282,17 @@ def test_align_on_the_recording_within_the_issue_bounds(recording, capsys, metho
     max_err, max_sigma = BOUNDS[window_s]
     assert abs(e) <= max_err, f"{method} at {window_s:g} s: {h:.3f} deg, {e:+.3f} off (bound {max_err})"
     assert s <= max_sigma, f"{method} at {window_s:g} s: sigma {s:.3f} deg > {max_sigma}"
-    assert abs(e) <= 3.0 * s, f"{method} at {window_s:g} s: error {e:+.3f} deg not covered by 3 sigma ({s:.3f})"
+    assert abs(e) <= 3.0 * s, (
+        f"{method} at {window_s:g} s: error {e:+.3f} deg not covered by 3 sigma ({s:.3f})"
+    )
     if method == "auto":  # all the data since the last real motion: this base never turns or travels
         assert sol["duration_s"] >= 0.95 * window_s, f"auto used {sol['duration_s']:.0f} s of {window_s:g} s"
 
 
 @pytest.mark.parametrize("method, window_s", [pytest.param(m, w, id=f"{m}-{w:g}s") for m, w in STILL_CASES])
-def test_still_methods_refuse_the_disturbed_base_and_name_the_ones_that_fit(recording, capsys, method, window_s):
+def test_still_methods_refuse_the_disturbed_base_and_name_the_ones_that_fit(
+    recording, capsys, method, window_s
+):
     """No silent wrong answer: with the gate opened by hand these methods are 3-25 deg off here
     (docs/reports/realdata.md); with the shipped gate they refuse and say what to use instead."""
     code, sol, err = _align(recording, method, window_s, capsys)
@@ -253,8 +307,23 @@ def test_sway_with_the_gate_opened_finds_the_reference(recording, capsys, window
     opened by hand (limits no base reaches): within the issue's 0.5 / 0.3 deg of the
     reference and covered at 3 sigma. An axis, sign or scale slip in the reader would put
     the heading degrees off (or tens of degrees: a swapped forward/right axis is 90)."""
-    code = main(["align", str(recording), "--format", "psins", "--method", "sway", "--duration", f"{window_s:g}",
-                 "--json", "--max-vibration-mg", "1000", "--max-rate-dps", "10"])
+    code = main(
+        [
+            "align",
+            str(recording),
+            "--format",
+            "psins",
+            "--method",
+            "sway",
+            "--duration",
+            f"{window_s:g}",
+            "--json",
+            "--max-vibration-mg",
+            "1000",
+            "--max-rate-dps",
+            "10",
+        ]
+    )
     out = capsys.readouterr()
     assert code == 0, out.err
     sol = json.loads(out.out)
@@ -277,11 +346,17 @@ def daemon_config(work: Path, imu_path: Path, hdr) -> Path:
     """The shipped config with [site] the header's and [input] the psins driver over the
     file (100 Hz, the navigation-grade built-in profile fog100); the rest as shipped."""
     text = (REPO / "config" / "gyroservice.toml").read_text()
-    for key, value in (("latitude_deg", hdr.latitude_deg), ("longitude_deg", hdr.longitude_deg), ("height_m", hdr.height_m)):
+    for key, value in (
+        ("latitude_deg", hdr.latitude_deg),
+        ("longitude_deg", hdr.longitude_deg),
+        ("height_m", hdr.height_m),
+    ):
         text = re.sub(rf"(?m)^{key} = [-+0-9.eE]+", f"{key} = {value!r}", text, count=1)
     i, j = text.index("[input]"), text.index("[alignment]")
-    text = (text[:i] + f'[input]\ndriver = "psins"\ntransport = "file"\nurl = "{imu_path}"\nrate_hz = 100.0\n'
-            f'sensor = "fog100"\n\n' + text[j:])
+    text = (
+        text[:i] + f'[input]\ndriver = "psins"\ntransport = "file"\nurl = "{imu_path}"\nrate_hz = 100.0\n'
+        f'sensor = "fog100"\n\n' + text[j:]
+    )
     text = re.sub(r'(?m)^socket = "[^"]*"', f'socket = "{work / "status.sock"}"', text, count=1)
     p = work / "gyroservice.toml"
     p.write_text(text)

@@ -49,12 +49,15 @@ def position_frame(lat_rad: float, lon_rad: float):
     """129025 Position, rapid update, from source 0x23 (canboat: latitude, longitude int32 1e-7 deg)."""
     import can
 
-    data = (int(round(math.degrees(lat_rad) * 1e7)).to_bytes(4, "little", signed=True)
-            + int(round(math.degrees(lon_rad) * 1e7)).to_bytes(4, "little", signed=True))
+    data = int(round(math.degrees(lat_rad) * 1e7)).to_bytes(4, "little", signed=True) + int(
+        round(math.degrees(lon_rad) * 1e7)
+    ).to_bytes(4, "little", signed=True)
     return can.Message(arbitration_id=(2 << 26) | (129025 << 8) | 0x23, data=data, is_extended_id=True)
 
 
-def write_aiding_log(path, tr, t_sample_s: np.ndarray, bad: bool = True, shift_from_s: int | None = None) -> None:
+def write_aiding_log(
+    path, tr, t_sample_s: np.ndarray, bad: bool = True, shift_from_s: int | None = None
+) -> None:
     """Once a second from the alignment on: the truth's SOG/COG and a noisy fix, stamped
     with the data time of the sample they arrive after, through the daemon's writer.
     ``bad``: with the two bad aids; ``shift_from_s``: from then on every fix 78 m off the
@@ -72,7 +75,9 @@ def write_aiding_log(path, tr, t_sample_s: np.ndarray, bad: bool = True, shift_f
         feed.frame(src, cog_sog_frame(math.atan2(v[1], v[0]), sog, sec), "can0")
         lat, lon, h = tr.lla[n]
         rm, rn = radii_m(lat)
-        dn, de = rng.normal(0.0, FIX_NOISE_M, 2) + (np.array([30.0, -40.0]) if bad and sec == JUMP_AT_S else 0.0)
+        dn, de = rng.normal(0.0, FIX_NOISE_M, 2) + (
+            np.array([30.0, -40.0]) if bad and sec == JUMP_AT_S else 0.0
+        )
         if shift_from_s is not None and sec >= shift_from_s:
             dn, de = dn + 60.0, de - 50.0
         feed.frame(src, position_frame(lat + dn / (rm + h), lon + de / ((rn + h) * math.cos(lat))), "can0")
@@ -83,8 +88,16 @@ def write_aiding_log(path, tr, t_sample_s: np.ndarray, bad: bool = True, shift_f
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
     d = tmp_path_factory.mktemp("replay-aid")
-    tr = ship_truth(RATE_HZ, T_END_S, start_s=40.0, speed_up_s=15.0, turns=TURNS, turn_rate_dps=6.0,
-                    roll_deg=0.0, pitch_deg=0.0)
+    tr = ship_truth(
+        RATE_HZ,
+        T_END_S,
+        start_s=40.0,
+        speed_up_s=15.0,
+        turns=TURNS,
+        turn_rate_dps=6.0,
+        roll_deg=0.0,
+        pitch_deg=0.0,
+    )
     prof = fog_class_profile(RATE_HZ)
     save_sensor_profile(prof, d / "fogclass.toml")
     b = ImuBlock.concat(list(noisy_blocks(tr, draw_errors(prof, np.random.default_rng(5)), 5, block_s=5.0)))
@@ -95,11 +108,23 @@ def run(tmp_path_factory):
     assert len(t_sample_s) == len(b)
     write_aiding_log(d / "aiding.log", tr, t_sample_s)
     write_aiding_log(d / "shifted.log", tr, t_sample_s, bad=False, shift_from_s=SHIFT_FROM_S)
-    cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE_HZ,
-                            channel="can0", duration_s=ALIGN_S, sensor="fogclass.toml", level="WARNING",
-                            extra="[aiding]\nlost_after_s = 5.0\n[aiding.nmea2000]\nenabled = true\n")
-    cfg_path.write_text(cfg_path.read_text().replace("longitude_deg = 7.0", "longitude_deg = 10.0")
-                        .replace("height_m = 100.0", "height_m = 0.0"))
+    cfg_path = write_config(
+        d,
+        driver="kvh1750",
+        url=str(d / "cap.bin"),
+        transport="file",
+        rate_hz=RATE_HZ,
+        channel="can0",
+        duration_s=ALIGN_S,
+        sensor="fogclass.toml",
+        level="WARNING",
+        extra="[aiding]\nlost_after_s = 5.0\n[aiding.nmea2000]\nenabled = true\n",
+    )
+    cfg_path.write_text(
+        cfg_path.read_text()
+        .replace("longitude_deg = 7.0", "longitude_deg = 10.0")
+        .replace("height_m = 100.0", "height_m = 0.0")
+    )
     code, result = _replay(d, cfg_path, "aiding.log", "n2k.log")
     return tr, t_sample_s, code, result, d, cfg_path
 
@@ -108,8 +133,18 @@ def _replay(d, cfg_path, aiding_log: str, out_log: str):
     """``gyroservice replay cap.bin --aiding LOG --out OUT``: (exit code, its JSON)."""
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        code = main(["replay", str(d / "cap.bin"), "--config", str(cfg_path), "--out", str(d / out_log),
-                     "--aiding", str(d / aiding_log)])
+        code = main(
+            [
+                "replay",
+                str(d / "cap.bin"),
+                "--config",
+                str(cfg_path),
+                "--out",
+                str(d / out_log),
+                "--aiding",
+                str(d / aiding_log),
+            ]
+        )
     return code, json.loads(out.getvalue())
 
 
@@ -170,8 +205,14 @@ def check_headings(tr, t_sample_s, result, n2k_log) -> None:
     err = (hdg - tr.rph_rad[k, 2] + math.pi) % (2 * math.pi) - math.pi
     sigma = math.radians(result["solution"]["heading_sigma_deg"])
     in_turns = np.abs(tr.heading_rate_rad_s[k]) > math.radians(1.0)
-    print("replay aiding: max |err| deg", np.degrees(np.abs(err)).max(), "sigma deg", np.degrees(sigma),
-          "turn headings", in_turns.sum())
+    print(
+        "replay aiding: max |err| deg",
+        np.degrees(np.abs(err)).max(),
+        "sigma deg",
+        np.degrees(sigma),
+        "turn headings",
+        in_turns.sum(),
+    )
     assert in_turns.sum() > 200  # 10 Hz through 50 s of turns
     assert np.all(np.abs(err) <= 3 * sigma + LSB_RAD), np.degrees(np.abs(err)).max()
     assert result["navigation"]["heading_sigma_deg"] <= result["solution"]["heading_sigma_deg"]

@@ -25,9 +25,20 @@ def test_can_log_replay_publishes_heading_at_10_hz(tmp_path):
         for block in simulate_static(pose, ImuErrors(), RATE, SECONDS, block_s=1.0):
             for msg in drv.encode_can(block):
                 w.write(msg, 1.7e9 + msg.timestamp)
-    cfg = load_config(write_config(tmp_path, driver="can-imu", url=str(log), rate_hz=RATE, channel="x",
-                                   duration_s=10.0, sensor="fog100", transport="can", level="WARNING",
-                                   extra='[input.can]\ninterface = "virtual"\nchannel = "imu-unused"\n'))
+    cfg = load_config(
+        write_config(
+            tmp_path,
+            driver="can-imu",
+            url=str(log),
+            rate_hz=RATE,
+            channel="x",
+            duration_s=10.0,
+            sensor="fog100",
+            transport="can",
+            level="WARNING",
+            extra='[input.can]\ninterface = "virtual"\nchannel = "imu-unused"\n',
+        )
+    )
     out = tmp_path / "n2k.log"
     pipe, pub = replay(cfg, str(log), out=str(out))
     assert pipe.state == "ALIGNED"

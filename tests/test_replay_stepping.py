@@ -45,11 +45,20 @@ def _capture(path, cfg, turn_dps=TURN_DPS):
 
 def _reference(cfg, capture, out):
     """The plain loop replay shortcuts: one process() per step, publish, poll."""
-    pipe = Pipeline(EngineOptions.from_config(cfg), driver=make_driver(cfg.input.driver, RATE, cfg.input.driver_options))
+    pipe = Pipeline(
+        EngineOptions.from_config(cfg), driver=make_driver(cfg.input.driver, RATE, cfg.input.driver_options)
+    )
     clock = [0.0]
     n = cfg.output.nmea2000
-    pub = Nmea2000Publisher(n.channel, None, n.bitrate, source_address=n.source_address,
-                            priorities=n.priorities.model_dump(), log=out, wall_clock=lambda: clock[0])
+    pub = Nmea2000Publisher(
+        n.channel,
+        None,
+        n.bitrate,
+        source_address=n.source_address,
+        priorities=n.priorities.model_dump(),
+        log=out,
+        wall_clock=lambda: clock[0],
+    )
     block = pipe.driver.feed(capture.read_bytes())
     step = int(round(RATE * REPLAY_STEP_S))
     rule = IntegrityRule(math.radians(cfg.navigation.degraded_sigma_deg), cfg.aiding.lost_after_s)
@@ -76,9 +85,18 @@ CASES = [  # (method, turn rate deg/s over 2 s, chunk bytes)
 @pytest.mark.parametrize("method,turn_dps,chunk", CASES)
 def test_replay_output_equals_the_step_by_step_loop(low_noise_dir, method, turn_dps, chunk):
     d = low_noise_dir
-    cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE,
-                            channel="can0", duration_s=8.0, sensor="lownoise.toml", level="WARNING",
-                            extra=NAV_OFF)
+    cfg_path = write_config(
+        d,
+        driver="kvh1750",
+        url=str(d / "cap.bin"),
+        transport="file",
+        rate_hz=RATE,
+        channel="can0",
+        duration_s=8.0,
+        sensor="lownoise.toml",
+        level="WARNING",
+        extra=NAV_OFF,
+    )
     text = cfg_path.read_text().replace('method = "differential"', f'method = "{method}"')
     cfg_path.write_text(text.replace("tf_s = 0.05", "tf_s = 0.05\nrealign_interval_s = 25.0"))
     cfg = load_config(cfg_path)
@@ -95,8 +113,12 @@ def test_replay_output_equals_the_step_by_step_loop(low_noise_dir, method, turn_
     assert len(want.splitlines()) > 1500
     assert got == want
     assert all(line.split()[1] == "can0" for line in got.splitlines())  # the configured channel, no bus
-    assert (pipe.samples_in, pipe.state, pipe.motion_events, pipe.alignments) == \
-        (ref.samples_in, ref.state, ref.motion_events, ref.alignments)
+    assert (pipe.samples_in, pipe.state, pipe.motion_events, pipe.alignments) == (
+        ref.samples_in,
+        ref.state,
+        ref.motion_events,
+        ref.alignments,
+    )
     assert pipe.solution.heading_deg == pytest.approx(ref.solution.heading_deg, abs=1e-9)
 
 
@@ -117,9 +139,18 @@ def test_replay_of_a_swaying_capture_equals_the_step_by_step_loop(low_noise_dir,
     from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
 
     d = low_noise_dir
-    cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE,
-                            channel="can0", duration_s=30.0, sensor="lownoise.toml", level="WARNING",
-                            extra=LOOSE_GATE + NAV_OFF)
+    cfg_path = write_config(
+        d,
+        driver="kvh1750",
+        url=str(d / "cap.bin"),
+        transport="file",
+        rate_hz=RATE,
+        channel="can0",
+        duration_s=30.0,
+        sensor="lownoise.toml",
+        level="WARNING",
+        extra=LOOSE_GATE + NAV_OFF,
+    )
     text = cfg_path.read_text().replace('method = "differential"', 'method = "sway"')
     cfg_path.write_text(text.replace("tf_s = 0.05", "realign_interval_s = 45.0"))
     cfg = load_config(cfg_path)
@@ -129,8 +160,10 @@ def test_replay_of_a_swaying_capture_equals_the_step_by_step_loop(low_noise_dir,
     b = ImuBlock.concat(list(simulate_trajectory(traj, err, RATE, T_END, seed=4)))
     g = b.gyro_rad_s.copy()
     i0 = int(68.0 * RATE)
-    g[i0:i0 + int(TURN_S * RATE), 2] += math.radians(45.0)  # a turn late in the run: motion
-    (d / "cap.bin").write_bytes(make_driver("kvh1750", RATE, {}).encode(ImuBlock.from_arrays(b.t_s, g, b.accel_mps2)))
+    g[i0 : i0 + int(TURN_S * RATE), 2] += math.radians(45.0)  # a turn late in the run: motion
+    (d / "cap.bin").write_bytes(
+        make_driver("kvh1750", RATE, {}).encode(ImuBlock.from_arrays(b.t_s, g, b.accel_mps2))
+    )
 
     ref = _reference(cfg, d / "cap.bin", d / "ref.log")
     pipe, pub = replay(cfg, str(d / "cap.bin"), out=str(d / "out.log"), chunk=chunk)
@@ -151,9 +184,18 @@ def test_the_published_attitude_follows_the_sway_between_solves(low_noise_dir):
     from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
 
     d = low_noise_dir
-    cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE,
-                            channel="can0", duration_s=30.0, sensor="lownoise.toml", level="WARNING",
-                            extra=LOOSE_GATE + NAV_OFF)
+    cfg_path = write_config(
+        d,
+        driver="kvh1750",
+        url=str(d / "cap.bin"),
+        transport="file",
+        rate_hz=RATE,
+        channel="can0",
+        duration_s=30.0,
+        sensor="lownoise.toml",
+        level="WARNING",
+        extra=LOOSE_GATE + NAV_OFF,
+    )
     cfg_path.write_text(cfg_path.read_text().replace('method = "differential"', 'method = "sway"'))
     cfg = load_config(cfg_path)
     traj = Trajectory(Site.from_deg(45.0, 7.0, 100.0), 0.01, -0.02, math.radians(30.0), named_motion("quay"))
@@ -161,15 +203,18 @@ def test_the_published_attitude_follows_the_sway_between_solves(low_noise_dir):
     step = int(RATE * REPLAY_STEP_S)
     drift_bound_rad = 3 * cfg.sensor_profile.gyro_arw_rad_sqrt_s * math.sqrt(10.0)
     rolls, drifts, solves, at_solve = [], [], set(), None
-    for blk in simulate_trajectory(traj, ImuErrors.from_profile(cfg.sensor_profile, None), RATE, 60.0, seed=4):
+    for blk in simulate_trajectory(
+        traj, ImuErrors.from_profile(cfg.sensor_profile, None), RATE, 60.0, seed=4
+    ):
         for k in range(0, len(blk), step):
             piece = blk.select(slice(k, k + step))
             pipe.process(piece)
             if pipe.state != "ALIGNED":
                 continue
             p = pipe.snapshot
-            err = attitude_error_ned(dcm_bn_from_euler(p.roll_rad, p.pitch_rad, p.yaw_rad),
-                                     traj.C_bn(float(piece.t_s[-1])))
+            err = attitude_error_ned(
+                dcm_bn_from_euler(p.roll_rad, p.pitch_rad, p.yaw_rad), traj.C_bn(float(piece.t_s[-1]))
+            )
             if id(pipe.solution) not in solves:  # a new solve: its error is the reference
                 solves.add(id(pipe.solution))
                 at_solve = err
@@ -189,23 +234,36 @@ def test_method_sway_aligns_through_the_classifiers_first_horizon(low_noise_dir)
     from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
 
     d = low_noise_dir
-    cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE,
-                            channel="can0", duration_s=30.0, sensor="lownoise.toml", level="WARNING",
-                            extra=NAV_OFF)
+    cfg_path = write_config(
+        d,
+        driver="kvh1750",
+        url=str(d / "cap.bin"),
+        transport="file",
+        rate_hz=RATE,
+        channel="can0",
+        duration_s=30.0,
+        sensor="lownoise.toml",
+        level="WARNING",
+        extra=NAV_OFF,
+    )
     cfg_path.write_text(cfg_path.read_text().replace('method = "differential"', 'method = "sway"'))
     cfg = load_config(cfg_path)
     heading_rad = math.radians(30.0)
     traj = Trajectory(Site.from_deg(45.0, 7.0, 100.0), 0.01, -0.02, heading_rad, named_motion("quay"))
     pipe = Pipeline(EngineOptions.from_config(cfg))
     first_s = None
-    for blk in simulate_trajectory(traj, ImuErrors.from_profile(cfg.sensor_profile, None), RATE, 55.0, seed=5):
+    for blk in simulate_trajectory(
+        traj, ImuErrors.from_profile(cfg.sensor_profile, None), RATE, 55.0, seed=5
+    ):
         pipe.process(blk)
         if first_s is None and pipe.state == "ALIGNED":
             first_s = float(blk.t_s[-1])
     assert pipe.base_motion is BaseMotion.MOVING and pipe.motion_events == 0  # provisional all along
     assert first_s is not None and first_s <= 32.0, first_s
     p = pipe.snapshot  # the attitude at the last sample, against the trajectory's there
-    err = attitude_error_ned(dcm_bn_from_euler(p.roll_rad, p.pitch_rad, p.yaw_rad), traj.C_bn(float(blk.t_s[-1])))
+    err = attitude_error_ned(
+        dcm_bn_from_euler(p.roll_rad, p.pitch_rad, p.yaw_rad), traj.C_bn(float(blk.t_s[-1]))
+    )
     assert abs(err[2]) < 3 * math.radians(pipe.solution.heading_sigma_deg)
 
 
@@ -224,11 +282,28 @@ def test_replay_of_a_moving_capture_equals_the_step_by_step_loop(short_dir, chun
 
     d = short_dir
     save_sensor_profile(fog_class_profile(RATE), d / "fogclass.toml")
-    cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE,
-                            channel="can0", duration_s=20.0, sensor="fogclass.toml", level="WARNING")
+    cfg_path = write_config(
+        d,
+        driver="kvh1750",
+        url=str(d / "cap.bin"),
+        transport="file",
+        rate_hz=RATE,
+        channel="can0",
+        duration_s=20.0,
+        sensor="fogclass.toml",
+        level="WARNING",
+    )
     cfg = load_config(cfg_path)
-    tr = ship_truth(RATE, 90.0, start_s=25.0, speed_up_s=10.0, turns=((60.0, 40.0), (-45.0, 70.0)),
-                    turn_rate_dps=8.0, roll_deg=0.0, pitch_deg=0.0)
+    tr = ship_truth(
+        RATE,
+        90.0,
+        start_s=25.0,
+        speed_up_s=10.0,
+        turns=((60.0, 40.0), (-45.0, 70.0)),
+        turn_rate_dps=8.0,
+        roll_deg=0.0,
+        pitch_deg=0.0,
+    )
     b = ImuBlock.concat(list(noisy_blocks(tr, draw_errors(cfg.sensor_profile, np.random.default_rng(2)), 2)))
     (d / "cap.bin").write_bytes(make_driver("kvh1750", RATE, {}).encode(b))
 
@@ -252,17 +327,31 @@ def test_replay_of_still_passes_equals_the_step_by_step_loop(low_noise_dir, chun
 
     passes = []
     still = navigator.Navigator.update_still
-    monkeypatch.setattr(navigator.Navigator, "update_still",
-                        lambda self, block: passes.append(len(block)) or still(self, block))
+    monkeypatch.setattr(
+        navigator.Navigator,
+        "update_still",
+        lambda self, block: passes.append(len(block)) or still(self, block),
+    )
     d = low_noise_dir
-    cfg_path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=RATE,
-                            channel="can0", duration_s=8.0, sensor="lownoise.toml", level="WARNING")
+    cfg_path = write_config(
+        d,
+        driver="kvh1750",
+        url=str(d / "cap.bin"),
+        transport="file",
+        rate_hz=RATE,
+        channel="can0",
+        duration_s=8.0,
+        sensor="lownoise.toml",
+        level="WARNING",
+    )
     cfg = load_config(cfg_path)
     _capture(d / "cap.bin", cfg)
 
     ref = _reference(cfg, d / "cap.bin", d / "ref.log")
     pipe, pub = replay(cfg, str(d / "cap.bin"), out=str(d / "out.log"), chunk=chunk)
-    assert ref.nav is not None and ref.motion_events >= 1  # (a gyro-only turn leaves a drift: NAVIGATING after)
+    assert (
+        ref.nav is not None and ref.motion_events >= 1
+    )  # (a gyro-only turn leaves a drift: NAVIGATING after)
     got, want = (d / "out.log").read_text(), (d / "ref.log").read_text()
     assert len(want.splitlines()) > 1500
     assert got == want

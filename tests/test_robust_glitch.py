@@ -16,7 +16,9 @@ def test_one_sample_glitch_moves_the_heading_by_less_than_a_tenth_sigma(method):
     worst = 0.0
     for k in range(RUNS):
         clean = make_case(np.random.default_rng(k), duration_s=120.0)
-        glitch = make_case(np.random.default_rng(k), duration_s=120.0, glitch=(17.0 + 7.3 * k, k % 3, 1.0 * DEG))
+        glitch = make_case(
+            np.random.default_rng(k), duration_s=120.0, glitch=(17.0 + 7.3 * k, k % 3, 1.0 * DEG)
+        )
         e0, s0, _ = run(method, clean)
         e1, s1, sol = run(method, glitch)
         worst = max(worst, abs(e1 - e0) / s0)

@@ -15,7 +15,7 @@ def test_reservoir_is_bounded_and_keeps_the_sums():
     x = rng.standard_normal((1001, 2))
     t = np.arange(1001.0)
     for i in range(0, 1001, 7):
-        r.add(x[i:i + 7], t[i:i + 7])
+        r.add(x[i : i + 7], t[i : i + 7])
     y, c, tm = r.blocks()
     assert len(c) <= 8 and r.sums.shape == (8, 2)
     assert c.sum() == 1001

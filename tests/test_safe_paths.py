@@ -88,9 +88,17 @@ RATE = 100.0
 
 
 def _can_config(tmp_path: Path, log: Path, extra_n2k: str = "") -> Path:
-    p = write_config(tmp_path, driver="can-imu", url=str(log), rate_hz=RATE, channel="x", duration_s=5.0,
-                     transport="can", level="WARNING",
-                     extra='[input.can]\ninterface = "virtual"\nchannel = "imu-unused"\n')
+    p = write_config(
+        tmp_path,
+        driver="can-imu",
+        url=str(log),
+        rate_hz=RATE,
+        channel="x",
+        duration_s=5.0,
+        transport="can",
+        level="WARNING",
+        extra='[input.can]\ninterface = "virtual"\nchannel = "imu-unused"\n',
+    )
     if extra_n2k:
         p.write_text(p.read_text().replace("bitrate = 250000\n", "bitrate = 250000\n" + extra_n2k, 1))
     return p
@@ -99,16 +107,20 @@ def _can_config(tmp_path: Path, log: Path, extra_n2k: str = "") -> Path:
 def _imu_lines(seconds: float) -> list[str]:
     drv = make_driver("can-imu", RATE, {})
     pose = Pose(Site.from_deg(45.0, 7.0, 100.0), 0.01, -0.02, np.radians(123.4))
-    return [candump.format_line(m, "can0", 1.7e9 + m.timestamp)
-            for b in simulate_static(pose, ImuErrors(), RATE, seconds, block_s=1.0) for m in drv.encode_can(b)]
+    return [
+        candump.format_line(m, "can0", 1.7e9 + m.timestamp)
+        for b in simulate_static(pose, ImuErrors(), RATE, seconds, block_s=1.0)
+        for m in drv.encode_can(b)
+    ]
 
 
 def test_replay_skips_and_counts_an_overlong_line(tmp_path, capsys):
     lines = _imu_lines(8.0)
     log = tmp_path / "imu.log"
     half = len(lines) // 2
-    log.write_text("\n".join(lines[:half]) + "\n" + "A" * (3 << 20) + "\nnot a frame\n"
-                   + "\n".join(lines[half:]) + "\n")
+    log.write_text(
+        "\n".join(lines[:half]) + "\n" + "A" * (3 << 20) + "\nnot a frame\n" + "\n".join(lines[half:]) + "\n"
+    )
     rc = cli.main(["replay", str(log), "--config", str(_can_config(tmp_path, log)), "--no-publish"])
     res = json.loads(capsys.readouterr().out)
     assert rc == 0 and res["state"] == "ALIGNED"
@@ -121,8 +133,9 @@ def test_replay_publishing_rotates_the_n2k_log_within_its_budget(tmp_path):
     log = tmp_path / "imu.log"
     log.write_text("\n".join(lines) + "\n")
     n2k_log = tmp_path / "out" / "n2k.log"
-    cfg = load_config(_can_config(tmp_path, log, f'log = "{n2k_log}"\nlog_max_file_mb = 0.01\n'
-                                                 "log_max_files = 2\n"))
+    cfg = load_config(
+        _can_config(tmp_path, log, f'log = "{n2k_log}"\nlog_max_file_mb = 0.01\nlog_max_files = 2\n')
+    )
     pipe, pub = commands.replay(cfg, str(log))
     assert pipe.state == "ALIGNED" and pub.frames_sent > 300
     files = sorted(n2k_log.parent.iterdir())
@@ -144,8 +157,11 @@ BAD_LOGS = [
     ("fifo", _fifo, "is a FIFO"),
     ("device", lambda tmp: Path("/dev/zero"), "is a character device"),
     ("missing", lambda tmp: tmp / "nope.log", "no such file"),
-    ("binary", lambda tmp: (tmp / "raw.bin").write_bytes(bytes(range(256)) * 8) and tmp / "raw.bin",
-     "is binary data, not a candump -L text log"),
+    (
+        "binary",
+        lambda tmp: (tmp / "raw.bin").write_bytes(bytes(range(256)) * 8) and tmp / "raw.bin",
+        "is binary data, not a candump -L text log",
+    ),
 ]
 
 

@@ -33,24 +33,43 @@ from gyroservice.samples import ImuBlock
 from gyroservice.sim.imu import ImuErrors
 from gyroservice.sim.trajectory import Motion, Sinusoid, Trajectory, named_motion, simulate_trajectory
 from gyroservice.stats import carried_quantisation_spread, value_quantum
-from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, UG, heading_sigma_bound_rad, make_case, quantise
+from tests.helpers.imu_errors import (
+    FOG_ARW_RAD_SQRT_S,
+    FOG_VRW_MPS_SQRT_S,
+    UG,
+    heading_sigma_bound_rad,
+    make_case,
+    quantise,
+)
 from tests.helpers.robust_common import run
 
 GYRO_COUNT_RAD = 0.1 * RAD_PER_ARCSEC  # the PSINS laser-gyro unit's counts
 ACCEL_COUNT_MPS = 125.0 * UG
-NOISE_ONLY = SimpleNamespace(gyro_arw_rad_sqrt_s=FOG_ARW_RAD_SQRT_S, accel_vrw_mps_sqrt_s=FOG_VRW_MPS_SQRT_S,
-                             gyro_bias_sigma_rad_s=1e-12, accel_bias_sigma_mps2=1e-12,
-                             gyro_bias_instability_rad_s=0.0, accel_bias_instability_mps2=0.0,
-                             gyro_scale_factor_sigma_ppm=None, gyro_misalignment_sigma_arcsec=None,
-                             accel_scale_factor_sigma_ppm=None, accel_misalignment_sigma_arcsec=None)
+NOISE_ONLY = SimpleNamespace(
+    gyro_arw_rad_sqrt_s=FOG_ARW_RAD_SQRT_S,
+    accel_vrw_mps_sqrt_s=FOG_VRW_MPS_SQRT_S,
+    gyro_bias_sigma_rad_s=1e-12,
+    accel_bias_sigma_mps2=1e-12,
+    gyro_bias_instability_rad_s=0.0,
+    accel_bias_instability_mps2=0.0,
+    gyro_scale_factor_sigma_ppm=None,
+    gyro_misalignment_sigma_arcsec=None,
+    accel_scale_factor_sigma_ppm=None,
+    accel_misalignment_sigma_arcsec=None,
+)
 REFERENCE_HEADING_DEG = 90.6  # PSINS inertial-frame, Kalman and compass-loop alignments, within 0.09 deg
 LASERGYRO_SITE = Site.from_deg(34.246048, 108.909664, 380.0)
 
 
-def _counts(block: ImuBlock, gyro_lsb: float = GYRO_COUNT_RAD, accel_lsb: float = ACCEL_COUNT_MPS) -> ImuBlock:
+def _counts(
+    block: ImuBlock, gyro_lsb: float = GYRO_COUNT_RAD, accel_lsb: float = ACCEL_COUNT_MPS
+) -> ImuBlock:
     dt = float(block.t_s[1] - block.t_s[0])
-    return ImuBlock.from_arrays(block.t_s, quantise(block.gyro_rad_s, gyro_lsb, dt, True),
-                                quantise(block.accel_mps2, accel_lsb, dt, True))
+    return ImuBlock.from_arrays(
+        block.t_s,
+        quantise(block.gyro_rad_s, gyro_lsb, dt, True),
+        quantise(block.accel_mps2, accel_lsb, dt, True),
+    )
 
 
 def _vibration(rng, t_s: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -118,7 +137,9 @@ def test_static_methods_accept_counts_and_their_sigma_holds(method, vibrating):
         case = make_case(rng, duration_s=120.0)
         if vibrating:
             vg, va = _vibration(rng, case.block.t_s, 0.01)
-            case.block = ImuBlock.from_arrays(case.block.t_s, case.block.gyro_rad_s + vg, case.block.accel_mps2 + va)
+            case.block = ImuBlock.from_arrays(
+                case.block.t_s, case.block.gyro_rad_s + vg, case.block.accel_mps2 + va
+            )
         case.block = _counts(case.block)
         e, s, sol = run(method, case, profile=NOISE_ONLY)
         assert np.isfinite(sol.heading_deg) and s > 0
@@ -131,14 +152,19 @@ def test_static_methods_accept_counts_and_their_sigma_holds(method, vibrating):
 
 
 # ------------------------------------------------------------------ sway
-ROCKING = Motion(roll=(Sinusoid(np.radians(0.05), 1 / 1.8, 0.0),), pitch=(Sinusoid(np.radians(0.03), 0.6, 1.0),),
-                 heave=(Sinusoid(0.002, 0.5, 2.0),))
+ROCKING = Motion(
+    roll=(Sinusoid(np.radians(0.05), 1 / 1.8, 0.0),),
+    pitch=(Sinusoid(np.radians(0.03), 0.6, 1.0),),
+    heave=(Sinusoid(0.002, 0.5, 2.0),),
+)
 
 
 def _sway(seed: int, motion: Motion, vibrating: bool, T_s: float = 120.0, counts: bool = True):
     rng = np.random.default_rng(seed)
     site = Site.from_deg(45.0)
-    traj = Trajectory(site, rng.normal(0, 0.03), rng.normal(0, 0.03), rng.uniform(0, 2 * np.pi), motion.with_phases(rng))
+    traj = Trajectory(
+        site, rng.normal(0, 0.03), rng.normal(0, 0.03), rng.uniform(0, 2 * np.pi), motion.with_phases(rng)
+    )
     errors = ImuErrors(gyro_arw_rad_sqrt_s=FOG_ARW_RAD_SQRT_S, accel_vrw_mps_sqrt_s=FOG_VRW_MPS_SQRT_S)
     blk = ImuBlock.concat(list(simulate_trajectory(traj, errors, 100.0, T_s, seed=seed, block_s=10.0)))
     if vibrating:
@@ -150,7 +176,12 @@ def _sway(seed: int, motion: Motion, vibrating: bool, T_s: float = 120.0, counts
     for i in range(0, len(blk), 1000):
         al.update(blk.select(slice(i, i + 1000)))
     s = al.solution()
-    return float(attitude_error_ned(s.C_bn, traj.C_bn(al.t_last))[2]), float(np.radians(s.heading_sigma_deg)), s, al
+    return (
+        float(attitude_error_ned(s.C_bn, traj.C_bn(al.t_last))[2]),
+        float(np.radians(s.heading_sigma_deg)),
+        s,
+        al,
+    )
 
 
 def test_sway_on_white_noise_is_one_filter():
@@ -177,14 +208,19 @@ def test_sway_sigma_on_a_vibrating_rocking_base_is_not_inflated():
 
 def _realdata_dir() -> Path | None:
     env = os.environ.get("GYROSERVICE_REALDATA_DIR")
-    for d in ([Path(env)] if env else []) + [Path(__file__).resolve().parent.parent.parent / "shared" / "realdata"]:
+    for d in ([Path(env)] if env else []) + [
+        Path(__file__).resolve().parent.parent.parent / "shared" / "realdata"
+    ]:
         if (d / "lg300.csv").is_file():
             return d
     return None
 
 
-@pytest.mark.skipif(_realdata_dir() is None, reason="the PSINS laser-gyro recording is not here: set "
-                    "GYROSERVICE_REALDATA_DIR to the directory holding lg300.csv (it may not be committed)")
+@pytest.mark.skipif(
+    _realdata_dir() is None,
+    reason="the PSINS laser-gyro recording is not here: set "
+    "GYROSERVICE_REALDATA_DIR to the directory holding lg300.csv (it may not be committed)",
+)
 def test_sway_on_the_laser_gyro_recording():
     d = np.loadtxt(_realdata_dir() / "lg300.csv", delimiter=",", skiprows=1)  # type: ignore[operator]
     blk = ImuBlock.from_arrays(d[:, 0], d[:, 1:4], d[:, 4:7])
@@ -200,7 +236,11 @@ def test_sway_on_the_laser_gyro_recording():
         err = (s.heading_deg - REFERENCE_HEADING_DEG + 180.0) % 360.0 - 180.0
         assert abs(err) < tol, (T, s.heading_deg)
         assert s.heading_sigma_deg <= max_sigma, (T, s.heading_sigma_deg)
-        assert abs(err) <= 3.0 * s.heading_sigma_deg + 0.09, (T, err, s.heading_sigma_deg)  # 0.09: the reference's spread
+        assert abs(err) <= 3.0 * s.heading_sigma_deg + 0.09, (
+            T,
+            err,
+            s.heading_sigma_deg,
+        )  # 0.09: the reference's spread
         assert "as the innovations show it" in s.sigma_basis
 
 
@@ -214,8 +254,17 @@ def test_sway_keeps_the_measured_noise_of_a_white_noisy_gyro(counts):
     site = Site.from_deg(45.0)
     arw = 10 * FOG_ARW_RAD_SQRT_S
     traj = Trajectory(site, 0.01, -0.02, rng.uniform(0, 2 * np.pi), named_motion("quay").with_phases(rng))
-    blk = ImuBlock.concat(list(simulate_trajectory(
-        traj, ImuErrors(gyro_arw_rad_sqrt_s=arw, accel_vrw_mps_sqrt_s=FOG_VRW_MPS_SQRT_S), 100.0, 120.0, seed=21)))
+    blk = ImuBlock.concat(
+        list(
+            simulate_trajectory(
+                traj,
+                ImuErrors(gyro_arw_rad_sqrt_s=arw, accel_vrw_mps_sqrt_s=FOG_VRW_MPS_SQRT_S),
+                100.0,
+                120.0,
+                seed=21,
+            )
+        )
+    )
     if counts:
         blk = _counts(blk)
     al = SwayAligner(site, None)
@@ -235,8 +284,13 @@ def test_sway_on_the_parked_engine_base_of_the_independent_truth():
     from tests.helpers.sensor import SENSORS
 
     s_model = SENSORS["rlg-real"]
-    profile = SimpleNamespace(**{**vars(NOISE_ONLY), "gyro_arw_rad_sqrt_s": s_model.arw_rad_sqrt_s,
-                                 "accel_vrw_mps_sqrt_s": s_model.vrw_mps_sqrt_s})
+    profile = SimpleNamespace(
+        **{
+            **vars(NOISE_ONLY),
+            "gyro_arw_rad_sqrt_s": s_model.arw_rad_sqrt_s,
+            "accel_vrw_mps_sqrt_s": s_model.vrw_mps_sqrt_s,
+        }
+    )
     site = Site.from_deg(45.0)
     for seed in range(4):
         t, g, a, truth = make_base("parked-engine", duration_s=120.0, seed=seed, sensor="rlg-real")

@@ -14,8 +14,19 @@ from gyroservice.cli import main
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.imu import IncrementQuantiser
-from gyroservice.sim.trajectory import (NAMED_MOTIONS, Burst, Cruise, Motion, Sinusoid, SmoothStep, Trajectory, named_motion,
-                                        random_sea, sea_spectrum, simulate_trajectory)
+from gyroservice.sim.trajectory import (
+    NAMED_MOTIONS,
+    Burst,
+    Cruise,
+    Motion,
+    Sinusoid,
+    SmoothStep,
+    Trajectory,
+    named_motion,
+    random_sea,
+    sea_spectrum,
+    simulate_trajectory,
+)
 
 pyins_sim = pytest.importorskip("pyins.sim", reason="python-ins is a test dependency ([test] extra)")
 
@@ -30,28 +41,39 @@ def _pyins_increments(traj: Trajectory, duration_s: float, rate_hz: float, overs
     st = traj.state(t)
     (r, p, y), _ = traj.euler_rad(t)
     lla = np.column_stack([np.degrees(st["lat"]), np.degrees(st["lon"]), st["h"]])
-    _, imu = pyins_sim.generate_imu(t, lla, np.degrees(np.column_stack([r, p, y])), st["v_n"], sensor_type="increment")
+    _, imu = pyins_sim.generate_imu(
+        t, lla, np.degrees(np.column_stack([r, p, y])), st["v_n"], sensor_type="increment"
+    )
     v = imu.values[1:]
     v = v.reshape(-1, oversample, 6).sum(axis=1)
     return t[oversample::oversample], v[:, :3], v[:, 3:]
 
 
-@pytest.mark.parametrize("motion, duration_s, oversample, tol", [
-    ("boarding", 40.0, 10, 2e-5),
-    ("moored-yaw", 20.0, 1, 1e-6),
-    ("moored-yaw-random", 20.0, 1, 1e-6),
-    ("parked-engine", 10.0, 20, 1e-4),
-    ("travel", 40.0, 1, 1e-6),
-])
+@pytest.mark.parametrize(
+    "motion, duration_s, oversample, tol",
+    [
+        ("boarding", 40.0, 10, 2e-5),
+        ("moored-yaw", 20.0, 1, 1e-6),
+        ("moored-yaw-random", 20.0, 1, 1e-6),
+        ("parked-engine", 10.0, 20, 1e-4),
+        ("travel", 40.0, 1, 1e-6),
+    ],
+)
 def test_new_motions_match_pyins(motion, duration_s, oversample, tol):
     """Increments of the new terms (knocks, steps, engine lines to 42 Hz with the subdivided
     quadrature, a random sea, a speed-up to 5 m/s) agree with pyins' own integration of the
     same trajectory: relative difference per sample below ``tol`` (pyins' spline is the
     limit for the fast terms, hence its oversampling)."""
-    m = Motion(surge=(Cruise(5.0, 5.0, 20.0),), roll=(Sinusoid(0.03, 9.0),)) if motion == "travel" else named_motion(motion)
+    m = (
+        Motion(surge=(Cruise(5.0, 5.0, 20.0),), roll=(Sinusoid(0.03, 9.0),))
+        if motion == "travel"
+        else named_motion(motion)
+    )
     if motion == "parked-engine":  # put a tilt step inside the window
         m = m + Motion(roll=(SmoothStep(np.radians(0.2), 4.0, 2.0),))
-    traj = Trajectory(Site.from_deg(34.0, 108.0, 380.0), np.radians(1.0), np.radians(-2.0), np.radians(90.6), m)
+    traj = Trajectory(
+        Site.from_deg(34.0, 108.0, 380.0), np.radians(1.0), np.radians(-2.0), np.radians(90.6), m
+    )
     t_end, g_ref, a_ref = _pyins_increments(traj, duration_s, 100.0, oversample)
     dth, dv = traj.increments(t_end, 0.01)
     rel_g = np.linalg.norm(dth - g_ref, axis=1) / np.linalg.norm(g_ref, axis=1)
@@ -59,16 +81,27 @@ def test_new_motions_match_pyins(motion, duration_s, oversample, tol):
     assert rel_g.max() < tol and rel_a.max() < tol, (rel_g.max(), rel_a.max())
 
 
-@pytest.mark.parametrize("term", [SmoothStep(0.3, 1.0, 2.0), Burst(0.02, 2.0, 5.0, 0.3, 0.4), Cruise(5.0, 1.0, 2.0, 4.0),
-                                  Sinusoid(0.1, 3.0, 0.2)])
+@pytest.mark.parametrize(
+    "term",
+    [
+        SmoothStep(0.3, 1.0, 2.0),
+        Burst(0.02, 2.0, 5.0, 0.3, 0.4),
+        Cruise(5.0, 1.0, 2.0, 4.0),
+        Sinusoid(0.1, 3.0, 0.2),
+    ],
+)
 def test_term_derivatives_are_consistent(term):
     """Central differences of the value and rate (step 1e-4 s; truncation error < 1e-5 of the scale, 2e-4 where the
     third derivative jumps) match the analytic rate and acceleration."""
     t = np.linspace(-1.0, 8.0, 90001)
     h = t[1] - t[0]
     x, xd, xdd = term.derivatives(t)
-    np.testing.assert_allclose((x[2:] - x[:-2]) / (2 * h), xd[1:-1], rtol=0, atol=1e-5 * max(1.0, np.abs(xd).max()))
-    np.testing.assert_allclose((xd[2:] - xd[:-2]) / (2 * h), xdd[1:-1], rtol=0, atol=2e-4 * max(1.0, np.abs(xdd).max()))
+    np.testing.assert_allclose(
+        (x[2:] - x[:-2]) / (2 * h), xd[1:-1], rtol=0, atol=1e-5 * max(1.0, np.abs(xd).max())
+    )
+    np.testing.assert_allclose(
+        (xd[2:] - xd[:-2]) / (2 * h), xdd[1:-1], rtol=0, atol=2e-4 * max(1.0, np.abs(xdd).max())
+    )
 
 
 def test_cruise_travels_and_stops():
@@ -112,7 +145,7 @@ def test_quantiser_never_drifts_more_than_half_a_count_across_blocks():
     q, dt = 0.1 * ARCSEC, 0.01
     qz = IncrementQuantiser(q, dt)
     x = 5e-5 + rng.normal(0, 1e-6, (50_000, 3))
-    out = np.vstack([qz.apply(x[k:k + 777]) for k in range(0, len(x), 777)])  # blocks of odd size
+    out = np.vstack([qz.apply(x[k : k + 777]) for k in range(0, len(x), 777)])  # blocks of odd size
     counts = out * dt / q
     assert np.allclose(counts, np.round(counts), atol=1e-6)
     assert np.abs(np.cumsum((out - x) * dt, axis=0)).max() <= 0.5 * q * (1 + 1e-9)
@@ -121,8 +154,12 @@ def test_quantiser_never_drifts_more_than_half_a_count_across_blocks():
 def test_bias_steps_and_quanta_in_the_error_model():
     pose = Pose(Site.from_deg(45.0), 0.0, 0.0, 0.5)
     step_g = np.array([0.0, 0.0, 0.02]) * np.pi / 180 / 3600
-    e = ImuErrors().with_real_unit(gyro_bias_step_rad_s=step_g, gyro_bias_step_t_s=30.0,
-                                   accel_bias_step_mps2=[300 * UG, 0, 0], accel_bias_step_t_s=10.0)
+    e = ImuErrors().with_real_unit(
+        gyro_bias_step_rad_s=step_g,
+        gyro_bias_step_t_s=30.0,
+        accel_bias_step_mps2=[300 * UG, 0, 0],
+        accel_bias_step_t_s=10.0,
+    )
     b = list(simulate_static(pose, e, 100.0, 60.0, block_s=7.0))
     t = np.concatenate([x.t_s for x in b])
     g = np.concatenate([x.gyro_rad_s for x in b])
@@ -130,8 +167,9 @@ def test_bias_steps_and_quanta_in_the_error_model():
     np.testing.assert_allclose(g[t >= 30.0] - g[0], np.tile(step_g, ((t >= 30.0).sum(), 1)), atol=1e-18)
     np.testing.assert_allclose(g[t < 30.0], np.tile(g[0], ((t < 30.0).sum(), 1)), atol=0)
     assert np.allclose(a[t >= 10.0, 0] - a[0, 0], 300 * UG) and np.all(a[t < 10.0, 0] == a[0, 0])
-    eq = ImuErrors.from_profile(_fog(), np.random.default_rng(1)).with_real_unit(gyro_quantum_rad=0.1 * ARCSEC,
-                                                                               accel_quantum_mps=125 * UG)
+    eq = ImuErrors.from_profile(_fog(), np.random.default_rng(1)).with_real_unit(
+        gyro_quantum_rad=0.1 * ARCSEC, accel_quantum_mps=125 * UG
+    )
     traj = Trajectory(Site.from_deg(45.0), 0.0, 0.0, 0.5, named_motion("parked-engine"))
     bq = list(simulate_trajectory(traj, eq, 100.0, 20.0))
     gq = np.concatenate([x.gyro_rad_s for x in bq]) * 0.01 / (0.1 * ARCSEC)
@@ -151,15 +189,40 @@ def _fog():
 
 def test_simulate_command_takes_the_real_bases(tmp_path, capsys):
     out = tmp_path / "pe.csv"
-    assert main(["simulate", "--motion", "parked-engine", "--duration", "5", "--gyro-quantum-arcsec", "0.1",
-                 "--accel-quantum-ugs", "125", "--gyro-bias-step-dph", "0,0,0.02", "--bias-step-at", "2",
-                 "--motion-seed", "4", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--motion",
+                "parked-engine",
+                "--duration",
+                "5",
+                "--gyro-quantum-arcsec",
+                "0.1",
+                "--accel-quantum-ugs",
+                "125",
+                "--gyro-bias-step-dph",
+                "0,0,0.02",
+                "--bias-step-at",
+                "2",
+                "--motion-seed",
+                "4",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     info = json.loads(capsys.readouterr().out)
     assert info["samples"] == 500 and info["truth"]["motion"] == "parked-engine"
     data = np.loadtxt(out, delimiter=",", skiprows=1)
     counts = data[:, 1:4] * 0.01 / (0.1 * ARCSEC)
     assert np.allclose(counts, np.round(counts), atol=1e-4)
-    for bad in (["--gyro-bias-step-dph", "1,2"], ["--gyro-quantum-arcsec", "-1"], ["--gyro-bias-step-dph", "nan"]):
+    for bad in (
+        ["--gyro-bias-step-dph", "1,2"],
+        ["--gyro-quantum-arcsec", "-1"],
+        ["--gyro-bias-step-dph", "nan"],
+    ):
         assert main(["simulate", "--motion", "boarding", "--duration", "1", "-o", str(out), *bad]) == 2
         assert "gyroservice simulate: error: --" in capsys.readouterr().err
 

@@ -30,8 +30,13 @@ def test_heading_yaw_and_rate_go_out_only_in_a_publishing_state(state):
         assert out == s
     else:
         assert (out.heading_rad, out.rate_rad_s, out.yaw_rad) == (None, None, None)
-        assert (out.roll_rad, out.pitch_rad, out.progress_pct, out.sigma_rad, out.state) == (0.02, -0.03, 42.0, 0.001,
-                                                                                             state)
+        assert (out.roll_rad, out.pitch_rad, out.progress_pct, out.sigma_rad, out.state) == (
+            0.02,
+            -0.03,
+            42.0,
+            0.001,
+            state,
+        )
 
 
 def test_no_state_publishes_nothing():
@@ -46,17 +51,21 @@ def test_a_non_finite_value_is_withheld_and_said_once_per_field(monkeypatch, cap
         Snapshot(DaemonState.ALIGNED, math.nan)
     assert (s.heading_rad, s.rate_rad_s, s.yaw_rad, s.progress_pct, s.sigma_rad) == (None,) * 5
     assert (s.roll_rad, s.pitch_rad) == (0.1, -0.2)
-    said = [(r.levelno, r.getMessage()) for r in caplog.records if "heading_rad was not finite" in r.getMessage()]
+    said = [
+        (r.levelno, r.getMessage()) for r in caplog.records if "heading_rad was not finite" in r.getMessage()
+    ]
     assert [level for level, _ in said] == [logging.WARNING, logging.DEBUG]
 
 
 def test_the_engine_imports_neither_the_daemon_the_outputs_the_config_nor_asyncio():
     """The layering the engine keeps (import-linter checks it in CI; this is the quick check
     from a fresh interpreter, transitive imports included)."""
-    code = ("import sys, gyroservice.engine.pipeline, gyroservice.snapshot\n"
-            "bad = sorted(m for m in sys.modules if m == 'asyncio' or m.startswith(('gyroservice.daemon', "
-            "'gyroservice.output', 'gyroservice.config', 'gyroservice.cli')))\n"
-            "print(','.join(bad))")
+    code = (
+        "import sys, gyroservice.engine.pipeline, gyroservice.snapshot\n"
+        "bad = sorted(m for m in sys.modules if m == 'asyncio' or m.startswith(('gyroservice.daemon', "
+        "'gyroservice.output', 'gyroservice.config', 'gyroservice.cli')))\n"
+        "print(','.join(bad))"
+    )
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip() == ""

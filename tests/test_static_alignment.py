@@ -12,7 +12,13 @@ from gyroservice.earth import OMEGA_IE_RAD_S, Site, normal_gravity_mps2
 from gyroservice.samples import ImuBlock
 from gyroservice.sim import ImuErrors, Pose, effective_errors_ned, measure, paper_scenario, simulate_static
 
-ALL = [("coarse", {}), ("coarse-direct", {}), ("differential", {}), ("differential", {"coarse": "direct"}), ("fine", {})]
+ALL = [
+    ("coarse", {}),
+    ("coarse-direct", {}),
+    ("differential", {}),
+    ("differential", {"coarse": "direct"}),
+    ("fine", {}),
+]
 DPH = np.pi / 180 / 3600
 
 
@@ -61,8 +67,9 @@ def _data_defined_triad(pose, errors):
     site = pose.site
     f_n = np.array([0, 0, -1.0])
     w_n = site.earth_rate_ned_rad_s / OMEGA_IE_RAD_S
-    rot, _ = Rotation.align_vectors([f_n, w_n], [fm[0] / np.linalg.norm(fm[0]), wm[0] / np.linalg.norm(wm[0])],
-                                    weights=[np.inf, 1.0])
+    rot, _ = Rotation.align_vectors(
+        [f_n, w_n], [fm[0] / np.linalg.norm(fm[0]), wm[0] / np.linalg.norm(wm[0])], weights=[np.inf, 1.0]
+    )
     return rot.as_matrix().T  # align_vectors gives C_nb
 
 
@@ -95,8 +102,10 @@ def test_differential_biases_match_n_frame_projections_exactly_when_level_is_exa
     N-frame projections."""
     pose = Pose(Site.from_deg(37.0, 10.0, 500.0), 0.3, -0.5, 2.0)
     C = pose.C_bn
-    errors = ImuErrors(gyro_bias_rad_s=np.array([0.012, -0.007, 0.009]) * DPH,
-                       accel_bias_mps2=C @ np.array([0.0, 0.0, 80e-6 * 9.80665]))
+    errors = ImuErrors(
+        gyro_bias_rad_s=np.array([0.012, -0.007, 0.009]) * DPH,
+        accel_bias_mps2=C @ np.array([0.0, 0.0, 80e-6 * 9.80665]),
+    )
     sol = run("differential", {}, pose, errors, duration_s=60.0)
     eps, nab = effective_errors_ned(pose, errors)
     assert sol.gyro_bias_ned_dph[1] is None and sol.accel_bias_ned_ug[:2] == [None, None]
@@ -153,7 +162,9 @@ def test_heading_error_scales_as_inverse_sqrt_time():
 def test_reported_sigma_is_the_measured_noise_bound():
     pose = Pose(Site.from_deg(45.0), 0.0, 0.0, 0.5)
     arw = np.radians(0.001) / 60
-    sol = run("coarse", {}, pose, ImuErrors(gyro_arw_rad_sqrt_s=arw, accel_vrw_mps_sqrt_s=1e-4), duration_s=100.0)
+    sol = run(
+        "coarse", {}, pose, ImuErrors(gyro_arw_rad_sqrt_s=arw, accel_vrw_mps_sqrt_s=1e-4), duration_s=100.0
+    )
     theory = np.degrees(arw / (OMEGA_IE_RAD_S * np.cos(np.radians(45.0)) * 10.0))
     assert sol.heading_sigma_deg == pytest.approx(theory, rel=0.1)
     assert "no sensor profile" in sol.sigma_basis
@@ -201,7 +212,11 @@ def test_invalid_samples_are_not_used():
 def test_simulator_noise_has_the_profile_density():
     pose = Pose(Site.from_deg(45.0), 0, 0, 0)
     arw, vrw = 2e-6, 3e-4
-    b = next(simulate_static(pose, ImuErrors(gyro_arw_rad_sqrt_s=arw, accel_vrw_mps_sqrt_s=vrw), 200.0, 100.0, block_s=100.0))
+    b = next(
+        simulate_static(
+            pose, ImuErrors(gyro_arw_rad_sqrt_s=arw, accel_vrw_mps_sqrt_s=vrw), 200.0, 100.0, block_s=100.0
+        )
+    )
     assert b.gyro_rad_s.std(axis=0) == pytest.approx(np.full(3, arw * np.sqrt(200.0)), rel=0.03)
     assert b.accel_mps2.std(axis=0) == pytest.approx(np.full(3, vrw * np.sqrt(200.0)), rel=0.03)
 
@@ -210,7 +225,11 @@ def test_exp_log_match_scipy():
     rng = np.random.default_rng(7)
     from gyroservice.quat import exp_so3, log_so3
 
-    for v in list(rng.normal(size=(50, 3))) + [np.array([1e-9, -2e-9, 3e-9]), np.array([0.0, 0.0, 3.1415]), np.zeros(3)]:
+    for v in list(rng.normal(size=(50, 3))) + [
+        np.array([1e-9, -2e-9, 3e-9]),
+        np.array([0.0, 0.0, 3.1415]),
+        np.zeros(3),
+    ]:
         v = v if np.linalg.norm(v) < np.pi else v / np.linalg.norm(v) * 3.0
         assert np.allclose(exp_so3(v), Rotation.from_rotvec(v).as_matrix(), atol=1e-13)
         C = Rotation.from_rotvec(v).as_matrix()
@@ -239,7 +258,9 @@ def test_refined_solutions_reuse_the_jacobian_only_while_the_means_stay_put(meth
         fresh.update(ImuBlock.concat(seen))
         ref = fresh.solution()
         assert fresh.jacobian_evaluations == 1
-        assert np.array_equal(sol.C_bn, ref.C_bn) or np.abs(attitude_error_ned(sol.C_bn, ref.C_bn)).max() < 1e-12
+        assert (
+            np.array_equal(sol.C_bn, ref.C_bn) or np.abs(attitude_error_ned(sol.C_bn, ref.C_bn)).max() < 1e-12
+        )
         assert sol.heading_sigma_deg == pytest.approx(ref.heading_sigma_deg, rel=2 * JACOBIAN_REUSE_REL)
         assert sol.tilt_sigma_deg == pytest.approx(ref.tilt_sigma_deg, rel=2 * JACOBIAN_REUSE_REL)
     assert solves == 25 and 1 <= a.jacobian_evaluations < solves
@@ -266,7 +287,7 @@ def test_fine_filter_apparent_state_maps_are_inverse():
         # true errors [phi (3), eps (3), nab (3)] -> residuals, from phi x w_ie + eps, phi x f_n + nab
         H_true = np.zeros((6, 9))
         H_true[0:3, 0:3] = -np.array([[0, -wd, 0], [wd, 0, -wn], [0, wn, 0]])  # phi x w = -[w x] phi
-        H_true[3:6, 0:3] = -np.array([[0, g, 0], [-g, 0, 0], [0, 0, 0]])       # f_n = [0, 0, -g]
+        H_true[3:6, 0:3] = -np.array([[0, g, 0], [-g, 0, 0], [0, 0, 0]])  # f_n = [0, 0, -g]
         H_true[0:3, 3:6] = np.eye(3)
         H_true[3:6, 6:9] = np.eye(3)
         M = np.eye(9)  # true -> apparent

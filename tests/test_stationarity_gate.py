@@ -58,12 +58,15 @@ def test_healthy_kvh_at_1khz_without_profile_is_stationary_and_the_floor_is_logg
 
 
 @pytest.mark.parametrize("profile", [None, KVH], ids=["learned-floor", "profile"])
-@pytest.mark.parametrize("kind,expect", [
-    ("turn 0.5 deg/s", "rotation"),
-    ("tilt 5 mg", "motion: specific force changed"),
-    ("knock", "motion: specific force changed"),
-    ("knock in vibration", "motion: specific force changed"),
-])
+@pytest.mark.parametrize(
+    "kind,expect",
+    [
+        ("turn 0.5 deg/s", "rotation"),
+        ("tilt 5 mg", "motion: specific force changed"),
+        ("knock", "motion: specific force changed"),
+        ("knock in vibration", "motion: specific force changed"),
+    ],
+)
 def test_real_motion_is_still_motion(profile, kind, expect):
     b = kvh_data(30.0, seed=1)
     t = b.t_s
@@ -115,7 +118,10 @@ def test_a_floor_learned_while_vibrating_is_capped_and_relearned_when_quiet():
     unit's own noise within a few quiet windows, so a later oscillation is caught again."""
     b = kvh_data(40.0, seed=4)
     strong = StationarityMonitor(RATE, None)
-    feed(strong, with_(b, accel=vibration(b.t_s, 0.0, rms_g=0.3, t_off_s=12.0)).select(slice(0, int(12 * RATE))))
+    feed(
+        strong,
+        with_(b, accel=vibration(b.t_s, 0.0, rms_g=0.3, t_off_s=12.0)).select(slice(0, int(12 * RATE))),
+    )
     assert strong.noise_floor["source"] == "learning" and strong.noise_a_mps2 == strong.ceiling_a_mps2
     assert strong.vibration_windows == 11  # the first window has no steady means to show
     # a unit that starts on a vibrating, rocking base (0.02 g rms, 0.06 deg/s rms: neither is motion)
@@ -133,7 +139,7 @@ def test_a_floor_learned_while_vibrating_is_capped_and_relearned_when_quiet():
     feed(mon, shaken.select(slice(int(12 * RATE), int(30 * RATE))))
     assert mon.noise_a_mps2 < 1.2 * true_a and mon.noise_g_rad_s < 1.2 * true_g
     # a rotational oscillation of 0.2 deg/s rms now trips the rate-spread test
-    t = b.t_s[int(30 * RATE):]
+    t = b.t_s[int(30 * RATE) :]
     g = np.zeros((len(t), 3))
     g[:, 2] = np.radians(0.2) * np.sqrt(2) * np.sin(2 * np.pi * 2.0 * t)
     events = feed(mon, with_(b.select(slice(int(30 * RATE), None)), gyro=g))
@@ -156,8 +162,27 @@ def test_cli_aligns_a_kvh_recording_at_1khz_without_a_profile(tmp_path, capsys):
     from gyroservice.cli import main
 
     f = tmp_path / "kvh.csv"
-    assert main(["simulate", "--lat", "45", "--heading", "77", "--duration", "12", "--sensor", "kvh1750",
-                 "--no-bias", "--rate", "1000", "-o", str(f)]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--lat",
+                "45",
+                "--heading",
+                "77",
+                "--duration",
+                "12",
+                "--sensor",
+                "kvh1750",
+                "--no-bias",
+                "--rate",
+                "1000",
+                "-o",
+                str(f),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     assert main(["align", str(f), "--lat", "45", "--method", "coarse", "--json"]) == 0
     assert '"heading_deg"' in capsys.readouterr().out

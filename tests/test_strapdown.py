@@ -73,7 +73,12 @@ def bounds(motion, T, T_M):
     w_dot = sum(s.amplitude * (2 * np.pi / s.period_s) ** 2 for s in terms)
     g = SITE.gravity_mps2
     att = T * w**2 * w_dot * T_M**3 / 36 + 10 * ULP * T * RATE
-    vel = att * g * T + T * (w * T_M) ** 3 * g / 24 + T * w * w_dot * T_M**3 * g / 6 + 10 * ULP * g * T * T * RATE
+    vel = (
+        att * g * T
+        + T * (w * T_M) ** 3 * g / 24
+        + T * w * w_dot * T_M**3 * g / 6
+        + 10 * ULP * g * T * T * RATE
+    )
     return att, vel
 
 

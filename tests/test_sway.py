@@ -25,9 +25,14 @@ DEG = np.pi / 180.0
 ARW = 0.001 * DEG / 60.0  # rad/sqrt(s)
 VRW = 10e-6 * 9.80665  # m/s/sqrt(s) = 10 ug/sqrt(Hz)
 SITE = Site.from_deg(45.0)
-NOISE_ONLY = SimpleNamespace(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=VRW, gyro_bias_sigma_rad_s=1e-12,
-                             accel_bias_sigma_mps2=1e-12, gyro_bias_instability_rad_s=0.0,
-                             accel_bias_instability_mps2=0.0)
+NOISE_ONLY = SimpleNamespace(
+    gyro_arw_rad_sqrt_s=ARW,
+    accel_vrw_mps_sqrt_s=VRW,
+    gyro_bias_sigma_rad_s=1e-12,
+    accel_bias_sigma_mps2=1e-12,
+    gyro_bias_instability_rad_s=0.0,
+    accel_bias_instability_mps2=0.0,
+)
 
 
 def still_bound_rad(T_s, site=SITE):
@@ -71,9 +76,16 @@ def monte_carlo(motion, n_runs=N_RUNS, T_s=300.0, times=MC_TIMES):
     nis = []
     for r in range(n_runs):
         rng = np.random.default_rng(1000 + r)
-        traj = Trajectory(SITE, rng.normal(0, 0.03), rng.normal(0, 0.03), rng.uniform(0, 2 * np.pi),
-                          named_motion(motion).with_phases(rng))
-        res, al = run(traj, ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=VRW), T_s, seed=r, times=times)
+        traj = Trajectory(
+            SITE,
+            rng.normal(0, 0.03),
+            rng.normal(0, 0.03),
+            rng.uniform(0, 2 * np.pi),
+            named_motion(motion).with_phases(rng),
+        )
+        res, al = run(
+            traj, ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=VRW), T_s, seed=r, times=times
+        )
         for T in times:
             errs[T].append(res[T][0])
             sigs[T].append(res[T][1])
@@ -138,8 +150,8 @@ def test_rate_mode_input_gives_the_same_answer():
     t = np.arange(1, int(T * rate) + 1) / rate
     al_rate = SwayAligner(SITE, NOISE_ONLY, SwayOptions(sampling="rate"))
     for k in range(0, len(t), 1000):
-        w, f = traj.truth_rates(t[k:k + 1000])
-        al_rate.update(ImuBlock.from_arrays(t[k:k + 1000], w, f))
+        w, f = traj.truth_rates(t[k : k + 1000])
+        al_rate.update(ImuBlock.from_arrays(t[k : k + 1000], w, f))
     (res_inc, _) = run(traj, ImuErrors(), T, times=(120,))
     e_rate = attitude_error_ned(al_rate.solution().C_bn, traj.C_bn(T))
     assert abs(e_rate[2] - res_inc[120][0]) < 1e-5
@@ -162,8 +174,12 @@ def test_swaying_base_bound_is_the_cramer_rao_bound_of_the_slope():
         gls = np.sqrt(var_b) / (g * w_h)
         assert sway_bound_rad(T) == pytest.approx(gls, rel=1e-3)
         assert swaying_base_bound_rad(ARW, 1e-12, SITE, T) == pytest.approx(still_bound_rad(T), rel=1e-6)
-        assert swaying_base_bound_rad(0.0, VRW, SITE, T) == pytest.approx(np.sqrt(12.0 / T**3) * VRW / (g * w_h))
-    assert sway_bound_rad(120.0) / still_bound_rad(120.0) == pytest.approx(1.47, abs=0.01)  # FOG, 10 ug/sqrt(Hz)
+        assert swaying_base_bound_rad(0.0, VRW, SITE, T) == pytest.approx(
+            np.sqrt(12.0 / T**3) * VRW / (g * w_h)
+        )
+    assert sway_bound_rad(120.0) / still_bound_rad(120.0) == pytest.approx(
+        1.47, abs=0.01
+    )  # FOG, 10 ug/sqrt(Hz)
 
 
 @pytest.mark.parametrize("motion,limit", [("quay", 1.3), ("settle", 1.5)])
@@ -190,10 +206,21 @@ def test_issue_ratios_against_the_still_base_bound_with_navigation_grade_acceler
     errs = {T: [] for T in MC_TIMES}
     for r in range(N_RUNS):
         rng = np.random.default_rng(3000 + r)
-        traj = Trajectory(SITE, rng.normal(0, 0.03), rng.normal(0, 0.03), rng.uniform(0, 2 * np.pi),
-                          named_motion(motion).with_phases(rng))
-        res, _ = run(traj, ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=NAV_GRADE_VRW), 300.0, seed=r,
-                     times=MC_TIMES, profile=prof)
+        traj = Trajectory(
+            SITE,
+            rng.normal(0, 0.03),
+            rng.normal(0, 0.03),
+            rng.uniform(0, 2 * np.pi),
+            named_motion(motion).with_phases(rng),
+        )
+        res, _ = run(
+            traj,
+            ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=NAV_GRADE_VRW),
+            300.0,
+            seed=r,
+            times=MC_TIMES,
+            profile=prof,
+        )
         for T in MC_TIMES:
             errs[T].append(res[T][0])
     for T in MC_TIMES:
@@ -224,10 +251,21 @@ def test_surge_at_60s_answers_from_the_iterated_filter():
     errs, stages = [], []
     for r in range(6):
         rng = np.random.default_rng(2000 + r)
-        traj = Trajectory(SITE, rng.normal(0, 0.03), rng.normal(0, 0.03), rng.uniform(0, 2 * np.pi),
-                          named_motion("quay-surge").with_phases(rng))
-        res, al = run(traj, ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=VRW), 60.0, rate_hz=50.0,
-                      seed=r, times=(60,))
+        traj = Trajectory(
+            SITE,
+            rng.normal(0, 0.03),
+            rng.normal(0, 0.03),
+            rng.uniform(0, 2 * np.pi),
+            named_motion("quay-surge").with_phases(rng),
+        )
+        res, al = run(
+            traj,
+            ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=VRW),
+            60.0,
+            rate_hz=50.0,
+            seed=r,
+            times=(60,),
+        )
         e, sig = res[60]
         stages.append(al.solution().details["stage"])
         assert abs(e) < 3.0 * sig, r
@@ -246,8 +284,9 @@ def test_timestamp_jitter_keeps_the_filter_caches_bounded():
     traj = Trajectory(SITE, 0.01, -0.02, 1.0, named_motion("quay").with_phases(rng))
     al = SwayAligner(SITE, NOISE_ONLY)
     sway_filter._ins_discretisation.cache_clear()
-    for b in simulate_trajectory(traj, ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=VRW), 100.0, 120.0,
-                                 seed=1, block_s=10.0):
+    for b in simulate_trajectory(
+        traj, ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=VRW), 100.0, 120.0, seed=1, block_s=10.0
+    ):
         t = b.t_s + rng.uniform(-3e-6, 3e-6, len(b))
         al.update(ImuBlock(t, b.gyro_rad_s, b.accel_mps2, b.valid))
     s = al.solution()
@@ -292,18 +331,47 @@ def test_too_little_data_is_a_clear_error():
 def test_cli_simulate_motion_then_align(tmp_path):
     csv = tmp_path / "quay.csv"
     cmd = [sys.executable, "-m", "gyroservice"]
-    out = subprocess.run(cmd + ["simulate", "--motion", "quay", "--duration", "120", "--lat", "55", "--heading", "200",
-                                "--sensor", "fog100", "--output", str(csv)], capture_output=True, text=True, check=True)
+    out = subprocess.run(
+        cmd
+        + [
+            "simulate",
+            "--motion",
+            "quay",
+            "--duration",
+            "120",
+            "--lat",
+            "55",
+            "--heading",
+            "200",
+            "--sensor",
+            "fog100",
+            "--output",
+            str(csv),
+        ],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     truth = json.loads(out.stdout)["truth"]
     assert truth["at_last_sample"]
-    res = subprocess.run(cmd + ["align", str(csv), "--lat", "55", "--method", "sway", "--sensor", "fog100", "--json"],
-                         capture_output=True, text=True, check=True)
+    res = subprocess.run(
+        cmd + ["align", str(csv), "--lat", "55", "--method", "sway", "--sensor", "fog100", "--json"],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     sol = json.loads(res.stdout)
     d = (sol["heading_deg"] - truth["heading_deg"] + 180) % 360 - 180
     assert abs(d) < 3 * sol["heading_sigma_deg"]
     assert abs(sol["roll_deg"] - truth["roll_deg"]) < 0.05  # the roll at the last sample, not the mean
-    static = subprocess.run(cmd + ["align", str(csv), "--lat", "55", "--method", "coarse"], capture_output=True, text=True)
-    assert static.returncode == 2 and "swaying base" in static.stderr and "method coarse needs a still base" in static.stderr
+    static = subprocess.run(
+        cmd + ["align", str(csv), "--lat", "55", "--method", "coarse"], capture_output=True, text=True
+    )
+    assert (
+        static.returncode == 2
+        and "swaying base" in static.stderr
+        and "method coarse needs a still base" in static.stderr
+    )
 
 
 def test_coning_correction_on_coning_motion():
@@ -312,7 +380,9 @@ def test_coning_correction_on_coning_motion():
     removes it (100 Hz, 30 s)."""
     from gyroservice.sim.trajectory import Motion, Sinusoid
 
-    cone = Motion(roll=(Sinusoid(np.radians(5.0), 2.0, 0.0),), pitch=(Sinusoid(np.radians(5.0), 2.0, np.pi / 2),))
+    cone = Motion(
+        roll=(Sinusoid(np.radians(5.0), 2.0, 0.0),), pitch=(Sinusoid(np.radians(5.0), 2.0, np.pi / 2),)
+    )
     traj = Trajectory(SITE, 0.0, 0.0, 0.0, cone)
     integ = BodyFrameIntegrator()
     rate = 100.0
@@ -348,4 +418,6 @@ def test_displacement_model_takes_the_period_and_size_the_data_show():
     _, al = run(traj, ImuErrors(gyro_arw_rad_sqrt_s=ARW, accel_vrw_mps_sqrt_s=VRW), 200.0)
     model = al.solution().details["displacement_model"]
     np.testing.assert_allclose(model["period_s"], [25.0, 25.0, 8.0], rtol=0.1)
-    np.testing.assert_allclose(model["sigma_m"], [0.2 / np.sqrt(2), 0.2 / np.sqrt(2), 0.3 / np.sqrt(2)], rtol=0.15)
+    np.testing.assert_allclose(
+        model["sigma_m"], [0.2 / np.sqrt(2), 0.2 / np.sqrt(2), 0.3 / np.sqrt(2)], rtol=0.15
+    )

@@ -30,7 +30,9 @@ def _heading_from_drift_rad(b_mps2: np.ndarray, T_s: float) -> float:
 def test_flicker_heading_sigma_matches_monte_carlo(T_s: float) -> None:
     rng = np.random.default_rng(7)
     n = int(T_s / DT_S) + 1
-    psi = [_heading_from_drift_rad(_BiasInstability(B_MPS2, DT_S, rng).block(n)[:, 0], T_s) for _ in range(RUNS)]
+    psi = [
+        _heading_from_drift_rad(_BiasInstability(B_MPS2, DT_S, rng).block(n)[:, 0], T_s) for _ in range(RUNS)
+    ]
     mc = float(np.std(psi))
     model = float(np.sqrt(accel_flicker_heading_var_rad2(B_MPS2, 0.0, SITE, T_s)))
     assert model == pytest.approx(mc, rel=0.15)
@@ -41,7 +43,9 @@ def test_random_walk_part_matches_monte_carlo(T_s: float) -> None:
     rng = np.random.default_rng(11)
     q = B_MPS2**2 / 60.0  # the filter's walk for a 10 ug instability
     n = int(T_s / DT_S) + 1
-    psi = [_heading_from_drift_rad(np.cumsum(rng.normal(0.0, np.sqrt(q * DT_S), n)), T_s) for _ in range(RUNS)]
+    psi = [
+        _heading_from_drift_rad(np.cumsum(rng.normal(0.0, np.sqrt(q * DT_S), n)), T_s) for _ in range(RUNS)
+    ]
     _, lambda2 = _ramp_gains()
     w_h = OMEGA_IE_RAD_S * np.cos(SITE.latitude_rad)
     model = 6.0 * np.sqrt(lambda2 * q / T_s) / (SITE.gravity_mps2 * w_h)

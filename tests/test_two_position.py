@@ -18,16 +18,32 @@ from gyroservice.sim.two_position import final_pose, simulate_two_position, two_
 SITE = Site.from_deg(45.0)
 POSE = Pose(SITE, np.radians(1.5), np.radians(-2.0), np.radians(30.0))
 EPS_NED = np.array([0.01, 0.05, -0.02]) * RAD_S_PER_DPH  # the issue's case: eps_E = 0.05 deg/h
-ERRORS = ImuErrors(gyro_bias_rad_s=POSE.C_bn @ EPS_NED, accel_bias_mps2=np.array([4e-4, -3e-4, 2e-4]),
-                   gyro_arw_rad_sqrt_s=np.radians(0.0005) / 60, accel_vrw_mps_sqrt_s=0.005884 / 60)
+ERRORS = ImuErrors(
+    gyro_bias_rad_s=POSE.C_bn @ EPS_NED,
+    accel_bias_mps2=np.array([4e-4, -3e-4, 2e-4]),
+    gyro_arw_rad_sqrt_s=np.radians(0.0005) / 60,
+    accel_vrw_mps_sqrt_s=0.005884 / 60,
+)
 FLOOR_DEG = float(np.degrees(EPS_NED[1] / (OMEGA_IE_RAD_S * np.cos(SITE.latitude_rad))))  # 0.27 deg
 
 
-def _run(pose=POSE, errors=ERRORS, turn_deg=180.0, turn_s=10.0, first_s=60.0, second_s=60.0, seed=0,
-         block_s=10.0, profile=None, axis=(0, 0, 1), **opts):
+def _run(
+    pose=POSE,
+    errors=ERRORS,
+    turn_deg=180.0,
+    turn_s=10.0,
+    first_s=60.0,
+    second_s=60.0,
+    seed=0,
+    block_s=10.0,
+    profile=None,
+    axis=(0, 0, 1),
+    **opts,
+):
     a = make_aligner("two-position", pose.site, profile, **opts)
-    for b in simulate_two_position(pose, errors, 100.0, first_s, turn_deg, turn_s, second_s, seed=seed,
-                                   block_s=block_s, axis_ned=axis):
+    for b in simulate_two_position(
+        pose, errors, 100.0, first_s, turn_deg, turn_s, second_s, seed=seed, block_s=block_s, axis_ned=axis
+    ):
         a.update(b)
     return a
 
@@ -107,10 +123,16 @@ def test_small_turn_is_refused():
 def test_turn_about_east_axis_has_an_honest_large_sigma():
     """About the east axis the east gyro axis does not move: the heading information
     collapses, and the sigma says so (penalty against 180 deg about the vertical)."""
-    a = _run(axis=(0, 1, 0), seed=2, pose=Pose(SITE, 0.0, 0.0, 0.0),
-             errors=ImuErrors(gyro_bias_rad_s=np.array([0.0, 0.05, 0.0]) * RAD_S_PER_DPH,
-                              gyro_arw_rad_sqrt_s=ERRORS.gyro_arw_rad_sqrt_s,
-                              accel_vrw_mps_sqrt_s=ERRORS.accel_vrw_mps_sqrt_s))
+    a = _run(
+        axis=(0, 1, 0),
+        seed=2,
+        pose=Pose(SITE, 0.0, 0.0, 0.0),
+        errors=ImuErrors(
+            gyro_bias_rad_s=np.array([0.0, 0.05, 0.0]) * RAD_S_PER_DPH,
+            gyro_arw_rad_sqrt_s=ERRORS.gyro_arw_rad_sqrt_s,
+            accel_vrw_mps_sqrt_s=ERRORS.accel_vrw_mps_sqrt_s,
+        ),
+    )
     sol = a.solution()
     assert sol.details["turn_axis_from_vertical_deg"] == pytest.approx(90.0, abs=0.1)
     assert sol.details["geometry_penalty"] > 20
@@ -253,11 +275,38 @@ def test_unknown_option_is_rejected():
 # ---------------------------------------------------------------- CLI
 def test_cli_simulate_and_align_two_position(tmp_path, capsys):
     out = tmp_path / "tp.csv"
-    assert main(["simulate", "--two-position", "--lat", "45", "--heading", "30", "--duration", "60",
-                 "--turn-deg", "180", "--turn-s", "10", "--second-s", "60", "--sensor", "fog100",
-                 "--seed", "3", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--two-position",
+                "--lat",
+                "45",
+                "--heading",
+                "30",
+                "--duration",
+                "60",
+                "--turn-deg",
+                "180",
+                "--turn-s",
+                "10",
+                "--second-s",
+                "60",
+                "--sensor",
+                "fog100",
+                "--seed",
+                "3",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
-    assert main(["align", str(out), "--lat", "45", "--method", "two-position", "--sensor", "fog100", "--json"]) == 0
+    assert (
+        main(["align", str(out), "--lat", "45", "--method", "two-position", "--sensor", "fog100", "--json"])
+        == 0
+    )
     d = json.loads(capsys.readouterr().out)
     assert d["method"] == "two-position"
     err = (d["heading_deg"] - 210.0 + 180) % 360 - 180  # the FINAL position: 30 + 180
@@ -269,13 +318,33 @@ def test_cli_simulate_and_align_two_position(tmp_path, capsys):
 
 def test_cli_align_refuses_a_small_turn(tmp_path, capsys):
     out = tmp_path / "tp.csv"
-    assert main(["simulate", "--two-position", "--lat", "45", "--duration", "30", "--turn-deg", "8",
-                 "--second-s", "30", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--two-position",
+                "--lat",
+                "45",
+                "--duration",
+                "30",
+                "--turn-deg",
+                "8",
+                "--second-s",
+                "30",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     capsys.readouterr()
     assert main(["align", str(out), "--lat", "45", "--method", "two-position"]) == 2
     err = capsys.readouterr().err
     assert "turn between the positions is 8" in err and "\n" == err[-1] and err.count("\n") == 1
-    assert main(["align", str(out), "--lat", "45", "--method", "two-position", "--min-turn-deg", "5", "--json"]) == 0
+    assert (
+        main(["align", str(out), "--lat", "45", "--method", "two-position", "--min-turn-deg", "5", "--json"])
+        == 0
+    )
     d = json.loads(capsys.readouterr().out)
     # 5 % held with per-sample variances; batch means scatter more (see the penalty test above)
     assert d["details"]["geometry_penalty"] == pytest.approx(1 / np.sin(np.radians(4.0)), rel=0.2)
@@ -296,9 +365,17 @@ def test_daemon_pipeline_finds_the_positions_and_the_turn(tmp_path):
     from gyroservice.engine.pipeline import ALIGNED, ALIGNING, MOTION, Pipeline
     from tests.helpers.harness import write_config
 
-    p = write_config(tmp_path, driver="kvh1750", url=str(tmp_path / "none.bin"), rate_hz=100.0, channel="tp",
-                     duration_s=120.0, sensor="fog100", n2k_enabled=False,
-                     extra="\n[navigation]\nenabled = false\n")  # the north finder alone: navigation off (tests/test_engine_navigation.py has it on)
+    p = write_config(
+        tmp_path,
+        driver="kvh1750",
+        url=str(tmp_path / "none.bin"),
+        rate_hz=100.0,
+        channel="tp",
+        duration_s=120.0,
+        sensor="fog100",
+        n2k_enabled=False,
+        extra="\n[navigation]\nenabled = false\n",
+    )  # the north finder alone: navigation off (tests/test_engine_navigation.py has it on)
     p.write_text(p.read_text().replace('method = "differential"', 'method = "two-position"'))
     cfg = load_config(p)
     states = []
@@ -324,7 +401,7 @@ def test_daemon_pipeline_finds_the_positions_and_the_turn(tmp_path):
 
 
 # ---------------------------------------------------------------- the caller's windows (bind)
-_CONFIG = '''[site]
+_CONFIG = """[site]
 latitude_deg = 45.0
 [input]
 driver = "fog100"
@@ -339,7 +416,7 @@ window_s = 0.5
 [alignment]
 method = "two-position"
 duration_s = 100.0
-'''
+"""
 
 
 def _daemon_aligner(tmp_path, table: str):
@@ -370,8 +447,13 @@ def test_bind_keeps_the_users_values_and_defaults_the_rest(tmp_path):
     assert c.min_second_s == c.min_window_s == 10.0  # at least min_window_s, as unbound
 
 
-@pytest.mark.parametrize("table, key, where", [("window_s = 1.0\n", "window_s", r"\[stationarity\] window_s"),
-                                               ("rate_hz = 200.0\n", "rate_hz", r"\[input\] rate_hz")])
+@pytest.mark.parametrize(
+    "table, key, where",
+    [
+        ("window_s = 1.0\n", "window_s", r"\[stationarity\] window_s"),
+        ("rate_hz = 200.0\n", "rate_hz", r"\[input\] rate_hz"),
+    ],
+)
 def test_a_window_figure_the_caller_decides_is_refused_not_overwritten(tmp_path, table, key, where):
     """window_s and rate_hz are the caller's windows: a different value the user set cannot
     win, so the config refuses it (naming both) instead of bind dropping it silently."""

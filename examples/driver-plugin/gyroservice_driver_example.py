@@ -33,8 +33,17 @@ from gyroservice_drivers.lexer import FrameLexer
 
 SYNC = bytes.fromhex("E51A")
 STATUS_VALID = 0x01
-DTYPE = np.dtype([("sync", "u1", (2,)), ("seq", "u1"), ("time_us", "<u4"), ("gyro", "<i4", (3,)),
-                  ("accel", "<i4", (3,)), ("status", "u1"), ("crc", "<u2")])
+DTYPE = np.dtype(
+    [
+        ("sync", "u1", (2,)),
+        ("seq", "u1"),
+        ("time_us", "<u4"),
+        ("gyro", "<i4", (3,)),
+        ("accel", "<i4", (3,)),
+        ("status", "u1"),
+        ("crc", "<u2"),
+    ]
+)
 assert DTYPE.itemsize == 34
 DEFAULT_GYRO_LSB_RAD_S = 1e-9  # +-2.1 rad/s full scale
 DEFAULT_ACCEL_LSB_MPS2 = 1e-6  # +-2147 m/s^2 full scale

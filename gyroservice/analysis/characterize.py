@@ -141,33 +141,47 @@ class Characterization:
     @property
     def unresolved(self) -> list[str]:
         """The figures written as their resolution limit (``"ax floor"``, ...)."""
-        return [f"{f.channel} {what}" for f in self.gyro + self.accel
-                for what, ok in (("random walk", f.random_walk_resolved), ("floor", f.floor_resolved)) if not ok]
+        return [
+            f"{f.channel} {what}"
+            for f in self.gyro + self.accel
+            for what, ok in (("random walk", f.random_walk_resolved), ("floor", f.floor_resolved))
+            if not ok
+        ]
 
     def to_json_dict(self) -> dict:
         def ch(f: AllanFit, rw_unit, rw_scale, fl_unit, fl_scale):
-            return {"channel": f.channel, f"random_walk_{rw_unit}": f.random_walk_reported * rw_scale,
-                    f"random_walk_fit_{rw_unit}": f.random_walk * rw_scale,
-                    f"random_walk_resolution_{rw_unit}": f.random_walk_resolution * rw_scale,
-                    "random_walk_resolved": f.random_walk_resolved,
-                    f"floor_{fl_unit}": f.floor_reported * fl_scale,
-                    f"floor_fit_{fl_unit}": f.floor * fl_scale,
-                    f"floor_resolution_{fl_unit}": f.floor_resolution * fl_scale,
-                    "floor_resolved": f.floor_resolved,
-                    f"ieee952_B_{fl_unit}": f.floor_reported * fl_scale / FLICKER_B_FACTOR,
-                    f"min_adev_{fl_unit}": f.min_adev * fl_scale, "tau_at_min_s": f.tau_min_s,
-                    "rate_random_walk_si": f.rate_random_walk,
-                    "fit_chi2_per_dof": f.chi2_per_dof, "worst_tau_s": f.worst_tau_s,
-                    "worst_excess_sigma": f.worst_excess_sigma,
-                    f"quantum_{fl_unit}": None if f.quantum is None else f.quantum * fl_scale,
-                    "tau_s": f.tau_s.tolist(), "adev_si": f.adev.tolist()}
+            return {
+                "channel": f.channel,
+                f"random_walk_{rw_unit}": f.random_walk_reported * rw_scale,
+                f"random_walk_fit_{rw_unit}": f.random_walk * rw_scale,
+                f"random_walk_resolution_{rw_unit}": f.random_walk_resolution * rw_scale,
+                "random_walk_resolved": f.random_walk_resolved,
+                f"floor_{fl_unit}": f.floor_reported * fl_scale,
+                f"floor_fit_{fl_unit}": f.floor * fl_scale,
+                f"floor_resolution_{fl_unit}": f.floor_resolution * fl_scale,
+                "floor_resolved": f.floor_resolved,
+                f"ieee952_B_{fl_unit}": f.floor_reported * fl_scale / FLICKER_B_FACTOR,
+                f"min_adev_{fl_unit}": f.min_adev * fl_scale,
+                "tau_at_min_s": f.tau_min_s,
+                "rate_random_walk_si": f.rate_random_walk,
+                "fit_chi2_per_dof": f.chi2_per_dof,
+                "worst_tau_s": f.worst_tau_s,
+                "worst_excess_sigma": f.worst_excess_sigma,
+                f"quantum_{fl_unit}": None if f.quantum is None else f.quantum * fl_scale,
+                "tau_s": f.tau_s.tolist(),
+                "adev_si": f.adev.tolist(),
+            }
 
         return {
-            "rate_hz": self.rate_hz, "duration_s": self.duration_s, "samples": self.samples,
-            "gyro_arw_dpsh": self.gyro_arw_dpsh, "gyro_bias_instability_dph": self.gyro_bias_instability_dph,
+            "rate_hz": self.rate_hz,
+            "duration_s": self.duration_s,
+            "samples": self.samples,
+            "gyro_arw_dpsh": self.gyro_arw_dpsh,
+            "gyro_bias_instability_dph": self.gyro_bias_instability_dph,
             "gyro_bias_instability_ieee952_B_dph": self.gyro_bias_instability_dph / FLICKER_B_FACTOR,
             "gyro_rate_random_walk_dph_sqrt_h": self.gyro_rrw_dph_sqrt_h,
-            "accel_vrw_mpsph": self.accel_vrw_mpsph, "accel_bias_instability_ug": self.accel_bias_instability_ug,
+            "accel_vrw_mpsph": self.accel_vrw_mpsph,
+            "accel_bias_instability_ug": self.accel_bias_instability_ug,
             "gyro": [ch(f, "dpsh", 60.0 / DEG, "dph", 3600.0 / DEG) for f in self.gyro],
             "accel": [ch(f, "mpsph", 60.0, "ug", 1e6 / G0) for f in self.accel],
             "written_as_resolution_limit": self.unresolved,
@@ -175,7 +189,9 @@ class Characterization:
         }
 
 
-def load_log(path: str | Path, rate_hz: float | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, int]:
+def load_log(
+    path: str | Path, rate_hz: float | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, int]:
     """Read a CSV log (contract ``t,gx,gy,gz,ax,ay,az``) fully into memory.
 
     Returns (t, gyro (n,3), accel (n,3), rate_hz, gaps) where ``gaps`` counts sample
@@ -204,7 +220,9 @@ def load_log(path: str | Path, rate_hz: float | None = None) -> tuple[np.ndarray
 def log_taus(n: int, rate_hz: float, per_decade: int = 10) -> np.ndarray:
     """Averaging times from one sample to a ninth of the record, log-spaced (integer multiples of dt)."""
     m_max = max(1, n // 9)
-    m = np.unique(np.round(np.logspace(0, np.log10(m_max), max(2, int(np.log10(m_max) * per_decade) + 1))).astype(int))
+    m = np.unique(
+        np.round(np.logspace(0, np.log10(m_max), max(2, int(np.log10(m_max) * per_decade) + 1))).astype(int)
+    )
     return m / rate_hz
 
 
@@ -247,8 +265,10 @@ def allan_fit(x: np.ndarray, rate_hz: float, channel: str = "") -> AllanFit:
     if not np.all(np.isfinite(x)):
         raise ValueError(f"{name}: NaN or infinite values")
     if len(x) and float(np.ptp(x)) == 0.0:
-        raise ValueError(f"{name} is constant over the record ({x[0]:g}): no noise to characterise "
-                         "(a dead channel or a log that is not a sensor's output)")
+        raise ValueError(
+            f"{name} is constant over the record ({x[0]:g}): no noise to characterise "
+            "(a dead channel or a log that is not a sensor's output)"
+        )
     quantum = channel_quantum(x)
     x = x - x.mean()  # the constant part (Earth rate, gravity, bias) has zero Allan variance anyway
     tau, ad, ade, ns = allantools.oadev(x, rate=rate_hz, data_type="freq", taus=log_taus(len(x), rate_hz))
@@ -291,11 +311,23 @@ def allan_fit(x: np.ndarray, rate_hz: float, channel: str = "") -> AllanFit:
     z = (ad - model) / err
     j = int(np.argmax(z))
     k = int(np.argmin(ad))
-    return AllanFit(channel, float(np.sqrt(c[0])), float(np.sqrt(c[1])), float(np.sqrt(c[2])), tau, ad, ade,
-                    float(ad[k]), float(tau[k]),
-                    random_walk_resolution=float(np.sqrt(res[0])), floor_resolution=float(np.sqrt(res[1])),
-                    chi2_per_dof=chi2_dof, worst_tau_s=float(tau[j]), worst_excess_sigma=float(z[j]),
-                    quantum=quantum)
+    return AllanFit(
+        channel,
+        float(np.sqrt(c[0])),
+        float(np.sqrt(c[1])),
+        float(np.sqrt(c[2])),
+        tau,
+        ad,
+        ade,
+        float(ad[k]),
+        float(tau[k]),
+        random_walk_resolution=float(np.sqrt(res[0])),
+        floor_resolution=float(np.sqrt(res[1])),
+        chi2_per_dof=chi2_dof,
+        worst_tau_s=float(tau[j]),
+        worst_excess_sigma=float(z[j]),
+        quantum=quantum,
+    )
 
 
 def tilt_steps(accel: np.ndarray, rate_hz: float) -> list[tuple[float, float]]:
@@ -333,16 +365,24 @@ def stationarity_warnings(ch: Characterization, accel: np.ndarray) -> list[str]:
     steps = tilt_steps(accel, ch.rate_hz)
     if steps:
         big = sorted(steps, key=lambda s: -s[1])[:3]
-        out.append(f"{len(steps)} tilt step(s) between 10 s accelerometer means, up to "
-                   f"{np.degrees(big[0][1]):.3f} deg (at t = " + ", ".join(f"{t:.0f}" for t, _ in big)
-                   + " s): the unit was moved or its base settled; the floors are the base's, not the sensor's")
+        out.append(
+            f"{len(steps)} tilt step(s) between 10 s accelerometer means, up to "
+            f"{np.degrees(big[0][1]):.3f} deg (at t = "
+            + ", ".join(f"{t:.0f}" for t, _ in big)
+            + " s): the unit was moved or its base settled; the floors are the base's, not the sensor's"
+        )
     for f in ch.gyro + ch.accel:
         if f.chi2_per_dof > MISFIT_CHI2_PER_DOF:
-            where = ("a periodic motion (rocking, vibration) or steps" if f.worst_tau_s < 10.0
-                     else "a drift, steps or a slow motion")
-            out.append(f"{f.channel}: the Allan deviation is not sensor noise (chi^2/dof {f.chi2_per_dof:.0f} against "
-                       f"the N/F/K model; {f.worst_excess_sigma:.0f} standard errors above it at tau {f.worst_tau_s:.3g} s): "
-                       f"{where}; its figures are upper bounds")
+            where = (
+                "a periodic motion (rocking, vibration) or steps"
+                if f.worst_tau_s < 10.0
+                else "a drift, steps or a slow motion"
+            )
+            out.append(
+                f"{f.channel}: the Allan deviation is not sensor noise (chi^2/dof {f.chi2_per_dof:.0f} against "
+                f"the N/F/K model; {f.worst_excess_sigma:.0f} standard errors above it at tau {f.worst_tau_s:.3g} s): "
+                f"{where}; its figures are upper bounds"
+            )
         elif f.rate_random_walk > 0:
             out.append(f"{f.channel}: a drift is visible (the fit needs the rate-random-walk term)")
     return out
@@ -353,7 +393,9 @@ def characterize_arrays(gyro: np.ndarray, accel: np.ndarray, rate_hz: float) -> 
     if not (np.isfinite(rate_hz) and rate_hz > 0):
         raise ValueError(f"sample rate {rate_hz} Hz: must be a finite number > 0")
     ch = Characterization(
-        rate_hz=float(rate_hz), duration_s=n / rate_hz, samples=n,
+        rate_hz=float(rate_hz),
+        duration_s=n / rate_hz,
+        samples=n,
         gyro=[allan_fit(gyro[:, i], rate_hz, GYRO_AXES[i]) for i in range(3)],
         accel=[allan_fit(accel[:, i], rate_hz, ACCEL_AXES[i]) for i in range(3)],
     )
@@ -361,7 +403,9 @@ def characterize_arrays(gyro: np.ndarray, accel: np.ndarray, rate_hz: float) -> 
     return ch
 
 
-def flicker_noise(n: int, floor: float, rate_hz: float, rng: np.random.Generator, channels: int = 1) -> np.ndarray:
+def flicker_noise(
+    n: int, floor: float, rate_hz: float, rng: np.random.Generator, channels: int = 1
+) -> np.ndarray:
     """Flicker (1/f) rate noise whose Allan deviation plateau is ``floor``.
 
     One-sided PSD S(f) = h / f with sigma_A^2 = 2 ln 2 h (IEEE 952), synthesised in the
@@ -371,7 +415,11 @@ def flicker_noise(n: int, floor: float, rate_hz: float, rng: np.random.Generator
     S = np.zeros_like(f)
     S[1:] = h / f[1:]
     amp = np.sqrt(S * n * rate_hz / 2.0)
-    X = amp[:, None] * (rng.normal(size=(len(f), channels)) + 1j * rng.normal(size=(len(f), channels))) / np.sqrt(2)
+    X = (
+        amp[:, None]
+        * (rng.normal(size=(len(f), channels)) + 1j * rng.normal(size=(len(f), channels)))
+        / np.sqrt(2)
+    )
     if n % 2 == 0:
         X[-1] = amp[-1, None] * rng.normal(size=channels)
     return np.fft.irfft(X, n=n, axis=0)
@@ -385,12 +433,31 @@ def plot_allan(ch: Characterization, path: str | Path, title: str = "") -> Path:
 
     fig, axes = plt.subplots(1, 2, figsize=(12, 5))
     for ax, fits, scale, unit, label in (
-        (axes[0], ch.gyro, 3600.0 / DEG, "deg/h", f"gyro: ARW {ch.gyro_arw_dpsh:.3g} deg/sqrt(h), floor {ch.gyro_bias_instability_dph:.3g} deg/h"),
-        (axes[1], ch.accel, 1e6 / G0, "ug", f"accel: VRW {ch.accel_vrw_mpsph:.3g} m/s/sqrt(h), floor {ch.accel_bias_instability_ug:.3g} ug"),
+        (
+            axes[0],
+            ch.gyro,
+            3600.0 / DEG,
+            "deg/h",
+            f"gyro: ARW {ch.gyro_arw_dpsh:.3g} deg/sqrt(h), floor {ch.gyro_bias_instability_dph:.3g} deg/h",
+        ),
+        (
+            axes[1],
+            ch.accel,
+            1e6 / G0,
+            "ug",
+            f"accel: VRW {ch.accel_vrw_mpsph:.3g} m/s/sqrt(h), floor {ch.accel_bias_instability_ug:.3g} ug",
+        ),
     ):
         for f in fits:
-            line, = ax.loglog(f.tau_s, f.adev * scale, "o", ms=3, label=f"{f.channel} (Allan deviation)")
-            ax.loglog(f.tau_s, f.model(f.tau_s) * scale, "-", color=line.get_color(), lw=1, label=f"{f.channel} fit N/sqrt(tau) + F + K")
+            (line,) = ax.loglog(f.tau_s, f.adev * scale, "o", ms=3, label=f"{f.channel} (Allan deviation)")
+            ax.loglog(
+                f.tau_s,
+                f.model(f.tau_s) * scale,
+                "-",
+                color=line.get_color(),
+                lw=1,
+                label=f"{f.channel} fit N/sqrt(tau) + F + K",
+            )
         ax.set_xlabel("averaging time tau, s")
         ax.set_ylabel(f"overlapping Allan deviation, {unit}")
         ax.set_title(label, fontsize=9)
@@ -418,11 +485,15 @@ def to_profile(ch: Characterization, name: str, base=None, notes_extra: str = ""
     from ..config import SensorProfile
 
     if ch.unresolved:
-        notes_extra = f"; written as the record's resolution limit (the fit is below it): {', '.join(ch.unresolved)}" \
+        notes_extra = (
+            f"; written as the record's resolution limit (the fit is below it): {', '.join(ch.unresolved)}"
             + notes_extra
+        )
     if ch.warnings:
-        notes_extra = "; the record is not stationary (characterize warned): the noise figures are upper bounds" \
+        notes_extra = (
+            "; the record is not stationary (characterize warned): the noise figures are upper bounds"
             + notes_extra
+        )
     measured = {
         "rate_hz": float(f"{ch.rate_hz:.6g}"),
         "gyro_arw_dpsh": _sig(ch.gyro_arw_dpsh),
@@ -434,12 +505,20 @@ def to_profile(ch: Characterization, name: str, base=None, notes_extra: str = ""
         d = base.model_dump()
         d.update(measured)
         d["name"] = name
-        d["notes"] = (f"noise terms from `gyroservice characterize` ({ch.duration_s / 3600:.2f} h at {ch.rate_hz:g} Hz); "
-                      f"turn-on biases, scale factors and misalignments from {base.name!r}" + notes_extra)
+        d["notes"] = (
+            f"noise terms from `gyroservice characterize` ({ch.duration_s / 3600:.2f} h at {ch.rate_hz:g} Hz); "
+            f"turn-on biases, scale factors and misalignments from {base.name!r}" + notes_extra
+        )
     else:
-        d = {"name": name, **measured,
-             "gyro_bias_sigma_dph": _sig(ch.gyro_bias_instability_dph),
-             "accel_bias_sigma_ug": _sig(ch.accel_bias_instability_ug),
-             "notes": (f"noise terms from `gyroservice characterize` ({ch.duration_s / 3600:.2f} h at {ch.rate_hz:g} Hz); "
-                       "turn-on bias sigmas NOT measured (set to the in-run floor, a lower bound): replace them" + notes_extra)}
+        d = {
+            "name": name,
+            **measured,
+            "gyro_bias_sigma_dph": _sig(ch.gyro_bias_instability_dph),
+            "accel_bias_sigma_ug": _sig(ch.accel_bias_instability_ug),
+            "notes": (
+                f"noise terms from `gyroservice characterize` ({ch.duration_s / 3600:.2f} h at {ch.rate_hz:g} Hz); "
+                "turn-on bias sigmas NOT measured (set to the in-run floor, a lower bound): replace them"
+                + notes_extra
+            ),
+        }
     return SensorProfile.model_validate(d)

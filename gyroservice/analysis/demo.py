@@ -51,7 +51,7 @@ class _Pty:
         """Duck-typed pyserial ``write`` for :func:`gyroservice.sim.stream.emit`."""
         mv = memoryview(data)
         while mv:
-            mv = mv[os.write(self.master, mv):]
+            mv = mv[os.write(self.master, mv) :]
         return len(data)
 
     def close(self) -> None:
@@ -169,7 +169,7 @@ channel = "{channel}"
 bitrate = 250000
 
 [status]
-socket = "{Path(directory) / 'status.sock'}"
+socket = "{Path(directory) / "status.sock"}"
 
 [logging]
 level = "WARNING"
@@ -180,7 +180,9 @@ format = "text"
 
 # ---------------------------------------------------------------- demo
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m gyroservice.analysis.demo", description=__doc__.split("\n\n")[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m gyroservice.analysis.demo", description=__doc__.split("\n\n")[0]
+    )
     ap.add_argument("--heading", type=float, default=57.3, help="true heading, deg (default 57.3)")
     ap.add_argument("--roll", type=float, default=1.5)
     ap.add_argument("--pitch", type=float, default=-0.8)
@@ -192,8 +194,11 @@ def main(argv: list[str] | None = None) -> int:
     from .._extras import ANALYSIS_INSTALL, missing
 
     if missing("nmea2000"):  # the independent decoder the demo checks the bus with
-        print(f"demo: needs nmea2000 (the independent NMEA 2000 decoder), from the analysis extra: "
-              f"{ANALYSIS_INSTALL} (make demo installs it)", file=sys.stderr)
+        print(
+            f"demo: needs nmea2000 (the independent NMEA 2000 decoder), from the analysis extra: "
+            f"{ANALYSIS_INSTALL} (make demo installs it)",
+            file=sys.stderr,
+        )
         return 2
 
     from ..config import load_config
@@ -221,7 +226,8 @@ def main(argv: list[str] | None = None) -> int:
     stop = threading.Event()
     blocks = simulate_static(pose, errors, rate, 10 * 3600.0, seed=args.seed, block_s=0.5)
     sender = threading.Thread(
-        target=lambda: _safe_emit(emit, blocks, rate, link, args.speed, stop), name="sim", daemon=True)
+        target=lambda: _safe_emit(emit, blocks, rate, link, args.speed, stop), name="sim", daemon=True
+    )
     sender.start()
     t0 = time.monotonic()
     heading = None
@@ -232,8 +238,10 @@ def main(argv: list[str] | None = None) -> int:
             pct = int(st["progress"])
             if pct // 10 != last // 10:
                 r = st["input_rate_hz"]
-                print(f"demo: [{time.monotonic() - t0:5.1f} s] state {st['state']:<18} progress {pct:3d} %  "
-                      f"samples {st['samples']}  input " + ("-" if r is None else f"{r:.0f}") + " samples/s")
+                print(
+                    f"demo: [{time.monotonic() - t0:5.1f} s] state {st['state']:<18} progress {pct:3d} %  "
+                    f"samples {st['samples']}  input " + ("-" if r is None else f"{r:.0f}") + " samples/s"
+                )
                 last = pct
             heading = listener.heading_rad
             if heading is not None:
@@ -253,14 +261,22 @@ def main(argv: list[str] | None = None) -> int:
     diff = (dec_deg - args.heading + 180.0) % 360.0 - 180.0  # wrapped to [-180, 180)
     print(f"demo: decoded PGN 127250 heading (independent nmea2000 decoder): {dec_deg:.3f} deg")
     print(f"demo: true heading:                                              {args.heading:.3f} deg")
-    print(f"demo: difference:                                                {diff:+.3f} deg "
-          f"(daemon's 1-sigma {st['heading_sigma_deg']:.3f} deg)")
+    print(
+        f"demo: difference:                                                {diff:+.3f} deg "
+        f"(daemon's 1-sigma {st['heading_sigma_deg']:.3f} deg)"
+    )
     print(f"demo: done in {time.monotonic() - t0:.1f} s wall time, daemon exit code {code}")
     return 0 if code == 0 else 1
 
 
-def _safe_emit(emit: Callable[..., object], blocks: Iterable[ImuBlock], rate: float, link: _Pty, speed: float,
-               stop: threading.Event) -> None:
+def _safe_emit(
+    emit: Callable[..., object],
+    blocks: Iterable[ImuBlock],
+    rate: float,
+    link: _Pty,
+    speed: float,
+    stop: threading.Event,
+) -> None:
     try:
         emit(blocks, "fog100", rate, port=link, speed=speed, stop=stop)
     except OSError:

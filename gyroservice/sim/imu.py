@@ -37,7 +37,6 @@ if TYPE_CHECKING:
     from ..sensor_profile import SensorProfile
 
 
-
 @dataclass(frozen=True)
 class ImuErrors:
     gyro_matrix: np.ndarray = field(default_factory=lambda: np.zeros((3, 3)))
@@ -48,9 +47,13 @@ class ImuErrors:
     accel_vrw_mps_sqrt_s: float = 0.0
     gyro_bias_instability_rad_s: float = 0.0  # Allan-deviation floor of the drift
     accel_bias_instability_mps2: float = 0.0  # Allan-deviation floor of the drift
-    gyro_bias_step_rad_s: np.ndarray = field(default_factory=lambda: np.zeros(3))  # body FRD, from gyro_bias_step_t_s
+    gyro_bias_step_rad_s: np.ndarray = field(
+        default_factory=lambda: np.zeros(3)
+    )  # body FRD, from gyro_bias_step_t_s
     gyro_bias_step_t_s: float = float("inf")  # run time (s from the first sample) the gyro step starts
-    accel_bias_step_mps2: np.ndarray = field(default_factory=lambda: np.zeros(3))  # body FRD, from accel_bias_step_t_s
+    accel_bias_step_mps2: np.ndarray = field(
+        default_factory=lambda: np.zeros(3)
+    )  # body FRD, from accel_bias_step_t_s
     accel_bias_step_t_s: float = float("inf")  # run time (s from the first sample) the accel step starts
     gyro_quantum_rad: float = 0.0  # delta-angle count (0: not quantised)
     accel_quantum_mps: float = 0.0  # delta-velocity count (0: not quantised)
@@ -68,21 +71,42 @@ class ImuErrors:
             if np.isnan(getattr(self, name)):
                 raise ValueError(f"{name} must be a time in s (inf: no step), not NaN")
 
-    def with_real_unit(self, *, gyro_quantum_rad: float = 0.0, accel_quantum_mps: float = 0.0,
-                       gyro_bias_step_rad_s=None, gyro_bias_step_t_s: float = float("inf"),
-                       accel_bias_step_mps2=None, accel_bias_step_t_s: float = float("inf")) -> "ImuErrors":
+    def with_real_unit(
+        self,
+        *,
+        gyro_quantum_rad: float = 0.0,
+        accel_quantum_mps: float = 0.0,
+        gyro_bias_step_rad_s=None,
+        gyro_bias_step_t_s: float = float("inf"),
+        accel_bias_step_mps2=None,
+        accel_bias_step_t_s: float = float("inf"),
+    ) -> "ImuErrors":
         """The same errors plus integer-count quantisation (quanta in rad and m/s) and
         bias steps (body FRD, rad/s and m/s^2, starting at the given run times in s)."""
         from dataclasses import replace
 
-        return replace(self, gyro_quantum_rad=float(gyro_quantum_rad), accel_quantum_mps=float(accel_quantum_mps),
-                       gyro_bias_step_rad_s=np.zeros(3) if gyro_bias_step_rad_s is None else np.asarray(gyro_bias_step_rad_s, float),
-                       gyro_bias_step_t_s=float(gyro_bias_step_t_s),
-                       accel_bias_step_mps2=np.zeros(3) if accel_bias_step_mps2 is None else np.asarray(accel_bias_step_mps2, float),
-                       accel_bias_step_t_s=float(accel_bias_step_t_s))
+        return replace(
+            self,
+            gyro_quantum_rad=float(gyro_quantum_rad),
+            accel_quantum_mps=float(accel_quantum_mps),
+            gyro_bias_step_rad_s=np.zeros(3)
+            if gyro_bias_step_rad_s is None
+            else np.asarray(gyro_bias_step_rad_s, float),
+            gyro_bias_step_t_s=float(gyro_bias_step_t_s),
+            accel_bias_step_mps2=np.zeros(3)
+            if accel_bias_step_mps2 is None
+            else np.asarray(accel_bias_step_mps2, float),
+            accel_bias_step_t_s=float(accel_bias_step_t_s),
+        )
 
     @classmethod
-    def from_profile(cls, profile: SensorProfile, rng: np.random.Generator | None = None, biases: bool = True, noise: bool = True) -> "ImuErrors":
+    def from_profile(
+        cls,
+        profile: SensorProfile,
+        rng: np.random.Generator | None = None,
+        biases: bool = True,
+        noise: bool = True,
+    ) -> "ImuErrors":
         """Noise figures of a sensor profile; biases drawn from its 1-sigma values when ``rng`` is given."""
         gb = np.zeros(3)
         ab = np.zeros(3)
@@ -94,10 +118,8 @@ class ImuErrors:
             accel_bias_mps2=ab,
             gyro_arw_rad_sqrt_s=profile.gyro_arw_rad_sqrt_s if noise else 0.0,
             accel_vrw_mps_sqrt_s=profile.accel_vrw_mps_sqrt_s if noise else 0.0,
-            gyro_bias_instability_rad_s=profile.gyro_bias_instability_rad_s
-            if noise else 0.0,
-            accel_bias_instability_mps2=profile.accel_bias_instability_mps2
-            if noise else 0.0,
+            gyro_bias_instability_rad_s=profile.gyro_bias_instability_rad_s if noise else 0.0,
+            accel_bias_instability_mps2=profile.accel_bias_instability_mps2 if noise else 0.0,
         )
 
 
@@ -231,15 +253,24 @@ class NoiseSource:
         return self.q_g.apply(g), self.q_a.apply(a)
 
 
-def measure(truth_gyro: np.ndarray, truth_accel: np.ndarray, errors: ImuErrors) -> tuple[np.ndarray, np.ndarray]:
+def measure(
+    truth_gyro: np.ndarray, truth_accel: np.ndarray, errors: ImuErrors
+) -> tuple[np.ndarray, np.ndarray]:
     """Deterministic part of eq. (32)-(33) applied to (n, 3) truths."""
     g = truth_gyro @ (np.eye(3) + errors.gyro_matrix).T + errors.gyro_bias_rad_s
     a = truth_accel @ (np.eye(3) + errors.accel_matrix).T + errors.accel_bias_mps2
     return g, a
 
 
-def simulate_static(pose: Pose, errors: ImuErrors, rate_hz: float, duration_s: float, seed: int | None = 0,
-                    block_s: float = 10.0, t0_s: float = 0.0) -> Iterator[ImuBlock]:
+def simulate_static(
+    pose: Pose,
+    errors: ImuErrors,
+    rate_hz: float,
+    duration_s: float,
+    seed: int | None = 0,
+    block_s: float = 10.0,
+    t0_s: float = 0.0,
+) -> Iterator[ImuBlock]:
     """Yield blocks of a stationary run of ``duration_s`` at ``rate_hz``."""
     rng = np.random.default_rng(seed)
     dt = 1.0 / rate_hz
@@ -252,7 +283,9 @@ def simulate_static(pose: Pose, errors: ImuErrors, rate_hz: float, duration_s: f
     while k < n_total:
         n = min(per_block, n_total - k)
         t = t0_s + (k + np.arange(n)) * dt
-        g, a = noise.output(t - t0_s, np.broadcast_to(w_meas, (n, 3)).copy(), np.broadcast_to(f_meas, (n, 3)).copy())
+        g, a = noise.output(
+            t - t0_s, np.broadcast_to(w_meas, (n, 3)).copy(), np.broadcast_to(f_meas, (n, 3)).copy()
+        )
         yield ImuBlock(t, g, a, np.ones(n, dtype=bool))
         k += n
 

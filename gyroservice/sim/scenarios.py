@@ -17,9 +17,17 @@ from .imu import ImuErrors, Pose
 
 DATA_DIR = Path(__file__).resolve().parent.parent / "data"
 ARCSEC_RAD = RAD_PER_ARCSEC
-MATRIX_KEYS = [("Sx_ppm", 1e-6), ("Mxy_arcsec", ARCSEC_RAD), ("Mxz_arcsec", ARCSEC_RAD),
-               ("Myx_arcsec", ARCSEC_RAD), ("Sy_ppm", 1e-6), ("Myz_arcsec", ARCSEC_RAD),
-               ("Mzx_arcsec", ARCSEC_RAD), ("Mzy_arcsec", ARCSEC_RAD), ("Sz_ppm", 1e-6)]
+MATRIX_KEYS = [
+    ("Sx_ppm", 1e-6),
+    ("Mxy_arcsec", ARCSEC_RAD),
+    ("Mxz_arcsec", ARCSEC_RAD),
+    ("Myx_arcsec", ARCSEC_RAD),
+    ("Sy_ppm", 1e-6),
+    ("Myz_arcsec", ARCSEC_RAD),
+    ("Mzx_arcsec", ARCSEC_RAD),
+    ("Mzy_arcsec", ARCSEC_RAD),
+    ("Sz_ppm", 1e-6),
+]
 
 
 @dataclass(frozen=True)
@@ -31,7 +39,9 @@ class Scenario:
     def with_noise(self, gyro_arw_rad_sqrt_s: float, accel_vrw_mps_sqrt_s: float) -> ImuErrors:
         from dataclasses import replace
 
-        return replace(self.errors, gyro_arw_rad_sqrt_s=gyro_arw_rad_sqrt_s, accel_vrw_mps_sqrt_s=accel_vrw_mps_sqrt_s)
+        return replace(
+            self.errors, gyro_arw_rad_sqrt_s=gyro_arw_rad_sqrt_s, accel_vrw_mps_sqrt_s=accel_vrw_mps_sqrt_s
+        )
 
 
 def _rows(name: str) -> dict[int, dict[str, float]]:

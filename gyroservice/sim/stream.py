@@ -38,10 +38,22 @@ def _chunks(block: ImuBlock, n_max: int):
         yield block.select(slice(k, min(n, k + n_max)))
 
 
-def emit(blocks: Iterable[ImuBlock], fmt: str, rate_hz: float, *, serial_url: str | None = None,
-         can_spec: str | None = None, out_path: str | None = None, speed: float | None = None,
-         options: dict[str, Any] | None = None, baudrate: int = 921600, chunk_s: float = 0.02,
-         stop: threading.Event | None = None, port=None, bus=None) -> EmitStats:
+def emit(
+    blocks: Iterable[ImuBlock],
+    fmt: str,
+    rate_hz: float,
+    *,
+    serial_url: str | None = None,
+    can_spec: str | None = None,
+    out_path: str | None = None,
+    speed: float | None = None,
+    options: dict[str, Any] | None = None,
+    baudrate: int = 921600,
+    chunk_s: float = 0.02,
+    stop: threading.Event | None = None,
+    port=None,
+    bus=None,
+) -> EmitStats:
     """Encode ``blocks`` with driver ``fmt`` and send them to exactly one sink.
 
     ``serial_url``: any pyserial URL (``/dev/pts/3``, ``socket://host:port``, ``loop://``);

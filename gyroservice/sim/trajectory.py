@@ -116,8 +116,11 @@ def _smootherstep(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """s(u) = 6u^5 - 15u^4 + 10u^3 on [0, 1] (0 before, 1 after) and its first two
     derivatives in u: continuous up to the second derivative."""
     u = np.clip(u, 0.0, 1.0)
-    return (u**3 * (10.0 - 15.0 * u + 6.0 * u * u), 30.0 * u * u * (1.0 - u) ** 2,
-            60.0 * u * (1.0 - u) * (1.0 - 2.0 * u))
+    return (
+        u**3 * (10.0 - 15.0 * u + 6.0 * u * u),
+        30.0 * u * u * (1.0 - u) ** 2,
+        60.0 * u * (1.0 - u) * (1.0 - 2.0 * u),
+    )
 
 
 @dataclass(frozen=True)
@@ -162,13 +165,15 @@ class Burst:
         if not inside.any():
             return out[0], out[1], out[2]
         x = t[inside] - self.t_s
-        e = np.exp(-(x / self.width_s) ** 2)
+        e = np.exp(-((x / self.width_s) ** 2))
         e1 = -2.0 * x / self.width_s**2 * e
         e2 = (4.0 * x * x / self.width_s**4 - 2.0 / self.width_s**2) * e
         w = 2.0 * np.pi * self.freq_hz
         sn, cs = np.sin(w * x + self.phase_rad), np.cos(w * x + self.phase_rad)
         a = self.amplitude
-        for k, v in enumerate((a * e * sn, a * (e1 * sn + e * w * cs), a * (e2 * sn + 2.0 * e1 * w * cs - e * w * w * sn))):
+        for k, v in enumerate(
+            (a * e * sn, a * (e1 * sn + e * w * cs), a * (e2 * sn + 2.0 * e1 * w * cs - e * w * w * sn))
+        ):
             out[k][inside] = v
         return out[0], out[1], out[2]
 
@@ -292,7 +297,9 @@ def sea_spectrum(term: Sinusoid, n: int = 48, gamma: float = 7.0, seed: int = 0)
     edges = np.linspace(0.7 * f0, 1.6 * f0, n + 1)
     f = edges[:-1] + np.diff(edges) * rng.uniform(0.1, 0.9, n)
     sig = np.where(f <= f0, 0.07, 0.09)
-    spec = f**-5.0 * np.exp(-1.25 * (f0 / f) ** 4) * gamma ** np.exp(-((f - f0) ** 2) / (2.0 * sig**2 * f0**2))
+    spec = (
+        f**-5.0 * np.exp(-1.25 * (f0 / f) ** 4) * gamma ** np.exp(-((f - f0) ** 2) / (2.0 * sig**2 * f0**2))
+    )
     var = spec * np.diff(edges)
     amp = term.amplitude * np.sqrt(var / var.sum())
     ph = term.phase_rad + rng.uniform(0.0, 2.0 * np.pi, n)
@@ -330,7 +337,9 @@ def parked_engine(duration_s: float = 3600.0, step_every_s: float = 60.0, seed: 
     sway: list[Term] = []
     # engine lines: angular rate amplitudes 0.005 / 0.02 / 0.03 deg/s and accelerations
     # 2 / 4 / 12 mg at 11.5 / 23 / 46 Hz, the engine speed wandering +-2 %
-    for h, (f, rate_dps, acc_mg) in enumerate(((11.5, 0.005, 2.0), (23.0, 0.02, 4.0), (46.0, 0.03, 12.0)), start=1):
+    for h, (f, rate_dps, acc_mg) in enumerate(
+        ((11.5, 0.005, 2.0), (23.0, 0.02, 4.0), (46.0, 0.03, 12.0)), start=1
+    ):
         w = 2 * np.pi * f
         ang, disp = deg(rate_dps) / w, acc_mg * 9.80665e-3 / w**2
         for axis, a, ph in ((roll, ang, 0.3), (pitch, 0.7 * ang, 1.1), (yaw, 0.7 * ang, 2.0)):
@@ -356,8 +365,16 @@ def boarding(duration_s: float = 3600.0, knock_every_s: float = 8.0, seed: int =
     while t < duration_s:
         f = float(rng.uniform(3.0, 8.0))
         width = float(rng.uniform(0.15, 0.4))
-        roll.append(Burst(deg(rng.uniform(0.02, 0.05)) * rng.choice([-1, 1]), t, f, width, float(rng.uniform(0, 6.28))))
-        pitch.append(Burst(deg(rng.uniform(0.01, 0.03)) * rng.choice([-1, 1]), t, f, width, float(rng.uniform(0, 6.28))))
+        roll.append(
+            Burst(
+                deg(rng.uniform(0.02, 0.05)) * rng.choice([-1, 1]), t, f, width, float(rng.uniform(0, 6.28))
+            )
+        )
+        pitch.append(
+            Burst(
+                deg(rng.uniform(0.01, 0.03)) * rng.choice([-1, 1]), t, f, width, float(rng.uniform(0, 6.28))
+            )
+        )
         heave.append(Burst(float(rng.uniform(0.5e-3, 1.5e-3)), t, f, width, float(rng.uniform(0, 6.28))))
         t += float(rng.exponential(knock_every_s))
     t = float(rng.uniform(10.0, 40.0))
@@ -373,10 +390,19 @@ def boarding(duration_s: float = 3600.0, knock_every_s: float = 8.0, seed: int =
 #: The named motions (a moored or swaying ship) and ISO 22090-1's (amplitudes in deg and m, periods in s).
 NAMED_MOTIONS: dict[str, Motion] = {
     "still": Motion(),
-    "quay": Motion(roll=(_deg(3.0, 10.0),), pitch=(_deg(1.0, 6.7, 40.0),), yaw=(_deg(0.5, 20.0, 70.0),),
-                   heave=(Sinusoid(0.3, 8.0, 1.0),)),
-    "quay-surge": Motion(roll=(_deg(3.0, 10.0),), pitch=(_deg(1.0, 6.7, 40.0),), yaw=(_deg(0.5, 20.0, 70.0),),
-                         heave=(Sinusoid(0.3, 8.0, 1.0),), surge=(Sinusoid(0.2, 25.0, 2.0),)),
+    "quay": Motion(
+        roll=(_deg(3.0, 10.0),),
+        pitch=(_deg(1.0, 6.7, 40.0),),
+        yaw=(_deg(0.5, 20.0, 70.0),),
+        heave=(Sinusoid(0.3, 8.0, 1.0),),
+    ),
+    "quay-surge": Motion(
+        roll=(_deg(3.0, 10.0),),
+        pitch=(_deg(1.0, 6.7, 40.0),),
+        yaw=(_deg(0.5, 20.0, 70.0),),
+        heave=(Sinusoid(0.3, 8.0, 1.0),),
+        surge=(Sinusoid(0.2, 25.0, 2.0),),
+    ),
     "settle": Motion(roll=(_deg(5.0, 15.0),), pitch=(_deg(5.0, 6.0, 30.0),)),
 }
 NAMED_MOTIONS["quay-random"] = _random(NAMED_MOTIONS["quay"])
@@ -384,17 +410,40 @@ NAMED_MOTIONS["quay-surge-random"] = _random(NAMED_MOTIONS["quay-surge"])
 #: The real bases (module docstring).
 NAMED_MOTIONS["parked-engine"] = parked_engine()
 NAMED_MOTIONS["boarding"] = boarding()
-NAMED_MOTIONS["moored-yaw"] = Motion(roll=(_deg(5.0, 10.0),), pitch=(_deg(3.0, 7.0, 40.0),), yaw=(_deg(1.0, 12.0, 70.0),),
-                                     heave=(Sinusoid(0.5, 8.0, 1.0),), surge=(Sinusoid(0.2, 25.0, 2.0),))
-NAMED_MOTIONS["moored-yaw-2deg"] = Motion(roll=(_deg(5.0, 10.0),), pitch=(_deg(3.0, 7.0, 40.0),), yaw=(_deg(2.0, 18.0, 70.0),),
-                                          heave=(Sinusoid(0.5, 8.0, 1.0),), surge=(Sinusoid(0.2, 25.0, 2.0),))
+NAMED_MOTIONS["moored-yaw"] = Motion(
+    roll=(_deg(5.0, 10.0),),
+    pitch=(_deg(3.0, 7.0, 40.0),),
+    yaw=(_deg(1.0, 12.0, 70.0),),
+    heave=(Sinusoid(0.5, 8.0, 1.0),),
+    surge=(Sinusoid(0.2, 25.0, 2.0),),
+)
+NAMED_MOTIONS["moored-yaw-2deg"] = Motion(
+    roll=(_deg(5.0, 10.0),),
+    pitch=(_deg(3.0, 7.0, 40.0),),
+    yaw=(_deg(2.0, 18.0, 70.0),),
+    heave=(Sinusoid(0.5, 8.0, 1.0),),
+    surge=(Sinusoid(0.2, 25.0, 2.0),),
+)
 NAMED_MOTIONS["moored-yaw-random"] = random_sea(NAMED_MOTIONS["moored-yaw"])
 NAMED_MOTIONS["moored-yaw-2deg-random"] = random_sea(NAMED_MOTIONS["moored-yaw-2deg"])
-NAMED_MOTIONS["sea-random"] = random_sea(Motion(roll=(_deg(5.0, 10.0),), pitch=(_deg(3.0, 7.0, 40.0),),
-                                                yaw=(_deg(2.0, 15.0, 70.0),), heave=(Sinusoid(0.5, 8.0, 1.0),),
-                                                surge=(Sinusoid(0.2, 25.0, 2.0),), sway=(Sinusoid(0.3, 20.0, 3.0),)))
-NAMED_MOTIONS["underway"] = random_sea(Motion(roll=(_deg(3.0, 10.0),), pitch=(_deg(1.0, 7.0, 40.0),), yaw=(_deg(0.5, 12.0, 70.0),),
-                                              heave=(Sinusoid(0.3, 8.0, 1.0),))) + Motion(surge=(Cruise(5.0, 60.0, 60.0),))
+NAMED_MOTIONS["sea-random"] = random_sea(
+    Motion(
+        roll=(_deg(5.0, 10.0),),
+        pitch=(_deg(3.0, 7.0, 40.0),),
+        yaw=(_deg(2.0, 15.0, 70.0),),
+        heave=(Sinusoid(0.5, 8.0, 1.0),),
+        surge=(Sinusoid(0.2, 25.0, 2.0),),
+        sway=(Sinusoid(0.3, 20.0, 3.0),),
+    )
+)
+NAMED_MOTIONS["underway"] = random_sea(
+    Motion(
+        roll=(_deg(3.0, 10.0),),
+        pitch=(_deg(1.0, 7.0, 40.0),),
+        yaw=(_deg(0.5, 12.0, 70.0),),
+        heave=(Sinusoid(0.3, 8.0, 1.0),),
+    )
+) + Motion(surge=(Cruise(5.0, 60.0, 60.0),))
 for _name in ("quay", "quay-surge", "settle"):
     NAMED_MOTIONS[f"{_name}-sea"] = random_sea(NAMED_MOTIONS[_name])
 
@@ -410,15 +459,25 @@ def _c_en(lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
     """(n, 3, 3) NED -> ECEF (columns: north, east, down in ECEF)."""
     sl, cl, so, co = np.sin(lat), np.cos(lat), np.sin(lon), np.cos(lon)
     z = np.zeros_like(lat)
-    return np.stack([np.stack([-sl * co, -so, -cl * co], -1),
-                     np.stack([-sl * so, co, -cl * so], -1),
-                     np.stack([cl, z, -sl], -1)], -2)
+    return np.stack(
+        [
+            np.stack([-sl * co, -so, -cl * co], -1),
+            np.stack([-sl * so, co, -cl * so], -1),
+            np.stack([cl, z, -sl], -1),
+        ],
+        -2,
+    )
 
 
 def _ecef(lat: float, lon: float, h: float) -> np.ndarray:
     rn = A_M / np.sqrt(1.0 - E2 * np.sin(lat) ** 2)
-    return np.array([(rn + h) * np.cos(lat) * np.cos(lon), (rn + h) * np.cos(lat) * np.sin(lon),
-                     (rn * (1.0 - E2) + h) * np.sin(lat)])
+    return np.array(
+        [
+            (rn + h) * np.cos(lat) * np.cos(lon),
+            (rn + h) * np.cos(lat) * np.sin(lon),
+            (rn * (1.0 - E2) + h) * np.sin(lat),
+        ]
+    )
 
 
 def _geodetic(r_e: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -464,7 +523,9 @@ class Trajectory:
         m = self.motion
         hv, su, sw = _sum(m.heave, t), _sum(m.surge, t), _sum(m.sway, t)
         ch, sh = np.cos(self.heading_rad), np.sin(self.heading_rad)
-        return tuple(np.stack([su[k] * ch - sw[k] * sh, su[k] * sh + sw[k] * ch, hv[k]], -1) for k in range(3))
+        return tuple(
+            np.stack([su[k] * ch - sw[k] * sh, su[k] * sh + sw[k] * ch, hv[k]], -1) for k in range(3)
+        )
 
     def state(self, t_s: np.ndarray) -> dict[str, np.ndarray]:
         """Position (lat, lon rad, height m), NED velocity (m/s) at ``t_s``."""
@@ -484,10 +545,14 @@ class Trajectory:
         (second-order terms are < 1e-13 m/s^2 for the metre-sized displacements here)."""
         s = self.site
         g0 = normal_gravity_mps2(s.latitude_rad, s.height_m)
-        dg_dlat = (normal_gravity_mps2(s.latitude_rad + 1e-5, s.height_m)
-                   - normal_gravity_mps2(s.latitude_rad - 1e-5, s.height_m)) / 2e-5
-        dg_dh = (normal_gravity_mps2(s.latitude_rad, s.height_m + 1.0)
-                 - normal_gravity_mps2(s.latitude_rad, s.height_m - 1.0)) / 2.0
+        dg_dlat = (
+            normal_gravity_mps2(s.latitude_rad + 1e-5, s.height_m)
+            - normal_gravity_mps2(s.latitude_rad - 1e-5, s.height_m)
+        ) / 2e-5
+        dg_dh = (
+            normal_gravity_mps2(s.latitude_rad, s.height_m + 1.0)
+            - normal_gravity_mps2(s.latitude_rad, s.height_m - 1.0)
+        ) / 2.0
         return g0 + dg_dlat * (lat - s.latitude_rad) + dg_dh * (h - s.height_m)
 
     def truth_rates(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -500,12 +565,19 @@ class Trajectory:
         f_n[:, 2] -= self._gravity_mps2(lat, h)
         rm, rn = radii_m(lat)
         w_ie = OMEGA_IE_RAD_S * np.stack([np.cos(lat), np.zeros_like(lat), -np.sin(lat)], -1)
-        w_en = np.stack([v_n[:, 1] / (rn + h), -v_n[:, 0] / (rm + h), -v_n[:, 1] * np.tan(lat) / (rn + h)], -1)
+        w_en = np.stack(
+            [v_n[:, 1] / (rn + h), -v_n[:, 0] / (rm + h), -v_n[:, 1] * np.tan(lat) / (rn + h)], -1
+        )
         (roll, pitch, yaw), (dr, dp, dy) = self.euler_rad(t)
         C_bn = dcm_bn_from_euler(roll, pitch, yaw)
-        w_nb = np.stack([dr - dy * np.sin(pitch),
-                         dp * np.cos(roll) + dy * np.sin(roll) * np.cos(pitch),
-                         -dp * np.sin(roll) + dy * np.cos(roll) * np.cos(pitch)], -1)
+        w_nb = np.stack(
+            [
+                dr - dy * np.sin(pitch),
+                dp * np.cos(roll) + dy * np.sin(roll) * np.cos(pitch),
+                -dp * np.sin(roll) + dy * np.cos(roll) * np.cos(pitch),
+            ],
+            -1,
+        )
         w_ib = w_nb + rotate(C_bn, w_ie + w_en)
         return w_ib, rotate(C_bn, f_n)
 
@@ -526,8 +598,15 @@ class Trajectory:
         return (w.reshape(len(t), -1, 3) * wts).sum(1), (f.reshape(len(t), -1, 3) * wts).sum(1)
 
 
-def simulate_trajectory(traj: Trajectory, errors: ImuErrors, rate_hz: float, duration_s: float,
-                        seed: int | None = 0, block_s: float = 10.0, t0_s: float = 0.0) -> Iterator[ImuBlock]:
+def simulate_trajectory(
+    traj: Trajectory,
+    errors: ImuErrors,
+    rate_hz: float,
+    duration_s: float,
+    seed: int | None = 0,
+    block_s: float = 10.0,
+    t0_s: float = 0.0,
+) -> Iterator[ImuBlock]:
     """Yield blocks of ``duration_s`` of IMU data at ``rate_hz`` on ``traj``.
 
     Sample k covers [t0 + k dt, t0 + (k+1) dt] of the trajectory's time and is stamped

@@ -32,8 +32,9 @@ def final_pose(pose: Pose, turn_deg: float) -> Pose:
     return replace(pose, yaw_rad=(pose.yaw_rad + np.radians(turn_deg)) % (2 * np.pi))
 
 
-def two_position_truth(pose: Pose, t_s: np.ndarray, first_s: float, turn_deg: float,
-                       turn_s: float, axis_ned=(0.0, 0.0, 1.0)) -> tuple[np.ndarray, np.ndarray]:
+def two_position_truth(
+    pose: Pose, t_s: np.ndarray, first_s: float, turn_deg: float, turn_s: float, axis_ned=(0.0, 0.0, 1.0)
+) -> tuple[np.ndarray, np.ndarray]:
     """True (gyro rad/s, specific force m/s^2) in body FRD at the times ``t_s``.
 
     The turn is about the NED-fixed unit axis ``axis_ned`` (default: down, i.e. a
@@ -64,9 +65,19 @@ def two_position_truth(pose: Pose, t_s: np.ndarray, first_s: float, turn_deg: fl
     return rot_t(w_n) @ C1_bn.T, rot_t(np.broadcast_to(f_n, (n, 3))) @ C1_bn.T
 
 
-def simulate_two_position(pose: Pose, errors: ImuErrors, rate_hz: float, first_s: float, turn_deg: float,
-                          turn_s: float, second_s: float, seed: int | None = 0, block_s: float = 10.0,
-                          t0_s: float = 0.0, axis_ned=(0.0, 0.0, 1.0)) -> Iterator[ImuBlock]:
+def simulate_two_position(
+    pose: Pose,
+    errors: ImuErrors,
+    rate_hz: float,
+    first_s: float,
+    turn_deg: float,
+    turn_s: float,
+    second_s: float,
+    seed: int | None = 0,
+    block_s: float = 10.0,
+    t0_s: float = 0.0,
+    axis_ned=(0.0, 0.0, 1.0),
+) -> Iterator[ImuBlock]:
     """Yield blocks of: ``first_s`` stationary at ``pose``, a turn of ``turn_deg``
     about the vertical over ``turn_s``, ``second_s`` stationary at
     :func:`final_pose`. Memory is one block."""

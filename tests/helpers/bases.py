@@ -41,7 +41,11 @@ DEG = np.pi / 180.0
 G_MPS2 = 9.80665
 
 #: The parked engine's vibration lines: (Hz, gyro rad/s, accel m/s^2) amplitudes.
-ENGINE_LINES = ((15.0, 0.01 * DEG, 2e-3 * G_MPS2), (23.0, 0.02 * DEG, 4e-3 * G_MPS2), (46.0, 0.01 * DEG, 2e-3 * G_MPS2))
+ENGINE_LINES = (
+    (15.0, 0.01 * DEG, 2e-3 * G_MPS2),
+    (23.0, 0.02 * DEG, 4e-3 * G_MPS2),
+    (46.0, 0.01 * DEG, 2e-3 * G_MPS2),
+)
 KINDS = ("still", "parked-engine", "boarding", "moored-yaw", "moored-random", "sea-random", "underway")
 
 
@@ -109,8 +113,12 @@ def _motion(kind: str, t: np.ndarray, dt: float, rng: np.random.Generator, start
         t0 = rng.exponential(8.0)
         while t0 < t[-1]:
             f, w = rng.uniform(3.0, 8.0), rng.uniform(0.15, 0.4)
-            dr += mo.knock(t, rng.uniform(0.02, 0.05) * DEG * rng.choice([-1, 1]), t0, f, w, rng.uniform(0, 6.28))
-            dp += mo.knock(t, rng.uniform(0.01, 0.03) * DEG * rng.choice([-1, 1]), t0, f, w, rng.uniform(0, 6.28))
+            dr += mo.knock(
+                t, rng.uniform(0.02, 0.05) * DEG * rng.choice([-1, 1]), t0, f, w, rng.uniform(0, 6.28)
+            )
+            dp += mo.knock(
+                t, rng.uniform(0.01, 0.03) * DEG * rng.choice([-1, 1]), t0, f, w, rng.uniform(0, 6.28)
+            )
             hv += mo.knock(t, rng.uniform(0.5e-3, 1.5e-3), t0, f, w, rng.uniform(0, 6.28))
             t0 += rng.exponential(8.0)
         vd += np.gradient(hv, dt)
@@ -125,7 +133,9 @@ def _motion(kind: str, t: np.ndarray, dt: float, rng: np.random.Generator, start
         rnd = kind != "moored-yaw"
         dr += _angle(rng, t, dt, 5.0, 10.0, rnd)
         dp += _angle(rng, t, dt, 3.0, 7.0, rnd)
-        dy += _angle(rng, t, dt, 2.0 if kind == "sea-random" else 1.0, 15.0 if kind == "sea-random" else 12.0, rnd)
+        dy += _angle(
+            rng, t, dt, 2.0 if kind == "sea-random" else 1.0, 15.0 if kind == "sea-random" else 12.0, rnd
+        )
         vs += _displacement(rng, t, dt, 0.2, 25.0, rnd)[1]
         vd += _displacement(rng, t, dt, 0.5, 8.0, rnd)[1]
         if kind == "sea-random":
@@ -142,8 +152,17 @@ def _motion(kind: str, t: np.ndarray, dt: float, rng: np.random.Generator, start
 
 
 @lru_cache(maxsize=32)
-def _truth(kind: str, duration_s: float, rate_hz: float, lat_deg: float, heading_deg: float, roll_deg: float,
-           pitch_deg: float, seed: int, start_s: float) -> tuple:
+def _truth(
+    kind: str,
+    duration_s: float,
+    rate_hz: float,
+    lat_deg: float,
+    heading_deg: float,
+    roll_deg: float,
+    pitch_deg: float,
+    seed: int,
+    start_s: float,
+) -> tuple:
     from pyins import sim
 
     dt = 1.0 / rate_hz
@@ -155,7 +174,9 @@ def _truth(kind: str, duration_s: float, rate_hz: float, lat_deg: float, heading
     psi0 = heading_deg * DEG
     rph = np.column_stack([roll_deg * DEG + dr, pitch_deg * DEG + dp, psi0 + dy])
     v = np.column_stack([vs * np.cos(psi0) - vw * np.sin(psi0), vs * np.sin(psi0) + vw * np.cos(psi0), vd])
-    traj, imu = sim.generate_imu(t, np.array([lat_deg, 10.0, 50.0]), np.degrees(rph), v, sensor_type="increment")
+    traj, imu = sim.generate_imu(
+        t, np.array([lat_deg, 10.0, 50.0]), np.degrees(rph), v, sensor_type="increment"
+    )
     gyro = imu[["gyro_x", "gyro_y", "gyro_z"]].to_numpy()[1:] / dt
     accel = imu[["accel_x", "accel_y", "accel_z"]].to_numpy()[1:] / dt
     lla = traj[["lat", "lon", "alt"]].to_numpy().copy()
@@ -166,10 +187,19 @@ def _truth(kind: str, duration_s: float, rate_hz: float, lat_deg: float, heading
     return out
 
 
-def make_base(kind: str, duration_s: float = 120.0, rate_hz: float = 100.0, lat_deg: float = 45.0,
-              heading_deg: float = 30.0, seed: int = 0, sensor: SensorModel | str | None = "fog", *,
-              roll_deg: float = 0.5, pitch_deg: float = -0.3, start_s: float = 60.0
-              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, BaseTruth]:
+def make_base(
+    kind: str,
+    duration_s: float = 120.0,
+    rate_hz: float = 100.0,
+    lat_deg: float = 45.0,
+    heading_deg: float = 30.0,
+    seed: int = 0,
+    sensor: SensorModel | str | None = "fog",
+    *,
+    roll_deg: float = 0.5,
+    pitch_deg: float = -0.3,
+    start_s: float = 60.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, BaseTruth]:
     """One run of base ``kind`` (:data:`KINDS`): ``duration_s`` at ``rate_hz`` at latitude
     ``lat_deg``, mean pose (``roll_deg``, ``pitch_deg``, ``heading_deg``), the motion and the
     sensor errors drawn from ``seed`` (separate streams), ``sensor`` a :class:`SensorModel`, a
@@ -180,12 +210,23 @@ def make_base(kind: str, duration_s: float = 120.0, rate_hz: float = 100.0, lat_
         raise ValueError(f"unknown base {kind!r}; choose one of {', '.join(KINDS)}")
     if not (duration_s > 0 and rate_hz > 0 and -89.0 <= lat_deg <= 89.0):
         raise ValueError("make_base: need duration_s > 0, rate_hz > 0, |lat_deg| <= 89")
-    t, rph, v, lla, g0, a0 = _truth(kind, float(duration_s), float(rate_hz), float(lat_deg), float(heading_deg),
-                                    float(roll_deg), float(pitch_deg), int(seed), float(start_s))
+    t, rph, v, lla, g0, a0 = _truth(
+        kind,
+        float(duration_s),
+        float(rate_hz),
+        float(lat_deg),
+        float(heading_deg),
+        float(roll_deg),
+        float(pitch_deg),
+        int(seed),
+        float(start_s),
+    )
     model = SENSORS[sensor] if isinstance(sensor, str) else sensor
     if kind == "parked-engine":
-        model = replace(model if model is not None else SensorModel(arw_rad_sqrt_s=0.0, vrw_mps_sqrt_s=0.0, name="none"),
-                        engine_lines=tuple(model.engine_lines if model is not None else ()) + ENGINE_LINES)
+        model = replace(
+            model if model is not None else SensorModel(arw_rad_sqrt_s=0.0, vrw_mps_sqrt_s=0.0, name="none"),
+            engine_lines=tuple(model.engine_lines if model is not None else ()) + ENGINE_LINES,
+        )
     stamps = t[1:].copy()
     if model is None:
         g, a = g0.copy(), a0.copy()

@@ -50,8 +50,15 @@ def missing_tool(reason: str) -> None:
 
 
 class DaemonCycle:
-    def __init__(self, tmp: Path, *, prefix: list[str] | None = None, talker: str = "HE",
-                 on_0183: Callable[[bytes], None] | None = None, umask: int = -1) -> None:
+    def __init__(
+        self,
+        tmp: Path,
+        *,
+        prefix: list[str] | None = None,
+        talker: str = "HE",
+        on_0183: Callable[[bytes], None] | None = None,
+        umask: int = -1,
+    ) -> None:
         self.tmp = tmp
         self.umask = umask
         self.prefix = prefix or []
@@ -61,12 +68,25 @@ class DaemonCycle:
         tty.setraw(self.out_slave)
         self.n2k_log = tmp / "n2k.log"
         self.socket = str(tmp / "status.sock")
-        extra = ('[input.kvh1750]\nformat = "A"\n\n[output.nmea0183]\nenabled = true\n'
-                 f'url = "{os.ttyname(self.out_slave)}"\nbaudrate = 38400\nrate_hz = 5\ntalker = "{talker}"\n')
-        cfg = write_config(tmp, driver="kvh1750", url=self.link.path, rate_hz=RATE_HZ,
-                           channel=f"cycle-{uuid.uuid4().hex[:8]}", duration_s=DURATION_S, sensor="kvh1750",
-                           socket_path=self.socket, level="WARNING", extra=extra)
-        cfg.write_text(cfg.read_text().replace("bitrate = 250000\n", f'bitrate = 250000\nlog = "{self.n2k_log}"\n', 1))
+        extra = (
+            '[input.kvh1750]\nformat = "A"\n\n[output.nmea0183]\nenabled = true\n'
+            f'url = "{os.ttyname(self.out_slave)}"\nbaudrate = 38400\nrate_hz = 5\ntalker = "{talker}"\n'
+        )
+        cfg = write_config(
+            tmp,
+            driver="kvh1750",
+            url=self.link.path,
+            rate_hz=RATE_HZ,
+            channel=f"cycle-{uuid.uuid4().hex[:8]}",
+            duration_s=DURATION_S,
+            sensor="kvh1750",
+            socket_path=self.socket,
+            level="WARNING",
+            extra=extra,
+        )
+        cfg.write_text(
+            cfg.read_text().replace("bitrate = 250000\n", f'bitrate = 250000\nlog = "{self.n2k_log}"\n', 1)
+        )
         self.config = cfg
         self.nmea0183 = bytearray()
         self._stop = threading.Event()
@@ -79,15 +99,25 @@ class DaemonCycle:
     def start(self) -> DaemonCycle:
         cmd = [*self.prefix, sys.executable, "-m", "gyroservice", "run", "--config", str(self.config)]
         with open(self.stderr_path, "wb") as err:
-            self.proc = subprocess.Popen(cmd, stdout=err, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                         umask=self.umask)
+            self.proc = subprocess.Popen(
+                cmd, stdout=err, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, umask=self.umask
+            )
         pose = Pose(Site.from_deg(45.0, 7.0, 100.0), *np.radians(TRUE_DEG))
         from gyroservice.config import load_sensor_profile
 
-        blocks = simulate_static(pose, ImuErrors.from_profile(load_sensor_profile("kvh1750"), None), RATE_HZ,
-                                 600.0, seed=3, block_s=0.1)
-        self._spawn(lambda: emit(blocks, "kvh1750", RATE_HZ, port=PortAdapter(self.link), speed=SPEED,
-                                 stop=self._stop))
+        blocks = simulate_static(
+            pose,
+            ImuErrors.from_profile(load_sensor_profile("kvh1750"), None),
+            RATE_HZ,
+            600.0,
+            seed=3,
+            block_s=0.1,
+        )
+        self._spawn(
+            lambda: emit(
+                blocks, "kvh1750", RATE_HZ, port=PortAdapter(self.link), speed=SPEED, stop=self._stop
+            )
+        )
         self._spawn(self._read_0183)
         return self
 
@@ -97,6 +127,7 @@ class DaemonCycle:
                 fn()
             except OSError:
                 pass  # pty closed at the end
+
         t = threading.Thread(target=run, daemon=True)
         t.start()
         self._threads.append(t)
@@ -117,15 +148,19 @@ class DaemonCycle:
         end = time.monotonic() + timeout_s
         while time.monotonic() < end:
             if self.proc.poll() is not None:
-                raise AssertionError(f"daemon exited with {self.proc.returncode} while waiting for {what}:\n"
-                                     + self.stderr_path.read_text(errors="replace")[-3000:])
+                raise AssertionError(
+                    f"daemon exited with {self.proc.returncode} while waiting for {what}:\n"
+                    + self.stderr_path.read_text(errors="replace")[-3000:]
+                )
             try:
                 if pred():
                     return
             except (OSError, ValueError):
                 pass
             time.sleep(0.1)
-        raise AssertionError(f"timed out waiting for {what}:\n" + self.stderr_path.read_text(errors="replace")[-3000:])
+        raise AssertionError(
+            f"timed out waiting for {what}:\n" + self.stderr_path.read_text(errors="replace")[-3000:]
+        )
 
     def valid_headings_rad(self) -> list[float]:
         """Valid 127250 headings in the candump log so far."""
@@ -133,7 +168,11 @@ class DaemonCycle:
         if self.n2k_log.exists():
             for msg in CandumpReader(self.n2k_log):
                 fix = n2k.decode_fix(msg.arbitration_id, bytes(msg.data))
-                if fix is not None and fix.pgn == n2k.PGN_VESSEL_HEADING and fix.values["heading"] is not None:
+                if (
+                    fix is not None
+                    and fix.pgn == n2k.PGN_VESSEL_HEADING
+                    and fix.values["heading"] is not None
+                ):
                     out.append(fix.values["heading"])
         return out
 
@@ -145,8 +184,11 @@ class DaemonCycle:
         self.start()
         # navigation mode: the shipped KVH 1750 profile's 10.8 deg floor is above
         # [navigation] degraded_sigma_deg, so its heading is published as DEGRADED
-        self.wait(lambda: self.status()["state"] in ("ALIGNED", "NAVIGATING", "DEGRADED"), timeout_s,
-                  "a published heading (ALIGNED / DEGRADED) on the status socket")
+        self.wait(
+            lambda: self.status()["state"] in ("ALIGNED", "NAVIGATING", "DEGRADED"),
+            timeout_s,
+            "a published heading (ALIGNED / DEGRADED) on the status socket",
+        )
         self.wait(lambda: bool(self.valid_headings_rad()), 10.0, "a valid 127250 in the candump log")
         self.wait(lambda: bool(self.hdt_deg()), 10.0, "a valid HDT on the NMEA 0183 pty")
         st = self.status()

@@ -26,7 +26,7 @@ RATE_HZ = 100.0
 
 # Runs `gyroservice run` after patching in the fault named by $GYRO_INJECT. The injected
 # code prints FAULT_AT=<monotonic s> to stdout just before it raises.
-RUNNER = r'''
+RUNNER = r"""
 import os, sys, time
 kind = os.environ.get("GYRO_INJECT", "")
 calls = {"n": 0}
@@ -78,14 +78,32 @@ elif kind:
 
 from gyroservice.cli import main
 sys.exit(main(sys.argv[1:]))
-'''
+"""
 
 
-def fog_config(d: Path, url: str, *, channel: str, extra: str = "", socket_path: str | None = None,
-               duration_s: float = 5.0, input_extra: str = "") -> Path:
+def fog_config(
+    d: Path,
+    url: str,
+    *,
+    channel: str,
+    extra: str = "",
+    socket_path: str | None = None,
+    duration_s: float = 5.0,
+    input_extra: str = "",
+) -> Path:
     """A FOG100-over-serial daemon config in ``d`` (status socket ``d/status.sock``)."""
-    p = write_config(d, driver="fog100", url=url, rate_hz=RATE_HZ, channel=channel, duration_s=duration_s,
-                     sensor="fog100", level="INFO", socket_path=socket_path, extra=extra)
+    p = write_config(
+        d,
+        driver="fog100",
+        url=url,
+        rate_hz=RATE_HZ,
+        channel=channel,
+        duration_s=duration_s,
+        sensor="fog100",
+        level="INFO",
+        socket_path=socket_path,
+        extra=extra,
+    )
     if input_extra:
         p.write_text(p.read_text().replace("[input]\n", f"[input]\n{input_extra}\n", 1))
     return p
@@ -129,15 +147,26 @@ class Notifications:
 class DaemonProc:
     """``gyroservice run --config cfg`` as a subprocess (stdout/stderr collected)."""
 
-    def __init__(self, cfg_path: Path, d: Path, *, inject: str = "", watchdog_usec: int = 200_000,
-                 name: str = "notify") -> None:
+    def __init__(
+        self, cfg_path: Path, d: Path, *, inject: str = "", watchdog_usec: int = 200_000, name: str = "notify"
+    ) -> None:
         self.notes = Notifications(d / f"{name}.sock")
-        env = dict(os.environ, NOTIFY_SOCKET=self.notes.path, WATCHDOG_USEC=str(watchdog_usec),
-                   PYTHONUNBUFFERED="1", GYRO_INJECT=inject)
+        env = dict(
+            os.environ,
+            NOTIFY_SOCKET=self.notes.path,
+            WATCHDOG_USEC=str(watchdog_usec),
+            PYTHONUNBUFFERED="1",
+            GYRO_INJECT=inject,
+        )
         env.pop("WATCHDOG_PID", None)
         self.t_start = time.monotonic()
-        self.proc = subprocess.Popen([sys.executable, "-c", RUNNER, "run", "--config", str(cfg_path)],
-                                     env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        self.proc = subprocess.Popen(
+            [sys.executable, "-c", RUNNER, "run", "--config", str(cfg_path)],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
         self.t_exit: float | None = None
         self.stdout = self.stderr = ""
 
@@ -147,7 +176,9 @@ class DaemonProc:
             time.sleep(0.005)
         if self.proc.poll() is None:
             self.kill()
-            raise AssertionError(f"daemon still running after {timeout_s} s; stderr: {self.proc.stderr.read()}")
+            raise AssertionError(
+                f"daemon still running after {timeout_s} s; stderr: {self.proc.stderr.read()}"
+            )
         self.t_exit = time.monotonic()
         self.stdout, self.stderr = self.proc.communicate()
         return self.proc.returncode

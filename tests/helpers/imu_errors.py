@@ -55,8 +55,15 @@ def pyins_static(lat_deg: float, rph_deg: tuple, rate_hz: float, duration_s: flo
 
 
 @lru_cache(maxsize=4)
-def pyins_coning(lat_deg: float, rph_deg: tuple, rate_hz: float, duration_s: float,
-                 amp_rad_s: float, freq_hz: float, oversample: int = 20) -> tuple:
+def pyins_coning(
+    lat_deg: float,
+    rph_deg: tuple,
+    rate_hz: float,
+    duration_s: float,
+    amp_rad_s: float,
+    freq_hz: float,
+    oversample: int = 20,
+) -> tuple:
     """pyins truth for classical coning about the body z axis: roll = b sin(2 pi f t),
     pitch = b cos(2 pi f t) on top of the pose, b = amp / (2 pi f), so the body rate has
     amplitude ``amp_rad_s`` on x and y and the attitude returns every period. Generated at
@@ -106,8 +113,15 @@ def quantise(x: np.ndarray, lsb: float, dt: float, carry: bool) -> np.ndarray:
     return q / dt
 
 
-def knock(n: int, rate_hz: float, at_s: float, gyro_amp_rad_s: float = 2 * DEG,
-          accel_amp_mps2: float = 0.5 * 9.80665, freq_hz: float = 15.0, decay_s: float = 0.1) -> tuple:
+def knock(
+    n: int,
+    rate_hz: float,
+    at_s: float,
+    gyro_amp_rad_s: float = 2 * DEG,
+    accel_amp_mps2: float = 0.5 * 9.80665,
+    freq_hz: float = 15.0,
+    decay_s: float = 0.1,
+) -> tuple:
     """A knock that leaves the unit where it was: the attitude and the velocity follow a
     decaying oscillation e^(-t/tau) sin(2 pi f t) from ``at_s`` and return to zero, so the
     rates and specific forces (its derivatives, peak about the amplitudes given) integrate to
@@ -129,13 +143,26 @@ class Case:
     C_bn_true: np.ndarray
 
 
-def make_case(rng, *, lat_deg: float = 45.0, rph_deg=(2.0, -3.0, 30.0), rate_hz: float = 100.0,
-              duration_s: float = 60.0, noise: str = "white", arw: float = FOG_ARW_RAD_SQRT_S,
-              vrw: float = FOG_VRW_MPS_SQRT_S, cutoff_hz: float | None = None,
-              lsb_rad: float = KVH_ANGLE_LSB_RAD, lsb_mps: float = KVH_VELOCITY_LSB_MPS,
-              gyro_bias_rad_s=None, accel_bias_mps2=None, ramp_gyro_rad_s2=None,
-              glitch: tuple | None = None, knock_at_s: float | None = None,
-              coning: tuple | None = None) -> Case:
+def make_case(
+    rng,
+    *,
+    lat_deg: float = 45.0,
+    rph_deg=(2.0, -3.0, 30.0),
+    rate_hz: float = 100.0,
+    duration_s: float = 60.0,
+    noise: str = "white",
+    arw: float = FOG_ARW_RAD_SQRT_S,
+    vrw: float = FOG_VRW_MPS_SQRT_S,
+    cutoff_hz: float | None = None,
+    lsb_rad: float = KVH_ANGLE_LSB_RAD,
+    lsb_mps: float = KVH_VELOCITY_LSB_MPS,
+    gyro_bias_rad_s=None,
+    accel_bias_mps2=None,
+    ramp_gyro_rad_s2=None,
+    glitch: tuple | None = None,
+    knock_at_s: float | None = None,
+    coning: tuple | None = None,
+) -> Case:
     """pyins truth + errors. ``noise``: 'white', 'lowpass' (``cutoff_hz``, default 2 Hz at
     100 Hz, 5 Hz at 1 kHz), 'quant-carry', 'quant' (white noise, then quantised). Biases are
     body-fixed constants; ``ramp_gyro_rad_s2`` a body gyro bias slope from 0 at the first

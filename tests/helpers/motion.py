@@ -11,8 +11,15 @@ import numpy as np
 from scipy import signal
 
 
-def resonator(rng: np.random.Generator, n: int, dt_s: float, period_s: float, rms: float,
-              damping: float = 0.06, warmup_periods: float | None = None) -> np.ndarray:
+def resonator(
+    rng: np.random.Generator,
+    n: int,
+    dt_s: float,
+    period_s: float,
+    rms: float,
+    damping: float = 0.06,
+    warmup_periods: float | None = None,
+) -> np.ndarray:
     """A stationary narrow-band Gaussian process: white noise through the exactly
     discretised (impulse-invariant) resonator x'' + 2 z w x' + w^2 x = e, an AR(2) process
     x_k = 2 r cos(th) x_{k-1} - r^2 x_{k-2} + e_k with r = exp(-z w dt), th = w sqrt(1 - z^2) dt,
@@ -27,7 +34,11 @@ def resonator(rng: np.random.Generator, n: int, dt_s: float, period_s: float, rm
     th = w * np.sqrt(1.0 - damping**2) * dt_s
     a1, a2 = 2.0 * r * np.cos(th), -r * r
     var_unit = (1.0 + r * r) / ((1.0 - r * r) * ((1.0 + r * r) ** 2 - a1 * a1))
-    warm = int(np.ceil((warmup_periods if warmup_periods is not None else 8.0 / (damping * 2 * np.pi)) * period_s / dt_s))
+    warm = int(
+        np.ceil(
+            (warmup_periods if warmup_periods is not None else 8.0 / (damping * 2 * np.pi)) * period_s / dt_s
+        )
+    )
     e = rng.standard_normal(n + warm) * (rms / np.sqrt(var_unit))
     return signal.lfilter([1.0], [1.0, -a1, -a2], e)[warm:]
 
@@ -43,7 +54,9 @@ def smooth_step(t_s: np.ndarray, amplitude: float, t0_s: float, rise_s: float) -
     return amplitude * 0.5 * (1.0 - np.cos(np.pi * u))
 
 
-def knock(t_s: np.ndarray, amplitude: float, t0_s: float, freq_hz: float, width_s: float, phase_rad: float) -> np.ndarray:
+def knock(
+    t_s: np.ndarray, amplitude: float, t0_s: float, freq_hz: float, width_s: float, phase_rad: float
+) -> np.ndarray:
     """A Gaussian-windowed oscillation about ``t0_s``: the base rings and returns to where it was."""
     x = np.asarray(t_s) - t0_s
     return amplitude * np.exp(-((x / width_s) ** 2)) * np.sin(2.0 * np.pi * freq_hz * x + phase_rad)

@@ -48,7 +48,7 @@ def main(argv: list[str]) -> int:
     if "--" not in argv:
         print(__doc__, file=sys.stderr)
         return 2
-    opts, cmd = argv[:argv.index("--")], argv[argv.index("--") + 1:]
+    opts, cmd = argv[: argv.index("--")], argv[argv.index("--") + 1 :]
     deny: list[str] = []
     if opts[:1] == ["--deny"] and len(opts) == 2:
         deny = [n for n in opts[1].split(",") if n]

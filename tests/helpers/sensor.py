@@ -51,7 +51,13 @@ class SensorModel:
     name: str = field(default="custom", compare=False)
 
     def __post_init__(self) -> None:
-        for k in ("arw_rad_sqrt_s", "vrw_mps_sqrt_s", "gyro_quantum_rad", "accel_quantum_mps", "engine_wander"):
+        for k in (
+            "arw_rad_sqrt_s",
+            "vrw_mps_sqrt_s",
+            "gyro_quantum_rad",
+            "accel_quantum_mps",
+            "engine_wander",
+        ):
             v = getattr(self, k)
             if not (np.isfinite(v) and v >= 0):
                 raise ValueError(f"SensorModel.{k} must be finite and >= 0, got {v}")
@@ -67,8 +73,13 @@ FOG_LOWPASS = SensorModel(lowpass_hz=2.0, name="fog-lowpass2Hz")
 FOG_QUANT = SensorModel(gyro_quantum_rad=0.1 * ARCSEC, accel_quantum_mps=125.0 * UG, name="fog-quantised")
 #: An RLG-like real unit: ARW 0.002 deg/sqrt(h), VRW 20 ug/sqrt(Hz), the real recording's quanta
 #: (0.1 arcsec, 125 ug*s, remainder carried). Its engine lines come with the ``parked-engine`` base.
-RLG_REAL = SensorModel(arw_rad_sqrt_s=0.002 * DEG / 60.0, vrw_mps_sqrt_s=20.0 * UG,
-                       gyro_quantum_rad=0.1 * ARCSEC, accel_quantum_mps=125.0 * UG, name="rlg-real")
+RLG_REAL = SensorModel(
+    arw_rad_sqrt_s=0.002 * DEG / 60.0,
+    vrw_mps_sqrt_s=20.0 * UG,
+    gyro_quantum_rad=0.1 * ARCSEC,
+    accel_quantum_mps=125.0 * UG,
+    name="rlg-real",
+)
 SENSORS = {s.name: s for s in (FOG, FOG_LOWPASS, FOG_QUANT, RLG_REAL)}
 
 
@@ -77,7 +88,9 @@ def white(rng: np.random.Generator, n: int, density: float, rate_hz: float) -> n
     return rng.standard_normal((n, 3)) * density * np.sqrt(rate_hz)
 
 
-def low_passed(rng: np.random.Generator, n: int, density: float, rate_hz: float, cutoff_hz: float) -> np.ndarray:
+def low_passed(
+    rng: np.random.Generator, n: int, density: float, rate_hz: float, cutoff_hz: float
+) -> np.ndarray:
     """White noise through a 2nd-order Butterworth low-pass, unit DC gain (warmed up)."""
     b, a = signal.butter(2, cutoff_hz, fs=rate_hz)
     warm = int(5 * rate_hz / cutoff_hz)
@@ -94,7 +107,9 @@ def quantise_carry(x: np.ndarray, quantum: float, dt_s: float) -> np.ndarray:
     return np.diff(np.vstack([np.zeros((1, x.shape[1])), counts_cum]), axis=0) * (quantum / dt_s)
 
 
-def vibration_lines(rng: np.random.Generator, n: int, rate_hz: float, lines: tuple, wander: float) -> tuple[np.ndarray, np.ndarray]:
+def vibration_lines(
+    rng: np.random.Generator, n: int, rate_hz: float, lines: tuple, wander: float
+) -> tuple[np.ndarray, np.ndarray]:
     """Engine-like vibration: per line an oscillating angle / velocity of amplitude amp / w
     whose phase advances at the line's frequency times (1 + a slow random wander, rms
     ``wander``, correlation ~10 s), on three axes with fixed random mixing; returned as the
@@ -120,8 +135,13 @@ def vibration_lines(rng: np.random.Generator, n: int, rate_hz: float, lines: tup
     return g, a
 
 
-def apply_sensor(model: SensorModel, rng: np.random.Generator, t_s: np.ndarray, gyro_rad_s: np.ndarray,
-                 accel_mps2: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def apply_sensor(
+    model: SensorModel,
+    rng: np.random.Generator,
+    t_s: np.ndarray,
+    gyro_rad_s: np.ndarray,
+    accel_mps2: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """The unit's output for error-free interval means at stamps ``t_s`` (evenly spaced).
     Order: noise, biases, ramp, steps, vibration lines, then quantisation (last, as the unit does)."""
     n = len(t_s)

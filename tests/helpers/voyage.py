@@ -81,10 +81,24 @@ def _turns(t: np.ndarray, turns: Turns, peak_dps: float) -> tuple[np.ndarray, np
 
 
 @lru_cache(maxsize=8)
-def ship_truth(rate_hz: float = 100.0, duration_s: float = 900.0, *, lat_deg: float = 45.0, heading0_deg: float = 30.0,
-               speed_mps: float = 5.0, start_s: float = 20.0, speed_up_s: float = 60.0, turns: Turns = TURNS_15MIN,
-               turn_rate_dps: float = 3.0, roll_deg: float = 4.0, roll_period_s: float = 9.0, pitch_deg: float = 1.5,
-               pitch_period_s: float = 6.0, stop_s: float | None = None, seed: int = 0) -> ShipTruth:
+def ship_truth(
+    rate_hz: float = 100.0,
+    duration_s: float = 900.0,
+    *,
+    lat_deg: float = 45.0,
+    heading0_deg: float = 30.0,
+    speed_mps: float = 5.0,
+    start_s: float = 20.0,
+    speed_up_s: float = 60.0,
+    turns: Turns = TURNS_15MIN,
+    turn_rate_dps: float = 3.0,
+    roll_deg: float = 4.0,
+    roll_period_s: float = 9.0,
+    pitch_deg: float = 1.5,
+    pitch_period_s: float = 6.0,
+    stop_s: float | None = None,
+    seed: int = 0,
+) -> ShipTruth:
     """The ship's truth and its error-free IMU data (see the module docstring). Cached."""
     from pyins import sim  # type: ignore[import-untyped]
 
@@ -109,8 +123,15 @@ def ship_truth(rate_hz: float = 100.0, duration_s: float = 900.0, *, lat_deg: fl
     accel = imu[["accel_x", "accel_y", "accel_z"]].to_numpy()[1:] / dt
     lla = traj[["lat", "lon", "alt"]].to_numpy().copy()
     lla[:, :2] *= DEG
-    return ShipTruth(t, lla, np.column_stack([roll, pitch, heading]), traj[["VN", "VE", "VD"]].to_numpy(),
-                     gyro, accel, heading_rate)
+    return ShipTruth(
+        t,
+        lla,
+        np.column_stack([roll, pitch, heading]),
+        traj[["VN", "VE", "VD"]].to_numpy(),
+        gyro,
+        accel,
+        heading_rate,
+    )
 
 
 def position_error_ned_m(lla_est: np.ndarray, lla_true: np.ndarray) -> np.ndarray:
@@ -118,9 +139,13 @@ def position_error_ned_m(lla_est: np.ndarray, lla_true: np.ndarray) -> np.ndarra
     from gyroservice.earth import radii_m
 
     rm, rn = radii_m(lla_true[0])
-    return np.array([(lla_est[0] - lla_true[0]) * (rm + lla_true[2]),
-                     (lla_est[1] - lla_true[1]) * (rn + lla_true[2]) * np.cos(lla_true[0]),
-                     -(lla_est[2] - lla_true[2])])
+    return np.array(
+        [
+            (lla_est[0] - lla_true[0]) * (rm + lla_true[2]),
+            (lla_est[1] - lla_true[1]) * (rn + lla_true[2]) * np.cos(lla_true[0]),
+            -(lla_est[2] - lla_true[2]),
+        ]
+    )
 
 
 def fog_class_profile(rate_hz: float = 100.0) -> SensorProfile:
@@ -128,9 +153,17 @@ def fog_class_profile(rate_hz: float = 100.0) -> SensorProfile:
     factor; accelerometers as the fog100 profile (50 ug bias, 10 ug instability, 10 ug/sqrt(Hz))."""
     from gyroservice.config.profiles import SensorProfile
 
-    return SensorProfile(name="FOG class (navigation requirement)", rate_hz=rate_hz, gyro_bias_sigma_dph=0.003, gyro_arw_dpsh=0.0005,
-                         gyro_bias_instability_dph=0.0, accel_bias_sigma_ug=50.0, accel_vrw_mpsph=0.005884,
-                         accel_bias_instability_ug=10.0, gyro_scale_factor_sigma_ppm=30.0)
+    return SensorProfile(
+        name="FOG class (navigation requirement)",
+        rate_hz=rate_hz,
+        gyro_bias_sigma_dph=0.003,
+        gyro_arw_dpsh=0.0005,
+        gyro_bias_instability_dph=0.0,
+        accel_bias_sigma_ug=50.0,
+        accel_vrw_mpsph=0.005884,
+        accel_bias_instability_ug=10.0,
+        gyro_scale_factor_sigma_ppm=30.0,
+    )
 
 
 def draw_errors(profile: SensorProfile, rng: np.random.Generator) -> ImuErrors:
@@ -139,14 +172,26 @@ def draw_errors(profile: SensorProfile, rng: np.random.Generator) -> ImuErrors:
 
     e = ImuErrors.from_profile(profile, rng)
     sf = rng.normal(0.0, (profile.gyro_scale_factor_sigma_ppm or 0.0) * 1e-6, 3)
-    return ImuErrors(gyro_matrix=np.diag(sf), gyro_bias_rad_s=e.gyro_bias_rad_s, accel_bias_mps2=e.accel_bias_mps2,
-                     gyro_arw_rad_sqrt_s=e.gyro_arw_rad_sqrt_s, accel_vrw_mps_sqrt_s=e.accel_vrw_mps_sqrt_s,
-                     gyro_bias_instability_rad_s=e.gyro_bias_instability_rad_s,
-                     accel_bias_instability_mps2=e.accel_bias_instability_mps2)
+    return ImuErrors(
+        gyro_matrix=np.diag(sf),
+        gyro_bias_rad_s=e.gyro_bias_rad_s,
+        accel_bias_mps2=e.accel_bias_mps2,
+        gyro_arw_rad_sqrt_s=e.gyro_arw_rad_sqrt_s,
+        accel_vrw_mps_sqrt_s=e.accel_vrw_mps_sqrt_s,
+        gyro_bias_instability_rad_s=e.gyro_bias_instability_rad_s,
+        accel_bias_instability_mps2=e.accel_bias_instability_mps2,
+    )
 
 
-def noisy_blocks(truth: ShipTruth | VoyageTruth, errors: ImuErrors, seed: int, block_s: float = 1.0,
-                 noise: str = "white", start: int = 0, stop: int | None = None) -> Iterator[ImuBlock]:
+def noisy_blocks(
+    truth: ShipTruth | VoyageTruth,
+    errors: ImuErrors,
+    seed: int,
+    block_s: float = 1.0,
+    noise: str = "white",
+    start: int = 0,
+    stop: int | None = None,
+) -> Iterator[ImuBlock]:
     """ImuBlocks of the truth with ``errors`` (the project's error model: matrix, bias,
     white noise, bias instability) or, ``noise="lowpassed"``, the white parts replaced by
     :mod:`imu_errors`'s low-passed (an internal filter at 30 Hz or 0.4 x the rate) and
@@ -159,9 +204,16 @@ def noisy_blocks(truth: ShipTruth | VoyageTruth, errors: ImuErrors, seed: int, b
     rng = np.random.default_rng(seed)
     stop = len(truth.gyro_rad_s) if stop is None else stop
     white = noise == "white"
-    src = NoiseSource(errors if white else ImuErrors(gyro_bias_instability_rad_s=errors.gyro_bias_instability_rad_s,
-                                                     accel_bias_instability_mps2=errors.accel_bias_instability_mps2),
-                      dt, rng)
+    src = NoiseSource(
+        errors
+        if white
+        else ImuErrors(
+            gyro_bias_instability_rad_s=errors.gyro_bias_instability_rad_s,
+            accel_bias_instability_mps2=errors.accel_bias_instability_mps2,
+        ),
+        dt,
+        rng,
+    )
     per = max(1, int(round(block_s * rate_hz)))
     if not white:
         from . import imu_errors as ie
@@ -179,8 +231,14 @@ def noisy_blocks(truth: ShipTruth | VoyageTruth, errors: ImuErrors, seed: int, b
         yield ImuBlock(truth.t_s[1:][sl], g, a, np.ones(len(g), dtype=bool))
 
 
-def aligned_solution(truth: ShipTruth, errors: ImuErrors, profile: SensorProfile, rng: np.random.Generator,
-                     align_s: float = 300.0, k: int = 0) -> Solution:
+def aligned_solution(
+    truth: ShipTruth,
+    errors: ImuErrors,
+    profile: SensorProfile,
+    rng: np.random.Generator,
+    align_s: float = 300.0,
+    k: int = 0,
+) -> Solution:
     """The Solution a still-base gyrocompass of ``align_s`` leaves at sample ``k``: its
     errors balance the unit's biases (heading = -b_E / (W cos L), north tilt = -b_aE / g,
     east tilt = b_aN / g) plus the white-noise part of the still bound, and its sigmas are
@@ -197,24 +255,42 @@ def aligned_solution(truth: ShipTruth, errors: ImuErrors, profile: SensorProfile
     a_n = C_bn.T @ errors.accel_bias_mps2
     s_head = errors.gyro_arw_rad_sqrt_s / (w_h * np.sqrt(align_s))
     s_tilt = errors.accel_vrw_mps_sqrt_s / (g * np.sqrt(align_s))
-    phi = np.array([-a_n[1] / g + rng.normal(0, s_tilt), a_n[0] / g + rng.normal(0, s_tilt),
-                    -b_n[1] / w_h + rng.normal(0, s_head)])
+    phi = np.array(
+        [
+            -a_n[1] / g + rng.normal(0, s_tilt),
+            a_n[0] / g + rng.normal(0, s_tilt),
+            -b_n[1] / w_h + rng.normal(0, s_head),
+        ]
+    )
     C_nb_est = exp_so3(phi) @ C_bn.T
     head_sigma = np.hypot(s_head, profile.gyro_bias_sigma_rad_s / w_h)
     tilt_sigma = np.hypot(s_tilt, profile.accel_bias_sigma_mps2 / g)
-    return Solution("synthetic-still", C_nb_est.T, float(np.degrees(head_sigma)), float(np.degrees(tilt_sigma)),
-                    duration_s=align_s, sigma_basis="still-base bound + bias floor")
+    return Solution(
+        "synthetic-still",
+        C_nb_est.T,
+        float(np.degrees(head_sigma)),
+        float(np.degrees(tilt_sigma)),
+        duration_s=align_s,
+        sigma_basis="still-base bound + bias floor",
+    )
 
 
 # ---------------------------------------------------------------- the under-way voyage
 SEA_COMPONENTS = 40
 SEA_BANDWIDTH = 0.12  # 1-sigma of the spectrum, relative to the peak frequency
 #: the swell: (amplitude, period s) of roll, pitch, yaw (deg), surge, heave (m)
-SWELL = {"roll": (3.0, 10.0), "pitch": (1.5, 7.0), "yaw": (0.5, 12.0), "surge": (0.2, 25.0), "heave": (0.5, 8.0)}
+SWELL = {
+    "roll": (3.0, 10.0),
+    "pitch": (1.5, 7.0),
+    "yaw": (0.5, 12.0),
+    "surge": (0.2, 25.0),
+    "heave": (0.5, 8.0),
+}
 
 
-def narrow_band(t: np.ndarray, amplitude: float, period_s: float, rng: np.random.Generator
-                ) -> tuple[np.ndarray, np.ndarray]:
+def narrow_band(
+    t: np.ndarray, amplitude: float, period_s: float, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
     """A narrow-band random process and its time derivative at ``t``: rms
     ``amplitude / sqrt(2)``, spectrum a Gaussian about ``1 / period_s`` (see the module
     docstring)."""
@@ -250,8 +326,9 @@ class VoyageTruth:
         return dcm_bn_from_euler(*self.rph_rad[k])
 
 
-def turns_to(course_deg: float, heading0_deg: float, depart_s: float, speed_up_s: float,
-             peak_dps: float) -> tuple[tuple[float, float], ...]:
+def turns_to(
+    course_deg: float, heading0_deg: float, depart_s: float, speed_up_s: float, peak_dps: float
+) -> tuple[tuple[float, float], ...]:
     """Three turns (+90, -60, then whatever ends on ``course_deg``; starts 30 s apart
     after the speed-up) from ``heading0_deg``."""
     last = (course_deg - heading0_deg - 30.0 + 180.0) % 360.0 - 180.0
@@ -264,10 +341,20 @@ def turns_to(course_deg: float, heading0_deg: float, depart_s: float, speed_up_s
 
 
 @lru_cache(maxsize=8)
-def voyage_truth(rate_hz: float = 100.0, *, lat_deg: float = 45.0, course_deg: float = 180.0,
-                 quay_swell: float = 1.0, quay_s: float = 240.0, leg_s: float = 600.0, speed_mps: float = 5.0,
-                 speed_up_s: float = 60.0, heading0_deg: float = 30.0, turn_rate_dps: float = 4.0,
-                 seed: int = 0) -> VoyageTruth:
+def voyage_truth(
+    rate_hz: float = 100.0,
+    *,
+    lat_deg: float = 45.0,
+    course_deg: float = 180.0,
+    quay_swell: float = 1.0,
+    quay_s: float = 240.0,
+    leg_s: float = 600.0,
+    speed_mps: float = 5.0,
+    speed_up_s: float = 60.0,
+    heading0_deg: float = 30.0,
+    turn_rate_dps: float = 4.0,
+    seed: int = 0,
+) -> VoyageTruth:
     """The voyage (module docstring): ``quay_s`` at the quay, moored in
     ``quay_swell`` of the open sea's swell (0: still, a calm harbour; surge and heave
     included, no drift), the swell growing to the open sea's as the ship leaves; a smooth speed-up to ``speed_mps``; three
@@ -292,7 +379,9 @@ def voyage_truth(rate_hz: float = 100.0, *, lat_deg: float = 45.0, course_deg: f
     heading = heading0_deg * DEG + _turns(t, turns, turn_rate_dps)[0] + env * sea["yaw"][0] * DEG
     x = np.clip((t - quay_s) / speed_up_s, 0.0, 1.0)
     speed = speed_mps * x * x * (3.0 - 2.0 * x)
-    course = heading0_deg * DEG + _turns(t, turns, turn_rate_dps)[0]  # over ground: the heading without the yaw sway
+    course = (
+        heading0_deg * DEG + _turns(t, turns, turn_rate_dps)[0]
+    )  # over ground: the heading without the yaw sway
     surge_v = env * sea["surge"][1] + denv * sea["surge"][0]
     heave_v = env * sea["heave"][1] + denv * sea["heave"][0]
     along = speed + surge_v
@@ -304,8 +393,16 @@ def voyage_truth(rate_hz: float = 100.0, *, lat_deg: float = 45.0, course_deg: f
     accel = imu[["accel_x", "accel_y", "accel_z"]].to_numpy()[1:] / dt
     lla = traj[["lat", "lon", "alt"]].to_numpy().copy()
     lla[:, :2] *= DEG
-    return VoyageTruth(t, lla, np.column_stack([roll, pitch, heading]), traj[["VN", "VE", "VD"]].to_numpy(),
-                       gyro, accel, quay_s, leg0)
+    return VoyageTruth(
+        t,
+        lla,
+        np.column_stack([roll, pitch, heading]),
+        traj[["VN", "VE", "VD"]].to_numpy(),
+        gyro,
+        accel,
+        quay_s,
+        leg0,
+    )
 
 
 def daemon_config(d: Path, lat_deg: float, duration_s: float, rate_hz: float = 100.0) -> Config:
@@ -314,17 +411,38 @@ def daemon_config(d: Path, lat_deg: float, duration_s: float, rate_hz: float = 1
     from .harness import write_config
     from gyroservice.config import load_config
 
-    path = write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file", rate_hz=rate_hz,
-                        channel="can0", duration_s=duration_s, sensor="fog100", level="WARNING")
+    path = write_config(
+        d,
+        driver="kvh1750",
+        url=str(d / "cap.bin"),
+        transport="file",
+        rate_hz=rate_hz,
+        channel="can0",
+        duration_s=duration_s,
+        sensor="fog100",
+        level="WARNING",
+    )
     text = path.read_text().replace("latitude_deg = 45.0", f"latitude_deg = {lat_deg}")
-    text = text.replace("longitude_deg = 7.0", "longitude_deg = 10.0").replace("height_m = 100.0", "height_m = 0.0")
+    text = text.replace("longitude_deg = 7.0", "longitude_deg = 10.0").replace(
+        "height_m = 100.0", "height_m = 0.0"
+    )
     path.write_text(text.replace('method = "differential"', 'method = "auto"'))
     return load_config(path)
 
 
-def daemon_voyage(d: Path, quay_swell: float, course_deg: float, lat_deg: float, *, quay_s: float = 240.0,
-                  align_s: float = 120.0, seed: int = 3, sea_seed: int = 0, rate_hz: float = 100.0,
-                  step_s: float = 0.5) -> dict[str, Any]:
+def daemon_voyage(
+    d: Path,
+    quay_swell: float,
+    course_deg: float,
+    lat_deg: float,
+    *,
+    quay_s: float = 240.0,
+    align_s: float = 120.0,
+    seed: int = 3,
+    sea_seed: int = 0,
+    rate_hz: float = 100.0,
+    step_s: float = 0.5,
+) -> dict[str, Any]:
     """A voyage (:func:`voyage_truth`) through the daemon's pipeline in ``step_s`` steps, the
     unit's errors drawn from the profile (``seed``). Returns the truth, the pipeline, the
     rows (one per published step: sample count, heading error deg (down component of the
@@ -336,8 +454,9 @@ def daemon_voyage(d: Path, quay_swell: float, course_deg: float, lat_deg: float,
     from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
 
-    tr = voyage_truth(rate_hz, lat_deg=lat_deg, course_deg=course_deg, quay_swell=quay_swell, quay_s=quay_s,
-                      seed=sea_seed)
+    tr = voyage_truth(
+        rate_hz, lat_deg=lat_deg, course_deg=course_deg, quay_swell=quay_swell, quay_s=quay_s, seed=sea_seed
+    )
     cfg = daemon_config(d, lat_deg, align_s, rate_hz)
     pipe = Pipeline(EngineOptions.from_config(cfg))
     err = draw_errors(cfg.sensor_profile, np.random.default_rng(seed))
@@ -352,7 +471,15 @@ def daemon_voyage(d: Path, quay_swell: float, course_deg: float, lat_deg: float,
         if pipe.state.publishes_heading and pipe._C_nb is not None:
             e = math.degrees(float(attitude_error_ned(pipe._C_nb.T, tr.C_bn(k))[2]))
             sigma_rad, nav = pipe.snapshot.sigma_rad, pipe.nav
-            assert sigma_rad is not None and nav is not None, "a published heading has a sigma and a navigator"
+            assert sigma_rad is not None and nav is not None, (
+                "a published heading has a sigma and a navigator"
+            )
             rows.append((k, e, math.degrees(sigma_rad), pipe.realign.refinements, nav.in_place, pipe.state))
-    return {"quay_swell": quay_swell, "truth": tr, "pipe": pipe, "rows": rows, "departure": at_departure,
-            "end": pipe.navigation_status()}
+    return {
+        "quay_swell": quay_swell,
+        "truth": tr,
+        "pipe": pipe,
+        "rows": rows,
+        "departure": at_departure,
+        "end": pipe.navigation_status(),
+    }

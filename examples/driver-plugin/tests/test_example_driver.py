@@ -33,8 +33,9 @@ def frame(seq, t_us, gyro_counts, accel_counts, status=1):
 
 
 #: the README's known-answer frame
-KNOWN = bytes.fromhex("e5 1a 07 40 42 0f 00 e8 03 00 00 30 f8 ff ff d9 1c 01 00 00 00 00 00 00 00 00 00 "
-                      "c6 5c 6a ff 01 ab 11")
+KNOWN = bytes.fromhex(
+    "e5 1a 07 40 42 0f 00 e8 03 00 00 30 f8 ff ff d9 1c 01 00 00 00 00 00 00 00 00 00 c6 5c 6a ff 01 ab 11"
+)
 
 
 def test_known_frame_decodes_to_si():
@@ -60,7 +61,7 @@ def test_bad_crc_garbage_and_split_reads():
     bad[10] ^= 0x40
     stream = b"\x00\xe5junk" + good[0] + good[1] + bytes(bad) + good[3] + good[4] + good[5]
     d = ExampleImuDriver(RATE_HZ)
-    out = ImuBlock.concat([d.feed(stream[i:i + 5]) for i in range(0, len(stream), 5)])
+    out = ImuBlock.concat([d.feed(stream[i : i + 5]) for i in range(0, len(stream), 5)])
     assert out.gyro_rad_s[:, 0].tolist() == pytest.approx([0, 1e-9, 3e-9, 4e-9, 5e-9])
     assert d.stats.rejects["crc"] == 1 and d.stats.gaps == 1 and d.stats.frames_ok == 5
 
@@ -76,7 +77,9 @@ def test_encode_round_trip():
     t = np.arange(50) / RATE_HZ
     g, a = rng.normal(0, 0.1, (50, 3)), rng.normal(0, 5, (50, 3))
     d = ExampleImuDriver(RATE_HZ, {"axes": "FLU", "gyro_lsb_rad_s": 1e-8})
-    b = ExampleImuDriver(RATE_HZ, {"axes": "FLU", "gyro_lsb_rad_s": 1e-8}).feed(d.encode(ImuBlock.from_arrays(t, g, a)))
+    b = ExampleImuDriver(RATE_HZ, {"axes": "FLU", "gyro_lsb_rad_s": 1e-8}).feed(
+        d.encode(ImuBlock.from_arrays(t, g, a))
+    )
     np.testing.assert_allclose(b.gyro_rad_s, g, atol=0.5e-8)
     np.testing.assert_allclose(b.accel_mps2, a, atol=0.5e-6)
 
@@ -148,7 +151,9 @@ def test_check_config_validates_its_options(tmp_path):
     assert ok.returncode == 0, ok.stderr
     bad = gyroservice("check-config", str(write_config(tmp_path, "gyro_lsb = 1e-8")))
     assert bad.returncode != 0
-    assert "input.example-imu.gyro_lsb: unknown key; did you mean 'gyro_lsb_rad_s'?" in bad.stderr + bad.stdout
+    assert (
+        "input.example-imu.gyro_lsb: unknown key; did you mean 'gyro_lsb_rad_s'?" in bad.stderr + bad.stdout
+    )
     rng = gyroservice("check-config", str(write_config(tmp_path, "gyro_lsb_rad_s = 0.5")))
     assert "input.example-imu.gyro_lsb_rad_s: 0.5 rad/s is outside" in rng.stderr + rng.stdout
 
@@ -156,12 +161,33 @@ def test_check_config_validates_its_options(tmp_path):
 def test_replay_of_a_capture_aligns(tmp_path):
     """gyroservice simulate writes EXIMU frames (the driver's encoder), gyroservice replay runs
     the daemon pipeline over them: the attitude comes back."""
-    sim = gyroservice("simulate", "--format", "example-imu", "--sensor", "kvh1750", "--no-bias", "--lat", "45",
-                      "--roll", "1", "--pitch", "-2", "--heading", "30", "--rate", "200", "--duration", "70",
-                      "--speed", "0", "-o", str(tmp_path / "cap.bin"))
+    sim = gyroservice(
+        "simulate",
+        "--format",
+        "example-imu",
+        "--sensor",
+        "kvh1750",
+        "--no-bias",
+        "--lat",
+        "45",
+        "--roll",
+        "1",
+        "--pitch",
+        "-2",
+        "--heading",
+        "30",
+        "--rate",
+        "200",
+        "--duration",
+        "70",
+        "--speed",
+        "0",
+        "-o",
+        str(tmp_path / "cap.bin"),
+    )
     assert sim.returncode == 0, sim.stderr
     cap = (tmp_path / "cap.bin").read_bytes()
-    cap = cap[:34 * 100] + b"\xe5\x1a garbage" + cap[34 * 100:]  # a glitch on the line
+    cap = cap[: 34 * 100] + b"\xe5\x1a garbage" + cap[34 * 100 :]  # a glitch on the line
     (tmp_path / "cap.bin").write_bytes(cap)
     cfg = write_config(tmp_path, 'axes = "FRD"')
     r = gyroservice("replay", str(tmp_path / "cap.bin"), "-c", str(cfg), "--no-publish")
