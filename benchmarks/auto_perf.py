@@ -17,8 +17,7 @@ import os
 import subprocess
 from pathlib import Path
 
-
-from benchmarks import perf_daemon as pd  # noqa: E402
+from benchmarks import perf_daemon as pd
 
 METHODS = ("differential", "auto")
 

@@ -141,7 +141,7 @@ def _cli(argv: list[str]) -> tuple[int, str, str]:
             code = main(argv)
     except SystemExit as exc:
         code = exc.code if isinstance(exc.code, int) else 2
-    except Exception as exc:  # noqa: BLE001 - a crash of the program under test is a result, not a bench failure
+    except Exception as exc:  # a crash of the program under test is a result, not a bench failure
         return 99, out.getvalue(), err.getvalue() + f"\ncrash: {type(exc).__name__}: {exc}"
     return code, out.getvalue(), err.getvalue()
 

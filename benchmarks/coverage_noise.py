@@ -20,19 +20,18 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 
+from gyroservice.config.profiles import load_sensor_profile
 from tests.helpers.imu_errors import (
     DEG,
     DPH,
     FOG_ARW_RAD_SQRT_S,
     KVH_ARW_RAD_SQRT_S,
     KVH_VRW_MPS_SQRT_S,
-    UG,  # noqa: E402
+    UG,
     heading_sigma_bound_rad,
     make_case,
 )
-from tests.helpers.robust_common import coverage, run  # noqa: E402
-
-from gyroservice.config.profiles import load_sensor_profile  # noqa: E402
+from tests.helpers.robust_common import coverage, run
 
 METHODS = ["coarse", "coarse-direct", "differential", "fine"]
 KVH = dict(arw=KVH_ARW_RAD_SQRT_S, vrw=KVH_VRW_MPS_SQRT_S)

@@ -34,7 +34,7 @@ import numpy as np
 from scipy import stats
 
 from gyroservice.constants import MPS2_PER_UG, RAD_S_PER_DPH
-from gyroservice.faults import BiasStepDetector, Z_THRESHOLD
+from gyroservice.faults import Z_THRESHOLD, BiasStepDetector
 from gyroservice.samples import ImuBlock
 
 DEG = math.pi / 180.0

@@ -76,11 +76,11 @@ def main() -> int:
     env = dict(os.environ)
     if args.src:
         env["PYTHONPATH"] = args.src + os.pathsep + env.get("PYTHONPATH", "")
-    from tests.helpers.harness import write_config
     from gyroservice.drivers import make_driver
     from gyroservice.earth import Site
-    from gyroservice.wire.candump import format_line
     from gyroservice.sim import ImuErrors, Pose, simulate_static
+    from gyroservice.wire.candump import format_line
+    from tests.helpers.harness import write_config
 
     with tempfile.TemporaryDirectory(prefix="gs-hostile-") as tmp_s:
         tmp = Path(tmp_s)

@@ -26,13 +26,11 @@ from pathlib import Path
 
 import numpy as np
 
-
-from benchmarks.perf_daemon import EXE, Daemon, Port, blocks, config, profile  # noqa: E402
-
-from tests.helpers.harness import PtyLink  # noqa: E402
-from gyroservice.wire import nmea2000 as n2k  # noqa: E402
-from gyroservice.output.candump import CandumpReader  # noqa: E402
-from gyroservice.sim.stream import emit  # noqa: E402
+from benchmarks.perf_daemon import EXE, Daemon, Port, blocks, config, profile
+from gyroservice.output.candump import CandumpReader
+from gyroservice.sim.stream import emit
+from gyroservice.wire import nmea2000 as n2k
+from tests.helpers.harness import PtyLink
 
 RATE_HZ = 200.0
 PERIOD_S = 0.1

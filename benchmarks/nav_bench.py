@@ -41,20 +41,19 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 
+from gyroservice.aiding.records import Position, SpeedCourse
+from gyroservice.attitude import attitude_error_ned
+from gyroservice.earth import Site, radii_m
+from gyroservice.nav import Navigator
+from gyroservice.state import BaseMotion
 from tests.helpers.voyage import (
     aligned_solution,
     draw_errors,
     fog_class_profile,
-    noisy_blocks,  # noqa: E402
+    noisy_blocks,
     position_error_ned_m,
     ship_truth,
 )
-
-from gyroservice.aiding.records import Position, SpeedCourse  # noqa: E402
-from gyroservice.attitude import attitude_error_ned  # noqa: E402
-from gyroservice.earth import Site, radii_m  # noqa: E402
-from gyroservice.nav import Navigator  # noqa: E402
-from gyroservice.state import BaseMotion  # noqa: E402
 
 RATE_HZ = 100.0
 AIDED_RATE_HZ = 50.0
@@ -191,9 +190,9 @@ def zupt_stop(rate_hz):
 
 def cost(duration_s=3600.0):
     """The library alone at 1 kHz on the project's quay-sway simulator (data made first)."""
+    from gyroservice.aligners.base import Solution
     from gyroservice.sim.imu import ImuErrors
     from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
-    from gyroservice.aligners.base import Solution
 
     rate = 1000.0
     prof = fog_class_profile(rate)

@@ -49,12 +49,12 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 
-from gyroservice.daemon.status import query_status  # noqa: E402
-from tests.helpers.harness import PtyLink, write_config  # noqa: E402
-from gyroservice.drivers import make_driver  # noqa: E402
-from gyroservice.earth import Site  # noqa: E402
-from gyroservice.sim import ImuErrors, Pose, simulate_static  # noqa: E402
-from gyroservice.sim.stream import emit  # noqa: E402
+from gyroservice.daemon.status import query_status
+from gyroservice.drivers import make_driver
+from gyroservice.earth import Site
+from gyroservice.sim import ImuErrors, Pose, simulate_static
+from gyroservice.sim.stream import emit
+from tests.helpers.harness import PtyLink, write_config
 
 FRAME = 36  # KVH 1750 Format A
 CLK_TCK = os.sysconf("SC_CLK_TCK")

@@ -26,11 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
-
-from benchmarks import perf_daemon as pd  # noqa: E402
-from gyroservice.samples import ImuBlock  # noqa: E402
-from gyroservice.sim import ImuErrors  # noqa: E402
-from gyroservice.sim.trajectory import Motion, Sinusoid, Trajectory, simulate_trajectory  # noqa: E402
+from benchmarks import perf_daemon as pd
+from gyroservice.samples import ImuBlock
+from gyroservice.sim import ImuErrors
+from gyroservice.sim.trajectory import Motion, Sinusoid, Trajectory, simulate_trajectory
 
 STILL_S = 75.0  # > the 60 s alignment of perf_daemon.bench_rss's config
 UNDER_WAY = Motion(

@@ -26,10 +26,9 @@ from pathlib import Path
 
 import numpy as np
 
-
-from benchmarks import perf_daemon as pd  # noqa: E402
-from gyroservice.sim import ImuErrors  # noqa: E402
-from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory  # noqa: E402
+from benchmarks import perf_daemon as pd
+from gyroservice.sim import ImuErrors
+from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
 
 DELTA = {"format": "A", "gyro_output": "delta"}
 EXTRA = 'gyro_output = "delta"\n\n[stationarity]\nmax_rate_dps = 20.0\nmax_vibration_mg = 300.0\n'

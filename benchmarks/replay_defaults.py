@@ -23,9 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
-
-from benchmarks import perf_daemon as pd  # noqa: E402
-from benchmarks import perf_nav as pn  # noqa: E402
+from benchmarks import perf_daemon as pd
+from benchmarks import perf_nav as pn
 
 NAV_OFF = "\n[navigation]\nenabled = false\n"
 CONFIGS = {

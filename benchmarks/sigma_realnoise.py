@@ -32,15 +32,12 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 
-from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, UG, make_case, quantise  # noqa: E402
-from tests.helpers.robust_common import coverage, run  # noqa: E402
-
-from gyroservice.aligners.sway import SwayAligner  # noqa: E402
-from gyroservice.attitude import attitude_error_ned  # noqa: E402
-from gyroservice.constants import RAD_PER_ARCSEC  # noqa: E402
-from gyroservice.earth import Site  # noqa: E402
-from gyroservice.samples import ImuBlock  # noqa: E402
-from gyroservice.sim.imu import ImuErrors  # noqa: E402
+from gyroservice.aligners.sway import SwayAligner
+from gyroservice.attitude import attitude_error_ned
+from gyroservice.constants import RAD_PER_ARCSEC
+from gyroservice.earth import Site
+from gyroservice.samples import ImuBlock
+from gyroservice.sim.imu import ImuErrors
 from gyroservice.sim.trajectory import (
     Motion,
     Sinusoid,
@@ -48,7 +45,9 @@ from gyroservice.sim.trajectory import (
     named_motion,
     narrow_band,
     simulate_trajectory,
-)  # noqa: E402
+)
+from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, UG, make_case, quantise
+from tests.helpers.robust_common import coverage, run
 
 GYRO_COUNT_RAD = 0.1 * RAD_PER_ARCSEC
 ACCEL_COUNT_MPS = 125.0 * UG  # 125 ug s per count: a velocity increment

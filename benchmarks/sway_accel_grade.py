@@ -24,10 +24,9 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import brentq
 
-
-from benchmarks import sway_bench as sb  # noqa: E402
-from gyroservice.aligners.sway_model import swaying_base_bound_rad  # noqa: E402
-from gyroservice.earth import Site  # noqa: E402
+from benchmarks import sway_bench as sb
+from gyroservice.aligners.sway_model import swaying_base_bound_rad
+from gyroservice.earth import Site
 
 #: R-SWAY's targets: motion -> {window length (s): largest RMS / still-base bound}
 TARGETS = {

@@ -25,12 +25,12 @@ from types import SimpleNamespace
 import numpy as np
 
 from gyroservice.aligners.base import make_aligner
-from gyroservice.errors import AlignmentError
 from gyroservice.aligners.sway import SwayAligner
 from gyroservice.aligners.sway_filter import displacement_model, expm, lyapunov
 from gyroservice.aligners.sway_model import swaying_base_bound_rad
 from gyroservice.attitude import attitude_error_ned
 from gyroservice.earth import OMEGA_IE_RAD_S, Site
+from gyroservice.errors import AlignmentError
 from gyroservice.sim.imu import ImuErrors
 from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
 

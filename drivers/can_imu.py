@@ -17,19 +17,17 @@ sample; each dropped frame counts once under a reject reason.
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any, Optional
-
 import math
+from pathlib import Path
+from typing import Any
 
 import can
 import cantools
 import numpy as np
-
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from gyroservice.ranges import _short  # the config errors' way of quoting
 from gyroservice.drivers import CanDriver, DriverOptions, checking_files, config_path
+from gyroservice.ranges import _short  # the config errors' way of quoting
 from gyroservice.resources import data_path
 from gyroservice.safe_io import MIB, UnsafeFileError, read_capped
 from gyroservice.samples import ImuBlock
@@ -97,11 +95,11 @@ MAX_DBC_BYTES = 8 * MIB
 class CanImuOptions(DriverOptions):
     """``[input.can-imu]`` (see :class:`CanImuDriver`)."""
 
-    dbc: Optional[str] = None
-    counter_signal: Optional[str] = None
-    gyro_signals: Optional[list[str]] = None
-    accel_signals: Optional[list[str]] = None
-    messages: Optional[list[str]] = Field(default=None, max_length=64)
+    dbc: str | None = None
+    counter_signal: str | None = None
+    gyro_signals: list[str] | None = None
+    accel_signals: list[str] | None = None
+    messages: list[str] | None = Field(default=None, max_length=64)
 
     @field_validator("dbc")
     @classmethod
@@ -109,7 +107,7 @@ class CanImuOptions(DriverOptions):
         return config_path(v, info)
 
     @model_validator(mode="after")
-    def _dbc_describes_the_imu(self, info: ValidationInfo) -> "CanImuOptions":
+    def _dbc_describes_the_imu(self, info: ValidationInfo) -> CanImuOptions:
         """The DBC is a regular file under MAX_DBC_BYTES that cantools parses, and the
         driver finds its counter, gyro and accelerometer signals in it (the driver itself
         is built from these options, so config and driver cannot differ)."""
@@ -120,14 +118,14 @@ class CanImuOptions(DriverOptions):
             cantools.database.load_string(text, database_format="dbc")
         except UnsafeFileError as e:
             raise ValueError(f"dbc: {e}") from None
-        except Exception as e:  # noqa: BLE001 - cantools raises many types on bad input
+        except Exception as e:  # cantools raises many types on bad input
             raise ValueError(
                 f"dbc: {self.dbc}: not a DBC file cantools can read "
                 f"({type(e).__name__}: {_short(str(e), 200)})"
             ) from None
         try:
             CanImuDriver(100.0, self.driver_dict())
-        except Exception as e:  # noqa: BLE001 - any refusal of the driver names the DBC
+        except Exception as e:  # any refusal of the driver names the DBC
             raise ValueError(
                 f"dbc: {self.dbc}: does not hold the IMU messages the can-imu driver "
                 f"needs: {type(e).__name__}: {_short(str(e), 200)}"
@@ -254,7 +252,7 @@ class CanImuDriver(CanDriver):
             try:
                 vals = decode(bytes(msg.data))
                 c = int(vals[self.counter_signal])
-            except Exception:  # noqa: BLE001 - cantools raises several types on bad data
+            except Exception:  # cantools raises several types on bad data
                 st.rejects["undecodable"] += 1
                 continue
             reason = _bad_value(vals, checked)

@@ -38,7 +38,7 @@ def never_raise(method: Callable[Concatenate[_D, _P], ImuBlock]) -> Callable[Con
     def guarded(self: _D, /, *args: _P.args, **kwargs: _P.kwargs) -> ImuBlock:
         try:
             return method(self, *args, **kwargs)
-        except Exception:  # noqa: BLE001 - the contract is "never raises"
+        except Exception:  # the contract is "never raises"
             if not self.stats.flags["internal_error"]:
                 log.exception("%s driver: internal error, state reset", self.name)
             self.stats.flags["internal_error"] += 1

@@ -12,7 +12,6 @@ tables (m x 256) are built once per length and each column step is one lookup an
 from __future__ import annotations
 
 import binascii
-
 from collections.abc import Callable
 from typing import Any
 

@@ -23,10 +23,9 @@ from the sequence counter.
 
 from __future__ import annotations
 
-from typing import Any, Literal, Optional, Union
+from typing import Any, Literal
 
 import numpy as np
-
 from pydantic import field_validator, model_validator
 
 from gyroservice.drivers import DriverOptions, integer, real
@@ -59,18 +58,18 @@ class Fog100Options(DriverOptions):
     """``[input.fog100]`` (see :class:`Fog100Driver`); the aliases of :data:`SYNONYMS`
     are accepted and must agree with their key."""
 
-    sync: Optional[Union[str, list[int]]] = None
-    endianness: Optional[Literal["big", "little"]] = None
-    byteorder: Optional[Literal["big", "little"]] = None
-    value_type: Optional[Literal["int32", "float32"]] = None
-    crc: Optional[Literal["crc16", "crc32"]] = None
+    sync: str | list[int] | None = None
+    endianness: Literal["big", "little"] | None = None
+    byteorder: Literal["big", "little"] | None = None
+    value_type: Literal["int32", "float32"] | None = None
+    crc: Literal["crc16", "crc32"] | None = None
     # one count of the frame's int32 (or the float32 scale, 1.0): 1e-12 rad/s is far
     # finer than any FOG's resolution, 1 rad/s per count far coarser than any IMU's
-    gyro_lsb_rad_s: Optional[real(1e-12, 1, "rad/s")] = None
-    gyro_lsb: Optional[real(1e-12, 1, "rad/s")] = None
-    accel_lsb_mps2: Optional[real(1e-12, 10, "m/s^2")] = None
-    accel_lsb: Optional[real(1e-12, 10, "m/s^2")] = None
-    status_ok_mask: Optional[integer(0, 255)] = None  # the status byte
+    gyro_lsb_rad_s: real(1e-12, 1, "rad/s") | None = None
+    gyro_lsb: real(1e-12, 1, "rad/s") | None = None
+    accel_lsb_mps2: real(1e-12, 10, "m/s^2") | None = None
+    accel_lsb: real(1e-12, 10, "m/s^2") | None = None
+    status_ok_mask: integer(0, 255) | None = None  # the status byte
 
     @field_validator("sync")
     @classmethod
@@ -93,7 +92,7 @@ class Fog100Options(DriverOptions):
         return v
 
     @model_validator(mode="after")
-    def _synonyms(self) -> "Fog100Options":
+    def _synonyms(self) -> Fog100Options:
         for a, b in SYNONYMS.items():
             va, vb = getattr(self, a), getattr(self, b)
             if va is not None and vb is not None and va != vb:

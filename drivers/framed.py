@@ -8,7 +8,6 @@ sequence-counter gaps, duplicates, time order, value checks, reject counting.
 from __future__ import annotations
 
 import abc
-
 from dataclasses import dataclass
 from typing import Any
 

@@ -20,7 +20,7 @@ Gaps are counted from the sequence counter in both formats.
 
 from __future__ import annotations
 
-from typing import Any, Literal, Optional
+from typing import Any, Literal
 
 import numpy as np
 
@@ -65,10 +65,10 @@ assert DTYPE_A.itemsize == 36 and DTYPE_B.itemsize == 40
 class Kvh1750Options(DriverOptions):
     """``[input.kvh1750]``: as configured on the unit (see :class:`Kvh1750Driver`)."""
 
-    format: Optional[Literal["A", "B"]] = None
-    gyro_output: Optional[Literal["rate", "delta"]] = None
-    gyro_unit: Optional[Literal["rad", "deg"]] = None
-    temperature_c: Optional[integer(-100, 200, "deg C")] = None  # temperature the simulator encodes
+    format: Literal["A", "B"] | None = None
+    gyro_output: Literal["rate", "delta"] | None = None
+    gyro_unit: Literal["rad", "deg"] | None = None
+    temperature_c: integer(-100, 200, "deg C") | None = None  # temperature the simulator encodes
 
 
 class Kvh1750Driver(FramedStreamDriver):

@@ -17,8 +17,8 @@ import pytest
 
 from gyroservice.aligners.base import STILL, SWAYING_OK, TWO_POSITIONS, aligner_class, make_aligner, methods
 from gyroservice.earth import Site
-from gyroservice.wire.nmea2000 import AlignmentState
 from gyroservice.state import BaseMotion, DaemonState
+from gyroservice.wire.nmea2000 import AlignmentState
 
 SITE = Site.from_deg(45.0)
 BUILT_INS = {"coarse", "coarse-direct", "differential", "fine", "two-position", "sway"}
@@ -245,9 +245,9 @@ def test_two_position_on_the_pipelines_verdicts_matches_its_own_classifier(tmp_p
     from gyroservice.config import load_config
     from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
-    from tests.helpers.harness import write_config
     from gyroservice.sim import ImuErrors, Pose
     from gyroservice.sim.two_position import simulate_two_position
+    from tests.helpers.harness import write_config
 
     p = write_config(
         tmp_path,

@@ -219,8 +219,8 @@ NAV_OFF = "\n[navigation]\nenabled = false\n"
 
 
 def _service(tmp_path, method, duration_s=60.0):
-    from tests.helpers.harness import write_config
     from gyroservice.daemon.service import GyroService
+    from tests.helpers.harness import write_config
 
     cfg_path = write_config(
         tmp_path,

@@ -6,11 +6,12 @@ not timed (benchmarks/align_perf.py measures the time)."""
 import numpy as np
 import pytest
 
-from gyroservice.aligners import auto as auto_mod, two_position as tp
+from gyroservice.aligners import auto as auto_mod
+from gyroservice.aligners import two_position as tp
 from gyroservice.aligners.base import WindowContext, make_aligner
-from gyroservice.errors import AlignmentError
 from gyroservice.config.profiles import load_sensor_profile
 from gyroservice.earth import Site
+from gyroservice.errors import AlignmentError
 from gyroservice.samples import ImuBlock
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.two_position import simulate_two_position
@@ -241,10 +242,10 @@ def test_the_daemon_hands_auto_its_still_windows_between_refinements_in_runs(tmp
     """Aligned, navigation off, nothing to decide: the pipeline gives auto the still windows
     up to the next refinement in one call (Pipeline._quiet), and it solves at the same
     samples with the same results as when every window goes on its own."""
-    from tests.helpers.harness import write_config
     from gyroservice.config import load_config
     from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
+    from tests.helpers.harness import write_config
 
     p = write_config(
         tmp_path,

@@ -12,7 +12,6 @@ from gyroservice.aligners.auto import FRAGMENT_MIN_FRACTION
 from gyroservice.cli import main
 from gyroservice.io_csv import write_csv
 from gyroservice.samples import ImuBlock
-
 from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, make_case, white
 
 RATE = 100.0

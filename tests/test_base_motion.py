@@ -12,7 +12,6 @@ from gyroservice.sim.imu import ImuErrors
 from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
 from gyroservice.state import BaseMotion
 from gyroservice.stationarity import StationarityMonitor
-
 from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, make_case, white
 
 RATE = 100.0

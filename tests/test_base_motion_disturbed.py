@@ -15,7 +15,6 @@ from gyroservice.config.profiles import load_sensor_profile
 from gyroservice.samples import ImuBlock
 from gyroservice.state import BaseMotion
 from gyroservice.stationarity import StationarityMonitor, infer_quantum
-
 from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, make_case, quantise, white
 
 RATE = 100.0

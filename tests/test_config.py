@@ -12,7 +12,6 @@ from hypothesis import strategies as st
 
 import gyroservice
 from gyroservice import config as C
-from gyroservice_drivers.can_imu import DEFAULT_DBC
 from gyroservice.config import (
     Config,
     ConfigError,
@@ -23,6 +22,7 @@ from gyroservice.config import (
     save_sensor_profile,
     sensor_profile_dir,
 )
+from gyroservice_drivers.can_imu import DEFAULT_DBC
 
 REPO = Path(gyroservice.__file__).resolve().parent.parent
 # config/gyroservice.toml and config/sim.toml are examples in the source tree, not package data
@@ -319,13 +319,12 @@ def test_can_transport(tmp_path):
 
 def test_third_party_driver_table(tmp_path, monkeypatch):
     """An installed third-party driver's table is validated by its own Options model."""
-    from typing import Optional
 
     from gyroservice.drivers import DriverOptions, StreamDriver, integer
 
     class AcmeOptions(DriverOptions):
-        anything: Optional[integer(0, 10)] = None
-        goes: Optional[str] = None
+        anything: integer(0, 10) | None = None
+        goes: str | None = None
 
     class Acme(StreamDriver):
         name, Options = "acme", AcmeOptions

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
-from gyroservice.config import sensor_profile_dir
 from gyroservice import cli
+from gyroservice.config import sensor_profile_dir
 from tests.test_config import BASE, to_toml, with_
 
 REPO = Path(__file__).resolve().parent.parent

@@ -16,12 +16,12 @@ from hypothesis import strategies as st
 
 import gyroservice_drivers.crc as crc_module
 from gyroservice.samples import ImuBlock
-from gyroservice_drivers.crc import CRC16_CCITT_FALSE
-from gyroservice_drivers.lexer import FrameLexer, python_scan
 from gyroservice_drivers.can_imu import CanImuDriver
+from gyroservice_drivers.crc import CRC16_CCITT_FALSE
 from gyroservice_drivers.csv_driver import CsvDriver
 from gyroservice_drivers.fog100 import Fog100Driver
 from gyroservice_drivers.kvh1750 import Kvh1750Driver
+from gyroservice_drivers.lexer import FrameLexer, python_scan
 
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

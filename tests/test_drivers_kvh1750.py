@@ -12,12 +12,12 @@ from crccheck.crc import Crc16CcittFalse, Crc32Mpeg2
 
 from gyroservice.drivers import available_drivers, load_driver, make_driver
 from gyroservice.samples import ImuBlock
-from gyroservice_drivers.crc import CRC16_CCITT_FALSE, CRC32_MPEG2
-from gyroservice_drivers.lexer import FrameLexer, python_scan
 from gyroservice_drivers.can_imu import CanImuDriver
+from gyroservice_drivers.crc import CRC16_CCITT_FALSE, CRC32_MPEG2
 from gyroservice_drivers.csv_driver import CsvDriver
 from gyroservice_drivers.fog100 import Fog100Driver
 from gyroservice_drivers.kvh1750 import Kvh1750Driver
+from gyroservice_drivers.lexer import FrameLexer, python_scan
 
 G0 = 9.80665
 

@@ -103,9 +103,9 @@ def test_replay_of_a_psins_file_aligns(tmp_path):
     heading 200 deg at 45 N), counts of 0.1 arcsec and 1 ug*s (a quantum under the motion
     gate's 1 mg, so this is the driver's test, not the gate's): ``replay`` with
     ``driver = "psins"`` aligns within 0.05 deg."""
-    from tests.helpers.harness import write_config
     from gyroservice.config import load_config
     from gyroservice.daemon.commands import replay
+    from tests.helpers.harness import write_config
 
     counts = still_counts(45.0, (0.2, -0.3, 200.0), 100.0, 40.0, ascale_ug_s=1.0)
     imu = write_psins(tmp_path / "still.imu", counts, lat=45.0, ascale=1.0)

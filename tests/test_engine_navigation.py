@@ -11,14 +11,14 @@ import math
 
 import numpy as np
 import pytest
-from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth
 
-from tests.helpers.harness import write_config
 from gyroservice.config import load_config
 from gyroservice.config.profiles import save_sensor_profile
 from gyroservice.engine.options import EngineOptions
 from gyroservice.engine.pipeline import Pipeline
 from gyroservice.state import DaemonState
+from tests.helpers.harness import write_config
+from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth
 
 RATE_HZ = 200.0
 DURATION_S = 300.0

@@ -13,11 +13,11 @@ import math
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
-from tests.helpers.harness import write_config
 
 from gyroservice.config import load_config
 from gyroservice.engine.options import EngineOptions
 from gyroservice.engine.pipeline import Pipeline
+from tests.helpers.harness import write_config
 
 DT_S = 0.001
 

@@ -17,8 +17,8 @@ from gyroservice.engine.realignment import (
     REFINE_GAIN,
     REFINE_JUMP_SIGMAS,
     REFINE_NAV_GROWTH,
-    RealignMode,
     Realignment,
+    RealignMode,
 )
 
 

@@ -273,10 +273,10 @@ def test_real_recording_with_a_vertical_accel_step_is_flagged(lasergyro):
 
 
 def test_pipeline_flags_the_step_in_status_and_restarts_the_alignment(tmp_path, caplog):
-    from tests.helpers.harness import write_config
     from gyroservice.config import load_config
     from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
+    from tests.helpers.harness import write_config
 
     cfg = load_config(
         write_config(
@@ -318,12 +318,11 @@ def test_pipeline_raises_no_bias_step_on_a_swaying_base(tmp_path, kind, seed):
     means carry the sway's tilt and acceleration (tens of mg), which the detector must not
     read as a bias step (fed, it flagged a 63 mg "step" at 12 000 sigma on the first case and
     restarted the alignment): the pipeline watches still windows only."""
-    from tests.helpers import make_base
-
-    from tests.helpers.harness import write_config
     from gyroservice.config import load_config
     from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
+    from tests.helpers import make_base
+    from tests.helpers.harness import write_config
 
     path = write_config(
         tmp_path,

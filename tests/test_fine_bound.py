@@ -7,9 +7,9 @@ import pytest
 from gyroservice.aligners.base import make_aligner
 from gyroservice.aligners.coarse import triad_bn
 from gyroservice.attitude import attitude_error_ned
-from gyroservice.quat import exp_so3
 from gyroservice.config.profiles import load_sensor_profile
 from gyroservice.earth import OMEGA_IE_RAD_S, Site
+from gyroservice.quat import exp_so3
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 
 FOG100 = load_sensor_profile("fog100")

@@ -84,7 +84,7 @@ class Gpsd:
     def poll(self) -> None:
         try:
             self._buf += self.sock.recv(65536)
-        except (TimeoutError, socket.timeout):
+        except TimeoutError:
             return
         *lines, self._buf = self._buf.split(b"\n")
         for ln in lines:

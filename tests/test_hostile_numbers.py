@@ -21,10 +21,10 @@ import pytest
 
 from gyroservice import jsonsafe
 from gyroservice.aligners.base import Solution
-from gyroservice.errors import AlignmentError
 from gyroservice.cli import main
 from gyroservice.config import SensorProfile, load_sensor_profile
 from gyroservice.earth import Site
+from gyroservice.errors import AlignmentError
 from gyroservice.io_csv import write_csv
 from gyroservice.samples import ImuBlock
 from gyroservice.sim import ImuErrors, Pose, simulate_static
@@ -231,7 +231,7 @@ def test_fine_with_a_zero_prior_answers_its_limit_not_nan(still_csv, capsys, mon
     has, the solve then makes inf - inf: NaN, exit 0). A zero prior is now the tightest one
     the filter represents, so the answer is the limit of small priors: the same heading
     as the smallest valid profile values give, finite, exit 0."""
-    import gyroservice.cli as cli
+    from gyroservice import cli
     from gyroservice.aligners import fine
 
     measured = fine.FineAligner._mean_noise_covariance
@@ -627,7 +627,7 @@ def test_real_recording_characterize_then_fine_never_nan(tmp_path, capsys):
 def test_real_recording_with_the_old_zero_profile_is_finite(capsys, monkeypatch):
     """The exact figures `characterize` used to write for the recording (accelerometer
     sigmas 0), built past validation: fine answers finite (it printed NaN and exited 0)."""
-    import gyroservice.cli as cli
+    from gyroservice import cli
 
     assert REAL is not None
     old = SensorProfile.model_construct(

@@ -13,12 +13,12 @@ import pytest
 pyins_earth = pytest.importorskip("pyins.earth")
 pyins_sim = pytest.importorskip("pyins.sim")
 
-from gyroservice import earth  # noqa: E402
-from gyroservice.aligners.base import make_aligner  # noqa: E402
-from gyroservice.aligners.coarse import consistency_check  # noqa: E402
-from gyroservice.attitude import dcm_bn_from_euler  # noqa: E402
-from gyroservice.earth import Site  # noqa: E402
-from gyroservice.samples import ImuBlock  # noqa: E402
+from gyroservice import earth
+from gyroservice.aligners.base import make_aligner
+from gyroservice.aligners.coarse import consistency_check
+from gyroservice.attitude import dcm_bn_from_euler
+from gyroservice.earth import Site
+from gyroservice.samples import ImuBlock
 
 DPH = np.pi / 180 / 3600
 UG = 9.80665e-6

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tests.helpers.voyage import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, ship_truth
 
 from gyroservice.aligners.base import Solution
 from gyroservice.attitude import attitude_error_ned
@@ -16,6 +15,7 @@ from gyroservice.earth import Site
 from gyroservice.nav import Navigator, NavigatorOptions
 from gyroservice.nav.filter import BA, BG, N_STATES, PHI, initial_state
 from gyroservice.state import BaseMotion
+from tests.helpers.voyage import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, ship_truth
 
 RATE_HZ = 50.0
 RUNS = 6

@@ -7,6 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
+from gyroservice.aiding.records import Position, SpeedCourse, WaterSpeed
+from gyroservice.attitude import attitude_error_ned
+from gyroservice.earth import Site, radii_m
+from gyroservice.nav import Navigator, NavigatorOptions
+from gyroservice.state import BaseMotion
 from tests.helpers.voyage import (
     aligned_solution,
     draw_errors,
@@ -15,12 +21,6 @@ from tests.helpers.voyage import (
     position_error_ned_m,
     ship_truth,
 )
-
-from gyroservice.aiding.records import Position, SpeedCourse, WaterSpeed
-from gyroservice.attitude import attitude_error_ned
-from gyroservice.earth import Site, radii_m
-from gyroservice.nav import Navigator, NavigatorOptions
-from gyroservice.state import BaseMotion
 
 RATE_HZ = 25.0
 KN_MPS = 1852.0 / 3600.0

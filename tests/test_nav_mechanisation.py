@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tests.helpers.voyage import DEG, position_error_ned_m, ship_truth
 
 from gyroservice.attitude import attitude_error_ned, dcm_bn_from_euler
 from gyroservice.nav.mechanisation import Mechanisation
 from gyroservice.quat import quat_from_dcm, quat_to_dcm
+from tests.helpers.voyage import DEG, position_error_ned_m, ship_truth
 
 
 def _run(truth, rate_hz, block_s=1.0, major_rate_hz=100.0, sizes=None):

@@ -15,14 +15,6 @@ import logging
 
 import numpy as np
 import pytest
-from tests.helpers.voyage import (
-    aligned_solution,
-    draw_errors,
-    fog_class_profile,
-    noisy_blocks,
-    position_error_ned_m,
-    ship_truth,
-)
 
 from gyroservice.aiding.records import Position, SpeedCourse
 from gyroservice.attitude import attitude_error_ned
@@ -31,6 +23,14 @@ from gyroservice.nav import Navigator, NavigatorOptions
 from gyroservice.nav import measurements as meas
 from gyroservice.samples import ImuBlock
 from gyroservice.state import BaseMotion
+from tests.helpers.voyage import (
+    aligned_solution,
+    draw_errors,
+    fog_class_profile,
+    noisy_blocks,
+    position_error_ned_m,
+    ship_truth,
+)
 
 RATE_HZ = 25.0
 T_END_S = 800.0

@@ -16,13 +16,13 @@ import math
 import numpy as np
 import pytest
 
-from tests.helpers.harness import write_config
 from gyroservice.attitude import attitude_error_ned, dcm_bn_from_euler
 from gyroservice.config import load_config
+from gyroservice.earth import Site
 from gyroservice.engine.options import EngineOptions
 from gyroservice.engine.pipeline import Pipeline
-from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
+from tests.helpers.harness import write_config
 
 RATE_HZ = 100.0
 HEADING_RAD = math.radians(77.0)

@@ -8,13 +8,13 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from tests.helpers.voyage import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, ship_truth
 
 from gyroservice.attitude import attitude_error_ned
 from gyroservice.earth import Site
 from gyroservice.nav import Navigator, NavigatorOptions
 from gyroservice.samples import ImuBlock
 from gyroservice.state import BaseMotion
+from tests.helpers.voyage import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, ship_truth
 
 RATE_HZ = 50.0
 DURATION_S = 120.0

@@ -19,9 +19,9 @@ import math
 
 import numpy as np
 import pytest
-from tests.helpers.voyage import daemon_voyage
 
 from gyroservice.state import DaemonState
+from tests.helpers.voyage import daemon_voyage
 
 RATE_HZ = 100.0
 STEP_S = 0.5  # one process() call
@@ -132,10 +132,10 @@ def test_a_refinement_that_would_jump_is_refused(tmp_path):
     import dataclasses
 
     from gyroservice.attitude import attitude_error_ned
-    from gyroservice.quat import exp_so3
+    from gyroservice.earth import Site
     from gyroservice.engine.options import EngineOptions
     from gyroservice.engine.pipeline import Pipeline
-    from gyroservice.earth import Site
+    from gyroservice.quat import exp_so3
     from gyroservice.sim import ImuErrors, Pose, simulate_static
     from tests.helpers.voyage import daemon_config
 

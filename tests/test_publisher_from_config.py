@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-from tests.helpers.harness import write_config
 from gyroservice.config import load_config
 from gyroservice.integrity import Integrity, Verdict
-from gyroservice.snapshot import Snapshot
 from gyroservice.output.publisher import publisher_from_config
+from gyroservice.snapshot import Snapshot
 from gyroservice.state import DaemonState
+from tests.helpers.harness import write_config
 
 
 def test_publisher_from_config_carries_the_product_and_writes_the_file(tmp_path):

@@ -20,19 +20,18 @@ import pytest
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
-from tests.helpers.aiding import FakePipe  # noqa: E402
-from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth  # noqa: E402
-from tests.test_e2e_nav_pty import cog_sog_frame  # noqa: E402
-
-from gyroservice.aiding.inputs import AidingFeed, n2k_source  # noqa: E402
-from tests.helpers.harness import write_config  # noqa: E402
-from gyroservice.config.profiles import save_sensor_profile  # noqa: E402
-from gyroservice.cli import main  # noqa: E402
-from gyroservice.drivers import make_driver  # noqa: E402
-from gyroservice.earth import radii_m  # noqa: E402
-from gyroservice.output.candump import CandumpReader  # noqa: E402
-from gyroservice.wire.candump import format_line  # noqa: E402
-from gyroservice.samples import ImuBlock  # noqa: E402
+from gyroservice.aiding.inputs import AidingFeed, n2k_source
+from gyroservice.cli import main
+from gyroservice.config.profiles import save_sensor_profile
+from gyroservice.drivers import make_driver
+from gyroservice.earth import radii_m
+from gyroservice.output.candump import CandumpReader
+from gyroservice.samples import ImuBlock
+from gyroservice.wire.candump import format_line
+from tests.helpers.aiding import FakePipe
+from tests.helpers.harness import write_config
+from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth
+from tests.test_e2e_nav_pty import cog_sog_frame
 
 RATE_HZ = 200.0
 T_END_S = 150.0

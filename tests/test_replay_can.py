@@ -6,12 +6,12 @@ import pytest
 
 from gyroservice.config import load_config
 from gyroservice.daemon.commands import replay
-from tests.helpers.harness import write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
 from gyroservice.output.candump import CandumpWriter
-from gyroservice.wire.candump import parse_line
 from gyroservice.sim import ImuErrors, Pose, simulate_static
+from gyroservice.wire.candump import parse_line
+from tests.helpers.harness import write_config
 
 RATE = 100.0
 SECONDS = 30.0

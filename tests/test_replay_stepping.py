@@ -14,16 +14,16 @@ import pytest
 
 from gyroservice.config import load_config
 from gyroservice.daemon.commands import REPLAY_STEP_S, replay
-from gyroservice.engine.options import EngineOptions
-from gyroservice.engine.pipeline import Pipeline
-from tests.helpers.harness import write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
+from gyroservice.engine.options import EngineOptions
+from gyroservice.engine.pipeline import Pipeline
 from gyroservice.integrity import IntegrityRule
 from gyroservice.output.publisher import Nmea2000Publisher
 from gyroservice.samples import ImuBlock
-from gyroservice.state import BaseMotion
 from gyroservice.sim import ImuErrors, Pose, simulate_static
+from gyroservice.state import BaseMotion
+from tests.helpers.harness import write_config
 
 RATE = 200.0
 T_END = 75.0
@@ -276,9 +276,8 @@ def test_replay_of_a_moving_capture_equals_the_step_by_step_loop(short_dir, chun
     turns (PyPI python-ins truth, tests/helpers/voyage.py). The navigator takes whole windows,
     the follower carries its attitude to every step's end, the rate of turn is the change
     of heading over the step: replay gives the plain loop's bytes."""
-    from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth
-
     from gyroservice.config.profiles import save_sensor_profile
+    from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth
 
     d = short_dir
     save_sensor_profile(fog_class_profile(RATE), d / "fogclass.toml")

@@ -18,9 +18,9 @@ import pytest
 from gyroservice.config.profiles import load_sensor_profile
 from tests.helpers.imu_errors import (
     DPH,
+    FOG_ARW_RAD_SQRT_S,
     KVH_ARW_RAD_SQRT_S,
     KVH_VRW_MPS_SQRT_S,
-    FOG_ARW_RAD_SQRT_S,
     UG,
     heading_sigma_bound_rad,
     make_case,

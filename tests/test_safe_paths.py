@@ -10,18 +10,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from gyroservice.config import load_config
 from gyroservice import cli
+from gyroservice.config import load_config
 from gyroservice.daemon import commands
-from tests.helpers.harness import write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
+from gyroservice.file_rotation import SizeBudget
 from gyroservice.io_csv import CsvFormatError, read_csv_blocks
 from gyroservice.output import candump as candump_files
-from gyroservice.wire import candump
-from gyroservice.file_rotation import SizeBudget
 from gyroservice.safe_io import UnsafeFileError, capped_lines
 from gyroservice.sim import ImuErrors, Pose, simulate_static
+from gyroservice.wire import candump
+from tests.helpers.harness import write_config
 
 
 # ---------------------------------------------------------------- candump log: regular files only

@@ -279,7 +279,7 @@ def test_fine_filter_apparent_state_maps_are_inverse():
     """The apparent-basis measurement matrix must equal the true-error Jacobian of the
     residuals composed with Britting's map, and the map back to the true attitude must undo
     it (a sign slip would bias the heading or mis-shape its sigma)."""
-    from gyroservice.aligners.fine import FineAligner, OBSERVABLE
+    from gyroservice.aligners.fine import OBSERVABLE, FineAligner
 
     for lat in (-60.0, 10.0, 45.0, 70.0):
         f = FineAligner(Site.from_deg(lat))

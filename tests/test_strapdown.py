@@ -27,9 +27,9 @@ import pytest
 
 from gyroservice.attitude import attitude_error_ned, dcm_bn_from_euler
 from gyroservice.earth import Site
+from gyroservice.quat import exp_so3, quat_to_dcm, skew
 from gyroservice.sim.imu import ImuErrors
 from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
-from gyroservice.quat import exp_so3, quat_to_dcm, skew
 from gyroservice.strapdown import BodyFrameIntegrator, major_interval
 
 SITE = Site.from_deg(45.0)

@@ -15,10 +15,10 @@ from gyroservice.aligners.sway import SwayAligner, SwayOptions
 from gyroservice.aligners.sway_model import swaying_base_bound_rad
 from gyroservice.attitude import attitude_error_ned
 from gyroservice.earth import OMEGA_IE_RAD_S, Site
+from gyroservice.quat import exp_so3, quat_to_dcm
 from gyroservice.samples import ImuBlock
 from gyroservice.sim.imu import ImuErrors
 from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
-from gyroservice.quat import exp_so3, quat_to_dcm
 from gyroservice.strapdown import BodyFrameIntegrator
 
 DEG = np.pi / 180.0

@@ -10,8 +10,8 @@ from scipy.linalg import solve_continuous_lyapunov
 
 from gyroservice.aligners import sway_filter as sf
 from gyroservice.aligners.sway_filter import DP, DV, EPS, NAB, PSI, InsDiscretisation
-from gyroservice.quat import exp_so3, skew
 from gyroservice.earth import Site
+from gyroservice.quat import exp_so3, skew
 
 
 def _van_loan_reference(dt, w_ie, q, f, C):

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from gyroservice.aligners.base import RAD_S_PER_DPH, make_aligner, methods
-from gyroservice.errors import AlignmentError
 from gyroservice.aligners.two_position_solver import _observable, _posterior
-from gyroservice.quat import exp_so3, exp_so3_n
 from gyroservice.cli import main
 from gyroservice.earth import OMEGA_IE_RAD_S, Site
+from gyroservice.errors import AlignmentError
+from gyroservice.quat import exp_so3, exp_so3_n
 from gyroservice.samples import ImuBlock
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.two_position import final_pose, simulate_two_position, two_position_truth

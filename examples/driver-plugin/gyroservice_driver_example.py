@@ -20,7 +20,7 @@ byte stream, CRC rejects, sequence gaps, duplicates, time order and range checks
 
 from __future__ import annotations
 
-from typing import Any, Literal, Optional
+from typing import Any, Literal
 
 import numpy as np
 
@@ -53,9 +53,9 @@ FLU_TO_FRD = np.array([1.0, -1.0, -1.0])  # a rotation of pi about x: (x, y, z) 
 class ExampleImuOptions(DriverOptions):
     """``[input.example-imu]``: every key optional; unknown keys are refused by name."""
 
-    gyro_lsb_rad_s: Optional[real(1e-12, 1e-3, "rad/s")] = None  # rad/s per count
-    accel_lsb_mps2: Optional[real(1e-9, 1e-1, "m/s^2")] = None  # m/s^2 per count
-    axes: Optional[Literal["FRD", "FLU"]] = None  # as mounted on the unit
+    gyro_lsb_rad_s: real(1e-12, 1e-3, "rad/s") | None = None  # rad/s per count
+    accel_lsb_mps2: real(1e-9, 1e-1, "m/s^2") | None = None  # m/s^2 per count
+    axes: Literal["FRD", "FLU"] | None = None  # as mounted on the unit
 
 
 class ExampleImuDriver(FramedStreamDriver):

@@ -582,7 +582,7 @@ def report_md(summ: dict, slope: dict | None, cov: dict | None, meta: dict, tp: 
     if cov:
         L.append(
             f"## Does the reported sigma hold? ({cov['runs']} Monte Carlo runs, {cov['duration_s']:.0f} s, biases drawn from the fog100 profile, random site and attitude)\n"
-        )  # noqa: E501 (prose)
+        )
         L.append("| method | fraction with abs(error) < 2 sigma | RMS of error/sigma |")
         L.append("|---|---|---|")
         for k in METHODS:

@@ -24,8 +24,9 @@ What real units add on top (all off by default, so a plain profile simulates as 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Iterator
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -80,7 +81,7 @@ class ImuErrors:
         gyro_bias_step_t_s: float = float("inf"),
         accel_bias_step_mps2=None,
         accel_bias_step_t_s: float = float("inf"),
-    ) -> "ImuErrors":
+    ) -> ImuErrors:
         """The same errors plus integer-count quantisation (quanta in rad and m/s) and
         bias steps (body FRD, rad/s and m/s^2, starting at the given run times in s)."""
         from dataclasses import replace
@@ -106,7 +107,7 @@ class ImuErrors:
         rng: np.random.Generator | None = None,
         biases: bool = True,
         noise: bool = True,
-    ) -> "ImuErrors":
+    ) -> ImuErrors:
         """Noise figures of a sensor profile; biases drawn from its 1-sigma values when ``rng`` is given."""
         gb = np.zeros(3)
         ab = np.zeros(3)

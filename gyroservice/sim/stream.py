@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import threading
 import time
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 from ..samples import ImuBlock
 
-__all__ = ["emit", "parse_can_spec", "EmitStats"]
+__all__ = ["EmitStats", "emit", "parse_can_spec"]
 
 
 class EmitStats(dict):

@@ -63,8 +63,9 @@ quadrature subdivides a sample interval so that it stays exact for the fastest t
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
-from typing import Iterator, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -96,7 +97,7 @@ class Sinusoid:
     def max_frequency_hz(self) -> float:
         return 1.0 / self.period_s
 
-    def redrawn(self, rng: np.random.Generator) -> "Sinusoid":
+    def redrawn(self, rng: np.random.Generator) -> Sinusoid:
         """The same sinusoid with its phase drawn uniformly."""
         return Sinusoid(self.amplitude, self.period_s, float(rng.uniform(0, 2 * np.pi)))
 
@@ -109,7 +110,7 @@ class Term(Protocol):
 
     def derivatives(self, t_s: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]: ...
 
-    def redrawn(self, rng: np.random.Generator) -> "Term": ...
+    def redrawn(self, rng: np.random.Generator) -> Term: ...
 
 
 def _smootherstep(u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -141,7 +142,7 @@ class SmoothStep:
     def max_frequency_hz(self) -> float:
         return 1.0 / self.rise_s
 
-    def redrawn(self, rng: np.random.Generator) -> "SmoothStep":
+    def redrawn(self, rng: np.random.Generator) -> SmoothStep:
         return SmoothStep(self.amplitude * float(rng.choice([-1.0, 1.0])), self.t_s, self.rise_s)
 
 
@@ -181,7 +182,7 @@ class Burst:
     def max_frequency_hz(self) -> float:
         return self.freq_hz + 2.0 / self.width_s
 
-    def redrawn(self, rng: np.random.Generator) -> "Burst":
+    def redrawn(self, rng: np.random.Generator) -> Burst:
         return Burst(self.amplitude, self.t_s, self.freq_hz, self.width_s, float(rng.uniform(0, 2 * np.pi)))
 
 
@@ -220,7 +221,7 @@ class Cruise:
     def max_frequency_hz(self) -> float:
         return 1.0 / self.ramp_s
 
-    def redrawn(self, rng: np.random.Generator) -> "Cruise":
+    def redrawn(self, rng: np.random.Generator) -> Cruise:
         return self
 
 
@@ -248,12 +249,12 @@ class Motion:
     surge: tuple[Term, ...] = ()
     sway: tuple[Term, ...] = ()
 
-    def with_phases(self, rng: np.random.Generator) -> "Motion":
+    def with_phases(self, rng: np.random.Generator) -> Motion:
         """The same motion with every random part drawn (Monte Carlo): sinusoid and burst
         phases uniformly, step signs at random; travel unchanged."""
         return Motion(*(tuple(term.redrawn(rng) for term in getattr(self, k)) for k in AXES))
 
-    def __add__(self, other: "Motion") -> "Motion":
+    def __add__(self, other: Motion) -> Motion:
         return Motion(*(getattr(self, k) + getattr(other, k) for k in AXES))
 
     @property

@@ -17,8 +17,8 @@ sample and the bias-instability process runs continuously through the whole run.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import replace
-from typing import Iterator
 
 import numpy as np
 

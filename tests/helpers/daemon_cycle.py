@@ -25,12 +25,13 @@ from pathlib import Path
 import numpy as np
 
 from gyroservice.daemon.status import query_status
-from .harness import PtyLink, PortAdapter, write_config
 from gyroservice.earth import Site
-from gyroservice.wire import nmea2000 as n2k
 from gyroservice.output.candump import CandumpReader
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit
+from gyroservice.wire import nmea2000 as n2k
+
+from .harness import PortAdapter, PtyLink, write_config
 
 RATE_HZ = 200.0
 DURATION_S = 5.0  # alignment window, s of data

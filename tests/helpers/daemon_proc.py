@@ -17,10 +17,11 @@ import time
 from pathlib import Path
 
 from gyroservice.daemon.status import query_status
-from .harness import PtyLink, PortAdapter, write_config
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit
+
+from .harness import PortAdapter, PtyLink, write_config
 
 RATE_HZ = 100.0
 
@@ -126,7 +127,7 @@ class Notifications:
         while not self._stop.is_set():
             try:
                 data = self.sock.recv(4096)
-            except (socket.timeout, BlockingIOError):
+            except (TimeoutError, BlockingIOError):
                 continue
             except OSError:
                 return

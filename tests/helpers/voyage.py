@@ -244,8 +244,8 @@ def aligned_solution(
     east tilt = b_aN / g) plus the white-noise part of the still bound, and its sigmas are
     that bound with the bias floor (what the still aligners report with a profile)."""
     from gyroservice.aligners.base import Solution
-    from gyroservice.quat import exp_so3
     from gyroservice.earth import OMEGA_IE_RAD_S, normal_gravity_mps2
+    from gyroservice.quat import exp_so3
 
     lat = truth.lla[k, 0]
     C_bn = truth.C_bn(k)
@@ -408,8 +408,9 @@ def voyage_truth(
 def daemon_config(d: Path, lat_deg: float, duration_s: float, rate_hz: float = 100.0) -> Config:
     """The daemon's defaults (method ``auto``, navigation on) at the voyage's start (lon 10,
     height 0), the ``fog100`` profile, ``[alignment] duration_s``."""
-    from .harness import write_config
     from gyroservice.config import load_config
+
+    from .harness import write_config
 
     path = write_config(
         d,

@@ -17,11 +17,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from gyroservice_driver_example import ExampleImuDriver
 
 from gyroservice.drivers import load_driver, make_driver
 from gyroservice.samples import ImuBlock
-
-from gyroservice_driver_example import ExampleImuDriver
 
 RATE_HZ = 200.0
 
