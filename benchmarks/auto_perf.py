@@ -83,7 +83,7 @@ def main(argv=None) -> int:
         same = outs["auto"] == outs["differential"]
     best = {m: min(v) for m, v in cpu.items()}
     ratio = best["auto"] / best["differential"]
-    pairs = " / ".join(f"{a / d:.2f}" for a, d in zip(cpu["auto"], cpu["differential"]))
+    pairs = " / ".join(f"{a / d:.2f}" for a, d in zip(cpu["auto"], cpu["differential"], strict=False))
     print(
         f"least CPU: differential {best['differential']:.2f} s, auto {best['auto']:.2f} s, auto / differential "
         f"{ratio:.3f} (per run: {pairs}); NMEA 2000 out of the two byte-identical: {same}; load {pd.loadavg()}"

@@ -347,7 +347,7 @@ def _plot(res: dict, path: Path, methods: list[str]) -> None:
     names = list(res["results"])
     fig, axes = plt.subplots(1, len(WINDOWS_S), figsize=(6.5 * len(WINDOWS_S), 4.8), sharey=True)
     width = 0.8 / len(methods)
-    for ax, w in zip(np.atleast_1d(axes), WINDOWS_S):
+    for ax, w in zip(np.atleast_1d(axes), WINDOWS_S, strict=False):
         for j, m in enumerate(methods):
             x = np.arange(len(names)) + (j - (len(methods) - 1) / 2) * width
             rows = [res["results"][n][f"{m}@{int(w)}"] for n in names]
@@ -355,7 +355,7 @@ def _plot(res: dict, path: Path, methods: list[str]) -> None:
             sig = [r["sigma_mean_deg"] if r["sigma_mean_deg"] is not None else np.nan for r in rows]
             bars = ax.bar(x, err, width, label=f"{m} err RMS")
             ax.scatter(x, sig, marker="_", s=120, color=bars.patches[0].get_facecolor(), zorder=3)
-            for xi, r in zip(x, rows):
+            for xi, r in zip(x, rows, strict=False):
                 if r["answered"] == 0:
                     ax.text(xi, 1.5e-3, "refused", rotation=90, ha="center", va="bottom", fontsize=7)
         ax.set_yscale("log")

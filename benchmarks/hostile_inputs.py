@@ -44,6 +44,7 @@ def run(argv: list[str], env: dict) -> dict:
         timeout=600,
         cwd="/",
         stdin=subprocess.DEVNULL,
+        check=False,
     )
     rss_kb = int(re.search(r"Maximum resident set size \(kbytes\): (\d+)", r.stderr).group(1))
     wall = re.search(r"Elapsed \(wall clock\) time \(h:mm:ss or m:ss\): ([\d:.]+)", r.stderr).group(1)

@@ -72,6 +72,7 @@ def gyroservice(*args: str, timeout: float = TIMEOUT_S) -> tuple[int, str, str, 
             text=True,
             timeout=timeout,
             cwd=tempfile.gettempdir(),
+            check=False,
         )
         code, out, err = p.returncode, p.stdout, p.stderr
     except subprocess.TimeoutExpired:
@@ -424,10 +425,14 @@ def replace_block(text: str, name: str, body: str) -> str:
 def commit_id() -> str:
     try:
         c = subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True
+            ["git", "rev-parse", "--short", "HEAD"], cwd=REPO, capture_output=True, text=True, check=False
         ).stdout.strip()
         dirty = subprocess.run(
-            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=REPO, capture_output=True, text=True
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=REPO,
+            capture_output=True,
+            text=True,
+            check=False,
         ).stdout.strip()
         return c + ("+changes" if dirty else "") if c else "unknown"
     except OSError:

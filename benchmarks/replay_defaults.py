@@ -59,6 +59,7 @@ def run(log: Path, cfg: Path, out: Path, tree: str | None = None) -> dict:
         text=True,
         env=env,
         cwd=out.parent,
+        check=False,
     )
     if p.returncode != 0:
         raise SystemExit(p.stderr[-2000:])

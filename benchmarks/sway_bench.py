@@ -16,6 +16,7 @@ narrow-band surge spectrum; sigma coverage and normalised innovations.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import platform
 import sys
 import time
@@ -106,10 +107,8 @@ def one_case(motion, arw_dpsh, lat_deg, runs, vrw_ug=VRW_UG, times=TIMES_S, stat
             err[r, i] = np.degrees(attitude_error_ned(s.C_bn, C_true)[2])
             sig[r, i] = s.heading_sigma_deg
             for m, o in others.items():
-                try:
+                with contextlib.suppress(AlignmentError):
                     err_static[m][r, i] = np.degrees(attitude_error_ned(o.solution().C_bn, C_true)[2])
-                except AlignmentError:
-                    pass
         nis[r] = al.solution().details.get("innovation_nis_mean", [np.nan] * 3)
     T = np.array(times, float)
     return {
@@ -145,7 +144,7 @@ def surge_bound_deg(
     mn, mx = np.minimum.outer(t, t), np.maximum.outer(t, t)
     K = vrw**2 * mn**2 * (3 * mx - mn) / 6  # double integral of white noise
     xg, wg = np.polynomial.legendre.leggauss(8)  # triple integral: q int_0^min (t-x)^2 (s-x)^2 / 4 dx, exact
-    for x_, w_ in zip(xg, wg):
+    for x_, w_ in zip(xg, wg, strict=False):
         x = 0.5 * mn * (x_ + 1)
         K = K + (g * arw) ** 2 * 0.5 * mn * w_ * (mx - x) ** 2 * (mn - x) ** 2 / 4
     if sigma_m > 0 and model_damping is not None:
@@ -309,13 +308,13 @@ def write_report(results, sweep, surge, out: Path, runs: int, elapsed_s: float) 
     (out / "sway.md").write_text("\n".join(L) + "\n")
 
     fig, axes = plt.subplots(1, len(MOTIONS), figsize=(17, 4.4), sharey=True)
-    for ax, motion in zip(axes, MOTIONS):
+    for ax, motion in zip(axes, MOTIONS, strict=False):
         for res in results:
             if res["motion"] != motion or res["lat"] != LATS_DEG[0]:
                 continue
             lab = f"ARW {res['arw']}"
             ax.loglog(TIMES_S, res["rms"], "o-", label=f"sway, {lab}")
-            for m, mk in zip(res["static"], ("x:", "+:")):
+            for m, mk in zip(res["static"], ("x:", "+:"), strict=False):
                 ax.loglog(TIMES_S, res["static"][m], mk, label=f"{m} (gate off), {lab}")
             ax.loglog(TIMES_S, res["still"], "k--", lw=0.8, label=f"still-base bound, {lab}")
             ax.loglog(TIMES_S, res["sway"], "k-", lw=0.6, label=f"swaying-base bound, {lab}")

@@ -291,8 +291,8 @@ class CanImuDriver(CanDriver):
         """CAN messages of ``block`` (message timestamps = ``t_s``); values outside a
         signal's DBC range saturate, NaN becomes 0 for integer signals."""
         counters = counter_of(block.t_s, self.rate_hz, self.counter_bits).tolist()
-        cols = dict(zip(self.gyro_signals, block.gyro_rad_s.T))
-        cols.update(zip(self.accel_signals, block.accel_mps2.T))
+        cols = dict(zip(self.gyro_signals, block.gyro_rad_s.T, strict=False))
+        cols.update(zip(self.accel_signals, block.accel_mps2.T, strict=False))
         out = []
         plan = []
         for m in self.messages:

@@ -64,7 +64,7 @@ class Crc:
         tables, zeros_crc = self._tables_for(m)
         cols = np.ascontiguousarray(frames.T)  # one contiguous uint8 row per byte position
         c: np.ndarray = np.full(k, zeros_crc, dtype=self._dtype)
-        for table, col in zip(tables, cols):
+        for table, col in zip(tables, cols, strict=False):
             c ^= table.take(col)
         return c
 

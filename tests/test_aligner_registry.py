@@ -194,6 +194,7 @@ def test_third_party_aligner_is_one_module_and_one_entry_point(tmp_path):
                 str(csv),
             ],
             capture_output=True,
+            check=False,
         ).returncode
         == 0
     )
@@ -214,6 +215,7 @@ def test_third_party_aligner_is_one_module_and_one_entry_point(tmp_path):
         capture_output=True,
         text=True,
         env=env,
+        check=False,
     )
     assert r.returncode == 0, r.stderr
     assert json.loads(r.stdout)["method"] == "constant"
@@ -224,7 +226,7 @@ def test_third_party_aligner_is_one_module_and_one_entry_point(tmp_path):
         "try:\n A.model_validate({'method': 'constant', 'constant': {'heading': 30}})\n"
         "except Exception as e:\n print('refused', e.errors()[0]['loc'])\n"
     )
-    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env)
+    r = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, env=env, check=False)
     assert r.returncode == 0, r.stderr
     assert "{'heading_deg': 30.0}" in r.stdout and "refused ('constant', 'heading')" in r.stdout
 
@@ -301,7 +303,7 @@ def test_an_aligner_module_imports_first(module):
     """Importing an aligner module before anything else works (the option models' ranges
     must not pull in the config, which reads the aligner registry)."""
     r = subprocess.run(
-        [sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120, check=False
     )
     assert r.returncode == 0, r.stderr[-2000:]
 
@@ -320,6 +322,6 @@ def test_the_modules_the_config_reads_import_first(module):
     """The config imports the navigator's and the aligners' option models: those modules
     must import on their own too (no circular import through the config)."""
     r = subprocess.run(
-        [sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120
+        [sys.executable, "-c", f"import {module}"], capture_output=True, text=True, timeout=120, check=False
     )
     assert r.returncode == 0, r.stderr[-2000:]

@@ -125,7 +125,7 @@ def pyins_still_then_sway(duration_s, sway_from_s):
 
 
 def test_still_then_swaying_mid_alignment_switches_to_sway_which_saw_everything():
-    block, rph = pyins_still_then_sway(200.0, 60.0)
+    block, _rph = pyins_still_then_sway(200.0, 60.0)
     auto = make_aligner("auto", SITE, FOG)
     for w in windows(block[0] if isinstance(block, tuple) else block):
         auto.update(w)
@@ -169,7 +169,7 @@ def test_auto_is_the_default_method():
 
 
 def test_cli_align_defaults_to_auto_and_says_which(tmp_path, capsys):
-    pose, block = still_run(7, 60.0)
+    _pose, block = still_run(7, 60.0)
     f = tmp_path / "still.csv"
     write_csv(str(f), [block])
     assert main(["align", str(f), "--lat", "50", "--sensor", "fog100", "--json"]) == 0

@@ -60,7 +60,7 @@ def test_offline_on_a_still_base_the_still_part_gets_the_callers_blocks_and_two_
     assert sol.method_used == "differential"
     # whole blocks, in order, each once (what differential alone gets from the same caller)
     assert [len(a[0]) for a in still_calls] == [len(b) for b in blocks]
-    assert all(a[0] is b for a, b in zip(still_calls, blocks))
+    assert all(a[0] is b for a, b in zip(still_calls, blocks, strict=False))
     # two-position: no window one by one; its position's means in batches, not per window
     assert two_windows == []
     assert sum(a[1] for a in two_runs) == 300 and len(two_runs) <= 300 * RATE / auto_mod.STILL_BATCH_N + len(
@@ -146,12 +146,12 @@ def test_two_position_in_runs_segments_as_window_by_window(profile, still_dps, f
     ctx = WindowContext(RATE, 1.0, 60.0, 0.1, 1.0)
     one = make_aligner("two-position", SITE, profile)
     one.bind(ctx)
-    for w, v in zip(wins, verdicts):
+    for w, v in zip(wins, verdicts, strict=False):
         one.update_window(w, v)
     runs = make_aligner("two-position", SITE, profile)
     runs.bind(ctx)
     pending = []
-    for w, v in zip(wins + [None], verdicts + [None]):
+    for w, v in zip(wins + [None], verdicts + [None], strict=False):
         if v is BaseMotion.STILL and len(pending) < 13:  # runs of up to 13 windows, cut anywhere
             pending.append(w)
             continue
@@ -326,7 +326,7 @@ def test_a_sharing_two_position_adds_its_fifo_to_the_means_once_and_a_turn_sees_
 
     monkeypatch.setattr(base_mod.MeanAccumulator, "add", add)
     seen, asked = 0, 0
-    for k, (w, v) in enumerate(zip(wins, verdicts)):
+    for k, (w, v) in enumerate(zip(wins, verdicts, strict=False)):
         sharing = sh.share_position
         if sharing:
             want = ref.current_position()

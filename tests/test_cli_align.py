@@ -109,6 +109,7 @@ def test_bad_input_one_line_exit_2(tmp_path, content, needle):
         [sys.executable, "-m", "gyroservice", "align", str(p), "--lat", "45", "--method", "coarse"],
         capture_output=True,
         text=True,
+        check=False,
     )
     assert r.returncode == 2
     assert "Traceback" not in r.stderr
@@ -130,6 +131,7 @@ def test_moving_data_is_refused(tmp_path):
         [sys.executable, "-m", "gyroservice", "align", str(f), "--lat", "45", "--method", "differential"],
         capture_output=True,
         text=True,
+        check=False,
     )
     assert r.returncode == 2 and "moving" in r.stderr and "rotation" in r.stderr
 
@@ -141,7 +143,10 @@ def test_bad_latitude_and_method(tmp_path):
         (["--lat", "45", "--method", "magic"], "unknown method"),
     ):
         r = subprocess.run(
-            [sys.executable, "-m", "gyroservice", "align", str(f), *args], capture_output=True, text=True
+            [sys.executable, "-m", "gyroservice", "align", str(f), *args],
+            capture_output=True,
+            text=True,
+            check=False,
         )
         assert r.returncode == 2 and needle in r.stderr
 
@@ -152,12 +157,14 @@ def test_wrong_latitude_is_warned_not_silent(tmp_path):
         [sys.executable, "-m", "gyroservice", "align", str(f), "--lat", "45", "--method", "coarse"],
         capture_output=True,
         text=True,
+        check=False,
     )
     assert ok.returncode == 0 and "warning" not in ok.stderr
     bad = subprocess.run(
         [sys.executable, "-m", "gyroservice", "align", str(f), "--lat", "20", "--method", "coarse"],
         capture_output=True,
         text=True,
+        check=False,
     )
     assert bad.returncode == 0 and "imply latitude 4" in bad.stderr and "not 20.0" in bad.stderr
 
@@ -177,12 +184,14 @@ def test_a_closed_stdout_pipe_ends_quietly(tmp_path):
         r_fd, w_fd = os.pipe()
         os.close(r_fd)
         try:
-            r = subprocess.run(cmd + extra, stdout=w_fd, stderr=subprocess.PIPE, text=True, timeout=60)
+            r = subprocess.run(
+                cmd + extra, stdout=w_fd, stderr=subprocess.PIPE, text=True, timeout=60, check=False
+            )
         finally:
             os.close(w_fd)
         assert r.stderr == "" and r.returncode == 141, r.stderr
     r = subprocess.run(
-        ["sh", "-c", f"{shlex.join(cmd)} | head -1"], capture_output=True, text=True, timeout=60
+        ["sh", "-c", f"{shlex.join(cmd)} | head -1"], capture_output=True, text=True, timeout=60, check=False
     )
     assert r.returncode == 0 and r.stderr == "", r.stderr
     assert r.stdout.startswith("method   coarse") and r.stdout.count("\n") == 1

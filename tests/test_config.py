@@ -637,7 +637,11 @@ def test_profile_round_trip(tmp_path_factory, name, rate, nums, opts, notes):
         "accel_misalignment_sigma_arcsec",
     ]
     prof = SensorProfile(
-        name=name, rate_hz=rate, notes=notes, **dict(zip(keys, nums)), **dict(zip(okeys, opts))
+        name=name,
+        rate_hz=rate,
+        notes=notes,
+        **dict(zip(keys, nums, strict=False)),
+        **dict(zip(okeys, opts, strict=False)),
     )
     path = tmp_path_factory.mktemp("rt") / "p.toml"
     save_sensor_profile(prof, path)

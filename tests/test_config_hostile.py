@@ -293,6 +293,7 @@ def _cli(*argv: str) -> subprocess.CompletedProcess:
         timeout=120,
         stdin=subprocess.DEVNULL,
         preexec_fn=_address_space_limit,
+        check=False,
     )
 
 

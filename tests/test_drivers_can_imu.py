@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import can
 import cantools
 import numpy as np
@@ -27,7 +29,7 @@ def test_default_dbc_is_shipped_and_loaded():
 def test_known_frames_decode():
     db = cantools.database.load_file(str(DEFAULT_DBC))
     msgs = []
-    for ax, (g, a) in zip("XYZ", [(1e-3, 0.5), (-7.292e-5, -0.25), (2.0, -9.80665)]):
+    for ax, (g, a) in zip("XYZ", [(1e-3, 0.5), (-7.292e-5, -0.25), (2.0, -9.80665)], strict=False):
         m = db.get_message_by_name(f"IMU_{ax}")
         msgs.append(
             can.Message(
@@ -60,7 +62,7 @@ def test_split_anywhere():
     msgs = CanImuDriver(100.0).encode_can(random_block(50, 100.0))
     d = CanImuDriver(100.0)
     cuts = [0, 1, 2, 7, 8, 50, 51, 52, 149, 150]
-    got = ImuBlock.concat([d.feed_can(msgs[a:b]) for a, b in zip(cuts, cuts[1:])])
+    got = ImuBlock.concat([d.feed_can(msgs[a:b]) for a, b in itertools.pairwise(cuts)])
     assert len(got) == 50 and d.stats.frames_rejected == 0
 
 

@@ -7,6 +7,7 @@ pending tail); rejects add up to the well-delimited frames fed; bit flips die by
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import can
@@ -65,7 +66,7 @@ def make(name: str, vectorised: bool):
 
 def feed_split(d, data: bytes, cuts: list[int]) -> ImuBlock:
     pos = sorted({min(c, len(data)) for c in cuts} | {0, len(data)})
-    return ImuBlock.concat([d.feed(data[a:b]) for a, b in zip(pos, pos[1:])])
+    return ImuBlock.concat([d.feed(data[a:b]) for a, b in itertools.pairwise(pos)])
 
 
 def assert_bytes_accounted(d, total: int) -> None:
@@ -102,7 +103,7 @@ def test_frames_in_headerless_garbage_all_recovered(vec, name, n, seed, garbage,
     garbage = [g for g in garbage if hdr not in g]
     assume(len(garbage) > n)
     frames = frames_of(d, n, seed)
-    data = b"".join(g + f for g, f in zip(garbage, frames)) + garbage[n]
+    data = b"".join(g + f for g, f in zip(garbage, frames, strict=False)) + garbage[n]
     ref = STREAM[name]().feed(b"".join(frames))
     got = feed_split(d, data, cuts)
     assert len(got) == n and d.stats.frames_ok == n and d.stats.frames_rejected == 0
@@ -172,7 +173,7 @@ def test_truncated_duplicated_flipped_frames_accounted(vec, name, seed, ops, rnd
     hdr, L = header_of(d), frame_len(d)
     frames = frames_of(d, len(ops), seed)
     out = []
-    for op, f in zip(ops, frames):
+    for op, f in zip(ops, frames, strict=False):
         assume(f.find(hdr, 1) < 0)
         if op == "ok":
             out.append(f)
@@ -295,7 +296,7 @@ def test_vectorised_walk_equals_oracle(parts, cuts):
     split = FrameLexer(HDR, LEN, LEX_CRC)
     pos = sorted({min(c, len(buf)) for c in cuts} | {0, len(buf)})
     got, nbad = [], 0
-    for a, b in zip(pos, pos[1:]):
+    for a, b in itertools.pairwise(pos):
         s = split.push(buf[a:b])
         got += [bytes(f) for f in s.frames]
         nbad += s.crc_rejects
@@ -325,7 +326,7 @@ def test_back_to_back_fast_path_equals_oracle(prefix, bodies, tail, dup):
         crc_module._VECTOR_MIN_ROWS = saved
     ref_frames, ref_bad, ref_keep = python_scan(buf, HDR, LEN, LEX_CRC.calc, 2)
     assert [bytes(f) for f in frames_v] == ref_frames and (bad, keep_from) == (ref_bad, ref_keep)
-    distinct_neighbours = all(a[-2:] != b[-2:] for a, b in zip(frames, frames[1:]))  # CRC bytes
+    distinct_neighbours = all(a[-2:] != b[-2:] for a, b in itertools.pairwise(frames))  # CRC bytes
     if buf.find(HDR) == len(prefix) and distinct_neighbours and len(tail) < LEN:
         assert fast is not None  # the common case really takes the fast path
     if fast is not None:

@@ -98,7 +98,7 @@ def moving_run(tmp_path_factory):
 
 
 def test_the_heading_is_never_withdrawn_after_the_first(moving_run):
-    tr, pipe, out = moving_run
+    _tr, pipe, out = moving_run
     first = next(i for i, r in enumerate(out) if r[2] is not None)
     assert out[first][0] <= (ALIGN_S + 2.0) * RATE_HZ  # aligned on the still part
     after = out[first:]
@@ -113,7 +113,7 @@ def test_heading_stays_within_the_reported_sigma_through_the_turns(moving_run):
     """The error (published heading minus the truth at the same sample) within 3 sigma of
     the published sigma at every step, turns included; the sigma itself honest-sized
     (it is the FOG-class alignment's, not inflated)."""
-    tr, pipe, out = moving_run
+    tr, _pipe, out = moving_run
     rows = [r for r in out if r[2] is not None]
     k = np.array([r[0] for r in rows])
     err = wrap_deg(np.degrees([r[2] for r in rows]) - np.degrees(tr.rph_rad[k, 2]))
@@ -127,7 +127,7 @@ def test_heading_stays_within_the_reported_sigma_through_the_turns(moving_run):
 def test_rate_of_turn_is_the_rate_of_change_of_heading(moving_run):
     """127251: the rate over each step against the truth's mean rate of change of heading
     over it (level hull: the two are the same); R-NAV's median error <= 0.02 deg/s."""
-    tr, pipe, out = moving_run
+    tr, _pipe, out = moving_run
     rows = [(r[0], r[4]) for r in out if r[4] is not None]
     k = np.array([c for c, _ in rows])
     true_rate = (
@@ -182,7 +182,7 @@ def test_rate_of_turn_on_a_still_base_is_continuous_across_a_refinement(tmp_path
 
 
 def test_status_counts_the_measurements(moving_run):
-    tr, pipe, out = moving_run
+    _tr, pipe, _out = moving_run
     st = pipe.navigation_status()
     assert st["active"] and st["realignments"] == 0
     z = st["measurements"]["zupt"]

@@ -120,7 +120,7 @@ def test_accel_step_of_300_ug_on_quantised_vibrating_data_is_flagged_within_seco
 def test_gyro_step_is_flagged_within_60_s_where_physics_allows(seed):
     # ARW 0.0005 deg/sqrt(h): a 32 s mean has a noise of 0.0053 deg/h, so a 0.05 deg/h step
     # is ~8 sigma of the 32 s test (0.02 deg/h needs ~70 s at this ARW and ~280 s at 0.001)
-    det, steps = run(
+    _det, steps = run(
         still(seed, arw=ARW_FOG_HALF, quantised=False, vibration=False, gyro_step=[0.0, 0.0, 0.05 * DPH]),
         white_profile(ARW_FOG_HALF),
     )
@@ -136,7 +136,7 @@ def test_gyro_step_on_carried_counts_is_flagged_later(seed):
     # counts make the short-scale curve fall faster than white noise, and the white-plus-
     # flicker extrapolation is conservative there: measured 58-64 s, not the 12-26 s of
     # white noise (docs/design/alignment.md "Bias steps")
-    det, steps = run(
+    _det, steps = run(
         still(seed, arw=ARW_FOG_HALF, gyro_step=[0.0, 0.0, 0.05 * DPH]), white_profile(ARW_FOG_HALF)
     )
     assert [(s.sensor, s.axis) for s in steps] == [("gyro", "z")]
@@ -201,7 +201,7 @@ def test_a_knock_in_one_block_is_not_a_step():
     k = int(200.0 * RATE)
     g[k : k + 20, 0] += 0.5 * DEG  # 0.2 s at 0.5 deg/s and back: a knock, not a bias
     a[k : k + 20, 2] += 0.05 * 9.80665
-    det, steps = run(ImuBlock.from_arrays(b.t_s, g, a))
+    _det, steps = run(ImuBlock.from_arrays(b.t_s, g, a))
     assert steps == []
 
 
@@ -211,7 +211,7 @@ def test_bad_samples_are_skipped_and_bad_settings_refused():
     g[1000:1010] = np.nan
     valid = np.ones(len(b), dtype=bool)
     valid[5000:5050] = False
-    det, steps = run(ImuBlock(b.t_s, g, b.accel_mps2, valid))
+    _det, steps = run(ImuBlock(b.t_s, g, b.accel_mps2, valid))
     assert [(s.sensor, s.axis) for s in steps] == [("accel", "z")]
     assert all(math.isfinite(v) for v in (steps[0].step, steps[0].z, steps[0].t_step_s))
     for bad in (
@@ -228,7 +228,7 @@ def test_detector_restarts_its_reference_after_a_step_and_sees_the_next():
     b = still(8, duration_s=400.0, vibration=False, accel_step=[300.0 * UG, 0.0, 0.0], t_step_s=120.0)
     a = b.accel_mps2.copy()
     a[b.t_s >= 280.0, 2] -= 300.0 * UG
-    det, steps = run(ImuBlock.from_arrays(b.t_s, b.gyro_rad_s, a))
+    _det, steps = run(ImuBlock.from_arrays(b.t_s, b.gyro_rad_s, a))
     assert [(s.axis, round(s.t_step_s / 10)) for s in steps] == [("x", 12), ("z", 28)]
     assert steps[1].step == pytest.approx(-300.0, rel=0.1)
 
@@ -263,7 +263,7 @@ def test_real_recording_raises_no_false_alarm_and_its_tilts_are_explained(laserg
 def test_real_recording_with_a_vertical_accel_step_is_flagged(lasergyro):
     a = lasergyro.accel_mps2.copy()
     a[lasergyro.t_s >= 600.0, 2] += 300.0 * UG
-    det, steps = run(ImuBlock.from_arrays(lasergyro.t_s, lasergyro.gyro_rad_s, a), chunk=100)
+    _det, steps = run(ImuBlock.from_arrays(lasergyro.t_s, lasergyro.gyro_rad_s, a), chunk=100)
     assert [(s.sensor, s.axis) for s in steps] == [("accel", "z")]
     assert 0.0 <= steps[0].t_detected_s - 600.0 <= 60.0
     assert steps[0].step == pytest.approx(300.0, rel=0.25)

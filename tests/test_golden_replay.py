@@ -131,7 +131,12 @@ source_address = 77
 
 def _gyroservice(*argv: str, cwd: Path) -> None:
     done = subprocess.run(
-        [sys.executable, "-m", "gyroservice", *argv], cwd=cwd, capture_output=True, text=True, timeout=300
+        [sys.executable, "-m", "gyroservice", *argv],
+        cwd=cwd,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
     )
     assert done.returncode == 0, f"gyroservice {argv[0]} exited {done.returncode}:\n{done.stderr[-2000:]}"
 

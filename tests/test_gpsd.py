@@ -15,6 +15,7 @@ Without gpsd the test skips on a developer machine and fails when CI=true.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -34,7 +35,7 @@ HE_FROM_VERSION = (3, 23, 1)
 
 
 def gpsd_version() -> tuple[int, ...]:
-    out = subprocess.run([GPSD, "-V"], capture_output=True, text=True, timeout=10).stdout
+    out = subprocess.run([GPSD, "-V"], capture_output=True, text=True, timeout=10, check=False).stdout
     m = re.search(r"(\d+)\.(\d+)(?:\.(\d+))?", out)
     assert m, out
     return tuple(int(g) for g in m.groups(default="0"))
@@ -88,10 +89,8 @@ class Gpsd:
             return
         *lines, self._buf = self._buf.split(b"\n")
         for ln in lines:
-            try:
+            with contextlib.suppress(ValueError):
                 self.reports.append(json.loads(ln))
-            except ValueError:
-                pass
 
     def headings(self) -> list[float]:
         return [r["heading"] for r in self.reports if r.get("class") == "ATT" and "heading" in r]

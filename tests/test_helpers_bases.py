@@ -31,7 +31,7 @@ def test_mean_specific_force_is_gravity_within_the_motion(kind):
     net velocity change over T (plus Coriolis of the mean velocity), the vertical part normal
     gravity. The bound is the truth's own velocity change plus 1e-5 g for the attitude used."""
     T = 120.0
-    t, g, a, truth = make_base(kind, T, sensor=None, seed=3)
+    _t, _g, a, truth = make_base(kind, T, sensor=None, seed=3)
     f_mean = _specific_force_ned(a, truth).mean(axis=0)
     v = truth.v_ned_mps
     lat_deg = np.degrees(truth.lla[0, 0])
@@ -53,7 +53,7 @@ def test_truth_attitude_is_what_the_gyros_integrate(kind):
     from scipy.spatial.transform import Rotation as R
 
     T = 60.0
-    t, g, a, truth = make_base(kind, T, sensor=None, seed=5)
+    t, g, _a, truth = make_base(kind, T, sensor=None, seed=5)
     dt = t[1] - t[0]
     C_nb = R.from_matrix(transform.mat_from_rph(np.degrees(truth.rph_rad[0])))
     lat, h = truth.lla[:, 0], truth.lla[:, 2]
@@ -177,7 +177,7 @@ def test_engine_lines_are_zero_mean_lines_at_their_frequencies():
     rng = np.random.default_rng(4)
     rate, n = 100.0, 60_000
     lines = ((15.0, 0.01 * DEG, 0.02), (23.0, 0.02 * DEG, 0.04), (46.0, 0.01 * DEG, 0.02))
-    g, a = vibration_lines(rng, n, rate, lines, wander=0.02)
+    _g, a = vibration_lines(rng, n, rate, lines, wander=0.02)
     f, p = signal.welch(a[:, 0] + a[:, 1] + a[:, 2], fs=rate, nperseg=512)
     floor = np.median(p)
     for f0 in (15.0, 23.0, 46.0):  # each line's band (the engine speed wanders 2 %) stands far above the rest

@@ -40,7 +40,7 @@ def test_pyins_static_truth_is_earth_rate_and_gravity(lat_deg, rph):
 
 def test_coning_truth_has_the_rectified_rate_and_returns():
     amp, f = np.radians(0.5), 20.0
-    t, g, _ = pyins_coning(45.0, (0.0, 0.0, 0.0), 100.0, 2.0, amp, f)
+    _t, g, _ = pyins_coning(45.0, (0.0, 0.0, 0.0), 100.0, 2.0, amp, f)
     beta = amp / (2 * np.pi * f)
     # rate amplitude on x, y; the z rate averages to Omega beta^2 / 2 (the attitude is periodic)
     assert np.std(g[:, 0]) * np.sqrt(2) == pytest.approx(amp, rel=0.1)

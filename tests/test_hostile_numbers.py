@@ -294,7 +294,7 @@ def test_the_daemon_never_logs_or_publishes_a_nan_heading(tmp_path, capsys, capl
     cfg = _write_config(tmp_path, still_csv, "fog100")
     with caplog.at_level(logging.INFO, logger="gyroservice"):
         rc = main(["replay", str(still_csv), "--config", str(cfg), "--no-publish"])
-    out, err = capsys.readouterr()
+    out, _err = capsys.readouterr()
     d = strict_loads(out)
     assert rc == 1 and d["solution"] is None and d["state"] != "ALIGNED"
     msgs = [r.getMessage() for r in caplog.records]

@@ -215,7 +215,7 @@ def test_stale_early_and_switched_off_records(voyage):
     nav.aid(WaterSpeed(9.5, 0.0, "test"))  # switched off: received only
     assert nav.counters["water_speed"].received == 1 and nav.counters["water_speed"].used == 0
     for j in range(20):  # from the future: queued, at most 8
-        lat, lon, h = voyage.lla[_k(voyage, 11.0 + j)]
+        lat, lon, _h = voyage.lla[_k(voyage, 11.0 + j)]
         nav.aid(Position(11.0 + j, lat, lon, None, 3.0, "test"))
     assert len(nav._queue) == 8 and nav.counters["position"].rejected == 13
     for _ in range(25):

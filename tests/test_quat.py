@@ -37,7 +37,7 @@ def test_cross_and_skew_match_numpy() -> None:
     a, b = RNG.normal(size=(30, 3)), RNG.normal(size=(30, 3))
     np.testing.assert_allclose(quat.cross(a, b), np.cross(a, b), rtol=0, atol=1e-15)
     np.testing.assert_allclose(quat.cross(a[0], b), np.cross(a[0], b), rtol=0, atol=1e-15)  # broadcast
-    for v, u in zip(a, b):
+    for v, u in zip(a, b, strict=False):
         np.testing.assert_allclose(quat.skew(v) @ u, np.cross(v, u), atol=1e-15)
     np.testing.assert_array_equal(quat.skew_n(a), np.array([quat.skew(v) for v in a]))
     eps = quat.LEVI_CIVITA
@@ -56,7 +56,7 @@ def test_quaternion_product_is_the_composition_of_rotations() -> None:
     np.testing.assert_allclose(
         quat.quat_left(qp) @ qq[:, :, None], quat.quat_mul(qp, qq)[:, :, None], atol=1e-15
     )
-    for a, b, r in zip(qp.tolist(), qq.tolist(), quat.quat_mul(qp, qq)):
+    for a, b, r in zip(qp.tolist(), qq.tolist(), quat.quat_mul(qp, qq), strict=False):
         np.testing.assert_allclose(quat.quat_mul_unit_scalar(a, b), r / np.linalg.norm(r), atol=1e-15)
 
 
@@ -126,7 +126,7 @@ def test_exp_so3_single_and_batched() -> None:
     phi = _rotvecs()
     ref = Rotation.from_rotvec(phi).as_matrix()
     np.testing.assert_allclose(quat.exp_so3_n(phi), ref, atol=1e-14)
-    for v, R in zip(phi, ref):
+    for v, R in zip(phi, ref, strict=False):
         np.testing.assert_allclose(quat.exp_so3(v), R, atol=1e-14)
 
 

@@ -148,7 +148,7 @@ def _replay(d, cfg_path, aiding_log: str, out_log: str):
 
 
 def test_the_replays_json_counts_every_aid_and_rejects_the_two_bad_ones(run):
-    tr, _, code, result, *_ = run
+    _tr, _, code, result, *_ = run
     assert code == 0
     n_each = len(range(int(ALIGN_S) + 1, int(T_END_S) - 1))
     assert result["aiding"]["pipeline_received"] == {"n2k:129025": n_each, "n2k:129026": n_each}

@@ -40,7 +40,7 @@ def test_can_log_replay_publishes_heading_at_10_hz(tmp_path):
         )
     )
     out = tmp_path / "n2k.log"
-    pipe, pub = replay(cfg, str(log), out=str(out))
+    pipe, _pub = replay(cfg, str(log), out=str(out))
     assert pipe.state == "ALIGNED"
     pgn = lambda m: (m.arbitration_id >> 8) & 0x3FFFF  # noqa: E731
     heading = [m for m in map(parse_line, out.read_text().splitlines()) if pgn(m) == 127250]

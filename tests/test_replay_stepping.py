@@ -103,7 +103,7 @@ def test_replay_output_equals_the_step_by_step_loop(low_noise_dir, method, turn_
     _capture(d / "cap.bin", cfg, turn_dps)
 
     ref = _reference(cfg, d / "cap.bin", d / "ref.log")
-    pipe, pub = replay(cfg, str(d / "cap.bin"), out=str(d / "out.log"), chunk=chunk)
+    pipe, _pub = replay(cfg, str(d / "cap.bin"), out=str(d / "out.log"), chunk=chunk)
 
     # the scenario did what it is for: aligned before the turn (single-position methods,
     # twice: again after it) or after it (two-position), motion seen
@@ -166,7 +166,7 @@ def test_replay_of_a_swaying_capture_equals_the_step_by_step_loop(low_noise_dir,
     )
 
     ref = _reference(cfg, d / "cap.bin", d / "ref.log")
-    pipe, pub = replay(cfg, str(d / "cap.bin"), out=str(d / "out.log"), chunk=chunk)
+    pipe, _pub = replay(cfg, str(d / "cap.bin"), out=str(d / "out.log"), chunk=chunk)
     assert ref.motion_events >= 1 and ref.alignments == 1
     got, want = (d / "out.log").read_text(), (d / "ref.log").read_text()
     assert len(want.splitlines()) > 1000
@@ -307,7 +307,7 @@ def test_replay_of_a_moving_capture_equals_the_step_by_step_loop(short_dir, chun
     (d / "cap.bin").write_bytes(make_driver("kvh1750", RATE, {}).encode(b))
 
     ref = _reference(cfg, d / "cap.bin", d / "ref.log")
-    pipe, pub = replay(cfg, str(d / "cap.bin"), out=str(d / "out.log"), chunk=chunk)
+    pipe, _pub = replay(cfg, str(d / "cap.bin"), out=str(d / "out.log"), chunk=chunk)
     assert ref.nav is not None and ref.alignments == 1 and ref.motion_events >= 1
     assert ref.state == "NAVIGATING"
     got, want = (d / "out.log").read_text(), (d / "ref.log").read_text()
@@ -347,7 +347,7 @@ def test_replay_of_still_passes_equals_the_step_by_step_loop(low_noise_dir, chun
     _capture(d / "cap.bin", cfg)
 
     ref = _reference(cfg, d / "cap.bin", d / "ref.log")
-    pipe, pub = replay(cfg, str(d / "cap.bin"), out=str(d / "out.log"), chunk=chunk)
+    pipe, _pub = replay(cfg, str(d / "cap.bin"), out=str(d / "out.log"), chunk=chunk)
     assert (
         ref.nav is not None and ref.motion_events >= 1
     )  # (a gyro-only turn leaves a drift: NAVIGATING after)

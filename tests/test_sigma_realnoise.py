@@ -199,7 +199,7 @@ def test_sway_sigma_on_a_vibrating_rocking_base_is_not_inflated():
 
     bound = swaying_base_bound_rad(FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, Site.from_deg(45.0), 120.0)
     for seed in range(6):
-        e, s, sol, al = _sway(300 + seed, ROCKING, vibrating=True)
+        e, s, sol, _al = _sway(300 + seed, ROCKING, vibrating=True)
         scale = sol.details["white_noise_used"]["scale_of_measured"]
         assert len(sol.details["noise_hypotheses"]) >= 2 and scale < 0.1, sol.details["noise_hypotheses"]
         assert s < 3.0 * bound, (seed, s / bound)

@@ -135,7 +135,7 @@ def test_with_phases_redraws_every_random_part():
     m = NAMED_MOTIONS["boarding"]
     d = m.with_phases(np.random.default_rng(1))
     assert [type(x) for x in d.roll] == [type(x) for x in m.roll]
-    assert any(a != b for a, b in zip(m.roll, d.roll))
+    assert any(a != b for a, b in zip(m.roll, d.roll, strict=False))
     u = NAMED_MOTIONS["underway"].with_phases(np.random.default_rng(2))
     assert any(isinstance(x, Cruise) for x in u.surge)
 

@@ -66,6 +66,6 @@ def test_the_engine_imports_neither_the_daemon_the_outputs_the_config_nor_asynci
         "'gyroservice.output', 'gyroservice.config', 'gyroservice.cli')))\n"
         "print(','.join(bad))"
     )
-    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=False)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.strip() == ""

@@ -100,7 +100,7 @@ def test_two_rate_integration_against_the_exact_increments(motion):
         total += len(b)
     t_ends = sorted(got)
     assert t_ends == list(range(1, int(T_S) + 1))
-    for T, (C, alpha, A) in zip(t_ends, truth_b0(traj, t_ends)):
+    for T, (C, alpha, A) in zip(t_ends, truth_b0(traj, t_ends), strict=False):
         C_got, v_got, p_got = got[T]
         att_bound, vel_bound = bounds(traj.motion, T, m / RATE)
         assert np.linalg.norm(attitude_error_ned(C_got.T, C.T)) < att_bound

@@ -365,7 +365,10 @@ def test_cli_simulate_motion_then_align(tmp_path):
     assert abs(d) < 3 * sol["heading_sigma_deg"]
     assert abs(sol["roll_deg"] - truth["roll_deg"]) < 0.05  # the roll at the last sample, not the mean
     static = subprocess.run(
-        cmd + ["align", str(csv), "--lat", "55", "--method", "coarse"], capture_output=True, text=True
+        cmd + ["align", str(csv), "--lat", "55", "--method", "coarse"],
+        capture_output=True,
+        text=True,
+        check=False,
     )
     assert (
         static.returncode == 2

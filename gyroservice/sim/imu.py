@@ -183,7 +183,7 @@ class _BiasInstability:
             return out
         from scipy.signal import lfilter
 
-        for k, (a, q) in enumerate(zip(self.a, self.q)):
+        for k, (a, q) in enumerate(zip(self.a, self.q, strict=False)):
             w = self.rng.normal(0.0, q, (n, 3))
             y, _ = lfilter([1.0], [1.0, -a], w, axis=0, zi=(a * self.x[k])[None, :])
             self.x[k] = y[-1]

@@ -11,6 +11,7 @@ rate is reproduced without drift. Blocks are split into chunks of at most
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections.abc import Iterable
@@ -137,8 +138,6 @@ def emit(
                 stats["samples"] += len(part)
     finally:
         for close in reversed(own):
-            try:
+            with contextlib.suppress(Exception):
                 close()
-            except Exception:
-                pass
     return stats

@@ -304,7 +304,7 @@ def sea_spectrum(term: Sinusoid, n: int = 48, gamma: float = 7.0, seed: int = 0)
     var = spec * np.diff(edges)
     amp = term.amplitude * np.sqrt(var / var.sum())
     ph = term.phase_rad + rng.uniform(0.0, 2.0 * np.pi, n)
-    return tuple(Sinusoid(float(a), 1.0 / float(fk), float(p)) for a, fk, p in zip(amp, f, ph))
+    return tuple(Sinusoid(float(a), 1.0 / float(fk), float(p)) for a, fk, p in zip(amp, f, ph, strict=False))
 
 
 def random_sea(motion: Motion) -> Motion:

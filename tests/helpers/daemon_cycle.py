@@ -9,6 +9,7 @@ status socket and writes NMEA 0183 to a second pty read here.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
 import select
@@ -200,10 +201,8 @@ class DaemonCycle:
         """SIGTERM to the daemon (not to a wrapper such as strace); its exit code."""
         pid = self.daemon_pid or (self.proc.pid if self.proc else None)
         if self.proc is not None and self.proc.poll() is None and pid is not None:
-            try:
+            with contextlib.suppress(ProcessLookupError):
                 os.kill(pid, signal.SIGTERM)
-            except ProcessLookupError:
-                pass
             try:
                 self.proc.wait(timeout_s)
             except subprocess.TimeoutExpired:
@@ -214,8 +213,6 @@ class DaemonCycle:
             t.join(2.0)
         self.link.close()
         for fd in (self.out_master, self.out_slave):
-            try:
+            with contextlib.suppress(OSError):
                 os.close(fd)
-            except OSError:
-                pass
         return self.proc.returncode if self.proc is not None else -1

@@ -91,7 +91,7 @@ def test_unknown_option_refused_when_built_in_code():
 # ---------------------------------------------------------------- gyroservice sees the plugin
 def gyroservice(*args, cwd=None):
     exe = shutil.which("gyroservice") or str(Path(sys.executable).with_name("gyroservice"))
-    return subprocess.run([exe, *args], capture_output=True, text=True, cwd=cwd, timeout=300)
+    return subprocess.run([exe, *args], capture_output=True, text=True, cwd=cwd, timeout=300, check=False)
 
 
 def test_registry_loads_it_from_its_entry_point():
