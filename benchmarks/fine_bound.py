@@ -210,7 +210,7 @@ def main() -> int:
     )
     ap.add_argument("--commit", default="", help="label of the code measured (for --json)")
     args = ap.parse_args()
-    global ARWS_DPSH
+    global ARWS_DPSH  # noqa: PLW0603 - --arw replaces the module's default noise grid for this run
     if args.arw:
         ARWS_DPSH = tuple(args.arw)
     t0 = time.perf_counter()

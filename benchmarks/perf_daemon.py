@@ -67,7 +67,7 @@ PATHS = {"batch": EXE, "per-frame": PERFRAME}
 def machine() -> dict:
     model = "?"
     try:
-        for line in open("/proc/cpuinfo"):
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
             if line.startswith("model name"):
                 model = line.split(":", 1)[1].strip()
                 break
@@ -75,7 +75,7 @@ def machine() -> dict:
         pass
     mem = "?"
     try:
-        for line in open("/proc/meminfo"):
+        for line in Path("/proc/meminfo").read_text().splitlines():
             if line.startswith("MemTotal"):
                 mem = f"{int(line.split()[1]) / 1024 / 1024:.1f} GiB"
     except OSError:
@@ -92,18 +92,18 @@ def machine() -> dict:
 
 
 def loadavg() -> str:
-    return " ".join(open("/proc/loadavg").read().split()[:3])
+    return " ".join(Path("/proc/loadavg").read_text().split()[:3])
 
 
 def cpu_s(pid: int) -> float:
-    f = open(f"/proc/{pid}/stat").read()
+    f = Path(f"/proc/{pid}/stat").read_text()
     rest = f[f.rindex(")") + 2 :].split()
     return (int(rest[11]) + int(rest[12])) / CLK_TCK  # utime, stime (fields 14, 15)
 
 
 def vm(pid: int) -> dict:
     out = {}
-    for line in open(f"/proc/{pid}/status"):
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
         if line.startswith(("VmRSS", "VmHWM")):
             k, v = line.split(":")
             out[k] = int(v.split()[0]) / 1024.0  # MiB
@@ -139,7 +139,7 @@ class Daemon:
 
     def __init__(self, cmd, cfg_path, sock, log_path):
         self.sock = sock
-        self.log = open(log_path, "wb")
+        self.log = open(log_path, "wb")  # noqa: SIM115 - the daemon's stderr until close()
         self.p = subprocess.Popen(
             cmd + ["run", "--config", str(cfg_path), "--log-level", "WARNING"],
             stdout=self.log,
@@ -320,7 +320,7 @@ def _first_heading_after(log_path, t_after):
     """time.time of the first 127250 with a valid heading logged after ``t_after``."""
     rx = re.compile(r"\((\d+\.\d+)\) \S+ ([0-9A-F]{8})#([0-9A-F]*)")
     try:
-        text = open(log_path).read()
+        text = Path(log_path).read_text()
     except OSError:
         return None
     for m in rx.finditer(text):
@@ -360,7 +360,9 @@ def bench_latency(reps, path="batch", rate=1000.0, duration_s=2.0, method="diffe
     lat = []
     try:
         for r in range(reps):
-            dm.wait(lambda s: s["connected"] and s["reconnects"] == r and s["state"] == "WAITING_STATIONARY")
+            dm.wait(
+                lambda s, r=r: s["connected"] and s["reconnects"] == r and s["state"] == "WAITING_STATIONARY"
+            )
             t_start = time.time()
             port = Port(link, mark=k_samples * FRAME)
             emit(

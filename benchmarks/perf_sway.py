@@ -185,7 +185,12 @@ def main(argv=None):
             )
             res["live"].append(x)
     if "replay" in a.what or "rss" in a.what:
-        gen = (lambda path: 0.0 if path.symlink_to(Path(a.log).resolve()) else 0.0) if a.log else gen_log
+
+        def link_log(path: Path) -> float:
+            path.symlink_to(Path(a.log).resolve())
+            return 0.0  # seconds spent generating: none
+
+        gen = link_log if a.log else gen_log
         with pd.generated_log(gen, "kvh_sway_1h_1khz.bin", prefix="gsperf-sway-") as (work, log):
             still = a.still_log
             if still == "generate":

@@ -199,8 +199,8 @@ def main() -> None:
         rows: dict[int, list[tuple[float, float, float]]] = {120: [], 300: []}
         for k in range(args.sway_runs):
             out = sway_run(np.random.default_rng(7000 + k), k, motion, vib)
-            for T in rows:
-                rows[T].append(out[T])
+            for T, runs in rows.items():
+                runs.append(out[T])
         for T, v in rows.items():
             r = np.array(v)
             cov, rms = coverage(r[:, 0] / r[:, 1])

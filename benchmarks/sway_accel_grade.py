@@ -91,7 +91,7 @@ def main(argv=None) -> int:
         "|---|---|---|---|---|",
     ]
     seen = set()
-    for m, tg in TARGETS.items():
+    for tg in TARGETS.values():
         for T, ratio in tg.items():
             if (T, ratio) in seen:
                 continue

@@ -41,6 +41,7 @@ TIMES_S = (60, 120, 180, 240, 300)
 MOTIONS = ("quay", "settle", "quay-surge", "quay-surge-random")
 ARWS_DPSH = (0.0005, 0.001)
 LATS_DEG = (45.0, 60.0)
+SURGE_SIGMA_M = 0.2 / np.sqrt(2)  # m, rms surge of quay-surge-random (0.2 m amplitude)
 VRW_UG = 10.0  # ug/sqrt(Hz), the fog100 profile's
 SWEEP_VRW_UG = (1.0, 3.0, 10.0, 30.0)
 SWEEP_TIMES_S = (60, 120, 300)
@@ -128,7 +129,7 @@ def one_case(motion, arw_dpsh, lat_deg, runs, vrw_ug=VRW_UG, times=TIMES_S, stat
 
 
 def surge_bound_deg(
-    arw, vrw, site, T, sigma_m=0.2 / np.sqrt(2), period_s=25.0, rel_bw=0.3, n=24, dt=1.0, model_damping=None
+    arw, vrw, site, T, sigma_m=SURGE_SIGMA_M, period_s=25.0, rel_bw=0.3, n=24, dt=1.0, model_damping=None
 ):
     """Cramer-Rao bound of the heading (deg) with the narrow-band surge of
     ``quay-surge-random`` along north (the worst heading) and its spectrum known

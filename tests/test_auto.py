@@ -55,9 +55,9 @@ def test_still_data_through_auto_is_the_best_static_method():
     for seed in range(12):
         pose, block = still_run(seed)
         C = pose.C_bn
-        for m in errs:
+        for m, errs_deg in errs.items():
             sol = fed(m, windows(block))
-            errs[m].append(heading_err_deg(sol, C))
+            errs_deg.append(heading_err_deg(sol, C))
             if m == "auto":
                 assert sol.method == "auto" and sol.method_used == "differential"
                 assert sol.to_json_dict()["method_used"] == "differential"

@@ -224,11 +224,11 @@ def test_two_position_tells_its_current_positions_size_without_forming_it():
     rng = np.random.default_rng(5)
     two = make_aligner("two-position", SITE, FOG)
     two.bind(WindowContext(RATE, 1.0, 60.0, 0.1, 1.0))
-    for k, w in enumerate(wins):
-        valid = w.valid & (rng.random(len(w)) > 0.02)
+    for k, clean in enumerate(wins):
+        valid = clean.valid & (rng.random(len(clean)) > 0.02)
         if k in (0, 7):
             valid[:3] = False  # the first samples of a window (and of the position) invalid
-        w = ImuBlock(w.t_s, w.gyro_rad_s, w.accel_mps2, valid)
+        w = ImuBlock(clean.t_s, clean.gyro_rad_s, clean.accel_mps2, valid)
         if k % 3:
             two.update_window(w, BaseMotion.STILL)
         else:

@@ -11,7 +11,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import gyroservice
-from gyroservice import config as C
+from gyroservice import config as C  # noqa: N812 - short alias, used throughout
 from gyroservice.config import (
     Config,
     ConfigError,
@@ -581,7 +581,7 @@ def test_profile_lookup_by_path_and_errors(tmp_path):
     p = save_sensor_profile(load_sensor_profile("fog100"), tmp_path / "a.toml")
     assert load_sensor_profile(p).name == "GEM FOG100"
     assert load_sensor_profile(str(p)).name == "GEM FOG100"
-    with pytest.raises(ConfigError, match="no sensor profile named 'nosuch'.*known: .*fog100"):
+    with pytest.raises(ConfigError, match=r"no sensor profile named 'nosuch'.*known: .*fog100"):
         load_sensor_profile("nosuch")
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "b"\nrate_hz = -1\ngyro_arw_dpsh = 0.1\n')

@@ -170,5 +170,5 @@ def test_bad_options_raise(tmp_path):
         CanImuDriver(100.0, {"gyro_signals": ["GyroX", "GyroY"]})
     with pytest.raises(ValueError):
         CanImuDriver(100.0, {"accel_signals": ["AccelX", "AccelY", "Nope"]})
-    with pytest.raises(Exception):
+    with pytest.raises(OSError):  # the file is not there
         CanImuDriver(100.0, {"dbc": str(tmp_path / "missing.dbc")})

@@ -10,7 +10,7 @@ import types
 
 import pytest
 
-import gyroservice.drivers as D
+import gyroservice.drivers as D  # noqa: N812 - short alias, used throughout
 from gyroservice.cli import main
 
 BUILTINS = {"kvh1750": "stream", "fog100": "stream", "csv": "stream", "psins": "stream", "can-imu": "can"}
@@ -85,7 +85,7 @@ def test_broken_entry_points_are_named(monkeypatch, capsys):
     with pytest.raises(D.DriverLoadError, match=r"'missing'.*module 'no_such_module_xyz' / class 'Driver'"):
         D.load_driver("missing")
     with pytest.raises(
-        D.DriverLoadError, match="fake_plugin_mod.NotADriver is not a StreamDriver or CanDriver"
+        D.DriverLoadError, match=r"fake_plugin_mod\.NotADriver is not a StreamDriver or CanDriver"
     ):
         D.load_driver("plain")
     with pytest.raises(D.DriverLoadError, match="does not implement feed"):
@@ -192,7 +192,7 @@ def test_a_name_two_plugins_declare_is_refused_naming_both(tmp_path, monkeypatch
 
 def test_an_aligner_with_a_builtins_name_is_ignored(tmp_path, monkeypatch, caplog):
     """The aligners go through the same loader: a third-party ``coarse`` is ignored, named."""
-    import gyroservice.aligners.base as B
+    import gyroservice.aligners.base as B  # noqa: N812 - short alias
 
     _third_party(
         tmp_path,

@@ -50,7 +50,7 @@ def test_truth_attitude_is_what_the_gyros_integrate(kind):
     """Integrating the error-free increments (rotation vectors, with the Earth and transport
     rates removed from the true navigation frame's rotation) from the first true attitude
     lands on the last true attitude: the truth at the last sample is the data's."""
-    from scipy.spatial.transform import Rotation as R
+    from scipy.spatial.transform import Rotation as R  # noqa: N817 - R, a rotation, as in the literature
 
     T = 60.0
     t, g, _a, truth = make_base(kind, T, sensor=None, seed=5)

@@ -64,7 +64,7 @@ def test_no_import_circle_anywhere(package):
 
 def test_the_circle_finder_finds_a_circle():
     class Graph:  # a -> b -> c -> a, and d alone
-        modules = {"a", "b", "c", "d"}
+        modules = frozenset({"a", "b", "c", "d"})
 
         @staticmethod
         def find_modules_directly_imported_by(m):

@@ -209,7 +209,7 @@ def test_stale_early_and_switched_off_records(voyage):
     blocks = noisy_blocks(voyage, err, 15, block_s=1.0)
     for _ in range(10):
         nav.update(next(blocks))
-    lat, lon, h = voyage.lla[_k(voyage, 5.0)]
+    lat, lon, _h = voyage.lla[_k(voyage, 5.0)]
     nav.aid(Position(5.0, lat, lon, None, 3.0, "test"))  # 5 s old: stale
     assert nav.counters["position"].rejected == 1
     nav.aid(WaterSpeed(9.5, 0.0, "test"))  # switched off: received only

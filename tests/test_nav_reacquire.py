@@ -76,10 +76,11 @@ def outage_run(truth, options, aid="position", t_end_s=T_END_S):
     nav = Navigator(Site(*truth.lla[0]), aligned_solution(truth, err, prof, rng), prof, RATE_HZ, options)
     nav.set_motion(BaseMotion.MOVING)
     rng = np.random.default_rng(9)
-    for b in noisy_blocks(truth, err, 8, block_s=1.0, stop=int(round(t_end_s * RATE_HZ))):
-        t = float(b.t_s[-1])
+    for clean in noisy_blocks(truth, err, 8, block_s=1.0, stop=int(round(t_end_s * RATE_HZ))):
+        t = float(clean.t_s[-1])
+        b = clean
         if t > OUTAGE_S[0]:
-            b = ImuBlock.from_arrays(b.t_s, b.gyro_rad_s, b.accel_mps2 + BIAS_STEP_MPS2)
+            b = ImuBlock.from_arrays(clean.t_s, clean.gyro_rad_s, clean.accel_mps2 + BIAS_STEP_MPS2)
         nav.update(b)
         k = int(round(t * RATE_HZ))
         if not OUTAGE_S[0] <= t < OUTAGE_S[1]:

@@ -225,12 +225,12 @@ def test_exp_log_match_scipy():
     rng = np.random.default_rng(7)
     from gyroservice.quat import exp_so3, log_so3
 
-    for v in list(rng.normal(size=(50, 3))) + [
+    for drawn in list(rng.normal(size=(50, 3))) + [
         np.array([1e-9, -2e-9, 3e-9]),
         np.array([0.0, 0.0, 3.1415]),
         np.zeros(3),
     ]:
-        v = v if np.linalg.norm(v) < np.pi else v / np.linalg.norm(v) * 3.0
+        v = drawn if np.linalg.norm(drawn) < np.pi else drawn / np.linalg.norm(drawn) * 3.0
         assert np.allclose(exp_so3(v), Rotation.from_rotvec(v).as_matrix(), atol=1e-13)
         C = Rotation.from_rotvec(v).as_matrix()
         assert np.allclose(log_so3(C), Rotation.from_matrix(C).as_rotvec(), atol=1e-10)

@@ -402,11 +402,12 @@ def test_flagged_samples_are_held_and_counted():
     hold on a 10 s sway costs ~1e-5 rad), counted in the details."""
     traj = Trajectory(SITE, 0.0, 0.0, 0.5, named_motion("quay"))
     al = SwayAligner(SITE, NOISE_ONLY)
-    for k, b in enumerate(simulate_trajectory(traj, ImuErrors(), 100.0, 90.0, block_s=10.0)):
-        valid = b.valid.copy()
+    for k, clean in enumerate(simulate_trajectory(traj, ImuErrors(), 100.0, 90.0, block_s=10.0)):
+        valid = clean.valid.copy()
+        b = clean
         if k == 3:
             valid[500] = False
-            b = ImuBlock(b.t_s, np.where(valid[:, None], b.gyro_rad_s, 1e3), b.accel_mps2, valid)
+            b = ImuBlock(clean.t_s, np.where(valid[:, None], clean.gyro_rad_s, 1e3), clean.accel_mps2, valid)
         al.update(b)
     s = al.solution()
     assert s.details["invalid_samples_held"] == 1

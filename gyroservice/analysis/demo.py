@@ -276,10 +276,8 @@ def _safe_emit(
     speed: float,
     stop: threading.Event,
 ) -> None:
-    try:
+    with contextlib.suppress(OSError):  # pty closed at the end
         emit(blocks, "fog100", rate, port=link, speed=speed, stop=stop)
-    except OSError:
-        pass  # pty closed at the end
 
 
 if __name__ == "__main__":

@@ -97,7 +97,7 @@ def emit(
             for m in msgs:
                 bus.send(m)
     else:
-        f = open(out_path, "w" if is_can else "wb")
+        f = open(out_path, "w" if is_can else "wb")  # noqa: SIM115 - closed by the owner's close list
         own.append(f.close)
         if is_can:
             from ..wire.candump import format_line

@@ -125,10 +125,8 @@ class DaemonCycle:
 
     def _spawn(self, fn) -> None:
         def run():
-            try:
+            with contextlib.suppress(OSError):  # pty closed at the end
                 fn()
-            except OSError:
-                pass  # pty closed at the end
 
         t = threading.Thread(target=run, daemon=True)
         t.start()

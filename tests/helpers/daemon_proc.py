@@ -8,6 +8,7 @@ stderr. :class:`FogFeeder` streams simulated FOG100 frames into a pty.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import socket
 import subprocess
@@ -236,10 +237,8 @@ class FogFeeder:
         self.t.start()
 
     def _run(self, blocks, link, speed) -> None:
-        try:
+        with contextlib.suppress(OSError):  # the pty went away
             emit(blocks, "fog100", RATE_HZ, port=PortAdapter(link), speed=speed, stop=self.stop)
-        except OSError:  # the pty went away
-            pass
 
     def halt(self) -> None:
         self.stop.set()

@@ -18,6 +18,7 @@ to a process without systemd as PID 1.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
 import sys
@@ -32,10 +33,8 @@ def build(deny: list[str]) -> seccomp.SyscallFilter:
     f = seccomp.SyscallFilter(defaction=seccomp.ALLOW)
     eperm = seccomp.ERRNO(errno.EPERM)
     for name in deny:
-        try:
+        with contextlib.suppress(RuntimeError, ValueError, OSError):  # not a syscall on this architecture
             f.add_rule(eperm, name)
-        except (RuntimeError, ValueError, OSError):
-            pass  # not a syscall on this architecture
     wx = PROT_WRITE | PROT_EXEC
     f.add_rule(eperm, "mmap", seccomp.Arg(2, seccomp.MASKED_EQ, wx, wx))
     for name in ("mprotect", "pkey_mprotect"):
