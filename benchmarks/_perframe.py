@@ -2,8 +2,9 @@
 
 This is the project's per-frame path (the lexer's ``python_scan`` walk, one decode,
 one stationarity update and one publisher update per frame; ``replay`` also offers the
-publisher a poll after every frame), the reference the batch path is compared against in ``benchmarks/perf_daemon.py``. Benchmark only:
-it patches :meth:`Pipeline.feed_bytes` in this process, nothing in the package.
+publisher a poll after every frame), the reference the batch path is compared against in
+``benchmarks/perf_daemon.py``. Benchmark only: it patches :meth:`Pipeline.feed_bytes` in this
+process, nothing in the package.
 
 Usage: ``python -m benchmarks._perframe FRAME_BYTES run --config FILE``
        ``python -m benchmarks._perframe FRAME_BYTES replay LOG --config FILE ...``

@@ -124,38 +124,43 @@ def main() -> int:
         )
     lines = [
         "# Offline alignment: speed and memory\n",
-        f"`benchmarks/align_perf.py`, {time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}. `gyroservice align FILE --method M --sensor fog100 --json` on simulated "
-        "FOG100-class CSV at 100 Hz; whole process (interpreter start, imports, CSV parsing, alignment); CPU time "
-        f"(user + system) and wall time, the least of {REPS} runs, the methods interleaved; load average "
-        f"{load[0]} before, {load[1]} after (2 cores shared).\n",
-        "| method | 120 s file: CPU (s) | wall (s) | peak RSS (MiB) | 1 h file: CPU (s) | wall (s) | peak RSS (MiB) | "
-        "RSS 1 h / 120 s |",
+        f"`benchmarks/align_perf.py`, {time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} "
+        f"cores, Python {platform.python_version()}. `gyroservice align FILE --method M --sensor fog100 "
+        "--json` on simulated FOG100-class CSV at 100 Hz; whole process (interpreter start, imports, CSV "
+        f"parsing, alignment); CPU time (user + system) and wall time, the least of {REPS} runs, the "
+        f"methods interleaved; load average {load[0]} before, {load[1]} after (2 cores shared).\n",
+        "| method | 120 s file: CPU (s) | wall (s) | peak RSS (MiB) | 1 h file: CPU (s) | wall (s) "
+        "| peak RSS (MiB) | RSS 1 h / 120 s |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for m, res in rows:
         a, b = res["120 s"], res["1 h"]
         lines.append(
-            f"| {m} | {a[0]:.2f} | {a[2]:.2f} | {a[1] / 1024:.1f} | {b[0]:.2f} | {b[2]:.2f} | {b[1] / 1024:.1f} | "
-            f"{b[1] / a[1]:.3f} |"
+            f"| {m} | {a[0]:.2f} | {a[2]:.2f} | {a[1] / 1024:.1f} | {b[0]:.2f} | {b[2]:.2f} "
+            f"| {b[1] / 1024:.1f} | {b[1] / a[1]:.3f} |"
         )
     a, d = dict(rows)["auto"], dict(rows)["differential"]
     lines.append(
-        f"\n`auto` is the default since the swaying-base work (before: `differential`, which it uses on a still base: the "
+        "\n`auto` is the default since the swaying-base work (before: `differential`, which it uses on a "
+        "still base: the "
         f"same result to the bit, its still part gets the same CSV blocks). On a still base it also feeds "
-        f"two-position, in runs of still windows (its motion tests vectorised over a run, its position's means "
+        "two-position, in runs of still windows (its motion tests vectorised over a run, its position's "
+        "means "
         f"in 8 k-sample batches), and keeps a bounded look-back for sway (`sway_lookback_s`, 300 s), which "
         f"gets it only when a window is not still. auto / differential CPU: "
         f"{a['120 s'][0] / d['120 s'][0]:.3f} on the 120 s file, {a['1 h'][0] / d['1 h'][0]:.3f} on the 1 h "
-        f"file; {(a['1 h'][1] - d['1 h'][1]) / 1024:+.1f} MiB of peak RSS on the 1 h file (bounded: the look-back, "
+        f"file; {(a['1 h'][1] - d['1 h'][1]) / 1024:+.1f} MiB of peak RSS on the 1 h file (bounded: the "
+        "look-back, "
         f"1.7 MB at 100 Hz, and the runs in flight; as before this change). What is left offline is "
         f"two-position's own means of its position (the same samples as differential's: offline they are not "
-        f"shared, so that the still part gets the caller's blocks and stays bit-identical) and its motion tests "
+        "shared, so that the still part gets the caller's blocks and stays bit-identical) and its motion "
+        "tests "
         f'(docs/reports/perf.md, "auto on a still base").'
     )
     lines.append(
         f"\n`two-position` on a 2 x 60 s recording with a 180 deg turn in 10 s between (130 s, 100 Hz): "
-        f"{tp_run[0]:.2f} s CPU, {tp_run[2]:.2f} s wall, peak RSS {tp_run[1] / 1024:.1f} MiB (least of {REPS})."
+        f"{tp_run[0]:.2f} s CPU, {tp_run[2]:.2f} s wall, peak RSS {tp_run[1] / 1024:.1f} MiB (least of "
+        f"{REPS})."
     )
     text = "\n".join(lines) + "\n"
     (ROOT / "docs" / "reports" / "perf-align.md").write_text(text)

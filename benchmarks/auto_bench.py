@@ -112,12 +112,13 @@ def main() -> int:
         lines.append(f"| {m} | {r[m]:.5f} | {r[m] / r[best]:.4f} |")
     lines += [
         "",
-        f"auto used `differential` in every run; **auto / best static ({best}) = {r['auto'] / r[best]:.4f}** "
-        "(R-SWAY: within 5 %). On a still base auto's result is differential's to the last bit. "
-        f"Largest abs(fine - differential) over the runs: {max(abs(c['fine'] - c['differential']) for c in still):.3f} deg "
-        f"(coarse - differential: {max(abs(c['coarse'] - c['differential']) for c in still):.1e} deg): fine weights the "
-        "residuals with the drift term of the means' covariance where the means show a drift, which moves its heading "
-        "either way (why auto's still method is differential: gyroservice/aligners/auto.py).\n",
+        f"auto used `differential` in every run; **auto / best static ({best}) = "
+        f"{r['auto'] / r[best]:.4f}** (R-SWAY: within 5 %). On a still base auto's result is "
+        "differential's to the last bit. Largest abs(fine - differential) over the runs: "
+        f"{max(abs(c['fine'] - c['differential']) for c in still):.3f} deg (coarse - differential: "
+        f"{max(abs(c['coarse'] - c['differential']) for c in still):.1e} deg): fine weights the residuals "
+        "with the drift term of the means' covariance where the means show a drift, which moves its "
+        "heading either way (why auto's still method is differential: gyroservice/aligners/auto.py).\n",
         f"## Swaying base ({n_sway} runs per motion, phases drawn, latitude 45-60 deg): auto equals sway\n",
         "| motion | auto heading RMS (deg) | sway heading RMS (deg) | largest abs(auto - sway) (deg) |",
         "|---|---|---|---|",

@@ -5,8 +5,8 @@ default; `--duration-s`). CPU time
 (user + system) of the process, the two methods interleaved, and the load average.
 (`gyroservice align`: benchmarks/align_perf.py.)
 
-Run:  .venv/bin/python -m benchmarks.auto_perf [--minutes 60] [--reps 3] [--duration-s 120]   (numbers by hand into
-      docs/reports/perf.md, "auto on a still base")
+Run:  .venv/bin/python -m benchmarks.auto_perf [--minutes 60] [--reps 3] [--duration-s 120]
+      (numbers by hand into docs/reports/perf.md, "auto on a still base")
 """
 
 from __future__ import annotations
@@ -85,8 +85,9 @@ def main(argv=None) -> int:
     ratio = best["auto"] / best["differential"]
     pairs = " / ".join(f"{a / d:.2f}" for a, d in zip(cpu["auto"], cpu["differential"], strict=False))
     print(
-        f"least CPU: differential {best['differential']:.2f} s, auto {best['auto']:.2f} s, auto / differential "
-        f"{ratio:.3f} (per run: {pairs}); NMEA 2000 out of the two byte-identical: {same}; load {pd.loadavg()}"
+        f"least CPU: differential {best['differential']:.2f} s, auto {best['auto']:.2f} s, auto / "
+        f"differential {ratio:.3f} (per run: {pairs}); NMEA 2000 out of the two byte-identical: {same}; "
+        f"load {pd.loadavg()}"
     )
     return 0 if same else 1
 

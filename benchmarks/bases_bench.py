@@ -71,7 +71,8 @@ BASES = (
         "parked-engine",
         sensor="rlg-like",
         flags=QUANT,
-        note="the same with an RLG-like unit (ARW 0.002 deg/sqrt(h), VRW 20 ug/sqrt(Hz)) and the real unit's quanta",
+        note="the same with an RLG-like unit (ARW 0.002 deg/sqrt(h), VRW 20 ug/sqrt(Hz)) and the real unit's "
+        "quanta",
     ),
     Base("boarding", "boarding", note="knocks 3-8 Hz every ~8 s, tilts 0.05-0.15 deg held 20-40 s"),
     Base(
@@ -290,29 +291,34 @@ def write_report(res: dict, out_dir: Path, methods: list[str]) -> None:
         "# Bench: every method on the real bases of the simulator",
         "",
         f"Measured at commit {_commit()} by `benchmarks/bases_bench.py` ({res['runs']} runs per base, "
-        f"{res['cpu_s']:.0f} s of CPU, {res['elapsed_s']:.0f} s wall). Regenerate: `python -m benchmarks.bases_bench [--runs N]`.",
+        f"{res['cpu_s']:.0f} s of CPU, {res['elapsed_s']:.0f} s wall). "
+        "Regenerate: `python -m benchmarks.bases_bench [--runs N]`.",
         "",
-        f"Each run: `gyroservice simulate` (latitude {res['lat_deg']} deg, heading {res['heading_deg']} deg, the base's "
-        "motion with its phases and step signs drawn by `--motion-seed`, the profile's turn-on biases drawn by `--seed`), "
-        "then `gyroservice align FILE --sensor PROFILE --method M --duration T --json` with the shipped defaults. "
-        "err: the down component of the attitude error rotation vector (NED) against the true attitude at the last "
-        "sample; sigma: the reported `heading_sigma_deg`; cov: |err| < 2 sigma over the answered runs (a calibrated "
-        "Gaussian sigma gives 95 %); used: mean `duration_s` of the answers (the data the answer came from). "
-        "Two-position is not run: none of these bases turns between two still positions.",
+        f"Each run: `gyroservice simulate` (latitude {res['lat_deg']} deg, heading {res['heading_deg']} "
+        "deg, the base's motion with its phases and step signs drawn by `--motion-seed`, the profile's "
+        "turn-on biases drawn by `--seed`), then `gyroservice align FILE --sensor PROFILE --method M "
+        "--duration T --json` with the shipped defaults. err: the down component of the attitude error "
+        "rotation vector (NED) against the true attitude at the last sample; "
+        "sigma: the reported `heading_sigma_deg`; cov: |err| < 2 sigma over the answered runs (a "
+        "calibrated Gaussian sigma gives 95 %); used: mean `duration_s` of the answers (the data the "
+        "answer came from). Two-position is not run: none of these bases turns between two still "
+        "positions.",
         "",
         "| base | what |",
         "|---|---|",
     ]
     for name, b in res["bases"].items():
         lines.append(
-            f"| {name} | {b['note']} (`--sensor {b['sensor']}`{' ' + ' '.join(b['flags']) if b['flags'] else ''}) |"
+            f"| {name} | {b['note']} (`--sensor "
+            f"{b['sensor']}`{' ' + ' '.join(b['flags']) if b['flags'] else ''}) |"
         )
     lines.append("")
     for name, rows in res["results"].items():
         lines += [
             f"## {name}",
             "",
-            "| method | T (s) | answered | err RMS (deg) | err max (deg) | mean sigma (deg) | cov 2 sigma | used (s) | refused (first words) |",
+            "| method | T (s) | answered | err RMS (deg) | err max (deg) | mean sigma (deg) | cov 2 sigma "
+            "| used (s) | refused (first words) |",
             "|---|---|---|---|---|---|---|---|---|",
         ]
         for key, r in rows.items():
@@ -322,10 +328,11 @@ def write_report(res: dict, out_dir: Path, methods: list[str]) -> None:
                 refused += f"; {r['nonfinite']}x non-finite answer (exit 0)"
             used = {k: v for k, v in r["methods_used"].items() if k != m}
             mname = m + (f" ({', '.join(f'{k} {v}' for k, v in used.items())})" if used else "")
+            cov = r["coverage_2sigma"]
             lines.append(
                 f"| {mname} | {w} | {r['answered']}/{res['runs']} | {_fmt(r['err_rms_deg'], '.4f')} | "
                 f"{_fmt(r['err_max_deg'], '.3f')} | {_fmt(r['sigma_mean_deg'], '.4f')} | "
-                f"{_fmt(None if r['coverage_2sigma'] is None else 100 * r['coverage_2sigma'], '.0f')}{'' if r['coverage_2sigma'] is None else ' %'} | "
+                f"{_fmt(None if cov is None else 100 * cov, '.0f')}{'' if cov is None else ' %'} | "
                 f"{_fmt(r['used_s_mean'], '.1f')} | {refused} |"
             )
         lines.append("")

@@ -170,12 +170,14 @@ def main() -> int:
         parts.append(table(name, res))
     head = (
         f"# Does the heading sigma hold on non-white noise, glitches and drift?\n\n"
-        f"Generated on {date.today().isoformat()} ({platform.machine()}, CPython {platform.python_version()}) by "
-        f"`python -m benchmarks.coverage_noise --runs {a.runs} --fine-runs {a.fine_runs}` in {time.time() - t0:.0f} s. "
-        "Truth: PyPI `python-ins` (`pyins.sim.generate_imu`, its own Earth model) at six latitude/attitude "
-        "poses, errors added by `tests/helpers/imu_errors.py`. The bound is ARW / (W cos L sqrt(T)) with the generated "
-        "ARW (the DC density). `fine` (the same robust means, in its information form) runs on the 100 Hz cases. "
-        "How the sigma is computed and when it does not hold: [alignment.md](../design/alignment.md#how-sigma-is-computed-and-when-it-does-not-hold).\n\n"
+        f"Generated on {date.today().isoformat()} ({platform.machine()}, CPython "
+        f"{platform.python_version()}) by `python -m benchmarks.coverage_noise --runs {a.runs} --fine-runs "
+        f"{a.fine_runs}` in {time.time() - t0:.0f} s. Truth: PyPI `python-ins` (`pyins.sim.generate_imu`, "
+        "its own Earth model) at six latitude/attitude poses, errors added by "
+        "`tests/helpers/imu_errors.py`. The bound is ARW / (W cos L sqrt(T)) with the generated ARW (the "
+        "DC density). `fine` (the same robust means, in its information form) runs on the 100 Hz cases. "
+        "How the sigma is computed and when it does not hold: "
+        "[alignment.md](../design/alignment.md#how-sigma-is-computed-and-when-it-does-not-hold).\n\n"
     )
     path = Path(a.out)
     path.write_text(head + "\n".join(parts))

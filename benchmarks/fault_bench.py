@@ -302,13 +302,14 @@ def report(res: dict) -> str:
         "",
         "## False alarms, white noise (block level, FOG ARW 0.001 deg/sqrt(h), VRW 10 ug/sqrt(Hz))",
         "",
-        "| run | profile | runs | median max-z | largest | measured FA/run | N_eff | model FA/run | model FA/h | "
-        "z for 0.1 %/h |",
+        "| run | profile | runs | median max-z | largest | measured FA/run | N_eff | model FA/run "
+        "| model FA/h | z for 0.1 %/h |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in res["false_alarms"]:
         L.append(
-            f"| {r['T_s']} s | {'white' if r['profile'] else 'none'} | {r['runs']} | {r['median_level']:.2f} | {r['max_level']:.2f} | "
+            f"| {r['T_s']} s | {'white' if r['profile'] else 'none'} | {r['runs']} | {r['median_level']:.2f} "
+            f"| {r['max_level']:.2f} | "
             f"{r['measured_fa_per_run']:.3f} | {r['n_eff']:.0f} | {r['model_fa_per_run']:.2e} | "
             f"{r['model_fa_per_hour']:.2e} | {r['z_for_0.1pct_per_hour']:.2f} |"
         )
@@ -316,25 +317,26 @@ def report(res: dict) -> str:
         "",
         "## Detection delay (step at 200 s; block level; profile: the white sensor's, or none)",
         "",
-        "| step | ARW deg/sqrt(h) | profile | runs | within 60 s | detected in 400 s | median delay s | 90 % delay s | "
-        "wrong/early | ideal T_min s | ideal P(60 s) |",
+        "| step | ARW deg/sqrt(h) | profile | runs | within 60 s | detected in 400 s | median delay s "
+        "| 90 % delay s | wrong/early | ideal T_min s | ideal P(60 s) |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in res["delays"]:
         step = f"gyro {r['gyro_dph']} deg/h" if r["gyro_dph"] is not None else f"accel {r['accel_ug']:.0f} ug"
         L.append(
-            f"| {step} | {r['arw_dpsh']:.4g} | {'white' if r['profile'] else 'none'} | {r['runs']} | {r['within_60s']:.2f} | {r['detected']:.2f} | "
-            f"{_f(r['median_delay_s'], '{:.0f}')} | {_f(r['p90_delay_s'], '{:.0f}')} | {r['wrong_or_early']} | "
-            f"{r['ideal_T_min_s']:.3g} | {r['ideal_p_within_60s']:.2f} |"
+            f"| {step} | {r['arw_dpsh']:.4g} | {'white' if r['profile'] else 'none'} | {r['runs']} "
+            f"| {r['within_60s']:.2f} | {r['detected']:.2f} | {_f(r['median_delay_s'], '{:.0f}')} "
+            f"| {_f(r['p90_delay_s'], '{:.0f}')} | {r['wrong_or_early']} | {r['ideal_T_min_s']:.3g} "
+            f"| {r['ideal_p_within_60s']:.2f} |"
         )
     s = res["sample_level"]
     L += [
         "",
         "## Sample level: 100 Hz, carried integer counts (0.1 arcsec, 125 ug*s), engine lines 13-46 Hz",
         "",
-        f"{s['runs']} runs of {s['T_s']:.0f} s: false alarms in {s['false_alarm_runs']} runs; 300 ug accelerometer "
-        f"step flagged within 60 s in {s['accel300_within_60s']:.2f} of the runs (median delay "
-        f"{s['accel300_median_delay_s']:.0f} s).",
+        f"{s['runs']} runs of {s['T_s']:.0f} s: false alarms in {s['false_alarm_runs']} runs; "
+        f"300 ug accelerometer step flagged within 60 s in {s['accel300_within_60s']:.2f} of the runs "
+        f"(median delay {s['accel300_median_delay_s']:.0f} s).",
     ]
     r = res["real_recording"]
     L += ["", "## Real recording (PSINS lasergyro.csv: parked vehicle, engine running, tilt steps)", ""]

@@ -142,11 +142,12 @@ def report(res: dict, before: dict | None) -> str:
     m = res["meta"]
     L = [
         "# Fine alignment at the heading noise bound\n",
-        f"Generated on {m['date']} ({m['machine']}, CPython {m['python']}) by `python -m benchmarks.fine_bound` "
-        f"in {m['elapsed_s']:.0f} s. Noise only (biases removed): white gyro noise at the ARW given, FOG100-class "
-        f"accelerometer noise (10 ug/sqrt(Hz)), {LAT_DEG:g} deg N, random heading, roll and pitch within 11 deg, "
-        f"{RATE_HZ:g} Hz, no sensor profile, {res['runs']} runs per point. The bound is ARW / (W cos L sqrt T); "
-        "the accelerometer term VRW tan L / (g sqrt T) is below 0.2 % of it here.\n",
+        f"Generated on {m['date']} ({m['machine']}, CPython {m['python']}) by `python -m "
+        f"benchmarks.fine_bound` in {m['elapsed_s']:.0f} s. Noise only (biases removed): white gyro noise "
+        f"at the ARW given, FOG100-class accelerometer noise (10 ug/sqrt(Hz)), {LAT_DEG:g} deg N, random "
+        f"heading, roll and pitch within 11 deg, {RATE_HZ:g} Hz, no sensor profile, {res['runs']} runs per "
+        "point. The bound is ARW / (W cos L sqrt T); the accelerometer term VRW tan L / (g sqrt T) is "
+        "below 0.2 % of it here.\n",
         "![fine noise part against the bound](fine-bound.png)\n",
         "| ARW deg/sqrt(h) | T s | fine RMS / bound (95 % CI) | fine sigma / bound | coarse RMS / bound |"
         + (" before: INS error-state KF |" if before else ""),
@@ -158,7 +159,8 @@ def report(res: dict, before: dict | None) -> str:
             r = res["noise"][key][f"{t:g}"]
             f, c = r["fine"], r["coarse"]
             row = (
-                f"| {arw:g} | {t:g} | {f['rms_over_bound']:.2f} ({f['rms_ci95'][0]:.2f}-{f['rms_ci95'][1]:.2f}) | "
+                f"| {arw:g} | {t:g} | {f['rms_over_bound']:.2f} "
+                f"({f['rms_ci95'][0]:.2f}-{f['rms_ci95'][1]:.2f}) | "
                 f"{f['sigma_over_bound']:.3f} | {c['rms_over_bound']:.2f} |"
             )
             if before:
@@ -167,22 +169,25 @@ def report(res: dict, before: dict | None) -> str:
             L.append(row)
     L.append("")
     L.append(
-        "`fine` and `coarse` see the same data (same seeds): their heading is the same to the second order of "
+        "`fine` and `coarse` see the same data (same seeds): their heading is the same to the second order "
+        "of "
         "what the bias priors add, so the columns agree run for run; what `fine` adds is the estimate of the "
         "observable biases and the sigma of the true error from its covariance.\n"
     )
     if before:
         L.append(
             f"The 'before' column is the same benchmark ({before['runs']} runs per point) run on commit "
-            f"{before['meta'].get('commit', '?')} (the zero-velocity INS error-state Kalman filter with bias random "
+            f"{before['meta'].get('commit', '?')} (the zero-velocity INS error-state Kalman filter with bias "
+            "random "
             "walks, 0.1 s bins, a 10 s TRIAD start; at 10 s it had not started and reported that TRIAD).\n"
         )
     if res.get("drift"):
         L += [
             "## With bias drift\n",
-            f"FOG100 turn-on biases (0.02 deg/h, 50 ug) and bias instability (0.005 deg/h, 10 ug: the simulator's "
-            f"flicker bank), the profile given, random latitude (-60..60 deg) and attitude, {res['drift_runs']} runs "
-            "per T. A calibrated Gaussian sigma gives 0.954 and 1.00; the target band is 0.90-0.98.\n",
+            "FOG100 turn-on biases (0.02 deg/h, 50 ug) and bias instability (0.005 deg/h, 10 ug: the "
+            "simulator's flicker bank), the profile given, random latitude (-60..60 deg) and attitude, "
+            f"{res['drift_runs']} runs per T. A calibrated Gaussian sigma gives 0.954 and 1.00; "
+            "the target band is 0.90-0.98.\n",
             "| T s | fraction abs(error) < 2 sigma | RMS of error/sigma |",
             "|---|---|---|",
         ]

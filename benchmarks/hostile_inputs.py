@@ -66,7 +66,10 @@ def _skipped(stdout: str) -> str:
         res = json.loads(stdout)
     except ValueError:
         return ""
-    return f"state {res.get('state')}, samples {res.get('samples')}, skipped lines {res.get('log_lines_skipped')}"
+    return (
+        f"state {res.get('state')}, samples {res.get('samples')}, skipped lines "
+        f"{res.get('log_lines_skipped')}"
+    )
 
 
 def main() -> int:

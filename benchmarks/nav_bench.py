@@ -127,8 +127,8 @@ def monte_carlo(name, truth, rate_hz, runs, **kw):
         seconds=time.time() - t0,
     )
     print(
-        f"{name}: added rms {out['added_rms_deg']:.4f} deg, |err|<2sig end {cover_end:.2f} all {cover_all:.2f}, "
-        f"ROT median {out['rot_median_err_dps']:.5f} deg/s ({out['seconds']:.0f} s)",
+        f"{name}: added rms {out['added_rms_deg']:.4f} deg, |err|<2sig end {cover_end:.2f} all "
+        f"{cover_all:.2f}, ROT median {out['rot_median_err_dps']:.5f} deg/s ({out['seconds']:.0f} s)",
         file=sys.stderr,
         flush=True,
     )
@@ -280,36 +280,41 @@ def write_report(res, out: Path, seconds):
 
     def row(r, target):
         return (
-            f"| {r['name']} | {r['runs']} | {r['bound_deg']:.4f} | {r['added_rms_deg']:.4f} | {r['added_max_deg']:.4f} "
-            f"| {r['max_abs_err_deg']:.4f} | {r['rms_err_end_deg']:.4f} / {r['sigma_end_deg']:.4f} "
-            f"| {100 * r['cover2_end']:.0f} % / {100 * r['cover2_all']:.0f} % | {r['rot_median_err_dps']:.5f} "
-            f"| {target} |"
+            f"| {r['name']} | {r['runs']} | {r['bound_deg']:.4f} | {r['added_rms_deg']:.4f} "
+            f"| {r['added_max_deg']:.4f} | {r['max_abs_err_deg']:.4f} "
+            f"| {r['rms_err_end_deg']:.4f} / {r['sigma_end_deg']:.4f} "
+            f"| {100 * r['cover2_end']:.0f} % / {100 * r['cover2_all']:.0f} % "
+            f"| {r['rot_median_err_dps']:.5f} | {target} |"
         )
 
     lines = [
         "# Navigation bench (R-NAV)",
         "",
         f"`benchmarks/nav_bench.py`, {date.today().isoformat()}, {platform.python_implementation()} "
-        f"{platform.python_version()}, {platform.machine()}; {seconds / 60:.1f} min. Truth: PyPI python-ins "
-        "(`pyins.sim.generate_imu`) for a ship under way (tests/helpers/voyage.py); IMU errors drawn per run from the FOG "
-        "class of R-NAV (ARW 0.0005 deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale factor; accelerometers 50 ug "
-        "bias, 10 ug instability, 10 ug/sqrt(Hz)) at 45 deg N. Each run starts from the errors a 300 s still-base "
-        "gyrocompass leaves (heading balanced against the east gyro bias, tilts against the accelerometer biases) with "
-        "that alignment's sigma, the *alignment bound* below.",
+        f"{platform.python_version()}, {platform.machine()}; {seconds / 60:.1f} min. "
+        "Truth: PyPI python-ins (`pyins.sim.generate_imu`) for a ship under way "
+        "(tests/helpers/voyage.py); IMU errors drawn per run from the FOG class of R-NAV (ARW 0.0005 "
+        "deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale factor; accelerometers 50 ug bias, 10 ug "
+        "instability, 10 ug/sqrt(Hz)) at 45 deg N. Each run starts from the errors a 300 s still-base "
+        "gyrocompass leaves (heading balanced against the east gyro bias, tilts against the accelerometer "
+        "biases) with that alignment's sigma, the *alignment bound* below.",
         "",
-        "| case | runs | alignment bound, deg | added heading error RMS, deg | added max, deg | max abs error, deg "
-        "| RMS error / sigma at end, deg | abs err < 2 sigma: at end / all epochs | ROT median error, deg/s | R-NAV |",
+        "| case | runs | alignment bound, deg | added heading error RMS, deg | added max, deg "
+        "| max abs error, deg | RMS error / sigma at end, deg | abs err < 2 sigma: at end / all epochs "
+        "| ROT median error, deg/s | R-NAV |",
         "|---|---|---|---|---|---|---|---|---|---|",
         row(u, "added <= 0.03 deg (1 sigma); ROT <= 0.02 deg/s; 90-98 %"),
         row(ul, "same, non-white noise"),
         row(a, f"abs err <= bound + 0.05 = {a['bound_deg'] + 0.05:.3f} deg"),
         "",
-        f"- `unaided`: 15 min at {RATE_HZ:g} Hz, under way at 5 m/s, roll 4 deg / 9 s, pitch 1.5 deg / 6 s, turns "
-        "+90, -120, +45 deg (3 deg/s peak); no aiding (height hold only). `unaided_lowpassed`: the same with the "
-        "white noise replaced by low-passed (30 Hz) and quantised noise (tests/helpers/imu_errors.py).",
-        f"- `sogcog`: 2 h at {AIDED_RATE_HZ:g} Hz with 11 turns, SOG/COG at 1 Hz (SOG noise 0.05 m/s, COG 0.3 deg at "
-        "1 m/s scaled by 1/SOG).",
-        "- *added*: the heading error at the end minus at the start, per run. *ROT*: the navigator's rate of turn "
+        f"- `unaided`: 15 min at {RATE_HZ:g} Hz, under way at 5 m/s, roll 4 deg / 9 s, pitch 1.5 deg / 6 "
+        "s, turns +90, -120, +45 deg (3 deg/s peak); no aiding (height hold only). "
+        "`unaided_lowpassed`: the same with the white noise replaced by low-passed (30 Hz) and quantised "
+        "noise (tests/helpers/imu_errors.py).",
+        f"- `sogcog`: 2 h at {AIDED_RATE_HZ:g} Hz with 11 turns, SOG/COG at 1 Hz (SOG noise 0.05 m/s, COG "
+        "0.3 deg at 1 m/s scaled by 1/SOG).",
+        "- *added*: the heading error at the end minus at the start, per run. "
+        "*ROT*: the navigator's rate of turn "
         "(rate of change of heading over the last 10 ms) against the truth's, every second of every run.",
         "",
         "Plots: heading error of every run (blue), their RMS (black), the filter's 1 and 2 sigma (red):",
@@ -322,25 +327,28 @@ def write_report(res, out: Path, seconds):
         "",
         "## Gates and ZUPT",
         "",
-        f"- Bad aids (one 10 min run, position fixes at 1 Hz with 3 m noise and SOG/COG at 1 Hz): a 50 m jump at "
-        f"300 s and a SOG of 40 kn at 400 s. Position: {b['position']['received']} received, "
-        f"{b['position']['used']} used, {b['position']['rejected']} rejected; SOG/COG: "
-        f"{b['speed_course']['received']} received, {b['speed_course']['used']} used, "
-        f"{b['speed_course']['rejected']} rejected; worst horizontal position error {b['max_position_error_m']:.1f} m.",
-        f"- ZUPT at a stop (under way 10 min with 3 turns, then at rest): heading sigma {z['sigma_at_stop_deg']:.4f} deg "
-        f"at the stop, {z['sigma_after_800s_deg']:.4f} deg after 800 s of ZUPT ({z['zupt']['used']} used, "
-        f"{z['zupt']['rejected']} rejected): the stop gyrocompasses again at another heading, so with the alignment it acts "
-        "as a two-position gyrocompass and separates part of the east gyro bias (0.003 deg/h = 0.016 deg of heading "
-        "at 45 N, most of the alignment's sigma).",
-        "- A good fix fails the gate too, by design, once in 10^4 at gate probability 0.9999: a position count of "
-        "rejected above 1 (the jump) is such a fix (in the 2026-12-16 run: the fix at 517 s, 14 m off with 3 m "
-        "noise, chi-square 21.9 > 18.4).",
+        "- Bad aids (one 10 min run, position fixes at 1 Hz with 3 m noise and SOG/COG at 1 Hz): a 50 m "
+        f"jump at 300 s and a SOG of 40 kn at 400 s. Position: {b['position']['received']} received, "
+        f"{b['position']['used']} used, {b['position']['rejected']} rejected; "
+        f"SOG/COG: {b['speed_course']['received']} received, {b['speed_course']['used']} used, "
+        f"{b['speed_course']['rejected']} rejected; worst horizontal position error "
+        f"{b['max_position_error_m']:.1f} m.",
+        "- ZUPT at a stop (under way 10 min with 3 turns, then at rest): heading sigma "
+        f"{z['sigma_at_stop_deg']:.4f} deg at the stop, {z['sigma_after_800s_deg']:.4f} deg after 800 s of "
+        f"ZUPT ({z['zupt']['used']} used, {z['zupt']['rejected']} rejected): the stop gyrocompasses again "
+        "at another heading, so with the alignment it acts as a two-position gyrocompass and separates "
+        "part of the east gyro bias (0.003 deg/h = 0.016 deg of heading at 45 N, most of the alignment's "
+        "sigma).",
+        "- A good fix fails the gate too, by design, once in 10^4 at gate probability 0.9999: a position "
+        "count of rejected above 1 (the jump) is such a fix (in the 2026-12-16 run: the fix at 517 s, 14 m "
+        "off with 3 m noise, chi-square 21.9 > 18.4).",
         "",
         "## Cost (library alone, 1 kHz)",
         "",
-        f"- Replay of 1 h at 1 kHz (1 s blocks, SOG/COG at 1 Hz, swaying): {c['replay_1h_1khz_cpu_s']:.2f} s CPU = "
-        f"**{c['replay_x_real_time']:.0f}x real time** (R-NAV: >= 500x).",
-        f"- Live, 10 ms blocks (10 samples; the navigator batches 20 ms): {c['live_10ms_blocks_core_percent']:.2f} % "
+        f"- Replay of 1 h at 1 kHz (1 s blocks, SOG/COG at 1 Hz, swaying): {c['replay_1h_1khz_cpu_s']:.2f} "
+        f"s CPU = **{c['replay_x_real_time']:.0f}x real time** (R-NAV: >= 500x).",
+        "- Live, 10 ms blocks (10 samples; the navigator batches 20 ms): "
+        f"{c['live_10ms_blocks_core_percent']:.2f} % "
         f"of one core; 100 ms blocks: {c['live_100ms_blocks_core_percent']:.2f} % (R-NAV: <= 5 %).",
         "- The machine is shared with other jobs: CPU time (process_time), one run.",
         "",
@@ -416,21 +424,23 @@ def write_under_way(res: dict, out: Path) -> None:
     lines = [
         UNDER_WAY_MARK,
         "",
-        f"`benchmarks/nav_bench.py --under-way {len(runs)}`, {date.today().isoformat()}. Truth: pyins voyages "
-        "(tests/helpers/voyage.py): 240 s at the quay, still (calm harbour) or moored in a narrow-band random "
-        "swell (roll 3 deg / 10 s, pitch 1.5 deg / 7 s, yaw 0.5 deg / 12 s, surge 0.2 m / 25 s, heave 0.5 m / "
-        "8 s; 40 components in a Gaussian band of 12 %), a 60 s speed-up to 5 m/s, three turns (up to 4 deg/s), "
-        "10 min straight south or north in the swell, 45 and 60 N; a new sea and a new unit (`fog100` profile) "
-        "per run; the daemon's defaults (method `auto`, navigation on, alignment 120 s) through the pipeline in "
+        f"`benchmarks/nav_bench.py --under-way {len(runs)}`, {date.today().isoformat()}. "
+        "Truth: pyins voyages (tests/helpers/voyage.py): 240 s at the quay, still (calm harbour) or "
+        "moored in a narrow-band random swell (roll 3 deg / 10 s, pitch 1.5 deg / 7 s, yaw 0.5 deg / 12 "
+        "s, surge 0.2 m / 25 s, heave 0.5 m / 8 s; 40 components in a Gaussian band of 12 %), a 60 s "
+        "speed-up to 5 m/s, three turns (up to 4 deg/s), 10 min straight south or north in the swell, 45 "
+        "and 60 N; a new sea and a new unit (`fog100` profile) per run; "
+        "the daemon's defaults (method `auto`, navigation on, alignment 120 s) through the pipeline in "
         "0.5 s steps, unaided. *Added*: the heading error at the end minus at the departure.",
         "",
-        "| case | runs | added RMS, deg | added max, deg | RMS error / sigma at end, deg | abs err < 2 sigma at end "
-        "| max abs err / sigma: whole run / after departure | refinements under way "
-        "| ZUPT / displacement used after departure (all before 0.2 m/s) | target |",
+        "| case | runs | added RMS, deg | added max, deg | RMS error / sigma at end, deg "
+        "| abs err < 2 sigma at end | max abs err / sigma: whole run / after departure "
+        "| refinements under way | ZUPT / displacement used after departure (all before 0.2 m/s) | target |",
         "|---|---|---|---|---|---|---|---|---|---|",
         f"| under way, unaided (fog100) | {len(runs)} | {np.sqrt(np.mean(added**2)):.4f} | "
         f"{np.max(np.abs(added)):.4f} | {np.sqrt(np.mean(err**2)):.4f} / {np.sqrt(np.mean(sig**2)):.4f} | "
-        f"{100.0 * np.mean(np.abs(err) < 2 * sig):.0f} % | {max(r['max_err_over_sigma'] for r in runs):.2f} / "
+        f"{100.0 * np.mean(np.abs(err) < 2 * sig):.0f} % | {max(r['max_err_over_sigma'] for r in runs):.2f} "
+        "/ "
         f"{max(r['max_err_over_sigma_after_departure'] for r in runs):.2f} | "
         f"{sum(r['refinements_under_way'] for r in runs)} | "
         f"{sum(r['used_after_departure']['zupt'] for r in runs)} / "
@@ -439,8 +449,10 @@ def write_under_way(res: dict, out: Path) -> None:
         "",
         "By start: "
         + "; ".join(
-            f"{name} ({len(sel)} runs): RMS error at the end {np.sqrt(np.mean([r['err_end_deg'] ** 2 for r in sel])):.3f} "
-            f"deg against RMS sigma {np.sqrt(np.mean([r['sigma_end_deg'] ** 2 for r in sel])):.3f} deg, added max "
+            f"{name} ({len(sel)} runs): RMS error at the end "
+            f"{np.sqrt(np.mean([r['err_end_deg'] ** 2 for r in sel])):.3f} "
+            f"deg against RMS sigma {np.sqrt(np.mean([r['sigma_end_deg'] ** 2 for r in sel])):.3f} deg, "
+            "added max "
             f"{max(abs(r['added_deg']) for r in sel):.4f} deg, refinements at the quay "
             f"{sum(r['refinements'] for r in sel)}, dropped at the departure {sum(r['dropped'] for r in sel)}"
             for name, sel in (

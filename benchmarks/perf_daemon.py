@@ -308,7 +308,8 @@ def bench_live(reps, seconds, warmup_s, rates=(1000.0, 5000.0), paths=("batch", 
                 x = live_once(path, rate, seconds, warmup_s)
                 print(
                     f"live rep {r} {path:9s} {rate:6.0f} Hz: {100 * x['frac']:.2f} % of a core "
-                    f"({x['cpu_s']:.2f} CPU-s / {x['data_s']:.1f} s data, state {x['state']}, load {x['load']})",
+                    f"({x['cpu_s']:.2f} CPU-s / {x['data_s']:.1f} s data, state {x['state']}, load "
+                    f"{x['load']})",
                     flush=True,
                 )
                 res.append(x)
@@ -672,9 +673,9 @@ def write_report(m, live, lat, reps, rss, notes=""):
         L.append("")
     for x in lat:
         L.append(
-            f"- latency, {x['path']} path, `{x['method']}`, {x['rate']:.0f} Hz, {x['n']}/{x['reps']} alignments: "
-            f"median {x['median_ms']:.2f} ms, p99 {x['p99_ms']:.2f} ms, min {x['min_ms']:.2f} ms, "
-            f"max {x['max_ms']:.2f} ms; load {x['load']}"
+            f"- latency, {x['path']} path, `{x['method']}`, {x['rate']:.0f} Hz, {x['n']}/{x['reps']} "
+            f"alignments: median {x['median_ms']:.2f} ms, p99 {x['p99_ms']:.2f} ms, min {x['min_ms']:.2f} "
+            f"ms, max {x['max_ms']:.2f} ms; load {x['load']}"
         )
     if lat:
         L.append("")
@@ -692,7 +693,8 @@ def write_report(m, live, lat, reps, rss, notes=""):
         L.append(
             f"- RSS ({x['path']}, `gyroservice run`, file transport): "
             + "; ".join(
-                f"{p['samples'] / 1000 / 60:.1f} min of data: VmRSS {p['VmRSS']:.1f} MiB, VmHWM {p['VmHWM']:.1f} MiB"
+                f"{p['samples'] / 1000 / 60:.1f} min of data: VmRSS {p['VmRSS']:.1f} MiB, VmHWM "
+                f"{p['VmHWM']:.1f} MiB"
                 for p in x["points"]
             )
             + f"; 2 h of data fed in {x['wall_s']:.0f} s; load {x['load']}"

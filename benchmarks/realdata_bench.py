@@ -344,7 +344,8 @@ def base_table(look: dict) -> str:
     out.append("")
     out.append(
         f"Tilt of each minute's mean specific force ({t['minutes']} minutes): roll "
-        f"{t['roll_range_deg'][0]:.3f} to {t['roll_range_deg'][1]:.3f} deg, pitch {t['pitch_range_deg'][0]:.3f} "
+        f"{t['roll_range_deg'][0]:.3f} to {t['roll_range_deg'][1]:.3f} deg, pitch "
+        f"{t['pitch_range_deg'][0]:.3f} "
         f"to {t['pitch_range_deg'][1]:.3f} deg; step between consecutive minutes median "
         f"{t['step_median_deg']:.3f} deg, largest {t['step_max_deg']:.3f} deg, "
         f"{t['steps_over_0p1_deg']} steps above 0.1 deg. (Axes {', '.join(axes)}: body forward, right, down.)"
@@ -359,7 +360,8 @@ def _w(w: float | None) -> str:
 
 def align_table(rows: list[Row]) -> str:
     out = [
-        "| method | window | heading (deg) | error (deg) | 1 sigma (deg) | abs(err) <= 3 sigma | method used, data used | refusal |",
+        "| method | window | heading (deg) | error (deg) | 1 sigma (deg) | abs(err) <= 3 sigma "
+        "| method used, data used | refusal |",
         "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
@@ -385,14 +387,18 @@ def daemon_table(res: dict) -> str:
     lines = [
         "| what | value |",
         "|---|---|",
-        f"| config | config/gyroservice.toml; [site] the header's, [input] driver psins over the file at 100 Hz, sensor {res['sensor']} |",
-        f"| alignment duration_s | {res['duration_s']:g} s (target: first heading by {res['duration_s'] + 5:g} s) |",
-        f"| first published heading | {num(s['first_s'], '.2f')} s, error {num(s.get('first_err_deg'), '+.3f')} deg |",
+        "| config | config/gyroservice.toml; [site] the header's, [input] driver psins over the file at 100 "
+        f"Hz, sensor {res['sensor']} |",
+        f"| alignment duration_s | {res['duration_s']:g} s (target: first heading by "
+        f"{res['duration_s'] + 5:g} s) |",
+        f"| first published heading | {num(s['first_s'], '.2f')} s, error "
+        f"{num(s.get('first_err_deg'), '+.3f')} deg |",
         f"| published 127250 headings | {s['n']} |",
         f"| largest abs error, all published | {num(s['max_abs_err_deg'], '.3f')} deg (target 1.0) |",
         f"| largest abs error after 300 s | {num(s['max_abs_err_after_300_deg'], '.3f')} deg (target 0.5) |",
         f"| last published error | {num(s['final_err_deg'], '+.3f')} deg |",
-        f"| final state | {res.get('state')} ({res.get('state_reason')}), {res.get('motion_events')} motion events |",
+        f"| final state | {res.get('state')} ({res.get('state_reason')}), {res.get('motion_events')} motion "
+        "events |",
         f"| final solution | {f.get('method_used')}, heading {num(f.get('heading_deg'), '.3f')} deg, "
         f"1 sigma {num(f.get('heading_sigma_deg'), '.3f')} deg, over {num(f.get('duration_s'), '.0f')} s |",
         f"| replay exit code, CPU | {res['exit']}, {res['cpu_s']:.1f} s |",
@@ -454,8 +460,8 @@ def main(argv=None) -> int:
     d = find_realdata_dir(args.data_dir)
     if d is None:
         print(
-            f"realdata_bench: {RECORDING} not found: give --data-dir, set GYROSERVICE_REALDATA_DIR, or put it in "
-            f"{REPO.parent / 'shared' / 'realdata'}",
+            f"realdata_bench: {RECORDING} not found: give --data-dir, set GYROSERVICE_REALDATA_DIR, or put "
+            f"it in {REPO.parent / 'shared' / 'realdata'}",
             file=sys.stderr,
         )
         return 1

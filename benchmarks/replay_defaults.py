@@ -108,9 +108,9 @@ def main(argv=None) -> int:
                     res = run(log, p, work / "out.log", tree)
                     cpu.setdefault((tree_name, label), []).append(res["cpu_s"])
                     print(
-                        f"rep {r} [{tree_name}] {label}: CPU {res['cpu_s']:.2f} s = {3600 / res['cpu_s']:.0f}x, "
-                        f"peak RSS {res['rss_mib']:.0f} MiB, {res['state']}, {res['samples']} samples, "
-                        f"load {res['load']}",
+                        f"rep {r} [{tree_name}] {label}: CPU {res['cpu_s']:.2f} s = "
+                        f"{3600 / res['cpu_s']:.0f}x, peak RSS {res['rss_mib']:.0f} MiB, {res['state']}, "
+                        f"{res['samples']} samples, load {res['load']}",
                         flush=True,
                     )
     for (tree_name, label), xs in cpu.items():
@@ -122,7 +122,8 @@ def main(argv=None) -> int:
         )
         if on and off:
             print(
-                f"[{tree_name}] navigation on minus off: {np.median(on) - np.median(off):.2f} s per hour (medians)"
+                f"[{tree_name}] navigation on minus off: {np.median(on) - np.median(off):.2f} s per hour "
+                "(medians)"
             )
     return 0
 

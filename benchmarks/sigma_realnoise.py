@@ -175,7 +175,8 @@ def main() -> None:
     args = ap.parse_args()
     t0 = time.process_time()
     print(
-        f"static methods, {args.runs} runs of {args.duration:g} s, 100 Hz, 45 deg N, profile = true noise, no biases"
+        f"static methods, {args.runs} runs of {args.duration:g} s, 100 Hz, 45 deg N, profile = true noise, "
+        "no biases"
     )
     print("| case | method | coverage 2 sigma | err/sigma RMS | sigma mean (deg) |")
     print("|---|---|---|---|---|")
@@ -192,7 +193,8 @@ def main() -> None:
             print(f"| {name} | {m} | {cov:.3f} | {rms:.2f} | {np.degrees(r[:, 1].mean()):.4f} |")
     print(f"\nsway, {args.sway_runs} runs, at 120 / 300 s")
     print(
-        "| case | T (s) | coverage 2 sigma | err/sigma RMS | err RMS (deg) | sigma mean (deg) | scale of measured noise (median) |"
+        "| case | T (s) | coverage 2 sigma | err/sigma RMS | err RMS (deg) | sigma mean (deg) "
+        "| scale of measured noise (median) |"
     )
     print("|---|---|---|---|---|---|---|")
     for name, (motion, vib) in SWAY_CASES.items():
@@ -205,7 +207,8 @@ def main() -> None:
             r = np.array(v)
             cov, rms = coverage(r[:, 0] / r[:, 1])
             print(
-                f"| {name} | {T} | {cov:.3f} | {rms:.2f} | {np.degrees(np.sqrt(np.mean(r[:, 0] ** 2))):.4f} | "
+                f"| {name} | {T} | {cov:.3f} | {rms:.2f} | {np.degrees(np.sqrt(np.mean(r[:, 0] ** 2))):.4f} "
+                "| "
                 f"{np.degrees(r[:, 1].mean()):.4f} | {np.median(r[:, 2]):.3g} |"
             )
     print(f"\nCPU {time.process_time() - t0:.0f} s")

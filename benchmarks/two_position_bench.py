@@ -44,7 +44,9 @@ def main() -> int:
         cov_tp = coverage_two_position(profile, args.runs)
         meta = {
             "date": time.strftime("%Y-%m-%d"),
-            "machine": f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}",
+            "machine": (
+                f"{platform.machine()}, {platform.python_implementation()} {platform.python_version()}"
+            ),
         }
         Path(args.out).write_text(coverage_md(cov, cov_tp, meta))
         print(json.dumps({"coverage": cov, "two_position": cov_tp}, indent=1))

@@ -95,9 +95,9 @@ def test_quantiser_cumulative_sum_stays_within_half_a_count():
 @pytest.mark.parametrize("period_s", [1 / 1.8, 8.0, 12.0])
 def test_narrow_band_process_peaks_at_its_period_with_a_wandering_envelope(period_s):
     """The resonator's spectrum peaks at the set period (within 5 %), its rms is the set one
-    (within 12 % over 1500 periods: the sampling spread there is ~3.5 %), its envelope wanders (coefficient of variation of the
-    Hilbert envelope > 0.3; a sinusoid's is ~0) and it does not repeat (correlation at 20
-    periods < 0.5)."""
+    (within 12 % over 1500 periods: the sampling spread there is ~3.5 %), its envelope wanders
+    (coefficient of variation of the Hilbert envelope > 0.3; a sinusoid's is ~0) and it does not
+    repeat (correlation at 20 periods < 0.5)."""
     rng = np.random.default_rng(11)
     dt = 0.01 if period_s < 2 else 0.1
     n = int(1500 * period_s / dt)

@@ -67,9 +67,9 @@ def _sog(truth, k, t, rng):
 
 
 def outage_run(truth, options, aid="position", t_end_s=T_END_S):
-    """Aid at 1 Hz outside OUTAGE_S (``aid``: "position", "speed_course" or "both"); from its start on the accelerometers carry
-    BIAS_STEP_MPS2. Returns the navigator and the last errors (position m, velocity m/s,
-    heading deg) and the heading sigma (deg)."""
+    """Aid at 1 Hz outside OUTAGE_S (``aid``: "position", "speed_course" or "both"); from its
+    start on the accelerometers carry BIAS_STEP_MPS2. Returns the navigator and the last errors
+    (position m, velocity m/s, heading deg) and the heading sigma (deg)."""
     prof = fog_class_profile(RATE_HZ)
     rng = np.random.default_rng(8)
     err = draw_errors(prof, rng)

@@ -1,6 +1,7 @@
 """The `physics` marker (tests/conftest.py) marks only pure numerics: no marked test, nor any
-fixture it uses or function of its module it calls, reaches for what installation can break (CLI, console script, subprocess,
-daemon, pty, drivers, entry points), so the wheel job may deselect them (scripts/test-wheel.sh)."""
+fixture it uses or function of its module it calls, reaches for what installation can break
+(CLI, console script, subprocess, daemon, pty, drivers, entry points), so the wheel job may
+deselect them (scripts/test-wheel.sh)."""
 
 from __future__ import annotations
 

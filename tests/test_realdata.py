@@ -255,7 +255,8 @@ def test_recording_header_and_size(recording):
 
 ALIGN_CASES = [(m, w) for w in (60.0, 120.0, 300.0) for m in ("auto", "sway")]
 #: the still methods on the disturbed base: their window means carry its net attitude change
-#: (degrees of heading), so they refuse and name the methods that fit (docs/design/alignment.md, "Base motion")
+#: (degrees of heading), so they refuse and name the methods that fit
+#: (docs/design/alignment.md, "Base motion")
 STILL_CASES = [
     (m, w) for w in (60.0, 120.0, 300.0) for m in ("coarse", "coarse-direct", "differential", "fine")
 ]

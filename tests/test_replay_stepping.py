@@ -126,8 +126,9 @@ SWAY_CASES = [FRAME * 1000 + 7, FRAME * 4001 + 35, 1 << 20]
 # The stationarity gate loosened so that the quay sway passes as "still" (the monitor has
 # no SWAYING verdict yet: until it does, a swaying window is MOVING and `sway` restarts)
 LOOSE_GATE = "\n[stationarity]\nmax_rate_dps = 20.0\nmax_vibration_mg = 300.0\n"
-#: the cases above and below the moving one: the north finder alone: navigation off (tests/test_engine_navigation.py has it on); a turn there is
-#: motion and a new alignment, and the sway method's attitude is followed between solves
+#: the cases above and below the moving one: the north finder alone: navigation off
+#: (tests/test_engine_navigation.py has it on); a turn there is motion and a new alignment,
+#: and the sway method's attitude is followed between solves
 NAV_OFF = "\n[navigation]\nenabled = false\n"
 
 

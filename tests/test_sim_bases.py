@@ -91,8 +91,8 @@ def test_new_motions_match_pyins(motion, duration_s, oversample, tol):
     ],
 )
 def test_term_derivatives_are_consistent(term):
-    """Central differences of the value and rate (step 1e-4 s; truncation error < 1e-5 of the scale, 2e-4 where the
-    third derivative jumps) match the analytic rate and acceleration."""
+    """Central differences of the value and rate (step 1e-4 s; truncation error < 1e-5 of the
+    scale, 2e-4 where the third derivative jumps) match the analytic rate and acceleration."""
     t = np.linspace(-1.0, 8.0, 90001)
     h = t[1] - t[0]
     x, xd, xdd = term.derivatives(t)

@@ -379,9 +379,9 @@ def stationarity_warnings(ch: Characterization, accel: np.ndarray) -> list[str]:
                 else "a drift, steps or a slow motion"
             )
             out.append(
-                f"{f.channel}: the Allan deviation is not sensor noise (chi^2/dof {f.chi2_per_dof:.0f} against "
-                f"the N/F/K model; {f.worst_excess_sigma:.0f} standard errors above it at tau {f.worst_tau_s:.3g} s): "
-                f"{where}; its figures are upper bounds"
+                f"{f.channel}: the Allan deviation is not sensor noise (chi^2/dof {f.chi2_per_dof:.0f} "
+                f"against the N/F/K model; {f.worst_excess_sigma:.0f} standard errors above it at tau "
+                f"{f.worst_tau_s:.3g} s): {where}; its figures are upper bounds"
             )
         elif f.rate_random_walk > 0:
             out.append(f"{f.channel}: a drift is visible (the fit needs the rate-random-walk term)")
@@ -506,8 +506,8 @@ def to_profile(ch: Characterization, name: str, base=None, notes_extra: str = ""
         d.update(measured)
         d["name"] = name
         d["notes"] = (
-            f"noise terms from `gyroservice characterize` ({ch.duration_s / 3600:.2f} h at {ch.rate_hz:g} Hz); "
-            f"turn-on biases, scale factors and misalignments from {base.name!r}" + notes_extra
+            f"noise terms from `gyroservice characterize` ({ch.duration_s / 3600:.2f} h at {ch.rate_hz:g} "
+            f"Hz); turn-on biases, scale factors and misalignments from {base.name!r}" + notes_extra
         )
     else:
         d = {
@@ -516,7 +516,8 @@ def to_profile(ch: Characterization, name: str, base=None, notes_extra: str = ""
             "gyro_bias_sigma_dph": _sig(ch.gyro_bias_instability_dph),
             "accel_bias_sigma_ug": _sig(ch.accel_bias_instability_ug),
             "notes": (
-                f"noise terms from `gyroservice characterize` ({ch.duration_s / 3600:.2f} h at {ch.rate_hz:g} Hz); "
+                f"noise terms from `gyroservice characterize` ({ch.duration_s / 3600:.2f} h at "
+                f"{ch.rate_hz:g} Hz); "
                 "turn-on bias sigmas NOT measured (set to the in-run floor, a lower bound): replace them"
                 + notes_extra
             ),

@@ -357,8 +357,9 @@ def voyage_truth(
 ) -> VoyageTruth:
     """The voyage (module docstring): ``quay_s`` at the quay, moored in
     ``quay_swell`` of the open sea's swell (0: still, a calm harbour; surge and heave
-    included, no drift), the swell growing to the open sea's as the ship leaves; a smooth speed-up to ``speed_mps``; three
-    turns ending on ``course_deg``; then ``leg_s`` straight on it, in the swell. Cached."""
+    included, no drift), the swell growing to the open sea's as the ship leaves; a smooth
+    speed-up to ``speed_mps``; three turns ending on ``course_deg``; then ``leg_s`` straight on
+    it, in the swell. Cached."""
     from pyins import sim
 
     rng = np.random.default_rng(seed)
