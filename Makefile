@@ -32,9 +32,11 @@ system-deps:
 demo: setup
 	$(BIN)/python -m gyroservice.analysis.demo
 
-# ruff (E, F, W) on the tree and mypy (strict on the core; the list is in pyproject.toml): 0 errors.
+# ruff (the rules and the 110 columns in pyproject.toml) and its formatter on the tree, and mypy
+# (strict on the core; the list is in pyproject.toml): 0 errors.
 lint: setup
 	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
 	$(BIN)/mypy
 
 # Everything CI runs: lint, host suite (editable venv), the wheel suite (installed package), vcan suite.
