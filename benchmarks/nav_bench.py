@@ -41,26 +41,35 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parent.parent
 
-from tests.helpers.voyage import (aligned_solution, draw_errors, fog_class_profile, noisy_blocks,  # noqa: E402
-                       position_error_ned_m, ship_truth)
-
-from gyroservice.aiding.records import Position, SpeedCourse  # noqa: E402
-from gyroservice.attitude import attitude_error_ned  # noqa: E402
-from gyroservice.earth import Site, radii_m  # noqa: E402
-from gyroservice.nav import Navigator  # noqa: E402
-from gyroservice.state import BaseMotion  # noqa: E402
+from gyroservice.aiding.records import Position, SpeedCourse
+from gyroservice.attitude import attitude_error_ned
+from gyroservice.earth import Site, radii_m
+from gyroservice.nav import Navigator
+from gyroservice.state import BaseMotion
+from tests.helpers.voyage import (
+    aligned_solution,
+    draw_errors,
+    fog_class_profile,
+    noisy_blocks,
+    position_error_ned_m,
+    ship_truth,
+)
 
 RATE_HZ = 100.0
 AIDED_RATE_HZ = 50.0
 KN_MPS = 1852.0 / 3600.0
 #: 2 h voyage: a turn every ~10 min
-TURNS_2H = tuple((a, 150.0 + 600.0 * i) for i, a in enumerate([90, -120, 45, 90, -90, 60, -60, 120, -120, 90, -45]))
+TURNS_2H = tuple(
+    (a, 150.0 + 600.0 * i) for i, a in enumerate([90, -120, 45, 90, -90, 60, -60, 120, -120, 90, -45])
+)
 
 
 def _sog_cog(truth, k, rng):
     v = truth.v_ned_mps[k]
     sog = float(np.hypot(v[0], v[1]))
-    return sog + rng.normal(0, 0.05), float(np.arctan2(v[1], v[0])) + rng.normal(0, np.radians(0.3)) / max(sog, 0.3)
+    return sog + rng.normal(0, 0.05), float(np.arctan2(v[1], v[0])) + rng.normal(0, np.radians(0.3)) / max(
+        sog, 0.3
+    )
 
 
 def run(truth, rate_hz, seed, noise="white", aid=False):
@@ -79,8 +88,14 @@ def run(truth, rate_hz, seed, noise="white", aid=False):
         if aid and np.hypot(*truth.v_ned_mps[k, :2]) > 0.5:
             nav.aid(SpeedCourse(float(b.t_s[-1]), *_sog_cog(truth, k, arng), "bench"))
         s = nav.state()
-        rows.append((b.t_s[-1], attitude_error_ned(s.C_bn, truth.C_bn(k))[2], s.heading_sigma_rad,
-                     s.rate_of_turn_rad_s - truth.heading_rate_rad_s[k]))
+        rows.append(
+            (
+                b.t_s[-1],
+                attitude_error_ned(s.C_bn, truth.C_bn(k))[2],
+                s.heading_sigma_rad,
+                s.rate_of_turn_rad_s - truth.heading_rate_rad_s[k],
+            )
+        )
     return np.array(rows), sol, nav
 
 
@@ -92,15 +107,31 @@ def monte_carlo(name, truth, rate_hz, runs, **kw):
     added = err[:, -1] - err[:, 0]
     cover_end = float(np.mean(np.abs(err[:, -1]) < 2 * sig[:, -1]))
     cover_all = float(np.mean(np.abs(err) < 2 * sig))
-    out = dict(name=name, runs=runs, t_s=rows[0, :, 0].tolist(), err_deg=err.tolist(), sigma_deg=sig.mean(0).tolist(),
-               bound_deg=res[0][1].heading_sigma_deg, added_rms_deg=float(np.sqrt(np.mean(added**2))),
-               added_max_deg=float(np.abs(added).max()), max_abs_err_deg=float(np.abs(err).max()),
-               rot_median_err_dps=float(np.median(np.degrees(np.abs(rows[:, :, 3])))),
-               rot_p95_err_dps=float(np.percentile(np.degrees(np.abs(rows[:, :, 3])), 95)),
-               cover2_end=cover_end, cover2_all=cover_all, rms_err_end_deg=float(np.sqrt(np.mean(err[:, -1] ** 2))),
-               sigma_end_deg=float(sig[:, -1].mean()), aided=bool(kw.get("aid")), seconds=time.time() - t0)
-    print(f"{name}: added rms {out['added_rms_deg']:.4f} deg, |err|<2sig end {cover_end:.2f} all {cover_all:.2f}, "
-          f"ROT median {out['rot_median_err_dps']:.5f} deg/s ({out['seconds']:.0f} s)", file=sys.stderr, flush=True)
+    out = dict(
+        name=name,
+        runs=runs,
+        t_s=rows[0, :, 0].tolist(),
+        err_deg=err.tolist(),
+        sigma_deg=sig.mean(0).tolist(),
+        bound_deg=res[0][1].heading_sigma_deg,
+        added_rms_deg=float(np.sqrt(np.mean(added**2))),
+        added_max_deg=float(np.abs(added).max()),
+        max_abs_err_deg=float(np.abs(err).max()),
+        rot_median_err_dps=float(np.median(np.degrees(np.abs(rows[:, :, 3])))),
+        rot_p95_err_dps=float(np.percentile(np.degrees(np.abs(rows[:, :, 3])), 95)),
+        cover2_end=cover_end,
+        cover2_all=cover_all,
+        rms_err_end_deg=float(np.sqrt(np.mean(err[:, -1] ** 2))),
+        sigma_end_deg=float(sig[:, -1].mean()),
+        aided=bool(kw.get("aid")),
+        seconds=time.time() - t0,
+    )
+    print(
+        f"{name}: added rms {out['added_rms_deg']:.4f} deg, |err|<2sig end {cover_end:.2f} all "
+        f"{cover_all:.2f}, ROT median {out['rot_median_err_dps']:.5f} deg/s ({out['seconds']:.0f} s)",
+        file=sys.stderr,
+        flush=True,
+    )
     return out
 
 
@@ -123,8 +154,15 @@ def bad_aids(truth, rate_hz):
         sog, cog = _sog_cog(truth, k, rng)
         nav.aid(SpeedCourse(t, 40 * KN_MPS if int(t) == 400 else sog, cog, "bench"))
         s = nav.state()
-        pos_err.append(float(np.hypot(*position_error_ned_m(np.array([s.latitude_rad, s.longitude_rad, s.height_m]),
-                                                             truth.lla[k])[:2])))
+        pos_err.append(
+            float(
+                np.hypot(
+                    *position_error_ned_m(
+                        np.array([s.latitude_rad, s.longitude_rad, s.height_m]), truth.lla[k]
+                    )[:2]
+                )
+            )
+        )
     c = nav.counters.as_dict()
     return dict(position=c["position"], speed_course=c["speed_course"], max_position_error_m=max(pos_err))
 
@@ -143,15 +181,18 @@ def zupt_stop(rate_hz):
             at_stop = nav.state().heading_sigma_rad
             nav.set_motion(BaseMotion.STILL)
     s = nav.state()
-    return dict(sigma_at_stop_deg=float(np.degrees(at_stop)), sigma_after_800s_deg=float(np.degrees(s.heading_sigma_rad)),
-                zupt=s.counters["zupt"])
+    return dict(
+        sigma_at_stop_deg=float(np.degrees(at_stop)),
+        sigma_after_800s_deg=float(np.degrees(s.heading_sigma_rad)),
+        zupt=s.counters["zupt"],
+    )
 
 
 def cost(duration_s=3600.0):
     """The library alone at 1 kHz on the project's quay-sway simulator (data made first)."""
+    from gyroservice.aligners.base import Solution
     from gyroservice.sim.imu import ImuErrors
     from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
-    from gyroservice.aligners.base import Solution
 
     rate = 1000.0
     prof = fog_class_profile(rate)
@@ -228,38 +269,52 @@ def write_report(res, out: Path, seconds):
     out.mkdir(parents=True, exist_ok=True)
     for key in ("unaided", "unaided_lowpassed", "sogcog"):
         plot(res[key], out / f"nav_heading_{key}.png")
-    u, ul, a, b, z, c = res["unaided"], res["unaided_lowpassed"], res["sogcog"], res["bad_aids"], res["zupt"], res["cost"]
+    u, ul, a, b, z, c = (
+        res["unaided"],
+        res["unaided_lowpassed"],
+        res["sogcog"],
+        res["bad_aids"],
+        res["zupt"],
+        res["cost"],
+    )
 
     def row(r, target):
-        return (f"| {r['name']} | {r['runs']} | {r['bound_deg']:.4f} | {r['added_rms_deg']:.4f} | {r['added_max_deg']:.4f} "
-                f"| {r['max_abs_err_deg']:.4f} | {r['rms_err_end_deg']:.4f} / {r['sigma_end_deg']:.4f} "
-                f"| {100 * r['cover2_end']:.0f} % / {100 * r['cover2_all']:.0f} % | {r['rot_median_err_dps']:.5f} "
-                f"| {target} |")
+        return (
+            f"| {r['name']} | {r['runs']} | {r['bound_deg']:.4f} | {r['added_rms_deg']:.4f} "
+            f"| {r['added_max_deg']:.4f} | {r['max_abs_err_deg']:.4f} "
+            f"| {r['rms_err_end_deg']:.4f} / {r['sigma_end_deg']:.4f} "
+            f"| {100 * r['cover2_end']:.0f} % / {100 * r['cover2_all']:.0f} % "
+            f"| {r['rot_median_err_dps']:.5f} | {target} |"
+        )
 
     lines = [
         "# Navigation bench (R-NAV)",
         "",
         f"`benchmarks/nav_bench.py`, {date.today().isoformat()}, {platform.python_implementation()} "
-        f"{platform.python_version()}, {platform.machine()}; {seconds / 60:.1f} min. Truth: PyPI python-ins "
-        "(`pyins.sim.generate_imu`) for a ship under way (tests/helpers/voyage.py); IMU errors drawn per run from the FOG "
-        "class of R-NAV (ARW 0.0005 deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale factor; accelerometers 50 ug "
-        "bias, 10 ug instability, 10 ug/sqrt(Hz)) at 45 deg N. Each run starts from the errors a 300 s still-base "
-        "gyrocompass leaves (heading balanced against the east gyro bias, tilts against the accelerometer biases) with "
-        "that alignment's sigma, the *alignment bound* below.",
+        f"{platform.python_version()}, {platform.machine()}; {seconds / 60:.1f} min. "
+        "Truth: PyPI python-ins (`pyins.sim.generate_imu`) for a ship under way "
+        "(tests/helpers/voyage.py); IMU errors drawn per run from the FOG class of R-NAV (ARW 0.0005 "
+        "deg/sqrt(h), gyro bias 0.003 deg/h, 30 ppm scale factor; accelerometers 50 ug bias, 10 ug "
+        "instability, 10 ug/sqrt(Hz)) at 45 deg N. Each run starts from the errors a 300 s still-base "
+        "gyrocompass leaves (heading balanced against the east gyro bias, tilts against the accelerometer "
+        "biases) with that alignment's sigma, the *alignment bound* below.",
         "",
-        "| case | runs | alignment bound, deg | added heading error RMS, deg | added max, deg | max abs error, deg "
-        "| RMS error / sigma at end, deg | abs err < 2 sigma: at end / all epochs | ROT median error, deg/s | R-NAV |",
+        "| case | runs | alignment bound, deg | added heading error RMS, deg | added max, deg "
+        "| max abs error, deg | RMS error / sigma at end, deg | abs err < 2 sigma: at end / all epochs "
+        "| ROT median error, deg/s | R-NAV |",
         "|---|---|---|---|---|---|---|---|---|---|",
         row(u, "added <= 0.03 deg (1 sigma); ROT <= 0.02 deg/s; 90-98 %"),
         row(ul, "same, non-white noise"),
         row(a, f"abs err <= bound + 0.05 = {a['bound_deg'] + 0.05:.3f} deg"),
         "",
-        f"- `unaided`: 15 min at {RATE_HZ:g} Hz, under way at 5 m/s, roll 4 deg / 9 s, pitch 1.5 deg / 6 s, turns "
-        "+90, -120, +45 deg (3 deg/s peak); no aiding (height hold only). `unaided_lowpassed`: the same with the "
-        "white noise replaced by low-passed (30 Hz) and quantised noise (tests/helpers/imu_errors.py).",
-        f"- `sogcog`: 2 h at {AIDED_RATE_HZ:g} Hz with 11 turns, SOG/COG at 1 Hz (SOG noise 0.05 m/s, COG 0.3 deg at "
-        "1 m/s scaled by 1/SOG).",
-        "- *added*: the heading error at the end minus at the start, per run. *ROT*: the navigator's rate of turn "
+        f"- `unaided`: 15 min at {RATE_HZ:g} Hz, under way at 5 m/s, roll 4 deg / 9 s, pitch 1.5 deg / 6 "
+        "s, turns +90, -120, +45 deg (3 deg/s peak); no aiding (height hold only). "
+        "`unaided_lowpassed`: the same with the white noise replaced by low-passed (30 Hz) and quantised "
+        "noise (tests/helpers/imu_errors.py).",
+        f"- `sogcog`: 2 h at {AIDED_RATE_HZ:g} Hz with 11 turns, SOG/COG at 1 Hz (SOG noise 0.05 m/s, COG "
+        "0.3 deg at 1 m/s scaled by 1/SOG).",
+        "- *added*: the heading error at the end minus at the start, per run. "
+        "*ROT*: the navigator's rate of turn "
         "(rate of change of heading over the last 10 ms) against the truth's, every second of every run.",
         "",
         "Plots: heading error of every run (blue), their RMS (black), the filter's 1 and 2 sigma (red):",
@@ -272,25 +327,28 @@ def write_report(res, out: Path, seconds):
         "",
         "## Gates and ZUPT",
         "",
-        f"- Bad aids (one 10 min run, position fixes at 1 Hz with 3 m noise and SOG/COG at 1 Hz): a 50 m jump at "
-        f"300 s and a SOG of 40 kn at 400 s. Position: {b['position']['received']} received, "
-        f"{b['position']['used']} used, {b['position']['rejected']} rejected; SOG/COG: "
-        f"{b['speed_course']['received']} received, {b['speed_course']['used']} used, "
-        f"{b['speed_course']['rejected']} rejected; worst horizontal position error {b['max_position_error_m']:.1f} m.",
-        f"- ZUPT at a stop (under way 10 min with 3 turns, then at rest): heading sigma {z['sigma_at_stop_deg']:.4f} deg "
-        f"at the stop, {z['sigma_after_800s_deg']:.4f} deg after 800 s of ZUPT ({z['zupt']['used']} used, "
-        f"{z['zupt']['rejected']} rejected): the stop gyrocompasses again at another heading, so with the alignment it acts "
-        "as a two-position gyrocompass and separates part of the east gyro bias (0.003 deg/h = 0.016 deg of heading "
-        "at 45 N, most of the alignment's sigma).",
-        "- A good fix fails the gate too, by design, once in 10^4 at gate probability 0.9999: a position count of "
-        "rejected above 1 (the jump) is such a fix (in the 2026-12-16 run: the fix at 517 s, 14 m off with 3 m "
-        "noise, chi-square 21.9 > 18.4).",
+        "- Bad aids (one 10 min run, position fixes at 1 Hz with 3 m noise and SOG/COG at 1 Hz): a 50 m "
+        f"jump at 300 s and a SOG of 40 kn at 400 s. Position: {b['position']['received']} received, "
+        f"{b['position']['used']} used, {b['position']['rejected']} rejected; "
+        f"SOG/COG: {b['speed_course']['received']} received, {b['speed_course']['used']} used, "
+        f"{b['speed_course']['rejected']} rejected; worst horizontal position error "
+        f"{b['max_position_error_m']:.1f} m.",
+        "- ZUPT at a stop (under way 10 min with 3 turns, then at rest): heading sigma "
+        f"{z['sigma_at_stop_deg']:.4f} deg at the stop, {z['sigma_after_800s_deg']:.4f} deg after 800 s of "
+        f"ZUPT ({z['zupt']['used']} used, {z['zupt']['rejected']} rejected): the stop gyrocompasses again "
+        "at another heading, so with the alignment it acts as a two-position gyrocompass and separates "
+        "part of the east gyro bias (0.003 deg/h = 0.016 deg of heading at 45 N, most of the alignment's "
+        "sigma).",
+        "- A good fix fails the gate too, by design, once in 10^4 at gate probability 0.9999: a position "
+        "count of rejected above 1 (the jump) is such a fix (in the 2026-12-16 run: the fix at 517 s, 14 m "
+        "off with 3 m noise, chi-square 21.9 > 18.4).",
         "",
         "## Cost (library alone, 1 kHz)",
         "",
-        f"- Replay of 1 h at 1 kHz (1 s blocks, SOG/COG at 1 Hz, swaying): {c['replay_1h_1khz_cpu_s']:.2f} s CPU = "
-        f"**{c['replay_x_real_time']:.0f}x real time** (R-NAV: >= 500x).",
-        f"- Live, 10 ms blocks (10 samples; the navigator batches 20 ms): {c['live_10ms_blocks_core_percent']:.2f} % "
+        f"- Replay of 1 h at 1 kHz (1 s blocks, SOG/COG at 1 Hz, swaying): {c['replay_1h_1khz_cpu_s']:.2f} "
+        f"s CPU = **{c['replay_x_real_time']:.0f}x real time** (R-NAV: >= 500x).",
+        "- Live, 10 ms blocks (10 samples; the navigator batches 20 ms): "
+        f"{c['live_10ms_blocks_core_percent']:.2f} % "
         f"of one core; 100 ms blocks: {c['live_100ms_blocks_core_percent']:.2f} % (R-NAV: <= 5 %).",
         "- The machine is shared with other jobs: CPU time (process_time), one run.",
         "",
@@ -322,19 +380,36 @@ def under_way(runs: int) -> dict:
         e = np.array([x[1] for x in rows])
         sg = np.array([x[2] for x in rows])
         dep = int(np.searchsorted(k, int(round(tr.depart_s * RATE_HZ))))
-        late = sum(1 for j in range(1, len(rows)) if rows[j][3] > rows[j - 1][3]
-                   and rows[j][0] > (tr.depart_s + 10.0) * RATE_HZ)
+        late = sum(
+            1
+            for j in range(1, len(rows))
+            if rows[j][3] > rows[j - 1][3] and rows[j][0] > (tr.depart_s + 10.0) * RATE_HZ
+        )
         left = next((x[0] / RATE_HZ - tr.depart_s for x in rows[dep:] if not x[4]), float("nan"))
-        used = {kind: r["end"]["measurements"][kind]["used"] - r["departure"]["measurements"][kind]["used"]
-                for kind in ("zupt", "sway_displacement")}
-        out.append({"quay_swell": q, "course_deg": course, "latitude_deg": lat, "err_departure_deg": float(e[dep]),
-                    "err_end_deg": float(e[-1]), "added_deg": float(e[-1] - e[dep]), "sigma_end_deg": float(sg[-1]),
-                    "max_err_over_sigma": float(np.max(np.abs(e) / sg)),
-                    "max_err_over_sigma_after_departure": float(np.max(np.abs(e[dep:]) / sg[dep:])),
-                    "refinements_under_way": late,
-                    "under_way_after_departure_s": left, "used_after_departure": used,
-                    "refinements": r["end"]["refinements"], "refused": r["end"]["refinements_refused"],
-                    "dropped": r["end"]["refinements_dropped"], "cpu_s": time.process_time() - t0})
+        used = {
+            kind: r["end"]["measurements"][kind]["used"] - r["departure"]["measurements"][kind]["used"]
+            for kind in ("zupt", "sway_displacement")
+        }
+        out.append(
+            {
+                "quay_swell": q,
+                "course_deg": course,
+                "latitude_deg": lat,
+                "err_departure_deg": float(e[dep]),
+                "err_end_deg": float(e[-1]),
+                "added_deg": float(e[-1] - e[dep]),
+                "sigma_end_deg": float(sg[-1]),
+                "max_err_over_sigma": float(np.max(np.abs(e) / sg)),
+                "max_err_over_sigma_after_departure": float(np.max(np.abs(e[dep:]) / sg[dep:])),
+                "refinements_under_way": late,
+                "under_way_after_departure_s": left,
+                "used_after_departure": used,
+                "refinements": r["end"]["refinements"],
+                "refused": r["end"]["refinements_refused"],
+                "dropped": r["end"]["refinements_dropped"],
+                "cpu_s": time.process_time() - t0,
+            }
+        )
         print(f"under way {i}: {out[-1]}", flush=True)
     return {"runs": out}
 
@@ -346,49 +421,73 @@ def write_under_way(res: dict, out: Path) -> None:
     added = np.array([r["added_deg"] for r in runs])
     err = np.array([r["err_end_deg"] for r in runs])
     sig = np.array([r["sigma_end_deg"] for r in runs])
-    lines = [UNDER_WAY_MARK, "",
-             f"`benchmarks/nav_bench.py --under-way {len(runs)}`, {date.today().isoformat()}. Truth: pyins voyages "
-             "(tests/helpers/voyage.py): 240 s at the quay, still (calm harbour) or moored in a narrow-band random "
-             "swell (roll 3 deg / 10 s, pitch 1.5 deg / 7 s, yaw 0.5 deg / 12 s, surge 0.2 m / 25 s, heave 0.5 m / "
-             "8 s; 40 components in a Gaussian band of 12 %), a 60 s speed-up to 5 m/s, three turns (up to 4 deg/s), "
-             "10 min straight south or north in the swell, 45 and 60 N; a new sea and a new unit (`fog100` profile) "
-             "per run; the daemon's defaults (method `auto`, navigation on, alignment 120 s) through the pipeline in "
-             "0.5 s steps, unaided. *Added*: the heading error at the end minus at the departure.", "",
-             "| case | runs | added RMS, deg | added max, deg | RMS error / sigma at end, deg | abs err < 2 sigma at end "
-             "| max abs err / sigma: whole run / after departure | refinements under way "
-             "| ZUPT / displacement used after departure (all before 0.2 m/s) | target |",
-             "|---|---|---|---|---|---|---|---|---|---|",
-             f"| under way, unaided (fog100) | {len(runs)} | {np.sqrt(np.mean(added**2)):.4f} | "
-             f"{np.max(np.abs(added)):.4f} | {np.sqrt(np.mean(err**2)):.4f} / {np.sqrt(np.mean(sig**2)):.4f} | "
-             f"{100.0 * np.mean(np.abs(err) < 2 * sig):.0f} % | {max(r['max_err_over_sigma'] for r in runs):.2f} / "
-             f"{max(r['max_err_over_sigma_after_departure'] for r in runs):.2f} | "
-             f"{sum(r['refinements_under_way'] for r in runs)} | "
-             f"{sum(r['used_after_departure']['zupt'] for r in runs)} / "
-             f"{sum(r['used_after_departure']['sway_displacement'] for r in runs)} | added <= 0.03 deg, no jump, "
-             "sigma covering |", "",
-             "By start: " + "; ".join(
-                 f"{name} ({len(sel)} runs): RMS error at the end {np.sqrt(np.mean([r['err_end_deg']**2 for r in sel])):.3f} "
-                 f"deg against RMS sigma {np.sqrt(np.mean([r['sigma_end_deg']**2 for r in sel])):.3f} deg, added max "
-                 f"{max(abs(r['added_deg']) for r in sel):.4f} deg, refinements at the quay "
-                 f"{sum(r['refinements'] for r in sel)}, dropped at the departure {sum(r['dropped'] for r in sel)}"
-                 for name, sel in (("still", [r for r in runs if not r["quay_swell"]]),
-                                   ("moored", [r for r in runs if r["quay_swell"]])) if sel)
-             + ". The error under way is the start's, carried: what the coverage misses is the moored start's "
-             "(`sway` on a random sea, its sigma below its error), not the navigation.", "",
-             "Per run: " + "; ".join(f"{'moored' if r['quay_swell'] else 'still'} {r['course_deg']:.0f} deg "
-                                     f"{r['latitude_deg']:.0f} N: {r['err_departure_deg']:+.3f} -> "
-                                     f"{r['err_end_deg']:+.3f} deg (sigma {r['sigma_end_deg']:.3f}), under way "
-                                     f"{r['under_way_after_departure_s']:.0f} s after leaving"
-                                     for r in runs) + ".", ""]
+    lines = [
+        UNDER_WAY_MARK,
+        "",
+        f"`benchmarks/nav_bench.py --under-way {len(runs)}`, {date.today().isoformat()}. "
+        "Truth: pyins voyages (tests/helpers/voyage.py): 240 s at the quay, still (calm harbour) or "
+        "moored in a narrow-band random swell (roll 3 deg / 10 s, pitch 1.5 deg / 7 s, yaw 0.5 deg / 12 "
+        "s, surge 0.2 m / 25 s, heave 0.5 m / 8 s; 40 components in a Gaussian band of 12 %), a 60 s "
+        "speed-up to 5 m/s, three turns (up to 4 deg/s), 10 min straight south or north in the swell, 45 "
+        "and 60 N; a new sea and a new unit (`fog100` profile) per run; "
+        "the daemon's defaults (method `auto`, navigation on, alignment 120 s) through the pipeline in "
+        "0.5 s steps, unaided. *Added*: the heading error at the end minus at the departure.",
+        "",
+        "| case | runs | added RMS, deg | added max, deg | RMS error / sigma at end, deg "
+        "| abs err < 2 sigma at end | max abs err / sigma: whole run / after departure "
+        "| refinements under way | ZUPT / displacement used after departure (all before 0.2 m/s) | target |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+        f"| under way, unaided (fog100) | {len(runs)} | {np.sqrt(np.mean(added**2)):.4f} | "
+        f"{np.max(np.abs(added)):.4f} | {np.sqrt(np.mean(err**2)):.4f} / {np.sqrt(np.mean(sig**2)):.4f} | "
+        f"{100.0 * np.mean(np.abs(err) < 2 * sig):.0f} % | {max(r['max_err_over_sigma'] for r in runs):.2f} "
+        "/ "
+        f"{max(r['max_err_over_sigma_after_departure'] for r in runs):.2f} | "
+        f"{sum(r['refinements_under_way'] for r in runs)} | "
+        f"{sum(r['used_after_departure']['zupt'] for r in runs)} / "
+        f"{sum(r['used_after_departure']['sway_displacement'] for r in runs)} | added <= 0.03 deg, no jump, "
+        "sigma covering |",
+        "",
+        "By start: "
+        + "; ".join(
+            f"{name} ({len(sel)} runs): RMS error at the end "
+            f"{np.sqrt(np.mean([r['err_end_deg'] ** 2 for r in sel])):.3f} "
+            f"deg against RMS sigma {np.sqrt(np.mean([r['sigma_end_deg'] ** 2 for r in sel])):.3f} deg, "
+            "added max "
+            f"{max(abs(r['added_deg']) for r in sel):.4f} deg, refinements at the quay "
+            f"{sum(r['refinements'] for r in sel)}, dropped at the departure {sum(r['dropped'] for r in sel)}"
+            for name, sel in (
+                ("still", [r for r in runs if not r["quay_swell"]]),
+                ("moored", [r for r in runs if r["quay_swell"]]),
+            )
+            if sel
+        )
+        + ". The error under way is the start's, carried: what the coverage misses is the moored start's "
+        "(`sway` on a random sea, its sigma below its error), not the navigation.",
+        "",
+        "Per run: "
+        + "; ".join(
+            f"{'moored' if r['quay_swell'] else 'still'} {r['course_deg']:.0f} deg "
+            f"{r['latitude_deg']:.0f} N: {r['err_departure_deg']:+.3f} -> "
+            f"{r['err_end_deg']:+.3f} deg (sigma {r['sigma_end_deg']:.3f}), under way "
+            f"{r['under_way_after_departure_s']:.0f} s after leaving"
+            for r in runs
+        )
+        + ".",
+        "",
+    ]
     md = out / "navigation.md"
     text = md.read_text() if md.exists() else ""
     if UNDER_WAY_MARK in text:
         head, rest = text.split(UNDER_WAY_MARK, 1)
         nxt = rest.find("\n## ")
-        text = head + "\n".join(lines) + ("\n" + rest[nxt + 1:] if nxt >= 0 else "")
+        text = head + "\n".join(lines) + ("\n" + rest[nxt + 1 :] if nxt >= 0 else "")
     else:
         cut = text.find("\n## Gates and ZUPT")
-        text = (text[:cut + 1] + "\n".join(lines) + "\n" + text[cut + 1:]) if cut >= 0 else text + "\n" + "\n".join(lines)
+        text = (
+            (text[: cut + 1] + "\n".join(lines) + "\n" + text[cut + 1 :])
+            if cut >= 0
+            else text + "\n" + "\n".join(lines)
+        )
     md.write_text(text)
 
 
@@ -400,9 +499,16 @@ def main(argv=None) -> int:
     ap.add_argument("--cost-s", type=float, default=3600.0, help="replay length of the cost measurement")
     ap.add_argument("--out", default="docs/reports/bench")
     ap.add_argument("--raw", type=Path, help="also write the raw runs (JSON, ~5 MB) to this file")
-    ap.add_argument("--from-raw", type=Path, metavar="FILE", help="only re-render the report from a --raw file")
-    ap.add_argument("--under-way", type=int, default=0, metavar="N",
-                    help="only the under-way runs through the pipeline (N voyages), into their own section")
+    ap.add_argument(
+        "--from-raw", type=Path, metavar="FILE", help="only re-render the report from a --raw file"
+    )
+    ap.add_argument(
+        "--under-way",
+        type=int,
+        default=0,
+        metavar="N",
+        help="only the under-way runs through the pipeline (N voyages), into their own section",
+    )
     args = ap.parse_args(argv)
     if args.under_way:
         write_under_way(under_way(args.under_way), Path(args.out))

@@ -17,19 +17,17 @@ sample; each dropped frame counts once under a reject reason.
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Any, Optional
-
 import math
+from pathlib import Path
+from typing import Any
 
 import can
 import cantools
 import numpy as np
-
 from pydantic import Field, ValidationInfo, field_validator, model_validator
 
-from gyroservice.ranges import _short  # the config errors' way of quoting
 from gyroservice.drivers import CanDriver, DriverOptions, checking_files, config_path
+from gyroservice.ranges import _short  # the config errors' way of quoting
 from gyroservice.resources import data_path
 from gyroservice.safe_io import MIB, UnsafeFileError, read_capped
 from gyroservice.samples import ImuBlock
@@ -50,8 +48,19 @@ def _fast_decoder(m):
     """
     if m.is_multiplexed() or any(s.byte_order != "little_endian" or s.is_float for s in m.signals):
         return None
-    spec = [(s.name, s.start, (1 << s.length) - 1, s.is_signed, 1 << (s.length - 1), 1 << s.length,
-             s.scale, s.offset) for s in m.signals]
+    spec = [
+        (
+            s.name,
+            s.start,
+            (1 << s.length) - 1,
+            s.is_signed,
+            1 << (s.length - 1),
+            1 << s.length,
+            s.scale,
+            s.offset,
+        )
+        for s in m.signals
+    ]
     length = m.length
 
     def decode(data: bytes) -> dict:
@@ -86,11 +95,11 @@ MAX_DBC_BYTES = 8 * MIB
 class CanImuOptions(DriverOptions):
     """``[input.can-imu]`` (see :class:`CanImuDriver`)."""
 
-    dbc: Optional[str] = None
-    counter_signal: Optional[str] = None
-    gyro_signals: Optional[list[str]] = None
-    accel_signals: Optional[list[str]] = None
-    messages: Optional[list[str]] = Field(default=None, max_length=64)
+    dbc: str | None = None
+    counter_signal: str | None = None
+    gyro_signals: list[str] | None = None
+    accel_signals: list[str] | None = None
+    messages: list[str] | None = Field(default=None, max_length=64)
 
     @field_validator("dbc")
     @classmethod
@@ -98,7 +107,7 @@ class CanImuOptions(DriverOptions):
         return config_path(v, info)
 
     @model_validator(mode="after")
-    def _dbc_describes_the_imu(self, info: ValidationInfo) -> "CanImuOptions":
+    def _dbc_describes_the_imu(self, info: ValidationInfo) -> CanImuOptions:
         """The DBC is a regular file under MAX_DBC_BYTES that cantools parses, and the
         driver finds its counter, gyro and accelerometer signals in it (the driver itself
         is built from these options, so config and driver cannot differ)."""
@@ -109,14 +118,18 @@ class CanImuOptions(DriverOptions):
             cantools.database.load_string(text, database_format="dbc")
         except UnsafeFileError as e:
             raise ValueError(f"dbc: {e}") from None
-        except Exception as e:  # noqa: BLE001 - cantools raises many types on bad input
-            raise ValueError(f"dbc: {self.dbc}: not a DBC file cantools can read "
-                             f"({type(e).__name__}: {_short(str(e), 200)})") from None
+        except Exception as e:  # cantools raises many types on bad input
+            raise ValueError(
+                f"dbc: {self.dbc}: not a DBC file cantools can read "
+                f"({type(e).__name__}: {_short(str(e), 200)})"
+            ) from None
         try:
             CanImuDriver(100.0, self.driver_dict())
-        except Exception as e:  # noqa: BLE001 - any refusal of the driver names the DBC
-            raise ValueError(f"dbc: {self.dbc}: does not hold the IMU messages the can-imu driver "
-                             f"needs: {type(e).__name__}: {_short(str(e), 200)}") from None
+        except Exception as e:  # any refusal of the driver names the DBC
+            raise ValueError(
+                f"dbc: {self.dbc}: does not hold the IMU messages the can-imu driver "
+                f"needs: {type(e).__name__}: {_short(str(e), 200)}"
+            ) from None
         return self
 
     @field_validator("gyro_signals", "accel_signals")
@@ -190,7 +203,10 @@ class CanImuDriver(CanDriver):
         self._limits = {s: float(o.get("max_gyro_rad_s", MAX_GYRO_RAD_S)) for s in self.gyro_signals}
         amax = float(o.get("max_accel_g", MAX_ACCEL_MPS2 / G0)) * G0
         self._limits.update({s: amax for s in self.accel_signals})
-        checked = {m.name: [(s.name, self._limits[s.name]) for s in m.signals if s.name in self._limits] for m in msgs}
+        checked = {
+            m.name: [(s.name, self._limits[s.name]) for s in m.signals if s.name in self._limits]
+            for m in msgs
+        }
         # (frame id, extended) -> (message name, decode function, signals to range-check)
         self._route = {k: (m.name, self._decoders[m.name], checked[m.name]) for k, m in self._by_key.items()}
         bits = {m.get_signal_by_name(self.counter_signal).length for m in msgs}
@@ -206,8 +222,14 @@ class CanImuDriver(CanDriver):
 
     def can_filters(self) -> list[dict[str, int | bool]]:
         """One exact-ID filter per IMU message of the DBC."""
-        return [{"can_id": m.frame_id, "can_mask": 0x1FFFFFFF if m.is_extended_frame else 0x7FF,
-                 "extended": bool(m.is_extended_frame)} for m in self.messages]
+        return [
+            {
+                "can_id": m.frame_id,
+                "can_mask": 0x1FFFFFFF if m.is_extended_frame else 0x7FF,
+                "extended": bool(m.is_extended_frame),
+            }
+            for m in self.messages
+        ]
 
     def _abandon(self, counter: int) -> None:
         self.stats.rejects["unpaired"] += len(self._pending.pop(counter))
@@ -220,7 +242,9 @@ class CanImuDriver(CanDriver):
             if getattr(msg, "is_error_frame", False) or getattr(msg, "is_remote_frame", False):
                 st.flags["foreign_id"] += 1
                 continue
-            route = self._route.get((getattr(msg, "arbitration_id", None), bool(getattr(msg, "is_extended_id", False))))
+            route = self._route.get(
+                (getattr(msg, "arbitration_id", None), bool(getattr(msg, "is_extended_id", False)))
+            )
             if route is None:
                 st.flags["foreign_id"] += 1
                 continue
@@ -228,7 +252,7 @@ class CanImuDriver(CanDriver):
             try:
                 vals = decode(bytes(msg.data))
                 c = int(vals[self.counter_signal])
-            except Exception:  # noqa: BLE001 - cantools raises several types on bad data
+            except Exception:  # cantools raises several types on bad data
                 st.rejects["undecodable"] += 1
                 continue
             reason = _bad_value(vals, checked)
@@ -267,8 +291,8 @@ class CanImuDriver(CanDriver):
         """CAN messages of ``block`` (message timestamps = ``t_s``); values outside a
         signal's DBC range saturate, NaN becomes 0 for integer signals."""
         counters = counter_of(block.t_s, self.rate_hz, self.counter_bits).tolist()
-        cols = dict(zip(self.gyro_signals, block.gyro_rad_s.T))
-        cols.update(zip(self.accel_signals, block.accel_mps2.T))
+        cols = dict(zip(self.gyro_signals, block.gyro_rad_s.T, strict=False))
+        cols.update(zip(self.accel_signals, block.accel_mps2.T, strict=False))
         out = []
         plan = []
         for m in self.messages:
@@ -293,8 +317,11 @@ class CanImuDriver(CanDriver):
                 data = m.encode(values, strict=False)
                 out.append(
                     can.Message(
-                        timestamp=ts[i], arbitration_id=m.frame_id, is_extended_id=bool(m.is_extended_frame),
-                        data=data, is_fd=bool(getattr(m, "is_fd", False)) or len(data) > 8,
+                        timestamp=ts[i],
+                        arbitration_id=m.frame_id,
+                        is_extended_id=bool(m.is_extended_frame),
+                        data=data,
+                        is_fd=bool(getattr(m, "is_fd", False)) or len(data) > 8,
                     )
                 )
         return out

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import can
 import cantools
 import numpy as np
@@ -27,10 +29,15 @@ def test_default_dbc_is_shipped_and_loaded():
 def test_known_frames_decode():
     db = cantools.database.load_file(str(DEFAULT_DBC))
     msgs = []
-    for ax, (g, a) in zip("XYZ", [(1e-3, 0.5), (-7.292e-5, -0.25), (2.0, -9.80665)]):
+    for ax, (g, a) in zip("XYZ", [(1e-3, 0.5), (-7.292e-5, -0.25), (2.0, -9.80665)], strict=False):
         m = db.get_message_by_name(f"IMU_{ax}")
-        msgs.append(can.Message(arbitration_id=m.frame_id, is_extended_id=False,
-                                data=m.encode({"Counter": 9, f"Gyro{ax}": g, f"Accel{ax}": a})))
+        msgs.append(
+            can.Message(
+                arbitration_id=m.frame_id,
+                is_extended_id=False,
+                data=m.encode({"Counter": 9, f"Gyro{ax}": g, f"Accel{ax}": a}),
+            )
+        )
     assert msgs[0].arbitration_id == 0x310 and len(msgs[0].data) == 8
     d = CanImuDriver(100.0)
     blk = d.feed_can(msgs)
@@ -55,7 +62,7 @@ def test_split_anywhere():
     msgs = CanImuDriver(100.0).encode_can(random_block(50, 100.0))
     d = CanImuDriver(100.0)
     cuts = [0, 1, 2, 7, 8, 50, 51, 52, 149, 150]
-    got = ImuBlock.concat([d.feed_can(msgs[a:b]) for a, b in zip(cuts, cuts[1:])])
+    got = ImuBlock.concat([d.feed_can(msgs[a:b]) for a, b in itertools.pairwise(cuts)])
     assert len(got) == 50 and d.stats.frames_rejected == 0
 
 
@@ -123,8 +130,12 @@ SIG_VALTYPE_ 2566914305 Fz : 1;
 def float_opts(tmp_path):
     p = tmp_path / "fog.dbc"
     p.write_text(FLOAT_DBC)
-    return {"dbc": str(p), "counter_signal": "Seq", "gyro_signals": ["Wx", "Wy", "Wz"],
-            "accel_signals": ["Fx", "Fy", "Fz"]}
+    return {
+        "dbc": str(p),
+        "counter_signal": "Seq",
+        "gyro_signals": ["Wx", "Wy", "Wz"],
+        "accel_signals": ["Fx", "Fy", "Fz"],
+    }
 
 
 def test_custom_float_big_endian_fd_dbc(float_opts):
@@ -159,5 +170,5 @@ def test_bad_options_raise(tmp_path):
         CanImuDriver(100.0, {"gyro_signals": ["GyroX", "GyroY"]})
     with pytest.raises(ValueError):
         CanImuDriver(100.0, {"accel_signals": ["AccelX", "AccelY", "Nope"]})
-    with pytest.raises(Exception):
+    with pytest.raises(OSError):  # the file is not there
         CanImuDriver(100.0, {"dbc": str(tmp_path / "missing.dbc")})

@@ -1,6 +1,7 @@
 """The `physics` marker (tests/conftest.py) marks only pure numerics: no marked test, nor any
-fixture it uses or function of its module it calls, reaches for what installation can break (CLI, console script, subprocess,
-daemon, pty, drivers, entry points), so the wheel job may deselect them (scripts/test-wheel.sh)."""
+fixture it uses or function of its module it calls, reaches for what installation can break
+(CLI, console script, subprocess, daemon, pty, drivers, entry points), so the wheel job may
+deselect them (scripts/test-wheel.sh)."""
 
 from __future__ import annotations
 
@@ -20,7 +21,8 @@ TESTS = Path(__file__).resolve().parent
 INSTALLED_SURFACE = re.compile(
     r"\bsubprocess\b|\bcli\b|\bmain\(|\bGyroService\b|\bDaemonThread\b|\bDaemonProc\b|\bPtyLink\b|\bFogFeeder\b"
     r"|\bDaemonCycle\b|\bentry_points\b|\bgyroservice_drivers\b|\bmake_driver\b|\bemit\(|\bconsole_script"
-    r"|\bmethods\(\)|\bavailable_drivers\b|\bimportlib\.metadata\b")
+    r"|\bmethods\(\)|\bavailable_drivers\b|\bimportlib\.metadata\b"
+)
 
 
 def _physics_tests() -> list[tuple[str, str, Callable[..., object], ModuleType]]:
@@ -29,7 +31,11 @@ def _physics_tests() -> list[tuple[str, str, Callable[..., object], ModuleType]]
     for name in sorted(PHYSICS_MODULES):
         mod = importlib.import_module(f"tests.{name[:-3]}")
         for attr, fn in vars(mod).items():
-            if attr.startswith("test_") and inspect.isfunction(fn) and f"{name}::{attr}" not in PHYSICS_EXCEPT:
+            if (
+                attr.startswith("test_")
+                and inspect.isfunction(fn)
+                and f"{name}::{attr}" not in PHYSICS_EXCEPT
+            ):
                 out.append((name, attr, fn, mod))
     return out
 
@@ -85,7 +91,9 @@ def test_no_physics_test_reaches_for_the_installed_surface() -> None:
             used = _surface_used(src)
             if used:
                 found.append(f"{name}::{attr} uses {used!r}")
-    assert not found, "marked physics but touches the installed surface (add to PHYSICS_EXCEPT):\n" + "\n".join(found)
+    assert not found, (
+        "marked physics but touches the installed surface (add to PHYSICS_EXCEPT):\n" + "\n".join(found)
+    )
 
 
 def test_the_surface_check_sees_a_cli_call() -> None:

@@ -11,13 +11,15 @@ rate is reproduced without drift. Blocks are split into chunks of at most
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
-from typing import Any, Iterable
+from collections.abc import Iterable
+from typing import Any
 
 from ..samples import ImuBlock
 
-__all__ = ["emit", "parse_can_spec", "EmitStats"]
+__all__ = ["EmitStats", "emit", "parse_can_spec"]
 
 
 class EmitStats(dict):
@@ -38,10 +40,22 @@ def _chunks(block: ImuBlock, n_max: int):
         yield block.select(slice(k, min(n, k + n_max)))
 
 
-def emit(blocks: Iterable[ImuBlock], fmt: str, rate_hz: float, *, serial_url: str | None = None,
-         can_spec: str | None = None, out_path: str | None = None, speed: float | None = None,
-         options: dict[str, Any] | None = None, baudrate: int = 921600, chunk_s: float = 0.02,
-         stop: threading.Event | None = None, port=None, bus=None) -> EmitStats:
+def emit(
+    blocks: Iterable[ImuBlock],
+    fmt: str,
+    rate_hz: float,
+    *,
+    serial_url: str | None = None,
+    can_spec: str | None = None,
+    out_path: str | None = None,
+    speed: float | None = None,
+    options: dict[str, Any] | None = None,
+    baudrate: int = 921600,
+    chunk_s: float = 0.02,
+    stop: threading.Event | None = None,
+    port=None,
+    bus=None,
+) -> EmitStats:
     """Encode ``blocks`` with driver ``fmt`` and send them to exactly one sink.
 
     ``serial_url``: any pyserial URL (``/dev/pts/3``, ``socket://host:port``, ``loop://``);
@@ -83,7 +97,7 @@ def emit(blocks: Iterable[ImuBlock], fmt: str, rate_hz: float, *, serial_url: st
             for m in msgs:
                 bus.send(m)
     else:
-        f = open(out_path, "w" if is_can else "wb")
+        f = open(out_path, "w" if is_can else "wb")  # noqa: SIM115 - closed by the owner's close list
         own.append(f.close)
         if is_can:
             from ..wire.candump import format_line
@@ -124,8 +138,6 @@ def emit(blocks: Iterable[ImuBlock], fmt: str, rate_hz: float, *, serial_url: st
                 stats["samples"] += len(part)
     finally:
         for close in reversed(own):
-            try:
+            with contextlib.suppress(Exception):
                 close()
-            except Exception:
-                pass
     return stats
