@@ -20,7 +20,7 @@ Gaps are counted from the sequence counter in both formats.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal, Optional
+from typing import Annotated, Any, Literal
 
 import numpy as np
 
@@ -37,12 +37,27 @@ HEADER_B = bytes.fromhex("FE81FF56")
 STATUS_ALL_GOOD = 0x77
 
 DTYPE_A = np.dtype(
-    [("header", ">u4"), ("gyro", ">f4", (3,)), ("accel", ">f4", (3,)), ("status", "u1"),
-     ("seq", "u1"), ("temp", ">i2"), ("crc", ">u4")]
+    [
+        ("header", ">u4"),
+        ("gyro", ">f4", (3,)),
+        ("accel", ">f4", (3,)),
+        ("status", "u1"),
+        ("seq", "u1"),
+        ("temp", ">i2"),
+        ("crc", ">u4"),
+    ]
 )
 DTYPE_B = np.dtype(
-    [("header", ">u4"), ("gyro", ">f4", (3,)), ("accel", ">f4", (3,)), ("time_us", ">u4"),
-     ("status", "u1"), ("seq", "u1"), ("temp", ">i2"), ("crc", ">u4")]
+    [
+        ("header", ">u4"),
+        ("gyro", ">f4", (3,)),
+        ("accel", ">f4", (3,)),
+        ("time_us", ">u4"),
+        ("status", "u1"),
+        ("seq", "u1"),
+        ("temp", ">i2"),
+        ("crc", ">u4"),
+    ]
 )
 assert DTYPE_A.itemsize == 36 and DTYPE_B.itemsize == 40
 
@@ -50,10 +65,12 @@ assert DTYPE_A.itemsize == 36 and DTYPE_B.itemsize == 40
 class Kvh1750Options(DriverOptions):
     """``[input.kvh1750]``: as configured on the unit (see :class:`Kvh1750Driver`)."""
 
-    format: Optional[Literal["A", "B"]] = None
-    gyro_output: Optional[Literal["rate", "delta"]] = None
-    gyro_unit: Optional[Literal["rad", "deg"]] = None
-    temperature_c: Annotated[int, Bounded(-100, 200, "deg C")] | None = None  # temperature the simulator encodes
+    format: Literal["A", "B"] | None = None
+    gyro_output: Literal["rate", "delta"] | None = None
+    gyro_unit: Literal["rad", "deg"] | None = None
+    temperature_c: Annotated[int, Bounded(-100, 200, "deg C")] | None = (
+        None  # temperature the simulator encodes
+    )
 
 
 class Kvh1750Driver(FramedStreamDriver):

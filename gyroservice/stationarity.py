@@ -230,7 +230,8 @@ class StationarityMonitor:
     """The base-motion classifier (module docstring). ``update`` returns the events of
     the windows that are not still."""
 
-    def __init__(self, rate_hz: float, profile: SensorProfile | None = None, max_rate_dps: float = 0.1, max_vibration_mg: float = 1.0,
+    def __init__(self, rate_hz: float, profile: SensorProfile | None = None, max_rate_dps: float = 0.1,
+                 max_vibration_mg: float = 1.0,
                  window_s: float = 1.0, *, sway_horizon_s: float = 60.0, max_heading_change_deg: float = 3.0,
                  max_tilt_excursion_deg: float = 15.0, max_sway_accel_mg: float = 5.0,
                  sway_accel_average_s: float = 30.0, noise_limits: bool = True) -> None:

@@ -15,6 +15,7 @@ Without gpsd the test skips on a developer machine and fails when CI=true.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import re
@@ -34,7 +35,7 @@ HE_FROM_VERSION = (3, 23, 1)
 
 
 def gpsd_version() -> tuple[int, ...]:
-    out = subprocess.run([GPSD, "-V"], capture_output=True, text=True, timeout=10).stdout
+    out = subprocess.run([GPSD, "-V"], capture_output=True, text=True, timeout=10, check=False).stdout
     m = re.search(r"(\d+)\.(\d+)(?:\.(\d+))?", out)
     assert m, out
     return tuple(int(g) for g in m.groups(default="0"))
@@ -53,11 +54,14 @@ class Gpsd:
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
         self.port = free_port()
-        self.log = open(tmp / "gpsd.log", "wb")
+        self.log = open(tmp / "gpsd.log", "wb")  # noqa: SIM115 - gpsd's output until stop()
         # -N foreground, -n open the device now, -b read-only (no probe strings to the
         # "GPS"), -S port; no -G: listens on loopback only
-        self.proc = subprocess.Popen([GPSD, "-N", "-n", "-b", "-S", str(self.port), os.ttyname(self.slave)],
-                                     stdout=self.log, stderr=subprocess.STDOUT)
+        self.proc = subprocess.Popen(
+            [GPSD, "-N", "-n", "-b", "-S", str(self.port), os.ttyname(self.slave)],
+            stdout=self.log,
+            stderr=subprocess.STDOUT,
+        )
         self.sock = self._connect()
         self.sock.sendall(b'?WATCH={"enable":true,"json":true};\n')
         self._buf = b""
@@ -81,14 +85,12 @@ class Gpsd:
     def poll(self) -> None:
         try:
             self._buf += self.sock.recv(65536)
-        except (TimeoutError, socket.timeout):
+        except TimeoutError:
             return
         *lines, self._buf = self._buf.split(b"\n")
         for ln in lines:
-            try:
+            with contextlib.suppress(ValueError):
                 self.reports.append(json.loads(ln))
-            except ValueError:
-                pass
 
     def headings(self) -> list[float]:
         return [r["heading"] for r in self.reports if r.get("class") == "ATT" and "heading" in r]

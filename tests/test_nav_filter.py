@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tests.helpers.voyage import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, ship_truth
 
 from gyroservice.aligners.base import Solution
 from gyroservice.attitude import attitude_error_ned
@@ -16,6 +15,7 @@ from gyroservice.earth import Site
 from gyroservice.nav import Navigator, NavigatorOptions
 from gyroservice.nav.filter import BA, BG, N_STATES, PHI, initial_state
 from gyroservice.state import BaseMotion
+from tests.helpers.voyage import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, ship_truth
 
 RATE_HZ = 50.0
 RUNS = 6
@@ -34,8 +34,14 @@ def run_unaided(truth, seed, noise="white", options=None):
         nav.update(b)
         k = int(round(b.t_s[-1] * RATE_HZ))
         s = nav.state()
-        out.append((b.t_s[-1], attitude_error_ned(s.C_bn, truth.C_bn(k))[2], s.heading_sigma_rad,
-                    s.rate_of_turn_rad_s - truth.heading_rate_rad_s[k]))
+        out.append(
+            (
+                b.t_s[-1],
+                attitude_error_ned(s.C_bn, truth.C_bn(k))[2],
+                s.heading_sigma_rad,
+                s.rate_of_turn_rad_s - truth.heading_rate_rad_s[k],
+            )
+        )
     return np.array(out), nav
 
 

@@ -7,13 +7,20 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from tests.helpers.voyage import aligned_solution, draw_errors, fog_class_profile, noisy_blocks, position_error_ned_m, ship_truth
 
 from gyroservice.aiding.records import Position, SpeedCourse, WaterSpeed
 from gyroservice.attitude import attitude_error_ned
 from gyroservice.earth import Site, radii_m
 from gyroservice.nav import Navigator, NavigatorOptions
 from gyroservice.state import BaseMotion
+from tests.helpers.voyage import (
+    aligned_solution,
+    draw_errors,
+    fog_class_profile,
+    noisy_blocks,
+    position_error_ned_m,
+    ship_truth,
+)
 
 RATE_HZ = 25.0
 KN_MPS = 1852.0 / 3600.0
@@ -167,7 +174,9 @@ def test_swaying_in_place_bounds_the_position():
         errors_m[sway] = float(np.hypot(*position_error_ned_m(_lla(s), truth.lla[-1])[:2]))
         if sway:
             assert nav.counters["sway_displacement"].used >= 1190
-            assert s.position_sigma_m < 1.1 * nav.options.initial_position_sigma_m  # relative: the site's sigma stays
+            assert (
+                s.position_sigma_m < 1.1 * nav.options.initial_position_sigma_m
+            )  # relative: the site's sigma stays
             nav.set_motion(BaseMotion.MOVING)
             assert not nav.kf.anchor and np.all(nav.kf.P[18:21, :] == 0.0)
     assert errors_m[True] < 5.0 and errors_m[True] < 0.3 * errors_m[False], errors_m
@@ -200,13 +209,13 @@ def test_stale_early_and_switched_off_records(voyage):
     blocks = noisy_blocks(voyage, err, 15, block_s=1.0)
     for _ in range(10):
         nav.update(next(blocks))
-    lat, lon, h = voyage.lla[_k(voyage, 5.0)]
+    lat, lon, _h = voyage.lla[_k(voyage, 5.0)]
     nav.aid(Position(5.0, lat, lon, None, 3.0, "test"))  # 5 s old: stale
     assert nav.counters["position"].rejected == 1
     nav.aid(WaterSpeed(9.5, 0.0, "test"))  # switched off: received only
     assert nav.counters["water_speed"].received == 1 and nav.counters["water_speed"].used == 0
     for j in range(20):  # from the future: queued, at most 8
-        lat, lon, h = voyage.lla[_k(voyage, 11.0 + j)]
+        lat, lon, _h = voyage.lla[_k(voyage, 11.0 + j)]
         nav.aid(Position(11.0 + j, lat, lon, None, 3.0, "test"))
     assert len(nav._queue) == 8 and nav.counters["position"].rejected == 13
     for _ in range(25):

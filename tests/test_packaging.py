@@ -84,7 +84,8 @@ def test_example_plugin_is_strict_clean_against_the_typed_package(tmp_path):
     r = subprocess.run(
         [sys.executable, "-m", "mypy", "--config-file=", "--strict", "--cache-dir", str(tmp_path / "cache"),
          "--python-executable", sys.executable, "gyroservice_driver_example.py"],
-        cwd=example, env=dict(os.environ, PYTHONPATH=str(site)), capture_output=True, text=True, timeout=300)
+        cwd=example, env=dict(os.environ, PYTHONPATH=str(site)), capture_output=True, text=True, timeout=300,
+        check=False)  # the return code is asserted with mypy's report
     assert r.returncode == 0, r.stdout + r.stderr
 
 

@@ -6,12 +6,12 @@ import pytest
 
 from gyroservice.config import load_config
 from gyroservice.daemon.commands import replay
-from tests.helpers.harness import write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
 from gyroservice.output.candump import CandumpWriter
-from gyroservice.wire.candump import parse_line
 from gyroservice.sim import ImuErrors, Pose, simulate_static
+from gyroservice.wire.candump import parse_line
+from tests.helpers.harness import write_config
 
 RATE = 100.0
 SECONDS = 30.0
@@ -25,11 +25,22 @@ def test_can_log_replay_publishes_heading_at_10_hz(tmp_path):
         for block in simulate_static(pose, ImuErrors(), RATE, SECONDS, block_s=1.0):
             for msg in drv.encode_can(block):
                 w.write(msg, 1.7e9 + msg.timestamp)
-    cfg = load_config(write_config(tmp_path, driver="can-imu", url=str(log), rate_hz=RATE, channel="x",
-                                   duration_s=10.0, sensor="fog100", transport="can", level="WARNING",
-                                   extra='[input.can]\ninterface = "virtual"\nchannel = "imu-unused"\n'))
+    cfg = load_config(
+        write_config(
+            tmp_path,
+            driver="can-imu",
+            url=str(log),
+            rate_hz=RATE,
+            channel="x",
+            duration_s=10.0,
+            sensor="fog100",
+            transport="can",
+            level="WARNING",
+            extra='[input.can]\ninterface = "virtual"\nchannel = "imu-unused"\n',
+        )
+    )
     out = tmp_path / "n2k.log"
-    pipe, pub = replay(cfg, str(log), out=str(out))
+    pipe, _pub = replay(cfg, str(log), out=str(out))
     assert pipe.state == "ALIGNED"
     pgn = lambda m: (m.arbitration_id >> 8) & 0x3FFFF  # noqa: E731
     heading = [m for m in map(parse_line, out.read_text().splitlines()) if pgn(m) == 127250]

@@ -27,9 +27,9 @@ import pytest
 
 from gyroservice.attitude import attitude_error_ned, dcm_bn_from_euler
 from gyroservice.earth import Site
+from gyroservice.quat import exp_so3, quat_to_dcm, skew
 from gyroservice.sim.imu import ImuErrors
 from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
-from gyroservice.quat import exp_so3, quat_to_dcm, skew
 from gyroservice.strapdown import BodyFrameIntegrator, major_interval
 
 SITE = Site.from_deg(45.0)
@@ -73,7 +73,12 @@ def bounds(motion, T, T_M):
     w_dot = sum(s.amplitude * (2 * np.pi / s.period_s) ** 2 for s in terms)
     g = SITE.gravity_mps2
     att = T * w**2 * w_dot * T_M**3 / 36 + 10 * ULP * T * RATE
-    vel = att * g * T + T * (w * T_M) ** 3 * g / 24 + T * w * w_dot * T_M**3 * g / 6 + 10 * ULP * g * T * T * RATE
+    vel = (
+        att * g * T
+        + T * (w * T_M) ** 3 * g / 24
+        + T * w * w_dot * T_M**3 * g / 6
+        + 10 * ULP * g * T * T * RATE
+    )
     return att, vel
 
 
@@ -95,7 +100,7 @@ def test_two_rate_integration_against_the_exact_increments(motion):
         total += len(b)
     t_ends = sorted(got)
     assert t_ends == list(range(1, int(T_S) + 1))
-    for T, (C, alpha, A) in zip(t_ends, truth_b0(traj, t_ends)):
+    for T, (C, alpha, A) in zip(t_ends, truth_b0(traj, t_ends), strict=False):
         C_got, v_got, p_got = got[T]
         att_bound, vel_bound = bounds(traj.motion, T, m / RATE)
         assert np.linalg.norm(attitude_error_ned(C_got.T, C.T)) < att_bound

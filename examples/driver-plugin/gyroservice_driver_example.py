@@ -20,7 +20,7 @@ byte stream, CRC rejects, sequence gaps, duplicates, time order and range checks
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal, Optional
+from typing import Annotated, Any, Literal
 
 import numpy as np
 
@@ -33,8 +33,17 @@ from gyroservice_drivers.lexer import FrameLexer
 
 SYNC = bytes.fromhex("E51A")
 STATUS_VALID = 0x01
-DTYPE = np.dtype([("sync", "u1", (2,)), ("seq", "u1"), ("time_us", "<u4"), ("gyro", "<i4", (3,)),
-                  ("accel", "<i4", (3,)), ("status", "u1"), ("crc", "<u2")])
+DTYPE = np.dtype(
+    [
+        ("sync", "u1", (2,)),
+        ("seq", "u1"),
+        ("time_us", "<u4"),
+        ("gyro", "<i4", (3,)),
+        ("accel", "<i4", (3,)),
+        ("status", "u1"),
+        ("crc", "<u2"),
+    ]
+)
 assert DTYPE.itemsize == 34
 DEFAULT_GYRO_LSB_RAD_S = 1e-9  # +-2.1 rad/s full scale
 DEFAULT_ACCEL_LSB_MPS2 = 1e-6  # +-2147 m/s^2 full scale
@@ -46,7 +55,7 @@ class ExampleImuOptions(DriverOptions):
 
     gyro_lsb_rad_s: Annotated[float, Bounded(1e-12, 1e-3, "rad/s")] | None = None  # rad/s per count
     accel_lsb_mps2: Annotated[float, Bounded(1e-9, 1e-1, "m/s^2")] | None = None  # m/s^2 per count
-    axes: Optional[Literal["FRD", "FLU"]] = None  # as mounted on the unit
+    axes: Literal["FRD", "FLU"] | None = None  # as mounted on the unit
 
 
 class ExampleImuDriver(FramedStreamDriver):

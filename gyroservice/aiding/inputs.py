@@ -31,11 +31,12 @@ Everything after the first field of a CAN line is a ``candump -L`` line
 from __future__ import annotations
 
 import logging
+import os
 import time
 from collections import Counter
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-import os
-from typing import TYPE_CHECKING, Any, Callable, Iterator, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from .n2k import N2kAidingDecoder
 from .nmea0183 import Nmea0183AidingDecoder
@@ -106,7 +107,9 @@ class AidingFeed:
         self.log_line = log_line
         self._wall = wall_clock
 
-    def frame(self, src: AidingSource, msg: can.Message, channel: str = "can0", t_s: float | None = None) -> int:
+    def frame(
+        self, src: AidingSource, msg: can.Message, channel: str = "can0", t_s: float | None = None
+    ) -> int:
         """One NMEA 2000 frame, stamped ``t_s`` (default: the pipeline's last sample);
         returns the records it gave."""
         from ..wire.candump import format_line
@@ -149,11 +152,13 @@ class LoggedAid:
     sentence: str | None = None
 
 
-def read_aiding_log(path: str | os.PathLike[str], counts: dict[str, int] | None = None) -> Iterator[LoggedAid]:
+def read_aiding_log(
+    path: str | os.PathLike[str], counts: dict[str, int] | None = None
+) -> Iterator[LoggedAid]:
     """The entries of an aiding log in file order; malformed and over-long lines are
     counted in ``counts`` (``malformed``, ``too_long``) and skipped."""
-    from ..wire.candump import MAX_LINE_BYTES, parse_line
     from ..safe_io import text_lines
+    from ..wire.candump import MAX_LINE_BYTES, parse_line
 
     counts = counts if counts is not None else {}
     counts.setdefault("malformed", 0)

@@ -79,7 +79,9 @@ def _model_at(root: type[BaseModel], loc: tuple[str, ...]) -> type[BaseModel] | 
     return model
 
 
-def _problems(err: ValidationError, root: type[BaseModel], prefix: tuple[str, ...] = ()) -> list[tuple[str, str]]:
+def _problems(
+    err: ValidationError, root: type[BaseModel], prefix: tuple[str, ...] = ()
+) -> list[tuple[str, str]]:
     out: list[tuple[str, str]] = []
     for e in err.errors(include_url=False):
         # drop pydantic's union-member tags ("str", "list[int]") from the key path

@@ -59,7 +59,8 @@ class CanBusConfig(_Model):
 
     interface: CanInterface = "socketcan"
     channel: str = "can0"
-    bitrate: Annotated[int, Bounded(10_000, 1_000_000, "bit/s")] = 500000  # classic CAN: 10 kbit/s .. 1 Mbit/s
+    # classic CAN: 10 kbit/s .. 1 Mbit/s
+    bitrate: Annotated[int, Bounded(10_000, 1_000_000, "bit/s")] = 500000
 
 
 def _installed_driver_names() -> list[str]:

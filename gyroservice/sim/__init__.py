@@ -3,5 +3,13 @@
 from .imu import ImuErrors, Pose, effective_errors_ned, measure, simulate_static
 from .scenarios import Scenario, paper_scenario, paper_scenarios
 
-__all__ = ["ImuErrors", "Pose", "Scenario", "effective_errors_ned", "measure", "paper_scenario",
-           "paper_scenarios", "simulate_static"]
+__all__ = [
+    "ImuErrors",
+    "Pose",
+    "Scenario",
+    "effective_errors_ned",
+    "measure",
+    "paper_scenario",
+    "paper_scenarios",
+    "simulate_static",
+]

@@ -11,9 +11,11 @@ rate is reproduced without drift. Blocks are split into chunks of at most
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
-from typing import IO, TYPE_CHECKING, Any, Callable, Iterable, Iterator, cast
+from collections.abc import Callable, Iterable, Iterator
+from typing import IO, TYPE_CHECKING, Any, cast
 
 from ..samples import ImuBlock
 
@@ -23,7 +25,7 @@ if TYPE_CHECKING:  # pyserial and python-can are imported for the sink they serv
 
     from ..drivers import CanDriver, StreamDriver
 
-__all__ = ["emit", "parse_can_spec", "EmitStats"]
+__all__ = ["EmitStats", "emit", "parse_can_spec"]
 
 
 class EmitStats(dict[str, int]):
@@ -44,11 +46,22 @@ def _chunks(block: ImuBlock, n_max: int) -> Iterator[ImuBlock]:
         yield block.select(slice(k, min(n, k + n_max)))
 
 
-def emit(blocks: Iterable[ImuBlock], fmt: str, rate_hz: float, *, serial_url: str | None = None,
-         can_spec: str | None = None, out_path: str | None = None, speed: float | None = None,
-         options: dict[str, Any] | None = None, baudrate: int = 921600, chunk_s: float = 0.02,
-         stop: threading.Event | None = None, port: serial.SerialBase | None = None,
-         bus: can.BusABC | None = None) -> EmitStats:
+def emit(
+    blocks: Iterable[ImuBlock],
+    fmt: str,
+    rate_hz: float,
+    *,
+    serial_url: str | None = None,
+    can_spec: str | None = None,
+    out_path: str | None = None,
+    speed: float | None = None,
+    options: dict[str, Any] | None = None,
+    baudrate: int = 921600,
+    chunk_s: float = 0.02,
+    stop: threading.Event | None = None,
+    port: serial.SerialBase | None = None,
+    bus: can.BusABC | None = None,
+) -> EmitStats:
     """Encode ``blocks`` with driver ``fmt`` and send them to exactly one sink.
 
     ``serial_url``: any pyserial URL (``/dev/pts/3``, ``socket://host:port``, ``loop://``);
@@ -92,10 +105,11 @@ def emit(blocks: Iterable[ImuBlock], fmt: str, rate_hz: float, *, serial_url: st
         def send_to_bus(msgs: list[can.Message]) -> None:
             for m in msgs:
                 sink_bus.send(m)
+
         send_msgs = send_to_bus
     else:
         assert out_path is not None  # exactly one sink (checked above)
-        f = sink_file = open(out_path, "w" if is_can else "wb")
+        f = sink_file = open(out_path, "w" if is_can else "wb")  # noqa: SIM115 - closed by the owner's close list
         own.append(f.close)
         if is_can:
             from ..wire.candump import format_line
@@ -103,6 +117,7 @@ def emit(blocks: Iterable[ImuBlock], fmt: str, rate_hz: float, *, serial_url: st
             def send_to_file(msgs: list[can.Message]) -> None:
                 for m in msgs:
                     sink_file.write(format_line(m, "can0", m.timestamp or None) + "\n")
+
             send_msgs = send_to_file
         else:
             write_bytes = f.write
@@ -137,8 +152,6 @@ def emit(blocks: Iterable[ImuBlock], fmt: str, rate_hz: float, *, serial_url: st
                 stats["samples"] += len(part)
     finally:
         for close in reversed(own):
-            try:
+            with contextlib.suppress(Exception):
                 close()
-            except Exception:
-                pass
     return stats
