@@ -1,6 +1,6 @@
 """Live-daemon and replay performance: CPU, latency, replay speed, memory (R-PERF).
 
-Run:  .venv/bin/python -m benchmarks.perf_daemon            (everything; writes docs/reports/perf.md)
+Run:  .venv/bin/python -m benchmarks.perf_daemon            (everything; writes docs/reports/perf-daemon.md)
       .venv/bin/python -m benchmarks.perf_daemon live latency --reps 3 --no-write
 
 Measurements (each against the project's per-frame path in the same run, where it
@@ -717,20 +717,20 @@ def main(argv=None):
         "--methods", default="differential,coarse", help="alignment methods for latency and replay"
     )
     ap.add_argument("--paths", default="batch,per-frame")
-    ap.add_argument("--no-write", action="store_true", help="do not write docs/reports/perf.md")
+    ap.add_argument("--no-write", action="store_true", help="do not write docs/reports/perf-daemon.md")
     ap.add_argument("--json", default=None, help="also dump the raw results here")
     ap.add_argument(
         "--notes",
         default=str(ROOT / "benchmarks" / "perf_notes.md"),
-        help="markdown appended to docs/reports/perf.md (method and discussion)",
+        help="markdown appended to docs/reports/perf-daemon.md (method and discussion)",
     )
-    ap.add_argument("--from-json", default=None, help="only rewrite docs/reports/perf.md from a --json dump")
+    ap.add_argument("--from-json", default=None, help="only rewrite docs/reports/perf-daemon.md from a --json dump")
     a = ap.parse_args(argv)
     if a.from_json:
         r = json.loads(Path(a.from_json).read_text())
         notes = Path(a.notes).read_text() if a.notes and os.path.exists(a.notes) else ""
         text = write_report(r["machine"], r["live"], r["latency"], r["replay"], r["rss"], notes)
-        (ROOT / "docs" / "reports" / "perf.md").write_text(text)
+        (ROOT / "docs" / "reports" / "perf-daemon.md").write_text(text)
         print(text)
         return 0
     paths = tuple(a.paths.split(","))
@@ -759,7 +759,7 @@ def main(argv=None):
     notes = Path(a.notes).read_text() if a.notes and os.path.exists(a.notes) else ""
     text = write_report(m, live, lat, reps, rss, notes)
     if not a.no_write:
-        (ROOT / "docs" / "reports" / "perf.md").write_text(text)
+        (ROOT / "docs" / "reports" / "perf-daemon.md").write_text(text)
     print(text)
     return 0
 
