@@ -12,7 +12,8 @@ vector) of one stationary position is, per scenario,
                                                     scenario's N-frame errors)
     noise  =  ARW / (W cos L sqrt(T))                (1 sigma)
 
-Writes report.md, results.json and PNG plots to the output folder.
+Writes report.md, coverage.md, summary.json (the tables' numbers) and PNG plots to the output
+folder; the per-scenario raw runs only to ``raw`` when asked (``gyroservice bench --raw FILE``).
 """
 
 from __future__ import annotations
@@ -644,7 +645,7 @@ def report_md(summ: dict, slope: dict | None, cov: dict | None, meta: dict, tp: 
     L.append(
         "Plots: [heading error vs time](heading_error_vs_time.png), [error minus "
         "floor](heading_error_minus_floor.png), "
-        "[error vs floor per scenario](error_vs_floor_300s.png). Numbers: [results.json](results.json).\n"
+        "[error vs floor per scenario](error_vs_floor_300s.png). Numbers: [summary.json](summary.json).\n"
     )
     L.append(
         "On a swaying base (method `sway`; quay, settle and surge motion, against the still- and "
@@ -653,7 +654,7 @@ def report_md(summ: dict, slope: dict | None, cov: dict | None, meta: dict, tp: 
     return "\n".join(L)
 
 
-def run_bench(out: Path, quick: bool = False) -> dict:
+def run_bench(out: Path, quick: bool = False, raw: Path | None = None) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.time()
     profile = load_sensor_profile("fog100")
@@ -673,14 +674,18 @@ def run_bench(out: Path, quick: bool = False) -> dict:
         "quick": quick,
     }
     files = plot(res, summ, slope, out)
-    results = {"meta": meta, "summary": summ, "slope": slope, "coverage": cov, "two_position": tp, **res}
+    summary = {"meta": meta, "summary": summ, "slope": slope, "coverage": cov, "two_position": tp}
+    results = {**summary, **res}  # the raw runs: per scenario, per method, per time
     bad = nonfinite_paths(results, limit=100)
     if bad:  # strict JSON: a figure that could not be computed is null, and listed
         meta["nonfinite_nulled"] = bad
-        print(f"bench: not finite, written as null in results.json: {', '.join(bad)}")
-    (out / "results.json").write_text(jsonsafe.dumps(results, nonfinite="null", indent=1))
+        print(f"bench: not finite, written as null: {', '.join(bad)}")
+    (out / "summary.json").write_text(jsonsafe.dumps(summary, nonfinite="null", indent=1))
+    if raw is not None:
+        raw.write_text(jsonsafe.dumps(results, nonfinite="null", indent=1))
     (out / "report.md").write_text(report_md(summ, slope, cov, meta, tp))
     cmd = coverage_md(cov, cov["two_position"], meta)
     (out / "coverage.md").write_text(cmd)
-    print(f"wrote {out / 'report.md'}, results.json and {', '.join(files)} in {time.time() - t0:.0f} s")
+    also = f" and the raw runs to {raw}" if raw is not None else ""
+    print(f"wrote {out / 'report.md'}, summary.json, {', '.join(files)}{also} in {time.time() - t0:.0f} s")
     return summ
