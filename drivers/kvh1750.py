@@ -20,11 +20,11 @@ Gaps are counted from the sequence counter in both formats.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 
-from gyroservice.drivers import DriverOptions, integer
+from gyroservice.drivers import Bounded, DriverOptions
 from gyroservice.samples import ImuBlock
 
 from .checks import G0, WrapClock
@@ -68,7 +68,9 @@ class Kvh1750Options(DriverOptions):
     format: Literal["A", "B"] | None = None
     gyro_output: Literal["rate", "delta"] | None = None
     gyro_unit: Literal["rad", "deg"] | None = None
-    temperature_c: integer(-100, 200, "deg C") | None = None  # temperature the simulator encodes
+    temperature_c: Annotated[int, Bounded(-100, 200, "deg C")] | None = (
+        None  # temperature the simulator encodes
+    )
 
 
 class Kvh1750Driver(FramedStreamDriver):

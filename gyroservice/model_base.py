@@ -11,6 +11,7 @@ The config sections (:mod:`gyroservice.config`), the sensor profile
 from __future__ import annotations
 
 from pathlib import Path
+from typing import overload
 
 from pydantic import BaseModel, ConfigDict, ValidationInfo
 
@@ -37,6 +38,14 @@ def check_files(info: ValidationInfo) -> bool:
     """True when validating a config file (load_config), not a model built in code:
     then the files a config names are opened and checked."""
     return bool(info.context and info.context.get("check_files"))
+
+
+@overload
+def resolve_path(value: str, info: ValidationInfo) -> str: ...
+
+
+@overload
+def resolve_path(value: None, info: ValidationInfo) -> None: ...
 
 
 def resolve_path(value: str | None, info: ValidationInfo) -> str | None:

@@ -21,6 +21,7 @@ from collections.abc import Iterator
 from dataclasses import replace
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..quat import exp_so3_n, rotate
 from ..samples import ImuBlock
@@ -33,7 +34,12 @@ def final_pose(pose: Pose, turn_deg: float) -> Pose:
 
 
 def two_position_truth(
-    pose: Pose, t_s: np.ndarray, first_s: float, turn_deg: float, turn_s: float, axis_ned=(0.0, 0.0, 1.0)
+    pose: Pose,
+    t_s: np.ndarray,
+    first_s: float,
+    turn_deg: float,
+    turn_s: float,
+    axis_ned: ArrayLike = (0.0, 0.0, 1.0),
 ) -> tuple[np.ndarray, np.ndarray]:
     """True (gyro rad/s, specific force m/s^2) in body FRD at the times ``t_s``.
 
@@ -76,7 +82,7 @@ def simulate_two_position(
     seed: int | None = 0,
     block_s: float = 10.0,
     t0_s: float = 0.0,
-    axis_ned=(0.0, 0.0, 1.0),
+    axis_ned: ArrayLike = (0.0, 0.0, 1.0),
 ) -> Iterator[ImuBlock]:
     """Yield blocks of: ``first_s`` stationary at ``pose``, a turn of ``turn_deg``
     about the vertical over ``turn_s``, ``second_s`` stationary at
