@@ -32,12 +32,13 @@ system-deps:
 demo: setup
 	$(BIN)/python -m gyroservice.analysis.demo
 
-# ruff (the rules and the 110 columns in pyproject.toml) and its formatter on the tree, and mypy
-# (strict on the core; the list is in pyproject.toml): 0 errors.
+# ruff (the rules and the 110 columns in pyproject.toml) and its formatter on the tree, mypy strict
+# on the whole package, and import-linter (the floors of docs/design/architecture.md): 0 errors.
 lint: setup
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 	$(BIN)/mypy
+	$(BIN)/lint-imports
 
 # Everything CI runs: lint, host suite (editable venv), the wheel suite (installed package), vcan suite.
 # system-deps (apt, as root) runs when CI=true; elsewhere the tests that need them skip.
