@@ -24,5 +24,7 @@ def require_analysis(feature: str, *modules: str) -> None:
     ``modules`` is missing, naming them and the extra that provides them."""
     gone = missing(*modules)
     if gone:
-        raise UserError(f"{feature} needs {', '.join(gone)}, from the analysis extra: {ANALYSIS_INSTALL} "
-                        "(from a checkout: pip install '.[analysis]')")
+        raise UserError(
+            f"{feature} needs {', '.join(gone)}, from the analysis extra: {ANALYSIS_INSTALL} "
+            "(from a checkout: pip install '.[analysis]')"
+        )

@@ -21,16 +21,22 @@ import numpy as np
 from .quat import log_so3
 
 
-def dcm_bn_from_euler(roll_rad: float | np.ndarray, pitch_rad: float | np.ndarray,
-                      yaw_rad: float | np.ndarray) -> np.ndarray:
+def dcm_bn_from_euler(
+    roll_rad: float | np.ndarray, pitch_rad: float | np.ndarray, yaw_rad: float | np.ndarray
+) -> np.ndarray:
     """[T]^{BN} of the paper's eq. (5): NED -> body FRD; (3, 3), or (..., 3, 3) for arrays
     of angles (elementwise: the same bits either way)."""
     cf, sf = np.cos(roll_rad), np.sin(roll_rad)
     ct, st = np.cos(pitch_rad), np.sin(pitch_rad)
     cp, sp = np.cos(yaw_rad), np.sin(yaw_rad)
-    return np.stack([np.stack([cp * ct, sp * ct, -st], -1),
-                     np.stack([cp * st * sf - sp * cf, sp * st * sf + cp * cf, ct * sf], -1),
-                     np.stack([cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf], -1)], -2)
+    return np.stack(
+        [
+            np.stack([cp * ct, sp * ct, -st], -1),
+            np.stack([cp * st * sf - sp * cf, sp * st * sf + cp * cf, ct * sf], -1),
+            np.stack([cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf], -1),
+        ],
+        -2,
+    )
 
 
 def euler_from_dcm_bn(C_bn: np.ndarray) -> tuple[float, float, float]:

@@ -41,8 +41,8 @@ from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal
 from pydantic import BaseModel, ConfigDict, ValidationInfo
 
 from . import plugins
-from .model_base import MAX_STRING_CHARS, check_files, resolve_path
 from .errors import GyroserviceError
+from .model_base import MAX_STRING_CHARS, check_files, resolve_path
 from .ranges import Bounded, integer, real
 from .samples import ImuBlock
 
@@ -50,10 +50,25 @@ if TYPE_CHECKING:  # python-can is imported by CAN drivers only
     import can
 
 __all__ = [
-    "ENTRY_POINT_GROUP", "Driver", "StreamDriver", "CanDriver", "DriverOptions", "DriverStats",
-    "DriverInfo", "DriverLoadError", "UnknownDriver", "available_drivers", "load_driver",
-    "make_driver", "installed_drivers", "ignored_drivers", "Bounded", "real", "integer", "config_path",
+    "ENTRY_POINT_GROUP",
+    "Bounded",
+    "CanDriver",
+    "Driver",
+    "DriverInfo",
+    "DriverLoadError",
+    "DriverOptions",
+    "DriverStats",
+    "StreamDriver",
+    "UnknownDriver",
+    "available_drivers",
     "checking_files",
+    "config_path",
+    "ignored_drivers",
+    "installed_drivers",
+    "integer",
+    "load_driver",
+    "make_driver",
+    "real",
 ]
 
 ENTRY_POINT_GROUP = "gyroservice.drivers"
@@ -215,8 +230,13 @@ class DriverInfo:
     target: str  # "module:Class"
 
     def as_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "kind": self.kind, "options_schema": self.options_schema,
-                "distribution": self.distribution, "target": self.target}
+        return {
+            "name": self.name,
+            "kind": self.kind,
+            "options_schema": self.options_schema,
+            "distribution": self.distribution,
+            "target": self.target,
+        }
 
 
 def available_drivers() -> dict[str, importlib.metadata.EntryPoint]:
@@ -264,8 +284,13 @@ def installed_drivers() -> list[DriverInfo | DriverLoadError]:
         except DriverLoadError as e:
             out.append(e)
             continue
-        out.append(DriverInfo(
-            name=name, kind=cls.kind, options_schema=cls.Options.model_json_schema(),
-            distribution=plugins.distribution_of(ep), target=ep.value,
-        ))
+        out.append(
+            DriverInfo(
+                name=name,
+                kind=cls.kind,
+                options_schema=cls.Options.model_json_schema(),
+                distribution=plugins.distribution_of(ep),
+                target=ep.value,
+            )
+        )
     return out

@@ -11,10 +11,25 @@ from typing import overload
 
 import numpy as np
 
-from .constants import A_M, F, G0_MPS2, GAMMA_E_MPS2, GAMMA_P_MPS2, GM_M3_S2, OMEGA_IE_RAD_S
+from .constants import A_M, G0_MPS2, GAMMA_E_MPS2, GAMMA_P_MPS2, GM_M3_S2, OMEGA_IE_RAD_S, F
 
-__all__ = ["A_M", "B_M", "E2", "F", "G0_MPS2", "GAMMA_E_MPS2", "GAMMA_P_MPS2", "GM_M3_S2", "K_SOMIGLIANA",
-           "M_GEOD", "OMEGA_IE_RAD_S", "Site", "earth_rate_ned_rad_s", "normal_gravity_mps2", "radii_m"]
+__all__ = [
+    "A_M",
+    "B_M",
+    "E2",
+    "G0_MPS2",
+    "GAMMA_E_MPS2",
+    "GAMMA_P_MPS2",
+    "GM_M3_S2",
+    "K_SOMIGLIANA",
+    "M_GEOD",
+    "OMEGA_IE_RAD_S",
+    "F",
+    "Site",
+    "earth_rate_ned_rad_s",
+    "normal_gravity_mps2",
+    "radii_m",
+]
 
 #: WGS84 semi-minor axis, m.
 B_M = A_M * (1.0 - F)
@@ -35,7 +50,7 @@ class Site:
     height_m: float = 0.0
 
     @classmethod
-    def from_deg(cls, latitude_deg: float, longitude_deg: float = 0.0, height_m: float = 0.0) -> "Site":
+    def from_deg(cls, latitude_deg: float, longitude_deg: float = 0.0, height_m: float = 0.0) -> Site:
         return cls(np.radians(latitude_deg), np.radians(longitude_deg), float(height_m))
 
     @property

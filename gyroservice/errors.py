@@ -57,8 +57,9 @@ class ConfigError(GyroserviceError):
     ``(dotted_path, message)`` pairs; ``path`` the file concerned (may be None).
     """
 
-    def __init__(self, message: str, problems: list[tuple[str, str]] | None = None,
-                 path: Path | str | None = None) -> None:
+    def __init__(
+        self, message: str, problems: list[tuple[str, str]] | None = None, path: Path | str | None = None
+    ) -> None:
         super().__init__(message)
         self.problems = list(problems or [])
         self.path = Path(path) if path is not None else None

@@ -63,8 +63,8 @@ import numpy as np
 from .constants import MPS2_PER_UG, RAD_S_PER_DPH
 
 if TYPE_CHECKING:
-    from .sensor_profile import SensorProfile
     from .samples import ImuBlock
+    from .sensor_profile import SensorProfile
 
 log = logging.getLogger("gyroservice.faults")
 
@@ -132,13 +132,23 @@ class BiasStep:
     scale_s: float
 
     def describe(self) -> str:
-        return (f"{self.sensor} {self.axis} bias step of {self.step:+.3g} {self.unit} at t = {self.t_step_s:.1f} s "
-                f"(seen at t = {self.t_detected_s:.1f} s, {self.scale_s:.0f} s means, {abs(self.z):.1f} sigma)")
+        return (
+            f"{self.sensor} {self.axis} bias step of {self.step:+.3g} {self.unit} at t = {self.t_step_s:.1f} "
+            "s "
+            f"(seen at t = {self.t_detected_s:.1f} s, {self.scale_s:.0f} s means, {abs(self.z):.1f} sigma)"
+        )
 
     def as_dict(self) -> dict[str, Any]:
-        return {"sensor": self.sensor, "axis": self.axis, "step": self.step, "unit": self.unit,
-                "z": self.z, "t_step_s": self.t_step_s, "t_detected_s": self.t_detected_s,
-                "scale_s": self.scale_s}
+        return {
+            "sensor": self.sensor,
+            "axis": self.axis,
+            "step": self.step,
+            "unit": self.unit,
+            "z": self.z,
+            "t_step_s": self.t_step_s,
+            "t_detected_s": self.t_detected_s,
+            "scale_s": self.scale_s,
+        }
 
 
 def allan_variance_curve(x: np.ndarray, scales: tuple[int, ...] = _OCTAVES) -> tuple[np.ndarray, np.ndarray]:
@@ -153,14 +163,15 @@ def allan_variance_curve(x: np.ndarray, scales: tuple[int, ...] = _OCTAVES) -> t
     for i, s in enumerate(scales):
         if n < 2 * s:
             continue
-        d = (cs[2 * s:] - 2.0 * cs[s:n + 1 - s] + cs[:n + 1 - 2 * s]) / s
+        d = (cs[2 * s :] - 2.0 * cs[s : n + 1 - s] + cs[: n + 1 - 2 * s]) / s
         var[i] = 0.5 * np.mean(d * d, axis=0)
         pos[i] = d.shape[0]
     return var, pos
 
 
-def noise_curve(var: np.ndarray, pos: np.ndarray, floor: np.ndarray | None = None,
-                gate_flicker: bool = False) -> np.ndarray:
+def noise_curve(
+    var: np.ndarray, pos: np.ndarray, floor: np.ndarray | None = None, gate_flicker: bool = False
+) -> np.ndarray:
     """Variance of an s-block mean at every octave scale from a measured Allan curve
     ``var`` (..., octaves, channels) with ``pos`` (..., octaves) positions.
 
@@ -214,7 +225,11 @@ def noise_curve(var: np.ndarray, pos: np.ndarray, floor: np.ndarray | None = Non
         # (> FLICKER_Z standard errors: an Allan variance from d degrees of freedom has a
         # relative variance ~2/d, d ~ positions/s); without, the fitted floor is kept (a
         # flicker the data cannot yet reject is assumed: no spurious step from a wander)
-        F2 = np.where(F2 > FLICKER_Z * np.sqrt(2.0 * Suu / safe), F2, 0.0) if gate_flicker else np.clip(F2, 0.0, None)
+        F2 = (
+            np.where(F2 > FLICKER_Z * np.sqrt(2.0 * Suu / safe), F2, 0.0)
+            if gate_flicker
+            else np.clip(F2, 0.0, None)
+        )
         ext = np.maximum(ext, N2[..., None, :] * u + F2[..., None, :])
         # a scale measured with fewer positions raises the curve only where it is clearly
         # above it (a 16-dof variance is within 0.5-1.7x of the truth 95 % of the time)
@@ -226,8 +241,9 @@ def noise_curve(var: np.ndarray, pos: np.ndarray, floor: np.ndarray | None = Non
     return out
 
 
-def profile_noise_curve(profile: SensorProfile | None, block_s: float = BLOCK_S,
-                        scales: tuple[int, ...] = _OCTAVES) -> np.ndarray | None:
+def profile_noise_curve(
+    profile: SensorProfile | None, block_s: float = BLOCK_S, scales: tuple[int, ...] = _OCTAVES
+) -> np.ndarray | None:
     """The profile's variance of an s-block mean (scales, 6): white (ARW, VRW) plus the
     bias instability's flicker floor (the profiles store the Allan-deviation floor itself,
     docs/guide/characterize.md); None without a profile."""
@@ -245,10 +261,17 @@ class BiasStepDetector:
     returned once; the detector then starts over from the step (the data before it has
     the old bias)."""
 
-    def __init__(self, rate_hz: float, profile: SensorProfile | None = None, *,
-                 block_s: float = BLOCK_S, z_threshold: float = Z_THRESHOLD,
-                 scales_blocks: tuple[int, ...] = SCALES_BLOCKS, ref_ratio: int = REF_RATIO,
-                 max_history_blocks: int = MAX_HISTORY_BLOCKS) -> None:
+    def __init__(
+        self,
+        rate_hz: float,
+        profile: SensorProfile | None = None,
+        *,
+        block_s: float = BLOCK_S,
+        z_threshold: float = Z_THRESHOLD,
+        scales_blocks: tuple[int, ...] = SCALES_BLOCKS,
+        ref_ratio: int = REF_RATIO,
+        max_history_blocks: int = MAX_HISTORY_BLOCKS,
+    ) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ValueError(f"rate_hz must be a positive finite number, not {rate_hz!r}")
         if not (math.isfinite(z_threshold) and z_threshold > 0):
@@ -256,8 +279,10 @@ class BiasStepDetector:
         if not scales_blocks or any(int(s) < 2 or int(s) & (int(s) - 1) for s in scales_blocks):
             raise ValueError(f"scales_blocks must be powers of two >= 2, not {scales_blocks!r}")
         if max(scales_blocks) * ref_ratio > _OCTAVES[-1]:
-            raise ValueError(f"the longest reference ({max(scales_blocks)} x {ref_ratio} blocks) exceeds "
-                             f"{_OCTAVES[-1]} blocks")
+            raise ValueError(
+                f"the longest reference ({max(scales_blocks)} x {ref_ratio} blocks) exceeds "
+                f"{_OCTAVES[-1]} blocks"
+            )
         self.rate_hz = float(rate_hz)
         self.dt_s = 1.0 / self.rate_hz
         self.block_s = float(block_s)
@@ -331,7 +356,9 @@ class BiasStepDetector:
                     found.append(step)
         return found
 
-    def add_block_means(self, t_end_s: float, gyro_rad_s: np.ndarray, accel_mps2: np.ndarray) -> BiasStep | None:
+    def add_block_means(
+        self, t_end_s: float, gyro_rad_s: np.ndarray, accel_mps2: np.ndarray
+    ) -> BiasStep | None:
         """One block's mean rate (rad/s) and specific force (m/s^2), body FRD, ending at
         data time ``t_end_s``; returns a flagged step or None. (``update`` forms the blocks;
         this entry is also what the benchmark's block-level Monte Carlo drives.)"""
@@ -361,9 +388,11 @@ class BiasStepDetector:
         sc = _OCT[:, None]
         valid = p >= 2 * sc - 1
         i1 = p + 1
-        d = (cs[i1] - 2.0 * cs[np.where(valid, i1 - sc, 0)] + cs[np.where(valid, i1 - 2 * sc, 0)]) / sc[..., None]
+        d = (cs[i1] - 2.0 * cs[np.where(valid, i1 - sc, 0)] + cs[np.where(valid, i1 - 2 * sc, 0)]) / sc[
+            ..., None
+        ]
         d2 = np.where(valid[..., None], d * d, 0.0)  # (octaves, new, 6)
-        q[lo + 1:n + 1] = q[lo][None] + np.cumsum(d2, axis=1).transpose(1, 0, 2)
+        q[lo + 1 : n + 1] = q[lo][None] + np.cumsum(d2, axis=1).transpose(1, 0, 2)
         self._q_n = n
 
     def _drop(self, keep: int) -> None:
@@ -375,8 +404,8 @@ class BiasStepDetector:
         self._t0 = float(self._t[lo - 1]) if lo else self._t0
         self._t[:keep] = self._t[lo:n]
         self._cs[0] = 0.0
-        np.cumsum(self._x[:keep], axis=0, out=self._cs[1:keep + 1])
-        self._q[:keep + 1] = 0.0
+        np.cumsum(self._x[:keep], axis=0, out=self._cs[1 : keep + 1])
+        self._q[: keep + 1] = 0.0
         self._q_n = 0
         self._n = keep
         self._extend_q()
@@ -422,12 +451,13 @@ class BiasStepDetector:
         if shape == self._test_shape:
             Ls, Rs, keys, curves, thr = self._test_cache
         else:
-            Ls, Rs, keys = (np.array(v) for v in zip(*shape))
+            Ls, Rs, keys = (np.array(v) for v in zip(*shape, strict=True))
             curves = self._curves_at(keys)
             rows = np.arange(len(Ls))
             with np.errstate(invalid="ignore"):
-                thr = self.z_threshold * np.sqrt(curves[rows, np.log2(Ls).astype(int)]
-                                                 + curves[rows, np.log2(Rs).astype(int)])
+                thr = self.z_threshold * np.sqrt(
+                    curves[rows, np.log2(Ls).astype(int)] + curves[rows, np.log2(Rs).astype(int)]
+                )
             thr = np.where(np.isfinite(thr) & (thr > 0), thr, np.inf)  # no noise known: no test
             self._test_shape, self._test_cache = shape, (Ls, Rs, keys, curves, thr)
         As = n - Ls
@@ -445,8 +475,9 @@ class BiasStepDetector:
         i, ch = np.unravel_index(int(np.argmax(zz)), zz.shape)
         return self._confirm(int(Ls[i]), int(Rs[i]), int(ch), float(z[i, ch]), curves[i])
 
-    def _z(self, cs: np.ndarray, curves: np.ndarray, a: np.ndarray, n: int, L: np.ndarray, r: np.ndarray
-           ) -> tuple[np.ndarray, np.ndarray]:
+    def _z(
+        self, cs: np.ndarray, curves: np.ndarray, a: np.ndarray, n: int, L: np.ndarray, r: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """z (len(L), 6) of each test segment [a, n) against its reference [a - r, a), per
         channel, and which alarm (|z| at the threshold, both halves agreeing; channels with
         an unknown noise never)."""
@@ -469,8 +500,14 @@ class BiasStepDetector:
             z1 = ((cs[a + h] - cs[a]) / h[:, None] - m_ref) / s_h * sg
             z2 = ((cs[n] - cs[a + h]) / h[:, None] - m_ref) / s_h * sg
             half = 0.5 * self.z_threshold
-            ok = ((np.abs(z) >= self.z_threshold) & np.isfinite(z) & (v_L + v_r > 0)
-                  & (z1 >= half) & (z2 >= half) & (np.abs(z_ref) < self.z_threshold))
+            ok = (
+                (np.abs(z) >= self.z_threshold)
+                & np.isfinite(z)
+                & (v_L + v_r > 0)
+                & (z1 >= half)
+                & (z2 >= half)
+                & (np.abs(z_ref) < self.z_threshold)
+            )
             gyro_ok = (L >= MIN_GYRO_SCALE_BLOCKS)[:, None]
             ok[:, 0:3] &= gyro_ok
             # the threshold at which this evaluation would alarm (the benchmark's calibration)
@@ -478,8 +515,7 @@ class BiasStepDetector:
             level = np.where(level > np.abs(z_ref), level, 0.0)
             level[:, 0:3] = np.where(gyro_ok, level[:, 0:3], 0.0)
             top = float(np.nanmax(level, initial=0.0))
-            if top > self.max_level:
-                self.max_level = top
+            self.max_level = max(self.max_level, top)
         return z, ok
 
     def _confirm(self, L: int, r: int, ch: int, z0: float, curve: np.ndarray) -> BiasStep | None:
@@ -507,20 +543,30 @@ class BiasStepDetector:
         sig = np.sqrt(curve[int(math.log2(L))] + curve[int(math.log2(r))])
         sensor = "gyro" if ch < 3 else "accel"
         acc_pred = float(np.linalg.norm(d_pred[3:]))
-        rotation_seen = (acc_pred >= self.z_threshold * float(np.linalg.norm(sig[3:]))
-                         and float(np.linalg.norm(res[3:])) <= TILT_RESIDUAL_FRACTION * acc_pred)
+        rotation_seen = (
+            acc_pred >= self.z_threshold * float(np.linalg.norm(sig[3:]))
+            and float(np.linalg.norm(res[3:])) <= TILT_RESIDUAL_FRACTION * acc_pred
+        )
         if ch < 3:
             # a gyro alarm with a rotation the accelerometers confirm (gravity moved as the
             # gyros say) is the base rotating, not a gyro bias (which moves no gravity)
             explained = rotation_seen or abs(res[ch]) < self.z_threshold * sig[ch]
         else:
-            explained = (abs(res[ch]) < self.z_threshold * sig[ch]
-                         or abs(res[ch]) <= TILT_RESIDUAL_FRACTION * acc_pred)
+            explained = (
+                abs(res[ch]) < self.z_threshold * sig[ch] or abs(res[ch]) <= TILT_RESIDUAL_FRACTION * acc_pred
+            )
         if explained:
             self.tilts += 1
-            log.info("the %s %s mean changed by %.1f sigma near t = %.1f s with a rotation of %.3g deg the gyros "
-                     "saw: the base tilted, not a bias step", sensor, _AXES[ch % 3], abs(z0), self._t[a - 1],
-                     math.degrees(float(np.linalg.norm(dphi))), extra={"event": "tilt_not_bias_step"})
+            log.info(
+                "the %s %s mean changed by %.1f sigma near t = %.1f s with a rotation of %.3g deg the gyros "
+                "saw: the base tilted, not a bias step",
+                sensor,
+                _AXES[ch % 3],
+                abs(z0),
+                self._t[a - 1],
+                math.degrees(float(np.linalg.norm(dphi))),
+                extra={"event": "tilt_not_bias_step"},
+            )
             return None
         # the change time: the split of [lo, n) with the largest two-segment statistic
         # (the post-step part at least L/4 blocks), and the size at that split
@@ -531,8 +577,16 @@ class BiasStepDetector:
         j = int(np.argmax(d * d / (1.0 / k + 1.0 / (m - k))))
         kk = int(k[j])
         size = float(d[j]) / (RAD_S_PER_DPH if ch < 3 else MPS2_PER_UG)
-        step = BiasStep(sensor, _AXES[ch % 3], size, "deg/h" if ch < 3 else "ug", float(res[ch] / sig[ch]),
-                        float(self._t[lo + kk - 1]), float(self._t[n - 1]), L * tau)
+        step = BiasStep(
+            sensor,
+            _AXES[ch % 3],
+            size,
+            "deg/h" if ch < 3 else "ug",
+            float(res[ch] / sig[ch]),
+            float(self._t[lo + kk - 1]),
+            float(self._t[n - 1]),
+            L * tau,
+        )
         self.steps.append(step)
         log.warning("sensor fault: %s", step.describe(), extra={"event": "bias_step", **step.as_dict()})
         # references start at the step from now on: the blocks before it have the old
@@ -544,5 +598,9 @@ class BiasStepDetector:
     def status(self) -> dict[str, Any]:
         """For the daemon's status: steps flagged, the last one, tilts explained."""
         last = self.steps[-1] if self.steps else None
-        return {"flagged": len(self.steps), "last": None if last is None else last.as_dict(),
-                "last_text": None if last is None else last.describe(), "tilts_not_steps": self.tilts}
+        return {
+            "flagged": len(self.steps),
+            "last": None if last is None else last.as_dict(),
+            "last_text": None if last is None else last.describe(),
+            "tilts_not_steps": self.tilts,
+        }

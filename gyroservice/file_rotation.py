@@ -30,7 +30,7 @@ class SizeBudget:
             raise ValueError(f"max_files must be at least 1 (got {self.max_files})")
 
     @classmethod
-    def from_mb(cls, max_file_mb: float, max_files: int) -> "SizeBudget":
+    def from_mb(cls, max_file_mb: float, max_files: int) -> SizeBudget:
         """From the config's units: ``max_file_mb`` MiB per file."""
         if not max_file_mb > 0:
             raise ValueError(f"max_file_mb must be > 0 (got {max_file_mb})")

@@ -8,8 +8,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .quat import exp_so3, skew
 from .earth import Site, radii_m
+from .quat import exp_so3, skew
 
 
 @dataclass
@@ -30,14 +30,20 @@ class FreeRun:
     C_bn_end: np.ndarray
 
 
-def free_run(C_bn0: np.ndarray, gyro_b_rad_s: np.ndarray, accel_b_mps2: np.ndarray, site: Site, dt_s: float, steps: int) -> FreeRun:
+def free_run(
+    C_bn0: np.ndarray, gyro_b_rad_s: np.ndarray, accel_b_mps2: np.ndarray, site: Site, dt_s: float, steps: int
+) -> FreeRun:
     """Integrate the INS for ``steps`` steps of ``dt_s`` with constant body inputs."""
     # Scalar arithmetic on Python floats below: for 3-vectors it is several times faster
     # than numpy's per-call overhead, and the daemon runs this 7 times per solution.
     wn, we, wd = (float(x) for x in site.earth_rate_ned_rad_s)
     g = site.gravity_mps2
     rm, rn = radii_m(site.latitude_rad)
-    kn, ke, kd = 1.0 / (rm + site.height_m), 1.0 / (rn + site.height_m), np.tan(site.latitude_rad) / (rn + site.height_m)
+    kn, ke, kd = (
+        1.0 / (rm + site.height_m),
+        1.0 / (rn + site.height_m),
+        np.tan(site.latitude_rad) / (rn + site.height_m),
+    )
     C_nb0 = C_bn0.T
     C_nb = C_nb0.copy()
     dC_body = exp_so3(gyro_b_rad_s * dt_s)

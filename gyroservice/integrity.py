@@ -77,8 +77,14 @@ class IntegrityRule:
         if lost is not None and not (math.isfinite(lost) and lost > 0.0):
             raise ValueError(f"aiding_lost_after_s must be finite and positive or None (got {lost!r})")
 
-    def judge(self, state: DaemonState, heading_rad: float | None, sigma_rad: float | None,
-              aiding_age_s: float | None = None, state_reason: str | None = None) -> Integrity:
+    def judge(
+        self,
+        state: DaemonState,
+        heading_rad: float | None,
+        sigma_rad: float | None,
+        aiding_age_s: float | None = None,
+        state_reason: str | None = None,
+    ) -> Integrity:
         """The verdict for ``state`` with the published ``heading_rad`` (rad from true
         north) and its 1-sigma ``sigma_rad`` (rad, None: unknown); ``aiding_age_s``: data
         seconds since the last accepted aiding record (or since aiding was first awaited,
@@ -89,8 +95,11 @@ class IntegrityRule:
         if not state.publishes_heading or heading_rad is None or not math.isfinite(heading_rad):
             return INVALID
         if sigma_rad is not None and sigma_rad > self.sigma_limit_rad:
-            return Integrity(Verdict.ESTIMATED, f"heading sigma {sigma_rad * DEG_PER_RAD:.3g} deg above "
-                                                f"{self.sigma_limit_rad * DEG_PER_RAD:.3g} deg")
+            return Integrity(
+                Verdict.ESTIMATED,
+                f"heading sigma {sigma_rad * DEG_PER_RAD:.3g} deg above "
+                f"{self.sigma_limit_rad * DEG_PER_RAD:.3g} deg",
+            )
         lost_after = self.aiding_lost_after_s
         if lost_after is not None and aiding_age_s is not None and aiding_age_s > lost_after:
             return Integrity(Verdict.ESTIMATED, "aiding lost")

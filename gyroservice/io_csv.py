@@ -3,15 +3,17 @@ rad/s, specific force in m/s^2, body axes FRD.
 
 The reader is strict (an offline alignment must not silently use bad rows): it
 streams the file in chunks, lines of at most MAX_LINE_BYTES (memory stays bounded
-whatever the file holds; a directory, FIFO or device is refused), and raises :class:`CsvFormatError` naming the line and
+whatever the file holds; a directory, FIFO or device is refused), and raises :class:`CsvFormatError` naming
+the line and
 the problem. The live csv *driver* is the lenient one that counts and skips.
 """
 
 from __future__ import annotations
 
 import itertools
+from collections.abc import Iterable, Iterator
 from pathlib import Path
-from typing import Iterable, Iterator, cast
+from typing import cast
 
 import numpy as np
 
@@ -47,7 +49,9 @@ def read_csv_blocks(path: str | Path, chunk_rows: int = 8_000) -> Iterator[ImuBl
         names = [h.strip() for h in header.split(",")]
         missing = [c for c in COLUMNS if c not in names]
         if missing:
-            raise CsvFormatError(f"{path}: missing column(s) {', '.join(missing)} in header {header!r} (need {HEADER})")
+            raise CsvFormatError(
+                f"{path}: missing column(s) {', '.join(missing)} in header {header!r} (need {HEADER})"
+            )
         idx = [names.index(c) for c in COLUMNS]
         line_no = 1
         t_prev = -np.inf
@@ -63,7 +67,9 @@ def read_csv_blocks(path: str | Path, chunk_rows: int = 8_000) -> Iterator[ImuBl
                 data = np.loadtxt(lines, delimiter=",", ndmin=2, usecols=idx)
             except ValueError as exc:
                 bad = _first_bad_line(lines, len(names))
-                raise CsvFormatError(f"{path}: line {line_no + 1 + bad}: not {len(names)} numbers ({exc})") from None
+                raise CsvFormatError(
+                    f"{path}: line {line_no + 1 + bad}: not {len(names)} numbers ({exc})"
+                ) from None
             if data.shape[1] != 7:
                 raise CsvFormatError(f"{path}: line {line_no + 1}: expected 7 columns")
             finite = np.isfinite(data).all(axis=1)
@@ -74,7 +80,10 @@ def read_csv_blocks(path: str | Path, chunk_rows: int = 8_000) -> Iterator[ImuBl
             dt = np.diff(np.concatenate([[t_prev], t]))
             if not (dt > 0).all():
                 k = int(np.argmin(dt > 0))
-                raise CsvFormatError(f"{path}: line {line_no + 1 + k}: time {t[k]!r} is not after the previous sample (time must increase)")
+                raise CsvFormatError(
+                    f"{path}: line {line_no + 1 + k}: time {t[k]!r} is not after the previous sample (time "
+                    "must increase)"
+                )
             t_prev = t[-1]
             line_no += len(lines)
             yield ImuBlock(t.copy(), data[:, 1:4].copy(), data[:, 4:7].copy(), np.ones(len(t), dtype=bool))

@@ -32,9 +32,10 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Iterator, cast
+from typing import BinaryIO, cast
 
 import numpy as np
 
@@ -113,7 +114,9 @@ def _numbers(line: str, path: Path, line_no: int, what: str) -> list[float]:
     try:
         vals = [float(x) for x in line.split()]
     except ValueError:
-        raise PsinsFormatError(f"{path}: line {line_no}: {what}: not numbers: {line.strip()[:80]!r}") from None
+        raise PsinsFormatError(
+            f"{path}: line {line_no}: {what}: not numbers: {line.strip()[:80]!r}"
+        ) from None
     if not all(math.isfinite(v) for v in vals):
         raise PsinsFormatError(f"{path}: line {line_no}: {what}: NaN or infinite value")
     return vals
@@ -137,10 +140,21 @@ def parse_header_rows(head: list[list[float]], where: str = "") -> PsinsHeader:
         raise PsinsFormatError(f"{pre}header row 2: g {g} m/s^2 is not a gravity (9..10.5)")
     if not all(s > 0 for s in sc):
         raise PsinsFormatError(f"{pre}header row 3: scale factors {sc} must all be > 0")
-    hdr = PsinsHeader(pitch_deg=pitch, roll_deg=roll, yaw_ccw_deg=yaw, velocity_ned_mps=(vn, ve, 0.0 - vu),
-                      latitude_deg=lat, longitude_deg=lon, height_m=h, t0_s=t0, interval_s=interval_ms * 1e-3,
-                      gravity_mps2=g, gyro_scale_arcsec=(sc[0], sc[1], sc[2]),
-                      accel_scale_ug_s=(sc[3], sc[4], sc[5]), dithered=any(len(r) == 7 for r in head))
+    hdr = PsinsHeader(
+        pitch_deg=pitch,
+        roll_deg=roll,
+        yaw_ccw_deg=yaw,
+        velocity_ned_mps=(vn, ve, 0.0 - vu),
+        latitude_deg=lat,
+        longitude_deg=lon,
+        height_m=h,
+        t0_s=t0,
+        interval_s=interval_ms * 1e-3,
+        gravity_mps2=g,
+        gyro_scale_arcsec=(sc[0], sc[1], sc[2]),
+        accel_scale_ug_s=(sc[3], sc[4], sc[5]),
+        dithered=any(len(r) == 7 for r in head),
+    )
     return hdr
 
 
@@ -149,13 +163,17 @@ def _header(path: Path, rows: Iterator[bytes | None]) -> tuple[PsinsHeader, int]
     of lines consumed."""
     first = next(rows, b"")
     if first is None or b"PSINS" not in first or b"SIMU" not in first:
-        raise PsinsFormatError(f"{path}: line 1: not a PSINS-format SIMU file (the first line must name "
-                               f"'PSINS' and 'SIMU', as the PSINS toolbox writes it)")
+        raise PsinsFormatError(
+            f"{path}: line 1: not a PSINS-format SIMU file (the first line must name "
+            f"'PSINS' and 'SIMU', as the PSINS toolbox writes it)"
+        )
     line_no = 1
     head: list[list[float]] = []
-    names = ("header row 1 (pitch, roll, yaw deg, VE, VN, VU m/s)",
-             "header row 2 (latitude, longitude deg, height m, t0 s, interval ms, g m/s^2)",
-             "header row 3 (gyro scale arcsec x3, accelerometer scale ug*s x3)")
+    names = (
+        "header row 1 (pitch, roll, yaw deg, VE, VN, VU m/s)",
+        "header row 2 (latitude, longitude deg, height m, t0 s, interval ms, g m/s^2)",
+        "header row 3 (gyro scale arcsec x3, accelerometer scale ug*s x3)",
+    )
     while len(head) < 3:
         raw = next(rows, b"")
         line_no += 1
@@ -168,7 +186,9 @@ def _header(path: Path, rows: Iterator[bytes | None]) -> tuple[PsinsHeader, int]
             continue
         vals = _numbers(text, path, line_no, names[len(head)])
         if len(vals) not in (6, 7):
-            raise PsinsFormatError(f"{path}: line {line_no}: {names[len(head)]}: {len(vals)} numbers, expected 6")
+            raise PsinsFormatError(
+                f"{path}: line {line_no}: {names[len(head)]}: {len(vals)} numbers, expected 6"
+            )
         head.append(vals)
     return parse_header_rows(head, str(path)), line_no
 
@@ -213,16 +233,21 @@ def read_psins_counts(path: str | Path, chunk_rows: int = 8_000) -> Iterator[tup
             except ValueError:
                 bad = _first_bad(lines, keep, ncols)
                 want = "6 or 7" if ncols is None else str(ncols)
-                raise PsinsFormatError(f"{path}: line {first_no + bad}: not a row of {want} numbers: "
-                                       f"{lines[bad].strip()[:80]!r}") from None
+                raise PsinsFormatError(
+                    f"{path}: line {first_no + bad}: not a row of {want} numbers: {lines[bad].strip()[:80]!r}"
+                ) from None
             if ncols is None:
                 ncols = data.shape[1]
                 if ncols not in (6, 7):
-                    raise PsinsFormatError(f"{path}: line {first_no + keep[0]}: {ncols} columns, expected 6 "
-                                           f"(gyro x y z, accelerometer x y z counts) or 7 (and the dither in us)")
+                    raise PsinsFormatError(
+                        f"{path}: line {first_no + keep[0]}: {ncols} columns, expected 6 "
+                        f"(gyro x y z, accelerometer x y z counts) or 7 (and the dither in us)"
+                    )
             elif data.shape[1] != ncols:
-                raise PsinsFormatError(f"{path}: line {first_no + keep[0]}: {data.shape[1]} columns, "
-                                       f"the rows before have {ncols}")
+                raise PsinsFormatError(
+                    f"{path}: line {first_no + keep[0]}: {data.shape[1]} columns, "
+                    f"the rows before have {ncols}"
+                )
             finite = np.isfinite(data).all(axis=1)
             if not finite.all():
                 k = keep[int(np.argmin(finite))]
@@ -233,7 +258,7 @@ def read_psins_counts(path: str | Path, chunk_rows: int = 8_000) -> Iterator[tup
 def _first_bad(lines: list[str], keep: list[int], ncols: int | None) -> int:
     for i in keep:
         parts = lines[i].split()
-        if ncols is not None and len(parts) != ncols or len(parts) not in (6, 7):
+        if (ncols is not None and len(parts) != ncols) or len(parts) not in (6, 7):
             return i
         try:
             [float(p) for p in parts]
@@ -254,7 +279,9 @@ def read_psins_blocks(path: str | Path, chunk_rows: int = 8_000) -> Iterator[Imu
         t, dt = clock.times(counts)
         back = ~(dt > 0)
         if back.any():
-            raise PsinsFormatError(f"{path}: sample {k0 + int(np.argmax(back)) + 1}: its time dither makes the time go back")
+            raise PsinsFormatError(
+                f"{path}: sample {k0 + int(np.argmax(back)) + 1}: its time dither makes the time go back"
+            )
         yield counts_to_block(hdr, counts, t, dt)
 
 

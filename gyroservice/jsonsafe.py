@@ -101,6 +101,11 @@ def null_nonfinite_fields(obj: Any, logger: Any, what: str = "") -> list[str]:
         key = (type(obj).__name__, k)
         level = 10 if key in _warned else 30  # DEBUG, WARNING
         _warned.add(key)
-        logger.log(level, "%s%s was not finite: withheld (published as not available)", what, k,
-                   extra={"event": "nonfinite", "field": k})
+        logger.log(
+            level,
+            "%s%s was not finite: withheld (published as not available)",
+            what,
+            k,
+            extra={"event": "nonfinite", "field": k},
+        )
     return bad

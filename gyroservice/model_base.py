@@ -24,8 +24,9 @@ class StrictModel(BaseModel):
     float field, no string longer than a path."""
 
     # NaN and inf are refused in every float field; no string longer than a path
-    model_config = ConfigDict(extra="forbid", populate_by_name=True, allow_inf_nan=False,
-                              str_max_length=MAX_STRING_CHARS)
+    model_config = ConfigDict(
+        extra="forbid", populate_by_name=True, allow_inf_nan=False, str_max_length=MAX_STRING_CHARS
+    )
 
 
 def base_dir(info: ValidationInfo) -> Path | None:

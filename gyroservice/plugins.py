@@ -27,7 +27,12 @@ from dataclasses import dataclass, field
 from typing import Any
 
 __all__ = [
-    "BUILTIN_DISTRIBUTION", "Ignored", "Resolved", "distribution_of", "load", "resolve",
+    "BUILTIN_DISTRIBUTION",
+    "Ignored",
+    "Resolved",
+    "distribution_of",
+    "load",
+    "resolve",
 ]
 
 #: the distribution whose entry points are the built-ins
@@ -59,13 +64,19 @@ class Ignored:
     distribution: str | None
 
     def __str__(self) -> str:
-        return (f"entry point {self.name!r} ({self.target}) of {self.distribution or 'an unknown distribution'} "
-                f"in group {self.group!r} is ignored: {self.name!r} is a built-in's name (the built-in is used; "
-                "rename the plugin's entry point)")
+        return (
+            f"entry point {self.name!r} ({self.target}) of {self.distribution or 'an unknown distribution'} "
+            f"in group {self.group!r} is ignored: {self.name!r} is a built-in's name (the built-in is used; "
+            "rename the plugin's entry point)"
+        )
 
     def as_dict(self) -> dict[str, Any]:
-        return {"name": self.name, "target": self.target, "distribution": self.distribution,
-                "ignored": "a built-in has this name"}
+        return {
+            "name": self.name,
+            "target": self.target,
+            "distribution": self.distribution,
+            "ignored": "a built-in has this name",
+        }
 
 
 @dataclass
@@ -81,10 +92,13 @@ class Resolved:
 
     def conflict_text(self, name: str) -> str:
         """Why ``name`` cannot be loaded: the distributions that declare it."""
-        who = "; ".join(f"{distribution_of(ep) or 'an unknown distribution'} ({ep.value})"
-                        for ep in self.conflicts[name])
-        return (f"entry point {name!r} in group {self.group!r} is declared by more than one distribution: {who}; "
-                "uninstall one or rename its entry point")
+        who = "; ".join(
+            f"{distribution_of(ep) or 'an unknown distribution'} ({ep.value})" for ep in self.conflicts[name]
+        )
+        return (
+            f"entry point {name!r} in group {self.group!r} is declared by more than one distribution: {who}; "
+            "uninstall one or rename its entry point"
+        )
 
 
 def resolve(group: str) -> Resolved:
@@ -117,17 +131,19 @@ def resolve(group: str) -> Resolved:
     return out
 
 
-def load(ep: importlib.metadata.EntryPoint, bases: tuple[type, ...], options_base: type,
-         error: type[Exception]) -> type:
+def load(
+    ep: importlib.metadata.EntryPoint, bases: tuple[type, ...], options_base: type, error: type[Exception]
+) -> type:
     """The class ``ep`` names, after the load checks (module docstring); ``error`` (the
     group's load error) naming the entry point, its module and class and what is wrong.
     ``bases``: the classes a plugin may derive from (a driver: stream or CAN)."""
     where = f"entry point {ep.name!r} ({ep.value}) in group {ep.group!r}"
     try:
         cls = ep.load()
-    except Exception as e:  # noqa: BLE001 - any import-time failure of a plugin is reported
-        raise error(f"{where}: cannot import module {ep.module!r} / class {ep.attr!r}: "
-                    f"{type(e).__name__}: {e}") from e
+    except Exception as e:
+        raise error(
+            f"{where}: cannot import module {ep.module!r} / class {ep.attr!r}: {type(e).__name__}: {e}"
+        ) from e
     what = f"{ep.module}.{ep.attr}"
     if not (isinstance(cls, type) and issubclass(cls, bases)):
         raise error(f"{where}: {what} is not a {' or '.join(b.__name__ for b in bases)} subclass")

@@ -95,15 +95,21 @@ def quat_mul_unit_scalar(p: tuple[float, ...], q: tuple[float, ...]) -> QuatTupl
     time: a chain of segments, a filter correction)."""
     pw, px, py, pz = p
     qw, qx, qy, qz = q
-    r = (pw * qw - px * qx - py * qy - pz * qz, pw * qx + px * qw + py * qz - pz * qy,
-         pw * qy - px * qz + py * qw + pz * qx, pw * qz + px * qy - py * qx + pz * qw)
+    r = (
+        pw * qw - px * qx - py * qy - pz * qz,
+        pw * qx + px * qw + py * qz - pz * qy,
+        pw * qy - px * qz + py * qw + pz * qx,
+        pw * qz + px * qy - py * qx + pz * qw,
+    )
     n = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2] + r[3] * r[3])
     return (r[0] / n, r[1] / n, r[2] / n, r[3] / n)
 
 
 #: p * q = L(p) q with L(p) = p[_QL_INDEX] * _QL_SIGN (the left-multiplication matrix)
 _QL_INDEX = np.array([[0, 1, 2, 3], [1, 0, 3, 2], [2, 3, 0, 1], [3, 2, 1, 0]])
-_QL_SIGN = np.array([[1.0, -1.0, -1.0, -1.0], [1.0, 1.0, -1.0, 1.0], [1.0, 1.0, 1.0, -1.0], [1.0, -1.0, 1.0, 1.0]])
+_QL_SIGN = np.array(
+    [[1.0, -1.0, -1.0, -1.0], [1.0, 1.0, -1.0, 1.0], [1.0, 1.0, 1.0, -1.0], [1.0, -1.0, 1.0, 1.0]]
+)
 
 
 def quat_left(q: Array) -> Array:
@@ -209,9 +215,19 @@ def quat_to_dcm_rows(q: Array) -> Array:
 #: (16, 9) and (9,): the rotation matrix of a unit quaternion from its outer product,
 #: C.ravel() = (q q^T).ravel() @ _DCM_QQ + _DCM_ONE (the terms of quat_to_dcm)
 _DCM_QQ = np.zeros((16, 9))
-for _row, _terms in enumerate((((2, 2, -2), (3, 3, -2)), ((1, 2, 2), (0, 3, -2)), ((1, 3, 2), (0, 2, 2)),
-                               ((1, 2, 2), (0, 3, 2)), ((1, 1, -2), (3, 3, -2)), ((2, 3, 2), (0, 1, -2)),
-                               ((1, 3, 2), (0, 2, -2)), ((2, 3, 2), (0, 1, 2)), ((1, 1, -2), (2, 2, -2)))):
+for _row, _terms in enumerate(
+    (
+        ((2, 2, -2), (3, 3, -2)),
+        ((1, 2, 2), (0, 3, -2)),
+        ((1, 3, 2), (0, 2, 2)),
+        ((1, 2, 2), (0, 3, 2)),
+        ((1, 1, -2), (3, 3, -2)),
+        ((2, 3, 2), (0, 1, -2)),
+        ((1, 3, 2), (0, 2, -2)),
+        ((2, 3, 2), (0, 1, 2)),
+        ((1, 1, -2), (2, 2, -2)),
+    )
+):
     for _i, _j, _c in _terms:
         _DCM_QQ[4 * _i + _j, _row] = _c
 _DCM_ONE = np.eye(3).ravel()

@@ -52,8 +52,11 @@ class Bounded(Range):
     plugins' options) write it out, since a call is not a type to mypy."""
 
     def __get_pydantic_core_schema__(self, source: Any, handler: Any) -> Any:
-        inner = (core_schema.int_schema(strict=True) if source is int
-                 else core_schema.float_schema(strict=True, allow_inf_nan=False))
+        inner = (
+            core_schema.int_schema(strict=True)
+            if source is int
+            else core_schema.float_schema(strict=True, allow_inf_nan=False)
+        )
         return core_schema.no_info_after_validator_function(self, inner)
 
 

@@ -19,6 +19,8 @@ def data_path(*parts: str) -> Path:
     editable checkout), so the resource is a real path; a zipped install is refused."""
     res = files("gyroservice").joinpath("data", *parts)
     if not isinstance(res, Path):
-        raise RuntimeError(f"gyroservice is installed in a form without plain files ({type(res).__name__}): "
-                           "install it from a wheel or source, not as a zip")
+        raise RuntimeError(
+            f"gyroservice is installed in a form without plain files ({type(res).__name__}): "
+            "install it from a wheel or source, not as a zip"
+        )
     return res

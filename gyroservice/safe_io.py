@@ -22,8 +22,17 @@ from typing import BinaryIO
 
 from .errors import GyroserviceError
 
-__all__ = ["UnsafeFileError", "file_kind", "open_regular", "read_capped", "open_append_regular",
-           "check_append_target", "capped_lines", "text_lines", "MIB"]
+__all__ = [
+    "MIB",
+    "UnsafeFileError",
+    "capped_lines",
+    "check_append_target",
+    "file_kind",
+    "open_append_regular",
+    "open_regular",
+    "read_capped",
+    "text_lines",
+]
 
 MIB = 1024 * 1024
 
@@ -41,10 +50,15 @@ class UnsafeFileError(GyroserviceError, OSError):
 
 def file_kind(mode: int) -> str:
     """'a regular file', 'a directory', 'a FIFO', 'a character device', ... for ``st_mode``."""
-    for test, name in ((stat.S_ISREG, "a regular file"), (stat.S_ISDIR, "a directory"),
-                       (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISSOCK, "a socket"),
-                       (stat.S_ISLNK, "a symbolic link")):
+    for test, name in (
+        (stat.S_ISREG, "a regular file"),
+        (stat.S_ISDIR, "a directory"),
+        (stat.S_ISFIFO, "a FIFO (named pipe)"),
+        (stat.S_ISCHR, "a character device"),
+        (stat.S_ISBLK, "a block device"),
+        (stat.S_ISSOCK, "a socket"),
+        (stat.S_ISLNK, "a symbolic link"),
+    ):
         if test(mode):
             return name
     return "not a regular file"
@@ -75,8 +89,11 @@ def _open_regular_fd(path: str | os.PathLike[str], flags: int, max_bytes: int | 
         if not stat.S_ISREG(st.st_mode):
             raise UnsafeFileError(path, f"is {file_kind(st.st_mode)}, not a regular file")
         if max_bytes is not None and st.st_size > max_bytes:
-            raise UnsafeFileError(path, f"is {st.st_size} bytes, over the {_size(max_bytes)} limit "
-                                        f"for this kind of file", errno.EFBIG)
+            raise UnsafeFileError(
+                path,
+                f"is {st.st_size} bytes, over the {_size(max_bytes)} limit for this kind of file",
+                errno.EFBIG,
+            )
         os.set_blocking(fd, True)
         return fd
     except BaseException:
@@ -115,7 +132,9 @@ def check_append_target(path: str | os.PathLike[str]) -> None:
         raise UnsafeFileError(p, _os_problem(e), e.errno or errno.EINVAL) from None
     if st is not None:
         if stat.S_ISLNK(st.st_mode):
-            raise UnsafeFileError(p, "is a symbolic link (refused: it could point anywhere); name the file itself")
+            raise UnsafeFileError(
+                p, "is a symbolic link (refused: it could point anywhere); name the file itself"
+            )
         if not stat.S_ISREG(st.st_mode):
             raise UnsafeFileError(p, f"is {file_kind(st.st_mode)}, not a regular file")
         if not os.access(p, os.W_OK):

@@ -38,12 +38,13 @@ class ImuBlock:
         return int(self.t_s.shape[0])
 
     @classmethod
-    def empty(cls) -> "ImuBlock":
+    def empty(cls) -> ImuBlock:
         return cls(np.empty(0), np.empty((0, 3)), np.empty((0, 3)), np.empty(0, dtype=bool))
 
     @classmethod
-    def from_arrays(cls, t_s: ArrayLike, gyro_rad_s: ArrayLike, accel_mps2: ArrayLike,
-                    valid: ArrayLike | None = None) -> "ImuBlock":
+    def from_arrays(
+        cls, t_s: ArrayLike, gyro_rad_s: ArrayLike, accel_mps2: ArrayLike, valid: ArrayLike | None = None
+    ) -> ImuBlock:
         t = np.ascontiguousarray(t_s, dtype=np.float64).reshape(-1)
         g = np.ascontiguousarray(gyro_rad_s, dtype=np.float64).reshape(-1, 3)
         a = np.ascontiguousarray(accel_mps2, dtype=np.float64).reshape(-1, 3)
@@ -51,7 +52,7 @@ class ImuBlock:
         return cls(t, g, a, v)
 
     @classmethod
-    def concat(cls, blocks: "list[ImuBlock]") -> "ImuBlock":
+    def concat(cls, blocks: list[ImuBlock]) -> ImuBlock:
         blocks = [b for b in blocks if len(b)]
         if not blocks:
             return cls.empty()
@@ -62,7 +63,7 @@ class ImuBlock:
             np.concatenate([b.valid for b in blocks]),
         )
 
-    def select(self, mask_or_slice: slice | np.ndarray) -> "ImuBlock":
+    def select(self, mask_or_slice: slice | np.ndarray) -> ImuBlock:
         return ImuBlock(
             self.t_s[mask_or_slice],
             self.gyro_rad_s[mask_or_slice],

@@ -8,11 +8,12 @@ files (``config/sensors/*.toml``, ``/etc/gyroservice/sensors``) is
 
 from __future__ import annotations
 
-from typing import Annotated, Optional
+from typing import Annotated
 
 from .constants import G0_MPS2, RAD_PER_DEG, S_PER_H, SQRT_S_PER_SQRT_H
 from .model_base import StrictModel
 from .ranges import Bounded, SampleRateHz
+
 
 class SensorProfile(StrictModel):
     """Error budget of one IMU model. Units are in the names:
@@ -42,7 +43,7 @@ class SensorProfile(StrictModel):
     gyro_misalignment_sigma_arcsec: Annotated[float, Bounded(0, 36_000, "arcsec")] | None = None  # 10 deg
     accel_scale_factor_sigma_ppm: Annotated[float, Bounded(0, 1e5, "ppm")] | None = None
     accel_misalignment_sigma_arcsec: Annotated[float, Bounded(0, 36_000, "arcsec")] | None = None
-    notes: Optional[str] = None
+    notes: str | None = None
 
     # --- SI helpers -----------------------------------------------------------
     @property

@@ -33,7 +33,9 @@ log = logging.getLogger("gyroservice.snapshot")
 _FLOAT_FIELDS = ("heading_rad", "rate_rad_s", "roll_rad", "pitch_rad", "yaw_rad", "progress_pct", "sigma_rad")
 _warned: set[str] = set()
 #: the states whose snapshot may carry heading, yaw and rate of turn out (DaemonState.publishes_heading)
-_PUBLISHING = frozenset(st for st in DaemonState if st.publishes_heading)  # fields already warned about (then DEBUG: a navigator gone bad must not flood)
+_PUBLISHING = frozenset(
+    st for st in DaemonState if st.publishes_heading
+)  # fields already warned about (then DEBUG: a navigator gone bad must not flood)
 
 
 @dataclass(frozen=True)
@@ -59,16 +61,29 @@ class Snapshot:
 
     def __post_init__(self) -> None:  # never a NaN or inf on the bus or in the status: None
         isfinite = math.isfinite
-        if all(v is None or isfinite(v) for v in (self.heading_rad, self.rate_rad_s, self.roll_rad, self.pitch_rad,
-                                                   self.yaw_rad, self.progress_pct, self.sigma_rad)):
+        if all(
+            v is None or isfinite(v)
+            for v in (
+                self.heading_rad,
+                self.rate_rad_s,
+                self.roll_rad,
+                self.pitch_rad,
+                self.yaw_rad,
+                self.progress_pct,
+                self.sigma_rad,
+            )
+        ):
             return  # (the fast path: built once per published step)
         for name in _FLOAT_FIELDS:
             v = getattr(self, name)
             if v is not None and not isfinite(v):
                 object.__setattr__(self, name, None)
-                log.log(logging.DEBUG if name in _warned else logging.WARNING,
-                        "snapshot %s was not finite: withheld (published as not available)", name,
-                        extra={"event": "nonfinite", "field": name})
+                log.log(
+                    logging.DEBUG if name in _warned else logging.WARNING,
+                    "snapshot %s was not finite: withheld (published as not available)",
+                    name,
+                    extra={"event": "nonfinite", "field": name},
+                )
                 _warned.add(name)
 
     @property
@@ -81,5 +96,16 @@ class Snapshot:
         publishes a heading; roll, pitch, sigma and progress as they are."""
         if self.state in _PUBLISHING:
             return self
-        return Snapshot(self.state, None, None, self.roll_rad, self.pitch_rad, None, self.progress_pct,
-                        self.sigma_rad, self.C_nb, self.navigating, self.method_used)
+        return Snapshot(
+            self.state,
+            None,
+            None,
+            self.roll_rad,
+            self.pitch_rad,
+            None,
+            self.progress_pct,
+            self.sigma_rad,
+            self.C_nb,
+            self.navigating,
+            self.method_used,
+        )

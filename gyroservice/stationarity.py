@@ -86,7 +86,6 @@ navigator, with aiding, knows it is under way). Each motion event carries its ve
 reason.
 """
 
-
 from __future__ import annotations
 
 import logging
@@ -118,7 +117,8 @@ FLOOR_RISE_GAIN = 0.02
 GYRO_ARW_CEILING_DPSH = 0.1
 ACCEL_VRW_CEILING_UG_SQRT_HZ = 1000.0
 #: A non-still window is SWAYING (a disturbed base) only when the full horizon holds at least
-#: this many windows that were not still, in at least two episodes (not all in the current run). Derivation: one knock or impulse is at most two
+#: this many windows that were not still, in at least two episodes (not all in the current run). Derivation:
+#: one knock or impulse is at most two
 #: windows (it can straddle a boundary; the window after a motion event starts a new still
 #: period and has no reference to differ from), so three are at least two separate
 #: disturbances within the horizon: a disturbed base (a vehicle with its engine running,
@@ -193,9 +193,11 @@ def infer_quantum(x: np.ndarray) -> float:
 def swaying_refusal(method: str) -> str:
     """Why a still-only method shows MOTION (daemon) or is refused (``align``) on a swaying
     (disturbed) base."""
-    return (f"swaying base: method {method} needs a still base (methods auto and sway work on a swaying base): "
-            "the base moves without a turn or travel (rocking, people aboard, an engine running), and a still "
-            "method's window means carry its net attitude change (degrees of heading)")
+    return (
+        f"swaying base: method {method} needs a still base (methods auto and sway work on a swaying base): "
+        "the base moves without a turn or travel (rocking, people aboard, an engine running), and a still "
+        "method's window means carry its net attitude change (degrees of heading)"
+    )
 
 
 @dataclass(frozen=True)
@@ -209,8 +211,9 @@ class MotionEvent:
     provisional: bool = False
 
 
-def _glitch_candidates(x: np.ndarray, mean: np.ndarray, var: np.ndarray
-                       ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
+def _glitch_candidates(
+    x: np.ndarray, mean: np.ndarray, var: np.ndarray
+) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], np.ndarray]:
     """The glitch test's statistics of windows ``x`` (axis, window, sample) with per-axis
     ``mean`` and ``var`` (axis, window), all windows at once: per axis and window the mean and
     variance of the samples without the one farthest from the mean, and that sample's
@@ -230,11 +233,21 @@ class StationarityMonitor:
     """The base-motion classifier (module docstring). ``update`` returns the events of
     the windows that are not still."""
 
-    def __init__(self, rate_hz: float, profile: SensorProfile | None = None, max_rate_dps: float = 0.1,
-                 max_vibration_mg: float = 1.0,
-                 window_s: float = 1.0, *, sway_horizon_s: float = 60.0, max_heading_change_deg: float = 3.0,
-                 max_tilt_excursion_deg: float = 15.0, max_sway_accel_mg: float = 5.0,
-                 sway_accel_average_s: float = 30.0, noise_limits: bool = True) -> None:
+    def __init__(
+        self,
+        rate_hz: float,
+        profile: SensorProfile | None = None,
+        max_rate_dps: float = 0.1,
+        max_vibration_mg: float = 1.0,
+        window_s: float = 1.0,
+        *,
+        sway_horizon_s: float = 60.0,
+        max_heading_change_deg: float = 3.0,
+        max_tilt_excursion_deg: float = 15.0,
+        max_sway_accel_mg: float = 5.0,
+        sway_accel_average_s: float = 30.0,
+        noise_limits: bool = True,
+    ) -> None:
         self.noise_limits = bool(noise_limits)
         self.quantum_g_rad_s: float | None = None  # None: not yet inferred; 0.0: no lattice
         self.quantum_a_mps2: float | None = None
@@ -255,15 +268,19 @@ class StationarityMonitor:
             self.noise_a_mps2 = float(profile.accel_vrw_mps_sqrt_s) * np.sqrt(rate_hz)
             self.floor_source = "profile"
             # the bias instability (an Allan floor) adds its own window-to-window change
-            self._instability = (float(getattr(profile, "gyro_bias_instability_rad_s", 0.0) or 0.0),
-                                 float(getattr(profile, "accel_bias_instability_mps2", 0.0) or 0.0))
+            self._instability = (
+                float(getattr(profile, "gyro_bias_instability_rad_s", 0.0) or 0.0),
+                float(getattr(profile, "accel_bias_instability_mps2", 0.0) or 0.0),
+            )
         else:
             self.noise_g_rad_s, self.noise_a_mps2 = self.ceiling_g_rad_s, self.ceiling_a_mps2
             self.floor_source = "learning"
             self._instability = (0.0, 0.0)
         self._learn_g: list[float] = []
         self._learn_a: list[float] = []
-        self._diffs_g: list[np.ndarray] = []  # |change of the mean| between consecutive quiet windows, per axis
+        self._diffs_g: list[
+            np.ndarray
+        ] = []  # |change of the mean| between consecutive quiet windows, per axis
         self._diffs_a: list[np.ndarray] = []
         self._quiet_prev: tuple[np.ndarray, np.ndarray] | None = None
         self._all_diffs: list[np.ndarray] = []  # |change of the means| between consecutive windows, (6,)
@@ -321,12 +338,15 @@ class StationarityMonitor:
         the data's quantum (LSB per sample, 0 without a lattice) and the noise of a window's means
         (1 sigma per axis) that sets the evidence limits of the mean tests."""
         sg, sa = self.sigma_mean
-        return {"source": self.floor_source, "gyro_dps": float(np.degrees(self.noise_g_rad_s)),
-                "accel_mg": float(self.noise_a_mps2 / G0_MPS2 * 1e3),
-                "gyro_quantum_dps": float(np.degrees(self.quantum_g_rad_s or 0.0)),
-                "accel_quantum_mg": float((self.quantum_a_mps2 or 0.0) / G0_MPS2 * 1e3),
-                "gyro_mean_sigma_dph": float(np.degrees(sg) * 3600.0),
-                "accel_mean_sigma_ug": float(sa / G0_MPS2 * 1e6)}
+        return {
+            "source": self.floor_source,
+            "gyro_dps": float(np.degrees(self.noise_g_rad_s)),
+            "accel_mg": float(self.noise_a_mps2 / G0_MPS2 * 1e3),
+            "gyro_quantum_dps": float(np.degrees(self.quantum_g_rad_s or 0.0)),
+            "accel_quantum_mg": float((self.quantum_a_mps2 or 0.0) / G0_MPS2 * 1e3),
+            "gyro_mean_sigma_dph": float(np.degrees(sg) * 3600.0),
+            "accel_mean_sigma_ug": float(sa / G0_MPS2 * 1e6),
+        }
 
     @property
     def spread_floor(self) -> tuple[float, float]:
@@ -398,9 +418,13 @@ class StationarityMonitor:
             self.quantum_a_mps2 = infer_quantum(a[:QUANTUM_PROBE_SAMPLES])
             if self.quantum_g_rad_s or self.quantum_a_mps2:
                 fl = self.noise_floor
-                log.info("integer-count data: gyro LSB %.3g deg/s, accel LSB %.3g mg per sample (from the "
-                         "values' lattice)", fl["gyro_quantum_dps"], fl["accel_quantum_mg"],
-                         extra={"event": "quantum", **fl})
+                log.info(
+                    "integer-count data: gyro LSB %.3g deg/s, accel LSB %.3g mg per sample (from the "
+                    "values' lattice)",
+                    fl["gyro_quantum_dps"],
+                    fl["accel_quantum_mg"],
+                    extra={"event": "quantum", **fl},
+                )
         wn = self.window_n
         nw = len(t) // wn
         n_full = nw * wn
@@ -435,8 +459,9 @@ class StationarityMonitor:
         self._buf_n = len(t) - n_full
         return events
 
-    def _glitch_free(self, others: list[np.ndarray], mean: np.ndarray, var: np.ndarray,
-                     floor: float) -> tuple[np.ndarray, float]:
+    def _glitch_free(
+        self, others: list[np.ndarray], mean: np.ndarray, var: np.ndarray, floor: float
+    ) -> tuple[np.ndarray, float]:
         """One window's per-axis mean and its spread (RMS over the axes) without a one-sample
         glitch (``others``: the window's ``(mean_o, var_o, dev)`` of :func:`_glitch_candidates`;
         ``mean``, ``var`` its per-axis statistics): the sample farthest from the mean is left
@@ -451,20 +476,29 @@ class StationarityMonitor:
             mean, var = np.where(glitch, mean_o, mean), np.where(glitch, var_o, var)
         return mean, float(np.sqrt(var.mean()))
 
-    def _mean_change(self, mg: np.ndarray, ma: np.ndarray, ref_g: np.ndarray, ref_a: np.ndarray,
-                     m: int = 1, what: str = "") -> str | None:
+    def _mean_change(
+        self, mg: np.ndarray, ma: np.ndarray, ref_g: np.ndarray, ref_a: np.ndarray, m: int = 1, what: str = ""
+    ) -> str | None:
         """Reason if the window's means moved from (ref_g, ref_a), a reference of ``m`` windows,
         beyond the limits (:meth:`mean_limits`), else None."""
         lim_g, lim_a = self.mean_limits(m)
         dg = float(np.linalg.norm(mg - ref_g))
         da = float(np.linalg.norm(ma - ref_a))
         if dg > lim_g:
-            return f"rotation: mean rate changed{what} by {np.degrees(dg):.4f} deg/s (limit {np.degrees(lim_g):.4f})"
+            return (
+                f"rotation: mean rate changed{what} by {np.degrees(dg):.4f} deg/s (limit "
+                f"{np.degrees(lim_g):.4f})"
+            )
         if da > lim_a:
-            return f"motion: specific force changed{what} by {da / G0_MPS2 * 1e3:.3f} mg (limit {lim_a / G0_MPS2 * 1e3:.3f})"
+            return (
+                f"motion: specific force changed{what} by {da / G0_MPS2 * 1e3:.3f} mg (limit "
+                f"{lim_a / G0_MPS2 * 1e3:.3f})"
+            )
         return None
 
-    def _window(self, t0_s: float, mg: np.ndarray, ma: np.ndarray, sg: float, sa: float) -> MotionEvent | None:
+    def _window(
+        self, t0_s: float, mg: np.ndarray, ma: np.ndarray, sg: float, sa: float
+    ) -> MotionEvent | None:
         """Verdict on one window from its mean rate and specific force and their spreads
         (RMS over the axes of the per-axis standard deviations)."""
         self.windows += 1
@@ -473,7 +507,9 @@ class StationarityMonitor:
             self._all_diffs.append(np.abs(np.concatenate([mg - prev[0], ma - prev[1]])))
             if len(self._all_diffs) > self.horizon_n:
                 del self._all_diffs[0]
-            if len(self._all_diffs) >= LEARN_WINDOWS - 1 and (self.windows % 10 == 0 or len(self._all_diffs) < 10):
+            if len(self._all_diffs) >= LEARN_WINDOWS - 1 and (
+                self.windows % 10 == 0 or len(self._all_diffs) < 10
+            ):
                 med = np.median(np.asarray(self._all_diffs), axis=0) / (0.6745 * np.sqrt(2.0))
                 self._sigma_mean_data = (float(np.median(med[:3])), float(np.median(med[3:])))
         half = mg * (0.5 * self.window_dt_s)
@@ -500,21 +536,28 @@ class StationarityMonitor:
         vibrating = False
         floor_g, floor_a = self.spread_floor
         if sg > floor_g + self.max_rate_rad_s:
-            reason = f"rotation: rate spread {np.degrees(sg):.3f} deg/s above noise exceeds {np.degrees(self.max_rate_rad_s):.3f} deg/s"
+            reason = (
+                f"rotation: rate spread {np.degrees(sg):.3f} deg/s above noise exceeds "
+                f"{np.degrees(self.max_rate_rad_s):.3f} deg/s"
+            )
         elif self._ref_n:
             reason = self._mean_change(mg, ma, self._ref_g, self._ref_a, self._ref_n)
         if reason is None and (steady := float(np.linalg.norm(mg))) > OMEGA_IE_RAD_S + self.max_rate_rad_s:
             # a steady turn (no spread, and no reference since its start) is not still either
-            reason = (f"rotation: steady rate {np.degrees(steady):.3f} deg/s exceeds the Earth rate by more than "
-                      f"{np.degrees(self.max_rate_rad_s):.3f} deg/s")
+            reason = (
+                f"rotation: steady rate {np.degrees(steady):.3f} deg/s exceeds the Earth rate by more than "
+                f"{np.degrees(self.max_rate_rad_s):.3f} deg/s"
+            )
         if reason is None and sa > floor_a + self.max_vib_mps2:
             # steady means: against the reference, or before there is one against the previous window
             steady = self._ref_n > 0 or (prev is not None and self._mean_change(mg, ma, *prev) is None)
             if steady:
                 vibrating = True
             else:
-                reason = (f"vibration: {(sa - floor_a) / G0_MPS2 * 1e3:.2f} mg above the noise floor exceeds "
-                          f"{self.max_vib_mps2 / G0_MPS2 * 1e3:.2f} mg, means not yet known to be steady")
+                reason = (
+                    f"vibration: {(sa - floor_a) / G0_MPS2 * 1e3:.2f} mg above the noise floor exceeds "
+                    f"{self.max_vib_mps2 / G0_MPS2 * 1e3:.2f} mg, means not yet known to be steady"
+                )
         self._h_still[k] = reason is None
         if reason is not None:
             self._ref_n = 0
@@ -592,7 +635,7 @@ class StationarityMonitor:
         # sets the limit, a random sway's growing envelope can cross it for a window or two:
         # then it takes TURN_CONFIRM_WINDOWS consecutive windows beyond it, the heading still
         # moving away, or TURN_AT_ONCE_FACTOR times the limit (a turn at 3 deg/s: 1-2 s more)
-        ref = psi[:max(1, len(psi) - q)]
+        ref = psi[: max(1, len(psi) - q)]
         if len(ref) >= 3:  # about its linear trend: a turn is a trend, a sway is not
             k = np.arange(len(ref), dtype=float)
             k -= k.mean()
@@ -609,31 +652,59 @@ class StationarityMonitor:
         # only TURN_AT_ONCE_FACTOR times the limit confirms there; in its first quarter (less
         # than a sway period seen) only EARLY_TURN_FACTOR times max_heading_change_deg as well
         full, quarter = self._h_count >= self.horizon_n, self._h_count >= self.horizon_n / 4
-        confirmed = hit and (limit <= self.max_heading_change_rad or turn > TURN_AT_ONCE_FACTOR * limit
-                             or (self._turn_hits >= TURN_CONFIRM_WINDOWS and full))
+        confirmed = hit and (
+            limit <= self.max_heading_change_rad
+            or turn > TURN_AT_ONCE_FACTOR * limit
+            or (self._turn_hits >= TURN_CONFIRM_WINDOWS and full)
+        )
         confirmed = confirmed and (quarter or turn > EARLY_TURN_FACTOR * self.max_heading_change_rad)
         # the sustained test compares quarters of a full horizon (each longer than a sway period)
         held = held if self._h_count >= self.horizon_n else 0.0
         if hit or held > self.max_heading_change_rad:
             seen_s = self._h_count * self.window_dt_s
             early = hit and not confirmed and held <= self.max_heading_change_rad
-            what = (f"heading changed by {np.degrees(turn):.2f} deg within {seen_s:.0f} s (limit {np.degrees(limit):.2f}"
-                    + (f": 5 x the heading sway {np.degrees(sway_rms):.2f} deg rms" if limit > self.max_heading_change_rad else "")
-                    + ")") if turn > limit else (
-                    f"mean heading of the last {q * self.window_dt_s:.0f} s {np.degrees(held):.2f} deg from the first's "
-                    f"(limit {np.degrees(self.max_heading_change_rad):.2f})")
-            return MotionEvent(t0_s, f"{reason}; a turn: {what}"
-                               + ((f" (a turn cannot yet be told from a yaw sway: {seen_s:.0f} of "
-                                   f"{self.horizon_n * self.window_dt_s / 4:.0f} s seen)" if self._h_count < self.horizon_n / 4
-                                   else f" (a turn or a yaw sway: {self._turn_hits} of {TURN_CONFIRM_WINDOWS} windows)")
-                                  if early else ""),
-                               provisional=early)
+            what = (
+                (
+                    f"heading changed by {np.degrees(turn):.2f} deg within {seen_s:.0f} s (limit "
+                    f"{np.degrees(limit):.2f}"
+                    + (
+                        f": 5 x the heading sway {np.degrees(sway_rms):.2f} deg rms"
+                        if limit > self.max_heading_change_rad
+                        else ""
+                    )
+                    + ")"
+                )
+                if turn > limit
+                else (
+                    f"mean heading of the last {q * self.window_dt_s:.0f} s {np.degrees(held):.2f} deg from "
+                    "the first's "
+                    f"(limit {np.degrees(self.max_heading_change_rad):.2f})"
+                )
+            )
+            return MotionEvent(
+                t0_s,
+                f"{reason}; a turn: {what}"
+                + (
+                    (
+                        f" (a turn cannot yet be told from a yaw sway: {seen_s:.0f} of "
+                        f"{self.horizon_n * self.window_dt_s / 4:.0f} s seen)"
+                        if self._h_count < self.horizon_n / 4
+                        else f" (a turn or a yaw sway: {self._turn_hits} of {TURN_CONFIRM_WINDOWS} windows)"
+                    )
+                    if early
+                    else ""
+                ),
+                provisional=early,
+            )
         rel = theta - theta.mean(axis=0)
         tilt_vec = rel[-1] - (rel[-1] @ down) * down
         tilt = float(np.linalg.norm(tilt_vec))
         if tilt > self.max_tilt_excursion_rad:
-            return MotionEvent(t0_s, f"{reason}; tilted {np.degrees(tilt):.2f} deg from the horizon's mean attitude "
-                               f"(limit {np.degrees(self.max_tilt_excursion_rad):.2f})")
+            return MotionEvent(
+                t0_s,
+                f"{reason}; tilted {np.degrees(tilt):.2f} deg from the horizon's mean attitude "
+                f"(limit {np.degrees(self.max_tilt_excursion_rad):.2f})",
+            )
         # specific force less gravity as the gyros carry it: each window's mean specific force
         # turned into the horizon's reference body frame by the composed attitude (a 5-10 deg
         # roll: the small-angle f0 - theta x f0 leaves theta^2 / 2 g, 4 mg at 5 deg), less the
@@ -644,13 +715,20 @@ class StationarityMonitor:
         acc_vec = (f_ref[-m:] - f_ref0).mean(axis=0)
         acc = float(np.linalg.norm(acc_vec - (acc_vec @ down_ref) * down_ref))
         if acc > self.max_sway_accel_mps2:
-            return MotionEvent(t0_s, f"{reason}; accelerating: {acc / G0_MPS2 * 1e3:.2f} mg horizontal over the last "
-                               f"{min(m, self._h_count) * self.window_dt_s:.0f} s (limit "
-                               f"{self.max_sway_accel_mps2 / G0_MPS2 * 1e3:.2f})")
+            return MotionEvent(
+                t0_s,
+                f"{reason}; accelerating: {acc / G0_MPS2 * 1e3:.2f} mg horizontal over the last "
+                f"{min(m, self._h_count) * self.window_dt_s:.0f} s (limit "
+                f"{self.max_sway_accel_mps2 / G0_MPS2 * 1e3:.2f})",
+            )
         seen_s = self._h_count * self.window_dt_s
         if self._h_count < self.horizon_n:
-            return MotionEvent(t0_s, f"{reason} (swaying cannot yet be told from moving: {seen_s:.0f} of "
-                               f"{self.horizon_n * self.window_dt_s:.0f} s seen)", provisional=True)
+            return MotionEvent(
+                t0_s,
+                f"{reason} (swaying cannot yet be told from moving: {seen_s:.0f} of "
+                f"{self.horizon_n * self.window_dt_s:.0f} s seen)",
+                provisional=True,
+            )
         disturbed = int(self.horizon_n - np.count_nonzero(self._h_still))
         # the trailing run of windows that are not still (the latest included)
         order = (np.arange(self._h_next - self.horizon_n, self._h_next) % self.horizon_n)[::-1]
@@ -659,12 +737,19 @@ class StationarityMonitor:
         sustained = disturbed >= SWAY_MIN_MOTION_FRACTION * self.horizon_n
         repeated = disturbed >= SWAY_MIN_EVENTS and disturbed > run
         if not (sustained or repeated):
-            return MotionEvent(t0_s, f"{reason} ({disturbed} of {self.horizon_n} windows of the last {seen_s:.0f} s "
-                               f"not still: not yet a disturbed base, which needs {SWAY_MIN_EVENTS})", provisional=True)
-        return MotionEvent(t0_s, f"swaying (disturbed base, no turn or travel): {disturbed} of {self.horizon_n} windows "
-                           f"not still, heading within {np.degrees(turn):.2f} deg, tilt {np.degrees(tilt):.2f} deg "
-                           f"from the mean, {acc / G0_MPS2 * 1e3:.2f} mg horizontal over {seen_s:.0f} s ({reason})",
-                           BaseMotion.SWAYING)
+            return MotionEvent(
+                t0_s,
+                f"{reason} ({disturbed} of {self.horizon_n} windows of the last {seen_s:.0f} s "
+                f"not still: not yet a disturbed base, which needs {SWAY_MIN_EVENTS})",
+                provisional=True,
+            )
+        return MotionEvent(
+            t0_s,
+            f"swaying (disturbed base, no turn or travel): {disturbed} of {self.horizon_n} windows "
+            f"not still, heading within {np.degrees(turn):.2f} deg, tilt {np.degrees(tilt):.2f} deg "
+            f"from the mean, {acc / G0_MPS2 * 1e3:.2f} mg horizontal over {seen_s:.0f} s ({reason})",
+            BaseMotion.SWAYING,
+        )
 
     def _note_vibration(self, t0_s: float, sa: float) -> None:
         self.vibration_windows += 1
@@ -672,8 +757,11 @@ class StationarityMonitor:
         vib_g = float(np.sqrt(3.0 * max(sa**2 - self.noise_a_mps2**2, 0.0))) / G0_MPS2
         self.last_vibration_note = f"vibration {vib_g:.2g} g rms tolerated: means stable"
         if not self._vibrating:  # once per episode, not every window
-            log.info("%s", self.last_vibration_note,
-                     extra={"event": "vibration", "t_s": t0_s, "vibration_g_rms": vib_g})
+            log.info(
+                "%s",
+                self.last_vibration_note,
+                extra={"event": "vibration", "t_s": t0_s, "vibration_g_rms": vib_g},
+            )
         self._vibrating = True
 
     def _learn_floor(self, sg: float, sa: float, mg: np.ndarray, ma: np.ndarray) -> None:
@@ -687,7 +775,10 @@ class StationarityMonitor:
                 del self._diffs_g[0], self._diffs_a[0]
             if len(self._diffs_g) >= LEARN_WINDOWS - 1:
                 c = 1.0 / (0.6745 * np.sqrt(2.0))
-                self._sigma_mean_learned = (float(np.median(self._diffs_g)) * c, float(np.median(self._diffs_a)) * c)
+                self._sigma_mean_learned = (
+                    float(np.median(self._diffs_g)) * c,
+                    float(np.median(self._diffs_a)) * c,
+                )
         self._quiet_prev = (mg, ma)
         if self.floor_source == "learning":
             self._learn_g.append(sg)
@@ -699,11 +790,19 @@ class StationarityMonitor:
             self._learn_g, self._learn_a = [], []
             self.floor_source = "learned"
             fl = self.noise_floor
-            log.info("stationarity noise floor learned from the data (no sensor profile): gyro %.4f deg/s, "
-                     "accel %.3f mg per sample over %d windows", fl["gyro_dps"], fl["accel_mg"], LEARN_WINDOWS,
-                     extra={"event": "noise_floor", **fl})
+            log.info(
+                "stationarity noise floor learned from the data (no sensor profile): gyro %.4f deg/s, "
+                "accel %.3f mg per sample over %d windows",
+                fl["gyro_dps"],
+                fl["accel_mg"],
+                LEARN_WINDOWS,
+                extra={"event": "noise_floor", **fl},
+            )
             return
-        for attr, s, cap in (("noise_g_rad_s", sg, self.ceiling_g_rad_s), ("noise_a_mps2", sa, self.ceiling_a_mps2)):
+        for attr, s, cap in (
+            ("noise_g_rad_s", sg, self.ceiling_g_rad_s),
+            ("noise_a_mps2", sa, self.ceiling_a_mps2),
+        ):
             cur = getattr(self, attr)
             gain = FLOOR_FALL_GAIN if s < cur else FLOOR_RISE_GAIN
             setattr(self, attr, min(cur + gain * (s - cur), cap))
@@ -748,7 +847,7 @@ class WindowCutter:
             return []
         allb = ImuBlock.concat(self._buf)
         wn = self.monitor.window_n
-        starts = allb.t_s[0:done * wn:wn].tolist()
+        starts = allb.t_s[0 : done * wn : wn].tolist()
         out: list[tuple[ImuBlock, int, MotionEvent | None]] = []
         k = 0
         while k < done:

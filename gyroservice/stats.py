@@ -33,7 +33,7 @@ class RunningMoments:
         self.m2 = self.m2 + m2b + delta**2 * (self.n * nb / n)
         self.n = n
 
-    def merge(self, other: "RunningMoments") -> None:
+    def merge(self, other: RunningMoments) -> None:
         if other.n == 0:
             return
         n = self.n + other.n
@@ -95,8 +95,8 @@ class BlockReservoir:
                     i = j
                     continue
             take = min(room, n - i)
-            self.sums[self.full] += x[i:i + take].sum(axis=0)
-            self.t_sums[self.full] += t[i:i + take].sum()
+            self.sums[self.full] += x[i : i + take].sum(axis=0)
+            self.t_sums[self.full] += t[i : i + take].sum()
             self.counts[self.full] += take
             i += take
             if self.counts[self.full] >= self.block_n:
@@ -120,7 +120,7 @@ class BlockReservoir:
         c = self.counts[:m]
         return self.sums[:m] / c[:, None], c.copy(), self.t_sums[:m] / c
 
-    def copy(self) -> "BlockReservoir":
+    def copy(self) -> BlockReservoir:
         other = BlockReservoir.__new__(BlockReservoir)
         other.__dict__.update(self.__dict__)
         for name in ("sums", "counts", "t_sums"):
@@ -143,8 +143,9 @@ def line_fit(t: np.ndarray, y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, n
     return a, b, tc, sxx
 
 
-def reject_outlier_blocks(y: np.ndarray, c: np.ndarray, t: np.ndarray, floor: np.ndarray,
-                          z: float = OUTLIER_Z) -> np.ndarray:
+def reject_outlier_blocks(
+    y: np.ndarray, c: np.ndarray, t: np.ndarray, floor: np.ndarray, z: float = OUTLIER_Z
+) -> np.ndarray:
     """Which blocks to keep: a block is an outlier when any channel's mean lies more than ``z``
     robust standard deviations (MAD of the residuals about a straight-line fit, scaled to the
     block's sample count) from the fit of the kept blocks. ``floor`` (per channel) is the
@@ -185,7 +186,7 @@ def dc_variance(e: np.ndarray) -> tuple[np.ndarray, bool]:
     m, k = e.shape
     E = np.fft.rfft(e, axis=0)
     J = (m - 1) // 2
-    I = (np.abs(E[1:J + 1]) ** 2) / m * (m / max(m - 2, 1))  # noqa: E741 (the periodogram I); two dof spent on the line fit
+    I = (np.abs(E[1 : J + 1]) ** 2) / m * (m / max(m - 2, 1))  # noqa: E741 (the periodogram I); two dof spent on the line fit
     s = 4.0 * np.sin(np.pi * np.arange(1, J + 1) / m) ** 2
     A = I.mean(axis=0)
     used = False

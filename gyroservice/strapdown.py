@@ -28,7 +28,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from .quat import cross, quat_from_rotvec, quat_mul, quat_mul_rows, quat_prefix_product, quat_to_dcm_rows, rotate, skew_n
+from .quat import (
+    cross,
+    quat_from_rotvec,
+    quat_mul,
+    quat_mul_rows,
+    quat_prefix_product,
+    quat_to_dcm_rows,
+    rotate,
+    skew_n,
+)
 
 
 def _shifted(x: np.ndarray, first: np.ndarray) -> np.ndarray:
@@ -39,8 +48,9 @@ def _shifted(x: np.ndarray, first: np.ndarray) -> np.ndarray:
     return out
 
 
-def minor_sums(dth: np.ndarray, dv: np.ndarray, dt_s: np.ndarray, prev_dth: np.ndarray,
-               prev_dv: np.ndarray) -> dict[str, np.ndarray]:
+def minor_sums(
+    dth: np.ndarray, dv: np.ndarray, dt_s: np.ndarray, prev_dth: np.ndarray, prev_dv: np.ndarray
+) -> dict[str, np.ndarray]:
     """The minor-rate (IMU-rate) sums over K major intervals of m samples each.
 
     ``dth``, ``dv`` (K, m, 3) and ``dt_s`` (K, m) are the samples of consecutive
@@ -113,25 +123,43 @@ class BodyFrameIntegrator:
         n_new = len(dth)
         if self._open is not None:
             o_th, o_v, o_dt = self._open
-            dth, dv, dt_s = np.concatenate([o_th, dth]), np.concatenate([o_v, dv]), np.concatenate([o_dt, dt_s])
+            dth, dv, dt_s = (
+                np.concatenate([o_th, dth]),
+                np.concatenate([o_v, dv]),
+                np.concatenate([o_dt, dt_s]),
+            )
         n_open = len(dth) - n_new
         m = self.m
         K = len(dth) // m
         full = K * m
         if K:
-            out = self._major(minor_sums(dth[:full].reshape(K, m, 3), dv[:full].reshape(K, m, 3),
-                                         dt_s[:full].reshape(K, m), self.prev_dth, self.prev_dv))
+            out = self._major(
+                minor_sums(
+                    dth[:full].reshape(K, m, 3),
+                    dv[:full].reshape(K, m, 3),
+                    dt_s[:full].reshape(K, m),
+                    self.prev_dth,
+                    self.prev_dv,
+                )
+            )
             self.prev_dth, self.prev_dv = dth[full - 1].copy(), dv[full - 1].copy()
         else:
-            out = {"q": np.zeros((0, 4)), "C": np.zeros((0, 3, 3)), "vel_b0": np.zeros((0, 3)),
-                   "pos_b0": np.zeros((0, 3)), "dv_b0": np.zeros((0, 3)), "C_sum": np.zeros((0, 3, 3))}
+            out = {
+                "q": np.zeros((0, 4)),
+                "C": np.zeros((0, 3, 3)),
+                "vel_b0": np.zeros((0, 3)),
+                "pos_b0": np.zeros((0, 3)),
+                "dv_b0": np.zeros((0, 3)),
+                "C_sum": np.zeros((0, 3, 3)),
+            }
         self.q = self.q_major
         self._open = None
         if full < len(dth):
             self._open = (dth[full:].copy(), dv[full:].copy(), dt_s[full:].copy())
             r = len(dth) - full
-            phi = minor_sums(self._open[0][None], self._open[1][None], self._open[2][None],
-                             self.prev_dth, self.prev_dv)["phi"]
+            phi = minor_sums(
+                self._open[0][None], self._open[1][None], self._open[2][None], self.prev_dth, self.prev_dv
+            )["phi"]
             q = quat_mul(self.q_major, quat_from_rotvec(phi)[0])
             self.q = q / np.linalg.norm(q)
             assert r < m
@@ -142,8 +170,10 @@ class BodyFrameIntegrator:
     def _major(self, s: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The major-rate update over K intervals from their minor sums ``s``."""
         K = len(s["phi"])
-        q = quat_mul(np.broadcast_to(self.q_major, (K, 4)),
-                     quat_prefix_product(quat_from_rotvec(s["phi"]), quat_mul_rows))
+        q = quat_mul(
+            np.broadcast_to(self.q_major, (K, 4)),
+            quat_prefix_product(quat_from_rotvec(s["phi"]), quat_mul_rows),
+        )
         q /= np.linalg.norm(q, axis=1)[:, None]
         C = quat_to_dcm_rows(np.vstack([self.q_major[None, :], q]))
         C_start, C = C[:-1], C[1:]

@@ -31,6 +31,7 @@ Everything after the first field of a CAN line is a ``candump -L`` line
 from __future__ import annotations
 
 import logging
+import math
 import os
 import time
 from collections import Counter
@@ -81,7 +82,9 @@ class AidingSource:
             "connected": self.connected,
             "error": self.error,
             "reconnects": self.reconnects,
-            "frames" if self.name == "nmea2000" else "sentences": getattr(d, "frames", getattr(d, "lines_seen", 0)),
+            "frames" if self.name == "nmea2000" else "sentences": getattr(
+                d, "frames", getattr(d, "lines_seen", 0)
+            ),
             "received": dict(sorted(self.received.items())),
             "rejected": dict(sorted(d.rejects.copy().items())),
             **({"ignored": d.ignored} if hasattr(d, "ignored") else {}),
@@ -101,8 +104,12 @@ class AidingFeed:
     the records to ``pipeline().aid``. ``pipeline`` is a callable (the daemon replaces
     its pipeline on a reload). ``log_line(line)``: the aiding log (None: not recorded)."""
 
-    def __init__(self, pipeline: Callable[[], AidedPipeline], log_line: Callable[[str], None] | None = None,
-                 wall_clock: Callable[[], float] = time.time) -> None:
+    def __init__(
+        self,
+        pipeline: Callable[[], AidedPipeline],
+        log_line: Callable[[str], None] | None = None,
+        wall_clock: Callable[[], float] = time.time,
+    ) -> None:
         self._pipeline = pipeline
         self.log_line = log_line
         self._wall = wall_clock
@@ -115,17 +122,30 @@ class AidingFeed:
         from ..wire.candump import format_line
 
         wall = msg.timestamp if msg.timestamp else self._wall()
-        return self._hand_on(src, t_s, lambda t: f"{t!r} {format_line(msg, channel, wall)}",
-                             lambda t: src.decoder.decode(msg, t))
+        return self._hand_on(
+            src,
+            t_s,
+            lambda t: f"{t!r} {format_line(msg, channel, wall)}",
+            lambda t: src.decoder.decode(msg, t),
+        )
 
     def sentence(self, src: AidingSource, line: str, t_s: float | None = None) -> int:
         """One NMEA 0183 line (without CR LF), stamped as :meth:`frame`; returns the
         records it gave."""
-        return self._hand_on(src, t_s, lambda t: f"{t!r} ({self._wall():.6f}) {NMEA0183_CHANNEL} {line}",
-                             lambda t: src.decoder.decode_line(line, t))
+        return self._hand_on(
+            src,
+            t_s,
+            lambda t: f"{t!r} ({self._wall():.6f}) {NMEA0183_CHANNEL} {line}",
+            lambda t: src.decoder.decode_line(line, t),
+        )
 
-    def _hand_on(self, src: AidingSource, t_s: float | None, log_text: Callable[[float], str],
-                 decode: Callable[[float], list[AidingRecord]]) -> int:
+    def _hand_on(
+        self,
+        src: AidingSource,
+        t_s: float | None,
+        log_text: Callable[[float], str],
+        decode: Callable[[float], list[AidingRecord]],
+    ) -> int:
         """Stamp (no data clock yet: counted, dropped), log, decode, hand the records on."""
         pipe = self._pipeline()
         t_s = pipe.last_t_s if t_s is None else t_s
@@ -173,7 +193,7 @@ def read_aiding_log(
         parts = text.split(" ", 3)
         try:
             t_s = float(parts[0])
-            if len(parts) != 4 or not parts[1].startswith("(") or t_s != t_s:
+            if len(parts) != 4 or not parts[1].startswith("(") or math.isnan(t_s):
                 raise ValueError(text)
             if parts[2] == NMEA0183_CHANNEL:
                 yield LoggedAid(t_s, sentence=parts[3])

@@ -28,6 +28,7 @@ import os
 from collections import Counter
 from typing import TYPE_CHECKING, cast
 
+from ..resources import data_path
 from ..wire.nmea2000 import parse_can_id
 from ..wire.nmea2000_aiding import (
     COG_REF_MAGNETIC,
@@ -41,7 +42,6 @@ from ..wire.nmea2000_aiding import (
     PGN_SPEED,
     FastPacketAssembler,
 )
-from ..resources import data_path
 from .records import AidingRecord, Position, SpeedCourse, WaterSpeed
 
 if TYPE_CHECKING:  # python-can and cantools are imported when a decoder is made
@@ -75,8 +75,10 @@ class N2kAidingDecoder:
     def __init__(self, dbc_path: str | os.PathLike[str] | None = None) -> None:
         import cantools
 
-        db = cast("cantools.database.can.Database",  # a .dbc file loads as a CAN database
-                  cantools.database.load_file(str(dbc_path or data_path(DBC_FILE)), database_format="dbc"))
+        db = cast(
+            "cantools.database.can.Database",  # a .dbc file loads as a CAN database
+            cantools.database.load_file(str(dbc_path or data_path(DBC_FILE)), database_format="dbc"),
+        )
         self._msgs = {pgn: db.get_message_by_name(name) for pgn, name in _MESSAGE_NAMES.items()}
         self._signals = {pgn: {s.name: s for s in m.signals} for pgn, m in self._msgs.items()}
         self.frames = 0
@@ -114,7 +116,7 @@ class N2kAidingDecoder:
         if len(data) < m.length:
             data = data + b"\xff" * (m.length - len(data))
         # unscaled, no choice names: each signal's raw number
-        return cast("dict[str, float]", m.decode(data[:m.length], scaling=False, decode_choices=False))
+        return cast("dict[str, float]", m.decode(data[: m.length], scaling=False, decode_choices=False))
 
     def _value(self, pgn: int, raw: dict[str, float], name: str, what: str) -> float | None:
         """The scaled value of signal ``name``, or None (counted as ``<pgn>:<what>_not_available``)
@@ -135,7 +137,9 @@ class N2kAidingDecoder:
         if pgn == PGN_COG_SOG_RAPID:
             ref = int(raw["COG_Reference"])
             if ref != COG_REF_TRUE:
-                self.rejects[f"{pgn}:cog_magnetic" if ref == COG_REF_MAGNETIC else f"{pgn}:cog_reference_unknown"] += 1
+                self.rejects[
+                    f"{pgn}:cog_magnetic" if ref == COG_REF_MAGNETIC else f"{pgn}:cog_reference_unknown"
+                ] += 1
                 return None
             cog = self._value(pgn, raw, "COG", "cog")
             sog = self._value(pgn, raw, "SOG", "sog") if cog is not None else None

@@ -60,8 +60,12 @@ def _num(text: str, what: str) -> float:
 
 
 def _position(msg: pynmea2.NMEASentence, kind: str, t_s: float, height_m: float | None) -> Position:
-    if not _raw(msg, "lat") or not _raw(msg, "lon") or _raw(msg, "lat_dir") not in ("N", "S") \
-            or _raw(msg, "lon_dir") not in ("E", "W"):
+    if (
+        not _raw(msg, "lat")
+        or not _raw(msg, "lon")
+        or _raw(msg, "lat_dir") not in ("N", "S")
+        or _raw(msg, "lon_dir") not in ("E", "W")
+    ):
         raise _Refused("position_not_available")
     try:
         lat, lon = float(msg.latitude), float(msg.longitude)  # pynmea2: ddmm.mmm -> signed degrees
@@ -116,7 +120,7 @@ class Nmea0183AidingDecoder:
             if i < 0:
                 break
             raw = bytes(buf[:i]).strip(b"\r\n\0 ")
-            del buf[:i + 1]
+            del buf[: i + 1]
             if self._overlong:
                 self._overlong = False
                 continue
@@ -189,8 +193,13 @@ class Nmea0183AidingDecoder:
             return [str(exc)]
         return self._parts(
             lambda: _position(msg, "RMC", t_s, None),
-            lambda: _speed_course(_num(_raw(msg, "spd_over_grnd"), "sog") * MPS_PER_KNOT,
-                                  _num(_raw(msg, "true_course"), "cog"), "RMC", t_s))
+            lambda: _speed_course(
+                _num(_raw(msg, "spd_over_grnd"), "sog") * MPS_PER_KNOT,
+                _num(_raw(msg, "true_course"), "cog"),
+                "RMC",
+                t_s,
+            ),
+        )
 
     def _vtg(self, msg: pynmea2.NMEASentence, t_s: float) -> list[AidingRecord | str]:
         try:

@@ -66,14 +66,13 @@ import dataclasses
 from collections import deque
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
-from ..ranges import Bounded
 from ..earth import Site
+from ..errors import AlignmentError
+from ..ranges import Bounded
 from ..samples import ImuBlock
 from ..state import BaseMotion
 from ..stationarity import StationarityMonitor, WindowCutter
-from ..errors import AlignmentError
-from .base import (Aligner, AlignerOptions, MeanAccumulator, Solution, Window, WindowContext,
-                   make_aligner)
+from .base import Aligner, AlignerOptions, MeanAccumulator, Solution, Window, WindowContext, make_aligner
 from .coarse import StaticAligner
 from .two_position import TwoPositionAligner
 
@@ -119,7 +118,9 @@ class AutoAligner(Aligner):
     Options = AutoOptions
     needs = AUTO
 
-    def __init__(self, site: Site, profile: SensorProfile | None = None, options: AutoOptions | None = None) -> None:
+    def __init__(
+        self, site: Site, profile: SensorProfile | None = None, options: AutoOptions | None = None
+    ) -> None:
         o: AutoOptions = self.checked_options(options)
         self.noise_limits = bool(o.noise_limits)
         self.still_method = o.still_method
@@ -145,7 +146,9 @@ class AutoAligner(Aligner):
         # bound, from a reset until the first motion either sees, the still part's data are
         # two-position's first position with its guard FIFO: not accumulated twice (_hand_over)
         two = self.two
-        self._shared = self._bound and isinstance(self.still, StaticAligner) and isinstance(two, TwoPositionAligner)
+        self._shared = (
+            self._bound and isinstance(self.still, StaticAligner) and isinstance(two, TwoPositionAligner)
+        )
         if self._shared and isinstance(two, TwoPositionAligner):
             two.share_position = True
         self._swaying = False  # a SWAYING window since sway's last restart
@@ -195,8 +198,9 @@ class AutoAligner(Aligner):
             self._dt_s = dt if dt > 0 else None
         self._window_n += n
 
-    def update_window(self, window: ImuBlock, verdict: BaseMotion, provisional: bool = False,
-                      reason: str | None = None) -> None:
+    def update_window(
+        self, window: ImuBlock, verdict: BaseMotion, provisional: bool = False, reason: str | None = None
+    ) -> None:
         """One classifier window with its verdict; ``provisional``: a MOVING verdict the
         classifier's horizon could not yet confirm; ``reason``: the classifier's, for messages."""
         if len(window) == 0:
@@ -287,7 +291,11 @@ class AutoAligner(Aligner):
 
     def _materialise_still(self) -> None:
         """Shared: the still part's means are two-position's current position (a copy)."""
-        if self._shared and isinstance(self.still, StaticAligner) and isinstance(self.two, TwoPositionAligner):
+        if (
+            self._shared
+            and isinstance(self.still, StaticAligner)
+            and isinstance(self.two, TwoPositionAligner)
+        ):
             self.still.acc = self.two.current_position()
 
     def _feed_pieces(self, upto: int) -> None:
@@ -365,15 +373,24 @@ class AutoAligner(Aligner):
         self._solved = None  # the tail changes too
         if self._cutter is None:
             if len(block) < 2:
-                raise AlignmentError("auto: the first block needs at least 2 samples (to know the sample interval)")
+                raise AlignmentError(
+                    "auto: the first block needs at least 2 samples (to know the sample interval)"
+                )
             dt = float(block.t_s[1] - block.t_s[0])
             if not dt > 0:
                 raise AlignmentError("auto: time stamps do not increase")
             rate_hz = 1.0 / dt
-            monitor = StationarityMonitor(rate_hz, self.profile, self.max_rate_dps, self.max_vibration_mg,
-                                          noise_limits=self.noise_limits)
+            monitor = StationarityMonitor(
+                rate_hz,
+                self.profile,
+                self.max_rate_dps,
+                self.max_vibration_mg,
+                noise_limits=self.noise_limits,
+            )
             self._cutter = WindowCutter(monitor)
-            self.two.bind(WindowContext(rate_hz, monitor.window_dt_s, 0.0, self.max_rate_dps, self.max_vibration_mg))
+            self.two.bind(
+                WindowContext(rate_hz, monitor.window_dt_s, 0.0, self.max_rate_dps, self.max_vibration_mg)
+            )
         self._pieces.append((self._in_n, block))
         self._in_n += len(block)
         self._count(block)
@@ -396,8 +413,10 @@ class AutoAligner(Aligner):
     def _not_yet(self, part: Aligner, seconds: float) -> None:
         need = self._needed_s(part.name)
         if seconds < need:
-            raise AlignmentError(f"auto ({part.name}): {seconds:.0f} of {need:.0f} s seen: the answer comes after "
-                                 f"{need - seconds:.0f} s more of data in place")
+            raise AlignmentError(
+                f"auto ({part.name}): {seconds:.0f} of {need:.0f} s seen: the answer comes after "
+                f"{need - seconds:.0f} s more of data in place"
+            )
 
     def solution(self) -> Solution:
         """The part's solution (module docstring). Computed once per state of the data: the
@@ -423,8 +442,12 @@ class AutoAligner(Aligner):
             self._tail("sway")
             sol = self.sway.solution()
             self._not_yet(self.sway, sol.duration_s)
-            return self._as_auto(sol, "swaying base" if self._swaying else
-                                 "disturbed base (motion without a turn or travel since the last real motion)")
+            return self._as_auto(
+                sol,
+                "swaying base"
+                if self._swaying
+                else "disturbed base (motion without a turn or travel since the last real motion)",
+            )
         why = []
         if getattr(self.two, "turns_seen", 0):
             try:
@@ -451,7 +474,10 @@ class AutoAligner(Aligner):
             self._not_yet(self.still, sol.duration_s)
             return self._as_auto(sol, "still base")
         if self.last_verdict is BaseMotion.MOVING:
-            why.insert(0, "the base is moving: the still part restarts on motion, sway on a turn, list or acceleration")
+            why.insert(
+                0,
+                "the base is moving: the still part restarts on motion, sway on a turn, list or acceleration",
+            )
         raise AlignmentError("auto: no still or swaying data yet" + (f" ({'; '.join(why)})" if why else ""))
 
     def _tail(self, part: str) -> None:
@@ -475,8 +501,13 @@ class AutoAligner(Aligner):
         used_s = float(sol.duration_s)
         if "first_window_s" in details and "second_window_s" in details:
             used_s = float(details["first_window_s"]) + float(details["second_window_s"])
-        details["auto"] = {"method_used": sol.method, "because": why, "verdicts": dict(self.verdicts),
-                           "data_used_s": used_s, "window_s": window_s}
+        details["auto"] = {
+            "method_used": sol.method,
+            "because": why,
+            "verdicts": dict(self.verdicts),
+            "data_used_s": used_s,
+            "window_s": window_s,
+        }
         if self._last_motion is not None:
             t, reason = self._last_motion
             details["auto"]["last_motion"] = {"t_s": t, "reason": reason}
@@ -486,7 +517,10 @@ class AutoAligner(Aligner):
                 t, reason = self._last_motion
                 where = f" after the last real motion at t={t:.2f} s ({reason})"
             raise AlignmentError(
-                f"auto ({sol.method}): only {used_s:.0f} of {window_s:.0f} s usable{where}: too little of the "
-                f"window to answer (less than {FRAGMENT_MIN_FRACTION:.0%}); align the part after the motion on its own "
-                "(a file that starts there), or record longer where the unit stays in place")
+                f"auto ({sol.method}): only {used_s:.0f} of {window_s:.0f} s usable{where}: too little of "
+                "the "
+                f"window to answer (less than {FRAGMENT_MIN_FRACTION:.0%}); "
+                "align the part after the motion on its own "
+                "(a file that starts there), or record longer where the unit stays in place"
+            )
         return dataclasses.replace(sol, method=self.name, method_used=sol.method, details=details)

@@ -35,7 +35,6 @@ if TYPE_CHECKING:
     from ..sensor_profile import SensorProfile
 
 
-
 @dataclass
 class Solution:
     """One alignment result.
@@ -78,12 +77,16 @@ class Solution:
             if any(x is not None and not np.isfinite(x) for x in vals):
                 bad.append(f"{name} = {list(vals)}")
         if bad:
-            who = self.method if not self.method_used or self.method_used == self.method \
+            who = (
+                self.method
+                if not self.method_used or self.method_used == self.method
                 else f"{self.method} ({self.method_used})"
+            )
             raise AlignmentError(
                 f"{who}: the solution is not finite ({'; '.join(bad)}) after {self.samples} samples: "
                 "a degenerate noise or prior figure (a zero sigma in the sensor profile, a constant "
-                "channel) or corrupt data; check the profile (gyroservice check-config) and the data")
+                "channel) or corrupt data; check the profile (gyroservice check-config) and the data"
+            )
 
     @property
     def euler_rad(self) -> tuple[float, float, float]:
@@ -223,8 +226,10 @@ class Aligner(abc.ABC):
         if options is None:
             return cls.Options()
         if not isinstance(options, cls.Options):
-            raise TypeError(f"{cls.name}: options must be a {cls.Options.__name__}, not {type(options).__name__} "
-                            "(make_aligner validates keyword options)")
+            raise TypeError(
+                f"{cls.name}: options must be a {cls.Options.__name__}, not {type(options).__name__} "
+                "(make_aligner validates keyword options)"
+            )
         return options
 
     @abc.abstractmethod
@@ -383,7 +388,7 @@ class MeanAccumulator:
         # that start in this block subtract the sum up to their start
         alpha[:, :k0] += self._alpha[:, None]
         for a in range(k0, n, gn):
-            alpha[:, a:a + gn] -= alpha[:, a:a + 1].copy()
+            alpha[:, a : a + gn] -= alpha[:, a : a + 1].copy()
         u = np.empty_like(wt)
         u[:, 0] = self._w_last
         u[:, 1:] = wt[:, :-1]
@@ -401,7 +406,7 @@ class MeanAccumulator:
         self._seen += n
         self._res.add(x, block.t_s)
 
-    def copy(self) -> "MeanAccumulator":
+    def copy(self) -> MeanAccumulator:
         """An independent copy (its state is small: moments and the bounded reservoir)."""
         other = MeanAccumulator.__new__(MeanAccumulator)
         other.__dict__.update(self.__dict__)
@@ -432,10 +437,13 @@ class MeanAccumulator:
 
     def estimate(self) -> MeanEstimate:
         """Robust means and the variances of their errors (see the class docstring)."""
-        per_sample = MeanEstimate(self.gyro.mean.copy(), self.accel.mean.copy(),
-                                  np.diag(np.concatenate([self.gyro.var, self.accel.var]) / max(self.n, 1)),
-                                  "per-sample variance (too few samples for batch means)",
-                                  {"blocks": 0, "rejected_blocks": 0})
+        per_sample = MeanEstimate(
+            self.gyro.mean.copy(),
+            self.accel.mean.copy(),
+            np.diag(np.concatenate([self.gyro.var, self.accel.var]) / max(self.n, 1)),
+            "per-sample variance (too few samples for batch means)",
+            {"blocks": 0, "rejected_blocks": 0},
+        )
         res = self._res
         if res is None or self.dt_nominal_s is None or res.full + (res.partial_n > 0) < 2:
             return per_sample
@@ -478,17 +486,24 @@ class MeanAccumulator:
                 # the drift from the window's start to its centre (where the mean sits), a
                 # common offset of the channels that drift: a rank-one term
                 # (b^2 - se^2: the noise of the slope taken out, an unbiased size of the drift)
-                d = np.where(drift, np.sign(b) * np.sqrt(np.clip(b**2 - se_b**2, 0.0, None)) * span / 2.0, 0.0)
+                d = np.where(
+                    drift, np.sign(b) * np.sqrt(np.clip(b**2 - se_b**2, 0.0, None)) * span / 2.0, 0.0
+                )
                 cov = np.diag(var) + np.outer(d, d)
-                basis = "batch means (DC spectral level)" + (" with a carried-quantisation term" if quant else "")
+                basis = "batch means (DC spectral level)" + (
+                    " with a carried-quantisation term" if quant else ""
+                )
                 if drift.any():
                     basis += " + visible drift"
-                details.update({
-                    "batches": int(use.sum()), "batch_s": cref * self.dt_nominal_s,
-                    "drift_gyro_dph_per_h": [float(x) / RAD_S_PER_DPH * 3600.0 for x in b[:3]],
-                    "drift_accel_ug_per_h": [float(x) / MPS2_PER_UG * 3600.0 for x in b[3:]],
-                    "drift_in_sigma": [bool(x) for x in drift],
-                })
+                details.update(
+                    {
+                        "batches": int(use.sum()),
+                        "batch_s": cref * self.dt_nominal_s,
+                        "drift_gyro_dph_per_h": [float(x) / RAD_S_PER_DPH * 3600.0 for x in b[:3]],
+                        "drift_accel_ug_per_h": [float(x) / MPS2_PER_UG * 3600.0 for x in b[3:]],
+                        "drift_in_sigma": [bool(x) for x in drift],
+                    }
+                )
         return MeanEstimate(mean[:3], mean[3:], cov, basis, details)
 
 
@@ -520,12 +535,14 @@ def check_stationary_means(acc: MeanAccumulator, site: Site, min_samples: int = 
     f_norm = float(np.linalg.norm(acc.accel.mean))
     if abs(f_norm - g) > 0.05 * g:
         raise AlignmentError(
-            f"data is not stationary: mean specific force {f_norm:.4f} m/s^2 differs from gravity {g:.4f} m/s^2 by more than 5%"
+            f"data is not stationary: mean specific force {f_norm:.4f} m/s^2 differs from gravity {g:.4f} "
+            "m/s^2 by more than 5%"
         )
     w_norm = float(np.linalg.norm(acc.gyro.mean))
     if w_norm > 50 * OMEGA_IE_RAD_S:
         raise AlignmentError(
-            f"data is moving: mean rotation rate {np.degrees(w_norm) * 3600:.1f} deg/h is far above Earth rate (15.04 deg/h)"
+            f"data is moving: mean rotation rate {np.degrees(w_norm) * 3600:.1f} deg/h is far above Earth "
+            "rate (15.04 deg/h)"
         )
 
 
@@ -551,7 +568,7 @@ def register(cls: type[Aligner]) -> type[Aligner]:
 def _load_entry_points() -> None:
     """Load the group's entry points once per process (:mod:`gyroservice.plugins`: a
     third-party aligner with a built-in's name is ignored, with a warning)."""
-    global _loaded
+    global _loaded  # noqa: PLW0603  (a load-once flag for this module's registry)
     if _loaded:
         return
     found = plugins.resolve(ENTRY_POINT_GROUP)
@@ -578,8 +595,9 @@ def aligner_class(method: str) -> type[Aligner]:
     return _REGISTRY[method]
 
 
-def make_aligner(method: str, site: Site, profile: Any = None, options: AlignerOptions | None = None,
-                 **keywords: Any) -> Aligner:
+def make_aligner(
+    method: str, site: Site, profile: Any = None, options: AlignerOptions | None = None, **keywords: Any
+) -> Aligner:
     """An aligner of ``method``. Its options are either ``options``, an instance of the
     method's ``Options`` already validated (the config's ``[alignment.<method>]`` table), or
     ``keywords``, validated here by that model: TypeError naming an unknown option,
@@ -596,8 +614,11 @@ def make_aligner(method: str, site: Site, profile: Any = None, options: AlignerO
         for e in exc.errors():
             key = ".".join(str(x) for x in e["loc"])
             msg = e["msg"].removeprefix("Value error, ")
-            problems.append(f"{key}: unknown option" if e["type"] == "extra_forbidden" else
-                            (f"{key}: {msg}" if key else msg))
+            problems.append(
+                f"{key}: unknown option"
+                if e["type"] == "extra_forbidden"
+                else (f"{key}: {msg}" if key else msg)
+            )
         kind = TypeError if all(e["type"] == "extra_forbidden" for e in exc.errors()) else ValueError
         raise kind(f"{method}: " + "; ".join(problems)) from None
     return cls(site, profile, opts)

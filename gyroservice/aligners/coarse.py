@@ -13,7 +13,8 @@ Two formulations:
 
 from __future__ import annotations
 
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
@@ -59,8 +60,12 @@ COARSE_FORMULATIONS: dict[str, Callable[[np.ndarray, np.ndarray, Site], np.ndarr
 }
 
 
-def attitude_jacobian(fn: Callable[[np.ndarray, np.ndarray], np.ndarray], w: np.ndarray, f: np.ndarray,
-                      C0: np.ndarray | None = None) -> np.ndarray:
+def attitude_jacobian(
+    fn: Callable[[np.ndarray, np.ndarray], np.ndarray],
+    w: np.ndarray,
+    f: np.ndarray,
+    C0: np.ndarray | None = None,
+) -> np.ndarray:
     """d(attitude error in NED)/d[mean gyro (3), mean accel (3)], forward differences.
 
     Used to turn the measured noise of the means and the profile's bias floor into
@@ -127,8 +132,11 @@ class StaticAligner(Aligner):
         (``MeanAccumulator.estimate``: batch means, drift) plus the profile floor."""
         est = self.acc.estimate() if est is None else est
         fw, ff = bias_floor_variances(self.profile, self.site)
-        basis = "measured noise: " + est.basis + (
-            " + sensor-profile bias floor" if self.profile is not None else " only (no sensor profile)")
+        basis = (
+            "measured noise: "
+            + est.basis
+            + (" + sensor-profile bias floor" if self.profile is not None else " only (no sensor profile)")
+        )
         return est.cov + np.diag(np.concatenate([fw, ff])), basis
 
     def solution(self) -> Solution:
@@ -173,7 +181,9 @@ class CoarseDirectAligner(StaticAligner):
         return direct_bn(w, f, self.site)
 
 
-def consistency_check(C_bn: np.ndarray, w: np.ndarray, f: np.ndarray, site: Site, cov: np.ndarray) -> dict[str, Any]:
+def consistency_check(
+    C_bn: np.ndarray, w: np.ndarray, f: np.ndarray, site: Site, cov: np.ndarray
+) -> dict[str, Any]:
     """Does the data agree with the site the user gave? The Earth rate's elevation in
     the aligned frame gives the latitude; the specific force magnitude gives gravity.
     A mismatch far beyond the sigmas means a wrong --lat/--height (or a moving base):

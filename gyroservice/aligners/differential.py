@@ -17,16 +17,16 @@ stage-1 tilt): those are reported as ``None``.
 
 from __future__ import annotations
 
-from typing import Annotated, Any, Literal, TYPE_CHECKING
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
 from pydantic import BaseModel
 
 from ..attitude import attitude_error_ned
-from ..ranges import Bounded
 from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
 from ..earth import Site, radii_m
 from ..ins import free_run
+from ..ranges import Bounded
 from .base import AlignerOptions
 from .coarse import COARSE_FORMULATIONS, StaticAligner
 
@@ -34,7 +34,9 @@ if TYPE_CHECKING:
     from ..sensor_profile import SensorProfile
 
 
-def differential_calibration(C_bn0: np.ndarray, w: np.ndarray, f: np.ndarray, site: Site, tf_s: float, dt_s: float) -> dict[str, Any]:
+def differential_calibration(
+    C_bn0: np.ndarray, w: np.ndarray, f: np.ndarray, site: Site, tf_s: float, dt_s: float
+) -> dict[str, Any]:
     """Stage 2: N-frame gyro errors (rad/s) and accelerometer errors (m/s^2) from a free run."""
     steps = max(1, int(round(tf_s / dt_s)))
     run = free_run(C_bn0, w, f, site, dt_s, steps)
@@ -79,12 +81,13 @@ class DifferentialAligner(StaticAligner):
 
     @classmethod
     def check_options(cls, options: BaseModel, duration_s: float) -> None:
-        tf_s = float(getattr(options, "tf_s"))
+        tf_s = float(getattr(options, "tf_s"))  # noqa: B009  (the hook types options as BaseModel)
         if tf_s >= duration_s:
             raise ValueError(f"tf_s: must be shorter than duration_s ({duration_s:g}) (got {tf_s:g})")
 
-    def __init__(self, site: Site, profile: SensorProfile | None = None,
-                 options: DifferentialOptions | None = None) -> None:
+    def __init__(
+        self, site: Site, profile: SensorProfile | None = None, options: DifferentialOptions | None = None
+    ) -> None:
         o: DifferentialOptions = self.checked_options(options)
         self.tf_s = float(o.tf_s)
         self.coarse = o.coarse

@@ -45,9 +45,9 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..quat import exp_so3
 from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
 from ..earth import Site
+from ..quat import exp_so3
 from ..samples import ImuBlock
 from .base import (
     Aligner,
@@ -83,14 +83,16 @@ def observable_measurement_matrix(w_ie_ned: np.ndarray, g_mps2: float) -> np.nda
     invertible anywhere off the poles (module docstring)."""
     wn, wd = float(w_ie_ned[0]), float(w_ie_ned[2])
     g = float(g_mps2)
-    return np.array([
-        [0.0, wd, 0.0, 1.0, 0.0, 0.0],    # r_g,N = w_d phi'_E + eps'_N
-        [-wd, 0.0, wn, 0.0, 0.0, 0.0],    # r_g,E = w_n phi'_D - w_d phi'_N
-        [0.0, -wn, 0.0, 0.0, 1.0, 0.0],   # r_g,D = -w_n phi'_E + eps'_D
-        [0.0, -g, 0.0, 0.0, 0.0, 0.0],    # r_f,N = -g phi'_E
-        [g, 0.0, 0.0, 0.0, 0.0, 0.0],     # r_f,E = g phi'_N
-        [0.0, 0.0, 0.0, 0.0, 0.0, 1.0],   # r_f,D = nab_D
-    ])
+    return np.array(
+        [
+            [0.0, wd, 0.0, 1.0, 0.0, 0.0],  # r_g,N = w_d phi'_E + eps'_N
+            [-wd, 0.0, wn, 0.0, 0.0, 0.0],  # r_g,E = w_n phi'_D - w_d phi'_N
+            [0.0, -wn, 0.0, 0.0, 1.0, 0.0],  # r_g,D = -w_n phi'_E + eps'_D
+            [0.0, -g, 0.0, 0.0, 0.0, 0.0],  # r_f,N = -g phi'_E
+            [g, 0.0, 0.0, 0.0, 0.0, 0.0],  # r_f,E = g phi'_N
+            [0.0, 0.0, 0.0, 0.0, 0.0, 1.0],  # r_f,D = nab_D
+        ]
+    )
 
 
 def apparent_to_true_attitude(w_ie_ned: np.ndarray, g_mps2: float) -> np.ndarray:
@@ -99,9 +101,9 @@ def apparent_to_true_attitude(w_ie_ned: np.ndarray, g_mps2: float) -> np.ndarray
     g = float(g_mps2)
     T = np.zeros((3, 9))
     T[:, 0:3] = np.eye(3)
-    T[0, 7] = -1.0 / g          # phi_N = phi'_N - nab_E/g
-    T[1, 6] = 1.0 / g           # phi_E = phi'_E + nab_N/g
-    T[2, 4] = -1.0 / wn         # phi_D = phi'_D - eps_E/w_n - w_d nab_E/(g w_n)
+    T[0, 7] = -1.0 / g  # phi_N = phi'_N - nab_E/g
+    T[1, 6] = 1.0 / g  # phi_E = phi'_E + nab_N/g
+    T[2, 4] = -1.0 / wn  # phi_D = phi'_D - eps_E/w_n - w_d nab_E/(g w_n)
     T[2, 7] = -wd / (wn * g)
     return T
 
@@ -109,7 +111,9 @@ def apparent_to_true_attitude(w_ie_ned: np.ndarray, g_mps2: float) -> np.ndarray
 class FineAligner(Aligner):
     name = "fine"
 
-    def __init__(self, site: Site, profile: SensorProfile | None = None, options: AlignerOptions | None = None) -> None:
+    def __init__(
+        self, site: Site, profile: SensorProfile | None = None, options: AlignerOptions | None = None
+    ) -> None:
         super().__init__(site, profile, options)
         self.w_ie = site.earth_rate_ned_rad_s
         self.g_mps2 = site.gravity_mps2
@@ -165,7 +169,9 @@ class FineAligner(Aligner):
         prior, basis = self._priors()
         basis = basis.replace("measured noise", "measured noise (" + est.basis + ")")
         info_prior = np.zeros(6)
-        info_prior[3:] = 1.0 / np.maximum(prior[[3, 5, 8]], [MIN_GYRO_MEAN_VAR, MIN_GYRO_MEAN_VAR, MIN_ACCEL_MEAN_VAR])
+        info_prior[3:] = 1.0 / np.maximum(
+            prior[[3, 5, 8]], [MIN_GYRO_MEAN_VAR, MIN_GYRO_MEAN_VAR, MIN_ACCEL_MEAN_VAR]
+        )
         H = self.H
         Rinv_H = np.linalg.solve(R, H)
         Lam = H.T @ Rinv_H + np.diag(info_prior)
@@ -192,10 +198,17 @@ class FineAligner(Aligner):
             samples=acc.n,
             duration_s=acc.duration_s,
             sigma_basis=basis,
-            details={"state": "solved", "states": 9,
-                     "attitude_covariance_rad2": Pt,
-                     "gyro_bias_sigma_ned_dph": [float(sig[3]) / RAD_S_PER_DPH, None, float(sig[4]) / RAD_S_PER_DPH],
-                     "accel_bias_sigma_ned_ug": [None, None, float(sig[5]) / MPS2_PER_UG],
-                     "means": est.details,
-                     "consistency": consistency_check(C_nb.T, w, f, self.site, cov_in)},
+            details={
+                "state": "solved",
+                "states": 9,
+                "attitude_covariance_rad2": Pt,
+                "gyro_bias_sigma_ned_dph": [
+                    float(sig[3]) / RAD_S_PER_DPH,
+                    None,
+                    float(sig[4]) / RAD_S_PER_DPH,
+                ],
+                "accel_bias_sigma_ned_ug": [None, None, float(sig[5]) / MPS2_PER_UG],
+                "means": est.details,
+                "consistency": consistency_check(C_nb.T, w, f, self.site, cov_in),
+            },
         )

@@ -30,29 +30,34 @@ rule.
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Annotated, Any, Literal, TYPE_CHECKING
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
 from pydantic import model_validator
 
-from ..ranges import Bounded
 from ..constants import MPS2_PER_UG, RAD_S_PER_DPH
 from ..earth import Site
-from ..samples import ImuBlock
 from ..errors import AlignmentError
+from ..quat import log_so3, quat_to_dcm
+from ..ranges import Bounded
+from ..samples import ImuBlock
+from ..strapdown import BodyFrameIntegrator, major_interval
 from .base import SWAYING_OK, Aligner, AlignerOptions, Solution
 from .sway_filter import DISP, EPS, NAB, PSI, FilterNoise, SwayFilter
 from .sway_model import GravityIntegrals, WahbaSums, accel_flicker_heading_var_rad2, c_n0_n
-from ..quat import log_so3, quat_to_dcm
-from ..strapdown import BodyFrameIntegrator, major_interval
 
 if TYPE_CHECKING:
     from ..sensor_profile import SensorProfile
 
 #: Used when no sensor profile is given (FOG class; the sigma basis says so).
-DEFAULT_NOISE = {"gyro_arw_dpsh": 0.001, "accel_vrw_ug_sqrt_hz": 10.0,
-                 "gyro_bias_dph": 0.02, "accel_bias_ug": 50.0,
-                 "gyro_bias_instability_dph": 0.005, "accel_bias_instability_ug": 10.0}
+DEFAULT_NOISE = {
+    "gyro_arw_dpsh": 0.001,
+    "accel_vrw_ug_sqrt_hz": 10.0,
+    "gyro_bias_dph": 0.02,
+    "accel_bias_ug": 50.0,
+    "gyro_bias_instability_dph": 0.005,
+    "accel_bias_instability_ug": 10.0,
+}
 #: The bias-instability drift as a random walk with var(b(t+T) - b(t)) = 2 B^2 at T = 120 s (the
 #: reference the 12-state fine filter used before it became a constant-state filter).
 BIAS_DRIFT_REF_S = 120.0
@@ -141,12 +146,12 @@ class _SubEpochDisplacement:
         buf = np.vstack([self.buf, pos_b0])
         k = len(buf) // self.w
         if k:
-            chunks = buf[:k * self.w].reshape(k, self.w, 3)
+            chunks = buf[: k * self.w].reshape(k, self.w, 3)
             chunks = chunks - chunks[:, :1, :]  # the chunk's own origin: small numbers for the fit
             r = np.einsum("ij,kjc->kic", self.proj, chunks)
             self.S += np.einsum("kia,kib->ab", r, r)
             self.dof += k * (self.w - _SUB_EPOCH_POLY)
-        self.buf = buf[k * self.w:].copy()
+        self.buf = buf[k * self.w :].copy()
 
     @property
     def cov_b0_m2(self) -> np.ndarray:
@@ -177,8 +182,14 @@ class _Epochs:
         prev = None
         for i in ends:
             c_tot = c_cum[i] - (c_cum[prev] if prev is not None else 0.0)
-            epochs.append({"t": float(t_end[out["end"][i]]), "vel": out["vel_b0"][i].copy(),
-                           "pos": out["pos_b0"][i].copy(), "C_mean": c_tot / self.m})
+            epochs.append(
+                {
+                    "t": float(t_end[out["end"][i]]),
+                    "vel": out["vel_b0"][i].copy(),
+                    "pos": out["pos_b0"][i].copy(),
+                    "C_mean": c_tot / self.m,
+                }
+            )
             prev = i
         if len(ends):
             self.c_sum = c_cum[-1] - c_cum[ends[-1]]
@@ -209,8 +220,10 @@ class SwayOptions(AlignerOptions):
     @model_validator(mode="after")
     def _coarse_epochs(self) -> SwayOptions:
         if self.coarse_s < 4 * self.epoch_s:
-            raise ValueError(f"coarse_s: must be at least 4 epochs (4 x epoch_s = {4 * self.epoch_s:g} s), "
-                             f"got {self.coarse_s:g}")
+            raise ValueError(
+                f"coarse_s: must be at least 4 epochs (4 x epoch_s = {4 * self.epoch_s:g} s), "
+                f"got {self.coarse_s:g}"
+            )
         return self
 
 
@@ -222,7 +235,9 @@ class SwayAligner(Aligner):
     needs = SWAYING_OK
     attitude_at_latest_sample = True
 
-    def __init__(self, site: Site, profile: SensorProfile | None = None, options: SwayOptions | None = None) -> None:
+    def __init__(
+        self, site: Site, profile: SensorProfile | None = None, options: SwayOptions | None = None
+    ) -> None:
         o: SwayOptions = self.checked_options(options)
         self.epoch_s, self.coarse_s, self.sampling = float(o.epoch_s), float(o.coarse_s), o.sampling
         self.max_coarse_s, self.start_sigma_rad = float(o.max_coarse_s), np.radians(o.start_sigma_deg)
@@ -236,7 +251,9 @@ class SwayAligner(Aligner):
         self.filter: SwayFilter | None = None  # the bank's first (measured-noise) filter
         self.bank: list[SwayFilter] = []  # the noise hypotheses, noisiest first (NOISE_SCALE_STEP)
         self.pending: list[dict[str, Any]] = []  # epochs before the filter starts (bounded by coarse_s)
-        self._provisional: tuple[int, SwayFilter | None] | None = None  # (sums.n, filter) of the last iterated start
+        self._provisional: tuple[int, SwayFilter | None] | None = (
+            None  # (sums.n, filter) of the last iterated start
+        )
         self.epochs: _Epochs | None = None
         self.t_start: float | None = None
         self.t_prev: float | None = None
@@ -266,7 +283,9 @@ class SwayAligner(Aligner):
         if len(block) == 0:
             return
         if self.t_prev is None and len(block) < 2:
-            raise AlignmentError("sway: the first block needs at least 2 samples (to know the sample interval)")
+            raise AlignmentError(
+                "sway: the first block needs at least 2 samples (to know the sample interval)"
+            )
         g, a = block.gyro_rad_s.copy(), block.accel_mps2.copy()
         bad = ~block.valid
         if bad.any():  # hold the last valid sample across a flagged one
@@ -325,9 +344,9 @@ class SwayAligner(Aligner):
         # pairs
         y = x[k:] if self.pair_left is None else np.vstack([self.pair_left, x[k:]])
         npair = len(y) // 2
-        self.pair_left = y[2 * npair:].copy() if len(y) % 2 else None
+        self.pair_left = y[2 * npair :].copy() if len(y) % 2 else None
         if npair:
-            pm = 0.5 * (y[0:2 * npair:2] + y[1:2 * npair:2])
+            pm = 0.5 * (y[0 : 2 * npair : 2] + y[1 : 2 * npair : 2])
             z = pm if self.tail2 is None else np.vstack([self.tail2, pm])
             if len(z) >= 5:
                 d4b = np.diff(z, 4, axis=0)
@@ -396,7 +415,7 @@ class SwayAligner(Aligner):
         if not ratio > NOISE_SCALE_STEP:
             return [1.0]
         k = min(int(np.ceil(np.log(ratio) / np.log(NOISE_SCALE_STEP))), NOISE_BANK_MAX - 1)
-        return [NOISE_SCALE_STEP ** -j for j in range(k + 1)]
+        return [NOISE_SCALE_STEP**-j for j in range(k + 1)]
 
     def sub_epoch_displacement_n0_m2(self, C_b0n0: np.ndarray, vrw_mps_sqrt_s: float = 0.0) -> np.ndarray:
         """Covariance (n0, m^2) of the displacement faster than the epochs
@@ -411,8 +430,13 @@ class SwayAligner(Aligner):
         lam = np.clip(lam - self.sub_epoch.white_gain_s3 * vrw_mps_sqrt_s**2, 0.0, None)
         return (vec * lam) @ vec.T
 
-    def _noise(self, displacement_sigma_m: Any, heading_prior_rad: float,
-               displacement_period_s: Any, noise_scale: float = 1.0) -> tuple[FilterNoise, str]:
+    def _noise(
+        self,
+        displacement_sigma_m: Any,
+        heading_prior_rad: float,
+        displacement_period_s: Any,
+        noise_scale: float = 1.0,
+    ) -> tuple[FilterNoise, str]:
         d = np.pi / 180.0
         p = self.profile
         if p is not None:
@@ -425,7 +449,10 @@ class SwayAligner(Aligner):
             dn = DEFAULT_NOISE
             arw, vrw = dn["gyro_arw_dpsh"] * d / 60.0, dn["accel_vrw_ug_sqrt_hz"] * MPS2_PER_UG
             bg, ba = dn["gyro_bias_dph"] * RAD_S_PER_DPH, dn["accel_bias_ug"] * MPS2_PER_UG
-            big, ba_i = dn["gyro_bias_instability_dph"] * RAD_S_PER_DPH, dn["accel_bias_instability_ug"] * MPS2_PER_UG
+            big, ba_i = (
+                dn["gyro_bias_instability_dph"] * RAD_S_PER_DPH,
+                dn["accel_bias_instability_ug"] * MPS2_PER_UG,
+            )
             bia = ba_i
             basis = "filter covariance: measured noise + assumed FOG-class biases (no sensor profile)"
         m_arw, m_vrw = self.white_noise()
@@ -433,16 +460,22 @@ class SwayAligner(Aligner):
         if not self.gyro_noise_white():
             m_arw *= noise_scale
         if noise_scale < 1.0:
-            basis = basis.replace("measured noise", f"measured noise (high-rate white noise x {noise_scale:.3g}, "
-                                                    "as the innovations show it)")
+            basis = basis.replace(
+                "measured noise",
+                f"measured noise (high-rate white noise x {noise_scale:.3g}, as the innovations show it)",
+            )
         noise = FilterNoise(
-            gyro_arw_rad_sqrt_s=max(arw, m_arw), accel_vrw_mps_sqrt_s=max(vrw, m_vrw),
-            gyro_bias_sigma_rad_s=float(np.hypot(bg, big)), accel_bias_sigma_mps2=float(np.hypot(ba, bia)),
+            gyro_arw_rad_sqrt_s=max(arw, m_arw),
+            accel_vrw_mps_sqrt_s=max(vrw, m_vrw),
+            gyro_bias_sigma_rad_s=float(np.hypot(bg, big)),
+            accel_bias_sigma_mps2=float(np.hypot(ba, bia)),
             gyro_bias_drift_rad_s_sqrt_s=big * np.sqrt(2.0 / BIAS_DRIFT_REF_S),
             accel_bias_drift_mps2_sqrt_s=bia * np.sqrt(2.0 / BIAS_DRIFT_REF_S),
-            displacement_sigma_m=_triple(displacement_sigma_m), sway_period_s=_triple(displacement_period_s),
+            displacement_sigma_m=_triple(displacement_sigma_m),
+            sway_period_s=_triple(displacement_period_s),
             sway_damping=self.displacement_damping,
-            heading_prior_rad=float(heading_prior_rad))
+            heading_prior_rad=float(heading_prior_rad),
+        )
         return noise, basis
 
     def _coarse_converged(self, ep: dict[str, Any]) -> bool:
@@ -472,13 +505,16 @@ class SwayAligner(Aligner):
         try:
             return self.sums.solve()
         except ValueError:
-            raise AlignmentError(f"sway: too little data: {self.sums.n} epochs of {self.epoch_s:g} s, need 4") from None
+            raise AlignmentError(
+                f"sway: too little data: {self.sums.n} epochs of {self.epoch_s:g} s, need 4"
+            ) from None
 
-    def _start_filter(self, C: np.ndarray | None = None, heading_prior: float | None = None,
-                      noise_scale: float = 1.0) -> SwayFilter:
+    def _start_filter(
+        self, C: np.ndarray | None = None, heading_prior: float | None = None, noise_scale: float = 1.0
+    ) -> SwayFilter:
         """A filter from the coarse solution (or from ``C``), run over the pending epochs (they are
         not consumed: ``_epoch`` drops them once the filter is kept)."""
-        C0, resid, cov = self.coarse()
+        C0, _resid, cov = self.coarse()
         if C is None:
             C = C0
         if heading_prior is None:
@@ -488,9 +524,12 @@ class SwayAligner(Aligner):
         sub = self.sub_epoch_displacement_n0_m2(C, noise.accel_vrw_mps_sqrt_s)
         if float(np.max(np.diag(sub))) > noise.position_noise_m**2:  # below: within the model's own allowance
             noise = replace(noise, sub_epoch_displacement_cov_m2=tuple(float(x) for x in sub.ravel()))
-        self.displacement_model = {"period_s": [float(x) for x in period_s], "sigma_m": list(noise.displacement_sigma_m),
-                                   "damping": self.displacement_damping,
-                                   "sub_epoch_rms_n0_m": [float(x) for x in np.sqrt(np.diag(sub))]}
+        self.displacement_model = {
+            "period_s": [float(x) for x in period_s],
+            "sigma_m": list(noise.displacement_sigma_m),
+            "damping": self.displacement_damping,
+            "sub_epoch_rms_n0_m": [float(x) for x in np.sqrt(np.diag(sub))],
+        }
         kf = SwayFilter(C, self.site.earth_rate_ned_rad_s, noise)
         kf.noise_scale, kf.basis = float(noise_scale), basis
         prev = {"t": 0.0, "vel": np.zeros(3), "pos": np.zeros(3), "g1": np.zeros(3), "g2": np.zeros(3)}
@@ -499,8 +538,9 @@ class SwayAligner(Aligner):
         kf.prev_epoch = prev
         return kf
 
-    def _start_bank(self, C: np.ndarray | None = None, heading_prior: float | None = None,
-                    first: SwayFilter | None = None) -> list[SwayFilter]:
+    def _start_bank(
+        self, C: np.ndarray | None = None, heading_prior: float | None = None, first: SwayFilter | None = None
+    ) -> list[SwayFilter]:
         """One filter per noise hypothesis (:meth:`noise_scales`), noisiest first; ``first``:
         the scale-1 filter when it is already run."""
         scales = self.noise_scales()
@@ -524,7 +564,7 @@ class SwayAligner(Aligner):
         if len(bank) <= 3 or bank[0].epochs < NOISE_BANK_PRUNE_EPOCHS:
             return
         c = min(max(self._chosen(bank), 1), len(bank) - 2)
-        self.bank = bank[c - 1:c + 2]
+        self.bank = bank[c - 1 : c + 2]
         self.filter = self.bank[0]
 
     def _displacement_spectrum(self, C: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -541,15 +581,24 @@ class SwayAligner(Aligner):
         dr = np.diff(r_n, axis=0) / np.diff(t)[:, None]
         var_x = np.array([np.mean(np.sum(r_n[:, :2] ** 2, 1)), np.mean(r_n[:, 2] ** 2)])
         var_v = np.array([np.mean(np.sum(dr[:, :2] ** 2, 1)), np.mean(dr[:, 2] ** 2)])
-        period = np.clip(2.0 * np.pi * np.sqrt(var_x / np.maximum(var_v, 1e-30)), *DISPLACEMENT_PERIOD_RANGE_S)
+        period = np.clip(
+            2.0 * np.pi * np.sqrt(var_x / np.maximum(var_v, 1e-30)), *DISPLACEMENT_PERIOD_RANGE_S
+        )
         return period[[0, 0, 1]], np.sqrt(var_x)[[0, 0, 1]]
 
     def _filter_step(self, kf: SwayFilter, pe: dict[str, Any], ep: dict[str, Any]) -> dict[str, Any]:
         dt = ep["t"] - pe["t"]
         d_alpha = ep["vel"] - pe["vel"]
         d_pos = ep["pos"] - pe["pos"] - pe["vel"] * dt
-        kf.step(dt, d_alpha, d_pos, ep["C_mean"], ep["g1"] - pe["g1"], ep["g2"] - pe["g2"] - pe["g1"] * dt,
-                c_n0_n(self.site, ep["t"]))
+        kf.step(
+            dt,
+            d_alpha,
+            d_pos,
+            ep["C_mean"],
+            ep["g1"] - pe["g1"],
+            ep["g2"] - pe["g2"] - pe["g1"] * dt,
+            c_n0_n(self.site, ep["t"]),
+        )
         return ep
 
     # ---------------------------------------------------------------- output
@@ -559,13 +608,21 @@ class SwayAligner(Aligner):
         C_n0_n = c_n0_n(self.site, self.t_last).T
         P_att = C_n0_n @ cov @ C_n0_n.T * COARSE_SIGMA_INFLATION**2
         return Solution(
-            method=self.name, C_bn=(C_n0_n @ C @ self.C_last).T,
+            method=self.name,
+            C_bn=(C_n0_n @ C @ self.C_last).T,
             heading_sigma_deg=float(np.degrees(np.sqrt(P_att[2, 2]))),
             tilt_sigma_deg=float(np.degrees(np.sqrt(P_att[0, 0] + P_att[1, 1]))),
-            samples=self.n, duration_s=self.t_last,
+            samples=self.n,
+            duration_s=self.t_last,
             sigma_basis="coarse fit residuals (fine filter not started yet)",
-            details={"stage": "coarse", "attitude_covariance_rad2": P_att, "epochs": int(self.sums.n),
-                     "displacement_rms_m": list(resid), "invalid_samples_held": self.invalid})
+            details={
+                "stage": "coarse",
+                "attitude_covariance_rad2": P_att,
+                "epochs": int(self.sums.n),
+                "displacement_rms_m": list(resid),
+                "invalid_samples_held": self.invalid,
+            },
+        )
 
     def _iterated_start(self) -> SwayFilter | None:
         """Before the filter has started: the filter over the pending epochs, re-linearised
@@ -586,8 +643,9 @@ class SwayAligner(Aligner):
             moved = abs(float(log_so3(kf.C @ C.T)[2]))
             C = kf.C
             if moved < 0.1 * float(np.sqrt(kf.P[2, 2])):
-                ok = (float(np.sqrt(kf.P[2, 2])) < max(self.start_sigma_rad, coarse_sigma)
-                      and float(np.max(kf.nis_sum)) < PROVISIONAL_NIS_MAX * max(kf.epochs, 1))
+                ok = float(np.sqrt(kf.P[2, 2])) < max(self.start_sigma_rad, coarse_sigma) and float(
+                    np.max(kf.nis_sum)
+                ) < PROVISIONAL_NIS_MAX * max(kf.epochs, 1)
                 if not ok:
                     return None
                 bank = self._start_bank(C_in, prior, first=kf)
@@ -625,8 +683,9 @@ class SwayAligner(Aligner):
         # the filter's random-walk drift stands for the bias instability at 120 s; a flicker's
         # ramp over a shorter window is up to twice its sigma and reads as heading
         # (sway_model.accel_flicker_heading_var_rad2): added to the heading variance
-        flicker_var = accel_flicker_heading_var_rad2(self._accel_instability_mps2(), kf.nz.accel_bias_drift_mps2_sqrt_s,
-                                                     self.site, self.t_last)
+        flicker_var = accel_flicker_heading_var_rad2(
+            self._accel_instability_mps2(), kf.nz.accel_bias_drift_mps2_sqrt_s, self.site, self.t_last
+        )
         P_att = P_att.copy()
         P_att[2, 2] += flicker_var
         P_eps = C_nb @ kf.P[EPS, EPS] @ C_nb.T
@@ -650,15 +709,25 @@ class SwayAligner(Aligner):
                 "epochs": int(self.sums.n),
                 "filter_epochs": int(kf.epochs),
                 "displacement_model": self.displacement_model,
-                "innovation_nis_mean": list(kf.nis_sum / max(kf.epochs, 1)),  # ~1 per axis if the model is right
+                "innovation_nis_mean": list(
+                    kf.nis_sum / max(kf.epochs, 1)
+                ),  # ~1 per axis if the model is right
                 "displacement_estimate_ned_m": list(kf.C_e @ kf.x[DISP]),
-                "white_noise_measured": dict(zip(("gyro_rad_sqrt_s", "accel_mps_sqrt_s"), self.white_noise())),
-                "white_noise_density_ratio_2dt": dict(zip(("gyro", "accel"), self.density_ratio())),
-                "white_noise_used": {"gyro_rad_sqrt_s": kf.nz.gyro_arw_rad_sqrt_s,
-                                     "accel_mps_sqrt_s": kf.nz.accel_vrw_mps_sqrt_s,
-                                     "scale_of_measured": kf.noise_scale},
-                "noise_hypotheses": [{"scale_of_measured": f.noise_scale, "innovation_nis_max": f.nis_max}
-                                     for f in (self.bank if kf in self.bank else [kf])],
+                "white_noise_measured": dict(
+                    zip(("gyro_rad_sqrt_s", "accel_mps_sqrt_s"), self.white_noise(), strict=True)
+                ),
+                "white_noise_density_ratio_2dt": dict(
+                    zip(("gyro", "accel"), self.density_ratio(), strict=True)
+                ),
+                "white_noise_used": {
+                    "gyro_rad_sqrt_s": kf.nz.gyro_arw_rad_sqrt_s,
+                    "accel_mps_sqrt_s": kf.nz.accel_vrw_mps_sqrt_s,
+                    "scale_of_measured": kf.noise_scale,
+                },
+                "noise_hypotheses": [
+                    {"scale_of_measured": f.noise_scale, "innovation_nis_max": f.nis_max}
+                    for f in (self.bank if kf in self.bank else [kf])
+                ],
                 "invalid_samples_held": self.invalid,
             },
         )

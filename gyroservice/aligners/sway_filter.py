@@ -33,10 +33,9 @@ epoch length.
 
 from __future__ import annotations
 
-from typing import Any
-
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import Any
 
 import numpy as np
 
@@ -61,7 +60,7 @@ def block_diag(*mats: np.ndarray) -> np.ndarray:
     out = np.zeros((sum(m.shape[0] for m in mats), sum(m.shape[1] for m in mats)))
     r = c = 0
     for m in mats:
-        out[r:r + m.shape[0], c:c + m.shape[1]] = m
+        out[r : r + m.shape[0], c : c + m.shape[1]] = m
         r, c = r + m.shape[0], c + m.shape[1]
     return out
 
@@ -91,7 +90,9 @@ def expm(M: np.ndarray) -> np.ndarray:
     return out
 
 
-def displacement_model(w0_rad_s: float, zeta: float, order: int = DISPLACEMENT_ORDER) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def displacement_model(
+    w0_rad_s: float, zeta: float, order: int = DISPLACEMENT_ORDER
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One axis of the hull's displacement: ``order`` resonators
     x'' + 2 zeta w0 x' + w0^2 x = u in series, each driven by the previous one's
     rate (the first by white noise of unit intensity), the displacement the last
@@ -103,10 +104,12 @@ def displacement_model(w0_rad_s: float, zeta: float, order: int = DISPLACEMENT_O
     for k in range(order):
         i = 2 * k
         F[i, i + 1] = 1.0
-        F[i + 1, i] = -w0_rad_s**2
+        F[i + 1, i] = -(w0_rad_s**2)
         F[i + 1, i + 1] = -2.0 * zeta * w0_rad_s
         if k:
-            F[i + 1, i - 1] = 2.0 * zeta * w0_rad_s  # driven by the previous resonator's rate (unit gain at w0)
+            F[i + 1, i - 1] = (
+                2.0 * zeta * w0_rad_s
+            )  # driven by the previous resonator's rate (unit gain at w0)
     b = np.zeros(m)
     b[1] = 1.0
     c = np.zeros(m)
@@ -173,17 +176,26 @@ class InsDiscretisation:
 
     _TERMS = 8
 
-    def __init__(self, dt: float, w_ie_n0: np.ndarray, q_psi: float, q_dv: float, q_eps: float, q_nab: float) -> None:
+    def __init__(
+        self, dt: float, w_ie_n0: np.ndarray, q_psi: float, q_dv: float, q_eps: float, q_nab: float
+    ) -> None:
         from math import factorial
 
         W = -skew(w_ie_n0)
         Wk = [np.linalg.matrix_power(W, k) for k in range(self._TERMS)]
 
         def moment(j: int, a: int) -> np.ndarray:  # int_0^dt s^a phi_j(s) ds
-            return sum((Wk[k] * dt ** (k + j + a + 1) / (factorial(k + j) * (k + j + a + 1)) for k in range(self._TERMS)),
-                       np.zeros((3, 3)))
+            return sum(
+                (
+                    Wk[k] * dt ** (k + j + a + 1) / (factorial(k + j) * (k + j + a + 1))
+                    for k in range(self._TERMS)
+                ),
+                np.zeros((3, 3)),
+            )
 
-        def kron_moment(i: int, j: int) -> np.ndarray:  # int_0^dt phi_i(s) (x) phi_j(s) ds: vec(phi_i X phi_j^T), row-major
+        def kron_moment(
+            i: int, j: int
+        ) -> np.ndarray:  # int_0^dt phi_i(s) (x) phi_j(s) ds: vec(phi_i X phi_j^T), row-major
             out = np.zeros((9, 9))
             for k in range(self._TERMS):
                 for m in range(self._TERMS - k):
@@ -192,7 +204,9 @@ class InsDiscretisation:
             return out
 
         def phi(j: int) -> np.ndarray:
-            return sum((Wk[k] * dt ** (k + j) / factorial(k + j) for k in range(self._TERMS)), np.zeros((3, 3)))
+            return sum(
+                (Wk[k] * dt ** (k + j) / factorial(k + j) for k in range(self._TERMS)), np.zeros((3, 3))
+            )
 
         self.dt = dt
         self.q = (q_psi, q_dv, q_eps, q_nab)
@@ -205,8 +219,12 @@ class InsDiscretisation:
         self.phi_C = np.stack([phi(1), phi(2)])  # ... of the nab column (times C_bn0)
         # Q_d's (dv, dv), (dv, dp), (dp, dp) blocks, stacked, as a linear map of [A A^T, B B^T, C C^T]
         pairs = ((1, 1), (1, 2), (2, 2))
-        self.L = np.block([[q_psi * kron_moment(i, j), q_eps * kron_moment(i + 1, j + 1), q_nab * kron_moment(i, j)]
-                           for i, j in pairs])
+        self.L = np.block(
+            [
+                [q_psi * kron_moment(i, j), q_eps * kron_moment(i + 1, j + 1), q_nab * kron_moment(i, j)]
+                for i, j in pairs
+            ]
+        )
         eye = np.eye(3).ravel()
         self.L_const = np.concatenate([q_dv * kron_moment(i - 1, j - 1) @ eye for i, j in pairs])
         Q = np.zeros((N_INS, N_INS))
@@ -223,7 +241,9 @@ class InsDiscretisation:
         self.psi_eps_C = -q_eps * dt**2 / 2.0
         self._linear_map()
 
-    def _blocks(self, f: np.ndarray, C: np.ndarray, B: np.ndarray, X: np.ndarray, CBt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _blocks(
+        self, f: np.ndarray, C: np.ndarray, B: np.ndarray, X: np.ndarray, CBt: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
         """Phi and the upper triangle of Q_d from the epoch's f_n0, C = C_bn0, B = A C,
         X = [A A^T, B B^T, C C^T], CBt = C B^T, each entering linearly."""
         A = skew(f)
@@ -265,7 +285,13 @@ class InsDiscretisation:
 
     @staticmethod
     def _unpack(z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        return z[0:3], z[3:12].reshape(3, 3), z[12:21].reshape(3, 3), z[21:48].reshape(3, 3, 3), z[48:57].reshape(3, 3)
+        return (
+            z[0:3],
+            z[3:12].reshape(3, 3),
+            z[12:21].reshape(3, 3),
+            z[21:48].reshape(3, 3, 3),
+            z[48:57].reshape(3, 3),
+        )
 
     def __call__(self, f_n0: np.ndarray, C_bn0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Phi (15, 15) and Q_d (15, 15) for the epoch's specific force (n0, m/s^2) and mean
@@ -282,7 +308,7 @@ class InsDiscretisation:
         Q = self.base[n2:].reshape(N_INS, N_INS) + self.base[n2:].reshape(N_INS, N_INS).T
         Q[np.diag_indices(N_INS)] *= 0.5
         Phi.flat[self.phi_idx] += vals[: self.n_phi]
-        Q.flat[self.q_idx] += vals[self.n_phi:]
+        Q.flat[self.q_idx] += vals[self.n_phi :]
         Q.flat[self.q_idx_t] = Q.flat[self.q_idx]
         return Phi, Q
 
@@ -299,8 +325,9 @@ def _dt_key(dt: float) -> float:
 
 
 @lru_cache(maxsize=8)
-def _ins_discretisation(dt: float, w_ie_n0: tuple[float, float, float], q_psi: float, q_dv: float, q_eps: float,
-                        q_nab: float) -> InsDiscretisation:
+def _ins_discretisation(
+    dt: float, w_ie_n0: tuple[float, float, float], q_psi: float, q_dv: float, q_eps: float, q_nab: float
+) -> InsDiscretisation:
     """Shared between filters (a restart, the iterated start's passes): ~10 ms to build."""
     return InsDiscretisation(dt, np.array(w_ie_n0), q_psi, q_dv, q_eps, q_nab)
 
@@ -335,7 +362,9 @@ class SwayFilter:
         self.F_e = block_diag(*[F for F, _, _ in models])
         B_e = block_diag(*[b[:, None] for _, b, _ in models])
         self.Qc_e = B_e @ B_e.T
-        self.C_e = block_diag(*[(s_ * c)[None, :] for (_, _, c), s_ in zip(models, sig_e)])  # (3, 3m)
+        self.C_e = block_diag(
+            *[(s_ * c)[None, :] for (_, _, c), s_ in zip(models, sig_e, strict=True)]
+        )  # (3, 3m)
         P_e = block_diag(*[lyapunov(F, np.outer(b, b)) for F, b, _ in models])  # stationary prior, per axis
         P = np.zeros(N_STATES)
         P[0:2] = noise.tilt_prior_rad**2
@@ -359,7 +388,9 @@ class SwayFilter:
         self._osc_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
         self._ins_cache: dict[float, InsDiscretisation] = {}
         self._tpl_cache: dict[float, tuple[np.ndarray, np.ndarray]] = {}
-        self.prev_epoch: dict[str, Any] | None = None  # the last epoch record the filter consumed (set by the aligner)
+        self.prev_epoch: dict[str, Any] | None = (
+            None  # the last epoch record the filter consumed (set by the aligner)
+        )
         #: the factor on the measured high-rate white noise this filter's noise was built with (the
         #: aligner's bank of noise hypotheses) and the sigma basis that goes with it (set by the aligner)
         self.noise_scale = 1.0
@@ -389,8 +420,13 @@ class SwayFilter:
         if ins is None:
             nz = self.nz
             ins = self._ins_cache[key] = _ins_discretisation(
-                key, tuple(float(w) for w in self.w_ie), nz.gyro_arw_rad_sqrt_s**2, nz.accel_vrw_mps_sqrt_s**2,
-                nz.gyro_bias_drift_rad_s_sqrt_s**2, nz.accel_bias_drift_mps2_sqrt_s**2)
+                key,
+                tuple(float(w) for w in self.w_ie),
+                nz.gyro_arw_rad_sqrt_s**2,
+                nz.accel_vrw_mps_sqrt_s**2,
+                nz.gyro_bias_drift_rad_s_sqrt_s**2,
+                nz.accel_bias_drift_mps2_sqrt_s**2,
+            )
         Phi_i, Q_i = ins(f_n0, C_bn0)
         tpl = self._tpl_cache.get(key)
         if tpl is None:  # the displacement blocks, fixed for an epoch length
@@ -401,8 +437,16 @@ class SwayFilter:
         Phi[:N_INS, :N_INS], Qd[:N_INS, :N_INS] = Phi_i, Q_i
         return Phi, Qd
 
-    def step(self, dt: float, d_alpha_b0: np.ndarray, d_pos_b0: np.ndarray, C_mean_bb0: np.ndarray,
-             dG1: np.ndarray, dG2: np.ndarray, C_n_n0: np.ndarray | None = None) -> None:
+    def step(
+        self,
+        dt: float,
+        d_alpha_b0: np.ndarray,
+        d_pos_b0: np.ndarray,
+        C_mean_bb0: np.ndarray,
+        dG1: np.ndarray,
+        dG2: np.ndarray,
+        C_n_n0: np.ndarray | None = None,
+    ) -> None:
         """One epoch: mechanise, predict, update with the position, feed back.
         ``C_n_n0`` (n(t) -> n0 at the epoch's end) resolves the hull's displacement,
         modelled per local axis (heave along the local down), in n0: over 300 s the

@@ -46,8 +46,11 @@ class GravityIntegrals:
         one_m_cos = 2.0 * np.sin(0.5 * th) ** 2
         s_w = np.sin(th) / W
         g1 = np.outer(s_w, self.g_n) + np.outer(one_m_cos / W, self.uxg) + np.outer(t - s_w, self.uug)
-        g2 = (np.outer(one_m_cos / W**2, self.g_n) + np.outer((t - s_w) / W, self.uxg)
-              + np.outer(0.5 * t * t - one_m_cos / W**2, self.uug))
+        g2 = (
+            np.outer(one_m_cos / W**2, self.g_n)
+            + np.outer((t - s_w) / W, self.uxg)
+            + np.outer(0.5 * t * t - one_m_cos / W**2, self.uug)
+        )
         return g1, g2
 
     def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
@@ -58,7 +61,11 @@ class GravityIntegrals:
         one_m_cos = 2.0 * np.sin(0.5 * th) ** 2
         s_w = np.sin(th) / W
         g1 = s_w * self.g_n + one_m_cos / W * self.uxg + (t_s - s_w) * self.uug
-        g2 = one_m_cos / W**2 * self.g_n + (t_s - s_w) / W * self.uxg + (0.5 * t_s * t_s - one_m_cos / W**2) * self.uug
+        g2 = (
+            one_m_cos / W**2 * self.g_n
+            + (t_s - s_w) / W * self.uxg
+            + (0.5 * t_s * t_s - one_m_cos / W**2) * self.uug
+        )
         return g1, g2
 
 
@@ -131,7 +138,7 @@ class WahbaSums:
         if self.n < 4:
             raise ValueError("need at least 4 epochs")
         B, aa, bb = self._projected()
-        U, S, Vt = np.linalg.svd(B)
+        U, _S, Vt = np.linalg.svd(B)
         d = np.sign(np.linalg.det(U) * np.linalg.det(Vt))
         C = U @ np.diag([1.0, 1.0, d]) @ Vt
         # sum of (C a~ - b~)(C a~ - b~)^T, diagonal: per-axis residual energy
@@ -144,8 +151,9 @@ class WahbaSums:
         return C, np.sqrt(res), np.linalg.inv(info)
 
 
-def swaying_base_bound_rad(gyro_arw_rad_sqrt_s: float, accel_vrw_mps_sqrt_s: float, site: Site,
-                           duration_s: float) -> float:
+def swaying_base_bound_rad(
+    gyro_arw_rad_sqrt_s: float, accel_vrw_mps_sqrt_s: float, site: Site, duration_s: float
+) -> float:
     """Heading 1-sigma lower bound (rad) on a base whose attitude to the Earth is
     not known to be fixed, from white gyro and accelerometer noise only (no biases).
 
@@ -191,8 +199,9 @@ def _ramp_gains() -> tuple[float, float]:
     return kappa2, lambda2
 
 
-def accel_flicker_heading_var_rad2(accel_bias_instability_mps2: float, accel_drift_mps2_sqrt_s: float,
-                                   site: Site, duration_s: float) -> float:
+def accel_flicker_heading_var_rad2(
+    accel_bias_instability_mps2: float, accel_drift_mps2_sqrt_s: float, site: Site, duration_s: float
+) -> float:
     """Heading variance (rad^2) that an accelerometer bias instability of Allan-deviation floor
     ``accel_bias_instability_mps2``, a flicker (1/f) drift as a datasheet's figure means it,
     adds over a window of ``duration_s`` beyond what a random-walk drift of intensity

@@ -49,16 +49,16 @@ method). A turn smaller than ``min_turn_deg`` (default 20 deg) is refused.
 from __future__ import annotations
 
 from collections import deque
-from typing import Annotated, Any, Optional, Sequence, TYPE_CHECKING
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Annotated, Any
 
 import numpy as np
-
 from pydantic import BaseModel, model_validator
 
+from ..earth import OMEGA_IE_RAD_S, Site
 from ..errors import AlignmentError
 from ..quat import log_so3
 from ..ranges import Bounded
-from ..earth import OMEGA_IE_RAD_S, Site
 from ..samples import ImuBlock
 from ..state import BaseMotion
 from ..stationarity import StationarityMonitor
@@ -105,19 +105,21 @@ class TwoPositionOptions(AlignerOptions):
     min_turn_deg: Annotated[float, Bounded(0.1, 179, "deg")] = 20.0
     max_rate_dps: Annotated[float, Bounded(1e-4, 100, "deg/s")] = 0.1
     max_vibration_mg: Annotated[float, Bounded(1e-3, 1_000, "mg")] = 1.0
-    rate_hz: Optional[Annotated[float, Bounded(0.1, 100_000, "Hz")]] = None
+    rate_hz: Annotated[float, Bounded(0.1, 100000, "Hz")] | None = None
     #: the sensitive motion test's threshold, in sigmas of the position's noise
     motion_sigma: Annotated[float, Bounded(0.1, 1_000, "sigma")] = 8.0
     #: a "turn" smaller than this is a nudge (the position goes on), deg
     nudge_deg: Annotated[float, Bounded(0, 179, "deg")] = 2.0
     #: the second position's least length, s (at least min_window_s)
-    min_second_s: Optional[Annotated[float, Bounded(0.1, 86_400, "s")]] = None
+    min_second_s: Annotated[float, Bounded(0.1, 86400, "s")] | None = None
 
     @model_validator(mode="after")
     def _nudge_below_turn(self) -> TwoPositionOptions:
         if self.nudge_deg >= self.min_turn_deg:
-            raise ValueError(f"nudge_deg: must be smaller than min_turn_deg ({self.min_turn_deg:g}), "
-                             f"got {self.nudge_deg:g}")
+            raise ValueError(
+                f"nudge_deg: must be smaller than min_turn_deg ({self.min_turn_deg:g}), "
+                f"got {self.nudge_deg:g}"
+            )
         return self
 
 
@@ -126,10 +128,13 @@ class TwoPositionAligner(Aligner):
     Options = TwoPositionOptions
     needs = TWO_POSITIONS
 
-    def __init__(self, site: Site, profile: SensorProfile | None = None,
-                 options: TwoPositionOptions | None = None) -> None:
+    def __init__(
+        self, site: Site, profile: SensorProfile | None = None, options: TwoPositionOptions | None = None
+    ) -> None:
         o: TwoPositionOptions = self.checked_options(options)
-        self.min_second_s = float(o.min_window_s if o.min_second_s is None else max(o.min_second_s, o.min_window_s))
+        self.min_second_s = float(
+            o.min_window_s if o.min_second_s is None else max(o.min_second_s, o.min_window_s)
+        )
         self.motion_sigma = float(o.motion_sigma)
         self.nudge_deg = float(o.nudge_deg)
         self.window_s = float(o.window_s)
@@ -154,12 +159,16 @@ class TwoPositionAligner(Aligner):
         caller's: a value the user set that differs from them is refused (it cannot win,
         and overwriting it silently would hide the mistake)."""
         o = options if isinstance(options, TwoPositionOptions) else TwoPositionOptions.model_validate(options)
-        for key, theirs, where in (("window_s", context.window_s, "[stationarity] window_s"),
-                                   ("rate_hz", context.rate_hz, "[input] rate_hz")):
+        for key, theirs, where in (
+            ("window_s", context.window_s, "[stationarity] window_s"),
+            ("rate_hz", context.rate_hz, "[input] rate_hz"),
+        ):
             mine = getattr(o, key)
             if key in o.model_fields_set and mine is not None and float(mine) != float(theirs):
-                raise ValueError(f"{key}: {mine:g} differs from the classifier windows this aligner is given "
-                                 f"({theirs:g}, {where}): leave {key} out of [alignment.two-position] or change {where}")
+                raise ValueError(
+                    f"{key}: {mine:g} differs from the classifier windows this aligner is given "
+                    f"({theirs:g}, {where}): leave {key} out of [alignment.two-position] or change {where}"
+                )
 
     def bind(self, context: WindowContext) -> None:
         """The caller's windows: their length and rate (a differing ``window_s`` /
@@ -224,8 +233,14 @@ class TwoPositionAligner(Aligner):
         else:
             # its own segmentation (with the sensitive test against each position's noise) keeps
             # the classifier's fixed limits
-            self._monitor = StationarityMonitor(rate, self.profile, self.max_rate_dps, self.max_vibration_mg,
-                                                self.window_s, noise_limits=False)
+            self._monitor = StationarityMonitor(
+                rate,
+                self.profile,
+                self.max_rate_dps,
+                self.max_vibration_mg,
+                self.window_s,
+                noise_limits=False,
+            )
             self._wn = self._monitor.window_n
         self._ready = True
         self._guard_n = int(np.ceil(self.guard_s / self.window_s - 1e-9))
@@ -415,7 +430,9 @@ class TwoPositionAligner(Aligner):
         m2 = np.clip(m2, 0.0, None)
         var = m2[:, :count] / np.maximum(n_ref[:count] - 1, 1)
         sig = np.sqrt(var * (1.0 / wn + 1.0 / np.maximum(n_ref[:count], 1)))
-        sens = np.any(np.abs(d - mu[:, :count]) > self.motion_sigma * sig + 1e-9, axis=0) & (n_ref[:count] >= wn)
+        sens = np.any(np.abs(d - mu[:, :count]) > self.motion_sigma * sig + 1e-9, axis=0) & (
+            n_ref[:count] >= wn
+        )
         bad = np.flatnonzero(fail | sens)
         j = int(bad[0]) if len(bad) else count
         return j, (int(n_ref[j]), c + mu[:, j], m2[:, j])
@@ -532,7 +549,7 @@ class TwoPositionAligner(Aligner):
         Sharing (``share_position``), the FIFO's windows go into the position's means here
         (all valid; the means before them are kept, for a motion): asked at most once per
         guard_s (auto: per solve), every sample enters the means once."""
-        new = list(self._fifo)[len(self._early):]
+        new = list(self._fifo)[len(self._early) :]
         if self.share_position and all(w.valid.all() for w in new):
             if new and not self._early:
                 pos = self._pos  # (the windows out of the FIFO, flushed)
@@ -555,7 +572,7 @@ class TwoPositionAligner(Aligner):
         after it), without forming it (the accumulator's formula on the same valid samples)."""
         acc = self._pos_acc
         n, t_first, t_last = acc.n, acc.t_first, acc.t_last
-        for w in [*self._pos_wait, *list(self._fifo)[len(self._early):], *then]:
+        for w in [*self._pos_wait, *list(self._fifo)[len(self._early) :], *then]:
             if len(w) and w.valid.all():  # (the common case, without the index array)
                 n += len(w)
                 t_first = float(w.t_s[0]) if t_first is None else t_first
@@ -582,15 +599,29 @@ class TwoPositionAligner(Aligner):
         if self._phase == _TURN:
             if self._prev is None:
                 raise AlignmentError("two-position: the unit is moving; no stationary first position yet")
-            raise AlignmentError(f"two-position: turning (first position {self._prev.duration_s:.1f} s); "
-                                 "waiting for the second position")
+            raise AlignmentError(
+                f"two-position: turning (first position {self._prev.duration_s:.1f} s); "
+                "waiting for the second position"
+            )
         cur = self._current_position()
         if self._prev is None or self._link is None:
-            raise AlignmentError(f"two-position: no turn found: one stationary position of {cur.duration_s:.1f} s; "
-                                 "turn the unit by about 180 deg about the vertical and hold it still")
+            raise AlignmentError(
+                f"two-position: no turn found: one stationary position of {cur.duration_s:.1f} s; "
+                "turn the unit by about 180 deg about the vertical and hold it still"
+            )
         if cur.n < 2 or cur.duration_s < self.min_second_s:
-            raise AlignmentError(f"two-position: second position {cur.duration_s:.1f} s of the {self.min_second_s:.0f} s needed")
+            raise AlignmentError(
+                f"two-position: second position {cur.duration_s:.1f} s of the {self.min_second_s:.0f} s "
+                "needed"
+            )
         check_stationary_means(self._prev.acc, self.site)
         check_stationary_means(cur, self.site)
-        return solve_two_position(self.site, self._prev, _Position(cur), self._link, self.profile,
-                                  self.min_turn_deg, method=self.name)
+        return solve_two_position(
+            self.site,
+            self._prev,
+            _Position(cur),
+            self._link,
+            self.profile,
+            self.min_turn_deg,
+            method=self.name,
+        )

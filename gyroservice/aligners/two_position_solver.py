@@ -17,10 +17,10 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..attitude import euler_from_dcm_bn
-from ..quat import exp_so3, exp_so3_n, log_so3
 from ..constants import MPS2_PER_UG, RAD_PER_ARCSEC, RAD_S_PER_DPH
 from ..earth import Site
 from ..errors import AlignmentError
+from ..quat import exp_so3, exp_so3_n, log_so3
 from .base import MeanAccumulator, Solution
 from .coarse import triad_bn
 
@@ -59,7 +59,7 @@ class _Turn:
         self.n += len(dt)
         self.last_rate = g[-1]
 
-    def then(self, other: "_Turn") -> "_Turn":
+    def then(self, other: _Turn) -> _Turn:
         """This rotation followed by ``other`` (in place)."""
         self.S = self.S + self.R @ other.S
         self.R = self.R @ other.R
@@ -82,7 +82,9 @@ class _Position:
     def __init__(self, acc: MeanAccumulator, t_before: float | None = None) -> None:
         self.acc = acc
         # time span from the last sample before the position to its last sample
-        self.span_s = (acc.t_last - t_before) if (t_before is not None and acc.t_last is not None) else acc.duration_s
+        self.span_s = (
+            (acc.t_last - t_before) if (t_before is not None and acc.t_last is not None) else acc.duration_s
+        )
         self.n = acc.n
         est = acc.estimate()  # robust means; their variance as n x (variance of the mean)
         self.w = est.gyro_rad_s.copy()
@@ -92,9 +94,17 @@ class _Position:
         self.means = est.details
         self.duration_s = acc.duration_s
 
+
 # ---------------------------------------------------------------- the solver
-def _model(p: np.ndarray, C0: np.ndarray, R: np.ndarray, M_b: np.ndarray, E_T: np.ndarray, w_ie: np.ndarray,
-           f_n: np.ndarray) -> np.ndarray:
+def _model(
+    p: np.ndarray,
+    C0: np.ndarray,
+    R: np.ndarray,
+    M_b: np.ndarray,
+    E_T: np.ndarray,
+    w_ie: np.ndarray,
+    f_n: np.ndarray,
+) -> np.ndarray:
     C_nb2 = exp_so3(p[0:3]) @ C0
     bg, ba = p[3:6], p[6:9]
     R_true = R @ exp_so3(p[9:12] - M_b @ bg)
@@ -118,7 +128,7 @@ def _posterior(A: np.ndarray, rel_tol: float = 1e-9) -> tuple[np.ndarray, np.nda
     """Covariance (pseudo-inverse) of the whitened LS and the null-space basis (in parameter units)."""
     D = np.linalg.norm(A, axis=0)
     D[D == 0] = 1.0
-    U, s, Vt = np.linalg.svd(A / D, full_matrices=False)
+    _U, s, Vt = np.linalg.svd(A / D, full_matrices=False)
     keep = s > rel_tol * s[0]
     Vk = Vt[keep] / s[keep][:, None]
     P = (Vk.T @ Vk) / np.outer(D, D)
@@ -132,8 +142,9 @@ def _observable(c: np.ndarray, null: np.ndarray, D: np.ndarray) -> bool:
     return float(np.linalg.norm(null @ cs)) <= 1e-6 * float(np.linalg.norm(cs))
 
 
-def _weights(p1: _Position, p2: _Position, turn: _Turn, turn_deg: float,
-             profile: SensorProfile | None) -> tuple[np.ndarray, float, str]:
+def _weights(
+    p1: _Position, p2: _Position, turn: _Turn, turn_deg: float, profile: SensorProfile | None
+) -> tuple[np.ndarray, float, str]:
     """1-sigma of the 12 means (rad/s, m/s^2), of the turn link (rad), and what they include:
     the measured noise of the means plus what changes between the positions."""
     var_w = [p1.var_w / p1.n, p2.var_w / p2.n]
@@ -160,7 +171,8 @@ def _weights(p1: _Position, p2: _Position, turn: _Turn, turn_deg: float,
         basis += " (no sensor profile: bias instability not included)"
     sig = np.sqrt(np.concatenate([var_w[0], var_f[0], var_w[1], var_f[1]]))
     sig = np.maximum(sig, 1e-15)
-    # link prior: ARW over the turn (from the measured per-sample noise), scale factor and misalignment x angle
+    # link prior: ARW over the turn (from the measured per-sample noise), scale factor and misalignment x
+    # angle
     dt = turn.T / max(turn.n, 1)
     arw2 = float(np.mean(np.concatenate([p1.var_w, p2.var_w]))) * dt  # (rad/s)^2 * s = rad^2/s
     th = np.radians(turn_deg)
@@ -169,8 +181,17 @@ def _weights(p1: _Position, p2: _Position, turn: _Turn, turn_deg: float,
     return sig, float(sig_delta), basis
 
 
-def _gauss_newton(z: np.ndarray, sig: np.ndarray, sig_delta: float, C0: np.ndarray, R: np.ndarray, M_b: np.ndarray,
-                  E_T: np.ndarray, w_ie: np.ndarray, f_n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _gauss_newton(
+    z: np.ndarray,
+    sig: np.ndarray,
+    sig_delta: float,
+    C0: np.ndarray,
+    R: np.ndarray,
+    M_b: np.ndarray,
+    E_T: np.ndarray,
+    w_ie: np.ndarray,
+    f_n: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
     """Weighted Gauss-Newton from ``C0``: the attitude of position 2 (NED from body) and the
     parameter vector (its attitude part folded into the attitude, so zero)."""
     p = np.zeros(12)
@@ -193,9 +214,19 @@ def _gauss_newton(z: np.ndarray, sig: np.ndarray, sig_delta: float, C0: np.ndarr
     return Cc, p
 
 
-def _geometry_penalty(p: np.ndarray, Cc: np.ndarray, R: np.ndarray, M_b: np.ndarray, E_T: np.ndarray, w_ie: np.ndarray,
-                      f_n: np.ndarray, turn_T: float, sig: np.ndarray, sig_delta: float,
-                      Pphi: np.ndarray) -> tuple[float, np.ndarray]:
+def _geometry_penalty(
+    p: np.ndarray,
+    Cc: np.ndarray,
+    R: np.ndarray,
+    M_b: np.ndarray,
+    E_T: np.ndarray,
+    w_ie: np.ndarray,
+    f_n: np.ndarray,
+    turn_T: float,
+    sig: np.ndarray,
+    sig_delta: float,
+    Pphi: np.ndarray,
+) -> tuple[float, np.ndarray]:
     """Heading sigma over that of the ideal case with the same noise (the same first
     position, then 180 deg about the local vertical), and C_nb1 of the solution."""
     C_nb1 = E_T @ Cc @ (R @ exp_so3(p[9:12] - M_b @ p[3:6])).T
@@ -208,8 +239,15 @@ def _geometry_penalty(p: np.ndarray, Cc: np.ndarray, R: np.ndarray, M_b: np.ndar
     return penalty, C_nb1
 
 
-def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, profile: SensorProfile | None = None,
-                       min_turn_deg: float = 20.0, method: str = "two-position") -> Solution:
+def solve_two_position(
+    site: Site,
+    p1: _Position,
+    p2: _Position,
+    turn: _Turn,
+    profile: SensorProfile | None = None,
+    min_turn_deg: float = 20.0,
+    method: str = "two-position",
+) -> Solution:
     """Attitude of position 2, biases and their covariance from the two positions and the turn."""
     R = turn.R
     w_ie = site.earth_rate_ned_rad_s
@@ -223,9 +261,11 @@ def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, pr
     axis_ned = C_nb1_0 @ axis_b1
     axis_tilt_deg = float(np.degrees(np.arccos(min(1.0, abs(axis_ned[2])))))
     if turn_deg < min_turn_deg:
-        raise AlignmentError(f"two-position: the turn between the positions is {turn_deg:.1f} deg; "
-                             f"at least {min_turn_deg:.0f} deg is needed (180 deg is best): the east gyro bias "
-                             "cannot be separated from the heading with a smaller turn")
+        raise AlignmentError(
+            f"two-position: the turn between the positions is {turn_deg:.1f} deg; "
+            f"at least {min_turn_deg:.0f} deg is needed (180 deg is best): the east gyro bias "
+            "cannot be separated from the heading with a smaller turn"
+        )
 
     sig, sig_delta, basis = _weights(p1, p2, turn, turn_deg, profile)
 
@@ -242,7 +282,10 @@ def solve_two_position(site: Site, p1: _Position, p2: _Position, turn: _Turn, pr
 
     e = np.eye(12)
     if not _observable(e[2], null, D):
-        raise AlignmentError(f"two-position: heading unobservable with this turn (axis {axis_tilt_deg:.0f} deg from the vertical)")
+        raise AlignmentError(
+            f"two-position: heading unobservable with this turn (axis {axis_tilt_deg:.0f} deg from the "
+            "vertical)"
+        )
     C_nb2 = Cc
     C_bn2 = C_nb2.T
     gb, ab = [], []

@@ -20,8 +20,17 @@ if TYPE_CHECKING:
     from ..config import Config
     from ..sensor_profile import SensorProfile
 
-__all__ = ["EXIT_CONFIG", "EXIT_FAIL", "EXIT_OK", "EXIT_USAGE", "driver_names", "finite_float", "load_config", "load_profile",
-           "quiet_plugin_warnings"]
+__all__ = [
+    "EXIT_CONFIG",
+    "EXIT_FAIL",
+    "EXIT_OK",
+    "EXIT_USAGE",
+    "driver_names",
+    "finite_float",
+    "load_config",
+    "load_profile",
+    "quiet_plugin_warnings",
+]
 
 
 def finite_float(text: str) -> float:

@@ -27,9 +27,11 @@ def _refuse(method: str, event: MotionEvent) -> NoReturn:
     if event.verdict is BaseMotion.SWAYING:
         raise UserError(f"{swaying_refusal(method)}; swaying from t={event.t_s:.2f} s")
     if event.provisional:
-        raise UserError(f"data is moving at t={event.t_s:.2f} s: {event.reason}; no turn or travel was seen, but "
-                        f"method {method} needs a still base: use --method sway or auto (the default), or a "
-                        "recording where the unit stands still")
+        raise UserError(
+            f"data is moving at t={event.t_s:.2f} s: {event.reason}; no turn or travel was seen, but "
+            f"method {method} needs a still base: use --method sway or auto (the default), or a "
+            "recording where the unit stands still"
+        )
     raise UserError(f"data is moving at t={event.t_s:.2f} s: {event.reason}")
 
 
@@ -73,14 +75,16 @@ def _offline_reader(args: argparse.Namespace) -> tuple[Callable[[str], Iterator[
 def cmd_align(args: argparse.Namespace) -> int:
     """Align from ``args.file`` and print the solution (text or ``--json``)."""
     from ..aligners.base import aligner_class, make_aligner
-    from ..errors import AlignmentError
     from ..earth import Site
+    from ..errors import AlignmentError
     from ..state import BaseMotion
     from ..stationarity import StationarityMonitor, WindowCutter
 
     if args.format not in OFFLINE_FORMATS:
-        raise UserError(f"--format {args.format}: offline formats are {', '.join(OFFLINE_FORMATS)} "
-                        f"(raw logs: gyroservice replay)")
+        raise UserError(
+            f"--format {args.format}: offline formats are {', '.join(OFFLINE_FORMATS)} "
+            f"(raw logs: gyroservice replay)"
+        )
     read_blocks, FormatError = _offline_reader(args)
     if args.lat is None:
         raise UserError("--lat is required (latitude, deg) for --format csv")
@@ -90,7 +94,9 @@ def cmd_align(args: argparse.Namespace) -> int:
     if args.duration is not None and not 0 < args.duration < float("inf"):
         raise UserError(f"--duration {args.duration}: must be a finite number of seconds > 0")
     # the gate's limits: from the noise (capped at the defaults) unless the user gives them
-    noise_limits = not (args.fixed_limits or args.max_rate_dps is not None or args.max_vibration_mg is not None)
+    noise_limits = not (
+        args.fixed_limits or args.max_rate_dps is not None or args.max_vibration_mg is not None
+    )
     if args.max_rate_dps is None:
         args.max_rate_dps = 0.1
     if args.max_vibration_mg is None:
@@ -103,9 +109,14 @@ def cmd_align(args: argparse.Namespace) -> int:
     try:
         cls = aligner_class(args.method)
         # the flags go to the methods whose Options have them
-        flags = {"tf_s": args.tf, "coarse": args.coarse, "min_turn_deg": args.min_turn_deg,
-                 "max_rate_dps": args.max_rate_dps, "max_vibration_mg": args.max_vibration_mg,
-                 "noise_limits": noise_limits}
+        flags = {
+            "tf_s": args.tf,
+            "coarse": args.coarse,
+            "min_turn_deg": args.min_turn_deg,
+            "max_rate_dps": args.max_rate_dps,
+            "max_vibration_mg": args.max_vibration_mg,
+            "noise_limits": noise_limits,
+        }
         opts = {k: v for k, v in flags.items() if k in cls.Options.model_fields}
         aligner = make_aligner(args.method, site, profile, **opts)
     except (ValueError, TypeError) as exc:
@@ -119,12 +130,20 @@ def cmd_align(args: argparse.Namespace) -> int:
     held = None  # a provisional MOVING event: the horizon may yet call the base swaying
     t0 = None
     try:
-        for block in read_blocks(args.file):
+        for whole in read_blocks(args.file):
+            block = whole
             if t0 is None and len(block):
                 t0 = block.t_s[0]
-                rate = 1.0 / np.median(np.diff(block.t_s[: 1000])) if len(block) > 1 else 100.0
-                cutter = WindowCutter(StationarityMonitor(rate, profile, args.max_rate_dps, args.max_vibration_mg,
-                                                          noise_limits=noise_limits)) if gated else None
+                rate = 1.0 / np.median(np.diff(block.t_s[:1000])) if len(block) > 1 else 100.0
+                cutter = (
+                    WindowCutter(
+                        StationarityMonitor(
+                            rate, profile, args.max_rate_dps, args.max_vibration_mg, noise_limits=noise_limits
+                        )
+                    )
+                    if gated
+                    else None
+                )
             if args.duration is not None:
                 block = block.select(block.t_s < t0 + args.duration)
                 if len(block) == 0:
@@ -155,11 +174,18 @@ def cmd_align(args: argparse.Namespace) -> int:
         raise UserError(str(exc)) from None
     cons = sol.details.get("consistency")
     if cons and not cons["latitude_consistent"]:
-        print(f"gyroservice align: warning: the data imply latitude {cons['latitude_implied_deg']:.2f} deg "
-              f"(1 sigma {cons['latitude_sigma_deg']:.2f}), not {args.lat} deg: check --lat, or the unit moved", file=sys.stderr)
+        print(
+            f"gyroservice align: warning: the data imply latitude {cons['latitude_implied_deg']:.2f} deg "
+            f"(1 sigma {cons['latitude_sigma_deg']:.2f}), not {args.lat} deg: check --lat, or the unit moved",
+            file=sys.stderr,
+        )
     if cons and not cons["gravity_consistent"]:
-        print(f"gyroservice align: warning: measured specific force {cons['gravity_measured_mps2']:.5f} m/s^2 differs from "
-              f"normal gravity {cons['gravity_model_mps2']:.5f} m/s^2 at the given site: check --height/--lat", file=sys.stderr)
+        print(
+            f"gyroservice align: warning: measured specific force {cons['gravity_measured_mps2']:.5f} m/s^2 "
+            "differs from "
+            f"normal gravity {cons['gravity_model_mps2']:.5f} m/s^2 at the given site: check --height/--lat",
+            file=sys.stderr,
+        )
     if args.json:
         try:
             text = jsonsafe.dumps(sol.to_json_dict() | {"latitude_deg": args.lat}, indent=2)
@@ -168,14 +194,19 @@ def cmd_align(args: argparse.Namespace) -> int:
         print(text)
     else:
         used = f" ({sol.method_used})" if sol.method_used and sol.method_used != sol.method else ""
-        print(f"method   {sol.method}{used}\nroll     {sol.roll_deg:10.4f} deg\npitch    {sol.pitch_deg:10.4f} deg\n"
-              f"heading  {sol.heading_deg:10.4f} deg  (1 sigma {sol.heading_sigma_deg:.4f} deg, {sol.sigma_basis})\n"
-              f"samples  {sol.samples} over {sol.duration_s:.2f} s")
+        print(
+            f"method   {sol.method}{used}\nroll     {sol.roll_deg:10.4f} deg\npitch    {sol.pitch_deg:10.4f} "
+            "deg\n"
+            f"heading  {sol.heading_deg:10.4f} deg  (1 sigma {sol.heading_sigma_deg:.4f} deg, "
+            f"{sol.sigma_basis})\n"
+            f"samples  {sol.samples} over {sol.duration_s:.2f} s"
+        )
         auto = sol.details.get("auto") if isinstance(sol.details, dict) else None
         if auto and "data_used_s" in auto:
             print(f"data     {auto['data_used_s']:.0f} of {auto['window_s']:.0f} s used: {auto['because']}")
         gb, ab = sol.gyro_bias_ned_dph, sol.accel_bias_ned_ug
         if any(x is not None for x in gb):
+
             def fmt(v: float | None, u: str) -> str:
                 return "unobservable" if v is None else f"{v:+.5f} {u}"
 
@@ -184,29 +215,45 @@ def cmd_align(args: argparse.Namespace) -> int:
     return 0
 
 
-
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``align`` to the ``gyroservice`` parser."""
     a = sub.add_parser("align", help="align from a recorded file")
     a.add_argument("file")
-    a.add_argument("--format", default="csv",
-                   help="csv (t,gx,gy,gz,ax,ay,az: s, rad/s, m/s^2, body FRD) | psins (the PSINS toolbox's .imu "
-                        "counts; the site defaults to its header's)")
+    a.add_argument(
+        "--format",
+        default="csv",
+        help="csv (t,gx,gy,gz,ax,ay,az: s, rad/s, m/s^2, body FRD) | psins (the PSINS toolbox's .imu "
+        "counts; the site defaults to its header's)",
+    )
     a.add_argument("--lat", type=finite_float, default=None, help="latitude, deg (required for csv)")
-    a.add_argument("--lon", type=finite_float, default=None, help="longitude, deg (default 0, or a psins header's)")
-    a.add_argument("--height", type=finite_float, default=None, help="height, m (default 0, or a psins header's)")
-    a.add_argument("--method", default="auto",
-                   help="an installed alignment method (entry points gyroservice.aligners; "
-                        "an unknown name lists them); auto (default): the one that fits the base motion")
+    a.add_argument(
+        "--lon", type=finite_float, default=None, help="longitude, deg (default 0, or a psins header's)"
+    )
+    a.add_argument(
+        "--height", type=finite_float, default=None, help="height, m (default 0, or a psins header's)"
+    )
+    a.add_argument(
+        "--method",
+        default="auto",
+        help="an installed alignment method (entry points gyroservice.aligners; "
+        "an unknown name lists them); auto (default): the one that fits the base motion",
+    )
     a.add_argument("--duration", type=finite_float, help="use only the first S seconds")
     a.add_argument("--sensor", default=None, help="sensor profile (adds the bias floor to the sigma)")
     a.add_argument("--tf", type=finite_float, default=0.05, help="differential: free-run time T_f, s")
-    a.add_argument("--coarse", default="triad", choices=["triad", "direct"], help="differential: coarse formulation")
+    a.add_argument(
+        "--coarse", default="triad", choices=["triad", "direct"], help="differential: coarse formulation"
+    )
     a.add_argument("--max-rate-dps", type=finite_float, default=0.1, help="stationarity: rotation limit")
     a.add_argument("--max-vibration-mg", type=finite_float, default=1.0, help="stationarity: vibration limit")
-    a.add_argument("--fixed-limits", action="store_true",
-                   help="stationarity: judge the window means against --max-rate-dps / --max-vibration-mg only "
-                        "(default: 6 sigma of the noise the data or profile shows, capped by them)")
-    a.add_argument("--min-turn-deg", type=finite_float, default=20.0, help="two-position: smallest turn accepted")
+    a.add_argument(
+        "--fixed-limits",
+        action="store_true",
+        help="stationarity: judge the window means against --max-rate-dps / --max-vibration-mg only "
+        "(default: 6 sigma of the noise the data or profile shows, capped by them)",
+    )
+    a.add_argument(
+        "--min-turn-deg", type=finite_float, default=20.0, help="two-position: smallest turn accepted"
+    )
     a.add_argument("--json", action="store_true")
     a.set_defaults(func=cmd_align)

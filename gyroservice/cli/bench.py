@@ -16,7 +16,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``bench`` to the ``gyroservice`` parser."""
-    b = sub.add_parser("bench", help="the paper's comparison over its 50 scenarios; writes docs/reports/bench")
+    b = sub.add_parser(
+        "bench", help="the paper's comparison over its 50 scenarios; writes docs/reports/bench"
+    )
     b.add_argument("--out", default="docs/reports/bench")
     b.add_argument("--quick", action="store_true", help="fewer scenarios and Monte Carlo runs (smoke test)")
     b.add_argument("--raw", default=None, help="also write every scenario's raw runs to this JSON file")

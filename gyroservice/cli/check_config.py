@@ -20,7 +20,6 @@ def cmd_check_config(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``check-config`` to the ``gyroservice`` parser."""
     c = sub.add_parser("check-config", help="validate a config file and print a summary")

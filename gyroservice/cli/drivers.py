@@ -43,5 +43,7 @@ def cmd_drivers(args: argparse.Namespace) -> int:
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``drivers`` to the ``gyroservice`` parser."""
     d = sub.add_parser("drivers", help="list the installed IMU drivers: name, kind, options, distribution")
-    d.add_argument("--json", action="store_true", help="one JSON array: name, kind, options_schema, distribution")
+    d.add_argument(
+        "--json", action="store_true", help="one JSON array: name, kind, options_schema, distribution"
+    )
     d.set_defaults(func=cmd_drivers)

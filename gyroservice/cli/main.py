@@ -54,4 +54,3 @@ def _stdout_gone() -> int:
     finally:
         os.close(devnull)
     return EX_BROKEN_PIPE
-

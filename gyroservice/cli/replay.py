@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-
 from typing import TYPE_CHECKING
 
 from ..jsonsafe import dumps, nonfinite_paths
@@ -31,8 +30,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
     skipped: dict[str, int] = {}
     aid_skipped: dict[str, int] = {}
     try:
-        pipe, pub = replay(cfg, args.log, out=args.out, publish=not args.no_publish, skipped=skipped,
-                           aiding=args.aiding, aiding_skipped=aid_skipped)
+        pipe, pub = replay(
+            cfg,
+            args.log,
+            out=args.out,
+            publish=not args.no_publish,
+            skipped=skipped,
+            aiding=args.aiding,
+            aiding_skipped=aid_skipped,
+        )
     except OSError as exc:
         print(f"gyroservice replay: error: {exc}", file=sys.stderr)
         return EXIT_FAIL
@@ -77,10 +83,11 @@ def _replay_log_problem(cfg: Config, log_path: str) -> str | None:
     from ..drivers import load_driver
 
     if b"\0" in head and getattr(load_driver(cfg.input.driver), "kind", None) == "can":
-        return (f"{log_path}: is binary data, not a candump -L text log (driver {cfg.input.driver!r} "
-                f"replays candump lines; a raw .bin capture is for a serial driver)")
+        return (
+            f"{log_path}: is binary data, not a candump -L text log (driver {cfg.input.driver!r} "
+            f"replays candump lines; a raw .bin capture is for a serial driver)"
+        )
     return None
-
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -90,7 +97,12 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     p.add_argument("--config", "-c", required=True)
     p.add_argument("--out", default=None, help="write NMEA 2000 to this candump -L file only (no bus)")
     p.add_argument("--no-publish", action="store_true", help="do not publish NMEA 2000 at all")
-    p.add_argument("--aiding", default=None, metavar="FILE",
-                   help="the aiding log of the same session (aiding-*.log from the recorder): replayed at its data times")
+    p.add_argument(
+        "--aiding",
+        default=None,
+        metavar="FILE",
+        help="the aiding log of the same session (aiding-*.log from the recorder): "
+        "replayed at its data times",
+    )
     p.add_argument("--log-level", default=None)
     p.set_defaults(func=cmd_replay)

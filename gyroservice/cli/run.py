@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-
 from typing import TYPE_CHECKING
 
 from ._common import EXIT_CONFIG, EXIT_OK, load_config
@@ -35,11 +34,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         return EXIT_OK
 
 
-
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``run`` to the ``gyroservice`` parser."""
     r = sub.add_parser("run", help="run the north-finding daemon")
-    r.add_argument("--config", "-c", required=True, help="config TOML (e.g. /etc/gyroservice/gyroservice.toml)")
+    r.add_argument(
+        "--config", "-c", required=True, help="config TOML (e.g. /etc/gyroservice/gyroservice.toml)"
+    )
     r.add_argument("--log-level", default=None, help="override [logging] level")
     r.add_argument("--log-format", choices=("json", "text"), default=None, help="override [logging] format")
     r.set_defaults(func=cmd_run)

@@ -33,7 +33,11 @@ def _simulate_blocks(args: argparse.Namespace) -> tuple[Pose, ImuErrors, float, 
             raise UserError(str(exc.args[0])) from None
         pose = sc.pose
         noise = ImuErrors.from_profile(profile, biases=False) if profile is not None else ImuErrors()
-        errors = sc.with_noise(noise.gyro_arw_rad_sqrt_s, noise.accel_vrw_mps_sqrt_s) if not args.no_noise else sc.errors
+        errors = (
+            sc.with_noise(noise.gyro_arw_rad_sqrt_s, noise.accel_vrw_mps_sqrt_s)
+            if not args.no_noise
+            else sc.errors
+        )
     else:
         site = Site.from_deg(args.lat, args.lon, args.height)
         pose = Pose(site, *np.radians([args.roll, args.pitch, args.heading]))
@@ -61,12 +65,19 @@ def _simulate_blocks(args: argparse.Namespace) -> tuple[Pose, ImuErrors, float, 
     elif args.two_position:
         from ..sim.two_position import simulate_two_position
 
-        blocks = simulate_two_position(pose, errors, rate, args.duration, args.turn_deg, args.turn_s,
-                                       args.second_s if args.second_s else args.duration, seed=args.seed)
+        blocks = simulate_two_position(
+            pose,
+            errors,
+            rate,
+            args.duration,
+            args.turn_deg,
+            args.turn_s,
+            args.second_s if args.second_s else args.duration,
+            seed=args.seed,
+        )
     else:
         blocks = simulate_static(pose, errors, rate, args.duration, seed=args.seed)
     return pose, errors, rate, blocks
-
 
 
 #: simulate: the longest run (a day) and the rates a unit outputs (as the profiles' rate_hz)
@@ -98,16 +109,22 @@ def _real_unit_errors(args: argparse.Namespace, errors: ImuErrors) -> ImuErrors:
             raise UserError(f"{flag} {q}: must be a finite count size >= 0 (0: not quantised)")
     steps = {}
     if args.gyro_bias_step_dph is not None:
-        steps["gyro_bias_step_rad_s"] = _vector3(args.gyro_bias_step_dph, "--gyro-bias-step-dph") * RAD_S_PER_DPH
+        steps["gyro_bias_step_rad_s"] = (
+            _vector3(args.gyro_bias_step_dph, "--gyro-bias-step-dph") * RAD_S_PER_DPH
+        )
         steps["gyro_bias_step_t_s"] = args.bias_step_at
     if args.accel_bias_step_ug is not None:
-        steps["accel_bias_step_mps2"] = _vector3(args.accel_bias_step_ug, "--accel-bias-step-ug") * MPS2_PER_UG
+        steps["accel_bias_step_mps2"] = (
+            _vector3(args.accel_bias_step_ug, "--accel-bias-step-ug") * MPS2_PER_UG
+        )
         steps["accel_bias_step_t_s"] = args.bias_step_at
     if steps and not (np.isfinite(args.bias_step_at) and args.bias_step_at >= 0):
         raise UserError(f"--bias-step-at {args.bias_step_at}: must be a time >= 0 s from the first sample")
     if not (gq or aq or steps):
         return errors
-    return errors.with_real_unit(gyro_quantum_rad=gq * RAD_PER_ARCSEC, accel_quantum_mps=aq * MPS2_PER_UG, **steps)
+    return errors.with_real_unit(
+        gyro_quantum_rad=gq * RAD_PER_ARCSEC, accel_quantum_mps=aq * MPS2_PER_UG, **steps
+    )
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -118,7 +135,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         raise UserError(f"--rate {args.rate}: must be between {SIM_RATE_HZ[0]:g} and {SIM_RATE_HZ[1]:g} Hz")
     if not -90 <= args.lat <= 90:
         raise UserError(f"--lat {args.lat}: must be between -90 and 90 deg")
-    pose, errors, rate, blocks = _simulate_blocks(args)
+    pose, _errors, rate, blocks = _simulate_blocks(args)
     args.rate_used = rate
     fmt = args.format
     if fmt == "csv":
@@ -136,15 +153,33 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     from ..sim.stream import emit
 
     if not (args.serial or args.can or args.output):
-        raise UserError(f"--format {fmt} needs an output: --output FILE, --serial URL or --can INTERFACE:CHANNEL")
+        raise UserError(
+            f"--format {fmt} needs an output: --output FILE, --serial URL or --can INTERFACE:CHANNEL"
+        )
     try:
-        stats = emit(blocks, fmt, rate, serial_url=args.serial, can_spec=args.can, out_path=args.output,
-                     speed=args.speed, options=_driver_options(fmt, args.driver_option))
+        stats = emit(
+            blocks,
+            fmt,
+            rate,
+            serial_url=args.serial,
+            can_spec=args.can,
+            out_path=args.output,
+            speed=args.speed,
+            options=_driver_options(fmt, args.driver_option),
+        )
     except NotImplementedError as exc:  # a decode-only driver (psins)
         raise UserError(str(exc)) from None
-    print(jsonsafe.dumps({"format": fmt, "rate_hz": rate, "sent": dict(stats) if stats else None,
-                          "truth": _truth(pose, args)}),
-          file=sys.stderr)
+    print(
+        jsonsafe.dumps(
+            {
+                "format": fmt,
+                "rate_hz": rate,
+                "sent": dict(stats) if stats else None,
+                "truth": _truth(pose, args),
+            }
+        ),
+        file=sys.stderr,
+    )
     return 0
 
 
@@ -177,18 +212,27 @@ def _truth(pose: Pose, args: argparse.Namespace) -> dict[str, Any]:
 
         n = int(round(args.duration * (args.rate_used)))
         roll, pitch, yaw = np.degrees(euler_from_dcm_bn(args.trajectory.C_bn(n / args.rate_used)))
-        return {"latitude_deg": pose.site.latitude_deg, "roll_deg": float(roll), "pitch_deg": float(pitch),
-                "heading_deg": float(yaw % 360), "final_position": False, "motion": args.motion,
-                "at_last_sample": True}
+        return {
+            "latitude_deg": pose.site.latitude_deg,
+            "roll_deg": float(roll),
+            "pitch_deg": float(pitch),
+            "heading_deg": float(yaw % 360),
+            "final_position": False,
+            "motion": args.motion,
+            "at_last_sample": True,
+        }
     if args.two_position:
         from ..sim.two_position import final_pose
 
         pose = final_pose(pose, args.turn_deg)
     roll, pitch, yaw = np.degrees([pose.roll_rad, pose.pitch_rad, pose.yaw_rad])
-    return {"latitude_deg": pose.site.latitude_deg, "roll_deg": float(roll), "pitch_deg": float(pitch),
-            "heading_deg": float(yaw % 360), "final_position": bool(args.two_position)}
-
-
+    return {
+        "latitude_deg": pose.site.latitude_deg,
+        "roll_deg": float(roll),
+        "pitch_deg": float(pitch),
+        "heading_deg": float(yaw % 360),
+        "final_position": bool(args.two_position),
+    }
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -207,30 +251,66 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     s.add_argument("--duration", type=finite_float, default=120.0, help="s (first window for --two-position)")
     s.add_argument("--rate", type=finite_float, help="Hz (default: the profile's)")
     s.add_argument("--seed", type=int, default=0)
-    s.add_argument("--format", default="csv", choices=driver_names(), help="an installed driver (gyroservice drivers)")
+    s.add_argument(
+        "--format", default="csv", choices=driver_names(), help="an installed driver (gyroservice drivers)"
+    )
     s.add_argument("--output", "-o", help="output file")
     s.add_argument("--serial", help="pyserial URL to write frames to")
     s.add_argument("--can", help="INTERFACE:CHANNEL to send can-imu frames on")
-    s.add_argument("--speed", type=finite_float, default=1.0, help="times real time (0 = as fast as possible)")
-    s.add_argument("--driver-option", action="append", default=[], metavar="KEY=VALUE",
-                   help="an encoder option of --format, as [input.<driver>] takes it (repeatable), "
-                        "e.g. gyro_output=delta for KVH 1750 delta-angle frames")
+    s.add_argument(
+        "--speed", type=finite_float, default=1.0, help="times real time (0 = as fast as possible)"
+    )
+    s.add_argument(
+        "--driver-option",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="an encoder option of --format, as [input.<driver>] takes it (repeatable), "
+        "e.g. gyro_output=delta for KVH 1750 delta-angle frames",
+    )
     s.add_argument("--two-position", action="store_true", help="first window, a turn, a second window")
     s.add_argument("--turn-deg", type=finite_float, default=180.0)
     s.add_argument("--turn-s", type=finite_float, default=10.0)
     s.add_argument("--second-s", type=finite_float, help="second window, s (default: same as --duration)")
-    s.add_argument("--motion", metavar="NAME",
-                   help="base motion about the pose (gyroservice.sim.trajectory.NAMED_MOTIONS; an unknown name lists "
-                        "them): moored ship (quay, quay-surge), "
-                        "ISO 22090-1 settling table, a parked vehicle with its engine running (parked-engine), people "
-                        "boarding, a moored ship with yaw sway (moored-yaw, moored-yaw-2deg), a straight leg under way; "
-                        "-random / -sea: narrow-band random seas; the truth printed is the attitude at the last sample")
-    s.add_argument("--motion-seed", type=int, help="draw the motion's phases and step signs from this seed (default: the named motion as is)")
-    s.add_argument("--gyro-quantum-arcsec", type=finite_float, default=0.0,
-                   help="integer-count delta angles of this size, remainder carried (e.g. 0.1; 0: not quantised)")
-    s.add_argument("--accel-quantum-ugs", type=finite_float, default=0.0,
-                   help="integer-count delta velocities of this size in ug*s, remainder carried (e.g. 125; 0: not quantised)")
-    s.add_argument("--gyro-bias-step-dph", metavar="X,Y,Z", help="a gyro bias step (deg/h, body FRD) at --bias-step-at")
-    s.add_argument("--accel-bias-step-ug", metavar="X,Y,Z", help="an accelerometer bias step (ug, body FRD) at --bias-step-at")
-    s.add_argument("--bias-step-at", type=finite_float, default=60.0, help="s from the first sample the bias steps start (default 60)")
+    s.add_argument(
+        "--motion",
+        metavar="NAME",
+        help="base motion about the pose (gyroservice.sim.trajectory.NAMED_MOTIONS; an unknown name lists "
+        "them): moored ship (quay, quay-surge), "
+        "ISO 22090-1 settling table, a parked vehicle with its engine running (parked-engine), people "
+        "boarding, a moored ship with yaw sway (moored-yaw, moored-yaw-2deg), a straight leg under way; "
+        "-random / -sea: narrow-band random seas; the truth printed is the attitude at the last sample",
+    )
+    s.add_argument(
+        "--motion-seed",
+        type=int,
+        help="draw the motion's phases and step signs from this seed (default: the named motion as is)",
+    )
+    s.add_argument(
+        "--gyro-quantum-arcsec",
+        type=finite_float,
+        default=0.0,
+        help="integer-count delta angles of this size, remainder carried (e.g. 0.1; 0: not quantised)",
+    )
+    s.add_argument(
+        "--accel-quantum-ugs",
+        type=finite_float,
+        default=0.0,
+        help="integer-count delta velocities of this size in ug*s, remainder carried (e.g. 125; "
+        "0: not quantised)",
+    )
+    s.add_argument(
+        "--gyro-bias-step-dph", metavar="X,Y,Z", help="a gyro bias step (deg/h, body FRD) at --bias-step-at"
+    )
+    s.add_argument(
+        "--accel-bias-step-ug",
+        metavar="X,Y,Z",
+        help="an accelerometer bias step (ug, body FRD) at --bias-step-at",
+    )
+    s.add_argument(
+        "--bias-step-at",
+        type=finite_float,
+        default=60.0,
+        help="s from the first sample the bias steps start (default 60)",
+    )
     s.set_defaults(func=cmd_simulate)

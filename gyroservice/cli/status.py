@@ -43,7 +43,8 @@ def cmd_status(args: argparse.Namespace) -> int:
         + (f" ({st.get('input_error')})" if st.get("input_error") else ""),
         f"rejects:   {dumps(st.get('rejects', {}), nonfinite='null', sort_keys=True)}",
         f"motion:    {st.get('motion_events')} events; last: {st.get('last_motion_reason') or '-'}",
-        f"THS mode:  {st.get('ths_mode')}" + (f" ({st.get('ths_mode_reason')})" if st.get("ths_mode_reason") else ""),
+        f"THS mode:  {st.get('ths_mode')}"
+        + (f" ({st.get('ths_mode_reason')})" if st.get("ths_mode_reason") else ""),
         _aiding_line(st.get("aiding") or {}),
         f"uptime:    {st.get('uptime_s')} s",
     ]
@@ -58,18 +59,23 @@ def _aiding_line(a: dict[str, Any]) -> str:
     for name in ("nmea2000", "nmea0183"):
         src = a.get(name)
         if src is not None:
-            parts.append(f"{name} {'connected' if src.get('connected') else 'NOT connected'}, "
-                         f"{sum(src.get('received', {}).values())} received, {sum(src.get('rejected', {}).values())} rejected")
+            parts.append(
+                f"{name} {'connected' if src.get('connected') else 'NOT connected'}, "
+                f"{sum(src.get('received', {}).values())} received, {sum(src.get('rejected', {}).values())} "
+                "rejected"
+            )
     age = a.get("age_s")
-    return (f"aiding:    {'; '.join(parts)}; last {'-' if age is None else f'{age:.1f} s'} ago"
-            + (" (LOST)" if a.get("lost") else ""))
-
+    return f"aiding:    {'; '.join(parts)}; last {'-' if age is None else f'{age:.1f} s'} ago" + (
+        " (LOST)" if a.get("lost") else ""
+    )
 
 
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``status`` to the ``gyroservice`` parser."""
     s = sub.add_parser("status", help="query a running daemon over its status socket")
-    s.add_argument("--socket", default=None, help=f"status socket (default: from --config, else {DEFAULT_SOCKET})")
+    s.add_argument(
+        "--socket", default=None, help=f"status socket (default: from --config, else {DEFAULT_SOCKET})"
+    )
     s.add_argument("--config", "-c", default=None)
     s.add_argument("--json", action="store_true", help="print the raw JSON object")
     s.set_defaults(func=cmd_status)

@@ -27,9 +27,9 @@ from pathlib import Path
 from pydantic import ValidationError
 
 from ..errors import ConfigError
-from ._base import EARTH_RATE_RAD_S, POLAR_LIMIT_DEG, STANDARD_GRAVITY, _DEG, _format, _problems, _read_toml
-from .inputs import InputConfig
 from ..sensor_profile import SensorProfile
+from ._base import _DEG, EARTH_RATE_RAD_S, POLAR_LIMIT_DEG, STANDARD_GRAVITY, _format, _problems, _read_toml
+from .inputs import InputConfig
 from .profiles import load_sensor_profile, save_sensor_profile, sensor_profile_dir
 from .sections import (
     AidingConfig,
@@ -46,28 +46,29 @@ from .sections import (
 )
 
 __all__ = [
-    "Config",
-    "SiteConfig",
-    "InputConfig",
-    "AlignmentConfig",
-    "StationarityConfig",
-    "OutputConfig",
+    "EARTH_RATE_RAD_S",
+    "POLAR_LIMIT_DEG",
+    "STANDARD_GRAVITY",
     "AidingConfig",
-    "Nmea2000Config",
-    "Nmea0183Config",
-    "StatusConfig",
-    "RecorderConfig",
+    "AlignmentConfig",
+    "Config",
+    "InputConfig",
     "LoggingConfig",
+    "Nmea0183Config",
+    "Nmea2000Config",
+    "OutputConfig",
+    "RecorderConfig",
     "SensorProfile",
-    "load_config",
+    "SiteConfig",
+    "StationarityConfig",
+    "StatusConfig",
     "check_config",
+    "load_config",
     "load_sensor_profile",
     "save_sensor_profile",
     "sensor_profile_dir",
-    "POLAR_LIMIT_DEG",
-    "STANDARD_GRAVITY",
-    "EARTH_RATE_RAD_S",
 ]
+
 
 # --------------------------------------------------------------------------
 # public: config
@@ -90,7 +91,7 @@ def load_config(path: str | os.PathLike[str]) -> Config:
 FLOOR_WARN_DEG = 1.0
 
 
-def _expected_heading_error_deg(profile: "SensorProfile", lat_deg: float) -> float:
+def _expected_heading_error_deg(profile: SensorProfile, lat_deg: float) -> float:
     """Bias-limited gyrocompass azimuth error, eps_E / (Omega cos(lat)), in degrees."""
     horiz = EARTH_RATE_RAD_S * math.cos(lat_deg * _DEG)
     return math.degrees(profile.gyro_bias_sigma_rad_s / horiz)
@@ -104,10 +105,12 @@ def heading_floor_warning(cfg: Config) -> str | None:
     floor = _expected_heading_error_deg(cfg.sensor_profile, cfg.site.latitude_deg)
     if floor <= FLOOR_WARN_DEG:
         return None
-    return (f"single-position heading floor ~{floor:.3g} deg (1 sigma) with sensor "
-            f"{cfg.sensor_profile.name!r} at {cfg.site.latitude_deg:g} deg latitude: the east gyro bias "
-            f"cannot be told from a heading error in one position; alignment.method = 'two-position' "
-            f"removes it (docs/design/two-position.md)")
+    return (
+        f"single-position heading floor ~{floor:.3g} deg (1 sigma) with sensor "
+        f"{cfg.sensor_profile.name!r} at {cfg.site.latitude_deg:g} deg latitude: the east gyro bias "
+        f"cannot be told from a heading error in one position; alignment.method = 'two-position' "
+        f"removes it (docs/design/two-position.md)"
+    )
 
 
 def check_config(path: str | os.PathLike[str]) -> str:
@@ -132,12 +135,17 @@ def check_config(path: str | os.PathLike[str]) -> str:
         f"sensor:       {prof.name} ({i.sensor}); gyro bias {prof.gyro_bias_sigma_dph:g} deg/h, "
         f"ARW {prof.gyro_arw_dpsh:g} deg/sqrt(h), accel bias {prof.accel_bias_sigma_ug:g} ug",
         f"              single-position heading floor at this latitude ~ "
-        f"{_expected_heading_error_deg(prof, s.latitude_deg):.3g} deg (1 sigma: gyro bias / (Earth rate cos L);"
+        f"{_expected_heading_error_deg(prof, s.latitude_deg):.3g} deg (1 sigma: gyro bias / (Earth rate cos "
+        "L);"
         f" two-position alignment removes it)",
         f"alignment:    {a.method}"
         + (f" (coarse {a.coarse})" if a.method == "differential" else "")
         + f", {a.duration_s:g} s, tf {a.tf_s:g} s"
-        + (f", realign every {a.realign_interval_s:g} s" if a.realign_interval_s else ", no periodic realignment"),
+        + (
+            f", realign every {a.realign_interval_s:g} s"
+            if a.realign_interval_s
+            else ", no periodic realignment"
+        ),
         f"stationarity: rate < {cfg.stationarity.max_rate_dps:g} deg/s, vibration < "
         f"{cfg.stationarity.max_vibration_mg:g} mg over {cfg.stationarity.window_s:g} s",
     ]
@@ -145,35 +153,48 @@ def check_config(path: str | os.PathLike[str]) -> str:
     if n2k.enabled:
         pr = n2k.priorities
         lines.append(
-            f"nmea2000:     {n2k.interface}:{n2k.channel} @ {n2k.bitrate} bit/s, source address {n2k.source_address}, "
+            f"nmea2000:     {n2k.interface}:{n2k.channel} @ {n2k.bitrate} bit/s, source address "
+            f"{n2k.source_address}, "
             f"priorities heading {pr.heading} rate {pr.rate} attitude {pr.attitude}"
-            + (f", log {n2k.log} (rotated, at most {n2k.log_max_files} x {n2k.log_max_file_mb:g} MiB)"
-               if n2k.log else "")
+            + (
+                f", log {n2k.log} (rotated, at most {n2k.log_max_files} x {n2k.log_max_file_mb:g} MiB)"
+                if n2k.log
+                else ""
+            )
         )
     else:
         lines.append("nmea2000:     disabled")
     n183 = cfg.output.nmea0183
     lines.append(
         f"nmea0183:     {n183.url} @ {n183.baudrate} baud, {n183.rate_hz:g} Hz, talker {n183.talker}"
-        if n183.enabled else "nmea0183:     disabled"
+        if n183.enabled
+        else "nmea0183:     disabled"
     )
     ai = cfg.aiding
     srcs = ([f"NMEA 2000 on {n2k.interface}:{n2k.channel}"] if ai.nmea2000.enabled else []) + (
-        [f"NMEA 0183 {ai.nmea0183.url} @ {ai.nmea0183.baudrate} baud"] if ai.nmea0183.enabled else [])
-    lines.append(f"aiding:       {', '.join(srcs)}; lost after {ai.lost_after_s:g} s" if srcs else "aiding:       disabled")
+        [f"NMEA 0183 {ai.nmea0183.url} @ {ai.nmea0183.baudrate} baud"] if ai.nmea0183.enabled else []
+    )
+    lines.append(
+        f"aiding:       {', '.join(srcs)}; lost after {ai.lost_after_s:g} s"
+        if srcs
+        else "aiding:       disabled"
+    )
     nv = cfg.navigation
-    lines.append(f"navigation:   after the first alignment, through motion; degraded above "
-                 f"{nv.degraded_sigma_deg:g} deg (1 sigma)" if nv.enabled
-                 else "navigation:   disabled (motion withdraws the heading until a new alignment)")
+    lines.append(
+        f"navigation:   after the first alignment, through motion; degraded above "
+        f"{nv.degraded_sigma_deg:g} deg (1 sigma)"
+        if nv.enabled
+        else "navigation:   disabled (motion withdraws the heading until a new alignment)"
+    )
     lines.append(f"status:       {cfg.status.socket}")
     r = cfg.recorder
     lines.append(
-        f"recorder:     {r.directory}, {r.max_files} files x {r.max_file_mb:g} MB" if r.enabled else "recorder:     disabled"
+        f"recorder:     {r.directory}, {r.max_files} files x {r.max_file_mb:g} MB"
+        if r.enabled
+        else "recorder:     disabled"
     )
     lines.append(f"logging:      {cfg.logging.level}, {cfg.logging.format}")
     warn = heading_floor_warning(cfg)
     if warn:
         lines.append(f"warning:      {warn}")
     return "\n".join(lines)
-
-

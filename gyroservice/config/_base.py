@@ -11,11 +11,12 @@ from typing import Annotated, Any, TypeAlias
 
 from pydantic import BaseModel, ValidationError
 
+from ..constants import G0_MPS2, OMEGA_IE_RAD_S, RAD_PER_DEG, SQRT_S_PER_SQRT_H
+from ..errors import ConfigError
+
 # the bounded numbers live outside this package, so that the aligners' and drivers' option
 # models can use them without importing the config (which reads the aligner registry)
 from ..ranges import Bounded, Range, SampleRateHz, _num, _short, integer, real  # noqa: F401  (re-exported)
-from ..constants import G0_MPS2, OMEGA_IE_RAD_S, RAD_PER_DEG, SQRT_S_PER_SQRT_H
-from ..errors import ConfigError
 from ..safe_io import MIB, UnsafeFileError, read_capped
 
 #: Beyond this |latitude| the service refuses to gyrocompass (see SiteConfig).
@@ -31,10 +32,14 @@ _SQRT_HOUR = SQRT_S_PER_SQRT_H
 # --------------------------------------------------------------------------
 #: Largest config or sensor profile file read (a real one is a few kB).
 MAX_CONFIG_BYTES = 1 * MIB
+
+
 def field_range(model: type[BaseModel], name: str) -> Range | None:
     """The :class:`Range` of ``model.<name>``, or None for a field that is not a number."""
     f = model.model_fields[name]
-    for m in list(f.metadata) + [a for arg in typing.get_args(f.annotation) for a in getattr(arg, "__metadata__", ())]:
+    for m in list(f.metadata) + [
+        a for arg in typing.get_args(f.annotation) for a in getattr(arg, "__metadata__", ())
+    ]:
         if isinstance(m, Range):
             return m
     return None
@@ -110,7 +115,7 @@ def _problems(
             msg = "required key is missing"
         else:
             if msg.startswith("Input should be"):
-                msg = "must be" + msg[len("Input should be"):]
+                msg = "must be" + msg[len("Input should be") :]
             if typ == "string_too_long":
                 msg = f"must be at most {e['ctx']['max_length']} characters (got {len(inp)} characters)"
             elif typ in ("model_type", "dict_type"):

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import difflib
 import functools
-from typing import TYPE_CHECKING, Annotated, Any, Literal, Optional
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import (
     AfterValidator,
@@ -44,8 +44,7 @@ def _check_can_interface(v: str) -> str:
         hint = difflib.get_close_matches(v, sorted(VALID_INTERFACES), n=1)
         extra = f"; did you mean {hint[0]!r}?" if hint else ""
         raise ValueError(
-            f"unknown python-can interface {v!r}{extra} "
-            f"(known: {', '.join(sorted(VALID_INTERFACES))})"
+            f"unknown python-can interface {v!r}{extra} (known: {', '.join(sorted(VALID_INTERFACES))})"
         )
     return v
 
@@ -72,7 +71,7 @@ def _installed_driver_names() -> list[str]:
         return []
 
 
-def _driver_class(name: str) -> "type[Driver]":
+def _driver_class(name: str) -> type[Driver]:
     """The driver registered as ``name`` (gyroservice.drivers); ValueError naming the broken
     entry point otherwise."""
     from ..drivers import load_driver
@@ -87,8 +86,9 @@ def _driver_class(name: str) -> "type[Driver]":
 def _tables_model(tables: tuple[tuple[str, type[BaseModel]], ...]) -> type[BaseModel]:
     """A model whose fields are the given ``[input.<name>]`` tables, so that pydantic names
     a bad option ``input.<name>.<key>``."""
-    fields: dict[str, Any] = {f"t{i}": (Optional[m], Field(default=None, alias=name))
-                              for i, (name, m) in enumerate(tables)}
+    fields: dict[str, Any] = {
+        f"t{i}": (m | None, Field(default=None, alias=name)) for i, (name, m) in enumerate(tables)
+    }
     return create_model("DriverTables", __config__=ConfigDict(extra="forbid"), **fields)
 
 
@@ -103,9 +103,9 @@ class InputConfig(_Model):
 
     driver: str
     transport: Literal["serial", "can", "file"] = "serial"
-    url: Optional[str] = None
+    url: str | None = None
     baudrate: Baudrate = 921600
-    rate_hz: Optional[SampleRateHz] = None  # None -> the sensor profile's rate_hz
+    rate_hz: SampleRateHz | None = None  # None -> the sensor profile's rate_hz
     sensor: str = "fog100"
     reconnect_initial_s: Annotated[float, Bounded(0.01, 60, "s")] = 0.5
     reconnect_max_s: Annotated[float, Bounded(0.01, 3_600, "s")] = 10.0  # retry at least once an hour
@@ -117,8 +117,8 @@ class InputConfig(_Model):
 
     model_config = ConfigDict(extra="forbid", populate_by_name=False)
 
-    _profile: Optional["SensorProfile"] = PrivateAttr(default=None)
-    _options: dict[str, "DriverOptions"] = PrivateAttr(default_factory=dict)
+    _profile: SensorProfile | None = PrivateAttr(default=None)
+    _options: dict[str, DriverOptions] = PrivateAttr(default_factory=dict)
 
     @model_validator(mode="before")
     @classmethod
@@ -185,7 +185,7 @@ class InputConfig(_Model):
         return str(path)
 
     @model_validator(mode="after")
-    def _cross_checks(self) -> "InputConfig":
+    def _cross_checks(self) -> InputConfig:
         if self.transport in ("serial", "file") and not self.url:
             raise ValueError(f"url: required when transport = {self.transport!r}")
         kind = _driver_class(self.driver).kind if self.driver in _installed_driver_names() else None
@@ -213,7 +213,7 @@ class InputConfig(_Model):
 
     # --- conveniences -------------------------------------------------------
     @property
-    def sensor_profile(self) -> "SensorProfile":
+    def sensor_profile(self) -> SensorProfile:
         if self._profile is None:
             self._profile = load_sensor_profile(self.sensor)
         return self._profile

@@ -4,6 +4,7 @@ names, SI properties for the alignment engine; lookup, load and save."""
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import tempfile
@@ -19,7 +20,6 @@ from ._base import (
     _problems,
     _read_toml,
 )
-
 
 #: Profiles installed for the whole machine; they override the built-ins of the same name.
 SYSTEM_PROFILE_DIR = Path("/etc/gyroservice/sensors")
@@ -168,9 +168,7 @@ def save_sensor_profile(profile: SensorProfile, path: str | os.PathLike[str]) ->
             f.write(text)
         os.replace(tmp, p)
     except BaseException:
-        try:
+        with contextlib.suppress(OSError):
             os.unlink(tmp)
-        except OSError:
-            pass
         raise
     return p

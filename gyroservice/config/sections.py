@@ -5,23 +5,23 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, Literal, Optional
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import Field, PrivateAttr, ValidationError, ValidationInfo, field_validator, model_validator
 
 from ..aligners.base import aligner_class, methods
 from ..aligners.differential import DifferentialOptions as _Differential
-from ..output.registry import plugin_options
 from ..file_rotation import SizeBudget
-from ..nav.navigator import NavigatorOptions
-from ..safe_io import UnsafeFileError, check_append_target
-from ..wire.nmea0183 import cycle_bits
-from ..ranges import Bounded, _num
 from ..model_base import StrictModel as _Model
 from ..model_base import check_files as _check_files
 from ..model_base import resolve_path as _resolve_path
 from ..model_base import resolve_url as _resolve_url
+from ..nav.navigator import NavigatorOptions
+from ..output.registry import plugin_options
+from ..ranges import Bounded, _num
+from ..safe_io import UnsafeFileError, check_append_target
 from ..sensor_profile import SensorProfile
+from ..wire.nmea0183 import cycle_bits
 from ._base import POLAR_LIMIT_DEG, Baudrate
 from .inputs import CanInterface, InputConfig
 
@@ -81,7 +81,7 @@ class _AlignmentBase(_Model):
     _aligner_options: Any = PrivateAttr(default=None)
 
     @model_validator(mode="after")
-    def _tf(self) -> "_AlignmentBase":
+    def _tf(self) -> _AlignmentBase:
         if self.tf_s >= self.duration_s:
             raise ValueError(
                 f"tf_s: must be shorter than duration_s ({_num(self.duration_s)}) (got {_num(self.tf_s)})"
@@ -134,7 +134,7 @@ def _alignment_model() -> type[_AlignmentBase]:
         # a method without options has no table; the flat legacy keys (coarse: differential's
         # coarse formulation) keep their meaning over a method of that name
         if opts.model_fields and m not in _AlignmentBase.model_fields:
-            fields[_table_field(m)] = (Optional[opts], Field(None, alias=m))
+            fields[_table_field(m)] = (opts | None, Field(None, alias=m))
     return create_model("AlignmentConfig", __base__=_AlignmentBase, **fields)
 
 
@@ -169,17 +169,24 @@ class StationarityConfig(_Model):
     noise_limits: bool = True
 
     @model_validator(mode="after")
-    def _average_in_horizon(self) -> "StationarityConfig":
+    def _average_in_horizon(self) -> StationarityConfig:
         if self.sway_accel_average_s > self.sway_horizon_s:
-            raise ValueError(f"sway_accel_average_s: must be at most sway_horizon_s ({_num(self.sway_horizon_s)}) "
-                             f"(got {_num(self.sway_accel_average_s)})")
+            raise ValueError(
+                f"sway_accel_average_s: must be at most sway_horizon_s ({_num(self.sway_horizon_s)}) "
+                f"(got {_num(self.sway_accel_average_s)})"
+            )
         return self
 
     def classifier_options(self) -> dict[str, float | bool]:
         """The keyword options of :class:`gyroservice.stationarity.StationarityMonitor`."""
-        return {"sway_horizon_s": self.sway_horizon_s, "max_heading_change_deg": self.max_heading_change_deg,
-                "max_tilt_excursion_deg": self.max_tilt_excursion_deg, "max_sway_accel_mg": self.max_sway_accel_mg,
-                "sway_accel_average_s": self.sway_accel_average_s, "noise_limits": self.noise_limits}
+        return {
+            "sway_horizon_s": self.sway_horizon_s,
+            "max_heading_change_deg": self.max_heading_change_deg,
+            "max_tilt_excursion_deg": self.max_tilt_excursion_deg,
+            "max_sway_accel_mg": self.max_sway_accel_mg,
+            "sway_accel_average_s": self.sway_accel_average_s,
+            "noise_limits": self.noise_limits,
+        }
 
 
 # --------------------------------------------------------------------------
@@ -198,7 +205,7 @@ class Nmea2000Config(_Model):
     bitrate: int = 250000  # exactly 250000 (checked below, with the reason)
     source_address: Annotated[int, Bounded(0, 253)] = 128  # 254 = cannot claim, 255 = global
     priorities: Nmea2000Priorities = Field(default_factory=Nmea2000Priorities)
-    log: Optional[str] = None
+    log: str | None = None
     #: the candump log rotates like the recorder: at most log_max_files files of
     #: log_max_file_mb (the log grows ~110 MB a day at the default rates)
     log_max_file_mb: Annotated[float, Bounded(0.01, 4_096, "MiB")] = 64.0
@@ -238,7 +245,7 @@ class Nmea2000Config(_Model):
 
 class Nmea0183Config(_Model):
     enabled: bool = False
-    url: Optional[str] = None
+    url: str | None = None
     baudrate: Baudrate = 4800
     rate_hz: Annotated[float, Bounded(1, 20, "Hz")] = 5.0  # IEC 61162-1: heading at 1..20 Hz
     talker: str = "HE"
@@ -247,8 +254,10 @@ class Nmea0183Config(_Model):
     @classmethod
     def _one_sigma_limit(cls, data: Any) -> Any:
         if isinstance(data, dict) and "estimated_sigma_deg" in data:
-            raise ValueError("estimated_sigma_deg: no longer a key here: THS mode E, DEGRADED and the status "
-                             "share one limit, [navigation] degraded_sigma_deg; move the value there")
+            raise ValueError(
+                "estimated_sigma_deg: no longer a key here: THS mode E, DEGRADED and the status "
+                "share one limit, [navigation] degraded_sigma_deg; move the value there"
+            )
         return data
 
     @field_validator("talker")
@@ -259,13 +268,14 @@ class Nmea0183Config(_Model):
         return v
 
     @model_validator(mode="after")
-    def _fits_the_line(self) -> "Nmea0183Config":
+    def _fits_the_line(self) -> Nmea0183Config:
         bits = cycle_bits(self.talker)
         if self.rate_hz * bits > self.baudrate:
             raise ValueError(
                 f"rate_hz: {self.rate_hz:g} Hz of THS+HDT+ROT ({bits} bit a cycle) needs "
                 f"{self.rate_hz * bits:.0f} bit/s, more than baudrate = {self.baudrate}; "
-                f"use rate_hz <= {int(self.baudrate // bits)} or a faster line (38400 for IEC 61162-2)")
+                f"use rate_hz <= {int(self.baudrate // bits)} or a faster line (38400 for IEC 61162-2)"
+            )
         return self
 
     @field_validator("url")
@@ -274,7 +284,7 @@ class Nmea0183Config(_Model):
         return _resolve_url(v, info)
 
     @model_validator(mode="after")
-    def _need_url(self) -> "Nmea0183Config":
+    def _need_url(self) -> Nmea0183Config:
         if self.enabled and not self.url:
             raise ValueError("url: required when enabled = true")
         return self
@@ -307,8 +317,9 @@ class OutputConfig(_Model):
             try:
                 plugins[section] = model.model_validate(table)
             except ValidationError as exc:
-                problems = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}"
-                                     for e in exc.errors(include_url=False))
+                problems = "; ".join(
+                    f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors(include_url=False)
+                )
                 raise ValueError(f"{section}: {problems}") from None
         data["plugins"] = plugins
         return data
@@ -328,7 +339,7 @@ class AidingNmea0183Config(_Model):
     """RMC / VTG / GGA / VHW from a serial port (any pyserial URL)."""
 
     enabled: bool = False
-    url: Optional[str] = None
+    url: str | None = None
     baudrate: Baudrate = 4800
 
     @field_validator("url")
@@ -337,7 +348,7 @@ class AidingNmea0183Config(_Model):
         return _resolve_url(v, info)
 
     @model_validator(mode="after")
-    def _need_url(self) -> "AidingNmea0183Config":
+    def _need_url(self) -> AidingNmea0183Config:
         if self.enabled and not self.url:
             raise ValueError("url: required when enabled = true")
         return self
@@ -422,10 +433,10 @@ class Config(_Model):
     recorder: RecorderConfig = Field(default_factory=RecorderConfig)
     logging: LoggingConfig = Field(default_factory=LoggingConfig)
 
-    _source: Optional[Path] = PrivateAttr(default=None)
+    _source: Path | None = PrivateAttr(default=None)
 
     @model_validator(mode="after")
-    def _alignment_fits_the_windows(self) -> "Config":
+    def _alignment_fits_the_windows(self) -> Config:
         """The method's options against the windows the daemon will give it (its
         ``check_context``): refused here, so check-config says what the daemon would."""
         from ..aligners.base import WindowContext, aligner_class
@@ -433,8 +444,9 @@ class Config(_Model):
         al, st = self.alignment, self.stationarity
         if self.input.rate_hz is None:  # no rate known (the profile's is set by then): nothing to check
             return self
-        context = WindowContext(float(self.input.rate_hz), st.window_s, al.duration_s, st.max_rate_dps,
-                                st.max_vibration_mg)
+        context = WindowContext(
+            float(self.input.rate_hz), st.window_s, al.duration_s, st.max_rate_dps, st.max_vibration_mg
+        )
         try:
             aligner_class(al.method).check_context(al.aligner_options(), context)
         except ValueError as exc:
@@ -447,7 +459,5 @@ class Config(_Model):
         return self._source
 
     @property
-    def sensor_profile(self) -> "SensorProfile":
+    def sensor_profile(self) -> SensorProfile:
         return self.input.sensor_profile
-
-

@@ -16,7 +16,8 @@ count k_A) to any later sample,
   in order. At a ship's sway this is exact to ~1e-11 rad over minutes;
 - C_n(t_A)^n(t) = exp(-[w_in^n x] (t - t_A)): the local NED frame turns with the Earth,
   w_in^n = w_ie^n. The transport rate of a moored or swaying hull (decimetres per
-  second: ~3e-8 rad/s) is left out; navigation mode (gyroservice.engine.navigation) carries it in the navigator.
+  second: ~3e-8 rad/s) is left out; navigation mode (gyroservice.engine.navigation) carries it in the
+  navigator.
 
 Bit-for-bit reproducible however the samples are split into calls (the daemon's
 ``process`` per read and replay's ``process_stepped`` per chunk must publish the same
@@ -31,6 +32,7 @@ elementwise IEEE operation. Memory: at most one segment of samples.
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -96,11 +98,11 @@ class AttitudeFollower:
         # minor increments: sums of the samples between group edges (multiples of k, and s0)
         g_edges = np.concatenate([[s0], np.arange((s0 // k + 1) * k, c_last + 1, k)]).astype(np.int64)
         c_full = int(g_edges[-1])  # the end of the last whole minor increment
-        D = np.add.reduceat(X[:c_full - s0], g_edges[:-1] - s0, axis=0) if c_full > s0 else np.zeros((0, 3))
+        D = np.add.reduceat(X[: c_full - s0], g_edges[:-1] - s0, axis=0) if c_full > s0 else np.zeros((0, 3))
         edges = [s0] + list(range((s0 // G + 1) * G, c_full + 1, G))
         if c_full > edges[-1]:
             edges.append(c_full)  # the open segment
-        rows = list(zip(edges[:-1], edges[1:]))  # (start, end] in counts
+        rows = list(itertools.pairwise(edges))  # (start, end] in counts
         gi = np.searchsorted(g_edges, np.asarray(edges, dtype=np.int64))  # row edges as minor indices
         # per minor increment: rotation vector and plain sum from its segment's start
         phi_g = np.empty((len(D), 3))
@@ -113,14 +115,14 @@ class AttitudeFollower:
                 j += 1
             a = gi[i]
             if j > i:  # rows i..j-1 are whole segments: one batch
-                seg = D[a:gi[j]].reshape(j - i, G // k, 3)
+                seg = D[a : gi[j]].reshape(j - i, G // k, 3)
                 ph, al = _cum_phi(seg, np.concatenate([prev[None, :], seg[:-1, -1]]))
-                phi_g[a:gi[j]], alpha_g[a:gi[j]] = ph.reshape(-1, 3), al.reshape(-1, 3)
+                phi_g[a : gi[j]], alpha_g[a : gi[j]] = ph.reshape(-1, 3), al.reshape(-1, 3)
                 i = j
             else:
-                seg = D[a:gi[i + 1]][None]
+                seg = D[a : gi[i + 1]][None]
                 ph, al = _cum_phi(seg, prev[None, :])
-                phi_g[a:gi[i + 1]], alpha_g[a:gi[i + 1]] = ph[0], al[0]
+                phi_g[a : gi[i + 1]], alpha_g[a : gi[i + 1]] = ph[0], al[0]
                 i += 1
             prev = seg[-1, -1]
         closed = len(rows) - (1 if rows and rows[-1][1] % G else 0)
@@ -137,7 +139,11 @@ class AttitudeFollower:
         in_row = (g_edges[g_last] > row_start)[:, None]
         phi = np.where(in_row, phi_g[safe], 0.0) if len(D) else np.zeros((len(want), 3))
         alpha = np.where(in_row, alpha_g[safe], 0.0) if len(D) else np.zeros((len(want), 3))
-        last_inc = np.where((g_last >= 1)[:, None], D[safe], self.prev) if len(D) else np.tile(self.prev, (len(want), 1))
+        last_inc = (
+            np.where((g_last >= 1)[:, None], D[safe], self.prev)
+            if len(D)
+            else np.tile(self.prev, (len(want), 1))
+        )
         for n_i in np.nonzero(want > g_edges[g_last])[0].tolist():
             a0, b0 = int(g_edges[g_last[n_i]]) - s0, int(want[n_i]) - s0
             p = np.add.reduceat(X[a0:b0], [0], axis=0)
@@ -145,19 +151,21 @@ class AttitudeFollower:
         el = (want - self.k_A) * self.dt_s
         # one elementwise call for the closed segments' rotations, the partial ones to each
         # count and the navigation frame's rotation since the anchor
-        q3 = quat_from_rotvec_poly(np.concatenate([phi_g[gi[1:closed + 1] - 1], phi, -el[:, None] * self.w_in[None, :]]))
+        q3 = quat_from_rotvec_poly(
+            np.concatenate([phi_g[gi[1 : closed + 1] - 1], phi, -el[:, None] * self.w_in[None, :]])
+        )
         Qs = [self.Q]
         for e in q3[:closed].tolist():
             Qs.append(quat_mul_unit_scalar(Qs[-1], tuple(e)))
         nw = len(want)
-        q_body = quat_mul(np.array(Qs)[r], q3[closed:closed + nw])
-        out = dict(zip(want.tolist(), quat_mul(quat_mul(q3[closed + nw:], self.q_A), q_body)))
+        q_body = quat_mul(np.array(Qs)[r], q3[closed : closed + nw])
+        out = dict(zip(want.tolist(), quat_mul(quat_mul(q3[closed + nw :], self.q_A), q_body), strict=True))
         # carry
         new_start = edges[closed]
         self.Q = Qs[closed]
         if closed:
             self.prev = D[gi[closed] - 1].copy()
-        self.open = X[new_start - s0:].copy()
+        self.open = X[new_start - s0 :].copy()
         self.seg_start, self.count = new_start, c_last
         return out
 

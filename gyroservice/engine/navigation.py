@@ -54,15 +54,14 @@ from __future__ import annotations
 
 import logging
 import math
-
 from dataclasses import dataclass
 from typing import Any
 
 from ..aiding.records import AidingRecord
 from ..earth import Site, radii_m
 from ..nav import Navigator, NavigatorOptions
-from ..nav.navigator import NavSnapshot
 from ..nav.measurements import chi2_threshold
+from ..nav.navigator import NavSnapshot
 from ..samples import ImuBlock
 from ..state import BaseMotion, DaemonState
 
@@ -115,14 +114,22 @@ class NavigationOptions:
 class NavigationMode:
     """One navigator run, from a solution at sample count ``count`` (data time ``t_s``)."""
 
-    def __init__(self, options: NavigationOptions, solution: Any, count: int, t_s: float,
-                 previous: NavigationMode | None = None) -> None:
+    def __init__(
+        self,
+        options: NavigationOptions,
+        solution: Any,
+        count: int,
+        t_s: float,
+        previous: NavigationMode | None = None,
+    ) -> None:
         o = options
         self.options = o
         g = major_group(o.window_n, o.rate_hz, o.filter.major_rate_hz)
         opts = o.filter.model_copy(update={"major_rate_hz": o.rate_hz / g, "batch_s": 0.0})
         site = o.site
-        if previous is not None:  # a restart where the unit now stands (it may have travelled since the start)
+        if (
+            previous is not None
+        ):  # a restart where the unit now stands (it may have travelled since the start)
             p = previous.snapshot
             site = Site(p.latitude_rad, p.longitude_rad, o.site.height_m)
         self.nav = Navigator(site, solution, o.profile, o.rate_hz, opts, t_s=t_s)
@@ -222,12 +229,15 @@ class NavigationMode:
                 why = f"{away:.0f} m from where it stood"
             if why is not None:
                 self.in_place, self._stop_run_n, self.under_way_reason = False, 0, why
-                log.info("under way (%s): no ZUPT, mean displacement, refinement or re-alignment until it stops",
-                         why, extra={"event": "under_way", "speed_mps": speed})
+                log.info(
+                    "under way (%s): no ZUPT, mean displacement, refinement or re-alignment until it stops",
+                    why,
+                    extra={"event": "under_way", "speed_mps": speed},
+                )
             return self.in_place
         if self._zupt_gate is None:
             self._zupt_gate = chi2_threshold(self._gate_probability, 2)
-        d2 = speed * speed / (s.velocity_sigma_mps ** 2 + self._zupt_sigma_mps ** 2)
+        d2 = speed * speed / (s.velocity_sigma_mps**2 + self._zupt_sigma_mps**2)
         if verdict is not BaseMotion.MOVING and speed < UNDER_WAY_MPS and d2 <= self._zupt_gate:
             self._stop_run_n += samples
         else:
@@ -235,16 +245,23 @@ class NavigationMode:
         if self._stop_run_n >= self._stop_run_needed:
             self.in_place, self.under_way_reason = True, None
             self.home_rad = (s.latitude_rad, s.longitude_rad)
-            log.info("stopped: speed %.3f m/s for %.0f s; in place again", speed, self._stop_run_n / (
-                self._stop_run_needed / STOP_RUN_S), extra={"event": "stopped", "speed_mps": speed})
+            log.info(
+                "stopped: speed %.3f m/s for %.0f s; in place again",
+                speed,
+                self._stop_run_n / (self._stop_run_needed / STOP_RUN_S),
+                extra={"event": "stopped", "speed_mps": speed},
+            )
         return self.in_place
 
     def _distance_m(self, s: NavSnapshot) -> float:
         """Horizontal distance (m) of snapshot ``s`` from home."""
         rm, rn = radii_m(s.latitude_rad)
         dn = (s.latitude_rad - self.home_rad[0]) * (rm + s.height_m)
-        de = (((s.longitude_rad - self.home_rad[1] + math.pi) % (2.0 * math.pi)) - math.pi) * (
-            rn + s.height_m) * math.cos(s.latitude_rad)
+        de = (
+            (((s.longitude_rad - self.home_rad[1] + math.pi) % (2.0 * math.pi)) - math.pi)
+            * (rn + s.height_m)
+            * math.cos(s.latitude_rad)
+        )
         return math.hypot(dn, de)
 
     def flush(self) -> NavSnapshot | None:
@@ -264,8 +281,10 @@ class NavigationMode:
         s = self.snapshot
         why = None
         if not s.heading_sigma_rad <= self.sigma_limit_rad:
-            why = (f"heading sigma {math.degrees(s.heading_sigma_rad):.3g} deg above "
-                   f"{math.degrees(self.sigma_limit_rad):.3g} deg")
+            why = (
+                f"heading sigma {math.degrees(s.heading_sigma_rad):.3g} deg above "
+                f"{math.degrees(self.sigma_limit_rad):.3g} deg"
+            )
         elif self.aiding_expected:
             ref = self.t_start_s if self.last_aid_t_s is None else max(self.last_aid_t_s, self.t_start_s)
             if t_s - ref > self.lost_after_s:
@@ -302,7 +321,11 @@ class NavigationMode:
             "gyro_bias_body_dph": [round(math.degrees(float(b)) * 3600.0, 5) for b in s.gyro_bias_body_rad_s],
             "degraded_reason": self.degraded_reason,
             "in_place": self.in_place,
-            "measurements": {kind: {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
-                                    for k, v in (c | totals[kind]).items()}
-                             for kind, c in s.counters.items()},
+            "measurements": {
+                kind: {
+                    k: (None if isinstance(v, float) and not math.isfinite(v) else v)
+                    for k, v in (c | totals[kind]).items()
+                }
+                for kind, c in s.counters.items()
+            },
         }

@@ -55,11 +55,20 @@ class EngineOptions:
         """The engine's options from a validated configuration (``gyroservice.config.load_config``)."""
         inp, st, al, nv = cfg.input, cfg.stationarity, cfg.alignment, cfg.navigation
         return cls(
-            rate_hz=float(inp.rate_hz), site=Site.from_deg(cfg.site.latitude_deg, cfg.site.longitude_deg,
-                                                           cfg.site.height_m),
+            rate_hz=float(inp.rate_hz),
+            site=Site.from_deg(cfg.site.latitude_deg, cfg.site.longitude_deg, cfg.site.height_m),
             profile=cfg.sensor_profile,
-            max_rate_dps=st.max_rate_dps, max_vibration_mg=st.max_vibration_mg, window_s=st.window_s,
-            classifier_options=st.classifier_options(), method=al.method, aligner_options=al.aligner_options(),
-            duration_s=al.duration_s, realign_interval_s=al.realign_interval_s or None,
-            navigation=bool(nv.enabled), nav_filter=nv.filter, degraded_sigma_deg=float(nv.degraded_sigma_deg),
-            aiding_expected=bool(cfg.aiding.enabled), lost_after_s=float(cfg.aiding.lost_after_s))
+            max_rate_dps=st.max_rate_dps,
+            max_vibration_mg=st.max_vibration_mg,
+            window_s=st.window_s,
+            classifier_options=st.classifier_options(),
+            method=al.method,
+            aligner_options=al.aligner_options(),
+            duration_s=al.duration_s,
+            realign_interval_s=al.realign_interval_s or None,
+            navigation=bool(nv.enabled),
+            nav_filter=nv.filter,
+            degraded_sigma_deg=float(nv.degraded_sigma_deg),
+            aiding_expected=bool(cfg.aiding.enabled),
+            lost_after_s=float(cfg.aiding.lost_after_s),
+        )

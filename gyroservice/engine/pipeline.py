@@ -37,8 +37,7 @@ from ..stationarity import MotionEvent, StationarityMonitor, swaying_refusal
 from .follow import AttitudeFollower, angles
 from .navigation import NavigationMode, NavigationOptions
 from .options import EngineOptions
-from .realignment import REFINE_HOLD_S, RealignMode, Realignment
-
+from .realignment import REFINE_HOLD_S, Realignment, RealignMode
 
 log = logging.getLogger("gyroservice.daemon")
 
@@ -59,29 +58,40 @@ class Pipeline:
     ``replay``) for :meth:`feed_bytes` / :meth:`feed_can`; None: blocks come through
     :meth:`process` only. ``on_state(state, reason)`` on every change of state."""
 
-    def __init__(self, options: EngineOptions, *, driver: Any = None,
-                 on_state: Callable[[DaemonState, str], None] | None = None) -> None:
+    def __init__(
+        self,
+        options: EngineOptions,
+        *,
+        driver: Any = None,
+        on_state: Callable[[DaemonState, str], None] | None = None,
+    ) -> None:
         o = self.options = options
         self.rate_hz = float(o.rate_hz)
         self.profile: Any = o.profile  # a SensorProfile (or None)
         self.site: Site = o.site
         self.driver: Any = driver
-        self.monitor = StationarityMonitor(self.rate_hz, self.profile, o.max_rate_dps, o.max_vibration_mg,
-                                           o.window_s, **o.classifier_options)
+        self.monitor = StationarityMonitor(
+            self.rate_hz, self.profile, o.max_rate_dps, o.max_vibration_mg, o.window_s, **o.classifier_options
+        )
         self.aligner = make_aligner(o.method, self.site, self.profile, o.aligner_options)
         self.needs = self.aligner.needs
-        self.aligner.bind(WindowContext(self.rate_hz, o.window_s, o.duration_s, o.max_rate_dps,
-                                        o.max_vibration_mg))
+        self.aligner.bind(
+            WindowContext(self.rate_hz, o.window_s, o.duration_s, o.max_rate_dps, o.max_vibration_mg)
+        )
         duration_s = max(o.duration_s, self.needs.min_duration_s)
         self.needed_samples = max(1, int(round(duration_s * self.rate_hz)))
         self.refine_samples = max(1, int(round(REFINE_EVERY_S * self.rate_hz)))
         # every re-alignment / refinement decision: mode, periodic clock, counters
-        self.realign = Realignment(int(round(o.realign_interval_s * self.rate_hz)) if o.realign_interval_s
-                                   else None, self.refine_samples)
+        self.realign = Realignment(
+            int(round(o.realign_interval_s * self.rate_hz)) if o.realign_interval_s else None,
+            self.refine_samples,
+        )
         self._on_state = on_state
         self.state = WAITING
         self.state_reason = "waiting for data"
-        self.solution: Solution | None = None  # last Solution (kept through MOTION for status; never published then)
+        self.solution: Solution | None = (
+            None  # last Solution (kept through MOTION for status; never published then)
+        )
         self._fix = Snapshot()  # the published angles and sigma (state, rate ... filled by ``snapshot``)
         self._rate_rad_s: float | None = None  # the published rate of turn (rad/s, the heading's rate)
         self.samples_in = 0
@@ -108,14 +118,23 @@ class Pipeline:
         self._follower = None
         self._anchors: list[tuple[int, np.ndarray | None]] = []  # solves in this block: (count, C_nb or None)
         self._follow_evals: list[int] = []  # process_stepped: counts to carry the attitude to
-        self._followed: dict[int, tuple[float, float, float, np.ndarray]] = {}  # count -> (roll, pitch, yaw, C_nb)
+        self._followed: dict[
+            int, tuple[float, float, float, np.ndarray]
+        ] = {}  # count -> (roll, pitch, yaw, C_nb)
         # navigation mode (gyroservice.engine.navigation): a navigator from the first
         # solution on; its attitude anchors the follower after every window
         self._navigation_on = bool(o.navigation)
         self.nav: NavigationMode | None = None
-        self.nav_options = NavigationOptions(o.nav_filter, o.degraded_sigma_deg, o.aiding_expected,
-                                             o.lost_after_s, self.site, self.profile, self.rate_hz,
-                                             self.monitor.window_n)
+        self.nav_options = NavigationOptions(
+            o.nav_filter,
+            o.degraded_sigma_deg,
+            o.aiding_expected,
+            o.lost_after_s,
+            self.site,
+            self.profile,
+            self.rate_hz,
+            self.monitor.window_n,
+        )
         self.bias_steps = BiasStepDetector(self.rate_hz, self.profile)  # sensor faults (gyroservice.faults)
         if self._navigation_on and self._follower is None:
             self._follower = AttitudeFollower(self.site.earth_rate_ned_rad_s, self.rate_hz)
@@ -144,8 +163,12 @@ class Pipeline:
         if self.nav is not None:
             self.nav.aid(record)
             if self.state == DaemonState.DEGRADED:  # aiding back: not degraded any more, at once
-                self._set_state(*self.nav.state_for(self.nav.nav.motion or BaseMotion.STILL, self.last_t_s
-                                                    if self.last_t_s is not None else record.t_s))
+                self._set_state(
+                    *self.nav.state_for(
+                        self.nav.nav.motion or BaseMotion.STILL,
+                        self.last_t_s if self.last_t_s is not None else record.t_s,
+                    )
+                )
 
     def samples_to_window(self) -> int:
         """Samples still missing before the stationarity monitor completes its next window
@@ -225,7 +248,9 @@ class Pipeline:
         for count, C_nb in anchors:
             k = count - start
             if f.anchored and k > pos:
-                out.update(f.advance(dth[pos:k], evals[bisect_right(evals, f.count):bisect_left(evals, count)]))
+                out.update(
+                    f.advance(dth[pos:k], evals[bisect_right(evals, f.count) : bisect_left(evals, count)])
+                )
             if C_nb is None:
                 f.drop()
                 out.pop(count, None)
@@ -234,13 +259,14 @@ class Pipeline:
                 out.update(f.advance(dth[k:k]))  # the attitude at the anchor itself
             pos = k
         if f.anchored:
-            out.update(f.advance(dth[pos:], evals[bisect_right(evals, f.count):]))
+            out.update(f.advance(dth[pos:], evals[bisect_right(evals, f.count) :]))
         if self._timeline is not None:
-            self._followed = dict(zip(out, angles(np.array(list(out.values())).reshape(-1, 4))))
+            self._followed = dict(zip(out, angles(np.array(list(out.values())).reshape(-1, 4)), strict=True))
         if f.anchored and self.state.publishes_heading and self._fix.heading_rad is not None:
             roll, pitch, yaw, C_nb = angles(out[self.samples_in][None])[0]
-            self._fix = Snapshot(heading_rad=yaw, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw,
-                                 sigma_rad=self._fix.sigma_rad)
+            self._fix = Snapshot(
+                heading_rad=yaw, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw, sigma_rad=self._fix.sigma_rad
+            )
             self._C_nb = C_nb
 
     def _block_rate(self, block: ImuBlock, C_nb: np.ndarray) -> float | None:
@@ -251,14 +277,14 @@ class Pipeline:
         s = np.add.reduce(g if m == len(block) else g[valid], axis=0)
         return self._rate_of_turn(C_nb, s.tolist(), m)
 
-    def process_stepped(self, block: ImuBlock, step: int,
-                        on_step: Callable[[float, Snapshot], None]) -> int:
+    def process_stepped(self, block: ImuBlock, step: int, on_step: Callable[[float, Snapshot], None]) -> int:
         """``process(block)`` in one go, then ``on_step(t_s, snapshot)`` for every piece of
         ``step`` samples (pieces counted from the first sample of the stream, the last one
         cut at the block's end), with what ``process`` and ``snapshot`` would have given had
         the pieces come one at a time: ``t_s`` the time of the piece's last sample,
         ``snapshot`` the state after it, its ``rate_rad_s`` the piece's mean rate of turn
-        (the heading's rate from the gyro, with the attitude known at its start, or just found in it). For ``replay``: the publisher runs on the data clock without per-step
+        (the heading's rate from the gyro, with the attitude known at its start, or just found in it). For
+        ``replay``: the publisher runs on the data clock without per-step
         pipeline work (tests/test_replay_stepping.py checks the output byte for byte)."""
         n = len(block)
         if n == 0:
@@ -302,13 +328,30 @@ class Pipeline:
             if fol is not None and publishes and at.heading_rad is not None:  # the attitude followed to here
                 roll, pitch, heading, yaw, C_after = fol[0], fol[1], fol[2], fol[2], fol[3]
             else:
-                roll, pitch, heading, yaw, C_after = at.roll_rad, at.pitch_rad, at.heading_rad, at.yaw_rad, at.C_nb
+                roll, pitch, heading, yaw, C_after = (
+                    at.roll_rad,
+                    at.pitch_rad,
+                    at.heading_rad,
+                    at.yaw_rad,
+                    at.C_nb,
+                )
             # the attitude known at the piece's start; for the piece that gave the first
             # heading, the one just found (as process does)
             C = before.C_nb if before.publishes_heading else C_after if publishes else None
             rate = None if C is None else self._rate_of_turn(C, sum_list[p], count_list[p])
-            after = Snapshot(at.state, heading, rate, roll, pitch, yaw, at.progress_pct, at.sigma_rad, C_after,
-                             at.navigating, at.method_used)
+            after = Snapshot(
+                at.state,
+                heading,
+                rate,
+                roll,
+                pitch,
+                yaw,
+                at.progress_pct,
+                at.sigma_rad,
+                C_after,
+                at.navigating,
+                at.method_used,
+            )
             on_step(t_end[p], after)
             before = after
         self._rate_rad_s = rate
@@ -347,8 +390,19 @@ class Pipeline:
         published angles, sigma and rate of turn, ``C_nb``, the method): what the outputs,
         the status and the recorder read (``.published()`` for what may go out)."""
         f = self._fix
-        return Snapshot(self.state, f.heading_rad, self._rate_rad_s, f.roll_rad, f.pitch_rad, f.yaw_rad,
-                        self.progress, f.sigma_rad, self._C_nb, self.nav is not None, self.method_used)
+        return Snapshot(
+            self.state,
+            f.heading_rad,
+            self._rate_rad_s,
+            f.roll_rad,
+            f.pitch_rad,
+            f.yaw_rad,
+            self.progress,
+            f.sigma_rad,
+            self._C_nb,
+            self.nav is not None,
+            self.method_used,
+        )
 
     def _ingest(self, block: ImuBlock) -> None:
         """Hand samples to the stationarity monitor; judged windows go on to the aligner."""
@@ -364,7 +418,7 @@ class Pipeline:
         wn = self.monitor.window_n
         allb = ImuBlock.concat(self._pending)
         reasons = {ev.t_s: ev for ev in events}
-        starts = allb.t_s[0:done * wn:wn].tolist()
+        starts = allb.t_s[0 : done * wn : wn].tolist()
         base = self.samples_in - len(allb)  # samples_in at the first sample of allb
         needs = self.needs
         self._watch_bias(allb, done, wn, reasons, starts)
@@ -372,8 +426,12 @@ class Pipeline:
         while k < done:
             t0 = starts[k]
             if self.nav is not None:  # navigating: every window to the navigator (and a re-alignment)
-                self._navigate_window(allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0),
-                                base + (k + 1) * wn, float(allb.t_s[(k + 1) * wn - 1]))
+                self._navigate_window(
+                    allb.select(slice(k * wn, (k + 1) * wn)),
+                    reasons.get(t0),
+                    base + (k + 1) * wn,
+                    float(allb.t_s[(k + 1) * wn - 1]),
+                )
                 k += 1
                 self._mark(base + k * wn)
             elif needs.through_motion:  # every window to the aligner, with its verdict
@@ -381,8 +439,9 @@ class Pipeline:
                 if j > k:  # nothing to decide in them: in one call
                     k = self._quiet_run(allb, k, j)
                     continue
-                self._window_through(allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0), t0,
-                                     base + (k + 1) * wn)
+                self._window_through(
+                    allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0), t0, base + (k + 1) * wn
+                )
                 k += 1
                 self._mark(base + k * wn)
                 self._start_navigation(base + k * wn, float(allb.t_s[k * wn - 1]))
@@ -400,11 +459,14 @@ class Pipeline:
         self._pending = [rest] if len(rest) else []
         self._pending_n = len(rest)
 
-    def _watch_bias(self, allb: ImuBlock, done: int, wn: int, reasons: dict[float, MotionEvent], starts: list[float]) -> None:
+    def _watch_bias(
+        self, allb: ImuBlock, done: int, wn: int, reasons: dict[float, MotionEvent], starts: list[float]
+    ) -> None:
         """The bias-step detector (gyroservice.faults) on the windows of a still base (reset by
         any other verdict: on a swaying base the 1-16 s means carry the sway's tilt and
         acceleration, which a moored hull's 10-25 s periods do not average out, and read as
-        steps of mg: a false alarm would restart the alignment). A step restarts the alignment window from now (the data
+        steps of mg: a false alarm would restart the alignment). A step restarts the alignment window from
+        now (the data
         before it has the old bias, and a window across it would be biased by the step
         times the part after it); once aligned the published heading is kept meanwhile (it
         was found before the step: the unit did not turn). Navigating, it is flagged only."""
@@ -424,8 +486,11 @@ class Pipeline:
         for step in steps:
             if self.nav is not None:
                 continue
-            log.warning("bias step: the alignment window restarts (%s)", step.describe(),
-                        extra={"event": "bias_step_restart", **step.as_dict()})
+            log.warning(
+                "bias step: the alignment window restarts (%s)",
+                step.describe(),
+                extra={"event": "bias_step_restart", **step.as_dict()},
+            )
             self.aligner.reset()
             self.aligned_samples = 0
             self._since_solve = 0
@@ -477,8 +542,11 @@ class Pipeline:
             return None
         auto = sol.details.get("auto") if isinstance(sol.details, dict) else None
         window_s = float(auto.get("window_s", sol.duration_s)) if auto else float(sol.duration_s)
-        out = {"data_used_s": float(sol.duration_s), "window_s": window_s,
-               "text": f"{sol.duration_s:.0f} of {window_s:.0f} s"}
+        out = {
+            "data_used_s": float(sol.duration_s),
+            "window_s": window_s,
+            "text": f"{sol.duration_s:.0f} of {window_s:.0f} s",
+        }
         if auto:
             out["because"] = auto.get("because")
         return out
@@ -529,7 +597,8 @@ class Pipeline:
             self.aligned_samples += wn
             self._since_solve += wn
             if self.aligned_samples >= self.needed_samples and (
-                    self.state == ALIGNING or self._since_solve >= self.refine_samples or self._realigning):
+                self.state == ALIGNING or self._since_solve >= self.refine_samples or self._realigning
+            ):
                 feed(i + 1)
                 self._realigning = False
                 self._solve(base + (i + 1) * wn)
@@ -570,15 +639,27 @@ class Pipeline:
                 self._anchors.append((anchor if anchor is not None else self.samples_in, None))
         self._fix = Snapshot(
             heading_rad=float(yaw) % (2 * math.pi),
-            roll_rad=float(roll), pitch_rad=float(pitch), yaw_rad=float(yaw) % (2 * math.pi),
+            roll_rad=float(roll),
+            pitch_rad=float(pitch),
+            yaw_rad=float(yaw) % (2 * math.pi),
             sigma_rad=math.radians(sol.heading_sigma_deg) if math.isfinite(sol.heading_sigma_deg) else None,
         )
         if first:
-            log.info("aligned: heading %.3f deg (sigma %.3f deg) after %.1f s of stationary data, method %s",
-                     sol.heading_deg, sol.heading_sigma_deg, self.aligned_samples / self.rate_hz, self.method_used,
-                     extra={"event": "aligned", "heading_deg": sol.heading_deg, "method_used": self.method_used,
-                            "heading_sigma_deg": sol.heading_sigma_deg, "roll_deg": sol.roll_deg,
-                            "pitch_deg": sol.pitch_deg})
+            log.info(
+                "aligned: heading %.3f deg (sigma %.3f deg) after %.1f s of stationary data, method %s",
+                sol.heading_deg,
+                sol.heading_sigma_deg,
+                self.aligned_samples / self.rate_hz,
+                self.method_used,
+                extra={
+                    "event": "aligned",
+                    "heading_deg": sol.heading_deg,
+                    "method_used": self.method_used,
+                    "heading_sigma_deg": sol.heading_sigma_deg,
+                    "roll_deg": sol.roll_deg,
+                    "pitch_deg": sol.pitch_deg,
+                },
+            )
             self._set_state(ALIGNED, "aligned")
         else:
             log.debug("refined: heading %.4f deg (sigma %.4f deg)", sol.heading_deg, sol.heading_sigma_deg)
@@ -593,9 +674,12 @@ class Pipeline:
         mode = NavigationMode(self.nav_options, self.solution, count, t_s)
         self._install(mode, count, t_s, None)
         s = mode.snapshot
-        log.info("navigating from the alignment: heading %.3f deg (sigma %.3f deg)", math.degrees(s.heading_rad),
-                 math.degrees(s.heading_sigma_rad), extra={"event": "navigating", "heading_sigma_deg":
-                                                             math.degrees(s.heading_sigma_rad)})
+        log.info(
+            "navigating from the alignment: heading %.3f deg (sigma %.3f deg)",
+            math.degrees(s.heading_rad),
+            math.degrees(s.heading_sigma_rad),
+            extra={"event": "navigating", "heading_sigma_deg": math.degrees(s.heading_sigma_rad)},
+        )
         self._mark(count)
 
     def navigation_status(self) -> dict[str, Any]:
@@ -614,8 +698,13 @@ class Pipeline:
         s = mode.snapshot
         if self._follower is not None:
             self._anchors.append((count, s.C_bn.T))
-        self._fix = Snapshot(heading_rad=s.heading_rad, roll_rad=s.roll_rad, pitch_rad=s.pitch_rad,
-                             yaw_rad=s.heading_rad, sigma_rad=s.heading_sigma_rad)
+        self._fix = Snapshot(
+            heading_rad=s.heading_rad,
+            roll_rad=s.roll_rad,
+            pitch_rad=s.pitch_rad,
+            yaw_rad=s.heading_rad,
+            sigma_rad=s.heading_sigma_rad,
+        )
         self._set_state(*mode.state_for(verdict or self.base_motion or BaseMotion.STILL, t_s))
 
     def _navigate_window(self, win: ImuBlock, event: MotionEvent | None, count: int, t_s: float) -> None:
@@ -632,12 +721,19 @@ class Pipeline:
             adopted = self._candidate_window(nm, win, verdict, count, t_s)
             if adopted is not nm:
                 nm, s = adopted, adopted.snapshot
-        verdict = nm.nav.motion or verdict  # a cruise the classifier calls still, or any window under way, is moving
+        verdict = (
+            nm.nav.motion or verdict
+        )  # a cruise the classifier calls still, or any window under way, is moving
         if s is not None:  # else a still window waiting for its pass: the follower carries the last one
             if self._follower is not None:
                 self._anchors.append((count, s.C_bn.T))
-            self._fix = Snapshot(heading_rad=s.heading_rad, roll_rad=s.roll_rad, pitch_rad=s.pitch_rad,
-                                 yaw_rad=s.heading_rad, sigma_rad=s.heading_sigma_rad)
+            self._fix = Snapshot(
+                heading_rad=s.heading_rad,
+                roll_rad=s.roll_rad,
+                pitch_rad=s.pitch_rad,
+                yaw_rad=s.heading_rad,
+                sigma_rad=s.heading_sigma_rad,
+            )
         self._set_state(*nm.state_for(verdict, t_s))
         if self.realign.ask(nm.sigma_exceeded, nm.snapshot.heading_sigma_rad, nm.start_sigma_rad, len(win)):
             self.aligner.reset()
@@ -645,8 +741,9 @@ class Pipeline:
         if self.realign.mode is not RealignMode.NONE:
             self._realign_window(win, event, verdict, count, t_s)
 
-    def _candidate_window(self, nm: NavigationMode, win: ImuBlock, verdict: BaseMotion, count: int,
-                          t_s: float) -> NavigationMode:
+    def _candidate_window(
+        self, nm: NavigationMode, win: ImuBlock, verdict: BaseMotion, count: int, t_s: float
+    ) -> NavigationMode:
         """The waiting candidate navigator takes the window too; it is dropped when the unit
         has gone under way, adopted (the navigator from now on) once due. Returns the
         navigator that publishes after this window."""
@@ -655,9 +752,13 @@ class Pipeline:
         if not nm.in_place:
             nm.candidate = None
             self.realign.dropped()
-            log.info("%s dropped: the unit went under way within %.0f s of its solve (its data may hold the "
-                     "departure)", "refinement" if what is RealignMode.REFINE else f"re-alignment ({what.value})",
-                     REFINE_HOLD_S, extra={"event": "refinement_dropped"})
+            log.info(
+                "%s dropped: the unit went under way within %.0f s of its solve (its data may hold the "
+                "departure)",
+                "refinement" if what is RealignMode.REFINE else f"re-alignment ({what.value})",
+                REFINE_HOLD_S,
+                extra={"event": "refinement_dropped"},
+            )
             return nm
         if count < due:
             return nm
@@ -668,19 +769,31 @@ class Pipeline:
         self.solution = cand.solution
         self.realign.adopted(what)
         if what is RealignMode.REFINE:
-            log.debug("refined while navigating: heading %.4f deg (sigma %.4f deg; the navigator had %.4f deg)",
-                      math.degrees(s.heading_rad), math.degrees(s.heading_sigma_rad),
-                      math.degrees(nm.snapshot.heading_sigma_rad))
+            log.debug(
+                "refined while navigating: heading %.4f deg (sigma %.4f deg; the navigator had %.4f deg)",
+                math.degrees(s.heading_rad),
+                math.degrees(s.heading_sigma_rad),
+                math.degrees(nm.snapshot.heading_sigma_rad),
+            )
         else:
-            log.info("re-aligned (%s): heading %.3f deg (sigma %.3f deg; the navigator had %.3f deg)", what.value,
-                     math.degrees(s.heading_rad), math.degrees(s.heading_sigma_rad),
-                     math.degrees(nm.snapshot.heading_sigma_rad),
-                     extra={"event": "realigned", "heading_deg": math.degrees(s.heading_rad),
-                            "heading_sigma_deg": math.degrees(s.heading_sigma_rad)})
+            log.info(
+                "re-aligned (%s): heading %.3f deg (sigma %.3f deg; the navigator had %.3f deg)",
+                what.value,
+                math.degrees(s.heading_rad),
+                math.degrees(s.heading_sigma_rad),
+                math.degrees(nm.snapshot.heading_sigma_rad),
+                extra={
+                    "event": "realigned",
+                    "heading_deg": math.degrees(s.heading_rad),
+                    "heading_sigma_deg": math.degrees(s.heading_sigma_rad),
+                },
+            )
         self._install(cand, count, t_s, verdict)
         return cand
 
-    def _realign_window(self, win: ImuBlock, event: MotionEvent | None, verdict: BaseMotion, count: int, t_s: float) -> None:
+    def _realign_window(
+        self, win: ImuBlock, event: MotionEvent | None, verdict: BaseMotion, count: int, t_s: float
+    ) -> None:
         """A window for the standing refinement or a re-alignment: the aligner takes what it
         accepts (a window it does not take restarts a method that needs an unbroken still
         run); with enough data its solution is judged (:meth:`Realignment.judge`) and, when
@@ -700,7 +813,9 @@ class Pipeline:
             return
         taken = needs.takes(verdict)
         if needs.through_motion:
-            self.aligner.update_window(win, verdict, provisional=bool(event is not None and event.provisional))
+            self.aligner.update_window(
+                win, verdict, provisional=bool(event is not None and event.provisional)
+            )
         elif taken:
             self.aligner.update(win)
         else:
@@ -710,9 +825,16 @@ class Pipeline:
             return
         self.aligned_samples += len(win)
         self._since_solve += len(win)
-        if self.aligned_samples < self.needed_samples or (refine and not self.realign.refine_due(
-                self.aligned_samples, self._since_solve, nm.candidate is not None,
-                nm.snapshot.heading_sigma_rad, nm.refine_sigma_rad)):
+        if self.aligned_samples < self.needed_samples or (
+            refine
+            and not self.realign.refine_due(
+                self.aligned_samples,
+                self._since_solve,
+                nm.candidate is not None,
+                nm.snapshot.heading_sigma_rad,
+                nm.refine_sigma_rad,
+            )
+        ):
             return
         self._since_solve = 0
         if refine:
@@ -727,7 +849,9 @@ class Pipeline:
                 self.aligned_samples = 0
             return
 
-        def nav_now() -> tuple[np.ndarray, float]:  # the navigator's state at this sample (waiting still windows in)
+        def nav_now() -> tuple[
+            np.ndarray, float
+        ]:  # the navigator's state at this sample (waiting still windows in)
             nm.flush()
             return nm.snapshot.C_bn, nm.snapshot.heading_sigma_rad
 
@@ -737,7 +861,9 @@ class Pipeline:
             nm.candidate = (cand, count + max(1, int(round(REFINE_HOLD_S * self.rate_hz))), what)
 
     # ---------------------------------------------------------------- through motion
-    def _window_through(self, win: ImuBlock, event: MotionEvent | None, t_s: float, count: int | None = None) -> None:
+    def _window_through(
+        self, win: ImuBlock, event: MotionEvent | None, t_s: float, count: int | None = None
+    ) -> None:
         """An aligner that keeps going through motion (``needs.through_motion``, e.g.
         two-position: it segments the stream itself into positions and turns) gets every
         window with its verdict. A window it does not take shows as MOTION (nothing
@@ -757,12 +883,18 @@ class Pipeline:
             self._C_nb = None
             self._fix, self._rate_rad_s = Snapshot(), None
             if self.state != MOTION:
-                log.info("%s: motion (%s)", self.aligner.name, reason,
-                         extra={"event": "motion", "reason": reason, "t_s": t_s})
+                log.info(
+                    "%s: motion (%s)",
+                    self.aligner.name,
+                    reason,
+                    extra={"event": "motion", "reason": reason, "t_s": t_s},
+                )
             self._set_state(MOTION, reason)
             return
         if self.state in (WAITING, MOTION):
-            self._set_state(ALIGNING, f"{'stationary' if event is None else verdict.value} ({self.aligner.name})")
+            self._set_state(
+                ALIGNING, f"{'stationary' if event is None else verdict.value} ({self.aligner.name})"
+            )
         self.aligned_samples += len(win)
         self._since_solve += len(win)
         if self.state == ALIGNED and self._since_solve < self.refine_samples:
@@ -789,7 +921,11 @@ class Pipeline:
             return k
         wn = self.monitor.window_n
         j = k
-        while j < done and starts[j] not in events and self._since_solve + (j - k + 1) * wn < self.refine_samples:
+        while (
+            j < done
+            and starts[j] not in events
+            and self._since_solve + (j - k + 1) * wn < self.refine_samples
+        ):
             j += 1
         return j
 

@@ -101,7 +101,9 @@ class Realignment:
         self.refinements = 0  # navigator restarts from the aligner's better heading (REFINE)
         self.refinements_refused = 0  # ... not applied: the heading would have jumped (REFINE_JUMP_SIGMAS)
         self.refinements_dropped = 0  # ... dropped: the unit went under way before it was due (REFINE_HOLD_S)
-        self._nav_sigma_rad = math.nan  # the navigator's heading sigma at the last jump measured (for its log)
+        self._nav_sigma_rad = (
+            math.nan
+        )  # the navigator's heading sigma at the last jump measured (for its log)
 
     # ---------------------------------------------------------------- the one periodic rule
     def interval_due(self, samples_since: int) -> bool:
@@ -135,13 +137,21 @@ class Realignment:
             return True
         return False
 
-    def refine_due(self, aligned_samples: int, since_solve: int, candidate_waits: bool,
-                   nav_sigma_rad: float, refine_sigma_rad: float) -> bool:
+    def refine_due(
+        self,
+        aligned_samples: int,
+        since_solve: int,
+        candidate_waits: bool,
+        nav_sigma_rad: float,
+        refine_sigma_rad: float,
+    ) -> bool:
         """Whether the standing refinement solves at this window (REFINE_DATA_GROWTH,
         REFINE_NAV_GROWTH); never while a candidate from the last solve waits."""
         if since_solve < self.refine_samples or candidate_waits:
             return False
-        if aligned_samples >= REFINE_DATA_GROWTH * (aligned_samples - since_solve):  # the data at the last solve
+        if aligned_samples >= REFINE_DATA_GROWTH * (
+            aligned_samples - since_solve
+        ):  # the data at the last solve
             return True
         return nav_sigma_rad >= REFINE_NAV_GROWTH * refine_sigma_rad
 
@@ -157,21 +167,32 @@ class Realignment:
             # the aligner, still going on a still or swaying base, now knows the heading better
             # than the navigator (which refines on such a base only through ZUPT / the mean
             # displacement, far more slowly): the navigator restarts from it; else carry on
-            if sol.heading_sigma_deg < REFINE_GAIN * nav_sigma_deg and self.jump_ok(sol, nav_now, "refinement"):
+            if sol.heading_sigma_deg < REFINE_GAIN * nav_sigma_deg and self.jump_ok(
+                sol, nav_now, "refinement"
+            ):
                 return mode
             return None
-        if mode is RealignMode.INTERVAL:  # an explicit fresh start: applied whatever the jump, which is logged
+        if (
+            mode is RealignMode.INTERVAL
+        ):  # an explicit fresh start: applied whatever the jump, which is logged
             adopt = True
             jump_deg, combined_deg = self.jump(sol, nav_now)
-            log.info("periodic re-alignment: heading %.3f deg from the navigator's (combined sigma %.3f deg)",
-                     jump_deg, combined_deg, extra={"event": "realignment_jump", "jump_deg": jump_deg})
+            log.info(
+                "periodic re-alignment: heading %.3f deg from the navigator's (combined sigma %.3f deg)",
+                jump_deg,
+                combined_deg,
+                extra={"event": "realignment_jump", "jump_deg": jump_deg},
+            )
         else:
             adopt = sol.heading_sigma_deg < nav_sigma_deg and self.jump_ok(sol, nav_now, "re-alignment")
         self.mode = RealignMode.REFINE  # either way the aligner goes on with this data
         self.nav_samples = 0
         if not adopt:
-            log.info("re-alignment kept the navigator: its sigma %.3f deg, the new alignment's %.3f deg",
-                     nav_sigma_deg, sol.heading_sigma_deg)
+            log.info(
+                "re-alignment kept the navigator: its sigma %.3f deg, the new alignment's %.3f deg",
+                nav_sigma_deg,
+                sol.heading_sigma_deg,
+            )
             return None
         return mode
 
@@ -195,11 +216,19 @@ class Realignment:
         if abs(jump_deg) <= REFINE_JUMP_SIGMAS * combined_deg:
             return True
         self.refinements_refused += 1
-        log.warning("%s not applied: the aligner's heading %.3f deg (sigma %.3f deg) is %.3f deg from the "
-                    "navigator's (sigma %.3f deg), more than %.0f of their combined sigma %.3f deg; the navigator "
-                    "goes on", what, sol.heading_deg, sol.heading_sigma_deg, jump_deg, math.degrees(self._nav_sigma_rad),
-                    REFINE_JUMP_SIGMAS, combined_deg,
-                    extra={"event": "refinement_refused", "jump_deg": jump_deg, "combined_sigma_deg": combined_deg})
+        log.warning(
+            "%s not applied: the aligner's heading %.3f deg (sigma %.3f deg) is %.3f deg from the "
+            "navigator's (sigma %.3f deg), more than %.0f of their combined sigma %.3f deg; the navigator "
+            "goes on",
+            what,
+            sol.heading_deg,
+            sol.heading_sigma_deg,
+            jump_deg,
+            math.degrees(self._nav_sigma_rad),
+            REFINE_JUMP_SIGMAS,
+            combined_deg,
+            extra={"event": "refinement_refused", "jump_deg": jump_deg, "combined_sigma_deg": combined_deg},
+        )
         return False
 
     def jump(self, sol: Any, nav_now: NavNow) -> tuple[float, float]:
@@ -213,9 +242,12 @@ class Realignment:
 
     def status(self) -> dict[str, Any]:
         """The re-alignment part of the status's ``navigation`` block."""
-        return {"realignments": self.realignments, "refinements": self.refinements,
-                "refinements_refused": self.refinements_refused,
-                "refinements_dropped": self.refinements_dropped,
-                # "sigma" / "interval" while a re-alignment collects; the standing refinement is "refining"
-                "realigning": self.mode.value if self.mode.realigning else None,
-                "refining": self.mode is RealignMode.REFINE}
+        return {
+            "realignments": self.realignments,
+            "refinements": self.refinements,
+            "refinements_refused": self.refinements_refused,
+            "refinements_dropped": self.refinements_dropped,
+            # "sigma" / "interval" while a re-alignment collects; the standing refinement is "refining"
+            "realigning": self.mode.value if self.mode.realigning else None,
+            "refining": self.mode is RealignMode.REFINE,
+        }

@@ -34,7 +34,8 @@ derivative in dv (and dp_N). Noise: gyro ARW and accelerometer VRW (white, rad^2
 m^2/s^3, isotropic so the frame does not matter); a bias with a flat Allan floor B
 (flicker) is a constant (b_g, b_a: its value at the alignment, which also drifts away
 early, :class:`NoiseModel`) plus a wander that never stops (w_g, w_a: Gauss-Markov with
-sigma B / 0.62, whose Allan deviation peaks at B near 1.9 tau_w). Transition over an interval T: the averaged matrices of the
+sigma B / 0.62, whose Allan deviation peaks at B near 1.9 tau_w). Transition over an interval T: the
+averaged matrices of the
 mechanisation's sums, Phi = I + F T + (F T)^2 / 2, Q_d = Q T + (F Q + Q F^T) T^2 / 2
 + F Q F^T T^3 / 3 (F T < 1e-2 at the propagation rates used).
 
@@ -115,8 +116,13 @@ class NoiseModel:
         return np.r_[np.full(3, self.gyro_bias_drift_rad_s**2), np.full(3, self.accel_bias_drift_mps2**2)]
 
 
-def error_dynamics(sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: float, height_m: float,
-                   wander_time_s: float = 900.0) -> np.ndarray:
+def error_dynamics(
+    sums: PropagationSums,
+    v_ned_mps: np.ndarray,
+    latitude_rad: float,
+    height_m: float,
+    wander_time_s: float = 900.0,
+) -> np.ndarray:
     """The continuous F (N_STATES square), averaged over the interval of ``sums``.
 
     Element by element on Python floats into a copy of the constant part (the skew
@@ -147,7 +153,8 @@ def error_dynamics(sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: f
     F[0:3, 9:12] = C
     F[0:3, 23:26] = C
     F[0:3, 15:18] = Cw
-    # VEL rows: -[f_n x] phi - [(2 w_ie + w_en) x] dv + [v x] (dw_en/dv dv + (2 dw_ie + dw_en)/dp dp) + C (b_a + w_a)
+    # VEL rows: -[f_n x] phi - [(2 w_ie + w_en) x] dv + [v x] (dw_en/dv dv + (2 dw_ie + dw_en)/dp dp) + C
+    # (b_a + w_a)
     F[3, 1], F[3, 2], F[4, 0], F[4, 2], F[5, 0], F[5, 1] = fd, -fe, -fd, fn, fe, -fn
     u0, u1, u2 = 2.0 * wie_n + wen_n, 0.0 + wen_e, 2.0 * wie_d + wen_d
     # -[u x] + [v x] @ d(w_en)/d(dv) (the product's third column is zero)
@@ -180,7 +187,9 @@ _BIAS = np.arange(BG.start, BA.stop)
 #: the heading error and every gyro-bias-like state (bias, scale factor, wander): what a
 #: still or swaying base cannot separate (the east gyro bias and the heading are one
 #: observable combination there; Navigator: the consider set before the first motion)
-HEADING_AND_GYRO = np.r_[2, np.arange(BG.start, BG.stop), np.arange(SG.start, SG.stop), np.arange(WG.start, WG.stop)]
+HEADING_AND_GYRO = np.r_[
+    2, np.arange(BG.start, BG.stop), np.arange(SG.start, SG.stop), np.arange(WG.start, WG.stop)
+]
 
 
 class ErrorStateFilter:
@@ -199,7 +208,9 @@ class ErrorStateFilter:
         # (H, S, K, P) of the last innovation: its gain, while P is that P
         self._gain: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
-    def propagate(self, sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: float, height_m: float) -> None:
+    def propagate(
+        self, sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: float, height_m: float
+    ) -> None:
         """Carry P (and x, zero between feedbacks) over the interval of ``sums``."""
         T = sums.dt_s
         if not T > 0:
@@ -228,14 +239,19 @@ class ErrorStateFilter:
         self._gain = (H, S, G[:, 1:].T, self.P)
         return S, float(y @ G[:, 0])
 
-    def update(self, y: np.ndarray, H: np.ndarray, R: np.ndarray, S: np.ndarray,
-               consider: np.ndarray | None = None) -> None:
+    def update(
+        self, y: np.ndarray, H: np.ndarray, R: np.ndarray, S: np.ndarray, consider: np.ndarray | None = None
+    ) -> None:
         """Kalman update with innovation ``y = h(estimate) - z - H x`` already gated.
         ``consider``: states the update must not correct (a Schmidt "consider" update: their
         gain rows are zero; the Joseph form keeps P that of this suboptimal gain, so they
         gain no information and keep their correlations honest)."""
         g = self._gain
-        K = g[2] if g is not None and g[0] is H and g[1] is S and g[3] is self.P else np.linalg.solve(S, H @ self.P).T
+        K = (
+            g[2]
+            if g is not None and g[0] is H and g[1] is S and g[3] is self.P
+            else np.linalg.solve(S, H @ self.P).T
+        )
         self._gain = None
         if consider is not None:
             K = K.copy()
@@ -320,8 +336,9 @@ class InitialState:
     accel_bias_body_mps2: np.ndarray
 
 
-def _bias_prior(estimate_ned: list[float | None], unit: float, turn_on: float, floor: float,
-                C_bn: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _bias_prior(
+    estimate_ned: list[float | None], unit: float, turn_on: float, floor: float, C_bn: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(body estimate, body covariance, NED variances) of a triad's bias from the
     alignment's N-frame estimates (``None``: not observed, prior = turn-on sigma)."""
     b_ned = np.array([0.0 if b is None else float(b) * unit for b in estimate_ned])
@@ -329,8 +346,15 @@ def _bias_prior(estimate_ned: list[float | None], unit: float, turn_on: float, f
     return C_bn @ b_ned, C_bn @ np.diag(var_ned) @ C_bn.T, var_ned
 
 
-def initial_state(solution: Solution, profile: SensorProfile, latitude_rad: float, velocity_sigma_mps: float,
-                  position_sigma_m: float, correlate: bool = True, current_sigma_mps: float = 0.0) -> InitialState:
+def initial_state(
+    solution: Solution,
+    profile: SensorProfile,
+    latitude_rad: float,
+    velocity_sigma_mps: float,
+    position_sigma_m: float,
+    correlate: bool = True,
+    current_sigma_mps: float = 0.0,
+) -> InitialState:
     """P0 and bias compensation from an alignment :class:`~gyroservice.aligners.base.Solution`
     and the sensor profile.
 

@@ -41,8 +41,8 @@ from functools import lru_cache
 import numpy as np
 
 from ..aiding.records import Position, SpeedCourse, WaterSpeed
-from ..quat import skew
 from ..earth import radii_m
+from ..quat import skew
 from .filter import ANCHOR, CURRENT, N_STATES, PHI, POS, VEL
 
 KINDS = ("zupt", "sway_displacement", "height_hold", "speed_course", "position", "water_speed")
@@ -69,8 +69,13 @@ class Counter:
     reacquired: int = 0
 
     def as_dict(self) -> dict[str, float]:
-        return {"received": self.received, "used": self.used, "rejected": self.rejected, "last_chi2": self.last_chi2,
-                "reacquired": self.reacquired}
+        return {
+            "received": self.received,
+            "used": self.used,
+            "rejected": self.rejected,
+            "last_chi2": self.last_chi2,
+            "reacquired": self.reacquired,
+        }
 
 
 @dataclass
@@ -106,9 +111,11 @@ def zupt(v_ned_mps: np.ndarray, sigma_mps: float) -> Measurement:
 def sway_displacement(displacement_ne_m: np.ndarray, sigma_m: float) -> Measurement:
     """``displacement_ne_m``: estimated position minus the anchor, north and east, m."""
     H = _rows(2)
-    H[:, POS.start:POS.start + 2] = np.eye(2)
-    H[:, ANCHOR.start:ANCHOR.start + 2] = -np.eye(2)
-    return Measurement("sway_displacement", np.asarray(displacement_ne_m, dtype=float), H, np.eye(2) * sigma_m**2)
+    H[:, POS.start : POS.start + 2] = np.eye(2)
+    H[:, ANCHOR.start : ANCHOR.start + 2] = -np.eye(2)
+    return Measurement(
+        "sway_displacement", np.asarray(displacement_ne_m, dtype=float), H, np.eye(2) * sigma_m**2
+    )
 
 
 def height_hold(height_m: float, reference_m: float, sigma_m: float) -> Measurement:
@@ -117,32 +124,45 @@ def height_hold(height_m: float, reference_m: float, sigma_m: float) -> Measurem
     return Measurement("height_hold", np.array([reference_m - height_m]), H, np.array([[sigma_m**2]]))
 
 
-def speed_course(v_ned_mps: np.ndarray, record: SpeedCourse, sog_sigma_mps: float, cog_sigma_rad: float) -> Measurement:
+def speed_course(
+    v_ned_mps: np.ndarray, record: SpeedCourse, sog_sigma_mps: float, cog_sigma_rad: float
+) -> Measurement:
     """``v_ned_mps``: the estimate at the record's time."""
     c, s = np.cos(record.cog_rad), np.sin(record.cog_rad)
     z = record.sog_mps * np.array([c, s])
     along, across = sog_sigma_mps, max(sog_sigma_mps, abs(record.sog_mps) * cog_sigma_rad)
     Rot = np.array([[c, -s], [s, c]])
     H = _rows(2)
-    H[:, VEL.start:VEL.start + 2] = np.eye(2)
-    return Measurement("speed_course", np.asarray(v_ned_mps[:2], dtype=float) - z, H,
-                       Rot @ np.diag([along**2, across**2]) @ Rot.T)
+    H[:, VEL.start : VEL.start + 2] = np.eye(2)
+    return Measurement(
+        "speed_course",
+        np.asarray(v_ned_mps[:2], dtype=float) - z,
+        H,
+        Rot @ np.diag([along**2, across**2]) @ Rot.T,
+    )
 
 
 def position(lla_est: np.ndarray, record: Position, default_sigma_m: float) -> Measurement:
     """``lla_est``: (lat, lon rad, height m) of the estimate at the record's time."""
     rm, rn = radii_m(float(lla_est[0]))
     h = float(lla_est[2])
-    y = np.array([(lla_est[0] - record.latitude_rad) * (rm + h),
-                  ((lla_est[1] - record.longitude_rad + np.pi) % (2 * np.pi) - np.pi) * (rn + h) * np.cos(lla_est[0])])
+    y = np.array(
+        [
+            (lla_est[0] - record.latitude_rad) * (rm + h),
+            ((lla_est[1] - record.longitude_rad + np.pi) % (2 * np.pi) - np.pi)
+            * (rn + h)
+            * np.cos(lla_est[0]),
+        ]
+    )
     sigma = default_sigma_m if record.horizontal_sigma_m is None else float(record.horizontal_sigma_m)
     H = _rows(2)
-    H[:, POS.start:POS.start + 2] = np.eye(2)
+    H[:, POS.start : POS.start + 2] = np.eye(2)
     return Measurement("position", y, H, np.eye(2) * sigma**2)
 
 
-def water_speed(C_bn: np.ndarray, v_ned_mps: np.ndarray, current_ne_mps: np.ndarray, record: WaterSpeed,
-                sigma_mps: float) -> Measurement:
+def water_speed(
+    C_bn: np.ndarray, v_ned_mps: np.ndarray, current_ne_mps: np.ndarray, record: WaterSpeed, sigma_mps: float
+) -> Measurement:
     """Fore-axis speed through water of the estimate, (C_bn (v - current))_x, against the log's."""
     C_bn = np.asarray(C_bn, dtype=float)
     v_rel = np.asarray(v_ned_mps, dtype=float) - np.r_[current_ne_mps, 0.0]
@@ -150,7 +170,9 @@ def water_speed(C_bn: np.ndarray, v_ned_mps: np.ndarray, current_ne_mps: np.ndar
     H[0, VEL] = C_bn[0]
     H[0, PHI] = C_bn[0] @ skew(v_rel)  # C_bn_est = C_bn (I - [phi x]): d(C_bn v)/d(phi) = C_bn [v x]
     H[0, CURRENT] = -C_bn[0, :2]
-    return Measurement("water_speed", np.array([C_bn[0] @ v_rel - record.stw_mps]), H, np.array([[sigma_mps**2]]))
+    return Measurement(
+        "water_speed", np.array([C_bn[0] @ v_rel - record.stw_mps]), H, np.array([[sigma_mps**2]])
+    )
 
 
 @dataclass(frozen=True)

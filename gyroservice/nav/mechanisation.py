@@ -22,7 +22,8 @@ Two rates (Savage, "Strapdown Analytics", ch. 7):
 Vectorised: within one pass (at most one second, or up to the caller's next epoch) the
 navigation-frame rates are held at the pass's start (they change by < 1e-8 rad/s in a
 second for a ship), so the body rotations are a quaternion prefix product
-(:func:`gyroservice.quat.quat_prefix_product` over left-multiplication matrices) and the navigation-frame rotation is
+(:func:`gyroservice.quat.quat_prefix_product` over left-multiplication matrices) and the navigation-frame
+rotation is
 one rotation about a fixed axis; the Coriolis term is evaluated on a first pass's
 velocities (it is linear in v and 1e-4 of it per second). No Python loop over samples.
 
@@ -45,8 +46,18 @@ import numpy as np
 
 from ..attitude import euler_from_dcm_bn
 from ..earth import OMEGA_IE_RAD_S, earth_rate_ned_rad_s, normal_gravity_mps2, radii_m
-from ..quat import (LEVI_CIVITA, cross, quat_from_dcm, quat_from_rotvec, quat_from_rotvec_scalar, quat_left, quat_mul_unit_scalar,
-                    quat_prefix_product, quat_to_dcm_outer, rotate_matmul)
+from ..quat import (
+    LEVI_CIVITA,
+    cross,
+    quat_from_dcm,
+    quat_from_rotvec,
+    quat_from_rotvec_scalar,
+    quat_left,
+    quat_mul_unit_scalar,
+    quat_prefix_product,
+    quat_to_dcm_outer,
+    rotate_matmul,
+)
 
 #: Longest vectorised pass, in major intervals per second of data: bounds how long the
 #: navigation-frame rates are held constant.
@@ -58,8 +69,13 @@ _CROSS_FROM_OUTER = LEVI_CIVITA.reshape(9, 3)
 def transport_rate_ned_rad_s(v_ned_mps: np.ndarray, latitude_rad: float, height_m: float) -> np.ndarray:
     """w_en in NED, rad/s: [vE/(RN+h), -vN/(RM+h), -vE tan L/(RN+h)]."""
     rm, rn = radii_m(latitude_rad)
-    return np.array([v_ned_mps[1] / (rn + height_m), -v_ned_mps[0] / (rm + height_m),
-                     -v_ned_mps[1] * np.tan(latitude_rad) / (rn + height_m)])
+    return np.array(
+        [
+            v_ned_mps[1] / (rn + height_m),
+            -v_ned_mps[0] / (rm + height_m),
+            -v_ned_mps[1] * np.tan(latitude_rad) / (rn + height_m),
+        ]
+    )
 
 
 @dataclass
@@ -139,9 +155,18 @@ class Mechanisation:
     (body, subtracted) and ``gyro_scale`` (body, dimensionless: rates divided by 1 + s).
     """
 
-    def __init__(self, C_bn: np.ndarray, latitude_rad: float, longitude_rad: float, height_m: float,
-                 rate_hz: float, major_rate_hz: float = 100.0, v_ned_mps: np.ndarray | None = None,
-                 t_s: float | None = None, history_s: float = 2.0) -> None:
+    def __init__(
+        self,
+        C_bn: np.ndarray,
+        latitude_rad: float,
+        longitude_rad: float,
+        height_m: float,
+        rate_hz: float,
+        major_rate_hz: float = 100.0,
+        v_ned_mps: np.ndarray | None = None,
+        t_s: float | None = None,
+        history_s: float = 2.0,
+    ) -> None:
         if not rate_hz > 0:
             raise ValueError(f"rate_hz must be > 0 (got {rate_hz})")
         self.rate_hz = float(rate_hz)
@@ -149,7 +174,11 @@ class Mechanisation:
         self.q_nb = np.array(quat_from_dcm(np.asarray(C_bn, dtype=float).T))
         self.C_nb = quat_to_dcm_outer(self.q_nb[None, :])[0]
         self.v_ned_mps = np.zeros(3) if v_ned_mps is None else np.asarray(v_ned_mps, dtype=float).copy()
-        self.latitude_rad, self.longitude_rad, self.height_m = float(latitude_rad), float(longitude_rad), float(height_m)
+        self.latitude_rad, self.longitude_rad, self.height_m = (
+            float(latitude_rad),
+            float(longitude_rad),
+            float(height_m),
+        )
         self.t_s = t_s  # time of the last sample taken (the state is at the last major epoch)
         self.t_epoch_s = t_s  # time of the state
         self.gyro_bias_rad_s = np.zeros(3)
@@ -167,7 +196,9 @@ class Mechanisation:
         self.samples = 0
         self.held_samples = 0  # invalid samples replaced by the last valid rates
         self._last_w = np.zeros(3)
-        self._last_f = -self.C_nb.T @ np.array([0.0, 0.0, normal_gravity_mps2(self.latitude_rad, self.height_m)])
+        self._last_f = -self.C_nb.T @ np.array(
+            [0.0, 0.0, normal_gravity_mps2(self.latitude_rad, self.height_m)]
+        )
         self.history = History(int(round(history_s * self.rate_hz / self.group_n)) + 1)
 
     # ------------------------------------------------------------------ state
@@ -193,7 +224,9 @@ class Mechanisation:
         velocity error and position error (NED, m; estimate minus truth)."""
         # on floats: one quaternion, twice per filter epoch (numpy's per-call cost dominates)
         px, py, pz = (-float(x) for x in phi_ned_rad)
-        self.q_nb = np.array(quat_mul_unit_scalar(quat_from_rotvec_scalar(px, py, pz), tuple(float(x) for x in self.q_nb)))
+        self.q_nb = np.array(
+            quat_mul_unit_scalar(quat_from_rotvec_scalar(px, py, pz), tuple(float(x) for x in self.q_nb))
+        )
         self.C_nb = quat_to_dcm_outer(self.q_nb[None, :])[0]
         self.v_ned_mps = self.v_ned_mps - dv_ned_mps
         dpos = self.dpos_rad(dpos_ned_m)
@@ -206,12 +239,20 @@ class Mechanisation:
         """A NED position difference (m) as (dlat rad, dlon rad, dheight m) here."""
         rm, rn = radii_m(self.latitude_rad)
         h = self.height_m
-        return np.array([dpos_ned_m[0] / (rm + h), dpos_ned_m[1] / ((rn + h) * np.cos(self.latitude_rad)),
-                         -dpos_ned_m[2]])
+        return np.array(
+            [dpos_ned_m[0] / (rm + h), dpos_ned_m[1] / ((rn + h) * np.cos(self.latitude_rad)), -dpos_ned_m[2]]
+        )
 
     # ------------------------------------------------------------------ input
-    def integrate(self, t_s: np.ndarray, gyro_rad_s: np.ndarray, accel_mps2: np.ndarray,
-                  valid: np.ndarray | None = None, max_pass_s: float = MAX_PASS_S, split: int = 0) -> None:
+    def integrate(
+        self,
+        t_s: np.ndarray,
+        gyro_rad_s: np.ndarray,
+        accel_mps2: np.ndarray,
+        valid: np.ndarray | None = None,
+        max_pass_s: float = MAX_PASS_S,
+        split: int = 0,
+    ) -> None:
         """Take samples (mean rates over each interval, stamped at its end). Complete
         major intervals are integrated at once, in passes of at most ``max_pass_s`` of
         data (longer only on a still base: the navigation-frame rates are held over a
@@ -250,7 +291,7 @@ class Mechanisation:
         done = 0
         while len(dd) - done >= self.group_n:
             m = min(len(dd) - done, per_pass) // self.group_n * self.group_n
-            self._major(inc[done:done + m], dd[done:done + m], split)
+            self._major(inc[done : done + m], dd[done : done + m], split)
             done += m
         self._pend_inc, self._pend_dt = inc[done:].copy(), dd[done:].copy()
 
@@ -284,7 +325,9 @@ class Mechanisation:
         g_n = np.array([0.0, 0.0, normal_gravity_mps2(lat, h)])
         t_cum = np.cumsum(T)
         # q_rel[k] = q_nb * Exp(phi_1) * ... * Exp(phi_k) (q_rel[0] = q_nb)
-        q_rel = quat_prefix_product(quat_left(np.concatenate([self.q_nb[None], quat_from_rotvec(phi)])), np.matmul)[:, :, 0].copy()
+        q_rel = quat_prefix_product(
+            quat_left(np.concatenate([self.q_nb[None], quat_from_rotvec(phi)])), np.matmul
+        )[:, :, 0].copy()
         # pass 1 (the frame's rotation at the pass-start rate, to first order): velocities
         # for the transport rate and the Coriolis term of each interval
         C1 = quat_to_dcm_outer(q_rel[:-1])
@@ -330,9 +373,13 @@ class Mechanisation:
         if split and m % split == 0:  # per epoch of `split` intervals, and the states at their ends
             e = m // split
             self.split_out = SplitPass(
-                T.reshape(e, split).sum(1), (T[:, None] * C_start.reshape(m, 9)).reshape(e, split, 3, 3).sum(1),
+                T.reshape(e, split).sum(1),
+                (T[:, None] * C_start.reshape(m, 9)).reshape(e, split, 3, 3).sum(1),
                 np.einsum("ekij,ekj->eij", C_start.reshape(e, split, 3, 3), phi.reshape(e, split, 3)),
-                dv_n.reshape(e, split, 3).sum(1), v[split - 1::split].copy(), pos[split - 1::split].copy())
+                dv_n.reshape(e, split, 3).sum(1),
+                v[split - 1 :: split].copy(),
+                pos[split - 1 :: split].copy(),
+            )
         else:  # what the filter's propagation needs
             self.sums.dt_s += float(t_cum[-1])
             self.sums.C_nb_dt += (T @ C_start.reshape(m, 9)).reshape(3, 3)
@@ -342,7 +389,9 @@ class Mechanisation:
         heading_prev = math.atan2(C[-2, 1, 0], C[-2, 0, 0]) if m >= 2 else self._prev_heading_rad
         heading = math.atan2(C[-1, 1, 0], C[-1, 0, 0])
         if heading_prev is not None:
-            self.rate_of_turn_rad_s = ((heading - heading_prev + math.pi) % (2 * math.pi) - math.pi) / float(T[-1])
+            self.rate_of_turn_rad_s = ((heading - heading_prev + math.pi) % (2 * math.pi) - math.pi) / float(
+                T[-1]
+            )
         self._prev_heading_rad = heading
         self.f_ned_mps2 = dv_n[-1] / T[-1]
         self.q_nb, self.C_nb, self.v_ned_mps = q[-1].copy(), C[-1].copy(), v[-1].copy()
@@ -361,7 +410,8 @@ class Mechanisation:
     def nav_rate_ned_rad_s(self) -> np.ndarray:
         """w_ie + w_en at the current state, rad/s."""
         return earth_rate_ned_rad_s(self.latitude_rad) + transport_rate_ned_rad_s(
-            self.v_ned_mps, self.latitude_rad, self.height_m)
+            self.v_ned_mps, self.latitude_rad, self.height_m
+        )
 
 
 __all__ = ["History", "Mechanisation", "PropagationSums", "SplitPass", "transport_rate_ned_rad_s"]

@@ -27,14 +27,30 @@ from pydantic import BaseModel, ConfigDict, field_validator
 
 from ..aiding.records import AidingRecord, Position, SpeedCourse, WaterSpeed
 from ..aligners.base import Solution
-from ..ranges import Bounded
 from ..constants import RAD_PER_DEG, S_PER_H
 from ..earth import Site, radii_m
+from ..ranges import Bounded
 from ..samples import ImuBlock
 from ..state import BaseMotion
 from . import measurements as meas
-from .filter import (ANCHOR, BA, BG, BIAS_DRIFT_PER_INSTABILITY, CURRENT, GM_SIGMA_PER_ALLAN_PEAK, HEADING_AND_GYRO, WA, WG,
-                     PHI, POS, SG, VEL, ErrorStateFilter, NoiseModel, initial_state)
+from .filter import (
+    ANCHOR,
+    BA,
+    BG,
+    BIAS_DRIFT_PER_INSTABILITY,
+    CURRENT,
+    GM_SIGMA_PER_ALLAN_PEAK,
+    HEADING_AND_GYRO,
+    PHI,
+    POS,
+    SG,
+    VEL,
+    WA,
+    WG,
+    ErrorStateFilter,
+    NoiseModel,
+    initial_state,
+)
 from .mechanisation import Mechanisation
 
 if TYPE_CHECKING:  # the config imports NavigatorOptions from here
@@ -42,7 +58,10 @@ if TYPE_CHECKING:  # the config imports NavigatorOptions from here
 
 log = logging.getLogger("gyroservice.nav")
 #: the measurement kinds that may re-acquire: (option, covariance block of the offset, of the drift)
-_REACQUIRE = {"position": ("position_reacquire_after", POS, VEL), "speed_course": ("speed_course_reacquire_after", VEL, None)}
+_REACQUIRE = {
+    "position": ("position_reacquire_after", POS, VEL),
+    "speed_course": ("speed_course_reacquire_after", VEL, None),
+}
 
 
 class NavigatorOptions(BaseModel):
@@ -149,23 +168,53 @@ class Navigator:
     ``rate_hz``: the nominal IMU rate; ``t_s``: the IMU time of the solution (None: the
     first sample's interval start)."""
 
-    def __init__(self, site: Site, solution: Solution, profile: SensorProfile, rate_hz: float,
-                 options: NavigatorOptions | None = None, t_s: float | None = None) -> None:
+    def __init__(
+        self,
+        site: Site,
+        solution: Solution,
+        profile: SensorProfile,
+        rate_hz: float,
+        options: NavigatorOptions | None = None,
+        t_s: float | None = None,
+    ) -> None:
         self.options = opts = options or NavigatorOptions()
         self.site = site
-        self.mech = Mechanisation(solution.C_bn, site.latitude_rad, site.longitude_rad, site.height_m, rate_hz,
-                                  opts.major_rate_hz, t_s=t_s, history_s=opts.max_aid_age_s + 1.0)
-        init = initial_state(solution, profile, site.latitude_rad, opts.initial_velocity_sigma_mps,
-                             opts.initial_position_sigma_m, opts.gyrocompass_correlation, opts.current_sigma_mps)
+        self.mech = Mechanisation(
+            solution.C_bn,
+            site.latitude_rad,
+            site.longitude_rad,
+            site.height_m,
+            rate_hz,
+            opts.major_rate_hz,
+            t_s=t_s,
+            history_s=opts.max_aid_age_s + 1.0,
+        )
+        init = initial_state(
+            solution,
+            profile,
+            site.latitude_rad,
+            opts.initial_velocity_sigma_mps,
+            opts.initial_position_sigma_m,
+            opts.gyrocompass_correlation,
+            opts.current_sigma_mps,
+        )
         self.mech.gyro_bias_rad_s = init.gyro_bias_body_rad_s.copy()
         self.mech.accel_bias_mps2 = init.accel_bias_body_mps2.copy()
         k = BIAS_DRIFT_PER_INSTABILITY
-        self.kf = ErrorStateFilter(init.P0, NoiseModel(
-            profile.gyro_arw_rad_sqrt_s, profile.accel_vrw_mps_sqrt_s, k * profile.gyro_bias_instability_rad_s,
-            k * profile.accel_bias_instability_mps2, opts.bias_drift_time_s,
-            opts.current_change_mps_per_h / np.sqrt(S_PER_H),
-            GM_SIGMA_PER_ALLAN_PEAK * profile.gyro_bias_instability_rad_s,
-            GM_SIGMA_PER_ALLAN_PEAK * profile.accel_bias_instability_mps2, opts.bias_wander_time_s))
+        self.kf = ErrorStateFilter(
+            init.P0,
+            NoiseModel(
+                profile.gyro_arw_rad_sqrt_s,
+                profile.accel_vrw_mps_sqrt_s,
+                k * profile.gyro_bias_instability_rad_s,
+                k * profile.accel_bias_instability_mps2,
+                opts.bias_drift_time_s,
+                opts.current_change_mps_per_h / np.sqrt(S_PER_H),
+                GM_SIGMA_PER_ALLAN_PEAK * profile.gyro_bias_instability_rad_s,
+                GM_SIGMA_PER_ALLAN_PEAK * profile.accel_bias_instability_mps2,
+                opts.bias_wander_time_s,
+            ),
+        )
         self.wander_g_rad_s = np.zeros(3)  # the wander's estimates (body), decaying between updates
         self.wander_a_mps2 = np.zeros(3)
         self._bias_g = self.mech.gyro_bias_rad_s.copy()  # the constant parts
@@ -183,8 +232,11 @@ class Navigator:
         self._batch_n = max(1, int(round(opts.batch_s * rate_hz)))
         self._held: list[ImuBlock] = []
         self._held_n = 0
-        self._reacquire = {kind: meas.Reacquisition(n, opts.reacquire_window_s, opts.gate_probability)
-                           for kind, (key, _, _) in _REACQUIRE.items() if (n := getattr(opts, key))}
+        self._reacquire = {
+            kind: meas.Reacquisition(n, opts.reacquire_window_s, opts.gate_probability)
+            for kind, (key, _, _) in _REACQUIRE.items()
+            if (n := getattr(opts, key))
+        }
 
     # ------------------------------------------------------------------ inputs
     def update(self, block: ImuBlock) -> None:
@@ -222,12 +274,25 @@ class Navigator:
         it)."""
         m = self.mech
         k = self._epoch_groups
-        if (self.motion is not BaseMotion.STILL or self._held or self._queue or m.pending
-                or m.epochs != self._epoch_start or len(block) % (m.group_n * k) or m.sums.dt_s):
+        if (
+            self.motion is not BaseMotion.STILL
+            or self._held
+            or self._queue
+            or m.pending
+            or m.epochs != self._epoch_start
+            or len(block) % (m.group_n * k)
+            or m.sums.dt_s
+        ):
             return False
         m.split_out = None
-        m.integrate(block.t_s, block.gyro_rad_s, block.accel_mps2, block.valid,
-                    max_pass_s=len(block) / m.rate_hz + 1.0, split=k)
+        m.integrate(
+            block.t_s,
+            block.gyro_rad_s,
+            block.accel_mps2,
+            block.valid,
+            max_pass_s=len(block) / m.rate_hz + 1.0,
+            split=k,
+        )
         sp = m.split_out
         assert sp is not None
         m.split_out = None
@@ -280,13 +345,26 @@ class Navigator:
         roll, pitch, heading = m.euler_rad()
         P = self.kf.P
         return NavSnapshot(
-            t_s=float("nan") if m.t_epoch_s is None else m.t_epoch_s, C_bn=m.C_bn.copy(), heading_rad=heading,
-            roll_rad=roll, pitch_rad=pitch, heading_sigma_rad=float(np.sqrt(P[2, 2])),
-            tilt_sigma_rad=float(np.sqrt(max(P[0, 0], P[1, 1]))), velocity_ned_mps=m.v_ned_mps.copy(),
-            velocity_sigma_mps=float(np.sqrt(max(P[3, 3], P[4, 4]))), latitude_rad=m.latitude_rad,
-            longitude_rad=m.longitude_rad, height_m=m.height_m, position_sigma_m=float(np.sqrt(max(P[6, 6], P[7, 7]))),
-            rate_of_turn_rad_s=m.rate_of_turn_rad_s, gyro_bias_body_rad_s=m.gyro_bias_rad_s.copy(),
-            accel_bias_body_mps2=m.accel_bias_mps2.copy(), current_ne_mps=self.current_ne_mps.copy(), motion=self.motion, counters=self.counters.as_dict())
+            t_s=float("nan") if m.t_epoch_s is None else m.t_epoch_s,
+            C_bn=m.C_bn.copy(),
+            heading_rad=heading,
+            roll_rad=roll,
+            pitch_rad=pitch,
+            heading_sigma_rad=float(np.sqrt(P[2, 2])),
+            tilt_sigma_rad=float(np.sqrt(max(P[0, 0], P[1, 1]))),
+            velocity_ned_mps=m.v_ned_mps.copy(),
+            velocity_sigma_mps=float(np.sqrt(max(P[3, 3], P[4, 4]))),
+            latitude_rad=m.latitude_rad,
+            longitude_rad=m.longitude_rad,
+            height_m=m.height_m,
+            position_sigma_m=float(np.sqrt(max(P[6, 6], P[7, 7]))),
+            rate_of_turn_rad_s=m.rate_of_turn_rad_s,
+            gyro_bias_body_rad_s=m.gyro_bias_rad_s.copy(),
+            accel_bias_body_mps2=m.accel_bias_mps2.copy(),
+            current_ne_mps=self.current_ne_mps.copy(),
+            motion=self.motion,
+            counters=self.counters.as_dict(),
+        )
 
     # ------------------------------------------------------------------ internals
     def _lla(self) -> np.ndarray:
@@ -327,9 +405,13 @@ class Navigator:
         if self._anchor is not None:
             d = self._lla() - self._anchor
             rm, rn = radii_m(m.latitude_rad)
-            self._use(meas.sway_displacement(np.array([d[0] * (rm + m.height_m),
-                                                       d[1] * (rn + m.height_m) * np.cos(m.latitude_rad)]),
-                                             o.sway_displacement_sigma_m), consider=hold)
+            self._use(
+                meas.sway_displacement(
+                    np.array([d[0] * (rm + m.height_m), d[1] * (rn + m.height_m) * np.cos(m.latitude_rad)]),
+                    o.sway_displacement_sigma_m,
+                ),
+                consider=hold,
+            )
         if o.height_hold:
             self._use(meas.height_hold(m.height_m, self.site.height_m, o.height_hold_sigma_m))
         self._drain_queue()
@@ -358,7 +440,9 @@ class Navigator:
             v, lla = past
         self._propagate()
         if isinstance(record, SpeedCourse):
-            self._use(meas.speed_course(v, record, o.sog_sigma_mps, o.cog_sigma_deg * RAD_PER_DEG), record.t_s)
+            self._use(
+                meas.speed_course(v, record, o.sog_sigma_mps, o.cog_sigma_deg * RAD_PER_DEG), record.t_s
+            )
         elif isinstance(record, Position):
             self._use(meas.position(lla, record, o.position_sigma_m), record.t_s)
         else:
@@ -413,7 +497,6 @@ class Navigator:
         if self._anchor is not None:
             self._anchor = self._anchor - m.dpos_rad(x[ANCHOR])
 
-
     def _reacquired(self, z: meas.Measurement, found: meas.Offset | None) -> bool:
         """Inflate the covariance by the offset (and drift) a run of consistent rejected
         records found (None: no run yet): the offset's block by its squared size, the
@@ -429,10 +512,17 @@ class Navigator:
             j = np.arange(drift_block.start, drift_block.start + 2)
             P[j, j] += float(found.drift_per_s @ found.drift_per_s)
         unit = "m" if z.kind == "position" else "m/s"
-        log.warning("%s re-acquired: the estimate was %.3g %s off the last %d records, which agree with each other "
-                    "(drift %.2g %s per s); covariance inflated, record used", z.kind,
-                    float(np.linalg.norm(found.offset)), unit, self._reacquire[z.kind].n,
-                    float(np.linalg.norm(found.drift_per_s)), unit, extra={"event": "reacquired", "kind": z.kind})
+        log.warning(
+            "%s re-acquired: the estimate was %.3g %s off the last %d records, which agree with each other "
+            "(drift %.2g %s per s); covariance inflated, record used",
+            z.kind,
+            float(np.linalg.norm(found.offset)),
+            unit,
+            self._reacquire[z.kind].n,
+            float(np.linalg.norm(found.drift_per_s)),
+            unit,
+            extra={"event": "reacquired", "kind": z.kind},
+        )
         return True
 
 
@@ -444,4 +534,3 @@ def _kind(record: AidingRecord) -> str:
     if isinstance(record, WaterSpeed):
         return "water_speed"
     raise TypeError(f"not an aiding record: {type(record).__name__}")
-

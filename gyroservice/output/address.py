@@ -103,9 +103,15 @@ class AddressClaimer:
         if source <= n2k.ADDRESS_MAX_USABLE and source != self._address:
             self.seen.setdefault(source, None)
         request = n2k.decode_iso_request(arbitration_id, data)
-        if request is not None and request.requested_pgn == n2k.PGN_ISO_ADDRESS_CLAIM:
-            if request.destination in (n2k.ADDRESS_GLOBAL, self.address) and self._state is not ClaimState.IDLE:
-                return [self.claim_frame()]
+        if (
+            request is not None
+            and request.requested_pgn == n2k.PGN_ISO_ADDRESS_CLAIM
+            and (
+                request.destination in (n2k.ADDRESS_GLOBAL, self.address)
+                and self._state is not ClaimState.IDLE
+            )
+        ):
+            return [self.claim_frame()]
         return []
 
     # -- internals -----------------------------------------------------------------------

@@ -28,8 +28,14 @@ class CandumpWriter:
     With ``autoflush`` (default) every line is flushed as it is written; without it the
     owner calls :meth:`flush` (the publisher does after each poll that sent frames)."""
 
-    def __init__(self, path: str | os.PathLike[str], channel: str, *, budget: SizeBudget | None = None,
-                 autoflush: bool = True) -> None:
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        channel: str,
+        *,
+        budget: SizeBudget | None = None,
+        autoflush: bool = True,
+    ) -> None:
         self.path = os.fspath(path)
         self.channel = channel
         self.budget = budget

@@ -40,8 +40,15 @@ _PRODUCT_HEAD = struct.Struct("<HH")  # NMEA 2000 database version (0.001), prod
 _PRODUCT_TAIL = struct.Struct("<BB")  # certification level, load equivalency (x 50 mA)
 
 
-def fast_packet(pgn: int, payload: bytes, source: int, sequence: int, *, priority: int = PRIORITY_ISO,
-                destination: int = ADDRESS_GLOBAL) -> list[CanFrame]:
+def fast_packet(
+    pgn: int,
+    payload: bytes,
+    source: int,
+    sequence: int,
+    *,
+    priority: int = PRIORITY_ISO,
+    destination: int = ADDRESS_GLOBAL,
+) -> list[CanFrame]:
     """Split ``payload`` into NMEA 2000 fast-packet frames: byte 0 = sequence (3 bits) and
     frame counter (5 bits); the first frame carries the length and 6 bytes, the others 7;
     the last frame is padded with 0xFF."""
@@ -52,7 +59,7 @@ def fast_packet(pgn: int, payload: bytes, source: int, sequence: int, *, priorit
     seq = (sequence & 0x7) << 5
     frames = [CanFrame(arb, bytes([seq, n]) + payload[:6].ljust(6, b"\xff"))]
     for k, i in enumerate(range(6, n, 7), start=1):
-        frames.append(CanFrame(arb, bytes([seq | k]) + payload[i:i + 7].ljust(7, b"\xff")))
+        frames.append(CanFrame(arb, bytes([seq | k]) + payload[i : i + 7].ljust(7, b"\xff")))
     return frames
 
 
@@ -78,14 +85,19 @@ class ProductInfo:
 
     def payload(self) -> bytes:
         version_raw = round(self.nmea2000_version / NMEA2000_VERSION_LSB)
-        return (_PRODUCT_HEAD.pack(version_raw, self.product_code)
-                + _text(self.model_id) + _text(self.software_version)
-                + _text(self.model_version) + _text(self.serial_code)
-                + _PRODUCT_TAIL.pack(self.certification_level, self.load_equivalency))
+        return (
+            _PRODUCT_HEAD.pack(version_raw, self.product_code)
+            + _text(self.model_id)
+            + _text(self.software_version)
+            + _text(self.model_version)
+            + _text(self.serial_code)
+            + _PRODUCT_TAIL.pack(self.certification_level, self.load_equivalency)
+        )
 
 
-def encode_iso_ack(control: int, requested_pgn: int, source: int, destination: int, *,
-                   priority: int = PRIORITY_ISO) -> CanFrame:
+def encode_iso_ack(
+    control: int, requested_pgn: int, source: int, destination: int, *, priority: int = PRIORITY_ISO
+) -> CanFrame:
     """PGN 59392 (PDU1, to ``destination``): control, group function (0xFF: n/a),
     3 reserved bytes, the requested PGN."""
     data = bytes([control & 0xFF, 0xFF, 0xFF, 0xFF, 0xFF]) + (requested_pgn & 0xFFFFFF).to_bytes(3, "little")
@@ -101,8 +113,14 @@ class RequestResponder:
     """Frames answering an ISO Request for 126996, 126464 or a PGN we do not have. Keeps
     the fast-packet sequence counter per PGN (3 bits, one step a message)."""
 
-    def __init__(self, product: ProductInfo, transmit_pgns: Iterable[int], receive_pgns: Iterable[int], *,
-                 priority: int = PRIORITY_ISO) -> None:
+    def __init__(
+        self,
+        product: ProductInfo,
+        transmit_pgns: Iterable[int],
+        receive_pgns: Iterable[int],
+        *,
+        priority: int = PRIORITY_ISO,
+    ) -> None:
         self.product = product
         self.transmit_pgns = sorted(set(transmit_pgns) | {PGN_ISO_ACK, PGN_PGN_LIST, PGN_PRODUCT_INFO})
         self.receive_pgns = sorted(set(receive_pgns))
@@ -114,13 +132,16 @@ class RequestResponder:
         self._seq[pgn] = seq
         return fast_packet(pgn, payload, source, seq, priority=self.priority)
 
-    def respond(self, requested_pgn: int, requester: int, to_global: bool, our_address: int) -> list[CanFrame]:
+    def respond(
+        self, requested_pgn: int, requester: int, to_global: bool, our_address: int
+    ) -> list[CanFrame]:
         """What to send for a request from ``requester`` (``to_global``: sent to 255)."""
         if requested_pgn == PGN_PRODUCT_INFO:
             return self._fast(PGN_PRODUCT_INFO, self.product.payload(), our_address)
         if requested_pgn == PGN_PGN_LIST:
-            return (self._fast(PGN_PGN_LIST, pgn_list_payload(PGN_LIST_TRANSMIT, self.transmit_pgns), our_address)
-                    + self._fast(PGN_PGN_LIST, pgn_list_payload(PGN_LIST_RECEIVE, self.receive_pgns), our_address))
+            return self._fast(
+                PGN_PGN_LIST, pgn_list_payload(PGN_LIST_TRANSMIT, self.transmit_pgns), our_address
+            ) + self._fast(PGN_PGN_LIST, pgn_list_payload(PGN_LIST_RECEIVE, self.receive_pgns), our_address)
         if to_global:
             return []
         return [encode_iso_ack(NAK, requested_pgn, our_address, requester, priority=self.priority)]

@@ -57,8 +57,10 @@ _KINDS: dict[str, OutputKind] = {}
 def register_output(kind: OutputKind) -> OutputKind:
     """Add ``kind``; a section already registered (a built-in included) is refused."""
     if kind.section in _KINDS:
-        raise ValueError(f"output [output.{kind.section}] is already registered "
-                         f"({_KINDS[kind.section].build!r}); choose another section name")
+        raise ValueError(
+            f"output [output.{kind.section}] is already registered "
+            f"({_KINDS[kind.section].build!r}); choose another section name"
+        )
     _KINDS[kind.section] = kind
     return kind
 
@@ -129,5 +131,14 @@ BUILTIN_SECTIONS = ("nmea2000", "nmea0183")
 register_output(OutputKind("nmea2000", _nmea2000))
 register_output(OutputKind("nmea0183", _nmea0183))
 
-__all__ = ["BUILTIN_SECTIONS", "OutputKind", "OutputOptionsError", "build_outputs", "output_kinds",
-           "plugin_options", "register_output", "table_of", "unregister_output"]
+__all__ = [
+    "BUILTIN_SECTIONS",
+    "OutputKind",
+    "OutputOptionsError",
+    "build_outputs",
+    "output_kinds",
+    "plugin_options",
+    "register_output",
+    "table_of",
+    "unregister_output",
+]

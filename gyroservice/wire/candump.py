@@ -94,8 +94,13 @@ def parse_line(line: str) -> can.Message:
         flags, data = int(body[1], 16), bytes.fromhex(body[2:])
         if len(data) > 64:
             raise ValueError("CAN FD payload over 64 bytes")
-        return can.Message(data=data, is_fd=True, bitrate_switch=bool(flags & CANFD_BRS),
-                           error_state_indicator=bool(flags & CANFD_ESI), **kwargs)
+        return can.Message(
+            data=data,
+            is_fd=True,
+            bitrate_switch=bool(flags & CANFD_BRS),
+            error_state_indicator=bool(flags & CANFD_ESI),
+            **kwargs,
+        )
     if body[:1] in ("R", "r"):
         rest = body[1:]
         if rest and not re.fullmatch(r"[0-8]", rest):
@@ -109,4 +114,6 @@ def parse_line(line: str) -> can.Message:
 def format_data_line(arbitration_id: int, data: bytes, channel: str, timestamp_s: float) -> str:
     """``format_line`` for an extended-id data frame given as id and payload (no
     ``can.Message``): the NMEA 2000 publisher's path, one f-string per frame."""
-    return f"{format_timestamp(timestamp_s)} {channel} {arbitration_id & CAN_EFF_MASK:08X}#{data.hex().upper()}"
+    return (
+        f"{format_timestamp(timestamp_s)} {channel} {arbitration_id & CAN_EFF_MASK:08X}#{data.hex().upper()}"
+    )

@@ -66,19 +66,28 @@ def format_rot_deg_min(rate_rad_s: float | None, decimals: int = ROT_DECIMALS_DE
 
 THS_AUTONOMOUS, THS_ESTIMATED, THS_INVALID = "A", "E", "V"
 #: the THS mode indicator of each integrity verdict
-THS_MODE: dict[Verdict, str] = {Verdict.VALID: THS_AUTONOMOUS, Verdict.ESTIMATED: THS_ESTIMATED,
-                                Verdict.INVALID: THS_INVALID}
+THS_MODE: dict[Verdict, str] = {
+    Verdict.VALID: THS_AUTONOMOUS,
+    Verdict.ESTIMATED: THS_ESTIMATED,
+    Verdict.INVALID: THS_INVALID,
+}
 
 
-def ths(heading_rad: float | None, talker: str = TALKER_GYRO, decimals: int = HEADING_DECIMALS_DEFAULT,
-        estimated: bool = False) -> str:
+def ths(
+    heading_rad: float | None,
+    talker: str = TALKER_GYRO,
+    decimals: int = HEADING_DECIMALS_DEFAULT,
+    estimated: bool = False,
+) -> str:
     """THS; mode V when the heading is missing, else E if ``estimated``, else A."""
     field = format_heading_deg(heading_rad, decimals)
     mode = THS_INVALID if not field else THS_ESTIMATED if estimated else THS_AUTONOMOUS
     return sentence(f"{talker}THS,{field},{mode}")
 
 
-def hdt(heading_rad: float | None, talker: str = TALKER_GYRO, decimals: int = HEADING_DECIMALS_DEFAULT) -> str:
+def hdt(
+    heading_rad: float | None, talker: str = TALKER_GYRO, decimals: int = HEADING_DECIMALS_DEFAULT
+) -> str:
     return sentence(f"{talker}HDT,{format_heading_deg(heading_rad, decimals)},T")
 
 
@@ -91,7 +100,9 @@ def cycle_bits(talker: str = TALKER_GYRO, heading_decimals: int = HEADING_DECIMA
     """Line bits of one THS + HDT + ROT cycle at its longest ordinary width (heading 359.9...,
     rate of turn -999.9 deg/min), 10 bits a character (8N1)."""
     h = math.radians(359.9)
-    text = ths(h, talker, heading_decimals) + hdt(h, talker, heading_decimals) + rot(math.radians(-999.9 / 60))
+    text = (
+        ths(h, talker, heading_decimals) + hdt(h, talker, heading_decimals) + rot(math.radians(-999.9 / 60))
+    )
     return 10 * len(text)
 
 

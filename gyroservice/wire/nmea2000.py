@@ -242,6 +242,7 @@ _ATTITUDE = struct.Struct("<Bhhh1s")  # SID, yaw, pitch, roll, 1 reserved byte
 _GYRO_STATUS_BODY = struct.Struct("<BBHB1s")  # state, progress, sigma, SID, 1 reserved byte
 _RESERVED = b"\xff\xff\xff"
 
+
 def encode_vessel_heading(
     sid: int,
     heading_rad: float | None,
@@ -256,9 +257,12 @@ def encode_vessel_heading(
     if reference not in (0, 1, 2, 3):
         raise ValueError(f"reference {reference} not a 2-bit value")
     data = _VESSEL_HEADING.pack(
-        _check_sid(sid), encode_heading_raw(heading_rad),
+        _check_sid(sid),
+        encode_heading_raw(heading_rad),
         INT16_NA if deviation_rad is None else encode_angle16_raw(deviation_rad),
-        INT16_NA if variation_rad is None else encode_angle16_raw(variation_rad), 0xFC | reference)
+        INT16_NA if variation_rad is None else encode_angle16_raw(variation_rad),
+        0xFC | reference,
+    )
     return CanFrame(can_id(priority, PGN_VESSEL_HEADING, source), data)
 
 
@@ -280,8 +284,13 @@ def encode_attitude(
     priority: int = PRIORITY_ATTITUDE,
 ) -> CanFrame:
     """PGN 127257; each angle int16 1e-4 rad, wrapped into [-pi, pi)."""
-    data = _ATTITUDE.pack(_check_sid(sid), encode_angle16_raw(yaw_rad), encode_angle16_raw(pitch_rad),
-                          encode_angle16_raw(roll_rad), _RESERVED)
+    data = _ATTITUDE.pack(
+        _check_sid(sid),
+        encode_angle16_raw(yaw_rad),
+        encode_angle16_raw(pitch_rad),
+        encode_angle16_raw(roll_rad),
+        _RESERVED,
+    )
     return CanFrame(can_id(priority, PGN_ATTITUDE, source), data)
 
 
@@ -375,7 +384,9 @@ def encode_iso_request(
     requested_pgn: int, source: int, destination: int = ADDRESS_GLOBAL, *, priority: int = PRIORITY_ISO
 ) -> CanFrame:
     """PGN 59904 (PDU1): 3-byte little-endian requested PGN."""
-    return CanFrame(can_id(priority, PGN_ISO_REQUEST, source, destination), requested_pgn.to_bytes(3, "little"))
+    return CanFrame(
+        can_id(priority, PGN_ISO_REQUEST, source, destination), requested_pgn.to_bytes(3, "little")
+    )
 
 
 def decode_iso_request(arbitration_id: int, data: bytes) -> IsoRequest | None:
@@ -408,12 +419,7 @@ def encode_heartbeat(
     """PGN 126993: interval uint16 (1 ms), sequence uint8, two controller states and
     equipment status (2 bits each), 34 reserved bits (1s)."""
     interval_raw = _scale(interval_s, HEARTBEAT_INTERVAL_LSB_S, 0, UINT16_MAX_VALID, UINT16_NA)
-    flags = (
-        (controller1_state & 3)
-        | (controller2_state & 3) << 2
-        | (equipment_status & 3) << 4
-        | 0xC0
-    )
+    flags = (controller1_state & 3) | (controller2_state & 3) << 2 | (equipment_status & 3) << 4 | 0xC0
     data = interval_raw.to_bytes(2, "little") + bytes([sequence & 0xFF, flags]) + b"\xff" * 4
     return CanFrame(can_id(priority, PGN_HEARTBEAT, source), data)
 
@@ -489,8 +495,12 @@ def encode_gyro_status(
         raise ValueError(f"proprietary single-frame PDU2 PGN must be 65280..65535, not {pgn}")
     st = AlignmentState.of(state)
     data = proprietary_header(manufacturer_code, industry_group) + _GYRO_STATUS_BODY.pack(
-        UINT8_NA if st is None else int(st), _scale(progress_pct, 1.0, 0, 100, UINT8_NA),
-        _scale(heading_sigma_rad, ANGLE_LSB_RAD, 0, UINT16_MAX_VALID, UINT16_NA), _check_sid(sid), _RESERVED)
+        UINT8_NA if st is None else int(st),
+        _scale(progress_pct, 1.0, 0, 100, UINT8_NA),
+        _scale(heading_sigma_rad, ANGLE_LSB_RAD, 0, UINT16_MAX_VALID, UINT16_NA),
+        _check_sid(sid),
+        _RESERVED,
+    )
     return CanFrame(can_id(priority, pgn, source), data)
 
 
@@ -524,12 +534,12 @@ class DecodedFix:
 
 
 def _u16(data: bytes, i: int, lsb: float) -> float | None:
-    raw = int.from_bytes(bytes(data[i:i + 2]), "little")
+    raw = int.from_bytes(bytes(data[i : i + 2]), "little")
     return None if raw == UINT16_NA else raw * lsb
 
 
 def _s16(data: bytes, i: int, lsb: float) -> float | None:
-    raw = int.from_bytes(bytes(data[i:i + 2]), "little", signed=True)
+    raw = int.from_bytes(bytes(data[i : i + 2]), "little", signed=True)
     return None if raw == INT16_NA else raw * lsb
 
 

@@ -74,8 +74,9 @@ class FastPacketAssembler:
         seq, index = data[0] >> 5, data[0] & 0x1F
         key = (source, pgn)
         part = self._partial.get(key)
-        if part is not None and (part.sequence != seq or index == 0
-                                 or abs(timestamp_s - part.t0_s) > FAST_PACKET_TIMEOUT_S):
+        if part is not None and (
+            part.sequence != seq or index == 0 or abs(timestamp_s - part.t0_s) > FAST_PACKET_TIMEOUT_S
+        ):
             del self._partial[key]
             self.rejects[f"{pgn}:fast_packet_incomplete"] += 1
             part = None
@@ -102,4 +103,4 @@ class FastPacketAssembler:
         if len(payload) < part.total_bytes:  # a short frame in the middle
             self.rejects[f"{pgn}:fast_packet_bad_length"] += 1
             return None
-        return payload[:part.total_bytes]
+        return payload[: part.total_bytes]
