@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import sys
 
-from gyroservice.daemon import service
+from gyroservice.engine.pipeline import Pipeline
 
 
 def patch(frame: int) -> None:
@@ -22,7 +22,7 @@ def patch(frame: int) -> None:
     # replay: read and parse the log one frame at a time (one pipeline call + publisher poll offer each)
     commands.replay.__kwdefaults__["chunk"] = frame
     # daemon: every chunk read is fed to the driver one frame at a time
-    orig = service.Pipeline.feed_bytes
+    orig = Pipeline.feed_bytes
 
     def feed_bytes(self, data: bytes) -> int:
         n = 0
@@ -30,7 +30,7 @@ def patch(frame: int) -> None:
             n += orig(self, data[k:k + frame])
         return n
 
-    service.Pipeline.feed_bytes = feed_bytes
+    Pipeline.feed_bytes = feed_bytes
 
 
 if __name__ == "__main__":

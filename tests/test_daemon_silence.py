@@ -17,7 +17,7 @@ pytest.importorskip("nmea2000.decoder")
 
 from tests.helpers.daemon_proc import FogFeeder, Notifications, fog_config, wait_status
 from gyroservice.config import load_config
-from gyroservice.daemon.service import INPUT_SILENCE_RESTART_S, INPUT_SILENT_S
+from gyroservice.daemon.input import INPUT_SILENCE_RESTART_S, INPUT_SILENT_S
 from gyroservice.daemon.status import query_status
 from tests.helpers.harness import DaemonThread, HeadingListener, PtyLink
 

@@ -224,7 +224,7 @@ def test_unplug_replug_reconnects_and_resumes(rig):
 def test_input_silence_restarts_the_alignment(rig):
     """A live input that stops for longer than INPUT_SILENCE_RESTART_S (the unit may have
     been moved unseen) withdraws the heading and aligns again from scratch."""
-    from gyroservice.daemon.service import INPUT_SILENCE_RESTART_S
+    from gyroservice.daemon.input import INPUT_SILENCE_RESTART_S
 
     cfg, link, listener, daemon = rig
     s = Sender(cfg, link)

@@ -227,7 +227,7 @@ def test_status_sd_notify_and_ths_while_under_way(tmp_path, limit_deg, state, mo
     err = draw_errors(cfg.sensor_profile, np.random.default_rng(3))
     for b in noisy_blocks(tr, err, 3, block_s=0.5):
         svc.pipeline.process(b)
-        svc._deliver()
+        svc.deliver()
     st = svc.status_dict()
     json.dumps(st, allow_nan=False)
     assert st["state"] == state and st["ths_mode"] == mode
@@ -237,4 +237,4 @@ def test_status_sd_notify_and_ths_while_under_way(tmp_path, limit_deg, state, mo
     true_dps = wrap_deg(np.degrees(tr.rph_rad[k, 2] - tr.rph_rad[k - n, 2])) * RATE_HZ / n
     assert true_dps > 5.0 and st["rate_of_turn_dps"] == pytest.approx(true_dps, abs=0.01)
     assert st["navigation"]["active"] and st["navigation"]["measurements"]["zupt"]["used"] > 0
-    assert svc._status_line().startswith(f"{state.lower()}: heading ")
+    assert svc.status_line().startswith(f"{state.lower()}: heading ")

@@ -11,7 +11,8 @@ import pytest
 
 from tests.helpers.harness import write_config
 from gyroservice.config import load_config
-from gyroservice.daemon.service import ALIGNED, GyroService
+from gyroservice.daemon.service import GyroService
+from gyroservice.engine.pipeline import ALIGNED
 from gyroservice.earth import Site
 from gyroservice.wire import nmea2000 as n2k
 from gyroservice.config import ConfigError
@@ -133,11 +134,11 @@ def _aligned_service(tmp_path, extra: str):
     cfg = load_config(cfg_path)
     writer = _Writer()
     svc = GyroService(cfg, writer0183=writer, status_socket=False, install_signals=False)
-    svc._make_outputs()
+    svc.build_outputs()
     pose = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, 1.0)
     for b in simulate_static(pose, ImuErrors.from_profile(cfg.sensor_profile, None), 100.0, 8.0, block_s=0.5):
         svc.pipeline.process(b)
-        svc._deliver()
+        svc.deliver()
     assert svc.pipeline.state.publishes_heading  # ALIGNED, or DEGRADED with aiding lost
     return svc, writer
 
@@ -152,7 +153,7 @@ def test_sigma_limit_sets_mode_and_status(tmp_path, limit_deg, mode):
     assert st["heading_sigma_deg"] == pytest.approx(math.degrees(sigma_rad))
     assert writer.estimated[-1] == (mode == "E")
     assert writer.verdicts[-1] is svc.integrity  # the output was handed the status's verdict itself
-    line = svc._status_line()
+    line = svc.status_line()
     assert f"1 sigma {math.degrees(sigma_rad):.2f}" in line and (("estimated" in line) == (mode == "E"))
     # the status PGN carries the same sigma (bytes 4-5, 1e-4 rad)
     frame = n2k.encode_gyro_status(ALIGNED, 100.0, sigma_rad, 35)
@@ -171,7 +172,7 @@ def test_aiding_lost_sets_estimated(tmp_path):
     from gyroservice.aiding.records import SpeedCourse
 
     svc.pipeline.aid(SpeedCourse(svc.pipeline.last_t_s, 0.0, 0.0, "test"))
-    svc._deliver()
+    svc.deliver()
     assert svc.status_dict()["ths_mode"] == "A" and writer.estimated[-1] is False
 
 
@@ -187,7 +188,7 @@ def test_integrity_change_logged_once_not_per_sigma_update(tmp_path, caplog):
     for b in simulate_static(pose, ImuErrors.from_profile(svc.cfg.sensor_profile, None), 100.0, 30.0,
                              block_s=0.5, t0_s=8.0, seed=1):
         svc.pipeline.process(b)
-        svc._deliver()
+        svc.deliver()
         sigmas.add(svc.pipeline.snapshot.sigma_rad)
     assert len(sigmas) > 1  # the sigma was refined (the reason text changed) ...
     assert [getattr(r, "ths_mode", None) for r in caplog.records if getattr(r, "event", None) == "integrity"] == ["E"]

@@ -105,20 +105,20 @@ def test_the_new_output_is_built_fed_polled_and_reopened(tmp_path, registered):
     out_path = tmp_path / "aux.nmea"
     cfg = load_config(_config(tmp_path, f'enabled = true\npath = "{out_path}"\nperiod_s = 0.01\nfail_polls = 5\n'))
     svc = GyroService(cfg, status_socket=False, install_signals=False)
-    svc._make_outputs()
+    svc.build_outputs()
     out = svc.outputs[SECTION]
     assert isinstance(out, FileOutput) and isinstance(out, Output)
     pose = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, math.radians(30.0))
     for b in simulate_static(pose, ImuErrors.from_profile(cfg.sensor_profile, None), 100.0, 8.0, block_s=0.5):
         svc.pipeline.process(b)
-        svc._deliver()
+        svc.deliver()
     # fed every solution with the verdict the status shows
     assert len(out.updates) == 16
     assert out.updates[0][1].verdict.value == "invalid" and out.updates[-1][1] is svc.integrity
     assert svc.integrity.heading_out and svc.status_dict()["ths_mode"] in ("A", "E")
 
     async def poll_a_while():
-        task = asyncio.create_task(svc._poll_task())
+        task = asyncio.create_task(svc.poll_task())
         await asyncio.sleep(0.3)
         task.cancel()
         with pytest.raises(asyncio.CancelledError):
@@ -132,14 +132,14 @@ def test_the_new_output_is_built_fed_polled_and_reopened(tmp_path, registered):
     assert ths and all(f[2] == svc.status_dict()["ths_mode"] for f in ths)
     heading_deg = float(ths[-1][1])
     assert abs((heading_deg - 30.0 + 180.0) % 360.0 - 180.0) < 5.0
-    svc._close_outputs()
+    svc.outputs.close()
     assert out.closed
 
 
 def test_a_disabled_new_output_is_not_built(tmp_path, registered):
     svc = GyroService(load_config(_config(tmp_path, "enabled = false\n")), status_socket=False,
                       install_signals=False)
-    svc._make_outputs()
+    svc.build_outputs()
     assert SECTION not in svc.outputs
 
 

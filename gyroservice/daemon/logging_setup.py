@@ -60,7 +60,7 @@ def _priority(levelno: int) -> int:
     return 7
 
 
-def stderr_is_journal(stream: IO | None = None) -> bool:
+def stderr_is_journal(stream: IO[str] | None = None) -> bool:
     """True when ``stream`` (default stderr) is the journald stream systemd connected."""
     val = os.environ.get("JOURNAL_STREAM")
     if not val:
@@ -152,7 +152,7 @@ _HANDLER_MARK = "_gyroservice_handler"
 def setup_logging(
     level: str | int = "INFO",
     fmt: str = "json",
-    stream: IO | None = None,
+    stream: IO[str] | None = None,
     timestamps: bool | None = None,
 ) -> logging.Handler:
     """Configure the root logger to write ``fmt`` ("json" | "text") lines to ``stream`` (stderr).

@@ -40,7 +40,7 @@ import time
 from dataclasses import dataclass
 from datetime import datetime, timedelta, timezone
 from pathlib import Path
-from typing import Any, Callable, Literal
+from typing import Any, BinaryIO, Callable, Literal
 
 from ..wire.candump import format_line
 from ..file_rotation import SizeBudget
@@ -76,7 +76,7 @@ class RawRecorder:
 
     def __init__(
         self,
-        directory: str | os.PathLike,
+        directory: str | os.PathLike[str],
         max_file_mb: float = 64.0,
         max_files: int = 16,
         kind: Literal["stream", "can"] = "stream",
@@ -110,7 +110,7 @@ class RawRecorder:
         )
         self.stats = RecorderStats()
         self._lock = threading.RLock()
-        self._file = None
+        self._file: BinaryIO | None = None
         self._path: Path | None = None
         self._size = 0
         self._last_flush = clock()
@@ -267,6 +267,7 @@ class RawRecorder:
         return True
 
     def _write_chunk(self, chunk: bytes) -> bool:
+        assert self._file is not None  # the callers' _ensure_file() opened it
         try:
             self._file.write(chunk)
         except OSError as e:

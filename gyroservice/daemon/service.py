@@ -1,15 +1,15 @@
-"""The gyroservice daemon: input -> driver -> stationarity -> aligner -> publishers.
+"""The gyroservice daemon's lifecycle: :class:`GyroService` starts the parts, runs until a
+stop, reloads on SIGHUP and shuts down. Each other job has its module:
 
-Two layers:
-
-* :class:`Pipeline` is synchronous and owns the signal processing state (driver,
-  stationarity monitor, aligner, state machine, counters). It is driven by data:
-  every duration is counted in samples at ``rate_hz``, never on the wall clock.
-  ``replay`` drives it directly from a file; the daemon drives it from the input task.
-* :class:`GyroService` is the asyncio daemon around it: the input task (serial /
-  CAN / file transports with reconnect + exponential backoff), the publisher poll
-  task (20 Hz, loop time), the status socket, sd_notify READY/STATUS/WATCHDOG and
-  clean shutdown on SIGTERM/SIGINT; SIGHUP reloads the config.
+* :mod:`.input`: the input task (serial / CAN / file transports with reconnect and
+  exponential backoff, the silence watch), feeding the synchronous engine
+  (:class:`~gyroservice.engine.pipeline.Pipeline`: every duration counted in samples);
+* :mod:`.outputs`: the registry's outputs, handed every solution with the one integrity
+  verdict, polled at 20 Hz (loop time), reopened with backoff;
+* :mod:`.status`: the status socket, its JSON and the sd_notify status line;
+  :mod:`.notify`: sd_notify READY / STATUS / WATCHDOG / STOPPING / RELOADING;
+* :mod:`.refusals`: what a start or a reload is refused with (EX_CONFIG);
+* :mod:`.transports`, :mod:`.recorder`, :mod:`.commands` (replay).
 
 Lifecycle (after uvicorn's ``Server``: startup / main_loop / shutdown, one stop flag,
 signal handlers installed by a context manager that restores the previous ones) and
@@ -46,101 +46,59 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import datetime
 import logging
-import math
 import os
 import signal
 import threading
 import time
-from typing import Any, Callable
+from collections.abc import Callable, Coroutine, Iterator
+from dataclasses import dataclass, field
+from typing import Any
 
-# exit codes (sysexits.h, as systemd's RestartPreventExitStatus= expects them): gyroservice.errors
+from ..engine.pipeline import Pipeline
 from ..errors import EX_OK, EX_SOFTWARE, ConfigError, exit_code, refusal_code
-from ..integrity import INVALID, Integrity, IntegrityRule
+from ..integrity import Integrity, IntegrityRule
 from ..output.base import Output
-from ..output.publisher import STALE_AFTER_S as INPUT_SILENT_S
-from ..output.publisher import poll_delay_s
-from ..output.registry import OutputOptionsError, build_outputs
-from ..state import DaemonState  # noqa: F401  (re-exported: the one state enum)
-from ..engine.options import EngineOptions
-from ..engine.pipeline import ALIGNED, ALIGNING, FAULT, MOTION, WAITING, Pipeline  # noqa: F401  (re-exported)
-from ..wire.nmea0183 import THS_MODE
-from .transports import EndOfInput, InputLost
+from . import notify
+from .input import InputTask
+from .outputs import Outputs, integrity_rule
+from .refusals import check_reload, make_pipeline
+from .status import StatusServer, start_status_server, status_dict, status_line
 
 log = logging.getLogger("gyroservice.daemon")
 
-POLL_PERIOD_S = 0.05  # publisher poll task, 20 Hz
-# A live input that falls silent this long restarts the alignment: the unit may have
-# been moved while nothing was seen, and sequence counters (7 bits on a KVH 1750 in
-# Format A) cannot tell how long a longer gap was.
-INPUT_SILENCE_RESTART_S = 2.0
-# ... and one silent this long (INPUT_SILENT_S) is reported as such, with no heading in
-# the status or sd_notify: the publishers' own staleness limit (127250 and HDT go "not
-# available" then), so every output withdraws the heading together.
-
-SHUTDOWN_TIMEOUT_S = 1.0  # tasks get this long to end after cancel()
+SHUTDOWN_TIMEOUT_S = 1.0  # tasks get this long (s) to end after cancel()
 HANDLED_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
 AIDING_TASKS = ("aiding-nmea2000", "aiding-nmea0183")  # gyroservice.aiding.readers
 
 
-def make_pipeline(cfg, **kwargs) -> Pipeline:
-    """The engine for ``cfg`` (its options and its input driver); a driver that refuses its
-    options (a DBC that does not parse, an option out of range) is raised as a ConfigError
-    naming the ``[input.<driver>]`` keys."""
-    from ..drivers import make_driver
+@dataclass
+class ServiceOptions:
+    """How the service was started (see :class:`GyroService`); fixed for its lifetime."""
 
-    try:
-        driver = make_driver(cfg.input.driver, float(cfg.input.rate_hz), cfg.input.driver_options)
-        return Pipeline(EngineOptions.from_config(cfg), driver=driver, **kwargs)
-    except ConfigError:
-        raise
-    except Exception as exc:
-        # drivers refuse options with ValueError / LookupError / OSError (a missing file),
-        # cantools with its own errors; anything else is a bug and propagates
-        if not (isinstance(exc, (ValueError, LookupError, OSError))
-                or type(exc).__module__.startswith("cantools")):
-            raise
-        d = cfg.input.driver
-        keys = ", ".join(f"input.{d}.{k} = {v!r}" for k, v in cfg.input.driver_options.items())
-        msg = f"input.driver = {d!r}: the driver refused its options ({keys or 'defaults'}): {exc}"
-        raise ConfigError(msg, [(f"input.{d}", str(exc))], getattr(cfg, "_source", None)) from exc
+    stop_on_eof: bool = False
+    install_signals: bool = True
+    status_path: str | None = None
+    config_path: str | os.PathLike[str] | None = None
+    on_error: Callable[[BaseException], None] | None = None
+    on_reload: Callable[[Any], None] | None = None
 
 
-class _RateMeter:
-    """Input rate, samples per wall-clock second, over the last completed interval; before
-    the first one completes, over the part seen so far (None before any sample)."""
+@dataclass
+class ServiceState:
+    """What the lifecycle shares between its parts (uvicorn's ``ServerState``): the loop, the
+    stop and reload flags, the running tasks, the first unexpected exception and the exit."""
 
-    def __init__(self, interval_s: float = 1.0) -> None:
-        self.interval_s = interval_s
-        self._rate_hz: float | None = None
-        self._t0: float | None = None
-        self._t_last = 0.0
-        self._n = 0
-
-    @property
-    def rate_hz(self) -> float | None:
-        if self._rate_hz is not None:
-            return self._rate_hz
-        if self._t0 is not None and self._t_last > self._t0:
-            return self._n / (self._t_last - self._t0)
-        return None
-
-    def add(self, n: int, now: float) -> None:
-        if self._t0 is None:  # the first read opens the interval (it may hold a backlog)
-            self._t0 = now
-            return
-        self._n += n
-        self._t_last = now
-        self.tick(now)
-
-    def tick(self, now: float) -> None:
-        if self._t0 is None:
-            return
-        dt = now - self._t0
-        if dt >= self.interval_s:
-            self._rate_hz = self._n / dt
-            self._t0, self._n = now, 0
+    loop: asyncio.AbstractEventLoop | None = None
+    stop: asyncio.Event | None = None
+    reload_wanted: asyncio.Event | None = None
+    stopping: threading.Event = field(default_factory=threading.Event)  # thread-safe stop (readers)
+    tasks: dict[str, asyncio.Task[None]] = field(default_factory=dict)
+    exit_code: int = EX_OK
+    failure: BaseException | None = None  # the first unexpected exception
+    fault_where: str | None = None  # where it was raised (a task name, "status socket", ...)
+    reloads: int = 0
+    started_monotonic: float = field(default_factory=time.monotonic)  # s
 
 
 class GyroService:
@@ -156,193 +114,129 @@ class GyroService:
     ``on_error(exc)``: called once with the first unexpected exception (the service
     stops with 70 anyway). ``on_reload(cfg)``: called with a new config once applied
     (the CLI re-applies ``[logging]`` there). Raises ConfigError when the driver refuses
-    its options (see :func:`make_pipeline`).
+    its options (see :func:`~gyroservice.daemon.refusals.make_pipeline`).
     """
 
-    def __init__(self, cfg, *, publisher=None, writer0183=None, stop_on_eof: bool = False,
-                 install_signals: bool = True, status_socket: str | None | bool = True,
-                 config_path: str | os.PathLike | None = None,
+    def __init__(self, cfg: Any, *, publisher: Output | None = None, writer0183: Output | None = None,
+                 stop_on_eof: bool = False, install_signals: bool = True, status_socket: str | None | bool = True,
+                 config_path: str | os.PathLike[str] | None = None,
                  on_error: Callable[[BaseException], None] | None = None,
                  on_reload: Callable[[Any], None] | None = None) -> None:
         self.cfg = cfg
-        self.pipeline = make_pipeline(cfg, on_state=self._state_changed)
-        self._injected: dict[str, Output] = {k: v for k, v in (("nmea2000", publisher), ("nmea0183", writer0183))
-                                             if v is not None}
-        self._outputs: dict[str, Output] = {}  # by config section, built by _make_outputs
-        self.config_path = config_path if config_path is not None else getattr(cfg, "_source", None)
-        self.on_error = on_error
-        self.on_reload = on_reload
-        self.exit_code = EX_OK
-        self.failure: BaseException | None = None  # the first unexpected exception
-        self._fault_where: str | None = None  # where it was raised (a task name, "status socket", ...)
-        self.reloads = 0
-        self._tasks: dict[str, asyncio.Task] = {}
-        self._reload_wanted: asyncio.Event | None = None
-        self._last_input_s: float | None = None  # loop time of the last data (or of the connect)
-        self._silent_since_s: float | None = None  # loop time the input went silent, while it is
-        self.stop_on_eof = stop_on_eof
-        self.install_signals = install_signals
-        if status_socket is True:
-            self.status_path = cfg.status.socket
-        else:
-            self.status_path = status_socket or None
-        self.rate = _RateMeter()
-        self.reconnects = 0
-        self.connected = False
-        self.input_error: str | None = None
-        self.started_monotonic = time.monotonic()
-        self._stop: asyncio.Event | None = None
-        self._loop: asyncio.AbstractEventLoop | None = None
-        self._transport = None
-        self._status_server = None
-        self._stop_thread = threading.Event()
-        self._aiding = None  # AidingReaders (gyroservice.aiding.readers), built with the outputs
-        self.integrity: Integrity = INVALID  # the verdict every output was last handed
+        self.pipeline: Pipeline = make_pipeline(cfg, on_state=self._state_changed)
+        status_path = cfg.status.socket if status_socket is True else (status_socket or None)
+        self.options = ServiceOptions(stop_on_eof, install_signals, status_path,
+                                      config_path if config_path is not None else getattr(cfg, "_source", None),
+                                      on_error, on_reload)
+        self.state = ServiceState()
+        self.input = InputTask(self, self.state.stopping)
+        self.outputs = Outputs({"nmea2000": publisher, "nmea0183": writer0183})
+        self.aiding: Any = None  # AidingReaders (gyroservice.aiding.readers), built with the outputs
+        self._status_server: StatusServer | None = None
 
-    # ---------------------------------------------------------------- outputs
-    def _make_outputs(self) -> None:
-        if not self._outputs:
-            try:
-                self._outputs = build_outputs(self.cfg, self._injected)
-            except OutputOptionsError as exc:
-                raise ConfigError(f"{exc.key}: {exc}", [(exc.key, str(exc))]) from exc
-        if self._aiding is None:
-            from ..aiding.readers import AidingReaders
-            from .recorder import aiding_recorder_factory
-
-            self._aiding = AidingReaders(self.cfg, lambda: self.pipeline, aiding_recorder_factory(self.cfg))
+    # ---------------------------------------------------------------- what the parts read
+    @property
+    def publisher(self) -> Output | None:
+        """The NMEA 2000 output, if one runs."""
+        return self.outputs.get("nmea2000")
 
     @property
-    def outputs(self) -> dict[str, Output]:
-        """The running outputs by config section."""
-        return dict(self._outputs)
+    def integrity(self) -> Integrity:
+        """The verdict every output was last handed."""
+        return self.outputs.integrity
 
     @property
-    def publisher(self):
-        return self._outputs.get("nmea2000")
+    def connected(self) -> bool:
+        """The input is open."""
+        return self.input.link.connected
+
+    @property
+    def reloads(self) -> int:
+        """Configs applied by SIGHUP since start."""
+        return self.state.reloads
+
+    @property
+    def started_monotonic(self) -> float:
+        """``time.monotonic()`` at start, s."""
+        return self.state.started_monotonic
+
+    @property
+    def exit_code(self) -> int:
+        return self.state.exit_code
+
+    @property
+    def failure(self) -> BaseException | None:
+        """The first unexpected exception, if any."""
+        return self.state.failure
 
     def integrity_rule(self) -> IntegrityRule:
         """The integrity rule of the running config: the one sigma limit, the aiding timeout."""
-        return IntegrityRule(math.radians(self.cfg.navigation.degraded_sigma_deg), self.cfg.aiding.lost_after_s)
-
-    # ---------------------------------------------------------------- status
-    def _silence(self) -> tuple[float, str] | None:
-        """(seconds, ISO UTC time) the live input has been silent, while it is."""
-        if self._silent_since_s is None or self._loop is None:
-            return None
-        silent_s = self._loop.time() - self._silent_since_s
-        since = datetime.datetime.fromtimestamp(time.time() - silent_s, datetime.timezone.utc)
-        return silent_s, since.isoformat(timespec="milliseconds").replace("+00:00", "Z")
+        return integrity_rule(self.cfg)
 
     def status_dict(self) -> dict[str, Any]:
-        p = self.pipeline
-        silence = self._silence()
-        sol = p.solution if p.state.publishes_heading and silence is None else None
-        snap = p.snapshot
-        sigma_rad = snap.sigma_rad if sol is not None else None  # the one 65420 and THS carry
-        pub = snap if sol is not None else None  # navigating: the navigator's, at the latest sample
-        reason = p.state_reason
-        if silence is not None:
-            reason = f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading"
-        return {
-            "state": p.state.value,  # DaemonState: its string value, as users read it
-            "state_reason": reason,
-            "input_silent_s": None if silence is None else round(silence[0], 2),
-            "progress": round(p.progress, 1),
-            "input_rate_hz": None if self.rate.rate_hz is None else round(self.rate.rate_hz, 2),
-            "nominal_rate_hz": p.rate_hz,
-            "samples": p.samples_in,
-            "aligned_samples": p.aligned_samples,
-            "needed_samples": p.needed_samples,
-            "rejects": p.rejects(),
-            "frames_ok": int(p.driver.stats.frames_ok),
-            "bytes_skipped": int(p.driver.stats.bytes_skipped),
-            "gaps": int(p.driver.stats.gaps),
-            "heading_deg": None if pub is None or pub.heading_rad is None else math.degrees(pub.heading_rad),
-            "heading_sigma_deg": None if sigma_rad is None else math.degrees(sigma_rad),
-            "ths_mode": THS_MODE[self.integrity.verdict],
-            "ths_mode_reason": self.integrity.reason,
-            "roll_deg": None if pub is None or pub.roll_rad is None else math.degrees(pub.roll_rad),
-            "pitch_deg": None if pub is None or pub.pitch_rad is None else math.degrees(pub.pitch_rad),
-            "rate_of_turn_dps": None if pub is None or pub.rate_rad_s is None else math.degrees(pub.rate_rad_s),
-            "motion_events": p.motion_events,
-            "last_motion_reason": p.last_motion_reason,
-            # the classifier's verdict on the last window (still, swaying, moving) and the
-            # method of the last solution (auto: the part it used)
-            "base_motion": None if p.base_motion is None else p.base_motion.value,
-            "method_used": p.method_used,
-            # the data the last solution used, of the window ("300 of 300 s")
-            "data_used": p.data_used,
-            # the gate's noise floor (from the profile, or learned from the data) and the
-            # windows of zero-mean vibration it tolerated
-            "noise_floor": p.monitor.noise_floor,
-            "vibration_windows": p.monitor.vibration_windows,
-            # robust means: blocks the last solution dropped as outliers (glitches, knocks)
-            "rejected_blocks": _means_detail(p.solution, "rejected_blocks"),
-            "rejected_s": _means_detail(p.solution, "rejected_s"),
-            # sensor faults: bias steps flagged (gyroservice.faults), the last one, tilts seen
-            "bias_steps": p.bias_steps.status(),
-            "aiding": self._aiding_status(),
-            "navigation": p.navigation_status(),
-            "restarts": getattr(p, "restarts", 0),
-            "last_restart_reason": getattr(p, "last_restart_reason", None),
-            "connected": self.connected,
-            "input_error": self.input_error,
-            "reconnects": self.reconnects,
-            "reloads": self.reloads,
-            "uptime_s": round(time.monotonic() - self.started_monotonic, 3),
-            "pid": os.getpid(),
-        }
+        """The status socket's object (:func:`gyroservice.daemon.status.status_dict`)."""
+        return status_dict(self)
 
-    def _aiding_status(self) -> dict[str, Any]:
-        """``[aiding]`` inputs: per input connected / counters (received per record source,
-        rejected by reason); what the pipeline took, per record source."""
-        st = self._aiding.status() if self._aiding is not None else {"enabled": False}
-        st["pipeline_received"] = dict(sorted(getattr(self.pipeline, "aid_received", {}).items()))
-        return st
+    def status_line(self) -> str:
+        """The sd_notify STATUS= text (:func:`gyroservice.daemon.status.status_line`)."""
+        return status_line(self)
+
+    # ---------------------------------------------------------------- the parts' hooks
+    def build_outputs(self) -> None:
+        """The outputs and the aiding readers of the running config, unless built already
+        (ConfigError: an output's table refused)."""
+        self.outputs.build(self.cfg)
+        if self.aiding is None:
+            from ..aiding.readers import AidingReaders
+            from .recorder import aiding_recorder_factory
+
+            self.aiding = AidingReaders(self.cfg, lambda: self.pipeline, aiding_recorder_factory(self.cfg))
+
+    def deliver(self) -> None:
+        """The current solution and its one integrity verdict to every output; a change of
+        verdict worth telling goes to sd_notify."""
+        p = self.pipeline
+        age_s = self.aiding.age_s() if self.aiding is not None else None
+        if self.outputs.judge(self.integrity_rule(), p.state, p.snapshot, age_s, p.state_reason):
+            notify.status(self.status_line())
+        self.outputs.update(p.snapshot.published())  # heading, yaw and rate only in a publishing state
+
+    def publish_heading_now(self, now_s: float) -> None:
+        self.outputs.publish_heading_now(now_s)
+
+    def status_changed(self) -> None:
+        notify.status(self.status_line())
+
+    def new_session(self) -> None:
+        if self.aiding is not None:
+            self.aiding.new_session()  # the aiding log follows the raw recording's sessions
+
+    def end_of_input(self) -> None:
+        if self.options.stop_on_eof and self.state.stop is not None:
+            self.state.stop.set()
 
     def _state_changed(self, state: str, reason: str) -> None:
-        from . import notify
-
-        notify.status(self._status_line())
-
-    def _status_line(self) -> str:
-        p = self.pipeline
-        silence = self._silence()
-        if silence is not None:
-            return f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading ({p.state.lower()})"
-        snap = p.snapshot
-        if snap.publishes_heading and snap.heading_rad is not None:
-            sigma = snap.sigma_rad
-            sd = "n/a" if sigma is None else f"{math.degrees(sigma):.2f}"
-            mode = " (estimated)" if self.integrity.estimated else ""
-            what = {ALIGNED: "aligned"}.get(p.state, p.state.value.lower())
-            return f"{what}: heading {math.degrees(snap.heading_rad):.2f} deg (1 sigma {sd}){mode}"
-        if p.state == ALIGNING:
-            return f"aligning: {p.aligned_samples / p.rate_hz:.0f} s of {p.needed_samples / p.rate_hz:.0f} s"
-        if p.state == MOTION:
-            return f"motion: {p.last_motion_reason}"
-        return f"waiting: {p.state_reason}"
+        notify.status(self.status_line())
 
     # ---------------------------------------------------------------- lifecycle
     def request_stop(self) -> None:
         """Thread-safe: ask the service to stop."""
-        self._stop_thread.set()
-        if self._loop is not None and self._stop is not None and not self._loop.is_closed():
-            try:
-                self._loop.call_soon_threadsafe(self._stop.set)
-            except RuntimeError:  # the loop closed in between: it has stopped already
-                pass
+        st = self.state
+        st.stopping.set()
+        if st.loop is not None and st.stop is not None and not st.loop.is_closed():
+            with contextlib.suppress(RuntimeError):  # the loop closed in between: it has stopped already
+                st.loop.call_soon_threadsafe(st.stop.set)
 
     async def run(self) -> int:
         """startup -> main_loop -> shutdown; returns the exit code (see the class)."""
-        self._loop = asyncio.get_running_loop()
-        self._stop = asyncio.Event()
-        self._reload_wanted = asyncio.Event()
-        if self._stop_thread.is_set():
-            self._stop.set()
-        self._loop.set_exception_handler(self._loop_exception)
-        with self._capture_signals():
+        st = self.state
+        st.loop = asyncio.get_running_loop()
+        st.stop = asyncio.Event()
+        st.reload_wanted = asyncio.Event()
+        if st.stopping.is_set():
+            st.stop.set()
+        st.loop.set_exception_handler(self._loop_exception)
+        with self._capture_signals(st.loop):
             try:
                 await self.startup()
             except Exception as exc:
@@ -351,73 +245,146 @@ class GyroService:
                     self._fail("startup", exc)
                 else:
                     log.error("refused to start: %s", exc, extra={"event": "refused", "exit_code": code})
-                    self.exit_code = code
+                    st.exit_code = code
             else:
                 await self.main_loop()
             finally:
                 await self.shutdown()
-        return self.exit_code
+        return st.exit_code
 
     async def startup(self) -> None:
+        """Serve the status socket, build the outputs, start the tasks, tell systemd READY."""
         from ..config import heading_floor_warning
-        from . import notify
 
         warn = heading_floor_warning(self.cfg)
         if warn:
             log.warning(warn)
-        if self.status_path:
-            from .status import start_status_server
-
+        if self.options.status_path:
             self._status_server = await start_status_server(
-                self.status_path, self.status_dict, on_error=lambda exc: self._fail("status socket", exc))
-        self._make_outputs()
+                self.options.status_path, self.status_dict, on_error=lambda exc: self._fail("status socket", exc))
+        self.build_outputs()
         self._start_tasks()
         wd = notify.watchdog_interval_s()
         if wd:
             self._spawn(self._watchdog_task(wd), "watchdog")
-        notify.ready(self._status_line())
+        notify.ready(self.status_line())
         log.info("started", extra={"event": "start", "driver": self.cfg.input.driver,
                                    "transport": self.cfg.input.transport, "url": self.cfg.input.url})
 
     async def main_loop(self) -> None:
         """Wait for the stop flag; run a reload (SIGHUP) in between."""
-        while not self._stop.is_set():
-            waits = [asyncio.ensure_future(self._stop.wait()), asyncio.ensure_future(self._reload_wanted.wait())]
+        stop, reload_wanted = self.state.stop, self.state.reload_wanted
+        assert stop is not None and reload_wanted is not None
+        while not stop.is_set():
+            waits = [asyncio.ensure_future(stop.wait()), asyncio.ensure_future(reload_wanted.wait())]
             try:
                 await asyncio.wait(waits, return_when=asyncio.FIRST_COMPLETED)
             finally:
                 for w in waits:
                     w.cancel()
-            if self._reload_wanted.is_set() and not self._stop.is_set():
-                self._reload_wanted.clear()
+            if reload_wanted.is_set() and not stop.is_set():
+                reload_wanted.clear()
                 await self.reload()
 
     async def shutdown(self) -> None:
-        from . import notify
+        """Tell systemd STOPPING, cancel every task, close the socket, input and outputs."""
+        st = self.state
+        notify.stopping("stopping" if st.failure is None else f"fault: {self._fault_text()}")
+        log.info("stopping", extra={"event": "stop", "exit_code": st.exit_code})
+        st.stopping.set()
+        await self._cancel(list(st.tasks))
+        if self._status_server is not None:
+            self._status_server.close()  # removes our socket (only ours), releases the lock
+            self._status_server = None
+        self.input.close()
+        self.outputs.close()
+        self._close_aiding()
 
-        notify.stopping("stopping" if self.failure is None else f"fault: {self._fault_text()}")
-        log.info("stopping", extra={"event": "stop", "exit_code": self.exit_code})
-        self._stop_thread.set()
-        await self._cancel(list(self._tasks))
-        self._close()
+    def handle_exit(self, sig: int) -> None:
+        """A signal: SIGHUP asks for a reload, SIGTERM / SIGINT for the stop."""
+        log.info("signal %s received", signal.Signals(sig).name, extra={"event": "signal"})
+        flag = self.state.reload_wanted if sig == signal.SIGHUP else self.state.stop
+        if flag is not None:
+            flag.set()
+
+    # ---------------------------------------------------------------- reload (SIGHUP)
+    async def reload(self) -> bool:
+        """Re-read ``config_path``. The new config is validated first (load_config, and the
+        driver built): a refused one is logged and the running one kept. A good one
+        replaces the pipeline, the input and the outputs it built (the alignment starts
+        again: the new config may change anything it depends on). ``[status] socket``
+        cannot change on a reload. Returns True when the new config was applied."""
+        from ..config import load_config
+
+        config_path = self.options.config_path
+        notify.reloading()
+        try:
+            if config_path is None:
+                raise ConfigError("no config file to reload (the service was started from a config object)")
+            new = load_config(config_path)
+            check_reload(self.cfg, new, bool(self.options.status_path))
+            pipe = make_pipeline(new, on_state=self._state_changed)
+        except ConfigError as exc:
+            log.error("reload refused, the running config is kept: %s", exc, extra={"event": "reload_refused"})
+            notify.ready(self.status_line())
+            return False
+        log.info("reloading %s", config_path, extra={"event": "reload"})
+        await self._cancel(["input", "poll", *AIDING_TASKS])
+        self.input.close()
+        self.outputs.close(built_only=True)
+        self._close_aiding()
+        self.cfg, self.pipeline = new, pipe
+        self.input.link.reset()
+        self.build_outputs()
+        self._start_tasks()
+        self.state.reloads += 1
+        if self.options.on_reload is not None:
+            self.options.on_reload(new)
+        notify.ready(self.status_line())
+        log.info("reloaded %s", config_path, extra={"event": "reloaded"})
+        return True
+
+    def poll_task(self) -> Coroutine[Any, Any, None]:
+        """The outputs' poll task with the running config's reopen backoff, ticking the
+        input's rate and silence watch."""
+        inp = self.cfg.input
+        return self.outputs.poll_task(inp.reconnect_initial_s, inp.reconnect_max_s, self.input.tick)
+
+    def _start_tasks(self) -> None:
+        self._spawn(self.input.run(), "input")
+        self._spawn(self.poll_task(), "poll")
+        if self.aiding is not None:
+            for name, coro in self.aiding.tasks().items():
+                self._spawn(coro, name)
+
+    def _close_aiding(self) -> None:
+        aiding, self.aiding = self.aiding, None
+        if aiding is not None:
+            aiding.close()
+
+    async def _watchdog_task(self, period_s: float) -> None:
+        while self.state.failure is None:  # after a fault: no more pings (systemd's watchdog fires)
+            notify.watchdog()
+            await asyncio.sleep(period_s)
 
     # ---------------------------------------------------------------- supervision
-    def _spawn(self, coro, name: str) -> asyncio.Task:
+    def _spawn(self, coro: Coroutine[Any, Any, None], name: str) -> asyncio.Task[None]:
         task = asyncio.create_task(coro, name=name)
-        self._tasks[name] = task
+        self.state.tasks[name] = task
         task.add_done_callback(self._task_done)
         return task
 
-    def _task_done(self, task: asyncio.Task) -> None:
-        if self._tasks.get(task.get_name()) is task:
-            del self._tasks[task.get_name()]
+    def _task_done(self, task: asyncio.Task[None]) -> None:
+        tasks = self.state.tasks
+        if tasks.get(task.get_name()) is task:
+            del tasks[task.get_name()]
         if task.cancelled():
             return
         exc = task.exception()
         if exc is not None:
             self._fail(f"task {task.get_name()}", exc)
 
-    def _loop_exception(self, loop, context: dict) -> None:
+    def _loop_exception(self, loop: asyncio.AbstractEventLoop, context: dict[str, Any]) -> None:
         """Exceptions asyncio would only log (callbacks, status client handlers): fatal too."""
         exc = context.get("exception")
         if exc is None or isinstance(exc, asyncio.CancelledError):
@@ -428,29 +395,28 @@ class GyroService:
     def _fail(self, where: str, exc: BaseException) -> None:
         """An unexpected exception: log its traceback now, stop pinging the watchdog, stop
         with EX_SOFTWARE. Only the first one sets the exit; later ones are logged."""
-        if self.failure is not None:
+        st = self.state
+        if st.failure is not None:
             log.error("also failed in %s: %r", where, exc, exc_info=exc)
             return
-        from . import notify
-
-        self.failure, self.exit_code, self._fault_where = exc, EX_SOFTWARE, where
+        st.failure, st.exit_code, st.fault_where = exc, EX_SOFTWARE, where
         log.critical("unexpected exception in %s: %s: %s; exiting with %d (EX_SOFTWARE)", where,
                      type(exc).__name__, exc, EX_SOFTWARE, exc_info=exc, extra={"event": "crash", "where": where})
         notify.status(f"fault: {self._fault_text()}")
-        if self.on_error is not None:
+        if self.options.on_error is not None:
             try:
-                self.on_error(exc)
+                self.options.on_error(exc)
             except Exception:  # pragma: no cover - the hook must not mask the failure
                 log.exception("error hook failed")
-        if self._stop is not None:
-            self._stop.set()
+        if st.stop is not None:
+            st.stop.set()
 
     def _fault_text(self) -> str:
-        exc = self.failure
-        return f"{self._fault_where}: {type(exc).__name__}: {exc}"
+        exc = self.state.failure
+        return f"{self.state.fault_where}: {type(exc).__name__}: {exc}"
 
     async def _cancel(self, names: list[str]) -> None:
-        tasks = [self._tasks[n] for n in names if n in self._tasks]
+        tasks = [self.state.tasks[n] for n in names if n in self.state.tasks]
         for t in tasks:
             t.cancel()
         if tasks:
@@ -459,15 +425,15 @@ class GyroService:
                 log.error("task %s did not end within %.1f s", t.get_name(), SHUTDOWN_TIMEOUT_S)
 
     @contextlib.contextmanager
-    def _capture_signals(self):
+    def _capture_signals(self, loop: asyncio.AbstractEventLoop) -> Iterator[None]:
         """SIGTERM / SIGINT stop, SIGHUP reloads, while the service runs; the previous
         handlers are restored afterwards (so an embedding program gets its own back)."""
         installed = []
-        if self.install_signals:
+        if self.options.install_signals:
             for sig in HANDLED_SIGNALS:
                 previous = signal.getsignal(sig)
                 try:
-                    self._loop.add_signal_handler(sig, self._on_signal, sig)
+                    loop.add_signal_handler(sig, self.handle_exit, sig)
                 except (NotImplementedError, RuntimeError, ValueError):  # pragma: no cover
                     continue
                 installed.append((sig, previous))
@@ -475,305 +441,12 @@ class GyroService:
             yield
         finally:
             for sig, previous in installed:
-                self._loop.remove_signal_handler(sig)
+                loop.remove_signal_handler(sig)
                 if previous is not None:
                     signal.signal(sig, previous)
 
-    def _on_signal(self, sig) -> None:
-        log.info("signal %s received", signal.Signals(sig).name, extra={"event": "signal"})
-        if sig == signal.SIGHUP:
-            self._reload_wanted.set()
-        else:
-            self._stop.set()
 
-    # ---------------------------------------------------------------- reload (SIGHUP)
-    async def reload(self) -> bool:
-        """Re-read ``config_path``. The new config is validated first (load_config, and the
-        driver built): a refused one is logged and the running one kept. A good one
-        replaces the pipeline, the input and the outputs it built (the alignment starts
-        again: the new config may change anything it depends on). ``[status] socket``
-        cannot change on a reload. Returns True when the new config was applied."""
-        from ..config import load_config
-        from . import notify
-
-        notify.reloading()
-        try:
-            if self.config_path is None:
-                raise ConfigError("no config file to reload (the service was started from a config object)")
-            new = load_config(self.config_path)
-            if self.status_path and new.status.socket != self.cfg.status.socket:
-                raise ConfigError(f"status.socket: cannot change on a reload ({self.cfg.status.socket} -> "
-                                  f"{new.status.socket}); restart the service", [("status.socket", "changed")])
-            pipe = make_pipeline(new, on_state=self._state_changed)
-        except ConfigError as exc:
-            log.error("reload refused, the running config is kept: %s", exc, extra={"event": "reload_refused"})
-            notify.ready(self._status_line())
-            return False
-        log.info("reloading %s", self.config_path, extra={"event": "reload"})
-        await self._cancel(["input", "poll", *AIDING_TASKS])
-        self._close_transport()
-        self._close_outputs(built_only=True)
-        self._close_aiding()
-        self.cfg, self.pipeline = new, pipe
-        self.rate = _RateMeter()
-        self.connected, self.input_error = False, None
-        self._last_input_s = self._silent_since_s = None
-        self._make_outputs()
-        self._start_tasks()
-        self.reloads += 1
-        if self.on_reload is not None:
-            self.on_reload(new)
-        notify.ready(self._status_line())
-        log.info("reloaded %s", self.config_path, extra={"event": "reloaded"})
-        return True
-
-    def _start_tasks(self) -> None:
-        self._spawn(self._input_task(), "input")
-        self._spawn(self._poll_task(), "poll")
-        if self._aiding is not None:
-            for name, coro in self._aiding.tasks().items():
-                self._spawn(coro, name)
-
-    def _close_aiding(self) -> None:
-        aiding, self._aiding = self._aiding, None
-        if aiding is not None:
-            aiding.close()
-
-    def _close(self) -> None:
-        if self._status_server is not None:
-            self._status_server.close()  # removes our socket (only ours), releases the lock
-            self._status_server = None
-        self._close_transport()
-        self._close_outputs()
-        self._close_aiding()
-
-    def _close_outputs(self, built_only: bool = False) -> None:
-        """Close every output (``built_only``: the ones built from the config, which are
-        then dropped; injected ones stay)."""
-        for section, out in list(self._outputs.items()):
-            if built_only and self._injected.get(section) is out:
-                continue
-            try:
-                out.close()
-            except OSError as exc:  # pragma: no cover
-                log.warning("closing output: %s", exc)
-        if built_only:
-            self._outputs = {}
-
-    # ---------------------------------------------------------------- tasks
-    async def _poll_task(self) -> None:
-        loop = asyncio.get_running_loop()
-        initial_s, max_s = self.cfg.input.reconnect_initial_s, self.cfg.input.reconnect_max_s
-        failing: dict[str, tuple[float, float]] = {}  # section -> (failing since / last reopen, backoff)
-        # The outputs count and log their own I/O errors (CAN / serial); anything else they
-        # raise is a bug and ends the task (the supervisor exits 70). An output in failure is
-        # reopened with the input's backoff.
-        while True:
-            now = loop.time()
-            self.rate.tick(now)
-            self._check_input_silence(now)
-            for section, out in self._outputs.items():
-                out.poll(now)
-                if not getattr(out, "in_failure", False):
-                    failing.pop(section, None)
-                    continue
-                since, backoff = failing.get(section, (now, initial_s))
-                if section in failing and now - since >= backoff:
-                    log.info("reopening %s", getattr(out, "label", section))
-                    ok = out.reopen()
-                    since, backoff = now, initial_s if ok else min(backoff * 2, max_s)
-                failing[section] = (since, backoff)
-            # sleep to the next due send (the 100 ms grid), at most one poll period
-            await asyncio.sleep(poll_delay_s(self._outputs.values(), loop.time(), POLL_PERIOD_S))
-
-    def _check_input_silence(self, now: float) -> None:
-        """A connected live input that has sent nothing for INPUT_SILENT_S: the heading is
-        withdrawn from the status and sd_notify (the publishers' staleness limit withdraws
-        it from 127250 / HDT at the same time); after INPUT_SILENCE_RESTART_S the
-        alignment restarts (state WAITING_STATIONARY, the reason says since when)."""
-        from . import notify
-
-        last = self._last_input_s
-        if last is None or not self.connected or now - last <= INPUT_SILENT_S:
-            return
-        pipe = self.pipeline
-        if self._silent_since_s is None:
-            self._silent_since_s = last
-            log.warning("input silent for %.1f s: heading withdrawn", now - last,
-                        extra={"event": "input_silent"})
-            notify.status(self._status_line())
-        if now - last > INPUT_SILENCE_RESTART_S and pipe.state != WAITING:
-            _, since = self._silence()
-            log.warning("input silent for %.1f s: restarting the alignment", now - last,
-                        extra={"event": "input_gap"})
-            pipe.restart(f"input silent since {since}: the unit may have moved unseen")
-            self._deliver()
-
-    def _input_resumed(self, now: float) -> None:
-        """Data again after a silence (see _check_input_silence)."""
-        from . import notify
-
-        if self._silent_since_s is not None:
-            log.info("input back after %.1f s of silence", now - self._silent_since_s,
-                     extra={"event": "input_back"})
-            self._silent_since_s = None
-            notify.status(self._status_line())
-        self._last_input_s = now
-
-    async def _watchdog_task(self, period_s: float) -> None:
-        from . import notify
-
-        while self.failure is None:  # after a fault: no more pings (systemd's watchdog fires)
-            notify.watchdog()
-            await asyncio.sleep(period_s)
-
-    def _deliver(self) -> None:
-        """The current solution and its one integrity verdict to every output."""
-        self._update_integrity()
-        snapshot = self.pipeline.snapshot.published()  # heading, yaw and rate only in a publishing state
-        for out in self._outputs.values():
-            out.update(snapshot, self.integrity)
-
-    def _update_integrity(self) -> None:
-        """The verdict (valid / estimated / invalid) from the state, the published heading
-        and sigma and the aiding's age; a change is logged and goes to sd_notify."""
-        p = self.pipeline
-        age_s = self._aiding.age_s() if self._aiding is not None else None
-        snap = p.snapshot
-        verdict = self.integrity_rule().judge(p.state, snap.heading_rad, snap.sigma_rad, age_s, p.state_reason)
-        if verdict != self.integrity:
-            before, self.integrity = self.integrity, verdict
-
-            def kind(v: Integrity) -> tuple[str, str]:  # the verdict and the kind of reason, not the sigma it quotes
-                return v.verdict.value, (v.reason or "").split(" ")[0]
-
-            if (verdict.estimated or before.estimated) and kind(verdict) != kind(before):
-                from . import notify
-
-                mode = THS_MODE[verdict.verdict]
-                log.info("heading integrity %s%s", mode, f" ({verdict.reason})" if verdict.reason else "",
-                         extra={"event": "integrity", "ths_mode": mode, "integrity": verdict.verdict.value,
-                                "reason": verdict.reason})
-                notify.status(self._status_line())
-
-    def _publish_heading_now(self, now: float) -> None:
-        """A heading just became available: outputs that can (``send_fix_now``: the NMEA
-        2000 publisher's 127250/127251) send it now, not at their next slot of the poll
-        task (the schedule continues from here)."""
-        for out in self._outputs.values():
-            kick = getattr(out, "send_fix_now", None)
-            if kick is not None:
-                kick()
-                out.poll(now)
-
-    async def _input_task(self) -> None:
-        """Open the input (retried with backoff while it is unavailable), stream it through
-        the pipeline, reopen it when it is lost; returns at the end of an input file."""
-        loop = asyncio.get_running_loop()
-        inp = self.cfg.input
-        delay = inp.reconnect_initial_s
-        first = True
-        while not self._stop_thread.is_set():
-            if not await self._open_input(loop, delay):
-                await asyncio.sleep(delay)
-                delay = min(delay * 2, inp.reconnect_max_s)
-                continue
-            if not first:
-                self.reconnects += 1
-            first = False
-            try:
-                flowed, lost = await self._stream(loop)
-            except EndOfInput:
-                log.info("end of input file %s", inp.url)
-                self._close_transport()
-                self.connected = False
-                if self.stop_on_eof:
-                    self._stop.set()
-                return
-            if flowed:
-                delay = inp.reconnect_initial_s  # data flowed: the backoff starts again
-            if lost is not None:
-                log.warning("input lost: %s; reconnecting in %.2f s", lost, delay,
-                            extra={"event": "input_lost"})
-                self.input_error = str(lost)
-            self._close_transport()
-            self.connected = False
-            self._last_input_s = self._silent_since_s = None
-            self.pipeline.restart("input lost")
-            self._deliver()
-            await asyncio.sleep(delay)
-            delay = min(delay * 2, inp.reconnect_max_s)
-
-    async def _open_input(self, loop: asyncio.AbstractEventLoop, delay_s: float) -> bool:
-        """Open the configured input; False (logged once per distinct error) when it is
-        unavailable, the caller retrying after ``delay_s``."""
-        from .transports import open_input
-
-        driver = self.pipeline.driver
-        filters = driver.can_filters() if driver.kind == "can" else None
-        try:
-            self._transport = await loop.run_in_executor(None, open_input, self.cfg, filters)
-        except InputLost as exc:
-            if self.input_error != str(exc):
-                log.warning("input unavailable: %s; retrying in %.2f s", exc, delay_s)
-            self.input_error = str(exc)
-            return False
-        self.connected = True
-        self.input_error = None
-        if self._aiding is not None:
-            self._aiding.new_session()  # the aiding log follows the raw recording's sessions
-        log.info("input connected: %s", self._transport.describe(), extra={"event": "connected"})
-        return True
-
-    async def _stream(self, loop: asyncio.AbstractEventLoop) -> tuple[bool, InputLost | None]:
-        """Read the open transport into the pipeline until it is lost or the daemon stops.
-        Returns (samples came through, the loss or None); EndOfInput propagates."""
-        pipe = self.pipeline
-        kind = pipe.driver.kind
-        read = self._transport.read
-        sized = bool(getattr(self._transport, "sized_reads", False)) and kind != "can"
-        live = self.cfg.input.transport != "file"
-        flowed = False
-        if live:
-            self._last_input_s = loop.time()  # silent from here if nothing comes
-        try:
-            while not self._stop_thread.is_set():
-                if sized:
-                    data = await loop.run_in_executor(None, read, pipe.bytes_wanted())
-                else:
-                    data = await loop.run_in_executor(None, read)
-                if not data:
-                    continue
-                if live:  # a gap long enough to restart the alignment is the poll loop's to see
-                    self._input_resumed(loop.time())
-                aligned_before = pipe.alignments
-                n = pipe.feed_can(data) if kind == "can" else pipe.feed_bytes(data)
-                if n:
-                    now = loop.time()
-                    self.rate.add(n, now)
-                    flowed = True
-                    self._deliver()
-                    if pipe.alignments != aligned_before and pipe.state == ALIGNED:
-                        self._publish_heading_now(now)
-        except InputLost as exc:
-            return flowed, exc
-        return flowed, None
-
-    def _close_transport(self) -> None:
-        if self._transport is not None:
-            try:
-                self._transport.close()
-            finally:
-                self._transport = None
-
-
-def _means_detail(sol: Any, key: str) -> Any:
-    """``sol.details["means"][key]`` (the robust-means record of a static solution), or None."""
-    means = getattr(sol, "details", {}).get("means") if sol is not None else None
-    return means.get(key) if isinstance(means, dict) else None
-
-
-def run_service(cfg, **kwargs) -> int:
+def run_service(cfg: Any, **kwargs: Any) -> int:
     """Blocking entry point: run the daemon until SIGTERM/SIGINT; returns the exit code
     (70 after an unexpected exception, 78 when the config is refused; see GyroService)."""
     try:
@@ -787,3 +460,6 @@ def run_service(cfg, **kwargs) -> int:
                      type(exc).__name__, exc, EX_SOFTWARE, exc_info=exc, extra={"event": "crash"})
         return EX_SOFTWARE
     return asyncio.run(service.run())
+
+
+__all__ = ["GyroService", "ServiceOptions", "ServiceState", "run_service"]

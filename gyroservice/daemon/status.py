@@ -2,7 +2,7 @@
 
 Protocol: the client connects (it sends nothing, anything it sends is ignored);
 the server writes one UTF-8 JSON object followed by ``\\n`` and closes the
-connection. Keys (see ``GyroService.status_dict``): ``state``, ``state_reason``,
+connection. Keys (see :func:`status_dict`): ``state``, ``state_reason``,
 ``progress`` (0-100), ``input_rate_hz``, ``samples``, ``rejects`` (reason ->
 count), ``heading_deg``, ``heading_sigma_deg`` (null unless aligned),
 ``motion_events``, ``last_motion_reason``, ``base_motion`` (still, swaying, moving),
@@ -23,12 +23,18 @@ import asyncio
 import fcntl
 import json
 import logging
+import math
 import os
 import socket
 import stat
-from typing import Any, Callable
+import time
+from typing import Any, Callable, Protocol
 
+from ..engine.pipeline import ALIGNED, ALIGNING, MOTION, Pipeline
 from ..errors import AlreadyRunning, UnsafeStatusPath
+from ..wire.nmea0183 import THS_MODE
+from .input import InputTask
+from .outputs import Outputs
 
 log = logging.getLogger("gyroservice.daemon.status")
 
@@ -174,7 +180,7 @@ def status_json(snap: dict[str, Any]) -> str:
     return dumps(snap, nonfinite="null", default=_default)
 
 
-def _default(o):
+def _default(o: Any) -> Any:
     try:
         import numpy as np
 
@@ -204,3 +210,122 @@ def query_status(path: str, timeout_s: float = 2.0) -> dict[str, Any]:
     if not isinstance(obj, dict):
         raise ValueError("status answer is not a JSON object")
     return obj
+
+
+class StatusSource(Protocol):
+    """What the status reads of the running daemon (:class:`~gyroservice.daemon.service.GyroService`)."""
+
+    @property
+    def pipeline(self) -> Pipeline: ...
+    @property
+    def input(self) -> InputTask: ...
+    @property
+    def outputs(self) -> Outputs: ...
+    @property
+    def aiding(self) -> Any: ...  # AidingReaders (gyroservice.aiding.readers) or None
+    @property
+    def reloads(self) -> int: ...
+    @property
+    def started_monotonic(self) -> float: ...
+
+
+def status_dict(src: StatusSource) -> dict[str, Any]:
+    """The status object the socket serves (angles in degrees, rates in deg/s and Hz, times
+    in s): the state and its reason, the heading, attitude and rate of turn while one may go
+    out, their integrity, the input's and the aiding's counters, the engine's details."""
+    p = src.pipeline
+    link = src.input.link
+    silence = src.input.silence()
+    sol = p.solution if p.state.publishes_heading and silence is None else None
+    snap = p.snapshot
+    sigma_rad = snap.sigma_rad if sol is not None else None  # the one 65420 and THS carry
+    pub = snap if sol is not None else None  # navigating: the navigator's, at the latest sample
+    integrity = src.outputs.integrity
+    reason = p.state_reason
+    if silence is not None:
+        reason = f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading"
+    rate_hz = link.rate.rate_hz
+    return {
+        "state": p.state.value,  # DaemonState: its string value, as users read it
+        "state_reason": reason,
+        "input_silent_s": None if silence is None else round(silence[0], 2),
+        "progress": round(p.progress, 1),
+        "input_rate_hz": None if rate_hz is None else round(rate_hz, 2),
+        "nominal_rate_hz": p.rate_hz,
+        "samples": p.samples_in,
+        "aligned_samples": p.aligned_samples,
+        "needed_samples": p.needed_samples,
+        "rejects": p.rejects(),
+        "frames_ok": int(p.driver.stats.frames_ok),
+        "bytes_skipped": int(p.driver.stats.bytes_skipped),
+        "gaps": int(p.driver.stats.gaps),
+        "heading_deg": None if pub is None or pub.heading_rad is None else math.degrees(pub.heading_rad),
+        "heading_sigma_deg": None if sigma_rad is None else math.degrees(sigma_rad),
+        "ths_mode": THS_MODE[integrity.verdict],
+        "ths_mode_reason": integrity.reason,
+        "roll_deg": None if pub is None or pub.roll_rad is None else math.degrees(pub.roll_rad),
+        "pitch_deg": None if pub is None or pub.pitch_rad is None else math.degrees(pub.pitch_rad),
+        "rate_of_turn_dps": None if pub is None or pub.rate_rad_s is None else math.degrees(pub.rate_rad_s),
+        "motion_events": p.motion_events,
+        "last_motion_reason": p.last_motion_reason,
+        # the classifier's verdict on the last window (still, swaying, moving) and the
+        # method of the last solution (auto: the part it used)
+        "base_motion": None if p.base_motion is None else p.base_motion.value,
+        "method_used": p.method_used,
+        # the data the last solution used, of the window ("300 of 300 s")
+        "data_used": p.data_used,
+        # the gate's noise floor (from the profile, or learned from the data) and the
+        # windows of zero-mean vibration it tolerated
+        "noise_floor": p.monitor.noise_floor,
+        "vibration_windows": p.monitor.vibration_windows,
+        # robust means: blocks the last solution dropped as outliers (glitches, knocks)
+        "rejected_blocks": _means_detail(p.solution, "rejected_blocks"),
+        "rejected_s": _means_detail(p.solution, "rejected_s"),
+        # sensor faults: bias steps flagged (gyroservice.faults), the last one, tilts seen
+        "bias_steps": p.bias_steps.status(),
+        "aiding": _aiding_status(src),
+        "navigation": p.navigation_status(),
+        "restarts": getattr(p, "restarts", 0),
+        "last_restart_reason": getattr(p, "last_restart_reason", None),
+        "connected": link.connected,
+        "input_error": link.error,
+        "reconnects": link.reconnects,
+        "reloads": src.reloads,
+        "uptime_s": round(time.monotonic() - src.started_monotonic, 3),
+        "pid": os.getpid(),
+    }
+
+
+def _aiding_status(src: StatusSource) -> dict[str, Any]:
+    """``[aiding]`` inputs: per input connected / counters (received per record source,
+    rejected by reason); what the pipeline took, per record source."""
+    st: dict[str, Any] = src.aiding.status() if src.aiding is not None else {"enabled": False}
+    st["pipeline_received"] = dict(sorted(getattr(src.pipeline, "aid_received", {}).items()))
+    return st
+
+
+def _means_detail(sol: Any, key: str) -> Any:
+    """``sol.details["means"][key]`` (the robust-means record of a static solution), or None."""
+    means = getattr(sol, "details", {}).get("means") if sol is not None else None
+    return means.get(key) if isinstance(means, dict) else None
+
+
+def status_line(src: StatusSource) -> str:
+    """The one-line status sd_notify carries (STATUS=): the heading and its 1 sigma in
+    degrees while one may go out, else what the daemon is waiting for."""
+    p = src.pipeline
+    silence = src.input.silence()
+    if silence is not None:
+        return f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading ({p.state.lower()})"
+    snap = p.snapshot
+    if snap.publishes_heading and snap.heading_rad is not None:
+        sigma = snap.sigma_rad
+        sd = "n/a" if sigma is None else f"{math.degrees(sigma):.2f}"
+        mode = " (estimated)" if src.outputs.integrity.estimated else ""
+        what = {ALIGNED: "aligned"}.get(p.state, p.state.value.lower())
+        return f"{what}: heading {math.degrees(snap.heading_rad):.2f} deg (1 sigma {sd}){mode}"
+    if p.state == ALIGNING:
+        return f"aligning: {p.aligned_samples / p.rate_hz:.0f} s of {p.needed_samples / p.rate_hz:.0f} s"
+    if p.state == MOTION:
+        return f"motion: {p.last_motion_reason}"
+    return f"waiting: {p.state_reason}"

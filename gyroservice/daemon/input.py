@@ -1,0 +1,270 @@
+"""The daemon's input task: open the configured input (retried with backoff while it is
+unavailable), read it into the engine, hand each new solution out, reopen the input when it
+is lost; and the silence watch (a live input that sends nothing: the heading withdrawn, then
+the alignment restarted). Every time here is loop time (s); the engine counts samples."""
+
+from __future__ import annotations
+
+import asyncio
+import datetime
+import logging
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from ..engine.pipeline import ALIGNED, WAITING, Pipeline
+from ..output.publisher import STALE_AFTER_S as INPUT_SILENT_S
+from .transports import EndOfInput, InputLost, open_input
+
+log = logging.getLogger("gyroservice.daemon")
+
+# A live input that falls silent this long (s) restarts the alignment: the unit may have
+# been moved while nothing was seen, and sequence counters (7 bits on a KVH 1750 in
+# Format A) cannot tell how long a longer gap was.
+INPUT_SILENCE_RESTART_S = 2.0
+# ... and one silent INPUT_SILENT_S (s) is reported as such, with no heading in the status
+# or sd_notify: the publishers' own staleness limit (127250 and HDT go "not available"
+# then), so every output withdraws the heading together.
+
+
+class RateMeter:
+    """Input rate, samples per wall-clock second, over the last completed interval; before
+    the first one completes, over the part seen so far (None before any sample)."""
+
+    def __init__(self, interval_s: float = 1.0) -> None:
+        self.interval_s = interval_s
+        self._rate_hz: float | None = None
+        self._t0: float | None = None
+        self._t_last = 0.0
+        self._n = 0
+
+    @property
+    def rate_hz(self) -> float | None:
+        if self._rate_hz is not None:
+            return self._rate_hz
+        if self._t0 is not None and self._t_last > self._t0:
+            return self._n / (self._t_last - self._t0)
+        return None
+
+    def add(self, n: int, now: float) -> None:
+        """``n`` samples read at loop time ``now`` (s)."""
+        if self._t0 is None:  # the first read opens the interval (it may hold a backlog)
+            self._t0 = now
+            return
+        self._n += n
+        self._t_last = now
+        self.tick(now)
+
+    def tick(self, now: float) -> None:
+        """Close the interval when ``now`` (loop time, s) is past its end."""
+        if self._t0 is None:
+            return
+        dt = now - self._t0
+        if dt >= self.interval_s:
+            self._rate_hz = self._n / dt
+            self._t0, self._n = now, 0
+
+
+@dataclass
+class InputLink:
+    """The input as the status reads it: connected or not, the last error, reconnects since
+    start, the rate, loop times (s) of the last data and of the start of a silence."""
+
+    connected: bool = False
+    error: str | None = None
+    reconnects: int = 0
+    rate: RateMeter = field(default_factory=RateMeter)
+    last_input_s: float | None = None  # loop time of the last data (or of the connect)
+    silent_since_s: float | None = None  # loop time the input went silent, while it is
+
+    def reset(self) -> None:
+        """A new config (reload): a fresh rate and connection; reconnects keep counting."""
+        self.connected, self.error, self.rate = False, None, RateMeter()
+        self.last_input_s = self.silent_since_s = None
+
+    def silence(self, loop_now_s: float) -> tuple[float, str] | None:
+        """(seconds, ISO UTC time) the live input has been silent at loop time ``loop_now_s``,
+        while it is."""
+        if self.silent_since_s is None:
+            return None
+        silent_s = loop_now_s - self.silent_since_s
+        since = datetime.datetime.fromtimestamp(time.time() - silent_s, datetime.UTC)
+        return silent_s, since.isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+class InputHost(Protocol):
+    """What the input task needs from the service around it."""
+
+    cfg: Any
+    pipeline: Pipeline
+
+    def deliver(self) -> None:
+        """The engine's current solution to every output."""
+
+    def publish_heading_now(self, now_s: float) -> None:
+        """A heading just became available at loop time ``now_s`` (s)."""
+
+    def status_changed(self) -> None:
+        """The status text changed (sd_notify)."""
+
+    def new_session(self) -> None:
+        """The input (re)connected: the aiding log starts a new session."""
+
+    def end_of_input(self) -> None:
+        """A file input ended."""
+
+
+class InputTask:
+    """The input of one :class:`InputHost`; ``stopping`` is set when the daemon stops (the
+    reads, in executor threads, end at their next return)."""
+
+    def __init__(self, host: InputHost, stopping: threading.Event) -> None:
+        self.host = host
+        self.stopping = stopping
+        self.link = InputLink()
+        self._transport: Any = None
+        self._loop: asyncio.AbstractEventLoop | None = None  # the loop run() runs on
+
+    def silence(self) -> tuple[float, str] | None:
+        """(seconds, ISO UTC time) the live input has been silent, while it is (see
+        InputLink); callable from any thread."""
+        if self.link.silent_since_s is None or self._loop is None:
+            return None
+        return self.link.silence(self._loop.time())
+
+    def tick(self, now: float) -> None:
+        """The poll task's round at loop time ``now`` (s): the rate's interval, the silence watch."""
+        self.link.rate.tick(now)
+        self.check_silence(now)
+
+    def check_silence(self, now: float) -> None:
+        """A connected live input that has sent nothing for INPUT_SILENT_S: the heading is
+        withdrawn from the status and sd_notify (the publishers' staleness limit withdraws
+        it from 127250 / HDT at the same time); after INPUT_SILENCE_RESTART_S the
+        alignment restarts (state WAITING_STATIONARY, the reason says since when)."""
+        link = self.link
+        last = link.last_input_s
+        if last is None or not link.connected or now - last <= INPUT_SILENT_S:
+            return
+        pipe = self.host.pipeline
+        if link.silent_since_s is None:
+            link.silent_since_s = last
+            log.warning("input silent for %.1f s: heading withdrawn", now - last,
+                        extra={"event": "input_silent"})
+            self.host.status_changed()
+        if now - last > INPUT_SILENCE_RESTART_S and pipe.state != WAITING:
+            silence = link.silence(now)
+            assert silence is not None
+            log.warning("input silent for %.1f s: restarting the alignment", now - last,
+                        extra={"event": "input_gap"})
+            pipe.restart(f"input silent since {silence[1]}: the unit may have moved unseen")
+            self.host.deliver()
+
+    def _resumed(self, now: float) -> None:
+        """Data again at loop time ``now`` (s) after a silence (see check_silence)."""
+        link = self.link
+        if link.silent_since_s is not None:
+            log.info("input back after %.1f s of silence", now - link.silent_since_s,
+                     extra={"event": "input_back"})
+            link.silent_since_s = None
+            self.host.status_changed()
+        link.last_input_s = now
+
+    async def run(self) -> None:
+        """Open the input (retried with backoff while it is unavailable), stream it through
+        the pipeline, reopen it when it is lost; returns at the end of an input file."""
+        loop = self._loop = asyncio.get_running_loop()
+        inp = self.host.cfg.input
+        delay = inp.reconnect_initial_s
+        first = True
+        while not self.stopping.is_set():
+            if not await self._open(loop, delay):
+                await asyncio.sleep(delay)
+                delay = min(delay * 2, inp.reconnect_max_s)
+                continue
+            if not first:
+                self.link.reconnects += 1
+            first = False
+            try:
+                flowed, lost = await self._stream(loop)
+            except EndOfInput:
+                log.info("end of input file %s", inp.url)
+                self.close()
+                self.link.connected = False
+                self.host.end_of_input()
+                return
+            if flowed:
+                delay = inp.reconnect_initial_s  # data flowed: the backoff starts again
+            if lost is not None:
+                log.warning("input lost: %s; reconnecting in %.2f s", lost, delay,
+                            extra={"event": "input_lost"})
+                self.link.error = str(lost)
+            self.close()
+            self.link.connected = False
+            self.link.last_input_s = self.link.silent_since_s = None
+            self.host.pipeline.restart("input lost")
+            self.host.deliver()
+            await asyncio.sleep(delay)
+            delay = min(delay * 2, inp.reconnect_max_s)
+
+    async def _open(self, loop: asyncio.AbstractEventLoop, delay_s: float) -> bool:
+        """Open the configured input; False (logged once per distinct error) when it is
+        unavailable, the caller retrying after ``delay_s`` (s)."""
+        driver = self.host.pipeline.driver
+        filters = driver.can_filters() if driver.kind == "can" else None
+        try:
+            self._transport = await loop.run_in_executor(None, open_input, self.host.cfg, filters)
+        except InputLost as exc:
+            if self.link.error != str(exc):
+                log.warning("input unavailable: %s; retrying in %.2f s", exc, delay_s)
+            self.link.error = str(exc)
+            return False
+        self.link.connected = True
+        self.link.error = None
+        self.host.new_session()  # the aiding log follows the raw recording's sessions
+        log.info("input connected: %s", self._transport.describe(), extra={"event": "connected"})
+        return True
+
+    async def _stream(self, loop: asyncio.AbstractEventLoop) -> tuple[bool, InputLost | None]:
+        """Read the open transport into the pipeline until it is lost or the daemon stops.
+        Returns (samples came through, the loss or None); EndOfInput propagates."""
+        pipe = self.host.pipeline
+        kind = pipe.driver.kind
+        read = self._transport.read
+        sized = bool(getattr(self._transport, "sized_reads", False)) and kind != "can"
+        live = self.host.cfg.input.transport != "file"
+        flowed = False
+        if live:
+            self.link.last_input_s = loop.time()  # silent from here if nothing comes
+        try:
+            while not self.stopping.is_set():
+                if sized:
+                    data = await loop.run_in_executor(None, read, pipe.bytes_wanted())
+                else:
+                    data = await loop.run_in_executor(None, read)
+                if not data:
+                    continue
+                if live:  # a gap long enough to restart the alignment is the poll loop's to see
+                    self._resumed(loop.time())
+                aligned_before = pipe.alignments
+                n = pipe.feed_can(data) if kind == "can" else pipe.feed_bytes(data)
+                if n:
+                    now = loop.time()
+                    self.link.rate.add(n, now)
+                    flowed = True
+                    self.host.deliver()
+                    if pipe.alignments != aligned_before and pipe.state == ALIGNED:
+                        self.host.publish_heading_now(now)
+        except InputLost as exc:
+            return flowed, exc
+        return flowed, None
+
+    def close(self) -> None:
+        """Close the open transport, if any."""
+        transport, self._transport = self._transport, None
+        if transport is not None:
+            transport.close()
+
+
+__all__ = ["INPUT_SILENCE_RESTART_S", "INPUT_SILENT_S", "InputLink", "InputTask", "RateMeter"]

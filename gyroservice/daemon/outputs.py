@@ -1,0 +1,133 @@
+"""The daemon's outputs: the ones the registry built from ``[output.*]``, each handed every
+solution with the one integrity verdict, polled by one task (20 Hz, loop time, to the next
+due send), reopened with the input's backoff while in failure. A new output kind is a
+registry entry (:mod:`gyroservice.output.registry`); nothing here names one."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any
+
+from ..integrity import INVALID, Integrity, IntegrityRule
+from ..output.base import Output
+from ..output.publisher import poll_delay_s
+from ..snapshot import Snapshot
+from ..state import DaemonState
+from ..wire.nmea0183 import THS_MODE
+from .refusals import make_outputs
+
+log = logging.getLogger("gyroservice.daemon")
+
+POLL_PERIOD_S = 0.05  # the poll task's longest sleep, s (20 Hz)
+
+
+def integrity_rule(cfg: Any) -> IntegrityRule:
+    """The integrity rule of ``cfg``: the one sigma limit, the aiding timeout."""
+    return IntegrityRule(math.radians(cfg.navigation.degraded_sigma_deg), cfg.aiding.lost_after_s)
+
+
+def _kind(v: Integrity) -> tuple[str, str]:
+    """A verdict and the kind of its reason (its first word), not the sigma it quotes."""
+    return v.verdict.value, (v.reason or "").split(" ")[0]
+
+
+class Outputs(Mapping[str, Output]):
+    """The running outputs by config section (read as a mapping) and the verdict they were
+    last handed (:attr:`integrity`). ``injected`` outputs (tests) replace their section's
+    and survive a reload."""
+
+    def __init__(self, injected: Mapping[str, Output | None] | None = None) -> None:
+        self._injected = {k: v for k, v in (injected or {}).items() if v is not None}
+        self._by_section: dict[str, Output] = {}
+        self.integrity: Integrity = INVALID
+
+    def __getitem__(self, section: str) -> Output:
+        return self._by_section[section]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._by_section)
+
+    def __len__(self) -> int:
+        return len(self._by_section)
+
+    def build(self, cfg: Any) -> None:
+        """Build the outputs ``cfg`` enables, unless built already (ConfigError: refused)."""
+        if not self._by_section:
+            self._by_section = make_outputs(cfg, self._injected)
+
+    def judge(self, rule: IntegrityRule, state: DaemonState, snapshot: Snapshot, aiding_age_s: float | None,
+              state_reason: str | None) -> bool:
+        """Decide the verdict for the engine's ``snapshot`` (``aiding_age_s``: data seconds
+        since the last accepted aiding record); True when it changed in a way worth telling
+        (into or out of "estimated", or its kind of reason), which is logged here."""
+        verdict = rule.judge(state, snapshot.heading_rad, snapshot.sigma_rad, aiding_age_s, state_reason)
+        if verdict == self.integrity:
+            return False
+        before, self.integrity = self.integrity, verdict
+        if not ((verdict.estimated or before.estimated) and _kind(verdict) != _kind(before)):
+            return False
+        mode = THS_MODE[verdict.verdict]
+        log.info("heading integrity %s%s", mode, f" ({verdict.reason})" if verdict.reason else "",
+                 extra={"event": "integrity", "ths_mode": mode, "integrity": verdict.verdict.value,
+                        "reason": verdict.reason})
+        return True
+
+    def update(self, published: Snapshot) -> None:
+        """Hand every output ``published`` (what may go out) and the current verdict."""
+        for out in self._by_section.values():
+            out.update(published, self.integrity)
+
+    def publish_heading_now(self, now_s: float) -> None:
+        """A heading just became available: outputs that can (``send_fix_now``: the NMEA
+        2000 publisher's 127250/127251) send it now, not at their next slot of the poll
+        task (the schedule continues from here). ``now_s``: loop time, s."""
+        for out in self._by_section.values():
+            kick = getattr(out, "send_fix_now", None)
+            if kick is not None:
+                kick()
+                out.poll(now_s)
+
+    async def poll_task(self, reconnect_initial_s: float, reconnect_max_s: float,
+                        on_tick: Callable[[float], None]) -> None:
+        """Poll every output until cancelled; ``on_tick(now_s)`` first on every round (loop
+        time, s: the input's rate and silence watch). The outputs count and log their own I/O
+        errors (CAN / serial); anything else they raise is a bug and ends the task (the
+        supervisor exits 70). An output in failure is reopened after ``reconnect_initial_s``,
+        the wait doubling up to ``reconnect_max_s`` while reopening fails."""
+        loop = asyncio.get_running_loop()
+        failing: dict[str, tuple[float, float]] = {}  # section -> (failing since / last reopen, backoff) s
+        while True:
+            now = loop.time()
+            on_tick(now)
+            for section, out in self._by_section.items():
+                out.poll(now)
+                if not getattr(out, "in_failure", False):
+                    failing.pop(section, None)
+                    continue
+                since, backoff = failing.get(section, (now, reconnect_initial_s))
+                if section in failing and now - since >= backoff:
+                    log.info("reopening %s", getattr(out, "label", section))
+                    ok = out.reopen()
+                    since, backoff = now, reconnect_initial_s if ok else min(backoff * 2, reconnect_max_s)
+                failing[section] = (since, backoff)
+            # sleep to the next due send (the 100 ms grid), at most one poll period
+            await asyncio.sleep(poll_delay_s(self._by_section.values(), loop.time(), POLL_PERIOD_S))
+
+    def close(self, built_only: bool = False) -> None:
+        """Close every output (``built_only``: the ones built from the config, which are
+        then dropped so the next :meth:`build` makes them again; injected ones stay)."""
+        for section, out in list(self._by_section.items()):
+            if built_only and self._injected.get(section) is out:
+                continue
+            try:
+                out.close()
+            except OSError as exc:  # pragma: no cover
+                log.warning("closing output: %s", exc)
+        if built_only:
+            self._by_section = {}
+
+
+__all__ = ["POLL_PERIOD_S", "Outputs", "integrity_rule"]
