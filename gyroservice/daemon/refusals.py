@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..drivers import make_driver
 from ..engine.options import EngineOptions
 from ..engine.pipeline import Pipeline
 from ..errors import ConfigError
@@ -18,8 +19,6 @@ def make_pipeline(cfg: Any, **kwargs: Any) -> Pipeline:
     """The engine for ``cfg`` (its options and its input driver); a driver that refuses its
     options (a DBC that does not parse, an option out of range) is raised as a ConfigError
     naming the ``[input.<driver>]`` keys. ``kwargs`` go to :class:`Pipeline` (``on_state``)."""
-    from ..drivers import make_driver
-
     try:
         driver = make_driver(cfg.input.driver, float(cfg.input.rate_hz), cfg.input.driver_options)
         return Pipeline(EngineOptions.from_config(cfg), driver=driver, **kwargs)

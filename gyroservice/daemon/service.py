@@ -55,6 +55,8 @@ from collections.abc import Callable, Coroutine, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..aiding.readers import AidingReaders
+from ..config import heading_floor_warning, load_config
 from ..engine.pipeline import Pipeline
 from ..errors import EX_OK, EX_SOFTWARE, ConfigError, exit_code, refusal_code
 from ..integrity import Integrity, IntegrityRule
@@ -62,6 +64,7 @@ from ..output.base import Output
 from . import notify
 from .input import InputTask
 from .outputs import Outputs, integrity_rule
+from .recorder import aiding_recorder_factory
 from .refusals import check_reload, make_pipeline
 from .status import StatusServer, start_status_server, status_dict, status_line
 
@@ -131,7 +134,7 @@ class GyroService:
         self.state = ServiceState()
         self.input = InputTask(self, self.state.stopping)
         self.outputs = Outputs({"nmea2000": publisher, "nmea0183": writer0183})
-        self.aiding: Any = None  # AidingReaders (gyroservice.aiding.readers), built with the outputs
+        self.aiding: AidingReaders | None = None  # built with the outputs
         self._status_server: StatusServer | None = None
 
     # ---------------------------------------------------------------- what the parts read
@@ -187,9 +190,6 @@ class GyroService:
         (ConfigError: an output's table refused)."""
         self.outputs.build(self.cfg)
         if self.aiding is None:
-            from ..aiding.readers import AidingReaders
-            from .recorder import aiding_recorder_factory
-
             self.aiding = AidingReaders(self.cfg, lambda: self.pipeline, aiding_recorder_factory(self.cfg))
 
     def deliver(self) -> None:
@@ -254,8 +254,6 @@ class GyroService:
 
     async def startup(self) -> None:
         """Serve the status socket, build the outputs, start the tasks, tell systemd READY."""
-        from ..config import heading_floor_warning
-
         warn = heading_floor_warning(self.cfg)
         if warn:
             log.warning(warn)
@@ -314,8 +312,6 @@ class GyroService:
         replaces the pipeline, the input and the outputs it built (the alignment starts
         again: the new config may change anything it depends on). ``[status] socket``
         cannot change on a reload. Returns True when the new config was applied."""
-        from ..config import load_config
-
         config_path = self.options.config_path
         notify.reloading()
         try:
