@@ -12,7 +12,6 @@ tables (m x 256) are built once per length and each column step is one lookup an
 from __future__ import annotations
 
 import binascii
-
 from collections.abc import Callable
 from typing import Any
 
@@ -25,8 +24,9 @@ _VECTOR_MIN_ROWS = 128
 class Crc:
     """A non-reflected CRC (``refin = refout = False``) of ``width`` 16 or 32 bits."""
 
-    def __init__(self, width: int, poly: int, init: int, xorout: int = 0,
-                 fast: Callable[[bytes], int] | None = None) -> None:
+    def __init__(
+        self, width: int, poly: int, init: int, xorout: int = 0, fast: Callable[[bytes], int] | None = None
+    ) -> None:
         if width not in (16, 32):
             raise ValueError("width must be 16 or 32")
         self.width = width
@@ -64,7 +64,7 @@ class Crc:
         tables, zeros_crc = self._tables_for(m)
         cols = np.ascontiguousarray(frames.T)  # one contiguous uint8 row per byte position
         c: np.ndarray = np.full(k, zeros_crc, dtype=self._dtype)
-        for table, col in zip(tables, cols):
+        for table, col in zip(tables, cols, strict=False):
             c ^= table.take(col)
         return c
 
