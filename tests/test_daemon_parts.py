@@ -16,7 +16,7 @@ from gyroservice.integrity import Integrity
 from gyroservice.snapshot import Snapshot
 
 
-def test_the_service_init_makes_few_assignments():
+def test_the_service_init_makes_few_assignments() -> None:
     tree = ast.parse(inspect.getsource(service.GyroService.__init__).strip())
     assigned = [t for node in ast.walk(tree) if isinstance(node, (ast.Assign, ast.AnnAssign))
                 for t in (node.targets if isinstance(node, ast.Assign) else [node.target])]
@@ -49,9 +49,9 @@ class _Failing:
         pass
 
 
-def test_a_failed_output_is_reopened_with_a_doubling_backoff():
+def test_a_failed_output_is_reopened_with_a_doubling_backoff() -> None:
     out, healthy = _Failing(fails=2), _Failing(fails=0, in_failure=False)
-    outputs = Outputs({"nmea2000": out, "nmea0183": healthy})
+    outputs = Outputs({"nmea2000": out, "nmea0183": healthy})  # type: ignore[dict-item]  # duck-typed
     outputs.build(SimpleNamespace(output=SimpleNamespace(plugins={})))  # the injected ones, nothing else
     assert list(outputs) == ["nmea2000", "nmea0183"]
     ticks: list[float] = []
@@ -76,7 +76,7 @@ def test_a_failed_output_is_reopened_with_a_doubling_backoff():
     assert healthy.reopened_at_s == []  # an output not in failure is left alone
 
 
-def test_a_reload_resets_the_link_but_keeps_counting_reconnects():
+def test_a_reload_resets_the_link_but_keeps_counting_reconnects() -> None:
     link = InputLink(connected=True, error="gone", reconnects=3, last_input_s=1.0, silent_since_s=0.5)
     link.rate.add(10, 0.0)
     link.reset()
@@ -85,14 +85,16 @@ def test_a_reload_resets_the_link_but_keeps_counting_reconnects():
     assert link.rate.rate_hz is None
 
 
-def test_the_silence_is_dated_from_its_start():
+def test_the_silence_is_dated_from_its_start() -> None:
     link = InputLink(silent_since_s=10.0)
-    silent_s, since = link.silence(12.5)
+    silence = link.silence(12.5)
+    assert silence is not None
+    silent_s, since = silence
     assert silent_s == 2.5 and since.endswith("Z")
     assert InputLink().silence(12.5) is None
 
 
-def test_the_rate_meter_counts_samples_per_second_after_the_first_read():
+def test_the_rate_meter_counts_samples_per_second_after_the_first_read() -> None:
     rate = RateMeter(interval_s=1.0)
     assert rate.rate_hz is None
     rate.add(500, 0.0)  # the first read opens the interval (a backlog is not a rate)

@@ -112,7 +112,8 @@ class GyroService:
 
     The outputs are the ones ``cfg.output`` enables (every registered kind,
     :mod:`gyroservice.output.registry`); ``publisher`` / ``writer0183`` may be injected
-    (tests) in place of the ``nmea2000`` / ``nmea0183`` ones. ``stop_on_eof``: a file transport ends the service at EOF.
+    (tests) in place of the ``nmea2000`` / ``nmea0183`` ones. ``stop_on_eof``: a file
+    transport ends the service at EOF.
     ``config_path``: the file SIGHUP reloads (default: the one ``cfg`` was loaded from).
     ``on_error(exc)``: called once with the first unexpected exception (the service
     stops with 70 anyway). ``on_reload(cfg)``: called with a new config once applied
@@ -121,15 +122,17 @@ class GyroService:
     """
 
     def __init__(self, cfg: Any, *, publisher: Output | None = None, writer0183: Output | None = None,
-                 stop_on_eof: bool = False, install_signals: bool = True, status_socket: str | None | bool = True,
+                 stop_on_eof: bool = False, install_signals: bool = True,
+                 status_socket: str | bool | None = True,
                  config_path: str | os.PathLike[str] | None = None,
                  on_error: Callable[[BaseException], None] | None = None,
                  on_reload: Callable[[Any], None] | None = None) -> None:
         self.cfg = cfg
         self.pipeline: Pipeline = make_pipeline(cfg, on_state=self._state_changed)
         status_path = cfg.status.socket if status_socket is True else (status_socket or None)
-        self.options = ServiceOptions(stop_on_eof, install_signals, status_path,
-                                      config_path if config_path is not None else getattr(cfg, "_source", None),
+        if config_path is None:
+            config_path = getattr(cfg, "_source", None)
+        self.options = ServiceOptions(stop_on_eof, install_signals, status_path, config_path,
                                       on_error, on_reload)
         self.state = ServiceState()
         self.input = InputTask(self, self.state.stopping)
@@ -259,7 +262,8 @@ class GyroService:
             log.warning(warn)
         if self.options.status_path:
             self._status_server = await start_status_server(
-                self.options.status_path, self.status_dict, on_error=lambda exc: self._fail("status socket", exc))
+                self.options.status_path, self.status_dict,
+                on_error=lambda exc: self._fail("status socket", exc))
         self.build_outputs()
         self._start_tasks()
         wd = notify.watchdog_interval_s()
@@ -321,7 +325,8 @@ class GyroService:
             check_reload(self.cfg, new, bool(self.options.status_path))
             pipe = make_pipeline(new, on_state=self._state_changed)
         except ConfigError as exc:
-            log.error("reload refused, the running config is kept: %s", exc, extra={"event": "reload_refused"})
+            log.error("reload refused, the running config is kept: %s", exc,
+                      extra={"event": "reload_refused"})
             notify.ready(self.status_line())
             return False
         log.info("reloading %s", config_path, extra={"event": "reload"})
@@ -397,7 +402,8 @@ class GyroService:
             return
         st.failure, st.exit_code, st.fault_where = exc, EX_SOFTWARE, where
         log.critical("unexpected exception in %s: %s: %s; exiting with %d (EX_SOFTWARE)", where,
-                     type(exc).__name__, exc, EX_SOFTWARE, exc_info=exc, extra={"event": "crash", "where": where})
+                     type(exc).__name__, exc, EX_SOFTWARE, exc_info=exc,
+                     extra={"event": "crash", "where": where})
         notify.status(f"fault: {self._fault_text()}")
         if self.options.on_error is not None:
             try:

@@ -28,7 +28,8 @@ import os
 import socket
 import stat
 import time
-from typing import Any, Callable, Protocol
+from collections.abc import Callable
+from typing import Any, Protocol
 
 from ..engine.pipeline import ALIGNED, ALIGNING, MOTION, Pipeline
 from ..errors import AlreadyRunning, UnsafeStatusPath
