@@ -23,12 +23,13 @@ from the sequence counter.
 
 from __future__ import annotations
 
-from typing import Any, Literal
+from collections.abc import Iterable
+from typing import Annotated, Any, Literal, SupportsInt, cast
 
 import numpy as np
 from pydantic import field_validator, model_validator
 
-from gyroservice.drivers import DriverOptions, integer, real
+from gyroservice.drivers import Bounded, DriverOptions
 from gyroservice.samples import ImuBlock
 
 from .checks import WrapClock
@@ -42,7 +43,7 @@ DEFAULT_GYRO_LSB = 1e-9  # rad/s per count: +-2.147 rad/s range
 DEFAULT_ACCEL_LSB = 1e-6  # m/s^2 per count: +-2147 m/s^2 range, 0.1 ug resolution
 
 
-def _parse_sync(v) -> bytes:
+def _parse_sync(v: str | bytes | bytearray | Iterable[SupportsInt]) -> bytes:
     if isinstance(v, (bytes, bytearray)):
         b = bytes(v)
     elif isinstance(v, str):
@@ -65,11 +66,11 @@ class Fog100Options(DriverOptions):
     crc: Literal["crc16", "crc32"] | None = None
     # one count of the frame's int32 (or the float32 scale, 1.0): 1e-12 rad/s is far
     # finer than any FOG's resolution, 1 rad/s per count far coarser than any IMU's
-    gyro_lsb_rad_s: real(1e-12, 1, "rad/s") | None = None
-    gyro_lsb: real(1e-12, 1, "rad/s") | None = None
-    accel_lsb_mps2: real(1e-12, 10, "m/s^2") | None = None
-    accel_lsb: real(1e-12, 10, "m/s^2") | None = None
-    status_ok_mask: integer(0, 255) | None = None  # the status byte
+    gyro_lsb_rad_s: Annotated[float, Bounded(1e-12, 1, "rad/s")] | None = None
+    gyro_lsb: Annotated[float, Bounded(1e-12, 1, "rad/s")] | None = None
+    accel_lsb_mps2: Annotated[float, Bounded(1e-12, 10, "m/s^2")] | None = None
+    accel_lsb: Annotated[float, Bounded(1e-12, 10, "m/s^2")] | None = None
+    status_ok_mask: Annotated[int, Bounded(0, 255)] | None = None  # the status byte
 
     @field_validator("sync")
     @classmethod
@@ -135,7 +136,10 @@ class Fog100Driver(FramedStreamDriver):
                     raise ValueError(f"options {alias} and {key} are the same setting and disagree")
                 o.setdefault(key, o[alias])
         self.sync = _parse_sync(o.get("sync", DEFAULT_SYNC))
-        self.byteorder = option_choice(o, "byteorder", "big", ("big", "little"))
+        self.byteorder = cast(
+            Literal["big", "little"],  # one of the choices given
+            option_choice(o, "byteorder", "big", ("big", "little")),
+        )
         self.value_type = option_choice(o, "value_type", "int32", ("int32", "float32"))
         self.crc_kind = option_choice(o, "crc", "crc16", ("crc16", "crc32"))
         is_float = self.value_type == "float32"

@@ -8,11 +8,11 @@ files (``config/sensors/*.toml``, ``/etc/gyroservice/sensors``) is
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Annotated, Optional
 
 from .constants import G0_MPS2, RAD_PER_DEG, S_PER_H, SQRT_S_PER_SQRT_H
 from .model_base import StrictModel
-from .ranges import SampleRateHz, real
+from .ranges import Bounded, SampleRateHz
 
 class SensorProfile(StrictModel):
     """Error budget of one IMU model. Units are in the names:
@@ -32,16 +32,16 @@ class SensorProfile(StrictModel):
     # a zero there is an unmeasured figure (``characterize`` on a record that cannot resolve
     # it), and the alignment's information filter would divide by it. The bias-instability
     # floors and the optional terms may be 0 (not modelled): they only add to the others.
-    gyro_bias_sigma_dph: real(1e-6, 1e5, "deg/h")
-    gyro_arw_dpsh: real(1e-7, 100, "deg/sqrt(h)")
-    gyro_bias_instability_dph: real(0, 1e5, "deg/h")
-    accel_bias_sigma_ug: real(1e-3, 1e6, "ug")  # 1 g
-    accel_vrw_mpsph: real(1e-6, 100, "m/s/sqrt(h)")
-    accel_bias_instability_ug: real(0, 1e6, "ug")
-    gyro_scale_factor_sigma_ppm: Optional[real(0, 1e5, "ppm")] = None  # 10 %
-    gyro_misalignment_sigma_arcsec: Optional[real(0, 36_000, "arcsec")] = None  # 10 deg
-    accel_scale_factor_sigma_ppm: Optional[real(0, 1e5, "ppm")] = None
-    accel_misalignment_sigma_arcsec: Optional[real(0, 36_000, "arcsec")] = None
+    gyro_bias_sigma_dph: Annotated[float, Bounded(1e-6, 1e5, "deg/h")]
+    gyro_arw_dpsh: Annotated[float, Bounded(1e-7, 100, "deg/sqrt(h)")]
+    gyro_bias_instability_dph: Annotated[float, Bounded(0, 1e5, "deg/h")]
+    accel_bias_sigma_ug: Annotated[float, Bounded(1e-3, 1e6, "ug")]  # 1 g
+    accel_vrw_mpsph: Annotated[float, Bounded(1e-6, 100, "m/s/sqrt(h)")]
+    accel_bias_instability_ug: Annotated[float, Bounded(0, 1e6, "ug")]
+    gyro_scale_factor_sigma_ppm: Annotated[float, Bounded(0, 1e5, "ppm")] | None = None  # 10 %
+    gyro_misalignment_sigma_arcsec: Annotated[float, Bounded(0, 36_000, "arcsec")] | None = None  # 10 deg
+    accel_scale_factor_sigma_ppm: Annotated[float, Bounded(0, 1e5, "ppm")] | None = None
+    accel_misalignment_sigma_arcsec: Annotated[float, Bounded(0, 36_000, "arcsec")] | None = None
     notes: Optional[str] = None
 
     # --- SI helpers -----------------------------------------------------------

@@ -29,7 +29,8 @@ from pydantic import ValidationError
 from ..errors import ConfigError
 from ._base import EARTH_RATE_RAD_S, POLAR_LIMIT_DEG, STANDARD_GRAVITY, _DEG, _format, _problems, _read_toml
 from .inputs import InputConfig
-from .profiles import SensorProfile, load_sensor_profile, save_sensor_profile, sensor_profile_dir
+from ..sensor_profile import SensorProfile
+from .profiles import load_sensor_profile, save_sensor_profile, sensor_profile_dir
 from .sections import (
     AidingConfig,
     AlignmentConfig,
@@ -71,7 +72,7 @@ __all__ = [
 # --------------------------------------------------------------------------
 # public: config
 # --------------------------------------------------------------------------
-def load_config(path: str | os.PathLike) -> Config:
+def load_config(path: str | os.PathLike[str]) -> Config:
     """Read, validate and return the config at ``path``; raise :class:`ConfigError`."""
     p = Path(path).expanduser()
     data = _read_toml(p)
@@ -109,7 +110,7 @@ def heading_floor_warning(cfg: Config) -> str | None:
             f"removes it (docs/design/two-position.md)")
 
 
-def check_config(path: str | os.PathLike) -> str:
+def check_config(path: str | os.PathLike[str]) -> str:
     """Validate ``path`` and return a short human summary; raise :class:`ConfigError`."""
     cfg = load_config(path)
     s, i, a = cfg.site, cfg.input, cfg.alignment

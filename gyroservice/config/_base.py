@@ -7,19 +7,12 @@ import difflib
 import tomllib
 import typing
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, TypeAlias
 
 from pydantic import BaseModel, ValidationError
 
 # the bounded numbers live outside this package, so that the aligners' and drivers' option
 # models can use them without importing the config (which reads the aligner registry)
-from ..model_base import MAX_STRING_CHARS  # noqa: F401  (re-exported to the config sections)
-from ..model_base import StrictModel as _Model  # noqa: F401
-from ..model_base import base_dir as _base_dir  # noqa: F401
-from ..model_base import check_files as _check_files  # noqa: F401
-from ..model_base import is_url as _is_url  # noqa: F401
-from ..model_base import resolve_path as _resolve_path  # noqa: F401
-from ..model_base import resolve_url as _resolve_url  # noqa: F401
 from ..ranges import Bounded, Range, SampleRateHz, _num, _short, integer, real  # noqa: F401  (re-exported)
 from ..constants import G0_MPS2, OMEGA_IE_RAD_S, RAD_PER_DEG, SQRT_S_PER_SQRT_H
 from ..errors import ConfigError
@@ -70,7 +63,7 @@ def _keys_of(model: type[BaseModel]) -> list[str]:
     return keys + (table_names() if table_names is not None else [])
 
 
-def _model_at(root: type[BaseModel], loc: tuple) -> type[BaseModel] | None:
+def _model_at(root: type[BaseModel], loc: tuple[str, ...]) -> type[BaseModel] | None:
     model: type[BaseModel] | None = root
     for part in loc:
         if model is None:
@@ -86,7 +79,9 @@ def _model_at(root: type[BaseModel], loc: tuple) -> type[BaseModel] | None:
     return model
 
 
-def _problems(err: ValidationError, root: type[BaseModel], prefix: tuple = ()) -> list[tuple[str, str]]:
+def _problems(
+    err: ValidationError, root: type[BaseModel], prefix: tuple[str, ...] = ()
+) -> list[tuple[str, str]]:
     out: list[tuple[str, str]] = []
     for e in err.errors(include_url=False):
         # drop pydantic's union-member tags ("str", "list[int]") from the key path
@@ -164,4 +159,4 @@ def _read_toml(path: Path) -> dict[str, Any]:
 # --------------------------------------------------------------------------
 #: Serial line rate: termios's named rates span B50..B4000000 on Linux; pyserial
 #: refuses what the tty driver cannot set, so nothing outside this can work.
-Baudrate = integer(50, 4_000_000, "bit/s")
+Baudrate: TypeAlias = Annotated[int, Bounded(50, 4_000_000, "bit/s")]

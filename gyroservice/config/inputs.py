@@ -19,17 +19,13 @@ from pydantic import (
 )
 
 from ..errors import ConfigError
-from ._base import (
-    Baudrate,
-    SampleRateHz,
-    _base_dir,
-    _Model,
-    _num,
-    _resolve_url,
-    integer,
-    real,
-)
-from .profiles import SensorProfile, _find_sensor_profile, load_sensor_profile
+from ..model_base import StrictModel as _Model
+from ..model_base import base_dir as _base_dir
+from ..model_base import resolve_url as _resolve_url
+from ..ranges import Bounded, SampleRateHz, _num
+from ..sensor_profile import SensorProfile
+from ._base import Baudrate
+from .profiles import _find_sensor_profile, load_sensor_profile
 
 if TYPE_CHECKING:  # gyroservice.drivers imports this package: imported where used
     from ..drivers import Driver, DriverOptions
@@ -63,7 +59,8 @@ class CanBusConfig(_Model):
 
     interface: CanInterface = "socketcan"
     channel: str = "can0"
-    bitrate: integer(10_000, 1_000_000, "bit/s") = 500000  # classic CAN: 10 kbit/s .. 1 Mbit/s
+    # classic CAN: 10 kbit/s .. 1 Mbit/s
+    bitrate: Annotated[int, Bounded(10_000, 1_000_000, "bit/s")] = 500000
 
 
 def _installed_driver_names() -> list[str]:
@@ -110,8 +107,8 @@ class InputConfig(_Model):
     baudrate: Baudrate = 921600
     rate_hz: Optional[SampleRateHz] = None  # None -> the sensor profile's rate_hz
     sensor: str = "fog100"
-    reconnect_initial_s: real(0.01, 60, "s") = 0.5
-    reconnect_max_s: real(0.01, 3_600, "s") = 10.0  # retry at least once an hour
+    reconnect_initial_s: Annotated[float, Bounded(0.01, 60, "s")] = 0.5
+    reconnect_max_s: Annotated[float, Bounded(0.01, 3_600, "s")] = 10.0  # retry at least once an hour
     can: CanBusConfig = Field(default_factory=CanBusConfig)
     #: the ``[input.<driver>]`` tables named after installed drivers, as written; filled
     #: by the before-validator (the alias is not meant to be written by users) and

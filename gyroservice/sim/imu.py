@@ -29,6 +29,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..attitude import dcm_bn_from_euler
 from ..earth import Site
@@ -77,9 +78,9 @@ class ImuErrors:
         *,
         gyro_quantum_rad: float = 0.0,
         accel_quantum_mps: float = 0.0,
-        gyro_bias_step_rad_s=None,
+        gyro_bias_step_rad_s: ArrayLike | None = None,
         gyro_bias_step_t_s: float = float("inf"),
-        accel_bias_step_mps2=None,
+        accel_bias_step_mps2: ArrayLike | None = None,
         accel_bias_step_t_s: float = float("inf"),
     ) -> ImuErrors:
         """The same errors plus integer-count quantisation (quanta in rad and m/s) and
