@@ -1,26 +1,24 @@
-"""The daemon's aiding reader tasks (asyncio): NMEA 2000 from the output's CAN channel
-through a python-can Notifier, NMEA 0183 from a serial port. Each is retried with the
-input's backoff (``[input] reconnect_initial_s`` .. ``reconnect_max_s``) while its device
-is missing or after it vanished; its counters are in :meth:`AidingReaders.status`.
+"""The daemon's aiding reader tasks (asyncio): NMEA 2000 from the output's CAN channel,
+NMEA 0183 from a serial port. Each is retried with the input's backoff
+(``[input] reconnect_initial_s`` .. ``reconnect_max_s``) while its device is missing or
+after it vanished; its counters are in :meth:`AidingReaders.status`.
 
-The Notifier runs its own receive thread (the bus is opened with ``can_filters`` for the
-aiding PGNs, so the kernel drops everything else); a frame is handed to the event loop
-with ``call_soon_threadsafe`` and decoded there, on the thread that feeds the pipeline.
-Passing the loop to the Notifier instead would read a SocketCAN bus from a loop
-callback, where a bus error would escape into the loop's exception handler (a daemon
-crash); the thread keeps it an error the reader handles: ENETDOWN (link down) keeps the
-socket, which receives again after the link is up; any other error reopens the bus with
-backoff.
+The NMEA 2000 reader is a tap of the daemon's :class:`~gyroservice.canbus.CanHub`: it shares
+the one bus of the output's channel with the publisher (python-can's Notifier fans it out on
+the event loop's thread), takes the aiding PGNs only (the kernel's filters when it is alone on
+the channel, the hub's software filter when the bus is shared) and decodes them on the thread
+that feeds the pipeline. A receive error is a report, never an exception in the loop:
+ENETDOWN (link down) keeps the socket, which receives again after the link is up; any other
+error reopens the bus with backoff (once for all its users).
 """
 
 from __future__ import annotations
 
 import asyncio
-import errno
 import logging
-import time
 from typing import Any, Callable
 
+from ..canbus import CanHub, is_link_down
 from .clock import AidingClock
 from .inputs import AidingFeed, n2k_source, nmea0183_source
 from ..wire.nmea2000_aiding import can_filters
@@ -28,45 +26,19 @@ from .nmea0183 import MAX_LINE_BYTES
 
 log = logging.getLogger("gyroservice.daemon.aiding")
 
-NOTIFIER_TIMEOUT_S = 0.1  # the receive thread's recv() timeout: how fast it sees a stop
-ERROR_PAUSE_S = 0.1  # a failing bus: the receive thread waits this long between errors
 SERIAL_TIMEOUT_S = 0.1  # a sentence is handed on as soon as its LF is in; else after this
-
-
-class _N2kListener:
-    """python-can Listener: frames and errors from the Notifier's thread to the loop."""
-
-    def __init__(self, loop: asyncio.AbstractEventLoop, on_frame: Callable, on_error: Callable) -> None:
-        self._loop, self._on_frame, self._on_error = loop, on_frame, on_error
-
-    def _post(self, fn, arg) -> None:
-        try:
-            self._loop.call_soon_threadsafe(fn, arg)
-        except RuntimeError:  # the loop closed: the daemon is stopping
-            pass
-
-    def __call__(self, msg) -> None:  # Notifier calls listeners directly
-        if msg.is_error_frame or msg.is_remote_frame:
-            return
-        self._post(self._on_frame, msg)
-
-    on_message_received = __call__
-
-    def on_error(self, exc: Exception) -> None:
-        self._post(self._on_error, exc)
-        time.sleep(ERROR_PAUSE_S)  # in the receive thread: no busy loop until the reader reopens
-
-    def stop(self) -> None:
-        pass
 
 
 class AidingReaders:
     """The aiding inputs of one daemon config. ``pipeline``: a callable returning the
     current Pipeline; ``make_recorder``: builds the RawRecorder of the aiding log (None:
-    not recorded)."""
+    not recorded); ``canbus``: the daemon's CAN channels (None: the NMEA 2000 reader opens a
+    bus of its own)."""
 
-    def __init__(self, cfg, pipeline: Callable[[], Any], make_recorder: Callable[[], Any] | None = None) -> None:
+    def __init__(self, cfg, pipeline: Callable[[], Any], make_recorder: Callable[[], Any] | None = None,
+                 canbus: CanHub | None = None) -> None:
         self.cfg = cfg
+        self._canbus = canbus
         self._pipeline = pipeline
         self._make_recorder = make_recorder
         self.recorder = make_recorder() if make_recorder is not None else None
@@ -162,38 +134,37 @@ class AidingReaders:
         out = self.cfg.output.nmea2000
         what = f"NMEA 2000 on {out.interface}:{out.channel}"
         loop = asyncio.get_running_loop()
-        while True:
-            bus = await self._open(src, what, lambda: can.Bus(interface=out.interface, channel=out.channel,
-                                                              bitrate=out.bitrate, can_filters=can_filters()),
-                                   (can.CanError, OSError, ValueError))
-            failed: asyncio.Future = loop.create_future()
+        failed: asyncio.Future = loop.create_future()
 
-            def on_error(exc, failed=failed) -> None:
-                if getattr(exc, "error_code", None) == errno.ENETDOWN:
-                    # the link went down (or the one stale ENETDOWN after it came back up): the
-                    # bound socket receives again after the up, a reopen would lose frames
-                    # (tests/vcan); keep it, as the IMU's CanInput does
-                    if src.error is None:
-                        log.warning("aiding %s: %s; waiting for the link", what, exc)
-                    src.error = f"{exc} (link down)"
-                elif not failed.done():
-                    failed.set_result(exc)
+        def on_error(exc: BaseException) -> None:  # on the loop's thread
+            if is_link_down(exc):
+                # the link went down (or the one stale ENETDOWN after it came back up): the
+                # bound socket receives again after the up, a reopen would lose frames
+                # (tests/vcan); keep it, as the IMU's CanInput does
+                if src.error is None:
+                    log.warning("aiding %s: %s; waiting for the link", what, exc)
+                src.error = f"{exc} (link down)"
+            elif not failed.done():
+                failed.set_result(exc)
 
-            def on_frame(msg) -> None:
-                src.error = None
-                self.feed.frame(src, msg, out.channel)
+        def on_frame(msg) -> None:  # on the loop's thread
+            if msg.is_remote_frame:
+                return
+            src.error = None
+            self.feed.frame(src, msg, out.channel)
 
-            notifier = can.Notifier(bus, [_N2kListener(loop, on_frame, on_error)], timeout=NOTIFIER_TIMEOUT_S)
-            try:
+        hub = self._canbus if self._canbus is not None else CanHub(loop)
+        tap = hub.attach(out.interface, out.channel, out.bitrate, name="NMEA 2000 aiding",
+                         filters=can_filters(), on_frame=on_frame, on_error=on_error)
+        try:
+            while True:  # tap.open: opens the bus, or reopens it when it failed (once for all its users)
+                await self._open(src, what, tap.open, (can.CanError, OSError, ValueError))
                 exc = await failed
-            finally:
-                notifier.stop(timeout=2 * NOTIFIER_TIMEOUT_S)
-                try:
-                    bus.shutdown()
-                except (can.CanError, OSError):  # pragma: no cover
-                    pass
-            self._lost(src, what, exc)
-            await asyncio.sleep(self.cfg.input.reconnect_initial_s)
+                failed = loop.create_future()
+                self._lost(src, what, exc)
+                await asyncio.sleep(self.cfg.input.reconnect_initial_s)
+        finally:
+            tap.close()
 
     async def _nmea0183_task(self) -> None:
         import serial

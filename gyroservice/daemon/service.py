@@ -56,6 +56,7 @@ import time
 from typing import Any, Callable
 
 # exit codes (sysexits.h, as systemd's RestartPreventExitStatus= expects them): gyroservice.errors
+from ..canbus import CanHub
 from ..errors import EX_OK, EX_SOFTWARE, ConfigError, exit_code, refusal_code
 from ..integrity import INVALID, Integrity, IntegrityRule
 from ..output.base import Output
@@ -197,20 +198,24 @@ class GyroService:
         self._status_server = None
         self._stop_thread = threading.Event()
         self._aiding = None  # AidingReaders (gyroservice.aiding.readers), built with the outputs
+        self._canbus: CanHub | None = None  # the CAN channels (gyroservice.canbus), made with the outputs
         self.integrity: Integrity = INVALID  # the verdict every output was last handed
 
     # ---------------------------------------------------------------- outputs
     def _make_outputs(self) -> None:
+        if self._canbus is None:  # one can.Bus per CAN channel, for the outputs, the aiding and the input
+            self._canbus = CanHub(self._loop)
         if not self._outputs:
             try:
-                self._outputs = build_outputs(self.cfg, self._injected)
+                self._outputs = build_outputs(self.cfg, self._injected, canbus=self._canbus)
             except OutputOptionsError as exc:
                 raise ConfigError(f"{exc.key}: {exc}", [(exc.key, str(exc))]) from exc
         if self._aiding is None:
             from ..aiding.readers import AidingReaders
             from .recorder import aiding_recorder_factory
 
-            self._aiding = AidingReaders(self.cfg, lambda: self.pipeline, aiding_recorder_factory(self.cfg))
+            self._aiding = AidingReaders(self.cfg, lambda: self.pipeline, aiding_recorder_factory(self.cfg),
+                                         canbus=self._canbus)
 
     @property
     def outputs(self) -> dict[str, Output]:
@@ -546,6 +551,8 @@ class GyroService:
         self._close_transport()
         self._close_outputs()
         self._close_aiding()
+        if self._canbus is not None:
+            self._canbus.close()
 
     def _close_outputs(self, built_only: bool = False) -> None:
         """Close every output (``built_only``: the ones built from the config, which are
@@ -712,7 +719,7 @@ class GyroService:
         driver = self.pipeline.driver
         filters = driver.can_filters() if driver.kind == "can" else None
         try:
-            self._transport = await loop.run_in_executor(None, open_input, self.cfg, filters)
+            self._transport = await loop.run_in_executor(None, open_input, self.cfg, filters, self._canbus)
         except InputLost as exc:
             if self.input_error != str(exc):
                 log.warning("input unavailable: %s; retrying in %.2f s", exc, delay_s)

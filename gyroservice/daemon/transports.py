@@ -10,13 +10,12 @@ When the raw recorder is enabled every chunk read is also handed to it.
 
 from __future__ import annotations
 
-import errno
 import fcntl
 import logging
 import os
-import socket
 import termios
 
+from ..canbus import CanHub, CanTap, is_link_down
 from ..errors import GyroserviceError
 
 log = logging.getLogger("gyroservice.daemon.input")
@@ -40,25 +39,9 @@ class EndOfInput(GyroserviceError):
 
 SERIAL_CHUNK = 64 * 1024
 CAN_BATCH = 512
-# Receive buffer of a SocketCAN input socket, bytes. The default (net.core.rmem_default,
-# ~208 KiB) holds only ~270 classic frames (each costs ~770 bytes of buffer): 0.9 s at
-# 100 Hz x 3 frames, 90 ms at 1 kHz; a longer stall of the reader (GC pause, busy host)
-# and the kernel drops frames silently. 4 MiB rides out seconds.
-CAN_RCVBUF = 4 << 20
-
-
-def _enlarge_rcvbuf(bus, size: int = CAN_RCVBUF) -> None:
-    """SO_RCVBUFFORCE (needs CAP_NET_ADMIN), else SO_RCVBUF (capped at net.core.rmem_max)."""
-    sock = getattr(bus, "socket", None)
-    if not isinstance(sock, socket.socket):
-        return
-    # Python's socket module does not export SO_RCVBUFFORCE (Linux: 33)
-    for opt in (getattr(socket, "SO_RCVBUFFORCE", 33), socket.SO_RCVBUF):
-        try:
-            sock.setsockopt(socket.SOL_SOCKET, opt, size)
-            return
-        except OSError:
-            continue
+#: frames the CAN input's queue holds at most (the hub reads the socket eagerly; its kernel
+#: receive buffer, enlarged to CAN_RCVBUF_BYTES, absorbs the stalls of the event loop)
+CAN_QUEUE_FRAMES = 16384
 
 
 class SerialInput:
@@ -168,56 +151,63 @@ class FileInput:
 
 
 class CanInput:
-    """The IMU's CAN bus. ``can_filters`` (the driver's :meth:`CanDriver.can_filters`) go to
-    python-can, which sets them on the socket where the interface can (SocketCAN: the kernel
-    drops other traffic before it reaches the receive buffer) and filters in software otherwise."""
+    """The IMU's CAN bus: a tap of the daemon's :class:`~gyroservice.canbus.CanHub` (one bus per
+    channel, shared with the NMEA 2000 output and aiding when they are on the same channel).
+    ``can_filters`` (the driver's :meth:`CanDriver.can_filters`) are set on the bus when the
+    input is alone on its channel (SocketCAN: the kernel drops other traffic before it reaches
+    the receive buffer), and applied by the hub in software when the bus is shared.
+    ``canbus``: the daemon's hub (None: a bus of its own)."""
 
     def __init__(self, interface: str, channel: str, bitrate: int, recorder=None,
-                 can_filters: list[dict] | None = None) -> None:
+                 can_filters: list[dict] | None = None, canbus: CanHub | None = None) -> None:
         import can
 
         self._can = can
         self.interface, self.channel = interface, channel
+        hub = canbus if canbus is not None else CanHub()
+        self._tap: CanTap | None = hub.attach(interface, channel, bitrate, name="IMU input",
+                                              filters=can_filters, max_frames=CAN_QUEUE_FRAMES)
         try:
-            self.bus = can.Bus(interface=interface, channel=channel, bitrate=bitrate, can_filters=can_filters)
+            self._tap.open()  # opens the bus, or reopens it when it failed
         except (can.CanError, OSError, ValueError) as exc:
+            self._tap.close()
+            self._tap = None
             raise InputLost(f"cannot open CAN {interface}:{channel}: {exc}") from None
-        if interface == "socketcan":
-            _enlarge_rcvbuf(self.bus)
         self.recorder = recorder
         self._link_down = False
+
+    @property
+    def bus(self):
+        """The (shared) bus; None once closed."""
+        return None if self._tap is None else self._tap.bus
+
+    @property
+    def dropped(self) -> int:
+        """Frames lost to a full queue."""
+        return 0 if self._tap is None else self._tap.dropped
 
     def describe(self) -> str:
         return f"CAN {self.interface}:{self.channel}"
 
     def read(self) -> list:
-        bus = self.bus
-        if bus is None:
+        tap = self._tap
+        if tap is None or tap.bus is None:
             raise InputLost("bus closed")
-        out = []
-        try:
-            msg = bus.recv(timeout=READ_TIMEOUT_S)
-            while msg is not None:
-                if not msg.is_error_frame:
-                    out.append(msg)
-                if len(out) >= CAN_BATCH:
-                    break
-                msg = bus.recv(timeout=0.0)
-        except self._can.CanOperationError as exc:
-            if exc.error_code != errno.ENETDOWN:
-                raise InputLost(f"CAN {self.interface}:{self.channel}: {exc}") from None
+        out = [m for m in tap.get(READ_TIMEOUT_S, CAN_BATCH) if not m.is_error_frame]
+        exc = tap.take_error()
+        if tap.failed is not None:
+            raise InputLost(f"CAN {self.interface}:{self.channel}: {tap.failed}")
+        if exc is not None and is_link_down(exc):
             # Link down (`ip link set can0 down`), or the one-shot ENETDOWN a socket still
             # holds after the link came back up: transient. The bound socket works again
             # after the up without a reopen, and closing/reopening it would lose the frames
             # that arrive meanwhile (tests/vcan). Keep the socket and keep reading; reads
             # just time out while the link is down. (An interface that goes away gives
-            # ENODEV: InputLost, reopen.)
+            # ENODEV: the bus failed, InputLost, reopen.)
             if not self._link_down:
                 log.warning("CAN %s:%s: %s; keeping the socket, waiting for the link",
                             self.interface, self.channel, exc)
             self._link_down = True
-        except (self._can.CanError, OSError, ValueError, AttributeError) as exc:
-            raise InputLost(f"CAN {self.interface}:{self.channel}: {exc}") from None
         if out and self._link_down:
             self._link_down = False
             log.info("CAN %s:%s: frames again after the link was down", self.interface, self.channel)
@@ -226,12 +216,9 @@ class CanInput:
         return out
 
     def close(self) -> None:
-        bus, self.bus = self.bus, None
-        if bus is not None:
-            try:
-                bus.shutdown()
-            except Exception:  # pragma: no cover
-                pass
+        tap, self._tap = self._tap, None
+        if tap is not None:
+            tap.close()
         if self.recorder is not None:
             self.recorder.close()
 
@@ -248,9 +235,10 @@ def _recorder(cfg, kind: str, channel: str = "can0"):
         return None
 
 
-def open_input(cfg, can_filters: list[dict] | None = None):
+def open_input(cfg, can_filters: list[dict] | None = None, canbus: CanHub | None = None):
     """Open the configured input; raises InputLost when it is not there (yet).
-    ``can_filters``: for a CAN input, the IDs the driver reads (None: everything)."""
+    ``can_filters``: for a CAN input, the IDs the driver reads (None: everything);
+    ``canbus``: the daemon's CAN channels (a CAN input shares its channel's bus)."""
     inp = cfg.input
     if inp.transport == "serial":
         t = SerialInput(inp.url, inp.baudrate)
@@ -262,7 +250,7 @@ def open_input(cfg, can_filters: list[dict] | None = None):
         return FileInput(inp.url)
     if inp.transport == "can":
         c = inp.can
-        t = CanInput(c.interface, c.channel, c.bitrate, can_filters=can_filters)
+        t = CanInput(c.interface, c.channel, c.bitrate, can_filters=can_filters, canbus=canbus)
         t.recorder = _recorder(cfg, "can", channel=c.channel)
         return t
     raise InputLost(f"unknown transport {inp.transport!r}")

@@ -31,6 +31,7 @@ from dataclasses import replace
 import can
 import serial
 
+from ..canbus import CanHub, CanTap
 from ..integrity import INVALID, Integrity
 from ..file_rotation import SizeBudget
 from ..snapshot import Snapshot
@@ -55,6 +56,7 @@ STALE_AFTER_S = 1.0
 SEND_TIMEOUT_S = 0.005
 WRITE_TIMEOUT_S = 0.5  # serial: bounded, so a stuck port cannot block the daemon for long
 MAX_RX_PER_POLL = 500
+RX_QUEUE_FRAMES = 4096  # received frames waiting for a poll at most (claims, requests, others' traffic)
 _EPS_S = 1e-9
 
 DEFAULT_PRIORITIES: dict[int, int] = {
@@ -131,10 +133,12 @@ def product_from_config(cfg) -> ProductInfo:
 
 
 def publisher_from_config(cfg, *, to_file: str | os.PathLike | None = None,
-                          wall_clock: Callable[[], float] = time.time) -> Nmea2000Publisher:
+                          wall_clock: Callable[[], float] = time.time,
+                          canbus: CanHub | None = None) -> Nmea2000Publisher:
     """The publisher ``cfg.output.nmea2000`` describes, with the product information of
     ``cfg``. ``to_file``: no bus; every frame goes to this candump -L file only, named as
-    on the configured channel (``gyroservice replay --out``)."""
+    on the configured channel (``gyroservice replay --out``). ``canbus``: the daemon's
+    channels (the bus is shared with the aiding reader and a CAN IMU on the same channel)."""
     n = cfg.output.nmea2000
     if to_file is not None:
         iface, log, budget = None, to_file, None
@@ -145,7 +149,7 @@ def publisher_from_config(cfg, *, to_file: str | os.PathLike | None = None,
     return Nmea2000Publisher(n.channel, iface, n.bitrate, source_address=n.source_address,
                              name=name_from_config(n), priorities=n.priorities.model_dump(), log=log,
                              log_budget=budget, wall_clock=wall_clock, product=product_from_config(cfg),
-                             receive_pgns=receive)
+                             receive_pgns=receive, canbus=canbus)
 
 
 def poll_delay_s(outputs, now_s: float, max_delay_s: float) -> float:
@@ -248,7 +252,9 @@ class Nmea2000Publisher:
     ``log`` = path of a candump -L file receiving every frame sent (interface = channel),
     flushed after every poll that sent something. ``interface=None``: no bus at all, the
     frames go to ``log`` only (``gyroservice replay --out``), flushed when the buffer fills
-    and at :meth:`close`. ``bus_kwargs`` are passed on to ``can.Bus``.
+    and at :meth:`close`. ``bus_kwargs`` are passed on to ``can.Bus``. ``canbus``: the
+    :class:`~gyroservice.canbus.CanHub` whose bus for ``channel`` it shares with the daemon's
+    other users of the channel (None: a bus of its own).
     """
 
     def __init__(
@@ -269,6 +275,7 @@ class Nmea2000Publisher:
         bus_kwargs: Mapping[str, object] | None = None,
         product: ProductInfo | None = None,
         receive_pgns: Iterable[int] = (),
+        canbus: CanHub | None = None,
     ) -> None:
         if interface is None and log is None:
             raise ValueError("a publisher without a bus (interface=None) needs a log path")
@@ -281,7 +288,6 @@ class Nmea2000Publisher:
         self.status_pgn = status_pgn
         self.send_timeout_s = send_timeout_s
         self._wall_clock = wall_clock
-        self._bus_kwargs = dict(bus_kwargs or {})
         self._now_s = 0.0
         self.claimer = AddressClaimer(
             self.name, source_address, clock=lambda: self._now_s,
@@ -314,39 +320,48 @@ class Nmea2000Publisher:
         self.frames_sent = 0
         self._log = (CandumpWriter(log, channel, budget=log_budget, autoflush=False)
                      if log is not None else None)
-        self._bus: can.BusABC | None = None
+        self._tap: CanTap | None = None
+        if interface is not None:
+            hub = canbus if canbus is not None else CanHub()
+            self._tap = hub.attach(interface, channel, bitrate, name="NMEA 2000 publisher",
+                                   max_frames=RX_QUEUE_FRAMES, bus_kwargs=bus_kwargs)
         self._open_bus()
 
     # -- bus lifecycle -------------------------------------------------------------------
+    @property
+    def _bus(self) -> can.BusABC | None:
+        """The (shared) bus frames are sent on; None while it is not open."""
+        return self._tap.bus if self._tap is not None and not self._tap.closed else None
+
     def _open_bus(self) -> bool:
-        if self.interface is None:  # log only
+        if self._tap is None:  # log only
             return True
+        if self._tap.closed:
+            return False
         try:
-            self._bus = can.Bus(interface=self.interface, channel=self.channel, bitrate=self.bitrate,
-                                **self._bus_kwargs)
+            self._tap.open()
         except can.CanInterfaceNotImplementedError:
             raise  # configuration error, not a transient failure
         except (can.CanError, OSError) as exc:
             _logger.warning("cannot open CAN %s/%s: %s", self.interface, self.channel, exc)
-            self._bus = None
             return False
         return True
 
     def _shutdown_bus(self) -> None:
-        if self._bus is not None:
-            try:
-                self._bus.shutdown()
-            except (can.CanError, OSError) as exc:
-                _logger.debug("bus shutdown: %s", exc)
-            self._bus = None
+        if self._tap is not None:
+            self._tap.close()  # the last user of the channel shuts its bus down
 
     def reopen(self) -> bool:
-        """Recreate the bus (daemon calls this with backoff after failures); the address
-        is claimed again on the next poll. Returns True when the bus opened."""
-        self._shutdown_bus()
+        """Reopen the bus (daemon calls this with backoff after failures): a bus shared with
+        other users is reopened only when it failed (their socket is kept otherwise); the
+        address is claimed again on the next poll. Returns True when the bus is open."""
         self._started = False
         self._idle_until_s = -math.inf
-        return self._open_bus()
+        if self._tap is None:
+            return True
+        if self._tap.closed:
+            return False
+        return self._tap.reopen()
 
     def close(self) -> None:
         self._shutdown_bus()
@@ -378,8 +393,10 @@ class Nmea2000Publisher:
 
     @property
     def in_failure(self) -> bool:
-        """True while the latest send attempt failed (daemon: time to back off / reopen)."""
-        return bool(self.send_errors.in_burst) or not self.bus_open
+        """True while the latest send attempt failed or the bus failed receiving (daemon: time
+        to back off / reopen)."""
+        failed_rx = self._tap is not None and self._tap.failed is not None
+        return bool(self.send_errors.in_burst) or not self.bus_open or failed_rx
 
     # -- daemon API ----------------------------------------------------------------------
     def start(self, now_s: float) -> None:
@@ -450,16 +467,17 @@ class Nmea2000Publisher:
 
     # -- internals -----------------------------------------------------------------------
     def _receive(self, now_s: float) -> None:
-        if self._bus is None:
+        tap = self._tap
+        if tap is None or self._bus is None:
             return
         for _ in range(MAX_RX_PER_POLL):
-            try:
-                msg = self._bus.recv(timeout=0.0)
-            except (can.CanError, OSError) as exc:
+            msg = tap.recv_nowait()
+            exc = tap.take_error()
+            if exc is not None:
                 self.recv_errors.fail(exc)
-                return
             if msg is None:
-                self.recv_errors.ok()
+                if exc is None:
+                    self.recv_errors.ok()
                 return
             if msg.is_extended_id and not msg.is_error_frame and not msg.is_remote_frame:
                 data = bytes(msg.data)

@@ -19,6 +19,7 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from ..canbus import CanHub
 from ..errors import GyroserviceError
 from .base import Output
 from .publisher import Nmea0183Writer, publisher_from_config
@@ -37,11 +38,14 @@ class OutputKind:
     """One kind of output. ``section``: its table under ``[output]``; ``build(cfg, table)``:
     the output (None when its table disables it), ``table`` the validated table;
     ``options``: the pydantic model of the table (None for a built-in, whose table is a
-    field of the config model)."""
+    field of the config model); ``on_can``: the output puts frames on a CAN channel, and
+    ``build(cfg, table, canbus)`` gets the daemon's :class:`~gyroservice.canbus.CanHub` (one
+    bus per channel, shared with the aiding reader and a CAN IMU)."""
 
     section: str
-    build: Callable[[Any, Any], Output | None]
+    build: Callable[..., Output | None]
     options: type | None = None
+    on_can: bool = False
 
     def __post_init__(self) -> None:
         if not self.section.isidentifier() or self.section != self.section.lower():
@@ -86,10 +90,11 @@ def table_of(cfg: Any, section: str) -> Any:
     return out.plugins.get(section)
 
 
-def build_outputs(cfg: Any, injected: Mapping[str, Output | None] | None = None) -> dict[str, Output]:
+def build_outputs(cfg: Any, injected: Mapping[str, Output | None] | None = None, *,
+                  canbus: CanHub | None = None) -> dict[str, Output]:
     """The outputs ``cfg`` enables, by section, in registration order; ``injected`` ones
-    (tests) replace the one of their section. Raises :class:`OutputOptionsError` when one
-    refuses its table."""
+    (tests) replace the one of their section; ``canbus``: the daemon's CAN channels, for the
+    kinds ``on_can``. Raises :class:`OutputOptionsError` when one refuses its table."""
     injected = injected or {}
     outputs: dict[str, Output] = {}
     for section, kind in _KINDS.items():
@@ -99,18 +104,18 @@ def build_outputs(cfg: Any, injected: Mapping[str, Output | None] | None = None)
         table = table_of(cfg, section)
         if table is None:
             continue
-        built = kind.build(cfg, table)
+        built = kind.build(cfg, table, canbus) if kind.on_can else kind.build(cfg, table)
         if built is not None:
             outputs[section] = built
     return outputs
 
 
 # ---------------------------------------------------------------- built-in outputs
-def _nmea2000(cfg: Any, table: Any) -> Output | None:
+def _nmea2000(cfg: Any, table: Any, canbus: CanHub | None) -> Output | None:
     if not table.enabled:
         return None
     try:
-        return publisher_from_config(cfg)
+        return publisher_from_config(cfg, canbus=canbus)
     except (ValueError, NotImplementedError, OSError) as exc:  # CanInterfaceNotImplementedError too
         key = "output.nmea2000.log" if isinstance(exc, OSError) else "output.nmea2000.interface"
         raise OutputOptionsError(key, str(exc)) from exc
@@ -123,7 +128,7 @@ def _nmea0183(cfg: Any, table: Any) -> Output | None:
 
 
 BUILTIN_SECTIONS = ("nmea2000", "nmea0183")
-register_output(OutputKind("nmea2000", _nmea2000))
+register_output(OutputKind("nmea2000", _nmea2000, on_can=True))
 register_output(OutputKind("nmea0183", _nmea0183))
 
 __all__ = ["BUILTIN_SECTIONS", "OutputKind", "OutputOptionsError", "build_outputs", "output_kinds",

@@ -31,7 +31,7 @@ from pathlib import Path
 import can
 import pytest
 
-from gyroservice.daemon.transports import _enlarge_rcvbuf
+from gyroservice.canbus import enlarge_rcvbuf
 
 pytestmark = pytest.mark.vcan
 
@@ -142,7 +142,7 @@ class _Receiver:
     def __init__(self, channel: str, can_filters: list[dict], name: str) -> None:
         self.channel = channel
         self.bus = can.Bus(interface="socketcan", channel=channel, can_filters=can_filters)
-        _enlarge_rcvbuf(self.bus)
+        enlarge_rcvbuf(self.bus)
         self.errors: list[BaseException] = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
