@@ -271,7 +271,7 @@ class _Channel:
             return
         self.hw_filters = union
         if self.bus is not None:
-            self.bus.set_filters([dict(f) for f in union] if union else None)
+            self.bus.set_filters(cast(Any, [dict(f) for f in union]) if union else None)
 
     # -- lifecycle -----------------------------------------------------------------------
     def attach(self, tap: CanTap) -> None:

@@ -11,6 +11,7 @@ import threading
 import time
 import uuid
 from pathlib import Path
+from typing import Any, Callable
 
 import can
 import pytest
@@ -33,7 +34,7 @@ def _msg(spec: tuple[int, str]) -> can.Message:
     return frame(spec[0], spec[1])
 
 
-def wait_for(pred, timeout_s: float = 10.0) -> bool:
+def wait_for(pred: Callable[[], object], timeout_s: float = 10.0) -> bool:
     end = time.monotonic() + timeout_s
     while time.monotonic() < end:
         if pred():
@@ -51,7 +52,7 @@ class CountBuses:
         self.opened: dict[str, int] = {}
         monkeypatch.setattr(can, "Bus", self)
 
-    def __call__(self, *args, **kwargs):
+    def __call__(self, *args: Any, **kwargs: Any) -> Any:
         caller = sys._getframe(1).f_globals.get("__name__", "")
         if caller.startswith("gyroservice.") and not caller.startswith("gyroservice.sim"):
             ch = str(kwargs.get("channel"))
@@ -60,7 +61,7 @@ class CountBuses:
 
 
 # ---------------------------------------------------------------- the hub on its own
-def test_matches_is_python_cans_filter_rule():
+def test_matches_is_python_cans_filter_rule() -> None:
     m = _msg(AIDING_129026)
     assert matches(None, m) and matches([], m)
     assert matches(PGN_129026, m) and not matches(PGN_129026, _msg(FOREIGN_127250))
@@ -68,7 +69,7 @@ def test_matches_is_python_cans_filter_rule():
     assert matches([{"can_id": 0x09F80203, "can_mask": 0x1FFFFFFF}], m)
 
 
-def test_without_a_loop_one_bus_fans_out_filtered_and_bounded(monkeypatch):
+def test_without_a_loop_one_bus_fans_out_filtered_and_bounded(monkeypatch: pytest.MonkeyPatch) -> None:
     count = CountBuses(monkeypatch)
     ch = _chan()
     hub = CanHub()
@@ -91,7 +92,8 @@ def test_without_a_loop_one_bus_fans_out_filtered_and_bounded(monkeypatch):
         assert everything.dropped == 2 and aiding.dropped == 0
         # sending goes on the one bus
         aiding.send(_msg(FOREIGN_127250))
-        assert tx.recv(1.0).arbitration_id == FOREIGN_127250[0]
+        echoed = tx.recv(1.0)
+        assert echoed is not None and echoed.arbitration_id == FOREIGN_127250[0]
     finally:
         tx.shutdown()
         everything.close()
@@ -100,48 +102,50 @@ def test_without_a_loop_one_bus_fans_out_filtered_and_bounded(monkeypatch):
     assert hub.channels() == {}
 
 
-def test_a_sole_user_gets_its_filters_on_the_bus_a_shared_bus_their_union(monkeypatch):
+def test_a_sole_user_gets_its_filters_on_the_bus_a_shared_bus_their_union() -> None:
     hub = CanHub()
     ch = _chan()
     imu = hub.attach("virtual", ch, 250000, name="imu", filters=[{"can_id": 0x310, "can_mask": 0x7FC,
                                                                   "extended": False}])
     imu.open()
-    assert imu.bus.filters == [{"can_id": 0x310, "can_mask": 0x7FC, "extended": False}]
+    bus: Any = imu.bus
+    assert bus.filters == [{"can_id": 0x310, "can_mask": 0x7FC, "extended": False}]
     aiding = hub.attach("virtual", ch, 250000, name="aiding", filters=PGN_129026)
-    assert len(imu.bus.filters) == 2  # both users' ids, each tap filtering its own in software
+    assert len(bus.filters) == 2  # both users' ids, each tap filtering its own in software
     pub = hub.attach("virtual", ch, 250000, name="publisher")
-    assert imu.bus.filters is None  # the publisher takes everything
+    assert bus.filters is None  # the publisher takes everything
     pub.close()
     aiding.close()
-    assert imu.bus.filters == [{"can_id": 0x310, "can_mask": 0x7FC, "extended": False}]
+    assert bus.filters == [{"can_id": 0x310, "can_mask": 0x7FC, "extended": False}]
     imu.close()
 
 
 class _FailingBus:
     """Wraps a bus whose next recv raises ``exc`` (once)."""
 
-    def __init__(self, bus, exc):
+    def __init__(self, bus: Any, exc: BaseException | None) -> None:
         self.bus, self.exc = bus, exc
 
-    def recv(self, timeout=None):
+    def recv(self, timeout: float | None = None) -> Any:
         exc, self.exc = self.exc, None
         if exc is not None:
             raise exc
         return self.bus.recv(timeout)
 
-    def __getattr__(self, name):
+    def __getattr__(self, name: str) -> Any:
         return getattr(self.bus, name)
 
 
-def test_receive_errors_are_reports_link_down_keeps_the_bus_a_failure_reopens_it_once(monkeypatch):
+def test_receive_errors_are_reports_link_down_keeps_the_bus_a_failure_reopens_it_once(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     count = CountBuses(monkeypatch)
     ch = _chan()
     hub = CanHub()
-    errors: list = []
+    errors: list[BaseException] = []
     a = hub.attach("virtual", ch, 250000, name="a", on_error=errors.append)
     b = hub.attach("virtual", ch, 250000, name="b")
     a.open()
-    entry = a._channel
+    entry: Any = a._channel
     down = can.CanOperationError("Network is down", error_code=100)  # ENETDOWN
     entry.bus = _FailingBus(entry.bus, down)
     assert a.get(0.0, 10) == [] and b.take_error() is down and errors == [down]
@@ -157,22 +161,22 @@ def test_receive_errors_are_reports_link_down_keeps_the_bus_a_failure_reopens_it
     b.close()
 
 
-def test_with_a_loop_the_notifier_delivers_on_the_loop_and_errors_never_reach_it():
+def test_with_a_loop_the_notifier_delivers_on_the_loop_and_errors_never_reach_it() -> None:
     """python-can's Notifier with ``loop=``: the virtual bus has no file descriptor, so a
     Notifier thread reads it and hands every frame to the loop; a receive error is reported
     to the taps, not raised in the loop (whose exception handler would end the daemon)."""
     ch = _chan()
-    loop_errors: list = []
+    loop_errors: list[dict[str, Any]] = []
 
-    async def main():
+    async def main() -> None:
         loop = asyncio.get_running_loop()
         loop.set_exception_handler(lambda _loop, ctx: loop_errors.append(ctx))
         hub = CanHub(loop)
-        seen: list = []
-        reported: list = []
-        aiding = hub.attach("virtual", ch, 250000, name="aiding", filters=PGN_129026,
-                            on_frame=lambda m: seen.append((threading.get_ident(), m.arbitration_id)),
-                            on_error=reported.append)
+        seen: list[tuple[int, int]] = []
+        reported: list[BaseException] = []
+        hub.attach("virtual", ch, 250000, name="aiding", filters=PGN_129026,
+                   on_frame=lambda m: seen.append((threading.get_ident(), m.arbitration_id)),
+                   on_error=reported.append)
         imu = hub.attach("virtual", ch, 250000, name="imu")
         await loop.run_in_executor(None, imu.open)  # opened off the loop, read on it
         tx = can.Bus(interface="virtual", channel=ch)
@@ -188,7 +192,7 @@ def test_with_a_loop_the_notifier_delivers_on_the_loop_and_errors_never_reach_it
                 await asyncio.sleep(0.01)
             assert seen == [(threading.get_ident(), AIDING_129026[0])]
             assert [m.arbitration_id for m in got] == [FOREIGN_127250[0], AIDING_129026[0]]
-            entry = imu._channel
+            entry: Any = imu._channel
             entry.notifier.stop(0.5)  # swap in a failing bus under a new Notifier
             entry.notifier = None
             entry.bus = _FailingBus(entry.bus, can.CanOperationError("No such device", error_code=19))
@@ -197,7 +201,7 @@ def test_with_a_loop_the_notifier_delivers_on_the_loop_and_errors_never_reach_it
                 if reported:
                     break
                 await asyncio.sleep(0.01)
-            assert [e.error_code for e in reported] == [19] and imu.failed is reported[0]
+            assert [getattr(e, "error_code", None) for e in reported] == [19] and imu.failed is reported[0]
             assert await loop.run_in_executor(None, imu.reopen) and imu.failed is None
             tx.send(_msg(AIDING_129026))
             for _ in range(200):
@@ -214,14 +218,14 @@ def test_with_a_loop_the_notifier_delivers_on_the_loop_and_errors_never_reach_it
 
 
 # ---------------------------------------------------------------- the daemon: one bus per channel
-def test_daemon_opens_one_bus_for_imu_output_and_aiding_on_one_channel(monkeypatch):
+def test_daemon_opens_one_bus_for_imu_output_and_aiding_on_one_channel(monkeypatch: pytest.MonkeyPatch) -> None:
     """The CAN IMU, the NMEA 2000 output and the NMEA 2000 aiding reader on one channel: one
     can.Bus (three on main: the input's, the publisher's and the aiding reader's). A third
     party's aiding frames still reach the aiding reader, its ISO request for 126996 is still
     answered, the IMU's frames reach the driver and nothing else does."""
     from gyroservice.config import load_config
     from gyroservice.earth import Site
-    from gyroservice.sim import ImuErrors, Pose, simulate_static
+    from gyroservice.sim.imu import ImuErrors, Pose, simulate_static
     from gyroservice.sim.stream import emit
     from tests.helpers.harness import DaemonThread, write_config
 
@@ -241,7 +245,7 @@ def test_daemon_opens_one_bus_for_imu_output_and_aiding_on_one_channel(monkeypat
     svc = daemon.service
     imu_tx = count.real(interface="virtual", channel=ch)
     other = count.real(interface="virtual", channel=ch)
-    answers: list = []
+    answers: list[can.Message] = []
     try:
         assert wait_for(lambda: svc.connected and svc.status_dict()["aiding"]["nmea2000"]["connected"])
         sender = threading.Thread(target=lambda: emit(blocks, "can-imu", 100.0, bus=imu_tx, speed=5.0, stop=stop),
@@ -276,28 +280,38 @@ def test_daemon_opens_one_bus_for_imu_output_and_aiding_on_one_channel(monkeypat
     assert st["rejects"] == {}
 
 
-def test_reload_and_stop_leave_no_bus_open(monkeypatch):
-    """Every tap closes with its user: after the daemon stops, the hub holds no channel."""
+def test_reload_and_stop_leave_no_bus_open(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Every tap closes with its user: a reload closes the channel's one bus and opens one
+    again; after the daemon stops, the hub holds no channel."""
     from gyroservice.config import load_config
     from tests.helpers.harness import DaemonThread, write_config
 
+    count = CountBuses(monkeypatch)
     d = Path(tempfile.mkdtemp(prefix="gshub-", dir="/tmp"))
     ch = _chan()
     cfg = load_config(write_config(d, driver="fog100", url="/nonexistent", rate_hz=100.0, channel=ch,
                                    duration_s=5.0, level="WARNING",
                                    extra="[aiding.nmea2000]\nenabled = true\n"))
     daemon = DaemonThread(cfg, status_socket=False)
-    svc = daemon.service
+    svc: Any = daemon.service
+    users = {f"virtual:{ch}": ["NMEA 2000 publisher", "NMEA 2000 aiding"]}
+
+    def ready() -> bool:
+        return (svc._loop is not None and svc._canbus is not None
+                and svc.status_dict()["aiding"].get("nmea2000", {}).get("connected", False))
+
     try:
-        assert wait_for(lambda: svc._canbus is not None
-                        and svc.status_dict()["aiding"]["nmea2000"]["connected"])
-        assert svc._canbus.channels() == {f"virtual:{ch}": ["NMEA 2000 publisher", "NMEA 2000 aiding"]}
+        assert wait_for(ready)
+        assert svc._canbus.channels() == users and count.opened == {ch: 1}
+        assert asyncio.run_coroutine_threadsafe(svc.reload(), svc._loop).result(10.0)
+        assert wait_for(ready)
+        assert svc._canbus.channels() == users and count.opened == {ch: 2}
     finally:
         assert daemon.stop() == 0
     assert svc._canbus.channels() == {}
 
 
-def test_the_hub_imports_nothing_of_the_project():
+def test_the_hub_imports_nothing_of_the_project() -> None:
     # the hub imports python-can and the standard library only: the publisher (output/), the
     # aiding reader (aiding/) and the input (daemon/) all sit above it
     import ast
