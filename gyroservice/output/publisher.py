@@ -470,21 +470,22 @@ class Nmea2000Publisher:
         tap = self._tap
         if tap is None or self._bus is None:
             return
+        msg = None
         for _ in range(MAX_RX_PER_POLL):
             msg = tap.recv_nowait()
-            exc = tap.take_error()
-            if exc is not None:
-                self.recv_errors.fail(exc)
             if msg is None:
-                if exc is None:
-                    self.recv_errors.ok()
-                return
+                break
             if msg.is_extended_id and not msg.is_error_frame and not msg.is_remote_frame:
                 data = bytes(msg.data)
                 self._send_all(self.claimer.on_frame(msg.arbitration_id, data, now_s))
                 request = n2k.decode_iso_request(msg.arbitration_id, data)
                 if request is not None:
                     self._on_request(request)
+        exc = tap.take_error()  # the receive errors the hub reported since the last poll
+        if exc is not None:
+            self.recv_errors.fail(exc)
+        elif msg is None:
+            self.recv_errors.ok()
 
     def _on_request(self, req: n2k.IsoRequest) -> None:
         """An ISO Request to us or to all (60928 is the claimer's): a periodic PGN of ours
