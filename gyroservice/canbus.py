@@ -38,12 +38,9 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
-from typing import TYPE_CHECKING, Any, cast
+from typing import Any, Protocol, cast
 
 import can
-
-if TYPE_CHECKING:
-    import asyncio
 
 log = logging.getLogger("gyroservice.canbus")
 
@@ -59,6 +56,15 @@ MAX_PUMP_FRAMES = 512  # without a loop: frames one read drains from the bus at 
 # frames, 90 ms at 1 kHz; a longer stall of the reader (GC pause, busy host) and the kernel
 # drops frames silently. 4 MiB rides out seconds.
 CAN_RCVBUF_BYTES = 4 << 20
+
+
+class EventLoop(Protocol):
+    """What the hub uses of an asyncio event loop (it imports no asyncio: the daemon hands its
+    loop in, python-can's Notifier reads the buses on it)."""
+
+    def call_soon_threadsafe(self, callback: Callable[..., object], *args: Any) -> Any: ...
+
+    def is_closed(self) -> bool: ...
 
 
 def enlarge_rcvbuf(bus: Any, size_bytes: int = CAN_RCVBUF_BYTES) -> None:
@@ -344,7 +350,7 @@ class _Channel:
                 self.reads_in_thread = True
             guarded = cast(can.BusABC, _GuardedBus(self, bus, generation))
             self.notifier = can.Notifier(guarded, [lambda msg: self.dispatch(generation, msg)],
-                                         timeout=NOTIFIER_TIMEOUT_S, loop=self.hub.loop)
+                                         timeout=NOTIFIER_TIMEOUT_S, loop=cast(Any, self.hub.loop))
 
     def dispatch(self, generation: int, msg: can.Message) -> None:
         if generation != self.generation or msg.is_error_frame:
@@ -397,7 +403,7 @@ class CanHub:
     whose thread reads the buses through python-can's Notifier (None: no Notifier, the taps
     read on demand; see the module docstring). Made on the loop's thread."""
 
-    def __init__(self, loop: asyncio.AbstractEventLoop | None = None) -> None:
+    def __init__(self, loop: EventLoop | None = None) -> None:
         self.loop = loop
         self._loop_thread = threading.get_ident()
         self._channels: dict[tuple[str, str], _Channel] = {}
@@ -456,4 +462,4 @@ class CanHub:
             fn(*args)
 
 
-__all__ = ["CAN_RCVBUF_BYTES", "CanFilter", "CanHub", "CanTap", "enlarge_rcvbuf", "is_link_down", "matches"]
+__all__ = ["CAN_RCVBUF_BYTES", "CanFilter", "CanHub", "CanTap", "EventLoop", "enlarge_rcvbuf", "is_link_down", "matches"]
