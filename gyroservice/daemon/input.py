@@ -15,6 +15,7 @@ from typing import Any, Protocol
 
 from ..engine.pipeline import ALIGNED, WAITING, Pipeline
 from ..output.publisher import STALE_AFTER_S as INPUT_SILENT_S
+from ..canbus import CanHub
 from .transports import EndOfInput, InputLost, open_input
 
 log = logging.getLogger("gyroservice.daemon")
@@ -98,6 +99,7 @@ class InputHost(Protocol):
 
     cfg: Any
     pipeline: Pipeline
+    canbus: CanHub | None  # the daemon's CAN channels: a CAN input shares its channel's bus
 
     def deliver(self) -> None:
         """The engine's current solution to every output."""
@@ -214,7 +216,7 @@ class InputTask:
         driver = self.host.pipeline.driver
         filters = driver.can_filters() if driver.kind == "can" else None
         try:
-            self._transport = await loop.run_in_executor(None, open_input, self.host.cfg, filters)
+            self._transport = await loop.run_in_executor(None, open_input, self.host.cfg, filters, self.host.canbus)
         except InputLost as exc:
             if self.link.error != str(exc):
                 log.warning("input unavailable: %s; retrying in %.2f s", exc, delay_s)

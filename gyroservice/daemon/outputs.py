@@ -17,6 +17,7 @@ from ..output.publisher import poll_delay_s
 from ..snapshot import Snapshot
 from ..state import DaemonState
 from ..wire.nmea0183 import THS_MODE
+from ..canbus import CanHub
 from .refusals import make_outputs
 
 log = logging.getLogger("gyroservice.daemon")
@@ -53,10 +54,11 @@ class Outputs(Mapping[str, Output]):
     def __len__(self) -> int:
         return len(self._by_section)
 
-    def build(self, cfg: Any) -> None:
-        """Build the outputs ``cfg`` enables, unless built already (ConfigError: refused)."""
+    def build(self, cfg: Any, canbus: CanHub | None = None) -> None:
+        """Build the outputs ``cfg`` enables, unless built already (ConfigError: refused);
+        ``canbus``: the daemon's CAN channels, shared by the outputs on CAN."""
         if not self._by_section:
-            self._by_section = make_outputs(cfg, self._injected)
+            self._by_section = make_outputs(cfg, self._injected, canbus)
 
     def judge(self, rule: IntegrityRule, state: DaemonState, snapshot: Snapshot, aiding_age_s: float | None,
               state_reason: str | None) -> bool:

@@ -12,6 +12,7 @@ from ..engine.options import EngineOptions
 from ..engine.pipeline import Pipeline
 from ..errors import ConfigError
 from ..output.base import Output
+from ..canbus import CanHub
 from ..output.registry import OutputOptionsError, build_outputs
 
 
@@ -36,11 +37,12 @@ def make_pipeline(cfg: Any, **kwargs: Any) -> Pipeline:
         raise ConfigError(msg, [(f"input.{d}", str(exc))], getattr(cfg, "_source", None)) from exc
 
 
-def make_outputs(cfg: Any, injected: dict[str, Output]) -> dict[str, Output]:
+def make_outputs(cfg: Any, injected: dict[str, Output], canbus: CanHub | None = None) -> dict[str, Output]:
     """The outputs ``cfg.output`` enables, by config section (``injected`` ones in place of
-    their section's); a table an output's model refuses is a ConfigError naming its key."""
+    their section's; ``canbus``: the daemon's CAN channels); a table an output's model
+    refuses is a ConfigError naming its key."""
     try:
-        return build_outputs(cfg, injected)
+        return build_outputs(cfg, injected, canbus=canbus)
     except OutputOptionsError as exc:
         raise ConfigError(f"{exc.key}: {exc}", [(exc.key, str(exc))]) from exc
 

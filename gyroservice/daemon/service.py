@@ -58,6 +58,7 @@ from typing import Any
 from ..aiding.readers import AidingReaders
 from ..config import heading_floor_warning, load_config
 from ..engine.pipeline import Pipeline
+from ..canbus import CanHub
 from ..errors import EX_OK, EX_SOFTWARE, ConfigError, exit_code, refusal_code
 from ..integrity import Integrity, IntegrityRule
 from ..output.base import Output
@@ -138,6 +139,7 @@ class GyroService:
         self.input = InputTask(self, self.state.stopping)
         self.outputs = Outputs({"nmea2000": publisher, "nmea0183": writer0183})
         self.aiding: AidingReaders | None = None  # built with the outputs
+        self.canbus: CanHub | None = None  # one can.Bus per CAN channel (gyroservice.canbus), made with the outputs
         self._status_server: StatusServer | None = None
 
     # ---------------------------------------------------------------- what the parts read
@@ -191,9 +193,13 @@ class GyroService:
     def build_outputs(self) -> None:
         """The outputs and the aiding readers of the running config, unless built already
         (ConfigError: an output's table refused)."""
-        self.outputs.build(self.cfg)
+        if self.canbus is None:  # one can.Bus per CAN channel: the outputs, the aiding and the input share it
+            self.canbus = CanHub(self.state.loop)
+        self.outputs.build(self.cfg, self.canbus)
         if self.aiding is None:
-            self.aiding = AidingReaders(self.cfg, lambda: self.pipeline, aiding_recorder_factory(self.cfg))
+            self.aiding = AidingReaders(
+                self.cfg, lambda: self.pipeline, aiding_recorder_factory(self.cfg), canbus=self.canbus
+            )
 
     def deliver(self) -> None:
         """The current solution and its one integrity verdict to every output; a change of
@@ -301,6 +307,9 @@ class GyroService:
         self.input.close()
         self.outputs.close()
         self._close_aiding()
+        if self.canbus is not None:
+            self.canbus.close()
+            self.canbus = None
 
     def handle_exit(self, sig: int) -> None:
         """A signal: SIGHUP asks for a reload, SIGTERM / SIGINT for the stop."""
