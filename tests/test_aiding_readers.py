@@ -6,7 +6,7 @@ from __future__ import annotations
 import asyncio
 
 from tests.helpers.aiding import FakePipe, until
-from gyroservice.aiding.readers import AidingReaders
+from gyroservice.daemon.aiding import AidingReaders
 from tests.helpers.harness import PtyLink, write_config
 from gyroservice.config import load_config
 from gyroservice.wire.nmea0183 import sentence

@@ -297,18 +297,22 @@ def test_reload_and_stop_leave_no_bus_open(monkeypatch: pytest.MonkeyPatch) -> N
     users = {f"virtual:{ch}": ["NMEA 2000 publisher", "NMEA 2000 aiding"]}
 
     def ready() -> bool:
-        return (svc._loop is not None and svc._canbus is not None
-                and svc.status_dict()["aiding"].get("nmea2000", {}).get("connected", False))
+        return (
+            svc.state.loop is not None
+            and svc.canbus is not None
+            and svc.status_dict()["aiding"].get("nmea2000", {}).get("connected", False)
+        )
 
     try:
         assert wait_for(ready)
-        assert svc._canbus.channels() == users and count.opened == {ch: 1}
-        assert asyncio.run_coroutine_threadsafe(svc.reload(), svc._loop).result(10.0)
+        hub = svc.canbus
+        assert hub.channels() == users and count.opened == {ch: 1}
+        assert asyncio.run_coroutine_threadsafe(svc.reload(), svc.state.loop).result(10.0)
         assert wait_for(ready)
-        assert svc._canbus.channels() == users and count.opened == {ch: 2}
+        assert svc.canbus is hub and hub.channels() == users and count.opened == {ch: 2}
     finally:
         assert daemon.stop() == 0
-    assert svc._canbus.channels() == {}
+    assert hub.channels() == {} and svc.canbus is None
 
 
 def test_the_hub_imports_nothing_of_the_project() -> None:

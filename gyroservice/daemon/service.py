@@ -55,7 +55,7 @@ from collections.abc import Callable, Coroutine, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-from ..aiding.readers import AidingReaders
+from .aiding import AidingReaders
 from ..config import heading_floor_warning, load_config
 from ..engine.pipeline import Pipeline
 from ..canbus import CanHub
@@ -73,7 +73,7 @@ log = logging.getLogger("gyroservice.daemon")
 
 SHUTDOWN_TIMEOUT_S = 1.0  # tasks get this long (s) to end after cancel()
 HANDLED_SIGNALS = (signal.SIGTERM, signal.SIGINT, signal.SIGHUP)
-AIDING_TASKS = ("aiding-nmea2000", "aiding-nmea0183")  # gyroservice.aiding.readers
+AIDING_TASKS = ("aiding-nmea2000", "aiding-nmea0183")  # gyroservice.daemon.aiding
 
 
 @dataclass
@@ -103,6 +103,7 @@ class ServiceState:
     fault_where: str | None = None  # where it was raised (a task name, "status socket", ...)
     reloads: int = 0
     started_monotonic: float = field(default_factory=time.monotonic)  # s
+    canbus: CanHub | None = None  # one can.Bus per CAN channel (gyroservice.canbus), made with the outputs
 
 
 class GyroService:
@@ -139,10 +140,14 @@ class GyroService:
         self.input = InputTask(self, self.state.stopping)
         self.outputs = Outputs({"nmea2000": publisher, "nmea0183": writer0183})
         self.aiding: AidingReaders | None = None  # built with the outputs
-        self.canbus: CanHub | None = None  # one can.Bus per CAN channel (gyroservice.canbus), made with the outputs
         self._status_server: StatusServer | None = None
 
     # ---------------------------------------------------------------- what the parts read
+    @property
+    def canbus(self) -> CanHub | None:
+        """The daemon's CAN channels (one can.Bus each), once the outputs are built."""
+        return self.state.canbus
+
     @property
     def publisher(self) -> Output | None:
         """The NMEA 2000 output, if one runs."""
@@ -193,8 +198,8 @@ class GyroService:
     def build_outputs(self) -> None:
         """The outputs and the aiding readers of the running config, unless built already
         (ConfigError: an output's table refused)."""
-        if self.canbus is None:  # one can.Bus per CAN channel: the outputs, the aiding and the input share it
-            self.canbus = CanHub(self.state.loop)
+        if self.state.canbus is None:  # one can.Bus per CAN channel: the outputs, the aiding and the input share it
+            self.state.canbus = CanHub(self.state.loop)
         self.outputs.build(self.cfg, self.canbus)
         if self.aiding is None:
             self.aiding = AidingReaders(
@@ -307,9 +312,9 @@ class GyroService:
         self.input.close()
         self.outputs.close()
         self._close_aiding()
-        if self.canbus is not None:
-            self.canbus.close()
-            self.canbus = None
+        if self.state.canbus is not None:
+            self.state.canbus.close()
+            self.state.canbus = None
 
     def handle_exit(self, sig: int) -> None:
         """A signal: SIGHUP asks for a reload, SIGTERM / SIGINT for the stop."""

@@ -223,7 +223,7 @@ class StatusSource(Protocol):
     @property
     def outputs(self) -> Outputs: ...
     @property
-    def aiding(self) -> Any: ...  # AidingReaders (gyroservice.aiding.readers) or None
+    def aiding(self) -> Any: ...  # AidingReaders (gyroservice.daemon.aiding) or None
     @property
     def reloads(self) -> int: ...
     @property

@@ -10,7 +10,7 @@ import can
 import pytest
 
 from tests.helpers.aiding import CANBOAT_GNSS_FRAMES, FakePipe, frame, until
-from gyroservice.aiding.readers import AidingReaders
+from gyroservice.daemon.aiding import AidingReaders
 from tests.helpers.harness import write_config
 from gyroservice.config import load_config
 

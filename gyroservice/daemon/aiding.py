@@ -19,10 +19,10 @@ import logging
 from typing import Any, Callable
 
 from ..canbus import CanHub, is_link_down
-from .clock import AidingClock
-from .inputs import AidingFeed, n2k_source, nmea0183_source
+from ..aiding.clock import AidingClock
+from ..aiding.inputs import AidingFeed, n2k_source, nmea0183_source
 from ..wire.nmea2000_aiding import can_filters
-from .nmea0183 import MAX_LINE_BYTES
+from ..aiding.nmea0183 import MAX_LINE_BYTES
 
 log = logging.getLogger("gyroservice.daemon.aiding")
 
