@@ -139,7 +139,7 @@ class Daemon:
 
     def __init__(self, cmd, cfg_path, sock, log_path):
         self.sock = sock
-        self.log = open(log_path, "wb")  # noqa: SIM115 - the daemon's stderr until close()
+        self.log = open(log_path, "wb")
         self.p = subprocess.Popen(
             cmd + ["run", "--config", str(cfg_path), "--log-level", "WARNING"],
             stdout=self.log,
@@ -724,7 +724,9 @@ def main(argv=None):
         default=str(ROOT / "benchmarks" / "perf_notes.md"),
         help="markdown appended to docs/reports/perf-daemon.md (method and discussion)",
     )
-    ap.add_argument("--from-json", default=None, help="only rewrite docs/reports/perf-daemon.md from a --json dump")
+    ap.add_argument(
+        "--from-json", default=None, help="only rewrite docs/reports/perf-daemon.md from a --json dump"
+    )
     a = ap.parse_args(argv)
     if a.from_json:
         r = json.loads(Path(a.from_json).read_text())

@@ -106,9 +106,15 @@ class CanTap:
     frames wait in a bounded queue for :meth:`get` / :meth:`recv_nowait`. ``on_error(exc)``:
     called with each receive error (failures and link-down alike)."""
 
-    def __init__(self, channel: _Channel, name: str, filters: Sequence[CanFilter] | None,
-                 on_frame: Callable[[can.Message], None] | None,
-                 on_error: Callable[[BaseException], None] | None, max_frames: int) -> None:
+    def __init__(
+        self,
+        channel: _Channel,
+        name: str,
+        filters: Sequence[CanFilter] | None,
+        on_frame: Callable[[can.Message], None] | None,
+        on_error: Callable[[BaseException], None] | None,
+        max_frames: int,
+    ) -> None:
         if max_frames < 1:
             raise ValueError(f"max_frames must be at least 1 (got {max_frames})")
         self._channel = channel
@@ -204,8 +210,12 @@ class CanTap:
         with self._cond:
             if len(self._queue) >= self.max_frames:
                 if not self.dropped:
-                    log.warning("CAN %s: %s queue full (%d frames): dropping frames", self.channel,
-                                self.name, self.max_frames)
+                    log.warning(
+                        "CAN %s: %s queue full (%d frames): dropping frames",
+                        self.channel,
+                        self.name,
+                        self.max_frames,
+                    )
                 self.dropped += 1
                 return
             self._queue.append(msg)
@@ -235,7 +245,12 @@ class _GuardedBus:
     def recv(self, timeout: float | None = None) -> can.Message | None:
         try:
             return self._bus.recv(timeout)
-        except (can.CanError, OSError, ValueError, AttributeError) as exc:  # AttributeError: shut down under it
+        except (
+            can.CanError,
+            OSError,
+            ValueError,
+            AttributeError,
+        ) as exc:  # AttributeError: shut down under it
             self._channel.report_error(self._generation, exc)
             if self._channel.reads_in_thread:
                 time.sleep(ERROR_PAUSE_S)  # no busy loop until the bus is reopened or stopped
@@ -245,8 +260,9 @@ class _GuardedBus:
 class _Channel:
     """One (interface, channel): its bus, its taps, its Notifier."""
 
-    def __init__(self, hub: CanHub, interface: str, channel: str, bitrate: int,
-                 bus_kwargs: Mapping[str, Any]) -> None:
+    def __init__(
+        self, hub: CanHub, interface: str, channel: str, bitrate: int, bus_kwargs: Mapping[str, Any]
+    ) -> None:
         self.hub, self.interface, self.channel, self.bitrate = hub, interface, channel, bitrate
         self.bus_kwargs = dict(bus_kwargs)
         self.taps: list[CanTap] = []
@@ -302,8 +318,13 @@ class _Channel:
             self._shutdown()
             self.hw_filters = self._union()
             filters = [dict(f) for f in self.hw_filters] if self.hw_filters else None
-            bus = can.Bus(interface=self.interface, channel=self.channel, bitrate=self.bitrate,
-                          can_filters=filters, **self.bus_kwargs)
+            bus = can.Bus(
+                interface=self.interface,
+                channel=self.channel,
+                bitrate=self.bitrate,
+                can_filters=filters,
+                **self.bus_kwargs,
+            )
             if self.interface == "socketcan":
                 enlarge_rcvbuf(bus)
             self.bus, self.failed = bus, None
@@ -349,8 +370,12 @@ class _Channel:
             except NotImplementedError:
                 self.reads_in_thread = True
             guarded = cast(can.BusABC, _GuardedBus(self, bus, generation))
-            self.notifier = can.Notifier(guarded, [lambda msg: self.dispatch(generation, msg)],
-                                         timeout=NOTIFIER_TIMEOUT_S, loop=cast(Any, self.hub.loop))
+            self.notifier = can.Notifier(
+                guarded,
+                [lambda msg: self.dispatch(generation, msg)],
+                timeout=NOTIFIER_TIMEOUT_S,
+                loop=cast(Any, self.hub.loop),
+            )
 
     def dispatch(self, generation: int, msg: can.Message) -> None:
         if generation != self.generation or msg.is_error_frame:
@@ -409,23 +434,37 @@ class CanHub:
         self._channels: dict[tuple[str, str], _Channel] = {}
         self._lock = threading.Lock()
 
-    def attach(self, interface: str, channel: str, bitrate: int, *, name: str,
-               filters: Sequence[CanFilter] | None = None,
-               on_frame: Callable[[can.Message], None] | None = None,
-               on_error: Callable[[BaseException], None] | None = None,
-               max_frames: int = DEFAULT_MAX_FRAMES,
-               bus_kwargs: Mapping[str, Any] | None = None) -> CanTap:
+    def attach(
+        self,
+        interface: str,
+        channel: str,
+        bitrate: int,
+        *,
+        name: str,
+        filters: Sequence[CanFilter] | None = None,
+        on_frame: Callable[[can.Message], None] | None = None,
+        on_error: Callable[[BaseException], None] | None = None,
+        max_frames: int = DEFAULT_MAX_FRAMES,
+        bus_kwargs: Mapping[str, Any] | None = None,
+    ) -> CanTap:
         """A tap on ``interface:channel`` for the user ``name`` (the bus is opened by
         :meth:`CanTap.open`). The first user's ``bitrate`` and ``bus_kwargs`` open the bus; a
         later user asking for another bitrate is told in the log (one physical bus has one)."""
         with self._lock:
             ch = self._channels.get((interface, channel))
             if ch is None:
-                ch = self._channels[(interface, channel)] = _Channel(self, interface, channel, bitrate,
-                                                                     bus_kwargs or {})
+                ch = self._channels[(interface, channel)] = _Channel(
+                    self, interface, channel, bitrate, bus_kwargs or {}
+                )
             elif bitrate != ch.bitrate:
-                log.warning("CAN %s:%s: %s asks for %d bit/s, the bus is opened at %d bit/s", interface,
-                            channel, name, bitrate, ch.bitrate)
+                log.warning(
+                    "CAN %s:%s: %s asks for %d bit/s, the bus is opened at %d bit/s",
+                    interface,
+                    channel,
+                    name,
+                    bitrate,
+                    ch.bitrate,
+                )
         tap = CanTap(ch, name, filters, on_frame, on_error, max_frames)
         ch.attach(tap)
         return tap
@@ -462,4 +501,13 @@ class CanHub:
             fn(*args)
 
 
-__all__ = ["CAN_RCVBUF_BYTES", "CanFilter", "CanHub", "CanTap", "EventLoop", "enlarge_rcvbuf", "is_link_down", "matches"]
+__all__ = [
+    "CAN_RCVBUF_BYTES",
+    "CanFilter",
+    "CanHub",
+    "CanTap",
+    "EventLoop",
+    "enlarge_rcvbuf",
+    "is_link_down",
+    "matches",
+]

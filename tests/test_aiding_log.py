@@ -39,8 +39,12 @@ def _write_log(path, entries):
 
 def test_log_round_trip_and_replay_stamps(tmp_path):
     t1 = 0.1 + 0.2  # 0.30000000000000004: the log keeps every bit
-    frame = can.Message(arbitration_id=0x09F80203, data=bytes.fromhex("FFFCE151F600FFFF"), is_extended_id=True,
-                        timestamp=1700000000.25)
+    frame = can.Message(
+        arbitration_id=0x09F80203,
+        data=bytes.fromhex("FFFCE151F600FFFF"),
+        is_extended_id=True,
+        timestamp=1700000000.25,
+    )
     p = tmp_path / "aiding-x.log"
     lines = _write_log(p, [(t1, frame), (0.5, RMC), (0.7, frame)])
     assert lines[0] == "0.30000000000000004 (1700000000.250000) can0 09F80203#FFFCE151F600FFFF"

@@ -13,13 +13,17 @@ import can
 import pytest
 
 from gyroservice.aiding.n2k import N2kAidingDecoder
-from gyroservice.wire.nmea2000_aiding import FAST_PACKET_TIMEOUT_S, can_filters
 from gyroservice.aiding.records import Position, SpeedCourse, WaterSpeed
+from gyroservice.wire.nmea2000_aiding import FAST_PACKET_TIMEOUT_S, can_filters
 
 
 def msg(can_id: int, hexdata: str, t: float = 0.0) -> can.Message:
-    return can.Message(arbitration_id=can_id, data=bytes.fromhex(hexdata.replace(",", "").replace(" ", "")),
-                       is_extended_id=True, timestamp=t)
+    return can.Message(
+        arbitration_id=can_id,
+        data=bytes.fromhex(hexdata.replace(",", "").replace(" ", "")),
+        is_extended_id=True,
+        timestamp=t,
+    )
 
 
 def canboat_actisense(line: str) -> can.Message:
@@ -30,34 +34,49 @@ def canboat_actisense(line: str) -> can.Message:
 
 
 # canboatjs test/pgns/129029.js: the 7 frames of one fast packet (candump "format 0")
-GNSS_FRAMES = ["C0 2B 7E 9A 47 70 F8 2F", "C1 26 00 0C D1 EF 45 98", "C2 E5 05 00 7E C2 94 03",
-               "C3 A8 29 F6 C0 B6 77 02", "C4 00 00 00 00 23 FC 0A", "C5 5A 00 A0 00 EE F3 FF",
-               "C6 FF 00 FF FF FF FF FF"]
+GNSS_FRAMES = [
+    "C0 2B 7E 9A 47 70 F8 2F",
+    "C1 26 00 0C D1 EF 45 98",
+    "C2 E5 05 00 7E C2 94 03",
+    "C3 A8 29 F6 C0 B6 77 02",
+    "C4 00 00 00 00 23 FC 0A",
+    "C5 5A 00 A0 00 EE F3 FF",
+    "C6 FF 00 FF FF FF FF FF",
+]
 GNSS_ID = 0x0DF80523
 
 
 def test_canboat_cog_sog():
     # canboatjs 129026.js: COG 2.0961 rad, SOG 2.46 m/s, reference True
     d = N2kAidingDecoder()
-    [r] = d.decode(canboat_actisense("2017-04-15T14:57:58.468Z,2,129026,3,255,8,ff,fc,e1,51,f6,00,ff,ff"), 12.5)
+    [r] = d.decode(
+        canboat_actisense("2017-04-15T14:57:58.468Z,2,129026,3,255,8,ff,fc,e1,51,f6,00,ff,ff"), 12.5
+    )
     assert isinstance(r, SpeedCourse)
     assert r == SpeedCourse(12.5, pytest.approx(2.46), pytest.approx(2.0961), "n2k:129026")
 
 
 def test_canboat_position_rapid_and_not_available():
     d = N2kAidingDecoder()
-    [r] = d.decode(canboat_actisense("2017-04-15T14:57:58.468Z,2,129025,3,255,8,82,9f,49,17,43,83,6c,d2"), 1.0)
+    [r] = d.decode(
+        canboat_actisense("2017-04-15T14:57:58.468Z,2,129025,3,255,8,82,9f,49,17,43,83,6c,d2"), 1.0
+    )
     assert isinstance(r, Position) and r.height_m is None
     assert math.degrees(r.latitude_rad) == pytest.approx(39.070093, abs=1e-7)
     assert math.degrees(r.longitude_rad) == pytest.approx(-76.4640445, abs=1e-7)
     # the second sample: canboat decodes both as null (0x7FFFFFFE: "error")
-    assert d.decode(canboat_actisense("2023-07-22T15:58:03.514Z,2,129025,5,255,8,fe,ff,ff,7f,fe,ff,ff,7f"), 2.0) == []
+    assert (
+        d.decode(canboat_actisense("2023-07-22T15:58:03.514Z,2,129025,5,255,8,fe,ff,ff,7f,fe,ff,ff,7f"), 2.0)
+        == []
+    )
     assert d.rejects == {"129025:position_not_available": 1}
 
 
 def test_canboat_speed_through_water():
     d = N2kAidingDecoder()
-    [r] = d.decode(canboat_actisense("2017-04-15T14:57:58.469Z,2,128259,35,255,8,14,00,00,ff,ff,00,ff,ff"), 3.0)
+    [r] = d.decode(
+        canboat_actisense("2017-04-15T14:57:58.469Z,2,128259,35,255,8,14,00,00,ff,ff,00,ff,ff"), 3.0
+    )
     assert r == WaterSpeed(3.0, 0.0, "n2k:128259")
 
 
@@ -76,8 +95,11 @@ def test_canboat_gnss_fast_packet():
 
 def test_canboat_gnss_single_payload_altitude_na():
     # canboatjs' first 129029 sample (reassembled payload, altitude n/a): re-fragmented
-    payload = bytes.fromhex("9b7743 36f61c20 002ecf33600c6c05 ff49105dae7363f5 ffffffffffffff7f"
-                            "23fc124100ff7fffffff7f00".replace(" ", ""))
+    payload = bytes.fromhex(
+        "9b7743 36f61c20 002ecf33600c6c05 ff49105dae7363f5 ffffffffffffff7f23fc124100ff7fffffff7f00".replace(
+            " ", ""
+        )
+    )
     assert len(payload) == 43
     d = N2kAidingDecoder()
     frames = fragment(payload, seq=2)
@@ -92,7 +114,7 @@ def fragment(payload: bytes, seq: int) -> list[bytes]:
     out = [bytes([seq << 5, len(payload)]) + payload[:6]]
     rest = payload[6:]
     for i in range(0, len(rest), 7):
-        chunk = rest[i:i + 7]
+        chunk = rest[i : i + 7]
         out.append(bytes([seq << 5 | (1 + i // 7)]) + chunk + b"\xff" * (7 - len(chunk)))
     return out
 
@@ -131,18 +153,28 @@ def test_fast_packet_timeout():
     assert d.rejects == {"129029:fast_packet_incomplete": 1, "129029:fast_packet_orphan": 1}
 
 
-@pytest.mark.parametrize("ref, reason", [(1, "129026:cog_magnetic"), (2, "129026:cog_reference_unknown"),
-                                         (3, "129026:cog_reference_unknown")])
+@pytest.mark.parametrize(
+    "ref, reason",
+    [(1, "129026:cog_magnetic"), (2, "129026:cog_reference_unknown"), (3, "129026:cog_reference_unknown")],
+)
 def test_cog_not_true_refused(ref, reason):
     d = N2kAidingDecoder()
-    data = bytes([0x01, 0xFC | ref]) + (12000).to_bytes(2, "little") + (300).to_bytes(2, "little") + b"\xff\xff"
+    data = (
+        bytes([0x01, 0xFC | ref]) + (12000).to_bytes(2, "little") + (300).to_bytes(2, "little") + b"\xff\xff"
+    )
     assert d.decode(msg(0x09F80203, data.hex()), 0.0) == []
     assert d.rejects == {reason: 1}
 
 
-@pytest.mark.parametrize("cog, sog, reason", [(0xFFFF, 300, "cog_not_available"), (0xFFFE, 300, "cog_not_available"),
-                                              (12000, 0xFFFF, "sog_not_available"),
-                                              (63000, 10, "out_of_range")])
+@pytest.mark.parametrize(
+    "cog, sog, reason",
+    [
+        (0xFFFF, 300, "cog_not_available"),
+        (0xFFFE, 300, "cog_not_available"),
+        (12000, 0xFFFF, "sog_not_available"),
+        (63000, 10, "out_of_range"),
+    ],
+)
 def test_cog_sog_unusable(cog, sog, reason):
     d = N2kAidingDecoder()
     data = b"\x01\xfc" + cog.to_bytes(2, "little") + sog.to_bytes(2, "little") + b"\xff\xff"
@@ -160,8 +192,13 @@ def test_bad_frames_counted_never_raised():
     empty = msg(GNSS_ID, "")
     for m in (std, err, short, other, bad_len, empty):
         assert d.decode(m, 0.0) == []
-    assert d.rejects == {"not_n2k": 2, "129026:short_frame": 1, "other_pgn": 1,
-                         "129029:fast_packet_bad_length": 1, "129029:short_frame": 1}
+    assert d.rejects == {
+        "not_n2k": 2,
+        "129026:short_frame": 1,
+        "other_pgn": 1,
+        "129029:fast_packet_bad_length": 1,
+        "129029:short_frame": 1,
+    }
     assert d.frames == 6 and d.records == 0
 
 
@@ -177,8 +214,9 @@ def test_gnss_method_no_fix_and_dead_reckoning_refused():
 
 
 def test_can_filters_pass_only_aiding_pgns():
-    bus = can.Bus(interface="virtual", channel="aid-filter-test", receive_own_messages=True,
-                  can_filters=can_filters())
+    bus = can.Bus(
+        interface="virtual", channel="aid-filter-test", receive_own_messages=True, can_filters=can_filters()
+    )
     try:
         bus.send(msg(0x09F11223, "012B54FF7FFF7FFC"))  # 127250: filtered out
         bus.send(msg(0x09F80203, "fffce151f600ffff"))  # 129026
@@ -218,8 +256,15 @@ def test_encoder_round_trip_cog_sog(cog, sog):
     assert r.cog_rad == pytest.approx(cog % (2 * math.pi), abs=5e-5)
 
 
-@pytest.mark.parametrize("lat, lon, alt", [(42.4913166, -70.8850733, 41.4), (-33.8688197, 151.2092955, -12.25),
-                                           (0.0, 179.9999999, 0.0), (78.2232, 15.6267, 1234.5)])
+@pytest.mark.parametrize(
+    "lat, lon, alt",
+    [
+        (42.4913166, -70.8850733, 41.4),
+        (-33.8688197, 151.2092955, -12.25),
+        (0.0, 179.9999999, 0.0),
+        (78.2232, 15.6267, 1234.5),
+    ],
+)
 def test_encoder_round_trip_gnss(lat, lon, alt):
     template = [f"can0  0DF80523   [8]  {f}" for f in GNSS_FRAMES]
     frames = _encode(template, {"latitude": lat, "longitude": lon, "altitude": alt})

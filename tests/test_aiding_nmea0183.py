@@ -65,24 +65,27 @@ def test_vhw_water_speed():
     assert ws.stw_mps == pytest.approx(5.0)
 
 
-@pytest.mark.parametrize("line, reasons", [
-    (s("GPRMC,123519,V,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W"), {"RMC:status_void": 1}),
-    (s("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W,N"), {"RMC:mode_not_valid": 1}),
-    (s("GNRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W,E"), {"RMC:mode_estimated": 1}),
-    (s("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,,230394,,,A"), {"RMC:cog_not_available": 1}),
-    (s("GPVTG,054.7,T,034.4,M,005.5,N,010.2,K,N"), {"VTG:mode_not_valid": 1}),
-    (s("GPVTG,,T,034.4,M,005.5,N,010.2,K,A"), {"VTG:cog_magnetic": 1}),
-    (s("GPVTG,,T,,M,0.1,N,0.2,K,A"), {"VTG:cog_not_available": 1}),
-    (s("GPGGA,123519,4807.038,N,01131.000,E,0,00,,,M,,M,,"), {"GGA:no_fix": 1}),
-    (s("GPGGA,123519,4807.038,N,01131.000,E,6,08,0.9,545.4,M,46.9,M,,"), {"GGA:mode_estimated": 1}),
-    (s("GPGGA,123519,,,,,1,08,0.9,545.4,M,46.9,M,,"), {"GGA:position_not_available": 1}),
-    (s("GPGGA,123519,9107.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"), {"GGA:out_of_range": 1}),
-    (s("VWVHW,,T,,M,,N,,K"), {"VHW:stw_not_available": 1}),
-    (RMC[:-2] + "6B", {"bad_checksum": 1}),
-    (RMC[:-3], {"no_checksum": 1}),
-    ("garbage", {"malformed": 1}),
-    (s("GPRMC,123519,A,48x7.038,N,01131.000,E,022.4,084.4,230394,003.1,W"), {"RMC:malformed": 1}),
-])
+@pytest.mark.parametrize(
+    "line, reasons",
+    [
+        (s("GPRMC,123519,V,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W"), {"RMC:status_void": 1}),
+        (s("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W,N"), {"RMC:mode_not_valid": 1}),
+        (s("GNRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W,E"), {"RMC:mode_estimated": 1}),
+        (s("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,,230394,,,A"), {"RMC:cog_not_available": 1}),
+        (s("GPVTG,054.7,T,034.4,M,005.5,N,010.2,K,N"), {"VTG:mode_not_valid": 1}),
+        (s("GPVTG,,T,034.4,M,005.5,N,010.2,K,A"), {"VTG:cog_magnetic": 1}),
+        (s("GPVTG,,T,,M,0.1,N,0.2,K,A"), {"VTG:cog_not_available": 1}),
+        (s("GPGGA,123519,4807.038,N,01131.000,E,0,00,,,M,,M,,"), {"GGA:no_fix": 1}),
+        (s("GPGGA,123519,4807.038,N,01131.000,E,6,08,0.9,545.4,M,46.9,M,,"), {"GGA:mode_estimated": 1}),
+        (s("GPGGA,123519,,,,,1,08,0.9,545.4,M,46.9,M,,"), {"GGA:position_not_available": 1}),
+        (s("GPGGA,123519,9107.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"), {"GGA:out_of_range": 1}),
+        (s("VWVHW,,T,,M,,N,,K"), {"VHW:stw_not_available": 1}),
+        (RMC[:-2] + "6B", {"bad_checksum": 1}),
+        (RMC[:-3], {"no_checksum": 1}),
+        ("garbage", {"malformed": 1}),
+        (s("GPRMC,123519,A,48x7.038,N,01131.000,E,022.4,084.4,230394,003.1,W"), {"RMC:malformed": 1}),
+    ],
+)
 def test_refused_sentences_counted(line, reasons):
     d = Nmea0183AidingDecoder()
     recs = d.decode_line(line, 0.0)
@@ -104,11 +107,11 @@ def test_framing_split_reads_and_overlong_lines():
     data = (RMC + "\r\n" + GGA + "\r\n").encode()
     recs = []
     for i in range(0, len(data), 7):  # arrives in pieces
-        recs += d.feed(data[i:i + 7], 1.0)
+        recs += d.feed(data[i : i + 7], 1.0)
     assert [r.source for r in recs] == ["0183:RMC", "0183:RMC", "0183:GGA"]
     junk = b"$" + b"X" * (3 * MAX_LINE_BYTES)
-    assert d.feed(junk[:MAX_LINE_BYTES + 10], 1.0) == []
-    assert d.feed(junk[MAX_LINE_BYTES + 10:] + b"\r\n" + VTG.encode() + b"\r\n", 1.0)[0].source == "0183:VTG"
+    assert d.feed(junk[: MAX_LINE_BYTES + 10], 1.0) == []
+    assert d.feed(junk[MAX_LINE_BYTES + 10 :] + b"\r\n" + VTG.encode() + b"\r\n", 1.0)[0].source == "0183:VTG"
     assert d.rejects == {"too_long": 1}
     assert d.feed(b"\xff\xfe$GP\r\n", 1.0) == [] and d.rejects["malformed"] == 1
     assert len(d._buf) == 0

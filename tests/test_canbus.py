@@ -10,8 +10,9 @@ import tempfile
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import can
 import pytest
@@ -87,8 +88,11 @@ def test_without_a_loop_one_bus_fans_out_filtered_and_bounded(monkeypatch: pytes
         got = aiding.get(0.0, 100)
         assert [m.arbitration_id for m in got] == [AIDING_129026[0]] * 3
         # the queue of 3 kept the first three frames and counted the two it had no room for
-        assert [m.arbitration_id for m in everything.get(0.0, 100)] == [AIDING_129026[0], FOREIGN_127250[0],
-                                                                        AIDING_129026[0]]
+        assert [m.arbitration_id for m in everything.get(0.0, 100)] == [
+            AIDING_129026[0],
+            FOREIGN_127250[0],
+            AIDING_129026[0],
+        ]
         assert everything.dropped == 2 and aiding.dropped == 0
         # sending goes on the one bus
         aiding.send(_msg(FOREIGN_127250))
@@ -105,8 +109,9 @@ def test_without_a_loop_one_bus_fans_out_filtered_and_bounded(monkeypatch: pytes
 def test_a_sole_user_gets_its_filters_on_the_bus_a_shared_bus_their_union() -> None:
     hub = CanHub()
     ch = _chan()
-    imu = hub.attach("virtual", ch, 250000, name="imu", filters=[{"can_id": 0x310, "can_mask": 0x7FC,
-                                                                  "extended": False}])
+    imu = hub.attach(
+        "virtual", ch, 250000, name="imu", filters=[{"can_id": 0x310, "can_mask": 0x7FC, "extended": False}]
+    )
     imu.open()
     bus: Any = imu.bus
     assert bus.filters == [{"can_id": 0x310, "can_mask": 0x7FC, "extended": False}]
@@ -137,7 +142,8 @@ class _FailingBus:
 
 
 def test_receive_errors_are_reports_link_down_keeps_the_bus_a_failure_reopens_it_once(
-        monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     count = CountBuses(monkeypatch)
     ch = _chan()
     hub = CanHub()
@@ -174,9 +180,15 @@ def test_with_a_loop_the_notifier_delivers_on_the_loop_and_errors_never_reach_it
         hub = CanHub(loop)
         seen: list[tuple[int, int]] = []
         reported: list[BaseException] = []
-        hub.attach("virtual", ch, 250000, name="aiding", filters=PGN_129026,
-                   on_frame=lambda m: seen.append((threading.get_ident(), m.arbitration_id)),
-                   on_error=reported.append)
+        hub.attach(
+            "virtual",
+            ch,
+            250000,
+            name="aiding",
+            filters=PGN_129026,
+            on_frame=lambda m: seen.append((threading.get_ident(), m.arbitration_id)),
+            on_error=reported.append,
+        )
         imu = hub.attach("virtual", ch, 250000, name="imu")
         await loop.run_in_executor(None, imu.open)  # opened off the loop, read on it
         tx = can.Bus(interface="virtual", channel=ch)
@@ -218,7 +230,9 @@ def test_with_a_loop_the_notifier_delivers_on_the_loop_and_errors_never_reach_it
 
 
 # ---------------------------------------------------------------- the daemon: one bus per channel
-def test_daemon_opens_one_bus_for_imu_output_and_aiding_on_one_channel(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_daemon_opens_one_bus_for_imu_output_and_aiding_on_one_channel(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
     """The CAN IMU, the NMEA 2000 output and the NMEA 2000 aiding reader on one channel: one
     can.Bus (three on main: the input's, the publisher's and the aiding reader's). A third
     party's aiding frames still reach the aiding reader, its ISO request for 126996 is still
@@ -232,11 +246,25 @@ def test_daemon_opens_one_bus_for_imu_output_and_aiding_on_one_channel(monkeypat
     count = CountBuses(monkeypatch)
     d = Path(tempfile.mkdtemp(prefix="gshub-", dir="/tmp"))
     ch = _chan()
-    path = write_config(d, driver="can-imu", transport="can", url="", rate_hz=100.0, channel=ch,
-                        duration_s=5.0, level="WARNING",
-                        extra="[aiding]\nlost_after_s = 600\n[aiding.nmea2000]\nenabled = true\n")
-    path.write_text(path.read_text().replace('url = ""\n', "").replace(
-        "[alignment]", f'[input.can]\ninterface = "virtual"\nchannel = "{ch}"\nbitrate = 250000\n\n[alignment]'))
+    path = write_config(
+        d,
+        driver="can-imu",
+        transport="can",
+        url="",
+        rate_hz=100.0,
+        channel=ch,
+        duration_s=5.0,
+        level="WARNING",
+        extra="[aiding]\nlost_after_s = 600\n[aiding.nmea2000]\nenabled = true\n",
+    )
+    path.write_text(
+        path.read_text()
+        .replace('url = ""\n', "")
+        .replace(
+            "[alignment]",
+            f'[input.can]\ninterface = "virtual"\nchannel = "{ch}"\nbitrate = 250000\n\n[alignment]',
+        )
+    )
     cfg = load_config(path)
     pose = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, math.radians(40.0))
     blocks = simulate_static(pose, ImuErrors(), 100.0, 60, block_s=0.1)
@@ -248,8 +276,9 @@ def test_daemon_opens_one_bus_for_imu_output_and_aiding_on_one_channel(monkeypat
     answers: list[can.Message] = []
     try:
         assert wait_for(lambda: svc.connected and svc.status_dict()["aiding"]["nmea2000"]["connected"])
-        sender = threading.Thread(target=lambda: emit(blocks, "can-imu", 100.0, bus=imu_tx, speed=5.0, stop=stop),
-                                  daemon=True)
+        sender = threading.Thread(
+            target=lambda: emit(blocks, "can-imu", 100.0, bus=imu_tx, speed=5.0, stop=stop), daemon=True
+        )
         sender.start()
         assert wait_for(lambda: svc.status_dict()["samples"] > 100)
         assert wait_for(lambda: svc.publisher.claimer.can_send)  # a request before the claim is not answered
@@ -259,12 +288,15 @@ def test_daemon_opens_one_bus_for_imu_output_and_aiding_on_one_channel(monkeypat
             other.send(_msg(FOREIGN_127250))
         other.send(n2k.to_can_message(n2k.encode_iso_request(126996, source=0x50)))
         end = time.monotonic() + 10
-        while time.monotonic() < end and not any((m.arbitration_id >> 8) & 0x3FFFF == 126996 for m in answers):
+        while time.monotonic() < end and not any(
+            (m.arbitration_id >> 8) & 0x3FFFF == 126996 for m in answers
+        ):
             m = other.recv(0.1)
             if m is not None:
                 answers.append(m)
-        assert wait_for(lambda: svc.status_dict()["aiding"]["nmea2000"]["received"].get("n2k:129026") == 3), \
+        assert wait_for(lambda: svc.status_dict()["aiding"]["nmea2000"]["received"].get("n2k:129026") == 3), (
             svc.status_dict()["aiding"]
+        )
         st = svc.status_dict()
     finally:
         stop.set()
@@ -274,7 +306,9 @@ def test_daemon_opens_one_bus_for_imu_output_and_aiding_on_one_channel(monkeypat
     assert code == 0
     assert count.opened == {ch: 1}, count.opened
     product = [m for m in answers if (m.arbitration_id >> 8) & 0x3FFFF == 126996]
-    assert product and all(m.arbitration_id & 0xFF == sa for m in product), sorted({(m.arbitration_id >> 8) & 0x3FFFF for m in answers})
+    assert product and all(m.arbitration_id & 0xFF == sa for m in product), sorted(
+        {(m.arbitration_id >> 8) & 0x3FFFF for m in answers}
+    )
     assert st["aiding"]["nmea2000"]["rejected"] == {}
     assert st["frames_ok"] > 0 and svc.pipeline.driver.stats.flags.get("foreign_id", 0) == 0
     assert st["rejects"] == {}
@@ -289,9 +323,18 @@ def test_reload_and_stop_leave_no_bus_open(monkeypatch: pytest.MonkeyPatch) -> N
     count = CountBuses(monkeypatch)
     d = Path(tempfile.mkdtemp(prefix="gshub-", dir="/tmp"))
     ch = _chan()
-    cfg = load_config(write_config(d, driver="fog100", url="/nonexistent", rate_hz=100.0, channel=ch,
-                                   duration_s=5.0, level="WARNING",
-                                   extra="[aiding.nmea2000]\nenabled = true\n"))
+    cfg = load_config(
+        write_config(
+            d,
+            driver="fog100",
+            url="/nonexistent",
+            rate_hz=100.0,
+            channel=ch,
+            duration_s=5.0,
+            level="WARNING",
+            extra="[aiding.nmea2000]\nenabled = true\n",
+        )
+    )
     daemon = DaemonThread(cfg, status_socket=False)
     svc: Any = daemon.service
     users = {f"virtual:{ch}": ["NMEA 2000 publisher", "NMEA 2000 aiding"]}
@@ -322,6 +365,8 @@ def test_the_hub_imports_nothing_of_the_project() -> None:
 
     tree = ast.parse(Path(canbus.__file__).read_text())
     imported = {n.module for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module} | {
-        a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+        a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names
+    }
     assert not any(m.startswith("gyroservice") for m in imported) and not [
-        n for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level]
+        n for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level
+    ]

@@ -15,18 +15,17 @@ from pathlib import Path
 import can
 import pytest
 
-from tests.helpers.aiding import CANBOAT_GNSS_FRAMES, frame
-from tests.helpers.daemon_proc import wait_status
-from tests.helpers.harness import DaemonThread, PtyLink, PortAdapter, write_config
 from gyroservice.config import load_config
 from gyroservice.daemon.commands import replay
 from gyroservice.earth import Site
-from gyroservice.wire.nmea0183 import sentence
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit
+from gyroservice.wire.nmea0183 import sentence
+from tests.helpers.aiding import CANBOAT_GNSS_FRAMES, frame
+from tests.helpers.daemon_proc import wait_status
+from tests.helpers.harness import DaemonThread, PortAdapter, PtyLink, write_config
 
 RATE = 100.0
-
 
 
 def _spy(pipe, out: list) -> None:
@@ -66,8 +65,16 @@ baudrate = 4800
 enabled = true
 directory = "{rec_dir}"
 """
-    cfg_path = write_config(d, driver="fog100", url=imu.path, rate_hz=RATE, channel=channel, duration_s=30.0,
-                            extra=extra, level="WARNING")
+    cfg_path = write_config(
+        d,
+        driver="fog100",
+        url=imu.path,
+        rate_hz=RATE,
+        channel=channel,
+        duration_s=30.0,
+        extra=extra,
+        level="WARNING",
+    )
     cfg = load_config(cfg_path)
     pose = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, 1.0)
     blocks = simulate_static(pose, ImuErrors.from_profile(cfg.sensor_profile, None), RATE, 60, block_s=0.1)
@@ -75,29 +82,39 @@ directory = "{rec_dir}"
     daemon = DaemonThread(cfg, status_socket=str(d / "status.sock"))
     live: list = []
     _spy(daemon.service.pipeline, live)
-    sender = threading.Thread(target=lambda: emit(blocks, "fog100", RATE, port=PortAdapter(imu), speed=4.0,
-                                                  stop=stop), daemon=True)
+    sender = threading.Thread(
+        target=lambda: emit(blocks, "fog100", RATE, port=PortAdapter(imu), speed=4.0, stop=stop), daemon=True
+    )
     bus = can.Bus(interface="virtual", channel=channel)
     try:
         # before any IMU sample: no data clock, counted and dropped
-        wait_status(d / "status.sock", lambda s: s["aiding"]["nmea2000"]["connected"]
-                    and s["aiding"]["nmea0183"]["connected"])
+        wait_status(
+            d / "status.sock",
+            lambda s: s["aiding"]["nmea2000"]["connected"] and s["aiding"]["nmea0183"]["connected"],
+        )
         bus.send(frame(0x09F80203, "FFFCE151F600FFFF"))
         wait_status(d / "status.sock", lambda s: s["aiding"]["nmea2000"]["rejected"].get("no_imu_time") == 1)
         sender.start()
         wait_status(d / "status.sock", lambda s: s["samples"] > 100)
-        for k in range(5):
-            bus.send(frame(0x09F80203, "FFFCE151F600FFFF"))        # 129026, true COG
-            bus.send(frame(0x09F11223, "012B54FF7FFF7FFC"))        # 127250: not for us (filtered)
+        for _k in range(5):
+            bus.send(frame(0x09F80203, "FFFCE151F600FFFF"))  # 129026, true COG
+            bus.send(frame(0x09F11223, "012B54FF7FFF7FFC"))  # 127250: not for us (filtered)
             gnss.write(sentence("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W").encode())
             time.sleep(0.15)
-        bus.send(frame(0x09F80203, "FFFDE151F600FFFF"))            # magnetic COG: refused
-        for f in CANBOAT_GNSS_FRAMES:                               # 129029 fast packet
+        bus.send(frame(0x09F80203, "FFFDE151F600FFFF"))  # magnetic COG: refused
+        for f in CANBOAT_GNSS_FRAMES:  # 129029 fast packet
             bus.send(frame(0x0DF80523, f))
-        gnss.write(b"$GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W*6B\r\n")  # bad checksum
+        gnss.write(
+            b"$GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W*6B\r\n"
+        )  # bad checksum
         gnss.write(sentence("GPVTG,,T,034.4,M,005.5,N,010.2,K,A").encode())  # magnetic only
-        st = wait_status(d / "status.sock", lambda s: s["aiding"]["nmea0183"]["rejected"].get("VTG:cog_magnetic")
-                         and s["aiding"]["nmea2000"]["received"].get("n2k:129029") == 1)
+        st = wait_status(
+            d / "status.sock",
+            lambda s: (
+                s["aiding"]["nmea0183"]["rejected"].get("VTG:cog_magnetic")
+                and s["aiding"]["nmea2000"]["received"].get("n2k:129029") == 1
+            ),
+        )
         time.sleep(0.3)  # a few IMU reads after the last aid
     finally:
         stop.set()
@@ -122,7 +139,9 @@ directory = "{rec_dir}"
     aid_logs = sorted(rec_dir.glob("aiding-*.log"))
     assert len(raw) == 1 and len(aid_logs) == 1
     lines = aid_logs[0].read_text().splitlines()
-    assert len(lines) == 5 + 5 + 1 + 7 + 2  # every frame / sentence that arrived with a data clock (not 127250)
+    assert (
+        len(lines) == 5 + 5 + 1 + 7 + 2
+    )  # every frame / sentence that arrived with a data clock (not 127250)
     assert all(" 0183 $" in x or f" {channel} " in x for x in lines)
 
     # replay: the same records, the same t_s, each at the sample it arrived at

@@ -9,12 +9,11 @@ import time
 import uuid
 from pathlib import Path
 
-
 from gyroservice.config import load_config
-from tests.helpers.harness import DaemonThread, write_config
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit
+from tests.helpers.harness import DaemonThread, write_config
 
 RATE = 100.0
 
@@ -23,11 +22,26 @@ def _virtual_can_config(prefix: str, duration_s: float):
     """(config, channel): the can-imu driver reading a python-can virtual bus of its own."""
     d = Path(tempfile.mkdtemp(prefix=f"gs{prefix}-", dir="/tmp"))
     chan = f"{prefix}-{uuid.uuid4().hex[:6]}"
-    cfg_path = write_config(d, driver="can-imu", transport="can", url="", rate_hz=RATE, channel=f"n2k-{chan}",
-                            duration_s=duration_s, sensor="fog100", level="WARNING")
+    cfg_path = write_config(
+        d,
+        driver="can-imu",
+        transport="can",
+        url="",
+        rate_hz=RATE,
+        channel=f"n2k-{chan}",
+        duration_s=duration_s,
+        sensor="fog100",
+        level="WARNING",
+    )
     # [input.can] must sit inside [input]: insert it after the [input] table's keys
-    src = cfg_path.read_text().replace('url = ""\n', "").replace(
-        "[alignment]", f'[input.can]\ninterface = "virtual"\nchannel = "{chan}"\nbitrate = 500000\n\n[alignment]')
+    src = (
+        cfg_path.read_text()
+        .replace('url = ""\n', "")
+        .replace(
+            "[alignment]",
+            f'[input.can]\ninterface = "virtual"\nchannel = "{chan}"\nbitrate = 500000\n\n[alignment]',
+        )
+    )
     cfg_path.write_text(src)
     return load_config(cfg_path), chan
 
@@ -44,8 +58,10 @@ def test_can_imu_over_virtual_bus():
         while not daemon.service.connected and time.monotonic() < end:
             time.sleep(0.02)
         assert daemon.service.connected
-        sender = threading.Thread(target=lambda: emit(blocks, "can-imu", RATE, can_spec=f"virtual:{chan}",
-                                                      speed=20.0, stop=stop), daemon=True)
+        sender = threading.Thread(
+            target=lambda: emit(blocks, "can-imu", RATE, can_spec=f"virtual:{chan}", speed=20.0, stop=stop),
+            daemon=True,
+        )
         sender.start()
         end = time.monotonic() + 25
         while daemon.service.status_dict()["state"] != "ALIGNED" and time.monotonic() < end:
@@ -69,8 +85,10 @@ def test_can_input_reads_only_the_drivers_ids():
     daemon = DaemonThread(cfg, status_socket=False)
     pose = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, math.radians(40.0))
     blocks = simulate_static(pose, ImuErrors(), RATE, 30, block_s=0.1)
-    foreign = [can.Message(arbitration_id=0x09F11201, data=bytes(8), is_extended_id=True),  # 127250 from src 1
-               can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False)]
+    foreign = [
+        can.Message(arbitration_id=0x09F11201, data=bytes(8), is_extended_id=True),  # 127250 from src 1
+        can.Message(arbitration_id=0x123, data=bytes(8), is_extended_id=False),
+    ]
     stop = threading.Event()
 
     def chatter() -> None:
@@ -85,9 +103,15 @@ def test_can_input_reads_only_the_drivers_ids():
         while not daemon.service.connected and time.monotonic() < end:
             time.sleep(0.02)
         assert daemon.service.connected
-        threads = [threading.Thread(target=chatter, daemon=True),
-                   threading.Thread(target=lambda: emit(blocks, "can-imu", RATE, can_spec=f"virtual:{chan}",
-                                                        speed=10.0, stop=stop), daemon=True)]
+        threads = [
+            threading.Thread(target=chatter, daemon=True),
+            threading.Thread(
+                target=lambda: emit(
+                    blocks, "can-imu", RATE, can_spec=f"virtual:{chan}", speed=10.0, stop=stop
+                ),
+                daemon=True,
+            ),
+        ]
         for t in threads:
             t.start()
         end = time.monotonic() + 20

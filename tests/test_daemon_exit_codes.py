@@ -38,10 +38,17 @@ def _set(cfg, old: str, new: str) -> None:
 
 def _bad_dbc(d, cfg):
     (d / "imu.dbc").write_text("this is not a DBC file\n")
-    text = cfg.read_text().replace('driver = "fog100"', 'driver = "can-imu"').replace(
-        'transport = "serial"', 'transport = "can"').replace(f'url = "{d / "tty"}"\n', "")
-    text = text.replace("[alignment]", f'[input.can]\ninterface = "virtual"\nchannel = "{_channel()}"\n\n'
-                                       f'[input.can-imu]\ndbc = "{d / "imu.dbc"}"\n\n[alignment]')
+    text = (
+        cfg.read_text()
+        .replace('driver = "fog100"', 'driver = "can-imu"')
+        .replace('transport = "serial"', 'transport = "can"')
+        .replace(f'url = "{d / "tty"}"\n', "")
+    )
+    text = text.replace(
+        "[alignment]",
+        f'[input.can]\ninterface = "virtual"\nchannel = "{_channel()}"\n\n'
+        f'[input.can-imu]\ndbc = "{d / "imu.dbc"}"\n\n[alignment]',
+    )
     cfg.write_text(text)
 
 
@@ -50,12 +57,18 @@ CASES = {
     "missing-file": (lambda d, cfg: cfg.unlink(), "gyroservice.toml"),
     "toml-syntax": (lambda d, cfg: cfg.write_text("[input\n"), "gyroservice.toml"),
     "negative-rate": (lambda d, cfg: _set(cfg, "rate_hz = 100.0", "rate_hz = -5.0"), "input.rate_hz"),
-    "unknown-profile": (lambda d, cfg: _set(cfg, 'sensor = "fog100"', 'sensor = "no-such-imu"'), "input.sensor"),
+    "unknown-profile": (
+        lambda d, cfg: _set(cfg, 'sensor = "fog100"', 'sensor = "no-such-imu"'),
+        "input.sensor",
+    ),
     "unknown-driver": (lambda d, cfg: _set(cfg, 'driver = "fog100"', 'driver = "fog999"'), "input.driver"),
     "dbc-not-a-dbc": (_bad_dbc, "dbc"),
-    "0183-too-fast-for-baud": (lambda d, cfg: cfg.write_text(
-        cfg.read_text() + '\n[output.nmea0183]\nenabled = true\nurl = "loop://"\nrate_hz = 20\n'),
-        "output.nmea0183.rate_hz"),
+    "0183-too-fast-for-baud": (
+        lambda d, cfg: cfg.write_text(
+            cfg.read_text() + '\n[output.nmea0183]\nenabled = true\nurl = "loop://"\nrate_hz = 20\n'
+        ),
+        "output.nmea0183.rate_hz",
+    ),
 }
 
 
@@ -105,8 +118,11 @@ def _symlink_to_socket(path):
     return lambda: path.is_symlink() and real.is_socket()
 
 
-@pytest.mark.parametrize("make", [_regular, _directory, _symlink, _dangling_symlink, _symlink_to_socket],
-                         ids=["regular-file", "directory", "symlink", "dangling-symlink", "symlink-to-socket"])
+@pytest.mark.parametrize(
+    "make",
+    [_regular, _directory, _symlink, _dangling_symlink, _symlink_to_socket],
+    ids=["regular-file", "directory", "symlink", "dangling-symlink", "symlink-to-socket"],
+)
 def test_status_path_that_is_not_a_socket_is_refused_and_left_intact(short_dir, make):
     path = short_dir / "status.sock"
     intact = make(path)

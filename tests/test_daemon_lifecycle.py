@@ -3,6 +3,7 @@ and the status socket (in-process), including reconnect to a file that appears l
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import signal
@@ -16,12 +17,12 @@ from pathlib import Path
 
 import pytest
 
-from tests.helpers.daemon_proc import Notifications, wait_status
 from gyroservice.config import load_config
-from tests.helpers.harness import DaemonThread, PtyLink, PortAdapter, write_config
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit
+from tests.helpers.daemon_proc import Notifications, wait_status
+from tests.helpers.harness import DaemonThread, PortAdapter, PtyLink, write_config
 
 RATE = 100.0
 
@@ -35,21 +36,37 @@ def test_sigterm_exits_0_within_2s(with_data):
     d = _tmp()
     link = PtyLink(str(d / "tty")) if with_data else None
     url = link.path if with_data else str(d / "no-such-tty")
-    cfg_path = write_config(d, driver="fog100", url=url, rate_hz=RATE, channel=f"lc-{uuid.uuid4().hex[:6]}",
-                            duration_s=30.0, sensor="fog100", level="INFO", reconnect_max_s=5.0)
+    cfg_path = write_config(
+        d,
+        driver="fog100",
+        url=url,
+        rate_hz=RATE,
+        channel=f"lc-{uuid.uuid4().hex[:6]}",
+        duration_s=30.0,
+        sensor="fog100",
+        level="INFO",
+        reconnect_max_s=5.0,
+    )
     notes = Notifications(d / "notify.sock")  # read as they come: the queue holds only 10
     notify_path = notes.path
     env = dict(os.environ, NOTIFY_SOCKET=notify_path, WATCHDOG_USEC="400000", PYTHONUNBUFFERED="1")
     env.pop("WATCHDOG_PID", None)
-    proc = subprocess.Popen([sys.executable, "-m", "gyroservice", "run", "--config", str(cfg_path)],
-                            env=env, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "gyroservice", "run", "--config", str(cfg_path)],
+        env=env,
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+    )
     stop = threading.Event()
     sender = None
     try:
         if with_data:
             cfg = load_config(cfg_path)
             pose = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, 1.0)
-            blocks = simulate_static(pose, ImuErrors.from_profile(cfg.sensor_profile, None), RATE, 3600, block_s=0.1)
+            blocks = simulate_static(
+                pose, ImuErrors.from_profile(cfg.sensor_profile, None), RATE, 3600, block_s=0.1
+            )
             sender = threading.Thread(target=lambda: _emit_quiet(blocks, link, stop), daemon=True)
             sender.start()
             wait_status(d / "status.sock", lambda s: s["samples"] > 200 and s["connected"], proc=proc)
@@ -82,10 +99,8 @@ def test_sigterm_exits_0_within_2s(with_data):
 
 
 def _emit_quiet(blocks, link, stop):
-    try:
+    with contextlib.suppress(OSError):
         emit(blocks, "fog100", RATE, port=PortAdapter(link), speed=5.0, stop=stop)
-    except OSError:
-        pass
 
 
 def test_status_socket_and_late_file():
@@ -95,15 +110,36 @@ def test_status_socket_and_late_file():
 
     d = _tmp()
     cap = d / "cap.bin"
-    cfg = load_config(write_config(d, driver="fog100", url=str(cap), transport="file", rate_hz=RATE,
-                                   channel=f"st-{uuid.uuid4().hex[:6]}", duration_s=30.0, sensor="fog100",
-                                   level="WARNING"))
+    cfg = load_config(
+        write_config(
+            d,
+            driver="fog100",
+            url=str(cap),
+            transport="file",
+            rate_hz=RATE,
+            channel=f"st-{uuid.uuid4().hex[:6]}",
+            duration_s=30.0,
+            sensor="fog100",
+            level="WARNING",
+        )
+    )
     daemon = DaemonThread(cfg)
     try:
         sock = cfg.status.socket
         st = wait_status(sock, lambda s: s["input_error"] is not None, timeout_s=10)
-        expected_keys = {"state", "progress", "input_rate_hz", "samples", "rejects", "heading_deg",
-                         "heading_sigma_deg", "last_motion_reason", "uptime_s", "motion_events", "connected"}
+        expected_keys = {
+            "state",
+            "progress",
+            "input_rate_hz",
+            "samples",
+            "rejects",
+            "heading_deg",
+            "heading_sigma_deg",
+            "last_motion_reason",
+            "uptime_s",
+            "motion_events",
+            "connected",
+        }
         assert expected_keys <= set(st)
         assert st["state"] == "WAITING_STATIONARY" and st["progress"] == 0 and st["samples"] == 0
         assert st["heading_deg"] is None and st["heading_sigma_deg"] is None and not st["connected"]

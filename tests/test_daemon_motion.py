@@ -14,13 +14,13 @@ nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
 from gyroservice.config import load_config
 from gyroservice.daemon.commands import replay
-from tests.helpers.harness import angle_diff_deg, write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
 from gyroservice.output.candump import CandumpReader
-from gyroservice.wire.candump import format_line
 from gyroservice.samples import ImuBlock
 from gyroservice.sim import ImuErrors, Pose, simulate_static
+from gyroservice.wire.candump import format_line
+from tests.helpers.harness import angle_diff_deg, write_config
 
 RATE = 200.0
 DURATION = 20.0
@@ -29,6 +29,7 @@ TURN_S = 2.0  # ... lasting 2 s: 6 deg
 TURN_DPS = 3.0
 T_END = 40.0
 YAW0 = 30.0
+
 
 def _capture(path: Path, cfg, with_motion: bool) -> None:
     site = Site.from_deg(45.0, 7.0, 100.0)
@@ -39,7 +40,9 @@ def _capture(path: Path, cfg, with_motion: bool) -> None:
     i0, i1 = int(T_MOTION * RATE), int((T_MOTION + TURN_S) * RATE)
     yaw_after = YAW0 + (TURN_DPS * TURN_S if with_motion else 0.0)
     a = ImuBlock.concat(list(simulate_static(Pose(site, 0, 0, math.radians(YAW0)), err, RATE, T_END, seed=1)))
-    b = ImuBlock.concat(list(simulate_static(Pose(site, 0, 0, math.radians(yaw_after)), err, RATE, T_END, seed=2)))
+    b = ImuBlock.concat(
+        list(simulate_static(Pose(site, 0, 0, math.radians(yaw_after)), err, RATE, T_END, seed=2))
+    )
     g = np.where((t < T_MOTION)[:, None], a.gyro_rad_s, b.gyro_rad_s)
     f = np.where((t < T_MOTION)[:, None], a.accel_mps2, b.accel_mps2)
     if with_motion:
@@ -61,16 +64,26 @@ def _headings(log: Path):
 @pytest.fixture
 def setup(low_noise_dir):
     d = low_noise_dir
-    cfg = load_config(write_config(d, driver="kvh1750", url=str(d / "cap.bin"), transport="file",
-                                   rate_hz=RATE, channel="unused", duration_s=DURATION,
-                                   sensor="lownoise.toml", level="WARNING"))
+    cfg = load_config(
+        write_config(
+            d,
+            driver="kvh1750",
+            url=str(d / "cap.bin"),
+            transport="file",
+            rate_hz=RATE,
+            channel="unused",
+            duration_s=DURATION,
+            sensor="lownoise.toml",
+            level="WARNING",
+        )
+    )
     return d, cfg
 
 
 def test_motion_restarts_alignment(setup):
     d, cfg = setup
     _capture(d / "cap.bin", cfg, with_motion=True)
-    pipe, pub = replay(cfg, str(d / "cap.bin"), out=str(d / "n2k.log"))
+    pipe, _pub = replay(cfg, str(d / "cap.bin"), out=str(d / "n2k.log"))
     assert pipe.motion_events >= 1
     assert pipe.last_motion_reason.startswith("rotation")
     assert pipe.state == "ALIGNED"
@@ -95,12 +108,13 @@ def test_motion_restarts_alignment(setup):
 def test_without_motion_heading_after_one_window(setup):
     d, cfg = setup
     _capture(d / "cap.bin", cfg, with_motion=False)
-    pipe, pub = replay(cfg, str(d / "cap.bin"), out=str(d / "n2k.log"))
+    pipe, _pub = replay(cfg, str(d / "cap.bin"), out=str(d / "n2k.log"))
     assert pipe.motion_events == 0
     valid = [(t, h) for t, h in _headings(d / "n2k.log") if h is not None]
     assert valid and DURATION <= valid[0][0] <= DURATION + 0.25
     assert angle_diff_deg(math.degrees(valid[-1][1]), YAW0) == pytest.approx(
-        0, abs=3 * pipe.solution.heading_sigma_deg + 0.006)
+        0, abs=3 * pipe.solution.heading_sigma_deg + 0.006
+    )
 
 
 def test_status_counts_the_blocks_a_glitch_was_dropped_from(setup):
@@ -116,8 +130,9 @@ def test_status_counts_the_blocks_a_glitch_was_dropped_from(setup):
     clean = enc.feed((d / "cap.bin").read_bytes())
     g = clean.gyro_rad_s.copy()
     g[int(5.0 * RATE), 0] += math.radians(1.0)
-    (d / "cap.bin").write_bytes(make_driver("kvh1750", RATE, {}).encode(
-        ImuBlock.from_arrays(clean.t_s, g, clean.accel_mps2)))
+    (d / "cap.bin").write_bytes(
+        make_driver("kvh1750", RATE, {}).encode(ImuBlock.from_arrays(clean.t_s, g, clean.accel_mps2))
+    )
     service = GyroService(cfg, stop_on_eof=True)
     assert asyncio.run(service.run()) == 0
     st = service.status_dict()

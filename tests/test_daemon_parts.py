@@ -18,8 +18,12 @@ from gyroservice.snapshot import Snapshot
 
 def test_the_service_init_makes_few_assignments() -> None:
     tree = ast.parse(inspect.getsource(service.GyroService.__init__).strip())
-    assigned = [t for node in ast.walk(tree) if isinstance(node, (ast.Assign, ast.AnnAssign))
-                for t in (node.targets if isinstance(node, ast.Assign) else [node.target])]
+    assigned = [
+        t
+        for node in ast.walk(tree)
+        if isinstance(node, (ast.Assign, ast.AnnAssign))
+        for t in (node.targets if isinstance(node, ast.Assign) else [node.target])
+    ]
     assert len(assigned) <= 10, [ast.unparse(t) for t in assigned]
 
 
@@ -81,7 +85,12 @@ def test_a_reload_resets_the_link_but_keeps_counting_reconnects() -> None:
     link.rate.add(10, 0.0)
     link.reset()
     assert (link.connected, link.error, link.reconnects, link.last_input_s, link.silent_since_s) == (
-        False, None, 3, None, None)
+        False,
+        None,
+        3,
+        None,
+        None,
+    )
     assert link.rate.rate_hz is None
 
 
@@ -104,4 +113,3 @@ def test_the_rate_meter_counts_samples_per_second_after_the_first_read() -> None
     assert rate.rate_hz == 100.0
     rate.tick(2.5)  # an interval with nothing in it
     assert rate.rate_hz == 0.0
-

@@ -15,10 +15,10 @@ import pytest
 
 pytest.importorskip("nmea2000.decoder")
 
-from tests.helpers.daemon_proc import FogFeeder, Notifications, fog_config, wait_status
 from gyroservice.config import load_config
 from gyroservice.daemon.input import INPUT_SILENCE_RESTART_S, INPUT_SILENT_S
 from gyroservice.daemon.status import query_status
+from tests.helpers.daemon_proc import FogFeeder, Notifications, fog_config, wait_status
 from tests.helpers.harness import DaemonThread, HeadingListener, PtyLink
 
 
@@ -93,15 +93,21 @@ def test_silence_withdraws_the_heading_from_status_notify_and_outputs(short_dir,
         assert before and all(h is not None for h in before), before
         # NMEA 0183: THS status V (no heading) from the same moment, A before (one 5 Hz period of slack)
         ths = list(reader.ths)
-        assert [a for t, a in ths if t > t_silent + 0.25] and all(a == "V" for t, a in ths if t > t_silent + 0.25), ths
+        assert [a for t, a in ths if t > t_silent + 0.25] and all(
+            a == "V" for t, a in ths if t > t_silent + 0.25
+        ), ths
         before_ths = [a for t, a in ths if t_stop - 0.5 < t < t_silent - 0.25]
         assert before_ths and all(a == "A" for a in before_ths), ths
         # after INPUT_SILENCE_RESTART_S: the alignment restarted, the reason kept
         last = seen[-1][1]
-        assert last["state"] == "WAITING_STATIONARY" and "input silent since" in last["last_restart_reason"], last
+        assert (
+            last["state"] == "WAITING_STATIONARY" and "input silent since" in last["last_restart_reason"]
+        ), last
         # sd_notify STATUS= said so, and no "aligned: heading" after it
         status_lines = [(t, m) for t, m in list(notes.messages) if "STATUS=" in m and t > t_stop]
-        i = next(k for k, (_, m) in enumerate(status_lines) if "input silent since" in m and "no heading" in m)
+        i = next(
+            k for k, (_, m) in enumerate(status_lines) if "input silent since" in m and "no heading" in m
+        )
         assert not any("aligned: heading" in m for _, m in status_lines[i:]), status_lines
         # data again: the silence ends, a new alignment brings the heading back
         feeder = FogFeeder(link, seed=2)

@@ -10,8 +10,8 @@ import uuid
 
 import pytest
 
-from tests.helpers.daemon_proc import DaemonProc, FogFeeder, fog_config, wait_status
 from gyroservice.daemon.status import query_status
+from tests.helpers.daemon_proc import DaemonProc, FogFeeder, fog_config, wait_status
 from tests.helpers.harness import PtyLink
 
 EX_SOFTWARE = 70
@@ -68,7 +68,9 @@ def test_unexpected_exception_in_a_task_exits_70_within_2s(short_dir, pty, injec
     assert rc == EX_SOFTWARE, log
     assert daemon.t_exit - fault_s < 2.0, (daemon.t_exit - fault_s, log)
     # the traceback, at once: logged before the shutdown starts
-    assert "Traceback (most recent call last)" in log and f"RuntimeError: injected fault ({inject})" in log, log
+    assert "Traceback (most recent call last)" in log and f"RuntimeError: injected fault ({inject})" in log, (
+        log
+    )
     assert "exiting with 70 (EX_SOFTWARE)" in log
     assert log.index("injected fault") < log.index("stopping")
     # watchdog pings stop with the fault (one already on its way may still arrive)
@@ -90,8 +92,9 @@ def test_a_missing_device_is_retried_not_fatal(short_dir):
         st = wait_status(short_dir / "status.sock", lambda s: s["input_error"] is not None, proc=daemon)
         assert not st["connected"] and "no-such-tty" in st["input_error"]
         n = len(daemon.notes.times("WATCHDOG=1"))
-        wait_status(short_dir / "status.sock", lambda s: len(daemon.notes.times("WATCHDOG=1")) > n + 3,
-                    proc=daemon)
+        wait_status(
+            short_dir / "status.sock", lambda s: len(daemon.notes.times("WATCHDOG=1")) > n + 3, proc=daemon
+        )
         daemon.proc.terminate()
         assert daemon.wait() == 0
     finally:
@@ -114,15 +117,19 @@ def test_sighup_reloads_a_good_config_and_keeps_the_old_one_on_a_bad_one(short_d
         # a good new config: applied (pipeline rebuilt, input reopened), same process
         cfg.write_text(good.replace("duration_s = 5.0", "duration_s = 7.0"))
         daemon.proc.send_signal(signal.SIGHUP)
-        st = wait_status(sock, lambda s: s["reloads"] == 1 and s["connected"] and s["samples"] > 50, proc=daemon)
+        st = wait_status(
+            sock, lambda s: s["reloads"] == 1 and s["connected"] and s["samples"] > 50, proc=daemon
+        )
         assert st["needed_samples"] == 700 and st["pid"] == daemon.proc.pid
         # bad new configs: refused, the running one kept
-        for bad in (good.replace("rate_hz = 100.0", "rate_hz = -5.0"),
-                    good.replace(f'socket = "{sock}"', f'socket = "{short_dir / "other.sock"}"')):
+        for bad in (
+            good.replace("rate_hz = 100.0", "rate_hz = -5.0"),
+            good.replace(f'socket = "{sock}"', f'socket = "{short_dir / "other.sock"}"'),
+        ):
             n_ready = len(daemon.notes.times("READY=1"))
             cfg.write_text(bad)
             daemon.proc.send_signal(signal.SIGHUP)
-            assert _poll(lambda: len(daemon.notes.times("READY=1")) > n_ready, daemon)
+            assert _poll(lambda n=n_ready: len(daemon.notes.times("READY=1")) > n, daemon)
             st = wait_status(sock, lambda s: True, proc=daemon)
             assert st["reloads"] == 1 and st["needed_samples"] == 700 and st["connected"]
         daemon.proc.send_signal(signal.SIGTERM)
@@ -133,12 +140,14 @@ def test_sighup_reloads_a_good_config_and_keeps_the_old_one_on_a_bad_one(short_d
     log = daemon.stderr
     assert rc == 0, log
     assert not sock.exists()
-    assert log.count("event=reloaded") == 1 and log.count("reload refused, the running config is kept") == 2, log
+    assert (
+        log.count("event=reloaded") == 1 and log.count("reload refused, the running config is kept") == 2
+    ), log
     assert "input.rate_hz" in log and "status.socket: cannot change on a reload" in log
     assert "Traceback" not in log
     texts = daemon.notes.texts()
     hup = [i for i, m in enumerate(texts) if "RELOADING=1" in m]
-    assert len(hup) == 3 and all(any("READY=1" in m for m in texts[i + 1:]) for i in hup)
+    assert len(hup) == 3 and all(any("READY=1" in m for m in texts[i + 1 :]) for i in hup)
 
 
 def test_issue_baudrate_fault_is_loud_and_non_zero(short_dir, pty):
@@ -147,8 +156,12 @@ def test_issue_baudrate_fault_is_loud_and_non_zero(short_dir, pty):
     process non-zero with the cause in the log: the config checks the range, so it is 78
     naming input.baudrate (the crash path it used to take, 70 with the traceback, is covered
     by the injected faults above)."""
-    cfg = fog_config(short_dir, pty.path, channel=f"sv-{uuid.uuid4().hex[:8]}",
-                     input_extra="baudrate = 9223372036854775807")
+    cfg = fog_config(
+        short_dir,
+        pty.path,
+        channel=f"sv-{uuid.uuid4().hex[:8]}",
+        input_extra="baudrate = 9223372036854775807",
+    )
     daemon = DaemonProc(cfg, short_dir)
     try:
         rc = daemon.wait(timeout_s=15.0)

@@ -19,17 +19,25 @@ import pytest
 pytest.importorskip("nmea2000.decoder")
 
 from gyroservice.config import load_config
-from tests.helpers.harness import DaemonThread, HeadingListener, PtyLink, PortAdapter, angle_diff_deg, write_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit
+from tests.helpers.harness import (
+    DaemonThread,
+    HeadingListener,
+    PortAdapter,
+    PtyLink,
+    angle_diff_deg,
+    write_config,
+)
 
 RATE = 200.0
 DURATION = 20.0  # alignment window, s of data
 SPEED = 20.0
 TRUE = (0.8, -1.2, 147.5)  # roll, pitch, heading deg
 QUANT_DEG = math.degrees(1e-4)  # 127250 heading resolution
+
 
 @pytest.fixture
 def rig(low_noise_dir):
@@ -41,9 +49,19 @@ def rig(low_noise_dir):
     tmp = low_noise_dir  # short path: AF_UNIX limit
     link = PtyLink(str(tmp / "ttyKVH"))
     channel = f"e2e-{uuid.uuid4().hex[:8]}"
-    cfg = load_config(write_config(tmp, driver="kvh1750", url=link.path, rate_hz=RATE, channel=channel,
-                                   duration_s=DURATION, sensor="lownoise.toml", level="WARNING",
-                                   extra='[input.kvh1750]\nformat = "A"\n'))
+    cfg = load_config(
+        write_config(
+            tmp,
+            driver="kvh1750",
+            url=link.path,
+            rate_hz=RATE,
+            channel=channel,
+            duration_s=DURATION,
+            sensor="lownoise.toml",
+            level="WARNING",
+            extra='[input.kvh1750]\nformat = "A"\n',
+        )
+    )
     listener = HeadingListener(channel)
     daemon = DaemonThread(cfg)
     # pyserial flushes the tty's input on open: bytes sent before that are lost (counted frames go missing)
@@ -75,9 +93,14 @@ class Sender:
         self.error = None
         if data is None:
             blocks = simulate_static(pose(), errors(cfg), RATE, 3600.0, seed=seed, block_s=0.1)
-            target = lambda: emit(blocks, "kvh1750", RATE, port=PortAdapter(link), speed=SPEED, stop=self.stop)  # noqa: E731
+
+            def target() -> None:
+                emit(blocks, "kvh1750", RATE, port=PortAdapter(link), speed=SPEED, stop=self.stop)
         else:
-            target = lambda: self._raw(link, data)  # noqa: E731
+
+            def target() -> None:
+                self._raw(link, data)
+
         self.t = threading.Thread(target=self._wrap(target), daemon=True)
         self.t.start()
 
@@ -87,6 +110,7 @@ class Sender:
                 fn()
             except OSError as exc:  # pty closed under us (replug)
                 self.error = exc
+
         return run
 
     def _raw(self, link, data, frame=36):
@@ -99,7 +123,7 @@ class Sender:
             dt = due - time.monotonic()
             if dt > 0:
                 time.sleep(dt)
-            link.write(data[k:k + per])
+            link.write(data[k : k + per])
 
     def halt(self):
         self.stop.set()
@@ -237,7 +261,9 @@ def test_input_silence_restarts_the_alignment(rig):
     s = Sender(cfg, link, seed=2)
     try:
         deadline = time.monotonic() + 10.0
-        while time.monotonic() < deadline and "silent" not in str(daemon.service.status_dict()["last_restart_reason"]):
+        while time.monotonic() < deadline and "silent" not in str(
+            daemon.service.status_dict()["last_restart_reason"]
+        ):
             time.sleep(0.01)
         st = daemon.service.status_dict()
         assert "silent" in str(st["last_restart_reason"])

@@ -23,14 +23,13 @@ import pytest
 
 pytest.importorskip("nmea2000.decoder")
 
-from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth  # noqa: E402
-from tests.test_e2e_sway_pty import Listener, _feed_to  # noqa: E402
-
-from tests.helpers.harness import DaemonThread, PtyLink, write_config  # noqa: E402
-from gyroservice.config import load_config  # noqa: E402
-from gyroservice.config.profiles import save_sensor_profile  # noqa: E402
-from gyroservice.drivers import make_driver  # noqa: E402
-from gyroservice.samples import ImuBlock  # noqa: E402
+from gyroservice.config import load_config
+from gyroservice.config.profiles import save_sensor_profile
+from gyroservice.drivers import make_driver
+from gyroservice.samples import ImuBlock
+from tests.helpers.harness import DaemonThread, PtyLink, write_config
+from tests.helpers.voyage import draw_errors, fog_class_profile, noisy_blocks, ship_truth
+from tests.test_e2e_sway_pty import Listener, _feed_to
 
 RATE = 1000.0
 FRAME = 36  # KVH 1750 Format A
@@ -58,20 +57,45 @@ def nav_rig(d, *, interface: str = "virtual", channel: str | None = None, t_end_
 
     @contextlib.contextmanager
     def rig():
-        tr = ship_truth(RATE, t_end_s, start_s=40.0, speed_up_s=15.0, turns=TURNS, turn_rate_dps=6.0,
-                        roll_deg=0.0, pitch_deg=0.0)
+        tr = ship_truth(
+            RATE,
+            t_end_s,
+            start_s=40.0,
+            speed_up_s=15.0,
+            turns=TURNS,
+            turn_rate_dps=6.0,
+            roll_deg=0.0,
+            pitch_deg=0.0,
+        )
         prof = fog_class_profile(RATE)
         save_sensor_profile(prof, d / "fogclass.toml")
-        b = ImuBlock.concat(list(noisy_blocks(tr, draw_errors(prof, np.random.default_rng(5)), 5, block_s=5.0)))
+        b = ImuBlock.concat(
+            list(noisy_blocks(tr, draw_errors(prof, np.random.default_rng(5)), 5, block_s=5.0))
+        )
         data = make_driver("kvh1750", RATE, {}).encode(b)
         link = PtyLink(str(d / "ttyKVH"))
         ch = channel or f"e2e-nav-{uuid.uuid4().hex[:8]}"
-        extra = '[input.kvh1750]\nformat = "A"\n\n[aiding]\nlost_after_s = 5.0\n[aiding.nmea2000]\nenabled = true\n'
-        cfg_path = write_config(d, driver="kvh1750", url=link.path, rate_hz=RATE, channel=ch,
-                                duration_s=ALIGN_S, sensor=str(d / "fogclass.toml"), level="WARNING", extra=extra)
-        cfg_path.write_text(cfg_path.read_text().replace("longitude_deg = 7.0", "longitude_deg = 10.0")
-                            .replace("height_m = 100.0", "height_m = 0.0")
-                            .replace('interface = "virtual"', f'interface = "{interface}"'))
+        extra = (
+            '[input.kvh1750]\nformat = "A"\n\n[aiding]\nlost_after_s = 5.0\n[aiding.nmea2000]\nenabled '
+            "= true\n"
+        )
+        cfg_path = write_config(
+            d,
+            driver="kvh1750",
+            url=link.path,
+            rate_hz=RATE,
+            channel=ch,
+            duration_s=ALIGN_S,
+            sensor=str(d / "fogclass.toml"),
+            level="WARNING",
+            extra=extra,
+        )
+        cfg_path.write_text(
+            cfg_path.read_text()
+            .replace("longitude_deg = 7.0", "longitude_deg = 10.0")
+            .replace("height_m = 100.0", "height_m = 0.0")
+            .replace('interface = "virtual"', f'interface = "{interface}"')
+        )
         cfg = load_config(cfg_path)
         listener = Listener(ch, interface)
         daemon = DaemonThread(cfg)
@@ -115,7 +139,9 @@ def run_under_way(tr, data, link, listener, daemon, t_end_s: float = T_END):
     n = np.array([r[0] for r in rows])
     err = (np.array([r[1] for r in rows]) - tr.rph_rad[n, 2] + math.pi) % (2 * math.pi) - math.pi
     sig = np.array([r[2] for r in rows])
-    print("e2e nav: max |err|/sigma", (np.abs(err) / sig).max(), "max |err| deg", np.degrees(np.abs(err)).max())
+    print(
+        "e2e nav: max |err|/sigma", (np.abs(err) / sig).max(), "max |err| deg", np.degrees(np.abs(err)).max()
+    )
     assert np.all(np.abs(err) <= 3 * sig + LSB_RAD), (np.abs(err) / sig).max()
     in_turns = np.abs(tr.heading_rate_rad_s[n]) > math.radians(1.0)
     assert in_turns.sum() >= 15  # the turns were checked (36 checkpoints above 1 deg/s in 130 s, 22 in 95 s)

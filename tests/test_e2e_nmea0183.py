@@ -31,11 +31,11 @@ import numpy as np
 import pytest
 
 from gyroservice.config import load_config
-from tests.helpers.harness import DaemonThread, PtyLink, PortAdapter, angle_diff_deg, write_config
 from gyroservice.earth import Site
-from gyroservice.wire.nmea0183 import parse_sentence
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.sim.stream import emit
+from gyroservice.wire.nmea0183 import parse_sentence
+from tests.helpers.harness import DaemonThread, PortAdapter, PtyLink, angle_diff_deg, write_config
 
 try:  # an independent parser, when available (not a dependency of the project)
     import pynmea2
@@ -150,8 +150,7 @@ class Sender:
         pose = Pose(Site.from_deg(45.0, 7.0, 100.0), *np.radians(TRUE))
         errors = ImuErrors.from_profile(cfg.sensor_profile, None)  # noise only: the truth is the pose
         blocks = simulate_static(pose, errors, RATE, 3600.0, seed=seed, block_s=0.1)
-        self._t = threading.Thread(
-            target=self._run, args=(blocks, link), name="kvh-sender", daemon=True)
+        self._t = threading.Thread(target=self._run, args=(blocks, link), name="kvh-sender", daemon=True)
         self._t.start()
 
     def _run(self, blocks, link) -> None:
@@ -182,7 +181,7 @@ def parse(line: bytes) -> list[str]:
     text = line.decode("ascii")
     assert parse_sentence(text) == fields, text
     if pynmea2 is not None:
-        assert pynmea2.NMEASentence.checksum(text[1:text.rindex("*")]) == int(text[-2:], 16), text
+        assert pynmea2.NMEASentence.checksum(text[1 : text.rindex("*")]) == int(text[-2:], 16), text
         try:
             msg = pynmea2.parse(text)  # raises ChecksumError on a mismatch
         except pynmea2.SentenceTypeError:  # a sentence type this pynmea2 does not know
@@ -206,9 +205,19 @@ def rig(low_noise_dir):
         f'[output.nmea0183]\nenabled = true\nurl = "{out_path}"\nbaudrate = {BAUD_0183}\n'
         f'rate_hz = {RATE_0183}\ntalker = "HE"\n'
     )
-    cfg = load_config(write_config(tmp, driver="kvh1750", url=link.path, rate_hz=RATE, channel=channel,
-                                   duration_s=DURATION, sensor="lownoise.toml", level="WARNING",
-                                   extra=extra))
+    cfg = load_config(
+        write_config(
+            tmp,
+            driver="kvh1750",
+            url=link.path,
+            rate_hz=RATE,
+            channel=channel,
+            duration_s=DURATION,
+            sensor="lownoise.toml",
+            level="WARNING",
+            extra=extra,
+        )
+    )
     assert cfg.output.nmea0183.enabled and cfg.output.nmea0183.url == out_path
     reader = NmeaReader(out_master)  # before the daemon: every byte it writes is seen
     daemon = DaemonThread(cfg)
@@ -237,13 +246,15 @@ def test_nmea0183_sentences_end_to_end(rig):
     t_start = time.monotonic()
 
     # ---- no input yet: the writer already runs, with n/a fields
-    assert reader.wait(lambda ls: len(_ths(ls)) >= 3, timeout_s=3.0), \
+    assert reader.wait(lambda ls: len(_ths(ls)) >= 3, timeout_s=3.0), (
         f"no NMEA 0183 output from the daemon: {reader.snapshot()!r}"
+    )
 
     sender = Sender(cfg, link)
     try:
-        assert reader.wait(lambda ls: len(_valid_ths(ls)) >= 1, timeout_s=15.0), \
+        assert reader.wait(lambda ls: len(_valid_ths(ls)) >= 1, timeout_s=15.0), (
             f"no valid THS; status {daemon.service.status_dict()}; last lines {reader.snapshot()[-6:]!r}"
+        )
         t_first_valid = _valid_ths(reader.snapshot())[0][0]
         # ---- rate window, with data still flowing (the heading goes stale without it)
         t_win0 = t_first_valid + 0.3
@@ -257,8 +268,10 @@ def test_nmea0183_sentences_end_to_end(rig):
 
     # ---- input stops: the heading is withdrawn once the last update is stale
     stale_by = t_halt + STALE_AFTER_S + 1.5
-    assert reader.wait(lambda ls: any(t > t_halt and ln.startswith(b"$HETHS,,V*") for t, ln in ls),
-                       timeout_s=stale_by - time.monotonic()), "heading still valid after the input stopped"
+    assert reader.wait(
+        lambda ls: any(t > t_halt and ln.startswith(b"$HETHS,,V*") for t, ln in ls),
+        timeout_s=stale_by - time.monotonic(),
+    ), "heading still valid after the input stopped"
 
     # ---- clean shutdown, and the port goes quiet
     assert daemon.stop() == 0
@@ -283,8 +296,10 @@ def test_nmea0183_sentences_end_to_end(rig):
     kinds = [f[0] for _, f in parsed]
     n_cycles = len(kinds) // 3
     assert kinds == ["HETHS", "HEHDT", "HEROT"] * n_cycles, f"sentence order: {kinds[:12]} ..."
-    cycles = [(parsed[3 * k][0], parsed[3 * k][1], parsed[3 * k + 1][1], parsed[3 * k + 2][1])
-              for k in range(n_cycles)]
+    cycles = [
+        (parsed[3 * k][0], parsed[3 * k][1], parsed[3 * k + 1][1], parsed[3 * k + 2][1])
+        for k in range(n_cycles)
+    ]
     for _, ths, hdt, rot in cycles:
         assert len(ths) == 3 and len(hdt) == 3 and len(rot) == 3, (ths, hdt, rot)
         assert ths[2] in ("A", "V") and hdt[2] == "T" and rot[2] in ("A", "V"), (ths, hdt, rot)
@@ -307,23 +322,27 @@ def test_nmea0183_sentences_end_to_end(rig):
 
     # ---- aligned, input flowing: valid and accurate
     aligned = [c for c in cycles if t_first_valid <= c[0] <= t_halt]
-    assert aligned and all(c[1][2] == "A" for c in aligned), \
+    assert aligned and all(c[1][2] == "A" for c in aligned), (
         f"heading not valid throughout the aligned run: {[c[1] for c in aligned if c[1][2] != 'A'][:3]}"
+    )
     sigmas = [s for t, state, _, s in status if state == "ALIGNED" and t <= t_halt]
     assert sigmas and all(s is not None and 0 < s < 1.0 for s in sigmas), sigmas[:5]
-    assert st_aligned["state"] == "ALIGNED" and st_aligned["rejects"] == {} and st_aligned["motion_events"] == 0
+    assert (
+        st_aligned["state"] == "ALIGNED" and st_aligned["rejects"] == {} and st_aligned["motion_events"] == 0
+    )
     tol = 4 * max(sigmas) + PRINT_RES_DEG
     daemon_headings = {h for t, state, h, _ in status if state == "ALIGNED" and t <= t_halt}
     errs, rots = [], []
-    for _, ths, hdt, rot in aligned:
+    for _, ths, _hdt, rot in aligned:
         h = float(ths[1])
         assert 0.0 <= h < 360.0 and len(ths[1].split(".")[1]) == 1, ths
         err = angle_diff_deg(h, TRUE[2])
         errs.append(err)
         assert abs(err) <= tol, f"THS {h} vs true {TRUE[2]}: error {err:+.3f} deg > {tol:.3f} (4 sigma + 0.1)"
         # the value the daemon reports, printed to 0.1 deg (not some other or older solution)
-        assert any(abs(angle_diff_deg(h, d)) <= PRINT_RES_DEG / 2 + 1e-6 for d in daemon_headings), \
+        assert any(abs(angle_diff_deg(h, d)) <= PRINT_RES_DEG / 2 + 1e-6 for d in daemon_headings), (
             f"THS {h} is none of the daemon's headings {sorted(daemon_headings)}"
+        )
         rots.append(None if rot[1] == "" else float(rot[1]))
     # ROT: valid from the first aligned cycle on (the block that completes the alignment
     # gets its rate with the attitude just found)
@@ -337,18 +356,25 @@ def test_nmea0183_sentences_end_to_end(rig):
     assert abs(len(in_win) - expected) <= 2, f"{len(in_win)} THS in {RATE_WINDOW_S} s, expected {expected:g}"
     span = [c[0] for c in aligned]
     rate = (len(span) - 1) / (span[-1] - span[0])
-    assert rate == pytest.approx(RATE_0183, rel=0.1), f"THS rate {rate:.2f} Hz over {span[-1] - span[0]:.1f} s"
+    assert rate == pytest.approx(RATE_0183, rel=0.1), (
+        f"THS rate {rate:.2f} Hz over {span[-1] - span[0]:.1f} s"
+    )
     gaps = np.diff([c[0] for c in cycles])
     assert gaps.max() < 3 / RATE_0183, f"a {gaps.max():.2f} s gap between cycles"
 
     # after the input stopped: n/a once stale, and never valid again
     t_stale = next(c[0] for c in cycles if c[0] > t_halt and c[1][2] == "V")
     assert all(c[1][2] == "V" for c in cycles if c[0] >= t_stale)
-    assert t_stale - t_halt <= STALE_AFTER_S + 1.0, f"heading withdrawn {t_stale - t_halt:.2f} s after input stopped"
+    assert t_stale - t_halt <= STALE_AFTER_S + 1.0, (
+        f"heading withdrawn {t_stale - t_halt:.2f} s after input stopped"
+    )
 
-    print(f"\nNMEA 0183 e2e: {n_cycles} cycles in {t_end - t_start:.1f} s; {len(before)} n/a before aligned "
-          f"({n_before_aligning} while ALIGNING); {len(aligned)} valid; {len(in_win)} THS in {RATE_WINDOW_S:g} s "
-          f"(rate {rate:.3f} Hz over {span[-1] - span[0]:.2f} s, max gap {gaps.max():.3f} s); "
-          f"heading err {min(errs):+.3f}..{max(errs):+.3f} deg, sigma {min(sigmas):.4f}..{max(sigmas):.4f} "
-          f"deg, tol {tol:.3f}; ROT {sorted(set(rots))}; "
-          f"stale after {t_stale - t_halt:.2f} s")
+    print(
+        f"\nNMEA 0183 e2e: {n_cycles} cycles in {t_end - t_start:.1f} s; {len(before)} n/a before aligned "
+        f"({n_before_aligning} while ALIGNING); {len(aligned)} valid; "
+        f"{len(in_win)} THS in {RATE_WINDOW_S:g} s "
+        f"(rate {rate:.3f} Hz over {span[-1] - span[0]:.2f} s, max gap {gaps.max():.3f} s); "
+        f"heading err {min(errs):+.3f}..{max(errs):+.3f} deg, sigma {min(sigmas):.4f}..{max(sigmas):.4f} "
+        f"deg, tol {tol:.3f}; ROT {sorted(set(rots))}; "
+        f"stale after {t_stale - t_halt:.2f} s"
+    )

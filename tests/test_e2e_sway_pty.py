@@ -23,13 +23,13 @@ import pytest
 
 pytest.importorskip("nmea2000.decoder")
 
-from tests.helpers.harness import DaemonThread, PtyLink, write_config
 from gyroservice.attitude import attitude_error_ned, dcm_bn_from_euler
 from gyroservice.cli import main
 from gyroservice.config import load_config
 from gyroservice.drivers import make_driver
 from gyroservice.earth import OMEGA_IE_RAD_S, Site
 from gyroservice.sim.trajectory import Trajectory, named_motion
+from tests.helpers.harness import DaemonThread, PtyLink, write_config
 
 RATE = 1000.0
 FRAME = 36  # KVH 1750 Format A
@@ -62,7 +62,9 @@ def sway_bound_rad(profile, T_s: float) -> float:
     sqrt((ARW / (W cos L sqrt T))^2 + 12 VRW^2 / ((g W cos L)^2 T^3))."""
     w = OMEGA_IE_RAD_S * math.cos(SITE.latitude_rad)
     still = profile.gyro_arw_rad_sqrt_s / (w * math.sqrt(T_s))
-    return math.sqrt(still**2 + 12 * profile.accel_vrw_mps_sqrt_s**2 / ((SITE.gravity_mps2 * w) ** 2 * T_s**3))
+    return math.sqrt(
+        still**2 + 12 * profile.accel_vrw_mps_sqrt_s**2 / ((SITE.gravity_mps2 * w) ** 2 * T_s**3)
+    )
 
 
 def tilt_tolerance_rad(profile, T_s: float) -> float:
@@ -109,8 +111,13 @@ class Listener:
 
         t0 = time.monotonic()
         # priority 6, PGN 59904 (PDU1: PF 0xEA, PS = global 0xFF), source 0x42; data: PGN, LE
-        self.bus.send(can.Message(arbitration_id=(6 << 26) | (0xEA << 16) | (0xFF << 8) | 0x42,
-                                  data=pgn.to_bytes(3, "little"), is_extended_id=True))
+        self.bus.send(
+            can.Message(
+                arbitration_id=(6 << 26) | (0xEA << 16) | (0xFF << 8) | 0x42,
+                data=pgn.to_bytes(3, "little"),
+                is_extended_id=True,
+            )
+        )
         end = t0 + timeout_s
         while time.monotonic() < end:
             for t, p, fields in list(self.got):
@@ -129,9 +136,34 @@ def test_simulate_emits_swaying_kvh1750_delta_angle_frames(tmp_path):
     """``simulate --motion quay --format kvh1750 --driver-option gyro_output=delta``: the
     frames carry the trajectory's delta angles (float32 on the wire)."""
     out = tmp_path / "q.bin"
-    assert main(["simulate", "--motion", "quay", "--format", "kvh1750", "--rate", "1000", "--duration", "3",
-                 "--sensor", "none", "--lat", "45", "--heading", "212", "--speed", "0",
-                 "--driver-option", "gyro_output=delta", "-o", str(out)]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--motion",
+                "quay",
+                "--format",
+                "kvh1750",
+                "--rate",
+                "1000",
+                "--duration",
+                "3",
+                "--sensor",
+                "none",
+                "--lat",
+                "45",
+                "--heading",
+                "212",
+                "--speed",
+                "0",
+                "--driver-option",
+                "gyro_output=delta",
+                "-o",
+                str(out),
+            ]
+        )
+        == 0
+    )
     data = out.read_bytes()
     assert len(data) == 3000 * FRAME
     delta = make_driver("kvh1750", RATE, {"gyro_output": "delta"}).feed(data)
@@ -146,17 +178,63 @@ def _rig(d, method: str, extra: str):
     (d / "kvh-white.toml").write_text(PROFILE)
     cap = d / "cap.bin"
     roll, pitch, heading = POSE_DEG
-    assert main(["simulate", "--motion", "quay", "--format", "kvh1750", "--rate", "1000", "--duration", str(T_END),
-                 "--sensor", str(d / "kvh-white.toml"), "--no-bias", "--seed", "11", "--lat", "45", "--lon", "7",
-                 "--height", "100", "--roll", str(roll), "--pitch", str(pitch), "--heading", str(heading),
-                 "--speed", "0", "--driver-option", "gyro_output=delta", "-o", str(cap)]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "--motion",
+                "quay",
+                "--format",
+                "kvh1750",
+                "--rate",
+                "1000",
+                "--duration",
+                str(T_END),
+                "--sensor",
+                str(d / "kvh-white.toml"),
+                "--no-bias",
+                "--seed",
+                "11",
+                "--lat",
+                "45",
+                "--lon",
+                "7",
+                "--height",
+                "100",
+                "--roll",
+                str(roll),
+                "--pitch",
+                str(pitch),
+                "--heading",
+                str(heading),
+                "--speed",
+                "0",
+                "--driver-option",
+                "gyro_output=delta",
+                "-o",
+                str(cap),
+            ]
+        )
+        == 0
+    )
     link = PtyLink(str(d / "ttyKVH"))
     channel = f"e2e-sway-{uuid.uuid4().hex[:8]}"
-    cfg_path = write_config(d, driver="kvh1750", url=link.path, rate_hz=RATE, channel=channel,
-                            duration_s=DURATION_S, sensor=str(d / "kvh-white.toml"), level="WARNING",
-                            extra='[input.kvh1750]\nformat = "A"\ngyro_output = "delta"\n' + extra)
-    cfg_path.write_text(cfg_path.read_text().replace('method = "differential"', f'method = "{method}"')
-                        .replace("tf_s = 0.05\n", ""))
+    cfg_path = write_config(
+        d,
+        driver="kvh1750",
+        url=link.path,
+        rate_hz=RATE,
+        channel=channel,
+        duration_s=DURATION_S,
+        sensor=str(d / "kvh-white.toml"),
+        level="WARNING",
+        extra='[input.kvh1750]\nformat = "A"\ngyro_output = "delta"\n' + extra,
+    )
+    cfg_path.write_text(
+        cfg_path.read_text()
+        .replace('method = "differential"', f'method = "{method}"')
+        .replace("tf_s = 0.05\n", "")
+    )
     cfg = load_config(cfg_path)
     listener = Listener(channel)
     daemon = DaemonThread(cfg)
@@ -197,7 +275,7 @@ def _feed_to(link, daemon, data: bytes, sent: int, upto: int, step: int = int(RA
     while sent < upto:
         nxt = min(upto, sent + step)
         # from a thread: a daemon that stopped reading must fail the test, not block the write
-        w = threading.Thread(target=link.write, args=(data[sent * FRAME:nxt * FRAME],), daemon=True)
+        w = threading.Thread(target=link.write, args=(data[sent * FRAME : nxt * FRAME],), daemon=True)
         w.start()
         end = time.monotonic() + 10.0
         while daemon.service.status_dict()["samples"] < nxt:

@@ -54,7 +54,7 @@ class Gpsd:
         self.master, self.slave = os.openpty()
         tty.setraw(self.slave)
         self.port = free_port()
-        self.log = open(tmp / "gpsd.log", "wb")  # noqa: SIM115 - gpsd's output until stop()
+        self.log = open(tmp / "gpsd.log", "wb")
         # -N foreground, -n open the device now, -b read-only (no probe strings to the
         # "GPS"), -S port; no -G: listens on loopback only
         self.proc = subprocess.Popen(

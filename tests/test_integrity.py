@@ -9,58 +9,69 @@ import math
 
 import pytest
 
-from tests.helpers.harness import write_config
-from gyroservice.config import load_config
+from gyroservice.config import ConfigError, load_config
 from gyroservice.daemon.service import GyroService
-from gyroservice.engine.pipeline import ALIGNED
 from gyroservice.earth import Site
-from gyroservice.wire import nmea2000 as n2k
-from gyroservice.config import ConfigError
-from gyroservice.snapshot import Snapshot
+from gyroservice.engine.pipeline import ALIGNED
 from gyroservice.integrity import IntegrityRule, Verdict
 from gyroservice.output.publisher import Nmea0183Writer
-from gyroservice.state import DaemonState
-from gyroservice.wire.nmea0183 import THS_MODE, parse_sentence, ths
 from gyroservice.sim import ImuErrors, Pose, simulate_static
+from gyroservice.snapshot import Snapshot
+from gyroservice.state import DaemonState
+from gyroservice.wire import nmea2000 as n2k
+from gyroservice.wire.nmea0183 import THS_MODE, parse_sentence, ths
+from tests.helpers.harness import write_config
 
 LIMIT = math.radians(0.5)
 RULE = IntegrityRule(LIMIT, aiding_lost_after_s=10.0)
 S = DaemonState
 
 
-@pytest.mark.parametrize("state, heading, sigma, age_s, verdict", [
-    (S.ALIGNED, 1.0, math.radians(0.1), None, Verdict.VALID),
-    (S.ALIGNED, 1.0, None, None, Verdict.VALID),  # an unknown sigma alone does not degrade the heading
-    (S.ALIGNED, 1.0, math.radians(0.6), None, Verdict.ESTIMATED),
-    (S.NAVIGATING, 1.0, math.radians(0.1), 10.5, Verdict.ESTIMATED),  # aiding lost
-    (S.NAVIGATING, 1.0, math.radians(0.1), 9.5, Verdict.VALID),
-    (S.DEGRADED, 1.0, math.radians(0.1), None, Verdict.ESTIMATED),  # the navigator's own verdict
-    (S.ALIGNED, None, math.radians(0.1), 20.0, Verdict.INVALID),
-    (S.ALIGNED, math.nan, None, None, Verdict.INVALID),
-    (S.MOTION, 1.0, math.radians(0.1), None, Verdict.INVALID),  # a state that carries no heading
-    (S.ALIGNING, 1.0, None, None, Verdict.INVALID),
-    (S.FAULT, 1.0, None, None, Verdict.INVALID),
-    (S.WAITING_STATIONARY, 1.0, None, None, Verdict.INVALID),
-])
+@pytest.mark.parametrize(
+    "state, heading, sigma, age_s, verdict",
+    [
+        (S.ALIGNED, 1.0, math.radians(0.1), None, Verdict.VALID),
+        (S.ALIGNED, 1.0, None, None, Verdict.VALID),  # an unknown sigma alone does not degrade the heading
+        (S.ALIGNED, 1.0, math.radians(0.6), None, Verdict.ESTIMATED),
+        (S.NAVIGATING, 1.0, math.radians(0.1), 10.5, Verdict.ESTIMATED),  # aiding lost
+        (S.NAVIGATING, 1.0, math.radians(0.1), 9.5, Verdict.VALID),
+        (S.DEGRADED, 1.0, math.radians(0.1), None, Verdict.ESTIMATED),  # the navigator's own verdict
+        (S.ALIGNED, None, math.radians(0.1), 20.0, Verdict.INVALID),
+        (S.ALIGNED, math.nan, None, None, Verdict.INVALID),
+        (S.MOTION, 1.0, math.radians(0.1), None, Verdict.INVALID),  # a state that carries no heading
+        (S.ALIGNING, 1.0, None, None, Verdict.INVALID),
+        (S.FAULT, 1.0, None, None, Verdict.INVALID),
+        (S.WAITING_STATIONARY, 1.0, None, None, Verdict.INVALID),
+    ],
+)
 def test_rule(state, heading, sigma, age_s, verdict):
     got = RULE.judge(state, heading, sigma, age_s, "the state's reason")
     assert got.verdict is verdict
     assert (got.reason is not None) == (verdict is Verdict.ESTIMATED)
     assert got.heading_out == (verdict is not Verdict.INVALID)
-    assert THS_MODE[got.verdict] == {Verdict.VALID: "A", Verdict.ESTIMATED: "E", Verdict.INVALID: "V"}[verdict]
+    assert (
+        THS_MODE[got.verdict] == {Verdict.VALID: "A", Verdict.ESTIMATED: "E", Verdict.INVALID: "V"}[verdict]
+    )
 
 
 def test_rule_reasons():
     assert RULE.judge(S.ALIGNED, 1.0, math.radians(0.6)).reason == "heading sigma 0.6 deg above 0.5 deg"
     assert RULE.judge(S.ALIGNED, 1.0, None, 11.0).reason == "aiding lost"
     assert RULE.judge(S.DEGRADED, 1.0, None, None, "aiding lost (12 s without a record)").reason == (
-        "aiding lost (12 s without a record)")
+        "aiding lost (12 s without a record)"
+    )
     # without aiding configured its age does not count
     assert IntegrityRule(LIMIT).judge(S.ALIGNED, 1.0, None, 1e6).verdict is Verdict.VALID
 
 
-@pytest.mark.parametrize("kwargs", [dict(sigma_limit_rad=0.0), dict(sigma_limit_rad=math.nan),
-                                    dict(sigma_limit_rad=LIMIT, aiding_lost_after_s=-1.0)])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        dict(sigma_limit_rad=0.0),
+        dict(sigma_limit_rad=math.nan),
+        dict(sigma_limit_rad=LIMIT, aiding_lost_after_s=-1.0),
+    ],
+)
 def test_rule_refuses_bad_limits(kwargs):
     with pytest.raises(ValueError):
         IntegrityRule(**kwargs)
@@ -72,8 +83,16 @@ def test_rule_refuses_a_state_name():
 
 
 def test_one_limit_the_old_key_is_refused(tmp_path):
-    cfg_path = write_config(tmp_path, driver="fog100", url="/nonexistent", rate_hz=100.0, channel="integrity",
-                            duration_s=5.0, n2k_enabled=False, extra="[output.nmea0183]\nestimated_sigma_deg = 0.3\n")
+    cfg_path = write_config(
+        tmp_path,
+        driver="fog100",
+        url="/nonexistent",
+        rate_hz=100.0,
+        channel="integrity",
+        duration_s=5.0,
+        n2k_enabled=False,
+        extra="[output.nmea0183]\nestimated_sigma_deg = 0.3\n",
+    )
     with pytest.raises(ConfigError, match=r"estimated_sigma_deg: .*\[navigation\] degraded_sigma_deg"):
         load_config(cfg_path)
 
@@ -129,8 +148,16 @@ class _Writer:
 
 
 def _aligned_service(tmp_path, extra: str):
-    cfg_path = write_config(tmp_path, driver="fog100", url="/nonexistent", rate_hz=100.0, channel="integrity",
-                            duration_s=5.0, n2k_enabled=False, extra=extra)
+    cfg_path = write_config(
+        tmp_path,
+        driver="fog100",
+        url="/nonexistent",
+        rate_hz=100.0,
+        channel="integrity",
+        duration_s=5.0,
+        n2k_enabled=False,
+        extra=extra,
+    )
     cfg = load_config(cfg_path)
     writer = _Writer()
     svc = GyroService(cfg, writer0183=writer, status_socket=False, install_signals=False)
@@ -157,8 +184,9 @@ def test_sigma_limit_sets_mode_and_status(tmp_path, limit_deg, mode):
     assert f"1 sigma {math.degrees(sigma_rad):.2f}" in line and (("estimated" in line) == (mode == "E"))
     # the status PGN carries the same sigma (bytes 4-5, 1e-4 rad)
     frame = n2k.encode_gyro_status(ALIGNED, 100.0, sigma_rad, 35)
-    assert n2k.decode_gyro_status(frame.arbitration_id, frame.data).heading_sigma_rad == pytest.approx(sigma_rad,
-                                                                                                       abs=1e-4)
+    assert n2k.decode_gyro_status(frame.arbitration_id, frame.data).heading_sigma_rad == pytest.approx(
+        sigma_rad, abs=1e-4
+    )
 
 
 def test_aiding_lost_sets_estimated(tmp_path):
@@ -185,10 +213,13 @@ def test_integrity_change_logged_once_not_per_sigma_update(tmp_path, caplog):
     assert [r.ths_mode for r in first] == ["E"]
     pose = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, 1.0)
     sigmas = set()
-    for b in simulate_static(pose, ImuErrors.from_profile(svc.cfg.sensor_profile, None), 100.0, 30.0,
-                             block_s=0.5, t0_s=8.0, seed=1):
+    for b in simulate_static(
+        pose, ImuErrors.from_profile(svc.cfg.sensor_profile, None), 100.0, 30.0, block_s=0.5, t0_s=8.0, seed=1
+    ):
         svc.pipeline.process(b)
         svc.deliver()
         sigmas.add(svc.pipeline.snapshot.sigma_rad)
     assert len(sigmas) > 1  # the sigma was refined (the reason text changed) ...
-    assert [getattr(r, "ths_mode", None) for r in caplog.records if getattr(r, "event", None) == "integrity"] == ["E"]
+    assert [
+        getattr(r, "ths_mode", None) for r in caplog.records if getattr(r, "event", None) == "integrity"
+    ] == ["E"]

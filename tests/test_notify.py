@@ -35,7 +35,7 @@ def nothing_pending(sock) -> bool:
     sock.settimeout(0.05)
     try:
         sock.recv(4096)
-    except (BlockingIOError, socket.timeout):
+    except (TimeoutError, BlockingIOError):
         return True
     finally:
         sock.settimeout(2.0)
@@ -86,7 +86,7 @@ def test_abstract_namespace(monkeypatch):
 
 
 def test_noop_without_notify_socket(monkeypatch, listener):
-    path, sock = listener
+    _path, sock = listener
     monkeypatch.delenv("NOTIFY_SOCKET", raising=False)
     assert notify.ready() is False
     assert notify.status("x") is False

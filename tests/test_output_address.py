@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from gyroservice.wire import nmea2000 as n2k
 from gyroservice.output.address import AddressClaimer, ClaimState
+from gyroservice.wire import nmea2000 as n2k
 
 
 class FakeClock:
@@ -85,7 +85,7 @@ def test_lose_and_move_to_next_free_address():
 
 
 def test_lose_wraps_around_address_space():
-    c, clock = make(preferred=253)
+    c, _clock = make(preferred=253)
     c.start()
     c.on_frame(*claim_from(LOWER, 253))
     assert c.address == 0
@@ -106,7 +106,7 @@ def test_not_arbitrary_capable_cannot_claim():
 
 
 def test_cannot_claim_when_every_address_taken():
-    c, clock = make()
+    c, _clock = make()
     for addr in range(254):
         if addr != 35:
             c.on_frame(*claim_from(n2k.IsoName(unique_number=addr + 1), addr))
@@ -125,7 +125,7 @@ def test_claims_for_other_addresses_do_not_disturb():
 
 
 def test_own_echo_ignored():
-    c, clock = make()
+    c, _clock = make()
     c.start()
     assert c.on_frame(*claim_from(OURS, 35)) == []
     assert c.state is ClaimState.CLAIMING and c.address == 35
@@ -142,7 +142,7 @@ def test_answers_iso_request_for_address_claim(dest):
 
 
 def test_ignores_requests_for_others_or_other_pgns():
-    c, clock = make()
+    c, _clock = make()
     c.start()
     assert c.on_frame(*n2k.encode_iso_request(60928, source=0x50, destination=0x51)) == []
     assert c.on_frame(*n2k.encode_iso_request(126996, source=0x50)) == []
@@ -158,7 +158,7 @@ def test_cannot_claim_answers_request_from_null_address():
 
 
 def test_restart_reclaims_preferred():
-    c, clock = make()
+    c, _clock = make()
     c.start()
     c.on_frame(*claim_from(LOWER, 35))
     assert c.address != 35

@@ -7,10 +7,10 @@ import re
 import can
 import pytest
 
+from gyroservice.file_rotation import SizeBudget
 from gyroservice.output import candump as candump_files
 from gyroservice.wire import candump
 from gyroservice.wire import nmea2000 as n2k
-from gyroservice.file_rotation import SizeBudget
 
 LINE_RE = re.compile(r"^\(\d{10}\.\d{6}\) \S+ (?:[0-9A-F]{8}|[0-9A-F]{3})#(?:[0-9A-F]{2}){0,8}$")
 
@@ -18,7 +18,9 @@ LINE_RE = re.compile(r"^\(\d{10}\.\d{6}\) \S+ (?:[0-9A-F]{8}|[0-9A-F]{3})#(?:[0-
 def test_specific_line_exact():
     frame = n2k.encode_vessel_heading(1, 2.1547, 0x23)
     msg = n2k.to_can_message(frame)
-    assert candump.format_line(msg, "can0", 1700000000.0) == "(1700000000.000000) can0 09F11223#012B54FF7FFF7FFC"
+    assert (
+        candump.format_line(msg, "can0", 1700000000.0) == "(1700000000.000000) can0 09F11223#012B54FF7FFF7FFC"
+    )
 
 
 def test_format_rules():
@@ -59,13 +61,21 @@ def test_writer_and_reader_round_trip(tmp_path):
 
 def test_write_data_is_the_same_line_as_write(tmp_path):
     """The publisher's Message-free path writes exactly what write(Message) writes."""
-    frames = [n2k.encode_vessel_heading(7, 1.234, 0x23), n2k.encode_rate_of_turn(8, -0.01, 0x80),
-              n2k.encode_attitude(9, 0.1, -0.2, 0.3, 0x01), n2k.encode_address_claim(n2k.IsoName(5), 0x23),
-              n2k.CanFrame(0x1CFF0000, b""), n2k.CanFrame(0x00000001, b"\x00")]
+    frames = [
+        n2k.encode_vessel_heading(7, 1.234, 0x23),
+        n2k.encode_rate_of_turn(8, -0.01, 0x80),
+        n2k.encode_attitude(9, 0.1, -0.2, 0.3, 0x01),
+        n2k.encode_address_claim(n2k.IsoName(5), 0x23),
+        n2k.CanFrame(0x1CFF0000, b""),
+        n2k.CanFrame(0x00000001, b"\x00"),
+    ]
     times = [0.0, 1.9999996, 1700000000.123456, 12.3456789, -3.0, 99.0000004]
     a, b = tmp_path / "a.log", tmp_path / "b.log"
-    with candump_files.CandumpWriter(a, "can0") as wa, candump_files.CandumpWriter(b, "can0", autoflush=False) as wb:
-        for f, t in zip(frames, times):
+    with (
+        candump_files.CandumpWriter(a, "can0") as wa,
+        candump_files.CandumpWriter(b, "can0", autoflush=False) as wb,
+    ):
+        for f, t in zip(frames, times, strict=True):
             assert wb.write_data(f.arbitration_id, f.data, t) == wa.write(n2k.to_can_message(f), t)
         assert b.read_text() == ""  # not flushed yet
         wb.flush()

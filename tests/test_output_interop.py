@@ -13,22 +13,27 @@ Known answers come in two kinds, written as canboat's database/pgns/*.yaml sampl
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
-
 from pydantic import ValidationError
 
 from gyroservice.config import Nmea2000Config
-from gyroservice.snapshot import Snapshot
 from gyroservice.integrity import Integrity, Verdict
+from gyroservice.output.publisher import (
+    Nmea0183Writer,
+    Nmea2000Publisher,
+    default_unique_number,
+    name_from_config,
+    poll_delay_s,
+)
+from gyroservice.snapshot import Snapshot
 from gyroservice.state import DaemonState
 from gyroservice.wire import candump
 from gyroservice.wire import nmea2000 as n2k
-from gyroservice.output.publisher import (
-    Nmea0183Writer, Nmea2000Publisher, default_unique_number, name_from_config, poll_delay_s)
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
@@ -46,29 +51,46 @@ def decode(frame: n2k.CanFrame) -> dict:
 def canboat_payload(raw: str) -> bytes:
     """The data bytes of a canboat sample line ``date,prio,pgn,src,dst,len,b0,...``."""
     parts = raw.split(",")
-    return bytes(int(b, 16) for b in parts[6:6 + int(parts[5])])
+    return bytes(int(b, 16) for b in parts[6 : 6 + int(parts[5])])
 
 
 # --- canboat's samples: our encoder reproduces their bytes ------------------------------
 CANBOAT_SAMPLES = [  # (raw sample, encoder call for the values canboat expects)
-    ("2023-01-01-00:00:00.000,2,127250,14,255,8,ff,fe,79,ff,7f,76,01,fc",
-     lambda: n2k.encode_vessel_heading(0xFF, 3.1230, 14, variation_rad=0.0374)),
-    ("2023-01-01-00:00:00.000,2,127250,14,255,8,ff,59,7a,ff,7f,76,01,fc",
-     lambda: n2k.encode_vessel_heading(0xFF, 3.1321, 14, variation_rad=0.0374)),
-    ("2023-01-01-00:00:00.000,3,127251,20,255,8,00,8e,2b,00,00,ff,7f,fd",
-     lambda: n2k.encode_rate_of_turn(0, 0.00034844, 20)),
-    ("2023-01-01-00:00:00.000,3,127257,14,255,8,ff,59,7a,51,00,9f,ff,ff",
-     lambda: n2k.encode_attitude(0xFF, 3.1321, 0.0081, -0.0097, 14)),
-    ("2023-01-01-00:00:00.000,3,127257,14,255,8,ff,fe,79,59,00,a8,ff,ff",
-     lambda: n2k.encode_attitude(0xFF, 3.1230, 0.0089, -0.0088, 14)),
-    ("2023-01-01-00:00:00.000,6,60928,29,255,8,58,87,b0,2f,00,82,aa,c0",
-     lambda: n2k.encode_address_claim(n2k.IsoName(
-         unique_number=1083224, manufacturer_code=381, device_function=130, device_class=85,
-         spare=0), 29)),
+    (
+        "2023-01-01-00:00:00.000,2,127250,14,255,8,ff,fe,79,ff,7f,76,01,fc",
+        lambda: n2k.encode_vessel_heading(0xFF, 3.1230, 14, variation_rad=0.0374),
+    ),
+    (
+        "2023-01-01-00:00:00.000,2,127250,14,255,8,ff,59,7a,ff,7f,76,01,fc",
+        lambda: n2k.encode_vessel_heading(0xFF, 3.1321, 14, variation_rad=0.0374),
+    ),
+    (
+        "2023-01-01-00:00:00.000,3,127251,20,255,8,00,8e,2b,00,00,ff,7f,fd",
+        lambda: n2k.encode_rate_of_turn(0, 0.00034844, 20),
+    ),
+    (
+        "2023-01-01-00:00:00.000,3,127257,14,255,8,ff,59,7a,51,00,9f,ff,ff",
+        lambda: n2k.encode_attitude(0xFF, 3.1321, 0.0081, -0.0097, 14),
+    ),
+    (
+        "2023-01-01-00:00:00.000,3,127257,14,255,8,ff,fe,79,59,00,a8,ff,ff",
+        lambda: n2k.encode_attitude(0xFF, 3.1230, 0.0089, -0.0088, 14),
+    ),
+    (
+        "2023-01-01-00:00:00.000,6,60928,29,255,8,58,87,b0,2f,00,82,aa,c0",
+        lambda: n2k.encode_address_claim(
+            n2k.IsoName(
+                unique_number=1083224, manufacturer_code=381, device_function=130, device_class=85, spare=0
+            ),
+            29,
+        ),
+    ),
 ]
 
 
-@pytest.mark.parametrize("raw, encode", CANBOAT_SAMPLES, ids=lambda v: v.split(",")[2] if isinstance(v, str) else "")
+@pytest.mark.parametrize(
+    "raw, encode", CANBOAT_SAMPLES, ids=lambda v: v.split(",")[2] if isinstance(v, str) else ""
+)
 def test_canboat_samples_byte_exact(raw, encode):
     frame = encode()
     parts = raw.split(",")
@@ -106,8 +128,11 @@ EDGE_FRAMES = [  # (frame, field, value it must decode to)
 def test_edge_frames_decode_independently(frame, field, value):
     got = decode(frame)[field]
     assert got == pytest.approx(value, abs=1e-9)
-    lo, hi = (0.0, CANBOAT_HEADING_MAX_RAD) if field == "heading" else (-CANBOAT_ANGLE_MAX_RAD,
-                                                                        CANBOAT_ANGLE_MAX_RAD)
+    lo, hi = (
+        (0.0, CANBOAT_HEADING_MAX_RAD)
+        if field == "heading"
+        else (-CANBOAT_ANGLE_MAX_RAD, CANBOAT_ANGLE_MAX_RAD)
+    )
     assert lo <= got <= hi
 
 
@@ -137,8 +162,13 @@ def n2k_cfg(**fields) -> Nmea2000Config:
 
 
 def test_name_fields_from_config_decode_independently():
-    cfg = n2k_cfg(device_instance_lower=5, device_instance_upper=17, system_instance=9,
-                  unique_number=0x1ABCD, manufacturer_code=273)
+    cfg = n2k_cfg(
+        device_instance_lower=5,
+        device_instance_upper=17,
+        system_instance=9,
+        unique_number=0x1ABCD,
+        manufacturer_code=273,
+    )
     frame = n2k.encode_address_claim(name_from_config(cfg), 35)
     line = candump.format_data_line(frame.arbitration_id, frame.data, "can0", 1.0)
     msg = nmea2000_decoder.NMEA2000Decoder().decode(line)
@@ -162,11 +192,17 @@ def test_two_instances_on_one_machine_claim_different_names():
     assert a.unique_number == b.unique_number and a.to_int() != b.to_int()
 
 
-@pytest.mark.parametrize("key, value, limit", [
-    ("device_instance_lower", 8, "7"), ("device_instance_upper", 32, "31"),
-    ("system_instance", 16, "15"), ("unique_number", 2**21, "2097151"),
-    ("manufacturer_code", 2047, "2046"), ("device_instance_lower", -1, "7"),
-])
+@pytest.mark.parametrize(
+    "key, value, limit",
+    [
+        ("device_instance_lower", 8, "7"),
+        ("device_instance_upper", 32, "31"),
+        ("system_instance", 16, "15"),
+        ("unique_number", 2**21, "2097151"),
+        ("manufacturer_code", 2047, "2046"),
+        ("device_instance_lower", -1, "7"),
+    ],
+)
 def test_name_field_ranges_refused_with_key(key, value, limit):
     with pytest.raises(ValidationError) as err:
         n2k_cfg(**{key: value})
@@ -189,15 +225,17 @@ def test_unique_number_from_machine_id(tmp_path):
 
 # --- the 100 ms grid --------------------------------------------------------------------
 def _publisher(channel: str) -> Nmea2000Publisher:
-    return Nmea2000Publisher(channel=channel, interface="virtual", name=n2k.IsoName(unique_number=7),
-                             source_address=40)
+    return Nmea2000Publisher(
+        channel=channel, interface="virtual", name=n2k.IsoName(unique_number=7), source_address=40
+    )
 
 
 def test_poll_delay_sleeps_to_the_grid_not_a_fixed_period():
     """A poll loop that costs 3 ms per iteration and sleeps ``poll_delay_s``: every
     127250 is sent exactly on t0 + k * 100 ms (a fixed 50 ms sleep drifts by 3 ms a poll)."""
-    import can
     import uuid
+
+    import can
 
     channel = f"grid-{uuid.uuid4().hex[:8]}"
     pub = _publisher(channel)
@@ -207,7 +245,9 @@ def test_poll_delay_sleeps_to_the_grid_not_a_fixed_period():
     try:
         for _ in range(400):
             before = pub.frames_sent
-            pub.update(Snapshot(DaemonState.ALIGNED, 1.0, 0.0, 0.0, 0.0, 1.0, 100.0, 1e-3), Integrity(Verdict.VALID))
+            pub.update(
+                Snapshot(DaemonState.ALIGNED, 1.0, 0.0, 0.0, 0.0, 1.0, 100.0, 1e-3), Integrity(Verdict.VALID)
+            )
             pub.poll(now)
             while (msg := rx.recv(timeout=0.0)) is not None:
                 if n2k.parse_can_id(msg.arbitration_id).pgn == n2k.PGN_VESSEL_HEADING:
@@ -222,7 +262,7 @@ def test_poll_delay_sleeps_to_the_grid_not_a_fixed_period():
     t0 = sent_at[0]
     offsets = [(t - t0) - round((t - t0) / 0.1) * 0.1 for t in sent_at]
     assert max(abs(o) for o in offsets) < 1e-6
-    intervals = [b - a for a, b in zip(sent_at, sent_at[1:])]
+    intervals = [b - a for a, b in itertools.pairwise(sent_at)]
     assert max(abs(i - 0.1) for i in intervals) < 1e-6
 
 

@@ -9,13 +9,13 @@ import uuid
 import can
 import pytest
 
-from gyroservice.output import n2k_management as M
+from gyroservice.integrity import Integrity, Verdict
+from gyroservice.output import n2k_management as M  # noqa: N812  (short alias, used throughout)
+from gyroservice.output.publisher import Nmea2000Publisher
+from gyroservice.snapshot import Snapshot
+from gyroservice.state import DaemonState
 from gyroservice.wire import nmea2000 as n2k
 from gyroservice.wire.candump import format_data_line
-from gyroservice.integrity import Integrity, Verdict
-from gyroservice.snapshot import Snapshot
-from gyroservice.output.publisher import Nmea2000Publisher
-from gyroservice.state import DaemonState
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
@@ -59,7 +59,11 @@ def test_product_information_decodes_independently():
     f = fields(msg)
     assert msg.PGN == 126996 and msg.source == SA
     assert (f["modelId"], f["softwareVersionCode"], f["modelVersion"], f["modelSerialCode"]) == (
-        info.model_id, info.software_version, "KVH 1750 / kvh1750", "00108A")
+        info.model_id,
+        info.software_version,
+        "KVH 1750 / kvh1750",
+        "00108A",
+    )
     assert f["productCode"] == 1234 and f["nmea2000Version"] == pytest.approx(2.1)
     assert f["certificationLevel"] is None and f["loadEquivalency"] == 0  # not certified, host-powered
 
@@ -71,7 +75,9 @@ def test_long_and_non_ascii_text_is_cut_and_replaced():
 
 
 def test_pgn_lists_and_nak_decode_independently():
-    r = M.RequestResponder(M.ProductInfo(), transmit_pgns=[127250, 127251, 65420], receive_pgns=[59904, 60928])
+    r = M.RequestResponder(
+        M.ProductInfo(), transmit_pgns=[127250, 127251, 65420], receive_pgns=[59904, 60928]
+    )
     msgs = decode_all(r.respond(M.PGN_PGN_LIST, PEER, True, SA))
     assert [fields(m)["functionCode"] for m in msgs] == ["Transmit PGN list", "Receive PGN list"]
     lists = [[x["pgn"].value for x in fields(m)["##list##"]] for m in msgs]
@@ -92,12 +98,15 @@ def test_fast_packet_sequence_steps_per_message():
 @pytest.fixture
 def bus():
     channel = f"mgmt-{uuid.uuid4().hex[:8]}"
-    pub = Nmea2000Publisher(channel=channel, interface="virtual", source_address=SA,
-                            name=n2k.IsoName(unique_number=0x1092))
+    pub = Nmea2000Publisher(
+        channel=channel, interface="virtual", source_address=SA, name=n2k.IsoName(unique_number=0x1092)
+    )
     peer = can.Bus(interface="virtual", channel=channel)
     t = 0.0
     while t < 0.5:  # claim the address, settle
-        pub.update(Snapshot(DaemonState.ALIGNED, 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.001), Integrity(Verdict.VALID))
+        pub.update(
+            Snapshot(DaemonState.ALIGNED, 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.001), Integrity(Verdict.VALID)
+        )
         pub.poll(t)
         t += 0.01
     while peer.recv(0.0) is not None:
@@ -150,14 +159,23 @@ def test_the_receive_list_names_the_aiding_pgns_when_aiding_reads_this_bus(tmp_p
     """126464 Receive: with [aiding.nmea2000] enabled the aiding reader takes 129026,
     129025, 129029 and 128259 from the output's bus, and the list says so (as well as the
     publisher's own 59904 and 60928); without it, only those two."""
-    from tests.helpers.harness import write_config
     from gyroservice.config import load_config
     from gyroservice.output.publisher import publisher_from_config
+    from tests.helpers.harness import write_config
 
     channel = f"mgmt-{uuid.uuid4().hex[:8]}"
     extra = "[aiding.nmea2000]\nenabled = true\n" if aiding else ""
-    cfg = load_config(write_config(tmp_path, driver="fog100", url="/dev/null", rate_hz=100.0, channel=channel,
-                                   duration_s=30.0, extra=extra))
+    cfg = load_config(
+        write_config(
+            tmp_path,
+            driver="fog100",
+            url="/dev/null",
+            rate_hz=100.0,
+            channel=channel,
+            duration_s=30.0,
+            extra=extra,
+        )
+    )
     pub = publisher_from_config(cfg)
     peer = can.Bus(interface="virtual", channel=channel)
     try:

@@ -40,8 +40,10 @@ def test_invalid_heading_never_prints_nan(bad):
     assert independent_check(nmea0183.rot(bad)) == ["HEROT", "", "V"]
 
 
-@pytest.mark.parametrize("deg, text", [(359.96, "0.0"), (-0.04, "0.0"), (-0.06, "359.9"), (720.25, "0.2"),
-                                       (0.0, "0.0"), (180.05, "180.1")])
+@pytest.mark.parametrize(
+    "deg, text",
+    [(359.96, "0.0"), (-0.04, "0.0"), (-0.06, "359.9"), (720.25, "0.2"), (0.0, "0.0"), (180.05, "180.1")],
+)
 def test_heading_wrap_and_rounding(deg, text):
     fields = independent_check(nmea0183.hdt(math.radians(deg)))
     assert fields == ["HEHDT", text, "T"]

@@ -10,8 +10,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from gyroservice.wire import candump
 from gyroservice.state import DaemonState
+from gyroservice.wire import candump
 from gyroservice.wire import nmea2000 as n2k
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
@@ -34,8 +34,16 @@ VECTORS = [
         {"yaw": math.radians(-10), "pitch": math.radians(2.5), "roll": math.radians(-3.25)},
     ),
 ]
-LSB = {"heading": 1e-4, "deviation": 1e-4, "variation": 1e-4, "reference": 0, "rate": 3.125e-8,
-       "yaw": 1e-4, "pitch": 1e-4, "roll": 1e-4}
+LSB = {
+    "heading": 1e-4,
+    "deviation": 1e-4,
+    "variation": 1e-4,
+    "reference": 0,
+    "rate": 3.125e-8,
+    "yaw": 1e-4,
+    "pitch": 1e-4,
+    "roll": 1e-4,
+}
 
 
 def line_of(frame: n2k.CanFrame, ts: float = 1700000000.0) -> str:
@@ -120,8 +128,9 @@ def test_to_can_message_is_extended():
 
 
 # --- edge cases against the independent decoder ---------------------------------------
-@pytest.mark.parametrize("heading", [0.0, 1e-5, 3.14159, 6.2831, 2 * math.pi - 1e-5, 2 * math.pi,
-                                     -0.5, 7.0, 100.0])
+@pytest.mark.parametrize(
+    "heading", [0.0, 1e-5, 3.14159, 6.2831, 2 * math.pi - 1e-5, 2 * math.pi, -0.5, 7.0, 100.0]
+)
 def test_heading_values_decoded_independently(heading):
     frame = n2k.encode_vessel_heading(7, heading, 0x10)
     _, fields = external_decode(frame)
@@ -205,8 +214,14 @@ def test_sid_cycles_0_to_252():
 
 # --- NAME / address claim / request ---------------------------------------------------
 def test_name_known_value():
-    name = n2k.IsoName(unique_number=1, manufacturer_code=2046, device_function=140,
-                       device_class=60, industry_group=4, arbitrary_address_capable=True)
+    name = n2k.IsoName(
+        unique_number=1,
+        manufacturer_code=2046,
+        device_function=140,
+        device_class=60,
+        industry_group=4,
+        arbitrary_address_capable=True,
+    )
     assert name.to_int() == 1 | 2046 << 21 | 140 << 40 | 60 << 49 | 4 << 60 | 1 << 63
     assert name.to_bytes().hex().upper() == "0100C0FF008C78C0"
     frame = n2k.encode_address_claim(name, 0x23)
@@ -221,8 +236,15 @@ def test_name_known_value():
 
 
 @given(
-    st.integers(0, 2**21 - 1), st.integers(0, 2**11 - 1), st.integers(0, 7), st.integers(0, 31),
-    st.integers(0, 255), st.integers(0, 127), st.integers(0, 15), st.integers(0, 7), st.booleans(),
+    st.integers(0, 2**21 - 1),
+    st.integers(0, 2**11 - 1),
+    st.integers(0, 7),
+    st.integers(0, 31),
+    st.integers(0, 255),
+    st.integers(0, 127),
+    st.integers(0, 15),
+    st.integers(0, 7),
+    st.booleans(),
 )
 def test_name_round_trip(un, mfr, dil, diu, func, cls, sysi, ind, aac):
     name = n2k.IsoName(un, mfr, dil, diu, func, cls, sysi, ind, aac)
@@ -239,8 +261,13 @@ def test_name_rejects_overflow():
 
 
 def test_name_fields_match_independent_decoder():
-    name = n2k.IsoName(unique_number=0x12345, manufacturer_code=273, device_instance_lower=5,
-                       device_instance_upper=17, system_instance=9)
+    name = n2k.IsoName(
+        unique_number=0x12345,
+        manufacturer_code=273,
+        device_instance_lower=5,
+        device_instance_upper=17,
+        system_instance=9,
+    )
     msg = nmea2000_decoder.NMEA2000Decoder().decode(line_of(n2k.encode_address_claim(name, 0x42)))
     fields = {f.id: f.raw_value for f in msg.fields}
     assert fields["uniqueNumber"] == 0x12345

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import uuid
@@ -10,14 +11,14 @@ import can
 import pytest
 import serial
 
+from gyroservice.integrity import INVALID, Integrity, IntegrityRule, Verdict
 from gyroservice.output import candump as candump_files
+from gyroservice.output.address import ClaimState
+from gyroservice.output.publisher import Nmea0183Writer, Nmea2000Publisher
+from gyroservice.snapshot import Snapshot
+from gyroservice.state import DaemonState
 from gyroservice.wire import candump, nmea0183
 from gyroservice.wire import nmea2000 as n2k
-from gyroservice.output.address import ClaimState
-from gyroservice.integrity import INVALID, Integrity, IntegrityRule, Verdict
-from gyroservice.snapshot import Snapshot
-from gyroservice.output.publisher import Nmea0183Writer, Nmea2000Publisher
-from gyroservice.state import DaemonState
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
@@ -37,8 +38,9 @@ class WallClock:
 def rig(tmp_path):
     channel = f"test-{uuid.uuid4().hex[:8]}"
     wall = WallClock()
-    pub = Nmea2000Publisher(channel=channel, interface="virtual", name=NAME,
-                            log=tmp_path / "sent.log", wall_clock=wall)
+    pub = Nmea2000Publisher(
+        channel=channel, interface="virtual", name=NAME, log=tmp_path / "sent.log", wall_clock=wall
+    )
     rx = can.Bus(interface="virtual", channel=channel)
     yield pub, rx, wall, tmp_path / "sent.log"
     pub.close()
@@ -68,8 +70,11 @@ RULE = IntegrityRule(math.radians(0.5))
 
 def aligned_update(pub, heading=1.0, state=DaemonState.ALIGNED):
     def update(t):
-        pub.update(Snapshot(state, heading, -4.3634e-4, math.radians(-3.25), math.radians(2.5), heading, 100, 0.002),
-                   RULE.judge(state, heading, 0.002))
+        pub.update(
+            Snapshot(state, heading, -4.3634e-4, math.radians(-3.25), math.radians(2.5), heading, 100, 0.002),
+            RULE.judge(state, heading, 0.002),
+        )
+
     return update
 
 
@@ -82,7 +87,7 @@ def test_schedule_claim_first_rates_sid_and_log(rig):
     got = []
     run(pub, rx, wall, 0.0, 10.0, got, aligned_update(pub))
     assert got, "nothing received"
-    t_first, first = got[0]
+    _t_first, first = got[0]
     assert pgn_of(first) == 60928 and first.arbitration_id & 0xFF == 35
     assert bytes(first.data) == NAME.to_bytes()
     data = [(t, m) for t, m in got if pgn_of(m) != 60928]
@@ -95,7 +100,7 @@ def test_schedule_claim_first_rates_sid_and_log(rig):
     window = heading_times[-1] - heading_times[0]
     rate_hz = (len(heading_times) - 1) / window
     assert rate_hz == pytest.approx(10.0, rel=0.02)
-    gaps = [b - a for a, b in zip(heading_times, heading_times[1:])]
+    gaps = [b - a for a, b in itertools.pairwise(heading_times)]
     assert max(gaps) < 0.1 + STEP_S + 1e-9 and min(gaps) > 0.1 - STEP_S - 1e-9
     assert len(by_pgn[127251]) == len(by_pgn[127250])
     att_times = [t for t, _ in by_pgn[127257]]
@@ -106,7 +111,7 @@ def test_schedule_claim_first_rates_sid_and_log(rig):
     # SID increments per fix and is shared by 127250/127251 of the same fix
     sids = [m.data[0] for _, m in by_pgn[127250]]
     assert sids[:3] == [0, 1, 2]
-    assert all((b - a) % 253 == 1 for a, b in zip(sids, sids[1:]))
+    assert all((b - a) % 253 == 1 for a, b in itertools.pairwise(sids))
     assert [m.data[0] for _, m in by_pgn[127251]] == sids
 
     # values, checked with the independent decoder
@@ -118,8 +123,9 @@ def test_schedule_claim_first_rates_sid_and_log(rig):
     reader = candump_files.CandumpReader(log_path)
     logged = list(reader)
     assert reader.malformed == 0
-    assert [(m.arbitration_id, bytes(m.data)) for m in logged] == \
-           [(m.arbitration_id, bytes(m.data)) for _, m in got]
+    assert [(m.arbitration_id, bytes(m.data)) for m in logged] == [
+        (m.arbitration_id, bytes(m.data)) for _, m in got
+    ]
     assert all(m.channel == pub.channel for m in logged)
     text = log_path.read_text().splitlines()
     assert text[0].startswith("(1700000000.000000) " + pub.channel + " 18EEFF23#")
@@ -152,14 +158,30 @@ def test_heading_only_while_the_verdict_lets_it_out(rig):
     assert all((m.data[3] >> 4) & 3 == n2k.EQUIPMENT_FAULT for m in hb)
     got.clear()
     # an estimated heading goes out as a valid one does (NMEA 2000 has no mode indicator)
-    run(pub, rx, wall, 5.0, 6.0, got, lambda t: pub.update(
-        Snapshot(DaemonState.DEGRADED, 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.1),
-        Integrity(Verdict.ESTIMATED, "heading sigma above the limit")))
+    run(
+        pub,
+        rx,
+        wall,
+        5.0,
+        6.0,
+        got,
+        lambda t: pub.update(
+            Snapshot(DaemonState.DEGRADED, 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.1),
+            Integrity(Verdict.ESTIMATED, "heading sigma above the limit"),
+        ),
+    )
     assert all(raw == 10000 for _, raw in _headings(got)[1:])
     got.clear()
     # the verdict, not the state, decides: an invalid verdict withholds an ALIGNED heading
-    run(pub, rx, wall, 6.0, 7.0, got, lambda t: pub.update(
-        Snapshot(DaemonState.ALIGNED, 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.002), INVALID))
+    run(
+        pub,
+        rx,
+        wall,
+        6.0,
+        7.0,
+        got,
+        lambda t: pub.update(Snapshot(DaemonState.ALIGNED, 1.0, 0.0, 0.0, 0.0, 1.0, 100, 0.002), INVALID),
+    )
     assert _headings(got) and all(raw == 0xFFFF for _, raw in _headings(got)[1:])
 
 
@@ -254,8 +276,13 @@ def test_oserror_and_closed_bus_do_not_raise(rig):
 def test_custom_priorities_and_source(tmp_path):
     channel = f"test-{uuid.uuid4().hex[:8]}"
     rx = can.Bus(interface="virtual", channel=channel)
-    pub = Nmea2000Publisher(channel=channel, interface="virtual", name=NAME, source_address=100,
-                            priorities={127250: 1, "attitude": 5, "status": 4})
+    pub = Nmea2000Publisher(
+        channel=channel,
+        interface="virtual",
+        name=NAME,
+        source_address=100,
+        priorities={127250: 1, "attitude": 5, "status": 4},
+    )
     try:
         got = []
         run(pub, rx, WallClock(), 0.0, 1.0, got, aligned_update(pub))
@@ -316,7 +343,9 @@ def test_nmea0183_not_aligned_is_invalid():
 def test_nmea0183_mode_is_the_verdict():
     w = Nmea0183Writer("loop://", rate_hz=1.0)
     modes = []
-    for k, integrity in enumerate([Integrity(Verdict.VALID), Integrity(Verdict.ESTIMATED, "aiding lost"), INVALID]):
+    for k, integrity in enumerate(
+        [Integrity(Verdict.VALID), Integrity(Verdict.ESTIMATED, "aiding lost"), INVALID]
+    ):
         w.update(snap(0.5, None), integrity)
         w.poll(float(k))
         modes.append(read_sentences(w.port)[0])

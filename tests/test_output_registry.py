@@ -12,16 +12,21 @@ import math
 import pytest
 from pydantic import BaseModel, ConfigDict
 
-from tests.helpers.harness import write_config
 from gyroservice.config import ConfigError, load_config
 from gyroservice.daemon.service import GyroService
 from gyroservice.earth import Site
 from gyroservice.integrity import Integrity
 from gyroservice.output.base import Output, Snapshot
-from gyroservice.output.registry import (BUILTIN_SECTIONS, OutputKind, output_kinds, register_output,
-                                         unregister_output)
+from gyroservice.output.registry import (
+    BUILTIN_SECTIONS,
+    OutputKind,
+    output_kinds,
+    register_output,
+    unregister_output,
+)
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.wire import nmea0183
+from tests.helpers.harness import write_config
 
 SECTION = "nmea0183_file"
 
@@ -97,13 +102,23 @@ def registered():
 
 
 def _config(tmp_path, table: str):
-    return write_config(tmp_path, driver="fog100", url="/nonexistent", rate_hz=100.0, channel="registry",
-                        duration_s=5.0, n2k_enabled=False, extra=f"[output.{SECTION}]\n{table}")
+    return write_config(
+        tmp_path,
+        driver="fog100",
+        url="/nonexistent",
+        rate_hz=100.0,
+        channel="registry",
+        duration_s=5.0,
+        n2k_enabled=False,
+        extra=f"[output.{SECTION}]\n{table}",
+    )
 
 
 def test_the_new_output_is_built_fed_polled_and_reopened(tmp_path, registered):
     out_path = tmp_path / "aux.nmea"
-    cfg = load_config(_config(tmp_path, f'enabled = true\npath = "{out_path}"\nperiod_s = 0.01\nfail_polls = 5\n'))
+    cfg = load_config(
+        _config(tmp_path, f'enabled = true\npath = "{out_path}"\nperiod_s = 0.01\nfail_polls = 5\n')
+    )
     svc = GyroService(cfg, status_socket=False, install_signals=False)
     svc.build_outputs()
     out = svc.outputs[SECTION]
@@ -137,8 +152,9 @@ def test_the_new_output_is_built_fed_polled_and_reopened(tmp_path, registered):
 
 
 def test_a_disabled_new_output_is_not_built(tmp_path, registered):
-    svc = GyroService(load_config(_config(tmp_path, "enabled = false\n")), status_socket=False,
-                      install_signals=False)
+    svc = GyroService(
+        load_config(_config(tmp_path, "enabled = false\n")), status_socket=False, install_signals=False
+    )
     svc.build_outputs()
     assert SECTION not in svc.outputs
 

@@ -29,11 +29,10 @@ import pytest
 
 import gyroservice
 import gyroservice_drivers
-from gyroservice.config import load_config, load_sensor_profile, sensor_profile_dir
+from gyroservice.config import load_config, load_sensor_profile, profiles, sensor_profile_dir
 from gyroservice.errors import ConfigError
-from gyroservice.config import profiles
-from tests.helpers.harness import PtyLink, emit_quietly, angle_diff_deg, decode_heading, write_config
 from gyroservice_drivers.can_imu import DEFAULT_DBC, CanImuDriver
+from tests.helpers.harness import PtyLink, angle_diff_deg, decode_heading, emit_quietly, write_config
 
 BUILTIN_PROFILES = {"fog100", "kvh1750", "tactical-mems"}
 PACKAGE_DIR = Path(gyroservice.__file__).resolve().parent
@@ -56,8 +55,11 @@ def test_suite_tests_the_package_it_claims():
             assert (Path(mod.__file__).resolve().parents[1] / "pyproject.toml").is_file(), mod.__file__
     if INSTALLED:
         # no sys.path entry outside the venv holds a gyroservice package (the checkout's)
-        stray = [p for p in sys.path if p and (Path(p) / "gyroservice" / "__init__.py").is_file()
-                 and not _inside(p, site)]
+        stray = [
+            p
+            for p in sys.path
+            if p and (Path(p) / "gyroservice" / "__init__.py").is_file() and not _inside(p, site)
+        ]
         assert stray == []
 
 
@@ -82,10 +84,25 @@ def test_example_plugin_is_strict_clean_against_the_typed_package(tmp_path):
         (site / mod.__name__).symlink_to(Path(mod.__file__).parent, target_is_directory=True)
     example = Path(__file__).resolve().parents[1] / "examples" / "driver-plugin"
     r = subprocess.run(
-        [sys.executable, "-m", "mypy", "--config-file=", "--strict", "--cache-dir", str(tmp_path / "cache"),
-         "--python-executable", sys.executable, "gyroservice_driver_example.py"],
-        cwd=example, env=dict(os.environ, PYTHONPATH=str(site)), capture_output=True, text=True, timeout=300,
-        check=False)  # the return code is asserted with mypy's report
+        [
+            sys.executable,
+            "-m",
+            "mypy",
+            "--config-file=",
+            "--strict",
+            "--cache-dir",
+            str(tmp_path / "cache"),
+            "--python-executable",
+            sys.executable,
+            "gyroservice_driver_example.py",
+        ],
+        cwd=example,
+        env=dict(os.environ, PYTHONPATH=str(site)),
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )  # the return code is asserted with mypy's report
     assert r.returncode == 0, r.stdout + r.stderr
 
 
@@ -106,8 +123,10 @@ def test_builtin_profiles_and_dbc_are_package_data():
 def test_checkout_config_links_to_the_one_copy():
     """config/sensors and config/can-imu.dbc are symlinks to the package data: one copy."""
     repo = PACKAGE_DIR.parent
-    for link, target in ((repo / "config" / "sensors", sensor_profile_dir()),
-                         (repo / "config" / "can-imu.dbc", DEFAULT_DBC)):
+    for link, target in (
+        (repo / "config" / "sensors", sensor_profile_dir()),
+        (repo / "config" / "can-imu.dbc", DEFAULT_DBC),
+    ):
         assert link.is_symlink() and link.resolve() == target.resolve(), link
 
 
@@ -123,7 +142,8 @@ def _profile(directory: Path, name: str, label: str) -> Path:
 def _config(directory: Path, sensor: str = "fog100") -> Path:
     directory.mkdir(parents=True, exist_ok=True)
     p = directory / "gyroservice.toml"
-    p.write_text(textwrap.dedent(f"""
+    p.write_text(
+        textwrap.dedent(f"""
         [site]
         latitude_deg = 45.0
         [input]
@@ -134,7 +154,8 @@ def _config(directory: Path, sensor: str = "fog100") -> Path:
         interface = "virtual"
         [status]
         socket = "{directory}/status.sock"
-    """))
+    """)
+    )
     return p
 
 
@@ -191,8 +212,14 @@ ANALYSIS_MODULES = ("matplotlib", "tqdm", "allantools")
 def _run_without_analysis(code: str, *args: str) -> subprocess.CompletedProcess:
     """``code`` in a fresh interpreter where importing any analysis package fails."""
     block = "".join(f"sys.modules[{m!r}] = None; " for m in ANALYSIS_MODULES)  # import raises ImportError
-    return subprocess.run([sys.executable, "-c", f"import sys; {block}\n{code}", *args],
-                          capture_output=True, text=True, timeout=60, cwd="/")
+    return subprocess.run(
+        [sys.executable, "-c", f"import sys; {block}\n{code}", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd="/",
+        check=False,
+    )
 
 
 def test_daemon_commands_need_no_analysis_package(tmp_path):
@@ -210,10 +237,13 @@ def test_daemon_commands_need_no_analysis_package(tmp_path):
     assert r.returncode == 0 and r.stdout.strip().endswith("ok"), r.stdout + r.stderr
 
 
-@pytest.mark.parametrize("argv, needs", [
-    (["bench", "--quick", "--out", "{tmp}/bench"], "tqdm, matplotlib"),
-    (["characterize", "{tmp}/log.csv"], "allantools, matplotlib"),
-])
+@pytest.mark.parametrize(
+    "argv, needs",
+    [
+        (["bench", "--quick", "--out", "{tmp}/bench"], "tqdm, matplotlib"),
+        (["characterize", "{tmp}/log.csv"], "allantools, matplotlib"),
+    ],
+)
 def test_analysis_commands_name_the_extra(tmp_path, argv, needs):
     argv = [a.format(tmp=tmp_path) for a in argv]
     r = _run_without_analysis("from gyroservice.cli import main; sys.exit(main(sys.argv[1:]))", *argv)
@@ -261,21 +291,40 @@ def test_gyroservice_run_aligns_and_publishes_with_builtin_profile(short_dir):
 
     link = PtyLink(str(short_dir / "ttyFOG"))
     log = short_dir / "n2k.log"
-    cfg_path = write_config(short_dir, driver="fog100", url=link.path, rate_hz=RATE_HZ,
-                            channel=f"pkg-{uuid.uuid4().hex[:8]}", duration_s=DURATION_S, sensor="fog100",
-                            level="WARNING", n2k_log=str(log))
+    cfg_path = write_config(
+        short_dir,
+        driver="fog100",
+        url=link.path,
+        rate_hz=RATE_HZ,
+        channel=f"pkg-{uuid.uuid4().hex[:8]}",
+        duration_s=DURATION_S,
+        sensor="fog100",
+        level="WARNING",
+        n2k_log=str(log),
+    )
     assert not (short_dir / "sensors").exists()
     cfg = load_config(cfg_path)  # as the daemon will: the built-in unless this machine has an /etc one
     system = profiles.SYSTEM_PROFILE_DIR / "fog100.toml"
-    assert Path(cfg.input.sensor) == (system if system.is_file() else sensor_profile_dir() / "fog100.toml").resolve()
+    assert (
+        Path(cfg.input.sensor)
+        == (system if system.is_file() else sensor_profile_dir() / "fog100.toml").resolve()
+    )
 
-    proc = subprocess.Popen([str(_console_script()), "run", "--config", str(cfg_path)], cwd=short_dir,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    proc = subprocess.Popen(
+        [str(_console_script()), "run", "--config", str(cfg_path)],
+        cwd=short_dir,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     stop = threading.Event()
     pose = Pose(Site.from_deg(45.0, 7.0, 100.0), *np.radians(TRUE_DEG))
-    blocks = simulate_static(pose, ImuErrors.from_profile(cfg.sensor_profile, None), RATE_HZ, 600.0,
-                             seed=3, block_s=0.1)
-    sender = threading.Thread(daemon=True, target=lambda: emit_quietly(emit, blocks, RATE_HZ, link, SPEED, stop))
+    blocks = simulate_static(
+        pose, ImuErrors.from_profile(cfg.sensor_profile, None), RATE_HZ, 600.0, seed=3, block_s=0.1
+    )
+    sender = threading.Thread(
+        daemon=True, target=lambda: emit_quietly(emit, blocks, RATE_HZ, link, SPEED, stop)
+    )
     sender.start()
     try:
         deadline = time.monotonic() + 40.0
@@ -297,4 +346,3 @@ def test_gyroservice_run_aligns_and_publishes_with_builtin_profile(short_dir):
         link.close()
     assert proc.returncode == 0, out
     assert "Traceback" not in out, out
-

@@ -10,7 +10,7 @@ import re
 import can
 import pytest
 
-from gyroservice.daemon import recorder as R
+from gyroservice.daemon import recorder as R  # noqa: N812  (short alias, used throughout)
 from gyroservice.daemon.recorder import RawRecorder
 from gyroservice.wire.candump import format_line
 
@@ -72,7 +72,7 @@ def test_clock_step_back_keeps_order(tmp_path):
 
 
 def test_old_runs_count_toward_budget(tmp_path):
-    for run in range(3):
+    for _run in range(3):
         with RawRecorder(tmp_path, max_file_mb=100 / MB, max_files=4) as rec:
             for _ in range(3):
                 rec.write(b"x" * 100)
@@ -105,12 +105,22 @@ def test_flush_policy_no_fsync_per_write(tmp_path, monkeypatch):
 
 def test_candump_lines(tmp_path):
     msgs = [
-        can.Message(timestamp=1700000000.5, arbitration_id=0x09F11380, is_extended_id=True,
-                    data=bytes.fromhex("ff1234")),
+        can.Message(
+            timestamp=1700000000.5,
+            arbitration_id=0x09F11380,
+            is_extended_id=True,
+            data=bytes.fromhex("ff1234"),
+        ),
         can.Message(timestamp=1.25, arbitration_id=0x123, is_extended_id=False, data=b"\xde\xad"),
         can.Message(timestamp=2.0, arbitration_id=0x7FF, is_extended_id=False, is_remote_frame=True, dlc=4),
-        can.Message(timestamp=3.0, arbitration_id=0x10, is_extended_id=False, is_fd=True, bitrate_switch=True,
-                    data=bytes(range(12))),
+        can.Message(
+            timestamp=3.0,
+            arbitration_id=0x10,
+            is_extended_id=False,
+            is_fd=True,
+            bitrate_switch=True,
+            data=bytes(range(12)),
+        ),
     ]
     assert format_line(msgs[0], "can0") == "(1700000000.500000) can0 09F11380#FF1234"
     assert format_line(msgs[1], "vcan0") == "(0000000001.250000) vcan0 123#DEAD"
@@ -124,7 +134,10 @@ def test_candump_lines(tmp_path):
     assert f.read_text().splitlines() == [format_line(m, "can0") for m in msgs[:2]]
     # python-can reads the files back
     back = list(can.CanutilsLogReader(str(f)))
-    assert [(m.arbitration_id, bytes(m.data)) for m in back] == [(0x09F11380, b"\xff\x12\x34"), (0x123, b"\xde\xad")]
+    assert [(m.arbitration_id, bytes(m.data)) for m in back] == [
+        (0x09F11380, b"\xff\x12\x34"),
+        (0x123, b"\xde\xad"),
+    ]
 
 
 def test_can_lines_never_split_and_bounded(tmp_path):
@@ -142,7 +155,7 @@ def test_can_lines_never_split_and_bounded(tmp_path):
         text = f.read_text()
         assert text.endswith("\n") and len(text) <= 2000
         got += text.splitlines()
-    assert got == lines[-len(got):]
+    assert got == lines[-len(got) :]
 
 
 def test_disk_full_never_raises(tmp_path, monkeypatch, caplog):
@@ -192,9 +205,12 @@ def test_from_config(tmp_path):
     from gyroservice.config import RecorderConfig
 
     assert R.recorder_from_config(RecorderConfig(enabled=False), "stream") is None
-    rec = R.recorder_from_config(RecorderConfig(enabled=True, directory=str(tmp_path), max_file_mb=2, max_files=3),
-                                 "can", channel="vcan0")
-    assert rec.max_file_bytes == 2 * MB and rec.max_files == 3 and rec.kind == "can" and rec.channel == "vcan0"
+    rec = R.recorder_from_config(
+        RecorderConfig(enabled=True, directory=str(tmp_path), max_file_mb=2, max_files=3),
+        "can",
+        channel="vcan0",
+    )
+    assert (
+        rec.max_file_bytes == 2 * MB and rec.max_files == 3 and rec.kind == "can" and rec.channel == "vcan0"
+    )
     rec.close()
-
-

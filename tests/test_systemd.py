@@ -30,13 +30,20 @@ INSTALLED_EXEC = "/usr/local/bin/gyroservice"
 SYSTEMD_ANALYZE = shutil.which("systemd-analyze") or (
     "/usr/bin/systemd-analyze" if Path("/usr/bin/systemd-analyze").exists() else None
 )
-needs_analyze = pytest.mark.skipif(SYSTEMD_ANALYZE is None, reason="systemd-analyze is not installed on this machine")
+needs_analyze = pytest.mark.skipif(
+    SYSTEMD_ANALYZE is None, reason="systemd-analyze is not installed on this machine"
+)
 
 
 def parse_systemd(path: Path) -> configparser.ConfigParser:
     """systemd INI files allow repeated keys (values accumulate): keep the last for checks."""
-    cp = configparser.ConfigParser(strict=False, interpolation=None, delimiters=("=",),
-                                   comment_prefixes=("#", ";"), inline_comment_prefixes=None)
+    cp = configparser.ConfigParser(
+        strict=False,
+        interpolation=None,
+        delimiters=("=",),
+        comment_prefixes=("#", ";"),
+        inline_comment_prefixes=None,
+    )
     cp.optionxform = str  # keys are case-sensitive
     cp.read_string(path.read_text())
     return cp
@@ -57,8 +64,13 @@ def verify(unit_text: str, tmp_path: Path) -> subprocess.CompletedProcess:
     # the file name must end in .service for systemd-analyze to load it as a unit
     unit = tmp_path / "gyroservice.service"
     unit.write_text(unit_text)
-    return subprocess.run([SYSTEMD_ANALYZE, "verify", "--man=no", str(unit)],
-                          capture_output=True, text=True, timeout=60)
+    return subprocess.run(
+        [SYSTEMD_ANALYZE, "verify", "--man=no", str(unit)],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
 
 
 def unit_text_for_verify() -> str:
@@ -127,7 +139,7 @@ def test_status_socket_matches_runtime_directory():
 
 def _bitrate_bps(value: str) -> int:
     v = value.strip()
-    mult = {"K": 1000, "M": 1000 ** 2, "G": 1000 ** 3}.get(v[-1:].upper(), 1)
+    mult = {"K": 1000, "M": 1000**2, "G": 1000**3}.get(v[-1:].upper(), 1)
     return int(float(v[:-1] if mult != 1 else v) * mult)
 
 
@@ -153,8 +165,13 @@ def test_network_bitrate_matches_nmea2000_config():
 # --------------------------------------------------------------------------------------
 EXPOSURE_MAX = 1.2
 HARDENING = {  # option -> value the unit must carry (docs/design/hardening.md says why each is safe)
-    "MemoryDenyWriteExecute": "yes", "ProtectProc": "invisible", "ProcSubset": "pid",
-    "IPAddressDeny": "any", "PrivateMounts": "yes", "RemoveIPC": "yes", "UMask": "0027",
+    "MemoryDenyWriteExecute": "yes",
+    "ProtectProc": "invisible",
+    "ProcSubset": "pid",
+    "IPAddressDeny": "any",
+    "PrivateMounts": "yes",
+    "RemoveIPC": "yes",
+    "UMask": "0027",
 }
 DENIED_GROUPS = ("@privileged", "@resources")
 #: syscalls of the denied groups the daemon makes and must survive being refused (EPERM):
@@ -168,19 +185,30 @@ TOLERATED_DENIED = {"mbind"}
 TOLERATED_PROC = {"/proc/sys/vm/overcommit_memory"}
 #: ProtectProc=invisible + ProcSubset=pid the way systemd does it: a private mount
 #: namespace (PrivateMounts=) with procfs mounted hidepid=invisible,subset=pid
-PROCFS_SANDBOX = ["unshare", "--mount", "--propagation", "private", "sh", "-c",
-                  'mount -t proc -o hidepid=invisible,subset=pid proc /proc && exec "$@"', "sh"]
+PROCFS_SANDBOX = [
+    "unshare",
+    "--mount",
+    "--propagation",
+    "private",
+    "sh",
+    "-c",
+    'mount -t proc -o hidepid=invisible,subset=pid proc /proc && exec "$@"',
+    "sh",
+]
 SECCOMP_EXEC = Path(__file__).resolve().parent / "helpers" / "seccomp_exec.py"
 SYSTEM_PYTHON = "/usr/bin/python3"
-
-
 
 
 def exposure(unit: Path) -> float:
     if SYSTEMD_ANALYZE is None:
         _missing("systemd-analyze is not installed")
-    res = subprocess.run([SYSTEMD_ANALYZE, "security", "--offline=yes", "--no-pager", str(unit)],
-                         capture_output=True, text=True, timeout=120)
+    res = subprocess.run(
+        [SYSTEMD_ANALYZE, "security", "--offline=yes", "--no-pager", str(unit)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
     m = re.search(r"Overall exposure level for \S+: (\d+\.\d+)", res.stdout + res.stderr)
     assert m, res.stdout + res.stderr
     return float(m.group(1))
@@ -194,7 +222,9 @@ def test_exposure_check_can_fail(tmp_path):
     """Without the hardening block the same unit scores above the target (2.1 before)."""
     drop = tuple(f"{key}=" for key in HARDENING) + ("SystemCallFilter=~",)
     text = "\n".join(ln for ln in UNIT.read_text().splitlines() if not ln.startswith(drop))
-    text = text.replace("RestrictAddressFamilies=AF_UNIX AF_CAN", "RestrictAddressFamilies=AF_UNIX AF_CAN AF_NETLINK")
+    text = text.replace(
+        "RestrictAddressFamilies=AF_UNIX AF_CAN", "RestrictAddressFamilies=AF_UNIX AF_CAN AF_NETLINK"
+    )
     weaker = tmp_path / "gyroservice.service"
     weaker.write_text(text)
     assert exposure(weaker) > EXPOSURE_MAX
@@ -209,13 +239,18 @@ def test_unit_carries_the_hardening_options():
     assert re.search(r"^SystemCallFilter=@system-service$", text, re.M)  # the allow list stays
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def syscall_group(group: str) -> frozenset[str]:
     """The syscalls of a systemd group, nested groups expanded (systemd-analyze syscall-filter)."""
     if SYSTEMD_ANALYZE is None:
         _missing("systemd-analyze is not installed")
-    out = subprocess.run([SYSTEMD_ANALYZE, "syscall-filter", "--no-pager", group], capture_output=True,
-                         text=True, timeout=60, check=True).stdout
+    out = subprocess.run(
+        [SYSTEMD_ANALYZE, "syscall-filter", "--no-pager", group],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    ).stdout
     names: set[str] = set()
     for line in out.splitlines()[1:]:
         item = line.strip()
@@ -280,8 +315,13 @@ def test_daemon_cycle_under_strace(short_dir):
         # UMask=0027: the log is not world-readable; the socket keeps the daemon's 0660
         assert stat.S_IMODE(os.stat(cycle.n2k_log).st_mode) == 0o640
         assert stat.S_IMODE(os.stat(cycle.socket).st_mode) == 0o660
-        cli = subprocess.run([sys.executable, "-m", "gyroservice", "status", "--socket", cycle.socket, "--json"],
-                             capture_output=True, text=True, timeout=30)
+        cli = subprocess.run(
+            [sys.executable, "-m", "gyroservice", "status", "--socket", cycle.socket, "--json"],
+            capture_output=True,
+            text=True,
+            timeout=30,
+            check=False,
+        )
         assert cli.returncode == 0 and ('"ALIGNED"' in cli.stdout or '"DEGRADED"' in cli.stdout), cli.stderr
     finally:
         rc = cycle.stop()
@@ -306,7 +346,12 @@ def test_daemon_cycle_under_strace(short_dir):
 
 def _need_seccomp() -> None:
     try:
-        ok = subprocess.run([SYSTEM_PYTHON, "-c", "import seccomp"], capture_output=True, timeout=30).returncode == 0
+        ok = (
+            subprocess.run(
+                [SYSTEM_PYTHON, "-c", "import seccomp"], capture_output=True, timeout=30, check=False
+            ).returncode
+            == 0
+        )
     except FileNotFoundError:
         ok = False
     if not ok:
@@ -315,14 +360,21 @@ def _need_seccomp() -> None:
 
 def _need_procfs_sandbox() -> None:
     try:
-        res = subprocess.run([*PROCFS_SANDBOX, "sh", "-c", "test ! -e /proc/sys && test -e /proc/self/maps"],
-                             capture_output=True, text=True, timeout=30)
+        res = subprocess.run(
+            [*PROCFS_SANDBOX, "sh", "-c", "test ! -e /proc/sys && test -e /proc/self/maps"],
+            capture_output=True,
+            text=True,
+            timeout=30,
+            check=False,
+        )
         ok = res.returncode == 0
     except FileNotFoundError:
         ok, res = False, None
     if not ok:
-        _missing(f"cannot mount a private procfs with subset=pid (needs root and util-linux unshare): "
-                 f"{res.stderr.strip() if res else 'unshare not found'}")
+        _missing(
+            f"cannot mount a private procfs with subset=pid (needs root and util-linux unshare): "
+            f"{res.stderr.strip() if res else 'unshare not found'}"
+        )
 
 
 def test_daemon_cycle_in_the_units_sandbox(short_dir):
@@ -335,12 +387,23 @@ def test_daemon_cycle_in_the_units_sandbox(short_dir):
     _need_seccomp()
     _need_procfs_sandbox()
     dc = _daemon_cycle()
-    prefix = [*PROCFS_SANDBOX, SYSTEM_PYTHON, str(SECCOMP_EXEC), "--deny", ",".join(sorted(denied_syscalls())), "--"]
+    prefix = [
+        *PROCFS_SANDBOX,
+        SYSTEM_PYTHON,
+        str(SECCOMP_EXEC),
+        "--deny",
+        ",".join(sorted(denied_syscalls())),
+        "--",
+    ]
     cycle = dc.DaemonCycle(short_dir, prefix=prefix, umask=0o027)
     try:
         st = cycle.run_to_outputs()
         tol_deg = 4 * st["heading_sigma_deg"] + 0.1  # the solution refines while aligned
-        for heading_deg in (st["heading_deg"], math.degrees(cycle.valid_headings_rad()[-1]), cycle.hdt_deg()[-1]):
+        for heading_deg in (
+            st["heading_deg"],
+            math.degrees(cycle.valid_headings_rad()[-1]),
+            cycle.hdt_deg()[-1],
+        ):
             assert math.isclose(heading_deg, dc.TRUE_DEG[2], abs_tol=tol_deg)
         assert wx_mappings(cycle.daemon_pid) == []
         with open(f"/proc/{cycle.daemon_pid}/status") as f:
@@ -355,9 +418,17 @@ def test_daemon_cycle_in_the_units_sandbox(short_dir):
 def test_seccomp_wrapper_refuses(tmp_path):
     """The wrapper's filters bite: W+X mmap and setpriority (in @resources) get EPERM."""
     _need_seccomp()
-    probe = ("import mmap, os\n"
-             "try:\n    mmap.mmap(-1, 4096, prot=7); print('wx ok')\nexcept OSError as e: print('wx', e.errno)\n"
-             "try:\n    os.setpriority(os.PRIO_PROCESS, 0, 1); print('prio ok')\nexcept OSError as e: print('prio', e.errno)\n")
-    out = subprocess.run([SYSTEM_PYTHON, str(SECCOMP_EXEC), "--deny", "setpriority", "--", sys.executable, "-c", probe],
-                         capture_output=True, text=True, timeout=30)
+    probe = (
+        "import mmap, os\n"
+        "try:\n    mmap.mmap(-1, 4096, prot=7); print('wx ok')\nexcept OSError as e: print('wx', e.errno)\n"
+        "try:\n    os.setpriority(os.PRIO_PROCESS, 0, 1); print('prio ok')\nexcept OSError as e: "
+        "print('prio', e.errno)\n"
+    )
+    out = subprocess.run(
+        [SYSTEM_PYTHON, str(SECCOMP_EXEC), "--deny", "setpriority", "--", sys.executable, "-c", probe],
+        capture_output=True,
+        text=True,
+        timeout=30,
+        check=False,
+    )
     assert out.stdout.split() == ["wx", "1", "prio", "1"], out.stderr

@@ -16,13 +16,14 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
-from ..canbus import CanHub, is_link_down
 from ..aiding.clock import AidingClock
 from ..aiding.inputs import AidingFeed, n2k_source, nmea0183_source
-from ..wire.nmea2000_aiding import can_filters
 from ..aiding.nmea0183 import MAX_LINE_BYTES
+from ..canbus import CanHub, is_link_down
+from ..wire.nmea2000_aiding import can_filters
 
 log = logging.getLogger("gyroservice.daemon.aiding")
 
@@ -35,8 +36,13 @@ class AidingReaders:
     not recorded); ``canbus``: the daemon's CAN channels (None: the NMEA 2000 reader opens a
     bus of its own)."""
 
-    def __init__(self, cfg, pipeline: Callable[[], Any], make_recorder: Callable[[], Any] | None = None,
-                 canbus: CanHub | None = None) -> None:
+    def __init__(
+        self,
+        cfg,
+        pipeline: Callable[[], Any],
+        make_recorder: Callable[[], Any] | None = None,
+        canbus: CanHub | None = None,
+    ) -> None:
         self.cfg = cfg
         self._canbus = canbus
         self._pipeline = pipeline
@@ -154,8 +160,15 @@ class AidingReaders:
             self.feed.frame(src, msg, out.channel)
 
         hub = self._canbus if self._canbus is not None else CanHub(loop)
-        tap = hub.attach(out.interface, out.channel, out.bitrate, name="NMEA 2000 aiding",
-                         filters=can_filters(), on_frame=on_frame, on_error=on_error)
+        tap = hub.attach(
+            out.interface,
+            out.channel,
+            out.bitrate,
+            name="NMEA 2000 aiding",
+            filters=can_filters(),
+            on_frame=on_frame,
+            on_error=on_error,
+        )
         try:
             while True:  # tap.open: opens the bus, or reopens it when it failed (once for all its users)
                 await self._open(src, what, tap.open, (can.CanError, OSError, ValueError))
@@ -174,9 +187,14 @@ class AidingReaders:
         what = f"NMEA 0183 on {c.url}"
         loop = asyncio.get_running_loop()
         while True:
-            port = await self._open(src, what, lambda: serial.serial_for_url(
-                c.url, baudrate=c.baudrate, timeout=SERIAL_TIMEOUT_S, exclusive=True),
-                (serial.SerialException, OSError, ValueError))
+            port = await self._open(
+                src,
+                what,
+                lambda: serial.serial_for_url(
+                    c.url, baudrate=c.baudrate, timeout=SERIAL_TIMEOUT_S, exclusive=True
+                ),
+                (serial.SerialException, OSError, ValueError),
+            )
             try:
                 while True:
                     data = await loop.run_in_executor(None, port.read_until, b"\n", MAX_LINE_BYTES + 2)

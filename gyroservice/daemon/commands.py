@@ -15,8 +15,17 @@ REPLAY_CAN_BATCH = 4096  # frames fed at once when not publishing
 REPLAY_STEP_S = 0.05  # data time per pipeline step while publishing: the live poll period
 
 
-def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, chunk: int = REPLAY_CHUNK,
-           skipped: dict | None = None, aiding: str | None = None, aiding_skipped: dict | None = None):
+def replay(
+    cfg,
+    log_path: str,
+    *,
+    out: str | None = None,
+    publish: bool = True,
+    chunk: int = REPLAY_CHUNK,
+    skipped: dict | None = None,
+    aiding: str | None = None,
+    aiding_skipped: dict | None = None,
+):
     """Run the daemon pipeline over a recorded raw log as fast as it goes.
 
     Stream drivers read the raw bytes; CAN drivers read candump -L lines. NMEA 2000 is
@@ -47,13 +56,17 @@ def replay(cfg, log_path: str, *, out: str | None = None, publish: bool = True, 
     from ..engine.options import EngineOptions
     from ..engine.pipeline import Pipeline
 
-    pipe = Pipeline(EngineOptions.from_config(cfg),
-                    driver=make_driver(cfg.input.driver, float(cfg.input.rate_hz), cfg.input.driver_options))
+    pipe = Pipeline(
+        EngineOptions.from_config(cfg),
+        driver=make_driver(cfg.input.driver, float(cfg.input.rate_hz), cfg.input.driver_options),
+    )
     aid = None
     if aiding is not None:
         from ..aiding.inputs import ReplayedAiding, read_aiding_log
 
-        aid = ReplayedAiding(pipe, read_aiding_log(aiding, aiding_skipped), channel=cfg.output.nmea2000.channel)
+        aid = ReplayedAiding(
+            pipe, read_aiding_log(aiding, aiding_skipped), channel=cfg.output.nmea2000.channel
+        )
         pipe.replayed_aiding = aid
     pub = None
     n = cfg.output.nmea2000
@@ -116,8 +129,9 @@ def _replay_can(pipe, messages, publishing: bool, after_chunk, aid=None) -> None
     entries go on after the batch that passes their time."""
     batch, t_first = [], None
     for msg in messages:
-        if batch and (len(batch) >= REPLAY_CAN_BATCH or
-                      (publishing and msg.timestamp - t_first >= REPLAY_STEP_S - 1e-6)):  # candump: us
+        if batch and (
+            len(batch) >= REPLAY_CAN_BATCH or (publishing and msg.timestamp - t_first >= REPLAY_STEP_S - 1e-6)
+        ):  # candump: us
             pipe.feed_can(batch)
             batch = []
             if aid is not None:
@@ -149,8 +163,11 @@ def _replay_stream(pipe, log_path: str, chunk: int, on_step, aid=None) -> None:
                 if k == 0:  # an entry between the last sample processed and this block
                     aid.deliver_next()
                     continue
-                piece, block = (block, block.select(slice(0, 0))) if k == len(block) else (
-                    block.select(slice(0, k)), block.select(slice(k, None)))
+                piece, block = (
+                    (block, block.select(slice(0, 0)))
+                    if k == len(block)
+                    else (block.select(slice(0, k)), block.select(slice(k, None)))
+                )
                 if on_step is None:
                     pipe.process(piece)
                 else:

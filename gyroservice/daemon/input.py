@@ -13,9 +13,9 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from ..canbus import CanHub
 from ..engine.pipeline import ALIGNED, WAITING, Pipeline
 from ..output.publisher import STALE_AFTER_S as INPUT_SILENT_S
-from ..canbus import CanHub
 from .transports import EndOfInput, InputLost, open_input
 
 log = logging.getLogger("gyroservice.daemon")
@@ -152,14 +152,16 @@ class InputTask:
         pipe = self.host.pipeline
         if link.silent_since_s is None:
             link.silent_since_s = last
-            log.warning("input silent for %.1f s: heading withdrawn", now - last,
-                        extra={"event": "input_silent"})
+            log.warning(
+                "input silent for %.1f s: heading withdrawn", now - last, extra={"event": "input_silent"}
+            )
             self.host.status_changed()
         if now - last > INPUT_SILENCE_RESTART_S and pipe.state != WAITING:
             silence = link.silence(now)
             assert silence is not None
-            log.warning("input silent for %.1f s: restarting the alignment", now - last,
-                        extra={"event": "input_gap"})
+            log.warning(
+                "input silent for %.1f s: restarting the alignment", now - last, extra={"event": "input_gap"}
+            )
             pipe.restart(f"input silent since {silence[1]}: the unit may have moved unseen")
             self.host.deliver()
 
@@ -167,8 +169,9 @@ class InputTask:
         """Data again at loop time ``now`` (s) after a silence (see check_silence)."""
         link = self.link
         if link.silent_since_s is not None:
-            log.info("input back after %.1f s of silence", now - link.silent_since_s,
-                     extra={"event": "input_back"})
+            log.info(
+                "input back after %.1f s of silence", now - link.silent_since_s, extra={"event": "input_back"}
+            )
             link.silent_since_s = None
             self.host.status_changed()
         link.last_input_s = now
@@ -199,8 +202,9 @@ class InputTask:
             if flowed:
                 delay = inp.reconnect_initial_s  # data flowed: the backoff starts again
             if lost is not None:
-                log.warning("input lost: %s; reconnecting in %.2f s", lost, delay,
-                            extra={"event": "input_lost"})
+                log.warning(
+                    "input lost: %s; reconnecting in %.2f s", lost, delay, extra={"event": "input_lost"}
+                )
                 self.link.error = str(lost)
             self.close()
             self.link.connected = False
@@ -216,7 +220,9 @@ class InputTask:
         driver = self.host.pipeline.driver
         filters = driver.can_filters() if driver.kind == "can" else None
         try:
-            self._transport = await loop.run_in_executor(None, open_input, self.host.cfg, filters, self.host.canbus)
+            self._transport = await loop.run_in_executor(
+                None, open_input, self.host.cfg, filters, self.host.canbus
+            )
         except InputLost as exc:
             if self.link.error != str(exc):
                 log.warning("input unavailable: %s; retrying in %.2f s", exc, delay_s)

@@ -37,12 +37,14 @@ from typing import IO, Any
 
 from ..jsonsafe import dumps, nonfinite_paths
 
-__all__ = ["setup_logging", "JsonFormatter", "TextFormatter", "stderr_is_journal"]
+__all__ = ["JsonFormatter", "TextFormatter", "setup_logging", "stderr_is_journal"]
 
 # Attributes every LogRecord has; anything else came in through ``extra=``.
-_STANDARD_ATTRS = frozenset(
-    vars(logging.LogRecord("x", logging.INFO, "x", 0, "x", None, None)).keys()
-) | {"message", "asctime", "taskName"}
+_STANDARD_ATTRS = frozenset(vars(logging.LogRecord("x", logging.INFO, "x", 0, "x", None, None)).keys()) | {
+    "message",
+    "asctime",
+    "taskName",
+}
 
 _SYSLOG_PRIORITY = {
     logging.CRITICAL: 2,
@@ -103,10 +105,8 @@ class JsonFormatter(_Formatter):
         obj["level"] = record.levelname
         obj["logger"] = record.name
         obj["msg"] = record.getMessage()
-        for k, v in _extras(record).items():
-            if k in obj:
-                k = f"extra_{k}"
-            obj[k] = v
+        for key, v in _extras(record).items():
+            obj[f"extra_{key}" if key in obj else key] = v
         if record.exc_info:
             obj["exc"] = self.formatException(record.exc_info)
         elif record.exc_text:
@@ -165,10 +165,7 @@ def setup_logging(
         raise ValueError(f"log format must be 'json' or 'text' (got {fmt!r})")
     stream = sys.stderr if stream is None else stream
     journal = stderr_is_journal(stream)
-    if timestamps is None:
-        ts = True if fmt == "json" else not journal
-    else:
-        ts = timestamps
+    ts = (True if fmt == "json" else not journal) if timestamps is None else timestamps
     formatter: logging.Formatter = (
         JsonFormatter(timestamps=ts, syslog_prefix=journal)
         if fmt == "json"

@@ -35,10 +35,10 @@ __all__ = [
     "Notifier",
     "notify",
     "ready",
-    "status",
-    "watchdog",
-    "stopping",
     "reloading",
+    "status",
+    "stopping",
+    "watchdog",
     "watchdog_interval_s",
     "watchdog_usec",
 ]
@@ -52,7 +52,7 @@ def _address(path: str) -> str | bytes:
     return path
 
 
-def watchdog_usec(environ: "os._Environ[str] | dict[str, str] | None" = None) -> int | None:
+def watchdog_usec(environ: os._Environ[str] | dict[str, str] | None = None) -> int | None:
     """``$WATCHDOG_USEC`` if the watchdog is enabled for this process, else None.
 
     Honours ``$WATCHDOG_PID``: when set, the value is meant for that PID only.
@@ -75,7 +75,7 @@ def watchdog_usec(environ: "os._Environ[str] | dict[str, str] | None" = None) ->
     return usec if usec > 0 else None
 
 
-def watchdog_interval_s(environ: "os._Environ[str] | dict[str, str] | None" = None) -> float | None:
+def watchdog_interval_s(environ: os._Environ[str] | dict[str, str] | None = None) -> float | None:
     """How often to call :func:`watchdog`: half of ``$WATCHDOG_USEC``, in seconds.
 
     None when systemd did not enable a watchdog for this process (no ping needed).
@@ -145,7 +145,9 @@ class Notifier:
     def reloading(self) -> bool:
         """``RELOADING=1`` with ``MONOTONIC_USEC=`` (CLOCK_MONOTONIC, which systemd >= 253
         requires with it); ``ready()`` ends the reload."""
-        return self.notify("RELOADING=1", f"MONOTONIC_USEC={time.clock_gettime_ns(time.CLOCK_MONOTONIC) // 1000}")
+        return self.notify(
+            "RELOADING=1", f"MONOTONIC_USEC={time.clock_gettime_ns(time.CLOCK_MONOTONIC) // 1000}"
+        )
 
     def close(self) -> None:
         with self._lock:
@@ -169,7 +171,7 @@ _default_lock = threading.Lock()
 
 def _get() -> Notifier:
     """The process-wide notifier; re-created if ``$NOTIFY_SOCKET`` changed (tests)."""
-    global _default
+    global _default  # noqa: PLW0603  (the process-wide notifier, re-made when $NOTIFY_SOCKET changes)
     with _default_lock:
         want = os.environ.get("NOTIFY_SOCKET")
         if _default is None or _default.socket_path != want:

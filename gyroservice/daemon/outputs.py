@@ -11,13 +11,13 @@ import math
 from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
+from ..canbus import CanHub
 from ..integrity import INVALID, Integrity, IntegrityRule
 from ..output.base import Output
 from ..output.publisher import poll_delay_s
 from ..snapshot import Snapshot
 from ..state import DaemonState
 from ..wire.nmea0183 import THS_MODE
-from ..canbus import CanHub
 from .refusals import make_outputs
 
 log = logging.getLogger("gyroservice.daemon")
@@ -60,8 +60,14 @@ class Outputs(Mapping[str, Output]):
         if not self._by_section:
             self._by_section = make_outputs(cfg, self._injected, canbus)
 
-    def judge(self, rule: IntegrityRule, state: DaemonState, snapshot: Snapshot, aiding_age_s: float | None,
-              state_reason: str | None) -> bool:
+    def judge(
+        self,
+        rule: IntegrityRule,
+        state: DaemonState,
+        snapshot: Snapshot,
+        aiding_age_s: float | None,
+        state_reason: str | None,
+    ) -> bool:
         """Decide the verdict for the engine's ``snapshot`` (``aiding_age_s``: data seconds
         since the last accepted aiding record); True when it changed in a way worth telling
         (into or out of "estimated", or its kind of reason), which is logged here."""
@@ -72,9 +78,17 @@ class Outputs(Mapping[str, Output]):
         if not ((verdict.estimated or before.estimated) and _kind(verdict) != _kind(before)):
             return False
         mode = THS_MODE[verdict.verdict]
-        log.info("heading integrity %s%s", mode, f" ({verdict.reason})" if verdict.reason else "",
-                 extra={"event": "integrity", "ths_mode": mode, "integrity": verdict.verdict.value,
-                        "reason": verdict.reason})
+        log.info(
+            "heading integrity %s%s",
+            mode,
+            f" ({verdict.reason})" if verdict.reason else "",
+            extra={
+                "event": "integrity",
+                "ths_mode": mode,
+                "integrity": verdict.verdict.value,
+                "reason": verdict.reason,
+            },
+        )
         return True
 
     def update(self, published: Snapshot) -> None:
@@ -92,8 +106,9 @@ class Outputs(Mapping[str, Output]):
                 kick()
                 out.poll(now_s)
 
-    async def poll_task(self, reconnect_initial_s: float, reconnect_max_s: float,
-                        on_tick: Callable[[float], None]) -> None:
+    async def poll_task(
+        self, reconnect_initial_s: float, reconnect_max_s: float, on_tick: Callable[[float], None]
+    ) -> None:
         """Poll every output until cancelled; ``on_tick(now_s)`` first on every round (loop
         time, s: the input's rate and silence watch). The outputs count and log their own I/O
         errors (CAN / serial); anything else they raise is a bug and ends the task (the

@@ -2,7 +2,8 @@
 
 Stream drivers' bytes go to ``<prefix>-<UTC start>.bin`` files exactly as
 received; CAN input goes to ``<prefix>-<UTC start>.log`` files as ``candump -L``
-lines (``(1700000000.123456) can0 123#DEADBEEF``, seconds zero-padded to 10 digits as candump does), which ``canplayer`` and
+lines (``(1700000000.123456) can0 123#DEADBEEF``, seconds zero-padded to 10 digits as candump does), which
+``canplayer`` and
 python-can's ``CanutilsLogReader`` read back.
 
 Rotation: a file is closed when the next write would take it past
@@ -37,15 +38,16 @@ import os
 import re
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import datetime, timedelta, timezone
+from datetime import UTC, datetime, timedelta
 from pathlib import Path
-from typing import Any, BinaryIO, Callable, Literal
+from typing import Any, BinaryIO, Literal
 
-from ..wire.candump import format_line
 from ..file_rotation import SizeBudget
+from ..wire.candump import format_line
 
-__all__ = ["RawRecorder", "RecorderStats", "recorder_from_config", "aiding_recorder_factory"]
+__all__ = ["RawRecorder", "RecorderStats", "aiding_recorder_factory", "recorder_from_config"]
 
 log = logging.getLogger(__name__)
 
@@ -55,11 +57,11 @@ _SPACE_ERRNOS = {errno.ENOSPC, getattr(errno, "EDQUOT", errno.ENOSPC)}
 
 @dataclass
 class RecorderStats:
-    bytes_written: int = 0     # accepted into files (buffered or on disk)
+    bytes_written: int = 0  # accepted into files (buffered or on disk)
     files_opened: int = 0
     files_deleted: int = 0
-    write_errors: int = 0      # I/O errors caught (disk full, ...)
-    bytes_dropped: int = 0     # data lost because of those errors
+    write_errors: int = 0  # I/O errors caught (disk full, ...)
+    bytes_dropped: int = 0  # data lost because of those errors
 
     def as_dict(self) -> dict[str, int]:
         return dict(vars(self))
@@ -155,7 +157,7 @@ class RawRecorder:
                 if not self._write_chunk(bytes(chunk)):
                     self._drop(len(view) - len(chunk))
                     return
-                view = view[len(chunk):]
+                view = view[len(chunk) :]
                 if self._size >= self.max_file_bytes:
                     self._rotate()
             self._maybe_flush()
@@ -211,12 +213,14 @@ class RawRecorder:
     def files(self) -> list[Path]:
         """This recorder's files in the directory, oldest first (names sort by start time)."""
         try:
-            names = [e.name for e in os.scandir(self.directory) if e.is_file() and self._name_re.match(e.name)]
+            names = [
+                e.name for e in os.scandir(self.directory) if e.is_file() and self._name_re.match(e.name)
+            ]
         except OSError:
             return []
         return [self.directory / n for n in sorted(names)]
 
-    def __enter__(self) -> "RawRecorder":
+    def __enter__(self) -> RawRecorder:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -230,12 +234,12 @@ class RawRecorder:
         the same microsecond, or the clock stepped back), the time is advanced
         1 us past the newest file so that name order stays creation order.
         """
-        t = datetime.fromtimestamp(self._wallclock(), tz=timezone.utc)
+        t = datetime.fromtimestamp(self._wallclock(), tz=UTC)
         existing = self.files()
         if existing:
             newest = existing[-1].name[len(self.prefix) + 1 : len(self.prefix) + 1 + 23]
             try:
-                t_newest = datetime.strptime(newest, "%Y%m%dT%H%M%S.%fZ").replace(tzinfo=timezone.utc)
+                t_newest = datetime.strptime(newest, "%Y%m%dT%H%M%S.%fZ").replace(tzinfo=UTC)
             except ValueError:
                 t_newest = None
             if t_newest is not None and t <= t_newest:
@@ -354,21 +358,30 @@ class RawRecorder:
             name = errno.errorcode.get(getattr(e, "errno", None) or 0, type(e).__name__)
             log.error(
                 "recorder %s failed in %s: %s (%s); dropping data, %d error(s) since last report",
-                what, self.directory, getattr(e, "strerror", None) or e, name, self._errors_since_log,
-                extra={"recorder_errors": self.stats.write_errors,
-                       "recorder_bytes_dropped": self.stats.bytes_dropped},
+                what,
+                self.directory,
+                getattr(e, "strerror", None) or e,
+                name,
+                self._errors_since_log,
+                extra={
+                    "recorder_errors": self.stats.write_errors,
+                    "recorder_bytes_dropped": self.stats.bytes_dropped,
+                },
             )
             self._last_error_log = now
             self._errors_since_log = 0
 
 
-def recorder_from_config(cfg: Any, kind: Literal["stream", "can"], channel: str = "can0") -> RawRecorder | None:
+def recorder_from_config(
+    cfg: Any, kind: Literal["stream", "can"], channel: str = "can0"
+) -> RawRecorder | None:
     """A :class:`RawRecorder` for a ``RecorderConfig`` (``cfg.recorder``), or None if disabled."""
     rc = getattr(cfg, "recorder", cfg)
     if not rc.enabled:
         return None
-    return RawRecorder(rc.directory, max_file_mb=rc.max_file_mb, max_files=rc.max_files, kind=kind, channel=channel)
-
+    return RawRecorder(
+        rc.directory, max_file_mb=rc.max_file_mb, max_files=rc.max_files, kind=kind, channel=channel
+    )
 
 
 def aiding_recorder_factory(cfg: Any) -> Callable[[], RawRecorder] | None:
@@ -379,5 +392,6 @@ def aiding_recorder_factory(cfg: Any) -> Callable[[], RawRecorder] | None:
     rc = cfg.recorder
     if not (rc.enabled and cfg.aiding.enabled):
         return None
-    return lambda: RawRecorder(rc.directory, max_file_mb=rc.max_file_mb, max_files=rc.max_files, kind="can",
-                               prefix=LOG_PREFIX)
+    return lambda: RawRecorder(
+        rc.directory, max_file_mb=rc.max_file_mb, max_files=rc.max_files, kind="can", prefix=LOG_PREFIX
+    )

@@ -7,12 +7,12 @@ from __future__ import annotations
 
 from typing import Any
 
+from ..canbus import CanHub
 from ..drivers import make_driver
 from ..engine.options import EngineOptions
 from ..engine.pipeline import Pipeline
 from ..errors import ConfigError
 from ..output.base import Output
-from ..canbus import CanHub
 from ..output.registry import OutputOptionsError, build_outputs
 
 
@@ -28,8 +28,9 @@ def make_pipeline(cfg: Any, **kwargs: Any) -> Pipeline:
     except Exception as exc:
         # drivers refuse options with ValueError / LookupError / OSError (a missing file),
         # cantools with its own errors; anything else is a bug and propagates
-        if not (isinstance(exc, (ValueError, LookupError, OSError))
-                or type(exc).__module__.startswith("cantools")):
+        if not (
+            isinstance(exc, (ValueError, LookupError, OSError)) or type(exc).__module__.startswith("cantools")
+        ):
             raise
         d = cfg.input.driver
         keys = ", ".join(f"input.{d}.{k} = {v!r}" for k, v in cfg.input.driver_options.items())
@@ -51,8 +52,11 @@ def check_reload(running: Any, new: Any, status_served: bool) -> None:
     """Raise a ConfigError when ``new`` changes what a reload cannot: ``[status] socket``
     while the running daemon serves one (``status_served``)."""
     if status_served and new.status.socket != running.status.socket:
-        raise ConfigError(f"status.socket: cannot change on a reload ({running.status.socket} -> "
-                          f"{new.status.socket}); restart the service", [("status.socket", "changed")])
+        raise ConfigError(
+            f"status.socket: cannot change on a reload ({running.status.socket} -> "
+            f"{new.status.socket}); restart the service",
+            [("status.socket", "changed")],
+        )
 
 
 __all__ = ["check_reload", "make_outputs", "make_pipeline"]

@@ -55,14 +55,14 @@ from collections.abc import Callable, Coroutine, Iterator
 from dataclasses import dataclass, field
 from typing import Any
 
-from .aiding import AidingReaders
+from ..canbus import CanHub
 from ..config import heading_floor_warning, load_config
 from ..engine.pipeline import Pipeline
-from ..canbus import CanHub
 from ..errors import EX_OK, EX_SOFTWARE, ConfigError, exit_code, refusal_code
 from ..integrity import Integrity, IntegrityRule
 from ..output.base import Output
 from . import notify
+from .aiding import AidingReaders
 from .input import InputTask
 from .outputs import Outputs, integrity_rule
 from .recorder import aiding_recorder_factory
@@ -123,19 +123,27 @@ class GyroService:
     its options (see :func:`~gyroservice.daemon.refusals.make_pipeline`).
     """
 
-    def __init__(self, cfg: Any, *, publisher: Output | None = None, writer0183: Output | None = None,
-                 stop_on_eof: bool = False, install_signals: bool = True,
-                 status_socket: str | bool | None = True,
-                 config_path: str | os.PathLike[str] | None = None,
-                 on_error: Callable[[BaseException], None] | None = None,
-                 on_reload: Callable[[Any], None] | None = None) -> None:
+    def __init__(
+        self,
+        cfg: Any,
+        *,
+        publisher: Output | None = None,
+        writer0183: Output | None = None,
+        stop_on_eof: bool = False,
+        install_signals: bool = True,
+        status_socket: str | bool | None = True,
+        config_path: str | os.PathLike[str] | None = None,
+        on_error: Callable[[BaseException], None] | None = None,
+        on_reload: Callable[[Any], None] | None = None,
+    ) -> None:
         self.cfg = cfg
         self.pipeline: Pipeline = make_pipeline(cfg, on_state=self._state_changed)
         status_path = cfg.status.socket if status_socket is True else (status_socket or None)
         if config_path is None:
             config_path = getattr(cfg, "_source", None)
-        self.options = ServiceOptions(stop_on_eof, install_signals, status_path, config_path,
-                                      on_error, on_reload)
+        self.options = ServiceOptions(
+            stop_on_eof, install_signals, status_path, config_path, on_error, on_reload
+        )
         self.state = ServiceState()
         self.input = InputTask(self, self.state.stopping)
         self.outputs = Outputs({"nmea2000": publisher, "nmea0183": writer0183})
@@ -198,7 +206,9 @@ class GyroService:
     def build_outputs(self) -> None:
         """The outputs and the aiding readers of the running config, unless built already
         (ConfigError: an output's table refused)."""
-        if self.state.canbus is None:  # one can.Bus per CAN channel: the outputs, the aiding and the input share it
+        if (
+            self.state.canbus is None
+        ):  # one can.Bus per CAN channel: the outputs, the aiding and the input share it
             self.state.canbus = CanHub(self.state.loop)
         self.outputs.build(self.cfg, self.canbus)
         if self.aiding is None:
@@ -273,16 +283,25 @@ class GyroService:
             log.warning(warn)
         if self.options.status_path:
             self._status_server = await start_status_server(
-                self.options.status_path, self.status_dict,
-                on_error=lambda exc: self._fail("status socket", exc))
+                self.options.status_path,
+                self.status_dict,
+                on_error=lambda exc: self._fail("status socket", exc),
+            )
         self.build_outputs()
         self._start_tasks()
         wd = notify.watchdog_interval_s()
         if wd:
             self._spawn(self._watchdog_task(wd), "watchdog")
         notify.ready(self.status_line())
-        log.info("started", extra={"event": "start", "driver": self.cfg.input.driver,
-                                   "transport": self.cfg.input.transport, "url": self.cfg.input.url})
+        log.info(
+            "started",
+            extra={
+                "event": "start",
+                "driver": self.cfg.input.driver,
+                "transport": self.cfg.input.transport,
+                "url": self.cfg.input.url,
+            },
+        )
 
     async def main_loop(self) -> None:
         """Wait for the stop flag; run a reload (SIGHUP) in between."""
@@ -339,8 +358,9 @@ class GyroService:
             check_reload(self.cfg, new, bool(self.options.status_path))
             pipe = make_pipeline(new, on_state=self._state_changed)
         except ConfigError as exc:
-            log.error("reload refused, the running config is kept: %s", exc,
-                      extra={"event": "reload_refused"})
+            log.error(
+                "reload refused, the running config is kept: %s", exc, extra={"event": "reload_refused"}
+            )
             notify.ready(self.status_line())
             return False
         log.info("reloading %s", config_path, extra={"event": "reload"})
@@ -415,9 +435,15 @@ class GyroService:
             log.error("also failed in %s: %r", where, exc, exc_info=exc)
             return
         st.failure, st.exit_code, st.fault_where = exc, EX_SOFTWARE, where
-        log.critical("unexpected exception in %s: %s: %s; exiting with %d (EX_SOFTWARE)", where,
-                     type(exc).__name__, exc, EX_SOFTWARE, exc_info=exc,
-                     extra={"event": "crash", "where": where})
+        log.critical(
+            "unexpected exception in %s: %s: %s; exiting with %d (EX_SOFTWARE)",
+            where,
+            type(exc).__name__,
+            exc,
+            EX_SOFTWARE,
+            exc_info=exc,
+            extra={"event": "crash", "where": where},
+        )
         notify.status(f"fault: {self._fault_text()}")
         if self.options.on_error is not None:
             try:
@@ -472,8 +498,14 @@ def run_service(cfg: Any, **kwargs: Any) -> int:
         log.error("refused to start: %s", exc, extra={"event": "refused", "exit_code": code})
         return code
     except Exception as exc:  # a bug while building the pipeline
-        log.critical("unexpected exception at start-up: %s: %s; exiting with %d (EX_SOFTWARE)",
-                     type(exc).__name__, exc, EX_SOFTWARE, exc_info=exc, extra={"event": "crash"})
+        log.critical(
+            "unexpected exception at start-up: %s: %s; exiting with %d (EX_SOFTWARE)",
+            type(exc).__name__,
+            exc,
+            EX_SOFTWARE,
+            exc_info=exc,
+            extra={"event": "crash"},
+        )
         return EX_SOFTWARE
     return asyncio.run(service.run())
 

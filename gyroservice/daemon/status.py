@@ -61,10 +61,13 @@ class StatusPathLock:
         """Take the lock or raise AlreadyRunning / UnsafeStatusPath."""
         try:
             # O_NOFOLLOW: a symlink planted at the lock path is refused, not followed
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK, 0o640)
+            fd = os.open(
+                self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK, 0o640
+            )
         except OSError as exc:
-            raise UnsafeStatusPath(f"status.socket: cannot open the lock file {self.path}: "
-                                   f"{exc.strerror or exc}") from None
+            raise UnsafeStatusPath(
+                f"status.socket: cannot open the lock file {self.path}: {exc.strerror or exc}"
+            ) from None
         if not stat.S_ISREG(os.fstat(fd).st_mode):
             os.close(fd)
             raise UnsafeStatusPath(f"status.socket: the lock file {self.path} is not a regular file")
@@ -73,8 +76,10 @@ class StatusPathLock:
         except BlockingIOError:
             holder = os.pread(fd, 32, 0).decode("ascii", "replace").strip() or "unknown"
             os.close(fd)
-            raise AlreadyRunning(f"another gyroservice (pid {holder}) is running with status.socket = {self.socket_path}: "
-                                 f"it holds {self.path}; stop it first") from None
+            raise AlreadyRunning(
+                f"another gyroservice (pid {holder}) is running with status.socket = {self.socket_path}: "
+                f"it holds {self.path}; stop it first"
+            ) from None
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode("ascii"), 0)
         self.fd = fd
@@ -93,10 +98,19 @@ def check_status_path(path: str) -> None:
     except FileNotFoundError:
         return
     if not stat.S_ISSOCK(st.st_mode):
-        kind = ("a symlink" if stat.S_ISLNK(st.st_mode) else "a directory" if stat.S_ISDIR(st.st_mode)
-                else "a regular file" if stat.S_ISREG(st.st_mode) else "not a socket")
-        raise UnsafeStatusPath(f"status.socket: {path} exists and is {kind}, not a socket; "
-                               f"refusing to replace it (remove it or choose another path)")
+        kind = (
+            "a symlink"
+            if stat.S_ISLNK(st.st_mode)
+            else "a directory"
+            if stat.S_ISDIR(st.st_mode)
+            else "a regular file"
+            if stat.S_ISREG(st.st_mode)
+            else "not a socket"
+        )
+        raise UnsafeStatusPath(
+            f"status.socket: {path} exists and is {kind}, not a socket; "
+            f"refusing to replace it (remove it or choose another path)"
+        )
 
 
 class StatusServer:
@@ -117,8 +131,9 @@ class StatusServer:
         self.lock.release()
 
 
-async def start_status_server(path: str, snapshot: Callable[[], dict[str, Any]],
-                              on_error: Callable[[BaseException], None] | None = None) -> StatusServer:
+async def start_status_server(
+    path: str, snapshot: Callable[[], dict[str, Any]], on_error: Callable[[BaseException], None] | None = None
+) -> StatusServer:
     """Listen on ``path``; mode 0660. Order: refuse a non-socket at the path
     (UnsafeStatusPath), take ``<path>.lock`` (AlreadyRunning when another daemon holds
     it), then replace a stale socket (one left by a crashed daemon: nobody holds the
@@ -175,8 +190,11 @@ def status_json(snap: dict[str, Any]) -> str:
 
     bad = nonfinite_paths(snap)
     if bad:
-        log.warning("status: not finite, written as null: %s", ", ".join(bad),
-                    extra={"event": "nonfinite", "fields": bad})
+        log.warning(
+            "status: not finite, written as null: %s",
+            ", ".join(bad),
+            extra={"event": "nonfinite", "fields": bad},
+        )
         snap = dict(snap, nonfinite_nulled=bad)
     return dumps(snap, nonfinite="null", default=_default)
 

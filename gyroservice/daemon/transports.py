@@ -1,7 +1,8 @@
 """Input transports of the daemon: serial (any pyserial URL), CAN (python-can), file.
 
 Each transport's ``read()`` blocks for at most ~``READ_TIMEOUT_S`` (serial:
-``SERIAL_READ_TIMEOUT_S``; it runs in an executor thread) and returns bytes (serial, file) or a list of ``can.Message``
+``SERIAL_READ_TIMEOUT_S``; it runs in an executor thread) and returns bytes (serial, file) or a list of
+``can.Message``
 (CAN); an empty result means "nothing yet". Failures raise
 :class:`InputLost` (the daemon reconnects with
 backoff); a file at its end raises :class:`EndOfInput`.
@@ -36,7 +37,6 @@ class EndOfInput(GyroserviceError):
     """A file transport reached its end."""
 
 
-
 SERIAL_CHUNK = 64 * 1024
 CAN_BATCH = 512
 #: frames the CAN input's queue holds at most (the hub reads the socket eagerly; its kernel
@@ -53,8 +53,9 @@ class SerialInput:
         try:
             # exclusive=True: pyserial flock()s the device fd (POSIX ports, also under spy://);
             # URL handlers without a device (socket://, rfc2217://, loop://) ignore it
-            self.port = serial.serial_for_url(url, baudrate=baudrate, timeout=SERIAL_READ_TIMEOUT_S,
-                                              exclusive=True)
+            self.port = serial.serial_for_url(
+                url, baudrate=baudrate, timeout=SERIAL_READ_TIMEOUT_S, exclusive=True
+            )
         except (serial.SerialException, OSError, ValueError) as exc:
             raise InputLost(f"cannot open {url}: {exc}") from None
         _tty_exclusive(self.port, True)
@@ -158,15 +159,23 @@ class CanInput:
     the receive buffer), and applied by the hub in software when the bus is shared.
     ``canbus``: the daemon's hub (None: a bus of its own)."""
 
-    def __init__(self, interface: str, channel: str, bitrate: int, recorder=None,
-                 can_filters: list[dict] | None = None, canbus: CanHub | None = None) -> None:
+    def __init__(
+        self,
+        interface: str,
+        channel: str,
+        bitrate: int,
+        recorder=None,
+        can_filters: list[dict] | None = None,
+        canbus: CanHub | None = None,
+    ) -> None:
         import can
 
         self._can = can
         self.interface, self.channel = interface, channel
         hub = canbus if canbus is not None else CanHub()
-        self._tap: CanTap | None = hub.attach(interface, channel, bitrate, name="IMU input",
-                                              filters=can_filters, max_frames=CAN_QUEUE_FRAMES)
+        self._tap: CanTap | None = hub.attach(
+            interface, channel, bitrate, name="IMU input", filters=can_filters, max_frames=CAN_QUEUE_FRAMES
+        )
         try:
             self._tap.open()  # opens the bus, or reopens it when it failed
         except (can.CanError, OSError, ValueError) as exc:
@@ -205,8 +214,12 @@ class CanInput:
             # just time out while the link is down. (An interface that goes away gives
             # ENODEV: the bus failed, InputLost, reopen.)
             if not self._link_down:
-                log.warning("CAN %s:%s: %s; keeping the socket, waiting for the link",
-                            self.interface, self.channel, exc)
+                log.warning(
+                    "CAN %s:%s: %s; keeping the socket, waiting for the link",
+                    self.interface,
+                    self.channel,
+                    exc,
+                )
             self._link_down = True
         if out and self._link_down:
             self._link_down = False

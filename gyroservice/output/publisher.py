@@ -18,6 +18,7 @@ in :mod:`gyroservice.output.registry`.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import hmac
 import logging
@@ -32,8 +33,8 @@ import can
 import serial
 
 from ..canbus import CanHub, CanTap
-from ..integrity import INVALID, Integrity
 from ..file_rotation import SizeBudget
+from ..integrity import INVALID, Integrity
 from ..snapshot import Snapshot
 from ..state import DaemonState
 from ..wire import nmea0183
@@ -132,9 +133,13 @@ def product_from_config(cfg) -> ProductInfo:
     return ProductInfo(model_version=f"{cfg.sensor_profile.name} ({cfg.input.driver})")
 
 
-def publisher_from_config(cfg, *, to_file: str | os.PathLike | None = None,
-                          wall_clock: Callable[[], float] = time.time,
-                          canbus: CanHub | None = None) -> Nmea2000Publisher:
+def publisher_from_config(
+    cfg,
+    *,
+    to_file: str | os.PathLike | None = None,
+    wall_clock: Callable[[], float] = time.time,
+    canbus: CanHub | None = None,
+) -> Nmea2000Publisher:
     """The publisher ``cfg.output.nmea2000`` describes, with the product information of
     ``cfg``. ``to_file``: no bus; every frame goes to this candump -L file only, named as
     on the configured channel (``gyroservice replay --out``). ``canbus``: the daemon's
@@ -146,10 +151,20 @@ def publisher_from_config(cfg, *, to_file: str | os.PathLike | None = None,
         iface, log, budget = n.interface, n.log, n.log_budget
     # the aiding reader listens on this bus (126464's Receive list)
     receive: tuple[int, ...] = AIDING_PGNS if cfg.aiding.nmea2000.enabled else ()
-    return Nmea2000Publisher(n.channel, iface, n.bitrate, source_address=n.source_address,
-                             name=name_from_config(n), priorities=n.priorities.model_dump(), log=log,
-                             log_budget=budget, wall_clock=wall_clock, product=product_from_config(cfg),
-                             receive_pgns=receive, canbus=canbus)
+    return Nmea2000Publisher(
+        n.channel,
+        iface,
+        n.bitrate,
+        source_address=n.source_address,
+        name=name_from_config(n),
+        priorities=n.priorities.model_dump(),
+        log=log,
+        log_budget=budget,
+        wall_clock=wall_clock,
+        product=product_from_config(cfg),
+        receive_pgns=receive,
+        canbus=canbus,
+    )
 
 
 def poll_delay_s(outputs, now_s: float, max_delay_s: float) -> float:
@@ -290,7 +305,9 @@ class Nmea2000Publisher:
         self._wall_clock = wall_clock
         self._now_s = 0.0
         self.claimer = AddressClaimer(
-            self.name, source_address, clock=lambda: self._now_s,
+            self.name,
+            source_address,
+            clock=lambda: self._now_s,
             priority=self.priorities[n2k.PGN_ISO_ADDRESS_CLAIM],
         )
         self._gate = _Gate(stale_after_s)
@@ -310,21 +327,35 @@ class Nmea2000Publisher:
             product = replace(product, serial_code=f"{self.name.unique_number:06X}")
         self._responder = RequestResponder(
             product,
-            transmit_pgns=[n2k.PGN_ISO_ADDRESS_CLAIM, n2k.PGN_HEARTBEAT, n2k.PGN_VESSEL_HEADING,
-                           n2k.PGN_RATE_OF_TURN, n2k.PGN_ATTITUDE, status_pgn],
+            transmit_pgns=[
+                n2k.PGN_ISO_ADDRESS_CLAIM,
+                n2k.PGN_HEARTBEAT,
+                n2k.PGN_VESSEL_HEADING,
+                n2k.PGN_RATE_OF_TURN,
+                n2k.PGN_ATTITUDE,
+                status_pgn,
+            ],
             receive_pgns=[n2k.PGN_ISO_REQUEST, n2k.PGN_ISO_ADDRESS_CLAIM, *receive_pgns],
-            priority=self.priorities[n2k.PGN_ISO_ADDRESS_CLAIM])
+            priority=self.priorities[n2k.PGN_ISO_ADDRESS_CLAIM],
+        )
         self.send_errors = _ErrorBurst(f"CAN send on {channel}")
         self.recv_errors = _ErrorBurst(f"CAN receive on {channel}")
         self.log_errors = _ErrorBurst("candump log write")
         self.frames_sent = 0
-        self._log = (CandumpWriter(log, channel, budget=log_budget, autoflush=False)
-                     if log is not None else None)
+        self._log = (
+            CandumpWriter(log, channel, budget=log_budget, autoflush=False) if log is not None else None
+        )
         self._tap: CanTap | None = None
         if interface is not None:
             hub = canbus if canbus is not None else CanHub()
-            self._tap = hub.attach(interface, channel, bitrate, name="NMEA 2000 publisher",
-                                   max_frames=RX_QUEUE_FRAMES, bus_kwargs=bus_kwargs)
+            self._tap = hub.attach(
+                interface,
+                channel,
+                bitrate,
+                name="NMEA 2000 publisher",
+                max_frames=RX_QUEUE_FRAMES,
+                bus_kwargs=bus_kwargs,
+            )
         self._open_bus()
 
     # -- bus lifecycle -------------------------------------------------------------------
@@ -492,17 +523,26 @@ class Nmea2000Publisher:
         goes out at this poll (its schedule continues from there), 126996 / 126464 are
         answered, anything else addressed to us gets a NAK."""
         sa = self.claimer.address
-        if (req.requested_pgn == n2k.PGN_ISO_ADDRESS_CLAIM or not self.claimer.can_send
-                or req.destination not in (n2k.ADDRESS_GLOBAL, sa)):
+        if (
+            req.requested_pgn == n2k.PGN_ISO_ADDRESS_CLAIM
+            or not self.claimer.can_send
+            or req.destination not in (n2k.ADDRESS_GLOBAL, sa)
+        ):
             return
-        periodic = {n2k.PGN_VESSEL_HEADING: "fix", n2k.PGN_RATE_OF_TURN: "fix", n2k.PGN_ATTITUDE: "attitude",
-                    self.status_pgn: "status", n2k.PGN_HEARTBEAT: "heartbeat"}.get(req.requested_pgn)
+        periodic = {
+            n2k.PGN_VESSEL_HEADING: "fix",
+            n2k.PGN_RATE_OF_TURN: "fix",
+            n2k.PGN_ATTITUDE: "attitude",
+            self.status_pgn: "status",
+            n2k.PGN_HEARTBEAT: "heartbeat",
+        }.get(req.requested_pgn)
         if periodic is not None:
             self._sched[periodic].next_s = None
             self._idle_until_s = -math.inf
             return
-        self._send_all(self._responder.respond(req.requested_pgn, req.source,
-                                               req.destination == n2k.ADDRESS_GLOBAL, sa))
+        self._send_all(
+            self._responder.respond(req.requested_pgn, req.source, req.destination == n2k.ADDRESS_GLOBAL, sa)
+        )
 
     def _due_frames(self, now_s: float) -> list[CanFrame]:
         fix, gate, sa, pri = self._fix, self._gate, self.claimer.address, self.priorities
@@ -510,33 +550,57 @@ class Nmea2000Publisher:
         frames: list[CanFrame] = []
         if self._sched["fix"].due(now_s):
             self._sid = n2k.next_sid(self._sid)
-            frames.append(n2k.encode_vessel_heading(
-                self._sid, fix.heading_rad if heading_ok else None, sa,
-                priority=pri[n2k.PGN_VESSEL_HEADING]))
-            frames.append(n2k.encode_rate_of_turn(
-                self._sid, fix.rate_rad_s if data_ok else None, sa, priority=pri[n2k.PGN_RATE_OF_TURN]))
+            frames.append(
+                n2k.encode_vessel_heading(
+                    self._sid,
+                    fix.heading_rad if heading_ok else None,
+                    sa,
+                    priority=pri[n2k.PGN_VESSEL_HEADING],
+                )
+            )
+            frames.append(
+                n2k.encode_rate_of_turn(
+                    self._sid, fix.rate_rad_s if data_ok else None, sa, priority=pri[n2k.PGN_RATE_OF_TURN]
+                )
+            )
         if self._sched["attitude"].due(now_s):
-            frames.append(n2k.encode_attitude(
-                self._sid,
-                fix.yaw_rad if heading_ok else None,
-                fix.pitch_rad if data_ok else None,
-                fix.roll_rad if data_ok else None,
-                sa, priority=pri[n2k.PGN_ATTITUDE]))
+            frames.append(
+                n2k.encode_attitude(
+                    self._sid,
+                    fix.yaw_rad if heading_ok else None,
+                    fix.pitch_rad if data_ok else None,
+                    fix.roll_rad if data_ok else None,
+                    sa,
+                    priority=pri[n2k.PGN_ATTITUDE],
+                )
+            )
         if self._sched["status"].due(now_s):
             fresh = gate.fresh(now_s)
-            frames.append(n2k.encode_gyro_status(
-                gate.state if fresh else None,
-                fix.progress_pct if fresh else None,
-                fix.sigma_rad if fresh else None,
-                sa, sid=self._sid, manufacturer_code=self.name.manufacturer_code,
-                industry_group=self.name.industry_group, pgn=self.status_pgn,
-                priority=pri[self.status_pgn]))
+            frames.append(
+                n2k.encode_gyro_status(
+                    gate.state if fresh else None,
+                    fix.progress_pct if fresh else None,
+                    fix.sigma_rad if fresh else None,
+                    sa,
+                    sid=self._sid,
+                    manufacturer_code=self.name.manufacturer_code,
+                    industry_group=self.name.industry_group,
+                    pgn=self.status_pgn,
+                    priority=pri[self.status_pgn],
+                )
+            )
         if self._sched["heartbeat"].due(now_s):
             self._heartbeat_seq = n2k.next_sid(self._heartbeat_seq)
             status = n2k.EQUIPMENT_FAULT if gate.state is DaemonState.FAULT else n2k.EQUIPMENT_OPERATIONAL
-            frames.append(n2k.encode_heartbeat(
-                self._heartbeat_seq, sa, interval_s=HEARTBEAT_PERIOD_S, equipment_status=status,
-                priority=pri[n2k.PGN_HEARTBEAT]))
+            frames.append(
+                n2k.encode_heartbeat(
+                    self._heartbeat_seq,
+                    sa,
+                    interval_s=HEARTBEAT_PERIOD_S,
+                    equipment_status=status,
+                    priority=pri[n2k.PGN_HEARTBEAT],
+                )
+            )
         return frames
 
     def _send_all(self, frames: list[CanFrame]) -> None:
@@ -602,8 +666,9 @@ class Nmea0183Writer:
 
     def _open(self) -> bool:
         try:
-            self._port = self._serial_factory(self.url, baudrate=self.baudrate, timeout=0,
-                                              write_timeout=self.write_timeout_s)
+            self._port = self._serial_factory(
+                self.url, baudrate=self.baudrate, timeout=0, write_timeout=self.write_timeout_s
+            )
         except (serial.SerialException, OSError, ValueError) as exc:
             _logger.warning("cannot open %s: %s", self.url, exc)
             self._port = None
@@ -616,10 +681,8 @@ class Nmea0183Writer:
 
     def close(self) -> None:
         if self._port is not None:
-            try:
+            with contextlib.suppress(serial.SerialException, OSError):
                 self._port.close()
-            except (serial.SerialException, OSError):
-                pass
             self._port = None
 
     @property

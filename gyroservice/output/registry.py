@@ -95,8 +95,9 @@ def table_of(cfg: Any, section: str) -> Any:
     return out.plugins.get(section)
 
 
-def build_outputs(cfg: Any, injected: Mapping[str, Output | None] | None = None, *,
-                  canbus: CanHub | None = None) -> dict[str, Output]:
+def build_outputs(
+    cfg: Any, injected: Mapping[str, Output | None] | None = None, *, canbus: CanHub | None = None
+) -> dict[str, Output]:
     """The outputs ``cfg`` enables, by section, in registration order; ``injected`` ones
     (tests) replace the one of their section; ``canbus``: the daemon's CAN channels, for the
     kinds ``on_can``. Raises :class:`OutputOptionsError` when one refuses its table."""

@@ -109,7 +109,7 @@ def emit(
         send_msgs = send_to_bus
     else:
         assert out_path is not None  # exactly one sink (checked above)
-        f = sink_file = open(out_path, "w" if is_can else "wb")  # noqa: SIM115 - closed by the owner's close list
+        f = sink_file = open(out_path, "w" if is_can else "wb")
         own.append(f.close)
         if is_can:
             from ..wire.candump import format_line

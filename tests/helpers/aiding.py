@@ -30,8 +30,15 @@ async def until(pred, timeout_s: float = 10.0) -> bool:
 # canboatjs test/pgns/129029.js: the 7 frames of one 129029 fast packet from source 0x23
 # (lat 42.4913166, lon -70.8850733, altitude 41.4 m, DGNSS fix)
 CANBOAT_GNSS_ID = 0x0DF80523
-CANBOAT_GNSS_FRAMES = ["C02B7E9A4770F82F", "C126000CD1EF4598", "C2E505007EC29403", "C3A829F6C0B67702",
-                       "C40000000023FC0A", "C55A00A000EEF3FF", "C6FF00FFFFFFFFFF"]
+CANBOAT_GNSS_FRAMES = [
+    "C02B7E9A4770F82F",
+    "C126000CD1EF4598",
+    "C2E505007EC29403",
+    "C3A829F6C0B67702",
+    "C40000000023FC0A",
+    "C55A00A000EEF3FF",
+    "C6FF00FFFFFFFFFF",
+]
 
 
 def frame(can_id: int, hexdata: str):

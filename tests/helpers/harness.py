@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import contextlib
 import os
 import threading
 import time
@@ -57,10 +58,8 @@ class PtyLink:
     def unplug(self) -> None:
         for fd in (self.master, self.slave):
             if fd >= 0:
-                try:
+                with contextlib.suppress(OSError):
                     os.close(fd)
-                except OSError:
-                    pass
         self.master = self.slave = -1
         if os.path.lexists(self.path):
             os.unlink(self.path)
@@ -112,7 +111,9 @@ class HeadingListener:
 
         self.bus = can.Bus(interface=interface, channel=channel, bitrate=250000)
         self.decoder = NMEA2000Decoder()
-        self.headings: collections.deque[tuple[float, float | None]] = collections.deque(maxlen=keep)  # (wall_s, heading_rad|None)
+        self.headings: collections.deque[tuple[float, float | None]] = collections.deque(
+            maxlen=keep
+        )  # (wall_s, heading_rad|None)
         self.frames = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="n2k-listener", daemon=True)
@@ -181,11 +182,24 @@ class DaemonThread:
         return self._thread.is_alive()
 
 
-def write_config(directory: str | os.PathLike[str], *, driver: str, url: str, rate_hz: float, channel: str,
-                 duration_s: float, sensor: str = "fog100", socket_path: str | None = None,
-                 transport: str = "serial", extra: str = "", level: str = "INFO",
-                 n2k_enabled: bool = True, reconnect_initial_s: float = 0.05,
-                 reconnect_max_s: float = 0.5, n2k_log: str | None = None) -> Path:
+def write_config(
+    directory: str | os.PathLike[str],
+    *,
+    driver: str,
+    url: str,
+    rate_hz: float,
+    channel: str,
+    duration_s: float,
+    sensor: str = "fog100",
+    socket_path: str | None = None,
+    transport: str = "serial",
+    extra: str = "",
+    level: str = "INFO",
+    n2k_enabled: bool = True,
+    reconnect_initial_s: float = 0.05,
+    reconnect_max_s: float = 0.5,
+    n2k_log: str | None = None,
+) -> Path:
     """A daemon config for simulations / tests; returns its path. ``n2k_log``: a candump
     file receiving every NMEA 2000 frame sent (``output.nmea2000.log``)."""
     d = Path(directory)
@@ -236,8 +250,15 @@ def angle_diff_deg(a_deg: float, b_deg: float) -> float:
     return (a_deg - b_deg + 180.0) % 360.0 - 180.0
 
 
-def emit_quietly(emit: Callable[..., object], blocks: Iterable[ImuBlock], rate_hz: float, link: PtyLink, speed: float, stop: threading.Event,
-                 driver: str = "fog100") -> None:
+def emit_quietly(
+    emit: Callable[..., object],
+    blocks: Iterable[ImuBlock],
+    rate_hz: float,
+    link: PtyLink,
+    speed: float,
+    stop: threading.Event,
+    driver: str = "fog100",
+) -> None:
     """``gyroservice.sim.stream.emit`` of ``blocks`` as ``driver`` frames at ``rate_hz`` (Hz),
     ``speed`` times real time, into ``link`` until ``stop``; the OSError of a pty closed at the
     end of a test ends it quietly."""

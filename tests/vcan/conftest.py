@@ -25,6 +25,7 @@ Fixtures, for reuse by other vcan tests (e.g. daemon end-to-end tests):
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import functools
 import os
@@ -205,10 +206,8 @@ def _vcan1_session(vcan_link: VcanLink):
         link.create()  # skips the test without root / passwordless sudo
     yield link
     if created and link.exists():
-        try:
+        with contextlib.suppress(Exception):
             link.delete()
-        except Exception:  # noqa: BLE001 - teardown: best effort
-            pass
 
 
 @pytest.fixture

@@ -9,19 +9,24 @@ import asyncio
 import can
 import pytest
 
-from tests.helpers.aiding import CANBOAT_GNSS_FRAMES, FakePipe, frame, until
-from gyroservice.daemon.aiding import AidingReaders
-from tests.helpers.harness import write_config
 from gyroservice.config import load_config
+from gyroservice.daemon.aiding import AidingReaders
+from tests.helpers.aiding import CANBOAT_GNSS_FRAMES, FakePipe, frame, until
+from tests.helpers.harness import write_config
 
 pytestmark = pytest.mark.vcan
 
 
-
-
 def test_aiding_reader_kernel_filter_fast_packet_and_link_bounce(vcan0, can_bus, vcan_link, tmp_path):
-    path = write_config(tmp_path, driver="fog100", url="/nonexistent", rate_hz=100.0, channel=vcan0, duration_s=5.0,
-                        extra="[aiding.nmea2000]\nenabled = true\n")
+    path = write_config(
+        tmp_path,
+        driver="fog100",
+        url="/nonexistent",
+        rate_hz=100.0,
+        channel=vcan0,
+        duration_s=5.0,
+        extra="[aiding.nmea2000]\nenabled = true\n",
+    )
     path.write_text(path.read_text().replace('interface = "virtual"', 'interface = "socketcan"'))
     cfg = load_config(path)
     pipe = FakePipe(12.0)

@@ -78,8 +78,11 @@ def imu_log(tmp_path_factory) -> Path:
     profile = load_sensor_profile("fog100")
     # White noise (ARW/VRW) of the profile, no random biases; no Gauss-Markov part either:
     # that one imports scipy (~10 s in the VM) and changes nothing this test looks at.
-    errors = replace(ImuErrors.from_profile(profile, None), gyro_bias_instability_rad_s=0.0,
-                     accel_bias_instability_mps2=0.0)
+    errors = replace(
+        ImuErrors.from_profile(profile, None),
+        gyro_bias_instability_rad_s=0.0,
+        accel_bias_instability_mps2=0.0,
+    )
     pose = Pose(Site.from_deg(*SITE_DEG), *np.radians([TRUE_ROLL_DEG, TRUE_PITCH_DEG, TRUE_HEADING_DEG]))
     drv = make_driver("can-imu", RATE_HZ, {})
     path = tmp_path_factory.mktemp("daemon-vcan") / "can-imu.log"
@@ -123,7 +126,7 @@ channel = "{output_channel}"
 bitrate = 250000
 
 [status]
-socket = "{sock_dir / 'status.sock'}"
+socket = "{sock_dir / "status.sock"}"
 
 [logging]
 level = "WARNING"
@@ -186,7 +189,7 @@ class HeadingCollector(_Receiver):
         """(receive time, decoded heading in degrees or None = n/a) of every 127250 so far."""
         from gyroservice.wire.candump import format_line
 
-        for t, msg in self.frames[len(self._decoded):]:
+        for t, msg in self.frames[len(self._decoded) :]:
             dec = self._decoder.decode(format_line(msg, self.channel, T0_EPOCH))
             assert dec is not None and dec.PGN == PGN_VESSEL_HEADING, msg
             h = {f.id: f.value for f in dec.fields}["heading"]
@@ -202,16 +205,18 @@ class Witness(_Receiver):
 
     def __init__(self, channel: str, ids=(0x310, 0x311, 0x312)) -> None:
         self.keys: list[tuple[int, bytes]] = []
-        super().__init__(channel, [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids], "witness")
+        super().__init__(
+            channel, [{"can_id": i, "can_mask": 0x7FF, "extended": False} for i in ids], "witness"
+        )
 
     def _keep(self, msg: can.Message) -> None:
         self.keys.append((msg.arbitration_id, bytes(msg.data)))
 
 
-def missing_indices(player: "Player", got: list[tuple[int, bytes]]) -> list[int]:
+def missing_indices(player: Player, got: list[tuple[int, bytes]]) -> list[int]:
     """Indices of frames the player sent that are not in ``got`` (both in order)."""
     out, j = [], 0
-    for i, (ok, key) in enumerate(zip(player.sent, player.keys)):
+    for i, (ok, key) in enumerate(zip(player.sent, player.keys, strict=True)):
         if not ok:
             continue
         if j < len(got) and got[j] == key:
@@ -223,8 +228,10 @@ def missing_indices(player: "Player", got: list[tuple[int, bytes]]) -> list[int]
 
 def complete_samples(ok: list[bool]) -> int:
     """Samples (groups of FRAMES_PER_SAMPLE frames in log order) all of whose frames are ``ok``."""
-    return sum(all(ok[k:k + FRAMES_PER_SAMPLE]) for k in range(0, len(ok) - FRAMES_PER_SAMPLE + 1,
-                                                                FRAMES_PER_SAMPLE))
+    return sum(
+        all(ok[k : k + FRAMES_PER_SAMPLE])
+        for k in range(0, len(ok) - FRAMES_PER_SAMPLE + 1, FRAMES_PER_SAMPLE)
+    )
 
 
 class Player:
@@ -270,7 +277,7 @@ class Player:
                         self.sent.append(False)
                     else:
                         self.sent.append(True)
-        except BaseException as exc:  # noqa: BLE001 - surfaced by stop()
+        except BaseException as exc:
             self.error = exc
         finally:
             self.done.set()
@@ -299,7 +306,7 @@ def frames_seen_by_driver(service) -> int:
     return int(st["frames_ok"]) + sum(st["rejects"].values())
 
 
-def drained(service, player: "Player", slack: int = 0) -> bool:
+def drained(service, player: Player, slack: int = 0) -> bool:
     """The daemon has processed (at least, minus ``slack``) every frame and sample the player sent.
     Both counters, because the status is read from another thread than the daemon's: the
     driver's frame count moves before the pipeline's sample count."""
@@ -312,6 +319,7 @@ def wait_aligned_sigma(service) -> float:
     """Waits for ALIGNED with a heading; returns the heading 1-sigma (deg) of that solution.
     (A player stalled > 1 s by a loaded VM makes the daemon withdraw the heading while the
     state still reads ALIGNED: docs/guide/daemon.md, input silence.)"""
+
     def aligned() -> bool:
         st = service.status_dict()
         return st["state"] == "ALIGNED" and st["heading_sigma_deg"] is not None
@@ -330,8 +338,11 @@ def request_product_information(channel: str, requester: int = 0x50, timeout_s: 
     from gyroservice.wire import nmea2000 as n2k
     from gyroservice.wire.candump import format_line
 
-    bus = can.Bus(interface="socketcan", channel=channel,
-                  can_filters=[{"can_id": 126996 << 8, "can_mask": 0x3FFFF << 8, "extended": True}])
+    bus = can.Bus(
+        interface="socketcan",
+        channel=channel,
+        can_filters=[{"can_id": 126996 << 8, "can_mask": 0x3FFFF << 8, "extended": True}],
+    )
     try:
         bus.send(n2k.to_can_message(n2k.encode_iso_request(126996, source=requester)))
         dec, deadline = NMEA2000Decoder(), time.monotonic() + timeout_s
@@ -366,12 +377,12 @@ def daemon_factory():
 
 
 # ---------------------------------------------------------------- 1. player -> daemon -> NMEA 2000
-def test_recorded_log_played_into_daemon_heading_on_nmea2000(imu_log, vcan0, vcan1, tmp_path, short_dir,
-                                                            daemon_factory):
+def test_recorded_log_played_into_daemon_heading_on_nmea2000(
+    imu_log, vcan0, vcan1, tmp_path, short_dir, daemon_factory
+):
     from gyroservice.config import load_config
 
-    cfg = load_config(write_config(tmp_path, input_channel=vcan0, output_channel=vcan1,
-                                   sock_dir=short_dir))
+    cfg = load_config(write_config(tmp_path, input_channel=vcan0, output_channel=vcan1, sock_dir=short_dir))
     rx = HeadingCollector(vcan1)
     player = None
     try:
@@ -389,7 +400,10 @@ def test_recorded_log_played_into_daemon_heading_on_nmea2000(imu_log, vcan0, vca
         player.stop()
         # every frame the player sent reaches the driver (nothing dropped on the way in)
         assert wait_for(lambda: drained(daemon.service, player), 30.0), (
-            frames_seen_by_driver(daemon.service), player.frames_sent, daemon.service.status_dict())
+            frames_seen_by_driver(daemon.service),
+            player.frames_sent,
+            daemon.service.status_dict(),
+        )
         st = daemon.service.status_dict()
     finally:
         if player is not None and not player.done.is_set():
@@ -412,7 +426,10 @@ def test_recorded_log_played_into_daemon_heading_on_nmea2000(imu_log, vcan0, vca
     assert abs(angle_diff_deg(st["heading_deg"], TRUE_HEADING_DEG)) <= 3.0 * sigma
     assert rx.errors == []
     assert info["source"] == cfg.output.nmea2000.source_address
-    assert info["modelId"].startswith("gyroservice") and info["modelVersion"] == f"{cfg.sensor_profile.name} (can-imu)"
+    assert (
+        info["modelId"].startswith("gyroservice")
+        and info["modelVersion"] == f"{cfg.sensor_profile.name} (can-imu)"
+    )
 
 
 # ---------------------------------------------------------------- 2. gyroservice replay -> vcan0
@@ -438,11 +455,18 @@ def test_gyroservice_replay_publishes_to_socketcan_and_out_file(imu_log, vcan0, 
     try:
         proc = subprocess.run(
             [sys.executable, "-m", "gyroservice", "replay", str(imu_log), "--config", str(cfg_path)],
-            capture_output=True, text=True, timeout=240, cwd=REPO,
+            capture_output=True,
+            text=True,
+            timeout=240,
+            cwd=REPO,
+            check=False,
         )
         assert proc.returncode == 0, (proc.returncode, proc.stdout[-2000:], proc.stderr[-2000:])
         result = json.loads(proc.stdout)
-        assert wait_for(lambda: len(rx.frames) >= len(file_heading), 30.0), (len(rx.frames), len(file_heading))
+        assert wait_for(lambda: len(rx.frames) >= len(file_heading), 30.0), (
+            len(rx.frames),
+            len(file_heading),
+        )
         time.sleep(0.3)  # anything still in flight
     finally:
         rx.close()
@@ -467,21 +491,22 @@ def test_gyroservice_replay_publishes_to_socketcan_and_out_file(imu_log, vcan0, 
 
     # The publisher runs on the data clock, so the bus run and the --out run sent the same
     # 127250 frames (ids, SIDs, values); the decoder reads the file's lines as they are.
-    assert [(m.arbitration_id, bytes(m.data)) for _, m in rx.frames] == \
-           [(m.arbitration_id, bytes(m.data)) for m in file_heading]
+    assert [(m.arbitration_id, bytes(m.data)) for _, m in rx.frames] == [
+        (m.arbitration_id, bytes(m.data)) for m in file_heading
+    ]
     dec = NMEA2000Decoder().decode(format_line(file_heading[-1], "can0", T0_EPOCH))
     assert math.degrees({f.id: f.value for f in dec.fields}["heading"]) == pytest.approx(valid[-1], abs=1e-9)
 
 
 # ---------------------------------------------------------------- 3. link down/up during a run
-def test_link_down_up_during_run_loses_only_the_frames_sent_while_down(imu_log, vcan0, vcan_link, tmp_path,
-                                                                        short_dir, daemon_factory):
+def test_link_down_up_during_run_loses_only_the_frames_sent_while_down(
+    imu_log, vcan0, vcan_link, tmp_path, short_dir, daemon_factory
+):
     """vcan0 carries both the IMU frames and the NMEA 2000 output here, so the bounce hits the
     daemon's CAN input, its publisher and the collector at once."""
     from gyroservice.config import load_config
 
-    cfg = load_config(write_config(tmp_path, input_channel=vcan0, output_channel=vcan0,
-                                   sock_dir=short_dir))
+    cfg = load_config(write_config(tmp_path, input_channel=vcan0, output_channel=vcan0, sock_dir=short_dir))
     rx = HeadingCollector(vcan0)
     witness = Witness(vcan0)
     link_down = threading.Event()
@@ -523,15 +548,25 @@ def test_link_down_up_during_run_loses_only_the_frames_sent_while_down(imu_log, 
     in_transition = [i for i in witness_missed if player.times[i] >= t_down0 and i < first_refused]
     missed = set(witness_missed)
     delivered = [ok and i not in missed for i, ok in enumerate(player.sent)]
-    report = dict(frames_in_log_played=len(player.sent), sent=player.frames_sent,
-                  refused_while_down=len(failed_down), refused_after_up=len(failed_after_up),
-                  seen_by_driver=seen, seen_by_witness=len(witness.keys),
-                  accepted_but_undelivered=witness_missed[:20], first_refused=first_refused,
-                  samples=st["samples"], complete_samples_sent=player.complete_samples,
-                  complete_samples_delivered=complete_samples(delivered),
-                  rejects=st["rejects"], gaps=st["gaps"], reconnects=st["reconnects"],
-                  ip_down_s=round(t_down - t_down0, 2), ip_up_s=round(t_up - t_up0, 2),
-                  down_s=round(t_up0 - t_down, 2))
+    report = dict(
+        frames_in_log_played=len(player.sent),
+        sent=player.frames_sent,
+        refused_while_down=len(failed_down),
+        refused_after_up=len(failed_after_up),
+        seen_by_driver=seen,
+        seen_by_witness=len(witness.keys),
+        accepted_but_undelivered=witness_missed[:20],
+        first_refused=first_refused,
+        samples=st["samples"],
+        complete_samples_sent=player.complete_samples,
+        complete_samples_delivered=complete_samples(delivered),
+        rejects=st["rejects"],
+        gaps=st["gaps"],
+        reconnects=st["reconnects"],
+        ip_down_s=round(t_down - t_down0, 2),
+        ip_up_s=round(t_up - t_up0, 2),
+        down_s=round(t_up0 - t_down, 2),
+    )
     report = json.dumps(report)  # a string: pytest would abbreviate a dict
     print("link bounce:", report)
     assert len(failed_down) >= int(RATE_HZ) * FRAMES_PER_SAMPLE, report  # the outage did hit the stream

@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("nmea2000.decoder")
 
-from tests.test_e2e_nav_pty import nav_rig, run_under_way  # noqa: E402
+from tests.test_e2e_nav_pty import nav_rig, run_under_way
 
 pytestmark = pytest.mark.vcan
 

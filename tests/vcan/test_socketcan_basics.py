@@ -16,7 +16,8 @@ is taken down and up while buses are open, so the daemon can rely on it. Observe
 * ``ip link set vcan0 up``: the *same* Bus objects work again; no reopen is needed. But a
   socket that did not call send/recv while the link was down still holds the pending ENETDOWN,
   so its first ``send`` (frame NOT transmitted) or first ``recv`` after the up raises
-  ENETDOWN once, then it works (same for a Bus opened while the link was down). A daemon must treat ENETDOWN as transient: retry the send,
+  ENETDOWN once, then it works (same for a Bus opened while the link was down). A daemon must treat ENETDOWN
+  as transient: retry the send,
   keep reading.
 * ``can.Notifier``: if a listener implements ``on_error``, the error is handed to it and the
   reader thread keeps running through a down/up; without ``on_error`` the Notifier's thread
@@ -83,9 +84,7 @@ PGN_ISO_REQUEST = 59904  # PDU1 (addressed)
 def vessel_heading_payload(sid: int, heading_rad: float, variation_rad: float) -> bytes:
     # SID u8, heading u16 (1e-4 rad), deviation i16 (0x7FFF = not available),
     # variation i16 (1e-4 rad), reference: 2 bits (0 = true), 6 reserved bits set to 1.
-    return struct.pack(
-        "<BHhhB", sid, round(heading_rad * 1e4), 0x7FFF, round(variation_rad * 1e4), 0xFC
-    )
+    return struct.pack("<BHhhB", sid, round(heading_rad * 1e4), 0x7FFF, round(variation_rad * 1e4), 0xFC)
 
 
 # --- plain frames ---------------------------------------------------------------------------
@@ -190,7 +189,7 @@ def test_link_down_wakes_blocked_reader_with_enetdown_then_reads_stall(can_bus, 
         t0 = time.monotonic()
         try:
             result["value"] = rx.recv(30.0)
-        except Exception as exc:  # noqa: BLE001 - the point of the test
+        except Exception as exc:
             result["value"] = exc
         result["elapsed"] = time.monotonic() - t0
 
