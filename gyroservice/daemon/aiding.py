@@ -38,7 +38,7 @@ class AidingReaders:
 
     def __init__(
         self,
-        cfg,
+        cfg: Any,
         pipeline: Callable[[], Any],
         make_recorder: Callable[[], Any] | None = None,
         canbus: CanHub | None = None,
@@ -98,8 +98,8 @@ class AidingReaders:
     def new_session(self) -> None:
         """The IMU input (re)connected: the aiding log starts a new file with it."""
         rec = self.recorder
-        if rec is not None and rec.current_path is not None:  # (a file that got nothing is kept)
-            rec.close()
+        if rec is not None and rec.current_path is not None and self._make_recorder is not None:
+            rec.close()  # (a file that got nothing is kept)
             self.recorder = self._make_recorder()
             self.feed.log_line = self.recorder.write_line
 
@@ -108,7 +108,9 @@ class AidingReaders:
             self.recorder.close()
 
     # ---------------------------------------------------------------- tasks
-    async def _open(self, src, what: str, opener: Callable[[], Any], errors: tuple) -> Any:
+    async def _open(
+        self, src: Any, what: str, opener: Callable[[], Any], errors: tuple[type[BaseException], ...]
+    ) -> Any:
         """``opener()`` (in an executor), retried with the input's backoff until it works
         (each distinct error logged once); ``src`` is marked connected."""
         loop = asyncio.get_running_loop()
@@ -129,7 +131,7 @@ class AidingReaders:
         log.info("aiding %s connected", what, extra={"event": "aiding_connected"})
         return handle
 
-    def _lost(self, src, what: str, exc: BaseException) -> None:
+    def _lost(self, src: Any, what: str, exc: BaseException) -> None:
         src.connected, src.error = False, str(exc)
         log.warning("aiding %s lost: %s; reopening", what, exc, extra={"event": "aiding_lost"})
 
@@ -140,7 +142,7 @@ class AidingReaders:
         out = self.cfg.output.nmea2000
         what = f"NMEA 2000 on {out.interface}:{out.channel}"
         loop = asyncio.get_running_loop()
-        failed: asyncio.Future = loop.create_future()
+        failed: asyncio.Future[BaseException] = loop.create_future()
 
         def on_error(exc: BaseException) -> None:  # on the loop's thread
             if is_link_down(exc):
@@ -153,7 +155,7 @@ class AidingReaders:
             elif not failed.done():
                 failed.set_result(exc)
 
-        def on_frame(msg) -> None:  # on the loop's thread
+        def on_frame(msg: Any) -> None:  # on the loop's thread
             if msg.is_remote_frame:
                 return
             src.error = None

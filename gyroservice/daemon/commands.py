@@ -7,8 +7,18 @@ tests and benchmarks call it directly.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable, Iterator
+from typing import TYPE_CHECKING, Any
 
 from ..integrity import IntegrityRule
+
+if TYPE_CHECKING:
+    import can
+
+    from ..aiding.inputs import ReplayedAiding
+    from ..engine.pipeline import Pipeline
+    from ..output.publisher import Nmea2000Publisher
+    from ..snapshot import Snapshot
 
 REPLAY_CHUNK = 1 << 20  # bytes parsed per driver call (the vectorised batch path)
 REPLAY_CAN_BATCH = 4096  # frames fed at once when not publishing
@@ -16,16 +26,16 @@ REPLAY_STEP_S = 0.05  # data time per pipeline step while publishing: the live p
 
 
 def replay(
-    cfg,
+    cfg: Any,
     log_path: str,
     *,
     out: str | None = None,
     publish: bool = True,
     chunk: int = REPLAY_CHUNK,
-    skipped: dict | None = None,
+    skipped: dict[str, int] | None = None,
     aiding: str | None = None,
-    aiding_skipped: dict | None = None,
-):
+    aiding_skipped: dict[str, int] | None = None,
+) -> tuple[Pipeline, Nmea2000Publisher | None]:
     """Run the daemon pipeline over a recorded raw log as fast as it goes.
 
     Stream drivers read the raw bytes; CAN drivers read candump -L lines. NMEA 2000 is
@@ -68,7 +78,7 @@ def replay(
             pipe, read_aiding_log(aiding, aiding_skipped), channel=cfg.output.nmea2000.channel
         )
         pipe.replayed_aiding = aid
-    pub = None
+    pub: Nmea2000Publisher | None = None
     n = cfg.output.nmea2000
     if publish and (n.enabled or out):
         from ..output.publisher import publisher_from_config
@@ -80,9 +90,10 @@ def replay(
     # the daemon's integrity rule; NMEA 2000 reads only whether the heading may go out
     rule = IntegrityRule(math.radians(cfg.navigation.degraded_sigma_deg), cfg.aiding.lost_after_s)
 
-    def on_step(t_s, snapshot):
+    def on_step(t_s: float, snapshot: Snapshot) -> None:
         # publisher clock = data time at the end of the last sample fed (its time + one
         # sample period): N samples from t0 have been seen at t0 + N / rate_hz
+        assert pub is not None and snapshot.state is not None  # called only when publishing, after a read
         now = t_s + dt
         if now < pub.idle_until_s():  # nothing can be sent yet (no bus): skip the poll
             return
@@ -90,7 +101,7 @@ def replay(
         pub.update(snapshot.published(), rule.judge(snapshot.state, snapshot.heading_rad, snapshot.sigma_rad))
         pub.poll(now)
 
-    def after_chunk():
+    def after_chunk() -> None:
         if pub is not None and pipe.last_t_s is not None:
             on_step(pipe.last_t_s, pipe.snapshot)
 
@@ -110,7 +121,7 @@ def replay(
     return pipe, pub
 
 
-def _candump_messages(log_path: str, counts: dict):
+def _candump_messages(log_path: str, counts: dict[str, int]) -> Iterator[can.Message]:
     """The frames of a candump -L log, in order; over-long and malformed lines are
     counted in ``counts`` (``too_long``, ``malformed``) and skipped."""
     from ..output.candump import CandumpReader
@@ -123,11 +134,18 @@ def _candump_messages(log_path: str, counts: dict):
         counts["malformed"] += reader.malformed
 
 
-def _replay_can(pipe, messages, publishing: bool, after_chunk, aid=None) -> None:
+def _replay_can(
+    pipe: Pipeline,
+    messages: Iterable[can.Message],
+    publishing: bool,
+    after_chunk: Callable[[], None],
+    aid: ReplayedAiding | None = None,
+) -> None:
     """Feed CAN frames in batches: REPLAY_STEP_S of log time while publishing (the
     publisher clock must advance at the live poll rate), larger ones otherwise. Aiding
     entries go on after the batch that passes their time."""
-    batch, t_first = [], None
+    batch: list[can.Message] = []
+    t_first = 0.0
     for msg in messages:
         if batch and (
             len(batch) >= REPLAY_CAN_BATCH or (publishing and msg.timestamp - t_first >= REPLAY_STEP_S - 1e-6)
@@ -147,7 +165,13 @@ def _replay_can(pipe, messages, publishing: bool, after_chunk, aid=None) -> None
         after_chunk()
 
 
-def _replay_stream(pipe, log_path: str, chunk: int, on_step, aid=None) -> None:
+def _replay_stream(
+    pipe: Pipeline,
+    log_path: str,
+    chunk: int,
+    on_step: Callable[[float, Snapshot], None] | None,
+    aid: ReplayedAiding | None = None,
+) -> None:
     """Feed a raw byte log ``chunk`` bytes at a time; with ``on_step`` (publishing) in
     steps of REPLAY_STEP_S of data, each followed by ``on_step``. With ``aid`` the
     blocks are cut after the sample each aiding entry arrived at, and the entry is
@@ -161,6 +185,7 @@ def _replay_stream(pipe, log_path: str, chunk: int, on_step, aid=None) -> None:
             while len(block):
                 k = len(block) if aid is None else aid.split_at(block.t_s)
                 if k == 0:  # an entry between the last sample processed and this block
+                    assert aid is not None
                     aid.deliver_next()
                     continue
                 piece, block = (

@@ -99,7 +99,10 @@ class InputHost(Protocol):
 
     cfg: Any
     pipeline: Pipeline
-    canbus: CanHub | None  # the daemon's CAN channels: a CAN input shares its channel's bus
+
+    @property
+    def canbus(self) -> CanHub | None:
+        """The daemon's CAN channels: a CAN input shares its channel's bus."""
 
     def deliver(self) -> None:
         """The engine's current solution to every output."""

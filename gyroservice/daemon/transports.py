@@ -15,6 +15,7 @@ import fcntl
 import logging
 import os
 import termios
+from typing import Any, BinaryIO, Literal
 
 from ..canbus import CanHub, CanTap, is_link_down
 from ..errors import GyroserviceError
@@ -45,7 +46,7 @@ CAN_QUEUE_FRAMES = 16384
 
 
 class SerialInput:
-    def __init__(self, url: str, baudrate: int, recorder=None) -> None:
+    def __init__(self, url: str, baudrate: int, recorder: Any = None) -> None:
         import serial
 
         self.url = url
@@ -106,7 +107,7 @@ class SerialInput:
             self.recorder.close()
 
 
-def _tty_exclusive(port, on: bool) -> None:
+def _tty_exclusive(port: Any, on: bool) -> None:
     """TIOCEXCL / TIOCNXCL on a port that is a tty: while set, every further open() of the
     device fails with EBUSY (except for CAP_SYS_ADMIN). pyserial's ``exclusive`` is only an
     advisory flock, which a program that does not flock (minicom, cat, a second reader)
@@ -124,10 +125,10 @@ def _tty_exclusive(port, on: bool) -> None:
 class FileInput:
     """A raw capture read as fast as it goes."""
 
-    def __init__(self, path: str, recorder=None) -> None:
+    def __init__(self, path: str, recorder: Any = None) -> None:
         self.path = path
         try:
-            self.f = open(path, "rb")
+            self.f: BinaryIO | None = open(path, "rb")
         except OSError as exc:
             raise InputLost(f"cannot open {path}: {exc.strerror or exc}") from None
 
@@ -164,8 +165,8 @@ class CanInput:
         interface: str,
         channel: str,
         bitrate: int,
-        recorder=None,
-        can_filters: list[dict] | None = None,
+        recorder: Any = None,
+        can_filters: list[dict[str, Any]] | None = None,
         canbus: CanHub | None = None,
     ) -> None:
         import can
@@ -186,7 +187,7 @@ class CanInput:
         self._link_down = False
 
     @property
-    def bus(self):
+    def bus(self) -> Any:
         """The (shared) bus; None once closed."""
         return None if self._tap is None else self._tap.bus
 
@@ -198,7 +199,7 @@ class CanInput:
     def describe(self) -> str:
         return f"CAN {self.interface}:{self.channel}"
 
-    def read(self) -> list:
+    def read(self) -> list[Any]:
         tap = self._tap
         if tap is None or tap.bus is None:
             raise InputLost("bus closed")
@@ -236,7 +237,7 @@ class CanInput:
             self.recorder.close()
 
 
-def _recorder(cfg, kind: str, channel: str = "can0"):
+def _recorder(cfg: Any, kind: Literal["stream", "can"], channel: str = "can0") -> Any:
     try:
         from .recorder import recorder_from_config
     except ImportError:  # pragma: no cover
@@ -248,15 +249,17 @@ def _recorder(cfg, kind: str, channel: str = "can0"):
         return None
 
 
-def open_input(cfg, can_filters: list[dict] | None = None, canbus: CanHub | None = None):
+def open_input(
+    cfg: Any, can_filters: list[dict[str, Any]] | None = None, canbus: CanHub | None = None
+) -> SerialInput | FileInput | CanInput:
     """Open the configured input; raises InputLost when it is not there (yet).
     ``can_filters``: for a CAN input, the IDs the driver reads (None: everything);
     ``canbus``: the daemon's CAN channels (a CAN input shares its channel's bus)."""
     inp = cfg.input
     if inp.transport == "serial":
-        t = SerialInput(inp.url, inp.baudrate)
-        t.recorder = _recorder(cfg, "stream")
-        return t
+        serial_in = SerialInput(inp.url, inp.baudrate)
+        serial_in.recorder = _recorder(cfg, "stream")
+        return serial_in
     if inp.transport == "file":
         if not os.path.exists(inp.url):
             raise InputLost(f"no such file: {inp.url}")

@@ -95,6 +95,7 @@ class Pipeline:
         self._fix = Snapshot()  # the published angles and sigma (state, rate ... filled by ``snapshot``)
         self._rate_rad_s: float | None = None  # the published rate of turn (rad/s, the heading's rate)
         self.samples_in = 0
+        self.replayed_aiding: Any = None  # a replay's aiding log and its counters, set by the replay
         self.aligned_samples = 0  # stationary samples in the current alignment
         self._since_solve = 0
         self._realigning = False

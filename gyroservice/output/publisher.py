@@ -28,6 +28,7 @@ import time
 import uuid
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import replace
+from typing import Any
 
 import can
 import serial
@@ -114,7 +115,7 @@ def default_unique_number(machine_id_paths: tuple[str, ...] = MACHINE_ID_PATHS) 
     return uuid.getnode() & 0x1FFFFF
 
 
-def name_from_config(n2k_cfg) -> IsoName:
+def name_from_config(n2k_cfg: Any) -> IsoName:
     """The NAME to claim for an ``[output.nmea2000]`` table (device/system instances,
     manufacturer code, unique number; None = :func:`default_unique_number`)."""
     unique = n2k_cfg.unique_number
@@ -127,16 +128,16 @@ def name_from_config(n2k_cfg) -> IsoName:
     )
 
 
-def product_from_config(cfg) -> ProductInfo:
+def product_from_config(cfg: Any) -> ProductInfo:
     """126996 of a whole config: the IMU behind the heading is what a chartplotter's
     device list should show (sensor profile and input driver)."""
     return ProductInfo(model_version=f"{cfg.sensor_profile.name} ({cfg.input.driver})")
 
 
 def publisher_from_config(
-    cfg,
+    cfg: Any,
     *,
-    to_file: str | os.PathLike | None = None,
+    to_file: str | os.PathLike[str] | None = None,
     wall_clock: Callable[[], float] = time.time,
     canbus: CanHub | None = None,
 ) -> Nmea2000Publisher:
@@ -167,7 +168,7 @@ def publisher_from_config(
     )
 
 
-def poll_delay_s(outputs, now_s: float, max_delay_s: float) -> float:
+def poll_delay_s(outputs: Iterable[Any], now_s: float, max_delay_s: float) -> float:
     """How long the daemon's poll loop may sleep: until the earliest time any of
     ``outputs`` (publishers / writers, None skipped) has something due, at most
     ``max_delay_s``. Sleeping to absolute due times, not a fixed period, keeps 127250/127251
@@ -281,7 +282,7 @@ class Nmea2000Publisher:
         source_address: int = DEFAULT_SOURCE_ADDRESS,
         name: IsoName | None = None,
         priorities: Mapping[int | str, int] | None = None,
-        log: str | os.PathLike | None = None,
+        log: str | os.PathLike[str] | None = None,
         log_budget: SizeBudget | None = None,
         status_pgn: int = n2k.PGN_GYRO_STATUS,
         stale_after_s: float = STALE_AFTER_S,
@@ -453,8 +454,9 @@ class Nmea2000Publisher:
         self._idle_until_s = -math.inf
         if self._bus is None and self.interface is None and self._started and self.claimer.can_send:
             nexts = [p.next_s for p in self._sched.values()]
-            if None not in nexts:
-                self._idle_until_s = min(nexts) - _EPS_S
+            due = [t for t in nexts if t is not None]
+            if len(due) == len(nexts):
+                self._idle_until_s = min(due) - _EPS_S
 
     def next_due_s(self) -> float | None:
         """Monotonic time of the next scheduled send (127250/127251, 127257, status,
@@ -466,7 +468,8 @@ class Nmea2000Publisher:
         if not self.claimer.can_send:
             return math.inf
         nexts = [p.next_s for p in self._sched.values()]
-        return None if None in nexts else min(nexts)
+        due = [t for t in nexts if t is not None]
+        return None if len(due) < len(nexts) else min(due)
 
     def send_fix_now(self) -> None:
         """Make 127250/127251 due at the next :meth:`poll` (then every 100 ms from there):
