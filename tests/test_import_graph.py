@@ -71,3 +71,21 @@ def test_the_circle_finder_finds_a_circle():
             return {"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}[m]
 
     assert _circles(Graph) == [["a", "b", "c"]]
+
+
+@pytest.mark.checkout(reason="reads the import-linter contract in the checkout's pyproject.toml")
+def test_every_module_of_the_package_sits_on_a_floor():
+    """A module outside the layers contract would escape it: every top-level module and
+    subpackage of gyroservice is on one floor (the package face and ``__main__`` aside)."""
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    contracts = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["importlinter"]["contracts"]
+    layers = next(c["layers"] for c in contracts if c["type"] == "layers")
+    on_a_floor = {m.strip() for layer in layers for m in layer.replace("|", ":").split(":")}
+    pkg = root / "gyroservice"
+    tops = {f"gyroservice.{p.stem}" for p in pkg.glob("*.py") if p.stem not in ("__init__", "__main__")}
+    tops |= {f"gyroservice.{p.name}" for p in pkg.iterdir() if (p / "__init__.py").exists()}
+    assert len(tops) > 20
+    assert sorted(tops - on_a_floor) == []
