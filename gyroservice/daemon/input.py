@@ -210,9 +210,11 @@ class InputTask:
                 )
                 self.link.error = str(lost)
             self.close()
-            self.link.connected = False
-            self.link.last_input_s = self.link.silent_since_s = None
+            # the alignment restarts before the link reads disconnected: a reader of the status
+            # (another thread) that sees "not connected" sees the heading withdrawn with it
             self.host.pipeline.restart("input lost")
+            self.link.last_input_s = self.link.silent_since_s = None
+            self.link.connected = False
             self.host.deliver()
             await asyncio.sleep(delay)
             delay = min(delay * 2, inp.reconnect_max_s)
