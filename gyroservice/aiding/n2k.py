@@ -17,6 +17,11 @@ Fields are decoded by cantools from the DBC, raw (unscaled), so that canboat's
 input: every frame that gives no record is counted in :attr:`N2kAidingDecoder.rejects`
 by reason (``"<pgn>:<reason>"``, or a bus-level reason such as ``not_n2k``).
 
+Every value is bounded before it reaches a record (:func:`~.records.out_of_range`): a SOG
+or STW above ``max_speed_mps`` (``[aiding] max_speed_kn``), a COG beyond 2 pi, a position
+beyond the poles or the antimeridian, a height beyond 20 km or a non-finite data-clock
+stamp gives no record and is counted (``"129026:out_of_range_sog"``, ``"bad_time"``, ...).
+
 The PGN numbers and fast-packet reassembly are the codec's
 (:mod:`gyroservice.wire.nmea2000_aiding`).
 """
@@ -42,7 +47,16 @@ from ..wire.nmea2000_aiding import (
     PGN_SPEED,
     FastPacketAssembler,
 )
-from .records import AidingRecord, Position, SpeedCourse, WaterSpeed
+from .records import (
+    DEFAULT_MAX_SPEED_KN,
+    MPS_PER_KNOT,
+    AidingRecord,
+    Position,
+    SpeedCourse,
+    WaterSpeed,
+    out_of_range,
+    wrap_2pi,
+)
 
 if TYPE_CHECKING:  # python-can and cantools are imported when a decoder is made
     import can
@@ -70,10 +84,16 @@ class N2kAidingDecoder:
     """Decodes the aiding PGNs from ``can.Message`` s. :meth:`decode` returns the records
     one frame completes (none, or one), stamped ``t_s`` (the data-clock time the caller
     maps the arrival to). Counters: ``frames`` seen, ``records`` made, ``rejects`` by
-    reason."""
+    reason. ``max_speed_mps``: the fastest SOG or STW taken (m/s; default 100 kn)."""
 
-    def __init__(self, dbc_path: str | os.PathLike[str] | None = None) -> None:
+    def __init__(
+        self,
+        dbc_path: str | os.PathLike[str] | None = None,
+        max_speed_mps: float = DEFAULT_MAX_SPEED_KN * MPS_PER_KNOT,
+    ) -> None:
         import cantools
+
+        self.max_speed_mps = max_speed_mps
 
         db = cast(
             "cantools.database.can.Database",  # a .dbc file loads as a CAN database
@@ -88,6 +108,9 @@ class N2kAidingDecoder:
 
     def decode(self, msg: can.Message, t_s: float) -> list[AidingRecord]:
         self.frames += 1
+        if not math.isfinite(t_s):
+            self.rejects["bad_time"] += 1
+            return []
         if not getattr(msg, "is_extended_id", False) or msg.is_error_frame or msg.is_remote_frame:
             self.rejects["not_n2k"] += 1
             return []
@@ -103,6 +126,10 @@ class N2kAidingDecoder:
             data = whole
         record = self._record(pgn, data, t_s)
         if record is None:
+            return []
+        reason = out_of_range(record, self.max_speed_mps)
+        if reason is not None:
+            self.rejects[f"{pgn}:{reason}"] += 1
             return []
         self.records += 1
         return [record]
@@ -145,10 +172,10 @@ class N2kAidingDecoder:
             sog = self._value(pgn, raw, "SOG", "sog") if cog is not None else None
             if cog is None or sog is None:
                 return None
-            if cog >= 2 * math.pi + 1e-4:
-                self.rejects[f"{pgn}:out_of_range"] += 1
+            if cog >= 2 * math.pi + 1e-4:  # one LSB over: 2 pi rounded up, i.e. north
+                self.rejects[f"{pgn}:out_of_range_cog"] += 1
                 return None
-            return SpeedCourse(t_s, sog, cog % (2 * math.pi), source)
+            return SpeedCourse(t_s, sog, wrap_2pi(cog), source)
         if pgn == PGN_SPEED:
             stw = self._value(pgn, raw, "Speed_Water_Referenced", "stw")
             return None if stw is None else WaterSpeed(t_s, stw, source)
@@ -162,7 +189,8 @@ class N2kAidingDecoder:
         if lat is None or lon is None:
             return None
         if abs(lat) > 90.0 or abs(lon) > 180.0:
-            self.rejects[f"{pgn}:out_of_range"] += 1
+            which = "latitude" if abs(lat) > 90.0 else "longitude"
+            self.rejects[f"{pgn}:out_of_range_{which}"] += 1
             return None
         height = None
         if pgn == PGN_GNSS_POSITION:

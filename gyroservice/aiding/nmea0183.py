@@ -14,6 +14,12 @@ needs the magnetic variation). Every sentence that gives no record is counted in
   mean sea level + geoidal separation (None when the separation is not given)
 * VHW -> :class:`~.records.WaterSpeed`
 
+Every number is bounded before it reaches a record (:func:`~.records.out_of_range`): a
+speed above ``max_speed_mps`` (``[aiding] max_speed_kn``), a course outside [0, 360] deg,
+a latitude or longitude beyond the poles or the antimeridian, a height beyond 20 km, a
+non-finite data-clock stamp is counted under its reason (``"RMC:out_of_range_sog"``,
+``"GGA:out_of_range_height"``, ``"bad_time"``, ...) and gives no record.
+
 Line framing (:meth:`Nmea0183AidingDecoder.lines`) keeps at most :data:`MAX_LINE_BYTES`
 of an unfinished line: memory stays bounded whatever the port sends.
 """
@@ -27,9 +33,17 @@ from collections.abc import Callable
 import pynmea2
 
 from ..errors import GyroserviceError
-from .records import AidingRecord, Position, SpeedCourse, WaterSpeed
+from .records import (
+    DEFAULT_MAX_SPEED_KN,
+    MPS_PER_KNOT,
+    AidingRecord,
+    Position,
+    SpeedCourse,
+    WaterSpeed,
+    out_of_range,
+    wrap_2pi,
+)
 
-MPS_PER_KNOT = 1852.0 / 3600.0
 MPS_PER_KMH = 1.0 / 3.6
 # IEC 61162-1: at most 82 characters with $ and CRLF; proprietary and 4.x sentences
 # run a little longer, so lines up to this length are parsed, longer ones counted
@@ -71,15 +85,19 @@ def _position(msg: pynmea2.NMEASentence, kind: str, t_s: float, height_m: float 
         lat, lon = float(msg.latitude), float(msg.longitude)  # pynmea2: ddmm.mmm -> signed degrees
     except (ValueError, TypeError):
         raise _Refused("malformed") from None
-    if abs(lat) > 90.0 or abs(lon) > 180.0:
-        raise _Refused("out_of_range")
+    if not abs(lat) <= 90.0:
+        raise _Refused("out_of_range_latitude")
+    if not abs(lon) <= 180.0:
+        raise _Refused("out_of_range_longitude")
     return Position(t_s, math.radians(lat), math.radians(lon), height_m, None, f"0183:{kind}")
 
 
 def _speed_course(sog_mps: float, cog_deg: float, kind: str, t_s: float) -> SpeedCourse:
-    if sog_mps < 0.0 or not 0.0 <= cog_deg <= 360.0:
-        raise _Refused("out_of_range")
-    return SpeedCourse(t_s, sog_mps, math.radians(cog_deg) % (2 * math.pi), f"0183:{kind}")
+    if not sog_mps >= 0.0:
+        raise _Refused("out_of_range_sog")
+    if not 0.0 <= cog_deg <= 360.0:
+        raise _Refused("out_of_range_cog")
+    return SpeedCourse(t_s, sog_mps, wrap_2pi(math.radians(cog_deg)), f"0183:{kind}")
 
 
 def _raw(msg: pynmea2.NMEASentence, name: str) -> str:
@@ -97,9 +115,11 @@ def _check_mode(msg: pynmea2.NMEASentence, attr: str) -> None:
 
 class Nmea0183AidingDecoder:
     """Bytes or lines -> aiding records. Counters: ``lines`` seen, ``records`` made,
-    ``ignored`` (other sentence types), ``rejects`` by reason."""
+    ``ignored`` (other sentence types), ``rejects`` by reason. ``max_speed_mps``: the
+    fastest SOG or STW taken (m/s; default 100 kn)."""
 
-    def __init__(self) -> None:
+    def __init__(self, max_speed_mps: float = DEFAULT_MAX_SPEED_KN * MPS_PER_KNOT) -> None:
+        self.max_speed_mps = max_speed_mps
         self.lines_seen = 0
         self.records = 0
         self.ignored = 0
@@ -145,6 +165,9 @@ class Nmea0183AidingDecoder:
     def decode_line(self, line: str, t_s: float) -> list[AidingRecord]:
         """The records of one sentence (none, one, or two for RMC), stamped ``t_s``."""
         self.lines_seen += 1
+        if not math.isfinite(t_s):
+            self.rejects["bad_time"] += 1
+            return []
         line = line.strip()
         if len(line) > MAX_LINE_BYTES:
             self.rejects["too_long"] += 1
@@ -166,8 +189,9 @@ class Nmea0183AidingDecoder:
             parts = ["malformed"]
         out: list[AidingRecord] = []
         for part in parts:
-            if isinstance(part, str):
-                self.rejects[f"{kind}:{part}"] += 1
+            reason = part if isinstance(part, str) else out_of_range(part, self.max_speed_mps)
+            if reason is not None:
+                self.rejects[f"{kind}:{reason}"] += 1
             else:
                 out.append(part)
         self.records += len(out)
@@ -237,8 +261,8 @@ class Nmea0183AidingDecoder:
                 stw = _num(_raw(msg, "water_speed_knots"), "stw") * MPS_PER_KNOT
             else:
                 stw = _num(_raw(msg, "water_speed_km"), "stw") * MPS_PER_KMH
-            if stw < 0.0:
-                raise _Refused("out_of_range")
+            if not stw >= 0.0:
+                raise _Refused("out_of_range_stw")
             return WaterSpeed(t_s, stw, "0183:VHW")
 
         return self._parts(make)

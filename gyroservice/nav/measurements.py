@@ -22,6 +22,13 @@ Kinds (:data:`KINDS`):
   log alone it cannot be told from the velocity, so the log bounds the velocity error
   only to the current's sigma (honestly); with SOG/COG or fixes as well it is estimated.
 
+Hostile numbers: every function here returns a measurement whatever its arguments. When a
+record's numbers are out of their physical bounds (:func:`gyroservice.aiding.records.out_of_range`
+with the speed ceiling :data:`~gyroservice.aiding.records.MAX_SPEED_CEILING_KN`), an
+estimate or a sigma is not finite (a sigma not positive), or the arithmetic overflows, the
+measurement's innovation is NaN (:func:`refused`): the navigator's gate rejects a
+non-finite chi-square and counts the record as received and rejected; nothing raises.
+
 Re-acquisition (:class:`Reacquisition`): a gate protects the estimate from one bad aid,
 but when the estimate itself is off by more than its sigma says (a long outage with an
 unmodelled drift, a datum or antenna change) every later record of that kind is
@@ -34,13 +41,22 @@ burst of records that scatter, is still rejected.
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
 from functools import lru_cache
 
 import numpy as np
 
-from ..aiding.records import Position, SpeedCourse, WaterSpeed
+from ..aiding.records import (
+    MAX_SPEED_CEILING_KN,
+    MPS_PER_KNOT,
+    AidingRecord,
+    Position,
+    SpeedCourse,
+    WaterSpeed,
+    out_of_range,
+)
 from ..earth import radii_m
 from ..quat import skew
 from .filter import ANCHOR, CURRENT, N_STATES, PHI, POS, VEL
@@ -98,14 +114,49 @@ def chi2_threshold(probability: float, dof: int) -> float:
     return chi2_quantile(probability, dof)
 
 
+_SPEED_CEILING_MPS = MAX_SPEED_CEILING_KN * MPS_PER_KNOT
+
+
 def _rows(n: int) -> np.ndarray:
     return np.zeros((n, N_STATES))
+
+
+def refused(kind: str, H: np.ndarray) -> Measurement:
+    """A measurement no gate passes: a NaN innovation (its chi-square is NaN) with a unit R,
+    so the filter's solve stays well posed."""
+    n = H.shape[0]
+    return Measurement(kind, np.full(n, np.nan), H, np.eye(n))
+
+
+def _variance(sigma: float) -> float | None:
+    """sigma^2 when it is finite and positive (float ``**`` raises OverflowError; ``*`` gives inf)."""
+    try:
+        v = float(sigma) * float(sigma)
+    except (TypeError, ValueError):
+        return None
+    return v if 0.0 < v < math.inf else None
+
+
+def _finite(*arrays: np.ndarray | float) -> bool:
+    return all(bool(np.all(np.isfinite(a))) for a in arrays)
+
+
+def _checked(z: Measurement) -> Measurement:
+    """``z``, or :func:`refused` when its innovation or noise is not finite."""
+    return z if _finite(z.y, z.R) else refused(z.kind, z.H)
+
+
+def _bad_record(record: AidingRecord) -> bool:
+    return out_of_range(record, _SPEED_CEILING_MPS) is not None
 
 
 def zupt(v_ned_mps: np.ndarray, sigma_mps: float) -> Measurement:
     H = _rows(3)
     H[:, VEL] = np.eye(3)
-    return Measurement("zupt", np.asarray(v_ned_mps, dtype=float).copy(), H, np.eye(3) * sigma_mps**2)
+    var = _variance(sigma_mps)
+    if var is None:
+        return refused("zupt", H)
+    return _checked(Measurement("zupt", np.asarray(v_ned_mps, dtype=float).copy(), H, np.eye(3) * var))
 
 
 def sway_displacement(displacement_ne_m: np.ndarray, sigma_m: float) -> Measurement:
@@ -113,37 +164,48 @@ def sway_displacement(displacement_ne_m: np.ndarray, sigma_m: float) -> Measurem
     H = _rows(2)
     H[:, POS.start : POS.start + 2] = np.eye(2)
     H[:, ANCHOR.start : ANCHOR.start + 2] = -np.eye(2)
-    return Measurement(
-        "sway_displacement", np.asarray(displacement_ne_m, dtype=float), H, np.eye(2) * sigma_m**2
+    var = _variance(sigma_m)
+    if var is None:
+        return refused("sway_displacement", H)
+    return _checked(
+        Measurement("sway_displacement", np.asarray(displacement_ne_m, dtype=float), H, np.eye(2) * var)
     )
 
 
 def height_hold(height_m: float, reference_m: float, sigma_m: float) -> Measurement:
     H = _rows(1)
     H[0, POS.start + 2] = 1.0  # dp_D; the estimate's down position minus the reference's
-    return Measurement("height_hold", np.array([reference_m - height_m]), H, np.array([[sigma_m**2]]))
+    var = _variance(sigma_m)
+    if var is None or not _finite(height_m, reference_m):
+        return refused("height_hold", H)
+    return _checked(Measurement("height_hold", np.array([reference_m - height_m]), H, np.array([[var]])))
 
 
 def speed_course(
     v_ned_mps: np.ndarray, record: SpeedCourse, sog_sigma_mps: float, cog_sigma_rad: float
 ) -> Measurement:
     """``v_ned_mps``: the estimate at the record's time."""
-    c, s = np.cos(record.cog_rad), np.sin(record.cog_rad)
-    z = record.sog_mps * np.array([c, s])
-    along, across = sog_sigma_mps, max(sog_sigma_mps, abs(record.sog_mps) * cog_sigma_rad)
-    Rot = np.array([[c, -s], [s, c]])
     H = _rows(2)
     H[:, VEL.start : VEL.start + 2] = np.eye(2)
-    return Measurement(
-        "speed_course",
-        np.asarray(v_ned_mps[:2], dtype=float) - z,
-        H,
-        Rot @ np.diag([along**2, across**2]) @ Rot.T,
-    )
+    v_ne = np.asarray(v_ned_mps, dtype=float)[:2]
+    along = _variance(sog_sigma_mps)
+    if along is None or _bad_record(record) or not _finite(v_ne, cog_sigma_rad):
+        return refused("speed_course", H)
+    c, s = np.cos(record.cog_rad), np.sin(record.cog_rad)
+    z = record.sog_mps * np.array([c, s])
+    across = max(along, _variance(record.sog_mps * cog_sigma_rad) or 0.0)
+    Rot = np.array([[c, -s], [s, c]])
+    return _checked(Measurement("speed_course", v_ne - z, H, Rot @ np.diag([along, across]) @ Rot.T))
 
 
 def position(lla_est: np.ndarray, record: Position, default_sigma_m: float) -> Measurement:
     """``lla_est``: (lat, lon rad, height m) of the estimate at the record's time."""
+    H = _rows(2)
+    H[:, POS.start : POS.start + 2] = np.eye(2)
+    lla_est = np.asarray(lla_est, dtype=float)
+    var = _variance(default_sigma_m if record.horizontal_sigma_m is None else record.horizontal_sigma_m)
+    if var is None or _bad_record(record) or not _finite(lla_est) or not abs(lla_est[2]) < 1e9:
+        return refused("position", H)
     rm, rn = radii_m(float(lla_est[0]))
     h = float(lla_est[2])
     y = np.array(
@@ -154,24 +216,32 @@ def position(lla_est: np.ndarray, record: Position, default_sigma_m: float) -> M
             * np.cos(lla_est[0]),
         ]
     )
-    sigma = default_sigma_m if record.horizontal_sigma_m is None else float(record.horizontal_sigma_m)
-    H = _rows(2)
-    H[:, POS.start : POS.start + 2] = np.eye(2)
-    return Measurement("position", y, H, np.eye(2) * sigma**2)
+    return _checked(Measurement("position", y, H, np.eye(2) * var))
 
 
 def water_speed(
     C_bn: np.ndarray, v_ned_mps: np.ndarray, current_ne_mps: np.ndarray, record: WaterSpeed, sigma_mps: float
 ) -> Measurement:
     """Fore-axis speed through water of the estimate, (C_bn (v - current))_x, against the log's."""
-    C_bn = np.asarray(C_bn, dtype=float)
-    v_rel = np.asarray(v_ned_mps, dtype=float) - np.r_[current_ne_mps, 0.0]
     H = _rows(1)
+    C_bn = np.asarray(C_bn, dtype=float)
+    v = np.asarray(v_ned_mps, dtype=float)
+    current = np.asarray(current_ne_mps, dtype=float)
+    var = _variance(sigma_mps)
+    if (
+        var is None
+        or _bad_record(record)
+        or not _finite(C_bn, v, current)
+        # a rotation's entries are within 1; an estimate faster than a bullet is no ship's
+        or not (np.abs(C_bn).max() <= 1.0 + 1e-6 and np.abs(v).max() < 1e6 and np.abs(current).max() < 1e6)
+    ):
+        return refused("water_speed", H)
+    v_rel = v - np.r_[current, 0.0]
     H[0, VEL] = C_bn[0]
     H[0, PHI] = C_bn[0] @ skew(v_rel)  # C_bn_est = C_bn (I - [phi x]): d(C_bn v)/d(phi) = C_bn [v x]
     H[0, CURRENT] = -C_bn[0, :2]
-    return Measurement(
-        "water_speed", np.array([C_bn[0] @ v_rel - record.stw_mps]), H, np.array([[sigma_mps**2]])
+    return _checked(
+        Measurement("water_speed", np.array([C_bn[0] @ v_rel - record.stw_mps]), H, np.array([[var]]))
     )
 
 

@@ -59,7 +59,8 @@ class FastPacketAssembler:
     ``sequence << 5 | frame_index``; frame 0 holds the payload length in byte 1 and 6
     payload bytes, every later frame 7. Frames may come in any order within a message;
     a new sequence id, a second frame 0 or a gap over :data:`FAST_PACKET_TIMEOUT_S`
-    abandons the message under way (``fast_packet_incomplete``). One partial message
+    abandons the message under way (``fast_packet_incomplete``); a frame with a
+    non-finite timestamp is dropped (``bad_time``: no gap can be measured from it). One partial message
     per (source, PGN): memory is bounded by the bus's 254 addresses."""
 
     def __init__(self, rejects: Counter[str]) -> None:
@@ -70,6 +71,9 @@ class FastPacketAssembler:
         """Add one frame; the payload (``total_bytes`` long) once the message is complete."""
         if len(data) < 2:
             self.rejects[f"{pgn}:short_frame"] += 1
+            return None
+        if not math.isfinite(timestamp_s):
+            self.rejects[f"{pgn}:bad_time"] += 1
             return None
         seq, index = data[0] >> 5, data[0] & 0x1F
         key = (source, pgn)
