@@ -172,7 +172,8 @@ def test_cog_not_true_refused(ref, reason):
         (0xFFFF, 300, "cog_not_available"),
         (0xFFFE, 300, "cog_not_available"),
         (12000, 0xFFFF, "sog_not_available"),
-        (63000, 10, "out_of_range"),
+        (63000, 10, "out_of_range_cog"),
+        (12000, 5145, "out_of_range_sog"),  # 51.45 m/s: over 100 kn
     ],
 )
 def test_cog_sog_unusable(cog, sog, reason):

@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 
 from .n2k import N2kAidingDecoder
 from .nmea0183 import Nmea0183AidingDecoder
-from .records import AidingRecord
+from .records import DEFAULT_MAX_SPEED_KN, MPS_PER_KNOT, AidingRecord
 
 if TYPE_CHECKING:
     import can
@@ -91,12 +91,15 @@ class AidingSource:
         }
 
 
-def n2k_source() -> AidingSource:
-    return AidingSource("nmea2000", N2kAidingDecoder())
+_DEFAULT_MAX_SPEED_MPS = DEFAULT_MAX_SPEED_KN * MPS_PER_KNOT
 
 
-def nmea0183_source() -> AidingSource:
-    return AidingSource("nmea0183", Nmea0183AidingDecoder())
+def n2k_source(max_speed_mps: float = _DEFAULT_MAX_SPEED_MPS) -> AidingSource:
+    return AidingSource("nmea2000", N2kAidingDecoder(max_speed_mps=max_speed_mps))
+
+
+def nmea0183_source(max_speed_mps: float = _DEFAULT_MAX_SPEED_MPS) -> AidingSource:
+    return AidingSource("nmea0183", Nmea0183AidingDecoder(max_speed_mps))
 
 
 class AidingFeed:
@@ -211,10 +214,16 @@ class ReplayedAiding:
     replay hands entries on after the batch that passes them (their ``t_s`` is the
     logged one all the same)."""
 
-    def __init__(self, pipe: AidedPipeline, entries: Iterator[LoggedAid], channel: str = "can0") -> None:
+    def __init__(
+        self,
+        pipe: AidedPipeline,
+        entries: Iterator[LoggedAid],
+        channel: str = "can0",
+        max_speed_mps: float = _DEFAULT_MAX_SPEED_MPS,
+    ) -> None:
         self.pipe = pipe
         self.feed = AidingFeed(lambda: pipe)
-        self.sources = {"nmea2000": n2k_source(), "nmea0183": nmea0183_source()}
+        self.sources = {"nmea2000": n2k_source(max_speed_mps), "nmea0183": nmea0183_source(max_speed_mps)}
         self._entries = iter(entries)
         self._next: LoggedAid | None = next(self._entries, None)
         self.channel = channel

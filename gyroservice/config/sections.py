@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import Field, PrivateAttr, ValidationError, ValidationInfo, field_validator, model_validator
 
+from ..aiding.records import DEFAULT_MAX_SPEED_KN, MAX_SPEED_CEILING_KN, MPS_PER_KNOT
 from ..aligners.base import aligner_class, methods
 from ..aligners.differential import DifferentialOptions as _Differential
 from ..file_rotation import SizeBudget
@@ -360,10 +361,17 @@ class AidingConfig(_Model):
     #: with an aiding input enabled: no record for this long (IMU data time) is "aiding
     #: lost" (THS mode E); also counted from start-up
     lost_after_s: Annotated[float, Bounded(0.1, 86_400, "s")] = 10.0
+    #: the fastest SOG or speed through water an aiding input may report (a faster one is
+    #: refused and counted as out_of_range_sog / out_of_range_stw): a ship's, unless set
+    max_speed_kn: Annotated[float, Bounded(1, MAX_SPEED_CEILING_KN, "kn")] = DEFAULT_MAX_SPEED_KN
 
     @property
     def enabled(self) -> bool:
         return self.nmea2000.enabled or self.nmea0183.enabled
+
+    @property
+    def max_speed_mps(self) -> float:
+        return self.max_speed_kn * MPS_PER_KNOT
 
 
 # --------------------------------------------------------------------------

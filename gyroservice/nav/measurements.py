@@ -23,9 +23,10 @@ Kinds (:data:`KINDS`):
   only to the current's sigma (honestly); with SOG/COG or fixes as well it is estimated.
 
 Hostile numbers: every function here returns a measurement whatever its arguments. When a
-record's numbers are out of their physical bounds (:func:`gyroservice.aiding.records.out_of_range`
-with the speed ceiling :data:`~gyroservice.aiding.records.MAX_SPEED_CEILING_KN`), an
-estimate or a sigma is not finite (a sigma not positive), or the arithmetic overflows, the
+record's numbers are beyond what any decoder passes (a speed above
+:data:`~gyroservice.aiding.records.MAX_SPEED_CEILING_KN`, an angle beyond two turns, a
+latitude beyond a pole, NaN, Inf), an estimate is not finite or absurd, a sigma is outside
+[1e-6, 1e7], or the arithmetic overflows, the
 measurement's innovation is NaN (:func:`refused`): the navigator's gate rejects a
 non-finite chi-square and counts the record as received and rejected; nothing raises.
 
@@ -55,7 +56,6 @@ from ..aiding.records import (
     Position,
     SpeedCourse,
     WaterSpeed,
-    out_of_range,
 )
 from ..earth import radii_m
 from ..quat import skew
@@ -115,6 +115,13 @@ def chi2_threshold(probability: float, dof: int) -> float:
 
 
 _SPEED_CEILING_MPS = MAX_SPEED_CEILING_KN * MPS_PER_KNOT
+# bounds on what the functions take, far outside any config and any sane estimate, which
+# keep y^T S^-1 y finite: a sigma (m, m/s) in [1e-6, 1e7] (the config's smallest is 1e-4),
+# an estimated speed under 1e6 m/s, a height or a displacement under 1e9 m
+_SIGMA_MIN, _SIGMA_MAX = 1e-6, 1e7
+_SPEED_EST_MAX_MPS = 1e6
+_LENGTH_EST_MAX_M = 1e9
+_ANGLE_MAX_RAD = 4.0 * math.pi
 
 
 def _rows(n: int) -> np.ndarray:
@@ -129,16 +136,18 @@ def refused(kind: str, H: np.ndarray) -> Measurement:
 
 
 def _variance(sigma: float) -> float | None:
-    """sigma^2 when it is finite and positive (float ``**`` raises OverflowError; ``*`` gives inf)."""
-    try:
-        v = float(sigma) * float(sigma)
-    except (TypeError, ValueError):
-        return None
-    return v if 0.0 < v < math.inf else None
+    """sigma^2 for a sigma within [1e-6, 1e7], else None (float ``**`` would raise
+    OverflowError on a huge one)."""
+    return float(sigma) * float(sigma) if _SIGMA_MIN <= sigma <= _SIGMA_MAX else None
 
 
 def _finite(*arrays: np.ndarray | float) -> bool:
     return all(bool(np.all(np.isfinite(a))) for a in arrays)
+
+
+def _within(limit: float, *arrays: np.ndarray | float) -> bool:
+    """Every entry finite and of magnitude below ``limit`` (NaN fails the comparison)."""
+    return all(bool(np.all(np.abs(a) < limit)) for a in arrays)
 
 
 def _checked(z: Measurement) -> Measurement:
@@ -147,14 +156,28 @@ def _checked(z: Measurement) -> Measurement:
 
 
 def _bad_record(record: AidingRecord) -> bool:
-    return out_of_range(record, _SPEED_CEILING_MPS) is not None
+    """Numbers no arithmetic here should see: a speed beyond the ceiling (either sign:
+    a noisy log reads slightly negative at rest), an angle beyond two turns, a latitude
+    beyond a pole, a height beyond 1e9 m. Looser than the decoders' bounds
+    (:func:`~gyroservice.aiding.records.out_of_range`: a course in [0, 2 pi), speeds >= 0):
+    a caller's course in (-pi, pi] is fine here."""
+    if isinstance(record, SpeedCourse):
+        return not (abs(record.sog_mps) <= _SPEED_CEILING_MPS and abs(record.cog_rad) <= _ANGLE_MAX_RAD)
+    if isinstance(record, WaterSpeed):
+        return not abs(record.stw_mps) <= _SPEED_CEILING_MPS
+    h = record.height_m  # not used here, but a record carrying an absurd one is not trusted
+    return not (
+        abs(record.latitude_rad) <= 0.5 * math.pi
+        and abs(record.longitude_rad) <= _ANGLE_MAX_RAD
+        and (h is None or abs(h) < _LENGTH_EST_MAX_M)
+    )
 
 
 def zupt(v_ned_mps: np.ndarray, sigma_mps: float) -> Measurement:
     H = _rows(3)
     H[:, VEL] = np.eye(3)
     var = _variance(sigma_mps)
-    if var is None:
+    if var is None or not _within(_SPEED_EST_MAX_MPS, v_ned_mps):
         return refused("zupt", H)
     return _checked(Measurement("zupt", np.asarray(v_ned_mps, dtype=float).copy(), H, np.eye(3) * var))
 
@@ -165,7 +188,7 @@ def sway_displacement(displacement_ne_m: np.ndarray, sigma_m: float) -> Measurem
     H[:, POS.start : POS.start + 2] = np.eye(2)
     H[:, ANCHOR.start : ANCHOR.start + 2] = -np.eye(2)
     var = _variance(sigma_m)
-    if var is None:
+    if var is None or not _within(_LENGTH_EST_MAX_M, displacement_ne_m):
         return refused("sway_displacement", H)
     return _checked(
         Measurement("sway_displacement", np.asarray(displacement_ne_m, dtype=float), H, np.eye(2) * var)
@@ -176,7 +199,7 @@ def height_hold(height_m: float, reference_m: float, sigma_m: float) -> Measurem
     H = _rows(1)
     H[0, POS.start + 2] = 1.0  # dp_D; the estimate's down position minus the reference's
     var = _variance(sigma_m)
-    if var is None or not _finite(height_m, reference_m):
+    if var is None or not _within(_LENGTH_EST_MAX_M, height_m, reference_m):
         return refused("height_hold", H)
     return _checked(Measurement("height_hold", np.array([reference_m - height_m]), H, np.array([[var]])))
 
@@ -189,7 +212,12 @@ def speed_course(
     H[:, VEL.start : VEL.start + 2] = np.eye(2)
     v_ne = np.asarray(v_ned_mps, dtype=float)[:2]
     along = _variance(sog_sigma_mps)
-    if along is None or _bad_record(record) or not _finite(v_ne, cog_sigma_rad):
+    if (
+        along is None
+        or _bad_record(record)
+        or not _within(_SPEED_EST_MAX_MPS, v_ne)
+        or not 0.0 <= cog_sigma_rad <= math.pi
+    ):
         return refused("speed_course", H)
     c, s = np.cos(record.cog_rad), np.sin(record.cog_rad)
     z = record.sog_mps * np.array([c, s])
@@ -204,7 +232,12 @@ def position(lla_est: np.ndarray, record: Position, default_sigma_m: float) -> M
     H[:, POS.start : POS.start + 2] = np.eye(2)
     lla_est = np.asarray(lla_est, dtype=float)
     var = _variance(default_sigma_m if record.horizontal_sigma_m is None else record.horizontal_sigma_m)
-    if var is None or _bad_record(record) or not _finite(lla_est) or not abs(lla_est[2]) < 1e9:
+    if (
+        var is None
+        or _bad_record(record)
+        or not _within(math.pi, lla_est[0])
+        or not _within(_LENGTH_EST_MAX_M, lla_est[1:])
+    ):
         return refused("position", H)
     rm, rn = radii_m(float(lla_est[0]))
     h = float(lla_est[2])
@@ -231,9 +264,8 @@ def water_speed(
     if (
         var is None
         or _bad_record(record)
-        or not _finite(C_bn, v, current)
-        # a rotation's entries are within 1; an estimate faster than a bullet is no ship's
-        or not (np.abs(C_bn).max() <= 1.0 + 1e-6 and np.abs(v).max() < 1e6 and np.abs(current).max() < 1e6)
+        or not _within(1.0 + 1e-6, C_bn)  # a rotation's entries are within 1
+        or not _within(_SPEED_EST_MAX_MPS, v, current)
     ):
         return refused("water_speed", H)
     v_rel = v - np.r_[current, 0.0]
