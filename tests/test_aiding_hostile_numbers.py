@@ -522,8 +522,9 @@ SIGMAS = [0.05, 0.0, -1.0, 5e-324, 1e200, math.inf, math.nan]
 
 
 def _assert_measurement(z, kf) -> None:
-    """A measurement either finite (R symmetric, positive diagonal) or refused (NaN innovation);
-    the filter's gate computes its chi-square without raising, finite only for the former."""
+    """An aiding measurement either finite (R symmetric, positive diagonal) or refused (NaN
+    innovation); the filter's gate computes its chi-square without raising, finite only for
+    the former."""
     finite = bool(np.all(np.isfinite(z.y)))
     assert np.all(np.isfinite(z.R)) and np.all(np.isfinite(z.H))
     if finite:
@@ -532,6 +533,16 @@ def _assert_measurement(z, kf) -> None:
         assert np.all(np.isnan(z.y))
     _, d2 = kf.innovation(z.y, z.H, z.R)
     assert math.isfinite(d2) == finite
+
+
+def _assert_pseudo(z, kf) -> None:
+    """A pseudo-measurement of the navigator's own estimate (zupt, sway displacement, height
+    hold): R finite and positive whatever the sigma; a non-finite estimate may overflow the
+    chi-square, but nothing raises and a finite chi-square means a finite innovation."""
+    assert np.all(np.isfinite(z.R)) and np.all(np.diag(z.R) > 0)
+    with np.errstate(all="ignore"):
+        _, d2 = kf.innovation(z.y, z.H, z.R)
+    assert not math.isfinite(d2) or np.all(np.isfinite(z.y))
 
 
 @pytest.fixture(scope="module")
@@ -568,10 +579,15 @@ def test_measurement_functions_extreme_value_grid(kf):
         _assert_measurement(meas.water_speed(C, v, cur, WaterSpeed(1.0, stw, "t"), sig), kf)
         n += 1
     for x, sig in itertools.product(HOSTILE_FLOATS, SIGMAS):
-        _assert_measurement(meas.zupt(np.array([x, 0.0, -x]), sig), kf)
-        _assert_measurement(meas.sway_displacement(np.array([x, 1.0]), sig), kf)
-        _assert_measurement(meas.height_hold(x, 0.0, sig), kf)
-        _assert_measurement(meas.height_hold(0.0, x, sig), kf)
+        with np.errstate(all="ignore"):  # the estimate's own NaN / Inf: numpy's warnings only
+            pseudo = [
+                meas.zupt(np.array([x, 0.0, -x]), sig),
+                meas.sway_displacement(np.array([x, 1.0]), sig),
+                meas.height_hold(x, 0.0, sig),
+                meas.height_hold(0.0, x, sig),
+            ]
+        for z in pseudo:
+            _assert_pseudo(z, kf)
         _assert_measurement(
             meas.water_speed(np.full((3, 3), x), np.zeros(3), np.zeros(2), WaterSpeed(1.0, 1.0, "t"), sig), kf
         )
@@ -651,6 +667,7 @@ def test_measurement_functions_any_floats(kf, values, sigma, est):
     C = np.zeros((3, 3))
     np.fill_diagonal(C, f)
     _assert_measurement(meas.water_speed(C, v, np.array([d, e]), WaterSpeed(a, b, "t"), sigma), kf)
-    _assert_measurement(meas.zupt(v, sigma), kf)
-    _assert_measurement(meas.height_hold(a, b, sigma), kf)
-    _assert_measurement(meas.sway_displacement(v[:2], sigma), kf)
+    with np.errstate(all="ignore"):
+        pseudo = [meas.zupt(v, sigma), meas.height_hold(a, b, sigma), meas.sway_displacement(v[:2], sigma)]
+    for z in pseudo:
+        _assert_pseudo(z, kf)

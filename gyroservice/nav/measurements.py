@@ -22,13 +22,17 @@ Kinds (:data:`KINDS`):
   log alone it cannot be told from the velocity, so the log bounds the velocity error
   only to the current's sigma (honestly); with SOG/COG or fixes as well it is estimated.
 
-Hostile numbers: every function here returns a measurement whatever its arguments. When a
-record's numbers are beyond what any decoder passes (a speed above
+Hostile numbers: every function here returns a measurement whatever its arguments, never
+an exception. The aiding ones (``speed_course``, ``position``, ``water_speed``) check
+everything: when a record's numbers are beyond what any decoder passes (a speed above
 :data:`~gyroservice.aiding.records.MAX_SPEED_CEILING_KN`, an angle beyond two turns, a
-latitude beyond a pole, NaN, Inf), an estimate is not finite or absurd, a sigma is outside
-[1e-6, 1e7], or the arithmetic overflows, the
-measurement's innovation is NaN (:func:`refused`): the navigator's gate rejects a
-non-finite chi-square and counts the record as received and rejected; nothing raises.
+latitude beyond a pole, NaN, Inf), the estimate is not finite or absurd, a sigma is outside
+[1e-6, 1e7], or the arithmetic overflows, the innovation is NaN (:func:`refused`): the
+navigator's gate rejects a non-finite chi-square and counts the record as received and
+rejected. The pseudo-measurements the navigator makes of its own estimate every epoch
+(``zupt``, ``sway_displacement``, ``height_hold``: no number from outside, and on the
+replay's hot path) only check their sigma (a huge one would raise OverflowError in
+``**``); a non-finite estimate gives a non-finite chi-square, which the gate rejects.
 
 Re-acquisition (:class:`Reacquisition`): a gate protects the estimate from one bad aid,
 but when the estimate itself is off by more than its sigma says (a long outage with an
@@ -177,9 +181,9 @@ def zupt(v_ned_mps: np.ndarray, sigma_mps: float) -> Measurement:
     H = _rows(3)
     H[:, VEL] = np.eye(3)
     var = _variance(sigma_mps)
-    if var is None or not _within(_SPEED_EST_MAX_MPS, v_ned_mps):
+    if var is None:
         return refused("zupt", H)
-    return _checked(Measurement("zupt", np.asarray(v_ned_mps, dtype=float).copy(), H, np.eye(3) * var))
+    return Measurement("zupt", np.asarray(v_ned_mps, dtype=float).copy(), H, np.eye(3) * var)
 
 
 def sway_displacement(displacement_ne_m: np.ndarray, sigma_m: float) -> Measurement:
@@ -188,20 +192,18 @@ def sway_displacement(displacement_ne_m: np.ndarray, sigma_m: float) -> Measurem
     H[:, POS.start : POS.start + 2] = np.eye(2)
     H[:, ANCHOR.start : ANCHOR.start + 2] = -np.eye(2)
     var = _variance(sigma_m)
-    if var is None or not _within(_LENGTH_EST_MAX_M, displacement_ne_m):
+    if var is None:
         return refused("sway_displacement", H)
-    return _checked(
-        Measurement("sway_displacement", np.asarray(displacement_ne_m, dtype=float), H, np.eye(2) * var)
-    )
+    return Measurement("sway_displacement", np.asarray(displacement_ne_m, dtype=float), H, np.eye(2) * var)
 
 
 def height_hold(height_m: float, reference_m: float, sigma_m: float) -> Measurement:
     H = _rows(1)
     H[0, POS.start + 2] = 1.0  # dp_D; the estimate's down position minus the reference's
     var = _variance(sigma_m)
-    if var is None or not _within(_LENGTH_EST_MAX_M, height_m, reference_m):
+    if var is None:
         return refused("height_hold", H)
-    return _checked(Measurement("height_hold", np.array([reference_m - height_m]), H, np.array([[var]])))
+    return Measurement("height_hold", np.array([reference_m - height_m]), H, np.array([[var]]))
 
 
 def speed_course(

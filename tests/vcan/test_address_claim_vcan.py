@@ -18,9 +18,11 @@ from __future__ import annotations
 
 import itertools
 import os
+import shutil
 import signal
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -118,11 +120,13 @@ def test_two_daemons_with_one_preferred_address_settle_on_two_and_lose_nothing(
     vcan0,
     vcan1,
     tmp_path,
-    short_dir,
 ):
-    cfgs = {k: _config(tmp_path / k, vcan0, vcan1, short_dir / k, u) for k, u in UNIQUE.items()}
+    # the status sockets under $TMPDIR (the VM's tmpfs): a unix socket cannot be bound on
+    # the 9p file system the VM shares /tmp over
+    sock_root = Path(tempfile.mkdtemp(prefix="gs-"))
+    cfgs = {k: _config(tmp_path / k, vcan0, vcan1, sock_root / k, u) for k, u in UNIQUE.items()}
     for k in UNIQUE:
-        (short_dir / k).mkdir()
+        (sock_root / k).mkdir()
     watch = BusWatch(vcan1)
     procs: dict[str, subprocess.Popen[str]] = {}
     player = None
@@ -145,14 +149,20 @@ def test_two_daemons_with_one_preferred_address_settle_on_two_and_lose_nothing(
             sources = {src for _, src, _ in watch.headings}
             return len(last) == 2 and len(set(last.values())) == 2 and set(last.values()) <= sources
 
-        assert wait_for(settled, STARTUP_TIMEOUT_S), (
+        def settled_or_exited() -> bool:
+            return settled() or any(p.poll() is not None for p in procs.values())
+
+        wait_for(settled_or_exited, STARTUP_TIMEOUT_S)
+        startup = (
             watch.claims,
             sorted({src for _, src, _ in watch.headings}),
             {k: p.poll() for k, p in procs.items()},
         )
-        t_settled = max(t for t, _, _ in watch.claims)
-        time.sleep(1.0 + WINDOW_S)
-        assert all(p.poll() is None for p in procs.values()), {k: p.poll() for k, p in procs.items()}
+        ok_start = settled()
+        if ok_start:
+            t_settled = max(t for t, _, _ in watch.claims)
+            time.sleep(1.0 + WINDOW_S)
+        running = {k: p.poll() for k, p in procs.items()}
         claims, headings = list(watch.claims), list(watch.headings)
     finally:
         if player is not None:
@@ -162,9 +172,13 @@ def test_two_daemons_with_one_preferred_address_settle_on_two_and_lose_nothing(
                 p.send_signal(signal.SIGTERM)
         outs = {k: p.communicate(timeout=60) for k, p in procs.items()}
         watch.close()
+        shutil.rmtree(sock_root, ignore_errors=True)
 
+    errs = {k: out[1][-3000:] for k, out in outs.items()}
+    assert ok_start, (startup, errs)
+    assert all(code is None for code in running.values()), (running, errs)  # both ran to the end
     for k, p in procs.items():
-        assert p.returncode == 0, (k, p.returncode, outs[k][1][-3000:])
+        assert p.returncode == 0, (k, p.returncode, errs[k])
         assert "Traceback" not in outs[k][1], outs[k][1][-3000:]
 
     # the contention happened on the bus: both NAMEs claimed 128 ...
