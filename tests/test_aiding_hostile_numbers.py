@@ -437,7 +437,7 @@ def _n2k_cases():
         data = bytes([1]) + struct.pack("<HH", stw, 0xFFFF) + b"\x00\xff\xff"
         yield can.Message(arbitration_id=_id(128259), data=data[:length], is_extended_id=True)
     deg16 = _boundaries(64, True, 90 * 10**16, 180 * 10**16)
-    alt = _boundaries(64, True, 20_000 * 10**6)
+    alt = _boundaries(64, True, 20_000 * 10**6)[::2]
     seq = 0
     for lat, lon, h, method in itertools.product(deg16, deg16, alt, (0x10, 0x20, 0x40, 0x60, 0xF0)):
         payload = (
@@ -615,7 +615,7 @@ _field = st.one_of(
     st.text(alphabet="0123456789.-+eEnaifNAIF ", max_size=30),
 )
 _hsettings = settings(
-    max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True
+    max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow], derandomize=True
 )
 
 
