@@ -78,7 +78,10 @@ def test_vhw_water_speed():
         (s("GPGGA,123519,4807.038,N,01131.000,E,0,00,,,M,,M,,"), {"GGA:no_fix": 1}),
         (s("GPGGA,123519,4807.038,N,01131.000,E,6,08,0.9,545.4,M,46.9,M,,"), {"GGA:mode_estimated": 1}),
         (s("GPGGA,123519,,,,,1,08,0.9,545.4,M,46.9,M,,"), {"GGA:position_not_available": 1}),
-        (s("GPGGA,123519,9107.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"), {"GGA:out_of_range_latitude": 1}),
+        (
+            s("GPGGA,123519,9107.038,N,01131.000,E,1,08,0.9,545.4,M,46.9,M,,"),
+            {"GGA:out_of_range_latitude": 1},
+        ),
         (s("VWVHW,,T,,M,,N,,K"), {"VHW:stw_not_available": 1}),
         (RMC[:-2] + "6B", {"bad_checksum": 1}),
         (RMC[:-3], {"no_checksum": 1}),
