@@ -145,13 +145,15 @@ def _variance(sigma: float) -> float | None:
     return float(sigma) * float(sigma) if _SIGMA_MIN <= sigma <= _SIGMA_MAX else None
 
 
-def _finite(*arrays: np.ndarray | float) -> bool:
-    return all(bool(np.all(np.isfinite(a))) for a in arrays)
+# These take the few entries of a measurement as Python floats: numpy's isfinite / abs / all
+# on a 2- or 9-element array cost ~10 times more.
+def _finite(*arrays: np.ndarray) -> bool:
+    return all(math.isfinite(x) for a in arrays for x in np.ravel(a).tolist())
 
 
 def _within(limit: float, *arrays: np.ndarray | float) -> bool:
     """Every entry finite and of magnitude below ``limit`` (NaN fails the comparison)."""
-    return all(bool(np.all(np.abs(a) < limit)) for a in arrays)
+    return all(abs(x) < limit for a in arrays for x in np.ravel(a).tolist())
 
 
 def _checked(z: Measurement) -> Measurement:
