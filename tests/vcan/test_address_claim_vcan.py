@@ -196,6 +196,12 @@ def test_two_daemons_with_one_preferred_address_settle_on_two_and_lose_nothing(
     assert {src for _, src, _ in in_window} == {PREFERRED, PREFERRED + 1}, sorted(
         {s for _, s, _ in in_window}
     )
+    t_first_claim = min(t for t, _, _ in claims)
+    print(  # the figures for the report (pytest -rP shows them)
+        f"claims: {[(src, name & 0x1FFFFF) for _, src, name in claims]}, settled "
+        f"{t_settled - t_first_claim:.2f} s after the first; 127250 in {WINDOW_S} s: "
+        + ", ".join(f"{src}: {sum(s == src for _, s, _ in in_window)}" for src in (PREFERRED, PREFERRED + 1))
+    )
     for src in (PREFERRED, PREFERRED + 1):
         sids = [sid for _, s, sid in in_window if s == src]
         gaps = [(a, b) for a, b in itertools.pairwise(sids) if b != (a + 1) % SID_CYCLE]
