@@ -20,7 +20,13 @@ Drivers are found only through the entry-point group ``gyroservice.drivers``, as
 finds its interfaces: the built-ins register there in gyroservice's pyproject.toml, a third
 party in its own (examples/driver-plugin/, docs/guide/drivers.md). The loader and its checks are
 :mod:`gyroservice.plugins`, shared with the aligners: a third-party driver with a built-in's
-name is ignored, with a warning naming its distribution.
+name is ignored under the bare name, with a warning naming its distribution, and selected
+only by its qualified name ``"distribution:name"`` (``driver = "shadow-imu:kvh1750"``).
+
+A plugin is code the project does not control: whatever its ``Options`` validators or its
+``__init__`` raise beyond a refusal of the options is reported naming the plugin and its
+distribution, as a config refusal (:func:`options_fault`, :func:`construct_driver`: exit 78,
+no traceback), never as a crash of the daemon.
 
 Contract every driver keeps:
 
@@ -35,13 +41,14 @@ from __future__ import annotations
 import abc
 import importlib.metadata
 from collections import Counter
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Annotated, Any, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, ValidationInfo
+from pydantic import BaseModel, ConfigDict, ValidationError, ValidationInfo
 
 from . import plugins
-from .errors import GyroserviceError
+from .errors import ConfigError, GyroserviceError
 from .model_base import MAX_STRING_CHARS, check_files, resolve_path
 from .ranges import Bounded, integer, real
 from .samples import ImuBlock
@@ -63,11 +70,14 @@ __all__ = [
     "available_drivers",
     "checking_files",
     "config_path",
+    "construct_driver",
+    "driver_origin",
     "ignored_drivers",
     "installed_drivers",
     "integer",
     "load_driver",
     "make_driver",
+    "options_fault",
     "real",
 ]
 
@@ -241,33 +251,61 @@ class DriverInfo:
 
 def available_drivers() -> dict[str, importlib.metadata.EntryPoint]:
     """Driver name -> the entry point used for it, from every installed distribution (nothing
-    is imported). A built-in's name is the built-in's; a name two third parties declare
-    maps to the first of them and :func:`load_driver` refuses it (:mod:`gyroservice.plugins`)."""
-    found = plugins.resolve(ENTRY_POINT_GROUP)
-    return found.used | {name: eps[0] for name, eps in found.conflicts.items()}
+    is imported): the names a config may use. A built-in's name is the built-in's; a name two
+    third parties declare maps to the first of them and :func:`load_driver` refuses it
+    (:mod:`gyroservice.plugins`); the entry points those two rules leave out are here by
+    their qualified name ``"distribution:name"`` only."""
+    found = plugins.resolve(ENTRY_POINT_GROUP, qualified=True)
+    out = found.used | {name: eps[0] for name, eps in found.conflicts.items()}
+    return out | _qualified_only(found)
+
+
+def _qualified_only(found: plugins.Resolved) -> dict[str, importlib.metadata.EntryPoint]:
+    """The qualified names of the entry points the bare name does not reach (shadowed by a
+    built-in, or in conflict)."""
+    hidden = [ep for eps in found.conflicts.values() for ep in eps]
+    hidden += [ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP) if _shadowed(found, ep)]
+    out: dict[str, importlib.metadata.EntryPoint] = {}
+    for ep in hidden:
+        q = plugins.qualified_name(ep)
+        if q is not None:
+            out.setdefault(q, ep)
+    return out
+
+
+def _shadowed(found: plugins.Resolved, ep: importlib.metadata.EntryPoint) -> bool:
+    return any(i.name == ep.name and i.target == ep.value for i in found.ignored)
 
 
 def ignored_drivers() -> list[plugins.Ignored]:
-    """Third-party driver entry points not used because a built-in has their name."""
-    return plugins.resolve(ENTRY_POINT_GROUP).ignored
+    """Third-party driver entry points not used under their bare name because a built-in
+    has it (each selectable by its ``select_as`` qualified name)."""
+    return plugins.resolve(ENTRY_POINT_GROUP, qualified=True).ignored
 
 
-def _load(ep: importlib.metadata.EntryPoint) -> type[Driver]:
-    found = plugins.resolve(ENTRY_POINT_GROUP)
-    if ep.name in found.conflicts:
+def _load(ep: importlib.metadata.EntryPoint, qualified: bool = False) -> type[Driver]:
+    found = plugins.resolve(ENTRY_POINT_GROUP, qualified=True)
+    if not qualified and ep.name in found.conflicts:
         raise DriverLoadError(found.conflict_text(ep.name))
     cls: type[Driver] = plugins.load(ep, (StreamDriver, CanDriver), DriverOptions, DriverLoadError)
     return cls
 
 
-def load_driver(name: str) -> type[Driver]:
-    """The driver class registered as ``name``; :class:`UnknownDriver` if none is,
-    :class:`DriverLoadError` if its entry point is broken or two distributions declare it."""
+def _entry_point(name: str) -> importlib.metadata.EntryPoint:
+    """The entry point a bare or qualified driver name selects; UnknownDriver otherwise."""
     eps = available_drivers()
-    if name not in eps:
+    ep = eps.get(name) or plugins.find_qualified(ENTRY_POINT_GROUP, name)
+    if ep is None:
         known = ", ".join(sorted(eps)) or "none installed"
         raise UnknownDriver(f"unknown driver {name!r} (installed: {known})")
-    return _load(eps[name])
+    return ep
+
+
+def load_driver(name: str) -> type[Driver]:
+    """The driver class registered as ``name`` (a bare name, or ``"distribution:name"``);
+    :class:`UnknownDriver` if none is, :class:`DriverLoadError` if its entry point is broken
+    or two distributions declare the bare name."""
+    return _load(_entry_point(name), qualified=plugins.split_qualified(name) is not None)
 
 
 def make_driver(name: str, rate_hz: float, options: dict[str, Any] | None = None) -> Driver:
@@ -275,10 +313,72 @@ def make_driver(name: str, rate_hz: float, options: dict[str, Any] | None = None
     return load_driver(name)(rate_hz=rate_hz, options=options)
 
 
+def driver_origin(name: str) -> str:
+    """Who wrote driver ``name``, for messages: ``"driver 'x' (module:Class) of dist 1.0"``."""
+    try:
+        ep = _entry_point(name)
+    except LookupError:
+        return f"driver {name!r}"
+    return f"driver {name!r} ({ep.value}) of {plugins.distribution_of(ep) or 'an unknown distribution'}"
+
+
+def _plugin_bug(name: str, what: str, exc: BaseException) -> str:
+    return (
+        f"{driver_origin(name)}: {what} raised {type(exc).__name__}: {exc} (a bug in the driver plugin, "
+        "not in the config: report it to the plugin's authors, or choose another driver)"
+    )
+
+
+def options_fault(tables: Mapping[str, Any], context: Any) -> str:
+    """Why validating the ``[input.<name>]`` ``tables`` raised something other than a
+    validation error: the table whose driver's ``Options`` raises it (each validated alone),
+    the plugin and its distribution named. The config raises it as a refusal of the table."""
+    for name in sorted(tables):
+        try:
+            load_driver(name).Options.model_validate(tables[name], context=context)
+        except (ValidationError, LookupError, ImportError):
+            continue
+        except Exception as exc:
+            return _plugin_bug(name, "its options validator", exc)
+    return "a driver's options validator raised an unexpected exception"
+
+
+#: what a driver raises to refuse its options (a missing file, a value out of range); anything
+#: else from its ``__init__`` is a bug in the plugin
+_REFUSALS: tuple[type[BaseException], ...] = (ValueError, LookupError, OSError)
+
+
+def construct_driver(
+    name: str, rate_hz: float, options: dict[str, Any] | None = None, source: Any = None
+) -> Driver:
+    """Driver ``name`` built as ``run`` builds it (and, for a CAN driver, its filters asked
+    for): the check-config and start-up check of the driver. Whatever the plugin raises is a
+    :class:`~gyroservice.errors.ConfigError` naming the ``[input.<name>]`` keys (exit 78:
+    restarting cannot make a driver's ``__init__`` work): a refusal of the options (ValueError,
+    LookupError, OSError, cantools' errors) as such, anything else as a bug in the plugin,
+    named with its distribution. ``source``: the config file, for the message."""
+    opts = dict(options or {})
+    try:
+        driver = make_driver(name, rate_hz, opts)
+        if driver.kind == "can" and isinstance(driver, CanDriver):
+            driver.can_filters()
+        return driver
+    except ConfigError:
+        raise
+    except Exception as exc:
+        keys = ", ".join(f"input.{name}.{k} = {v!r}" for k, v in opts.items())
+        if isinstance(exc, _REFUSALS) or type(exc).__module__.startswith("cantools"):
+            msg = f"input.driver = {name!r}: the driver refused its options ({keys or 'defaults'}): {exc}"
+        else:
+            msg = f"input.driver = {name!r}: " + _plugin_bug(name, "its start-up (__init__)", exc)
+        raise ConfigError(msg, [(f"input.{name}", str(exc))], source) from None
+
+
 def installed_drivers() -> list[DriverInfo | DriverLoadError]:
     """Every installed driver, sorted by name; a broken entry point appears as its error."""
     out: list[DriverInfo | DriverLoadError] = []
-    for name, ep in sorted(available_drivers().items()):
+    found = plugins.resolve(ENTRY_POINT_GROUP, qualified=True)
+    for name, ep in sorted((found.used | {n: eps[0] for n, eps in found.conflicts.items()}).items()):
         try:
             cls = _load(ep)
         except DriverLoadError as e:

@@ -6,13 +6,19 @@ through their entry-point groups, as python-can finds its interfaces; the built-
 declared by gyroservice's own distribution in the same groups.
 
 **A name is the built-in's.** A third-party entry point with a built-in's name (a plugin
-declaring ``kvh1750``) is *ignored*: the built-in is used, and the ignored entry point is
-reported once per process as a warning on the ``gyroservice.plugins`` logger naming its
-distribution and target, and listed by ``gyroservice drivers``. It is not refused outright
-because one stray package must not stop a daemon whose configured driver is fine; it is
-never silent, because a vessel's heading must not depend on which package was installed
-last. Two *third-party* distributions declaring the same name are a conflict nobody can
-settle: loading that name raises the group's load error naming both distributions.
+declaring ``kvh1750``) is *ignored* under that bare name: the built-in is used, and the
+ignored entry point is reported once per process as a warning on the ``gyroservice.plugins``
+logger naming its distribution and target, and listed by ``gyroservice drivers``. It is not
+refused outright because one stray package must not stop a daemon whose configured driver
+is fine; it is never silent, because a vessel's heading must not depend on which package
+was installed last. Two *third-party* distributions declaring the same name are a conflict
+the bare name cannot settle: loading that name raises the group's load error naming both
+distributions.
+
+**The qualified name** ``"distribution:name"`` (``"shadow-imu:kvh1750"``) names one
+distribution's entry point whatever else declares the name: it is how a user selects a
+shadowed or conflicting plugin on purpose (:func:`find_qualified`; the distribution's
+name compared as packaging normalises it, ``Shadow_IMU`` = ``shadow-imu``).
 
 The load checks, the same for every group: the entry point imports; it is a class, a
 subclass of the group's base; its ``name`` is the entry point's name; its ``Options`` is a
@@ -23,6 +29,7 @@ from __future__ import annotations
 
 import importlib.metadata
 import logging
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -31,8 +38,11 @@ __all__ = [
     "Ignored",
     "Resolved",
     "distribution_of",
+    "find_qualified",
     "load",
+    "qualified_name",
     "resolve",
+    "split_qualified",
 ]
 
 #: the distribution whose entry points are the built-ins
@@ -49,9 +59,39 @@ def distribution_of(ep: importlib.metadata.EntryPoint) -> str | None:
     return None if dist is None else f"{dist.name} {dist.version}"
 
 
+def _normalised(dist_name: str) -> str:
+    """A distribution's name as packaging compares them (PEP 503: case, ``_`` ``.`` ``-``)."""
+    return re.sub(r"[-_.]+", "-", dist_name).lower()
+
+
 def _is_builtin(ep: importlib.metadata.EntryPoint) -> bool:
     dist = ep.dist
-    return dist is not None and dist.name.lower().replace("_", "-") == BUILTIN_DISTRIBUTION
+    return dist is not None and _normalised(dist.name) == BUILTIN_DISTRIBUTION
+
+
+def qualified_name(ep: importlib.metadata.EntryPoint) -> str | None:
+    """``"distribution:name"`` of ``ep`` (None: no distribution known)."""
+    dist = ep.dist
+    return None if dist is None else f"{_normalised(dist.name)}:{ep.name}"
+
+
+def split_qualified(name: str) -> tuple[str, str] | None:
+    """``(distribution, entry-point name)`` of a qualified name, None for a bare name."""
+    dist, sep, bare = name.partition(":")
+    return (_normalised(dist), bare) if sep and dist and bare else None
+
+
+def find_qualified(group: str, name: str) -> importlib.metadata.EntryPoint | None:
+    """The entry point of ``group`` a qualified name ``"distribution:name"`` selects (None:
+    no such distribution declares it, or ``name`` is not qualified)."""
+    parts = split_qualified(name)
+    if parts is None:
+        return None
+    dist, bare = parts
+    for ep in importlib.metadata.entry_points(group=group):
+        if ep.name == bare and ep.dist is not None and _normalised(ep.dist.name) == dist:
+            return ep
+    return None
 
 
 @dataclass(frozen=True)
@@ -63,11 +103,16 @@ class Ignored:
     target: str  # "module:attr"
     distribution: str | None
 
+    #: the qualified name that selects it anyway (``"shadow-imu:kvh1750"``), in a group
+    #: that accepts qualified names (drivers); None otherwise
+    select_as: str | None = None
+
     def __str__(self) -> str:
+        how = f"; select it as {self.select_as!r}" if self.select_as else ""
         return (
             f"entry point {self.name!r} ({self.target}) of {self.distribution or 'an unknown distribution'} "
             f"in group {self.group!r} is ignored: {self.name!r} is a built-in's name (the built-in is used; "
-            "rename the plugin's entry point)"
+            f"rename the plugin's entry point{how})"
         )
 
     def as_dict(self) -> dict[str, Any]:
@@ -76,6 +121,7 @@ class Ignored:
             "target": self.target,
             "distribution": self.distribution,
             "ignored": "a built-in has this name",
+            "select_as": self.select_as,
         }
 
 
@@ -101,9 +147,10 @@ class Resolved:
         )
 
 
-def resolve(group: str) -> Resolved:
+def resolve(group: str, qualified: bool = False) -> Resolved:
     """The entry points of ``group`` (nothing is imported), built-ins first: see the module
-    docstring. Each ignored entry point is logged once per process."""
+    docstring. Each ignored entry point is logged once per process. ``qualified``: the
+    group accepts qualified names (the warning says how to select an ignored one)."""
     out = Resolved(group)
     builtin: dict[str, importlib.metadata.EntryPoint] = {}
     third: dict[str, list[importlib.metadata.EntryPoint]] = {}
@@ -118,7 +165,9 @@ def resolve(group: str) -> Resolved:
     for name, eps in sorted(third.items()):
         if name in builtin:
             for ep in eps:
-                ign = Ignored(group, name, ep.value, distribution_of(ep))
+                ign = Ignored(
+                    group, name, ep.value, distribution_of(ep), qualified_name(ep) if qualified else None
+                )
                 out.ignored.append(ign)
                 # once per process, counted only when it was said (not while silenced)
                 if (group, name, ep.value) not in _reported and log.isEnabledFor(logging.WARNING):

@@ -42,7 +42,9 @@ def _config(d, url, inject):
     return fog_config(d, url, channel=f"sv-{uuid.uuid4().hex[:8]}", extra=extra)
 
 
-@pytest.mark.parametrize("inject", ["driver", "publisher", "status", "nmea0183", "recorder", "watchdog"])
+# (a driver that raises while decoding is not among them: it is a plugin's bug, handled as a
+# lost input with backoff, tests/test_plugin_failures.py)
+@pytest.mark.parametrize("inject", ["publisher", "status", "nmea0183", "recorder", "watchdog"])
 def test_unexpected_exception_in_a_task_exits_70_within_2s(short_dir, pty, inject):
     cfg = _config(short_dir, pty.path, inject)
     sock = short_dir / "status.sock"

@@ -117,6 +117,9 @@ def check_config(path: str | os.PathLike[str]) -> str:
     """Validate ``path`` and return a short human summary; raise :class:`ConfigError`."""
     cfg = load_config(path)
     s, i, a = cfg.site, cfg.input, cfg.alignment
+    from ..drivers import construct_driver  # the driver built as `run` builds it (gyroservice.drivers)
+
+    construct_driver(i.driver, float(i.rate_hz or 0.0), i.driver_options, cfg.source_path)
     prof = cfg.sensor_profile
     ns = "N" if s.latitude_deg >= 0 else "S"
     ew = "E" if s.longitude_deg >= 0 else "W"

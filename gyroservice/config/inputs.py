@@ -12,6 +12,7 @@ from pydantic import (
     ConfigDict,
     Field,
     PrivateAttr,
+    ValidationError,
     ValidationInfo,
     create_model,
     field_validator,
@@ -146,7 +147,14 @@ class InputConfig(_Model):
             return self
         named = tuple((name, _driver_class(name).Options) for name in sorted(self.driver_tables))
         model = _tables_model(named)
-        got = model.model_validate(self.driver_tables, context=info.context)
+        try:
+            got = model.model_validate(self.driver_tables, context=info.context)
+        except ValidationError:
+            raise
+        except Exception:  # a bug in a plugin's validator: refused naming the plugin, no traceback
+            from ..drivers import options_fault
+
+            raise ValueError(options_fault(self.driver_tables, info.context)) from None
         self._options = {name: getattr(got, f"t{i}") for i, (name, _) in enumerate(named)}
         return self
 

@@ -1,7 +1,13 @@
 """The daemon's input task: open the configured input (retried with backoff while it is
 unavailable), read it into the engine, hand each new solution out, reopen the input when it
 is lost; and the silence watch (a live input that sends nothing: the heading withdrawn, then
-the alignment restarted). Every time here is loop time (s); the engine counts samples."""
+the alignment restarted). Every time here is loop time (s); the engine counts samples.
+
+The driver is a plugin's code: an exception from its ``feed`` / ``feed_can`` /
+``bytes_wanted`` (a driver without the never-raise guard) is a :class:`DriverFault`, handled
+as a lost input: logged once per distinct fault with the plugin's name and distribution (no
+traceback), counted (``InputLink.driver_faults``, in the status), and the input reopened
+after the input's backoff, which keeps growing while the driver keeps failing."""
 
 from __future__ import annotations
 
@@ -14,7 +20,9 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from ..canbus import CanHub
+from ..drivers import driver_origin
 from ..engine.pipeline import ALIGNED, WAITING, Pipeline
+from ..errors import GyroserviceError
 from ..output.publisher import STALE_AFTER_S as INPUT_SILENT_S
 from .transports import EndOfInput, InputLost, open_input
 
@@ -67,6 +75,10 @@ class RateMeter:
             self._t0, self._n = now, 0
 
 
+class DriverFault(GyroserviceError):
+    """The input driver raised while decoding (a bug in the plugin): the input is reopened."""
+
+
 @dataclass
 class InputLink:
     """The input as the status reads it: connected or not, the last error, reconnects since
@@ -78,6 +90,7 @@ class InputLink:
     rate: RateMeter = field(default_factory=RateMeter)
     last_input_s: float | None = None  # loop time of the last data (or of the connect)
     silent_since_s: float | None = None  # loop time the input went silent, while it is
+    driver_faults: int = 0  # exceptions the driver raised while decoding, since start
 
     def reset(self) -> None:
         """A new config (reload): a fresh rate and connection; reconnects keep counting."""
@@ -130,6 +143,7 @@ class InputTask:
         self.link = InputLink()
         self._transport: Any = None
         self._loop: asyncio.AbstractEventLoop | None = None  # the loop run() runs on
+        self._faults_said: set[str] = set()  # the driver faults logged already
 
     def silence(self) -> tuple[float, str] | None:
         """(seconds, ISO UTC time) the live input has been silent, while it is (see
@@ -202,9 +216,11 @@ class InputTask:
                 self.link.connected = False
                 self.host.end_of_input()
                 return
-            if flowed:
+            if flowed and not isinstance(lost, DriverFault):
                 delay = inp.reconnect_initial_s  # data flowed: the backoff starts again
-            if lost is not None:
+            if isinstance(lost, DriverFault):
+                self._driver_fault(lost, delay)
+            elif lost is not None:
                 log.warning(
                     "input lost: %s; reconnecting in %.2f s", lost, delay, extra={"event": "input_lost"}
                 )
@@ -212,12 +228,54 @@ class InputTask:
             self.close()
             # the alignment restarts before the link reads disconnected: a reader of the status
             # (another thread) that sees "not connected" sees the heading withdrawn with it
-            self.host.pipeline.restart("input lost")
+            self.host.pipeline.restart("driver fault" if isinstance(lost, DriverFault) else "input lost")
             self.link.last_input_s = self.link.silent_since_s = None
             self.link.connected = False
             self.host.deliver()
             await asyncio.sleep(delay)
             delay = min(delay * 2, inp.reconnect_max_s)
+
+    def _driver_fault(self, fault: DriverFault, delay_s: float) -> None:
+        """Count a driver fault; log it (no traceback: the plugin's bug, named) the first
+        time it happens."""
+        link = self.link
+        link.driver_faults += 1
+        text = str(fault)
+        if text not in self._faults_said:  # a driver failing on every frame logs it once
+            self._faults_said.add(text)
+            log.error(
+                "%s; reopening the input in %.2f s (fault %d)",
+                text,
+                delay_s,
+                link.driver_faults,
+                extra={"event": "driver_fault", "driver_faults": link.driver_faults},
+            )
+        link.error = text
+
+    def _decoder(self) -> tuple[Any, Any]:
+        """The driver's decode and bytes-wanted calls, each raising a DriverFault naming the
+        plugin for anything the driver raises."""
+        pipe = self.host.pipeline
+        driver = pipe.driver
+        name = self.host.cfg.input.driver
+        decode = driver.feed_can if driver.kind == "can" else driver.feed
+
+        def fault(what: str, exc: Exception) -> DriverFault:
+            return DriverFault(f"{driver_origin(name)}: {what} raised {type(exc).__name__}: {exc}")
+
+        def feed(data: Any) -> Any:
+            try:
+                return decode(data)
+            except Exception as exc:  # the contract is "never raises": a bug in the plugin
+                raise fault(f"{decode.__name__}()", exc) from None
+
+        def wanted() -> int | None:
+            try:
+                return pipe.bytes_wanted()
+            except Exception as exc:
+                raise fault("bytes_wanted()", exc) from None
+
+        return feed, wanted
 
     async def _open(self, loop: asyncio.AbstractEventLoop, delay_s: float) -> bool:
         """Open the configured input; False (logged once per distinct error) when it is
@@ -239,12 +297,13 @@ class InputTask:
         log.info("input connected: %s", self._transport.describe(), extra={"event": "connected"})
         return True
 
-    async def _stream(self, loop: asyncio.AbstractEventLoop) -> tuple[bool, InputLost | None]:
+    async def _stream(self, loop: asyncio.AbstractEventLoop) -> tuple[bool, InputLost | DriverFault | None]:
         """Read the open transport into the pipeline until it is lost or the daemon stops.
         Returns (samples came through, the loss or None); EndOfInput propagates."""
         pipe = self.host.pipeline
         kind = pipe.driver.kind
         read = self._transport.read
+        decode, bytes_wanted = self._decoder()
         sized = bool(getattr(self._transport, "sized_reads", False)) and kind != "can"
         live = self.host.cfg.input.transport != "file"
         flowed = False
@@ -253,7 +312,7 @@ class InputTask:
         try:
             while not self.stopping.is_set():
                 if sized:
-                    data = await loop.run_in_executor(None, read, pipe.bytes_wanted())
+                    data = await loop.run_in_executor(None, read, bytes_wanted())
                 else:
                     data = await loop.run_in_executor(None, read)
                 if not data:
@@ -261,7 +320,7 @@ class InputTask:
                 if live:  # a gap long enough to restart the alignment is the poll loop's to see
                     self._resumed(loop.time())
                 aligned_before = pipe.alignments
-                n = pipe.feed_can(data) if kind == "can" else pipe.feed_bytes(data)
+                n = pipe.process(decode(data))  # the engine's own exceptions stay fatal (a bug)
                 if n:
                     now = loop.time()
                     self.link.rate.add(n, now)
@@ -269,7 +328,7 @@ class InputTask:
                     self.host.deliver()
                     if pipe.alignments != aligned_before and pipe.state == ALIGNED:
                         self.host.publish_heading_now(now)
-        except InputLost as exc:
+        except (InputLost, DriverFault) as exc:
             return flowed, exc
         return flowed, None
 
@@ -280,4 +339,4 @@ class InputTask:
             transport.close()
 
 
-__all__ = ["INPUT_SILENCE_RESTART_S", "INPUT_SILENT_S", "InputLink", "InputTask", "RateMeter"]
+__all__ = ["INPUT_SILENCE_RESTART_S", "INPUT_SILENT_S", "DriverFault", "InputLink", "InputTask", "RateMeter"]

@@ -8,7 +8,7 @@ from __future__ import annotations
 from typing import Any
 
 from ..canbus import CanHub
-from ..drivers import make_driver
+from ..drivers import construct_driver
 from ..engine.options import EngineOptions
 from ..engine.pipeline import Pipeline
 from ..errors import ConfigError
@@ -21,7 +21,11 @@ def make_pipeline(cfg: Any, **kwargs: Any) -> Pipeline:
     options (a DBC that does not parse, an option out of range) is raised as a ConfigError
     naming the ``[input.<driver>]`` keys. ``kwargs`` go to :class:`Pipeline` (``on_state``)."""
     try:
-        driver = make_driver(cfg.input.driver, float(cfg.input.rate_hz), cfg.input.driver_options)
+        # every exception of the plugin a ConfigError naming it (check-config makes the same check)
+        inp = cfg.input
+        driver = construct_driver(
+            inp.driver, float(inp.rate_hz), inp.driver_options, getattr(cfg, "_source", None)
+        )
         return Pipeline(EngineOptions.from_config(cfg), driver=driver, **kwargs)
     except ConfigError:
         raise

@@ -308,6 +308,7 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
         "last_restart_reason": getattr(p, "last_restart_reason", None),
         "connected": link.connected,
         "input_error": link.error,
+        "driver_faults": link.driver_faults,
         "reconnects": link.reconnects,
         "reloads": src.reloads,
         "uptime_s": round(time.monotonic() - src.started_monotonic, 3),

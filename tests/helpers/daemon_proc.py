@@ -47,20 +47,7 @@ def after(n, real):
         boom()
     return f
 
-if kind == "driver":  # a driver without the never-raise guard (e.g. a third-party entry point)
-    import gyroservice.drivers as drivers
-    real_make = drivers.make_driver
-
-    class Broken:
-        def __init__(self, inner):
-            self.inner = inner
-        def __getattr__(self, name):
-            return getattr(self.inner, name)
-        def feed(self, data):
-            boom()
-
-    drivers.make_driver = lambda *a, **k: Broken(real_make(*a, **k))
-elif kind == "publisher":
+if kind == "publisher":
     from gyroservice.output.publisher import Nmea2000Publisher as P
     P.poll = after(20, P.poll)
 elif kind == "nmea0183":
