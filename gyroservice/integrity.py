@@ -9,7 +9,9 @@ The rule (:meth:`IntegrityRule.judge`), from the daemon's state, the published h
 its 1-sigma, and the age of the last accepted aiding record:
 
 * **invalid**: the state carries no heading (:attr:`DaemonState.publishes_heading`), or
-  there is no finite heading;
+  there is no finite heading, or the input's data is behind the host's clock after a stall
+  (the process stopped, a disk blocked, the VM suspended: ``stall_s``), until fresh samples
+  have come: a heading as of samples read before a freeze is not the heading now;
 * **estimated**: the heading's 1-sigma is above the one limit (``[navigation]
   degraded_sigma_deg``), or aiding is configured and its last accepted record is older
   than ``[aiding] lost_after_s`` (data time), or the state is DEGRADED (the navigator's
@@ -77,6 +79,11 @@ class IntegrityRule:
         if lost is not None and not (math.isfinite(lost) and lost > 0.0):
             raise ValueError(f"aiding_lost_after_s must be finite and positive or None (got {lost!r})")
 
+    @staticmethod
+    def stalled(stall_s: float) -> Integrity:
+        """The verdict while the data recovers from a stall of ``stall_s`` (s)."""
+        return Integrity(Verdict.INVALID, f"stalled {stall_s:.1f} s: no heading until fresh samples")
+
     def judge(
         self,
         state: DaemonState,
@@ -84,16 +91,20 @@ class IntegrityRule:
         sigma_rad: float | None,
         aiding_age_s: float | None = None,
         state_reason: str | None = None,
+        stall_s: float | None = None,
     ) -> Integrity:
         """The verdict for ``state`` with the published ``heading_rad`` (rad from true
         north) and its 1-sigma ``sigma_rad`` (rad, None: unknown); ``aiding_age_s``: data
         seconds since the last accepted aiding record (or since aiding was first awaited,
         None: no aiding or no data yet); ``state_reason``: the state's reason (quoted for
-        DEGRADED)."""
+        DEGRADED); ``stall_s``: the stall (s) the input's data is recovering from (None: the
+        data is current)."""
         if not isinstance(state, DaemonState):
             raise TypeError(f"state must be a DaemonState (got {state!r})")
         if not state.publishes_heading or heading_rad is None or not math.isfinite(heading_rad):
             return INVALID
+        if stall_s is not None:
+            return self.stalled(stall_s)
         if sigma_rad is not None and sigma_rad > self.sigma_limit_rad:
             return Integrity(
                 Verdict.ESTIMATED,

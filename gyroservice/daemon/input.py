@@ -75,6 +75,123 @@ class RateMeter:
             self._t0, self._n = now, 0
 
 
+# A stall: the daemon's loop held this long (s) between two rounds of the poll task (every
+# 50 ms at most), or the newest sample of a read this late for the data's own pace (a
+# backlog: the process was stopped, the reader blocked on a disk, the VM suspended). Five
+# 127250 periods: above the serial reader's 0.1 s timeout and a loaded host's scheduling
+# hiccups, so only a real stall withdraws the heading.
+STALL_AFTER_S = 0.5
+# a read that blocked this long (s) found the port drained: what it returns is current
+READ_WAITED_S = 0.005
+
+
+class DataClock:
+    """Time honesty: how far the input's data is behind the host's clock, in monotonic s.
+
+    Every read gives (the monotonic times it started and returned, the data time of its
+    newest sample). ``offset`` = return time - data time is smallest for a read that came as
+    soon as its data did; its minimum over the last minute (``OFFSET_WINDOW_S``, so a drift
+    between the unit's and the host's clocks is followed) maps data time to host time. The
+    data is *stalled* (:meth:`stall_s` not None) after a gap of the poll task's rounds or a
+    read lagging that mapping, each longer than ``stall_after_s``, until fresh samples have
+    come: a read back within ``stall_after_s`` of the mapping, or one that started after the
+    stall was seen and had to wait for the port (the backlog is read: the mapping starts
+    again from it, in case samples were lost in the stall). ``live`` False (a file): never
+    stalled, a file has no pace."""
+
+    OFFSET_WINDOW_S = 60.0
+    _BUCKET_S = 10.0
+
+    def __init__(self, live: bool = True, stall_after_s: float = STALL_AFTER_S) -> None:
+        self.live = live
+        self.stall_after_s = stall_after_s
+        self._buckets: list[tuple[float, float]] = []  # (bucket start, min offset), monotonic s
+        self._last_tick_s: float | None = None
+        self._stall_s: float | None = None  # the longest lag of the stall, while stalled
+        self._stall_seen_s = 0.0  # when it was seen (monotonic s)
+        self.last_data_t_s: float | None = None
+
+    def offset_s(self) -> float | None:
+        """Host time minus data time of a read that came at once (s); None before a read."""
+        return min(m for _, m in self._buckets) if self._buckets else None
+
+    def _offset(self, now_s: float, offset_s: float, restart: bool = False) -> None:
+        if restart:
+            self._buckets.clear()
+        if self._buckets and now_s - self._buckets[-1][0] < self._BUCKET_S:
+            start, m = self._buckets[-1]
+            self._buckets[-1] = (start, min(m, offset_s))
+        else:
+            self._buckets.append((now_s, offset_s))
+        while now_s - self._buckets[0][0] > self.OFFSET_WINDOW_S:
+            self._buckets.pop(0)
+
+    def _stalled(self, now_s: float, lag_s: float) -> bool:
+        """A stall of ``lag_s`` seen at ``now_s``; True when it starts one."""
+        started = self._stall_s is None
+        self._stall_s = max(self._stall_s or 0.0, lag_s)
+        self._stall_seen_s = now_s
+        return started
+
+    @property
+    def stalled(self) -> bool:
+        """The data is recovering from a stall (an overdue poll round not counted)."""
+        return self._stall_s is not None
+
+    def tick(self, now_s: float) -> float | None:
+        """A round of the poll task at ``now_s``; the gap since the last round (s) when it
+        is a stall, else None."""
+        last, self._last_tick_s = self._last_tick_s, now_s
+        gap_s = now_s - last if last is not None else 0.0
+        if not (self.live and self.last_data_t_s is not None and gap_s > self.stall_after_s):
+            return None
+        self._stalled(now_s, gap_s)
+        return gap_s
+
+    def read(self, t0_s: float, t1_s: float, data_t_s: float) -> bool:
+        """A read that started at ``t0_s``, returned at ``t1_s`` (monotonic s) with samples up
+        to data time ``data_t_s`` (s); True when the stall state changed."""
+        if self.last_data_t_s is not None and data_t_s < self.last_data_t_s:
+            self._buckets.clear()  # the data clock started again (a driver reset)
+        self.last_data_t_s = data_t_s
+        offset = self.offset_s()
+        lag_s = 0.0 if offset is None else (t1_s - data_t_s) - offset
+        waited = t1_s - t0_s >= READ_WAITED_S
+        if not self.live:
+            self._offset(t1_s, t1_s - data_t_s)
+            return False
+        if self._stall_s is None:
+            self._offset(t1_s, t1_s - data_t_s)
+            return lag_s > self.stall_after_s and self._stalled(t1_s, lag_s)
+        if lag_s <= self.stall_after_s or (waited and t0_s >= self._stall_seen_s):
+            self._offset(t1_s, t1_s - data_t_s, restart=lag_s > self.stall_after_s)
+            self._stall_s = None
+            return True
+        self._stalled(t1_s, lag_s)
+        return False
+
+    def stall_s(self, now_s: float) -> float | None:
+        """How long the stall the data is recovering from was (s), None when the data is
+        current; a poll round overdue by more than ``stall_after_s`` at ``now_s`` is a stall
+        already (the status may be asked before the poll task runs again)."""
+        if not self.live:
+            return None
+        if self._stall_s is not None:
+            return self._stall_s
+        last = self._last_tick_s
+        if last is not None and self.last_data_t_s is not None and now_s - last > self.stall_after_s:
+            return now_s - last
+        return None
+
+    def age_s(self, now_s: float, data_t_s: float | None) -> float | None:
+        """Host seconds from the sample at data time ``data_t_s`` to ``now_s`` (monotonic),
+        None before a read or without a sample."""
+        offset = self.offset_s()
+        if offset is None or data_t_s is None:
+            return None
+        return max(0.0, now_s - (data_t_s + offset))
+
+
 class DriverFault(GyroserviceError):
     """The input driver raised while decoding (a bug in the plugin): the input is reopened."""
 
@@ -144,6 +261,7 @@ class InputTask:
         self._transport: Any = None
         self._loop: asyncio.AbstractEventLoop | None = None  # the loop run() runs on
         self._faults_said: set[str] = set()  # the driver faults logged already
+        self.clock = DataClock()  # time honesty (a new one per connection)
 
     def silence(self) -> tuple[float, str] | None:
         """(seconds, ISO UTC time) the live input has been silent, while it is (see
@@ -153,9 +271,39 @@ class InputTask:
         return self.link.silence(self._loop.time())
 
     def tick(self, now: float) -> None:
-        """The poll task's round at loop time ``now`` (s): the rate's interval, the silence watch."""
+        """The poll task's round at loop time ``now`` (s): the rate's interval, the stall and
+        silence watches."""
         self.link.rate.tick(now)
+        was_stalled = self.clock.stalled
+        if self.clock.tick(now) is not None:
+            link = self.link
+            if link.silent_since_s is None and link.last_input_s is not None:
+                # a frozen daemon heard no silence: the backlog is on its way (no restart)
+                link.last_input_s = max(link.last_input_s, now)
+            if not was_stalled:
+                self._stall_changed(now)
         self.check_silence(now)
+
+    def stall_s(self) -> float | None:
+        """How long the stall the input is recovering from was (s), None when its data is
+        current (:class:`DataClock`); callable from any thread."""
+        return self.clock.stall_s(time.monotonic())
+
+    def heading_age_s(self) -> float | None:
+        """Host seconds since the sample the solution is as of (:class:`DataClock`)."""
+        return self.clock.age_s(time.monotonic(), self.host.pipeline.last_t_s)
+
+    def _stall_changed(self, now: float) -> None:
+        stall = self.clock.stall_s(now)
+        if stall is not None:
+            log.warning(
+                "stalled for %.2f s (the data is behind the clock): heading withdrawn until fresh samples",
+                stall,
+                extra={"event": "stall", "stall_s": round(stall, 3)},
+            )
+        else:
+            log.info("fresh samples after the stall: heading back", extra={"event": "stall_end"})
+        self.host.deliver()
 
     def check_silence(self, now: float) -> None:
         """A connected live input that has sent nothing for INPUT_SILENT_S: the heading is
@@ -302,19 +450,26 @@ class InputTask:
         Returns (samples came through, the loss or None); EndOfInput propagates."""
         pipe = self.host.pipeline
         kind = pipe.driver.kind
-        read = self._transport.read
+        transport_read = self._transport.read
         decode, bytes_wanted = self._decoder()
+
+        def read(*want: int | None) -> tuple[float, float, Any]:  # timed, for the DataClock
+            t0 = time.monotonic()
+            data = transport_read(*want)
+            return t0, time.monotonic(), data
+
         sized = bool(getattr(self._transport, "sized_reads", False)) and kind != "can"
         live = self.host.cfg.input.transport != "file"
         flowed = False
+        self.clock = DataClock(live)
         if live:
             self.link.last_input_s = loop.time()  # silent from here if nothing comes
         try:
             while not self.stopping.is_set():
                 if sized:
-                    data = await loop.run_in_executor(None, read, bytes_wanted())
+                    t0, t1, data = await loop.run_in_executor(None, read, bytes_wanted())
                 else:
-                    data = await loop.run_in_executor(None, read)
+                    t0, t1, data = await loop.run_in_executor(None, read)
                 if not data:
                     continue
                 if live:  # a gap long enough to restart the alignment is the poll loop's to see
@@ -325,7 +480,10 @@ class InputTask:
                     now = loop.time()
                     self.link.rate.add(n, now)
                     flowed = True
-                    self.host.deliver()
+                    if pipe.last_t_s is not None and self.clock.read(t0, t1, pipe.last_t_s):
+                        self._stall_changed(now)  # (delivers)
+                    else:
+                        self.host.deliver()
                     if pipe.alignments != aligned_before and pipe.state == ALIGNED:
                         self.host.publish_heading_now(now)
         except (InputLost, DriverFault) as exc:
@@ -339,4 +497,13 @@ class InputTask:
             transport.close()
 
 
-__all__ = ["INPUT_SILENCE_RESTART_S", "INPUT_SILENT_S", "DriverFault", "InputLink", "InputTask", "RateMeter"]
+__all__ = [
+    "INPUT_SILENCE_RESTART_S",
+    "INPUT_SILENT_S",
+    "STALL_AFTER_S",
+    "DataClock",
+    "DriverFault",
+    "InputLink",
+    "InputTask",
+    "RateMeter",
+]

@@ -67,11 +67,15 @@ class Outputs(Mapping[str, Output]):
         snapshot: Snapshot,
         aiding_age_s: float | None,
         state_reason: str | None,
+        stall_s: float | None = None,
     ) -> bool:
         """Decide the verdict for the engine's ``snapshot`` (``aiding_age_s``: data seconds
-        since the last accepted aiding record); True when it changed in a way worth telling
-        (into or out of "estimated", or its kind of reason), which is logged here."""
-        verdict = rule.judge(state, snapshot.heading_rad, snapshot.sigma_rad, aiding_age_s, state_reason)
+        since the last accepted aiding record; ``stall_s``: the stall the input recovers
+        from); True when it changed in a way worth telling (into or out of "estimated", or
+        its kind of reason), which is logged here."""
+        verdict = rule.judge(
+            state, snapshot.heading_rad, snapshot.sigma_rad, aiding_age_s, state_reason, stall_s
+        )
         if verdict == self.integrity:
             return False
         before, self.integrity = self.integrity, verdict

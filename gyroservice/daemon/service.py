@@ -221,7 +221,8 @@ class GyroService:
         verdict worth telling goes to sd_notify."""
         p = self.pipeline
         age_s = self.aiding.age_s() if self.aiding is not None else None
-        if self.outputs.judge(self.integrity_rule(), p.state, p.snapshot, age_s, p.state_reason):
+        stall_s = self.input.stall_s()  # time honesty: no heading as of a freeze (daemon/input.py)
+        if self.outputs.judge(self.integrity_rule(), p.state, p.snapshot, age_s, p.state_reason, stall_s):
             notify.status(self.status_line())
         self.outputs.update(p.snapshot.published())  # heading, yaw and rate only in a publishing state
 

@@ -33,6 +33,7 @@ from typing import Any, Protocol
 
 from ..engine.pipeline import ALIGNED, ALIGNING, MOTION, Pipeline
 from ..errors import AlreadyRunning, UnsafeStatusPath
+from ..integrity import IntegrityRule
 from ..wire.nmea0183 import THS_MODE
 from .input import InputTask
 from .outputs import Outputs
@@ -255,11 +256,14 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
     p = src.pipeline
     link = src.input.link
     silence = src.input.silence()
-    sol = p.solution if p.state.publishes_heading and silence is None else None
+    # a stall seen before the poll task could hand the outputs its verdict is one already
+    stall_s = src.input.stall_s()
+    sol = p.solution if p.state.publishes_heading and silence is None and stall_s is None else None
     snap = p.snapshot
     sigma_rad = snap.sigma_rad if sol is not None else None  # the one 65420 and THS carry
     pub = snap if sol is not None else None  # navigating: the navigator's, at the latest sample
-    integrity = src.outputs.integrity
+    integrity = src.outputs.integrity if stall_s is None else IntegrityRule.stalled(stall_s)
+    heading_age_s = src.input.heading_age_s()
     reason = p.state_reason
     if silence is not None:
         reason = f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading"
@@ -280,6 +284,8 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
         "gaps": int(p.driver.stats.gaps),
         "heading_deg": None if pub is None or pub.heading_rad is None else math.degrees(pub.heading_rad),
         "heading_sigma_deg": None if sigma_rad is None else math.degrees(sigma_rad),
+        # host seconds since the sample the solution is as of (time honesty after a stall)
+        "heading_age_s": None if heading_age_s is None else round(heading_age_s, 3),
         "ths_mode": THS_MODE[integrity.verdict],
         "ths_mode_reason": integrity.reason,
         "roll_deg": None if pub is None or pub.roll_rad is None else math.degrees(pub.roll_rad),
