@@ -16,6 +16,14 @@ its 1-sigma, and the age of the last accepted aiding record:
   degraded_sigma_deg``), or aiding is configured and its last accepted record is older
   than ``[aiding] lost_after_s`` (data time), or the state is DEGRADED (the navigator's
   own verdict: its reason is kept);
+
+  the age of aiding that counts is the heading's (:func:`heading_aiding_age_s`): aiding
+  feeds the heading only through the navigator, so it counts from the navigator's start at
+  the earliest, and not at all without one. A heading fresh from a gyrocompass alignment
+  owes nothing to aiding: it is as good as its sigma says, with or without a GNSS
+  configured, so with aiding configured and none yet it is valid (THS A) and the state
+  ALIGNED, until the navigator has gone ``lost_after_s`` without a record, when both say
+  so (DEGRADED, THS E), on the navigator's clock;
 * **valid** otherwise. An unknown sigma (None) alone does not make a heading estimated.
 
 No I/O, no configuration: the rule takes its limits as numbers.
@@ -61,6 +69,17 @@ class Integrity:
 
 #: the verdict before any snapshot: nothing goes out
 INVALID = Integrity()
+
+
+def heading_aiding_age_s(aiding_age_s: float | None, navigating_for_s: float | None) -> float | None:
+    """The aiding age (data s) that counts for the heading: ``aiding_age_s`` (since the last
+    accepted record, or since aiding was first awaited) from the navigator's start at the
+    earliest, ``navigating_for_s`` data seconds ago (the navigator's own clock: a record
+    before its start aided nothing it carries); None without a navigator (aiding feeds no
+    heading then) or without aiding."""
+    if aiding_age_s is None or navigating_for_s is None:
+        return None
+    return min(aiding_age_s, max(0.0, navigating_for_s))
 
 
 @dataclass(frozen=True)

@@ -223,3 +223,44 @@ def test_integrity_change_logged_once_not_per_sigma_update(tmp_path, caplog):
     assert [
         getattr(r, "ths_mode", None) for r in caplog.records if getattr(r, "event", None) == "integrity"
     ] == ["E"]
+
+
+def test_aiding_configured_and_none_yet_state_and_ths_agree(tmp_path):
+    """A heading fresh from the alignment owes nothing to aiding: with aiding configured and
+    no record yet it goes out valid (THS A) while the state says ALIGNED (main said E since
+    the aiding clock counted from the first IMU sample, the navigator's from its start);
+    once the navigator has gone ``lost_after_s`` without a record both say so: DEGRADED, E."""
+    extra = '[aiding]\nlost_after_s = 3.0\n[aiding.nmea0183]\nenabled = true\nurl = "/nonexistent-gnss"\n'
+    cfg = load_config(
+        write_config(
+            tmp_path,
+            driver="fog100",
+            url="/nonexistent",
+            rate_hz=100.0,
+            channel="integrity",
+            duration_s=5.0,
+            n2k_enabled=False,
+            extra=extra,
+        )
+    )
+    svc = GyroService(cfg, writer0183=_Writer(), status_socket=False, install_signals=False)
+    svc.build_outputs()
+    pose = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, 1.0)
+    window_s = cfg.stationarity.window_s
+    seen = []
+    for b in simulate_static(
+        pose, ImuErrors.from_profile(cfg.sensor_profile, None), 100.0, 16.0, block_s=window_s
+    ):
+        svc.pipeline.process(b)
+        svc.deliver()
+        st = svc.status_dict()
+        if svc.pipeline.state.publishes_heading:
+            seen.append((st["state"], st["ths_mode"], st["ths_mode_reason"], st["aiding"]["age_s"]))
+    assert seen, "never aligned"
+    first = seen[0]
+    assert first[0] == "ALIGNED" and first[1] == "A", seen
+    assert first[3] > cfg.aiding.lost_after_s  # the aiding input itself is reported lost all along
+    assert seen[-1][0] == "DEGRADED" and seen[-1][1] == "E", seen
+    # window by window, the state and THS say the same
+    for state, mode, _, _ in seen:
+        assert (state == "DEGRADED") == (mode == "E"), seen

@@ -59,7 +59,7 @@ from ..canbus import CanHub
 from ..config import heading_floor_warning, load_config
 from ..engine.pipeline import Pipeline
 from ..errors import EX_OK, EX_SOFTWARE, ConfigError, exit_code, refusal_code
-from ..integrity import Integrity, IntegrityRule
+from ..integrity import Integrity, IntegrityRule, heading_aiding_age_s
 from ..output.base import Output
 from . import notify
 from .aiding import AidingReaders
@@ -221,6 +221,8 @@ class GyroService:
         verdict worth telling goes to sd_notify."""
         p = self.pipeline
         age_s = self.aiding.age_s() if self.aiding is not None else None
+        nav_s = None if p.nav is None or p.last_t_s is None else p.last_t_s - p.nav.t_start_s
+        age_s = heading_aiding_age_s(age_s, nav_s)  # on the navigator's clock, as its state is
         stall_s = self.input.stall_s()  # time honesty: no heading as of a freeze (daemon/input.py)
         if self.outputs.judge(self.integrity_rule(), p.state, p.snapshot, age_s, p.state_reason, stall_s):
             notify.status(self.status_line())
