@@ -87,6 +87,7 @@ def test_the_first_heading_after_a_stall_is_not_valid(short_dir):
         link.close()
     assert "Traceback" not in daemon.stderr
     assert "stalled for" in daemon.stderr
+    assert any("STATUS=stalled " in m for m in daemon.notes.texts())  # sd_notify said so too
 
 
 def test_data_clock_stall_rule():

@@ -304,6 +304,7 @@ class InputTask:
         else:
             log.info("fresh samples after the stall: heading back", extra={"event": "stall_end"})
         self.host.deliver()
+        self.host.status_changed()  # sd_notify STATUS= says it too
 
     def check_silence(self, now: float) -> None:
         """A connected live input that has sent nothing for INPUT_SILENT_S: the heading is

@@ -343,6 +343,9 @@ def status_line(src: StatusSource) -> str:
     silence = src.input.silence()
     if silence is not None:
         return f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading ({p.state.lower()})"
+    stall_s = src.input.stall_s()
+    if stall_s is not None:
+        return f"stalled {stall_s:.1f} s: no heading until fresh samples ({p.state.lower()})"
     snap = p.snapshot
     if snap.publishes_heading and snap.heading_rad is not None:
         sigma = snap.sigma_rad
