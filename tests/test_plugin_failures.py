@@ -28,7 +28,7 @@ MODULE = "bad_plugins_mod"
 PLUGIN_SOURCE = """
 from pydantic import field_validator
 
-from gyroservice.drivers import DriverOptions, StreamDriver
+from gyroservice.drivers import CanDriver, DriverOptions, StreamDriver
 from gyroservice.samples import ImuBlock
 
 
@@ -69,6 +69,26 @@ class FeedBug(_Quiet):
         raise RuntimeError("a bug in feed")
 
 
+class BadBlock(_Quiet):
+    name = "badblock"
+
+    def feed(self, data):
+        return None  # not an ImuBlock
+
+
+class FilterBug(CanDriver):
+    name = "filterbug"
+
+    def feed_can(self, messages):
+        return ImuBlock.empty()
+
+    def can_filters(self):
+        raise RuntimeError("a bug in can_filters")
+
+    def reset(self):
+        pass
+
+
 class Shadow(_Quiet):
     name = "kvh1750"
 
@@ -91,6 +111,8 @@ def plugin_env(short_dir: Path) -> dict[str, str]:
             ("optbug", "OptionsBug"),
             ("initbug", "InitBug"),
             ("feedbug", "FeedBug"),
+            ("badblock", "BadBlock"),
+            ("filterbug", "FilterBug"),
             ("kvh1750", "Shadow"),
         ]
     }
@@ -104,14 +126,14 @@ def plugin_env(short_dir: Path) -> dict[str, str]:
     return env
 
 
-def _config(d: Path, driver: str, table: str = "") -> Path:
+def _config(d: Path, driver: str, table: str = "", transport: str = "file") -> Path:
     data = d / "imu.bin"
     data.write_bytes(os.urandom(4096))
     p = write_config(
         d,
         driver=driver,
         url=str(data),
-        transport="file",
+        transport=transport,
         rate_hz=100.0,
         channel=f"pf-{uuid.uuid4().hex[:8]}",
         duration_s=5.0,
@@ -140,8 +162,9 @@ def _gyroservice(
     [
         ("optbug", "[input.optbug]\ngain = 2.0\n", "RuntimeError: a bug in the gain validator"),
         ("initbug", "", "RuntimeError: a bug in __init__"),
+        ("filterbug", "", "RuntimeError: a bug in can_filters"),
     ],
-    ids=["options-validator", "init"],
+    ids=["options-validator", "init", "can-filters"],
 )
 @pytest.mark.parametrize("command", ["check-config", "run"])
 def test_a_plugin_bug_at_config_time_is_exit_78_naming_the_plugin(
@@ -151,7 +174,7 @@ def test_a_plugin_bug_at_config_time_is_exit_78_naming_the_plugin(
     check-config: its code for a refused file argument), one message naming the driver, its
     target and its distribution, no traceback (the validator's bug used to be exit 1 +
     traceback; the ``__init__`` bug passed check-config, then run exited 70)."""
-    cfg = _config(short_dir, driver, table)
+    cfg = _config(short_dir, driver, table, transport="can" if driver == "filterbug" else "file")
     args = ["check-config", str(cfg)] if command == "check-config" else ["run", "--config", str(cfg)]
     done = _gyroservice(plugin_env, *args)
     out = done.stdout + done.stderr
@@ -163,11 +186,19 @@ def test_a_plugin_bug_at_config_time_is_exit_78_naming_the_plugin(
     assert said in out, out
 
 
-def test_a_driver_that_raises_while_decoding_is_restarted_with_backoff(short_dir, plugin_env):
-    """A driver whose ``feed`` raises (no never-raise guard): the daemon stays up, logs the
+@pytest.mark.parametrize(
+    ("driver", "said"),
+    [
+        ("feedbug", "feed() raised RuntimeError: a bug in feed"),
+        ("badblock", "feed() raised TypeError: returned NoneType, not an ImuBlock"),
+    ],
+)
+def test_a_driver_that_raises_while_decoding_is_restarted_with_backoff(short_dir, plugin_env, driver, said):
+    """A driver whose ``feed`` raises (no never-raise guard), or returns something that is
+    not an ImuBlock (the engine would fail on it): the daemon stays up, logs the
     fault once naming the plugin, counts it in the status and reopens the input with the
     input's backoff (0.05 s doubling to 0.4 s here); SIGTERM still ends it with 0."""
-    cfg = _config(short_dir, "feedbug")
+    cfg = _config(short_dir, driver)
     sock = short_dir / "status.sock"
     proc = subprocess.Popen(
         [sys.executable, "-m", "gyroservice", "run", "--config", str(cfg)],
@@ -192,13 +223,13 @@ def test_a_driver_that_raises_while_decoding_is_restarted_with_backoff(short_dir
     err = proc.stderr.read() if proc.stderr else ""
     assert rc == 0, err
     assert "Traceback" not in err, err
-    assert f"driver 'feedbug' ({MODULE}:FeedBug) of {DIST} {VERSION}" in later["input_error"]
-    assert "RuntimeError: a bug in feed" in later["input_error"]
+    assert f"driver {driver!r} ({MODULE}:" in later["input_error"]
+    assert f"of {DIST} {VERSION}: {said}" in later["input_error"]
     # supervised, not spinning: at the backoff's 0.4 s ceiling ~5 faults in 2 s (no backoff: hundreds)
     new_faults = later["driver_faults"] - first["driver_faults"]
     assert 1 <= new_faults <= 2 + elapsed_s / 0.4, (new_faults, elapsed_s)
     assert later["restarts"] >= later["driver_faults"]
-    assert err.count("a bug in feed") == 1, err  # logged once, then counted
+    assert err.count(said) == 1, err  # logged once, then counted
 
 
 def test_a_plugin_with_a_builtins_name_is_reachable_only_by_its_qualified_name(short_dir, plugin_env):

@@ -16,6 +16,7 @@ import datetime
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -24,6 +25,7 @@ from ..drivers import driver_origin
 from ..engine.pipeline import ALIGNED, WAITING, Pipeline
 from ..errors import GyroserviceError
 from ..output.publisher import STALE_AFTER_S as INPUT_SILENT_S
+from ..samples import ImuBlock
 from .transports import EndOfInput, InputLost, open_input
 
 log = logging.getLogger("gyroservice.daemon")
@@ -401,7 +403,7 @@ class InputTask:
             )
         link.error = text
 
-    def _decoder(self) -> tuple[Any, Any]:
+    def _decoder(self) -> tuple[Callable[[Any], ImuBlock], Callable[[], int | None]]:
         """The driver's decode and bytes-wanted calls, each raising a DriverFault naming the
         plugin for anything the driver raises."""
         pipe = self.host.pipeline
@@ -412,11 +414,16 @@ class InputTask:
         def fault(what: str, exc: Exception) -> DriverFault:
             return DriverFault(f"{driver_origin(name)}: {what} raised {type(exc).__name__}: {exc}")
 
-        def feed(data: Any) -> Any:
+        def feed(data: Any) -> ImuBlock:
             try:
-                return decode(data)
+                block = decode(data)
             except Exception as exc:  # the contract is "never raises": a bug in the plugin
                 raise fault(f"{decode.__name__}()", exc) from None
+            if not isinstance(block, ImuBlock):  # the engine would fail on it
+                raise fault(
+                    f"{decode.__name__}()", TypeError(f"returned {type(block).__name__}, not an ImuBlock")
+                )
+            return block
 
         def wanted() -> int | None:
             try:
