@@ -234,3 +234,25 @@ def test_a_command_that_uses_the_drivers_warns_once(tmp_path, monkeypatch, caplo
         assert main(["check-config", str(cfg)]) == 0
     said = [r.getMessage() for r in caplog.records if "shadow-twice 0.3" in r.getMessage()]
     assert len(said) == 1 and "'fog100' is a built-in's name" in said[0]
+
+
+def test_a_qualified_name_selects_one_distributions_entry_point(tmp_path, monkeypatch):
+    """``"distribution:name"`` reaches the entry point the bare name cannot: one of two
+    conflicting plugins (the distribution's name normalised as packaging does), a plugin a
+    built-in shadows; an unknown distribution is an unknown driver."""
+    for dist in ("imu-one", "imu-two"):
+        mod = f"{dist.replace('-', '_')}_m"
+        _third_party(tmp_path, dist, "0.1", D.ENTRY_POINT_GROUP, {"twin": f"{mod}:D"}, mod)
+    _third_party(tmp_path, "shadow-q", "1.0", D.ENTRY_POINT_GROUP, {"csv": "shadow_q_m:Csv"}, "shadow_q_m")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    with pytest.raises(D.DriverLoadError, match="more than one distribution"):
+        D.load_driver("twin")
+    # selected: its module is imported (and raises on import, so the error names it)
+    with pytest.raises(D.DriverLoadError, match=r"module 'imu_two_m'"):
+        D.load_driver("IMU_Two:twin")
+    with pytest.raises(D.DriverLoadError, match=r"module 'shadow_q_m'"):
+        D.load_driver("shadow-q:csv")
+    assert D.load_driver("csv").__module__ == "gyroservice_drivers.csv_driver"  # the bare name: the built-in
+    assert {"imu-one:twin", "imu-two:twin", "shadow-q:csv"} <= set(D.available_drivers())
+    with pytest.raises(D.UnknownDriver):
+        D.load_driver("nobody:twin")
