@@ -23,11 +23,15 @@ from typing import BinaryIO
 from .errors import GyroserviceError
 
 __all__ = [
+    "CREATED_XATTR",
     "MIB",
     "UnsafeFileError",
     "capped_lines",
     "check_append_target",
+    "created_here",
     "file_kind",
+    "mark_created",
+    "open_append_owned",
     "open_append_regular",
     "open_regular",
     "read_capped",
@@ -155,6 +159,68 @@ def open_append_regular(path: str | os.PathLike[str], *, truncate: bool = False)
     fd = _open_regular_fd(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND | os.O_NOFOLLOW)
     if truncate:
         os.ftruncate(fd, 0)
+    return os.fdopen(fd, "ab")
+
+
+#: The extended attribute that marks a file gyroservice created (the N2K candump log, the
+#: recorder's files): the bytes stay exactly what readers expect (a ``#`` header line would
+#: make python-can's ``CanutilsLogReader`` raise; a raw recording must concatenate back to
+#: the stream) and the mark travels with the file through a rename (rotation).
+CREATED_XATTR = "user.gyroservice.created"
+
+#: The refusal of a file gyroservice did not create (the caller names the config key).
+NOT_CREATED_HERE = (
+    "exists and was not created by gyroservice: refusing to write to it or rotate it away "
+    "(move it, or set append = true in this table to write to it)"
+)
+
+
+def mark_created(fd: int, what: str) -> bool:
+    """Mark the open file ``fd`` as created by gyroservice (``what``: which writer);
+    False when the file system keeps no user extended attributes (the file then reads as
+    not ours at the next start)."""
+    try:
+        os.setxattr(fd, CREATED_XATTR, what.encode("ascii", "replace"))
+    except OSError:
+        return False
+    return True
+
+
+def created_here(path: str | os.PathLike[str]) -> bool | None:
+    """True when ``path`` carries gyroservice's creation mark, False when it exists without
+    it (or its file system keeps no marks), None when nothing is there. A symbolic link is
+    never followed (it is not ours either)."""
+    try:
+        os.getxattr(path, CREATED_XATTR, follow_symlinks=False)
+    except FileNotFoundError:
+        return None
+    except OSError:
+        return False if os.path.lexists(path) else None
+    return True
+
+
+def open_append_owned(path: str | os.PathLike[str], what: str, *, adopt: bool = False) -> BinaryIO:
+    """Open a regular file for appending that gyroservice owns: created (``O_EXCL``, mode
+    0640) and marked (:func:`mark_created`) when missing, reopened when it carries the
+    mark; an existing file without it is refused (:class:`UnsafeFileError`, errno EEXIST)
+    unless ``adopt``. Symbolic links, devices, FIFOs and directories are refused as by
+    :func:`open_append_regular`."""
+    flags = os.O_WRONLY | os.O_APPEND | os.O_NOFOLLOW
+    try:
+        fd = _open_regular_fd(path, flags | os.O_CREAT | os.O_EXCL)
+    except UnsafeFileError as e:
+        if e.errno != errno.EEXIST:
+            raise
+    else:
+        mark_created(fd, what)
+        return os.fdopen(fd, "ab")
+    fd = _open_regular_fd(path, flags)
+    if not adopt:
+        try:
+            os.getxattr(fd, CREATED_XATTR)
+        except OSError:
+            os.close(fd)
+            raise UnsafeFileError(path, NOT_CREATED_HERE, errno.EEXIST) from None
     return os.fdopen(fd, "ab")
 
 

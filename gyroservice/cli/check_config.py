@@ -10,10 +10,16 @@ from ._common import EXIT_OK
 
 
 def cmd_check_config(args: argparse.Namespace) -> int:
-    from ..config import check_config
+    """The config loaded, then every check ``run`` makes before it starts (the one
+    function both call, :func:`~gyroservice.daemon.preflight.check_startup`), then the
+    summary; a refusal exits 2 with its keys named (``run`` exits 78 for the same)."""
+    from ..config import config_summary, load_config
+    from ..daemon.preflight import check_startup
 
     try:
-        print(check_config(args.file))
+        cfg = load_config(args.file)
+        check_startup(cfg)
+        print(config_summary(cfg))
     except ConfigError as exc:
         print(str(exc), file=sys.stderr)
         return exit_code(exc, config_is_argument=True)

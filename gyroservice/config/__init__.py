@@ -63,6 +63,7 @@ __all__ = [
     "StationarityConfig",
     "StatusConfig",
     "check_config",
+    "config_summary",
     "load_config",
     "load_sensor_profile",
     "save_sensor_profile",
@@ -114,8 +115,14 @@ def heading_floor_warning(cfg: Config) -> str | None:
 
 
 def check_config(path: str | os.PathLike[str]) -> str:
-    """Validate ``path`` and return a short human summary; raise :class:`ConfigError`."""
-    cfg = load_config(path)
+    """Validate ``path`` and return a short human summary; raise :class:`ConfigError`.
+    (``gyroservice check-config`` adds the daemon's start-up checks,
+    :func:`gyroservice.daemon.preflight.check_startup`.)"""
+    return config_summary(load_config(path))
+
+
+def config_summary(cfg: Config) -> str:
+    """The short human summary of a loaded config that check-config prints."""
     s, i, a = cfg.site, cfg.input, cfg.alignment
     prof = cfg.sensor_profile
     ns = "N" if s.latitude_deg >= 0 else "S"

@@ -21,6 +21,7 @@ from pydantic import (
 from ..errors import ConfigError
 from ..model_base import StrictModel as _Model
 from ..model_base import base_dir as _base_dir
+from ..model_base import refuse_control_chars
 from ..model_base import resolve_url as _resolve_url
 from ..ranges import Bounded, SampleRateHz, _num
 from ..sensor_profile import SensorProfile
@@ -176,6 +177,7 @@ class InputConfig(_Model):
     @field_validator("sensor")
     @classmethod
     def _sensor(cls, v: str, info: ValidationInfo) -> str:
+        refuse_control_chars(v)
         base = _base_dir(info)
         try:
             path = _find_sensor_profile(v, base)

@@ -210,6 +210,9 @@ class Nmea2000Config(_Model):
     #: log_max_file_mb (the log grows ~110 MB a day at the default rates)
     log_max_file_mb: Annotated[float, Bounded(0.01, 4_096, "MiB")] = 64.0
     log_max_files: Annotated[int, Bounded(1, 1_000)] = 4
+    #: true: an existing log (or rotated file) gyroservice did not create is appended to and
+    #: rotated; false: such a file is refused (only files the daemon created are touched)
+    append: bool = False
     # the NAME claimed in 60928 (docs/guide/nmea2000.md): instances tell two gyros on one bus
     # apart; unique_number = None derives a stable one from /etc/machine-id. Bit widths 3, 5,
     # 4, 21, 11; manufacturer code 2047 reads as "not available"
@@ -401,6 +404,9 @@ class RecorderConfig(_Model):
     directory: str = "/var/lib/gyroservice/recordings"
     max_file_mb: Annotated[float, Bounded(0.01, 4_096, "MiB")] = 64.0
     max_files: Annotated[int, Bounded(1, 10_000)] = 16
+    #: true: recording-named files in the directory that gyroservice did not create join the
+    #: rotation (and may be deleted by it); false: the daemon refuses to start beside them
+    append: bool = False
 
     @field_validator("directory")
     @classmethod

@@ -24,6 +24,13 @@ on the IMU data clock and on the wall clock (format in :mod:`gyroservice.aiding.
 its files rotate under the same ``max_file_mb`` / ``max_files`` rule, counted apart
 from the raw files (the directory holds at most twice the budget).
 
+Ownership: every file the recorder creates (``O_EXCL``) carries gyroservice's creation mark
+(an extended attribute, :data:`gyroservice.safe_io.CREATED_XATTR`: the bytes stay the raw
+stream and plain ``candump -L``), and the rotation deletes only marked files: a file named
+like a recording that some other program put in the directory is never deleted (the
+daemon refuses to start beside one unless ``[recorder] append = true``, which hands such
+files to the rotation: :func:`foreign_recordings`).
+
 Errors: the recorder never raises into the caller for I/O problems (disk full,
 directory removed, permission). It counts them in ``stats``, logs the first
 and then at most one line per ``error_log_interval_s``, drops the data, and
@@ -45,9 +52,16 @@ from pathlib import Path
 from typing import Any, BinaryIO, Literal
 
 from ..file_rotation import SizeBudget
+from ..safe_io import created_here, mark_created
 from ..wire.candump import format_line
 
-__all__ = ["RawRecorder", "RecorderStats", "aiding_recorder_factory", "recorder_from_config"]
+__all__ = [
+    "RawRecorder",
+    "RecorderStats",
+    "aiding_recorder_factory",
+    "foreign_recordings",
+    "recorder_from_config",
+]
 
 log = logging.getLogger(__name__)
 
@@ -89,6 +103,7 @@ class RawRecorder:
         error_log_interval_s: float = 60.0,
         clock: Callable[[], float] = time.monotonic,
         wallclock: Callable[[], float] = time.time,
+        adopt: bool = False,
     ) -> None:
         if kind not in ("stream", "can"):
             raise ValueError(f"kind must be 'stream' or 'can' (got {kind!r})")
@@ -107,9 +122,8 @@ class RawRecorder:
         self.error_log_interval_s = float(error_log_interval_s)
         self._clock = clock
         self._wallclock = wallclock
-        self._name_re = re.compile(
-            re.escape(prefix) + r"-\d{8}T\d{6}\.\d{6}Z" + re.escape(self.suffix) + r"$"
-        )
+        self._name_re = _name_pattern(prefix, self.suffix)
+        self.adopt = adopt  # the rotation may delete recorder-named files it did not create
         self.stats = RecorderStats()
         self._lock = threading.RLock()
         self._file: BinaryIO | None = None
@@ -220,6 +234,12 @@ class RawRecorder:
             return []
         return [self.directory / n for n in sorted(names)]
 
+    def own_files(self) -> list[Path]:
+        """:meth:`files` that this recorder may delete: the ones gyroservice created (marked),
+        or all of them with ``adopt``."""
+        files = self.files()
+        return files if self.adopt else [f for f in files if created_here(f)]
+
     def __enter__(self) -> RawRecorder:
         return self
 
@@ -260,6 +280,7 @@ class RawRecorder:
             self.directory.mkdir(parents=True, exist_ok=True)
             path = self._new_path()
             self._file = open(path, "xb", buffering=_BUFFER)
+            mark_created(self._file.fileno(), "recorder")
         except OSError as e:
             self._error("open", e)
             return False
@@ -333,7 +354,7 @@ class RawRecorder:
             self._prune(keep_current=False, extra=1)
 
     def _prune(self, keep_current: bool, extra: int = 0) -> None:
-        files = self.files()
+        files = self.own_files()
         open_files = extra  # ``extra`` more files' worth of room for a retry after ENOSPC
         if keep_current and self._path is not None:
             files = [f for f in files if f != self._path]
@@ -372,6 +393,26 @@ class RawRecorder:
             self._errors_since_log = 0
 
 
+def _name_pattern(prefix: str, suffix: str) -> re.Pattern[str]:
+    """The names a recorder of ``prefix`` / ``suffix`` gives its files."""
+    return re.compile(re.escape(prefix) + r"-\d{8}T\d{6}\.\d{6}Z" + re.escape(suffix) + r"$")
+
+
+def foreign_recordings(directory: str | os.PathLike[str]) -> list[Path]:
+    """Files in ``directory`` named like the raw recorder's or the aiding log's that
+    gyroservice did not create (no creation mark), in name order: the rotation would
+    count them and delete them."""
+    from ..aiding.inputs import LOG_PREFIX
+
+    patterns = [_name_pattern("raw", ".bin"), _name_pattern("raw", ".log"), _name_pattern(LOG_PREFIX, ".log")]
+    try:
+        entries = [e for e in os.scandir(directory) if e.is_file(follow_symlinks=False)]
+    except OSError:
+        return []
+    names = sorted(e.name for e in entries if any(p.match(e.name) for p in patterns))
+    return [Path(directory) / n for n in names if not created_here(Path(directory) / n)]
+
+
 def recorder_from_config(
     cfg: Any, kind: Literal["stream", "can"], channel: str = "can0"
 ) -> RawRecorder | None:
@@ -380,7 +421,12 @@ def recorder_from_config(
     if not rc.enabled:
         return None
     return RawRecorder(
-        rc.directory, max_file_mb=rc.max_file_mb, max_files=rc.max_files, kind=kind, channel=channel
+        rc.directory,
+        max_file_mb=rc.max_file_mb,
+        max_files=rc.max_files,
+        kind=kind,
+        channel=channel,
+        adopt=rc.append,
     )
 
 
@@ -393,5 +439,10 @@ def aiding_recorder_factory(cfg: Any) -> Callable[[], RawRecorder] | None:
     if not (rc.enabled and cfg.aiding.enabled):
         return None
     return lambda: RawRecorder(
-        rc.directory, max_file_mb=rc.max_file_mb, max_files=rc.max_files, kind="can", prefix=LOG_PREFIX
+        rc.directory,
+        max_file_mb=rc.max_file_mb,
+        max_files=rc.max_files,
+        kind="can",
+        prefix=LOG_PREFIX,
+        adopt=rc.append,
     )

@@ -65,6 +65,7 @@ from . import notify
 from .aiding import AidingReaders
 from .input import InputTask
 from .outputs import Outputs, integrity_rule
+from .preflight import check_startup
 from .recorder import aiding_recorder_factory
 from .refusals import check_reload, make_pipeline
 from .status import StatusServer, start_status_server, status_dict, status_line
@@ -281,6 +282,9 @@ class GyroService:
         warn = heading_floor_warning(self.cfg)
         if warn:
             log.warning(warn)
+        check_startup(
+            self.cfg, status_path=self.options.status_path, pipeline=self.pipeline
+        )  # = check-config's
         if self.options.status_path:
             self._status_server = await start_status_server(
                 self.options.status_path,

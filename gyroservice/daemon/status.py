@@ -10,8 +10,9 @@ count), ``heading_deg``, ``heading_sigma_deg`` (null unless aligned),
 ``ths_mode_reason``, ``aiding`` (counters per aiding input, docs/guide/aiding.md), ...
 
 The path is guarded (see :func:`start_status_server`): anything there that is not a
-socket is refused, never unlinked, and ``<socket>.lock`` (flock) keeps a second daemon
-with the same config from starting.
+socket is refused, never unlinked, ``<socket>.lock`` (flock) keeps a second daemon
+with the same config from starting, and a socket some other program listens on (it
+accepts a connection) is refused too: only a stale one (connection refused) is replaced.
 
 Try it with ``socat - UNIX-CONNECT:/run/gyroservice/status.sock`` or
 ``gyroservice status``.
@@ -20,6 +21,8 @@ Try it with ``socat - UNIX-CONNECT:/run/gyroservice/status.sock`` or
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import errno
 import fcntl
 import json
 import logging
@@ -113,6 +116,100 @@ def check_status_path(path: str) -> None:
         )
 
 
+#: How long the probe waits for a connection at the status path (s): a listener answers
+#: at once, even a busy one (the kernel completes the connection from its backlog).
+PROBE_TIMEOUT_S = 0.5
+#: connect() errors that mean nothing listens there: the socket is stale (or gone).
+_STALE_ERRNOS = {errno.ECONNREFUSED, errno.ENOENT}
+
+
+def socket_listener(path: str) -> str | None:
+    """None when no program listens on the unix socket ``path`` (nothing there, or a
+    stale socket: connection refused), else what listens, as far as ``/proc`` tells
+    (``"pid 123 (socat)"``, or ``"unknown"``). Every other connect() outcome (accepted,
+    timed out, permission denied, backlog full) counts as a listener: only a socket known
+    to be dead may be replaced."""
+    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM | socket.SOCK_CLOEXEC) as s:
+        s.settimeout(PROBE_TIMEOUT_S)
+        try:
+            s.connect(path)
+        except OSError as exc:
+            if exc.errno in _STALE_ERRNOS:
+                return None
+    return _socket_holder(path) or "unknown"
+
+
+def _socket_holder(path: str) -> str | None:
+    """``"pid N (comm)"`` of a process holding the listening unix socket bound at ``path``
+    (from /proc/net/unix and /proc/<pid>/fd), or None when /proc does not tell."""
+    inodes: set[str] = set()
+    with contextlib.suppress(OSError), open("/proc/net/unix", encoding="utf-8", errors="replace") as f:
+        next(f, None)
+        for line in f:
+            cols = line.split(None, 7)
+            # Num RefCount Protocol Flags Type St Inode Path; flag 0x10000 = __SO_ACCEPTCON
+            if len(cols) == 8 and cols[7].rstrip("\n") == path and int(cols[3], 16) & 0x10000:
+                inodes.add(f"socket:[{cols[6]}]")
+    if not inodes:
+        return None
+    for pid in filter(str.isdigit, os.listdir("/proc")):
+        with contextlib.suppress(OSError):
+            fd_dir = f"/proc/{pid}/fd"
+            if any(os.readlink(f"{fd_dir}/{fd}") in inodes for fd in os.listdir(fd_dir)):
+                with open(f"/proc/{pid}/comm", encoding="utf-8", errors="replace") as f:
+                    return f"pid {pid} ({f.read().strip()})"
+    return None
+
+
+def check_no_listener(path: str) -> None:
+    """Raise UnsafeStatusPath when another program listens on ``path`` (the connect probe,
+    :func:`socket_listener`); the caller holds ``<path>.lock`` or found it free, so the
+    listener is not a gyroservice with this status path."""
+    holder = socket_listener(path)
+    if holder is not None:
+        raise UnsafeStatusPath(
+            f"status.socket: {path} is a live socket of another program ({holder} accepts "
+            f"connections on it); refusing to replace it (stop that program or choose another path)"
+        )
+
+
+def lock_is_held(path: str) -> bool:
+    """True when a daemon holds ``<path>.lock`` now (tried without creating the lock file
+    and released at once: for a check before the start, e.g. check-config)."""
+    try:
+        fd = os.open(lock_path(path), os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC | os.O_NONBLOCK)
+    except OSError:
+        return False
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    except OSError:
+        return False
+    finally:
+        os.close(fd)  # drops the lock if it was taken
+    return False
+
+
+def check_status_socket(path: str) -> None:
+    """What :func:`start_status_server` refuses, checked without binding or taking the lock
+    (for the start-up checks, :mod:`gyroservice.daemon.preflight`): a non-socket at
+    ``path``, a parent directory that cannot be made, a socket another program listens
+    on. A daemon holding the lock is not a refusal of the config (``run`` says 75)."""
+    check_status_path(path)
+    parent = os.path.dirname(os.path.abspath(path))
+    ancestor = parent
+    while not os.path.lexists(ancestor):
+        ancestor = os.path.dirname(ancestor)
+    if not os.path.isdir(ancestor):
+        raise UnsafeStatusPath(f"status.socket: cannot create {parent}: {ancestor} is not a directory")
+    if not os.access(ancestor, os.W_OK | os.X_OK):
+        what = "write in" if ancestor == parent else "create directories in"
+        raise UnsafeStatusPath(f"status.socket: cannot {what} {ancestor} (permission denied)")
+    if os.path.lexists(path) and not lock_is_held(path):
+        check_no_listener(path)
+
+
 class StatusServer:
     """The listening socket and its lock. ``close()`` removes the socket only if it is
     still the one this process bound (same inode), then releases the lock."""
@@ -136,8 +233,9 @@ async def start_status_server(
 ) -> StatusServer:
     """Listen on ``path``; mode 0660. Order: refuse a non-socket at the path
     (UnsafeStatusPath), take ``<path>.lock`` (AlreadyRunning when another daemon holds
-    it), then replace a stale socket (one left by a crashed daemon: nobody holds the
-    lock) and bind. ``on_error``: called with an exception raised by ``snapshot``
+    it), refuse a socket another program listens on (UnsafeStatusPath, the connect probe),
+    then replace a stale socket (one left by a crashed daemon: nobody holds the lock,
+    nothing accepts a connection) and bind. ``on_error``: called with an exception raised by ``snapshot``
     (a bug, for the daemon's supervisor); a client that goes away is only logged."""
     d = os.path.dirname(path)
     if d:
@@ -148,6 +246,7 @@ async def start_status_server(
     try:
         check_status_path(path)  # again, under the lock
         if os.path.lexists(path):
+            check_no_listener(path)  # the lock is ours: a listener there is not a gyroservice
             log.info("replacing the stale status socket %s (no daemon holds %s)", path, lock.path)
             os.unlink(path)
 

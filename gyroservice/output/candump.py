@@ -3,6 +3,7 @@ tolerant reader. The line format itself is :mod:`gyroservice.wire.candump`."""
 
 from __future__ import annotations
 
+import errno
 import os
 from collections.abc import Iterable, Iterator
 from typing import BinaryIO
@@ -10,7 +11,14 @@ from typing import BinaryIO
 import can
 
 from ..file_rotation import SizeBudget
-from ..safe_io import open_append_regular, text_lines
+from ..safe_io import (
+    NOT_CREATED_HERE,
+    UnsafeFileError,
+    created_here,
+    open_append_owned,
+    open_append_regular,
+    text_lines,
+)
 from ..wire.candump import MAX_LINE_BYTES, format_data_line, format_line, parse_line
 
 
@@ -26,7 +34,17 @@ class CandumpWriter:
     checked on the opened descriptor.
 
     With ``autoflush`` (default) every line is flushed as it is written; without it the
-    owner calls :meth:`flush` (the publisher does after each poll that sent frames)."""
+    owner calls :meth:`flush` (the publisher does after each poll that sent frames).
+
+    ``append``: None (a file named on a command line, ``replay --out``) appends to whatever
+    regular file is there. False (the daemon's ``[output.nmea2000] log``) touches only
+    files gyroservice created (:func:`~gyroservice.safe_io.open_append_owned`, the mark in
+    an extended attribute, so the lines stay plain ``candump -L``): a new file is created
+    and marked, a file of ours is appended to (a restart continues its log), any other file
+    is refused with :class:`~gyroservice.safe_io.UnsafeFileError`, and a rotation that
+    would move or overwrite a file we did not create is refused the same way (the line is
+    not written; the files stay as they are). True: the config said ``append = true``:
+    the files there are taken as the log's own, appended to and rotated."""
 
     def __init__(
         self,
@@ -35,6 +53,7 @@ class CandumpWriter:
         *,
         budget: SizeBudget | None = None,
         autoflush: bool = True,
+        append: bool | None = None,
     ) -> None:
         self.path = os.fspath(path)
         self.channel = channel
@@ -43,7 +62,8 @@ class CandumpWriter:
         parent = os.path.dirname(self.path)
         if parent:
             os.makedirs(parent, exist_ok=True)
-        self._fh: BinaryIO = open_append_regular(self.path)
+        self.append = append
+        self._fh: BinaryIO = self._open()
         self._size = os.fstat(self._fh.fileno()).st_size
         self.lines_written = 0
 
@@ -69,17 +89,28 @@ class CandumpWriter:
     def flush(self) -> None:
         self._fh.flush()
 
+    def _open(self) -> BinaryIO:
+        if self.append is None:
+            return open_append_regular(self.path)
+        return open_append_owned(self.path, "candump log", adopt=self.append)
+
     def _rotate(self) -> None:
-        self._fh.close()
         assert self.budget is not None  # rotation happens only within a budget
         keep = self.budget.max_files - 1  # closed files kept beside the one being written
+        if keep == 0:  # one file: it starts again (the descriptor is ours: no path race)
+            self._fh.flush()
+            os.ftruncate(self._fh.fileno(), 0)
+            self._size = 0
+            return
+        if self.append is False:
+            check_rotation_set(self.path, self.budget.max_files)
+        self._fh.close()
         for i in range(keep - 1, 0, -1):
             src = f"{self.path}.{i}"
             if os.path.lexists(src):
                 os.replace(src, f"{self.path}.{i + 1}")
-        if keep > 0:
-            os.replace(self.path, f"{self.path}.1")
-        self._fh = open_append_regular(self.path, truncate=True)
+        os.replace(self.path, f"{self.path}.1")
+        self._fh = self._open() if self.append is False else open_append_regular(self.path, truncate=True)
         self._size = 0
 
     def close(self) -> None:
@@ -91,6 +122,22 @@ class CandumpWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def rotation_set(path: str | os.PathLike[str], max_files: int) -> list[str]:
+    """The paths a rotating log of ``max_files`` files uses: ``path``, ``path.1`` ...
+    ``path.<max_files - 1>``."""
+    p = os.fspath(path)
+    return [p] + [f"{p}.{i}" for i in range(1, max_files)]
+
+
+def check_rotation_set(path: str | os.PathLike[str], max_files: int) -> None:
+    """Raise :class:`~gyroservice.safe_io.UnsafeFileError` naming the first file of the
+    log's rotation set (:func:`rotation_set`) that exists and was not created by
+    gyroservice: writing or rotating would append to it, move it or overwrite it."""
+    for p in rotation_set(path, max_files):
+        if created_here(p) is False:
+            raise UnsafeFileError(p, NOT_CREATED_HERE, errno.EEXIST)
 
 
 class CandumpReader:

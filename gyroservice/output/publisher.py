@@ -147,9 +147,9 @@ def publisher_from_config(
     channels (the bus is shared with the aiding reader and a CAN IMU on the same channel)."""
     n = cfg.output.nmea2000
     if to_file is not None:
-        iface, log, budget = None, to_file, None
+        iface, log, budget, append = None, to_file, None, None
     else:
-        iface, log, budget = n.interface, n.log, n.log_budget
+        iface, log, budget, append = n.interface, n.log, n.log_budget, n.append
     # the aiding reader listens on this bus (126464's Receive list)
     receive: tuple[int, ...] = AIDING_PGNS if cfg.aiding.nmea2000.enabled else ()
     return Nmea2000Publisher(
@@ -161,6 +161,7 @@ def publisher_from_config(
         priorities=n.priorities.model_dump(),
         log=log,
         log_budget=budget,
+        log_append=append,
         wall_clock=wall_clock,
         product=product_from_config(cfg),
         receive_pgns=receive,
@@ -268,9 +269,11 @@ class Nmea2000Publisher:
     ``log`` = path of a candump -L file receiving every frame sent (interface = channel),
     flushed after every poll that sent something. ``interface=None``: no bus at all, the
     frames go to ``log`` only (``gyroservice replay --out``), flushed when the buffer fills
-    and at :meth:`close`. ``bus_kwargs`` are passed on to ``can.Bus``. ``canbus``: the
-    :class:`~gyroservice.canbus.CanHub` whose bus for ``channel`` it shares with the daemon's
-    other users of the channel (None: a bus of its own).
+    and at :meth:`close`. ``log_append``: the log's rule for files gyroservice did not create
+    (:class:`~gyroservice.output.candump.CandumpWriter`'s ``append``). ``bus_kwargs`` are
+    passed on to ``can.Bus``. ``canbus``: the :class:`~gyroservice.canbus.CanHub` whose bus
+    for ``channel`` it shares with the daemon's other users of the channel (None: a bus of
+    its own).
     """
 
     def __init__(
@@ -284,6 +287,7 @@ class Nmea2000Publisher:
         priorities: Mapping[int | str, int] | None = None,
         log: str | os.PathLike[str] | None = None,
         log_budget: SizeBudget | None = None,
+        log_append: bool | None = None,
         status_pgn: int = n2k.PGN_GYRO_STATUS,
         stale_after_s: float = STALE_AFTER_S,
         send_timeout_s: float = SEND_TIMEOUT_S,
@@ -344,7 +348,9 @@ class Nmea2000Publisher:
         self.log_errors = _ErrorBurst("candump log write")
         self.frames_sent = 0
         self._log = (
-            CandumpWriter(log, channel, budget=log_budget, autoflush=False) if log is not None else None
+            CandumpWriter(log, channel, budget=log_budget, autoflush=False, append=log_append)
+            if log is not None
+            else None
         )
         self._tap: CanTap | None = None
         if interface is not None:
