@@ -56,7 +56,7 @@ def check_startup(
     for key, check in checks:
         try:
             check()
-        except (UnsafeStatusPath, UnsafeFileError) as exc:
+        except (UnsafeStatusPath, OSError) as exc:  # UnsafeFileError is an OSError
             problems.append((key, str(exc).removeprefix(f"{key}: ")))
     if problems:
         source = getattr(cfg, "_source", None)

@@ -100,6 +100,8 @@ def check_status_path(path: str) -> None:
         st = os.lstat(path)
     except FileNotFoundError:
         return
+    except OSError as exc:  # a parent that is a file (ENOTDIR), not searchable (EACCES), ...
+        raise UnsafeStatusPath(f"status.socket: {path}: {exc.strerror or exc}") from None
     if not stat.S_ISSOCK(st.st_mode):
         kind = (
             "a symlink"
@@ -196,7 +198,6 @@ def check_status_socket(path: str) -> None:
     (for the start-up checks, :mod:`gyroservice.daemon.preflight`): a non-socket at
     ``path``, a parent directory that cannot be made, a socket another program listens
     on. A daemon holding the lock is not a refusal of the config (``run`` says 75)."""
-    check_status_path(path)
     parent = os.path.dirname(os.path.abspath(path))
     ancestor = parent
     while not os.path.lexists(ancestor):
@@ -206,6 +207,7 @@ def check_status_socket(path: str) -> None:
     if not os.access(ancestor, os.W_OK | os.X_OK):
         what = "write in" if ancestor == parent else "create directories in"
         raise UnsafeStatusPath(f"status.socket: cannot {what} {ancestor} (permission denied)")
+    check_status_path(path)
     if os.path.lexists(path) and not lock_is_held(path):
         check_no_listener(path)
 
