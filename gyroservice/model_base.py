@@ -44,7 +44,7 @@ class StrictModel(BaseModel):
             if field is not None and (
                 field.annotation is bool or (value is not None and field.annotation == bool | None)
             ):
-                raise ValueError(f"must be true or false (got {value!r})")
+                raise ValueError(f"must be a valid boolean, true or false (got {value!r})")
         return value
 
 

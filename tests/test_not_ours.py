@@ -15,13 +15,11 @@ from pathlib import Path
 import can
 import pytest
 
-from gyroservice.daemon.preflight import check_startup
-from gyroservice.daemon.recorder import RawRecorder, foreign_recordings
-from gyroservice.daemon.status import socket_listener
+from gyroservice.daemon.recorder import RawRecorder
 from gyroservice.errors import ConfigError
 from gyroservice.file_rotation import SizeBudget
 from gyroservice.output.candump import CandumpWriter
-from gyroservice.safe_io import CREATED_XATTR, UnsafeFileError, created_here
+from gyroservice.safe_io import UnsafeFileError
 from tests.helpers.daemon_proc import DaemonProc, fog_config, wait_status
 
 EX_CONFIG = 78
@@ -94,6 +92,8 @@ def test_live_socket_of_another_program_is_refused_and_keeps_answering(short_dir
 
 
 def test_connect_probe_tells_a_live_socket_from_a_stale_one(short_dir):
+    from gyroservice.daemon.status import socket_listener
+
     live, stale = short_dir / "live.sock", short_dir / "stale.sock"
     srv = ForeignServer(live)
     s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
@@ -127,6 +127,12 @@ def test_check_config_refuses_the_live_socket_too(short_dir, capsys):
 
 
 # ---------------------------------------------------------------- the candump log
+def created_here(path: Path) -> bool | None:
+    from gyroservice.safe_io import created_here as created
+
+    return created(path)
+
+
 def _lines(path: Path) -> list[str]:
     return path.read_text().splitlines()
 
@@ -194,6 +200,7 @@ def test_rotation_never_moves_or_overwrites_a_foreign_file(tmp_path):
 
 def test_check_startup_names_a_foreign_rotated_file(tmp_path):
     from gyroservice.config import load_config
+    from gyroservice.daemon.preflight import check_startup
     from tests.test_config import BASE, to_toml, with_
 
     log = tmp_path / "n2k.log"
@@ -220,6 +227,8 @@ def _fill(rec: RawRecorder, n_files: int) -> None:
 
 
 def test_recorder_rotation_never_deletes_a_file_it_did_not_create(tmp_path):
+    from gyroservice.daemon.recorder import foreign_recordings
+
     foreign = tmp_path / FOREIGN_NAME
     foreign.write_bytes(b"another unit's recording")
     assert foreign_recordings(tmp_path) == [foreign]
@@ -246,6 +255,8 @@ def test_recorder_with_adopt_rotates_the_foreign_file_away(tmp_path):
 
 
 def test_recorder_files_carry_the_mark(tmp_path):
+    from gyroservice.safe_io import CREATED_XATTR
+
     with RawRecorder(tmp_path, kind="can", prefix="aiding") as rec:
         rec.write_line("(0000000001.000000) can0 123#00")
     (f,) = rec.files()
