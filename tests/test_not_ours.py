@@ -227,20 +227,15 @@ def _fill(rec: RawRecorder, n_files: int) -> None:
 
 
 def test_recorder_rotation_never_deletes_a_file_it_did_not_create(tmp_path):
-    from gyroservice.daemon.recorder import foreign_recordings
-
     foreign = tmp_path / FOREIGN_NAME
     foreign.write_bytes(b"another unit's recording")
-    assert foreign_recordings(tmp_path) == [foreign]
     clock = iter(range(10**6))
     rec = RawRecorder(tmp_path, max_file_mb=0.01, max_files=2, wallclock=lambda: 1.7e9 + next(clock))
     with rec:
         _fill(rec, 5)
     assert foreign.read_bytes() == b"another unit's recording"
-    ours = [f for f in rec.files() if f != foreign]
-    assert len(ours) == 2 and all(created_here(f) for f in ours)
+    assert len([f for f in rec.files() if f != foreign]) == 2  # the budget holds for ours
     assert rec.stats.files_deleted == 3
-    assert foreign_recordings(tmp_path) == [foreign]  # ours carry the mark
 
 
 def test_recorder_with_adopt_rotates_the_foreign_file_away(tmp_path):
@@ -255,6 +250,7 @@ def test_recorder_with_adopt_rotates_the_foreign_file_away(tmp_path):
 
 
 def test_recorder_files_carry_the_mark(tmp_path):
+    from gyroservice.daemon.recorder import foreign_recordings
     from gyroservice.safe_io import CREATED_XATTR
 
     with RawRecorder(tmp_path, kind="can", prefix="aiding") as rec:
@@ -262,6 +258,9 @@ def test_recorder_files_carry_the_mark(tmp_path):
     (f,) = rec.files()
     assert os.getxattr(f, CREATED_XATTR) == b"recorder"
     assert f.read_text() == "(0000000001.000000) can0 123#00\n"  # the bytes as they were
+    foreign = tmp_path / "aiding-20200101T000000.000000Z.log"
+    foreign.write_text("theirs\n")
+    assert foreign_recordings(tmp_path) == [foreign]  # ours carry the mark, theirs does not
 
 
 def test_run_refuses_beside_foreign_recordings_unless_append(short_dir):
