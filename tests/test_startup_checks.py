@@ -60,7 +60,8 @@ def test_a_bool_takes_only_true_or_false(tmp_path, capsys, key, value):
     cfg = _write(tmp_path, BASE, {key: value})
     assert cli.main(["check-config", str(cfg)]) == 2
     err = capsys.readouterr().err
-    assert any(ln.startswith(f"{key}: must be a valid boolean, true or false") for ln in err.splitlines()), err
+    want = f"{key}: must be a valid boolean, true or false"
+    assert any(ln.startswith(want) for ln in err.splitlines()), err
 
 
 @pytest.mark.parametrize("key", ["navigation.enabled", "output.nmea2000.append"])

@@ -10,8 +10,8 @@ Rotation: a file is closed when the next write would take it past
 ``max_file_mb``; byte streams are split exactly at the limit (concatenating the
 files in name order gives back the stream), CAN lines are never split. After a
 rotation the oldest recorder files in the directory (including those of earlier
-runs) are deleted until at most ``max_files`` remain, so the directory never
-holds more than ``max_files * max_file_mb`` MB.
+runs; only ones it created, see Ownership) are deleted until at most ``max_files``
+remain, so its own files never take more than ``max_files * max_file_mb`` MB.
 
 Flushing: writes go through a 64 KiB buffer, flushed when it fills and at most
 ``flush_interval_s`` after the last flush (checked on each write), and on
