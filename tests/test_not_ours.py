@@ -290,3 +290,31 @@ def test_run_refuses_beside_foreign_recordings_unless_append(short_dir):
     finally:
         p.close()
     assert foreign.read_bytes() == b"precious"  # appended beside, not deleted (the budget is not full)
+
+
+def test_a_reload_to_a_foreign_log_is_refused_and_the_running_config_kept(tmp_path):
+    import asyncio
+    import time
+
+    from gyroservice.config import load_config
+    from tests.helpers.harness import DaemonThread, write_config
+
+    foreign = tmp_path / "theirs.log"
+    foreign.write_bytes(FOREIGN)
+    kw = dict(driver="fog100", url="/nonexistent", rate_hz=100.0, channel=_channel(), duration_s=5.0)
+    cfg_path = write_config(tmp_path, level="WARNING", n2k_log=str(tmp_path / "ours.log"), **kw)
+    daemon = DaemonThread(load_config(cfg_path), status_socket=False)
+    svc = daemon.service
+    try:
+        end = time.monotonic() + 10.0
+        while svc.state.loop is None or svc.publisher is None:
+            assert time.monotonic() < end, "the daemon did not start"
+            time.sleep(0.01)
+        write_config(tmp_path, level="WARNING", n2k_log=str(foreign), **kw)  # the same file, edited
+        applied = asyncio.run_coroutine_threadsafe(svc.reload(), svc.state.loop).result(10.0)
+        assert applied is False
+        assert svc.cfg.output.nmea2000.log == str(tmp_path / "ours.log")
+        assert daemon.alive and svc.failure is None
+    finally:
+        assert daemon.stop() == 0
+    assert foreign.read_bytes() == FOREIGN

@@ -361,6 +361,7 @@ class GyroService:
             new = load_config(config_path)
             check_reload(self.cfg, new, bool(self.options.status_path))
             pipe = make_pipeline(new, on_state=self._state_changed)
+            check_startup(new, status_path=None, pipeline=pipe)  # the socket stays ours
         except ConfigError as exc:
             log.error(
                 "reload refused, the running config is kept: %s", exc, extra={"event": "reload_refused"}

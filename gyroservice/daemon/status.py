@@ -197,16 +197,16 @@ def check_status_socket(path: str) -> None:
     """What :func:`start_status_server` refuses, checked without binding or taking the lock
     (for the start-up checks, :mod:`gyroservice.daemon.preflight`): a non-socket at
     ``path``, a parent directory that cannot be made, a socket another program listens
-    on. A daemon holding the lock is not a refusal of the config (``run`` says 75)."""
+    on. A daemon holding the lock is not a refusal of the config (``run`` says 75), nor
+    is a permission the user running the check lacks."""
     parent = os.path.dirname(os.path.abspath(path))
     ancestor = parent
     while not os.path.lexists(ancestor):
         ancestor = os.path.dirname(ancestor)
     if not os.path.isdir(ancestor):
         raise UnsafeStatusPath(f"status.socket: cannot create {parent}: {ancestor} is not a directory")
-    if not os.access(ancestor, os.W_OK | os.X_OK):
-        what = "write in" if ancestor == parent else "create directories in"
-        raise UnsafeStatusPath(f"status.socket: cannot {what} {ancestor} (permission denied)")
+    # no permission check: check-config may run as another user than the service (whose
+    # RuntimeDirectory systemd makes); run refuses what it cannot create or bind anyway
     check_status_path(path)
     if os.path.lexists(path) and not lock_is_held(path):
         check_no_listener(path)
@@ -241,7 +241,10 @@ async def start_status_server(
     (a bug, for the daemon's supervisor); a client that goes away is only logged."""
     d = os.path.dirname(path)
     if d:
-        os.makedirs(d, exist_ok=True)
+        try:
+            os.makedirs(d, exist_ok=True)
+        except OSError as exc:  # permission denied, read-only file system, a file in the way
+            raise UnsafeStatusPath(f"status.socket: cannot create {d}: {exc.strerror or exc}") from None
     check_status_path(path)
     lock = StatusPathLock(path)
     lock.acquire()
@@ -272,7 +275,10 @@ async def start_status_server(
                 except OSError:  # pragma: no cover
                     pass
 
-        server = await asyncio.start_unix_server(handle, path=path)
+        try:
+            server = await asyncio.start_unix_server(handle, path=path)
+        except OSError as exc:  # EACCES, EROFS, ...: the path cannot serve (78, not a crash)
+            raise UnsafeStatusPath(f"status.socket: cannot listen on {path}: {exc.strerror or exc}") from None
         try:
             os.chmod(path, 0o660)
         except OSError:  # pragma: no cover
