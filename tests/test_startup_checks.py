@@ -18,6 +18,7 @@ from gyroservice import cli
 from tests.helpers.daemon_proc import DaemonProc, fog_config
 from tests.test_config import BASE, to_toml, with_
 from tests.test_config_hostile import CASES as HOSTILE_CASES
+from tests.test_config_hostile import CFG
 
 EX_CONFIG = 78
 STARTED = "started"
@@ -187,9 +188,33 @@ def _live_socket(d: Path) -> None:
     LISTENERS.append(_Listener(d / "status.sock"))
 
 
-def _hostile(case_id: str) -> Callable[[Path], Path]:
-    _, _, make = next(c for c in HOSTILE_CASES if c[0] == case_id)
-    return make
+def _hostile(case_id: str) -> tuple[str, Callable[[Path], Path], str]:
+    """A row of tests/test_config_hostile.py's table (its config file's own path as the key
+    for the cases about the file itself)."""
+    _, key, make = next(c for c in HOSTILE_CASES if c[0] == case_id)
+    return case_id, make, key
+
+
+#: one or two of each class in tests/test_config_hostile.py: numbers, types, sizes, unknown
+#: keys, paths that are not what they must be, DBC and profile files, the config file itself
+HOSTILE_SAMPLE = [
+    "lat-nan",
+    "baud-int64",
+    "lat-string",
+    "url-1MB",
+    "unknown-key",
+    "log-fifo",
+    "log-symlink-file",
+    "log-under-a-file",
+    "recorder-dir-is-file",
+    "dbc-text",
+    "dbc-missing",
+    "sensor-directory",
+    "profile-arw-nan",
+    "config-fifo",
+    "config-nul",
+    "config-deep-tables",
+]
 
 
 # (id, make(d) -> config path, key run and check-config must name, or None when accepted)
@@ -233,10 +258,7 @@ RUN_CASES: list[tuple[str, Callable[[Path], Path], str | None]] = [
         _edit("bitrate = 250000\n", 'bitrate = 250000\nlog = "n2k\\u001b.log"\n'),
         "output.nmea2000.log",
     ),
-    ("dbc-text", _hostile("dbc-text"), "input.can-imu.dbc"),
-    ("log-fifo", _hostile("log-fifo"), "output.nmea2000.log"),
-    ("recorder-dir-is-file", _hostile("recorder-dir-is-file"), "recorder.directory"),
-    ("lat-nan", _hostile("lat-nan"), "site.latitude_deg"),
+    *(_hostile(c) for c in HOSTILE_SAMPLE),
 ]
 
 
@@ -273,5 +295,6 @@ def test_check_config_says_what_run_does_at_start(short_dir, capsys, case_id, ma
         assert rc_run == STARTED, err_run[-3000:]
     else:
         assert rc_run == EX_CONFIG, err_run[-3000:]
-        assert any(ln.startswith(f"{key}: ") for ln in err_check.splitlines()), err_check
-        assert f"{key}: " in err_run, err_run[-3000:]
+        named = f"{cfg}: " if key == CFG else f"{key}: "
+        assert any(ln.startswith(named) for ln in err_check.splitlines()), err_check
+        assert named in err_run, err_run[-3000:]
