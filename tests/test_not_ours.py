@@ -198,6 +198,32 @@ def test_rotation_never_moves_or_overwrites_a_foreign_file(tmp_path):
         w.close()
 
 
+def test_a_log_not_reopened_after_a_rotation_retries_and_never_crashes(tmp_path, monkeypatch):
+    from gyroservice.output import candump
+
+    log = tmp_path / "n2k.log"
+    line_bytes = len(b"(0000000001.000000) can0 09F11281#0101010101010101\n")
+    real, calls = candump.open_append_owned, []
+
+    def refused_once(*args, **kwargs):
+        calls.append(args)
+        if len(calls) == 2:  # the first open after the rotation's renames
+            raise UnsafeFileError(log, "refused for the test")
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(candump, "open_append_owned", refused_once)
+    with CandumpWriter(log, "can0", budget=SizeBudget(2 * line_bytes, 3), append=False) as w:
+        w.write(_frame(1), 1.0)
+        w.write(_frame(1), 2.0)
+        with pytest.raises(UnsafeFileError, match="refused for the test"):
+            w.write(_frame(1), 3.0)
+        w.flush()  # an OSError the publisher counts, or nothing: never a ValueError on a closed file
+        w.write(_frame(1), 4.0)
+    assert len(calls) == 3
+    assert [ln.split()[0] for ln in _lines(log)] == ["(0000000004.000000)"]
+    assert len(_lines(tmp_path / "n2k.log.1")) == 2
+
+
 def test_check_startup_names_a_foreign_rotated_file(tmp_path):
     from gyroservice.config import load_config
     from gyroservice.daemon.preflight import check_startup

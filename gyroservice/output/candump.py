@@ -77,6 +77,9 @@ class CandumpWriter:
 
     def _put(self, line: str) -> str:
         raw = line.encode("ascii", "replace")
+        if self._fh.closed:  # a rotation could not open the next file: try again (OSError if not)
+            self._fh = self._open()
+            self._size = os.fstat(self._fh.fileno()).st_size
         if self.budget is not None and self.budget.full(self._size, len(raw)):
             self._rotate()
         self._fh.write(raw)
@@ -87,7 +90,8 @@ class CandumpWriter:
         return line
 
     def flush(self) -> None:
-        self._fh.flush()
+        if not self._fh.closed:
+            self._fh.flush()
 
     def _open(self) -> BinaryIO:
         if self.append is None:
@@ -109,7 +113,8 @@ class CandumpWriter:
             src = f"{self.path}.{i}"
             if os.path.lexists(src):
                 os.replace(src, f"{self.path}.{i + 1}")
-        os.replace(self.path, f"{self.path}.1")
+        if os.path.lexists(self.path):
+            os.replace(self.path, f"{self.path}.1")
         self._fh = self._open() if self.append is False else open_append_regular(self.path, truncate=True)
         self._size = 0
 
