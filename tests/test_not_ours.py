@@ -344,3 +344,24 @@ def test_a_reload_to_a_foreign_log_is_refused_and_the_running_config_kept(tmp_pa
     finally:
         assert daemon.stop() == 0
     assert foreign.read_bytes() == FOREIGN
+
+
+def test_check_config_beside_the_running_daemon_is_not_a_refusal(short_dir, capsys):
+    """The daemon of this config holds ``<socket>.lock`` and listens: check-config of the same
+    config is fine (a second ``run`` would exit 75, not 78)."""
+    from gyroservice import cli
+    from gyroservice.daemon.status import StatusPathLock
+
+    path = short_dir / "status.sock"
+    lock = StatusPathLock(str(path))
+    lock.acquire()
+    srv = ForeignServer(path)  # stands for the running daemon's socket
+    try:
+        cfg = fog_config(short_dir, str(short_dir / "no-tty"), channel=_channel())
+        assert cli.main(["check-config", str(cfg)]) == 0, capsys.readouterr().err
+        lock.release()  # nobody holds the lock now: the listener is not a gyroservice
+        assert cli.main(["check-config", str(cfg)]) == 2
+        assert "is a live socket of another program" in capsys.readouterr().err
+    finally:
+        srv.close()
+        lock.release()
