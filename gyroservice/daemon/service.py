@@ -282,9 +282,8 @@ class GyroService:
         warn = heading_floor_warning(self.cfg)
         if warn:
             log.warning(warn)
-        check_startup(
-            self.cfg, status_path=self.options.status_path, pipeline=self.pipeline
-        )  # = check-config's
+        # the checks check-config makes, in one function
+        check_startup(self.cfg, status_path=self.options.status_path, pipeline=self.pipeline)
         if self.options.status_path:
             self._status_server = await start_status_server(
                 self.options.status_path,

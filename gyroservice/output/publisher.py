@@ -269,11 +269,10 @@ class Nmea2000Publisher:
     ``log`` = path of a candump -L file receiving every frame sent (interface = channel),
     flushed after every poll that sent something. ``interface=None``: no bus at all, the
     frames go to ``log`` only (``gyroservice replay --out``), flushed when the buffer fills
-    and at :meth:`close`. ``log_append``: the log's rule for files gyroservice did not create
-    (:class:`~gyroservice.output.candump.CandumpWriter`'s ``append``). ``bus_kwargs`` are
-    passed on to ``can.Bus``. ``canbus``: the :class:`~gyroservice.canbus.CanHub` whose bus
-    for ``channel`` it shares with the daemon's other users of the channel (None: a bus of
-    its own).
+    and at :meth:`close`. ``bus_kwargs`` are passed on to ``can.Bus``. ``canbus``: the
+    :class:`~gyroservice.canbus.CanHub` whose bus for ``channel`` it shares with the daemon's
+    other users of the channel (None: a bus of its own). ``log_append``: the log's rule for
+    files gyroservice did not create (:class:`~gyroservice.output.candump.CandumpWriter`).
     """
 
     def __init__(
