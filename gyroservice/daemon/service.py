@@ -65,6 +65,7 @@ from . import notify
 from .aiding import AidingReaders
 from .input import InputTask
 from .outputs import Outputs, integrity_rule
+from .preflight import check_startup
 from .recorder import aiding_recorder_factory
 from .refusals import check_reload, make_pipeline
 from .status import StatusServer, start_status_server, status_dict, status_line
@@ -284,6 +285,8 @@ class GyroService:
         warn = heading_floor_warning(self.cfg)
         if warn:
             log.warning(warn)
+        # the checks check-config makes, in one function
+        check_startup(self.cfg, status_path=self.options.status_path, pipeline=self.pipeline)
         if self.options.status_path:
             self._status_server = await start_status_server(
                 self.options.status_path,
@@ -360,6 +363,7 @@ class GyroService:
             new = load_config(config_path)
             check_reload(self.cfg, new, bool(self.options.status_path))
             pipe = make_pipeline(new, on_state=self._state_changed)
+            check_startup(new, status_path=None, pipeline=pipe)  # the socket stays ours
         except ConfigError as exc:
             log.error(
                 "reload refused, the running config is kept: %s", exc, extra={"event": "reload_refused"}
