@@ -36,6 +36,7 @@ from typing import Any, Protocol
 
 from ..engine.pipeline import ALIGNED, ALIGNING, MOTION, Pipeline
 from ..errors import AlreadyRunning, UnsafeStatusPath
+from ..integrity import IntegrityRule
 from ..wire.nmea0183 import THS_MODE
 from .input import InputTask
 from .outputs import Outputs
@@ -362,11 +363,14 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
     p = src.pipeline
     link = src.input.link
     silence = src.input.silence()
-    sol = p.solution if p.state.publishes_heading and silence is None else None
+    # a stall seen before the poll task could hand the outputs its verdict is one already
+    stall_s = src.input.stall_s()
+    sol = p.solution if p.state.publishes_heading and silence is None and stall_s is None else None
     snap = p.snapshot
     sigma_rad = snap.sigma_rad if sol is not None else None  # the one 65420 and THS carry
     pub = snap if sol is not None else None  # navigating: the navigator's, at the latest sample
-    integrity = src.outputs.integrity
+    integrity = src.outputs.integrity if stall_s is None else IntegrityRule.stalled(stall_s)
+    heading_age_s = src.input.heading_age_s()
     reason = p.state_reason
     if silence is not None:
         reason = f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading"
@@ -387,6 +391,8 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
         "gaps": int(p.driver.stats.gaps),
         "heading_deg": None if pub is None or pub.heading_rad is None else math.degrees(pub.heading_rad),
         "heading_sigma_deg": None if sigma_rad is None else math.degrees(sigma_rad),
+        # host seconds since the sample the solution is as of (time honesty after a stall)
+        "heading_age_s": None if heading_age_s is None else round(heading_age_s, 3),
         "ths_mode": THS_MODE[integrity.verdict],
         "ths_mode_reason": integrity.reason,
         "roll_deg": None if pub is None or pub.roll_rad is None else math.degrees(pub.roll_rad),
@@ -415,6 +421,7 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
         "last_restart_reason": getattr(p, "last_restart_reason", None),
         "connected": link.connected,
         "input_error": link.error,
+        "driver_faults": link.driver_faults,
         "reconnects": link.reconnects,
         "reloads": src.reloads,
         "uptime_s": round(time.monotonic() - src.started_monotonic, 3),
@@ -443,6 +450,9 @@ def status_line(src: StatusSource) -> str:
     silence = src.input.silence()
     if silence is not None:
         return f"input silent since {silence[1]} ({silence[0]:.1f} s): no heading ({p.state.lower()})"
+    stall_s = src.input.stall_s()
+    if stall_s is not None:
+        return f"stalled {stall_s:.1f} s: no heading until fresh samples ({p.state.lower()})"
     snap = p.snapshot
     if snap.publishes_heading and snap.heading_rad is not None:
         sigma = snap.sigma_rad
