@@ -178,12 +178,16 @@ def test_name_fields_from_config_decode_independently():
     assert {f.id: f.value for f in msg.fields}["deviceFunction"] == "Ownship Attitude"
 
 
-def test_default_name_uses_a_manufacturer_canboat_names():
+def test_default_name_claims_no_registered_manufacturers_code():
+    """The default manufacturer code is in no one's name in canboat's table (we have no
+    NMEA-assigned code); a code the table names decodes to that name, so the check can fail."""
     cfg = n2k_cfg()
     assert cfg.manufacturer_code == n2k.DEFAULT_MANUFACTURER_CODE
     fields = decode(n2k.encode_address_claim(name_from_config(cfg), 35))
-    assert fields["manufacturerCode"] == "Signal K"  # a name, not a bare reserved number
+    assert fields["manufacturerCode"] is None, fields["manufacturerCode"]
     assert fields["uniqueNumber"] == default_unique_number()
+    named = decode(n2k.encode_address_claim(name_from_config(n2k_cfg(manufacturer_code=999)), 35))
+    assert named["manufacturerCode"] == "Signal K"
 
 
 def test_two_instances_on_one_machine_claim_different_names():

@@ -310,10 +310,10 @@ def test_status_layout():
     frame = n2k.encode_gyro_status(DaemonState.ALIGNING, 42.4, 0.0123, 0x23, sid=7)
     hdr = n2k.parse_can_id(frame.arbitration_id)
     assert hdr.pgn == n2k.PGN_GYRO_STATUS and 65280 <= hdr.pgn <= 65535 and hdr.priority == 6
-    # manufacturer code 999 (0x3E7) | reserved 0b11 << 11 | industry 4 << 13 = 0x9BE7
-    assert frame.data.hex().upper() == "E79B" + "01" + "2A" + "7B00" + "07" + "FF"
+    # manufacturer code 2046 (0x7FE) | reserved 0b11 << 11 | industry 4 << 13 = 0x9FFE
+    assert frame.data.hex().upper() == "FE9F" + "01" + "2A" + "7B00" + "07" + "FF"
     status = n2k.decode_gyro_status(*frame)
-    assert status == n2k.GyroStatus(999, 4, n2k.AlignmentState.ALIGNING, 42, pytest.approx(0.0123), 7)
+    assert status == n2k.GyroStatus(2046, 4, n2k.AlignmentState.ALIGNING, 42, pytest.approx(0.0123), 7)
 
 
 def test_status_na_and_clamps():
@@ -330,7 +330,7 @@ def test_status_header_independent_decoder():
     msg, fields = external_decode(n2k.encode_gyro_status(DaemonState.ALIGNED, 100, 0.001, 0x23))
     raw = {f.id: f.raw_value for f in msg.fields}
     assert msg.PGN == n2k.PGN_GYRO_STATUS
-    assert raw["manufacturerCode"] == 999 and fields["manufacturerCode"] == "Signal K"
+    assert raw["manufacturerCode"] == 2046 and fields["manufacturerCode"] is None  # no one's name
     assert raw["industryCode"] == 4
     assert fields["data"][:4] == bytes([2, 100, 10, 0])
 

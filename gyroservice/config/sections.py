@@ -23,6 +23,7 @@ from ..ranges import Bounded, _num
 from ..safe_io import UnsafeFileError, check_append_target
 from ..sensor_profile import SensorProfile
 from ..wire.nmea0183 import cycle_bits
+from ..wire.nmea2000 import DEFAULT_MANUFACTURER_CODE, MANUFACTURER_CODE_MAX
 from ._base import POLAR_LIMIT_DEG, Baudrate
 from .inputs import CanInterface, InputConfig
 
@@ -221,7 +222,7 @@ class Nmea2000Config(_Model):
     device_instance_upper: Annotated[int, Bounded(0, 31)] = 0
     system_instance: Annotated[int, Bounded(0, 15)] = 0
     unique_number: Annotated[int, Bounded(0, 2**21 - 1)] | None = None
-    manufacturer_code: Annotated[int, Bounded(0, 2046)] = 999
+    manufacturer_code: Annotated[int, Bounded(0, MANUFACTURER_CODE_MAX)] = DEFAULT_MANUFACTURER_CODE
 
     @field_validator("bitrate")
     @classmethod

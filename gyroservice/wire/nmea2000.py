@@ -88,12 +88,13 @@ DEVICE_CLASS_NAVIGATION = 60
 #: package's embedded canboat database). Class 40 / function 160 "Heading Sensors" is the
 #: steering-class alternative.
 DEVICE_FUNCTION_OWNSHIP_ATTITUDE = 140
-#: Default manufacturer code: 999 "Signal K" in canboat's MANUFACTURER_CODE table. We have
-#: no NMEA-assigned code; 999 is the one the open-source marine stack uses for software
-#: devices (canboatjs claims with it by default), so every canboat-based decoder names it
-#: instead of showing a reserved/unknown value (the old 2046 is in canboat's reserved
-#: range). Set ``[output.nmea2000] manufacturer_code`` once a code is assigned.
-DEFAULT_MANUFACTURER_CODE = 999
+#: Default manufacturer code: 2046, the highest below 2047 ("not available"). NMEA assigns the
+#: codes to member companies and gyroservice has none; 2046 is in no registered project's name
+#: (canboat's MANUFACTURER_CODE table has no entry from 1864 to 2047), and it is the
+#: placeholder the open-source NMEA 2000 library uses for devices without a code, so a decoder
+#: shows a bare number: honest for an unregistered device. An integrator with an assigned code
+#: sets ``[output.nmea2000] manufacturer_code`` (docs/guide/nmea2000.md).
+DEFAULT_MANUFACTURER_CODE = 2046
 MANUFACTURER_CODE_MAX = 2046  # 11 bits; 2047 reads as "not available"
 
 
