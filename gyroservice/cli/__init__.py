@@ -3,7 +3,7 @@ adding its subparser and a ``cmd_*`` function taking the parsed arguments and re
 the exit status; :mod:`.main` builds the tree. Nothing in the package imports this.
 
 ``simulate``, ``align``, ``drivers``, ``bench``, ``run``, ``check-config``, ``replay``,
-``status``, ``characterize``; shared helpers in :mod:`._common`.
+``status``, ``characterize``, ``install-systemd``; shared helpers in :mod:`._common`.
 """
 
 from __future__ import annotations

@@ -7,20 +7,42 @@ refused: 78), never a traceback.
 from __future__ import annotations
 
 import argparse
+import importlib.metadata
 import os
 import sys
 from collections.abc import Sequence
 
+from .. import __version__
 from ..errors import EX_BROKEN_PIPE, UserError, exit_code
-from . import align, bench, characterize, check_config, drivers, replay, run, simulate, status
+from . import (
+    align,
+    bench,
+    characterize,
+    check_config,
+    drivers,
+    install_systemd,
+    replay,
+    run,
+    simulate,
+    status,
+)
 
 #: the commands in the order ``gyroservice --help`` lists them
-COMMANDS = (simulate, align, drivers, bench, run, check_config, replay, status, characterize)
+COMMANDS = (simulate, align, drivers, bench, run, check_config, replay, status, characterize, install_systemd)
+
+
+def version() -> str:
+    """The installed distribution's version (its metadata), else the package's own."""
+    try:
+        return importlib.metadata.version("gyroservice")
+    except importlib.metadata.PackageNotFoundError:  # imported from a tree that was never installed
+        return __version__
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``gyroservice`` parser: one subcommand per module of :data:`COMMANDS`."""
     p = argparse.ArgumentParser(prog="gyroservice", description="North finding for strapdown IMUs")
+    p.add_argument("--version", action="version", version=f"gyroservice {version()}")
     sub = p.add_subparsers(dest="command", required=True)
     for command in COMMANDS:
         command.register(sub)
