@@ -54,7 +54,7 @@ for m in matplotlib tqdm allantools; do
     ! "$VENV/bin/python" -c "import $m" 2>/dev/null || die "$m is installed without the [analysis] extra"
 done
 "$VENV/bin/python" -c 'import gyroservice.daemon.service, gyroservice.daemon.commands, gyroservice_drivers.can_imu'
-for cmd in run check-config replay simulate status; do
+for cmd in run check-config replay simulate status install-systemd; do
     "$VENV/bin/gyroservice" "$cmd" --help >/dev/null || die "gyroservice $cmd --help failed without the extras"
 done
 for cmd in "bench --quick --out $WORK/bench" "characterize $WORK/none.csv"; do
@@ -64,14 +64,15 @@ for cmd in "bench --quick --out $WORK/bench" "characterize $WORK/none.csv"; do
     { [ "$rc" = 2 ] && grep -q "gyroservice\[analysis\]" <<<"$out" && ! grep -q Traceback <<<"$out"; } \
         || die "gyroservice $cmd without the extras: exit $rc, wanted 2 and 'gyroservice[analysis]': $out"
 done
-# docs/guide/configuration.md "Installing the systemd unit": the script through a symlink, the field config
-# copied alone (no sensors/ beside it, no /etc profiles needed: kvh1750 is a built-in)
-mkdir -p "$WORK/usr-local-bin" "$WORK/etc-gyroservice"
-ln -s "$VENV/bin/gyroservice" "$WORK/usr-local-bin/gyroservice"
-install -m 0644 "$PROJECT/config/gyroservice.toml" "$WORK/etc-gyroservice/gyroservice.toml"
-"$WORK/usr-local-bin/gyroservice" check-config "$WORK/etc-gyroservice/gyroservice.toml" >/dev/null \
-    || die "check-config of the field config failed with the wheel alone"
-log "stage 1 passed: daemon imports and --help, bench/characterize name the extra, field config checks"
+# docs/guide/install.md: the wheel alone writes the unit and the field config (no checkout file
+# used), and the written config checks with no profiles beside it (kvh1750 is a built-in)
+"$VENV/bin/gyroservice" --version >/dev/null || die "gyroservice --version failed"
+"$VENV/bin/gyroservice" install-systemd --prefix "$WORK/root" >/dev/null || die "install-systemd failed with the wheel alone"
+grep -qxF "ExecStart=$(readlink -f "$VENV/bin/gyroservice") run --config /etc/gyroservice/gyroservice.toml" \
+    "$WORK/root/etc/systemd/system/gyroservice.service" || die "the written unit's ExecStart= is not the venv's script"
+"$VENV/bin/gyroservice" check-config "$WORK/root/etc/gyroservice/gyroservice.toml" >/dev/null \
+    || die "check-config of the installed field config failed with the wheel alone"
+log "stage 1 passed: daemon imports and --help, bench/characterize name the extra, install-systemd, field config checks"
 
 log "stage 2: + [test,analysis]; the host suite against the installed package"
 "$VENV/bin/pip" install --quiet "$WHEEL[test,analysis]"

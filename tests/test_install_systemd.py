@@ -322,3 +322,15 @@ def test_installed_unit_exposure_at_most_1_2(installed_unit):
             f"this systemd-analyze has no offline security score: NOT checked ({r.stderr.strip()[:200]})"
         )
     assert float(m.group(1)) <= EXPOSURE_MAX, r.stdout
+
+
+def test_no_config_leaves_an_edited_config_out(tmp_path, capsys):
+    assert run_install(tmp_path, capsys=capsys)[0] == 0
+    conf = tmp_path / WRITTEN["gyroservice.toml"]
+    conf.write_text("# mine\n")
+    unit = tmp_path / WRITTEN["gyroservice.service"]
+    unit.unlink()
+    rc, out, err = run_install(tmp_path, "--no-config", capsys=capsys)
+    assert rc == 0, err
+    assert conf.read_text() == "# mine\n" and str(conf) not in out
+    assert unit.is_file() and f"wrote     {unit}" in out

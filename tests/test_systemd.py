@@ -21,7 +21,8 @@ import gyroservice
 from tests.helpers.daemon_cycle import missing_tool as _missing
 
 REPO = Path(gyroservice.__file__).resolve().parent.parent
-# systemd/ is installed from the source tree (docs/guide/configuration.md), not shipped in the wheel
+# the files of systemd/ as the checkout has them; the wheel ships them too (gyroservice/data/install/):
+# tests/test_install_systemd.py checks what `gyroservice install-systemd` writes from an installed wheel
 pytestmark = pytest.mark.checkout(reason="reads systemd/ and config/ of the source tree")
 UNIT = REPO / "systemd" / "gyroservice.service"
 NETWORK = REPO / "systemd" / "80-can0.network"

@@ -110,10 +110,13 @@ def _state(path: Path, content: bytes) -> str:
     return "unchanged" if path.read_bytes() == content else "differs"
 
 
-def plan(prefix: Path, script: Path) -> list[Planned]:
-    """What :func:`install` would write under ``prefix``; reads, writes nothing."""
+def plan(prefix: Path, script: Path, config: bool = True) -> list[Planned]:
+    """What :func:`install` would write under ``prefix`` (without the config template if not
+    ``config``); reads, writes nothing."""
     out = []
     for t in TARGETS:
+        if not config and t.source.endswith(".toml"):
+            continue
         text = data_path("install", t.source).read_text(encoding="utf-8")
         if t.source.endswith(".service"):
             text = unit_text(text, script)
@@ -141,18 +144,19 @@ def _write(path: Path, content: bytes, backup: bool) -> None:
         raise
 
 
-def install(prefix: Path, script: Path, force: bool) -> list[Planned]:
-    """Write every shipped file under ``prefix``; refuse (writing nothing) if one exists with
-    other content and not ``force``. Returns the plan as it was before writing."""
-    planned = plan(prefix, script)
+def install(prefix: Path, script: Path, force: bool, config: bool = True) -> list[Planned]:
+    """Write every shipped file under ``prefix`` (the config template only if ``config``);
+    refuse (writing nothing) if one exists with other content and not ``force``. Returns the
+    plan as it was before writing."""
+    planned = plan(prefix, script, config)
     differs = [p for p in planned if p.state == "differs"]
     if differs and not force:
         raise InstallRefused(
             "not overwriting, nothing written: "
             + ", ".join(str(p.path) for p in differs)
             + f" {'differs' if len(differs) == 1 else 'differ'} from what this version ships. "
-            "Compare with `gyroservice install-systemd --prefix /tmp/new`, or rerun with --force "
-            f"(the old files are kept as NAME{BACKUP_SUFFIX})"
+            "Compare with `gyroservice install-systemd --prefix /tmp/new`, then rerun with --force "
+            f"(the old files are kept as NAME{BACKUP_SUFFIX}); --no-config leaves your config out"
         )
     for p in planned:
         if p.state != "unchanged":
@@ -180,7 +184,7 @@ def cmd_install_systemd(args: argparse.Namespace) -> int:
     prefix = Path(args.prefix)
     try:
         script = console_script()
-        planned = install(prefix, script, args.force)
+        planned = install(prefix, script, args.force, config=not args.no_config)
     except InstallRefused as exc:
         print(f"gyroservice install-systemd: {exc}", file=sys.stderr)
         return EXIT_CONFIG
@@ -217,5 +221,10 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         "--force",
         action="store_true",
         help=f"replace files that differ from the shipped ones (the old ones kept as NAME{BACKUP_SUFFIX})",
+    )
+    i.add_argument(
+        "--no-config",
+        action="store_true",
+        help="leave etc/gyroservice/gyroservice.toml out (an upgrade of the unit and the examples)",
     )
     i.set_defaults(func=cmd_install_systemd)
