@@ -22,6 +22,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..errors import GyroserviceError
 from ..resources import data_path
 from ._common import EXIT_CONFIG, EXIT_FAIL, EXIT_OK
 
@@ -55,8 +56,8 @@ TARGETS = (
 )
 
 
-class InstallRefused(Exception):
-    """A precondition of the install failed; the message says which and what to do."""
+class InstallRefused(GyroserviceError):
+    """A precondition of the install failed (exit 78); the message says which and what to do."""
 
 
 def console_script() -> Path:
