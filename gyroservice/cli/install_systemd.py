@@ -165,14 +165,16 @@ def install(prefix: Path, script: Path, force: bool, config: bool = True) -> lis
     return planned
 
 
-def next_steps(prefix: Path) -> list[str]:
-    """The commands that come after the files are in place."""
+def next_steps(prefix: Path, script: Path) -> list[str]:
+    """The commands that come after the files are in place (``script``: the console script,
+    by its full path: a venv's is not on root's PATH)."""
     conf = "/etc/gyroservice/gyroservice.toml"
     steps = [
         f"edit {conf}: [site] latitude_deg, [input] driver, url, sensor",
-        f"gyroservice check-config {conf}",
+        f"{script} check-config {conf}",
         "systemctl daemon-reload",
         "systemctl enable --now systemd-networkd      # brings up can0 (80-can0.network)",
+        "optional, a stable /dev/gyro0: edit /etc/udev/rules.d/70-gyroservice-imu.rules (steps inside)",
         "systemctl enable --now gyroservice",
         "systemctl status gyroservice; journalctl -u gyroservice -f",
     ]
@@ -182,7 +184,7 @@ def next_steps(prefix: Path) -> list[str]:
 
 
 def cmd_install_systemd(args: argparse.Namespace) -> int:
-    prefix = Path(args.prefix)
+    prefix = Path(args.prefix).absolute()
     try:
         script = console_script()
         planned = install(prefix, script, args.force, config=not args.no_config)
@@ -199,7 +201,7 @@ def cmd_install_systemd(args: argparse.Namespace) -> int:
         print(f"{verb[p.state]:9s} {p.path}  ({p.what}{note})")
     print(f"ExecStart= {script}")
     print("next:")
-    for step in next_steps(prefix):
+    for step in next_steps(prefix, script):
         print(f"  {step}")
     return EXIT_OK
 
