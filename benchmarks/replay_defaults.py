@@ -1,24 +1,35 @@
-"""Replay of 1 h of KVH 1750 data at 1 kHz: the shipped defaults (method ``auto``,
-navigation on) against the same with navigation off and against the configuration of
-docs/reports/perf.md's still-base tables (``differential``, navigation off). CPU time (user +
-system) of the process, and its peak RSS from /usr/bin/time (a child's rusage carries the
-generating parent's high-water mark).
+"""Replay of 1 h of KVH 1750 data at 1 kHz with the shipped defaults (method ``auto``, 60 s
+window, navigation on) and, on request, with other configurations; each run is reported as CPU
+time (user + system of the whole process, interpreter start, imports and config included), its
+real-time factor (3600 s of data / CPU s), and its ratio to the *floor* measured in the same
+run: a plain numpy read of the same file in 1 MiB chunks plus the CRC-32/MPEG-2 check of every
+frame (the least any replay must do). Every configuration runs with the machine's OpenBLAS
+variables (``OPENBLAS_CORETYPE=Haswell OPENBLAS_L2_SIZE=512``) set and unset, alternating, so a
+dependence of the hot path on the BLAS build or its settings shows as a difference between the
+two columns. Peak RSS from /usr/bin/time (a child's rusage carries the generating parent's
+high-water mark).
 
-Run:  .venv/bin/python -m benchmarks.replay_defaults [--reps 2]            (still, ~3 min)
-      .venv/bin/python -m benchmarks.replay_defaults --data moving         (perf_nav.py's hour under way)
-      .venv/bin/python -m benchmarks.replay_defaults --reference /tmp/main (the same runs of another
-                                                      source tree, interleaved: PYTHONPATH=that tree)
+Run:  .venv/bin/python -m benchmarks.replay_defaults [--reps 5]              (still hour)
+      .venv/bin/python -m benchmarks.replay_defaults --data moving           (perf_nav.py's hour under way)
+      .venv/bin/python -m benchmarks.replay_defaults --reference /tmp/main   (another source tree, run
+                                                      in alternation with this one: PYTHONPATH=that tree)
+      --cache DIR: keep the generated hour in DIR (reused when it is there; /tmp/perf by habit)
 
-Numbers by hand into docs/reports/perf.md ("Still base with the new defaults", "Navigation mode").
-The machine is shared: compare runs interleaved in the same invocation, and read the load.
+Numbers by hand into docs/reports/perf.md. The machine is shared: compare runs made in
+alternation in the same invocation (the ratio to the floor of the same repetition first), and
+read the load averages printed beside each run.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
+import sys
+import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -27,104 +38,163 @@ from benchmarks import perf_daemon as pd
 from benchmarks import perf_nav as pn
 
 NAV_OFF = "\n[navigation]\nenabled = false\n"
+SHIPPED = "auto, navigation on (shipped)"
 CONFIGS = {
-    "differential, navigation off": ("differential", NAV_OFF),
+    SHIPPED: ("auto", ""),
     "auto, navigation off": ("auto", NAV_OFF),
-    "auto, navigation on (shipped)": ("auto", ""),
+    "differential, navigation off": ("differential", NAV_OFF),
 }
 DATA = {"still": (pd.gen_log, "still_1h_1khz.bin"), "moving": (pn.gen_log, "moving_1h_1khz.bin")}
+#: the machines' settings for older OpenBLAS builds, which the hot path must not depend on
+OPENBLAS_VARS = {"OPENBLAS_CORETYPE": "Haswell", "OPENBLAS_L2_SIZE": "512"}
+BLAS_MODES = ("set", "unset")
+DATA_S = 3600.0
+
+#: the floor: read the file as replay does (1 MiB chunks) and check every frame's CRC in bulk
+FLOOR_CODE = """
+import sys, time
+import numpy as np
+from gyroservice_drivers.crc import CRC32_MPEG2
+t0 = time.process_time()
+ok = n = 0
+with open(sys.argv[1], "rb", buffering=0) as f:
+    tail = b""
+    while chunk := f.read(1 << 20):
+        buf = tail + chunk
+        k = len(buf) // 36
+        rows = np.frombuffer(buf, dtype=np.uint8, count=k * 36).reshape(k, 36)
+        ok += int((CRC32_MPEG2.rows(rows[:, :32]) == rows[:, 32:].copy().view(">u4")[:, 0]).sum())
+        n += k
+        tail = buf[k * 36 :]
+print(ok, n, time.process_time() - t0)
+"""
 
 
-def run(log: Path, cfg: Path, out: Path, tree: str | None = None) -> dict:
-    """One ``replay --out`` of ``log``; ``tree``: a source tree to run instead of the installed package
-    (run outside the checkout: ``python -m`` puts the working directory first on the path)."""
-    out.unlink(missing_ok=True)
-    env = dict(os.environ)
+def blas_env(mode: str, tree: str | None) -> dict[str, str]:
+    env = {k: v for k, v in os.environ.items() if k not in OPENBLAS_VARS}
+    if mode == "set":
+        env |= OPENBLAS_VARS
     if tree:
         env["PYTHONPATH"] = tree
+    return env
+
+
+def timed(cmd: list[str], env: dict[str, str], cwd: Path) -> tuple[float, float, str]:
+    """(CPU s, peak RSS MiB, stdout) of ``cmd`` under /usr/bin/time."""
     p = subprocess.run(
-        [
-            "/usr/bin/time",
-            "-f",
-            "%U %S %M",
-            *pd.EXE,
-            "replay",
-            str(log),
-            "--config",
-            str(cfg),
-            "--out",
-            str(out),
-        ],
+        ["/usr/bin/time", "-f", "%U %S %M", *cmd],
         capture_output=True,
         text=True,
         env=env,
-        cwd=out.parent,
+        cwd=cwd,
         check=False,
     )
     if p.returncode != 0:
         raise SystemExit(p.stderr[-2000:])
     user_s, sys_s, rss_kib = p.stderr.strip().splitlines()[-1].split()
-    j = json.loads(p.stdout)
-    return {
-        "cpu_s": float(user_s) + float(sys_s),
-        "rss_mib": int(rss_kib) / 1024.0,
-        "state": j["state"],
-        "samples": j["samples"],
-        "load": pd.loadavg(),
-    }
+    return float(user_s) + float(sys_s), int(rss_kib) / 1024.0, p.stdout
 
 
-def main(argv=None) -> int:
+def floor(log: Path, env: dict[str, str], cwd: Path) -> float:
+    """CPU s of the whole floor process (interpreter, numpy import, read and CRC)."""
+    cpu, _, out = timed([sys.executable, "-c", FLOOR_CODE, str(log)], env, cwd)
+    ok, n, _ = out.split()
+    if ok != n:
+        raise SystemExit(f"floor: {n} frames, {ok} with a good CRC: not a clean KVH 1750 hour")
+    return cpu
+
+
+def replay(log: Path, cfg: Path, out: Path, env: dict[str, str]) -> dict:
+    """One ``replay --out`` of ``log`` (run outside the checkout: ``python -m`` puts the working
+    directory first on the path)."""
+    out.unlink(missing_ok=True)
+    cpu, rss, stdout = timed(
+        [*pd.EXE, "replay", str(log), "--config", str(cfg), "--out", str(out)], env, out.parent
+    )
+    j = json.loads(stdout)
+    return {"cpu_s": cpu, "rss_mib": rss, "state": j["state"], "samples": j["samples"]}
+
+
+@contextlib.contextmanager
+def data_hour(which: str, cache: str | None) -> Iterator[tuple[Path, Path]]:
+    gen, name = DATA[which]
+    if cache is None:
+        with pd.generated_log(gen, name, prefix="gsperf-defaults-") as got:
+            yield got
+        return
+    work = Path(cache)
+    work.mkdir(parents=True, exist_ok=True)
+    log = work / name
+    if not log.exists():
+        print(f"generated {log} in {gen(log):.1f} s", flush=True)
+    yield work, log
+
+
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--reps", type=int, default=2)
+    ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--data", choices=sorted(DATA), default="still")
+    ap.add_argument("--cache", default=None, help="directory to keep (and reuse) the generated hour in")
     ap.add_argument(
-        "--reference", default=None, help="a source tree (e.g. an archive of main) run interleaved"
+        "--reference", default=None, help="a source tree (e.g. an archive of main) run in alternation"
     )
-    ap.add_argument(
-        "--configs", default=";".join(CONFIGS), help="a ';'-separated subset of: " + "; ".join(CONFIGS)
-    )
+    ap.add_argument("--configs", default=SHIPPED, help="a ';'-separated subset of: " + "; ".join(CONFIGS))
+    ap.add_argument("--blas", default="set,unset", help="OpenBLAS variables: 'set', 'unset' or both")
     args = ap.parse_args(argv)
     chosen = [c.strip() for c in args.configs.split(";")]
+    modes = [m.strip() for m in args.blas.split(",")]
+    if bad := [c for c in chosen if c not in CONFIGS] + [m for m in modes if m not in BLAS_MODES]:
+        ap.error(f"unknown: {bad}")
     trees = {"this": None} | ({"reference": args.reference} if args.reference else {})
-    cpu: dict[tuple[str, str], list[float]] = {}
-    gen, name = DATA[args.data]
-    with pd.generated_log(gen, name, prefix="gsperf-defaults-") as (work, log):
-        for r in range(args.reps):
-            for label in chosen:
-                method, extra = CONFIGS[label]
-                p = pd.config(
-                    work,
-                    rate=1000.0,
-                    url=str(log),
-                    channel="unused",
-                    duration_s=60.0,
-                    transport="file",
-                    method=method,
-                    name=f"{method}.toml",
-                )
-                p.write_text(p.read_text() + extra)
-                for tree_name, tree in trees.items():
-                    res = run(log, p, work / "out.log", tree)
-                    cpu.setdefault((tree_name, label), []).append(res["cpu_s"])
-                    print(
-                        f"rep {r} [{tree_name}] {label}: CPU {res['cpu_s']:.2f} s = "
-                        f"{3600 / res['cpu_s']:.0f}x, peak RSS {res['rss_mib']:.0f} MiB, {res['state']}, "
-                        f"{res['samples']} samples, load {res['load']}",
-                        flush=True,
-                    )
-    for (tree_name, label), xs in cpu.items():
-        print(f"[{tree_name}] {label}: median CPU {np.median(xs):.2f} s of {len(xs)} (min {min(xs):.2f})")
-    for tree_name in trees:
-        on, off = (
-            cpu.get((tree_name, "auto, navigation on (shipped)")),
-            cpu.get((tree_name, "auto, navigation off")),
-        )
-        if on and off:
-            print(
-                f"[{tree_name}] navigation on minus off: {np.median(on) - np.median(off):.2f} s per hour "
-                "(medians)"
+    m = pd.machine()
+    print(f"machine: {m['nproc']} cores, {m['cpu']}, Python {m['python']}, numpy {m['numpy']}", flush=True)
+    cpu: dict[tuple[str, str, str], list[float]] = {}
+    ratio: dict[tuple[str, str, str], list[float]] = {}
+    floors: dict[str, list[float]] = {}
+    with data_hour(args.data, args.cache) as (work, log):
+        cfgs = {}
+        for label in chosen:
+            method, extra = CONFIGS[label]
+            p = pd.config(
+                work,
+                rate=1000.0,
+                url=str(log),
+                channel="unused",
+                duration_s=60.0,
+                transport="file",
+                method=method,
+                name=f"replay-defaults-{method}-{'off' if extra else 'on'}.toml",
             )
+            p.write_text(p.read_text() + extra)
+            cfgs[label] = p
+        for r in range(args.reps):
+            # alternate the order of the BLAS settings between repetitions
+            for mode in modes if r % 2 == 0 else modes[::-1]:
+                fl = floor(log, blas_env(mode, None), work)
+                floors.setdefault(mode, []).append(fl)
+                print(f"rep {r} floor, OpenBLAS vars {mode}: CPU {fl:.2f} s, load {pd.loadavg()}", flush=True)
+                for label, p in cfgs.items():
+                    for tree_name, tree in trees.items():
+                        res = replay(log, p, work / "replay-defaults-out.log", blas_env(mode, tree))
+                        key = (tree_name, label, mode)
+                        cpu.setdefault(key, []).append(res["cpu_s"])
+                        ratio.setdefault(key, []).append(res["cpu_s"] / fl)
+                        print(
+                            f"rep {r} [{tree_name}] {label}, OpenBLAS vars {mode}: CPU {res['cpu_s']:.2f} s = "
+                            f"{DATA_S / res['cpu_s']:.0f}x = {res['cpu_s'] / fl:.2f} floors, peak RSS "
+                            f"{res['rss_mib']:.0f} MiB, {res['state']}, {res['samples']} samples, "
+                            f"load {pd.loadavg()}",
+                            flush=True,
+                        )
+    print(f"\n{args.data} hour, medians of {args.reps} ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}):")
+    print("| tree | config | OpenBLAS vars | floor CPU s | replay CPU s | x real time | replay / floor |")
+    print("|---|---|---|---|---|---|---|")
+    for (tree_name, label, mode), xs in cpu.items():
+        med = float(np.median(xs))
+        print(
+            f"| {tree_name} | {label} | {mode} | {np.median(floors[mode]):.2f} | {med:.2f} "
+            f"({min(xs):.2f}-{max(xs):.2f}) | {DATA_S / med:.0f}x | {np.median(ratio[(tree_name, label, mode)]):.2f} |"
+        )
     return 0
 
 

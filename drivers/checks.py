@@ -102,14 +102,22 @@ class WrapClock:
         first = self.last is None
         if self.last is None:
             self.last, self.value = int(raw[0]), int(raw[0])
-        prev = np.concatenate((np.array([self.last], dtype=np.int64), raw[:-1]))
-        step = (raw - prev) % self.mod
+        step = np.empty_like(raw)
+        step[0] = raw[0] - self.last
+        np.subtract(raw[1:], raw[:-1], out=step[1:])
+        step &= self.mod - 1  # the power-of-two modulus of a negative step, as % gives it
         dup = step == 0
-        back = step >= self.mod // 2 if self.backwards else np.zeros(raw.shape, dtype=bool)
         if first:
             dup[0] = False
-        step_eff = np.where(dup | back, 0, step)
-        unwrapped = self.value + np.cumsum(step_eff)
+        if self.backwards:
+            back = step >= self.mod // 2
+            skip = dup | back
+        else:
+            back = np.zeros(raw.shape, dtype=bool)
+            skip = dup
+        step_eff = np.where(skip, 0, step) if skip.any() else step
+        unwrapped = np.cumsum(step_eff)
+        unwrapped += self.value
         self.last, self.value = int(raw[-1]), int(unwrapped[-1])
         return unwrapped, step_eff, dup, back
 

@@ -114,9 +114,12 @@ class Kvh1750Driver(FramedStreamDriver):
     def decode_frames(self, frames: np.ndarray) -> Fields:
         rec = frames.view(self._dtype)[:, 0]
         self.temperature_c = float(rec["temp"][-1])
+        gyro = rec["gyro"].astype(np.float64)
+        if self._gyro_scale != 1.0:  # x * 1.0 is x: the common rate-in-rad output skips a pass
+            gyro *= self._gyro_scale
         return Fields(
-            gyro=rec["gyro"].astype(np.float64) * self._gyro_scale,
-            accel=rec["accel"].astype(np.float64) * G0,
+            gyro=gyro,
+            accel=np.multiply(rec["accel"], G0, dtype=np.float64),  # one pass: cast and scale
             status_ok=(rec["status"] & STATUS_ALL_GOOD) == STATUS_ALL_GOOD,
             seq=rec["seq"].astype(np.int64),
             time_us=rec["time_us"].astype(np.int64) if self.format == "B" else None,

@@ -66,6 +66,19 @@ class FrameLexer:
         self._hdr = np.frombuffer(header, dtype=np.uint8)
         self._crc_dtype = np.dtype(("<" if crc_byteorder == "little" else ">") + f"u{crc.nbytes}")
         self._tail = b""
+        # the header and the CRC field of a frame as two integers, for the clean-stream test
+        # (one comparison per frame instead of one per byte); None for a header of another width
+        self._words: tuple[np.dtype, int] | None = None
+        if len(header) in (1, 2, 4, 8):
+            words = np.dtype(
+                {
+                    "names": ["header", "crc"],
+                    "formats": [f"<u{len(header)}", self._crc_dtype],
+                    "offsets": [0, self.length - crc.nbytes],
+                    "itemsize": self.length,
+                }
+            )
+            self._words = (words, int.from_bytes(header, "little"))
         # below ~100-200 frames numpy's fixed per-call cost exceeds the per-frame walk
         self._small = 128 * self.length
 
@@ -105,11 +118,20 @@ class FrameLexer:
         if k < 2:
             return None
         rows = a[p0 : p0 + k * L].reshape(k, L)
-        if not (rows[:, :H] == self._hdr).all() or not self._crc_ok(rows).all():
-            return None
-        crc = rows[:, -nb:]
-        if (crc[1:] == crc[:-1]).all(axis=1).any():
-            return None
+        if self._words is not None:
+            words, header = self._words
+            w = a[p0 : p0 + k * L].view(words)
+            got = w["crc"]
+            if not (w["header"] == header).all() or not (self.crc.rows(rows[:, :-nb]) == got).all():
+                return None
+            if (got[1:] == got[:-1]).any():
+                return None
+        else:
+            if not (rows[:, :H] == self._hdr).all() or not self._crc_ok(rows).all():
+                return None
+            crc = rows[:, -nb:]
+            if (crc[1:] == crc[:-1]).all(axis=1).any():
+                return None
         end = p0 + k * L
         j = buf.find(self.header, end)  # an incomplete frame in the tail waits for more bytes
         return rows, 0, (j if j >= 0 else max(end, len(buf) - H + 1))
