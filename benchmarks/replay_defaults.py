@@ -11,8 +11,10 @@ high-water mark).
 
 Run:  .venv/bin/python -m benchmarks.replay_defaults [--reps 5]              (still hour)
       .venv/bin/python -m benchmarks.replay_defaults --data moving           (perf_nav.py's hour under way)
-      .venv/bin/python -m benchmarks.replay_defaults --reference /tmp/main   (another source tree, run
-                                                      in alternation with this one: PYTHONPATH=that tree)
+      .venv/bin/python -m benchmarks.replay_defaults --reference /work/main/.venv/bin/python
+                     (another checkout's interpreter, its editable install with its own drivers, run in
+                     alternation with this one; a directory instead: that source tree on PYTHONPATH,
+                     with the drivers this interpreter has installed)
       --cache DIR: keep the generated hour in DIR (reused when it is there; /tmp/perf by habit)
 
 Numbers by hand into docs/reports/perf.md. The machine is shared: compare runs made in
@@ -74,9 +76,16 @@ def blas_env(mode: str, tree: str | None) -> dict[str, str]:
     env = {k: v for k, v in os.environ.items() if k not in OPENBLAS_VARS}
     if mode == "set":
         env |= OPENBLAS_VARS
-    if tree:
+    if tree and Path(tree).is_dir():
         env["PYTHONPATH"] = tree
     return env
+
+
+def exe(tree: str | None) -> list[str]:
+    """The command that runs the package: this interpreter's, or a reference interpreter's."""
+    if tree and not Path(tree).is_dir():
+        return [tree, *pd.EXE[1:]]
+    return list(pd.EXE)
 
 
 def timed(cmd: list[str], env: dict[str, str], cwd: Path) -> tuple[float, float, str]:
@@ -104,12 +113,12 @@ def floor(log: Path, env: dict[str, str], cwd: Path) -> float:
     return cpu
 
 
-def replay(log: Path, cfg: Path, out: Path, env: dict[str, str]) -> dict:
+def replay(log: Path, cfg: Path, out: Path, env: dict[str, str], cmd: list[str]) -> dict:
     """One ``replay --out`` of ``log`` (run outside the checkout: ``python -m`` puts the working
     directory first on the path)."""
     out.unlink(missing_ok=True)
     cpu, rss, stdout = timed(
-        [*pd.EXE, "replay", str(log), "--config", str(cfg), "--out", str(out)], env, out.parent
+        [*cmd, "replay", str(log), "--config", str(cfg), "--out", str(out)], env, out.parent
     )
     j = json.loads(stdout)
     return {"cpu_s": cpu, "rss_mib": rss, "state": j["state"], "samples": j["samples"]}
@@ -136,7 +145,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", choices=sorted(DATA), default="still")
     ap.add_argument("--cache", default=None, help="directory to keep (and reuse) the generated hour in")
     ap.add_argument(
-        "--reference", default=None, help="a source tree (e.g. an archive of main) run in alternation"
+        "--reference",
+        default=None,
+        help="another checkout's python (or a source tree for PYTHONPATH) run in alternation",
     )
     ap.add_argument("--configs", default=SHIPPED, help="a ';'-separated subset of: " + "; ".join(CONFIGS))
     ap.add_argument("--blas", default="set,unset", help="OpenBLAS variables: 'set', 'unset' or both")
@@ -175,25 +186,29 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"rep {r} floor, OpenBLAS vars {mode}: CPU {fl:.2f} s, load {pd.loadavg()}", flush=True)
                 for label, p in cfgs.items():
                     for tree_name, tree in trees.items():
-                        res = replay(log, p, work / "replay-defaults-out.log", blas_env(mode, tree))
+                        out = work / "replay-defaults-out.log"
+                        res = replay(log, p, out, blas_env(mode, tree), exe(tree))
                         key = (tree_name, label, mode)
                         cpu.setdefault(key, []).append(res["cpu_s"])
                         ratio.setdefault(key, []).append(res["cpu_s"] / fl)
                         print(
-                            f"rep {r} [{tree_name}] {label}, OpenBLAS vars {mode}: CPU {res['cpu_s']:.2f} s = "
-                            f"{DATA_S / res['cpu_s']:.0f}x = {res['cpu_s'] / fl:.2f} floors, peak RSS "
+                            f"rep {r} [{tree_name}] {label}, OpenBLAS vars {mode}: "
+                            f"CPU {res['cpu_s']:.2f} s = {DATA_S / res['cpu_s']:.0f}x = "
+                            f"{res['cpu_s'] / fl:.2f} floors, peak RSS "
                             f"{res['rss_mib']:.0f} MiB, {res['state']}, {res['samples']} samples, "
                             f"load {pd.loadavg()}",
                             flush=True,
                         )
-    print(f"\n{args.data} hour, medians of {args.reps} ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}):")
+    when = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    print(f"\n{args.data} hour, medians of {args.reps} ({when}):")
     print("| tree | config | OpenBLAS vars | floor CPU s | replay CPU s | x real time | replay / floor |")
     print("|---|---|---|---|---|---|---|")
     for (tree_name, label, mode), xs in cpu.items():
         med = float(np.median(xs))
+        r_med = float(np.median(ratio[(tree_name, label, mode)]))
         print(
             f"| {tree_name} | {label} | {mode} | {np.median(floors[mode]):.2f} | {med:.2f} "
-            f"({min(xs):.2f}-{max(xs):.2f}) | {DATA_S / med:.0f}x | {np.median(ratio[(tree_name, label, mode)]):.2f} |"
+            f"({min(xs):.2f}-{max(xs):.2f}) | {DATA_S / med:.0f}x | {r_med:.2f} |"
         )
     return 0
 

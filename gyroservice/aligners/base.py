@@ -387,8 +387,13 @@ class MeanAccumulator:
         # the group carried over from the last call (its sum so far is self._alpha); groups
         # that start in this block subtract the sum up to their start
         alpha[:, :k0] += self._alpha[:, None]
-        for a in range(k0, n, gn):
-            alpha[:, a : a + gn] -= alpha[:, a : a + 1].copy()
+        full = (n - k0) // gn if n > k0 else 0
+        if full:  # every whole group at once: each sample less the sum up to its group's start
+            starts = alpha[:, k0 : k0 + full * gn : gn]
+            alpha[:, k0 : k0 + full * gn] -= np.repeat(starts, gn, axis=1)
+        if k0 + full * gn < n:  # the group that goes on in the next call
+            a = k0 + full * gn
+            alpha[:, a:] -= alpha[:, a : a + 1].copy()
         u = np.empty_like(wt)
         u[:, 0] = self._w_last
         u[:, 1:] = wt[:, :-1]
