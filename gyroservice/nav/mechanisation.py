@@ -76,6 +76,16 @@ def transport_rate_ned_rad_s(v_ned_mps: np.ndarray, latitude_rad: float, height_
     )
 
 
+def _rotvec_quat(phi: np.ndarray) -> np.ndarray:
+    """:func:`gyroservice.quat.quat_from_rotvec`, its series alone when every angle is below
+    its 1e-4 rad (the Earth's and a still base's rotations per interval and per second):
+    the same numbers without the sines and cosines it would compute and discard."""
+    th2 = np.einsum("ij,ij->i", phi, phi)
+    if th2.max() < 1e-8:
+        return np.column_stack([1.0 - th2 / 8.0 + th2 * th2 / 384.0, phi * (0.5 - th2 / 48.0)[:, None]])
+    return quat_from_rotvec(phi)
+
+
 def _prefix_product(L: np.ndarray) -> np.ndarray:
     """Inclusive prefix products L[0] @ L[1] @ ... @ L[k] of (n, 4, 4) matrices, in blocks of
     b = ceil(sqrt(n)): the products within every block at once (b - 1 stacked products of n / b
@@ -138,9 +148,12 @@ class History:
 
     def add(self, t_s: np.ndarray, v: np.ndarray, pos: np.ndarray) -> None:
         n = min(len(t_s), self.size)
-        idx = (self._next + np.arange(n)) % self.size
-        self.t_s[idx], self.v_ned_mps[idx], self.pos[idx] = t_s[-n:], v[-n:], pos[-n:]
-        self._next = int((self._next + n) % self.size)
+        a, src = self._next, len(t_s) - n
+        head = min(n, self.size - a)  # up to the ring's end, then the rest from its start
+        for ring, x in ((self.t_s, t_s), (self.v_ned_mps, v), (self.pos, pos)):
+            ring[a : a + head] = x[src : src + head]
+            ring[: n - head] = x[src + head : src + n]
+        self._next = (a + n) % self.size
 
     def shift(self, dv_ned_mps: np.ndarray, dpos: np.ndarray) -> None:
         """Apply a filter correction to every stored epoch (subtracted)."""
@@ -343,7 +356,7 @@ class Mechanisation:
         g_n = np.array([0.0, 0.0, normal_gravity_mps2(lat, h)])
         t_cum = np.cumsum(T)
         # q_rel[k] = q_nb * Exp(phi_1) * ... * Exp(phi_k) (q_rel[0] = q_nb)
-        q_rel = _prefix_product(quat_left(np.concatenate([self.q_nb[None], quat_from_rotvec(phi)])))[
+        q_rel = _prefix_product(quat_left(np.concatenate([self.q_nb[None], _rotvec_quat(phi)])))[
             :, :, 0
         ].copy()
         # pass 1 (the frame's rotation at the pass-start rate, to first order): velocities
@@ -371,7 +384,7 @@ class Mechanisation:
         zeta = (w_ie_k + w_en) * T[:, None]  # the frame's rotation in each interval
         # attitude: C_nb(k) = Exp(-Z_k) C_nb(0) B(k), Z the frame's rotation since the pass
         # start (its axis turns by < 1e-6 rad in a pass: the rotations commute to 1e-16)
-        q = (quat_left(quat_from_rotvec(-np.cumsum(zeta, axis=0))) @ q_rel[1:, :, None])[:, :, 0]
+        q = (quat_left(_rotvec_quat(-np.cumsum(zeta, axis=0))) @ q_rel[1:, :, None])[:, :, 0]
         q /= np.sqrt(np.einsum("ij,ij->i", q, q))[:, None]
         C = quat_to_dcm_outer(q)
         C_start = np.concatenate([self.C_nb[None], C[:-1]])
