@@ -64,6 +64,8 @@ def test_clean_stream_test_equals_the_walk(header, length, crc, prefix, bodies, 
     distinct = all(a[-crc.nbytes :] != b[-crc.nbytes :] for a, b in itertools.pairwise(frames))
     if clean and buf.find(header) == len(prefix) and distinct and len(tail) < length and not tail.count(header):
         assert fast is not None  # the common case really takes the fast path
+    if clean and not distinct and buf.find(header) == len(prefix):
+        assert fast is None  # identical neighbours: the walk's repeat rule decides
     if fast is not None:
         assert [bytes(f) for f in fast[0]] == ref_frames and fast[1:] == (ref_bad, ref_keep)
 
