@@ -62,9 +62,10 @@ def test_clean_stream_test_equals_the_walk(header, length, crc, prefix, bodies, 
     assert [bytes(f) for f in frames_v] == ref_frames and (bad, keep_from) == (ref_bad, ref_keep)
     clean = flip < 0 or flip >= len(buf)
     distinct = all(a[-crc.nbytes :] != b[-crc.nbytes :] for a, b in itertools.pairwise(frames))
-    if clean and buf.find(header) == len(prefix) and distinct and len(tail) < length and not tail.count(header):
+    starts_at_prefix = buf.find(header) == len(prefix)
+    if clean and starts_at_prefix and distinct and len(tail) < length and not tail.count(header):
         assert fast is not None  # the common case really takes the fast path
-    if clean and not distinct and buf.find(header) == len(prefix):
+    if clean and not distinct and starts_at_prefix:
         assert fast is None  # identical neighbours: the walk's repeat rule decides
     if fast is not None:
         assert [bytes(f) for f in fast[0]] == ref_frames and fast[1:] == (ref_bad, ref_keep)
@@ -96,12 +97,11 @@ def reference_clock(bits: int, backwards: bool, chunks: list[np.ndarray]) -> lis
 def test_wrap_clock_equals_reference(bits, backwards, data):
     """Steps forward, repeats, wraps and (for timestamps) steps back, chunked anyhow."""
     n_chunks = data.draw(st.integers(1, 5))
-    chunks = [
-        np.array(data.draw(st.lists(st.integers(0, (1 << bits) - 1), min_size=1, max_size=40)), dtype=np.int64)
-        for _ in range(n_chunks)
-    ]
+    values = st.lists(st.integers(0, (1 << bits) - 1), min_size=1, max_size=40)
+    chunks = [np.array(data.draw(values), dtype=np.int64) for _ in range(n_chunks)]
     clock = WrapClock(bits, backwards=backwards)
-    for got, want in zip((clock.update(c) for c in chunks), reference_clock(bits, backwards, chunks), strict=True):
+    want_all = reference_clock(bits, backwards, chunks)
+    for got, want in zip((clock.update(c) for c in chunks), want_all, strict=True):
         for g, w in zip(got, want, strict=True):
             assert g.dtype == w.dtype and np.array_equal(g, w)
 
