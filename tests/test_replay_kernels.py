@@ -106,7 +106,6 @@ def test_wrap_clock_equals_reference(bits, backwards, data):
             assert g.dtype == w.dtype and np.array_equal(g, w)
 
 
-@pytest.mark.physics
 @pytest.mark.parametrize("n", [1, 2, 3, 10, 101, 1001])
 def test_blocked_prefix_product_is_the_chain(n):
     """Every prefix of n left-multiplication matrices is the quaternion chain q0 q1 ... qk."""
@@ -122,7 +121,6 @@ def test_blocked_prefix_product_is_the_chain(n):
     np.testing.assert_allclose(got, quat_left(np.array(want)), rtol=0, atol=1e-13)
 
 
-@pytest.mark.physics
 @pytest.mark.parametrize("scale", [1e-7, 9.9e-5, 1e-3, 0.5])
 def test_rotvec_series_is_the_library_to_the_bit(scale):
     """Below the series limit on every row and above it on some: quat_from_rotvec's numbers."""
