@@ -11,7 +11,7 @@ high-water mark).
 
 Run:  .venv/bin/python -m benchmarks.replay_defaults [--reps 5]              (still hour)
       .venv/bin/python -m benchmarks.replay_defaults --data moving           (perf_nav.py's hour under way)
-      .venv/bin/python -m benchmarks.replay_defaults --reference /work/main/.venv/bin/python
+      .venv/bin/python -m benchmarks.replay_defaults --reference ../other-checkout/.venv/bin/python
                      (another checkout's interpreter, its editable install with its own drivers, run in
                      alternation with this one; a directory instead: that source tree on PYTHONPATH,
                      with the drivers this interpreter has installed)
