@@ -14,7 +14,8 @@ Run:  .venv/bin/python -m benchmarks.replay_defaults [--reps 5]              (st
       .venv/bin/python -m benchmarks.replay_defaults --reference ../other-checkout/.venv/bin/python
                      (another checkout's interpreter, its editable install with its own drivers, run in
                      alternation with this one; a directory instead: that source tree on PYTHONPATH,
-                     with the drivers this interpreter has installed)
+                     with the drivers this interpreter has installed unless the tree has a
+                     gyroservice_drivers link to its drivers/)
       --cache DIR: keep the generated hour in DIR (reused when it is there; /tmp/perf by habit)
 
 Numbers by hand into docs/reports/perf.md. The machine is shared: compare runs made in
