@@ -15,13 +15,16 @@ from ..aligners.differential import DifferentialOptions as _Differential
 from ..file_rotation import SizeBudget
 from ..model_base import StrictModel as _Model
 from ..model_base import check_files as _check_files
+from ..model_base import refuse_control_chars
 from ..model_base import resolve_path as _resolve_path
 from ..model_base import resolve_url as _resolve_url
 from ..nav.navigator import NavigatorOptions
+from ..output.nmea0183_net import TCP_CLIENT_BUFFER_BYTES, TCP_MAX_CLIENTS, NetUrl, parse_url
 from ..output.registry import plugin_options
 from ..ranges import Bounded, _num
 from ..safe_io import UnsafeFileError, check_append_target
 from ..sensor_profile import SensorProfile
+from ..wire.iec61162_450 import check_source
 from ..wire.nmea0183 import cycle_bits
 from ._base import POLAR_LIMIT_DEG, Baudrate
 from .inputs import CanInterface, InputConfig
@@ -247,12 +250,24 @@ class Nmea2000Config(_Model):
         return p
 
 
+#: the pyserial URL handlers (serial.serial_for_url); any other scheme is refused
+PYSERIAL_SCHEMES = ("socket", "rfc2217", "loop", "spy", "hwgrep", "alt", "cp2110")
+
+
 class Nmea0183Config(_Model):
     enabled: bool = False
     url: str | None = None
     baudrate: Baudrate = 4800
     rate_hz: Annotated[float, Bounded(1, 20, "Hz")] = 5.0  # IEC 61162-1: heading at 1..20 Hz
     talker: str = "HE"
+    # udp:// and tcp:// only (gyroservice/output/nmea0183_net.py)
+    iec61162_450: bool = False
+    source: str | None = None  # TAG block s:, None = talker + "0001"
+    line_count: bool = False
+    broadcast: bool = False
+    multicast_ttl: Annotated[int, Bounded(0, 255, "hops")] = 1
+    max_clients: Annotated[int, Bounded(1, 256, "clients")] = TCP_MAX_CLIENTS
+    client_buffer_bytes: Annotated[int, Bounded(1_024, 16 * 1024 * 1024, "bytes")] = TCP_CLIENT_BUFFER_BYTES
 
     @model_validator(mode="before")
     @classmethod
@@ -271,8 +286,25 @@ class Nmea0183Config(_Model):
             raise ValueError(f"must be two upper-case letters, e.g. 'HE' (got {v!r})")
         return v
 
+    @field_validator("source")
+    @classmethod
+    def _source(cls, v: str | None) -> str | None:
+        return None if v is None else check_source(v)
+
+    @property
+    def net(self) -> NetUrl | None:
+        """The parsed ``udp://`` / ``tcp://`` / ``file:`` URL (None: a serial port)."""
+        return None if self.url is None else parse_url(self.url)
+
+    @property
+    def tag_source(self) -> str:
+        """The IEC 61162-450 TAG block's ``s:``."""
+        return self.source or f"{self.talker}0001"
+
     @model_validator(mode="after")
     def _fits_the_line(self) -> Nmea0183Config:
+        if self.net is not None:
+            return self  # no serial line: baudrate does not apply
         bits = cycle_bits(self.talker)
         if self.rate_hz * bits > self.baudrate:
             raise ValueError(
@@ -285,6 +317,22 @@ class Nmea0183Config(_Model):
     @field_validator("url")
     @classmethod
     def _url(cls, v: str | None, info: ValidationInfo) -> str | None:
+        if v is None:
+            return None
+        net = parse_url(refuse_control_chars(v))  # ValueError: a malformed udp/tcp/file URL
+        if net is not None and net.scheme == "file":
+            p = _resolve_path(net.path, info)
+            if _check_files(info):
+                try:
+                    check_append_target(p)
+                except UnsafeFileError as e:
+                    raise ValueError(str(e)) from None
+            return f"file:{p}"
+        if net is None and "://" in v and v.split("://", 1)[0].lower() not in PYSERIAL_SCHEMES:
+            raise ValueError(
+                f"{v!r}: unknown URL scheme; use a serial device, udp://HOST:PORT, tcp://[HOST]:PORT, "
+                f"file:PATH or a pyserial URL ({', '.join(s + '://' for s in PYSERIAL_SCHEMES)})"
+            )
         return _resolve_url(v, info)
 
     @model_validator(mode="after")

@@ -10,13 +10,14 @@ import math
 from collections.abc import Callable, Iterable, Iterator
 from typing import TYPE_CHECKING, Any
 
-from ..integrity import IntegrityRule
+from ..integrity import Integrity, IntegrityRule
 
 if TYPE_CHECKING:
     import can
 
     from ..aiding.inputs import ReplayedAiding
     from ..engine.pipeline import Pipeline
+    from ..output.base import Output
     from ..output.publisher import Nmea2000Publisher
     from ..snapshot import Snapshot
 
@@ -88,24 +89,37 @@ def replay(
 
         t_ref = [0.0]
         pub = publisher_from_config(cfg, to_file=out or None, wall_clock=lambda: t_ref[0])
+    files: dict[str, Output] = {}
+    if publish:
+        from ..output.registry import file_outputs
+
+        files = file_outputs(cfg)  # every output whose url is a file:, on the same data clock
+    publishing = pub is not None or bool(files)
 
     dt = 1.0 / pipe.rate_hz
     # the daemon's integrity rule; NMEA 2000 reads only whether the heading may go out
     rule = IntegrityRule(math.radians(cfg.navigation.degraded_sigma_deg), cfg.aiding.lost_after_s)
 
+    def judge(snapshot: Snapshot) -> Integrity:
+        assert snapshot.state is not None
+        return rule.judge(snapshot.state, snapshot.heading_rad, snapshot.sigma_rad)
+
     def on_step(t_s: float, snapshot: Snapshot) -> None:
         # publisher clock = data time at the end of the last sample fed (its time + one
         # sample period): N samples from t0 have been seen at t0 + N / rate_hz
-        assert pub is not None and snapshot.state is not None  # called only when publishing, after a read
+        assert publishing and snapshot.state is not None  # called only when publishing, after a read
         now = t_s + dt
-        if now < pub.idle_until_s():  # nothing can be sent yet (no bus): skip the poll
+        for output in files.values():
+            output.update(snapshot.published(), judge(snapshot))
+            output.poll(now)
+        if pub is None or now < pub.idle_until_s():  # nothing can be sent yet (no bus): skip the poll
             return
         t_ref[0] = now
-        pub.update(snapshot.published(), rule.judge(snapshot.state, snapshot.heading_rad, snapshot.sigma_rad))
+        pub.update(snapshot.published(), judge(snapshot))
         pub.poll(now)
 
     def after_chunk() -> None:
-        if pub is not None and pipe.last_t_s is not None:
+        if publishing and pipe.last_t_s is not None:
             on_step(pipe.last_t_s, pipe.snapshot)
 
     counts = skipped if skipped is not None else {}
@@ -113,12 +127,14 @@ def replay(
     counts.setdefault("malformed", 0)
     try:
         if pipe.driver.kind == "can":
-            _replay_can(pipe, _candump_messages(log_path, counts), pub is not None, after_chunk, aid)
+            _replay_can(pipe, _candump_messages(log_path, counts), publishing, after_chunk, aid)
         else:
-            _replay_stream(pipe, log_path, chunk, on_step if pub is not None else None, aid)
+            _replay_stream(pipe, log_path, chunk, on_step if publishing else None, aid)
         if aid is not None:
             aid.deliver_rest()
     finally:
+        for output in files.values():
+            output.close()
         if pub is not None:
             pub.close()
     return pipe, pub

@@ -638,7 +638,9 @@ class Nmea2000Publisher:
 
 class Nmea0183Writer:
     """Writes ``$HETHS``, ``$HEHDT``, ``$HEROT`` at ``rate_hz`` to a pyserial URL
-    (``/dev/ttyUSB0``, ``loop://``, ``socket://host:port`` ...)."""
+    (``/dev/ttyUSB0``, ``loop://``, ``socket://host:port`` ...) or, with the
+    ``serial_factory`` of :func:`gyroservice.output.nmea0183_net.port_factory`, to UDP, a TCP
+    server or a file (one ``write`` of the whole block per due time)."""
 
     def __init__(
         self,
@@ -654,7 +656,8 @@ class Nmea0183Writer:
     ) -> None:
         if rate_hz <= 0:
             raise ValueError("rate_hz must be positive")
-        if rate_hz * nmea0183.cycle_bits(talker, heading_decimals) > baudrate:
+        serial_line = serial_factory is serial.serial_for_url  # not a network or file port
+        if serial_line and rate_hz * nmea0183.cycle_bits(talker, heading_decimals) > baudrate:
             _logger.warning("NMEA 0183: %.1f Hz of THS/HDT/ROT may exceed %d Bd", rate_hz, baudrate)
         self.url = url
         self.label = f"NMEA 0183 port {url}"

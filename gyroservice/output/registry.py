@@ -22,6 +22,7 @@ from typing import TYPE_CHECKING, Any
 from ..canbus import CanHub
 from ..errors import GyroserviceError
 from .base import Output
+from .nmea0183_net import NetOptions, parse_url, port_factory
 from .publisher import Nmea0183Writer, publisher_from_config
 
 if TYPE_CHECKING:
@@ -116,6 +117,27 @@ def build_outputs(
     return outputs
 
 
+def file_outputs(cfg: Any) -> dict[str, Output]:
+    """The enabled outputs of ``cfg`` whose ``url`` is a ``file:`` (not on CAN), by section,
+    each file started empty: what ``gyroservice replay`` writes, data-clocked, so an output
+    can be checked offline. Raises :class:`OutputOptionsError` when one refuses its table."""
+    outputs: dict[str, Output] = {}
+    for section, kind in _KINDS.items():
+        table = table_of(cfg, section)
+        url = getattr(table, "url", None)
+        if kind.on_can or not getattr(table, "enabled", False) or not isinstance(url, str):
+            continue
+        if not url.lower().startswith("file:"):
+            continue
+        if section == "nmea0183":
+            built: Output | None = nmea0183_writer(table, truncate_file=True)
+        else:
+            built = kind.build(cfg, table)
+        if built is not None:
+            outputs[section] = built
+    return outputs
+
+
 # ---------------------------------------------------------------- built-in outputs
 def _nmea2000(cfg: Any, table: Any, canbus: CanHub | None) -> Output | None:
     if not table.enabled:
@@ -127,10 +149,28 @@ def _nmea2000(cfg: Any, table: Any, canbus: CanHub | None) -> Output | None:
         raise OutputOptionsError(key, str(exc)) from exc
 
 
+def nmea0183_writer(table: Any, *, truncate_file: bool = False) -> Nmea0183Writer:
+    """The 0183 writer of an ``[output.nmea0183]`` table: on a serial port, or on the UDP,
+    TCP or file port its URL names (``truncate_file``: a ``file:`` starts empty)."""
+    kwargs: dict[str, Any] = {}
+    if parse_url(table.url) is not None:
+        options = NetOptions(
+            iec61162_450=table.iec61162_450,
+            source=table.tag_source,
+            line_count=table.line_count,
+            broadcast=table.broadcast,
+            multicast_ttl=table.multicast_ttl,
+            max_clients=table.max_clients,
+            client_buffer_bytes=table.client_buffer_bytes,
+        )
+        kwargs["serial_factory"] = port_factory(options, truncate_file=truncate_file)
+    return Nmea0183Writer(table.url, table.baudrate, rate_hz=table.rate_hz, talker=table.talker, **kwargs)
+
+
 def _nmea0183(cfg: Any, table: Any) -> Output | None:
     if not table.enabled:
         return None
-    return Nmea0183Writer(table.url, table.baudrate, rate_hz=table.rate_hz, talker=table.talker)
+    return nmea0183_writer(table)
 
 
 BUILTIN_SECTIONS = ("nmea2000", "nmea0183")
@@ -142,6 +182,8 @@ __all__ = [
     "OutputKind",
     "OutputOptionsError",
     "build_outputs",
+    "file_outputs",
+    "nmea0183_writer",
     "output_kinds",
     "plugin_options",
     "register_output",
