@@ -342,7 +342,10 @@ def test_tcp_url_in_the_config_serves_clients(tmp_path):
             data += client.recv(4096)
         client.close()
         _assert_heading(check_block(data))
-        writer.poll(1.05)  # the closed client is let go, the server keeps running
+        for k in range(3):  # the closed client is let go (the send after its RST), the server runs on
+            time.sleep(0.02)
+            writer.update(_snapshot(), VALID)
+            assert writer.poll(1.05 + 0.05 * k) > 0
         assert server.clients == 0 and server.clients_dropped == 0 and not writer.in_failure
     finally:
         writer.close()

@@ -173,7 +173,7 @@ def config_summary(cfg: Config) -> str:
         lines.append("nmea2000:     disabled")
     n183 = cfg.output.nmea0183
     lines.append(
-        f"nmea0183:     {n183.url} @ {n183.baudrate} baud, {n183.rate_hz:g} Hz, talker {n183.talker}"
+        f"nmea0183:     {n183.port_summary}, {n183.rate_hz:g} Hz, talker {n183.talker}"
         if n183.enabled
         else "nmea0183:     disabled"
     )

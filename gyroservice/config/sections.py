@@ -297,6 +297,19 @@ class Nmea0183Config(_Model):
         return None if self.url is None else parse_url(self.url)
 
     @property
+    def port_summary(self) -> str:
+        """The port in a few words (check-config's summary)."""
+        net = self.net
+        if net is None:
+            return f"{self.url} @ {self.baudrate} baud"
+        if net.scheme == "udp":
+            framing = f", IEC 61162-450 s:{self.tag_source}" if self.iec61162_450 else ""
+            return f"{net} (UDP{framing})"
+        if net.scheme == "tcp":
+            return f"{net} (TCP server, up to {self.max_clients} clients)"
+        return str(net)
+
+    @property
     def tag_source(self) -> str:
         """The IEC 61162-450 TAG block's ``s:``."""
         return self.source or f"{self.talker}0001"

@@ -213,7 +213,8 @@ class TcpServer:
     ``options.client_buffer_bytes``; a client whose buffer would overflow (it stopped
     reading) is dropped, counted in ``clients_dropped`` and logged once, and the others are
     not affected. Connections beyond ``options.max_clients`` are closed at once
-    (``clients_refused``). What clients send is read and discarded."""
+    (``clients_refused``). What clients send is never read (the kernel's receive buffer
+    bounds it)."""
 
     def __init__(
         self, host: str = TCP_DEFAULT_HOST, port: int = DEFAULT_PORT, options: NetOptions | None = None
@@ -295,16 +296,8 @@ class TcpServer:
         return len(payload)
 
     def _flush(self, client: _Client) -> bool:
-        """Send what ``client`` takes; False when it went away (it is closed here)."""
-        try:
-            if not client.sock.recv(4096, socket.MSG_DONTWAIT):
-                self._drop(client, "closed the connection")
-                return False
-        except (BlockingIOError, InterruptedError):
-            pass
-        except OSError as exc:
-            self._drop(client, str(exc))
-            return False
+        """Send what ``client`` takes; False when it went away (it is closed here: a client
+        that closed its end is seen by the send after the one its RST answers)."""
         try:
             sent = client.sock.send(client.pending, _DROP_SEND_FLAGS)
         except (BlockingIOError, InterruptedError):
