@@ -436,3 +436,12 @@ def test_replay_writes_the_file_output_data_clocked(tmp_path):
     # a second replay starts the file afresh
     replay(cfg, str(tmp_path / "cap.bin"))
     assert (tmp_path / "heading.nmea").read_bytes().count(b"$HETHS") == n_ths
+
+
+def test_replay_refuses_a_file_it_did_not_create(tmp_path):
+    (tmp_path / "cap.bin").write_bytes(b"")
+    cfg = load_config(_config(tmp_path, 'url = "file:heading.nmea"'))
+    (tmp_path / "heading.nmea").write_text("someone else's\n")  # exists, not made by gyroservice
+    with pytest.raises(OSError, match=r"output\.nmea0183\.url"):
+        replay(cfg, str(tmp_path / "cap.bin"))
+    assert (tmp_path / "heading.nmea").read_text() == "someone else's\n"

@@ -91,9 +91,12 @@ def replay(
         pub = publisher_from_config(cfg, to_file=out or None, wall_clock=lambda: t_ref[0])
     files: dict[str, Output] = {}
     if publish:
-        from ..output.registry import file_outputs
+        from ..output.registry import OutputOptionsError, file_outputs
 
-        files = file_outputs(cfg)  # every output whose url is a file:, on the same data clock
+        try:  # every output whose url is a file:, on the same data clock
+            files = file_outputs(cfg)
+        except OutputOptionsError as exc:
+            raise OSError(f"{exc.key}: {exc}") from exc
     publishing = pub is not None or bool(files)
 
     dt = 1.0 / pipe.rate_hz

@@ -130,7 +130,10 @@ def file_outputs(cfg: Any) -> dict[str, Output]:
         if not url.lower().startswith("file:"):
             continue
         if section == "nmea0183":
-            built: Output | None = nmea0183_writer(table, truncate_file=True)
+            writer = nmea0183_writer(table, truncate_file=True)
+            if writer.port is None:  # the writer logged why
+                raise OutputOptionsError(f"output.{section}.url", f"cannot open {url}")
+            built: Output | None = writer
         else:
             built = kind.build(cfg, table)
         if built is not None:
