@@ -10,11 +10,13 @@ block with its own checksum, then sentences)."""
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import math
 import re
 import socket
 import time
+from collections.abc import Callable
 from functools import reduce
 from pathlib import Path
 
@@ -445,3 +447,63 @@ def test_replay_refuses_a_file_it_did_not_create(tmp_path):
     with pytest.raises(OSError, match=r"output\.nmea0183\.url"):
         replay(cfg, str(tmp_path / "cap.bin"))
     assert (tmp_path / "heading.nmea").read_text() == "someone else's\n"
+
+
+# ------------------------------------------------------------------ through the daemon
+def test_the_daemon_sends_its_heading_over_udp_and_tcp(tmp_path, receiver):
+    """The daemon's own loop (GyroService: pipeline, integrity, outputs poll task) with the
+    0183 output on UDP, then on the TCP server: what arrives is the daemon's heading."""
+    import asyncio
+
+    from gyroservice.daemon.service import GyroService
+    from gyroservice.earth import Site
+    from gyroservice.sim import ImuErrors, Pose, simulate_static
+
+    def run(table: str, read: Callable[[GyroService], bytes]) -> tuple[bytes, str]:
+        cfg = load_config(_config(tmp_path, table + "\nrate_hz = 20"))
+        svc = GyroService(cfg, status_socket=False, install_signals=False)
+        svc.build_outputs()
+        pose = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, math.radians(30.0))
+        for b in simulate_static(
+            pose, ImuErrors.from_profile(cfg.sensor_profile, None), 200.0, 12.0, block_s=0.5
+        ):
+            svc.pipeline.process(b)
+            svc.deliver()
+        assert svc.integrity.heading_out
+
+        async def poll_a_while() -> bytes:
+            task = asyncio.create_task(svc.poll_task())
+            try:
+                return await asyncio.get_running_loop().run_in_executor(None, read, svc)
+            finally:
+                task.cancel()
+                with contextlib.suppress(asyncio.CancelledError):
+                    await task
+
+        try:
+            data = asyncio.run(poll_a_while())
+        finally:
+            svc.outputs.close()
+        return data, svc.status_dict()["ths_mode"]
+
+    def heading_of(data: bytes, mode: str) -> float:
+        first = data[: data.index(b"\r\n") + 2]
+        _, kind, fields = gpsd_style(first)
+        assert kind == "THS" and fields[1] == mode
+        msg = pynmea2.parse(first.decode().strip(), check=True)
+        return (float(msg.heading) - 30.0 + 180.0) % 360.0 - 180.0
+
+    port = receiver.getsockname()[1]
+    data, mode = run(f'url = "udp://127.0.0.1:{port}"', lambda svc: receiver.recvfrom(4096)[0])
+    assert abs(heading_of(data, mode)) < 5.0
+
+    def tcp_read(svc: GyroService) -> bytes:
+        server = svc.outputs["nmea0183"].port  # type: ignore[attr-defined]
+        with socket.create_connection(server.address, timeout=2.0) as c:
+            got = b""
+            while got.count(b"\r\n") < 3:
+                got += c.recv(4096)
+        return got
+
+    data, mode = run('url = "tcp://:0"', tcp_read)
+    assert abs(heading_of(data, mode)) < 5.0
