@@ -13,6 +13,15 @@ fix is sent tens of ms after its epoch) comes on top and is the filter's to mode
 Before the first IMU sample there is no data clock: such input is counted as
 ``no_imu_time`` and dropped (and not logged).
 
+Rate limit (:class:`RateLimiter`, ``[aiding] max_rate_hz``): before anything else is done
+with it (logging, decoding, the filter), each arrival is admitted or dropped per kind and
+sender: a frame by its PGN and source address, a sentence by its talker and type
+(``GPRMC`` and ``GNRMC`` are two). Admitted: at most ``max_rate_hz`` on average per kind
+on the data clock, bursts of three; dropped ones are counted per record source
+(``dropped_rate``) and not logged. A fast packet (129029) is admitted or dropped whole, by
+its first frame (its sequence id then drops the rest of it), so the packets that pass are
+reassembled as before.
+
 Aiding log (sibling of the raw IMU recording, same directory and budget rules,
 ``aiding-<UTC start>.log``; a new file for every IMU session, so the raw file and the
 aiding file of one session replay together). One line per frame or sentence::
@@ -37,8 +46,10 @@ import time
 from collections import Counter
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from functools import lru_cache
 from typing import TYPE_CHECKING, Any, Protocol
 
+from ..wire.nmea2000_aiding import FAST_PACKET_PGNS
 from .n2k import N2kAidingDecoder
 from .nmea0183 import Nmea0183AidingDecoder
 from .records import AidingRecord
@@ -52,6 +63,73 @@ log = logging.getLogger("gyroservice.daemon.aiding")
 NMEA0183_CHANNEL = "0183"
 LOG_PREFIX = "aiding"
 NO_IMU_TIME = "no_imu_time"
+#: records per second per kind and sender the filter takes by default (``[aiding] max_rate_hz``)
+DEFAULT_MAX_RATE_HZ = 10.0
+#: arrivals a kind may send back to back (the token bucket's depth): a sender at the
+#: limit rate loses none while its stamps scatter by up to (depth - 1) / rate (0.2 s at
+#: 10 Hz: the data clock moves in IMU reads of up to 0.1 s, the loop adds its delays)
+RATE_BURST = 3.0
+_PDU1_PF_LIMIT = 240  # PDU format below this: the PS byte is a destination, not part of the PGN
+
+
+class RateLimiter:
+    """Admits at most ``max_rate_hz`` arrivals per key on average (data seconds), bursts
+    of :data:`RATE_BURST`: a token bucket per key, one dict lookup and a few float
+    operations per arrival. Keeping the first arrival once a token is there is keeping the
+    freshest record the filter may take at that moment: nothing is held back (no timer,
+    no added latency, no record that goes stale while it waits), and a dropped record is
+    never decoded. Averaging the held ones was not chosen: it needs every record decoded
+    (the cost the limit is there to avoid), consecutive high-rate records share their
+    errors (the average is no better than one of them), and a mean of courses or positions
+    over a turn is not a measurement at any one time.
+
+    A data clock that goes back (a new IMU session) starts the key's bucket full again."""
+
+    __slots__ = ("_keys", "rate_hz")
+
+    def __init__(self, max_rate_hz: float = DEFAULT_MAX_RATE_HZ) -> None:
+        if not (math.isfinite(max_rate_hz) and max_rate_hz > 0.0):
+            raise ValueError(f"max_rate_hz must be finite and positive (got {max_rate_hz!r})")
+        self.rate_hz = float(max_rate_hz)
+        # key -> [tokens, t_s of the last arrival, dropped, fast-packet sequence being dropped
+        # (-1: none), the record source the drops are counted under]
+        self._keys: dict[object, list[Any]] = {}
+
+    def admit(self, key: object, t_s: float, label: str, fast_frame: int = -1) -> bool:
+        """Whether the arrival under ``key`` at data time ``t_s`` goes on; ``label``: the
+        record source its drops count under (used at its key's first arrival);
+        ``fast_frame``: a fast-packet frame's byte 0 (sequence << 5 | index), -1 for a
+        single frame or a sentence: only a packet's first frame is judged, its other
+        frames follow it."""
+        st = self._keys.get(key)
+        if st is None:
+            self._keys[key] = [RATE_BURST - 1.0, t_s, 0, -1, label]
+            return True
+        if fast_frame >= 0 and fast_frame & 0x1F:
+            # a later frame of a packet: dropped with its first frame (counted there)
+            return bool(st[3] != fast_frame >> 5)
+        dt = t_s - st[1]
+        tokens = RATE_BURST if dt < 0.0 else min(RATE_BURST, st[0] + dt * self.rate_hz)
+        st[1] = t_s
+        if tokens >= 1.0:
+            st[0] = tokens - 1.0
+            st[3] = -1
+            return True
+        st[0] = tokens
+        st[2] += 1
+        st[3] = fast_frame >> 5 if fast_frame >= 0 else -1
+        return False
+
+    def dropped(self) -> dict[str, int]:
+        """Arrivals dropped so far, per record source (summed over senders)."""
+        out: Counter[str] = Counter()
+        for st in self._keys.values():
+            if st[2]:
+                out[st[4]] += st[2]
+        return dict(sorted(out.items()))
+
+    def reset(self) -> None:
+        self._keys.clear()
 
 
 class AidedPipeline(Protocol):
@@ -70,6 +148,8 @@ class AidingSource:
 
     name: str  # "nmea2000" / "nmea0183"
     decoder: Any
+    limiter: RateLimiter = field(default_factory=RateLimiter)
+    arrived: int = 0  # frames / sentences stamped (admitted or dropped by the rate limit)
     connected: bool = False
     error: str | None = None
     reconnects: int = 0
@@ -82,21 +162,46 @@ class AidingSource:
             "connected": self.connected,
             "error": self.error,
             "reconnects": self.reconnects,
-            "frames" if self.name == "nmea2000" else "sentences": getattr(
-                d, "frames", getattr(d, "lines_seen", 0)
-            ),
+            "frames" if self.name == "nmea2000" else "sentences": self.arrived,
             "received": dict(sorted(self.received.items())),
+            "dropped_rate": self.limiter.dropped(),
             "rejected": dict(sorted(d.rejects.copy().items())),
             **({"ignored": d.ignored} if hasattr(d, "ignored") else {}),
         }
 
 
-def n2k_source() -> AidingSource:
-    return AidingSource("nmea2000", N2kAidingDecoder())
+def n2k_source(max_rate_hz: float = DEFAULT_MAX_RATE_HZ) -> AidingSource:
+    return AidingSource("nmea2000", N2kAidingDecoder(), RateLimiter(max_rate_hz))
 
 
-def nmea0183_source() -> AidingSource:
-    return AidingSource("nmea0183", Nmea0183AidingDecoder())
+def nmea0183_source(max_rate_hz: float = DEFAULT_MAX_RATE_HZ) -> AidingSource:
+    return AidingSource("nmea0183", Nmea0183AidingDecoder(), RateLimiter(max_rate_hz))
+
+
+def _frame_admitted(src: AidingSource, msg: can.Message, t_s: float) -> bool:
+    """The rate limit of one frame: by PGN and source address (frames that are no NMEA 2000
+    go on, the decoder counts them)."""
+    if not msg.is_extended_id or msg.is_error_frame:
+        return True
+    arb = msg.arbitration_id
+    pgn = (arb >> 8) & (0x3FF00 if ((arb >> 16) & 0xFF) < _PDU1_PF_LIMIT else 0x3FFFF)
+    data = msg.data
+    fast = data[0] if pgn in FAST_PACKET_PGNS and data else -1
+    return src.limiter.admit((pgn << 8) | (arb & 0xFF), t_s, _n2k_label(pgn), fast)
+
+
+def _sentence_admitted(src: AidingSource, line: str, t_s: float) -> bool:
+    """The rate limit of one sentence: by talker and type (``$GPRMC``: ``GPRMC``); a line
+    too short to have them goes on (the decoder counts it)."""
+    key = line[1:6]
+    if len(key) < 5:
+        return True
+    return src.limiter.admit(key, t_s, f"0183:{key[2:]}")
+
+
+@lru_cache(maxsize=1024)
+def _n2k_label(pgn: int) -> str:
+    return f"n2k:{pgn}"
 
 
 class AidingFeed:
@@ -125,6 +230,7 @@ class AidingFeed:
         return self._hand_on(
             src,
             t_s,
+            lambda t: _frame_admitted(src, msg, t),
             lambda t: f"{t!r} {format_line(msg, channel, wall)}",
             lambda t: src.decoder.decode(msg, t),
         )
@@ -135,6 +241,7 @@ class AidingFeed:
         return self._hand_on(
             src,
             t_s,
+            lambda t: _sentence_admitted(src, line, t),
             lambda t: f"{t!r} ({self._wall():.6f}) {NMEA0183_CHANNEL} {line}",
             lambda t: src.decoder.decode_line(line, t),
         )
@@ -143,14 +250,19 @@ class AidingFeed:
         self,
         src: AidingSource,
         t_s: float | None,
+        admitted: Callable[[float], bool],
         log_text: Callable[[float], str],
         decode: Callable[[float], list[AidingRecord]],
     ) -> int:
-        """Stamp (no data clock yet: counted, dropped), log, decode, hand the records on."""
+        """Stamp (no data clock yet: counted, dropped), rate-limit, log, decode, hand the
+        records on."""
         pipe = self._pipeline()
         t_s = pipe.last_t_s if t_s is None else t_s
+        src.arrived += 1
         if t_s is None:
             src.decoder.rejects[NO_IMU_TIME] += 1
+            return 0
+        if not admitted(t_s):
             return 0
         if self.log_line is not None:
             self.log_line(log_text(t_s))
@@ -209,12 +321,20 @@ class ReplayedAiding:
     pipeline has processed the sample at that time. A stream replay cuts its blocks
     there (:meth:`split_at`), so the pipeline is exactly where it was live; a CAN IMU
     replay hands entries on after the batch that passes them (their ``t_s`` is the
-    logged one all the same)."""
+    logged one all the same). The rate limit is the live one (``max_rate_hz``): a log the
+    daemon wrote passes it whole again (what passed live passes again), an older or a
+    foreign log at a higher rate is decimated as live."""
 
-    def __init__(self, pipe: AidedPipeline, entries: Iterator[LoggedAid], channel: str = "can0") -> None:
+    def __init__(
+        self,
+        pipe: AidedPipeline,
+        entries: Iterator[LoggedAid],
+        channel: str = "can0",
+        max_rate_hz: float = DEFAULT_MAX_RATE_HZ,
+    ) -> None:
         self.pipe = pipe
         self.feed = AidingFeed(lambda: pipe)
-        self.sources = {"nmea2000": n2k_source(), "nmea0183": nmea0183_source()}
+        self.sources = {"nmea2000": n2k_source(max_rate_hz), "nmea0183": nmea0183_source(max_rate_hz)}
         self._entries = iter(entries)
         self._next: LoggedAid | None = next(self._entries, None)
         self.channel = channel

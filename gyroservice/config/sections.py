@@ -360,6 +360,9 @@ class AidingConfig(_Model):
     #: with an aiding input enabled: no record for this long (IMU data time) is "aiding
     #: lost" (THS mode E); also counted from start-up
     lost_after_s: Annotated[float, Bounded(0.1, 86_400, "s")] = 10.0
+    #: records per second taken per kind and sender (a PGN from one source address, a
+    #: talker's sentence type); more are dropped before decoding and counted (dropped_rate)
+    max_rate_hz: Annotated[float, Bounded(0.1, 50.0, "Hz")] = 10.0
 
     @property
     def enabled(self) -> bool:

@@ -52,9 +52,9 @@ class AidingReaders:
         ai = cfg.aiding
         self.sources = {}
         if ai.nmea2000.enabled:
-            self.sources["nmea2000"] = n2k_source()
+            self.sources["nmea2000"] = n2k_source(ai.max_rate_hz)
         if ai.nmea0183.enabled:
-            self.sources["nmea0183"] = nmea0183_source()
+            self.sources["nmea0183"] = nmea0183_source(ai.max_rate_hz)
         self.clock = AidingClock()
 
     @property

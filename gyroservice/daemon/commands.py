@@ -75,7 +75,10 @@ def replay(
         from ..aiding.inputs import ReplayedAiding, read_aiding_log
 
         aid = ReplayedAiding(
-            pipe, read_aiding_log(aiding, aiding_skipped), channel=cfg.output.nmea2000.channel
+            pipe,
+            read_aiding_log(aiding, aiding_skipped),
+            channel=cfg.output.nmea2000.channel,
+            max_rate_hz=cfg.aiding.max_rate_hz,
         )
         pipe.replayed_aiding = aid
     pub: Nmea2000Publisher | None = None
