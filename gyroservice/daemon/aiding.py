@@ -81,19 +81,39 @@ class AidingReaders:
         return self.clock.age_s(pipe.last_t_s, getattr(pipe, "last_aid_t_s", None))
 
     def lost(self) -> bool:
-        """Aiding configured and silent for more than ``[aiding] lost_after_s`` of data."""
+        """Aiding configured and no record accepted for more than ``[aiding] lost_after_s``
+        of data (records received but rejected by the filter do not count)."""
         age = self.age_s()
         return age is not None and age > self.cfg.aiding.lost_after_s
 
     def status(self) -> dict[str, Any]:
+        """``lost`` / ``age_s`` (of the last accepted record), each input's counters, and
+        ``records``: per record source, ``received`` (decoded, handed to the pipeline),
+        ``used`` / ``rejected`` by the navigator's filter and ``dropped_rate`` (by the rate
+        limit, never decoded)."""
         age = self.age_s()
         return {
             "enabled": self.enabled,
             "lost": self.lost(),
             "age_s": None if age is None else round(age, 3),
             "lost_after_s": self.cfg.aiding.lost_after_s,
+            "max_rate_hz": self.cfg.aiding.max_rate_hz,
+            "records": self.record_counts(),
             **{name: src.status() for name, src in self.sources.items()},
         }
+
+    def record_counts(self) -> dict[str, dict[str, int]]:
+        """received / used / rejected / dropped_rate per record source (see :meth:`status`)."""
+        counts = getattr(self._pipeline(), "aid_counts", None)  # (a stand-in pipeline may have none)
+        have = counts() if counts is not None else {}
+        out: dict[str, dict[str, int]] = {k: dict(v) for k, v in have.items()}
+        for src in self.sources.values():
+            for name, n in src.limiter.dropped().items():
+                o = out.setdefault(name, {"received": 0, "used": 0, "rejected": 0})
+                o["dropped_rate"] = o.get("dropped_rate", 0) + n
+        for o in out.values():
+            o.setdefault("dropped_rate", 0)
+        return dict(sorted(out.items()))
 
     def new_session(self) -> None:
         """The IMU input (re)connected: the aiding log starts a new file with it."""

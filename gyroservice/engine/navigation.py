@@ -20,7 +20,7 @@ Two rates, one path (docs/design/navigation.md, "In the daemon"):
 
 States (:class:`~gyroservice.state.DaemonState`) after each window: DEGRADED when the
 heading's 1-sigma is above ``[navigation] degraded_sigma_deg`` or, with aiding
-configured, no aiding record came for ``[aiding] lost_after_s`` of data; else
+configured, no aiding record was accepted for ``[aiding] lost_after_s`` of data; else
 NAVIGATING on a MOVING verdict, ALIGNED on a still or swaying one. All three publish.
 
 In place or under way (docs/design/navigation.md, "In place or under way"): the classifier
@@ -139,7 +139,7 @@ class NavigationMode:
         self.sigma_limit_rad = math.radians(o.degraded_sigma_deg)
         self.aiding_expected = bool(o.aiding_expected)
         self.lost_after_s = float(o.lost_after_s)
-        self.last_aid_t_s: float | None = None
+        self._carried_aid_t_s: float | None = None  # the last accepted record's time before a restart
         self.snapshot: NavSnapshot = self.nav.state()
         self.start_sigma_rad = self.snapshot.heading_sigma_rad
         self.refine_sigma_rad = self.start_sigma_rad  # the heading sigma at the last refinement solve
@@ -165,10 +165,29 @@ class NavigationMode:
         self._still_n = 0
         # a restart from a refined solution carries the run's counters and aiding clock
         self.carried: dict[str, dict[str, int]] = {}
+        self.carried_sources: dict[str, dict[str, int]] = {}
         if previous is not None:
             previous.flush()  # its waiting still windows count in the run's measurements
             self.carried = previous.counters()
-            self.t_start_s, self.last_aid_t_s = previous.t_start_s, previous.last_aid_t_s
+            self.carried_sources = previous.source_counters()
+            self.t_start_s, self._carried_aid_t_s = previous.t_start_s, previous.last_aid_t_s
+
+    @property
+    def last_aid_t_s(self) -> float | None:
+        """Data time of the last aiding record the filter used (over restarts from refined
+        solutions); None: none yet."""
+        a, b = self._carried_aid_t_s, self.nav.last_accepted_t_s
+        return b if a is None else a if b is None else max(a, b)
+
+    def source_counters(self) -> dict[str, dict[str, int]]:
+        """used / rejected aiding records per record source since navigation started (over
+        restarts from refined solutions)."""
+        out = {k: dict(v) for k, v in self.carried_sources.items()}
+        for source, (used, rejected) in self.nav.aid_sources.items():
+            o = out.setdefault(source, {"used": 0, "rejected": 0})
+            o["used"] += used
+            o["rejected"] += rejected
+        return out
 
     def counters(self) -> dict[str, dict[str, int]]:
         """received / used / rejected / reacquired per measurement kind since navigation started (over
@@ -184,7 +203,6 @@ class NavigationMode:
         if self.candidate is not None:
             self.candidate[0].aid(record)
         self.flush()
-        self.last_aid_t_s = record.t_s if self.last_aid_t_s is None else max(self.last_aid_t_s, record.t_s)
         self.nav.aid(record)
 
     def window(self, win: ImuBlock, verdict: BaseMotion) -> NavSnapshot | None:
@@ -288,7 +306,7 @@ class NavigationMode:
         elif self.aiding_expected:
             ref = self.t_start_s if self.last_aid_t_s is None else max(self.last_aid_t_s, self.t_start_s)
             if t_s - ref > self.lost_after_s:
-                why = f"aiding lost ({t_s - ref:.0f} s without a record)"
+                why = f"aiding lost ({t_s - ref:.0f} s without an accepted record)"
         self.degraded_reason = why
         if why is not None:
             return DaemonState.DEGRADED, why

@@ -112,7 +112,10 @@ class Pipeline:
         # process_stepped: (samples_in at which it holds, Snapshot) after every judged window
         self._timeline: list[tuple[int, Snapshot]] | None = None
         self.aid_received: dict[str, int] = {}  # aiding records per source (see aid)
-        self.last_aid_t_s: float | None = None
+        # the last accepted aiding record's data time and the filter's used / rejected per
+        # source, of the navigators no longer running (see last_aid_t_s, aid_counts)
+        self._aid_accepted_t_s: float | None = None
+        self._aid_done: dict[str, dict[str, int]] = {}
         # an aligner whose solution is the attitude at its latest sample: the published
         # attitude follows the gyro between solves (gyroservice.engine.follow); made at the first
         # such solve (the declaration is read at every solve: a delegating aligner may change it)
@@ -154,14 +157,42 @@ class Pipeline:
             raise RuntimeError("this pipeline was made without a driver: hand it ImuBlocks through process()")
         return self.driver
 
+    @property
+    def last_aid_t_s(self) -> float | None:
+        """Data time of the last accepted aiding record (None: none yet): used by the
+        navigator's filter, or, while there is no navigator (before the alignment, or
+        navigation off), decoded and in range. A record the filter rejected (gate, stale,
+        the queue full) is not accepted: "aiding lost" (:class:`~gyroservice.aiding.clock.AidingClock`)
+        counts from this."""
+        a = self._aid_accepted_t_s
+        b = self.nav.last_aid_t_s if self.nav is not None else None
+        return b if a is None else a if b is None else max(a, b)
+
+    def aid_counts(self) -> dict[str, dict[str, int]]:
+        """Aiding records per record source (``"n2k:129026"``, ...): ``received`` (handed to
+        the pipeline), ``used`` and ``rejected`` by the navigator's filter, since the start
+        (over navigator restarts)."""
+        out = {src: {"received": n, "used": 0, "rejected": 0} for src, n in self.aid_received.items()}
+        done = self._aid_done
+        live = self.nav.source_counters() if self.nav is not None else {}
+        for counts in (done, live):
+            for src, c in counts.items():
+                o = out.setdefault(src, {"received": 0, "used": 0, "rejected": 0})
+                o["used"] += c["used"]
+                o["rejected"] += c["rejected"]
+        return dict(sorted(out.items()))
+
     def aid(self, record: AidingRecord) -> None:
         """An aiding record (:mod:`gyroservice.aiding.records`, ``t_s`` on this data
         clock): counted per source, and handed to the navigator while navigating (its
-        counters received / used / rejected per kind are in :meth:`navigation_status`);
-        before the first alignment there is nothing to aid."""
+        counters received / used / rejected per kind are in :meth:`navigation_status`, per
+        source in :meth:`aid_counts`); before the first alignment there is nothing to aid,
+        and a record decoded and in range is accepted as it is."""
         self.aid_received[record.source] = self.aid_received.get(record.source, 0) + 1
-        self.last_aid_t_s = record.t_s
-        if self.nav is not None:
+        if self.nav is None:
+            last = self._aid_accepted_t_s
+            self._aid_accepted_t_s = record.t_s if last is None or record.t_s > last else last
+        else:
             self.nav.aid(record)
             if self.state == DaemonState.DEGRADED:  # aiding back: not degraded any more, at once
                 self._set_state(
@@ -201,6 +232,12 @@ class Pipeline:
         self.solution = None
         self._C_nb = None
         self._fix, self._rate_rad_s = Snapshot(), None
+        if self.nav is not None:  # its counts and its last accepted record outlive it
+            self._aid_accepted_t_s = self.last_aid_t_s
+            for src, c in self.nav.source_counters().items():
+                o = self._aid_done.setdefault(src, {"used": 0, "rejected": 0})
+                o["used"] += c["used"]
+                o["rejected"] += c["rejected"]
         self.nav = None
         self.realign.stopped()
         if self._follower is not None:

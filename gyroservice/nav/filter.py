@@ -41,8 +41,9 @@ mechanisation's sums, Phi = I + F T + (F T)^2 / 2, Q_d = Q T + (F Q + Q F^T) T^2
 
 Measurements are linear in the error state: y = h(estimate) - z = H dx + noise, gated
 by the chi-square test of the innovation y^T S^-1 y (S = H P H^T + R) before use
-(Joseph form update). After each used measurement the estimate is fed back into the
-mechanisation and the error state is zeroed (:meth:`ErrorStateFilter.take_correction`).
+(Joseph form update, written in rank-m products: :meth:`ErrorStateFilter.update`). After
+each used measurement the estimate is fed back into the mechanisation and the error state
+is zeroed (:meth:`ErrorStateFilter.take_correction`).
 """
 
 from __future__ import annotations
@@ -205,8 +206,8 @@ class ErrorStateFilter:
         self._qc = np.diag(self._Qc).copy()
         self.anchor = False
         self.t_s = 0.0  # data time since the start (the bias drift's clock)
-        # (H, S, K, P) of the last innovation: its gain, while P is that P
-        self._gain: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
+        # (H, S, K, P, P H^T) of the last innovation: its gain, while P is that P
+        self._gain: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
 
     def propagate(
         self, sums: PropagationSums, v_ned_mps: np.ndarray, latitude_rad: float, height_m: float
@@ -232,12 +233,19 @@ class ErrorStateFilter:
 
     def innovation(self, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, float]:
         """(S, chi-square statistic y^T S^-1 y) of a measurement. The gain comes out of the
-        same solve and is kept for an :meth:`update` with this H and S."""
-        HP = H @ self.P
-        S = HP @ H.T + R
-        G = np.linalg.solve(S, np.concatenate([y[:, None], HP], axis=1))
-        self._gain = (H, S, G[:, 1:].T, self.P)
-        return S, float(y @ G[:, 0])
+        same inverse and is kept for an :meth:`update` with this H and S.
+
+        A measurement of one or two rows (every aid, the height hold, the swaying
+        displacement) is inverted in closed form on Python floats: numpy's per-call cost for
+        a 2 x 2 solve is most of an aiding record's update. A singular or non-finite S gives
+        a NaN statistic (the gate rejects it)."""
+        A = self.P @ H.T  # P H^T (P is symmetric): the gain's numerator, (H P)^T
+        S = H @ A + R
+        Si = _inverse(S)
+        d2 = float(y @ Si @ y) if Si is not None else float("nan")
+        K = A @ Si if Si is not None else None
+        self._gain = (H, S, K, self.P, A) if K is not None else None
+        return S, d2
 
     def update(
         self, y: np.ndarray, H: np.ndarray, R: np.ndarray, S: np.ndarray, consider: np.ndarray | None = None
@@ -245,21 +253,26 @@ class ErrorStateFilter:
         """Kalman update with innovation ``y = h(estimate) - z - H x`` already gated.
         ``consider``: states the update must not correct (a Schmidt "consider" update: their
         gain rows are zero; the Joseph form keeps P that of this suboptimal gain, so they
-        gain no information and keep their correlations honest)."""
+        gain no information and keep their correlations honest).
+
+        The Joseph form (I - K H) P (I - K H)^T + K R K^T, written out with A = P H^T and
+        S = H A + R as P - K A^T - A K^T + (K S) K^T: the same matrix for any gain K (to
+        rounding), in rank-m products instead of three N_STATES-square ones."""
         g = self._gain
-        K = (
-            g[2]
-            if g is not None and g[0] is H and g[1] is S and g[3] is self.P
-            else np.linalg.solve(S, H @ self.P).T
-        )
+        if g is not None and g[0] is H and g[1] is S and g[3] is self.P:
+            K, A = g[2], g[4]
+        else:
+            A = self.P @ H.T
+            Si = _inverse(S)
+            K = A @ (Si if Si is not None else np.linalg.inv(S))
         self._gain = None
         if consider is not None:
             K = K.copy()
             K[consider, :] = 0.0
         self.x = self.x + K @ (y - H @ self.x)
-        IKH = _EYE - K @ H
-        self.P = IKH @ self.P @ IKH.T + K @ R @ K.T
-        self.P = 0.5 * (self.P + self.P.T)
+        KAt = K @ A.T
+        P = self.P - KAt - KAt.T + (K @ S) @ K.T
+        self.P = 0.5 * (P + P.T)
 
     def take_correction(self) -> np.ndarray:
         """The error estimate to feed back; the error state restarts at zero."""
@@ -283,6 +296,27 @@ class ErrorStateFilter:
 
     def sigma(self, idx: slice | int) -> np.ndarray:
         return np.sqrt(np.maximum(np.diag(self.P)[idx], 0.0))
+
+
+def _inverse(S: np.ndarray) -> np.ndarray | None:
+    """S^-1 of an innovation covariance (symmetric), None when it is singular or not
+    finite. One and two rows in closed form on floats, more by LAPACK."""
+    m = S.shape[0]
+    if m == 1:
+        s = float(S[0, 0])
+        return np.array([[1.0 / s]]) if s != 0.0 and math.isfinite(s) else None
+    if m == 2:
+        a, b, c, d = (float(v) for v in S.ravel())
+        det = a * d - b * c
+        if det == 0.0 or not math.isfinite(det):
+            return None
+        return np.array([[d / det, -b / det], [-c / det, a / det]])
+    if not np.all(np.isfinite(S)):
+        return None
+    try:
+        return np.linalg.inv(S)
+    except np.linalg.LinAlgError:
+        return None
 
 
 def chi2_quantile(probability: float, dof: int) -> float:

@@ -18,6 +18,7 @@ epochs), or rejected as stale past ``max_aid_age_s``. Memory is O(1).
 from __future__ import annotations
 
 import logging
+import math
 from collections import deque
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Annotated
@@ -237,6 +238,12 @@ class Navigator:
             for kind, (key, _, _) in _REACQUIRE.items()
             if (n := getattr(opts, key))
         }
+        #: data time of the latest aiding record the filter used (None: none yet): what
+        #: "aiding lost" is measured from (a received but rejected record does not count)
+        self.last_accepted_t_s: float | None = None
+        #: aiding records per record source ("n2k:129026", ...): [used, rejected] (gate,
+        #: stale, or pushed out of the full queue); a kind switched off counts in neither
+        self.aid_sources: dict[str, list[int]] = {}
 
     # ------------------------------------------------------------------ inputs
     def update(self, block: ImuBlock) -> None:
@@ -324,6 +331,7 @@ class Navigator:
             old = self._queue.popleft()
             self.counters[_kind(old)].received += 1
             self.counters[_kind(old)].rejected += 1
+            self._aid_outcome(old, False)
         self._queue.append(record)
 
     def set_motion(self, verdict: BaseMotion) -> None:
@@ -372,6 +380,8 @@ class Navigator:
 
     def _propagate(self) -> None:
         m = self.mech
+        if not m.sums.dt_s > 0:  # nothing integrated since the last propagation (records in a row)
+            return
         sums = m.take_sums()
         self.kf.propagate(sums, m.v_ned_mps, m.latitude_rad, m.height_m)
         decay = np.exp(-sums.dt_s / self.options.bias_wander_time_s)
@@ -436,17 +446,32 @@ class Navigator:
             if past is None:  # older than the ring: stale
                 self.counters[kind].received += 1
                 self.counters[kind].rejected += 1
+                self._aid_outcome(record, False)
                 return
             v, lla = past
         self._propagate()
         if isinstance(record, SpeedCourse):
-            self._use(
+            used = self._use(
                 meas.speed_course(v, record, o.sog_sigma_mps, o.cog_sigma_deg * RAD_PER_DEG), record.t_s
             )
         elif isinstance(record, Position):
-            self._use(meas.position(lla, record, o.position_sigma_m), record.t_s)
+            used = self._use(meas.position(lla, record, o.position_sigma_m), record.t_s)
         else:
-            self._use(meas.water_speed(m.C_bn, v, self.current_ne_mps, record, o.stw_sigma_mps))
+            used = self._use(meas.water_speed(m.C_bn, v, self.current_ne_mps, record, o.stw_sigma_mps))
+        self._aid_outcome(record, used)
+
+    def _aid_outcome(self, record: AidingRecord, used: bool) -> None:
+        """Count an aiding record used or rejected under its source; a used one moves
+        :attr:`last_accepted_t_s`."""
+        c = self.aid_sources.get(record.source)
+        if c is None:
+            c = self.aid_sources[record.source] = [0, 0]
+        if used:
+            c[0] += 1
+            last = self.last_accepted_t_s
+            self.last_accepted_t_s = record.t_s if last is None or record.t_s > last else last
+        else:
+            c[1] += 1
 
     def _use(self, z: meas.Measurement, t_s: float | None = None, consider: np.ndarray | None = None) -> bool:
         """Gate (and re-acquire), update, feed back; count. ``t_s``: an aiding record's time."""
@@ -455,7 +480,7 @@ class Navigator:
         S, d2 = self.kf.innovation(z.y, z.H, z.R)
         c.last_chi2 = d2
         reacq = self._reacquire.get(z.kind)
-        if not np.isfinite(d2) or d2 > meas.chi2_threshold(self.options.gate_probability, len(z.y)):
+        if not math.isfinite(d2) or d2 > meas.chi2_threshold(self.options.gate_probability, len(z.y)):
             if reacq is None or t_s is None or not self._reacquired(z, reacq.rejected(t_s, z)):
                 c.rejected += 1
                 return False
@@ -476,7 +501,7 @@ class Navigator:
         c.received += 1
         S, d2 = self.kf.innovation(z.y - z.H @ self.kf.x, z.H, z.R)
         c.last_chi2 = d2
-        if not np.isfinite(d2) or d2 > meas.chi2_threshold(self.options.gate_probability, len(z.y)):
+        if not math.isfinite(d2) or d2 > meas.chi2_threshold(self.options.gate_probability, len(z.y)):
             c.rejected += 1
             return False
         self.kf.update(z.y, z.H, z.R, S, consider)
