@@ -2,8 +2,8 @@
 
     python -m benchmarks.aiding_cost [--reps 7] [--n 2000]
 
-Prints microseconds per record (median of ``--reps`` runs of ``--n`` records each, with
-the spread) for:
+Prints CPU microseconds per record (median of ``--reps`` runs of ``--n`` records each, with
+the spread; the process's CPU time, so other jobs on a shared machine count less) for:
 
 - ``dropped``: a 129026 frame the rate limit drops (``AidingFeed.frame``: the stamp, the
   limiter's dict lookup and time compare); not measured on a tree without the limit;
@@ -16,9 +16,10 @@ the spread) for:
   ``Pipeline.aid``, the navigator) at 250 Hz against the IMU data (what the flood costs per
   arrival once the limit drops most of them).
 
-Run it with another tree's interpreter for an A/B (``/work/main/.venv/bin/python -m
-benchmarks.aiding_cost`` from this directory imports that tree's package, the tree the
-interpreter was installed from). The machine is usually shared: read the spread.
+For an A/B against another tree, run it from a copy of that tree (``python -m`` puts the
+current directory first, so its ``gyroservice`` is the one imported; the limiter's row is
+left out where there is none), alternating the two. The machine is usually shared: read
+the spread.
 """
 
 from __future__ import annotations
@@ -49,13 +50,15 @@ class _Sink(FakePipe):
 
 
 def _time(fn: Callable[[int], None], n: int, reps: int) -> tuple[float, float, float]:
-    """(median, min, max) microseconds per call of ``fn(i)`` over ``reps`` runs of ``n``."""
+    """(median, min, max) CPU microseconds of this process per call of ``fn(i)`` over
+    ``reps`` runs of ``n`` (CPU time, not wall: on a shared machine the wall time of a
+    run is mostly other jobs' time slices)."""
     per = []
     for _ in range(reps):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for i in range(n):
             fn(i)
-        per.append((time.perf_counter() - t0) / n * 1e6)
+        per.append((time.process_time() - t0) / n * 1e6)
     return statistics.median(per), min(per), max(per)
 
 
@@ -99,18 +102,18 @@ def main(argv: list[str] | None = None) -> int:
     sink = _Sink(1.0)
     feed = inputs.AidingFeed(lambda: sink)
 
-    def one(src: inputs.AidingSource, i: int) -> None:
-        feed.frame(src, msgs[i & 255], "can0", t_s=1.0)
+    def one(src: inputs.AidingSource, i: int, dt_s: float) -> None:
+        feed.frame(src, msgs[i & 255], "can0", t_s=1.0 + i * dt_s)
 
     if hasattr(inputs, "RateLimiter"):
         src = inputs.n2k_source(10.0)
         for i in range(4):
             feed.frame(src, msgs[i], "can0", t_s=1.0)  # the bucket is empty now: all later ones drop
-        rows.append(("dropped", _time(lambda i: one(src, i), a.n, a.reps), ""))
+        rows.append(("dropped", _time(lambda i: one(src, i, 0.0), a.n, a.reps), ""))
         src = inputs.AidingSource("nmea2000", inputs.N2kAidingDecoder(), inputs.RateLimiter(1e12))
     else:
         src = inputs.n2k_source()
-    rows.append(("decoded", _time(lambda i: one(src, i), a.n, a.reps), ""))
+    rows.append(("decoded", _time(lambda i: one(src, i, 1.0), a.n, a.reps), ""))
 
     # -- the navigator's update per kind
     svc = aligned_service()
@@ -150,16 +153,16 @@ def main(argv: list[str] | None = None) -> int:
         spent, k = 0.0, 0
         for b in blocks:
             svc.pipeline.process(b)
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             for _ in range(5):
                 pfeed.frame(psrc, msgs[k & 255], "can0")
                 k += 1
-            spent += time.perf_counter() - t0
+            spent += time.process_time() - t0
         per.append(spent / k * 1e6)
         used = svc.pipeline.nav.counters()["speed_course"]["used"]
     rows.append(("pipeline 129026", (statistics.median(per), min(per), max(per)), f"last run: {used} used"))
 
-    print(f"aiding cost, us per record (median of {a.reps} x {a.n}; min..max); numpy {_np_version()}")
+    print(f"aiding cost, CPU us per record (median of {a.reps} x {a.n}; min..max); numpy {_np_version()}")
     for name, (med, lo, hi), note in rows:
         print(f"  {name:22s} {med:8.1f}   ({lo:.1f}..{hi:.1f})  {note}")
     return 0

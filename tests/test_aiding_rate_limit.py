@@ -130,6 +130,18 @@ def test_a_new_data_clock_starts_the_bucket_again():
     assert lim.dropped() == {"x": 1}
 
 
+def test_made_up_kinds_share_one_bucket():
+    """A port sending ever new talkers (or a bus of made-up PGNs) cannot grow the limit's
+    table without bound: past RATE_MAX_KEYS kinds the rest share one bucket."""
+    from gyroservice.aiding.inputs import RATE_MAX_KEYS
+
+    lim = RateLimiter(10.0)
+    admitted = sum(lim.admit(f"K{i:06d}", 1.0, "0183:XXX") for i in range(RATE_MAX_KEYS + 1000))
+    assert len(lim._keys) == RATE_MAX_KEYS + 1
+    assert admitted == RATE_MAX_KEYS + 3  # each known key its first; the shared bucket its burst
+    assert lim.dropped() == {"0183:XXX": 997}
+
+
 def test_a_log_the_limited_feed_wrote_replays_whole(tmp_path):
     pipe, feed, lines, src, _ = _feed(10.0)
     for i in range(2000):

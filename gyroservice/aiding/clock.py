@@ -1,7 +1,10 @@
 """The one "aiding lost" clock: data seconds since the last accepted aiding record.
 
-A record is accepted when a decoder turned it into a record and the pipeline took it
-(:attr:`Pipeline.last_aid_t_s`, data time). Before the first one the age counts from the
+A record is accepted when the navigator's filter used it (passed its gate), or, while no
+navigator runs (before the alignment, navigation off), when a decoder turned it into a
+record in range (:attr:`Pipeline.last_aid_t_s`, data time). A record the filter rejects
+(the gate, too old, pushed out of a full queue) or the rate limit drops is received, never
+accepted: SOG that is always rejected is aiding lost. Before the first one the age counts from the
 data time aiding was first awaited (the first IMU sample), so a configured aiding input that
 never sends is lost after ``[aiding] lost_after_s`` of data, as one that stopped is. A data
 clock that starts again (a new input, a replay from 0) starts the wait again.

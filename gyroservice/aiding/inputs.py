@@ -70,6 +70,10 @@ DEFAULT_MAX_RATE_HZ = 10.0
 #: 10 Hz: the data clock moves in IMU reads of up to 0.1 s, the loop adds its delays)
 RATE_BURST = 3.0
 _PDU1_PF_LIMIT = 240  # PDU format below this: the PS byte is a destination, not part of the PGN
+#: kinds and senders the limit tells apart; arrivals under further keys (a port sending
+#: garbage talkers, a bus of made-up PGNs) share one bucket, so memory stays bounded
+RATE_MAX_KEYS = 4096
+_OTHER_KEYS = ("other",)
 
 
 class RateLimiter:
@@ -83,7 +87,8 @@ class RateLimiter:
     errors (the average is no better than one of them), and a mean of courses or positions
     over a turn is not a measurement at any one time.
 
-    A data clock that goes back (a new IMU session) starts the key's bucket full again."""
+    A data clock that goes back (a new IMU session) starts the key's bucket full again. At
+    most :data:`RATE_MAX_KEYS` keys are told apart (the rest share one bucket)."""
 
     __slots__ = ("_keys", "rate_hz")
 
@@ -103,6 +108,8 @@ class RateLimiter:
         frames follow it."""
         st = self._keys.get(key)
         if st is None:
+            if len(self._keys) >= RATE_MAX_KEYS and key is not _OTHER_KEYS:
+                return self.admit(_OTHER_KEYS, t_s, label, fast_frame)
             self._keys[key] = [RATE_BURST - 1.0, t_s, 0, -1, label]
             return True
         if fast_frame >= 0 and fast_frame & 0x1F:
@@ -223,50 +230,42 @@ class AidingFeed:
         self, src: AidingSource, msg: can.Message, channel: str = "can0", t_s: float | None = None
     ) -> int:
         """One NMEA 2000 frame, stamped ``t_s`` (default: the pipeline's last sample);
-        returns the records it gave."""
-        from ..wire.candump import format_line
+        returns the records it gave. A frame the rate limit drops costs the stamp and the
+        limit's dict lookup only."""
+        pipe = self._pipeline()
+        t = self._stamp(src, pipe, t_s)
+        if t is None or not _frame_admitted(src, msg, t):
+            return 0
+        if self.log_line is not None:
+            from ..wire.candump import format_line
 
-        wall = msg.timestamp if msg.timestamp else self._wall()
-        return self._hand_on(
-            src,
-            t_s,
-            lambda t: _frame_admitted(src, msg, t),
-            lambda t: f"{t!r} {format_line(msg, channel, wall)}",
-            lambda t: src.decoder.decode(msg, t),
-        )
+            wall = msg.timestamp if msg.timestamp else self._wall()
+            self.log_line(f"{t!r} {format_line(msg, channel, wall)}")
+        return self._hand_on(src, pipe, src.decoder.decode(msg, t))
 
     def sentence(self, src: AidingSource, line: str, t_s: float | None = None) -> int:
         """One NMEA 0183 line (without CR LF), stamped as :meth:`frame`; returns the
         records it gave."""
-        return self._hand_on(
-            src,
-            t_s,
-            lambda t: _sentence_admitted(src, line, t),
-            lambda t: f"{t!r} ({self._wall():.6f}) {NMEA0183_CHANNEL} {line}",
-            lambda t: src.decoder.decode_line(line, t),
-        )
-
-    def _hand_on(
-        self,
-        src: AidingSource,
-        t_s: float | None,
-        admitted: Callable[[float], bool],
-        log_text: Callable[[float], str],
-        decode: Callable[[float], list[AidingRecord]],
-    ) -> int:
-        """Stamp (no data clock yet: counted, dropped), rate-limit, log, decode, hand the
-        records on."""
         pipe = self._pipeline()
-        t_s = pipe.last_t_s if t_s is None else t_s
-        src.arrived += 1
-        if t_s is None:
-            src.decoder.rejects[NO_IMU_TIME] += 1
-            return 0
-        if not admitted(t_s):
+        t = self._stamp(src, pipe, t_s)
+        if t is None or not _sentence_admitted(src, line, t):
             return 0
         if self.log_line is not None:
-            self.log_line(log_text(t_s))
-        records = decode(t_s)
+            self.log_line(f"{t!r} ({self._wall():.6f}) {NMEA0183_CHANNEL} {line}")
+        return self._hand_on(src, pipe, src.decoder.decode_line(line, t))
+
+    @staticmethod
+    def _stamp(src: AidingSource, pipe: AidedPipeline, t_s: float | None) -> float | None:
+        """The arrival's data time (``t_s``, or the pipeline's last sample); None before the
+        first sample (counted as ``no_imu_time``: dropped, not logged)."""
+        src.arrived += 1
+        t = pipe.last_t_s if t_s is None else t_s
+        if t is None:
+            src.decoder.rejects[NO_IMU_TIME] += 1
+        return t
+
+    @staticmethod
+    def _hand_on(src: AidingSource, pipe: AidedPipeline, records: list[AidingRecord]) -> int:
         for r in records:
             src.received[r.source] += 1
             pipe.aid(r)
