@@ -12,6 +12,8 @@ the spread; the process's CPU time, so other jobs on a shared machine count less
 - ``filter speed_course`` / ``filter position`` / ``filter water_speed``: one record
   applied by the navigator (``Navigator.aid`` at the current epoch: the measurement, the
   gate, the update, the feedback), on a navigator aligned on a still KVH 1750-class base;
+  ``... 0.3 s old``: one stamped before the epoch (a record from the queue, met with the
+  state at its own time);
 - ``pipeline 129026``: a frame through the whole live path (stamp, limit, decode,
   ``Pipeline.aid``, the navigator) at 250 Hz against the IMU data (what the flood costs per
   arrival once the limit drops most of them).
@@ -121,17 +123,21 @@ def main(argv: list[str] | None = None) -> int:
     m = nav.mech
     lat, lon = SITE.latitude_rad, SITE.longitude_rad
 
-    def kind_cost(kind: str, make: Callable[[float], object]) -> None:
+    def kind_cost(kind: str, make: Callable[[float], object], age_s: float = 0.0) -> None:
         c0 = dict(nav.counters[kind].as_dict())
-        t = m.t_epoch_s
+        t = m.t_epoch_s - age_s
         res = _time(lambda i: nav.aid(make(t)), a.n, a.reps)
         c1 = nav.counters[kind].as_dict()
         used = c1["used"] - c0["used"]
-        rows.append((f"filter {kind}", res, f"{used:.0f} of {c1['received'] - c0['received']:.0f} used"))
+        name = f"filter {kind}" + (f" {age_s:g} s old" if age_s else "")
+        rows.append((name, res, f"{used:.0f} of {c1['received'] - c0['received']:.0f} used"))
 
     kind_cost("speed_course", lambda t: SpeedCourse(t, 0.0, 0.0, "bench"))
     kind_cost("position", lambda t: Position(t, lat, lon, None, 5.0, "bench"))
     kind_cost("water_speed", lambda t: WaterSpeed(t, 0.0, "bench"))
+    # a record from the queue (applied after the window that passed its time): met with the
+    # state at its own time from the mechanisation's ring
+    kind_cost("speed_course", lambda t: SpeedCourse(t, 0.0, 0.0, "bench"), age_s=0.3)
 
     # -- the whole live path: 250 Hz of 129026 against the IMU data, per arrival
     per, used = [], 0

@@ -242,9 +242,18 @@ class ErrorStateFilter:
         A = self.P @ H.T  # P H^T (P is symmetric): the gain's numerator, (H P)^T
         S = H @ A + R
         Si = _inverse(S)
-        d2 = float(y @ Si @ y) if Si is not None else float("nan")
-        K = A @ Si if Si is not None else None
-        self._gain = (H, S, K, self.P, A) if K is not None else None
+        if Si is None:
+            self._gain = None
+            return S, float("nan")
+        if len(y) <= 2:
+            yl, sl = y.tolist(), Si.tolist()
+            d2 = sum(
+                yi * sum(sij * yj for sij, yj in zip(row, yl, strict=True))
+                for yi, row in zip(yl, sl, strict=True)
+            )
+        else:
+            d2 = float(y @ Si @ y)
+        self._gain = (H, S, A @ Si, self.P, A)
         return S, d2
 
     def update(
@@ -269,7 +278,8 @@ class ErrorStateFilter:
         if consider is not None:
             K = K.copy()
             K[consider, :] = 0.0
-        self.x = self.x + K @ (y - H @ self.x)
+        # (x is zero after every feedback: an aid's update skips H x)
+        self.x = self.x + K @ (y - H @ self.x) if self.x.any() else K @ y
         KAt = K @ A.T
         P = self.P - KAt - KAt.T + (K @ S) @ K.T
         self.P = 0.5 * (P + P.T)
@@ -306,7 +316,7 @@ def _inverse(S: np.ndarray) -> np.ndarray | None:
         s = float(S[0, 0])
         return np.array([[1.0 / s]]) if s != 0.0 and math.isfinite(s) else None
     if m == 2:
-        a, b, c, d = (float(v) for v in S.ravel())
+        (a, b), (c, d) = S.tolist()
         det = a * d - b * c
         if det == 0.0 or not math.isfinite(det):
             return None
