@@ -98,7 +98,7 @@ class NavigationOptions:
     """What a navigator run needs besides the data: the navigator's filter options
     (``[navigation.filter]``), the heading 1-sigma above which it is DEGRADED (deg,
     ``[navigation] degraded_sigma_deg``), whether aiding is configured and after how many
-    seconds of data without a record it counts as lost (``[aiding] lost_after_s``), and
+    seconds of data without an accepted record it counts as lost (``[aiding] lost_after_s``), and
     the site, sensor profile, input rate (Hz) and classifier window (samples) it runs at."""
 
     filter: NavigatorOptions
