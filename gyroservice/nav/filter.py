@@ -200,7 +200,7 @@ class ErrorStateFilter:
         if P0.shape != (N_STATES, N_STATES):
             raise ValueError(f"P0 must be {N_STATES} x {N_STATES}")
         self.P = 0.5 * (P0 + P0.T)
-        self.x = np.zeros(N_STATES)
+        self.x = self._x_zero = np.zeros(N_STATES)  # x is this object while it is zero
         self.noise = noise
         self._Qc = noise.q_continuous()
         self._qc = np.diag(self._Qc).copy()
@@ -229,7 +229,8 @@ class ErrorStateFilter:
         self.t_s += T
         P = Phi @ self.P @ Phi.T + Qd
         self.P = 0.5 * (P + P.T)
-        self.x = Phi @ self.x
+        if self.x is not self._x_zero:
+            self.x = Phi @ self.x
 
     def innovation(self, y: np.ndarray, H: np.ndarray, R: np.ndarray) -> tuple[np.ndarray, float]:
         """(S, chi-square statistic y^T S^-1 y) of a measurement. The gain comes out of the
@@ -245,12 +246,12 @@ class ErrorStateFilter:
         if Si is None:
             self._gain = None
             return S, float("nan")
-        if len(y) <= 2:
-            yl, sl = y.tolist(), Si.tolist()
-            d2 = sum(
-                yi * sum(sij * yj for sij, yj in zip(row, yl, strict=True))
-                for yi, row in zip(yl, sl, strict=True)
-            )
+        m = len(y)
+        if m == 1:
+            d2 = float(y[0]) ** 2 * float(Si[0, 0])
+        elif m == 2:
+            (y0, y1), ((s00, s01), (s10, s11)) = y.tolist(), Si.tolist()
+            d2 = y0 * (s00 * y0 + s01 * y1) + y1 * (s10 * y0 + s11 * y1)
         else:
             d2 = float(y @ Si @ y)
         self._gain = (H, S, A @ Si, self.P, A)
@@ -264,9 +265,12 @@ class ErrorStateFilter:
         gain rows are zero; the Joseph form keeps P that of this suboptimal gain, so they
         gain no information and keep their correlations honest).
 
-        The Joseph form (I - K H) P (I - K H)^T + K R K^T, written out with A = P H^T and
-        S = H A + R as P - K A^T - A K^T + (K S) K^T: the same matrix for any gain K (to
-        rounding), in rank-m products instead of three N_STATES-square ones."""
+        The Joseph form (I - K H) P (I - K H)^T + K R K^T, in rank-m products instead of
+        three N_STATES-square ones (A = P H^T, S = H A + R): written out, P - K A^T - A K^T +
+        (K S) K^T, the same matrix for any gain K (to rounding); with the optimal gain (no
+        consider set, every aiding record) that is P - A S^-1 A^T, taken as P - G G^T with
+        G = A L^-T (S = L L^T, closed form for 1-2 rows): exactly symmetric, and a third of
+        the numpy calls."""
         g = self._gain
         if g is not None and g[0] is H and g[1] is S and g[3] is self.P:
             K, A = g[2], g[4]
@@ -279,7 +283,11 @@ class ErrorStateFilter:
             K = K.copy()
             K[consider, :] = 0.0
         # (x is zero after every feedback: an aid's update skips H x)
-        self.x = self.x + K @ (y - H @ self.x) if self.x.any() else K @ y
+        self.x = K @ y if self.x is self._x_zero else self.x + K @ (y - H @ self.x)
+        G = _root_gain(A, S) if consider is None else None
+        if G is not None:
+            self.P = self.P - G @ G.T  # both exactly symmetric (numpy's G G^T is a syrk)
+            return
         KAt = K @ A.T
         P = self.P - KAt - KAt.T + (K @ S) @ K.T
         self.P = 0.5 * (P + P.T)
@@ -287,6 +295,7 @@ class ErrorStateFilter:
     def take_correction(self) -> np.ndarray:
         """The error estimate to feed back; the error state restarts at zero."""
         x, self.x = self.x, np.zeros(N_STATES)
+        self._x_zero = self.x
         return x
 
     def set_anchor(self) -> None:
@@ -327,6 +336,28 @@ def _inverse(S: np.ndarray) -> np.ndarray | None:
         return np.linalg.inv(S)
     except np.linalg.LinAlgError:
         return None
+
+
+def _root_gain(A: np.ndarray, S: np.ndarray) -> np.ndarray | None:
+    """G = A L^-T with S = L L^T (so G G^T = A S^-1 A^T) for one or two rows, in closed
+    form; None for more rows, or an S that is not positive definite to rounding."""
+    m = S.shape[0]
+    if m == 1:
+        s = float(S[0, 0])
+        return A * (1.0 / math.sqrt(s)) if s > 0.0 and math.isfinite(s) else None
+    if m != 2:
+        return None
+    (a, b), (c, d) = S.tolist()
+    b = 0.5 * (b + c)
+    if not (a > 0.0 and math.isfinite(a)):
+        return None
+    l11 = math.sqrt(a)
+    l21 = b / l11
+    q = d - l21 * l21
+    if not (q > 0.0 and math.isfinite(q)):
+        return None
+    l22 = math.sqrt(q)
+    return A @ np.array([[1.0 / l11, -l21 / (l11 * l22)], [0.0, 1.0 / l22]])
 
 
 def chi2_quantile(probability: float, dof: int) -> float:

@@ -439,8 +439,9 @@ class Navigator:
             return
         m = self.mech
         assert m.t_epoch_s is not None
+        lla: np.ndarray | None = None  # (made only for a fix)
         if record.t_s >= m.t_epoch_s:
-            v, lla = m.v_ned_mps, self._lla()
+            v = m.v_ned_mps
         else:
             past = history_at(m.history, record.t_s) if m.t_epoch_s - record.t_s <= o.max_aid_age_s else None
             if past is None:  # older than the ring: stale
@@ -455,7 +456,9 @@ class Navigator:
                 meas.speed_course(v, record, o.sog_sigma_mps, o.cog_sigma_deg * RAD_PER_DEG), record.t_s
             )
         elif isinstance(record, Position):
-            used = self._use(meas.position(lla, record, o.position_sigma_m), record.t_s)
+            used = self._use(
+                meas.position(self._lla() if lla is None else lla, record, o.position_sigma_m), record.t_s
+            )
         else:
             used = self._use(meas.water_speed(m.C_bn, v, self.current_ne_mps, record, o.stw_sigma_mps))
         self._aid_outcome(record, used)
