@@ -108,7 +108,7 @@ def main(argv: list[str] | None = None) -> int:
         feed.frame(src, msgs[i & 255], "can0", t_s=1.0 + i * dt_s)
 
     if hasattr(inputs, "RateLimiter"):
-        src = inputs.n2k_source(10.0)
+        src = inputs.n2k_source(max_rate_hz=10.0)
         for i in range(4):
             feed.frame(src, msgs[i], "can0", t_s=1.0)  # the bucket is empty now: all later ones drop
         rows.append(("dropped", _time(lambda i: one(src, i, 0.0), a.n, a.reps), ""))

@@ -38,7 +38,7 @@ def _feed(rate_hz: float = 10.0):
     pipe = FakePipe(0.0)
     lines: list[str] = []
     feed = AidingFeed(lambda: pipe, log_line=lines.append, wall_clock=lambda: 1.7e9)
-    return pipe, feed, lines, n2k_source(rate_hz), nmea0183_source(rate_hz)
+    return pipe, feed, lines, n2k_source(max_rate_hz=rate_hz), nmea0183_source(max_rate_hz=rate_hz)
 
 
 @pytest.mark.parametrize("limit_hz", [10.0, 2.5])

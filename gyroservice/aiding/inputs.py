@@ -52,7 +52,7 @@ from typing import TYPE_CHECKING, Any, Protocol
 from ..wire.nmea2000_aiding import FAST_PACKET_PGNS
 from .n2k import N2kAidingDecoder
 from .nmea0183 import Nmea0183AidingDecoder
-from .records import AidingRecord
+from .records import DEFAULT_MAX_SPEED_KN, MPS_PER_KNOT, AidingRecord
 
 if TYPE_CHECKING:
     import can
@@ -177,12 +177,19 @@ class AidingSource:
         }
 
 
-def n2k_source(max_rate_hz: float = DEFAULT_MAX_RATE_HZ) -> AidingSource:
-    return AidingSource("nmea2000", N2kAidingDecoder(), RateLimiter(max_rate_hz))
+_DEFAULT_MAX_SPEED_MPS = DEFAULT_MAX_SPEED_KN * MPS_PER_KNOT
 
 
-def nmea0183_source(max_rate_hz: float = DEFAULT_MAX_RATE_HZ) -> AidingSource:
-    return AidingSource("nmea0183", Nmea0183AidingDecoder(), RateLimiter(max_rate_hz))
+def n2k_source(
+    max_speed_mps: float = _DEFAULT_MAX_SPEED_MPS, max_rate_hz: float = DEFAULT_MAX_RATE_HZ
+) -> AidingSource:
+    return AidingSource("nmea2000", N2kAidingDecoder(max_speed_mps=max_speed_mps), RateLimiter(max_rate_hz))
+
+
+def nmea0183_source(
+    max_speed_mps: float = _DEFAULT_MAX_SPEED_MPS, max_rate_hz: float = DEFAULT_MAX_RATE_HZ
+) -> AidingSource:
+    return AidingSource("nmea0183", Nmea0183AidingDecoder(max_speed_mps), RateLimiter(max_rate_hz))
 
 
 def _frame_admitted(src: AidingSource, msg: can.Message, t_s: float) -> bool:
@@ -329,11 +336,15 @@ class ReplayedAiding:
         pipe: AidedPipeline,
         entries: Iterator[LoggedAid],
         channel: str = "can0",
+        max_speed_mps: float = _DEFAULT_MAX_SPEED_MPS,
         max_rate_hz: float = DEFAULT_MAX_RATE_HZ,
     ) -> None:
         self.pipe = pipe
         self.feed = AidingFeed(lambda: pipe)
-        self.sources = {"nmea2000": n2k_source(max_rate_hz), "nmea0183": nmea0183_source(max_rate_hz)}
+        self.sources = {
+            "nmea2000": n2k_source(max_speed_mps, max_rate_hz),
+            "nmea0183": nmea0183_source(max_speed_mps, max_rate_hz),
+        }
         self._entries = iter(entries)
         self._next: LoggedAid | None = next(self._entries, None)
         self.channel = channel

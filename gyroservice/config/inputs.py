@@ -12,6 +12,7 @@ from pydantic import (
     ConfigDict,
     Field,
     PrivateAttr,
+    ValidationError,
     ValidationInfo,
     create_model,
     field_validator,
@@ -21,6 +22,7 @@ from pydantic import (
 from ..errors import ConfigError
 from ..model_base import StrictModel as _Model
 from ..model_base import base_dir as _base_dir
+from ..model_base import refuse_control_chars
 from ..model_base import resolve_url as _resolve_url
 from ..ranges import Bounded, SampleRateHz, _num
 from ..sensor_profile import SensorProfile
@@ -146,7 +148,14 @@ class InputConfig(_Model):
             return self
         named = tuple((name, _driver_class(name).Options) for name in sorted(self.driver_tables))
         model = _tables_model(named)
-        got = model.model_validate(self.driver_tables, context=info.context)
+        try:
+            got = model.model_validate(self.driver_tables, context=info.context)
+        except ValidationError:
+            raise
+        except Exception:  # a bug in a plugin's validator: refused naming the plugin, no traceback
+            from ..drivers import options_fault
+
+            raise ValueError(options_fault(self.driver_tables, info.context)) from None
         self._options = {name: getattr(got, f"t{i}") for i, (name, _) in enumerate(named)}
         return self
 
@@ -176,6 +185,7 @@ class InputConfig(_Model):
     @field_validator("sensor")
     @classmethod
     def _sensor(cls, v: str, info: ValidationInfo) -> str:
+        refuse_control_chars(v)
         base = _base_dir(info)
         try:
             path = _find_sensor_profile(v, base)

@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 from pydantic import Field, PrivateAttr, ValidationError, ValidationInfo, field_validator, model_validator
 
+from ..aiding.records import DEFAULT_MAX_SPEED_KN, MAX_SPEED_CEILING_KN, MPS_PER_KNOT
 from ..aligners.base import aligner_class, methods
 from ..aligners.differential import DifferentialOptions as _Differential
 from ..file_rotation import SizeBudget
@@ -210,6 +211,9 @@ class Nmea2000Config(_Model):
     #: log_max_file_mb (the log grows ~110 MB a day at the default rates)
     log_max_file_mb: Annotated[float, Bounded(0.01, 4_096, "MiB")] = 64.0
     log_max_files: Annotated[int, Bounded(1, 1_000)] = 4
+    #: true: an existing log (or rotated file) gyroservice did not create is appended to and
+    #: rotated; false: such a file is refused (only files the daemon created are touched)
+    append: bool = False
     # the NAME claimed in 60928 (docs/guide/nmea2000.md): instances tell two gyros on one bus
     # apart; unique_number = None derives a stable one from /etc/machine-id. Bit widths 3, 5,
     # 4, 21, 11; manufacturer code 2047 reads as "not available"
@@ -360,6 +364,9 @@ class AidingConfig(_Model):
     #: with an aiding input enabled: no record for this long (IMU data time) is "aiding
     #: lost" (THS mode E); also counted from start-up
     lost_after_s: Annotated[float, Bounded(0.1, 86_400, "s")] = 10.0
+    #: the fastest SOG or speed through water an aiding input may report (a faster one is
+    #: refused and counted as out_of_range_sog / out_of_range_stw): a ship's, unless set
+    max_speed_kn: Annotated[float, Bounded(1, MAX_SPEED_CEILING_KN, "kn")] = DEFAULT_MAX_SPEED_KN
     #: records per second taken per kind and sender (a PGN from one source address, a
     #: talker's sentence type); more are dropped before decoding and counted (dropped_rate)
     max_rate_hz: Annotated[float, Bounded(0.1, 50.0, "Hz")] = 10.0
@@ -367,6 +374,10 @@ class AidingConfig(_Model):
     @property
     def enabled(self) -> bool:
         return self.nmea2000.enabled or self.nmea0183.enabled
+
+    @property
+    def max_speed_mps(self) -> float:
+        return self.max_speed_kn * MPS_PER_KNOT
 
 
 # --------------------------------------------------------------------------
@@ -404,6 +415,9 @@ class RecorderConfig(_Model):
     directory: str = "/var/lib/gyroservice/recordings"
     max_file_mb: Annotated[float, Bounded(0.01, 4_096, "MiB")] = 64.0
     max_files: Annotated[int, Bounded(1, 10_000)] = 16
+    #: true: recording-named files in the directory that gyroservice did not create join the
+    #: rotation (and may be deleted by it); false: the daemon refuses to start beside them
+    append: bool = False
 
     @field_validator("directory")
     @classmethod

@@ -78,6 +78,7 @@ def replay(
             pipe,
             read_aiding_log(aiding, aiding_skipped),
             channel=cfg.output.nmea2000.channel,
+            max_speed_mps=cfg.aiding.max_speed_mps,
             max_rate_hz=cfg.aiding.max_rate_hz,
         )
         pipe.replayed_aiding = aid

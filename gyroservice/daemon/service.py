@@ -59,12 +59,13 @@ from ..canbus import CanHub
 from ..config import heading_floor_warning, load_config
 from ..engine.pipeline import Pipeline
 from ..errors import EX_OK, EX_SOFTWARE, ConfigError, exit_code, refusal_code
-from ..integrity import Integrity, IntegrityRule
+from ..integrity import Integrity, IntegrityRule, heading_aiding_age_s
 from ..output.base import Output
 from . import notify
 from .aiding import AidingReaders
 from .input import InputTask
 from .outputs import Outputs, integrity_rule
+from .preflight import check_startup
 from .recorder import aiding_recorder_factory
 from .refusals import check_reload, make_pipeline
 from .status import StatusServer, start_status_server, status_dict, status_line
@@ -221,7 +222,10 @@ class GyroService:
         verdict worth telling goes to sd_notify."""
         p = self.pipeline
         age_s = self.aiding.age_s() if self.aiding is not None else None
-        if self.outputs.judge(self.integrity_rule(), p.state, p.snapshot, age_s, p.state_reason):
+        nav_s = None if p.nav is None or p.last_t_s is None else p.last_t_s - p.nav.t_start_s
+        age_s = heading_aiding_age_s(age_s, nav_s)  # on the navigator's clock, as its state is
+        stall_s = self.input.stall_s()  # time honesty: no heading as of a freeze (daemon/input.py)
+        if self.outputs.judge(self.integrity_rule(), p.state, p.snapshot, age_s, p.state_reason, stall_s):
             notify.status(self.status_line())
         self.outputs.update(p.snapshot.published())  # heading, yaw and rate only in a publishing state
 
@@ -281,6 +285,8 @@ class GyroService:
         warn = heading_floor_warning(self.cfg)
         if warn:
             log.warning(warn)
+        # the checks check-config makes, in one function
+        check_startup(self.cfg, status_path=self.options.status_path, pipeline=self.pipeline)
         if self.options.status_path:
             self._status_server = await start_status_server(
                 self.options.status_path,
@@ -357,6 +363,7 @@ class GyroService:
             new = load_config(config_path)
             check_reload(self.cfg, new, bool(self.options.status_path))
             pipe = make_pipeline(new, on_state=self._state_changed)
+            check_startup(new, status_path=None, pipeline=pipe)  # the socket stays ours
         except ConfigError as exc:
             log.error(
                 "reload refused, the running config is kept: %s", exc, extra={"event": "reload_refused"}

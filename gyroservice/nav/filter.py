@@ -248,7 +248,8 @@ class ErrorStateFilter:
             return S, float("nan")
         m = len(y)
         if m == 1:
-            d2 = float(y[0]) ** 2 * float(Si[0, 0])
+            y0 = float(y[0])
+            d2 = y0 * y0 * float(Si[0, 0])  # (a product overflows to inf, a float power raises)
         elif m == 2:
             (y0, y1), ((s00, s01), (s10, s11)) = y.tolist(), Si.tolist()
             d2 = y0 * (s00 * y0 + s01 * y1) + y1 * (s10 * y0 + s11 * y1)
