@@ -429,6 +429,9 @@ class AidingConfig(_Model):
     #: the fastest SOG or speed through water an aiding input may report (a faster one is
     #: refused and counted as out_of_range_sog / out_of_range_stw): a ship's, unless set
     max_speed_kn: Annotated[float, Bounded(1, MAX_SPEED_CEILING_KN, "kn")] = DEFAULT_MAX_SPEED_KN
+    #: records per second taken per kind and sender (a PGN from one source address, a
+    #: talker's sentence type); more are dropped before decoding and counted (dropped_rate)
+    max_rate_hz: Annotated[float, Bounded(0.1, 50.0, "Hz")] = 10.0
 
     @property
     def enabled(self) -> bool:

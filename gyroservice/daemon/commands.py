@@ -80,6 +80,7 @@ def replay(
             read_aiding_log(aiding, aiding_skipped),
             channel=cfg.output.nmea2000.channel,
             max_speed_mps=cfg.aiding.max_speed_mps,
+            max_rate_hz=cfg.aiding.max_rate_hz,
         )
         pipe.replayed_aiding = aid
     pub: Nmea2000Publisher | None = None
