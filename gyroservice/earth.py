@@ -6,6 +6,7 @@ the ellipsoid and its second-order free-air expansion in height (eq. 4-3 there).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import overload
 
@@ -29,6 +30,7 @@ __all__ = [
     "earth_rate_ned_rad_s",
     "normal_gravity_mps2",
     "radii_m",
+    "radii_m_scalar",
 ]
 
 #: WGS84 semi-minor axis, m.
@@ -93,3 +95,11 @@ def radii_m(latitude_rad: float | np.ndarray) -> tuple[float, float] | tuple[np.
     s2 = np.sin(latitude_rad) ** 2
     w = np.sqrt(1.0 - E2 * s2)
     return A_M * (1.0 - E2) / w**3, A_M / w
+
+
+def radii_m_scalar(latitude_rad: float) -> tuple[float, float]:
+    """:func:`radii_m` of one latitude (rad) on Python floats (equal to rounding): a filter
+    correction or an aid's measurement, where numpy's per-call cost is most of the work."""
+    s = math.sin(latitude_rad)
+    w = math.sqrt(1.0 - E2 * (s * s))
+    return A_M * (1.0 - E2) / (w * w * w), A_M / w

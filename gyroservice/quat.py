@@ -239,6 +239,19 @@ def quat_to_dcm_outer(q: Array) -> Array:
     return ((q[:, :, None] * q[:, None, :]).reshape(-1, 16) @ _DCM_QQ + _DCM_ONE).reshape(-1, 3, 3)
 
 
+def quat_to_dcm_scalar(w: float, x: float, y: float, z: float) -> list[list[float]]:
+    """:func:`quat_to_dcm` of one unit quaternion on Python floats, as three rows (a filter
+    correction: one matrix at a time, where numpy's per-call cost is most of the work)."""
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return [
+        [1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy)],
+        [2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx)],
+        [2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)],
+    ]
+
+
 # ---------------------------------------------------------------- rotation matrix -> quaternion
 def quat_from_dcm(C: Array) -> QuatTuple:
     """Unit quaternion (scalar first, w >= 0) of a rotation matrix, Shepperd's method (well

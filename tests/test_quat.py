@@ -99,6 +99,9 @@ def test_quaternion_to_matrix() -> None:
     ref = Rotation.from_rotvec(phi).as_matrix()
     for f in (quat.quat_to_dcm, quat.quat_to_dcm_rows, quat.quat_to_dcm_outer):
         np.testing.assert_allclose(f(q), ref, atol=1e-14, err_msg=f.__name__)
+    one = np.array([quat.quat_to_dcm_scalar(*map(float, row)) for row in q])
+    np.testing.assert_allclose(one, ref, atol=1e-14)
+    np.testing.assert_allclose(one, quat.quat_to_dcm(q), rtol=0, atol=4e-16)  # the same formulas
 
 
 def test_matrix_to_quaternion_and_log() -> None:

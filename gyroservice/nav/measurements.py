@@ -61,8 +61,7 @@ from ..aiding.records import (
     SpeedCourse,
     WaterSpeed,
 )
-from ..earth import radii_m
-from ..quat import skew
+from ..earth import radii_m_scalar
 from .filter import ANCHOR, CURRENT, N_STATES, PHI, POS, VEL
 
 KINDS = ("zupt", "sway_displacement", "height_hold", "speed_course", "position", "water_speed")
@@ -132,6 +131,24 @@ def _rows(n: int) -> np.ndarray:
     return np.zeros((n, N_STATES))
 
 
+def _fixed_rows(block: slice) -> np.ndarray:
+    """The Jacobian of a horizontal measurement of ``block``'s first two states (read-only,
+    shared: the aids' H, built once instead of per record)."""
+    H = _rows(2)
+    H[:, block.start : block.start + 2] = np.eye(2)
+    H.flags.writeable = False
+    return H
+
+
+_H_SPEED_COURSE = _fixed_rows(VEL)
+_H_POSITION = _fixed_rows(POS)
+
+
+def _fl(a: np.ndarray) -> list[float]:
+    """An estimate's entries as Python floats (flattened)."""
+    return [float(x) for x in np.ravel(a).tolist()]
+
+
 def refused(kind: str, H: np.ndarray) -> Measurement:
     """A measurement no gate passes: a NaN innovation (its chi-square is NaN) with a unit R,
     so the filter's solve stays well posed."""
@@ -143,22 +160,6 @@ def _variance(sigma: float) -> float | None:
     """sigma^2 for a sigma within [1e-6, 1e7], else None (float ``**`` would raise
     OverflowError on a huge one)."""
     return float(sigma) * float(sigma) if _SIGMA_MIN <= sigma <= _SIGMA_MAX else None
-
-
-# These take the few entries of a measurement as Python floats: numpy's isfinite / abs / all
-# on a 2- or 9-element array cost ~10 times more.
-def _finite(*arrays: np.ndarray) -> bool:
-    return all(math.isfinite(x) for a in arrays for x in np.ravel(a).tolist())
-
-
-def _within(limit: float, *arrays: np.ndarray | float) -> bool:
-    """Every entry finite and of magnitude below ``limit`` (NaN fails the comparison)."""
-    return all(abs(x) < limit for a in arrays for x in np.ravel(a).tolist())
-
-
-def _checked(z: Measurement) -> Measurement:
-    """``z``, or :func:`refused` when its innovation or noise is not finite."""
-    return z if _finite(z.y, z.R) else refused(z.kind, z.H)
 
 
 def _bad_record(record: AidingRecord) -> bool:
@@ -208,52 +209,56 @@ def height_hold(height_m: float, reference_m: float, sigma_m: float) -> Measurem
     return Measurement("height_hold", np.array([reference_m - height_m]), H, np.array([[var]]))
 
 
+# The aids (one record at a time, from outside) on Python floats and in closed form: numpy's
+# per-call cost on 2- and 3-element arrays was most of their cost.
+def _all_finite(*xs: float) -> bool:
+    return all(math.isfinite(x) for x in xs)
+
+
 def speed_course(
     v_ned_mps: np.ndarray, record: SpeedCourse, sog_sigma_mps: float, cog_sigma_rad: float
 ) -> Measurement:
     """``v_ned_mps``: the estimate at the record's time."""
-    H = _rows(2)
-    H[:, VEL.start : VEL.start + 2] = np.eye(2)
-    v_ne = np.asarray(v_ned_mps, dtype=float)[:2]
+    H = _H_SPEED_COURSE
+    vn, ve = _fl(v_ned_mps)[:2]
     along = _variance(sog_sigma_mps)
     if (
         along is None
         or _bad_record(record)
-        or not _within(_SPEED_EST_MAX_MPS, v_ne)
+        or not (abs(vn) < _SPEED_EST_MAX_MPS and abs(ve) < _SPEED_EST_MAX_MPS)
         or not 0.0 <= cog_sigma_rad <= math.pi
     ):
         return refused("speed_course", H)
-    c, s = np.cos(record.cog_rad), np.sin(record.cog_rad)
-    z = record.sog_mps * np.array([c, s])
-    across = max(along, _variance(record.sog_mps * cog_sigma_rad) or 0.0)
-    Rot = np.array([[c, -s], [s, c]])
-    return _checked(Measurement("speed_course", v_ne - z, H, Rot @ np.diag([along, across]) @ Rot.T))
+    sog = float(record.sog_mps)
+    c, s = math.cos(record.cog_rad), math.sin(record.cog_rad)
+    across = max(along, _variance(sog * cog_sigma_rad) or 0.0)
+    # R = Rot diag(along, across) Rot^T, Rot = [[c, -s], [s, c]], term by term as the products
+    ca, sa, cb, sb = c * along, s * along, c * across, s * across
+    r00, r01, r10, r11 = ca * c + sb * s, ca * s - sb * c, sa * c - cb * s, sa * s + cb * c
+    y0, y1 = vn - sog * c, ve - sog * s
+    if not _all_finite(y0, y1, r00, r01, r10, r11):
+        return refused("speed_course", H)
+    return Measurement("speed_course", np.array([y0, y1]), H, np.array([[r00, r01], [r10, r11]]))
 
 
 def position(lla_est: np.ndarray, record: Position, default_sigma_m: float) -> Measurement:
     """``lla_est``: (lat, lon rad, height m) of the estimate at the record's time."""
-    H = _rows(2)
-    H[:, POS.start : POS.start + 2] = np.eye(2)
-    lla_est = np.asarray(lla_est, dtype=float)
+    H = _H_POSITION
+    lat, lon, h = _fl(lla_est)
     var = _variance(default_sigma_m if record.horizontal_sigma_m is None else record.horizontal_sigma_m)
     if (
         var is None
         or _bad_record(record)
-        or not _within(math.pi, lla_est[0])
-        or not _within(_LENGTH_EST_MAX_M, lla_est[1:])
+        or not abs(lat) < math.pi
+        or not (abs(lon) < _LENGTH_EST_MAX_M and abs(h) < _LENGTH_EST_MAX_M)
     ):
         return refused("position", H)
-    rm, rn = radii_m(float(lla_est[0]))
-    h = float(lla_est[2])
-    y = np.array(
-        [
-            (lla_est[0] - record.latitude_rad) * (rm + h),
-            ((lla_est[1] - record.longitude_rad + np.pi) % (2 * np.pi) - np.pi)
-            * (rn + h)
-            * np.cos(lla_est[0]),
-        ]
-    )
-    return _checked(Measurement("position", y, H, np.eye(2) * var))
+    rm, rn = radii_m_scalar(lat)
+    y0 = (lat - record.latitude_rad) * (rm + h)
+    y1 = ((lon - record.longitude_rad + math.pi) % (2 * math.pi) - math.pi) * (rn + h) * math.cos(lat)
+    if not _all_finite(y0, y1):
+        return refused("position", H)
+    return Measurement("position", np.array([y0, y1]), H, np.array([[var, 0.0], [0.0, var]]))
 
 
 def water_speed(
@@ -261,24 +266,26 @@ def water_speed(
 ) -> Measurement:
     """Fore-axis speed through water of the estimate, (C_bn (v - current))_x, against the log's."""
     H = _rows(1)
-    C_bn = np.asarray(C_bn, dtype=float)
-    v = np.asarray(v_ned_mps, dtype=float)
-    current = np.asarray(current_ne_mps, dtype=float)
+    C = _fl(C_bn)
+    v, current = _fl(v_ned_mps), _fl(current_ne_mps)
     var = _variance(sigma_mps)
     if (
         var is None
         or _bad_record(record)
-        or not _within(1.0 + 1e-6, C_bn)  # a rotation's entries are within 1
-        or not _within(_SPEED_EST_MAX_MPS, v, current)
+        or not all(abs(x) < 1.0 + 1e-6 for x in C)  # a rotation's entries are within 1
+        or not all(abs(x) < _SPEED_EST_MAX_MPS for x in (*v, *current))
     ):
         return refused("water_speed", H)
-    v_rel = v - np.r_[current, 0.0]
-    H[0, VEL] = C_bn[0]
-    H[0, PHI] = C_bn[0] @ skew(v_rel)  # C_bn_est = C_bn (I - [phi x]): d(C_bn v)/d(phi) = C_bn [v x]
-    H[0, CURRENT] = -C_bn[0, :2]
-    return _checked(
-        Measurement("water_speed", np.array([C_bn[0] @ v_rel - record.stw_mps]), H, np.array([[var]]))
-    )
+    r0, r1, r2 = C[:3]  # C_bn's first row: the fore axis in NED
+    u0, u1, u2 = v[0] - current[0], v[1] - current[1], v[2]  # velocity relative to the water
+    H[0, VEL] = (r0, r1, r2)
+    # C_bn_est = C_bn (I - [phi x]): d(C_bn v)/d(phi) = C_bn [v x], its first row r [u x]
+    H[0, PHI] = (r1 * u2 - r2 * u1, r2 * u0 - r0 * u2, r0 * u1 - r1 * u0)
+    H[0, CURRENT] = (-r0, -r1)
+    y0 = r0 * u0 + r1 * u1 + r2 * u2 - record.stw_mps
+    if not math.isfinite(y0):
+        return refused("water_speed", H)
+    return Measurement("water_speed", np.array([y0]), H, np.array([[var]]))
 
 
 @dataclass(frozen=True)

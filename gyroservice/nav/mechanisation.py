@@ -38,13 +38,14 @@ coning/sculling from a stream (pyins integrates whole arrays and is the test's t
 
 from __future__ import annotations
 
+import bisect
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..attitude import euler_from_dcm_bn
-from ..earth import OMEGA_IE_RAD_S, earth_rate_ned_rad_s, normal_gravity_mps2, radii_m
+from ..earth import OMEGA_IE_RAD_S, earth_rate_ned_rad_s, normal_gravity_mps2, radii_m, radii_m_scalar
 from ..quat import (
     LEVI_CIVITA,
     cross,
@@ -54,6 +55,7 @@ from ..quat import (
     quat_left,
     quat_mul_unit_scalar,
     quat_to_dcm_outer,
+    quat_to_dcm_scalar,
     rotate_matmul,
 )
 
@@ -137,28 +139,112 @@ class SplitPass:
 
 class History:
     """The last ``size`` major epochs: time (s), NED velocity (m/s), position (lat, lon
-    rad, height m), in a fixed ring; :meth:`at` interpolates linearly."""
+    rad, height m), in a fixed ring; :meth:`at` interpolates linearly.
+
+    A filter correction (:meth:`shift`) applies to every epoch stored so far. It is summed
+    on floats and subtracted from the ring only when the ring is next written or read as a
+    whole (:meth:`settle`: once per pass instead of once per update, where rewriting the
+    ring was a tenth of an aiding record's cost); :meth:`state` subtracts it from the two
+    epochs it reads. The same numbers as subtracting each correction at once, to rounding
+    (x - (d1 + d2) instead of (x - d1) - d2)."""
 
     def __init__(self, size: int) -> None:
         self.size = max(2, int(size))
         self.t_s = np.full(self.size, -np.inf)
-        self.v_ned_mps = np.zeros((self.size, 3))
-        self.pos = np.zeros((self.size, 3))
+        self._v = np.zeros((self.size, 3))
+        self._pos = np.zeros((self.size, 3))
         self._next = 0
+        self._count = 0  # epochs written, at most size
+        self._dv = [0.0, 0.0, 0.0]  # corrections not yet subtracted from the ring
+        self._dpos = [0.0, 0.0, 0.0]
+        self._pending = False
+
+    @property
+    def v_ned_mps(self) -> np.ndarray:
+        """The stored NED velocities (m/s), corrections applied (ring order)."""
+        self.settle()
+        return self._v
+
+    @property
+    def pos(self) -> np.ndarray:
+        """The stored positions (lat, lon rad, height m), corrections applied (ring order)."""
+        self.settle()
+        return self._pos
+
+    def settle(self) -> None:
+        """Subtract the corrections summed since the last write from the whole ring."""
+        if self._pending:
+            self._v -= self._dv
+            self._pos -= self._dpos
+            self._dv = [0.0, 0.0, 0.0]
+            self._dpos = [0.0, 0.0, 0.0]
+            self._pending = False
 
     def add(self, t_s: np.ndarray, v: np.ndarray, pos: np.ndarray) -> None:
+        self.settle()  # the epochs stored so far take the corrections made before these
         n = min(len(t_s), self.size)
         a, src = self._next, len(t_s) - n
         head = min(n, self.size - a)  # up to the ring's end, then the rest from its start
-        for ring, x in ((self.t_s, t_s), (self.v_ned_mps, v), (self.pos, pos)):
+        for ring, x in ((self.t_s, t_s), (self._v, v), (self._pos, pos)):
             ring[a : a + head] = x[src : src + head]
             ring[: n - head] = x[src + head : src + n]
         self._next = (a + n) % self.size
+        self._count = min(self.size, self._count + n)
 
-    def shift(self, dv_ned_mps: np.ndarray, dpos: np.ndarray) -> None:
-        """Apply a filter correction to every stored epoch (subtracted)."""
-        self.v_ned_mps -= dv_ned_mps
-        self.pos -= dpos
+    def shift(self, dv_ned_mps: np.ndarray | list[float], dpos: np.ndarray | list[float]) -> None:
+        """Apply a filter correction to every stored epoch (subtracted): NED velocity
+        (m/s) and (lat, lon rad, height m)."""
+        (a, b, c), (d, e, f) = (
+            dv_ned_mps if isinstance(dv_ned_mps, list) else dv_ned_mps.tolist(),
+            dpos if isinstance(dpos, list) else dpos.tolist(),
+        )
+        dv, dp = self._dv, self._dpos
+        dv[0] += a
+        dv[1] += b
+        dv[2] += c
+        dp[0] += d
+        dp[1] += e
+        dp[2] += f
+        self._pending = True
+
+    def state(self, slot: int) -> tuple[list[float], list[float]]:
+        """(velocity, position) stored in ring ``slot``, corrections applied, as floats."""
+        (a, b, c), (d, e, f) = self._v[slot].tolist(), self._pos[slot].tolist()
+        if not self._pending:
+            return [a, b, c], [d, e, f]
+        dv, dp = self._dv, self._dpos
+        return [a - dv[0], b - dv[1], c - dv[2]], [d - dp[0], e - dp[1], f - dp[2]]
+
+    def lookup(self, t_s: float) -> tuple[np.ndarray, np.ndarray] | None:
+        """:meth:`at` to the bit (linear between the two stored epochs around ``t_s``, in
+        np.interp's order of operations; None outside the ring), on floats: a bisection of
+        the ring's two time-ordered runs (written in time order: the older from the slot
+        after the newest epoch to the end, the newer from the start) and the two epochs'
+        states, instead of a sort and six interpolations (most of the cost of an aiding
+        record met with the state at its own time)."""
+        t, n, count, j = self.t_s, self.size, self._count, self._next
+        if count < 2:
+            return None
+        oldest = j if count == n else 0  # ring slot of the oldest epoch
+        t_new = float(t[(j - 1) % n])
+        if not (float(t[oldest]) <= t_s <= t_new):
+            return None
+        # k: how many stored epochs are at or before t_s (a position in time order)
+        if oldest and t_s >= float(t[0]):
+            k = (n - oldest) + bisect.bisect_right(t, t_s, 0, j)
+        else:
+            k = bisect.bisect_right(t, t_s, oldest, n if oldest else count) - oldest
+        if k >= count:  # at the newest epoch
+            v, p = self.state((j - 1) % n)
+            return np.array(v), np.array(p)
+        s0, s1 = (oldest + k - 1) % n, (oldest + k) % n
+        x0 = float(t[s0])
+        step, dx = float(t[s1]) - x0, t_s - x0
+        (v0, p0), (v1, p1) = self.state(s0), self.state(s1)
+        return (
+            np.array([(b - a) / step * dx + a for a, b in zip(v0, v1, strict=True)]),
+            np.array([(b - a) / step * dx + a for a, b in zip(p0, p1, strict=True)]),
+        )
 
     def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray] | None:
         """(velocity, position) at ``t_s``; None when it is outside the ring."""
@@ -253,26 +339,28 @@ class Mechanisation:
     def correct(self, phi_ned_rad: np.ndarray, dv_ned_mps: np.ndarray, dpos_ned_m: np.ndarray) -> None:
         """Remove estimated errors: attitude error phi (C_nb_est = Exp(phi) C_nb_true),
         velocity error and position error (NED, m; estimate minus truth)."""
-        # on floats: one quaternion, twice per filter epoch (numpy's per-call cost dominates)
-        px, py, pz = (-float(x) for x in phi_ned_rad)
-        self.q_nb = np.array(
-            quat_mul_unit_scalar(quat_from_rotvec_scalar(px, py, pz), tuple(float(x) for x in self.q_nb))
-        )
-        self.C_nb = quat_to_dcm_outer(self.q_nb[None, :])[0]
+        # on floats: one quaternion and its matrix, the position, the ring's offset, at every
+        # update (numpy's per-call cost on 3- and 4-element arrays would be most of the work)
+        px, py, pz = phi_ned_rad.tolist()
+        q = quat_mul_unit_scalar(quat_from_rotvec_scalar(-px, -py, -pz), tuple(self.q_nb.tolist()))
+        self.q_nb = np.array(q)
+        self.C_nb = np.array(quat_to_dcm_scalar(*q))
         self.v_ned_mps = self.v_ned_mps - dv_ned_mps
-        dpos = self.dpos_rad(dpos_ned_m)
+        dpos = self._dpos_floats(dpos_ned_m)
         self.latitude_rad -= dpos[0]
         self.longitude_rad -= dpos[1]
         self.height_m -= dpos[2]
         self.history.shift(dv_ned_mps, dpos)
 
+    def _dpos_floats(self, dpos_ned_m: np.ndarray) -> list[float]:
+        dn, de, dd = dpos_ned_m.tolist()
+        lat, h = self.latitude_rad, self.height_m
+        rm, rn = radii_m_scalar(lat)
+        return [dn / (rm + h), de / ((rn + h) * math.cos(lat)), -dd]
+
     def dpos_rad(self, dpos_ned_m: np.ndarray) -> np.ndarray:
         """A NED position difference (m) as (dlat rad, dlon rad, dheight m) here."""
-        rm, rn = radii_m(self.latitude_rad)
-        h = self.height_m
-        return np.array(
-            [dpos_ned_m[0] / (rm + h), dpos_ned_m[1] / ((rn + h) * np.cos(self.latitude_rad)), -dpos_ned_m[2]]
-        )
+        return np.array(self._dpos_floats(np.asarray(dpos_ned_m, dtype=float)))
 
     # ------------------------------------------------------------------ input
     def integrate(

@@ -555,33 +555,10 @@ class Navigator:
 
 
 def history_at(h: History, t_s: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """(velocity, position) of the mechanisation's ring ``h`` at ``t_s``, as
-    :meth:`History.at` gives them (linear between the two stored epochs around it, to
-    rounding; None outside the ring), in a few numpy calls instead of a sort and six
-    interpolations: an aiding record from the queue is met with the state at its own time,
-    and this was a quarter of its update's cost. The ring is written in time order, so from
-    the slot after the newest epoch on it is sorted (unwritten slots, -inf, first)."""
-    t = h.t_s
-    n = len(t)
-    j = int(np.argmax(t)) + 1  # ring position of the oldest slot
-    ts = np.concatenate((t[j:], t[:j])) if j < n else t
-    first = 0 if ts[0] > -np.inf else int(np.searchsorted(ts, -np.inf, side="right"))  # first written
-    if n - first < 2 or not (ts[first] <= t_s <= ts[-1]):
-        return None
-    k = int(np.searchsorted(ts, t_s, side="right"))
-    i0, i1 = (n - 2, n - 1) if k >= n else (k - 1, k)
-    s0, s1 = (i0 + j) % n, (i1 + j) % n
-    if t_s == ts[i1]:
-        return h.v_ned_mps[s1].copy(), h.pos[s1].copy()
-    x0 = float(ts[i0])
-    step, dx = float(ts[i1]) - x0, t_s - x0
-    # on floats, in np.interp's order of operations (the same bits): slope x dx + start
-    v0, v1 = h.v_ned_mps[s0].tolist(), h.v_ned_mps[s1].tolist()
-    p0, p1 = h.pos[s0].tolist(), h.pos[s1].tolist()
-    return (
-        np.array([(b - a) / step * dx + a for a, b in zip(v0, v1, strict=True)]),
-        np.array([(b - a) / step * dx + a for a, b in zip(p0, p1, strict=True)]),
-    )
+    """(velocity, position) of the mechanisation's ring ``h`` at ``t_s``: :meth:`History.lookup`
+    (:meth:`History.at`'s numbers to the bit, at a fraction of its cost): an aiding record from
+    the queue is met with the state at its own time."""
+    return h.lookup(t_s)
 
 
 def _kind(record: AidingRecord) -> str:
