@@ -12,8 +12,8 @@ the spread; the process's CPU time, so other jobs on a shared machine count less
 - ``filter speed_course`` / ``filter position`` / ``filter water_speed``: one record
   applied by the navigator (``Navigator.aid`` at the current epoch: the measurement, the
   gate, the update, the feedback), on a navigator aligned on a still KVH 1750-class base;
-  ``... 0.3 s old``: one stamped before the epoch (a record from the queue, met with the
-  state at its own time);
+  ``... 0.3 s old`` (each kind): one stamped before the epoch (a record from the queue,
+  met with the state at its own time from the mechanisation's ring);
 - ``pipeline 129026``: a frame through the whole live path (stamp, limit, decode,
   ``Pipeline.aid``, the navigator) at 250 Hz against the IMU data (what the flood costs per
   arrival once the limit drops most of them).
@@ -131,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
         used = c1["used"] - c0["used"]
         name = f"filter {kind}" + (f" {age_s:g} s old" if age_s else "")
         rows.append((name, res, f"{used:.0f} of {c1['received'] - c0['received']:.0f} used"))
+        if used == 0:
+            raise SystemExit(f"{name}: no record used (the row would time a rejection)")
 
     kind_cost("speed_course", lambda t: SpeedCourse(t, 0.0, 0.0, "bench"))
     kind_cost("position", lambda t: Position(t, lat, lon, None, 5.0, "bench"))
@@ -138,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     # a record from the queue (applied after the window that passed its time): met with the
     # state at its own time from the mechanisation's ring
     kind_cost("speed_course", lambda t: SpeedCourse(t, 0.0, 0.0, "bench"), age_s=0.3)
+    kind_cost("position", lambda t: Position(t, lat, lon, None, 5.0, "bench"), age_s=0.3)
+    kind_cost("water_speed", lambda t: WaterSpeed(t, 0.0, "bench"), age_s=0.3)
 
     # -- the whole live path: 250 Hz of 129026 against the IMU data, per arrival
     per, used = [], 0
@@ -170,7 +174,7 @@ def main(argv: list[str] | None = None) -> int:
 
     print(f"aiding cost, CPU us per record (median of {a.reps} x {a.n}; min..max); numpy {_np_version()}")
     for name, (med, lo, hi), note in rows:
-        print(f"  {name:22s} {med:8.1f}   ({lo:.1f}..{hi:.1f})  {note}")
+        print(f"  {name:28s} {med:8.1f}   ({lo:.1f}..{hi:.1f})  {note}")
     return 0
 
 

@@ -146,7 +146,8 @@ _H_POSITION = _fixed_rows(POS)
 
 def _fl(a: np.ndarray) -> list[float]:
     """An estimate's entries as Python floats (flattened)."""
-    return [float(x) for x in np.ravel(a).tolist()]
+    x = a if isinstance(a, np.ndarray) and a.dtype == np.float64 else np.asarray(a, dtype=float)
+    return x.ravel().tolist()
 
 
 def refused(kind: str, H: np.ndarray) -> Measurement:

@@ -151,6 +151,7 @@ class History:
     def __init__(self, size: int) -> None:
         self.size = max(2, int(size))
         self.t_s = np.full(self.size, -np.inf)
+        self._t = self.t_s.tolist()  # the same times as floats (the lookup's bisection)
         self._v = np.zeros((self.size, 3))
         self._pos = np.zeros((self.size, 3))
         self._next = 0
@@ -190,6 +191,7 @@ class History:
             ring[: n - head] = x[src + head : src + n]
         self._next = (a + n) % self.size
         self._count = min(self.size, self._count + n)
+        self._t = self.t_s.tolist()
 
     def shift(self, dv_ned_mps: np.ndarray | list[float], dpos: np.ndarray | list[float]) -> None:
         """Apply a filter correction to every stored epoch (subtracted): NED velocity
@@ -222,15 +224,14 @@ class History:
         after the newest epoch to the end, the newer from the start) and the two epochs'
         states, instead of a sort and six interpolations (most of the cost of an aiding
         record met with the state at its own time)."""
-        t, n, count, j = self.t_s, self.size, self._count, self._next
+        t, n, count, j = self._t, self.size, self._count, self._next
         if count < 2:
             return None
         oldest = j if count == n else 0  # ring slot of the oldest epoch
-        t_new = float(t[(j - 1) % n])
-        if not (float(t[oldest]) <= t_s <= t_new):
+        if not (t[oldest] <= t_s <= t[(j - 1) % n]):
             return None
         # k: how many stored epochs are at or before t_s (a position in time order)
-        if oldest and t_s >= float(t[0]):
+        if oldest and t_s >= t[0]:
             k = (n - oldest) + bisect.bisect_right(t, t_s, 0, j)
         else:
             k = bisect.bisect_right(t, t_s, oldest, n if oldest else count) - oldest
@@ -238,8 +239,8 @@ class History:
             v, p = self.state((j - 1) % n)
             return np.array(v), np.array(p)
         s0, s1 = (oldest + k - 1) % n, (oldest + k) % n
-        x0 = float(t[s0])
-        step, dx = float(t[s1]) - x0, t_s - x0
+        x0 = t[s0]
+        step, dx = t[s1] - x0, t_s - x0
         (v0, p0), (v1, p1) = self.state(s0), self.state(s1)
         return (
             np.array([(b - a) / step * dx + a for a, b in zip(v0, v1, strict=True)]),
@@ -289,7 +290,7 @@ class Mechanisation:
         self.rate_hz = float(rate_hz)
         self.group_n = max(1, int(round(rate_hz / major_rate_hz)))
         self.q_nb = np.array(quat_from_dcm(np.asarray(C_bn, dtype=float).T))
-        self.C_nb = quat_to_dcm_outer(self.q_nb[None, :])[0]
+        self._C_nb: np.ndarray | None = quat_to_dcm_outer(self.q_nb[None, :])[0]
         self.v_ned_mps = np.zeros(3) if v_ned_mps is None else np.asarray(v_ned_mps, dtype=float).copy()
         self.latitude_rad, self.longitude_rad, self.height_m = (
             float(latitude_rad),
@@ -320,6 +321,18 @@ class Mechanisation:
 
     # ------------------------------------------------------------------ state
     @property
+    def C_nb(self) -> np.ndarray:
+        """The attitude body FRD -> NED, the rotation matrix of :attr:`q_nb`."""
+        C = self._C_nb
+        if C is None:
+            C = self._C_nb = np.array(quat_to_dcm_scalar(*self.q_nb.tolist()))
+        return C
+
+    @C_nb.setter
+    def C_nb(self, C_nb: np.ndarray) -> None:
+        self._C_nb = C_nb
+
+    @property
     def C_bn(self) -> np.ndarray:
         return self.C_nb.T
 
@@ -344,7 +357,7 @@ class Mechanisation:
         px, py, pz = phi_ned_rad.tolist()
         q = quat_mul_unit_scalar(quat_from_rotvec_scalar(-px, -py, -pz), tuple(self.q_nb.tolist()))
         self.q_nb = np.array(q)
-        self.C_nb = np.array(quat_to_dcm_scalar(*q))
+        self._C_nb = None  # from q_nb when next read (often one of several updates in a row)
         self.v_ned_mps = self.v_ned_mps - dv_ned_mps
         dpos = self._dpos_floats(dpos_ned_m)
         self.latitude_rad -= dpos[0]
