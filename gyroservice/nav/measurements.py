@@ -279,10 +279,12 @@ def water_speed(
         return refused("water_speed", H)
     r0, r1, r2 = C[:3]  # C_bn's first row: the fore axis in NED
     u0, u1, u2 = v[0] - current[0], v[1] - current[1], v[2]  # velocity relative to the water
-    H[0, VEL] = (r0, r1, r2)
+    row = [0.0] * N_STATES
+    row[VEL] = (r0, r1, r2)
     # C_bn_est = C_bn (I - [phi x]): d(C_bn v)/d(phi) = C_bn [v x], its first row r [u x]
-    H[0, PHI] = (r1 * u2 - r2 * u1, r2 * u0 - r0 * u2, r0 * u1 - r1 * u0)
-    H[0, CURRENT] = (-r0, -r1)
+    row[PHI] = (r1 * u2 - r2 * u1, r2 * u0 - r0 * u2, r0 * u1 - r1 * u0)
+    row[CURRENT] = (-r0, -r1)
+    H = np.array([row])
     y0 = r0 * u0 + r1 * u1 + r2 * u2 - record.stw_mps
     if not math.isfinite(y0):
         return refused("water_speed", H)
