@@ -98,8 +98,9 @@ def radii_m(latitude_rad: float | np.ndarray) -> tuple[float, float] | tuple[np.
 
 
 def radii_m_scalar(latitude_rad: float) -> tuple[float, float]:
-    """:func:`radii_m` of one latitude (rad) on Python floats (equal to rounding): a filter
-    correction or an aid's measurement, where numpy's per-call cost is most of the work."""
+    """:func:`radii_m` of one latitude (rad) on Python floats, the same operations (the same
+    bits): a filter correction or an aid's measurement, where numpy's per-call cost is most
+    of the work."""
     s = math.sin(latitude_rad)
     w = math.sqrt(1.0 - E2 * (s * s))
-    return A_M * (1.0 - E2) / (w * w * w), A_M / w
+    return A_M * (1.0 - E2) / w**3, A_M / w

@@ -233,3 +233,15 @@ def test_malformed_records(voyage):
     nav.aid(SpeedCourse(1.5, float("nan"), 0.0, "test"))
     c = nav.counters["speed_course"]
     assert (c.received, c.used, c.rejected) == (1, 0, 1)
+
+
+@pytest.mark.physics
+def test_scalar_radii_are_the_array_ones_to_the_bit():
+    """earth.radii_m_scalar (the aids' and the filter correction's) gives radii_m's numbers."""
+    from gyroservice.earth import radii_m, radii_m_scalar
+
+    lats = np.random.default_rng(8).uniform(-0.5 * np.pi, 0.5 * np.pi, 2000)
+    rm, rn = radii_m(lats)
+    got = np.array([radii_m_scalar(float(x)) for x in lats])
+    np.testing.assert_array_equal(got[:, 0], rm)
+    np.testing.assert_array_equal(got[:, 1], rn)
