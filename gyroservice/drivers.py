@@ -264,7 +264,7 @@ def _qualified_only(found: plugins.Resolved) -> dict[str, importlib.metadata.Ent
     """The qualified names of the entry points the bare name does not reach (shadowed by a
     built-in, or in conflict)."""
     hidden = [ep for eps in found.conflicts.values() for ep in eps]
-    hidden += [ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP) if _shadowed(found, ep)]
+    hidden += [ep for ep in plugins.group_entry_points(ENTRY_POINT_GROUP) if _shadowed(found, ep)]
     out: dict[str, importlib.metadata.EntryPoint] = {}
     for ep in hidden:
         q = plugins.qualified_name(ep)

@@ -30,6 +30,7 @@ from __future__ import annotations
 import importlib.metadata
 import logging
 import re
+import sys
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -39,6 +40,7 @@ __all__ = [
     "Resolved",
     "distribution_of",
     "find_qualified",
+    "group_entry_points",
     "load",
     "qualified_name",
     "resolve",
@@ -50,6 +52,29 @@ BUILTIN_DISTRIBUTION = "gyroservice"
 
 log = logging.getLogger("gyroservice.plugins")
 _reported: set[tuple[str, str, str]] = set()  # (group, name, target) already warned about
+
+#: what :func:`group_entry_points` and :func:`resolve` found, by (group, scanner, sys.path)
+_ScanKey = tuple[str, object, tuple[str, ...]]
+_scanned: dict[_ScanKey, tuple[importlib.metadata.EntryPoint, ...]] = {}
+_resolved: dict[tuple[_ScanKey, bool], Resolved] = {}
+
+
+def _scan_key(group: str) -> _ScanKey:
+    # a changed sys.path (a site directory added) or a replaced scanner (a test's
+    # monkeypatch of importlib.metadata.entry_points) is a new scan
+    return (group, importlib.metadata.entry_points, tuple(sys.path))
+
+
+def group_entry_points(group: str) -> tuple[importlib.metadata.EntryPoint, ...]:
+    """The entry points of ``group`` (nothing is imported), scanned once per process: a scan
+    reads every installed distribution's metadata, and a replay or a ``--help`` would
+    otherwise repeat it for every driver name looked up. Scanned again when ``sys.path`` or
+    ``importlib.metadata.entry_points`` has changed since."""
+    key = _scan_key(group)
+    found = _scanned.get(key)
+    if found is None:
+        found = _scanned[key] = tuple(importlib.metadata.entry_points(group=group))
+    return found
 
 
 def distribution_of(ep: importlib.metadata.EntryPoint) -> str | None:
@@ -88,7 +113,7 @@ def find_qualified(group: str, name: str) -> importlib.metadata.EntryPoint | Non
     if parts is None:
         return None
     dist, bare = parts
-    for ep in importlib.metadata.entry_points(group=group):
+    for ep in group_entry_points(group):
         if ep.name == bare and ep.dist is not None and _normalised(ep.dist.name) == dist:
             return ep
     return None
@@ -150,11 +175,25 @@ class Resolved:
 def resolve(group: str, qualified: bool = False) -> Resolved:
     """The entry points of ``group`` (nothing is imported), built-ins first: see the module
     docstring. Each ignored entry point is logged once per process. ``qualified``: the
-    group accepts qualified names (the warning says how to select an ignored one)."""
+    group accepts qualified names (the warning says how to select an ignored one). Worked
+    out once per scan (:func:`group_entry_points`); the caller must not change the result."""
+    key = (_scan_key(group), qualified)
+    out = _resolved.get(key)
+    if out is None:
+        out = _resolved[key] = _resolve(group, qualified)
+    for ign in out.ignored:
+        # once per process, counted only when it was said (not while silenced)
+        if (group, ign.name, ign.target) not in _reported and log.isEnabledFor(logging.WARNING):
+            _reported.add((group, ign.name, ign.target))
+            log.warning("%s", ign)
+    return out
+
+
+def _resolve(group: str, qualified: bool) -> Resolved:
     out = Resolved(group)
     builtin: dict[str, importlib.metadata.EntryPoint] = {}
     third: dict[str, list[importlib.metadata.EntryPoint]] = {}
-    for ep in importlib.metadata.entry_points(group=group):
+    for ep in group_entry_points(group):
         if _is_builtin(ep):
             builtin.setdefault(ep.name, ep)
             continue
@@ -165,14 +204,11 @@ def resolve(group: str, qualified: bool = False) -> Resolved:
     for name, eps in sorted(third.items()):
         if name in builtin:
             for ep in eps:
-                ign = Ignored(
-                    group, name, ep.value, distribution_of(ep), qualified_name(ep) if qualified else None
+                out.ignored.append(
+                    Ignored(
+                        group, name, ep.value, distribution_of(ep), qualified_name(ep) if qualified else None
+                    )
                 )
-                out.ignored.append(ign)
-                # once per process, counted only when it was said (not while silenced)
-                if (group, name, ep.value) not in _reported and log.isEnabledFor(logging.WARNING):
-                    _reported.add((group, name, ep.value))
-                    log.warning("%s", ign)
         elif len(eps) > 1:
             out.conflicts[name] = eps
         else:

@@ -175,12 +175,15 @@ def infer_quantum(x: np.ndarray) -> float:
     columns); it is the LSB when every value is an integer multiple of it to within
     ``QUANTUM_TOLERANCE`` of a count and the lattice is coarse (at least 1e-9 of the largest
     magnitude: a float's own resolution is not a quantum)."""
-    v = np.unique(np.asarray(x, dtype=float).ravel())
+    # sorted, not np.unique: the same differences and extremes, without unique's import of
+    # numpy.ma (20-40 ms of every replay's start-up)
+    v = np.sort(np.asarray(x, dtype=float).ravel())
     v = v[np.isfinite(v)]
-    if len(v) < 3:
-        return 0.0
     d = np.diff(v)
-    q = float(d[d > 0].min()) if np.any(d > 0) else 0.0
+    steps = d[d > 0]
+    if len(steps) < 2:  # fewer than 3 distinct values
+        return 0.0
+    q = float(steps.min())
     big = float(np.max(np.abs(v)))
     if not q > 1e-9 * max(big, 1e-300):
         return 0.0

@@ -8,9 +8,6 @@ import sys
 from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING, NoReturn
 
-import numpy as np
-
-from .. import jsonsafe
 from ..errors import UserError
 from ._common import finite_float, load_profile
 
@@ -74,6 +71,9 @@ def _offline_reader(args: argparse.Namespace) -> tuple[Callable[[str], Iterator[
 
 def cmd_align(args: argparse.Namespace) -> int:
     """Align from ``args.file`` and print the solution (text or ``--json``)."""
+    import numpy as np
+
+    from .. import jsonsafe
     from ..aligners.base import aligner_class, make_aligner
     from ..earth import Site
     from ..errors import AlignmentError

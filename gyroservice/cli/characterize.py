@@ -14,12 +14,12 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from .. import jsonsafe
 from ..errors import UserError
 from ._common import load_profile
 
 
 def cmd_characterize(args: argparse.Namespace) -> int:
+    from .. import jsonsafe
     from .._extras import require_analysis
 
     require_analysis("gyroservice characterize", "allantools", "matplotlib")

@@ -7,7 +7,6 @@ import argparse
 import sys
 from typing import Any
 
-from .. import jsonsafe
 from ._common import quiet_plugin_warnings
 
 
@@ -16,6 +15,7 @@ def cmd_drivers(args: argparse.Namespace) -> int:
     is listed with its error and makes the exit status 1; a third-party entry point that a
     built-in's name shadows is listed as ignored, with its distribution (exit status 0: the
     built-in is used, :mod:`gyroservice.plugins`)."""
+    from .. import jsonsafe
     from ..drivers import DriverInfo, ignored_drivers, installed_drivers
 
     with quiet_plugin_warnings():  # the listing names the ignored entry points itself

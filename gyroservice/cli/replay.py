@@ -7,7 +7,6 @@ import argparse
 import sys
 from typing import TYPE_CHECKING
 
-from ..jsonsafe import dumps, nonfinite_paths
 from ._common import EXIT_FAIL, EXIT_OK, EXIT_USAGE, load_config
 
 if TYPE_CHECKING:
@@ -15,6 +14,8 @@ if TYPE_CHECKING:
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
+    from ..jsonsafe import dumps, nonfinite_paths
+
     cfg, err = load_config(args.config)
     if cfg is None:
         print(err, file=sys.stderr)

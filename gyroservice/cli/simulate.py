@@ -8,19 +8,20 @@ import sys
 from collections.abc import Iterable
 from typing import TYPE_CHECKING, Any
 
-import numpy as np
-
-from .. import jsonsafe
 from ..errors import UserError
 from ._common import driver_names, finite_float, load_profile
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from ..samples import ImuBlock
     from ..sim.imu import ImuErrors, Pose
 
 
 def _simulate_blocks(args: argparse.Namespace) -> tuple[Pose, ImuErrors, float, Iterable[ImuBlock]]:
     """The pose, the errors, the rate (Hz) and the blocks the simulate flags ask for."""
+    import numpy as np
+
     from ..earth import Site
     from ..sim.imu import ImuErrors, Pose, simulate_static
     from ..sim.scenarios import paper_scenario
@@ -87,6 +88,8 @@ SIM_RATE_HZ = (1.0, 10_000.0)
 
 def _vector3(text: str, flag: str) -> np.ndarray:
     """``"x,y,z"`` (or one value for all three axes) -> a finite 3-vector."""
+    import numpy as np
+
     try:
         v = np.array([float(x) for x in text.split(",")])
     except ValueError:
@@ -101,6 +104,8 @@ def _vector3(text: str, flag: str) -> np.ndarray:
 def _real_unit_errors(args: argparse.Namespace, errors: ImuErrors) -> ImuErrors:
     """``errors`` plus what the simulate flags of a real unit ask: integer-count
     quantisation with carried remainder and bias steps."""
+    import numpy as np
+
     from ..constants import MPS2_PER_UG, RAD_PER_ARCSEC, RAD_S_PER_DPH
 
     gq, aq = args.gyro_quantum_arcsec, args.accel_quantum_ugs
@@ -129,6 +134,8 @@ def _real_unit_errors(args: argparse.Namespace, errors: ImuErrors) -> ImuErrors:
 
 def cmd_simulate(args: argparse.Namespace) -> int:
     """Simulate, and write the samples (CSV) or the wire frames of ``--format``."""
+    from .. import jsonsafe
+
     if not 0 < args.duration <= MAX_SIM_DURATION_S:
         raise UserError(f"--duration {args.duration}: must be > 0 and at most {MAX_SIM_DURATION_S:g} s")
     if args.rate is not None and not SIM_RATE_HZ[0] <= args.rate <= SIM_RATE_HZ[1]:
@@ -207,6 +214,8 @@ def _driver_options(fmt: str, pairs: list[str]) -> dict[str, Any]:
 
 def _truth(pose: Pose, args: argparse.Namespace) -> dict[str, Any]:
     """The attitude an aligner should report: for a two-position run, the final position's."""
+    import numpy as np
+
     if getattr(args, "trajectory", None) is not None:  # a swaying run: the attitude at the last sample
         from ..attitude import euler_from_dcm_bn
 
@@ -235,6 +244,17 @@ def _truth(pose: Pose, args: argparse.Namespace) -> dict[str, Any]:
     }
 
 
+def _driver_name(text: str) -> str:
+    """An argparse type: an installed driver's name. The entry points are looked up only
+    when ``simulate`` runs, not each time the parser is built (``--help``, ``replay``)."""
+    names = driver_names()
+    if text not in names:
+        raise argparse.ArgumentTypeError(
+            f"invalid choice: {text!r} (choose from {', '.join(repr(n) for n in names)})"
+        )
+    return text
+
+
 def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``simulate`` to the ``gyroservice`` parser."""
     s = sub.add_parser("simulate", help="simulate an IMU: a paper scenario or a pose, still or with --motion")
@@ -252,7 +272,11 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     s.add_argument("--rate", type=finite_float, help="Hz (default: the profile's)")
     s.add_argument("--seed", type=int, default=0)
     s.add_argument(
-        "--format", default="csv", choices=driver_names(), help="an installed driver (gyroservice drivers)"
+        "--format",
+        default="csv",
+        type=_driver_name,
+        metavar="DRIVER",
+        help="an installed driver (gyroservice drivers); default csv",
     )
     s.add_argument("--output", "-o", help="output file")
     s.add_argument("--serial", help="pyserial URL to write frames to")

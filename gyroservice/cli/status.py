@@ -6,7 +6,6 @@ import argparse
 import sys
 from typing import Any
 
-from ..jsonsafe import dumps
 from ._common import EXIT_FAIL, EXIT_OK, EXIT_USAGE, load_config
 
 DEFAULT_SOCKET = "/run/gyroservice/status.sock"
@@ -14,6 +13,7 @@ DEFAULT_SOCKET = "/run/gyroservice/status.sock"
 
 def cmd_status(args: argparse.Namespace) -> int:
     from ..daemon.status import query_status
+    from ..jsonsafe import dumps
 
     path = args.socket
     if path is None and args.config:

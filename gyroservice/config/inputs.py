@@ -37,7 +37,17 @@ if TYPE_CHECKING:  # gyroservice.drivers imports this package: imported where us
 # [input]; its [input.<driver>] tables are validated by each driver's own Options model
 # (gyroservice.drivers): no driver is named here.
 # --------------------------------------------------------------------------
+#: python-can interfaces every python-can this package accepts (>= 4.3) has built in: these
+#: names are valid without importing python-can, which takes 0.1-0.2 s (its I/O modules, asyncio,
+#: its entry points) that ``replay --out`` and ``check-config`` otherwise never need
+BUILTIN_CAN_INTERFACES = frozenset(
+    {"socketcan", "socketcand", "virtual", "slcan", "pcan", "kvaser", "serial"}
+)
+
+
 def _check_can_interface(v: str) -> str:
+    if v in BUILTIN_CAN_INTERFACES:
+        return v
     try:
         from can.interfaces import VALID_INTERFACES
     except Exception:  # pragma: no cover - python-can always installed

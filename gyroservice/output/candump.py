@@ -6,9 +6,7 @@ from __future__ import annotations
 import errno
 import os
 from collections.abc import Iterable, Iterator
-from typing import BinaryIO
-
-import can
+from typing import TYPE_CHECKING, BinaryIO
 
 from ..file_rotation import SizeBudget
 from ..safe_io import (
@@ -20,6 +18,9 @@ from ..safe_io import (
     text_lines,
 )
 from ..wire.candump import MAX_LINE_BYTES, format_data_line, format_line, parse_line
+
+if TYPE_CHECKING:
+    import can
 
 
 class CandumpWriter:

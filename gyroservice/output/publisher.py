@@ -28,12 +28,10 @@ import time
 import uuid
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import can
 import serial
 
-from ..canbus import CanHub, CanTap
 from ..file_rotation import SizeBudget
 from ..integrity import INVALID, Integrity
 from ..snapshot import Snapshot
@@ -45,6 +43,11 @@ from ..wire.nmea2000_aiding import AIDING_PGNS
 from .address import AddressClaimer, ClaimState
 from .candump import CandumpWriter
 from .n2k_management import ProductInfo, RequestResponder
+
+if TYPE_CHECKING:  # python-can is imported with the first bus (replay --out has none)
+    import can
+
+    from ..canbus import CanHub, CanTap
 
 _logger = logging.getLogger(__name__)
 
@@ -353,6 +356,8 @@ class Nmea2000Publisher:
         )
         self._tap: CanTap | None = None
         if interface is not None:
+            from ..canbus import CanHub
+
             hub = canbus if canbus is not None else CanHub()
             self._tap = hub.attach(
                 interface,
@@ -375,6 +380,8 @@ class Nmea2000Publisher:
             return True
         if self._tap.closed:
             return False
+        import can
+
         try:
             self._tap.open()
         except can.CanInterfaceNotImplementedError:
@@ -617,6 +624,8 @@ class Nmea2000Publisher:
 
     def _send(self, frame: CanFrame) -> bool:
         if self._bus is not None:
+            import can
+
             try:
                 self._bus.send(n2k.to_can_message(frame, channel=self.channel), timeout=self.send_timeout_s)
             except (can.CanError, OSError) as exc:

@@ -19,13 +19,14 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from ..canbus import CanHub
 from ..errors import GyroserviceError
 from .base import Output
 from .publisher import Nmea0183Writer, publisher_from_config
 
 if TYPE_CHECKING:
     from pydantic import BaseModel
+
+    from ..canbus import CanHub
 
 
 class OutputOptionsError(GyroserviceError, ValueError):

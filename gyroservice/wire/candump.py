@@ -17,9 +17,10 @@ canboat's tools (canboatjs) reject.
 from __future__ import annotations
 
 import re
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import can
+if TYPE_CHECKING:
+    import can
 
 #: Longest candump -L line read back: a CAN FD frame with a 15-character interface name
 #: is under 170 characters; anything much longer is not a candump line.
@@ -70,6 +71,8 @@ def format_line(msg: can.Message, channel: str, timestamp_s: float | None = None
 
 def parse_line(line: str) -> can.Message:
     """Parse one candump -L line; raises ValueError when malformed."""
+    import can  # here, not at the top: writing a candump file needs no python-can
+
     m = _LINE_RE.match(line.strip())
     if m is None:
         raise ValueError(f"not a candump -L line: {line!r}")

@@ -18,11 +18,12 @@ import functools
 import math
 import struct
 from dataclasses import dataclass
-from typing import Any, NamedTuple, TypeGuard
-
-import can
+from typing import TYPE_CHECKING, Any, NamedTuple, TypeGuard
 
 from ..state import DaemonState
+
+if TYPE_CHECKING:
+    import can
 
 # --- PGNs -------------------------------------------------------------------------------
 PGN_ISO_REQUEST = 59904
@@ -160,6 +161,8 @@ def parse_can_id(arbitration_id: int) -> CanId:
 
 def to_can_message(frame: CanFrame, timestamp: float = 0.0, channel: str | None = None) -> can.Message:
     """Wrap a frame as an extended-id ``can.Message``."""
+    import can  # here: the codec itself needs no python-can (replay --out writes a file)
+
     return can.Message(
         timestamp=timestamp,
         arbitration_id=frame.arbitration_id,
