@@ -61,19 +61,17 @@ class Snapshot:
 
     def __post_init__(self) -> None:  # never a NaN or inf on the bus or in the status: None
         isfinite = math.isfinite
-        if all(
-            v is None or isfinite(v)
-            for v in (
-                self.heading_rad,
-                self.rate_rad_s,
-                self.roll_rad,
-                self.pitch_rad,
-                self.yaw_rad,
-                self.progress_pct,
-                self.sigma_rad,
-            )
+        # the fast path, built once per published step: one test per field, no generator
+        if (
+            (self.heading_rad is None or isfinite(self.heading_rad))
+            and (self.rate_rad_s is None or isfinite(self.rate_rad_s))
+            and (self.roll_rad is None or isfinite(self.roll_rad))
+            and (self.pitch_rad is None or isfinite(self.pitch_rad))
+            and (self.yaw_rad is None or isfinite(self.yaw_rad))
+            and (self.progress_pct is None or isfinite(self.progress_pct))
+            and (self.sigma_rad is None or isfinite(self.sigma_rad))
         ):
-            return  # (the fast path: built once per published step)
+            return
         for name in _FLOAT_FIELDS:
             v = getattr(self, name)
             if v is not None and not isfinite(v):

@@ -104,6 +104,10 @@ def replay(
         pub.update(snapshot.published(), rule.judge(snapshot.state, snapshot.heading_rad, snapshot.sigma_rad))
         pub.poll(now)
 
+    def wanted(t_s: float) -> bool:  # a step whose poll could send something
+        assert pub is not None
+        return t_s + dt >= pub.idle_until_s()
+
     def after_chunk() -> None:
         if pub is not None and pipe.last_t_s is not None:
             on_step(pipe.last_t_s, pipe.snapshot)
@@ -115,7 +119,7 @@ def replay(
         if pipe.driver.kind == "can":
             _replay_can(pipe, _candump_messages(log_path, counts), pub is not None, after_chunk, aid)
         else:
-            _replay_stream(pipe, log_path, chunk, on_step if pub is not None else None, aid)
+            _replay_stream(pipe, log_path, chunk, on_step if pub is not None else None, aid, wanted)
         if aid is not None:
             aid.deliver_rest()
     finally:
@@ -174,9 +178,10 @@ def _replay_stream(
     chunk: int,
     on_step: Callable[[float, Snapshot], None] | None,
     aid: ReplayedAiding | None = None,
+    wanted: Callable[[float], bool] | None = None,
 ) -> None:
     """Feed a raw byte log ``chunk`` bytes at a time; with ``on_step`` (publishing) in
-    steps of REPLAY_STEP_S of data, each followed by ``on_step``. With ``aid`` the
+    steps of REPLAY_STEP_S of data, each followed by ``on_step`` (those ``wanted`` takes). With ``aid`` the
     blocks are cut after the sample each aiding entry arrived at, and the entry is
     handed on there (as live: between two reads)."""
     from ..safe_io import open_regular
@@ -199,6 +204,6 @@ def _replay_stream(
                 if on_step is None:
                     pipe.process(piece)
                 else:
-                    pipe.process_stepped(piece, step, on_step)
+                    pipe.process_stepped(piece, step, on_step, wanted)
                 if aid is not None:
                     aid.deliver_due()

@@ -278,7 +278,13 @@ class Pipeline:
         s = np.add.reduce(g if m == len(block) else g[valid], axis=0)
         return self._rate_of_turn(C_nb, s.tolist(), m)
 
-    def process_stepped(self, block: ImuBlock, step: int, on_step: Callable[[float, Snapshot], None]) -> int:
+    def process_stepped(
+        self,
+        block: ImuBlock,
+        step: int,
+        on_step: Callable[[float, Snapshot], None],
+        wanted: Callable[[float], bool] | None = None,
+    ) -> int:
         """``process(block)`` in one go, then ``on_step(t_s, snapshot)`` for every piece of
         ``step`` samples (pieces counted from the first sample of the stream, the last one
         cut at the block's end), with what ``process`` and ``snapshot`` would have given had
@@ -286,7 +292,10 @@ class Pipeline:
         ``snapshot`` the state after it, its ``rate_rad_s`` the piece's mean rate of turn
         (the heading's rate from the gyro, with the attitude known at its start, or just found in it). For
         ``replay``: the publisher runs on the data clock without per-step
-        pipeline work (tests/test_replay_stepping.py checks the output byte for byte)."""
+        pipeline work (tests/test_replay_stepping.py checks the output byte for byte).
+        ``wanted(t_s)``: whether ``on_step`` wants the piece ending at ``t_s`` (replay's
+        publisher has nothing due for half of them); the others are neither built nor
+        handed over."""
         n = len(block)
         if n == 0:
             return 0
@@ -314,7 +323,9 @@ class Pipeline:
             counts = np.add.reduceat(v.astype(np.int64), starts)
         t_end = block.t_s[np.asarray(ends) - 1].tolist()
         count_list, sum_list = counts.tolist(), sums.tolist()
-        j, before, rate = 0, timeline[0][1], None
+        j, rate = 0, None
+        before_C, before_publishes = timeline[0][1].C_nb, timeline[0][1].publishes_heading
+        last = len(ends) - 1
         for p, e in enumerate(ends):
             while j + 1 < len(timeline) and timeline[j + 1][0] <= a0 + e:
                 j += 1
@@ -338,23 +349,29 @@ class Pipeline:
                 )
             # the attitude known at the piece's start; for the piece that gave the first
             # heading, the one just found (as process does)
-            C = before.C_nb if before.publishes_heading else C_after if publishes else None
+            C = before_C if before_publishes else C_after if publishes else None
+            before_C, before_publishes = C_after, publishes
+            handed = wanted is None or wanted(t_end[p])
+            if not handed and p != last:  # the last piece's rate is the pipeline's from here on
+                continue
             rate = None if C is None else self._rate_of_turn(C, sum_list[p], count_list[p])
-            after = Snapshot(
-                at.state,
-                heading,
-                rate,
-                roll,
-                pitch,
-                yaw,
-                at.progress_pct,
-                at.sigma_rad,
-                C_after,
-                at.navigating,
-                at.method_used,
-            )
-            on_step(t_end[p], after)
-            before = after
+            if handed:
+                on_step(
+                    t_end[p],
+                    Snapshot(
+                        at.state,
+                        heading,
+                        rate,
+                        roll,
+                        pitch,
+                        yaw,
+                        at.progress_pct,
+                        at.sigma_rad,
+                        C_after,
+                        at.navigating,
+                        at.method_used,
+                    ),
+                )
         self._rate_rad_s = rate
         return n
 

@@ -3,6 +3,7 @@ tolerant reader. The line format itself is :mod:`gyroservice.wire.candump`."""
 
 from __future__ import annotations
 
+import binascii
 import errno
 import os
 from collections.abc import Iterable, Iterator
@@ -17,7 +18,7 @@ from ..safe_io import (
     open_append_regular,
     text_lines,
 )
-from ..wire.candump import MAX_LINE_BYTES, format_data_line, format_line, parse_line
+from ..wire.candump import CAN_EFF_MASK, MAX_LINE_BYTES, format_line, format_timestamp, parse_line
 
 if TYPE_CHECKING:
     import can
@@ -67,17 +68,54 @@ class CandumpWriter:
         self._fh: BinaryIO = self._open()
         self._size = os.fstat(self._fh.fileno()).st_size
         self.lines_written = 0
+        # the parts of a data line that repeat: "(time) channel " for the last time written
+        # (a poll's frames share it) and "ID#" per arbitration id (a node sends a handful)
+        self._prefix_t_s: float | None = None
+        self._prefix = b""
+        self._ident: dict[int, bytes] = {}
 
     def write(self, msg: can.Message, timestamp_s: float | None = None) -> str:
         """Write ``msg`` (time ``timestamp_s``, default ``msg.timestamp``); returns the line."""
         return self._put(format_line(msg, self.channel, timestamp_s) + "\n")
 
     def write_data(self, arbitration_id: int, data: bytes, timestamp_s: float) -> str:
-        """Write an extended-id data frame; returns the line."""
-        return self._put(format_data_line(arbitration_id, data, self.channel, timestamp_s) + "\n")
+        """Write an extended-id data frame; returns the line
+        (:func:`~gyroservice.wire.candump.format_data_line` and a newline)."""
+        raw = self._data_line(arbitration_id, data, timestamp_s)
+        self._put_raw(raw)
+        return raw.decode("ascii")
+
+    def write_data_frames(self, frames: Iterable[tuple[int, bytes, float]]) -> int:
+        """Write extended-id data frames, each ``(arbitration id, payload, time s)``, as
+        :meth:`write_data` would one by one (the same bytes, the same rotation), in one write
+        to the file when there is no budget to rotate within; the number of lines."""
+        if self.budget is not None:  # a rotation may fall between two lines
+            n = 0
+            for arbitration_id, data, timestamp_s in frames:
+                self._put_raw(self._data_line(arbitration_id, data, timestamp_s))
+                n += 1
+            return n
+        lines = [self._data_line(i, d, t) for i, d, t in frames]
+        if lines:
+            self._put_raw(b"".join(lines), len(lines))
+        return len(lines)
+
+    def _data_line(self, arbitration_id: int, data: bytes, timestamp_s: float) -> bytes:
+        if timestamp_s != self._prefix_t_s:
+            self._prefix = f"{format_timestamp(timestamp_s)} {self.channel} ".encode("ascii", "replace")
+            self._prefix_t_s = timestamp_s
+        ident = self._ident.get(arbitration_id)
+        if ident is None:
+            if len(self._ident) >= 256:  # not a node's handful: stay bounded
+                self._ident.clear()
+            ident = self._ident[arbitration_id] = b"%08X#" % (arbitration_id & CAN_EFF_MASK)
+        return self._prefix + ident + binascii.b2a_hex(data).upper() + b"\n"
 
     def _put(self, line: str) -> str:
-        raw = line.encode("ascii", "replace")
+        self._put_raw(line.encode("ascii", "replace"))
+        return line
+
+    def _put_raw(self, raw: bytes, lines: int = 1) -> None:
         if self._fh.closed:  # a rotation could not open the next file: try again (OSError if not)
             self._fh = self._open()
             self._size = os.fstat(self._fh.fileno()).st_size
@@ -87,8 +125,7 @@ class CandumpWriter:
         self._size += len(raw)
         if self.autoflush:
             self._fh.flush()
-        self.lines_written += 1
-        return line
+        self.lines_written += lines
 
     def flush(self) -> None:
         if not self._fh.closed:

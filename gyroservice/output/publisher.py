@@ -464,11 +464,12 @@ class Nmea2000Publisher:
 
     def _update_idle_until(self) -> None:
         self._idle_until_s = -math.inf
-        if self._bus is None and self.interface is None and self._started and self.claimer.can_send:
-            nexts = [p.next_s for p in self._sched.values()]
-            due = [t for t in nexts if t is not None]
-            if len(due) == len(nexts):
-                self._idle_until_s = min(due) - _EPS_S
+        if self._tap is None and self._started and self.claimer.can_send:  # no bus (interface None)
+            s = self._sched
+            fix, att = s["fix"].next_s, s["attitude"].next_s
+            status, beat = s["status"].next_s, s["heartbeat"].next_s
+            if fix is not None and att is not None and status is not None and beat is not None:
+                self._idle_until_s = min(fix, att, status, beat) - _EPS_S
 
     def next_due_s(self) -> float | None:
         """Monotonic time of the next scheduled send (127250/127251, 127257, status,
@@ -495,7 +496,8 @@ class Nmea2000Publisher:
         sent_before = self.frames_sent
         if not self._started:
             self.start(now_s)
-        self._receive(now_s)
+        if self._tap is not None:  # nothing to receive without a bus
+            self._receive(now_s)
         self.claimer.poll(now_s)
         self._gate.tick(now_s)
         if self.claimer.can_send:
@@ -561,7 +563,9 @@ class Nmea2000Publisher:
 
     def _due_frames(self, now_s: float) -> list[CanFrame]:
         fix, gate, sa, pri = self._fix, self._gate, self.claimer.address, self.priorities
-        heading_ok, data_ok = gate.heading_ok(now_s), gate.data_ok(now_s)
+        fresh = gate.fresh(now_s)  # gate.heading_ok and gate.data_ok, the freshness taken once
+        heading_ok = fresh and gate.integrity.heading_out
+        data_ok = fresh and gate.state is not DaemonState.FAULT
         frames: list[CanFrame] = []
         if self._sched["fix"].due(now_s):
             self._sid = n2k.next_sid(self._sid)
@@ -590,7 +594,6 @@ class Nmea2000Publisher:
                 )
             )
         if self._sched["status"].due(now_s):
-            fresh = gate.fresh(now_s)
             frames.append(
                 n2k.encode_gyro_status(
                     gate.state if fresh else None,
@@ -619,6 +622,17 @@ class Nmea2000Publisher:
         return frames
 
     def _send_all(self, frames: list[CanFrame]) -> None:
+        if self._tap is None:  # no bus (replay --out): every frame is sent to the log alone
+            self.frames_sent += len(frames)
+            if self._log is not None and frames:
+                clock = self._wall_clock
+                lines = [(f.arbitration_id, f.data, clock()) for f in frames]
+                try:
+                    self._log.write_data_frames(lines)
+                    self.log_errors.ok()
+                except OSError:  # frame by frame, each failure counted as a lone frame's would be
+                    self._log_lines(lines)
+            return
         for frame in frames:
             self._send(frame)
 
@@ -637,12 +651,17 @@ class Nmea2000Publisher:
             return False
         self.frames_sent += 1
         if self._log is not None:
+            self._log_lines([(frame.arbitration_id, frame.data, self._wall_clock())])
+        return True
+
+    def _log_lines(self, lines: list[tuple[int, bytes, float]]) -> None:
+        assert self._log is not None
+        for arbitration_id, data, timestamp_s in lines:
             try:
-                self._log.write_data(frame.arbitration_id, frame.data, self._wall_clock())
+                self._log.write_data(arbitration_id, data, timestamp_s)
                 self.log_errors.ok()
             except OSError as exc:
                 self.log_errors.fail(exc)
-        return True
 
 
 class Nmea0183Writer:
