@@ -60,6 +60,7 @@ def test_one_module_per_command():
         "replay",
         "status",
         "characterize",
+        "mounting-estimate",
     ]
     for module, name in zip(COMMANDS, names, strict=True):
         assert module.__name__ == "gyroservice.cli." + name.replace("-", "_")

@@ -1,5 +1,5 @@
 """The other config tables (``[site]``, ``[alignment]``, ``[stationarity]``, ``[output.*]``,
-``[aiding]``, ``[navigation]``, ``[status]``, ``[recorder]``, ``[logging]``) and the root :class:`Config`."""
+``[aiding]``, ``[navigation]``, ``[mounting]``, ``[status]``, ``[recorder]``, ``[logging]``) and the root :class:`Config`."""
 
 from __future__ import annotations
 
@@ -394,6 +394,23 @@ class NavigationConfig(_Model):
     filter: NavigatorOptions = Field(default_factory=NavigatorOptions)
 
 
+# --------------------------------------------------------------------------
+# [mounting] (docs/guide/mounting.md)
+# --------------------------------------------------------------------------
+LeverArmComponent = Annotated[float, Bounded(-500, 500, "m")]
+
+
+class MountingConfig(_Model):
+    """The IMU's attitude on the vessel (deg: roll, then pitch, then heading, about the
+    vessel's axes; gyroservice.engine.mounting) and the lever arm from the IMU to the
+    output reference point (m, vessel FRD). All zero: the outputs are the IMU's."""
+
+    roll_deg: Annotated[float, Bounded(-180, 180, "deg")] = 0.0
+    pitch_deg: Annotated[float, Bounded(-90, 90, "deg")] = 0.0
+    heading_deg: Annotated[float, Bounded(-360, 360, "deg")] = 0.0
+    lever_arm_m: tuple[LeverArmComponent, LeverArmComponent, LeverArmComponent] = (0.0, 0.0, 0.0)
+
+
 class StatusConfig(_Model):
     socket: str = "/run/gyroservice/status.sock"
 
@@ -443,6 +460,7 @@ class Config(_Model):
     output: OutputConfig = Field(default_factory=OutputConfig)
     aiding: AidingConfig = Field(default_factory=AidingConfig)
     navigation: NavigationConfig = Field(default_factory=NavigationConfig)
+    mounting: MountingConfig = Field(default_factory=MountingConfig)
     status: StatusConfig = Field(default_factory=StatusConfig)
     recorder: RecorderConfig = Field(default_factory=RecorderConfig)
     logging: LoggingConfig = Field(default_factory=LoggingConfig)

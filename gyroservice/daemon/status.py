@@ -417,6 +417,8 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
         "bias_steps": p.bias_steps.status(),
         "aiding": _aiding_status(src),
         "navigation": p.navigation_status(),
+        # the angles above are the vessel's ([mounting]); its offsets and reference point
+        "mounting": p.mounting_status(),
         "restarts": getattr(p, "restarts", 0),
         "last_restart_reason": getattr(p, "last_restart_reason", None),
         "connected": link.connected,

@@ -4,7 +4,7 @@ the tests) and read by :class:`~gyroservice.engine.pipeline.Pipeline`.
 
 The engine never imports the configuration package: :meth:`EngineOptions.from_config`
 reads the validated sections by attribute (the daemon's ``[site]``, ``[input]``,
-``[stationarity]``, ``[alignment]``, ``[navigation]`` and ``[aiding]`` models), so the
+``[stationarity]``, ``[alignment]``, ``[navigation]``, ``[aiding]`` and ``[mounting]`` models), so the
 mapping from settings to engine options is written here once and the rest of the engine
 sees numbers, names and option models only. The input's driver is not an option: the
 daemon and ``replay`` make it (it reads the ``[input.<driver>]`` table) and hand it in.
@@ -17,6 +17,7 @@ from typing import Any
 
 from ..earth import Site
 from ..nav import NavigatorOptions
+from .mounting import Mounting
 
 
 @dataclass(frozen=True)
@@ -49,11 +50,13 @@ class EngineOptions:
     #: aiding ([aiding]): configured, and lost after this much data (s) without a record
     aiding_expected: bool = False
     lost_after_s: float = 10.0
+    #: the IMU's mounting on the vessel ([mounting]): offsets and lever arm
+    mounting: Mounting = field(default_factory=Mounting)
 
     @classmethod
     def from_config(cls, cfg: Any) -> EngineOptions:
         """The engine's options from a validated configuration (``gyroservice.config.load_config``)."""
-        inp, st, al, nv = cfg.input, cfg.stationarity, cfg.alignment, cfg.navigation
+        inp, st, al, nv, mo = cfg.input, cfg.stationarity, cfg.alignment, cfg.navigation, cfg.mounting
         return cls(
             rate_hz=float(inp.rate_hz),
             site=Site.from_deg(cfg.site.latitude_deg, cfg.site.longitude_deg, cfg.site.height_m),
@@ -71,4 +74,5 @@ class EngineOptions:
             degraded_sigma_deg=float(nv.degraded_sigma_deg),
             aiding_expected=bool(cfg.aiding.enabled),
             lost_after_s=float(cfg.aiding.lost_after_s),
+            mounting=Mounting.from_deg(mo.roll_deg, mo.pitch_deg, mo.heading_deg, mo.lever_arm_m),
         )

@@ -35,6 +35,7 @@ from ..snapshot import Snapshot
 from ..state import BaseMotion, DaemonState
 from ..stationarity import MotionEvent, StationarityMonitor, swaying_refusal
 from .follow import AttitudeFollower, angles
+from .mounting import Mounting
 from .navigation import NavigationMode, NavigationOptions
 from .options import EngineOptions
 from .realignment import REFINE_HOLD_S, Realignment, RealignMode
@@ -109,6 +110,11 @@ class Pipeline:
         self._pending: list[ImuBlock] = []
         self._pending_n = 0
         self._w_ie_n = [float(v) for v in self.site.earth_rate_ned_rad_s]  # Earth rate in NED, rad/s
+        # the IMU's mounting on the vessel: every snapshot handed out is the vessel's
+        # (gyroservice.engine.mounting); inside, the engine works in the IMU's axes
+        self.mounting: Mounting = o.mounting
+        self._C_vb: list[list[float]] | None = self.mounting.C_bv.T.tolist() if self.mounting.configured else None
+        self._w_nv_v_rad_s: list[float] | None = None  # the vessel's last mean rate relative to NED
         # process_stepped: (samples_in at which it holds, Snapshot) after every judged window
         self._timeline: list[tuple[int, Snapshot]] | None = None
         self.aid_received: dict[str, int] = {}  # aiding records per source (see aid)
@@ -292,7 +298,7 @@ class Pipeline:
             return 0
         step = max(1, int(step))
         a0 = self.samples_in
-        timeline = [(a0, self.snapshot)]
+        timeline = [(a0, self._imu_snapshot())]
         self._timeline = timeline
         ends = list(range(step - a0 % step, n, step)) + [n]
         self._followed = {}
@@ -353,7 +359,7 @@ class Pipeline:
                 at.navigating,
                 at.method_used,
             )
-            on_step(t_end[p], after)
+            on_step(t_end[p], after if self._C_vb is None else self.mounting.vessel_snapshot(after))
             before = after
         self._rate_rad_s = rate
         return n
@@ -370,9 +376,12 @@ class Pipeline:
         roll_dot sin(pitch): small, but on a rolling, pitched hull the heading's rate is what
         an autopilot or a rate-of-turn indicator reads. Within 0.1 deg of +-90 deg pitch
         (heading undefined) the rate about NED down stands in. Plain floats, the same for
-        ``process`` and ``process_stepped``."""
+        ``process`` and ``process_stepped``. With a mounting that rotates, the vessel's
+        rate of turn: the body rate in vessel axes, C_v^n for C_b^n."""
         if not count:
             return None
+        if self._C_vb is not None:
+            return self._vessel_rate_of_turn(C_nb, gyro_sum_rad_s, count)
         (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = C_nb.tolist()
         wn, we, wd = self._w_ie_n
         s0, s1, s2 = gyro_sum_rad_s
@@ -385,11 +394,33 @@ class Pipeline:
             return c20 * p + c21 * q + c22 * r
         return (q * c21 + r * c22) / level
 
+    def _vessel_rate_of_turn(self, C_nb: np.ndarray, gyro_sum_rad_s: list[float], count: int) -> float | None:
+        """``_rate_of_turn`` of the vessel: the IMU's mean rate relative to NED (Earth rate
+        removed in IMU axes) turned into vessel axes, with C_v^n = C_b^n C_v^b; the vessel's
+        rate is kept for the reference point's velocity."""
+        w_ie_b = np.asarray(C_nb).T @ np.asarray(self._w_ie_n)
+        w_b = np.asarray(gyro_sum_rad_s) / count - w_ie_b
+        C_vb = np.asarray(self._C_vb)
+        p, q, r = (C_vb.T @ w_b).tolist()
+        self._w_nv_v_rad_s = [p, q, r]
+        c20, c21, c22 = (np.asarray(C_nb) @ C_vb)[2].tolist()
+        level = c21 * c21 + c22 * c22
+        if level < 3e-6:
+            return c20 * p + c21 * q + c22 * r
+        return (q * c21 + r * c22) / level
+
     @property
     def snapshot(self) -> Snapshot:
         """The one view of the solution as of the last sample read (state, progress, the
         published angles, sigma and rate of turn, ``C_nb``, the method): what the outputs,
-        the status and the recorder read (``.published()`` for what may go out)."""
+        the status and the recorder read (``.published()`` for what may go out). The
+        vessel's (``[mounting]``: gyroservice.engine.mounting), at its reference point."""
+        snap = self._imu_snapshot()
+        return snap if self._C_vb is None else self.mounting.vessel_snapshot(snap)
+
+    def _imu_snapshot(self) -> Snapshot:
+        """``snapshot`` in the IMU's axes (the rate of turn the vessel's): what the engine
+        carries inside (process_stepped's timeline)."""
         f = self._fix
         return Snapshot(
             self.state,
@@ -567,7 +598,7 @@ class Pipeline:
     def _mark(self, samples_in: int) -> None:
         """process_stepped: the state from sample count ``samples_in`` on is the current one."""
         if self._timeline is not None:
-            self._timeline.append((samples_in, self.snapshot))
+            self._timeline.append((samples_in, self._imu_snapshot()))
 
     def _stationary(self, run: ImuBlock, windows: int, base: int) -> int:
         """``windows`` consecutive stationary windows (``run``, ``window_n`` samples each;
@@ -682,6 +713,25 @@ class Pipeline:
             extra={"event": "navigating", "heading_sigma_deg": math.degrees(s.heading_sigma_rad)},
         )
         self._mark(count)
+
+    def mounting_status(self) -> dict[str, Any]:
+        """The ``mounting`` block of the status JSON: the offsets (deg), the lever arm (m,
+        vessel FRD) and, navigating, the reference point's velocity (NED, m/s)."""
+        mo = self.mounting
+        out: dict[str, Any] = {
+            "roll_deg": math.degrees(mo.roll_rad),
+            "pitch_deg": math.degrees(mo.pitch_rad),
+            "heading_deg": math.degrees(mo.heading_rad),
+            "lever_arm_m": list(mo.lever_arm_v_m),
+            "reference_velocity_ned_mps": None,
+        }
+        C_vn, w = self.snapshot.C_nb, self._w_nv_v_rad_s
+        if self.nav is not None and C_vn is not None:
+            v = np.asarray(self.nav.snapshot.velocity_ned_mps, dtype=float)
+            if w is not None:
+                v = mo.reference_velocity_ned_mps(v, C_vn, np.asarray(w))
+            out["reference_velocity_ned_mps"] = [round(float(c), 4) for c in v]
+        return out
 
     def navigation_status(self) -> dict[str, Any]:
         """The ``navigation`` block of the status JSON."""
