@@ -12,10 +12,32 @@ import sys
 from collections.abc import Sequence
 
 from ..errors import EX_BROKEN_PIPE, UserError, exit_code
-from . import align, bench, characterize, check_config, drivers, mounting_estimate, replay, run, simulate, status
+from . import (
+    align,
+    bench,
+    characterize,
+    check_config,
+    drivers,
+    mounting_estimate,
+    replay,
+    run,
+    simulate,
+    status,
+)
 
 #: the commands in the order ``gyroservice --help`` lists them
-COMMANDS = (simulate, align, drivers, bench, run, check_config, replay, status, characterize, mounting_estimate)
+COMMANDS = (
+    simulate,
+    align,
+    drivers,
+    bench,
+    run,
+    check_config,
+    replay,
+    status,
+    characterize,
+    mounting_estimate,
+)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -9,7 +9,7 @@ import argparse
 import math
 import sys
 from collections.abc import Iterator
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from ._common import EXIT_CONFIG, EXIT_FAIL, EXIT_OK, load_config
 
@@ -19,20 +19,22 @@ if TYPE_CHECKING:
     from ..config import Config
 
 
-def _specific_force(cfg: Config, raw: str, start_s: float, duration_s: float | None) -> np.ndarray:
+def _specific_force(
+    cfg: Config, rate_hz: float, raw: str, start_s: float, duration_s: float | None
+) -> np.ndarray:
     """The valid samples' specific force (m/s^2, IMU FRD) of ``raw`` from ``start_s`` s after
     its first sample, for ``duration_s`` s (None: to the end), through the config's driver."""
     import numpy as np
 
     from ..drivers import make_driver
 
-    driver = make_driver(cfg.input.driver, float(cfg.input.rate_hz), cfg.input.driver_options)
+    driver: Any = make_driver(cfg.input.driver, rate_hz, cfg.input.driver_options)
 
-    def blocks() -> Iterator[object]:
+    def blocks() -> Iterator[Any]:
         if driver.kind == "can":
             from ..output.candump import CandumpReader
 
-            batch: list[object] = []
+            batch: list[Any] = []
             for msg in CandumpReader(raw):
                 batch.append(msg)
                 if len(batch) >= 4096:
@@ -50,7 +52,7 @@ def _specific_force(cfg: Config, raw: str, start_s: float, duration_s: float | N
     pieces: list[np.ndarray] = []
     t0: float | None = None
     for block in blocks():
-        t, f, ok = block.t_s, block.accel_mps2, block.valid  # type: ignore[attr-defined]
+        t, f, ok = block.t_s, block.accel_mps2, block.valid
         if not len(t):
             continue
         if t0 is None:
@@ -70,9 +72,13 @@ def cmd_mounting_estimate(args: argparse.Namespace) -> int:
         return EXIT_CONFIG
     from ..engine.mounting import estimate_tilt
 
+    if cfg.input.rate_hz is None:  # neither [input] nor the sensor profile gives it
+        print("gyroservice mounting-estimate: error: input.rate_hz: needed for the window", file=sys.stderr)
+        return EXIT_CONFIG
+    rate_hz = float(cfg.input.rate_hz)
     try:
-        f = _specific_force(cfg, args.raw, args.start, args.duration)
-        est = estimate_tilt(f, float(cfg.input.rate_hz))
+        f = _specific_force(cfg, rate_hz, args.raw, args.start, args.duration)
+        est = estimate_tilt(f, rate_hz)
     except (OSError, ValueError) as exc:
         print(f"gyroservice mounting-estimate: error: {args.raw}: {exc}", file=sys.stderr)
         return EXIT_FAIL
@@ -96,7 +102,7 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
     """Add ``mounting-estimate`` to the ``gyroservice`` parser."""
     p = sub.add_parser(
         "mounting-estimate",
-        help="roll and pitch mounting offsets from a recording of a level ship (the [mounting] lines to paste)",
+        help="roll and pitch mounting offsets from a recording of a level ship ([mounting] lines to paste)",
     )
     p.add_argument("raw", help="raw capture (.bin bytes for serial drivers, candump -L .log for CAN drivers)")
     p.add_argument("--config", "-c", required=True)

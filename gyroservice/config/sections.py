@@ -1,5 +1,6 @@
 """The other config tables (``[site]``, ``[alignment]``, ``[stationarity]``, ``[output.*]``,
-``[aiding]``, ``[navigation]``, ``[mounting]``, ``[status]``, ``[recorder]``, ``[logging]``) and the root :class:`Config`."""
+``[aiding]``, ``[navigation]``, ``[mounting]``, ``[status]``, ``[recorder]``, ``[logging]``)
+and the root :class:`Config`."""
 
 from __future__ import annotations
 

@@ -113,7 +113,9 @@ class Pipeline:
         # the IMU's mounting on the vessel: every snapshot handed out is the vessel's
         # (gyroservice.engine.mounting); inside, the engine works in the IMU's axes
         self.mounting: Mounting = o.mounting
-        self._C_vb: list[list[float]] | None = self.mounting.C_bv.T.tolist() if self.mounting.configured else None
+        self._C_vb: list[list[float]] | None = (
+            self.mounting.C_bv.T.tolist() if self.mounting.configured else None
+        )
         self._w_nv_v_rad_s: list[float] | None = None  # the vessel's last mean rate relative to NED
         # process_stepped: (samples_in at which it holds, Snapshot) after every judged window
         self._timeline: list[tuple[int, Snapshot]] | None = None
