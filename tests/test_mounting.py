@@ -221,6 +221,9 @@ def test_vessel_rate_of_turn_and_reference_point_velocity(mounted_run):
     got = np.asarray(st["reference_velocity_ned_mps"])
     assert np.linalg.norm(truth) > 0.05  # the point 5 m forward, 2 m up moves
     assert np.allclose(got, truth, atol=0.01), (got, truth)
+    # where the point is: off by at most the heading's error on the arm (3 sigma of it)
+    atol = np.linalg.norm(r) * 3 * pipe.snapshot.sigma_rad + 1e-3
+    assert np.allclose(st["reference_offset_ned_m"], hull[1].apply(r), atol=atol)
 
 
 @pytest.mark.physics

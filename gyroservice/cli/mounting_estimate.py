@@ -79,8 +79,9 @@ def cmd_mounting_estimate(args: argparse.Namespace) -> int:
     try:
         f = _specific_force(cfg, rate_hz, args.raw, args.start, args.duration)
         est = estimate_tilt(f, rate_hz)
-    except (OSError, ValueError) as exc:
-        print(f"gyroservice mounting-estimate: error: {args.raw}: {exc}", file=sys.stderr)
+    except (OSError, ValueError) as exc:  # an OSError names the file already
+        what = exc if isinstance(exc, OSError) else f"{args.raw}: {exc}"
+        print(f"gyroservice mounting-estimate: error: {what}", file=sys.stderr)
         return EXIT_FAIL
     roll, pitch = math.degrees(est.roll_rad), math.degrees(est.pitch_rad)
     sr, sp = math.degrees(est.roll_sigma_rad), math.degrees(est.pitch_sigma_rad)

@@ -718,16 +718,20 @@ class Pipeline:
 
     def mounting_status(self) -> dict[str, Any]:
         """The ``mounting`` block of the status JSON: the offsets (deg), the lever arm (m,
-        vessel FRD) and, navigating, the reference point's velocity (NED, m/s)."""
+        vessel FRD), where the reference point is from the IMU (NED, m: C_v^n r) and,
+        navigating, its velocity (NED, m/s: the IMU's + C_v^n (w_v x r))."""
         mo = self.mounting
         out: dict[str, Any] = {
             "roll_deg": math.degrees(mo.roll_rad),
             "pitch_deg": math.degrees(mo.pitch_rad),
             "heading_deg": math.degrees(mo.heading_rad),
             "lever_arm_m": list(mo.lever_arm_v_m),
+            "reference_offset_ned_m": None,
             "reference_velocity_ned_mps": None,
         }
         C_vn, w = self.snapshot.C_nb, self._w_nv_v_rad_s
+        if C_vn is not None:
+            out["reference_offset_ned_m"] = [round(float(c), 4) for c in mo.reference_offset_ned_m(C_vn)]
         if self.nav is not None and C_vn is not None:
             v = np.asarray(self.nav.snapshot.velocity_ned_mps, dtype=float)
             if w is not None:
