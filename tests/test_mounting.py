@@ -312,3 +312,92 @@ def test_mounting_estimate_refuses_a_bad_config_with_78(tmp_path, capsys):
     good = _config(tmp_path / "good")
     assert main(["mounting-estimate", str(raw), "--config", str(good)]) == 1  # no samples: says so
     assert "at least" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------ replay
+def test_replay_with_a_mounting_equals_the_step_by_step_loop_and_is_the_vessels(low_noise_dir):
+    """``replay`` hands out ``process_stepped``'s snapshots, the daemon ``Pipeline.snapshot``:
+    with a mounting both are the vessel's, byte for byte the same NMEA 2000 on a swaying
+    capture whose attitude the follower carries between solves; and not the IMU's bytes."""
+    from gyroservice.daemon.commands import REPLAY_STEP_S, replay
+    from gyroservice.drivers import make_driver
+    from gyroservice.earth import Site
+    from gyroservice.integrity import IntegrityRule
+    from gyroservice.output.candump import CandumpReader
+    from gyroservice.output.publisher import Nmea2000Publisher
+    from gyroservice.sim import ImuErrors
+    from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
+    from gyroservice.wire import nmea2000 as n2k
+
+    d, rate = low_noise_dir, 200.0
+
+    def cfg_for(name, extra):
+        path = write_config(
+            d / name,
+            driver="kvh1750",
+            url=str(d / "cap.bin"),
+            transport="file",
+            rate_hz=rate,
+            channel="can0",
+            duration_s=30.0,
+            sensor=str(d / "lownoise.toml"),
+            level="WARNING",
+            extra="\n[stationarity]\nmax_rate_dps = 20.0\nmax_vibration_mg = 300.0\n"
+            "\n[navigation]\nenabled = false\n" + extra,
+        )
+        path.write_text(path.read_text().replace('method = "differential"', 'method = "sway"'))
+        return load_config(path)
+
+    cfg = cfg_for("mounted", _mounting_toml(lever=(0, 0, 0)))
+    traj = Trajectory(Site.from_deg(45.0, 7.0, 100.0), 0.01, -0.02, math.radians(30.0), named_motion("quay"))
+    err = ImuErrors.from_profile(cfg.sensor_profile, None)
+    b = ImuBlock.concat(list(simulate_trajectory(traj, err, rate, 60.0, seed=4)))
+    (d / "cap.bin").write_bytes(make_driver("kvh1750", rate, {}).encode(b))
+
+    pipe = Pipeline(EngineOptions.from_config(cfg), driver=make_driver("kvh1750", rate, {}))
+    clock = [0.0]
+    n = cfg.output.nmea2000
+    pub = Nmea2000Publisher(
+        n.channel,
+        None,
+        n.bitrate,
+        source_address=n.source_address,
+        priorities=n.priorities.model_dump(),
+        log=d / "ref.log",
+        wall_clock=lambda: clock[0],
+    )
+    block = pipe.driver.feed((d / "cap.bin").read_bytes())
+    step = int(round(rate * REPLAY_STEP_S))
+    rule = IntegrityRule(math.radians(cfg.navigation.degraded_sigma_deg), cfg.aiding.lost_after_s)
+    for k in range(0, len(block), step):
+        pipe.process(block.select(slice(k, k + step)))
+        clock[0] = now = pipe.last_t_s + 1.0 / rate
+        snap = pipe.snapshot
+        pub.update(snap.published(), rule.judge(snap.state, snap.heading_rad, snap.sigma_rad))
+        pub.poll(now)
+    pub.close()
+    replay(cfg, str(d / "cap.bin"), out=str(d / "out.log"), chunk=36 * 1000 + 7)
+    replay(cfg_for("plain", ""), str(d / "cap.bin"), out=str(d / "imu.log"), chunk=36 * 1000 + 7)
+    got, want = (d / "out.log").read_text(), (d / "ref.log").read_text()
+    assert len(want.splitlines()) > 500
+    assert got == want
+
+    def last_heading_deg(log):
+        frames = [
+            m for m in CandumpReader(str(log)) if (m.arbitration_id >> 8) & 0x1FFFF == n2k.PGN_VESSEL_HEADING
+        ]
+        raw = int.from_bytes(frames[-1].data[1:3], "little")
+        return math.degrees(raw * n2k.HEADING_LSB_RAD)
+
+    # the capture is the box's motion: the vessel is the box turned back by the mounting
+    (roll, pitch, yaw), _ = traj.euler_rad(np.array([b.t_s[-1]]))
+    box_true = Rotation.from_euler("ZYX", [yaw[0], pitch[0], roll[0]])
+    vessel_true = box_true * MOUNT.inv()  # C_v^n = C_b^n C_v^b
+    expected_diff = _wrap_deg(
+        math.degrees(vessel_true.as_euler("ZYX")[0]) - math.degrees(box_true.as_euler("ZYX")[0])
+    )
+    vessel, box = last_heading_deg(d / "out.log"), last_heading_deg(d / "imu.log")
+    assert abs(_wrap_deg(box - math.degrees(yaw[0]))) < 1.0
+    assert abs(expected_diff + 10.0) < 0.5  # about the heading offset, the tilt's share small
+    # the same solution under both: they differ by the mounting only (127250's LSB 0.006 deg)
+    assert abs(_wrap_deg(vessel - box) - expected_diff) < 0.02
