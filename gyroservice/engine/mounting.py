@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -72,14 +73,19 @@ class Mounting:
         """Whether there is anything to apply: offsets or a lever arm."""
         return self.rotates or any(self.lever_arm_v_m)
 
+    @cached_property
+    def C_vb(self) -> np.ndarray:
+        """C_v^b: vessel coordinates to IMU body coordinates, (3, 3) (C_b^v transposed)."""
+        return dcm_bn_from_euler(self.roll_rad, self.pitch_rad, self.heading_rad)
+
     @property
     def C_bv(self) -> np.ndarray:
         """C_b^v: IMU body coordinates to vessel coordinates, (3, 3)."""
-        return dcm_bn_from_euler(self.roll_rad, self.pitch_rad, self.heading_rad).T
+        return self.C_vb.T
 
     def vessel_C_nb(self, C_nb: np.ndarray) -> np.ndarray:
         """C_v^n (vessel to NED) from the IMU's C_b^n: C_b^n C_v^b."""
-        return np.asarray(C_nb) @ dcm_bn_from_euler(self.roll_rad, self.pitch_rad, self.heading_rad)
+        return np.asarray(C_nb) @ self.C_vb
 
     def vessel_rate_v(self, w_b: np.ndarray) -> np.ndarray:
         """A body rate (rad/s) of the IMU in vessel axes: C_b^v w_b."""

@@ -400,16 +400,27 @@ class Pipeline:
         """``_rate_of_turn`` of the vessel: the IMU's mean rate relative to NED (Earth rate
         removed in IMU axes) turned into vessel axes, with C_v^n = C_b^n C_v^b; the vessel's
         rate is kept for the reference point's velocity."""
-        w_ie_b = np.asarray(C_nb).T @ np.asarray(self._w_ie_n)
-        w_b = np.asarray(gyro_sum_rad_s) / count - w_ie_b
-        C_vb = np.asarray(self._C_vb)
-        p, q, r = (C_vb.T @ w_b).tolist()
+        (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = C_nb.tolist()
+        wn, we, wd = self._w_ie_n
+        s0, s1, s2 = gyro_sum_rad_s
+        # the IMU's mean rate relative to NED (gyro minus C_nb^T w_ie^n), then w_v = C_b^v w_b
+        wx = s0 / count - (c00 * wn + c10 * we + c20 * wd)
+        wy = s1 / count - (c01 * wn + c11 * we + c21 * wd)
+        wz = s2 / count - (c02 * wn + c12 * we + c22 * wd)
+        assert self._C_vb is not None
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = self._C_vb  # C_v^b
+        p = a00 * wx + a10 * wy + a20 * wz
+        q = a01 * wx + a11 * wy + a21 * wz
+        r = a02 * wx + a12 * wy + a22 * wz
         self._w_nv_v_rad_s = [p, q, r]
-        c20, c21, c22 = (np.asarray(C_nb) @ C_vb)[2].tolist()
-        level = c21 * c21 + c22 * c22
+        # the last row of C_v^n = C_b^n C_v^b
+        v20 = c20 * a00 + c21 * a10 + c22 * a20
+        v21 = c20 * a01 + c21 * a11 + c22 * a21
+        v22 = c20 * a02 + c21 * a12 + c22 * a22
+        level = v21 * v21 + v22 * v22
         if level < 3e-6:
-            return c20 * p + c21 * q + c22 * r
-        return (q * c21 + r * c22) / level
+            return v20 * p + v21 * q + v22 * r
+        return (q * v21 + r * v22) / level
 
     @property
     def snapshot(self) -> Snapshot:
