@@ -21,6 +21,7 @@ from . import (
     check_config,
     drivers,
     install_systemd,
+    mounting_estimate,
     replay,
     run,
     simulate,
@@ -28,7 +29,19 @@ from . import (
 )
 
 #: the commands in the order ``gyroservice --help`` lists them
-COMMANDS = (simulate, align, drivers, bench, run, check_config, replay, status, characterize, install_systemd)
+COMMANDS = (
+    simulate,
+    align,
+    drivers,
+    bench,
+    run,
+    check_config,
+    replay,
+    status,
+    characterize,
+    mounting_estimate,
+    install_systemd,
+)
 
 
 def version() -> str:
