@@ -243,6 +243,30 @@ def test_check_startup_names_a_foreign_rotated_file(tmp_path):
     assert (tmp_path / "n2k.log.2").read_bytes() == FOREIGN
 
 
+def test_check_startup_refuses_a_foreign_file_as_the_nmea0183_file_output(tmp_path):
+    """``[output.nmea0183] url = "file:PATH"`` naming a file gyroservice did not create is a
+    start-up refusal naming the key, the file left intact; a file the output created itself
+    is taken (a restart appends to its own file)."""
+    from gyroservice.config import load_config
+    from gyroservice.daemon.preflight import check_startup
+    from gyroservice.output.nmea0183_net import FileSink
+    from tests.test_config import BASE, to_toml, with_
+
+    out = tmp_path / "heading.nmea"
+    out.write_bytes(FOREIGN)
+    d = with_(BASE, "status.socket", str(tmp_path / "s.sock"))
+    d = with_(with_(d, "output.nmea0183.enabled", True), "output.nmea0183.url", f"file:{out}")
+    (tmp_path / "gs.toml").write_text(to_toml(d))
+    with pytest.raises(ConfigError) as ei:
+        check_startup(load_config(tmp_path / "gs.toml"))
+    assert [k for k, _ in ei.value.problems] == ["output.nmea0183.url"]
+    assert str(out) in ei.value.problems[0][1]
+    assert out.read_bytes() == FOREIGN
+    out.unlink()
+    FileSink(out).close()  # created (and marked) by the output itself
+    check_startup(load_config(tmp_path / "gs.toml"))
+
+
 # ---------------------------------------------------------------- the recorder
 FOREIGN_NAME = "raw-20200101T000000.000000Z.bin"
 

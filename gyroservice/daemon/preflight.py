@@ -18,6 +18,7 @@ backoff).
 
 from __future__ import annotations
 
+import errno
 from collections.abc import Callable
 from typing import Any
 
@@ -25,7 +26,8 @@ from ..config._base import _format
 from ..engine.pipeline import Pipeline
 from ..errors import ConfigError, UnsafeStatusPath
 from ..output.candump import check_rotation_set
-from ..safe_io import UnsafeFileError
+from ..output.nmea0183_net import parse_url
+from ..safe_io import NOT_CREATED_HERE, UnsafeFileError, created_here
 from .recorder import foreign_recordings
 from .refusals import make_pipeline
 from .status import check_status_socket
@@ -49,6 +51,9 @@ def check_startup(
     n2k = cfg.output.nmea2000
     if n2k.enabled and n2k.log and not n2k.append:
         checks.append(("output.nmea2000.log", lambda: check_rotation_set(n2k.log, n2k.log_max_files)))
+    o183 = cfg.output.nmea0183
+    if o183.enabled and o183.url:
+        checks.append(("output.nmea0183.url", lambda: _check_file_output(o183.url)))
     rec = cfg.recorder
     if rec.enabled and not rec.append:
         checks.append(("recorder.directory", lambda: _check_recordings(rec.directory)))
@@ -61,6 +66,13 @@ def check_startup(
     if problems:
         source = getattr(cfg, "_source", None)
         raise ConfigError(_format(source, problems), problems, source)
+
+
+def _check_file_output(url: str) -> None:
+    """A ``file:`` output never appends to a file gyroservice did not create."""
+    parsed = parse_url(url)
+    if parsed is not None and parsed.scheme == "file" and created_here(parsed.path) is False:
+        raise UnsafeFileError(parsed.path, NOT_CREATED_HERE, errno.EEXIST)
 
 
 def _check_recordings(directory: str) -> None:
