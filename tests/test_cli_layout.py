@@ -60,6 +60,8 @@ def test_one_module_per_command():
         "replay",
         "status",
         "characterize",
+        "mounting-estimate",
+        "install-systemd",
     ]
     for module, name in zip(COMMANDS, names, strict=True):
         assert module.__name__ == "gyroservice.cli." + name.replace("-", "_")

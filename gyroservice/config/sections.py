@@ -1,5 +1,6 @@
 """The other config tables (``[site]``, ``[alignment]``, ``[stationarity]``, ``[output.*]``,
-``[aiding]``, ``[navigation]``, ``[status]``, ``[recorder]``, ``[logging]``) and the root :class:`Config`."""
+``[aiding]``, ``[navigation]``, ``[mounting]``, ``[status]``, ``[recorder]``, ``[logging]``)
+and the root :class:`Config`."""
 
 from __future__ import annotations
 
@@ -15,14 +16,18 @@ from ..aligners.differential import DifferentialOptions as _Differential
 from ..file_rotation import SizeBudget
 from ..model_base import StrictModel as _Model
 from ..model_base import check_files as _check_files
+from ..model_base import refuse_control_chars
 from ..model_base import resolve_path as _resolve_path
 from ..model_base import resolve_url as _resolve_url
 from ..nav.navigator import NavigatorOptions
+from ..output.nmea0183_net import TCP_CLIENT_BUFFER_BYTES, TCP_MAX_CLIENTS, NetUrl, parse_url
 from ..output.registry import plugin_options
 from ..ranges import Bounded, _num
 from ..safe_io import UnsafeFileError, check_append_target
 from ..sensor_profile import SensorProfile
+from ..wire.iec61162_450 import check_source
 from ..wire.nmea0183 import cycle_bits
+from ..wire.nmea2000 import DEFAULT_MANUFACTURER_CODE, MANUFACTURER_CODE_MAX
 from ._base import POLAR_LIMIT_DEG, Baudrate
 from .inputs import CanInterface, InputConfig
 
@@ -221,7 +226,7 @@ class Nmea2000Config(_Model):
     device_instance_upper: Annotated[int, Bounded(0, 31)] = 0
     system_instance: Annotated[int, Bounded(0, 15)] = 0
     unique_number: Annotated[int, Bounded(0, 2**21 - 1)] | None = None
-    manufacturer_code: Annotated[int, Bounded(0, 2046)] = 999
+    manufacturer_code: Annotated[int, Bounded(0, MANUFACTURER_CODE_MAX)] = DEFAULT_MANUFACTURER_CODE
 
     @field_validator("bitrate")
     @classmethod
@@ -247,12 +252,24 @@ class Nmea2000Config(_Model):
         return p
 
 
+#: the pyserial URL handlers (serial.serial_for_url); any other scheme is refused
+PYSERIAL_SCHEMES = ("socket", "rfc2217", "loop", "spy", "hwgrep", "alt", "cp2110")
+
+
 class Nmea0183Config(_Model):
     enabled: bool = False
     url: str | None = None
     baudrate: Baudrate = 4800
     rate_hz: Annotated[float, Bounded(1, 20, "Hz")] = 5.0  # IEC 61162-1: heading at 1..20 Hz
     talker: str = "HE"
+    # udp:// and tcp:// only (gyroservice/output/nmea0183_net.py)
+    iec61162_450: bool = False
+    source: str | None = None  # TAG block s:, None = talker + "0001"
+    line_count: bool = False
+    broadcast: bool = False
+    multicast_ttl: Annotated[int, Bounded(0, 255, "hops")] = 1
+    max_clients: Annotated[int, Bounded(1, 256, "clients")] = TCP_MAX_CLIENTS
+    client_buffer_bytes: Annotated[int, Bounded(1_024, 16 * 1024 * 1024, "bytes")] = TCP_CLIENT_BUFFER_BYTES
 
     @model_validator(mode="before")
     @classmethod
@@ -271,8 +288,38 @@ class Nmea0183Config(_Model):
             raise ValueError(f"must be two upper-case letters, e.g. 'HE' (got {v!r})")
         return v
 
+    @field_validator("source")
+    @classmethod
+    def _source(cls, v: str | None) -> str | None:
+        return None if v is None else check_source(v)
+
+    @property
+    def net(self) -> NetUrl | None:
+        """The parsed ``udp://`` / ``tcp://`` / ``file:`` URL (None: a serial port)."""
+        return None if self.url is None else parse_url(self.url)
+
+    @property
+    def port_summary(self) -> str:
+        """The port in a few words (check-config's summary)."""
+        net = self.net
+        if net is None:
+            return f"{self.url} @ {self.baudrate} baud"
+        if net.scheme == "udp":
+            framing = f", IEC 61162-450 s:{self.tag_source}" if self.iec61162_450 else ""
+            return f"{net} (UDP{framing})"
+        if net.scheme == "tcp":
+            return f"{net} (TCP server, up to {self.max_clients} clients)"
+        return str(net)
+
+    @property
+    def tag_source(self) -> str:
+        """The IEC 61162-450 TAG block's ``s:``."""
+        return self.source or f"{self.talker}0001"
+
     @model_validator(mode="after")
     def _fits_the_line(self) -> Nmea0183Config:
+        if self.net is not None:
+            return self  # no serial line: baudrate does not apply
         bits = cycle_bits(self.talker)
         if self.rate_hz * bits > self.baudrate:
             raise ValueError(
@@ -285,6 +332,22 @@ class Nmea0183Config(_Model):
     @field_validator("url")
     @classmethod
     def _url(cls, v: str | None, info: ValidationInfo) -> str | None:
+        if v is None:
+            return None
+        net = parse_url(refuse_control_chars(v))  # ValueError: a malformed udp/tcp/file URL
+        if net is not None and net.scheme == "file":
+            p = _resolve_path(net.path, info)
+            if _check_files(info):
+                try:
+                    check_append_target(p)
+                except UnsafeFileError as e:
+                    raise ValueError(str(e)) from None
+            return f"file:{p}"
+        if net is None and "://" in v and v.split("://", 1)[0].lower() not in PYSERIAL_SCHEMES:
+            raise ValueError(
+                f"{v!r}: unknown URL scheme; use a serial device, udp://HOST:PORT, tcp://[HOST]:PORT, "
+                f"file:PATH or a pyserial URL ({', '.join(s + '://' for s in PYSERIAL_SCHEMES)})"
+            )
         return _resolve_url(v, info)
 
     @model_validator(mode="after")
@@ -367,6 +430,9 @@ class AidingConfig(_Model):
     #: the fastest SOG or speed through water an aiding input may report (a faster one is
     #: refused and counted as out_of_range_sog / out_of_range_stw): a ship's, unless set
     max_speed_kn: Annotated[float, Bounded(1, MAX_SPEED_CEILING_KN, "kn")] = DEFAULT_MAX_SPEED_KN
+    #: records per second taken per kind and sender (a PGN from one source address, a
+    #: talker's sentence type); more are dropped before decoding and counted (dropped_rate)
+    max_rate_hz: Annotated[float, Bounded(0.1, 50.0, "Hz")] = 10.0
 
     @property
     def enabled(self) -> bool:
@@ -392,6 +458,23 @@ class NavigationConfig(_Model):
     #: dynamic limit
     degraded_sigma_deg: Annotated[float, Bounded(0.001, 180, "deg")] = 0.5
     filter: NavigatorOptions = Field(default_factory=NavigatorOptions)
+
+
+# --------------------------------------------------------------------------
+# [mounting] (docs/guide/mounting.md)
+# --------------------------------------------------------------------------
+LeverArmComponent = Annotated[float, Bounded(-500, 500, "m")]
+
+
+class MountingConfig(_Model):
+    """The IMU's attitude on the vessel (deg: roll, then pitch, then heading, about the
+    vessel's axes; gyroservice.engine.mounting) and the lever arm from the IMU to the
+    output reference point (m, vessel FRD). All zero: the outputs are the IMU's."""
+
+    roll_deg: Annotated[float, Bounded(-180, 180, "deg")] = 0.0
+    pitch_deg: Annotated[float, Bounded(-90, 90, "deg")] = 0.0
+    heading_deg: Annotated[float, Bounded(-360, 360, "deg")] = 0.0
+    lever_arm_m: tuple[LeverArmComponent, LeverArmComponent, LeverArmComponent] = (0.0, 0.0, 0.0)
 
 
 class StatusConfig(_Model):
@@ -443,6 +526,7 @@ class Config(_Model):
     output: OutputConfig = Field(default_factory=OutputConfig)
     aiding: AidingConfig = Field(default_factory=AidingConfig)
     navigation: NavigationConfig = Field(default_factory=NavigationConfig)
+    mounting: MountingConfig = Field(default_factory=MountingConfig)
     status: StatusConfig = Field(default_factory=StatusConfig)
     recorder: RecorderConfig = Field(default_factory=RecorderConfig)
     logging: LoggingConfig = Field(default_factory=LoggingConfig)

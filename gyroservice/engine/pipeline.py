@@ -35,6 +35,7 @@ from ..snapshot import Snapshot
 from ..state import BaseMotion, DaemonState
 from ..stationarity import MotionEvent, StationarityMonitor, swaying_refusal
 from .follow import AttitudeFollower, angles
+from .mounting import Mounting
 from .navigation import NavigationMode, NavigationOptions
 from .options import EngineOptions
 from .realignment import REFINE_HOLD_S, Realignment, RealignMode
@@ -109,10 +110,20 @@ class Pipeline:
         self._pending: list[ImuBlock] = []
         self._pending_n = 0
         self._w_ie_n = [float(v) for v in self.site.earth_rate_ned_rad_s]  # Earth rate in NED, rad/s
+        # the IMU's mounting on the vessel: every snapshot handed out is the vessel's
+        # (gyroservice.engine.mounting); inside, the engine works in the IMU's axes
+        self.mounting: Mounting = o.mounting
+        self._C_vb: list[list[float]] | None = (
+            self.mounting.C_bv.T.tolist() if self.mounting.configured else None
+        )
+        self._w_nv_v_rad_s: list[float] | None = None  # the vessel's last mean rate relative to NED
         # process_stepped: (samples_in at which it holds, Snapshot) after every judged window
         self._timeline: list[tuple[int, Snapshot]] | None = None
         self.aid_received: dict[str, int] = {}  # aiding records per source (see aid)
-        self.last_aid_t_s: float | None = None
+        # the last accepted aiding record's data time and the filter's used / rejected per
+        # source, of the navigators no longer running (see last_aid_t_s, aid_counts)
+        self._aid_accepted_t_s: float | None = None
+        self._aid_done: dict[str, dict[str, int]] = {}
         # an aligner whose solution is the attitude at its latest sample: the published
         # attitude follows the gyro between solves (gyroservice.engine.follow); made at the first
         # such solve (the declaration is read at every solve: a delegating aligner may change it)
@@ -154,14 +165,42 @@ class Pipeline:
             raise RuntimeError("this pipeline was made without a driver: hand it ImuBlocks through process()")
         return self.driver
 
+    @property
+    def last_aid_t_s(self) -> float | None:
+        """Data time of the last accepted aiding record (None: none yet): used by the
+        navigator's filter, or, while there is no navigator (before the alignment, or
+        navigation off), decoded and in range. A record the filter rejected (gate, stale,
+        the queue full) is not accepted: "aiding lost" (:class:`~gyroservice.aiding.clock.AidingClock`)
+        counts from this."""
+        a = self._aid_accepted_t_s
+        b = self.nav.last_aid_t_s if self.nav is not None else None
+        return b if a is None else a if b is None else max(a, b)
+
+    def aid_counts(self) -> dict[str, dict[str, int]]:
+        """Aiding records per record source (``"n2k:129026"``, ...): ``received`` (handed to
+        the pipeline), ``used`` and ``rejected`` by the navigator's filter, since the start
+        (over navigator restarts)."""
+        out = {src: {"received": n, "used": 0, "rejected": 0} for src, n in self.aid_received.items()}
+        done = self._aid_done
+        live = self.nav.source_counters() if self.nav is not None else {}
+        for counts in (done, live):
+            for src, c in counts.items():
+                o = out.setdefault(src, {"received": 0, "used": 0, "rejected": 0})
+                o["used"] += c["used"]
+                o["rejected"] += c["rejected"]
+        return dict(sorted(out.items()))
+
     def aid(self, record: AidingRecord) -> None:
         """An aiding record (:mod:`gyroservice.aiding.records`, ``t_s`` on this data
         clock): counted per source, and handed to the navigator while navigating (its
-        counters received / used / rejected per kind are in :meth:`navigation_status`);
-        before the first alignment there is nothing to aid."""
+        counters received / used / rejected per kind are in :meth:`navigation_status`, per
+        source in :meth:`aid_counts`); before the first alignment there is nothing to aid,
+        and a record decoded and in range is accepted as it is."""
         self.aid_received[record.source] = self.aid_received.get(record.source, 0) + 1
-        self.last_aid_t_s = record.t_s
-        if self.nav is not None:
+        if self.nav is None:
+            last = self._aid_accepted_t_s
+            self._aid_accepted_t_s = record.t_s if last is None or record.t_s > last else last
+        else:
             self.nav.aid(record)
             if self.state == DaemonState.DEGRADED:  # aiding back: not degraded any more, at once
                 self._set_state(
@@ -201,6 +240,12 @@ class Pipeline:
         self.solution = None
         self._C_nb = None
         self._fix, self._rate_rad_s = Snapshot(), None
+        if self.nav is not None:  # its counts and its last accepted record outlive it
+            self._aid_accepted_t_s = self.last_aid_t_s
+            for src, c in self.nav.source_counters().items():
+                o = self._aid_done.setdefault(src, {"used": 0, "rejected": 0})
+                o["used"] += c["used"]
+                o["rejected"] += c["rejected"]
         self.nav = None
         self.realign.stopped()
         if self._follower is not None:
@@ -301,7 +346,7 @@ class Pipeline:
             return 0
         step = max(1, int(step))
         a0 = self.samples_in
-        timeline = [(a0, self.snapshot)]
+        timeline = [(a0, self._imu_snapshot())]
         self._timeline = timeline
         ends = list(range(step - a0 % step, n, step)) + [n]
         self._followed = {}
@@ -356,22 +401,20 @@ class Pipeline:
                 continue
             rate = None if C is None else self._rate_of_turn(C, sum_list[p], count_list[p])
             if handed:
-                on_step(
-                    t_end[p],
-                    Snapshot(
-                        at.state,
-                        heading,
-                        rate,
-                        roll,
-                        pitch,
-                        yaw,
-                        at.progress_pct,
-                        at.sigma_rad,
-                        C_after,
-                        at.navigating,
-                        at.method_used,
-                    ),
+                after = Snapshot(
+                    at.state,
+                    heading,
+                    rate,
+                    roll,
+                    pitch,
+                    yaw,
+                    at.progress_pct,
+                    at.sigma_rad,
+                    C_after,
+                    at.navigating,
+                    at.method_used,
                 )
+                on_step(t_end[p], after if self._C_vb is None else self.mounting.vessel_snapshot(after))
         self._rate_rad_s = rate
         return n
 
@@ -387,9 +430,12 @@ class Pipeline:
         roll_dot sin(pitch): small, but on a rolling, pitched hull the heading's rate is what
         an autopilot or a rate-of-turn indicator reads. Within 0.1 deg of +-90 deg pitch
         (heading undefined) the rate about NED down stands in. Plain floats, the same for
-        ``process`` and ``process_stepped``."""
+        ``process`` and ``process_stepped``. With a mounting that rotates, the vessel's
+        rate of turn: the body rate in vessel axes, C_v^n for C_b^n."""
         if not count:
             return None
+        if self._C_vb is not None:
+            return self._vessel_rate_of_turn(C_nb, gyro_sum_rad_s, count)
         (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = C_nb.tolist()
         wn, we, wd = self._w_ie_n
         s0, s1, s2 = gyro_sum_rad_s
@@ -402,11 +448,44 @@ class Pipeline:
             return c20 * p + c21 * q + c22 * r
         return (q * c21 + r * c22) / level
 
+    def _vessel_rate_of_turn(self, C_nb: np.ndarray, gyro_sum_rad_s: list[float], count: int) -> float | None:
+        """``_rate_of_turn`` of the vessel: the IMU's mean rate relative to NED (Earth rate
+        removed in IMU axes) turned into vessel axes, with C_v^n = C_b^n C_v^b; the vessel's
+        rate is kept for the reference point's velocity."""
+        (c00, c01, c02), (c10, c11, c12), (c20, c21, c22) = C_nb.tolist()
+        wn, we, wd = self._w_ie_n
+        s0, s1, s2 = gyro_sum_rad_s
+        # the IMU's mean rate relative to NED (gyro minus C_nb^T w_ie^n), then w_v = C_b^v w_b
+        wx = s0 / count - (c00 * wn + c10 * we + c20 * wd)
+        wy = s1 / count - (c01 * wn + c11 * we + c21 * wd)
+        wz = s2 / count - (c02 * wn + c12 * we + c22 * wd)
+        assert self._C_vb is not None
+        (a00, a01, a02), (a10, a11, a12), (a20, a21, a22) = self._C_vb  # C_v^b
+        p = a00 * wx + a10 * wy + a20 * wz
+        q = a01 * wx + a11 * wy + a21 * wz
+        r = a02 * wx + a12 * wy + a22 * wz
+        self._w_nv_v_rad_s = [p, q, r]
+        # the last row of C_v^n = C_b^n C_v^b
+        v20 = c20 * a00 + c21 * a10 + c22 * a20
+        v21 = c20 * a01 + c21 * a11 + c22 * a21
+        v22 = c20 * a02 + c21 * a12 + c22 * a22
+        level = v21 * v21 + v22 * v22
+        if level < 3e-6:
+            return v20 * p + v21 * q + v22 * r
+        return (q * v21 + r * v22) / level
+
     @property
     def snapshot(self) -> Snapshot:
         """The one view of the solution as of the last sample read (state, progress, the
         published angles, sigma and rate of turn, ``C_nb``, the method): what the outputs,
-        the status and the recorder read (``.published()`` for what may go out)."""
+        the status and the recorder read (``.published()`` for what may go out). The
+        vessel's (``[mounting]``: gyroservice.engine.mounting), at its reference point."""
+        snap = self._imu_snapshot()
+        return snap if self._C_vb is None else self.mounting.vessel_snapshot(snap)
+
+    def _imu_snapshot(self) -> Snapshot:
+        """``snapshot`` in the IMU's axes (the rate of turn the vessel's): what the engine
+        carries inside (process_stepped's timeline)."""
         f = self._fix
         return Snapshot(
             self.state,
@@ -584,7 +663,7 @@ class Pipeline:
     def _mark(self, samples_in: int) -> None:
         """process_stepped: the state from sample count ``samples_in`` on is the current one."""
         if self._timeline is not None:
-            self._timeline.append((samples_in, self.snapshot))
+            self._timeline.append((samples_in, self._imu_snapshot()))
 
     def _stationary(self, run: ImuBlock, windows: int, base: int) -> int:
         """``windows`` consecutive stationary windows (``run``, ``window_n`` samples each;
@@ -699,6 +778,29 @@ class Pipeline:
             extra={"event": "navigating", "heading_sigma_deg": math.degrees(s.heading_sigma_rad)},
         )
         self._mark(count)
+
+    def mounting_status(self) -> dict[str, Any]:
+        """The ``mounting`` block of the status JSON: the offsets (deg), the lever arm (m,
+        vessel FRD), where the reference point is from the IMU (NED, m: C_v^n r) and,
+        navigating, its velocity (NED, m/s: the IMU's + C_v^n (w_v x r))."""
+        mo = self.mounting
+        out: dict[str, Any] = {
+            "roll_deg": math.degrees(mo.roll_rad),
+            "pitch_deg": math.degrees(mo.pitch_rad),
+            "heading_deg": math.degrees(mo.heading_rad),
+            "lever_arm_m": list(mo.lever_arm_v_m),
+            "reference_offset_ned_m": None,
+            "reference_velocity_ned_mps": None,
+        }
+        C_vn, w = self.snapshot.C_nb, self._w_nv_v_rad_s
+        if C_vn is not None:
+            out["reference_offset_ned_m"] = [round(float(c), 4) for c in mo.reference_offset_ned_m(C_vn)]
+        if self.nav is not None and C_vn is not None:
+            v = np.asarray(self.nav.snapshot.velocity_ned_mps, dtype=float)
+            if w is not None:
+                v = mo.reference_velocity_ned_mps(v, C_vn, np.asarray(w))
+            out["reference_velocity_ned_mps"] = [round(float(c), 4) for c in v]
+        return out
 
     def navigation_status(self) -> dict[str, Any]:
         """The ``navigation`` block of the status JSON."""
