@@ -19,7 +19,6 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from ..canbus import CanHub
 from ..errors import GyroserviceError
 from .base import Output
 from .nmea0183_net import NetOptions, parse_url, port_factory
@@ -27,6 +26,8 @@ from .publisher import Nmea0183Writer, publisher_from_config
 
 if TYPE_CHECKING:
     from pydantic import BaseModel
+
+    from ..canbus import CanHub
 
 
 class OutputOptionsError(GyroserviceError, ValueError):
