@@ -15,19 +15,135 @@ error reopens the bus with backoff (once for all its users).
 from __future__ import annotations
 
 import asyncio
+import collections
 import logging
+import time
 from collections.abc import Callable
 from typing import Any
 
 from ..aiding.clock import AidingClock
 from ..aiding.inputs import AidingFeed, n2k_source, nmea0183_source
-from ..aiding.nmea0183 import MAX_LINE_BYTES
 from ..canbus import CanHub, is_link_down
 from ..wire.nmea2000_aiding import can_filters
 
 log = logging.getLogger("gyroservice.daemon.aiding")
 
-SERIAL_TIMEOUT_S = 0.1  # a sentence is handed on as soon as its LF is in; else after this
+SERIAL_TIMEOUT_S = 0.1  # the serial read waits this long for a first byte
+# Once a byte is in, the reader waits this long (s) for the rest of what the line is sending
+# and takes it in one read: at 115200 Bd ~115 bytes per read, so the per-read cost (an
+# executor round trip, tens of microseconds) is well under a microsecond per byte; a
+# sentence is handed on at most this much later than its LF came in.
+SERIAL_GATHER_S = 0.01
+SERIAL_BLOCK_BYTES = 4096  # one read takes at most this many bytes
+
+# The aiding work on the event loop (rate limit, log, decode, the filter update) gets at
+# most this share of the loop's time on average and at most AIDING_BURST_S in one go, so
+# the IMU input, the publisher, the watchdog and the signal handlers always get the loop
+# (AidingWork); arrivals beyond it wait, at most AIDING_BACKLOG of them (the oldest are
+# dropped and counted: the rate limit keeps the newest too).
+AIDING_DUTY = 0.1
+AIDING_BURST_S = 0.01
+AIDING_BACKLOG = 512
+
+
+class AidingWork:
+    """Runs the aiding arrivals' work on the event loop within a budget of loop time: a
+    token bucket of seconds, refilled at ``duty`` seconds per second up to ``burst_s``.
+    While the bucket holds time and nothing waits, an arrival is worked at once (as it came,
+    on the data clock of that moment); else it waits in a backlog of at most
+    ``max_backlog`` arrivals, stamped with the data clock at its arrival, worked in order as
+    the bucket refills (a loop callback of its own: everything else that is ready runs in
+    between); beyond that bound the oldest waiting arrival is dropped and counted in
+    ``dropped`` by source name. Called on the loop's thread only."""
+
+    def __init__(
+        self,
+        duty: float = AIDING_DUTY,
+        burst_s: float = AIDING_BURST_S,
+        max_backlog: int = AIDING_BACKLOG,
+        clock: Callable[[], float] = time.perf_counter,
+    ) -> None:
+        if not 0.0 < duty <= 1.0 or burst_s <= 0.0 or max_backlog < 1:
+            raise ValueError(f"AidingWork: duty {duty}, burst_s {burst_s}, max_backlog {max_backlog}")
+        self.duty, self.burst_s, self.max_backlog = duty, burst_s, max_backlog
+        self._clock = clock
+        self._tokens_s = burst_s
+        self._t_s = clock()
+        self._backlog: collections.deque[tuple[str, Callable[[float | None], object], float | None]] = (
+            collections.deque()
+        )
+        self._handle: asyncio.Handle | None = None
+        self.dropped: collections.Counter[str] = collections.Counter()
+        self.deferred = 0  # arrivals that waited in the backlog
+        self.busy_s = 0.0  # loop seconds spent in the work
+
+    @property
+    def backlog(self) -> int:
+        return len(self._backlog)
+
+    def submit(self, source: str, work: Callable[[float | None], object], t_s: float | None) -> None:
+        """``work(t_s)``: one arrival of ``source``; ``t_s``: the data clock at its arrival
+        (None: no IMU sample yet; such an arrival is worked at once, it costs nothing)."""
+        if t_s is None or (not self._backlog and self._refill() > 0.0):
+            self._run(work, t_s)
+            return
+        if len(self._backlog) >= self.max_backlog:
+            self.dropped[self._backlog.popleft()[0]] += 1
+        self._backlog.append((source, work, t_s))
+        self.deferred += 1
+        self._schedule()
+
+    def close(self) -> None:
+        """Drop what waits (a reload or the stop: the pipeline it was for is gone)."""
+        if self._handle is not None:
+            self._handle.cancel()
+            self._handle = None
+        self._backlog.clear()
+
+    def _refill(self) -> float:
+        now = self._clock()
+        self._tokens_s = min(self.burst_s, self._tokens_s + (now - self._t_s) * self.duty)
+        self._t_s = now
+        return self._tokens_s
+
+    def _run(self, work: Callable[[float | None], object], t_s: float | None) -> None:
+        t0 = self._clock()
+        try:
+            work(t_s)
+        finally:
+            cost_s = self._clock() - t0
+            self._tokens_s -= cost_s
+            self.busy_s += cost_s
+
+    def _drain(self) -> None:
+        self._handle = None
+        while self._backlog and self._refill() > 0.0:
+            _, work, t_s = self._backlog.popleft()
+            self._run(work, t_s)
+        if self._backlog:
+            self._schedule()
+
+    def _schedule(self) -> None:
+        if self._handle is not None:
+            return
+        loop = asyncio.get_running_loop()
+        wait_s = -self._refill() / self.duty
+        if wait_s > 0.0:
+            self._handle = loop.call_later(wait_s, self._drain)
+        else:
+            self._handle = loop.call_soon(self._drain)
+
+
+def read_block(port: Any) -> bytes:
+    """What a pyserial port has: waits up to its timeout for a first byte, then
+    SERIAL_GATHER_S for more, and takes what came in one read (at most SERIAL_BLOCK_BYTES);
+    empty after the timeout."""
+    data = port.read(1)
+    if not data:
+        return b""
+    time.sleep(SERIAL_GATHER_S)
+    n = port.in_waiting
+    return data + port.read(min(n, SERIAL_BLOCK_BYTES)) if n else data
 
 
 class AidingReaders:
@@ -56,6 +172,7 @@ class AidingReaders:
         if ai.nmea0183.enabled:
             self.sources["nmea0183"] = nmea0183_source(ai.max_rate_hz)
         self.clock = AidingClock()
+        self.work = AidingWork()
 
     @property
     def enabled(self) -> bool:
@@ -92,7 +209,11 @@ class AidingReaders:
             "lost": self.lost(),
             "age_s": None if age is None else round(age, 3),
             "lost_after_s": self.cfg.aiding.lost_after_s,
-            **{name: src.status() for name, src in self.sources.items()},
+            "backlog": self.work.backlog,
+            **{
+                name: {**src.status(), "dropped_backlog": self.work.dropped[name]}
+                for name, src in self.sources.items()
+            },
         }
 
     def new_session(self) -> None:
@@ -104,6 +225,7 @@ class AidingReaders:
             self.feed.log_line = self.recorder.write_line
 
     def close(self) -> None:
+        self.work.close()
         if self.recorder is not None:
             self.recorder.close()
 
@@ -130,6 +252,9 @@ class AidingReaders:
         src.error = None
         log.info("aiding %s connected", what, extra={"event": "aiding_connected"})
         return handle
+
+    def _sentence_work(self, src: Any, line: str) -> Callable[[float | None], object]:
+        return lambda t_s: self.feed.sentence(src, line, t_s)
 
     def _lost(self, src: Any, what: str, exc: BaseException) -> None:
         src.connected, src.error = False, str(exc)
@@ -159,7 +284,9 @@ class AidingReaders:
             if msg.is_remote_frame:
                 return
             src.error = None
-            self.feed.frame(src, msg, out.channel)
+            self.work.submit(
+                "nmea2000", lambda t_s: self.feed.frame(src, msg, out.channel, t_s), self._pipeline().last_t_s
+            )
 
         hub = self._canbus if self._canbus is not None else CanHub(loop)
         tap = hub.attach(
@@ -199,9 +326,12 @@ class AidingReaders:
             )
             try:
                 while True:
-                    data = await loop.run_in_executor(None, port.read_until, b"\n", MAX_LINE_BYTES + 2)
-                    for line in src.decoder.lines(data) if data else ():
-                        self.feed.sentence(src, line)
+                    data = await loop.run_in_executor(None, read_block, port)
+                    if not data:
+                        continue
+                    t_s = self._pipeline().last_t_s  # the data clock at the block's arrival
+                    for line in src.decoder.lines(data):
+                        self.work.submit("nmea0183", self._sentence_work(src, line), t_s)
             except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
                 # TypeError / AttributeError: pyserial internals on a port closed under it
                 self._lost(src, what, exc)
