@@ -205,8 +205,16 @@ class Rig:
     """The daemon with its IMU pty, NMEA 0183 pty, CAN channel (udp_multicast) and notify
     socket, in a temporary directory; the IMU streams from :meth:`start`."""
 
-    def __init__(self, src: str | None, imu_hz: float = IMU_HZ, align_s: float = ALIGN_S,
-                 total_s: float = 3600.0, profile_to: str | None = None) -> None:
+    def __init__(
+        self,
+        src: str | None,
+        imu_hz: float = IMU_HZ,
+        align_s: float = ALIGN_S,
+        total_s: float = 3600.0,
+        profile_to: str | None = None,
+        runner: list[str] | None = None,
+        env: dict[str, str] | None = None,
+    ) -> None:
         import can
 
         self.d = Path(tempfile.mkdtemp(prefix="gsflood-", dir="/tmp"))
@@ -217,8 +225,13 @@ class Rig:
         self.sock = str(self.d / "status.sock")
         self.notify = NotifyListener(str(self.d / "notify.sock"))
         cfg = config(
-            self.d, rate=imu_hz, url=self.imu.path, channel=self.channel, duration_s=align_s,
-            n2k_log=str(self.n2k_log), extra_toml=aiding_toml(self.gnss.path),
+            self.d,
+            rate=imu_hz,
+            url=self.imu.path,
+            channel=self.channel,
+            duration_s=align_s,
+            n2k_log=str(self.n2k_log),
+            extra_toml=aiding_toml(self.gnss.path),
         )
         cfg.write_text(cfg.read_text().replace('interface = "virtual"', 'interface = "udp_multicast"', 1))
         self.cfg = cfg
@@ -227,11 +240,19 @@ class Rig:
         self.bus = can.Bus(interface="udp_multicast", channel=self.channel)
         self.stop_imu = threading.Event()
         self.log_path = self.d / "daemon.log"
-        self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in close()
+        self._log = open(self.log_path, "wb")  # closed in close()
+        # runner: what runs the command line instead of ``-m gyroservice`` (soak's tracemalloc)
+        prefix = runner or [
+            *(["-m", "cProfile", "-o", profile_to] if profile_to else []),
+            "-m",
+            "gyroservice",
+        ]
         self.p = subprocess.Popen(
-            [sys.executable, *(["-m", "cProfile", "-o", profile_to] if profile_to else []), "-m",
-             "gyroservice", "run", "--config", str(cfg), "--log-level", "WARNING"],
-            stdout=self._log, stderr=subprocess.STDOUT, env=daemon_env(src, self.notify.path), cwd="/",
+            [sys.executable, *prefix, "run", "--config", str(cfg), "--log-level", "WARNING"],
+            stdout=self._log,
+            stderr=subprocess.STDOUT,
+            env={**daemon_env(src, self.notify.path), **(env or {})},
+            cwd="/",
         )
         self._imu_th: threading.Thread | None = None
 
@@ -254,8 +275,14 @@ class Rig:
 
     def start_imu(self) -> None:
         def run() -> None:
-            emit(blocks(profile(), self.imu_hz, self.total_s), "kvh1750", self.imu_hz,
-                 port=_Port(self.imu), speed=1.0, stop=self.stop_imu)
+            emit(
+                blocks(profile(), self.imu_hz, self.total_s),
+                "kvh1750",
+                self.imu_hz,
+                port=_Port(self.imu),
+                speed=1.0,
+                stop=self.stop_imu,
+            )
 
         self._imu_th = threading.Thread(target=run, name="imu", daemon=True)
         self._imu_th.start()
@@ -339,7 +366,11 @@ def gaps_ms(times: list[float]) -> np.ndarray:
 
 # ---------------------------------------------------------------- the flood
 def flood(
-    duration_s: float, n2k_hz: float, nmea_bytes_hz: float, src: str | None, n2k_sources: int = 1,
+    duration_s: float,
+    n2k_hz: float,
+    nmea_bytes_hz: float,
+    src: str | None,
+    n2k_sources: int = 1,
     profile_to: str | None = None,
 ) -> dict[str, Any]:
     rig = Rig(src, total_s=ALIGN_S + duration_s + 120.0, profile_to=profile_to)
@@ -427,8 +458,9 @@ def transport_floor(duration_s: float, n2k_hz: float) -> dict[str, Any]:
     import can
 
     group = group_for(os.getpid() + 1)
-    p = subprocess.Popen([sys.executable, "-c", FLOOR_READER, group, str(duration_s + 2.0)],
-                         stdout=subprocess.PIPE, text=True)
+    p = subprocess.Popen(
+        [sys.executable, "-c", FLOOR_READER, group, str(duration_s + 2.0)], stdout=subprocess.PIPE, text=True
+    )
     assert p.stdout is not None
     p.stdout.readline()
     bus = can.Bus(interface="udp_multicast", channel=group)
@@ -448,8 +480,12 @@ def transport_floor(duration_s: float, n2k_hz: float) -> dict[str, Any]:
         bus.shutdown()
         if p.poll() is None:
             p.kill()
-    return {"cpu_pct_core": round(100.0 * (c1 - c0) / (m1 - m0), 1), "sent_hz": round(s.rate, 1),
-            "received": got, "sent": s.sent}
+    return {
+        "cpu_pct_core": round(100.0 * (c1 - c0) / (m1 - m0), 1),
+        "sent_hz": round(s.rate, 1),
+        "received": got,
+        "sent": s.sent,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
