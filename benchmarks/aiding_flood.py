@@ -488,6 +488,96 @@ def transport_floor(duration_s: float, n2k_hz: float) -> dict[str, Any]:
     }
 
 
+READER_COST = r"""
+import asyncio, sys, time
+from gyroservice.config import load_config
+from gyroservice.daemon.aiding import AidingReaders
+
+class Pipe:  # the data clock runs with the wall clock; records are dropped
+    t0 = time.monotonic()
+    @property
+    def last_t_s(self):
+        return time.monotonic() - self.t0
+    def aid(self, record):
+        pass
+
+readers = AidingReaders(load_config(sys.argv[1]), Pipe)
+async def main():
+    task = asyncio.create_task(readers.tasks()["aiding-nmea0183"])
+    print("ready", flush=True)
+    await asyncio.sleep(float(sys.argv[2]))
+    task.cancel()
+asyncio.run(main())
+print(readers.sources["nmea0183"].status(), file=sys.stderr)
+"""
+
+
+def reader_cost(seconds: float, bytes_hz: float, src: str | None, noise: bool) -> dict[str, Any]:
+    """The NMEA 0183 reader alone (a child process running the daemon's reader task, records
+    dropped) fed ``bytes_hz`` bytes/s into a pty (RMC + GGA, or random bytes with ``noise``):
+    its CPU per byte (the child's whole CPU, interpreter idle included, over the bytes)."""
+    from tests.helpers.harness import write_config
+
+    d = Path(tempfile.mkdtemp(prefix="gsreader-", dir="/tmp"))
+    link = PtyLink(str(d / "gnss"))
+    cfg = write_config(
+        d,
+        driver="fog100",
+        url="/nonexistent",
+        rate_hz=100.0,
+        channel="rc",
+        duration_s=5.0,
+        n2k_enabled=False,
+        extra=aiding_toml(link.path).replace("[aiding.nmea2000]\nenabled = true\n", ""),
+    )
+    env = daemon_env(src, "")
+    env.pop("NOTIFY_SOCKET", None)
+    p = subprocess.Popen(
+        [sys.executable, "-c", READER_COST, str(cfg), str(seconds + 3.0)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=env,
+        cwd="/",
+    )
+    assert p.stdout is not None
+    rng = np.random.default_rng(1)
+    stop = threading.Event()
+    if noise:
+
+        def send(n: int) -> int:
+            with contextlib.suppress(OSError):
+                link.write(rng.integers(0, 256, n, dtype=np.uint8).tobytes())
+            return n
+
+        sender = Paced("noise", bytes_hz, send, stop)
+    else:
+        sender = nmea_sender(link, bytes_hz, stop)
+    try:
+        p.stdout.readline()
+        time.sleep(1.0)
+        sender.start()
+        time.sleep(1.0)
+        c0, m0, n0 = cpu_s(p.pid), time.monotonic(), sender.sent
+        time.sleep(seconds)
+        c1, m1, n1 = cpu_s(p.pid), time.monotonic(), sender.sent
+        stop.set()
+        sender.join(2.0)
+        _, err = p.communicate(timeout=30)
+    finally:
+        if p.poll() is None:
+            p.kill()
+        link.close()
+        shutil.rmtree(d, ignore_errors=True)
+    return {
+        "bytes_hz": round((n1 - n0) / (m1 - m0)),
+        "cpu_pct_core": round(100 * (c1 - c0) / (m1 - m0), 2),
+        "us_per_byte": round(1e6 * (c1 - c0) / max(n1 - n0, 1), 3),
+        "noise": noise,
+        "status": err.strip().splitlines()[-1][:300] if err.strip() else "",
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--duration", type=float, default=60.0, help="flood seconds (60)")
@@ -498,8 +588,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--src", help="a checkout whose gyroservice the daemon runs (PYTHONPATH)")
     ap.add_argument("--floor", action="store_true", help="also the transport's own cost")
     ap.add_argument("--json", help="write the result here")
+    ap.add_argument(
+        "--reader-cost",
+        action="store_true",
+        help="only the NMEA 0183 reader's CPU per byte at 115200 Bd (11520 bytes/s)",
+    )
+    ap.add_argument("--noise", action="store_true", help="--reader-cost with random bytes")
     a = ap.parse_args(argv)
     src = str(Path(a.src).resolve()) if a.src else None
+    if a.reader_cost:
+        out = reader_cost(min(a.duration, 20.0), 11520.0, src, a.noise)
+        print(json.dumps(out))
+        if a.json:
+            Path(a.json).write_text(json.dumps(out) + "\n")
+        return 0
     res: dict[str, Any] = {"machine": machine(), "src": src or "installed"}
     res["flood"] = flood(a.duration, a.n2k_hz, a.nmea_bytes_hz, src, a.n2k_sources, a.profile)
     if a.floor:

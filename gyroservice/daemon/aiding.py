@@ -30,10 +30,11 @@ log = logging.getLogger("gyroservice.daemon.aiding")
 
 SERIAL_TIMEOUT_S = 0.1  # the serial read waits this long for a first byte
 # Once a byte is in, the reader waits this long (s) for the rest of what the line is sending
-# and takes it in one read: at 115200 Bd ~115 bytes per read, so the per-read cost (an
-# executor round trip, tens of microseconds) is well under a microsecond per byte; a
-# sentence is handed on at most this much later than its LF came in.
-SERIAL_GATHER_S = 0.01
+# and takes it in one read: at 115200 Bd ~350 bytes per read, so the cost of one read (an
+# executor round trip with its thread wake-ups, ~0.3 ms on a loaded 2-core VM) comes to
+# under a microsecond per byte; a sentence is handed on at most this much later than its
+# LF came in (it is stamped on the data clock then).
+SERIAL_GATHER_S = 0.03
 SERIAL_BLOCK_BYTES = 4096  # one read takes at most this many bytes
 
 # The aiding work on the event loop (rate limit, log, decode, the filter update) gets at
