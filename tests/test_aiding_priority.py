@@ -241,8 +241,7 @@ def test_nmea0183_reader_reads_in_blocks_not_bytes(tmp_path, monkeypatch):
             channel="blk",
             duration_s=5.0,
             n2k_enabled=False,
-            extra=f'[aiding]\nmax_rate_hz = 50\n[aiding.nmea0183]\nenabled = true\nurl = "{gnss.path}"\n'
-            "baudrate = 115200\n",
+            extra=f'[aiding.nmea0183]\nenabled = true\nurl = "{gnss.path}"\nbaudrate = 115200\n',
         )
     )
     ports: list[_CountingPort] = []

@@ -10,6 +10,17 @@ the channel, the hub's software filter when the bus is shared) and decodes them 
 that feeds the pipeline. A receive error is a report, never an exception in the loop:
 ENETDOWN (link down) keeps the socket, which receives again after the link is up; any other
 error reopens the bus with backoff (once for all its users).
+
+The NMEA 0183 reader reads in blocks (:func:`read_block`: what the port has, gathered for
+SERIAL_GATHER_S after the first byte), split into lines by the decoder, which keeps the
+unfinished tail and bounds a line's length.
+
+The IMU input has priority: every arrival's work (rate limit, log, decode, the filter
+update) runs through :class:`AidingWork`, which gives the aiding at most AIDING_DUTY of the
+event loop's time and AIDING_BURST_S in one go; what arrives beyond that waits in a bounded
+backlog (the oldest dropped and counted, ``dropped_backlog`` in the status), so no aiding
+load delays the IMU reader, the publisher, the watchdog ping or a signal by more than a
+burst.
 """
 
 from __future__ import annotations
