@@ -105,7 +105,8 @@ class Paced(threading.Thread):
 
     @property
     def rate(self) -> float:
-        return self.sent / max(self.t1 - self.t0, 1e-9)
+        t1 = self.t1 or time.monotonic()  # (while it runs)
+        return self.sent / max(t1 - self.t0, 1e-9)
 
 
 def n2k_sender(bus: Any, rate_hz: float, stop: threading.Event, sources: int = 1) -> Paced:
@@ -214,6 +215,7 @@ class Rig:
         profile_to: str | None = None,
         runner: list[str] | None = None,
         env: dict[str, str] | None = None,
+        daemon_nice: int | None = 0,
     ) -> None:
         import can
 
@@ -254,6 +256,8 @@ class Rig:
             env={**daemon_env(src, self.notify.path), **(env or {})},
             cwd="/",
         )
+        if daemon_nice is not None:  # before its threads start (they inherit it)
+            os.setpriority(os.PRIO_PROCESS, self.p.pid, daemon_nice)
         self._imu_th: threading.Thread | None = None
 
     def status(self, timeout_s: float = 2.0) -> dict[str, Any]:
@@ -372,8 +376,9 @@ def flood(
     src: str | None,
     n2k_sources: int = 1,
     profile_to: str | None = None,
+    daemon_nice: int | None = 0,
 ) -> dict[str, Any]:
-    rig = Rig(src, total_s=ALIGN_S + duration_s + 120.0, profile_to=profile_to)
+    rig = Rig(src, total_s=ALIGN_S + duration_s + 120.0, profile_to=profile_to, daemon_nice=daemon_nice)
     try:
         rig.wait(lambda s: s["connected"] and s["aiding"]["nmea2000"]["connected"])
         rig.start_imu()
@@ -585,6 +590,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--nmea-bytes-hz", type=float, default=2000.0, help="NMEA 0183 bytes per s (2000)")
     ap.add_argument("--n2k-sources", type=int, default=1, help="source addresses the 129026 come from (1)")
     ap.add_argument("--profile", help="run the daemon under cProfile, its stats to this file")
+    ap.add_argument(
+        "--daemon-nice",
+        type=int,
+        default=0,
+        help="the daemon's niceness, whatever this script's (0: as a service runs; a niced daemon on a "
+        "busy host measures the host's scheduler, not the daemon)",
+    )
     ap.add_argument("--src", help="a checkout whose gyroservice the daemon runs (PYTHONPATH)")
     ap.add_argument("--floor", action="store_true", help="also the transport's own cost")
     ap.add_argument("--json", help="write the result here")
@@ -603,7 +615,7 @@ def main(argv: list[str] | None = None) -> int:
             Path(a.json).write_text(json.dumps(out) + "\n")
         return 0
     res: dict[str, Any] = {"machine": machine(), "src": src or "installed"}
-    res["flood"] = flood(a.duration, a.n2k_hz, a.nmea_bytes_hz, src, a.n2k_sources, a.profile)
+    res["flood"] = flood(a.duration, a.n2k_hz, a.nmea_bytes_hz, src, a.n2k_sources, a.profile, a.daemon_nice)
     if a.floor:
         res["floor"] = transport_floor(min(a.duration, 20.0), a.n2k_hz)
     f = res["flood"]
