@@ -7,7 +7,6 @@ refused: 78), never a traceback.
 from __future__ import annotations
 
 import argparse
-import importlib.metadata
 import os
 import sys
 from collections.abc import Sequence
@@ -21,6 +20,7 @@ from . import (
     check_config,
     drivers,
     install_systemd,
+    mounting_estimate,
     replay,
     run,
     simulate,
@@ -28,21 +28,49 @@ from . import (
 )
 
 #: the commands in the order ``gyroservice --help`` lists them
-COMMANDS = (simulate, align, drivers, bench, run, check_config, replay, status, characterize, install_systemd)
+COMMANDS = (
+    simulate,
+    align,
+    drivers,
+    bench,
+    run,
+    check_config,
+    replay,
+    status,
+    characterize,
+    mounting_estimate,
+    install_systemd,
+)
 
 
 def version() -> str:
     """The installed distribution's version (its metadata), else the package's own."""
+    import importlib.metadata
+
     try:
         return importlib.metadata.version("gyroservice")
     except importlib.metadata.PackageNotFoundError:  # imported from a tree that was never installed
         return __version__
 
 
+class _VersionAction(argparse.Action):
+    """``--version``, as argparse's own, with the metadata read only when it is asked for
+    (not at every command's start-up)."""
+
+    def __init__(self, option_strings: Sequence[str], dest: str = argparse.SUPPRESS, **kw: object) -> None:
+        super().__init__(
+            option_strings, dest, nargs=0, default=argparse.SUPPRESS, help="show the version and exit"
+        )
+
+    def __call__(self, parser: argparse.ArgumentParser, *args: object, **kw: object) -> None:
+        print(f"gyroservice {version()}")
+        parser.exit()
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The ``gyroservice`` parser: one subcommand per module of :data:`COMMANDS`."""
     p = argparse.ArgumentParser(prog="gyroservice", description="North finding for strapdown IMUs")
-    p.add_argument("--version", action="version", version=f"gyroservice {version()}")
+    p.add_argument("--version", action=_VersionAction)
     sub = p.add_subparsers(dest="command", required=True)
     for command in COMMANDS:
         command.register(sub)
