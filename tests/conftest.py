@@ -62,6 +62,7 @@ PHYSICS_MODULES = frozenset(
         "test_base_motion_disturbed.py",
         "test_stationarity_gate.py",
         "test_sim_bases.py",
+        "test_nav_history_lookup.py",
     }
 )
 #: "module::test" left in the wheel job although their module is physics (they run the CLI or a

@@ -58,7 +58,6 @@ def _config(tmp_path, extra="", driver="csv", duration_s=120.0):
 
 
 # ------------------------------------------------------------------ the convention
-@pytest.mark.physics
 def test_the_mounting_rotation_is_roll_then_pitch_then_heading_about_the_vessel_axes():
     rng = np.random.default_rng(3)
     for roll, pitch, heading in rng.uniform([-180, -90, -360], [180, 90, 360], (50, 3)):
@@ -78,7 +77,6 @@ def test_the_mounting_rotation_is_roll_then_pitch_then_heading_about_the_vessel_
     assert math.degrees(math.atan2(fwd_v[1], fwd_v[0])) == pytest.approx(10.0, abs=1e-12)
 
 
-@pytest.mark.physics
 def test_vessel_snapshot_is_the_hulls_attitude_against_scipy():
     rng = np.random.default_rng(4)
     m = Mounting.from_deg(*OFFSETS_DEG)
@@ -107,14 +105,12 @@ def test_vessel_snapshot_is_the_hulls_attitude_against_scipy():
         assert math.degrees(level_only.pitch_rad) == pytest.approx(pitch, abs=1e-9)
 
 
-@pytest.mark.physics
 def test_no_offsets_hand_the_snapshot_through_untouched():
     snap = Snapshot(DaemonState.ALIGNED, 1.0, 0.0, 0.1, 0.2, 1.0, 100.0, 0.001, np.eye(3))
     assert Mounting().vessel_snapshot(snap) is snap
     assert Mounting.from_deg(0, 0, 0, (5.0, 0.0, 0.0)).vessel_snapshot(snap) is snap
 
 
-@pytest.mark.physics
 def test_reference_down_offset_is_the_lever_arms_drop_on_a_rolling_hull():
     # roll 10 deg to starboard: a point 4 m to starboard goes down by 4 sin(10 deg)
     C_vn = Rotation.from_euler("ZYX", [33.0, 0.0, 10.0], degrees=True).as_matrix()
@@ -226,7 +222,6 @@ def test_vessel_rate_of_turn_and_reference_point_velocity(mounted_run):
     assert np.allclose(st["reference_offset_ned_m"], hull[1].apply(r), atol=atol)
 
 
-@pytest.mark.physics
 def test_engine_rate_of_turn_is_the_vessels_with_an_offset_box(tmp_path):
     """As tests/test_engine_rate_of_turn.py, with the box mounted off the hull: the vessel's
     heading rate from the box's gyro (the box's own heading rate differs)."""
@@ -291,7 +286,6 @@ def test_mounting_estimate_prints_the_roll_and_pitch_offsets_to_paste(tmp_path, 
     assert pasted["lever_arm_m"] == [0, 0, 0]
 
 
-@pytest.mark.physics
 def test_tilt_sigma_is_the_noise_of_the_mean(tmp_path):
     block = _level_ship_csv(tmp_path / "x.csv", seconds=120.0)
     est = estimate_tilt(block.accel_mps2, RATE)

@@ -12,7 +12,6 @@ from gyroservice.nav.mechanisation import History
 from gyroservice.nav.navigator import history_at
 
 
-@pytest.mark.physics
 @pytest.mark.parametrize("size", [2, 3, 7, 251])
 def test_history_lookup_equals_the_ring(size):
     rng = np.random.default_rng(size)
@@ -39,7 +38,6 @@ def test_history_lookup_equals_the_ring(size):
     assert compared > 20 * size and outside > 0
 
 
-@pytest.mark.physics
 @pytest.mark.parametrize("size", [2, 5, 64])
 def test_corrections_reach_every_stored_epoch_and_no_later_one(size):
     """Filter corrections (History.shift) between and after writes: every epoch stored

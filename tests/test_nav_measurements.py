@@ -235,7 +235,6 @@ def test_malformed_records(voyage):
     assert (c.received, c.used, c.rejected) == (1, 0, 1)
 
 
-@pytest.mark.physics
 def test_scalar_radii_are_the_array_ones_to_the_bit():
     """earth.radii_m_scalar (the aids' and the filter correction's) gives radii_m's numbers."""
     from gyroservice.earth import radii_m, radii_m_scalar
