@@ -283,3 +283,54 @@ def test_nmea0183_reader_reads_in_blocks_not_bytes(tmp_path, monkeypatch):
     asyncio.run(main())
     # 2.6 kB that the pty holds at once: a handful of reads, not one per byte
     assert ports[-1].reads <= 10, f"{ports[-1].reads} reads for {len(data)} bytes"
+
+
+def test_an_idle_nmea0183_port_costs_no_reads(tmp_path, monkeypatch):
+    """A device port with nothing to send is waited on by the event loop, not read with a
+    timeout in an executor over and over (each empty read an executor round trip)."""
+    gnss = PtyLink(str(tmp_path / "gnss"))
+    cfg = load_config(
+        write_config(
+            tmp_path,
+            driver="fog100",
+            url="/nonexistent",
+            rate_hz=100.0,
+            channel="idle",
+            duration_s=5.0,
+            n2k_enabled=False,
+            extra=f'[aiding.nmea0183]\nenabled = true\nurl = "{gnss.path}"\nbaudrate = 115200\n',
+        )
+    )
+    ports: list[_CountingPort] = []
+    real = serial.serial_for_url
+
+    def counting(*args, **kwargs):
+        p = _CountingPort(real(*args, **kwargs))
+        ports.append(p)
+        return p
+
+    monkeypatch.setattr(serial, "serial_for_url", counting)
+    pipe = FakePipe(7.0)
+    readers = AidingReaders(cfg, lambda: pipe)
+    src = readers.sources["nmea0183"]
+    idle_s = 1.0
+
+    async def main():
+        task = asyncio.create_task(readers.tasks()["aiding-nmea0183"])
+        try:
+            assert await until(lambda: src.connected)
+            ports[-1].reads = 0
+            await asyncio.sleep(idle_s)
+            idle_reads = ports[-1].reads
+            arrived = src.arrived
+            gnss.write(RMC)  # and a sentence still comes through after the wait
+            assert await until(lambda: src.arrived > arrived)
+            return idle_reads
+        finally:
+            task.cancel()
+            await asyncio.gather(task, return_exceptions=True)
+            gnss.close()
+
+    idle_reads = asyncio.run(main())
+    # a read with the port's 0.1 s timeout would be made ~10 times in the second
+    assert idle_reads <= 1, f"{idle_reads} reads of an idle port in {idle_s} s"

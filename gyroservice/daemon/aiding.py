@@ -30,7 +30,7 @@ import collections
 import logging
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, cast
 
 from ..aiding.clock import AidingClock
 from ..aiding.inputs import AidingFeed, n2k_source, nmea0183_source
@@ -156,6 +156,39 @@ def read_block(port: Any) -> bytes:
     time.sleep(SERIAL_GATHER_S)
     n = port.in_waiting
     return data + port.read(min(n, SERIAL_BLOCK_BYTES)) if n else data
+
+
+def _port_fd(port: Any) -> int | None:
+    """The file descriptor of a device-backed pyserial port (a tty, a pty); None for URL
+    handlers without one (socket://, rfc2217://, loop://)."""
+    fd = getattr(port, "fd", None)
+    return fd if isinstance(fd, int) and fd >= 0 else None
+
+
+async def read_when_ready(loop: asyncio.AbstractEventLoop, port: Any, fd: int) -> bytes:
+    """:func:`read_block` without a thread: waits on the loop for ``fd`` to become readable
+    (an idle port costs nothing, where a read in an executor returns empty and is re-submitted
+    every SERIAL_TIMEOUT_S: an executor round trip and two thread wake-ups each time), then
+    SERIAL_GATHER_S for more, and takes what the port holds (at most SERIAL_BLOCK_BYTES), a
+    read that does not block. Readable with nothing to read (a hang-up, an error on the
+    device) goes to :func:`read_block` in an executor, which raises the port's error or
+    waits out its timeout."""
+    ready: asyncio.Future[None] = loop.create_future()
+
+    def on_readable() -> None:  # called on every loop round while readable, until removed
+        if not ready.done():
+            ready.set_result(None)
+
+    loop.add_reader(fd, on_readable)
+    try:
+        await ready
+    finally:
+        loop.remove_reader(fd)
+    await asyncio.sleep(SERIAL_GATHER_S)
+    n = port.in_waiting
+    if not n:
+        return cast(bytes, await loop.run_in_executor(None, read_block, port))
+    return cast(bytes, port.read(min(n, SERIAL_BLOCK_BYTES)))
 
 
 class AidingReaders:
@@ -357,8 +390,12 @@ class AidingReaders:
                 (serial.SerialException, OSError, ValueError),
             )
             try:
+                fd = _port_fd(port)
                 while True:
-                    data = await loop.run_in_executor(None, read_block, port)
+                    if fd is not None:
+                        data = await read_when_ready(loop, port, fd)
+                    else:
+                        data = await loop.run_in_executor(None, read_block, port)
                     if not data:
                         continue
                     t_s = self._pipeline().last_t_s  # the data clock at the block's arrival
