@@ -114,3 +114,24 @@ def test_data_clock_stall_rule():
     f.tick(0.0)
     f.read(0.0, 0.001, 10.0)
     assert f.tick(5.0) is None and f.stall_s(10.0) is None
+
+
+def test_a_source_slower_than_the_host_clock_is_not_stalled_for_ever():
+    """A source whose data runs 20 % slower than the host's clock (a player on a loaded
+    machine) lags more and more against any fixed mapping without being behind: reads come
+    as its data does (no backlog). It may be judged stalled for a moment, never for longer
+    than the rule's own bound (STALL_AFTER_S after its lag stopped shrinking, plus a read)."""
+    c = DataClock()
+    longest = stalled_since = 0.0
+    was = False
+    for k in range(600):  # 60 s of reads every 0.1 s of host time, 0.08 s of data each
+        t = 100.0 + 0.1 * k
+        c.tick(t)
+        c.read(t - 0.001, t, 0.08 * k)  # no wait: the read's data was there when it came
+        now = c.stall_s(t) is not None
+        if now and not was:
+            stalled_since = t
+        if now:
+            longest = max(longest, t - stalled_since)
+        was = now
+    assert longest <= STALL_AFTER_S + 0.1 + 1e-9, longest

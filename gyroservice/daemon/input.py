@@ -98,11 +98,16 @@ class DataClock:
     read lagging that mapping, each longer than ``stall_after_s``, until fresh samples have
     come: a read back within ``stall_after_s`` of the mapping, or one that started after the
     stall was seen and had to wait for the port (the backlog is read: the mapping starts
-    again from it, in case samples were lost in the stall). ``live`` False (a file): never
-    stalled, a file has no pace."""
+    again from it, in case samples were lost in the stall), or a lag that has stopped
+    shrinking for ``stall_after_s`` (the backlog is drained: a source slower than the host's
+    clock, as a player on a loaded machine, lags more and more without being behind; the
+    mapping starts again there). ``live`` False (a file): never stalled, a file has no pace."""
 
-    OFFSET_WINDOW_S = 60.0
-    _BUCKET_S = 10.0
+    # short: a source whose pace differs from the host's clock (a player on a loaded host, a
+    # unit's oscillator) drifts by pace error x window, which must stay below stall_after_s
+    OFFSET_WINDOW_S = 5.0
+    _BUCKET_S = 1.0
+    _SHRINK_S = 0.02  # a lag this much below the least one seen in the stall is still shrinking
 
     def __init__(self, live: bool = True, stall_after_s: float = STALL_AFTER_S) -> None:
         self.live = live
@@ -111,6 +116,7 @@ class DataClock:
         self._last_tick_s: float | None = None
         self._stall_s: float | None = None  # the longest lag of the stall, while stalled
         self._stall_seen_s = 0.0  # when it was seen (monotonic s)
+        self._least_lag: tuple[float, float] | None = None  # (lag, when) of the stall's least lag
         self.last_data_t_s: float | None = None
 
     def offset_s(self) -> float | None:
@@ -165,9 +171,13 @@ class DataClock:
         if self._stall_s is None:
             self._offset(t1_s, t1_s - data_t_s)
             return lag_s > self.stall_after_s and self._stalled(t1_s, lag_s)
-        if lag_s <= self.stall_after_s or (waited and t0_s >= self._stall_seen_s):
+        least = self._least_lag
+        if least is None or lag_s < least[0] - self._SHRINK_S:
+            self._least_lag = least = (lag_s, t1_s)
+        drained = t1_s - least[1] >= self.stall_after_s
+        if lag_s <= self.stall_after_s or (waited and t0_s >= self._stall_seen_s) or drained:
             self._offset(t1_s, t1_s - data_t_s, restart=lag_s > self.stall_after_s)
-            self._stall_s = None
+            self._stall_s = self._least_lag = None
             return True
         self._stalled(t1_s, lag_s)
         return False

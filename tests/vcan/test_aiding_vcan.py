@@ -48,6 +48,7 @@ def test_aiding_reader_kernel_filter_fast_packet_and_link_bounce(vcan0, can_bus,
             vcan_link.down()
             await asyncio.sleep(0.5)
             vcan_link.up()
+            pipe.last_t_s = 13.0  # a second of data later: the rate limit (data-clocked) lets 129026 in again
             for _ in range(3):  # the sender's own stale ENETDOWN first, then frames again
                 try:
                     tx.send(frame(0x09F80203, "FFFCE151F600FFFF"))
@@ -61,5 +62,6 @@ def test_aiding_reader_kernel_filter_fast_packet_and_link_bounce(vcan0, can_bus,
 
     asyncio.run(main())
     assert [r.source for r in pipe.records[:4]] == ["n2k:129026"] * 3 + ["n2k:129029"]
-    assert all(r.t_s == 12.0 for r in pipe.records)
+    assert all(r.t_s == 12.0 for r in pipe.records[:4])
+    assert all(r.t_s == 13.0 for r in pipe.records[4:])
     assert src.decoder.rejects == {}
