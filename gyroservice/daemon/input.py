@@ -117,6 +117,7 @@ class DataClock:
         self._stall_s: float | None = None  # the longest lag of the stall, while stalled
         self._stall_seen_s = 0.0  # when it was seen (monotonic s)
         self._least_lag: tuple[float, float] | None = None  # (lag, when) of the stall's least lag
+        self._prev_read: tuple[float, float] | None = None  # (return time, data time) of the last read
         self.last_data_t_s: float | None = None
 
     def offset_s(self) -> float | None:
@@ -168,9 +169,13 @@ class DataClock:
         if not self.live:
             self._offset(t1_s, t1_s - data_t_s)
             return False
+        prev, self._prev_read = self._prev_read, (t1_s, data_t_s)
         if self._stall_s is None:
             self._offset(t1_s, t1_s - data_t_s)
-            return lag_s > self.stall_after_s and self._stalled(t1_s, lag_s)
+            # a backlog brings its data at the pace it was made; a source slower than the
+            # host's clock (a player on a loaded machine) lags more and more but is not behind
+            paced = prev is None or data_t_s - prev[1] >= 0.5 * (t1_s - prev[0])
+            return lag_s > self.stall_after_s and paced and self._stalled(t1_s, lag_s)
         least = self._least_lag
         if least is None or lag_s < least[0] - self._SHRINK_S:
             self._least_lag = least = (lag_s, t1_s)
