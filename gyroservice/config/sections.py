@@ -270,6 +270,8 @@ class Nmea0183Config(_Model):
     multicast_ttl: Annotated[int, Bounded(0, 255, "hops")] = 1
     max_clients: Annotated[int, Bounded(1, 256, "clients")] = TCP_MAX_CLIENTS
     client_buffer_bytes: Annotated[int, Bounded(1_024, 16 * 1024 * 1024, "bytes")] = TCP_CLIENT_BUFFER_BYTES
+    # alert sentences with the heading: off, ALR, or ALF/ALC/HBT (gyroservice/output/alerts_0183.py)
+    alerts: Literal["off", "alr", "alf"] = "off"
 
     @model_validator(mode="before")
     @classmethod

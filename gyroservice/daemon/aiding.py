@@ -218,6 +218,8 @@ class AidingReaders:
             self.sources["nmea0183"] = nmea0183_source(ai.max_speed_mps, ai.max_rate_hz)
         self.clock = AidingClock()
         self.work = AidingWork()
+        #: sees each NMEA 0183 line first; True: it was not aiding (an ACK / ACN), skip it
+        self.on_line: Callable[[str], bool] | None = None
 
     @property
     def enabled(self) -> bool:
@@ -399,7 +401,10 @@ class AidingReaders:
                     if not data:
                         continue
                     t_s = self._pipeline().last_t_s  # the data clock at the block's arrival
+                    on_line = self.on_line
                     for line in src.decoder.lines(data):
+                        if on_line is not None and on_line(line):
+                            continue
                         self.work.submit("nmea0183", self._sentence_work(src, line), t_s)
             except (serial.SerialException, OSError, TypeError, AttributeError) as exc:
                 # TypeError / AttributeError: pyserial internals on a port closed under it

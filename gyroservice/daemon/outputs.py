@@ -18,6 +18,7 @@ from ..output.publisher import poll_delay_s
 from ..snapshot import Snapshot
 from ..state import DaemonState
 from ..wire.nmea0183 import THS_MODE
+from .alerts import AlertMonitor
 from .refusals import make_outputs
 
 log = logging.getLogger("gyroservice.daemon")
@@ -44,6 +45,7 @@ class Outputs(Mapping[str, Output]):
         self._injected = {k: v for k, v in (injected or {}).items() if v is not None}
         self._by_section: dict[str, Output] = {}
         self.integrity: Integrity = INVALID
+        self.alerts = AlertMonitor()
 
     def __getitem__(self, section: str) -> Output:
         return self._by_section[section]
@@ -59,6 +61,7 @@ class Outputs(Mapping[str, Output]):
         ``canbus``: the daemon's CAN channels, shared by the outputs on CAN."""
         if not self._by_section:
             self._by_section = make_outputs(cfg, self._injected, canbus)
+            self.alerts.attach(cfg, self._by_section)
 
     def judge(
         self,

@@ -216,6 +216,7 @@ class GyroService:
             self.aiding = AidingReaders(
                 self.cfg, lambda: self.pipeline, aiding_recorder_factory(self.cfg), canbus=self.canbus
             )
+            self.aiding.on_line = self.outputs.alerts.command  # ACK / ACN acknowledge
 
     def deliver(self) -> None:
         """The current solution and its one integrity verdict to every output; a change of
@@ -390,7 +391,12 @@ class GyroService:
         """The outputs' poll task with the running config's reopen backoff, ticking the
         input's rate and silence watch."""
         inp = self.cfg.input
-        return self.outputs.poll_task(inp.reconnect_initial_s, inp.reconnect_max_s, self.input.tick)
+        return self.outputs.poll_task(inp.reconnect_initial_s, inp.reconnect_max_s, self._tick)
+
+    def _tick(self, now_s: float) -> None:
+        """The poll task's round: the input's watches, then the alerts (daemon/alerts.py)."""
+        self.input.tick(now_s)
+        self.outputs.alerts.tick(self, self.outputs.integrity, now_s)
 
     def _start_tasks(self) -> None:
         self._spawn(self.input.run(), "input")

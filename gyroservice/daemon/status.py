@@ -426,6 +426,8 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
         "driver_faults": link.driver_faults,
         "reconnects": link.reconnects,
         "reloads": src.reloads,
+        # the alerts (id, name, state, since_s, acknowledged: gyroservice/engine/alerts.py)
+        "alerts": _alerts_status(src),
         "uptime_s": round(time.monotonic() - src.started_monotonic, 3),
         "pid": os.getpid(),
     }
@@ -437,6 +439,12 @@ def _aiding_status(src: StatusSource) -> dict[str, Any]:
     st: dict[str, Any] = src.aiding.status() if src.aiding is not None else {"enabled": False}
     st["pipeline_received"] = dict(sorted(getattr(src.pipeline, "aid_received", {}).items()))
     return st
+
+
+def _alerts_status(src: StatusSource) -> list[dict[str, Any]]:
+    """The alerts' list (an outputs object without alerts, a test's stand-in: none)."""
+    alerts = getattr(src.outputs, "alerts", None)
+    return [] if alerts is None else alerts.status()
 
 
 def _means_detail(sol: Any, key: str) -> Any:

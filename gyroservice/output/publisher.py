@@ -700,6 +700,8 @@ class Nmea0183Writer:
         self._rate: float | None = None
         self.write_errors = _ErrorBurst(f"NMEA 0183 write to {url}")
         self.bytes_written = 0
+        #: more sentences for the block, given the poll's time (the alerts: daemon/alerts.py)
+        self.extra: Callable[[float], str] | None = None
         self._port: serial.SerialBase | None = None
         self._open()
 
@@ -759,10 +761,13 @@ class Nmea0183Writer:
         self._gate.tick(now_s)
         if not self._period.due(now_s):
             return 0
-        payload = self.sentences(now_s).encode("ascii")
         if self._port is None:
             self.write_errors.fail("port not open")
             return 0
+        text = self.sentences(now_s)
+        if self.extra is not None:
+            text += self.extra(now_s)
+        payload = text.encode("ascii")
         try:
             written = self._port.write(payload)
         except (serial.SerialException, OSError) as exc:

@@ -1,0 +1,142 @@
+"""The daemon's alerts: the one :class:`~gyroservice.engine.alerts.AlertSet` decided on every
+round of the poll task from the service's verdict and counters, each raise, clear and
+acknowledgement logged as one WARNING line naming the alert's identifier, the status
+JSON's ``alerts``, and the NMEA 0183 alert sentences (``[output.nmea0183] alerts``) added to
+the 0183 writer's block. An ACK or ACN read on the ``[aiding.nmea0183]`` input
+acknowledges (ACN Q asks for an alert's sentence again)."""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from ..engine.alerts import AlertEvent, AlertInputs, AlertSet
+from ..integrity import Integrity, IntegrityRule, Verdict, heading_aiding_age_s
+from ..output.alerts_0183 import AlertSender, AlertSentences
+from ..wire import nmea0183_alerts as wire
+
+log = logging.getLogger("gyroservice.daemon.alerts")
+
+
+class AlertMonitor:
+    """The alerts of one daemon; ``wall_clock``: UTC epoch s (the sentences' times)."""
+
+    def __init__(self, wall_clock: Callable[[], float] = time.time) -> None:
+        self.set = AlertSet()
+        self.sender: AlertSender | None = None
+        self.commands_refused = 0
+        self._wall = wall_clock
+
+    def attach(self, cfg: Any, outputs: Mapping[str, Any]) -> None:
+        """Add the alert sentences to the NMEA 0183 output of ``cfg`` when its ``alerts``
+        asks for them (the writer's ``extra`` hook); none otherwise."""
+        table: Any = getattr(cfg.output, "nmea0183", None)
+        kind = getattr(table, "alerts", "off")
+        writer = outputs.get("nmea0183")
+        self.sender = None
+        if kind not in ("alr", "alf") or writer is None or not hasattr(writer, "extra"):
+            return
+        sentences: AlertSentences = "alf" if kind == "alf" else "alr"
+        self.sender = AlertSender(self.set, sentences, table.talker, wall_clock=self._wall)
+        writer.extra = self.sender.sentences
+
+    def inputs(self, src: Any, integrity: Integrity) -> AlertInputs:
+        """What the alerts are decided from, read off the running service ``src``."""
+        p = src.pipeline
+        cfg = src.cfg
+        aiding = src.aiding
+        age_s = aiding.age_s() if aiding is not None else None
+        nav_s = None if p.nav is None or p.last_t_s is None else p.last_t_s - p.nav.t_start_s
+        enabled = aiding is not None and aiding.enabled
+        return AlertInputs(
+            integrity=integrity,
+            state=p.state,
+            sigma_rad=p.snapshot.sigma_rad,
+            sigma_limit_rad=math.radians(cfg.navigation.degraded_sigma_deg),
+            aiding_age_s=heading_aiding_age_s(age_s, nav_s),
+            aiding_lost_after_s=cfg.aiding.lost_after_s if enabled else None,
+            driver_faults=src.input.link.driver_faults,
+            bias_steps=len(p.bias_steps.steps),
+            silent=src.input.silence() is not None,
+            stalled=src.input.stall_s() is not None,
+        )
+
+    def tick(self, src: Any, integrity: Integrity, now_s: float) -> list[AlertEvent]:
+        """Decide the alerts at ``now_s`` (monotonic s) from ``integrity`` (the verdict the
+        outputs were last handed: a silent or stalled input makes it invalid here, as the
+        status has it, since no new verdict is judged without samples) and log each change."""
+        if src.input.silence() is not None:
+            integrity = Integrity(Verdict.INVALID, "input silent")
+        elif (stall_s := src.input.stall_s()) is not None:
+            integrity = IntegrityRule.stalled(stall_s)
+        events = self.set.evaluate(self.inputs(src, integrity), now_s, self._wall())
+        for event in events:
+            _log_event(event)
+        return events
+
+    def command(self, line: str, now_s: float | None = None) -> bool:
+        """Handle ``line`` when it is an ACK or ACN (True: it was one, nothing else is to be
+        done with it); a malformed one is counted and logged, never raised."""
+        try:
+            cmd = wire.parse_alert_command(line)
+        except ValueError as exc:
+            self.commands_refused += 1
+            log.warning("alert command refused: %s", exc, extra={"event": "alert_command_refused"})
+            return True
+        if cmd is None:
+            return False
+        now = time.monotonic() if now_s is None else now_s
+        if cmd.command == wire.ACN_ACKNOWLEDGE:
+            event = self.set.acknowledge(cmd.alert_id, now, self._wall())
+            if event is not None:
+                _log_event(event, via=cmd.sentence)
+            elif self.set.get(cmd.alert_id) is None:
+                self._refuse(cmd)
+        elif cmd.command == wire.ACN_REQUEST:
+            if self.sender is None or not self.sender.request(cmd.alert_id):
+                self._refuse(cmd)
+        else:  # responsibility transfer, silence: not offered
+            self._refuse(cmd)
+        return True
+
+    def _refuse(self, cmd: wire.AlertCommand) -> None:
+        self.commands_refused += 1
+        log.info(
+            "alert command %s %s for alert %d refused",
+            cmd.sentence,
+            cmd.command,
+            cmd.alert_id,
+            extra={"event": "alert_command_refused", "alert_id": cmd.alert_id},
+        )
+        if self.sender is not None:
+            self.sender.refuse(cmd.alert_id, cmd.command)
+
+    def status(self, now_s: float | None = None) -> list[dict[str, object]]:
+        """The status JSON's ``alerts`` (:meth:`AlertSet.status`)."""
+        return self.set.status(time.monotonic() if now_s is None else now_s)
+
+
+def _log_event(event: AlertEvent, via: str | None = None) -> None:
+    spec = event.spec
+    log.warning(
+        "alert %03d %s %s%s%s",
+        spec.alert_id,
+        spec.name,
+        event.change.value,
+        f" ({event.reason})" if event.reason else "",
+        f" by {via}" if via else "",
+        extra={
+            "event": "alert",
+            "alert_id": spec.alert_id,
+            "alert": spec.name,
+            "change": event.change.value,
+            "alert_state": event.state.value,
+            "reason": event.reason,
+        },
+    )
+
+
+__all__ = ["AlertMonitor"]
