@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from ..engine.alerts import AlertEvent, AlertInputs, AlertSet
+from ..engine.alerts import AlertEvent, AlertInputs, AlertSet, Change
 from ..integrity import Integrity, IntegrityRule, Verdict, heading_aiding_age_s
 from ..output.alerts_0183 import AlertSender, AlertSentences
 from ..wire import nmea0183_alerts as wire
@@ -126,7 +126,7 @@ def _log_event(event: AlertEvent, via: str | None = None) -> None:
         spec.alert_id,
         spec.name,
         event.change.value,
-        f" ({event.reason})" if event.reason else "",
+        f" ({event.reason})" if event.reason and event.change is Change.RAISED else "",
         f" by {via}" if via else "",
         extra={
             "event": "alert",

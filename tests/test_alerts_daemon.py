@@ -1,0 +1,283 @@
+"""The alerts in the daemon, each raised and cleared by a realistic cause: the base turned
+with navigation off (heading lost, until the re-alignment), an alignment whose sigma the
+refinement brings under the limit (heading degraded), aiding that stops and comes back
+(aiding lost), an accelerometer bias step (sensor fault); each change one WARNING line with
+the identifier, the status JSON's ``alerts``, ALR or ALF / ALC on the NMEA 0183 output (a
+``file:`` read back with the parser of tests/test_alerts.py), an ACK on the aiding 0183 port
+acknowledging."""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gyroservice.aiding.records import SpeedCourse
+from gyroservice.config import load_config
+from gyroservice.constants import MPS2_PER_UG
+from gyroservice.daemon.aiding import AidingReaders
+from gyroservice.daemon.alerts import AlertMonitor
+from gyroservice.daemon.service import GyroService
+from gyroservice.earth import Site
+from gyroservice.engine import alerts as al
+from gyroservice.integrity import INVALID
+from gyroservice.samples import ImuBlock
+from gyroservice.sim import ImuErrors, Pose, simulate_static
+from gyroservice.state import DaemonState
+from gyroservice.wire.nmea0183 import sentence
+from tests.helpers.aiding import FakePipe, until
+from tests.helpers.harness import PtyLink, write_config
+from tests.test_alerts import lines
+
+POSE = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, 1.0)
+BLOCK_S = 0.5
+
+
+def _service(tmp_path: Path, extra: str, sentences: str = "alr") -> tuple[GyroService, Path]:
+    out = tmp_path / "out.nmea"
+    cfg = load_config(
+        write_config(
+            tmp_path,
+            driver="fog100",
+            url="/nonexistent",
+            rate_hz=100.0,
+            channel="alerts",
+            duration_s=5.0,
+            n2k_enabled=False,
+            extra=f'[output.nmea0183]\nenabled = true\nurl = "file:{out}"\nalerts = "{sentences}"\n{extra}',
+        )
+    )
+    svc = GyroService(cfg, status_socket=False, install_signals=False)
+    svc.build_outputs()
+    return svc, out
+
+
+def _run(svc: GyroService, blocks, hook=None) -> list[tuple[float, str, str]]:
+    """Process ``blocks`` as the daemon does (deliver, the poll task's alert round, the 0183
+    writer's poll), data-clocked; ``hook(t)`` before each delivery. The events, by name."""
+    events = []
+    writer = svc.outputs["nmea0183"]
+    for b in blocks:
+        t = float(b.t_s[-1])
+        svc.pipeline.process(b)
+        if hook is not None:
+            hook(t)
+        svc.deliver()
+        events += [(t, e.spec.name, e.change.value) for e in svc.outputs.alerts.tick(svc, svc.integrity, t)]
+        writer.poll(t)
+    return events
+
+
+def _still(cfg, duration_s: float, seed: int = 1):
+    return simulate_static(
+        POSE, ImuErrors.from_profile(cfg.sensor_profile, None), 100.0, duration_s, block_s=BLOCK_S, seed=seed
+    )
+
+
+def _sent(out: Path) -> list[dict[str, str]]:
+    """The alert sentences the 0183 output wrote (its heading sentences left out)."""
+    text = out.read_bytes().decode("ascii")
+    return lines(
+        "".join(s + "\r\n" for s in text.split("\r\n") if s[3:6] in ("ALR", "ALF", "ALC", "ARC", "HBT"))
+    )
+
+
+def _journal(caplog) -> list[str]:
+    return [r.getMessage() for r in caplog.records if getattr(r, "event", None) == "alert"]
+
+
+def test_a_turn_without_navigation_loses_the_heading_until_it_is_realigned(tmp_path, caplog):
+    caplog.set_level(logging.WARNING, logger="gyroservice.daemon.alerts")
+    svc, out = _service(tmp_path, "[navigation]\nenabled = false\n")
+    turn = (20.0, 22.0)  # s, 3 deg/s about the down axis: 6 deg
+
+    def blocks():
+        for still in _still(svc.cfg, 60.0):
+            b = still
+            if turn[0] <= b.t_s[0] < turn[1]:
+                b = ImuBlock.from_arrays(
+                    b.t_s, b.gyro_rad_s + np.array([0.0, 0.0, math.radians(3.0)]), b.accel_mps2
+                )
+            yield b
+
+    events = _run(svc, blocks())
+    lost = [(t, c) for t, n, c in events if n == "heading_lost"]
+    assert [c for _, c in lost] == ["raised", "cleared"], events
+    assert turn[0] <= lost[0][0] <= turn[1] + BLOCK_S  # lost as the turn is seen
+    realigned = svc.pipeline.state.publishes_heading
+    assert realigned and lost[1][0] > turn[1]
+    # the journal: one WARNING line a change, with the identifier
+    assert _journal(caplog) == [
+        "alert 001 heading_lost raised (no heading (state MOTION))",
+        "alert 001 heading_lost cleared",
+    ]
+    # an alarm rectified unacknowledged: the status says so until acknowledged
+    st = {a["name"]: a for a in svc.status_dict()["alerts"]}
+    assert (
+        st["heading_lost"]["state"] == "rectified_unacknowledged" and not st["heading_lost"]["acknowledged"]
+    )
+    assert all(st[n]["state"] == "normal" for n in ("heading_degraded", "aiding_lost", "sensor_fault"))
+    # ALR on the 0183 output: raised, repeated every 30 s while not normal, cleared
+    alr = [m for m in _sent(out) if m["type"] == "ALR"]
+    # raised, repeated at the 30 s grid (first poll at 0.49 s) while active, cleared
+    assert [(m["alarm_id"], m["condition"], m["ack"]) for m in alr] == [
+        ("001", "A", "V"),
+        ("001", "A", "V"),
+        ("001", "V", "V"),
+    ]
+    assert all(m["text"] == "HEADING LOST" for m in alr)
+    # an ACK read on the aiding 0183 input (the reader's line hook) acknowledges
+    assert svc.aiding is not None and svc.aiding.on_line is not None
+    assert svc.aiding.on_line(sentence("INACK,001").strip())
+    assert not svc.aiding.on_line(
+        sentence("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W").strip()
+    )
+    st = {a["name"]: a for a in svc.status_dict()["alerts"]}
+    assert st["heading_lost"]["state"] == "normal" and st["heading_lost"]["acknowledged"]
+    svc.outputs["nmea0183"].poll(61.0)
+    last = [m for m in _sent(out) if m["type"] == "ALR"][-1]
+    assert (last["alarm_id"], last["condition"], last["ack"]) == ("001", "V", "A")
+    assert _journal(caplog)[-1] == "alert 001 heading_lost acknowledged by ACK"
+
+
+def test_degraded_at_the_alignment_and_cleared_as_the_refinement_brings_sigma_under(tmp_path):
+    # a first pass learns the alignment's sigma and the refined one; the limit sits between
+    probe, _ = _service(tmp_path / "probe", "[navigation]\nenabled = false\n")
+    sigmas = []
+    _run(probe, _still(probe.cfg, 40.0), hook=lambda t: sigmas.append((t, probe.pipeline.snapshot.sigma_rad)))
+    known = [(t, s) for t, s in sigmas if s is not None]
+    (first_t, first), refined = known[0], min(s for _, s in known)
+    assert refined < first * al.DEGRADED_CLEAR_RATIO  # the case needs a refinement past the band
+    limit_deg = math.degrees((first + refined / al.DEGRADED_CLEAR_RATIO) / 2.0)
+    svc, out = _service(
+        tmp_path / "run", f"[navigation]\nenabled = false\ndegraded_sigma_deg = {limit_deg:.6f}\n"
+    )
+    events = [(t, c) for t, n, c in _run(svc, _still(svc.cfg, 40.0)) if n == "heading_degraded"]
+    assert [c for _, c in events] == ["raised", "cleared"]
+    raised_t, cleared_t = events[0][0], events[1][0]
+    wait_s = al.HEADING_DEGRADED.raise_after_s
+    assert wait_s - 1e-6 <= raised_t - first_t <= wait_s + BLOCK_S  # the first heading, then its wait
+    assert cleared_t - raised_t > al.HEADING_DEGRADED.clear_after_s
+    alr = [m for m in _sent(out) if m["type"] == "ALR" and m["alarm_id"] == "002"]
+    # raised; cleared before the first repeat, and a warning needs no acknowledgement once
+    # its cause is gone (normal: acknowledge state A)
+    assert [(m["condition"], m["ack"]) for m in alr] == [("A", "V"), ("V", "A")]
+
+
+def test_aiding_lost_and_back_in_alf_with_the_cyclic_list(tmp_path):
+    svc, out = _service(
+        tmp_path,
+        '[aiding]\nlost_after_s = 3.0\n[aiding.nmea0183]\nenabled = true\nurl = "/nonexistent-gnss"\n',
+        sentences="alf",
+    )
+
+    def aid(t):
+        if 30.0 <= t < 80.0:  # a GNSS that comes late, then stops
+            svc.pipeline.aid(SpeedCourse(t, 0.0, 0.0, "test"))
+
+    events = [(t, c) for t, n, c in _run(svc, _still(svc.cfg, 100.0), hook=aid) if n == "aiding_lost"]
+    assert [c for _, c in events] == ["raised", "cleared", "raised"]
+    assert events[0][0] < 30.0 and 30.0 + al.AIDING_LOST.clear_after_s <= events[1][0] < 45.0
+    assert 80.0 + 3.0 <= events[2][0] <= 80.0 + 3.0 + 2 * BLOCK_S
+    got = _sent(out)
+    alf = [(m["alert_id"], m["state"], m["priority"], m["category"]) for m in got if m["type"] == "ALF"]
+    assert alf == [("3", "V", "C", "B"), ("3", "N", "C", "B"), ("3", "V", "C", "B")]
+    alc = [m for m in got if m["type"] == "ALC"]
+    assert len(alc) == 4  # 0, 30, 60, 90 s
+    listed = [[e[1] for e in m["entries"]] for m in alc]
+    assert listed[1] == ["3"] and listed[2] == [] and listed[3] == ["3"]
+    assert sum(m["type"] == "HBT" for m in got) == 2  # 0 and 60 s
+
+
+def test_a_bias_step_is_a_sensor_fault_held_then_cleared(tmp_path, caplog):
+    caplog.set_level(logging.WARNING, logger="gyroservice.daemon.alerts")
+    svc, _ = _service(tmp_path, "[navigation]\nenabled = false\n")
+    step_t = 60.0
+
+    def blocks():
+        for still in _still(svc.cfg, 160.0):
+            b = still
+            if b.t_s[0] >= step_t:
+                b = ImuBlock.from_arrays(
+                    b.t_s, b.gyro_rad_s, b.accel_mps2 + np.array([0.0, 300.0 * MPS2_PER_UG, 0.0])
+                )
+            yield b
+
+    events = [(t, c) for t, n, c in _run(svc, blocks()) if n == "sensor_fault"]
+    assert [c for _, c in events] == ["raised", "cleared"]
+    assert len(svc.pipeline.bias_steps.steps) == 1
+    assert step_t < events[0][0] < step_t + 30.0
+    held = events[1][0] - events[0][0]
+    assert (
+        al.FAULT_HOLD_S + al.SENSOR_FAULT.clear_after_s - BLOCK_S
+        <= held
+        <= al.FAULT_HOLD_S + al.SENSOR_FAULT.clear_after_s + BLOCK_S
+    )
+    assert _journal(caplog)[0] == "alert 004 sensor_fault raised (driver faults 0, bias steps 1)"
+
+
+def test_an_ack_on_the_aiding_port_acknowledges_and_aiding_still_comes_through(tmp_path):
+    gnss = str(tmp_path / "gnss")
+    cfg = load_config(
+        write_config(
+            tmp_path,
+            driver="fog100",
+            url="/nonexistent",
+            rate_hz=100.0,
+            channel="ack",
+            duration_s=5.0,
+            n2k_enabled=False,
+            extra=f'[aiding.nmea0183]\nenabled = true\nurl = "{gnss}"\n',
+        )
+    )
+    monitor = AlertMonitor()
+    monitor.set.evaluate(al.AlertInputs(INVALID, DaemonState.FAULT, None, 1.0), 0.0)
+    lost = monitor.set.get(al.HEADING_LOST.alert_id)
+    assert lost is not None and lost.state is al.AlertState.ACTIVE_UNACKNOWLEDGED
+    pipe = FakePipe(3.5)
+    readers = AidingReaders(cfg, lambda: pipe)
+    readers.on_line = monitor.command
+    src = readers.sources["nmea0183"]
+    link = PtyLink(gnss)
+    rmc = sentence("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W").encode()
+
+    async def main():
+        task = asyncio.create_task(readers.tasks()["aiding-nmea0183"])
+        try:
+            assert await until(lambda: src.connected)
+            link.write(sentence("INACK,001").encode() + rmc + b"$INACK,001*00\r\n")
+            assert await until(lambda: len(pipe.records) == 2)
+            assert await until(lambda: lost.state is al.AlertState.ACTIVE_ACKNOWLEDGED)
+        finally:
+            task.cancel()
+            await asyncio.gather(task, return_exceptions=True)
+            link.close()
+
+    asyncio.run(main())
+    assert monitor.commands_refused == 1  # the one with the bad checksum
+    assert src.status()["received"] == {"0183:RMC": 2}
+    assert src.status()["rejected"] == {}  # the ACKs were not aiding: neither taken nor refused
+
+
+@pytest.mark.parametrize("bad", ["off", "alr", "alf"])
+def test_the_alerts_key_is_checked_by_the_config(tmp_path, bad):
+    from gyroservice.config import ConfigError
+
+    path = write_config(
+        tmp_path,
+        driver="fog100",
+        url="/nonexistent",
+        rate_hz=100.0,
+        channel="cfg",
+        duration_s=5.0,
+        n2k_enabled=False,
+        extra=f'[output.nmea0183]\nenabled = true\nurl = "file:{tmp_path}/o"\nalerts = "{bad}"\n',
+    )
+    assert load_config(path).output.nmea0183.alerts == bad
+    path.write_text(path.read_text().replace(f'alerts = "{bad}"', 'alerts = "alarms"'))
+    with pytest.raises(ConfigError, match="alerts"):
+        load_config(path)
