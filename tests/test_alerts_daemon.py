@@ -281,3 +281,50 @@ def test_the_alerts_key_is_checked_by_the_config(tmp_path, bad):
     path.write_text(path.read_text().replace(f'alerts = "{bad}"', 'alerts = "alarms"'))
     with pytest.raises(ConfigError, match="alerts"):
         load_config(path)
+
+
+def test_replay_writes_the_alerts_on_the_data_clock(tmp_path, caplog):
+    """``gyroservice replay`` with the 0183 output on a file: the same alert sentences, data-
+    clocked (a replay has no time of day: the time field is null)."""
+    from gyroservice.daemon.commands import replay
+    from gyroservice.drivers import make_driver
+
+    caplog.set_level(logging.WARNING, logger="gyroservice.daemon.alerts")
+    out = tmp_path / "out.nmea"
+    cfg = load_config(
+        write_config(
+            tmp_path,
+            driver="kvh1750",
+            url=str(tmp_path / "cap.bin"),
+            transport="file",
+            rate_hz=100.0,
+            channel="replay",
+            duration_s=5.0,
+            n2k_enabled=False,
+            level="WARNING",
+            extra=f'[navigation]\nenabled = false\n[output.nmea0183]\nenabled = true\nurl = "file:{out}"\n'
+            'alerts = "alr"\n',
+        )
+    )
+    turn = (20.0, 22.0)
+    blocks = []
+    for still in _still(cfg, 60.0):
+        b = still
+        if turn[0] <= b.t_s[0] < turn[1]:
+            b = ImuBlock.from_arrays(
+                b.t_s, b.gyro_rad_s + np.array([0.0, 0.0, math.radians(3.0)]), b.accel_mps2
+            )
+        blocks.append(b)
+    (tmp_path / "cap.bin").write_bytes(make_driver("kvh1750", 100.0, {}).encode(ImuBlock.concat(blocks)))
+    pipe, _ = replay(cfg, str(tmp_path / "cap.bin"))
+    assert pipe.motion_events >= 1 and pipe.state.publishes_heading
+    alr = [m for m in _sent(out) if m["type"] == "ALR"]
+    assert [(m["alarm_id"], m["condition"], m["ack"], m["time"]) for m in alr] == [
+        ("001", "A", "V", ""),
+        ("001", "A", "V", ""),  # the 30 s repeat, on the data clock
+        ("001", "V", "V", ""),
+    ]
+    assert _journal(caplog) == [
+        "alert 001 heading_lost raised (no heading (state MOTION))",
+        "alert 001 heading_lost cleared",
+    ]

@@ -16,6 +16,7 @@ from typing import Any
 from ..engine.alerts import AlertEvent, AlertInputs, AlertSet, Change
 from ..integrity import Integrity, IntegrityRule, Verdict, heading_aiding_age_s
 from ..output.alerts_0183 import AlertSender, AlertSentences
+from ..snapshot import Snapshot
 from ..wire import nmea0183_alerts as wire
 
 log = logging.getLogger("gyroservice.daemon.alerts")
@@ -46,23 +47,33 @@ class AlertMonitor:
     def inputs(self, src: Any, integrity: Integrity) -> AlertInputs:
         """What the alerts are decided from, read off the running service ``src``."""
         p = src.pipeline
-        cfg = src.cfg
         aiding = src.aiding
         age_s = aiding.age_s() if aiding is not None else None
         nav_s = None if p.nav is None or p.last_t_s is None else p.last_t_s - p.nav.t_start_s
         enabled = aiding is not None and aiding.enabled
-        return AlertInputs(
-            integrity=integrity,
-            state=p.state,
-            sigma_rad=p.snapshot.sigma_rad,
-            sigma_limit_rad=math.radians(cfg.navigation.degraded_sigma_deg),
+        return _inputs(
+            src.cfg,
+            p,
+            p.snapshot,
+            integrity,
             aiding_age_s=heading_aiding_age_s(age_s, nav_s),
-            aiding_lost_after_s=cfg.aiding.lost_after_s if enabled else None,
+            aiding_enabled=enabled,
             driver_faults=src.input.link.driver_faults,
-            bias_steps=len(p.bias_steps.steps),
             silent=src.input.silence() is not None,
             stalled=src.input.stall_s() is not None,
         )
+
+    def replay_tick(
+        self, cfg: Any, pipeline: Any, snapshot: Snapshot, integrity: Integrity, now_s: float
+    ) -> None:
+        """``gyroservice replay``: decide the alerts on the data clock (``now_s``, data s)
+        from the step's ``snapshot``, the pipeline's counters and the replay's verdict
+        (which, as the replay's integrity rule, knows no aiding age: no aiding lost, no input
+        silence or stall, no driver faults); the sentences carry no time (null), the journal
+        says each change."""
+        events = self.set.evaluate(_inputs(cfg, pipeline, snapshot, integrity), now_s, None)
+        for event in events:
+            _log_event(event)
 
     def tick(self, src: Any, integrity: Integrity, now_s: float) -> list[AlertEvent]:
         """Decide the alerts at ``now_s`` (monotonic s) from ``integrity`` (the verdict the
@@ -119,6 +130,42 @@ class AlertMonitor:
         return self.set.status(time.monotonic() if now_s is None else now_s)
 
 
+def _inputs(
+    cfg: Any,
+    p: Any,
+    snapshot: Snapshot,
+    integrity: Integrity,
+    *,
+    aiding_age_s: float | None = None,
+    aiding_enabled: bool = False,
+    driver_faults: int = 0,
+    silent: bool = False,
+    stalled: bool = False,
+) -> AlertInputs:
+    return AlertInputs(
+        integrity=integrity,
+        state=snapshot.state if snapshot.state is not None else p.state,
+        sigma_rad=snapshot.sigma_rad,
+        sigma_limit_rad=math.radians(cfg.navigation.degraded_sigma_deg),
+        aiding_age_s=aiding_age_s,
+        aiding_lost_after_s=cfg.aiding.lost_after_s if aiding_enabled else None,
+        driver_faults=driver_faults,
+        bias_steps=len(p.bias_steps.steps),
+        silent=silent,
+        stalled=stalled,
+    )
+
+
+def replay_alerts(cfg: Any, outputs: Mapping[str, Any]) -> AlertMonitor | None:
+    """The alerts of a replay whose NMEA 0183 output (a ``file:``) asks for them; None
+    otherwise (nothing to decide for)."""
+    if getattr(getattr(cfg.output, "nmea0183", None), "alerts", "off") == "off" or "nmea0183" not in outputs:
+        return None
+    monitor = AlertMonitor(wall_clock=lambda: math.nan)
+    monitor.attach(cfg, outputs)
+    return monitor
+
+
 def _log_event(event: AlertEvent, via: str | None = None) -> None:
     spec = event.spec
     log.warning(
@@ -139,4 +186,4 @@ def _log_event(event: AlertEvent, via: str | None = None) -> None:
     )
 
 
-__all__ = ["AlertMonitor"]
+__all__ = ["AlertMonitor", "replay_alerts"]

@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     from ..output.base import Output
     from ..output.publisher import Nmea2000Publisher
     from ..snapshot import Snapshot
+    from .alerts import AlertMonitor
 
 REPLAY_CHUNK = 1 << 20  # bytes parsed per driver call (the vectorised batch path)
 REPLAY_CAN_BATCH = 4096  # frames fed at once when not publishing
@@ -91,13 +92,16 @@ def replay(
         t_ref = [0.0]
         pub = publisher_from_config(cfg, to_file=out or None, wall_clock=lambda: t_ref[0])
     files: dict[str, Output] = {}
+    alerts: AlertMonitor | None = None
     if publish:
         from ..output.registry import OutputOptionsError, file_outputs
+        from .alerts import replay_alerts
 
         try:  # every output whose url is a file:, on the same data clock
             files = file_outputs(cfg)
         except OutputOptionsError as exc:
             raise OSError(f"{exc.key}: {exc}") from exc
+        alerts = replay_alerts(cfg, files)  # the 0183 file's alert sentences, on the data clock
     publishing = pub is not None or bool(files)
 
     dt = 1.0 / pipe.rate_hz
@@ -113,6 +117,8 @@ def replay(
         # sample period): N samples from t0 have been seen at t0 + N / rate_hz
         assert publishing and snapshot.state is not None  # called only when publishing, after a read
         now = t_s + dt
+        if alerts is not None:
+            alerts.replay_tick(cfg, pipe, snapshot, judge(snapshot), now)
         for output in files.values():
             output.update(snapshot.published(), judge(snapshot))
             output.poll(now)
