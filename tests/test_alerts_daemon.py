@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import logging
 import math
+import uuid
 from pathlib import Path
 
 import numpy as np
@@ -25,9 +26,11 @@ from gyroservice.daemon.service import GyroService
 from gyroservice.earth import Site
 from gyroservice.engine import alerts as al
 from gyroservice.integrity import INVALID
+from gyroservice.output.candump import CandumpReader
 from gyroservice.samples import ImuBlock
 from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.state import DaemonState
+from gyroservice.wire.candump import format_line
 from gyroservice.wire.nmea0183 import sentence
 from tests.helpers.aiding import FakePipe, until
 from tests.helpers.harness import PtyLink, write_config
@@ -37,7 +40,9 @@ POSE = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, 1.0)
 BLOCK_S = 0.5
 
 
-def _service(tmp_path: Path, extra: str, sentences: str = "alr") -> tuple[GyroService, Path]:
+def _service(
+    tmp_path: Path, extra: str, sentences: str = "alr", n2k_log: Path | None = None
+) -> tuple[GyroService, Path]:
     out = tmp_path / "out.nmea"
     cfg = load_config(
         write_config(
@@ -45,9 +50,10 @@ def _service(tmp_path: Path, extra: str, sentences: str = "alr") -> tuple[GyroSe
             driver="fog100",
             url="/nonexistent",
             rate_hz=100.0,
-            channel="alerts",
+            channel=f"alerts-{uuid.uuid4().hex[:8]}",
             duration_s=5.0,
-            n2k_enabled=False,
+            n2k_enabled=n2k_log is not None,
+            n2k_log=None if n2k_log is None else str(n2k_log),
             extra=f'[output.nmea0183]\nenabled = true\nurl = "file:{out}"\nalerts = "{sentences}"\n{extra}',
         )
     )
@@ -60,7 +66,6 @@ def _run(svc: GyroService, blocks, hook=None) -> list[tuple[float, str, str]]:
     """Process ``blocks`` as the daemon does (deliver, the poll task's alert round, the 0183
     writer's poll), data-clocked; ``hook(t)`` before each delivery. The events, by name."""
     events = []
-    writer = svc.outputs["nmea0183"]
     for b in blocks:
         t = float(b.t_s[-1])
         svc.pipeline.process(b)
@@ -68,7 +73,8 @@ def _run(svc: GyroService, blocks, hook=None) -> list[tuple[float, str, str]]:
             hook(t)
         svc.deliver()
         events += [(t, e.spec.name, e.change.value) for e in svc.outputs.alerts.tick(svc, svc.integrity, t)]
-        writer.poll(t)
+        for out in svc.outputs.values():
+            out.poll(t)
     return events
 
 
@@ -194,12 +200,16 @@ def test_aiding_lost_and_back_in_alf_with_the_cyclic_list(tmp_path):
 
 
 def test_a_bias_step_is_a_sensor_fault_held_then_cleared(tmp_path, caplog):
+    """Raised once the step is seen, held FAULT_HOLD_S, cleared; the NMEA 2000 heartbeat
+    (126993, read by canboat's decoder) says Fault while it is raised."""
+    decoder = pytest.importorskip("nmea2000.decoder")
     caplog.set_level(logging.WARNING, logger="gyroservice.daemon.alerts")
-    svc, _ = _service(tmp_path, "[navigation]\nenabled = false\n")
+    log = tmp_path / "n2k.log"
+    svc, _ = _service(tmp_path, "[navigation]\nenabled = false\n", n2k_log=log)
     step_t = 60.0
 
     def blocks():
-        for still in _still(svc.cfg, 160.0):
+        for still in _still(svc.cfg, 200.0):
             b = still
             if b.t_s[0] >= step_t:
                 b = ImuBlock.from_arrays(
@@ -218,6 +228,18 @@ def test_a_bias_step_is_a_sensor_fault_held_then_cleared(tmp_path, caplog):
         <= al.FAULT_HOLD_S + al.SENSOR_FAULT.clear_after_s + BLOCK_S
     )
     assert _journal(caplog)[0] == "alert 004 sensor_fault raised (driver faults 0, bias steps 1)"
+    svc.outputs.close()
+    dec = decoder.NMEA2000Decoder()
+    beats = []
+    for msg in CandumpReader(log):
+        if (msg.arbitration_id >> 8) & 0x3FFFF == 126993:
+            fields = {f.id: f.value for f in dec.decode(format_line(msg, "can0")).fields}
+            beats.append((fields["sequenceCounter"], fields["dataTransmitOffset"], fields["equipmentStatus"]))
+    assert len(beats) == 4  # at the start, 60, 120 and 180 s
+    assert [b[0] for b in beats] == [0, 1, 2, 3] and all(b[1] == pytest.approx(60.0) for b in beats)
+    raised, cleared = events[0][0], events[1][0]
+    assert raised < 120.5 < cleared  # the third beat falls inside the fault
+    assert [b[2] for b in beats] == ["Operational", "Operational", "Fault", "Operational"]
 
 
 def test_an_ack_on_the_aiding_port_acknowledges_and_aiding_still_comes_through(tmp_path):

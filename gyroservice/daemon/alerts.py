@@ -13,7 +13,7 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from ..engine.alerts import AlertEvent, AlertInputs, AlertSet, Change
+from ..engine.alerts import SENSOR_FAULT, AlertEvent, AlertInputs, AlertSet, Change
 from ..integrity import Integrity, IntegrityRule, Verdict, heading_aiding_age_s
 from ..output.alerts_0183 import AlertSender, AlertSentences
 from ..snapshot import Snapshot
@@ -33,7 +33,11 @@ class AlertMonitor:
 
     def attach(self, cfg: Any, outputs: Mapping[str, Any]) -> None:
         """Add the alert sentences to the NMEA 0183 output of ``cfg`` when its ``alerts``
-        asks for them (the writer's ``extra`` hook); none otherwise."""
+        asks for them (the writer's ``extra`` hook), and the sensor-fault alert to the NMEA
+        2000 heartbeat's equipment status."""
+        publisher = outputs.get("nmea2000")
+        if publisher is not None and hasattr(publisher, "equipment_fault"):
+            publisher.equipment_fault = self.equipment_fault  # the 126993 heartbeat's status
         table: Any = getattr(cfg.output, "nmea0183", None)
         kind = getattr(table, "alerts", "off")
         writer = outputs.get("nmea0183")
@@ -43,6 +47,11 @@ class AlertMonitor:
         sentences: AlertSentences = "alf" if kind == "alf" else "alr"
         self.sender = AlertSender(self.set, sentences, table.talker, wall_clock=self._wall)
         writer.extra = self.sender.sentences
+
+    def equipment_fault(self) -> bool:
+        """The sensor-fault alert is active (the NMEA 2000 heartbeat says Fault then)."""
+        alert = self.set.get(SENSOR_FAULT.alert_id)
+        return alert is not None and alert.state.active
 
     def inputs(self, src: Any, integrity: Integrity) -> AlertInputs:
         """What the alerts are decided from, read off the running service ``src``."""

@@ -321,6 +321,9 @@ class Nmea2000Publisher:
         self._fix = Snapshot()
         self._sid = n2k.SID_MAX  # first fix gets SID 0
         self._heartbeat_seq = n2k.SID_MAX
+        #: whether the equipment is at fault besides the FAULT state (the heartbeat's
+        #: equipment status: the sensor-fault alert, daemon/alerts.py); None: the state alone
+        self.equipment_fault: Callable[[], bool] | None = None
         self._started = False
         self._idle_until_s = -math.inf
         self._sched = {
@@ -609,7 +612,10 @@ class Nmea2000Publisher:
             )
         if self._sched["heartbeat"].due(now_s):
             self._heartbeat_seq = n2k.next_sid(self._heartbeat_seq)
-            status = n2k.EQUIPMENT_FAULT if gate.state is DaemonState.FAULT else n2k.EQUIPMENT_OPERATIONAL
+            fault = gate.state is DaemonState.FAULT or (
+                self.equipment_fault is not None and self.equipment_fault()
+            )
+            status = n2k.EQUIPMENT_FAULT if fault else n2k.EQUIPMENT_OPERATIONAL
             frames.append(
                 n2k.encode_heartbeat(
                     self._heartbeat_seq,
