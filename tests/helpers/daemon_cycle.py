@@ -4,7 +4,9 @@ publishes NMEA 2000 on a python-can ``virtual`` bus with a candump log, answers 
 status socket and writes NMEA 0183 to a second pty read here.
 
 ``prefix`` runs the daemon under something (``strace -f -o ...``, the seccomp wrapper).
-``on_0183`` receives every chunk of NMEA 0183 bytes (e.g. to forward it to gpsd's pty).
+``on_0183`` receives every chunk of NMEA 0183 bytes (e.g. to forward it to gpsd's pty);
+``extra`` is appended to the config (after its ``[output.nmea0183]`` table, whose keys it
+may continue); ``stop_feed()`` silences the IMU.
 """
 
 from __future__ import annotations
@@ -60,6 +62,7 @@ class DaemonCycle:
         talker: str = "HE",
         on_0183: Callable[[bytes], None] | None = None,
         umask: int = -1,
+        extra: str = "",
     ) -> None:
         self.tmp = tmp
         self.umask = umask
@@ -73,6 +76,7 @@ class DaemonCycle:
         extra = (
             '[input.kvh1750]\nformat = "A"\n\n[output.nmea0183]\nenabled = true\n'
             f'url = "{os.ttyname(self.out_slave)}"\nbaudrate = 38400\nrate_hz = 5\ntalker = "{talker}"\n'
+            + extra
         )
         cfg = write_config(
             tmp,
@@ -92,6 +96,7 @@ class DaemonCycle:
         self.config = cfg
         self.nmea0183 = bytearray()
         self._stop = threading.Event()
+        self._feed_stop = threading.Event()  # the IMU falls silent (stop_feed)
         self.stderr_path = tmp / "daemon.err"
         self.proc: subprocess.Popen | None = None
         self.daemon_pid: int | None = None
@@ -117,7 +122,7 @@ class DaemonCycle:
         )
         self._spawn(
             lambda: emit(
-                blocks, "kvh1750", RATE_HZ, port=PortAdapter(self.link), speed=SPEED, stop=self._stop
+                blocks, "kvh1750", RATE_HZ, port=PortAdapter(self.link), speed=SPEED, stop=self._feed_stop
             )
         )
         self._spawn(self._read_0183)
@@ -140,6 +145,10 @@ class DaemonCycle:
                 self.nmea0183 += data
                 if self.on_0183 is not None:
                     self.on_0183(data)
+
+    def stop_feed(self) -> None:
+        """The simulated IMU stops sending (the port stays open: a silent input)."""
+        self._feed_stop.set()
 
     def status(self) -> dict:
         return query_status(self.socket, timeout_s=5.0)
@@ -207,6 +216,7 @@ class DaemonCycle:
                 self.proc.kill()
                 self.proc.wait()
         self._stop.set()
+        self._feed_stop.set()
         for t in self._threads:
             t.join(2.0)
         self.link.close()
