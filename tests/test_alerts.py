@@ -9,7 +9,6 @@ from __future__ import annotations
 import calendar
 import itertools
 import math
-import re
 from functools import reduce
 
 import pytest
@@ -19,6 +18,7 @@ from gyroservice.integrity import Integrity, IntegrityRule, Verdict
 from gyroservice.output.alerts_0183 import ALC_PERIOD_S, ALR_REPEAT_S, HBT_PERIOD_S, AlertSender
 from gyroservice.state import DaemonState
 from gyroservice.wire import nmea0183_alerts as wire
+from tests.helpers.alert_sentences import lines, read
 
 LIMIT = math.radians(0.5)
 RULE = IntegrityRule(LIMIT, aiding_lost_after_s=10.0)
@@ -26,57 +26,6 @@ VALID = Integrity(Verdict.VALID)
 INVALID = Integrity(Verdict.INVALID)
 #: 2026-12-25 11:13:54.50 UTC
 WALL = calendar.timegm((2026, 12, 25, 11, 13, 54)) + 0.5
-
-
-# ------------------------------------------------------------ an independent reader
-SENTENCE_RE = re.compile(r"^\$(?P<body>[A-Z]{2}[A-Z]{3},[^*$!]*)\*(?P<cs>[0-9A-F]{2})\r\n$")
-LAYOUT = {  # the fields after the address, as the public descriptions list them
-    "ALR": ["time", "alarm_id", "condition", "ack", "text"],
-    "ALF": [
-        "total",
-        "number",
-        "message_id",
-        "time",
-        "category",
-        "priority",
-        "state",
-        "manufacturer",
-        "alert_id",
-        "instance",
-        "revision",
-        "escalation",
-        "text",
-    ],
-    "ARC": ["time", "manufacturer", "alert_id", "instance", "command"],
-    "HBT": ["interval_s", "status", "sequence"],
-}
-
-
-def read(line: str) -> dict[str, str]:
-    """One sentence to its named fields; the checksum recomputed here."""
-    m = SENTENCE_RE.match(line)
-    assert m, repr(line)
-    body = m.group("body")
-    assert int(m.group("cs"), 16) == reduce(lambda a, b: a ^ b, body.encode("ascii"), 0)
-    assert len(line) <= 82
-    fields = body.split(",")
-    kind = fields[0][2:]
-    out = {"talker": fields[0][:2], "type": kind}
-    if kind == "ALC":  # total, number, message id, count, then 4 fields an entry
-        total, number, mid, count = fields[1:5]
-        entries = fields[5:]
-        assert len(entries) == 4 * int(count)
-        out.update(total=total, number=number, message_id=mid, count=count)
-        out["entries"] = [tuple(entries[i : i + 4]) for i in range(0, len(entries), 4)]  # type: ignore[assignment]
-        return out
-    names = LAYOUT[kind]
-    assert len(fields) - 1 == len(names), (kind, fields)
-    out.update(zip(names, fields[1:], strict=True))
-    return out
-
-
-def lines(text: str) -> list[dict[str, str]]:
-    return [read(s + "\r\n") for s in text.split("\r\n") if s]
 
 
 def inputs(**kw) -> al.AlertInputs:

@@ -33,8 +33,8 @@ from gyroservice.state import DaemonState
 from gyroservice.wire.candump import format_line
 from gyroservice.wire.nmea0183 import sentence
 from tests.helpers.aiding import FakePipe, until
+from tests.helpers.alert_sentences import lines
 from tests.helpers.harness import PtyLink, write_config
-from tests.test_alerts import lines
 
 POSE = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, 1.0)
 BLOCK_S = 0.5

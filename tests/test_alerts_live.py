@@ -8,9 +8,9 @@ from __future__ import annotations
 import re
 
 from gyroservice.wire.nmea0183 import sentence
+from tests.helpers.alert_sentences import read
 from tests.helpers.daemon_cycle import DaemonCycle
 from tests.helpers.harness import PtyLink
-from tests.test_alerts import read
 
 ALR_RE = re.compile(rb"\$HEALR,[^\r]*\r\n")
 

@@ -4,18 +4,14 @@ Each alert is decided from what the daemon already knows (:class:`AlertInputs`: 
 integrity verdict, the heading's 1-sigma and its limit, the age of the aiding that counts
 for the heading, the driver-fault and bias-step counters, the input's silence and stall):
 
-=====  ====================  ======================================================  ==========
-id     name                  raised when                                              priority
-=====  ====================  ======================================================  ==========
-1      ``heading_lost``      no heading may go out (verdict invalid) after one went   alarm
-                             out, or the state is FAULT
-2      ``heading_degraded``  a heading goes out with its 1-sigma above the limit      warning
-                             (``[navigation] degraded_sigma_deg``)
-3      ``aiding_lost``       aiding configured and the aiding that counts for the     caution
-                             heading older than ``[aiding] lost_after_s``
-4      ``sensor_fault``      a driver fault or a bias step in the last                warning
-                             :data:`FAULT_HOLD_S`, or the input silent or stalled
-=====  ====================  ======================================================  ==========
+* 1 ``heading_lost`` (alarm): no heading may go out (verdict invalid) after one went out,
+  or the state is FAULT;
+* 2 ``heading_degraded`` (warning): a heading goes out with its 1-sigma above the limit
+  (``[navigation] degraded_sigma_deg``);
+* 3 ``aiding_lost`` (caution): aiding configured and the aiding that counts for the heading
+  older than ``[aiding] lost_after_s``;
+* 4 ``sensor_fault`` (warning): a driver fault or a bias step in the last
+  :data:`FAULT_HOLD_S`, or the input silent or stalled.
 
 A condition must hold for its ``raise_after_s`` before the alert is raised, and be gone for
 ``clear_after_s`` before it clears (so a verdict that flickers does not flap the alert);
