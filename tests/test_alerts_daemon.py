@@ -138,6 +138,9 @@ def test_a_turn_without_navigation_loses_the_heading_until_it_is_realigned(tmp_p
     assert all(m["text"] == "HEADING LOST" for m in alr)
     # an ACK read on the aiding 0183 input (the reader's line hook) acknowledges
     assert svc.aiding is not None and svc.aiding.on_line is not None
+    assert svc.aiding.on_line(sentence("INACN,111354.50,XYZ,1,,A,C").strip())  # another maker's alert 1
+    st = {a["name"]: a for a in svc.status_dict()["alerts"]}
+    assert st["heading_lost"]["state"] == "rectified_unacknowledged"
     assert svc.aiding.on_line(sentence("INACK,001").strip())
     assert not svc.aiding.on_line(
         sentence("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W").strip()
@@ -350,3 +353,28 @@ def test_replay_writes_the_alerts_on_the_data_clock(tmp_path, caplog):
         "alert 001 heading_lost raised (no heading (state MOTION))",
         "alert 001 heading_lost cleared",
     ]
+
+
+def test_acn_acknowledges_asks_again_or_is_refused_with_arc():
+    """ALF mode: ACN A acknowledges, ACN Q brings the alert's ALF again, O and S (not
+    offered) and an unknown identifier are answered by ARC."""
+    from types import SimpleNamespace
+
+    writer = SimpleNamespace(extra=None)
+    cfg = SimpleNamespace(output=SimpleNamespace(nmea0183=SimpleNamespace(alerts="alf", talker="HE")))
+    monitor = AlertMonitor(wall_clock=lambda: 0.0)
+    monitor.attach(cfg, {"nmea0183": writer})
+    assert writer.extra is not None
+    writer.extra(0.0)  # the first ALC and HBT
+    monitor.set.evaluate(al.AlertInputs(INVALID, DaemonState.FAULT, None, 1.0), 1.0)
+    assert [m["type"] for m in lines(writer.extra(1.0))] == ["ALF"]
+    assert monitor.command(sentence("INACN,000001.00,,1,,A,C").strip(), 2.0)
+    (alf,) = lines(writer.extra(2.0))
+    assert (alf["type"], alf["alert_id"], alf["state"]) == ("ALF", "1", "A")  # active-acknowledged
+    assert monitor.command(sentence("INACN,000001.00,,1,,Q,C").strip(), 3.0)
+    assert [(m["type"], m["alert_id"], m["state"]) for m in lines(writer.extra(3.0))] == [("ALF", "1", "A")]
+    for line in ("INACN,000001.00,,1,,O,C", "INACN,000001.00,,1,,S,C", "INACN,000001.00,,77,,A,C"):
+        assert monitor.command(sentence(line).strip(), 4.0)
+    arcs = [(m["type"], m["alert_id"], m["command"]) for m in lines(writer.extra(4.0))]
+    assert arcs == [("ARC", "1", "O"), ("ARC", "1", "S"), ("ARC", "77", "A")]
+    assert monitor.commands_refused == 3

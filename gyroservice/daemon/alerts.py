@@ -108,6 +108,8 @@ class AlertMonitor:
             return True
         if cmd is None:
             return False
+        if cmd.manufacturer:  # ours carry no manufacturer mnemonic: another device's alert
+            return True
         now = time.monotonic() if now_s is None else now_s
         if cmd.command == wire.ACN_ACKNOWLEDGE:
             event = self.set.acknowledge(cmd.alert_id, now, self._wall())
