@@ -43,20 +43,25 @@ BLOCK_S = 0.5
 def _service(
     tmp_path: Path, extra: str, sentences: str = "alr", n2k_log: Path | None = None
 ) -> tuple[GyroService, Path]:
+    """An in-process daemon with the 0183 output on a file and the alerts as ``sentences``;
+    ``n2k_log``: NMEA 2000 on (a virtual bus) with the alert PGNs, logged there."""
     out = tmp_path / "out.nmea"
-    cfg = load_config(
-        write_config(
-            tmp_path,
-            driver="fog100",
-            url="/nonexistent",
-            rate_hz=100.0,
-            channel=f"alerts-{uuid.uuid4().hex[:8]}",
-            duration_s=5.0,
-            n2k_enabled=n2k_log is not None,
-            n2k_log=None if n2k_log is None else str(n2k_log),
-            extra=f'[output.nmea0183]\nenabled = true\nurl = "file:{out}"\nalerts = "{sentences}"\n{extra}',
-        )
+    path = write_config(
+        tmp_path,
+        driver="fog100",
+        url="/nonexistent",
+        rate_hz=100.0,
+        channel=f"alerts-{uuid.uuid4().hex[:8]}",
+        duration_s=5.0,
+        n2k_enabled=n2k_log is not None,
+        n2k_log=None if n2k_log is None else str(n2k_log),
+        extra=f'[output.nmea0183]\nenabled = true\nurl = "file:{out}"\nalerts = "{sentences}"\n{extra}',
     )
+    if n2k_log is not None:
+        path.write_text(
+            path.read_text().replace("bitrate = 250000\n", "bitrate = 250000\nalerts = true\n", 1)
+        )
+    cfg = load_config(path)
     svc = GyroService(cfg, status_socket=False, install_signals=False)
     svc.build_outputs()
     return svc, out
@@ -233,16 +238,44 @@ def test_a_bias_step_is_a_sensor_fault_held_then_cleared(tmp_path, caplog):
     assert _journal(caplog)[0] == "alert 004 sensor_fault raised (driver faults 0, bias steps 1)"
     svc.outputs.close()
     dec = decoder.NMEA2000Decoder()
-    beats = []
+    beats, alerts, texts = [], [], []
     for msg in CandumpReader(log):
-        if (msg.arbitration_id >> 8) & 0x3FFFF == 126993:
-            fields = {f.id: f.value for f in dec.decode(format_line(msg, "can0")).fields}
+        pgn = (msg.arbitration_id >> 8) & 0x3FFFF
+        decoded = dec.decode(format_line(msg, "can0"))  # fast packets: None until the last frame
+        if decoded is None or pgn not in (126993, 126983, 126985):
+            continue
+        fields = {f.id: f.value for f in decoded.fields}
+        if pgn == 126993:
             beats.append((fields["sequenceCounter"], fields["dataTransmitOffset"], fields["equipmentStatus"]))
+        elif pgn == 126983:
+            alerts.append(
+                (
+                    msg.timestamp,
+                    fields["alertId"],
+                    fields["alertType"],
+                    fields["alertCategory"],
+                    fields["alertState"],
+                    fields["alertOccurrenceNumber"],
+                    fields["dataSourceNetworkIdName"],
+                )
+            )
+        else:
+            texts.append((fields["alertId"], fields["alertTextDescription"], fields["alertOccurrenceNumber"]))
     assert len(beats) == 4  # at the start, 60, 120 and 180 s
     assert [b[0] for b in beats] == [0, 1, 2, 3] and all(b[1] == pytest.approx(60.0) for b in beats)
     raised, cleared = events[0][0], events[1][0]
     assert raised < 120.5 < cleared  # the third beat falls inside the fault
     assert [b[2] for b in beats] == ["Operational", "Operational", "Fault", "Operational"]
+    # 126983 / 126985 (``[output.nmea2000] alerts``): on the raise and the clear, 126983 every
+    # 10 s in between; from our NAME
+    publisher = svc.outputs["nmea2000"]
+    name = publisher.name.to_int()  # type: ignore[attr-defined]
+    assert {a[1:4] + a[5:] for a in alerts} == {(4, "Warning", "Technical", 1, name)}
+    states = [a[4] for a in alerts]
+    assert states[-1] == "Normal" and set(states[:-1]) == {"Active"}
+    n_repeats = len(states) - 2
+    assert int((cleared - raised) // 10.0) - 1 <= n_repeats <= int((cleared - raised) // 10.0) + 1
+    assert texts == [(4, "IMU FAULT", 1), (4, "IMU FAULT", 1)]
 
 
 def test_an_ack_on_the_aiding_port_acknowledges_and_aiding_still_comes_through(tmp_path):

@@ -227,6 +227,8 @@ class Nmea2000Config(_Model):
     system_instance: Annotated[int, Bounded(0, 15)] = 0
     unique_number: Annotated[int, Bounded(0, 2**21 - 1)] | None = None
     manufacturer_code: Annotated[int, Bounded(0, MANUFACTURER_CODE_MAX)] = DEFAULT_MANUFACTURER_CODE
+    #: 126983 Alert and 126985 Alert Text for the alerts (gyroservice/output/alerts_n2k.py)
+    alerts: bool = False
 
     @field_validator("bitrate")
     @classmethod

@@ -16,6 +16,7 @@ from typing import Any
 from ..engine.alerts import SENSOR_FAULT, AlertEvent, AlertInputs, AlertSet, Change
 from ..integrity import Integrity, IntegrityRule, Verdict, heading_aiding_age_s
 from ..output.alerts_0183 import AlertSender, AlertSentences
+from ..output.alerts_n2k import N2kAlertSender
 from ..snapshot import Snapshot
 from ..wire import nmea0183_alerts as wire
 
@@ -33,11 +34,16 @@ class AlertMonitor:
 
     def attach(self, cfg: Any, outputs: Mapping[str, Any]) -> None:
         """Add the alert sentences to the NMEA 0183 output of ``cfg`` when its ``alerts``
-        asks for them (the writer's ``extra`` hook), and the sensor-fault alert to the NMEA
-        2000 heartbeat's equipment status."""
+        asks for them (the writer's ``extra`` hook), the sensor-fault alert to the NMEA 2000
+        heartbeat's equipment status, and 126983 / 126985 to the NMEA 2000 output when its
+        ``alerts`` is true."""
         publisher = outputs.get("nmea2000")
         if publisher is not None and hasattr(publisher, "equipment_fault"):
             publisher.equipment_fault = self.equipment_fault  # the 126993 heartbeat's status
+            wanted = getattr(getattr(cfg.output, "nmea2000", None), "alerts", False)
+            name = getattr(publisher, "name", None)
+            if wanted is True and name is not None and hasattr(publisher, "extra_frames"):
+                publisher.extra_frames = N2kAlertSender(self.set, name.to_int()).frames
         table: Any = getattr(cfg.output, "nmea0183", None)
         kind = getattr(table, "alerts", "off")
         writer = outputs.get("nmea0183")

@@ -134,6 +134,8 @@ class Alert:
     since_s: float | None = None
     changed_wall_s: float | None = None
     revision: int = 1
+    #: how many times it was raised
+    occurrences: int = 0
     reason: str | None = None
     #: monotonic s since when the condition has held (None: it does not) / been gone
     _true_since_s: float | None = field(default=None, repr=False)
@@ -259,6 +261,7 @@ class AlertSet:
             if now_s - alert._true_since_s < spec.raise_after_s:
                 return None
             alert.reason = reason
+            alert.occurrences += 1
             alert._change(AlertState.ACTIVE_UNACKNOWLEDGED, now_s, wall_s)
             return AlertEvent(spec, Change.RAISED, alert.state, reason)
         alert._true_since_s = None

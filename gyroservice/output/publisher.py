@@ -324,6 +324,8 @@ class Nmea2000Publisher:
         #: whether the equipment is at fault besides the FAULT state (the heartbeat's
         #: equipment status: the sensor-fault alert, daemon/alerts.py); None: the state alone
         self.equipment_fault: Callable[[], bool] | None = None
+        #: more frames at each send, given the poll's time and our address (the alert PGNs)
+        self.extra_frames: Callable[[float, int], list[CanFrame]] | None = None
         self._started = False
         self._idle_until_s = -math.inf
         self._sched = {
@@ -625,6 +627,8 @@ class Nmea2000Publisher:
                     priority=pri[n2k.PGN_HEARTBEAT],
                 )
             )
+        if self.extra_frames is not None:
+            frames += self.extra_frames(now_s, sa)
         return frames
 
     def _send_all(self, frames: list[CanFrame]) -> None:
