@@ -327,3 +327,55 @@ def test_alf_on_change_alc_every_30_s_hbt_every_60_s_and_requests() -> None:
     assert [(m["type"], m["alert_id"]) for m in again] == [("ALF", "1")]
     sender.refuse(1, "O")
     assert [(m["type"], m["command"]) for m in lines(sender.sentences(131.0))] == [("ARC", "O")]
+
+
+def test_the_n2k_alert_pgns_carry_each_state_read_by_canboat() -> None:
+    decoder = pytest.importorskip("nmea2000.decoder")
+    from gyroservice.output.alerts_n2k import ALERT_REPEAT_S, N2kAlertSender
+    from gyroservice.wire import nmea2000 as n2k
+    from gyroservice.wire.candump import format_line
+
+    dec = decoder.NMEA2000Decoder()
+
+    def decoded(frames):
+        out = []
+        for f in frames:
+            msg = dec.decode(format_line(n2k.to_can_message(f), "can0", 1.7e9))
+            if msg is not None:
+                fields = {x.id: x.value for x in msg.fields}
+                out.append((msg.pgn if hasattr(msg, "pgn") else msg.PGN, fields))
+        return out
+
+    a = al.AlertSet()
+    sender = N2kAlertSender(a, 0x1234_5678_9ABC_DEF0)
+    assert sender.frames(0.0, 0x23) == []  # all normal: nothing
+    _lost(a, 1.0)
+    got = decoded(sender.frames(1.0, 0x23))
+    assert [p for p, _ in got] == [126983, 126985]
+    alert, text = got[0][1], got[1][1]
+    assert (alert["alertId"], alert["alertType"], alert["alertCategory"], alert["alertState"]) == (
+        1,
+        "Alarm",
+        "Navigational",
+        "Active",
+    )
+    assert alert["dataSourceNetworkIdName"] == 0x1234_5678_9ABC_DEF0 and alert["alertOccurrenceNumber"] == 1
+    assert alert["acknowledgeSupport"] == "No" and alert["thresholdStatus"] == "Threshold Exceeded"
+    assert (text["alertTextDescription"], text["alertLocationTextDescription"]) == (
+        "HEADING LOST",
+        "gyrocompass",
+    )
+    a.acknowledge(al.HEADING_LOST.alert_id, 2.0)
+    got = decoded(sender.frames(2.0, 0x23))
+    assert (got[0][1]["alertState"], got[0][1]["acknowledgeStatus"]) == ("Acknowledged", "Yes")
+    repeat = decoded(sender.frames(ALERT_REPEAT_S + 0.5, 0x23))
+    assert [(p, f["alertState"]) for p, f in repeat] == [(126983, "Acknowledged")]
+    # raised again, cleared unacknowledged: an alarm awaits its acknowledgement
+    run(a, [(20.0, inputs()), (30.0, inputs())])
+    sender.frames(30.0, 0x23)
+    run(a, [(31.0, inputs(integrity=INVALID, state=DaemonState.MOTION)), (32.0, inputs()), (42.0, inputs())])
+    got = decoded(sender.frames(42.0, 0x23))  # the change, and the 10 s repeat due as well
+    assert [p for p, _ in got] == [126983, 126985, 126983]
+    assert {(f["alertState"], f["alertOccurrenceNumber"]) for p, f in got if p == 126983} == {
+        ("Awaiting Acknowledge", 2)
+    }
