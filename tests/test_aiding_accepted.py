@@ -13,7 +13,7 @@ from gyroservice.config import load_config
 from gyroservice.daemon.service import GyroService
 from gyroservice.earth import Site
 from gyroservice.sim import ImuErrors, Pose, simulate_static
-from tests.helpers.harness import write_config
+from tests.helpers.aiding import aiding_config_path
 from tests.test_e2e_nav_pty import cog_sog_frame
 
 RATE_HZ = 200.0
@@ -23,15 +23,12 @@ POSE = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, 1.0)
 
 def _service(tmp_path, extra: str = "") -> GyroService:
     cfg = load_config(
-        write_config(
+        aiding_config_path(
             tmp_path,
-            driver="fog100",
-            url="/nonexistent",
+            "accepted",
+            "[aiding]\nlost_after_s = 10.0\n[aiding.nmea2000]\nenabled = true\n" + extra,
             rate_hz=RATE_HZ,
-            channel="accepted",
-            duration_s=5.0,
             n2k_enabled=False,
-            extra="[aiding]\nlost_after_s = 10.0\n[aiding.nmea2000]\nenabled = true\n" + extra,
         )
     )
     svc = GyroService(cfg, status_socket=False, install_signals=False)

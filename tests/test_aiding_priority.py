@@ -18,8 +18,8 @@ from gyroservice.config import load_config
 from gyroservice.daemon import aiding as daemon_aiding
 from gyroservice.daemon.aiding import AidingReaders
 from gyroservice.wire.nmea0183 import sentence
-from tests.helpers.aiding import FakePipe, until
-from tests.helpers.harness import PtyLink, write_config
+from tests.helpers.aiding import FakePipe, aiding_config_path, until
+from tests.helpers.harness import PtyLink
 
 RMC = sentence("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W").encode()
 
@@ -55,15 +55,7 @@ def _cog_sog(sid: int, source: int) -> can.Message:
 
 def _n2k_cfg(tmp_path, channel: str):
     return load_config(
-        write_config(
-            tmp_path,
-            driver="fog100",
-            url="/nonexistent",
-            rate_hz=100.0,
-            channel=channel,
-            duration_s=5.0,
-            extra="[aiding.nmea2000]\nenabled = true\n",
-        )
+        aiding_config_path(tmp_path, channel, "[aiding.nmea2000]\nenabled = true\n", n2k_enabled=True)
     )
 
 
@@ -230,20 +222,12 @@ class _CountingPort:
         return getattr(self._port, name)
 
 
-def test_nmea0183_reader_reads_in_blocks_not_bytes(tmp_path, monkeypatch):
+def _counted_0183_reader(tmp_path, monkeypatch, channel: str):
+    """An NMEA 0183 aiding reader on a pty whose port counts its reads: (pty, ports opened,
+    readers, the 0183 source)."""
     gnss = PtyLink(str(tmp_path / "gnss"))
-    cfg = load_config(
-        write_config(
-            tmp_path,
-            driver="fog100",
-            url="/nonexistent",
-            rate_hz=100.0,
-            channel="blk",
-            duration_s=5.0,
-            n2k_enabled=False,
-            extra=f'[aiding.nmea0183]\nenabled = true\nurl = "{gnss.path}"\nbaudrate = 115200\n',
-        )
-    )
+    extra = f'[aiding.nmea0183]\nenabled = true\nurl = "{gnss.path}"\nbaudrate = 115200\n'
+    cfg = load_config(aiding_config_path(tmp_path, channel, extra))
     ports: list[_CountingPort] = []
     real = serial.serial_for_url
 
@@ -255,7 +239,11 @@ def test_nmea0183_reader_reads_in_blocks_not_bytes(tmp_path, monkeypatch):
     monkeypatch.setattr(serial, "serial_for_url", counting)
     pipe = FakePipe(7.0)
     readers = AidingReaders(cfg, lambda: pipe)
-    src = readers.sources["nmea0183"]
+    return gnss, ports, readers, readers.sources["nmea0183"]
+
+
+def test_nmea0183_reader_reads_in_blocks_not_bytes(tmp_path, monkeypatch):
+    gnss, ports, readers, src = _counted_0183_reader(tmp_path, monkeypatch, "blk")
     n_lines = 40
     data = RMC * n_lines
     framed = [0]
@@ -288,31 +276,7 @@ def test_nmea0183_reader_reads_in_blocks_not_bytes(tmp_path, monkeypatch):
 def test_an_idle_nmea0183_port_costs_no_reads(tmp_path, monkeypatch):
     """A device port with nothing to send is waited on by the event loop, not read with a
     timeout in an executor over and over (each empty read an executor round trip)."""
-    gnss = PtyLink(str(tmp_path / "gnss"))
-    cfg = load_config(
-        write_config(
-            tmp_path,
-            driver="fog100",
-            url="/nonexistent",
-            rate_hz=100.0,
-            channel="idle",
-            duration_s=5.0,
-            n2k_enabled=False,
-            extra=f'[aiding.nmea0183]\nenabled = true\nurl = "{gnss.path}"\nbaudrate = 115200\n',
-        )
-    )
-    ports: list[_CountingPort] = []
-    real = serial.serial_for_url
-
-    def counting(*args, **kwargs):
-        p = _CountingPort(real(*args, **kwargs))
-        ports.append(p)
-        return p
-
-    monkeypatch.setattr(serial, "serial_for_url", counting)
-    pipe = FakePipe(7.0)
-    readers = AidingReaders(cfg, lambda: pipe)
-    src = readers.sources["nmea0183"]
+    gnss, ports, readers, src = _counted_0183_reader(tmp_path, monkeypatch, "idle")
     idle_s = 1.0
 
     async def main():

@@ -23,8 +23,7 @@ from gyroservice.aiding.inputs import (
 from gyroservice.aiding.records import Position, SpeedCourse
 from gyroservice.config import ConfigError, load_config
 from gyroservice.wire.nmea0183 import sentence
-from tests.helpers.aiding import CANBOAT_GNSS_FRAMES, CANBOAT_GNSS_ID, FakePipe, frame
-from tests.helpers.harness import write_config
+from tests.helpers.aiding import CANBOAT_GNSS_FRAMES, CANBOAT_GNSS_ID, FakePipe, aiding_config_path, frame
 from tests.test_e2e_nav_pty import cog_sog_frame
 
 
@@ -157,16 +156,7 @@ def test_a_log_the_limited_feed_wrote_replays_whole(tmp_path):
 
 @pytest.mark.parametrize("value", ["0.0", "51.0", "true", '"10"'])
 def test_max_rate_is_a_bounded_number(tmp_path, value):
-    cfg = write_config(
-        tmp_path,
-        driver="fog100",
-        url="/nonexistent",
-        rate_hz=100.0,
-        channel="rl",
-        duration_s=5.0,
-        n2k_enabled=False,
-        extra=f"[aiding]\nmax_rate_hz = {value}\n",
-    )
+    cfg = aiding_config_path(tmp_path, "rl", f"[aiding]\nmax_rate_hz = {value}\n")
     with pytest.raises(ConfigError, match="max_rate_hz"):
         load_config(cfg)
 
@@ -175,15 +165,11 @@ def test_max_rate_reaches_the_readers(tmp_path):
     from gyroservice.daemon.aiding import AidingReaders
 
     cfg = load_config(
-        write_config(
+        aiding_config_path(
             tmp_path,
-            driver="fog100",
-            url="/nonexistent",
-            rate_hz=100.0,
-            channel="rl",
-            duration_s=5.0,
+            "rl",
+            "[aiding]\nmax_rate_hz = 2.0\n[aiding.nmea2000]\nenabled = true\n",
             n2k_enabled=False,
-            extra="[aiding]\nmax_rate_hz = 2.0\n[aiding.nmea2000]\nenabled = true\n",
         )
     )
     readers = AidingReaders(cfg, lambda: FakePipe(0.0))

@@ -8,8 +8,8 @@ import asyncio
 from gyroservice.config import load_config
 from gyroservice.daemon.aiding import AidingReaders
 from gyroservice.wire.nmea0183 import sentence
-from tests.helpers.aiding import FakePipe, until
-from tests.helpers.harness import PtyLink, write_config
+from tests.helpers.aiding import FakePipe, aiding_config_path, until
+from tests.helpers.harness import PtyLink
 
 RMC = sentence("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W").encode()
 
@@ -17,17 +17,13 @@ RMC = sentence("GPRMC,123519,A,4807.038,N,01131.000,E,022.4,084.4,230394,003.1,W
 def test_nmea0183_port_missing_then_vanished_is_retried(tmp_path):
     gnss_path = str(tmp_path / "gnss")
     cfg = load_config(
-        write_config(
+        aiding_config_path(
             tmp_path,
-            driver="fog100",
-            url="/nonexistent",
-            rate_hz=100.0,
-            channel="rd",
-            duration_s=5.0,
+            "rd",
+            f'[aiding.nmea0183]\nenabled = true\nurl = "{gnss_path}"\n',
             n2k_enabled=False,
             reconnect_initial_s=0.05,
             reconnect_max_s=0.2,
-            extra=f'[aiding.nmea0183]\nenabled = true\nurl = "{gnss_path}"\n',
         )
     )
     pipe = FakePipe(3.5)

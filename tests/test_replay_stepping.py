@@ -43,6 +43,31 @@ def _capture(path, cfg, turn_dps=TURN_DPS):
     path.write_bytes(make_driver("kvh1750", RATE, {}).encode(ImuBlock.from_arrays(b.t_s, g, b.accel_mps2)))
 
 
+def _config(
+    d, method: str, duration_s: float, extra: str, edits: dict[str, str] | None = None, sensor="lownoise.toml"
+):
+    """The config of these replays: a KVH 1750 capture file ``d/cap.bin`` at ``RATE``, the
+    sensor profile ``sensor`` (default the low-noise one), ``method`` over windows of
+    ``duration_s``; ``edits`` replace text in it."""
+    cfg_path = write_config(
+        d,
+        driver="kvh1750",
+        url=str(d / "cap.bin"),
+        transport="file",
+        rate_hz=RATE,
+        channel="can0",
+        duration_s=duration_s,
+        sensor=sensor,
+        level="WARNING",
+        extra=extra,
+    )
+    text = cfg_path.read_text().replace('method = "differential"', f'method = "{method}"')
+    for old, new in (edits or {}).items():
+        text = text.replace(old, new)
+    cfg_path.write_text(text)
+    return load_config(cfg_path)
+
+
 def _reference(cfg, capture, out):
     """The plain loop replay shortcuts: one process() per step, publish, poll."""
     pipe = Pipeline(
@@ -85,21 +110,7 @@ CASES = [  # (method, turn rate deg/s over 2 s, chunk bytes)
 @pytest.mark.parametrize("method,turn_dps,chunk", CASES)
 def test_replay_output_equals_the_step_by_step_loop(low_noise_dir, method, turn_dps, chunk):
     d = low_noise_dir
-    cfg_path = write_config(
-        d,
-        driver="kvh1750",
-        url=str(d / "cap.bin"),
-        transport="file",
-        rate_hz=RATE,
-        channel="can0",
-        duration_s=8.0,
-        sensor="lownoise.toml",
-        level="WARNING",
-        extra=NAV_OFF,
-    )
-    text = cfg_path.read_text().replace('method = "differential"', f'method = "{method}"')
-    cfg_path.write_text(text.replace("tf_s = 0.05", "tf_s = 0.05\nrealign_interval_s = 25.0"))
-    cfg = load_config(cfg_path)
+    cfg = _config(d, method, 8.0, NAV_OFF, {"tf_s = 0.05": "tf_s = 0.05\nrealign_interval_s = 25.0"})
     _capture(d / "cap.bin", cfg, turn_dps)
 
     ref = _reference(cfg, d / "cap.bin", d / "ref.log")
@@ -140,21 +151,7 @@ def test_replay_of_a_swaying_capture_equals_the_step_by_step_loop(low_noise_dir,
     from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
 
     d = low_noise_dir
-    cfg_path = write_config(
-        d,
-        driver="kvh1750",
-        url=str(d / "cap.bin"),
-        transport="file",
-        rate_hz=RATE,
-        channel="can0",
-        duration_s=30.0,
-        sensor="lownoise.toml",
-        level="WARNING",
-        extra=LOOSE_GATE + NAV_OFF,
-    )
-    text = cfg_path.read_text().replace('method = "differential"', 'method = "sway"')
-    cfg_path.write_text(text.replace("tf_s = 0.05", "realign_interval_s = 45.0"))
-    cfg = load_config(cfg_path)
+    cfg = _config(d, "sway", 30.0, LOOSE_GATE + NAV_OFF, {"tf_s = 0.05": "realign_interval_s = 45.0"})
     site = Site.from_deg(45.0, 7.0, 100.0)
     traj = Trajectory(site, 0.01, -0.02, math.radians(30.0), named_motion("quay"))
     err = ImuErrors.from_profile(cfg.sensor_profile, None)
@@ -185,20 +182,7 @@ def test_the_published_attitude_follows_the_sway_between_solves(low_noise_dir):
     from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
 
     d = low_noise_dir
-    cfg_path = write_config(
-        d,
-        driver="kvh1750",
-        url=str(d / "cap.bin"),
-        transport="file",
-        rate_hz=RATE,
-        channel="can0",
-        duration_s=30.0,
-        sensor="lownoise.toml",
-        level="WARNING",
-        extra=LOOSE_GATE + NAV_OFF,
-    )
-    cfg_path.write_text(cfg_path.read_text().replace('method = "differential"', 'method = "sway"'))
-    cfg = load_config(cfg_path)
+    cfg = _config(d, "sway", 30.0, LOOSE_GATE + NAV_OFF)
     traj = Trajectory(Site.from_deg(45.0, 7.0, 100.0), 0.01, -0.02, math.radians(30.0), named_motion("quay"))
     pipe = Pipeline(EngineOptions.from_config(cfg))
     step = int(RATE * REPLAY_STEP_S)
@@ -235,20 +219,7 @@ def test_method_sway_aligns_through_the_classifiers_first_horizon(low_noise_dir)
     from gyroservice.sim.trajectory import Trajectory, named_motion, simulate_trajectory
 
     d = low_noise_dir
-    cfg_path = write_config(
-        d,
-        driver="kvh1750",
-        url=str(d / "cap.bin"),
-        transport="file",
-        rate_hz=RATE,
-        channel="can0",
-        duration_s=30.0,
-        sensor="lownoise.toml",
-        level="WARNING",
-        extra=NAV_OFF,
-    )
-    cfg_path.write_text(cfg_path.read_text().replace('method = "differential"', 'method = "sway"'))
-    cfg = load_config(cfg_path)
+    cfg = _config(d, "sway", 30.0, NAV_OFF)
     heading_rad = math.radians(30.0)
     traj = Trajectory(Site.from_deg(45.0, 7.0, 100.0), 0.01, -0.02, heading_rad, named_motion("quay"))
     pipe = Pipeline(EngineOptions.from_config(cfg))
@@ -282,18 +253,7 @@ def test_replay_of_a_moving_capture_equals_the_step_by_step_loop(short_dir, chun
 
     d = short_dir
     save_sensor_profile(fog_class_profile(RATE), d / "fogclass.toml")
-    cfg_path = write_config(
-        d,
-        driver="kvh1750",
-        url=str(d / "cap.bin"),
-        transport="file",
-        rate_hz=RATE,
-        channel="can0",
-        duration_s=20.0,
-        sensor="fogclass.toml",
-        level="WARNING",
-    )
-    cfg = load_config(cfg_path)
+    cfg = _config(d, "differential", 20.0, "", sensor="fogclass.toml")
     tr = ship_truth(
         RATE,
         90.0,
@@ -333,18 +293,7 @@ def test_replay_of_still_passes_equals_the_step_by_step_loop(low_noise_dir, chun
         lambda self, block: passes.append(len(block)) or still(self, block),
     )
     d = low_noise_dir
-    cfg_path = write_config(
-        d,
-        driver="kvh1750",
-        url=str(d / "cap.bin"),
-        transport="file",
-        rate_hz=RATE,
-        channel="can0",
-        duration_s=8.0,
-        sensor="lownoise.toml",
-        level="WARNING",
-    )
-    cfg = load_config(cfg_path)
+    cfg = _config(d, "differential", 8.0, "")
     _capture(d / "cap.bin", cfg)
 
     ref = _reference(cfg, d / "cap.bin", d / "ref.log")

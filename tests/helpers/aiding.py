@@ -4,6 +4,9 @@ from __future__ import annotations
 
 import asyncio
 import time
+from pathlib import Path
+
+from tests.helpers.harness import write_config
 
 
 class FakePipe:
@@ -15,6 +18,23 @@ class FakePipe:
 
     def aid(self, record) -> None:
         self.records.append(record)
+
+
+def aiding_config_path(tmp_path: Path, channel: str, extra: str, rate_hz: float = 100.0, **kw) -> Path:
+    """A config for the aiding reader tests: a FOG100 on a device that is never opened (the
+    tests drive the readers alone), no NMEA 2000 output unless ``n2k_enabled`` says so, and
+    ``extra`` (the ``[aiding...]`` tables under test)."""
+    kw.setdefault("n2k_enabled", False)
+    return write_config(
+        tmp_path,
+        driver="fog100",
+        url="/nonexistent",
+        rate_hz=rate_hz,
+        channel=channel,
+        duration_s=5.0,
+        extra=extra,
+        **kw,
+    )
 
 
 async def until(pred, timeout_s: float = 10.0) -> bool:
