@@ -411,3 +411,24 @@ def test_acn_acknowledges_asks_again_or_is_refused_with_arc():
     arcs = [(m["type"], m["alert_id"], m["command"]) for m in lines(writer.extra(4.0))]
     assert arcs == [("ARC", "1", "O"), ("ARC", "1", "S"), ("ARC", "77", "A")]
     assert monitor.commands_refused == 3
+
+
+def test_a_flood_of_bad_commands_is_counted_logged_once_and_answered_boundedly(caplog):
+    from types import SimpleNamespace
+
+    from gyroservice.output.alerts_0183 import MAX_QUEUED
+
+    caplog.set_level(logging.DEBUG, logger="gyroservice.daemon.alerts")
+    writer = SimpleNamespace(extra=None)
+    cfg = SimpleNamespace(output=SimpleNamespace(nmea0183=SimpleNamespace(alerts="alf", talker="HE")))
+    monitor = AlertMonitor(wall_clock=lambda: 0.0)
+    monitor.attach(cfg, {"nmea0183": writer})
+    assert writer.extra is not None
+    writer.extra(0.0)
+    for k in range(100):
+        assert monitor.command("$INACK,001*00", 1.0)  # bad checksum
+        assert monitor.command(sentence(f"INACN,000001.00,,{k + 100},,S,C").strip(), 1.0)  # unknown, S
+    assert monitor.commands_refused == 200
+    refused = [r for r in caplog.records if getattr(r, "event", None) == "alert_command_refused"]
+    assert len(refused) == 200 and sum(r.levelno == logging.WARNING for r in refused) == 1
+    assert len(lines(writer.extra(2.0))) == MAX_QUEUED

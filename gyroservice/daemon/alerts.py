@@ -110,7 +110,12 @@ class AlertMonitor:
             cmd = wire.parse_alert_command(line)
         except ValueError as exc:
             self.commands_refused += 1
-            log.warning("alert command refused: %s", exc, extra={"event": "alert_command_refused"})
+            log.log(
+                _once(self.commands_refused),
+                "alert command refused: %s",
+                exc,
+                extra={"event": "alert_command_refused"},
+            )
             return True
         if cmd is None:
             return False
@@ -132,7 +137,8 @@ class AlertMonitor:
 
     def _refuse(self, cmd: wire.AlertCommand) -> None:
         self.commands_refused += 1
-        log.info(
+        log.log(
+            _once(self.commands_refused),
             "alert command %s %s for alert %d refused",
             cmd.sentence,
             cmd.command,
@@ -181,6 +187,13 @@ def replay_alerts(cfg: Any, outputs: Mapping[str, Any]) -> AlertMonitor | None:
     monitor = AlertMonitor(wall_clock=lambda: math.nan)
     monitor.attach(cfg, outputs)
     return monitor
+
+
+def _once(count: int) -> int:
+    """WARNING for the first refused command, DEBUG after it (a talker that floods bad or
+    unknown commands must not flood the journal; the status's ``alert_commands_refused``
+    counts them all)."""
+    return logging.WARNING if count == 1 else logging.DEBUG
 
 
 def _log_event(event: AlertEvent, via: str | None = None) -> None:

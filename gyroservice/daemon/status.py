@@ -7,7 +7,8 @@ connection. Keys (see :func:`status_dict`): ``state``, ``state_reason``,
 count), ``heading_deg``, ``heading_sigma_deg`` (null unless aligned),
 ``motion_events``, ``last_motion_reason``, ``base_motion`` (still, swaying, moving),
 ``method_used``, ``connected``, ``uptime_s``, ``ths_mode`` (A / E / V) and
-``ths_mode_reason``, ``aiding`` (counters per aiding input, docs/guide/aiding.md), ...
+``ths_mode_reason``, ``aiding`` (counters per aiding input, docs/guide/aiding.md),
+``alerts`` (id, name, state, since_s, acknowledged: docs/guide/outputs.md), ...
 
 The path is guarded (see :func:`start_status_server`): anything there that is not a
 socket is refused, never unlinked, ``<socket>.lock`` (flock) keeps a second daemon
@@ -428,6 +429,7 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
         "reloads": src.reloads,
         # the alerts (id, name, state, since_s, acknowledged: gyroservice/engine/alerts.py)
         "alerts": _alerts_status(src),
+        "alert_commands_refused": getattr(getattr(src.outputs, "alerts", None), "commands_refused", 0),
         "uptime_s": round(time.monotonic() - src.started_monotonic, 3),
         "pid": os.getpid(),
     }

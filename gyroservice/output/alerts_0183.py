@@ -28,6 +28,8 @@ ALR_REPEAT_S = 30.0
 ALC_PERIOD_S = 30.0
 HBT_PERIOD_S = 60.0
 CATEGORY = "B"
+#: answers (ARC, ALF asked for) held for the next block at most: a flood of commands is cut
+MAX_QUEUED = 16
 
 AlertSentences = Literal["alr", "alf"]
 
@@ -74,12 +76,13 @@ class AlertSender:
         alert = self.alerts.get(alert_id)
         if alert is None:
             return False
-        self._queued.append(self._sentence(alert))
+        if len(self._queued) < MAX_QUEUED:
+            self._queued.append(self._sentence(alert))
         return True
 
     def refuse(self, alert_id: int, command: str) -> None:
         """An ARC for ``command`` on ``alert_id`` at the next poll (ALF mode only)."""
-        if self.kind == "alf":
+        if self.kind == "alf" and len(self._queued) < MAX_QUEUED:
             self._queued.append(wire.arc(self.talker, self._wall(), alert_id, command))
 
     # ---------------------------------------------------------------- sentences
