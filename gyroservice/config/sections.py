@@ -227,6 +227,8 @@ class Nmea2000Config(_Model):
     system_instance: Annotated[int, Bounded(0, 15)] = 0
     unique_number: Annotated[int, Bounded(0, 2**21 - 1)] | None = None
     manufacturer_code: Annotated[int, Bounded(0, MANUFACTURER_CODE_MAX)] = DEFAULT_MANUFACTURER_CODE
+    #: 126983 Alert and 126985 Alert Text for the alerts (gyroservice/output/alerts_n2k.py)
+    alerts: bool = False
 
     @field_validator("bitrate")
     @classmethod
@@ -270,6 +272,8 @@ class Nmea0183Config(_Model):
     multicast_ttl: Annotated[int, Bounded(0, 255, "hops")] = 1
     max_clients: Annotated[int, Bounded(1, 256, "clients")] = TCP_MAX_CLIENTS
     client_buffer_bytes: Annotated[int, Bounded(1_024, 16 * 1024 * 1024, "bytes")] = TCP_CLIENT_BUFFER_BYTES
+    # alert sentences with the heading: off, ALR, or ALF/ALC/HBT (gyroservice/output/alerts_0183.py)
+    alerts: Literal["off", "alr", "alf"] = "off"
 
     @model_validator(mode="before")
     @classmethod

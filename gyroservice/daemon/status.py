@@ -7,7 +7,8 @@ connection. Keys (see :func:`status_dict`): ``state``, ``state_reason``,
 count), ``heading_deg``, ``heading_sigma_deg`` (null unless aligned),
 ``motion_events``, ``last_motion_reason``, ``base_motion`` (still, swaying, moving),
 ``method_used``, ``connected``, ``uptime_s``, ``ths_mode`` (A / E / V) and
-``ths_mode_reason``, ``aiding`` (counters per aiding input, docs/guide/aiding.md), ...
+``ths_mode_reason``, ``aiding`` (counters per aiding input, docs/guide/aiding.md),
+``alerts`` (id, name, state, since_s, acknowledged: docs/guide/outputs.md), ...
 
 The path is guarded (see :func:`start_status_server`): anything there that is not a
 socket is refused, never unlinked, ``<socket>.lock`` (flock) keeps a second daemon
@@ -426,6 +427,9 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
         "driver_faults": link.driver_faults,
         "reconnects": link.reconnects,
         "reloads": src.reloads,
+        # the alerts (id, name, state, since_s, acknowledged: gyroservice/engine/alerts.py)
+        "alerts": _alerts_status(src),
+        "alert_commands_refused": getattr(getattr(src.outputs, "alerts", None), "commands_refused", 0),
         "uptime_s": round(time.monotonic() - src.started_monotonic, 3),
         "pid": os.getpid(),
     }
@@ -437,6 +441,12 @@ def _aiding_status(src: StatusSource) -> dict[str, Any]:
     st: dict[str, Any] = src.aiding.status() if src.aiding is not None else {"enabled": False}
     st["pipeline_received"] = dict(sorted(getattr(src.pipeline, "aid_received", {}).items()))
     return st
+
+
+def _alerts_status(src: StatusSource) -> list[dict[str, Any]]:
+    """The alerts' list (an outputs object without alerts, a test's stand-in: none)."""
+    alerts = getattr(src.outputs, "alerts", None)
+    return [] if alerts is None else alerts.status()
 
 
 def _means_detail(sol: Any, key: str) -> Any:
