@@ -192,3 +192,39 @@ def test_the_receive_list_names_the_aiding_pgns_when_aiding_reads_this_bus(tmp_p
     assert [fields(m)["functionCode"] for m in msgs] == ["Transmit PGN list", "Receive PGN list"]
     rx = [x["pgn"].value for x in fields(msgs[1])["##list##"]]
     assert rx == sorted([59904, 60928] + ([128259, 129025, 129026, 129029] if aiding else []))
+
+
+@pytest.mark.parametrize("alerts", [True, False])
+def test_the_transmit_list_names_the_alert_pgns_when_they_go_out(tmp_path, alerts):
+    """126464 Transmit lists 126983 Alert and 126985 Alert Text exactly when ``[output.nmea2000]
+    alerts = true`` makes the publisher send them."""
+    from gyroservice.config import load_config
+    from gyroservice.daemon.alerts import AlertMonitor
+    from gyroservice.output.publisher import publisher_from_config
+    from tests.helpers.harness import write_config
+
+    channel = f"mgmt-{uuid.uuid4().hex[:8]}"
+    path = write_config(
+        tmp_path, driver="fog100", url="/dev/null", rate_hz=100.0, channel=channel, duration_s=30.0
+    )
+    if alerts:
+        path.write_text(
+            path.read_text().replace("bitrate = 250000\n", "bitrate = 250000\nalerts = true\n", 1)
+        )
+    cfg = load_config(path)
+    pub = publisher_from_config(cfg)
+    AlertMonitor().attach(cfg, {"nmea2000": pub})
+    peer = can.Bus(interface="virtual", channel=channel)
+    try:
+        t = 0.0
+        while t < 0.5:
+            pub.poll(t)
+            t += 0.01
+        while peer.recv(0.0) is not None:
+            pass
+        msgs = decode_all(f for f in ask(pub, peer, 126464, pub.claimer.address) if f.pgn == 126464)
+    finally:
+        pub.close()
+        peer.shutdown()
+    tx = {x["pgn"].value for x in fields(msgs[0])["##list##"]}
+    assert ({126983, 126985} <= tx) is alerts and not ({126983, 126985} & tx and not alerts)

@@ -19,6 +19,7 @@ from ..output.alerts_0183 import AlertSender, AlertSentences
 from ..output.alerts_n2k import N2kAlertSender
 from ..snapshot import Snapshot
 from ..wire import nmea0183_alerts as wire
+from ..wire.nmea2000_alerts import PGN_ALERT, PGN_ALERT_TEXT
 
 log = logging.getLogger("gyroservice.daemon.alerts")
 
@@ -44,6 +45,8 @@ class AlertMonitor:
             name = getattr(publisher, "name", None)
             if wanted is True and name is not None and hasattr(publisher, "extra_frames"):
                 publisher.extra_frames = N2kAlertSender(self.set, name.to_int()).frames
+                if hasattr(publisher, "announce"):
+                    publisher.announce([PGN_ALERT, PGN_ALERT_TEXT])
         table: Any = getattr(cfg.output, "nmea0183", None)
         kind = getattr(table, "alerts", "off")
         writer = outputs.get("nmea0183")

@@ -127,6 +127,11 @@ class RequestResponder:
         self.priority = priority
         self._seq: dict[int, int] = {}
 
+    def announce(self, pgns: Iterable[int]) -> None:
+        """Add ``pgns`` to what 126464 lists as transmitted (an output that sends more PGNs
+        through the publisher's hooks, as the alerts' 126983 / 126985)."""
+        self.transmit_pgns = sorted(set(self.transmit_pgns) | set(pgns))
+
     def _fast(self, pgn: int, payload: bytes, source: int) -> list[CanFrame]:
         seq = self._seq.get(pgn, -1) + 1 & 0x7
         self._seq[pgn] = seq

@@ -324,7 +324,8 @@ class Nmea2000Publisher:
         #: whether the equipment is at fault besides the FAULT state (the heartbeat's
         #: equipment status: the sensor-fault alert, daemon/alerts.py); None: the state alone
         self.equipment_fault: Callable[[], bool] | None = None
-        #: more frames at each send, given the poll's time and our address (the alert PGNs)
+        #: more frames at each send, given the poll's time and our address (the alert PGNs;
+        #: whoever sets it lists their PGNs in 126464 with :meth:`announce`)
         self.extra_frames: Callable[[float, int], list[CanFrame]] | None = None
         self._started = False
         self._idle_until_s = -math.inf
@@ -453,6 +454,10 @@ class Nmea2000Publisher:
         self._now_s = now_s
         self._started = True
         self._send_all(self.claimer.start(now_s))
+
+    def announce(self, pgns: list[int]) -> None:
+        """List ``pgns`` in our 126464 (transmit) answer: PGNs sent through :attr:`extra_frames`."""
+        self._responder.announce(pgns)
 
     def update(self, snapshot: Snapshot, integrity: Integrity) -> None:
         """Store the latest solution and its integrity verdict (sent at the next due
