@@ -36,9 +36,10 @@ from ..state import BaseMotion, DaemonState
 from ..stationarity import MotionEvent, StationarityMonitor, swaying_refusal
 from .follow import AttitudeFollower, angles
 from .mounting import Mounting
-from .navigation import NavigationMode, NavigationOptions
+from .navigation import UNDER_WAY_MPS, NavigationMode, NavigationOptions
 from .options import EngineOptions
 from .realignment import REFINE_HOLD_S, Realignment, RealignMode
+from .speed_correction import UNDER_WAY_NO_SPEED, SpeedAiding, corrected_solution
 
 log = logging.getLogger("gyroservice.daemon")
 
@@ -148,6 +149,19 @@ class Pipeline:
             self.monitor.window_n,
         )
         self.bias_steps = BiasStepDetector(self.rate_hz, self.profile)  # sensor faults (gyroservice.faults)
+        # the aiding's speed, for the speed correction of a gyrocompass solution found under
+        # way (gyroservice.engine.speed_correction); the sigmas are the navigation filter's
+        nf = o.nav_filter
+        self.speed_aiding = SpeedAiding(
+            self.site.latitude_rad,
+            self.site.height_m,
+            stw_sigma_mps=nf.stw_sigma_mps,
+            current_sigma_mps=nf.current_sigma_mps,
+            sog_sigma_mps=nf.sog_sigma_mps,
+            cog_sigma_rad=math.radians(nf.cog_sigma_deg),
+        )
+        self.speed_corrections = 0  # solutions corrected for the speed (first, refinements)
+        self._no_speed_logged = False  # UNDER_WAY_NO_SPEED in the journal once per passage
         if self._navigation_on and self._follower is None:
             self._follower = AttitudeFollower(self.site.earth_rate_ned_rad_s, self.rate_hz)
 
@@ -197,6 +211,7 @@ class Pipeline:
         source in :meth:`aid_counts`); before the first alignment there is nothing to aid,
         and a record decoded and in range is accepted as it is."""
         self.aid_received[record.source] = self.aid_received.get(record.source, 0) + 1
+        self.speed_aiding.take(record)
         if self.nav is None:
             last = self._aid_accepted_t_s
             self._aid_accepted_t_s = record.t_s if last is None or record.t_s > last else last
@@ -719,6 +734,7 @@ class Pipeline:
             self.aligned_samples = 0
             self._set_state(ALIGNING, f"alignment failed: {exc}")
             return
+        sol = self._speed_corrected(sol)
         first = self.state != ALIGNED
         self.solution = sol
         self.alignments += first
@@ -854,7 +870,12 @@ class Pipeline:
                 yaw_rad=s.heading_rad,
                 sigma_rad=s.heading_sigma_rad,
             )
-        self._set_state(*nm.state_for(verdict, t_s))
+        state, reason = nm.state_for(verdict, t_s)
+        if not nm.in_place and state is DaemonState.NAVIGATING:
+            reason = self._under_way_reason(reason, t_s)
+        elif nm.in_place:
+            self._no_speed_logged = False
+        self._set_state(state, reason)
         if self.realign.ask(nm.sigma_exceeded, nm.snapshot.heading_sigma_rad, nm.start_sigma_rad, len(win)):
             self.aligner.reset()
             self.aligned_samples = 0
@@ -975,7 +996,13 @@ class Pipeline:
             nm.flush()
             return nm.snapshot.C_bn, nm.snapshot.heading_sigma_rad
 
-        what = self.realign.judge(sol, nm.snapshot.heading_sigma_rad, nav_now)
+        sol = self._speed_corrected(sol)
+        what = self.realign.judge(
+            sol,
+            nm.snapshot.heading_sigma_rad,
+            nav_now,
+            under_way=not nm.in_place or self._under_way_by_aiding(t_s),
+        )
         if what is not None:  # a navigator from ``sol`` waits beside the published one (REFINE_HOLD_S)
             cand = NavigationMode(self.nav_options, sol, count, t_s, previous=nm)
             nm.candidate = (cand, count + max(1, int(round(REFINE_HOLD_S * self.rate_hz))), what)
@@ -1059,6 +1086,51 @@ class Pipeline:
         self.aligned_samples += (j - k) * wn
         self._since_solve += (j - k) * wn
         return j
+
+    # ---------------------------------------------------------------- speed correction
+    def _under_way_by_aiding(self, t_s: float) -> bool:
+        """Whether the aiding's speed at data time ``t_s`` (over ground, or through water)
+        says the unit is under way (above ``UNDER_WAY_MPS``)."""
+        speed = self.speed_aiding.speed_mps(t_s)
+        return speed is not None and speed > UNDER_WAY_MPS
+
+    def _speed_corrected(self, sol: Solution) -> Solution:
+        """``sol`` corrected for the speed (gyroservice.engine.speed_correction) when the
+        aiding says the unit is under way; else as it is (in place: nothing to correct)."""
+        t_s = self.last_t_s
+        if t_s is None or not self._under_way_by_aiding(t_s):
+            return sol
+        corr = self.speed_aiding.correction(float(sol.euler_rad[2]), t_s)
+        if corr is None:  # pragma: no cover - a fresh speed always gives a correction
+            return sol
+        self.speed_corrections += 1
+        log.log(
+            logging.INFO if self.speed_corrections == 1 else logging.DEBUG,
+            "speed correction of the %s solution: %.3f deg (from the %s, v_N %.2f m/s, sigma %.3f deg)",
+            sol.method_used or sol.method,
+            math.degrees(corr.correction_rad),
+            corr.source.replace("_", " "),
+            corr.v_north_mps,
+            math.degrees(corr.sigma_rad),
+            extra={"event": "speed_correction", **corr.as_dict()},
+        )
+        return corrected_solution(sol, corr)
+
+    def _under_way_reason(self, reason: str, t_s: float) -> str:
+        """The reason shown while the navigator is under way: ``reason`` when the aiding
+        gives a speed, else :data:`UNDER_WAY_NO_SPEED` (in the journal once per passage):
+        no new solution can be had until it gets one or stops."""
+        if self.speed_aiding.speed_mps(t_s) is not None:
+            return reason
+        if not self._no_speed_logged:
+            self._no_speed_logged = True
+            log.info(
+                "%s (%s): the navigator's heading continues, no new alignment",
+                UNDER_WAY_NO_SPEED,
+                reason,
+                extra={"event": "under_way_no_speed"},
+            )
+        return UNDER_WAY_NO_SPEED
 
     def _set_state(self, state: DaemonState, reason: str) -> None:
         changed = state != self.state

@@ -155,12 +155,26 @@ class Realignment:
             return True
         return nav_sigma_rad >= REFINE_NAV_GROWTH * refine_sigma_rad
 
-    def judge(self, sol: Any, nav_sigma_rad: float, nav_now: NavNow) -> RealignMode | None:
+    def judge(
+        self, sol: Any, nav_sigma_rad: float, nav_now: NavNow, *, under_way: bool = False
+    ) -> RealignMode | None:
         """A solution of the collection against the navigator (its heading sigma
         ``nav_sigma_rad``; ``nav_now`` brings its state to this sample and gives its C_bn and
         heading sigma, asked only when a jump is to be measured): the mode to propose a
         navigator from it for (REFINE, SIGMA or INTERVAL), or None to keep the navigator. A
-        finished re-alignment hands the collection back to the standing refinement."""
+        finished re-alignment hands the collection back to the standing refinement.
+        ``under_way``: the navigator or the aiding says the unit is under way; a solution
+        then restarts nothing unless it was corrected for the speed (its details carry
+        ``speed_correction``): a gyrocompass solution under way carries the speed error
+        v_N / (R W cos L) (counted in ``refinements_dropped``)."""
+        if under_way and "speed_correction" not in (sol.details if isinstance(sol.details, dict) else {}):
+            self.refinements_dropped += 1
+            log.info(
+                "%s solution not used: under way and not corrected for the speed",
+                self.mode.value,
+                extra={"event": "refinement_dropped"},
+            )
+            return None
         nav_sigma_deg = math.degrees(nav_sigma_rad)
         mode = self.mode
         if mode is RealignMode.REFINE:
