@@ -34,7 +34,7 @@ from gyroservice.engine.speed_correction import (
     speed_error_rad,
     transport_rate_ned_rad_s,
 )
-from tests.helpers import voyage as V
+from tests.helpers import voyage as vy
 
 DEG = math.pi / 180.0
 RATE_HZ = 100.0
@@ -122,7 +122,7 @@ def straight_leg(lat_deg: float, course_deg: float, speed_mps: float, swell: flo
     rng = np.random.default_rng(seed)
     n = int(round(LEG_S * RATE_HZ))
     t = np.arange(n + 1) / RATE_HZ
-    sea = {k: V.narrow_band(t, swell * a, p, rng) for k, (a, p) in V.SWELL.items()}
+    sea = {k: vy.narrow_band(t, swell * a, p, rng) for k, (a, p) in vy.SWELL.items()}
     course = course_deg * DEG
     rph = np.column_stack([sea["roll"][0] * DEG, sea["pitch"][0] * DEG, course + sea["yaw"][0] * DEG])
     along = speed_mps + sea["surge"][1]
@@ -131,7 +131,7 @@ def straight_leg(lat_deg: float, course_deg: float, speed_mps: float, swell: flo
     dt = 1.0 / RATE_HZ
     lla = traj[["lat", "lon", "alt"]].to_numpy().copy()
     lla[:, :2] *= DEG
-    return V.VoyageTruth(
+    return vy.VoyageTruth(
         t,
         lla,
         rph,
@@ -147,13 +147,13 @@ def north_finder(tmp_path, truth, lat_deg, aid=None, seed=3, navigation=False):
     """The daemon's pipeline (method auto, FOG class) on ``truth`` in 1 s blocks, ``aid(t_s)``
     -> records handed to it before each block. Returns the pipeline and the rows (time s,
     heading error deg, sigma deg) of every published block."""
-    cfg = V.daemon_config(tmp_path, lat_deg, ALIGN_S, RATE_HZ)
-    profile = V.fog_class_profile(RATE_HZ)
+    cfg = vy.daemon_config(tmp_path, lat_deg, ALIGN_S, RATE_HZ)
+    profile = vy.fog_class_profile(RATE_HZ)
     opts = dataclasses.replace(EngineOptions.from_config(cfg), profile=profile, navigation=navigation)
     pipe = Pipeline(opts)
-    errors = V.draw_errors(profile, np.random.default_rng(seed))
+    errors = vy.draw_errors(profile, np.random.default_rng(seed))
     rows = []
-    for b in V.noisy_blocks(truth, errors, seed, block_s=1.0):
+    for b in vy.noisy_blocks(truth, errors, seed, block_s=1.0):
         for rec in aid(float(b.t_s[-1])) if aid is not None else ():
             pipe.aid(rec)
         pipe.process(b)
@@ -172,7 +172,7 @@ def log_of(speed_mps):
 def still_bound_deg(lat_deg: float, T_s: float) -> float:
     """The still-base bound of the FOG class at ``T_s``: ARW / (W cos L sqrt T) with the
     gyro bias floor b / (W cos L), deg."""
-    p = V.fog_class_profile(RATE_HZ)
+    p = vy.fog_class_profile(RATE_HZ)
     w = OMEGA_IE_RAD_S * math.cos(lat_deg * DEG)
     return math.degrees(math.hypot(p.gyro_arw_rad_sqrt_s / (w * math.sqrt(T_s)), p.gyro_bias_sigma_rad_s / w))
 
@@ -244,7 +244,7 @@ def unaided_voyage(tmp_path_factory):
     old = lg.level
     lg.setLevel(logging.INFO)
     try:
-        out = V.daemon_voyage(tmp_path_factory.mktemp("sc"), 0.0, 180.0, 60.0)
+        out = vy.daemon_voyage(tmp_path_factory.mktemp("sc"), 0.0, 180.0, 60.0)
     finally:
         lg.removeHandler(handler)
         lg.setLevel(old)

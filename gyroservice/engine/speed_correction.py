@@ -87,7 +87,9 @@ def transport_rate_ned_rad_s(
     )
 
 
-def speed_error_rad(v_north_mps: float, v_east_mps: float, latitude_rad: float, height_m: float = 0.0) -> float:
+def speed_error_rad(
+    v_north_mps: float, v_east_mps: float, latitude_rad: float, height_m: float = 0.0
+) -> float:
     """The gyrocompass speed error (rad): the gyrocompass heading minus the true one, at
     velocity (v_N, v_E) over ground (m/s), latitude (rad), height (m): the azimuth of north
     seen from the sensed horizontal rate (module docstring)."""
@@ -146,7 +148,8 @@ def correct_with_log(
     ``stw_sigma_mps`` along the heading and an unknown current of ``current_sigma_mps`` per
     axis, both m/s, 1-sigma."""
     psi, k = heading_gc_rad, 0
-    for k in range(1, MAX_ITERATIONS + 1):
+    while k < MAX_ITERATIONS:
+        k += 1
         new = heading_gc_rad - speed_error_rad(
             stw_mps * math.cos(psi), stw_mps * math.sin(psi), latitude_rad, height_m
         )
