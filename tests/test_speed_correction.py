@@ -12,20 +12,14 @@ the journal once, and no new heading.
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import math
-from functools import lru_cache
 
-import numpy as np
 import pytest
 
 from gyroservice.aiding.records import SpeedCourse, WaterSpeed
-from gyroservice.attitude import attitude_error_ned
 from gyroservice.constants import OMEGA_IE_RAD_S
 from gyroservice.earth import radii_m_scalar
-from gyroservice.engine.options import EngineOptions
-from gyroservice.engine.pipeline import Pipeline
 from gyroservice.engine.speed_correction import (
     UNDER_WAY_NO_SPEED,
     correct_with_ground_track,
@@ -35,10 +29,10 @@ from gyroservice.engine.speed_correction import (
     transport_rate_ned_rad_s,
 )
 from tests.helpers import voyage as vy
+from tests.helpers.straight_leg import north_finder, straight_leg
 
 DEG = math.pi / 180.0
-RATE_HZ = 100.0
-LEG_S = 300.0
+RATE_HZ = 100.0  # the voyage's
 ALIGN_S = 120.0
 SPEED_MPS = 5.0
 
@@ -85,6 +79,26 @@ def test_the_log_correction_recovers_the_true_heading(lat_deg, course_deg):
         assert c.correction_rad == pytest.approx(psi_gc - psi, abs=1e-9)
 
 
+def test_records_that_are_not_physical_are_ignored():
+    """A NaN or negative speed, a NaN course or time is never used (no correction from it)."""
+    from gyroservice.engine.speed_correction import SpeedAiding
+
+    sa = SpeedAiding(
+        1.0, 0.0, stw_sigma_mps=0.1, current_sigma_mps=0.5, sog_sigma_mps=0.1, cog_sigma_rad=0.01
+    )
+    for rec in (
+        WaterSpeed(1.0, math.nan, "x"),
+        WaterSpeed(1.0, -3.0, "x"),
+        WaterSpeed(math.nan, 5.0, "x"),
+        SpeedCourse(1.0, 5.0, math.nan, "x"),
+        SpeedCourse(1.0, math.inf, 0.0, "x"),
+    ):
+        sa.take(rec)
+    assert sa.speed_mps(2.0) is None and sa.correction(0.3, 2.0) is None
+    sa.take(WaterSpeed(1.0, 5.0, "x"))
+    assert sa.speed_mps(2.0) == 5.0 and sa.speed_mps(1.0 + 2.0 * sa.max_age_s) is None
+
+
 def test_ground_track_correction_needs_no_iteration():
     """From SOG/COG: the velocity itself (course and heading need not agree: leeway, drift)."""
     lat, psi, cog = 60.0 * DEG, 10.0 * DEG, 20.0 * DEG
@@ -112,58 +126,6 @@ def test_the_floor_is_the_current_and_the_log_error(lat_deg):
 
 
 # ---------------------------------------------------------------- through the engine
-@lru_cache(maxsize=8)
-def straight_leg(lat_deg: float, course_deg: float, speed_mps: float, swell: float, seed: int = 0):
-    """A ship on a straight leg at ``speed_mps`` from the first sample, in ``swell`` of the
-    open sea's narrow-band random swell (tests.helpers.voyage.SWELL; 0: a calm sea), made
-    by python-ins. Returns a VoyageTruth."""
-    from pyins import sim  # type: ignore[import-untyped]
-
-    rng = np.random.default_rng(seed)
-    n = int(round(LEG_S * RATE_HZ))
-    t = np.arange(n + 1) / RATE_HZ
-    sea = {k: vy.narrow_band(t, swell * a, p, rng) for k, (a, p) in vy.SWELL.items()}
-    course = course_deg * DEG
-    rph = np.column_stack([sea["roll"][0] * DEG, sea["pitch"][0] * DEG, course + sea["yaw"][0] * DEG])
-    along = speed_mps + sea["surge"][1]
-    v = np.column_stack([along * np.cos(course), along * np.sin(course), sea["heave"][1]])
-    traj, imu = sim.generate_imu(t, np.array([lat_deg, 10.0, 0.0]), rph / DEG, v, sensor_type="increment")
-    dt = 1.0 / RATE_HZ
-    lla = traj[["lat", "lon", "alt"]].to_numpy().copy()
-    lla[:, :2] *= DEG
-    return vy.VoyageTruth(
-        t,
-        lla,
-        rph,
-        traj[["VN", "VE", "VD"]].to_numpy(),
-        imu[["gyro_x", "gyro_y", "gyro_z"]].to_numpy()[1:] / dt,
-        imu[["accel_x", "accel_y", "accel_z"]].to_numpy()[1:] / dt,
-        0.0,
-        0.0,
-    )
-
-
-def north_finder(tmp_path, truth, lat_deg, aid=None, seed=3, navigation=False):
-    """The daemon's pipeline (method auto, FOG class) on ``truth`` in 1 s blocks, ``aid(t_s)``
-    -> records handed to it before each block. Returns the pipeline and the rows (time s,
-    heading error deg, sigma deg) of every published block."""
-    cfg = vy.daemon_config(tmp_path, lat_deg, ALIGN_S, RATE_HZ)
-    profile = vy.fog_class_profile(RATE_HZ)
-    opts = dataclasses.replace(EngineOptions.from_config(cfg), profile=profile, navigation=navigation)
-    pipe = Pipeline(opts)
-    errors = vy.draw_errors(profile, np.random.default_rng(seed))
-    rows = []
-    for b in vy.noisy_blocks(truth, errors, seed, block_s=1.0):
-        for rec in aid(float(b.t_s[-1])) if aid is not None else ():
-            pipe.aid(rec)
-        pipe.process(b)
-        if pipe.state.publishes_heading and pipe._C_nb is not None:
-            k = pipe.samples_in
-            e = math.degrees(float(attitude_error_ned(pipe._C_nb.T, truth.C_bn(k))[2]))
-            rows.append((k / RATE_HZ, e, math.degrees(pipe.snapshot.sigma_rad)))
-    return pipe, rows
-
-
 def log_of(speed_mps):
     """A speed log at 1 Hz reading ``speed_mps`` through water (no current)."""
     return lambda t_s: [WaterSpeed(t_s, speed_mps, "n2k:128259")]

@@ -55,7 +55,15 @@ from typing import Any
 
 import numpy as np
 
-from ..aiding.records import AidingRecord, Position, SpeedCourse, WaterSpeed
+from ..aiding.records import (
+    MAX_SPEED_CEILING_KN,
+    MPS_PER_KNOT,
+    AidingRecord,
+    Position,
+    SpeedCourse,
+    WaterSpeed,
+    out_of_range,
+)
 from ..aligners.base import Solution
 from ..constants import OMEGA_IE_RAD_S
 from ..earth import radii_m_scalar
@@ -241,7 +249,10 @@ class SpeedAiding:
         self.ground: SpeedCourse | None = None
 
     def take(self, record: AidingRecord) -> None:
-        """A record decoded and in range (the newest of each kind is kept)."""
+        """A record (the newest of each kind is kept); one whose numbers are not physical
+        (non-finite, out of range: the decoders drop those already) is ignored."""
+        if out_of_range(record, MAX_SPEED_CEILING_KN * MPS_PER_KNOT) is not None:
+            return
         if isinstance(record, WaterSpeed):
             if self.water is None or record.t_s >= self.water.t_s:
                 self.water = record
