@@ -80,14 +80,15 @@ def case(d: Path, lat: float, course: float, swell: float) -> dict[str, float]:
 
 def table(rows: list[dict[str, float]]) -> str:
     out = [
-        "| sea | lat | course | at rest | no speed (pred. added) | log | log - at rest | log +0.1 m/s"
-        " (pred.) | 0.5 m/s N current (pred.) | sigma with log | still bound |",
-        "|---|---|---|---|---|---|---|---|---|---|---|",
+        "| sea | lat | course | at rest | no speed | no speed - at rest (pred.) | log | log - at rest"
+        " | log +0.1 m/s (pred.) | 0.5 m/s N current (pred.) | sigma with log | still bound |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         out.append(
             f"| {'swell' if r['swell'] else 'calm'} | {r['lat']:.0f} N | {r['course']:.0f} "
-            f"| {r['e_rest']:+.3f} | {r['e_raw']:+.3f} ({r['pred']:+.3f}) | {r['e_log']:+.3f} "
+            f"| {r['e_rest']:+.3f} | {r['e_raw']:+.3f} | {r['e_raw'] - r['e_rest']:+.3f} ({r['pred']:+.3f}) "
+            f"| {r['e_log']:+.3f} "
             f"| {r['e_log'] - r['e_rest']:+.3f} "
             f"| {r['e_log+0.1'] - r['e_log']:+.3f} ({r['pred_log']:+.3f}) "
             f"| {r['e_current'] - r['e_log']:+.3f} ({r['pred_current']:+.3f}) "
@@ -103,25 +104,34 @@ def plot(d: Path, path: Path) -> None:
     import matplotlib.pyplot as plt
 
     lat, course = 60.0, 180.0
-    tr = straight_leg(lat, course, SPEED_MPS, 1.0)
-    runs = {
-        "no speed (uncorrected)": north_finder(d, tr, lat)[1],
-        "speed log, corrected": north_finder(d, tr, lat, log(SPEED_MPS))[1],
-        "the same ship at rest": north_finder(d, straight_leg(lat, course, 0.0, 1.0), lat)[1],
-    }
-    fig, ax = plt.subplots(figsize=(7.0, 3.6), dpi=90)
-    for (name, rows), col in zip(runs.items(), ("tab:red", "tab:blue", "tab:gray"), strict=True):
-        t = [r[0] for r in rows]
-        ax.plot(t, [r[1] for r in rows], color=col, label=name)
-        if name.startswith("speed log"):
-            s = [r[2] for r in rows]
-            ax.fill_between(t, [-x for x in s], s, color=col, alpha=0.15, label="1 sigma (corrected)")
-    ax.axhline(-SPEED_MPS * per_mps_deg(lat), color="tab:red", ls=":", lw=1, label="v_N / (R W cos L)")
-    ax.set_xlabel("data time (s)")
-    ax.set_ylabel("heading error (deg)")
-    ax.set_title("5 m/s south at 60 N in a random swell, FOG class, north finder alone")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="center right")
+    fig, axes = plt.subplots(2, 1, figsize=(7.0, 5.6), dpi=90, sharex=True)
+    for ax, swell in zip(axes, (0.0, 1.0), strict=True):
+        tr = straight_leg(lat, course, SPEED_MPS, swell)
+        runs = {
+            "no speed (uncorrected)": north_finder(d, tr, lat)[1],
+            "speed log, corrected": north_finder(d, tr, lat, log(SPEED_MPS))[1],
+            "the same ship at rest": north_finder(d, straight_leg(lat, course, 0.0, swell), lat)[1],
+        }
+        for (name, rows), col in zip(runs.items(), ("tab:red", "tab:blue", "tab:gray"), strict=True):
+            t = [r[0] for r in rows]
+            ax.plot(
+                t,
+                [r[1] for r in rows],
+                color=col,
+                label=name,
+                lw=1.2 if col != "tab:gray" else 2.5,
+                alpha=1.0 if col != "tab:gray" else 0.5,
+            )
+            if name.startswith("speed log"):
+                s = [r[2] for r in rows]
+                ax.fill_between(t, [-x for x in s], s, color=col, alpha=0.12, label="1 sigma (corrected)")
+        ax.axhline(-SPEED_MPS * per_mps_deg(lat), color="tab:red", ls=":", lw=1, label="-v / (R W cos L)")
+        ax.set_ylabel("heading error (deg)")
+        ax.set_title(f"5 m/s south at 60 N, {'random swell (sway)' if swell else 'calm sea'}", fontsize=9)
+        ax.grid(alpha=0.3)
+    axes[0].legend(fontsize=7, loc="center right")
+    axes[1].set_xlabel("data time (s)")
+    fig.suptitle("FOG class, the north finder alone (auto, 120 s window)", fontsize=10)
     fig.tight_layout()
     fig.savefig(path)
     plt.close(fig)

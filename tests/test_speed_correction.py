@@ -125,6 +125,36 @@ def test_the_floor_is_the_current_and_the_log_error(lat_deg):
     assert sig == pytest.approx(floor_rad(math.hypot(0.1 * math.cos(psi), 0.5), lat), rel=0.02)
 
 
+def test_under_way_only_a_speed_corrected_solution_is_judged():
+    """Realignment.judge under way: a solution without ``speed_correction`` in its details
+    proposes nothing (counted as dropped), whatever its sigma; the same solution corrected
+    goes to the usual rules (here: a better heading, a small jump: a refinement)."""
+    from types import SimpleNamespace
+
+    from gyroservice.attitude import dcm_bn_from_euler
+    from gyroservice.engine.realignment import Realignment, RealignMode
+
+    def sol(details):
+        return SimpleNamespace(
+            C_bn=dcm_bn_from_euler(0.0, 0.0, 0.3),
+            heading_deg=math.degrees(0.3),
+            heading_sigma_deg=0.01,
+            details=details,
+        )
+
+    def nav_now():
+        return dcm_bn_from_euler(0.0, 0.0, 0.3001), math.radians(0.1)
+
+    r = Realignment(None, 100)
+    r.navigator_started()
+    assert r.judge(sol({}), math.radians(0.1), nav_now, under_way=True) is None
+    assert r.refinements_dropped == 1
+    assert r.judge(sol({}), math.radians(0.1), nav_now) is RealignMode.REFINE  # in place: as before
+    corrected = sol({"speed_correction": {"correction_deg": 1.2}})
+    assert r.judge(corrected, math.radians(0.1), nav_now, under_way=True) is RealignMode.REFINE
+    assert r.refinements_dropped == 1
+
+
 # ---------------------------------------------------------------- through the engine
 def log_of(speed_mps):
     """A speed log at 1 Hz reading ``speed_mps`` through water (no current)."""

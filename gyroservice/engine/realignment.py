@@ -167,7 +167,8 @@ class Realignment:
         then restarts nothing unless it was corrected for the speed (its details carry
         ``speed_correction``): a gyrocompass solution under way carries the speed error
         v_N / (R W cos L) (counted in ``refinements_dropped``)."""
-        if under_way and "speed_correction" not in (sol.details if isinstance(sol.details, dict) else {}):
+        details = getattr(sol, "details", None)
+        if under_way and not (isinstance(details, dict) and "speed_correction" in details):
             self.refinements_dropped += 1
             log.info(
                 "%s solution not used: under way and not corrected for the speed",
