@@ -33,6 +33,9 @@ class DaemonState(enum.StrEnum):
     #: navigating, but the heading's sigma is above [navigation] degraded_sigma_deg or the
     #: configured aiding is lost: still published (THS mode E)
     DEGRADED = "DEGRADED"
+    #: nothing aligned yet and the base under way with speed aiding: the in-motion
+    #: alignment collects (docs/reports/start-at-sea.md); nothing published
+    ALIGNING_UNDER_WAY = "ALIGNING_UNDER_WAY"
 
     @property
     def publishes_heading(self) -> bool:

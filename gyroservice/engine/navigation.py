@@ -57,6 +57,8 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from ..aiding.records import AidingRecord
 from ..earth import Site, radii_m
 from ..nav import Navigator, NavigatorOptions
@@ -121,18 +123,28 @@ class NavigationMode:
         count: int,
         t_s: float,
         previous: NavigationMode | None = None,
+        under_way: tuple[Site, np.ndarray] | None = None,
     ) -> None:
         o = options
         self.options = o
         g = major_group(o.window_n, o.rate_hz, o.filter.major_rate_hz)
         opts = o.filter.model_copy(update={"major_rate_hz": o.rate_hz / g, "batch_s": 0.0})
         site = o.site
+        v0 = None
+        if under_way is not None:  # aligned under way (engine.under_way): where it is, how fast
+            site, v0 = under_way
+            opts = opts.model_copy(
+                update={
+                    "gyrocompass_correlation": False,
+                    "initial_velocity_sigma_mps": max(opts.initial_velocity_sigma_mps, opts.sog_sigma_mps),
+                }
+            )
         if (
             previous is not None
         ):  # a restart where the unit now stands (it may have travelled since the start)
             p = previous.snapshot
             site = Site(p.latitude_rad, p.longitude_rad, o.site.height_m)
-        self.nav = Navigator(site, solution, o.profile, o.rate_hz, opts, t_s=t_s)
+        self.nav = Navigator(site, solution, o.profile, o.rate_hz, opts, t_s=t_s, v_ned_mps=v0)
         self.count = count  # sample count of the navigator's state
         self.started_count = count
         self.t_start_s = t_s
@@ -146,14 +158,14 @@ class NavigationMode:
         self.degraded_reason: str | None = None
         # in place or under way (window): a navigator starts in place (from an alignment on a
         # still or swaying base), "home" where it stands
-        self.in_place = True
+        self.in_place = under_way is None
         self.home_rad = (self.snapshot.latitude_rad, self.snapshot.longitude_rad)
         self._stop_run_n = 0
         self._stop_run_needed = max(1, int(round(STOP_RUN_S * o.rate_hz)))
         self._zupt_sigma_mps = float(opts.zupt_sigma_mps)
         self._zupt_gate: float | None = None
         self._gate_probability = float(opts.gate_probability)
-        self.under_way_reason: str | None = None
+        self.under_way_reason: str | None = None if under_way is None else "aligned under way"
         # a navigator from a newer solution, waiting REFINE_HOLD_S before it is adopted (see
         # Pipeline._navigate_window): (mode, sample count when due, what it is: a RealignMode)
         self.candidate: tuple[NavigationMode, int, Any] | None = None

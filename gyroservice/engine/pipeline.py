@@ -39,6 +39,7 @@ from .mounting import Mounting
 from .navigation import NavigationMode, NavigationOptions
 from .options import EngineOptions
 from .realignment import REFINE_HOLD_S, Realignment, RealignMode
+from .under_way import UnderWayStart
 
 log = logging.getLogger("gyroservice.daemon")
 
@@ -148,6 +149,23 @@ class Pipeline:
             self.monitor.window_n,
         )
         self.bias_steps = BiasStepDetector(self.rate_hz, self.profile)  # sensor faults (gyroservice.faults)
+        #: how the first heading came: "cold" (an alignment in place) or "under way"
+        self.start = "cold"
+        self.first_heading_t_s: float | None = None
+        # the start under way (engine.under_way): with navigation and aiding, before any heading
+        f = o.nav_filter
+        self.under_way: UnderWayStart | None = (
+            UnderWayStart(
+                self.rate_hz,
+                self.site,
+                self.profile,
+                sog_sigma_mps=f.sog_sigma_mps,
+                cog_sigma_deg=f.cog_sigma_deg,
+                stw_sigma_mps=f.stw_sigma_mps,
+            )
+            if self._navigation_on and o.aiding_expected
+            else None
+        )
         if self._navigation_on and self._follower is None:
             self._follower = AttitudeFollower(self.site.earth_rate_ned_rad_s, self.rate_hz)
 
@@ -200,8 +218,12 @@ class Pipeline:
         if self.nav is None:
             last = self._aid_accepted_t_s
             self._aid_accepted_t_s = record.t_s if last is None or record.t_s > last else last
+            if self.under_way is not None:
+                self.under_way.aid(record)
         else:
             self.nav.aid(record)
+            if self.under_way is not None and self.under_way.following:
+                self.under_way.aid(record)
             if self.state == DaemonState.DEGRADED:  # aiding back: not degraded any more, at once
                 self._set_state(
                     *self.nav.state_for(
@@ -247,6 +269,8 @@ class Pipeline:
                 o["used"] += c["used"]
                 o["rejected"] += c["rejected"]
         self.nav = None
+        if self.under_way is not None:
+            self.under_way.stop(reason)
         self.realign.stopped()
         if self._follower is not None:
             self._anchors.append((self.samples_in, None))
@@ -522,13 +546,17 @@ class Pipeline:
         k = 0
         while k < done:
             t0 = starts[k]
-            if self.nav is not None:  # navigating: every window to the navigator (and a re-alignment)
+            if self._under_way_window(allb, k, wn, base):
+                k += 1
+                self._mark(base + k * wn)
+            elif self.nav is not None:  # navigating: every window to the navigator (and a re-alignment)
                 self._navigate_window(
                     allb.select(slice(k * wn, (k + 1) * wn)),
                     reasons.get(t0),
                     base + (k + 1) * wn,
                     float(allb.t_s[(k + 1) * wn - 1]),
                 )
+                self._under_way_follow(allb, k, wn, base)
                 k += 1
                 self._mark(base + k * wn)
             elif needs.through_motion:  # every window to the aligner, with its verdict
@@ -761,6 +789,65 @@ class Pipeline:
         else:
             log.debug("refined: heading %.4f deg (sigma %.4f deg)", sol.heading_deg, sol.heading_sigma_deg)
 
+    def _under_way_window(self, allb: ImuBlock, k: int, wn: int, base: int) -> bool:
+        """Window ``k`` of ``allb`` to the start under way (engine.under_way) when nothing is
+        aligned and the aiding says the base moves; its hand-over starts the navigator.
+        False: the window goes the usual way (the start under way not wanted, or given up)."""
+        uw = self.under_way
+        if uw is None or self.nav is not None or self.state.publishes_heading:
+            return False
+        was = uw.active
+        t_end = float(allb.t_s[(k + 1) * wn - 1])
+        if not uw.takes(t_end):
+            if was:
+                self._set_state(WAITING, "alignment under way given up: the still methods")
+            return False
+        if not was:  # the still methods' window restarts: their data was not in place
+            self.aligner.reset()
+            self.aligned_samples = 0
+            self._since_solve = 0
+        count = base + (k + 1) * wn
+        h = uw.window(allb.select(slice(k * wn, (k + 1) * wn)))
+        if h is None:
+            e = uw.last_estimate
+            why = "aligning under way" + (
+                ""
+                if e is None
+                else f": {e.duration_s:.0f} s, heading sigma {math.degrees(e.heading_sigma_rad):.2f} deg"
+            )
+            self._set_state(DaemonState.ALIGNING_UNDER_WAY, why)
+            return True
+        self.solution = h.solution
+        self.alignments += 1
+        self.start = "under way"
+        self.realign.navigator_started()
+        mode = NavigationMode(
+            self.nav_options, h.solution, count, t_end, under_way=(h.site, h.velocity_ned_mps)
+        )
+        self._install(mode, count, t_end, BaseMotion.MOVING)
+        return True
+
+    def _under_way_follow(self, allb: ImuBlock, k: int, wn: int, base: int) -> None:
+        """Aligned under way: window ``k`` to the fit, which goes on while the navigator is
+        under way; a better fit restarts the navigator where it stands, at its velocity
+        (engine.under_way, FOLLOW_EVERY_WINDOWS)."""
+        uw, nm = self.under_way, self.nav
+        if uw is None or nm is None or not uw.following:
+            return
+        if nm.in_place:
+            uw.stop("stopped: the navigator goes on in place")
+            return
+        s = nm.snapshot
+        sol = uw.follow(allb.select(slice(k * wn, (k + 1) * wn)), s.heading_rad, s.heading_sigma_rad)
+        if sol is None:
+            return
+        count, t_end = base + (k + 1) * wn, float(allb.t_s[(k + 1) * wn - 1])
+        self.solution = sol
+        site = Site(s.latitude_rad, s.longitude_rad, self.site.height_m)
+        v = np.asarray(s.velocity_ned_mps, dtype=float)
+        mode = NavigationMode(self.nav_options, sol, count, t_end, previous=nm, under_way=(site, v))
+        self._install(mode, count, t_end, BaseMotion.MOVING)
+
     def _start_navigation(self, count: int, t_s: float) -> None:
         """Navigation on and just aligned: a navigator from the solution at sample ``count``
         (data time ``t_s``); the aligner goes on with the data it has (the standing
@@ -807,6 +894,9 @@ class Pipeline:
         out = {"enabled": self._navigation_on, "active": False, **self.realign.status()}
         if self.nav is not None:
             out.update(self.nav.status())
+        out["start"] = self.start
+        out["first_heading_t_s"] = self.first_heading_t_s
+        out["under_way"] = None if self.under_way is None else self.under_way.status()
         return out
 
     # ---------------------------------------------------------------- navigating
@@ -1063,6 +1153,8 @@ class Pipeline:
     def _set_state(self, state: DaemonState, reason: str) -> None:
         changed = state != self.state
         self.state, self.state_reason = state, reason
+        if changed and state.publishes_heading and self.first_heading_t_s is None:
+            self.first_heading_t_s = self.last_t_s
         if changed:
             log.info("state %s (%s)", state, reason, extra={"event": "state", "state": state})
             if self._on_state is not None:

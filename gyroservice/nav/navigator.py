@@ -167,7 +167,8 @@ class Navigator:
     ``site``: the position at the alignment (and the height-hold reference);
     ``solution``: the alignment; ``profile``: the IMU's noise and bias figures;
     ``rate_hz``: the nominal IMU rate; ``t_s``: the IMU time of the solution (None: the
-    first sample's interval start)."""
+    first sample's interval start); ``v_ned_mps``: the velocity then (None: at rest, an
+    alignment in place; an alignment under way gives its own)."""
 
     def __init__(
         self,
@@ -177,6 +178,7 @@ class Navigator:
         rate_hz: float,
         options: NavigatorOptions | None = None,
         t_s: float | None = None,
+        v_ned_mps: np.ndarray | None = None,
     ) -> None:
         self.options = opts = options or NavigatorOptions()
         self.site = site
@@ -187,6 +189,7 @@ class Navigator:
             site.height_m,
             rate_hz,
             opts.major_rate_hz,
+            v_ned_mps=v_ned_mps,
             t_s=t_s,
             history_s=opts.max_aid_age_s + 1.0,
         )
