@@ -63,6 +63,8 @@ PHYSICS_MODULES = frozenset(
         "test_stationarity_gate.py",
         "test_sim_bases.py",
         "test_nav_history_lookup.py",
+        "test_in_motion.py",
+        "test_under_way_start.py",
     }
 )
 #: "module::test" left in the wheel job although their module is physics (they run the CLI or a
