@@ -45,7 +45,9 @@ def run_fit(duration_s, turns=(), *, clean=False, seed=0, lat_deg=45.0, every_s=
             if clean:
                 k = int(round(next_aid * RATE_HZ))
                 v = tr.v_ned_mps[k]
-                al.aid(SpeedCourse(next_aid, math.hypot(v[0], v[1]), math.atan2(v[1], v[0]) % (2 * math.pi), "t"))
+                al.aid(
+                    SpeedCourse(next_aid, math.hypot(v[0], v[1]), math.atan2(v[1], v[0]) % (2 * math.pi), "t")
+                )
                 al.aid(Position(next_aid, tr.lla[k, 0], tr.lla[k, 1], None, None, "t"))
             else:
                 for r in aiding_records(tr, next_aid, rng):

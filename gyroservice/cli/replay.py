@@ -56,6 +56,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
         "solution": pipe.solution.to_json_dict() if pipe.solution is not None else None,
         "nmea2000_frames_sent": None if pub is None else pub.frames_sent,
         "navigation": pipe.navigation_status(),  # the measurement counters per kind, as the status has them
+        "start": pipe.start,  # how the first heading came: cold, under way
+        "first_heading_t_s": pipe.first_heading_t_s,
     }
     if args.aiding:
         result["aiding"] = pipe.replayed_aiding.status()
