@@ -69,7 +69,7 @@ from .base import Solution
 
 METHOD = "in-motion"
 #: Gauss-Newton steps of the joint fit (attitude and first velocity) from the Wahba solution
-GAUSS_NEWTON_STEPS = 2
+GAUSS_NEWTON_STEPS = 3
 
 
 @dataclass(frozen=True)
@@ -207,8 +207,10 @@ class InMotionAligner:
     def reset(self) -> None:
         """Forget everything: the next block is b(0), the next velocity record t_a."""
         self._q = np.array([1.0, 0.0, 0.0, 0.0])  # C_b(t)^b(0) at the last sample
-        self._A = np.zeros(3)  # int_0^t C_b^b0 f dt (b0)
-        self._B = np.zeros(3)  # int_0^t A dt
+        # int_0^t C_b^b0 f dt (b0) and int_0^t C_b^b0 dt (flattened): the latter carries a
+        # body-frame accelerometer bias into the pairs; B: their integrals over time
+        self._A = np.zeros(12)
+        self._B = np.zeros(12)
         self._t_last: float | None = None
         # the recent samples' (t, A, B) to meet a record at its own time
         self._hist: deque[tuple[np.ndarray, np.ndarray, np.ndarray]] = deque()
@@ -251,12 +253,13 @@ class InMotionAligner:
         q /= np.linalg.norm(q, axis=1)[:, None]
         C_prev = quat_to_dcm(q[:-1])  # C_b(k-1)^b0 for sample k
         dv_b0 = np.einsum("nij,nj->ni", C_prev, dv + 0.5 * cross(dth, dv))
-        A = self._A + np.cumsum(dv_b0, axis=0)
+        inc = np.hstack([dv_b0, (C_prev * dt[:, None, None]).reshape(n, 9)])
+        A = self._A + np.cumsum(inc, axis=0)
         A_prev = np.vstack([self._A[None, :], A[:-1]])
         B = self._B + np.cumsum(0.5 * (A + A_prev) * dt[:, None], axis=0)
         t0 = t[0] - dt[0]
         if self._t_last is None:  # the frame b(0) at the first sample's interval start
-            self._hist.append((np.array([t0]), np.zeros((1, 3)), np.zeros((1, 3))))
+            self._hist.append((np.array([t0]), np.zeros((1, 12)), np.zeros((1, 12))))
         self._hist.append((t, A, B))
         while len(self._hist) > 1 and self._hist[1][0][-1] < t[-1] - self.options.history_s:
             self._hist.popleft()
@@ -278,15 +281,16 @@ class InMotionAligner:
             self._take(r)
 
     def _body_at(self, t_s: float) -> tuple[np.ndarray, np.ndarray] | None:
-        """(alpha, int alpha) at ``t_s`` interpolated in the kept samples, None if too old."""
+        """(alpha, int alpha) at ``t_s`` (each with the bias columns) interpolated in the kept
+        samples, None if too old."""
         if not self._hist or t_s < self._hist[0][0][0]:
             return None
         t = np.concatenate([h[0] for h in self._hist])
         A = np.concatenate([h[1] for h in self._hist])
         B = np.concatenate([h[2] for h in self._hist])
         return (
-            np.array([np.interp(t_s, t, A[:, i]) for i in range(3)]),
-            np.array([np.interp(t_s, t, B[:, i]) for i in range(3)]),
+            np.array([np.interp(t_s, t, A[:, i]) for i in range(12)]),
+            np.array([np.interp(t_s, t, B[:, i]) for i in range(12)]),
         )
 
     def _take(self, r: AidingRecord) -> None:
@@ -382,7 +386,9 @@ class InMotionAligner:
         if f is None or len(f.pairs_a) < 2 or self._t_last is None:
             return None
         a = np.asarray(f.pairs_b)  # n(a)
-        b = np.asarray(f.pairs_a)  # b(0)
+        pa = np.asarray(f.pairs_a)
+        b = pa[:, :3]  # b(0)
+        G = pa[:, 3:].reshape(-1, 3, 3)  # the accelerometer bias's regressor (b(0) <- body)
         dt = np.asarray(f.dt_s)
         steps = np.asarray(f.step_s)
         sv = np.asarray(f.sigma_v)
@@ -393,27 +399,42 @@ class InMotionAligner:
             warnings.simplefilter("ignore", UserWarning)
             rot, _ = Rotation.align_vectors(a, b, weights=w)
         R = rot.as_matrix()  # b(0) -> n(a)
-        # the first velocity is a record too (its error, x dt_k, is common to every pair):
-        # estimated with R, Gauss-Newton from the Wahba solution (linear in its correction)
+        # Gauss-Newton from the Wahba solution, with the first record's velocity error (common
+        # to every pair, x dt_k) and, with a prior of the turn-on sigma, the accelerometer
+        # bias in body axes (a turn carries it to another b(0) direction: unmodelled, it
+        # reads as a heading error on the next straight leg)
+        sb = self.accel_bias_sigma_mps2
+        n_p = 9 if sb > 0.0 else 6
+        prior = np.zeros((n_p, n_p))
+        if sb > 0.0:
+            prior[6:, 6:] = np.eye(3) / sb**2
         dva = np.zeros(3)
-        N: np.ndarray | None = None
-        H = np.zeros((len(dt), 3, 6))
-        H[:, :, 3:] = dt[:, None, None] * np.eye(3)
+        ba = np.zeros(3)
+        H = np.zeros((len(dt), 3, n_p))
+        H[:, :, 3:6] = dt[:, None, None] * np.eye(3)
         for _ in range(GAUSS_NEWTON_STEPS):
-            u = b @ R.T
+            u = (b - np.einsum("nij,j->ni", G, ba)) @ R.T
             H[:, :, :3] = -skew_n(u)
+            if sb > 0.0:
+                H[:, :, 6:] = -np.einsum("ij,njk->nik", R, G)
             r = a - dt[:, None] * dva - u
-            N = np.einsum("n,nki,nkj->ij", w, H, H)
+            N = np.einsum("n,nki,nkj->ij", w, H, H) + prior
+            rhs = np.einsum("n,nki,nk->i", w, H, r)
+            if sb > 0.0:
+                rhs[6:] -= ba / sb**2
             try:
-                p = np.linalg.solve(N, np.einsum("n,nki,nk->i", w, H, r))
+                p = np.linalg.solve(N, rhs)
             except np.linalg.LinAlgError:
                 return None
             R = exp_so3(p[:3]) @ R
-            dva = dva + p[3:]
-        assert N is not None
-        u = b @ R.T
+            dva = dva + p[3:6]
+            if sb > 0.0:
+                ba = ba + p[6:]
+        u = (b - np.einsum("nij,j->ni", G, ba)) @ R.T
         H[:, :, :3] = -skew_n(u)
-        cov = self._covariance(H, w, dt, steps, sv)
+        if sb > 0.0:
+            H[:, :, 6:] = -np.einsum("ij,njk->nik", R, G)
+        cov = self._covariance(H, w, dt, steps, sv, prior)
         if cov is None:
             return None
         a = a - dt[:, None] * dva
@@ -430,7 +451,7 @@ class InMotionAligner:
         v = f.last.v_ned_mps.copy()
         if A_last is not None:
             g_n = np.array([0.0, 0.0, normal_gravity_mps2(lat, h)])
-            v = v + C_an @ R @ (self._A - A_last[0]) + g_n * (t - f.last.t_s)
+            v = v + C_an @ R @ (self._A[:3] - A_last[0][:3]) + g_n * (t - f.last.t_s)
         pos = self._position_at(t, v)
         heading_var = float(cov[2, 2])
         tilt_var = float(max(cov[0, 0], cov[1, 1]))
@@ -450,27 +471,32 @@ class InMotionAligner:
         )
 
     def _covariance(
-        self, H: np.ndarray, w: np.ndarray, dt: np.ndarray, steps: np.ndarray, sv: np.ndarray
+        self,
+        H: np.ndarray,
+        w: np.ndarray,
+        dt: np.ndarray,
+        steps: np.ndarray,
+        sv: np.ndarray,
+        prior: np.ndarray,
     ) -> np.ndarray | None:
         """The rotation error's covariance (n(a), rad^2) to first order. The fit solves
-        H p = e in weighted least squares for p = (rotation error, first-velocity error),
-        H_k = [-[u_k x], dt_k I]: p = N^-1 sum_k w_k H_k^T e_k, N = sum_k w_k H_k^T H_k.
+        H p = e in weighted least squares with a prior on the accelerometer bias, p =
+        (rotation error, first-velocity error[, bias]), H_k = [-[u_k x], dt_k I[, -R G_k]]:
+        p = N^-1 (sum_k w_k H_k^T e_k + P^-1 e_prior), N = sum_k w_k H_k^T H_k + P^-1.
         e_k: the heave floor (independent), the velocity noise integrated (a random walk:
-        step j's noise enters every later pair), the accelerometer bias (common, x dt_k^2 / 2)
-        and the gyro bias (the body frame turning: common, -dt_k / 3 [u_k x])."""
-        N = np.einsum("n,nki,nkj->ij", w, H, H)
+        step j's noise enters every later pair), the gyro bias (the body frame turning:
+        common, -dt_k / 3 [u_k x]); the prior's error: the bias's turn-on sigma."""
+        N = np.einsum("n,nki,nkj->ij", w, H, H) + prior
         if not np.all(np.isfinite(N)) or np.linalg.cond(N) > 1e14:
             return None
         Ni = np.linalg.inv(N)
-        WH = w[:, None, None] * np.transpose(H, (0, 2, 1))  # (n, 6, 3): w_k H_k^T
+        WH = w[:, None, None] * np.transpose(H, (0, 2, 1))  # (n, p, 3): w_k H_k^T
         o = self.options
         cov = Ni @ np.einsum("n,nki,nkj->ij", w * w * o.heave_sigma_m**2, H, H) @ Ni
         suffix = np.cumsum(WH[::-1], axis=0)[::-1]
         S = np.einsum("ij,njk->nik", Ni, suffix) * (steps * sv)[:, None, None]
         cov += np.einsum("nij,nkj->ik", S, S)
-        if self.accel_bias_sigma_mps2 > 0.0:
-            M = Ni @ np.einsum("n,nij->ij", 0.5 * dt * dt, WH)
-            cov += self.accel_bias_sigma_mps2**2 * (M @ M.T)
+        cov += Ni @ prior @ Ni
         if self.gyro_bias_sigma_rad_s > 0.0:
             M = Ni @ np.einsum("nij,njk->ik", WH, H[:, :, :3] * (dt / 3.0)[:, None, None])
             cov += self.gyro_bias_sigma_rad_s**2 * (M @ M.T)

@@ -1,5 +1,6 @@
 """The start under way: while nothing is aligned yet and the aiding says the base is moving
-(SOG above ``UNDER_WAY_SOG_MPS``, or the speed log's STW while no SOG comes), the pipeline's
+(SOG above ``UNDER_WAY_SOG_MPS``; a speed log alone does not start it: the fit needs a course
+to begin, the log only bridges a gap in the SOG/COG as a weaker velocity), the pipeline's
 windows go to the in-motion alignment (:class:`~gyroservice.aligners.in_motion.InMotionAligner`,
 state ``ALIGNING_UNDER_WAY``, nothing published) instead of the still or swaying methods, which
 would carry the gyrocompass speed error v_N / (R W cos L). Once its heading 1-sigma is below
@@ -25,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from ..aiding.records import AidingRecord, SpeedCourse, WaterSpeed
+from ..aiding.records import AidingRecord, SpeedCourse
 from ..aligners.in_motion import METHOD, InMotionAligner, InMotionEstimate, InMotionOptions
 from ..earth import Site
 from ..samples import ImuBlock
@@ -52,8 +53,11 @@ HANDOVER_SIGMA_GROWTH = 1.5
 #: combined sigma (on a straight leg the fit's sigma falls as T^-2.5, faster than the
 #: navigation filter's with its bias and current states)
 FOLLOW_EVERY_WINDOWS = 5
-REFINE_GAIN = 0.7
+REFINE_GAIN = 0.9
 REFINE_JUMP_SIGMAS = 3.0
+#: a re-seat's heading sigma is this many times the fit's (the fit is already below a degree:
+#: no linearisation to allow for, only the first-order sigma's own error)
+RESEAT_SIGMA_GROWTH = 1.2
 #: recent aiding records kept to meet the first window of a start under way (s of data)
 KEEP_S = 3.0
 
@@ -120,10 +124,8 @@ class UnderWayStart:
     def aid(self, record: AidingRecord) -> None:
         """An aiding record while nothing is aligned: its speed for the decision, kept a few
         seconds for the start, handed to the fit while aligning under way."""
-        if isinstance(record, SpeedCourse):
+        if isinstance(record, SpeedCourse):  # a log alone does not start it (no course: speedlog's)
             self._note_speed(record.t_s, record.sog_mps)
-        elif isinstance(record, WaterSpeed) and (self._speed is None or record.t_s - self._speed[0] > LOST_S):
-            self._note_speed(record.t_s, record.stw_mps)  # the log only while no SOG comes
         if self.active or self.following:
             self.aligner.aid(record)
         else:
@@ -248,7 +250,7 @@ class UnderWayStart:
         self.last_estimate = est
         if est.duration_s >= self.aligner.options.max_duration_s:
             self.following = False  # the longest fit kept: the navigator goes on alone
-        grown = est.heading_sigma_rad * HANDOVER_SIGMA_GROWTH
+        grown = est.heading_sigma_rad * RESEAT_SIGMA_GROWTH
         if not grown < REFINE_GAIN * heading_sigma_rad:
             return None
         jump = (est.heading_rad - heading_rad + math.pi) % (2.0 * math.pi) - math.pi
@@ -265,7 +267,7 @@ class UnderWayStart:
             return None
         self.refinements += 1
         sol = est.solution()
-        return replace(sol, heading_sigma_deg=sol.heading_sigma_deg * HANDOVER_SIGMA_GROWTH)
+        return replace(sol, heading_sigma_deg=sol.heading_sigma_deg * RESEAT_SIGMA_GROWTH)
 
     def status(self) -> dict[str, Any]:
         """The ``under_way`` block: whether it is aligning, since when, the fit's heading

@@ -47,7 +47,7 @@ def aiding_records(truth: Any, t_s: float, rng: np.random.Generator, gnss: bool 
     cog = math.atan2(ve, vn)
     sog_m = max(0.0, sog + rng.normal(0.0, SOG_SIGMA_MPS))
     cog_m = (cog + rng.normal(0.0, COG_SIGMA_DEG * DEG)) % (2 * math.pi)
-    lat, lon, h = truth.lla[k]
+    lat, lon, _h = truth.lla[k]
     rm, rn = radii_m(lat)
     dn, de = rng.normal(0.0, POSITION_SIGMA_M, 2)
     return [
