@@ -131,13 +131,11 @@ def plot(results: dict[str, list[dict]]) -> None:
             rows = np.array(r["rows"])
             if not len(rows):
                 continue
-            (ln,) = ax.plot(rows[:, 0], rows[:, 1], lw=0.7)
-            ax.plot(rows[:, 0], 2 * rows[:, 2], lw=0.5, ls="--", color=ln.get_color())
-            ax.plot(rows[:, 0], -2 * rows[:, 2], lw=0.5, ls="--", color=ln.get_color())
-        ax.set_ylim(-2.5, 2.5)
-        ax.axhline(0.0, color="k", lw=0.4)
+            ax.semilogy(rows[:, 0], np.maximum(np.abs(rows[:, 1]), 1e-4), lw=0.7)
+            ax.semilogy(rows[:, 0], 2 * rows[:, 2], lw=0.6, ls="--", color="k")
+        ax.set_ylim(1e-3, 5.0)
         ax.set_ylabel("deg")
-        ax.set_title(f"{name}: heading error (solid), +-2 sigma (dashed)", fontsize=8)
+        ax.set_title(f"{name}: |heading error| (one line per run), 2 sigma (dashed)", fontsize=8)
         ax.tick_params(labelsize=7)
     np.atleast_1d(axes)[-1].set_xlabel("s of data since the start")
     fig.tight_layout()
