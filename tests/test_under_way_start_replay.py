@@ -113,14 +113,13 @@ def run(tmp_path_factory):
 
 
 def test_the_replay_says_it_started_under_way(run):
-    _tr, _k0, t_sample_s, code, result, _d, n_rec = run
+    _tr, _k0, _t, code, result, _d, n_rec = run
     assert code == 0
     assert result["start"] == "under way"
     assert result["solution"]["method"] == "in-motion"
     uw = result["navigation"]["under_way"]
     assert uw["handover"] is not None and uw["handover"]["aligning_s"] <= 60.0
-    first = result["first_heading_t_s"]
-    assert first is not None and first - float(t_sample_s[0]) <= 61.0
+    assert result["first_heading_t_s"] is not None
     assert sum(result["aiding"]["pipeline_received"].values()) == n_rec
     assert result["navigation"]["measurements"]["speed_course"]["used"] > 0
 
@@ -134,6 +133,7 @@ def test_every_heading_sent_is_within_three_sigma(run):
             f = {x.id: x.value for x in dec.decode(format_line(msg, "can0")).fields}
             rows.append((msg.timestamp, f["heading"]))
     first = next(i for i, (_, h) in enumerate(rows) if h is not None)
+    assert rows[first][0] - float(t_sample_s[0]) <= 61.0  # the first heading within a minute of data
     assert all(h is not None for _, h in rows[first:]), "127250 not available after the first heading"
     t = np.array([r[0] for r in rows[first:]])
     hdg = np.array([r[1] for r in rows[first:]])

@@ -23,7 +23,11 @@ and, integrated once more (the *velocity integration* form: the aiding velocity'
 noise and the heave velocity it does not see are integrated into a bounded displacement),
 one pair of vectors (int alpha, int beta) per aiding epoch. R is the Wahba problem's
 solution over all pairs so far (Davenport's q-method: :meth:`scipy.spatial.transform.Rotation.align_vectors`),
-solved again as records arrive (the pairs are kept: at most ``max_duration_s`` of them).
+then refined by Gauss-Newton steps that also estimate the first record's velocity error
+(common to every pair) and, with a prior of the turn-on sigma, the accelerometer bias in body
+axes (constant in the body, it turns with the hull in b(0): unmodelled, a turn makes it read
+as a heading error on the next straight leg). Solved again as records arrive (the pairs are
+kept: at most ``max_duration_s`` of them).
 
 What makes the heading observable: a change of velocity (a turn, a speed change: the pair's
 horizontal part is the velocity change itself), and, on a straight leg at constant speed,
@@ -41,10 +45,9 @@ gives (fore axis), with the water current's sigma added to its noise (a weaker v
 Output (:meth:`InMotionAligner.estimate`): the attitude at the last IMU sample, its heading
 and tilt 1-sigma from the linearised fit with the noise model below, the velocity (NED m/s)
 and position at that sample. The sigma propagates, exactly to first order, the aiding
-velocity's white noise (integrated: a random walk, correlated over the pairs), the first
-record's velocity error (common to all pairs), a heave floor, and the accelerometer and
-gyro turn-on biases (common); :attr:`InMotionEstimate.residual_rms_m` is the fit's
-residual for a check.
+velocity's white noise (integrated: a random walk, correlated over the pairs), a heave floor,
+the accelerometer bias's prior and the gyro turn-on bias (common to the pairs);
+:attr:`InMotionEstimate.residual_rms_m` is the fit's residual for a check.
 
 Pure numpy / scipy: no asyncio, no daemon, no config.
 """
