@@ -64,3 +64,18 @@ def test_without_aiding_there_is_no_start_under_way():
     r = sea_start(duration_s=60.0, gnss=False, seed=7)
     assert UW not in {st for *_, st in r.rows}
     assert r.pipe.under_way.attempts == 0 and r.pipe.start == "cold"
+
+
+def test_a_stop_before_the_hand_over_gives_the_still_methods_their_turn():
+    """Under way at 0.8 m/s at the start, stopping 10 s in (at rest 60 s later; too small a
+    change of velocity for the fit to reach its hand-over): the fit is given up once the SOG
+    has been below 0.2 m/s for 10 s, and the still methods align in place (start "cold")."""
+    r = sea_start(duration_s=320.0, speed_mps=0.8, stop_s=90.0, seed=9)
+    states = [st for *_, st in r.rows]
+    assert UW in states
+    uw = r.pipe.navigation_status()["under_way"]
+    assert uw["handover"] is None and not uw["aligning"] and uw["attempts"] == 1
+    last_uw = max(i for i, st in enumerate(states) if st == UW)
+    assert r.rows[last_uw][0] < 90.0  # given up soon after the stop
+    pub = _published(r.rows)
+    assert pub and pub[0][0] > r.rows[last_uw][0] and r.pipe.start == "cold"

@@ -68,10 +68,12 @@ def sea_start(
     rate_hz: float = 100.0,
     gnss: bool = True,
     step_s: float = 0.5,
+    stop_s: float | None = None,
 ) -> SeaStart:
     """The daemon starting ``start_s`` into the voyage (the ship at ``speed_mps`` by then: it
     speeds up from rest in the first 60 s; turns at absolute voyage times), run for
-    ``duration_s`` of data in ``step_s`` steps, aided at 1 Hz unless ``gnss`` is off."""
+    ``duration_s`` of data in ``step_s`` steps, aided at 1 Hz unless ``gnss`` is off; with
+    ``stop_s`` (voyage time) it slows to rest again over 60 s."""
     from gyroservice.attitude import attitude_error_ned
     from gyroservice.earth import Site
     from gyroservice.engine.options import EngineOptions
@@ -88,6 +90,7 @@ def sea_start(
         speed_up_s=60.0,
         turns=turns,
         seed=seed,
+        stop_s=stop_s,
     )
     profile = fog_class_profile(rate_hz)
     k0 = int(round(start_s * rate_hz))
