@@ -250,6 +250,7 @@ class UnderWayStart:
         self.last_estimate = est
         if est.duration_s >= self.aligner.options.max_duration_s:
             self.following = False  # the longest fit kept: the navigator goes on alone
+            self.aligner.reset()
         grown = est.heading_sigma_rad * RESEAT_SIGMA_GROWTH
         if not grown < REFINE_GAIN * heading_sigma_rad:
             return None
@@ -258,6 +259,7 @@ class UnderWayStart:
         if abs(jump) > limit:
             self.refinements_refused += 1
             self.following = False
+            self.aligner.reset()
             log.warning(
                 "under-way fit refused: it would move the heading by %.3f deg (limit %.3f deg)",
                 math.degrees(jump),
