@@ -16,7 +16,10 @@ sensor) -> (t_s, gyro_rad_s, accel_mps2, truth)``. The other modules, imported b
 - :mod:`.robust_common`: an aligner run on a generated case, coverage of its sigma;
 - :mod:`.voyage`: ``python-ins`` truth of a ship under way (navigation, under-way tests);
 - :mod:`.psins_files`: PSINS ``.imu`` files written by the tests;
-- :mod:`.seccomp_exec`: a command under the unit's seccomp filters (run as a script).
+- :mod:`.seccomp_exec`: a command under the unit's seccomp filters (run as a script);
+- :mod:`.straight_leg`: python-ins truth of a straight leg (current, swell) and the north finder on it;
+- :mod:`.start_at_sea`: the pipeline started on a ship already under way, aided at 1 Hz;
+- :mod:`.alert_sentences`: a parser of the alert sentences from their public field layouts.
 """
 
 from .bases import ENGINE_LINES, KINDS, BaseTruth, make_base  # noqa: F401
