@@ -12,7 +12,8 @@ its 1-sigma, and the age of the last accepted aiding record:
   there is no finite heading, or the input's data is behind the host's clock after a stall
   (the process stopped, a disk blocked, the VM suspended: ``stall_s``), until fresh samples
   have come: a heading as of samples read before a freeze is not the heading now;
-* **estimated**: the heading's 1-sigma is above the one limit (``[navigation]
+* **estimated**: the state is RESTORED (a saved solution not yet confirmed by the
+  alignment), or the heading's 1-sigma is above the one limit (``[navigation]
   degraded_sigma_deg``), or aiding is configured and its last accepted record is older
   than ``[aiding] lost_after_s`` (data time), or the state is DEGRADED (the navigator's
   own verdict: its reason is kept);
@@ -124,6 +125,8 @@ class IntegrityRule:
             return INVALID
         if stall_s is not None:
             return self.stalled(stall_s)
+        if state is DaemonState.RESTORED:  # not yet confirmed by this run's data
+            return Integrity(Verdict.ESTIMATED, state_reason or "restored, not yet confirmed")
         if sigma_rad is not None and sigma_rad > self.sigma_limit_rad:
             return Integrity(
                 Verdict.ESTIMATED,

@@ -33,6 +33,10 @@ class DaemonState(enum.StrEnum):
     #: navigating, but the heading's sigma is above [navigation] degraded_sigma_deg or the
     #: configured aiding is lost: still published (THS mode E)
     DEGRADED = "DEGRADED"
+    #: the last good solution, kept across a restart and checked against the first data
+    #: (gyroservice.engine.hot_start): published, estimated (THS mode E), until the alignment
+    #: confirms it (ALIGNED) or replaces it
+    RESTORED = "RESTORED"
 
     @property
     def publishes_heading(self) -> bool:
@@ -40,7 +44,9 @@ class DaemonState(enum.StrEnum):
         return self in _PUBLISHING
 
 
-_PUBLISHING = frozenset({DaemonState.ALIGNED, DaemonState.NAVIGATING, DaemonState.DEGRADED})
+_PUBLISHING = frozenset(
+    {DaemonState.ALIGNED, DaemonState.NAVIGATING, DaemonState.DEGRADED, DaemonState.RESTORED}
+)
 
 
 class BaseMotion(enum.StrEnum):

@@ -35,6 +35,7 @@ from ..snapshot import Snapshot
 from ..state import BaseMotion, DaemonState
 from ..stationarity import MotionEvent, StationarityMonitor, swaying_refusal
 from .follow import AttitudeFollower, angles
+from .hot_start import START_RESTORED, HotStart, HotStartVerdict, SavedSolution, StartInfo
 from .mounting import Mounting
 from .navigation import NavigationMode, NavigationOptions
 from .options import EngineOptions
@@ -48,6 +49,7 @@ ALIGNING = DaemonState.ALIGNING
 ALIGNED = DaemonState.ALIGNED
 MOTION = DaemonState.MOTION
 FAULT = DaemonState.FAULT
+RESTORED = DaemonState.RESTORED
 
 REFINE_EVERY_S = 10.0  # recompute the published solution this often (data time) once aligned
 
@@ -148,6 +150,9 @@ class Pipeline:
             self.monitor.window_n,
         )
         self.bias_steps = BiasStepDetector(self.rate_hz, self.profile)  # sensor faults (gyroservice.faults)
+        # how this run started and the hot start's check (gyroservice.engine.hot_start)
+        self.start_info = StartInfo()
+        self.hot_start: HotStart | None = None
         if self._navigation_on and self._follower is None:
             self._follower = AttitudeFollower(self.site.earth_rate_ned_rad_s, self.rate_hz)
 
@@ -259,6 +264,8 @@ class Pipeline:
             return 0
         self.samples_in += n
         self.last_t_s = float(block.t_s[-1])
+        if self.start_info.first_sample_t_s is None:
+            self.start_info.first_sample_t_s = float(block.t_s[0])
         # the rate of turn is the heading's rate from the gyro's mean over the block, with the
         # attitude at its start (or, for the block that gave the first heading, the one just
         # found): never a difference of headings, so no restart of the navigator or the
@@ -522,6 +529,10 @@ class Pipeline:
         k = 0
         while k < done:
             t0 = starts[k]
+            if self.hot_start is not None and not self.hot_start.done:
+                self._hot_window(
+                    allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0), base + (k + 1) * wn
+                )
             if self.nav is not None:  # navigating: every window to the navigator (and a re-alignment)
                 self._navigate_window(
                     allb.select(slice(k * wn, (k + 1) * wn)),
@@ -548,7 +559,10 @@ class Pipeline:
                 self._mark(base + k * wn)
             else:  # a run of accepted windows
                 j = k + 1
-                while j < done and self._takes(reasons, starts[j]):
+                hot = (
+                    self.hot_start is not None and not self.hot_start.done
+                )  # its check goes window by window
+                while j < done and not hot and self._takes(reasons, starts[j]):
                     j += 1
                 k += self._stationary(allb.select(slice(k * wn, j * wn)), j - k, base + k * wn)
                 self._start_navigation(base + k * wn, float(allb.t_s[k * wn - 1]))
@@ -661,7 +675,10 @@ class Pipeline:
         self._set_state(MOTION, reason)
 
     def _mark(self, samples_in: int) -> None:
-        """process_stepped: the state from sample count ``samples_in`` on is the current one."""
+        """process_stepped: the state from sample count ``samples_in`` on is the current one
+        (and the first heading's data time, once one is published)."""
+        if self.start_info.first_heading_t_s is None and self.state.publishes_heading:
+            self.start_info.heading_at(self._t_at(samples_in))
         if self._timeline is not None:
             self._timeline.append((samples_in, self._imu_snapshot()))
 
@@ -694,7 +711,9 @@ class Pipeline:
             self.aligned_samples += wn
             self._since_solve += wn
             if self.aligned_samples >= self.needed_samples and (
-                self.state == ALIGNING or self._since_solve >= self.refine_samples or self._realigning
+                self.state in (ALIGNING, RESTORED)
+                or self._since_solve >= self.refine_samples
+                or self._realigning
             ):
                 feed(i + 1)
                 self._realigning = False
@@ -720,6 +739,8 @@ class Pipeline:
             self._set_state(ALIGNING, f"alignment failed: {exc}")
             return
         first = self.state != ALIGNED
+        if self.state is RESTORED:
+            self._confirm_restored(sol)
         self.solution = sol
         self.alignments += first
         roll, pitch, yaw = sol.euler_rad
@@ -1030,7 +1051,8 @@ class Pipeline:
             if self.state == ALIGNED:  # e.g. the aligner saw a turn start below the monitor's limits
                 self._C_nb = None
                 self._fix, self._rate_rad_s = Snapshot(), None
-            self._set_state(ALIGNING, f"{self.aligner.name}: {exc}")
+            if self.state is not RESTORED:  # the restored heading stays out until the alignment's
+                self._set_state(ALIGNING, f"{self.aligner.name}: {exc}")
             return
         self._solve(count)
 
@@ -1061,6 +1083,8 @@ class Pipeline:
         return j
 
     def _set_state(self, state: DaemonState, reason: str) -> None:
+        if self.state is RESTORED and state is not RESTORED and self.hot_start is not None:
+            self._restored_ends(state, reason)
         changed = state != self.state
         self.state, self.state_reason = state, reason
         if changed:
@@ -1068,10 +1092,160 @@ class Pipeline:
             if self._on_state is not None:
                 self._on_state(state, reason)
 
+    # ---------------------------------------------------------------- hot start
+    def arm_hot_start(self, hot: HotStart) -> None:
+        """Check the saved solution ``hot`` against the data from the first sample on
+        (:mod:`gyroservice.engine.hot_start`); one WARNING when it is refused before any data."""
+        self.hot_start = hot
+        self.start_info.hot_start = hot.account
+        if hot.done:
+            log.warning(
+                "hot start: the saved state is not restored: %s",
+                hot.reason,
+                extra={"event": "hot_start_refused", "reason": hot.reason},
+            )
+
+    def saved_solution(self, identity: str, wall_utc_s: float | None) -> SavedSolution | None:
+        """The solution worth keeping for a hot start (None: none now): ALIGNED (the unit in
+        place, navigating or not), its sigma within ``degraded_sigma_deg``, the base not moving;
+        in the IMU's axes."""
+        sol, f, C_nb = self.solution, self._fix, self._C_nb
+        if self.state is not ALIGNED or sol is None or C_nb is None or f.sigma_rad is None:
+            return None
+        if f.sigma_rad > math.radians(self.options.degraded_sigma_deg) or self.last_t_s is None:
+            return None
+        if self.base_motion is BaseMotion.MOVING or (self.nav is not None and not self.nav.in_place):
+            return None
+        return SavedSolution.from_attitude(
+            C_nb,
+            f.sigma_rad,
+            math.radians(sol.tilt_sigma_deg),
+            sol.gyro_bias_ned_dph,
+            sol.accel_bias_ned_ug,
+            self.site,
+            self.last_t_s,
+            wall_utc_s,
+            identity,
+            self.method_used,
+        )
+
+    def _t_at(self, count: int) -> float:
+        """Data time (s) of the sample at count ``count`` (counted back from the latest)."""
+        last = self.last_t_s if self.last_t_s is not None else 0.0
+        return last - (self.samples_in - count) / self.rate_hz
+
+    def _hot_window(self, win: ImuBlock, event: MotionEvent | None, count: int) -> None:
+        """One classifier window for the hot start's check (before the window's own step):
+        restore, keep, or drop the restored heading."""
+        hot = self.hot_start
+        assert hot is not None
+        moving = None
+        if event is not None and event.verdict is BaseMotion.MOVING and not event.provisional:
+            moving = event.reason
+        was_restored = hot.restored
+        verdict = hot.window(win, moving)
+        if verdict is HotStartVerdict.PENDING:
+            return
+        if not was_restored:
+            if verdict is HotStartVerdict.AGREES and self.state in (WAITING, ALIGNING):
+                self._restore(hot, count)
+                return
+            if verdict is HotStartVerdict.AGREES:  # the alignment came first
+                hot.finish("not restored", f"state {self.state.value} before the check ended")
+                return
+            log.warning(
+                "hot start: the saved state is not restored: %s",
+                hot.reason,
+                extra={"event": "hot_start_refused", "reason": hot.reason},
+            )
+            return
+        if verdict is HotStartVerdict.REFUSED and self.state is RESTORED:
+            log.warning(
+                "restored heading dropped: %s",
+                hot.reason,
+                extra={"event": "restored_dropped", "reason": hot.reason},
+            )
+            self._C_nb = None
+            self._fix, self._rate_rad_s = Snapshot(), None
+            if self._follower is not None:
+                self._anchors.append((count, None))
+            self._set_state(ALIGNING, f"restored heading dropped: {hot.reason}")
+
+    def _restore(self, hot: HotStart, count: int) -> None:
+        """Publish the saved solution from sample ``count`` on (RESTORED, estimated)."""
+        s = hot.saved
+        C_nb = s.C_nb
+        roll, pitch, yaw = s.euler_rad
+        self._C_nb = C_nb
+        self._fix = Snapshot(
+            heading_rad=yaw, roll_rad=roll, pitch_rad=pitch, yaw_rad=yaw, sigma_rad=hot.sigma_rad
+        )
+        if self._follower is not None:
+            self._anchors.append((count, C_nb))
+        self.start_info.kind = START_RESTORED
+        t_s = self._t_at(count)
+        self.start_info.heading_at(t_s)
+        age = hot.age_s or 0.0
+        log.info(
+            "restored: heading %.3f deg (sigma %.3f deg, grown for %.0f s off), checked over %.1f s of data",
+            math.degrees(yaw),
+            math.degrees(hot.sigma_rad),
+            age,
+            hot.last.get("checked_s", 0.0),
+            extra={
+                "event": "restored",
+                "heading_deg": math.degrees(yaw),
+                "heading_sigma_deg": math.degrees(hot.sigma_rad),
+                "age_s": age,
+            },
+        )
+        self._set_state(RESTORED, f"restored from the saved state ({age:.0f} s old): estimated until aligned")
+
+    def _restored_ends(self, state: DaemonState, reason: str) -> None:
+        """Leaving RESTORED for ``state``: ALIGNED is :meth:`_confirm_restored`'s; anything
+        else drops the restored heading (its publishing ends with the state)."""
+        hot = self.hot_start
+        assert hot is not None
+        if hot.done or state is ALIGNED:
+            return
+        hot.finish("dropped", reason)
+        log.warning(
+            "restored heading dropped: %s", reason, extra={"event": "restored_dropped", "reason": reason}
+        )
+
+    def _confirm_restored(self, sol: Solution) -> None:
+        """The first alignment after a restore: it confirms the restored heading, or replaces
+        it when they differ by more than 3 sigma (a WARNING); the alignment's is published."""
+        hot, f = self.hot_start, self._fix
+        if hot is None or hot.done or f.heading_rad is None:
+            return
+        yaw = sol.euler_rad[2]
+        d = (yaw - f.heading_rad + math.pi) % (2.0 * math.pi) - math.pi
+        s_sol = math.radians(sol.heading_sigma_deg)
+        bound = 3.0 * math.hypot(f.sigma_rad or 0.0, s_sol)
+        hot.account["alignment_difference_deg"] = round(math.degrees(d), 4)
+        if abs(d) > bound:
+            why = (
+                f"the alignment differs by {math.degrees(d):+.3f} deg, "
+                f"over 3 sigma ({math.degrees(bound):.3f} deg)"
+            )
+            hot.finish("replaced", why)
+            log.warning(
+                "restored heading dropped: %s", why, extra={"event": "restored_dropped", "reason": why}
+            )
+        else:
+            hot.finish("confirmed")
+            log.info(
+                "restored heading confirmed by the alignment (%+.3f deg, within %.3f deg)",
+                math.degrees(d),
+                math.degrees(bound),
+                extra={"event": "restored_confirmed"},
+            )
+
     # ---------------------------------------------------------------- views
     @property
     def progress(self) -> float:
-        if self.state.publishes_heading:
+        if self.state.publishes_heading and self.state is not RESTORED:
             return 100.0
         if self.state in (WAITING, MOTION):
             return 0.0

@@ -439,6 +439,7 @@ class AlignmentState(enum.IntEnum):
     FAULT = 4
     NAVIGATING = 5
     DEGRADED = 6
+    RESTORED = 7
 
     @classmethod
     def of(cls, state: DaemonState | AlignmentState | None) -> AlignmentState | None:
@@ -460,6 +461,7 @@ _STATE_CODES: dict[DaemonState, AlignmentState] = {
     DaemonState.FAULT: AlignmentState.FAULT,
     DaemonState.NAVIGATING: AlignmentState.NAVIGATING,
     DaemonState.DEGRADED: AlignmentState.DEGRADED,
+    DaemonState.RESTORED: AlignmentState.RESTORED,
 }
 
 
