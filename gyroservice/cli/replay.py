@@ -39,6 +39,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
             skipped=skipped,
             aiding=args.aiding,
             aiding_skipped=aid_skipped,
+            state_dir=args.state_dir,
         )
     except OSError as exc:
         print(f"gyroservice replay: error: {exc}", file=sys.stderr)
@@ -56,6 +57,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
         "solution": pipe.solution.to_json_dict() if pipe.solution is not None else None,
         "nmea2000_frames_sent": None if pub is None else pub.frames_sent,
         "navigation": pipe.navigation_status(),  # the measurement counters per kind, as the status has them
+        **pipe.start_info.as_dict(),  # start: cold / restored / under way; first_heading_t_s
     }
     if args.aiding:
         result["aiding"] = pipe.replayed_aiding.status()
@@ -104,6 +106,13 @@ def register(sub: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
         metavar="FILE",
         help="the aiding log of the same session (aiding-*.log from the recorder): "
         "replayed at its data times",
+    )
+    p.add_argument(
+        "--state-dir",
+        default=None,
+        metavar="DIR",
+        help="the hot start's state directory, read at the start and written as `run` does "
+        "(on the data clock; docs/guide/start.md)",
     )
     p.add_argument("--log-level", default=None)
     p.set_defaults(func=cmd_replay)

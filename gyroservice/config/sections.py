@@ -1,5 +1,5 @@
 """The other config tables (``[site]``, ``[alignment]``, ``[stationarity]``, ``[output.*]``,
-``[aiding]``, ``[navigation]``, ``[mounting]``, ``[status]``, ``[recorder]``, ``[logging]``)
+``[aiding]``, ``[navigation]``, ``[mounting]``, ``[status]``, ``[recorder]``, ``[state]``, ``[logging]``)
 and the root :class:`Config`."""
 
 from __future__ import annotations
@@ -83,6 +83,13 @@ class _AlignmentBase(_Model):
     coarse: _legacy("coarse") = _Differential.model_fields["coarse"].default  # type: ignore[valid-type]
     #: up to 30 days between realignments
     realign_interval_s: Annotated[float, Bounded(10, 2_592_000, "s")] | None = None
+    #: hot start (docs/guide/start.md): the last good solution in [state] directory is taken
+    #: back at start if the first data shows the unit has not moved while off
+    hot_start: bool = True
+    #: a saved solution older than this is not restored. One day covers what the hot start is
+    #: for (a power cycle, an update, a watchdog restart, a night at the quay); past it a moored
+    #: hull's heading creeps with tide and loading, and the full alignment is minutes away anyway
+    hot_start_max_age_s: Annotated[float, Bounded(1, 2_592_000, "s")] = 86_400.0
 
     _aligner_options: Any = PrivateAttr(default=None)
 
@@ -508,6 +515,22 @@ class RecorderConfig(_Model):
         return p
 
 
+class StateConfig(_Model):
+    """``[state]``: where the daemon keeps its state across restarts (the hot start's last
+    good solution, gyroservice.state_file). The directory must exist (the unit's
+    ``StateDirectory=`` makes it): a missing one turns the hot start off, with one line."""
+
+    directory: str = "/var/lib/gyroservice"
+
+    @field_validator("directory")
+    @classmethod
+    def _dir(cls, v: str, info: ValidationInfo) -> str:
+        p = _resolve_path(v, info)
+        if _check_files(info) and os.path.lexists(p) and not os.path.isdir(p):
+            raise ValueError(f"{p}: exists and is not a directory")
+        return p
+
+
 class LoggingConfig(_Model):
     level: Literal["DEBUG", "INFO", "WARNING", "ERROR", "CRITICAL"] = "INFO"
     format: Literal["json", "text"] = "json"
@@ -529,6 +552,7 @@ class Config(_Model):
     mounting: MountingConfig = Field(default_factory=MountingConfig)
     status: StatusConfig = Field(default_factory=StatusConfig)
     recorder: RecorderConfig = Field(default_factory=RecorderConfig)
+    state: StateConfig = Field(default_factory=StateConfig)
     logging: LoggingConfig = Field(default_factory=LoggingConfig)
 
     _source: Path | None = PrivateAttr(default=None)

@@ -20,6 +20,7 @@ if TYPE_CHECKING:
     from ..output.base import Output
     from ..output.publisher import Nmea2000Publisher
     from ..snapshot import Snapshot
+    from .state_keeper import StateKeeper
 
 REPLAY_CHUNK = 1 << 20  # bytes parsed per driver call (the vectorised batch path)
 REPLAY_CAN_BATCH = 4096  # frames fed at once when not publishing
@@ -36,6 +37,7 @@ def replay(
     skipped: dict[str, int] | None = None,
     aiding: str | None = None,
     aiding_skipped: dict[str, int] | None = None,
+    state_dir: str | None = None,
 ) -> tuple[Pipeline, Nmea2000Publisher | None]:
     """Run the daemon pipeline over a recorded raw log as fast as it goes.
 
@@ -62,6 +64,11 @@ def replay(
     logged data time, once the pipeline has processed the sample at that time (a stream
     log's blocks are cut there). The replay's aiding counters are ``pipe.replayed_aiding``;
     the log's skipped lines are counted in ``aiding_skipped``.
+
+    ``state_dir``: the hot start's state directory, read at the start and written as ``run``
+    does (every good solution, rate-bounded, and at the end), on the data clock
+    (:mod:`gyroservice.daemon.state_keeper`): replaying a second recording with the state the
+    first left is the daemon restarting.
     """
     from ..drivers import make_driver
     from ..engine.options import EngineOptions
@@ -71,6 +78,12 @@ def replay(
         EngineOptions.from_config(cfg),
         driver=make_driver(cfg.input.driver, float(cfg.input.rate_hz), cfg.input.driver_options),
     )
+    keeper = None
+    if state_dir is not None:
+        from .state_keeper import StateKeeper
+
+        keeper = StateKeeper(cfg, directory=state_dir, data=True, create=True)
+        keeper.arm(pipe)
     aid = None
     if aiding is not None:
         from ..aiding.inputs import ReplayedAiding, read_aiding_log
@@ -128,6 +141,8 @@ def replay(
     def after_chunk() -> None:
         if publishing and pipe.last_t_s is not None:
             on_step(pipe.last_t_s, pipe.snapshot)
+        if keeper is not None:
+            keeper.maybe_save(pipe)
 
     counts = skipped if skipped is not None else {}
     counts.setdefault("too_long", 0)
@@ -136,9 +151,11 @@ def replay(
         if pipe.driver.kind == "can":
             _replay_can(pipe, _candump_messages(log_path, counts), publishing, after_chunk, aid)
         else:
-            _replay_stream(pipe, log_path, chunk, on_step if publishing else None, aid, wanted)
+            _replay_stream(pipe, log_path, chunk, on_step if publishing else None, aid, wanted, keeper)
         if aid is not None:
             aid.deliver_rest()
+        if keeper is not None:
+            keeper.save_at_stop(pipe)
     finally:
         for output in files.values():
             output.close()
@@ -198,6 +215,7 @@ def _replay_stream(
     on_step: Callable[[float, Snapshot], None] | None,
     aid: ReplayedAiding | None = None,
     wanted: Callable[[float], bool] | None = None,
+    keeper: StateKeeper | None = None,
 ) -> None:
     """Feed a raw byte log ``chunk`` bytes at a time; with ``on_step`` (publishing) in
     steps of REPLAY_STEP_S of data, each followed by ``on_step`` (those ``wanted`` takes). With ``aid`` the
@@ -224,5 +242,7 @@ def _replay_stream(
                     pipe.process(piece)
                 else:
                     pipe.process_stepped(piece, step, on_step, wanted)
+                if keeper is not None:
+                    keeper.maybe_save(pipe)
                 if aid is not None:
                     aid.deliver_due()

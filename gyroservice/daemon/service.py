@@ -68,6 +68,7 @@ from .outputs import Outputs, integrity_rule
 from .preflight import check_startup
 from .recorder import aiding_recorder_factory
 from .refusals import check_reload, make_pipeline
+from .state_keeper import StateKeeper
 from .status import StatusServer, start_status_server, status_dict, status_line
 
 log = logging.getLogger("gyroservice.daemon")
@@ -139,6 +140,8 @@ class GyroService:
     ) -> None:
         self.cfg = cfg
         self.pipeline: Pipeline = make_pipeline(cfg, on_state=self._state_changed)
+        self.state_keeper = StateKeeper(cfg)  # the hot start's saved state (daemon/state_keeper.py)
+        self.state_keeper.arm(self.pipeline)
         status_path = cfg.status.socket if status_socket is True else (status_socket or None)
         if config_path is None:
             config_path = getattr(cfg, "_source", None)
@@ -228,6 +231,7 @@ class GyroService:
         if self.outputs.judge(self.integrity_rule(), p.state, p.snapshot, age_s, p.state_reason, stall_s):
             notify.status(self.status_line())
         self.outputs.update(p.snapshot.published())  # heading, yaw and rate only in a publishing state
+        self.state_keeper.maybe_save(p)
 
     def publish_heading_now(self, now_s: float) -> None:
         self.outputs.publish_heading_now(now_s)
@@ -331,6 +335,8 @@ class GyroService:
         log.info("stopping", extra={"event": "stop", "exit_code": st.exit_code})
         st.stopping.set()
         await self._cancel(list(st.tasks))
+        if st.failure is None:  # the solution of a run that failed is not trusted for the next
+            self.state_keeper.save_at_stop(self.pipeline)
         if self._status_server is not None:
             self._status_server.close()  # removes our socket (only ours), releases the lock
             self._status_server = None
@@ -375,6 +381,9 @@ class GyroService:
         self.input.close()
         self.outputs.close(built_only=True)
         self._close_aiding()
+        self.state_keeper.save_at_stop(self.pipeline)  # the new pipeline hot-starts from it
+        self.state_keeper = StateKeeper(new)
+        self.state_keeper.arm(pipe)
         self.cfg, self.pipeline = new, pipe
         self.input.link.reset()
         self.build_outputs()

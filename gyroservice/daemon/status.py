@@ -37,6 +37,7 @@ from typing import Any, Protocol
 from ..engine.pipeline import ALIGNED, ALIGNING, MOTION, Pipeline
 from ..errors import AlreadyRunning, UnsafeStatusPath
 from ..integrity import IntegrityRule
+from ..state import DaemonState
 from ..wire.nmea0183 import THS_MODE
 from .input import InputTask
 from .outputs import Outputs
@@ -365,10 +366,12 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
     silence = src.input.silence()
     # a stall seen before the poll task could hand the outputs its verdict is one already
     stall_s = src.input.stall_s()
-    sol = p.solution if p.state.publishes_heading and silence is None and stall_s is None else None
+    shows = p.state.publishes_heading and silence is None and stall_s is None
+    # restored: the saved solution stands in for the alignment's until it comes
+    sol = (p.solution or p.state is DaemonState.RESTORED) if shows else None
     snap = p.snapshot
-    sigma_rad = snap.sigma_rad if sol is not None else None  # the one 65420 and THS carry
-    pub = snap if sol is not None else None  # navigating: the navigator's, at the latest sample
+    sigma_rad = snap.sigma_rad if sol else None  # the one 65420 and THS carry
+    pub = snap if sol else None  # navigating: the navigator's, at the latest sample
     integrity = src.outputs.integrity if stall_s is None else IntegrityRule.stalled(stall_s)
     heading_age_s = src.input.heading_age_s()
     reason = p.state_reason
@@ -419,6 +422,10 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
         "navigation": p.navigation_status(),
         # the angles above are the vessel's ([mounting]); its offsets and reference point
         "mounting": p.mounting_status(),
+        # how this run started (cold / restored / under way), the data time to its first
+        # heading, the hot start's account, the state file's counters
+        **p.start_info.as_dict(),
+        "state_file": _state_file_status(src),
         "restarts": getattr(p, "restarts", 0),
         "last_restart_reason": getattr(p, "last_restart_reason", None),
         "connected": link.connected,
@@ -429,6 +436,11 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
         "uptime_s": round(time.monotonic() - src.started_monotonic, 3),
         "pid": os.getpid(),
     }
+
+
+def _state_file_status(src: StatusSource) -> dict[str, Any] | None:
+    keeper = getattr(src, "state_keeper", None)  # gyroservice.daemon.state_keeper
+    return None if keeper is None else dict(keeper.status())
 
 
 def _aiding_status(src: StatusSource) -> dict[str, Any]:

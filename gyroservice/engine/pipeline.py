@@ -153,6 +153,7 @@ class Pipeline:
         # how this run started and the hot start's check (gyroservice.engine.hot_start)
         self.start_info = StartInfo()
         self.hot_start: HotStart | None = None
+        self._make_hot: Callable[[float], HotStart] | None = None
         if self._navigation_on and self._follower is None:
             self._follower = AttitudeFollower(self.site.earth_rate_ned_rad_s, self.rate_hz)
 
@@ -266,6 +267,9 @@ class Pipeline:
         self.last_t_s = float(block.t_s[-1])
         if self.start_info.first_sample_t_s is None:
             self.start_info.first_sample_t_s = float(block.t_s[0])
+            if self._make_hot is not None:
+                make, self._make_hot = self._make_hot, None
+                self.arm_hot_start(make)
         # the rate of turn is the heading's rate from the gyro's mean over the block, with the
         # attitude at its start (or, for the block that gave the first heading, the one just
         # found): never a difference of headings, so no restart of the navigator or the
@@ -1093,9 +1097,16 @@ class Pipeline:
                 self._on_state(state, reason)
 
     # ---------------------------------------------------------------- hot start
-    def arm_hot_start(self, hot: HotStart) -> None:
-        """Check the saved solution ``hot`` against the data from the first sample on
-        (:mod:`gyroservice.engine.hot_start`); one WARNING when it is refused before any data."""
+    def arm_hot_start(self, hot: HotStart | Callable[[float], HotStart]) -> None:
+        """Check a saved solution against the data from the first sample on
+        (:mod:`gyroservice.engine.hot_start`): ``hot``, or ``hot(t_s)`` made at the first
+        sample (data time ``t_s``: the outage ends there); one WARNING when it is refused
+        before any data."""
+        if not isinstance(hot, HotStart):
+            if self.start_info.first_sample_t_s is None:
+                self._make_hot = hot
+                return
+            hot = hot(self.start_info.first_sample_t_s)
         self.hot_start = hot
         self.start_info.hot_start = hot.account
         if hot.done:
