@@ -387,7 +387,7 @@ class HotStart:
         if age > max_age_s:
             return f"{age:.0f} s old, over hot_start_max_age_s ({max_age_s:g} s)"
         self.sigma_rad = grown_sigma_rad(s.heading_sigma_rad, float(prof.gyro_bias_instability_rad_s), age)
-        self.account["heading_sigma_grown_deg"] = round(self.sigma_rad * DEG_PER_RAD, 4)
+        self.account["heading_sigma_grown_deg"] = round(self.sigma_rad * DEG_PER_RAD, 7)
         if self.sigma_rad * DEG_PER_RAD > MAX_RESTORED_SIGMA_DEG:
             return (
                 f"its heading sigma grown for {age:.0f} s off is {self.sigma_rad * DEG_PER_RAD:.2f} deg, "
