@@ -106,6 +106,7 @@ class ServiceState:
     reloads: int = 0
     started_monotonic: float = field(default_factory=time.monotonic)  # s
     canbus: CanHub | None = None  # one can.Bus per CAN channel (gyroservice.canbus), made with the outputs
+    keeper: Any = None  # the hot start's state file (gyroservice.daemon.state_keeper.StateKeeper)
 
 
 class GyroService:
@@ -140,15 +141,14 @@ class GyroService:
     ) -> None:
         self.cfg = cfg
         self.pipeline: Pipeline = make_pipeline(cfg, on_state=self._state_changed)
-        self.state_keeper = StateKeeper(cfg)  # the hot start's saved state (daemon/state_keeper.py)
-        self.state_keeper.arm(self.pipeline)
         status_path = cfg.status.socket if status_socket is True else (status_socket or None)
         if config_path is None:
             config_path = getattr(cfg, "_source", None)
         self.options = ServiceOptions(
             stop_on_eof, install_signals, status_path, config_path, on_error, on_reload
         )
-        self.state = ServiceState()
+        self.state = ServiceState(keeper=StateKeeper(cfg))
+        self.state.keeper.arm(self.pipeline)  # the hot start's saved state (daemon/state_keeper.py)
         self.input = InputTask(self, self.state.stopping)
         self.outputs = Outputs({"nmea2000": publisher, "nmea0183": writer0183})
         self.aiding: AidingReaders | None = None  # built with the outputs
@@ -159,6 +159,12 @@ class GyroService:
     def canbus(self) -> CanHub | None:
         """The daemon's CAN channels (one can.Bus each), once the outputs are built."""
         return self.state.canbus
+
+    @property
+    def state_keeper(self) -> StateKeeper:
+        """The hot start's state file: read at start, written at good solutions and at stop."""
+        keeper: StateKeeper = self.state.keeper
+        return keeper
 
     @property
     def publisher(self) -> Output | None:
@@ -382,8 +388,8 @@ class GyroService:
         self.outputs.close(built_only=True)
         self._close_aiding()
         self.state_keeper.save_at_stop(self.pipeline)  # the new pipeline hot-starts from it
-        self.state_keeper = StateKeeper(new)
-        self.state_keeper.arm(pipe)
+        self.state.keeper = StateKeeper(new)
+        self.state.keeper.arm(pipe)
         self.cfg, self.pipeline = new, pipe
         self.input.link.reset()
         self.build_outputs()
