@@ -43,7 +43,12 @@ def test_daemon_writes_the_state_at_stop_and_restores_it_at_start(short_dir):
         extra=f'\n[state]\ndirectory = "{state}"\n',
     )
     first, _, _ = _run_until(
-        cfg, short_dir, str(short_dir / "tty"), 1, "n1", lambda s: s["state"] == "ALIGNED" and s["samples"] > 800
+        cfg,
+        short_dir,
+        str(short_dir / "tty"),
+        1,
+        "n1",
+        lambda s: s["state"] == "ALIGNED" and s["samples"] > 800,
     )
     assert first["start"] == "cold" and first["state_file"]["enabled"]
     saved = json.load(open(state_path(state)))

@@ -200,6 +200,12 @@ def config_summary(cfg: Config) -> str:
         if r.enabled
         else "recorder:     disabled"
     )
+    al = cfg.alignment
+    lines.append(
+        f"hot start:    state in {cfg.state.directory}, restored up to {al.hot_start_max_age_s:g} s old"
+        if al.hot_start
+        else "hot start:    disabled"
+    )
     lines.append(f"logging:      {cfg.logging.level}, {cfg.logging.format}")
     warn = heading_floor_warning(cfg)
     if warn:

@@ -325,7 +325,10 @@ class _Sums:
     n: int = 0
     gyro: np.ndarray = field(default_factory=lambda: np.zeros(3))
     accel: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    sub_means: list[np.ndarray] = field(default_factory=list)
+    #: the 0.1 s rate means: their count, sum and sum of squared norms (memory stays O(1))
+    subs: int = 0
+    sub_sum: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    sub_sq: float = 0.0
     part_n: int = 0
     part_gyro: np.ndarray = field(default_factory=lambda: np.zeros(3))
 
@@ -456,7 +459,10 @@ class HotStart:
             su.part_n += take
             i += take
             if su.part_n == self._sub_n:
-                su.sub_means.append(su.part_gyro / su.part_n)
+                m = su.part_gyro / su.part_n
+                su.subs += 1
+                su.sub_sum += m
+                su.sub_sq += float(m @ m)
                 su.part_n, su.part_gyro = 0, np.zeros(3)
 
     def _check(self) -> tuple[str | None, bool]:
@@ -500,9 +506,10 @@ class HotStart:
         wL = C_bL.T @ w
         s_noise = float(prof.gyro_arw_rad_sqrt_s) / math.sqrt(T)
         s_w = math.hypot(s_noise, math.sqrt(2.0) * float(prof.gyro_bias_sigma_rad_s))
-        subs = np.asarray(su.sub_means)
-        if len(subs) >= 2:
-            scatter = float(np.sqrt(np.mean(np.sum((subs - subs.mean(axis=0)) ** 2, axis=1)) / 3.0))
+        if su.subs >= 2:
+            mean = su.sub_sum / su.subs
+            var = max(0.0, su.sub_sq / su.subs - float(mean @ mean)) * su.subs / (su.subs - 1)
+            scatter = math.sqrt(var / 3.0)
             limit = max(
                 SCATTER_FACTOR * float(prof.gyro_arw_rad_sqrt_s) / math.sqrt(SUB_S),
                 SCATTER_FLOOR_DPH * RAD_PER_DEG / 3600.0,
