@@ -23,7 +23,7 @@ import numpy as np
 from gyroservice.engine.hot_start import HotStart, HotStartVerdict
 from gyroservice.engine.options import EngineOptions
 from gyroservice.engine.pipeline import Pipeline
-from tests.test_hot_start import IDENT, PROF, RATE, SITE, pose, restart_block, saved_from_first_run
+from tests.helpers.restart import IDENT, PROF, RATE, SITE, pose, restart_block, saved_from_first_run
 
 DOC = Path("docs/guide/start.md")
 PNG = Path("docs/guide/start-restart.png")
