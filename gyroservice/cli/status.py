@@ -43,6 +43,12 @@ def cmd_status(args: argparse.Namespace) -> int:
         + (f" ({st.get('input_error')})" if st.get("input_error") else ""),
         f"rejects:   {dumps(st.get('rejects', {}), nonfinite='null', sort_keys=True)}",
         f"motion:    {st.get('motion_events')} events; last: {st.get('last_motion_reason') or '-'}",
+        f"start:     {st.get('start') or '-'}"
+        + (
+            ""
+            if st.get("first_heading_t_s") is None
+            else f", first heading after {st['first_heading_t_s']} s"
+        ),
         f"THS mode:  {st.get('ths_mode')}"
         + (f" ({st.get('ths_mode_reason')})" if st.get("ths_mode_reason") else ""),
         _aiding_line(st.get("aiding") or {}),
