@@ -28,6 +28,11 @@ State machine (``AlignmentState`` names, as sent in the status PGN)::
     stationary data--> ALIGNED ; any motion event --> MOTION --next stationary
     window--> ALIGNING ; input lost --> WAITING_STATIONARY (everything restarts)
 
+With a saved state that the first data agrees with (the hot start, gyroservice.engine.hot_start,
+docs/guide/start.md) the first window goes to RESTORED (the saved heading published, estimated)
+while the alignment runs; its solution confirms or replaces it (ALIGNED); a check that fails or
+motion drops it (ALIGNING, MOTION).
+
 With ``[navigation] enabled`` (the default) the first ALIGNED starts the navigator and
 motion no longer leads to MOTION: ALIGNED (still / swaying), NAVIGATING (moving) and
 DEGRADED (sigma above the limit, aiding lost) all publish (gyroservice.engine.navigation,
