@@ -33,13 +33,13 @@ class DaemonState(enum.StrEnum):
     #: navigating, but the heading's sigma is above [navigation] degraded_sigma_deg or the
     #: configured aiding is lost: still published (THS mode E)
     DEGRADED = "DEGRADED"
-    #: nothing aligned yet and the base under way with speed aiding: the in-motion
-    #: alignment collects (docs/reports/start-at-sea.md); nothing published
-    ALIGNING_UNDER_WAY = "ALIGNING_UNDER_WAY"
     #: the last good solution, kept across a restart and checked against the first data
     #: (gyroservice.engine.hot_start): published, estimated (THS mode E), until the alignment
     #: confirms it (ALIGNED) or replaces it
     RESTORED = "RESTORED"
+    #: nothing aligned yet and the base under way with speed aiding: the in-motion
+    #: alignment collects (docs/reports/start-at-sea.md); nothing published
+    ALIGNING_UNDER_WAY = "ALIGNING_UNDER_WAY"
 
     @property
     def publishes_heading(self) -> bool:
