@@ -847,14 +847,8 @@ class Pipeline:
         count = base + (k + 1) * wn
         h = uw.window(allb.select(slice(k * wn, (k + 1) * wn)))
         if h is None:
-            e = uw.last_estimate
-            why = "aligning under way" + (
-                ""
-                if e is None
-                else f": {e.duration_s:.0f} s, heading sigma {math.degrees(e.heading_sigma_rad):.2f} deg"
-            )
-            self._set_state(DaemonState.ALIGNING_UNDER_WAY, why)
-            return True
+            self._set_state(DaemonState.ALIGNING_UNDER_WAY, self._under_way_why())
+            return False  # the north finder takes it too (UnderWayStart.gyrocompass_handover)
         self.solution = h.solution
         self.alignments += 1
         self.start_info.kind = START_UNDER_WAY
@@ -864,6 +858,14 @@ class Pipeline:
         )
         self._install(mode, count, t_end, BaseMotion.MOVING)
         return True
+
+    def _under_way_why(self) -> str:
+        """The state reason while aligning under way: the fit's progress."""
+        e = None if self.under_way is None else self.under_way.last_estimate
+        if e is None:
+            return "aligning under way"
+        sigma_deg = math.degrees(e.heading_sigma_rad)
+        return f"aligning under way: {e.duration_s:.0f} s, heading sigma {sigma_deg:.2f} deg"
 
     def _under_way_follow(self, allb: ImuBlock, k: int, wn: int, base: int) -> None:
         """Aligned under way: window ``k`` to the fit, which goes on while the navigator is
@@ -893,7 +895,15 @@ class Pipeline:
         if not self._navigation_on or self.nav is not None or self.state != ALIGNED or self.solution is None:
             return
         self.realign.navigator_started()
-        mode = NavigationMode(self.nav_options, self.solution, count, t_s)
+        uw = self.under_way
+        h = None if uw is None else uw.gyrocompass_handover(self.solution, t_s)
+        if h is not None:  # aligning under way, and the north finder was first: at the fit's velocity
+            self.start_info.kind = START_UNDER_WAY
+            mode = NavigationMode(
+                self.nav_options, self.solution, count, t_s, under_way=(h.site, h.velocity_ned_mps)
+            )
+        else:
+            mode = NavigationMode(self.nav_options, self.solution, count, t_s)
         self._install(mode, count, t_s, None)
         s = mode.snapshot
         log.info(
@@ -1246,6 +1256,12 @@ class Pipeline:
         return UNDER_WAY_NO_SPEED
 
     def _set_state(self, state: DaemonState, reason: str) -> None:
+        uw = self.under_way
+        if uw is not None and uw.active and not state.publishes_heading and state is not FAULT:
+            # aligning under way: the north finder's own waiting states are part of it
+            if state is not DaemonState.ALIGNING_UNDER_WAY:
+                reason = f"{self._under_way_why()}; the north finder: {reason}"
+            state = DaemonState.ALIGNING_UNDER_WAY
         if self.state is RESTORED and state is not RESTORED and self.hot_start is not None:
             self._restored_ends(state, reason)
         changed = state != self.state

@@ -2,8 +2,10 @@
 (SOG above ``UNDER_WAY_SOG_MPS``; a speed log alone does not start it: the fit needs a course
 to begin, the log only bridges a gap in the SOG/COG as a weaker velocity), the pipeline's
 windows go to the in-motion alignment (:class:`~gyroservice.aligners.in_motion.InMotionAligner`,
-state ``ALIGNING_UNDER_WAY``, nothing published) instead of the still or swaying methods, which
-would carry the gyrocompass speed error v_N / (R W cos L). Once its heading 1-sigma is below
+state ``ALIGNING_UNDER_WAY``, nothing published), and to the configured north finder as well,
+whose solution is corrected for the gyrocompass speed error v_N / (R W cos L)
+(:mod:`gyroservice.engine.speed_correction`); whichever is ready first starts the navigator
+(:meth:`UnderWayStart.gyrocompass_handover` for the north finder). Once the fit's heading 1-sigma is below
 ``HANDOVER_SIGMA_DEG`` (and it has at least ``MIN_FIT_S`` of aiding), the pipeline hands over
 to the navigator (:class:`~gyroservice.engine.navigation.NavigationMode`) with that attitude,
 the fit's velocity and position, no still-gyrocompass correlations, and a heading covariance
@@ -213,6 +215,7 @@ class UnderWayStart:
             "fit_s": round(est.duration_s, 3),
             "heading_sigma_deg": round(math.degrees(est.heading_sigma_rad), 4),
             "velocity_source": est.velocity_source,
+            "method": METHOD,
         }
         self.active = False
         self.following = True
@@ -231,6 +234,41 @@ class UnderWayStart:
             },
         )
         return Handover(est, sol, site, est.velocity_ned_mps, aligning_s)
+
+    def gyrocompass_handover(self, solution: Any, t_end_s: float) -> Handover | None:
+        """The pipeline's own north finder solved first (its windows go to it as well while
+        the fit collects: on a straight leg at constant speed the swaying-base gyrocompass,
+        corrected for the speed by :mod:`gyroservice.engine.speed_correction`, knows the
+        heading sooner than the velocity match, whose heading comes from the Earth's rotation
+        seen through the GNSS noise alone). The navigator starts from ``solution`` (at data
+        time ``t_end_s``) with the fit's velocity and position, and the fit goes on as after
+        its own hand-over. None: not aligning under way, or no fit yet to give them."""
+        est = self.last_estimate
+        if not self.active or est is None:
+            return None
+        started = self.started_t_s if self.started_t_s is not None else est.t_s
+        aligning_s = float(t_end_s) - started
+        self.handover = {
+            "t_s": float(t_end_s),
+            "aligning_s": round(aligning_s, 3),
+            "fit_s": round(est.duration_s, 3),
+            "heading_sigma_deg": round(float(solution.heading_sigma_deg), 4),
+            "velocity_source": est.velocity_source,
+            "method": solution.method_used or solution.method,
+        }
+        self.active = False
+        self.following = True
+        self._follow_n = 0
+        log.info(
+            "aligned under way by %s: heading %.3f deg (sigma %.3f deg) after %.0f s",
+            self.handover["method"],
+            float(solution.heading_deg),
+            float(solution.heading_sigma_deg),
+            aligning_s,
+            extra={"event": "aligned_under_way", "aligning_s": aligning_s, "method": self.handover["method"]},
+        )
+        site = Site(est.latitude_rad, est.longitude_rad, est.height_m)
+        return Handover(est, solution, site, est.velocity_ned_mps, aligning_s)
 
     def follow(self, win: ImuBlock, heading_rad: float, heading_sigma_rad: float) -> Any | None:
         """After the hand-over: one window to the fit; every ``FOLLOW_EVERY_WINDOWS`` the
