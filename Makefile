@@ -17,9 +17,10 @@ setup: $(BIN)/gyroservice
 
 # ---- system packages the test suite needs (apt), installed before any test runs. ------------------
 # strace, python3-seccomp, systemd (systemd-analyze), util-linux: the hardening checks in
-# tests/test_systemd.py; gpsd: tests/test_gpsd.py. `make test` runs this when CI=true (those tests
+# tests/test_systemd.py; gpsd: tests/test_gpsd.py; chromium: the status page's browser test
+# (tests/test_status_http_browser.py, with PyPI playwright pointed at /usr/bin/chromium). `make test` runs this when CI=true (those tests
 # fail there, and skip elsewhere, when a package is missing). Needs root or sudo -n.
-SYSTEM_DEPS ?= strace python3-seccomp systemd gpsd util-linux
+SYSTEM_DEPS ?= strace python3-seccomp systemd gpsd util-linux chromium
 system-deps:
 	@if [ -z "$(strip $(SYSTEM_DEPS))" ]; then exit 0; fi; \
 	missing=$$(for p in $(SYSTEM_DEPS); do dpkg -s $$p >/dev/null 2>&1 || echo $$p; done); \

@@ -194,6 +194,9 @@ def config_summary(cfg: Config) -> str:
         else "navigation:   disabled (motion withdraws the heading until a new alignment)"
     )
     lines.append(f"status:       {cfg.status.socket}")
+    if cfg.status.http is not None:
+        host, port = cfg.status.http.address
+        lines.append(f"status page:  http://{f'[{host}]' if ':' in host else host}:{port}/ (read-only)")
     r = cfg.recorder
     lines.append(
         f"recorder:     {r.directory}, {r.max_files} files x {r.max_file_mb:g} MB"

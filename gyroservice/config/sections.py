@@ -4,6 +4,7 @@ and the root :class:`Config`."""
 
 from __future__ import annotations
 
+import ipaddress
 import os
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any, Literal
@@ -477,8 +478,48 @@ class MountingConfig(_Model):
     lever_arm_m: tuple[LeverArmComponent, LeverArmComponent, LeverArmComponent] = (0.0, 0.0, 0.0)
 
 
+def parse_listen(v: str) -> tuple[str, int]:
+    """``"HOST:PORT"`` (an IPv4 address, ``[IPv6 address]`` or ``localhost``; port 1-65535)
+    as (host, port); ValueError saying what is wrong. No name lookup: which address another
+    hostname binds is the resolver's choice, not the config's."""
+    host, sep, port_s = v.rpartition(":")
+    if not sep or not host:
+        raise ValueError(f"{v!r}: expected HOST:PORT, e.g. 127.0.0.1:8080 or [::1]:8080")
+    want = 4
+    if host.startswith("[") and host.endswith("]"):
+        host, want = host[1:-1], 6
+    try:
+        ok = host == "localhost" and want == 4 or ipaddress.ip_address(host).version == want
+    except ValueError:
+        ok = False
+    if not ok:
+        raise ValueError(f"{v!r}: the host must be an IPv4 address, an [IPv6 address] or localhost")
+    if not (port_s.isascii() and port_s.isdigit()) or not 1 <= int(port_s) <= 65535:
+        raise ValueError(f"{v!r}: the port must be a number from 1 to 65535")
+    return host, int(port_s)
+
+
+class StatusHttpConfig(_Model):
+    """The read-only status page (gyroservice.daemon.status_http); absent: off."""
+
+    listen: str
+
+    @field_validator("listen")
+    @classmethod
+    def _listen(cls, v: str) -> str:
+        parse_listen(refuse_control_chars(v))
+        return v
+
+    @property
+    def address(self) -> tuple[str, int]:
+        """(host, port) to bind."""
+        return parse_listen(self.listen)
+
+
 class StatusConfig(_Model):
     socket: str = "/run/gyroservice/status.sock"
+    #: ``[status.http]``: the status page; None (the table absent): no HTTP server
+    http: StatusHttpConfig | None = None
 
     @field_validator("socket")
     @classmethod

@@ -54,12 +54,20 @@ def make_outputs(cfg: Any, injected: dict[str, Output], canbus: CanHub | None = 
 
 def check_reload(running: Any, new: Any, status_served: bool) -> None:
     """Raise a ConfigError when ``new`` changes what a reload cannot: ``[status] socket``
-    while the running daemon serves one (``status_served``)."""
+    while the running daemon serves one (``status_served``), ``[status.http]`` (the page's
+    server keeps its address)."""
     if status_served and new.status.socket != running.status.socket:
         raise ConfigError(
             f"status.socket: cannot change on a reload ({running.status.socket} -> "
             f"{new.status.socket}); restart the service",
             [("status.socket", "changed")],
+        )
+    was, now = running.status.http, new.status.http
+    if (was and was.listen) != (now and now.listen):
+        raise ConfigError(
+            f"status.http: cannot change on a reload ({was and was.listen} -> {now and now.listen}); "
+            f"restart the service",
+            [("status.http", "changed")],
         )
 
 

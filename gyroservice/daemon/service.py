@@ -53,7 +53,7 @@ import threading
 import time
 from collections.abc import Callable, Coroutine, Iterator
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from ..canbus import CanHub
 from ..config import heading_floor_warning, load_config
@@ -69,6 +69,9 @@ from .preflight import check_startup
 from .recorder import aiding_recorder_factory
 from .refusals import check_reload, make_pipeline
 from .status import StatusServer, start_status_server, status_dict, status_line
+
+if TYPE_CHECKING:
+    from .status_http import StatusHttpServer
 
 log = logging.getLogger("gyroservice.daemon")
 
@@ -150,6 +153,7 @@ class GyroService:
         self.outputs = Outputs({"nmea2000": publisher, "nmea0183": writer0183})
         self.aiding: AidingReaders | None = None  # built with the outputs
         self._status_server: StatusServer | None = None
+        self._status_http: StatusHttpServer | None = None  # [status.http]: the status page
 
     # ---------------------------------------------------------------- what the parts read
     @property
@@ -293,6 +297,14 @@ class GyroService:
                 self.status_dict,
                 on_error=lambda exc: self._fail("status socket", exc),
             )
+        if self.cfg.status.http is not None:
+            from .status_http import start_status_http  # h11 imported only where the page is on
+
+            self._status_http = await start_status_http(
+                *self.cfg.status.http.address,
+                self.status_dict,
+                on_error=lambda exc: self._fail("status page", exc),
+            )
         self.build_outputs()
         self._start_tasks()
         wd = notify.watchdog_interval_s()
@@ -334,6 +346,9 @@ class GyroService:
         if self._status_server is not None:
             self._status_server.close()  # removes our socket (only ours), releases the lock
             self._status_server = None
+        if self._status_http is not None:
+            self._status_http.close()
+            self._status_http = None
         self.input.close()
         self.outputs.close()
         self._close_aiding()

@@ -1,0 +1,355 @@
+"""The status page's HTTP server (gyroservice.daemon.status_http): the routes, 404, read-only
+(every method but GET/HEAD refused), the JSON encoded once per snapshot whatever the number
+of clients, the history ring bounded, the ``[status.http] listen`` key refused when malformed,
+a port in use a clear refusal (75, no traceback). Requests go through the standard library's
+``http.client`` (an HTTP implementation independent of the server's h11)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import http.client
+import json
+import socket
+import threading
+import uuid
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import pytest
+
+from gyroservice.config import load_config
+from gyroservice.daemon.refusals import check_reload
+from gyroservice.daemon.status import status_json
+from gyroservice.daemon.status_http import (
+    HISTORY_KEYS,
+    HISTORY_LEN,
+    History,
+    PortInUse,
+    StatusHttp,
+    start_status_http,
+)
+from gyroservice.errors import EX_CONFIG, EX_TEMPFAIL, ConfigError, exit_code
+from tests.helpers.daemon_proc import DaemonProc, fog_config
+
+
+class FakeSource:
+    """A status snapshot that changes on every call (so a cached body is visible as one)."""
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def __call__(self) -> dict[str, Any]:
+        self.calls += 1
+        return {
+            "state": "ALIGNED",
+            "heading_deg": 10.0 + self.calls,
+            "heading_sigma_deg": 0.1,
+            "roll_deg": 1.5,
+            "pitch_deg": -0.5,
+            "base_motion": "still",
+            "ths_mode": "A",
+            "calls": self.calls,
+        }
+
+
+class ServerThread:
+    """``start_status_http`` on 127.0.0.1 (a free port) in an event loop of its own thread."""
+
+    def __init__(self, snapshot: Callable[[], dict[str, Any]], **kwargs: Any) -> None:
+        self.loop = asyncio.new_event_loop()
+        self.started = threading.Event()
+        self.errors: list[BaseException] = []
+        self._args = (snapshot, kwargs)
+        self.t = threading.Thread(target=self.loop.run_forever, daemon=True)
+        self.t.start()
+        fut = asyncio.run_coroutine_threadsafe(self._start(), self.loop)
+        self.srv = fut.result(10)
+        self.port = self.srv.port
+
+    async def _start(self) -> Any:
+        snapshot, kwargs = self._args
+        return await start_status_http("127.0.0.1", 0, snapshot, self.errors.append, **kwargs)
+
+    def call(self, fn: Callable[[], Any]) -> Any:
+        """``fn()`` on the server's loop (its state is the loop's)."""
+
+        async def run() -> Any:
+            return fn()
+
+        return asyncio.run_coroutine_threadsafe(run(), self.loop).result(10)
+
+    def close(self) -> None:
+        self.call(self.srv.close)
+        self.loop.call_soon_threadsafe(self.loop.stop)
+        self.t.join(5)
+        self.loop.close()
+
+
+@pytest.fixture
+def server() -> Iterator[tuple[ServerThread, FakeSource]]:
+    src = FakeSource()
+    s = ServerThread(src)
+    try:
+        yield s, src
+    finally:
+        s.close()
+
+
+def get(port: int, path: str, method: str = "GET", body: bytes | None = None) -> http.client.HTTPResponse:
+    c = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
+    c.request(method, path, body=body)
+    r = c.getresponse()
+    r.body = r.read()  # type: ignore[attr-defined]
+    c.close()
+    return r
+
+
+# ---------------------------------------------------------------- routes
+def test_page_and_its_files_are_served(server):
+    s, _ = server
+    page = get(s.port, "/")
+    assert page.status == 200 and page.getheader("Content-Type").startswith("text/html")
+    html = page.body.decode()
+    # the page references its own files only (no CDN, no other origin)
+    assert 'src="status.js"' in html and 'href="status.css"' in html
+    assert "http://" not in html and "https://" not in html
+    for path, ctype in (("/status.js", "text/javascript"), ("/status.css", "text/css")):
+        r = get(s.port, path)
+        assert r.status == 200 and r.getheader("Content-Type").startswith(ctype)
+        assert len(r.body) > 500
+        assert b"https://" not in r.body and b"http://" not in r.body.replace(b"http://www.w3.org/2000/svg", b"")
+    assert "default-src 'none'" in page.getheader("Content-Security-Policy")
+
+
+def test_status_json_is_the_status_socket_object(server):
+    s, src = server
+    r = get(s.port, "/status.json")
+    assert r.status == 200 and r.getheader("Content-Type") == "application/json"
+    assert r.getheader("Cache-Control") == "no-store"
+    obj = json.loads(r.body)
+    # the body is the status socket's encoding of one snapshot of the source
+    assert 1 <= obj["calls"] <= src.calls
+    assert r.body.decode() == status_json({**obj})
+
+
+@pytest.mark.parametrize("path", ["/nope", "/status.json/x", "/../etc/passwd", "/data/status.js"])
+def test_unknown_path_is_404(server, path):
+    s, _ = server
+    r = get(s.port, path)
+    assert r.status == 404 and b"not found" in r.body
+
+
+@pytest.mark.parametrize("method", ["POST", "PUT", "DELETE", "PATCH", "OPTIONS"])
+def test_read_only_every_other_method_is_refused(server, method):
+    s, src = server
+    before = json.loads(get(s.port, "/history.json").body)["seq"]
+    r = get(s.port, "/status.json", method=method, body=b'{"heading_deg": 0}')
+    assert r.status == 405 and r.getheader("Allow") == "GET, HEAD"
+    assert r.getheader("Connection") == "close"
+    # nothing changed: the source was not called for it, the history did not move
+    assert json.loads(get(s.port, "/history.json").body)["seq"] == before
+
+
+def test_head_has_get_headers_and_no_body(server):
+    s, _ = server
+    g, h = get(s.port, "/"), get(s.port, "/", method="HEAD")
+    assert h.status == 200 and h.body == b""
+    assert h.getheader("Content-Length") == g.getheader("Content-Length") == str(len(g.body))
+
+
+def test_keep_alive_serves_several_requests_on_one_connection(server):
+    s, _ = server
+    c = http.client.HTTPConnection("127.0.0.1", s.port, timeout=5)
+    try:
+        for path in ("/", "/status.json", "/history.json", "/nope", "/status.js"):
+            c.request("GET", path)
+            r = c.getresponse()
+            r.read()
+            assert r.status == (404 if path == "/nope" else 200)
+        assert s.call(lambda: s.srv.app.clients) == 1
+    finally:
+        c.close()
+
+
+def test_malformed_request_is_400_and_closed(server):
+    s, _ = server
+    with socket.create_connection(("127.0.0.1", s.port), timeout=5) as c:
+        c.sendall(b"GET / HTTP/1.1\r\nHost localhost\r\n\r\n")  # a header line without its colon
+        data = b""
+        while chunk := c.recv(4096):
+            data += chunk
+    assert data.startswith(b"HTTP/1.1 400 ")
+
+
+def test_history_since_must_be_a_sequence_number(server):
+    s, _ = server
+    assert get(s.port, "/history.json?since=-1").status == 400
+    assert get(s.port, "/history.json?since=abc").status == 400
+    assert get(s.port, "/history.json?since=0").status == 200
+
+
+def test_client_that_stops_mid_request_does_not_block_others(server):
+    s, _ = server
+    with socket.create_connection(("127.0.0.1", s.port), timeout=5) as slow:
+        slow.sendall(b"GET / HTTP/1.1\r\nHost: x\r\n")  # never finishes its head
+        assert get(s.port, "/status.json").status == 200
+
+
+# ---------------------------------------------------------------- cost: one encode per snapshot
+def test_many_clients_between_two_snapshots_cost_one_encode():
+    src = FakeSource()
+    app = StatusHttp(src, clock=lambda: 1000.0)
+    app.sample()
+    bodies = {app.status_body() for _ in range(20)}
+    histories = {app.history_body(0) for _ in range(20)}
+    assert len(bodies) == 1 and len(histories) == 1
+    assert app.cache.encodes == 2 and src.calls == 1
+    app.sample()  # the next second: one new snapshot, the old bodies gone
+    assert json.loads(app.status_body())["calls"] == 2
+    assert json.loads(app.history_body(0))["seq"] == 2
+    assert app.cache.encodes == 4 and src.calls == 2
+
+
+# ---------------------------------------------------------------- the history ring
+def test_history_is_a_bounded_ring_with_sequence_numbers():
+    h = History(maxlen=5)
+    for i in range(12):
+        h.add(100.0 + i, {"heading_deg": float(i), "base_motion": "still", "other": i})
+    assert len(h) == 5 and h.seq == 12
+    rows = h.since(0)
+    assert rows.seq == 12 and rows.columns["t_s"] == [107.0, 108.0, 109.0, 110.0, 111.0]
+    assert rows.columns["heading_deg"] == [7.0, 8.0, 9.0, 10.0, 11.0]
+    assert set(rows.columns) == {"t_s", *HISTORY_KEYS}  # only the history's keys
+    assert h.since(10).columns["heading_deg"] == [10.0, 11.0]
+    assert h.since(12).columns["t_s"] == [] and h.since(99).columns["t_s"] == []
+    assert h.since(3).columns["heading_deg"] == [7.0, 8.0, 9.0, 10.0, 11.0]  # older ones are gone
+
+
+def test_history_holds_one_hour_at_most_however_long_it_runs():
+    app = StatusHttp(FakeSource(), clock=lambda: 0.0)
+    for _ in range(HISTORY_LEN + 1500):
+        app.sample()
+    doc = json.loads(app.history_body(0))
+    assert len(app.history) == HISTORY_LEN == doc["max_len"]
+    assert doc["seq"] == HISTORY_LEN + 1500 and len(doc["heading_deg"]) == HISTORY_LEN
+    assert doc["heading_deg"][0] == 10.0 + 1501  # the oldest kept: sample 1501
+
+
+def test_history_json_through_the_server(server):
+    s, _ = server
+    s.call(s.srv.app.sample)  # a second sample beside the sampler's first
+    doc = json.loads(get(s.port, "/history.json").body)
+    n = doc["seq"]
+    assert n >= 2 and len(doc["t_s"]) == n and doc["period_s"] == 1.0
+    assert all(m == "still" for m in doc["base_motion"])
+    assert json.loads(get(s.port, f"/history.json?since={n - 1}").body)["heading_deg"] == doc["heading_deg"][-1:]
+
+
+# ---------------------------------------------------------------- errors
+def test_a_snapshot_that_raises_is_a_500_and_the_daemons_fault():
+    def boom() -> dict[str, Any]:
+        raise RuntimeError("bug in status_dict")
+
+    s = ServerThread(boom)
+    try:
+        r = get(s.port, "/status.json")
+        assert r.status == 500 and b"bug" not in r.body  # no internals to the client
+        # the sampler's failure and the request's, both handed to the daemon's supervisor
+        assert len(s.errors) == 2 and all("bug in status_dict" in str(e) for e in s.errors)
+        assert get(s.port, "/").status == 200  # the page itself still loads
+    finally:
+        s.close()
+
+
+def test_port_in_use_is_a_clear_75():
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+
+        async def start() -> None:
+            await start_status_http("127.0.0.1", port, FakeSource())
+
+        with pytest.raises(PortInUse) as ei:
+            asyncio.run(start())
+    assert f"status.http.listen = '127.0.0.1:{port}'" in str(ei.value) and "in use" in str(ei.value)
+    assert exit_code(ei.value) == EX_TEMPFAIL
+
+
+def test_an_address_not_of_this_host_is_a_78_naming_the_key():
+    async def start() -> None:
+        await start_status_http("192.0.2.1", 8080, FakeSource())  # TEST-NET-1: on no interface here
+
+    with pytest.raises(ConfigError) as ei:
+        asyncio.run(start())
+    assert "status.http.listen" in str(ei.value) and exit_code(ei.value) == EX_CONFIG
+
+
+# ---------------------------------------------------------------- [status.http] in the config
+def _cfg(tmp_path, listen: str | None):
+    p = fog_config(tmp_path, "/dev/null", channel="x")
+    if listen is not None:
+        p.write_text(p.read_text() + f'\n[status.http]\nlisten = "{listen}"\n')
+    return p
+
+
+def test_absent_table_means_no_page(tmp_path):
+    assert load_config(_cfg(tmp_path, None)).status.http is None
+
+
+@pytest.mark.parametrize(
+    ("listen", "address"),
+    [("127.0.0.1:8080", ("127.0.0.1", 8080)), ("[::1]:80", ("::1", 80)), ("localhost:65535", ("localhost", 65535))],
+)
+def test_good_addresses(tmp_path, listen, address):
+    assert load_config(_cfg(tmp_path, listen)).status.http.address == address
+
+
+@pytest.mark.parametrize(
+    "listen",
+    ["127.0.0.1", ":8080", "127.0.0.1:0", "127.0.0.1:70000", "127.0.0.1:http", "::1:8080",
+     "[127.0.0.1]:80", "example.com:8080", "127.0.0.1:８０", "300.1.1.1:80"],
+)
+def test_bad_addresses_are_refused_naming_the_key(tmp_path, listen):
+    with pytest.raises(ConfigError) as ei:
+        load_config(_cfg(tmp_path, listen))
+    assert any(key == "status.http.listen" for key, _ in ei.value.problems), ei.value.problems
+
+
+def test_the_listen_key_is_required_in_the_table(tmp_path):
+    p = fog_config(tmp_path, "/dev/null", channel="x")
+    p.write_text(p.read_text() + "\n[status.http]\n")
+    with pytest.raises(ConfigError) as ei:
+        load_config(p)
+    assert "status.http.listen" in str(ei.value)
+
+
+def test_a_reload_cannot_move_the_page(tmp_path):
+    a = load_config(_cfg(tmp_path / "a", "127.0.0.1:8080"))
+    # (status_served False: the configs' status sockets differ, in their own directories)
+    check_reload(a, load_config(_cfg(tmp_path / "b", "127.0.0.1:8080")), False)  # unchanged: fine
+    for other in (load_config(_cfg(tmp_path / "c", "127.0.0.1:8081")), load_config(_cfg(tmp_path / "d", None))):
+        with pytest.raises(ConfigError, match=r"status\.http: cannot change on a reload"):
+            check_reload(a, other, False)
+
+
+# ---------------------------------------------------------------- the daemon
+def test_daemon_refuses_a_port_in_use_with_75_and_no_traceback(short_dir):
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        port = busy.getsockname()[1]
+        cfg = fog_config(short_dir, str(short_dir / "tty"), channel=f"sp-{uuid.uuid4().hex[:8]}")
+        cfg.write_text(cfg.read_text() + f'\n[status.http]\nlisten = "127.0.0.1:{port}"\n')
+        p = DaemonProc(cfg, short_dir)
+        try:
+            rc = p.wait(20.0)
+        finally:
+            p.close()
+    assert rc == EX_TEMPFAIL, p.stderr
+    assert f"status.http.listen = '127.0.0.1:{port}'" in p.stderr and "in use" in p.stderr, p.stderr
+    assert "Traceback" not in p.stderr
+    assert p.notes.times("READY=1") == []
+    with contextlib.suppress(FileNotFoundError):
+        assert not (short_dir / "status.sock").exists()
