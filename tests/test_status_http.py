@@ -7,13 +7,15 @@ a port in use a clear refusal (75, no traceback). Requests go through the standa
 from __future__ import annotations
 
 import asyncio
+import base64
 import contextlib
+import hashlib
 import http.client
 import json
+import re
 import socket
-import threading
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from typing import Any
 
 import pytest
@@ -31,59 +33,7 @@ from gyroservice.daemon.status_http import (
 )
 from gyroservice.errors import EX_CONFIG, EX_TEMPFAIL, ConfigError, exit_code
 from tests.helpers.daemon_proc import DaemonProc, fog_config
-
-
-class FakeSource:
-    """A status snapshot that changes on every call (so a cached body is visible as one)."""
-
-    def __init__(self) -> None:
-        self.calls = 0
-
-    def __call__(self) -> dict[str, Any]:
-        self.calls += 1
-        return {
-            "state": "ALIGNED",
-            "heading_deg": 10.0 + self.calls,
-            "heading_sigma_deg": 0.1,
-            "roll_deg": 1.5,
-            "pitch_deg": -0.5,
-            "base_motion": "still",
-            "ths_mode": "A",
-            "calls": self.calls,
-        }
-
-
-class ServerThread:
-    """``start_status_http`` on 127.0.0.1 (a free port) in an event loop of its own thread."""
-
-    def __init__(self, snapshot: Callable[[], dict[str, Any]], **kwargs: Any) -> None:
-        self.loop = asyncio.new_event_loop()
-        self.started = threading.Event()
-        self.errors: list[BaseException] = []
-        self._args = (snapshot, kwargs)
-        self.t = threading.Thread(target=self.loop.run_forever, daemon=True)
-        self.t.start()
-        fut = asyncio.run_coroutine_threadsafe(self._start(), self.loop)
-        self.srv = fut.result(10)
-        self.port = self.srv.port
-
-    async def _start(self) -> Any:
-        snapshot, kwargs = self._args
-        return await start_status_http("127.0.0.1", 0, snapshot, self.errors.append, **kwargs)
-
-    def call(self, fn: Callable[[], Any]) -> Any:
-        """``fn()`` on the server's loop (its state is the loop's)."""
-
-        async def run() -> Any:
-            return fn()
-
-        return asyncio.run_coroutine_threadsafe(run(), self.loop).result(10)
-
-    def close(self) -> None:
-        self.call(self.srv.close)
-        self.loop.call_soon_threadsafe(self.loop.stop)
-        self.t.join(5)
-        self.loop.close()
+from tests.helpers.status_page import FakeSource, ServerThread, get
 
 
 @pytest.fixture
@@ -96,30 +46,30 @@ def server() -> Iterator[tuple[ServerThread, FakeSource]]:
         s.close()
 
 
-def get(port: int, path: str, method: str = "GET", body: bytes | None = None) -> http.client.HTTPResponse:
-    c = http.client.HTTPConnection("127.0.0.1", port, timeout=5)
-    c.request(method, path, body=body)
-    r = c.getresponse()
-    r.body = r.read()  # type: ignore[attr-defined]
-    c.close()
-    return r
-
-
 # ---------------------------------------------------------------- routes
+def _sha256_source(text: bytes) -> str:
+    return "'sha256-" + base64.b64encode(hashlib.sha256(text).digest()).decode() + "'"
+
+
 def test_page_and_its_files_are_served(server):
     s, _ = server
     page = get(s.port, "/")
     assert page.status == 200 and page.getheader("Content-Type").startswith("text/html")
-    html = page.body.decode()
-    # the page references its own files only (no CDN, no other origin)
-    assert 'src="status.js"' in html and 'href="status.css"' in html
-    assert "http://" not in html and "https://" not in html
-    for path, ctype in (("/status.js", "text/javascript"), ("/status.css", "text/css")):
-        r = get(s.port, path)
+    js, css = get(s.port, "/status.js"), get(s.port, "/status.css")
+    for r, ctype in ((js, "text/javascript"), (css, "text/css")):
         assert r.status == 200 and r.getheader("Content-Type").startswith(ctype)
         assert len(r.body) > 500
-        assert b"https://" not in r.body and b"http://" not in r.body.replace(b"http://www.w3.org/2000/svg", b"")
-    assert "default-src 'none'" in page.getheader("Content-Security-Policy")
+    # one request: the script and the style sheet are in the page, verbatim
+    assert b"<script>" + js.body + b"</script>" in page.body
+    assert b"<style>" + css.body + b"</style>" in page.body
+    # nothing from another origin (no CDN: no network at the user's site); the SVG namespace
+    # is a name, not a fetch
+    assert re.findall(rb"https?://[^\s\"']+", page.body) == [b"http://www.w3.org/2000/svg"]
+    # the policy allows exactly these two inline blocks, nothing inline else, nothing elsewhere
+    csp = page.getheader("Content-Security-Policy")
+    assert f"script-src {_sha256_source(js.body)};" in csp
+    assert f"style-src {_sha256_source(css.body)};" in csp
+    assert "unsafe-inline" not in csp and "default-src 'none'" in csp and "connect-src 'self'" in csp
 
 
 def test_status_json_is_the_status_socket_object(server):
@@ -142,7 +92,7 @@ def test_unknown_path_is_404(server, path):
 
 @pytest.mark.parametrize("method", ["POST", "PUT", "DELETE", "PATCH", "OPTIONS"])
 def test_read_only_every_other_method_is_refused(server, method):
-    s, src = server
+    s, _ = server
     before = json.loads(get(s.port, "/history.json").body)["seq"]
     r = get(s.port, "/status.json", method=method, body=b'{"heading_deg": 0}')
     assert r.status == 405 and r.getheader("Allow") == "GET, HEAD"
@@ -243,7 +193,9 @@ def test_history_json_through_the_server(server):
     n = doc["seq"]
     assert n >= 2 and len(doc["t_s"]) == n and doc["period_s"] == 1.0
     assert all(m == "still" for m in doc["base_motion"])
-    assert json.loads(get(s.port, f"/history.json?since={n - 1}").body)["heading_deg"] == doc["heading_deg"][-1:]
+    assert (
+        json.loads(get(s.port, f"/history.json?since={n - 1}").body)["heading_deg"] == doc["heading_deg"][-1:]
+    )
 
 
 # ---------------------------------------------------------------- errors
@@ -300,7 +252,11 @@ def test_absent_table_means_no_page(tmp_path):
 
 @pytest.mark.parametrize(
     ("listen", "address"),
-    [("127.0.0.1:8080", ("127.0.0.1", 8080)), ("[::1]:80", ("::1", 80)), ("localhost:65535", ("localhost", 65535))],
+    [
+        ("127.0.0.1:8080", ("127.0.0.1", 8080)),
+        ("[::1]:80", ("::1", 80)),
+        ("localhost:65535", ("localhost", 65535)),
+    ],
 )
 def test_good_addresses(tmp_path, listen, address):
     assert load_config(_cfg(tmp_path, listen)).status.http.address == address
@@ -308,8 +264,18 @@ def test_good_addresses(tmp_path, listen, address):
 
 @pytest.mark.parametrize(
     "listen",
-    ["127.0.0.1", ":8080", "127.0.0.1:0", "127.0.0.1:70000", "127.0.0.1:http", "::1:8080",
-     "[127.0.0.1]:80", "example.com:8080", "127.0.0.1:８０", "300.1.1.1:80"],
+    [
+        "127.0.0.1",
+        ":8080",
+        "127.0.0.1:0",
+        "127.0.0.1:70000",
+        "127.0.0.1:http",
+        "::1:8080",
+        "[127.0.0.1]:80",
+        "example.com:8080",
+        "127.0.0.1:\uff18\uff10",
+        "300.1.1.1:80",
+    ],
 )
 def test_bad_addresses_are_refused_naming_the_key(tmp_path, listen):
     with pytest.raises(ConfigError) as ei:
@@ -329,7 +295,10 @@ def test_a_reload_cannot_move_the_page(tmp_path):
     a = load_config(_cfg(tmp_path / "a", "127.0.0.1:8080"))
     # (status_served False: the configs' status sockets differ, in their own directories)
     check_reload(a, load_config(_cfg(tmp_path / "b", "127.0.0.1:8080")), False)  # unchanged: fine
-    for other in (load_config(_cfg(tmp_path / "c", "127.0.0.1:8081")), load_config(_cfg(tmp_path / "d", None))):
+    for other in (
+        load_config(_cfg(tmp_path / "c", "127.0.0.1:8081")),
+        load_config(_cfg(tmp_path / "d", None)),
+    ):
         with pytest.raises(ConfigError, match=r"status\.http: cannot change on a reload"):
             check_reload(a, other, False)
 

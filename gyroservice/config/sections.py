@@ -489,7 +489,7 @@ def parse_listen(v: str) -> tuple[str, int]:
     if host.startswith("[") and host.endswith("]"):
         host, want = host[1:-1], 6
     try:
-        ok = host == "localhost" and want == 4 or ipaddress.ip_address(host).version == want
+        ok = (host == "localhost" and want == 4) or ipaddress.ip_address(host).version == want
     except ValueError:
         ok = False
     if not ok:

@@ -25,8 +25,10 @@ limits), which is what h11 does and is tested for.
 from __future__ import annotations
 
 import asyncio
+import base64
 import contextlib
 import errno
+import hashlib
 import logging
 import time
 from collections import deque
@@ -76,7 +78,7 @@ _JSON = "application/json"
 # the page's own files only: no inline script, no other origin (the unit may sit on a
 # ship's LAN: nothing it serves should pull from or post to anywhere else)
 _CSP = (
-    "default-src 'none'; script-src 'self'; style-src 'self'; img-src 'self' data:; "
+    "default-src 'none'; script-src {script}; style-src {style}; img-src 'self' data:; "
     "connect-src 'self'; base-uri 'none'; form-action 'none'; frame-ancestors 'none'"
 )
 
@@ -169,6 +171,8 @@ class StatusHttp:
         self._writers: set[asyncio.StreamWriter] = set()  # the open connections, closed by close()
         self._snap: dict[str, Any] | None = None
         self._files = {path: (_read_page(name), ctype) for path, (name, ctype) in _PAGE_FILES.items()}
+        page, self._csp = _inline_page()
+        self._files["/"] = self._files["/index.html"] = (page, "text/html; charset=utf-8")
 
     # ------------------------------------------------------------ data
     def sample(self) -> None:
@@ -240,6 +244,7 @@ class StatusHttp:
             ("Content-Type", ctype),
             ("Cache-Control", "no-store" if ctype == _JSON else "no-cache"),
             *_COMMON_HEADERS,
+            ("Content-Security-Policy", self._csp),
         ]
         return 200, headers, body
 
@@ -279,7 +284,10 @@ class StatusHttp:
                 data = await asyncio.wait_for(reader.read(65536), IDLE_TIMEOUT_S)
                 conn.receive_data(data)
             elif isinstance(event, h11.Request):
-                method, target = event.method.decode("ascii", "replace"), event.target.decode("ascii", "replace")
+                method, target = (
+                    event.method.decode("ascii", "replace"),
+                    event.target.decode("ascii", "replace"),
+                )
                 try:
                     code, headers, body = self.route(method, target)
                 except Exception as exc:  # a snapshot that raises: the daemon's bug, not the client's
@@ -300,7 +308,13 @@ class StatusHttp:
             # h11.Data: a request body, read and dropped
 
     async def _send(
-        self, conn: h11.Connection, writer: Any, code: int, headers: list[tuple[str, str]], body: bytes, method: str
+        self,
+        conn: h11.Connection,
+        writer: Any,
+        code: int,
+        headers: list[tuple[str, str]],
+        body: bytes,
+        method: str,
     ) -> None:
         headers = [*headers, ("Content-Length", str(len(body)))]
         out = conn.send(h11.Response(status_code=code, headers=headers)) or b""
@@ -313,7 +327,6 @@ class StatusHttp:
 
 _COMMON_HEADERS = (
     ("X-Content-Type-Options", "nosniff"),
-    ("Content-Security-Policy", _CSP),
     ("Referrer-Policy", "no-referrer"),
 )
 
@@ -321,7 +334,12 @@ _COMMON_HEADERS = (
 def _plain(
     code: int, text: str, extra: list[tuple[str, str]] | None = None
 ) -> tuple[int, list[tuple[str, str]], bytes]:
-    headers = [("Content-Type", "text/plain; charset=utf-8"), *(extra or []), *_COMMON_HEADERS]
+    headers = [
+        ("Content-Type", "text/plain; charset=utf-8"),
+        *(extra or []),
+        *_COMMON_HEADERS,
+        ("Content-Security-Policy", _CSP.format(script="'none'", style="'none'")),
+    ]
     return code, headers, text.encode("utf-8")
 
 
@@ -334,6 +352,24 @@ def _has_body(req: h11.Request) -> bool:
 
 def _read_page(name: str) -> bytes:
     return data_path("status_page", name).read_bytes()
+
+
+def _inline_page() -> tuple[bytes, str]:
+    """index.html with status.css and status.js written into it (one request for the page:
+    on a loaded 2-core machine each further round trip costs ~0.1-0.3 s of the load), and
+    the Content-Security-Policy that allows exactly those two blocks (by their sha256)."""
+    html = _read_page("index.html").decode("utf-8")
+    css = _read_page("status.css").decode("utf-8")
+    js = _read_page("status.js").decode("utf-8")
+    link, script = '<link rel="stylesheet" href="status.css">', '<script src="status.js"></script>'
+    if link not in html or script not in html:  # pragma: no cover - the package's own file
+        raise RuntimeError("status_page/index.html: the stylesheet link or the script tag is missing")
+    html = html.replace(link, f"<style>{css}</style>").replace(script, f"<script>{js}</script>")
+
+    def sha(text: str) -> str:
+        return "'sha256-" + base64.b64encode(hashlib.sha256(text.encode("utf-8")).digest()).decode() + "'"
+
+    return html.encode("utf-8"), _CSP.format(script=sha(js), style=sha(css))
 
 
 class StatusHttpServer:
@@ -381,7 +417,9 @@ async def start_status_http(
         ) from None
     sampler = asyncio.create_task(app.sampler(), name="status-http-sampler")
     srv = StatusHttpServer(server, app, sampler)
-    log.info("status page on http://%s/", f"{where.rsplit(':', 1)[0]}:{srv.port}", extra={"event": "status_http"})
+    log.info(
+        "status page on http://%s/", f"{where.rsplit(':', 1)[0]}:{srv.port}", extra={"event": "status_http"}
+    )
     return srv
 
 

@@ -230,6 +230,7 @@
       plots();
       badge("link", "live", "ok");
       $("updated").textContent = "updated " + new Date().toLocaleTimeString();
+      if (!document.body.dataset.ready) document.body.dataset.readyMs = performance.now().toFixed(0);
       document.body.dataset.ready = "1";
     } catch (e) {
       badge("link", "no answer from the daemon", "bad");
