@@ -72,6 +72,24 @@ def test_page_and_its_files_are_served(server):
     assert "unsafe-inline" not in csp and "default-src 'none'" in csp and "connect-src 'self'" in csp
 
 
+def test_page_carries_the_first_status_and_history_and_nothing_can_close_its_block():
+    hostile = "</script><script>alert(1)</script>"
+    src = FakeSource()
+    app = StatusHttp(lambda: {**src(), "state_reason": hostile}, clock=lambda: 5.0)
+    app.sample()
+    code, _, page = app.route("GET", "/")
+    assert code == 200
+    m = re.search(rb'<script type="application/json" id="initial">(.*?)</script>', page, re.S)
+    assert m is not None
+    data = json.loads(m.group(1))
+    assert data["status"] == json.loads(app.status_body()) and data["status"]["state_reason"] == hostile
+    assert data["history"] == json.loads(app.history_body(0)) and data["history"]["seq"] == 1
+    assert hostile.encode() not in page  # the value is inside the block, escaped
+    assert app.route("GET", "/")[2] == page and src.calls == 1  # cached until the next sample
+    app.sample()
+    assert app.route("GET", "/")[2] != page
+
+
 def test_status_json_is_the_status_socket_object(server):
     s, src = server
     r = get(s.port, "/status.json")
@@ -209,7 +227,9 @@ def test_a_snapshot_that_raises_is_a_500_and_the_daemons_fault():
         assert r.status == 500 and b"bug" not in r.body  # no internals to the client
         # the sampler's failure and the request's, both handed to the daemon's supervisor
         assert len(s.errors) == 2 and all("bug in status_dict" in str(e) for e in s.errors)
-        assert get(s.port, "/").status == 200  # the page itself still loads
+        page = get(s.port, "/")  # the page itself still loads, without its first data
+        assert page.status == 200 and b'<script type="application/json" id="initial"></script>' in page.body
+        assert len(s.errors) == 3 and "bug in status_dict" in str(s.errors[-1])
     finally:
         s.close()
 

@@ -2,8 +2,10 @@
 
 Routes (GET and HEAD only; anything else is 405, an unknown path 404):
 
-* ``/``: the page (``gyroservice/data/status_page/index.html``, its ``status.js`` and
-  ``status.css``: package data, no CDN: the page works where the unit has no internet);
+* ``/``: the page (``gyroservice/data/status_page/index.html`` with its ``status.js`` and
+  ``status.css`` written into it, and the current status and history in a data block: one
+  request draws it); package data, no CDN: the page works where the unit has no internet;
+  ``/status.js`` and ``/status.css`` are served alone too;
 * ``/status.json``: the status socket's object (:func:`gyroservice.daemon.status.status_dict`,
   encoded by :func:`~gyroservice.daemon.status.status_json`), refreshed once a second;
 * ``/history.json``: the last hour at 1 Hz (:class:`History`, columns of equal length);
@@ -68,9 +70,11 @@ HISTORY_KEYS = (
     "ths_mode",
 )
 
+_PAGE_PATHS = ("/", "/index.html")
+_HTML = "text/html; charset=utf-8"
+#: the page's (empty) data block: the server writes the first status and history into it
+_INITIAL = b'<script type="application/json" id="initial"></script>'
 _PAGE_FILES = {
-    "/": ("index.html", "text/html; charset=utf-8"),
-    "/index.html": ("index.html", "text/html; charset=utf-8"),
     "/status.js": ("status.js", "text/javascript; charset=utf-8"),
     "/status.css": ("status.css", "text/css; charset=utf-8"),
 }
@@ -135,10 +139,11 @@ class JsonCache:
         self._bodies: dict[str, bytes] = {}
         self.encodes = 0  # how many bodies were built (the benchmark and the tests read it)
 
-    def get(self, key: str, build: Callable[[], str]) -> bytes:
+    def get(self, key: str, build: Callable[[], str | bytes]) -> bytes:
         body = self._bodies.get(key)
         if body is None:
-            body = build().encode("utf-8")
+            built = build()
+            body = built.encode("utf-8") if isinstance(built, str) else built
             self.encodes += 1
             if len(self._bodies) >= 64:  # distinct ?since= values from odd clients: bounded
                 self._bodies.clear()
@@ -172,7 +177,7 @@ class StatusHttp:
         self._snap: dict[str, Any] | None = None
         self._files = {path: (_read_page(name), ctype) for path, (name, ctype) in _PAGE_FILES.items()}
         page, self._csp = _inline_page()
-        self._files["/"] = self._files["/index.html"] = (page, "text/html; charset=utf-8")
+        self._page_head, _, self._page_tail = page.partition(_INITIAL)
 
     # ------------------------------------------------------------ data
     def sample(self) -> None:
@@ -208,6 +213,23 @@ class StatusHttp:
         assert snap is not None
         return self.cache.get("status", lambda: status_json(snap))
 
+    def page_body(self) -> bytes:
+        """The page with the current status and the whole history in its data block (one
+        request draws it; ``</`` escaped so no value can close the block)."""
+
+        def build() -> bytes:
+            data = b'{"status": ' + self.status_body() + b', "history": ' + self.history_body(0) + b"}"
+            block = _INITIAL.replace(b"></script>", b">" + data.replace(b"</", b"<\\/") + b"</script>")
+            return self._page_head + block + self._page_tail
+
+        try:
+            return self.cache.get("page", build)
+        except Exception as exc:  # a snapshot that raises: the daemon's bug; the bare page polls
+            if self._on_error is None:
+                raise
+            self._on_error(exc)
+            return self._page_head + _INITIAL + self._page_tail
+
     def history_body(self, since: int) -> bytes:
         def build() -> str:
             h = self.history.since(since)
@@ -236,6 +258,8 @@ class StatusHttp:
             if not (since_s.isascii() and since_s.isdigit()):
                 return _plain(400, "since: a sample sequence number (0, 1, 2 ...)\n")
             body, ctype = self.history_body(int(since_s)), _JSON
+        elif path in _PAGE_PATHS:
+            body, ctype = self.page_body(), _HTML
         elif path in self._files:
             body, ctype = self._files[path]
         else:
@@ -362,8 +386,10 @@ def _inline_page() -> tuple[bytes, str]:
     css = _read_page("status.css").decode("utf-8")
     js = _read_page("status.js").decode("utf-8")
     link, script = '<link rel="stylesheet" href="status.css">', '<script src="status.js"></script>'
-    if link not in html or script not in html:  # pragma: no cover - the package's own file
-        raise RuntimeError("status_page/index.html: the stylesheet link or the script tag is missing")
+    if link not in html or script not in html or _INITIAL.decode() not in html:  # pragma: no cover
+        raise RuntimeError(
+            "status_page/index.html: the stylesheet link, a script tag or the data block is missing"
+        )
     html = html.replace(link, f"<style>{css}</style>").replace(script, f"<script>{js}</script>")
 
     def sha(text: str) -> str:

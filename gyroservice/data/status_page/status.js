@@ -203,7 +203,7 @@
   }
 
   function append(h) {
-    if (h.seq < hist.seq) { // the daemon restarted: its history starts again
+    if (h.seq < hist.seq || hist.seq === 0) {
       for (const k of ["t_s", "heading_deg", "heading_sigma_deg", "base_motion"]) hist[k] = [];
     }
     hist.seq = h.seq;
@@ -221,17 +221,23 @@
     return r.json();
   }
 
+  function show(s, h) {
+    if (h.seq < hist.seq) return false;
+    append(h);
+    render(s);
+    plots();
+    badge("link", "live", "ok");
+    $("updated").textContent = "updated " + new Date().toLocaleTimeString();
+    if (!document.body.dataset.ready) document.body.dataset.readyMs = performance.now().toFixed(0);
+    document.body.dataset.ready = "1";
+    return true;
+  }
+
   async function poll() {
     try {
       const [s, h] = await Promise.all([getJson("status.json"), getJson("history.json?since=" + hist.seq)]);
-      if (h.seq < hist.seq) append(await getJson("history.json?since=0"));
-      else append(h);
-      render(s);
-      plots();
-      badge("link", "live", "ok");
-      $("updated").textContent = "updated " + new Date().toLocaleTimeString();
-      if (!document.body.dataset.ready) document.body.dataset.readyMs = performance.now().toFixed(0);
-      document.body.dataset.ready = "1";
+      // a smaller sequence number: the daemon restarted, its history starts again
+      if (!show(s, h)) { hist.seq = 0; show(s, await getJson("history.json?since=0")); }
     } catch (e) {
       badge("link", "no answer from the daemon", "bad");
     }
@@ -239,5 +245,14 @@
   }
 
   buildCard();
-  poll();
+  // the server writes the first status and history into the page (no round trip before the
+  // first drawing); the polls take over from there
+  const initial = document.getElementById("initial");
+  if (initial && initial.textContent.trim()) {
+    const d = JSON.parse(initial.textContent);
+    show(d.status, d.history);
+    setTimeout(poll, POLL_MS);
+  } else {
+    poll();
+  }
 })();
