@@ -9,9 +9,11 @@ from __future__ import annotations
 import asyncio
 import base64
 import contextlib
+import errno
 import hashlib
 import http.client
 import json
+import os
 import re
 import socket
 import uuid
@@ -19,6 +21,8 @@ from collections.abc import Iterator
 from typing import Any
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from gyroservice.config import load_config
 from gyroservice.daemon.refusals import check_reload
@@ -47,6 +51,9 @@ def server() -> Iterator[tuple[ServerThread, FakeSource]]:
 
 
 # ---------------------------------------------------------------- routes
+_APP = StatusHttp(FakeSource(), clock=lambda: 0.0)  # the fuzz test's: built once (reads the page files)
+
+
 def _sha256_source(text: bytes) -> str:
     return "'sha256-" + base64.b64encode(hashlib.sha256(text).digest()).decode() + "'"
 
@@ -164,6 +171,24 @@ def test_client_that_stops_mid_request_does_not_block_others(server):
         assert get(s.port, "/status.json").status == 200
 
 
+@settings(max_examples=300, deadline=None)
+@given(target=st.text(max_size=80) | st.from_regex(r"/history\.json\?since=[0-9a-z%&=\[\]/]{0,6000}"))
+def test_no_request_target_is_the_daemons_fault(target):
+    """Whatever a client puts in the request line: a 200, 400 or 404, never an exception
+    (which the server hands to the daemon's supervisor as a bug)."""
+    app = _APP
+    code, _, _ = app.route("GET", target)
+    assert code in (200, 400, 404)
+
+
+def test_a_huge_since_is_400_not_a_fault(server):
+    s, _ = server
+    r = get(s.port, "/history.json?since=" + "9" * 5000)  # past int()'s digit limit
+    assert r.status == 400 and s.errors == []
+    r = get(s.port, "//[::1/history.json")  # a target urlsplit would refuse
+    assert r.status == 404 and s.errors == []
+
+
 # ---------------------------------------------------------------- cost: one encode per snapshot
 def test_many_clients_between_two_snapshots_cost_one_encode():
     src = FakeSource()
@@ -256,6 +281,21 @@ def test_an_address_not_of_this_host_is_a_78_naming_the_key():
     with pytest.raises(ConfigError) as ei:
         asyncio.run(start())
     assert "status.http.listen" in str(ei.value) and exit_code(ei.value) == EX_CONFIG
+
+
+def test_no_ip_under_the_shipped_sandbox_says_which_drop_in(monkeypatch):
+    """The shipped unit's RestrictAddressFamilies= makes socket(AF_INET) fail with
+    EAFNOSUPPORT: the refusal points at the drop-in."""
+
+    async def no_ip(*_a: Any, **_k: Any) -> None:
+        raise OSError(errno.EAFNOSUPPORT, os.strerror(errno.EAFNOSUPPORT))
+
+    monkeypatch.setattr(asyncio, "start_server", no_ip)
+    with pytest.raises(ConfigError) as ei:
+        asyncio.run(start_status_http("127.0.0.1", 8080, FakeSource()))
+    msg = str(ei.value)
+    assert "status.http.listen" in msg and "RestrictAddressFamilies" in msg and "status-page.md" in msg
+    assert exit_code(ei.value) == EX_CONFIG
 
 
 # ---------------------------------------------------------------- [status.http] in the config

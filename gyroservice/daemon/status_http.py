@@ -37,7 +37,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
-from urllib.parse import parse_qs, urlsplit
+from urllib.parse import parse_qs
 
 import h11
 
@@ -111,6 +111,11 @@ class History:
 
     def __len__(self) -> int:
         return len(self._rows)
+
+    @property
+    def maxlen(self) -> int:
+        """The most samples kept."""
+        return self._rows.maxlen or 0
 
     def add(self, t_s: float, snap: dict[str, Any]) -> None:
         """Keep ``snap``'s history keys at Unix time ``t_s`` (s); angles rounded to 1e-4 deg."""
@@ -242,22 +247,23 @@ class StatusHttp:
 
     @property
     def history_max_len(self) -> int:
-        return self.history._rows.maxlen or 0
+        return self.history.maxlen
 
     # ------------------------------------------------------------ HTTP
     def route(self, method: str, target: str) -> tuple[int, list[tuple[str, str]], bytes]:
         """(status code, headers, body) for a request; HEAD gets GET's headers, no body."""
         if method not in ("GET", "HEAD"):
             return _plain(405, "read-only: only GET and HEAD\n", [("Allow", "GET, HEAD")])
-        parts = urlsplit(target)
-        path = parts.path
+        # the origin form only (a path, a query); nothing a client sends may raise here: an
+        # exception in a request is the daemon's fault (on_error), never the client's
+        path, _, query = target.partition("?")
         if path == "/status.json":
             body, ctype = self.status_body(), _JSON
         elif path == "/history.json":
-            since_s = parse_qs(parts.query).get("since", ["0"])[-1]
-            if not (since_s.isascii() and since_s.isdigit()):
+            since = _since(query)
+            if since is None:
                 return _plain(400, "since: a sample sequence number (0, 1, 2 ...)\n")
-            body, ctype = self.history_body(int(since_s)), _JSON
+            body, ctype = self.history_body(since), _JSON
         elif path in _PAGE_PATHS:
             body, ctype = self.page_body(), _HTML
         elif path in self._files:
@@ -367,6 +373,16 @@ def _plain(
     return code, headers, text.encode("utf-8")
 
 
+def _since(query: str) -> int | None:
+    """``since=N`` of a query string (0 when absent), None when N is not a sequence number."""
+    try:
+        values = parse_qs(query, errors="replace").get("since", ["0"])
+    except ValueError:  # pragma: no cover - parse_qs with errors="replace" does not raise
+        return None
+    v = values[-1]
+    return int(v) if v.isascii() and v.isdigit() and len(v) <= 18 else None
+
+
 def _has_body(req: h11.Request) -> bool:
     for name, value in req.headers:
         if name == b"transfer-encoding" or (name == b"content-length" and value.strip() != b"0"):
@@ -437,6 +453,11 @@ async def start_status_http(
                 f"status.http.listen = {where!r}: the address is in use by another program "
                 f"({why}); stop it or choose another port"
             ) from None
+        if exc.errno == errno.EAFNOSUPPORT:  # the shipped unit's sandbox: no IP socket at all
+            why += (
+                " (under the shipped systemd unit, RestrictAddressFamilies= allows no IP: "
+                "the status page needs a drop-in, docs/guide/status-page.md)"
+            )
         raise ConfigError(
             f"status.http.listen = {where!r}: cannot listen there: {why}",
             [("status.http.listen", why)],

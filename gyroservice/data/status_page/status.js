@@ -104,7 +104,9 @@
   function aiding(a) {
     const body = $("aiding").tBodies[0];
     body.textContent = "";
-    if (!a || !a.enabled) {
+    const table = $("aiding");
+    table.hidden = !a || !a.enabled;
+    if (table.hidden) {
       badge("aiding_state", "off", "");
       return;
     }
