@@ -137,7 +137,7 @@ def test_keep_alive_serves_several_requests_on_one_connection(server):
     s, _ = server
     c = http.client.HTTPConnection("127.0.0.1", s.port, timeout=5)
     try:
-        for path in ("/", "/status.json", "/history.json", "/nope", "/status.js"):
+        for path in ("/", "/status.json", "/history.json", "/live.json?since=0", "/nope", "/status.js"):
             c.request("GET", path)
             r = c.getresponse()
             r.read()
@@ -227,6 +227,17 @@ def test_history_holds_one_hour_at_most_however_long_it_runs():
     assert len(app.history) == HISTORY_LEN == doc["max_len"]
     assert doc["seq"] == HISTORY_LEN + 1500 and len(doc["heading_deg"]) == HISTORY_LEN
     assert doc["heading_deg"][0] == 10.0 + 1501  # the oldest kept: sample 1501
+
+
+def test_live_json_is_the_status_and_the_new_history_in_one(server):
+    s, _ = server
+    s.call(s.srv.app.sample)
+    doc = json.loads(get(s.port, "/live.json?since=1").body)
+    assert set(doc) == {"status", "history"}
+    n = doc["history"]["seq"]
+    assert n >= 2 and len(doc["history"]["t_s"]) == n - 1  # the samples after the first
+    assert doc["status"]["heading_deg"] == doc["history"]["heading_deg"][-1]  # the same snapshot
+    assert get(s.port, "/live.json?since=x").status == 400
 
 
 def test_history_json_through_the_server(server):

@@ -300,10 +300,9 @@ class GyroService:
         if self.cfg.status.http is not None:
             from .status_http import start_status_http  # h11 imported only where the page is on
 
+            host, port = self.cfg.status.http.address
             self._status_http = await start_status_http(
-                *self.cfg.status.http.address,
-                self.status_dict,
-                on_error=lambda exc: self._fail("status page", exc),
+                host, port, self.status_dict, on_error=lambda exc: self._fail("status page", exc)
             )
         self.build_outputs()
         self._start_tasks()

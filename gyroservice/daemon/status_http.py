@@ -9,7 +9,9 @@ Routes (GET and HEAD only; anything else is 405, an unknown path 404):
 * ``/status.json``: the status socket's object (:func:`gyroservice.daemon.status.status_dict`,
   encoded by :func:`~gyroservice.daemon.status.status_json`), refreshed once a second;
 * ``/history.json``: the last hour at 1 Hz (:class:`History`, columns of equal length);
-  ``?since=SEQ`` gives only the samples after sequence number SEQ (the page polls with it).
+  ``?since=SEQ`` gives only the samples after sequence number SEQ;
+* ``/live.json?since=SEQ``: both in one object, ``{"status": ..., "history": ...}`` (what
+  the page polls: one request a second per client).
 
 Cost: one snapshot and at most one JSON encode per second whatever the number of clients
 (:class:`JsonCache`); the history is a ring of :data:`HISTORY_LEN` rows, so memory does not
@@ -150,7 +152,7 @@ class JsonCache:
             built = build()
             body = built.encode("utf-8") if isinstance(built, str) else built
             self.encodes += 1
-            if len(self._bodies) >= 64:  # distinct ?since= values from odd clients: bounded
+            if len(self._bodies) >= 64:  # distinct ?since= values of odd clients: bounded
                 self._bodies.clear()
             self._bodies[key] = body
         return body
@@ -223,8 +225,8 @@ class StatusHttp:
         request draws it; ``</`` escaped so no value can close the block)."""
 
         def build() -> bytes:
-            data = b'{"status": ' + self.status_body() + b', "history": ' + self.history_body(0) + b"}"
-            block = _INITIAL.replace(b"></script>", b">" + data.replace(b"</", b"<\\/") + b"</script>")
+            data = self.live_body(0).replace(b"</", b"<\\/")
+            block = _INITIAL.replace(b"></script>", b">" + data + b"</script>")
             return self._page_head + block + self._page_tail
 
         try:
@@ -234,6 +236,14 @@ class StatusHttp:
                 raise
             self._on_error(exc)
             return self._page_head + _INITIAL + self._page_tail
+
+    def live_body(self, since: int) -> bytes:
+        """``{"status": ..., "history": ...}``: what the page polls (one request a second)."""
+
+        def build() -> bytes:
+            return b'{"status": ' + self.status_body() + b', "history": ' + self.history_body(since) + b"}"
+
+        return self.cache.get(f"live:{since}", build)
 
     def history_body(self, since: int) -> bytes:
         def build() -> str:
@@ -259,11 +269,12 @@ class StatusHttp:
         path, _, query = target.partition("?")
         if path == "/status.json":
             body, ctype = self.status_body(), _JSON
-        elif path == "/history.json":
+        elif path in ("/history.json", "/live.json"):
             since = _since(query)
             if since is None:
                 return _plain(400, "since: a sample sequence number (0, 1, 2 ...)\n")
-            body, ctype = self.history_body(since), _JSON
+            body = self.history_body(since) if path == "/history.json" else self.live_body(since)
+            ctype = _JSON
         elif path in _PAGE_PATHS:
             body, ctype = self.page_body(), _HTML
         elif path in self._files:

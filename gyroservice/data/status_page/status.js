@@ -1,4 +1,4 @@
-// The status page: polls status.json and history.json (read-only) once a second and draws
+// The status page: polls live.json (the status and the new history, read-only) once a second, draws
 // the compass card and the last hour's plots as plain SVG. No chart library: the page
 // must work with no network at the user's site (no CDN) and stay a few kB.
 "use strict";
@@ -237,9 +237,13 @@
 
   async function poll() {
     try {
-      const [s, h] = await Promise.all([getJson("status.json"), getJson("history.json?since=" + hist.seq)]);
+      const d = await getJson("live.json?since=" + hist.seq);
       // a smaller sequence number: the daemon restarted, its history starts again
-      if (!show(s, h)) { hist.seq = 0; show(s, await getJson("history.json?since=0")); }
+      if (!show(d.status, d.history)) {
+        hist.seq = 0;
+        const all = await getJson("live.json?since=0");
+        show(all.status, all.history);
+      }
     } catch (e) {
       badge("link", "no answer from the daemon", "bad");
     }
