@@ -12,6 +12,10 @@
   (1 s, each in a browser context of its own); each figure is the median of ``--runs``.
   The browsers run on the same 2 cores (they compete with the daemon), as they would not on
   a bridge PC: the difference is an upper bound of the page's own cost.
+* The server alone: its event loop's thread (/proc/self/task/TID/stat) with the synthetic
+  snapshot below, polled by ``--tabs`` plain HTTP clients as the page polls (``live.json``
+  once a second, keep-alive), alternating with none: what the server itself costs, without
+  the browsers' contention.
 
     .venv/bin/python -m benchmarks.status_page [--runs 5] [--seconds 15] [--loads 7]
         [--screenshots docs/guide]
@@ -47,6 +51,16 @@ def cpu_s(pid: int) -> float:
     """User + system CPU seconds of process ``pid`` (all its threads)."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) * TICK_S
+
+
+def small_png(path: Path) -> None:
+    """The screenshot as a 64-colour palette PNG (~30 kB instead of ~100: it goes into the
+    repository; Pillow comes with matplotlib, the analysis extra)."""
+    from PIL import Image
+
+    with Image.open(path) as im:
+        q = im.convert("RGB").quantize(colors=64, method=Image.Quantize.MEDIANCUT)
+    q.save(path, optimize=True)
 
 
 def free_port() -> int:
@@ -163,6 +177,52 @@ def hour_server() -> ServerThread:
     return s
 
 
+def thread_cpu_s(tid: int) -> float:
+    fields = Path(f"/proc/self/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) * TICK_S
+
+
+def server_cpu(seconds: float, clients: int) -> float:
+    """% of a core of the server's loop thread over ``seconds`` with ``clients`` pollers."""
+    import http.client
+    import json
+    import threading
+
+    k = [0]
+
+    def snap() -> dict[str, Any]:
+        k[0] += 1
+        return hour_snapshot(k[0] % 3600)
+
+    s = ServerThread(snap)
+    stop = threading.Event()
+
+    def poller() -> None:
+        c = http.client.HTTPConnection("127.0.0.1", s.port, timeout=10)
+        seq = 0
+        while not stop.is_set():
+            c.request("GET", f"/live.json?since={seq}")
+            seq = json.loads(c.getresponse().read())["history"]["seq"]
+            stop.wait(1.0)
+        c.close()
+
+    try:
+        tid = s.call(threading.get_native_id)
+        threads = [threading.Thread(target=poller, daemon=True) for _ in range(clients)]
+        for t in threads:
+            t.start()
+        time.sleep(2.0)
+        c0, t0 = thread_cpu_s(tid), time.monotonic()
+        time.sleep(seconds)
+        c1, t1 = thread_cpu_s(tid), time.monotonic()
+        stop.set()
+        for t in threads:
+            t.join(5)
+        return 100.0 * (c1 - c0) / (t1 - t0)
+    finally:
+        s.close()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--runs", type=int, default=5)
@@ -170,7 +230,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--loads", type=int, default=7)
     ap.add_argument("--tabs", type=int, default=5)
     ap.add_argument("--screenshots", type=Path, default=None)
+    ap.add_argument("--screenshots-only", action="store_true", help="write the screenshots, measure nothing")
     args = ap.parse_args(argv)
+    if args.screenshots_only:
+        args.runs, args.loads, args.screenshots = 0, 1, args.screenshots or Path("docs/guide")
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
@@ -187,6 +250,7 @@ def main(argv: list[str] | None = None) -> int:
                     page.goto(f"http://127.0.0.1:{hs.port}/")
                     page.wait_for_selector("body[data-ready='1']")
                     page.screenshot(path=str(args.screenshots / "status-page-hour.png"), full_page=True)
+                    small_png(args.screenshots / "status-page-hour.png")
                     page.close()
             finally:
                 hs.close()
@@ -202,6 +266,7 @@ def main(argv: list[str] | None = None) -> int:
                     page.wait_for_selector("body[data-ready='1']")
                     time.sleep(1.5)
                     page.screenshot(path=str(args.screenshots / "status-page.png"), full_page=True)
+                    small_png(args.screenshots / "status-page.png")
                     page.close()
             finally:
                 daemon.close()
@@ -215,6 +280,15 @@ def main(argv: list[str] | None = None) -> int:
                 rps.append(r)
         finally:
             browser.close()
+
+    alone0, alone5 = [], []
+    for _ in range(args.runs):
+        alone0.append(server_cpu(args.seconds, 0))
+        alone5.append(server_cpu(args.seconds, args.tabs))
+
+    if args.screenshots_only:
+        print(f"wrote {args.screenshots}/status-page.png and status-page-hour.png")
+        return 0
 
     def ms(xs: list[float]) -> str:
         return f"{statistics.median(xs):.0f} (min {min(xs):.0f}, max {max(xs):.0f})"
@@ -239,9 +313,15 @@ def main(argv: list[str] | None = None) -> int:
         f"| FOG100 at 100 Hz, aligned | {statistics.median(off):.2f} | {statistics.median(on):.2f} "
         f"| {statistics.median(on) - statistics.median(off):+.2f} |"
     )
+    print(
+        f"| the server's loop thread alone, synthetic snapshot | {statistics.median(alone0):.2f} "
+        f"| {statistics.median(alone5):.2f} | {statistics.median(alone5) - statistics.median(alone0):+.2f} |"
+    )
     print()
     print(f"runs off: {', '.join(f'{x:.2f}' for x in off)}")
     print(f"runs on:  {', '.join(f'{x:.2f}' for x in on)}; requests/s {', '.join(f'{x:.1f}' for x in rps)}")
+    print(f"server alone, 0 / {args.tabs} clients: {', '.join(f'{x:.2f}' for x in alone0)} / ")
+    print(f"  {', '.join(f'{x:.2f}' for x in alone5)}")
     return 0
 
 

@@ -151,7 +151,7 @@
   // ------------------------------------------------------------ plots
   function drawPlot(svg, xs, ys, opt) {
     const W = 600, H = Number(svg.getAttribute("viewBox").split(" ")[3]);
-    const L = 40, R = 6, T = 6, B = 16;
+    const L = 52, R = 6, T = 6, B = 16;
     svg.textContent = "";
     const now = xs.length ? xs[xs.length - 1] : Date.now() / 1000;
     const t0 = now - HOUR_S;
