@@ -16,6 +16,7 @@ import json
 import os
 import re
 import socket
+import time
 import uuid
 from collections.abc import Iterator
 from typing import Any
@@ -37,6 +38,7 @@ from gyroservice.daemon.status_http import (
 )
 from gyroservice.errors import EX_CONFIG, EX_TEMPFAIL, ConfigError, exit_code
 from tests.helpers.daemon_proc import DaemonProc, fog_config
+from tests.helpers.harness import DaemonThread
 from tests.helpers.status_page import FakeSource, ServerThread, get
 
 
@@ -393,3 +395,36 @@ def test_daemon_refuses_a_port_in_use_with_75_and_no_traceback(short_dir):
     assert p.notes.times("READY=1") == []
     with contextlib.suppress(FileNotFoundError):
         assert not (short_dir / "status.sock").exists()
+
+
+def test_the_page_serves_across_a_reload_and_stops_with_the_daemon(short_dir):
+    """In-process daemon (no input data needed): the page answers with the daemon's status,
+    still after a SIGHUP reload (the new pipeline's), and its port is free after the stop."""
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+    cfg_path = fog_config(short_dir, str(short_dir / "tty"), channel=f"sp-{uuid.uuid4().hex[:8]}")
+    cfg_path.write_text(cfg_path.read_text() + f'\n[status.http]\nlisten = "127.0.0.1:{port}"\n')
+    d = DaemonThread(load_config(cfg_path), status_socket=False)
+    try:
+        deadline = time.monotonic() + 20
+        while True:
+            try:
+                first = json.loads(get(port, "/status.json").body)
+                break
+            except OSError:
+                assert time.monotonic() < deadline and d.alive, "the page never answered"
+                time.sleep(0.1)
+        assert first["pid"] == os.getpid() and first["reloads"] == 0
+        svc = d.service
+        assert asyncio.run_coroutine_threadsafe(svc.reload(), svc.state.loop).result(20.0)
+        deadline = time.monotonic() + 5
+        while json.loads(get(port, "/status.json").body)["reloads"] != 1:
+            assert time.monotonic() < deadline, "the page still shows the old status"
+            time.sleep(0.2)
+    finally:
+        assert d.stop(10.0) == 0
+    with socket.socket() as again:  # the daemon let the port go (no listener left on it)
+        again.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # closed connections may linger
+        again.bind(("127.0.0.1", port))
+        again.listen()
