@@ -28,6 +28,11 @@ State machine (``AlignmentState`` names, as sent in the status PGN)::
     stationary data--> ALIGNED ; any motion event --> MOTION --next stationary
     window--> ALIGNING ; input lost --> WAITING_STATIONARY (everything restarts)
 
+With a saved state that the first data agrees with (the hot start, gyroservice.engine.hot_start,
+docs/guide/start.md) the first window goes to RESTORED (the saved heading published, estimated)
+while the alignment runs; its solution confirms or replaces it (ALIGNED); a check that fails or
+motion drops it (ALIGNING, MOTION).
+
 With ``[navigation] enabled`` (the default) the first ALIGNED starts the navigator and
 motion no longer leads to MOTION: ALIGNED (still / swaying), NAVIGATING (moving) and
 DEGRADED (sigma above the limit, aiding lost) all publish (gyroservice.engine.navigation,
@@ -68,6 +73,7 @@ from .outputs import Outputs, integrity_rule
 from .preflight import check_startup
 from .recorder import aiding_recorder_factory
 from .refusals import check_reload, make_pipeline
+from .state_keeper import StateKeeper
 from .status import StatusServer, start_status_server, status_dict, status_line
 
 if TYPE_CHECKING:
@@ -108,6 +114,7 @@ class ServiceState:
     reloads: int = 0
     started_monotonic: float = field(default_factory=time.monotonic)  # s
     canbus: CanHub | None = None  # one can.Bus per CAN channel (gyroservice.canbus), made with the outputs
+    keeper: Any = None  # the hot start's state file (gyroservice.daemon.state_keeper.StateKeeper)
 
 
 class GyroService:
@@ -148,7 +155,8 @@ class GyroService:
         self.options = ServiceOptions(
             stop_on_eof, install_signals, status_path, config_path, on_error, on_reload
         )
-        self.state = ServiceState()
+        self.state = ServiceState(keeper=StateKeeper(cfg))
+        self.state.keeper.arm(self.pipeline)  # the hot start's saved state (daemon/state_keeper.py)
         self.input = InputTask(self, self.state.stopping)
         self.outputs = Outputs({"nmea2000": publisher, "nmea0183": writer0183})
         self.aiding: AidingReaders | None = None  # built with the outputs
@@ -160,6 +168,12 @@ class GyroService:
     def canbus(self) -> CanHub | None:
         """The daemon's CAN channels (one can.Bus each), once the outputs are built."""
         return self.state.canbus
+
+    @property
+    def state_keeper(self) -> StateKeeper:
+        """The hot start's state file: read at start, written at good solutions and at stop."""
+        keeper: StateKeeper = self.state.keeper
+        return keeper
 
     @property
     def publisher(self) -> Output | None:
@@ -220,6 +234,7 @@ class GyroService:
             self.aiding = AidingReaders(
                 self.cfg, lambda: self.pipeline, aiding_recorder_factory(self.cfg), canbus=self.canbus
             )
+            self.aiding.on_line = self.outputs.alerts.command  # ACK / ACN acknowledge
 
     def deliver(self) -> None:
         """The current solution and its one integrity verdict to every output; a change of
@@ -232,6 +247,7 @@ class GyroService:
         if self.outputs.judge(self.integrity_rule(), p.state, p.snapshot, age_s, p.state_reason, stall_s):
             notify.status(self.status_line())
         self.outputs.update(p.snapshot.published())  # heading, yaw and rate only in a publishing state
+        self.state_keeper.maybe_save(p)
 
     def publish_heading_now(self, now_s: float) -> None:
         self.outputs.publish_heading_now(now_s)
@@ -342,6 +358,8 @@ class GyroService:
         log.info("stopping", extra={"event": "stop", "exit_code": st.exit_code})
         st.stopping.set()
         await self._cancel(list(st.tasks))
+        if st.failure is None:  # the solution of a run that failed is not trusted for the next
+            self.state_keeper.save_at_stop(self.pipeline)
         if self._status_server is not None:
             self._status_server.close()  # removes our socket (only ours), releases the lock
             self._status_server = None
@@ -389,6 +407,9 @@ class GyroService:
         self.input.close()
         self.outputs.close(built_only=True)
         self._close_aiding()
+        self.state_keeper.save_at_stop(self.pipeline)  # the new pipeline hot-starts from it
+        self.state.keeper = StateKeeper(new)
+        self.state.keeper.arm(pipe)
         self.cfg, self.pipeline = new, pipe
         self.input.link.reset()
         self.build_outputs()
@@ -404,7 +425,12 @@ class GyroService:
         """The outputs' poll task with the running config's reopen backoff, ticking the
         input's rate and silence watch."""
         inp = self.cfg.input
-        return self.outputs.poll_task(inp.reconnect_initial_s, inp.reconnect_max_s, self.input.tick)
+        return self.outputs.poll_task(inp.reconnect_initial_s, inp.reconnect_max_s, self._tick)
+
+    def _tick(self, now_s: float) -> None:
+        """The poll task's round: the input's watches, then the alerts (daemon/alerts.py)."""
+        self.input.tick(now_s)
+        self.outputs.alerts.tick(self, self.outputs.integrity, now_s)
 
     def _start_tasks(self) -> None:
         self._spawn(self.input.run(), "input")

@@ -321,6 +321,12 @@ class Nmea2000Publisher:
         self._fix = Snapshot()
         self._sid = n2k.SID_MAX  # first fix gets SID 0
         self._heartbeat_seq = n2k.SID_MAX
+        #: whether the equipment is at fault besides the FAULT state (the heartbeat's
+        #: equipment status: the sensor-fault alert, daemon/alerts.py); None: the state alone
+        self.equipment_fault: Callable[[], bool] | None = None
+        #: more frames at each send, given the poll's time and our address (the alert PGNs;
+        #: whoever sets it lists their PGNs in 126464 with :meth:`announce`)
+        self.extra_frames: Callable[[float, int], list[CanFrame]] | None = None
         self._started = False
         self._idle_until_s = -math.inf
         self._sched = {
@@ -448,6 +454,10 @@ class Nmea2000Publisher:
         self._now_s = now_s
         self._started = True
         self._send_all(self.claimer.start(now_s))
+
+    def announce(self, pgns: list[int]) -> None:
+        """List ``pgns`` in our 126464 (transmit) answer: PGNs sent through :attr:`extra_frames`."""
+        self._responder.announce(pgns)
 
     def update(self, snapshot: Snapshot, integrity: Integrity) -> None:
         """Store the latest solution and its integrity verdict (sent at the next due
@@ -609,7 +619,10 @@ class Nmea2000Publisher:
             )
         if self._sched["heartbeat"].due(now_s):
             self._heartbeat_seq = n2k.next_sid(self._heartbeat_seq)
-            status = n2k.EQUIPMENT_FAULT if gate.state is DaemonState.FAULT else n2k.EQUIPMENT_OPERATIONAL
+            fault = gate.state is DaemonState.FAULT or (
+                self.equipment_fault is not None and self.equipment_fault()
+            )
+            status = n2k.EQUIPMENT_FAULT if fault else n2k.EQUIPMENT_OPERATIONAL
             frames.append(
                 n2k.encode_heartbeat(
                     self._heartbeat_seq,
@@ -619,6 +632,8 @@ class Nmea2000Publisher:
                     priority=pri[n2k.PGN_HEARTBEAT],
                 )
             )
+        if self.extra_frames is not None:
+            frames += self.extra_frames(now_s, sa)
         return frames
 
     def _send_all(self, frames: list[CanFrame]) -> None:
@@ -700,6 +715,8 @@ class Nmea0183Writer:
         self._rate: float | None = None
         self.write_errors = _ErrorBurst(f"NMEA 0183 write to {url}")
         self.bytes_written = 0
+        #: more sentences for the block, given the poll's time (the alerts: daemon/alerts.py)
+        self.extra: Callable[[float], str] | None = None
         self._port: serial.SerialBase | None = None
         self._open()
 
@@ -759,10 +776,13 @@ class Nmea0183Writer:
         self._gate.tick(now_s)
         if not self._period.due(now_s):
             return 0
-        payload = self.sentences(now_s).encode("ascii")
         if self._port is None:
             self.write_errors.fail("port not open")
             return 0
+        text = self.sentences(now_s)
+        if self.extra is not None:
+            text += self.extra(now_s)
+        payload = text.encode("ascii")
         try:
             written = self._port.write(payload)
         except (serial.SerialException, OSError) as exc:
