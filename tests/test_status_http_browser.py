@@ -168,6 +168,51 @@ def test_heave_rows_appear_only_when_the_snapshot_has_them(browser):
         s.close()
 
 
+def test_alerts_listed_when_raised_and_hidden_when_the_status_has_none(browser):
+    alerts = [
+        {"id": 1, "name": "heading lost", "state": "normal", "since_s": None, "reason": None},
+        {
+            "id": 2,
+            "name": "heading degraded",
+            "state": "active_unacknowledged",
+            "since_s": 12.0,
+            "reason": "sigma 0.8 deg above 0.5 deg",
+        },
+        {
+            "id": 3,
+            "name": "aiding lost",
+            "state": "rectified_unacknowledged",
+            "since_s": 3.0,
+            "reason": "back",
+        },
+    ]
+    s = ServerThread(lambda: snapshot(45.0, alerts=alerts))
+    try:
+        page, errors = open_page(browser, s.port)
+        try:
+            assert page.is_visible("#alerts-section")
+            assert page.text_content("#alerts_state") == "1 active"
+            rows = [r.split("\t") for r in page.locator("#alerts tbody tr").all_inner_texts()]
+            assert [r[:3] for r in rows] == [
+                ["2", "heading degraded", "active unacknowledged"],
+                ["3", "aiding lost", "rectified unacknowledged"],
+            ]  # the normal one is not listed
+            assert errors == []
+        finally:
+            page.close()
+    finally:
+        s.close()
+    s = ServerThread(lambda: snapshot(45.0))  # a status without alerts: no section
+    try:
+        page, _ = open_page(browser, s.port)
+        try:
+            assert page.is_hidden("#alerts-section")
+        finally:
+            page.close()
+    finally:
+        s.close()
+
+
 def test_page_follows_a_changing_heading_and_draws_the_history(browser):
     state = {"heading_deg": 10.0}
     s = ServerThread(lambda: snapshot(state["heading_deg"]))

@@ -124,6 +124,29 @@
     }
   }
 
+  // the daemon's alerts (when it reports them): the ones not normal, one row each
+  function alerts(list) {
+    const section = $("alerts-section");
+    section.hidden = !Array.isArray(list);
+    if (section.hidden) return;
+    const body = $("alerts").tBodies[0];
+    body.textContent = "";
+    const raised = list.filter((a) => a.state !== "normal");
+    const active = raised.filter((a) => String(a.state).startsWith("active"));
+    badge("alerts_state", active.length ? active.length + " active" : "none active", active.length ? "bad" : "ok");
+    $("alerts").hidden = raised.length === 0;
+    for (const a of raised) {
+      const tr = document.createElement("tr");
+      const since = typeof a.since_s === "number" ? a.since_s.toFixed(0) + " s" : "";
+      for (const v of [a.id, a.name, String(a.state).replace(/_/g, " "), since, a.reason || ""]) {
+        const td = document.createElement("td");
+        td.textContent = v === undefined || v === null ? "" : String(v);
+        tr.appendChild(td);
+      }
+      body.appendChild(tr);
+    }
+  }
+
   function render(s) {
     setCard(s.heading_deg);
     $("heading").textContent = fmt(s.heading_deg, 2);
@@ -146,6 +169,7 @@
     $("input").textContent = (s.connected ? "connected, " : "not connected, ") + rate + ", " + s.samples + " samples";
     $("uptime").textContent = fmt(s.uptime_s, 0) + " s";
     aiding(s.aiding);
+    alerts(s.alerts);
   }
 
   // ------------------------------------------------------------ plots
