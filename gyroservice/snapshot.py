@@ -13,6 +13,9 @@ NaN or infinity reaches the bus or the status.
 
 :meth:`Snapshot.published` is the snapshot as it may go out: heading, yaw and rate of
 turn only in a state that publishes a heading (:attr:`DaemonState.publishes_heading`).
+
+``motion`` (:class:`Motion`) is the heave, surge and sway at the output reference point
+(gyroservice.engine.heave) when the heave filter runs; None otherwise.
 """
 
 from __future__ import annotations
@@ -39,6 +42,24 @@ _PUBLISHING = frozenset(
 
 
 @dataclass(frozen=True)
+class Motion:
+    """Heave, surge and sway at the output reference point (gyroservice.engine.heave):
+    ``heave_m`` up positive, m; ``heave_rate_mps`` up positive, m/s; ``surge_m`` forward
+    and ``sway_m`` starboard along the vessel's level heading, m; ``accel_up_mps2`` the
+    vertical acceleration (gravity removed, up positive) and ``accel_horizontal_mps2``
+    the horizontal one's magnitude, m/s^2, at the IMU; ``settled``: the filter is past
+    its settling time. Built only from finite numbers."""
+
+    heave_m: float
+    heave_rate_mps: float
+    surge_m: float
+    sway_m: float
+    accel_up_mps2: float
+    accel_horizontal_mps2: float
+    settled: bool
+
+
+@dataclass(frozen=True)
 class Snapshot:
     """State, progress and solution as of one sample (module docstring for units)."""
 
@@ -58,6 +79,9 @@ class Snapshot:
     navigating: bool = False
     #: the method of the solution (a composed method's part: ``auto`` -> ``sway`` ...)
     method_used: str | None = None
+    #: heave, surge and sway at the reference point (None: the heave filter is off or has
+    #: no attitude yet)
+    motion: Motion | None = None
 
     def __post_init__(self) -> None:  # never a NaN or inf on the bus or in the status: None
         isfinite = math.isfinite
@@ -106,4 +130,5 @@ class Snapshot:
             self.C_nb,
             self.navigating,
             self.method_used,
+            self.motion,
         )

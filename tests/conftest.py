@@ -33,6 +33,7 @@ MARKERS = {
 PHYSICS_MODULES = frozenset(
     {
         "test_sway.py",
+        "test_heave.py",
         "test_nav_under_way.py",
         "test_faults.py",
         "test_nav_filter.py",

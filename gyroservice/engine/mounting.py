@@ -116,6 +116,7 @@ class Mounting:
             None if snap.C_nb is None else C_vn,
             snap.navigating,
             snap.method_used,
+            snap.motion,
         )
 
     def reference_velocity_ned_mps(

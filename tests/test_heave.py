@@ -1,0 +1,161 @@
+"""The heave filter (gyroservice.engine.heave) against python-ins truth: a hull rolling and
+pitching on a swell, the output reference point 5 m from the IMU, FOG-class noise with a
+low-passed part and a bias ramp. Truth: the reference point's heave (up), surge and sway;
+the IMU's trajectory is the reference point's minus the rotated lever arm, and python-ins
+makes the IMU's data from it."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from gyroservice.earth import Site
+from gyroservice.engine.heave import (
+    SETTLE_RESIDUE,
+    TOLERANCE,
+    HeaveFilter,
+    HeaveOptions,
+    design,
+    high_pass_corner_rad_s,
+    settle_time_s,
+)
+from gyroservice.engine.mounting import Mounting
+from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, UG, low_passed, white
+
+RATE = 50.0
+LAT_DEG, LON_DEG = 45.0, 10.0
+HEADING_DEG = 30.0
+ARM_V_M = (3.0, 4.0, 0.0)  # 5 m from the IMU to the reference point, vessel FRD
+EARTH_RADIUS_M = 6378137.0
+
+
+def swell(rng: np.random.Generator, t: np.ndarray, rms_m: float, periods_s: tuple[float, float]) -> np.ndarray:
+    """A random swell: 40 sinusoids, periods uniform in ``periods_s``, Rayleigh amplitudes
+    scaled to ``rms_m``, random phases."""
+    per = rng.uniform(*periods_s, 40)
+    amp = rng.rayleigh(1.0, 40)
+    amp *= rms_m / math.sqrt(0.5 * float(np.sum(amp**2)))
+    ph = rng.uniform(0.0, 2.0 * np.pi, 40)
+    return (amp[:, None] * np.sin(2 * np.pi * t[None, :] / per[:, None] + ph[:, None])).sum(axis=0)
+
+
+def hull(duration_s: float, heave_up_m, surge_m=None, sway_m=None, seed: int = 1):
+    """python-ins IMU data (rate rad/s, specific force m/s^2, FRD; FOG noise, a low-passed
+    part and a bias ramp) of a rolling, pitching hull whose reference point heaves (up),
+    surges and sways as given (functions of t); returns (t, truth dict, gyro, accel, C_nb)."""
+    from pyins import sim  # type: ignore[import-untyped]
+
+    rng = np.random.default_rng(seed)
+    n = int(round(duration_s * RATE))
+    t = np.arange(n + 1) / RATE
+    roll = 4.0 * np.sin(2 * np.pi * t / 9.0 + 0.2)
+    pitch = 1.5 * np.sin(2 * np.pi * t / 6.5 + 1.0)
+    heading = np.full_like(t, HEADING_DEG)
+    C = Rotation.from_euler("ZYX", np.column_stack([heading, pitch, roll]), degrees=True).as_matrix()
+    h = heave_up_m(t)
+    su = np.zeros_like(t) if surge_m is None else surge_m(t)
+    sw = np.zeros_like(t) if sway_m is None else sway_m(t)
+    psi = math.radians(HEADING_DEG)
+    ref_n = np.column_stack(
+        [su * math.cos(psi) - sw * math.sin(psi), su * math.sin(psi) + sw * math.cos(psi), -h]
+    )
+    imu_n = ref_n - C @ np.asarray(ARM_V_M)  # the IMU is on the vessel's axes: r_b = r_v
+    lla = np.column_stack(
+        [
+            LAT_DEG + np.degrees(imu_n[:, 0] / EARTH_RADIUS_M),
+            LON_DEG + np.degrees(imu_n[:, 1] / (EARTH_RADIUS_M * math.cos(math.radians(LAT_DEG)))),
+            -imu_n[:, 2],
+        ]
+    )
+    _, imu = sim.generate_imu(t, lla, np.column_stack([roll, pitch, heading]), sensor_type="increment")
+    g = imu[["gyro_x", "gyro_y", "gyro_z"]].to_numpy()[1:] * RATE
+    a = imu[["accel_x", "accel_y", "accel_z"]].to_numpy()[1:] * RATE
+    g = g + white(rng, n, FOG_ARW_RAD_SQRT_S, RATE)
+    a = (
+        a
+        + white(rng, n, FOG_VRW_MPS_SQRT_S, RATE)
+        + low_passed(rng, n, FOG_VRW_MPS_SQRT_S, RATE, 2.0)
+        + np.array([2e-4, -1e-4, 3e-4])  # bias, and a drift of 20 ug an hour
+        + np.outer(t[1:] / 3600.0, [0.0, 20 * UG, 20 * UG])
+    )
+    truth = {"heave_m": h[1:], "surge_m": su[1:], "sway_m": sw[1:], "rate_mps": np.gradient(h, 1 / RATE)[1:]}
+    return t[1:], truth, g, a, C
+
+
+def run(g, a, C, arm=ARM_V_M, block=37, options=HeaveOptions()):
+    """The filter over the data in blocks of ``block`` samples, each anchored on the truth's
+    attitude before it (the engine's anchor); the concatenated outputs."""
+    hf = HeaveFilter(RATE, options, Mounting.from_deg(0.0, 0.0, 0.0, arm), Site.from_deg(LAT_DEG, LON_DEG))
+    out = [hf.process(a[i : i + block], g[i : i + block], C[i]) for i in range(0, len(a), block)]
+    keys = ("heave_m", "heave_rate_mps", "surge_m", "sway_m", "settled")
+    return hf, {k: np.concatenate([getattr(m, k) for m in out]) for k in keys}
+
+
+def rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def bound_m(truth_m: np.ndarray) -> float:
+    """5 cm or 5 % of the motion, whichever is larger, both RMS (as motion sensors state
+    their heave accuracy)."""
+    return max(0.05, 0.05 * rms(truth_m))
+
+
+def test_the_design_holds_its_error_at_the_band_edge_and_settles_when_it_says():
+    a = high_pass_corner_rad_s(25.0)
+    s = 1j * 2 * np.pi / 25.0
+    assert abs((6 * a * a * s * s + 4 * a**3 * s + a**4) / (s + a) ** 4) == pytest.approx(TOLERANCE, rel=1e-6)
+    d = design(RATE, HeaveOptions())
+    x = d.settle_s * d.a_rad_s
+    assert math.exp(-x) * (1 + x + x * x / 2 + x**3 / 6) == pytest.approx(SETTLE_RESIDUE, rel=0.05)
+    assert settle_time_s(2 * a) == pytest.approx(d.settle_s / 2, rel=1e-3)
+    # a shorter band settles sooner; a bad band is refused
+    assert design(RATE, HeaveOptions(2.0, 15.0)).settle_s < d.settle_s
+    with pytest.raises(ValueError, match="period_min_s < period_max_s"):
+        HeaveOptions(10.0, 5.0)
+
+
+def test_random_swell_at_the_reference_point_within_5_cm_or_5_percent():
+    rng = np.random.default_rng(11)
+    seeds = rng.integers(0, 2**31, 2)
+    phases = np.random.default_rng(int(seeds[0]))
+    t_grid = np.arange(0, 1500.0 * RATE + 1) / RATE
+    h = swell(phases, t_grid, 0.6, (5.0, 20.0))
+    t, truth, g, a, C = hull(1500.0, lambda tt: np.interp(tt, t_grid, h), seed=int(seeds[1]))
+    hf, out = run(g, a, C)
+    after = t > hf.settle_s
+    assert not out["settled"][~after].any() and out["settled"][after].all()
+    err = out["heave_m"][after] - truth["heave_m"][after]
+    assert rms(err) < bound_m(truth["heave_m"][after])
+    rate_err = out["heave_rate_mps"][after] - truth["rate_mps"][after]
+    assert rms(rate_err) < max(0.05, 0.05 * rms(truth["rate_mps"][after]))
+    # the lever arm matters here: the heave of the IMU itself is off by more than the bound
+    _, at_imu = run(g, a, C, arm=(0.0, 0.0, 0.0))
+    assert rms(at_imu["heave_m"][after] - truth["heave_m"][after]) > bound_m(truth["heave_m"][after])
+
+
+@pytest.mark.parametrize("period_s", [5.0, 10.0, 20.0])
+def test_sinusoidal_heave_surge_and_sway(period_s):
+    t, truth, g, a, C = hull(
+        1300.0,
+        lambda tt: 1.5 * np.sin(2 * np.pi * tt / period_s + 0.3),
+        lambda tt: 0.8 * np.sin(2 * np.pi * tt / (period_s * 1.3) + 1.1),
+        lambda tt: 0.6 * np.sin(2 * np.pi * tt / (period_s * 0.9) + 2.0),
+        seed=int(period_s),
+    )
+    hf, out = run(g, a, C)
+    after = t > hf.settle_s
+    for key in ("heave_m", "surge_m", "sway_m"):
+        err = out[key][after] - truth[key][after]
+        assert rms(err) < bound_m(truth[key][after]), key
+
+
+def test_the_block_split_does_not_change_the_numbers():
+    t, _truth, g, a, C = hull(200.0, lambda tt: np.sin(2 * np.pi * tt / 8.0))
+    _, one = run(g, a, C, block=len(a))
+    _, many = run(g, a, C, block=7)
+    np.testing.assert_allclose(many["heave_m"], one["heave_m"], rtol=0, atol=1e-4)  # anchors at other samples: 0.1 mm
+    np.testing.assert_allclose(many["sway_m"], one["sway_m"], rtol=0, atol=1e-4)  # anchors at other samples: 0.1 mm
