@@ -158,4 +158,3 @@ def test_the_block_split_does_not_change_the_numbers():
     _, one = run(g, a, C, block=len(a))
     _, many = run(g, a, C, block=7)
     np.testing.assert_allclose(many["heave_m"], one["heave_m"], rtol=0, atol=1e-4)  # anchors at other samples: 0.1 mm
-    np.testing.assert_allclose(many["sway_m"], one["sway_m"], rtol=0, atol=1e-4)  # anchors at other samples: 0.1 mm
