@@ -32,7 +32,9 @@ ARM_V_M = (3.0, 4.0, 0.0)  # 5 m from the IMU to the reference point, vessel FRD
 EARTH_RADIUS_M = 6378137.0
 
 
-def swell(rng: np.random.Generator, t: np.ndarray, rms_m: float, periods_s: tuple[float, float]) -> np.ndarray:
+def swell(
+    rng: np.random.Generator, t: np.ndarray, rms_m: float, periods_s: tuple[float, float]
+) -> np.ndarray:
     """A random swell: 40 sinusoids, periods uniform in ``periods_s``, Rayleigh amplitudes
     scaled to ``rms_m``, random phases."""
     per = rng.uniform(*periods_s, 40)
@@ -85,10 +87,15 @@ def hull(duration_s: float, heave_up_m, surge_m=None, sway_m=None, seed: int = 1
     return t[1:], truth, g, a, C
 
 
-def run(g, a, C, arm=ARM_V_M, block=37, options=HeaveOptions()):
+def run(g, a, C, arm=ARM_V_M, block=37, options=None):
     """The filter over the data in blocks of ``block`` samples, each anchored on the truth's
     attitude before it (the engine's anchor); the concatenated outputs."""
-    hf = HeaveFilter(RATE, options, Mounting.from_deg(0.0, 0.0, 0.0, arm), Site.from_deg(LAT_DEG, LON_DEG))
+    hf = HeaveFilter(
+        RATE,
+        options or HeaveOptions(),
+        Mounting.from_deg(0.0, 0.0, 0.0, arm),
+        Site.from_deg(LAT_DEG, LON_DEG),
+    )
     out = [hf.process(a[i : i + block], g[i : i + block], C[i]) for i in range(0, len(a), block)]
     keys = ("heave_m", "heave_rate_mps", "surge_m", "sway_m", "settled")
     return hf, {k: np.concatenate([getattr(m, k) for m in out]) for k in keys}
@@ -154,7 +161,9 @@ def test_sinusoidal_heave_surge_and_sway(period_s):
 
 
 def test_the_block_split_does_not_change_the_numbers():
-    t, _truth, g, a, C = hull(200.0, lambda tt: np.sin(2 * np.pi * tt / 8.0))
+    _t, _truth, g, a, C = hull(200.0, lambda tt: np.sin(2 * np.pi * tt / 8.0))
     _, one = run(g, a, C, block=len(a))
     _, many = run(g, a, C, block=7)
-    np.testing.assert_allclose(many["heave_m"], one["heave_m"], rtol=0, atol=1e-4)  # anchors at other samples: 0.1 mm
+    np.testing.assert_allclose(
+        many["heave_m"], one["heave_m"], rtol=0, atol=1e-4
+    )  # anchors at other samples: 0.1 mm

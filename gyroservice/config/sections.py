@@ -227,6 +227,8 @@ class Nmea2000Config(_Model):
     system_instance: Annotated[int, Bounded(0, 15)] = 0
     unique_number: Annotated[int, Bounded(0, 2**21 - 1)] | None = None
     manufacturer_code: Annotated[int, Bounded(0, MANUFACTURER_CODE_MAX)] = DEFAULT_MANUFACTURER_CODE
+    #: PGN 127252 Heave at the reference point ([heave]; docs/guide/outputs.md)
+    heave: bool = False
 
     @field_validator("bitrate")
     @classmethod
@@ -256,6 +258,10 @@ class Nmea2000Config(_Model):
 PYSERIAL_SCHEMES = ("socket", "rfc2217", "loop", "spy", "hwgrep", "alt", "cp2110")
 
 
+Nmea0183Sentence = Literal["THS", "HDT", "ROT", "PASHR"]
+NMEA0183_DEFAULT_SENTENCES: tuple[Nmea0183Sentence, ...] = ("THS", "HDT", "ROT")
+
+
 class Nmea0183Config(_Model):
     enabled: bool = False
     url: str | None = None
@@ -270,6 +276,8 @@ class Nmea0183Config(_Model):
     multicast_ttl: Annotated[int, Bounded(0, 255, "hops")] = 1
     max_clients: Annotated[int, Bounded(1, 256, "clients")] = TCP_MAX_CLIENTS
     client_buffer_bytes: Annotated[int, Bounded(1_024, 16 * 1024 * 1024, "bytes")] = TCP_CLIENT_BUFFER_BYTES
+    #: the sentences of each cycle, in this order (PASHR: attitude and heave, docs/guide/outputs.md)
+    sentences: list[Nmea0183Sentence] = Field(default_factory=lambda: list(NMEA0183_DEFAULT_SENTENCES))
 
     @model_validator(mode="before")
     @classmethod
@@ -477,6 +485,23 @@ class MountingConfig(_Model):
     lever_arm_m: tuple[LeverArmComponent, LeverArmComponent, LeverArmComponent] = (0.0, 0.0, 0.0)
 
 
+class HeaveConfig(_Model):
+    """``[heave]``: the period band (s) of the heave filter (gyroservice.engine.heave); it
+    runs when an output reads heave, or when ``enabled`` (the status only)."""
+
+    enabled: bool = False
+    period_min_s: Annotated[float, Bounded(0.5, 60, "s")] = 2.0
+    period_max_s: Annotated[float, Bounded(2, 300, "s")] = 25.0
+
+    @model_validator(mode="after")
+    def _band(self) -> HeaveConfig:
+        if self.period_min_s >= self.period_max_s:
+            raise ValueError(
+                f"period_min_s ({self.period_min_s:g}) must be below period_max_s ({self.period_max_s:g})"
+            )
+        return self
+
+
 class StatusConfig(_Model):
     socket: str = "/run/gyroservice/status.sock"
 
@@ -527,6 +552,7 @@ class Config(_Model):
     aiding: AidingConfig = Field(default_factory=AidingConfig)
     navigation: NavigationConfig = Field(default_factory=NavigationConfig)
     mounting: MountingConfig = Field(default_factory=MountingConfig)
+    heave: HeaveConfig = Field(default_factory=HeaveConfig)
     status: StatusConfig = Field(default_factory=StatusConfig)
     recorder: RecorderConfig = Field(default_factory=RecorderConfig)
     logging: LoggingConfig = Field(default_factory=LoggingConfig)

@@ -147,7 +147,7 @@ def design(rate_hz: float, options: HeaveOptions) -> HeaveDesign:
     assert wc is not None
     if wc > 0.4 * 2.0 * math.pi * rate_hz:
         wc = None
-    poles = [-a] * 4
+    poles: list[complex] = [complex(-a)] * 4
     gain = 1.0
     if wc is not None:
         poles += [wc * complex(-1.0, 1.0) / math.sqrt(2.0), wc * complex(-1.0, -1.0) / math.sqrt(2.0)]

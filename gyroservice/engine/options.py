@@ -17,6 +17,7 @@ from typing import Any
 
 from ..earth import Site
 from ..nav import NavigatorOptions
+from .heave import HeaveOptions
 from .mounting import Mounting
 
 
@@ -52,6 +53,8 @@ class EngineOptions:
     lost_after_s: float = 10.0
     #: the IMU's mounting on the vessel ([mounting]): offsets and lever arm
     mounting: Mounting = field(default_factory=Mounting)
+    #: the heave filter's band ([heave]); None: off (no output reads heave)
+    heave: HeaveOptions | None = None
 
     @classmethod
     def from_config(cls, cfg: Any) -> EngineOptions:
@@ -75,4 +78,21 @@ class EngineOptions:
             aiding_expected=bool(cfg.aiding.enabled),
             lost_after_s=float(cfg.aiding.lost_after_s),
             mounting=Mounting.from_deg(mo.roll_deg, mo.pitch_deg, mo.heading_deg, mo.lever_arm_m),
+            heave=heave_options(cfg),
         )
+
+
+def heave_options(cfg: Any) -> HeaveOptions | None:
+    """The ``[heave]`` band when an output reads heave (``[output.tss1]`` enabled,
+    ``[output.nmea2000] heave``, PASHR among the 0183 sentences) or ``[heave] enabled``;
+    None otherwise (the filter costs nothing when nobody reads it)."""
+    hv = cfg.heave
+    out = cfg.output
+    tss1 = out.plugins.get("tss1")
+    wanted = (
+        bool(hv.enabled)
+        or bool(getattr(tss1, "enabled", False))
+        or bool(out.nmea2000.enabled and out.nmea2000.heave)
+        or bool(out.nmea0183.enabled and "PASHR" in out.nmea0183.sentences)
+    )
+    return HeaveOptions(hv.period_min_s, hv.period_max_s) if wanted else None

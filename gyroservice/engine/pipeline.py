@@ -35,6 +35,7 @@ from ..snapshot import Snapshot
 from ..state import BaseMotion, DaemonState
 from ..stationarity import MotionEvent, StationarityMonitor, swaying_refusal
 from .follow import AttitudeFollower, angles
+from .heave import HeaveFilter, MotionBlock
 from .mounting import Mounting
 from .navigation import NavigationMode, NavigationOptions
 from .options import EngineOptions
@@ -117,6 +118,12 @@ class Pipeline:
             self.mounting.C_bv.T.tolist() if self.mounting.configured else None
         )
         self._w_nv_v_rad_s: list[float] | None = None  # the vessel's last mean rate relative to NED
+        # heave, surge and sway at the reference point (gyroservice.engine.heave): the motion
+        # of every sample of the last block, while there is an attitude to turn it with
+        self.heave: HeaveFilter | None = (
+            None if o.heave is None else HeaveFilter(self.rate_hz, o.heave, self.mounting, self.site)
+        )
+        self._motion_block: MotionBlock | None = None
         # process_stepped: (samples_in at which it holds, Snapshot) after every judged window
         self._timeline: list[tuple[int, Snapshot]] | None = None
         self.aid_received: dict[str, int] = {}  # aiding records per source (see aid)
@@ -240,6 +247,9 @@ class Pipeline:
         self.solution = None
         self._C_nb = None
         self._fix, self._rate_rad_s = Snapshot(), None
+        if self.heave is not None:
+            self.heave.reset()
+            self._motion_block = None
         if self.nav is not None:  # its counts and its last accepted record outlive it
             self._aid_accepted_t_s = self.last_aid_t_s
             for src, c in self.nav.source_counters().items():
@@ -264,6 +274,8 @@ class Pipeline:
         # found): never a difference of headings, so no restart of the navigator or the
         # follower (a refinement, a re-alignment) shows in it
         C_start = self._C_nb if self.state.publishes_heading else None
+        if self.heave is not None:
+            self._heave_block(block, C_start)
         self._ingest(block)
         if self._follower is not None:
             self._follow(block)
@@ -271,6 +283,16 @@ class Pipeline:
             C_start = self._C_nb
         self._rate_rad_s = None if C_start is None else self._block_rate(block, C_start)
         return n
+
+    def _heave_block(self, block: ImuBlock, C_start: np.ndarray | None) -> None:
+        """The heave filter over ``block`` from the attitude before it; without one (no
+        heading published yet, a restart) or over a flagged sample, it starts again."""
+        assert self.heave is not None
+        if C_start is None or not block.valid.all():
+            self.heave.reset()
+            self._motion_block = None
+            return
+        self._motion_block = self.heave.process(block.accel_mps2, block.gyro_rad_s, C_start)
 
     def _follow(self, block: ImuBlock) -> None:
         """Carry the attitude of the solves (anchors) in ``block`` and before it to the
@@ -357,6 +379,7 @@ class Pipeline:
             self._timeline = None
             self._follow_evals = []
         followed, self._followed = self._followed, {}
+        motion = self._motion_block
 
         starts = [0] + ends[:-1]
         v = block.valid
@@ -413,6 +436,7 @@ class Pipeline:
                     C_after,
                     at.navigating,
                     at.method_used,
+                    None if motion is None else motion.at(e - 1),
                 )
                 on_step(t_end[p], after if self._C_vb is None else self.mounting.vessel_snapshot(after))
         self._rate_rad_s = rate
@@ -499,6 +523,7 @@ class Pipeline:
             self._C_nb,
             self.nav is not None,
             self.method_used,
+            None if self._motion_block is None else self._motion_block.at(-1),
         )
 
     def _ingest(self, block: ImuBlock) -> None:

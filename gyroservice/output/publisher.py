@@ -681,9 +681,14 @@ class Nmea0183Writer:
         stale_after_s: float = STALE_AFTER_S,
         write_timeout_s: float = WRITE_TIMEOUT_S,
         serial_factory: Callable[..., serial.SerialBase] = serial.serial_for_url,
+        sentences: tuple[str, ...] | list[str] = ("THS", "HDT", "ROT"),
+        utc_clock: Callable[[], float] = time.time,
     ) -> None:
         if rate_hz <= 0:
             raise ValueError("rate_hz must be positive")
+        self.sentence_names = tuple(sentences)
+        self._utc_clock = utc_clock
+        self._snapshot: Snapshot | None = None
         serial_line = serial_factory is serial.serial_for_url  # not a network or file port
         if serial_line and rate_hz * nmea0183.cycle_bits(talker, heading_decimals) > baudrate:
             _logger.warning("NMEA 0183: %.1f Hz of THS/HDT/ROT may exceed %d Bd", rate_hz, baudrate)
@@ -737,17 +742,42 @@ class Nmea0183Writer:
         THS mode A (valid), E (estimated) or V with HDT empty (invalid)."""
         self._gate.observe(snapshot.state, integrity)
         self._heading, self._rate = snapshot.heading_rad, snapshot.rate_rad_s
+        self._snapshot = snapshot
 
     def sentences(self, now_s: float) -> str:
-        """The THS+HDT+ROT block that would be written now."""
+        """The block of the configured sentences (THS, HDT, ROT, PASHR) that would be written now."""
         heading_ok = self._gate.heading_ok(now_s)
         data_ok = self._gate.data_ok(now_s)
         heading = self._heading if heading_ok else None
         rate = self._rate if data_ok else None
-        return (
-            nmea0183.ths(heading, self.talker, self.heading_decimals, self._gate.integrity.estimated)
-            + nmea0183.hdt(heading, self.talker, self.heading_decimals)
-            + nmea0183.rot(rate, self.talker)
+        out = []
+        for name in self.sentence_names:
+            if name == "THS":
+                out.append(
+                    nmea0183.ths(heading, self.talker, self.heading_decimals, self._gate.integrity.estimated)
+                )
+            elif name == "HDT":
+                out.append(nmea0183.hdt(heading, self.talker, self.heading_decimals))
+            elif name == "ROT":
+                out.append(nmea0183.rot(rate, self.talker))
+            elif name == "PASHR":
+                out.append(self._pashr(heading, data_ok))
+        return "".join(out)
+
+    def _pashr(self, heading: float | None, data_ok: bool) -> str:
+        """PASHR of the latest snapshot (empty attitude fields when stale; the IMU flag 0
+        then; heave empty until the heave filter runs)."""
+        snap = self._snapshot if data_ok else None
+        motion = None if snap is None else snap.motion
+        return nmea0183.pashr(
+            self._utc_clock(),
+            heading,
+            None if snap is None else snap.roll_rad,
+            None if snap is None else snap.pitch_rad,
+            None if motion is None else motion.heave_m,
+            heading_sigma_rad=None if heading is None or snap is None else snap.sigma_rad,
+            aided=False,  # the aiding flag claims GNSS aiding of the attitude: not claimed
+            imu_ok=snap is not None,
         )
 
     def next_due_s(self) -> float | None:

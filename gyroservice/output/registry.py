@@ -51,6 +51,9 @@ class OutputKind:
     build: Callable[..., Output | None]
     options: type[BaseModel] | None = None
     on_can: bool = False
+    #: ``build_file(cfg, table)``: the output for ``gyroservice replay`` (its file started
+    #: empty); None: ``build``
+    build_file: Callable[..., Output | None] | None = None
 
     def __post_init__(self) -> None:
         if not self.section.isidentifier() or self.section != self.section.lower():
@@ -136,7 +139,7 @@ def file_outputs(cfg: Any) -> dict[str, Output]:
                 raise OutputOptionsError(f"output.{section}.url", f"cannot open {url}")
             built: Output | None = writer
         else:
-            built = kind.build(cfg, table)
+            built = (kind.build_file or kind.build)(cfg, table)
         if built is not None:
             outputs[section] = built
     return outputs
@@ -168,7 +171,14 @@ def nmea0183_writer(table: Any, *, truncate_file: bool = False) -> Nmea0183Write
             client_buffer_bytes=table.client_buffer_bytes,
         )
         kwargs["serial_factory"] = port_factory(options, truncate_file=truncate_file)
-    return Nmea0183Writer(table.url, table.baudrate, rate_hz=table.rate_hz, talker=table.talker, **kwargs)
+    return Nmea0183Writer(
+        table.url,
+        table.baudrate,
+        rate_hz=table.rate_hz,
+        talker=table.talker,
+        sentences=tuple(table.sentences),
+        **kwargs,
+    )
 
 
 def _nmea0183(cfg: Any, table: Any) -> Output | None:
@@ -180,6 +190,7 @@ def _nmea0183(cfg: Any, table: Any) -> Output | None:
 BUILTIN_SECTIONS = ("nmea2000", "nmea0183")
 register_output(OutputKind("nmea2000", _nmea2000, on_can=True))
 register_output(OutputKind("nmea0183", _nmea0183))
+from . import tss1 as _tss1  # noqa: E402, F401  (registers [output.tss1]; it imports this module)
 
 __all__ = [
     "BUILTIN_SECTIONS",

@@ -6,6 +6,9 @@
 * ``$HEHDT,123.4,T*hh`` true heading; invalid → empty field (``$HEHDT,,T*hh``).
 * ``$HEROT,-1.5,A*hh`` rate of turn in deg/min, negative = bow to port; A valid / V not.
 
+* ``$PASHR,hhmmss.sss,HHH.HH,T,+R.RR,+P.PP,+H.HH,r.rrr,p.ppp,h.hhh,D,E*hh`` attitude (the
+  Applanix POS MV / NovAtel form, read by hydrographic software; :func:`pashr`).
+
 Heading is printed with one decimal (0.1 deg ≈ 1.7 mrad, the resolution repeaters and
 autopilots read; ``heading_decimals=2`` is available). A NaN is never printed. Sentences
 end with CRLF; the checksum is the XOR of the bytes between ``$`` and ``*`` as two
@@ -115,3 +118,60 @@ def parse_sentence(line: str) -> list[str]:
     if checksum(body) != given.upper():
         raise ValueError(f"bad checksum in {line!r}")
     return body.split(",")
+
+
+def _signed2(value: float | None) -> str:
+    """``+1.23`` / ``-1.23`` (the sign always printed), '' when missing."""
+    if value is None or not math.isfinite(value):
+        return ""
+    text = f"{value:+.2f}"
+    return "+0.00" if float(text) == 0.0 else text
+
+
+def pashr(
+    utc_s: float,
+    heading_rad: float | None,
+    roll_rad: float | None,
+    pitch_rad: float | None,
+    heave_up_m: float | None,
+    *,
+    roll_sigma_rad: float | None = None,
+    pitch_sigma_rad: float | None = None,
+    heading_sigma_rad: float | None = None,
+    aided: bool = False,
+    imu_ok: bool = True,
+) -> str:
+    """``$PASHR`` (Applanix POS MV "attitude data", NovAtel OEM7 PASHR): UTC time of the
+    data (``utc_s``, s since the epoch), true heading (deg, 0..359.99), ``T``, roll and
+    pitch (deg, Tait-Bryan angles of the vessel FRD in NED: roll positive starboard down,
+    i.e. port up; pitch positive bow up), heave (m, up positive), the 1-sigma of roll,
+    pitch and heading (deg), the aiding flag (0 none, 1 GNSS aiding) and the IMU flag (1
+    satisfactory, 0 out). A missing value is an empty field."""
+    day_s = utc_s % 86400.0
+    hh, rem = divmod(day_s, 3600.0)
+    mm, ss = divmod(rem, 60.0)
+    stamp = f"{int(hh):02d}{int(mm):02d}{ss:06.3f}"
+    if stamp.endswith("60.000"):  # rounding up to the next minute: keep it a valid time
+        stamp = f"{int(hh):02d}{int(mm):02d}59.999"
+
+    def deg(x: float | None) -> float | None:
+        return None if x is None else x * DEG_PER_RAD
+
+    def sig(x: float | None) -> str:
+        return "" if x is None or not math.isfinite(x) else f"{min(9.999, x * DEG_PER_RAD):.3f}"
+
+    fields = [
+        "PASHR",
+        stamp,
+        format_heading_deg(heading_rad, 2),
+        "T",
+        _signed2(deg(roll_rad)),
+        _signed2(deg(pitch_rad)),
+        _signed2(heave_up_m),
+        sig(roll_sigma_rad),
+        sig(pitch_sigma_rad),
+        sig(heading_sigma_rad),
+        "1" if aided else "0",
+        "1" if imu_ok else "0",
+    ]
+    return sentence(",".join(fields))

@@ -1,0 +1,113 @@
+"""``[output.tss1]``: heave, roll and pitch as TSS1 records (gyroservice.wire.tss1) at
+``rate_hz`` (default 10, up to 100) on a serial port, ``udp://HOST:PORT``,
+``tcp://[HOST]:PORT`` (a server) or ``file:PATH``: the NMEA 0183 output's ports
+(gyroservice.output.nmea0183_net), the same writer with another record.
+
+The record goes out while the snapshot has roll and pitch and is fresh; its status flag
+is ``U`` (settled) when the integrity verdict is valid and the heave filter has settled,
+``u`` otherwise (the heave is sent as 0 until the filter has an attitude).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from ..integrity import Integrity, Verdict
+from ..snapshot import Snapshot
+from ..wire import tss1 as wire
+from .nmea0183_net import NetOptions, parse_url, port_factory
+from .publisher import Nmea0183Writer, _Periodic
+from .registry import OutputKind, register_output
+
+BITS_PER_RECORD = 10 * wire.LENGTH  # 8N1
+
+
+class Tss1Options(BaseModel):
+    """``[output.tss1]``."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    enabled: bool = False
+    url: str | None = None
+    baudrate: int = 9600
+    rate_hz: float = Field(10.0, ge=1.0, le=100.0)
+
+    @field_validator("url")
+    @classmethod
+    def _url(cls, v: str | None) -> str | None:
+        if v is not None:
+            parse_url(v)  # ValueError: a malformed udp/tcp/file URL
+        return v
+
+    @model_validator(mode="after")
+    def _fits(self) -> Tss1Options:
+        if self.enabled and not self.url:
+            raise ValueError("url: required when enabled = true")
+        if (
+            self.url is not None
+            and parse_url(self.url) is None
+            and self.rate_hz * BITS_PER_RECORD > self.baudrate
+        ):
+            raise ValueError(
+                f"rate_hz: {self.rate_hz:g} Hz of TSS1 needs {self.rate_hz * BITS_PER_RECORD:.0f} bit/s, "
+                f"more than baudrate = {self.baudrate}; "
+                f"use rate_hz <= {int(self.baudrate // BITS_PER_RECORD)} or a faster line"
+            )
+        return self
+
+
+class Tss1Writer(Nmea0183Writer):
+    """TSS1 records at ``rate_hz`` to a port of the NMEA 0183 output's kinds."""
+
+    def __init__(self, url: str, baudrate: int = 9600, *, rate_hz: float = 10.0, **kwargs: Any) -> None:
+        super().__init__(url, baudrate, rate_hz=1.0, **kwargs)  # the THS line check does not apply
+        self._period = _Periodic(1.0 / rate_hz)
+        self.label = f"TSS1 port {url}"
+        self._snapshot: Snapshot | None = None
+
+    def update(self, snapshot: Snapshot, integrity: Integrity) -> None:
+        """The latest roll, pitch and motion of ``snapshot`` with its verdict."""
+        self._gate.observe(snapshot.state, integrity)
+        self._snapshot = snapshot
+
+    def sentences(self, now_s: float) -> str:
+        """The record due now ('' without a fresh roll and pitch)."""
+        snap = self._snapshot
+        if snap is None or snap.roll_rad is None or snap.pitch_rad is None or not self._gate.data_ok(now_s):
+            return ""
+        m = snap.motion
+        settled = m is not None and m.settled and self._gate.integrity.verdict is Verdict.VALID
+        if m is None:
+            return wire.tss1(0.0, snap.roll_rad, snap.pitch_rad, settled=False)
+        return wire.tss1(
+            m.heave_m,
+            snap.roll_rad,
+            snap.pitch_rad,
+            accel_up_mps2=m.accel_up_mps2,
+            accel_horizontal_mps2=m.accel_horizontal_mps2,
+            settled=settled,
+        )
+
+
+def tss1_writer(table: Tss1Options, *, truncate_file: bool = False) -> Tss1Writer:
+    """The writer of a ``[output.tss1]`` table (``truncate_file``: a ``file:`` starts empty)."""
+    assert table.url is not None
+    kwargs: dict[str, Any] = {}
+    if parse_url(table.url) is not None:
+        kwargs["serial_factory"] = port_factory(NetOptions(), truncate_file=truncate_file)
+    return Tss1Writer(table.url, table.baudrate, rate_hz=table.rate_hz, **kwargs)
+
+
+def _build(cfg: Any, table: Tss1Options) -> Tss1Writer | None:
+    return tss1_writer(table) if table.enabled else None
+
+
+def _build_file(cfg: Any, table: Tss1Options) -> Tss1Writer | None:
+    return tss1_writer(table, truncate_file=True) if table.enabled else None
+
+
+KIND = register_output(OutputKind("tss1", build=_build, options=Tss1Options, build_file=_build_file))
+
+__all__ = ["KIND", "Tss1Options", "Tss1Writer", "tss1_writer"]
