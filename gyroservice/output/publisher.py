@@ -169,6 +169,7 @@ def publisher_from_config(
         product=product_from_config(cfg),
         receive_pgns=receive,
         canbus=canbus,
+        heave=n.heave,
     )
 
 
@@ -298,6 +299,7 @@ class Nmea2000Publisher:
         product: ProductInfo | None = None,
         receive_pgns: Iterable[int] = (),
         canbus: CanHub | None = None,
+        heave: bool = False,
     ) -> None:
         if interface is None and log is None:
             raise ValueError("a publisher without a bus (interface=None) needs a log path")
@@ -307,6 +309,9 @@ class Nmea2000Publisher:
         self.bitrate = bitrate
         self.name = name or IsoName(unique_number=default_unique_number())
         self.priorities = _priority_table(priorities, status_pgn)
+        self.priorities.setdefault(n2k.PGN_HEAVE, n2k.PRIORITY_HEAVE)
+        #: 127252 Heave with every 127250 (the snapshot's motion; not available without one)
+        self.heave = bool(heave)
         self.status_pgn = status_pgn
         self.send_timeout_s = send_timeout_s
         self._wall_clock = wall_clock
@@ -340,6 +345,7 @@ class Nmea2000Publisher:
                 n2k.PGN_VESSEL_HEADING,
                 n2k.PGN_RATE_OF_TURN,
                 n2k.PGN_ATTITUDE,
+                *([n2k.PGN_HEAVE] if heave else []),
                 status_pgn,
             ],
             receive_pgns=[n2k.PGN_ISO_REQUEST, n2k.PGN_ISO_ADDRESS_CLAIM, *receive_pgns],
@@ -549,6 +555,7 @@ class Nmea2000Publisher:
         periodic = {
             n2k.PGN_VESSEL_HEADING: "fix",
             n2k.PGN_RATE_OF_TURN: "fix",
+            **({n2k.PGN_HEAVE: "fix"} if self.heave else {}),
             n2k.PGN_ATTITUDE: "attitude",
             self.status_pgn: "status",
             n2k.PGN_HEARTBEAT: "heartbeat",
@@ -582,6 +589,13 @@ class Nmea2000Publisher:
                     self._sid, fix.rate_rad_s if data_ok else None, sa, priority=pri[n2k.PGN_RATE_OF_TURN]
                 )
             )
+            if self.heave:
+                motion = fix.motion if data_ok else None
+                frames.append(
+                    n2k.encode_heave(
+                        self._sid, None if motion is None else motion.heave_m, sa, priority=pri[n2k.PGN_HEAVE]
+                    )
+                )
         if self._sched["attitude"].due(now_s):
             frames.append(
                 n2k.encode_attitude(

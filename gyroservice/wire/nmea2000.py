@@ -32,6 +32,7 @@ PGN_HEARTBEAT = 126993
 PGN_VESSEL_HEADING = 127250
 PGN_RATE_OF_TURN = 127251
 PGN_ATTITUDE = 127257
+PGN_HEAVE = 127252
 #: Our proprietary single-frame PDU2 status PGN (see docs/guide/nmea2000.md). Any value in
 #: 65280..65535 is legal because proprietary PGNs are qualified by the manufacturer code.
 PGN_GYRO_STATUS = 65420
@@ -43,6 +44,7 @@ PROPRIETARY_PDU2_LAST_PGN = 65535
 PRIORITY_VESSEL_HEADING = 2
 PRIORITY_RATE_OF_TURN = 2
 PRIORITY_ATTITUDE = 3
+PRIORITY_HEAVE = 3
 PRIORITY_ISO = 6
 PRIORITY_HEARTBEAT = 7
 PRIORITY_GYRO_STATUS = 6
@@ -236,6 +238,21 @@ def _check_sid(sid: int) -> int:
 def next_sid(sid: int) -> int:
     """Next sequence id, cycling 0..252."""
     return 0 if sid >= SID_MAX else sid + 1
+
+
+# --- 127252 ------------------------------------------------------------------------------
+_HEAVE = struct.Struct("<Bh5s")  # SID, heave, delay (uint16) + delay source (4 bits) + reserved
+
+
+def encode_heave(
+    sid: int, heave_up_m: float | None, source: int, *, priority: int = PRIORITY_HEAVE
+) -> CanFrame:
+    """PGN 127252 Heave: int16 of 0.01 m, up positive (gyroservice.engine.heave; TSS1's
+    sign: the field's sign is not in canboat's description); None or non-finite sends
+    0x7FFF (not available). The delay and its source are sent as not available (the
+    heave is of the sample it is published with)."""
+    raw = _scale(heave_up_m, 0.01, -0x7FFE, 0x7FFD, INT16_NA)
+    return CanFrame(can_id(priority, PGN_HEAVE, source), _HEAVE.pack(_check_sid(sid), raw, b"\xff" * 5))
 
 
 # --- 127250 / 127251 / 127257 -----------------------------------------------------------
