@@ -10,7 +10,6 @@ import math
 
 import numpy as np
 import pytest
-from scipy.spatial.transform import Rotation
 
 from gyroservice.earth import Site
 from gyroservice.engine.heave import (
@@ -23,68 +22,7 @@ from gyroservice.engine.heave import (
     settle_time_s,
 )
 from gyroservice.engine.mounting import Mounting
-from tests.helpers.imu_errors import FOG_ARW_RAD_SQRT_S, FOG_VRW_MPS_SQRT_S, UG, low_passed, white
-
-RATE = 50.0
-LAT_DEG, LON_DEG = 45.0, 10.0
-HEADING_DEG = 30.0
-ARM_V_M = (3.0, 4.0, 0.0)  # 5 m from the IMU to the reference point, vessel FRD
-EARTH_RADIUS_M = 6378137.0
-
-
-def swell(
-    rng: np.random.Generator, t: np.ndarray, rms_m: float, periods_s: tuple[float, float]
-) -> np.ndarray:
-    """A random swell: 40 sinusoids, periods uniform in ``periods_s``, Rayleigh amplitudes
-    scaled to ``rms_m``, random phases."""
-    per = rng.uniform(*periods_s, 40)
-    amp = rng.rayleigh(1.0, 40)
-    amp *= rms_m / math.sqrt(0.5 * float(np.sum(amp**2)))
-    ph = rng.uniform(0.0, 2.0 * np.pi, 40)
-    return (amp[:, None] * np.sin(2 * np.pi * t[None, :] / per[:, None] + ph[:, None])).sum(axis=0)
-
-
-def hull(duration_s: float, heave_up_m, surge_m=None, sway_m=None, seed: int = 1):
-    """python-ins IMU data (rate rad/s, specific force m/s^2, FRD; FOG noise, a low-passed
-    part and a bias ramp) of a rolling, pitching hull whose reference point heaves (up),
-    surges and sways as given (functions of t); returns (t, truth dict, gyro, accel, C_nb)."""
-    from pyins import sim  # type: ignore[import-untyped]
-
-    rng = np.random.default_rng(seed)
-    n = int(round(duration_s * RATE))
-    t = np.arange(n + 1) / RATE
-    roll = 4.0 * np.sin(2 * np.pi * t / 9.0 + 0.2)
-    pitch = 1.5 * np.sin(2 * np.pi * t / 6.5 + 1.0)
-    heading = np.full_like(t, HEADING_DEG)
-    C = Rotation.from_euler("ZYX", np.column_stack([heading, pitch, roll]), degrees=True).as_matrix()
-    h = heave_up_m(t)
-    su = np.zeros_like(t) if surge_m is None else surge_m(t)
-    sw = np.zeros_like(t) if sway_m is None else sway_m(t)
-    psi = math.radians(HEADING_DEG)
-    ref_n = np.column_stack(
-        [su * math.cos(psi) - sw * math.sin(psi), su * math.sin(psi) + sw * math.cos(psi), -h]
-    )
-    imu_n = ref_n - C @ np.asarray(ARM_V_M)  # the IMU is on the vessel's axes: r_b = r_v
-    lla = np.column_stack(
-        [
-            LAT_DEG + np.degrees(imu_n[:, 0] / EARTH_RADIUS_M),
-            LON_DEG + np.degrees(imu_n[:, 1] / (EARTH_RADIUS_M * math.cos(math.radians(LAT_DEG)))),
-            -imu_n[:, 2],
-        ]
-    )
-    _, imu = sim.generate_imu(t, lla, np.column_stack([roll, pitch, heading]), sensor_type="increment")
-    g = imu[["gyro_x", "gyro_y", "gyro_z"]].to_numpy()[1:] * RATE
-    a = imu[["accel_x", "accel_y", "accel_z"]].to_numpy()[1:] * RATE
-    g = g + white(rng, n, FOG_ARW_RAD_SQRT_S, RATE)
-    a = (
-        a
-        + white(rng, n, FOG_VRW_MPS_SQRT_S, RATE)
-        + low_passed(rng, n, FOG_VRW_MPS_SQRT_S, RATE, 2.0)
-        + np.array([2e-4, -1e-4, 3e-4])  # bias, and a drift of 20 ug an hour
-        + np.outer(t[1:] / 3600.0, [0.0, 20 * UG, 20 * UG])
-    )
-    truth = {"heave_m": h[1:], "surge_m": su[1:], "sway_m": sw[1:], "rate_mps": np.gradient(h, 1 / RATE)[1:]}
-    return t[1:], truth, g, a, C
+from tests.helpers.heave_truth import ARM_V_M, LAT_DEG, LON_DEG, RATE, hull, swell
 
 
 def run(g, a, C, arm=ARM_V_M, block=37, options=None):

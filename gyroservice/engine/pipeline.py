@@ -124,6 +124,7 @@ class Pipeline:
             None if o.heave is None else HeaveFilter(self.rate_hz, o.heave, self.mounting, self.site)
         )
         self._motion_block: MotionBlock | None = None
+        self._motion_first = 0  # the block's sample the motion block starts at
         # process_stepped: (samples_in at which it holds, Snapshot) after every judged window
         self._timeline: list[tuple[int, Snapshot]] | None = None
         self.aid_received: dict[str, int] = {}  # aiding records per source (see aid)
@@ -274,9 +275,11 @@ class Pipeline:
         # found): never a difference of headings, so no restart of the navigator or the
         # follower (a refinement, a re-alignment) shows in it
         C_start = self._C_nb if self.state.publishes_heading else None
-        if self.heave is not None:
+        if self.heave is not None and C_start is not None:
             self._heave_block(block, C_start)
         self._ingest(block)
+        if self.heave is not None and C_start is None:
+            self._heave_from_anchor(block)
         if self._follower is not None:
             self._follow(block)
         if C_start is None and self.state.publishes_heading:
@@ -284,15 +287,38 @@ class Pipeline:
         self._rate_rad_s = None if C_start is None else self._block_rate(block, C_start)
         return n
 
-    def _heave_block(self, block: ImuBlock, C_start: np.ndarray | None) -> None:
-        """The heave filter over ``block`` from the attitude before it; without one (no
-        heading published yet, a restart) or over a flagged sample, it starts again."""
+    def _heave_block(self, block: ImuBlock, C_start: np.ndarray, first: int = 0) -> None:
+        """The heave filter over ``block`` from its sample ``first`` on, with the attitude
+        before that sample; over a flagged sample it starts again (from the next block)."""
         assert self.heave is not None
-        if C_start is None or not block.valid.all():
+        piece = block if first == 0 else block.select(slice(first, None))
+        self._motion_first = first
+        if not piece.valid.all():
             self.heave.reset()
             self._motion_block = None
             return
-        self._motion_block = self.heave.process(block.accel_mps2, block.gyro_rad_s, C_start)
+        self._motion_block = self.heave.process(piece.accel_mps2, piece.gyro_rad_s, C_start)
+
+    def _heave_from_anchor(self, block: ImuBlock) -> None:
+        """No attitude before ``block``: the heave filter starts at the first solve in it
+        that the block ends with a published heading on (its anchor: the sample count and
+        the attitude there), so that it starts at the same sample however the samples are
+        split into blocks (a replay's large ones, the daemon's small reads); otherwise it
+        waits (reset)."""
+        assert self.heave is not None
+        self.heave.reset()
+        self._motion_block = None
+        if not self.state.publishes_heading:
+            return
+        start = self.samples_in - len(block)
+        found = None
+        for count, C_nb in self._anchors:
+            if C_nb is None:
+                found = None
+            elif found is None:
+                found = (count, C_nb)
+        if found is not None and found[0] - start < len(block):
+            self._heave_block(block, found[1], max(0, found[0] - start))
 
     def _follow(self, block: ImuBlock) -> None:
         """Carry the attitude of the solves (anchors) in ``block`` and before it to the
@@ -379,7 +405,7 @@ class Pipeline:
             self._timeline = None
             self._follow_evals = []
         followed, self._followed = self._followed, {}
-        motion = self._motion_block
+        motion, first = self._motion_block, self._motion_first
 
         starts = [0] + ends[:-1]
         v = block.valid
@@ -436,7 +462,7 @@ class Pipeline:
                     C_after,
                     at.navigating,
                     at.method_used,
-                    None if motion is None else motion.at(e - 1),
+                    None if motion is None or e - 1 < first else motion.at(e - 1 - first),
                 )
                 on_step(t_end[p], after if self._C_vb is None else self.mounting.vessel_snapshot(after))
         self._rate_rad_s = rate
