@@ -34,6 +34,7 @@ PHYSICS_MODULES = frozenset(
     {
         "test_sway.py",
         "test_heave.py",
+        "test_heave_pipeline.py",
         "test_nav_under_way.py",
         "test_faults.py",
         "test_nav_filter.py",
