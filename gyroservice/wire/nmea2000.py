@@ -251,7 +251,7 @@ def encode_heave(
     sign: the field's sign is not in canboat's description); None or non-finite sends
     0x7FFF (not available). The delay and its source are sent as not available (the
     heave is of the sample it is published with)."""
-    raw = _scale(heave_up_m, 0.01, -0x7FFE, 0x7FFD, INT16_NA)
+    raw = _scale(heave_up_m, 0.01, INT16_MIN_VALID, INT16_MAX_VALID, INT16_NA)
     return CanFrame(can_id(priority, PGN_HEAVE, source), _HEAVE.pack(_check_sid(sid), raw, b"\xff" * 5))
 
 
