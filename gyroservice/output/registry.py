@@ -9,7 +9,8 @@ The config then accepts ``[output.nmea0183_aux]`` (validated by ``AuxOptions``: 
 key is refused like any other), and the daemon builds it, feeds it every solution with the
 one integrity verdict and polls, reopens and closes it with the others. The built-in
 outputs (``nmea2000``, ``nmea0183``) are registered here; their tables are part of the
-config model. A second registration under a taken name is refused (ValueError), so a
+config model. ``tss1`` (gyroservice.output.tss1) is registered here too, as a plug-in
+would be (its table validated by its own model). A second registration under a taken name is refused (ValueError), so a
 plug-in cannot shadow a built-in.
 """
 
@@ -20,6 +21,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from ..errors import GyroserviceError
+from . import tss1 as _tss1
 from .base import Output
 from .nmea0183_net import NetOptions, parse_url, port_factory
 from .publisher import Nmea0183Writer, publisher_from_config
@@ -190,7 +192,7 @@ def _nmea0183(cfg: Any, table: Any) -> Output | None:
 BUILTIN_SECTIONS = ("nmea2000", "nmea0183")
 register_output(OutputKind("nmea2000", _nmea2000, on_can=True))
 register_output(OutputKind("nmea0183", _nmea0183))
-from . import tss1 as _tss1  # noqa: E402, F401  (registers [output.tss1]; it imports this module)
+register_output(OutputKind("tss1", _tss1.build, options=_tss1.Tss1Options, build_file=_tss1.build_file))
 
 __all__ = [
     "BUILTIN_SECTIONS",

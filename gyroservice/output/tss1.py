@@ -19,7 +19,6 @@ from ..snapshot import Snapshot
 from ..wire import tss1 as wire
 from .nmea0183_net import NetOptions, parse_url, port_factory
 from .publisher import Nmea0183Writer, _Periodic
-from .registry import OutputKind, register_output
 
 BITS_PER_RECORD = 10 * wire.LENGTH  # 8N1
 
@@ -100,14 +99,14 @@ def tss1_writer(table: Tss1Options, *, truncate_file: bool = False) -> Tss1Write
     return Tss1Writer(table.url, table.baudrate, rate_hz=table.rate_hz, **kwargs)
 
 
-def _build(cfg: Any, table: Tss1Options) -> Tss1Writer | None:
+def build(cfg: Any, table: Tss1Options) -> Tss1Writer | None:
+    """The output of an enabled table (gyroservice.output.registry registers it)."""
     return tss1_writer(table) if table.enabled else None
 
 
-def _build_file(cfg: Any, table: Tss1Options) -> Tss1Writer | None:
+def build_file(cfg: Any, table: Tss1Options) -> Tss1Writer | None:
+    """``build`` for ``gyroservice replay``: a ``file:`` starts empty."""
     return tss1_writer(table, truncate_file=True) if table.enabled else None
 
 
-KIND = register_output(OutputKind("tss1", build=_build, options=Tss1Options, build_file=_build_file))
-
-__all__ = ["KIND", "Tss1Options", "Tss1Writer", "tss1_writer"]
+__all__ = ["Tss1Options", "Tss1Writer", "build", "build_file", "tss1_writer"]
