@@ -12,10 +12,11 @@ Conventions (what every output of the motion reads):
 
 The filter. The specific force ``f_b`` is turned into NED with the attitude of each sample
 (the engine's C_b^n at the block's start carried with the gyro), gravity and the
-Coriolis / transport terms of a known velocity are removed: ``a_n = C_b^n f_b + g_n - (2
-w_ie + w_en) x v``. The vertical and the level forward/starboard components are
-double-integrated through the displacement filter ``G(s) = H(s) / s^2`` with the
-high-pass
+Coriolis term of a known velocity are removed: ``a_n = C_b^n f_b + g_n - 2 w_ie x v``,
+and integrated into a velocity (exactly: a sample is the mean over its interval). That
+velocity, turned into the level forward / starboard / up axes of the vessel's heading, is
+integrated once more through the displacement filter ``G(s) = H(s) / s`` (and its rate
+through ``H``) with the high-pass
 
     H(s) = s^3 (s + 4a) / (s + a)^4,
 
@@ -32,11 +33,10 @@ Both are made continuous, then by the bilinear transform (scipy), run as second-
 sections with state kept between blocks (``sosfilt`` with ``zi``), so any split of the
 samples into blocks gives the same numbers.
 
-The lever arm. The reference point sits at ``C_v^n r_v`` from the IMU (rigid hull). Its
-displacement is the IMU's plus that offset; the offset goes through ``H`` (the same
-band-pass a displacement sees through the acceleration chain), its rate ``C_b^n (w_b x
-r_b)`` likewise for the heave rate: no angular acceleration (a differentiated gyro) is
-needed, and the mean offset of a hull with a list is removed as the mean heave is.
+The lever arm. The reference point sits at ``C_v^n r_v`` from the IMU (rigid hull) and
+moves at ``v_imu + C_b^n (w_b x r_b)``: the lever arm's velocity is added to the IMU's
+before the filter, so no angular acceleration (a differentiated gyro) is needed, and the
+mean offset of a hull with a list is removed as the mean heave is.
 
 Settling: the filter starts at rest (zero state, gravity removed by the model): what is
 not at rest at the start, the hull's vertical speed ``v0`` and the bias ``b``, leaves a
@@ -54,7 +54,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal
-from scipy.spatial.transform import Rotation
 
 from ..earth import Site
 from ..snapshot import Motion
@@ -68,6 +67,8 @@ SETTLE_RESIDUE = 1e-4
 #: the attitude is carried with the gyro in segments of this many samples (one rotation
 #: vector each: at a hull's rates the non-commuting part is far below 1e-6 rad)
 SEGMENT_SAMPLES = 10
+#: blocks up to this many samples are filtered by their precomputed linear map (_Sections)
+SMALL_BLOCK = 128
 
 
 @dataclass(frozen=True)
@@ -133,15 +134,14 @@ class HeaveDesign:
     a_rad_s: float
     #: None: no low-pass (its corner would be above 0.4 of the sample rate)
     low_pass_rad_s: float | None
-    #: acceleration -> displacement, acceleration -> velocity, displacement -> displacement
+    #: velocity -> displacement (``H L / s``), velocity -> velocity (``H L``)
     sos_disp: np.ndarray
     sos_rate: np.ndarray
-    sos_hp: np.ndarray
     settle_s: float
 
 
 def design(rate_hz: float, options: HeaveOptions) -> HeaveDesign:
-    """The sections of ``G = H L / s^2``, ``s G`` and ``H L`` at ``rate_hz``."""
+    """The sections of ``G = H L / s`` and ``H L`` at ``rate_hz``."""
     a = high_pass_corner_rad_s(options.period_max_s)
     wc: float | None = low_pass_corner_rad_s(options.period_min_s)
     assert wc is not None
@@ -158,7 +158,7 @@ def design(rate_hz: float, options: HeaveOptions) -> HeaveDesign:
         z, p, k = signal.bilinear_zpk(np.array(zeros), np.array(poles), gain, rate_hz)
         return np.asarray(signal.zpk2sos(z, p, k))
 
-    return HeaveDesign(a, wc, sos(1), sos(2), sos(3), settle_time_s(a))
+    return HeaveDesign(a, wc, sos(2), sos(3), settle_time_s(a))
 
 
 @dataclass(frozen=True)
@@ -198,10 +198,13 @@ class HeaveFilter:
         self.options = options
         self.mounting = mounting
         self.design = design(self.rate_hz, options)
+        self._disp = _Sections(self.design.sos_disp)
+        self._rate = _Sections(self.design.sos_rate)
         self._settle_n = int(math.ceil(self.design.settle_s * self.rate_hz))
         self._g_down_mps2 = site.gravity_mps2
         self._w_ie_n = np.asarray(site.earth_rate_ned_rad_s, dtype=float)
-        self._r_b_m = mounting.C_vb @ np.asarray(mounting.lever_arm_v_m, dtype=float)
+        self._r_b_m = (mounting.C_vb @ np.asarray(mounting.lever_arm_v_m, dtype=float)).tolist()
+        self._C_vb_col0 = mounting.C_vb[:, 0].copy()  # C_v^n's first column is C_b^n times it
         self._has_arm = bool(np.any(self._r_b_m))
         self.reset()
 
@@ -219,34 +222,29 @@ class HeaveFilter:
         """Forget the state (a gap in the attitude or the data): settling starts again."""
         self._n = 0
         self._zi: dict[str, np.ndarray] = {}
+        self._v_n = np.zeros(3)  # the integrated velocity, NED m/s (from rest at the start)
 
-    def _run(self, name: str, sos: np.ndarray, x: np.ndarray) -> np.ndarray:
-        zi = self._zi.get(name)
-        if zi is None:  # at rest before the start (module docstring: settling)
-            zi = np.zeros((len(sos), 2, x.shape[1]))
-        y, self._zi[name] = signal.sosfilt(sos, x, axis=0, zi=zi)
-        return np.asarray(y)
+    def _run(self, name: str, sections: _Sections, x: np.ndarray) -> np.ndarray:
+        z = self._zi.get(name)
+        if z is None:  # at rest before the start (module docstring: settling)
+            z = np.zeros((2 * len(sections.sos), x.shape[1]))
+        y, self._zi[name] = sections.run(x, z)
+        return y
 
-    def attitudes(self, C_nb_start: np.ndarray, gyro_rad_s: np.ndarray) -> Rotation:
-        """C_b^n after each sample of the block (a Rotation of n), from ``C_nb_start`` (the
+    def attitudes(self, C_nb_start: np.ndarray, gyro_rad_s: np.ndarray) -> np.ndarray:
+        """C_b^n after each sample of the block, ``(n, 3, 3)``, from ``C_nb_start`` (the
         attitude before the block's first sample) and the gyro (rad/s, body FRD, inertial:
-        the local NED frame's turn with the Earth is taken out)."""
+        the Earth's rate is taken out in body axes, segment by segment)."""
         n = len(gyro_rad_s)
-        dth = np.asarray(gyro_rad_s, dtype=float) / self.rate_hz
-        seg = np.arange(n) // SEGMENT_SAMPLES
-        alpha = np.cumsum(dth, axis=0)
-        starts = np.arange(0, n, SEGMENT_SAMPLES)
-        before = np.concatenate([np.zeros((1, 3)), alpha[starts[1:] - 1]])  # the sum before each segment
-        local = alpha - before[seg]
-        ends = np.minimum(starts + SEGMENT_SAMPLES, n) - 1
-        seg_rot = Rotation.from_rotvec(local[ends])
-        start_rots = [Rotation.from_matrix(np.asarray(C_nb_start, dtype=float))]
-        for k in range(len(starts) - 1):
-            start_rots.append(start_rots[-1] * seg_rot[k])
-        first = Rotation.concatenate(start_rots)
-        # NED turns with the Earth under the gyro's inertial rate: C_n(0)^n(t) = exp(-[w_ie x] t)
-        earth = Rotation.from_rotvec(-np.outer(np.arange(1, n + 1) / self.rate_hz, self._w_ie_n))
-        return earth * (first[seg] * Rotation.from_rotvec(local))
+        dth = np.asarray(gyro_rad_s, dtype=float) * (1.0 / self.rate_hz)
+        out = np.empty((n, 3, 3))
+        C0 = np.asarray(C_nb_start, dtype=float)
+        earth = self._w_ie_n * (1.0 / self.rate_hz)
+        for k in range(0, n, SEGMENT_SAMPLES):
+            phi = np.cumsum(dth[k : k + SEGMENT_SAMPLES] - C0.T @ earth, axis=0)
+            out[k : k + SEGMENT_SAMPLES] = C0 @ _rodrigues(phi)
+            C0 = out[min(k + SEGMENT_SAMPLES, n) - 1]
+        return out
 
     def process(
         self,
@@ -258,44 +256,92 @@ class HeaveFilter:
         """The motion of each sample of a block: specific force (m/s^2) and rate (rad/s),
         both ``(n, 3)`` in IMU FRD; ``C_nb_start`` C_b^n before the first sample;
         ``v_ned_mps`` the IMU's velocity over the block (NED m/s, None: at rest), for the
-        Coriolis and transport terms."""
+        Coriolis term."""
         f = np.asarray(accel_b_mps2, dtype=float)
         w = np.asarray(gyro_b_rad_s, dtype=float)
         n = len(f)
-        rot = self.attitudes(C_nb_start, w)
-        C = rot.as_matrix()  # (n, 3, 3) C_b^n
+        C = self.attitudes(C_nb_start, w)  # (n, 3, 3) C_b^n
         a_n = np.einsum("nij,nj->ni", C, f)
         a_n[:, 2] += self._g_down_mps2
         if v_ned_mps is not None:
-            v = np.asarray(v_ned_mps, dtype=float)
-            a_n -= np.cross(2.0 * self._w_ie_n, v)  # transport rate: ~1e-6 rad/s, left out
-        # the vessel's heading (C_v^n = C_b^n C_v^b), for the level forward / starboard axes
-        C_vn = C @ self.mounting.C_vb
-        psi = np.arctan2(C_vn[:, 1, 0], C_vn[:, 0, 0])
-        c, s = np.cos(psi), np.sin(psi)
-        acc = np.column_stack([c * a_n[:, 0] + s * a_n[:, 1], -s * a_n[:, 0] + c * a_n[:, 1], -a_n[:, 2]])
-        d = self.design
-        disp = self._run("disp", d.sos_disp, acc)
-        rate_up = self._run("rate", d.sos_rate, acc[:, 2:3])[:, 0]
-        if self._has_arm:
-            off_n = C @ self._r_b_m  # (n, 3) NED
-            off = np.column_stack(
-                [c * off_n[:, 0] + s * off_n[:, 1], -s * off_n[:, 0] + c * off_n[:, 1], -off_n[:, 2]]
+            a_n -= np.cross(2.0 * self._w_ie_n, np.asarray(v_ned_mps, dtype=float))
+        v_n = np.cumsum(a_n, axis=0) * (1.0 / self.rate_hz) + self._v_n
+        self._v_n = v_n[-1].copy()
+        if self._has_arm:  # the reference point's velocity: + C_b^n (w x r_b)
+            rx, ry, rz = self._r_b_m
+            wxr = np.column_stack(
+                [w[:, 1] * rz - w[:, 2] * ry, w[:, 2] * rx - w[:, 0] * rz, w[:, 0] * ry - w[:, 1] * rx]
             )
-            disp = disp + self._run("arm", d.sos_hp, off)
-            off_rate_up = -np.einsum("nj,nj->n", C[:, 2, :], np.cross(w, self._r_b_m))
-            rate_up = rate_up + self._run("arm_rate", d.sos_hp, off_rate_up[:, None])[:, 0]
+            v_n = v_n + np.einsum("nij,nj->ni", C, wxr)
+        # the vessel's heading (C_v^n = C_b^n C_v^b), for the level forward / starboard axes
+        c_vn0 = C @ self._C_vb_col0
+        norm = np.hypot(c_vn0[:, 0], c_vn0[:, 1])
+        c, s = c_vn0[:, 0] / norm, c_vn0[:, 1] / norm
+        lvl_v = np.column_stack([c * v_n[:, 0] + s * v_n[:, 1], -s * v_n[:, 0] + c * v_n[:, 1], -v_n[:, 2]])
+        disp = self._run("disp", self._disp, lvl_v)
+        rate_up = self._run("rate", self._rate, lvl_v[:, 2:3])[:, 0]
+        acc_h = np.hypot(a_n[:, 0], a_n[:, 1])
         counts = self._n + np.arange(1, n + 1)
         self._n += n
         return MotionBlock(
-            disp[:, 2],
-            rate_up,
-            disp[:, 0],
-            disp[:, 1],
-            acc[:, 2],
-            np.hypot(acc[:, 0], acc[:, 1]),
-            counts >= self._settle_n,
+            disp[:, 2], rate_up, disp[:, 0], disp[:, 1], -a_n[:, 2], acc_h, counts >= self._settle_n
         )
+
+
+class _Sections:
+    """Second-order sections run on blocks with their state (``sosfilt``'s ``zi``, flat:
+    ``(2 * sections, channels)``). A block of at most :data:`SMALL_BLOCK` samples goes
+    through the block's linear map (``y = P z + T x``, ``z' = M z + N x``: the responses of
+    ``sosfilt`` itself to each unit state and each unit sample, made once per block
+    length), sparing sosfilt's per-call cost at the daemon's small reads; a longer one
+    through ``sosfilt``. Both are the same linear map (to rounding)."""
+
+    def __init__(self, sos: np.ndarray) -> None:
+        self.sos = sos
+        self._maps: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def _map(self, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        m = self._maps.get(n)
+        if m is None:
+            k = len(self.sos)
+            dim = 2 * k
+            eye_z = np.eye(dim).reshape(dim, k, 2).transpose(1, 2, 0)  # (k, 2, dim): one unit state each
+            P, Mz = signal.sosfilt(self.sos, np.zeros((n, dim)), axis=0, zi=eye_z)
+            T, Nz = signal.sosfilt(self.sos, np.eye(n), axis=0, zi=np.zeros((k, 2, n)))
+            m = (
+                np.asarray(P),
+                np.asarray(Mz).reshape(dim, dim),
+                np.asarray(T),
+                np.asarray(Nz).reshape(dim, n),
+            )
+            if len(self._maps) < 8:  # the daemon's reads come in a few lengths
+                self._maps[n] = m
+        return m
+
+    def run(self, x: np.ndarray, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(y, z')`` of the block ``x`` (n, channels) from the state ``z``."""
+        n = len(x)
+        if n > SMALL_BLOCK:
+            k = len(self.sos)
+            y, zf = signal.sosfilt(self.sos, x, axis=0, zi=z.reshape(k, 2, -1))
+            return np.asarray(y), np.asarray(zf).reshape(2 * k, -1)
+        P, M, T, N = self._map(n)
+        return P @ z + T @ x, M @ z + N @ x
+
+
+def _rodrigues(phi: np.ndarray) -> np.ndarray:
+    """exp([phi x]) of each rotation vector of ``phi`` (m, 3): ``(m, 3, 3)``."""
+    th2 = np.einsum("ij,ij->i", phi, phi)
+    small = th2 < 1e-6
+    th = np.sqrt(th2)
+    safe = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th2 / 6.0 + th2 * th2 / 120.0, np.sin(safe) / safe)
+    b = np.where(small, 0.5 - th2 / 24.0 + th2 * th2 / 720.0, (1.0 - np.cos(safe)) / (safe * safe))
+    x, y, z = phi[:, 0], phi[:, 1], phi[:, 2]
+    K = np.zeros((len(phi), 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -z, y, -x
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = z, -y, x
+    return np.eye(3) + a[:, None, None] * K + b[:, None, None] * (K @ K)
 
 
 __all__ = [

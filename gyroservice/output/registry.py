@@ -10,8 +10,8 @@ key is refused like any other), and the daemon builds it, feeds it every solutio
 one integrity verdict and polls, reopens and closes it with the others. The built-in
 outputs (``nmea2000``, ``nmea0183``) are registered here; their tables are part of the
 config model. ``tss1`` (gyroservice.output.tss1) is registered here too, as a plug-in
-would be (its table validated by its own model). A second registration under a taken name is refused (ValueError), so a
-plug-in cannot shadow a built-in.
+would be (its table validated by its own model). A second registration under a taken
+name is refused (ValueError), so a plug-in cannot shadow a built-in.
 """
 
 from __future__ import annotations

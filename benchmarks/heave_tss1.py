@@ -1,0 +1,170 @@
+"""What the heave filter and the TSS1 output cost, and how close the heave is to the truth.
+
+* TSS1 at 100 Hz (and 10, 50): the writer driven as the daemon's poll task drives it (a new
+  solution, then a poll at each due time, sleeping in between) to a local UDP receiver;
+  the cost is the CPU time of the thread inside ``update`` + ``poll`` (the sendto included)
+  over the run's wall time, % of one core. Median of ``--runs``.
+* The heave filter at 100 Hz in the daemon's reads (``--read`` samples each): CPU time of
+  ``HeaveFilter.process`` per second of data, % of one core. Median of ``--runs``.
+* With ``--plot PNG``: a hull rolling and pitching on a random 5-20 s swell, the reference
+  point 5 m from the IMU, FOG-class noise (python-ins truth, tests/helpers/heave_truth.py),
+  through the filter; the heave against the truth once settled, and the RMS error.
+
+    .venv/bin/python -m benchmarks.heave_tss1 [--seconds 3] [--runs 5] [--plot docs/guide/heave.png]
+
+Prints a markdown table (docs/guide/outputs.md quotes it); writes only the plot.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import socket
+import statistics
+import time
+
+import numpy as np
+
+from gyroservice.earth import Site
+from gyroservice.engine.heave import HeaveFilter, HeaveOptions
+from gyroservice.engine.mounting import Mounting
+from gyroservice.integrity import Integrity, Verdict
+from gyroservice.output.tss1 import Tss1Options, tss1_writer
+from gyroservice.snapshot import Motion, Snapshot
+from gyroservice.state import DaemonState
+
+VALID = Integrity(Verdict.VALID)
+
+
+def _snapshot(k: int) -> Snapshot:
+    m = Motion(0.5 * math.sin(0.01 * k), 0.1, 0.0, 0.0, 0.2, 0.1, settled=True)
+    return Snapshot(
+        DaemonState.ALIGNED, heading_rad=1.0, roll_rad=0.03 * math.sin(0.007 * k), pitch_rad=-0.01, motion=m
+    )
+
+
+def tss1_cost(rate_hz: float, seconds: float) -> tuple[float, int]:
+    """(% of a core, records sent) of TSS1 over UDP at ``rate_hz`` for ``seconds``."""
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.setblocking(False)
+    port = rx.getsockname()[1]
+    writer = tss1_writer(Tss1Options(enabled=True, url=f"udp://127.0.0.1:{port}", rate_hz=rate_hz))
+    start = now = time.monotonic()
+    cpu = 0.0
+    k = sent = 0
+    try:
+        while now - start < seconds:
+            snap = _snapshot(k)
+            c0 = time.thread_time()
+            writer.update(snap, VALID)
+            sent += writer.poll(now) > 0
+            cpu += time.thread_time() - c0
+            k += 1
+            while True:  # drain the receiver (its CPU is not counted)
+                try:
+                    rx.recv(4096)
+                except BlockingIOError:
+                    break
+            due = writer.next_due_s()
+            if due is not None:
+                time.sleep(max(0.0, due - time.monotonic()))
+            now = time.monotonic()
+    finally:
+        writer.close()
+        rx.close()
+    return 100.0 * cpu / (now - start), sent
+
+
+def filter_cost(read: int, seconds: float, rate_hz: float = 100.0) -> float:
+    """% of a core of the heave filter over ``seconds`` of 100 Hz data in reads of ``read``."""
+    rng = np.random.default_rng(1)
+    n = int(seconds * rate_hz)
+    f = np.tile([0.0, 0.0, -9.81], (n, 1)) + 0.01 * rng.standard_normal((n, 3))
+    w = 0.01 * rng.standard_normal((n, 3))
+    hf = HeaveFilter(
+        rate_hz, HeaveOptions(), Mounting.from_deg(0, 0, 0, (3.0, 4.0, 0.0)), Site.from_deg(45, 7)
+    )
+    C = np.eye(3)
+    c0 = time.process_time()
+    for k in range(0, n, read):
+        hf.process(f[k : k + read], w[k : k + read], C)
+    return 100.0 * (time.process_time() - c0) / seconds
+
+
+def plot(path: str) -> dict[str, float]:
+    """The random-swell case through the filter, its plot at ``path``; the RMS numbers."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from tests.helpers.heave_truth import ARM_V_M, LAT_DEG, LON_DEG, RATE, hull, swell
+
+    duration_s = 1200.0
+    t_grid = np.arange(int(duration_s * RATE) + 1) / RATE
+    h = swell(np.random.default_rng(7), t_grid, 0.6, (5.0, 20.0))
+    t, truth, g, a, C = hull(duration_s, lambda tt: np.interp(tt, t_grid, h), seed=3)
+    hf = HeaveFilter(
+        RATE, HeaveOptions(), Mounting.from_deg(0, 0, 0, ARM_V_M), Site.from_deg(LAT_DEG, LON_DEG)
+    )
+    blocks = [hf.process(a[i : i + 10], g[i : i + 10], C[i]) for i in range(0, len(a), 10)]
+    heave = np.concatenate([b.heave_m for b in blocks])
+    after = t > hf.settle_s
+    err = heave[after] - truth["heave_m"][after]
+    out = {
+        "settle_s": hf.settle_s,
+        "rms_truth_m": float(np.sqrt(np.mean(truth["heave_m"][after] ** 2))),
+        "rms_error_m": float(np.sqrt(np.mean(err**2))),
+        "max_error_m": float(np.max(np.abs(err))),
+    }
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7.5, 4.6), sharex=True, dpi=90)
+    sel = (t > hf.settle_s) & (t < hf.settle_s + 120.0)
+    ax1.plot(t[sel], truth["heave_m"][sel], "k-", lw=1.2, label="truth (python-ins)")
+    ax1.plot(t[sel], heave[sel], "C1--", lw=1.0, label="heave filter")
+    ax1.set_ylabel("heave, m (up)")
+    ax1.legend(loc="upper right", fontsize=8)
+    ax1.set_title(
+        f"random 5-20 s swell, reference point 5 m from the IMU; RMS error {100 * out['rms_error_m']:.1f} cm"
+        f" of {100 * out['rms_truth_m']:.0f} cm",
+        fontsize=9,
+    )
+    ax2.plot(t[sel], 100 * (heave[sel] - truth["heave_m"][sel]), "C3-", lw=0.8)
+    ax2.set_ylabel("error, cm")
+    ax2.set_xlabel(f"time, s (settled from {hf.settle_s:.0f} s)")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+    return out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--seconds", type=float, default=3.0)
+    p.add_argument("--runs", type=int, default=5)
+    p.add_argument("--read", type=int, default=10, help="samples a daemon read (100 Hz)")
+    p.add_argument("--plot", metavar="PNG")
+    args = p.parse_args()
+    rows = []
+    for rate in (10.0, 50.0, 100.0):
+        runs = [tss1_cost(rate, args.seconds) for _ in range(args.runs)]
+        cost = statistics.median(r[0] for r in runs)
+        sent = statistics.median(r[1] for r in runs) / args.seconds
+        rows.append((f"TSS1 over UDP at {rate:g} Hz", cost, f"{sent:.0f} records/s"))
+    for read in sorted({1, args.read}):
+        runs = [filter_cost(read, max(args.seconds, 10.0)) for _ in range(args.runs)]
+        rows.append((f"heave filter, 100 Hz in reads of {read}", statistics.median(runs), ""))
+    print("| what | % of a core (median) | |")
+    print("|---|---|---|")
+    for what, cost, note in rows:
+        print(f"| {what} | {cost:.3f} | {note} |")
+    if args.plot:
+        numbers = plot(args.plot)
+        print()
+        print(", ".join(f"{k} = {v:.4g}" for k, v in numbers.items()))
+
+
+if __name__ == "__main__":
+    main()
