@@ -18,6 +18,7 @@ Prints a markdown table (docs/guide/outputs.md quotes it); writes only the plot.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import math
 import socket
 import statistics
@@ -29,6 +30,8 @@ from gyroservice.earth import Site
 from gyroservice.engine.heave import HeaveFilter, HeaveOptions
 from gyroservice.engine.mounting import Mounting
 from gyroservice.integrity import Integrity, Verdict
+from gyroservice.output.nmea0183_net import NetOptions, port_factory
+from gyroservice.output.publisher import Nmea0183Writer
 from gyroservice.output.tss1 import Tss1Options, tss1_writer
 from gyroservice.snapshot import Motion, Snapshot
 from gyroservice.state import DaemonState
@@ -43,13 +46,20 @@ def _snapshot(k: int) -> Snapshot:
     )
 
 
-def tss1_cost(rate_hz: float, seconds: float) -> tuple[float, int]:
-    """(% of a core, records sent) of TSS1 over UDP at ``rate_hz`` for ``seconds``."""
+def tss1_cost(rate_hz: float, seconds: float, nmea0183: bool = False) -> tuple[float, int]:
+    """(% of a core, records sent) of TSS1 over UDP at ``rate_hz`` for ``seconds``;
+    ``nmea0183``: the 0183 writer's THS+HDT+ROT instead, on the same port (the reference:
+    what an output already in the daemon costs at the same rate on this machine)."""
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))
     rx.setblocking(False)
     port = rx.getsockname()[1]
-    writer = tss1_writer(Tss1Options(enabled=True, url=f"udp://127.0.0.1:{port}", rate_hz=rate_hz))
+    url = f"udp://127.0.0.1:{port}"
+    writer = (
+        Nmea0183Writer(url, rate_hz=rate_hz, serial_factory=port_factory(NetOptions()))
+        if nmea0183
+        else tss1_writer(Tss1Options(enabled=True, url=url, rate_hz=rate_hz))
+    )
     start = now = time.monotonic()
     cpu = 0.0
     k = sent = 0
@@ -74,6 +84,34 @@ def tss1_cost(rate_hz: float, seconds: float) -> tuple[float, int]:
         writer.close()
         rx.close()
     return 100.0 * cpu / (now - start), sent
+
+
+def send_floor(rate_hz: float, seconds: float) -> float:
+    """% of a core of one bare 27-byte UDP send at ``rate_hz``, timed as the writers are:
+    what the syscall alone costs on this machine."""
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.setblocking(False)
+    tx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    tx.setblocking(False)
+    address = rx.getsockname()
+    payload = b":000000  0000u 0150 -0070\r\n"
+    start = now = next_s = time.monotonic()
+    cpu = 0.0
+    try:
+        while now - start < seconds:
+            c0 = time.thread_time()
+            tx.sendto(payload, address)
+            cpu += time.thread_time() - c0
+            with contextlib.suppress(BlockingIOError):
+                rx.recv(4096)
+            next_s += 1.0 / rate_hz
+            time.sleep(max(0.0, next_s - time.monotonic()))
+            now = time.monotonic()
+    finally:
+        tx.close()
+        rx.close()
+    return 100.0 * cpu / (now - start)
 
 
 def filter_cost(read: int, seconds: float, rate_hz: float = 100.0) -> float:
@@ -149,14 +187,30 @@ def main() -> None:
     args = p.parse_args()
     rows = []
     for rate in (10.0, 50.0, 100.0):
-        runs = [tss1_cost(rate, args.seconds) for _ in range(args.runs)]
-        cost = statistics.median(r[0] for r in runs)
-        sent = statistics.median(r[1] for r in runs) / args.seconds
-        rows.append((f"TSS1 over UDP at {rate:g} Hz", cost, f"{sent:.0f} records/s"))
+        tss, ref = [], []
+        for _ in range(args.runs):  # alternating: TSS1, then the 0183 writer at the same rate
+            tss.append(tss1_cost(rate, args.seconds))
+            ref.append(tss1_cost(rate, args.seconds, nmea0183=True))
+        for label, runs in (
+            (f"TSS1 over UDP at {rate:g} Hz", tss),
+            (f"0183 THS+HDT+ROT over UDP at {rate:g} Hz", ref),
+        ):
+            costs = sorted(r[0] for r in runs)
+            sent = statistics.median(r[1] for r in runs) / args.seconds
+            note = f"{costs[0]:.3f}..{costs[-1]:.3f}; {sent:.0f} blocks/s"
+            rows.append((label, statistics.median(costs), note))
+    floor = sorted(send_floor(100.0, args.seconds) for _ in range(args.runs))
+    rows.append(("a bare UDP send at 100 Hz (the syscall's floor)", statistics.median(floor), ""))
     for read in sorted({1, args.read}):
-        runs = [filter_cost(read, max(args.seconds, 10.0)) for _ in range(args.runs)]
-        rows.append((f"heave filter, 100 Hz in reads of {read}", statistics.median(runs), ""))
-    print("| what | % of a core (median) | |")
+        runs = sorted(filter_cost(read, max(args.seconds, 10.0)) for _ in range(args.runs))
+        rows.append(
+            (
+                f"heave filter, 100 Hz in reads of {read}",
+                statistics.median(runs),
+                f"{runs[0]:.3f}..{runs[-1]:.3f}",
+            )
+        )
+    print("| what | % of a core (median) | range; rate |")
     print("|---|---|---|")
     for what, cost, note in rows:
         print(f"| {what} | {cost:.3f} | {note} |")
