@@ -235,7 +235,8 @@ def test_replay_writes_tss1_to_a_file_data_clocked(tmp_path):
     from gyroservice.sim import ImuErrors, Pose, simulate_static
 
     out = tmp_path / "motion.tss1"
-    cfg = load_config(_config(tmp_path, f'enabled = true\nurl = "file:{out}"\nrate_hz = 20'))
+    cfg = load_config(_config(tmp_path, 'enabled = true\nurl = "file:motion.tss1"\nrate_hz = 20'))
+    assert cfg.output.plugins["tss1"].url == f"file:{out}"  # relative to the config's folder
     duration_s = 20.0
     site = Site.from_deg(45.0, 7.0, 100.0)
     err = ImuErrors.from_profile(cfg.sensor_profile, None)
@@ -259,3 +260,10 @@ def test_replay_writes_tss1_to_a_file_data_clocked(tmp_path):
     assert abs(last["heave_m"]) < 0.05  # a still base
     replay(cfg, str(tmp_path / "cap.bin"))  # a second replay starts the file afresh
     assert out.read_bytes().count(b"\r\n") == len(records)
+
+
+def test_a_file_gyroservice_did_not_create_is_refused_at_config_time(tmp_path):
+    (tmp_path / "motion.tss1").write_text("someone else's\n")
+    with pytest.raises(ConfigError, match="tss1"):
+        load_config(_config(tmp_path, 'enabled = true\nurl = "file:motion.tss1"'))
+    assert (tmp_path / "motion.tss1").read_text() == "someone else's\n"

@@ -376,7 +376,7 @@ class OutputConfig(_Model):
 
     @model_validator(mode="before")
     @classmethod
-    def _registered_tables(cls, data: Any) -> Any:
+    def _registered_tables(cls, data: Any, info: ValidationInfo) -> Any:
         """Tables of registered outputs go to ``plugins``, validated by their model; any
         other unknown table stays and is refused as an unknown key."""
         if not isinstance(data, dict):
@@ -390,7 +390,7 @@ class OutputConfig(_Model):
                 continue
             table = data.pop(section)
             try:
-                plugins[section] = model.model_validate(table)
+                plugins[section] = model.model_validate(table, context=info.context)
             except ValidationError as exc:
                 problems = "; ".join(
                     f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors(include_url=False)

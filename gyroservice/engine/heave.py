@@ -24,7 +24,7 @@ whose complement ``1 - H = (6 a^2 s^2 + 4 a^3 s + a^4) / (s + a)^4`` falls as ``
 w)^2``: at the longest period of the band (``period_max_s``) the error (amplitude and
 phase together, ``|1 - H|``) is ``TOLERANCE`` (5 %), and less at shorter periods. The
 triple zero at DC makes a constant accelerometer bias, a wrong gravity, leave no
-offset (a bias drifting at ``r`` m/s^3 leaves ``4 r / a^3``: 9 mm for 20 ug an hour at
+offset (a bias drifting at ``r`` m/s^3 leaves ``4 r / a^3``: 18 mm for 20 ug an hour at
 the default band); the fourth-order pole sets the settling time
 (:attr:`HeaveFilter.settle_s`). A second-order Butterworth low-pass whose error at
 ``period_min_s`` is also ``TOLERANCE`` trims vibration (dropped when it would sit above

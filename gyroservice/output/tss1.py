@@ -12,9 +12,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+from pydantic import Field, ValidationInfo, field_validator, model_validator
 
 from ..integrity import Integrity, Verdict
+from ..model_base import StrictModel, check_files, refuse_control_chars, resolve_path, resolve_url
+from ..safe_io import UnsafeFileError, check_append_target
 from ..snapshot import Snapshot
 from ..wire import tss1 as wire
 from .nmea0183_net import NetOptions, parse_url, port_factory
@@ -23,10 +25,9 @@ from .publisher import Nmea0183Writer, _Periodic
 BITS_PER_RECORD = 10 * wire.LENGTH  # 8N1
 
 
-class Tss1Options(BaseModel):
-    """``[output.tss1]``."""
-
-    model_config = ConfigDict(extra="forbid")
+class Tss1Options(StrictModel):
+    """``[output.tss1]``: ``url`` as the NMEA 0183 output's (a relative ``file:`` path
+    from the config's folder), ``rate_hz`` 1..100."""
 
     enabled: bool = False
     url: str | None = None
@@ -35,10 +36,19 @@ class Tss1Options(BaseModel):
 
     @field_validator("url")
     @classmethod
-    def _url(cls, v: str | None) -> str | None:
-        if v is not None:
-            parse_url(v)  # ValueError: a malformed udp/tcp/file URL
-        return v
+    def _url(cls, v: str | None, info: ValidationInfo) -> str | None:
+        if v is None:
+            return None
+        net = parse_url(refuse_control_chars(v))  # ValueError: a malformed udp/tcp/file URL
+        if net is not None and net.scheme == "file":
+            path = resolve_path(net.path, info)
+            if check_files(info):
+                try:
+                    check_append_target(path)
+                except UnsafeFileError as e:
+                    raise ValueError(str(e)) from None
+            return f"file:{path}"
+        return v if net is not None else resolve_url(v, info)
 
     @model_validator(mode="after")
     def _fits(self) -> Tss1Options:
