@@ -25,16 +25,20 @@ from gyroservice.engine.mounting import Mounting
 from tests.helpers.heave_truth import ARM_V_M, LAT_DEG, LON_DEG, RATE, hull, swell
 
 
-def run(g, a, C, arm=ARM_V_M, block=37, options=None):
+def run(g, a, C, arm=ARM_V_M, block=37, options=None, v_ned_mps=None):
     """The filter over the data in blocks of ``block`` samples, each anchored on the truth's
-    attitude before it (the engine's anchor); the concatenated outputs."""
+    attitude before it (the engine's anchor), with the velocity ``v_ned_mps`` at each
+    block's start when given; the concatenated outputs."""
     hf = HeaveFilter(
         RATE,
         options or HeaveOptions(),
         Mounting.from_deg(0.0, 0.0, 0.0, arm),
         Site.from_deg(LAT_DEG, LON_DEG),
     )
-    out = [hf.process(a[i : i + block], g[i : i + block], C[i]) for i in range(0, len(a), block)]
+    out = [
+        hf.process(a[i : i + block], g[i : i + block], C[i], None if v_ned_mps is None else v_ned_mps[i])
+        for i in range(0, len(a), block)
+    ]
     keys = ("heave_m", "heave_rate_mps", "surge_m", "sway_m", "settled")
     return hf, {k: np.concatenate([getattr(m, k) for m in out]) for k in keys}
 
@@ -105,3 +109,23 @@ def test_the_block_split_does_not_change_the_numbers():
     np.testing.assert_allclose(
         many["heave_m"], one["heave_m"], rtol=0, atol=1e-4
     )  # anchors at other samples: 0.1 mm
+
+
+def test_under_way_through_a_turn_the_coriolis_term_of_the_velocity_keeps_the_heave():
+    """5 m/s east, then a 180 deg turn over 60 s to the west: the vertical Coriolis (Eotvos)
+    acceleration changes by 2 w_ie cos(lat) 10 m/s ~ 1e-3 m/s^2, which the band-pass turns
+    into a metre-sized transient unless the velocity is given."""
+    t, truth, g, a, C = hull(
+        1300.0,
+        lambda tt: 0.8 * np.sin(2 * np.pi * tt / 9.0 + 0.4),
+        seed=4,
+        heading_deg=90.0,
+        speed_mps=5.0,
+        turn_deg=lambda tt: 180.0 * np.clip((tt - 800.0) / 60.0, 0.0, 1.0),
+    )
+    hf, out = run(g, a, C, v_ned_mps=truth["v_ned_mps"])
+    after = t > hf.settle_s
+    bound = bound_m(truth["heave_m"][after])
+    assert rms(out["heave_m"][after] - truth["heave_m"][after]) < bound
+    _, blind = run(g, a, C)
+    assert rms(blind["heave_m"][after] - truth["heave_m"][after]) > bound

@@ -297,7 +297,10 @@ class Pipeline:
             self.heave.reset()
             self._motion_block = None
             return
-        self._motion_block = self.heave.process(piece.accel_mps2, piece.gyro_rad_s, C_start)
+        # the navigator's velocity (aided under way) for the Coriolis term; at rest without one
+        nav_state = None if self.nav is None else getattr(self.nav, "snapshot", None)
+        v = None if nav_state is None else nav_state.velocity_ned_mps
+        self._motion_block = self.heave.process(piece.accel_mps2, piece.gyro_rad_s, C_start, v)
 
     def _heave_from_anchor(self, block: ImuBlock) -> None:
         """No attitude before ``block``: the heave filter starts at the first solve in it

@@ -44,12 +44,15 @@ def hull(
     lat_deg: float = LAT_DEG,
     lon_deg: float = LON_DEG,
     height_m: float = 0.0,
+    speed_mps: float = 0.0,
+    turn_deg=None,
 ):
     """python-ins IMU data (rate rad/s, specific force m/s^2, FRD; FOG noise, a low-passed
     part and a bias ramp) of a rolling, pitching hull whose reference point heaves (up),
     surges and sways as given (functions of t), the box mounted ``mount_deg`` (roll, pitch,
-    heading about the vessel's axes) off; returns (t, truth dict, gyro, accel, C_nb of the
-    box at every t)."""
+    heading about the vessel's axes) off, under way at ``speed_mps`` along the heading,
+    which turns by ``turn_deg(t)`` (deg); returns (t, truth dict, gyro, accel, C_nb of the
+    box at every t); the truth's ``v_ned_mps`` is the track's velocity at each sample."""
     from pyins import sim  # type: ignore[import-untyped]
 
     rng = np.random.default_rng(seed)
@@ -57,15 +60,19 @@ def hull(
     t = np.arange(n + 1) / rate_hz
     roll = 4.0 * np.sin(2 * np.pi * t / 9.0 + 0.2)
     pitch = 1.5 * np.sin(2 * np.pi * t / 6.5 + 1.0)
-    heading = np.full_like(t, heading_deg)
+    heading = np.full_like(t, heading_deg) + (0.0 if turn_deg is None else turn_deg(t))
     hull_rot = Rotation.from_euler("ZYX", np.column_stack([heading, pitch, roll]), degrees=True)  # C_v^n
     box = hull_rot * Rotation.from_euler("xyz", mount_deg, degrees=True)  # C_b^n = C_v^n C_b^v
     h = heave_up_m(t)
     su = np.zeros_like(t) if surge_m is None else surge_m(t)
     sw = np.zeros_like(t) if sway_m is None else sway_m(t)
-    psi = math.radians(heading_deg)
-    ref_n = np.column_stack(
-        [su * math.cos(psi) - sw * math.sin(psi), su * math.sin(psi) + sw * math.cos(psi), -h]
+    psi = np.radians(heading)
+    track_v = speed_mps * np.column_stack([np.cos(psi), np.sin(psi), np.zeros_like(t)])
+    track = np.concatenate(
+        [np.zeros((1, 3)), np.cumsum(0.5 * (track_v[1:] + track_v[:-1]) / rate_hz, axis=0)]
+    )
+    ref_n = track + np.column_stack(
+        [su * np.cos(psi) - sw * np.sin(psi), su * np.sin(psi) + sw * np.cos(psi), -h]
     )
     imu_n = ref_n - hull_rot.apply(np.asarray(ARM_V_M))  # the IMU, the arm back from the point
     lla = np.column_stack(
@@ -93,5 +100,6 @@ def hull(
         "surge_m": su[1:],
         "sway_m": sw[1:],
         "rate_mps": np.gradient(h, 1 / rate_hz)[1:],
+        "v_ned_mps": track_v[1:],
     }
     return t[1:], truth, g, a, box.as_matrix()
