@@ -100,7 +100,9 @@ def test_a_replays_large_block_gives_the_same_motion_as_the_daemons_reads(run):
     assert any(started)
     pairs = [(a, b) for a, b in zip(got, stepped, strict=True) if a is not None and b is not None]
     diff = max(abs(a.heave_m - b.heave_m) for a, b in pairs)
-    assert diff < 1e-3  # the attitude carried by the engine's follower vs across one block
+    # the attitude carried by the engine's follower vs across one block, and the navigator's
+    # velocity (the Coriolis term) taken once a block: a few mm/s here, at rest
+    assert diff < 5e-3
     assert [a.settled for a, _ in pairs] == [b.settled for _, b in pairs]
 
 

@@ -262,8 +262,10 @@ def test_replay_writes_tss1_to_a_file_data_clocked(tmp_path):
     assert out.read_bytes().count(b"\r\n") == len(records)
 
 
-def test_a_file_gyroservice_did_not_create_is_refused_at_config_time(tmp_path):
-    (tmp_path / "motion.tss1").write_text("someone else's\n")
-    with pytest.raises(ConfigError, match="tss1"):
-        load_config(_config(tmp_path, 'enabled = true\nurl = "file:motion.tss1"'))
+def test_replay_refuses_a_file_it_did_not_create(tmp_path):
+    (tmp_path / "cap.bin").write_bytes(b"")
+    cfg = load_config(_config(tmp_path, 'enabled = true\nurl = "file:motion.tss1"'))
+    (tmp_path / "motion.tss1").write_text("someone else's\n")  # exists, not made by gyroservice
+    with pytest.raises(OSError, match=r"output\.tss1\.url"):
+        replay(cfg, str(tmp_path / "cap.bin"))
     assert (tmp_path / "motion.tss1").read_text() == "someone else's\n"

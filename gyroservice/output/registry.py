@@ -142,6 +142,9 @@ def file_outputs(cfg: Any) -> dict[str, Output]:
             built: Output | None = writer
         else:
             built = (kind.build_file or kind.build)(cfg, table)
+            if built is not None and getattr(built, "port", True) is None:  # it logged why
+                built.close()
+                raise OutputOptionsError(f"output.{section}.url", f"cannot open {url}")
         if built is not None:
             outputs[section] = built
     return outputs
