@@ -10,12 +10,13 @@ is ``U`` (settled) when the integrity verdict is valid and the heave filter has 
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Annotated, Any
 
-from pydantic import Field, ValidationInfo, field_validator, model_validator
+from pydantic import ValidationInfo, field_validator, model_validator
 
 from ..integrity import Integrity, Verdict
 from ..model_base import StrictModel, check_files, refuse_control_chars, resolve_path, resolve_url
+from ..ranges import Bounded
 from ..safe_io import UnsafeFileError, check_append_target
 from ..snapshot import Snapshot
 from ..wire import tss1 as wire
@@ -31,8 +32,8 @@ class Tss1Options(StrictModel):
 
     enabled: bool = False
     url: str | None = None
-    baudrate: int = 9600
-    rate_hz: float = Field(10.0, ge=1.0, le=100.0)
+    baudrate: Annotated[int, Bounded(300, 4_000_000, "Bd")] = 9600
+    rate_hz: Annotated[float, Bounded(1, 100, "Hz")] = 10.0
 
     @field_validator("url")
     @classmethod
