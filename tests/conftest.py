@@ -35,6 +35,7 @@ PHYSICS_MODULES = frozenset(
         "test_sway.py",
         "test_heave.py",
         "test_heave_pipeline.py",
+        "test_speed_correction.py",
         "test_nav_under_way.py",
         "test_faults.py",
         "test_nav_filter.py",
@@ -65,6 +66,8 @@ PHYSICS_MODULES = frozenset(
         "test_stationarity_gate.py",
         "test_sim_bases.py",
         "test_nav_history_lookup.py",
+        "test_in_motion.py",
+        "test_under_way_start.py",
     }
 )
 #: "module::test" left in the wheel job although their module is physics (they run the CLI or a

@@ -229,6 +229,8 @@ class Nmea2000Config(_Model):
     manufacturer_code: Annotated[int, Bounded(0, MANUFACTURER_CODE_MAX)] = DEFAULT_MANUFACTURER_CODE
     #: PGN 127252 Heave at the reference point ([heave]; docs/guide/outputs.md)
     heave: bool = False
+    #: 126983 Alert and 126985 Alert Text for the alerts (gyroservice/output/alerts_n2k.py)
+    alerts: bool = False
 
     @field_validator("bitrate")
     @classmethod
@@ -278,6 +280,8 @@ class Nmea0183Config(_Model):
     client_buffer_bytes: Annotated[int, Bounded(1_024, 16 * 1024 * 1024, "bytes")] = TCP_CLIENT_BUFFER_BYTES
     #: the sentences of each cycle, in this order (PASHR: attitude and heave, docs/guide/outputs.md)
     sentences: list[Nmea0183Sentence] = Field(default_factory=lambda: list(NMEA0183_DEFAULT_SENTENCES))
+    # alert sentences with the heading: off, ALR, or ALF/ALC/HBT (gyroservice/output/alerts_0183.py)
+    alerts: Literal["off", "alr", "alf"] = "off"
 
     @model_validator(mode="before")
     @classmethod
