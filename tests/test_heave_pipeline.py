@@ -89,6 +89,9 @@ def test_heave_at_the_reference_point_of_a_mounted_box_within_5_cm_or_5_percent(
     true = truth["heave_m"][ends][settled]
     assert len(heave) > 1000
     assert _rms(heave - true) < max(0.05, 0.05 * _rms(true)), (_rms(heave - true), _rms(true))
+    st = live.heave_status()
+    assert st is not None and st["settled"] and st["heave_m"] == pytest.approx(got[-1].heave_m, abs=5e-4)
+    assert st["running_s"] > st["settle_s"] == pytest.approx(live.heave.settle_s, abs=0.05)
 
 
 @pytest.mark.slow
@@ -109,4 +112,4 @@ def test_a_replays_large_block_gives_the_same_motion_as_the_daemons_reads(run):
 def test_without_an_output_that_reads_it_the_filter_is_off(tmp_path):
     cfg = _config(tmp_path, heave="")
     pipe = Pipeline(EngineOptions.from_config(cfg))
-    assert pipe.heave is None and pipe.snapshot.motion is None
+    assert pipe.heave is None and pipe.snapshot.motion is None and pipe.heave_status() is None

@@ -420,6 +420,8 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
         "navigation": p.navigation_status(),
         # the angles above are the vessel's ([mounting]); its offsets and reference point
         "mounting": p.mounting_status(),
+        # heave, surge, sway at the reference point (null: no output reads them)
+        "heave": p.heave_status(),
         "restarts": getattr(p, "restarts", 0),
         "last_restart_reason": getattr(p, "last_restart_reason", None),
         "connected": link.connected,

@@ -936,6 +936,28 @@ class Pipeline:
         )
         self._mark(count)
 
+    def heave_status(self) -> dict[str, Any] | None:
+        """The ``heave`` block of the status JSON (None: the heave filter is off): the band
+        (s), the settling time (s), the data since the filter started (s), whether it has
+        settled, and the motion of the last sample at the reference point (heave and surge,
+        sway in m, heave rate in m/s; signs in gyroservice.engine.heave), None before it runs."""
+        hf = self.heave
+        if hf is None:
+            return None
+        mb = self._motion_block
+        m = None if mb is None else mb.at(-1)
+        return {
+            "period_min_s": hf.options.period_min_s,
+            "period_max_s": hf.options.period_max_s,
+            "settle_s": round(hf.settle_s, 1),
+            "running_s": round(hf.samples / self.rate_hz, 1) if mb is not None else None,
+            "settled": bool(m is not None and m.settled),
+            "heave_m": None if m is None else round(m.heave_m, 3),
+            "heave_rate_mps": None if m is None else round(m.heave_rate_mps, 3),
+            "surge_m": None if m is None else round(m.surge_m, 3),
+            "sway_m": None if m is None else round(m.sway_m, 3),
+        }
+
     def mounting_status(self) -> dict[str, Any]:
         """The ``mounting`` block of the status JSON: the offsets (deg), the lever arm (m,
         vessel FRD), where the reference point is from the IMU (NED, m: C_v^n r) and,
