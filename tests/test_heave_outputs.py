@@ -189,3 +189,11 @@ def test_the_default_sentences_are_unchanged_and_pashr_turns_the_filter_on(tmp_p
     assert EngineOptions.from_config(cfg).heave is not None
     with pytest.raises(ConfigError, match=r"output\.nmea0183\.sentences"):
         load_config(_config(tmp_path / "bad", table + 'sentences = ["HDT", "XYZ"]\n'))
+
+
+def test_the_line_check_counts_the_configured_sentences(tmp_path):
+    serial = '\n[output.nmea0183]\nenabled = true\nurl = "/dev/ttyUSB0"\nbaudrate = 4800\nrate_hz = 5\n'
+    assert load_config(_config(tmp_path, serial)).output.nmea0183.rate_hz == 5  # THS+HDT+ROT fit
+    with pytest.raises(ConfigError, match=r"THS\+HDT\+ROT\+PASHR"):
+        load_config(_config(tmp_path / "p", serial + 'sentences = ["THS", "HDT", "ROT", "PASHR"]\n'))
+    assert load_config(_config(tmp_path / "h", serial + 'sentences = ["HDT", "PASHR"]\n'))

@@ -332,10 +332,10 @@ class Nmea0183Config(_Model):
     def _fits_the_line(self) -> Nmea0183Config:
         if self.net is not None:
             return self  # no serial line: baudrate does not apply
-        bits = cycle_bits(self.talker)
+        bits = cycle_bits(self.talker, sentences=tuple(self.sentences))
         if self.rate_hz * bits > self.baudrate:
             raise ValueError(
-                f"rate_hz: {self.rate_hz:g} Hz of THS+HDT+ROT ({bits} bit a cycle) needs "
+                f"rate_hz: {self.rate_hz:g} Hz of {'+'.join(self.sentences)} ({bits} bit a cycle) needs "
                 f"{self.rate_hz * bits:.0f} bit/s, more than baudrate = {self.baudrate}; "
                 f"use rate_hz <= {int(self.baudrate // bits)} or a faster line (38400 for IEC 61162-2)"
             )

@@ -719,8 +719,10 @@ class Nmea0183Writer:
         self._utc_clock = utc_clock
         self._snapshot: Snapshot | None = None
         serial_line = serial_factory is serial.serial_for_url  # not a network or file port
-        if serial_line and rate_hz * nmea0183.cycle_bits(talker, heading_decimals) > baudrate:
-            _logger.warning("NMEA 0183: %.1f Hz of THS/HDT/ROT may exceed %d Bd", rate_hz, baudrate)
+        if serial_line and rate_hz * nmea0183.cycle_bits(talker, heading_decimals, sentences) > baudrate:
+            _logger.warning(
+                "NMEA 0183: %.1f Hz of %s may exceed %d Bd", rate_hz, "/".join(sentences), baudrate
+            )
         self.url = url
         self.label = f"NMEA 0183 port {url}"
         self.baudrate = baudrate

@@ -21,7 +21,7 @@ from ..safe_io import UnsafeFileError, check_append_target
 from ..snapshot import Snapshot
 from ..wire import tss1 as wire
 from .nmea0183_net import NetOptions, parse_url, port_factory
-from .publisher import Nmea0183Writer, _Periodic
+from .publisher import Nmea0183Writer
 
 BITS_PER_RECORD = 10 * wire.LENGTH  # 8N1
 
@@ -72,8 +72,7 @@ class Tss1Writer(Nmea0183Writer):
     """TSS1 records at ``rate_hz`` to a port of the NMEA 0183 output's kinds."""
 
     def __init__(self, url: str, baudrate: int = 9600, *, rate_hz: float = 10.0, **kwargs: Any) -> None:
-        super().__init__(url, baudrate, rate_hz=1.0, **kwargs)  # the THS line check does not apply
-        self._period = _Periodic(1.0 / rate_hz)
+        super().__init__(url, baudrate, rate_hz=rate_hz, sentences=(), **kwargs)  # its own line check
         self.label = f"TSS1 port {url}"
         self._snapshot: Snapshot | None = None
 

@@ -99,14 +99,31 @@ def rot(rate_rad_s: float | None, talker: str = TALKER_GYRO, decimals: int = ROT
     return sentence(f"{talker}ROT,{field},{'A' if field else 'V'}")
 
 
-def cycle_bits(talker: str = TALKER_GYRO, heading_decimals: int = HEADING_DECIMALS_DEFAULT) -> int:
-    """Line bits of one THS + HDT + ROT cycle at its longest ordinary width (heading 359.9...,
-    rate of turn -999.9 deg/min), 10 bits a character (8N1)."""
+def cycle_bits(
+    talker: str = TALKER_GYRO,
+    heading_decimals: int = HEADING_DECIMALS_DEFAULT,
+    sentences: tuple[str, ...] | list[str] = ("THS", "HDT", "ROT"),
+) -> int:
+    """Line bits of one cycle of ``sentences`` at their longest ordinary width (heading
+    359.9..., rate of turn -999.9 deg/min; PASHR with roll, pitch -90 deg, heave -99.99 m
+    and every sigma), 10 bits a character (8N1)."""
     h = math.radians(359.9)
-    text = (
-        ths(h, talker, heading_decimals) + hdt(h, talker, heading_decimals) + rot(math.radians(-999.9 / 60))
-    )
-    return 10 * len(text)
+    longest = {
+        "THS": lambda: ths(h, talker, heading_decimals),
+        "HDT": lambda: hdt(h, talker, heading_decimals),
+        "ROT": lambda: rot(math.radians(-999.9 / 60)),
+        "PASHR": lambda: pashr(
+            86399.999,
+            math.radians(359.99),
+            math.radians(-90.0),
+            math.radians(-90.0),
+            -99.99,
+            roll_sigma_rad=0.1,
+            pitch_sigma_rad=0.1,
+            heading_sigma_rad=0.1,
+        ),
+    }
+    return 10 * sum(len(longest[name]()) for name in sentences)
 
 
 def parse_sentence(line: str) -> list[str]:
