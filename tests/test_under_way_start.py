@@ -26,7 +26,7 @@ def test_straight_leg_aligns_under_way_and_hands_over_to_the_navigator():
     assert UW in states
     first_pub = next(i for i, (_, e, _, _) in enumerate(r.rows) if e is not None)
     assert all(st == UW for st in states[2:first_pub])  # the still methods took none
-    assert r.pipe.start == "under way" and r.pipe.method_used == "in-motion"
+    assert r.pipe.start_info.kind == "under way" and r.pipe.method_used == "in-motion"
     nav = r.pipe.navigation_status()
     assert nav["start"] == "under way" and nav["first_heading_t_s"] is not None
     hand = nav["under_way"]["handover"]
@@ -54,7 +54,7 @@ def test_at_rest_the_still_methods_align():
     r = sea_start(duration_s=150.0, start_s=0.0, speed_mps=0.0, seed=6)
     states = {st for *_, st in r.rows}
     assert UW not in states
-    assert r.pipe.start == "cold" and r.pipe.under_way.attempts == 0
+    assert r.pipe.start_info.kind == "cold" and r.pipe.under_way.attempts == 0
     assert _published(r.rows), "the still alignment published a heading"
 
 
@@ -63,7 +63,7 @@ def test_without_aiding_there_is_no_start_under_way():
     (nothing tells the speed), the start is not "under way"."""
     r = sea_start(duration_s=60.0, gnss=False, seed=7)
     assert UW not in {st for *_, st in r.rows}
-    assert r.pipe.under_way.attempts == 0 and r.pipe.start == "cold"
+    assert r.pipe.under_way.attempts == 0 and r.pipe.start_info.kind == "cold"
 
 
 def test_a_stop_before_the_hand_over_gives_the_still_methods_their_turn():
@@ -78,4 +78,4 @@ def test_a_stop_before_the_hand_over_gives_the_still_methods_their_turn():
     last_uw = max(i for i, st in enumerate(states) if st == UW)
     assert r.rows[last_uw][0] < 90.0  # given up soon after the stop
     pub = _published(r.rows)
-    assert pub and pub[0][0] > r.rows[last_uw][0] and r.pipe.start == "cold"
+    assert pub and pub[0][0] > r.rows[last_uw][0] and r.pipe.start_info.kind == "cold"

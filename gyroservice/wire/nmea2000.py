@@ -456,6 +456,7 @@ class AlignmentState(enum.IntEnum):
     FAULT = 4
     NAVIGATING = 5
     DEGRADED = 6
+    RESTORED = 7
     ALIGNING_UNDER_WAY = 8
 
     @classmethod
@@ -478,6 +479,7 @@ _STATE_CODES: dict[DaemonState, AlignmentState] = {
     DaemonState.FAULT: AlignmentState.FAULT,
     DaemonState.NAVIGATING: AlignmentState.NAVIGATING,
     DaemonState.DEGRADED: AlignmentState.DEGRADED,
+    DaemonState.RESTORED: AlignmentState.RESTORED,
     DaemonState.ALIGNING_UNDER_WAY: AlignmentState.ALIGNING_UNDER_WAY,
 }
 
