@@ -33,6 +33,8 @@ MARKERS = {
 PHYSICS_MODULES = frozenset(
     {
         "test_sway.py",
+        "test_heave.py",
+        "test_heave_pipeline.py",
         "test_hot_start.py",
         "test_speed_correction.py",
         "test_nav_under_way.py",

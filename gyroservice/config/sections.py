@@ -235,6 +235,8 @@ class Nmea2000Config(_Model):
     system_instance: Annotated[int, Bounded(0, 15)] = 0
     unique_number: Annotated[int, Bounded(0, 2**21 - 1)] | None = None
     manufacturer_code: Annotated[int, Bounded(0, MANUFACTURER_CODE_MAX)] = DEFAULT_MANUFACTURER_CODE
+    #: PGN 127252 Heave at the reference point ([heave]; docs/guide/outputs.md)
+    heave: bool = False
     #: 126983 Alert and 126985 Alert Text for the alerts (gyroservice/output/alerts_n2k.py)
     alerts: bool = False
 
@@ -266,6 +268,10 @@ class Nmea2000Config(_Model):
 PYSERIAL_SCHEMES = ("socket", "rfc2217", "loop", "spy", "hwgrep", "alt", "cp2110")
 
 
+Nmea0183Sentence = Literal["THS", "HDT", "ROT", "PASHR"]
+NMEA0183_DEFAULT_SENTENCES: tuple[Nmea0183Sentence, ...] = ("THS", "HDT", "ROT")
+
+
 class Nmea0183Config(_Model):
     enabled: bool = False
     url: str | None = None
@@ -280,6 +286,8 @@ class Nmea0183Config(_Model):
     multicast_ttl: Annotated[int, Bounded(0, 255, "hops")] = 1
     max_clients: Annotated[int, Bounded(1, 256, "clients")] = TCP_MAX_CLIENTS
     client_buffer_bytes: Annotated[int, Bounded(1_024, 16 * 1024 * 1024, "bytes")] = TCP_CLIENT_BUFFER_BYTES
+    #: the sentences of each cycle, in this order (PASHR: attitude and heave, docs/guide/outputs.md)
+    sentences: list[Nmea0183Sentence] = Field(default_factory=lambda: list(NMEA0183_DEFAULT_SENTENCES))
     # alert sentences with the heading: off, ALR, or ALF/ALC/HBT (gyroservice/output/alerts_0183.py)
     alerts: Literal["off", "alr", "alf"] = "off"
 
@@ -332,10 +340,10 @@ class Nmea0183Config(_Model):
     def _fits_the_line(self) -> Nmea0183Config:
         if self.net is not None:
             return self  # no serial line: baudrate does not apply
-        bits = cycle_bits(self.talker)
+        bits = cycle_bits(self.talker, sentences=tuple(self.sentences))
         if self.rate_hz * bits > self.baudrate:
             raise ValueError(
-                f"rate_hz: {self.rate_hz:g} Hz of THS+HDT+ROT ({bits} bit a cycle) needs "
+                f"rate_hz: {self.rate_hz:g} Hz of {'+'.join(self.sentences)} ({bits} bit a cycle) needs "
                 f"{self.rate_hz * bits:.0f} bit/s, more than baudrate = {self.baudrate}; "
                 f"use rate_hz <= {int(self.baudrate // bits)} or a faster line (38400 for IEC 61162-2)"
             )
@@ -380,7 +388,7 @@ class OutputConfig(_Model):
 
     @model_validator(mode="before")
     @classmethod
-    def _registered_tables(cls, data: Any) -> Any:
+    def _registered_tables(cls, data: Any, info: ValidationInfo) -> Any:
         """Tables of registered outputs go to ``plugins``, validated by their model; any
         other unknown table stays and is refused as an unknown key."""
         if not isinstance(data, dict):
@@ -394,7 +402,7 @@ class OutputConfig(_Model):
                 continue
             table = data.pop(section)
             try:
-                plugins[section] = model.model_validate(table)
+                plugins[section] = model.model_validate(table, context=info.context)
             except ValidationError as exc:
                 problems = "; ".join(
                     f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors(include_url=False)
@@ -527,6 +535,23 @@ class StatusHttpConfig(_Model):
         return parse_listen(self.listen)
 
 
+class HeaveConfig(_Model):
+    """``[heave]``: the period band (s) of the heave filter (gyroservice.engine.heave); it
+    runs when an output reads heave, or when ``enabled`` (the status only)."""
+
+    enabled: bool = False
+    period_min_s: Annotated[float, Bounded(0.5, 60, "s")] = 2.0
+    period_max_s: Annotated[float, Bounded(2, 300, "s")] = 25.0
+
+    @model_validator(mode="after")
+    def _band(self) -> HeaveConfig:
+        if self.period_min_s >= self.period_max_s:
+            raise ValueError(
+                f"period_min_s ({self.period_min_s:g}) must be below period_max_s ({self.period_max_s:g})"
+            )
+        return self
+
+
 class StatusConfig(_Model):
     socket: str = "/run/gyroservice/status.sock"
     #: ``[status.http]``: the status page; None (the table absent): no HTTP server
@@ -595,6 +620,7 @@ class Config(_Model):
     aiding: AidingConfig = Field(default_factory=AidingConfig)
     navigation: NavigationConfig = Field(default_factory=NavigationConfig)
     mounting: MountingConfig = Field(default_factory=MountingConfig)
+    heave: HeaveConfig = Field(default_factory=HeaveConfig)
     status: StatusConfig = Field(default_factory=StatusConfig)
     recorder: RecorderConfig = Field(default_factory=RecorderConfig)
     state: StateConfig = Field(default_factory=StateConfig)

@@ -423,6 +423,8 @@ def status_dict(src: StatusSource) -> dict[str, Any]:
         "navigation": p.navigation_status(),
         # the angles above are the vessel's ([mounting]); its offsets and reference point
         "mounting": p.mounting_status(),
+        # heave, surge, sway at the reference point (null: no output reads them)
+        "heave": p.heave_status(),
         # how this run started (cold / restored / under way), the data time to its first
         # heading, the hot start's account, the state file's counters
         **p.start_info.as_dict(),

@@ -35,6 +35,7 @@ from ..snapshot import Snapshot
 from ..state import BaseMotion, DaemonState
 from ..stationarity import MotionEvent, StationarityMonitor, swaying_refusal
 from .follow import AttitudeFollower, angles
+from .heave import HeaveFilter, MotionBlock
 from .hot_start import START_RESTORED, START_UNDER_WAY, HotStart, HotStartVerdict, SavedSolution, StartInfo
 from .mounting import Mounting
 from .navigation import UNDER_WAY_MPS, NavigationMode, NavigationOptions
@@ -121,6 +122,13 @@ class Pipeline:
             self.mounting.C_bv.T.tolist() if self.mounting.configured else None
         )
         self._w_nv_v_rad_s: list[float] | None = None  # the vessel's last mean rate relative to NED
+        # heave, surge and sway at the reference point (gyroservice.engine.heave): the motion
+        # of every sample of the last block, while there is an attitude to turn it with
+        self.heave: HeaveFilter | None = (
+            None if o.heave is None else HeaveFilter(self.rate_hz, o.heave, self.mounting, self.site)
+        )
+        self._motion_block: MotionBlock | None = None
+        self._motion_first = 0  # the block's sample the motion block starts at
         # process_stepped: (samples_in at which it holds, Snapshot) after every judged window
         self._timeline: list[tuple[int, Snapshot]] | None = None
         self.aid_received: dict[str, int] = {}  # aiding records per source (see aid)
@@ -280,6 +288,9 @@ class Pipeline:
         self.solution = None
         self._C_nb = None
         self._fix, self._rate_rad_s = Snapshot(), None
+        if self.heave is not None:
+            self.heave.reset()
+            self._motion_block = None
         if self.nav is not None:  # its counts and its last accepted record outlive it
             self._aid_accepted_t_s = self.last_aid_t_s
             for src, c in self.nav.source_counters().items():
@@ -311,13 +322,53 @@ class Pipeline:
         # found): never a difference of headings, so no restart of the navigator or the
         # follower (a refinement, a re-alignment) shows in it
         C_start = self._C_nb if self.state.publishes_heading else None
+        if self.heave is not None and C_start is not None:
+            self._heave_block(block, C_start)
         self._ingest(block)
+        if self.heave is not None and C_start is None:
+            self._heave_from_anchor(block)
         if self._follower is not None:
             self._follow(block)
         if C_start is None and self.state.publishes_heading:
             C_start = self._C_nb
         self._rate_rad_s = None if C_start is None else self._block_rate(block, C_start)
         return n
+
+    def _heave_block(self, block: ImuBlock, C_start: np.ndarray, first: int = 0) -> None:
+        """The heave filter over ``block`` from its sample ``first`` on, with the attitude
+        before that sample; over a flagged sample it starts again (from the next block)."""
+        assert self.heave is not None
+        piece = block if first == 0 else block.select(slice(first, None))
+        self._motion_first = first
+        if not piece.valid.all():
+            self.heave.reset()
+            self._motion_block = None
+            return
+        # the navigator's velocity (aided under way) for the Coriolis term; at rest without one
+        nav_state = None if self.nav is None else getattr(self.nav, "snapshot", None)
+        v = None if nav_state is None else nav_state.velocity_ned_mps
+        self._motion_block = self.heave.process(piece.accel_mps2, piece.gyro_rad_s, C_start, v)
+
+    def _heave_from_anchor(self, block: ImuBlock) -> None:
+        """No attitude before ``block``: the heave filter starts at the first solve in it
+        that the block ends with a published heading on (its anchor: the sample count and
+        the attitude there), so that it starts at the same sample however the samples are
+        split into blocks (a replay's large ones, the daemon's small reads); otherwise it
+        waits (reset)."""
+        assert self.heave is not None
+        self.heave.reset()
+        self._motion_block = None
+        if not self.state.publishes_heading:
+            return
+        start = self.samples_in - len(block)
+        found = None
+        for count, C_nb in self._anchors:
+            if C_nb is None:
+                found = None
+            elif found is None:
+                found = (count, C_nb)
+        if found is not None and found[0] - start < len(block):
+            self._heave_block(block, found[1], max(0, found[0] - start))
 
     def _follow(self, block: ImuBlock) -> None:
         """Carry the attitude of the solves (anchors) in ``block`` and before it to the
@@ -404,6 +455,7 @@ class Pipeline:
             self._timeline = None
             self._follow_evals = []
         followed, self._followed = self._followed, {}
+        motion, first = self._motion_block, self._motion_first
 
         starts = [0] + ends[:-1]
         v = block.valid
@@ -460,6 +512,7 @@ class Pipeline:
                     C_after,
                     at.navigating,
                     at.method_used,
+                    None if motion is None or e - 1 < first else motion.at(e - 1 - first),
                 )
                 on_step(t_end[p], after if self._C_vb is None else self.mounting.vessel_snapshot(after))
         self._rate_rad_s = rate
@@ -546,6 +599,7 @@ class Pipeline:
             self._C_nb,
             self.nav is not None,
             self.method_used,
+            None if self._motion_block is None else self._motion_block.at(-1),
         )
 
     def _ingest(self, block: ImuBlock) -> None:
@@ -913,6 +967,28 @@ class Pipeline:
             extra={"event": "navigating", "heading_sigma_deg": math.degrees(s.heading_sigma_rad)},
         )
         self._mark(count)
+
+    def heave_status(self) -> dict[str, Any] | None:
+        """The ``heave`` block of the status JSON (None: the heave filter is off): the band
+        (s), the settling time (s), the data since the filter started (s), whether it has
+        settled, and the motion of the last sample at the reference point (heave and surge,
+        sway in m, heave rate in m/s; signs in gyroservice.engine.heave), None before it runs."""
+        hf = self.heave
+        if hf is None:
+            return None
+        mb = self._motion_block
+        m = None if mb is None else mb.at(-1)
+        return {
+            "period_min_s": hf.options.period_min_s,
+            "period_max_s": hf.options.period_max_s,
+            "settle_s": round(hf.settle_s, 1),
+            "running_s": round(hf.samples / self.rate_hz, 1) if mb is not None else None,
+            "settled": bool(m is not None and m.settled),
+            "heave_m": None if m is None else round(m.heave_m, 3),
+            "heave_rate_mps": None if m is None else round(m.heave_rate_mps, 3),
+            "surge_m": None if m is None else round(m.surge_m, 3),
+            "sway_m": None if m is None else round(m.sway_m, 3),
+        }
 
     def mounting_status(self) -> dict[str, Any]:
         """The ``mounting`` block of the status JSON: the offsets (deg), the lever arm (m,

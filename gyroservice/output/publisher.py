@@ -169,6 +169,7 @@ def publisher_from_config(
         product=product_from_config(cfg),
         receive_pgns=receive,
         canbus=canbus,
+        heave=n.heave,
     )
 
 
@@ -298,6 +299,7 @@ class Nmea2000Publisher:
         product: ProductInfo | None = None,
         receive_pgns: Iterable[int] = (),
         canbus: CanHub | None = None,
+        heave: bool = False,
     ) -> None:
         if interface is None and log is None:
             raise ValueError("a publisher without a bus (interface=None) needs a log path")
@@ -307,6 +309,9 @@ class Nmea2000Publisher:
         self.bitrate = bitrate
         self.name = name or IsoName(unique_number=default_unique_number())
         self.priorities = _priority_table(priorities, status_pgn)
+        self.priorities.setdefault(n2k.PGN_HEAVE, n2k.PRIORITY_HEAVE)
+        #: 127252 Heave with every 127250 (the snapshot's motion; not available without one)
+        self.heave = bool(heave)
         self.status_pgn = status_pgn
         self.send_timeout_s = send_timeout_s
         self._wall_clock = wall_clock
@@ -346,6 +351,7 @@ class Nmea2000Publisher:
                 n2k.PGN_VESSEL_HEADING,
                 n2k.PGN_RATE_OF_TURN,
                 n2k.PGN_ATTITUDE,
+                *([n2k.PGN_HEAVE] if heave else []),
                 status_pgn,
             ],
             receive_pgns=[n2k.PGN_ISO_REQUEST, n2k.PGN_ISO_ADDRESS_CLAIM, *receive_pgns],
@@ -559,6 +565,7 @@ class Nmea2000Publisher:
         periodic = {
             n2k.PGN_VESSEL_HEADING: "fix",
             n2k.PGN_RATE_OF_TURN: "fix",
+            **({n2k.PGN_HEAVE: "fix"} if self.heave else {}),
             n2k.PGN_ATTITUDE: "attitude",
             self.status_pgn: "status",
             n2k.PGN_HEARTBEAT: "heartbeat",
@@ -592,6 +599,13 @@ class Nmea2000Publisher:
                     self._sid, fix.rate_rad_s if data_ok else None, sa, priority=pri[n2k.PGN_RATE_OF_TURN]
                 )
             )
+            if self.heave:
+                motion = fix.motion if data_ok else None
+                frames.append(
+                    n2k.encode_heave(
+                        self._sid, None if motion is None else motion.heave_m, sa, priority=pri[n2k.PGN_HEAVE]
+                    )
+                )
         if self._sched["attitude"].due(now_s):
             frames.append(
                 n2k.encode_attitude(
@@ -696,12 +710,19 @@ class Nmea0183Writer:
         stale_after_s: float = STALE_AFTER_S,
         write_timeout_s: float = WRITE_TIMEOUT_S,
         serial_factory: Callable[..., serial.SerialBase] = serial.serial_for_url,
+        sentences: tuple[str, ...] | list[str] = ("THS", "HDT", "ROT"),
+        utc_clock: Callable[[], float] = time.time,
     ) -> None:
         if rate_hz <= 0:
             raise ValueError("rate_hz must be positive")
+        self.sentence_names = tuple(sentences)
+        self._utc_clock = utc_clock
+        self._snapshot: Snapshot | None = None
         serial_line = serial_factory is serial.serial_for_url  # not a network or file port
-        if serial_line and rate_hz * nmea0183.cycle_bits(talker, heading_decimals) > baudrate:
-            _logger.warning("NMEA 0183: %.1f Hz of THS/HDT/ROT may exceed %d Bd", rate_hz, baudrate)
+        if serial_line and rate_hz * nmea0183.cycle_bits(talker, heading_decimals, sentences) > baudrate:
+            _logger.warning(
+                "NMEA 0183: %.1f Hz of %s may exceed %d Bd", rate_hz, "/".join(sentences), baudrate
+            )
         self.url = url
         self.label = f"NMEA 0183 port {url}"
         self.baudrate = baudrate
@@ -754,17 +775,42 @@ class Nmea0183Writer:
         THS mode A (valid), E (estimated) or V with HDT empty (invalid)."""
         self._gate.observe(snapshot.state, integrity)
         self._heading, self._rate = snapshot.heading_rad, snapshot.rate_rad_s
+        self._snapshot = snapshot
 
     def sentences(self, now_s: float) -> str:
-        """The THS+HDT+ROT block that would be written now."""
+        """The block of the configured sentences (THS, HDT, ROT, PASHR) that would be written now."""
         heading_ok = self._gate.heading_ok(now_s)
         data_ok = self._gate.data_ok(now_s)
         heading = self._heading if heading_ok else None
         rate = self._rate if data_ok else None
-        return (
-            nmea0183.ths(heading, self.talker, self.heading_decimals, self._gate.integrity.estimated)
-            + nmea0183.hdt(heading, self.talker, self.heading_decimals)
-            + nmea0183.rot(rate, self.talker)
+        out = []
+        for name in self.sentence_names:
+            if name == "THS":
+                out.append(
+                    nmea0183.ths(heading, self.talker, self.heading_decimals, self._gate.integrity.estimated)
+                )
+            elif name == "HDT":
+                out.append(nmea0183.hdt(heading, self.talker, self.heading_decimals))
+            elif name == "ROT":
+                out.append(nmea0183.rot(rate, self.talker))
+            elif name == "PASHR":
+                out.append(self._pashr(heading, data_ok))
+        return "".join(out)
+
+    def _pashr(self, heading: float | None, data_ok: bool) -> str:
+        """PASHR of the latest snapshot (empty attitude fields when stale; the IMU flag 0
+        then; heave empty until the heave filter runs)."""
+        snap = self._snapshot if data_ok else None
+        motion = None if snap is None else snap.motion
+        return nmea0183.pashr(
+            self._utc_clock(),
+            heading,
+            None if snap is None else snap.roll_rad,
+            None if snap is None else snap.pitch_rad,
+            None if motion is None else motion.heave_m,
+            heading_sigma_rad=None if heading is None or snap is None else snap.sigma_rad,
+            aided=False,  # the aiding flag claims GNSS aiding of the attitude: not claimed
+            imu_ok=snap is not None,
         )
 
     def next_due_s(self) -> float | None:

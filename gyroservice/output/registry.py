@@ -9,8 +9,9 @@ The config then accepts ``[output.nmea0183_aux]`` (validated by ``AuxOptions``: 
 key is refused like any other), and the daemon builds it, feeds it every solution with the
 one integrity verdict and polls, reopens and closes it with the others. The built-in
 outputs (``nmea2000``, ``nmea0183``) are registered here; their tables are part of the
-config model. A second registration under a taken name is refused (ValueError), so a
-plug-in cannot shadow a built-in.
+config model. ``tss1`` (gyroservice.output.tss1) is registered here too, as a plug-in
+would be (its table validated by its own model). A second registration under a taken
+name is refused (ValueError), so a plug-in cannot shadow a built-in.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 from ..errors import GyroserviceError
+from . import tss1 as _tss1
 from .base import Output
 from .nmea0183_net import NetOptions, parse_url, port_factory
 from .publisher import Nmea0183Writer, publisher_from_config
@@ -51,6 +53,9 @@ class OutputKind:
     build: Callable[..., Output | None]
     options: type[BaseModel] | None = None
     on_can: bool = False
+    #: ``build_file(cfg, table)``: the output for ``gyroservice replay`` (its file started
+    #: empty); None: ``build``
+    build_file: Callable[..., Output | None] | None = None
 
     def __post_init__(self) -> None:
         if not self.section.isidentifier() or self.section != self.section.lower():
@@ -136,7 +141,10 @@ def file_outputs(cfg: Any) -> dict[str, Output]:
                 raise OutputOptionsError(f"output.{section}.url", f"cannot open {url}")
             built: Output | None = writer
         else:
-            built = kind.build(cfg, table)
+            built = (kind.build_file or kind.build)(cfg, table)
+            if built is not None and getattr(built, "port", True) is None:  # it logged why
+                built.close()
+                raise OutputOptionsError(f"output.{section}.url", f"cannot open {url}")
         if built is not None:
             outputs[section] = built
     return outputs
@@ -168,7 +176,14 @@ def nmea0183_writer(table: Any, *, truncate_file: bool = False) -> Nmea0183Write
             client_buffer_bytes=table.client_buffer_bytes,
         )
         kwargs["serial_factory"] = port_factory(options, truncate_file=truncate_file)
-    return Nmea0183Writer(table.url, table.baudrate, rate_hz=table.rate_hz, talker=table.talker, **kwargs)
+    return Nmea0183Writer(
+        table.url,
+        table.baudrate,
+        rate_hz=table.rate_hz,
+        talker=table.talker,
+        sentences=tuple(table.sentences),
+        **kwargs,
+    )
 
 
 def _nmea0183(cfg: Any, table: Any) -> Output | None:
@@ -180,6 +195,7 @@ def _nmea0183(cfg: Any, table: Any) -> Output | None:
 BUILTIN_SECTIONS = ("nmea2000", "nmea0183")
 register_output(OutputKind("nmea2000", _nmea2000, on_can=True))
 register_output(OutputKind("nmea0183", _nmea0183))
+register_output(OutputKind("tss1", _tss1.build, options=_tss1.Tss1Options, build_file=_tss1.build_file))
 
 __all__ = [
     "BUILTIN_SECTIONS",
