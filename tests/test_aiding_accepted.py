@@ -36,9 +36,12 @@ def _service(tmp_path, extra: str = "") -> GyroService:
     return svc
 
 
-def _run(svc: GyroService, seconds: float, aid_hz: float, sog_mps: float, block_s: float) -> None:
+def _run(
+    svc: GyroService, seconds: float, aid_hz: float, sog_mps: float, block_s: float, wrong_from_s: float = 0.0
+) -> None:
     """``seconds`` of still data; after each block of ``block_s`` the 129026 frames of
-    ``aid_hz`` (SOG ``sog_mps``, COG 0) that fall in it, through the daemon's feed."""
+    ``aid_hz`` (SOG ``sog_mps`` from data time ``wrong_from_s`` on, 0 before it; COG 0) that
+    fall in it, through the daemon's feed."""
     feed = AidingFeed(lambda: svc.pipeline)
     src = svc.aiding.sources["nmea2000"]
     per_block = aid_hz * block_s
@@ -49,8 +52,9 @@ def _run(svc: GyroService, seconds: float, aid_hz: float, sog_mps: float, block_
     for b in blocks:
         svc.pipeline.process(b)
         owed += per_block
+        sog = sog_mps if float(b.t_s[-1]) >= wrong_from_s else 0.0
         while owed >= 1.0:
-            feed.frame(src, cog_sog_frame(0.0, sog_mps, k), "can0")
+            feed.frame(src, cog_sog_frame(0.0, sog, k), "can0")
             owed -= 1.0
             k += 1
         svc.deliver()
@@ -58,12 +62,14 @@ def _run(svc: GyroService, seconds: float, aid_hz: float, sog_mps: float, block_
 
 @pytest.mark.parametrize("sog_mps, lost", [(20.0, True), (0.0, False)])
 def test_only_rejected_records_are_aiding_lost(tmp_path, sog_mps, lost):
-    """30 s past the alignment of a SOG of 20 m/s on a still base: every record reaches
-    the filter and its gate rejects it (no SOG re-acquisition by default); 10 s after the
-    alignment the aiding is lost, the state DEGRADED and THS leaves A. The same run with
-    the true SOG 0 stays aided (the control: both outcomes are reachable)."""
+    """A still base aligned with the true SOG 0, then 30 s of a SOG of 20 m/s (a GNSS gone
+    wrong): every record reaches the filter and its gate rejects it (no SOG re-acquisition by
+    default); 10 s on the aiding is lost, the state DEGRADED and THS leaves A. The same run
+    with the true SOG 0 throughout stays aided (the control: both outcomes are reachable).
+    (A SOG of 20 m/s from the start is a start under way: an IMU cannot tell a constant
+    velocity from rest, tests/test_under_way_start.py.)"""
     svc = _service(tmp_path)
-    _run(svc, ALIGN_END_S + 30.0, 10.0, sog_mps, 0.1)
+    _run(svc, ALIGN_END_S + 30.0, 10.0, sog_mps, 0.1, wrong_from_s=ALIGN_END_S)
     st = svc.status_dict()
     assert svc.pipeline.nav is not None
     counts = svc.pipeline.nav.counters()["speed_course"]
@@ -77,7 +83,8 @@ def test_only_rejected_records_are_aiding_lost(tmp_path, sog_mps, lost):
     # (the navigator's counters per kind are those of its last window's snapshot: a record
     # applied since is in the per-source counts already)
     if lost:
-        assert rec["used"] == 0 and rec["rejected"] >= counts["rejected"] == counts["received"]
+        # used: only true ones from before the GNSS went wrong; every wrong one (300) rejected
+        assert rec["used"] <= 10.0 * ALIGN_END_S and rec["rejected"] >= counts["rejected"] >= 295
         assert st["ths_mode_reason"] == "aiding lost"
     else:
         assert rec["used"] >= counts["used"] > 250 and rec["rejected"] == 0

@@ -46,7 +46,7 @@ def test_on_a_straight_leg_the_north_finder_corrected_for_the_speed_comes_first(
     r = sea_start(duration_s=200.0, seed=5)
     pub = _published(r.rows)
     assert pub and pub[0][0] <= 121.0
-    t0, e0, s0, _ = pub[0]
+    _t0, e0, s0, _ = pub[0]
     assert abs(e0) < 3.0 * s0 and s0 < 0.5
     assert r.pipe.start_info.kind == "under way"
     hand = r.pipe.under_way.handover
