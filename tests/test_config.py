@@ -454,8 +454,8 @@ BAD = [
     ("output.nmea2000.priorities", {"heading": 8}, "output.nmea2000.priorities.heading: 8 is outside 0..7"),
     ("output.nmea2000.priorities", {"yaw": 2}, "output.nmea2000.priorities.yaw: unknown key"),
     ("output.nmea2000.enabled", "maybe", "output.nmea2000.enabled: must be a valid boolean"),
-    ("output.nmea0183.rate_hz", 25, "output.nmea0183.rate_hz: 25 Hz is outside 1..20 Hz"),
-    ("output.nmea0183.rate_hz", 0.5, "output.nmea0183.rate_hz: 0.5 Hz is outside 1..20 Hz"),
+    ("output.nmea0183.rate_hz", 55, "output.nmea0183.rate_hz: 55 Hz is outside 1..50 Hz"),
+    ("output.nmea0183.rate_hz", 0.5, "output.nmea0183.rate_hz: 0.5 Hz is outside 1..50 Hz"),
     (
         "output.nmea0183.rate_hz",
         10,

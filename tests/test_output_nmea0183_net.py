@@ -395,6 +395,17 @@ def test_the_line_rate_check_is_for_serial_lines_only(tmp_path):
         load_config(_config(tmp_path, 'url = "/dev/ttyUSB0"\nrate_hz = 20\nbaudrate = 4800'))
 
 
+def test_over_the_network_up_to_50_hz_on_a_serial_line_up_to_20(tmp_path):
+    """IEC 61162-1 carries heading at 1..20 Hz on a serial line; over UDP / TCP / a file
+    the rate goes to 50 Hz (attitude readers on a bridge network)."""
+    for url in ("udp://127.0.0.1:10110", "tcp://:10110", "file:h.nmea"):
+        assert load_config(_config(tmp_path, f'url = "{url}"\nrate_hz = 50')).output.nmea0183.rate_hz == 50
+    with pytest.raises(ConfigError, match=r"rate_hz.*serial line"):
+        load_config(_config(tmp_path, 'url = "/dev/ttyUSB0"\nrate_hz = 25\nbaudrate = 115200'))
+    with pytest.raises(ConfigError, match="rate_hz"):
+        load_config(_config(tmp_path, 'url = "udp://127.0.0.1:10110"\nrate_hz = 51'))
+
+
 def test_url_forms():
     assert parse_url("/dev/ttyUSB0") is None and parse_url("socket://h:1") is None
     u = parse_url("udp://192.168.1.255")

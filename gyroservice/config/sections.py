@@ -268,6 +268,9 @@ class Nmea2000Config(_Model):
 PYSERIAL_SCHEMES = ("socket", "rfc2217", "loop", "spy", "hwgrep", "alt", "cp2110")
 
 
+#: the highest NMEA 0183 rate on a serial line (IEC 61162-1: heading at 1..20 Hz), Hz
+SERIAL_MAX_RATE_HZ = 20.0
+
 Nmea0183Sentence = Literal["THS", "HDT", "ROT", "PASHR"]
 NMEA0183_DEFAULT_SENTENCES: tuple[Nmea0183Sentence, ...] = ("THS", "HDT", "ROT")
 
@@ -276,7 +279,9 @@ class Nmea0183Config(_Model):
     enabled: bool = False
     url: str | None = None
     baudrate: Baudrate = 4800
-    rate_hz: Annotated[float, Bounded(1, 20, "Hz")] = 5.0  # IEC 61162-1: heading at 1..20 Hz
+    # IEC 61162-1 carries heading at 1..20 Hz on a serial line (checked below); over UDP / TCP
+    # (and to a file) up to 50 Hz, the rate bridge systems read attitude at
+    rate_hz: Annotated[float, Bounded(1, 50, "Hz")] = 5.0
     talker: str = "HE"
     # udp:// and tcp:// only (gyroservice/output/nmea0183_net.py)
     iec61162_450: bool = False
@@ -340,6 +345,11 @@ class Nmea0183Config(_Model):
     def _fits_the_line(self) -> Nmea0183Config:
         if self.net is not None:
             return self  # no serial line: baudrate does not apply
+        if self.rate_hz > SERIAL_MAX_RATE_HZ:
+            raise ValueError(
+                f"rate_hz: {self.rate_hz:g} Hz on a serial line; IEC 61162-1 carries heading at 1 to "
+                f"{SERIAL_MAX_RATE_HZ:g} Hz there (up to 50 Hz over udp:// or tcp://)"
+            )
         bits = cycle_bits(self.talker, sentences=tuple(self.sentences))
         if self.rate_hz * bits > self.baudrate:
             raise ValueError(
