@@ -115,6 +115,9 @@ class ServiceState:
     started_monotonic: float = field(default_factory=time.monotonic)  # s
     canbus: CanHub | None = None  # one can.Bus per CAN channel (gyroservice.canbus), made with the outputs
     keeper: Any = None  # the hot start's state file (gyroservice.daemon.state_keeper.StateKeeper)
+    #: what serves the status while running: the socket (status.StatusServer) and the page
+    #: (status_http.StatusHttpServer, [status.http]); each closed at shutdown
+    status_servers: list[Any] = field(default_factory=list)
 
 
 class GyroService:
@@ -160,8 +163,6 @@ class GyroService:
         self.input = InputTask(self, self.state.stopping)
         self.outputs = Outputs({"nmea2000": publisher, "nmea0183": writer0183})
         self.aiding: AidingReaders | None = None  # built with the outputs
-        self._status_server: StatusServer | None = None
-        self._status_http: StatusHttpServer | None = None  # [status.http]: the status page
 
     # ---------------------------------------------------------------- what the parts read
     @property
@@ -308,18 +309,20 @@ class GyroService:
         # the checks check-config makes, in one function
         check_startup(self.cfg, status_path=self.options.status_path, pipeline=self.pipeline)
         if self.options.status_path:
-            self._status_server = await start_status_server(
+            server: StatusServer = await start_status_server(
                 self.options.status_path,
                 self.status_dict,
                 on_error=lambda exc: self._fail("status socket", exc),
             )
+            self.state.status_servers.append(server)
         if self.cfg.status.http is not None:
             from .status_http import start_status_http  # h11 imported only where the page is on
 
             host, port = self.cfg.status.http.address
-            self._status_http = await start_status_http(
+            page: StatusHttpServer = await start_status_http(
                 host, port, self.status_dict, on_error=lambda exc: self._fail("status page", exc)
             )
+            self.state.status_servers.append(page)
         self.build_outputs()
         self._start_tasks()
         wd = notify.watchdog_interval_s()
@@ -360,12 +363,8 @@ class GyroService:
         await self._cancel(list(st.tasks))
         if st.failure is None:  # the solution of a run that failed is not trusted for the next
             self.state_keeper.save_at_stop(self.pipeline)
-        if self._status_server is not None:
-            self._status_server.close()  # removes our socket (only ours), releases the lock
-            self._status_server = None
-        if self._status_http is not None:
-            self._status_http.close()
-            self._status_http = None
+        while st.status_servers:  # the socket removes its file (only ours), releases the lock
+            st.status_servers.pop().close()
         self.input.close()
         self.outputs.close()
         self._close_aiding()
