@@ -1,9 +1,10 @@
 """What the heave filter and the TSS1 output cost, and how close the heave is to the truth.
 
-* TSS1 at 100 Hz (and 10, 50): the writer driven as the daemon's poll task drives it (a new
-  solution, then a poll at each due time, sleeping in between) to a local UDP receiver;
-  the cost is the CPU time of the thread inside ``update`` + ``poll`` (the sendto included)
-  over the run's wall time, % of one core. Median of ``--runs``.
+* TSS1 at 100 Hz (and 10, 50): the writer driven as the daemon drives it (a new snapshot
+  at each read, ``--update-hz`` 10 as the daemon's 0.1 s reads; a poll at each due time,
+  sleeping in between) to a local UDP receiver; the cost is the CPU time of the thread
+  inside ``update`` + ``poll`` (the sendto included) over the run's wall time, % of one
+  core. Median of ``--runs``. ``--worst``: also a new snapshot at every poll.
 * The heave filter at 100 Hz in the daemon's reads (``--read`` samples each): CPU time of
   ``HeaveFilter.process`` per second of data, % of one core. Median of ``--runs``.
 * With ``--plot PNG``: a hull rolling and pitching on a random 5-20 s swell, the reference
@@ -46,10 +47,13 @@ def _snapshot(k: int) -> Snapshot:
     )
 
 
-def tss1_cost(rate_hz: float, seconds: float, nmea0183: bool = False) -> tuple[float, int]:
-    """(% of a core, records sent) of TSS1 over UDP at ``rate_hz`` for ``seconds``;
-    ``nmea0183``: the 0183 writer's THS+HDT+ROT instead, on the same port (the reference:
-    what an output already in the daemon costs at the same rate on this machine)."""
+def tss1_cost(
+    rate_hz: float, seconds: float, nmea0183: bool = False, update_hz: float | None = 10.0
+) -> tuple[float, int]:
+    """(% of a core, records sent) of TSS1 over UDP at ``rate_hz`` for ``seconds``, a new
+    snapshot every ``1 / update_hz`` s (None: at every poll, the worst case); ``nmea0183``:
+    the 0183 writer's THS+HDT+ROT instead, on the same port (the reference: what an output
+    already in the daemon costs at the same rate on this machine)."""
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))
     rx.setblocking(False)
@@ -60,14 +64,18 @@ def tss1_cost(rate_hz: float, seconds: float, nmea0183: bool = False) -> tuple[f
         if nmea0183
         else tss1_writer(Tss1Options(enabled=True, url=url, rate_hz=rate_hz))
     )
-    start = now = time.monotonic()
+    start = now = next_update_s = time.monotonic()
     cpu = 0.0
     k = sent = 0
     try:
         while now - start < seconds:
-            snap = _snapshot(k)
+            snap = None
+            if update_hz is None or now >= next_update_s:
+                snap = _snapshot(k)
+                next_update_s += 0.0 if update_hz is None else 1.0 / update_hz
             c0 = time.thread_time()
-            writer.update(snap, VALID)
+            if snap is not None:
+                writer.update(snap, VALID)
             sent += writer.poll(now) > 0
             cpu += time.thread_time() - c0
             k += 1
@@ -184,21 +192,28 @@ def main() -> None:
     p.add_argument("--runs", type=int, default=5)
     p.add_argument("--read", type=int, default=10, help="samples a daemon read (100 Hz)")
     p.add_argument("--plot", metavar="PNG")
+    p.add_argument("--update-hz", type=float, default=10.0, help="snapshots a second (the daemon's reads)")
+    p.add_argument("--worst", action="store_true", help="also TSS1 at 100 Hz with a new snapshot every poll")
     args = p.parse_args()
+    cases: list[tuple[str, float, bool, float | None]] = [
+        (f"TSS1 over UDP at {rate:g} Hz", rate, False, args.update_hz) for rate in (10.0, 50.0, 100.0)
+    ]
+    if args.worst:
+        cases.append(("TSS1 over UDP at 100 Hz, a new snapshot every poll", 100.0, False, None))
+    cases += [
+        (f"0183 THS+HDT+ROT over UDP at {rate:g} Hz", rate, True, args.update_hz) for rate in (10.0, 20.0)
+    ]
+    results: list[list[tuple[float, int]]] = [[] for _ in cases]
+    for _ in range(args.runs):  # alternating: one run of every case, then the next round
+        for i, (_, rate, nmea0183, update_hz) in enumerate(cases):
+            results[i].append(tss1_cost(rate, args.seconds, nmea0183, update_hz))
     rows = []
-    for rate in (10.0, 50.0, 100.0):
-        tss, ref = [], []
-        for _ in range(args.runs):  # alternating: TSS1, then the 0183 writer at the same rate
-            tss.append(tss1_cost(rate, args.seconds))
-            ref.append(tss1_cost(rate, args.seconds, nmea0183=True))
-        for label, runs in (
-            (f"TSS1 over UDP at {rate:g} Hz", tss),
-            (f"0183 THS+HDT+ROT over UDP at {rate:g} Hz", ref),
-        ):
-            costs = sorted(r[0] for r in runs)
-            sent = statistics.median(r[1] for r in runs) / args.seconds
-            note = f"{costs[0]:.3f}..{costs[-1]:.3f}; {sent:.0f} blocks/s"
-            rows.append((label, statistics.median(costs), note))
+    for (label, *_), runs in zip(cases, results, strict=True):
+        costs = sorted(r[0] for r in runs)
+        sent = statistics.median(r[1] for r in runs) / args.seconds
+        rows.append(
+            (label, statistics.median(costs), f"{costs[0]:.3f}..{costs[-1]:.3f}; {sent:.0f} blocks/s")
+        )
     floor = sorted(send_floor(100.0, args.seconds) for _ in range(args.runs))
     rows.append(("a bare UDP send at 100 Hz (the syscall's floor)", statistics.median(floor), ""))
     for read in sorted({1, args.read}):

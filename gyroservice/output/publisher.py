@@ -813,6 +813,13 @@ class Nmea0183Writer:
             imu_ok=snap is not None,
         )
 
+    def payload(self, now_s: float) -> bytes:
+        """The bytes of the block due now: :meth:`sentences` and the ``extra`` ones."""
+        text = self.sentences(now_s)
+        if self.extra is not None:
+            text += self.extra(now_s)
+        return text.encode("ascii")
+
     def next_due_s(self) -> float | None:
         """Monotonic time the next sentence block is due (None = at the next poll)."""
         return self._period.next_s
@@ -825,10 +832,7 @@ class Nmea0183Writer:
         if self._port is None:
             self.write_errors.fail("port not open")
             return 0
-        text = self.sentences(now_s)
-        if self.extra is not None:
-            text += self.extra(now_s)
-        payload = text.encode("ascii")
+        payload = self.payload(now_s)
         try:
             written = self._port.write(payload)
         except (serial.SerialException, OSError) as exc:

@@ -75,19 +75,30 @@ class Tss1Writer(Nmea0183Writer):
         super().__init__(url, baudrate, rate_hz=rate_hz, sentences=(), **kwargs)  # its own line check
         self.label = f"TSS1 port {url}"
         self._snapshot: Snapshot | None = None
+        self._record: bytes | None = None
 
     def update(self, snapshot: Snapshot, integrity: Integrity) -> None:
         """The latest roll, pitch and motion of ``snapshot`` with its verdict."""
         self._gate.observe(snapshot.state, integrity)
         self._snapshot = snapshot
+        self._record = None
 
-    def sentences(self, now_s: float) -> str:
-        """The record due now ('' without a fresh roll and pitch)."""
+    def record(self, now_s: float) -> bytes:
+        """The record due now (b'' without a fresh roll and pitch). At rates above the
+        daemon's read rate the polls between two snapshots send the same record, so it is
+        encoded once per :meth:`update` and its bytes kept."""
+        if not self._gate.data_ok(now_s):
+            return b""
+        record = self._record
+        if record is None:
+            record = self._record = self._encode().encode("ascii")
+        return record
+
+    def _encode(self) -> str:
         snap = self._snapshot
-        if snap is None or snap.roll_rad is None or snap.pitch_rad is None or not self._gate.data_ok(now_s):
+        if snap is None or snap.roll_rad is None or snap.pitch_rad is None:
             return ""
         m = snap.motion
-        settled = m is not None and m.settled and self._gate.integrity.verdict is Verdict.VALID
         if m is None:
             return wire.tss1(0.0, snap.roll_rad, snap.pitch_rad, settled=False)
         return wire.tss1(
@@ -96,8 +107,18 @@ class Tss1Writer(Nmea0183Writer):
             snap.pitch_rad,
             accel_up_mps2=m.accel_up_mps2,
             accel_horizontal_mps2=m.accel_horizontal_mps2,
-            settled=settled,
+            settled=m.settled and self._gate.integrity.verdict is Verdict.VALID,
         )
+
+    def sentences(self, now_s: float) -> str:
+        """The record due now ('' without a fresh roll and pitch)."""
+        return self.record(now_s).decode("ascii")
+
+    def payload(self, now_s: float) -> bytes:
+        """:meth:`record`, and the ``extra`` sentences when something set them."""
+        if self.extra is None:
+            return self.record(now_s)
+        return self.record(now_s) + self.extra(now_s).encode("ascii")
 
 
 def tss1_writer(table: Tss1Options, *, truncate_file: bool = False) -> Tss1Writer:
