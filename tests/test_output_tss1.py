@@ -26,6 +26,7 @@ from gyroservice.output.registry import build_outputs
 from gyroservice.output.tss1 import Tss1Writer
 from gyroservice.snapshot import Motion, Snapshot
 from gyroservice.state import DaemonState
+from gyroservice.wire import tss1 as wire_tss1
 from gyroservice.wire.tss1 import tss1
 from tests.helpers.harness import write_config
 
@@ -183,6 +184,37 @@ def test_100_hz_is_100_records_a_second():
         w.update(_snap(), VALID)
         w.poll(t)
     assert b"".join(port.written).count(b"\r\n") == pytest.approx(100, abs=1)
+
+
+def test_the_record_is_encoded_once_per_snapshot_and_a_new_snapshot_gives_new_bytes(monkeypatch):
+    """At 100 Hz with a snapshot every 0.1 s (the daemon's reads), the polls between two
+    snapshots send the bytes encoded at the first; a new snapshot, or a new verdict with
+    it, gives the record of the new values."""
+    encoded: list[str] = []
+    encode = wire_tss1.tss1
+
+    def counting(*args, **kwargs):
+        encoded.append(encode(*args, **kwargs))
+        return encoded[-1]
+
+    monkeypatch.setattr("gyroservice.output.tss1.wire.tss1", counting)
+    w, port = _writer(100.0)
+    w.update(_snap(roll_deg=2.0), VALID)
+    for k in range(10):
+        w.poll(k * 0.01)
+    assert len(port.written) == 10 and len(encoded) == 1
+    assert all(b is port.written[0] for b in port.written)  # the same bytes, not a copy
+    assert parse(port.written[0].decode())["roll_deg"] == pytest.approx(2.0, abs=0.01)
+
+    w.update(_snap(roll_deg=-3.5), VALID)
+    w.poll(0.1)
+    assert len(encoded) == 2 and port.written[-1] != port.written[0]
+    assert parse(port.written[-1].decode())["roll_deg"] == pytest.approx(-3.5, abs=0.01)
+
+    w.update(_snap(roll_deg=-3.5), Integrity(Verdict.ESTIMATED))  # same values, new verdict
+    w.poll(0.11)
+    assert len(encoded) == 3 and parse(port.written[-1].decode())["status"] == "u"
+    assert w.sentences(0.115) == port.written[-1].decode()
 
 
 def _config(tmp_path, table: str, extra: str = ""):
