@@ -5,6 +5,9 @@
   sleeping in between) to a local UDP receiver; the cost is the CPU time of the thread
   inside ``update`` + ``poll`` (the sendto included) over the run's wall time, % of one
   core. Median of ``--runs``. ``--worst``: also a new snapshot at every poll.
+* The daemon's poll task (``Outputs.poll_task``: asyncio's wake-ups, every output polled at
+  each) with the 0183 writer at 20 Hz, without and with TSS1 at 100 Hz: the loop thread's
+  CPU time over the wall time; the difference is what TSS1 at 100 Hz costs the daemon.
 * The heave filter at 100 Hz in the daemon's reads (``--read`` samples each): CPU time of
   ``HeaveFilter.process`` per second of data, % of one core. Median of ``--runs``.
 * With ``--plot PNG``: a hull rolling and pitching on a random 5-20 s swell, the reference
@@ -19,18 +22,22 @@ Prints a markdown table (docs/guide/outputs.md quotes it); writes only the plot.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import contextlib
 import math
 import socket
 import statistics
+import threading
 import time
 
 import numpy as np
 
+from gyroservice.daemon.outputs import Outputs
 from gyroservice.earth import Site
 from gyroservice.engine.heave import HeaveFilter, HeaveOptions
 from gyroservice.engine.mounting import Mounting
 from gyroservice.integrity import Integrity, Verdict
+from gyroservice.output.base import Output
 from gyroservice.output.nmea0183_net import NetOptions, port_factory
 from gyroservice.output.publisher import Nmea0183Writer
 from gyroservice.output.tss1 import Tss1Options, tss1_writer
@@ -92,6 +99,62 @@ def tss1_cost(
         writer.close()
         rx.close()
     return 100.0 * cpu / (now - start), sent
+
+
+def poll_task_cost(tss1_hz: float | None, seconds: float, update_hz: float = 10.0) -> float:
+    """% of a core of the daemon's poll task (:meth:`Outputs.poll_task`, asyncio's wake-ups
+    included) with the 0183 writer over UDP at 20 Hz and TSS1 over UDP at ``tss1_hz``
+    (None: no TSS1), a new snapshot every ``1 / update_hz`` s: the loop thread's CPU time
+    over the run's wall time (the receiver drains in another thread, not counted)."""
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(0.2)
+    url = f"udp://127.0.0.1:{rx.getsockname()[1]}"
+    running = True
+
+    def drain() -> None:
+        while running:
+            with contextlib.suppress(OSError):
+                rx.recv(4096)
+
+    sections: dict[str, Output] = {
+        "output.nmea0183": Nmea0183Writer(url, rate_hz=20.0, serial_factory=port_factory(NetOptions()))
+    }
+    if tss1_hz is not None:
+        sections["output.tss1"] = tss1_writer(Tss1Options(enabled=True, url=url, rate_hz=tss1_hz))
+    outputs = Outputs()
+    outputs._by_section = sections  # the built outputs, without a config file
+    outputs.integrity = VALID
+    reader = threading.Thread(target=drain, daemon=True)
+    reader.start()
+    k = 0
+    next_update_s = -math.inf
+
+    def on_tick(now_s: float) -> None:
+        nonlocal k, next_update_s
+        if now_s >= next_update_s:
+            outputs.update(_snapshot(k))
+            k += 1
+            next_update_s = now_s + 1.0 / update_hz
+
+    async def run() -> float:
+        task = asyncio.create_task(outputs.poll_task(1.0, 10.0, on_tick))
+        await asyncio.sleep(0.2)  # warmed up
+        w0, c0 = time.monotonic(), time.thread_time()
+        await asyncio.sleep(seconds)
+        cost = 100.0 * (time.thread_time() - c0) / (time.monotonic() - w0)
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        return cost
+
+    try:
+        return asyncio.run(run())
+    finally:
+        running = False
+        outputs.close()
+        reader.join()
+        rx.close()
 
 
 def send_floor(rate_hz: float, seconds: float) -> float:
@@ -207,6 +270,10 @@ def main() -> None:
     for _ in range(args.runs):  # alternating: one run of every case, then the next round
         for i, (_, rate, nmea0183, update_hz) in enumerate(cases):
             results[i].append(tss1_cost(rate, args.seconds, nmea0183, update_hz))
+    task: list[list[float]] = [[], []]
+    for _ in range(args.runs):
+        task[0].append(poll_task_cost(None, args.seconds, args.update_hz))
+        task[1].append(poll_task_cost(100.0, args.seconds, args.update_hz))
     rows = []
     for (label, *_), runs in zip(cases, results, strict=True):
         costs = sorted(r[0] for r in runs)
@@ -214,6 +281,12 @@ def main() -> None:
         rows.append(
             (label, statistics.median(costs), f"{costs[0]:.3f}..{costs[-1]:.3f}; {sent:.0f} blocks/s")
         )
+    for label, runs in (
+        ("the daemon's poll task, 0183 at 20 Hz", task[0]),
+        ("the daemon's poll task, 0183 at 20 Hz and TSS1 at 100 Hz", task[1]),
+    ):
+        costs = sorted(runs)
+        rows.append((label, statistics.median(costs), f"{costs[0]:.3f}..{costs[-1]:.3f}"))
     floor = sorted(send_floor(100.0, args.seconds) for _ in range(args.runs))
     rows.append(("a bare UDP send at 100 Hz (the syscall's floor)", statistics.median(floor), ""))
     for read in sorted({1, args.read}):
