@@ -21,7 +21,13 @@ from ..model_base import refuse_control_chars
 from ..model_base import resolve_path as _resolve_path
 from ..model_base import resolve_url as _resolve_url
 from ..nav.navigator import NavigatorOptions
-from ..output.nmea0183_net import TCP_CLIENT_BUFFER_BYTES, TCP_MAX_CLIENTS, NetUrl, parse_url
+from ..output.nmea0183_net import (
+    TCP_CLIENT_BUFFER_BYTES,
+    TCP_MAX_CLIENTS,
+    NetUrl,
+    parse_url,
+    validate_port_url,
+)
 from ..output.registry import plugin_options
 from ..ranges import Bounded, _num
 from ..safe_io import UnsafeFileError, check_append_target
@@ -264,10 +270,6 @@ class Nmea2000Config(_Model):
         return p
 
 
-#: the pyserial URL handlers (serial.serial_for_url); any other scheme is refused
-PYSERIAL_SCHEMES = ("socket", "rfc2217", "loop", "spy", "hwgrep", "alt", "cp2110")
-
-
 #: the highest NMEA 0183 rate on a serial line (IEC 61162-1: heading at 1..20 Hz), Hz
 SERIAL_MAX_RATE_HZ = 20.0
 
@@ -362,23 +364,7 @@ class Nmea0183Config(_Model):
     @field_validator("url")
     @classmethod
     def _url(cls, v: str | None, info: ValidationInfo) -> str | None:
-        if v is None:
-            return None
-        net = parse_url(refuse_control_chars(v))  # ValueError: a malformed udp/tcp/file URL
-        if net is not None and net.scheme == "file":
-            p = _resolve_path(net.path, info)
-            if _check_files(info):
-                try:
-                    check_append_target(p)
-                except UnsafeFileError as e:
-                    raise ValueError(str(e)) from None
-            return f"file:{p}"
-        if net is None and "://" in v and v.split("://", 1)[0].lower() not in PYSERIAL_SCHEMES:
-            raise ValueError(
-                f"{v!r}: unknown URL scheme; use a serial device, udp://HOST:PORT, tcp://[HOST]:PORT, "
-                f"file:PATH or a pyserial URL ({', '.join(s + '://' for s in PYSERIAL_SCHEMES)})"
-            )
-        return _resolve_url(v, info)
+        return None if v is None else validate_port_url(v, info)
 
     @model_validator(mode="after")
     def _need_url(self) -> Nmea0183Config:

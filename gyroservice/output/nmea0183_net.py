@@ -34,7 +34,10 @@ from dataclasses import dataclass
 from typing import Any, BinaryIO, Literal
 from urllib.parse import urlsplit
 
-from ..safe_io import open_append_owned
+from pydantic import ValidationInfo
+
+from ..model_base import check_files, refuse_control_chars, resolve_path, resolve_url
+from ..safe_io import UnsafeFileError, check_append_target, open_append_owned
 from ..wire import iec61162_450
 
 _logger = logging.getLogger(__name__)
@@ -64,6 +67,37 @@ class NetUrl:
             return f"file:{self.path}"
         host = f"[{self.host}]" if ":" in self.host else self.host
         return f"{self.scheme}://{host}:{self.port}"
+
+
+#: the pyserial URL handlers (serial.serial_for_url); any other scheme is refused
+PYSERIAL_SCHEMES = ("socket", "rfc2217", "loop", "spy", "hwgrep", "alt", "cp2110")
+
+
+def validate_port_url(v: str, info: ValidationInfo) -> str:
+    """The ``url`` of a line output (``[output.nmea0183]``, ``[output.tss1]``) as the config
+    holds it: ``file:PATH`` resolved against the config file's folder (and, when the config's
+    files are checked, one we may append to), ``udp://`` / ``tcp://`` and pyserial URLs as
+    written, a device path resolved. ValueError: a malformed URL, an unknown scheme, a file
+    that is not ours to write."""
+    net = parse_url(refuse_control_chars(v))  # ValueError: a malformed udp/tcp/file URL
+    if net is not None and net.scheme == "file":
+        path = resolve_path(net.path, info)
+        if check_files(info):
+            try:
+                check_append_target(path)
+            except UnsafeFileError as e:
+                raise ValueError(str(e)) from None
+        return f"file:{path}"
+    if net is not None:
+        return v
+    if "://" in v and v.split("://", 1)[0].lower() not in PYSERIAL_SCHEMES:
+        raise ValueError(
+            f"{v!r}: unknown URL scheme; use a serial device, udp://HOST:PORT, tcp://[HOST]:PORT, "
+            f"file:PATH or a pyserial URL ({', '.join(s + '://' for s in PYSERIAL_SCHEMES)})"
+        )
+    out = resolve_url(v, info)
+    assert out is not None
+    return out
 
 
 def parse_url(url: str) -> NetUrl | None:

@@ -15,12 +15,11 @@ from typing import Annotated, Any
 from pydantic import ValidationInfo, field_validator, model_validator
 
 from ..integrity import Integrity, Verdict
-from ..model_base import StrictModel, check_files, refuse_control_chars, resolve_path, resolve_url
+from ..model_base import StrictModel
 from ..ranges import Bounded
-from ..safe_io import UnsafeFileError, check_append_target
 from ..snapshot import Snapshot
 from ..wire import tss1 as wire
-from .nmea0183_net import NetOptions, parse_url, port_factory
+from .nmea0183_net import NetOptions, parse_url, port_factory, validate_port_url
 from .publisher import Nmea0183Writer
 
 BITS_PER_RECORD = 10 * wire.LENGTH  # 8N1
@@ -38,18 +37,7 @@ class Tss1Options(StrictModel):
     @field_validator("url")
     @classmethod
     def _url(cls, v: str | None, info: ValidationInfo) -> str | None:
-        if v is None:
-            return None
-        net = parse_url(refuse_control_chars(v))  # ValueError: a malformed udp/tcp/file URL
-        if net is not None and net.scheme == "file":
-            path = resolve_path(net.path, info)
-            if check_files(info):
-                try:
-                    check_append_target(path)
-                except UnsafeFileError as e:
-                    raise ValueError(str(e)) from None
-            return f"file:{path}"
-        return v if net is not None else resolve_url(v, info)
+        return None if v is None else validate_port_url(v, info)
 
     @model_validator(mode="after")
     def _fits(self) -> Tss1Options:
