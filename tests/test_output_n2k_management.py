@@ -154,50 +154,9 @@ def test_publisher_sends_a_requested_periodic_pgn_at_once(bus):
     assert n2k.decode_fix(att[0].arbitration_id, att[0].data).values["yaw"] == pytest.approx(1.0, abs=1e-4)
 
 
-@pytest.mark.parametrize("aiding", [True, False])
-def test_the_receive_list_names_the_aiding_pgns_when_aiding_reads_this_bus(tmp_path, aiding):
-    """126464 Receive: with [aiding.nmea2000] enabled the aiding reader takes 129026,
-    129025, 129029 and 128259 from the output's bus, and the list says so (as well as the
-    publisher's own 59904 and 60928); without it, only those two."""
-    from gyroservice.config import load_config
-    from gyroservice.output.publisher import publisher_from_config
-    from tests.helpers.harness import write_config
-
-    channel = f"mgmt-{uuid.uuid4().hex[:8]}"
-    extra = "[aiding.nmea2000]\nenabled = true\n" if aiding else ""
-    cfg = load_config(
-        write_config(
-            tmp_path,
-            driver="fog100",
-            url="/dev/null",
-            rate_hz=100.0,
-            channel=channel,
-            duration_s=30.0,
-            extra=extra,
-        )
-    )
-    pub = publisher_from_config(cfg)
-    peer = can.Bus(interface="virtual", channel=channel)
-    try:
-        t = 0.0
-        while t < 0.5:
-            pub.poll(t)
-            t += 0.01
-        while peer.recv(0.0) is not None:
-            pass
-        msgs = decode_all(f for f in ask(pub, peer, 126464, pub.claimer.address) if f.pgn == 126464)
-    finally:
-        pub.close()
-        peer.shutdown()
-    assert [fields(m)["functionCode"] for m in msgs] == ["Transmit PGN list", "Receive PGN list"]
-    rx = [x["pgn"].value for x in fields(msgs[1])["##list##"]]
-    assert rx == sorted([59904, 60928] + ([128259, 129025, 129026, 129029] if aiding else []))
-
-
-@pytest.mark.parametrize("alerts", [True, False])
-def test_the_transmit_list_names_the_alert_pgns_when_they_go_out(tmp_path, alerts):
-    """126464 Transmit lists 126983 Alert and 126985 Alert Text exactly when ``[output.nmea2000]
-    alerts = true`` makes the publisher send them."""
+def _pgn_lists(tmp_path, extra: str = "", alerts: bool = False):
+    """The 126464 answers (transmit, receive) of a publisher built from a config with ``extra``
+    (and ``[output.nmea2000] alerts = true`` with the daemon's alert monitor attached)."""
     from gyroservice.config import load_config
     from gyroservice.daemon.alerts import AlertMonitor
     from gyroservice.output.publisher import publisher_from_config
@@ -205,7 +164,13 @@ def test_the_transmit_list_names_the_alert_pgns_when_they_go_out(tmp_path, alert
 
     channel = f"mgmt-{uuid.uuid4().hex[:8]}"
     path = write_config(
-        tmp_path, driver="fog100", url="/dev/null", rate_hz=100.0, channel=channel, duration_s=30.0
+        tmp_path,
+        driver="fog100",
+        url="/dev/null",
+        rate_hz=100.0,
+        channel=channel,
+        duration_s=30.0,
+        extra=extra,
     )
     if alerts:
         path.write_text(
@@ -222,9 +187,27 @@ def test_the_transmit_list_names_the_alert_pgns_when_they_go_out(tmp_path, alert
             t += 0.01
         while peer.recv(0.0) is not None:
             pass
-        msgs = decode_all(f for f in ask(pub, peer, 126464, pub.claimer.address) if f.pgn == 126464)
+        return decode_all(f for f in ask(pub, peer, 126464, pub.claimer.address) if f.pgn == 126464)
     finally:
         pub.close()
         peer.shutdown()
+
+
+@pytest.mark.parametrize("aiding", [True, False])
+def test_the_receive_list_names_the_aiding_pgns_when_aiding_reads_this_bus(tmp_path, aiding):
+    """126464 Receive: with [aiding.nmea2000] enabled the aiding reader takes 129026,
+    129025, 129029 and 128259 from the output's bus, and the list says so (as well as the
+    publisher's own 59904 and 60928); without it, only those two."""
+    msgs = _pgn_lists(tmp_path, "[aiding.nmea2000]\nenabled = true\n" if aiding else "")
+    assert [fields(m)["functionCode"] for m in msgs] == ["Transmit PGN list", "Receive PGN list"]
+    rx = [x["pgn"].value for x in fields(msgs[1])["##list##"]]
+    assert rx == sorted([59904, 60928] + ([128259, 129025, 129026, 129029] if aiding else []))
+
+
+@pytest.mark.parametrize("alerts", [True, False])
+def test_the_transmit_list_names_the_alert_pgns_when_they_go_out(tmp_path, alerts):
+    """126464 Transmit lists 126983 Alert and 126985 Alert Text exactly when ``[output.nmea2000]
+    alerts = true`` makes the publisher send them."""
+    msgs = _pgn_lists(tmp_path, alerts=alerts)
     tx = {x["pgn"].value for x in fields(msgs[0])["##list##"]}
     assert ({126983, 126985} <= tx) is alerts and not ({126983, 126985} & tx and not alerts)

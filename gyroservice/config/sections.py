@@ -563,6 +563,15 @@ class StatusConfig(_Model):
         return p
 
 
+def _directory(v: str, info: ValidationInfo) -> str:
+    """A directory key: resolved against the config's folder; something there that is not a
+    directory is refused (a missing one is each key's own matter)."""
+    p = _resolve_path(v, info)
+    if _check_files(info) and os.path.lexists(p) and not os.path.isdir(p):
+        raise ValueError(f"{p}: exists and is not a directory")
+    return p
+
+
 class RecorderConfig(_Model):
     enabled: bool = False
     directory: str = "/var/lib/gyroservice/recordings"
@@ -575,10 +584,7 @@ class RecorderConfig(_Model):
     @field_validator("directory")
     @classmethod
     def _dir(cls, v: str, info: ValidationInfo) -> str:
-        p = _resolve_path(v, info)
-        if _check_files(info) and os.path.lexists(p) and not os.path.isdir(p):
-            raise ValueError(f"{p}: exists and is not a directory")
-        return p
+        return _directory(v, info)
 
 
 class StateConfig(_Model):
@@ -591,10 +597,7 @@ class StateConfig(_Model):
     @field_validator("directory")
     @classmethod
     def _dir(cls, v: str, info: ValidationInfo) -> str:
-        p = _resolve_path(v, info)
-        if _check_files(info) and os.path.lexists(p) and not os.path.isdir(p):
-            raise ValueError(f"{p}: exists and is not a directory")
-        return p
+        return _directory(v, info)
 
 
 class LoggingConfig(_Model):
