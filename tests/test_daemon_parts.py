@@ -11,7 +11,7 @@ from types import SimpleNamespace
 
 from gyroservice.daemon import service
 from gyroservice.daemon.input import InputLink, RateMeter
-from gyroservice.daemon.outputs import Outputs
+from gyroservice.daemon.outputs import POLL_PERIOD_S, Outputs
 from gyroservice.integrity import Integrity
 from gyroservice.snapshot import Snapshot
 
@@ -78,6 +78,45 @@ def test_a_failed_output_is_reopened_with_a_doubling_backoff() -> None:
     assert t[2] - t[1] >= 4 * initial_s - 1e-3
     assert ticks and out.polls >= 3 and healthy.polls >= 3  # the input's tick, every output's poll
     assert healthy.reopened_at_s == []  # an output not in failure is left alone
+
+
+class _Paced(_Failing):
+    """A healthy output due every ``period_s`` (``next_due_s``), counting its polls."""
+
+    def __init__(self, period_s: float) -> None:
+        super().__init__(fails=0, in_failure=False)
+        self.period_s, self.next_s = period_s, 0.0
+
+    def next_due_s(self) -> float:
+        return self.next_s
+
+    def poll(self, now_s: float) -> int:
+        self.polls += 1
+        if now_s >= self.next_s:
+            self.next_s = now_s + self.period_s
+        return 0
+
+
+def test_a_fast_output_does_not_make_the_watches_and_slow_outputs_fast() -> None:
+    """An output due at 100 Hz (TSS1) wakes the poll task 100 times a second; the input's
+    watches and the alerts (``on_tick``) and an output due at 2 Hz still go at most once per
+    poll period (20 Hz), not at every round."""
+    fast, slow = _Paced(0.01), _Paced(0.5)
+    outputs = Outputs({"nmea2000": slow, "nmea0183": fast})  # type: ignore[dict-item]  # duck-typed
+    outputs.build(SimpleNamespace(output=SimpleNamespace(plugins={})))
+    ticks: list[float] = []
+    run_s = 1.0
+
+    async def run() -> None:
+        task = asyncio.create_task(outputs.poll_task(0.05, 0.4, ticks.append))
+        await asyncio.sleep(run_s)
+        task.cancel()
+
+    asyncio.run(run())
+    assert fast.polls >= 50  # the fast one went at its rate (loaded machines: at least half)
+    assert len(ticks) <= run_s / POLL_PERIOD_S + 2, len(ticks)
+    assert slow.polls <= run_s / POLL_PERIOD_S + 2, slow.polls
+    assert ticks and slow.polls >= 5  # both still went (the watches at the poll period)
 
 
 def test_a_reload_resets_the_link_but_keeps_counting_reconnects() -> None:

@@ -24,6 +24,21 @@ from .refusals import make_outputs
 log = logging.getLogger("gyroservice.daemon")
 
 POLL_PERIOD_S = 0.05  # the poll task's longest sleep, s (20 Hz)
+_EPS_S = 1e-4  # s: a round that wakes a hair early for a due time still counts
+
+
+def _wants_poll(out: Any, now_s: float, polled_s: float) -> bool:
+    """Whether ``out`` is polled in the round at loop time ``now_s``: something is due (or it
+    does not say when: ``next_due_s`` absent or None), it is in failure (its reopen), or a
+    poll period has passed since ``polled_s`` (its reads, e.g. ISO Requests on the bus)."""
+    due = getattr(out, "next_due_s", None)
+    when = due() if due is not None else None
+    return (
+        when is None
+        or when <= now_s + _EPS_S
+        or getattr(out, "in_failure", False)
+        or now_s - polled_s >= POLL_PERIOD_S - _EPS_S
+    )
 
 
 def integrity_rule(cfg: Any) -> IntegrityRule:
@@ -123,10 +138,19 @@ class Outputs(Mapping[str, Output]):
         the wait doubling up to ``reconnect_max_s`` while reopening fails."""
         loop = asyncio.get_running_loop()
         failing: dict[str, tuple[float, float]] = {}  # section -> (failing since / last reopen, backoff) s
+        # an output faster than the poll period (TSS1 at 100 Hz) makes the rounds faster: the
+        # watches and the other outputs still go at most once a period, unless they are due
+        ticked_s = -math.inf
+        polled_s: dict[str, float] = {}  # section -> loop time of its last poll, s
         while True:
             now = loop.time()
-            on_tick(now)
+            if now - ticked_s >= POLL_PERIOD_S - _EPS_S:
+                on_tick(now)
+                ticked_s = now
             for section, out in self._by_section.items():
+                if not _wants_poll(out, now, polled_s.get(section, -math.inf)):
+                    continue
+                polled_s[section] = now
                 out.poll(now)
                 if not getattr(out, "in_failure", False):
                     failing.pop(section, None)
