@@ -69,6 +69,7 @@ PHYSICS_MODULES = frozenset(
         "test_nav_history_lookup.py",
         "test_in_motion.py",
         "test_under_way_start.py",
+        "test_sway_follow_random.py",
     }
 )
 #: "module::test" left in the wheel job although their module is physics (they run the CLI or a

@@ -600,6 +600,20 @@ def aligner_class(method: str) -> type[Aligner]:
     return _REGISTRY[method]
 
 
+def solved_at_latest_sample(aligner: Aligner, sol: Solution) -> bool:
+    """Whether ``sol`` (a solution of ``aligner``) is the attitude at the last sample the
+    aligner was given: its class declares ``attitude_at_latest_sample``, or ``aligner``
+    composes methods (``auto``) and the part that answered (``sol.method_used``) declares
+    it. The daemon carries such a solution forward with the gyro until the next solve."""
+    if aligner.attitude_at_latest_sample:
+        return True
+    part = sol.method_used
+    if part is None or part == sol.method:
+        return False
+    cls = _REGISTRY.get(part)
+    return cls is not None and cls.attitude_at_latest_sample
+
+
 def make_aligner(
     method: str, site: Site, profile: Any = None, options: AlignerOptions | None = None, **keywords: Any
 ) -> Aligner:

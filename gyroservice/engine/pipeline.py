@@ -26,7 +26,7 @@ from typing import Any
 import numpy as np
 
 from ..aiding.records import AidingRecord
-from ..aligners.base import Solution, WindowContext, make_aligner
+from ..aligners.base import Solution, WindowContext, make_aligner, solved_at_latest_sample
 from ..earth import Site
 from ..errors import AlignmentError
 from ..faults import BiasStepDetector
@@ -844,7 +844,7 @@ class Pipeline:
         self.alignments += first
         roll, pitch, yaw = sol.euler_rad
         self._C_nb = np.asarray(sol.C_bn).T
-        follows = bool(getattr(self.aligner, "attitude_at_latest_sample", False)) and anchor is not None
+        follows = anchor is not None and solved_at_latest_sample(self.aligner, sol)
         if follows and self._follower is None:
             self._follower = AttitudeFollower(self.site.earth_rate_ned_rad_s, self.rate_hz)
         if self._follower is not None:
