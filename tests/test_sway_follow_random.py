@@ -120,3 +120,39 @@ def test_the_published_heading_stays_within_three_sigma_between_solves(tmp_path,
     swing_rad = max(np.ptp(err_rad[solve == s]) for s in np.unique(solve))
     assert swing_rad < math.radians(0.02), f"{method} on {sea}: swings {math.degrees(swing_rad):.3f} deg"
     assert np.ptp(roll_rad[t_s < t_s[0] + 9.5]) > math.radians(1.0)  # the roll moves before the next solve
+
+
+def test_replay_steps_publish_what_the_reads_publish_for_auto_in_a_random_sea(tmp_path):
+    """Replay's ``process_stepped`` (large chunks, a snapshot per 0.1 s step) gives, step for
+    step, the attitude the daemon's 0.1 s reads publish, now that ``auto``'s sway solutions
+    are followed too (the follower cuts its increments on global sample counts)."""
+    from gyroservice.engine.options import EngineOptions
+    from gyroservice.engine.pipeline import Pipeline
+    from tests.helpers import voyage as vy
+    from tests.helpers.straight_leg import straight_leg
+
+    truth = straight_leg(60.0, 180.0, 0.0, 1.0, duration_s=200.0)
+    errors = vy.draw_errors(vy.fog_class_profile(RATE_HZ), np.random.default_rng(3))
+    whole = ImuBlock.concat(list(vy.noisy_blocks(truth, errors, 3, block_s=50.0, noise="lowpassed")))
+    opts = dataclasses.replace(
+        EngineOptions.from_config(vy.daemon_config(tmp_path, 60.0, 120.0, RATE_HZ)),
+        profile=vy.fog_class_profile(RATE_HZ),
+        navigation=False,
+    )
+
+    def angles(p):
+        return (p.state, p.heading_rad, p.roll_rad, p.pitch_rad, p.sigma_rad)
+
+    reads, stepped = Pipeline(opts), Pipeline(opts)
+    want = []
+    for k in range(0, len(whole), READ_N):
+        reads.process(whole.select(slice(k, k + READ_N)))
+        want.append(angles(reads.snapshot))
+    got: list[tuple] = []
+    chunk = 1230  # steps are cut at chunk ends too: a multiple of the step, not of the window
+    for k in range(0, len(whole), chunk):
+        piece = whole.select(slice(k, k + chunk))
+        stepped.process_stepped(piece, READ_N, lambda _t, p: got.append(angles(p)))
+    assert reads.method_used == "sway" and reads.solution is not None
+    assert sum(w[0] == "ALIGNED" for w in want) > 700
+    assert got == want

@@ -208,7 +208,9 @@ class Aligner(abc.ABC):
     #: True: ``solution()`` is the attitude at the last sample given (a swaying base); the
     #: daemon then carries it forward with the gyro until the next solve, so the
     #: published heading, roll and pitch follow the hull (:mod:`gyroservice.engine.follow`).
-    #: False: the attitude of the whole (still) window, published as it is.
+    #: False: the attitude of the whole (still) window, published as it is. A method that
+    #: composes others (``auto``) is followed when the part that answered declares it
+    #: (:func:`solved_at_latest_sample`).
     attitude_at_latest_sample: ClassVar[bool] = False
 
     def __init__(self, site: Site, profile: Any = None, options: AlignerOptions | None = None) -> None:

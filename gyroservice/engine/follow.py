@@ -1,6 +1,7 @@
 """Attitude between solutions: the last solution carried to the latest sample with the gyro.
 
-An aligner that declares ``attitude_at_latest_sample`` (:class:`~gyroservice.aligners.base.Aligner`)
+An aligner that declares ``attitude_at_latest_sample`` (:class:`~gyroservice.aligners.base.Aligner`;
+``auto`` when its ``sway`` part answers: :func:`~gyroservice.aligners.base.solved_at_latest_sample`)
 solves for the attitude at the last sample it was given, and the daemon solves every
 ``REFINE_EVERY_S``. In between, heading, roll and pitch must follow the hull:
 :class:`AttitudeFollower` carries C_b^n from the last solution (the *anchor*, at sample
