@@ -208,7 +208,9 @@ class Aligner(abc.ABC):
     #: True: ``solution()`` is the attitude at the last sample given (a swaying base); the
     #: daemon then carries it forward with the gyro until the next solve, so the
     #: published heading, roll and pitch follow the hull (:mod:`gyroservice.engine.follow`).
-    #: False: the attitude of the whole (still) window, published as it is.
+    #: False: the attitude of the whole (still) window, published as it is. A method that
+    #: composes others (``auto``) is followed when the part that answered declares it
+    #: (:func:`solved_at_latest_sample`).
     attitude_at_latest_sample: ClassVar[bool] = False
 
     def __init__(self, site: Site, profile: Any = None, options: AlignerOptions | None = None) -> None:
@@ -598,6 +600,20 @@ def aligner_class(method: str) -> type[Aligner]:
     if method not in _REGISTRY:
         raise ValueError(f"unknown method {method!r}; choose one of {', '.join(names)}")
     return _REGISTRY[method]
+
+
+def solved_at_latest_sample(aligner: Aligner, sol: Solution) -> bool:
+    """Whether ``sol`` (a solution of ``aligner``) is the attitude at the last sample the
+    aligner was given: its class declares ``attitude_at_latest_sample``, or ``aligner``
+    composes methods (``auto``) and the part that answered (``sol.method_used``) declares
+    it. The daemon carries such a solution forward with the gyro until the next solve."""
+    if aligner.attitude_at_latest_sample:
+        return True
+    part = sol.method_used
+    if part is None or part == sol.method:
+        return False
+    cls = _REGISTRY.get(part)
+    return cls is not None and cls.attitude_at_latest_sample
 
 
 def make_aligner(
