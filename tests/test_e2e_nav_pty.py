@@ -50,34 +50,51 @@ def cog_sog_frame(cog_rad: float, sog_mps: float, sid: int):
     return can.Message(arbitration_id=(2 << 26) | (129026 << 8) | 0x23, data=data, is_extended_id=True)
 
 
-def nav_rig(d, *, interface: str = "virtual", channel: str | None = None, t_end_s: float = T_END):
+def nav_rig(
+    d,
+    *,
+    interface: str = "virtual",
+    channel: str | None = None,
+    t_end_s: float = T_END,
+    truth=None,
+    start: int = 0,
+    stop: int | None = None,
+    extra: str = "",
+    seed: int = 5,
+    align_s: float = ALIGN_S,
+):
     """Context: (truth, frames, pty, listener, daemon) for a run of ``t_end_s`` on
-    ``interface`` / ``channel`` (default: a fresh python-can virtual bus)."""
+    ``interface`` / ``channel`` (default: a fresh python-can virtual bus). ``truth``: another
+    ship (default: this module's), its samples ``start`` to ``stop`` sent; ``extra``: more
+    config; ``seed``: the unit's errors and noise; ``align_s``: ``[alignment] duration_s``."""
     import contextlib
 
     @contextlib.contextmanager
     def rig():
-        tr = ship_truth(
-            RATE,
-            t_end_s,
-            start_s=40.0,
-            speed_up_s=15.0,
-            turns=TURNS,
-            turn_rate_dps=6.0,
-            roll_deg=0.0,
-            pitch_deg=0.0,
+        tr = (
+            truth
+            if truth is not None
+            else ship_truth(
+                RATE,
+                t_end_s,
+                start_s=40.0,
+                speed_up_s=15.0,
+                turns=TURNS,
+                turn_rate_dps=6.0,
+                roll_deg=0.0,
+                pitch_deg=0.0,
+            )
         )
         prof = fog_class_profile(RATE)
         save_sensor_profile(prof, d / "fogclass.toml")
-        b = ImuBlock.concat(
-            list(noisy_blocks(tr, draw_errors(prof, np.random.default_rng(5)), 5, block_s=5.0))
-        )
+        errors = draw_errors(prof, np.random.default_rng(seed))
+        b = ImuBlock.concat(list(noisy_blocks(tr, errors, seed, block_s=5.0, start=start, stop=stop)))
         data = make_driver("kvh1750", RATE, {}).encode(b)
         link = PtyLink(str(d / "ttyKVH"))
         ch = channel or f"e2e-nav-{uuid.uuid4().hex[:8]}"
-        extra = (
+        cfg_extra = (
             '[input.kvh1750]\nformat = "A"\n\n[aiding]\nlost_after_s = 5.0\n[aiding.nmea2000]\nenabled '
-            "= true\n"
+            "= true\n" + extra
         )
         cfg_path = write_config(
             d,
@@ -85,10 +102,10 @@ def nav_rig(d, *, interface: str = "virtual", channel: str | None = None, t_end_
             url=link.path,
             rate_hz=RATE,
             channel=ch,
-            duration_s=ALIGN_S,
+            duration_s=align_s,
             sensor=str(d / "fogclass.toml"),
             level="WARNING",
-            extra=extra,
+            extra=cfg_extra,
         )
         cfg_path.write_text(
             cfg_path.read_text()

@@ -1,0 +1,218 @@
+"""The start at sea through the daemon: a ship already under way at the first sample (PyPI
+``python-ins`` truth, :func:`voyage.ship_truth` from rest with the speed-up done long before
+the daemon's data begins), KVH 1750 frames at 1 kHz on a pty in lockstep with the daemon
+(tests/test_e2e_nav_pty.py ``nav_rig``), GNSS aiding at 1 Hz with the start-at-sea noise
+(:func:`start_at_sea.aiding_records`: SOG sigma 0.05 m/s, COG sigma 0.3 deg, fixes 2 m) sent
+either as NMEA 2000 (129026 SOG/COG and 129025 position rapid update on the daemon's CAN bus)
+or as NMEA 0183 (RMC and GGA on a second pty), and every 127250 decoded by canboat's
+``nmea2000`` (the listener of tests/test_e2e_sway_pty.py).
+
+:func:`run_at_sea` feeds and aids a run and returns a :class:`SeaRun`; :func:`check_sea_start`
+checks it against the truth. Angles in rad unless the name says deg; times in s.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .start_at_sea import COG_SIGMA_DEG, POSITION_SIGMA_M, SOG_SIGMA_MPS, aiding_records
+from .voyage import Turns, ship_truth
+
+RATE_HZ = 1000.0
+LSB_RAD = 1e-4  # 127250's resolution
+#: the navigation filter told the aiding's noise, as an integrator would configure it
+FILTER_CONFIG = (
+    f"[navigation.filter]\nsog_sigma_mps = {SOG_SIGMA_MPS}\ncog_sigma_deg = {COG_SIGMA_DEG}\n"
+    f"position_sigma_m = {POSITION_SIGMA_M}\n"
+)
+
+
+def sea_truth(duration_s: float, turns: Turns) -> Any:
+    """The ship (5 m/s from 60 s on, heading 30 deg, 45 N, sway 4 / 1.5 deg) for ``duration_s``
+    of voyage time at 1 kHz, ``turns`` at absolute voyage times (3 deg/s peak)."""
+    return ship_truth(RATE_HZ, duration_s, start_s=0.0, speed_up_s=60.0, turns=turns, turn_rate_dps=3.0)
+
+
+def _ddmm(angle_deg: float, hemispheres: str, width: int) -> tuple[str, str]:
+    a = abs(angle_deg)
+    d = int(a)
+    return f"{d:0{width}d}{(a - d) * 60.0:09.6f}", hemispheres[0] if angle_deg >= 0 else hemispheres[1]
+
+
+def rmc_gga(records: list[Any], sec: int) -> bytes:
+    """An RMC (fix, SOG, COG) and a GGA (the same fix, height 0 above the ellipsoid) from the
+    :func:`aiding_records` of one second (a SpeedCourse and a Position)."""
+    from gyroservice.aiding.records import MPS_PER_KNOT, Position, SpeedCourse
+    from gyroservice.wire.nmea0183 import sentence
+
+    sc = next(r for r in records if isinstance(r, SpeedCourse))
+    fix = next(r for r in records if isinstance(r, Position))
+    lat, ns = _ddmm(math.degrees(fix.latitude_rad), "NS", 2)
+    lon, ew = _ddmm(math.degrees(fix.longitude_rad), "EW", 3)
+    hms = f"12{sec // 60 % 60:02d}{sec % 60:02d}.00"
+    sog_kn = sc.sog_mps / MPS_PER_KNOT
+    cog_deg = math.degrees(sc.cog_rad) % 360.0
+    rmc = sentence(f"GPRMC,{hms},A,{lat},{ns},{lon},{ew},{sog_kn:.3f},{cog_deg:.2f},251226,,,A")
+    gga = sentence(f"GPGGA,{hms},{lat},{ns},{lon},{ew},1,10,0.8,0.0,M,0.0,M,,")
+    return (rmc + gga).encode()
+
+
+def n2k_aid(bus: Any) -> Callable[[list[Any], int], int]:
+    """Sends one second's records on ``bus`` as 129026 and 129025; returns the records the
+    daemon makes of them."""
+    from gyroservice.aiding.records import Position, SpeedCourse
+    from tests.test_e2e_nav_pty import cog_sog_frame
+    from tests.test_replay_aiding_nav import position_frame
+
+    def send(records: list[Any], sec: int) -> int:
+        for r in records:
+            if isinstance(r, SpeedCourse):
+                bus.send(cog_sog_frame(r.cog_rad, r.sog_mps, sec))
+            elif isinstance(r, Position):
+                bus.send(position_frame(r.latitude_rad, r.longitude_rad))
+        return 2
+
+    return send
+
+
+def nmea0183_aid(link: Any) -> Callable[[list[Any], int], int]:
+    """Writes one second's records into the GNSS pty as RMC + GGA; returns the records the
+    daemon makes of them (RMC: fix and speed/course, GGA: fix)."""
+
+    def send(records: list[Any], sec: int) -> int:
+        link.write(rmc_gga(records, sec))
+        return 3
+
+    return send
+
+
+@dataclass
+class SeaRun:
+    """``seconds``: per second of data fed, (samples fed before, samples fed, monotonic time
+    before the feed, monotonic time after the request, status after, requested 127250 heading
+    or None); ``frames``: every 127250 received (monotonic, heading or None); ``k0`` the
+    truth's index of the first sample sent."""
+
+    truth: Any
+    k0: int
+    seconds: list[tuple[int, int, float, float, dict[str, Any], float | None]] = field(default_factory=list)
+    frames: list[tuple[float, float | None]] = field(default_factory=list)
+    final: dict[str, Any] = field(default_factory=dict)
+
+
+def _received(st: dict[str, Any]) -> int:
+    return int(sum(st["aiding"]["pipeline_received"].values()))
+
+
+def run_at_sea(
+    tr: Any,
+    k0: int,
+    data: bytes,
+    link: Any,
+    listener: Any,
+    daemon: Any,
+    aid: Callable[[list[Any], int], int],
+    data_s: float,
+    seed: int = 0,
+) -> SeaRun:
+    """Feeds ``data_s`` of the capture (its first sample the truth's ``k0``) a second at a
+    time; after each second, the GNSS records of the truth at the last sample fed (``aid``),
+    waited for until the daemon has taken them (so they are stamped with that sample), then
+    an ISO Request for 127250 (the heading after that sample) and the status."""
+    from tests.test_e2e_sway_pty import _feed_to
+
+    rng = np.random.default_rng(seed + 1000)
+    run = SeaRun(tr, k0)
+    sent, expected = 0, _received(daemon.service.status_dict())
+    for sec in range(1, int(data_s) + 1):
+        n_before = sent
+        t_before = time.monotonic()
+        sent = _feed_to(link, daemon, data, sent, int(round(sec * RATE_HZ)))
+        expected += aid(aiding_records(tr, (k0 + sent) / RATE_HZ, rng), sec)
+        end = time.monotonic() + 5.0
+        while _received(daemon.service.status_dict()) < expected:
+            st = daemon.service.status_dict()
+            assert time.monotonic() < end, f"the daemon did not take the aiding: {st['aiding']}"
+            time.sleep(0.005)
+        time.sleep(0.02)
+        heading = listener.request(127250)["heading"]
+        st = daemon.service.status_dict()
+        run.seconds.append((n_before, sent, t_before, time.monotonic(), st, heading))
+    run.frames = [(t, f["heading"]) for t, p, f in list(listener.got) if p == 127250]
+    run.final = daemon.service.status_dict()
+    return run
+
+
+def heading_errors_rad(tr: Any, k: np.ndarray, heading_rad: float) -> np.ndarray:
+    """The heading minus the truth's at the truth's samples ``k``, wrapped to [-pi, pi)."""
+    return (heading_rad - tr.rph_rad[k, 2] + math.pi) % (2 * math.pi) - math.pi
+
+
+def check_sea_start(
+    run: SeaRun, *, first_within_s: float = 60.0, first_error_deg: float = 2.0
+) -> dict[str, Any]:
+    """The start under way as the daemon shows it (module docstring of the e2e test):
+    ALIGNING_UNDER_WAY seen and nothing published before the hand-over; the first heading
+    within ``first_within_s`` of data and ``first_error_deg`` of the truth; every 127250 after
+    it within 3 sigma (the status's) of the truth, never "not available"; the status names the
+    start "under way" and the hand-over. Returns numbers to print."""
+    tr, k0 = run.truth, run.k0
+    secs = run.seconds
+    states = [st["state"] for *_, st, _h in secs]
+    # the first second has no speed yet (an aid needs the data clock): the still methods' MOTION
+    uw0 = states.index("ALIGNING_UNDER_WAY")
+    assert uw0 <= 2 and set(states[:uw0]) <= {"WAITING", "ALIGNING", "MOTION"}, states[: uw0 + 1]
+    assert not {"MOTION", "FAULT", "WAITING", "ALIGNING"} & set(states[uw0:]), states
+    # nothing published before the hand-over: no heading, no sigma, the request "not available"
+    first = next(i for i, (*_, st, _h) in enumerate(secs) if st["navigation"]["under_way"]["handover"])
+    for _nb, n, _ta, _tb, st, h in secs[:first]:
+        assert h is None and st["heading_sigma_deg"] is None, (n, st["state"], h)
+    assert secs[first][5] is not None, "no heading at the second of the hand-over"
+    t_first_frame = secs[first][2]  # before this second's feed: every 127250 "not available"
+    assert all(h is None for t, h in run.frames if t < t_first_frame)
+    # the first heading: within a minute of data and 2 deg of the truth
+    _nb, n, _ta, _tb, st, h = secs[first]
+    first_heading_s = st["first_heading_t_s"]
+    assert n <= first_within_s * RATE_HZ, n / RATE_HZ
+    assert first_heading_s is not None and first_heading_s <= first_within_s, first_heading_s
+    first_err_deg = math.degrees(float(heading_errors_rad(tr, np.array([k0 + n]), h)[0]))
+    assert abs(first_err_deg) < first_error_deg, first_err_deg
+    # every requested 127250 after it: within 3 sigma at the sample it follows
+    ratios = []
+    for _nb, n, _ta, _tb, st, h in secs[first:]:
+        assert h is not None, "127250 not available after the first heading"
+        sigma = math.radians(st["heading_sigma_deg"])
+        e = abs(float(heading_errors_rad(tr, np.array([k0 + n]), h)[0]))
+        ratios.append(e / sigma)
+        assert e <= 3 * sigma + LSB_RAD, (n / RATE_HZ, math.degrees(e), st["heading_sigma_deg"])
+    # and every periodic one: within 3 sigma of the truth at some sample of the second it came in
+    periodic = 0
+    for i in range(first, len(secs)):
+        nb, n, ta, _tb, st, _h = secs[i]
+        tb = secs[i + 1][2] if i + 1 < len(secs) else math.inf
+        sig = max(math.radians(secs[j][4]["heading_sigma_deg"]) for j in (i - 1, i) if j >= first)
+        k = k0 + np.arange(nb, n + 1)
+        for t, hdg in run.frames:
+            if ta <= t < tb:
+                assert hdg is not None, "127250 not available after the first heading"
+                e = np.abs(heading_errors_rad(tr, k, hdg)).min()
+                assert e <= 3 * sig + LSB_RAD, (n / RATE_HZ, math.degrees(e), math.degrees(sig))
+                periodic += 1
+    assert periodic >= len(secs) - first  # 10 Hz on the wall clock, more than one a second
+    fin = run.final
+    assert fin["start"] == "under way", fin["start"]
+    hand = fin["navigation"]["under_way"]["handover"]
+    assert hand is not None and hand["aligning_s"] <= first_within_s, hand
+    return {
+        "first_heading_s": first_heading_s,
+        "first_error_deg": first_err_deg,
+        "max_err_over_sigma": max(ratios),
+        "handover": hand,
+        "frames_checked": periodic,
+    }
