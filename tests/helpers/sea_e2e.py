@@ -216,3 +216,61 @@ def check_sea_start(
         "handover": hand,
         "frames_checked": periodic,
     }
+
+
+# ---------------------------------------------------------------- the restart at sea
+#: the restart's voyage (tests/test_e2e_nav_pty.py's ship, continued): still for 40 s, then
+#: 5 m/s, turns of +90 at 60 s and -60 at 100 s; the first daemon from the quay to 95 s (before
+#: the -60), the second from ``RESTART_S`` (the -60 done meanwhile), a +45 turn 20 s in
+RESTART_S = 130.0
+RESTART_DATA_S = 75.0
+FIRST_RUN_S = 95.0
+
+
+def restart_truth() -> Any:
+    """The restart's voyage (above), 1 kHz, the nav e2e's ship (no sway, 6 deg/s turns)."""
+    from tests.test_e2e_nav_pty import TURNS
+
+    return ship_truth(
+        RATE_HZ,
+        RESTART_S + RESTART_DATA_S + 1.0,
+        start_s=40.0,
+        speed_up_s=15.0,
+        turns=(*TURNS, (45.0, RESTART_S + 20.0)),
+        turn_rate_dps=6.0,
+        roll_deg=0.0,
+        pitch_deg=0.0,
+    )
+
+
+def restart_at_sea(d: Any, interface: str = "virtual", channel: str | None = None) -> dict[str, Any]:
+    """A daemon with ``[state] directory`` set aligns at the quay (it writes its state
+    there), leaves and navigates under way (tests/test_e2e_nav_pty.py ``run_under_way``), and
+    is stopped at sea; a second one, on the same ship 35 s later (it has turned by -60 deg
+    meanwhile), starts under way: the saved state is refused (the base moves), it aligns under
+    way (:func:`check_sea_start`). Returns the numbers, the second run and the saved state."""
+    import uuid
+
+    from gyroservice.engine.hot_start import SavedSolution
+    from gyroservice.state_file import read_state
+    from tests.test_e2e_nav_pty import nav_rig, run_under_way
+
+    tr = restart_truth()
+    state_dir = d / "state"
+    state_dir.mkdir()
+    ch = channel or f"e2e-restart-{uuid.uuid4().hex[:8]}"
+    extra = f'[state]\ndirectory = "{state_dir}"\n'
+    stop = int(round(FIRST_RUN_S * RATE_HZ))
+    with nav_rig(d, interface=interface, channel=ch, truth=tr, stop=stop, extra=extra) as rig:
+        run_under_way(*rig, t_end_s=FIRST_RUN_S)
+        first = rig[4].service.status_dict()
+    saved_read = read_state(state_dir)
+    assert saved_read.payload is not None, f"no state written: {first['state_file']}, {saved_read.problem}"
+    saved = SavedSolution.from_payload(saved_read.payload)
+    k0 = int(round(RESTART_S * RATE_HZ))
+    extra += FILTER_CONFIG
+    with nav_rig(d, interface=interface, channel=ch, truth=tr, start=k0, extra=extra, align_s=120.0) as rig:
+        _tr, data, link, listener, daemon = rig
+        run = run_at_sea(tr, k0, data, link, listener, daemon, n2k_aid(listener.bus), RESTART_DATA_S)
+    got = check_sea_start(run)
+    return {"first": first, "saved": saved, "run": run, "got": got}
