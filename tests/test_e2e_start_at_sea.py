@@ -8,7 +8,9 @@ The daemon aligns under way (state ALIGNING_UNDER_WAY, every 127250 "not availab
 hand-over), its first heading comes within 60 s of data and within 2 deg of the truth, every
 127250 after it (decoded by canboat's ``nmea2000``) is within 3 sigma (the status's) of the
 truth, and the status names the start "under way" and its hand-over
-(tests/helpers/sea_e2e.py); by the end of the turn its sigma is below the limit: NAVIGATING."""
+(tests/helpers/sea_e2e.py); by the end of the turn its sigma is below the limit: NAVIGATING.
+With ``[state] directory`` set it writes no state, not even at stop: a solution under way is
+not one a hot start could use (docs/guide/start.md, "Restored")."""
 
 from __future__ import annotations
 
@@ -38,7 +40,9 @@ def test_a_start_under_way_through_the_daemon(short_dir, aiding):
     tr = sea_truth(START_S + DATA_S + 1.0, TURN)
     k0 = int(round(START_S * RATE_HZ))
     gnss = PtyLink(str(short_dir / "ttyGNSS")) if aiding == "nmea0183" else None
-    extra = FILTER_CONFIG
+    state_dir = short_dir / "state"
+    state_dir.mkdir()
+    extra = FILTER_CONFIG + f'[state]\ndirectory = "{state_dir}"\n'
     if gnss is not None:
         extra += f'[aiding.nmea0183]\nenabled = true\nurl = "{gnss.path}"\nbaudrate = 38400\n'
     try:
@@ -57,3 +61,6 @@ def test_a_start_under_way_through_the_daemon(short_dir, aiding):
     assert min(received.values()) >= DATA_S - 1
     assert run.final["navigation"]["measurements"]["speed_course"]["used"] > 0
     assert run.final["state"] == "NAVIGATING", run.final["state_reason"]  # its sigma below the limit by now
+    # a solution found under way is not kept for a hot start (only one in place is), nor at stop
+    assert run.final["state_file"]["enabled"] and run.final["state_file"]["writes"] == 0
+    assert not (state_dir / "state.json").exists()
