@@ -19,6 +19,7 @@ sensor) -> (t_s, gyro_rad_s, accel_mps2, truth)``. The other modules, imported b
 - :mod:`.seccomp_exec`: a command under the unit's seccomp filters (run as a script);
 - :mod:`.straight_leg`: python-ins truth of a straight leg (current, swell) and the north finder on it;
 - :mod:`.start_at_sea`: the pipeline started on a ship already under way, aided at 1 Hz;
+- :mod:`.sea_e2e`: the daemon started under way (129026/129025 or RMC/GGA), a restart at sea;
 - :mod:`.alert_sentences`: a parser of the alert sentences from their public field layouts.
 """
 
