@@ -50,6 +50,14 @@ TIMEOUT_S = 90.0  # generous: TCG guest, possibly a loaded host; a passing test 
 REPO = Path(__file__).resolve().parents[2]
 
 
+def _status_heading(service, out: list[float]) -> bool:
+    """The status's heading, if one is published now, appended to ``out``."""
+    h = service.status_dict()["heading_deg"]
+    if h is not None:
+        out.append(h)
+    return h is not None
+
+
 def angle_diff_deg(a: float, b: float) -> float:
     return (a - b + 180.0) % 360.0 - 180.0
 
@@ -395,6 +403,11 @@ def test_recorded_log_played_into_daemon_heading_on_nmea2000(
         player = Player(imu_log, vcan0).start()
         sigma = wait_aligned_sigma(daemon.service)
         assert wait_for(lambda: len(rx.valid()) >= 3), (rx.headings()[-5:], daemon.service.status_dict())
+        # the status's heading while the data flows (a slow VM's player can leave the data
+        # behind the clock: the daemon then withdraws the heading until fresh samples, and
+        # after the player stops none come)
+        live: list[float] = []
+        assert wait_for(lambda: _status_heading(daemon.service, live)), daemon.service.status_dict()
         # a chartplotter asking who we are, over the kernel's CAN stack
         info = request_product_information(vcan1)
         player.stop()
@@ -423,7 +436,7 @@ def test_recorded_log_played_into_daemon_heading_on_nmea2000(
     tol = tolerance_deg(sigma)
     errs = [angle_diff_deg(h, TRUE_HEADING_DEG) for h in valid]
     assert max(abs(e) for e in errs) <= tol, (errs, tol, st)
-    assert abs(angle_diff_deg(st["heading_deg"], TRUE_HEADING_DEG)) <= 3.0 * sigma
+    assert abs(angle_diff_deg(live[0], TRUE_HEADING_DEG)) <= 3.0 * sigma
     assert rx.errors == []
     assert info["source"] == cfg.output.nmea2000.source_address
     assert (
