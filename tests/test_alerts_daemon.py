@@ -32,7 +32,7 @@ from gyroservice.sim import ImuErrors, Pose, simulate_static
 from gyroservice.state import DaemonState
 from gyroservice.wire.candump import format_line
 from gyroservice.wire.nmea0183 import sentence
-from tests.helpers.aiding import FakePipe, until
+from tests.helpers.aiding import FakePipe, aiding_config_path, until
 from tests.helpers.alert_sentences import lines
 from tests.helpers.harness import PtyLink, write_config
 
@@ -281,16 +281,7 @@ def test_a_bias_step_is_a_sensor_fault_held_then_cleared(tmp_path, caplog):
 def test_an_ack_on_the_aiding_port_acknowledges_and_aiding_still_comes_through(tmp_path):
     gnss = str(tmp_path / "gnss")
     cfg = load_config(
-        write_config(
-            tmp_path,
-            driver="fog100",
-            url="/nonexistent",
-            rate_hz=100.0,
-            channel="ack",
-            duration_s=5.0,
-            n2k_enabled=False,
-            extra=f'[aiding.nmea0183]\nenabled = true\nurl = "{gnss}"\n',
-        )
+        aiding_config_path(tmp_path, "ack", f'[aiding.nmea0183]\nenabled = true\nurl = "{gnss}"\n')
     )
     monitor = AlertMonitor()
     monitor.set.evaluate(al.AlertInputs(INVALID, DaemonState.FAULT, None, 1.0), 0.0)
@@ -325,15 +316,8 @@ def test_an_ack_on_the_aiding_port_acknowledges_and_aiding_still_comes_through(t
 def test_the_alerts_key_is_checked_by_the_config(tmp_path, bad):
     from gyroservice.config import ConfigError
 
-    path = write_config(
-        tmp_path,
-        driver="fog100",
-        url="/nonexistent",
-        rate_hz=100.0,
-        channel="cfg",
-        duration_s=5.0,
-        n2k_enabled=False,
-        extra=f'[output.nmea0183]\nenabled = true\nurl = "file:{tmp_path}/o"\nalerts = "{bad}"\n',
+    path = aiding_config_path(
+        tmp_path, "cfg", f'[output.nmea0183]\nenabled = true\nurl = "file:{tmp_path}/o"\nalerts = "{bad}"\n'
     )
     assert load_config(path).output.nmea0183.alerts == bad
     path.write_text(path.read_text().replace(f'alerts = "{bad}"', 'alerts = "alarms"'))

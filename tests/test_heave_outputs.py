@@ -18,7 +18,7 @@ from gyroservice.snapshot import Motion, Snapshot
 from gyroservice.state import DaemonState
 from gyroservice.wire import candump
 from gyroservice.wire import nmea2000 as n2k
-from tests.helpers.harness import write_config
+from tests.helpers.harness import capture_config
 
 nmea2000_decoder = pytest.importorskip("nmea2000.decoder")
 
@@ -96,17 +96,7 @@ def test_the_publisher_sends_heave_with_every_heading_when_asked(tmp_path):
 
 
 def _config(tmp_path, extra: str):
-    return write_config(
-        tmp_path,
-        driver="kvh1750",
-        url=str(tmp_path / "cap.bin"),
-        transport="file",
-        rate_hz=200.0,
-        channel="can0",
-        duration_s=8.0,
-        n2k_enabled=True,
-        extra=extra,
-    )
+    return capture_config(tmp_path, extra, n2k_enabled=True)
 
 
 def test_the_heave_key_reaches_the_publisher_and_the_engine(tmp_path):

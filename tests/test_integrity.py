@@ -20,7 +20,7 @@ from gyroservice.snapshot import Snapshot
 from gyroservice.state import DaemonState
 from gyroservice.wire import nmea2000 as n2k
 from gyroservice.wire.nmea0183 import THS_MODE, parse_sentence, ths
-from tests.helpers.harness import write_config
+from tests.helpers.aiding import aiding_config_path
 
 LIMIT = math.radians(0.5)
 RULE = IntegrityRule(LIMIT, aiding_lost_after_s=10.0)
@@ -83,16 +83,7 @@ def test_rule_refuses_a_state_name():
 
 
 def test_one_limit_the_old_key_is_refused(tmp_path):
-    cfg_path = write_config(
-        tmp_path,
-        driver="fog100",
-        url="/nonexistent",
-        rate_hz=100.0,
-        channel="integrity",
-        duration_s=5.0,
-        n2k_enabled=False,
-        extra="[output.nmea0183]\nestimated_sigma_deg = 0.3\n",
-    )
+    cfg_path = aiding_config_path(tmp_path, "integrity", "[output.nmea0183]\nestimated_sigma_deg = 0.3\n")
     with pytest.raises(ConfigError, match=r"estimated_sigma_deg: .*\[navigation\] degraded_sigma_deg"):
         load_config(cfg_path)
 
@@ -148,16 +139,7 @@ class _Writer:
 
 
 def _aligned_service(tmp_path, extra: str):
-    cfg_path = write_config(
-        tmp_path,
-        driver="fog100",
-        url="/nonexistent",
-        rate_hz=100.0,
-        channel="integrity",
-        duration_s=5.0,
-        n2k_enabled=False,
-        extra=extra,
-    )
+    cfg_path = aiding_config_path(tmp_path, "integrity", extra)
     cfg = load_config(cfg_path)
     writer = _Writer()
     svc = GyroService(cfg, writer0183=writer, status_socket=False, install_signals=False)
@@ -231,18 +213,7 @@ def test_aiding_configured_and_none_yet_state_and_ths_agree(tmp_path):
     the aiding clock counted from the first IMU sample, the navigator's from its start);
     once the navigator has gone ``lost_after_s`` without a record both say so: DEGRADED, E."""
     extra = '[aiding]\nlost_after_s = 3.0\n[aiding.nmea0183]\nenabled = true\nurl = "/nonexistent-gnss"\n'
-    cfg = load_config(
-        write_config(
-            tmp_path,
-            driver="fog100",
-            url="/nonexistent",
-            rate_hz=100.0,
-            channel="integrity",
-            duration_s=5.0,
-            n2k_enabled=False,
-            extra=extra,
-        )
-    )
+    cfg = load_config(aiding_config_path(tmp_path, "integrity", extra))
     svc = GyroService(cfg, writer0183=_Writer(), status_socket=False, install_signals=False)
     svc.build_outputs()
     pose = Pose(Site.from_deg(45, 7, 100), 0.0, 0.0, 1.0)

@@ -31,7 +31,7 @@ from gyroservice.output.publisher import Nmea0183Writer
 from gyroservice.output.registry import build_outputs
 from gyroservice.snapshot import Snapshot
 from gyroservice.state import DaemonState
-from tests.helpers.harness import write_config
+from tests.helpers.harness import capture_config
 
 VALID = Integrity(Verdict.VALID)
 HEADING_DEG, RATE_DEG_MIN = 123.4, -42.0
@@ -117,17 +117,7 @@ def receiver():
 
 
 def _config(tmp_path: Path, table: str) -> Path:
-    return write_config(
-        tmp_path,
-        driver="kvh1750",
-        url=str(tmp_path / "cap.bin"),
-        transport="file",
-        rate_hz=200.0,
-        channel="can0",
-        duration_s=8.0,
-        n2k_enabled=False,
-        extra=f"\n[output.nmea0183]\nenabled = true\n{table}\n",
-    )
+    return capture_config(tmp_path, f"\n[output.nmea0183]\nenabled = true\n{table}\n")
 
 
 def _writer(cfg) -> Nmea0183Writer:

@@ -28,7 +28,7 @@ from gyroservice.snapshot import Motion, Snapshot
 from gyroservice.state import DaemonState
 from gyroservice.wire import tss1 as wire_tss1
 from gyroservice.wire.tss1 import tss1
-from tests.helpers.harness import write_config
+from tests.helpers.harness import capture_config
 
 RECORD = re.compile(
     r"^:(?P<xx>[0-9A-F]{2})(?P<aaaa>[0-9A-F]{4}) (?P<hs>[ -])(?P<h>\d{4})(?P<q>[UuGgHhFf])"
@@ -218,17 +218,7 @@ def test_the_record_is_encoded_once_per_snapshot_and_a_new_snapshot_gives_new_by
 
 
 def _config(tmp_path, table: str, extra: str = ""):
-    return write_config(
-        tmp_path,
-        driver="kvh1750",
-        url=str(tmp_path / "cap.bin"),
-        transport="file",
-        rate_hz=200.0,
-        channel="can0",
-        duration_s=8.0,
-        n2k_enabled=False,
-        extra=f"\n[output.tss1]\n{table}\n{extra}",
-    )
+    return capture_config(tmp_path, f"\n[output.tss1]\n{table}\n{extra}")
 
 
 @pytest.mark.parametrize(

@@ -245,6 +245,22 @@ format = "text"
     return p
 
 
+def capture_config(directory: str | os.PathLike[str], extra: str, *, n2k_enabled: bool = False) -> Path:
+    """A config replaying the KVH 1750 capture ``directory/cap.bin`` (200 Hz, 8 s windows) with
+    ``extra`` (the output tables under test); NMEA 2000 off unless ``n2k_enabled``."""
+    return write_config(
+        directory,
+        driver="kvh1750",
+        url=str(Path(directory) / "cap.bin"),
+        transport="file",
+        rate_hz=200.0,
+        channel="can0",
+        duration_s=8.0,
+        n2k_enabled=n2k_enabled,
+        extra=extra,
+    )
+
+
 def angle_diff_deg(a_deg: float, b_deg: float) -> float:
     """a - b wrapped to [-180, 180)."""
     return (a_deg - b_deg + 180.0) % 360.0 - 180.0
