@@ -22,6 +22,8 @@ from typing import Any
 
 import numpy as np
 
+from gyroservice.output.publisher import STALE_AFTER_S
+
 from .start_at_sea import COG_SIGMA_DEG, POSITION_SIGMA_M, SOG_SIGMA_MPS, aiding_records
 from .voyage import Turns, ship_truth
 
@@ -98,9 +100,11 @@ class SeaRun:
     """``seconds``: per second of data fed, (samples fed before, samples fed, monotonic time
     before the feed, monotonic time after the request, status after, requested 127250 heading
     or None); ``frames``: every 127250 received (monotonic, heading or None); ``k0`` the
-    truth's index of the first sample sent; ``stalls``: when the daemon said its data was
-    behind the clock (monotonic; its time honesty withdraws the heading until fresh samples:
-    a lockstep feed on a slow machine pauses between its seconds)."""
+    truth's index of the first sample sent; ``stalls``: when the daemon said it withdrew the
+    heading, its data behind the clock or its input silent (monotonic; its time honesty
+    withdraws the heading until fresh samples: a lockstep feed on a slow machine pauses
+    between its seconds); ``pauses``: the feed's own silences longer than the publishers'
+    staleness limit (monotonic, from the last second's samples counted to the next write)."""
 
     truth: Any
     k0: int
@@ -108,6 +112,19 @@ class SeaRun:
     frames: list[tuple[float, float | None]] = field(default_factory=list)
     final: dict[str, Any] = field(default_factory=dict)
     stalls: list[float] = field(default_factory=list)
+    pauses: list[tuple[float, float]] = field(default_factory=list)
+
+    def withdrawal_explained(self, t0: float, t1: float) -> bool:
+        """Whether headings "not available" between the valid ones at ``t0`` and ``t1``
+        (monotonic) have a cause: a withdrawal the daemon reported, or a pause of the feed."""
+        return any(t0 <= s <= t1 for s in self.stalls) or any(a < t1 and b > t0 for a, b in self.pauses)
+
+
+#: the daemon's log events that withdraw the heading (gyroservice/daemon/input.py)
+WITHDRAWALS = ("stall", "input_silent")
+#: a feed pause this long (s) may let the publishers' staleness limit (1 s) run out: the
+#: daemon's publisher is updated a little before the test sees the samples counted
+PAUSE_S = 0.9 * STALE_AFTER_S
 
 
 def _received(daemon: Any) -> int:
@@ -115,14 +132,14 @@ def _received(daemon: Any) -> int:
 
 
 class _Stalls(logging.Handler):
-    """The daemon's "stalled" warnings, with their monotonic time."""
+    """The daemon's warnings that withdraw the heading (WITHDRAWALS), with their monotonic time."""
 
     def __init__(self) -> None:
         super().__init__(logging.WARNING)
         self.at: list[float] = []
 
     def emit(self, record: logging.LogRecord) -> None:
-        if getattr(record, "event", None) == "stall":
+        if getattr(record, "event", None) in WITHDRAWALS:
             self.at.append(time.monotonic())
 
 
@@ -149,10 +166,14 @@ def run_at_sea(
     logging.getLogger("gyroservice.daemon").addHandler(stalls)
     try:
         sent, expected = 0, _received(daemon)
+        t_fed: float | None = None
         for sec in range(1, int(data_s) + 1):
             n_before = sent
             t_before = time.monotonic()
+            if t_fed is not None and t_before - t_fed > PAUSE_S:
+                run.pauses.append((t_fed, t_before))
             sent = _feed_to(link, daemon, data, sent, int(round(sec * RATE_HZ)))
+            t_fed = time.monotonic()
             # the pause between two seconds of data kept short: the aid, the request, the status
             expected += aid(aiding_records(tr, (k0 + sent) / RATE_HZ, rng), sec)
             heading = listener.request(127250)["heading"]
@@ -197,8 +218,9 @@ def check_sea_start(
         assert h is None and st["heading_sigma_deg"] is None, (n, st["state"], h)
     t_first_frame = secs[first][2]  # before this second's feed: every 127250 "not available"
     assert all(h is None for t, h in run.frames if t < t_first_frame)
-    # from the hand-over on, "not available" only while the daemon said its data was stalled:
-    # every run of them has a stall warning between the valid headings around it
+    # from the hand-over on, "not available" only while the daemon said its data was stalled
+    # or its input silent, or the feed paused: every run of them has one of these between the
+    # valid headings around it
     later = [(t, h) for t, h in run.frames if t >= t_first_frame]
     assert any(h is not None for _, h in later), "no heading after the hand-over"
     withdrawn = 0
@@ -212,7 +234,7 @@ def check_sea_start(
             j += 1
         t0 = later[i - 1][0] if i > 0 else t_first_frame
         t1 = later[j][0] if j < len(later) else math.inf
-        assert any(t0 <= s <= t1 for s in run.stalls), ("127250 not available, no stall", later[i][0] - t0)
+        assert run.withdrawal_explained(t0, t1), ("127250 not available, no stall or pause", later[i][0] - t0)
         withdrawn += j - i
         i = j
     usable = [r for r in secs[first:] if r[5] is not None and r[4]["heading_sigma_deg"] is not None]
@@ -261,6 +283,7 @@ def check_sea_start(
         "frames_checked": periodic,
         "withdrawn_in_stalls": withdrawn,
         "stalls": len(run.stalls),
+        "pauses": len(run.pauses),
     }
 
 
