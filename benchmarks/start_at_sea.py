@@ -104,6 +104,25 @@ def table(results: dict[str, list[dict]], duration_s: float) -> str:
     return "\n".join(lines)
 
 
+def ranges_table(results: dict[str, list[dict]], duration_s: float) -> str:
+    """Per case, the |error| range over the runs (deg) at each check time, and how many runs are
+    within 2 deg at 60 s and within 0.2 deg at 300 s (the numbers asked)."""
+    checks = [t for t in CHECK_S if t <= duration_s]
+    head = "| case | " + " | ".join(f"\\|err\\| at {t:.0f} s" for t in checks)
+    lines = [head + " | within 2 deg at 60 s | within 0.2 deg at 300 s |", "|" + "---|" * (len(checks) + 3)]
+    for name, runs in results.items():
+        cells, got = [], {}
+        for t in checks:
+            e = np.array([abs(v[0]) for r in runs if (v := at(r["rows"], t)) is not None])
+            got[t] = e
+            cells.append(f"{e.min():.3f}-{e.max():.3f}" if e.size else "none")
+        n = len(runs)
+        c60 = f"{int(np.sum(got[60.0] < 2.0))}/{n}" if 60.0 in got else "-"
+        c300 = f"{int(np.sum(got[300.0] < 0.2))}/{n}" if 300.0 in got else "-"
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {c60} | {c300} |")
+    return "\n".join(lines)
+
+
 def bounds_table(duration_s: float) -> str:
     checks = [t for t in CHECK_S if t <= duration_s]
     lines = [
@@ -144,7 +163,7 @@ def plot(results: dict[str, list[dict]]) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=6)
+    ap.add_argument("--seeds", type=int, default=12)
     ap.add_argument("--duration", type=float, default=600.0)
     ap.add_argument("--json", type=Path, help="the raw runs (outside the repo)")
     a = ap.parse_args()
@@ -153,10 +172,15 @@ def main() -> None:
         results[name] = run_case(speed, turns, lat, a.seeds, a.duration)
         print(name, "done", flush=True)
     text = (
-        f"{a.seeds} runs per case (a new unit and sea each), {a.duration:.0f} s of data each, "
-        f"SOG sigma {SOG_SIGMA_MPS} m/s, COG sigma {COG_SIGMA_DEG} deg, hand-over at a fit sigma of "
-        f"{under_way.HANDOVER_SIGMA_DEG} deg (x {under_way.HANDOVER_SIGMA_GROWTH} to the navigator).\n\n"
+        f"{a.seeds} runs per case (a new unit and sea each; seed k is the same unit and sea in every "
+        f"case), {a.duration:.0f} s of data each, SOG sigma {SOG_SIGMA_MPS} m/s, COG sigma "
+        f"{COG_SIGMA_DEG} deg; the whole pipeline: the north finder from a first window of "
+        f"{under_way.FIRST_WINDOW_S:.0f} s (corrected for the speed) and the fit (hand-over at a sigma "
+        f"of {under_way.HANDOVER_SIGMA_DEG} deg, x {under_way.HANDOVER_SIGMA_GROWTH} to the navigator), "
+        f"whichever is first; then re-seats from the fit and the gyrocompass beside it.\n\n"
         + table(results, a.duration)
+        + "\n\nThe |error| over the runs (deg, min-max):\n\n"
+        + ranges_table(results, a.duration)
         + "\n\nThe bounds (deg, 1 sigma): the straight leg's from the aiding alone, the still base's, "
         "and the straight-leg target 2 x still + 0.05 deg:\n\n" + bounds_table(a.duration)
     )

@@ -37,20 +37,23 @@ def test_straight_leg_aligns_under_way_and_hands_over_to_the_navigator():
     assert nav["measurements"]["speed_course"]["used"] > 0  # the filter goes on with them
 
 
-def test_on_a_straight_leg_the_north_finder_corrected_for_the_speed_comes_first():
-    """Straight at 5 m/s: the configured north finder (sway here) takes the windows while the
-    fit collects; at its window's end (120 s) its solution, corrected for the speed, starts the
-    navigator at the fit's velocity (start "under way"), before the fit's own hand-over
-    (131 s at 45 N: docs/reports/start-at-sea.md) and within 3 sigma; the navigator's position
-    never has to be re-acquired (it started at the ship's speed, not at rest)."""
-    r = sea_start(duration_s=200.0, seed=5)
+def test_on_a_straight_leg_the_first_heading_comes_within_a_minute():
+    """Straight at 5 m/s: while the fit collects (its own hand-over comes at 131 s at 45 N,
+    docs/reports/start-at-sea.md), the configured north finder (sway here) takes the windows,
+    from a first window of 60 s while aligning under way; at 60 s its solution, corrected for
+    the speed, starts the navigator at the fit's velocity (start "under way"), within 2 deg
+    and 3 sigma, with a sigma below the hand-over limit; every later heading within 3 sigma;
+    the navigator's position never has to be re-acquired (it started at the ship's speed)."""
+    from gyroservice.engine.under_way import FIRST_WINDOW_S, HANDOVER_SIGMA_DEG
+
+    r = sea_start(duration_s=150.0, seed=5)
     pub = _published(r.rows)
-    assert pub and pub[0][0] <= 121.0
+    assert pub and pub[0][0] <= FIRST_WINDOW_S + 0.5
     _t0, e0, s0, _ = pub[0]
-    assert abs(e0) < 3.0 * s0 and s0 < 0.5
+    assert abs(e0) < 2.0 and abs(e0) < 3.0 * s0 and s0 < HANDOVER_SIGMA_DEG
     assert r.pipe.start_info.kind == "under way"
     hand = r.pipe.under_way.handover
-    assert hand is not None and hand["method"] != "in-motion"
+    assert hand is not None and hand["method"] != "in-motion" and hand["aligning_s"] <= FIRST_WINDOW_S
     assert r.pipe.speed_corrections >= 1
     assert all(abs(e) < 3.0 * s for _, e, s, _ in pub)
     assert r.pipe.navigation_status()["measurements"]["position"]["reacquired"] == 0

@@ -65,12 +65,16 @@ from scipy.spatial.transform import Rotation
 from ..aiding.records import AidingRecord, Position, SpeedCourse, WaterSpeed
 from ..attitude import euler_from_dcm_bn
 from ..constants import OMEGA_IE_RAD_S, RAD_PER_DEG
-from ..earth import normal_gravity_mps2, radii_m
+from ..earth import Site, normal_gravity_mps2, radii_m
 from ..quat import cross, exp_so3, quat_from_rotvec, quat_mul, quat_prefix_product, quat_to_dcm, skew_n
 from ..samples import ImuBlock
 from .base import Solution
+from .sway_model import accel_flicker_heading_var_rad2
 
 METHOD = "in-motion"
+#: the body-side integrals per sample: specific force (3), the bias regressor (9), the
+#: bias ramp's regressor (9)
+N_BODY = 21
 #: Gauss-Newton steps of the joint fit (attitude and first velocity) from the Wahba solution
 GAUSS_NEWTON_STEPS = 3
 
@@ -102,8 +106,10 @@ class InMotionEstimate:
     """The fit at IMU time ``t_s``: ``C_bn`` (NED -> body FRD), its heading and tilt
     1-sigma (rad), ``velocity_ned_mps`` and the position (``latitude_rad``,
     ``longitude_rad``, ``height_m``) at ``t_s``, the aiding time the fit spans
-    (``duration_s``), the pairs in it, the residual rms of the integrated pairs (m) and the
-    velocity source (``"speed_course"`` or ``"water_speed"``)."""
+    (``duration_s``), the pairs in it, the residual rms of the integrated pairs (m), the
+    velocity source (``"speed_course"`` or ``"water_speed"``) and the part of the heading
+    1-sigma the accelerometers' bias instability makes (rad: on a straight leg the same
+    content makes the swaying-base gyrocompass's, a common error)."""
 
     t_s: float
     C_bn: np.ndarray
@@ -117,6 +123,7 @@ class InMotionEstimate:
     pairs: int
     residual_rms_m: float
     velocity_source: str
+    heading_drift_sigma_rad: float = 0.0
 
     @property
     def heading_rad(self) -> float:
@@ -131,7 +138,10 @@ class InMotionEstimate:
             math.degrees(self.heading_sigma_rad),
             math.degrees(self.tilt_sigma_rad),
             duration_s=self.duration_s,
-            sigma_basis="in-motion fit: aiding velocity noise, first velocity, heave, turn-on biases",
+            sigma_basis=(
+                "in-motion fit: aiding velocity noise, first velocity, heave, turn-on biases, "
+                "accelerometer bias instability"
+            ),
             details={"pairs": self.pairs, "velocity_source": self.velocity_source},
         )
 
@@ -198,6 +208,7 @@ class InMotionAligner:
         *,
         gyro_bias_sigma_rad_s: float = 0.0,
         accel_bias_sigma_mps2: float = 0.0,
+        accel_bias_instability_mps2: float = 0.0,
         options: InMotionOptions | None = None,
     ) -> None:
         self.rate_hz = float(rate_hz)
@@ -205,15 +216,18 @@ class InMotionAligner:
         self.site = (float(latitude_rad), float(longitude_rad), float(height_m))
         self.gyro_bias_sigma_rad_s = float(gyro_bias_sigma_rad_s)
         self.accel_bias_sigma_mps2 = float(accel_bias_sigma_mps2)
+        self.accel_bias_instability_mps2 = float(accel_bias_instability_mps2)
         self.reset()
 
     def reset(self) -> None:
         """Forget everything: the next block is b(0), the next velocity record t_a."""
         self._q = np.array([1.0, 0.0, 0.0, 0.0])  # C_b(t)^b(0) at the last sample
-        # int_0^t C_b^b0 f dt (b0) and int_0^t C_b^b0 dt (flattened): the latter carries a
-        # body-frame accelerometer bias into the pairs; B: their integrals over time
-        self._A = np.zeros(12)
-        self._B = np.zeros(12)
+        # int_0^t C_b^b0 f dt (b0), int_0^t C_b^b0 dt and int_0^t C_b^b0 tau dt (flattened):
+        # the latter two carry a body-frame accelerometer bias and a bias ramp into the pairs;
+        # B: their integrals over time
+        self._A = np.zeros(N_BODY)
+        self._B = np.zeros(N_BODY)
+        self._tau_s = 0.0  # time since b(0) at the last sample
         self._t_last: float | None = None
         # the recent samples' (t, A, B) to meet a record at its own time
         self._hist: deque[tuple[np.ndarray, np.ndarray, np.ndarray]] = deque()
@@ -256,17 +270,20 @@ class InMotionAligner:
         q /= np.linalg.norm(q, axis=1)[:, None]
         C_prev = quat_to_dcm(q[:-1])  # C_b(k-1)^b0 for sample k
         dv_b0 = np.einsum("nij,nj->ni", C_prev, dv + 0.5 * cross(dth, dv))
-        inc = np.hstack([dv_b0, (C_prev * dt[:, None, None]).reshape(n, 9)])
+        tau = self._tau_s + np.cumsum(dt) - 0.5 * dt  # each interval's middle, since b(0)
+        C_dt = C_prev * dt[:, None, None]
+        inc = np.hstack([dv_b0, C_dt.reshape(n, 9), (C_dt * tau[:, None, None]).reshape(n, 9)])
         A = self._A + np.cumsum(inc, axis=0)
         A_prev = np.vstack([self._A[None, :], A[:-1]])
         B = self._B + np.cumsum(0.5 * (A + A_prev) * dt[:, None], axis=0)
         t0 = t[0] - dt[0]
         if self._t_last is None:  # the frame b(0) at the first sample's interval start
-            self._hist.append((np.array([t0]), np.zeros((1, 12)), np.zeros((1, 12))))
+            self._hist.append((np.array([t0]), np.zeros((1, N_BODY)), np.zeros((1, N_BODY))))
         self._hist.append((t, A, B))
         while len(self._hist) > 1 and self._hist[1][0][-1] < t[-1] - self.options.history_s:
             self._hist.popleft()
         self._q, self._A, self._B, self._t_last = q[-1], A[-1], B[-1], float(t[-1])
+        self._tau_s += float(np.sum(dt))
         self._drain()
 
     def aid(self, record: AidingRecord) -> None:
@@ -292,8 +309,8 @@ class InMotionAligner:
         A = np.concatenate([h[1] for h in self._hist])
         B = np.concatenate([h[2] for h in self._hist])
         return (
-            np.array([np.interp(t_s, t, A[:, i]) for i in range(12)]),
-            np.array([np.interp(t_s, t, B[:, i]) for i in range(12)]),
+            np.array([np.interp(t_s, t, A[:, i]) for i in range(N_BODY)]),
+            np.array([np.interp(t_s, t, B[:, i]) for i in range(N_BODY)]),
         )
 
     def _take(self, r: AidingRecord) -> None:
@@ -391,7 +408,8 @@ class InMotionAligner:
         a = np.asarray(f.pairs_b)  # n(a)
         pa = np.asarray(f.pairs_a)
         b = pa[:, :3]  # b(0)
-        G = pa[:, 3:].reshape(-1, 3, 3)  # the accelerometer bias's regressor (b(0) <- body)
+        G = pa[:, 3:12].reshape(-1, 3, 3)  # the accelerometer bias's regressor (b(0) <- body)
+        G_ramp = pa[:, 12:].reshape(-1, 3, 3)  # a bias ramp's (per s)
         dt = np.asarray(f.dt_s)
         steps = np.asarray(f.step_s)
         sv = np.asarray(f.sigma_v)
@@ -440,6 +458,8 @@ class InMotionAligner:
         cov = self._covariance(H, w, dt, steps, sv, prior)
         if cov is None:
             return None
+        drift = self._drift_covariance(H, w, prior, np.einsum("ij,njk->nik", R, G_ramp), float(dt[-1]))
+        cov = cov + drift
         a = a - dt[:, None] * dva
         resid = a - u
         rms = float(np.sqrt(np.mean(np.sum(resid**2, axis=1))))
@@ -457,6 +477,7 @@ class InMotionAligner:
             v = v + C_an @ R @ (self._A[:3] - A_last[0][:3]) + g_n * (t - f.last.t_s)
         pos = self._position_at(t, v)
         heading_var = float(cov[2, 2])
+        drift_var = float(drift[2, 2])
         tilt_var = float(max(cov[0, 0], cov[1, 1]))
         return InMotionEstimate(
             t,
@@ -471,7 +492,32 @@ class InMotionAligner:
             len(dt),
             rms,
             f.last.source,
+            math.sqrt(max(drift_var, 0.0)),
         )
+
+    def _drift_covariance(
+        self, H: np.ndarray, w: np.ndarray, prior: np.ndarray, RG_ramp: np.ndarray, span_s: float
+    ) -> np.ndarray:
+        """The rotation error's covariance (n(a), rad^2) from the accelerometers' bias
+        instability over the fit's span (``span_s``), to first order: a flicker (1/f) drift
+        of Allan floor B is, for the t^3 content that a heading error makes of the pairs, a
+        ramp of 1-sigma 6 kappa B / T per body axis (kappa^2: the flicker's t^3 variance per
+        unit floor, gyroservice.aligners.sway_model.accel_flicker_heading_var_rad2, where the
+        same content reads as the swaying-base gyrocompass's heading), not estimated: its
+        pairs' error R G_ramp_k r (``RG_ramp``: n(a) <- body, per m/s^3) through the fit's
+        gain. Zero without an instability."""
+        B = self.accel_bias_instability_mps2
+        if not B > 0.0 or not span_s > 0.0:
+            return np.zeros((3, 3))
+        lat, _lon, h = self._pos
+        # the ramp's variance from the flicker's heading variance: r t^3 / 6 against
+        # g W cos L psi t^3 / 6
+        gw = normal_gravity_mps2(lat, h) * OMEGA_IE_RAD_S * max(abs(math.cos(lat)), 1e-12)
+        site = Site(lat, 0.0, h)
+        var_ramp = accel_flicker_heading_var_rad2(B, 0.0, site, span_s) * gw**2
+        N = np.einsum("n,nki,nkj->ij", w, H, H) + prior
+        M = np.linalg.solve(N, np.einsum("n,nki,nkj->ij", w, H, RG_ramp))[:3]
+        return var_ramp * (M @ M.T)
 
     def _covariance(
         self,

@@ -42,7 +42,7 @@ from .navigation import UNDER_WAY_MPS, NavigationMode, NavigationOptions
 from .options import EngineOptions
 from .realignment import REFINE_HOLD_S, Realignment, RealignMode
 from .speed_correction import UNDER_WAY_NO_SPEED, SpeedAiding, corrected_solution
-from .under_way import UnderWayStart
+from .under_way import UnderWayStart, first_window_s
 
 log = logging.getLogger("gyroservice.daemon")
 
@@ -86,6 +86,8 @@ class Pipeline:
         )
         duration_s = max(o.duration_s, self.needs.min_duration_s)
         self.needed_samples = max(1, int(round(duration_s * self.rate_hz)))
+        self._configured_samples = self.needed_samples  # needed_samples is shorter while aligning under way
+        self._short_window = False
         self.refine_samples = max(1, int(round(REFINE_EVERY_S * self.rate_hz)))
         # every re-alignment / refinement decision: mode, periodic clock, counters
         self.realign = Realignment(
@@ -627,7 +629,7 @@ class Pipeline:
                 self._hot_window(
                     allb.select(slice(k * wn, (k + 1) * wn)), reasons.get(t0), base + (k + 1) * wn
                 )
-            if self._under_way_window(allb, k, wn, base):
+            if self._under_way_window(allb, k, wn, base, reasons.get(t0)):
                 k += 1
                 self._mark(base + k * wn)
             elif self.nav is not None:  # navigating: every window to the navigator (and a re-alignment)
@@ -637,7 +639,7 @@ class Pipeline:
                     base + (k + 1) * wn,
                     float(allb.t_s[(k + 1) * wn - 1]),
                 )
-                self._under_way_follow(allb, k, wn, base)
+                self._under_way_follow(allb, k, wn, base, reasons.get(t0))
                 k += 1
                 self._mark(base + k * wn)
             elif needs.through_motion:  # every window to the aligner, with its verdict
@@ -837,6 +839,11 @@ class Pipeline:
             self._set_state(ALIGNING, f"alignment failed: {exc}")
             return
         sol = self._speed_corrected(sol)
+        uw = self.under_way
+        if uw is not None and not uw.takes_first_answer(
+            sol, self.aligned_samples >= self._configured_samples
+        ):
+            return  # aligning under way: a first window's answer too uncertain, its full window
         first = self.state != ALIGNED
         if self.state is RESTORED:
             self._confirm_restored(sol)
@@ -881,25 +888,27 @@ class Pipeline:
         else:
             log.debug("refined: heading %.4f deg (sigma %.4f deg)", sol.heading_deg, sol.heading_sigma_deg)
 
-    def _under_way_window(self, allb: ImuBlock, k: int, wn: int, base: int) -> bool:
+    def _under_way_window(
+        self, allb: ImuBlock, k: int, wn: int, base: int, event: MotionEvent | None = None
+    ) -> bool:
         """Window ``k`` of ``allb`` to the start under way (engine.under_way) when nothing is
         aligned and the aiding says the base moves; its hand-over starts the navigator.
         False: the window goes the usual way (the start under way not wanted, or given up)."""
         uw = self.under_way
+        self._sync_window_length()
         if uw is None or self.nav is not None or self.state.publishes_heading:
             return False
         was = uw.active
         t_end = float(allb.t_s[(k + 1) * wn - 1])
         if not uw.takes(t_end):
             if was:
+                self._sync_window_length()
                 self._set_state(WAITING, "alignment under way given up: the still methods")
             return False
-        if not was:  # the still methods' window restarts: their data was not in place
-            self.aligner.reset()
-            self.aligned_samples = 0
-            self._since_solve = 0
+        self._sync_window_length()  # starting: the still methods' window restarts, shorter
         count = base + (k + 1) * wn
-        h = uw.window(allb.select(slice(k * wn, (k + 1) * wn)))
+        h = uw.window(allb.select(slice(k * wn, (k + 1) * wn)), event)
+        self._sync_window_length()
         if h is None:
             self._set_state(DaemonState.ALIGNING_UNDER_WAY, self._under_way_why())
             return False  # the north finder takes it too (UnderWayStart.gyrocompass_handover)
@@ -913,6 +922,26 @@ class Pipeline:
         self._install(mode, count, t_end, BaseMotion.MOVING)
         return True
 
+    def _sync_window_length(self) -> None:
+        """The north finder's window: shorter while aligning under way
+        (engine.under_way.first_window_s: a first heading sooner,
+        UnderWayStart.takes_first_answer), else the configured one. A change restarts the
+        aligner (its data was not in place, or was under way)."""
+        uw = self.under_way
+        short = uw is not None and uw.active
+        if short == self._short_window:
+            return
+        self._short_window = short
+        o = self.options
+        duration_s = max(first_window_s(o.duration_s) if short else o.duration_s, self.needs.min_duration_s)
+        self.aligner.bind(
+            WindowContext(self.rate_hz, o.window_s, duration_s, o.max_rate_dps, o.max_vibration_mg)
+        )
+        self.needed_samples = max(1, int(round(duration_s * self.rate_hz)))
+        self.aligner.reset()
+        self.aligned_samples = 0
+        self._since_solve = 0
+
     def _under_way_why(self) -> str:
         """The state reason while aligning under way: the fit's progress."""
         e = None if self.under_way is None else self.under_way.last_estimate
@@ -921,7 +950,9 @@ class Pipeline:
         sigma_deg = math.degrees(e.heading_sigma_rad)
         return f"aligning under way: {e.duration_s:.0f} s, heading sigma {sigma_deg:.2f} deg"
 
-    def _under_way_follow(self, allb: ImuBlock, k: int, wn: int, base: int) -> None:
+    def _under_way_follow(
+        self, allb: ImuBlock, k: int, wn: int, base: int, event: MotionEvent | None = None
+    ) -> None:
         """Aligned under way: window ``k`` to the fit, which goes on while the navigator is
         under way; a better fit restarts the navigator where it stands, at its velocity
         (engine.under_way, FOLLOW_EVERY_WINDOWS)."""
@@ -932,7 +963,13 @@ class Pipeline:
             uw.stop("stopped: the navigator goes on in place")
             return
         s = nm.snapshot
-        sol = uw.follow(allb.select(slice(k * wn, (k + 1) * wn)), s.heading_rad, s.heading_sigma_rad)
+        sol = uw.follow(
+            allb.select(slice(k * wn, (k + 1) * wn)),
+            s.heading_rad,
+            s.heading_sigma_rad,
+            event,
+            self._speed_corrected,
+        )
         if sol is None:
             return
         count, t_end = base + (k + 1) * wn, float(allb.t_s[(k + 1) * wn - 1])
