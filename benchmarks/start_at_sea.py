@@ -158,7 +158,7 @@ def plot(results: dict[str, list[dict]]) -> None:
         ax.tick_params(labelsize=7)
     np.atleast_1d(axes)[-1].set_xlabel("s of data since the start")
     fig.tight_layout()
-    fig.savefig(PLOT, dpi=70)
+    fig.savefig(PLOT, dpi=60)
 
 
 def main() -> None:
