@@ -21,9 +21,13 @@ RATE_HZ = 100.0
 START_S = 80.0  # the ship is at 5 m/s from 60 s on
 
 
-def run_fit(duration_s, turns=(), *, clean=False, seed=0, lat_deg=45.0, every_s=10.0):
+def run_fit(
+    duration_s, turns=(), *, clean=False, seed=0, lat_deg=45.0, every_s=10.0, accel_instability_mps2=0.0
+):
     """(time since the start s, heading error deg, heading sigma deg, tilt error deg, tilt
-    sigma deg) every ``every_s`` of a fit started under way."""
+    sigma deg) every ``every_s`` of a fit started under way; ``accel_instability_mps2``: the
+    accelerometers' bias instability the fit's sigma allows for (the data's own errors are
+    the profile's unless ``clean``)."""
     tr = ship_truth(RATE_HZ, START_S + duration_s, lat_deg=lat_deg, turns=turns, start_s=0.0, speed_up_s=60.0)
     prof = fog_class_profile(RATE_HZ)
     errors = ImuErrors() if clean else draw_errors(prof, np.random.default_rng(seed))
@@ -36,6 +40,7 @@ def run_fit(duration_s, turns=(), *, clean=False, seed=0, lat_deg=45.0, every_s=
         0.0,
         gyro_bias_sigma_rad_s=0.0 if clean else prof.gyro_bias_sigma_rad_s,
         accel_bias_sigma_mps2=0.0 if clean else prof.accel_bias_sigma_mps2,
+        accel_bias_instability_mps2=accel_instability_mps2,
     )
     rows = []
     next_aid = START_S + 0.5
@@ -93,6 +98,30 @@ def test_straight_leg_converges_within_its_sigma():
     assert s[150.0] < 1.0 and s[300.0] < 0.3
     assert s[300.0] < s[150.0] / 3.0  # it keeps falling
     assert al.dropped == 0 and al.restarts == 0
+
+
+def test_the_sigma_carries_the_accelerometers_bias_instability():
+    """On a straight leg a drift of the accelerometers' bias has the t^3 content a heading
+    error makes of the pairs: the fit's sigma carries the profile's instability (10 ug) as the
+    swaying-base gyrocompass's own term for the same span (within 20 %), the floor its error
+    sits on at 600 s; after a 90 deg turn the heading is told by the change of velocity too,
+    and the instability's part is lower (0.7 x here)."""
+    from gyroservice.aligners.sway_model import accel_flicker_heading_var_rad2
+    from gyroservice.earth import Site
+
+    b = fog_class_profile(RATE_HZ).accel_bias_instability_mps2
+    _, al = run_fit(300.0, clean=True, accel_instability_mps2=b, every_s=300.0)
+    est = al.estimate()
+    assert est is not None
+    site = Site(est.latitude_rad, est.longitude_rad, 0.0)
+    expected = math.sqrt(accel_flicker_heading_var_rad2(b, 0.0, site, est.duration_s))
+    assert 0.8 < est.heading_drift_sigma_rad / expected < 1.2
+    assert est.heading_sigma_rad > est.heading_drift_sigma_rad
+    _, turned = run_fit(
+        300.0, turns=((90.0, START_S + 20.0),), clean=True, accel_instability_mps2=b, every_s=300.0
+    )
+    t_est = turned.estimate()
+    assert t_est is not None and t_est.heading_drift_sigma_rad < 0.9 * est.heading_drift_sigma_rad
 
 
 def test_a_turn_makes_the_heading_observable_at_once():
