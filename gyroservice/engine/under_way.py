@@ -60,9 +60,9 @@ HANDOVER_SIGMA_DEG = 1.0
 MIN_FIT_S = 20.0
 #: the navigator starts with this many times the fit's heading sigma: 1, the fit's sigma
 #: carries what it used to leave out (the accelerometers' bias instability, read as heading
-#: on a straight leg); with 1.5 the epochs with turns were 99.8 % within 2 sigma, with 1 they
-#: are 93 % (docs/reports/start-at-sea.md); at the hand-over limit of 1 deg the filter's
-#: linearisation error (1e-4 rad) is far below the sigma
+#: on a straight leg); with 1.5 the published sigma at 60 s with turns was 1.27 x the RMS
+#: error of 12 runs, with 1 it is 1.06 x (docs/reports/start-at-sea.md); at the hand-over
+#: limit of 1 deg the filter's linearisation error (1e-4 rad) is far below the sigma
 HANDOVER_SIGMA_GROWTH = 1.0
 #: after the hand-over the fit goes on while the navigator is under way; every this many
 #: windows it is solved, and its heading restarts the navigator when its grown sigma is
