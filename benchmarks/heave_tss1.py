@@ -5,9 +5,12 @@
   sleeping in between) to a local UDP receiver; the cost is the CPU time of the thread
   inside ``update`` + ``poll`` (the sendto included) over the run's wall time, % of one
   core. Median of ``--runs``. ``--worst``: also a new snapshot at every poll.
-* The daemon's poll task (``Outputs.poll_task``: asyncio's wake-ups, every output polled at
-  each) with the 0183 writer at 20 Hz, without and with TSS1 at 100 Hz: the loop thread's
-  CPU time over the wall time; the difference is what TSS1 at 100 Hz costs the daemon.
+* The daemon's poll task (``Outputs.poll_task``: asyncio's wake-ups, the line sender's
+  thread for TSS1) with the 0183 writer at 20 Hz, without and with TSS1 at 100 Hz: the
+  process's CPU time over the wall time; the difference is what TSS1 at 100 Hz costs there.
+* ``--daemon``: the whole daemon (``gyroservice run`` at 1 kHz input, benchmarks/_line_daemon.py)
+  without and with TSS1 at 100 Hz over UDP, alternating: the daemon process's CPU time per
+  second of input; the difference is what TSS1 at 100 Hz costs the daemon.
 * The heave filter at 100 Hz in the daemon's reads (``--read`` samples each): CPU time of
   ``HeaveFilter.process`` per second of data, % of one core. Median of ``--runs``.
 * With ``--plot PNG``: a hull rolling and pitching on a random 5-20 s swell, the reference
@@ -25,9 +28,10 @@ import argparse
 import asyncio
 import contextlib
 import math
+import os
+import signal
 import socket
 import statistics
-import threading
 import time
 
 import numpy as np
@@ -103,19 +107,18 @@ def tss1_cost(
 
 def poll_task_cost(tss1_hz: float | None, seconds: float, update_hz: float = 10.0) -> float:
     """% of a core of the daemon's poll task (:meth:`Outputs.poll_task`, asyncio's wake-ups
-    included) with the 0183 writer over UDP at 20 Hz and TSS1 over UDP at ``tss1_hz``
-    (None: no TSS1), a new snapshot every ``1 / update_hz`` s: the loop thread's CPU time
-    over the run's wall time (the receiver drains in another thread, not counted)."""
+    and the line sender's thread included) with the 0183 writer over UDP at 20 Hz and TSS1
+    over UDP at ``tss1_hz`` (None: no TSS1), a new snapshot every ``1 / update_hz`` s: this
+    process's CPU time (every thread) over the run's wall time (the receiver drains in a
+    child process, not counted)."""
     rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     rx.bind(("127.0.0.1", 0))
-    rx.settimeout(0.2)
     url = f"udp://127.0.0.1:{rx.getsockname()[1]}"
-    running = True
-
-    def drain() -> None:
-        while running:
-            with contextlib.suppress(OSError):
-                rx.recv(4096)
+    pid = os.fork()
+    if pid == 0:  # pragma: no cover - the child drains the receiver until killed
+        while True:
+            rx.recv(4096)
+    rx.close()
 
     sections: dict[str, Output] = {
         "output.nmea0183": Nmea0183Writer(url, rate_hz=20.0, serial_factory=port_factory(NetOptions()))
@@ -125,8 +128,6 @@ def poll_task_cost(tss1_hz: float | None, seconds: float, update_hz: float = 10.
     outputs = Outputs()
     outputs._by_section = sections  # the built outputs, without a config file
     outputs.integrity = VALID
-    reader = threading.Thread(target=drain, daemon=True)
-    reader.start()
     k = 0
     next_update_s = -math.inf
 
@@ -140,9 +141,9 @@ def poll_task_cost(tss1_hz: float | None, seconds: float, update_hz: float = 10.
     async def run() -> float:
         task = asyncio.create_task(outputs.poll_task(1.0, 10.0, on_tick))
         await asyncio.sleep(0.2)  # warmed up
-        w0, c0 = time.monotonic(), time.thread_time()
+        w0, c0 = time.monotonic(), time.process_time()
         await asyncio.sleep(seconds)
-        cost = 100.0 * (time.thread_time() - c0) / (time.monotonic() - w0)
+        cost = 100.0 * (time.process_time() - c0) / (time.monotonic() - w0)
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await task
@@ -151,10 +152,9 @@ def poll_task_cost(tss1_hz: float | None, seconds: float, update_hz: float = 10.
     try:
         return asyncio.run(run())
     finally:
-        running = False
         outputs.close()
-        reader.join()
-        rx.close()
+        os.kill(pid, signal.SIGKILL)
+        os.waitpid(pid, 0)
 
 
 def send_floor(rate_hz: float, seconds: float) -> float:

@@ -1,13 +1,16 @@
 """The daemon's outputs: the ones the registry built from ``[output.*]``, each handed every
 solution with the one integrity verdict, polled by one task (20 Hz, loop time, to the next
-due send), reopened with the input's backoff while in failure. A new output kind is a
-registry entry (:mod:`gyroservice.output.registry`); nothing here names one."""
+due send), reopened with the input's backoff while in failure. A line output faster than
+the poll task (TSS1 at 100 Hz, NMEA 0183 over UDP / TCP above 20 Hz) is sent from one
+thread instead (:mod:`gyroservice.daemon.line_sender`). A new output kind is a registry
+entry (:mod:`gyroservice.output.registry`); nothing here names one."""
 
 from __future__ import annotations
 
 import asyncio
 import logging
 import math
+import threading
 from collections.abc import Callable, Iterator, Mapping
 from typing import Any
 
@@ -19,6 +22,7 @@ from ..snapshot import Snapshot
 from ..state import DaemonState
 from ..wire.nmea0183 import THS_MODE
 from .alerts import AlertMonitor
+from .line_sender import LineSender, line_period_s
 from .refusals import make_outputs
 
 log = logging.getLogger("gyroservice.daemon")
@@ -41,6 +45,13 @@ def _wants_poll(out: Any, now_s: float, polled_s: float) -> bool:
     )
 
 
+def _threaded(out: Any) -> bool:
+    """Whether ``out`` is sent from the line sender's thread: a line output faster than
+    the poll period."""
+    period = line_period_s(out)
+    return period is not None and period < POLL_PERIOD_S - _EPS_S
+
+
 def integrity_rule(cfg: Any) -> IntegrityRule:
     """The integrity rule of ``cfg``: the one sigma limit, the aiding timeout."""
     return IntegrityRule(math.radians(cfg.navigation.degraded_sigma_deg), cfg.aiding.lost_after_s)
@@ -61,6 +72,10 @@ class Outputs(Mapping[str, Output]):
         self._by_section: dict[str, Output] = {}
         self.integrity: Integrity = INVALID
         self.alerts = AlertMonitor()
+        #: held by the line sender's thread while it polls; taken here for everything else
+        #: that touches the outputs (or the alerts their sentences read)
+        self.lock = threading.RLock()  # re-entered: on_tick may deliver (update)
+        self._sender: LineSender | None = None
 
     def __getitem__(self, section: str) -> Output:
         return self._by_section[section]
@@ -115,8 +130,15 @@ class Outputs(Mapping[str, Output]):
 
     def update(self, published: Snapshot) -> None:
         """Hand every output ``published`` (what may go out) and the current verdict."""
-        for out in self._by_section.values():
-            out.update(published, self.integrity)
+        with self.lock:
+            for out in self._by_section.values():
+                out.update(published, self.integrity)
+
+    def command(self, line: str) -> bool:
+        """An alert command read on an input line (ACK / ACN: True when it was one), under
+        :attr:`lock` (the alert sentences are read by the line sender's thread)."""
+        with self.lock:
+            return self.alerts.command(line)
 
     def publish_heading_now(self, now_s: float) -> None:
         """A heading just became available: outputs that can (``send_fix_now``: the NMEA
@@ -142,31 +164,52 @@ class Outputs(Mapping[str, Output]):
         # watches and the other outputs still go at most once a period, unless they are due
         ticked_s = -math.inf
         polled_s: dict[str, float] = {}  # section -> loop time of its last poll, s
-        while True:
-            now = loop.time()
-            if now - ticked_s >= POLL_PERIOD_S - _EPS_S:
-                on_tick(now)
-                ticked_s = now
-            for section, out in self._by_section.items():
-                if not _wants_poll(out, now, polled_s.get(section, -math.inf)):
-                    continue
-                polled_s[section] = now
-                out.poll(now)
-                if not getattr(out, "in_failure", False):
-                    failing.pop(section, None)
-                    continue
-                since, backoff = failing.get(section, (now, reconnect_initial_s))
-                if section in failing and now - since >= backoff:
-                    log.info("reopening %s", getattr(out, "label", section))
-                    ok = out.reopen()
-                    since, backoff = now, reconnect_initial_s if ok else min(backoff * 2, reconnect_max_s)
-                failing[section] = (since, backoff)
-            # sleep to the next due send (the 100 ms grid), at most one poll period
-            await asyncio.sleep(poll_delay_s(self._by_section.values(), loop.time(), POLL_PERIOD_S))
+        threaded = {s for s, out in self._by_section.items() if _threaded(out)}
+        here = [out for s, out in self._by_section.items() if s not in threaded]
+        sender = LineSender([self._by_section[s] for s in threaded], self.lock, loop.time, POLL_PERIOD_S)
+        self._sender = sender
+        sender.start()
+        try:
+            while True:
+                if sender.error is not None:
+                    raise sender.error
+                now = loop.time()
+                if now - ticked_s >= POLL_PERIOD_S - _EPS_S:
+                    with self.lock:
+                        on_tick(now)
+                    ticked_s = now
+                for section, out in self._by_section.items():
+                    if section in threaded:  # sent by the thread; reopened here
+                        if not getattr(out, "in_failure", False):
+                            failing.pop(section, None)
+                            continue
+                    elif not _wants_poll(out, now, polled_s.get(section, -math.inf)):
+                        continue
+                    else:
+                        polled_s[section] = now
+                        out.poll(now)
+                        if not getattr(out, "in_failure", False):
+                            failing.pop(section, None)
+                            continue
+                    since, backoff = failing.get(section, (now, reconnect_initial_s))
+                    if section in failing and now - since >= backoff:
+                        log.info("reopening %s", getattr(out, "label", section))
+                        with self.lock:
+                            ok = out.reopen()
+                        since, backoff = now, reconnect_initial_s if ok else min(backoff * 2, reconnect_max_s)
+                    failing[section] = (since, backoff)
+                # sleep to the next due send (the 100 ms grid), at most one poll period
+                await asyncio.sleep(poll_delay_s(here, loop.time(), POLL_PERIOD_S))
+        finally:
+            sender.stop()
+            if self._sender is sender:
+                self._sender = None
 
     def close(self, built_only: bool = False) -> None:
         """Close every output (``built_only``: the ones built from the config, which are
         then dropped so the next :meth:`build` makes them again; injected ones stay)."""
+        if self._sender is not None:
+            self._sender.stop()
         for section, out in list(self._by_section.items()):
             if built_only and self._injected.get(section) is out:
                 continue

@@ -235,7 +235,7 @@ class GyroService:
             self.aiding = AidingReaders(
                 self.cfg, lambda: self.pipeline, aiding_recorder_factory(self.cfg), canbus=self.canbus
             )
-            self.aiding.on_line = self.outputs.alerts.command  # ACK / ACN acknowledge
+            self.aiding.on_line = self.outputs.command  # ACK / ACN acknowledge
 
     def deliver(self) -> None:
         """The current solution and its one integrity verdict to every output; a change of

@@ -824,6 +824,13 @@ class Nmea0183Writer:
         """Monotonic time the next sentence block is due (None = at the next poll)."""
         return self._period.next_s
 
+    @property
+    def line_period_s(self) -> float:
+        """The period of the blocks, s. :meth:`poll` touches only this writer and its port
+        (never waiting for a reader), so the daemon may poll it from a thread of its own
+        (gyroservice/daemon/line_sender.py)."""
+        return self._period.period_s
+
     def poll(self, now_s: float) -> int:
         """Write the sentences when due; returns bytes written (0 if not due / failed)."""
         self._gate.tick(now_s)
