@@ -18,6 +18,7 @@
   through the filter; the heave against the truth once settled, and the RMS error.
 
     .venv/bin/python -m benchmarks.heave_tss1 [--seconds 3] [--runs 5] [--plot docs/guide/heave.png]
+    .venv/bin/python -m benchmarks.heave_tss1 --daemon [--runs 5] [--daemon-seconds 10]
 
 Prints a markdown table (docs/guide/outputs.md quotes it); writes only the plot.
 """
@@ -36,6 +37,7 @@ import time
 
 import numpy as np
 
+from benchmarks import _line_daemon
 from gyroservice.daemon.outputs import Outputs
 from gyroservice.earth import Site
 from gyroservice.engine.heave import HeaveFilter, HeaveOptions
@@ -49,6 +51,7 @@ from gyroservice.snapshot import Motion, Snapshot
 from gyroservice.state import DaemonState
 
 VALID = Integrity(Verdict.VALID)
+TSS1_TOML = '\n[output.tss1]\nenabled = true\nurl = "{udp}"\nrate_hz = 100\n'
 
 
 def _snapshot(k: int) -> Snapshot:
@@ -257,7 +260,14 @@ def main() -> None:
     p.add_argument("--plot", metavar="PNG")
     p.add_argument("--update-hz", type=float, default=10.0, help="snapshots a second (the daemon's reads)")
     p.add_argument("--worst", action="store_true", help="also TSS1 at 100 Hz with a new snapshot every poll")
+    p.add_argument("--daemon", action="store_true", help="the whole daemon without / with TSS1 100 Hz")
+    p.add_argument("--daemon-seconds", type=float, default=10.0, help="s of input measured per daemon run")
     args = p.parse_args()
+    if args.daemon:
+        cases = {"without": "", "TSS1 over UDP at 100 Hz": TSS1_TOML}
+        costs, gaps = _line_daemon.alternate(cases, args.runs, args.daemon_seconds, 4.0)
+        print("\n".join(_line_daemon.table(costs, "without", gaps)))
+        return
     cases: list[tuple[str, float, bool, float | None]] = [
         (f"TSS1 over UDP at {rate:g} Hz", rate, False, args.update_hz) for rate in (10.0, 50.0, 100.0)
     ]

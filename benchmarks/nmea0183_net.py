@@ -8,6 +8,12 @@ local receiver; the TCP server has ``--clients`` readers in another process (the
 counted). Runs alternate between the ports; each figure is the median of ``--runs``.
 
     .venv/bin/python -m benchmarks.nmea0183_net [--seconds 3] [--runs 5] [--clients 5]
+    .venv/bin/python -m benchmarks.nmea0183_net --daemon [--runs 5] [--daemon-seconds 10]
+
+``--daemon``: the whole daemon instead (``gyroservice run`` at 1 kHz input,
+benchmarks/_line_daemon.py) without the 0183 output, with it over TCP at 50 Hz to
+``--clients`` readers and over UDP (IEC 61162-450) at 50 Hz, alternating: the daemon
+process's CPU time per second of input; the difference is what the output costs the daemon.
 
 Prints a markdown table (docs/guide/outputs.md quotes it); writes nothing.
 """
@@ -24,6 +30,7 @@ import statistics
 import time
 from collections.abc import Callable
 
+from benchmarks import _line_daemon
 from gyroservice.integrity import Integrity, Verdict
 from gyroservice.output.nmea0183_net import NetOptions, TcpServer, UdpSender
 from gyroservice.output.publisher import Nmea0183Writer
@@ -150,7 +157,19 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seconds", type=float, default=3.0, help="real time per run, s")
     ap.add_argument("--runs", type=int, default=5, help="runs per port and rate (median)")
     ap.add_argument("--clients", type=int, default=5, help="TCP clients reading")
+    ap.add_argument("--daemon", action="store_true", help="the whole daemon without / with the output")
+    ap.add_argument("--daemon-seconds", type=float, default=10.0, help="s of input measured per daemon run")
     args = ap.parse_args(argv)
+    if args.daemon:
+        table = "\n[output.nmea0183]\nenabled = true\nrate_hz = 50\n"
+        cases = {
+            "without": "",
+            f"0183 over TCP at 50 Hz, {args.clients} clients": table + 'url = "tcp://127.0.0.1:{tcp_port}"\n',
+            "0183 over UDP at 50 Hz (IEC 61162-450)": table + 'url = "{udp}"\niec61162_450 = true\n',
+        }
+        costs, gaps = _line_daemon.alternate(cases, args.runs, args.daemon_seconds, 4.0, clients=args.clients)
+        print("\n".join(_line_daemon.table(costs, "without", gaps)))
+        return
     results: dict[tuple[str, float], list[float]] = {}
     for rate in RATES_HZ:
         for _ in range(args.runs):  # alternate the ports within each round

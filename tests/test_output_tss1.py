@@ -291,3 +291,27 @@ def test_replay_refuses_a_file_it_did_not_create(tmp_path):
     with pytest.raises(OSError, match=r"output\.tss1\.url"):
         replay(cfg, str(tmp_path / "cap.bin"))
     assert (tmp_path / "motion.tss1").read_text() == "someone else's\n"
+
+
+def test_no_datagram_at_all_without_roll_and_pitch_over_udp():
+    """Without a record to send (no roll and pitch yet) nothing goes out: not an empty
+    datagram at the record rate; the first record goes out once there is one."""
+    import socket
+
+    from gyroservice.output.tss1 import Tss1Options, tss1_writer
+
+    rx = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    rx.bind(("127.0.0.1", 0))
+    rx.settimeout(0.2)
+    w = tss1_writer(Tss1Options(enabled=True, url=f"udp://127.0.0.1:{rx.getsockname()[1]}", rate_hz=100))
+    try:
+        w.update(_snap(roll_deg=None), VALID)
+        for k in range(5):
+            w.poll(0.01 * k)
+        w.update(_snap(), VALID)
+        w.poll(0.05)
+        first = rx.recv(4096)
+    finally:
+        w.close()
+        rx.close()
+    assert parse(first.decode())["pitch_deg"] == pytest.approx(-1.0)

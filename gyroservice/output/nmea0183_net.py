@@ -212,10 +212,13 @@ class UdpSender:
         return iec61162_450.datagram(payload, opts.source, self._wall_clock(), count)
 
     def write(self, payload: bytes) -> int:
-        """Send ``payload`` as one datagram; its length, 0 when the send buffer was full.
-        Other send errors (ENETUNREACH, EHOSTUNREACH ...) are raised for the writer to count."""
+        """Send ``payload`` as one datagram; its length, 0 when the send buffer was full or
+        there is nothing to send (no empty datagram). Other send errors (ENETUNREACH,
+        EHOSTUNREACH ...) are raised for the writer to count."""
         if self._sock is None:
             raise OSError("UDP socket closed")
+        if not payload:
+            return 0
         try:
             self._sock.sendto(self.frame(payload), self.address)
         except BlockingIOError:
@@ -317,6 +320,8 @@ class TcpServer:
         if self._listener is None:
             raise OSError("TCP server closed")
         self.accept()
+        if not payload:  # nothing to queue: no send per client
+            return 0
         cap = self.options.client_buffer_bytes
         keep: list[_Client] = []
         for client in self._clients:
