@@ -241,3 +241,47 @@ def test_the_thread_polls_under_the_outputs_lock() -> None:
     sender.stop()
     assert fast.polls >= 3
     assert math.isfinite(fast.next_s or math.nan)
+
+
+def test_0183_at_50_hz_over_tcp_a_stalled_client_is_dropped_the_others_keep_the_rate() -> None:
+    """The 0183 output at 50 Hz on the TCP server, sent by the line thread: a client that
+    never reads is dropped once its bounded buffer is full; the reading client gets every
+    block at the rate; the event loop still wakes at about the poll rate."""
+    from gyroservice.output.nmea0183_net import TcpServer
+
+    server = TcpServer("127.0.0.1", 0, NetOptions(client_buffer_bytes=1024))
+    reader = socket.create_connection(server.address)
+    stalled = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    stalled.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+    stalled.connect(server.address)
+    reader.settimeout(0.05)
+    got = bytearray()
+    reading = True
+
+    def read() -> None:
+        while reading:
+            with contextlib.suppress(TimeoutError):
+                got.extend(reader.recv(65536))
+
+    th = threading.Thread(target=read)
+    th.start()
+    writer = Nmea0183Writer("tcp://", rate_hz=50.0, serial_factory=lambda *a, **k: server)
+    outputs = Outputs({"nmea0183": writer})  # type: ignore[dict-item]
+    outputs.build(NO_TABLES)
+    outputs.integrity = VALID
+    run_s = 4.0
+    try:
+        woken, _ = _run(outputs, run_s, lambda now_s: outputs.update(_snapshot(0)))
+        dropped, clients = server.clients_dropped, server.clients
+    finally:
+        reading = False
+        th.join()
+        outputs.close()
+        reader.close()
+        stalled.close()
+    assert dropped == 1 and clients == 1  # the stalled one went, the reader stayed
+    blocks = bytes(got).count(b"$HETHS")
+    assert blocks >= 0.5 * 50.0 * run_s, blocks  # a loaded machine: at least half the rate
+    lines = bytes(got).count(b"\r\n")
+    assert 3 * blocks - 3 <= lines <= 3 * blocks  # THS+HDT+ROT blocks (the last maybe cut)
+    assert woken <= 1.6 * run_s / POLL_PERIOD_S, woken
