@@ -154,16 +154,32 @@ class Outputs(Mapping[str, Output]):
         self, reconnect_initial_s: float, reconnect_max_s: float, on_tick: Callable[[float], None]
     ) -> None:
         """Poll every output until cancelled; ``on_tick(now_s)`` first on every round (loop
-        time, s: the input's rate and silence watch). The outputs count and log their own I/O
-        errors (CAN / serial); anything else they raise is a bug and ends the task (the
-        supervisor exits 70). An output in failure is reopened after ``reconnect_initial_s``,
-        the wait doubling up to ``reconnect_max_s`` while reopening fails."""
+        time, s: the input's rate and silence watch). A line output faster than the poll
+        period is polled by the line sender's thread, started and stopped with this task. The
+        outputs count and log their own I/O errors (CAN / serial); anything else they raise
+        (here or in the thread) is a bug and ends the task (the supervisor exits 70). An
+        output in failure is reopened after ``reconnect_initial_s``, the wait doubling up to
+        ``reconnect_max_s`` while reopening fails."""
         loop = asyncio.get_running_loop()
         failing: dict[str, tuple[float, float]] = {}  # section -> (failing since / last reopen, backoff) s
-        # an output faster than the poll period (TSS1 at 100 Hz) makes the rounds faster: the
-        # watches and the other outputs still go at most once a period, unless they are due
+        # an output due faster than the poll period and not a line output (those go to the
+        # thread) makes the rounds faster: the watches and the other outputs still go at most
+        # once a period, unless they are due
         ticked_s = -math.inf
         polled_s: dict[str, float] = {}  # section -> loop time of its last poll, s
+
+        def reopen_when_failing(section: str, out: Output, now: float) -> None:
+            if not getattr(out, "in_failure", False):
+                failing.pop(section, None)
+                return
+            since, backoff = failing.get(section, (now, reconnect_initial_s))
+            if section in failing and now - since >= backoff:
+                log.info("reopening %s", getattr(out, "label", section))
+                with self.lock:
+                    ok = out.reopen()
+                since, backoff = now, reconnect_initial_s if ok else min(backoff * 2, reconnect_max_s)
+            failing[section] = (since, backoff)
+
         threaded = {s for s, out in self._by_section.items() if _threaded(out)}
         here = [out for s, out in self._by_section.items() if s not in threaded]
         sender = LineSender([self._by_section[s] for s in threaded], self.lock, loop.time, POLL_PERIOD_S)
@@ -179,25 +195,12 @@ class Outputs(Mapping[str, Output]):
                         on_tick(now)
                     ticked_s = now
                 for section, out in self._by_section.items():
-                    if section in threaded:  # sent by the thread; reopened here
-                        if not getattr(out, "in_failure", False):
-                            failing.pop(section, None)
+                    if section not in threaded:  # a threaded one is only reopened here
+                        if not _wants_poll(out, now, polled_s.get(section, -math.inf)):
                             continue
-                    elif not _wants_poll(out, now, polled_s.get(section, -math.inf)):
-                        continue
-                    else:
                         polled_s[section] = now
                         out.poll(now)
-                        if not getattr(out, "in_failure", False):
-                            failing.pop(section, None)
-                            continue
-                    since, backoff = failing.get(section, (now, reconnect_initial_s))
-                    if section in failing and now - since >= backoff:
-                        log.info("reopening %s", getattr(out, "label", section))
-                        with self.lock:
-                            ok = out.reopen()
-                        since, backoff = now, reconnect_initial_s if ok else min(backoff * 2, reconnect_max_s)
-                    failing[section] = (since, backoff)
+                    reopen_when_failing(section, out, now)
                 # sleep to the next due send (the 100 ms grid), at most one poll period
                 await asyncio.sleep(poll_delay_s(here, loop.time(), POLL_PERIOD_S))
         finally:
