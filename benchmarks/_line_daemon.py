@@ -109,8 +109,14 @@ def free_tcp_port() -> int:
         return int(s.getsockname()[1])
 
 
+#: s of input before the measurement for TSS1: its records start with roll and pitch, after
+#: the daemon's first alignment (10 s in benchmarks.perf_daemon's config) and its start
+TSS1_WARMUP_S = 14.0
+
+
 def daemon_cost(extra_toml: str, seconds: float, warmup_s: float, exe: Sequence[str] | None = None) -> float:
-    """% of a core of the whole daemon at 1 kHz input with ``extra_toml`` (the heave filter on)."""
+    """% of a core of the whole daemon at 1 kHz input with ``extra_toml`` (the heave filter
+    on), measured over ``seconds`` after ``warmup_s`` of input."""
     key = "line-bench"
     perf_daemon.PATHS[key] = list(exe) if exe else perf_daemon.EXE
     x = perf_daemon.live_once(key, 1000.0, seconds, warmup_s, extra_toml=HEAVE_TOML + extra_toml)
@@ -132,7 +138,8 @@ def alternate(
     gaps: dict[str, list[float]] = {k: [] for k in cases}
     for _ in range(runs):
         for label, toml in cases.items():
-            with udp_reader(b"$" if "nmea0183" in toml else b":") as udp:
+            prefix = b"UdPbC" if "iec61162_450 = true" in toml else b"$" if "nmea0183" in toml else b":"
+            with udp_reader(prefix) as udp:
                 port = free_tcp_port()
                 text = toml.format(udp=udp.url, tcp_port=port)
                 tcp = "{tcp_port}" in toml and clients > 0

@@ -265,7 +265,8 @@ def main() -> None:
     args = p.parse_args()
     if args.daemon:
         cases = {"without": "", "TSS1 over UDP at 100 Hz": TSS1_TOML}
-        costs, gaps = _line_daemon.alternate(cases, args.runs, args.daemon_seconds, 4.0)
+        warmup_s = _line_daemon.TSS1_WARMUP_S  # the records flow from the first alignment
+        costs, gaps = _line_daemon.alternate(cases, args.runs, args.daemon_seconds, warmup_s)
         print("\n".join(_line_daemon.table(costs, "without", gaps)))
         return
     cases: list[tuple[str, float, bool, float | None]] = [
