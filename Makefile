@@ -43,13 +43,12 @@ lint: setup
 
 # Everything CI runs: lint, host suite (editable venv), the wheel suite (installed package), vcan suite.
 # system-deps (apt, as root) runs when CI=true; elsewhere the tests that need them skip.
+# Two lanes side by side (scripts/lanes.sh; CI has 2 cores and each suite is mostly one):
+# lint, host suite, plugin on the terminal; the vcan VM, then the wheel suite, in a log printed
+# at the end. Either lane failing fails `make test`.
 test: setup
 	@[ "$${CI:-}" != true ] || $(MAKE) --no-print-directory system-deps
-	$(MAKE) --no-print-directory lint
-	$(BIN)/python -m pytest -q -m "not vcan"
-	$(MAKE) --no-print-directory test-plugin
-	$(MAKE) --no-print-directory test-wheel
-	$(MAKE) --no-print-directory test-vcan
+	@MAKE="$(MAKE)" scripts/lanes.sh "lint test-host test-plugin" "test-vcan test-wheel"
 
 test-host: setup
 	$(BIN)/python -m pytest -q -m "not vcan"
