@@ -43,12 +43,14 @@ lint: setup
 
 # Everything CI runs: lint, host suite (editable venv), the wheel suite (installed package), vcan suite.
 # system-deps (apt, as root) runs when CI=true; elsewhere the tests that need them skip.
-# Two lanes side by side (scripts/lanes.sh; CI has 2 cores and each suite is mostly one):
-# lint, host suite, plugin on the terminal; the vcan VM, then the wheel suite, in a log printed
-# at the end. Either lane failing fails `make test`.
+# The host suite and, beside it, lint and the wheel suite (scripts/lanes.sh: CI has 2 cores and
+# each suite is one pytest process; the second lane's log is printed when it ends); either
+# failing fails `make test`. Then the vcan VM alone: QEMU's TCG guest is too slow for its
+# daemons' real-time feeds with a suite beside it.
 test: setup
 	@[ "$${CI:-}" != true ] || $(MAKE) --no-print-directory system-deps
-	@MAKE="$(MAKE)" scripts/lanes.sh "lint test-host test-plugin" "test-vcan test-wheel"
+	@MAKE="$(MAKE)" scripts/lanes.sh "test-host test-plugin" "lint test-wheel"
+	$(MAKE) --no-print-directory test-vcan
 
 test-host: setup
 	$(BIN)/python -m pytest -q -m "not vcan"
