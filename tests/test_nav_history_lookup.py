@@ -25,7 +25,11 @@ def test_history_lookup_equals_the_ring(size):
         t_last = float(t[-1])
         h.add(t, rng.normal(size=(k, 3)), rng.normal(size=(k, 3)) * [1e-3, 1e-3, 10.0])
         written = h.t_s[np.isfinite(h.t_s)]
-        queries = [*rng.uniform(written.min() - 0.05, written.max() + 0.05, 20), *written]
+        # the epochs just written, the ring's ends and 20 other stored ones each write (all of
+        # them each write made the big ring's case quadratic: half a minute)
+        stored = rng.choice(written, min(20, len(written)), replace=False)
+        ends = [written.min(), written.max()]
+        queries = [*rng.uniform(written.min() - 0.05, written.max() + 0.05, 20), *t, *ends, *stored]
         for q in queries:
             want, got = h.at(float(q)), history_at(h, float(q))
             assert (want is None) == (got is None), q

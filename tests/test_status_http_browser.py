@@ -55,11 +55,12 @@ def open_page(browser: Any, port: int) -> tuple[Any, list[str]]:
     page.on("pageerror", lambda e: errors.append(str(e)))
     page.on("console", lambda m: errors.append(m.text) if m.type == "error" else None)
     page.goto(f"http://127.0.0.1:{port}/")
-    page.wait_for_selector("body[data-ready='1']", timeout=10_000)
+    # generous: a bound for a loaded CI machine (two suites side by side), not a speed claim
+    page.wait_for_selector("body[data-ready='1']", timeout=30_000)
     return page, errors
 
 
-def wait_until(page: Any, what: str, pred: Any, timeout_s: float = 10.0) -> None:
+def wait_until(page: Any, what: str, pred: Any, timeout_s: float = 30.0) -> None:
     """Poll ``pred(page)`` from here (the page's policy forbids the eval that
     ``page.wait_for_function`` uses, which is the point of the policy)."""
     end = time.monotonic() + timeout_s
