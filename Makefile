@@ -3,7 +3,7 @@ PY ?= python3
 VENV ?= .venv
 BIN := $(VENV)/bin
 
-.PHONY: setup system-deps demo lint test test-host test-wheel test-vcan test-plugin bench clean clean-vm
+.PHONY: setup system-deps demo lint test test-host test-host-early test-host-late test-wheel test-vcan test-plugin bench clean clean-vm
 
 # Developer venv: editable install with every extra (tests, bench, plots, the demo's decoder).
 # A user's daemon install is just `pip install .` (README).
@@ -45,15 +45,25 @@ lint: setup
 # system-deps (apt, as root) runs when CI=true; elsewhere the tests that need them skip.
 # The host suite and, beside it, lint and the wheel suite (scripts/lanes.sh: CI has 2 cores and
 # each suite is one pytest process; the second lane's log is printed when it ends); either
-# failing fails `make test`. Then the vcan VM alone: QEMU's TCG guest is too slow for its
-# daemons' real-time feeds with a suite beside it.
+# failing fails `make test`. The host suite's slow numerics modules (HOST_LATE) run in the second
+# lane, after the wheel suite, which ends minutes before the rest of the host suite. Then the vcan
+# VM alone: QEMU's TCG guest is too slow for its daemons' real-time feeds with a suite beside it.
 test: setup
 	@[ "$${CI:-}" != true ] || $(MAKE) --no-print-directory system-deps
-	@MAKE="$(MAKE)" scripts/lanes.sh "test-host test-plugin" "lint test-wheel"
+	@MAKE="$(MAKE)" scripts/lanes.sh "test-host-early test-plugin" "lint test-wheel test-host-late"
 	$(MAKE) --no-print-directory test-vcan
 
 test-host: setup
 	$(BIN)/python -m pytest -q -m "not vcan"
+
+# test-host in two parts (together: every host test once), for the lanes of `make test`.
+HOST_LATE := tests/test_faults.py tests/test_sway.py tests/test_nav_under_way.py \
+	tests/test_heave_pipeline.py tests/test_speed_correction.py tests/test_under_way_start.py \
+	tests/test_engine_navigation.py tests/test_sway_follow_random.py
+test-host-early: setup
+	$(BIN)/python -m pytest -q -m "not vcan" $(addprefix --ignore=,$(HOST_LATE))
+test-host-late: setup
+	$(BIN)/python -m pytest -q -m "not vcan" $(HOST_LATE)
 
 # Build sdist -> wheel, install it in a fresh venv (first alone, then with [test,analysis]) and run
 # the host suite against the installed package (scripts/test-wheel.sh). WHEEL_ARGS go to pytest.

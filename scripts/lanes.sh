@@ -4,7 +4,7 @@
 #
 # Usage: scripts/lanes.sh "TARGETS OF LANE A" "TARGETS OF LANE B"
 #
-# Each lane runs its make targets one after another and stops at its first failure. Lane A
+# Each lane runs its make targets one after another (all of them, also after a failure). Lane A
 # streams to the terminal; lane B writes to a log of its own (no interleaved lines), printed
 # whole when lane A is done and lane B has ended. The script fails if either lane failed,
 # naming the failed target, and prints each target's wall time. MAKE (from make) runs the
@@ -20,18 +20,19 @@ LOG_B=$(mktemp /tmp/gslane-b-XXXXXX.log)
 TIMES=$(mktemp -d /tmp/gslanes-XXXXXX)
 say() { printf 'lanes: %s\n' "$*" >&2; }
 
-# run_lane NAME TARGETS: each target in turn; its time goes to $TIMES/NAME; exit status is the
-# first failing target's (0 if all passed).
+# run_lane NAME TARGETS: every target in turn, also after one failed (each suite's failures are
+# all shown); its time goes to $TIMES/NAME; exit status is the first failing target's (0 if all
+# passed).
 run_lane() {
-    local name=$1 t start rc
+    local name=$1 t start rc first=0
     for t in $2; do
         start=$(date +%s)
         "$MAKE" --no-print-directory "$t"
         rc=$?
-        printf '%-12s %-8s %4d s  exit %d\n' "$t" "lane $name" $(($(date +%s) - start)) "$rc" >>"$TIMES/$name"
-        [ "$rc" -eq 0 ] || return "$rc"
+        printf '%-16s %-8s %4d s  exit %d\n' "$t" "lane $name" $(($(date +%s) - start)) "$rc" >>"$TIMES/$name"
+        [ "$rc" -eq 0 ] || [ "$first" -ne 0 ] || first=$rc
     done
-    return 0
+    return "$first"
 }
 
 t0=$(date +%s)
@@ -52,7 +53,7 @@ trap - INT TERM
 echo "==================== lane B ($2): its log ===================="
 cat "$LOG_B"
 echo "==================== end of lane B's log ===================="
-cat "$TIMES"/A "$TIMES"/B 2>/dev/null >&2
+cat "$TIMES"/A "$TIMES"/B >&2 2>/dev/null
 say "both lanes done in $(($(date +%s) - t0)) s: lane A exit $rc_a, lane B exit $rc_b"
 rm -rf "$TIMES" "$LOG_B"
 [ "$rc_a" -eq 0 ] && [ "$rc_b" -eq 0 ] && exit 0
