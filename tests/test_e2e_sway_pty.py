@@ -76,6 +76,12 @@ def tilt_tolerance_rad(profile, T_s: float) -> float:
     return 3 * math.hypot(tilt, follow) + 0.5 * LSB_RAD
 
 
+def _on_bus_monotonic(timestamp_s: float) -> float:
+    """A received frame's bus timestamp (epoch s) as monotonic time; now when it has none."""
+    now, age_s = time.monotonic(), time.time() - timestamp_s
+    return now - age_s if 0.0 <= age_s < 60.0 else now
+
+
 class Listener:
     """127250 and 127257 from the bus, decoded with ``nmea2000``; sends ISO Requests."""
 
@@ -85,7 +91,10 @@ class Listener:
 
         self.bus = can.Bus(interface=interface, channel=channel, bitrate=250000)
         self.decoder = NMEA2000Decoder()
-        self.got: list[tuple[float, int, dict]] = []  # (monotonic, pgn, fields)
+        # (monotonic time the frame was on the bus, pgn, fields): the bus's own timestamp (the
+        # kernel's on SocketCAN), not the time this thread got round to it, which a daemon
+        # holding the GIL in the same process delays (a slow VM: by tenths of a second)
+        self.got: list[tuple[float, int, dict]] = []
         self._stop = threading.Event()
         self._t = threading.Thread(target=self._run, daemon=True)
         self._t.start()
@@ -102,7 +111,7 @@ class Listener:
                 continue
             dec = self.decoder.decode(candump.format_line(msg, "can0", time.time()))
             if dec is not None:
-                self.got.append((time.monotonic(), pgn, {f.id: f.value for f in dec.fields}))
+                self.got.append((_on_bus_monotonic(msg.timestamp), pgn, {f.id: f.value for f in dec.fields}))
 
     def request(self, pgn: int, timeout_s: float = 2.0) -> dict:
         """Ask every node for ``pgn`` (59904 to global, from address 0x42) and return the

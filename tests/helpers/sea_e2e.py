@@ -13,6 +13,7 @@ checks it against the truth. Angles in rad unless the name says deg; times in s.
 
 from __future__ import annotations
 
+import bisect
 import logging
 import math
 import time
@@ -104,7 +105,12 @@ class SeaRun:
     heading, its data behind the clock or its input silent (monotonic; its time honesty
     withdraws the heading until fresh samples: a lockstep feed on a slow machine pauses
     between its seconds); ``pauses``: the feed's own silences longer than the publishers'
-    staleness limit (monotonic, from the last second's samples counted to the next write)."""
+    staleness limit (monotonic, from the last second's samples counted to the next write);
+    ``verdicts``: every change of the daemon's integrity verdict (monotonic, verdict, reason,
+    state), for the failure messages; ``updates``: when the daemon handed its outputs a
+    solution (monotonic): a publisher not handed one for its staleness limit sends "not
+    available" (the feed on a slow machine pauses between its seconds, and the daemon's
+    first hand-over after the pause waits for its read and the engine)."""
 
     truth: Any
     k0: int
@@ -113,18 +119,65 @@ class SeaRun:
     final: dict[str, Any] = field(default_factory=dict)
     stalls: list[float] = field(default_factory=list)
     pauses: list[tuple[float, float]] = field(default_factory=list)
+    verdicts: list[tuple[float, str, str | None, str]] = field(default_factory=list)
+    updates: list[float] = field(default_factory=list)
 
-    def withdrawal_explained(self, t0: float, t1: float) -> bool:
-        """Whether headings "not available" between the valid ones at ``t0`` and ``t1``
-        (monotonic) have a cause: a withdrawal the daemon reported, or a pause of the feed."""
-        return any(t0 <= s <= t1 for s in self.stalls) or any(a < t1 and b > t0 for a, b in self.pauses)
+    def stale_at(self, t: float) -> bool:
+        """Whether the daemon's outputs had no solution within the staleness limit at ``t``."""
+        k = bisect.bisect_right(self.updates, t)
+        return k > 0 and t - self.updates[k - 1] > STALE_AFTER_S - STALE_SLACK_S
+
+    def verdicts_near(self, t0: float, t1: float, margin_s: float = 2.0) -> list[Any]:
+        """The verdict changes from ``margin_s`` before ``t0`` to ``margin_s`` after ``t1``."""
+        return [v for v in self.verdicts if t0 - margin_s <= v[0] <= t1 + margin_s]
+
+    def withdrawal_explained(self, t0: float, t1: float, withdrawn: list[float]) -> bool:
+        """Whether the headings "not available" at ``withdrawn`` between the valid ones at
+        ``t0`` and ``t1`` (monotonic) have a cause: a withdrawal the daemon reported, a pause
+        of the feed, or the outputs' solution stale at each of them."""
+        return (
+            any(t0 <= s <= t1 for s in self.stalls)
+            or any(a < t1 and b > t0 for a, b in self.pauses)
+            or all(self.stale_at(t) for t in withdrawn)
+        )
 
 
+#: the publisher's staleness is judged on the loop's clock a little after the frame's own
+#: time stamp on the bus (s)
+STALE_SLACK_S = 0.005
 #: the daemon's log events that withdraw the heading (gyroservice/daemon/input.py)
 WITHDRAWALS = ("stall", "input_silent")
 #: a feed pause this long (s) may let the publishers' staleness limit (1 s) run out: the
 #: daemon's publisher is updated a little before the test sees the samples counted
 PAUSE_S = 0.9 * STALE_AFTER_S
+
+
+def _record_verdicts(daemon: Any, into: list[tuple[float, str, str | None, str]]) -> None:
+    """Wraps the daemon's integrity judgement to note each change of verdict in ``into``."""
+    outs = daemon.service.outputs
+    judge = outs.judge
+
+    def noted(*args: Any, **kw: Any) -> bool:
+        before = outs.integrity
+        told = judge(*args, **kw)
+        if outs.integrity != before:
+            v = outs.integrity
+            into.append((time.monotonic(), v.verdict.value, v.reason, str(daemon.service.pipeline.state)))
+        return bool(told)
+
+    outs.judge = noted
+
+
+def _record_updates(daemon: Any, into: list[float]) -> None:
+    """Wraps the daemon's hand-over of a solution to its outputs to note its time in ``into``."""
+    outs = daemon.service.outputs
+    update = outs.update
+
+    def noted(*args: Any, **kw: Any) -> None:
+        update(*args, **kw)
+        into.append(time.monotonic())
+
+    outs.update = noted
 
 
 def _received(daemon: Any) -> int:
@@ -164,6 +217,8 @@ def run_at_sea(
     run = SeaRun(tr, k0)
     stalls = _Stalls()
     logging.getLogger("gyroservice.daemon").addHandler(stalls)
+    _record_verdicts(daemon, run.verdicts)
+    _record_updates(daemon, run.updates)
     try:
         sent, expected = 0, _received(daemon)
         t_fed: float | None = None
@@ -234,7 +289,15 @@ def check_sea_start(
             j += 1
         t0 = later[i - 1][0] if i > 0 else t_first_frame
         t1 = later[j][0] if j < len(later) else math.inf
-        assert run.withdrawal_explained(t0, t1), ("127250 not available, no stall or pause", later[i][0] - t0)
+        na = [t for t, _h in later[i:j]]
+        assert run.withdrawal_explained(t0, t1, na), (
+            "127250 not available, no stall, pause or stale solution",
+            later[i][0] - t0,
+            later[j - 1][0] - t0,
+            [round(t - max((u for u in run.updates if u <= t), default=-math.inf), 3) for t in na],
+            run.verdicts_near(t0, t1),
+            [s - t0 for s in run.stalls],
+        )
         withdrawn += j - i
         i = j
     usable = [r for r in secs[first:] if r[5] is not None and r[4]["heading_sigma_deg"] is not None]
