@@ -16,6 +16,18 @@ least-squares line through the samples (MiB per hour) and as last minus first.
 into DIR at every sample; at the end the allocation sites that grew most between the first
 snapshot after the warm-up and the last are printed (tracemalloc costs CPU: not for the CPU
 figure).
+
+``--no-own-frames``: python-can's ``udp_multicast`` delivers every frame a bus sends back to
+that bus (its ``receive_own_messages`` is not implemented: False is ignored, True refused),
+~22 frames/s of the daemon's own output that SocketCAN never delivers to the sending
+socket. With this flag the daemon runs with ``IP_MULTICAST_LOOP`` off on its multicast
+sockets (set in the runner, the daemon's code unchanged): its own frames are no longer
+looped back to it (nor to any other socket on the host; the soak does not read them), the
+rig's 129026 still reach it. The difference is what the rig's artefact costs.
+
+The CPU and the voluntary context switches (wake-ups) of the event loop's thread and of the
+daemon's other threads over the measurement are given too (``threads``; a thread that ended
+in between is missing there, not in the total).
 """
 
 from __future__ import annotations
@@ -31,7 +43,27 @@ from typing import Any
 import numpy as np
 
 from benchmarks.aiding_flood import ALIGN_S, Rig, n2k_sender, rmc_gga
-from benchmarks.perf_daemon import cpu_s, loadavg, machine, vm
+from benchmarks.perf_daemon import CLK_TCK, cpu_s, loadavg, machine, vm
+
+NO_OWN_FRAMES = r"""
+import socket
+from can.interfaces.udp_multicast import bus as _udp
+_create = _udp.GeneralPurposeUdpMulticastBus._create_socket
+def _no_loop(self, family):
+    sock = _create(self, family)
+    if family == socket.AF_INET:
+        sock.setsockopt(socket.IPPROTO_IP, socket.IP_MULTICAST_LOOP, 0)
+    else:
+        sock.setsockopt(socket.IPPROTO_IPV6, socket.IPV6_MULTICAST_LOOP, 0)
+    return sock
+_udp.GeneralPurposeUdpMulticastBus._create_socket = _no_loop
+"""
+
+MAIN = r"""
+import sys
+from gyroservice.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
 
 TRACEMALLOC_RUNNER = r"""
 import os, sys, threading, time, tracemalloc
@@ -44,8 +76,6 @@ def dump():
         tracemalloc.take_snapshot().dump(os.path.join(out, f"snap-{k:04d}.tm"))
         k += 1
 threading.Thread(target=dump, name="tracemalloc", daemon=True).start()
-from gyroservice.cli import main
-sys.exit(main(sys.argv[1:]))
 """
 
 
@@ -63,6 +93,37 @@ def nmea_1hz(rig: Rig, stop: threading.Event) -> threading.Thread:
     th = threading.Thread(target=run, name="nmea0183-1hz", daemon=True)
     th.start()
     return th
+
+
+def threads(pid: int) -> dict[str, tuple[float, int]]:
+    """(CPU s, voluntary context switches) of the event loop's thread (the main one) and of
+    the process's other live threads together (Python does not name its threads for the OS)."""
+    out: dict[str, tuple[float, int]] = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            stat = (task / "stat").read_text()
+            status = (task / "status").read_text()
+        except OSError:  # the thread ended
+            continue
+        name = "loop" if task.name == str(pid) else "other threads"
+        rest = stat[stat.rindex(")") + 2 :].split()
+        cpu = (int(rest[11]) + int(rest[12])) / CLK_TCK
+        ctx = next(int(x.split()[1]) for x in status.splitlines() if x.startswith("voluntary_ctxt"))
+        c0, n0 = out.get(name, (0.0, 0))
+        out[name] = (c0 + cpu, n0 + ctx)
+    return out
+
+
+def per_thread(a: dict[str, tuple[float, int]], b: dict[str, tuple[float, int]], span_s: float) -> dict:
+    """% of a core and wake-ups/s from ``a`` to ``b`` (``span_s`` apart), by :func:`threads`'s
+    names; "other threads" counts only the threads alive at both ends."""
+    return {
+        name: {
+            "cpu_pct_core": round(100.0 * (cb - a.get(name, (0.0, 0))[0]) / span_s, 2),
+            "wakeups_per_s": round((nb - a.get(name, (0.0, 0))[1]) / span_s, 1),
+        }
+        for name, (cb, nb) in sorted(b.items())
+    }
 
 
 def grew(tm_dir: Path, first: int, top: int = 15) -> list[str]:
@@ -84,13 +145,21 @@ def grew(tm_dir: Path, first: int, top: int = 15) -> list[str]:
 
 
 def soak(
-    duration_s: float, warmup_s: float, sample_s: float, src: str | None, tm_dir: str | None
+    duration_s: float,
+    warmup_s: float,
+    sample_s: float,
+    src: str | None,
+    tm_dir: str | None,
+    own_frames: bool = True,
 ) -> dict[str, Any]:
     runner = env = None
+    prelude = "" if own_frames else NO_OWN_FRAMES
     if tm_dir:
         Path(tm_dir).mkdir(parents=True, exist_ok=True)
-        runner = ["-c", TRACEMALLOC_RUNNER]
+        prelude += TRACEMALLOC_RUNNER
         env = {"SOAK_TM_DIR": str(Path(tm_dir).resolve()), "SOAK_TM_PERIOD_S": str(sample_s)}
+    if prelude:
+        runner = ["-c", prelude + MAIN]
     rig = Rig(src, total_s=ALIGN_S + warmup_s + duration_s + 300.0, runner=runner, env=env)
     try:
         rig.wait(lambda s: s["connected"] and s["aiding"]["nmea2000"]["connected"])
@@ -103,14 +172,24 @@ def soak(
         t0 = time.monotonic()
         samples: list[tuple[float, float, float]] = []  # (s since start, CPU s, VmRSS MiB)
         load0 = loadavg()
+        th0: tuple[float, dict[str, tuple[float, int]]] | None = None
         while True:
             t = time.monotonic() - t0
             samples.append((t, cpu_s(rig.p.pid), vm(rig.p.pid)["VmRSS"]))
+            if th0 is None and t >= warmup_s - 1e-6:
+                th0 = (t, threads(rig.p.pid))
             if t >= warmup_s + duration_s:
                 break
-            time.sleep(min(sample_s, warmup_s + duration_s - t) or 0.01)
+            # samples at 0, at the end of the warm-up, then every sample_s to the end
+            if t < warmup_s:
+                t_next = warmup_s
+            else:
+                k = 1 + int((t - warmup_s) // sample_s)
+                t_next = min(warmup_s + sample_s * k, warmup_s + duration_s)
+            time.sleep(max(0.01, t_next - t))
             if rig.p.poll() is not None:
                 raise RuntimeError(f"daemon exited with {rig.p.returncode}: {rig.log_tail()}")
+        th1 = threads(rig.p.pid)
         st = rig.status()
         ev = rig.events()
         term_s = rig.terminate()
@@ -131,6 +210,8 @@ def soak(
             "warmup_s": warmup_s,
             "samples": len(samples),
             "cpu_pct_core": round(float(cpu_pct), 2),
+            "own_frames_looped_back": own_frames,
+            "threads": per_thread(th0[1], th1, samples[-1][0] - th0[0]) if th0 else None,
             "rss_mib_first_last": [round(float(keep[0, 2]), 2), round(float(keep[-1, 2]), 2)],
             "rss_growth_mib": round(float(keep[-1, 2] - keep[0, 2]), 3),
             "rss_slope_mib_per_h": round(slope, 3),
@@ -159,11 +240,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sample", type=float, default=60.0, help="seconds between samples (60)")
     ap.add_argument("--src", help="a checkout whose gyroservice the daemon runs (PYTHONPATH)")
     ap.add_argument("--tracemalloc", metavar="DIR", help="snapshots of the daemon's allocations into DIR")
+    ap.add_argument(
+        "--no-own-frames",
+        action="store_true",
+        help="the daemon's own frames not looped back to it by udp_multicast (as on SocketCAN)",
+    )
     ap.add_argument("--json", help="write the result here")
     a = ap.parse_args(argv)
     src = str(Path(a.src).resolve()) if a.src else None
     res: dict[str, Any] = {"machine": machine(), "src": src or "installed"}
-    res["soak"] = s = soak(a.duration, a.warmup, a.sample, src, a.tracemalloc)
+    res["soak"] = s = soak(a.duration, a.warmup, a.sample, src, a.tracemalloc, not a.no_own_frames)
     res["verdict"] = {
         "CPU <= 5 % of a core": s["cpu_pct_core"] <= 5.0,
         "RSS growth <= 1 MB over the hour": s["rss_slope_mib_per_h"] * 1.048576 <= 1.0,

@@ -27,6 +27,7 @@ from ..errors import GyroserviceError
 from ..output.publisher import STALE_AFTER_S as INPUT_SILENT_S
 from ..samples import ImuBlock
 from .transports import EndOfInput, InputLost, open_input
+from .transports_loop import LoopSerialReader
 
 log = logging.getLogger("gyroservice.daemon")
 
@@ -483,13 +484,18 @@ class InputTask:
 
         sized = bool(getattr(self._transport, "sized_reads", False)) and kind != "can"
         live = self.host.cfg.input.transport != "file"
+        fileno = getattr(self._transport, "fileno", None)
+        fd = fileno() if fileno is not None and kind != "can" else None
+        on_loop = LoopSerialReader(self._transport, fd, loop) if fd is not None else None
         flowed = False
         self.clock = DataClock(live)
         if live:
             self.link.last_input_s = loop.time()  # silent from here if nothing comes
         try:
             while not self.stopping.is_set():
-                if sized:
+                if on_loop is not None:  # a tty / pty: no executor round trip per read
+                    t0, t1, data = await on_loop.read(bytes_wanted() if sized else None)
+                elif sized:
                     t0, t1, data = await loop.run_in_executor(None, read, bytes_wanted())
                 else:
                     t0, t1, data = await loop.run_in_executor(None, read)

@@ -3,7 +3,8 @@
 Each transport's ``read()`` blocks for at most ~``READ_TIMEOUT_S`` (serial:
 ``SERIAL_READ_TIMEOUT_S``; it runs in an executor thread) and returns bytes (serial, file) or a list of
 ``can.Message``
-(CAN); an empty result means "nothing yet". Failures raise
+(CAN); an empty result means "nothing yet". A serial port with a file descriptor (a tty, a
+pty) is read on the event loop instead, with the same contract (:mod:`.transports_loop`). Failures raise
 :class:`InputLost` (the daemon reconnects with
 backoff); a file at its end raises :class:`EndOfInput`.
 When the raw recorder is enabled every chunk read is also handed to it.
@@ -61,6 +62,20 @@ class SerialInput:
             raise InputLost(f"cannot open {url}: {exc}") from None
         _tty_exclusive(self.port, True)
         self.recorder = recorder
+        #: what pyserial raises for a port that failed (read by the loop's reader too)
+        self.serial_errors: tuple[type[BaseException], ...] = (serial.SerialException,)
+
+    def fileno(self) -> int | None:
+        """The port's file descriptor when it is device-backed (a tty, a pty), for a reader
+        that waits on the event loop (:mod:`.transports_loop`); None for URL handlers without
+        one (socket://, rfc2217://, loop://) and once closed."""
+        fd = getattr(self.port, "fd", None)
+        return fd if isinstance(fd, int) and fd >= 0 else None
+
+    def record(self, data: bytes) -> None:
+        """Bytes read from the port, to the raw recorder when it is on."""
+        if self.recorder is not None:
+            self.recorder.write(data)
 
     def describe(self) -> str:
         return f"serial {self.url}"
@@ -91,8 +106,8 @@ class SerialInput:
         except (self._serial.SerialException, OSError, TypeError, AttributeError) as exc:
             # TypeError/AttributeError: pyserial internals after a concurrent close
             raise InputLost(f"{self.url}: {exc}") from None
-        if data and self.recorder is not None:
-            self.recorder.write(data)
+        if data:
+            self.record(data)
         return data
 
     def close(self) -> None:

@@ -1,0 +1,157 @@
+"""The IMU's serial input read on the event loop, for a device-backed port (a tty, a pty).
+
+A read in an executor thread costs a round trip (two thread wake-ups and the loop's own,
+~0.45 ms on a loaded 2-core VM) and pyserial's ``read(n)`` wakes in ``select`` at every
+chunk the device delivers. :class:`LoopSerialReader` reads the same bytes without a thread:
+it waits on the loop (a timer, or ``add_reader`` on the port's fd) and takes what the port
+holds in a read that does not block. A read keeps the contract of
+:meth:`~.transports.SerialInput.read`: with ``want`` (the bytes completing the next
+stationarity window) it returns as soon as those bytes are in, else
+``SERIAL_READ_TIMEOUT_S`` after it started with everything that arrived meanwhile. Between
+the two it sleeps on a timer while the window-completing byte is still far off (from the
+byte rate of the last second), and only close to it waits chunk by chunk for the fd, so a
+steady stream costs about one wake-up per read instead of one per chunk, and the read that
+completes a window is as prompt as before.
+
+A port that is readable with nothing to read (a hang-up, a device error) is read once the
+blocking way, in an executor thread (:meth:`~.transports.SerialInput.read`): that raises
+the port's own error (:class:`~.transports.InputLost`) or returns what came after all.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import time
+from typing import Any
+
+from .transports import SERIAL_CHUNK, SERIAL_READ_TIMEOUT_S, InputLost
+
+# The byte rate (B/s) is taken over the reads of the last RATE_SPAN_S; it counts once the
+# reads cover RATE_MIN_SPAN_S. Until then (and after a silence) the reader waits chunk by chunk.
+RATE_SPAN_S = 1.0
+RATE_MIN_SPAN_S = 0.3
+# The timer wakes the reader this much before the window-completing byte is due: a fixed
+# margin for the chunking of the stream (a writer or a USB adapter delivering every 10-20 ms)
+# plus a share of the wait (the rate's own error); the rate itself is overstated by
+# RATE_MARGIN. Erring early costs a wake-up or two; erring late would delay the heading.
+WAKE_EARLY_S = 0.02
+WAKE_EARLY_SHARE = 0.25
+RATE_MARGIN = 1.1
+# a timer may fire this early (s): a read this close to its deadline has reached it
+DEADLINE_SLACK_S = 0.001
+
+
+class LoopSerialReader:
+    """Reads of a :class:`~.transports.SerialInput` whose port has a file descriptor, on
+    ``loop``; every read returns (monotonic s when it started, when it returned, bytes)."""
+
+    def __init__(self, transport: Any, fd: int, loop: asyncio.AbstractEventLoop) -> None:
+        self.transport = transport
+        self.fd = fd
+        self.loop = loop
+        self._returns: collections.deque[tuple[float, int]] = collections.deque()  # (t, bytes)
+        self.timer_waits = 0  # waits on a timer (counted for the benchmarks and tests)
+        self.fd_waits = 0  # waits for the fd to become readable
+
+    def rate_bytes_per_s(self) -> float | None:
+        """The stream's byte rate over the last RATE_SPAN_S of reads, None without enough."""
+        r = self._returns
+        if len(r) < 2 or r[-1][0] - r[0][0] < RATE_MIN_SPAN_S:
+            return None
+        return sum(n for _, n in list(r)[1:]) / (r[-1][0] - r[0][0])
+
+    def _returned(self, t_s: float, n: int) -> None:
+        r = self._returns
+        if not n:  # nothing in a whole read: a silence, the rate starts again with the data
+            r.clear()
+            return
+        r.append((t_s, n))
+        while len(r) > 2 and t_s - r[1][0] >= RATE_SPAN_S:
+            r.popleft()
+
+    def _available(self, limit: int) -> bytes:
+        """At most ``limit`` bytes the port holds, without blocking (b"" when it holds none)."""
+        port = self.transport.port
+        if port is None:
+            raise InputLost("port closed")
+        try:
+            n = port.in_waiting
+            data: bytes = port.read(min(n, limit)) if n else b""
+        except (*self.transport.serial_errors, OSError, TypeError, AttributeError) as exc:
+            raise InputLost(f"{self.transport.url}: {exc}") from None
+        if data:
+            self.transport.record(data)
+        return data
+
+    async def _readable(self, timeout_s: float | None) -> bool:
+        """Wait for the fd to become readable (True) or ``timeout_s`` (False)."""
+        loop = self.loop
+        ready: asyncio.Future[bool] = loop.create_future()
+
+        def done(value: bool) -> None:
+            if not ready.done():
+                ready.set_result(value)
+
+        self.fd_waits += 1
+        loop.add_reader(self.fd, done, True)
+        timer = loop.call_later(timeout_s, done, False) if timeout_s is not None else None
+        try:
+            return await ready
+        finally:
+            loop.remove_reader(self.fd)
+            if timer is not None:
+                timer.cancel()
+
+    async def read(self, want: int | None = None) -> tuple[float, float, bytes]:
+        """Bytes from the port, as :meth:`~.transports.SerialInput.read`: with ``want``, once
+        that many are in or after SERIAL_READ_TIMEOUT_S with what came (possibly nothing);
+        without, what the port holds once it holds something."""
+        t0 = time.monotonic()
+        if want is None:
+            data = self._available(SERIAL_CHUNK)
+            while not data:
+                if not await self._readable(None):  # pragma: no cover - no timeout given
+                    continue
+                data = self._available(SERIAL_CHUNK)
+                if not data:  # readable with nothing to read: the port's error, or data after all
+                    data = await self._blocking(None)
+            return t0, time.monotonic(), data
+        cap = min(max(int(want), 1), SERIAL_CHUNK)
+        deadline = t0 + SERIAL_READ_TIMEOUT_S
+        buf = self._available(cap)
+        while len(buf) < cap:
+            now = time.monotonic()
+            if now >= deadline - DEADLINE_SLACK_S:
+                break
+            rate = self.rate_bytes_per_s()
+            if rate is None and not buf and not self._returns:
+                # no stream (the start, or a silence): wait for it without a timer
+                if await self._readable(None):
+                    buf += await self._after_readable(cap - len(buf))
+                continue
+            if rate is not None:
+                due = now + (cap - len(buf)) / (rate * RATE_MARGIN)
+                wake = due - WAKE_EARLY_S - WAKE_EARLY_SHARE * (due - now)
+                if wake > now:
+                    self.timer_waits += 1
+                    await asyncio.sleep(min(wake, deadline) - now)
+                    buf += self._available(cap - len(buf))
+                    continue
+            if await self._readable(deadline - now):
+                buf += await self._after_readable(cap - len(buf))
+        t1 = time.monotonic()
+        self._returned(t1, len(buf))
+        return t0, t1, bytes(buf)
+
+    async def _after_readable(self, limit: int) -> bytes:
+        data = self._available(limit)
+        return data if data else await self._blocking(limit)
+
+    async def _blocking(self, want: int | None) -> bytes:
+        """The blocking read in an executor thread, for a port readable with nothing to read."""
+        data: bytes = await self.loop.run_in_executor(None, self.transport.read, want)
+        return data
+
+
+__all__ = ["LoopSerialReader"]
