@@ -95,35 +95,38 @@ def nmea_1hz(rig: Rig, stop: threading.Event) -> threading.Thread:
     return th
 
 
-def threads(pid: int) -> dict[str, tuple[float, int]]:
-    """(CPU s, voluntary context switches) of the event loop's thread (the main one) and of
-    the process's other live threads together (Python does not name its threads for the OS)."""
-    out: dict[str, tuple[float, int]] = {}
+def threads(pid: int) -> dict[int, tuple[float, int]]:
+    """(CPU s, voluntary context switches) of each of the process's live threads, by id."""
+    out: dict[int, tuple[float, int]] = {}
     for task in Path(f"/proc/{pid}/task").iterdir():
         try:
             stat = (task / "stat").read_text()
             status = (task / "status").read_text()
         except OSError:  # the thread ended
             continue
-        name = "loop" if task.name == str(pid) else "other threads"
         rest = stat[stat.rindex(")") + 2 :].split()
-        cpu = (int(rest[11]) + int(rest[12])) / CLK_TCK
         ctx = next(int(x.split()[1]) for x in status.splitlines() if x.startswith("voluntary_ctxt"))
-        c0, n0 = out.get(name, (0.0, 0))
-        out[name] = (c0 + cpu, n0 + ctx)
+        out[int(task.name)] = ((int(rest[11]) + int(rest[12])) / CLK_TCK, ctx)
     return out
 
 
-def per_thread(a: dict[str, tuple[float, int]], b: dict[str, tuple[float, int]], span_s: float) -> dict:
-    """% of a core and wake-ups/s from ``a`` to ``b`` (``span_s`` apart), by :func:`threads`'s
-    names; "other threads" counts only the threads alive at both ends."""
-    return {
-        name: {
-            "cpu_pct_core": round(100.0 * (cb - a.get(name, (0.0, 0))[0]) / span_s, 2),
-            "wakeups_per_s": round((nb - a.get(name, (0.0, 0))[1]) / span_s, 1),
+def per_thread(
+    pid: int, a: dict[int, tuple[float, int]], b: dict[int, tuple[float, int]], span_s: float
+) -> dict:
+    """% of a core and wake-ups/s from ``a`` to ``b`` (``span_s`` apart) of the event loop's
+    thread (the main one, ``pid``) and of the other threads alive at the end (those started
+    in between counted whole)."""
+    out = {}
+    for name, tids in (("loop", [pid]), ("other threads", [t for t in b if t != pid])):
+        cpu = sum(b[t][0] - a.get(t, (0.0, 0))[0] for t in tids if t in b)
+        ctx = sum(b[t][1] - a.get(t, (0.0, 0))[1] for t in tids if t in b)
+        out[name] = {
+            "cpu_pct_core": round(100.0 * cpu / span_s, 2),
+            "wakeups_per_s": round(ctx / span_s, 1),
+            "threads": len([t for t in tids if t in b]),
+            "started": len([t for t in tids if t in b and t not in a]),
         }
-        for name, (cb, nb) in sorted(b.items())
-    }
+    return out
 
 
 def grew(tm_dir: Path, first: int, top: int = 15) -> list[str]:
@@ -172,7 +175,7 @@ def soak(
         t0 = time.monotonic()
         samples: list[tuple[float, float, float]] = []  # (s since start, CPU s, VmRSS MiB)
         load0 = loadavg()
-        th0: tuple[float, dict[str, tuple[float, int]]] | None = None
+        th0: tuple[float, dict[int, tuple[float, int]]] | None = None
         while True:
             t = time.monotonic() - t0
             samples.append((t, cpu_s(rig.p.pid), vm(rig.p.pid)["VmRSS"]))
@@ -211,7 +214,7 @@ def soak(
             "samples": len(samples),
             "cpu_pct_core": round(float(cpu_pct), 2),
             "own_frames_looped_back": own_frames,
-            "threads": per_thread(th0[1], th1, samples[-1][0] - th0[0]) if th0 else None,
+            "threads": per_thread(rig.p.pid, th0[1], th1, samples[-1][0] - th0[0]) if th0 else None,
             "rss_mib_first_last": [round(float(keep[0, 2]), 2), round(float(keep[-1, 2]), 2)],
             "rss_growth_mib": round(float(keep[-1, 2] - keep[0, 2]), 3),
             "rss_slope_mib_per_h": round(slope, 3),

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import os
 import time
 from typing import Any
 
@@ -42,6 +43,15 @@ RATE_MARGIN = 1.1
 DEADLINE_SLACK_S = 0.001
 
 
+def _posix_read(port: Any) -> Any:
+    """pyserial's posix ``Serial.read`` (None where the port is not one)."""
+    try:
+        from serial.serialposix import Serial
+    except ImportError:  # pragma: no cover - not a posix host
+        return None
+    return Serial.read if isinstance(port, Serial) else None
+
+
 class LoopSerialReader:
     """Reads of a :class:`~.transports.SerialInput` whose port has a file descriptor, on
     ``loop``; every read returns (monotonic s when it started, when it returned, bytes)."""
@@ -51,6 +61,10 @@ class LoopSerialReader:
         self.fd = fd
         self.loop = loop
         self._returns: collections.deque[tuple[float, int]] = collections.deque()  # (t, bytes)
+        port = transport.port
+        # pyserial's own posix read: the fd can be read directly (a wrapper such as spy://
+        # overrides read() to see the bytes)
+        self._direct = type(port).read is _posix_read(port)
         self.timer_waits = 0  # waits on a timer (counted for the benchmarks and tests)
         self.fd_waits = 0  # waits for the fd to become readable
 
@@ -76,8 +90,14 @@ class LoopSerialReader:
         if port is None:
             raise InputLost("port closed")
         try:
-            n = port.in_waiting
-            data: bytes = port.read(min(n, limit)) if n else b""
+            if self._direct:  # one read(2) on pyserial's fd (VMIN = VTIME = 0: b"" when empty)
+                try:
+                    data = os.read(self.fd, limit)
+                except BlockingIOError:
+                    return b""
+            else:  # a wrapper's own read (spy://): through pyserial
+                n = port.in_waiting
+                data = port.read(min(n, limit)) if n else b""
         except (*self.transport.serial_errors, OSError, TypeError, AttributeError) as exc:
             raise InputLost(f"{self.transport.url}: {exc}") from None
         if data:
@@ -109,17 +129,15 @@ class LoopSerialReader:
         without, what the port holds once it holds something."""
         t0 = time.monotonic()
         if want is None:
-            data = self._available(SERIAL_CHUNK)
+            data = await self._take(SERIAL_CHUNK)
             while not data:
                 if not await self._readable(None):  # pragma: no cover - no timeout given
                     continue
-                data = self._available(SERIAL_CHUNK)
-                if not data:  # readable with nothing to read: the port's error, or data after all
-                    data = await self._blocking(None)
+                data = await self._take(SERIAL_CHUNK, readable=True)
             return t0, time.monotonic(), data
         cap = min(max(int(want), 1), SERIAL_CHUNK)
         deadline = t0 + SERIAL_READ_TIMEOUT_S
-        buf = self._available(cap)
+        buf = await self._take(cap)
         while len(buf) < cap:
             now = time.monotonic()
             if now >= deadline - DEADLINE_SLACK_S:
@@ -128,7 +146,7 @@ class LoopSerialReader:
             if rate is None and not buf and not self._returns:
                 # no stream (the start, or a silence): wait for it without a timer
                 if await self._readable(None):
-                    buf += await self._after_readable(cap - len(buf))
+                    buf += await self._take(cap - len(buf), readable=True)
                 continue
             if rate is not None:
                 due = now + (cap - len(buf)) / (rate * RATE_MARGIN)
@@ -136,17 +154,19 @@ class LoopSerialReader:
                 if wake > now:
                     self.timer_waits += 1
                     await asyncio.sleep(min(wake, deadline) - now)
-                    buf += self._available(cap - len(buf))
+                    buf += await self._take(cap - len(buf))
                     continue
             if await self._readable(deadline - now):
-                buf += await self._after_readable(cap - len(buf))
+                buf += await self._take(cap - len(buf), readable=True)
         t1 = time.monotonic()
         self._returned(t1, len(buf))
         return t0, t1, bytes(buf)
 
-    async def _after_readable(self, limit: int) -> bytes:
+    async def _take(self, limit: int, readable: bool = False) -> bytes:
+        """:meth:`_available`; nothing to read from a ``readable`` fd (a hang-up) goes to the
+        blocking read (which raises the port's error, or returns what came after all)."""
         data = self._available(limit)
-        return data if data else await self._blocking(limit)
+        return await self._blocking(limit) if readable and not data else data
 
     async def _blocking(self, want: int | None) -> bytes:
         """The blocking read in an executor thread, for a port readable with nothing to read."""
