@@ -298,3 +298,27 @@ def test_the_daemon_reads_a_pty_imu_without_an_executor_round_trip_per_read(tmp_
         link.close()
     assert host.pipeline.samples_in == int(rate_hz * seconds)
     assert reads_in_executor == 0, f"{reads_in_executor} executor calls while streaming"
+
+
+def test_a_pyserial_wrapper_port_is_read_through_its_own_read(tmp_path):
+    """``spy://`` wraps the device port and logs what its ``read`` returns: the loop's reader
+    reads through it (not the fd underneath), so the wrapper still sees every byte."""
+    link = PtyLink(str(tmp_path / "spied"))
+    log_path = tmp_path / "spy.txt"
+    port = SerialInput(f"spy://{link.path}?file={log_path}", 921600)
+
+    async def main() -> tuple[bool, bytes]:
+        fd = port.fileno()
+        assert fd is not None
+        reader = LoopSerialReader(port, fd, asyncio.get_running_loop())
+        link.write(b"SPIED-BYTES")
+        return reader._direct, (await reader.read(11))[2]
+
+    try:
+        direct, data = asyncio.run(main())
+    finally:
+        port.close()
+        link.close()
+    assert not direct
+    assert data == b"SPIED-BYTES"
+    assert "SPIED-BYTES" in log_path.read_text()
