@@ -322,3 +322,39 @@ def test_a_pyserial_wrapper_port_is_read_through_its_own_read(tmp_path):
     assert not direct
     assert data == b"SPIED-BYTES"
     assert "SPIED-BYTES" in log_path.read_text()
+
+
+def test_a_burst_beyond_the_line_discipline_buffer_is_drained_at_once(tmp_path):
+    """36 kB written at once (a lockstep feed, a backlog after a stall): a read(2) of a tty
+    returns at most 4095 bytes, the rest waits in the kernel; the reader that was sleeping
+    between reads of a steady stream drains it as fast as the kernel refills, not 4 kB per
+    0.1 s read."""
+    link, port = _open(tmp_path, "burst")
+
+    async def main() -> tuple[float, int]:
+        fd = port.fileno()
+        assert fd is not None
+        reader = LoopSerialReader(port, fd, asyncio.get_running_loop())
+        burst = 36_000
+        read = 0
+        with Writer(link) as w:
+            for _ in range(6):  # a steady stream: the reader sleeps on its timer
+                read += len((await reader.read(10**6))[2])
+            assert reader.rate_bytes_per_s() is not None
+            t_w = time.monotonic()
+            target = len(w.written) + burst  # the burst on top of the stream
+            th = threading.Thread(target=link.write, args=(b"b" * burst,), daemon=True)
+            th.start()
+            while read < target and time.monotonic() - t_w < 3.0:
+                read += len((await reader.read(10**6))[2])
+            took_s = time.monotonic() - t_w
+            th.join(1.0)
+        return took_s, read - (target - burst)
+
+    try:
+        took_s, got = asyncio.run(main())
+    finally:
+        port.close()
+        link.close()
+    assert got >= 36_000
+    assert took_s < 0.3, f"{took_s:.2f} s for a 36 kB burst"

@@ -11,7 +11,9 @@ stationarity window) it returns as soon as those bytes are in, else
 the two it sleeps on a timer while the window-completing byte is still far off (from the
 byte rate of the last second), and only close to it waits chunk by chunk for the fd, so a
 steady stream costs about one wake-up per read instead of one per chunk, and the read that
-completes a window is as prompt as before.
+completes a window is as prompt as before. A burst or a backlog beyond what one read(2) of
+a tty returns (its line discipline's 4095 bytes) is drained fd wake-up by fd wake-up, as
+fast as the kernel refills it.
 
 A port that is readable with nothing to read (a hang-up, a device error) is read once the
 blocking way, in an executor thread (:meth:`~.transports.SerialInput.read`): that raises
@@ -41,6 +43,13 @@ WAKE_EARLY_SHARE = 0.25
 RATE_MARGIN = 1.1
 # a timer may fire this early (s): a read this close to its deadline has reached it
 DEADLINE_SLACK_S = 0.001
+# One read(2) of a Linux tty returns at most what its line discipline buffers (4095 bytes);
+# the rest waits in the kernel's flip buffers (a pty's writer blocks). A timer sleep is kept
+# shorter than the stream takes to fill that buffer, and a take of FULL_TAKE_BYTES or more
+# means more may be waiting (a burst, a backlog): the reader then waits on the fd, which the
+# kernel makes readable again as soon as it has refilled the buffer.
+LDISC_READ_BYTES = 4095
+FULL_TAKE_BYTES = 4000
 
 
 def _posix_read(port: Any) -> Any:
@@ -138,6 +147,7 @@ class LoopSerialReader:
         cap = min(max(int(want), 1), SERIAL_CHUNK)
         deadline = t0 + SERIAL_READ_TIMEOUT_S
         buf = await self._take(cap)
+        full = len(buf) >= FULL_TAKE_BYTES
         while len(buf) < cap:
             now = time.monotonic()
             if now >= deadline - DEADLINE_SLACK_S:
@@ -146,18 +156,22 @@ class LoopSerialReader:
             if rate is None and not buf and not self._returns:
                 # no stream (the start, or a silence): wait for it without a timer
                 if await self._readable(None):
-                    buf += await self._take(cap - len(buf), readable=True)
+                    got = await self._take(cap - len(buf), readable=True)
+                    buf, full = buf + got, len(got) >= FULL_TAKE_BYTES
                 continue
-            if rate is not None:
+            if rate is not None and not full:
                 due = now + (cap - len(buf)) / (rate * RATE_MARGIN)
                 wake = due - WAKE_EARLY_S - WAKE_EARLY_SHARE * (due - now)
+                wake = min(wake, now + LDISC_READ_BYTES / rate)
                 if wake > now:
                     self.timer_waits += 1
                     await asyncio.sleep(min(wake, deadline) - now)
-                    buf += await self._take(cap - len(buf))
+                    got = await self._take(cap - len(buf))
+                    buf, full = buf + got, len(got) >= FULL_TAKE_BYTES
                     continue
             if await self._readable(deadline - now):
-                buf += await self._take(cap - len(buf), readable=True)
+                got = await self._take(cap - len(buf), readable=True)
+                buf, full = buf + got, len(got) >= FULL_TAKE_BYTES
         t1 = time.monotonic()
         self._returned(t1, len(buf))
         return t0, t1, bytes(buf)
