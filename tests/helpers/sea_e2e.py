@@ -252,14 +252,19 @@ def heading_errors_rad(tr: Any, k: np.ndarray, heading_rad: float) -> np.ndarray
 
 
 def check_sea_start(
-    run: SeaRun, *, first_within_s: float = 60.0, first_error_deg: float = 2.0
+    run: SeaRun,
+    *,
+    first_within_s: float = 60.0,
+    first_error_deg: float = 2.0,
+    check_withdrawals: bool = True,
 ) -> dict[str, Any]:
     """The start under way as the daemon shows it (module docstring of the e2e test):
     ALIGNING_UNDER_WAY seen and nothing published before the hand-over; the first heading
     within ``first_within_s`` of data and ``first_error_deg`` of the truth; every 127250 after
     it within 3 sigma (the status's) of the truth, "not available" only in a stall the daemon
     reported (:class:`SeaRun`; at least half of the seconds checked); the status names the start
-    "under way" and the hand-over. Returns numbers to print."""
+    "under way" and the hand-over. ``check_withdrawals`` False leaves out the "not available"
+    check (the vcan suite: see :func:`restart_at_sea`). Returns numbers to print."""
     tr, k0 = run.truth, run.k0
     secs = run.seconds
     states = [st["state"] for *_, st, _h in secs]
@@ -280,7 +285,7 @@ def check_sea_start(
     assert any(h is not None for _, h in later), "no heading after the hand-over"
     withdrawn = 0
     i = 0
-    while i < len(later):
+    while check_withdrawals and i < len(later):
         if later[i][1] is not None:
             i += 1
             continue
@@ -375,7 +380,9 @@ def restart_truth() -> Any:
     )
 
 
-def restart_at_sea(d: Any, interface: str = "virtual", channel: str | None = None) -> dict[str, Any]:
+def restart_at_sea(
+    d: Any, interface: str = "virtual", channel: str | None = None, check_withdrawals: bool = True
+) -> dict[str, Any]:
     """A daemon with ``[state] directory`` set aligns at the quay (it writes its state
     there), leaves and navigates under way (tests/test_e2e_nav_pty.py ``run_under_way``), and
     is stopped at sea; a second one, on the same ship 35 s later (it has turned by -60 deg
@@ -404,5 +411,5 @@ def restart_at_sea(d: Any, interface: str = "virtual", channel: str | None = Non
     with nav_rig(d, interface=interface, channel=ch, truth=tr, start=k0, extra=extra, align_s=120.0) as rig:
         _tr, data, link, listener, daemon = rig
         run = run_at_sea(tr, k0, data, link, listener, daemon, n2k_aid(listener.bus), RESTART_DATA_S)
-    got = check_sea_start(run)
+    got = check_sea_start(run, check_withdrawals=check_withdrawals)
     return {"first": first, "saved": saved, "run": run, "got": got}
