@@ -252,19 +252,14 @@ def heading_errors_rad(tr: Any, k: np.ndarray, heading_rad: float) -> np.ndarray
 
 
 def check_sea_start(
-    run: SeaRun,
-    *,
-    first_within_s: float = 60.0,
-    first_error_deg: float = 2.0,
-    check_withdrawals: bool = True,
+    run: SeaRun, *, first_within_s: float = 60.0, first_error_deg: float = 2.0
 ) -> dict[str, Any]:
     """The start under way as the daemon shows it (module docstring of the e2e test):
     ALIGNING_UNDER_WAY seen and nothing published before the hand-over; the first heading
     within ``first_within_s`` of data and ``first_error_deg`` of the truth; every 127250 after
     it within 3 sigma (the status's) of the truth, "not available" only in a stall the daemon
     reported (:class:`SeaRun`; at least half of the seconds checked); the status names the start
-    "under way" and the hand-over. ``check_withdrawals`` False leaves out the "not available"
-    check (the vcan suite: see :func:`restart_at_sea`). Returns numbers to print."""
+    "under way" and the hand-over. Returns numbers to print."""
     tr, k0 = run.truth, run.k0
     secs = run.seconds
     states = [st["state"] for *_, st, _h in secs]
@@ -278,21 +273,27 @@ def check_sea_start(
         assert h is None and st["heading_sigma_deg"] is None, (n, st["state"], h)
     t_first_frame = secs[first][2]  # before this second's feed: every 127250 "not available"
     assert all(h is None for t, h in run.frames if t < t_first_frame)
-    # from the hand-over on, "not available" only while the daemon said its data was stalled
-    # or its input silent, or the feed paused: every run of them has one of these between the
-    # valid headings around it
+    # the first heading on the bus within the hand-over's second (before it, in that second's
+    # feed, the frames are rightly "not available": the engine has not reached the hand-over
+    # yet, which a slow machine shows with periodic frames sent while it works through it)
     later = [(t, h) for t, h in run.frames if t >= t_first_frame]
-    assert any(h is not None for _, h in later), "no heading after the hand-over"
+    k = next((n for n, (_t, h) in enumerate(later) if h is not None), None)
+    assert k is not None, "no heading after the hand-over"
+    assert later[k][0] <= secs[min(first + 1, len(secs) - 1)][3], (later[k][0] - t_first_frame, k)
+    # from the first heading on, "not available" only while the daemon said its data was
+    # stalled or its input silent, or the feed paused, or the outputs' solution was stale:
+    # every run of them has one of these between the valid headings around it
+    later = later[k:]
     withdrawn = 0
     i = 0
-    while check_withdrawals and i < len(later):
+    while i < len(later):
         if later[i][1] is not None:
             i += 1
             continue
         j = i
         while j < len(later) and later[j][1] is None:
             j += 1
-        t0 = later[i - 1][0] if i > 0 else t_first_frame
+        t0 = later[i - 1][0]  # later[0] is a heading
         t1 = later[j][0] if j < len(later) else math.inf
         na = [t for t, _h in later[i:j]]
         assert run.withdrawal_explained(t0, t1, na), (
@@ -380,9 +381,7 @@ def restart_truth() -> Any:
     )
 
 
-def restart_at_sea(
-    d: Any, interface: str = "virtual", channel: str | None = None, check_withdrawals: bool = True
-) -> dict[str, Any]:
+def restart_at_sea(d: Any, interface: str = "virtual", channel: str | None = None) -> dict[str, Any]:
     """A daemon with ``[state] directory`` set aligns at the quay (it writes its state
     there), leaves and navigates under way (tests/test_e2e_nav_pty.py ``run_under_way``), and
     is stopped at sea; a second one, on the same ship 35 s later (it has turned by -60 deg
@@ -411,5 +410,5 @@ def restart_at_sea(
     with nav_rig(d, interface=interface, channel=ch, truth=tr, start=k0, extra=extra, align_s=120.0) as rig:
         _tr, data, link, listener, daemon = rig
         run = run_at_sea(tr, k0, data, link, listener, daemon, n2k_aid(listener.bus), RESTART_DATA_S)
-    got = check_sea_start(run, check_withdrawals=check_withdrawals)
+    got = check_sea_start(run)
     return {"first": first, "saved": saved, "run": run, "got": got}

@@ -24,11 +24,7 @@ MOVED = ("rotating", "the base is moving", "tilted since the save", "the specifi
 
 def test_a_restart_at_sea_starts_under_way_not_restored(vcan0, tmp_path):
     # tmp_path: the guest's own tmpfs in the VM (the pty's symlink, tests/vcan/test_nav_vcan.py)
-    # the "127250 not available only when explained" check is left to the host's e2e runs
-    # (tests/test_e2e_start_at_sea.py): in the TCG guest the listener's timeline shows now and
-    # then one valid frame, then one "not available", around the hand-over, where the
-    # publisher itself had no heading to send before the valid ones (seen in 4 of 6 VM runs)
-    r = restart_at_sea(tmp_path, interface="socketcan", channel=vcan0, check_withdrawals=False)
+    r = restart_at_sea(tmp_path, interface="socketcan", channel=vcan0)
     first, saved, run = r["first"], r["saved"], r["run"]
     # the first daemon kept the quay's solution (aligned at 30 s, the ship leaves at 40 s)
     assert first["start"] == "cold" and first["state_file"]["writes"] >= 1, first["state_file"]
