@@ -257,9 +257,9 @@ def check_sea_start(
     """The start under way as the daemon shows it (module docstring of the e2e test):
     ALIGNING_UNDER_WAY seen and nothing published before the hand-over; the first heading
     within ``first_within_s`` of data and ``first_error_deg`` of the truth; every 127250 after
-    it within 3 sigma (the status's) of the truth, "not available" only in a stall the daemon
-    reported (:class:`SeaRun`; at least half of the seconds checked); the status names the start
-    "under way" and the hand-over. Returns numbers to print."""
+    it within 3 sigma (the status's) of the truth, "not available" only where
+    :meth:`SeaRun.withdrawal_explained` finds a cause (at least half of the seconds checked);
+    the status names the start "under way" and the hand-over. Returns numbers to print."""
     tr, k0 = run.truth, run.k0
     secs = run.seconds
     states = [st["state"] for *_, st, _h in secs]
